@@ -1,0 +1,36 @@
+# Two commands do everything on a fresh machine: `make study` and `make test`.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+OUT ?= results
+
+.PHONY: all study test test-slow bench lint venv clean colcon-test
+
+all: test
+
+$(STAMP): requirements.txt requirements-dev.txt setup.py setup.cfg package.xml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --disable-pip-version-check -r requirements-dev.txt
+	$(PY) -m pip install -q --disable-pip-version-check --no-deps -e .
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+study: $(STAMP)
+	$(VENV)/bin/anc study --out $(OUT)
+
+test: $(STAMP)
+	$(PY) -m pytest -q test
+
+test-slow: $(STAMP)
+	$(PY) -m pytest -q -m slow --run-slow test
+
+bench: $(STAMP)
+	$(VENV)/bin/anc bench --json $(OUT)/bench.json
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check anc_control anc_plants anc_msgs_py anc_suite test scripts
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,182 @@
+"""Recursive parameter estimators over an arbitrary regressor: RLS (eqs 4–5) and projection (eq 18).
+
+Both estimate θ in the linear-in-parameters model ``y(t) = φ(t−1)ᵀ θ + e(t)`` one sample at a
+time. Per-sample work is level-2 BLAS in place on a Fortran-ordered covariance whose upper
+triangle is the only one kept (``dsymv`` + ``dsyr``), so an update of 200 parameters costs a few
+microseconds with one BLAS thread (see ``anc_control.blas_threads``).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import blas
+
+__all__ = ['RLS', 'Projection', 'make_estimator']
+
+
+def _check_positive_int(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < 1:
+        raise ValueError(f'{name} must be an integer >= 1, got {value!r}')
+    return int(value)
+
+
+def _check_finite_vector(phi, n: int) -> np.ndarray:
+    phi = np.asarray(phi, dtype=np.float64)
+    if phi.shape != (n,):
+        raise ValueError(f'regressor phi must have shape ({n},), got {phi.shape}')
+    return phi
+
+
+class RLS:
+    """Recursive least squares, eqs (4)–(5) of the paper, with optional exponential forgetting.
+
+    Parameters
+    ----------
+    n_params : int
+        Number of parameters (≥ 1).
+    delta : float
+        Initial covariance P(−1) = δ·I, 0 < δ < ∞ (dimensionless; large δ = little prior
+        confidence in θ(0) = 0).
+    forgetting : float
+        Forgetting factor λ ∈ (0, 1]; 1 is the paper's algorithm, < 1 tracks time variation with
+        an effective memory of 1/(1 − λ) samples.
+    trace_max : float or None
+        Covariance windup guard: when trace(P) exceeds this bound, P is scaled back to it (the
+        direction information is kept). Default ``1e4 · n_params · max(δ, 1)``; None disables.
+    theta0 : array_like, optional
+        Initial parameters (default zeros, as in the paper).
+
+    Notes
+    -----
+    With λ < 1 and a regressor that stops exciting some direction (e.g. a converged cancelling
+    loop), P grows as λ^(−t) in that direction: the trace bound caps it. ``windup_events`` counts
+    how often the guard acted; ``skipped`` counts updates refused for a non-positive or
+    non-finite innovation variance (state untouched).
+    """
+
+    def __init__(self, n_params: int, delta: float = 1000.0, forgetting: float = 1.0,
+                 trace_max: float | None = None, theta0=None):
+        self.n = _check_positive_int('n_params', n_params)
+        delta = float(delta)
+        if not (delta > 0.0 and math.isfinite(delta)):
+            raise ValueError(f'delta must be in (0, inf), got {delta!r}')
+        forgetting = float(forgetting)
+        if not (0.0 < forgetting <= 1.0):
+            raise ValueError(f'forgetting must be in (0, 1], got {forgetting!r}')
+        if trace_max is None:
+            trace_max = 1e4 * self.n * max(delta, 1.0)
+        elif not (float(trace_max) > 0.0):
+            raise ValueError(f'trace_max must be > 0 or None, got {trace_max!r}')
+        self.delta = delta
+        self.forgetting = forgetting
+        self.trace_max = float(trace_max) if trace_max is not None else math.inf
+        self._theta0 = (np.zeros(self.n) if theta0 is None
+                        else _check_finite_vector(theta0, self.n).copy())
+        self.windup_events = 0
+        self.skipped = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to θ = θ0, P = δ·I."""
+        self.theta = self._theta0.copy()
+        self.P = np.asfortranarray(np.eye(self.n) * self.delta)
+        self._diag = np.arange(self.n) * (self.n + 1)
+
+    def predict(self, phi) -> float:
+        """One-step prediction ŷ = φᵀθ."""
+        return float(np.dot(phi, self.theta))
+
+    def trace(self) -> float:
+        """trace(P)."""
+        return float(self.P.ravel(order='F')[self._diag].sum())
+
+    def covariance(self) -> np.ndarray:
+        """The full symmetric covariance (a copy; internally only the upper triangle is kept)."""
+        upper = np.triu(self.P)
+        return upper + np.triu(upper, 1).T
+
+    def update(self, phi, y: float) -> float:
+        """Update with regressor φ(t−1) and measurement y(t); returns the a-priori error y − φᵀθ.
+
+        Raises ValueError (state untouched) for a non-finite φ or y.
+        """
+        phi = _check_finite_vector(phi, self.n)
+        y = float(y)
+        err = y - float(np.dot(phi, self.theta))
+        if not (math.isfinite(err) and np.isfinite(phi).all()):
+            raise ValueError('RLS.update: non-finite regressor or measurement')
+        lam = self.forgetting
+        pphi = blas.dsymv(1.0, self.P, phi, lower=0)
+        denom = lam + float(np.dot(phi, pphi))
+        if not (denom > 0.0 and math.isfinite(denom)):
+            self.skipped += 1
+            return err
+        self.theta += pphi * (err / denom)
+        blas.dsyr(-1.0 / denom, pphi, lower=0, a=self.P, overwrite_a=1)
+        if lam != 1.0:
+            self.P *= 1.0 / lam
+        tr = self.trace()
+        if tr > self.trace_max:
+            self.P *= self.trace_max / tr
+            self.windup_events += 1
+        return err
+
+
+class Projection:
+    """Projection (normalised gradient) algorithm, eq (18).
+
+    ``θ(t) = θ(t−1) + η φ(t−1) / (c + φᵀφ) · (y(t) − φ(t−1)ᵀθ(t−1))``
+
+    Parameters
+    ----------
+    n_params : int
+        Number of parameters (≥ 1).
+    eta : float
+        Step size η ∈ (0, 2); the a-posteriori error contracts for any η in that range.
+    c : float
+        Regularisation constant of the denominator (the paper uses 1), > 0.
+    theta0 : array_like, optional
+        Initial parameters (default zeros).
+    """
+
+    def __init__(self, n_params: int, eta: float = 0.5, c: float = 1.0, theta0=None):
+        self.n = _check_positive_int('n_params', n_params)
+        eta = float(eta)
+        if not (0.0 < eta < 2.0):
+            raise ValueError(f'eta must be in (0, 2), got {eta!r}')
+        c = float(c)
+        if not (c > 0.0 and math.isfinite(c)):
+            raise ValueError(f'c must be in (0, inf), got {c!r}')
+        self.eta = eta
+        self.c = c
+        self._theta0 = (np.zeros(self.n) if theta0 is None
+                        else _check_finite_vector(theta0, self.n).copy())
+        self.skipped = 0
+        self.windup_events = 0
+        self.reset()
+
+    def reset(self) -> None:
+        self.theta = self._theta0.copy()
+
+    def predict(self, phi) -> float:
+        return float(np.dot(phi, self.theta))
+
+    def update(self, phi, y: float) -> float:
+        """Update with φ(t−1) and y(t); returns the a-priori error. ValueError on non-finite input."""
+        phi = _check_finite_vector(phi, self.n)
+        err = float(y) - float(np.dot(phi, self.theta))
+        if not (math.isfinite(err) and np.isfinite(phi).all()):
+            raise ValueError('Projection.update: non-finite regressor or measurement')
+        self.theta += phi * (self.eta * err / (self.c + float(np.dot(phi, phi))))
+        return err
+
+
+def make_estimator(algorithm: str, n_params: int, *, delta: float = 1000.0, forgetting: float = 1.0,
+                   eta: float = 0.5, trace_max: float | None = None):
+    """``'rls'`` → :class:`RLS`, ``'projection'`` → :class:`Projection`."""
+    if algorithm == 'rls':
+        return RLS(n_params, delta=delta, forgetting=forgetting, trace_max=trace_max)
+    if algorithm == 'projection':
+        return Projection(n_params, eta=eta)
+    raise ValueError(f"algorithm must be 'rls' or 'projection', got {algorithm!r}")

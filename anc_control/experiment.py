@@ -1,0 +1,84 @@
+"""Experiment configurations: the ``config/<name>.yaml`` parameter files as plain dicts.
+
+A parameter file is in ``ros__parameters`` form, one section per node (``plant``, ``identifier``,
+``str``, ``pdc``, ``dither``, ``recorder``), so the same file serves ``--params-file`` for the
+nodes and :func:`anc_control.simulate` in-process.
+"""
+from __future__ import annotations
+
+import copy
+import os
+import sys
+from pathlib import Path
+
+import yaml
+
+__all__ = ['EXPERIMENTS', 'PLANT_NODE_KEYS', 'config_dir', 'load_experiment', 'plant_kwargs']
+
+EXPERIMENTS = ('isolator', 'magnetostrictive', 'duct')
+
+#: plant-node parameters that are not physics (everything else in the plant section goes to
+#: ``anc_plants.make_plant``)
+PLANT_NODE_KEYS = frozenset({'plant', 'mode', 'actuation_topic', 'actuation_timeout_s', 'max_samples',
+                             'seed', 'use_sim_time', 'start_delay_s', 'resend_period_s'})
+
+
+def config_dir() -> Path:
+    """The directory holding the experiment parameter files.
+
+    ``$ANC_CONFIG_DIR`` if set; else the source tree's ``config/`` (editable install); else the
+    installed ``share/anc_suite/config`` (pip or colcon install).
+    """
+    env = os.environ.get('ANC_CONFIG_DIR')
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve().parent.parent / 'config'
+    if (here / 'isolator.yaml').is_file():
+        return here
+    for prefix in (sys.prefix, *os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)):
+        cand = Path(prefix) / 'share' / 'anc_suite' / 'config'
+        if (cand / 'isolator.yaml').is_file():
+            return cand
+    raise FileNotFoundError('cannot find the anc_suite config directory (set ANC_CONFIG_DIR)')
+
+
+def _strip(doc: dict, path) -> dict:
+    if not isinstance(doc, dict):
+        raise ValueError(f'{path}: a parameter file must map node names to sections')
+    out = {}
+    for node, section in doc.items():
+        name = str(node).lstrip('/').split('/')[-1]
+        if not isinstance(section, dict) or 'ros__parameters' not in section:
+            raise ValueError(f'{path}: section {node!r} has no ros__parameters')
+        params = section['ros__parameters'] or {}
+        if not isinstance(params, dict):
+            raise ValueError(f'{path}: {node}.ros__parameters must be a mapping')
+        out[name] = dict(params)
+    return out
+
+
+def load_experiment(name_or_path: str | os.PathLike) -> dict:
+    """Read an experiment by name (``isolator``, ``magnetostrictive``, ``duct``) or file path.
+
+    Returns ``{node_name: {parameter: value}}``. Raises ValueError / FileNotFoundError with the
+    offending file named.
+    """
+    text = str(name_or_path)
+    path = Path(text)
+    if text in EXPERIMENTS and not path.exists():
+        path = config_dir() / f'{text}.yaml'
+    if not path.is_file():
+        raise FileNotFoundError(f'no such experiment or parameter file: {text}')
+    with open(path, encoding='utf-8') as fh:
+        try:
+            doc = yaml.safe_load(fh)
+        except yaml.YAMLError as exc:
+            raise ValueError(f'{path}: not valid YAML: {exc}') from exc
+    return _strip(doc, path)
+
+
+def plant_kwargs(plant_section: dict) -> tuple[str, dict]:
+    """Split a plant section into ``(plant name, make_plant keyword arguments)``."""
+    section = copy.deepcopy(plant_section)
+    name = section.get('plant', 'isolator')
+    return name, {k: v for k, v in section.items() if k not in PLANT_NODE_KEYS}

@@ -1,0 +1,181 @@
+"""In-process reference run of plant + controller, no ROS (SPEC §3, §5).
+
+The loop below *is* the lockstep contract that the node graph reproduces sample for sample:
+
+* k = 0: ``y(0) = plant.reset(seed)``.
+* each k: the plant publishes ``y(k)`` (and the disturbance-only ``d(k)``); the dither generator
+  provides ``δ(k)`` (PDC runs only); the controller computes
+  ``u(k) = controller.step(y(k), u_prev=u_applied(k−1), dither=δ(k))``; the plant applies it
+  (after its amplifier limits) as ``u_applied(k)`` over one sample period and yields ``y(k+1)``.
+
+Every controlled run is paired with an uncontrolled one (u ≡ 0, same seeds) and a *floor* run
+(no disturbance; u = the dither alone for the PDC, 0 for the STR) whose output is what the
+sensor noise and dither leave at best.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from anc_control.experiment import load_experiment, plant_kwargs
+from anc_control.metrics import run_metrics
+
+__all__ = ['SimResult', 'simulate', 'make_controller', 'make_dither', 'resolve_config',
+           'CONTROLLER_KINDS']
+
+CONTROLLER_KINDS = ('none', 'str', 'pdc')
+
+#: parameters of the controller node sections that are not controller-core arguments
+NODE_ONLY_KEYS = frozenset({'model_source', 'use_sim_time', 'dither_source', 'publish_every',
+                            'input_timeout_s'})
+
+
+def make_controller(kind: str, params: dict):
+    """Build the core controller object for ``kind`` ∈ {'str', 'pdc'} from a node section."""
+    args = {k: v for k, v in params.items() if k not in NODE_ONLY_KEYS}
+    if kind == 'str':
+        from anc_control.str import SelfTuningRegulator
+        return SelfTuningRegulator(**args)
+    if kind == 'pdc':
+        from anc_control.pdc import PlantDisturbanceCanceler
+        return PlantDisturbanceCanceler(**args)
+    raise ValueError(f"controller must be one of 'str', 'pdc', got {kind!r}")
+
+
+def make_dither(params: dict):
+    """The dither generator core of a ``dither`` node section."""
+    from anc_control.dither import Dither
+    args = {k: v for k, v in params.items() if k in ('amplitude', 'distribution', 'seed')}
+    return Dither(**args)
+
+
+@dataclass
+class SimResult:
+    """Arrays of one in-process run (length ``samples``) and its SPEC §8 metrics."""
+
+    config: dict
+    dt: float
+    y: np.ndarray              # measured output y(k), controlled
+    d: np.ndarray              # disturbance-only output response d(k)
+    u: np.ndarray              # actuation the plant applied u(k)
+    u_cmd: np.ndarray          # actuation the controller asked for
+    dither: np.ndarray         # δ(k) (zeros for STR / uncontrolled)
+    c: np.ndarray              # PDC controller output without dither (= u_cmd for the STR)
+    y_uncontrolled: np.ndarray
+    y_floor: np.ndarray
+    metrics: dict = field(default_factory=dict)
+    diagnostics: dict = field(default_factory=dict)
+    theta_final: np.ndarray | None = None
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.arange(self.y.size) * self.dt
+
+
+def resolve_config(config) -> dict:
+    """Normalise ``config``: an experiment name, a parameter-file path, or a dict.
+
+    A dict may be a loaded experiment (``{node: params}``) plus the keys ``controller``
+    ('none' | 'str' | 'pdc'), ``samples`` and ``experiment`` (a name whose file supplies the
+    defaults that the dict's sections override key by key).
+    """
+    if isinstance(config, (str, bytes)) or hasattr(config, '__fspath__'):
+        config = {'experiment': str(config)}
+    config = copy.deepcopy(dict(config))
+    base = load_experiment(config.pop('experiment')) if 'experiment' in config else {}
+    for section, values in config.items():
+        if isinstance(values, dict):
+            merged = dict(base.get(section, {}))
+            merged.update(values)
+            base[section] = merged
+        else:
+            base[section] = values
+    base.setdefault('controller', 'str')
+    if base['controller'] not in CONTROLLER_KINDS:
+        raise ValueError(f"controller must be one of {CONTROLLER_KINDS}, got {base['controller']!r}")
+    if 'plant' not in base:
+        raise ValueError('config has no plant section')
+    samples = base.get('samples', base['plant'].get('max_samples', 0))
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
+        raise ValueError(f'samples must be an integer >= 1, got {samples!r}')
+    base['samples'] = int(samples)
+    return base
+
+
+def _plant(cfg: dict, **override):
+    from anc_plants import make_plant
+    name, kwargs = plant_kwargs(cfg['plant'])
+    kwargs.update(override)
+    return make_plant(name, **kwargs)
+
+
+def _open_loop(cfg: dict, inputs: np.ndarray | None, **override) -> np.ndarray:
+    plant = _plant(cfg, **override)
+    n = cfg['samples']
+    y = np.empty(n)
+    y[0] = plant.reset(cfg['plant'].get('seed', 0))
+    for k in range(n - 1):
+        y[k + 1] = plant.step(0.0 if inputs is None else float(inputs[k]))
+    return y
+
+
+def simulate(config, *, with_reference: bool = True, progress=None) -> SimResult:
+    """Run plant + controller for ``samples`` samples in one process and compute the metrics.
+
+    Parameters
+    ----------
+    config : str, path or dict
+        See :func:`resolve_config`.
+    with_reference : bool
+        Also run the uncontrolled and floor runs (needed for the metrics).
+    progress : callable(k, n), optional
+        Called every 1000 samples.
+    """
+    cfg = resolve_config(config)
+    n = cfg['samples']
+    kind = cfg['controller']
+    plant = _plant(cfg)
+    dt = float(plant.dt)
+    ctrl = make_controller(kind, cfg.get(kind, {})) if kind != 'none' else None
+    dither_gen = make_dither(cfg.get('dither', {})) if kind == 'pdc' else None
+
+    y = np.empty(n)
+    d = np.empty(n)
+    u = np.empty(n)
+    u_cmd = np.empty(n)
+    dith = np.zeros(n)
+    c = np.zeros(n)
+    yk = plant.reset(cfg['plant'].get('seed', 0))
+    u_prev = None
+    for k in range(n):
+        y[k] = yk
+        d[k] = plant.d
+        if ctrl is None:
+            uk = 0.0
+        elif dither_gen is not None:
+            dith[k] = dither_gen.sample()
+            uk = ctrl.step(yk, u_prev=u_prev, dither=dith[k])
+            c[k] = ctrl.c
+        else:
+            uk = ctrl.step(yk, u_prev=u_prev)
+            c[k] = uk
+        u_cmd[k] = uk
+        yk = plant.step(uk)
+        u[k] = u_prev = plant.u_applied
+        if progress is not None and k % 1000 == 0:
+            progress(k, n)
+
+    res = SimResult(config=cfg, dt=dt, y=y, d=d, u=u, u_cmd=u_cmd, dither=dith, c=c,
+                    y_uncontrolled=np.full(n, math.nan), y_floor=np.full(n, math.nan))
+    if ctrl is not None:
+        res.diagnostics = dict(getattr(ctrl, 'diagnostics', lambda: {})())
+        theta = getattr(ctrl, 'theta', None)
+        res.theta_final = None if theta is None else np.array(theta, dtype=float)
+    if with_reference:
+        res.y_uncontrolled = y if kind == 'none' else _open_loop(cfg, None)
+        res.y_floor = _open_loop(cfg, dith if kind == 'pdc' else None, disturbance_amplitude=0.0)
+        res.metrics = run_metrics(res.y_uncontrolled, y, res.y_floor, dt, plant.period_samples)
+    return res

@@ -1,0 +1,38 @@
+"""Topic names (relative, so namespaces and remapping work) and QoS profiles."""
+
+MSG_TYPE = 'std_msgs/msg/Float64MultiArray'
+
+TOPICS = {
+    'y': 'plant/y',            # measured output y(k)
+    'd': 'plant/d',            # disturbance-only output response (ground truth for analysis)
+    'u_applied': 'plant/u',    # actuation the plant actually applied
+    'str_u': 'str/u',          # STR actuation
+    'pdc_u': 'pdc/u',          # PDC actuation (controller output + dither)
+    'pdc_c': 'pdc/c',          # PDC controller output without dither
+    'dither': 'dither/delta',  # dither δ(k), possibly in frames ahead of time
+    'model': 'identifier/model',  # identified plant model
+}
+
+#: topics a plant may be driven from (the live controller swap chooses one)
+ACTUATION_TOPICS = ('str/u', 'pdc/u')
+
+#: reliable, keep-last depth: deep enough that lockstep never drops, and that a dither
+#: generator may run a few frames ahead.
+SAMPLE_QOS_DEPTH = 1000
+MODEL_QOS_DEPTH = 100
+
+
+def sample_qos():
+    """Reliable, volatile, keep-last(SAMPLE_QOS_DEPTH) QoS for per-sample streams."""
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=SAMPLE_QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST)
+
+
+def model_qos():
+    """Reliable keep-last QoS for plant-model coefficient messages."""
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=MODEL_QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST)

@@ -1,0 +1,1 @@
+"""rclpy nodes of anc_suite (SPEC §4)."""
