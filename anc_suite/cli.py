@@ -1,14 +1,77 @@
-"""The ``anc`` command line (SPEC §7)."""
+"""The ``anc`` command line (SPEC §7).
+
+Each subcommand lives in its own module exposing ``register(subparsers)``, which adds a parser
+whose ``func(args) -> int`` runs it. Errors a user can cause print one line and exit non-zero.
+"""
+from __future__ import annotations
+
 import argparse
+import importlib
 import sys
+
+#: subcommand -> module providing ``register(subparsers)``
+SUBCOMMANDS = {
+    'run': 'anc_suite.cli_ros',
+    'param': 'anc_suite.cli_ros',
+    'bag': 'anc_suite.bag',
+    'study': 'anc_suite.study',
+    'bench': 'anc_suite.bench',
+}
+
+
+class CliError(Exception):
+    """A user-facing error: printed as ``anc: <message>`` with exit status 2 (or ``.code``)."""
+
+    def __init__(self, message: str, code: int = 2):
+        super().__init__(message)
+        self.code = code
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='anc', description='anc_suite: run nodes, set parameters, '
+                                     'analyse bags, run the study and the benchmarks')
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND')
+    sub.required = True
+    seen = set()
+    for name, module in SUBCOMMANDS.items():
+        if module in seen:
+            continue
+        seen.add(module)
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:
+                raise
+            missing = [n for n, m in SUBCOMMANDS.items() if m == module]
+            for n in missing:
+                p = sub.add_parser(n, help='(not implemented yet)')
+                p.set_defaults(func=lambda _a, n=n: _unavailable(n))
+            continue
+        mod.register(sub)
+    return parser
+
+
+def _unavailable(name: str) -> int:
+    print(f'anc {name}: not implemented yet', file=sys.stderr)
+    return 2
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog='anc', description='anc_suite command line')
-    parser.add_argument('command', choices=['run', 'param', 'bag', 'study', 'bench'])
-    args, _rest = parser.parse_known_args(argv)
-    print(f'anc {args.command}: not implemented yet', file=sys.stderr)
-    return 2
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    # `anc run <exe> --ros-args ...` passes everything after the executable through untouched
+    if argv[:1] == ['run']:
+        args = parser.parse_args(argv[:2])
+        args.rest = argv[2:]
+    else:
+        args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except CliError as exc:
+        print(f'anc: {exc}', file=sys.stderr)
+        return exc.code
+    except KeyboardInterrupt:
+        return 130
 
 
 if __name__ == '__main__':
