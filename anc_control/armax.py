@@ -1,0 +1,348 @@
+"""ARX regressor bookkeeping shared by the STR, the identifier node and the PDC plant model.
+
+Coefficient convention (used by every model message, ``identifier/model``, and by ``theta``
+everywhere in ``anc_control``)::
+
+    θ = [a_1 … a_n, b_1 … b_m]          y(t) = Σ_{i=1..n} a_i y(t−i) + Σ_{j=1..m} b_j u(t−j) + e(t)
+
+i.e. eq (6) of the paper with α_i = a_i, β_j = b_j and the c-terms removed (eq 10). The regressor
+is eq (7) without the prediction terms:
+
+    φ(t−1) = [y(t−1) … y(t−n), u(t−1) … u(t−m)]            ŷ(t) = φ(t−1)ᵀ θ
+
+As transfer function: ``y = B(q⁻¹)/A(q⁻¹) u`` with ``A = 1 − a_1 q⁻¹ − … − a_n q⁻ⁿ`` and
+``B = b_1 q⁻¹ + … + b_m q⁻ᵐ`` (see :func:`arx_polynomials`).
+
+Histories are doubled ring buffers, so the newest-first history is always one contiguous slice
+and a step allocates nothing but the estimator's own work vector.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.signal import lfilter
+
+from anc_control.estimators import RLS, Projection
+
+__all__ = ['ArxModel', 'ArxIdentifier', 'ALGORITHMS', 'arx_polynomials', 'arx_response',
+           'validate_estimator_settings']
+
+ALGORITHMS = ('rls', 'projection')
+
+
+def _order(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < 1:
+        raise ValueError(f'{name} must be an integer >= 1, got {value!r}')
+    return int(value)
+
+
+class _History:
+    """Newest-first history of fixed length as a doubled ring buffer."""
+
+    __slots__ = ('length', '_buf', '_p')
+
+    def __init__(self, length: int):
+        self.length = length
+        self._buf = np.zeros(2 * length)
+        self._p = 0
+
+    def push(self, value: float) -> None:
+        p = self._p - 1
+        if p < 0:
+            p = self.length - 1
+        self._buf[p] = value
+        self._buf[p + self.length] = value
+        self._p = p
+
+    def view(self) -> np.ndarray:
+        """The last ``length`` values, newest first (a view: valid until the next push)."""
+        return self._buf[self._p:self._p + self.length]
+
+    def clear(self) -> None:
+        self._buf[:] = 0.0
+        self._p = 0
+
+
+class ArxModel:
+    """Past outputs and inputs of an ARX model of orders ``n``, ``m`` (zero initial histories).
+
+    Parameters
+    ----------
+    n : int
+        Auto-regressive order (number of past outputs), ≥ 1.
+    m : int
+        Moving-average order (number of past inputs), ≥ 1.
+
+    Notes
+    -----
+    After ``push_u(u(t−1))`` with outputs up to ``y(t−1)`` pushed, :meth:`regressor` is φ(t−1).
+    :meth:`push` pushes an output and an input of the *same* time index t; then the regressor is
+    φ(t) = the one that predicts y(t+1).
+    """
+
+    def __init__(self, n: int, m: int):
+        self.n = _order('n', n)
+        self.m = _order('m', m)
+        self._y = _History(self.n)
+        self._u = _History(self.m)
+        self._phi = np.zeros(self.n + self.m)
+
+    def reset(self) -> None:
+        """Zero both histories."""
+        self._y.clear()
+        self._u.clear()
+
+    def push_y(self, y: float) -> None:
+        """Shift a new output into the history (it becomes y(t−1) of the next regressor)."""
+        self._y.push(y)
+
+    def push_u(self, u: float) -> None:
+        """Shift a new input into the history (it becomes u(t−1) of the next regressor)."""
+        self._u.push(u)
+
+    def push(self, y: float, u: float) -> None:
+        """Push the output and the input of the same time index."""
+        self._y.push(y)
+        self._u.push(u)
+
+    @property
+    def y_history(self) -> np.ndarray:
+        """[y(t−1) … y(t−n)], newest first (a read-only view, valid until the next push)."""
+        v = self._y.view()
+        v.flags.writeable = False
+        return v
+
+    @property
+    def u_history(self) -> np.ndarray:
+        """[u(t−1) … u(t−m)], newest first (a read-only view, valid until the next push)."""
+        v = self._u.view()
+        v.flags.writeable = False
+        return v
+
+    def regressor(self) -> np.ndarray:
+        """φ = [y history, u history] (shape (n+m,)). An internal array: copy it to keep it."""
+        phi = self._phi
+        phi[:self.n] = self._y.view()
+        phi[self.n:] = self._u.view()
+        return phi
+
+    def predict(self, theta) -> float:
+        """φᵀθ for a parameter vector of shape (n+m,) in the module's convention."""
+        theta = np.asarray(theta, dtype=np.float64)
+        return float(np.dot(theta[:self.n], self._y.view()) + np.dot(theta[self.n:], self._u.view()))
+
+    def step(self, theta, u_prev: float) -> float:
+        """Run the model as a simulator: push ``u(t−1)``, return ŷ(t) = φ(t−1)ᵀθ and push it as
+        the next past output (an output-error model copy, e.g. the PDC's plant-model copy)."""
+        self._u.push(u_prev)
+        yhat = self.predict(theta)
+        self._y.push(yhat)
+        return yhat
+
+
+def arx_polynomials(theta, n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(B, A)`` polynomial coefficients in q⁻¹ (``scipy.signal.lfilter`` form) of θ."""
+    theta = np.asarray(theta, dtype=np.float64)
+    n, m = _order('n', n), _order('m', m)
+    if theta.shape != (n + m,):
+        raise ValueError(f'theta must have shape ({n + m},), got {theta.shape}')
+    b = np.concatenate(([0.0], theta[n:]))
+    a = np.concatenate(([1.0], -theta[:n]))
+    return b, a
+
+
+def arx_response(theta, n: int, m: int, u) -> np.ndarray:
+    """Zero-initial-state response y(t) = Σ a_i y(t−i) + Σ b_j u(t−j) of the ARX model to ``u``."""
+    b, a = arx_polynomials(theta, n, m)
+    return lfilter(b, a, np.asarray(u, dtype=np.float64))
+
+
+def validate_estimator_settings(algorithm: str = 'rls', delta: float = 1000.0, forgetting: float = 1.0,
+                                eta: float = 0.5, c: float = 1.0, trace_max=None) -> dict:
+    """Check the estimator settings; return them normalised. ValueError naming the parameter."""
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
+    out = {'algorithm': algorithm}
+    for name, value, ok, rng in (
+            ('delta', delta, lambda v: 0.0 < v < math.inf, '(0, inf)'),
+            ('forgetting', forgetting, lambda v: 0.0 < v <= 1.0, '(0, 1]'),
+            ('eta', eta, lambda v: 0.0 < v < 2.0, '(0, 2)'),
+            ('c', c, lambda v: 0.0 < v < math.inf, '(0, inf)')):
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f'{name} must be a float in {rng}, got {value!r}') from None
+        if isinstance(value, bool) or not ok(v):
+            raise ValueError(f'{name} must be in {rng}, got {value!r}')
+        out[name] = v
+    if trace_max is not None:
+        try:
+            tm = float(trace_max)
+        except (TypeError, ValueError):
+            raise ValueError(f'trace_max must be a float > 0 or None, got {trace_max!r}') from None
+        if not tm > 0.0:
+            raise ValueError(f'trace_max must be > 0 or None, got {trace_max!r}')
+        trace_max = tm
+    out['trace_max'] = trace_max
+    return out
+
+
+class ArxIdentifier:
+    """Recursive identification of θ = [a_1…a_n, b_1…b_m] from y(k) and the applied u(k−1).
+
+    Parameters
+    ----------
+    n, m : int
+        Model orders, ≥ 1.
+    algorithm : {'rls', 'projection'}
+        RLS with optional forgetting, eqs (4)–(5), or projection, eq (18).
+    delta : float
+        RLS initial covariance P(−1) = δ·I, δ ∈ (0, ∞). Ignored by projection.
+    forgetting : float
+        RLS forgetting factor λ ∈ (0, 1] (1 = the paper). Ignored by projection.
+    eta : float
+        Projection step size η ∈ (0, 2). Ignored by RLS.
+    c : float
+        Projection denominator constant (paper: 1), ∈ (0, ∞).
+    trace_max : float or None
+        RLS covariance windup guard (see :class:`anc_control.estimators.RLS`); None → its default,
+        ``inf`` disables it.
+
+    Notes
+    -----
+    :meth:`update` at sample k: forms φ(k−1) from the histories and ``u_prev`` = u(k−1), updates θ
+    with (φ(k−1), y(k)), then shifts y(k) into the output history. Afterwards the histories hold
+    [y(k) … y(k−n+1)] and [u(k−1) … u(k−m)] — what the one-step-ahead law for u(k) needs.
+
+    A non-finite y(k) is not used: θ and P stay untouched, and the model prediction
+    φ(k−1)ᵀθ takes its place in the output history (so the histories stay aligned in time);
+    a non-finite u(k−1) is replaced by 0.0. Both are counted in :meth:`diagnostics`.
+    """
+
+    def __init__(self, n: int, m: int, algorithm: str = 'rls', delta: float = 1000.0,
+                 forgetting: float = 1.0, eta: float = 0.5, c: float = 1.0, trace_max=None):
+        n, m = _order('n', n), _order('m', m)
+        self._settings = validate_estimator_settings(algorithm, delta, forgetting, eta, c, trace_max)
+        self.n, self.m = n, m
+        self._build()
+
+    # -- construction / configuration -------------------------------------------------------
+    def _build(self) -> None:
+        s = self._settings
+        p = self.n + self.m
+        if s['algorithm'] == 'rls':
+            self.estimator = RLS(p, delta=s['delta'], forgetting=s['forgetting'],
+                                 trace_max=s['trace_max'])
+        else:
+            self.estimator = Projection(p, eta=s['eta'], c=s['c'])
+        self.model = ArxModel(self.n, self.m)
+        self.updates = 0
+        self.bad_samples = 0
+        self.bad_inputs = 0
+
+    @property
+    def algorithm(self) -> str:
+        return self._settings['algorithm']
+
+    @property
+    def settings(self) -> dict:
+        """Current settings (``n``, ``m`` and the estimator's)."""
+        return {'n': self.n, 'm': self.m, **self._settings}
+
+    def validate(self, **changes) -> dict:
+        """Validate changes of ``n``, ``m``, ``algorithm``, ``delta``, ``forgetting``, ``eta``,
+        ``c``, ``trace_max`` against the current settings; return the full new settings."""
+        unknown = set(changes) - {'n', 'm', *self._settings}
+        if unknown:
+            raise ValueError(f'unknown identifier parameter(s): {sorted(unknown)}')
+        new = {**self.settings, **changes}
+        n, m = _order('n', new.pop('n')), _order('m', new.pop('m'))
+        return {'n': n, 'm': m, **validate_estimator_settings(**new)}
+
+    def configure(self, **changes) -> bool:
+        """Change settings at a sample boundary; all are validated first (no change on error).
+
+        ``n``, ``m`` or ``algorithm`` changes re-size and reset the estimator and the histories;
+        ``delta`` re-initialises the RLS covariance to δ·I keeping θ (covariance resetting);
+        ``forgetting``, ``eta``, ``c``, ``trace_max`` take effect from the next update.
+        Returns True when the estimator was reset.
+        """
+        new = self.validate(**changes)
+        old = self.settings
+        self.n, self.m = new.pop('n'), new.pop('m')
+        self._settings = new
+        if (self.n, self.m, new['algorithm']) != (old['n'], old['m'], old['algorithm']):
+            self._build()
+            return True
+        est = self.estimator
+        if isinstance(est, RLS):
+            est.forgetting = new['forgetting']
+            if new['trace_max'] != old['trace_max']:
+                est.trace_max = (1e4 * est.n * max(new['delta'], 1.0) if new['trace_max'] is None
+                                 else new['trace_max'])
+            if new['delta'] != old['delta']:
+                est.delta = new['delta']
+                est.P = np.asfortranarray(np.eye(est.n) * est.delta)
+        else:
+            est.eta, est.c = new['eta'], new['c']
+        return False
+
+    def reset(self) -> None:
+        """θ = 0, P = δ·I, zero histories, counters kept."""
+        self.estimator.reset()
+        self.model.reset()
+
+    # -- per sample -------------------------------------------------------------------------
+    @property
+    def theta(self) -> np.ndarray:
+        """Current estimate [a_1…a_n, b_1…b_m] (a copy)."""
+        return self.estimator.theta.copy()
+
+    def _clean_u(self, u_prev) -> float:
+        u = float(u_prev)
+        if not math.isfinite(u):
+            self.bad_inputs += 1
+            return 0.0
+        return u
+
+    def update(self, y_k: float, u_prev: float) -> float:
+        """Update θ with y(k) and the applied u(k−1); returns the a-priori error y(k) − φ(k−1)ᵀθ
+        (NaN when y(k) was not finite and no update was made)."""
+        self.model.push_u(self._clean_u(u_prev))
+        phi = self.model.regressor()
+        y = float(y_k)
+        if not math.isfinite(y):
+            self.bad_samples += 1
+            self.model.push_y(self.estimator.predict(phi))
+            return math.nan
+        err = self.estimator.update(phi, y)
+        self.updates += 1
+        self.model.push_y(y)
+        return err
+
+    def observe(self, y_k: float, u_prev: float) -> None:
+        """Shift y(k), u(k−1) into the histories without updating θ (a non-finite y(k) is
+        replaced by the prediction, as in :meth:`update`)."""
+        self.model.push_u(self._clean_u(u_prev))
+        y = float(y_k)
+        if not math.isfinite(y):
+            self.bad_samples += 1
+            y = self.estimator.predict(self.model.regressor())
+        self.model.push_y(y)
+
+    def predict(self, u_next: float | None = None) -> float:
+        """One-step prediction of the next output given the next input (default 0)."""
+        th = self.estimator.theta
+        yh = self.model._y.view()
+        uh = self.model._u.view()
+        u0 = 0.0 if u_next is None else float(u_next)
+        return float(np.dot(th[:self.n], yh) + th[self.n] * u0
+                     + np.dot(th[self.n + 1:], uh[:self.m - 1]))
+
+    def diagnostics(self) -> dict:
+        """Counters: updates, bad_samples, bad_inputs, windup_events, skipped_updates."""
+        return {'updates': self.updates, 'bad_samples': self.bad_samples,
+                'bad_inputs': self.bad_inputs,
+                'windup_events': int(getattr(self.estimator, 'windup_events', 0)),
+                'skipped_updates': int(getattr(self.estimator, 'skipped', 0))}

@@ -1,0 +1,264 @@
+"""Self-tuning regulator (Figure 1 of the paper): direct one-step-ahead minimum-variance control.
+
+Each sample k the estimator is updated with y(k) and the actuation actually applied at k−1
+(eqs 4–5 RLS, or eq 18 projection), then the law (9) with y* = 0 and the simplification (10)
+
+    u(k) = −(a_1 y(k) + … + a_n y(k−n+1) + b_2 u(k−1) + … + b_m u(k−m+1)) / b_1
+
+is evaluated with b_1 constrained in sign and magnitude (eqs 11–12) and u saturated to
+[u_min, u_max]. θ = [a_1…a_n, b_1…b_m] as in :mod:`anc_control.armax`.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from anc_control.armax import ArxIdentifier
+
+__all__ = ['SelfTuningRegulator', 'STR_PARAMETERS']
+
+#: every parameter :meth:`SelfTuningRegulator.configure` accepts
+STR_PARAMETERS = ('n', 'm', 'estimator', 'delta', 'forgetting', 'eta', 'c', 'trace_max',
+                  'beta1_min', 'beta1_sign', 'u_min', 'u_max')
+_ESTIMATOR_KEYS = {'n': 'n', 'm': 'm', 'estimator': 'algorithm', 'delta': 'delta',
+                   'forgetting': 'forgetting', 'eta': 'eta', 'c': 'c', 'trace_max': 'trace_max'}
+
+
+def _law_settings(beta1_min, beta1_sign, u_min, u_max) -> dict:
+    try:
+        b1 = float(beta1_min)
+    except (TypeError, ValueError):
+        raise ValueError(f'beta1_min must be a float in (0, inf), got {beta1_min!r}') from None
+    if not (0.0 < b1 < math.inf):
+        raise ValueError(f'beta1_min must be in (0, inf), got {beta1_min!r}')
+    if isinstance(beta1_sign, bool) or beta1_sign not in (1, -1):
+        raise ValueError(f'beta1_sign must be +1 or -1, got {beta1_sign!r}')
+    try:
+        lo, hi = float(u_min), float(u_max)
+    except (TypeError, ValueError):
+        raise ValueError(f'u_min and u_max must be floats, got {u_min!r}, {u_max!r}') from None
+    if math.isnan(lo) or math.isnan(hi) or not lo < hi:
+        raise ValueError(f'u_min must be < u_max, got u_min={u_min!r}, u_max={u_max!r}')
+    if lo > 0.0 or hi < 0.0:
+        raise ValueError(f'u_min <= 0 <= u_max is required (0 is the safe output), '
+                         f'got u_min={u_min!r}, u_max={u_max!r}')
+    return {'beta1_min': b1, 'beta1_sign': int(beta1_sign), 'u_min': lo, 'u_max': hi}
+
+
+class SelfTuningRegulator:
+    """Direct self-tuning regulator with one-step-ahead minimum-variance law, eqs (1)–(12).
+
+    Parameters
+    ----------
+    n, m : int
+        ARX orders (past outputs / past inputs), ≥ 1. Paper: isolator 11/11, magnetostrictive 1/31,
+        duct 50/150.
+    estimator : {'rls', 'projection'}
+        Identification algorithm: RLS eqs (4)–(5) or projection eq (18).
+    delta : float
+        RLS P(−1) = δ·I, δ ∈ (0, ∞) (ignored by projection).
+    forgetting : float
+        RLS forgetting factor λ ∈ (0, 1] (paper: 1).
+    eta : float
+        Projection step η ∈ (0, 2) (ignored by RLS).
+    c : float
+        Projection denominator constant, ∈ (0, ∞) (paper: 1).
+    trace_max : float or None
+        RLS covariance windup guard (None → default of :class:`anc_control.estimators.RLS`).
+    beta1_min : float
+        Lower bound |β1|_min > 0 of the magnitude of b_1 (eqs 11–12), in output units per
+        actuation unit. Must be below the true |b_1| of the plant or the loop gain is reduced.
+    beta1_sign : {+1, −1}
+        Known sign of b_1.
+    u_min, u_max : float
+        Saturation of the control output, u_min ≤ 0 ≤ u_max, u_min < u_max (actuation units).
+
+    Notes
+    -----
+    ``step(y, u_prev, dither, theta)`` (DESIGN.md controller API):
+
+    * ``u_prev`` is the actuation the plant applied at k−1; None → this regulator's own last
+      (saturated) output. The estimator always regresses on this applied value.
+    * ``dither``: optional probing signal δ(k) *added* to the law's output before saturation
+      (None or 0 → the paper's STR, which has no dither).
+    * ``theta``: a parameter vector from outside (split form: identifier node → model topic →
+      STR); the law uses it and the internal estimator is not updated (its histories are).
+      Given the θ of an :class:`~anc_control.armax.ArxIdentifier` fed the same y, u_prev, the
+      output is bit-identical to the direct form.
+    * a non-finite ``y`` gives u = 0.0 (the safe value) and leaves θ, P untouched; a
+      non-finite or wrongly shaped external ``theta`` gives 0.0 / ValueError respectively.
+    """
+
+    def __init__(self, n: int = 11, m: int = 11, estimator: str = 'rls', delta: float = 1000.0,
+                 forgetting: float = 1.0, eta: float = 0.5, c: float = 1.0, trace_max=None,
+                 beta1_min: float = 1e-3, beta1_sign: int = 1, u_min: float = -10.0,
+                 u_max: float = 10.0):
+        self._law = _law_settings(beta1_min, beta1_sign, u_min, u_max)
+        self.identifier = ArxIdentifier(n, m, algorithm=estimator, delta=delta,
+                                        forgetting=forgetting, eta=eta, c=c, trace_max=trace_max)
+        self._zero_counters()
+        self._u_last = 0.0
+        self.c = 0.0
+
+    def _zero_counters(self) -> None:
+        self._counts = {'samples': 0, 'beta1_clamped': 0, 'saturated': 0, 'bad_samples': 0,
+                        'bad_theta': 0, 'non_finite_output': 0}
+
+    # -- settings ---------------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        return self.identifier.n
+
+    @property
+    def m(self) -> int:
+        return self.identifier.m
+
+    @property
+    def settings(self) -> dict:
+        """All current parameters (the keys of :data:`STR_PARAMETERS`)."""
+        ident = self.identifier.settings
+        out = {k: ident[v] for k, v in _ESTIMATOR_KEYS.items()}
+        out.update(self._law)
+        return out
+
+    @property
+    def beta1_min(self) -> float:
+        return self._law['beta1_min']
+
+    @property
+    def beta1_sign(self) -> int:
+        return self._law['beta1_sign']
+
+    @property
+    def u_min(self) -> float:
+        return self._law['u_min']
+
+    @property
+    def u_max(self) -> float:
+        return self._law['u_max']
+
+    def validate(self, **changes) -> dict:
+        """Validate ``changes`` against the current settings; return the full new settings."""
+        unknown = set(changes) - set(STR_PARAMETERS)
+        if unknown:
+            raise ValueError(f'unknown STR parameter(s): {sorted(unknown)}; valid: {STR_PARAMETERS}')
+        new = {**self.settings, **changes}
+        self.identifier.validate(**{v: new[k] for k, v in _ESTIMATOR_KEYS.items()})
+        _law_settings(new['beta1_min'], new['beta1_sign'], new['u_min'], new['u_max'])
+        return new
+
+    def configure(self, **changes) -> bool:
+        """Change parameters at a sample boundary. Everything is validated first (ValueError
+        naming the parameter, no change at all); then applied. ``n``, ``m``, ``estimator`` re-size
+        and reset the estimator and histories (returns True); ``delta`` re-initialises P;
+        others take effect from the next sample."""
+        new = self.validate(**changes)
+        self._law = _law_settings(new['beta1_min'], new['beta1_sign'], new['u_min'], new['u_max'])
+        ident = {v: new[k] for k, v in _ESTIMATOR_KEYS.items()
+                 if k in changes}
+        return self.identifier.configure(**ident) if ident else False
+
+    def reset(self) -> None:
+        """θ = 0, P = δ·I, zero histories and last output; counters zeroed."""
+        self.identifier.reset()
+        self.identifier.updates = self.identifier.bad_samples = self.identifier.bad_inputs = 0
+        est = self.identifier.estimator
+        est.windup_events = 0
+        est.skipped = 0
+        self._zero_counters()
+        self._u_last = 0.0
+        self.c = 0.0
+
+    # -- per sample -------------------------------------------------------------------------
+    @property
+    def theta(self) -> np.ndarray:
+        """The internal estimate [a_1…a_n, b_1…b_m] (a copy)."""
+        return self.identifier.theta
+
+    @property
+    def u_last(self) -> float:
+        """The last (saturated) output."""
+        return self._u_last
+
+    def step(self, y: float, u_prev: float | None = None, dither: float | None = None,
+             theta=None) -> float:
+        """One sample: update with y(k) and the applied u(k−1), return u(k). See class notes."""
+        counts = self._counts
+        counts['samples'] += 1
+        ident = self.identifier
+        if u_prev is None:
+            u_prev = self._u_last
+        y = float(y)
+        if not math.isfinite(y):
+            counts['bad_samples'] += 1
+            ident.observe(y, u_prev)          # keeps histories aligned, θ/P untouched
+            return self._out(0.0)
+        if theta is None:
+            ident.update(y, u_prev)
+            th = ident.estimator.theta
+        else:
+            th = np.asarray(theta, dtype=np.float64)
+            if th.shape != (ident.n + ident.m,):
+                raise ValueError(f'theta must have shape ({ident.n + ident.m},) = (n+m,), '
+                                 f'got {th.shape}')
+            ident.observe(y, u_prev)
+            if not np.isfinite(th).all():
+                counts['bad_theta'] += 1
+                return self._out(0.0)
+        n = ident.n
+        law = self._law
+        sign = law['beta1_sign']
+        b1 = th[n]
+        if not b1 * sign >= law['beta1_min']:
+            b1 = law['beta1_min'] * sign
+            counts['beta1_clamped'] += 1
+        model = ident.model
+        num = float(np.dot(th[:n], model._y.view()))
+        if ident.m > 1:
+            num += float(np.dot(th[n + 1:], model._u.view()[:ident.m - 1]))
+        u = -num / b1
+        if dither is not None:
+            u += float(dither)
+        if not math.isfinite(u):
+            counts['non_finite_output'] += 1
+            return self._out(0.0)
+        if u > law['u_max']:
+            u = law['u_max']
+            counts['saturated'] += 1
+        elif u < law['u_min']:
+            u = law['u_min']
+            counts['saturated'] += 1
+        return self._out(u)
+
+    def _out(self, u: float) -> float:
+        self._u_last = u
+        self.c = u
+        return u
+
+    def run(self, y_seq, u_applied=None) -> np.ndarray:
+        """Batch helper: :meth:`step` over a recorded y sequence (open-loop replay); ``u_applied``
+        (same length) gives u_prev(k) = u_applied[k−1], else the own outputs are used."""
+        y_seq = np.asarray(y_seq, dtype=np.float64)
+        out = np.empty(y_seq.size)
+        for k in range(y_seq.size):
+            up = None if (u_applied is None or k == 0) else float(u_applied[k - 1])
+            if u_applied is not None and k == 0:
+                up = 0.0
+            out[k] = self.step(y_seq[k], u_prev=up)
+        return out
+
+    def diagnostics(self) -> dict:
+        """Counters: samples, beta1_clamped, saturated, bad_samples, bad_theta,
+        non_finite_output, and the estimator's updates, windup_events, skipped_updates,
+        bad_inputs; plus trace_P (RLS) for monitoring."""
+        out = dict(self._counts)
+        d = self.identifier.diagnostics()
+        out['updates'] = d['updates']
+        out['windup_events'] = d['windup_events']
+        out['skipped_updates'] = d['skipped_updates']
+        out['bad_inputs'] = d['bad_inputs']
+        est = self.identifier.estimator
+        if hasattr(est, 'trace'):
+            out['trace_P'] = est.trace()
+        return out
