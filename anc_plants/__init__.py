@@ -1,0 +1,45 @@
+"""Plant simulators of the three experiments of Shaw's comparative study (no ROS imports).
+
+``make_plant(name, **params)`` builds one of
+
+* ``'isolator'`` — :class:`anc_plants.isolator.IsolatorPlant`, the paper's 2-DOF system (§4);
+* ``'magnetostrictive'`` — :class:`anc_plants.magnetostrictive.MagnetostrictivePlant` (§5);
+* ``'duct'`` — :class:`anc_plants.duct.DuctPlant`, 1-D acoustic duct (§6).
+
+All share the streaming API of :class:`anc_plants.base.Plant` (``reset``, ``step``, ``d``,
+``noise``, ``u_applied``, ``k``, ``dt``, ``period_samples``). See ``docs/plants.md``.
+"""
+from __future__ import annotations
+
+import importlib
+
+from .base import Param, Plant, parse_schedule
+
+__all__ = ['PLANTS', 'Param', 'Plant', 'make_plant', 'plant_class', 'parse_schedule']
+
+#: plant name → "module:class"
+PLANTS = {
+    'isolator': 'isolator:IsolatorPlant',
+    'magnetostrictive': 'magnetostrictive:MagnetostrictivePlant',
+    'duct': 'duct:DuctPlant',
+}
+
+
+def plant_class(name: str) -> type[Plant]:
+    """The :class:`Plant` subclass for ``name`` ∈ {isolator, magnetostrictive, duct}."""
+    if name not in PLANTS:
+        raise ValueError(f'plant must be one of {sorted(PLANTS)}, got {name!r}')
+    mod, cls = PLANTS[name].split(':')
+    return getattr(importlib.import_module(f'{__name__}.{mod}'), cls)
+
+
+def make_plant(name: str, **params) -> Plant:
+    """Build the plant ``name`` with keyword parameters (see each class and docs/plants.md).
+
+    Raises
+    ------
+    ValueError
+        Unknown plant name, unknown parameter, or a value outside its valid range (the message
+        names the parameter and the range).
+    """
+    return plant_class(name)(**params)

@@ -1,0 +1,452 @@
+"""Common machinery of the plant simulators: parameter validation, schedule, noise, limits.
+
+A plant is a discrete-time simulator with the streaming API of ``docs/DESIGN.md``::
+
+    y0 = plant.reset(seed)          # y(0)
+    y1 = plant.step(u0)             # applies u(0) (zero-order hold over one sample), returns y(1)
+
+Its output is ``y(k) = (response to u) + d(k) + noise(k)`` where ``d`` is the noise-free
+disturbance-only response and ``noise`` white Gaussian sensor noise.
+
+Subclasses declare their physical parameters in ``PARAMS`` (a dict of :class:`Param`), override
+the defaults of the common ones in ``COMMON_DEFAULTS`` and implement ``_build`` (derive the
+discrete-time model from the current parameter values), ``_reset_state`` and ``_advance``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ['Param', 'Plant', 'LinearPlant', 'COMMON_PARAMS', 'parse_schedule']
+
+_NOISE_BLOCK = 4096
+
+
+@dataclass(frozen=True)
+class Param:
+    """Specification of one plant parameter.
+
+    ``lo``/``hi`` are the bounds of the valid domain (inclusive unless ``lo_open``/``hi_open``).
+    ``kind`` is ``float``, ``int`` or ``bool``. ``schedulable`` parameters may be changed by the
+    time-varying schedule while running.
+    """
+
+    default: object
+    lo: float = -math.inf
+    hi: float = math.inf
+    lo_open: bool = False
+    hi_open: bool = False
+    kind: type = float
+    unit: str = ''
+    doc: str = ''
+    schedulable: bool = True
+
+    def domain(self) -> str:
+        if self.kind is bool:
+            return 'True or False'
+        left = '(' if self.lo_open or self.lo == -math.inf else '['
+        right = ')' if self.hi_open or self.hi == math.inf else ']'
+        kind = 'an integer' if self.kind is int else 'a finite number'
+        return f'{kind} in {left}{self.lo:g}, {self.hi:g}{right}'
+
+    def check(self, name: str, value):
+        """Return ``value`` converted to ``kind``; raise ValueError if outside the domain."""
+        if self.kind is bool:
+            if isinstance(value, (bool, np.bool_)):
+                return bool(value)
+            raise ValueError(f'{name} must be True or False, got {value!r}')
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer,
+                                                                         np.floating)):
+            raise ValueError(f'{name} must be {self.domain()}, got {value!r}')
+        if self.kind is int:
+            if isinstance(value, (float, np.floating)):
+                if not float(value).is_integer():
+                    raise ValueError(f'{name} must be {self.domain()}, got {value!r}')
+            v = int(value)
+        else:
+            v = float(value)
+            if not math.isfinite(v):
+                raise ValueError(f'{name} must be {self.domain()}, got {value!r}')
+        bad_lo = v <= self.lo if self.lo_open else v < self.lo
+        bad_hi = v >= self.hi if self.hi_open else v > self.hi
+        if bad_lo or bad_hi:
+            raise ValueError(f'{name} must be {self.domain()}, got {value!r}')
+        return v
+
+
+#: parameters every plant accepts (plants override the defaults in ``COMMON_DEFAULTS``)
+COMMON_PARAMS = {
+    'disturbance_amplitude': Param(1.0, 0.0, 1e9, doc='amplitude of the sinusoidal disturbance'),
+    'disturbance_frequency_hz': Param(1.0, 0.0, math.inf, lo_open=True,
+                                      doc='frequency of the disturbance (cycles per time unit)'),
+    'disturbance_phase': Param(0.0, -1e6, 1e6, unit='rad', schedulable=False,
+                               doc='phase φ of the disturbance A·sin(ωt + φ) at t = 0'),
+    'noise_std': Param(0.0, 0.0, 1e9, doc='standard deviation of the white Gaussian sensor noise'),
+    'u_min': Param(-1.0, -1e12, 1e12, schedulable=False, doc='lower amplifier limit on u'),
+    'u_max': Param(1.0, -1e12, 1e12, schedulable=False, doc='upper amplifier limit on u'),
+    'seed': Param(0, 0, 2**63 - 1, kind=int, schedulable=False,
+                  doc='seed of the numpy Generator drawing the sensor noise'),
+    'steady_start': Param(True, kind=bool, schedulable=False,
+                          doc='start the disturbance response in its periodic steady state '
+                              '(True) or from rest (False)'),
+}
+
+_SCHEDULE_KEYS = ('schedule', 'schedule_param', 'schedule_time_s', 'schedule_value', 'schedule_ramp_s')
+
+
+def parse_schedule(schedule=None, schedule_param=None, schedule_time_s=None, schedule_value=None,
+                   schedule_ramp_s=None) -> list[dict]:
+    """Normalise the two schedule forms to a list of ``{'t', 'param', 'value', 'ramp_s'}``.
+
+    ``schedule`` is a list of dicts (``ramp_s`` optional, default 0); the flat ROS-parameter form
+    gives parallel lists ``schedule_param`` (str), ``schedule_time_s``, ``schedule_value`` and
+    optionally ``schedule_ramp_s`` (float; empty → all 0). Both forms may be given; the events
+    are concatenated. Values are not range-checked here (the plant does that).
+    """
+    events = []
+    if schedule is not None:
+        if isinstance(schedule, dict) or isinstance(schedule, (str, bytes)):
+            raise ValueError('schedule must be a list of {t, param, value, ramp_s} dicts')
+        for i, ev in enumerate(schedule):
+            if not isinstance(ev, dict):
+                raise ValueError(f'schedule[{i}] must be a dict with keys t, param, value[, ramp_s]')
+            unknown = set(ev) - {'t', 'param', 'value', 'ramp_s'}
+            missing = {'t', 'param', 'value'} - set(ev)
+            if unknown or missing:
+                raise ValueError(f'schedule[{i}] must have keys t, param, value and optionally ramp_s; '
+                                 f'missing {sorted(missing)}, unknown {sorted(unknown)}')
+            events.append({'t': ev['t'], 'param': ev['param'], 'value': ev['value'],
+                           'ramp_s': ev.get('ramp_s', 0.0)})
+    flat = [schedule_param, schedule_time_s, schedule_value]
+    if any(x is not None and len(x) > 0 for x in flat) or (schedule_ramp_s is not None
+                                                            and len(schedule_ramp_s) > 0):
+        names = list(schedule_param or [])
+        times = list(schedule_time_s or [])
+        values = list(schedule_value or [])
+        ramps = list(schedule_ramp_s or [])
+        if not (len(names) == len(times) == len(values)):
+            raise ValueError('schedule_param, schedule_time_s and schedule_value must have equal lengths, '
+                             f'got {len(names)}, {len(times)}, {len(values)}')
+        if ramps and len(ramps) != len(names):
+            raise ValueError(f'schedule_ramp_s must be empty or have {len(names)} entries, got {len(ramps)}')
+        if not ramps:
+            ramps = [0.0] * len(names)
+        for p, t, v, r in zip(names, times, values, ramps, strict=True):
+            events.append({'t': t, 'param': p, 'value': v, 'ramp_s': r})
+    return events
+
+
+class Plant:
+    """Base class of the plant simulators (see the module docstring).
+
+    Attributes
+    ----------
+    name : str
+        ``'isolator'``, ``'magnetostrictive'`` or ``'duct'``.
+    dt : float
+        Sample period (s; non-dimensional time units for the isolator).
+    k : int
+        Index of the current sample (``y(k)`` was the last output returned).
+    period_samples : int
+        Samples per disturbance period, rounded to the nearest integer (at least 1).
+    u_applied : float
+        The last actuation applied (after the amplifier limits); 0.0 after reset.
+    d : float
+        Disturbance-only output at the current sample (noise-free; the output with u ≡ 0).
+    noise : float
+        Sensor-noise sample of the current output.
+    params : dict
+        Current values of all parameters (including scheduled changes).
+    """
+
+    name = 'plant'
+    dt = 1.0
+    PARAMS: dict[str, Param] = {}
+    COMMON_DEFAULTS: dict[str, object] = {}
+
+    def __init__(self, **params):
+        specs = self.param_specs()
+        unknown = set(params) - set(specs) - set(_SCHEDULE_KEYS)
+        if unknown:
+            raise ValueError(f'unknown parameter(s) {sorted(unknown)} for plant {self.name!r}; '
+                             f'valid: {sorted(set(specs) | set(_SCHEDULE_KEYS))}')
+        sched_args = {key: params.pop(key) for key in _SCHEDULE_KEYS if key in params}
+        values = {n: s.default for n, s in specs.items()}
+        for n, v in params.items():
+            if v is None and specs[n].default is None:
+                continue  # None → the derived default
+            values[n] = specs[n].check(n, v)
+        values = self._derive_defaults(values)
+        if values['u_min'] >= values['u_max']:
+            raise ValueError(f"u_min must be < u_max, got u_min={values['u_min']!r}, "
+                             f"u_max={values['u_max']!r}")
+        self._validate(values)
+        self._init_params = dict(values)
+        self.params = dict(values)
+        self.seed = int(values['seed'])
+        self.schedule = self._check_schedule(parse_schedule(**sched_args))
+        self._rng = np.random.default_rng(self.seed)
+        self._build()
+        self.reset()
+
+    # ----------------------------------------------------------------------------------------
+    # hooks for subclasses
+    def _derive_defaults(self, values: dict) -> dict:
+        """Fill parameters whose default is None from the others (e.g. frequency = a mode)."""
+        return values
+
+    def _validate(self, values: dict) -> None:
+        """Cross-parameter checks (raise ValueError); called at construction and per event."""
+        nyq = 0.5 / self.dt
+        f = values['disturbance_frequency_hz']
+        if not f < nyq:
+            raise ValueError(f'disturbance_frequency_hz must be in (0, {nyq:g}) (below the Nyquist '
+                             f'frequency), got {f!r}')
+
+    def _build(self) -> None:
+        raise NotImplementedError
+
+    def _reset_state(self) -> None:
+        raise NotImplementedError
+
+    def _advance(self, u: float) -> tuple[float, float]:
+        """Advance one sample with the held input u; return (response to u, d) at k+1."""
+        raise NotImplementedError
+
+    # ----------------------------------------------------------------------------------------
+    @classmethod
+    def param_specs(cls) -> dict[str, Param]:
+        """All accepted parameters with their :class:`Param` specification and defaults."""
+        specs = dict(COMMON_PARAMS)
+        for n, d in cls.COMMON_DEFAULTS.items():
+            s = specs[n]
+            specs[n] = Param(d, s.lo, s.hi, s.lo_open, s.hi_open, s.kind, s.unit, s.doc, s.schedulable)
+        specs.update(cls.PARAMS)
+        return specs
+
+    @classmethod
+    def schedulable(cls) -> tuple[str, ...]:
+        """Names of the parameters the schedule may change."""
+        return tuple(n for n, s in cls.param_specs().items() if s.schedulable)
+
+    def _check_schedule(self, events: list[dict]) -> list[dict]:
+        specs = self.param_specs()
+        ok = self.schedulable()
+        out = []
+        for i, ev in enumerate(events):
+            p = ev['param']
+            if p not in ok:
+                raise ValueError(f'schedule event {i}: param must be one of {sorted(ok)}, got {p!r}')
+            t = Param(0.0, 0.0).check(f'schedule event {i} t (s)', ev['t'])
+            r = Param(0.0, 0.0).check(f'schedule event {i} ramp_s', ev['ramp_s'])
+            v = specs[p].check(f'schedule event {i} value of {p}', ev['value'])
+            trial = dict(self._init_params)
+            trial[p] = v
+            self._validate(trial)
+            out.append({'t': t, 'param': p, 'value': v, 'ramp_s': r})
+        out.sort(key=lambda e: e['t'])
+        return out
+
+    @property
+    def period_samples(self) -> int:
+        return max(1, int(round(1.0 / (self.params['disturbance_frequency_hz'] * self.dt))))
+
+    @property
+    def fs(self) -> float:
+        """Sampling rate (1/dt)."""
+        return 1.0 / self.dt
+
+    def reset(self, seed: int | None = None) -> float:
+        """Reset all state, the schedule and the noise generator; return y(0).
+
+        Parameters
+        ----------
+        seed : int >= 0 or None
+            Seed of the sensor-noise Generator; None → the constructor's ``seed``.
+        """
+        if seed is not None:
+            self.seed = COMMON_PARAMS['seed'].check('seed', seed)
+        self._rng = np.random.default_rng(self.seed)
+        self._noise_buf = self._rng.standard_normal(_NOISE_BLOCK)
+        self._noise_i = 0
+        if self.params != self._init_params:
+            self.params = dict(self._init_params)
+            self._build()
+        self._pending = list(self.schedule)
+        self._ramps: list[tuple[str, float, float, float, float]] = []
+        self._next_t = self._pending[0]['t'] if self._pending else math.inf
+        self.k = 0
+        self.u_applied = 0.0
+        self.bad_inputs = 0
+        self._reset_state()
+        self.noise = self._draw_noise()
+        return self._y_u0 + self.d + self.noise
+
+    _y_u0 = 0.0  # response to u at k = 0 (the state starts at rest)
+
+    def _draw_noise(self) -> float:
+        i = self._noise_i
+        if i >= _NOISE_BLOCK:
+            self._noise_buf = self._rng.standard_normal(_NOISE_BLOCK)
+            i = 0
+        self._noise_i = i + 1
+        return self.params['noise_std'] * float(self._noise_buf[i])
+
+    def _apply_schedule(self) -> None:
+        t = self.k * self.dt + 1e-9 * self.dt
+        changed = False
+        while self._pending and self._pending[0]['t'] <= t:
+            ev = self._pending.pop(0)
+            p = ev['param']
+            self._ramps = [r for r in self._ramps if r[0] != p]
+            if ev['ramp_s'] > 0.0:
+                self._ramps.append((p, ev['t'], ev['ramp_s'], self.params[p], ev['value']))
+            else:
+                self.params[p] = ev['value']
+                changed = True
+        self._next_t = self._pending[0]['t'] if self._pending else math.inf
+        if self._ramps:
+            keep = []
+            for p, t0, r, v0, v1 in self._ramps:
+                frac = min(1.0, max(0.0, (self.k * self.dt - t0) / r))
+                self.params[p] = v0 + (v1 - v0) * frac
+                changed = True
+                if frac < 1.0:
+                    keep.append((p, t0, r, v0, v1))
+            self._ramps = keep
+        if changed:
+            self._build()
+
+    def step(self, u: float) -> float:
+        """Apply u(k) over one sample period (zero-order hold) and return y(k+1).
+
+        ``u`` is clipped to [u_min, u_max]; a non-finite u is replaced by 0.0 (safe) and counted
+        in ``bad_inputs``. Schedule events with ``t <= k·dt`` take effect before this interval.
+        """
+        u = float(u)
+        if not math.isfinite(u):
+            u = 0.0
+            self.bad_inputs += 1
+        p = self.params
+        if u > p['u_max']:
+            u = p['u_max']
+        elif u < p['u_min']:
+            u = p['u_min']
+        self.u_applied = u
+        if self._ramps or self.k * self.dt + 1e-9 * self.dt >= self._next_t:
+            self._apply_schedule()
+        yu, d = self._advance(u)
+        self.k += 1
+        self.d = d
+        self.noise = self._draw_noise()
+        return yu + d + self.noise
+
+    def run(self, u) -> np.ndarray:
+        """Batch helper: reset is NOT called; returns y(k+1..k+N) for the inputs ``u``."""
+        return np.array([self.step(v) for v in np.asarray(u, dtype=float)])
+
+    def describe(self) -> dict:
+        """Current parameter values plus dt and name (for logs and reports)."""
+        return {'name': self.name, 'dt': self.dt, **self.params}
+
+
+class LinearPlant(Plant):
+    """A plant whose u→y and disturbance paths are linear discrete state-space systems.
+
+    Subclasses' ``_build`` must set ``self._Au, self._Bu, self._Cu`` (u path, state xu) and
+    ``self._Ad, self._Cd`` (autonomous disturbance path, state z, including the harmonic
+    oscillator that generates the disturbance) plus ``self._osc`` (indices of the oscillator's
+    [sin, cos] states in z) and ``self._z_plant`` (indices of the plant states in z).
+    The two paths are stacked into one block-diagonal system for a single matvec per sample.
+    """
+
+    def _build(self) -> None:
+        self._build_paths()
+        nu = self._Au.shape[0]
+        nd = self._Ad.shape[0]
+        A = np.zeros((nu + nd, nu + nd))
+        A[:nu, :nu] = self._Au
+        A[nu:, nu:] = self._Ad
+        B = np.zeros(nu + nd)
+        B[:nu] = self._Bu
+        self._A = A
+        self._B = B
+        self._cu = np.concatenate([self._Cu, np.zeros(nd)])
+        self._cd = np.concatenate([np.zeros(nu), self._Cd])
+        self._nu = nu
+
+    def _build_paths(self) -> None:
+        raise NotImplementedError
+
+    def _steady_plant_state(self, s0: np.ndarray) -> np.ndarray:
+        """Plant part of z in the periodic steady state for oscillator state ``s0``.
+
+        With z = [x; s], x(k+1) = Φ x + Γ s, s(k+1) = Ψ s, the steady solution is x = T s with
+        T Ψ = Φ T + Γ (a Sylvester equation).
+        """
+        from scipy.linalg import solve_sylvester
+        ip, io = self._z_plant, self._osc
+        Phi = self._Ad[np.ix_(ip, ip)]
+        Gam = self._Ad[np.ix_(ip, io)]
+        Psi = self._Ad[np.ix_(io, io)]
+        T = solve_sylvester(Phi, -Psi, -Gam)
+        return T @ s0
+
+    def _reset_state(self) -> None:
+        nd = self._Ad.shape[0]
+        z = np.zeros(nd)
+        phi = self.params['disturbance_phase']
+        s0 = np.array([math.sin(phi), math.cos(phi)])
+        z[self._osc] = s0
+        if self.params['steady_start']:
+            z[self._z_plant] = self._steady_plant_state(s0)
+        self._x = np.concatenate([np.zeros(self._nu), z])
+        self.d = float(self._cd @ self._x)
+
+    def _advance(self, u: float) -> tuple[float, float]:
+        x = self._A @ self._x
+        x += self._B * u
+        self._x = x
+        return float(self._cu @ x), float(self._cd @ x)
+
+    # ---------------------------------------------------------------- linear-model helpers
+    def impulse_response(self, n: int) -> np.ndarray:
+        """u→y impulse response h(0..n−1) of the discrete model at the current parameters.
+
+        h(0) = 0 (the plant is strictly proper: u(k) first affects y(k+1)).
+        """
+        n = Param(1, 1, 10**8, kind=int).check('n', n)
+        h = np.zeros(n)
+        x = self._Bu.copy()
+        for i in range(1, n):
+            h[i] = self._Cu @ x
+            x = self._Au @ x
+        return h
+
+    def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
+        """Discrete u→y transfer function ``(num, den)`` in powers of z⁻¹ (den[0] = 1).
+
+        ``y(k) = Σ num[i] u(k−i) − Σ_{i≥1} den[i] y(k−i)``; num[0] = 0. The same arrays are the
+        descending-power z-polynomials of ``scipy.signal.dlti(num, den, dt=plant.dt)``.
+        """
+        from scipy.signal import ss2tf
+        num, den = ss2tf(self._Au, self._Bu[:, None], self._Cu[None, :], np.zeros((1, 1)))
+        num = np.asarray(num[0], dtype=float).copy()
+        num[0] = 0.0  # D = 0 exactly
+        return num, np.asarray(den, dtype=float)
+
+    def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Discrete u→y state-space matrices (A, B, C) with D = 0."""
+        return self._Au.copy(), self._Bu.copy(), self._Cu.copy()
+
+    def frequency_response(self, f) -> np.ndarray:
+        """Complex u→y frequency response at frequencies ``f`` (cycles per time unit)."""
+        f = np.atleast_1d(np.asarray(f, dtype=float))
+        n = self._Au.shape[0]
+        out = np.empty(f.size, dtype=complex)
+        for i, fi in enumerate(f):
+            z = np.exp(2j * np.pi * fi * self.dt)
+            out[i] = self._Cu @ np.linalg.solve(z * np.eye(n) - self._Au, self._Bu)
+        return out

@@ -1,0 +1,312 @@
+"""Plant simulators against physics computed independently of the simulator (issue 2)."""
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy import signal
+from scipy.integrate import solve_ivp
+
+import anc_plants
+from anc_plants import make_plant
+
+# ------------------------------------------------------------------------------------------
+# isolator
+
+
+def _iso_continuous(m1=1.0, m2=0.2, k1=1.0, k2=1.0, b1=0.1, b2=0.1):
+    """The 2-DOF equations of motion written out here, independently of the simulator."""
+    A = np.array([[0, 1, 0, 0],
+                  [-(k1 + k2) / m1, -(b1 + b2) / m1, k2 / m1, b2 / m1],
+                  [0, 0, 0, 1],
+                  [k2 / m2, b2 / m2, -k2 / m2, -b2 / m2]], dtype=float)
+    Bu = np.array([[0.0], [-1 / m1], [0.0], [1 / m2]])
+    Bd = np.array([[0.0], [1 / m1], [0.0], [0.0]])
+    C = np.array([[0.0, 0.0, 1.0, 0.0]])
+    return A, Bu, Bd, C
+
+
+def test_isolator_natural_frequencies_and_default_frequency():
+    M = np.diag([1.0, 0.2])
+    K = np.array([[2.0, -1.0], [-1.0, 1.0]])
+    w = np.sqrt(np.sort(np.linalg.eigvals(np.linalg.solve(M, K)).real))
+    np.testing.assert_allclose(w, [0.8986, 2.4885], atol=1e-4)
+    q = make_plant('isolator')
+    np.testing.assert_allclose(q.natural_frequencies(), w, rtol=1e-12)
+    assert q.params['disturbance_frequency_hz'] * 2 * math.pi == pytest.approx(w[0], rel=1e-12)
+    assert q.dt == 0.05
+    assert q.period_samples == round(2 * math.pi / w[0] / 0.05) == 140
+
+
+def _sim_u(plant, u):
+    plant.reset(0)
+    return np.array([0.0] + [plant.step(v) for v in u[:-1]])
+
+
+@pytest.mark.filterwarnings('ignore::scipy.signal.BadCoefficients')  # num[0] = 0 (strictly proper)
+@pytest.mark.parametrize('params', [{}, {'k2': 1.7, 'b1': 0.3, 'm2': 0.5}])
+def test_isolator_discrete_model_matches_cont2discrete(params):
+    A, Bu, _, C = _iso_continuous(**params)
+    Ad, Bd, Cd, Dd, _ = signal.cont2discrete((A, Bu, C, np.zeros((1, 1))), 0.05, method='zoh')
+    n = 400
+    _, h_ref = signal.dimpulse((Ad, Bd, Cd, Dd, 0.05), n=n)
+    _, s_ref = signal.dstep((Ad, Bd, Cd, Dd, 0.05), n=n)
+    q = make_plant('isolator', disturbance_amplitude=0.0, noise_std=0.0, **params)
+    imp = np.zeros(n)
+    imp[0] = 1.0
+    np.testing.assert_allclose(_sim_u(q, imp), h_ref[0][:, 0], atol=1e-9)
+    np.testing.assert_allclose(_sim_u(q, np.ones(n)), s_ref[0][:, 0], atol=1e-9)
+    np.testing.assert_allclose(q.impulse_response(n), h_ref[0][:, 0], atol=1e-12)
+    num, den = q.transfer_function()
+    _, h_tf = signal.dimpulse((num, den, 0.05), n=n)
+    np.testing.assert_allclose(h_tf[0][:, 0], h_ref[0][:, 0], atol=1e-9)
+
+
+def test_isolator_spec_orders_of_magnitude():
+    """SPEC §6: H2 norm of the u→y impulse response ≈ 0.41; unit first-mode force ≈ 9 rms."""
+    q = make_plant('isolator', noise_std=0.0)
+    h = q.impulse_response(20000)
+    assert np.sqrt(np.sum(h ** 2)) == pytest.approx(0.41, abs=0.01)
+    q.reset(0)
+    d = np.array([q.step(0.0) for _ in range(1400)])   # 10 periods, steady state from k = 0
+    assert np.sqrt(np.mean(d ** 2)) == pytest.approx(9.04, abs=0.05)
+    # the steady-state amplitude equals |G_d(jω1)| of the continuous model
+    A, _, Bd, C = _iso_continuous()
+    w = q.params['disturbance_frequency_hz'] * 2 * math.pi
+    G = (C @ np.linalg.solve(1j * w * np.eye(4) - A, Bd))[0, 0]
+    assert 0.5 * (d.max() - d.min()) == pytest.approx(abs(G), rel=1e-3)
+    # noise floor of the defaults: 20 log10(rms d / noise_std)
+    assert 20 * math.log10(np.sqrt(np.mean(d ** 2)) / 0.05) == pytest.approx(45.1, abs=0.1)
+
+
+def _iso_reference(t_end, amp, w, phi, x0, u_of_t=None):
+    A, Bu, Bd, C = _iso_continuous()
+
+    def f(t, x):
+        u = 0.0 if u_of_t is None else u_of_t(t)
+        return A @ x + Bd[:, 0] * amp * math.sin(w * t + phi) + Bu[:, 0] * u
+
+    t_eval = np.arange(0, t_end + 1e-12, 0.05)
+    sol = solve_ivp(f, (0, t_eval[-1]), x0, t_eval=t_eval, method='DOP853', rtol=1e-12, atol=1e-13,
+                    max_step=0.01)
+    return (C @ sol.y)[0]
+
+
+def test_isolator_exact_disturbance_vs_fine_reference_integration():
+    amp, phi = 2.5, 0.7
+    q = make_plant('isolator', disturbance_amplitude=amp, disturbance_phase=phi, noise_std=0.0,
+                   steady_start=False)
+    w = q.params['disturbance_frequency_hz'] * 2 * math.pi
+    n = 300
+    y = np.array([q.reset(0)] + [q.step(0.0) for _ in range(n - 1)])
+    ref = _iso_reference((n - 1) * 0.05, amp, w, phi, np.zeros(4))
+    np.testing.assert_allclose(y, ref, atol=1e-8)
+    # with u: ZOH input is integrated exactly as well (u changes at sample instants)
+    u = np.sin(0.3 * np.arange(n))
+    q.reset(0)
+    y = np.array([0.0] + [q.step(v) for v in u[:-1]])
+    ref = _iso_reference((n - 1) * 0.05, amp, w, phi, np.zeros(4),
+                         u_of_t=lambda t: u[min(int(t / 0.05 + 1e-9), n - 1)])
+    np.testing.assert_allclose(y, ref, atol=2e-6)
+
+
+def test_isolator_steady_start_is_the_periodic_solution():
+    amp, phi = 1.0, 0.3
+    q = make_plant('isolator', disturbance_amplitude=amp, disturbance_phase=phi, noise_std=0.0)
+    A, _, Bd, C = _iso_continuous()
+    w = q.params['disturbance_frequency_hz'] * 2 * math.pi
+    G = (C @ np.linalg.solve(1j * w * np.eye(4) - A, Bd))[0, 0]
+    t = np.arange(500) * 0.05
+    expected = amp * np.imag(G * np.exp(1j * (w * t + phi)))
+    d = [q.reset(0)] + [q.step(0.0) for _ in range(499)]
+    np.testing.assert_allclose(d, expected, atol=1e-9)
+
+
+# ------------------------------------------------------------------------------------------
+# all plants: common behaviour
+
+PLANT_NAMES = ['isolator', 'magnetostrictive', 'duct']
+
+
+def _available(name):
+    try:
+        anc_plants.plant_class(name)
+    except ImportError:
+        return False
+    return True
+
+
+plants_param = pytest.mark.parametrize(
+    'name', [pytest.param(n, marks=pytest.mark.skipif(not _available(n), reason='not yet landed'))
+             for n in PLANT_NAMES])
+
+
+@plants_param
+def test_superposition_and_d_is_the_disturbance_only_response(name):
+    q = make_plant(name, noise_std=0.0, hysteresis=False) if name == 'magnetostrictive' else \
+        make_plant(name, noise_std=0.0)
+    rng = np.random.default_rng(3)
+    u = rng.uniform(-1, 1, 300)
+    q.reset(0)
+    y_both, d = [], []
+    for v in u:
+        y_both.append(q.step(v))
+        d.append(q.d)
+    q.reset(0)
+    y_d = np.array([q.step(0.0) for _ in u])
+    np.testing.assert_allclose(d, y_d, atol=1e-12)
+    q0 = make_plant(name, noise_std=0.0, disturbance_amplitude=0.0,
+                    **({'hysteresis': False} if name == 'magnetostrictive' else {}))
+    q0.reset(0)
+    y_u = np.array([q0.step(v) for v in u])
+    scale = np.max(np.abs(y_both))
+    np.testing.assert_allclose(np.array(y_both), y_u + y_d, atol=1e-10 * scale)
+    q0.reset(0)
+    y_2u = np.array([q0.step(2 * v) for v in u])
+    np.testing.assert_allclose(y_2u, 2 * y_u, atol=1e-10 * scale)
+
+
+@plants_param
+def test_determinism_by_seed(name):
+    q = make_plant(name, noise_std=0.1, seed=5)
+    u = np.linspace(-0.5, 0.5, 200)
+    a = [q.reset()] + [q.step(v) for v in u]
+    b = [q.reset()] + [q.step(v) for v in u]
+    assert a == b
+    n5 = [q.noise for _ in [q.reset(5)]] + [q.step(v) * 0 + q.noise for v in u]
+    n6 = [q.noise for _ in [q.reset(6)]] + [q.step(v) * 0 + q.noise for v in u]
+    assert not np.allclose(n5, n6)
+    assert np.std(n5) == pytest.approx(0.1, rel=0.25)
+    q2 = make_plant(name, noise_std=0.1, seed=6)
+    c = [q2.reset()] + [q2.step(v) for v in u]
+    q.reset(6)
+    assert c == [q.reset(6)] + [q.step(v) for v in u]
+    # the noise-free disturbance response does not depend on the seed
+    q.reset(5)
+    d5 = [q.step(0.0) - q.noise for _ in range(50)]
+    q.reset(6)
+    d6 = [q.step(0.0) - q.noise for _ in range(50)]
+    np.testing.assert_allclose(d5, d6, atol=1e-12)
+
+
+@plants_param
+def test_amplifier_limits_and_bad_input(name):
+    q = make_plant(name, u_min=-0.5, u_max=0.25, noise_std=0.0)
+    q.reset(0)
+    q.step(3.0)
+    assert q.u_applied == 0.25
+    q.step(-3.0)
+    assert q.u_applied == -0.5
+    q.step(0.1)
+    assert q.u_applied == 0.1
+    y = q.step(float('nan'))
+    assert q.u_applied == 0.0 and math.isfinite(y) and q.bad_inputs == 1
+    assert q.k == 4
+    q.reset()
+    assert q.k == 0 and q.u_applied == 0.0
+
+
+SCHEDULE_PARAM = {'isolator': ('k2', 2.0), 'magnetostrictive': ('disturbance_amplitude', 0.0),
+                  'duct': ('reflection_end', 0.0)}
+
+
+@plants_param
+@pytest.mark.parametrize('form', ['dicts', 'flat'])
+def test_schedule_jump_takes_effect_at_the_right_sample(name, form):
+    param, value = SCHEDULE_PARAM[name]
+    base = make_plant(name, noise_std=0.0)
+    k_jump = 37
+    t = k_jump * base.dt
+    if form == 'dicts':
+        q = make_plant(name, noise_std=0.0, schedule=[{'t': t, 'param': param, 'value': value}])
+    else:
+        q = make_plant(name, noise_std=0.0, schedule_param=[param], schedule_time_s=[t],
+                       schedule_value=[value], schedule_ramp_s=[0.0])
+    u = np.sin(0.2 * np.arange(120))
+    ref = [base.reset(0)] + [base.step(v) for v in u]
+    y = [q.reset(0)] + [q.step(v) for v in u]
+    # y(0..k_jump) unchanged; y(k_jump+1) (the first output of the new interval) differs
+    np.testing.assert_array_equal(y[:k_jump + 1], ref[:k_jump + 1])
+    assert abs(y[k_jump + 1] - ref[k_jump + 1]) > 1e-9
+    assert q.params[param] == value
+    # reset restores the initial parameters and replays the schedule
+    y2 = [q.reset(0)] + [q.step(v) for v in u]
+    assert y2 == y
+
+
+@plants_param
+def test_schedule_ramp_is_linear(name):
+    param, value = SCHEDULE_PARAM[name]
+    q = make_plant(name, noise_std=0.0,
+                   schedule=[{'t': 10 * make_plant(name).dt, 'param': param, 'value': value,
+                              'ramp_s': 20 * make_plant(name).dt}])
+    v0 = q.params[param]
+    q.reset(0)
+    seen = []
+    for _ in range(40):
+        q.step(0.0)
+        seen.append(q.params[param])
+    assert seen[9] == v0
+    assert seen[20] == pytest.approx(v0 + (value - v0) * 0.5)
+    assert seen[35] == value
+
+
+@plants_param
+def test_cli_smoke(name):
+    code = (f"import anc_plants as p; q = p.make_plant('{name}', disturbance_amplitude=0.0, "
+            "noise_std=0.0); q.reset(0); print(q.step(1.0))")
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert math.isfinite(float(out.stdout.strip()))
+    assert float(out.stdout.strip()) != 0.0
+
+
+BAD = [
+    ('isolator', {'m1': 0.0}, 'm1'),
+    ('isolator', {'k2': -1.0}, 'k2'),
+    ('isolator', {'b1': -0.1}, 'b1'),
+    ('isolator', {'noise_std': -1.0}, 'noise_std'),
+    ('isolator', {'disturbance_amplitude': float('nan')}, 'disturbance_amplitude'),
+    ('isolator', {'disturbance_frequency_hz': 11.0}, 'disturbance_frequency_hz'),
+    ('isolator', {'u_min': 1.0, 'u_max': -1.0}, 'u_min'),
+    ('isolator', {'seed': -1}, 'seed'),
+    ('isolator', {'seed': 1.5}, 'seed'),
+    ('isolator', {'steady_start': 'yes'}, 'steady_start'),
+    ('isolator', {'bogus': 1.0}, 'bogus'),
+    ('isolator', {'schedule': [{'t': 1.0, 'param': 'bogus', 'value': 1.0}]}, 'param'),
+    ('isolator', {'schedule': [{'t': -1.0, 'param': 'k2', 'value': 1.0}]}, 't'),
+    ('isolator', {'schedule': [{'t': 1.0, 'param': 'k2', 'value': -1.0}]}, 'k2'),
+    ('isolator', {'schedule_param': ['k2'], 'schedule_time_s': [1.0], 'schedule_value': []},
+     'schedule_value'),
+    ('magnetostrictive', {'hysteresis': 2}, 'hysteresis'),
+    ('magnetostrictive', {'m_top_kg': 0.0}, 'm_top_kg'),
+    ('magnetostrictive', {'disturbance_frequency_hz': 1500.0}, 'disturbance_frequency_hz'),
+    ('duct', {'reflection_end': 1.5}, 'reflection_end'),
+    ('duct', {'reflection_start': -1.01}, 'reflection_start'),
+    ('duct', {'mic_node': 1000}, 'mic_node'),
+    ('duct', {'lowpass_cutoff_hz': 2000.0}, 'lowpass_cutoff_hz'),
+    ('nosuchplant', {}, 'plant'),
+]
+
+
+@pytest.mark.parametrize('name,params,word', BAD)
+def test_bad_parameters_rejected(name, params, word):
+    if name in PLANT_NAMES and not _available(name):
+        pytest.skip('not yet landed')
+    with pytest.raises(ValueError, match=word):
+        make_plant(name, **params)
+
+
+@plants_param
+def test_step_is_cheap(name):
+    import time
+    q = make_plant(name)
+    q.reset(0)
+    for _ in range(200):
+        q.step(0.1)
+    t0 = time.perf_counter()
+    for _ in range(2000):
+        q.step(0.1)
+    us = (time.perf_counter() - t0) / 2000 * 1e6
+    assert us < 100, f'{name}: {us:.1f} µs per step'
