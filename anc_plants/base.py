@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ['Param', 'Plant', 'LinearPlant', 'COMMON_PARAMS', 'parse_schedule']
+__all__ = ['Param', 'Plant', 'LinearPlant', 'LinearModelMixin', 'COMMON_PARAMS', 'parse_schedule']
 
 _NOISE_BLOCK = 4096
 
@@ -352,7 +352,50 @@ class Plant:
         return {'name': self.name, 'dt': self.dt, **self.params}
 
 
-class LinearPlant(Plant):
+class LinearModelMixin:
+    """u→y model helpers for plants that set ``_Au, _Bu, _Cu`` (discrete, D = 0)."""
+
+    def impulse_response(self, n: int) -> np.ndarray:
+        """u→y impulse response h(0..n−1) of the discrete model at the current parameters.
+
+        h(0) = 0 (the plant is strictly proper: u(k) first affects y(k+1)).
+        """
+        n = Param(1, 1, 10**8, kind=int).check('n', n)
+        h = np.zeros(n)
+        x = self._Bu.copy()
+        for i in range(1, n):
+            h[i] = self._Cu @ x
+            x = self._Au @ x
+        return h
+
+    def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
+        """Discrete u→y transfer function ``(num, den)`` in powers of z⁻¹ (den[0] = 1).
+
+        ``y(k) = Σ num[i] u(k−i) − Σ_{i≥1} den[i] y(k−i)``; num[0] = 0. The same arrays are the
+        descending-power z-polynomials of ``scipy.signal.dlti(num, den, dt=plant.dt)``.
+        """
+        from scipy.signal import ss2tf
+        num, den = ss2tf(self._Au, self._Bu[:, None], self._Cu[None, :], np.zeros((1, 1)))
+        num = np.asarray(num[0], dtype=float).copy()
+        num[0] = 0.0  # D = 0 exactly
+        return num, np.asarray(den, dtype=float)
+
+    def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Discrete u→y state-space matrices (A, B, C) with D = 0."""
+        return self._Au.copy(), self._Bu.copy(), self._Cu.copy()
+
+    def frequency_response(self, f) -> np.ndarray:
+        """Complex u→y frequency response at frequencies ``f`` (cycles per time unit)."""
+        f = np.atleast_1d(np.asarray(f, dtype=float))
+        n = self._Au.shape[0]
+        out = np.empty(f.size, dtype=complex)
+        for i, fi in enumerate(f):
+            z = np.exp(2j * np.pi * fi * self.dt)
+            out[i] = self._Cu @ np.linalg.solve(z * np.eye(n) - self._Au, self._Bu)
+        return out
+
+
+class LinearPlant(LinearModelMixin, Plant):
     """A plant whose u→y and disturbance paths are linear discrete state-space systems.
 
     Subclasses' ``_build`` must set ``self._Au, self._Bu, self._Cu`` (u path, state xu) and
@@ -411,42 +454,3 @@ class LinearPlant(Plant):
         self._x = x
         return float(self._cu @ x), float(self._cd @ x)
 
-    # ---------------------------------------------------------------- linear-model helpers
-    def impulse_response(self, n: int) -> np.ndarray:
-        """u→y impulse response h(0..n−1) of the discrete model at the current parameters.
-
-        h(0) = 0 (the plant is strictly proper: u(k) first affects y(k+1)).
-        """
-        n = Param(1, 1, 10**8, kind=int).check('n', n)
-        h = np.zeros(n)
-        x = self._Bu.copy()
-        for i in range(1, n):
-            h[i] = self._Cu @ x
-            x = self._Au @ x
-        return h
-
-    def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
-        """Discrete u→y transfer function ``(num, den)`` in powers of z⁻¹ (den[0] = 1).
-
-        ``y(k) = Σ num[i] u(k−i) − Σ_{i≥1} den[i] y(k−i)``; num[0] = 0. The same arrays are the
-        descending-power z-polynomials of ``scipy.signal.dlti(num, den, dt=plant.dt)``.
-        """
-        from scipy.signal import ss2tf
-        num, den = ss2tf(self._Au, self._Bu[:, None], self._Cu[None, :], np.zeros((1, 1)))
-        num = np.asarray(num[0], dtype=float).copy()
-        num[0] = 0.0  # D = 0 exactly
-        return num, np.asarray(den, dtype=float)
-
-    def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Discrete u→y state-space matrices (A, B, C) with D = 0."""
-        return self._Au.copy(), self._Bu.copy(), self._Cu.copy()
-
-    def frequency_response(self, f) -> np.ndarray:
-        """Complex u→y frequency response at frequencies ``f`` (cycles per time unit)."""
-        f = np.atleast_1d(np.asarray(f, dtype=float))
-        n = self._Au.shape[0]
-        out = np.empty(f.size, dtype=complex)
-        for i, fi in enumerate(f):
-            z = np.exp(2j * np.pi * fi * self.dt)
-            out[i] = self._Cu @ np.linalg.solve(z * np.eye(n) - self._Au, self._Bu)
-        return out

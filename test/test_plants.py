@@ -310,3 +310,118 @@ def test_step_is_cheap(name):
         q.step(0.1)
     us = (time.perf_counter() - t0) / 2000 * 1e6
     assert us < 100, f'{name}: {us:.1f} µs per step'
+
+
+# ------------------------------------------------------------------------------------------
+# magnetostrictive
+
+
+def _pi_reference(v, radii, weights, w0):
+    """Prandtl–Ishlinskii written out independently: plays out = max(v−r, min(v+r, out))."""
+    st = np.zeros(len(radii))
+    out = np.empty(len(v))
+    for k, x in enumerate(v):
+        st = np.maximum(x - np.asarray(radii), np.minimum(x + np.asarray(radii), st))
+        out[k] = w0 * x + np.dot(weights, st)
+    return out
+
+
+def test_magnetostrictive_calibration_pp():
+    q = make_plant('magnetostrictive')
+    assert q.dt == 1 / 2000 and q.period_samples == 33
+    y = np.array([q.reset(1)] + [q.step(0.0) for _ in range(2000)])
+    assert np.ptp(y) == pytest.approx(34.56, rel=0.02)
+    assert np.ptp(y[:34]) == pytest.approx(34.56, rel=0.02)   # steady from the first period
+
+
+def test_magnetostrictive_static_gain():
+    g = 4.762
+    q = make_plant('magnetostrictive', disturbance_amplitude=0.0, noise_std=0.0, hysteresis=False)
+    q.reset(0)
+    y = [q.step(1.0) for _ in range(200)]
+    assert y[-1] == pytest.approx(g, rel=1e-9)
+    # with hysteresis, from the virgin state: H[1 V] = w0 + Σ w_i max(0, 1 − r_i)
+    q = make_plant('magnetostrictive', disturbance_amplitude=0.0, noise_std=0.0)
+    q.reset(0)
+    y = [q.step(1.0) for _ in range(200)]
+    radii = np.array([0.5, 1.0, 1.5, 2.0])
+    h1 = 0.6 + 0.1 * np.sum(np.maximum(0.0, 1.0 - radii))
+    assert y[-1] == pytest.approx(g * h1, rel=1e-9)
+
+
+def test_magnetostrictive_resonance_and_short_response():
+    m_mid, m_top, k, c = 0.5, 1.0, 1e7, 2200.0
+    M = np.diag([m_mid, m_top])
+    K = np.array([[2 * k, -k], [-k, k]])
+    Cm = np.array([[2 * c, -c], [-c, c]])
+    A = np.block([[np.zeros((2, 2)), np.eye(2)],
+                  [-np.linalg.solve(M, K), -np.linalg.solve(M, Cm)]])
+    lam = np.linalg.eigvals(A)
+    lam = lam[lam.imag > 0]
+    fn = np.sort(np.abs(lam)) / (2 * np.pi)
+    q = make_plant('magnetostrictive', hysteresis=False, noise_std=0.0, disturbance_amplitude=0.0)
+    f_model, zeta = q.modes()
+    np.testing.assert_allclose(f_model, fn, rtol=1e-9)
+    assert f_model[0] == pytest.approx(333.3, abs=0.5) and zeta[0] == pytest.approx(0.23, abs=0.01)
+    # simulated u→y impulse response: resonant peak near the first mode, gone within 31 samples
+    imp = np.zeros(4096)
+    imp[0] = 1.0
+    q.reset(0)
+    h = np.array([0.0] + [q.step(v) for v in imp[:-1]])
+    H = np.abs(np.fft.rfft(h))
+    f = np.fft.rfftfreq(h.size, q.dt)
+    f_peak = f[np.argmax(H)]
+    assert 0.85 * fn[0] < f_peak < 1.05 * fn[0]
+    assert H.max() > 1.1 * H[0]
+    assert H[0] == pytest.approx(4.762, rel=1e-6)
+    assert np.max(np.abs(h[32:])) < 0.005 * np.max(np.abs(h))
+    np.testing.assert_allclose(q.impulse_response(200), h[:200], atol=1e-12)
+
+
+@pytest.mark.parametrize('hyst', [True, False])
+def test_magnetostrictive_hysteresis_loop_area(hyst):
+    a, f = 4.0, 1.0   # quasi-static: 1 Hz, far below the 333 Hz resonance
+    q = make_plant('magnetostrictive', hysteresis=hyst, disturbance_amplitude=0.0, noise_std=0.0)
+    n = int(round(1 / (f * q.dt)))
+    u = a * np.sin(2 * np.pi * f * q.dt * np.arange(2 * n))
+    q.reset(0)
+    y = np.array([q.step(v) for v in u])          # y(k+1) vs u(k)
+    uu, yy = u[n:], y[n:]                          # second (steady) period
+    area = 0.5 * abs(np.dot(uu, np.roll(yy, -1)) - np.dot(yy, np.roll(uu, -1)))
+    radii = np.array([0.5, 1.0, 1.5, 2.0])
+    expected = 4.762 * np.sum(0.1 * 4 * radii * (a - radii))   # Σ w_i 4 r_i (a − r_i) × gain
+    assert q.hysteresis_operator().loop_area(a) * 4.762 == pytest.approx(expected if hyst else 0.0)
+    if hyst:
+        assert area == pytest.approx(expected, rel=0.05)
+        # and the static curve is the PI operator applied to the input
+        ref = 4.762 * _pi_reference(u, radii, np.full(4, 0.1), 0.6)
+        np.testing.assert_allclose(y, ref, atol=0.01 * a * 4.762)
+    else:
+        assert area < 0.03 * expected
+        np.testing.assert_allclose(y, 4.762 * u, atol=0.01 * a * 4.762)
+
+
+def test_magnetostrictive_upper_actuator_can_cancel_within_limits():
+    """Least-squares sinusoidal u cancelling the 60 Hz response needs 3–6 V, inside ±10 V."""
+    kw = dict(noise_std=0.0, hysteresis=False)
+    q = make_plant('magnetostrictive', **kw)
+    n = 1000
+    k = np.arange(n)
+    w = 2 * np.pi * 60 * q.dt
+    d = np.array([q.reset(0)] + [q.step(0.0) for _ in range(n - 1)])
+    q0 = make_plant('magnetostrictive', disturbance_amplitude=0.0, **kw)
+    cols = []
+    for base in (np.sin(w * k), np.cos(w * k)):
+        q0.reset(0)
+        cols.append(np.array([0.0] + [q0.step(v) for v in base[:-1]]))
+    X = np.column_stack(cols)[200:]
+    c, *_ = np.linalg.lstsq(X, -d[200:], rcond=None)
+    amp = math.hypot(*c)
+    assert 3.0 <= amp <= 6.0
+    resid = d[200:] + X @ c
+    assert np.std(resid) < 0.01 * np.std(d)
+    # the same drive on the hysteretic plant cancels most of it too (identical actuators)
+    qh = make_plant('magnetostrictive', noise_std=0.0)
+    u = c[0] * np.sin(w * k) + c[1] * np.cos(w * k)
+    yh = np.array([qh.reset(0)] + [qh.step(v) for v in u[:-1]])
+    assert np.ptp(yh[200:]) < 0.3 * np.ptp(d)
