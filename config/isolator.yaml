@@ -10,11 +10,22 @@ plant:
     actuation_timeout_s: 1.0
     max_samples: 10000
     seed: 1
+    # first-mode force of unit amplitude on m1 (≈ 9.0 rms at y uncontrolled); sensor noise
+    # 0.05 rms ⇒ floor ≈ 45 dB. Actuator force limits ±100: the STR's u rings near the Nyquist
+    # rate (it cancels the ZOH sampling zero at ≈ −0.99; u rms ≈ 60, invisible at y) and
+    # limits of ±10 would cost ≈ 5 dB.
+    disturbance_amplitude: 1.0
+    noise_std: 0.05
+    u_min: -100.0
+    u_max: 100.0
 identifier:
   ros__parameters:
     algorithm: rls
     n: 11
     m: 11
+    delta: 1000.0
+    forgetting: 1.0
+    eta: 0.5
     scheme: A
     publish_every: 1
 str:
@@ -23,6 +34,15 @@ str:
     m: 11
     estimator: rls
     model_source: internal
+    # P(-1) = 1000 I, no forgetting (the paper). True b1 = 0.0062 (u→y after one sample), so
+    # |b1|_min = 1e-3 > 0 with sign +1; u limits = the actuator's. Measured (seed 1, 10000
+    # samples): 40.8 dB, floor 45.2 dB (paper: 40 dB).
+    delta: 1000.0
+    forgetting: 1.0
+    beta1_min: 0.001
+    beta1_sign: 1
+    u_min: -100.0
+    u_max: 100.0
 pdc:
   ros__parameters:
     n: 11

@@ -1,0 +1,294 @@
+"""Self-tuning regulator: control law, constraints, split form, validation, and the paper's
+experiments through :func:`anc_control.simulate` (issue 3, STR acceptance)."""
+import math
+import time
+
+import numpy as np
+import pytest
+
+from anc_control.armax import ArxIdentifier, ArxModel
+from anc_control.str import STR_PARAMETERS, SelfTuningRegulator
+
+# known minimum-phase ARX plant: A = 1 − 1.5q⁻¹ + 0.7q⁻², B = q⁻¹(1 + 0.5q⁻¹) (zero at −0.5)
+PLANT = np.array([1.5, -0.7, 1.0, 0.5])
+W_TONE = 0.3                                   # rad/sample
+
+
+class ArxLoop:
+    """Closed loop: y(k) = B/A u + (tone through b1/A), the tone entering with the actuation."""
+
+    def __init__(self, theta=PLANT, tone=1.0, phase=0.4, u_limit=math.inf):
+        self.theta = np.asarray(theta, dtype=float)
+        self.plant = ArxModel(2, 2)
+        self.dist = ArxModel(2, 2)
+        self.th_d = np.array([theta[0], theta[1], theta[2], 0.0])
+        self.tone, self.phase, self.u_limit = tone, phase, u_limit
+        self.k = 0
+        self.u_applied = 0.0
+
+    def output(self, u_prev):
+        """y(k) given the command u(k−1); applies the actuator limit first."""
+        self.u_applied = min(max(u_prev, -self.u_limit), self.u_limit)
+        w = self.tone * math.sin(W_TONE * (self.k - 1) + self.phase) if self.k else 0.0
+        d = self.dist.step(self.th_d, w)
+        x = self.plant.step(self.theta, self.u_applied)
+        self.k += 1
+        return x + d, d
+
+
+def run_loop(ctrl, samples, loop=None, pass_applied=True):
+    loop = loop or ArxLoop()
+    y = np.empty(samples)
+    d = np.empty(samples)
+    u = np.empty(samples)
+    uk = 0.0
+    for k in range(samples):
+        y[k], d[k] = loop.output(uk)
+        uk = ctrl.step(y[k], u_prev=loop.u_applied if pass_applied else None)
+        u[k] = uk
+    return y, d, u
+
+
+def tail_db(d, y, frac=0.1):
+    n = int(len(y) * frac)
+    return 20 * math.log10(np.sqrt(np.mean(d[-n:] ** 2)) / np.sqrt(np.mean(y[-n:] ** 2)))
+
+
+def test_plant_is_minimum_phase():
+    assert np.all(np.abs(np.roots(PLANT[2:])) < 1)
+    assert np.all(np.abs(np.roots([1, -PLANT[0], -PLANT[1]])) < 1)
+
+
+def test_str_rls_cancels_tone_by_60_db():
+    ctrl = SelfTuningRegulator(n=4, m=4, beta1_min=0.1, u_min=-50, u_max=50)
+    y, d, _ = run_loop(ctrl, 2000)
+    att = tail_db(d, y)
+    assert att >= 60.0, att
+    assert ctrl.diagnostics()['non_finite_output'] == 0
+
+
+def test_str_projection_cancels_tone():
+    ctrl = SelfTuningRegulator(n=4, m=4, estimator='projection', eta=0.5, beta1_min=0.1,
+                               u_min=-50, u_max=50)
+    y, d, _ = run_loop(ctrl, 5000)
+    assert tail_db(d, y) >= 60.0
+
+
+def test_underparameterised_str_does_not_cancel():
+    """n = m = 3 cannot hold plant (2) + tone (2) dynamics: the 60 dB above is not a given."""
+    ctrl = SelfTuningRegulator(n=3, m=3, beta1_min=0.1, u_min=-50, u_max=50)
+    y, d, _ = run_loop(ctrl, 2000)
+    assert tail_db(d, y) < 40.0
+
+
+def test_control_law_is_eq_9_with_known_theta():
+    n, m = 3, 4
+    theta = np.array([0.4, -0.2, 0.1, 2.0, 0.3, -0.6, 0.25])
+    ctrl = SelfTuningRegulator(n=n, m=m, u_min=-1e6, u_max=1e6)
+    ys = [0.5, -1.0, 2.0, 0.7]
+    us = [0.0, 1.5, -0.5, 3.0]           # u_prev at each step
+    for y, up in zip(ys, us, strict=True):
+        u = ctrl.step(y, u_prev=up, theta=theta)
+    # φ(k) = [y(k), y(k−1), y(k−2), u(k), u(k−1), u(k−2), u(k−3)]; solve φᵀθ = 0 for u(k)
+    expected = -(theta[0] * 0.7 + theta[1] * 2.0 + theta[2] * -1.0
+                 + theta[4] * 3.0 + theta[5] * -0.5 + theta[6] * 1.5) / theta[3]
+    assert u == pytest.approx(expected, rel=1e-14)
+
+
+def test_beta1_constraint_eqs_11_12():
+    theta = np.array([0.5, -0.01, 0.0])      # n=1, m=2: b1 = −0.01 has the wrong sign
+    ctrl = SelfTuningRegulator(n=1, m=2, beta1_min=0.2, beta1_sign=1, u_min=-100, u_max=100)
+    u = ctrl.step(1.0, u_prev=0.0, theta=theta)
+    assert u == pytest.approx(-0.5 / 0.2)
+    assert ctrl.diagnostics()['beta1_clamped'] == 1
+    neg = SelfTuningRegulator(n=1, m=2, beta1_min=0.2, beta1_sign=-1, u_min=-100, u_max=100)
+    assert neg.step(1.0, u_prev=0.0, theta=np.array([0.5, -0.5, 0.0])) == pytest.approx(1.0)
+    assert neg.diagnostics()['beta1_clamped'] == 0
+    assert neg.step(1.0, u_prev=0.0, theta=np.array([0.5, -0.1, 0.0])) == pytest.approx(2.5)
+    assert neg.diagnostics()['beta1_clamped'] == 1
+    # zero initial θ (the paper): b1 = 0 is clamped, the first output is 0
+    fresh = SelfTuningRegulator(n=2, m=2)
+    assert fresh.step(3.0) == 0.0
+    assert fresh.diagnostics()['beta1_clamped'] == 1
+
+
+def test_saturation_and_dither():
+    ctrl = SelfTuningRegulator(n=1, m=1, u_min=-2.0, u_max=3.0)
+    theta = np.array([1.0, 1.0])
+    assert ctrl.step(-10.0, theta=theta) == 3.0
+    assert ctrl.step(10.0, theta=theta) == -2.0
+    assert ctrl.diagnostics()['saturated'] == 2
+    assert ctrl.step(0.5, theta=theta, dither=0.25) == pytest.approx(-0.25)
+    assert ctrl.step(0.5, theta=theta, dither=10.0) == 3.0
+    assert ctrl.u_last == 3.0
+
+
+def test_u_prev_none_means_own_saturated_output():
+    a = SelfTuningRegulator(n=4, m=4, beta1_min=0.1, u_min=-5, u_max=5)
+    b = SelfTuningRegulator(n=4, m=4, beta1_min=0.1, u_min=-5, u_max=5)
+    loop_a, loop_b = ArxLoop(), ArxLoop()
+    ua = ub = 0.0
+    for _ in range(300):
+        ya, _ = loop_a.output(ua)
+        yb, _ = loop_b.output(ub)
+        ua = a.step(ya)                          # own last (saturated) output
+        ub = b.step(yb, u_prev=b.u_last)
+        assert ua == ub
+    assert a.diagnostics()['saturated'] > 0
+
+
+def test_regresses_on_the_applied_actuation():
+    """An actuator that clips harder than the STR's own limits: the estimator must see what was
+    applied, and then still identifies B and cancels; with its own outputs it is misled."""
+    good = SelfTuningRegulator(n=4, m=4, beta1_min=0.1, u_min=-50, u_max=50)
+    loop = ArxLoop(tone=1.0, u_limit=1.0)
+    y, d, u = run_loop(good, 3000, loop)
+    assert np.abs(u).max() > 1.0                    # the actuator did clip
+    assert good.identifier.model.u_history[0] == max(min(u[-2], 1.0), -1.0)
+    bad = SelfTuningRegulator(n=4, m=4, beta1_min=0.1, u_min=-50, u_max=50)
+    yb, db, _ = run_loop(bad, 3000, ArxLoop(tone=1.0, u_limit=1.0), pass_applied=False)
+    assert tail_db(d, y) >= 40.0
+    assert tail_db(d, y) > tail_db(db, yb) + 10.0
+
+
+def test_split_form_bit_identical_to_direct_form():
+    """Identifier (as the identifier node runs it) → θ → STR(theta=…) gives exactly the direct u."""
+    kw = dict(n=4, m=4, beta1_min=0.1, u_min=-2.0, u_max=2.0)
+    direct = SelfTuningRegulator(**kw)
+    split = SelfTuningRegulator(**kw)
+    ident = ArxIdentifier(4, 4, algorithm='rls', delta=1000.0)
+    loop = ArxLoop(u_limit=1.5)
+    uk = 0.0
+    for _ in range(1500):
+        yk, _ = loop.output(uk)
+        up = loop.u_applied
+        ident.update(yk, up)
+        u_split = split.step(yk, u_prev=up, theta=ident.theta)
+        uk = direct.step(yk, u_prev=up)
+        assert u_split == uk                       # bit-identical, not approximately
+    np.testing.assert_array_equal(direct.theta, ident.theta)
+    assert not split.theta.any()                   # split form: internal estimator untouched
+    dd, ds = direct.diagnostics(), split.diagnostics()
+    assert dd['saturated'] == ds['saturated'] > 0
+    assert dd['beta1_clamped'] == ds['beta1_clamped'] > 0
+
+
+@pytest.mark.parametrize('algorithm', ['rls', 'projection'])
+def test_split_form_projection_too(algorithm):
+    direct = SelfTuningRegulator(n=3, m=5, estimator=algorithm, eta=0.7, beta1_min=0.05)
+    split = SelfTuningRegulator(n=3, m=5, estimator=algorithm, eta=0.7, beta1_min=0.05)
+    ident = ArxIdentifier(3, 5, algorithm=algorithm, eta=0.7)
+    loop = ArxLoop()
+    uk = 0.0
+    for _ in range(500):
+        yk, _ = loop.output(uk)
+        ident.update(yk, loop.u_applied)
+        assert split.step(yk, loop.u_applied, theta=ident.theta) == \
+            (uk := direct.step(yk, loop.u_applied))
+
+
+def test_non_finite_y_is_safe_and_leaves_estimate():
+    ctrl = SelfTuningRegulator(n=4, m=4, beta1_min=0.1)
+    run_loop(ctrl, 400)
+    th, P = ctrl.theta, ctrl.identifier.estimator.covariance()
+    for bad in (float('nan'), float('inf'), -float('inf')):
+        assert ctrl.step(bad, u_prev=0.3) == 0.0
+        assert ctrl.u_last == 0.0
+    np.testing.assert_array_equal(ctrl.theta, th)
+    np.testing.assert_array_equal(ctrl.identifier.estimator.covariance(), P)
+    assert ctrl.diagnostics()['bad_samples'] == 3
+    assert np.isfinite(ctrl.step(0.1, u_prev=0.0))
+    assert np.isfinite(ctrl.identifier.model.regressor()).all()
+
+
+def test_non_finite_or_misshaped_external_theta():
+    ctrl = SelfTuningRegulator(n=2, m=2)
+    assert ctrl.step(1.0, theta=np.array([0.1, np.nan, 1.0, 0.0])) == 0.0
+    assert ctrl.diagnostics()['bad_theta'] == 1
+    with pytest.raises(ValueError, match='theta'):
+        ctrl.step(1.0, theta=np.zeros(3))
+
+
+def test_windup_guard_in_converged_loop_with_forgetting():
+    ctrl = SelfTuningRegulator(n=4, m=4, beta1_min=0.1, forgetting=0.98, trace_max=1e3)
+    y, d, _ = run_loop(ctrl, 4000)
+    assert ctrl.diagnostics()['trace_P'] <= 1e3 * (1 + 1e-9)
+    assert ctrl.diagnostics()['windup_events'] > 0
+    assert tail_db(d, y) >= 40.0
+
+
+@pytest.mark.parametrize('kwargs, name', [
+    ({'n': 0}, 'n'), ({'m': 0}, 'm'), ({'n': 1.5}, 'n'), ({'estimator': 'lms'}, 'algorithm'),
+    ({'delta': 0.0}, 'delta'), ({'delta': -3.0}, 'delta'), ({'eta': 0.0}, 'eta'),
+    ({'eta': 2.0}, 'eta'), ({'forgetting': 0.0}, 'forgetting'), ({'forgetting': 1.1}, 'forgetting'),
+    ({'beta1_min': 0.0}, 'beta1_min'), ({'beta1_min': -1.0}, 'beta1_min'),
+    ({'beta1_sign': 0}, 'beta1_sign'), ({'beta1_sign': 2}, 'beta1_sign'),
+    ({'beta1_sign': True}, 'beta1_sign'), ({'u_min': 1.0, 'u_max': 1.0}, 'u_min'),
+    ({'u_min': 2.0, 'u_max': -1.0}, 'u_min'), ({'u_min': float('nan')}, 'u_min'),
+])
+def test_invalid_settings_raise_naming_parameter(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        SelfTuningRegulator(**kwargs)
+    ctrl = SelfTuningRegulator(n=2, m=2)
+    before = ctrl.settings
+    with pytest.raises(ValueError, match=name):
+        ctrl.configure(**kwargs)
+    assert ctrl.settings == before
+
+
+def test_configure():
+    ctrl = SelfTuningRegulator(n=4, m=4, beta1_min=0.1)
+    run_loop(ctrl, 300)
+    th = ctrl.theta
+    with pytest.raises(ValueError, match='eta'):
+        ctrl.configure(n=6, u_max=3.0, eta=5.0)           # validated first: nothing applied
+    assert ctrl.n == 4 and ctrl.u_max == 10.0
+    np.testing.assert_array_equal(ctrl.theta, th)
+    with pytest.raises(ValueError, match='unknown'):
+        ctrl.configure(fir_length=3)
+    assert ctrl.configure(u_max=3.0, beta1_min=0.2, forgetting=0.99) is False
+    assert (ctrl.u_max, ctrl.beta1_min) == (3.0, 0.2)
+    assert ctrl.identifier.estimator.forgetting == 0.99
+    np.testing.assert_array_equal(ctrl.theta, th)
+    assert ctrl.configure(n=6, m=5) is True               # re-sized and reset
+    assert ctrl.theta.shape == (11,) and not ctrl.theta.any()
+    assert ctrl.configure(estimator='projection') is True
+    assert ctrl.settings['estimator'] == 'projection'
+    y, d, _ = run_loop(ctrl, 100)
+    assert np.isfinite(y).all()
+    assert set(ctrl.settings) == set(STR_PARAMETERS)
+
+
+def test_reset_restores_initial_behaviour():
+    ctrl = SelfTuningRegulator(n=4, m=4, beta1_min=0.1)
+    _, _, u1 = run_loop(ctrl, 200)
+    ctrl.reset()
+    assert ctrl.diagnostics()['samples'] == 0
+    _, _, u2 = run_loop(ctrl, 200)
+    np.testing.assert_array_equal(u1, u2)
+
+
+# -- the paper's experiments through simulate ------------------------------------------------
+
+def _simulate(experiment, samples, **sections):
+    from anc_control import simulate
+    t0 = time.perf_counter()
+    res = simulate({'experiment': experiment, 'controller': 'str', 'samples': samples, **sections})
+    return res, time.perf_counter() - t0
+
+
+def test_isolator_str_reaches_paper_level():
+    res, _ = _simulate('isolator', 10000)
+    m = res.metrics
+    assert m['attenuation_db'] >= 30.0, m
+    assert m['attenuation_db'] >= m['floor_db'] - 10.0, m
+    assert m['pp_final'] < 0.1 * m['pp_initial']
+    assert res.diagnostics['non_finite_output'] == 0
+
+
+@pytest.mark.slow
+def test_isolator_str_stable_10x_longer():
+    res, _ = _simulate('isolator', 100000)
+    m = res.metrics
+    assert m['attenuation_db'] >= 30.0, m
+    assert np.isfinite(res.y).all() and np.abs(res.y[-10000:]).max() < 0.1 * np.abs(res.y).max()
