@@ -1,9 +1,12 @@
 """Recursive parameter estimators over an arbitrary regressor: RLS (eqs 4–5) and projection (eq 18).
 
 Both estimate θ in the linear-in-parameters model ``y(t) = φ(t−1)ᵀ θ + e(t)`` one sample at a
-time. Per-sample work is level-2 BLAS in place on a Fortran-ordered covariance whose upper
-triangle is the only one kept (``dsymv`` + ``dsyr``), so an update of 200 parameters costs a few
-microseconds with one BLAS thread (see ``anc_control.blas_threads``).
+time. Per-sample work is level-2 BLAS in place (scipy.linalg.blas) on a Fortran-ordered covariance
+whose upper triangle is the only one kept (``dsymv`` + ``dsyr``; ``ddot``/``daxpy`` for θ), and
+forgetting and the windup guard scale P through one scalar factor, so an update of 200 parameters
+costs about 10 µs with one BLAS thread (limit it with ``threadpoolctl.threadpool_limits(1)`` or
+``OPENBLAS_NUM_THREADS=1``: threading a 200×200 level-2 operation only adds overhead). The results
+equal the textbook formulas to rounding (``test/test_bench.py``).
 """
 from __future__ import annotations
 
@@ -80,8 +83,35 @@ class RLS:
     def reset(self) -> None:
         """Back to θ = θ0, P = δ·I."""
         self.theta = self._theta0.copy()
-        self.P = np.asfortranarray(np.eye(self.n) * self.delta)
+        self.P = np.eye(self.n) * self.delta
         self._diag = np.arange(self.n) * (self.n + 1)
+
+    # The covariance is kept as ``P = _scale · _P`` so that forgetting (P ← P/λ) and the windup
+    # guard (P ← P·c) cost one scalar multiply instead of a pass over the n×n matrix. ``P`` (the
+    # property) folds the scale back in, so readers and writers of ``P`` see the true matrix.
+    @property
+    def P(self) -> np.ndarray:
+        """The covariance (Fortran order; only the upper triangle is maintained)."""
+        if self._scale != 1.0:
+            self._fold()
+        return self._P
+
+    @P.setter
+    def P(self, value) -> None:
+        value = np.asarray(value, dtype=np.float64)
+        if value.shape != (self.n, self.n):
+            raise ValueError(f'P must have shape ({self.n}, {self.n}), got {value.shape}')
+        self._P = np.array(value, dtype=np.float64, order='F', copy=True)
+        self._Pflat = self._P.ravel(order='F')      # a view: the diagonal is every (n+1)-th entry
+        self._ones = np.ones(self.n)
+        self._scale = 1.0
+
+    def _fold(self) -> None:
+        blas.dscal(self._scale, self._Pflat)
+        self._scale = 1.0
+
+    def _diag_sum(self) -> float:
+        return blas.ddot(self._Pflat, self._ones, n=self.n, incx=self.n + 1)
 
     def predict(self, phi) -> float:
         """One-step prediction ŷ = φᵀθ."""
@@ -89,7 +119,7 @@ class RLS:
 
     def trace(self) -> float:
         """trace(P)."""
-        return float(self.P.ravel(order='F')[self._diag].sum())
+        return self._scale * self._diag_sum()
 
     def covariance(self) -> np.ndarray:
         """The full symmetric covariance (a copy; internally only the upper triangle is kept)."""
@@ -102,24 +132,30 @@ class RLS:
         Raises ValueError (state untouched) for a non-finite φ or y.
         """
         phi = _check_finite_vector(phi, self.n)
-        y = float(y)
-        err = y - float(np.dot(phi, self.theta))
-        if not (math.isfinite(err) and np.isfinite(phi).all()):
+        theta = self.theta
+        # a finite φᵀθ implies a finite φ (inf·x and nan·x are never finite), so this one test
+        # covers φ and y without a pass over φ
+        err = float(y) - blas.ddot(phi, theta)
+        if not math.isfinite(err):
             raise ValueError('RLS.update: non-finite regressor or measurement')
         lam = self.forgetting
-        pphi = blas.dsymv(1.0, self.P, phi, lower=0)
-        denom = lam + float(np.dot(phi, pphi))
+        s = self._scale
+        pphi = blas.dsymv(s, self._P, phi, lower=0)
+        denom = lam + blas.ddot(phi, pphi)
         if not (denom > 0.0 and math.isfinite(denom)):
             self.skipped += 1
             return err
-        self.theta += pphi * (err / denom)
-        blas.dsyr(-1.0 / denom, pphi, lower=0, a=self.P, overwrite_a=1)
+        self.theta = blas.daxpy(pphi, theta, a=err / denom)   # in place for a contiguous θ
+        blas.dsyr(-1.0 / (denom * s), pphi, lower=0, a=self._P, overwrite_a=1)
         if lam != 1.0:
-            self.P *= 1.0 / lam
-        tr = self.trace()
+            s /= lam
+        tr = s * self._diag_sum()
         if tr > self.trace_max:
-            self.P *= self.trace_max / tr
+            s *= self.trace_max / tr
             self.windup_events += 1
+        self._scale = s
+        if not (1e-100 < s < 1e100):
+            self._fold()
         return err
 
 
@@ -165,10 +201,10 @@ class Projection:
     def update(self, phi, y: float) -> float:
         """Update with φ(t−1) and y(t); returns the a-priori error. ValueError on non-finite input."""
         phi = _check_finite_vector(phi, self.n)
-        err = float(y) - float(np.dot(phi, self.theta))
-        if not (math.isfinite(err) and np.isfinite(phi).all()):
+        err = float(y) - blas.ddot(phi, self.theta)
+        if not math.isfinite(err):      # finite φᵀθ ⇒ finite φ (see RLS.update)
             raise ValueError('Projection.update: non-finite regressor or measurement')
-        self.theta += phi * (self.eta * err / (self.c + float(np.dot(phi, phi))))
+        self.theta = blas.daxpy(phi, self.theta, a=self.eta * err / (self.c + blas.ddot(phi, phi)))
         return err
 
 

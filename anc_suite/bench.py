@@ -1,0 +1,224 @@
+"""``anc bench [--quick] [--json FILE]``: the benchmark suite (SPEC §9, issue 6).
+
+Cases (median µs per sample over ≥ 2000 timed samples after warm-up; peers on the same data in the
+same run; everything with one BLAS thread, via threadpoolctl):
+
+* ``rls-200``, ``numpy-naive-rls-200``, ``padasip-rls-200`` — one RLS update, 200 parameters.
+* ``str-duct``, ``str-duct-rls``, ``pdc-duct``, ``str-isolator``, ``pdc-isolator-B``,
+  ``str-magnetostrictive`` — one controller step including its estimator, on recorded plant data.
+* ``rclpy-pingpong``, ``graph-isolator-str`` — round trips/s of a bare two-node ping-pong and
+  samples/s through the in-process node graph, on the same executor kind.
+* ``realtime-2khz``, ``realtime-3khz`` — late fraction, plant and STR in separate processes.
+
+A case whose component has not landed records ``"skipped"`` with the reason, a case that fails
+records ``"error"``; neither ever carries a number. The JSON also holds the machine (CPU, cores,
+BLAS and its threads, versions, load average at start and end) and every target with whether it
+was met.
+"""
+from __future__ import annotations
+
+import fnmatch
+import json
+import sys
+import time
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+
+from anc_suite.bench_cases import CONTROLLER_CASES, BenchSettings, run_controller_case, run_rls_group
+from anc_suite.bench_timing import SkipCase, load_average, machine_info
+
+__all__ = ['CASE_NAMES', 'TARGETS', 'register', 'run_bench', 'evaluate_targets']
+
+#: (group of case names, runner(settings) -> list of case dicts), in run order
+GROUPS: list[tuple[tuple[str, ...], Callable[[BenchSettings], list[dict]]]] = [
+    (('rls-200', 'numpy-naive-rls-200', 'padasip-rls-200'), run_rls_group),
+]
+for _name in CONTROLLER_CASES:
+    GROUPS.append(((_name,), lambda s, _n=_name: [run_controller_case(_n, s)]))
+
+
+def _pingpong(s: BenchSettings) -> list[dict]:
+    from anc_suite.bench_ros import run_pingpong
+    return [run_pingpong(s.pingpong_round_trips)]
+
+
+def _graph(s: BenchSettings) -> list[dict]:
+    from anc_suite.bench_ros import run_graph
+    return [run_graph(s.graph_samples)]
+
+
+def _realtime(rate_hz: int) -> Callable[[BenchSettings], list[dict]]:
+    def run(s: BenchSettings) -> list[dict]:
+        from anc_suite.bench_ros import run_realtime
+        return [run_realtime(f'realtime-{rate_hz // 1000}khz', rate_hz, s.realtime_s)]
+    return run
+
+
+GROUPS += [
+    (('rclpy-pingpong',), _pingpong),
+    (('graph-isolator-str',), _graph),
+    (('realtime-2khz',), _realtime(2000)),
+    (('realtime-3khz',), _realtime(3000)),
+]
+
+CASE_NAMES: tuple[str, ...] = tuple(n for names, _ in GROUPS for n in names)
+
+#: id, description, how to compute the value from {name: case}, comparison, threshold
+TARGETS = [
+    ('rls-200-us', 'rls-200 <= 15 us per update', ('rls-200', 'us_per_sample'), '<=', 15.0),
+    ('rls-200-vs-padasip', 'rls-200 >= 40x faster than padasip-rls-200',
+     ('ratio', 'padasip-rls-200', 'rls-200'), '>=', 40.0),
+    ('rls-200-vs-numpy-naive', 'rls-200 >= 4x faster than numpy-naive-rls-200',
+     ('ratio', 'numpy-naive-rls-200', 'rls-200'), '>=', 4.0),
+    ('str-duct-rls-us', 'str-duct-rls <= 30 us per sample', ('str-duct-rls', 'us_per_sample'), '<=', 30.0),
+    ('pdc-duct-us', 'pdc-duct <= 60 us per sample', ('pdc-duct', 'us_per_sample'), '<=', 60.0),
+    ('graph-rate', 'graph-isolator-str >= 8000 samples/s',
+     ('graph-isolator-str', 'samples_per_s'), '>=', 8000.0),
+    ('graph-vs-pingpong', 'graph-isolator-str >= 0.2 x rclpy-pingpong round trips/s',
+     ('rate_ratio', 'graph-isolator-str', 'rclpy-pingpong'), '>=', 0.2),
+    ('realtime-2khz-late', 'realtime-2khz late fraction <= 0.5 %',
+     ('realtime-2khz', 'late_fraction'), '<=', 0.005),
+    ('realtime-3khz-measured', 'realtime-3khz late fraction measured and reported',
+     ('realtime-3khz', 'late_fraction'), 'measured', None),
+]
+
+
+def _value(spec, cases: dict) -> float | None:
+    def get(name, key):
+        v = cases.get(name, {}).get(key)
+        return None if v is None else float(v)
+    if spec[0] == 'ratio':          # how many times faster: peer µs / ours µs
+        a, b = get(spec[1], 'us_per_sample'), get(spec[2], 'us_per_sample')
+        return None if a is None or b is None or b <= 0 else a / b
+    if spec[0] == 'rate_ratio':
+        a, b = get(spec[1], 'samples_per_s'), get(spec[2], 'round_trips_per_s')
+        return None if a is None or b is None or b <= 0 else a / b
+    return get(*spec)
+
+
+def evaluate_targets(case_list: list[dict]) -> list[dict]:
+    """Each target with its measured value and ``met`` (None when a case it needs did not run)."""
+    cases = {c['name']: c for c in case_list}
+    out = []
+    for tid, text, spec, op, threshold in TARGETS:
+        value = _value(spec, cases)
+        if value is None:
+            met = None                      # the case did not run (not selected, skipped, error)
+        elif op == 'measured':
+            met = True
+        else:
+            met = value <= threshold if op == '<=' else value >= threshold
+        out.append({'id': tid, 'target': text, 'op': op, 'threshold': threshold,
+                    'value': value, 'met': met})
+    return out
+
+
+def _select(patterns: list[str] | None) -> list[str]:
+    if not patterns:
+        return list(CASE_NAMES)
+    chosen = []
+    for pat in patterns:
+        hits = [n for n in CASE_NAMES if fnmatch.fnmatchcase(n, pat)]
+        if not hits:
+            from anc_suite.cli import CliError
+            raise CliError(f'bench: no case matches {pat!r}; cases: {", ".join(CASE_NAMES)}')
+        chosen += [h for h in hits if h not in chosen]
+    return chosen
+
+
+def _fmt(case: dict) -> str:
+    name = case['name']
+    if 'skipped' in case:
+        return f'{name:24s} skipped: {case["skipped"]}'
+    if 'error' in case:
+        return f'{name:24s} ERROR: {case["error"]}'
+    parts = []
+    if case.get('us_per_sample') is not None:
+        parts.append(f'{case["us_per_sample"]:10.2f} us/sample (median)')
+    for key, fmt in (('samples_per_s', '{:,.0f} samples/s'), ('round_trips_per_s', '{:,.0f} round trips/s'),
+                     ('late_fraction', 'late {:.3%}'), ('realtime_factor', 'RT factor {:.0f}')):
+        if case.get(key) is not None:
+            parts.append(fmt.format(case[key]))
+    return f'{name:24s} ' + ', '.join(parts)
+
+
+def run_bench(quick: bool = False, cases: list[str] | None = None, out=sys.stdout,
+              settings: BenchSettings | None = None) -> dict:
+    """Run the selected cases (default: all) and return the JSON document as a dict."""
+    from threadpoolctl import threadpool_limits
+
+    selected = _select(cases)
+    s = settings or BenchSettings.make(quick)
+    machine = machine_info()
+    results: list[dict] = []
+    t_start = time.monotonic()
+    with threadpool_limits(limits=1):
+        machine['blas_during_bench'] = [{'library': b['library'], 'num_threads': b['num_threads']}
+                                        for b in machine_info()['blas']]
+        for names, runner in GROUPS:
+            wanted = [n for n in names if n in selected]
+            if not wanted:
+                continue
+            try:
+                group = runner(s)
+            except SkipCase as exc:
+                group = [{'name': n, 'us_per_sample': None, 'skipped': str(exc)} for n in names]
+            except Exception as exc:  # noqa: BLE001 - a failing case is recorded, the rest still run
+                tb = traceback.format_exc(limit=3)
+                group = [{'name': n, 'us_per_sample': None,
+                          'error': f'{type(exc).__name__}: {exc}', 'traceback': tb} for n in names]
+            for case in group:
+                if case['name'] in wanted:
+                    results.append(case)
+                    print(_fmt(case), file=out, flush=True)
+    machine['load_average_end'] = load_average()
+    order = {n: i for i, n in enumerate(CASE_NAMES)}
+    results.sort(key=lambda c: order[c['name']])
+    doc = {'cases': results, 'targets': evaluate_targets(results), 'machine': machine,
+           'settings': {'quick': s.quick, 'samples': s.samples, 'warmup': s.warmup,
+                        'graph_samples': s.graph_samples, 'pingpong_round_trips': s.pingpong_round_trips,
+                        'realtime_s': s.realtime_s, 'seed': s.seed, 'blas_threads': 1,
+                        'statistic': 'median over timed samples; peers interleaved in blocks of 250'},
+           'wall_time_s': round(time.monotonic() - t_start, 2),
+           'command': 'anc bench' + (' --quick' if s.quick else '')}
+    return doc
+
+
+def _cmd(args) -> int:
+    if args.list:
+        for name in CASE_NAMES:
+            print(name)
+        return 0
+    doc = run_bench(quick=args.quick, cases=args.case)
+    if args.json:
+        path = Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        doc['command'] += f' --json {args.json}'
+        path.write_text(json.dumps(doc, indent=2) + '\n', encoding='utf-8')
+    measured = [t for t in doc['targets'] if t['met'] is not None]
+    met = sum(1 for t in measured if t['met'])
+    print(f'targets met: {met}/{len(measured)} measured ({len(doc["targets"])} in all); '
+          f'load average {doc["machine"]["load_average_start"]} -> {doc["machine"]["load_average_end"]}')
+    for t in doc['targets']:
+        if t['met'] is False:
+            shown = 'nothing' if t['value'] is None else f'{t["value"]:.4g}'
+            print(f'  NOT MET: {t["target"]} (measured {shown})')
+    if args.json:
+        print(f'wrote {args.json}')
+    return 1 if any('error' in c for c in doc['cases']) else 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        'bench', help='run the benchmark suite (SPEC §9)',
+        description='Benchmarks: per-sample cost of the estimators and controllers (against numpy and '
+                    'padasip peers), node-graph throughput against an rclpy ping-pong, and realtime '
+                    'late fractions across processes. Exit status 1 if a case failed.')
+    p.add_argument('--quick', action='store_true',
+                   help='fewer samples and 2 s realtime runs (a smoke test, not figures to quote)')
+    p.add_argument('--json', metavar='FILE', help='write the results as JSON to FILE')
+    p.add_argument('--case', action='append', metavar='PATTERN',
+                   help='run only the cases matching this glob (repeatable); see --list')
+    p.add_argument('--list', action='store_true', help='list the case names and exit')
+    p.set_defaults(func=_cmd)
