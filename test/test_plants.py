@@ -208,7 +208,7 @@ def test_amplifier_limits_and_bad_input(name):
 
 
 SCHEDULE_PARAM = {'isolator': ('k2', 2.0), 'magnetostrictive': ('disturbance_amplitude', 0.0),
-                  'duct': ('reflection_end', 0.0)}
+                  'duct': ('mic_sensitivity_v_per_pa', 0.2)}
 
 
 @plants_param
@@ -425,3 +425,142 @@ def test_magnetostrictive_upper_actuator_can_cancel_within_limits():
     u = c[0] * np.sin(w * k) + c[1] * np.cos(w * k)
     yh = np.array([qh.reset(0)] + [qh.step(v) for v in u[:-1]])
     assert np.ptp(yh[200:]) < 0.3 * np.ptp(d)
+
+
+# ------------------------------------------------------------------------------------------
+# duct
+
+C_AIR, FS_DUCT = 343.0, 3000.0
+
+
+def test_duct_calibration_amplitude_and_authority():
+    q = make_plant('duct')
+    assert q.dt == 1 / 3000 and q.period_samples == 25
+    y = np.array([q.reset(1)] + [q.step(0.0) for _ in range(3000)])
+    assert 0.5 * np.ptp(y) == pytest.approx(1.125, rel=0.02)
+    qn = make_plant('duct', noise_std=0.0)
+    d = np.array([qn.reset(0)] + [qn.step(0.0) for _ in range(3000)])
+    assert 0.5 * np.ptp(d) == pytest.approx(1.125, rel=0.002)
+    assert 0.5 * np.ptp(d[:26]) == pytest.approx(1.125, rel=0.002)   # steady from the start
+    # least-squares 120 Hz drive that cancels it: |u| of order 1 V, residual tiny (linear plant)
+    q0 = make_plant('duct', noise_std=0.0, disturbance_amplitude=0.0)
+    k = np.arange(d.size)
+    w = 2 * np.pi * 120 / FS_DUCT
+    cols = []
+    for base in (np.sin(w * k), np.cos(w * k)):
+        q0.reset(0)
+        cols.append(np.array([0.0] + [q0.step(v) for v in base[:-1]]))
+    X = np.column_stack(cols)[600:]
+    c, *_ = np.linalg.lstsq(X, -d[600:], rcond=None)
+    assert 0.3 < math.hypot(*c) < 3.0
+    assert np.std(d[600:] + X @ c) < 0.01 * np.std(d)
+
+
+def test_duct_mode_frequencies_match_analytic():
+    n_sec = 22
+    L = n_sec * C_AIR / FS_DUCT
+    for r_end, expected in [(-0.5, (2 * np.arange(1, 6) - 1) * C_AIR / (4 * L)),   # closed–open
+                            (0.7, np.arange(1, 6) * C_AIR / (2 * L))]:           # closed–closed
+        q = make_plant('duct', reflection_end=r_end)
+        assert q.length_m == pytest.approx(L)
+        ev = q.waveguide_eigenvalues()
+        f = np.sort(np.angle(ev[np.abs(ev) > 1e-6])) * FS_DUCT / (2 * np.pi)
+        f = f[f > 1.0]
+        np.testing.assert_allclose(f[:5], expected, atol=1e-6)
+        np.testing.assert_allclose(q.mode_frequencies(5), expected, rtol=1e-12)
+
+
+def test_duct_resonances_from_impulse_response_spectrum():
+    q = make_plant('duct', reflection_start=0.99, reflection_end=-0.99, loss_db_per_m=0.0,
+                   primary_node=3, mic_node=20)
+    h = q.acoustic_impulse_response(2 ** 15, source='primary')
+    H = np.abs(np.fft.rfft(h, 2 ** 18))
+    f = np.fft.rfftfreq(2 ** 18, 1 / FS_DUCT)
+    band = f < 400
+    Hb, fb = H[band], f[band]
+    peaks = fb[1:-1][(Hb[1:-1] > Hb[:-2]) & (Hb[1:-1] > Hb[2:]) & (Hb[1:-1] > 5 * np.median(Hb))]
+    L = 22 * C_AIR / FS_DUCT
+    expected = (2 * np.arange(1, 7) - 1) * C_AIR / (4 * L)
+    expected = expected[expected < 400]
+    assert len(peaks) == len(expected)
+    np.testing.assert_allclose(peaks, expected, atol=0.1)
+
+
+def test_duct_propagation_delay_first_arrival():
+    q = make_plant('duct', primary_node=1, secondary_node=10, mic_node=16)
+    dx = C_AIR / FS_DUCT
+    for src, node in (('primary', 1), ('secondary', 10)):
+        delay = int(round(abs(16 - node) * dx / C_AIR * FS_DUCT))
+        h = q.acoustic_impulse_response(200, source=src)
+        first = int(np.flatnonzero(np.abs(h) > 0)[0])
+        assert first == 1 + delay
+        assert h[first] == pytest.approx(0.5 * 10 ** (-0.05 * delay * dx / 20))
+    # the full u→y path (DAC, low-pass, speaker, duct, microphone) by simulation
+    q0 = make_plant('duct', primary_node=1, secondary_node=10, mic_node=16, noise_std=0.0,
+                    disturbance_amplitude=0.0)
+    q0.reset(0)
+    h = np.array([0.0, q0.step(1.0)] + [q0.step(0.0) for _ in range(100)])
+    assert np.all(h[:7] == 0.0) and abs(h[7]) > 1e-4
+    # colocated default: the response starts at the first sample (β1 ≠ 0)
+    hd = make_plant('duct').impulse_response(200)
+    assert abs(hd[1]) > 0.05 * np.max(np.abs(hd))
+
+
+@pytest.mark.filterwarnings('ignore::scipy.signal.BadCoefficients')
+def test_duct_electroacoustic_chain_vs_cont2discrete():
+    """Anechoic, lossless duct, mic at the secondary: u→y = S·(ZOH of low-pass·speaker)/2·2."""
+    q = make_plant('duct', reflection_start=0.0, reflection_end=0.0, loss_db_per_m=0.0,
+                   noise_std=0.0, disturbance_amplitude=0.0)
+    wc, ws, Q, K, S = 2 * np.pi * 300, 2 * np.pi * 80, 0.7, 10.0, 0.10711
+    bl, al = signal.butter(2, wc, analog=True)
+    num = np.polymul(bl, [K * ws / Q, 0.0])
+    den = np.polymul(al, [1.0, ws / Q, ws ** 2])
+    dsys = signal.cont2discrete((num, den), 1 / FS_DUCT, method='zoh')
+    n = 300
+    _, h_ref = signal.dimpulse((np.squeeze(dsys[0]), dsys[1], 1 / FS_DUCT), n=n)
+    # a point source injects e/2 each way; the microphone at the source sees r + l = e
+    np.testing.assert_allclose(q.impulse_response(n), S * h_ref[0][:, 0], atol=1e-12)
+
+
+def test_duct_exact_tone_integration():
+    """Anechoic duct: steady mic signal = S·A·½·|G_spk(jω)| delayed by the travel time."""
+    A, phi = 0.8, 0.4
+    q = make_plant('duct', reflection_start=0.0, reflection_end=0.0, loss_db_per_m=0.0,
+                   noise_std=0.0, disturbance_amplitude=A, disturbance_phase=phi)
+    ws, Q, K, S, w = 2 * np.pi * 80, 0.7, 10.0, 0.10711, 2 * np.pi * 120
+    G = K * (ws / Q) * 1j * w / ((1j * w) ** 2 + (ws / Q) * 1j * w + ws ** 2)
+    D = 16 - 1
+    t = np.arange(400) / FS_DUCT
+    expected = 0.5 * S * A * np.imag(G * np.exp(1j * (w * (t - D / FS_DUCT) + phi)))
+    d = np.array([q.reset(0)] + [q.step(0.0) for _ in range(399)])
+    np.testing.assert_allclose(d, expected, atol=1e-9)
+    q = make_plant('duct', reflection_start=0.0, reflection_end=0.0, loss_db_per_m=0.0,
+                   noise_std=0.0, disturbance_amplitude=A, disturbance_phase=phi, steady_start=False)
+    d = np.array([q.reset(0)] + [q.step(0.0) for _ in range(999)])
+    t = np.arange(1000) / FS_DUCT
+    expected = 0.5 * S * A * np.imag(G * np.exp(1j * (w * (t - D / FS_DUCT) + phi)))
+    assert np.all(d[:D + 1] == 0.0)                               # nothing before the wave arrives
+    np.testing.assert_allclose(d[600:], expected[600:], atol=1e-6)  # speaker transient has decayed
+
+
+def test_duct_response_length_fits_the_controller_models():
+    h = make_plant('duct').impulse_response(3000)
+    e = np.cumsum(h ** 2) / np.sum(h ** 2)
+    assert e[150] > 0.9
+
+
+@pytest.mark.parametrize('form', ['dicts', 'flat'])
+def test_duct_reflection_change_is_heard_after_the_travel_time(form):
+    """A jump of the far-end reflection at k0 reaches the mic (node 16 of 22) 6 samples later."""
+    k0 = 40
+    t = k0 / FS_DUCT
+    if form == 'dicts':
+        q = make_plant('duct', noise_std=0.0, schedule=[{'t': t, 'param': 'reflection_end', 'value': 0.0}])
+    else:
+        q = make_plant('duct', noise_std=0.0, schedule_param=['reflection_end'], schedule_time_s=[t],
+                       schedule_value=[0.0])
+    base = make_plant('duct', noise_std=0.0)
+    y = [q.reset(0)] + [q.step(0.0) for _ in range(80)]
+    ref = [base.reset(0)] + [base.step(0.0) for _ in range(80)]
+    np.testing.assert_array_equal(y[:k0 + 7], ref[:k0 + 7])
+    assert abs(y[k0 + 7] - ref[k0 + 7]) > 1e-4

@@ -1,0 +1,263 @@
+"""1-D acoustic duct with primary and secondary loudspeakers and a microphone (Shaw §6, Fig. 15).
+
+Digital-waveguide model at fs = 3 kHz. Plane waves travel c/fs = 0.1143 m per sample (c = 343
+m/s), so a duct of ``n_sections`` = N sections is L = N·c/fs long and every position is a node
+i = 0..N of that grid (integer delays, no fractional-delay interpolation). The pressure at node
+i is p_i = r_i + l_i (right- and left-going waves). Per sample::
+
+    r_i(k+1) = g·r_{i−1}(k)  (i ≥ 1),          l_i(k+1) = g·l_{i+1}(k)  (i ≤ N−1)
+    r_0(k+1) = R_0·l_0(k+1),                   l_N(k+1) = R_N·r_N(k+1)
+    a source at node s adds e(k+1)/2 to r_s and to l_s (a point source radiates both ways)
+
+with the propagation loss g = 10^(−α·Δx/20) per section and the end reflection coefficients
+R_0 (``reflection_start``, the closed end behind the primary speaker) and R_N
+(``reflection_end``, the far end). The duct's modes are where R_0 R_N g^{2N} e^{−jω·2N/fs} is
+real and positive: for R_0 > 0 > R_N, f_n = (2n−1)·c/(4L); for R_0, R_N > 0, f_n = n·c/(2L).
+
+Loudspeakers (electro-acoustic mass–spring–damper; drive voltage → injected pressure)::
+
+    G_spk(s) = K · (ω_s/Q) s / (s² + (ω_s/Q) s + ω_s²)          (K = peak gain, Pa/V, at f_s)
+
+The secondary speaker is driven by u through the DAC (zero-order hold) and a 2nd-order
+Butterworth low-pass (cut-off ``lowpass_cutoff_hz`` = 300 Hz); the continuous chain
+ZOH → low-pass → speaker is discretised exactly and its output sampled at the sample instants.
+The primary speaker is driven by the tone A·sin(2π·120 t + φ) (V), integrated exactly (harmonic
+oscillator state). The microphone gives y = S_mic·p_mic (V).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import expm
+
+from .base import LinearPlant, Param
+
+__all__ = ['DuctPlant', 'SOUND_SPEED', 'waveguide_matrix']
+
+SOUND_SPEED = 343.0  # m/s (air at 20 °C)
+
+
+def waveguide_matrix(n: int, r0: float, rn: float, g: float) -> np.ndarray:
+    """Transition matrix of the waveguide state [r_0..r_N, l_0..l_N] (size 2N+2)."""
+    size = 2 * (n + 1)
+    W = np.zeros((size, size))
+    R = lambda i: i          # noqa: E731  index of r_i
+    L = lambda i: n + 1 + i  # noqa: E731  index of l_i
+    for i in range(1, n + 1):
+        W[R(i), R(i - 1)] = g
+    for i in range(0, n):
+        W[L(i), L(i + 1)] = g
+    W[R(0), L(1)] = r0 * g
+    W[L(n), R(n - 1)] = rn * g
+    return W
+
+
+def _speaker(fs_hz: float, q: float, k: float):
+    """State space (A, B, C) of K·(ω/Q)s/(s² + (ω/Q)s + ω²)."""
+    w = 2 * math.pi * fs_hz
+    A = np.array([[0.0, 1.0], [-w * w, -w / q]])
+    B = np.array([0.0, 1.0])
+    C = np.array([0.0, k * w / q])
+    return A, B, C
+
+
+def _butter2(fc_hz: float):
+    """State space (A, B, C) of the analog 2nd-order Butterworth low-pass ω²/(s² + √2 ω s + ω²)."""
+    w = 2 * math.pi * fc_hz
+    A = np.array([[0.0, 1.0], [-w * w, -math.sqrt(2.0) * w]])
+    B = np.array([0.0, 1.0])
+    C = np.array([w * w, 0.0])
+    return A, B, C
+
+
+class DuctPlant(LinearPlant):
+    """1-D acoustic duct, digital waveguide at fs = 3 kHz (paper §6).
+
+    Parameters (keyword; see docs/plants.md)
+    ----------
+    n_sections : int in [4, 400]
+        Duct length in sections of c/fs = 0.1143 m (default 22 → L = 2.515 m).
+    primary_node, secondary_node : int in [1, n_sections − 1]
+        Speaker positions (nodes; default 1 and 16 → 0.114 m and 1.829 m from the closed end).
+    mic_node : int in [0, n_sections]
+        Microphone position (default 16: at the secondary speaker, 1.829 m).
+    reflection_start : float in [−1, 1]
+        Pressure reflection coefficient of the end at node 0 (default 0.9, closed end).
+    reflection_end : float in [−1, 1]
+        Reflection coefficient of the far end (default −0.5: open end into an absorbing
+        termination).
+    loss_db_per_m : float in [0, 10]
+        Plane-wave propagation loss (default 0.05 dB/m).
+    speaker_fs_hz : float in (0, 1500)
+        Resonance of both loudspeakers (default 80 Hz).
+    speaker_q : float in (0, 100]
+        Total Q of both loudspeakers (default 0.7).
+    primary_gain_pa_per_v, secondary_gain_pa_per_v : float in (0, 1e6]
+        Peak injected pressure per volt (default 10 Pa/V each).
+    lowpass_cutoff_hz : float in (0, 1500)
+        Cut-off of the 2nd-order Butterworth smoothing filter after the DAC (default 300 Hz).
+    mic_sensitivity_v_per_pa : float in (0, 1e6]
+        Microphone + preamplifier sensitivity (default 0.10711 V/Pa, calibrated so that the
+        default uncontrolled microphone amplitude is 1.125 V).
+    disturbance_amplitude : float in [0, 1e9]
+        Primary speaker drive amplitude, V (default 1.0).
+    disturbance_frequency_hz : float in (0, 1500)
+        Tone frequency (default 120 Hz).
+    noise_std : float in [0, 1e9]
+        Microphone noise, V (default 0.005).
+    u_min, u_max : float
+        DAC/amplifier limits on u, V (default −5, 5).
+    seed, steady_start, disturbance_phase, schedule…
+        As for every plant (:mod:`anc_plants.base`). Schedulable: reflection_start,
+        reflection_end, loss_db_per_m, speaker_fs_hz, speaker_q, the gains, lowpass_cutoff_hz,
+        mic_sensitivity_v_per_pa, disturbance_amplitude, disturbance_frequency_hz, noise_std
+        (the geometry is fixed).
+    """
+
+    name = 'duct'
+    dt = 1.0 / 3000.0
+    PARAMS = {
+        'n_sections': Param(22, 4, 400, kind=int, schedulable=False, doc='duct length in sections'),
+        'primary_node': Param(1, 1, 399, kind=int, schedulable=False, doc='primary speaker node'),
+        'secondary_node': Param(16, 1, 399, kind=int, schedulable=False, doc='secondary speaker node'),
+        'mic_node': Param(16, 0, 400, kind=int, schedulable=False, doc='microphone node'),
+        'reflection_start': Param(0.9, -1.0, 1.0, doc='reflection coefficient at node 0'),
+        'reflection_end': Param(-0.5, -1.0, 1.0, doc='reflection coefficient at node N'),
+        'loss_db_per_m': Param(0.05, 0.0, 10.0, unit='dB/m', doc='propagation loss'),
+        'speaker_fs_hz': Param(80.0, 0.0, 1500.0, lo_open=True, hi_open=True, unit='Hz',
+                               doc='loudspeaker resonance'),
+        'speaker_q': Param(0.7, 0.0, 100.0, lo_open=True, doc='loudspeaker total Q'),
+        'primary_gain_pa_per_v': Param(10.0, 0.0, 1e6, lo_open=True, unit='Pa/V',
+                                       doc='primary speaker peak pressure per volt'),
+        'secondary_gain_pa_per_v': Param(10.0, 0.0, 1e6, lo_open=True, unit='Pa/V',
+                                         doc='secondary speaker peak pressure per volt'),
+        'lowpass_cutoff_hz': Param(300.0, 0.0, 1500.0, lo_open=True, hi_open=True, unit='Hz',
+                                   doc='cut-off of the Butterworth low-pass after the DAC'),
+        'mic_sensitivity_v_per_pa': Param(0.10711, 0.0, 1e6, lo_open=True, unit='V/Pa',
+                                          doc='microphone sensitivity'),
+    }
+    COMMON_DEFAULTS = {'disturbance_amplitude': 1.0, 'disturbance_frequency_hz': 120.0,
+                       'noise_std': 0.005, 'u_min': -5.0, 'u_max': 5.0}
+
+    def _validate(self, values: dict) -> None:
+        super()._validate(values)
+        n = values['n_sections']
+        for key in ('primary_node', 'secondary_node'):
+            if not 1 <= values[key] <= n - 1:
+                raise ValueError(f'{key} must be an integer in [1, n_sections − 1 = {n - 1}], '
+                                 f'got {values[key]!r}')
+        if not 0 <= values['mic_node'] <= n:
+            raise ValueError(f"mic_node must be an integer in [0, n_sections = {n}], "
+                             f"got {values['mic_node']!r}")
+
+    @property
+    def section_length_m(self) -> float:
+        """Δx = c/fs (m)."""
+        return SOUND_SPEED * self.dt
+
+    @property
+    def length_m(self) -> float:
+        return self.params['n_sections'] * self.section_length_m
+
+    def mode_frequencies(self, n_modes: int = 10) -> np.ndarray:
+        """Analytic resonance frequencies (Hz) of the duct for its length and end conditions."""
+        p = self.params
+        c_over = SOUND_SPEED / self.length_m
+        prod = p['reflection_start'] * p['reflection_end']
+        if prod == 0.0:
+            return np.array([])
+        n = np.arange(1, n_modes + 1)
+        return (2 * n - 1) * c_over / 4 if prod < 0 else n * c_over / 2
+
+    def _waveguide(self):
+        p = self.params
+        n = p['n_sections']
+        g = 10.0 ** (-p['loss_db_per_m'] * self.section_length_m / 20.0)
+        W = waveguide_matrix(n, p['reflection_start'], p['reflection_end'], g)
+        return W, n
+
+    def _node_vectors(self, n):
+        size = 2 * (n + 1)
+
+        def inj(s):
+            b = np.zeros(size)
+            b[s] = 0.5
+            b[n + 1 + s] = 0.5
+            return b
+
+        m = self.params['mic_node']
+        c = np.zeros(size)
+        c[m] = 1.0
+        c[n + 1 + m] = 1.0
+        return inj, c
+
+    def _build_paths(self) -> None:
+        p = self.params
+        dt = self.dt
+        W, n = self._waveguide()
+        nw = W.shape[0]
+        inj, cmic = self._node_vectors(n)
+        smic = p['mic_sensitivity_v_per_pa']
+        # secondary chain: ZOH u → Butterworth → speaker, exact
+        Af, Bf, Cf = _butter2(p['lowpass_cutoff_hz'])
+        As, Bs, Cs = _speaker(p['speaker_fs_hz'], p['speaker_q'], p['secondary_gain_pa_per_v'])
+        Ac = np.zeros((4, 4))
+        Ac[:2, :2] = Af
+        Ac[2:, 2:] = As
+        Ac[2:, :2] = np.outer(Bs, Cf)
+        M = np.zeros((5, 5))
+        M[:4, :4] = Ac
+        M[:2, 4] = Bf
+        E = expm(M * dt)
+        Phc, Gac = E[:4, :4], E[:4, 4]
+        Cc = np.concatenate([np.zeros(2), Cs])
+        bs = inj(p['secondary_node'])
+        Au = np.zeros((nw + 4, nw + 4))
+        Au[:nw, :nw] = W
+        Au[:nw, nw:] = np.outer(bs, Cc @ Phc)
+        Au[nw:, nw:] = Phc
+        Bu = np.concatenate([bs * (Cc @ Gac), Gac])
+        self._Au, self._Bu = Au, Bu
+        self._Cu = np.concatenate([cmic * smic, np.zeros(4)])
+        # primary chain: tone (oscillator) → speaker, exact
+        Ap, Bp, Cp = _speaker(p['speaker_fs_hz'], p['speaker_q'], p['primary_gain_pa_per_v'])
+        w = 2 * math.pi * p['disturbance_frequency_hz']
+        Z = np.zeros((4, 4))
+        Z[:2, :2] = Ap
+        Z[:2, 2] = Bp * p['disturbance_amplitude']
+        Z[2, 3] = w
+        Z[3, 2] = -w
+        P = expm(Z * dt)
+        P[2:, :2] = 0.0
+        Cz = np.concatenate([Cp, np.zeros(2)])
+        bp = inj(p['primary_node'])
+        Ad = np.zeros((nw + 4, nw + 4))
+        Ad[:nw, :nw] = W
+        Ad[:nw, nw:] = np.outer(bp, Cz @ P)
+        Ad[nw:, nw:] = P
+        self._Ad = Ad
+        self._Cd = np.concatenate([cmic * smic, np.zeros(4)])
+        self._z_plant = list(range(nw + 2))
+        self._osc = [nw + 2, nw + 3]
+
+    def acoustic_impulse_response(self, n: int, source: str = 'secondary') -> np.ndarray:
+        """Pressure at the microphone (Pa) for a unit pressure injection e(1) = 1 at the source.
+
+        The waveguide alone (no speaker, filter or microphone dynamics); h[0] = 0.
+        """
+        if source not in ('primary', 'secondary'):
+            raise ValueError(f"source must be 'primary' or 'secondary', got {source!r}")
+        n = Param(1, 1, 10**7, kind=int).check('n', n)
+        W, nn = self._waveguide()
+        inj, cmic = self._node_vectors(nn)
+        x = inj(self.params[f'{source}_node'])
+        h = np.zeros(n)
+        for i in range(1, n):
+            h[i] = cmic @ x
+            x = W @ x
+        return h
+
+    def waveguide_eigenvalues(self) -> np.ndarray:
+        """Eigenvalues of the waveguide transition matrix (its poles in z)."""
+        return np.linalg.eigvals(self._waveguide()[0])
