@@ -131,10 +131,24 @@ def _require(module: str, attr: str, who: str) -> None:
         raise SkipCase(f'{module}.{attr} has not landed yet ({who})')
 
 
+def _require_plant(experiment: str) -> None:
+    _require('anc_plants', 'make_plant', 'issue 2')
+    import anc_plants
+    module = f'anc_plants.{experiment}'
+    try:
+        anc_plants.plant_class(experiment)
+    except ModuleNotFoundError as exc:
+        if exc.name is not None and module.startswith(exc.name):
+            raise SkipCase(f'{module} has not landed yet (issue 2)') from None
+        raise
+    except AttributeError:
+        raise SkipCase(f'{module} has not landed yet (issue 2)') from None
+
+
 def run_controller_case(name: str, s: BenchSettings) -> dict:
     """One controller step including its estimator, replayed on a recorded closed-loop run."""
     experiment, kind, overrides = CONTROLLER_CASES[name]
-    _require('anc_plants', 'make_plant', 'issue 2')
+    _require_plant(experiment)
     _require(*_MODULES[kind])
     from anc_control.simulate import make_controller, resolve_config, simulate
 

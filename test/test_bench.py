@@ -201,10 +201,12 @@ def test_unknown_case_is_a_user_error():
 
 #: which module each case measures: a skipped case is only acceptable while that is missing
 _CASE_NEEDS = {
-    'str-duct': [('anc_plants', 'make_plant')], 'str-duct-rls': [('anc_plants', 'make_plant')],
-    'str-isolator': [('anc_plants', 'make_plant')], 'str-magnetostrictive': [('anc_plants', 'make_plant')],
-    'pdc-duct': [('anc_plants', 'make_plant'), ('anc_control.pdc', 'PlantDisturbanceCanceler')],
-    'pdc-isolator-B': [('anc_plants', 'make_plant'), ('anc_control.pdc', 'PlantDisturbanceCanceler')],
+    'str-duct': [('anc_plants.duct', 'DuctPlant')], 'str-duct-rls': [('anc_plants.duct', 'DuctPlant')],
+    'str-isolator': [('anc_plants.isolator', 'IsolatorPlant')],
+    'str-magnetostrictive': [('anc_plants.magnetostrictive', 'MagnetostrictivePlant')],
+    'pdc-duct': [('anc_plants.duct', 'DuctPlant'), ('anc_control.pdc', 'PlantDisturbanceCanceler')],
+    'pdc-isolator-B': [('anc_plants.isolator', 'IsolatorPlant'),
+                       ('anc_control.pdc', 'PlantDisturbanceCanceler')],
     'graph-isolator-str': [('anc_suite.graph', None)],
     'realtime-2khz': [('anc_suite.nodes.plant', None), ('anc_suite.nodes.str_controller', None)],
     'realtime-3khz': [('anc_suite.nodes.plant', None), ('anc_suite.nodes.str_controller', None)],
