@@ -1,8 +1,358 @@
-"""Placeholder until the node suite lands (issue 4)."""
-import sys
+"""``bag_recorder`` [recorder]: records the suite's topics into a crash-safe rosbag2 split bag.
 
-from anc_suite._unimplemented import not_implemented
+Raw (serialized) subscriptions — the per-message callback only appends ``(receive time ns,
+bytes)`` to a per-topic queue. A writer thread drains the queues into the open segment of an
+:class:`anc_suite.bagio.SegmentedBagWriter` (rosbags, mcap or sqlite3) and closes the segment every
+``split_every_s``; after each closed segment the bag's ``metadata.yaml`` is rewritten atomically, so
+a SIGKILL loses at most the open segment. SIGINT / SIGTERM / :meth:`BagRecorder.close` flush
+everything and write the final metadata.
+
+Parameters (read-only ones are fixed for the life of the bag):
+
+=================  =========  =============================================================
+name               type       meaning
+=================  =========  =============================================================
+topics             string[]   topics to record, resolved against the node namespace
+                              (default: every topic of ``anc_msgs_py.TOPICS``); read-only
+output             string     bag directory ('' → ``anc_bag_<UTC timestamp>`` in the cwd);
+                              read-only; a checked path, never evaluated
+overwrite          bool       replace an existing *bag* at ``output`` (default false); read-only
+storage            string     ``mcap`` (default) | ``sqlite3``; read-only
+split_every_s      double     segment period, s, in [0.05, 3600] (default 1.0); live
+fsync              bool       fsync closed segments and metadata (default false); read-only
+sample_period_s    double     sample period dt (s) stored in the bag's custom_data, 0 = unknown
+plant              string     simulated plant name stored in custom_data ('' | isolator |
+                              magnetostrictive | duct)
+run_id             string     free text label stored in custom_data (≤ 200 printable chars)
+=================  =========  =============================================================
+"""
+from __future__ import annotations
+
+import collections
+import math
+import sys
+import threading
+import time
+
+import rclpy
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.node import Node
+
+import anc_msgs_py
+from anc_suite import bagio
+
+PLANTS = ('', 'isolator', 'magnetostrictive', 'duct')
+SPLIT_RANGE = (0.05, 3600.0)
+_POLL_S = 0.05
+
+
+def _to_rosbags_qos(profile):
+    """Convert an rclpy QoSProfile to a rosbags ``Qos``."""
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
+
+    def t(d):
+        ns = int(d.nanoseconds)
+        return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+
+    def enum(cls, value, fallback):
+        try:
+            return cls(int(value))
+        except (ValueError, TypeError):
+            return cls(fallback)
+
+    return Qos(enum(QosHistory, profile.history, 3), int(profile.depth),
+               enum(QosReliability, profile.reliability, 3), enum(QosDurability, profile.durability, 3),
+               t(profile.deadline), t(profile.lifespan), enum(QosLiveliness, profile.liveliness, 4),
+               t(profile.liveliness_lease_duration), bool(profile.avoid_ros_namespace_conventions))
+
+
+def _check_label(value: str) -> str | None:
+    if len(value) > 200:
+        return 'run_id must be at most 200 characters'
+    if not value.isprintable():
+        return 'run_id must contain printable characters only'
+    return None
+
+
+class BagRecorder(Node):
+    """Node recording topics to a crash-safe rosbag2 split bag (see module docstring).
+
+    Parameters
+    ----------
+    node_name : str
+        Node name (default ``recorder``).
+    parameter_overrides : list of rclpy.parameter.Parameter, optional
+        Initial parameter values (validated like a ``set``; invalid ones raise
+        ``rclpy.exceptions.InvalidParameterValueException``).
+    **node_kwargs
+        Passed to ``rclpy.node.Node`` (``context``, ``namespace``, ``cli_args``, …).
+    """
+
+    def __init__(self, node_name: str = 'recorder', *, parameter_overrides=None, **node_kwargs):
+        super().__init__(node_name, parameter_overrides=parameter_overrides, **node_kwargs)
+        self._closed = False
+        self._thread = None
+        self._writer = None
+        self.add_on_set_parameters_callback(self._on_set)
+        ro = dict(read_only=True)
+        self.declare_parameter('topics', list(anc_msgs_py.TOPICS.values()), ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING_ARRAY, description='topics to record (relative names '
+            'resolve against the node namespace); type std_msgs/msg/Float64MultiArray', **ro))
+        self.declare_parameter('output', '', ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, description="bag directory to create; '' = "
+            'anc_bag_<UTC timestamp> in the working directory; an existing path is never replaced '
+            'unless overwrite is true and it is a bag', **ro))
+        self.declare_parameter('overwrite', False, ParameterDescriptor(
+            type=ParameterType.PARAMETER_BOOL, description='replace an existing bag at output', **ro))
+        self.declare_parameter('storage', 'mcap', ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, description='storage plugin: mcap | sqlite3', **ro))
+        self.declare_parameter('split_every_s', 1.0, ParameterDescriptor(
+            type=ParameterType.PARAMETER_DOUBLE, description='close the open bag segment and start a '
+            'new one every this many seconds (crash safety: a kill loses at most one period)',
+            floating_point_range=[FloatingPointRange(from_value=SPLIT_RANGE[0], to_value=SPLIT_RANGE[1],
+                                                     step=0.0)]))
+        self.declare_parameter('fsync', False, ParameterDescriptor(
+            type=ParameterType.PARAMETER_BOOL, description='fsync each closed segment and metadata '
+            'rewrite', **ro))
+        self.declare_parameter('sample_period_s', 0.0, ParameterDescriptor(
+            type=ParameterType.PARAMETER_DOUBLE, description='sample period dt in s stored in the bag '
+            "custom_data for analysis; 0 = unknown", floating_point_range=[FloatingPointRange(
+                from_value=0.0, to_value=3600.0, step=0.0)], **ro))
+        self.declare_parameter('plant', '', ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, description="simulated plant stored in custom_data: "
+            "'' | isolator | magnetostrictive | duct", **ro))
+        self.declare_parameter('run_id', '', ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, description='label stored in custom_data (<= 200 '
+            'printable characters)', **ro))
+
+        p = {name: self.get_parameter(name).value for name in
+             ('topics', 'output', 'overwrite', 'storage', 'split_every_s', 'fsync', 'sample_period_s',
+              'plant', 'run_id')}
+        self._split_every_s = float(p['split_every_s'])
+        output = p['output'] or self._default_output()
+        dt = float(p['sample_period_s'])
+        custom = bagio.suite_metadata(dt=dt if dt > 0 else None, plant=p['plant'] or None,
+                                      run_id=p['run_id'] or None)
+        try:
+            self._writer = bagio.SegmentedBagWriter(output, storage=p['storage'], custom_data=custom,
+                                                    overwrite=bool(p['overwrite']), fsync=bool(p['fsync']))
+        except ValueError as exc:
+            raise ValueError(f'recorder: {exc}') from None
+        self.output = self._writer.path
+
+        model_topic = anc_msgs_py.TOPICS['model']
+        self._queues: dict[str, collections.deque] = {}
+        self._qos_known: dict[str, bool] = {}
+        self._subs = []
+        from std_msgs.msg import Float64MultiArray
+        for rel in p['topics']:
+            qos = anc_msgs_py.model_qos() if rel.endswith(model_topic) else anc_msgs_py.sample_qos()
+            queue = collections.deque()
+            sub = self.create_subscription(Float64MultiArray, rel, self._make_callback(queue), qos,
+                                           raw=True)
+            name = sub.topic_name
+            if name in self._queues:
+                self.destroy_subscription(sub)
+                continue
+            self._queues[name] = queue
+            self._subs.append(sub)
+        self._stats_lock = threading.Lock()
+        self._recorded = {name: 0 for name in self._queues}
+        self._error: str | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f'{node_name}-bag-writer', daemon=True)
+        self._thread.start()
+        self.get_logger().info(f'recording {len(self._queues)} topics to {self.output} '
+                               f'({p["storage"]}, split every {self._split_every_s:g} s)')
+
+    # -- parameters --------------------------------------------------------------------------
+    @staticmethod
+    def _validate(param) -> str | None:
+        name, value = param.name, param.value
+        if name == 'topics':
+            if not value:
+                return 'topics must list at least one topic'
+            for t in value:
+                if not t or any(c.isspace() for c in t) or not all(
+                        c.isalnum() or c in '/_~{}' for c in t):
+                    return f'topics: {t!r} is not a valid topic name'
+        elif name == 'storage' and value not in bagio.STORAGES:
+            return f'storage must be one of {", ".join(bagio.STORAGES)}, got {value!r}'
+        elif name == 'split_every_s' and not (isinstance(value, float) and math.isfinite(value)
+                                              and SPLIT_RANGE[0] <= value <= SPLIT_RANGE[1]):
+            return f'split_every_s must be in [{SPLIT_RANGE[0]}, {SPLIT_RANGE[1]}] s, got {value!r}'
+        elif name == 'sample_period_s' and not (isinstance(value, float) and math.isfinite(value)
+                                                and 0.0 <= value <= 3600.0):
+            return f'sample_period_s must be in [0, 3600] s, got {value!r}'
+        elif name == 'plant' and value not in PLANTS:
+            return f"plant must be one of '', isolator, magnetostrictive, duct, got {value!r}"
+        elif name == 'run_id':
+            return _check_label(value)
+        elif name == 'output' and value:
+            if '\x00' in value or len(value) > 4096:
+                return 'output must be a path without NUL characters (at most 4096 characters)'
+        return None
+
+    def _on_set(self, params) -> SetParametersResult:
+        for param in params:
+            reason = self._validate(param)
+            if reason is not None:
+                return SetParametersResult(successful=False, reason=reason)
+        for param in params:
+            if param.name == 'split_every_s':
+                self._split_every_s = float(param.value)     # the writer thread reads it per poll
+        return SetParametersResult(successful=True)
+
+    def _default_output(self) -> str:
+        import pathlib
+        base = bagio.default_bag_name()
+        name, i = base, 1
+        while pathlib.Path(name).exists():
+            name, i = f'{base}-{i}', i + 1
+        return name
+
+    # -- recording ---------------------------------------------------------------------------
+    @staticmethod
+    def _make_callback(queue):
+        append = queue.append
+        now = time.time_ns
+
+        def callback(data, _append=append, _now=now):
+            _append((_now(), data))
+        return callback
+
+    def _offered_qos(self, name: str):
+        try:
+            infos = self.get_publishers_info_by_topic(name)
+            profiles = tuple(_to_rosbags_qos(i.qos_profile) for i in infos)
+        except Exception:  # noqa: BLE001 - graph query after shutdown
+            profiles = ()
+        if not profiles:
+            rel = anc_msgs_py.TOPICS['model']
+            profiles = (_to_rosbags_qos(anc_msgs_py.model_qos() if name.endswith(rel)
+                                        else anc_msgs_py.sample_qos()),)
+        return profiles
+
+    def _drain(self) -> int:
+        writer = self._writer
+        moved = 0
+        for name, queue in self._queues.items():
+            n = len(queue)
+            if not n:
+                continue
+            if name not in writer.topics:
+                writer.add_topic(bagio.TopicSpec(name, anc_msgs_py.MSG_TYPE, self._offered_qos(name)))
+            pop = queue.popleft
+            writer.write_batch(name, [pop() for _ in range(n)])
+            with self._stats_lock:
+                self._recorded[name] += n
+            moved += n
+        return moved
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.wait(_POLL_S):
+                self._drain()
+                if self._writer.segment_age_s >= self._split_every_s:
+                    self._writer.split()
+            self._drain()
+            self._writer.close()
+        except Exception as exc:  # noqa: BLE001 - report, never kill the process silently
+            self._error = f'{type(exc).__name__}: {exc}'
+            self.get_logger().error(f'bag writer failed: {self._error}')
+            try:
+                self._writer.abort()
+            except Exception:  # noqa: BLE001
+                pass
+
+    def stats(self) -> dict:
+        """Counters: messages written per topic, queued, closed segments, writer error."""
+        with self._stats_lock:
+            recorded = dict(self._recorded)
+        return {'bag': str(self.output), 'recorded': recorded,
+                'queued': sum(len(q) for q in self._queues.values()),
+                'segments': len(self._writer.segments) if self._writer else 0, 'error': self._error}
+
+    def flush(self, timeout_s: float = 5.0) -> bool:
+        """Wait (bounded) until the callback queues are drained into the open segment."""
+        deadline = time.monotonic() + timeout_s
+        while any(self._queues.values()) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return not any(self._queues.values())
+
+    def close(self, timeout_s: float = 30.0) -> None:
+        """Stop recording: flush every queued message, close the bag, write final metadata."""
+        if self._closed:
+            return
+        self._closed = True
+        for sub in self._subs:
+            self.destroy_subscription(sub)
+        self._subs = []
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join(timeout_s)
+        if self._error:
+            raise RuntimeError(f'recorder: bag writer failed: {self._error}')
+
+    def destroy_node(self):
+        try:
+            self.close()
+        finally:
+            super().destroy_node()
 
 
 def main(argv=None):
-    sys.exit(not_implemented('recorder'))
+    """Console script ``bag_recorder``: accepts ``--ros-args``; SIGINT/SIGTERM close the bag."""
+    import signal
+
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+
+    args = sys.argv if argv is None else argv
+    rclpy.init(args=args)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    node = None
+    status = 0
+    try:
+        try:
+            node = BagRecorder()
+        except (ValueError, rclpy.exceptions.InvalidParameterValueException,
+                rclpy.exceptions.ParameterException) as exc:
+            print(f'bag_recorder: {exc}', file=sys.stderr)
+            return 2
+        executor = EventsExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not stop.is_set():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            try:
+                node.close()
+                st = node.stats()
+                print(f'bag_recorder: wrote {sum(st["recorded"].values())} messages to {st["bag"]}',
+                      file=sys.stderr)
+            except RuntimeError as exc:
+                print(f'bag_recorder: {exc}', file=sys.stderr)
+                status = 1
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())

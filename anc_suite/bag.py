@@ -1,0 +1,441 @@
+"""``anc bag info|analyze|plot <bag>``: inspect recorded bags, compute the SPEC §8 metrics, plot.
+
+Works on this suite's bags (split or not, mcap or sqlite3) and on any rosbag2 bag with a float
+topic named by ``--topic`` (see :mod:`anc_suite.bagio` for the types read). The functions
+:func:`bag_info`, :func:`analyze_bag` and :func:`plot_bag` are the Python API behind the commands
+(the study uses them); they raise :class:`anc_suite.bagio.BagError` / ``ValueError`` for user errors.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from anc_suite import bagio
+
+__all__ = ['register', 'bag_info', 'analyze_bag', 'plot_bag', 'period_from_spectrum']
+
+DEFAULT_TOPIC = 'plant/y'
+
+
+# --------------------------------------------------------------------------------------------
+# helpers
+# --------------------------------------------------------------------------------------------
+
+def _clean(obj):
+    """JSON-safe copy: NaN/±inf → None, numpy scalars → Python numbers."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def _sibling(name: str, rel: str) -> str:
+    """The topic ``rel`` (e.g. ``plant/d``) in the namespace of ``name`` (e.g. ``/ns/plant/y``)."""
+    parts = name.strip('/').split('/')
+    depth = len(rel.strip('/').split('/'))
+    ns = '/'.join(parts[:max(0, len(parts) - depth)])
+    return '/' + '/'.join(p for p in (ns, rel.strip('/')) if p)
+
+
+def _find(summary, wanted: str, near: str | None = None) -> str | None:
+    """Resolve ``wanted``: first as a sibling of ``near`` (same namespace), then anywhere."""
+    if near is not None:
+        cand = _sibling(near, wanted)
+        if cand in summary.topics:
+            return cand
+    try:
+        return bagio.resolve_topic(summary.topics, wanted)
+    except KeyError:
+        return None
+
+
+def _require(summary, wanted: str) -> str:
+    try:
+        return bagio.resolve_topic(summary.topics, wanted)
+    except KeyError as exc:
+        raise bagio.BagError(f'{summary.path}: {exc.args[0]}') from None
+
+
+def period_from_spectrum(x) -> int:
+    """Samples per period of the dominant frequency of ``x`` (FFT peak, DC excluded), ≥ 2."""
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size < 4:
+        return max(1, x.size)
+    spec = np.abs(np.fft.rfft(x - x.mean()))
+    k = int(np.argmax(spec[1:])) + 1
+    return int(max(2, min(x.size, round(x.size / k))))
+
+
+def _dt(summary, dt):
+    if dt is not None:
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f'--dt must be a finite number > 0 s, got {dt!r}')
+        return float(dt), '--dt'
+    if summary.dt is not None:
+        return summary.dt, 'bag metadata'
+    if summary.plant:
+        try:
+            from anc_plants import make_plant
+            return float(make_plant(summary.plant).dt), f'plant {summary.plant}'
+        except Exception:  # noqa: BLE001 - unknown plant name in a foreign bag
+            pass
+    return None, None
+
+
+def _align(a: bagio.Series, b: bagio.Series):
+    common, ia, ib = np.intersect1d(a.indices, b.indices, assume_unique=True, return_indices=True)
+    return common, a.values[ia], b.values[ib]
+
+
+# --------------------------------------------------------------------------------------------
+# info
+# --------------------------------------------------------------------------------------------
+
+def bag_info(path, topic: str | None = None) -> dict:
+    """Topics, types, message and sample counts, index ranges, gaps, duplicates and rates."""
+    summary = bagio.open_summary(path)
+    wanted = [_require(summary, topic)] if topic else None
+    data = bagio.read_bag(path, topics=wanted)
+    s = data.summary
+    dur = s.duration_ns / 1e9
+    dt = s.dt
+    topics = []
+    for name, t in s.topics.items():
+        if wanted and name not in wanted:
+            continue
+        row = {'topic': name, 'type': t.msgtype, 'messages': t.message_count}
+        ser = data.series.get(name)
+        if ser is not None:
+            span = (ser.stamps_ns.max() - ser.stamps_ns.min()) / 1e9 if ser.samples > 1 else 0.0
+            row.update({
+                'samples': ser.samples, 'labelled': ser.labelled,
+                'index_first': ser.index_range[0] if ser.samples else None,
+                'index_last': ser.index_range[1] if ser.samples else None,
+                'gaps': ser.gaps, 'gap_runs': ser.gap_runs, 'first_gaps': ser.first_gaps,
+                'duplicates': ser.duplicates, 'malformed': ser.malformed,
+                'rate_recording_hz': ser.samples / span if span > 0 else None,
+                'rate_bag_hz': ser.samples / dur if dur > 0 else None,
+                'sample_time_s': ser.samples * dt if dt else None,
+            })
+        mod = data.models.get(name)
+        if mod is not None:
+            last = mod.frames[-1] if mod.frames else None
+            row.update({'model_frames': len(mod.frames), 'n': last.n if last else None,
+                        'm': last.m if last else None, 'index_last': last.k if last else None})
+        if name in data.skipped:
+            row['note'] = data.skipped[name]
+        topics.append(row)
+    return _clean({'bag': str(s.path), 'storage': s.storage, 'files': s.files,
+                   'message_count': s.message_count, 'start_ns': s.start_ns,
+                   'duration_s': dur, 'dt': dt, 'plant': s.plant, 'custom_data': s.custom,
+                   'topics': topics})
+
+
+def _print_info(info: dict) -> None:
+    print(f"bag:       {info['bag']}")
+    print(f"storage:   {info['storage']} ({len(info['files'])} file(s))")
+    print(f"messages:  {info['message_count']}   duration: {info['duration_s']:.3f} s"
+          + (f"   dt: {info['dt']:g} s" if info.get('dt') else '')
+          + (f"   plant: {info['plant']}" if info.get('plant') else ''))
+    head = f"{'topic':<24} {'type':<32} {'msgs':>8} {'samples':>9} {'first':>8} {'last':>9} " \
+           f"{'gaps':>6} {'dups':>5} {'rate rec/s':>11} {'rate bag/s':>11}"
+    print(head)
+    print('-' * len(head))
+
+    def f(v, fmt='{:d}'):
+        return '-' if v is None else fmt.format(v)
+    for r in info['topics']:
+        if 'model_frames' in r:
+            extra = f"  model frames {r['model_frames']} (n={r['n']}, m={r['m']})"
+        else:
+            extra = ''
+        print(f"{r['topic']:<24} {r['type'][-32:]:<32} {r['messages']:>8} {f(r.get('samples')):>9} "
+              f"{f(r.get('index_first')):>8} {f(r.get('index_last')):>9} {f(r.get('gaps')):>6} "
+              f"{f(r.get('duplicates')):>5} {f(r.get('rate_recording_hz'), '{:.1f}'):>11} "
+              f"{f(r.get('rate_bag_hz'), '{:.1f}'):>11}{extra}")
+        if r.get('first_gaps'):
+            spans = ', '.join(f'{a}' if a == b else f'{a}-{b}' for a, b in r['first_gaps'])
+            print(f"{'':<24} missing indices: {spans}{' …' if r['gap_runs'] > 10 else ''}")
+        if r.get('note'):
+            print(f"{'':<24} {r['note']}")
+
+
+# --------------------------------------------------------------------------------------------
+# analyze
+# --------------------------------------------------------------------------------------------
+
+def _load(path, topic: str, extra=()):
+    summary = bagio.open_summary(path)
+    name = _require(summary, topic)
+    others = {}
+    for rel in extra:
+        found = _find(summary, rel, near=name)
+        if found is not None:
+            others[rel] = found
+    data = bagio.read_bag(path, topics=[name, *others.values()])
+    return data, name, others
+
+
+def analyze_bag(path, topic: str = DEFAULT_TOPIC, reference=None, floor=None, dt: float | None = None,
+                period_samples: int | None = None, fraction: float = 0.1) -> dict:
+    """The SPEC §8 metrics of a bag (``anc_control.metrics.run_metrics``).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The controlled run's bag.
+    topic : str
+        Output topic (default ``plant/y``).
+    reference : str or os.PathLike, optional
+        Bag of the uncontrolled run; its ``topic`` is the reference. Default: ``plant/d`` of the
+        same bag (the disturbance-only response the plant publishes).
+    floor : str or os.PathLike, optional
+        Bag whose ``topic`` is the floor run (noise and dither only) for ``floor_db``.
+    dt : float, optional
+        Sample period (s, > 0); default from the bag metadata (the recorder's ``sample_period_s``).
+    period_samples : int, optional
+        Disturbance period in samples (≥ 1); default from the reference's spectral peak.
+    fraction : float
+        Tail fraction in (0, 1] for the attenuation (default 0.1, SPEC §8).
+    """
+    from anc_control.metrics import run_metrics
+
+    data, name, others = _load(path, topic, extra=('plant/d',) if reference is None else ())
+    y = data.series[name]
+    if y.samples == 0:
+        raise bagio.BagError(f'{data.summary.path}: topic {name} holds no samples')
+    if reference is None:
+        if 'plant/d' not in others:
+            raise bagio.BagError(f'{data.summary.path}: no reference: the bag has no plant/d topic; pass '
+                                 f'--reference BAG (an uncontrolled run). The bag has: '
+                                 f'{", ".join(data.summary.topics) or "(none)"}')
+        ref = data.series[others['plant/d']]
+        ref_info = {'source': 'same bag', 'bag': str(data.summary.path), 'topic': ref.topic}
+    else:
+        rdata, rname, _ = _load(reference, topic)
+        ref = rdata.series[rname]
+        ref_info = {'source': 'reference bag', 'bag': str(rdata.summary.path), 'topic': rname}
+    idx, yv, rv = _align(y, ref)
+    if idx.size == 0:
+        raise bagio.BagError(f'{data.summary.path}: {name} and the reference {ref.topic} share no sample '
+                             f'index')
+    y_floor = None
+    floor_info = None
+    if floor is not None:
+        fdata, fname, _ = _load(floor, topic)
+        fser = fdata.series[fname]
+        sel = np.isin(fser.indices, idx)
+        y_floor = fser.values[sel] if sel.any() else fser.values
+        floor_info = {'bag': str(fdata.summary.path), 'topic': fname}
+    dt_value, dt_source = _dt(data.summary, dt)
+    if dt_value is None:
+        raise ValueError(f'{data.summary.path}: the bag does not record its sample period; pass --dt '
+                         f'SECONDS')
+    if period_samples is None:
+        period, period_source = period_from_spectrum(rv), 'reference spectrum peak'
+    else:
+        if isinstance(period_samples, bool) or int(period_samples) != period_samples or period_samples < 1:
+            raise ValueError(f'--period-samples must be an integer >= 1, got {period_samples!r}')
+        period, period_source = int(period_samples), '--period-samples'
+    metrics = run_metrics(rv, yv, y_floor, dt_value, period, fraction=fraction)
+    if floor is None:
+        metrics['floor_db'] = None
+    out = {
+        'bag': str(data.summary.path), 'topic': name, 'reference': ref_info, 'floor': floor_info,
+        'dt': dt_value, 'dt_source': dt_source, 'period_samples': period, 'period_source': period_source,
+        'tail_fraction': fraction,
+        'index_first': int(idx[0]), 'index_last': int(idx[-1]),
+        'gaps': y.gaps, 'duplicates': y.duplicates, 'malformed': y.malformed,
+        'reference_gaps': ref.gaps, 'aligned_samples': int(idx.size),
+        **metrics,
+    }
+    return _clean(out)
+
+
+def _print_analysis(res: dict) -> None:
+    def f(v, fmt):
+        return 'null' if v is None else fmt.format(v)
+    rows = [
+        ('bag', res['bag']), ('topic', res['topic']),
+        ('reference', f"{res['reference']['topic']} ({res['reference']['source']}: "
+                      f"{res['reference']['bag']})"),
+        ('floor', res['floor']['bag'] if res['floor'] else 'null (no --floor BAG)'),
+        ('dt', f"{res['dt']:g} s ({res['dt_source']})"),
+        ('period', f"{res['period_samples']} samples ({res['period_source']})"),
+        ('samples', f"{res['samples']} (indices {res['index_first']}..{res['index_last']}, "
+                    f"gaps {res['gaps']}, duplicates {res['duplicates']})"),
+        ('attenuation_db', f(res['attenuation_db'], '{:.2f} dB')),
+        ('pp_initial', f(res['pp_initial'], '{:.6g}')),
+        ('pp_final', f(res['pp_final'], '{:.6g}')),
+        ('convergence_s', f(res['convergence_s'], '{:.4g} s')),
+        ('floor_db', f(res['floor_db'], '{:.2f} dB')),
+    ]
+    width = max(len(k) for k, _ in rows)
+    for k, v in rows:
+        print(f'{k:<{width}}  {v}')
+
+
+# --------------------------------------------------------------------------------------------
+# plot
+# --------------------------------------------------------------------------------------------
+
+def _true_response(plant: str | None, f):
+    if not plant:
+        return None
+    try:
+        from anc_plants import make_plant
+        p = make_plant(plant)
+        return p.frequency_response(f) if hasattr(p, 'frequency_response') else None
+    except Exception:  # noqa: BLE001 - no ground truth for this plant
+        return None
+
+
+def plot_bag(path, out, topic: str = DEFAULT_TOPIC, reference=None, dt: float | None = None,
+             period_samples: int | None = None) -> list[Path]:
+    """Write the bag's figures as PNGs into ``out``; returns their paths.
+
+    ``time_response.png`` (reference vs controlled y, and u), ``running_attenuation.png``,
+    ``spectrum.png`` (Welch, before/after) and, when the bag holds ``identifier/model``,
+    ``model_response.png`` (identified model vs the true plant's response when the plant is known).
+    """
+    from anc_control.metrics import running_attenuation_db
+    from anc_suite import plots
+
+    out = Path(out)
+    data, name, others = _load(path, topic, extra=('plant/d', 'plant/u', 'identifier/model'))
+    y = data.series[name]
+    if y.samples == 0:
+        raise bagio.BagError(f'{data.summary.path}: topic {name} holds no samples')
+    if reference is not None:
+        rdata, rname, _ = _load(reference, topic)
+        ref, ref_label = rdata.series[rname], 'uncontrolled (reference bag)'
+    elif 'plant/d' in others:
+        ref, ref_label = data.series[others['plant/d']], 'disturbance only (plant/d)'
+    else:
+        ref, ref_label = None, None
+    dt_value, _src = _dt(data.summary, dt)
+    tunit = 's' if dt_value else ''
+    scale = dt_value or 1.0
+    bagname = data.summary.path.name
+    written = []
+    u = None
+    if 'plant/u' in others and others['plant/u'] in data.series:
+        user = data.series[others['plant/u']]
+        u = np.full(y.samples, np.nan)
+        common, iy, iu = np.intersect1d(y.indices, user.indices, assume_unique=True, return_indices=True)
+        u[iy] = user.values[iu]
+    yref = None
+    if ref is not None:
+        yref = np.full(y.samples, np.nan)
+        common, iy, ir = np.intersect1d(y.indices, ref.indices, assume_unique=True, return_indices=True)
+        yref[iy] = ref.values[ir]
+    t = y.indices * scale
+    written.append(plots.plot_time_response(
+        t, y.values, out / 'time_response.png', y_reference=yref, u=u, time_unit=tunit,
+        reference_label=ref_label or 'reference', title=f'{bagname}: time response ({name})'))
+    if ref is not None:
+        _idx, yv, rv = _align(y, ref)
+        period = period_samples or period_from_spectrum(rv)
+        window = max(int(period) * 4, yv.size // 100, 1)
+        centres, db = running_attenuation_db(rv, yv, window)
+        res = None
+        if dt_value:
+            try:
+                res = analyze_bag(path, topic, reference=reference, dt=dt_value, period_samples=period)
+            except (bagio.BagError, ValueError):
+                res = None
+        written.append(plots.plot_running_attenuation(
+            (centres + _idx[0]) * scale, db, out / 'running_attenuation.png', time_unit=tunit,
+            final_db=res['attenuation_db'] if res else None,
+            convergence_s=(res['convergence_s'] + _idx[0] * scale) if res and res['convergence_s'] is not None
+            else None, title=f'{bagname}: running attenuation ({window}-sample windows)'))
+        written.append(plots.plot_spectrum(
+            {f'before: {ref_label}': rv, 'after: controlled y': yv}, scale, out / 'spectrum.png',
+            freq_unit='Hz' if dt_value else 'cycles/sample', title=f'{bagname}: output spectrum (Welch)'))
+    else:
+        written.append(plots.plot_spectrum(
+            {'controlled y': y.values}, scale, out / 'spectrum.png',
+            freq_unit='Hz' if dt_value else 'cycles/sample', title=f'{bagname}: output spectrum (Welch)'))
+    mtopic = others.get('identifier/model')
+    if mtopic and mtopic in data.models and data.models[mtopic].frames:
+        last = data.models[mtopic].frames[-1]
+        f = np.linspace(0.0, 0.5 / scale, 513)[1:]
+        responses = {f'identified (n={last.n}, m={last.m}, k={last.k})':
+                     plots.model_frequency_response(last.theta, last.n, last.m, f, scale)}
+        true = _true_response(data.summary.plant, f) if dt_value else None
+        if true is not None:
+            responses = {f'true plant ({data.summary.plant})': true, **responses}
+        written.append(plots.plot_model_response(
+            f, responses, out / 'model_response.png', freq_unit='Hz' if dt_value else 'cycles/sample',
+            title=f'{bagname}: u→y frequency response'))
+    return written
+
+
+# --------------------------------------------------------------------------------------------
+# command line
+# --------------------------------------------------------------------------------------------
+
+def _write_json(path, obj) -> None:
+    from anc_suite.cli import CliError
+    try:
+        Path(path).write_text(json.dumps(obj, indent=2, allow_nan=False) + '\n', encoding='utf-8')
+    except OSError as exc:
+        raise CliError(f'cannot write {path}: {exc.strerror or exc}') from None
+
+
+def _run(args) -> int:
+    from anc_suite.cli import CliError
+
+    try:
+        if args.action == 'info':
+            res = bag_info(args.bag, args.topic)
+            _print_info(res)
+        elif args.action == 'analyze':
+            res = analyze_bag(args.bag, args.topic or DEFAULT_TOPIC, reference=args.reference,
+                              floor=args.floor, dt=args.dt, period_samples=args.period_samples)
+            _print_analysis(res)
+        else:
+            if not args.out:
+                raise CliError('anc bag plot needs --out DIR')
+            paths = plot_bag(args.bag, args.out, args.topic or DEFAULT_TOPIC, reference=args.reference,
+                             dt=args.dt, period_samples=args.period_samples)
+            res = {'bag': str(args.bag), 'figures': [str(p) for p in paths]}
+            for p in paths:
+                print(p)
+    except bagio.BagError as exc:
+        raise CliError(str(exc)) from None
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    if args.json:
+        _write_json(args.json, res)
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``anc bag`` to the ``anc`` dispatcher."""
+    p = subparsers.add_parser('bag', help='inspect, analyse and plot recorded bags',
+                              description='Inspect, analyse (SPEC §8 metrics) and plot rosbag2 bags.')
+    p.add_argument('action', choices=('info', 'analyze', 'plot'))
+    p.add_argument('bag', help='bag directory (with metadata.yaml) or a .mcap/.db3 file')
+    p.add_argument('--topic', help=f'float topic to use (default {DEFAULT_TOPIC} for analyze/plot; '
+                   'info: all topics)')
+    p.add_argument('--json', metavar='FILE', help='also write the result as JSON')
+    p.add_argument('--out', metavar='DIR', help='plot: directory for the PNG figures')
+    p.add_argument('--reference', metavar='BAG', help='uncontrolled run (default: plant/d of the bag)')
+    p.add_argument('--floor', metavar='BAG', help='floor run (noise/dither only) for floor_db')
+    p.add_argument('--dt', type=float, help='sample period in s (default: from the bag metadata)')
+    p.add_argument('--period-samples', type=int, help='disturbance period in samples '
+                   '(default: spectral peak of the reference)')
+    p.set_defaults(func=_run)

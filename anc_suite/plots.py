@@ -1,0 +1,199 @@
+"""Figures for bag analysis and the study report (matplotlib, Agg backend, PNG files).
+
+Plain functions: arrays in, one PNG out (returns the path). Every axis is labelled with its unit,
+every figure has a title and a legend where more than one curve is drawn.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = ['plot_time_response', 'plot_running_attenuation', 'plot_spectrum', 'plot_model_response',
+           'model_frequency_response', 'welch_spectrum']
+
+_DPI = 110
+
+
+def _save(fig, path) -> Path:
+    path = Path(os.fspath(path))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+    return path
+
+
+def _time_label(dt_known: bool) -> str:
+    return 'time (s)' if dt_known else 'sample index'
+
+
+def plot_time_response(t, y_controlled, path, *, y_reference=None, u=None, title='Time response',
+                       y_unit='', u_unit='', reference_label='uncontrolled', controlled_label='controlled',
+                       time_unit='s', max_points: int = 20000) -> Path:
+    """Output y over time (reference vs controlled) and, if given, the actuation u below it.
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+        Time of each sample (``time_unit``; seconds, or sample index with ``time_unit=''``).
+    y_controlled : array_like, shape (N,)
+        Controlled output y(k).
+    path : str or os.PathLike
+        PNG file to write (parent directories are created).
+    y_reference : array_like, shape (N,), optional
+        Uncontrolled / reference output drawn behind y.
+    u : array_like, shape (N,), optional
+        Actuation u(k), drawn in a second panel.
+    y_unit, u_unit : str
+        Units shown in the axis labels ('' for non-dimensional).
+    max_points : int
+        Curves longer than this are decimated for drawing (min/max envelope kept by striding).
+    """
+    t = np.asarray(t, dtype=float)
+    step = max(1, t.size // max(1, int(max_points)))
+    rows = 2 if u is not None else 1
+    fig, axes = plt.subplots(rows, 1, figsize=(9, 3.2 * rows), sharex=True, squeeze=False)
+    ax = axes[0, 0]
+    yu = f' ({y_unit})' if y_unit else ''
+    if y_reference is not None:
+        ax.plot(t[::step], np.asarray(y_reference, dtype=float)[::step], color='0.6', lw=0.8,
+                label=reference_label)
+    ax.plot(t[::step], np.asarray(y_controlled, dtype=float)[::step], color='C0', lw=0.8,
+            label=controlled_label)
+    ax.set_ylabel(f'output y{yu}')
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='upper right')
+    if u is not None:
+        ax2 = axes[1, 0]
+        uu = f' ({u_unit})' if u_unit else ''
+        ax2.plot(t[::step], np.asarray(u, dtype=float)[::step], color='C3', lw=0.8, label='u applied')
+        ax2.set_ylabel(f'actuation u{uu}')
+        ax2.grid(True, alpha=0.3)
+        ax2.legend(loc='upper right')
+    axes[-1, 0].set_xlabel(f'time ({time_unit})' if time_unit else 'sample index')
+    return _save(fig, path)
+
+
+def plot_running_attenuation(t_centres, db, path, *, final_db=None, title='Running attenuation',
+                             convergence_s=None, time_unit='s', tolerance_db: float = 3.0) -> Path:
+    """Attenuation in dB per window over time, with the final value and its ±tolerance band.
+
+    Parameters
+    ----------
+    t_centres : array_like
+        Window centres (``time_unit``).
+    db : array_like
+        Attenuation of each window, dB (20·log10 of RMS ratio; positive = quieter).
+    final_db : float, optional
+        Final attenuation (dB) drawn as a dashed line with a ±``tolerance_db`` band.
+    convergence_s : float, optional
+        Convergence time, drawn as a vertical line.
+    """
+    t_centres = np.asarray(t_centres, dtype=float)
+    db = np.asarray(db, dtype=float)
+    fig, ax = plt.subplots(figsize=(9, 3.4))
+    ax.plot(t_centres, db, marker='.', ms=3, lw=1, color='C0', label='running attenuation')
+    if final_db is not None and np.isfinite(final_db):
+        ax.axhline(final_db, color='k', ls='--', lw=0.8, label=f'final {final_db:.1f} dB')
+        ax.axhspan(final_db - tolerance_db, final_db + tolerance_db, color='k', alpha=0.07,
+                   label=f'±{tolerance_db:g} dB')
+    if convergence_s is not None and np.isfinite(convergence_s):
+        ax.axvline(convergence_s, color='C2', lw=1, label=f'converged {convergence_s:.3g} {time_unit}')
+    ax.set_xlabel(f'time ({time_unit})' if time_unit else 'sample index')
+    ax.set_ylabel('attenuation (dB)')
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='lower right')
+    return _save(fig, path)
+
+
+def welch_spectrum(x, dt: float, nperseg: int | None = None):
+    """Welch power spectral density of x: ``(f in Hz (1/time unit), PSD in unit²/Hz)``."""
+    from scipy.signal import welch
+
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if nperseg is None:
+        nperseg = int(min(x.size, max(64, 2 ** int(np.log2(max(2, x.size // 8))))))
+    return welch(x, fs=1.0 / dt, nperseg=max(1, min(nperseg, x.size)))
+
+
+def plot_spectrum(signals, dt: float, path, *, title='Output spectrum', y_unit='', freq_unit='Hz',
+                  nperseg: int | None = None) -> Path:
+    """Welch PSDs of several signals on one log-scale plot.
+
+    Parameters
+    ----------
+    signals : dict of str to array_like
+        Label → samples (e.g. ``{'before (uncontrolled)': y0, 'after (controlled)': y}``).
+    dt : float
+        Sample period (s, or 1 for per-sample units), > 0.
+    """
+    if not dt > 0:
+        raise ValueError(f'dt must be > 0, got {dt!r}')
+    fig, ax = plt.subplots(figsize=(9, 3.6))
+    for i, (label, x) in enumerate(signals.items()):
+        x = np.asarray(x, dtype=float)
+        if x.size < 8:
+            continue
+        f, p = welch_spectrum(x, dt, nperseg)
+        ax.semilogy(f, np.maximum(p, 1e-300), lw=1, color=f'C{i}', label=label)
+    unit = f'{y_unit}²/{freq_unit}' if y_unit else f'1/{freq_unit}'
+    ax.set_xlabel(f'frequency ({freq_unit})')
+    ax.set_ylabel(f'PSD ({unit})')
+    ax.set_title(title)
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend(loc='upper right')
+    return _save(fig, path)
+
+
+def model_frequency_response(theta, n: int, m: int, f, dt: float) -> np.ndarray:
+    """Complex frequency response of the ARX model θ = [a_1..a_n, b_1..b_m] at frequencies ``f``
+    (Hz, with sample period ``dt`` s): B(z⁻¹)/A(z⁻¹), A = 1 − Σ a_i z⁻ⁱ, B = Σ b_j z⁻ʲ."""
+    theta = np.asarray(theta, dtype=float)
+    if n < 0 or m < 1 or theta.size != n + m:
+        raise ValueError(f'theta must hold n + m coefficients (n >= 0, m >= 1); got n={n}, m={m}, '
+                         f'{theta.size} values')
+    z1 = np.exp(-2j * np.pi * np.asarray(f, dtype=float) * dt)
+    a = np.concatenate(([1.0], -theta[:n]))
+    b = np.concatenate(([0.0], theta[n:]))
+    return np.polyval(b[::-1], z1) / np.polyval(a[::-1], z1)
+
+
+def plot_model_response(f, responses, path, *, title='Plant frequency response', freq_unit='Hz',
+                        y_unit='', u_unit='') -> Path:
+    """Magnitude (dB) and phase (deg) of several frequency responses (e.g. identified vs true).
+
+    Parameters
+    ----------
+    f : array_like
+        Frequencies (``freq_unit``).
+    responses : dict of str to complex array_like
+        Label → complex response at ``f``.
+    """
+    f = np.asarray(f, dtype=float)
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 5.6), sharex=True)
+    styles = ['-', '--', ':', '-.']
+    for i, (label, h) in enumerate(responses.items()):
+        h = np.asarray(h, dtype=complex)
+        with np.errstate(divide='ignore'):
+            ax1.plot(f, 20 * np.log10(np.abs(h)), ls=styles[i % 4], color=f'C{i}', lw=1.2, label=label)
+        ax2.plot(f, np.degrees(np.unwrap(np.angle(h))), ls=styles[i % 4], color=f'C{i}', lw=1.2,
+                 label=label)
+    gain = f' ({y_unit}/{u_unit})' if (y_unit or u_unit) else ''
+    ax1.set_ylabel(f'|H| (dB{", " + gain.strip(" ()") if gain else ""})')
+    ax1.set_title(title)
+    ax1.grid(True, alpha=0.3)
+    ax1.legend(loc='upper right')
+    ax2.set_ylabel('phase (deg)')
+    ax2.set_xlabel(f'frequency ({freq_unit})')
+    ax2.grid(True, alpha=0.3)
+    ax2.legend(loc='upper right')
+    return _save(fig, path)
