@@ -22,6 +22,7 @@ import numpy as np
 __all__ = ['Param', 'Plant', 'LinearPlant', 'LinearModelMixin', 'COMMON_PARAMS', 'parse_schedule']
 
 _NOISE_BLOCK = 4096
+_NO_REBUILD = frozenset({'noise_std'})  # read directly each sample; no model rebuild needed
 
 
 @dataclass(frozen=True)
@@ -305,14 +306,14 @@ class Plant:
                 self._ramps.append((p, ev['t'], ev['ramp_s'], self.params[p], ev['value']))
             else:
                 self.params[p] = ev['value']
-                changed = True
+                changed = changed or p not in _NO_REBUILD
         self._next_t = self._pending[0]['t'] if self._pending else math.inf
         if self._ramps:
             keep = []
             for p, t0, r, v0, v1 in self._ramps:
                 frac = min(1.0, max(0.0, (self.k * self.dt - t0) / r))
                 self.params[p] = v0 + (v1 - v0) * frac
-                changed = True
+                changed = changed or p not in _NO_REBUILD
                 if frac < 1.0:
                     keep.append((p, t0, r, v0, v1))
             self._ramps = keep
