@@ -7,7 +7,14 @@ from __future__ import annotations
 
 import os
 import random
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -125,9 +132,145 @@ def run_graph(samples: int) -> dict:
     raise SkipCase('anc_suite.graph landed but its bench adapter is not written yet')
 
 
+#: rate -> (experiment whose plant runs at that rate, what is measured)
+REALTIME_EXPERIMENTS = {2000: 'magnetostrictive', 3000: 'duct'}
+
+_SHM = Path('/dev/shm')
+_SHM_PREFIXES = ('fastdds', 'fastrtps', 'sem.fastdds', 'sem.fastrtps')
+
+_REPORT = re.compile(r'realtime: (\d+) ticks, (\d+) late \(late fraction ([0-9.eE+-]+)\), (\d+) held')
+
+
+def _shm_files() -> set[str]:
+    try:
+        return {p.name for p in _SHM.iterdir() if p.name.startswith(_SHM_PREFIXES)}
+    except OSError:
+        return set()
+
+
+def _shm_in_use() -> set[str]:
+    """Names of /dev/shm files some live process has mapped or open."""
+    used: set[str] = set()
+    for proc in Path('/proc').iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            for line in (proc / 'maps').read_text().splitlines():
+                if '/dev/shm/' in line:
+                    used.add(line.rsplit('/dev/shm/', 1)[1].split(' ')[0])
+            for fd in (proc / 'fd').iterdir():
+                target = os.readlink(fd)
+                if target.startswith('/dev/shm/'):
+                    used.add(target[len('/dev/shm/'):])
+        except OSError:
+            continue
+    return used
+
+
+def clean_shm(before: set[str]) -> list[str]:
+    """Remove the Fast DDS /dev/shm files that appeared since ``before`` and that no live process
+    uses (those the bench's own subprocesses left behind); return their names."""
+    new = _shm_files() - before
+    if not new:
+        return []
+    used = _shm_in_use()
+    removed = []
+    for name in sorted(new - used):
+        try:
+            (_SHM / name).unlink()
+            removed.append(name)
+        except OSError:
+            pass
+    return removed
+
+
+def _executable(name: str) -> list[str]:
+    """The console script ``name`` next to this interpreter (venv), else on PATH, else ``-m``."""
+    cand = Path(sys.executable).parent / name
+    if cand.is_file() and os.access(cand, os.X_OK):
+        return [str(cand)]
+    found = shutil.which(name)
+    if found:
+        return [found]
+    module = {'plant_simulator': 'anc_suite.nodes.plant', 'str_controller': 'anc_suite.nodes.str_controller'}
+    return [sys.executable, '-m', module[name]]
+
+
+def _stop(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
+    if proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=grace_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=5.0)
+
+
 def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
-    """Late fraction with ``plant_simulator`` and ``str_controller`` in separate processes."""
+    """Late fraction with ``plant_simulator`` (``mode:=realtime``) and ``str_controller`` in two
+    processes for ``duration_s`` at ``rate_hz`` (2 kHz: the magnetostrictive experiment, STR
+    n = 1, m = 31, RLS; 3 kHz: the duct, STR n = 50, m = 150, projection), each with its
+    experiment's parameter file. The plant counts a tick at which u(k) has not arrived as late and
+    prints the count at exit; the fraction is late ticks / live ticks (ticks with a controller).
+    """
     for module in ('anc_suite.nodes.plant', 'anc_suite.nodes.str_controller'):
         if _placeholder(module):
             raise SkipCase(f'{module} is still a placeholder (issue 4)')
-    raise SkipCase('realtime nodes landed but the bench adapter is not written yet')
+    from anc_control.experiment import config_dir
+
+    experiment = REALTIME_EXPERIMENTS[rate_hz]
+    params_file = config_dir() / f'{experiment}.yaml'
+    samples = int(round(duration_s * rate_hz))
+    env = dict(os.environ)
+    env.update({'ROS_DOMAIN_ID': str(private_domain_id()), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+                'PYTHONUNBUFFERED': '1'})
+    env.setdefault('OPENBLAS_NUM_THREADS', '1')
+    str_cmd = [*_executable('str_controller'), '--ros-args', '--params-file', str(params_file)]
+    plant_cmd = [*_executable('plant_simulator'), '--ros-args', '--params-file', str(params_file),
+                 '-p', 'mode:=realtime', '-p', f'max_samples:={samples}', '-p', 'start_delay_s:=20.0']
+    shm_before = _shm_files()
+    procs: list[subprocess.Popen] = []
+    outputs = {}
+    try:
+        with tempfile.TemporaryDirectory(prefix='anc-bench-') as tmp:
+            logs = {k: open(Path(tmp) / f'{k}.log', 'w+', encoding='utf-8') for k in ('str', 'plant')}
+            try:
+                procs.append(subprocess.Popen(str_cmd, env=env, stdout=logs['str'], stderr=subprocess.STDOUT,
+                                              stdin=subprocess.DEVNULL))
+                procs.append(subprocess.Popen(plant_cmd, env=env, stdout=logs['plant'],
+                                              stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL))
+                t0 = time.monotonic()
+                bound = 30.0 + 3.0 * duration_s          # discovery + start gate + the run itself
+                try:
+                    procs[1].wait(timeout=bound)
+                except subprocess.TimeoutExpired:
+                    raise RuntimeError(f'plant_simulator did not finish {samples} realtime samples '
+                                       f'within {bound:.0f} s') from None
+                wall_s = time.monotonic() - t0
+                _stop(procs[0])
+            finally:
+                for proc in procs:
+                    _stop(proc, grace_s=2.0)
+                for key, fh in logs.items():
+                    fh.seek(0)
+                    outputs[key] = fh.read()
+                    fh.close()
+    finally:
+        removed = clean_shm(shm_before)
+    reports = list(_REPORT.finditer(outputs.get('plant', '')))
+    m = reports[-1] if reports else None                  # the last report is the exit report
+    if m is None:
+        tail = outputs.get('plant', '')[-600:]
+        raise RuntimeError(f'no realtime report in plant_simulator output (exit {procs[1].returncode}): '
+                           f'{tail!r}')
+    ticks, late, held = int(m.group(1)), int(m.group(2)), int(m.group(4))
+    str_report = [ln for ln in outputs.get('str', '').splitlines() if ln.startswith('str:')]
+    return {'name': name, 'us_per_sample': None, 'late_fraction': float(m.group(3)),
+            'rate_hz': rate_hz, 'duration_s': duration_s, 'experiment': experiment,
+            'ticks': ticks, 'late_ticks': late, 'held_ticks': held,
+            'plant_exit_code': procs[1].returncode, 'wall_s': round(wall_s, 2),
+            'str_report': str_report[-1] if str_report else None,
+            'commands': [' '.join(str_cmd), ' '.join(plant_cmd)],
+            'shm_files_removed': len(removed),
+            'unit_note': 'late_fraction = late ticks / (ticks - held); us_per_sample not applicable'}
