@@ -1,8 +1,138 @@
-"""Placeholder until the node suite lands (issue 4)."""
+"""``dither_generator`` [dither]: the PDC's identification dither δ(k) as a ROS 2 node.
+
+Publishes ``dither/delta`` in frames of ``frame_size`` samples, each carrying the index of its
+first sample, ahead of time: it follows the plant's progress on ``plant/y`` and keeps between
+``lookahead - 1`` and ``lookahead`` frames ahead of the plant (bounded look-ahead). δ(k) is the
+k-th value of :class:`anc_control.dither.Dither` with the node's ``seed`` whatever the framing,
+so a lockstep run equals :func:`anc_control.simulate`; a dither node started while the plant
+runs at sample K starts its frames at K with the K-th value.
+
+When the plant re-sends a y(k) (it is waiting for someone), the frames from k on are published
+again (the receivers drop duplicates by index). A change of ``amplitude``, ``distribution`` or
+``seed`` takes effect at the first sample of the next frame (the index is logged); the new
+sequence is the one of the new settings from that index on.
+"""
+from __future__ import annotations
+
 import sys
+from collections import deque
 
-from anc_suite._unimplemented import not_implemented
+from anc_control.dither import DISTRIBUTIONS, Dither
+from anc_msgs_py import TOPICS, encode, sample_qos
+from anc_suite.nodes._base import (
+    Float64MultiArray,
+    SampleNode,
+    Spec,
+    decode_raw_scalar,
+    run_node,
+)
+
+__all__ = ['DitherGenerator', 'main', 'DITHER_SPECS']
+
+DITHER_SPECS = [
+    Spec('amplitude', 1.0, 'Dither scale a ≥ 0 (actuation units): uniform U(−a, a), gaussian '
+         'N(0, a²).', lo=0.0),
+    Spec('distribution', 'uniform', 'Distribution of δ(k).', choices=DISTRIBUTIONS),
+    Spec('seed', 7, 'Seed ≥ 0 of the dither generator.', lo=0),
+    Spec('frame_size', 100, 'Samples per dither/delta message (≥ 1).', lo=1, hi=1_000_000,
+         core=False),
+    Spec('lookahead', 2, 'Frames published ahead of the plant (≥ 1).', lo=1, hi=1000, core=False),
+]
 
 
-def main(argv=None):
-    sys.exit(not_implemented('dither'))
+class DitherGenerator(SampleNode):
+    """Dither node over :class:`anc_control.dither.Dither`.
+
+    Parameters
+    ----------
+    node_name : str
+        Node name (default ``dither``).
+    parameter_overrides : list of rclpy.parameter.Parameter, optional
+        Initial parameter values.
+    **node_kwargs
+        Passed to :class:`rclpy.node.Node`.
+    """
+
+    def __init__(self, node_name: str = 'dither', *, parameter_overrides=None, **node_kwargs):
+        super().__init__(node_name, DITHER_SPECS, parameter_overrides=parameter_overrides,
+                         **node_kwargs)
+        self.core = self._make(self.core_params())
+        self.frame_size = int(self.param('frame_size'))
+        self.lookahead = int(self.param('lookahead'))
+        self._pub = self.create_publisher(Float64MultiArray, TOPICS['dither'], sample_qos())
+        self._sub = self.create_subscription(Float64MultiArray, TOPICS['y'], self._on_y,
+                                             sample_qos(), raw=True)
+        self.end = None              # index after the last sample published
+        self._last_y = -1
+        self._recent = deque(maxlen=8)
+        self.counts = {'frames': 0, 'republished': 0, 'bad_messages': 0}
+        self.ready()
+
+    @staticmethod
+    def _make(params: dict) -> Dither:
+        return Dither(**{k: v for k, v in params.items() if k in ('amplitude', 'distribution', 'seed')})
+
+    def validate_changes(self, changes: dict) -> None:
+        core = {k: v for k, v in changes.items() if self._specs[k].core}
+        if core:
+            self._make({**self.core_params(), **core})
+
+    def apply_changes(self, changes: dict, k: int) -> None:
+        if any(self._specs[n].core for n in changes):
+            core = self._make(self.core_params())
+            if k:
+                core.frame(k)        # the new sequence from index k on
+            self.core = core
+        if 'frame_size' in changes:
+            self.frame_size = int(changes['frame_size'])
+        if 'lookahead' in changes:
+            self.lookahead = int(changes['lookahead'])
+
+    def _on_y(self, raw) -> None:
+        try:
+            k, _ = decode_raw_scalar(raw)
+        except ValueError:
+            self.counts['bad_messages'] += 1
+            return
+        if self.end is None:
+            if k:
+                self.core.frame(k)   # joined a running plant: the sequence from index k
+            self.end = k
+        if k == self._last_y:
+            self._republish(k)
+        self._last_y = max(self._last_y, k)
+        horizon = self._last_y + self.lookahead * self.frame_size
+        while self.end < horizon:
+            self.publish_frame()
+
+    def publish_frame(self) -> None:
+        """Publish the next frame δ(end) … δ(end + frame_size − 1)."""
+        k0 = self.end
+        if self.has_pending:
+            self.apply_pending(k0)
+        values = self.core.frame(self.frame_size)
+        msg = encode(k0, values)
+        self._pub.publish(msg)
+        self._recent.append((k0, k0 + values.size, msg))
+        self.end = k0 + values.size
+        self.counts['frames'] += 1
+
+    def _republish(self, k: int) -> None:
+        for _k0, k1, msg in self._recent:
+            if k1 > k:
+                self._pub.publish(msg)
+                self.counts['republished'] += 1
+
+    def counters(self) -> dict:
+        out = dict(self.counts)
+        out['end'] = -1 if self.end is None else self.end
+        return out
+
+
+def main(argv=None) -> int:
+    """Console script ``dither_generator``."""
+    return run_node(DitherGenerator, argv, name='dither_generator')
+
+
+if __name__ == '__main__':
+    sys.exit(main())

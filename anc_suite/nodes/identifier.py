@@ -1,8 +1,218 @@
-"""Placeholder until the node suite lands (issue 4)."""
+"""``system_identifier`` [identifier]: the plant estimator of Figure 1 (and the PDC's plant
+modelling, Figures 3–5) as a ROS 2 node.
+
+Subscribes ``plant/y`` and ``plant/u`` (and, by ``scheme``, ``dither/delta`` and ``pdc/c``);
+publishes ``identifier/model`` — θ = [a_1…a_n, b_1…b_m] of
+``y(k) = Σ a_i y(k−i) + Σ b_j w(k−j)`` with the sample index k of the last y used — every
+``publish_every`` samples.
+
+Schemes (which input w the model regresses on, SPEC §6):
+
+* ``A`` — w = the applied actuation u (Figure 1's STR split form, and PDC scheme A);
+* ``B`` — w = the dither δ only (PDC scheme B); with the PDC's default equation-error regressor
+  and equal ``delta``/``forgetting`` the model is the PDC's own estimate;
+* ``C`` — w = δ, with the response of a model copy driven by the PDC's output c (``pdc/c``)
+  removed from y before the update. The copy here uses the raw estimate (the PDC core's internal
+  copy uses its pole-guarded one), so it is close to, not identical with, the PDC's own model.
+
+Sample k is processed when y(k), u_applied(k−1) and the scheme's inputs for k−1 are in; a
+missing dither or c sample is replaced by 0 after ``input_timeout_s`` (counted).
+"""
+from __future__ import annotations
+
 import sys
 
-from anc_suite._unimplemented import not_implemented
+import numpy as np
+
+from anc_control.armax import ArxIdentifier, ArxModel
+from anc_msgs_py import TOPICS, encode_model, model_qos, sample_qos
+from anc_suite.nodes._base import (
+    Float64MultiArray,
+    SampleConsumer,
+    Spec,
+    core_defaults,
+    decode_raw,
+    decode_raw_scalar,
+    run_node,
+)
+
+__all__ = ['SystemIdentifier', 'main', 'IDENTIFIER_SPECS']
 
 
-def main(argv=None):
-    sys.exit(not_implemented('identifier'))
+def _specs() -> list[Spec]:
+    d = core_defaults(ArxIdentifier)
+    return [
+        Spec('algorithm', d['algorithm'], 'Estimator: RLS eqs (4)–(5) or projection eq (18); a '
+             'change resets it.', choices=('rls', 'projection')),
+        Spec('n', 11, 'ARX order of past outputs (n ≥ 1); a change re-sizes and resets.', lo=1,
+             hi=100000),
+        Spec('m', 11, 'ARX order of past inputs (m ≥ 1); a change re-sizes and resets.', lo=1,
+             hi=100000),
+        Spec('delta', float(d['delta']), 'RLS P(−1) = δ·I, δ in (0, inf); a change re-initialises P.',
+             lo=0.0),
+        Spec('forgetting', float(d['forgetting']), 'RLS forgetting factor λ in (0, 1].', lo=0.0,
+             hi=1.0),
+        Spec('eta', float(d['eta']), 'Projection step η in (0, 2).', lo=0.0, hi=2.0),
+        Spec('c', float(d['c']), 'Projection denominator constant in (0, inf).', lo=0.0),
+        Spec('scheme', 'A', 'Model input: A = applied u; B = dither only; C = dither, with the '
+             'response to pdc/c removed (SPEC §6). A change resets the estimator.',
+             choices=('A', 'B', 'C'), core=False),
+        Spec('publish_every', 1, 'Publish identifier/model every this many samples (≥ 1).', lo=1,
+             hi=1_000_000, core=False),
+        Spec('input_timeout_s', 0.5, 'Seconds to wait for a dither / pdc/c sample before using 0 '
+             '(s, > 0).', lo=1e-3, hi=3600.0, core=False),
+    ]
+
+
+IDENTIFIER_SPECS = _specs()
+
+
+class SystemIdentifier(SampleConsumer):
+    """Identifier node over :class:`anc_control.armax.ArxIdentifier`.
+
+    Parameters
+    ----------
+    node_name : str
+        Node name (default ``identifier``).
+    parameter_overrides : list of rclpy.parameter.Parameter, optional
+        Initial parameter values.
+    **node_kwargs
+        Passed to :class:`rclpy.node.Node`.
+    """
+
+    def __init__(self, node_name: str = 'identifier', *, parameter_overrides=None, **node_kwargs):
+        super().__init__(node_name, _specs(), parameter_overrides=parameter_overrides, **node_kwargs)
+        self.core = ArxIdentifier(**self.core_params())
+        self.scheme = self.param('scheme')
+        self.publish_every = int(self.param('publish_every'))
+        self.input_timeout_s = float(self.param('input_timeout_s'))
+        self._pub = self.create_publisher(Float64MultiArray, TOPICS['model'], model_qos())
+        self._make_msg()
+        self._dbuf: dict[int, float] = {}
+        self._cbuf: dict[int, float] = {}
+        self._sub_d = self._sub_c = None
+        self._copy = None
+        self._subscribe_scheme()
+        self.extra = {'dither_missing': 0, 'c_missing': 0, 'published': 0}
+        self.setup_inputs()
+        self.start_watchdog()
+        self.ready()
+
+    def _make_msg(self) -> None:
+        n, m = self.core.n, self.core.m
+        self._msg = encode_model(0, n, m, np.zeros(n + m))
+        self._mdim = self._msg.layout.dim[0]
+        self._mdata = np.frombuffer(self._msg.data, dtype=np.float64)
+
+    def _subscribe_scheme(self) -> None:
+        if self.scheme in ('B', 'C') and self._sub_d is None:
+            self._sub_d = self.create_subscription(Float64MultiArray, TOPICS['dither'], self._on_d,
+                                                   sample_qos(), raw=True)
+        if self.scheme == 'C':
+            if self._sub_c is None:
+                self._sub_c = self.create_subscription(Float64MultiArray, TOPICS['pdc_c'],
+                                                       self._on_c, sample_qos(), raw=True)
+            self._copy = ArxModel(self.core.n, self.core.m)
+        else:
+            self._copy = None
+
+    def _on_d(self, raw) -> None:
+        try:
+            k0, values = decode_raw(raw)
+        except ValueError:
+            self._cnt['bad_messages'] += 1
+            return
+        buf = self._dbuf
+        for i, v in enumerate(values.tolist()):
+            buf[k0 + i] = v
+        self.on_extra_input()
+
+    def _on_c(self, raw) -> None:
+        try:
+            j, c = decode_raw_scalar(raw)
+        except ValueError:
+            self._cnt['bad_messages'] += 1
+            return
+        self._cbuf[j] = c
+        self.on_extra_input()
+
+    # -- parameters -----------------------------------------------------------------------------
+    def validate_changes(self, changes: dict) -> None:
+        core = {n: v for n, v in changes.items() if self._specs[n].core}
+        self.core.validate(**core)
+
+    def apply_changes(self, changes: dict, k: int) -> None:
+        core = {n: v for n, v in changes.items() if self._specs[n].core}
+        if core:
+            self.core.configure(**core)
+        if 'scheme' in changes and changes['scheme'] != self.scheme:
+            self.scheme = changes['scheme']
+            self.core.reset()
+            self._subscribe_scheme()
+        elif self._copy is not None and ('n' in core or 'm' in core):
+            self._copy = ArxModel(self.core.n, self.core.m)
+        if 'publish_every' in changes:
+            self.publish_every = int(changes['publish_every'])
+        if 'input_timeout_s' in changes:
+            self.input_timeout_s = float(changes['input_timeout_s'])
+        if self._mdata.size != self.core.n + self.core.m:
+            self._make_msg()
+
+    # -- samples --------------------------------------------------------------------------------
+    def extra_ready(self, k: int) -> bool:
+        if self.scheme == 'A' or k == self.k_first:
+            return True
+        if (k - 1) not in self._dbuf:
+            return False
+        return self.scheme != 'C' or (k - 1) in self._cbuf
+
+    def on_input_timeout(self, k: int) -> None:
+        if (k - 1) not in self._dbuf:
+            self._dbuf[k - 1] = 0.0
+            self.extra['dither_missing'] += 1
+        if self.scheme == 'C' and (k - 1) not in self._cbuf:
+            self._cbuf[k - 1] = 0.0
+            self.extra['c_missing'] += 1
+        self.get_logger().warn(f'scheme {self.scheme}: input for k={k - 1} missing after '
+                               f'{self.input_timeout_s:g} s: using 0', throttle_duration_sec=5.0)
+
+    def process(self, k: int, y: float, u_prev) -> None:
+        core = self.core
+        if self.scheme == 'A':
+            core.update(y, 0.0 if u_prev is None else u_prev)
+        else:
+            w = self._dbuf.pop(k - 1, 0.0)
+            if len(self._dbuf) > 100000:
+                for old in [j for j in self._dbuf if j < k]:
+                    del self._dbuf[old]
+            if self.scheme == 'C':
+                c = self._cbuf.pop(k - 1, 0.0)
+                yc = self._copy.step(core.estimator.theta, c)
+                core.update(y - yc, w)
+            else:
+                core.update(y, w)
+        if k % self.publish_every == 0:
+            self._mdim.label = f'k0={k}'
+            self._mdata[:] = core.estimator.theta
+            self._pub.publish(self._msg)
+            self.extra['published'] += 1
+
+    def counters(self) -> dict:
+        out = self.input_counters()
+        out.update(self.extra)
+        out.update({f'core_{n}': v for n, v in self.core.diagnostics().items()})
+        return out
+
+    def exit_report(self) -> str:
+        c = self.counters()
+        return (f'identifier: {c["processed"]} samples, {c["published"]} models, {c["gaps"]} gaps, '
+                f'{c["duplicates"]} duplicates')
+
+
+def main(argv=None) -> int:
+    """Console script ``system_identifier``."""
+    return run_node(SystemIdentifier, argv, name='system_identifier')
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,8 +1,283 @@
-"""Placeholder until the node suite lands (issue 4)."""
+"""``pdc_controller`` [pdc]: the Widrow–Walach plant disturbance canceler (Figures 2–5) as a
+ROS 2 node.
+
+Subscribes ``plant/y``, ``plant/u`` (applied actuation), ``dither/delta`` (``dither_source:
+topic``, the default: the ``dither`` node's frames) and, with ``model_source: topic``,
+``identifier/model``; publishes ``pdc/u`` (controller output + dither) and ``pdc/c`` (controller
+output alone). Sample k is computed when y(k), u_applied(k−1), δ(k) and (split form) the model
+for k are in — the order of :func:`anc_control.simulate`, so lockstep runs are identical to it.
+
+``model_source: topic`` replaces the PDC's own RLS plant model by the identifier's: the
+identifier must run the PDC's scheme (``scheme: B`` for PDC scheme B, ``A`` for A; C is only
+approximated, see :mod:`anc_suite.nodes.identifier`) with the PDC's n, m, ``delta`` and
+``forgetting``; with the PDC's default equation-error regressor the model (hence u) is then the
+same as the internal one. The model copies take it through the PDC's pole guard as usual. If the
+identifier stops, the last model is held (``model_fallback: hold``) or the own estimator resumes
+(``internal``) after ``input_timeout_s``. A missing dither sample is replaced by 0 after
+``input_timeout_s`` (counted in ``dither_missing``).
+
+Switching ``scheme``, ``eta``, ``tuning``, ``fir_length`` and the orders while running is the
+core's ``configure`` applied at a sample boundary; orders and ``fir_length`` re-size and reset.
+"""
+from __future__ import annotations
+
+import math
 import sys
 
-from anc_suite._unimplemented import not_implemented
+import numpy as np
+
+from anc_control.pdc import REGRESSORS, SCHEMES, TUNINGS, PlantDisturbanceCanceler
+from anc_msgs_py import TOPICS, sample_qos
+from anc_suite.nodes._base import (
+    Float64MultiArray,
+    SampleConsumer,
+    ScalarPublisher,
+    Spec,
+    core_defaults,
+    decode_raw,
+    run_node,
+)
+from anc_suite.nodes.str_controller import MODEL_SPECS, ModelInput
+
+__all__ = ['PdcController', 'main', 'pdc_specs']
 
 
-def main(argv=None):
-    sys.exit(not_implemented('pdc_controller'))
+def pdc_specs() -> list[Spec]:
+    d = core_defaults(PlantDisturbanceCanceler)
+    f = {k: float(v) for k, v in d.items() if isinstance(v, float)}
+    return [
+        Spec('n', d['n'], 'AR order of the plant model (≥ 1); a change re-sizes and resets the '
+             'model and the controller.', lo=1, hi=100000),
+        Spec('m', d['m'], 'Input order of the plant model (≥ 1); a change re-sizes and resets.',
+             lo=1, hi=100000),
+        Spec('fir_length', d['fir_length'], 'Controller FIR length ℓ (≥ 1); a change re-sizes '
+             'and resets the controller.', lo=1, hi=1_000_000),
+        Spec('tuning', d['tuning'], 'Controller tuning: online = filtered-x LMS (Figures 3–5), '
+             'offline = direct-LMS delayed inverse model (Figure 2).', choices=TUNINGS),
+        Spec('scheme', d['scheme'], 'Dithering scheme of the plant modelling: A = total input u, '
+             'B = dither only, C = dither with the controller-output copy removed.',
+             choices=SCHEMES),
+        Spec('eta', f['eta'], 'FxLMS learning rate η of eq (15), in (0, inf) ((0, 2) when '
+             'normalized).', lo=0.0),
+        Spec('delta', f['delta'], 'RLS P(−1) = δ·I of the plant model, in (0, inf).', lo=0.0),
+        Spec('forgetting', f['forgetting'], 'RLS forgetting factor in (0, 1]; a change resets the '
+             'model.', lo=0.0, hi=1.0),
+        Spec('regressor', d['regressor'], 'What feeds the AR part of the model regression.',
+             choices=REGRESSORS),
+        Spec('normalized', bool(d['normalized']), 'Extension (off = the paper): normalised FxLMS.'),
+        Spec('mu_inverse', f['mu_inverse'], 'Offline tuning: LMS step of the inverse model, in '
+             '(0, inf).', lo=0.0),
+        Spec('modelling_delay', d['modelling_delay'], 'Offline tuning: modelling delay Δ in '
+             '[1, fir_length] samples.', lo=1, hi=1_000_000),
+        Spec('dither2_amplitude', f['dither2_amplitude'], 'Offline tuning: amplitude of the second '
+             'dither, > 0.', lo=0.0),
+        Spec('guard_radius', f['guard_radius'], 'Largest pole modulus allowed in the model copies, '
+             'in (0, 1).', lo=0.0, hi=1.0),
+        Spec('dither_amplitude', f['dither_amplitude'], 'Internal dither (dither_source: internal) '
+             'amplitude ≥ 0.', lo=0.0),
+        Spec('dither_distribution', d['dither_distribution'], 'Internal dither distribution.',
+             choices=('uniform', 'gaussian')),
+        Spec('seed', int(d['seed'] or 0), 'Seed ≥ 0 of the internal dithers.', lo=0),
+        Spec('u_min', float(d['u_min']), 'Lower limit of u (u_min < u_max; -inf = none).'),
+        Spec('u_max', float(d['u_max']), 'Upper limit of u (inf = none).'),
+        Spec('dither_source', 'topic', 'Where δ(k) comes from: topic (dither/delta, the dither '
+             'node) or internal (the core\'s own generator: dither_amplitude, seed).',
+             choices=('topic', 'internal'), core=False),
+    ] + MODEL_SPECS
+
+
+class _ExternalModel:
+    """Stands in for the PDC core's RLS when the model comes from the identifier: same
+    attributes, ``update`` leaves θ alone (θ is written from ``identifier/model``)."""
+
+    def __init__(self, own):
+        self.n = own.n
+        self.theta = own.theta.copy()
+        self.delta = own.delta
+        self.P = own.P
+        self.forgetting = getattr(own, 'forgetting', 1.0)
+        self.skipped = 0
+        self.windup_events = 0
+
+    def update(self, phi, y) -> float:
+        return float(y) - float(np.dot(phi, self.theta))
+
+    def predict(self, phi) -> float:
+        return float(np.dot(phi, self.theta))
+
+    def reset(self) -> None:
+        self.theta[:] = 0.0
+
+
+class PdcController(SampleConsumer):
+    """PDC node over :class:`anc_control.pdc.PlantDisturbanceCanceler`.
+
+    Parameters
+    ----------
+    node_name : str
+        Node name (default ``pdc``).
+    parameter_overrides : list of rclpy.parameter.Parameter, optional
+        Initial parameter values.
+    **node_kwargs
+        Passed to :class:`rclpy.node.Node`.
+    """
+
+    def __init__(self, node_name: str = 'pdc', *, parameter_overrides=None, **node_kwargs):
+        super().__init__(node_name, pdc_specs(), parameter_overrides=parameter_overrides,
+                         **node_kwargs)
+        self.core = PlantDisturbanceCanceler(**self.core_params())
+        self.dither_source = self.param('dither_source')
+        self.model_source = self.param('model_source')
+        self.model_every = int(self.param('model_every'))
+        self.model_fallback = self.param('model_fallback')
+        self.input_timeout_s = float(self.param('input_timeout_s'))
+        qos = sample_qos()
+        self._pub_u = ScalarPublisher(self, TOPICS['pdc_u'], qos)
+        self._pub_c = ScalarPublisher(self, TOPICS['pdc_c'], qos)
+        self._dbuf: dict[int, float] = {}
+        self._sub_d = None
+        self._dither_lost = False
+        self.extra = {'dither_missing': 0, 'dither_frames': 0}
+        self._last = (-1, 0.0, 0.0)
+        self.history = None
+        self._ext = None
+        self.model = ModelInput(self, lambda: self.core.n + self.core.m)
+        self._inputs_for_sources()
+        self.setup_inputs()
+        self.start_watchdog()
+        self.ready()
+
+    def _inputs_for_sources(self) -> None:
+        if self.dither_source == 'topic' and self._sub_d is None:
+            self._sub_d = self.create_subscription(Float64MultiArray, TOPICS['dither'], self._on_d,
+                                                   sample_qos(), raw=True)
+        if self.model_source == 'topic':
+            self.model.ensure()
+            if not isinstance(self.core.rls, _ExternalModel):
+                self._own_rls = self.core.rls
+                self._ext = self.core.rls = _ExternalModel(self._own_rls)
+        elif isinstance(self.core.rls, _ExternalModel):
+            self.core.rls = self._own_rls
+            self._ext = None
+
+    def keep_history(self, n: int) -> None:
+        """In-process: keep δ(k) and c(k) of the first ``n`` samples (NaN = not processed)."""
+        self.history = {'dither': np.full(n, np.nan), 'c': np.full(n, np.nan)}
+        self._hn = n
+
+    def _on_d(self, raw) -> None:
+        try:
+            k0, values = decode_raw(raw)
+        except ValueError:
+            self._cnt['bad_messages'] += 1
+            return
+        kn = self.k_next
+        buf = self._dbuf
+        for i, v in enumerate(values.tolist()):
+            j = k0 + i
+            if kn is None or j >= kn:
+                buf[j] = v
+        self.extra['dither_frames'] += 1
+        if self._dither_lost:
+            self._dither_lost = False
+            self.get_logger().info(f'dither/delta back at k={k0}')
+        self.on_extra_input()
+
+    # -- parameters -----------------------------------------------------------------------------
+    def validate_changes(self, changes: dict) -> None:
+        core = {n: v for n, v in changes.items() if self._specs[n].core}
+        self.try_configure(self.core, core)
+
+    def apply_changes(self, changes: dict, k: int) -> None:
+        core = {n: v for n, v in changes.items() if self._specs[n].core}
+        if core:
+            ext = isinstance(self.core.rls, _ExternalModel)
+            if ext:                       # configure acts on the own estimator
+                self.core.rls = self._own_rls
+            self.core.configure(**core)
+            if ext:
+                self._own_rls = self.core.rls
+                self._ext = self.core.rls = _ExternalModel(self._own_rls)
+            if 'n' in core or 'm' in core:
+                self.model.held = None
+        for name in ('dither_source', 'model_source', 'model_fallback'):
+            if name in changes:
+                setattr(self, name, changes[name])
+        if 'model_every' in changes:
+            self.model_every = int(changes['model_every'])
+        if 'input_timeout_s' in changes:
+            self.input_timeout_s = float(changes['input_timeout_s'])
+        self._inputs_for_sources()
+
+    # -- samples --------------------------------------------------------------------------------
+    def extra_ready(self, k: int) -> bool:
+        if self.dither_source == 'topic' and not self._dither_lost and k not in self._dbuf:
+            return False
+        if self.model_source == 'topic':
+            return self.model.ready(k, self.model_every)
+        return True
+
+    def on_input_timeout(self, k: int) -> None:
+        if self.dither_source == 'topic' and k not in self._dbuf:
+            self._dither_lost = True
+            self.get_logger().warn(f'no dither/delta for k={k} within {self.input_timeout_s:g} s: '
+                                   'using δ = 0 until it is back')
+        if self.model_source == 'topic' and not self.model.ready(k, self.model_every):
+            self.model.timeout(k, self.model_fallback)
+            if self.model_fallback == 'internal':
+                if self.model.held is not None:
+                    self._own_rls.theta[:] = self.model.held
+                self.core.rls = self._own_rls
+
+    def process(self, k: int, y: float, u_prev) -> None:
+        core = self.core
+        if self.dither_source == 'topic':
+            delta = self._dbuf.pop(k, None)
+            if delta is None:
+                delta = 0.0
+                self.extra['dither_missing'] += 1
+        else:
+            delta = None
+        if self.model_source == 'topic':
+            theta = self.model.take(k)
+            if not self.model.lost and self._ext is not None:
+                if core.rls is not self._ext:
+                    core.rls = self._ext          # identifier back after a fallback
+                if theta is not None:
+                    self._ext.theta[:] = theta
+        u = core.step(y, u_prev=u_prev, dither=delta)
+        c = core.c
+        self._last = (k, u, c)
+        self._pub_u.publish(k, u)
+        self._pub_c.publish(k, c)
+        h = self.history
+        if h is not None and k < self._hn:
+            h['c'][k] = c
+            h['dither'][k] = core._last_delta if delta is None else delta
+
+    def on_duplicate(self, j: int) -> None:
+        if j == self._last[0]:
+            self._pub_u.publish(j, self._last[1])
+            self._pub_c.publish(j, self._last[2])
+
+    def counters(self) -> dict:
+        out = self.input_counters()
+        out.update(self.extra)
+        out.update(self.model.counts)
+        out.update({f'core_{n}': v for n, v in self.core.diagnostics().items()
+                    if not (isinstance(v, float) and math.isnan(v))})
+        return out
+
+    def exit_report(self) -> str:
+        c = self.counters()
+        return (f'pdc: {c["processed"]} samples, {c["gaps"]} gaps, {c["duplicates"]} duplicates, '
+                f'{c["dither_missing"]} missing dither samples')
+
+
+def main(argv=None) -> int:
+    """Console script ``pdc_controller``."""
+    return run_node(PdcController, argv, name='pdc_controller')
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,8 +1,390 @@
-"""Placeholder until the node suite lands (issue 4)."""
+"""``plant_simulator`` [plant]: one of the paper's plants as a ROS 2 node (SPEC §4, §5).
+
+Publishes ``plant/y`` (y(k)), ``plant/d`` (disturbance-only response d(k)) and ``plant/u`` (the
+actuation actually applied at k, after the amplifier limits, the swap and the timeout), and takes
+u(k) from ``actuation_topic`` (``str/u`` or ``pdc/u``; both are subscribed all the time so a swap
+needs no discovery and loses no sample).
+
+Modes
+-----
+``lockstep`` (default): publish y(k), wait for u(k), apply, publish plant/u(k) and y(k+1) — the
+loop of :func:`anc_control.simulate`. While waiting, y(k) (and plant/u(k−1)) are re-sent every
+``resend_period_s`` (a subscriber that matched late, or a restarted controller, gets them; the
+receivers drop duplicates by index). After ``actuation_timeout_s`` without u(k) the plant applies
+u = 0, warns (throttled) and goes on. Before y(0) the plant waits, at most ``start_delay_s``, for
+a publisher on ``actuation_topic`` and a subscriber on ``plant/y``.
+
+``realtime``: a wall-clock timer at the plant's sample rate; each tick applies the latest u
+received on ``actuation_topic`` (zero-order hold) for the current sample. A tick at which u(k)
+has not arrived counts as *late*; the late fraction is logged every 5 s, available from
+:meth:`PlantSimulator.counters` and printed at exit.
+
+Parameter changes take effect at a sample boundary: after u(k) was applied and before y(k+1) is
+published (the change is logged with that index k+1).
+"""
+from __future__ import annotations
+
+import math
 import sys
+import time
 
-from anc_suite._unimplemented import not_implemented
+import numpy as np
+
+from anc_control.experiment import EXPERIMENTS
+from anc_msgs_py import ACTUATION_TOPICS, TOPICS, sample_qos
+from anc_suite.nodes._base import (
+    Float64MultiArray,
+    SampleNode,
+    ScalarPublisher,
+    Spec,
+    decode_raw_scalar,
+    run_node,
+)
+
+__all__ = ['PlantSimulator', 'main', 'PLANT_SPECS', 'DRIVERS']
+
+#: codes of the per-sample ``driver`` record: which topic's u was applied (0 = none: timeout/hold)
+DRIVERS = {None: 0, 'str/u': 1, 'pdc/u': 2}
+
+PLANT_SPECS = [
+    Spec('plant', 'isolator', 'Which plant to simulate (fixed at start).', choices=EXPERIMENTS,
+         read_only=True, core=False),
+    Spec('mode', 'lockstep', 'lockstep: wait for u(k) before advancing (deterministic); realtime: '
+         'tick on the wall clock at the sample rate, zero-order hold of the latest u.',
+         choices=('lockstep', 'realtime'), read_only=True, core=False),
+    Spec('actuation_topic', 'str/u', 'Topic whose u drives the plant — the live controller swap '
+         '(takes effect at the next sample boundary).', choices=ACTUATION_TOPICS, core=False),
+    Spec('actuation_timeout_s', 1.0, 'Seconds without u(k) after which u = 0 is applied (s, > 0).',
+         lo=1e-6, hi=3600.0, core=False),
+    Spec('max_samples', 10000, 'Samples to run, then stop (0 = run until shut down).', lo=0,
+         core=False),
+    Spec('seed', 0, 'Seed of the disturbance phase / sensor noise generator (fixed at start).',
+         lo=0, read_only=True, core=False),
+    Spec('start_delay_s', 5.0, 'Before y(0), wait at most this long (s) for a publisher on '
+         'actuation_topic and a subscriber on plant/y.', lo=0.0, hi=3600.0, core=False),
+    Spec('resend_period_s', 0.05, 'Lockstep: re-send y(k) while u(k) is missing, every this many '
+         'seconds (s, > 0).', lo=1e-4, hi=60.0, core=False),
+]
+
+_SCHEDULE = [
+    Spec('schedule_param', [], 'Time-varying plant: names of the scheduled parameters.',
+         kind='string[]', read_only=True),
+    Spec('schedule_time_s', [], 'Time-varying plant: event times (s).', kind='double[]',
+         read_only=True),
+    Spec('schedule_value', [], 'Time-varying plant: new values.', kind='double[]', read_only=True),
+    Spec('schedule_ramp_s', [], 'Time-varying plant: ramp durations (s, 0 = step).',
+         kind='double[]', read_only=True),
+]
 
 
-def main(argv=None):
-    sys.exit(not_implemented('plant'))
+def _physics_specs(name: str) -> list[Spec]:
+    from anc_plants import plant_class
+
+    out = []
+    for pname, p in plant_class(name).param_specs().items():
+        if pname == 'seed':
+            continue
+        kind = {float: 'double', int: 'integer', bool: 'bool'}[p.kind]
+        default = p.default
+        if default is not None and p.kind is float:
+            default = float(default)
+        lo = p.lo if p.kind is not bool and math.isfinite(p.lo) else None
+        hi = p.hi if p.kind is not bool and math.isfinite(p.hi) else None
+        unit = f' ({p.unit})' if p.unit else ''
+        desc = f'Plant physics: {p.doc}{unit}; {p.domain()}. Fixed at start (use the schedule for ' \
+               'time variation).'
+        if default is None:
+            desc += ' Unset = derived from the other parameters.'
+        out.append(Spec(pname, default, desc, lo=lo, hi=hi, read_only=True, kind=kind))
+    return out
+
+
+class PlantSimulator(SampleNode):
+    """The plant node. See the module docstring for the protocol.
+
+    Parameters
+    ----------
+    node_name : str
+        Node name (default ``plant``).
+    parameter_overrides : list of rclpy.parameter.Parameter, optional
+        Initial parameter values (``--ros-args -p``/``--params-file`` work as usual).
+    **node_kwargs
+        Passed to :class:`rclpy.node.Node` (``context=``, ``namespace=``, …).
+    """
+
+    def __init__(self, node_name: str = 'plant', *, parameter_overrides=None, **node_kwargs):
+        super().__init__(node_name, PLANT_SPECS, parameter_overrides=parameter_overrides,
+                         **node_kwargs)
+        name = self.param('plant')
+        self.declare_specs(_physics_specs(name) + _SCHEDULE)
+        from anc_plants import make_plant
+
+        phys = {n: v for n, v in self.params().items()
+                if self._specs[n].core and not (isinstance(v, list) and not v)}
+        self.plant = make_plant(name, **phys)
+        self.mode = self.param('mode')
+        self.actuation_topic = self.param('actuation_topic')
+        self.timeout_s = float(self.param('actuation_timeout_s'))
+        self.resend_s = float(self.param('resend_period_s'))
+        self.max_samples = int(self.param('max_samples'))
+        self.dt = float(self.plant.dt)
+
+        qos = sample_qos()
+        self._pub_y = ScalarPublisher(self, TOPICS['y'], qos)
+        self._pub_d = ScalarPublisher(self, TOPICS['d'], qos)
+        self._pub_u = ScalarPublisher(self, TOPICS['u_applied'], qos)
+        self._n = {'samples': 0, 'timeouts': 0, 'resends': 0, 'duplicates': 0, 'late': 0,
+                   'bad_messages': 0, 'ticks': 0, 'late_ticks': 0, 'held': 0}
+        self._ubuf = {t: {} for t in ACTUATION_TOPICS}
+        self._latest = {t: (-1, 0.0, 0.0) for t in ACTUATION_TOPICS}  # (k, u, wall time)
+        self._subs = [self.create_subscription(Float64MultiArray, t, self._make_cb(t), qos, raw=True)
+                      for t in ACTUATION_TOPICS]
+
+        self.k = 0                  # index of the y published last (awaiting u(k))
+        self.started = False
+        self.finished = False
+        self._yk = 0.0
+        self._t_sent = 0.0          # wall time y(k) was first published
+        self._t_resent = 0.0
+        self._last_ua = None
+        self._t_created = time.monotonic()
+        self._done_callbacks = []
+        self._boundary_hooks = []
+        self.history = None
+        self._t_start = None
+        self._t_end = None
+        self._timed_out = set()
+        self.ready()
+        if self.mode == 'lockstep':
+            period = min(self.resend_s, self.timeout_s) / 2.0
+            self._timer = self.create_timer(max(period, 1e-3), self._watchdog)
+        else:
+            self._timer = self.create_timer(0.01, self._watchdog)   # waits for the start gate
+            self._tick_timer = None
+            self._t_report = 0.0
+
+    # -- in-process API ---------------------------------------------------------------------------
+    def keep_history(self, n: int) -> None:
+        """Keep y, d, u (applied), u_cmd (received) and driver arrays of the first ``n`` samples."""
+        self.history = {'y': np.full(n, np.nan), 'd': np.full(n, np.nan),
+                        'u': np.full(n, np.nan), 'u_cmd': np.full(n, np.nan),
+                        'driver': np.zeros(n, dtype=np.int8)}
+        self._hn = n
+
+    def on_done(self, callback) -> None:
+        """Call ``callback()`` once the plant has run ``max_samples``."""
+        self._done_callbacks.append(callback)
+
+    def on_boundary(self, callback) -> None:
+        """Call ``callback(k)`` at every sample boundary, before y(k) is published (in-process
+        hooks such as :meth:`anc_suite.graph.NodeGraph.set_parameters`)."""
+        self._boundary_hooks.append(callback)
+
+    def counters(self) -> dict:
+        """samples, timeouts, resends, duplicates, late (u for a past sample), bad_messages;
+        realtime: ticks, late_ticks (u(k) missing at its tick), held (no u received yet /
+        timed out: u = 0), late_fraction = late_ticks / (ticks − held); plus samples_per_s."""
+        out = dict(self._n)
+        live = self._n['ticks'] - self._n['held']
+        out['late_fraction'] = (self._n['late_ticks'] / live) if live > 0 else 0.0
+        if self._t_start is not None:
+            end = self._t_end if self._t_end is not None else time.monotonic()
+            out['samples_per_s'] = self._n['samples'] / max(end - self._t_start, 1e-9)
+        return out
+
+    def exit_report(self) -> str:
+        c = self.counters()
+        text = (f'plant: {c["samples"]} samples, {c["timeouts"]} timeouts, {c["resends"]} resends, '
+                f'{c["duplicates"]} duplicate and {c["late"]} late u messages')
+        if self.mode == 'realtime':
+            text += (f'; realtime: {c["ticks"]} ticks, {c["late_ticks"]} late '
+                     f'(late fraction {c["late_fraction"]:.4f}), {c["held"]} held (no u yet)')
+        return text
+
+    # -- parameters -----------------------------------------------------------------------------
+    def validate_changes(self, changes: dict) -> None:
+        for name in changes:
+            if self._specs[name].read_only:
+                raise ValueError(f'{name} is read-only')
+
+    def apply_changes(self, changes: dict, k: int) -> None:
+        if 'actuation_topic' in changes:
+            self.actuation_topic = changes['actuation_topic']
+        if 'actuation_timeout_s' in changes:
+            self.timeout_s = float(changes['actuation_timeout_s'])
+        if 'resend_period_s' in changes:
+            self.resend_s = float(changes['resend_period_s'])
+        if 'max_samples' in changes:
+            self.max_samples = int(changes['max_samples'])
+
+    # -- start ----------------------------------------------------------------------------------
+    def gate_open(self) -> bool:
+        """True when a controller publishes on actuation_topic and someone listens to plant/y."""
+        return (self.count_publishers(self.actuation_topic) > 0
+                and self._pub_y.subscription_count() > 0)
+
+    def start(self) -> None:
+        """Publish y(0) (lockstep) or start the sample clock (realtime)."""
+        if self.started:
+            return
+        self.started = True
+        self._yk = self.plant.reset(int(self.param('seed')))
+        self.k = 0
+        self._t_start = time.monotonic()
+        if self.mode == 'realtime':
+            self._timer.cancel()
+            self._tick_timer = self.create_timer(self.dt, self._tick)
+            self._t_report = time.monotonic()
+        self._publish_sample()
+
+    def _publish_sample(self) -> None:
+        k = self.k
+        if self._boundary_hooks:
+            for hook in self._boundary_hooks:
+                hook(k)
+        if self.has_pending:
+            self.apply_pending(k)
+        yk = self._yk
+        h = self.history
+        if h is not None and k < self._hn:
+            h['y'][k] = yk
+            h['d'][k] = self.plant.d
+        self._pub_y.publish(k, yk)
+        self._pub_d.publish(k, self.plant.d)
+        self._t_sent = self._t_resent = time.monotonic()
+
+    # -- lockstep -------------------------------------------------------------------------------
+    def _make_cb(self, topic: str):
+        buf = self._ubuf[topic]
+        latest = self._latest
+        n = self._n
+
+        def cb(raw):
+            try:
+                j, u = decode_raw_scalar(raw)
+            except ValueError:
+                n['bad_messages'] += 1
+                return
+            if self.mode == 'realtime':
+                if j > latest[topic][0]:
+                    latest[topic] = (j, u, time.monotonic())
+                if topic == self.actuation_topic and j < self.k:
+                    n['late'] += 1
+                return
+            if j < self.k or j in buf:
+                if topic == self.actuation_topic:
+                    # a past sample: a re-sent reply (duplicate) or one after the timeout (late)
+                    n['late' if j in self._timed_out else 'duplicates'] += 1
+                return
+            if topic == self.actuation_topic and j == self.k and self.started and not self.finished:
+                self._advance(u, topic)
+                self._drain()
+            else:
+                buf[j] = u
+                if len(buf) > 4096:
+                    for key in [key for key in buf if key < self.k]:
+                        del buf[key]
+        return cb
+
+    def _drain(self) -> None:
+        """After advancing, the (maybe new) driving topic may already hold u(k)."""
+        while not self.finished:
+            buf = self._ubuf[self.actuation_topic]
+            if not buf:
+                return
+            u = buf.pop(self.k, None)
+            if u is None:
+                return
+            self._advance(u, self.actuation_topic)
+
+    def _advance(self, u: float, topic) -> None:
+        k = self.k
+        plant = self.plant
+        self._yk = plant.step(u)
+        ua = plant.u_applied
+        self._last_ua = ua
+        h = self.history
+        if h is not None and k < self._hn:
+            h['u_cmd'][k] = u
+            h['u'][k] = ua
+            h['driver'][k] = DRIVERS.get(topic, 0)
+        self._pub_u.publish(k, ua)
+        self._n['samples'] += 1
+        self.k = k + 1
+        for buf in self._ubuf.values():
+            if buf:
+                buf.pop(k, None)
+        if self.max_samples and self.k >= self.max_samples:
+            self._finish()
+            return
+        self._publish_sample()
+
+    def _finish(self) -> None:
+        self.finished = True
+        self._t_end = time.monotonic()
+        self._timer.cancel()
+        if self.mode == 'realtime' and self._tick_timer is not None:
+            self._tick_timer.cancel()
+        self.get_logger().info(self.exit_report())
+        for cb in self._done_callbacks:
+            cb()
+
+    def _watchdog(self) -> None:
+        now = time.monotonic()
+        if not self.started:
+            if self.gate_open() or now - self._t_created >= float(self.param('start_delay_s')):
+                self.start()
+            return
+        if self.finished or self.mode != 'lockstep':
+            return
+        if now - self._t_sent >= self.timeout_s:
+            self._n['timeouts'] += 1
+            self.get_logger().warn(
+                f'no u({self.k}) on {self.actuation_topic} within {self.timeout_s:g} s: applying u = 0 '
+                f'({self._n["timeouts"]} timeouts so far)', throttle_duration_sec=2.0)
+            self._timed_out.add(self.k)
+            if len(self._timed_out) > 10000:
+                self._timed_out.clear()
+            self._advance(0.0, None)
+            self._drain()
+        elif now - self._t_resent >= self.resend_s:
+            self._n['resends'] += 1
+            if self.k > 0 and self._last_ua is not None:
+                self._pub_u.publish(self.k - 1, self._last_ua)
+            self._pub_y.publish(self.k, self._yk)
+            self._t_resent = now
+
+    # -- realtime -------------------------------------------------------------------------------
+    def _tick(self) -> None:
+        if self.finished:
+            return
+        now = time.monotonic()
+        n = self._n
+        n['ticks'] += 1
+        topic = self.actuation_topic
+        j, u, t_rx = self._latest[topic]
+        if j < 0 or now - t_rx > self.timeout_s:
+            if j >= 0:
+                n['timeouts'] += 1
+                self.get_logger().warn(f'no u on {topic} for {self.timeout_s:g} s: applying u = 0',
+                                       throttle_duration_sec=2.0)
+            n['held'] += 1
+            u, src = 0.0, None
+        else:
+            src = topic
+            if j != self.k:
+                n['late_ticks'] += 1     # u(k) missed its tick: the last u is held
+        self._advance(u, src)
+        if now - self._t_report >= 5.0 and not self.finished:
+            self._t_report = now
+            c = self.counters()
+            self.get_logger().info(f'realtime: {c["ticks"]} ticks, late fraction {c["late_fraction"]:.4f}')
+
+
+def main(argv=None) -> int:
+    """Console script ``plant_simulator``."""
+    return run_node(PlantSimulator, argv, name='plant_simulator')
+
+
+if __name__ == '__main__':
+    sys.exit(main())

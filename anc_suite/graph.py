@@ -1,0 +1,350 @@
+"""In-process node graph: the public, launch-free API of SPEC §7.
+
+Build the plant, the controller(s), the dither generator, the identifier and the bag recorder of
+one experiment as real rclpy nodes in one process on ONE ``EventsExecutor``, spin it for N
+lockstep samples with bounded waits, and read back the samples and counters::
+
+    from anc_suite.graph import NodeGraph
+
+    with NodeGraph('isolator', controller='pdc', samples=10000, record='bags/iso-pdc',
+                   overrides={'pdc': {'scheme': 'B', 'eta': 1e-4}}) as graph:
+        graph.set_parameters('pdc', {'scheme': 'C'}, at_sample=5000)   # a live retune
+        result = graph.run()
+    print(result.attenuation_db(), result.counters['plant'])
+
+Messages travel over the ROS topics exactly as between processes; the arrays are collected from
+the plant and PDC nodes themselves (no extra subscriber). In lockstep the run is sample for
+sample :func:`anc_control.simulate` with the same configuration.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ['NodeGraph', 'GraphResult', 'CONTROLLERS', 'to_parameters']
+
+#: ``controller`` choices: which controller nodes exist (``both``: STR and PDC; the plant's
+#: ``actuation_topic`` picks the driving one)
+CONTROLLERS = ('str', 'pdc', 'both')
+
+
+def to_parameters(section: dict) -> list:
+    """``{name: value}`` → a list of :class:`rclpy.parameter.Parameter` (ints in float lists
+    become floats; nested values are refused)."""
+    from rclpy.parameter import Parameter
+
+    out = []
+    for name, value in section.items():
+        if isinstance(value, tuple):
+            value = list(value)
+        if isinstance(value, list) and any(isinstance(v, float) for v in value):
+            value = [float(v) for v in value]
+        if isinstance(value, np.generic):
+            value = value.item()
+        if isinstance(value, dict) or value is None:
+            raise ValueError(f'parameter {name}: {value!r} is not a ROS parameter value')
+        out.append(Parameter(name, value=value))
+    return out
+
+
+@dataclass
+class GraphResult:
+    """Arrays of one graph run (length ``samples``; NaN where a sample was not processed) and
+    the counters of every node."""
+
+    config: dict
+    dt: float
+    y: np.ndarray
+    d: np.ndarray
+    u: np.ndarray            # actuation the plant applied
+    u_cmd: np.ndarray        # actuation received from the driving controller (0 after a timeout)
+    dither: np.ndarray       # δ(k) used by the PDC (zeros without a PDC)
+    c: np.ndarray            # PDC output without dither; the STR's u where the STR drove
+    driver: np.ndarray       # 1 = str/u, 2 = pdc/u, 0 = none (timeout)
+    counters: dict = field(default_factory=dict)
+    changes: dict = field(default_factory=dict)
+    wall_s: float = 0.0
+
+    @property
+    def samples(self) -> int:
+        return int(self.y.size)
+
+    @property
+    def samples_per_s(self) -> float:
+        return self.samples / self.wall_s if self.wall_s > 0 else math.nan
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.arange(self.y.size) * self.dt
+
+    def y_uncontrolled(self) -> np.ndarray:
+        """The same plant with u ≡ 0 (same seeds), computed in-process (no ROS)."""
+        from anc_control.simulate import simulate
+
+        cfg = dict(self.config)
+        cfg['controller'] = 'none'
+        return simulate(cfg, with_reference=False).y
+
+    def attenuation_db(self, fraction: float = 0.1, start: int = 0, stop: int | None = None) -> float:
+        """20·log10(RMS uncontrolled / RMS controlled) over the final ``fraction`` of
+        ``y[start:stop]`` (SPEC §8 with the defaults)."""
+        from anc_control.metrics import attenuation_db
+
+        yu = self.y_uncontrolled()[start:stop]
+        return attenuation_db(yu, self.y[start:stop], fraction)
+
+
+class NodeGraph:
+    """Plant + controller(s) + dither + identifier + recorder of one experiment in one process.
+
+    Parameters
+    ----------
+    experiment : str or path
+        ``isolator`` | ``magnetostrictive`` | ``duct`` or a parameter file (``config/*.yaml``
+        form); the sections configure the nodes of the same name.
+    controller : {'str', 'pdc', 'both'}
+        Which controller node(s) to build. With ``both`` the plant's ``actuation_topic``
+        (default: the file's) chooses the driving one — the live swap.
+    samples : int
+        Lockstep samples to run (the plant's ``max_samples``), ≥ 1.
+    record : str or path, optional
+        Write a bag there with the ``recorder`` node (rosbags; storage from the file's
+        ``recorder`` section or ``overrides``).
+    overrides : dict, optional
+        ``{node: {parameter: value}}`` on top of the file.
+    split : bool
+        Figure 1's split form: an ``identifier`` node estimates, the STR takes its model
+        (``model_source: topic``).
+    identifier : bool or None
+        Build the identifier node even when not split (None → only when split).
+    context : rclpy.Context, optional
+        An initialised context to use; default: a new one, shut down by :meth:`close`.
+    namespace : str
+        Namespace of every node (topics are relative, so graphs in different namespaces of the
+        same domain do not interfere).
+    """
+
+    def __init__(self, experiment='isolator', controller: str = 'str', samples: int = 2000,
+                 record=None, overrides: dict | None = None, split: bool = False,
+                 identifier: bool | None = None, context=None, namespace: str = ''):
+        import rclpy
+        from rclpy.experimental import EventsExecutor
+
+        from anc_control.simulate import resolve_config
+
+        if controller not in CONTROLLERS:
+            raise ValueError(f'controller must be one of {CONTROLLERS}, got {controller!r}')
+        if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
+            raise ValueError(f'samples must be an integer >= 1, got {samples!r}')
+        overrides = {k: dict(v) for k, v in (overrides or {}).items()}
+        for section in overrides:
+            if section not in ('plant', 'identifier', 'str', 'pdc', 'dither', 'recorder'):
+                raise ValueError(f'overrides: unknown node section {section!r}')
+        plant_over = overrides.setdefault('plant', {})
+        plant_over['max_samples'] = int(samples)
+        if controller in ('str', 'pdc') and 'actuation_topic' not in plant_over:
+            plant_over['actuation_topic'] = f'{controller}/u'
+        if split:
+            overrides.setdefault('str', {}).setdefault('model_source', 'topic')
+        cfg_in = {'experiment': str(experiment), **overrides}
+        cfg = resolve_config({**cfg_in, 'controller': 'pdc' if controller == 'pdc' else 'str',
+                              'samples': int(samples)})
+        if split:
+            every = cfg.get('identifier', {}).get('publish_every', 1)
+            cfg['str'].setdefault('model_every', every)
+        self.config = cfg
+        self.controller = controller
+        self.samples = int(samples)
+        self.split = split
+        self._own_context = context is None
+        if context is None:
+            context = rclpy.Context()
+            rclpy.init(context=context)
+        self.context = context
+        self.nodes: dict = {}
+        self.executor = None
+        self.result: GraphResult | None = None
+        kw = {'context': context, 'namespace': namespace}
+        try:
+            from anc_suite.nodes.plant import PlantSimulator
+
+            self.nodes['plant'] = PlantSimulator(parameter_overrides=to_parameters(cfg['plant']),
+                                                 **kw)
+            if split or identifier:
+                from anc_suite.nodes.identifier import SystemIdentifier
+
+                self.nodes['identifier'] = SystemIdentifier(
+                    parameter_overrides=to_parameters(cfg.get('identifier', {})), **kw)
+            if controller in ('str', 'both'):
+                from anc_suite.nodes.str_controller import StrController
+
+                self.nodes['str'] = StrController(parameter_overrides=to_parameters(cfg['str']),
+                                                  **kw)
+            if controller in ('pdc', 'both'):
+                from anc_suite.nodes.pdc_controller import PdcController
+
+                pdc = PdcController(parameter_overrides=to_parameters(cfg['pdc']), **kw)
+                self.nodes['pdc'] = pdc
+                if pdc.dither_source == 'topic':
+                    from anc_suite.nodes.dither import DitherGenerator
+
+                    self.nodes['dither'] = DitherGenerator(
+                        parameter_overrides=to_parameters(cfg.get('dither', {})), **kw)
+            if record is not None:
+                from anc_suite.nodes.recorder import BagRecorder
+
+                rec = dict(cfg.get('recorder', {}))
+                rec['output'] = str(record)
+                self.nodes['recorder'] = BagRecorder(parameter_overrides=to_parameters(rec), **kw)
+            self.executor = EventsExecutor(context=context)
+            for node in self.nodes.values():
+                self.executor.add_node(node)
+        except BaseException:
+            self.close()
+            raise
+
+    # -- access ---------------------------------------------------------------------------------
+    def __getitem__(self, name: str):
+        return self.nodes[name]
+
+    @property
+    def plant(self):
+        return self.nodes['plant']
+
+    def __enter__(self) -> NodeGraph:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- live parameters ------------------------------------------------------------------------
+    def set_parameters(self, node: str, params: dict, at_sample: int | None = None) -> None:
+        """Change ``params`` of ``node``: at that node's next sample (``at_sample=None``) or
+        exactly when it is about to process sample ``at_sample``. Refused values raise
+        ValueError with the node's reason (and change nothing)."""
+        target = self.nodes[node]
+        if at_sample is None:
+            results = target.set_parameters(to_parameters(params))
+            reasons = [r.reason for r in results if not r.successful]
+            if reasons:
+                raise ValueError(f'{node}: ' + '; '.join(reasons))
+            return
+        plist = to_parameters(params)
+        # the rclpy checks (type, range, read-only) first, then the node's own validation
+        for p in plist:
+            desc = target.describe_parameter(p.name)
+            cur = target.get_parameter(p.name)
+            if desc.read_only:
+                raise ValueError(f'{node}: parameter {p.name} is read-only')
+            if cur.type_ != p.type_ and not (cur.type_ == cur.Type.DOUBLE
+                                             and p.type_ == cur.Type.INTEGER):
+                raise ValueError(f'{node}: parameter {p.name} expects {cur.type_.name}, '
+                                 f'got {p.type_.name}')
+        target.schedule_parameters({p.name: p.value for p in plist}, int(at_sample))
+
+    # -- running --------------------------------------------------------------------------------
+    def spin(self, seconds: float) -> None:
+        """Spin the executor for ``seconds`` (wall clock)."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.05, max(end - time.monotonic(), 0.0)))
+
+    def run(self, timeout_s: float | None = None, stall_s: float | None = None) -> GraphResult:
+        """Spin until the plant has run ``samples`` samples; return the :class:`GraphResult`.
+
+        Parameters
+        ----------
+        timeout_s : float, optional
+            Overall wall-clock bound (default: 60 s + 5 ms per sample).
+        stall_s : float, optional
+            Raise TimeoutError if the plant makes no progress for this long (default:
+            3 × the plant's ``actuation_timeout_s`` + 5 s).
+        """
+        from rclpy.task import Future
+
+        plant = self.plant
+        n = self.samples
+        plant.keep_history(n)
+        if 'pdc' in self.nodes:
+            self.nodes['pdc'].keep_history(n)
+        done = Future()
+        plant.on_done(lambda: done.set_result(True))
+        if timeout_s is None:
+            timeout_s = 60.0 + 5e-3 * n
+        if stall_s is None:
+            stall_s = 3.0 * plant.timeout_s + 5.0
+        t0 = time.monotonic()
+        plant.start()
+        last_k, last_t = -1, t0
+        while not done.done():
+            self.executor.spin_until_future_complete(done, timeout_sec=0.25)
+            now = time.monotonic()
+            if plant.k != last_k:
+                last_k, last_t = plant.k, now
+            elif now - last_t > stall_s:
+                raise TimeoutError(f'graph stalled at sample {plant.k}: {self.counters()}')
+            if now - t0 > timeout_s:
+                raise TimeoutError(f'graph did not finish {n} samples in {timeout_s:g} s '
+                                   f'(at {plant.k}): {self.counters()}')
+        wall = time.monotonic() - t0
+        # let the last messages reach their subscribers (the recorder) — bounded
+        self.spin(0.05)
+        h = plant.history
+        dither = np.zeros(n)
+        c = np.where(h['driver'] == 1, h['u_cmd'], 0.0)
+        if 'pdc' in self.nodes:
+            ph = self.nodes['pdc'].history
+            driven = h['driver'] == 2
+            dither = np.where(np.isnan(ph['dither']), 0.0, ph['dither'])
+            c = np.where(driven, ph['c'], c)
+        self.result = GraphResult(
+            config=self.config, dt=plant.dt, y=h['y'].copy(), d=h['d'].copy(), u=h['u'].copy(),
+            u_cmd=h['u_cmd'].copy(), dither=dither, c=c, driver=h['driver'].copy(),
+            counters=self.counters(), changes=self.changes(), wall_s=wall)
+        return self.result
+
+    def counters(self) -> dict:
+        """``{node: counters}`` (the recorder's ``stats()``)."""
+        out = {}
+        for name, node in self.nodes.items():
+            fn = getattr(node, 'counters', None) or getattr(node, 'stats', None)
+            if fn is not None:
+                try:
+                    out[name] = fn()
+                except Exception as exc:  # counters must never break a run's result
+                    out[name] = {'error': str(exc)}
+        return out
+
+    def changes(self) -> dict:
+        """``{node: [(sample index, {parameter: value}), …]}`` of the applied live changes."""
+        return {name: list(node.changes) for name, node in self.nodes.items()
+                if getattr(node, 'changes', None)}
+
+    def close(self) -> None:
+        """Close the recorder (bag complete), destroy the nodes, shut the own context down."""
+        import rclpy
+
+        rec = self.nodes.get('recorder')
+        if rec is not None:
+            try:
+                rec.close()
+            except Exception:
+                pass
+        if self.executor is not None:
+            try:
+                self.executor.shutdown()
+            except Exception:
+                pass
+            self.executor = None
+        for node in self.nodes.values():
+            try:
+                node.destroy_node()
+            except Exception:
+                pass
+        self.nodes = {}
+        if self._own_context and self.context is not None:
+            rclpy.try_shutdown(context=self.context)
+            self.context = None

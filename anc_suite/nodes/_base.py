@@ -1,0 +1,560 @@
+"""Shared machinery of the anc_suite nodes: parameters, live changes at sample boundaries, fast
+sample I/O, and the ``main()`` runner.
+
+Parameters
+----------
+Every node declares its parameters from a table of :class:`Spec` (description naming the valid
+choices, ``FloatingPointRange`` / ``IntegerRange``, ``read_only``). A set request is
+
+1. coerced (an integer sent for a double parameter becomes a double — pre-set callback);
+2. validated in the on-set callback against the current state *plus* the changes still queued
+   (the core's own ``configure`` is tried on a deep copy, so the core's ValueError message is the
+   reason returned to the caller; no state changes on refusal);
+3. queued in the post-set callback and applied by :meth:`SampleNode.apply_pending` right before
+   the node processes its next sample. The sample index at which a change took effect is logged
+   (``parameter change at k=…``, visible on ``/rosout`` and in a bag that records it) and kept in
+   :attr:`SampleNode.changes`.
+
+Samples
+-------
+Sample streams are ``std_msgs/msg/Float64MultiArray`` frames of :mod:`anc_msgs_py`. For speed the
+nodes subscribe *raw* (serialized CDR) and parse the single-dimension frame layout directly
+(:func:`decode_raw`); anything that is not plain little-endian CDR of that layout falls back to
+``rclpy.serialization.deserialize_message`` + :func:`anc_msgs_py.decode`, so the accepted
+messages and the errors are exactly those of :func:`anc_msgs_py.decode`. Publishers re-use one
+message object (:class:`ScalarPublisher`), built by :func:`anc_msgs_py.encode`.
+"""
+from __future__ import annotations
+
+import copy
+import inspect
+import math
+import re
+import signal
+import struct
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Float64MultiArray
+
+import anc_msgs_py
+from anc_msgs_py import MSG_TYPE, TOPICS, encode, sample_qos  # noqa: F401  (re-exported)
+
+__all__ = ['Spec', 'SampleNode', 'ScalarPublisher', 'decode_raw', 'decode_raw_scalar', 'run_node',
+           'core_defaults', 'Float64MultiArray', 'TOPICS']
+
+_U32 = struct.Struct('<I')
+_F64 = struct.Struct('<d')
+_LABEL = re.compile(rb'k0=(0|[1-9][0-9]*)\Z')
+
+
+# --------------------------------------------------------------------------------------------
+# fast sample decoding (equivalent to anc_msgs_py.decode)
+def _slow_decode(buf: bytes) -> tuple[int, np.ndarray]:
+    return anc_msgs_py.decode(deserialize_message(buf, Float64MultiArray))
+
+
+def decode_raw(buf: bytes) -> tuple[int, np.ndarray]:
+    """Decode a serialized ``Float64MultiArray`` frame: ``(k0, values)`` as :func:`anc_msgs_py.decode`.
+
+    Raises ValueError for a malformed frame (the message of :func:`anc_msgs_py.decode`).
+    """
+    k0, off, nd = _parse_head(buf)
+    if k0 < 0:
+        return _slow_decode(buf)
+    return k0, np.frombuffer(buf, dtype='<f8', count=nd, offset=off).astype(np.float64)
+
+
+def decode_raw_scalar(buf: bytes) -> tuple[int, float]:
+    """Decode a one-value frame: ``(k0, value)``; ValueError if malformed or not one value."""
+    k0, off, nd = _parse_head(buf)
+    if k0 < 0:
+        k0, values = _slow_decode(buf)
+        if values.size != 1:
+            raise ValueError(f'expected a frame of one sample, got {values.size}')
+        return k0, float(values[0])
+    if nd != 1:
+        raise ValueError(f'expected a frame of one sample, got {nd}')
+    return k0, _F64.unpack_from(buf, off)[0]
+
+
+def _parse_head(buf) -> tuple[int, int, int]:
+    """(k0, data offset, count) of a plain little-endian CDR single-dimension frame, or
+    (-1, 0, 0) when the slow, fully checking path must decide."""
+    try:
+        if buf[0] != 0 or buf[1] != 1 or _U32.unpack_from(buf, 4)[0] != 1:
+            return -1, 0, 0
+        ln = _U32.unpack_from(buf, 8)[0]
+        if ln < 2 or 12 + ln > len(buf):
+            return -1, 0, 0
+        match = _LABEL.match(buf[12:11 + ln])
+        if match is None or buf[11 + ln] != 0:
+            return -1, 0, 0
+        off = 12 + ln
+        off += (-(off - 4)) % 4
+        size, _stride, data_offset, nd = struct.unpack_from('<IIII', buf, off)
+        off += 16
+        off += (-(off - 4)) % 8
+        if data_offset != 0 or size != nd or off + 8 * nd != len(buf):
+            return -1, 0, 0
+        k0 = int(match.group(1))
+        if k0 > anc_msgs_py.MAX_INDEX:
+            return -1, 0, 0
+        return k0, off, nd
+    except (struct.error, IndexError, TypeError):
+        return -1, 0, 0
+
+
+class ScalarPublisher:
+    """Publishes one-sample frames re-using one message (no per-sample allocation)."""
+
+    __slots__ = ('pub', 'msg', '_dim', '_data')
+
+    def __init__(self, node: Node, topic: str, qos=None):
+        self.pub = node.create_publisher(Float64MultiArray, topic, qos or sample_qos())
+        self.msg = encode(0, [0.0])
+        self._dim = self.msg.layout.dim[0]
+        self._data = self.msg.data
+
+    def publish(self, k: int, value: float) -> None:
+        self._dim.label = f'k0={k}'
+        self._data[0] = value
+        self.pub.publish(self.msg)
+
+    def subscription_count(self) -> int:
+        return self.pub.get_subscription_count()
+
+
+# --------------------------------------------------------------------------------------------
+# parameters
+@dataclass
+class Spec:
+    """One declared parameter.
+
+    ``lo``/``hi`` give a ``FloatingPointRange``/``IntegerRange`` (inclusive, as ROS defines
+    them); open bounds are stated in ``description`` and checked by the core. ``kind`` is the
+    ROS type when ``default`` is None or an empty list ('double[]', 'string[]', 'double', …).
+    ``core`` = the key is a core-object argument (applied with ``configure``), else node-only.
+    """
+
+    name: str
+    default: Any
+    description: str
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple | None = None
+    read_only: bool = False
+    kind: str | None = None
+    core: bool = True
+
+    def descriptor(self) -> ParameterDescriptor:
+        text = self.description
+        if self.choices:
+            text += ' Valid choices: ' + ' | '.join(str(c) for c in self.choices) + '.'
+        d = ParameterDescriptor(description=text, read_only=self.read_only)
+        is_int = isinstance(self.default, int) and not isinstance(self.default, bool)
+        if self.lo is not None or self.hi is not None:
+            if is_int or self.kind == 'integer':
+                d.integer_range = [IntegerRange(
+                    from_value=int(self.lo if self.lo is not None else -2**63),
+                    to_value=int(self.hi if self.hi is not None else 2**63 - 1), step=0)]
+            else:
+                d.floating_point_range = [FloatingPointRange(
+                    from_value=float(self.lo if self.lo is not None else -math.inf),
+                    to_value=float(self.hi if self.hi is not None else math.inf), step=0.0)]
+        if self.choices:
+            d.additional_constraints = 'one of: ' + ', '.join(str(c) for c in self.choices)
+        return d
+
+
+_KINDS = {'double[]': Parameter.Type.DOUBLE_ARRAY, 'string[]': Parameter.Type.STRING_ARRAY,
+          'integer[]': Parameter.Type.INTEGER_ARRAY, 'double': Parameter.Type.DOUBLE,
+          'integer': Parameter.Type.INTEGER, 'string': Parameter.Type.STRING,
+          'bool': Parameter.Type.BOOL}
+
+
+def core_defaults(cls) -> dict:
+    """Keyword defaults of a core class's constructor (the node's defaults follow the core)."""
+    sig = inspect.signature(cls.__init__)
+    return {k: p.default for k, p in sig.parameters.items()
+            if k != 'self' and p.default is not inspect.Parameter.empty}
+
+
+class SampleNode(Node):
+    """Base of the sample-processing nodes: declared parameters with validation and queued,
+    sample-boundary application; counters; in-process hooks.
+
+    Subclasses set :attr:`SPECS` (or pass ``specs``), implement :meth:`validate_changes` (raise
+    ValueError to refuse) and :meth:`apply_changes` (called at a sample boundary with the queued
+    changes and the sample index).
+    """
+
+    def __init__(self, node_name: str, specs: list[Spec], *, parameter_overrides=None, **node_kwargs):
+        super().__init__(node_name, parameter_overrides=parameter_overrides, **node_kwargs)
+        self._specs = {s.name: s for s in specs}
+        self._pending: dict[str, Any] = {}
+        self._scheduled: list[tuple[int, dict]] = []
+        #: every applied change: (sample index, {name: value})
+        self.changes: list[tuple[int, dict]] = []
+        self._ready = False          # declarations run the callbacks too: ignore them
+        self.add_pre_set_parameters_callback(self._pre_set)
+        self.add_on_set_parameters_callback(self._on_set)
+        self.add_post_set_parameters_callback(self._post_set)
+        self._declare(specs)
+
+    def declare_specs(self, specs: list[Spec]) -> None:
+        """Declare more parameters (e.g. the plant's physics, known once ``plant`` is read)."""
+        ready, self._ready = self._ready, False
+        try:
+            self._specs.update({s.name: s for s in specs})
+            self._declare(specs)
+        finally:
+            self._ready = ready
+
+    def ready(self) -> None:
+        """Start validating and queueing parameter changes (call once the core exists)."""
+        self._ready = True
+
+    # -- declaration --------------------------------------------------------------------------
+    def _declare(self, specs: list[Spec]) -> None:
+        for s in specs:
+            over = self._parameter_overrides.get(s.name)
+            if over is not None and isinstance(s.default, float) and over.type_ == Parameter.Type.INTEGER:
+                self._parameter_overrides[s.name] = Parameter(s.name, value=float(over.value))
+            if s.default is None or (isinstance(s.default, list) and not s.default):
+                self.declare_parameter(s.name, _KINDS[s.kind], s.descriptor())
+            else:
+                self.declare_parameter(s.name, s.default, s.descriptor())
+
+    def param(self, name: str):
+        """Current value of a declared parameter (None when declared without a value)."""
+        p = self._parameters.get(name)
+        if p is None or p.type_ == Parameter.Type.NOT_SET:
+            return None
+        v = p.value
+        return list(v) if isinstance(v, (list, tuple, np.ndarray)) or type(v).__name__ == 'array' else v
+
+    def params(self, names=None) -> dict:
+        """``{name: value}`` of the declared parameters (those set), optionally only ``names``."""
+        names = self._specs if names is None else names
+        out = {}
+        for n in names:
+            v = self.param(n)
+            if v is not None:
+                out[n] = v
+        return out
+
+    def core_params(self) -> dict:
+        return {n: v for n, v in self.params().items() if self._specs[n].core}
+
+    # -- callbacks ------------------------------------------------------------------------------
+    def _pre_set(self, parameters):
+        out = []
+        for p in parameters:
+            s = self._specs.get(p.name)
+            if s is not None and isinstance(s.default, float) and p.type_ == Parameter.Type.INTEGER:
+                p = Parameter(p.name, value=float(p.value))
+            out.append(p)
+        return out
+
+    def _on_set(self, parameters) -> SetParametersResult:
+        if not self._ready:
+            return SetParametersResult(successful=True)
+        changes = {}
+        for p in parameters:
+            if p.name not in self._specs:
+                continue  # use_sim_time and friends: rclpy's own
+            if p.type_ == Parameter.Type.NOT_SET:
+                return SetParametersResult(successful=False, reason=f'{p.name} cannot be unset')
+            s = self._specs[p.name]
+            v = p.value
+            if isinstance(v, (tuple, np.ndarray)) or type(v).__name__ == 'array':
+                v = list(v)
+            if s.choices and v not in s.choices:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f'{p.name} must be one of {" | ".join(map(str, s.choices))}, got {v!r}')
+            changes[p.name] = v
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            self.validate_changes({**self._pending, **changes})
+        except (ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=f'{exc}')
+        return SetParametersResult(successful=True)
+
+    def _post_set(self, parameters) -> None:
+        if not self._ready:
+            return
+        for p in parameters:
+            if p.name in self._specs:
+                v = p.value
+                if isinstance(v, (tuple, np.ndarray)) or type(v).__name__ == 'array':
+                    v = list(v)
+                self._pending[p.name] = v
+
+    # -- applied at a sample boundary -------------------------------------------------------------
+    def schedule_parameters(self, changes: dict, at_sample: int) -> None:
+        """In-process: set ``changes`` (validated now; ValueError if refused) so that they take
+        effect exactly when this node is about to process sample ``at_sample``."""
+        self.validate_changes({**self._pending, **changes})
+        self._scheduled.append((int(at_sample), dict(changes)))
+        self._scheduled.sort(key=lambda e: e[0])
+
+    def apply_pending(self, k: int) -> None:
+        """Apply queued changes before processing sample ``k`` (call only when something is
+        pending: ``if self._pending or self._scheduled``)."""
+        while self._scheduled and self._scheduled[0][0] <= k:
+            _, changes = self._scheduled.pop(0)
+            results = self.set_parameters([Parameter(n, value=v) for n, v in changes.items()])
+            for r in results:
+                if not r.successful:
+                    self.get_logger().error(f'scheduled change at k={k} refused: {r.reason}')
+        if not self._pending:
+            return
+        changes, self._pending = self._pending, {}
+        self.apply_changes(changes, k)
+        self.changes.append((k, dict(changes)))
+        text = ', '.join(f'{n}={v!r}' for n, v in changes.items())
+        self.get_logger().info(f'parameter change at k={k}: {text}')
+
+    @property
+    def has_pending(self) -> bool:
+        return bool(self._pending or self._scheduled)
+
+    def validate_changes(self, changes: dict) -> None:  # pragma: no cover - overridden
+        """Raise ValueError (the reason) if ``changes`` cannot be applied."""
+
+    def apply_changes(self, changes: dict, k: int) -> None:  # pragma: no cover - overridden
+        """Apply validated ``changes`` at sample ``k``."""
+
+    # -- helpers for subclasses -------------------------------------------------------------------
+    @staticmethod
+    def try_configure(core, changes: dict) -> None:
+        """Validate core ``changes`` by applying them to a deep copy of ``core``."""
+        if changes:
+            copy.deepcopy(core).configure(**changes)
+
+    def counters(self) -> dict:  # pragma: no cover - overridden
+        return {}
+
+
+# --------------------------------------------------------------------------------------------
+# main()
+def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> int:
+    """``main()`` of every executable: init with ``argv`` (``--ros-args`` …), build the node,
+    spin an EventsExecutor with ``spin_once`` until shutdown / SIGINT / the node's ``finished``.
+
+    Returns the exit status (0 clean, 1 for a configuration error).
+    """
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+
+    args = sys.argv if argv is None else list(argv)
+    rclpy.init(args=args)
+    node = None
+    executor = None
+    status = 0
+    try:
+        try:
+            node = factory()
+        except (ValueError, TypeError) as exc:
+            print(f'{name}: {exc}', file=sys.stderr)
+            return 1
+        executor = EventsExecutor()
+        executor.add_node(node)
+        # SIGTERM → the same clean path as SIGINT
+        signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+        grace_until = None
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+            if getattr(node, 'finished', False):
+                if grace_until is None:
+                    grace_until = time.monotonic() + float(getattr(node, 'exit_grace_s', 0.5))
+                elif time.monotonic() > grace_until:
+                    break
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            report = getattr(node, 'exit_report', None)
+            if report is not None:
+                try:
+                    print(report(), flush=True)
+                except Exception as exc:  # the report must not mask the exit
+                    print(f'{name}: exit report failed: {exc}', file=sys.stderr)
+            close = getattr(node, 'close', None)
+            if close is not None:
+                close()
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+# --------------------------------------------------------------------------------------------
+# lockstep consumers (identifier, STR, PDC)
+class SampleConsumer(SampleNode):
+    """A node that processes sample k once it has y(k) and (k = first or) u_applied(k−1), plus
+    any extra input a subclass waits for (:meth:`extra_ready`), strictly in index order.
+
+    Buffers by index; counts ``gaps`` (samples skipped because they never arrived),
+    ``duplicates`` (dropped), ``late`` (inputs for samples already processed) and
+    ``input_timeouts``. A node that starts (or restarts) while the plant runs synchronises on the
+    first sample it can process.
+    """
+
+    #: subclasses that wait for extra inputs: seconds before :meth:`on_input_timeout`
+    input_timeout_s = 0.5
+
+    def setup_inputs(self, qos=None) -> None:
+        qos = qos or sample_qos()
+        self._ybuf: dict[int, float] = {}
+        self._uabuf: dict[int, float] = {}
+        self.k_next: int | None = None
+        self.k_first: int | None = None
+        self._blocked_k = None
+        self._blocked_t = 0.0
+        self.processed = 0
+        self._cnt = {'gaps': 0, 'duplicates': 0, 'late': 0, 'bad_messages': 0,
+                     'input_timeouts': 0, 'u_prev_missing': 0}
+        self._sub_y = self.create_subscription(Float64MultiArray, TOPICS['y'], self._on_y, qos,
+                                               raw=True)
+        self._sub_ua = self.create_subscription(Float64MultiArray, TOPICS['u_applied'], self._on_ua,
+                                                qos, raw=True)
+
+    def start_watchdog(self, period: float = 0.05) -> None:
+        self._watch = self.create_timer(period, self._watchdog)
+
+    # -- inputs ---------------------------------------------------------------------------------
+    def _on_y(self, raw) -> None:
+        try:
+            j, y = decode_raw_scalar(raw)
+        except ValueError:
+            self._cnt['bad_messages'] += 1
+            return
+        kn = self.k_next
+        if kn is not None and j < kn:
+            self._cnt['duplicates'] += 1
+            self.on_duplicate(j)
+            return
+        if j in self._ybuf:
+            self._cnt['duplicates'] += 1
+            return
+        self._ybuf[j] = y
+        self._try()
+
+    def _on_ua(self, raw) -> None:
+        try:
+            j, u = decode_raw_scalar(raw)
+        except ValueError:
+            self._cnt['bad_messages'] += 1
+            return
+        kn = self.k_next
+        if kn is not None and j < kn - 1:
+            return
+        self._uabuf[j] = u
+        if len(self._uabuf) > 4096:
+            for old in sorted(self._uabuf)[:2048]:
+                del self._uabuf[old]
+        if kn is None or j == kn - 1:
+            self._try()
+
+    def on_extra_input(self) -> None:
+        """Subclasses call this when an extra input arrived."""
+        self._try()
+
+    # -- ordering -------------------------------------------------------------------------------
+    def _try(self) -> None:
+        ybuf, uabuf = self._ybuf, self._uabuf
+        while ybuf:
+            k = self.k_next
+            if k is None:
+                start = None
+                for j in sorted(ybuf):
+                    if j == 0 or (j - 1) in uabuf:
+                        start = j
+                        break
+                if start is None:
+                    return
+                for j in [j for j in ybuf if j < start]:
+                    del ybuf[j]
+                self.k_next = self.k_first = k = start
+            y = ybuf.get(k)
+            if y is None:
+                lowest = min(ybuf)
+                if lowest > k:            # y(k) was lost (a later one arrived on the same topic)
+                    self._cnt['gaps'] += lowest - k
+                    self.k_next = lowest
+                    for j in [j for j in uabuf if j < lowest - 1]:
+                        del uabuf[j]
+                    self.on_gap(k, lowest)
+                    continue
+                for j in [j for j in ybuf if j < k]:
+                    del ybuf[j]
+                    self._cnt['late'] += 1
+                continue
+            if k > 0 and (k - 1) not in uabuf and (k + 1) not in ybuf:
+                return                    # u_applied(k−1) still in flight
+            if not self.extra_ready(k):
+                if self._blocked_k != k:
+                    self._blocked_k = k
+                    self._blocked_t = time.monotonic()
+                return
+            u_prev = uabuf.pop(k - 1, None) if k > 0 else None
+            if u_prev is None and k > 0:
+                self._cnt['u_prev_missing'] += 1
+            del ybuf[k]
+            if self._pending or self._scheduled:
+                self.apply_pending(k)
+            self.process(k, y, u_prev)
+            self.processed += 1
+            self.k_next = k + 1
+        return
+
+    def _watchdog(self) -> None:
+        k = self.k_next
+        if k is None or self._blocked_k != k or k not in self._ybuf:
+            return
+        if time.monotonic() - self._blocked_t >= self.input_timeout_s:
+            self._cnt['input_timeouts'] += 1
+            self._blocked_k = None
+            self.on_input_timeout(k)
+            self._try()
+
+    # -- hooks ----------------------------------------------------------------------------------
+    def extra_ready(self, k: int) -> bool:
+        return True
+
+    def process(self, k: int, y: float, u_prev: float | None) -> None:  # pragma: no cover
+        raise NotImplementedError
+
+    def on_duplicate(self, j: int) -> None:
+        """A y(j) for a processed sample arrived again (the plant re-sends while it waits)."""
+
+    def on_gap(self, k_missing: int, k_next: int) -> None:
+        """Samples k_missing … k_next−1 never arrived."""
+
+    def on_input_timeout(self, k: int) -> None:
+        """An extra input for sample k did not arrive within :attr:`input_timeout_s`."""
+
+    def input_counters(self) -> dict:
+        out = dict(self._cnt)
+        out['processed'] = self.processed
+        out['k_next'] = -1 if self.k_next is None else self.k_next
+        return out
