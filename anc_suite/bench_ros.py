@@ -126,10 +126,40 @@ def _placeholder(module: str) -> bool:
     return hasattr(mod, 'not_implemented')
 
 
-def run_graph(samples: int) -> dict:
-    """``graph-isolator-str``: samples/s through plant + identifier + STR + recorder in one process."""
-    _require_graph()
-    raise SkipCase('anc_suite.graph landed but its bench adapter is not written yet')
+def run_graph(samples: int, experiment: str = 'isolator', name: str = 'graph-isolator-str') -> dict:
+    """``graph-isolator-str``: samples/s through plant + identifier + STR + recorder, lockstep, all
+    nodes in one process on one EventsExecutor (:class:`anc_suite.graph.NodeGraph`), recording a
+    bag to a temporary directory. The y it produced is compared with :func:`anc_control.simulate`
+    on the same configuration (``max_abs_diff_vs_simulate``; the lockstep contract says 0).
+    """
+    _ros_env()
+    graph_mod = _require_graph()
+    import rclpy
+
+    from anc_control.simulate import simulate
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=private_domain_id())
+    try:
+        with tempfile.TemporaryDirectory(prefix='anc-bench-graph-') as tmp:
+            t_build = time.monotonic()
+            with graph_mod.NodeGraph(experiment, controller='str', samples=samples, identifier=True,
+                                     record=str(Path(tmp) / 'bag'), context=ctx) as graph:
+                build_s = time.monotonic() - t_build
+                nodes = sorted(graph.nodes)
+                result = graph.run()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    ref = simulate(result.config, with_reference=False)
+    plant = result.counters.get('plant', {})
+    rate = result.samples_per_s
+    return {'name': name, 'us_per_sample': 1e6 / rate, 'samples_per_s': rate,
+            'samples': result.samples, 'wall_s': round(result.wall_s, 3), 'build_s': round(build_s, 3),
+            'nodes': nodes, 'experiment': experiment, 'controller': 'str',
+            'timeouts': plant.get('timeouts'), 'resends': plant.get('resends'),
+            'max_abs_diff_vs_simulate': float(np.nanmax(np.abs(result.y - ref.y))),
+            'executor': 'rclpy.experimental.EventsExecutor (NodeGraph.run)',
+            'unit_note': 'us_per_sample = wall time / samples (mean, lockstep, recorder writing a bag)'}
 
 
 #: rate -> (experiment whose plant runs at that rate, what is measured)
