@@ -18,8 +18,9 @@ Loudspeakers (electro-acoustic mass–spring–damper; drive voltage → injecte
 
     G_spk(s) = K · (ω_s/Q) s / (s² + (ω_s/Q) s + ω_s²)          (K = peak gain, Pa/V, at f_s)
 
-The secondary speaker is driven by u through the DAC (zero-order hold) and a 2nd-order
-Butterworth low-pass (cut-off ``lowpass_cutoff_hz`` = 300 Hz); the continuous chain
+The secondary speaker is driven by u through the DAC (zero-order hold) and a Butterworth
+low-pass (cut-off ``lowpass_cutoff_hz`` = 300 Hz, ``lowpass_order`` 1 by default, or 2); the
+continuous chain
 ZOH → low-pass → speaker is discretised exactly and its output sampled at the sample instants.
 The primary speaker is driven by the tone A·sin(2π·120 t + φ) (V), integrated exactly (harmonic
 oscillator state). The microphone gives y = S_mic·p_mic (V).
@@ -62,9 +63,15 @@ def _speaker(fs_hz: float, q: float, k: float):
     return A, B, C
 
 
-def _butter2(fc_hz: float):
-    """State space (A, B, C) of the analog 2nd-order Butterworth low-pass ω²/(s² + √2 ω s + ω²)."""
+def _butter(fc_hz: float, order: int):
+    """State space (A, B, C) of the analog Butterworth low-pass of order 1 (ω/(s + ω)) or 2
+    (ω²/(s² + √2 ω s + ω²)), as 2-state systems (order 1: the second state is unused)."""
     w = 2 * math.pi * fc_hz
+    if order == 1:
+        A = np.array([[-w, 0.0], [0.0, -1.0]])
+        B = np.array([1.0, 0.0])
+        C = np.array([w, 0.0])
+        return A, B, C
     A = np.array([[0.0, 1.0], [-w * w, -math.sqrt(2.0) * w]])
     B = np.array([0.0, 1.0])
     C = np.array([w * w, 0.0])
@@ -96,7 +103,11 @@ class DuctPlant(LinearPlant):
     primary_gain_pa_per_v, secondary_gain_pa_per_v : float in (0, 1e6]
         Peak injected pressure per volt (default 10 Pa/V each).
     lowpass_cutoff_hz : float in (0, 1500)
-        Cut-off of the 2nd-order Butterworth smoothing filter after the DAC (default 300 Hz).
+        Cut-off of the Butterworth smoothing filter after the DAC (default 300 Hz).
+    lowpass_order : int in [1, 2]
+        Order of that filter (default 1, an RC smoothing filter). With order 2 the ZOH-sampled
+        u→y path has a sampling zero outside the unit circle (z ≈ −2.79, relative degree 3),
+        which a one-step-ahead minimum-variance STR cannot invert.
     mic_sensitivity_v_per_pa : float in (0, 1e6]
         Microphone + preamplifier sensitivity (default 0.10711 V/Pa, calibrated so that the
         default uncontrolled microphone amplitude is 1.125 V).
@@ -134,6 +145,8 @@ class DuctPlant(LinearPlant):
                                          doc='secondary speaker peak pressure per volt'),
         'lowpass_cutoff_hz': Param(300.0, 0.0, 1500.0, lo_open=True, hi_open=True, unit='Hz',
                                    doc='cut-off of the Butterworth low-pass after the DAC'),
+        'lowpass_order': Param(1, 1, 2, kind=int, schedulable=False,
+                               doc='order of the Butterworth low-pass after the DAC (1 or 2)'),
         'mic_sensitivity_v_per_pa': Param(0.10711, 0.0, 1e6, lo_open=True, unit='V/Pa',
                                           doc='microphone sensitivity'),
     }
@@ -200,7 +213,7 @@ class DuctPlant(LinearPlant):
         inj, cmic = self._node_vectors(n)
         smic = p['mic_sensitivity_v_per_pa']
         # secondary chain: ZOH u → Butterworth → speaker, exact
-        Af, Bf, Cf = _butter2(p['lowpass_cutoff_hz'])
+        Af, Bf, Cf = _butter(p['lowpass_cutoff_hz'], p['lowpass_order'])
         As, Bs, Cs = _speaker(p['speaker_fs_hz'], p['speaker_q'], p['secondary_gain_pa_per_v'])
         Ac = np.zeros((4, 4))
         Ac[:2, :2] = Af

@@ -507,12 +507,13 @@ def test_duct_propagation_delay_first_arrival():
 
 
 @pytest.mark.filterwarnings('ignore::scipy.signal.BadCoefficients')
-def test_duct_electroacoustic_chain_vs_cont2discrete():
-    """Anechoic, lossless duct, mic at the secondary: u→y = S·(ZOH of low-pass·speaker)/2·2."""
+@pytest.mark.parametrize('order', [1, 2])
+def test_duct_electroacoustic_chain_vs_cont2discrete(order):
+    """Anechoic, lossless duct, mic at the secondary: u→y = S·ZOH(low-pass·speaker)."""
     q = make_plant('duct', reflection_start=0.0, reflection_end=0.0, loss_db_per_m=0.0,
-                   noise_std=0.0, disturbance_amplitude=0.0)
+                   noise_std=0.0, disturbance_amplitude=0.0, lowpass_order=order)
     wc, ws, Q, K, S = 2 * np.pi * 300, 2 * np.pi * 80, 0.7, 10.0, 0.10711
-    bl, al = signal.butter(2, wc, analog=True)
+    bl, al = signal.butter(order, wc, analog=True)
     num = np.polymul(bl, [K * ws / Q, 0.0])
     den = np.polymul(al, [1.0, ws / Q, ws ** 2])
     dsys = signal.cont2discrete((num, den), 1 / FS_DUCT, method='zoh')
@@ -520,6 +521,18 @@ def test_duct_electroacoustic_chain_vs_cont2discrete():
     _, h_ref = signal.dimpulse((np.squeeze(dsys[0]), dsys[1], 1 / FS_DUCT), n=n)
     # a point source injects e/2 each way; the microphone at the source sees r + l = e
     np.testing.assert_allclose(q.impulse_response(n), S * h_ref[0][:, 0], atol=1e-12)
+
+
+@pytest.mark.filterwarnings('ignore::scipy.signal.BadCoefficients')
+def test_duct_default_is_minimum_phase_and_second_order_filter_is_not():
+    """Why lowpass_order defaults to 1: ZOH of relative degree 3 puts a zero outside |z| = 1."""
+    zmax = {}
+    for order in (1, 2):
+        A, B, C = make_plant('duct', lowpass_order=order).state_space()
+        z, _, _ = signal.ss2zpk(A, B[:, None], C[None, :], np.zeros((1, 1)))
+        zmax[order] = np.max(np.abs(z))
+    assert zmax[1] < 1.0 + 1e-6
+    assert zmax[2] == pytest.approx(2.79, abs=0.05)
 
 
 def test_duct_exact_tone_integration():
