@@ -577,3 +577,37 @@ def test_duct_reflection_change_is_heard_after_the_travel_time(form):
     ref = [base.reset(0)] + [base.step(0.0) for _ in range(80)]
     np.testing.assert_array_equal(y[:k0 + 7], ref[:k0 + 7])
     assert abs(y[k0 + 7] - ref[k0 + 7]) > 1e-4
+
+
+def test_magnetostrictive_linear_part_vs_cont2discrete():
+    m_mid, m_top, k, c, g = 0.5, 1.0, 1e7, 2200.0, 4.762
+    A = np.array([[0, 1, 0, 0],
+                  [-2 * k / m_mid, -2 * c / m_mid, k / m_mid, c / m_mid],
+                  [0, 0, 0, 1],
+                  [k / m_top, c / m_top, -k / m_top, -c / m_top]])
+    B = np.array([[0.0], [-k / m_mid * g], [0.0], [k / m_top * g]])
+    C = np.array([[0.0, 0.0, 1.0, 0.0]])
+    dsys = signal.cont2discrete((A, B, C, np.zeros((1, 1))), 1 / 2000, method='zoh')
+    _, h_ref = signal.dimpulse(dsys, n=100)
+    q = make_plant('magnetostrictive', hysteresis=False, disturbance_amplitude=0.0, noise_std=0.0)
+    np.testing.assert_allclose(q.impulse_response(100), h_ref[0][:, 0], atol=1e-9)
+
+
+def test_disturbance_frequency_change_keeps_the_phase_continuous():
+    """A frequency jump re-times the oscillator without a jump in the force (isolator, exact)."""
+    k0 = 100
+    q = make_plant('isolator', noise_std=0.0,
+                   schedule=[{'t': k0 * 0.05, 'param': 'disturbance_frequency_hz', 'value': 0.3}])
+    # the oscillator state [sin, cos] (the last two states) stays on the unit circle, and its
+    # phase advances by ω·Δt per sample before and after the jump, with no phase jump
+    q.reset(0)
+    s = []
+    for _ in range(200):
+        q.step(0.0)
+        s.append(q._x[-2:].copy())
+    s = np.array(s)
+    np.testing.assert_allclose(np.hypot(s[:, 0], s[:, 1]), 1.0, atol=1e-12)
+    dphi = np.diff(np.unwrap(np.arctan2(s[:, 0], s[:, 1])))
+    w0 = q._init_params['disturbance_frequency_hz'] * 2 * np.pi * 0.05
+    np.testing.assert_allclose(dphi[:k0 - 1], w0, atol=1e-12)
+    np.testing.assert_allclose(dphi[k0:], 2 * np.pi * 0.3 * 0.05, atol=1e-12)
