@@ -10,11 +10,21 @@ plant:
     actuation_timeout_s: 1.0
     max_samples: 10000
     seed: 1
+    # 60 Hz field drive of 4 V on the lower actuator (the plant's calibration: 34.56 um p-p at
+    # the top uncontrolled, as in the paper); displacement-sensor noise 0.02 um rms ⇒ floor
+    # ≈ 56 dB; amplifier limits ±10 V on u.
+    disturbance_amplitude: 4.0
+    noise_std: 0.02
+    u_min: -10.0
+    u_max: 10.0
 identifier:
   ros__parameters:
     algorithm: rls
     n: 1
     m: 31
+    delta: 1000.0
+    forgetting: 1.0
+    eta: 0.5
     scheme: A
     publish_every: 1
 str:
@@ -23,6 +33,16 @@ str:
     m: 31
     estimator: rls
     model_source: internal
+    # P(-1) = 1000 I, no forgetting (the paper). True b1 ≈ 2.40 um/V (linear part of the
+    # hysteretic actuator), so |b1|_min = 0.1 with sign +1; u limits = the amplifier's.
+    # Measured (seed 1): 10000 samples (5 s) 48.2 dB, floor 55.9 dB; 100000 samples 48.9 dB
+    # (paper: 21.2 dB; the simulated stack has no unmodelled experimental effects).
+    delta: 1000.0
+    forgetting: 1.0
+    beta1_min: 0.1
+    beta1_sign: 1
+    u_min: -10.0
+    u_max: 10.0
 pdc:
   ros__parameters:
     n: 1

@@ -291,4 +291,28 @@ def test_isolator_str_stable_10x_longer():
     res, _ = _simulate('isolator', 100000)
     m = res.metrics
     assert m['attenuation_db'] >= 30.0, m
-    assert np.isfinite(res.y).all() and np.abs(res.y[-10000:]).max() < 0.1 * np.abs(res.y).max()
+    _assert_stays_attenuated(res, 30.0)
+
+
+def _assert_stays_attenuated(res, min_db):
+    from anc_control.metrics import running_attenuation_db
+    n = res.y.size
+    _, db = running_attenuation_db(res.y_uncontrolled, res.y, n // 50)
+    assert np.isfinite(res.y).all()
+    assert db[db.size // 2:].min() >= min_db, db
+
+
+def test_magnetostrictive_str_5_s():
+    res, _ = _simulate('magnetostrictive', 10000)
+    assert (res.config['str']['n'], res.config['str']['m']) == (1, 31)
+    m = res.metrics
+    assert m['attenuation_db'] >= 15.0, m                    # paper: 21.2 dB
+    assert m['attenuation_db'] >= m['floor_db'] - 10.0, m
+    assert m['pp_final'] < 0.1 * m['pp_initial']
+
+
+@pytest.mark.slow
+def test_magnetostrictive_str_stable_10x_longer():
+    res, _ = _simulate('magnetostrictive', 100000)
+    assert res.metrics['attenuation_db'] >= 15.0, res.metrics
+    _assert_stays_attenuated(res, 15.0)
