@@ -10,11 +10,24 @@ plant:
     actuation_timeout_s: 1.0
     max_samples: 12000
     seed: 1
+    # 120 Hz primary tone of 1 V (the plant's calibration: 1.125 V amplitude at the microphone
+    # uncontrolled, as in the paper); microphone noise 0.005 V rms ⇒ floor ≈ 44 dB; DAC limits
+    # ±5 V. The 300 Hz smoothing filter is first order: with a 2nd-order one the sampled u→y
+    # path has a zero at z ≈ −2.79 (relative degree 3) and the minimum-variance STR of the
+    # paper diverges (measured −8 dB for every β1 bound and η tried; see docs/plants.md).
+    disturbance_amplitude: 1.0
+    noise_std: 0.005
+    u_min: -5.0
+    u_max: 5.0
+    lowpass_order: 1
 identifier:
   ros__parameters:
     algorithm: projection
     n: 50
     m: 150
+    delta: 1000.0
+    forgetting: 1.0
+    eta: 0.5
     scheme: A
     publish_every: 1
 str:
@@ -23,6 +36,16 @@ str:
     m: 150
     estimator: projection
     model_source: internal
+    # Projection, eq (18), with the paper's denominator constant 1 and η = 0.5 (0.1 converges
+    # more slowly, 1.0 is 0.5 dB worse). True b1 ≈ 0.061 V/V, |b1|_min = 0.01, sign +1; u limits
+    # = the DAC's. Measured (seed 1): 12000 samples (4 s) 39.4 dB, floor 44.3 dB; 120000
+    # samples 41.4 dB (paper: 32.7 dB, or 25.1 dB from its amplitudes 1.125 → 0.0625 V).
+    eta: 0.5
+    c: 1.0
+    beta1_min: 0.01
+    beta1_sign: 1
+    u_min: -5.0
+    u_max: 5.0
 pdc:
   ros__parameters:
     n: 100

@@ -316,3 +316,25 @@ def test_magnetostrictive_str_stable_10x_longer():
     res, _ = _simulate('magnetostrictive', 100000)
     assert res.metrics['attenuation_db'] >= 15.0, res.metrics
     _assert_stays_attenuated(res, 15.0)
+
+
+def test_duct_str_projection_4_s():
+    res, _ = _simulate('duct', 12000)
+    cfg = res.config['str']
+    assert (cfg['n'], cfg['m'], cfg['estimator']) == (50, 150, 'projection')
+    m = res.metrics
+    assert m['attenuation_db'] >= 15.0, m                    # paper: 32.7 dB
+    assert m['attenuation_db'] >= m['floor_db'] - 10.0, m
+
+
+def test_duct_with_second_order_smoothing_filter_defeats_the_str():
+    """The documented reason for lowpass_order = 1: the non-minimum-phase sampling zero."""
+    res, _ = _simulate('duct', 6000, plant={'lowpass_order': 2})
+    assert res.metrics['attenuation_db'] < 0.0, res.metrics
+
+
+@pytest.mark.slow
+def test_duct_str_stable_10x_longer():
+    res, _ = _simulate('duct', 120000)
+    assert res.metrics['attenuation_db'] >= 15.0, res.metrics
+    _assert_stays_attenuated(res, 15.0)
