@@ -1,0 +1,289 @@
+"""Fixtures of the reliability suite (issue 7): ROS isolation, process and /dev/shm hygiene,
+in-process node graphs and console-script subprocesses with bounded waits.
+
+Hygiene (guarantee 8)
+---------------------
+* every test gets its own ROS domain id (``ROS_DOMAIN_ID`` for subprocesses, ``domain_id`` for
+  in-process contexts; discovery is LOCALHOST, set by ``test/conftest.py`` at import);
+* the session fixture :func:`_hygiene` snapshots ``/dev/shm`` (FastDDS files) and this process's
+  children before the suite; afterwards it kills leftover children *it started* (by pid), removes
+  only FastDDS files that appeared during the session and that no live process has mapped or open
+  (left by a killed participant), and fails if any such file or child survives.
+"""
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+BIN = ROOT / '.venv' / 'bin'
+SHM = Path('/dev/shm')
+SHM_PREFIXES = ('fastdds', 'fastrtps', 'sem.fastdds', 'sem.fastrtps')
+
+#: Popen objects started by this suite (killed at the end of the session if still alive)
+SPAWNED: list[subprocess.Popen] = []
+_USED_DOMAINS: set[int] = set()
+
+
+# --------------------------------------------------------------------------------------------
+# /dev/shm and process bookkeeping
+def shm_files() -> set[str]:
+    try:
+        return {p.name for p in SHM.iterdir() if p.name.startswith(SHM_PREFIXES)}
+    except FileNotFoundError:
+        return set()
+
+
+def shm_in_use() -> set[str]:
+    """Names of /dev/shm files that a live process has mapped or open."""
+    used = set()
+    for proc in Path('/proc').iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            with open(proc / 'maps') as fh:
+                for line in fh:
+                    if '/dev/shm/' in line:
+                        used.add(line.rsplit('/dev/shm/', 1)[1].split(' ')[0].strip())
+        except OSError:
+            pass
+        try:
+            for fd in (proc / 'fd').iterdir():
+                try:
+                    target = os.readlink(fd)
+                except OSError:
+                    continue
+                if target.startswith('/dev/shm/'):
+                    used.add(target[len('/dev/shm/'):])
+        except OSError:
+            pass
+    return used
+
+
+def children_of(pid: int) -> list[int]:
+    out = []
+    for proc in Path('/proc').iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            stat = (proc / 'stat').read_text()
+        except OSError:
+            continue
+        ppid = int(stat.rsplit(')', 1)[1].split()[1])
+        if ppid == pid:
+            out.append(int(proc.name))
+    return out
+
+
+def stale_new_shm(before: set[str]) -> list[str]:
+    """FastDDS files created since ``before`` that no live process uses."""
+    new = shm_files() - before
+    if not new:
+        return []
+    used = shm_in_use()
+    return sorted(n for n in new if n not in used)
+
+
+def remove_shm(names) -> None:
+    for n in names:
+        try:
+            (SHM / n).unlink()
+        except FileNotFoundError:
+            pass
+
+
+@pytest.fixture(scope='session', autouse=True)
+def _hygiene():
+    before_shm = shm_files()
+    before_children = set(children_of(os.getpid()))
+    yield
+    leftovers = []
+    for p in SPAWNED:
+        if p.poll() is None:
+            leftovers.append(p.args if isinstance(p.args, str) else ' '.join(map(str, p.args[:2])))
+            p.kill()
+            try:
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                pass
+    # a child this suite did not record but that appeared during the session is ours too
+    for pid in set(children_of(os.getpid())) - before_children:
+        try:
+            os.kill(pid, signal.SIGKILL)
+            leftovers.append(f'pid {pid}')
+        except ProcessLookupError:
+            pass
+    # killed FastDDS participants leave their segments: remove only new, unused ones
+    deadline = time.monotonic() + 5.0
+    stale = stale_new_shm(before_shm)
+    remove_shm(stale)
+    while time.monotonic() < deadline and stale_new_shm(before_shm):
+        time.sleep(0.1)
+        remove_shm(stale_new_shm(before_shm))
+    remaining = stale_new_shm(before_shm)
+    assert not remaining, f'/dev/shm files left behind: {remaining}'
+    assert not leftovers, f'processes left running by the reliability suite (killed): {leftovers}'
+
+
+# --------------------------------------------------------------------------------------------
+# ROS isolation
+def fresh_domain() -> int:
+    """A ROS domain id not used yet by this session (1..101; FastDDS port range safe)."""
+    rng = random.Random()
+    session = int(os.environ.get('ROS_DOMAIN_ID', '0'))
+    while True:
+        d = rng.randint(1, 101)
+        if d != session and d not in _USED_DOMAINS:
+            _USED_DOMAINS.add(d)
+            return d
+
+
+@pytest.fixture
+def domain(monkeypatch) -> int:
+    """This test's ROS domain (also exported as ROS_DOMAIN_ID for subprocesses)."""
+    d = fresh_domain()
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(d))
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    return d
+
+
+@pytest.fixture
+def ros(domain):
+    """An initialised rclpy context on this test's domain plus an EventsExecutor; every node
+    created with ``ros.node(cls, ...)`` is destroyed and the context shut down in finally."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    h = RosHarness(ctx, EventsExecutor(context=ctx), domain)
+    try:
+        yield h
+    finally:
+        h.close()
+
+
+class RosHarness:
+    """One context, one executor, bounded spinning."""
+
+    def __init__(self, ctx, executor, domain):
+        self.ctx, self.executor, self.domain = ctx, executor, domain
+        self.nodes = []
+
+    def node(self, cls, *args, params=None, **kwargs):
+        from rclpy.parameter import Parameter
+
+        overrides = [Parameter(k, value=v) for k, v in (params or {}).items()]
+        n = cls(*args, parameter_overrides=overrides, context=self.ctx, **kwargs)
+        self.nodes.append(n)
+        self.executor.add_node(n)
+        return n
+
+    def raw_node(self, name):
+        from rclpy.node import Node
+
+        n = Node(name, context=self.ctx)
+        self.nodes.append(n)
+        self.executor.add_node(n)
+        return n
+
+    def spin_until(self, cond, timeout_s: float, step: float = 0.05) -> bool:
+        """Spin until ``cond()`` is true or ``timeout_s`` passed; returns ``cond()``."""
+        deadline = time.monotonic() + timeout_s
+        while not cond():
+            if time.monotonic() > deadline:
+                return bool(cond())
+            self.executor.spin_once(timeout_sec=step)
+        return True
+
+    def spin_for(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def close(self):
+        import rclpy
+
+        for n in reversed(self.nodes):
+            try:
+                close = getattr(n, 'close', None)
+                if close is not None:
+                    close()
+            except Exception:  # noqa: BLE001 - keep tearing down
+                pass
+        try:
+            self.executor.shutdown()
+        except Exception:  # noqa: BLE001
+            pass
+        for n in reversed(self.nodes):
+            try:
+                n.destroy_node()
+            except Exception:  # noqa: BLE001
+                pass
+        rclpy.try_shutdown(context=self.ctx)
+
+
+# --------------------------------------------------------------------------------------------
+# subprocesses (console scripts)
+def script(name: str) -> str:
+    return str(BIN / name)
+
+
+def start(name: str, params: dict | None = None, *, log_path=None, extra=()) -> subprocess.Popen:
+    """Start a console script of ``.venv/bin`` with ``--ros-args -p k:=v`` (recorded for cleanup)."""
+    cmd = [script(name), '--ros-args']
+    for k, v in (params or {}).items():
+        if isinstance(v, bool):
+            v = 'true' if v else 'false'
+        elif isinstance(v, (list, tuple)):
+            v = '[' + ','.join(str(x) for x in v) + ']'
+        cmd += ['-p', f'{k}:={v}']
+    cmd += list(extra)
+    out = open(log_path, 'wb') if log_path else subprocess.DEVNULL
+    env = dict(os.environ, OPENBLAS_NUM_THREADS='1', PYTHONUNBUFFERED='1')
+    p = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env, cwd=str(ROOT))
+    if log_path:
+        out.close()
+    SPAWNED.append(p)
+    return p
+
+
+def stop(p: subprocess.Popen, sig=signal.SIGINT, timeout_s: float = 15.0) -> int | None:
+    """Send ``sig`` and wait (bounded); SIGKILL if it does not exit. Returns the exit code."""
+    if p.poll() is None:
+        p.send_signal(sig)
+        try:
+            return p.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(5)
+            return None
+    return p.returncode
+
+
+@pytest.fixture
+def procs():
+    """Processes started in a test; all are stopped (SIGINT, then SIGKILL) in finally."""
+    started: list[subprocess.Popen] = []
+    try:
+        yield started
+    finally:
+        for p in started:
+            if p.poll() is None:
+                stop(p, signal.SIGINT, 10.0)
+
+
+def rss_mb() -> float:
+    """Resident set size of this process (MB) from /proc/self/status."""
+    for line in Path('/proc/self/status').read_text().splitlines():
+        if line.startswith('VmRSS:'):
+            return int(line.split()[1]) / 1024.0
+    return float('nan')
+
+

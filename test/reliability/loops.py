@@ -1,0 +1,95 @@
+"""The lockstep loop of :func:`anc_control.simulate` with fault-injection hooks (no ROS).
+
+``closed_loop`` is the same order as ``simulate`` (y(k) → δ(k) → u(k) = step(y(k), u_applied(k−1),
+δ(k)) → plant applies), with the real plant and controller cores of an experiment config; the
+hooks replace the y the controller sees at chosen samples and act on the controller between
+samples, so a disturbed run can be compared with the undisturbed one sample for sample.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from anc_control.metrics import attenuation_db
+from anc_control.simulate import _open_loop, _plant, make_controller, make_dither, resolve_config
+
+
+@dataclass
+class Run:
+    y: np.ndarray
+    u: np.ndarray
+    dither: np.ndarray
+    ctrl: object
+    snapshots: dict
+
+
+def config(kind: str, samples: int, **sections) -> dict:
+    cfg = {'experiment': 'isolator', 'controller': kind, 'samples': samples}
+    for name, values in sections.items():
+        cfg[name] = values
+    return resolve_config(cfg)
+
+
+def closed_loop(cfg: dict, inject=None, before=None, snapshot_at=()) -> Run:
+    """Run ``cfg``; ``inject(k, y) -> y_seen`` (or None = y), ``before(k, ctrl)`` is called before
+    the controller's step k; ``snapshot_at``: sample indices at which a deep copy of the controller
+    state is taken right before and right after its step (``snapshots[k] = (before, after, u)``)."""
+    import copy
+
+    kind = cfg['controller']
+    n = cfg['samples']
+    plant = _plant(cfg)
+    ctrl = make_controller(kind, cfg[kind])
+    dith = make_dither(cfg['dither']) if kind == 'pdc' else None
+    y = np.empty(n)
+    u = np.empty(n)
+    dv = np.zeros(n)
+    snaps = {}
+    snap = set(snapshot_at)
+    yk = plant.reset(cfg['plant'].get('seed', 0))
+    u_prev = None
+    for k in range(n):
+        y[k] = yk
+        seen = yk if inject is None else inject(k, yk)
+        if before is not None:
+            before(k, ctrl)
+        if k in snap:
+            pre = copy.deepcopy(ctrl)
+        if dith is not None:
+            dv[k] = dith.sample()
+            uk = ctrl.step(seen, u_prev=u_prev, dither=dv[k])
+        else:
+            uk = ctrl.step(seen, u_prev=u_prev)
+        if k in snap:
+            snaps[k] = (pre, copy.deepcopy(ctrl), uk)
+        u[k] = uk
+        yk = plant.step(uk)
+        u_prev = plant.u_applied
+    return Run(y, u, dv, ctrl, snaps)
+
+
+def uncontrolled(cfg: dict) -> np.ndarray:
+    return _open_loop(cfg, None)
+
+
+def att_db(cfg: dict, y: np.ndarray, fraction: float = 0.1) -> float:
+    """SPEC §8 attenuation of the run ``y`` over its final ``fraction``."""
+    return attenuation_db(uncontrolled(cfg), y, fraction)
+
+
+def state_arrays(ctrl) -> dict:
+    """Copies of every adaptive state array of a controller core: θ, P and the filter weights."""
+    out = {}
+    if hasattr(ctrl, 'identifier'):                      # STR
+        est = ctrl.identifier.estimator
+        out['theta'] = np.array(est.theta, copy=True)
+        if hasattr(est, 'P'):
+            out['P'] = np.array(est.P, copy=True)
+    if hasattr(ctrl, 'rls'):                             # PDC
+        out['theta'] = np.array(ctrl.rls.theta, copy=True)
+        out['P'] = np.array(ctrl.rls.P, copy=True)
+        out['theta_model'] = ctrl.theta_model
+        out['g'] = np.array(ctrl.g, copy=True)
+        out['q'] = np.array(ctrl.q, copy=True)
+    return out
