@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from anc_control.armax import ArxIdentifier
+from anc_control.armax import ALGORITHMS, ArxIdentifier
 
 __all__ = ['SelfTuningRegulator', 'STR_PARAMETERS']
 
@@ -44,6 +44,11 @@ def _law_settings(beta1_min, beta1_sign, u_min, u_max) -> dict:
         raise ValueError(f'u_min <= 0 <= u_max is required (0 is the safe output), '
                          f'got u_min={u_min!r}, u_max={u_max!r}')
     return {'beta1_min': b1, 'beta1_sign': int(beta1_sign), 'u_min': lo, 'u_max': hi}
+
+
+def _check_estimator(estimator) -> None:
+    if estimator not in ALGORITHMS:
+        raise ValueError(f'estimator must be one of {ALGORITHMS}, got {estimator!r}')
 
 
 class SelfTuningRegulator:
@@ -95,6 +100,7 @@ class SelfTuningRegulator:
                  beta1_min: float = 1e-3, beta1_sign: int = 1, u_min: float = -10.0,
                  u_max: float = 10.0):
         self._law = _law_settings(beta1_min, beta1_sign, u_min, u_max)
+        _check_estimator(estimator)
         self.identifier = ArxIdentifier(n, m, algorithm=estimator, delta=delta,
                                         forgetting=forgetting, eta=eta, c=c, trace_max=trace_max)
         self._zero_counters()
@@ -144,6 +150,7 @@ class SelfTuningRegulator:
         if unknown:
             raise ValueError(f'unknown STR parameter(s): {sorted(unknown)}; valid: {STR_PARAMETERS}')
         new = {**self.settings, **changes}
+        _check_estimator(new['estimator'])
         self.identifier.validate(**{v: new[k] for k, v in _ESTIMATOR_KEYS.items()})
         _law_settings(new['beta1_min'], new['beta1_sign'], new['u_min'], new['u_max'])
         return new

@@ -218,7 +218,7 @@ def test_windup_guard_in_converged_loop_with_forgetting():
 
 
 @pytest.mark.parametrize('kwargs, name', [
-    ({'n': 0}, 'n'), ({'m': 0}, 'm'), ({'n': 1.5}, 'n'), ({'estimator': 'lms'}, 'algorithm'),
+    ({'n': 0}, 'n'), ({'m': 0}, 'm'), ({'n': 1.5}, 'n'), ({'estimator': 'lms'}, 'estimator'),
     ({'delta': 0.0}, 'delta'), ({'delta': -3.0}, 'delta'), ({'eta': 0.0}, 'eta'),
     ({'eta': 2.0}, 'eta'), ({'forgetting': 0.0}, 'forgetting'), ({'forgetting': 1.1}, 'forgetting'),
     ({'beta1_min': 0.0}, 'beta1_min'), ({'beta1_min': -1.0}, 'beta1_min'),
