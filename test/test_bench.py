@@ -207,7 +207,7 @@ _CASE_NEEDS = {
     'pdc-duct': [('anc_plants.duct', 'DuctPlant'), ('anc_control.pdc', 'PlantDisturbanceCanceler')],
     'pdc-isolator-B': [('anc_plants.isolator', 'IsolatorPlant'),
                        ('anc_control.pdc', 'PlantDisturbanceCanceler')],
-    'graph-isolator-str': [('anc_suite.graph', None)],
+    'graph-isolator-str': [('anc_suite.graph', 'NodeGraph')],
     'realtime-2khz': [('anc_suite.nodes.plant', None), ('anc_suite.nodes.str_controller', None)],
     'realtime-3khz': [('anc_suite.nodes.plant', None), ('anc_suite.nodes.str_controller', None)],
 }
@@ -243,7 +243,10 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
         assert any(v is not None for v in measured), case
         if case['us_per_sample'] is not None:
             assert math.isfinite(case['us_per_sample']) and case['us_per_sample'] > 0
+        if case['name'] not in ('graph-isolator-str', 'realtime-2khz', 'realtime-3khz'):
+            # per-sample timed cases: the median of many individually timed samples
             assert case['timed_samples'] >= 100
+            assert case['p10_us'] <= case['us_per_sample'] <= case['p90_us']
     by_name = {c['name']: c for c in doc['cases']}
     rls = by_name['rls-200']
     assert rls['theta_max_rel_diff_vs_naive'] <= 1e-9
@@ -252,6 +255,17 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
     for name, case in by_name.items():
         if 'replay_max_abs_diff' in case:          # the timed replay redid the recorded loop
             assert case['replay_max_abs_diff'] <= 1e-12, name
+    graph = by_name['graph-isolator-str']
+    if 'skipped' not in graph:       # the graph did the lockstep run that simulate() does
+        assert graph['samples'] == doc['settings']['graph_samples']
+        assert graph['max_abs_diff_vs_simulate'] <= 1e-9
+        assert graph['us_per_sample'] == pytest.approx(1e6 / graph['samples_per_s'])
+    for name in ('realtime-2khz', 'realtime-3khz'):
+        case = by_name[name]
+        if 'skipped' not in case:
+            assert case['ticks'] == round(case['rate_hz'] * doc['settings']['realtime_s'])
+            assert 0.0 <= case['late_fraction'] <= 1.0
+            assert case['late_ticks'] <= case['ticks'] - case['held_ticks']
     assert [t['id'] for t in doc['targets']] == [tid for tid, *_ in TARGETS]
     for t in doc['targets']:
         assert t['met'] in (True, False, None)
