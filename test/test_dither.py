@@ -1,6 +1,8 @@
 """Dither generator: distributions, reproducibility, frame == successive samples."""
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from anc_control.dither import Dither
 
@@ -78,3 +80,14 @@ def test_invalid_parameters(kwargs, name):
         Dither(**kwargs)
     with pytest.raises(ValueError, match='n must'):
         Dither().frame(-1)
+
+
+@settings(max_examples=40, deadline=None)
+@given(sizes=st.lists(st.integers(0, 300), max_size=8), seed=st.integers(0, 2**32 - 1),
+       distribution=st.sampled_from(['uniform', 'gaussian']), amplitude=st.floats(0.0, 10.0))
+def test_any_frame_split_equals_samples(sizes, seed, distribution, amplitude):
+    a = Dither(amplitude, distribution, seed)
+    b = Dither(amplitude, distribution, seed)
+    framed = np.concatenate([np.zeros(0)] + [a.frame(s) for s in sizes])
+    singles = np.array([b.sample() for _ in range(sum(sizes))])
+    np.testing.assert_array_equal(framed, singles)

@@ -283,3 +283,18 @@ def test_estimators_reject_non_finite_and_keep_state(est):
     with pytest.raises(ValueError):
         est.update(np.zeros(2), 1.0)
     np.testing.assert_array_equal(est.theta, th)
+
+
+@settings(max_examples=40, deadline=None)
+@given(p=st.integers(1, 30), samples=st.integers(1, 80), seed=st.integers(0, 2**32 - 1),
+       eta=st.floats(0.01, 1.99), c=st.floats(0.01, 10.0))
+def test_projection_matches_numpy_reference(p, samples, seed, eta, c):
+    rng = np.random.default_rng(seed)
+    phis = rng.standard_normal((samples, p))
+    ys = rng.standard_normal(samples)
+    est = Projection(p, eta=eta, c=c)
+    theta = np.zeros(p)
+    for phi, y in zip(phis, ys, strict=True):
+        est.update(phi, y)
+        theta = theta + eta * phi * (y - phi @ theta) / (c + phi @ phi)
+    np.testing.assert_allclose(est.theta, theta, rtol=0, atol=1e-9 * max(1.0, np.abs(theta).max()))
