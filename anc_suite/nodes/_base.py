@@ -235,6 +235,10 @@ class SampleNode(Node):
             if over is not None and isinstance(s.default, float) and over.type_ == Parameter.Type.INTEGER:
                 self._parameter_overrides[s.name] = Parameter(s.name, value=float(over.value))
             if s.default is None or (isinstance(s.default, list) and not s.default):
+                # no value to declare with: only when given (an unset parameter would make
+                # the standard get_parameters service fail for every list/dump request)
+                if over is None and s.name not in self._parameter_overrides:
+                    continue
                 self.declare_parameter(s.name, _KINDS[s.kind], s.descriptor())
             else:
                 self.declare_parameter(s.name, s.default, s.descriptor())

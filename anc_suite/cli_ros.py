@@ -1,0 +1,253 @@
+"""``anc run`` and ``anc param`` (SPEC §7): start a node executable; list, get and set the
+parameters of a running node over the standard ``rcl_interfaces`` parameter services (so they
+work against any ROS 2 node, and ``ros2 param`` works against ours).
+
+Values given to ``anc param set`` are parsed as one YAML scalar or flow list with
+``yaml.safe_load`` (no code is evaluated): ``3`` int, ``0.5`` / ``1e-4`` float, ``true`` bool,
+``[1.0, 2.0]`` list, anything else text. A text-typed parameter always gets the text as typed
+(``scheme C``, ``scheme yes``), and an integer given for a double parameter is sent as a double.
+"""
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+__all__ = ['register', 'EXECUTABLES', 'parse_value', 'main_run', 'main_param']
+
+#: SPEC §4 executables (console scripts)
+EXECUTABLES = ('plant_simulator', 'system_identifier', 'str_controller', 'pdc_controller',
+               'dither_generator', 'bag_recorder')
+
+_TYPE_NAMES = {1: 'bool', 2: 'integer', 3: 'double', 4: 'string', 5: 'byte[]', 6: 'bool[]',
+               7: 'integer[]', 8: 'double[]', 9: 'string[]'}
+
+
+def register(subparsers) -> None:
+    """Add ``run`` and ``param`` to the ``anc`` dispatcher."""
+    run = subparsers.add_parser('run', help='run a node executable: anc run <executable> [--ros-args …]',
+                                description='Run one of the anc_suite executables '
+                                f'({", ".join(EXECUTABLES)}); everything after the name is passed '
+                                'to it unchanged (e.g. --ros-args --params-file config/isolator.yaml).')
+    run.add_argument('executable', help='executable name')
+    run.set_defaults(func=main_run)
+
+    param = subparsers.add_parser('param', help='list/get/set parameters of a running node',
+                                  description='Parameters of a running node over the standard '
+                                  'rcl_interfaces services.')
+    psub = param.add_subparsers(dest='verb', metavar='VERB')
+    psub.required = True
+    p_list = psub.add_parser('list', help='list the parameters of <node> with values and descriptions')
+    p_list.add_argument('node')
+    p_get = psub.add_parser('get', help='print one parameter')
+    p_get.add_argument('node')
+    p_get.add_argument('name')
+    p_set = psub.add_parser('set', help='set one parameter (value parsed as a YAML scalar)')
+    p_set.add_argument('node')
+    p_set.add_argument('name')
+    p_set.add_argument('value')
+    for p in (p_list, p_get, p_set):
+        p.add_argument('--timeout', type=float, default=10.0,
+                       help='seconds to wait for the node and for each reply (default 10)')
+        p.set_defaults(func=main_param)
+
+
+# --------------------------------------------------------------------------------------------
+# anc run
+def _find(executable: str) -> str | None:
+    here = Path(sys.executable).parent / executable
+    if here.is_file() and os.access(here, os.X_OK):
+        return str(here)
+    for prefix in [sys.prefix, *os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)]:
+        if prefix:
+            cand = Path(prefix) / 'lib' / 'anc_suite' / executable
+            if cand.is_file() and os.access(cand, os.X_OK):
+                return str(cand)
+    return shutil.which(executable)
+
+
+def main_run(args) -> int:
+    from anc_suite.cli import CliError
+
+    exe = args.executable
+    if exe not in EXECUTABLES:
+        raise CliError(f'unknown executable {exe!r}; choose one of: {", ".join(EXECUTABLES)}')
+    path = _find(exe)
+    if path is None:
+        raise CliError(f'executable {exe!r} is not installed (pip install -e . or colcon build)')
+    rest = list(getattr(args, 'rest', []))
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execv(path, [path, *rest])
+    return 0  # pragma: no cover - execv does not return
+
+
+# --------------------------------------------------------------------------------------------
+# values
+def parse_value(text: str):
+    """Parse a command-line value as one YAML scalar or flat list, never evaluating it.
+
+    Returns bool, int, float, str or a homogeneous list of them; ValueError for mappings,
+    nested or mixed lists, and null.
+    """
+    import yaml
+
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+    if value is None:
+        raise ValueError(f'{text!r}: a parameter value cannot be null')
+    if isinstance(value, dict):
+        raise ValueError(f'{text!r}: a mapping is not a parameter value')
+    if isinstance(value, list):
+        if not value:
+            raise ValueError(f'{text!r}: the type of an empty list is unknown')
+        kinds = {type(v) for v in value}
+        if kinds == {int, float}:
+            return [float(v) for v in value]
+        if len(kinds) != 1 or kinds.pop() not in (bool, int, float, str):
+            raise ValueError(f'{text!r}: lists must be flat and of one type (bool, int, float, str)')
+        return value
+    if isinstance(value, (bool, int, float, str)):
+        return value
+    return text   # dates, timestamps, …: keep the text as typed
+
+
+def _coerce(text: str, value, ptype: int):
+    """Adapt the parsed value to the node's declared type where that is lossless."""
+    if ptype == 4:           # string: exactly the text the user typed
+        return text
+    if ptype == 3 and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if ptype == 8 and isinstance(value, list) and all(isinstance(v, (int, float)) and
+                                                      not isinstance(v, bool) for v in value):
+        return [float(v) for v in value]
+    if ptype == 9 and isinstance(value, list):
+        return [str(v) for v in value]
+    return value
+
+
+def _show(value) -> str:
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else str(value)
+    if isinstance(value, (list, tuple)) or type(value).__name__ == 'array':
+        return '[' + ', '.join(_show(v) for v in value) + ']'
+    return str(value)
+
+
+# --------------------------------------------------------------------------------------------
+# anc param
+def _qualify(node: str) -> str:
+    return node if node.startswith('/') else '/' + node
+
+
+def main_param(args) -> int:
+    import rclpy
+    from rcl_interfaces.msg import ParameterValue
+    from rclpy.executors import ExternalShutdownException  # noqa: F401
+    from rclpy.experimental import EventsExecutor
+    from rclpy.parameter import Parameter, parameter_value_to_python
+    from rclpy.parameter_client import AsyncParameterClient
+
+    target = _qualify(args.node)
+    timeout = float(args.timeout)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, args=['anc_param', '--ros-args', '--disable-rosout-logs'])
+    node = executor = None
+    try:
+        node = rclpy.create_node(f'anc_param_{os.getpid()}', context=ctx,
+                                 start_parameter_services=False)
+        executor = EventsExecutor(context=ctx)
+        executor.add_node(node)
+        client = AsyncParameterClient(node, target)
+
+        def call(future, what):
+            end = time.monotonic() + timeout
+            while not future.done():
+                if time.monotonic() > end:
+                    print(f'anc: node {target} did not answer {what} within {timeout:g} s',
+                          file=sys.stderr)
+                    return None
+                executor.spin_once(timeout_sec=0.05)
+            return future.result()
+
+        end = time.monotonic() + timeout
+        while not client.services_are_ready():
+            if time.monotonic() > end:
+                print(f'anc: node {target} not found (no parameter services within {timeout:g} s; '
+                      f'is it running, in this ROS_DOMAIN_ID?)', file=sys.stderr)
+                return 1
+            executor.spin_once(timeout_sec=0.05)
+
+        if args.verb == 'list':
+            res = call(client.list_parameters([], 0), 'list_parameters')
+            if res is None:
+                return 1
+            names = sorted(res.result.names)
+            vals = call(client.get_parameters(names), 'get_parameters')
+            descs = call(client.describe_parameters(names), 'describe_parameters')
+            if vals is None or descs is None:
+                return 1
+            values = list(vals.values)
+            if len(values) != len(names):     # one unset parameter empties the whole reply
+                values = []
+                for name in names:
+                    one = call(client.get_parameters([name]), 'get_parameters')
+                    values.append(one.values[0] if one is not None and one.values else ParameterValue())
+            vals = type('Values', (), {'values': values})
+            for name, v, d in zip(names, vals.values, descs.descriptors, strict=True):
+                flags = ' (read-only)' if d.read_only else ''
+                ptype = _TYPE_NAMES.get(v.type, 'unset')
+                text = _show(parameter_value_to_python(v)) if v.type else '(unset)'
+                print(f'{name} [{ptype}]{flags} = {text}')
+                if d.description:
+                    print(f'    {d.description}')
+            return 0
+
+        descs = call(client.describe_parameters([args.name]), 'describe_parameters')
+        if descs is None:
+            return 1
+        cur = call(client.get_parameters([args.name]), 'get_parameters')
+        if cur is None:
+            return 1
+        ptype = cur.values[0].type if cur.values else 0
+        known = bool(descs.descriptors) and (ptype != 0 or descs.descriptors[0].type != 0)
+        if not known:
+            print(f'anc: node {target} has no parameter {args.name!r}', file=sys.stderr)
+            return 1
+        if args.verb == 'get':
+            value = parameter_value_to_python(cur.values[0]) if ptype else None
+            print(f'{args.name} = {_show(value) if value is not None else "(unset)"}')
+            return 0
+
+        try:
+            value = parse_value(args.value)
+        except ValueError as exc:
+            print(f'anc: {exc}', file=sys.stderr)
+            return 2
+        declared = ptype or descs.descriptors[0].type
+        value = _coerce(args.value, value, declared)
+        res = call(client.set_parameters([Parameter(args.name, value=value)]), 'set_parameters')
+        if res is None:
+            return 1
+        result = res.results[0]
+        if not result.successful:
+            reason = result.reason or 'no reason given'
+            sent = Parameter(args.name, value=value).type_.name.lower()
+            hint = ''
+            if 'Wrong parameter type' in reason:
+                hint = f' ({args.name} is {_TYPE_NAMES.get(declared, "?")}, got {sent})'
+            print(f'anc: {target} refused {args.name}={args.value}: {reason}{hint}', file=sys.stderr)
+            return 1
+        print(f'set {target} {args.name} = {_show(value)}')
+        return 0
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)

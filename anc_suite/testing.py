@@ -1,0 +1,236 @@
+"""pytest fixtures and helpers for launch-free tests of anc_suite graphs (SPEC §7).
+
+Use them from a test module (no conftest needed)::
+
+    from anc_suite.testing import ros_context, console  # noqa: F401
+
+    def test_my_graph(ros_context):
+        with NodeGraph('isolator', samples=500, context=ros_context) as graph:
+            assert graph.run().counters['plant']['timeouts'] == 0
+
+    def test_my_process(console):
+        plant = console.start('plant_simulator', '--ros-args', '-p', 'max_samples:=100')
+        ...
+
+Isolation: every test run should use its own ``ROS_DOMAIN_ID`` and
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (set them before rclpy is imported, e.g. in
+``conftest.py``; subprocesses inherit the environment). :func:`isolate_environment` does that.
+"""
+from __future__ import annotations
+
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+__all__ = ['ros_context', 'console', 'Console', 'ConsoleProcess', 'isolate_environment',
+           'find_executable', 'wait_for', 'shm_files', 'cleanup_shm']
+
+SHM = Path('/dev/shm')
+
+
+def isolate_environment(environ=os.environ) -> int:
+    """Pick a random ``ROS_DOMAIN_ID`` (unless set) and restrict discovery to localhost."""
+    environ.setdefault('ROS_DOMAIN_ID', str(random.Random().randint(1, 101)))
+    environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    return int(environ['ROS_DOMAIN_ID'])
+
+
+def wait_for(predicate, timeout: float, interval: float = 0.02, spin=None) -> bool:
+    """Poll ``predicate()`` (calling ``spin()`` between polls) until true or ``timeout`` s."""
+    end = time.monotonic() + timeout
+    while True:
+        if predicate():
+            return True
+        if time.monotonic() >= end:
+            return False
+        if spin is not None:
+            spin()
+        else:
+            time.sleep(interval)
+
+
+@pytest.fixture
+def ros_context():
+    """An initialised, private :class:`rclpy.Context`, shut down after the test."""
+    import rclpy
+
+    isolate_environment()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        yield ctx
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+# --------------------------------------------------------------------------------------------
+# subprocesses (console scripts)
+def find_executable(name: str) -> str:
+    """Path of a console script: next to the running interpreter, else on PATH."""
+    cand = Path(sys.executable).parent / name
+    if cand.is_file() and os.access(cand, os.X_OK):
+        return str(cand)
+    found = shutil.which(name)
+    if found is None:
+        raise FileNotFoundError(f'executable {name!r} not found next to {sys.executable} or on PATH')
+    return found
+
+
+def shm_files() -> set[str]:
+    """Fast DDS shared-memory files currently in /dev/shm."""
+    if not SHM.is_dir():
+        return set()
+    return {p.name for p in SHM.iterdir() if 'fastrtps' in p.name or 'fastdds' in p.name}
+
+
+def _mapped_shm() -> set[str]:
+    """/dev/shm files mapped or open by any live process (never delete those)."""
+    used = set()
+    for proc in Path('/proc').iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            with open(proc / 'maps', encoding='utf-8', errors='replace') as fh:
+                for line in fh:
+                    i = line.find('/dev/shm/')
+                    if i >= 0:
+                        used.add(line[i + 9:].strip().split(' ')[0])
+            for fd in (proc / 'fd').iterdir():
+                try:
+                    target = os.readlink(fd)
+                except OSError:
+                    continue
+                if target.startswith('/dev/shm/'):
+                    used.add(target[9:])
+        except (OSError, PermissionError):
+            continue
+    return used
+
+
+def cleanup_shm(before: set[str]) -> list[str]:
+    """Remove Fast DDS files created since ``before`` that no live process uses (what a killed
+    process left behind). Returns the names removed."""
+    new = shm_files() - before
+    if not new:
+        return []
+    used = _mapped_shm()
+    removed = []
+    for name in sorted(new - used):
+        stem = name[4:] if name.startswith('sem.') else name
+        if stem.endswith('_el') or stem.endswith('_sl'):
+            # lock files of a port segment: only with their segment gone
+            base = stem.rsplit('_', 1)[0]
+            if base in used:
+                continue
+        try:
+            (SHM / name).unlink()
+            removed.append(name)
+        except OSError:
+            pass
+    return removed
+
+
+class ConsoleProcess:
+    """A console script started by :class:`Console`; output goes to files (no pipe deadlock)."""
+
+    def __init__(self, name: str, args, env, log_dir: Path):
+        self.name = name
+        self.args = list(args)
+        self.log_dir = log_dir
+        stem = f'{name}-{int(time.monotonic() * 1000) % 10**8}'
+        self.stdout_path = log_dir / f'{stem}.out'
+        self.stderr_path = log_dir / f'{stem}.err'
+        self._out = open(self.stdout_path, 'wb')
+        self._err = open(self.stderr_path, 'wb')
+        self.popen = subprocess.Popen([find_executable(name), *self.args], env=env,
+                                      stdout=self._out, stderr=self._err,
+                                      start_new_session=True)
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def poll(self):
+        return self.popen.poll()
+
+    def output(self) -> str:
+        """stdout + stderr so far."""
+        self._out.flush()
+        self._err.flush()
+        return (self.stdout_path.read_text(errors='replace') + self.stderr_path.read_text(errors='replace'))
+
+    def wait(self, timeout: float) -> int:
+        """Wait for the exit (bounded); raises subprocess.TimeoutExpired."""
+        return self.popen.wait(timeout=timeout)
+
+    def interrupt(self, timeout: float = 10.0) -> int | None:
+        """SIGINT, wait up to ``timeout``; SIGKILL if still alive. Returns the exit status."""
+        if self.popen.poll() is None:
+            try:
+                self.popen.send_signal(signal.SIGINT)
+                return self.popen.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.kill()
+        return self.popen.returncode
+
+    def kill(self) -> None:
+        """SIGKILL and reap."""
+        if self.popen.poll() is None:
+            self.popen.kill()
+            try:
+                self.popen.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                pass
+
+    def close(self) -> None:
+        self.interrupt()
+        for fh in (self._out, self._err):
+            try:
+                fh.close()
+            except OSError:
+                pass
+
+
+class Console:
+    """Starts console scripts and guarantees their end (SIGINT → SIGKILL) and the removal of
+    the /dev/shm files they leave."""
+
+    def __init__(self, log_dir: Path, env=None):
+        self.log_dir = Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.env = dict(os.environ if env is None else env)
+        isolate_environment(self.env)
+        self.env.setdefault('OPENBLAS_NUM_THREADS', '1')
+        self.env['PYTHONUNBUFFERED'] = '1'
+        self.procs: list[ConsoleProcess] = []
+        self._shm_before = shm_files()
+
+    def start(self, name: str, *args, env=None) -> ConsoleProcess:
+        e = dict(self.env)
+        if env:
+            e.update(env)
+        proc = ConsoleProcess(name, args, e, self.log_dir)
+        self.procs.append(proc)
+        return proc
+
+    def close(self) -> list[str]:
+        for proc in reversed(self.procs):
+            proc.close()
+        return cleanup_shm(self._shm_before)
+
+
+@pytest.fixture
+def console(tmp_path):
+    """A :class:`Console` whose processes are stopped (and /dev/shm cleaned) after the test."""
+    con = Console(tmp_path / 'logs')
+    try:
+        yield con
+    finally:
+        con.close()
