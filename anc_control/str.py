@@ -248,10 +248,16 @@ class SelfTuningRegulator:
         (same length) gives u_prev(k) = u_applied[k−1], else the own outputs are used."""
         y_seq = np.asarray(y_seq, dtype=np.float64)
         out = np.empty(y_seq.size)
+        if u_applied is not None:
+            u_applied = np.asarray(u_applied, dtype=np.float64)
+            if u_applied.shape != y_seq.shape:
+                raise ValueError(f'u_applied must have the shape of y_seq {y_seq.shape}, '
+                                 f'got {u_applied.shape}')
         for k in range(y_seq.size):
-            up = None if (u_applied is None or k == 0) else float(u_applied[k - 1])
-            if u_applied is not None and k == 0:
-                up = 0.0
+            if u_applied is None:
+                up = None
+            else:
+                up = float(u_applied[k - 1]) if k else 0.0
             out[k] = self.step(y_seq[k], u_prev=up)
         return out
 

@@ -338,3 +338,16 @@ def test_duct_str_stable_10x_longer():
     res, _ = _simulate('duct', 120000)
     assert res.metrics['attenuation_db'] >= 15.0, res.metrics
     _assert_stays_attenuated(res, 15.0)
+
+
+def test_run_replays_like_step():
+    rng = np.random.default_rng(11)
+    y = rng.standard_normal(300)
+    ua = np.clip(rng.standard_normal(300) * 3, -2, 2)
+    a = SelfTuningRegulator(n=3, m=3, u_min=-2, u_max=2)
+    b = SelfTuningRegulator(n=3, m=3, u_min=-2, u_max=2)
+    out = a.run(y, u_applied=ua)
+    ref = [b.step(y[k], u_prev=ua[k - 1] if k else 0.0) for k in range(300)]
+    np.testing.assert_array_equal(out, ref)
+    with pytest.raises(ValueError, match='u_applied'):
+        a.run(y, u_applied=ua[:10])
