@@ -94,3 +94,82 @@ def test_core_burst_of_bad_samples_recovers():
     assert np.all(run.u[3000:3050] == 0.0)
     assert run.ctrl.diagnostics()['bad_samples'] == 50
     assert abs(loops.att_db(cfg, run.y) - loops.att_db(cfg, ref.y)) <= 1.0
+
+
+# --------------------------------------------------------------------------------------------
+# through the nodes, on the topic
+NODE_N = 2500
+#: NaN, +Inf, −Inf within 0.01 s of wall time (one throttle window), well after convergence
+NODE_BAD = {1501: math.nan, 1503: math.inf, 1505: -math.inf}
+NODE_HUGE = {1501: 1e300}
+_runs: dict = {}
+
+
+def _node_run(ros, kind, variant):
+    """One graph run per (controller, variant), shared by the tests of this module."""
+    from .graphs import RosoutLog, isolator_graph, run_to_end
+
+    key = (kind, variant)
+    if key not in _runs:
+        bad = {'none': {}, 'bad': NODE_BAD, 'huge': NODE_HUGE}[variant]
+        g = isolator_graph(ros, kind, NODE_N, bad=bad)
+        log = RosoutLog(g['relay'].node)
+        finished = run_to_end(ros, g, 60.0)
+        ros.spin_for(0.3)                 # let /rosout records arrive
+        _runs[key] = {'finished': finished, 'k': g['plant'].k, 'history': g['plant'].history,
+                      'counters': g['ctrl'].counters(), 'warnings': log.warnings(kind),
+                      'log_names': {rec.name for rec in log.records}}
+    return _runs[key]
+
+
+def _check_node_run(ros, kind, variant, bad):
+    r = _node_run(ros, kind, variant)
+    assert r['finished'], f'plant stopped at k={r["k"]}'
+    h = r['history']
+    for k in bad:
+        if kind == 'str':
+            assert h['u_cmd'][k] == 0.0, f'u({k}) = {h["u_cmd"][k]} is not the safe value'
+        else:
+            assert abs(h['u_cmd'][k]) <= 1.0 + 1e-12  # c = 0: u = δ(k) ∈ [−a, a], a = 1
+        assert math.isfinite(h['u_cmd'][k + 1])
+    c = r['counters']
+    assert c['core_bad_samples'] == len(bad)
+    assert c['processed'] == NODE_N and c['gaps'] == 0
+    assert np.isfinite(h['y']).all()
+    # the same graph without the bad samples: attenuation within 1 dB
+    ref = _node_run(ros, kind, 'none')
+    cfg = loops.config(kind, NODE_N)
+    a_ref = loops.att_db(cfg, ref['history']['y'])
+    a_bad = loops.att_db(cfg, h['y'])
+    assert abs(a_bad - a_ref) <= 1.0, f'{a_bad:.2f} dB vs {a_ref:.2f} dB undisturbed'
+
+
+@pytest.mark.parametrize('kind', ['str', 'pdc'])
+def test_node_nan_and_inf_on_topic_are_safe_counted_and_recovered(ros, kind):
+    _check_node_run(ros, kind, 'bad', NODE_BAD)
+
+
+@pytest.mark.xfail(strict=True, reason=HUGE_XFAIL + ' (through the node the STR core\'s ValueError '
+                   'escapes the subscription callback and stops the executor)')
+@pytest.mark.parametrize('kind', ['str', 'pdc'])
+def test_node_1e300_on_topic_is_safe_counted_and_recovered(ros, kind):
+    try:
+        _check_node_run(ros, kind, 'huge', NODE_HUGE)
+    except ValueError as exc:     # the core's exception out of spin_once
+        pytest.fail(f'the node raised: {exc}')
+
+
+LOG_XFAIL = ('the controller nodes do not log bad samples: anc_suite/nodes/str_controller.py '
+             'StrController.process and anc_suite/nodes/pdc_controller.py PdcController.process '
+             'should compare core.diagnostics()["bad_samples"] before/after core.step and, when it '
+             'grew, get_logger().warn(f"non-finite/implausible y({k}) = {y!r}: safe output, no '
+             'update ({n} so far)", throttle_duration_sec=5.0)')
+
+
+@pytest.mark.xfail(strict=True, reason=LOG_XFAIL)
+@pytest.mark.parametrize('kind', ['str', 'pdc'])
+def test_node_logs_bad_samples_throttled(ros, kind):
+    r = _node_run(ros, kind, 'bad')
+    assert 'plant' in r['log_names'], 'the /rosout capture itself does not work'
+    warns = r['warnings']
+    assert 1 <= len(warns) < len(NODE_BAD), f'{kind} warnings: {warns}'

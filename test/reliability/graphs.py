@@ -1,0 +1,121 @@
+"""In-process node graphs of the real nodes (one context, one EventsExecutor) for the
+reliability tests, with an optional fault injector between the plant and ``plant/y``.
+
+The injector (:class:`Relay`) is a plain rclpy node: the plant publishes on ``raw/y`` (a remap),
+the relay decodes every frame and re-publishes it on ``plant/y``, replacing the value of chosen
+sample indices (a bad sample *on the topic*, exactly what a faulty sensor driver would send).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+import anc_msgs_py
+from anc_control.experiment import load_experiment
+
+
+def section(name: str, experiment: str = 'isolator', **over) -> dict:
+    d = dict(load_experiment(experiment).get(name, {}))
+    d.update(over)
+    return d
+
+
+class Relay:
+    """raw/y → plant/y, replacing ``bad[k]`` at sample k (every copy of it, re-sends included)."""
+
+    def __init__(self, ros, bad: dict):
+        from std_msgs.msg import Float64MultiArray
+
+        self.bad = dict(bad)
+        self.node = ros.raw_node('relay')
+        self.pub = self.node.create_publisher(Float64MultiArray, 'plant/y', anc_msgs_py.sample_qos())
+        self.sub = self.node.create_subscription(Float64MultiArray, 'raw/y', self._cb,
+                                                 anc_msgs_py.sample_qos())
+        self.forwarded = 0
+
+    def _cb(self, msg):
+        k, v = anc_msgs_py.decode(msg)
+        if k in self.bad:
+            v = np.array([self.bad[k]])
+        self.pub.publish(anc_msgs_py.encode(k, v))
+        self.forwarded += 1
+
+
+class Collector:
+    """Subscribes a sample topic and keeps every (index, value) received, in arrival order."""
+
+    def __init__(self, node, topic: str):
+        from std_msgs.msg import Float64MultiArray
+
+        self.items: list[tuple[int, float]] = []
+        self.sub = node.create_subscription(Float64MultiArray, topic, self._cb, anc_msgs_py.sample_qos())
+
+    def _cb(self, msg):
+        k0, v = anc_msgs_py.decode(msg)
+        for i, x in enumerate(v.tolist()):
+            self.items.append((k0 + i, x))
+
+    def by_index(self) -> dict:
+        out = {}
+        for k, v in self.items:
+            out.setdefault(k, v)
+        return out
+
+
+class RosoutLog:
+    """Collects /rosout records (rcl_interfaces/msg/Log) of the nodes of this context."""
+
+    def __init__(self, node):
+        from rcl_interfaces.msg import Log
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+        self.records = []
+        self.sub = node.create_subscription(Log, '/rosout', self.records.append, qos)
+
+    def warnings(self, name: str) -> list[str]:
+        return [r.msg for r in self.records if r.name == name and r.level >= 30]
+
+
+def isolator_graph(ros, controller: str, samples: int, *, bad=None, plant_over=None, ctrl_over=None,
+                   recorder=None, with_dither=False):
+    """plant (+ relay) + controller (+ dither) (+ recorder) on the isolator, lockstep.
+
+    Returns a dict of the nodes; the plant keeps the history of all samples.
+    """
+    from anc_suite.nodes.plant import PlantSimulator
+
+    actuation = 'str/u' if controller == 'str' else 'pdc/u'
+    plant_p = section('plant', actuation_topic=actuation, max_samples=samples, start_delay_s=10.0,
+                      **(plant_over or {}))
+    kwargs = {}
+    out = {}
+    if bad is not None:
+        kwargs['cli_args'] = ['--ros-args', '-r', 'plant/y:=raw/y']
+        out['relay'] = Relay(ros, bad)
+    plant = ros.node(PlantSimulator, params=plant_p, **kwargs)
+    plant.keep_history(samples)
+    out['plant'] = plant
+    if controller == 'str':
+        from anc_suite.nodes.str_controller import StrController
+        out['ctrl'] = ros.node(StrController, params=section('str', **(ctrl_over or {})))
+    elif controller == 'pdc':
+        from anc_suite.nodes.pdc_controller import PdcController
+        p = section('pdc', **(ctrl_over or {}))
+        if not with_dither:
+            d = section('dither')
+            p.update(dither_source='internal', dither_amplitude=float(d['amplitude']),
+                     seed=int(d['seed']))
+        out['ctrl'] = ros.node(PdcController, params=p)
+    if with_dither:
+        from anc_suite.nodes.dither import DitherGenerator
+        out['dither'] = ros.node(DitherGenerator, params=section('dither'))
+    if recorder is not None:
+        from anc_suite.nodes.recorder import BagRecorder
+        out['recorder'] = ros.node(BagRecorder, params=recorder)
+    return out
+
+
+def run_to_end(ros, g, timeout_s: float) -> bool:
+    plant = g['plant']
+    return ros.spin_until(lambda: plant.finished, timeout_s)
