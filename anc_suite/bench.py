@@ -135,7 +135,8 @@ def _fmt(case: dict) -> str:
         return f'{name:24s} ERROR: {case["error"]}'
     parts = []
     if case.get('us_per_sample') is not None:
-        parts.append(f'{case["us_per_sample"]:10.2f} us/sample (median)')
+        stat = 'mean' if 'timed_samples' not in case else 'median'
+        parts.append(f'{case["us_per_sample"]:10.2f} us/sample ({stat})')
     for key, fmt in (('samples_per_s', '{:,.0f} samples/s'), ('round_trips_per_s', '{:,.0f} round trips/s'),
                      ('late_fraction', 'late {:.3%}'), ('realtime_factor', 'RT factor {:.0f}')):
         if case.get(key) is not None:
@@ -160,6 +161,7 @@ def run_bench(quick: bool = False, cases: list[str] | None = None, out=sys.stdou
             wanted = [n for n in names if n in selected]
             if not wanted:
                 continue
+            load_before = load_average()
             try:
                 group = runner(s)
             except SkipCase as exc:
@@ -169,6 +171,7 @@ def run_bench(quick: bool = False, cases: list[str] | None = None, out=sys.stdou
                 group = [{'name': n, 'us_per_sample': None,
                           'error': f'{type(exc).__name__}: {exc}', 'traceback': tb} for n in names]
             for case in group:
+                case.setdefault('load_average_before', load_before)
                 if case['name'] in wanted:
                     results.append(case)
                     print(_fmt(case), file=out, flush=True)
@@ -232,7 +235,9 @@ def render_markdown(doc: dict) -> str:
             notes.append(f"{c['experiment']} plant at {c['rate_hz']} Hz for {c.get('duration_s')} s")
         lines.append(f"| `{c['name']}` | {_num(c.get('us_per_sample'))} | {_num(c.get('p90_us'))} | "
                      f"{'; '.join(other) or '—'} | {'; '.join(notes).replace('|', '/')} |")
-    lines += ['', '| target | measured | met |', '|---|---:|---|']
+    lines += ['', 'Per-sample cases: median of individually timed samples; `graph-isolator-str`: wall time / '
+              'samples (mean); `rclpy-pingpong`: median round trip.',
+              '', '| target | measured | met |', '|---|---:|---|']
     for t in doc['targets']:
         met = {True: 'yes', False: '**no**', None: 'not measured'}[t['met']]
         lines.append(f"| {t['target']} | {_num(t['value'], '{:.4g}')} | {met} |")
