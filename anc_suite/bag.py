@@ -118,7 +118,7 @@ def bag_info(path, topic: str | None = None) -> dict:
         row = {'topic': name, 'type': t.msgtype, 'messages': t.message_count}
         ser = data.series.get(name)
         if ser is not None:
-            span = (ser.stamps_ns.max() - ser.stamps_ns.min()) / 1e9 if ser.samples > 1 else 0.0
+            span = ser.span_ns / 1e9
             row.update({
                 'samples': ser.samples, 'labelled': ser.labelled,
                 'index_first': ser.index_range[0] if ser.samples else None,

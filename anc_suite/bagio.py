@@ -519,6 +519,7 @@ class Series:
     malformed: int = 0
     labelled: bool = True
     first_gaps: list = field(default_factory=list)
+    span_ns: int = 0       # last − first bag timestamp over all messages of the topic
 
     @property
     def samples(self) -> int:
@@ -695,7 +696,9 @@ def _finish(topic, msgtype, messages, ks, vs, ts, malformed, labelled) -> Series
         idx = np.concatenate(ks).astype(np.int64)
         val = np.concatenate(vs).astype(np.float64)
         stm = np.concatenate(ts).astype(np.int64)
+        span = int(stm.max() - stm.min())
     else:
+        span = 0
         idx, val, stm = np.zeros(0, np.int64), np.zeros(0), np.zeros(0, np.int64)
     # stable sort by index keeps arrival order among duplicates: first wins
     order = np.argsort(idx, kind='stable')
@@ -713,7 +716,7 @@ def _finish(topic, msgtype, messages, ks, vs, ts, malformed, labelled) -> Series
         runs = int(holes.size)
         first = [(int(idx[h]) + 1, int(idx[h + 1]) - 1) for h in holes[:10]]
     return Series(topic, msgtype, messages, idx, val, stm, duplicates, gaps, runs, malformed,
-                  labelled, first)
+                  labelled, first, span)
 
 
 def read_series(reader, topic: str) -> Series:

@@ -184,8 +184,8 @@ def plot_model_response(f, responses, path, *, title='Plant frequency response',
     for i, (label, h) in enumerate(responses.items()):
         h = np.asarray(h, dtype=complex)
         with np.errstate(divide='ignore'):
-            ax1.plot(f, 20 * np.log10(np.abs(h)), ls=styles[i % 4], color=f'C{i}', lw=1.2, label=label)
-        ax2.plot(f, np.degrees(np.unwrap(np.angle(h))), ls=styles[i % 4], color=f'C{i}', lw=1.2,
+            ax1.semilogx(f, 20 * np.log10(np.abs(h)), ls=styles[i % 4], color=f'C{i}', lw=1.2, label=label)
+        ax2.semilogx(f, np.degrees(np.unwrap(np.angle(h))), ls=styles[i % 4], color=f'C{i}', lw=1.2,
                  label=label)
     gain = f' ({y_unit}/{u_unit})' if (y_unit or u_unit) else ''
     ax1.set_ylabel(f'|H| (dB{", " + gain.strip(" ()") if gain else ""})')

@@ -101,10 +101,23 @@ class BagRecorder(Node):
     """
 
     def __init__(self, node_name: str = 'recorder', *, parameter_overrides=None, **node_kwargs):
-        super().__init__(node_name, parameter_overrides=parameter_overrides, **node_kwargs)
         self._closed = False
         self._thread = None
         self._writer = None
+        self._subs = []
+        self._queues = {}
+        self._error = None
+        super().__init__(node_name, parameter_overrides=parameter_overrides, **node_kwargs)
+        try:
+            self._setup(node_name)
+        except BaseException:
+            self._closed = True
+            if self._writer is not None:
+                self._writer.abort()
+            super().destroy_node()
+            raise
+
+    def _setup(self, node_name: str) -> None:
         self.add_on_set_parameters_callback(self._on_set)
         ro = dict(read_only=True)
         self.declare_parameter('topics', list(anc_msgs_py.TOPICS.values()), ParameterDescriptor(
@@ -154,8 +167,6 @@ class BagRecorder(Node):
 
         model_topic = anc_msgs_py.TOPICS['model']
         self._queues: dict[str, collections.deque] = {}
-        self._qos_known: dict[str, bool] = {}
-        self._subs = []
         from std_msgs.msg import Float64MultiArray
         for rel in p['topics']:
             qos = anc_msgs_py.model_qos() if rel.endswith(model_topic) else anc_msgs_py.sample_qos()
@@ -170,7 +181,6 @@ class BagRecorder(Node):
             self._subs.append(sub)
         self._stats_lock = threading.Lock()
         self._recorded = {name: 0 for name in self._queues}
-        self._error: str | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f'{node_name}-bag-writer', daemon=True)
         self._thread.start()

@@ -1,0 +1,348 @@
+"""`anc bag info|analyze|plot` and the bagio reader/writer, on bags built with rosbags directly."""
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+import anc_msgs_py
+from anc_suite import bagio, cli
+from anc_suite.bag import analyze_bag, period_from_spectrum, plot_bag
+
+TS = get_typestore(Stores.ROS2_KILTED)
+F64MA = 'std_msgs/msg/Float64MultiArray'
+
+
+def _frame(k0, values):
+    return TS.serialize_cdr(anc_msgs_py.encode_typestore(k0, values, TS), F64MA)
+
+
+def write_bag(path, streams, *, storage='mcap', custom=None, frame=1):
+    """streams: {topic: (indices, values)} written frame by frame (interleaved by position)."""
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    with Writer(path, version=9, storage_plugin=plugin) as w:
+        for key, value in (custom or {}).items():
+            w.set_custom_data(key, value)
+        conns = {t: w.add_connection(t, F64MA, typestore=TS) for t in streams}
+        longest = max(len(ix) for ix, _ in streams.values())
+        for pos in range(0, longest, frame):
+            for topic, (ix, vals) in streams.items():
+                if pos < len(ix):
+                    w.write(conns[topic], 10**9 + pos * 10**6, _frame(int(ix[pos]), vals[pos:pos + frame]))
+    return Path(path)
+
+
+def run_anc(argv, capsys):
+    code = cli.main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def scenario(n=4000, period=40, decay=400.0, seed=3):
+    """Disturbance d (sinusoid, period samples), controlled y = d·exp(−k/decay) + small noise."""
+    rng = np.random.default_rng(seed)
+    k = np.arange(n)
+    d = np.sin(2 * np.pi * k / period)
+    y = d * np.exp(-k / decay) + 1e-3 * rng.standard_normal(n)
+    u = -d * (1 - np.exp(-k / decay))
+    return k, d, y, u
+
+
+@pytest.fixture
+def suite_bag(tmp_path):
+    k, d, y, u = scenario()
+    custom = bagio.suite_metadata(dt=0.05, plant='isolator')
+    return write_bag(tmp_path / 'run', {'/plant/y': (k, y), '/plant/d': (k, d), '/plant/u': (k, u)},
+                     custom=custom), (k, d, y, u)
+
+
+def test_analyze_matches_direct_metric_computation(suite_bag, tmp_path, capsys):
+    bag, (k, d, y, u) = suite_bag
+    from anc_control.metrics import run_metrics
+    expected = run_metrics(d, y, None, 0.05, 40)
+    out_json = tmp_path / 'a.json'
+    code, out, err = run_anc(['bag', 'analyze', str(bag), '--json', str(out_json)], capsys)
+    assert code == 0, err
+    res = json.loads(out_json.read_text())
+    tail = slice(int(0.9 * k.size), None)
+    direct_db = 20 * math.log10(np.sqrt(np.mean(d[tail] ** 2)) / np.sqrt(np.mean(y[tail] ** 2)))
+    assert res['attenuation_db'] == pytest.approx(direct_db, abs=1e-9)
+    assert res['attenuation_db'] == pytest.approx(expected['attenuation_db'], abs=1e-9)
+    assert res['period_samples'] == 40 and res['period_source'].startswith('reference')
+    assert res['dt'] == 0.05 and res['dt_source'] == 'bag metadata'
+    assert res['pp_initial'] == pytest.approx(np.ptp(y[:40]), rel=1e-12)
+    assert res['pp_final'] == pytest.approx(np.ptp(y[-40:]), rel=1e-12)
+    assert res['convergence_s'] == pytest.approx(expected['convergence_s'])
+    assert res['floor_db'] is None
+    assert res['samples'] == k.size and res['gaps'] == 0
+    assert 'attenuation_db' in out and f"{res['attenuation_db']:.2f} dB" in out
+
+
+def test_analyze_with_reference_and_floor_bags(tmp_path, capsys):
+    k, d, y, _u = scenario()
+    rng = np.random.default_rng(9)
+    y_unc = d + 1e-3 * rng.standard_normal(k.size)
+    y_floor = 1e-3 * rng.standard_normal(k.size)
+    ctl = write_bag(tmp_path / 'ctl', {'/plant/y': (k, y)})
+    ref = write_bag(tmp_path / 'unc', {'/plant/y': (k, y_unc)}, storage='sqlite3')
+    flo = write_bag(tmp_path / 'floor', {'/plant/y': (k, y_floor)})
+    code, _out, err = run_anc(['bag', 'analyze', str(ctl), '--reference', str(ref), '--floor', str(flo),
+                               '--dt', '0.01', '--json', str(tmp_path / 'r.json')], capsys)
+    assert code == 0, err
+    res = json.loads((tmp_path / 'r.json').read_text())
+    tail = slice(int(0.9 * k.size), None)
+
+    def rms(x):
+        return np.sqrt(np.mean(x[tail] ** 2))
+    assert res['attenuation_db'] == pytest.approx(20 * math.log10(rms(y_unc) / rms(y)), abs=1e-9)
+    assert res['floor_db'] == pytest.approx(20 * math.log10(rms(y_unc) / rms(y_floor)), abs=1e-9)
+    assert res['reference']['source'] == 'reference bag' and res['dt_source'] == '--dt'
+    # without dt in the metadata and without --dt, analysis refuses instead of guessing
+    code, _out, err = run_anc(['bag', 'analyze', str(ctl), '--reference', str(ref)], capsys)
+    assert code != 0 and '--dt' in err
+
+
+def test_info_counts_gaps_duplicates_first_wins(tmp_path, capsys):
+    k = np.arange(1000)
+    keep = (k < 100) | (k >= 110)           # 10 missing samples in one run
+    idx = list(k[keep])
+    vals = list(np.asarray(idx, dtype=float))
+    # five duplicated frames arriving later with different values: the first must win
+    idx += [200, 201, 202, 203, 204]
+    vals += [-1.0] * 5
+    bag = write_bag(tmp_path / 'g', {'/plant/y': (np.array(idx), np.array(vals))},
+                    custom=bagio.suite_metadata(dt=0.001))
+    code, out, err = run_anc(['bag', 'info', str(bag), '--json', str(tmp_path / 'i.json')], capsys)
+    assert code == 0, err
+    info = json.loads((tmp_path / 'i.json').read_text())
+    row = info['topics'][0]
+    assert row['topic'] == '/plant/y' and row['type'] == F64MA
+    assert row['messages'] == 995 and row['samples'] == 990
+    assert row['gaps'] == 10 and row['gap_runs'] == 1 and row['first_gaps'] == [[100, 109]]
+    assert row['duplicates'] == 5
+    assert row['index_first'] == 0 and row['index_last'] == 999
+    span = (len(idx) - 1) * 1e-3                     # writer stamps: 1 ms apart
+    assert row['rate_recording_hz'] == pytest.approx(990 / span, rel=1e-6)
+    assert row['sample_time_s'] == pytest.approx(0.99)
+    assert 'missing indices: 100-109' in out
+    series = bagio.read_bag(bag).series['/plant/y']
+    assert np.all(series.values[np.isin(series.indices, [200, 201, 202, 203, 204])] >= 0)  # first won
+
+
+@pytest.mark.parametrize('msgtype', ['std_msgs/msg/Float64', 'std_msgs/msg/Float32'])
+def test_foreign_scalar_float_bag_uses_message_order(tmp_path, capsys, msgtype):
+    cls = TS.types[msgtype]
+    n = 2000
+    k = np.arange(n)
+    d = np.sin(2 * np.pi * k / 50)
+    y = 0.5 * d
+    for name, x in (('ctl', y), ('unc', d)):
+        with Writer(tmp_path / name, version=9) as w:
+            c = w.add_connection('/sensor/accel', msgtype, typestore=TS)
+            for i, v in enumerate(x):
+                w.write(c, 5 + i, TS.serialize_cdr(cls(data=float(v)), msgtype))
+    code, out, err = run_anc(['bag', 'info', str(tmp_path / 'ctl')], capsys)
+    assert code == 0, err and '/sensor/accel' in out
+    code, out, err = run_anc(['bag', 'analyze', str(tmp_path / 'ctl'), '--topic', 'sensor/accel',
+                              '--reference', str(tmp_path / 'unc'), '--dt', '0.001',
+                              '--json', str(tmp_path / 'f.json')], capsys)
+    assert code == 0, err
+    res = json.loads((tmp_path / 'f.json').read_text())
+    assert res['attenuation_db'] == pytest.approx(20 * math.log10(2.0), abs=1e-5)
+    assert res['period_samples'] == 50 and res['samples'] == n
+
+
+def test_unlabelled_multiarray_samples_follow_message_order(tmp_path):
+    cls = TS.types[F64MA]
+    layout = TS.types['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=0)
+    with Writer(tmp_path / 'u', version=9) as w:
+        c = w.add_connection('/x', F64MA, typestore=TS)
+        for i in range(10):
+            w.write(c, i, TS.serialize_cdr(cls(layout=layout, data=np.arange(3.0) + 3 * i), F64MA))
+    s = bagio.read_bag(tmp_path / 'u').series['/x']
+    assert not s.labelled and s.samples == 30
+    np.testing.assert_array_equal(s.indices, np.arange(30))
+    np.testing.assert_array_equal(s.values, np.arange(30.0))
+
+
+def test_missing_topic_lists_the_bags_topics(suite_bag, capsys):
+    bag, _ = suite_bag
+    code, _out, err = run_anc(['bag', 'analyze', str(bag), '--topic', 'str/u'], capsys)
+    assert code != 0
+    assert err.count('\n') == 1
+    for t in ('/plant/y', '/plant/d', '/plant/u'):
+        assert t in err
+    assert "'str/u'" in err
+
+
+def _cli_subprocess(*args):
+    anc = Path(sys.executable).with_name('anc')      # the console script, as a user runs it
+    return subprocess.run([str(anc), *args], capture_output=True, text=True, timeout=60)
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_truncated_storage_file_is_a_one_line_error(tmp_path, storage):
+    k, d, y, _u = scenario(n=3000)
+    bag = write_bag(tmp_path / 'bad', {'/plant/y': (k, y), '/plant/d': (k, d)}, storage=storage)
+    store = next(p for p in bag.iterdir() if p.suffix in ('.mcap', '.db3'))
+    size = store.stat().st_size
+    with open(store, 'r+b') as fh:
+        fh.truncate(size // 2)
+    proc = _cli_subprocess('bag', 'analyze', str(bag))
+    assert proc.returncode != 0
+    assert 'Traceback' not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert str(store) in lines[0]
+
+
+def test_corrupt_metadata_and_missing_files_are_named(tmp_path, capsys):
+    k, d, y, _u = scenario(n=500)
+    bag = write_bag(tmp_path / 'b', {'/plant/y': (k, y)})
+    meta = bag / 'metadata.yaml'
+    good = meta.read_text()
+    meta.write_text('rosbag2_bagfile_information: [unclosed\n')
+    code, _out, err = run_anc(['bag', 'info', str(bag)], capsys)
+    assert code != 0 and str(meta) in err and err.count('\n') == 1
+    meta.write_text(good)
+    store = next(bag.glob('*.mcap'))
+    store.rename(bag / 'moved.bin')
+    code, _out, err = run_anc(['bag', 'info', str(bag)], capsys)
+    assert code != 0 and store.name in err and err.count('\n') == 1
+    code, _out, err = run_anc(['bag', 'info', str(tmp_path / 'nope')], capsys)
+    assert code != 0 and 'nope' in err
+
+
+def test_plot_writes_labelled_figures_including_model_vs_true_plant(suite_bag, tmp_path, capsys):
+    bag, (k, _d, _y, _u) = suite_bag
+    # add an identified model (n=1, m=2) to a copy of the bag
+    k, d, y, u = scenario()
+    cls = TS.types[F64MA]
+    dim = TS.types['std_msgs/msg/MultiArrayDimension']
+    lay = TS.types['std_msgs/msg/MultiArrayLayout']
+    model = cls(layout=lay(dim=[dim(label='k0=3999', size=3, stride=3), dim(label='n', size=1, stride=1),
+                                dim(label='m', size=2, stride=2)], data_offset=0),
+                data=np.array([0.9, 0.1, 0.05]))
+    path = tmp_path / 'withmodel'
+    with Writer(path, version=9) as w:
+        for key, value in bagio.suite_metadata(dt=0.05, plant='isolator').items():
+            w.set_custom_data(key, value)
+        conns = {t: w.add_connection(t, F64MA, typestore=TS)
+                 for t in ('/plant/y', '/plant/d', '/plant/u', '/identifier/model')}
+        for i in range(k.size):
+            for t, x in (('/plant/y', y), ('/plant/d', d), ('/plant/u', u)):
+                w.write(conns[t], i, _frame(i, [x[i]]))
+        w.write(conns['/identifier/model'], k.size, TS.serialize_cdr(model, F64MA))
+    out = tmp_path / 'figs'
+    code, stdout, err = run_anc(['bag', 'plot', str(path), '--out', str(out), '--json',
+                                 str(tmp_path / 'p.json')], capsys)
+    assert code == 0, err
+    names = sorted(p.name for p in out.glob('*.png'))
+    assert names == ['model_response.png', 'running_attenuation.png', 'spectrum.png', 'time_response.png']
+    for p in out.glob('*.png'):
+        assert p.stat().st_size > 10_000
+    assert json.loads((tmp_path / 'p.json').read_text())['figures']
+    # the functions are reusable with arrays: the model curve is B/A of theta
+    from anc_suite.plots import model_frequency_response
+    h = model_frequency_response([0.9, 0.1, 0.05], 1, 2, [0.0], 0.05)
+    assert h[0] == pytest.approx((0.1 + 0.05) / (1 - 0.9))
+
+
+def test_plot_without_reference_still_writes_time_and_spectrum(tmp_path):
+    k, _d, y, _u = scenario(n=800)
+    bag = write_bag(tmp_path / 'only_y', {'/plant/y': (k, y)})
+    paths = plot_bag(bag, tmp_path / 'f')
+    assert sorted(p.name for p in paths) == ['spectrum.png', 'time_response.png']
+
+
+def test_period_from_spectrum():
+    k = np.arange(6000)
+    assert period_from_spectrum(np.sin(2 * np.pi * k / 33.3)) == 33
+    assert period_from_spectrum(3 + np.cos(2 * np.pi * k / 100)) == 100
+
+
+def test_segmented_writer_split_bag_reads_in_anyreader(tmp_path):
+    w = bagio.SegmentedBagWriter(tmp_path / 'split', storage='sqlite3',
+                                 custom_data=bagio.suite_metadata(dt=0.5, plant='duct'))
+    w.add_topic(bagio.TopicSpec('/plant/y', F64MA))
+    w.add_topic(bagio.TopicSpec('/str/u', F64MA))
+    for seg in range(3):
+        for i in range(100):
+            k = seg * 100 + i
+            w.write('/plant/y', 10**9 + k, _frame(k, [k]))
+            if i % 2 == 0:
+                w.write('/str/u', 10**9 + k, _frame(k, [-k]))
+        assert w.split()
+    w.close()
+    with AnyReader([tmp_path / 'split'], default_typestore=TS) as r:
+        assert r.topics['/plant/y'].msgcount == 300 and r.topics['/str/u'].msgcount == 150
+        assert sum(1 for _ in r.messages()) == 450
+        assert r.duration == 299 + 1
+    info = bagio.open_summary(tmp_path / 'split')
+    assert info.files == ['split_0.db3', 'split_1.db3', 'split_2.db3']
+    assert info.dt == 0.5 and info.plant == 'duct' and info.storage == 'sqlite3'
+    assert not (tmp_path / 'split' / '.staging').exists()
+
+
+def test_segmented_writer_survives_sigkill_mid_segment(tmp_path):
+    """A process killed while a segment is open leaves every closed segment readable."""
+    script = textwrap.dedent(f'''
+        import os, signal
+        from rosbags.typesys import Stores, get_typestore
+        import anc_msgs_py
+        from anc_suite import bagio
+        ts = get_typestore(Stores.ROS2_KILTED)
+        w = bagio.SegmentedBagWriter({str(tmp_path / "k")!r})
+        w.add_topic(bagio.TopicSpec('/plant/y', {F64MA!r}))
+        for k in range(2500):
+            msg = anc_msgs_py.encode_typestore(k, [k], ts)
+            w.write('/plant/y', 10**9 + k, ts.serialize_cdr(msg, {F64MA!r}))
+            if k % 1000 == 999:
+                w.split()
+        os.kill(os.getpid(), signal.SIGKILL)
+    ''')
+    proc = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    s = bagio.read_bag(tmp_path / 'k').series['/plant/y']
+    np.testing.assert_array_equal(s.indices, np.arange(2000))      # 2 closed segments, nothing else
+    with AnyReader([tmp_path / 'k'], default_typestore=TS) as r:
+        assert r.message_count == 2000
+
+
+def test_check_output_path_never_replaces_what_is_not_a_bag(tmp_path):
+    (tmp_path / 'precious').mkdir()
+    (tmp_path / 'precious' / 'thesis.tex').write_text('x')
+    with pytest.raises(ValueError, match='exists'):
+        bagio.check_output_path(tmp_path / 'precious')
+    with pytest.raises(ValueError, match='not a rosbag2 bag'):
+        bagio.check_output_path(tmp_path / 'precious', overwrite=True)
+    assert (tmp_path / 'precious' / 'thesis.tex').exists()
+    bag = write_bag(tmp_path / 'old', {'/plant/y': (np.arange(5), np.zeros(5))})
+    with pytest.raises(ValueError, match='refusing'):
+        bagio.SegmentedBagWriter(bag)
+    w = bagio.SegmentedBagWriter(bag, overwrite=True)
+    w.close()
+    assert bagio.open_summary(bag).message_count == 0
+    for bad in ('', 'a b', '$(rm -rf x)', 'x;y'):
+        with pytest.raises(ValueError, match='output'):
+            bagio.check_output_path(tmp_path / bad if bad else bad)
+    with pytest.raises(ValueError, match='parent'):
+        bagio.check_output_path(tmp_path / 'no' / 'such' / 'bag')
+    assert not os.path.exists(tmp_path / 'a b')
+
+
+def test_analyze_api_equals_cli(suite_bag, tmp_path, capsys):
+    bag, _ = suite_bag
+    api = analyze_bag(bag)
+    code, _out, _err = run_anc(['bag', 'analyze', str(bag), '--json', str(tmp_path / 'c.json')], capsys)
+    assert code == 0
+    assert json.loads((tmp_path / 'c.json').read_text())['attenuation_db'] == api['attenuation_db']
