@@ -8,6 +8,8 @@ Use them from a test module (no conftest needed)::
         with NodeGraph('isolator', samples=500, context=ros_context) as graph:
             assert graph.run().counters['plant']['timeouts'] == 0
 
+    # (or, lint-clean: ``from anc_suite.testing import ros_context_fixture  # noqa: F401``)
+
     def test_my_process(console):
         plant = console.start('plant_simulator', '--ros-args', '-p', 'max_samples:=100')
         ...
@@ -29,8 +31,9 @@ from pathlib import Path
 
 import pytest
 
-__all__ = ['ros_context', 'console', 'Console', 'ConsoleProcess', 'isolate_environment',
-           'find_executable', 'wait_for', 'shm_files', 'cleanup_shm']
+__all__ = ['ros_context', 'console', 'ros_context_fixture', 'console_fixture', 'Console',
+           'ConsoleProcess', 'isolate_environment', 'find_executable', 'wait_for', 'shm_files',
+           'cleanup_shm']
 
 SHM = Path('/dev/shm')
 
@@ -56,8 +59,8 @@ def wait_for(predicate, timeout: float, interval: float = 0.02, spin=None) -> bo
             time.sleep(interval)
 
 
-@pytest.fixture
-def ros_context():
+@pytest.fixture(name='ros_context')
+def ros_context_fixture():
     """An initialised, private :class:`rclpy.Context`, shut down after the test."""
     import rclpy
 
@@ -226,11 +229,16 @@ class Console:
         return cleanup_shm(self._shm_before)
 
 
-@pytest.fixture
-def console(tmp_path):
+@pytest.fixture(name='console')
+def console_fixture(tmp_path):
     """A :class:`Console` whose processes are stopped (and /dev/shm cleaned) after the test."""
     con = Console(tmp_path / 'logs')
     try:
         yield con
     finally:
         con.close()
+
+
+#: the fixtures under their pytest names (``from anc_suite.testing import ros_context``)
+ros_context = ros_context_fixture
+console = console_fixture

@@ -1,0 +1,247 @@
+"""Node suite in one process (one EventsExecutor): lockstep equals anc_control.simulate, live
+parameters at sample boundaries, refused values, the controller swap, timeouts."""
+import math
+
+import numpy as np
+import pytest
+
+from anc_control.simulate import simulate
+from anc_suite.graph import NodeGraph
+from anc_suite.testing import ros_context_fixture  # noqa: F401  (the ros_context fixture)
+
+pytestmark = pytest.mark.ros
+
+
+def _sim(controller, n, overrides=None):
+    cfg = {'experiment': 'isolator', 'controller': controller, 'samples': n}
+    for k, v in (overrides or {}).items():
+        cfg[k] = v
+    return simulate(cfg, with_reference=False)
+
+
+def _maxdiff(a, b):
+    return float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
+
+
+def test_str_lockstep_reproduces_simulate(ros_context):
+    n = 2000
+    with NodeGraph('isolator', controller='str', samples=n, context=ros_context) as graph:
+        res = graph.run()
+    ref = _sim('str', n)
+    assert _maxdiff(res.y, ref.y) <= 1e-12
+    assert _maxdiff(res.u, ref.u) <= 1e-12
+    assert _maxdiff(res.dither, ref.dither) <= 1e-12
+    assert _maxdiff(res.c, ref.c) <= 1e-12
+    c = res.counters['plant']
+    assert c['samples'] == n and c['timeouts'] == 0
+    assert res.counters['str']['processed'] == n and res.counters['str']['gaps'] == 0
+    assert (res.driver == 1).all()
+
+
+def test_pdc_online_b_lockstep_reproduces_simulate(ros_context):
+    n = 1500
+    over = {'pdc': {'tuning': 'online', 'scheme': 'B'}}
+    with NodeGraph('isolator', controller='pdc', samples=n, overrides=over,
+                   context=ros_context) as graph:
+        assert 'dither' in graph.nodes          # δ comes from the dither node over dither/delta
+        res = graph.run()
+    ref = _sim('pdc', n, over)
+    assert _maxdiff(res.y, ref.y) <= 1e-12
+    assert _maxdiff(res.u, ref.u) <= 1e-12
+    assert _maxdiff(res.dither, ref.dither) <= 1e-12
+    assert _maxdiff(res.c, ref.c) <= 1e-12
+    assert np.std(res.dither) > 0.3             # a real U(±1) dither went through
+    assert res.counters['pdc']['dither_missing'] == 0
+
+
+def test_split_form_str_equals_direct_form(ros_context):
+    n = 1500
+    with NodeGraph('isolator', controller='str', samples=n, split=True,
+                   context=ros_context) as graph:
+        assert graph['str'].model_source == 'topic'
+        res = graph.run()
+    ref = _sim('str', n)
+    assert _maxdiff(res.y, ref.y) <= 1e-12
+    assert _maxdiff(res.u, ref.u) <= 1e-12
+    assert res.counters['str']['models'] >= n - 1
+    assert res.counters['str']['model_timeouts'] == 0
+
+
+def test_str_attenuates_as_core_predicts(ros_context):
+    n = 2000
+    with NodeGraph('isolator', controller='str', samples=n, context=ros_context) as graph:
+        res = graph.run()
+    ref = simulate({'experiment': 'isolator', 'controller': 'str', 'samples': n})
+    att = res.attenuation_db()
+    assert att == pytest.approx(ref.metrics['attenuation_db'], abs=1e-9)
+    assert att > 30.0
+
+
+def test_live_change_takes_effect_at_requested_sample(ros_context):
+    n, k_change = 1200, 600
+    over = {'pdc': {'scheme': 'B'}}
+    with NodeGraph('isolator', controller='pdc', samples=n, overrides=over,
+                   context=ros_context) as graph:
+        graph.set_parameters('pdc', {'scheme': 'C', 'eta': 2e-4}, at_sample=k_change)
+        res = graph.run()
+        assert graph['pdc'].get_parameter('scheme').value == 'C'
+        assert graph['pdc'].core.scheme == 'C'
+    assert res.changes['pdc'] == [(k_change, {'scheme': 'C', 'eta': 2e-4})]
+    ref = _sim('pdc', n, over)
+    # identical up to and including the sample before the change, different after it
+    assert _maxdiff(res.u[:k_change], ref.u[:k_change]) == 0.0
+    assert _maxdiff(res.u[k_change:k_change + 50], ref.u[k_change:k_change + 50]) > 1e-9
+
+
+@pytest.mark.parametrize('name, value, fragment', [
+    ('scheme', 'D', 'scheme'),
+    ('eta', -1.0, 'eta'),
+    ('fir_length', 0, 'fir_length'),
+    ('eta', 'fast', 'type'),
+    ('tuning', 'sometimes', 'tuning'),
+    ('modelling_delay', 1000, 'modelling_delay'),
+])
+def test_invalid_values_refused_with_reason_and_no_change(ros_context, name, value, fragment):
+    from rclpy.parameter import Parameter
+
+    from anc_suite.nodes.pdc_controller import PdcController
+
+    node = PdcController(context=ros_context)
+    try:
+        before = {p: node.get_parameter(p).value for p in ('scheme', 'eta', 'fir_length', 'tuning')}
+        core_before = (node.core.scheme, node.core.fir_length, node.core.params['eta'])
+        res = node.set_parameters([Parameter(name, value=value)])[0]
+        assert not res.successful
+        assert fragment.lower() in res.reason.lower()
+        after = {p: node.get_parameter(p).value for p in before}
+        assert after == before
+        assert not node.has_pending
+        assert (node.core.scheme, node.core.fir_length, node.core.params['eta']) == core_before
+    finally:
+        node.destroy_node()
+
+
+def test_order_change_resizes_estimator_at_boundary(ros_context):
+    n = 800
+    with NodeGraph('isolator', controller='str', samples=n, context=ros_context) as graph:
+        graph.set_parameters('str', {'n': 4, 'm': 6}, at_sample=400)
+        res = graph.run()
+        assert graph['str'].core.theta.size == 10
+    assert res.changes['str'][0][0] == 400
+    assert np.isfinite(res.y).all()
+
+
+def test_live_swap_pdc_to_str_at_boundary_improves_attenuation(ros_context):
+    n, k_swap = 3000, 1000
+    over = {'plant': {'actuation_topic': 'pdc/u'}}
+    with NodeGraph('isolator', controller='both', samples=n, overrides=over,
+                   context=ros_context) as graph:
+        graph.set_parameters('plant', {'actuation_topic': 'str/u'}, at_sample=k_swap)
+        res = graph.run()
+    # no lost or duplicated sample: every index driven exactly once, by PDC then by STR
+    assert (res.driver[:k_swap] == 2).all() and (res.driver[k_swap:] == 1).all()
+    assert res.counters['plant']['timeouts'] == 0
+    assert res.counters['str']['processed'] == n and res.counters['pdc']['processed'] == n
+    yu = res.y_uncontrolled()
+    before = 20 * math.log10(np.std(yu[k_swap - 300:k_swap]) / np.std(res.y[k_swap - 300:k_swap]))
+    after = 20 * math.log10(np.std(yu[-300:]) / np.std(res.y[-300:]))
+    assert after > before + 10.0
+
+
+def test_node_that_stops_driving_times_out_and_restart_reengages(ros_context):
+    """The driving STR disappears mid-run: the plant applies u = 0 after actuation_timeout_s,
+    warns and continues; a new STR node re-engages."""
+    from anc_suite.nodes.str_controller import StrController
+
+    n = 400
+    over = {'plant': {'actuation_timeout_s': 0.05, 'resend_period_s': 0.01}}
+    with NodeGraph('isolator', controller='str', samples=n, overrides=over,
+                   context=ros_context) as graph:
+        state = {}
+
+        def kill_at(k):
+            if k == 100 and 'killed' not in state:
+                state['killed'] = True
+                node = graph.nodes.pop('str')
+                graph.executor.remove_node(node)
+                node.destroy_node()
+            if k == 110 and 'restarted' not in state:
+                state['restarted'] = True
+                new = StrController(context=ros_context, parameter_overrides=[])
+                graph.nodes['str'] = new
+                graph.executor.add_node(new)
+
+        graph.plant.on_boundary(kill_at)
+        res = graph.run()
+        c = graph.plant.counters()
+    assert c['timeouts'] >= 10                        # samples 100…109 at least
+    assert (res.driver[100:110] == 0).all() and (res.u[100:110] == 0.0).all()
+    assert (res.driver[-100:] == 1).all()             # the new STR drives again
+    assert np.isfinite(res.y).all()
+
+
+def test_realtime_plant_counts_late_ticks(ros_context):
+    """Realtime in one process: 2 kHz magnetostrictive plant + STR for 1.5 s."""
+    n = 3000
+    over = {'plant': {'mode': 'realtime'}, 'str': {'n': 1, 'm': 31}}
+    with NodeGraph('magnetostrictive', controller='str', samples=n, overrides=over,
+                   context=ros_context) as graph:
+        res = graph.run(timeout_s=30.0)
+        c = res.counters['plant']
+    assert c['ticks'] == n
+    assert 0.0 <= c['late_fraction'] <= 1.0
+    # the wall clock paces the plant: never faster than real time
+    assert res.wall_s >= 0.95 * n / 2000.0
+    assert res.wall_s < 4.0 * n / 2000.0 + 2.0
+    print('in-process realtime late fraction', c['late_fraction'])
+
+
+def test_fast_decode_equals_codec():
+    from rclpy.serialization import serialize_message
+
+    import anc_msgs_py
+    from anc_suite.nodes._base import decode_raw, decode_raw_scalar
+
+    rng = np.random.default_rng(3)
+    for k0, size in [(0, 1), (1, 1), (12345, 3), (2**62, 7), (99, 0), (5, 100)]:
+        vals = rng.standard_normal(size)
+        raw = serialize_message(anc_msgs_py.encode(k0, vals))
+        k, v = decode_raw(raw)
+        assert k == k0 and np.array_equal(v, vals)
+        if size == 1:
+            assert decode_raw_scalar(raw) == (k0, float(vals[0]))
+    model = serialize_message(anc_msgs_py.encode_model(4, 2, 1, [1.0, 2.0, 3.0]))
+    with pytest.raises(ValueError):
+        decode_raw(model)                         # three dimensions: not a sample frame
+    bad = anc_msgs_py.encode(3, [1.0])
+    bad.layout.dim[0].label = 'k0=03'
+    with pytest.raises(ValueError):
+        decode_raw(serialize_message(bad))
+    with pytest.raises(ValueError):
+        decode_raw_scalar(serialize_message(anc_msgs_py.encode(3, [1.0, 2.0])))
+
+
+def test_every_parameter_has_a_descriptor(ros_context):
+    from anc_suite.nodes.dither import DitherGenerator
+    from anc_suite.nodes.identifier import SystemIdentifier
+    from anc_suite.nodes.pdc_controller import PdcController
+    from anc_suite.nodes.plant import PlantSimulator
+    from anc_suite.nodes.str_controller import StrController
+
+    for cls in (PlantSimulator, SystemIdentifier, StrController, PdcController, DitherGenerator):
+        node = cls(context=ros_context)
+        try:
+            for name in node._specs:
+                if not node.has_parameter(name):
+                    continue
+                d = node.describe_parameter(name)
+                assert d.description, (cls.__name__, name)
+            if cls is PlantSimulator:
+                assert node.describe_parameter('plant').read_only
+                assert 'str/u | pdc/u' in node.describe_parameter('actuation_topic').description
+                assert node.describe_parameter('actuation_timeout_s').floating_point_range
+            if cls is PdcController:
+                assert 'A | B | C' in node.describe_parameter('scheme').description
+                assert node.describe_parameter('fir_length').integer_range[0].from_value == 1
+        finally:
+            node.destroy_node()
