@@ -38,14 +38,21 @@ for _name in CONTROLLER_CASES:
     GROUPS.append(((_name,), lambda s, _n=_name: [run_controller_case(_n, s)]))
 
 
-def _pingpong(s: BenchSettings) -> list[dict]:
-    from anc_suite.bench_ros import run_pingpong
-    return [run_pingpong(s.pingpong_round_trips)]
+def _pingpong_and_graph(s: BenchSettings) -> list[dict]:
+    """The ping-pong baseline brackets the graph run (half before, half after)."""
+    from anc_suite.bench_ros import run_graph, run_pingpong_around
 
+    def graph() -> dict:
+        try:
+            return run_graph(s.graph_samples)
+        except SkipCase as exc:
+            return {'name': 'graph-isolator-str', 'us_per_sample': None, 'skipped': str(exc)}
+        except Exception as exc:  # noqa: BLE001 - recorded; the baseline still completes
+            return {'name': 'graph-isolator-str', 'us_per_sample': None,
+                    'error': f'{type(exc).__name__}: {exc}', 'traceback': traceback.format_exc(limit=3)}
 
-def _graph(s: BenchSettings) -> list[dict]:
-    from anc_suite.bench_ros import run_graph
-    return [run_graph(s.graph_samples)]
+    pingpong, graph_case = run_pingpong_around(s.pingpong_round_trips, graph)
+    return [pingpong, graph_case]
 
 
 def _realtime(rate_hz: int) -> Callable[[BenchSettings], list[dict]]:
@@ -56,8 +63,7 @@ def _realtime(rate_hz: int) -> Callable[[BenchSettings], list[dict]]:
 
 
 GROUPS += [
-    (('rclpy-pingpong',), _pingpong),
-    (('graph-isolator-str',), _graph),
+    (('rclpy-pingpong', 'graph-isolator-str'), _pingpong_and_graph),
     (('realtime-2khz',), _realtime(2000)),
     (('realtime-3khz',), _realtime(3000)),
 ]
@@ -209,11 +215,12 @@ def render_markdown(doc: dict) -> str:
              + (f"; environment {m['env']}" if m.get('env') else '') + '.',
              f"Load average (1, 5, 15 min) at start {m.get('load_average_start')}, at end "
              f"{m.get('load_average_end')}; wall time {doc.get('wall_time_s')} s.", '',
-             '| case | median µs/sample | p90 µs | other | notes |', '|---|---:|---:|---|---|']
+             '| case | median µs/sample | mean µs | p90 µs | max µs | other | notes |',
+             '|---|---:|---:|---:|---:|---|---|']
     for c in doc['cases']:
         if 'skipped' in c or 'error' in c:
             note = ('skipped: ' + c['skipped']) if 'skipped' in c else ('error: ' + c['error'])
-            lines.append(f"| `{c['name']}` | — | — | — | {note.replace('|', '/')} |")
+            lines.append(f"| `{c['name']}` | — | — | — | — | — | {note.replace('|', '/')} |")
             continue
         other = []
         if c.get('samples_per_s') is not None:
@@ -233,7 +240,8 @@ def render_markdown(doc: dict) -> str:
             notes.append(c['implementation'])
         if c.get('experiment') and c.get('rate_hz'):
             notes.append(f"{c['experiment']} plant at {c['rate_hz']} Hz for {c.get('duration_s')} s")
-        lines.append(f"| `{c['name']}` | {_num(c.get('us_per_sample'))} | {_num(c.get('p90_us'))} | "
+        lines.append(f"| `{c['name']}` | {_num(c.get('us_per_sample'))} | {_num(c.get('mean_us'))} | "
+                     f"{_num(c.get('p90_us'))} | {_num(c.get('max_us'), '{:.0f}')} | "
                      f"{'; '.join(other) or '—'} | {'; '.join(notes).replace('|', '/')} |")
     lines += ['', 'Per-sample cases: median of individually timed samples; `graph-isolator-str`: wall time / '
               'samples (mean); `rclpy-pingpong`: median round trip.',

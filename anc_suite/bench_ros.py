@@ -32,12 +32,14 @@ def _ros_env() -> None:
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 
-def run_pingpong(round_trips: int, warmup: int = 200, timeout_s: float = 60.0) -> dict:
+def run_pingpong(round_trips: int, warmup: int = 200, timeout_s: float = 60.0,
+                 raw: bool = False) -> dict:
     """``rclpy-pingpong``: two nodes bounce a one-sample ``Float64MultiArray`` frame (encoded and
     decoded by :mod:`anc_msgs_py`, QoS :func:`anc_msgs_py.sample_qos`) on one
     ``rclpy.experimental.EventsExecutor`` driven by ``spin_once`` loops.
 
-    Returns the round-trip rate and per-round-trip statistics (µs, median = ``us_per_sample``).
+    Returns the round-trip rate and per-round-trip statistics (µs, median = ``us_per_sample``);
+    with ``raw`` also the per-round-trip ns (``_ns``) and the elapsed seconds (``_elapsed_s``).
     """
     _ros_env()
     try:
@@ -102,11 +104,28 @@ def run_pingpong(round_trips: int, warmup: int = 200, timeout_s: float = 60.0) -
         rclpy.shutdown(context=ctx)
     per_rt = np.diff(stamps[warmup:total + 1])
     elapsed_s = (stamps[total] - stamps[warmup]) / 1e9
-    return {'name': 'rclpy-pingpong', **summarize(per_rt),
+    extra = {'_ns': per_rt, '_elapsed_s': elapsed_s} if raw else {}
+    return {'name': 'rclpy-pingpong', **summarize(per_rt), **extra,
             'round_trips': round_trips, 'round_trips_per_s': round_trips / elapsed_s,
             'executor': 'rclpy.experimental.EventsExecutor (spin_once loop)',
             'message': 'std_msgs/Float64MultiArray, one sample, anc_msgs_py encode/decode',
             'unit_note': 'us_per_sample = median µs per round trip (ping -> pong -> ping)'}
+
+
+def run_pingpong_around(round_trips: int, middle) -> tuple[dict, object]:
+    """Half the ping-pong round trips before ``middle()`` and half after, pooled: the baseline
+    then sees the same load drift as the case it is compared with. Returns (pingpong, middle())."""
+    first = run_pingpong(max(round_trips // 2, 1), raw=True)
+    try:
+        result = middle()
+    finally:
+        second = run_pingpong(max(round_trips - round_trips // 2, 1), raw=True)
+    ns = np.concatenate([first.pop('_ns'), second.pop('_ns')])
+    elapsed = first.pop('_elapsed_s') + second.pop('_elapsed_s')
+    merged = {**first, **summarize(ns), 'round_trips': int(ns.size), 'round_trips_per_s': ns.size / elapsed,
+              'round_trips_per_s_before_after': [first['round_trips_per_s'], second['round_trips_per_s']],
+              'note': 'half of the round trips before graph-isolator-str, half after (pooled)'}
+    return merged, result
 
 
 def _require_graph():
