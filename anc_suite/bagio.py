@@ -28,6 +28,7 @@ import math
 import os
 import re
 import shutil
+import struct
 import time
 from dataclasses import dataclass, field
 from io import StringIO
@@ -160,6 +161,68 @@ def _atomic_write(path: Path, text: str, fsync: bool) -> None:
     os.replace(tmp, path)
     if fsync:
         _fsync_dir(path.parent)
+
+
+_MCAP_MESSAGE = struct.Struct('<BQHIQQ')   # op 0x05, record length, channel, sequence, log/publish time
+_MCAP_CHUNK_LIMIT = 2**20                   # rosbags' McapWriter closes a chunk above 1 MiB
+_SQL_INSERT = 'INSERT INTO messages (topic_id, timestamp, data) VALUES(?, ?, ?)'
+
+
+def _fast_batch(writer, conn, items):
+    """Write a batch of one connection straight into rosbags' storage writer.
+
+    Produces exactly the bytes of ``Writer.write`` called per message (tested byte for byte against
+    it), at a fraction of the per-message cost. Returns ``(min ts, max ts)``, or None when the
+    storage is not one whose internals this knows (then the caller uses the public API).
+    """
+    from rosbags.rosbag2.enums import CompressionMode
+
+    storage = writer.storage
+    kind = type(storage).__name__
+    if writer.compression_mode != CompressionMode.NONE:
+        return None
+    cid = conn.id
+    if kind == 'McapWriter' and all(hasattr(storage, a) for a in
+                                    ('chunk', 'close_chunk', 'channel_stats', 'message_start_time')):
+        pack = _MCAP_MESSAGE.pack
+        chunk = storage.chunk
+        bio, offsets = chunk.bio, chunk.msgs[cid]
+        write, tell, append = bio.write, bio.tell, offsets.append
+        lo, hi = chunk.message_start_time, chunk.message_end_time
+        blo, bhi = 2**63 - 1, 0
+        for ts, data in items:
+            if ts < lo:
+                lo = ts
+            if ts > hi:
+                hi = ts
+            if ts < blo:
+                blo = ts
+            if ts > bhi:
+                bhi = ts
+            append((ts, tell()))
+            write(pack(5, 22 + len(data), cid, 0, ts, ts))
+            write(data)
+            if tell() > _MCAP_CHUNK_LIMIT:
+                chunk.message_start_time, chunk.message_end_time = lo, hi
+                storage.close_chunk()
+                chunk = storage.chunk
+                bio, offsets = chunk.bio, chunk.msgs[cid]
+                write, tell, append = bio.write, bio.tell, offsets.append
+                lo, hi = chunk.message_start_time, chunk.message_end_time
+        chunk.message_start_time, chunk.message_end_time = lo, hi
+        storage.message_start_time = min(storage.message_start_time, blo)
+        storage.message_end_time = max(storage.message_end_time, bhi)
+        storage.channel_stats[cid] += len(items)
+    elif kind == 'Sqlite3Writer' and hasattr(storage, 'cursor'):
+        storage.cursor.executemany(_SQL_INSERT, [(cid, ts, data) for ts, data in items])
+        blo = min(ts for ts, _ in items)
+        bhi = max(ts for ts, _ in items)
+    else:
+        return None
+    writer.counts[cid] += len(items)
+    writer.min_timestamp = min(writer.min_timestamp, blo)
+    writer.max_timestamp = max(writer.max_timestamp, bhi)
+    return blo, bhi
 
 
 @dataclass
@@ -295,18 +358,23 @@ class SegmentedBagWriter:
         conn = self._conns.get(topic)
         if conn is None:
             raise ValueError(f'topic {topic!r} was not added to the bag')
-        write = self._writer.write
-        n = 0
-        lo, hi = self._seg_start, self._seg_end
-        for ts, data in items:
-            write(conn, ts, data)
-            n += 1
-            if ts < lo:
-                lo = ts
-            if ts > hi:
-                hi = ts
+        items = items if isinstance(items, list) else list(items)
+        if not items:
+            return
+        fast = _fast_batch(self._writer, conn, items)
+        if fast is None:
+            write = self._writer.write
+            lo, hi = self._seg_start, self._seg_end
+            for ts, data in items:
+                write(conn, ts, data)
+                if ts < lo:
+                    lo = ts
+                if ts > hi:
+                    hi = ts
+        else:
+            lo, hi = min(self._seg_start, fast[0]), max(self._seg_end, fast[1])
         self._seg_start, self._seg_end = lo, hi
-        self._seg_counts[topic] += n
+        self._seg_counts[topic] += len(items)
 
     @property
     def message_count(self) -> int:
@@ -691,12 +759,16 @@ def _frame(msg, msgtype: str):
     return None, np.asarray(msg.data, dtype=np.float64).ravel()
 
 
-def _finish(topic, msgtype, messages, ks, vs, ts, malformed, labelled) -> Series:
+def _finish(topic, msgtype, messages, ks, ns, chunks, ts, malformed, labelled) -> Series:
     if ks:
-        idx = np.concatenate(ks).astype(np.int64)
-        val = np.concatenate(vs).astype(np.float64)
-        stm = np.concatenate(ts).astype(np.int64)
-        span = int(stm.max() - stm.min())
+        sizes = np.asarray(ns, dtype=np.int64)
+        starts = np.asarray(ks, dtype=np.int64)
+        total = int(sizes.sum())
+        first = np.repeat(np.cumsum(sizes) - sizes, sizes)
+        idx = np.repeat(starts, sizes) + (np.arange(total, dtype=np.int64) - first)
+        val = np.frombuffer(b''.join(chunks), dtype='<f8').astype(np.float64)
+        stm = np.repeat(np.asarray(ts, dtype=np.int64), sizes)
+        span = int(max(ts) - min(ts))
     else:
         span = 0
         idx, val, stm = np.zeros(0, np.int64), np.zeros(0), np.zeros(0, np.int64)
@@ -719,33 +791,84 @@ def _finish(topic, msgtype, messages, ks, vs, ts, malformed, labelled) -> Series
                   labelled, first, span)
 
 
+_U32 = struct.Struct('<I')
+_FAST_LABEL = re.compile(rb'k0=(0|[1-9][0-9]{0,18})\Z')
+
+
+def _fast_frame(raw):
+    """Decode a little-endian CDR ``Float64MultiArray`` sample frame (one ``k0=`` dimension,
+    data_offset 0, size = number of values) without building message objects.
+
+    Returns ``(k0, count, little-endian float64 bytes)`` or None for anything else (the caller
+    then takes the general path:
+    the rosbags deserializer and ``anc_msgs_py.decode``, which also reports malformed frames).
+    """
+    mv = memoryview(raw)
+    if len(mv) < 16 or mv[0] != 0 or mv[1] != 1:       # CDR_LE encapsulation only
+        return None
+    unpack = _U32.unpack_from
+    try:
+        if unpack(mv, 4)[0] != 1:
+            return None
+        slen = unpack(mv, 8)[0]
+        pos = 12 + slen
+        label = bytes(mv[12:pos - 1]) if slen else b''
+        if not slen or mv[pos - 1] != 0:
+            return None
+        match = _FAST_LABEL.match(label)
+        if match is None:
+            return None
+        pos = 4 + ((pos - 4 + 3) & ~3)
+        size, _stride, offset, count = struct.unpack_from('<IIII', mv, pos)
+        pos += 16
+        if offset != 0 or size != count:
+            return None
+        pos = 4 + ((pos - 4 + 7) & ~7)
+        if pos + 8 * count > len(mv):
+            return None
+        data = mv[pos:pos + 8 * count]
+    except struct.error:
+        return None
+    k0 = int(match.group(1))
+    if k0 > 2**63 - 1:
+        return None
+    return k0, count, data
+
+
 def read_series(reader, topic: str) -> Series:
     """Decode one float topic of an open AnyReader into a :class:`Series`."""
     conns = [c for c in reader.connections if c.topic == topic]
     msgtype = conns[0].msgtype if conns else '?'
     if msgtype not in FLOAT_TYPES:
         raise BagError(f'topic {topic} has type {msgtype}, not a float type ({", ".join(FLOAT_TYPES)})')
-    ks, vs, ts = [], [], []
+    ks, ns, chunks, ts = [], [], [], []
     messages = malformed = 0
     order = 0
     labelled = True
+    f64ma = 'std_msgs/msg/Float64MultiArray'
     for conn, stamp, raw in reader.messages(connections=conns):
         messages += 1
-        try:
-            msg = reader.deserialize(raw, conn.msgtype)
-            k0, values = _frame(msg, conn.msgtype)
-        except ValueError:
-            malformed += 1
-            continue
-        n = values.size
-        if k0 is None:
-            labelled = False
-            k0 = order
+        fast = _fast_frame(raw) if conn.msgtype == f64ma else None
+        if fast is not None:
+            k0, n, data = fast
+        else:
+            try:
+                msg = reader.deserialize(raw, conn.msgtype)
+                k0, values = _frame(msg, conn.msgtype)
+            except Exception:  # noqa: BLE001 - malformed frame or undecodable bytes
+                malformed += 1
+                continue
+            n = int(values.size)
+            data = values.astype('<f8').tobytes()
+            if k0 is None:
+                labelled = False
+                k0 = order
         order += n
-        ks.append(np.arange(k0, k0 + n, dtype=np.int64))
-        vs.append(values)
-        ts.append(np.full(n, stamp, dtype=np.int64))
-    return _finish(topic, msgtype, messages, ks, vs, ts, malformed, labelled)
+        ks.append(k0)
+        ns.append(n)
+        chunks.append(data)
+        ts.append(stamp)
+    return _finish(topic, msgtype, messages, ks, ns, chunks, ts, malformed, labelled)
 
 
 def read_models(reader, topic: str) -> ModelSeries:

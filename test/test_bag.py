@@ -346,3 +346,53 @@ def test_analyze_api_equals_cli(suite_bag, tmp_path, capsys):
     code, _out, _err = run_anc(['bag', 'analyze', str(bag), '--json', str(tmp_path / 'c.json')], capsys)
     assert code == 0
     assert json.loads((tmp_path / 'c.json').read_text())['attenuation_db'] == api['attenuation_db']
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_batched_fast_write_equals_rosbags_public_writer(tmp_path, storage):
+    """SegmentedBagWriter.write_batch bypasses rosbags' per-message overhead; the result must be
+    exactly what rosbags' Writer.write produces (mcap: byte for byte, several 1 MiB chunks)."""
+    rng = np.random.default_rng(5)
+    topics = ['/plant/y', '/plant/u']
+    msgs = []
+    for k in range(40000):
+        t = topics[k % 2]
+        stamp = 10**9 + 1000 * k + int(rng.integers(0, 5000))
+        msgs.append((t, stamp, bytes(_frame(k, rng.standard_normal(3)))))
+    plan = []                                    # uneven batches per topic, like the recorder's drain
+    pos = 0
+    while pos < len(msgs):
+        step = int(rng.integers(1, 700))
+        block = msgs[pos:pos + step]
+        for t in topics:
+            plan.append((t, [(ts, raw) for tt, ts, raw in block if tt == t]))
+        pos += step
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    ref_dir = tmp_path / 'ref' / 'seg_0'
+    (tmp_path / 'ref').mkdir()
+    with Writer(ref_dir, version=9, storage_plugin=plugin) as w:
+        conns = {t: w.add_connection(t, F64MA, typestore=TS) for t in topics}
+        for t, items in plan:
+            for ts, raw in items:
+                w.write(conns[t], ts, raw)
+    (tmp_path / 'new').mkdir()
+    sw = bagio.SegmentedBagWriter(tmp_path / 'new' / 'seg', storage=storage)
+    for t in topics:
+        sw.add_topic(bagio.TopicSpec(t, F64MA))
+    for t, items in plan:
+        sw.write_batch(t, items)
+    sw.close()
+    suffix = '.mcap' if storage == 'mcap' else '.db3'
+    new_file = tmp_path / 'new' / 'seg' / f'seg_0{suffix}'
+    ref_file = ref_dir / f'seg_0{suffix}'
+    if storage == 'mcap':
+        assert new_file.read_bytes() == ref_file.read_bytes()
+    import sqlite3
+    if storage == 'sqlite3':
+        def rows(f):
+            with sqlite3.connect(f) as c:
+                return sorted(c.execute('SELECT topic_id, timestamp, data FROM messages').fetchall())
+        assert rows(new_file) == rows(ref_file)
+    with AnyReader([tmp_path / 'new' / 'seg'], default_typestore=TS) as r:
+        got = sorted((c.topic, ts, bytes(raw)) for c, ts, raw in r.messages())
+    assert got == sorted(msgs)
