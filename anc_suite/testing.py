@@ -33,7 +33,7 @@ import pytest
 
 __all__ = ['ros_context', 'console', 'ros_context_fixture', 'console_fixture', 'Console',
            'ConsoleProcess', 'isolate_environment', 'find_executable', 'wait_for', 'shm_files',
-           'cleanup_shm']
+           'cleanup_shm', 'SampleCollector']
 
 SHM = Path('/dev/shm')
 
@@ -242,3 +242,86 @@ def console_fixture(tmp_path):
 #: the fixtures under their pytest names (``from anc_suite.testing import ros_context``)
 ros_context = ros_context_fixture
 console = console_fixture
+
+
+class SampleCollector:
+    """Collects sample frames of some topics by index (duplicates dropped) in a private node on
+    its own EventsExecutor — for checking what other processes publish.
+
+    Parameters
+    ----------
+    context : rclpy.Context
+        An initialised context (e.g. the ``ros_context`` fixture).
+    topics : iterable of str
+        Relative topic names (``plant/y``, ``plant/u``, …).
+    namespace : str
+        Namespace of the collector node.
+    """
+
+    def __init__(self, context, topics, namespace: str = ''):
+        from rclpy.experimental import EventsExecutor
+        from rclpy.node import Node
+        from std_msgs.msg import Float64MultiArray
+
+        from anc_msgs_py import sample_qos
+        from anc_suite.nodes._base import decode_raw
+
+        self.node = Node(f'collector_{os.getpid()}', context=context, namespace=namespace)
+        self.data: dict[str, dict[int, float]] = {t: {} for t in topics}
+        self.duplicates = {t: 0 for t in topics}
+        self.executor = EventsExecutor(context=context)
+        self.executor.add_node(self.node)
+
+        def make(topic):
+            store = self.data[topic]
+
+            def cb(raw):
+                k0, values = decode_raw(raw)
+                for i, v in enumerate(values.tolist()):
+                    if k0 + i in store:
+                        self.duplicates[topic] += 1
+                    else:
+                        store[k0 + i] = v
+            return cb
+
+        self._subs = [self.node.create_subscription(Float64MultiArray, t, make(t), sample_qos(),
+                                                    raw=True) for t in topics]
+
+    def spin(self, seconds: float = 0.05) -> None:
+        end = time.monotonic() + seconds
+        while True:
+            self.executor.spin_once(timeout_sec=max(0.0, min(0.02, end - time.monotonic())))
+            if time.monotonic() >= end:
+                return
+
+    def spin_until(self, predicate, timeout: float) -> bool:
+        """Spin until ``predicate()`` or ``timeout`` s; returns whether it became true."""
+        end = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() >= end:
+                return False
+            self.executor.spin_once(timeout_sec=0.02)
+        return True
+
+    def count(self, topic: str) -> int:
+        return len(self.data[topic])
+
+    def last_index(self, topic: str) -> int:
+        d = self.data[topic]
+        return max(d) if d else -1
+
+    def array(self, topic: str, n: int | None = None):
+        """Values of indices 0 … n−1 (NaN where missing)."""
+        import numpy as np
+
+        d = self.data[topic]
+        n = (max(d) + 1 if d else 0) if n is None else n
+        out = np.full(n, np.nan)
+        for k, v in d.items():
+            if k < n:
+                out[k] = v
+        return out
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
