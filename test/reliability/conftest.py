@@ -237,14 +237,13 @@ def script(name: str) -> str:
 
 def start(name: str, params: dict | None = None, *, log_path=None, extra=()) -> subprocess.Popen:
     """Start a console script of ``.venv/bin`` with ``--ros-args -p k:=v`` (recorded for cleanup)."""
-    cmd = [script(name), '--ros-args']
+    cmd = [script(name), '--ros-args'] + list(extra)      # e.g. --params-file first: -p wins
     for k, v in (params or {}).items():
         if isinstance(v, bool):
             v = 'true' if v else 'false'
         elif isinstance(v, (list, tuple)):
             v = '[' + ','.join(str(x) for x in v) + ']'
         cmd += ['-p', f'{k}:={v}']
-    cmd += list(extra)
     out = open(log_path, 'wb') if log_path else subprocess.DEVNULL
     env = dict(os.environ, OPENBLAS_NUM_THREADS='1', PYTHONUNBUFFERED='1')
     p = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env, cwd=str(ROOT))

@@ -7,6 +7,8 @@ sample indices (a bad sample *on the topic*, exactly what a faulty sensor driver
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 import anc_msgs_py
@@ -41,18 +43,50 @@ class Relay:
 
 
 class Collector:
-    """Subscribes a sample topic and keeps every (index, value) received, in arrival order."""
+    """Subscribes a sample topic (raw: the callback only stores the bytes and the arrival time, so
+    it keeps up with a lockstep graph running in other processes); decoded on demand."""
 
     def __init__(self, node, topic: str):
         from std_msgs.msg import Float64MultiArray
 
-        self.items: list[tuple[int, float]] = []
-        self.sub = node.create_subscription(Float64MultiArray, topic, self._cb, anc_msgs_py.sample_qos())
+        self._raw: list[tuple[float, bytes]] = []
+        self._done = 0
+        self._items: list[tuple[int, float]] = []
+        self._times: dict[int, float] = {}
+        self.sub = node.create_subscription(Float64MultiArray, topic, self._cb,
+                                            anc_msgs_py.sample_qos(), raw=True)
 
-    def _cb(self, msg):
-        k0, v = anc_msgs_py.decode(msg)
-        for i, x in enumerate(v.tolist()):
-            self.items.append((k0 + i, x))
+    def _cb(self, raw):
+        self._raw.append((time.monotonic(), raw))
+
+    def _decode(self):
+        from anc_suite.nodes._base import decode_raw
+
+        raw = self._raw
+        while self._done < len(raw):
+            t, buf = raw[self._done]
+            self._done += 1
+            k0, v = decode_raw(buf)
+            for i, x in enumerate(v.tolist()):
+                self._items.append((k0 + i, x))
+                self._times.setdefault(k0 + i, t)
+
+    @property
+    def items(self) -> list:
+        """Every (index, value) received, in arrival order."""
+        self._decode()
+        return self._items
+
+    @property
+    def times(self) -> dict:
+        """Arrival (monotonic) time of the first copy of each index."""
+        self._decode()
+        return self._times
+
+    def last(self) -> int:
+        """Highest index received (−1 for none)."""
+        self._decode()
+        return max(self._times) if self._times else -1
 
     def by_index(self) -> dict:
         out = {}

@@ -1,0 +1,223 @@
+"""Guarantee 6: faults, with every node in its own process (the console scripts of .venv/bin).
+
+* SIGKILL of the driving controller: the plant applies u = 0 after ``actuation_timeout_s`` and
+  keeps running; a restarted controller re-engages (re-engage time and re-convergence measured).
+* SIGKILL of the identifier under the split-form STR (``model_source: topic``): the STR holds the
+  last model (``model_fallback: hold``) or falls back to its own estimator (``internal``), as
+  documented in ``anc_suite/nodes/str_controller.py``; the plant stays driven and attenuated.
+* SIGKILL of the recorder mid-run: the bag opens and holds everything up to at most the last
+  second before the kill (data lost measured).
+* SIGINT of every node: clean exit (status 0); the bag is closed with its metadata.
+
+An in-process monitor on this test's domain watches the topics; waits are bounded.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from anc_suite import bagio
+
+from .conftest import ROOT, start, stop
+from .graphs import Collector
+
+PARAMS = ['--params-file', str(ROOT / 'config' / 'isolator.yaml')]
+
+
+def _start(procs, name, params=None, tmp_path=None):
+    log = None if tmp_path is None else tmp_path / f'{name}-{len(procs)}.log'
+    p = start(name, params, log_path=log, extra=PARAMS)
+    procs.append(p)
+    return p
+
+
+class Monitor:
+    """Arrival-time log of plant/y and plant/u (index, value, wall time)."""
+
+    def __init__(self, ros):
+        self.ros = ros
+        self.node = ros.raw_node('monitor')
+        self.y = Collector(self.node, 'plant/y')
+        self.u = Collector(self.node, 'plant/u')
+
+    @property
+    def t_y(self) -> dict:
+        return self.y.times
+
+    @property
+    def t_u(self) -> dict:
+        return self.u.times
+
+    def last_u(self) -> int:
+        return self.u.last()
+
+    def wait_u(self, k: int, timeout_s: float) -> bool:
+        return self.ros.spin_until(lambda: self.last_u() >= k, timeout_s)
+
+    def u_values(self, lo: int, hi: int) -> np.ndarray:
+        d = self.u.by_index()
+        return np.array([d.get(k, np.nan) for k in range(lo, hi)])
+
+    def y_values(self, lo: int, hi: int) -> np.ndarray:
+        d = self.y.by_index()
+        return np.array([d.get(k, np.nan) for k in range(lo, hi)])
+
+
+def _rms(x) -> float:
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def _report(name, result):
+    print(f'\n{name}: ' + json.dumps(result))
+    path = os.environ.get('ANC_RELIABILITY_JSON')
+    if path:
+        data = json.load(open(path)) if os.path.exists(path) else {}
+        data[name] = result
+        with open(path, 'w') as fh:
+            json.dump(data, fh, indent=1)
+
+
+PLANT = {'max_samples': 0, 'actuation_timeout_s': 0.3, 'start_delay_s': 30.0}
+PERIOD = 30          # isolator first-mode period, samples (ΔT = 0.05 s, ω ≈ 0.2 rad/s… rounded)
+
+
+def test_controller_sigkill_plant_safe_and_restart_resumes(ros, procs, tmp_path):
+    mon = Monitor(ros)
+    plant = _start(procs, 'plant_simulator', PLANT, tmp_path)
+    ctrl = _start(procs, 'str_controller', None, tmp_path)
+    assert mon.wait_u(1500, 90.0), f'graph did not run: last plant/u {mon.last_u()}'
+    u_before = mon.u_values(1000, 1500)
+    assert np.all(np.isfinite(u_before)) and np.any(u_before != 0.0)
+    y_ctrl = _rms(mon.y_values(1200, 1500))
+    # kill the driving controller
+    ctrl.send_signal(signal.SIGKILL)
+    ctrl.wait(10)
+    t_kill = time.monotonic()
+    ros.spin_for(2.0)
+    assert plant.poll() is None, 'the plant died with its controller'
+    k_after = mon.last_u()
+    # the controller drove until it was killed; since then the plant applies exactly u = 0,
+    # one sample per actuation_timeout_s (0.3 s): the plant is safe and still running
+    u = mon.u_values(0, k_after + 1)
+    k_last_driven = int(np.nonzero(u != 0.0)[0][-1])
+    assert np.all(u[k_last_driven + 1:] == 0.0)
+    assert k_after - k_last_driven >= 4, f'plant stopped after the kill at k={k_last_driven}'
+    k_kill = k_last_driven
+    ros.spin_for(1.0)
+    assert mon.last_u() > k_after, 'the plant stopped advancing without a controller'
+    k_after = mon.last_u()
+    # restart: the new controller re-engages
+    t_restart = time.monotonic()
+    ctrl2 = _start(procs, 'str_controller', None, tmp_path)
+    assert ros.spin_until(lambda: mon.node.count_publishers('/str/u') > 0, 60.0)
+    t_up = time.monotonic() - t_restart      # process start-up + discovery
+    ok = ros.spin_until(lambda: any(v != 0.0 for k, v in mon.u.items if k > k_after), 60.0)
+    assert ok, 'the restarted controller did not re-engage'
+    k_re = min(k for k, v in mon.u.items if k > k_after and v != 0.0)
+    t_re = mon.t_u[k_re] - t_restart
+    # re-convergence: one-period rms of y back below the pre-kill controlled level × 3
+    assert mon.wait_u(k_re + 3000, 90.0)
+    y = mon.y_values(k_re, k_re + 3000)
+    win = np.sqrt(np.convolve(np.square(y), np.ones(PERIOD) / PERIOD, mode='valid'))
+    below = np.nonzero(win <= max(3.0 * y_ctrl, 0.5))[0]
+    assert below.size, f'no re-convergence within 3000 samples (window rms min {win.min():.3f})'
+    k_conv = int(below[0]) + PERIOD
+    t_conv = mon.t_u[k_re + k_conv] - t_restart
+    assert ctrl2.poll() is None and plant.poll() is None
+    for p in (ctrl2, plant):
+        assert stop(p) == 0
+    _report('controller_kill', {'samples_at_u0_after_kill': int(k_after - k_kill),
+                                'reengage_s_after_restart': round(t_re, 2),
+                                'startup_and_discovery_s': round(t_up, 2),
+                                'reconverged_samples_after_reengage': k_conv,
+                                'reconverged_s_after_restart': round(t_conv, 2),
+                                'y_rms_controlled_before_kill': round(y_ctrl, 4),
+                                'seconds_without_controller': round(t_restart - t_kill, 2)})
+
+
+@pytest.mark.parametrize('fallback', ['hold', 'internal'])
+def test_identifier_sigkill_split_form_str_holds_or_falls_back(ros, procs, tmp_path, fallback):
+    mon = Monitor(ros)
+    plant = _start(procs, 'plant_simulator', PLANT, tmp_path)
+    ident = _start(procs, 'system_identifier', None, tmp_path)
+    ctrl = _start(procs, 'str_controller', {'model_source': 'topic', 'model_fallback': fallback,
+                                            'input_timeout_s': 0.1}, tmp_path)
+    assert mon.wait_u(1500, 90.0), f'graph did not run: last plant/u {mon.last_u()}'
+    y_before = _rms(mon.y_values(1200, 1500))
+    ident.send_signal(signal.SIGKILL)
+    ident.wait(10)
+    k_kill = mon.last_u()
+    assert mon.wait_u(k_kill + 1500, 60.0), 'the plant stopped after the identifier was killed'
+    u = mon.u_values(k_kill + 100, k_kill + 1500)
+    assert np.all(np.isfinite(u)) and np.count_nonzero(u == 0.0) < 10, 'the STR stopped driving'
+    y_after = _rms(mon.y_values(k_kill + 1200, k_kill + 1500))
+    # the split-form STR keeps cancelling: no worse than 3 dB from before the kill
+    assert y_after <= y_before * 10 ** (3 / 20) + 0.05, (y_before, y_after)
+    for p in (ctrl, plant):
+        assert p.poll() is None
+        assert stop(p) == 0
+    _report(f'identifier_kill_{fallback}', {'y_rms_before': round(y_before, 4),
+                                            'y_rms_after': round(y_after, 4)})
+
+
+def test_recorder_sigkill_bag_readable_up_to_the_last_second(ros, procs, tmp_path):
+    bag = tmp_path / 'killed'
+    mon = Monitor(ros)
+    _start(procs, 'plant_simulator', PLANT, tmp_path)
+    _start(procs, 'str_controller', None, tmp_path)
+    assert mon.wait_u(200, 90.0)
+    rec = _start(procs, 'bag_recorder', {'output': str(bag), 'topics': ['plant/y', 'plant/u'],
+                                         'split_every_s': 1.0}, tmp_path)
+    assert ros.spin_until(lambda: (bag / 'metadata.yaml').exists(), 30.0), 'recorder did not start'
+    ros.spin_for(3.7)
+    rec.send_signal(signal.SIGKILL)
+    rec.wait(10)
+    t_kill = time.monotonic()
+    k_at_kill = max(k for k, t in mon.t_y.items() if t <= t_kill)
+    data = bagio.read_bag(bag, topics=['plant/y', 'plant/u'])
+    y = data.series['/plant/y']
+    assert y.samples > 0 and y.gaps == 0 and y.duplicates == 0
+    k_last = int(y.indices[-1])
+    # what the bag holds equals what was published
+    ref = mon.y.by_index()
+    np.testing.assert_array_equal(y.values, [ref[int(k)] for k in y.indices])
+    lost_s = t_kill - mon.t_y[k_last]
+    _report('recorder_kill', {'k_last_in_bag': k_last, 'k_published_at_kill': k_at_kill,
+                              'samples_lost': k_at_kill - k_last, 'seconds_lost': round(lost_s, 3),
+                              'segments': len(list(bag.glob('*.mcap')))})
+    assert lost_s <= 1.0 + 0.15, f'{lost_s:.3f} s of data lost (split_every_s = 1.0)'
+
+
+NODES = ['plant_simulator', 'system_identifier', 'str_controller', 'pdc_controller',
+         'dither_generator', 'bag_recorder']
+
+
+def test_sigint_every_node_exits_cleanly_and_closes_the_bag(ros, procs, tmp_path):
+    bag = tmp_path / 'sigint'
+    mon = Monitor(ros)
+    ps = {}
+    for name in NODES:
+        params = dict(PLANT) if name == 'plant_simulator' else None
+        if name == 'bag_recorder':
+            params = {'output': str(bag)}
+        ps[name] = _start(procs, name, params, tmp_path)
+    assert mon.wait_u(300, 90.0), 'graph did not run'
+    assert ros.spin_until(lambda: (bag / 'metadata.yaml').exists(), 30.0)
+    ros.spin_for(0.5)
+    codes = {}
+    for name in reversed(NODES):           # recorder first: it sees everything until its exit
+        codes[name] = stop(ps[name], signal.SIGINT, 20.0)
+    logs = {p.name: p.read_text(errors='replace')[-400:] for p in tmp_path.glob('*.log')}
+    assert all(c == 0 for c in codes.values()), (codes, logs)
+    meta = bagio.open_summary(bag)
+    assert meta.topics and all(t.message_count > 0 for t in meta.topics.values()), meta
+    data = bagio.read_bag(bag)
+    for name, t in meta.topics.items():
+        if name in data.series:
+            assert data.series[name].messages == t.message_count, name
+    assert not (bag / '.staging').exists() or not any((bag / '.staging').iterdir())

@@ -1,0 +1,118 @@
+"""Guarantee 7: soak — isolator samples through the node graph in one process (plant + STR +
+recorder, lockstep, one EventsExecutor): no NaN, RSS growth ≤ 50 MB, no unbounded queue, the bag
+complete (every index exactly once on every recorded topic).
+
+The default run does ``SOAK_QUICK`` samples; ``--run-slow`` adds the 1,000,000-sample soak.
+The measured rate and RSS growth are printed (``-s``) and written to ``$ANC_RELIABILITY_JSON``
+when that variable names a file (the figures of docs/reliability.md).
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import numpy as np
+import pytest
+
+from anc_suite import bagio
+
+from .conftest import rss_mb
+from .graphs import isolator_graph
+
+SOAK_QUICK = int(os.environ.get("ANC_SOAK_QUICK", 150_000))
+SOAK_LONG = 1_000_000
+TOPICS = ['plant/y', 'plant/u', 'str/u']
+RSS_LIMIT_MB = 50.0
+#: node input buffers hold a sample or two in lockstep; the recorder's queue at most ~2 s of traffic
+NODE_QUEUE_LIMIT = 100
+RECORDER_QUEUE_S = 2.0
+
+
+def _queues(g) -> dict:
+    plant, ctrl, rec = g['plant'], g['ctrl'], g['recorder']
+    return {'recorder': rec.stats()['queued'],
+            'str_y': len(ctrl._ybuf), 'str_u': len(ctrl._uabuf),
+            'plant_u': max(len(b) for b in plant._ubuf.values())}
+
+
+def _report(name: str, result: dict) -> None:
+    print(f'\nsoak {name}: ' + json.dumps(result))
+    path = os.environ.get('ANC_RELIABILITY_JSON')
+    if path:
+        data = {}
+        if os.path.exists(path):
+            with open(path) as fh:
+                data = json.load(fh)
+        data[name] = result
+        with open(path, 'w') as fh:
+            json.dump(data, fh, indent=1)
+
+
+def soak(ros, tmp_path, samples: int, name: str) -> dict:
+    bag = tmp_path / 'soak'
+    g = isolator_graph(ros, 'str', samples, plant_over={'actuation_timeout_s': 5.0},
+                       recorder={'output': str(bag), 'topics': TOPICS, 'split_every_s': 1.0})
+    plant, rec = g['plant'], g['recorder']
+    # history arrays (allocated and filled now) are part of the baseline, not of the growth
+    rss_start = rss_mb()
+    warm = max(samples // 20, 2000)
+    rss_warm = None
+    qmax = {}
+    spin = ros.executor.spin_once
+    t0 = time.monotonic()
+    deadline = t0 + max(120.0, samples / 500.0)
+    i = 0
+    while not plant.finished and time.monotonic() < deadline:
+        spin(timeout_sec=0.1)
+        i += 1
+        if i % 2000 == 0:
+            for key, v in _queues(g).items():
+                qmax[key] = max(qmax.get(key, 0), v)
+            if rss_warm is None and plant.k >= warm:
+                rss_warm = rss_mb()
+    elapsed = time.monotonic() - t0
+    assert plant.finished, f'soak stopped at k={plant.k} of {samples} after {elapsed:.0f} s'
+    # the last messages reach the recorder (bounded)
+    assert ros.spin_until(lambda: all(v >= samples for v in rec.stats()['recorded'].values())
+                          and len(rec.stats()['recorded']) == len(TOPICS), 30.0), rec.stats()
+    assert rec.flush(10.0)
+    rss_end = rss_mb()
+    rec.close()
+    h = plant.history
+    result = {'samples': samples, 'seconds': round(elapsed, 2),
+              'samples_per_s': round(samples / elapsed, 1), 'rss_start_mb': round(rss_start, 1),
+              'rss_after_warmup_mb': round(rss_warm or rss_start, 1), 'rss_end_mb': round(rss_end, 1),
+              'rss_growth_mb': round(rss_end - (rss_warm or rss_start), 1), 'max_queues': qmax,
+              'timeouts': plant.counters()['timeouts'], 'segments': rec.stats()['segments']}
+    # no NaN, no timeout, every sample processed once
+    assert np.isfinite(h['y']).all() and np.isfinite(h['u']).all()
+    c = g['ctrl'].counters()
+    assert c['processed'] == samples and c['gaps'] == 0, c
+    assert result['timeouts'] == 0
+    # bounded memory and queues
+    assert result['rss_growth_mb'] <= RSS_LIMIT_MB, result
+    rec_limit = RECORDER_QUEUE_S * len(TOPICS) * result['samples_per_s']
+    assert qmax.get('recorder', 0) <= rec_limit, (qmax, rec_limit)
+    assert all(v <= NODE_QUEUE_LIMIT for k, v in qmax.items() if k != 'recorder'), qmax
+    # the bag: every index exactly once on every topic, values equal to what the plant saw
+    t1 = time.monotonic()
+    data = bagio.read_bag(bag, topics=TOPICS)
+    for topic in TOPICS:
+        s = data.series['/' + topic]
+        assert s.samples == samples and s.gaps == 0 and s.duplicates == 0, (topic, s.gaps, s.duplicates)
+        np.testing.assert_array_equal(s.indices, np.arange(samples))
+    np.testing.assert_array_equal(data.series['/plant/y'].values, h['y'])
+    np.testing.assert_array_equal(data.series['/plant/u'].values, h['u'])
+    result['bag_read_s'] = round(time.monotonic() - t1, 2)
+    _report(name, result)
+    return result
+
+
+def test_soak_quick(ros, tmp_path):
+    soak(ros, tmp_path, SOAK_QUICK, 'soak_quick')
+
+
+@pytest.mark.slow
+def test_soak_one_million_samples(ros, tmp_path):
+    soak(ros, tmp_path, SOAK_LONG, 'soak_long')
