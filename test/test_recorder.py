@@ -365,3 +365,66 @@ def test_console_script_refuses_bad_parameters(tmp_path):
     assert proc.returncode == 2
     assert 'storage must be one of' in err and 'Traceback' not in err
     assert not (tmp_path / 'x').exists()
+
+
+def _proc_cpu_s(pid) -> float:
+    with open(f'/proc/{pid}/stat', encoding='ascii') as fh:
+        fields = fh.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+@pytest.mark.parametrize('seconds', [pytest.param(1.5, id='quick'),
+                                     pytest.param(10.0, id='10s', marks=pytest.mark.slow)])
+def test_recorder_process_keeps_up_with_six_topics_at_10k_samples_per_s(tmp_path, seconds):
+    """Six topics at 10,000 samples/s each (frames of 10 samples) into the console script: every
+    sample recorded; prints the recorder's CPU load."""
+    topics = ['plant/y', 'plant/d', 'plant/u', 'str/u', 'pdc/u', 'pdc/c']
+    out = tmp_path / 'rate'
+    exe = Path(sys.executable).with_name('bag_recorder')
+    before = set(os.listdir(SHM))
+    proc = subprocess.Popen([str(exe), '--ros-args', '-p', f'output:={out}',
+                             '-p', 'topics:=[' + ','.join(topics) + ']'],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('rate_feeder', context=ctx)
+    pubs = [node.create_publisher(Float64MultiArray, t, anc_msgs_py.sample_qos()) for t in topics]
+    ex = EventsExecutor(context=ctx)
+    ex.add_node(node)
+    maps = set()
+    frame, rate = 10, 10_000.0
+    n = int(rate * seconds) // frame * frame
+    try:
+        assert _spin_until(ex, lambda: all(p.get_subscription_count() >= 1 for p in pubs), 30.0)
+        msgs = [anc_msgs_py.encode(k, np.arange(k, k + frame, dtype=float)) for k in range(0, n, frame)]
+        c0, t0 = _proc_cpu_s(proc.pid), time.monotonic()
+        for j, msg in enumerate(msgs):
+            for p in pubs:
+                p.publish(msg)
+            if j % 10 == 9:
+                lag = t0 + (j + 1) * frame / rate - time.monotonic()
+                if lag > 0:
+                    time.sleep(lag)
+        elapsed = time.monotonic() - t0
+        _spin_until(ex, lambda: False, 1.0)
+        load = (_proc_cpu_s(proc.pid) - c0) / (elapsed + 1.0)
+        maps = _shm_mapped(proc.pid)
+        proc.send_signal(signal.SIGINT)
+        _o, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+        ex.remove_node(node)
+        node.destroy_node()
+        del ex
+        ctx.try_shutdown()
+        ctx.destroy()
+        _cleanup_shm(before, maps)
+    print(f'\nrecorder process: 6 topics x {n / elapsed:.0f} samples/s (frames of {frame}) for '
+          f'{elapsed:.1f} s, CPU load {100 * load:.0f} % of one core')
+    assert proc.returncode == 0, err
+    data = bagio.read_bag(out)
+    for s in data.series.values():
+        assert s.samples == n and s.gaps == 0, (s.topic, s.samples, n)
+    assert n / elapsed > 0.8 * rate          # the feeder really offered ~10k samples/s per topic
