@@ -418,6 +418,11 @@ def _run(args) -> int:
         raise CliError(str(exc)) from None
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    except BrokenPipeError:                      # `anc bag info BAG | head`
+        import os
+        import sys
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     if args.json:
         _write_json(args.json, res)
     return 0

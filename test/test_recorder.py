@@ -46,8 +46,7 @@ def _spin_until(ex, cond, timeout_s):
 
 
 def _recorded(rec):
-    st = rec.stats()
-    return sum(st['recorded'].values()) + st['queued']
+    return sum(rec.received().values())
 
 
 def _publish_paced(ex, rec, pubs, n, frame=1, batch=100, k_start=0):

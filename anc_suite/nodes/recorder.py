@@ -295,6 +295,13 @@ class BagRecorder(Node):
                 'queued': sum(len(q) for q in self._queues.values()),
                 'segments': len(self._writer.segments) if self._writer else 0, 'error': self._error}
 
+    def received(self) -> dict:
+        """Messages taken from each topic so far (written + queued; never an overestimate), e.g.
+        to spin until a run's last sample has arrived before :meth:`close`."""
+        with self._stats_lock:
+            recorded = dict(self._recorded)
+        return {name: recorded[name] + len(q) for name, q in self._queues.items()}
+
     def flush(self, timeout_s: float = 5.0) -> bool:
         """Wait (bounded) until the callback queues are drained into the open segment."""
         deadline = time.monotonic() + timeout_s
