@@ -206,7 +206,8 @@ def analyze_bag(path, topic: str = DEFAULT_TOPIC, reference=None, floor=None, dt
     dt : float, optional
         Sample period (s, > 0); default from the bag metadata (the recorder's ``sample_period_s``).
     period_samples : int, optional
-        Disturbance period in samples (≥ 1); default from the reference's spectral peak.
+        Disturbance period in samples (≥ 1); default from the bag metadata (the recorder's
+        ``period_samples``), else the reference's spectral peak.
     fraction : float
         Tail fraction in (0, 1] for the attenuation (default 0.1, SPEC §8).
     """
@@ -243,7 +244,9 @@ def analyze_bag(path, topic: str = DEFAULT_TOPIC, reference=None, floor=None, dt
     if dt_value is None:
         raise ValueError(f'{data.summary.path}: the bag does not record its sample period; pass --dt '
                          f'SECONDS')
-    if period_samples is None:
+    if period_samples is None and data.summary.period_samples:
+        period, period_source = data.summary.period_samples, 'bag metadata'
+    elif period_samples is None:
         period, period_source = period_from_spectrum(rv), 'reference spectrum peak'
     else:
         if isinstance(period_samples, bool) or int(period_samples) != period_samples or period_samples < 1:
@@ -347,7 +350,7 @@ def plot_bag(path, out, topic: str = DEFAULT_TOPIC, reference=None, dt: float | 
         reference_label=ref_label or 'reference', title=f'{bagname}: time response ({name})'))
     if ref is not None:
         _idx, yv, rv = _align(y, ref)
-        period = period_samples or period_from_spectrum(rv)
+        period = period_samples or data.summary.period_samples or period_from_spectrum(rv)
         window = max(int(period) * 4, yv.size // 100, 1)
         centres, db = running_attenuation_db(rv, yv, window)
         res = None

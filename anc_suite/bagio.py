@@ -565,6 +565,12 @@ class BagSummary:
     def plant(self) -> str | None:
         return self.suite.get('plant') or None
 
+    @property
+    def period_samples(self) -> int | None:
+        """Disturbance period in samples recorded by this suite, or None."""
+        p = self.suite.get('period_samples')
+        return int(p) if isinstance(p, int) and not isinstance(p, bool) and p > 0 else None
+
 
 @dataclass
 class Series:

@@ -396,3 +396,15 @@ def test_batched_fast_write_equals_rosbags_public_writer(tmp_path, storage):
     with AnyReader([tmp_path / 'new' / 'seg'], default_typestore=TS) as r:
         got = sorted((c.topic, ts, bytes(raw)) for c, ts, raw in r.messages())
     assert got == sorted(msgs)
+
+
+def test_analyze_takes_dt_and_period_from_the_recorders_metadata(tmp_path):
+    k, d, y, _u = scenario(n=2000, period=40)
+    bag = write_bag(tmp_path / 'm', {'/plant/y': (k, y), '/plant/d': (k, d)},
+                    custom=bagio.suite_metadata(dt=0.01, period_samples=50))
+    res = analyze_bag(bag)
+    assert res['period_samples'] == 50 and res['period_source'] == 'bag metadata'
+    assert res['pp_initial'] == pytest.approx(np.ptp(y[:50]))
+    assert res['dt'] == 0.01
+    res = analyze_bag(bag, period_samples=40)
+    assert res['period_samples'] == 40 and res['pp_final'] == pytest.approx(np.ptp(y[-40:]))

@@ -84,6 +84,7 @@ def test_records_every_sample_once_with_correct_metadata(ctx, tmp_path, storage)
         Parameter('output', value=str(out)), Parameter('storage', value=storage),
         Parameter('split_every_s', value=0.2), Parameter('sample_period_s', value=0.05),
         Parameter('plant', value='isolator'), Parameter('run_id', value='isolator/str'),
+        Parameter('period_samples', value=126),
         Parameter('topics', value=topics)], context=ctx)
     pub_node, pubs, ex = _node_graph(ctx, rec, topics)
     try:
@@ -118,7 +119,7 @@ def test_records_every_sample_once_with_correct_metadata(ctx, tmp_path, storage)
     assert len(summary.files) >= 2, summary.files       # a split bag: one storage file per period
     assert all(f.startswith(out.name + '_') for f in summary.files)
     assert summary.dt == 0.05 and summary.plant == 'isolator'
-    assert summary.suite['run_id'] == 'isolator/str'
+    assert summary.suite['run_id'] == 'isolator/str' and summary.period_samples == 126
     for s in bagio.read_bag(out).series.values():
         np.testing.assert_array_equal(s.indices, np.arange(n))   # every index exactly once
         np.testing.assert_array_equal(s.values, np.arange(n, dtype=float))

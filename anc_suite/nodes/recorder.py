@@ -21,6 +21,7 @@ storage            string     ``mcap`` (default) | ``sqlite3``; read-only
 split_every_s      double     segment period, s, in [0.05, 3600] (default 1.0); live
 fsync              bool       fsync closed segments and metadata (default false); read-only
 sample_period_s    double     sample period dt (s) stored in the bag's custom_data, 0 = unknown
+period_samples     int        disturbance period (samples) stored in custom_data, 0 = unknown
 plant              string     simulated plant name stored in custom_data ('' | isolator |
                               magnetostrictive | duct)
 run_id             string     free text label stored in custom_data (≤ 200 printable chars)
@@ -37,6 +38,7 @@ import time
 import rclpy
 from rcl_interfaces.msg import (
     FloatingPointRange,
+    IntegerRange,
     ParameterDescriptor,
     ParameterType,
     SetParametersResult,
@@ -143,6 +145,10 @@ class BagRecorder(Node):
             type=ParameterType.PARAMETER_DOUBLE, description='sample period dt in s stored in the bag '
             "custom_data for analysis; 0 = unknown", floating_point_range=[FloatingPointRange(
                 from_value=0.0, to_value=3600.0, step=0.0)], **ro))
+        self.declare_parameter('period_samples', 0, ParameterDescriptor(
+            type=ParameterType.PARAMETER_INTEGER, description='disturbance period in samples stored in '
+            'the bag custom_data (peak-to-peak metrics); 0 = unknown', integer_range=[IntegerRange(
+                from_value=0, to_value=1_000_000_000, step=1)], **ro))
         self.declare_parameter('plant', '', ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING, description="simulated plant stored in custom_data: "
             "'' | isolator | magnetostrictive | duct", **ro))
@@ -152,12 +158,13 @@ class BagRecorder(Node):
 
         p = {name: self.get_parameter(name).value for name in
              ('topics', 'output', 'overwrite', 'storage', 'split_every_s', 'fsync', 'sample_period_s',
-              'plant', 'run_id')}
+              'period_samples', 'plant', 'run_id')}
         self._split_every_s = float(p['split_every_s'])
         output = p['output'] or self._default_output()
         dt = float(p['sample_period_s'])
         custom = bagio.suite_metadata(dt=dt if dt > 0 else None, plant=p['plant'] or None,
-                                      run_id=p['run_id'] or None)
+                                      run_id=p['run_id'] or None,
+                                      period_samples=int(p['period_samples']) or None)
         try:
             self._writer = bagio.SegmentedBagWriter(output, storage=p['storage'], custom_data=custom,
                                                     overwrite=bool(p['overwrite']), fsync=bool(p['fsync']))
