@@ -26,18 +26,19 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.linalg import blas
 
 from anc_control.estimators import RLS
-from anc_control.pdc_model import ModelCopy, Ring, stabilise
+from anc_control.pdc_model import ModelCopy, Ring, poles_inside, stabilise
 
 __all__ = ['PlantDisturbanceCanceler', 'TUNINGS', 'SCHEMES', 'REGRESSORS']
 
 TUNINGS = ('offline', 'online')
 SCHEMES = ('A', 'B', 'C')
-REGRESSORS = ('prewhitened', 'steiglitz_mcbride', 'prewhitened_oe', 'equation_error', 'output_error')
+REGRESSORS = ('prewhitened', 'equation_error', 'output_error')
 
-_ORDER_KEYS = ('n', 'm')
-_FIR_KEYS = ('fir_length',)
+#: settings whose change re-sizes and resets the plant model (RLS, copies, noise model)
+_MODEL_KEYS = ('n', 'm', 'forgetting', 'noise_model', 'noise_order', 'noise_forgetting')
 
 
 def _int_ge(name, value, lo):
@@ -86,6 +87,9 @@ def _validate(p: dict) -> dict:
     q['dither_distribution'] = _choice('dither_distribution', p['dither_distribution'],
                                        ('uniform', 'gaussian'))
     q['inverse_normalized'] = bool(p['inverse_normalized'])
+    q['adapt_after'] = _int_ge('adapt_after', p['adapt_after'], 0)
+    q['noise_model'] = _choice('noise_model', p['noise_model'], ('notch', 'ar'))
+    q['noise_input'] = _choice('noise_input', p['noise_input'], ('signal', 'residual'))
     q['loop_gain'] = _float_in('loop_gain', p['loop_gain'], 0.0, 1.0, hi_open=False)
     q['mu_inverse'] = _float_in('mu_inverse', p['mu_inverse'], 0.0,
                                 2.0 if q['inverse_normalized'] else math.inf)
@@ -96,6 +100,8 @@ def _validate(p: dict) -> dict:
     q['dither2_amplitude'] = _float_in('dither2_amplitude', p['dither2_amplitude'], 0.0, math.inf)
     q['guard_radius'] = _float_in('guard_radius', p['guard_radius'], 0.0, 1.0)
     q['noise_order'] = _int_ge('noise_order', p['noise_order'], 1)
+    if q['noise_model'] == 'notch':
+        q['noise_order'] = 2
     q['noise_forgetting'] = _float_in('noise_forgetting', p['noise_forgetting'], 0.0, 1.0,
                                       hi_open=False)
     if p['guard_every'] is None:
@@ -129,46 +135,75 @@ class PlantDisturbanceCanceler:
     scheme : {'A', 'B', 'C'}
         Dithering scheme of the plant modelling (model input u; δ; δ with the c-copy removed).
     eta : float
-        FxLMS learning rate η of eq. (15), in (0, ∞) (units 1/y² per step; (0, 2) when
-        ``normalized``). Default 1e-4 (isolator sweep, ``docs/sweep``).
+        FxLMS learning rate η of eq. (15), in (0, ∞), units 1/(y·x̄) per sample; (0, 2) when
+        ``normalized``. It scales with the plant: 2.5e-7 isolator, 1e-7 magnetostrictive,
+        1e-6 duct (``docs/sweep``).
     dither_amplitude : float
         Amplitude ≥ 0 of the internal dither used when :meth:`step` is called without
         ``dither`` (U(±a) or N(0, a²), see ``dither_distribution``), actuation units.
     seed : int or None
-        Seed ≥ 0 of the internal dither (and, + 1, of the offline second dither).
+        Seed ≥ 0 of the internal dither (and, + 1, of the offline second dither); None = OS
+        entropy (not reproducible).
     u_min, u_max : float
-        Actuation limits (u_min < u_max; ±inf = none); u(k) is clipped to them.
+        Actuation limits (u_min < u_max; ±inf = none), actuation units; u(k) is clipped to them
+        and the controller's share is then c = u − δ.
     delta : float
-        RLS initial covariance P(−1) = δ·I, 0 < δ < ∞.
+        RLS initial covariance P(−1) = δ·I, 0 < δ < ∞ (dimensionless).
     forgetting : float
         RLS forgetting factor λ ∈ (0, 1] (1 = the paper).
-    regressor : {'equation_error', 'output_error'}
-        What feeds the AR part of the RLS regressor: the measured modelling signal (y, or
-        y − P̂[c] in scheme C) — equation error, the default — or the model's own output
-        (pseudo-linear output error). See *Notes*.
+    regressor : {'prewhitened', 'equation_error', 'output_error'}
+        What the RLS regresses (see *Notes*): 'prewhitened' (default) — equation error on the
+        modelling signal and model input both filtered by the disturbance's noise model H;
+        'equation_error' — the paper-literal φ = [measured signal; input]; 'output_error' —
+        the model's own output in the AR part (pseudo-linear regression).
+    noise_model : {'notch', 'ar'}
+        Prewhitening filter H: 'notch' — H = 1 − h₁q⁻¹ + q⁻² with h₁ = 2cos ω̂ fitted by
+        forgetting least squares (one tone); 'ar' — AR(``noise_order``) fitted by RLS.
+    noise_order : int
+        Order ≥ 1 of the 'ar' noise model (the notch is order 2).
+    noise_forgetting : float
+        Forgetting factor ∈ (0, 1] of the noise-model fit.
+    noise_input : {'signal', 'residual'}
+        What the noise model is fitted to: the modelling signal itself (dominated by the
+        disturbance; default) or the modelling residual (signal − model copy).
     normalized : bool
         Extension, off by default: normalised FxLMS, step η/(ε + ‖x̄‖²).
+    adapt_after : int
+        Extension, 0 by default: hold the FxLMS weights for this many samples ≥ 0.
     mu_inverse : float
-        Offline tuning: direct-LMS step size of the inverse model Q, in (0, ∞).
+        Offline tuning: step size of the inverse-model LMS, in (0, ∞); in (0, 2) when
+        ``inverse_normalized`` (the default: the step is μ/‖s‖², scale-free).
+    inverse_normalized : bool
+        Offline tuning: normalise the inverse-model LMS step (default True).
     modelling_delay : int
         Offline tuning: modelling delay Δ of the delayed inverse, 1 ≤ Δ ≤ ℓ samples.
     dither2_amplitude : float
-        Offline tuning: amplitude of the second (internal, uniform) dither, > 0.
+        Offline tuning: amplitude > 0 of the second (internal, uniform) dither.
+    loop_gain : float
+        Offline tuning, extension: gain κ ∈ (0, 1] of the copy of Q in the loop, c = −κ·Q[d̂]
+        (1 = the paper's plain copy).
     guard_radius : float
         Stability guard: largest pole modulus allowed in the model copies, 0 < r < 1.
     guard_every : int or None
-        Check the model's poles every this many samples (None → max(10, 2n)); between checks
-        the copies keep the last checked (stable) coefficients.
+        Check the model's poles every this many samples ≥ 1 (None → max(10, 2n)); between
+        checks the copies keep the last accepted (stable) coefficients.
+    dither_distribution : {'uniform', 'gaussian'}
+        Distribution of the internal dither.
 
     Notes
     -----
-    *Which signal feeds the AR part.* With the equation-error regressor the AR part sees the
-    measured output, so it can *absorb* a sinusoidal disturbance (the model grows a pole–zero
-    pair on the unit circle at the disturbance frequency): the identification's effective SNR is
-    high and the model converges in a few hundred samples, but the raw estimate has marginal
-    poles, and an output-error copy of it diverges — hence the guard. The output-error
-    (pseudo-linear) regressor sees the disturbance as noise (≈ −32 dB SNR on the isolator with a
-    U(±1) dither) and converges far more slowly. ``docs/sweep/README.md`` has the comparison.
+    *Which signal feeds the AR part.* With the paper-literal equation-error regressor the AR part
+    sees the measured output, so it *absorbs* the sinusoidal disturbance: the estimate grows a
+    pole pair on (or outside) the unit circle at the disturbance frequency — high effective SNR,
+    but the model's frequency response at exactly that frequency is meaningless and the copies
+    have marginal poles (the guard projects them). On the isolator the disturbance sits on the
+    first resonance, so this breaks schemes B and C (−18 … −29 dB for every η tried). The
+    output-error regressor sees the disturbance as noise (≈ −32 dB SNR with U(±1)) and does not
+    converge in 10000 samples. Prewhitening both sides by the disturbance's own notch removes
+    the tone from the regression, so the AR part models the plant only; the price is that the
+    plant's gain *at* the tone is interpolated, not measured — enough for FxLMS, which needs the
+    phase within ±90°, too coarse for the offline inverse copy (hence ``loop_gain``).
+    ``docs/sweep/README.md`` has the numbers.
 
     *Non-finite y.* The sample is counted (``bad_samples``), θ, P and all weights are left
     untouched, the disturbance estimate of that sample is taken as 0, and the output is the safe
@@ -177,23 +212,26 @@ class PlantDisturbanceCanceler:
     """
 
     def __init__(self, n: int = 11, m: int = 11, fir_length: int = 150, tuning: str = 'online',
-                 scheme: str = 'B', eta: float = 1e-4, dither_amplitude: float = 1.0,
+                 scheme: str = 'B', eta: float = 2.5e-7, dither_amplitude: float = 1.0,
                  seed: int | None = 0, u_min: float = -math.inf, u_max: float = math.inf,
                  delta: float = 1e4, forgetting: float = 1.0,
-                 regressor: str = 'prewhitened', normalized: bool = False,
-                 mu_inverse: float = 0.05, modelling_delay: int = 2,
-                 dither2_amplitude: float = 1.0, guard_radius: float = 0.999,
-                 guard_every: int | None = None, dither_distribution: str = 'uniform',
+                 regressor: str = 'prewhitened', noise_model: str = 'notch',
                  noise_order: int = 2, noise_forgetting: float = 0.999,
-                 inverse_normalized: bool = False, loop_gain: float = 1.0):
+                 noise_input: str = 'signal', normalized: bool = False, adapt_after: int = 0,
+                 mu_inverse: float = 0.03, inverse_normalized: bool = True,
+                 modelling_delay: int = 5, dither2_amplitude: float = 1.0,
+                 loop_gain: float = 1.0, guard_radius: float = 0.999,
+                 guard_every: int | None = None, dither_distribution: str = 'uniform'):
         raw = dict(n=n, m=m, fir_length=fir_length, tuning=tuning, scheme=scheme, eta=eta,
                    dither_amplitude=dither_amplitude, seed=seed, u_min=u_min, u_max=u_max,
-                   delta=delta, forgetting=forgetting, regressor=regressor, normalized=normalized,
-                   mu_inverse=mu_inverse, modelling_delay=modelling_delay,
-                   dither2_amplitude=dither2_amplitude, guard_radius=guard_radius,
-                   guard_every=guard_every, dither_distribution=dither_distribution,
-                   noise_order=noise_order, noise_forgetting=noise_forgetting,
-                   inverse_normalized=inverse_normalized, loop_gain=loop_gain)
+                   delta=delta, forgetting=forgetting, regressor=regressor,
+                   noise_model=noise_model, noise_order=noise_order,
+                   noise_forgetting=noise_forgetting, noise_input=noise_input,
+                   normalized=normalized, adapt_after=adapt_after, mu_inverse=mu_inverse,
+                   inverse_normalized=inverse_normalized, modelling_delay=modelling_delay,
+                   dither2_amplitude=dither2_amplitude, loop_gain=loop_gain,
+                   guard_radius=guard_radius, guard_every=guard_every,
+                   dither_distribution=dither_distribution)
         self._raw = raw
         self._p = _validate(raw)
         self._build_model()
@@ -204,7 +242,7 @@ class PlantDisturbanceCanceler:
     # ------------------------------------------------------------------ construction / reset
     def _build_model(self) -> None:
         p = self._p
-        n, m, ell = p['n'], p['m'], p['fir_length']
+        n, m = p['n'], p['m']
         self._n, self._m = n, m
         self.rls = RLS(n + m, delta=p['delta'], forgetting=p['forgetting'])
         self._a = np.zeros(n)          # guarded AR coefficients used by every copy
@@ -221,18 +259,12 @@ class PlantDisturbanceCanceler:
         self._wf = Ring(max(m, nq))    # prewhitened model input
         self._v_hist = Ring(nq)        # modelling residual (noise-model regressor)
         self._nm = RLS(nq, delta=p['delta'], forgetting=p['noise_forgetting'])
-        self._x = Ring(max(ell, m))    # controller input x = d̂
-        keep = ell
+        self._h = np.zeros(nq)         # guarded noise-model (prewhitening) coefficients
+        self._nn = 0.0                 # notch estimator sums
+        self._nd = 0.0
         self._cp_u = ModelCopy(n, m, self._a, self._b, self._u_in, keep=nq + 1)
         self._cp_d = ModelCopy(n, m, self._a, self._b, self._d_in, keep=nq + 1)
-        self._yf = Ring(max(n, nq))    # prewhitened model-copy output (output-error AR part)
-        self._zff = Ring(n)            # Steiglitz–McBride: prewhitened then 1/Â filtered
-        self._wff = Ring(max(n, m))
         self._cp_c = ModelCopy(n, m, self._a, self._b, self._c_in)
-        self._cp_x = ModelCopy(n, m, self._a, self._b, self._x, keep=keep)
-        self._cp_s = ModelCopy(n, m, self._a, self._b, self._q_in, keep=keep)
-        self._guard_count = 0
-        self._max_radius = 0.0
 
     def _build_fir(self) -> None:
         ell = self._p['fir_length']
@@ -240,13 +272,9 @@ class PlantDisturbanceCanceler:
         self.g = np.zeros(ell)         # online FIR weights: c = g·x
         self.q = np.zeros(ell)         # offline inverse model: c = −q·x
         self._dq_hist = Ring(ell + 1)  # δ₂ history for the delayed target
-        if self._x.L < max(ell, self._m):
-            self._x = Ring(max(ell, self._m))
-            self._cp_x = ModelCopy(self._n, self._m, self._a, self._b, self._x, keep=ell)
-        elif self._cp_x.out.L < ell:
-            self._cp_x = ModelCopy(self._n, self._m, self._a, self._b, self._x, keep=ell)
-        if self._cp_s.out.L < ell:
-            self._cp_s = ModelCopy(self._n, self._m, self._a, self._b, self._q_in, keep=ell)
+        self._x = Ring(max(ell, self._m))  # controller input x = d̂
+        self._cp_x = ModelCopy(self._n, self._m, self._a, self._b, self._x, keep=ell)
+        self._cp_s = ModelCopy(self._n, self._m, self._a, self._b, self._q_in, keep=ell)
 
     def _build_dither(self) -> None:
         p = self._p
@@ -265,6 +293,8 @@ class PlantDisturbanceCanceler:
         self._sat = 0
         self._fir_resets = 0
         self._guard_count = 0
+        self._guard_reverts = 0
+        self._noise_guard = 0
         self._guard_checks = 0
         self._max_radius = 0.0
 
@@ -328,6 +358,8 @@ class PlantDisturbanceCanceler:
             'saturated': self._sat,
             'guard_actions': self._guard_count,
             'guard_checks': self._guard_checks,
+            'guard_reverts': self._guard_reverts,
+            'noise_guard_actions': self._noise_guard,
             'max_pole_radius': self._max_radius,
             'fir_resets': self._fir_resets,
             'rls_skipped': self.rls.skipped,
@@ -339,12 +371,12 @@ class PlantDisturbanceCanceler:
         """Change settings between samples (the node's live parameters).
 
         All changes are validated together first; on error nothing changes (ValueError names
-        the parameter). A change of ``n`` or ``m`` re-sizes and resets the plant model (RLS,
-        copies); ``fir_length`` re-sizes and resets the controller filters; ``delta`` resets the
-        covariance to δI (θ kept); ``dither_amplitude``/``dither_distribution``/``seed`` rebuild
-        the internal dither; everything else (``scheme``, ``eta``, ``tuning``, limits, …) takes
-        effect at the next step. Switching offline → online starts the FxLMS weights from the
-        offline controller.
+        the parameter). A change of ``n``, ``m``, ``forgetting`` or the noise-model settings
+        re-sizes and resets the plant model (RLS, copies, noise model); ``fir_length`` re-sizes
+        and resets the controller filters; ``delta`` resets the covariance to δI (θ kept);
+        ``dither_amplitude``/``dither_distribution``/``seed`` rebuild the internal dither;
+        everything else (``scheme``, ``eta``, ``tuning``, limits, …) takes effect at the next
+        step. Switching offline → online starts the FxLMS weights from the offline controller.
         """
         unknown = set(changes) - set(self._raw)
         if unknown:
@@ -354,7 +386,7 @@ class PlantDisturbanceCanceler:
         new = _validate(raw)
         old = self._p
         self._raw, self._p = raw, new
-        if any(new[k] != old[k] for k in _ORDER_KEYS) or new['forgetting'] != old['forgetting']:
+        if any(new[k] != old[k] for k in _MODEL_KEYS):
             self._build_model()
             self._build_fir()
         elif new['delta'] != old['delta']:
@@ -365,21 +397,38 @@ class PlantDisturbanceCanceler:
         if any(new[k] != old[k] for k in ('dither_amplitude', 'dither_distribution', 'seed')):
             self._build_dither()
         if old['tuning'] == 'offline' and new['tuning'] == 'online' and self.g.size == self.q.size:
-            self.g[:] = -self.q
+            self.g[:] = -new['loop_gain'] * self.q
 
     # ------------------------------------------------------------------ the guard
     def _guard(self) -> None:
+        """Every ``guard_every`` samples: give the model copies the RLS estimate if its poles are
+        inside ``guard_radius``; project them onto it when the estimate is marginally unstable
+        (max |pole| < 1/guard_radius); keep the last accepted model when it is far outside
+        (projecting a wild estimate would pile many poles onto the guard circle)."""
         n = self._n
         th = self.rls.theta
         self._guard_checks += 1
+        if (self._p['regressor'] == 'prewhitened'
+                and self._p['noise_model'] == 'ar' and self._h.size != 2):
+            h_new, changed, _ = stabilise(self._nm.theta, 1.0)
+            if changed:
+                self._noise_guard += 1
+            self._h[:] = h_new
         if not np.isfinite(th).all():
             self._guard_count += 1
+            self._guard_reverts += 1
             return
-        a_new, changed, rmax = stabilise(th[:n], self._p['guard_radius'])
-        self._max_radius = rmax
-        if changed:
+        radius = self._p['guard_radius']
+        if poles_inside(th[:n], radius):          # the common case: no eigenvalues needed
+            self._a[:] = th[:n]
+        else:
+            a_new, _, rmax = stabilise(th[:n], radius)
+            self._max_radius = rmax
             self._guard_count += 1
-        self._a[:] = a_new
+            if rmax > 1.0 / radius:
+                self._guard_reverts += 1
+                return
+            self._a[:] = a_new
         self._b[:] = th[n:]
 
     # ------------------------------------------------------------------ the sample step
@@ -402,21 +451,15 @@ class PlantDisturbanceCanceler:
         phi = self._phi
         w_in = self._u_in if scheme == 'A' else self._d_in
         reg = p['regressor']
-        pw = reg in ('prewhitened', 'prewhitened_oe', 'steiglitz_mcbride')
-        sm = reg == 'steiglitz_mcbride'
+        pw = reg == 'prewhitened'
         if pw:
             # both sides filtered by the disturbance's noise model H = 1 − Σ h_i q^−i
-            h = self._nm.theta
+            h = self._h
             nq = h.size
             wv = w_in.view(nq + 1)
             self._wf.push(wv[0] - float(np.dot(h, wv[1:])))
-            if sm:      # and by 1/Â (the guarded model's AR part): output-error weighting
-                self._wff.push(self._wf.last() + float(np.dot(self._a, self._wff.view(n))))
-                phi[:n] = self._zff.view(n)
-                phi[n:] = self._wff.view(m)
-            else:
-                phi[:n] = (self._zf if reg == 'prewhitened' else self._yf).view(n)
-                phi[n:] = self._wf.view(m)
+            phi[:n] = self._zf.view(n)
+            phi[n:] = self._wf.view(m)
         elif reg == 'equation_error':
             phi[:n] = self._z_hist.view(n)
             phi[n:] = w_in.view(m)
@@ -426,34 +469,48 @@ class PlantDisturbanceCanceler:
         # ---- model copies at k (inputs up to k−1)
         yu = self._cp_u.output()
         yc = self._cp_c.output() if scheme == 'C' else 0.0
-        yw = self._cp_d.output() if scheme != 'A' else yu
+        if scheme == 'A':
+            yw = yu
+        elif reg == 'output_error' or p['noise_input'] == 'residual':
+            yw = self._cp_d.output()      # the dither-driven copy, needed only by these options
+        else:
+            yw = 0.0
         # modelling signal: y, minus the c-copy's response in scheme C; held when y is bad
         z = (y - yc) if good else self._z_hist.last()
         # ---- identification (RLS)
         if pw:
-            target = z - float(np.dot(self._nm.theta, self._z_hist.view(self._nm.n)))
-            zf = target
-            if sm:
-                target = zf + float(np.dot(self._a, self._zff.view(n)))
+            target = z - float(np.dot(self._h, self._z_hist.view(self._h.size)))
         else:
             target = z
         if good:
             try:
                 self.rls.update(phi, target)
                 if pw:
-                    v = z - yw         # the modelling residual: disturbance (+ controlled) response
-                    self._nm.update(self._v_hist.view(self._nm.n), v)
+                    v = z if p['noise_input'] == 'signal' else z - yw
+                    if p['noise_model'] == 'notch':
+                        # tone notch H = 1 − h₁q⁻¹ + q⁻²: h₁ = 2cos ω̂ by forgetting LS
+                        vv = self._v_hist.view(2)
+                        lam = p['noise_forgetting']
+                        self._nn = lam * self._nn + (v + vv[1]) * vv[0]
+                        self._nd = lam * self._nd + vv[0] * vv[0]
+                        if self._nd > 0.0:
+                            self._h[0] = min(2.0, max(-2.0, self._nn / self._nd))
+                            self._h[1] = -1.0
+                    else:
+                        self._nm.update(self._v_hist.view(self._nm.n), v)
+                        hn = self._nm.theta
+                        if hn.size == 2:  # accept when the roots are on/inside the unit circle
+                            if -1.0 <= hn[1] <= 1.0 and abs(hn[0]) <= 1.0 - hn[1]:
+                                self._h[:] = hn
+                            else:
+                                self._noise_guard += 1
                     self._v_hist.push(v)
             except ValueError:
                 self.rls.skipped += 1
         else:
             self._bad += 1
         if pw:
-            self._zf.push(zf)
-            if sm:
-                self._zff.push(target)
-            ow = (self._cp_u if scheme == 'A' else self._cp_d).out.view(self._nm.n + 1)
-            self._yf.push(ow[0] - float(np.dot(self._nm.theta, ow[1:])))
+            self._zf.push(target)
         self._z_hist.push(z)
         self._k += 1
         if self._k % p['guard_every'] == 0:
@@ -464,13 +521,13 @@ class PlantDisturbanceCanceler:
         online = p['tuning'] == 'online'
         if online:
             xbar = self._cp_x.output()     # x̄(k) = P̂[x](k), x up to k−1
-            if good:
+            if good and self._k > p['adapt_after']:
                 xv = self._cp_x.out.view(ell)
                 if p['normalized']:
                     mu = p['eta'] / (1e-12 + float(np.dot(xv, xv)))
                 else:
                     mu = p['eta']
-                self.g -= (mu * y) * xv
+                blas.daxpy(xv, self.g, a=-mu * y)
                 if not math.isfinite(self.g[0]) or not math.isfinite(xbar):
                     self.g[:] = 0.0
                     self._fir_resets += 1
@@ -481,9 +538,9 @@ class PlantDisturbanceCanceler:
             target = self._dq_hist.buf[self._dq_hist.i + p['modelling_delay'] - 1]
             err = target - float(np.dot(self.q, sv))
             if p['inverse_normalized']:
-                self.q += (p['mu_inverse'] * err / (1e-12 + float(np.dot(sv, sv)))) * sv
+                blas.daxpy(sv, self.q, a=p['mu_inverse'] * err / (1e-12 + float(np.dot(sv, sv))))
             else:
-                self.q += (p['mu_inverse'] * err) * sv
+                blas.daxpy(sv, self.q, a=p['mu_inverse'] * err)
             if not (math.isfinite(err) and math.isfinite(s_k)):
                 self.q[:] = 0.0
                 self._fir_resets += 1

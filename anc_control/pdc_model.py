@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ['Ring', 'ModelCopy', 'pole_radius', 'stabilise']
+__all__ = ['Ring', 'ModelCopy', 'pole_radius', 'poles_inside', 'stabilise']
 
 
 class Ring:
@@ -101,6 +101,30 @@ def pole_radius(a) -> float:
         return 0.0
     r = _companion_roots(a)
     return float(np.max(np.abs(r))) if r.size else 0.0
+
+
+def poles_inside(a, radius: float = 1.0) -> bool:
+    """True when every root of ``A(z) = z^n − a_1 z^(n−1) − … − a_n`` has modulus < ``radius``.
+
+    Schur–Cohn step-down (reflection coefficients) on the polynomial scaled by ``radius``:
+    O(n²) vector work, no eigenvalues — cheap enough to run every few samples for n = 100.
+    """
+    a = np.asarray(a, dtype=np.float64)
+    n = a.size
+    if n == 0:
+        return True
+    # c(z) = 1 + c_1 z^-1 + … + c_n z^-n with c_i = −a_i / r^i (roots scaled by 1/r)
+    c = -a / radius ** np.arange(1, n + 1)
+    if not np.isfinite(c).all():
+        return False
+    for i in range(n, 0, -1):
+        k = c[i - 1]
+        if not -1.0 < k < 1.0:
+            return False
+        if i > 1:
+            head = c[:i - 1]
+            c = (head - k * head[::-1]) / (1.0 - k * k)
+    return True
 
 
 def stabilise(a, radius: float) -> tuple[np.ndarray, bool, float]:
