@@ -281,6 +281,10 @@ def _cmd(args) -> int:
     if args.markdown:
         doc['command'] += f' --markdown {args.markdown}'
         write_markdown(doc, Path(args.markdown))
+    la = doc['machine'].get('load_average_start') or [0.0]
+    if la[0] > 0.5 * (doc['machine'].get('usable_cores') or 1):
+        print(f'note: the machine was busy (1-min load average {la[0]} on '
+              f'{doc["machine"].get("usable_cores")} cores): figures are pessimistic')
     measured = [t for t in doc['targets'] if t['met'] is not None]
     met = sum(1 for t in measured if t['met'])
     print(f'targets met: {met}/{len(measured)} measured ({len(doc["targets"])} in all); '

@@ -266,9 +266,11 @@ def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
     for module in ('anc_suite.nodes.plant', 'anc_suite.nodes.str_controller'):
         if _placeholder(module):
             raise SkipCase(f'{module} is still a placeholder (issue 4)')
-    from anc_control.experiment import config_dir
+    from anc_control.experiment import config_dir, load_experiment
 
     experiment = REALTIME_EXPERIMENTS[rate_hz]
+    str_params = {k: v for k, v in load_experiment(experiment).get('str', {}).items()
+                  if k in ('n', 'm', 'estimator')}
     params_file = config_dir() / f'{experiment}.yaml'
     samples = int(round(duration_s * rate_hz))
     env = dict(os.environ)
@@ -316,7 +318,7 @@ def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
     ticks, late, held = int(m.group(1)), int(m.group(2)), int(m.group(4))
     str_report = [ln for ln in outputs.get('str', '').splitlines() if ln.startswith('str:')]
     return {'name': name, 'us_per_sample': None, 'late_fraction': float(m.group(3)),
-            'rate_hz': rate_hz, 'duration_s': duration_s, 'experiment': experiment,
+            'rate_hz': rate_hz, 'duration_s': duration_s, 'experiment': experiment, 'params': str_params,
             'ticks': ticks, 'late_ticks': late, 'held_ticks': held,
             'plant_exit_code': procs[1].returncode, 'wall_s': round(wall_s, 2),
             'str_report': str_report[-1] if str_report else None,
