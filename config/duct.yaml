@@ -54,8 +54,16 @@ pdc:
     tuning: online
     scheme: B
     model_source: internal
+    # FxLMS η = 2e-6 (y, u in V); prewhitened RLS, P(-1) = 1e4 I (the paper's PDC uses RLS;
+    # its projection replacement is for the STR); u limits = the DAC's.
+    eta: 2.0e-6
+    delta: 10000.0
+    regressor: prewhitened
+    u_min: -5.0
+    u_max: 5.0
 dither:
   ros__parameters:
+    # the paper's U(±0.5 V) (dither floor ≈ 16 dB)
     amplitude: 0.5
     distribution: uniform
     seed: 7

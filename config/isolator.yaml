@@ -51,9 +51,29 @@ pdc:
     tuning: online
     scheme: B
     model_source: internal
+    # Our choices, justified over 5 seeds in docs/sweep/README.md: FxLMS η = 2.5e-7 (≥ 1e-6
+    # diverges on some seeds); P(-1) = 1e4 I; the regression prewhitened by a fitted tone notch
+    # (the paper-literal equation-error regressor lets the AR part absorb the first-mode
+    # disturbance, and schemes B/C then amplify by 18-29 dB). Offline tuning (Figure 2; used
+    # when tuning = offline): normalised inverse-model LMS μ = 0.03, Δ = 5 samples, and the copy
+    # of Q enters the loop with gain 0.1 (loop_gain, an extension: the plain copy, 1.0,
+    # diverges because the dither-only model misses the height of the resonance the
+    # disturbance sits on). u limits = the actuator's.
+    eta: 2.5e-7
+    delta: 10000.0
+    regressor: prewhitened
+    mu_inverse: 0.03
+    inverse_normalized: true
+    modelling_delay: 5
+    loop_gain: 0.1
+    u_min: -100.0
+    u_max: 100.0
 dither:
   ros__parameters:
-    amplitude: 1.0
+    # U(±3): dither-to-disturbance ratio chosen from the sweep (docs/sweep/README.md). With
+    # U(±1) the dither floor is 32.9 dB but the identification SNR (−32 dB) is too low for
+    # schemes B/C on some seeds; U(±3) gives floor 23.6 dB and converges on every seed tried.
+    amplitude: 3.0
     distribution: uniform
     seed: 7
     frame_size: 100

@@ -51,8 +51,18 @@ pdc:
     tuning: online
     scheme: B
     model_source: internal
+    # FxLMS η = 1e-7 (y in µm, u in V); prewhitened RLS, P(-1) = 1e4 I; the FxLMS weights are
+    # held for the first 1000 samples (0.5 s) while the 32-parameter model settles
+    # (adapt_after, an extension: without it 1 seed in 3 diverged). u limits = the amplifier's.
+    eta: 1.0e-7
+    delta: 10000.0
+    regressor: prewhitened
+    adapt_after: 1000
+    u_min: -10.0
+    u_max: 10.0
 dither:
   ros__parameters:
+    # the paper's U(±1 V) (dither floor ≈ 17 dB)
     amplitude: 1.0
     distribution: uniform
     seed: 7
