@@ -374,7 +374,7 @@ def plot_bag(path, out, topic: str = DEFAULT_TOPIC, reference=None, dt: float | 
     mtopic = others.get('identifier/model')
     if mtopic and mtopic in data.models and data.models[mtopic].frames:
         last = data.models[mtopic].frames[-1]
-        f = np.linspace(0.0, 0.5 / scale, 513)[1:]
+        f = np.geomspace(0.5e-3 / scale, 0.5 / scale, 800)      # log grid: resolves low resonances
         responses = {f'identified (n={last.n}, m={last.m}, k={last.k})':
                      plots.model_frequency_response(last.theta, last.n, last.m, f, scale)}
         true = _true_response(data.summary.plant, f) if dt_value else None

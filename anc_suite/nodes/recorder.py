@@ -1,11 +1,14 @@
 """``bag_recorder`` [recorder]: records the suite's topics into a crash-safe rosbag2 split bag.
 
-Raw (serialized) subscriptions — the per-message callback only appends ``(receive time ns,
-bytes)`` to a per-topic queue. A writer thread drains the queues into the open segment of an
-:class:`anc_suite.bagio.SegmentedBagWriter` (rosbags, mcap or sqlite3) and closes the segment every
+Raw (serialized) subscriptions on an internal node that is in no executor: a writer thread takes
+the waiting messages in batches (``take_message``, ≈3 µs each, receive timestamps from the
+middleware) and writes them into the open segment of an
+:class:`anc_suite.bagio.SegmentedBagWriter` (rosbags, mcap or sqlite3), so the executor that runs
+the graph does no per-message work for the recorder. The segment is closed every
 ``split_every_s``; after each closed segment the bag's ``metadata.yaml`` is rewritten atomically, so
-a SIGKILL loses at most the open segment. SIGINT / SIGTERM / :meth:`BagRecorder.close` flush
-everything and write the final metadata.
+a SIGKILL loses at most the open segment. SIGINT / SIGTERM / :meth:`BagRecorder.close` take what
+has arrived, write everything and the final metadata. The subscriptions are reliable with a
+history of ``READER_DEPTH`` messages per topic (≥ 1 s at 10 kHz between two rounds of taking).
 
 Parameters (read-only ones are fixed for the life of the bag):
 
@@ -29,7 +32,6 @@ run_id             string     free text label stored in custom_data (≤ 200 pri
 """
 from __future__ import annotations
 
-import collections
 import math
 import sys
 import threading
@@ -43,14 +45,24 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
+from rclpy.subscription import RCLError
 
 import anc_msgs_py
 from anc_suite import bagio
 
 PLANTS = ('', 'isolator', 'magnetostrictive', 'duct')
 SPLIT_RANGE = (0.05, 3600.0)
-_POLL_S = 0.05
+#: history depth of the recorder's reliable subscriptions: ≥ 1 s of 10 kHz messages may wait
+READER_DEPTH = 10000
+_POLL_S = 0.005      # idle wait between rounds of taking messages
+_BUSY = 2000         # a round that moved at least this many messages starts the next at once
+_MAX_TAKE = 5000     # messages taken per topic per round
+
+
+def _never_called(_msg):  # the internal reader node is in no executor
+    raise AssertionError('recorder subscriptions are taken by the writer thread')
 
 
 def _to_rosbags_qos(profile):
@@ -109,6 +121,7 @@ class BagRecorder(Node):
         self._subs = []
         self._queues = {}
         self._error = None
+        self._reader = None
         super().__init__(node_name, parameter_overrides=parameter_overrides, **node_kwargs)
         try:
             self._setup(node_name)
@@ -116,6 +129,8 @@ class BagRecorder(Node):
             self._closed = True
             if self._writer is not None:
                 self._writer.abort()
+            if self._reader is not None:
+                self._reader.destroy_node()
             super().destroy_node()
             raise
 
@@ -172,19 +187,23 @@ class BagRecorder(Node):
             raise ValueError(f'recorder: {exc}') from None
         self.output = self._writer.path
 
+        # The subscriptions live on an internal node that is in no executor: the writer thread
+        # takes the serialized messages itself, in batches (≈3 µs per message instead of ≈18 µs
+        # through an executor callback), so recording costs the graph's executor nothing.
         model_topic = anc_msgs_py.TOPICS['model']
-        self._queues: dict[str, collections.deque] = {}
+        self._reader = Node(f'_{self.get_name()}_reader', context=self.context, namespace='/',
+                            use_global_arguments=False, enable_rosout=False,
+                            start_parameter_services=False)
         from std_msgs.msg import Float64MultiArray
+        self._msg_type = Float64MultiArray
         for rel in p['topics']:
-            qos = anc_msgs_py.model_qos() if rel.endswith(model_topic) else anc_msgs_py.sample_qos()
-            queue = collections.deque()
-            sub = self.create_subscription(Float64MultiArray, rel, self._make_callback(queue), qos,
-                                           raw=True)
-            name = sub.topic_name
+            name = self.resolve_topic_name(rel)          # namespace and this node's remappings
             if name in self._queues:
-                self.destroy_subscription(sub)
                 continue
-            self._queues[name] = queue
+            base = anc_msgs_py.model_qos() if rel.endswith(model_topic) else anc_msgs_py.sample_qos()
+            base.depth = max(base.depth, READER_DEPTH)
+            sub = self._reader.create_subscription(Float64MultiArray, name, _never_called, base, raw=True)
+            self._queues[name] = sub
             self._subs.append(sub)
         self._stats_lock = threading.Lock()
         self._recorded = {name: 0 for name in self._queues}
@@ -241,15 +260,6 @@ class BagRecorder(Node):
         return name
 
     # -- recording ---------------------------------------------------------------------------
-    @staticmethod
-    def _make_callback(queue):
-        append = queue.append
-        now = time.time_ns
-
-        def callback(data, _append=append, _now=now):
-            _append((_now(), data))
-        return callback
-
     def _offered_qos(self, name: str):
         try:
             infos = self.get_publishers_info_by_topic(name)
@@ -262,29 +272,49 @@ class BagRecorder(Node):
                                         else anc_msgs_py.sample_qos()),)
         return profiles
 
-    def _drain(self) -> int:
+    def _take(self) -> int:
+        """Take every message waiting in the subscriptions (bounded per round) and write it."""
         writer = self._writer
+        msg_type = self._msg_type
         moved = 0
-        for name, queue in self._queues.items():
-            n = len(queue)
-            if not n:
+        for name, sub in self._queues.items():
+            items = []
+            append = items.append
+            with sub.handle:
+                take = sub.handle.take_message
+                for _ in range(_MAX_TAKE):
+                    got = take(msg_type, True)
+                    if got is None:
+                        break
+                    stamp = got[1].get('received_timestamp') or time.time_ns()
+                    append((stamp, got[0]))
+            if not items:
                 continue
             if name not in writer.topics:
                 writer.add_topic(bagio.TopicSpec(name, anc_msgs_py.MSG_TYPE, self._offered_qos(name)))
-            pop = queue.popleft
-            writer.write_batch(name, [pop() for _ in range(n)])
+            writer.write_batch(name, items)
             with self._stats_lock:
-                self._recorded[name] += n
-            moved += n
+                self._recorded[name] += len(items)
+            moved += len(items)
         return moved
 
     def _run(self) -> None:
         try:
-            while not self._stop.wait(_POLL_S):
-                self._drain()
+            while not self._stop.is_set():
+                try:
+                    moved = self._take()
+                except (InvalidHandle, RCLError) as exc:        # context shut down under us
+                    self.get_logger().warning(f'recorder: stopped taking messages: {exc}')
+                    break
                 if self._writer.segment_age_s >= self._split_every_s:
                     self._writer.split()
-            self._drain()
+                if moved < _BUSY:
+                    self._stop.wait(_POLL_S)
+            try:
+                while self._take():           # whatever has arrived until close()
+                    pass
+            except (InvalidHandle, RCLError):
+                pass
             self._writer.close()
         except Exception as exc:  # noqa: BLE001 - report, never kill the process silently
             self._error = f'{type(exc).__name__}: {exc}'
@@ -295,38 +325,30 @@ class BagRecorder(Node):
                 pass
 
     def stats(self) -> dict:
-        """Counters: messages written per topic, queued, closed segments, writer error."""
+        """Counters: messages written per topic, closed segments, writer error."""
         with self._stats_lock:
             recorded = dict(self._recorded)
-        return {'bag': str(self.output), 'recorded': recorded,
-                'queued': sum(len(q) for q in self._queues.values()),
+        return {'bag': str(self.output), 'recorded': recorded, 'queued': 0,
                 'segments': len(self._writer.segments) if self._writer else 0, 'error': self._error}
 
     def received(self) -> dict:
-        """Messages taken from each topic so far (written + queued; never an overestimate), e.g.
-        to spin until a run's last sample has arrived before :meth:`close`."""
+        """Messages taken (and written) per topic so far, e.g. to spin until a run's last sample
+        has arrived before :meth:`close`."""
         with self._stats_lock:
-            recorded = dict(self._recorded)
-        return {name: recorded[name] + len(q) for name, q in self._queues.items()}
-
-    def flush(self, timeout_s: float = 5.0) -> bool:
-        """Wait (bounded) until the callback queues are drained into the open segment."""
-        deadline = time.monotonic() + timeout_s
-        while any(self._queues.values()) and time.monotonic() < deadline:
-            time.sleep(0.01)
-        return not any(self._queues.values())
+            return dict(self._recorded)
 
     def close(self, timeout_s: float = 30.0) -> None:
         """Stop recording: flush every queued message, close the bag, write final metadata."""
         if self._closed:
             return
         self._closed = True
-        for sub in self._subs:
-            self.destroy_subscription(sub)
-        self._subs = []
         if self._thread is not None:
             self._stop.set()
             self._thread.join(timeout_s)
+        if self._reader is not None:
+            self._reader.destroy_node()
+            self._reader = None
+        self._subs = []
         if self._error:
             raise RuntimeError(f'recorder: bag writer failed: {self._error}')
 
