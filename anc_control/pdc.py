@@ -520,7 +520,7 @@ class PlantDisturbanceCanceler:
         self.d_hat = x_k
         online = p['tuning'] == 'online'
         if online:
-            xbar = self._cp_x.output()     # x̄(k) = P̂[x](k), x up to k−1
+            self._cp_x.output()            # x̄(k) = P̂[x](k), x up to k−1
             if good and self._k > p['adapt_after']:
                 xv = self._cp_x.out.view(ell)
                 if p['normalized']:
@@ -528,16 +528,15 @@ class PlantDisturbanceCanceler:
                 else:
                     mu = p['eta']
                 blas.daxpy(xv, self.g, a=-mu * y)
-                if not math.isfinite(self.g[0]) or not math.isfinite(xbar):
-                    self.g[:] = 0.0
-                    self._fir_resets += 1
         else:
             # second dither through a model copy, direct LMS towards δ₂(k − Δ)
             s_k = self._cp_s.output()
             sv = self._cp_s.out.view(ell)
             target = self._dq_hist.buf[self._dq_hist.i + p['modelling_delay'] - 1]
             err = target - float(np.dot(self.q, sv))
-            if p['inverse_normalized']:
+            if not good:
+                pass                      # weights untouched on a bad sample
+            elif p['inverse_normalized']:
                 blas.daxpy(sv, self.q, a=p['mu_inverse'] * err / (1e-12 + float(np.dot(sv, sv))))
             else:
                 blas.daxpy(sv, self.q, a=p['mu_inverse'] * err)
@@ -555,8 +554,10 @@ class PlantDisturbanceCanceler:
             c = float(np.dot(self.g, xv))
         else:
             c = -p['loop_gain'] * float(np.dot(self.q, xv))
-        if not math.isfinite(c):
+        if not math.isfinite(c):          # diverged weights: restart the controller from 0
             c = 0.0
+            (self.g if online else self.q)[:] = 0.0
+            self._fir_resets += 1
         u = c + delta_k
         if u > p['u_max']:
             u = p['u_max']

@@ -1,0 +1,280 @@
+"""Plant disturbance canceler core (anc_control.pdc, pdc_model): blocks, validation, retuning,
+bad samples, determinism, and short closed-loop runs on known plants."""
+import math
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+from anc_control import simulate
+from anc_control.dither import Dither
+from anc_control.pdc import PlantDisturbanceCanceler
+from anc_control.pdc_model import ModelCopy, Ring, pole_radius, poles_inside, stabilise
+
+
+class ArxPlant:
+    """A known ARX plant y(k) = Σ a_i y(k−i) + Σ b_j u(k−j) + tone + noise (a real plant model,
+    small enough to know the right answer)."""
+
+    def __init__(self, a, b, tone=0.0, omega=0.3, noise=0.0, seed=0):
+        self.a, self.b = np.asarray(a, float), np.asarray(b, float)
+        self.tone, self.omega, self.noise = tone, omega, noise
+        self.rng = np.random.default_rng(seed)
+        self.yh = np.zeros(len(a))
+        self.uh = np.zeros(len(b))
+        self.k = 0
+
+    def step(self, u):
+        self.uh = np.roll(self.uh, 1)
+        self.uh[0] = u
+        clean = float(self.a @ self.yh + self.b @ self.uh)
+        self.yh = np.roll(self.yh, 1)
+        self.yh[0] = clean
+        self.k += 1
+        return clean + self.tone * math.sin(self.omega * self.k) + self.noise * self.rng.standard_normal()
+
+
+def _loop(ctrl, plant, n, dither):
+    y = plant.step(0.0)
+    ys = np.empty(n)
+    for k in range(n):
+        ys[k] = y
+        y = plant.step(ctrl.step(y, dither=dither.sample()))
+    return ys
+
+
+# ---------------------------------------------------------------- building blocks
+def test_ring_view_is_newest_first_and_contiguous():
+    r = Ring(4)
+    for v in range(1, 11):
+        r.push(float(v))
+        view = r.view(4)
+        assert view.flags['C_CONTIGUOUS']
+        expect = [max(0, v - i) for i in range(4)]
+        np.testing.assert_array_equal(view, expect)
+
+
+def test_model_copy_equals_lfilter():
+    rng = np.random.default_rng(3)
+    a = np.array([1.2, -0.5])
+    b = np.array([0.3, 0.2, -0.1])
+    w = rng.standard_normal(300)
+    ring = Ring(3)
+    cp = ModelCopy(2, 3, a, b, ring)
+    out = np.empty(300)
+    for k in range(300):
+        out[k] = cp.output()     # uses w up to k−1
+        ring.push(w[k])
+    ref = lfilter(np.r_[0.0, b], np.r_[1.0, -a], w)
+    np.testing.assert_allclose(out, ref, atol=1e-12)
+
+
+def test_pole_guard_projects_and_detects():
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        a = rng.standard_normal(rng.integers(1, 12)) * rng.uniform(0.2, 1.5)
+        r = pole_radius(a)
+        for radius in (0.9, 0.999):
+            if abs(r - radius) > 1e-6:
+                assert poles_inside(a, radius) == (r < radius)
+        a2, changed, rmax = stabilise(a, 0.95)
+        assert rmax == pytest.approx(r)
+        assert changed == (r >= 0.95)
+        assert pole_radius(a2) <= 0.95 + 1e-6
+
+
+# ---------------------------------------------------------------- validation
+@pytest.mark.parametrize('kw,name', [
+    ({'n': 0}, 'n'), ({'m': 0}, 'm'), ({'fir_length': 0}, 'fir_length'),
+    ({'delta': 0.0}, 'delta'), ({'delta': -1.0}, 'delta'), ({'delta': math.inf}, 'delta'),
+    ({'eta': 0.0}, 'eta'), ({'eta': -1e-3}, 'eta'), ({'eta': math.nan}, 'eta'),
+    ({'eta': 2.5, 'normalized': True}, 'eta'),
+    ({'scheme': 'D'}, 'scheme'), ({'tuning': 'batch'}, 'tuning'),
+    ({'regressor': 'magic'}, 'regressor'), ({'modelling_delay': 0}, 'modelling_delay'),
+    ({'modelling_delay': 151}, 'modelling_delay'), ({'u_min': 1.0, 'u_max': 0.0}, 'u_min'),
+    ({'guard_radius': 1.0}, 'guard_radius'), ({'loop_gain': 0.0}, 'loop_gain'),
+    ({'forgetting': 1.5}, 'forgetting'), ({'n': 2.5}, 'n'), ({'seed': -1}, 'seed'),
+])
+def test_invalid_settings_raise_naming_the_parameter(kw, name):
+    with pytest.raises(ValueError, match=name):
+        PlantDisturbanceCanceler(**kw)
+
+
+def test_configure_validates_everything_first():
+    pdc = PlantDisturbanceCanceler(n=3, m=3, fir_length=20, dither_amplitude=0.5, seed=1)
+    plant = ArxPlant([0.5], [1.0], tone=1.0)
+    _loop(pdc, plant, 200, Dither(0.5, seed=2))
+    before = (pdc.params, pdc.theta, pdc.weights, pdc.diagnostics())
+    with pytest.raises(ValueError, match='fir_length'):
+        pdc.configure(eta=1e-3, fir_length=0)
+    with pytest.raises(ValueError, match='unknown'):
+        pdc.configure(etaa=1e-3)
+    after = (pdc.params, pdc.theta, pdc.weights, pdc.diagnostics())
+    assert before[0] == after[0] and before[3] == after[3]
+    np.testing.assert_array_equal(before[1], after[1])
+    np.testing.assert_array_equal(before[2], after[2])
+
+
+def test_configure_resizes_and_retunes():
+    pdc = PlantDisturbanceCanceler(n=3, m=3, fir_length=20)
+    plant = ArxPlant([0.5], [1.0], tone=1.0)
+    _loop(pdc, plant, 100, Dither(0.5, seed=2))
+    theta = pdc.theta
+    pdc.configure(eta=5e-3, scheme='C')          # takes effect, keeps the model
+    assert pdc.scheme == 'C' and pdc.params['eta'] == 5e-3
+    np.testing.assert_array_equal(pdc.theta, theta)
+    pdc.configure(fir_length=7)
+    assert pdc.weights.shape == (7,) and not pdc.weights.any()
+    np.testing.assert_array_equal(pdc.theta, theta)
+    pdc.configure(n=2, m=5)
+    assert pdc.theta.shape == (7,) and not pdc.theta.any()
+    _loop(pdc, plant, 50, Dither(0.5, seed=3))
+    assert np.isfinite(pdc.theta).all()
+
+
+# ---------------------------------------------------------------- contract details
+def test_internal_dither_matches_the_dither_generator_and_u_is_c_plus_dither():
+    pdc = PlantDisturbanceCanceler(n=2, m=2, fir_length=8, dither_amplitude=0.7, seed=11)
+    ref = Dither(0.7, 'uniform', 11)
+    plant = ArxPlant([0.3], [1.0], tone=2.0)
+    y = plant.step(0.0)
+    for _ in range(300):
+        u = pdc.step(y)
+        assert u == pytest.approx(pdc.c + ref.sample(), abs=1e-12)
+        y = plant.step(u)
+    assert np.any(np.abs(pdc.weights) > 0)     # the controller did adapt
+
+
+def test_deterministic_given_inputs():
+    def run():
+        pdc = PlantDisturbanceCanceler(n=4, m=4, fir_length=30, tuning='offline', scheme='C',
+                                       seed=4)
+        plant = ArxPlant([0.6, -0.2], [1.0, 0.4], tone=1.0, noise=0.01, seed=9)
+        return _loop(pdc, plant, 500, Dither(1.0, seed=5)), pdc.theta, pdc.weights
+    a, b = run(), run()
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize('tuning,scheme', [('online', 'A'), ('online', 'B'), ('online', 'C'),
+                                           ('offline', 'C')])
+def test_non_finite_y_is_counted_and_leaves_the_state_alone(tuning, scheme):
+    pdc = PlantDisturbanceCanceler(n=3, m=3, fir_length=20, tuning=tuning, scheme=scheme,
+                                   u_min=-5.0, u_max=5.0)
+    plant = ArxPlant([0.5], [1.0], tone=1.0)
+    _loop(pdc, plant, 300, Dither(0.5, seed=2))
+    theta, P, g, q = pdc.theta, pdc.rls.P.copy(), pdc.g.copy(), pdc.q.copy()
+    for bad in (math.nan, math.inf, -math.inf):
+        u = pdc.step(bad, dither=0.25)
+        assert u == 0.25 and pdc.c == 0.0
+    np.testing.assert_array_equal(pdc.theta, theta)
+    np.testing.assert_array_equal(pdc.rls.P, P)
+    np.testing.assert_array_equal(pdc.g, g)
+    np.testing.assert_array_equal(pdc.q, q)
+    assert pdc.diagnostics()['bad_samples'] == 3
+    # and it goes on controlling afterwards
+    u = pdc.step(plant.step(0.0), dither=0.0)
+    assert math.isfinite(u)
+
+
+def test_saturation_is_counted_and_c_is_the_sent_share():
+    pdc = PlantDisturbanceCanceler(n=2, m=2, fir_length=10, u_min=-0.1, u_max=0.1)
+    u = pdc.step(1.0, dither=0.5)
+    assert u == 0.1 and pdc.c == pytest.approx(-0.4)
+    assert pdc.diagnostics()['saturated'] == 1
+
+
+# ---------------------------------------------------------------- identification & tuning
+@pytest.mark.parametrize('scheme', ['A', 'B', 'C'])
+def test_plant_model_identified_from_the_dither(scheme):
+    """No disturbance, tiny η: the RLS model converges to the true ARX plant."""
+    a, b = [0.9, -0.4], [0.5, 0.25]
+    pdc = PlantDisturbanceCanceler(n=2, m=2, fir_length=10, scheme=scheme, eta=1e-9,
+                                   regressor='equation_error')
+    _loop(pdc, ArxPlant(a, b, noise=1e-4, seed=1), 2000, Dither(1.0, seed=3))
+    np.testing.assert_allclose(pdc.theta, a + b, atol=5e-3)
+    np.testing.assert_allclose(pdc.theta_model, a + b, atol=5e-3)
+
+
+def test_prewhitened_regressor_ignores_the_tone():
+    """A tone 20 dB above the dither response: the prewhitened model still finds the plant,
+    the paper-literal equation-error one absorbs the tone in its AR part."""
+    a, b = [0.5], [1.0, 0.5]
+    fits = {}
+    for reg in ('prewhitened', 'equation_error'):
+        pdc = PlantDisturbanceCanceler(n=3, m=3, fir_length=10, scheme='B', eta=1e-12,
+                                       regressor=reg)
+        _loop(pdc, ArxPlant(a, b, tone=10.0, omega=0.4, noise=1e-3, seed=2), 4000,
+              Dither(1.0, seed=4))
+        th = pdc.theta_model
+        # frequency response of the guarded model at the tone vs the truth
+        z = np.exp(-1j * 0.4)
+        model = np.polyval(th[3:][::-1], z) * z / (1 - np.polyval(th[:3][::-1], z) * z)
+        true = (1.0 + 0.5 * z) * z / (1 - 0.5 * z)
+        fits[reg] = abs(model - true) / abs(true)
+    assert fits['prewhitened'] < 0.1
+    assert fits['equation_error'] > 3 * fits['prewhitened']
+
+
+def test_online_fxlms_cancels_a_tone_on_a_known_plant():
+    plant = ArxPlant([0.5], [1.0, 0.5], tone=1.0, omega=0.3, noise=1e-3, seed=1)
+    pdc = PlantDisturbanceCanceler(n=2, m=3, fir_length=20, scheme='B', eta=1e-4, seed=0,
+                                   u_min=-10.0, u_max=10.0)
+    ys = _loop(pdc, plant, 6000, Dither(0.05, seed=8))
+    assert np.isfinite(ys).all()
+    after = np.sqrt(np.mean(ys[-600:] ** 2))
+    assert 20 * math.log10(math.sqrt(0.5) / after) > 20.0     # the tone alone: 0.707 rms
+
+
+def test_offline_inverse_model_learns_the_delayed_inverse():
+    """Figure 2's offline process: Q·P̂ ≈ z^−Δ once the model has converged."""
+    a, b = [0.5], [1.0, 0.5]
+    pdc = PlantDisturbanceCanceler(n=1, m=2, fir_length=40, tuning='offline', scheme='C',
+                                   modelling_delay=3, mu_inverse=0.05, loop_gain=1e-6)
+    _loop(pdc, ArxPlant(a, b, noise=1e-4), 6000, Dither(1.0, seed=1))
+    w = np.linspace(0.05, 1.2, 20)     # where s = P̂[δ₂] has its power
+    z = np.exp(-1j * w)
+    p_true = (1.0 + 0.5 * z) * z / (1 - 0.5 * z)
+    q = np.polyval(pdc.q[::-1], z)
+    np.testing.assert_allclose(q * p_true, z ** 3, atol=0.05)
+
+
+def test_guard_projects_marginal_and_rejects_wild_estimates():
+    pdc = PlantDisturbanceCanceler(n=2, m=2, fir_length=10, guard_every=5, guard_radius=0.99)
+    plant = ArxPlant([0.5], [1.0], tone=1.0)
+    y = plant.step(0.0)
+    for _ in range(20):
+        y = plant.step(pdc.step(y, dither=0.1))
+    accepted = pdc.theta_model
+    # a marginally unstable estimate (poles 1.005, 0.5) is projected onto the guard circle
+    pdc.rls.theta[:] = [1.505, -0.5025, 1.0, 0.0]
+    pdc._guard()
+    assert pole_radius(pdc.theta_model[:2]) <= 0.99 + 1e-9
+    assert pdc.diagnostics()['guard_actions'] == 1
+    # a wild one (pole at 6) is rejected: the copies keep the last accepted model
+    before = pdc.theta_model
+    pdc.rls.theta[:] = [6.0, 0.0, 1.0, 0.0]
+    pdc._guard()
+    np.testing.assert_array_equal(pdc.theta_model, before)
+    assert pdc.diagnostics()['guard_reverts'] == 1
+    assert not np.array_equal(accepted, before)
+
+
+def test_guard_keeps_the_paper_literal_regressor_bounded_on_the_isolator():
+    """Equation-error RLS absorbs the first-mode tone (poles at the unit circle): the guard
+    acts and every model copy stays finite."""
+    res = simulate({'experiment': 'isolator', 'controller': 'pdc', 'dither': {'amplitude': 1.0},
+                    'pdc': {'regressor': 'equation_error', 'eta': 1e-12}})
+    assert res.diagnostics['guard_actions'] > 0
+    assert res.diagnostics['max_pole_radius'] > 0.99
+    assert np.isfinite(res.y).all() and np.isfinite(res.c).all()
+    assert np.max(np.abs(res.c)) < 1.0          # with η ≈ 0 the controller stays ≈ silent
+
+
+def test_simulate_runs_the_pdc_from_the_config():
+    res = simulate({'experiment': 'isolator', 'controller': 'pdc', 'samples': 2000,
+                    'pdc': {'scheme': 'C'}})
+    assert res.y.size == 2000 and np.isfinite(res.y).all()
+    assert res.diagnostics['samples'] == 2000
+    assert res.theta_final.shape == (22,)
+    np.testing.assert_allclose(res.u_cmd, res.c + res.dither, atol=1e-12)
