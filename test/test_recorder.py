@@ -311,6 +311,7 @@ def test_sigkill_loses_at_most_the_last_split_period(tmp_path, record_property):
     for name in ('/plant/y', '/plant/u'):
         s = data.series[name]
         assert s.index_range[0] == 0 and s.gaps == 0 and s.duplicates == 0   # a complete prefix
+        np.testing.assert_array_equal(s.values, s.indices.astype(float))      # what was published
         last = s.index_range[1]
         t_last = next(t for t, k in sent if k >= last)
         lost_s = t_kill - t_last
