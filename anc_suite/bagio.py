@@ -491,12 +491,11 @@ class SegmentedBagWriter:
         }
 
     def _write_metadata(self) -> None:
-        from ruamel.yaml import YAML
+        import yaml
 
-        yaml = YAML(typ='safe')
-        yaml.default_flow_style = False
         out = StringIO()
-        yaml.dump({'rosbag2_bagfile_information': self.metadata()}, out)
+        yaml.safe_dump({'rosbag2_bagfile_information': self.metadata()}, out, default_flow_style=False,
+                       sort_keys=True)
         _atomic_write(self.path / 'metadata.yaml', out.getvalue(), self.fsync)
 
 
@@ -631,19 +630,18 @@ def _bag_dir(path) -> Path:
 
 
 def _load_metadata(bagdir: Path) -> dict:
-    from ruamel.yaml import YAML
-    from ruamel.yaml.error import YAMLError
+    import yaml
 
     meta = bagdir / 'metadata.yaml'
     if not meta.is_file():
         raise BagError(f'{meta}: missing (not a rosbag2 bag directory)')
     try:
-        doc = YAML(typ='safe').load(meta.read_text(encoding='utf-8'))
+        doc = yaml.safe_load(meta.read_text(encoding='utf-8'))
         info = doc['rosbag2_bagfile_information']
         if not isinstance(info, dict):
             raise TypeError('not a mapping')
         return info
-    except (YAMLError, UnicodeDecodeError, KeyError, TypeError) as exc:
+    except (yaml.YAMLError, UnicodeDecodeError, KeyError, TypeError) as exc:
         raise BagError(f'{meta}: not valid rosbag2 metadata ({type(exc).__name__}: '
                        f'{_one_line(exc)})') from None
 
