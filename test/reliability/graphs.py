@@ -141,6 +141,7 @@ def isolator_graph(ros, controller: str, samples: int, *, bad=None, plant_over=N
             p.update(dither_source='internal', dither_amplitude=float(d['amplitude']),
                      seed=int(d['seed']))
         out['ctrl'] = ros.node(PdcController, params=p)
+        out['ctrl'].keep_history(samples)
     if with_dither:
         from anc_suite.nodes.dither import DitherGenerator
         out['dither'] = ros.node(DitherGenerator, params=section('dither'))

@@ -117,6 +117,7 @@ def _node_run(ros, kind, variant):
         finished = run_to_end(ros, g, 60.0)
         ros.spin_for(0.3)                 # let /rosout records arrive
         _runs[key] = {'finished': finished, 'k': g['plant'].k, 'history': g['plant'].history,
+                      'ctrl_history': getattr(g['ctrl'], 'history', None),
                       'counters': g['ctrl'].counters(), 'warnings': log.warnings(kind),
                       'log_names': {rec.name for rec in log.records}}
     return _runs[key]
@@ -129,8 +130,9 @@ def _check_node_run(ros, kind, variant, bad):
     for k in bad:
         if kind == 'str':
             assert h['u_cmd'][k] == 0.0, f'u({k}) = {h["u_cmd"][k]} is not the safe value'
-        else:
-            assert abs(h['u_cmd'][k]) <= 1.0 + 1e-12  # c = 0: u = δ(k) ∈ [−a, a], a = 1
+        else:                         # the documented safe value: c = 0, u = δ(k)
+            ch = r['ctrl_history']
+            assert ch['c'][k] == 0.0 and h['u_cmd'][k] == ch['dither'][k], (ch['c'][k], h['u_cmd'][k])
         assert math.isfinite(h['u_cmd'][k + 1])
     c = r['counters']
     assert c['core_bad_samples'] == len(bad)

@@ -170,14 +170,6 @@ def test_pdc_model_pushed_unstable_guard_acts_and_stays_finite(pushed_pdc):
     assert loops.att_db(cfg, run.y) > loops.att_db(cfg, ref.y) - 6.0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    'after the raw RLS estimate is pushed unstable it never comes back inside guard_radius '
-    '(max_pole_radius 1.09 13000 samples later): the guard keeps reverting to the last stable model, '
-    'so the PDC stops adapting and stays ~3 dB below the undisturbed run (10.7 vs 13.5 dB at 8000, '
-    '11.2 vs 14.4 dB at 16000). Re-initialising P = δI 30 samples after the push did not help '
-    '(measured). Fix needed in anc_control/pdc.py PlantDisturbanceCanceler._guard: after M '
-    'consecutive reverting checks, restart the identification from the last stable model '
-    '(θ ← [a_stable, b], P ← δI, histories kept) and count it in diagnostics()'))
 def test_pdc_model_pushed_unstable_recovers_within_1_db(pushed_pdc):
     cfg, run, radius, state, ref = pushed_pdc
     a_ref, a_run = loops.att_db(cfg, ref.y), loops.att_db(cfg, run.y)

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from anc_suite import bagio
+from anc_suite.nodes.recorder import READER_DEPTH
 
 from .conftest import rss_mb
 from .graphs import isolator_graph
@@ -24,14 +25,17 @@ SOAK_QUICK = int(os.environ.get("ANC_SOAK_QUICK", 150_000))
 SOAK_LONG = 1_000_000
 TOPICS = ['plant/y', 'plant/u', 'str/u']
 RSS_LIMIT_MB = 50.0
-#: node input buffers hold a sample or two in lockstep; the recorder's queue at most ~2 s of traffic
+#: node input buffers hold a sample or two in lockstep
 NODE_QUEUE_LIMIT = 100
-RECORDER_QUEUE_S = 2.0
 
 
 def _queues(g) -> dict:
+    """Everything that could queue up: the recorder's backlog (samples published but not yet
+    written: it waits in its reader history, READER_DEPTH deep), the controller's and the
+    plant's input buffers."""
     plant, ctrl, rec = g['plant'], g['ctrl'], g['recorder']
-    return {'recorder': rec.stats()['queued'],
+    got = rec.received()
+    return {'recorder_backlog': plant.k - min((got.get('/' + t, 0) for t in TOPICS), default=0),
             'str_y': len(ctrl._ybuf), 'str_u': len(ctrl._uabuf),
             'plant_u': max(len(b) for b in plant._ubuf.values())}
 
@@ -74,9 +78,8 @@ def soak(ros, tmp_path, samples: int, name: str) -> dict:
     elapsed = time.monotonic() - t0
     assert plant.finished, f'soak stopped at k={plant.k} of {samples} after {elapsed:.0f} s'
     # the last messages reach the recorder (bounded)
-    assert ros.spin_until(lambda: all(v >= samples for v in rec.stats()['recorded'].values())
-                          and len(rec.stats()['recorded']) == len(TOPICS), 30.0), rec.stats()
-    assert rec.flush(10.0)
+    assert ros.spin_until(lambda: len(rec.received()) == len(TOPICS)
+                          and all(v >= samples for v in rec.received().values()), 30.0), rec.stats()
     rss_end = rss_mb()
     rec.close()
     h = plant.history
@@ -92,16 +95,22 @@ def soak(ros, tmp_path, samples: int, name: str) -> dict:
     assert result['timeouts'] == 0
     # bounded memory and queues
     assert result['rss_growth_mb'] <= RSS_LIMIT_MB, result
-    rec_limit = RECORDER_QUEUE_S * len(TOPICS) * result['samples_per_s']
-    assert qmax.get('recorder', 0) <= rec_limit, (qmax, rec_limit)
-    assert all(v <= NODE_QUEUE_LIMIT for k, v in qmax.items() if k != 'recorder'), qmax
+    # the recorder's backlog stays within its reader history (beyond it, samples would be lost)
+    assert qmax.get('recorder_backlog', 0) < READER_DEPTH, qmax
+    assert all(v <= NODE_QUEUE_LIMIT for k, v in qmax.items() if k != 'recorder_backlog'), qmax
     # the bag: every index exactly once on every topic, values equal to what the plant saw
     t1 = time.monotonic()
     data = bagio.read_bag(bag, topics=TOPICS)
+    # (a y(k) whose u(k) takes > resend_period_s is re-sent by the plant, and the STR answers the
+    # copy: those extra messages are in the bag as duplicates, each accounted for by a resend)
+    resends = plant.counters()['resends']
     for topic in TOPICS:
         s = data.series['/' + topic]
-        assert s.samples == samples and s.gaps == 0 and s.duplicates == 0, (topic, s.gaps, s.duplicates)
+        assert s.samples == samples and s.gaps == 0, (topic, s.gaps)
         np.testing.assert_array_equal(s.indices, np.arange(samples))
+        assert s.duplicates <= resends, (topic, s.duplicates, resends)
+    assert data.series['/plant/y'].duplicates == resends
+    result['resends'] = resends
     np.testing.assert_array_equal(data.series['/plant/y'].values, h['y'])
     np.testing.assert_array_equal(data.series['/plant/u'].values, h['u'])
     result['bag_read_s'] = round(time.monotonic() - t1, 2)

@@ -1,0 +1,46 @@
+"""Guarantee 8: isolation and hygiene of the suite itself.
+
+Every test runs in its own ROS domain on the loopback interface; a process killed by a test is
+reaped, and the FastDDS files it leaves in /dev/shm are found and removed (only files created
+during the test and used by no live process). The session fixture in ``conftest.py`` applies the
+same check to the whole suite and fails if anything is left behind.
+"""
+from __future__ import annotations
+
+import os
+import signal
+
+from .conftest import remove_shm, shm_files, stale_new_shm, start
+
+
+def test_each_test_has_its_own_domain_on_localhost(domain):
+    assert os.environ['ROS_DOMAIN_ID'] == str(domain)
+    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert 1 <= domain <= 101
+
+
+def test_domains_differ_between_tests(domain, request):
+    seen = request.config.cache_domains if hasattr(request.config, 'cache_domains') else set()
+    assert domain not in seen
+    seen.add(domain)
+    request.config.cache_domains = seen
+
+
+def test_sigkilled_participant_leftovers_are_found_and_removed(ros, procs, tmp_path):
+    before = shm_files()
+    p = start('dither_generator', None, log_path=tmp_path / 'dither.log')
+    procs.append(p)
+    node = ros.raw_node('probe')
+    assert ros.spin_until(lambda: 'dither' in node.get_node_names(), 60.0), 'dither did not start'
+    created = shm_files() - before
+    p.send_signal(signal.SIGKILL)
+    p.wait(10)
+    # what the killed process created and nobody uses any more is stale; our own live
+    # participant's files are not
+    assert ros.spin_until(lambda: bool(stale_new_shm(before)) or not created, 5.0)
+    stale = stale_new_shm(before)
+    if created:
+        assert stale, f'the killed participant left nothing detectable: created {sorted(created)}'
+    remove_shm(stale)
+    assert not stale_new_shm(before)
+    assert p.poll() is not None
