@@ -29,6 +29,8 @@ SHM_PREFIXES = ('fastdds', 'fastrtps', 'sem.fastdds', 'sem.fastrtps')
 #: Popen objects started by this suite (killed at the end of the session if still alive)
 SPAWNED: list[subprocess.Popen] = []
 _USED_DOMAINS: set[int] = set()
+#: the session's domain (set by test/conftest.py before this file is imported); tests use others
+SESSION_DOMAIN = int(os.environ.get('ROS_DOMAIN_ID', '0') or 0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -136,10 +138,11 @@ def _hygiene():
 def fresh_domain() -> int:
     """A ROS domain id not used yet by this session (1..101; FastDDS port range safe)."""
     rng = random.Random()
-    session = int(os.environ.get('ROS_DOMAIN_ID', '0'))
+    if len(_USED_DOMAINS) >= 90:          # sequential tests may reuse a domain once it is free
+        _USED_DOMAINS.clear()
     while True:
         d = rng.randint(1, 101)
-        if d != session and d not in _USED_DOMAINS:
+        if d != SESSION_DOMAIN and d not in _USED_DOMAINS:
             _USED_DOMAINS.add(d)
             return d
 

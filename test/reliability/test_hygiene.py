@@ -19,11 +19,12 @@ def test_each_test_has_its_own_domain_on_localhost(domain):
     assert 1 <= domain <= 101
 
 
-def test_domains_differ_between_tests(domain, request):
-    seen = request.config.cache_domains if hasattr(request.config, 'cache_domains') else set()
-    assert domain not in seen
-    seen.add(domain)
-    request.config.cache_domains = seen
+def test_domains_differ_between_tests_and_from_the_session(domain):
+    from .conftest import _USED_DOMAINS, SESSION_DOMAIN, fresh_domain
+
+    a, b = fresh_domain(), fresh_domain()
+    assert len({a, b, domain, SESSION_DOMAIN}) == 4
+    assert {a, b, domain} <= _USED_DOMAINS
 
 
 def test_sigkilled_participant_leftovers_are_found_and_removed(ros, procs, tmp_path):

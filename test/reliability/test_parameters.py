@@ -325,7 +325,7 @@ def test_parameter(kind, name, case, value, read_only, live, ctx, memory_guard):
         assert _fingerprint(node) == before
         if case in VALID_CASES or is_valid_choice:
             _startup_ok(ctx, kind, name, value, desc, live.tmp)
-        elif case != 'wrong_type' or True:
+        else:
             _startup_refused(ctx, kind, name, value, live.tmp)
         return
     if case in VALID_CASES or is_valid_choice:
