@@ -32,10 +32,12 @@ run_id             string     free text label stored in custom_data (≤ 200 pri
 """
 from __future__ import annotations
 
+import atexit
 import math
 import sys
 import threading
 import time
+import weakref
 
 import rclpy
 from rcl_interfaces.msg import (
@@ -59,6 +61,16 @@ READER_DEPTH = 10000
 _POLL_S = 0.005      # idle wait between rounds of taking messages
 _BUSY = 2000         # a round that moved at least this many messages starts the next at once
 _MAX_TAKE = 5000     # messages taken per topic per round
+
+
+def _close_at_exit(ref) -> None:
+    """A recorder its owner forgot to close still finishes its bag when the interpreter exits."""
+    node = ref()
+    if node is not None and not node._closed:
+        try:
+            node.close()
+        except Exception:  # noqa: BLE001 - nothing left to report to at exit
+            pass
 
 
 def _never_called(_msg):  # the internal reader node is in no executor
@@ -210,6 +222,7 @@ class BagRecorder(Node):
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f'{node_name}-bag-writer', daemon=True)
         self._thread.start()
+        atexit.register(_close_at_exit, weakref.ref(self))
         self.get_logger().info(f'recording {len(self._queues)} topics to {self.output} '
                                f'({p["storage"]}, split every {self._split_every_s:g} s)')
 
