@@ -115,16 +115,21 @@ def run_pingpong(round_trips: int, warmup: int = 200, timeout_s: float = 60.0,
 def run_pingpong_around(round_trips: int, middle) -> tuple[dict, object]:
     """Half the ping-pong round trips before ``middle()`` and half after, pooled: the baseline
     then sees the same load drift as the case it is compared with. Returns (pingpong, middle())."""
-    first = run_pingpong(max(round_trips // 2, 1), raw=True)
+    shm_before = _shm_files()
     try:
-        result = middle()
+        first = run_pingpong(max(round_trips // 2, 1), raw=True)
+        try:
+            result = middle()
+        finally:
+            second = run_pingpong(max(round_trips - round_trips // 2, 1), raw=True)
     finally:
-        second = run_pingpong(max(round_trips - round_trips // 2, 1), raw=True)
+        removed = clean_shm(shm_before)
     ns = np.concatenate([first.pop('_ns'), second.pop('_ns')])
     elapsed = first.pop('_elapsed_s') + second.pop('_elapsed_s')
     merged = {**first, **summarize(ns), 'round_trips': int(ns.size), 'round_trips_per_s': ns.size / elapsed,
               'round_trips_per_s_before_after': [first['round_trips_per_s'], second['round_trips_per_s']],
-              'note': 'half of the round trips before graph-isolator-str, half after (pooled)'}
+              'note': 'half of the round trips before graph-isolator-str, half after (pooled)',
+              'shm_files_removed': len(removed)}
     return merged, result
 
 
@@ -216,15 +221,30 @@ def _shm_in_use() -> set[str]:
     return used
 
 
+def _shm_base(name: str) -> str:
+    """The segment a Fast DDS companion file belongs to (``X_el`` → ``X``,
+    ``sem.X_mutex`` → ``X``)."""
+    if name.startswith('sem.'):
+        name = name[4:]
+    for suffix in ('_mutex', '_el'):
+        if name.endswith(suffix):
+            name = name[:-len(suffix)]
+    return name
+
+
 def clean_shm(before: set[str]) -> list[str]:
     """Remove the Fast DDS /dev/shm files that appeared since ``before`` and that no live process
-    uses (those the bench's own subprocesses left behind); return their names."""
+    uses — neither the file nor the segment it belongs to (lock and mutex companions of a live
+    segment stay); return their names."""
     new = _shm_files() - before
     if not new:
         return []
     used = _shm_in_use()
+    used_bases = {_shm_base(u) for u in used}
     removed = []
-    for name in sorted(new - used):
+    for name in sorted(new):
+        if name in used or _shm_base(name) in used_bases:
+            continue
         try:
             (_SHM / name).unlink()
             removed.append(name)
