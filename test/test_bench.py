@@ -9,8 +9,10 @@ from __future__ import annotations
 import importlib
 import json
 import math
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -275,3 +277,28 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
         assert key in m, key
     assert all(b['num_threads'] == 1 for b in m['blas_during_bench'])
     assert doc['settings']['quick'] is True
+
+
+@pytest.mark.skipif(not Path('/dev/shm').is_dir(), reason='no /dev/shm')
+def test_shm_cleanup_removes_only_unused_new_fastdds_files():
+    from anc_suite.bench_ros import _shm_files, clean_shm
+
+    tag = f'fastdds_anc_bench_test_{os.getpid()}'
+    before = _shm_files()
+    dead, live = Path(f'/dev/shm/{tag}_dead'), Path(f'/dev/shm/{tag}_live')
+    companions = [Path(f'/dev/shm/{tag}_dead_el'), Path(f'/dev/shm/{tag}_live_el')]
+    for p in (dead, live, *companions):
+        p.write_bytes(b'x')
+    old = Path(f'/dev/shm/{tag}_old')
+    try:
+        with open(live, 'rb'):                      # a live segment: it and its lock file stay
+            removed = clean_shm(before)
+        assert f'{tag}_dead' in removed and f'{tag}_dead_el' in removed
+        assert live.exists() and companions[1].exists()
+        assert not dead.exists() and not companions[0].exists()
+        old.write_bytes(b'x')                       # present in the snapshot: never touched
+        assert f'{tag}_old' not in clean_shm(_shm_files())
+        assert old.exists()
+    finally:
+        for p in (dead, live, old, *companions):
+            p.unlink(missing_ok=True)
