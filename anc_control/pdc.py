@@ -136,8 +136,8 @@ class PlantDisturbanceCanceler:
         Dithering scheme of the plant modelling (model input u; δ; δ with the c-copy removed).
     eta : float
         FxLMS learning rate η of eq. (15), in (0, ∞), units 1/(y·x̄) per sample; (0, 2) when
-        ``normalized``. It scales with the plant: 2.5e-7 isolator, 1e-7 magnetostrictive,
-        1e-6 duct (``docs/sweep``).
+        ``normalized``. It scales with the plant: 1.5e-7 isolator, 1e-7 magnetostrictive,
+        2e-6 duct (``docs/sweep``).
     dither_amplitude : float
         Amplitude ≥ 0 of the internal dither used when :meth:`step` is called without
         ``dither`` (U(±a) or N(0, a²), see ``dither_distribution``), actuation units.
@@ -212,7 +212,7 @@ class PlantDisturbanceCanceler:
     """
 
     def __init__(self, n: int = 11, m: int = 11, fir_length: int = 150, tuning: str = 'online',
-                 scheme: str = 'B', eta: float = 2.5e-7, dither_amplitude: float = 1.0,
+                 scheme: str = 'B', eta: float = 1.5e-7, dither_amplitude: float = 1.0,
                  seed: int | None = 0, u_min: float = -math.inf, u_max: float = math.inf,
                  delta: float = 1e4, forgetting: float = 1.0,
                  regressor: str = 'prewhitened', noise_model: str = 'notch',

@@ -51,21 +51,22 @@ pdc:
     tuning: online
     scheme: B
     model_source: internal
-    # Our choices, justified over 5 seeds in docs/sweep/README.md: FxLMS η = 2.5e-7 (≥ 1e-6
-    # diverges on some seeds); P(-1) = 1e4 I; the regression prewhitened by a fitted tone notch
+    # Our choices, justified over 8+5 seeds in docs/sweep/README.md: FxLMS η = 1.5e-7 (larger η
+    # converges faster but B/C diverged on 2 of 15 seeds at 2.5e-7, on 2-3 of 5 at 5e-7);
+    # P(-1) = 1e4 I (δ has no measurable effect); the regression prewhitened by a fitted tone notch
     # (the paper-literal equation-error regressor lets the AR part absorb the first-mode
     # disturbance, and schemes B/C then amplify by 18-29 dB). Offline tuning (Figure 2; used
     # when tuning = offline): normalised inverse-model LMS μ = 0.03, Δ = 5 samples, and the copy
-    # of Q enters the loop with gain 0.1 (loop_gain, an extension: the plain copy, 1.0,
+    # of Q enters the loop with gain 0.15 (loop_gain, an extension: the plain copy, 1.0,
     # diverges because the dither-only model misses the height of the resonance the
     # disturbance sits on). u limits = the actuator's.
-    eta: 2.5e-7
+    eta: 1.5e-7
     delta: 10000.0
     regressor: prewhitened
     mu_inverse: 0.03
     inverse_normalized: true
     modelling_delay: 5
-    loop_gain: 0.1
+    loop_gain: 0.15
     u_min: -100.0
     u_max: 100.0
 dither:

@@ -278,3 +278,20 @@ def test_simulate_runs_the_pdc_from_the_config():
     assert res.diagnostics['samples'] == 2000
     assert res.theta_final.shape == (22,)
     np.testing.assert_allclose(res.u_cmd, res.c + res.dither, atol=1e-12)
+
+
+def test_sweep_script_writes_json_and_markdown(tmp_path):
+    import importlib.util
+    import json
+    from pathlib import Path
+    path = Path(__file__).resolve().parent.parent / 'scripts' / 'sweep_pdc.py'
+    spec = importlib.util.spec_from_file_location('sweep_pdc', path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(['--seeds', '2', '--samples', '400', '--axes', 'regressor', '--workers', '1',
+                     '--out', str(tmp_path)]) == 0
+    data = json.loads((tmp_path / 'pdc_isolator.json').read_text())
+    assert len(data['runs']) == 2 * len(mod.REGRESSORS)
+    assert {s['value'] for s in data['summary']} == set(mod.REGRESSORS)
+    assert all(np.isfinite(r['attenuation_db']) for r in data['runs'])
+    assert '| online-B | prewhitened |' in (tmp_path / 'pdc_isolator.md').read_text()
