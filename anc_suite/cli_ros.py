@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import shutil
 import sys
 import time
@@ -21,6 +22,8 @@ __all__ = ['register', 'EXECUTABLES', 'parse_value', 'main_run', 'main_param']
 #: SPEC §4 executables (console scripts)
 EXECUTABLES = ('plant_simulator', 'system_identifier', 'str_controller', 'pdc_controller',
                'dither_generator', 'bag_recorder')
+
+_NUMBER = re.compile(r'[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+')
 
 _TYPE_NAMES = {1: 'bool', 2: 'integer', 3: 'double', 4: 'string', 5: 'byte[]', 6: 'bool[]',
                7: 'integer[]', 8: 'double[]', 9: 'string[]'}
@@ -107,11 +110,16 @@ def parse_value(text: str):
         if not value:
             raise ValueError(f'{text!r}: the type of an empty list is unknown')
         kinds = {type(v) for v in value}
+        value = [float(v) if isinstance(v, str) and _NUMBER.fullmatch(v.strip()) else v
+                 for v in value]
+        kinds = {type(v) for v in value}
         if kinds == {int, float}:
             return [float(v) for v in value]
         if len(kinds) != 1 or kinds.pop() not in (bool, int, float, str):
             raise ValueError(f'{text!r}: lists must be flat and of one type (bool, int, float, str)')
         return value
+    if isinstance(value, str) and _NUMBER.fullmatch(value.strip()):
+        return float(value)        # YAML 1.1 reads 1e-4 as text; a user means the number
     if isinstance(value, (bool, int, float, str)):
         return value
     return text   # dates, timestamps, …: keep the text as typed

@@ -26,12 +26,13 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
 
-__all__ = ['ros_context', 'console', 'ros_context_fixture', 'console_fixture', 'Console',
+__all__ = ['unique_namespace', 'ros_context', 'console', 'ros_context_fixture', 'console_fixture', 'Console',
            'ConsoleProcess', 'isolate_environment', 'find_executable', 'wait_for', 'shm_files',
            'cleanup_shm', 'SampleCollector']
 
@@ -43,6 +44,16 @@ def isolate_environment(environ=os.environ) -> int:
     environ.setdefault('ROS_DOMAIN_ID', str(random.Random().randint(1, 101)))
     environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     return int(environ['ROS_DOMAIN_ID'])
+
+
+_NS_COUNTER = [0]
+
+
+def unique_namespace(prefix: str = 'anc_t') -> str:
+    """A namespace no other test (or test session sharing the DDS domain) uses: relative topic
+    and node names under it cannot collide with anyone else's."""
+    _NS_COUNTER[0] += 1
+    return f'/{prefix}{os.getpid()}_{_NS_COUNTER[0]}_{random.Random().randrange(16**6):06x}'
 
 
 def wait_for(predicate, timeout: float, interval: float = 0.02, spin=None) -> bool:
@@ -214,6 +225,38 @@ class Console:
         self.env['PYTHONUNBUFFERED'] = '1'
         self.procs: list[ConsoleProcess] = []
         self._shm_before = shm_files()
+        #: every node started through :meth:`ros_args` lives under this namespace
+        self.namespace = unique_namespace()
+
+    def ros_args(self, *params: str, params_file=None) -> list[str]:
+        """``--ros-args`` putting the node under :attr:`namespace`, with ``--params-file`` and
+        ``-p name:=value`` for each of ``params``."""
+        args = ['--ros-args', '-r', f'__ns:={self.namespace}']
+        if params_file is not None:
+            args += ['--params-file', str(params_file)]
+        for p in params:
+            args += ['-p', p]
+        return args
+
+    def params_file(self, experiment) -> str:
+        """A copy of an experiment's parameter file whose sections (``plant:`` …) match the
+        nodes in any namespace (``/**/plant:``), for use with :meth:`ros_args`."""
+        import yaml
+
+        from anc_control.experiment import config_dir
+
+        src = Path(experiment)
+        if not src.is_file():
+            src = config_dir() / f'{experiment}.yaml'
+        doc = yaml.safe_load(src.read_text(encoding='utf-8'))
+        out = {(k if str(k).startswith('/') else f'/**/{k}'): v for k, v in doc.items()}
+        dst = self.log_dir / f'params-{src.stem}.yaml'
+        dst.write_text(yaml.safe_dump(out, sort_keys=False), encoding='utf-8')
+        return str(dst)
+
+    def node(self, name: str) -> str:
+        """Fully qualified name of node ``name`` under :attr:`namespace` (for ``anc param``)."""
+        return f'{self.namespace}/{name}'
 
     def start(self, name: str, *args, env=None) -> ConsoleProcess:
         e = dict(self.env)
@@ -277,6 +320,7 @@ class SampleCollector:
 
             def cb(raw):
                 k0, values = decode_raw(raw)
+                # (runs under self._lock when spun by the background thread)
                 for i, v in enumerate(values.tolist()):
                     if k0 + i in store:
                         self.duplicates[topic] += 1
@@ -286,42 +330,82 @@ class SampleCollector:
 
         self._subs = [self.node.create_subscription(Float64MultiArray, t, make(t), sample_qos(),
                                                     raw=True) for t in topics]
+        self._lock = threading.RLock()
+        self._thread = None
+        self._stop = False
+
+    def start(self) -> SampleCollector:
+        """Spin in a background thread (so nothing is lost while the test blocks, e.g. on a
+        subprocess); :meth:`close` stops it."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._loop, name='collector', daemon=True)
+            self._thread.start()
+        return self
+
+    def _loop(self) -> None:
+        while not self._stop:
+            try:
+                with self._lock:
+                    self.executor.spin_once(timeout_sec=0.01)
+            except Exception:          # context shut down under us
+                return
+
+    def _spin_once(self, timeout: float) -> None:
+        if self._thread is not None:
+            time.sleep(timeout)
+        else:
+            self.executor.spin_once(timeout_sec=timeout)
 
     def spin(self, seconds: float = 0.05) -> None:
         end = time.monotonic() + seconds
         while True:
-            self.executor.spin_once(timeout_sec=max(0.0, min(0.02, end - time.monotonic())))
+            self._spin_once(max(0.0, min(0.02, end - time.monotonic())))
             if time.monotonic() >= end:
                 return
 
     def spin_until(self, predicate, timeout: float) -> bool:
-        """Spin until ``predicate()`` or ``timeout`` s; returns whether it became true."""
+        """Spin (or, with :meth:`start`, wait) until ``predicate()`` or ``timeout`` s."""
         end = time.monotonic() + timeout
-        while not predicate():
+        while True:
+            with self._lock:
+                if predicate():
+                    return True
             if time.monotonic() >= end:
                 return False
-            self.executor.spin_once(timeout_sec=0.02)
-        return True
+            self._spin_once(0.02)
 
     def count(self, topic: str) -> int:
-        return len(self.data[topic])
+        with self._lock:
+            return len(self.data[topic])
 
     def last_index(self, topic: str) -> int:
-        d = self.data[topic]
-        return max(d) if d else -1
+        with self._lock:
+            d = self.data[topic]
+            return max(d) if d else -1
+
 
     def array(self, topic: str, n: int | None = None):
         """Values of indices 0 … n−1 (NaN where missing)."""
         import numpy as np
 
-        d = self.data[topic]
-        n = (max(d) + 1 if d else 0) if n is None else n
+        with self._lock:
+            items = list(self.data[topic].items())
+        n = (max(k for k, _ in items) + 1 if items else 0) if n is None else n
         out = np.full(n, np.nan)
-        for k, v in d.items():
+        for k, v in items:
             if k < n:
                 out[k] = v
         return out
 
     def close(self) -> None:
+        self._stop = True
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
         self.executor.shutdown()
         self.node.destroy_node()
+
+    def matched(self, topics=None) -> bool:
+        """True when the subscriptions of ``topics`` (default: all) have a matched publisher."""
+        with self._lock:
+            return all(s.get_publisher_count() > 0 for t, s in zip(self.data, self._subs, strict=True)
+                       if topics is None or t in topics)

@@ -7,7 +7,10 @@ import pytest
 
 from anc_control.simulate import simulate
 from anc_suite.graph import NodeGraph
-from anc_suite.testing import ros_context_fixture  # noqa: F401  (the ros_context fixture)
+from anc_suite.testing import (
+    ros_context_fixture,  # noqa: F401  (the ros_context fixture)
+    unique_namespace,
+)
 
 pytestmark = pytest.mark.ros
 
@@ -25,7 +28,8 @@ def _maxdiff(a, b):
 
 def test_str_lockstep_reproduces_simulate(ros_context):
     n = 2000
-    with NodeGraph('isolator', controller='str', samples=n, context=ros_context) as graph:
+    with NodeGraph('isolator', controller='str', samples=n, context=ros_context,
+                   namespace=unique_namespace()) as graph:
         res = graph.run()
     ref = _sim('str', n)
     assert _maxdiff(res.y, ref.y) <= 1e-12
@@ -42,7 +46,7 @@ def test_pdc_online_b_lockstep_reproduces_simulate(ros_context):
     n = 1500
     over = {'pdc': {'tuning': 'online', 'scheme': 'B'}}
     with NodeGraph('isolator', controller='pdc', samples=n, overrides=over,
-                   context=ros_context) as graph:
+                   context=ros_context, namespace=unique_namespace()) as graph:
         assert 'dither' in graph.nodes          # δ comes from the dither node over dither/delta
         res = graph.run()
     ref = _sim('pdc', n, over)
@@ -57,7 +61,7 @@ def test_pdc_online_b_lockstep_reproduces_simulate(ros_context):
 def test_split_form_str_equals_direct_form(ros_context):
     n = 1500
     with NodeGraph('isolator', controller='str', samples=n, split=True,
-                   context=ros_context) as graph:
+                   context=ros_context, namespace=unique_namespace()) as graph:
         assert graph['str'].model_source == 'topic'
         res = graph.run()
     ref = _sim('str', n)
@@ -69,7 +73,8 @@ def test_split_form_str_equals_direct_form(ros_context):
 
 def test_str_attenuates_as_core_predicts(ros_context):
     n = 2000
-    with NodeGraph('isolator', controller='str', samples=n, context=ros_context) as graph:
+    with NodeGraph('isolator', controller='str', samples=n, context=ros_context,
+                   namespace=unique_namespace()) as graph:
         res = graph.run()
     ref = simulate({'experiment': 'isolator', 'controller': 'str', 'samples': n})
     att = res.attenuation_db()
@@ -81,7 +86,7 @@ def test_live_change_takes_effect_at_requested_sample(ros_context):
     n, k_change = 1200, 600
     over = {'pdc': {'scheme': 'B'}}
     with NodeGraph('isolator', controller='pdc', samples=n, overrides=over,
-                   context=ros_context) as graph:
+                   context=ros_context, namespace=unique_namespace()) as graph:
         graph.set_parameters('pdc', {'scheme': 'C', 'eta': 2e-4}, at_sample=k_change)
         res = graph.run()
         assert graph['pdc'].get_parameter('scheme').value == 'C'
@@ -123,7 +128,8 @@ def test_invalid_values_refused_with_reason_and_no_change(ros_context, name, val
 
 def test_order_change_resizes_estimator_at_boundary(ros_context):
     n = 800
-    with NodeGraph('isolator', controller='str', samples=n, context=ros_context) as graph:
+    with NodeGraph('isolator', controller='str', samples=n, context=ros_context,
+                   namespace=unique_namespace()) as graph:
         graph.set_parameters('str', {'n': 4, 'm': 6}, at_sample=400)
         res = graph.run()
         assert graph['str'].core.theta.size == 10
@@ -135,7 +141,7 @@ def test_live_swap_pdc_to_str_at_boundary_improves_attenuation(ros_context):
     n, k_swap = 3000, 1000
     over = {'plant': {'actuation_topic': 'pdc/u'}}
     with NodeGraph('isolator', controller='both', samples=n, overrides=over,
-                   context=ros_context) as graph:
+                   context=ros_context, namespace=unique_namespace()) as graph:
         graph.set_parameters('plant', {'actuation_topic': 'str/u'}, at_sample=k_swap)
         res = graph.run()
     # no lost or duplicated sample: every index driven exactly once, by PDC then by STR
@@ -156,7 +162,7 @@ def test_node_that_stops_driving_times_out_and_restart_reengages(ros_context):
     n = 400
     over = {'plant': {'actuation_timeout_s': 0.05, 'resend_period_s': 0.01}}
     with NodeGraph('isolator', controller='str', samples=n, overrides=over,
-                   context=ros_context) as graph:
+                   context=ros_context, namespace=unique_namespace()) as graph:
         state = {}
 
         def kill_at(k):
@@ -167,7 +173,8 @@ def test_node_that_stops_driving_times_out_and_restart_reengages(ros_context):
                 node.destroy_node()
             if k == 110 and 'restarted' not in state:
                 state['restarted'] = True
-                new = StrController(context=ros_context, parameter_overrides=[])
+                new = StrController(context=ros_context, parameter_overrides=[],
+                                    namespace=graph.plant.get_namespace())
                 graph.nodes['str'] = new
                 graph.executor.add_node(new)
 
@@ -185,7 +192,7 @@ def test_realtime_plant_counts_late_ticks(ros_context):
     n = 3000
     over = {'plant': {'mode': 'realtime'}, 'str': {'n': 1, 'm': 31}}
     with NodeGraph('magnetostrictive', controller='str', samples=n, overrides=over,
-                   context=ros_context) as graph:
+                   context=ros_context, namespace=unique_namespace()) as graph:
         res = graph.run(timeout_s=30.0)
         c = res.counters['plant']
     assert c['ticks'] == n
@@ -245,3 +252,46 @@ def test_every_parameter_has_a_descriptor(ros_context):
                 assert node.describe_parameter('fir_length').integer_range[0].from_value == 1
         finally:
             node.destroy_node()
+
+
+def test_consumer_ordering_gaps_duplicates_and_losses(ros_context):
+    """Feed a (non-driving) STR raw frames directly: in-order processing, duplicates dropped,
+    lost samples skipped as gaps, and no stall when an applied-u message and a y are lost."""
+    from rclpy.serialization import serialize_message
+
+    import anc_msgs_py
+    from anc_suite.nodes.str_controller import StrController
+
+    node = StrController(context=ros_context)
+    try:
+        def y(k):
+            node._on_y(serialize_message(anc_msgs_py.encode(k, [0.1 * (k + 1)])))
+
+        def u(k):
+            node._on_ua(serialize_message(anc_msgs_py.encode(k, [0.0])))
+
+        y(0)
+        assert node.processed == 1 and node.k_next == 1
+        y(1)                                   # waits for u_applied(0)
+        assert node.processed == 1
+        u(0)
+        assert node.processed == 2
+        y(1)                                   # a re-sent y: dropped
+        assert node.input_counters()['duplicates'] == 1 and node.processed == 2
+        # u_applied(1) and y(2) lost; y(3), y(4) arrive: sample 2 is a gap, 3 and 4 processed
+        u(2)
+        y(3)
+        u(3)
+        y(4)
+        c = node.input_counters()
+        assert node.processed == 4 and node.k_next == 5, c
+        assert c['gaps'] == 1
+        # y(5) arrives but u_applied(4) is lost; y(6) arrives: 5 goes on without it
+        y(5)
+        assert node.processed == 4
+        y(6)
+        assert node.processed == 5 and node.input_counters()['u_prev_missing'] >= 1
+        u(5)
+        assert node.processed == 6
+    finally:
+        node.destroy_node()

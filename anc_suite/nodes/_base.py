@@ -29,6 +29,7 @@ from __future__ import annotations
 import copy
 import inspect
 import math
+import os
 import re
 import signal
 import struct
@@ -136,6 +137,12 @@ class ScalarPublisher:
 
     def subscription_count(self) -> int:
         return self.pub.get_subscription_count()
+
+    def wait_acked(self, timeout_s: float) -> bool:
+        """Block until every reliable subscriber acknowledged what was published (bounded)."""
+        from rclpy.duration import Duration
+
+        return self.pub.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9)))
 
 
 # --------------------------------------------------------------------------------------------
@@ -368,7 +375,14 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
     from rclpy.experimental import EventsExecutor
 
     args = sys.argv if argv is None else list(argv)
-    rclpy.init(args=args)
+    # SIGINT/SIGTERM end the loop between callbacks (rclpy's own handler would shut the context
+    # down under a running callback); an external shutdown still ends it too.
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+    previous = {sig: signal.signal(sig, lambda *_: stop.append(True))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
     node = None
     executor = None
     status = 0
@@ -378,16 +392,21 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
         except (ValueError, TypeError) as exc:
             print(f'{name}: {exc}', file=sys.stderr)
             return 1
-        executor = EventsExecutor()
+        if os.environ.get('ANC_EXECUTOR', 'events') == 'single':
+            from rclpy.executors import SingleThreadedExecutor
+            executor = SingleThreadedExecutor()
+        else:
+            executor = EventsExecutor()
         executor.add_node(node)
-        # SIGTERM → the same clean path as SIGINT
-        signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
         grace_until = None
-        while rclpy.ok():
+        while rclpy.ok() and not stop:
             executor.spin_once(timeout_sec=0.1)
             if getattr(node, 'finished', False):
                 if grace_until is None:
-                    grace_until = time.monotonic() + float(getattr(node, 'exit_grace_s', 0.5))
+                    flush = getattr(node, 'flush', None)
+                    if flush is not None:
+                        flush(5.0)       # every subscriber has the last samples (bounded)
+                    grace_until = time.monotonic() + float(getattr(node, 'exit_grace_s', 0.2))
                 elif time.monotonic() > grace_until:
                     break
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -408,6 +427,8 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return status
 
 
@@ -513,8 +534,8 @@ class SampleConsumer(SampleNode):
                     del ybuf[j]
                     self._cnt['late'] += 1
                 continue
-            if k > 0 and (k - 1) not in uabuf and (k + 1) not in ybuf:
-                return                    # u_applied(k−1) still in flight
+            if k > 0 and (k - 1) not in uabuf and len(ybuf) == 1:
+                return                    # u_applied(k−1) still in flight (no later y yet)
             if not self.extra_ready(k):
                 if self._blocked_k != k:
                     self._blocked_k = k

@@ -171,6 +171,14 @@ class PlantSimulator(SampleNode):
                         'driver': np.zeros(n, dtype=np.int8)}
         self._hn = n
 
+    def flush(self, timeout_s: float = 5.0) -> bool:
+        """Wait (bounded) until every subscriber acknowledged the samples published so far."""
+        end = time.monotonic() + timeout_s
+        ok = True
+        for pub in (self._pub_u, self._pub_y, self._pub_d):
+            ok = pub.wait_acked(max(0.0, end - time.monotonic())) and ok
+        return ok
+
     def on_done(self, callback) -> None:
         """Call ``callback()`` once the plant has run ``max_samples``."""
         self._done_callbacks.append(callback)
@@ -339,7 +347,7 @@ class PlantSimulator(SampleNode):
             return
         if now - self._t_sent >= self.timeout_s:
             self._n['timeouts'] += 1
-            self.get_logger().warn(
+            self.get_logger().warning(
                 f'no u({self.k}) on {self.actuation_topic} within {self.timeout_s:g} s: applying u = 0 '
                 f'({self._n["timeouts"]} timeouts so far)', throttle_duration_sec=2.0)
             self._timed_out.add(self.k)
@@ -366,7 +374,7 @@ class PlantSimulator(SampleNode):
         if j < 0 or now - t_rx > self.timeout_s:
             if j >= 0:
                 n['timeouts'] += 1
-                self.get_logger().warn(f'no u on {topic} for {self.timeout_s:g} s: applying u = 0',
+                self.get_logger().warning(f'no u on {topic} for {self.timeout_s:g} s: applying u = 0',
                                        throttle_duration_sec=2.0)
             n['held'] += 1
             u, src = 0.0, None
