@@ -193,6 +193,12 @@ _KINDS = {'double[]': Parameter.Type.DOUBLE_ARRAY, 'string[]': Parameter.Type.ST
           'bool': Parameter.Type.BOOL}
 
 
+def _type_name(s: Spec) -> str:
+    if s.kind:
+        return s.kind
+    return {bool: 'bool', int: 'integer', float: 'double', str: 'string'}.get(type(s.default), '?')
+
+
 def core_defaults(cls) -> dict:
     """Keyword defaults of a core class's constructor (the node's defaults follow the core)."""
     sig = inspect.signature(cls.__init__)
@@ -237,18 +243,31 @@ class SampleNode(Node):
 
     # -- declaration --------------------------------------------------------------------------
     def _declare(self, specs: list[Spec]) -> None:
+        from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
         for s in specs:
-            over = self._parameter_overrides.get(s.name)
-            if over is not None and isinstance(s.default, float) and over.type_ == Parameter.Type.INTEGER:
-                self._parameter_overrides[s.name] = Parameter(s.name, value=float(over.value))
-            if s.default is None or (isinstance(s.default, list) and not s.default):
-                # no value to declare with: only when given (an unset parameter would make
-                # the standard get_parameters service fail for every list/dump request)
-                if over is None and s.name not in self._parameter_overrides:
-                    continue
-                self.declare_parameter(s.name, _KINDS[s.kind], s.descriptor())
-            else:
-                self.declare_parameter(s.name, s.default, s.descriptor())
+            try:
+                self._declare_one(s)
+            except InvalidParameterValueException as exc:
+                raise ValueError(f'parameter {s.name}: {exc}') from None
+            except InvalidParameterTypeException as exc:
+                raise ValueError(f'parameter {s.name} must be of type {_type_name(s)}: {exc}') from None
+
+    def _declare_one(self, s: Spec) -> None:
+        over = self._parameter_overrides.get(s.name)
+        if over is not None and isinstance(s.default, float) and over.type_ == Parameter.Type.INTEGER:
+            self._parameter_overrides[s.name] = Parameter(s.name, value=float(over.value))
+        if (over is not None and s.kind == 'double[]'
+                and over.type_ == Parameter.Type.INTEGER_ARRAY):
+            self._parameter_overrides[s.name] = Parameter(s.name, value=[float(v) for v in over.value])
+        if s.default is None or (isinstance(s.default, list) and not s.default):
+            # no value to declare with: only when given (an unset parameter would make the
+            # standard get_parameters service fail for every list/dump request)
+            if over is None:
+                return
+            self.declare_parameter(s.name, _KINDS[s.kind], s.descriptor())
+        else:
+            self.declare_parameter(s.name, s.default, s.descriptor())
 
     def param(self, name: str):
         """Current value of a declared parameter (None when declared without a value)."""
