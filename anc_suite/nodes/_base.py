@@ -122,18 +122,29 @@ def _parse_head(buf) -> tuple[int, int, int]:
 class ScalarPublisher:
     """Publishes one-sample frames re-using one message (no per-sample allocation)."""
 
-    __slots__ = ('pub', 'msg', '_dim', '_data')
+    __slots__ = ('pub', 'msg', '_dim', '_data', 'active')
 
     def __init__(self, node: Node, topic: str, qos=None):
         self.pub = node.create_publisher(Float64MultiArray, topic, qos or sample_qos())
         self.msg = encode(0, [0.0])
         self._dim = self.msg.layout.dim[0]
         self._data = self.msg.data
+        #: for :meth:`publish_if_heard`: whether anyone subscribes (see :meth:`refresh`)
+        self.active = True
 
     def publish(self, k: int, value: float) -> None:
         self._dim.label = f'k0={k}'
         self._data[0] = value
         self.pub.publish(self.msg)
+
+    def publish_if_heard(self, k: int, value: float) -> None:
+        """Publish unless nobody subscribed at the last :meth:`refresh` (for streams outside
+        the control loop, e.g. plant/d: saves the cost of a message nobody takes)."""
+        if self.active:
+            self.publish(k, value)
+
+    def refresh(self) -> None:
+        self.active = self.pub.get_subscription_count() > 0
 
     def subscription_count(self) -> int:
         return self.pub.get_subscription_count()
@@ -572,6 +583,7 @@ class SampleConsumer(SampleNode):
         return
 
     def _watchdog(self) -> None:
+        self.refresh_publishers()
         k = self.k_next
         if k is None or self._blocked_k != k or k not in self._ybuf:
             return
@@ -582,6 +594,9 @@ class SampleConsumer(SampleNode):
             self._try()
 
     # -- hooks ----------------------------------------------------------------------------------
+    def refresh_publishers(self) -> None:
+        """Called by the watchdog timer (~20 Hz): refresh cached subscriber counts."""
+
     def extra_ready(self, k: int) -> bool:
         return True
 

@@ -173,7 +173,7 @@ class SystemIdentifier(SampleConsumer):
         if self.scheme == 'C' and (k - 1) not in self._cbuf:
             self._cbuf[k - 1] = 0.0
             self.extra['c_missing'] += 1
-        self.get_logger().warn(f'scheme {self.scheme}: input for k={k - 1} missing after '
+        self.get_logger().warning(f'scheme {self.scheme}: input for k={k - 1} missing after '
                                f'{self.input_timeout_s:g} s: using 0', throttle_duration_sec=5.0)
 
     def process(self, k: int, y: float, u_prev) -> None:
@@ -191,7 +191,7 @@ class SystemIdentifier(SampleConsumer):
                 core.update(y - yc, w)
             else:
                 core.update(y, w)
-        if k % self.publish_every == 0:
+        if k % self.publish_every == 0 and self._pub.get_subscription_count():
             self._mdim.label = f'k0={k}'
             self._mdata[:] = core.estimator.theta
             self._pub.publish(self._msg)

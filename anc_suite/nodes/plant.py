@@ -239,6 +239,7 @@ class PlantSimulator(SampleNode):
         self._yk = self.plant.reset(int(self.param('seed')))
         self.k = 0
         self._t_start = time.monotonic()
+        self._pub_d.refresh()
         if self.mode == 'realtime':
             self._timer.cancel()
             self._tick_timer = self.create_timer(self.dt, self._tick)
@@ -258,7 +259,7 @@ class PlantSimulator(SampleNode):
             h['y'][k] = yk
             h['d'][k] = self.plant.d
         self._pub_y.publish(k, yk)
-        self._pub_d.publish(k, self.plant.d)
+        self._pub_d.publish_if_heard(k, self.plant.d)
         self._t_sent = self._t_resent = time.monotonic()
 
     # -- lockstep -------------------------------------------------------------------------------
@@ -338,6 +339,7 @@ class PlantSimulator(SampleNode):
             cb()
 
     def _watchdog(self) -> None:
+        self._pub_d.refresh()
         now = time.monotonic()
         if not self.started:
             if self.gate_open() or now - self._t_created >= float(self.param('start_delay_s')):
@@ -369,6 +371,8 @@ class PlantSimulator(SampleNode):
         now = time.monotonic()
         n = self._n
         n['ticks'] += 1
+        if not n['ticks'] & 1023:
+            self._pub_d.refresh()
         topic = self.actuation_topic
         j, u, t_rx = self._latest[topic]
         if j < 0 or now - t_rx > self.timeout_s:
