@@ -88,6 +88,16 @@ def soak(ros, tmp_path, samples: int, name: str) -> dict:
               'rss_after_warmup_mb': round(rss_warm or rss_start, 1), 'rss_end_mb': round(rss_end, 1),
               'rss_growth_mb': round(rss_end - (rss_warm or rss_start), 1), 'max_queues': qmax,
               'timeouts': plant.counters()['timeouts'], 'segments': rec.stats()['segments']}
+    # the bag, read back (the figures are reported before anything is asserted)
+    t1 = time.monotonic()
+    data = bagio.read_bag(bag, topics=TOPICS)
+    result['bag_read_s'] = round(time.monotonic() - t1, 2)
+    resends = plant.counters()['resends']
+    result['resends'] = resends
+    result['bag_duplicates'] = {t: data.series['/' + t].duplicates for t in TOPICS}
+    dup_k = _duplicated_indices(data.series['/plant/y'], bag)
+    result['plant_y_duplicated_indices'] = dup_k[:20]
+    _report(name, result)
     # no NaN, no timeout, every sample processed once
     assert np.isfinite(h['y']).all() and np.isfinite(h['u']).all()
     c = g['ctrl'].counters()
@@ -98,24 +108,36 @@ def soak(ros, tmp_path, samples: int, name: str) -> dict:
     # the recorder's backlog stays within its reader history (beyond it, samples would be lost)
     assert qmax.get('recorder_backlog', 0) < READER_DEPTH, qmax
     assert all(v <= NODE_QUEUE_LIMIT for k, v in qmax.items() if k != 'recorder_backlog'), qmax
-    # the bag: every index exactly once on every topic, values equal to what the plant saw
-    t1 = time.monotonic()
-    data = bagio.read_bag(bag, topics=TOPICS)
-    # (a y(k) whose u(k) takes > resend_period_s is re-sent by the plant, and the STR answers the
-    # copy: those extra messages are in the bag as duplicates, each accounted for by a resend)
-    resends = plant.counters()['resends']
+    # the bag: every index 0…N−1 on every topic, values equal to what the plant saw. A y(k) whose
+    # u(k) takes > resend_period_s is re-sent by the plant (and the STR answers the copy): those
+    # extra messages are the only duplicates allowed, each accounted for by a counted resend
     for topic in TOPICS:
         s = data.series['/' + topic]
         assert s.samples == samples and s.gaps == 0, (topic, s.gaps)
         np.testing.assert_array_equal(s.indices, np.arange(samples))
-        assert s.duplicates <= resends, (topic, s.duplicates, resends)
-    assert data.series['/plant/y'].duplicates == resends
-    result['resends'] = resends
+        assert s.duplicates <= resends, (topic, s.duplicates, resends, result)
+    assert data.series['/plant/y'].duplicates == resends, result
     np.testing.assert_array_equal(data.series['/plant/y'].values, h['y'])
     np.testing.assert_array_equal(data.series['/plant/u'].values, h['u'])
-    result['bag_read_s'] = round(time.monotonic() - t1, 2)
-    _report(name, result)
     return result
+
+
+def _duplicated_indices(series, bag) -> list:
+    """Indices carried by more than one /plant/y message (re-read only when there are any)."""
+    if not series.duplicates:
+        return []
+    from collections import Counter
+
+    from rosbags.highlevel import AnyReader
+
+    import anc_msgs_py
+
+    counts = Counter()
+    with AnyReader([bag], default_typestore=bagio._typestore()) as r:
+        conns = [c for c in r.connections if c.topic == '/plant/y']
+        for c, _t, raw in r.messages(connections=conns):
+            counts[anc_msgs_py.decode(r.deserialize(raw, c.msgtype))[0]] += 1
+    return sorted([k, n] for k, n in counts.items() if n > 1)
 
 
 def test_soak_quick(ros, tmp_path):
