@@ -344,8 +344,10 @@ class PlantDisturbanceCanceler:
 
     @property
     def weights(self) -> np.ndarray:
-        """The FIR controller weights in the loop (c = weights·[x(k)…x(k−ℓ+1)])."""
-        return (-self.q if self._p['tuning'] == 'offline' else self.g).copy()
+        """The FIR controller weights in the loop, c = weights·[x(k)…x(k−ℓ+1)] (offline: −κ·Q)."""
+        if self._p['tuning'] == 'offline':
+            return -self._p['loop_gain'] * self.q
+        return self.g.copy()
 
     def diagnostics(self) -> dict:
         """Counters: ``samples``, ``bad_samples`` (non-finite y), ``saturated`` (u clipped),

@@ -295,3 +295,24 @@ def test_sweep_script_writes_json_and_markdown(tmp_path):
     assert {s['value'] for s in data['summary']} == set(mod.REGRESSORS)
     assert all(np.isfinite(r['attenuation_db']) for r in data['runs'])
     assert '| online-B | prewhitened |' in (tmp_path / 'pdc_isolator.md').read_text()
+
+
+def test_reset_gives_the_same_run_as_a_fresh_controller():
+    def drive(pdc):
+        plant = ArxPlant([0.6], [1.0, 0.3], tone=1.0, noise=0.01, seed=3)
+        return _loop(pdc, plant, 400, Dither(0.5, seed=6))
+    pdc = PlantDisturbanceCanceler(n=2, m=3, fir_length=16, scheme='C', seed=2)
+    first = drive(pdc)
+    pdc.reset()
+    assert pdc.diagnostics()['samples'] == 0 and not pdc.theta.any() and not pdc.weights.any()
+    np.testing.assert_array_equal(drive(pdc), first)
+
+
+def test_switching_offline_to_online_starts_fxlms_from_the_offline_controller():
+    pdc = PlantDisturbanceCanceler(n=1, m=2, fir_length=20, tuning='offline', scheme='C',
+                                   loop_gain=0.5)
+    _loop(pdc, ArxPlant([0.5], [1.0, 0.5], tone=0.5), 1500, Dither(0.5, seed=1))
+    offline_weights = pdc.weights
+    assert np.any(offline_weights)
+    pdc.configure(tuning='online')
+    np.testing.assert_allclose(pdc.weights, offline_weights)
