@@ -58,6 +58,41 @@ def test_pdc_online_b_lockstep_reproduces_simulate(ros_context):
     assert res.counters['pdc']['dither_missing'] == 0
 
 
+@pytest.mark.parametrize('experiment, controller, section, n', [
+    ('isolator', 'pdc', {'tuning': 'offline', 'scheme': 'C'}, 600),
+    ('isolator', 'pdc', {'tuning': 'online', 'scheme': 'A'}, 600),
+    ('isolator', 'pdc', {'tuning': 'online', 'scheme': 'C'}, 600),
+    ('magnetostrictive', 'pdc', {}, 1300),      # adapt_after = 1000 in the file
+    ('magnetostrictive', 'str', {}, 1300),
+])
+def test_every_architecture_reproduces_simulate(ros_context, experiment, controller, section, n):
+    """Every parameter of the file reaches the node (none silently ignored): same samples."""
+    over = {controller: section} if section else {}
+    with NodeGraph(experiment, controller=controller, samples=n, overrides=over,
+                   context=ros_context, namespace=unique_namespace()) as graph:
+        res = graph.run()
+    cfg = {'experiment': experiment, 'controller': controller, 'samples': n, **over}
+    ref = simulate(cfg, with_reference=False)
+    assert _maxdiff(res.y, ref.y) <= 1e-12
+    assert _maxdiff(res.u, ref.u) <= 1e-12
+    assert _maxdiff(res.dither, ref.dither) <= 1e-12
+
+
+def test_pdc_with_identifier_model_equals_own_model(ros_context):
+    """PDC model_source: topic — the identifier (scheme B, the PDC's delta, equation-error
+    regression) supplies the plant model; the run equals the PDC with its own model."""
+    n = 1200
+    pdc = {'scheme': 'B', 'regressor': 'equation_error'}
+    over = {'pdc': {**pdc, 'model_source': 'topic'}, 'identifier': {'scheme': 'B', 'delta': 1e4}}
+    with NodeGraph('isolator', controller='pdc', samples=n, identifier=True, overrides=over,
+                   context=ros_context, namespace=unique_namespace()) as graph:
+        res = graph.run()
+    ref = _sim('pdc', n, {'pdc': pdc})
+    assert _maxdiff(res.u, ref.u) <= 1e-12
+    assert _maxdiff(res.y, ref.y) <= 1e-12
+    assert res.counters['pdc']['models'] == n and res.counters['pdc']['model_timeouts'] == 0
+
+
 def test_split_form_str_equals_direct_form(ros_context):
     n = 1500
     with NodeGraph('isolator', controller='str', samples=n, split=True,

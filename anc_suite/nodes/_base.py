@@ -54,8 +54,8 @@ from std_msgs.msg import Float64MultiArray
 import anc_msgs_py
 from anc_msgs_py import MSG_TYPE, TOPICS, encode, sample_qos  # noqa: F401  (re-exported)
 
-__all__ = ['Spec', 'SampleNode', 'ScalarPublisher', 'decode_raw', 'decode_raw_scalar', 'run_node',
-           'core_defaults', 'Float64MultiArray', 'TOPICS']
+__all__ = ['Spec', 'SampleNode', 'complete_specs', 'ScalarPublisher', 'decode_raw',
+           'decode_raw_scalar', 'run_node', 'core_defaults', 'Float64MultiArray', 'TOPICS']
 
 _U32 = struct.Struct('<I')
 _F64 = struct.Struct('<d')
@@ -217,6 +217,22 @@ def core_defaults(cls) -> dict:
             if k != 'self' and p.default is not inspect.Parameter.empty}
 
 
+def complete_specs(specs: list[Spec], cls, skip=()) -> list[Spec]:
+    """``specs`` plus a generic :class:`Spec` for every keyword of the core class ``cls`` that
+    the list does not cover (so a parameter the core gains is a node parameter at once, and a
+    parameter file that sets it is never silently ignored). Keywords whose default is None are
+    left to the list (their ROS type is unknown)."""
+    have = {s.name for s in specs}
+    extra = []
+    for name, default in core_defaults(cls).items():
+        if name in have or name in skip or default is None:
+            continue
+        if isinstance(default, float) or isinstance(default, (bool, int, str)):
+            extra.append(Spec(name, default, f'{cls.__name__} parameter {name!r} (see the core '
+                              f'docstring for its meaning and valid range; the core checks it).'))
+    return specs + extra
+
+
 class SampleNode(Node):
     """Base of the sample-processing nodes: declared parameters with validation and queued,
     sample-boundary application; counters; in-process hooks.
@@ -239,6 +255,15 @@ class SampleNode(Node):
         self.add_post_set_parameters_callback(self._post_set)
         self._declare(specs)
 
+    def warn_unused_overrides(self) -> None:
+        """Log the given parameters this node does not have (a typo, or a ``-p`` meant for
+        another node): rclpy would ignore them silently."""
+        unused = sorted(n for n in self._parameter_overrides
+                        if n not in self._specs and not self.has_parameter(n))
+        if unused:
+            self.get_logger().warning(f'ignoring parameter(s) that this node does not have: '
+                                      f'{", ".join(unused)}')
+
     def declare_specs(self, specs: list[Spec]) -> None:
         """Declare more parameters (e.g. the plant's physics, known once ``plant`` is read)."""
         ready, self._ready = self._ready, False
@@ -251,6 +276,7 @@ class SampleNode(Node):
     def ready(self) -> None:
         """Start validating and queueing parameter changes (call once the core exists)."""
         self._ready = True
+        self.warn_unused_overrides()
 
     # -- declaration --------------------------------------------------------------------------
     def _declare(self, specs: list[Spec]) -> None:

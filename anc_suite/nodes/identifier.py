@@ -30,6 +30,7 @@ from anc_suite.nodes._base import (
     Float64MultiArray,
     SampleConsumer,
     Spec,
+    complete_specs,
     core_defaults,
     decode_raw,
     decode_raw_scalar,
@@ -41,7 +42,7 @@ __all__ = ['SystemIdentifier', 'main', 'IDENTIFIER_SPECS']
 
 def _specs() -> list[Spec]:
     d = core_defaults(ArxIdentifier)
-    return [
+    specs = [
         Spec('algorithm', d['algorithm'], 'Estimator: RLS eqs (4)–(5) or projection eq (18); a '
              'change resets it.', choices=('rls', 'projection')),
         Spec('n', 11, 'ARX order of past outputs (n ≥ 1); a change re-sizes and resets.', lo=1,
@@ -61,7 +62,10 @@ def _specs() -> list[Spec]:
              hi=1_000_000, core=False),
         Spec('input_timeout_s', 0.5, 'Seconds to wait for a dither / pdc/c sample before using 0 '
              '(s, > 0).', lo=1e-3, hi=3600.0, core=False),
+        Spec('trace_max', None, 'RLS covariance windup bound on trace(P) (> 0; unset: the '
+             'estimator\'s default).', lo=0.0, kind='double'),
     ]
+    return complete_specs(specs, ArxIdentifier)
 
 
 IDENTIFIER_SPECS = _specs()

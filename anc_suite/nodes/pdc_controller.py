@@ -10,10 +10,12 @@ for k are in — the order of :func:`anc_control.simulate`, so lockstep runs are
 ``model_source: topic`` replaces the PDC's own RLS plant model by the identifier's: the
 identifier must run the PDC's scheme (``scheme: B`` for PDC scheme B, ``A`` for A; C is only
 approximated, see :mod:`anc_suite.nodes.identifier`) with the PDC's n, m, ``delta`` and
-``forgetting``; with the PDC's default equation-error regressor the model (hence u) is then the
-same as the internal one. The model copies take it through the PDC's pole guard as usual. If the
-identifier stops, the last model is held (``model_fallback: hold``) or the own estimator resumes
-(``internal``) after ``input_timeout_s``. A missing dither sample is replaced by 0 after
+``forgetting``, and the PDC ``regressor: equation_error`` (the identifier is a plain ARX
+estimator; it cannot reproduce the core's default prewhitened regression). The model (hence u)
+is then bit-identical to the internal one (tested). The model copies take it through the PDC's
+pole guard as usual. If the identifier stops, the last model is held
+(``model_fallback: hold``) or the own estimator resumes (``internal``) after
+``input_timeout_s``. A missing dither sample is replaced by 0 after
 ``input_timeout_s`` (counted in ``dither_missing``).
 
 Switching ``scheme``, ``eta``, ``tuning``, ``fir_length`` and the orders while running is the
@@ -33,6 +35,7 @@ from anc_suite.nodes._base import (
     SampleConsumer,
     ScalarPublisher,
     Spec,
+    complete_specs,
     core_defaults,
     decode_raw,
     run_node,
@@ -45,7 +48,7 @@ __all__ = ['PdcController', 'main', 'pdc_specs']
 def pdc_specs() -> list[Spec]:
     d = core_defaults(PlantDisturbanceCanceler)
     f = {k: float(v) for k, v in d.items() if isinstance(v, float)}
-    return [
+    specs = [
         Spec('n', d['n'], 'AR order of the plant model (≥ 1); a change re-sizes and resets the '
              'model and the controller.', lo=1, hi=100000),
         Spec('m', d['m'], 'Input order of the plant model (≥ 1); a change re-sizes and resets.',
@@ -65,6 +68,21 @@ def pdc_specs() -> list[Spec]:
         Spec('regressor', d['regressor'], 'What feeds the AR part of the model regression.',
              choices=REGRESSORS),
         Spec('normalized', bool(d['normalized']), 'Extension (off = the paper): normalised FxLMS.'),
+        Spec('noise_model', d.get('noise_model', 'notch'), 'Prewhitening filter H of the '
+             'prewhitened regressor: notch (one tone) or ar (AR(noise_order)).',
+             choices=('notch', 'ar')),
+        Spec('noise_order', d.get('noise_order', 2), 'Order ≥ 1 of the ar noise model.', lo=1,
+             hi=1000),
+        Spec('noise_forgetting', float(d.get('noise_forgetting', 0.999)), 'Forgetting factor in '
+             '(0, 1] of the noise-model fit.', lo=0.0, hi=1.0),
+        Spec('noise_input', d.get('noise_input', 'signal'), 'What the noise model is fitted to: '
+             'the modelling signal, or the modelling residual.', choices=('signal', 'residual')),
+        Spec('adapt_after', d.get('adapt_after', 0), 'Extension: hold the FxLMS weights for this '
+             'many samples (≥ 0; 0 = the paper).', lo=0),
+        Spec('inverse_normalized', bool(d.get('inverse_normalized', True)), 'Offline tuning: '
+             'normalise the inverse-model LMS step (mu_inverse in (0, 2) then).'),
+        Spec('loop_gain', float(d.get('loop_gain', 1.0)), 'Offline tuning, extension: gain κ in '
+             '(0, 1] of the copy of Q in the loop (1 = the paper).', lo=0.0, hi=1.0),
         Spec('mu_inverse', f['mu_inverse'], 'Offline tuning: LMS step of the inverse model, in '
              '(0, inf).', lo=0.0),
         Spec('modelling_delay', d['modelling_delay'], 'Offline tuning: modelling delay Δ in '
@@ -80,10 +98,13 @@ def pdc_specs() -> list[Spec]:
         Spec('seed', int(d['seed'] or 0), 'Seed ≥ 0 of the internal dithers.', lo=0),
         Spec('u_min', float(d['u_min']), 'Lower limit of u (u_min < u_max; -inf = none).'),
         Spec('u_max', float(d['u_max']), 'Upper limit of u (inf = none).'),
+        Spec('guard_every', None, 'Check the model poles every this many samples (≥ 1; unset: '
+             'max(10, 2n)).', lo=1, kind='integer'),
         Spec('dither_source', 'topic', 'Where δ(k) comes from: topic (dither/delta, the dither '
              'node) or internal (the core\'s own generator: dither_amplitude, seed).',
              choices=('topic', 'internal'), core=False),
-    ] + MODEL_SPECS
+    ]
+    return complete_specs(specs + MODEL_SPECS, PlantDisturbanceCanceler)
 
 
 class _ExternalModel:
@@ -220,7 +241,7 @@ class PdcController(SampleConsumer):
     def on_input_timeout(self, k: int) -> None:
         if self.dither_source == 'topic' and k not in self._dbuf:
             self._dither_lost = True
-            self.get_logger().warn(f'no dither/delta for k={k} within {self.input_timeout_s:g} s: '
+            self.get_logger().warning(f'no dither/delta for k={k} within {self.input_timeout_s:g} s: '
                                    'using δ = 0 until it is back')
         if self.model_source == 'topic' and not self.model.ready(k, self.model_every):
             self.model.timeout(k, self.model_fallback)

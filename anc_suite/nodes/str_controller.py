@@ -32,6 +32,7 @@ from anc_suite.nodes._base import (
     SampleConsumer,
     ScalarPublisher,
     Spec,
+    complete_specs,
     core_defaults,
     run_node,
 )
@@ -55,7 +56,7 @@ MODEL_SPECS = [
 
 def str_specs() -> list[Spec]:
     d = core_defaults(SelfTuningRegulator)
-    return [
+    specs = [
         Spec('n', d['n'], 'ARX order of past outputs (n ≥ 1); a change re-sizes and resets the '
              'estimator.', lo=1, hi=100000),
         Spec('m', d['m'], 'ARX order of past inputs (m ≥ 1); a change re-sizes and resets the '
@@ -73,7 +74,10 @@ def str_specs() -> list[Spec]:
         Spec('beta1_sign', int(d['beta1_sign']), 'Known sign of b1.', choices=(1, -1)),
         Spec('u_min', float(d['u_min']), 'Lower saturation of u (u_min ≤ 0 < u_max).'),
         Spec('u_max', float(d['u_max']), 'Upper saturation of u (u_min < 0 ≤ u_max).'),
-    ] + MODEL_SPECS
+        Spec('trace_max', None, 'RLS covariance windup bound on trace(P) (> 0; unset: the '
+             'estimator\'s default).', lo=0.0, kind='double'),
+    ]
+    return complete_specs(specs + MODEL_SPECS, SelfTuningRegulator)
 
 
 class ModelInput:
@@ -126,7 +130,7 @@ class ModelInput:
         if th is not None:
             if th.size != self.n_params():
                 self.counts['model_mismatch'] += 1
-                self.node.get_logger().warn(
+                self.node.get_logger().warning(
                     f'identifier/model has {th.size} coefficients, this node needs '
                     f'{self.n_params()} (n + m): ignored', throttle_duration_sec=5.0)
             else:
@@ -142,7 +146,7 @@ class ModelInput:
                 else 'falling back to the own estimator')
         if self.held is None:
             what = 'no model received yet: using the own estimator'
-        self.node.get_logger().warn(f'no identifier/model for k={k} within '
+        self.node.get_logger().warning(f'no identifier/model for k={k} within '
                                     f'{self.node.input_timeout_s:g} s: {what}')
 
 
