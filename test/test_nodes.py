@@ -330,3 +330,28 @@ def test_consumer_ordering_gaps_duplicates_and_losses(ros_context):
         assert node.processed == 6
     finally:
         node.destroy_node()
+
+
+@pytest.mark.parametrize('fallback', ['hold', 'internal'])
+def test_split_form_survives_the_identifier(ros_context, fallback):
+    """The identifier disappears mid-run: after input_timeout_s the split-form STR holds the
+    last model (or falls back to its own estimator) and keeps the plant attenuated."""
+    n, k_kill = 1500, 500
+    over = {'str': {'input_timeout_s': 0.05, 'model_fallback': fallback}}
+    with NodeGraph('isolator', controller='str', samples=n, split=True, overrides=over,
+                   context=ros_context, namespace=unique_namespace()) as graph:
+        def kill(k):
+            if k == k_kill and 'identifier' in graph.nodes:
+                node = graph.nodes.pop('identifier')
+                graph.executor.remove_node(node)
+                node.destroy_node()
+
+        graph.plant.on_boundary(kill)
+        res = graph.run()
+    c = res.counters['str']
+    assert c['model_timeouts'] == 1
+    assert res.counters['plant']['timeouts'] == 0
+    assert (res.driver == 1).all()
+    ref = _sim('str', n)
+    assert _maxdiff(res.u[:k_kill], ref.u[:k_kill]) == 0.0      # split form == direct form
+    assert res.attenuation_db() > 25.0
