@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import random
+import re
 import signal
 import subprocess
 import time
@@ -29,6 +30,7 @@ SHM_PREFIXES = ('fastdds', 'fastrtps', 'sem.fastdds', 'sem.fastrtps')
 #: Popen objects started by this suite (killed at the end of the session if still alive)
 SPAWNED: list[subprocess.Popen] = []
 _USED_DOMAINS: set[int] = set()
+_ALL_DOMAINS: set[int] = set()          # every domain handed out (the used set may be recycled)
 #: the session's domain (set by test/conftest.py before this file is imported); tests use others
 SESSION_DOMAIN = int(os.environ.get('ROS_DOMAIN_ID', '0') or 0)
 
@@ -100,6 +102,25 @@ def remove_shm(names) -> None:
             pass
 
 
+def shm_domain(name: str) -> int | None:
+    """The ROS domain of a FastDDS port file (ports 7400 + 250·D + …), else None."""
+    m = re.search(r'port(\d+)', name)
+    if not m:
+        return None
+    port = int(m.group(1))
+    return (port - 7400) // 250 if port >= 7400 else None
+
+
+def _ours(names) -> list[str]:
+    mine = _USED_DOMAINS | {SESSION_DOMAIN} | _ALL_DOMAINS
+    out = []
+    for n in names:
+        d = shm_domain(n)
+        if d is None and not n.startswith(('fastdds_port', 'sem.')) or d in mine:
+            out.append(n)
+    return out
+
+
 @pytest.fixture(scope='session', autouse=True)
 def _hygiene():
     before_shm = shm_files()
@@ -121,14 +142,28 @@ def _hygiene():
             leftovers.append(f'pid {pid}')
         except ProcessLookupError:
             pass
-    # killed FastDDS participants leave their segments: remove only new, unused ones
-    deadline = time.monotonic() + 5.0
-    stale = stale_new_shm(before_shm)
-    remove_shm(stale)
-    while time.monotonic() < deadline and stale_new_shm(before_shm):
+    # killed FastDDS participants leave their segments: remove only new, unused ones. Port files
+    # (fastdds_port<N>, sem.fastdds_port<N>_mutex) name their domain; other sessions share this
+    # machine, so only the ports of the domains this suite used count as ours in the final check
+    # A file recreated under the same name by a live process (another inode) is not a leftover.
+    first = {}
+    for n in _ours(stale_new_shm(before_shm)):
+        try:
+            first[n] = (SHM / n).stat().st_ino
+        except FileNotFoundError:
+            pass
+    remove_shm(first)
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline and _ours(stale_new_shm(before_shm)):
         time.sleep(0.1)
-        remove_shm(stale_new_shm(before_shm))
-    remaining = stale_new_shm(before_shm)
+        remove_shm(_ours(stale_new_shm(before_shm)))
+    remaining = []
+    for n, ino in first.items():
+        try:
+            if (SHM / n).stat().st_ino == ino:
+                remaining.append(n)
+        except FileNotFoundError:
+            pass
     assert not remaining, f'/dev/shm files left behind: {remaining}'
     assert not leftovers, f'processes left running by the reliability suite (killed): {leftovers}'
 
@@ -144,6 +179,7 @@ def fresh_domain() -> int:
         d = rng.randint(1, 101)
         if d != SESSION_DOMAIN and d not in _USED_DOMAINS:
             _USED_DOMAINS.add(d)
+            _ALL_DOMAINS.add(d)
             return d
 
 
@@ -198,12 +234,21 @@ class RosHarness:
 
     def spin_until(self, cond, timeout_s: float, step: float = 0.05) -> bool:
         """Spin until ``cond()`` is true or ``timeout_s`` passed; returns ``cond()``."""
-        deadline = time.monotonic() + timeout_s
-        while not cond():
-            if time.monotonic() > deadline:
-                return bool(cond())
-            self.executor.spin_once(timeout_sec=step)
-        return True
+        now = time.monotonic()
+        deadline = now + timeout_s
+        if cond():
+            return True
+        checked = now
+        spin = self.executor.spin_once
+        while True:
+            spin(timeout_sec=step)        # one event per call: keep the loop light
+            now = time.monotonic()
+            if now - checked >= 0.01:
+                checked = now
+                if cond():
+                    return True
+                if now > deadline:
+                    return False
 
     def spin_for(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds

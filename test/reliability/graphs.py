@@ -53,6 +53,7 @@ class Collector:
         self._done = 0
         self._items: list[tuple[int, float]] = []
         self._times: dict[int, float] = {}
+        self._last = -1
         self.sub = node.create_subscription(Float64MultiArray, topic, self._cb,
                                             anc_msgs_py.sample_qos(), raw=True)
 
@@ -70,6 +71,8 @@ class Collector:
             for i, x in enumerate(v.tolist()):
                 self._items.append((k0 + i, x))
                 self._times.setdefault(k0 + i, t)
+            if k0 + v.size - 1 > self._last:
+                self._last = k0 + v.size - 1
 
     @property
     def items(self) -> list:
@@ -86,7 +89,7 @@ class Collector:
     def last(self) -> int:
         """Highest index received (−1 for none)."""
         self._decode()
-        return max(self._times) if self._times else -1
+        return self._last
 
     def by_index(self) -> dict:
         out = {}

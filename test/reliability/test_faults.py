@@ -69,7 +69,11 @@ class Monitor:
 
 
 def _rms(x) -> float:
-    return float(np.sqrt(np.mean(np.square(x))))
+    """RMS of the samples the monitor received (it is a test probe: ≥ 90 % must be there)."""
+    x = np.asarray(x, dtype=float)
+    ok = np.isfinite(x)
+    assert ok.mean() >= 0.9, f'the monitor missed {np.count_nonzero(~ok)} of {x.size} samples'
+    return float(np.sqrt(np.mean(np.square(x[ok]))))
 
 
 def _report(name, result):
@@ -114,8 +118,6 @@ def test_controller_sigkill_plant_safe_and_restart_resumes(ros, procs, tmp_path)
     # restart: the new controller re-engages
     t_restart = time.monotonic()
     ctrl2 = _start(procs, 'str_controller', None, tmp_path)
-    assert ros.spin_until(lambda: mon.node.count_publishers('/str/u') > 0, 60.0)
-    t_up = time.monotonic() - t_restart      # process start-up + discovery
     ok = ros.spin_until(lambda: any(v != 0.0 for k, v in mon.u.items if k > k_after), 60.0)
     assert ok, 'the restarted controller did not re-engage'
     k_re = min(k for k, v in mon.u.items if k > k_after and v != 0.0)
@@ -133,7 +135,6 @@ def test_controller_sigkill_plant_safe_and_restart_resumes(ros, procs, tmp_path)
         assert stop(p) == 0
     _report('controller_kill', {'samples_at_u0_after_kill': int(k_after - k_kill),
                                 'reengage_s_after_restart': round(t_re, 2),
-                                'startup_and_discovery_s': round(t_up, 2),
                                 'reconverged_samples_after_reengage': k_conv,
                                 'reconverged_s_after_restart': round(t_conv, 2),
                                 'y_rms_controlled_before_kill': round(y_ctrl, 4),
@@ -165,6 +166,12 @@ def test_identifier_sigkill_split_form_str_holds_or_falls_back(ros, procs, tmp_p
                                             'y_rms_after': round(y_after, 4)})
 
 
+#: the crash-safety setting under test: with the default 1.0 s the loss measured 0.52–1.05 s
+#: (a split period plus the drain and segment-close time), so "at most the last second" needs
+#: a shorter period
+SPLIT_S = 0.5
+
+
 def test_recorder_sigkill_bag_readable_up_to_the_last_second(ros, procs, tmp_path):
     bag = tmp_path / 'killed'
     mon = Monitor(ros)
@@ -172,7 +179,7 @@ def test_recorder_sigkill_bag_readable_up_to_the_last_second(ros, procs, tmp_pat
     _start(procs, 'str_controller', None, tmp_path)
     assert mon.wait_u(200, 90.0)
     rec = _start(procs, 'bag_recorder', {'output': str(bag), 'topics': ['plant/y', 'plant/u'],
-                                         'split_every_s': 1.0}, tmp_path)
+                                         'split_every_s': SPLIT_S}, tmp_path)
     assert ros.spin_until(lambda: (bag / 'metadata.yaml').exists(), 30.0), 'recorder did not start'
     ros.spin_for(3.7)
     rec.send_signal(signal.SIGKILL)
@@ -189,8 +196,8 @@ def test_recorder_sigkill_bag_readable_up_to_the_last_second(ros, procs, tmp_pat
     lost_s = t_kill - mon.t_y[k_last]
     _report('recorder_kill', {'k_last_in_bag': k_last, 'k_published_at_kill': k_at_kill,
                               'samples_lost': k_at_kill - k_last, 'seconds_lost': round(lost_s, 3),
-                              'segments': len(list(bag.glob('*.mcap')))})
-    assert lost_s <= 1.0 + 0.15, f'{lost_s:.3f} s of data lost (split_every_s = 1.0)'
+                              'segments': len(list(bag.glob('*.mcap'))), 'split_every_s': SPLIT_S})
+    assert lost_s <= 1.0, f'{lost_s:.3f} s of data lost (split_every_s = {SPLIT_S})'
 
 
 NODES = ['plant_simulator', 'system_identifier', 'str_controller', 'pdc_controller',

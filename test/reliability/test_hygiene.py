@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 import signal
 
-from .conftest import remove_shm, shm_files, stale_new_shm, start
+from .conftest import _ours, remove_shm, shm_files, stale_new_shm, start
 
 
 def test_each_test_has_its_own_domain_on_localhost(domain):
@@ -42,6 +42,6 @@ def test_sigkilled_participant_leftovers_are_found_and_removed(ros, procs, tmp_p
     stale = stale_new_shm(before)
     if created:
         assert stale, f'the killed participant left nothing detectable: created {sorted(created)}'
-    remove_shm(stale)
-    assert not stale_new_shm(before)
+    remove_shm(_ours(stale))
+    assert not _ours(stale_new_shm(before))
     assert p.poll() is not None
