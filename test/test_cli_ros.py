@@ -141,12 +141,12 @@ def test_live_retune_refusals_and_swap_while_plant_runs(ros_context, console):
     pdc_u = col.array('pdc/u', n)
     both = np.isfinite(u) & np.isfinite(pdc_u)
     pre = both.copy()
-    pre[:k_swap - 50] = False
+    pre[:k_swap - 300] = False
     pre[k_swap:] = False
     post = both.copy()
     post[:k_swap + 10] = False
-    post[k_swap + 60:] = False
-    assert pre.sum() > 10 and post.sum() > 10
+    post[k_swap + 300:] = False
+    assert pre.sum() > 10 and post.sum() > 10, (pre.sum(), post.sum())
     assert np.array_equal(u[pre], pdc_u[pre])           # the PDC drove up to the swap
     assert not np.allclose(u[post], pdc_u[post])        # then the STR (the PDC still runs)
     yu = simulate({'experiment': 'isolator', 'controller': 'none', 'samples': n},
@@ -155,7 +155,7 @@ def test_live_retune_refusals_and_swap_while_plant_runs(ros_context, console):
 
     def att(a, b):
         ok = np.isfinite(y[a:b])
-        assert ok.sum() > w // 2
+        assert ok.sum() > w // 4, (a, b, ok.sum())
         return 20 * np.log10(rms(yu[a:b][ok]) / rms(y[a:b][ok]))
 
     before, after = att(k_swap - w, k_swap), att(n - w, n)

@@ -43,6 +43,11 @@ from anc_suite.nodes._base import (
 
 __all__ = ['PlantSimulator', 'main', 'PLANT_SPECS', 'DRIVERS']
 
+#: lockstep: the plant waits while a running non-driving controller is this many samples behind
+#: (below the QoS depth, so that it never loses samples; a controller silent for
+#: actuation_timeout_s is not waited for)
+LAG_LIMIT = 500
+
 #: codes of the per-sample ``driver`` record: which topic's u was applied (0 = none: timeout/hold)
 DRIVERS = {None: 0, 'str/u': 1, 'pdc/u': 2}
 
@@ -134,7 +139,7 @@ class PlantSimulator(SampleNode):
         self._pub_d = ScalarPublisher(self, TOPICS['d'], qos)
         self._pub_u = ScalarPublisher(self, TOPICS['u_applied'], qos)
         self._n = {'samples': 0, 'timeouts': 0, 'resends': 0, 'duplicates': 0, 'late': 0,
-                   'bad_messages': 0, 'ticks': 0, 'late_ticks': 0, 'held': 0}
+                   'bad_messages': 0, 'ticks': 0, 'late_ticks': 0, 'held': 0, 'held_back': 0}
         self._ubuf = {t: {} for t in ACTUATION_TOPICS}
         self._latest = {t: (-1, 0.0, 0.0) for t in ACTUATION_TOPICS}  # (k, u, wall time)
         self._subs = [self.create_subscription(Float64MultiArray, t, self._make_cb(t), qos, raw=True)
@@ -154,6 +159,10 @@ class PlantSimulator(SampleNode):
         self._t_start = None
         self._t_end = None
         self._timed_out = set()
+        self._peer = {t: (-1, 0.0) for t in ACTUATION_TOPICS}   # non-driving progress (k, time)
+        self._peer_live = False
+        self._held = False
+        self._t_held = 0.0
         self.ready()
         if self.mode == 'lockstep':
             period = min(self.resend_s, self.timeout_s) / 2.0
@@ -280,6 +289,12 @@ class PlantSimulator(SampleNode):
                 if topic == self.actuation_topic and j < self.k:
                     n['late'] += 1
                 return
+            if topic != self.actuation_topic:
+                peer = self._peer
+                if j > peer[topic][0]:
+                    peer[topic] = (j, time.monotonic())
+                if self._held and not self._lagging(self.k):
+                    self._release()
             if j < self.k or j in buf:
                 if topic == self.actuation_topic:
                     # a past sample: a re-sent reply (duplicate) or one after the timeout (late)
@@ -326,7 +341,29 @@ class PlantSimulator(SampleNode):
         if self.max_samples and self.k >= self.max_samples:
             self._finish()
             return
+        if self._peer_live and self._lagging(self.k):
+            self._held = True          # let a running, non-driving controller catch up
+            self._t_held = time.monotonic()
+            self._n['held_back'] += 1
+            return
         self._publish_sample()
+
+    def _lagging(self, k: int) -> bool:
+        """A non-driving controller that answered within actuation_timeout_s is more than
+        LAG_LIMIT samples behind sample k (it would start losing samples)."""
+        now = None
+        for topic, (j, t_rx) in self._peer.items():
+            if topic == self.actuation_topic or j < 0 or k - j <= LAG_LIMIT:
+                continue
+            now = time.monotonic() if now is None else now
+            if now - t_rx < self.timeout_s:
+                return True
+        return False
+
+    def _release(self) -> None:
+        self._held = False
+        self._publish_sample()
+        self._drain()
 
     def _finish(self) -> None:
         self.finished = True
@@ -346,6 +383,12 @@ class PlantSimulator(SampleNode):
                 self.start()
             return
         if self.finished or self.mode != 'lockstep':
+            return
+        self._peer_live = any(j >= 0 and now - t < self.timeout_s
+                              for topic, (j, t) in self._peer.items() if topic != self.actuation_topic)
+        if self._held:
+            if not self._lagging(self.k) or now - self._t_held >= self.timeout_s:
+                self._release()
             return
         if now - self._t_sent >= self.timeout_s:
             self._n['timeouts'] += 1
