@@ -106,20 +106,22 @@ def test_plant_pdc_identifier_dither_reject_and_count_malformed_then_run(ros):
     from anc_suite.nodes.pdc_controller import PdcController
 
     ident = ros.node(SystemIdentifier, params=section('identifier', scheme='B'))
-    pdc = ros.node(PdcController, params=section('pdc'))
+    pdc = ros.node(PdcController, params=section('pdc', model_source='topic', input_timeout_s=0.05))
     dith = ros.node(DitherGenerator, params=section('dither'))
     bad = list(MALFORMED.values()) + list(WRONG_LENGTH.values())
     # a dither frame may hold any number of values (an empty frame is well-formed)
     bad_frames = [m for name, m in MALFORMED.items() if name != 'empty']
     _feed(ros, 'plant/y', bad, ident)
     _feed(ros, 'dither/delta', bad_frames, pdc)
+    _feed(ros, 'identifier/model', list(BAD_MODELS.values()), pdc)
 
     def counts():
         return (ident.counters()['bad_messages'], pdc.counters()['bad_messages'],
                 dith.counters()['bad_messages'])
     # identifier: plant/y + dither/delta; pdc: plant/y + dither/delta; dither: plant/y
     want = (len(bad) + len(bad_frames), len(bad) + len(bad_frames), len(bad))
-    assert ros.spin_until(lambda: counts() == want, 10.0), (counts(), want)
+    assert ros.spin_until(lambda: counts() == want
+                          and pdc.counters()['bad_models'] == len(BAD_MODELS), 10.0), (counts(), want)
     # the plant rejects malformed actuation on both actuation topics
     from anc_suite.nodes.plant import PlantSimulator
 
@@ -131,6 +133,8 @@ def test_plant_pdc_identifier_dither_reject_and_count_malformed_then_run(ros):
     assert ros.spin_until(lambda: plant.counters()['bad_messages'] == len(bad), 5.0), plant.counters()
     assert counts() == want                        # nothing else was counted as malformed
     assert pdc.counters()['processed'] == 300 and ident.counters()['processed'] == 300
+    # the real identifier's models (scheme B, n = m = 11) are then taken, the bad ones never were
+    assert pdc.counters()['bad_models'] == len(BAD_MODELS) and pdc.counters()['model_mismatch'] == 0
     assert np.isfinite(plant.history['u']).all() and plant.counters()['timeouts'] == 0
 
 
