@@ -160,20 +160,45 @@ def nodes(tmp_path_factory):
         rclpy.try_shutdown(context=ctx)
 
 
+def _refused_everywhere(nodes, kind, name, value) -> bool:
+    """True when ``value`` is refused live (with a reason) and at start-up (with a reason)."""
+    from rclpy.exceptions import ParameterException
+    from rclpy.parameter import Parameter
+
+    node = nodes(kind)
+    res = node.set_parameters_atomically([Parameter(name, value=value)])
+    if res.successful:
+        return False
+    try:
+        made = _make(nodes.ctx, kind, nodes.tmp, **{name: value})
+    except (ValueError, TypeError, ParameterException) as exc:
+        return bool(str(exc).strip())
+    close = getattr(made, 'close', None)
+    if close:
+        close()
+    made.destroy_node()
+    return False
+
+
 def test_every_string_parameter_is_a_choice_or_a_checked_path_or_label(nodes):
-    free = []
+    """Choice parameters refuse a non-choice (the table test); every other string parameter must
+    be checked too: text with a newline and a control character is refused everywhere."""
+    unchecked = []
+    n = 0
     for kind, name, _ro in _string_params():
         node = nodes(kind)
         if not _is_string(node, name):
             continue
+        n += 1
         desc = node.describe_parameter(name)
+        junk = 'bad\n name\x07'
+        value = [junk] if desc.type == PT.PARAMETER_STRING_ARRAY else junk
         if _choices(desc):
-            continue
-        text = (desc.description + ' ' + desc.additional_constraints).lower()
-        if any(w in text for w in ('path', 'label', 'topic', 'names of the scheduled')):
-            continue
-        free.append(f'{kind}.{name}')
-    assert not free, f'free-text string parameters (neither choice nor checked path/label): {free}'
+            continue    # a non-choice is refused live and at start-up: test_parameters.py
+        if not _refused_everywhere(nodes, kind, name, value):
+            unchecked.append(f'{kind}.{name}')
+    assert n >= 10
+    assert not unchecked, f'string parameters taking unchecked text: {unchecked}'
 
 
 def test_no_string_parameter_evaluates_its_text(nodes, tmp_path):

@@ -156,13 +156,19 @@ for _k in ('str', 'pdc', 'identifier'):
         KNOWN[(_k, _p, 'high')] = _HUGE_ORDER
 
 
-_MODE = ('a read-only choice parameter given at start-up is not checked against its choices: '
-         'plant_simulator --ros-args -p mode:=__not_a_choice__ starts (and runs as realtime). Fix: '
-         'anc_suite/nodes/_base.py SampleNode._declare — after declaring a Spec with choices, raise '
-         'ValueError(f"{name} must be one of …, got …") when the declared value is not a choice '
-         '(run_node already turns ValueError into exit status 1).')
+_MODE = ('a choice parameter that the core does not validate (node-only: mode, actuation_topic, '
+         'scheme of the identifier, model_source, model_fallback, dither_source) is not checked '
+         'against its choices when given at start-up: e.g. plant_simulator --ros-args -p '
+         'mode:=__not_a_choice__ starts (and runs as realtime), -p actuation_topic:=bogus waits on '
+         'a topic nobody publishes. Fix: anc_suite/nodes/_base.py SampleNode._declare — after '
+         'declaring a Spec with choices, raise ValueError(f"{name} must be one of …, got …") when '
+         'the declared value is not a choice (run_node already turns ValueError into exit status 1).')
 for _plant in ('isolator', 'magnetostrictive', 'duct'):
     KNOWN[(f'plant:{_plant}', 'mode', 'bad_choice')] = _MODE
+    KNOWN[(f'plant:{_plant}', 'actuation_topic', 'bad_choice')] = _MODE
+for _k, _p in (('identifier', 'scheme'), ('str', 'model_fallback'), ('str', 'model_source'),
+               ('pdc', 'dither_source'), ('pdc', 'model_fallback'), ('pdc', 'model_source')):
+    KNOWN[(_k, _p, 'bad_choice')] = _MODE
 _TINY = ('{p}: the documented domain is open at 0, but the smallest value inside it (5e-324) '
          'breaks the plant ({err}) instead of being refused with a ValueError naming {p}. Fix: '
          'anc_plants/{mod}.py param_specs — a realistic closed positive lower bound for {p} '
@@ -352,12 +358,13 @@ def test_parameter(kind, name, case, value, read_only, live, ctx, memory_guard):
             assert r.successful, f'restoring {name}={original!r} refused: {r.reason}'
             _apply(node)
         return
-    # invalid: refused with a reason, nothing changed
+    # invalid: refused with a reason, nothing changed — live, and as a start-up override
     if case == 'bad_choice':
         assert choices, 'bad_choice case without choices'
     res = _set(node, name, value)
     assert _refused(res), f'{name}={value!r} ({case}) accepted'
     assert _fingerprint(node) == before, 'a refused set changed the node'
+    _startup_refused(ctx, kind, name, value, live.tmp)
 
 
 def _refusals():
