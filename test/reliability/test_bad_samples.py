@@ -115,7 +115,8 @@ def _node_run(ros, kind, variant):
         g = isolator_graph(ros, kind, NODE_N, bad=bad)
         log = RosoutLog(g['relay'].node)
         finished = run_to_end(ros, g, 60.0)
-        ros.spin_for(0.3)                 # let /rosout records arrive
+        # the plant's exit report on /rosout is the last record of the run: wait for it (bounded)
+        ros.spin_until(lambda: any(r.name == 'plant' and 'samples' in r.msg for r in log.records), 5.0)
         _runs[key] = {'finished': finished, 'k': g['plant'].k, 'history': g['plant'].history,
                       'ctrl_history': getattr(g['ctrl'], 'history', None),
                       'counters': g['ctrl'].counters(), 'warnings': log.warnings(kind),

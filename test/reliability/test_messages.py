@@ -169,7 +169,7 @@ def test_str_orders_samples_drops_duplicates_counts_gaps(ros):
     wait(2)
     y(1)                             # duplicates of processed samples
     y(0)
-    ros.spin_for(0.2)
+    assert ros.spin_until(lambda: node.counters()['duplicates'] >= 2, 5.0), node.counters()
     # out of order: y(3) overtakes y(2). Topics are reliable and ordered per publisher, so the
     # node takes y(3) as proof that y(2) was lost (a gap), processes 3 once u(2) is in, and
     # drops the late y(2) (counted)
@@ -185,7 +185,8 @@ def test_str_orders_samples_drops_duplicates_counts_gaps(ros):
     wait(4)
     y(5)                             # duplicates
     y(5)
-    ros.spin_for(0.3)
+    assert ros.spin_until(lambda: node.counters()['duplicates'] + node.counters()['late'] >= 6, 5.0)
+    ros.spin_for(0.2)                # nothing more may arrive (a 7th duplicate would be a bug)
     c = node.counters()
     assert c['processed'] == 4 and c['k_next'] == 6, c
     assert c['gaps'] == 2, c
