@@ -369,3 +369,17 @@ def test_tuning_change_online_to_offline_while_running(ros_context):
     ref = _sim('pdc', n)
     assert _maxdiff(res.u[:k], ref.u[:k]) == 0.0
     assert np.isfinite(res.u).all()
+
+
+def test_startup_values_are_checked(ros_context):
+    from rclpy.parameter import Parameter
+
+    from anc_suite.nodes.plant import PlantSimulator
+    from anc_suite.nodes.str_controller import StrController
+
+    with pytest.raises(ValueError, match='mode must be one of lockstep'):
+        PlantSimulator(context=ros_context, parameter_overrides=[Parameter('mode', value='x')])
+    with pytest.raises(ValueError, match='model_source'):
+        StrController(context=ros_context, parameter_overrides=[Parameter('model_source', value='x')])
+    with pytest.raises(ValueError, match='n'):
+        StrController(context=ros_context, parameter_overrides=[Parameter('n', value=10**5)])

@@ -54,8 +54,11 @@ from std_msgs.msg import Float64MultiArray
 import anc_msgs_py
 from anc_msgs_py import MSG_TYPE, TOPICS, encode, sample_qos  # noqa: F401  (re-exported)
 
-__all__ = ['Spec', 'SampleNode', 'complete_specs', 'ScalarPublisher', 'decode_raw',
+__all__ = ['MAX_ORDER', 'Spec', 'SampleNode', 'complete_specs', 'ScalarPublisher', 'decode_raw',
            'decode_raw_scalar', 'run_node', 'core_defaults', 'Float64MultiArray', 'TOPICS']
+
+#: largest ARX order / FIR length a node accepts (n + m = 4000 → a 128 MB RLS covariance)
+MAX_ORDER = 2000
 
 _U32 = struct.Struct('<I')
 _F64 = struct.Struct('<d')
@@ -305,6 +308,11 @@ class SampleNode(Node):
             self.declare_parameter(s.name, _KINDS[s.kind], s.descriptor())
         else:
             self.declare_parameter(s.name, s.default, s.descriptor())
+        if s.choices:
+            value = self._parameters[s.name].value
+            if value not in s.choices:
+                raise ValueError(f'{s.name} must be one of {" | ".join(map(str, s.choices))}, '
+                                 f'got {value!r}')
 
     def param(self, name: str):
         """Current value of a declared parameter (None when declared without a value)."""
@@ -361,6 +369,9 @@ class SampleNode(Node):
             self.validate_changes({**self._pending, **changes})
         except (ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=f'{exc}')
+        except MemoryError:
+            return SetParametersResult(successful=False, reason='not enough memory for '
+                                       + ', '.join(f'{n}={v!r}' for n, v in changes.items()))
         return SetParametersResult(successful=True)
 
     def _post_set(self, parameters) -> None:

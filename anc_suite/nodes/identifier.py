@@ -27,6 +27,7 @@ import numpy as np
 from anc_control.armax import ArxIdentifier, ArxModel
 from anc_msgs_py import TOPICS, encode_model, model_qos, sample_qos
 from anc_suite.nodes._base import (
+    MAX_ORDER,
     Float64MultiArray,
     SampleConsumer,
     Spec,
@@ -46,9 +47,9 @@ def _specs() -> list[Spec]:
         Spec('algorithm', d['algorithm'], 'Estimator: RLS eqs (4)–(5) or projection eq (18); a '
              'change resets it.', choices=('rls', 'projection')),
         Spec('n', 11, 'ARX order of past outputs (n ≥ 1); a change re-sizes and resets.', lo=1,
-             hi=100000),
+             hi=MAX_ORDER),
         Spec('m', 11, 'ARX order of past inputs (m ≥ 1); a change re-sizes and resets.', lo=1,
-             hi=100000),
+             hi=MAX_ORDER),
         Spec('delta', float(d['delta']), 'RLS P(−1) = δ·I, δ in (0, inf); a change re-initialises P.',
              lo=0.0),
         Spec('forgetting', float(d['forgetting']), 'RLS forgetting factor λ in (0, 1].', lo=0.0,

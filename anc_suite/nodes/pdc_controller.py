@@ -31,6 +31,7 @@ import numpy as np
 from anc_control.pdc import REGRESSORS, SCHEMES, TUNINGS, PlantDisturbanceCanceler
 from anc_msgs_py import TOPICS, sample_qos
 from anc_suite.nodes._base import (
+    MAX_ORDER,
     Float64MultiArray,
     SampleConsumer,
     ScalarPublisher,
@@ -50,9 +51,9 @@ def pdc_specs() -> list[Spec]:
     f = {k: float(v) for k, v in d.items() if isinstance(v, float)}
     specs = [
         Spec('n', d['n'], 'AR order of the plant model (≥ 1); a change re-sizes and resets the '
-             'model and the controller.', lo=1, hi=100000),
+             'model and the controller.', lo=1, hi=MAX_ORDER),
         Spec('m', d['m'], 'Input order of the plant model (≥ 1); a change re-sizes and resets.',
-             lo=1, hi=100000),
+             lo=1, hi=MAX_ORDER),
         Spec('fir_length', d['fir_length'], 'Controller FIR length ℓ (≥ 1); a change re-sizes '
              'and resets the controller.', lo=1, hi=1_000_000),
         Spec('tuning', d['tuning'], 'Controller tuning: online = filtered-x LMS (Figures 3–5), '

@@ -28,6 +28,7 @@ import numpy as np
 from anc_control.str import SelfTuningRegulator
 from anc_msgs_py import TOPICS, decode_model, model_qos, sample_qos
 from anc_suite.nodes._base import (
+    MAX_ORDER,
     Float64MultiArray,
     SampleConsumer,
     ScalarPublisher,
@@ -58,9 +59,9 @@ def str_specs() -> list[Spec]:
     d = core_defaults(SelfTuningRegulator)
     specs = [
         Spec('n', d['n'], 'ARX order of past outputs (n ≥ 1); a change re-sizes and resets the '
-             'estimator.', lo=1, hi=100000),
+             'estimator.', lo=1, hi=MAX_ORDER),
         Spec('m', d['m'], 'ARX order of past inputs (m ≥ 1); a change re-sizes and resets the '
-             'estimator.', lo=1, hi=100000),
+             'estimator.', lo=1, hi=MAX_ORDER),
         Spec('estimator', d['estimator'], 'Identification algorithm: RLS eqs (4)–(5) or projection '
              'eq (18); a change resets the estimator.', choices=('rls', 'projection')),
         Spec('delta', float(d['delta']), 'RLS initial covariance P(−1) = δ·I, δ in (0, inf); a '
