@@ -23,7 +23,7 @@ import numpy as np
 from anc_control.experiment import load_experiment, plant_kwargs
 from anc_control.metrics import run_metrics
 
-__all__ = ['SimResult', 'simulate', 'make_controller', 'make_dither', 'resolve_config',
+__all__ = ['SimResult', 'simulate', 'floor_response', 'make_controller', 'make_dither', 'resolve_config',
            'CONTROLLER_KINDS']
 
 CONTROLLER_KINDS = ('none', 'str', 'pdc')
@@ -122,6 +122,14 @@ def _open_loop(cfg: dict, inputs: np.ndarray | None, **override) -> np.ndarray:
     return y
 
 
+def floor_response(config, dither=None) -> np.ndarray:
+    """Output of the *floor* run: no disturbance, u = ``dither`` (or 0), same seeds — what sensor
+    noise and the dither's own response leave at the output at best."""
+    cfg = resolve_config(config)
+    return _open_loop(cfg, None if dither is None else np.asarray(dither, dtype=float),
+                      disturbance_amplitude=0.0)
+
+
 def simulate(config, *, with_reference: bool = True, progress=None) -> SimResult:
     """Run plant + controller for ``samples`` samples in one process and compute the metrics.
 
@@ -176,6 +184,6 @@ def simulate(config, *, with_reference: bool = True, progress=None) -> SimResult
         res.theta_final = None if theta is None else np.array(theta, dtype=float)
     if with_reference:
         res.y_uncontrolled = y if kind == 'none' else _open_loop(cfg, None)
-        res.y_floor = _open_loop(cfg, dith if kind == 'pdc' else None, disturbance_amplitude=0.0)
+        res.y_floor = floor_response(cfg, dith if kind == 'pdc' else None)
         res.metrics = run_metrics(res.y_uncontrolled, y, res.y_floor, dt, plant.period_samples)
     return res

@@ -33,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest='command', metavar='COMMAND')
     sub.required = True
     seen = set()
-    for name, module in SUBCOMMANDS.items():
+    for module in SUBCOMMANDS.values():
         if module in seen:
             continue
         seen.add(module)
@@ -75,4 +75,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    # `python -m anc_suite.cli` runs this file as __main__: use the importable module's main so that
+    # the CliError raised by subcommands is the class caught there
+    from anc_suite.cli import main as _main
+
+    sys.exit(_main())
