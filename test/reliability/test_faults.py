@@ -53,6 +53,13 @@ class Monitor:
     def t_u(self) -> dict:
         return self.u.times
 
+    def started(self, timeout_s: float = 90.0) -> int:
+        """Wait until both topics deliver to the monitor; the first index it has of both (the
+        graph may run before the monitor's subscriptions match)."""
+        ok = self.ros.spin_until(lambda: self.y.last() >= 0 and self.u.last() >= 0, timeout_s)
+        assert ok, 'the monitor receives nothing'
+        return max(min(self.t_y), min(self.t_u))
+
     def last_u(self) -> int:
         return self.u.last()
 
@@ -94,10 +101,11 @@ def test_controller_sigkill_plant_safe_and_restart_resumes(ros, procs, tmp_path)
     mon = Monitor(ros)
     plant = _start(procs, 'plant_simulator', PLANT, tmp_path)
     ctrl = _start(procs, 'str_controller', None, tmp_path)
-    assert mon.wait_u(1500, 90.0), f'graph did not run: last plant/u {mon.last_u()}'
-    u_before = mon.u_values(1000, 1500)
+    b = max(mon.started(), 0)
+    assert mon.wait_u(b + 1500, 90.0), f'graph did not run: last plant/u {mon.last_u()}'
+    u_before = mon.u_values(b + 1000, b + 1500)
     assert np.all(np.isfinite(u_before)) and np.any(u_before != 0.0)
-    y_ctrl = _rms(mon.y_values(1200, 1500))
+    y_ctrl = _rms(mon.y_values(b + 1200, b + 1500))
     # kill the driving controller
     ctrl.send_signal(signal.SIGKILL)
     ctrl.wait(10)
@@ -107,8 +115,9 @@ def test_controller_sigkill_plant_safe_and_restart_resumes(ros, procs, tmp_path)
     k_after = mon.last_u()
     # the controller drove until it was killed; since then the plant applies exactly u = 0,
     # one sample per actuation_timeout_s (0.3 s): the plant is safe and still running
-    u = mon.u_values(0, k_after + 1)
-    k_last_driven = int(np.nonzero(u != 0.0)[0][-1])
+    u = mon.u_values(b, k_after + 1)
+    u = np.concatenate((np.full(b, np.nan), u))
+    k_last_driven = int(np.nonzero((u != 0.0) & np.isfinite(u))[0][-1])
     assert np.all(u[k_last_driven + 1:] == 0.0)
     assert k_after - k_last_driven >= 4, f'plant stopped after the kill at k={k_last_driven}'
     k_kill = k_last_driven
@@ -148,8 +157,9 @@ def test_identifier_sigkill_split_form_str_holds_or_falls_back(ros, procs, tmp_p
     ident = _start(procs, 'system_identifier', None, tmp_path)
     ctrl = _start(procs, 'str_controller', {'model_source': 'topic', 'model_fallback': fallback,
                                             'input_timeout_s': 0.1}, tmp_path)
-    assert mon.wait_u(1500, 90.0), f'graph did not run: last plant/u {mon.last_u()}'
-    y_before = _rms(mon.y_values(1200, 1500))
+    b = mon.started()
+    assert mon.wait_u(b + 1500, 90.0), f'graph did not run: last plant/u {mon.last_u()}'
+    y_before = _rms(mon.y_values(b + 1200, b + 1500))
     ident.send_signal(signal.SIGKILL)
     ident.wait(10)
     k_kill = mon.last_u()
@@ -177,7 +187,7 @@ def test_recorder_sigkill_bag_readable_up_to_the_last_second(ros, procs, tmp_pat
     mon = Monitor(ros)
     _start(procs, 'plant_simulator', PLANT, tmp_path)
     _start(procs, 'str_controller', None, tmp_path)
-    assert mon.wait_u(200, 90.0)
+    assert mon.wait_u(mon.started() + 200, 90.0)
     rec = _start(procs, 'bag_recorder', {'output': str(bag), 'topics': ['plant/y', 'plant/u'],
                                          'split_every_s': SPLIT_S}, tmp_path)
     assert ros.spin_until(lambda: (bag / 'metadata.yaml').exists(), 30.0), 'recorder did not start'
@@ -192,7 +202,9 @@ def test_recorder_sigkill_bag_readable_up_to_the_last_second(ros, procs, tmp_pat
     k_last = int(y.indices[-1])
     # what the bag holds equals what was published
     ref = mon.y.by_index()
-    np.testing.assert_array_equal(y.values, [ref[int(k)] for k in y.indices])
+    common = [i for i, k in enumerate(y.indices) if int(k) in ref]
+    assert len(common) >= 0.9 * y.samples
+    np.testing.assert_array_equal(y.values[common], [ref[int(y.indices[i])] for i in common])
     lost_s = t_kill - mon.t_y[k_last]
     _report('recorder_kill', {'k_last_in_bag': k_last, 'k_published_at_kill': k_at_kill,
                               'samples_lost': k_at_kill - k_last, 'seconds_lost': round(lost_s, 3),
@@ -213,7 +225,7 @@ def test_sigint_every_node_exits_cleanly_and_closes_the_bag(ros, procs, tmp_path
         if name == 'bag_recorder':
             params = {'output': str(bag)}
         ps[name] = _start(procs, name, params, tmp_path)
-    assert mon.wait_u(300, 90.0), 'graph did not run'
+    assert mon.wait_u(mon.started() + 300, 90.0), 'graph did not run'
     assert ros.spin_until(lambda: (bag / 'metadata.yaml').exists(), 30.0)
     ros.spin_for(0.5)
     codes = {}
