@@ -144,31 +144,7 @@ def _introspect():
 TABLE = _introspect()
 
 # ---- behaviour that is truly missing (strict xfail: remove once fixed) ------------------------
-_HUGE_ORDER = ('declared range of the order reaches 100000 but n + m = 100011 gives an RLS '
-               'covariance of 80 GB: the set raises MemoryError out of the on-set callback (the '
-               'parameter service would crash the node) instead of a refusal with a reason. Fix: cap '
-               'hi of n, m in anc_suite/nodes/str_controller.py str_specs, pdc_controller.py '
-               'pdc_specs and identifier.py _specs at a feasible order (e.g. 2000), and catch '
-               'MemoryError in SampleNode._on_set (anc_suite/nodes/_base.py) as a refusal.')
 KNOWN = {}
-for _k in ('str', 'pdc', 'identifier'):
-    for _p in ('n', 'm'):
-        KNOWN[(_k, _p, 'high')] = _HUGE_ORDER
-
-
-_MODE = ('a choice parameter that the core does not validate (node-only: mode, actuation_topic, '
-         'scheme of the identifier, model_source, model_fallback, dither_source) is not checked '
-         'against its choices when given at start-up: e.g. plant_simulator --ros-args -p '
-         'mode:=__not_a_choice__ starts (and runs as realtime), -p actuation_topic:=bogus waits on '
-         'a topic nobody publishes. Fix: anc_suite/nodes/_base.py SampleNode._declare — after '
-         'declaring a Spec with choices, raise ValueError(f"{name} must be one of …, got …") when '
-         'the declared value is not a choice (run_node already turns ValueError into exit status 1).')
-for _plant in ('isolator', 'magnetostrictive', 'duct'):
-    KNOWN[(f'plant:{_plant}', 'mode', 'bad_choice')] = _MODE
-    KNOWN[(f'plant:{_plant}', 'actuation_topic', 'bad_choice')] = _MODE
-for _k, _p in (('identifier', 'scheme'), ('str', 'model_fallback'), ('str', 'model_source'),
-               ('pdc', 'dither_source'), ('pdc', 'model_fallback'), ('pdc', 'model_source')):
-    KNOWN[(_k, _p, 'bad_choice')] = _MODE
 _TINY = ('{p}: the documented domain is open at 0, but the smallest value inside it (5e-324) '
          'breaks the plant ({err}) instead of being refused with a ValueError naming {p}. Fix: '
          'anc_plants/{mod}.py param_specs — a realistic closed positive lower bound for {p} '
