@@ -56,6 +56,34 @@ def test_separate_processes_lockstep_equal_in_process(ros_context, console):
     assert ident.interrupt(10.0) == 0
 
 
+def test_separate_processes_pdc_with_dither_node_equal_simulate(ros_context, console):
+    """PDC-online-B with the dither generator in its own process: δ comes over dither/delta in
+    frames ahead of time; the run is sample for sample simulate's."""
+    n = 1500
+    col = _collector(ros_context, console, ['plant/y', 'plant/u', 'pdc/u'])
+    try:
+        plant = console.start('plant_simulator', *_ros(console, f'max_samples:={n}',
+                                                       'start_delay_s:=60.0',
+                                                       'actuation_topic:=pdc/u'))
+        assert col.spin_until(lambda: col.matched(['plant/y', 'plant/u']), 20.0), plant.output()
+        dither = console.start('dither_generator', *_ros(console))
+        assert col.spin_until(lambda: col.node.count_publishers('dither/delta') > 0, 20.0)
+        pdc = console.start('pdc_controller', *_ros(console, 'input_timeout_s:=3.0'))
+        ok = col.spin_until(lambda: col.count('plant/u') >= n, 90.0)
+        assert ok, (col.count('plant/u'), plant.output()[-1500:], pdc.output()[-1500:])
+        assert plant.wait(20.0) == 0
+        assert pdc.interrupt(10.0) == 0 and dither.interrupt(10.0) == 0
+    finally:
+        col.close()
+    ref = simulate({'experiment': 'isolator', 'controller': 'pdc', 'samples': n},
+                   with_reference=False)
+    y, u = col.array('plant/y', n), col.array('plant/u', n)
+    assert np.isfinite(y).all() and np.isfinite(u).all()
+    assert float(np.max(np.abs(y - ref.y))) <= 1e-12
+    assert float(np.max(np.abs(u - ref.u))) <= 1e-12
+    assert re.search(r'pdc: 1500 samples, 0 gaps, \d+ duplicates, 0 missing dither', pdc.output())
+
+
 def test_sigkill_of_driving_controller_times_out_and_restart_reengages(ros_context, console):
     col = _collector(ros_context, console, ['plant/y', 'plant/u'])
     try:

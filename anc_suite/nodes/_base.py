@@ -624,10 +624,13 @@ class SampleConsumer(SampleNode):
         k = self.k_next
         if k is None or self._blocked_k != k or k not in self._ybuf:
             return
-        if time.monotonic() - self._blocked_t >= self.input_timeout_s:
+        now = time.monotonic()
+        if now - self._blocked_t >= self.input_timeout_s:
+            if self.on_input_timeout(k):
+                self._blocked_t = now          # the subclass keeps waiting
+                return
             self._cnt['input_timeouts'] += 1
             self._blocked_k = None
-            self.on_input_timeout(k)
             self._try()
 
     # -- hooks ----------------------------------------------------------------------------------
@@ -646,8 +649,9 @@ class SampleConsumer(SampleNode):
     def on_gap(self, k_missing: int, k_next: int) -> None:
         """Samples k_missing … k_next−1 never arrived."""
 
-    def on_input_timeout(self, k: int) -> None:
-        """An extra input for sample k did not arrive within :attr:`input_timeout_s`."""
+    def on_input_timeout(self, k: int) -> bool | None:
+        """An extra input for sample k did not arrive within :attr:`input_timeout_s`: fall back
+        (return None), or return True to keep waiting another period."""
 
     def input_counters(self) -> dict:
         out = dict(self._cnt)

@@ -29,6 +29,9 @@ from anc_suite.nodes._base import (
 
 __all__ = ['DitherGenerator', 'main', 'DITHER_SPECS']
 
+#: on its first y(k) the node starts its frames at k − LOOKBACK (samples), not at k
+LOOKBACK = 1000
+
 DITHER_SPECS = [
     Spec('amplitude', 1.0, 'Dither scale a ≥ 0 (actuation units): uniform U(−a, a), gaussian '
          'N(0, a²).', lo=0.0),
@@ -65,7 +68,8 @@ class DitherGenerator(SampleNode):
         self.end = None              # index after the last sample published
         self._last_y = -1
         self._recent = deque(maxlen=8)
-        self.counts = {'frames': 0, 'republished': 0, 'bad_messages': 0}
+        self._first = 0
+        self.counts = {'frames': 0, 'republished': 0, 'restarts': 0, 'bad_messages': 0}
         self.ready()
 
     @staticmethod
@@ -95,10 +99,22 @@ class DitherGenerator(SampleNode):
             self.counts['bad_messages'] += 1
             return
         if self.end is None:
+            # joined a running plant (or saw y(0) late: discovery): start a little in the past
+            # so that a PDC still waiting for an earlier δ gets it; older indices are dropped
+            start = max(0, k - LOOKBACK)
+            if start:
+                self.core.frame(start)
+            self.end = self._first = start
+        if k < self._first:
+            # the plant re-sends a y(k) before our first frame: someone waits for δ(k)
+            # (we joined after missing the start): restart the sequence at k
+            core = self._make(self.core_params())
             if k:
-                self.core.frame(k)   # joined a running plant: the sequence from index k
-            self.end = k
-        if k == self._last_y:
+                core.frame(k)
+            self.core, self.end, self._first, self._last_y = core, k, k, k - 1
+            self._recent.clear()
+            self.counts['restarts'] += 1
+        elif k == self._last_y:
             self._republish(k)
         self._last_y = max(self._last_y, k)
         horizon = self._last_y + self.lookahead * self.frame_size

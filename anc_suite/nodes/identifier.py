@@ -94,6 +94,7 @@ class SystemIdentifier(SampleConsumer):
         self._pub = self.create_publisher(Float64MultiArray, TOPICS['model'], model_qos())
         self._make_msg()
         self._dbuf: dict[int, float] = {}
+        self._dbuf_seen = False
         self._cbuf: dict[int, float] = {}
         self._sub_d = self._sub_c = None
         self._copy = None
@@ -130,6 +131,7 @@ class SystemIdentifier(SampleConsumer):
         buf = self._dbuf
         for i, v in enumerate(values.tolist()):
             buf[k0 + i] = v
+        self._dbuf_seen = True
         self.on_extra_input()
 
     def _on_c(self, raw) -> None:
@@ -171,7 +173,12 @@ class SystemIdentifier(SampleConsumer):
             return False
         return self.scheme != 'C' or (k - 1) in self._cbuf
 
-    def on_input_timeout(self, k: int) -> None:
+    def on_input_timeout(self, k: int) -> bool | None:
+        if not self._dbuf_seen and self.count_publishers(TOPICS['dither']):
+            # start-up: a dither node exists but has not reached us yet (discovery): wait
+            self.get_logger().info(f'waiting for the first dither/delta frame (k={k})',
+                                   throttle_duration_sec=2.0)
+            return True
         if (k - 1) not in self._dbuf:
             self._dbuf[k - 1] = 0.0
             self.extra['dither_missing'] += 1

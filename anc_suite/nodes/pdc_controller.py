@@ -239,11 +239,19 @@ class PdcController(SampleConsumer):
             return self.model.ready(k, self.model_every)
         return True
 
-    def on_input_timeout(self, k: int) -> None:
+    def on_input_timeout(self, k: int) -> bool | None:
+        if (self.dither_source == 'topic' and k not in self._dbuf
+                and self.extra['dither_frames'] == 0 and self.count_publishers(TOPICS['dither'])):
+            # start-up: a dither node exists but has not reached us yet (discovery): wait
+            self.get_logger().info(f'waiting for the first dither/delta frame (k={k})',
+                                   throttle_duration_sec=2.0)
+            return True
         if self.dither_source == 'topic' and k not in self._dbuf:
             self._dither_lost = True
-            self.get_logger().warning(f'no dither/delta for k={k} within {self.input_timeout_s:g} s: '
-                                   'using δ = 0 until it is back')
+            self.get_logger().warning(
+                f'no dither/delta for k={k} within {self.input_timeout_s:g} s: using δ = 0 until it '
+                f'is back ({self.extra["dither_frames"]} frames so far, '
+                f'{self.count_publishers(TOPICS["dither"])} publishers)')
         if self.model_source == 'topic' and not self.model.ready(k, self.model_every):
             self.model.timeout(k, self.model_fallback)
             if self.model_fallback == 'internal':

@@ -12,7 +12,8 @@ loop of :func:`anc_control.simulate`. While waiting, y(k) (and plant/u(k−1)) a
 ``resend_period_s`` (a subscriber that matched late, or a restarted controller, gets them; the
 receivers drop duplicates by index). After ``actuation_timeout_s`` without u(k) the plant applies
 u = 0, warns (throttled) and goes on. Before y(0) the plant waits, at most ``start_delay_s``, for
-a publisher on ``actuation_topic`` and a subscriber on ``plant/y``.
+a publisher on ``actuation_topic`` and a subscriber on ``plant/y``; u(0) itself may take up to
+``max(actuation_timeout_s, start_delay_s)`` (the rest of the graph may still be discovering).
 
 ``realtime``: a wall-clock timer at the plant's sample rate; each tick applies the latest u
 received on ``actuation_topic`` (zero-order hold) for the current sample. A tick at which u(k)
@@ -66,7 +67,8 @@ PLANT_SPECS = [
     Spec('seed', 0, 'Seed of the disturbance phase / sensor noise generator (fixed at start).',
          lo=0, read_only=True, core=False),
     Spec('start_delay_s', 5.0, 'Before y(0), wait at most this long (s) for a publisher on '
-         'actuation_topic and a subscriber on plant/y.', lo=0.0, hi=3600.0, core=False),
+         'actuation_topic and a subscriber on plant/y; u(0) may take this long too (discovery).',
+         lo=0.0, hi=3600.0, core=False),
     Spec('resend_period_s', 0.05, 'Lockstep: re-send y(k) while u(k) is missing, every this many '
          'seconds (s, > 0).', lo=1e-4, hi=60.0, core=False),
 ]
@@ -390,7 +392,9 @@ class PlantSimulator(SampleNode):
             if not self._lagging(self.k) or now - self._t_held >= self.timeout_s:
                 self._release()
             return
-        if now - self._t_sent >= self.timeout_s:
+        # u(0) may wait for the whole graph to be discovered: up to start_delay_s
+        limit = self.timeout_s if self.k else max(self.timeout_s, float(self.param('start_delay_s')))
+        if now - self._t_sent >= limit:
             self._n['timeouts'] += 1
             self.get_logger().warning(
                 f'no u({self.k}) on {self.actuation_topic} within {self.timeout_s:g} s: applying u = 0 '
