@@ -29,7 +29,6 @@ from __future__ import annotations
 import copy
 import inspect
 import math
-import os
 import re
 import signal
 import struct
@@ -459,11 +458,7 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
         except (ValueError, TypeError) as exc:
             print(f'{name}: {exc}', file=sys.stderr)
             return 1
-        if os.environ.get('ANC_EXECUTOR', 'events') == 'single':
-            from rclpy.executors import SingleThreadedExecutor
-            executor = SingleThreadedExecutor()
-        else:
-            executor = EventsExecutor()
+        executor = EventsExecutor()
         executor.add_node(node)
         grace_until = None
         while rclpy.ok() and not stop:
