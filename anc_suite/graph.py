@@ -19,6 +19,7 @@ sample :func:`anc_control.simulate` with the same configuration.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -27,8 +28,9 @@ import numpy as np
 __all__ = ['NodeGraph', 'GraphResult', 'CONTROLLERS', 'to_parameters']
 
 #: ``controller`` choices: which controller nodes exist (``both``: STR and PDC; the plant's
-#: ``actuation_topic`` picks the driving one)
-CONTROLLERS = ('str', 'pdc', 'both')
+#: ``actuation_topic`` picks the driving one; ``none``: the plant alone in open loop, u = 0 — the
+#: uncontrolled reference run)
+CONTROLLERS = ('str', 'pdc', 'both', 'none')
 
 
 def to_parameters(section: dict) -> list:
@@ -105,9 +107,10 @@ class NodeGraph:
     experiment : str or path
         ``isolator`` | ``magnetostrictive`` | ``duct`` or a parameter file (``config/*.yaml``
         form); the sections configure the nodes of the same name.
-    controller : {'str', 'pdc', 'both'}
+    controller : {'str', 'pdc', 'both', 'none'}
         Which controller node(s) to build. With ``both`` the plant's ``actuation_topic``
-        (default: the file's) chooses the driving one — the live swap.
+        (default: the file's) chooses the driving one — the live swap. ``none``: no controller,
+        the plant runs open loop (u = 0) — the uncontrolled reference.
     samples : int
         Lockstep samples to run (the plant's ``max_samples``), ≥ 1.
     record : str or path, optional
@@ -125,11 +128,14 @@ class NodeGraph:
     namespace : str
         Namespace of every node (topics are relative, so graphs in different namespaces of the
         same domain do not interfere).
+    run_id : str, optional
+        Label stored in the bag's metadata (with dt, disturbance period and plant name).
     """
 
     def __init__(self, experiment='isolator', controller: str = 'str', samples: int = 2000,
                  record=None, overrides: dict | None = None, split: bool = False,
-                 identifier: bool | None = None, context=None, namespace: str = ''):
+                 identifier: bool | None = None, context=None, namespace: str = '',
+                 run_id: str | None = None):
         import rclpy
         from rclpy.experimental import EventsExecutor
 
@@ -147,10 +153,13 @@ class NodeGraph:
         plant_over['max_samples'] = int(samples)
         if controller in ('str', 'pdc') and 'actuation_topic' not in plant_over:
             plant_over['actuation_topic'] = f'{controller}/u'
+        if controller == 'none':
+            plant_over['actuation_topic'] = 'none'
         if split:
             overrides.setdefault('str', {}).setdefault('model_source', 'topic')
         cfg_in = {'experiment': str(experiment), **overrides}
-        cfg = resolve_config({**cfg_in, 'controller': 'pdc' if controller == 'pdc' else 'str',
+        cfg = resolve_config({**cfg_in,
+                              'controller': controller if controller in ('pdc', 'none') else 'str',
                               'samples': int(samples)})
         if split:
             every = cfg.get('identifier', {}).get('publish_every', 1)
@@ -198,6 +207,12 @@ class NodeGraph:
 
                 rec = dict(cfg.get('recorder', {}))
                 rec['output'] = str(record)
+                sim = self.nodes['plant'].plant
+                rec.setdefault('sample_period_s', float(sim.dt))
+                rec.setdefault('period_samples', int(sim.period_samples))
+                rec.setdefault('plant', str(cfg['plant'].get('plant', '')))
+                if run_id:
+                    rec['run_id'] = str(run_id)
                 self.nodes['recorder'] = BagRecorder(parameter_overrides=to_parameters(rec), **kw)
             self.executor = EventsExecutor(context=context)
             for node in self.nodes.values():
@@ -290,8 +305,7 @@ class NodeGraph:
                 raise TimeoutError(f'graph did not finish {n} samples in {timeout_s:g} s '
                                    f'(at {plant.k}): {self.counters()}')
         wall = time.monotonic() - t0
-        # let the last messages reach their subscribers (the recorder) — bounded
-        self.spin(0.05)
+        self._wait_recorded(n)
         h = plant.history
         dither = np.zeros(n)
         c = np.where(h['driver'] == 1, h['u_cmd'], 0.0)
@@ -305,6 +319,26 @@ class NodeGraph:
             u_cmd=h['u_cmd'].copy(), dither=dither, c=c, driver=h['driver'].copy(),
             counters=self.counters(), changes=self.changes(), wall_s=wall)
         return self.result
+
+    def _wait_recorded(self, n: int, timeout_s: float = 10.0) -> None:
+        """Bounded wait until the recorder has taken the run's last sample of plant/y and
+        plant/u (a bag closed earlier would miss the tail); without a recorder, a short spin so the
+        last messages reach their subscribers."""
+        rec = self.nodes.get('recorder')
+        if rec is None:
+            self.spin(0.05)
+            return
+        end = time.monotonic() + timeout_s
+        while True:
+            got = rec.received()
+            tail = [v for topic, v in got.items() if topic.endswith(('/plant/y', '/plant/u'))]
+            if tail and min(tail) >= n:
+                return
+            if time.monotonic() > end:
+                rec.get_logger().warning(f'recorder has not taken every sample of the run after '
+                                         f'{timeout_s:g} s: {got}')
+                return
+            self.executor.spin_once(timeout_sec=0.005)
 
     def counters(self) -> dict:
         """``{node: counters}`` (the recorder's ``stats()``)."""
@@ -331,8 +365,8 @@ class NodeGraph:
         if rec is not None:
             try:
                 rec.close()
-            except Exception:
-                pass
+            except Exception as exc:   # report, but still tear the graph down
+                print(f'anc_suite.graph: closing the recorder failed: {exc}', file=sys.stderr)
         if self.executor is not None:
             try:
                 self.executor.shutdown()

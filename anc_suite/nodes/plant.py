@@ -49,6 +49,13 @@ __all__ = ['PlantSimulator', 'main', 'PLANT_SPECS', 'DRIVERS']
 #: actuation_timeout_s is not waited for)
 LAG_LIMIT = 500
 
+#: ``actuation_topic`` value of an open-loop plant (u = 0, no controller waited for)
+OPEN_LOOP = 'none'
+
+#: open loop, lockstep: samples advanced per timer callback (the executor serves the recorder and
+#: other subscribers between batches, so nothing overflows their queues)
+OPEN_LOOP_BATCH = 20
+
 #: codes of the per-sample ``driver`` record: which topic's u was applied (0 = none: timeout/hold)
 DRIVERS = {None: 0, 'str/u': 1, 'pdc/u': 2}
 
@@ -59,7 +66,8 @@ PLANT_SPECS = [
          'tick on the wall clock at the sample rate, zero-order hold of the latest u.',
          choices=('lockstep', 'realtime'), read_only=True, core=False),
     Spec('actuation_topic', 'str/u', 'Topic whose u drives the plant — the live controller swap '
-         '(takes effect at the next sample boundary).', choices=ACTUATION_TOPICS, core=False),
+         '(takes effect at the next sample boundary); none = open loop, u = 0 without waiting '
+         '(uncontrolled reference runs).', choices=ACTUATION_TOPICS + (OPEN_LOOP,), core=False),
     Spec('actuation_timeout_s', 1.0, 'Seconds without u(k) after which u = 0 is applied (s, > 0).',
          lo=1e-6, hi=3600.0, core=False),
     Spec('max_samples', 10000, 'Samples to run, then stop (0 = run until shut down).', lo=0,
@@ -238,8 +246,9 @@ class PlantSimulator(SampleNode):
 
     # -- start ----------------------------------------------------------------------------------
     def gate_open(self) -> bool:
-        """True when a controller publishes on actuation_topic and someone listens to plant/y."""
-        return (self.count_publishers(self.actuation_topic) > 0
+        """True when a controller publishes on actuation_topic (open loop: none needed) and someone
+        listens to plant/y."""
+        return ((self.actuation_topic == OPEN_LOOP or self.count_publishers(self.actuation_topic) > 0)
                 and self._pub_y.subscription_count() > 0)
 
     def start(self) -> None:
@@ -255,7 +264,17 @@ class PlantSimulator(SampleNode):
             self._timer.cancel()
             self._tick_timer = self.create_timer(self.dt, self._tick)
             self._t_report = time.monotonic()
+        else:
+            self._open_timer = self.create_timer(1e-3, self._open_loop)
         self._publish_sample()
+
+    def _open_loop(self) -> None:
+        """Lockstep with ``actuation_topic: none``: advance with u = 0, a batch per callback."""
+        for _ in range(OPEN_LOOP_BATCH):
+            if (self.finished or self._held or not self.started
+                    or self.actuation_topic != OPEN_LOOP):
+                return
+            self._advance(0.0, None)
 
     def _publish_sample(self) -> None:
         k = self.k
@@ -373,6 +392,8 @@ class PlantSimulator(SampleNode):
         self._timer.cancel()
         if self.mode == 'realtime' and self._tick_timer is not None:
             self._tick_timer.cancel()
+        if getattr(self, '_open_timer', None) is not None:
+            self._open_timer.cancel()
         self.get_logger().info(self.exit_report())
         for cb in self._done_callbacks:
             cb()
@@ -384,7 +405,7 @@ class PlantSimulator(SampleNode):
             if self.gate_open() or now - self._t_created >= float(self.param('start_delay_s')):
                 self.start()
             return
-        if self.finished or self.mode != 'lockstep':
+        if self.finished or self.mode != 'lockstep' or self.actuation_topic == OPEN_LOOP:
             return
         self._peer_live = any(j >= 0 and now - t < self.timeout_s
                               for topic, (j, t) in self._peer.items() if topic != self.actuation_topic)
@@ -421,8 +442,11 @@ class PlantSimulator(SampleNode):
         if not n['ticks'] & 1023:
             self._pub_d.refresh()
         topic = self.actuation_topic
-        j, u, t_rx = self._latest[topic]
-        if j < 0 or now - t_rx > self.timeout_s:
+        j, u, t_rx = self._latest.get(topic, (-1, 0.0, 0.0))
+        if topic == OPEN_LOOP:
+            n['held'] += 1
+            u, src = 0.0, None
+        elif j < 0 or now - t_rx > self.timeout_s:
             if j >= 0:
                 n['timeouts'] += 1
                 self.get_logger().warning(f'no u on {topic} for {self.timeout_s:g} s: applying u = 0',
