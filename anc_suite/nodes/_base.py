@@ -648,6 +648,28 @@ class SampleConsumer(SampleNode):
         """An extra input for sample k did not arrive within :attr:`input_timeout_s`: fall back
         (return None), or return True to keep waiting another period."""
 
+    #: |y| above this (or a non-finite y) makes :meth:`step_checked` compare the core's
+    #: ``bad_samples`` counter before/after the step; below it the check is one comparison
+    SUSPECT_Y = 1e6
+
+    def step_checked(self, core, k: int, y: float, **kwargs) -> float:
+        """``core.step(y, **kwargs)``, logging (throttled, 5 s) when the core counted y(k) as a
+        bad sample. Cheap on the hot path: ``core.diagnostics()`` is only read for a non-finite
+        or implausibly large y (|y| > :attr:`SUSPECT_Y`, or the core's ``y_limit`` if lower)."""
+        bound = self.SUSPECT_Y
+        if -bound <= y <= bound:
+            lim = getattr(core, 'y_limit', None)
+            if lim is None or not (abs(y) > lim):
+                return core.step(y, **kwargs)
+        before = core.diagnostics().get('bad_samples', 0)
+        u = core.step(y, **kwargs)
+        n = core.diagnostics().get('bad_samples', 0)
+        if n > before:
+            self.get_logger().warning(
+                f'non-finite/implausible y({k}) = {y!r}: safe output, no update ({n} so far)',
+                throttle_duration_sec=5.0)
+        return u
+
     def input_counters(self) -> dict:
         out = dict(self._cnt)
         out['processed'] = self.processed

@@ -275,7 +275,7 @@ class PdcController(SampleConsumer):
                     core.rls = self._ext          # identifier back after a fallback
                 if theta is not None:
                     self._ext.theta[:] = theta
-        u = core.step(y, u_prev=u_prev, dither=delta)
+        u = self.step_checked(core, k, y, u_prev=u_prev, dither=delta)
         c = core.c
         self._last = (k, u, c)
         self._pub_u.publish(k, u)

@@ -220,11 +220,11 @@ class StrController(SampleConsumer):
         if self.model_source == 'topic':
             theta = self.model.take(k)
             if theta is None or (self.model.lost and self.model_fallback == 'internal'):
-                u = core.step(y, u_prev=u_prev)
+                u = self.step_checked(core, k, y, u_prev=u_prev)
             else:
-                u = core.step(y, u_prev=u_prev, theta=theta)
+                u = self.step_checked(core, k, y, u_prev=u_prev, theta=theta)
         else:
-            u = core.step(y, u_prev=u_prev)
+            u = self.step_checked(core, k, y, u_prev=u_prev)
         self._last = (k, u)
         self._pub.publish(k, u)
 

@@ -162,14 +162,6 @@ def test_node_1e300_on_topic_is_safe_counted_and_recovered(ros, kind):
         pytest.fail(f'the node raised: {exc}')
 
 
-LOG_XFAIL = ('the controller nodes do not log bad samples: anc_suite/nodes/str_controller.py '
-             'StrController.process and anc_suite/nodes/pdc_controller.py PdcController.process '
-             'should compare core.diagnostics()["bad_samples"] before/after core.step and, when it '
-             'grew, get_logger().warn(f"non-finite/implausible y({k}) = {y!r}: safe output, no '
-             'update ({n} so far)", throttle_duration_sec=5.0)')
-
-
-@pytest.mark.xfail(strict=True, reason=LOG_XFAIL)
 @pytest.mark.parametrize('kind', ['str', 'pdc'])
 def test_node_logs_bad_samples_throttled(ros, kind):
     r = _node_run(ros, kind, 'bad')
