@@ -74,6 +74,11 @@ PAPER_FIGURE = {
 
 UNITS = {'isolator': ('', ''), 'magnetostrictive': ('µm', 'V'), 'duct': ('V', 'V')}
 
+
+def _time_unit(plant: str) -> str:
+    """The isolator of the paper is non-dimensional (ΔT = 0.05 time units)."""
+    return 'non-dimensional' if plant == 'isolator' else 's'
+
 #: samples of each plant in the full and in the quick study
 SAMPLES = {'isolator': 10000, 'magnetostrictive': 10000, 'duct': 12000}
 QUICK_SAMPLES = {'isolator': 3000, 'magnetostrictive': 2000, 'duct': 2400}
@@ -203,8 +208,18 @@ def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, ref_bag: Path) -
     return metrics, arrays
 
 
+def _quiet_nodes() -> None:
+    """Node INFO lines (recording started, run summary) would interleave with the progress display;
+    warnings and errors still show."""
+    import rclpy.logging
+
+    for name in ('plant', 'identifier', 'str', 'pdc', 'dither', 'recorder'):
+        rclpy.logging.set_logger_level(name, rclpy.logging.LoggingSeverity.WARN)
+
+
 def run_study(out: Path, *, quick: bool = False, seeds: int = 1, runs=None, quiet: bool = False) -> dict:
     """Run the study into ``out``; returns the ``study.json`` document."""
+    _quiet_nodes()
     out = Path(out)
     bags = out / 'bags'
     figures = out / 'figures'
@@ -291,21 +306,23 @@ def _figures(doc: dict, arrays: dict, figures: Path) -> dict:
             t, arr['y'], path, y_reference=arr['y_ref'], u=arr['u'],
             title=f'{run_id}: time response (cf. paper Fig. {fig_no}); '
                   f'{rows[run_id]["attenuation_db"]:.1f} dB',
-            y_unit=y_unit, u_unit=u_unit)
+            y_unit=y_unit, u_unit=u_unit, time_unit=_time_unit(plant))
         made[run_id] = [path]
     for plant in dict.fromkeys(r.split('/')[0] for r in arrays):
         ids = [r for r in arrays if r.startswith(plant + '/')]
         made[f'{plant}/convergence'] = [_convergence_figure(plant, ids, arrays, rows, figures,
                                                             running_attenuation_db)]
         first = arrays[ids[0]]
-        signals = {'uncontrolled': first['y_ref']}
+        half = first['y_ref'].size // 2
+        signals = {'uncontrolled': first['y_ref'][half:]}
         for r in ids:
-            signals[r.split('/', 1)[1]] = arrays[r]['y'][arrays[r]['y'].size // 2:]
+            signals[r.split('/', 1)[1]] = arrays[r]['y'][half:]
         y_unit = UNITS[plant][0]
         made[f'{plant}/spectra'] = [plots.plot_spectrum(
             signals, first['dt'], figures / f'spectra-{plant}.png',
             title=f'{plant}: output spectrum before and after control (second half of each run)',
-            y_unit=y_unit, freq_unit='Hz' if plant != 'isolator' else 'cycles per time unit')]
+            y_unit=y_unit, freq_unit='Hz' if plant != 'isolator' else 'cycles per time unit',
+            nperseg=min(2048, half))]
     return made
 
 
@@ -321,9 +338,9 @@ def _convergence_figure(plant, ids, arrays, rows, figures, running):
         centres, db = running(arr['y_ref'], arr['y'], window)
         ax.plot(centres * arr['dt'], db, lw=1.2, color=f'C{i}',
                 label=f'{r.split("/", 1)[1]} (final {rows[r]["attenuation_db"]:.1f} dB)')
-    ax.set_xlabel('time (s)' if plant != 'isolator' else 'time (non-dimensional)')
+    ax.set_xlabel(f'time ({_time_unit(plant)})')
     ax.set_ylabel('running attenuation (dB)')
-    ax.set_title(f'{plant}: convergence — attenuation per {4} disturbance periods')
+    ax.set_title(f'{plant}: convergence — running attenuation over windows of ≥ 4 disturbance periods')
     ax.grid(True, alpha=0.3)
     ax.legend(loc='lower right', fontsize=8)
     path = figures / f'convergence-{plant}.png'

@@ -1,0 +1,102 @@
+"""`anc study --quick`: every run id through the node graph, bags, report, figures, JSON (issue 5)."""
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from anc_suite import study
+
+FIELDS = {'id', 'plant', 'controller', 'architecture', 'attenuation_db', 'paper_db', 'pp_initial',
+          'pp_final', 'convergence_s', 'floor_db', 'samples', 'bag'}
+RUN_IDS = ['isolator/str', 'isolator/pdc-offline-C', 'isolator/pdc-online-A', 'isolator/pdc-online-B',
+           'isolator/pdc-online-C', 'magnetostrictive/str', 'magnetostrictive/pdc-online-B', 'duct/str',
+           'duct/pdc-online-B']
+
+
+def _anc(*args, timeout=300):
+    return subprocess.run([sys.executable, '-m', 'anc_suite.cli', *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture(scope='module')
+def quick_study(tmp_path_factory):
+    out = tmp_path_factory.mktemp('study')
+    proc = _anc('study', '--quick', '--out', str(out), '--json', str(out / 'copy.json'))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out, json.loads((out / 'study.json').read_text()), proc
+
+
+def test_every_run_with_every_field(quick_study):
+    _out, doc, _proc = quick_study
+    assert [r['id'] for r in doc['runs']] == RUN_IDS
+    for run in doc['runs']:
+        assert FIELDS <= set(run), run['id']
+        for key in ('attenuation_db', 'pp_initial', 'pp_final', 'convergence_s', 'floor_db'):
+            assert math.isfinite(run[key]), (run['id'], key)
+        assert run['samples'] == study.QUICK_SAMPLES[run['plant']]
+
+
+def test_json_copy_and_report(quick_study):
+    out, doc, proc = quick_study
+    assert json.loads((out / 'copy.json').read_text())['runs'] == doc['runs']
+    report = (out / 'report.md').read_text()
+    for run_id in RUN_IDS:
+        assert f'`{run_id}`' in report
+    assert report.count('**agree') + report.count('**disagree') == 4   # the four conclusions
+    assert '25.1 dB' in report                                         # the duct discrepancy
+    assert '| run | architecture | paper dB | our dB |' in proc.stdout
+
+
+def test_figures_readable(quick_study):
+    out, _doc, _proc = quick_study
+    pngs = sorted((out / 'figures').glob('*.png'))
+    assert len(pngs) >= 9
+    for png in pngs:
+        data = png.read_bytes()
+        assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 10_000, png.name
+
+
+def test_attenuation_equals_bag_analyze(quick_study):
+    """study.json's attenuation for each run is what `anc bag analyze` says of that run's bag."""
+    out, doc, _proc = quick_study
+    for run in doc['runs']:
+        bag = out / run['bag']
+        result = out / f'{run["id"].replace("/", "-")}.json'
+        proc = _anc('bag', 'analyze', str(bag), '--json', str(result))
+        assert proc.returncode == 0, proc.stderr
+        analyzed = json.loads(result.read_text())
+        assert analyzed['gaps'] == 0 and analyzed['duplicates'] == 0
+        assert abs(analyzed['attenuation_db'] - run['attenuation_db']) <= 0.1, run['id']
+
+
+def test_study_ordering_matches_paper_qualitatively(quick_study):
+    """Even the shortened runs attenuate, and the STR beats every PDC architecture on each plant."""
+    _out, doc, _proc = quick_study
+    rows = {r['id']: r for r in doc['runs']}
+    for plant in ('isolator', 'magnetostrictive', 'duct'):
+        pdcs = [r for i, r in rows.items() if i.startswith(plant + '/pdc')]
+        assert rows[f'{plant}/str']['attenuation_db'] > max(r['attenuation_db'] for r in pdcs)
+        assert all(r['attenuation_db'] > 0 for r in pdcs)
+
+
+def test_unknown_run_id_is_a_clear_error(tmp_path):
+    proc = _anc('study', '--run', 'isolator/nope', '--out', str(tmp_path))
+    assert proc.returncode == 2
+    assert 'unknown run id' in proc.stderr and 'Traceback' not in proc.stderr
+
+
+def test_update_readme_replaces_only_the_table(tmp_path):
+    readme = tmp_path / 'README.md'
+    readme.write_text(f'intro\n{study.README_BEGIN}\nold table\n{study.README_END}\noutro\n')
+    doc = {'command': 'anc study', 'created': '2026-12-13 16:00 UTC', 'elapsed_s': 1.0,
+           'runs': [{'id': 'isolator/str', 'architecture': 'fig1', 'paper_db': 40.0, 'attenuation_db': 39.0,
+                     'floor_db': 45.0, 'convergence_s': 10.0, 'pp_initial': 1.0, 'pp_final': 0.01}]}
+    study.update_readme(readme, doc)
+    text = readme.read_text()
+    assert text.startswith('intro\n') and text.endswith('outro\n') and 'old table' not in text
+    assert '| `isolator/str` | fig1 | 40.00 | 39.0 | 45.0 |' in text
+    with pytest.raises(ValueError, match='markers'):
+        study.update_readme(Path(tmp_path / 'x.md'), doc) if (tmp_path / 'x.md').write_text('no') else None
