@@ -238,6 +238,42 @@ def test_realtime_plant_counts_late_ticks(ros_context):
     print('in-process realtime late fraction', c['late_fraction'])
 
 
+def test_raw_frames_equal_the_codec_bytes():
+    """The publishers' serialized frames are the CDR of anc_msgs_py.encode / encode_model (padding
+    zeroed) and decode to the same samples and model (any index width, any frame size)."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from std_msgs.msg import Float64MultiArray
+
+    import anc_msgs_py
+    from anc_suite.nodes._base import RawFrames, _sample_frame_msg, _zero_padding
+
+    rng = np.random.default_rng(5)
+    frames = RawFrames(_sample_frame_msg)
+    for k0 in (0, 7, 10, 99, 100, 123456, 10**12, anc_msgs_py.MAX_INDEX):
+        v = float(rng.standard_normal())
+        raw = frames.scalar(k0, v)
+        assert raw == _zero_padding(serialize_message(anc_msgs_py.encode(k0, [v])))
+        assert anc_msgs_py.decode(deserialize_message(raw, Float64MultiArray))[0] == k0
+        for size in (1, 2, 3, 50):
+            vals = rng.standard_normal(size)
+            raw = frames.frame(k0, vals)
+            assert raw == _zero_padding(serialize_message(anc_msgs_py.encode(k0, vals)))
+            k, got = anc_msgs_py.decode(deserialize_message(raw, Float64MultiArray))
+            assert k == k0 and np.array_equal(got, vals)
+    for n, m in ((11, 11), (1, 31), (2, 1)):
+        def make(label, count, n=n, m=m):
+            msg = anc_msgs_py.encode_model(0, n, m, np.zeros(count))
+            msg.layout.dim[0].label = label
+            return msg
+        models = RawFrames(make)
+        for k in (0, 9, 10, 54321):
+            th = rng.standard_normal(n + m)
+            raw = models.frame(k, th)
+            assert raw == _zero_padding(serialize_message(anc_msgs_py.encode_model(k, n, m, th)))
+            frame = anc_msgs_py.decode_model(deserialize_message(raw, Float64MultiArray))
+            assert frame.k == k and np.array_equal(frame.theta, th)
+
+
 def test_fast_decode_equals_codec():
     from rclpy.serialization import serialize_message
 

@@ -21,8 +21,9 @@ Sample streams are ``std_msgs/msg/Float64MultiArray`` frames of :mod:`anc_msgs_p
 nodes subscribe *raw* (serialized CDR) and parse the single-dimension frame layout directly
 (:func:`decode_raw`); anything that is not plain little-endian CDR of that layout falls back to
 ``rclpy.serialization.deserialize_message`` + :func:`anc_msgs_py.decode`, so the accepted
-messages and the errors are exactly those of :func:`anc_msgs_py.decode`. Publishers re-use one
-message object (:class:`ScalarPublisher`), built by :func:`anc_msgs_py.encode`.
+messages and the errors are exactly those of :func:`anc_msgs_py.decode`. Publishers send the
+serialized bytes directly (:class:`RawFrames`: the CDR of :func:`anc_msgs_py.encode`'s message,
+byte for byte).
 """
 from __future__ import annotations
 
@@ -53,7 +54,8 @@ from std_msgs.msg import Float64MultiArray
 import anc_msgs_py
 from anc_msgs_py import MSG_TYPE, TOPICS, encode, sample_qos  # noqa: F401  (re-exported)
 
-__all__ = ['MAX_ORDER', 'Spec', 'SampleNode', 'complete_specs', 'ScalarPublisher', 'decode_raw',
+__all__ = ['MAX_ORDER', 'Spec', 'SampleNode', 'complete_specs', 'ScalarPublisher', 'RawFrames',
+           'decode_raw',
            'decode_raw_scalar', 'run_node', 'core_defaults', 'Float64MultiArray', 'TOPICS']
 
 #: largest ARX order / FIR length a node accepts (n + m = 4000 → a 128 MB RLS covariance)
@@ -121,23 +123,98 @@ def _parse_head(buf) -> tuple[int, int, int]:
         return -1, 0, 0
 
 
-class ScalarPublisher:
-    """Publishes one-sample frames re-using one message (no per-sample allocation)."""
+class RawFrames:
+    """Serialized (CDR) ``Float64MultiArray`` frames built without an rclpy message: the bytes of
+    ``serialize_message(make(k0, values))`` for any ``k0`` and values of one layout.
 
-    __slots__ = ('pub', 'msg', '_dim', '_data', 'active')
+    ``make(label, count)`` returns the message with first dimension label ``label`` and ``count``
+    zero values (:func:`anc_msgs_py.encode` or :func:`anc_msgs_py.encode_model` layouts). For each
+    (number of digits of k0, count) the message is serialized once; a frame is then the bytes
+    before the digits + the digits + the bytes between label and data + the values
+    (``test_nodes.py`` checks the bytes equal ``serialize_message`` of the encoded message).
+    Publishing bytes skips rclpy's Python-to-C message conversion (≈ 5–7 µs per publish).
+    """
+
+    __slots__ = ('_make', '_parts')
+
+    def __init__(self, make):
+        self._make = make
+        self._parts: dict[tuple[int, int], tuple[bytes, bytes]] = {}
+
+    def _build(self, digits: int, count: int) -> tuple[bytes, bytes]:
+        from rclpy.serialization import serialize_message
+
+        tpl = _zero_padding(serialize_message(self._make('k0=' + '0' * digits, count)))
+        if tpl[12:15] != b'k0=':
+            raise RuntimeError('unexpected CDR layout of Float64MultiArray')
+        end = len(tpl) - 8 * count
+        parts = (tpl[:15], tpl[15 + digits:end])
+        self._parts[(digits, count)] = parts
+        return parts
+
+    def scalar(self, k: int, value: float) -> bytes:
+        s = str(k)
+        parts = self._parts.get((len(s), 1)) or self._build(len(s), 1)
+        return parts[0] + s.encode() + parts[1] + _F64.pack(value)
+
+    def frame(self, k: int, values: np.ndarray) -> bytes:
+        """``values``: float64 array (native little-endian)."""
+        s = str(k)
+        key = (len(s), int(values.size))
+        parts = self._parts.get(key) or self._build(*key)
+        return parts[0] + s.encode() + parts[1] + np.ascontiguousarray(values, '<f8').tobytes()
+
+
+def _zero_padding(buf: bytes) -> bytes:
+    """The little-endian CDR of a ``Float64MultiArray`` with its alignment padding zeroed
+    (``serialize_message`` leaves whatever was in memory there)."""
+    b = bytearray(buf)
+    if b[:2] != b'\x00\x01':
+        raise RuntimeError('expected little-endian CDR')
+
+    def align(off: int, n: int) -> int:
+        end = off + (-(off - 4)) % n
+        b[off:end] = bytes(end - off)
+        return end
+
+    ndim = _U32.unpack_from(b, 4)[0]
+    off = 8
+    for _ in range(ndim):
+        off = align(off, 4)
+        ln = _U32.unpack_from(b, off)[0]
+        off = align(off + 4 + ln, 4) + 8          # label, size, stride
+    off = align(off, 4) + 4                      # data_offset
+    nd = _U32.unpack_from(b, off)[0]
+    off = align(off + 4, 8)
+    if off + 8 * nd != len(b):
+        raise RuntimeError('unexpected CDR layout of Float64MultiArray')
+    return bytes(b)
+
+
+def _sample_frame_msg(label: str, count: int):
+    msg = encode(0, np.zeros(count))
+    msg.layout.dim[0].label = label
+    return msg
+
+
+class ScalarPublisher:
+    """Publishes one-sample frames as serialized bytes (:class:`RawFrames`: no message object,
+    no per-sample conversion)."""
+
+    __slots__ = ('pub', '_raw', 'active')
 
     def __init__(self, node: Node, topic: str, qos=None):
         self.pub = node.create_publisher(Float64MultiArray, topic, qos or sample_qos())
-        self.msg = encode(0, [0.0])
-        self._dim = self.msg.layout.dim[0]
-        self._data = self.msg.data
+        self._raw = RawFrames(_sample_frame_msg)
         #: for :meth:`publish_if_heard`: whether anyone subscribes (see :meth:`refresh`)
         self.active = True
 
     def publish(self, k: int, value: float) -> None:
-        self._dim.label = f'k0={k}'
-        self._data[0] = value
-        self.pub.publish(self.msg)
+        self.pub.publish(self._raw.scalar(k, value))
+
+    def publish_frame(self, k0: int, values: np.ndarray) -> None:
+        """Publish ``values`` (float64) as one frame starting at sample ``k0``."""
+        self.pub.publish(self._raw.frame(k0, values))
 
     def publish_if_heard(self, k: int, value: float) -> None:
         """Publish unless nobody subscribed at the last :meth:`refresh` (for streams outside

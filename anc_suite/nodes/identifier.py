@@ -29,6 +29,7 @@ from anc_msgs_py import TOPICS, encode_model, model_qos, sample_qos
 from anc_suite.nodes._base import (
     MAX_ORDER,
     Float64MultiArray,
+    RawFrames,
     SampleConsumer,
     Spec,
     complete_specs,
@@ -106,9 +107,13 @@ class SystemIdentifier(SampleConsumer):
 
     def _make_msg(self) -> None:
         n, m = self.core.n, self.core.m
-        self._msg = encode_model(0, n, m, np.zeros(n + m))
-        self._mdim = self._msg.layout.dim[0]
-        self._mdata = np.frombuffer(self._msg.data, dtype=np.float64)
+
+        def make(label, count):
+            msg = encode_model(0, n, m, np.zeros(count))
+            msg.layout.dim[0].label = label
+            return msg
+        self._model_nm = (n, m)
+        self._raw = RawFrames(make)       # serialized model frames (no message conversion)
 
     def _subscribe_scheme(self) -> None:
         if self.scheme in ('B', 'C') and self._sub_d is None:
@@ -162,7 +167,7 @@ class SystemIdentifier(SampleConsumer):
             self.publish_every = int(changes['publish_every'])
         if 'input_timeout_s' in changes:
             self.input_timeout_s = float(changes['input_timeout_s'])
-        if self._mdata.size != self.core.n + self.core.m:
+        if self._model_nm != (self.core.n, self.core.m):
             self._make_msg()
 
     # -- samples --------------------------------------------------------------------------------
@@ -204,9 +209,7 @@ class SystemIdentifier(SampleConsumer):
             else:
                 core.update(y, w)
         if k % self.publish_every == 0 and self._pub.get_subscription_count():
-            self._mdim.label = f'k0={k}'
-            self._mdata[:] = core.estimator.theta
-            self._pub.publish(self._msg)
+            self._pub.publish(self._raw.frame(k, core.estimator.theta))
             self.extra['published'] += 1
 
     def counters(self) -> dict:

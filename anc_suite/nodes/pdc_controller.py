@@ -120,6 +120,7 @@ class _ExternalModel:
         self.forgetting = getattr(own, 'forgetting', 1.0)
         self.skipped = 0
         self.windup_events = 0
+        self.resets = 0           # counters the core reads from its RLS
 
     def update(self, phi, y) -> float:
         return float(y) - float(np.dot(phi, self.theta))

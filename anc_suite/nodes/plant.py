@@ -56,6 +56,12 @@ OPEN_LOOP = 'none'
 #: other subscribers between batches, so nothing overflows their queues)
 OPEN_LOOP_BATCH = 20
 
+#: plant/d (ground truth outside the control loop) goes out in frames of at most this many
+#: samples, and a frame is sent once its first sample is this old (s): one publish per frame
+#: instead of one per sample
+D_FRAME = 50
+D_FRAME_S = 0.1
+
 #: codes of the per-sample ``driver`` record: which topic's u was applied (0 = none: timeout/hold)
 DRIVERS = {None: 0, 'str/u': 1, 'pdc/u': 2}
 
@@ -169,6 +175,10 @@ class PlantSimulator(SampleNode):
         self._t_start = None
         self._t_end = None
         self._timed_out = set()
+        self._dvals = np.empty(D_FRAME)    # plant/d frame being filled: d(_d_k0 …)
+        self._dn = 0
+        self._d_k0 = 0
+        self._d_t0 = 0.0
         self._peer = {t: (-1, 0.0) for t in ACTUATION_TOPICS}   # non-driving progress (k, time)
         self._peer_live = False
         self._held = False
@@ -289,8 +299,26 @@ class PlantSimulator(SampleNode):
             h['y'][k] = yk
             h['d'][k] = self.plant.d
         self._pub_y.publish(k, yk)
-        self._pub_d.publish_if_heard(k, self.plant.d)
-        self._t_sent = self._t_resent = time.monotonic()
+        now = time.monotonic()
+        if self._pub_d.active:
+            self._push_d(k, self.plant.d, now)
+        self._t_sent = self._t_resent = now
+
+    def _push_d(self, k: int, d: float, now: float) -> None:
+        """Add d(k) to the plant/d frame; send the frame when full or D_FRAME_S old."""
+        if self._dn and k != self._d_k0 + self._dn:
+            self._flush_d()
+        if not self._dn:
+            self._d_k0, self._d_t0 = k, now
+        self._dvals[self._dn] = d
+        self._dn += 1
+        if self._dn == D_FRAME or now - self._d_t0 >= D_FRAME_S:
+            self._flush_d()
+
+    def _flush_d(self) -> None:
+        if self._dn:
+            self._pub_d.publish_frame(self._d_k0, self._dvals[:self._dn])
+            self._dn = 0
 
     # -- lockstep -------------------------------------------------------------------------------
     def _make_cb(self, topic: str):
@@ -388,6 +416,7 @@ class PlantSimulator(SampleNode):
 
     def _finish(self) -> None:
         self.finished = True
+        self._flush_d()
         self._t_end = time.monotonic()
         self._timer.cancel()
         if self.mode == 'realtime' and self._tick_timer is not None:
@@ -401,6 +430,8 @@ class PlantSimulator(SampleNode):
     def _watchdog(self) -> None:
         self._pub_d.refresh()
         now = time.monotonic()
+        if self._dn and now - self._d_t0 >= D_FRAME_S:
+            self._flush_d()
         if not self.started:
             if self.gate_open() or now - self._t_created >= float(self.param('start_delay_s')):
                 self.start()
