@@ -30,7 +30,7 @@ CONTROLLER_KINDS = ('none', 'str', 'pdc')
 
 #: parameters of the controller node sections that are not controller-core arguments
 NODE_ONLY_KEYS = frozenset({'model_source', 'use_sim_time', 'dither_source', 'publish_every',
-                            'input_timeout_s'})
+                            'input_timeout_s', 'model_every', 'model_fallback'})
 
 
 def make_controller(kind: str, params: dict):
