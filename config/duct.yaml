@@ -71,4 +71,6 @@ dither:
 recorder:
   ros__parameters:
     storage: mcap
-    split_every_s: 1.0
+    # a SIGKILL loses at most the open segment: 0.5 s keeps "at most the last second" with margin
+    # (measured 0.23-0.55 s lost; 1.0 s lost 1.05 s once under load)
+    split_every_s: 0.5
