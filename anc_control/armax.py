@@ -216,8 +216,10 @@ class ArxIdentifier:
     [y(k) … y(k−n+1)] and [u(k−1) … u(k−m)] — what the one-step-ahead law for u(k) needs.
 
     A non-finite y(k) is not used: θ and P stay untouched, and the model prediction
-    φ(k−1)ᵀθ takes its place in the output history (so the histories stay aligned in time);
-    a non-finite u(k−1) is replaced by 0.0. Both are counted in :meth:`diagnostics`.
+    φ(k−1)ᵀθ takes its place in the output history (so the histories stay aligned in time; 0.0
+    if the prediction itself is not finite); a non-finite u(k−1) is replaced by 0.0. Both are
+    counted in :meth:`diagnostics`. The histories therefore only ever hold finite values, so the
+    estimator is never given a non-finite regressor.
     """
 
     def __init__(self, n: int, m: int, algorithm: str = 'rls', delta: float = 1000.0,
@@ -314,7 +316,7 @@ class ArxIdentifier:
         y = float(y_k)
         if not math.isfinite(y):
             self.bad_samples += 1
-            self.model.push_y(self.estimator.predict(phi))
+            self.model.push_y(self._finite_prediction(phi))
             return math.nan
         err = self.estimator.update(phi, y)
         self.updates += 1
@@ -328,8 +330,12 @@ class ArxIdentifier:
         y = float(y_k)
         if not math.isfinite(y):
             self.bad_samples += 1
-            y = self.estimator.predict(self.model.regressor())
+            y = self._finite_prediction(self.model.regressor())
         self.model.push_y(y)
+
+    def _finite_prediction(self, phi) -> float:
+        yp = self.estimator.predict(phi)
+        return yp if math.isfinite(yp) else 0.0
 
     def predict(self, u_next: float | None = None) -> float:
         """One-step prediction of the next output given the next input (default 0)."""
@@ -341,8 +347,10 @@ class ArxIdentifier:
                      + np.dot(th[self.n + 1:], uh[:self.m - 1]))
 
     def diagnostics(self) -> dict:
-        """Counters: updates, bad_samples, bad_inputs, windup_events, skipped_updates."""
+        """Counters: updates, bad_samples, bad_inputs, windup_events, skipped_updates,
+        covariance_resets (RLS: θ restored and P = δ·I after an overflow)."""
         return {'updates': self.updates, 'bad_samples': self.bad_samples,
                 'bad_inputs': self.bad_inputs,
                 'windup_events': int(getattr(self.estimator, 'windup_events', 0)),
-                'skipped_updates': int(getattr(self.estimator, 'skipped', 0))}
+                'skipped_updates': int(getattr(self.estimator, 'skipped', 0)),
+                'covariance_resets': int(getattr(self.estimator, 'resets', 0))}

@@ -54,8 +54,14 @@ class RLS:
     -----
     With λ < 1 and a regressor that stops exciting some direction (e.g. a converged cancelling
     loop), P grows as λ^(−t) in that direction: the trace bound caps it. ``windup_events`` counts
-    how often the guard acted; ``skipped`` counts updates refused for a non-positive or
-    non-finite innovation variance (state untouched).
+    how often the guard acted; ``skipped`` counts updates refused (state untouched) for a
+    non-positive or non-finite innovation variance, or because a finite φ, y gave a non-finite
+    a-priori error or gain (overflow: |φᵀθ| or the step beyond the float range).
+
+    No finite φ, y makes the estimate non-finite: should θ or P overflow in an update, θ is
+    restored to its value before that update and P reset to δ·I (covariance resetting), counted
+    in ``resets``. With a tiny λ (e.g. 5e-324) and a finite ``trace_max``, P/λ overflows at every
+    update and the trace guard sets trace(P) = trace_max instead (no inf·0).
     """
 
     def __init__(self, n_params: int, delta: float = 1000.0, forgetting: float = 1.0,
@@ -78,13 +84,19 @@ class RLS:
                         else _check_finite_vector(theta0, self.n).copy())
         self.windup_events = 0
         self.skipped = 0
+        self.resets = 0
         self.reset()
 
     def reset(self) -> None:
         """Back to θ = θ0, P = δ·I."""
         self.theta = self._theta0.copy()
+        self._theta_prev = np.empty(self.n)
         self.P = np.eye(self.n) * self.delta
         self._diag = np.arange(self.n) * (self.n + 1)
+
+    def _reset_covariance(self) -> None:
+        self.P = np.eye(self.n) * self.delta
+        self.resets += 1
 
     # The covariance is kept as ``P = _scale · _P`` so that forgetting (P ← P/λ) and the windup
     # guard (P ← P·c) cost one scalar multiply instead of a pass over the n×n matrix. ``P`` (the
@@ -129,7 +141,8 @@ class RLS:
     def update(self, phi, y: float) -> float:
         """Update with regressor φ(t−1) and measurement y(t); returns the a-priori error y − φᵀθ.
 
-        Raises ValueError (state untouched) for a non-finite φ or y.
+        Raises ValueError (state untouched) for a non-finite φ or y. A finite φ, y never raise
+        (an overflow skips the update or resets P, see the class notes).
         """
         phi = _check_finite_vector(phi, self.n)
         theta = self.theta
@@ -137,6 +150,9 @@ class RLS:
         # covers φ and y without a pass over φ
         err = float(y) - blas.ddot(phi, theta)
         if not math.isfinite(err):
+            if math.isfinite(float(y)) and np.isfinite(phi).all():
+                self.skipped += 1          # finite data, overflow of φᵀθ: no update
+                return err
             raise ValueError('RLS.update: non-finite regressor or measurement')
         lam = self.forgetting
         s = self._scale
@@ -145,14 +161,31 @@ class RLS:
         if not (denom > 0.0 and math.isfinite(denom)):
             self.skipped += 1
             return err
-        self.theta = blas.daxpy(pphi, theta, a=err / denom)   # in place for a contiguous θ
+        gain = err / denom
+        if not math.isfinite(gain):
+            self.skipped += 1
+            return err
+        prev = self._theta_prev
+        prev[:] = theta
+        self.theta = theta = blas.daxpy(pphi, theta, a=gain)   # in place for a contiguous θ
+        if not math.isfinite(blas.dasum(theta)):
+            theta[:] = prev                # overflow: θ back, P = δ·I
+            self._reset_covariance()
+            return err
         blas.dsyr(-1.0 / (denom * s), pphi, lower=0, a=self._P, overwrite_a=1)
         if lam != 1.0:
             s /= lam
-        tr = s * self._diag_sum()
+        diag = self._diag_sum()
+        tr = s * diag
         if tr > self.trace_max:
-            s *= self.trace_max / tr
+            if math.isfinite(tr):
+                s *= self.trace_max / tr
+            else:                          # s/λ or the trace overflowed: set the trace directly
+                s = self.trace_max / diag
             self.windup_events += 1
+        if not (0.0 < s < math.inf and 0.0 < diag < math.inf):
+            self._reset_covariance()       # P lost (overflow, or no positive diagonal left)
+            return err
         self._scale = s
         if not (1e-100 < s < 1e100):
             self._fold()
@@ -190,6 +223,7 @@ class Projection:
                         else _check_finite_vector(theta0, self.n).copy())
         self.skipped = 0
         self.windup_events = 0
+        self.resets = 0
         self.reset()
 
     def reset(self) -> None:
@@ -199,12 +233,24 @@ class Projection:
         return float(np.dot(phi, self.theta))
 
     def update(self, phi, y: float) -> float:
-        """Update with φ(t−1) and y(t); returns the a-priori error. ValueError on non-finite input."""
+        """Update with φ(t−1) and y(t); returns the a-priori error. ValueError on non-finite input;
+        a finite φ, y whose error or step overflows skip the update (counted in ``skipped``)."""
         phi = _check_finite_vector(phi, self.n)
         err = float(y) - blas.ddot(phi, self.theta)
         if not math.isfinite(err):      # finite φᵀθ ⇒ finite φ (see RLS.update)
+            if math.isfinite(float(y)) and np.isfinite(phi).all():
+                self.skipped += 1
+                return err
             raise ValueError('Projection.update: non-finite regressor or measurement')
-        self.theta = blas.daxpy(phi, self.theta, a=self.eta * err / (self.c + blas.ddot(phi, phi)))
+        step = self.eta * err / (self.c + blas.ddot(phi, phi))
+        if not math.isfinite(step):
+            self.skipped += 1
+            return err
+        new = blas.daxpy(phi, self.theta.copy(), a=step)
+        if not math.isfinite(blas.dasum(new)):
+            self.skipped += 1
+            return err
+        self.theta = new
         return err
 
 

@@ -30,12 +30,17 @@ from scipy.linalg import blas
 
 from anc_control.estimators import RLS
 from anc_control.pdc_model import ModelCopy, Ring, poles_inside, stabilise
+from anc_control.str import Y_LIMIT, check_y_limit
 
 __all__ = ['PlantDisturbanceCanceler', 'TUNINGS', 'SCHEMES', 'REGRESSORS']
 
 TUNINGS = ('offline', 'online')
 SCHEMES = ('A', 'B', 'C')
 REGRESSORS = ('prewhitened', 'equation_error', 'output_error')
+
+#: smallest RLS forgetting factor accepted (an effective memory of 2 samples; below it the
+#: plant model of an ARMAX of the paper's orders cannot be identified at all)
+FORGETTING_MIN = 0.5
 
 #: settings whose change re-sizes and resets the plant model (RLS, copies, noise model)
 _MODEL_KEYS = ('n', 'm', 'forgetting', 'noise_model', 'noise_order', 'noise_forgetting')
@@ -81,7 +86,9 @@ def _validate(p: dict) -> dict:
     else:
         q['eta'] = _float_in('eta', p['eta'], 0.0, math.inf)
     q['delta'] = _float_in('delta', p['delta'], 0.0, math.inf)
-    q['forgetting'] = _float_in('forgetting', p['forgetting'], 0.0, 1.0, hi_open=False)
+    q['forgetting'] = _float_in('forgetting', p['forgetting'], FORGETTING_MIN, 1.0, lo_open=False,
+                                hi_open=False)
+    q['y_limit'] = check_y_limit(p['y_limit'])
     q['dither_amplitude'] = _float_in('dither_amplitude', p['dither_amplitude'], 0.0, math.inf,
                                       lo_open=False)
     q['dither_distribution'] = _choice('dither_distribution', p['dither_distribution'],
@@ -150,7 +157,13 @@ class PlantDisturbanceCanceler:
     delta : float
         RLS initial covariance P(−1) = δ·I, 0 < δ < ∞ (dimensionless).
     forgetting : float
-        RLS forgetting factor λ ∈ (0, 1] (1 = the paper).
+        RLS forgetting factor λ ∈ [0.5, 1] (1 = the paper; 0.5 = a memory of two samples).
+    y_limit : float
+        Plausibility bound in (0, inf] (default 1e12; inf = only non-finite values are bad): a
+        measurement |y| > y_limit (output units) is a bad sample, handled exactly like a
+        non-finite y (see *Notes*); an applied |u_prev| > y_limit (actuation units) is replaced
+        by the own last output, like a non-finite one, and a non-finite or implausible
+        ``dither`` by 0.0, both counted in ``bad_inputs``.
     regressor : {'prewhitened', 'equation_error', 'output_error'}
         What the RLS regresses (see *Notes*): 'prewhitened' (default) — equation error on the
         modelling signal and model input both filtered by the disturbance's noise model H;
@@ -205,16 +218,20 @@ class PlantDisturbanceCanceler:
     phase within ±90°, too coarse for the offline inverse copy (hence ``loop_gain``).
     ``docs/sweep/README.md`` has the numbers.
 
-    *Non-finite y.* The sample is counted (``bad_samples``), θ, P and all weights are left
-    untouched, the disturbance estimate of that sample is taken as 0, and the output is the safe
-    value c = 0, u = δ(k) (the dither alone, clipped), so the identification excitation and the
-    sample clock go on.
+    *Non-finite or implausible y* (|y| > ``y_limit``). The sample is counted (``bad_samples``),
+    θ, P and all weights are left untouched, the disturbance estimate of that sample is taken as
+    0, and the output is the safe value c = 0, u = δ(k) (the dither alone, clipped), so the
+    identification excitation and the sample clock go on.
+
+    *Estimator overflow.* Should an RLS update overflow θ or P (see
+    :class:`anc_control.estimators.RLS`), θ is restored, P reset to δ·I and the event counted in
+    ``rls_resets``; :meth:`step` never raises for any y, u_prev, dither.
     """
 
     def __init__(self, n: int = 11, m: int = 11, fir_length: int = 150, tuning: str = 'online',
                  scheme: str = 'B', eta: float = 1.5e-7, dither_amplitude: float = 1.0,
                  seed: int | None = 0, u_min: float = -math.inf, u_max: float = math.inf,
-                 delta: float = 1e4, forgetting: float = 1.0,
+                 delta: float = 1e4, forgetting: float = 1.0, y_limit: float = Y_LIMIT,
                  regressor: str = 'prewhitened', noise_model: str = 'notch',
                  noise_order: int = 2, noise_forgetting: float = 0.999,
                  noise_input: str = 'signal', normalized: bool = False, adapt_after: int = 0,
@@ -224,7 +241,7 @@ class PlantDisturbanceCanceler:
                  guard_every: int | None = None, dither_distribution: str = 'uniform'):
         raw = dict(n=n, m=m, fir_length=fir_length, tuning=tuning, scheme=scheme, eta=eta,
                    dither_amplitude=dither_amplitude, seed=seed, u_min=u_min, u_max=u_max,
-                   delta=delta, forgetting=forgetting, regressor=regressor,
+                   delta=delta, forgetting=forgetting, y_limit=y_limit, regressor=regressor,
                    noise_model=noise_model, noise_order=noise_order,
                    noise_forgetting=noise_forgetting, noise_input=noise_input,
                    normalized=normalized, adapt_after=adapt_after, mu_inverse=mu_inverse,
@@ -290,6 +307,7 @@ class PlantDisturbanceCanceler:
         self._last_delta = 0.0
         self._k = 0
         self._bad = 0
+        self._bad_inputs = 0
         self._sat = 0
         self._fir_resets = 0
         self._guard_count = 0
@@ -333,6 +351,11 @@ class PlantDisturbanceCanceler:
         return self._p['tuning']
 
     @property
+    def y_limit(self) -> float:
+        """Plausibility bound on |y| and |u_prev| (see the class parameters)."""
+        return self._p['y_limit']
+
+    @property
     def theta(self) -> np.ndarray:
         """The RLS plant-model estimate ``[a_1..a_n, b_1..b_m]`` (a copy)."""
         return self.rls.theta.copy()
@@ -350,13 +373,16 @@ class PlantDisturbanceCanceler:
         return self.g.copy()
 
     def diagnostics(self) -> dict:
-        """Counters: ``samples``, ``bad_samples`` (non-finite y), ``saturated`` (u clipped),
+        """Counters: ``samples``, ``bad_samples`` (non-finite y or |y| > y_limit),
+        ``bad_inputs`` (non-finite or implausible u_prev replaced), ``saturated`` (u clipped),
         ``guard_actions`` (model copies' poles projected), ``guard_checks``,
         ``max_pole_radius`` (of the raw estimate at the last check), ``fir_resets`` (non-finite
-        weights reset to 0), ``rls_skipped``, ``rls_windup``."""
+        weights reset to 0), ``rls_skipped``, ``rls_windup``, ``rls_resets`` (θ restored and
+        P = δ·I after an overflow, plant model and noise model)."""
         return {
             'samples': self._k,
             'bad_samples': self._bad,
+            'bad_inputs': self._bad_inputs,
             'saturated': self._sat,
             'guard_actions': self._guard_count,
             'guard_checks': self._guard_checks,
@@ -366,6 +392,7 @@ class PlantDisturbanceCanceler:
             'fir_resets': self._fir_resets,
             'rls_skipped': self.rls.skipped,
             'rls_windup': self.rls.windup_events,
+            'rls_resets': getattr(self.rls, 'resets', 0) + self._nm.resets,
         }
 
     # ------------------------------------------------------------------ live retuning
@@ -441,13 +468,18 @@ class PlantDisturbanceCanceler:
         p = self._p
         n, m, ell = self._n, self._m, self._ell
         delta_k = self._dither.sample() if dither is None else float(dither)
+        lim = p['y_limit']
+        if not (math.isfinite(delta_k) and -lim <= delta_k <= lim):
+            delta_k = 0.0                 # a non-finite or implausible dither: none this sample
+            self._bad_inputs += 1
         u_last = self.u if u_prev is None else float(u_prev)
-        if not math.isfinite(u_last):
-            u_last = self.u
+        if not (math.isfinite(u_last) and -lim <= u_last <= lim):
+            u_last = self.u if -lim <= self.u <= lim else 0.0
+            self._bad_inputs += 1
         # ---- histories up to k−1 (δ, c, x pushed at the end of the previous step)
         self._u_in.push(u_last)
         y = float(y)
-        good = math.isfinite(y)
+        good = math.isfinite(y) and -lim <= y <= lim
         scheme = p['scheme']
         # ---- regressor φ(k−1) (before the copies advance)
         phi = self._phi

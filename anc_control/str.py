@@ -20,12 +20,28 @@ __all__ = ['SelfTuningRegulator', 'STR_PARAMETERS']
 
 #: every parameter :meth:`SelfTuningRegulator.configure` accepts
 STR_PARAMETERS = ('n', 'm', 'estimator', 'delta', 'forgetting', 'eta', 'c', 'trace_max',
-                  'beta1_min', 'beta1_sign', 'u_min', 'u_max')
+                  'beta1_min', 'beta1_sign', 'u_min', 'u_max', 'y_limit')
+
+#: default plausibility bound on |y| and |u_prev| (output / actuation units)
+Y_LIMIT = 1e12
+
+
+def check_y_limit(y_limit) -> float:
+    """``y_limit`` as a float in (0, inf]; ValueError naming it otherwise."""
+    if isinstance(y_limit, bool):
+        raise ValueError(f'y_limit must be a float in (0, inf], got {y_limit!r}')
+    try:
+        v = float(y_limit)
+    except (TypeError, ValueError):
+        raise ValueError(f'y_limit must be a float in (0, inf], got {y_limit!r}') from None
+    if not v > 0.0:                       # also refuses NaN
+        raise ValueError(f'y_limit must be in (0, inf], got {y_limit!r}')
+    return v
 _ESTIMATOR_KEYS = {'n': 'n', 'm': 'm', 'estimator': 'algorithm', 'delta': 'delta',
                    'forgetting': 'forgetting', 'eta': 'eta', 'c': 'c', 'trace_max': 'trace_max'}
 
 
-def _law_settings(beta1_min, beta1_sign, u_min, u_max) -> dict:
+def _law_settings(beta1_min, beta1_sign, u_min, u_max, y_limit=Y_LIMIT) -> dict:
     try:
         b1 = float(beta1_min)
     except (TypeError, ValueError):
@@ -43,7 +59,8 @@ def _law_settings(beta1_min, beta1_sign, u_min, u_max) -> dict:
     if lo > 0.0 or hi < 0.0:
         raise ValueError(f'u_min <= 0 <= u_max is required (0 is the safe output), '
                          f'got u_min={u_min!r}, u_max={u_max!r}')
-    return {'beta1_min': b1, 'beta1_sign': int(beta1_sign), 'u_min': lo, 'u_max': hi}
+    return {'beta1_min': b1, 'beta1_sign': int(beta1_sign), 'u_min': lo, 'u_max': hi,
+            'y_limit': check_y_limit(y_limit)}
 
 
 def _check_estimator(estimator) -> None:
@@ -78,6 +95,11 @@ class SelfTuningRegulator:
         Known sign of b_1.
     u_min, u_max : float
         Saturation of the control output, u_min ≤ 0 ≤ u_max, u_min < u_max (actuation units).
+    y_limit : float
+        Plausibility bound, in (0, inf] (default 1e12; inf = only non-finite values are bad): a
+        measurement with |y| > y_limit (output units) is a bad sample, handled exactly like a
+        non-finite y; an applied |u_prev| > y_limit (actuation units) is replaced like a
+        non-finite one (0.0 in the regressor, counted in ``bad_inputs``).
 
     Notes
     -----
@@ -91,15 +113,19 @@ class SelfTuningRegulator:
       STR); the law uses it and the internal estimator is not updated (its histories are).
       Given the θ of an :class:`~anc_control.armax.ArxIdentifier` fed the same y, u_prev, the
       output is bit-identical to the direct form.
-    * a non-finite ``y`` gives u = 0.0 (the safe value) and leaves θ, P untouched; a
-      non-finite or wrongly shaped external ``theta`` gives 0.0 / ValueError respectively.
+    * a non-finite ``y``, or |y| > ``y_limit``, is a bad sample: u = 0.0 (the safe value), θ
+      and P untouched, counted in ``bad_samples``; the model prediction takes its place in the
+      output history. A non-finite or wrongly shaped external ``theta`` gives 0.0 / ValueError
+      respectively.
+    * No finite or non-finite y, u_prev, dither makes :meth:`step` raise, at this sample or a
+      later one: the histories only hold finite, plausible values.
     """
 
     def __init__(self, n: int = 11, m: int = 11, estimator: str = 'rls', delta: float = 1000.0,
                  forgetting: float = 1.0, eta: float = 0.5, c: float = 1.0, trace_max=None,
                  beta1_min: float = 1e-3, beta1_sign: int = 1, u_min: float = -10.0,
-                 u_max: float = 10.0):
-        self._law = _law_settings(beta1_min, beta1_sign, u_min, u_max)
+                 u_max: float = 10.0, y_limit: float = Y_LIMIT):
+        self._law = _law_settings(beta1_min, beta1_sign, u_min, u_max, y_limit)
         _check_estimator(estimator)
         self.identifier = ArxIdentifier(n, m, algorithm=estimator, delta=delta,
                                         forgetting=forgetting, eta=eta, c=c, trace_max=trace_max)
@@ -144,6 +170,11 @@ class SelfTuningRegulator:
     def u_max(self) -> float:
         return self._law['u_max']
 
+    @property
+    def y_limit(self) -> float:
+        """Plausibility bound on |y| and |u_prev| (see the class parameters)."""
+        return self._law['y_limit']
+
     def validate(self, **changes) -> dict:
         """Validate ``changes`` against the current settings; return the full new settings."""
         unknown = set(changes) - set(STR_PARAMETERS)
@@ -152,7 +183,8 @@ class SelfTuningRegulator:
         new = {**self.settings, **changes}
         _check_estimator(new['estimator'])
         self.identifier.validate(**{v: new[k] for k, v in _ESTIMATOR_KEYS.items()})
-        _law_settings(new['beta1_min'], new['beta1_sign'], new['u_min'], new['u_max'])
+        _law_settings(new['beta1_min'], new['beta1_sign'], new['u_min'], new['u_max'],
+                      new['y_limit'])
         return new
 
     def configure(self, **changes) -> bool:
@@ -161,7 +193,8 @@ class SelfTuningRegulator:
         and reset the estimator and histories (returns True); ``delta`` re-initialises P;
         others take effect from the next sample."""
         new = self.validate(**changes)
-        self._law = _law_settings(new['beta1_min'], new['beta1_sign'], new['u_min'], new['u_max'])
+        self._law = _law_settings(new['beta1_min'], new['beta1_sign'], new['u_min'], new['u_max'],
+                                  new['y_limit'])
         ident = {v: new[k] for k, v in _ESTIMATOR_KEYS.items()
                  if k in changes}
         return self.identifier.configure(**ident) if ident else False
@@ -173,6 +206,7 @@ class SelfTuningRegulator:
         est = self.identifier.estimator
         est.windup_events = 0
         est.skipped = 0
+        est.resets = 0
         self._zero_counters()
         self._u_last = 0.0
         self.c = 0.0
@@ -194,12 +228,17 @@ class SelfTuningRegulator:
         counts = self._counts
         counts['samples'] += 1
         ident = self.identifier
+        lim = self._law['y_limit']
         if u_prev is None:
             u_prev = self._u_last
+        else:
+            u_prev = float(u_prev)
+            if not (math.isfinite(u_prev) and -lim <= u_prev <= lim):   # replaced, counted
+                u_prev = math.nan
         y = float(y)
-        if not math.isfinite(y):
+        if not (math.isfinite(y) and -lim <= y <= lim):   # non-finite or implausible: bad
             counts['bad_samples'] += 1
-            ident.observe(y, u_prev)          # keeps histories aligned, θ/P untouched
+            ident.observe(math.nan, u_prev)   # keeps histories aligned, θ/P untouched
             return self._out(0.0)
         if theta is None:
             ident.update(y, u_prev)
@@ -262,15 +301,17 @@ class SelfTuningRegulator:
         return out
 
     def diagnostics(self) -> dict:
-        """Counters: samples, beta1_clamped, saturated, bad_samples, bad_theta,
-        non_finite_output, and the estimator's updates, windup_events, skipped_updates,
-        bad_inputs; plus trace_P (RLS) for monitoring."""
+        """Counters: samples, beta1_clamped, saturated, bad_samples (non-finite or |y| >
+        y_limit), bad_theta, non_finite_output, and the estimator's updates, windup_events,
+        skipped_updates, bad_inputs (non-finite or implausible u_prev), covariance_resets;
+        plus trace_P (RLS) for monitoring."""
         out = dict(self._counts)
         d = self.identifier.diagnostics()
         out['updates'] = d['updates']
         out['windup_events'] = d['windup_events']
         out['skipped_updates'] = d['skipped_updates']
         out['bad_inputs'] = d['bad_inputs']
+        out['covariance_resets'] = d['covariance_resets']
         est = self.identifier.estimator
         if hasattr(est, 'trace'):
             out['trace_P'] = est.trace()

@@ -166,6 +166,9 @@ class Plant:
     dt = 1.0
     PARAMS: dict[str, Param] = {}
     COMMON_DEFAULTS: dict[str, object] = {}
+    #: closed lower bound of ``disturbance_frequency_hz`` (None: the open bound 0 of
+    #: COMMON_PARAMS); a plant sets a realistic one (the period, in samples, stays bounded)
+    FREQ_MIN: float | None = None
 
     def __init__(self, **params):
         specs = self.param_specs()
@@ -190,7 +193,24 @@ class Plant:
         self.schedule = self._check_schedule(parse_schedule(**sched_args))
         self._rng = np.random.default_rng(self.seed)
         self._build()
+        self._check_model()
         self.reset()
+        if not (math.isfinite(self.d) and math.isfinite(self._y_u0)):
+            raise ValueError(self._not_finite_message('initial disturbance response'))
+
+    def _not_finite_message(self, what: str) -> str:
+        phys = ', '.join(f'{n}={self.params[n]!r}' for n in self.PARAMS if n in self.params)
+        return (f'the discretised {self.name} model ({what}) is not finite for {phys}: one of '
+                f'these parameters is too extreme for the sample period {self.dt:g} s; choose '
+                f'values nearer the defaults')
+
+    def _check_model(self) -> None:
+        """ValueError (naming the physics parameters) unless every array of the discretised
+        model that :meth:`_build` made is finite."""
+        for key, val in vars(self).items():
+            if (isinstance(val, np.ndarray) and val.dtype.kind in 'fc' and key != '_noise_buf'
+                    and not np.isfinite(val).all()):
+                raise ValueError(self._not_finite_message(key.lstrip('_')))
 
     # ----------------------------------------------------------------------------------------
     # hooks for subclasses
@@ -202,9 +222,11 @@ class Plant:
         """Cross-parameter checks (raise ValueError); called at construction and per event."""
         nyq = 0.5 / self.dt
         f = values['disturbance_frequency_hz']
-        if not f < nyq:
-            raise ValueError(f'disturbance_frequency_hz must be in (0, {nyq:g}) (below the Nyquist '
-                             f'frequency), got {f!r}')
+        spec = self.param_specs()['disturbance_frequency_hz']
+        left = '(' if spec.lo_open else '['
+        if not (f < nyq and (f > spec.lo if spec.lo_open else f >= spec.lo)):
+            raise ValueError(f'disturbance_frequency_hz must be in {left}{spec.lo:g}, {nyq:g}) '
+                             f'(below the Nyquist frequency), got {f!r}')
 
     def _build(self) -> None:
         raise NotImplementedError
@@ -223,7 +245,10 @@ class Plant:
         specs = dict(COMMON_PARAMS)
         for n, d in cls.COMMON_DEFAULTS.items():
             s = specs[n]
-            specs[n] = Param(d, s.lo, s.hi, s.lo_open, s.hi_open, s.kind, s.unit, s.doc, s.schedulable)
+            lo, lo_open = s.lo, s.lo_open
+            if n == 'disturbance_frequency_hz' and cls.FREQ_MIN is not None:
+                lo, lo_open = float(cls.FREQ_MIN), False
+            specs[n] = Param(d, lo, s.hi, lo_open, s.hi_open, s.kind, s.unit, s.doc, s.schedulable)
         specs.update(cls.PARAMS)
         return specs
 

@@ -98,7 +98,7 @@ class DuctPlant(LinearPlant):
         Plane-wave propagation loss (default 0.05 dB/m).
     speaker_fs_hz : float in (0, 1500)
         Resonance of both loudspeakers (default 80 Hz).
-    speaker_q : float in (0, 100]
+    speaker_q : float in [0.05, 100]
         Total Q of both loudspeakers (default 0.7).
     primary_gain_pa_per_v, secondary_gain_pa_per_v : float in (0, 1e6]
         Peak injected pressure per volt (default 10 Pa/V each).
@@ -113,7 +113,7 @@ class DuctPlant(LinearPlant):
         default uncontrolled microphone amplitude is 1.125 V).
     disturbance_amplitude : float in [0, 1e9]
         Primary speaker drive amplitude, V (default 1.0).
-    disturbance_frequency_hz : float in (0, 1500)
+    disturbance_frequency_hz : float in [1, 1500)
         Tone frequency (default 120 Hz).
     noise_std : float in [0, 1e9]
         Microphone noise, V (default 0.005).
@@ -138,7 +138,7 @@ class DuctPlant(LinearPlant):
         'loss_db_per_m': Param(0.05, 0.0, 10.0, unit='dB/m', doc='propagation loss'),
         'speaker_fs_hz': Param(80.0, 0.0, 1500.0, lo_open=True, hi_open=True, unit='Hz',
                                doc='loudspeaker resonance'),
-        'speaker_q': Param(0.7, 0.0, 100.0, lo_open=True, doc='loudspeaker total Q'),
+        'speaker_q': Param(0.7, 0.05, 100.0, doc='loudspeaker total Q'),
         'primary_gain_pa_per_v': Param(10.0, 0.0, 1e6, lo_open=True, unit='Pa/V',
                                        doc='primary speaker peak pressure per volt'),
         'secondary_gain_pa_per_v': Param(10.0, 0.0, 1e6, lo_open=True, unit='Pa/V',
@@ -150,6 +150,8 @@ class DuctPlant(LinearPlant):
         'mic_sensitivity_v_per_pa': Param(0.10711, 0.0, 1e6, lo_open=True, unit='V/Pa',
                                           doc='microphone sensitivity'),
     }
+    #: closed lower bound of disturbance_frequency_hz (Hz)
+    FREQ_MIN = 1.0
     COMMON_DEFAULTS = {'disturbance_amplitude': 1.0, 'disturbance_frequency_hz': 120.0,
                        'noise_std': 0.005, 'u_min': -5.0, 'u_max': 5.0}
 

@@ -49,15 +49,15 @@ class IsolatorPlant(LinearPlant):
 
     Parameters (all keyword; non-dimensional units)
     ----------
-    m1, m2 : float in (0, 1e6]
+    m1, m2 : float in [1e-3, 1e6]
         Main and secondary masses (default 1, 0.2).
-    k1, k2 : float in (0, 1e6]
+    k1, k2 : float in [1e-3, 1e6]
         Ground and isolator stiffnesses (default 1, 1).
     b1, b2 : float in [0, 1e6]
         Ground and isolator damping coefficients (default 0.1, 0.1).
     disturbance_amplitude : float in [0, 1e9]
         Force amplitude A on m1 (default 1.0).
-    disturbance_frequency_hz : float in (0, 10)
+    disturbance_frequency_hz : float in [1e-4, 10)
         Disturbance frequency in cycles per time unit (ω/2π). Default (None): the first
         undamped natural frequency of the constructor's parameters, 0.89856 rad/unit
         (0.14301 cycles/unit, period ≈ 139.8 samples).
@@ -80,13 +80,13 @@ class IsolatorPlant(LinearPlant):
     name = 'isolator'
     dt = 0.05
     PARAMS = {
-        'm1': Param(1.0, 0.0, 1e6, lo_open=True, doc='main mass'),
-        'm2': Param(0.2, 0.0, 1e6, lo_open=True, doc='secondary (isolated) mass'),
-        'k1': Param(1.0, 0.0, 1e6, lo_open=True, doc='stiffness main mass to ground'),
-        'k2': Param(1.0, 0.0, 1e6, lo_open=True, doc='isolator stiffness between the masses'),
+        'm1': Param(1.0, 1e-3, 1e6, doc='main mass'),
+        'm2': Param(0.2, 1e-3, 1e6, doc='secondary (isolated) mass'),
+        'k1': Param(1.0, 1e-3, 1e6, doc='stiffness main mass to ground'),
+        'k2': Param(1.0, 1e-3, 1e6, doc='isolator stiffness between the masses'),
         'b1': Param(0.1, 0.0, 1e6, doc='damping main mass to ground'),
         'b2': Param(0.1, 0.0, 1e6, doc='isolator damping between the masses'),
-        'disturbance_frequency_hz': Param(None, 0.0, math.inf, lo_open=True,
+        'disturbance_frequency_hz': Param(None, 1e-4, math.inf,
                                           doc='disturbance frequency, cycles per time unit '
                                               '(default: the first natural frequency / 2π)'),
     }

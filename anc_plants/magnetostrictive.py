@@ -105,7 +105,7 @@ class MagnetostrictivePlant(LinearModelMixin, Plant):
 
     Parameters (keyword; see docs/plants.md for the choice of the defaults)
     ----------
-    m_mid_kg, m_top_kg : float in (0, 1e3]
+    m_mid_kg, m_top_kg : float in [1e-3, 1e3]
         Interface and top masses (default 0.5, 1.0 kg).
     k_lower_n_per_m, k_upper_n_per_m : float in (0, 1e12]
         Rod stiffnesses (default 1e7 N/m each, i.e. 10 N/µm).
@@ -126,7 +126,7 @@ class MagnetostrictivePlant(LinearModelMixin, Plant):
         Sub-steps per sample for the hysteresis of the continuous disturbance field (default 4).
     disturbance_amplitude : float in [0, 1e9]
         Amplitude of the lower actuator's field drive, V (default 4.0).
-    disturbance_frequency_hz : float in (0, 1000)
+    disturbance_frequency_hz : float in [1, 1000)
         Field frequency (default 60 Hz).
     noise_std : float in [0, 1e9]
         Displacement-sensor noise, µm (default 0.02).
@@ -140,8 +140,8 @@ class MagnetostrictivePlant(LinearModelMixin, Plant):
     name = 'magnetostrictive'
     dt = 1.0 / 2000.0
     PARAMS = {
-        'm_mid_kg': Param(0.5, 0.0, 1e3, lo_open=True, unit='kg', doc='interface mass'),
-        'm_top_kg': Param(1.0, 0.0, 1e3, lo_open=True, unit='kg', doc='top plate mass'),
+        'm_mid_kg': Param(0.5, 1e-3, 1e3, unit='kg', doc='interface mass'),
+        'm_top_kg': Param(1.0, 1e-3, 1e3, unit='kg', doc='top plate mass'),
         'k_lower_n_per_m': Param(1e7, 0.0, 1e12, lo_open=True, unit='N/m', doc='lower rod stiffness'),
         'k_upper_n_per_m': Param(1e7, 0.0, 1e12, lo_open=True, unit='N/m', doc='upper rod stiffness'),
         'c_lower_ns_per_m': Param(2200.0, 0.0, 1e9, unit='N s/m', doc='lower rod damping'),
@@ -159,6 +159,8 @@ class MagnetostrictivePlant(LinearModelMixin, Plant):
         'disturbance_substeps': Param(4, 1, 64, kind=int, schedulable=False,
                                       doc='sub-steps per sample for the disturbance hysteresis'),
     }
+    #: closed lower bound of disturbance_frequency_hz (Hz; the steady-start warm-up is one period)
+    FREQ_MIN = 1.0
     COMMON_DEFAULTS = {'disturbance_amplitude': 4.0, 'disturbance_frequency_hz': 60.0,
                        'noise_std': 0.02, 'u_min': -10.0, 'u_max': 10.0}
 

@@ -298,3 +298,61 @@ def test_projection_matches_numpy_reference(p, samples, seed, eta, c):
         est.update(phi, y)
         theta = theta + eta * phi * (y - phi @ theta) / (c + phi @ phi)
     np.testing.assert_allclose(est.theta, theta, rtol=0, atol=1e-9 * max(1.0, np.abs(theta).max()))
+
+
+# ---------------------------------------------------------------- overflow and extreme settings
+@pytest.mark.parametrize('make', [lambda: RLS(3, delta=1e6), lambda: Projection(3)])
+def test_finite_data_never_raise_and_keep_theta_finite(make):
+    """Finite but absurd φ, y (up to 1e300): never a ValueError, θ (and P) stay finite; what
+    overflows is skipped or resets the covariance, counted."""
+    est = make()
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        scale = 10.0 ** rng.integers(-300, 301)
+        phi = rng.standard_normal(3) * scale
+        est.update(phi, float(rng.standard_normal() * 10.0 ** rng.integers(-300, 301)))
+        assert np.isfinite(est.theta).all()
+        if isinstance(est, RLS):
+            assert np.isfinite(est.P).all() and est.trace() > 0.0
+    assert est.skipped + getattr(est, 'resets', 0) > 0
+
+
+def test_rls_theta_overflow_restores_theta_and_resets_p():
+    est = RLS(2, delta=10.0)
+    est.theta[:] = [1e308, -1e308]
+    before = est.theta.copy()
+    est.update(np.array([1e-300, 1e-300]), 1e300)   # the step overflows θ
+    np.testing.assert_array_equal(est.theta, before)
+    np.testing.assert_array_equal(est.P, 10.0 * np.eye(2))
+    assert est.resets == 1
+
+
+@pytest.mark.parametrize('lam, trace_max', [(5e-324, None), (1e-300, None), (5e-324, math.inf),
+                                            (0.5, None)])
+def test_rls_tiny_forgetting_stays_finite_and_alive(lam, trace_max):
+    """λ at the bottom of (0, 1]: P/λ overflows each update; the trace guard (or, without one, a
+    covariance reset) keeps P finite and positive, and θ still identifies the model."""
+    rng = np.random.default_rng(2)
+    theta_true = np.array([0.5, -0.3, 1.0])
+    est = RLS(3, delta=100.0, forgetting=lam, trace_max=trace_max)
+    for _ in range(500):
+        phi = rng.standard_normal(3)
+        est.update(phi, float(phi @ theta_true))
+        assert np.isfinite(est.theta).all() and np.isfinite(est.P).all()
+        assert 0.0 < est.trace() <= est.trace_max * (1 + 1e-12) or trace_max == math.inf
+    np.testing.assert_allclose(est.theta, theta_true, atol=1e-6)
+    if trace_max is None and lam < 1e-100:
+        assert est.windup_events > 0     # the trace set directly, not inf·0 = NaN
+
+
+def test_identifier_prediction_fill_is_finite():
+    """A bad y replaced by a non-finite prediction pushes 0.0, so the next regressor is finite."""
+    ident = ArxIdentifier(2, 2)
+    ident.estimator.theta[:] = [1e308, 1e308, 0.0, 0.0]
+    ident.model.push(1e10, 0.0)
+    ident.model.push(1e10, 0.0)
+    ident.update(math.nan, 0.0)
+    assert np.isfinite(ident.model.regressor()).all()
+    ident.update(1.0, 0.0)              # no ValueError
+    assert np.isfinite(ident.theta).all()
+    assert 'covariance_resets' in ident.diagnostics()

@@ -316,3 +316,94 @@ def test_switching_offline_to_online_starts_fxlms_from_the_offline_controller():
     assert np.any(offline_weights)
     pdc.configure(tuning='online')
     np.testing.assert_allclose(pdc.weights, offline_weights)
+
+
+# ---------------------------------------------------------------- plausibility bound, no raise
+@pytest.mark.parametrize('huge', [1e300, -1e300, 2e12])
+def test_implausible_y_is_a_bad_sample(huge):
+    """|y| > y_limit (default 1e12): exactly like a non-finite y (safe output, state untouched)."""
+    pdc = PlantDisturbanceCanceler(n=3, m=3, fir_length=20, u_min=-5.0, u_max=5.0)
+    plant = ArxPlant([0.5], [1.0], tone=1.0)
+    _loop(pdc, plant, 300, Dither(0.5, seed=2))
+    theta, P, g = pdc.theta, pdc.rls.P.copy(), pdc.g.copy()
+    assert pdc.step(huge, dither=0.25) == 0.25 and pdc.c == 0.0
+    np.testing.assert_array_equal(pdc.theta, theta)
+    np.testing.assert_array_equal(pdc.rls.P, P)
+    np.testing.assert_array_equal(pdc.g, g)
+    assert pdc.diagnostics()['bad_samples'] == 1
+    u = pdc.step(plant.step(0.25), dither=0.1)
+    assert math.isfinite(u) and not np.array_equal(pdc.theta, theta)
+
+
+def test_y_limit_setting_and_validation():
+    pdc = PlantDisturbanceCanceler(n=2, m=2, fir_length=5, y_limit=3.0)
+    assert pdc.y_limit == 3.0 and pdc.params['y_limit'] == 3.0
+    assert pdc.step(4.0, dither=0.0) == 0.0 and pdc.diagnostics()['bad_samples'] == 1
+    pdc.configure(y_limit=math.inf)
+    pdc.step(math.inf, dither=0.0)
+    assert pdc.diagnostics()['bad_samples'] == 2
+    for bad in (0.0, -1.0, math.nan, 'x'):
+        with pytest.raises(ValueError, match='y_limit'):
+            PlantDisturbanceCanceler(y_limit=bad)
+        with pytest.raises(ValueError, match='y_limit'):
+            pdc.configure(y_limit=bad)
+    assert pdc.y_limit == math.inf
+
+
+@pytest.mark.parametrize('tuning,scheme', [('online', 'A'), ('online', 'B'), ('online', 'C'),
+                                           ('offline', 'B')])
+def test_no_input_makes_step_raise_or_poisons_the_state(tuning, scheme):
+    """Any mix of huge, non-finite and normal y, u_prev, dither: no exception, u finite and
+    within the limits, θ, the model copies and the weights finite; the loop still cancels."""
+    rng = np.random.default_rng(5)
+    specials = [math.nan, math.inf, -math.inf, 1e300, -1e300, 1e12, -1e12, 5e-324]
+    pdc = PlantDisturbanceCanceler(n=3, m=3, fir_length=20, tuning=tuning, scheme=scheme,
+                                   eta=1e-3, u_min=-5.0, u_max=5.0, seed=1)
+    plant = ArxPlant([0.5], [1.0], tone=1.0)
+    dither = Dither(0.5, seed=2)
+    y = plant.step(0.0)
+    for k in range(3000):
+        u_prev, d, yy = None, dither.sample(), y
+        if k < 2000:
+            r = rng.random()
+            if r < 0.05:
+                yy = specials[rng.integers(len(specials))]
+            elif r < 0.1:
+                u_prev = specials[rng.integers(len(specials))]
+            elif r < 0.15:
+                d = specials[rng.integers(len(specials))]
+        u = pdc.step(yy, u_prev=u_prev, dither=d)
+        assert -5.0 <= u <= 5.0, (k, u)
+        y = plant.step(u)
+    assert np.isfinite(pdc.theta).all() and np.isfinite(pdc.weights).all()
+    for cp in (pdc._cp_u, pdc._cp_d, pdc._cp_c, pdc._cp_x):
+        assert np.isfinite(cp.out.buf).all()
+    diag = pdc.diagnostics()
+    assert diag['bad_samples'] > 0 and diag['bad_inputs'] > 0 and 'rls_resets' in diag
+
+
+@pytest.mark.parametrize('lam', [0.0, 5e-324, 0.1, 0.4999, 1.0000001])
+def test_forgetting_below_its_usable_range_is_refused(lam):
+    with pytest.raises(ValueError, match=r'forgetting must be in \[0.5, 1.0\]'):
+        PlantDisturbanceCanceler(forgetting=lam)
+
+
+@pytest.mark.parametrize('lam', [0.5, 0.9, 1.0])
+def test_forgetting_extremes_keep_the_model_finite(lam):
+    pdc = PlantDisturbanceCanceler(n=3, m=3, fir_length=20, forgetting=lam, u_min=-5.0, u_max=5.0)
+    plant = ArxPlant([0.5], [1.0], tone=1.0, noise=0.01)
+    ys = _loop(pdc, plant, 2000, Dither(0.5, seed=2))
+    assert np.isfinite(ys).all() and np.isfinite(pdc.theta).all()
+    assert np.isfinite(pdc.rls.P).all() and pdc.rls.trace() > 0.0
+
+
+def test_rls_overflow_resets_the_model_and_is_counted():
+    """An estimate pushed to overflow by absurd (but plausible-bounded) data: θ restored, P = δI,
+    counted in rls_resets; the canceler goes on with a finite model."""
+    pdc = PlantDisturbanceCanceler(n=2, m=2, fir_length=5, u_min=-5.0, u_max=5.0)
+    pdc.rls.theta[:] = 1e307
+    for k in range(50):
+        pdc.step(1e12 if k % 2 else -1e12, dither=1e12 if k % 3 else -1e12)
+    assert np.isfinite(pdc.theta).all() and np.isfinite(pdc.rls.P).all()
+    d = pdc.diagnostics()
+    assert d['rls_resets'] + d['rls_skipped'] > 0

@@ -611,3 +611,72 @@ def test_disturbance_frequency_change_keeps_the_phase_continuous():
     w0 = q._init_params['disturbance_frequency_hz'] * 2 * np.pi * 0.05
     np.testing.assert_allclose(dphi[:k0 - 1], w0, atol=1e-12)
     np.testing.assert_allclose(dphi[k0:], 2 * np.pi * 0.3 * 0.05, atol=1e-12)
+
+
+# ---------------------------------------------------------------- domain extremes
+def _extremes():
+    out = []
+    for name in ('isolator', 'magnetostrictive', 'duct'):
+        for pname, spec in type(make_plant(name)).param_specs().items():
+            if spec.kind not in (float, int) or pname == 'seed':
+                continue
+            for case, bound, is_open, inward in (('low', spec.lo, spec.lo_open, math.inf),
+                                                 ('high', spec.hi, spec.hi_open, -math.inf)):
+                if not math.isfinite(bound):
+                    continue
+                if is_open:
+                    bound = math.nextafter(bound, inward) if spec.kind is float else \
+                        bound + (1 if inward > 0 else -1)
+                v = int(bound) if spec.kind is int else float(bound)
+                out.append(pytest.param(name, pname, v, id=f'{name}-{pname}-{case}'))
+    return out
+
+
+@pytest.mark.parametrize('plant, param, value', _extremes())
+def test_every_parameter_at_both_ends_of_its_domain(plant, param, value):
+    """The valid extremes of every declared parameter (the nearest value inside an open bound):
+    the plant either works (200 samples of finite output with a random input) or refuses the
+    combination with a ValueError naming a parameter — never another exception, never NaN."""
+    names = set(type(make_plant(plant)).param_specs())
+    try:
+        p = make_plant(plant, **{param: value})
+    except ValueError as exc:
+        assert any(n in str(exc) for n in names), str(exc)
+        assert param in ('u_min', 'u_max') or param.endswith('node') or param == 'n_sections', \
+            f'{param}={value!r} inside its domain refused: {exc}'
+        return
+    rng = np.random.default_rng(0)
+    y = [p.reset(0)] + [p.step(float(u)) for u in rng.uniform(p.params['u_min'] / 2,
+                                                                p.params['u_max'] / 2, 200)]
+    assert np.isfinite(y).all() and math.isfinite(p.d)
+    assert 1 <= p.period_samples <= 10**7
+
+
+@pytest.mark.parametrize('plant, param, lo', [
+    ('isolator', 'm1', 1e-3), ('isolator', 'm2', 1e-3), ('isolator', 'k1', 1e-3),
+    ('isolator', 'k2', 1e-3), ('isolator', 'disturbance_frequency_hz', 1e-4),
+    ('magnetostrictive', 'm_mid_kg', 1e-3), ('magnetostrictive', 'm_top_kg', 1e-3),
+    ('magnetostrictive', 'disturbance_frequency_hz', 1.0), ('duct', 'speaker_q', 0.05),
+    ('duct', 'disturbance_frequency_hz', 1.0)])
+def test_closed_positive_lower_bounds(plant, param, lo):
+    spec = type(make_plant(plant)).param_specs()[param]
+    assert spec.lo == lo and not spec.lo_open
+    make_plant(plant, **{param: lo})
+    for bad in (math.nextafter(lo, 0.0), 5e-324, 0.0):
+        with pytest.raises(ValueError, match=param):
+            make_plant(plant, **{param: bad})
+
+
+def test_derived_frequency_below_the_bound_is_refused():
+    """isolator: the default frequency is derived from m1, m2, k1, k2 — a derived value below
+    the domain is refused with a ValueError naming it (not a ZeroDivisionError)."""
+    with pytest.raises(ValueError, match='disturbance_frequency_hz'):
+        make_plant('isolator', m1=1e6, m2=1e6, k1=1e-3, k2=1e-3)
+
+
+def test_non_finite_discretised_model_is_refused():
+    p = make_plant('isolator')
+    p._check_model()
+    p._Au[0, 0] = math.nan
+    with pytest.raises(ValueError, match='m1=1.0, m2=0.2'):
+        p._check_model()

@@ -351,3 +351,89 @@ def test_run_replays_like_step():
     np.testing.assert_array_equal(out, ref)
     with pytest.raises(ValueError, match='u_applied'):
         a.run(y, u_applied=ua[:10])
+
+
+# ---------------------------------------------------------------- plausibility bound, no raise
+@pytest.mark.parametrize('huge', [1e300, -1e300, 1e13, -2e12])
+def test_implausible_y_is_a_bad_sample(huge):
+    """|y| > y_limit (default 1e12) is handled exactly like a non-finite y."""
+    ctrl = SelfTuningRegulator(n=4, m=4, beta1_min=0.1)
+    run_loop(ctrl, 400)
+    th, P = ctrl.theta, ctrl.identifier.estimator.covariance()
+    assert ctrl.step(huge, u_prev=0.3) == 0.0
+    np.testing.assert_array_equal(ctrl.theta, th)
+    np.testing.assert_array_equal(ctrl.identifier.estimator.covariance(), P)
+    assert ctrl.diagnostics()['bad_samples'] == 1
+    assert np.abs(ctrl.identifier.model.regressor()).max() < 1e3   # the prediction stood in
+    # the next good samples are used and the loop keeps cancelling
+    assert math.isfinite(ctrl.step(0.1, u_prev=0.0))
+    assert not np.array_equal(ctrl.theta, th)
+    assert ctrl.diagnostics()['bad_samples'] == 1
+
+
+def test_y_limit_is_a_setting():
+    ctrl = SelfTuningRegulator(n=2, m=2, y_limit=5.0)
+    assert ctrl.y_limit == 5.0 and ctrl.settings['y_limit'] == 5.0 and 'y_limit' in STR_PARAMETERS
+    assert ctrl.step(6.0) == 0.0 and ctrl.diagnostics()['bad_samples'] == 1
+    ctrl.step(4.0)
+    assert ctrl.diagnostics()['bad_samples'] == 1
+    ctrl.configure(y_limit=math.inf)             # inf: only non-finite values are bad
+    ctrl.step(1e200)
+    ctrl.step(math.inf)
+    assert ctrl.diagnostics()['bad_samples'] == 2 and ctrl.y_limit == math.inf
+
+
+@pytest.mark.parametrize('bad', [0.0, -1.0, math.nan, 'x', True, None])
+def test_invalid_y_limit_refused(bad):
+    with pytest.raises(ValueError, match='y_limit'):
+        SelfTuningRegulator(y_limit=bad)
+    ctrl = SelfTuningRegulator(n=2, m=2)
+    with pytest.raises(ValueError, match='y_limit'):
+        ctrl.configure(y_limit=bad)
+    assert ctrl.y_limit == 1e12
+
+
+@pytest.mark.parametrize('estimator', ['rls', 'projection'])
+def test_no_input_makes_step_raise(estimator):
+    """Any mix of huge, non-finite and normal y, u_prev, dither: step never raises (at that
+    sample or later), the output stays finite and saturated, θ finite, histories plausible."""
+    rng = np.random.default_rng(3)
+    specials = [math.nan, math.inf, -math.inf, 1e300, -1e300, 1e12, -1e12, 1e11, 5e-324, 0.0]
+    ctrl = SelfTuningRegulator(n=3, m=3, estimator=estimator, beta1_min=0.1, forgetting=0.95)
+    loop = ArxLoop()
+    u = 0.0
+    for k in range(3000):
+        y, _ = loop.output(u)
+        u_prev = loop.u_applied
+        dither = None
+        r = rng.random()
+        if r < 0.1:
+            y = specials[rng.integers(len(specials))]
+        elif r < 0.2:
+            u_prev = specials[rng.integers(len(specials))]
+        elif r < 0.25:
+            dither = specials[rng.integers(len(specials))]
+        u = ctrl.step(y, u_prev=u_prev, dither=dither)
+        assert ctrl.u_min <= u <= ctrl.u_max, (k, u)
+    assert np.isfinite(ctrl.theta).all()
+    reg = ctrl.identifier.model.regressor()
+    assert np.isfinite(reg).all() and np.abs(reg).max() <= 1e12
+    d = ctrl.diagnostics()
+    assert d['bad_samples'] > 0 and d['bad_inputs'] > 0
+
+
+@pytest.mark.parametrize('kwargs', [
+    {'forgetting': 5e-324}, {'forgetting': 5e-324, 'trace_max': math.inf}, {'forgetting': 1.0},
+    {'delta': 5e-324}, {'delta': 1e300}, {'estimator': 'projection', 'eta': 5e-324},
+    {'estimator': 'projection', 'eta': math.nextafter(2.0, 0.0)}, {'c': 5e-324}, {'c': 1e300},
+])
+def test_estimator_setting_extremes_stay_finite(kwargs):
+    """The valid extremes of forgetting, delta, eta, c: 1000 samples in the loop, finite output,
+    θ and P, no exception (the estimator may not cancel, but never breaks)."""
+    ctrl = SelfTuningRegulator(n=4, m=4, beta1_min=0.1, **kwargs)
+    _, _, u = run_loop(ctrl, 1000)
+    assert np.isfinite(u).all() and np.isfinite(ctrl.theta).all()
+    est = ctrl.identifier.estimator
+    if hasattr(est, 'P'):
+        assert np.isfinite(est.P).all() and est.trace() > 0.0
+    assert ctrl.diagnostics()['updates'] == 1000

@@ -19,22 +19,10 @@ BAD = {'nan': math.nan, '+inf': math.inf, '-inf': -math.inf, '1e300': 1e300}
 BAD_AT = (3001, 4501, 6001)
 N = 8000
 
-HUGE_XFAIL = ('1e300 is finite, and the cores only treat non-finite y as bad: '
-              'anc_control/str.py SelfTuningRegulator.step feeds it to the RLS (θ corrupted, then '
-              'ArxIdentifier.update raises ValueError from RLS.update at the next sample) and '
-              'anc_control/pdc.py PlantDisturbanceCanceler.step updates the RLS/FxLMS with it. Fix: '
-              'treat |y| > a plausibility bound (e.g. a y_limit parameter, default 1e12 output units) '
-              'exactly like a non-finite y in both step() methods (count in bad_samples, safe '
-              'output, no update).')
-
 
 def _params(kind):
-    marks = []
-    out = []
-    for name, v in BAD.items():
-        marks = [pytest.mark.xfail(strict=True, reason=HUGE_XFAIL)] if name == '1e300' else []
-        out.append(pytest.param(kind, v, id=f'{kind}-{name}', marks=marks))
-    return out
+    # 1e300 is finite but beyond the cores' plausibility bound y_limit (default 1e12): a bad sample
+    return [pytest.param(kind, v, id=f'{kind}-{name}') for name, v in BAD.items()]
 
 
 @pytest.fixture(scope='module')
@@ -152,8 +140,6 @@ def test_node_nan_and_inf_on_topic_are_safe_counted_and_recovered(ros, kind):
     _check_node_run(ros, kind, 'bad', NODE_BAD)
 
 
-@pytest.mark.xfail(strict=True, reason=HUGE_XFAIL + ' (through the node the STR core\'s ValueError '
-                   'escapes the subscription callback and stops the executor)')
 @pytest.mark.parametrize('kind', ['str', 'pdc'])
 def test_node_1e300_on_topic_is_safe_counted_and_recovered(ros, kind):
     try:

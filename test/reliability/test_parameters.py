@@ -145,23 +145,11 @@ TABLE = _introspect()
 
 # ---- behaviour that is truly missing (strict xfail: remove once fixed) ------------------------
 KNOWN = {}
-_TINY = ('{p}: the documented domain is open at 0, but the smallest value inside it (5e-324) '
-         'breaks the plant ({err}) instead of being refused with a ValueError naming {p}. Fix: '
-         'anc_plants/{mod}.py param_specs — a realistic closed positive lower bound for {p} '
-         '(e.g. 1e-6 × its default), declared in the ParameterSpec so the node descriptor and the '
-         'validation agree.')
-for _plant, _p, _err in (('isolator', 'm1', 'LinAlgError'), ('isolator', 'm2', 'LinAlgError'),
-                         ('magnetostrictive', 'm_mid_kg', 'non-finite y'),
-                         ('magnetostrictive', 'm_top_kg', 'non-finite y'),
-                         ('magnetostrictive', 'disturbance_frequency_hz', 'ZeroDivisionError'),
-                         ('duct', 'speaker_q', 'ValueError "array must not contain infs or NaNs"')):
-    KNOWN[(f'plant:{_plant}', _p, 'low')] = _TINY.format(p=_p, err=_err, mod=_plant)
 KNOWN[('pdc', 'forgetting', 'low')] = (
-    'pdc forgetting = 5e-324 (inside the declared (0, 1]) is accepted and the plant-model θ is NaN '
-    'within 200 samples (the STR and identifier stay finite with the same value). Fix: '
-    'anc_control/pdc.py _validate and anc_suite/nodes/pdc_controller.py pdc_specs — restrict '
-    'forgetting to a usable range (e.g. [0.5, 1]), or in PlantDisturbanceCanceler.step reset the '
-    'RLS (θ kept from the last finite value, P = δI) when θ turns non-finite, and count it.')
+    'the PDC core accepts forgetting in [0.5, 1] (anc_control/pdc.py FORGETTING_MIN; below it θ '
+    'turned NaN), but the node still declares the range [0, 1] (open at 0), so the "nearest value '
+    'inside" 5e-324 is refused. Fix: anc_suite/nodes/pdc_controller.py pdc_specs — declare '
+    'forgetting with lo=FORGETTING_MIN (0.5), hi=1.0 and say [0.5, 1] in the description.')
 
 
 def _params():
