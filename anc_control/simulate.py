@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from anc_control.blas import single_blas_thread
 from anc_control.experiment import load_experiment, plant_kwargs
 from anc_control.metrics import run_metrics
 
@@ -142,7 +143,11 @@ def simulate(config, *, with_reference: bool = True, progress=None) -> SimResult
     progress : callable(k, n), optional
         Called every 1000 samples.
     """
-    cfg = resolve_config(config)
+    with single_blas_thread():
+        return _simulate(resolve_config(config), with_reference, progress)
+
+
+def _simulate(cfg: dict, with_reference: bool, progress) -> SimResult:
     n = cfg['samples']
     kind = cfg['controller']
     plant = _plant(cfg)
