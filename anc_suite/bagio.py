@@ -494,8 +494,10 @@ class SegmentedBagWriter:
         import yaml
 
         out = StringIO()
-        yaml.safe_dump({'rosbag2_bagfile_information': self.metadata()}, out, default_flow_style=False,
-                       sort_keys=True)
+        # libyaml's emitter when present (the pure-Python one costs ms per rewrite, in the GIL)
+        dumper = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
+        yaml.dump({'rosbag2_bagfile_information': self.metadata()}, out, Dumper=dumper,
+                  default_flow_style=False, sort_keys=True)
         _atomic_write(self.path / 'metadata.yaml', out.getvalue(), self.fsync)
 
 

@@ -245,15 +245,24 @@ def test_raw_frames_equal_the_codec_bytes():
     from std_msgs.msg import Float64MultiArray
 
     import anc_msgs_py
-    from anc_suite.nodes._base import RawFrames, _sample_frame_msg, _zero_padding
+    from anc_suite.nodes._base import RawFrames, _sample_frame_msg, _zero_padding, decode_raw_scalar
 
     rng = np.random.default_rng(5)
+    # the fast path refuses what the codec refuses: a leading zero, an index above MAX_INDEX
+    tpl = bytearray(RawFrames(_sample_frame_msg).scalar(10, 1.0))
+    tpl[15:17] = b'03'
+    with pytest.raises(ValueError):
+        decode_raw_scalar(bytes(tpl))
+    big = RawFrames(_sample_frame_msg).scalar(10**19 - 1, 1.0)   # 19 digits > 2**63 - 1
+    with pytest.raises(ValueError):
+        decode_raw_scalar(big)
     frames = RawFrames(_sample_frame_msg)
     for k0 in (0, 7, 10, 99, 100, 123456, 10**12, anc_msgs_py.MAX_INDEX):
         v = float(rng.standard_normal())
         raw = frames.scalar(k0, v)
         assert raw == _zero_padding(serialize_message(anc_msgs_py.encode(k0, [v])))
         assert anc_msgs_py.decode(deserialize_message(raw, Float64MultiArray))[0] == k0
+        assert decode_raw_scalar(raw) == (k0, v)          # the template fast path
         for size in (1, 2, 3, 50):
             vals = rng.standard_normal(size)
             raw = frames.frame(k0, vals)

@@ -85,6 +85,18 @@ def decode_raw(buf: bytes) -> tuple[int, np.ndarray]:
 
 def decode_raw_scalar(buf: bytes) -> tuple[int, float]:
     """Decode a one-value frame: ``(k0, value)``; ValueError if malformed or not one value."""
+    # fastest path: exactly the bytes RawFrames.scalar sends (zeroed padding), compared with the
+    # template of that index width; anything else goes through the parsing path below
+    try:
+        head, mid, nd = _SCALAR_TEMPLATES[buf[8]]
+        if buf[:15] == head and buf[15 + nd:-8] == mid:
+            digits = buf[15:15 + nd]
+            if digits.isdigit() and (nd == 1 or digits[0] != 48):
+                k0 = int(digits)
+                if k0 <= anc_msgs_py.MAX_INDEX:
+                    return k0, _F64.unpack_from(buf, len(buf) - 8)[0]
+    except (KeyError, IndexError, TypeError):
+        pass
     k0, off, nd = _parse_head(buf)
     if k0 < 0:
         k0, values = _slow_decode(buf)
@@ -195,6 +207,20 @@ def _sample_frame_msg(label: str, count: int):
     msg = encode(0, np.zeros(count))
     msg.layout.dim[0].label = label
     return msg
+
+
+def _scalar_templates() -> dict[int, tuple[bytes, bytes, int]]:
+    """{label length byte: (bytes before the digits, bytes between digits and value, digits)}
+    of one-value frames with k0 of 1 … 19 digits."""
+    raw = RawFrames(_sample_frame_msg)
+    out = {}
+    for nd in range(1, 20):
+        head, mid = raw._build(nd, 1)
+        out[head[8]] = (head, mid, nd)
+    return out
+
+
+_SCALAR_TEMPLATES: dict = {}
 
 
 class ScalarPublisher:
@@ -508,6 +534,45 @@ class SampleNode(Node):
 
 # --------------------------------------------------------------------------------------------
 # main()
+#: default SCHED_FIFO priority of the console scripts in the real-time loop (``realtime_priority``)
+RT_PRIORITY = 10
+
+
+def rt_priority_spec(what: str) -> Spec:
+    return Spec('realtime_priority', RT_PRIORITY, f'Console script only: SCHED_FIFO priority '
+                f'(1–99) of the process\'s threads {what}; 0 = normal scheduling. Needs '
+                'CAP_SYS_NICE (else logged, normal scheduling). Fixed at start.',
+                lo=0, hi=99, read_only=True, core=False)
+
+
+def set_realtime_priority(node: Node, priority: int) -> bool:
+    """Linux: SCHED_FIFO ``priority`` for every thread of this process (the middleware's
+    receive threads too; threads started later inherit it from their creator). Best effort:
+    logs and returns False when not permitted."""
+    import os
+
+    if priority <= 0 or not hasattr(os, 'sched_setscheduler'):
+        return False
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        tids = [0]
+    param = os.sched_param(int(priority))
+    done = 0
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, param)
+            done += 1
+        except (PermissionError, ProcessLookupError, OSError):
+            pass
+    if done == 0:
+        node.get_logger().info(f'realtime_priority {priority}: not permitted (no CAP_SYS_NICE); '
+                               'normal scheduling')
+        return False
+    node.get_logger().info(f'realtime_priority: SCHED_FIFO {priority} for {done} threads')
+    return True
+
+
 def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> int:
     """``main()`` of every executable: init with ``argv`` (``--ros-args`` …), build the node,
     spin an EventsExecutor with ``spin_once`` until shutdown / SIGINT / the node's ``finished``.
@@ -537,6 +602,9 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
             return 1
         executor = EventsExecutor()
         executor.add_node(node)
+        prio = getattr(node, 'realtime_priority', None)
+        if prio is not None:
+            set_realtime_priority(node, int(prio()))
         grace_until = None
         while rclpy.ok() and not stop:
             executor.spin_once(timeout_sec=0.1)
@@ -752,3 +820,6 @@ class SampleConsumer(SampleNode):
         out['processed'] = self.processed
         out['k_next'] = -1 if self.k_next is None else self.k_next
         return out
+
+
+_SCALAR_TEMPLATES.update(_scalar_templates())

@@ -93,6 +93,9 @@ class SystemIdentifier(SampleConsumer):
         self.publish_every = int(self.param('publish_every'))
         self.input_timeout_s = float(self.param('input_timeout_s'))
         self._pub = self.create_publisher(Float64MultiArray, TOPICS['model'], model_qos())
+        #: someone subscribes to identifier/model: asked per sample until true, then refreshed
+        #: by the watchdog (~20 Hz)
+        self._heard = False
         self._make_msg()
         self._dbuf: dict[int, float] = {}
         self._dbuf_seen = False
@@ -208,9 +211,17 @@ class SystemIdentifier(SampleConsumer):
                 core.update(y - yc, w)
             else:
                 core.update(y, w)
-        if k % self.publish_every == 0 and self._pub.get_subscription_count():
+        if k % self.publish_every == 0 and (self._heard or self._model_heard()):
             self._pub.publish(self._raw.frame(k, core.estimator.theta))
             self.extra['published'] += 1
+
+    def _model_heard(self) -> bool:
+        self._heard = self._pub.get_subscription_count() > 0
+        return self._heard
+
+    def refresh_publishers(self) -> None:
+        if self._heard:
+            self._model_heard()
 
     def counters(self) -> dict:
         out = self.input_counters()

@@ -286,6 +286,9 @@ class PdcController(SampleConsumer):
             h['c'][k] = c
             h['dither'][k] = core._last_delta if delta is None else delta
 
+    def realtime_priority(self) -> int:
+        return int(self.param('realtime_priority'))
+
     def on_duplicate(self, j: int) -> None:
         if j == self._last[0]:
             self._pub_u.publish(j, self._last[1])

@@ -25,8 +25,10 @@ published (the change is logged with that index k+1).
 """
 from __future__ import annotations
 
+import ctypes
 import math
 import sys
+import threading
 import time
 
 import numpy as np
@@ -39,6 +41,7 @@ from anc_suite.nodes._base import (
     ScalarPublisher,
     Spec,
     decode_raw_scalar,
+    rt_priority_spec,
     run_node,
 )
 
@@ -61,6 +64,16 @@ OPEN_LOOP_BATCH = 20
 #: instead of one per sample
 D_FRAME = 50
 D_FRAME_S = 0.1
+
+#: realtime: the interpreter's thread switch interval while the tick thread runs (s)
+SWITCH_INTERVAL_S = 1e-4
+
+#: realtime: the last this many y(k) → u(k) latencies are kept for the counters (power of 2)
+LAT_KEEP = 1 << 16
+
+#: running realtime sample clocks, after the switch interval they found ([] when none runs)
+_CLOCKS: list = []
+_CLOCKS_LOCK = threading.Lock()
 
 #: codes of the per-sample ``driver`` record: which topic's u was applied (0 = none: timeout/hold)
 DRIVERS = {None: 0, 'str/u': 1, 'pdc/u': 2}
@@ -86,6 +99,8 @@ PLANT_SPECS = [
     Spec('resend_period_s', 0.05, 'Lockstep: re-send y(k) while u(k) is missing, every this many '
          'seconds (s, > 0).', lo=1e-4, hi=60.0, core=False),
 ]
+
+PLANT_SPECS.append(rt_priority_spec('in mode realtime (the sample clock); lockstep ignores it'))
 
 _SCHEDULE = [
     Spec('schedule_param', [], 'Time-varying plant: names of the scheduled parameters.',
@@ -120,6 +135,16 @@ def _physics_specs(name: str) -> list[Spec]:
     return out
 
 
+def _low_timer_slack() -> None:
+    """Linux: 1 µs timer slack for the calling thread (default 50 µs), so a sleep to a
+    deadline wakes close to it. Best effort (no-op elsewhere)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(29, 1000, 0, 0, 0)      # PR_SET_TIMERSLACK, ns
+    except (OSError, AttributeError):
+        pass
+
+
 class PlantSimulator(SampleNode):
     """The plant node. See the module docstring for the protocol.
 
@@ -134,6 +159,10 @@ class PlantSimulator(SampleNode):
     """
 
     def __init__(self, node_name: str = 'plant', *, parameter_overrides=None, **node_kwargs):
+        #: realtime: the tick thread and the executor thread (parameter changes) share state
+        self._lock = threading.RLock()
+        self._tick_thread = None
+        self._tick_stop = threading.Event()
         super().__init__(node_name, PLANT_SPECS, parameter_overrides=parameter_overrides,
                          **node_kwargs)
         name = self.param('plant')
@@ -155,7 +184,9 @@ class PlantSimulator(SampleNode):
         self._pub_d = ScalarPublisher(self, TOPICS['d'], qos)
         self._pub_u = ScalarPublisher(self, TOPICS['u_applied'], qos)
         self._n = {'samples': 0, 'timeouts': 0, 'resends': 0, 'duplicates': 0, 'late': 0,
-                   'bad_messages': 0, 'ticks': 0, 'late_ticks': 0, 'held': 0, 'held_back': 0}
+                   'bad_messages': 0, 'ticks': 0, 'late_ticks': 0, 'held': 0, 'held_back': 0,
+                   'overruns': 0}
+
         self._ubuf = {t: {} for t in ACTUATION_TOPICS}
         self._latest = {t: (-1, 0.0, 0.0) for t in ACTUATION_TOPICS}  # (k, u, wall time)
         self._subs = [self.create_subscription(Float64MultiArray, t, self._make_cb(t), qos, raw=True)
@@ -175,6 +206,8 @@ class PlantSimulator(SampleNode):
         self._t_start = None
         self._t_end = None
         self._timed_out = set()
+        self._rt_lat = np.full(LAT_KEEP, np.nan)   # realtime: y(k) sent → u(k) received (s)
+        self._rt_sent = np.zeros(LAT_KEEP)          # realtime: when y(k) was published
         self._dvals = np.empty(D_FRAME)    # plant/d frame being filled: d(_d_k0 …)
         self._dn = 0
         self._d_k0 = 0
@@ -189,7 +222,6 @@ class PlantSimulator(SampleNode):
             self._timer = self.create_timer(max(period, 1e-3), self._watchdog)
         else:
             self._timer = self.create_timer(0.01, self._watchdog)   # waits for the start gate
-            self._tick_timer = None
             self._t_report = 0.0
 
     # -- in-process API ---------------------------------------------------------------------------
@@ -208,6 +240,10 @@ class PlantSimulator(SampleNode):
             ok = pub.wait_acked(max(0.0, end - time.monotonic())) and ok
         return ok
 
+    def realtime_priority(self) -> int:
+        """Console script: SCHED_FIFO priority to run with (realtime mode only)."""
+        return int(self.param('realtime_priority')) if self.mode == 'realtime' else 0
+
     def on_done(self, callback) -> None:
         """Call ``callback()`` once the plant has run ``max_samples``."""
         self._done_callbacks.append(callback)
@@ -222,6 +258,9 @@ class PlantSimulator(SampleNode):
         realtime: ticks, late_ticks (u(k) missing at its tick), held (no u received yet /
         timed out: u = 0), late_fraction = late_ticks / (ticks − held); plus samples_per_s."""
         out = dict(self._n)
+        lat = self._rt_lat[np.isfinite(self._rt_lat)]
+        out['u_latency_p50_us'] = float(np.percentile(lat, 50)) * 1e6 if lat.size else math.nan
+        out['u_latency_p99_us'] = float(np.percentile(lat, 99)) * 1e6 if lat.size else math.nan
         live = self._n['ticks'] - self._n['held']
         out['late_fraction'] = (self._n['late_ticks'] / live) if live > 0 else 0.0
         if self._t_start is not None:
@@ -235,7 +274,9 @@ class PlantSimulator(SampleNode):
                 f'{c["duplicates"]} duplicate and {c["late"]} late u messages')
         if self.mode == 'realtime':
             text += (f'; realtime: {c["ticks"]} ticks, {c["late_ticks"]} late '
-                     f'(late fraction {c["late_fraction"]:.4f}), {c["held"]} held (no u yet)')
+                     f'(late fraction {c["late_fraction"]:.4f}), {c["held"]} held (no u yet), '
+                     f'{c["overruns"]} clock overruns, y(k) -> u(k) latency p50 '
+                     f'{c["u_latency_p50_us"]:.0f} us, p99 {c["u_latency_p99_us"]:.0f} us')
         return text
 
     # -- parameters -----------------------------------------------------------------------------
@@ -272,8 +313,10 @@ class PlantSimulator(SampleNode):
         self._pub_d.refresh()
         if self.mode == 'realtime':
             self._timer.cancel()
-            self._tick_timer = self.create_timer(self.dt, self._tick)
             self._t_report = time.monotonic()
+            self._tick_thread = threading.Thread(target=self._tick_loop, name='plant-tick',
+                                                 daemon=True)
+            self._tick_thread.start()
         else:
             self._open_timer = self.create_timer(1e-3, self._open_loop)
         self._publish_sample()
@@ -303,6 +346,8 @@ class PlantSimulator(SampleNode):
         if self._pub_d.active:
             self._push_d(k, self.plant.d, now)
         self._t_sent = self._t_resent = now
+        if self.mode == 'realtime':
+            self._rt_sent[k & (LAT_KEEP - 1)] = now
 
     def _push_d(self, k: int, d: float, now: float) -> None:
         """Add d(k) to the plant/d frame; send the frame when full or D_FRAME_S old."""
@@ -334,7 +379,11 @@ class PlantSimulator(SampleNode):
                 return
             if self.mode == 'realtime':
                 if j > latest[topic][0]:
-                    latest[topic] = (j, u, time.monotonic())
+                    now = time.monotonic()
+                    latest[topic] = (j, u, now)
+                    if topic == self.actuation_topic and 0 <= self.k - j < LAT_KEEP:
+                        i = j & (LAT_KEEP - 1)
+                        self._rt_lat[i] = now - self._rt_sent[i]
                 if topic == self.actuation_topic and j < self.k:
                     n['late'] += 1
                 return
@@ -419,8 +468,7 @@ class PlantSimulator(SampleNode):
         self._flush_d()
         self._t_end = time.monotonic()
         self._timer.cancel()
-        if self.mode == 'realtime' and self._tick_timer is not None:
-            self._tick_timer.cancel()
+        self._tick_stop.set()
         if getattr(self, '_open_timer', None) is not None:
             self._open_timer.cancel()
         self.get_logger().info(self.exit_report())
@@ -464,6 +512,61 @@ class PlantSimulator(SampleNode):
             self._t_resent = now
 
     # -- realtime -------------------------------------------------------------------------------
+    def _tick_loop(self) -> None:
+        """The sample clock (own thread): tick k at t_start + (k + 1)·dt, absolute deadlines
+        (no drift), slept to with a 1 µs timer slack. A tick that starts more than one period
+        after its deadline (the process was not scheduled) is an *overrun*: counted, and the
+        clock restarts from now instead of firing the missed ticks back to back (which would
+        leave the controller no time for them)."""
+        _low_timer_slack()
+        # the executor thread must hand the GIL over at the deadline: a holder is asked to
+        # release it after 5 ms by default, 20 times the 2 kHz period. Process-wide, so it is
+        # restored when the last running sample clock stops.
+        with _CLOCKS_LOCK:
+            if not _CLOCKS:
+                _CLOCKS.append(sys.getswitchinterval())
+            _CLOCKS.append(self)
+            sys.setswitchinterval(min(_CLOCKS[0], SWITCH_INTERVAL_S))
+        try:
+            self._run_clock()
+        finally:
+            with _CLOCKS_LOCK:
+                _CLOCKS.remove(self)
+                if len(_CLOCKS) == 1:
+                    sys.setswitchinterval(_CLOCKS.pop())
+
+    def _run_clock(self) -> None:
+        dt = self.dt
+        stop = self._tick_stop
+        t_next = self._t_start + dt
+        while not stop.is_set() and not self.finished:
+            wait = t_next - time.monotonic()
+            if wait > 0.0:
+                time.sleep(wait)
+            elif wait < -dt:
+                self._n['overruns'] += 1
+                t_next = time.monotonic()
+            with self._lock:
+                if self.finished or stop.is_set():
+                    return
+                self._tick()
+            t_next += dt
+
+    def _post_set(self, parameters) -> None:
+        with self._lock:                   # the tick thread applies the queue
+            super()._post_set(parameters)
+
+    def schedule_parameters(self, changes: dict, at_sample: int) -> None:
+        with self._lock:
+            super().schedule_parameters(changes, at_sample)
+
+    def destroy_node(self):
+        self._tick_stop.set()
+        t = self._tick_thread
+        if t is not None and t is not threading.current_thread():
+            t.join(2.0)
+        return super().destroy_node()
+
     def _tick(self) -> None:
         if self.finished:
             return

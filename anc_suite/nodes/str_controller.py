@@ -35,6 +35,7 @@ from anc_suite.nodes._base import (
     Spec,
     complete_specs,
     core_defaults,
+    rt_priority_spec,
     run_node,
 )
 
@@ -52,6 +53,7 @@ MODEL_SPECS = [
     Spec('input_timeout_s', 0.5, 'Seconds to wait for an awaited model / dither sample before '
          'the fallback (s, > 0; keep it below the plant\'s actuation_timeout_s).',
          lo=1e-3, hi=3600.0, core=False),
+    rt_priority_spec('(y(k) in → u(k) out within one sample period in a realtime loop)'),
 ]
 
 
@@ -231,6 +233,9 @@ class StrController(SampleConsumer):
     def on_duplicate(self, j: int) -> None:
         if j == self._last[0]:
             self._pub.publish(j, self._last[1])
+
+    def realtime_priority(self) -> int:
+        return int(self.param('realtime_priority'))
 
     def counters(self) -> dict:
         out = self.input_counters()
