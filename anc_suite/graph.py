@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from anc_control.blas import single_blas_thread
+
 __all__ = ['NodeGraph', 'GraphResult', 'CONTROLLERS', 'to_parameters']
 
 #: ``controller`` choices: which controller nodes exist (``both``: STR and PDC; the plant's
@@ -291,6 +293,11 @@ class NodeGraph:
             timeout_s = 60.0 + 5e-3 * n
         if stall_s is None:
             stall_s = 3.0 * plant.timeout_s + 5.0
+        with single_blas_thread():          # per-sample BLAS work is fastest on one thread
+            return self._run(n, done, timeout_s, stall_s)
+
+    def _run(self, n, done, timeout_s, stall_s) -> GraphResult:
+        plant = self.plant
         t0 = time.monotonic()
         plant.start()
         last_k, last_t = -1, t0

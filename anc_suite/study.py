@@ -107,11 +107,10 @@ def _config(plant: str, controller: str, samples: int, overrides: dict) -> dict:
 def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: Path, run_id: str,
                progress) -> dict:
     """Run one configuration through the node graph (one process, lockstep) into ``bag``."""
-    from anc_control.blas import single_blas_thread
     from anc_suite.graph import NodeGraph
 
-    with single_blas_thread(), NodeGraph(plant, controller=controller, samples=samples, record=bag,
-                                         overrides=overrides, run_id=run_id) as graph:
+    with NodeGraph(plant, controller=controller, samples=samples, record=bag, overrides=overrides,
+                   run_id=run_id) as graph:
         graph.plant.on_boundary(lambda k: progress(k) if k % 250 == 0 else None)
         result = graph.run()
     timeouts = result.counters.get('plant', {}).get('timeouts', 0)

@@ -52,6 +52,7 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
 
 import anc_msgs_py
+from anc_control.blas import single_blas_thread
 from anc_msgs_py import MSG_TYPE, TOPICS, encode, sample_qos  # noqa: F401  (re-exported)
 
 __all__ = ['MAX_ORDER', 'Spec', 'SampleNode', 'complete_specs', 'ScalarPublisher', 'RawFrames',
@@ -594,6 +595,8 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
     node = None
     executor = None
     status = 0
+    blas = single_blas_thread()     # per-sample BLAS work is fastest on one thread
+    blas.__enter__()
     try:
         try:
             node = factory()
@@ -636,6 +639,7 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
         rclpy.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        blas.__exit__(None, None, None)
     return status
 
 

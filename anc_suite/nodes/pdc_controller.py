@@ -28,7 +28,7 @@ import sys
 
 import numpy as np
 
-from anc_control.pdc import REGRESSORS, SCHEMES, TUNINGS, PlantDisturbanceCanceler
+from anc_control.pdc import FORGETTING_MIN, REGRESSORS, SCHEMES, TUNINGS, PlantDisturbanceCanceler
 from anc_msgs_py import TOPICS, sample_qos
 from anc_suite.nodes._base import (
     MAX_ORDER,
@@ -64,8 +64,8 @@ def pdc_specs() -> list[Spec]:
         Spec('eta', f['eta'], 'FxLMS learning rate η of eq (15), in (0, inf) ((0, 2) when '
              'normalized).', lo=0.0),
         Spec('delta', f['delta'], 'RLS P(−1) = δ·I of the plant model, in (0, inf).', lo=0.0),
-        Spec('forgetting', f['forgetting'], 'RLS forgetting factor in (0, 1]; a change resets the '
-             'model.', lo=0.0, hi=1.0),
+        Spec('forgetting', f['forgetting'], f'RLS forgetting factor in [{FORGETTING_MIN:g}, 1] (below, '
+             'the plant model diverges); a change resets the model.', lo=FORGETTING_MIN, hi=1.0),
         Spec('regressor', d['regressor'], 'What feeds the AR part of the model regression.',
              choices=REGRESSORS),
         Spec('normalized', bool(d['normalized']), 'Extension (off = the paper): normalised FxLMS.'),

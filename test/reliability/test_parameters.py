@@ -145,11 +145,6 @@ TABLE = _introspect()
 
 # ---- behaviour that is truly missing (strict xfail: remove once fixed) ------------------------
 KNOWN = {}
-KNOWN[('pdc', 'forgetting', 'low')] = (
-    'the PDC core accepts forgetting in [0.5, 1] (anc_control/pdc.py FORGETTING_MIN; below it θ '
-    'turned NaN), but the node still declares the range [0, 1] (open at 0), so the "nearest value '
-    'inside" 5e-324 is refused. Fix: anc_suite/nodes/pdc_controller.py pdc_specs — declare '
-    'forgetting with lo=FORGETTING_MIN (0.5), hi=1.0 and say [0.5, 1] in the description.')
 
 
 def _params():
