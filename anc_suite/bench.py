@@ -203,7 +203,7 @@ def _num(v, fmt='{:.2f}') -> str:
 
 
 def render_markdown(doc: dict) -> str:
-    """The results table, targets and machine of one run, as Markdown (for docs/bench.md)."""
+    """The results table, targets and machine of one run, as Markdown (for the README)."""
     m = doc['machine']
     blas = ', '.join(f"{b.get('internal_api')} {b.get('version')} ({b.get('library')}, "
                      f"{b.get('num_threads')} threads by default)" for b in m.get('blas', [])) or 'unknown'
@@ -309,7 +309,7 @@ def register(subparsers) -> None:
                    help='fewer samples and 2 s realtime runs (a smoke test, not figures to quote)')
     p.add_argument('--json', metavar='FILE', help='write the results as JSON to FILE')
     p.add_argument('--markdown', metavar='FILE',
-                   help='write the results table into FILE (docs/bench.md: replaces its generated block)')
+                   help='write the results table into FILE (README.md: replaces its generated block)')
     p.add_argument('--case', action='append', metavar='PATTERN',
                    help='run only the cases matching this glob (repeatable); see --list')
     p.add_argument('--list', action='store_true', help='list the case names and exit')

@@ -14,7 +14,7 @@ plant:
     # uncontrolled, as in the paper); microphone noise 0.005 V rms ⇒ floor ≈ 44 dB; DAC limits
     # ±5 V. The 300 Hz smoothing filter is first order: with a 2nd-order one the sampled u→y
     # path has a zero at z ≈ −2.79 (relative degree 3) and the minimum-variance STR of the
-    # paper diverges (measured −8 dB for every β1 bound and η tried; see docs/plants.md).
+    # paper diverges (measured −8 dB for every β1 bound and η tried; see the README, "Plants").
     disturbance_amplitude: 1.0
     noise_std: 0.005
     u_min: -5.0
