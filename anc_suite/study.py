@@ -385,8 +385,17 @@ def _by_id(doc):
     return {r['id']: r for r in doc['runs']}
 
 
+#: attenuation differences below this are not read as one architecture beating another (dB; the
+#: seed-to-seed spread of the PDC runs is ≈ 1 dB, see docs/sweep/)
+MARGIN_DB = 0.5
+
+
 def conclusions(doc: dict) -> list[tuple[str, str, str]]:
-    """(conclusion, verdict, evidence) for each of the paper's four conclusions, from the numbers."""
+    """(conclusion, verdict, evidence) for each of the paper's four conclusions, from the numbers.
+
+    "Better" means by more than :data:`MARGIN_DB`; convergence times are compared at the
+    resolution of the running-attenuation windows (equal times are a tie, not "faster").
+    """
     rows = _by_id(doc)
     out = []
 
@@ -396,34 +405,61 @@ def conclusions(doc: dict) -> list[tuple[str, str, str]]:
     def conv(i):
         return rows[i]['convergence_s'] if i in rows else math.nan
 
-    ev, ok = [], True
+    ev, more_all, faster_all = [], True, True
     for plant in ('isolator', 'magnetostrictive', 'duct'):
         s = f'{plant}/str'
         pdcs = [i for i in rows if i.startswith(plant + '/pdc')]
         if s not in rows or not pdcs:
             continue
         best = max(pdcs, key=att)
-        more = att(s) > att(best)
-        faster = conv(s) < min(conv(i) for i in pdcs)
-        ok &= more and faster
-        ev.append(f'{plant}: STR {_fmt(att(s))} dB in {_fmt(conv(s), 2)} s vs best PDC '
-                  f'({best.split("/")[1]}) {_fmt(att(best))} dB, fastest PDC '
-                  f'{_fmt(min(conv(i) for i in pdcs), 2)} s')
+        fastest = min(conv(i) for i in pdcs)
+        more = att(s) > att(best) + MARGIN_DB
+        faster = conv(s) < fastest
+        more_all &= more
+        faster_all &= faster
+        speed = 'faster' if faster else ('a tie' if conv(s) == fastest else 'slower')
+        ev.append(f'{plant}: STR {_fmt(att(s))} dB, converged at {_fmt(conv(s), 2)} s; best PDC '
+                  f'({best.split("/")[1]}) {_fmt(att(best))} dB, fastest PDC {_fmt(fastest, 2)} s '
+                  f'(convergence: {speed})')
+    verdict = ('agree' if more_all and faster_all else
+               'agree on attenuation; convergence in part' if more_all else 'disagree (in part)')
     out.append(('1. The STR outperforms the PDC: more attenuation and faster convergence in every example.',
-                'agree' if ok else 'disagree (in part)', '; '.join(ev)))
+                verdict, '; '.join(ev)))
+
     a, b = att('isolator/pdc-online-B'), att('isolator/pdc-offline-C')
     out.append(('2. Online FxLMS tuning beats offline tuning by the direct LMS (Fig. 10 vs Fig. 8).',
-                'agree' if a > b else 'disagree', f'online-B {_fmt(a)} dB vs offline-C {_fmt(b)} dB'))
+                'agree' if a > b + MARGIN_DB else 'disagree',
+                f'online-B {_fmt(a)} dB vs offline-C {_fmt(b)} dB'))
+
     aa, bb, cc = att('isolator/pdc-online-A'), att('isolator/pdc-online-B'), att('isolator/pdc-online-C')
-    verdict = ('agree' if (bb > aa and cc > aa)
-               else 'disagree (in part)' if (bb > aa or cc > aa) else 'disagree')
+    b_up, c_up = bb > aa + MARGIN_DB, cc > aa + MARGIN_DB
+    if b_up and c_up:
+        verdict = 'agree'
+    elif b_up or c_up:
+        verdict = 'disagree (in part)'
+    elif max(abs(bb - aa), abs(cc - aa)) <= MARGIN_DB:
+        verdict = f'disagree: no difference beyond {MARGIN_DB:g} dB'
+    else:
+        verdict = 'disagree'
     out.append(('3. Dithering schemes B and C improve on scheme A.', verdict,
-                f'A {_fmt(aa)} dB, B {_fmt(bb)} dB, C {_fmt(cc)} dB'))
-    pdcs = [i for i in rows if i.startswith('isolator/pdc')]
-    best = max(pdcs, key=att) if pdcs else None
+                f'A {_fmt(aa, 2)} dB, B {_fmt(bb, 2)} dB, C {_fmt(cc, 2)} dB'))
+
+    pdcs = sorted((i for i in rows if i.startswith('isolator/pdc')), key=att, reverse=True)
+    if not pdcs:
+        out.append(('4. On the isolator, the PDC of Fig. 4 (online FxLMS, scheme B) is the best PDC.',
+                    'not run', 'no PDC runs'))
+        return out
+    best = pdcs[0]
+    runner = pdcs[1] if len(pdcs) > 1 else None
+    if best != 'isolator/pdc-online-B':
+        verdict = 'disagree'
+    elif runner is not None and att(best) - att(runner) <= MARGIN_DB:
+        verdict = f'a tie: best, but within {MARGIN_DB:g} dB of {runner.split("/")[1]}'
+    else:
+        verdict = 'agree'
+    evidence = ', '.join(f'{i.split("/")[1]} {_fmt(att(i), 2)} dB' for i in pdcs)
     out.append(('4. On the isolator, the PDC of Fig. 4 (online FxLMS, scheme B) is the best PDC.',
-                'agree' if best == 'isolator/pdc-online-B' else 'disagree',
-                f'best PDC: {best} ({_fmt(att(best))} dB)' if best else 'no PDC runs'))
+                verdict, evidence))
     return out
 
 

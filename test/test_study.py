@@ -1,6 +1,7 @@
 """`anc study --quick`: every run id through the node graph, bags, report, figures, JSON (issue 5)."""
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -45,7 +46,8 @@ def test_json_copy_and_report(quick_study):
     report = (out / 'report.md').read_text()
     for run_id in RUN_IDS:
         assert f'`{run_id}`' in report
-    assert report.count('**agree') + report.count('**disagree') == 4   # the four conclusions
+    verdicts = re.findall(r'^- ([1-4])\. .* — \*\*([^*]+)\*\*: ', report, flags=re.M)
+    assert [n for n, _v in verdicts] == ['1', '2', '3', '4']            # the four conclusions
     assert '25.1 dB' in report                                         # the duct discrepancy
     assert '| run | architecture | paper dB | our dB |' in proc.stdout
 
@@ -100,3 +102,27 @@ def test_update_readme_replaces_only_the_table(tmp_path):
     assert '| `isolator/str` | fig1 | 40.00 | 39.0 | 45.0 |' in text
     with pytest.raises(ValueError, match='markers'):
         study.update_readme(Path(tmp_path / 'x.md'), doc) if (tmp_path / 'x.md').write_text('no') else None
+
+
+class TestConclusions:
+    """The verdicts follow the numbers, with a margin (a 0.05 dB edge is no improvement)."""
+
+    def _doc(self, **att):
+        ids = {'str': 'isolator/str', 'off': 'isolator/pdc-offline-C', 'A': 'isolator/pdc-online-A',
+               'B': 'isolator/pdc-online-B', 'C': 'isolator/pdc-online-C'}
+        return {'runs': [{'id': ids[k], 'attenuation_db': v, 'convergence_s': 10.0 if k == 'str' else 50.0}
+                         for k, v in att.items()]}
+
+    def test_paper_ordering_agrees(self):
+        verdicts = [v for _c, v, _e in study.conclusions(self._doc(str=40, off=4, A=12, B=22, C=18))]
+        assert verdicts == ['agree'] * 4
+
+    def test_differences_within_the_margin_are_not_improvements(self):
+        verdicts = [v for _c, v, _e in study.conclusions(self._doc(str=40, off=5.8, A=11.0, B=11.2, C=11.05))]
+        assert verdicts[0] == 'agree' and verdicts[1] == 'agree'
+        assert verdicts[2].startswith('disagree: no difference')
+        assert verdicts[3].startswith('a tie')
+
+    def test_pdc_beating_str_is_a_disagreement(self):
+        verdicts = [v for _c, v, _e in study.conclusions(self._doc(str=5, off=4, A=3, B=22, C=8))]
+        assert verdicts[0].startswith('disagree')
