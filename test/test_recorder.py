@@ -140,7 +140,7 @@ def test_parameters_are_validated_and_read_only_where_fixed(ctx, tmp_path):
     try:
         res = rec.set_parameters([Parameter('split_every_s', value=-1.0)])[0]
         assert not res.successful and 'split_every_s' in res.reason
-        assert rec.get_parameter('split_every_s').value == 1.0
+        assert rec.get_parameter('split_every_s').value == 0.5
         res = rec.set_parameters([Parameter('storage', value='sqlite3')])[0]
         assert not res.successful and 'read-only' in res.reason
         res = rec.set_parameters([Parameter('split_every_s', value=0.25)])[0]

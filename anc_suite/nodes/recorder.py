@@ -21,7 +21,7 @@ output             string     bag directory ('' → ``anc_bag_<UTC timestamp>`` 
                               read-only; a checked path, never evaluated
 overwrite          bool       replace an existing *bag* at ``output`` (default false); read-only
 storage            string     ``mcap`` (default) | ``sqlite3``; read-only
-split_every_s      double     segment period, s, in [0.05, 3600] (default 1.0); live
+split_every_s      double     segment period, s, in [0.05, 3600] (default 0.5); live
 fsync              bool       fsync closed segments and metadata (default false); read-only
 sample_period_s    double     sample period dt (s) stored in the bag's custom_data, 0 = unknown
 period_samples     int        disturbance period (samples) stored in custom_data, 0 = unknown
@@ -160,7 +160,7 @@ class BagRecorder(Node):
             type=ParameterType.PARAMETER_BOOL, description='replace an existing bag at output', **ro))
         self.declare_parameter('storage', 'mcap', ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING, description='storage plugin: mcap | sqlite3', **ro))
-        self.declare_parameter('split_every_s', 1.0, ParameterDescriptor(
+        self.declare_parameter('split_every_s', 0.5, ParameterDescriptor(
             type=ParameterType.PARAMETER_DOUBLE, description='close the open bag segment and start a '
             'new one every this many seconds (crash safety: a kill loses at most one period)',
             floating_point_range=[FloatingPointRange(from_value=SPLIT_RANGE[0], to_value=SPLIT_RANGE[1],
