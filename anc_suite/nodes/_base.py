@@ -825,5 +825,11 @@ class SampleConsumer(SampleNode):
         out['k_next'] = -1 if self.k_next is None else self.k_next
         return out
 
+    def core_counters(self) -> dict:
+        """The core's ``diagnostics()`` prefixed ``core_`` (NaN entries, i.e. not yet known, left
+        out)."""
+        return {f'core_{n}': v for n, v in self.core.diagnostics().items()
+                if not (isinstance(v, float) and math.isnan(v))}
+
 
 _SCALAR_TEMPLATES.update(_scalar_templates())

@@ -226,7 +226,7 @@ class SystemIdentifier(SampleConsumer):
     def counters(self) -> dict:
         out = self.input_counters()
         out.update(self.extra)
-        out.update({f'core_{n}': v for n, v in self.core.diagnostics().items()})
+        out.update(self.core_counters())
         return out
 
     def exit_report(self) -> str:

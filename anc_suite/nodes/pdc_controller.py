@@ -23,7 +23,6 @@ core's ``configure`` applied at a sample boundary; orders and ``fir_length`` re-
 """
 from __future__ import annotations
 
-import math
 import sys
 
 import numpy as np
@@ -298,8 +297,7 @@ class PdcController(SampleConsumer):
         out = self.input_counters()
         out.update(self.extra)
         out.update(self.model.counts)
-        out.update({f'core_{n}': v for n, v in self.core.diagnostics().items()
-                    if not (isinstance(v, float) and math.isnan(v))})
+        out.update(self.core_counters())
         return out
 
     def exit_report(self) -> str:

@@ -240,7 +240,7 @@ class StrController(SampleConsumer):
     def counters(self) -> dict:
         out = self.input_counters()
         out.update(self.model.counts)
-        out.update({f'core_{n}': v for n, v in self.core.diagnostics().items()})
+        out.update(self.core_counters())
         return out
 
     def exit_report(self) -> str:
