@@ -104,11 +104,13 @@ def shm_files() -> set[str]:
     return {p.name for p in SHM.iterdir() if 'fastrtps' in p.name or 'fastdds' in p.name}
 
 
-def _mapped_shm() -> set[str]:
-    """/dev/shm files mapped or open by any live process (never delete those)."""
+def _mapped_shm(ignore_pids=()) -> set[str]:
+    """/dev/shm files mapped or open by any live process (never delete those), except the
+    processes in ``ignore_pids``."""
     used = set()
+    skip = {str(p) for p in ignore_pids}
     for proc in Path('/proc').iterdir():
-        if not proc.name.isdigit():
+        if not proc.name.isdigit() or proc.name in skip:
             continue
         try:
             with open(proc / 'maps', encoding='utf-8', errors='replace') as fh:
@@ -128,13 +130,15 @@ def _mapped_shm() -> set[str]:
     return used
 
 
-def cleanup_shm(before: set[str]) -> list[str]:
+def cleanup_shm(before: set[str], ignore_pids=()) -> list[str]:
     """Remove Fast DDS files created since ``before`` that no live process uses (what a killed
-    process left behind). Returns the names removed."""
+    process left behind; a killed participant's segment stays mapped by its peers until they
+    exit, so the end of a test session is the place to sweep, ignoring the session's own
+    process). Returns the names removed."""
     new = shm_files() - before
     if not new:
         return []
-    used = _mapped_shm()
+    used = _mapped_shm(ignore_pids)
     removed = []
     for name in sorted(new - used):
         stem = name[4:] if name.startswith('sem.') else name
