@@ -156,8 +156,7 @@ def _qualify(node: str) -> str:
 def main_param(args) -> int:
     import rclpy
     from rcl_interfaces.msg import ParameterValue
-    from rclpy.executors import ExternalShutdownException  # noqa: F401
-    from rclpy.experimental import EventsExecutor
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter, parameter_value_to_python
     from rclpy.parameter_client import AsyncParameterClient
 
@@ -169,7 +168,9 @@ def main_param(args) -> int:
     try:
         node = rclpy.create_node(f'anc_param_{os.getpid()}', context=ctx,
                                  start_parameter_services=False)
-        executor = EventsExecutor(context=ctx)
+        # a one-shot client: the plain executor (the EventsExecutor was seen to segfault, exit
+        # status -11, in the teardown of this short-lived process now and then)
+        executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(node)
         client = AsyncParameterClient(node, target)
 
@@ -254,8 +255,10 @@ def main_param(args) -> int:
         print(f'set {target} {args.name} = {_show(value)}')
         return 0
     finally:
-        if executor is not None:
-            executor.shutdown()
+        if executor is not None and node is not None:
+            executor.remove_node(node)
         if node is not None:
             node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
         rclpy.try_shutdown(context=ctx)
