@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from anc_suite.bench_timing import SkipCase, summarize
+from anc_suite.shm import clean_shm
+from anc_suite.shm import shm_files as _shm_files
 
 __all__ = ['private_domain_id', 'run_pingpong']
 
@@ -189,68 +191,8 @@ def run_graph(samples: int, experiment: str = 'isolator', name: str = 'graph-iso
 #: rate -> (experiment whose plant runs at that rate, what is measured)
 REALTIME_EXPERIMENTS = {2000: 'magnetostrictive', 3000: 'duct'}
 
-_SHM = Path('/dev/shm')
-_SHM_PREFIXES = ('fastdds', 'fastrtps', 'sem.fastdds', 'sem.fastrtps')
 
 _REPORT = re.compile(r'realtime: (\d+) ticks, (\d+) late \(late fraction ([0-9.eE+-]+)\), (\d+) held')
-
-
-def _shm_files() -> set[str]:
-    try:
-        return {p.name for p in _SHM.iterdir() if p.name.startswith(_SHM_PREFIXES)}
-    except OSError:
-        return set()
-
-
-def _shm_in_use() -> set[str]:
-    """Names of /dev/shm files some live process has mapped or open."""
-    used: set[str] = set()
-    for proc in Path('/proc').iterdir():
-        if not proc.name.isdigit():
-            continue
-        try:
-            for line in (proc / 'maps').read_text().splitlines():
-                if '/dev/shm/' in line:
-                    used.add(line.rsplit('/dev/shm/', 1)[1].split(' ')[0])
-            for fd in (proc / 'fd').iterdir():
-                target = os.readlink(fd)
-                if target.startswith('/dev/shm/'):
-                    used.add(target[len('/dev/shm/'):])
-        except OSError:
-            continue
-    return used
-
-
-def _shm_base(name: str) -> str:
-    """The segment a Fast DDS companion file belongs to (``X_el`` → ``X``,
-    ``sem.X_mutex`` → ``X``)."""
-    if name.startswith('sem.'):
-        name = name[4:]
-    for suffix in ('_mutex', '_el'):
-        if name.endswith(suffix):
-            name = name[:-len(suffix)]
-    return name
-
-
-def clean_shm(before: set[str]) -> list[str]:
-    """Remove the Fast DDS /dev/shm files that appeared since ``before`` and that no live process
-    uses — neither the file nor the segment it belongs to (lock and mutex companions of a live
-    segment stay); return their names."""
-    new = _shm_files() - before
-    if not new:
-        return []
-    used = _shm_in_use()
-    used_bases = {_shm_base(u) for u in used}
-    removed = []
-    for name in sorted(new):
-        if name in used or _shm_base(name) in used_bases:
-            continue
-        try:
-            (_SHM / name).unlink()
-            removed.append(name)
-        except OSError:
-            pass
-    return removed
 
 
 def _executable(name: str) -> list[str]:

@@ -32,11 +32,12 @@ from pathlib import Path
 
 import pytest
 
+from anc_suite.shm import SHM, clean_shm, shm_files  # noqa: F401  (re-exported)
+
 __all__ = ['unique_namespace', 'ros_context', 'console', 'ros_context_fixture', 'console_fixture', 'Console',
            'ConsoleProcess', 'isolate_environment', 'find_executable', 'wait_for', 'shm_files',
            'cleanup_shm', 'SampleCollector']
 
-SHM = Path('/dev/shm')
 
 
 def isolate_environment(environ=os.environ) -> int:
@@ -97,62 +98,12 @@ def find_executable(name: str) -> str:
     return found
 
 
-def shm_files() -> set[str]:
-    """Fast DDS shared-memory files currently in /dev/shm."""
-    if not SHM.is_dir():
-        return set()
-    return {p.name for p in SHM.iterdir() if 'fastrtps' in p.name or 'fastdds' in p.name}
-
-
-def _mapped_shm(ignore_pids=()) -> set[str]:
-    """/dev/shm files mapped or open by any live process (never delete those), except the
-    processes in ``ignore_pids``."""
-    used = set()
-    skip = {str(p) for p in ignore_pids}
-    for proc in Path('/proc').iterdir():
-        if not proc.name.isdigit() or proc.name in skip:
-            continue
-        try:
-            with open(proc / 'maps', encoding='utf-8', errors='replace') as fh:
-                for line in fh:
-                    i = line.find('/dev/shm/')
-                    if i >= 0:
-                        used.add(line[i + 9:].strip().split(' ')[0])
-            for fd in (proc / 'fd').iterdir():
-                try:
-                    target = os.readlink(fd)
-                except OSError:
-                    continue
-                if target.startswith('/dev/shm/'):
-                    used.add(target[9:])
-        except (OSError, PermissionError):
-            continue
-    return used
-
-
 def cleanup_shm(before: set[str], ignore_pids=()) -> list[str]:
     """Remove Fast DDS files created since ``before`` that no live process uses (what a killed
     process left behind; a killed participant's segment stays mapped by its peers until they
     exit, so the end of a test session is the place to sweep, ignoring the session's own
-    process). Returns the names removed."""
-    new = shm_files() - before
-    if not new:
-        return []
-    used = _mapped_shm(ignore_pids)
-    removed = []
-    for name in sorted(new - used):
-        stem = name[4:] if name.startswith('sem.') else name
-        if stem.endswith('_el') or stem.endswith('_sl'):
-            # lock files of a port segment: only with their segment gone
-            base = stem.rsplit('_', 1)[0]
-            if base in used:
-                continue
-        try:
-            (SHM / name).unlink()
-            removed.append(name)
-        except OSError:
-            pass
-    return removed
+    process). Returns the names removed. See :mod:`anc_suite.shm`."""
+    return clean_shm(before, ignore_pids)
 
 
 class ConsoleProcess:

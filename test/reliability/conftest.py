@@ -22,10 +22,10 @@ from pathlib import Path
 
 import pytest
 
+from anc_suite.shm import SHM, shm_files, shm_in_use  # noqa: F401  (used by the tests too)
+
 ROOT = Path(__file__).resolve().parents[2]
 BIN = ROOT / '.venv' / 'bin'
-SHM = Path('/dev/shm')
-SHM_PREFIXES = ('fastdds', 'fastrtps', 'sem.fastdds', 'sem.fastrtps')
 
 #: Popen objects started by this suite (killed at the end of the session if still alive)
 SPAWNED: list[subprocess.Popen] = []
@@ -37,39 +37,6 @@ SESSION_DOMAIN = int(os.environ.get('ROS_DOMAIN_ID', '0') or 0)
 
 # --------------------------------------------------------------------------------------------
 # /dev/shm and process bookkeeping
-def shm_files() -> set[str]:
-    try:
-        return {p.name for p in SHM.iterdir() if p.name.startswith(SHM_PREFIXES)}
-    except FileNotFoundError:
-        return set()
-
-
-def shm_in_use() -> set[str]:
-    """Names of /dev/shm files that a live process has mapped or open."""
-    used = set()
-    for proc in Path('/proc').iterdir():
-        if not proc.name.isdigit():
-            continue
-        try:
-            with open(proc / 'maps') as fh:
-                for line in fh:
-                    if '/dev/shm/' in line:
-                        used.add(line.rsplit('/dev/shm/', 1)[1].split(' ')[0].strip())
-        except OSError:
-            pass
-        try:
-            for fd in (proc / 'fd').iterdir():
-                try:
-                    target = os.readlink(fd)
-                except OSError:
-                    continue
-                if target.startswith('/dev/shm/'):
-                    used.add(target[len('/dev/shm/'):])
-        except OSError:
-            pass
-    return used
-
-
 def children_of(pid: int) -> list[int]:
     out = []
     for proc in Path('/proc').iterdir():
