@@ -107,10 +107,16 @@ def test_controller_sigkill_plant_safe_and_restart_resumes(ros, procs, tmp_path)
     assert np.all(np.isfinite(u_before)) and np.any(u_before != 0.0)
     y_ctrl = _rms(mon.y_values(b + 1200, b + 1500))
     # kill the driving controller
+    k_at_kill = mon.last_u()
     ctrl.send_signal(signal.SIGKILL)
     ctrl.wait(10)
     t_kill = time.monotonic()
+    # bounded wait for the plant's u = 0 samples (one per actuation_timeout_s, 0.3 s); under load
+    # the middleware can take a moment to give up on the dead peer, so poll instead of one sleep
+    end = t_kill + 6.0
     ros.spin_for(2.0)
+    while time.monotonic() < end and mon.last_u() < k_at_kill + 6:
+        ros.spin_for(0.1)
     assert plant.poll() is None, 'the plant died with its controller'
     k_after = mon.last_u()
     # the controller drove until it was killed; since then the plant applies exactly u = 0,
