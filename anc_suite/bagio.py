@@ -333,8 +333,8 @@ class SegmentedBagWriter:
         """Seconds since the open segment was opened (0 when none is open)."""
         return time.monotonic() - self._seg_opened if self._writer is not None else 0.0
 
-    def write(self, topic: str, timestamp_ns: int, data) -> None:
-        """Append one serialized (CDR) message of a registered topic to the open segment."""
+    def _connection(self, topic: str):
+        """The open segment's connection of ``topic`` (opening a segment if none is open)."""
         if self._closed:
             raise BagError(f'{self.path}: bag is closed')
         if self._writer is None:
@@ -342,6 +342,11 @@ class SegmentedBagWriter:
         conn = self._conns.get(topic)
         if conn is None:
             raise ValueError(f'topic {topic!r} was not added to the bag')
+        return conn
+
+    def write(self, topic: str, timestamp_ns: int, data) -> None:
+        """Append one serialized (CDR) message of a registered topic to the open segment."""
+        conn = self._connection(topic)
         self._writer.write(conn, timestamp_ns, data)
         self._seg_counts[topic] += 1
         if timestamp_ns < self._seg_start:
@@ -351,13 +356,7 @@ class SegmentedBagWriter:
 
     def write_batch(self, topic: str, items) -> None:
         """Append ``(timestamp_ns, data)`` pairs of one topic."""
-        if self._closed:
-            raise BagError(f'{self.path}: bag is closed')
-        if self._writer is None:
-            self._open_segment()
-        conn = self._conns.get(topic)
-        if conn is None:
-            raise ValueError(f'topic {topic!r} was not added to the bag')
+        conn = self._connection(topic)
         items = items if isinstance(items, list) else list(items)
         if not items:
             return
