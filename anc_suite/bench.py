@@ -240,6 +240,13 @@ def render_markdown(doc: dict) -> str:
             notes.append(c['implementation'])
         if c.get('experiment') and c.get('rate_hz'):
             notes.append(f"{c['experiment']} plant at {c['rate_hz']} Hz for {c.get('duration_s')} s")
+            if c.get('cpu_affinity'):
+                notes.append(f"both processes on CPU {c['cpu_affinity'][0]}")
+            if c.get('u_latency_p50_us') is not None:
+                notes.append(f"y→u latency p50 {c['u_latency_p50_us']:.0f} µs")
+            if c.get('late_runs') is not None:
+                notes.append(f"{c['late_runs']} runs of late ticks (longest {c['late_run_max']}), "
+                             f"{c.get('clock_overruns', 0)} clock overruns")
         lines.append(f"| `{c['name']}` | {_num(c.get('us_per_sample'))} | {_num(c.get('mean_us'))} | "
                      f"{_num(c.get('p90_us'))} | {_num(c.get('max_us'), '{:.0f}')} | "
                      f"{'; '.join(other) or '—'} | {'; '.join(notes).replace('|', '/')} |")

@@ -193,6 +193,9 @@ REALTIME_EXPERIMENTS = {2000: 'magnetostrictive', 3000: 'duct'}
 
 
 _REPORT = re.compile(r'realtime: (\d+) ticks, (\d+) late \(late fraction ([0-9.eE+-]+)\), (\d+) held')
+#: the rest of the plant's exit report: clock overruns, latency, runs of late ticks
+_DETAIL = re.compile(r'(\d+) clock overruns, y\(k\) -> u\(k\) latency p50 (\S+) us, p99 (\S+) us'
+                     r'(?:, (\d+) runs of late ticks \(longest (\d+) from)?')
 
 
 def _executable(name: str) -> list[str]:
@@ -218,12 +221,26 @@ def _stop(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
         proc.wait(timeout=5.0)
 
 
+def realtime_cpu() -> int | None:
+    """The CPU both realtime processes are pinned to: the last one this process may use (None
+    where affinity cannot be set)."""
+    try:
+        return max(os.sched_getaffinity(0))
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
 def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
     """Late fraction with ``plant_simulator`` (``mode:=realtime``) and ``str_controller`` in two
     processes for ``duration_s`` at ``rate_hz`` (2 kHz: the magnetostrictive experiment, STR
     n = 1, m = 31, RLS; 3 kHz: the duct, STR n = 50, m = 150, projection), each with its
     experiment's parameter file. The plant counts a tick at which u(k) has not arrived as late and
     prints the count at exit; the fraction is late ticks / live ticks (ticks with a controller).
+
+    Both processes are pinned to one CPU (:func:`realtime_cpu`), as ``taskset -c N`` would: on
+    this machine (a VM) waking a thread on the other CPU costs ≈ 28 µs against ≈ 4 µs on the
+    same one (a pipe ping-pong between two processes: 55.7 µs round trip across CPUs, 7.4 µs
+    on one), and a y(k) → u(k) round trip involves several such wake-ups.
     """
     for module in ('anc_suite.nodes.plant', 'anc_suite.nodes.str_controller'):
         if _placeholder(module):
@@ -242,6 +259,12 @@ def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
     str_cmd = [*_executable('str_controller'), '--ros-args', '--params-file', str(params_file)]
     plant_cmd = [*_executable('plant_simulator'), '--ros-args', '--params-file', str(params_file),
                  '-p', 'mode:=realtime', '-p', f'max_samples:={samples}', '-p', 'start_delay_s:=20.0']
+    cpu = realtime_cpu()
+
+    def pin():                      # in the child, before exec
+        if cpu is not None:
+            os.sched_setaffinity(0, {cpu})
+
     shm_before = _shm_files()
     procs: list[subprocess.Popen] = []
     outputs = {}
@@ -250,9 +273,10 @@ def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
             logs = {k: open(Path(tmp) / f'{k}.log', 'w+', encoding='utf-8') for k in ('str', 'plant')}
             try:
                 procs.append(subprocess.Popen(str_cmd, env=env, stdout=logs['str'], stderr=subprocess.STDOUT,
-                                              stdin=subprocess.DEVNULL))
+                                              stdin=subprocess.DEVNULL, preexec_fn=pin))
                 procs.append(subprocess.Popen(plant_cmd, env=env, stdout=logs['plant'],
-                                              stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL))
+                                              stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                              preexec_fn=pin))
                 t0 = time.monotonic()
                 bound = 30.0 + 3.0 * duration_s          # discovery + start gate + the run itself
                 try:
@@ -278,10 +302,18 @@ def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
         raise RuntimeError(f'no realtime report in plant_simulator output (exit {procs[1].returncode}): '
                            f'{tail!r}')
     ticks, late, held = int(m.group(1)), int(m.group(2)), int(m.group(4))
+    detail = {}
+    d = _DETAIL.search(outputs['plant'], m.end())
+    if d is not None:
+        detail = {'clock_overruns': int(d.group(1)), 'u_latency_p50_us': float(d.group(2)),
+                  'u_latency_p99_us': float(d.group(3))}
+        if d.group(4) is not None:
+            detail.update(late_runs=int(d.group(4)), late_run_max=int(d.group(5)))
     str_report = [ln for ln in outputs.get('str', '').splitlines() if ln.startswith('str:')]
     return {'name': name, 'us_per_sample': None, 'late_fraction': float(m.group(3)),
             'rate_hz': rate_hz, 'duration_s': duration_s, 'experiment': experiment, 'params': str_params,
-            'ticks': ticks, 'late_ticks': late, 'held_ticks': held,
+            'ticks': ticks, 'late_ticks': late, 'held_ticks': held, **detail,
+            'cpu_affinity': None if cpu is None else [cpu],
             'plant_exit_code': procs[1].returncode, 'wall_s': round(wall_s, 2),
             'str_report': str_report[-1] if str_report else None,
             'commands': [' '.join(str_cmd), ' '.join(plant_cmd)],

@@ -18,7 +18,10 @@ a publisher on ``actuation_topic`` and a subscriber on ``plant/y``; u(0) itself 
 ``realtime``: a wall-clock timer at the plant's sample rate; each tick applies the latest u
 received on ``actuation_topic`` (zero-order hold) for the current sample. A tick at which u(k)
 has not arrived counts as *late*; the late fraction is logged every 5 s, available from
-:meth:`PlantSimulator.counters` and printed at exit.
+:meth:`PlantSimulator.counters` and printed at exit. The sample clock (its own thread) takes the
+u messages itself at each tick, from subscriptions on an internal node that is in no executor —
+like a DAC latched by the sample clock: no executor wake-up, callback or interpreter-lock hand-over
+between the tick thread and the executor thread lies on the y(k) → u(k) path.
 
 Parameter changes take effect at a sample boundary: after u(k) was applied and before y(k+1) is
 published (the change is logged with that index k+1).
@@ -32,6 +35,7 @@ import threading
 import time
 
 import numpy as np
+from rclpy.node import Node
 
 from anc_control.experiment import EXPERIMENTS
 from anc_msgs_py import ACTUATION_TOPICS, TOPICS, sample_qos
@@ -46,6 +50,10 @@ from anc_suite.nodes._base import (
 )
 
 __all__ = ['PlantSimulator', 'main', 'PLANT_SPECS', 'DRIVERS']
+
+
+def _never_called(_msg):  # the realtime u reader node is in no executor
+    raise AssertionError('realtime u subscriptions are taken by the sample clock')
 
 #: lockstep: the plant waits while a running non-driving controller is this many samples behind
 #: (below the QoS depth, so that it never loses samples; a controller silent for
@@ -185,12 +193,25 @@ class PlantSimulator(SampleNode):
         self._pub_u = ScalarPublisher(self, TOPICS['u_applied'], qos)
         self._n = {'samples': 0, 'timeouts': 0, 'resends': 0, 'duplicates': 0, 'late': 0,
                    'bad_messages': 0, 'ticks': 0, 'late_ticks': 0, 'held': 0, 'held_back': 0,
-                   'overruns': 0}
+                   'overruns': 0, 'late_runs': 0, 'late_run_max': 0, 'late_run_max_at': -1}
+        self._late_run = 0          # realtime: consecutive late ticks so far
 
         self._ubuf = {t: {} for t in ACTUATION_TOPICS}
         self._latest = {t: (-1, 0.0, 0.0) for t in ACTUATION_TOPICS}  # (k, u, wall time)
-        self._subs = [self.create_subscription(Float64MultiArray, t, self._make_cb(t), qos, raw=True)
-                      for t in ACTUATION_TOPICS]
+        self._rt_reader = None
+        self._rt_subs = {}
+        if self.mode == 'realtime':
+            # taken by the sample clock at each tick (see the module docstring)
+            self._rt_reader = Node(f'_{self.get_name()}_u_reader', context=self.context,
+                                   namespace='/', use_global_arguments=False, enable_rosout=False,
+                                   start_parameter_services=False)
+            self._rt_subs = {t: self._rt_reader.create_subscription(
+                Float64MultiArray, self.resolve_topic_name(t), _never_called, qos, raw=True)
+                for t in ACTUATION_TOPICS}
+            self._subs = []
+        else:
+            self._subs = [self.create_subscription(Float64MultiArray, t, self._make_cb(t), qos,
+                                                   raw=True) for t in ACTUATION_TOPICS]
 
         self.k = 0                  # index of the y published last (awaiting u(k))
         self.started = False
@@ -207,7 +228,7 @@ class PlantSimulator(SampleNode):
         self._t_end = None
         self._timed_out = set()
         self._rt_lat = np.full(LAT_KEEP, np.nan)   # realtime: y(k) sent → u(k) received (s)
-        self._rt_sent = np.zeros(LAT_KEEP)          # realtime: when y(k) was published
+        self._rt_sent = np.zeros(LAT_KEEP)          # realtime: when y(k) was published (epoch s)
         self._dvals = np.empty(D_FRAME)    # plant/d frame being filled: d(_d_k0 …)
         self._dn = 0
         self._d_k0 = 0
@@ -256,7 +277,9 @@ class PlantSimulator(SampleNode):
     def counters(self) -> dict:
         """samples, timeouts, resends, duplicates, late (u for a past sample), bad_messages;
         realtime: ticks, late_ticks (u(k) missing at its tick), held (no u received yet /
-        timed out: u = 0), late_fraction = late_ticks / (ticks − held); plus samples_per_s."""
+        timed out: u = 0), late_fraction = late_ticks / (ticks − held), late_runs (runs of
+        consecutive late ticks), late_run_max and late_run_max_at (the longest run and its first
+        tick), overruns (the clock itself woke more than a period late); plus samples_per_s."""
         out = dict(self._n)
         lat = self._rt_lat[np.isfinite(self._rt_lat)]
         out['u_latency_p50_us'] = float(np.percentile(lat, 50)) * 1e6 if lat.size else math.nan
@@ -276,7 +299,9 @@ class PlantSimulator(SampleNode):
             text += (f'; realtime: {c["ticks"]} ticks, {c["late_ticks"]} late '
                      f'(late fraction {c["late_fraction"]:.4f}), {c["held"]} held (no u yet), '
                      f'{c["overruns"]} clock overruns, y(k) -> u(k) latency p50 '
-                     f'{c["u_latency_p50_us"]:.0f} us, p99 {c["u_latency_p99_us"]:.0f} us')
+                     f'{c["u_latency_p50_us"]:.0f} us, p99 {c["u_latency_p99_us"]:.0f} us, '
+                     f'{c["late_runs"]} runs of late ticks (longest {c["late_run_max"]} from '
+                     f'k={c["late_run_max_at"]})')
         return text
 
     # -- parameters -----------------------------------------------------------------------------
@@ -347,7 +372,7 @@ class PlantSimulator(SampleNode):
             self._push_d(k, self.plant.d, now)
         self._t_sent = self._t_resent = now
         if self.mode == 'realtime':
-            self._rt_sent[k & (LAT_KEEP - 1)] = now
+            self._rt_sent[k & (LAT_KEEP - 1)] = time.time()
 
     def _push_d(self, k: int, d: float, now: float) -> None:
         """Add d(k) to the plant/d frame; send the frame when full or D_FRAME_S old."""
@@ -565,12 +590,48 @@ class PlantSimulator(SampleNode):
         t = self._tick_thread
         if t is not None and t is not threading.current_thread():
             t.join(2.0)
+        if self._rt_reader is not None:
+            with self._lock:
+                self._rt_reader.destroy_node()
+                self._rt_reader = None
+                self._rt_subs = {}
         return super().destroy_node()
+
+    def _take_u(self, now: float) -> None:
+        """Realtime: take every u message that arrived since the last tick (all actuation topics,
+        so a swap finds the other controller's latest u), keep the newest per topic, count past
+        samples (late) and malformed messages, and note the y(k) → u(k) latency of the driving
+        topic from the middleware's receive time stamp."""
+        n = self._n
+        latest = self._latest
+        k = self.k
+        for topic, sub in self._rt_subs.items():
+            driving = topic == self.actuation_topic
+            with sub.handle:
+                take = sub.handle.take_message
+                while True:
+                    got = take(Float64MultiArray, True)
+                    if got is None:
+                        break
+                    try:
+                        j, u = decode_raw_scalar(got[0])
+                    except ValueError:
+                        n['bad_messages'] += 1
+                        continue
+                    if j > latest[topic][0]:
+                        latest[topic] = (j, u, now)
+                        if driving and 0 <= k - j < LAT_KEEP:
+                            rx = got[1].get('received_timestamp') or time.time_ns()
+                            i = j & (LAT_KEEP - 1)
+                            self._rt_lat[i] = rx * 1e-9 - self._rt_sent[i]
+                    if driving and j < k:
+                        n['late'] += 1
 
     def _tick(self) -> None:
         if self.finished:
             return
         now = time.monotonic()
+        self._take_u(now)
         n = self._n
         n['ticks'] += 1
         if not n['ticks'] & 1023:
@@ -591,6 +652,14 @@ class PlantSimulator(SampleNode):
             src = topic
             if j != self.k:
                 n['late_ticks'] += 1     # u(k) missed its tick: the last u is held
+                self._late_run += 1
+                if self._late_run == 1:
+                    n['late_runs'] += 1
+                if self._late_run > n['late_run_max']:
+                    n['late_run_max'] = self._late_run
+                    n['late_run_max_at'] = self.k - self._late_run + 1
+            else:
+                self._late_run = 0
         self._advance(u, src)
         if now - self._t_report >= 5.0 and not self.finished:
             self._t_report = now
