@@ -103,11 +103,27 @@ def pole_radius(a) -> float:
     return float(np.max(np.abs(r))) if r.size else 0.0
 
 
+#: Below this AR order the Schur–Cohn step-down costs about as much as the frequency-domain
+#: certificate (≈ 20 µs), so :func:`poles_inside` goes straight to the exact test.
+_CERT_MIN_ORDER = 16
+#: Slack of the two sufficient tests: they accept only with this margin (absolute, in the
+#: scale of the monic polynomial), far above their rounding error and the step-down's, so an
+#: accepted polynomial is one the exact test also accepts.
+_CERT_SLACK = 1e-9
+
+
 def poles_inside(a, radius: float = 1.0) -> bool:
     """True when every root of ``A(z) = z^n − a_1 z^(n−1) − … − a_n`` has modulus < ``radius``.
 
-    Schur–Cohn step-down (reflection coefficients) on the polynomial scaled by ``radius``:
-    O(n²) vector work, no eigenvalues — cheap enough to run every few samples for n = 100.
+    With ``c_i = −a_i / radius^i`` this is the stability of ``c(z) = 1 + c_1 z^-1 + … + c_n z^-n``.
+    Two cheap *sufficient* tests run first (they can only answer True; when they are
+    inconclusive the exact Schur–Cohn step-down decides, so the result is the exact test's):
+
+    1. ``Σ|c_i| < 1`` (O(n)): then ``|c(z) − 1| < 1`` on and outside the unit circle.
+    2. for n ≥ 16, a certified winding number of ``c(e^{jω})`` from two FFTs (see
+       :func:`_winding_certificate`): O(N log N) with N ≈ 8 n instead of the step-down's O(n²)
+       Python-level loop; it accepts resonant models (poles near the circle) that the sum bound
+       cannot, e.g. the converged duct model (n = 100, Σ|c_i| ≈ 1.75).
     """
     a = np.asarray(a, dtype=np.float64)
     n = a.size
@@ -117,7 +133,59 @@ def poles_inside(a, radius: float = 1.0) -> bool:
     c = -a / radius ** np.arange(1, n + 1)
     if not np.isfinite(c).all():
         return False
-    for i in range(n, 0, -1):
+    with np.errstate(over='ignore', invalid='ignore'):   # huge c: the tests just fail
+        if _sum_bound(c) or (n >= _CERT_MIN_ORDER and _winding_certificate(c)):
+            return True
+    return _schur_cohn_inside(c)
+
+
+def _sum_bound(c: np.ndarray) -> bool:
+    """Sufficient stability test ``Σ|c_i| < 1``: for |z| ≥ 1, |Σ c_i z^-i| ≤ Σ|c_i| < 1, so
+    c(z) ≠ 0. The step-down keeps it: c' = (c − k c̃)/(1 − k²) has Σ|c'| ≤ (S − |k|)/(1 − |k|) ≤ S,
+    so every reflection coefficient the exact test meets has |k| ≤ S < 1."""
+    return float(np.sum(np.abs(c))) < 1.0 - _CERT_SLACK
+
+
+def _winding_certificate(c: np.ndarray) -> bool:
+    """Sufficient stability test: c(e^{jω}) provably never vanishes and winds 0 times round 0.
+
+    ``c(e^{jω}) = e^{−jnω} Π (e^{jω} − p_i)``, so its winding number is (#poles inside) − n: 0
+    exactly when the polynomial is stable. On a grid ω_k = 2πk/N (rfft; the coefficients are
+    real, so [0, π] suffices) with values F_k and derivative magnitudes |D_k| = |Σ i c_i e^{−jiω_k}|,
+    Taylor's bound gives, for ω_k ≤ ω ≤ ω_k + h, |c(e^{jω}) − F_k| ≤ |D_k| h + L₂ h²/2 with
+    L₂ = Σ i²|c_i|, h = 2π/N. When that radius plus a rounding slack is below |F_k| for every k,
+    the curve stays in a disc around F_k that excludes 0 (so c ≠ 0 on the circle, with margin)
+    and its argument changes by less than π/2 on each step — the winding number is the sum of
+    the principal angles of F_{k+1}/F_k, exactly. Inconclusive (False) otherwise. N is the
+    power of two ≥ 8(n + 1) (≥ 256): 1024 for n = 100, about 60 µs.
+    """
+    n = c.size
+    N = 256
+    while N < 8 * (n + 1):
+        N *= 2
+    i = np.arange(1, n + 1, dtype=np.float64)
+    v = np.empty(n + 1)
+    v[0] = 1.0
+    v[1:] = c
+    F = np.fft.rfft(v, N)
+    v[0] = 0.0
+    v[1:] = i * c
+    D = np.fft.rfft(v, N)
+    h = 2.0 * np.pi / N
+    ac = np.abs(c)
+    slack = _CERT_SLACK * (1.0 + float(ac.sum()) + float(np.dot(i, ac)))
+    reach = np.abs(D[:-1]) * h + (0.5 * h * h * float(np.dot(i * i, ac)))
+    if not (np.abs(F[:-1]) > reach + slack).all():
+        return False
+    turn = float(np.sum(np.angle(F[1:] * np.conj(F[:-1]))))   # arg change over [0, π]
+    return abs(turn) < 0.5 * np.pi                               # winding = turn/π = 0
+
+
+def _schur_cohn_inside(c: np.ndarray) -> bool:
+    """The exact test: Schur–Cohn step-down (reflection coefficients) of the finite
+    ``c(z) = 1 + c_1 z^-1 + … + c_n z^-n``; True when every root has modulus < 1.
+    O(n²) vector work, no eigenvalues."""
+    for i in range(c.size, 0, -1):
         k = c[i - 1]
         if not -1.0 < k < 1.0:
             return False
