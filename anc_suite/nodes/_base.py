@@ -580,6 +580,9 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
 
     Returns the exit status (0 clean, 1 for a configuration error).
     """
+    from anc_suite.dds import use_package_profile
+
+    use_package_profile()   # before rclpy.init: no Fast DDS shared-memory port (issue 7)
     from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
 
