@@ -25,10 +25,20 @@ from scipy.signal import lfilter
 
 from anc_control.estimators import RLS, Projection
 
-__all__ = ['ArxModel', 'ArxIdentifier', 'ALGORITHMS', 'arx_polynomials', 'arx_response',
+__all__ = ['ArxModel', 'ArxIdentifier', 'ALGORITHMS', 'Y_LIMIT', 'arx_polynomials', 'arx_response',
            'validate_estimator_settings']
 
 ALGORITHMS = ('rls', 'projection')
+
+#: default plausibility bound on |y| and |u| of :class:`ArxIdentifier` — the STR's and the PDC's
+#: default (:data:`anc_control.str.Y_LIMIT`; that module imports this one, so the value is
+#: repeated here and a test checks they are equal)
+Y_LIMIT = 1e12
+
+
+def _check_y_limit(y_limit) -> float:
+    from anc_control.str import check_y_limit   # the STR's / PDC's validation (late: import cycle)
+    return check_y_limit(y_limit)
 
 
 def _order(name: str, value) -> int:
@@ -208,6 +218,10 @@ class ArxIdentifier:
     trace_max : float or None
         RLS covariance windup guard (see :class:`anc_control.estimators.RLS`); None → its default,
         ``inf`` disables it.
+    y_limit : float
+        Plausibility bound in (0, inf], as the STR's and the PDC's (default 1e12; inf = only
+        non-finite values are bad): a y(k) with |y| > y_limit is a bad sample, handled exactly like
+        a non-finite one; an input |u(k−1)| > y_limit is replaced like a non-finite one.
 
     Notes
     -----
@@ -215,17 +229,20 @@ class ArxIdentifier:
     with (φ(k−1), y(k)), then shifts y(k) into the output history. Afterwards the histories hold
     [y(k) … y(k−n+1)] and [u(k−1) … u(k−m)] — what the one-step-ahead law for u(k) needs.
 
-    A non-finite y(k) is not used: θ and P stay untouched, and the model prediction
-    φ(k−1)ᵀθ takes its place in the output history (so the histories stay aligned in time; 0.0
-    if the prediction itself is not finite); a non-finite u(k−1) is replaced by 0.0. Both are
-    counted in :meth:`diagnostics`. The histories therefore only ever hold finite values, so the
-    estimator is never given a non-finite regressor.
+    A non-finite or implausible (|y| > ``y_limit``) y(k) is a bad sample: θ and P stay untouched,
+    and the model prediction φ(k−1)ᵀθ takes its place in the output history (so the histories stay
+    aligned in time; 0.0 if the prediction itself is not finite) — what the STR does with a bad
+    sample. A non-finite or implausible u(k−1) is replaced by 0.0. They are counted in
+    :meth:`diagnostics` (``bad_samples``, ``bad_inputs``). The histories therefore only ever hold
+    finite, plausible values, so the estimator is never given a non-finite regressor.
     """
 
     def __init__(self, n: int, m: int, algorithm: str = 'rls', delta: float = 1000.0,
-                 forgetting: float = 1.0, eta: float = 0.5, c: float = 1.0, trace_max=None):
+                 forgetting: float = 1.0, eta: float = 0.5, c: float = 1.0, trace_max=None,
+                 y_limit: float = Y_LIMIT):
         n, m = _order('n', n), _order('m', m)
         self._settings = validate_estimator_settings(algorithm, delta, forgetting, eta, c, trace_max)
+        self._y_limit = _check_y_limit(y_limit)
         self.n, self.m = n, m
         self._build()
 
@@ -248,31 +265,41 @@ class ArxIdentifier:
         return self._settings['algorithm']
 
     @property
+    def y_limit(self) -> float:
+        """Plausibility bound on |y| and |u| (see the class parameters)."""
+        return self._y_limit
+
+    @property
     def settings(self) -> dict:
-        """Current settings (``n``, ``m`` and the estimator's)."""
-        return {'n': self.n, 'm': self.m, **self._settings}
+        """Current settings (``n``, ``m``, the estimator's and ``y_limit``)."""
+        return {'n': self.n, 'm': self.m, **self._settings, 'y_limit': self._y_limit}
 
     def validate(self, **changes) -> dict:
         """Validate changes of ``n``, ``m``, ``algorithm``, ``delta``, ``forgetting``, ``eta``,
-        ``c``, ``trace_max`` against the current settings; return the full new settings."""
-        unknown = set(changes) - {'n', 'm', *self._settings}
+        ``c``, ``trace_max``, ``y_limit`` against the current settings; return the full new
+        settings."""
+        unknown = set(changes) - {'n', 'm', 'y_limit', *self._settings}
         if unknown:
             raise ValueError(f'unknown identifier parameter(s): {sorted(unknown)}')
         new = {**self.settings, **changes}
         n, m = _order('n', new.pop('n')), _order('m', new.pop('m'))
-        return {'n': n, 'm': m, **validate_estimator_settings(**new)}
+        y_limit = new.pop('y_limit')
+        out = {'n': n, 'm': m, **validate_estimator_settings(**new)}
+        out['y_limit'] = _check_y_limit(y_limit)
+        return out
 
     def configure(self, **changes) -> bool:
         """Change settings at a sample boundary; all are validated first (no change on error).
 
         ``n``, ``m`` or ``algorithm`` changes re-size and reset the estimator and the histories;
         ``delta`` re-initialises the RLS covariance to δ·I keeping θ (covariance resetting);
-        ``forgetting``, ``eta``, ``c``, ``trace_max`` take effect from the next update.
+        ``forgetting``, ``eta``, ``c``, ``trace_max``, ``y_limit`` take effect from the next update.
         Returns True when the estimator was reset.
         """
         new = self.validate(**changes)
         old = self.settings
         self.n, self.m = new.pop('n'), new.pop('m')
+        self._y_limit = new.pop('y_limit')
         self._settings = new
         if (self.n, self.m, new['algorithm']) != (old['n'], old['m'], old['algorithm']):
             self._build()
@@ -303,18 +330,21 @@ class ArxIdentifier:
 
     def _clean_u(self, u_prev) -> float:
         u = float(u_prev)
-        if not math.isfinite(u):
+        lim = self._y_limit
+        if not (math.isfinite(u) and -lim <= u <= lim):
             self.bad_inputs += 1
             return 0.0
         return u
 
     def update(self, y_k: float, u_prev: float) -> float:
         """Update θ with y(k) and the applied u(k−1); returns the a-priori error y(k) − φ(k−1)ᵀθ
-        (NaN when y(k) was not finite and no update was made)."""
+        (NaN when y(k) was a bad sample — non-finite or |y| > ``y_limit`` — and no update was
+        made)."""
         self.model.push_u(self._clean_u(u_prev))
         phi = self.model.regressor()
         y = float(y_k)
-        if not math.isfinite(y):
+        lim = self._y_limit
+        if not (math.isfinite(y) and -lim <= y <= lim):
             self.bad_samples += 1
             self.model.push_y(self._finite_prediction(phi))
             return math.nan
@@ -324,11 +354,13 @@ class ArxIdentifier:
         return err
 
     def observe(self, y_k: float, u_prev: float) -> None:
-        """Shift y(k), u(k−1) into the histories without updating θ (a non-finite y(k) is
-        replaced by the prediction, as in :meth:`update`)."""
+        """Shift y(k), u(k−1) into the histories without updating θ (a bad y(k) —
+        non-finite or |y| > ``y_limit`` — is counted and replaced by the prediction, as in
+        :meth:`update`)."""
         self.model.push_u(self._clean_u(u_prev))
         y = float(y_k)
-        if not math.isfinite(y):
+        lim = self._y_limit
+        if not (math.isfinite(y) and -lim <= y <= lim):
             self.bad_samples += 1
             y = self._finite_prediction(self.model.regressor())
         self.model.push_y(y)
