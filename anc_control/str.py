@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from anc_control.armax import ALGORITHMS, ArxIdentifier
+from anc_control.armax import ALGORITHMS, Y_LIMIT, ArxIdentifier
 
 __all__ = ['SelfTuningRegulator', 'STR_PARAMETERS']
 
@@ -22,8 +22,8 @@ __all__ = ['SelfTuningRegulator', 'STR_PARAMETERS']
 STR_PARAMETERS = ('n', 'm', 'estimator', 'delta', 'forgetting', 'eta', 'c', 'trace_max',
                   'beta1_min', 'beta1_sign', 'u_min', 'u_max', 'y_limit')
 
-#: default plausibility bound on |y| and |u_prev| (output / actuation units)
-Y_LIMIT = 1e12
+#: default plausibility bound on |y| and |u_prev| (output / actuation units):
+#: :data:`anc_control.armax.Y_LIMIT`, shared with the identifier the STR runs
 
 
 def check_y_limit(y_limit) -> float:
@@ -128,7 +128,8 @@ class SelfTuningRegulator:
         self._law = _law_settings(beta1_min, beta1_sign, u_min, u_max, y_limit)
         _check_estimator(estimator)
         self.identifier = ArxIdentifier(n, m, algorithm=estimator, delta=delta,
-                                        forgetting=forgetting, eta=eta, c=c, trace_max=trace_max)
+                                        forgetting=forgetting, eta=eta, c=c, trace_max=trace_max,
+                                        y_limit=self._law['y_limit'])
         self._zero_counters()
         self._u_last = 0.0
         self.c = 0.0
@@ -197,6 +198,8 @@ class SelfTuningRegulator:
                                   new['y_limit'])
         ident = {v: new[k] for k, v in _ESTIMATOR_KEYS.items()
                  if k in changes}
+        if 'y_limit' in changes:        # the internal identifier refuses the same samples
+            ident['y_limit'] = self._law['y_limit']
         return self.identifier.configure(**ident) if ident else False
 
     def reset(self) -> None:

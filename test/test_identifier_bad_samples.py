@@ -130,3 +130,28 @@ def test_identifier_node_declares_y_limit_like_the_str_node():
     assert ident.core and ident.default == strs.default == 1e12
     assert (ident.lo, ident.hi, ident.kind, ident.read_only) == (strs.lo, strs.hi, strs.kind,
                                                                  strs.read_only)
+
+
+class TestStrIdentifierLimit:
+    """The STR's internal identifier refuses exactly the samples the STR counts as bad."""
+
+    def test_str_y_limit_reaches_its_identifier(self):
+        from anc_control.str import SelfTuningRegulator
+
+        stre = SelfTuningRegulator(n=1, m=1, y_limit=float('inf'))
+        assert stre.identifier.y_limit == float('inf')
+        for y in (0.1, 1e13, 0.2):              # 1e13 > the 1e12 default, < inf: a good sample
+            stre.step(y, u_prev=0.0)
+        assert stre.identifier.bad_samples == 0
+        assert stre.diagnostics()['bad_samples'] == 0
+
+    def test_configure_y_limit_reaches_its_identifier(self):
+        from anc_control.str import SelfTuningRegulator
+
+        stre = SelfTuningRegulator(n=1, m=1)
+        stre.configure(y_limit=10.0)
+        assert stre.identifier.y_limit == 10.0
+        theta = stre.theta
+        assert stre.step(50.0, u_prev=0.0) == 0.0       # bad for both: safe output, no update
+        np.testing.assert_array_equal(stre.theta, theta)
+        assert stre.identifier.bad_samples == 1
