@@ -225,6 +225,72 @@ def _fast_batch(writer, conn, items):
     return blo, bhi
 
 
+_RUAMEL = []
+
+
+def _ruamel_safe():
+    """rosbags' YAML emitter settings (``YAML(typ='safe')``, block style), built once."""
+    if not _RUAMEL:
+        from ruamel.yaml import YAML
+
+        yml = YAML(typ='safe')
+        yml.default_flow_style = False
+        _RUAMEL.append(yml)
+    return _RUAMEL[0]
+
+
+def _fast_close(writer) -> bool:
+    """``writer.close()`` for a segment: the same storage file, without rosbags' per-bag
+    ``metadata.yaml`` (a segment's staging directory is deleted; the bag's own metadata is written
+    by :class:`SegmentedBagWriter`): rosbags emits that text a second time with ruamel.yaml's
+    pure-Python emitter, milliseconds per segment in the interpreter lock. The metadata the
+    storage file embeds is the same text as rosbags' (``test_bag.py`` compares the files byte for
+    byte). Returns False, doing nothing, when the writer is not one this knows (caller:
+    ``close()``).
+    """
+    from rosbags.rosbag2.enums import CompressionMode
+    from rosbags.rosbag2.metadata import dump_qos_v8, dump_qos_v9
+    from rosbags.rosbag2.writer import ConnectionExtRosbag2
+
+    storage = getattr(writer, 'storage', None)
+    if (storage is None or writer.compression_mode != CompressionMode.NONE
+            or not all(hasattr(writer, a) for a in ('version', 'storage_plugin', 'connections',
+                                                     'counts', 'min_timestamp', 'max_timestamp',
+                                                     'custom_data'))):
+        return False
+    duration = max(0, writer.max_timestamp - writer.min_timestamp)
+    start = writer.min_timestamp
+    count = sum(writer.counts.values())
+    dump_qos = dump_qos_v9 if writer.version >= 9 else dump_qos_v8
+    name = storage.path.name
+    info = {
+        'version': writer.version,
+        'storage_identifier': writer.storage_plugin.name.lower(),
+        'relative_file_paths': [name],
+        'duration': {'nanoseconds': duration},
+        'starting_time': {'nanoseconds_since_epoch': start},
+        'message_count': count,
+        'topics_with_message_count': [
+            {'topic_metadata': {'name': x.topic, 'type': x.msgtype,
+                                'serialization_format': x.ext.serialization_format,
+                                'offered_qos_profiles': dump_qos(x.ext.offered_qos_profiles),
+                                'type_description_hash': x.digest},
+             'message_count': writer.counts[x.id]}
+            for x in writer.connections if isinstance(x.ext, ConnectionExtRosbag2)],
+        'compression_format': '',
+        'compression_mode': '',
+        'files': [{'path': name, 'starting_time': {'nanoseconds_since_epoch': start},
+                   'duration': {'nanoseconds': duration}, 'message_count': count}],
+        'custom_data': writer.custom_data or None,
+        'ros_distro': 'rosbags',
+    }
+    out = StringIO()
+    _ruamel_safe().dump(info, out)
+    storage.close(writer.version, out.getvalue().strip())
+    writer.storage = None
+    return True
+
+
 @dataclass
 class _Segment:
     path: str
@@ -391,7 +457,8 @@ class SegmentedBagWriter:
         if count == 0:
             return False
         self._writer = None
-        writer.close()
+        if not _fast_close(writer):
+            writer.close()
         staging = writer.path
         suffix = _SUFFIX[self.storage]
         src = staging / f'{staging.name}{suffix}'
