@@ -1,22 +1,23 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!--
-  Fast DDS participant profile of the anc_suite executables (issue 7, README "Reliability").
-
-  anc_suite.dds.use_package_profile() points FASTDDS_DEFAULT_PROFILES_FILE here before
+  Fast DDS participant profile of the anc_suite executables (issue 7, README "Reliability") for
+  every discovery range but plain LOCALHOST (that one gets fastdds_localhost.xml, no shared memory
+  at all). anc_suite.dds.use_package_profile() points FASTDDS_DEFAULT_PROFILES_FILE here before
   rclpy.init, unless the user configured Fast DDS themselves (FASTDDS_DEFAULT_PROFILES_FILE,
   FASTRTPS_DEFAULT_PROFILES_FILE or RMW_FASTRTPS_USE_QOS_FROM_XML set, or another RMW).
 
   What it changes: the participant *receives* on UDPv4 only (user data and discovery unicast
-  locators; the discovery range, multicast and initial peers stay what ROS_AUTOMATIC_DISCOVERY_RANGE
-  and rmw_fastrtps make them). It still sends over shared memory to peers that listen there.
+  locators, any address; the range, multicast and initial peers stay what
+  ROS_AUTOMATIC_DISCOVERY_RANGE and rmw_fastrtps make them). It still sends over shared memory to
+  peers that listen there.
 
   Why: a process killed with SIGKILL while one of its threads held the mutex of its own
   shared-memory port (it takes that mutex several times per received message) leaves it locked.
   Every peer's send to that port then blocks in boost's interprocess_mutex::lock for its 1 s lock
   timeout, on the publishing thread, until Fast DDS marks the port dead and regenerates it: the
-  plant's single executor thread published nothing for 3 s (6 s and more in CI) after the
-  controller was killed. With no shared-memory port in any anc_suite process, no peer can block
-  on a dead anc_suite process.
+  plant's single executor thread published nothing for 3-4 s (6 s and more in CI) after the
+  controller was killed. An anc_suite process owns no shared-memory port, so no peer can block on
+  a dead anc_suite process.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>

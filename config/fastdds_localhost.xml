@@ -1,0 +1,49 @@
+<?xml version="1.0" encoding="UTF-8"?>
+<!--
+  Fast DDS participant profile of the anc_suite executables under
+  ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (issue 7, README "Reliability"; selected by
+  anc_suite.dds.use_package_profile, which then sets the range to SYSTEM_DEFAULT so that
+  rmw_fastrtps applies this profile as it is instead of adding its own shared-memory transport).
+
+  It is what rmw_fastrtps configures for LOCALHOST, without shared memory: UDPv4 only (32 initial
+  peer slots, as rmw_fastrtps), discovery by unicast to 127.0.0.1, no multicast (an explicit
+  unicast discovery locator means no default multicast one). Peers started with plain LOCALHOST
+  (ros2 CLI, the test harness) discover these processes and talk to them over UDPv4.
+
+  Why no shared memory: a process SIGKILLed while it held the mutex of a shared-memory port (its
+  own, or a peer's it was pushing into) leaves it locked, and every send to that port blocks the
+  sending thread for a 1 s lock timeout until Fast DDS regenerates the port (see anc_suite/dds.py).
+-->
+<dds xmlns="http://www.eprosima.com">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>anc_suite_udpv4</transport_id>
+        <type>UDPv4</type>
+        <maxInitialPeersRange>32</maxInitialPeersRange>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="anc_suite_localhost_udp" is_default_profile="true">
+      <rtps>
+        <userTransports>
+          <transport_id>anc_suite_udpv4</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin>
+          <metatrafficUnicastLocatorList>
+            <locator>
+              <udpv4/>
+            </locator>
+          </metatrafficUnicastLocatorList>
+          <initialPeersList>
+            <locator>
+              <udpv4>
+                <address>127.0.0.1</address>
+              </udpv4>
+            </locator>
+          </initialPeersList>
+        </builtin>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>

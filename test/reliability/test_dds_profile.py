@@ -1,0 +1,82 @@
+"""Guarantee 6 (its mechanism): the console scripts stay off Fast DDS's shared-memory transport.
+
+A process SIGKILLed while it held the mutex of a shared-memory port leaves it locked and every
+later send to that port blocks its sender for a 1 s lock timeout (issue 7: the plant published no
+``plant/u`` for 3-4 s, in CI more than 6 s, after its controller was killed). ``anc_suite.dds``
+selects the package's profiles before ``rclpy.init``; these tests check the selection and that a
+running node maps no Fast DDS shared-memory file at all (LOCALHOST, the suite's range).
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from anc_suite import dds
+
+from .conftest import start
+
+
+def _env(**kw):
+    return {k: v for k, v in kw.items() if v is not None}
+
+
+def test_localhost_uses_the_udp_only_localhost_profile():
+    env = _env(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    path = dds.use_package_profile(env)
+    assert path is not None and Path(path).name == dds.LOCALHOST_PROFILE and Path(path).is_file()
+    assert env == {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT',
+                   'FASTDDS_DEFAULT_PROFILES_FILE': path}
+
+
+@pytest.mark.parametrize('env', [
+    {}, {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}, {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'OFF'},
+    {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_STATIC_PEERS': '192.0.2.7'},
+    {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_LOCALHOST_ONLY': '1'},
+    {'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp'}])
+def test_other_ranges_receive_on_udp_only_and_keep_their_range(env):
+    before = dict(env)
+    path = dds.use_package_profile(env)
+    assert path is not None and Path(path).name == dds.PROFILE and Path(path).is_file()
+    assert env == {**before, 'FASTDDS_DEFAULT_PROFILES_FILE': path}
+
+
+@pytest.mark.parametrize('env', [
+    {'FASTDDS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'},
+    {'FASTRTPS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'},
+    {'RMW_FASTRTPS_USE_QOS_FROM_XML': '1'},
+    {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'},
+    {'ANC_FASTDDS_PROFILE': '0', 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}])
+def test_the_users_own_middleware_configuration_is_left_alone(env):
+    before = dict(env)
+    assert dds.use_package_profile(env) is None
+    assert env == before
+
+
+def _fastdds_shm(pid: int) -> set[str]:
+    """Fast DDS files in /dev/shm that process ``pid`` maps or holds open."""
+    names = set()
+    for line in Path(f'/proc/{pid}/maps').read_text().splitlines():
+        if '/dev/shm/' in line:
+            names.add(line.rsplit('/dev/shm/', 1)[1].strip())
+    for fd in Path(f'/proc/{pid}/fd').iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith('/dev/shm/'):
+            names.add(target[len('/dev/shm/'):])
+    return {n for n in names if 'fastdds' in n or 'fastrtps' in n}
+
+
+def test_a_running_node_uses_no_shared_memory_and_is_discovered(ros, procs, tmp_path):
+    p = start('dither_generator', None, log_path=tmp_path / 'dither.log')
+    procs.append(p)
+    node = ros.raw_node('probe')
+    # the harness (plain LOCALHOST, with shared memory) discovers the node over UDPv4
+    assert ros.spin_until(lambda: 'dither' in node.get_node_names(), 60.0), 'dither not discovered'
+    assert p.poll() is None
+    assert _fastdds_shm(p.pid) == set()
+    # the harness itself does use shared memory: the check above can fail
+    assert _fastdds_shm(os.getpid())
