@@ -94,15 +94,12 @@ def _report(name, result):
 
 
 PLANT = {'max_samples': 0, 'actuation_timeout_s': 0.3, 'start_delay_s': 30.0}
+#: largest gap between two new plant/u samples after the controller's kill (nominal 0.3 s:
+#: actuation_timeout_s; measured ≤ 0.37 s under load; the defect gave 3-4 s)
+U0_MAX_GAP_S = 1.0
 PERIOD = 30          # isolator first-mode period, samples (ΔT = 0.05 s, ω ≈ 0.2 rad/s… rounded)
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    'OPEN DEFECT (issue 7): in 2 of 4 fresh-clone CI rehearsals on an idle machine the plant '
-    'published no plant/u for more than 6 s after the driving str_controller was SIGKILLed (it '
-    'should apply u = 0 every actuation_timeout_s = 0.3 s); it passes alone and under load. '
-    'Suspect: the plant blocked in a publish to the dead peer\'s Fast DDS shared-memory port. '
-    'Kept as a non-strict xfail so it keeps running and reporting; the guarantee is not claimed.'))
 def test_controller_sigkill_plant_safe_and_restart_resumes(ros, procs, tmp_path):
     mon = Monitor(ros)
     plant = _start(procs, 'plant_simulator', PLANT, tmp_path)
@@ -117,21 +114,27 @@ def test_controller_sigkill_plant_safe_and_restart_resumes(ros, procs, tmp_path)
     ctrl.send_signal(signal.SIGKILL)
     ctrl.wait(10)
     t_kill = time.monotonic()
-    # bounded wait for the plant's u = 0 samples (one per actuation_timeout_s, 0.3 s); under load
-    # the middleware can take a moment to give up on the dead peer, so poll instead of one sleep
+    # watch 3 s, then wait (bounded, 6 s from the kill) for 8 new samples: the plant applies
+    # u = 0 one actuation_timeout_s (0.3 s) after each y it is not answered. It used to stall
+    # 3-4 s (6+ s in CI): its sends to the dead controller's Fast DDS shared-memory port blocked
+    # 1 s each (anc_suite/dds.py); no two new samples may now be more than U0_MAX_GAP_S apart
+    ros.spin_for(3.0)
     end = t_kill + 6.0
-    ros.spin_for(2.0)
-    while time.monotonic() < end and mon.last_u() < k_at_kill + 6:
+    while time.monotonic() < end and mon.last_u() < k_at_kill + 8:
         ros.spin_for(0.1)
     assert plant.poll() is None, 'the plant died with its controller'
     k_after = mon.last_u()
+    t_new = np.array(sorted(t for k, t in mon.t_u.items() if k > k_at_kill))
+    gaps = np.diff(np.concatenate(([t_kill], t_new)))
+    assert t_new.size >= 8, f'{t_new.size} plant/u samples in {time.monotonic() - t_kill:.1f} s'
+    assert gaps.max() <= U0_MAX_GAP_S, f'the plant published no plant/u for {gaps.max():.2f} s'
     # the controller drove until it was killed; since then the plant applies exactly u = 0,
     # one sample per actuation_timeout_s (0.3 s): the plant is safe and still running
     u = mon.u_values(b, k_after + 1)
     u = np.concatenate((np.full(b, np.nan), u))
     k_last_driven = int(np.nonzero((u != 0.0) & np.isfinite(u))[0][-1])
     assert np.all(u[k_last_driven + 1:] == 0.0)
-    assert k_after - k_last_driven >= 4, f'plant stopped after the kill at k={k_last_driven}'
+    assert k_after - k_last_driven >= 6, f'plant stopped after the kill at k={k_last_driven}'
     k_kill = k_last_driven
     ros.spin_for(1.0)
     assert mon.last_u() > k_after, 'the plant stopped advancing without a controller'
@@ -155,6 +158,7 @@ def test_controller_sigkill_plant_safe_and_restart_resumes(ros, procs, tmp_path)
     for p in (ctrl2, plant):
         assert stop(p) == 0
     _report('controller_kill', {'samples_at_u0_after_kill': int(k_after - k_kill),
+                                'max_gap_after_kill_s': round(float(gaps.max()), 3),
                                 'reengage_s_after_restart': round(t_re, 2),
                                 'reconverged_samples_after_reengage': k_conv,
                                 'reconverged_s_after_restart': round(t_conv, 2),
