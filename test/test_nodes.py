@@ -235,7 +235,44 @@ def test_realtime_plant_counts_late_ticks(ros_context):
     # the wall clock paces the plant: never faster than real time
     assert res.wall_s >= 0.95 * n / 2000.0
     assert res.wall_s < 4.0 * n / 2000.0 + 2.0
+    # the sample clock takes the STR's u itself: after start-up the STR drives every tick
+    # (late ticks hold its previous u), nothing is malformed, the latency is measured
+    assert (res.driver[n // 2:] == 1).all()
+    assert np.isfinite(res.u).all() and np.count_nonzero(res.u[n // 2:]) > 0.9 * (n - n // 2)
+    assert c['bad_messages'] == 0
+    assert 0.0 < c['u_latency_p50_us'] < 1e6
+    # runs of late ticks: consistent with the late count
+    assert c['late_runs'] <= c['late_ticks'] and c['late_run_max'] <= c['late_ticks']
+    assert (c['late_runs'] > 0) == (c['late_ticks'] > 0)
+    assert (c['late_run_max_at'] >= 0) == (c['late_ticks'] > 0)
     print('in-process realtime late fraction', c['late_fraction'])
+
+
+def test_realtime_plant_counts_malformed_u(ros_context):
+    """Realtime: a malformed message on the driving topic is counted and skipped by the sample
+    clock's take; the plant keeps ticking and the controller keeps driving."""
+    from std_msgs.msg import Float64MultiArray
+
+    n = 2000
+    ns = unique_namespace()
+    over = {'plant': {'mode': 'realtime'}, 'str': {'n': 1, 'm': 31}}
+    with NodeGraph('magnetostrictive', controller='str', samples=n, overrides=over,
+                   context=ros_context, namespace=ns) as graph:
+        bad = Float64MultiArray()
+        bad.data = [1.0, 2.0]                  # no k0 label: not a sample frame
+        pub = graph.plant.create_publisher(Float64MultiArray, 'str/u', 10)
+        sent = []
+
+        def inject(k):
+            if k in (500, 1000, 1500):
+                pub.publish(bad)
+                sent.append(k)
+        graph.plant.on_boundary(inject)
+        res = graph.run(timeout_s=30.0)
+        c = res.counters['plant']
+    assert sent == [500, 1000, 1500]
+    assert c['ticks'] == n and c['bad_messages'] == 3
+    assert (res.driver[n // 2:] == 1).all() and np.isfinite(res.u).all()
 
 
 def test_raw_frames_equal_the_codec_bytes():

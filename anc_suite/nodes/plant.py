@@ -171,6 +171,8 @@ class PlantSimulator(SampleNode):
         self._lock = threading.RLock()
         self._tick_thread = None
         self._tick_stop = threading.Event()
+        self._rt_reader = None      # realtime: the node of the sample clock's u subscriptions
+        self._rt_subs = {}
         super().__init__(node_name, PLANT_SPECS, parameter_overrides=parameter_overrides,
                          **node_kwargs)
         name = self.param('plant')
@@ -198,8 +200,6 @@ class PlantSimulator(SampleNode):
 
         self._ubuf = {t: {} for t in ACTUATION_TOPICS}
         self._latest = {t: (-1, 0.0, 0.0) for t in ACTUATION_TOPICS}  # (k, u, wall time)
-        self._rt_reader = None
-        self._rt_subs = {}
         if self.mode == 'realtime':
             # taken by the sample clock at each tick (see the module docstring)
             self._rt_reader = Node(f'_{self.get_name()}_u_reader', context=self.context,
