@@ -1,6 +1,7 @@
 """Node suite in one process (one EventsExecutor): lockstep equals anc_control.simulate, live
 parameters at sample boundaries, refused values, the controller swap, timeouts."""
 import math
+import time
 
 import numpy as np
 import pytest
@@ -240,12 +241,44 @@ def test_realtime_plant_counts_late_ticks(ros_context):
     assert (res.driver[n // 2:] == 1).all()
     assert np.isfinite(res.u).all() and np.count_nonzero(res.u[n // 2:]) > 0.9 * (n - n // 2)
     assert c['bad_messages'] == 0
+    # the clock started with u(0) back: no tick ran before the controller answered
+    assert c['held'] == 0 and res.driver[0] == 1
     assert 0.0 < c['u_latency_p50_us'] < 1e6
     # runs of late ticks: consistent with the late count
     assert c['late_runs'] <= c['late_ticks'] and c['late_run_max'] <= c['late_ticks']
     assert (c['late_runs'] > 0) == (c['late_ticks'] > 0)
     assert (c['late_run_max_at'] >= 0) == (c['late_ticks'] > 0)
     print('in-process realtime late fraction', c['late_fraction'])
+
+
+def test_realtime_clock_starts_without_controller_after_start_delay(ros_context):
+    """Realtime with no controller on actuation_topic: the clock still starts (after
+    start_delay_s waiting for u(0)); every tick applies u = 0 and counts as held."""
+    from rclpy.experimental import EventsExecutor
+    from rclpy.parameter import Parameter
+
+    from anc_suite.nodes.plant import PlantSimulator
+
+    n = 400
+    params = [Parameter('plant', value='magnetostrictive'), Parameter('mode', value='realtime'),
+              Parameter('max_samples', value=n), Parameter('start_delay_s', value=0.3),
+              Parameter('realtime_priority', value=0)]
+    plant = PlantSimulator(parameter_overrides=params, context=ros_context,
+                           namespace=unique_namespace())
+    ex = EventsExecutor(context=ros_context)
+    ex.add_node(plant)
+    try:
+        t0 = time.monotonic()
+        while not plant.finished and time.monotonic() - t0 < 10.0:
+            ex.spin_once(timeout_sec=0.05)
+        c = plant.counters()
+    finally:
+        ex.shutdown()
+        plant.destroy_node()
+    assert plant.finished
+    assert time.monotonic() - t0 >= 0.55          # 0.3 s to start + 0.3 s armed, 0.2 s of ticks
+    assert c['ticks'] == n and c['held'] == n and c['late_ticks'] == 0
+    assert c['resends'] >= 3                      # y(0) re-sent while waiting for u(0)
 
 
 def test_realtime_plant_counts_malformed_u(ros_context):

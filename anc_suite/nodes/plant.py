@@ -15,7 +15,9 @@ u = 0, warns (throttled) and goes on. Before y(0) the plant waits, at most ``sta
 a publisher on ``actuation_topic`` and a subscriber on ``plant/y``; u(0) itself may take up to
 ``max(actuation_timeout_s, start_delay_s)`` (the rest of the graph may still be discovering).
 
-``realtime``: a wall-clock timer at the plant's sample rate; each tick applies the latest u
+``realtime``: a wall-clock timer at the plant's sample rate, started once u(0) came back for the
+y(0) published at the start (re-sent every ``resend_period_s``; at most ``start_delay_s``); each
+tick applies the latest u
 received on ``actuation_topic`` (zero-order hold) for the current sample. A tick at which u(k)
 has not arrived counts as *late*; the late fraction is logged every 5 s, available from
 :meth:`PlantSimulator.counters` and printed at exit. The sample clock (its own thread) takes the
@@ -337,14 +339,37 @@ class PlantSimulator(SampleNode):
         self._t_start = time.monotonic()
         self._pub_d.refresh()
         if self.mode == 'realtime':
-            self._timer.cancel()
             self._t_report = time.monotonic()
-            self._tick_thread = threading.Thread(target=self._tick_loop, name='plant-tick',
-                                                 daemon=True)
-            self._tick_thread.start()
+            if self.actuation_topic == OPEN_LOOP:
+                self._start_clock()
+            else:
+                # the clock starts once u(0) is back (see _watchdog): both directions of the loop
+                # are matched and the controller is running, so it starts in step, not with a
+                # backlog of samples published while the graph was still discovering
+                self._t_armed = self._t_resent = time.monotonic()
         else:
             self._open_timer = self.create_timer(1e-3, self._open_loop)
         self._publish_sample()
+
+    def _start_clock(self) -> None:
+        self._timer.cancel()
+        self._t_start = time.monotonic()
+        self._tick_thread = threading.Thread(target=self._tick_loop, name='plant-tick', daemon=True)
+        self._tick_thread.start()
+
+    def _arm_clock(self, now: float) -> None:
+        """Realtime, before the clock runs: start it when u(0) arrived (or after
+        ``start_delay_s`` without it: the ticks are then counted as held until a u arrives);
+        until then re-send y(0) every ``resend_period_s``."""
+        with self._lock:
+            self._take_u(now)
+        if (self._latest.get(self.actuation_topic, (-1,))[0] >= 0
+                or now - self._t_armed >= float(self.param('start_delay_s'))):
+            self._start_clock()
+        elif now - self._t_resent >= self.resend_s:
+            self._n['resends'] += 1
+            self._pub_y.publish(self.k, self._yk)
+            self._t_resent = now
 
     def _open_loop(self) -> None:
         """Lockstep with ``actuation_topic: none``: advance with u = 0, a batch per callback."""
@@ -508,6 +533,9 @@ class PlantSimulator(SampleNode):
         if not self.started:
             if self.gate_open() or now - self._t_created >= float(self.param('start_delay_s')):
                 self.start()
+            return
+        if self.mode == 'realtime' and self._tick_thread is None and not self.finished:
+            self._arm_clock(now)
             return
         if self.finished or self.mode != 'lockstep' or self.actuation_topic == OPEN_LOOP:
             return
