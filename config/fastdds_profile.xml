@@ -37,5 +37,19 @@
         </builtin>
       </rtps>
     </participant>
+    <!-- Reliable writers announce their state every 50 ms (Fast DDS default: 3 s). With the
+         default, each reliable remote reader of a 2 kHz topic stalled the plant's sample clock
+         by 1-3 ms about twice a second (measured: 1 clock overrun in 10 s with no reader, 22
+         with one bare subscriber of plant/y, 46 with two topics; 1 with 20 ms, 11 with 100 ms),
+         and a lost sample waits up to a heartbeat period for its repair. realtime-2khz: late
+         fraction 0.22 % and 0.31 % against 0.67 % and 0.51 % in alternating runs. -->
+    <data_writer profile_name="anc_suite_writer" is_default_profile="true">
+      <times>
+        <heartbeat_period>
+          <sec>0</sec>
+          <nanosec>50000000</nanosec>
+        </heartbeat_period>
+      </times>
+    </data_writer>
   </profiles>
 </dds>

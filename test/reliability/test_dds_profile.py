@@ -80,3 +80,21 @@ def test_a_running_node_uses_no_shared_memory_and_is_discovered(ros, procs, tmp_
     assert _fastdds_shm(p.pid) == set()
     # the harness itself does use shared memory: the check above can fail
     assert _fastdds_shm(os.getpid())
+
+
+@pytest.mark.parametrize('name', ['fastdds_localhost.xml', 'fastdds_profile.xml'])
+def test_profiles_set_a_50_ms_writer_heartbeat(name):
+    """Both profiles give reliable writers a 50 ms heartbeat (Fast DDS default 3 s): with the
+    default, every reliable remote reader of a 2 kHz topic stalled the realtime plant's sample
+    clock 1-3 ms about twice a second (README "Benchmarks"). A typo in the XML would make Fast DDS
+    drop the element silently, so the parsed value is checked here and the effect in the bench."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(dds.profile_path().parent / name).getroot()
+    ns = {'f': 'http://www.eprosima.com'}
+    writers = [w for w in root.iterfind('f:profiles/f:data_writer', ns)
+               if w.get('is_default_profile') == 'true']
+    assert len(writers) == 1
+    hb = writers[0].find('f:times/f:heartbeat_period', ns)
+    seconds = int(hb.find('f:sec', ns).text) + int(hb.find('f:nanosec', ns).text) * 1e-9
+    assert seconds == pytest.approx(0.05)
