@@ -190,6 +190,11 @@ def run_graph(samples: int, experiment: str = 'isolator', name: str = 'graph-iso
 
 #: rate -> (experiment whose plant runs at that rate, what is measured)
 REALTIME_EXPERIMENTS = {2000: 'magnetostrictive', 3000: 'duct'}
+#: rate -> pin both processes to one CPU? At 2 kHz the loop fits one CPU and pinning saves the
+#: cross-CPU wake-ups (late 1.1-1.9 % pinned vs 2.2-4.2 % not, before the 50 ms heartbeat); at
+#: 3 kHz the duct loop (STR n = 50, m = 150) nearly fills one CPU and a disturbance leaves a
+#: backlog of hundreds of late ticks (pinned 10.6 %, 30.4 %, 50.8 %; not pinned 11.9 %, 10.7 %)
+REALTIME_PINNED = {2000: True, 3000: False}
 
 
 _REPORT = re.compile(r'realtime: (\d+) ticks, (\d+) late \(late fraction ([0-9.eE+-]+)\), (\d+) held')
@@ -237,10 +242,11 @@ def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
     experiment's parameter file. The plant counts a tick at which u(k) has not arrived as late and
     prints the count at exit; the fraction is late ticks / live ticks (ticks with a controller).
 
-    Both processes are pinned to one CPU (:func:`realtime_cpu`), as ``taskset -c N`` would: on
-    this machine (a VM) waking a thread on the other CPU costs ≈ 28 µs against ≈ 4 µs on the
-    same one (a pipe ping-pong between two processes: 55.7 µs round trip across CPUs, 7.4 µs
-    on one), and a y(k) → u(k) round trip involves several such wake-ups.
+    At 2 kHz both processes are pinned to one CPU (:func:`realtime_cpu`, :data:`REALTIME_PINNED`),
+    as ``taskset -c N`` would: on this machine (a VM) waking a thread on the other CPU costs
+    ≈ 28 µs against ≈ 4 µs on the same one (a pipe ping-pong between two processes: 55.7 µs
+    round trip across CPUs, 7.4 µs on one), and a y(k) → u(k) round trip involves several such
+    wake-ups. At 3 kHz the loop needs both CPUs.
     """
     for module in ('anc_suite.nodes.plant', 'anc_suite.nodes.str_controller'):
         if _placeholder(module):
@@ -259,7 +265,7 @@ def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
     str_cmd = [*_executable('str_controller'), '--ros-args', '--params-file', str(params_file)]
     plant_cmd = [*_executable('plant_simulator'), '--ros-args', '--params-file', str(params_file),
                  '-p', 'mode:=realtime', '-p', f'max_samples:={samples}', '-p', 'start_delay_s:=20.0']
-    cpu = realtime_cpu()
+    cpu = realtime_cpu() if REALTIME_PINNED.get(rate_hz, True) else None
 
     def pin():                      # in the child, before exec
         if cpu is not None:
