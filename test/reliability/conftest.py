@@ -250,8 +250,10 @@ def script(name: str) -> str:
     return str(BIN / name)
 
 
-def start(name: str, params: dict | None = None, *, log_path=None, extra=()) -> subprocess.Popen:
-    """Start a console script of ``.venv/bin`` with ``--ros-args -p k:=v`` (recorded for cleanup)."""
+def start(name: str, params: dict | None = None, *, log_path=None, extra=(),
+          env_extra: dict | None = None) -> subprocess.Popen:
+    """Start a console script of ``.venv/bin`` with ``--ros-args -p k:=v`` (recorded for cleanup;
+    ``env_extra``: more environment variables)."""
     cmd = [script(name), '--ros-args'] + list(extra)      # e.g. --params-file first: -p wins
     for k, v in (params or {}).items():
         if isinstance(v, bool):
@@ -260,7 +262,7 @@ def start(name: str, params: dict | None = None, *, log_path=None, extra=()) -> 
             v = '[' + ','.join(str(x) for x in v) + ']'
         cmd += ['-p', f'{k}:={v}']
     out = open(log_path, 'wb') if log_path else subprocess.DEVNULL
-    env = dict(os.environ, OPENBLAS_NUM_THREADS='1', PYTHONUNBUFFERED='1')
+    env = dict(os.environ, OPENBLAS_NUM_THREADS='1', PYTHONUNBUFFERED='1', **(env_extra or {}))
     p = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env, cwd=str(ROOT))
     if log_path:
         out.close()

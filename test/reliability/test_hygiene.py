@@ -28,12 +28,16 @@ def test_domains_differ_between_tests_and_from_the_session(domain):
 
 
 def test_sigkilled_participant_leftovers_are_found_and_removed(ros, procs, tmp_path):
+    # the console scripts use no shared memory (anc_suite.dds); with the package profile off the
+    # node uses Fast DDS's default transports, shared memory included, like any rclpy program
     before = shm_files()
-    p = start('dither_generator', None, log_path=tmp_path / 'dither.log')
+    p = start('dither_generator', None, log_path=tmp_path / 'dither.log',
+              env_extra={'ANC_FASTDDS_PROFILE': '0'})
     procs.append(p)
     node = ros.raw_node('probe')
     assert ros.spin_until(lambda: 'dither' in node.get_node_names(), 60.0), 'dither did not start'
     created = shm_files() - before
+    assert created, 'the shared-memory participant created no /dev/shm file'
     p.send_signal(signal.SIGKILL)
     p.wait(10)
     # what the killed process created and nobody uses any more is stale; our own live
