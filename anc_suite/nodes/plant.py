@@ -417,8 +417,8 @@ class PlantSimulator(SampleNode):
 
     # -- lockstep -------------------------------------------------------------------------------
     def _make_cb(self, topic: str):
+        """Lockstep: the executor callback of an actuation topic (realtime: see _take_u)."""
         buf = self._ubuf[topic]
-        latest = self._latest
         n = self._n
 
         def cb(raw):
@@ -426,16 +426,6 @@ class PlantSimulator(SampleNode):
                 j, u = decode_raw_scalar(raw)
             except ValueError:
                 n['bad_messages'] += 1
-                return
-            if self.mode == 'realtime':
-                if j > latest[topic][0]:
-                    now = time.monotonic()
-                    latest[topic] = (j, u, now)
-                    if topic == self.actuation_topic and 0 <= self.k - j < LAT_KEEP:
-                        i = j & (LAT_KEEP - 1)
-                        self._rt_lat[i] = now - self._rt_sent[i]
-                if topic == self.actuation_topic and j < self.k:
-                    n['late'] += 1
                 return
             if topic != self.actuation_topic:
                 peer = self._peer
