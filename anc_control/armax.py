@@ -37,7 +37,7 @@ Y_LIMIT = 1e12
 
 
 def _check_y_limit(y_limit) -> float:
-    from anc_control.str import check_y_limit   # the STR's / PDC's validation (late: import cycle)
+    from anc_control.str import check_y_limit  # the STR's / PDC's validation (late: import cycle)
     return check_y_limit(y_limit)
 
 

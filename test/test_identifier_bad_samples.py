@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from anc_control import armax, str as str_core
+from anc_control import armax
+from anc_control import str as str_core
 from anc_control.armax import ArxIdentifier
 from anc_control.str import SelfTuningRegulator
 
