@@ -104,10 +104,11 @@ PLANT_SPECS = [
     Spec('seed', 0, 'Seed of the disturbance phase / sensor noise generator (fixed at start).',
          lo=0, read_only=True, core=False),
     Spec('start_delay_s', 5.0, 'Before y(0), wait at most this long (s) for a publisher on '
-         'actuation_topic and a subscriber on plant/y; u(0) may take this long too (discovery).',
+         'actuation_topic and a subscriber on plant/y; u(0) may take this long too (discovery; '
+         'realtime: the sample clock starts when u(0) arrived, or after this long without it).',
          lo=0.0, hi=3600.0, core=False),
     Spec('resend_period_s', 0.05, 'Lockstep: re-send y(k) while u(k) is missing, every this many '
-         'seconds (s, > 0).', lo=1e-4, hi=60.0, core=False),
+         'seconds (s, > 0); realtime: the same for y(0) before the sample clock starts.', lo=1e-4, hi=60.0, core=False),
 ]
 
 PLANT_SPECS.append(rt_priority_spec('in mode realtime (the sample clock); lockstep ignores it'))
