@@ -57,7 +57,8 @@ from anc_msgs_py import MSG_TYPE, TOPICS, encode, sample_qos  # noqa: F401  (re-
 
 __all__ = ['MAX_ORDER', 'Spec', 'SampleNode', 'complete_specs', 'ScalarPublisher', 'RawFrames',
            'decode_raw',
-           'decode_raw_scalar', 'run_node', 'core_defaults', 'Float64MultiArray', 'TOPICS']
+           'decode_raw_scalar', 'run_node', 'core_defaults', 'Float64MultiArray', 'TOPICS',
+           'reader_node', 'take_subscription']
 
 #: largest ARX order / FIR length a node accepts (n + m = 4000 → a 128 MB RLS covariance)
 MAX_ORDER = 2000
@@ -537,6 +538,26 @@ class SampleNode(Node):
 # main()
 #: default SCHED_FIFO priority of the console scripts in the real-time loop (``realtime_priority``)
 RT_PRIORITY = 10
+
+
+def _never_dispatched(_msg):
+    raise AssertionError('a subscription of a reader node (in no executor) was dispatched: its '
+                         'messages are taken by its owner')
+
+
+def reader_node(owner: Node, suffix: str) -> Node:
+    """An internal node of ``owner``'s context that is in no executor: its owner takes the
+    messages of its subscriptions itself (``sub.handle.take_message``, ≈3 µs each, no executor
+    wake-up or callback). Topic names given to :func:`take_subscription` are absolute (resolve
+    them with ``owner.resolve_topic_name``); destroy it with its owner."""
+    return Node(f'_{owner.get_name()}_{suffix}', context=owner.context, namespace='/',
+                use_global_arguments=False, enable_rosout=False, start_parameter_services=False)
+
+
+def take_subscription(reader: Node, topic: str, qos):
+    """A raw ``Float64MultiArray`` subscription of a :func:`reader_node`, taken, never
+    dispatched."""
+    return reader.create_subscription(Float64MultiArray, topic, _never_dispatched, qos, raw=True)
 
 
 def rt_priority_spec(what: str) -> Spec:

@@ -37,7 +37,6 @@ import threading
 import time
 
 import numpy as np
-from rclpy.node import Node
 
 from anc_control.experiment import EXPERIMENTS
 from anc_msgs_py import ACTUATION_TOPICS, TOPICS, sample_qos
@@ -47,15 +46,13 @@ from anc_suite.nodes._base import (
     ScalarPublisher,
     Spec,
     decode_raw_scalar,
+    reader_node,
     rt_priority_spec,
     run_node,
+    take_subscription,
 )
 
 __all__ = ['PlantSimulator', 'main', 'PLANT_SPECS', 'DRIVERS']
-
-
-def _never_called(_msg):  # the realtime u reader node is in no executor
-    raise AssertionError('realtime u subscriptions are taken by the sample clock')
 
 #: lockstep: the plant waits while a running non-driving controller is this many samples behind
 #: (below the QoS depth, so that it never loses samples; a controller silent for
@@ -108,7 +105,8 @@ PLANT_SPECS = [
          'realtime: the sample clock starts when u(0) arrived, or after this long without it).',
          lo=0.0, hi=3600.0, core=False),
     Spec('resend_period_s', 0.05, 'Lockstep: re-send y(k) while u(k) is missing, every this many '
-         'seconds (s, > 0); realtime: the same for y(0) before the sample clock starts.', lo=1e-4, hi=60.0, core=False),
+         'seconds (s, > 0); realtime: the same for y(0) before the sample clock starts.',
+         lo=1e-4, hi=60.0, core=False),
 ]
 
 PLANT_SPECS.append(rt_priority_spec('in mode realtime (the sample clock); lockstep ignores it'))
@@ -205,12 +203,9 @@ class PlantSimulator(SampleNode):
         self._latest = {t: (-1, 0.0, 0.0) for t in ACTUATION_TOPICS}  # (k, u, wall time)
         if self.mode == 'realtime':
             # taken by the sample clock at each tick (see the module docstring)
-            self._rt_reader = Node(f'_{self.get_name()}_u_reader', context=self.context,
-                                   namespace='/', use_global_arguments=False, enable_rosout=False,
-                                   start_parameter_services=False)
-            self._rt_subs = {t: self._rt_reader.create_subscription(
-                Float64MultiArray, self.resolve_topic_name(t), _never_called, qos, raw=True)
-                for t in ACTUATION_TOPICS}
+            self._rt_reader = reader_node(self, 'u_reader')
+            self._rt_subs = {t: take_subscription(self._rt_reader, self.resolve_topic_name(t), qos)
+                             for t in ACTUATION_TOPICS}
             self._subs = []
         else:
             self._subs = [self.create_subscription(Float64MultiArray, t, self._make_cb(t), qos,

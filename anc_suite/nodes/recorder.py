@@ -53,6 +53,7 @@ from rclpy.subscription import RCLError
 
 import anc_msgs_py
 from anc_suite import bagio
+from anc_suite.nodes._base import reader_node, take_subscription
 
 PLANTS = ('', 'isolator', 'magnetostrictive', 'duct')
 SPLIT_RANGE = (0.05, 3600.0)
@@ -71,10 +72,6 @@ def _close_at_exit(ref) -> None:
             node.close()
         except Exception:  # noqa: BLE001 - nothing left to report to at exit
             pass
-
-
-def _never_called(_msg):  # the internal reader node is in no executor
-    raise AssertionError('recorder subscriptions are taken by the writer thread')
 
 
 def _to_rosbags_qos(profile):
@@ -203,9 +200,7 @@ class BagRecorder(Node):
         # takes the serialized messages itself, in batches (≈3 µs per message instead of ≈18 µs
         # through an executor callback), so recording costs the graph's executor nothing.
         model_topic = anc_msgs_py.TOPICS['model']
-        self._reader = Node(f'_{self.get_name()}_reader', context=self.context, namespace='/',
-                            use_global_arguments=False, enable_rosout=False,
-                            start_parameter_services=False)
+        self._reader = reader_node(self, 'reader')
         from std_msgs.msg import Float64MultiArray
         self._msg_type = Float64MultiArray
         for rel in p['topics']:
@@ -214,7 +209,7 @@ class BagRecorder(Node):
                 continue
             base = anc_msgs_py.model_qos() if rel.endswith(model_topic) else anc_msgs_py.sample_qos()
             base.depth = max(base.depth, READER_DEPTH)
-            sub = self._reader.create_subscription(Float64MultiArray, name, _never_called, base, raw=True)
+            sub = take_subscription(self._reader, name, base)
             self._queues[name] = sub
             self._subs.append(sub)
         self._stats_lock = threading.Lock()
