@@ -95,12 +95,20 @@ def test_sigkill_of_driving_controller_times_out_and_restart_reengages(ros_conte
         assert col.spin_until(lambda: col.count('plant/u') >= 300, 30.0), plant.output()[-2000:]
         str_p.popen.send_signal(signal.SIGKILL)
         str_p.wait(10.0)
-        k_kill = col.last_index('plant/u')
+
+        def last_driven() -> int:
+            # the STR drove every sample up to its death; the collector may still be receiving
+            # those (in lockstep the plant runs thousands of samples a second), so the kill is
+            # located in the data, not by what the collector had seen when the signal was sent
+            u = col.array('plant/u')
+            return int(np.nonzero(np.isfinite(u) & (u != 0.0))[0][-1])
+
         # the plant goes on at one sample per actuation_timeout_s, applying u = 0
-        assert col.spin_until(lambda: col.last_index('plant/u') >= k_kill + 4, 10.0)
+        assert col.spin_until(lambda: col.last_index('plant/u') >= last_driven() + 4, 10.0)
+        k_kill = last_driven()
         k_dead = col.last_index('plant/u')
         u = col.array('plant/u')
-        assert (u[k_kill + 3:k_dead + 1] == 0.0).all()
+        assert k_dead >= k_kill + 4 and (u[k_kill + 1:k_dead + 1] == 0.0).all()
         assert plant.poll() is None
         # a restarted controller re-engages: the plant runs at full speed again, u ≠ 0
         console.start('str_controller', *_ros(console))
