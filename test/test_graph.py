@@ -72,6 +72,31 @@ def test_result_arrays_and_counters(ros_context):
     assert np.isfinite(res.y).all()
 
 
+def test_live_swap_to_open_loop_and_back(ros_context):
+    """actuation_topic 'none' mid-run: u = 0 (no driver) for exactly those samples, the STR keeps
+    following; back to str/u it drives again. The 1 kHz open-loop timer only runs in between."""
+    n, k_off, k_on = 1500, 500, 1000
+    with NodeGraph('isolator', controller='str', samples=n, context=ros_context,
+                   namespace=unique_namespace()) as graph:
+        plant = graph.plant
+        graph.set_parameters('plant', {'actuation_topic': 'none'}, at_sample=k_off)
+        graph.set_parameters('plant', {'actuation_topic': 'str/u'}, at_sample=k_on)
+        timer_running = {}
+
+        def probe(k):
+            if k in (1, k_off - 1, k_off + 1, k_on - 1, k_on + 1, n - 1):
+                timer_running[k] = not plant._open_timer.is_canceled()
+        plant.on_boundary(probe)
+        res = graph.run()
+    assert res.counters['plant']['samples'] == n and res.counters['plant']['timeouts'] == 0
+    assert (res.driver[:k_off] == 1).all() and (res.driver[k_on:] == 1).all()
+    assert (res.driver[k_off:k_on] == 0).all() and (res.u[k_off:k_on] == 0.0).all()
+    assert np.abs(res.u[k_on:]).max() > 0.0 and np.isfinite(res.y).all()
+    assert res.counters['str']['processed'] == n     # it followed the open-loop samples too
+    assert timer_running == {1: False, k_off - 1: False, k_off + 1: True, k_on - 1: True,
+                             k_on + 1: False, n - 1: False}
+
+
 def test_set_parameters_errors_are_reported(ros_context):
     with NodeGraph('isolator', controller='pdc', samples=50, context=ros_context,
                    namespace=unique_namespace()) as graph:

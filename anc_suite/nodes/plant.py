@@ -311,6 +311,7 @@ class PlantSimulator(SampleNode):
     def apply_changes(self, changes: dict, k: int) -> None:
         if 'actuation_topic' in changes:
             self.actuation_topic = changes['actuation_topic']
+            self._sync_open_timer()
         if 'actuation_timeout_s' in changes:
             self.timeout_s = float(changes['actuation_timeout_s'])
         if 'resend_period_s' in changes:
@@ -345,7 +346,20 @@ class PlantSimulator(SampleNode):
                 self._t_armed = self._t_resent = time.monotonic()
         else:
             self._open_timer = self.create_timer(1e-3, self._open_loop)
+            self._sync_open_timer()
         self._publish_sample()
+
+    def _sync_open_timer(self) -> None:
+        """Lockstep: the open-loop timer runs only while ``actuation_topic`` is ``none`` (closed
+        loop it would fire 1000 times a second for nothing, ≈4 % of the graph's time)."""
+        timer = getattr(self, '_open_timer', None)
+        if timer is None:
+            return
+        if self.actuation_topic == OPEN_LOOP and not self.finished:
+            if timer.is_canceled():
+                timer.reset()
+        elif not timer.is_canceled():
+            timer.cancel()
 
     def _start_clock(self) -> None:
         self._timer.cancel()
@@ -447,7 +461,7 @@ class PlantSimulator(SampleNode):
     def _drain(self) -> None:
         """After advancing, the (maybe new) driving topic may already hold u(k)."""
         while not self.finished:
-            buf = self._ubuf[self.actuation_topic]
+            buf = self._ubuf.get(self.actuation_topic)     # None: open loop ('none')
             if not buf:
                 return
             u = buf.pop(self.k, None)
