@@ -213,6 +213,9 @@ class NodeGraph:
                 rec.setdefault('sample_period_s', float(sim.dt))
                 rec.setdefault('period_samples', int(sim.period_samples))
                 rec.setdefault('plant', str(cfg['plant'].get('plant', '')))
+                # in the graph's process: take and write between the graph's callbacks, not in a
+                # second thread competing with them for the GIL (see anc_suite.nodes.recorder)
+                rec.setdefault('writer_thread', False)
                 if run_id:
                     rec['run_id'] = str(run_id)
                 self.nodes['recorder'] = BagRecorder(parameter_overrides=to_parameters(rec), **kw)

@@ -76,11 +76,13 @@ def _node_graph(ctx, rec, topics):
     return pub_node, pubs, ex
 
 
-@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
-def test_records_every_sample_once_with_correct_metadata(ctx, tmp_path, storage):
+@pytest.mark.parametrize('storage, writer_thread', [('mcap', True), ('sqlite3', True),
+                                                    ('mcap', False)])
+def test_records_every_sample_once_with_correct_metadata(ctx, tmp_path, storage, writer_thread):
     out = tmp_path / f'bag_{storage}'
     topics = ['plant/y', 'plant/u', 'str/u']
     rec = BagRecorder(parameter_overrides=[
+        Parameter('writer_thread', value=writer_thread),
         Parameter('output', value=str(out)), Parameter('storage', value=storage),
         Parameter('split_every_s', value=0.2), Parameter('sample_period_s', value=0.05),
         Parameter('plant', value='isolator'), Parameter('run_id', value='isolator/str'),
@@ -145,7 +147,7 @@ def test_parameters_are_validated_and_read_only_where_fixed(ctx, tmp_path):
         assert not res.successful and 'read-only' in res.reason
         res = rec.set_parameters([Parameter('split_every_s', value=0.25)])[0]
         assert res.successful and rec.get_parameter('split_every_s').value == 0.25
-        for name in ('topics', 'output', 'storage', 'split_every_s', 'overwrite'):
+        for name in ('topics', 'output', 'storage', 'split_every_s', 'overwrite', 'writer_thread'):
             desc = rec.describe_parameter(name)
             assert desc.description, name
         assert rec.describe_parameter('split_every_s').floating_point_range[0].from_value == 0.05
@@ -277,10 +279,11 @@ def _feed(ex, pubs, seconds, frame=10, period_s=0.001):
     return sent
 
 
-def test_sigkill_loses_at_most_the_last_split_period(tmp_path, record_property):
+@pytest.mark.parametrize('writer_thread', ['true', 'false'])
+def test_sigkill_loses_at_most_the_last_split_period(tmp_path, record_property, writer_thread):
     out = tmp_path / 'killed'
     before = set(os.listdir(SHM))
-    proc = _start_recorder(out)
+    proc = _start_recorder(out, '-p', f'writer_thread:={writer_thread}')
     maps = set()
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
