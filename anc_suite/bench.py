@@ -143,7 +143,9 @@ def _fmt(case: dict) -> str:
     if case.get('us_per_sample') is not None:
         stat = 'mean' if 'timed_samples' not in case else 'median'
         parts.append(f'{case["us_per_sample"]:10.2f} us/sample ({stat})')
-    for key, fmt in (('samples_per_s', '{:,.0f} samples/s'), ('round_trips_per_s', '{:,.0f} round trips/s'),
+    for key, fmt in (('samples_per_s', '{:,.0f} samples/s'),
+                     ('samples_per_s_whole_run', '{:,.0f} samples/s incl. warm-up'),
+                     ('round_trips_per_s', '{:,.0f} round trips/s'),
                      ('late_fraction', 'late {:.3%}'), ('realtime_factor', 'RT factor {:.0f}')):
         if case.get(key) is not None:
             parts.append(fmt.format(case[key]))
@@ -225,6 +227,9 @@ def render_markdown(doc: dict) -> str:
         other = []
         if c.get('samples_per_s') is not None:
             other.append(f"{c['samples_per_s']:,.0f} samples/s")
+        if c.get('samples_per_s_whole_run') is not None:
+            other.append(f"{c['samples_per_s_whole_run']:,.0f} over the whole run incl. the first "
+                         f"{c.get('warmup_samples', 0):,}")
         if c.get('round_trips_per_s') is not None:
             other.append(f"{c['round_trips_per_s']:,.0f} round trips/s")
         if c.get('late_fraction') is not None:
@@ -251,7 +256,7 @@ def render_markdown(doc: dict) -> str:
                      f"{_num(c.get('p90_us'))} | {_num(c.get('max_us'), '{:.0f}')} | "
                      f"{'; '.join(other) or '—'} | {'; '.join(notes).replace('|', '/')} |")
     lines += ['', 'Per-sample cases: median of individually timed samples; `graph-isolator-str`: wall time / '
-              'samples (mean); `rclpy-pingpong`: median round trip.',
+              'samples after a warm-up (mean); `rclpy-pingpong`: median round trip.',
               '', '| target | measured | met |', '|---|---:|---|']
     for t in doc['targets']:
         met = {True: 'yes', False: '**no**', None: 'not measured'}[t['met']]

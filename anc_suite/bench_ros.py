@@ -152,17 +152,33 @@ def _placeholder(module: str) -> bool:
     return hasattr(mod, 'not_implemented')
 
 
+#: samples of ``graph-isolator-str`` excluded from its rate: the first lockstep samples also pay
+#: for discovery still settling, the middleware's pools growing and the recorder's first segment
+#: (measured: the first 2,000 of a run at 60–70 % of the later rate)
+GRAPH_WARMUP = 2000
+
+
 def run_graph(samples: int, experiment: str = 'isolator', name: str = 'graph-isolator-str') -> dict:
     """``graph-isolator-str``: samples/s through plant + identifier + STR + recorder, lockstep, all
     nodes in one process on one EventsExecutor (:class:`anc_suite.graph.NodeGraph`), recording a
-    bag to a temporary directory. The y it produced is compared with :func:`anc_control.simulate`
-    on the same configuration (``max_abs_diff_vs_simulate``; the lockstep contract says 0).
+    bag to a temporary directory. ``samples_per_s`` counts the samples after the first
+    :data:`GRAPH_WARMUP` (wall clock at the plant's sample boundaries); ``samples_per_s_whole_run``
+    is the run's samples over its whole wall time. The y it produced is compared with
+    :func:`anc_control.simulate` on the same configuration (``max_abs_diff_vs_simulate``; the
+    lockstep contract says 0).
     """
     _ros_env()
     graph_mod = _require_graph()
     import rclpy
 
     from anc_control.simulate import simulate
+
+    warmup = min(GRAPH_WARMUP, samples // 4)
+    marks = {}
+
+    def mark(k: int) -> None:
+        if k == warmup or k == samples - 1:
+            marks[k] = time.monotonic()
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=private_domain_id())
@@ -173,19 +189,27 @@ def run_graph(samples: int, experiment: str = 'isolator', name: str = 'graph-iso
                                      record=str(Path(tmp) / 'bag'), context=ctx) as graph:
                 build_s = time.monotonic() - t_build
                 nodes = sorted(graph.nodes)
+                graph.plant.on_boundary(mark)
                 result = graph.run()
     finally:
         rclpy.try_shutdown(context=ctx)
     ref = simulate(result.config, with_reference=False)
     plant = result.counters.get('plant', {})
-    rate = result.samples_per_s
+    whole = result.samples_per_s
+    timed = samples - 1 - warmup
+    if timed > 0 and len(marks) == 2 and marks[samples - 1] > marks[warmup]:
+        rate = timed / (marks[samples - 1] - marks[warmup])
+    else:
+        rate, timed = whole, samples
     return {'name': name, 'us_per_sample': 1e6 / rate, 'samples_per_s': rate,
-            'samples': result.samples, 'wall_s': round(result.wall_s, 3), 'build_s': round(build_s, 3),
+            'samples_per_s_whole_run': whole, 'samples': result.samples, 'warmup_samples': warmup,
+            'rate_samples': timed, 'wall_s': round(result.wall_s, 3), 'build_s': round(build_s, 3),
             'nodes': nodes, 'experiment': experiment, 'controller': 'str',
             'timeouts': plant.get('timeouts'), 'resends': plant.get('resends'),
             'max_abs_diff_vs_simulate': float(np.nanmax(np.abs(result.y - ref.y))),
             'executor': 'rclpy.experimental.EventsExecutor (NodeGraph.run)',
-            'unit_note': 'us_per_sample = wall time / samples (mean, lockstep, recorder writing a bag)'}
+            'unit_note': f'us_per_sample = wall time / samples after the first {warmup} (mean, '
+                         'lockstep, recorder writing a bag)'}
 
 
 #: rate -> (experiment whose plant runs at that rate, what is measured)

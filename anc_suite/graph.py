@@ -33,6 +33,8 @@ __all__ = ['NodeGraph', 'GraphResult', 'CONTROLLERS', 'to_parameters']
 #: ``actuation_topic`` picks the driving one; ``none``: the plant alone in open loop, u = 0 — the
 #: uncontrolled reference run)
 CONTROLLERS = ('str', 'pdc', 'both', 'none')
+#: the identifier's ``intake_period_s`` in a graph without the split form (s)
+IDENTIFIER_INTAKE_S = 0.005
 
 
 def to_parameters(section: dict) -> list:
@@ -187,8 +189,13 @@ class NodeGraph:
             if split or identifier:
                 from anc_suite.nodes.identifier import SystemIdentifier
 
+                ident = dict(cfg.get('identifier', {}))
+                if not split:
+                    # nobody waits for its model each sample: take its inputs in batches (two
+                    # executor dispatches per sample less, see SampleConsumer.setup_inputs)
+                    ident.setdefault('intake_period_s', IDENTIFIER_INTAKE_S)
                 self.nodes['identifier'] = SystemIdentifier(
-                    parameter_overrides=to_parameters(cfg.get('identifier', {})), **kw)
+                    parameter_overrides=to_parameters(ident), **kw)
             if controller in ('str', 'both'):
                 from anc_suite.nodes.str_controller import StrController
 
@@ -331,18 +338,26 @@ class NodeGraph:
         return self.result
 
     def _wait_recorded(self, n: int, timeout_s: float = 10.0) -> None:
-        """Bounded wait until the recorder has taken the run's last sample of plant/y and
-        plant/u (a bag closed earlier would miss the tail); without a recorder, a short spin so the
-        last messages reach their subscribers."""
+        """Bounded wait until every sample consumer has processed the run's last sample (the
+        identifier may take its inputs in batches) and the recorder has taken the last plant/y,
+        plant/u and every model published (a bag closed earlier would miss the tail); without a
+        recorder, a short spin so the last messages reach their subscribers."""
+        end = time.monotonic() + timeout_s
+        consumers = [node for node in self.nodes.values() if hasattr(node, 'k_next')]
+        while any((c.k_next or 0) < n for c in consumers) and time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.005)
         rec = self.nodes.get('recorder')
         if rec is None:
             self.spin(0.05)
             return
-        end = time.monotonic() + timeout_s
+        ident = self.nodes.get('identifier')
         while True:
             got = rec.received()
             tail = [v for topic, v in got.items() if topic.endswith(('/plant/y', '/plant/u'))]
-            if tail and min(tail) >= n:
+            models = [v for topic, v in got.items() if topic.endswith('/identifier/model')]
+            models_ok = (ident is None or not models
+                         or min(models) >= ident.extra.get('published', 0))
+            if tail and min(tail) >= n and models_ok:
                 return
             if time.monotonic() > end:
                 rec.get_logger().warning(f'recorder has not taken every sample of the run after '

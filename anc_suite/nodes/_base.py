@@ -669,6 +669,10 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
 
 # --------------------------------------------------------------------------------------------
 # lockstep consumers (identifier, STR, PDC)
+#: batched intake: messages taken per subscription per round at most (the rest: next round)
+_INTAKE_MAX = 10000
+
+
 class SampleConsumer(SampleNode):
     """A node that processes sample k once it has y(k) and (k = first or) u_applied(k−1), plus
     any extra input a subclass waits for (:meth:`extra_ready`), strictly in index order.
@@ -682,7 +686,16 @@ class SampleConsumer(SampleNode):
     #: subclasses that wait for extra inputs: seconds before :meth:`on_input_timeout`
     input_timeout_s = 0.5
 
-    def setup_inputs(self, qos=None) -> None:
+    def setup_inputs(self, qos=None, intake_period_s: float = 0.0) -> None:
+        """Subscribe plant/y and plant/u (applied).
+
+        ``intake_period_s`` = 0: one executor callback per message (what a node in the control
+        loop needs: it answers each sample at once). > 0: the subscriptions are on an internal
+        node in no executor and a timer takes everything waiting on this period, in the order
+        u, y, u (a y(k) taken implies u(k−1) was published before it, so the second pass has it)
+        and then processes in index order as usual — for a node that nobody waits for each sample
+        (the identifier outside the split form): it saves two executor dispatches per sample.
+        """
         qos = qos or sample_qos()
         self._ybuf: dict[int, float] = {}
         self._uabuf: dict[int, float] = {}
@@ -693,10 +706,47 @@ class SampleConsumer(SampleNode):
         self.processed = 0
         self._cnt = {'gaps': 0, 'duplicates': 0, 'late': 0, 'bad_messages': 0,
                      'input_timeouts': 0, 'u_prev_missing': 0}
+        self._batching = False
+        self._intake_reader = None
+        self._intake_timer = None
+        if intake_period_s > 0.0:
+            self._intake_reader = reader_node(self, 'intake')
+            self._sub_y = take_subscription(self._intake_reader,
+                                            self.resolve_topic_name(TOPICS['y']), qos)
+            self._sub_ua = take_subscription(self._intake_reader,
+                                             self.resolve_topic_name(TOPICS['u_applied']), qos)
+            self._intake_timer = self.create_timer(float(intake_period_s), self._take_inputs)
+            return
         self._sub_y = self.create_subscription(Float64MultiArray, TOPICS['y'], self._on_y, qos,
                                                raw=True)
         self._sub_ua = self.create_subscription(Float64MultiArray, TOPICS['u_applied'], self._on_ua,
                                                 qos, raw=True)
+
+    def _take_inputs(self) -> None:
+        """Batched intake (see :meth:`setup_inputs`): u, y, u, then process."""
+        self._batching = True
+        try:
+            for sub, handler in ((self._sub_ua, self._on_ua), (self._sub_y, self._on_y),
+                                 (self._sub_ua, self._on_ua)):
+                with sub.handle:
+                    take = sub.handle.take_message
+                    for _ in range(_INTAKE_MAX):
+                        got = take(Float64MultiArray, True)
+                        if got is None:
+                            break
+                        handler(got[0])
+        finally:
+            self._batching = False
+        self._try()
+
+    def destroy_node(self):
+        reader, self._intake_reader = getattr(self, '_intake_reader', None), None
+        if reader is not None:
+            try:
+                reader.destroy_node()
+            except Exception:  # noqa: BLE001 - the owner is going away anyway
+                pass
+        return super().destroy_node()
 
     def start_watchdog(self, period: float = 0.05) -> None:
         self._watch = self.create_timer(period, self._watchdog)
@@ -741,6 +791,8 @@ class SampleConsumer(SampleNode):
 
     # -- ordering -------------------------------------------------------------------------------
     def _try(self) -> None:
+        if self._batching:
+            return                        # batched intake: processed once the round is taken
         ybuf, uabuf = self._ybuf, self._uabuf
         while ybuf:
             k = self.k_next

@@ -64,6 +64,11 @@ def _specs() -> list[Spec]:
              hi=1_000_000, core=False),
         Spec('input_timeout_s', 0.5, 'Seconds to wait for a dither / pdc/c sample before using 0 '
              '(s, > 0).', lo=1e-3, hi=3600.0, core=False),
+        Spec('intake_period_s', 0.0, 'How plant/y and plant/u are taken: 0 = one executor '
+             'callback per message; > 0 = in batches on this period (s, <= 1), saving two '
+             'executor dispatches per sample. Only where nobody waits for each model (not with an '
+             'STR in the split form, model_source: topic: it would wait up to a period per sample).',
+             lo=0.0, hi=1.0, read_only=True, core=False),
         Spec('trace_max', None, 'RLS covariance windup bound on trace(P) (> 0; unset: the '
              'estimator\'s default).', lo=0.0, kind='double'),
     ]
@@ -104,7 +109,7 @@ class SystemIdentifier(SampleConsumer):
         self._copy = None
         self._subscribe_scheme()
         self.extra = {'dither_missing': 0, 'c_missing': 0, 'published': 0}
-        self.setup_inputs()
+        self.setup_inputs(intake_period_s=float(self.param('intake_period_s')))
         self.start_watchdog()
         self.ready()
 
