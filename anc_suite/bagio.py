@@ -239,7 +239,119 @@ def _ruamel_safe():
     return _RUAMEL[0]
 
 
-def _fast_close(writer) -> bool:
+def _fast_add_connection(writer, spec, typestore, cache: dict):
+    """``writer.add_connection(spec.name, spec.msgtype, typestore=…, serialization_format='cdr',
+    offered_qos_profiles=spec.qos)`` with the message definition, its hash and the QoS YAML
+    computed once per topic (``cache``) instead of once per segment: rosbags builds a fresh
+    ruamel.yaml emitter for every connection, ≈ 1 ms of interpreter time each. The storage file
+    is the same (``test_bag.py`` compares segments byte for byte). Returns None, doing nothing,
+    when the writer is not one whose internals this knows (the caller uses the public API).
+    """
+    try:
+        from rosbags.interfaces import (
+            Connection,
+            ConnectionExtRosbag2,
+            MessageDefinition,
+            MessageDefinitionFormat,
+        )
+        from rosbags.rosbag2.metadata import dump_qos_v8, dump_qos_v9
+    except ImportError:
+        return None
+    storage = getattr(writer, 'storage', None)
+    if storage is None or not all(hasattr(writer, a) for a in
+                                  ('version', 'connections', 'counts', 'added_types')):
+        return None
+    key = (spec.name, spec.msgtype, tuple(spec.qos), writer.version)
+    got = cache.get(key)
+    if got is None:
+        msgdef, _ = typestore.generate_msgdef(spec.msgtype, ros_version=2)
+        rihs01 = typestore.hash_rihs01(spec.msgtype)
+        fmt = (MessageDefinitionFormat.IDL if msgdef.startswith('=' * 80 + '\nIDL: ')
+               else MessageDefinitionFormat.MSG)
+        dump_qos = dump_qos_v9 if writer.version >= 9 else dump_qos_v8
+        dumped = dump_qos(list(spec.qos))
+        if not isinstance(dumped, str):
+            out = StringIO()
+            _ruamel_safe().dump(dumped, out)
+            dumped = out.getvalue().strip()
+        got = cache[key] = (MessageDefinition(fmt, msgdef), rihs01, dumped)
+    msgdef, rihs01, dumped = got
+    ext = ConnectionExtRosbag2(serialization_format='cdr', offered_qos_profiles=list(spec.qos))
+    for conn in writer.connections:
+        if conn.topic == spec.name and conn.msgtype == spec.msgtype and conn.ext == ext:
+            return None                      # rosbags refuses a duplicate: let it say so
+    connection = Connection(id=len(writer.connections) + 1, topic=spec.name, msgtype=spec.msgtype,
+                            msgdef=msgdef, digest=rihs01, msgcount=0, ext=ext, owner=writer)
+    if spec.msgtype not in writer.added_types:
+        storage.add_msgtype(connection)
+        writer.added_types.add(spec.msgtype)
+    storage.add_connection(connection, dumped)
+    writer.connections.append(connection)
+    writer.counts[connection.id] = 0
+    return connection
+
+
+#: stand-ins for the numbers and the file name of a segment's metadata in its cached YAML text:
+#: 31-digit integers (no number of a real segment has as many digits) and a plain file name
+_META_INT = 10**30
+_META_NAME = 'ancsegmentnamesentinel.mcap'
+_PLAIN_NAME = re.compile(r'[A-Za-z][A-Za-z0-9_.+-]*')
+
+
+def _segment_metadata_text(info: dict, cache: dict | None) -> str:
+    """ruamel.yaml's text of a segment's metadata ``info`` (as rosbags emits it).
+
+    With ``cache``: the text is emitted once per bag with stand-ins for the values that change
+    from segment to segment (counts, times, file name), checked once against a full emission, and
+    then filled in by text replacement (≈ 0.1 ms instead of ≈ 8 ms). Numbers and a plain file
+    name are single tokens in block style, so no layout depends on their values.
+    """
+    def emit(obj) -> str:
+        out = StringIO()
+        _ruamel_safe().dump(obj, out)
+        return out.getvalue().strip()
+
+    name = info['relative_file_paths'][0]
+    if cache is None or not _PLAIN_NAME.fullmatch(name):
+        return emit(info)
+    topics = info['topics_with_message_count']
+    key = (info['version'], info['storage_identifier'], repr(info['custom_data']),
+           tuple(repr(t['topic_metadata']) for t in topics), name.rsplit('.', 1)[-1])
+    values = [info['duration']['nanoseconds'], info['starting_time']['nanoseconds_since_epoch'],
+              info['message_count']] + [t['message_count'] for t in topics]
+    template = cache.get(key)
+    if template is None:
+        stand = dict(info)
+        stand['relative_file_paths'] = [_META_NAME]
+        stand['duration'] = {'nanoseconds': _META_INT}
+        stand['starting_time'] = {'nanoseconds_since_epoch': _META_INT + 1}
+        stand['message_count'] = _META_INT + 2
+        stand['topics_with_message_count'] = [
+            {**t, 'message_count': _META_INT + 3 + i} for i, t in enumerate(topics)]
+        stand['files'] = [{'path': _META_NAME,
+                           'starting_time': {'nanoseconds_since_epoch': _META_INT + 1},
+                           'duration': {'nanoseconds': _META_INT},
+                           'message_count': _META_INT + 2}]
+        template = emit(stand)
+        exact = emit(info)
+        if _fill(template, name, values) != exact:
+            cache[key] = False               # does not hold for this bag: always emit in full
+            return exact
+        cache[key] = template
+        return exact
+    if template is False:
+        return emit(info)
+    return _fill(template, name, values)
+
+
+def _fill(template: str, name: str, values: list) -> str:
+    # all stand-ins have 31 digits: none is part of another, none of a real value
+    for i in range(len(values) - 1, -1, -1):
+        template = template.replace(str(_META_INT + i), str(values[i]))
+    return template.replace(_META_NAME, name)
+
+
+def _fast_close(writer, cache: dict | None = None) -> bool:
     """``writer.close()`` for a segment: the same storage file, without rosbags' per-bag
     ``metadata.yaml`` (a segment's staging directory is deleted; the bag's own metadata is written
     by :class:`SegmentedBagWriter`): rosbags emits that text a second time with ruamel.yaml's
@@ -284,9 +396,7 @@ def _fast_close(writer) -> bool:
         'custom_data': writer.custom_data or None,
         'ros_distro': 'rosbags',
     }
-    out = StringIO()
-    _ruamel_safe().dump(info, out)
-    storage.close(writer.version, out.getvalue().strip())
+    storage.close(writer.version, _segment_metadata_text(info, cache))
     writer.storage = None
     return True
 
@@ -354,6 +464,11 @@ class SegmentedBagWriter:
         self._seg_opened = 0.0
         self._created_ns = time.time_ns()
         self._closed = False
+        #: per topic: what rosbags' add_connection derives (message definition, hash, QoS YAML),
+        #: computed once instead of once per segment; per bag: the segment metadata template
+        self._conn_cache: dict = {}
+        self._meta_cache: dict = {}
+        self._fast_ok = True
         if self.path.exists():
             shutil.rmtree(self.path)
         self.path.mkdir(mode=0o755)
@@ -372,9 +487,14 @@ class SegmentedBagWriter:
             self._add_connection(spec)
 
     def _add_connection(self, spec: TopicSpec) -> None:
-        self._conns[spec.name] = self._writer.add_connection(
-            spec.name, spec.msgtype, typestore=self.typestore, serialization_format='cdr',
-            offered_qos_profiles=list(spec.qos))
+        conn = None
+        if self._fast_ok:
+            conn = _fast_add_connection(self._writer, spec, self.typestore, self._conn_cache)
+        if conn is None:
+            conn = self._writer.add_connection(
+                spec.name, spec.msgtype, typestore=self.typestore, serialization_format='cdr',
+                offered_qos_profiles=list(spec.qos))
+        self._conns[spec.name] = conn
         self._seg_counts[spec.name] = 0
 
     def _open_segment(self) -> None:
@@ -457,7 +577,7 @@ class SegmentedBagWriter:
         if count == 0:
             return False
         self._writer = None
-        if not _fast_close(writer):
+        if not _fast_close(writer, self._meta_cache):
             writer.close()
         staging = writer.path
         suffix = _SUFFIX[self.storage]

@@ -398,6 +398,57 @@ def test_batched_fast_write_equals_rosbags_public_writer(tmp_path, storage):
     assert got == sorted(msgs)
 
 
+@pytest.mark.parametrize('bag_name', ['seg', 'iso-str_2026.run+1', '1abc'])
+def test_cached_connections_and_metadata_equal_rosbags_in_every_segment(tmp_path, bag_name):
+    """Segments after the first reuse the connection records (message definition, hash, offered
+    QoS YAML) and fill the segment metadata into cached YAML text: every segment file is still
+    byte for byte what rosbags' own Writer (add_connection, write, close) produces, with QoS
+    profiles, several topics, counts and times that differ per segment (a topic empty in one)."""
+    from anc_suite.nodes.recorder import _to_rosbags_qos
+
+    qos = (_to_rosbags_qos(anc_msgs_py.sample_qos()), _to_rosbags_qos(anc_msgs_py.model_qos()))
+    topics = ['/ns/plant/y', '/ns/plant/u', '/ns/identifier/model']
+    rng = np.random.default_rng(8)
+    plans = []
+    ts = 1_700_000_000_000_000_000
+    for seg in range(4):
+        plan = []
+        for i, t in enumerate(topics):
+            if seg == 2 and i == 1:
+                continue                       # no message of this topic in this segment
+            count = int(rng.integers(1, 60)) * (10 ** seg if i == 0 else 1)
+            items = [(ts + int(rng.integers(0, 10**9)), bytes(_frame(k, rng.standard_normal(i + 1))))
+                     for k in range(count)]
+            plan.append((t, items))
+        ts += 10**10
+        plans.append(plan)
+    (tmp_path / 'new').mkdir()
+    sw = bagio.SegmentedBagWriter(tmp_path / 'new' / bag_name, storage='mcap',
+                                  custom_data=bagio.suite_metadata(dt=0.05, plant='isolator'))
+    for t in topics:
+        sw.add_topic(bagio.TopicSpec(t, F64MA, qos))
+    for plan in plans:
+        for t, items in plan:
+            sw.write_batch(t, items)
+        assert sw.split()
+    sw.close()
+    (tmp_path / 'ref').mkdir()
+    for seg, plan in enumerate(plans):
+        name = f'{bag_name}_{seg}'
+        with Writer(tmp_path / 'ref' / name, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+            conns = {t: w.add_connection(t, F64MA, typestore=TS, serialization_format='cdr',
+                                         offered_qos_profiles=list(qos)) for t in topics}
+            for t, items in plan:
+                for stamp, raw in items:
+                    w.write(conns[t], stamp, raw)
+        new = (tmp_path / 'new' / bag_name / f'{name}.mcap').read_bytes()
+        assert new == (tmp_path / 'ref' / name / f'{name}.mcap').read_bytes(), seg
+    if bag_name[0].isalpha():      # the template was used (and held) for every segment
+        assert sw._meta_cache and all(v is not False for v in sw._meta_cache.values())
+    else:                          # a name that may need quoting: emitted in full each time
+        assert not sw._meta_cache
+
+
 def test_analyze_takes_dt_and_period_from_the_recorders_metadata(tmp_path):
     k, d, y, _u = scenario(n=2000, period=40)
     bag = write_bag(tmp_path / 'm', {'/plant/y': (k, y), '/plant/d': (k, d)},
