@@ -58,7 +58,7 @@ from anc_msgs_py import MSG_TYPE, TOPICS, encode, sample_qos  # noqa: F401  (re-
 __all__ = ['MAX_ORDER', 'Spec', 'SampleNode', 'complete_specs', 'ScalarPublisher', 'RawFrames',
            'decode_raw',
            'decode_raw_scalar', 'run_node', 'core_defaults', 'Float64MultiArray', 'TOPICS',
-           'reader_node', 'take_subscription']
+           'reader_node', 'take_subscription', 'take_waiting']
 
 #: largest ARX order / FIR length a node accepts (n + m = 4000 → a 128 MB RLS covariance)
 MAX_ORDER = 2000
@@ -560,6 +560,21 @@ def take_subscription(reader: Node, topic: str, qos):
     return reader.create_subscription(Float64MultiArray, topic, _never_dispatched, qos, raw=True)
 
 
+def take_waiting(sub, limit: int) -> list:
+    """The messages waiting in a :func:`take_subscription` (at most ``limit``, oldest first) as
+    rclpy's ``(serialized bytes, message info)`` pairs."""
+    out = []
+    append = out.append
+    with sub.handle:
+        take = sub.handle.take_message
+        for _ in range(limit):
+            got = take(Float64MultiArray, True)
+            if got is None:
+                break
+            append(got)
+    return out
+
+
 def rt_priority_spec(what: str) -> Spec:
     return Spec('realtime_priority', RT_PRIORITY, f'Console script only: SCHED_FIFO priority '
                 f'(1–99) of the process\'s threads {what}; 0 = normal scheduling. Needs '
@@ -728,13 +743,8 @@ class SampleConsumer(SampleNode):
         try:
             for sub, handler in ((self._sub_ua, self._on_ua), (self._sub_y, self._on_y),
                                  (self._sub_ua, self._on_ua)):
-                with sub.handle:
-                    take = sub.handle.take_message
-                    for _ in range(_INTAKE_MAX):
-                        got = take(Float64MultiArray, True)
-                        if got is None:
-                            break
-                        handler(got[0])
+                for raw, _info in take_waiting(sub, _INTAKE_MAX):
+                    handler(raw)
         finally:
             self._batching = False
         self._try()

@@ -64,7 +64,7 @@ from rclpy.subscription import RCLError
 
 import anc_msgs_py
 from anc_suite import bagio
-from anc_suite.nodes._base import reader_node, take_subscription
+from anc_suite.nodes._base import reader_node, take_subscription, take_waiting
 
 PLANTS = ('', 'isolator', 'magnetostrictive', 'duct')
 SPLIT_RANGE = (0.05, 3600.0)
@@ -212,13 +212,11 @@ class BagRecorder(Node):
             raise ValueError(f'recorder: {exc}') from None
         self.output = self._writer.path
 
-        # The subscriptions live on an internal node that is in no executor: the writer thread
+        # The subscriptions live on an internal node that is in no executor: the recorder
         # takes the serialized messages itself, in batches (≈3 µs per message instead of ≈18 µs
-        # through an executor callback), so recording costs the graph's executor nothing.
+        # through an executor callback), from its own thread or from a timer (writer_thread).
         model_topic = anc_msgs_py.TOPICS['model']
         self._reader = reader_node(self, 'reader')
-        from std_msgs.msg import Float64MultiArray
-        self._msg_type = Float64MultiArray
         for rel in p['topics']:
             name = self.resolve_topic_name(rel)          # namespace and this node's remappings
             if name in self._queues:
@@ -305,19 +303,10 @@ class BagRecorder(Node):
     def _take(self) -> int:
         """Take every message waiting in the subscriptions (bounded per round) and write it."""
         writer = self._writer
-        msg_type = self._msg_type
         moved = 0
         for name, sub in self._queues.items():
-            items = []
-            append = items.append
-            with sub.handle:
-                take = sub.handle.take_message
-                for _ in range(_MAX_TAKE):
-                    got = take(msg_type, True)
-                    if got is None:
-                        break
-                    stamp = got[1].get('received_timestamp') or time.time_ns()
-                    append((stamp, got[0]))
+            items = [(info.get('received_timestamp') or time.time_ns(), raw)
+                     for raw, info in take_waiting(sub, _MAX_TAKE)]
             if not items:
                 continue
             if name not in writer.topics:
