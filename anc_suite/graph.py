@@ -190,9 +190,10 @@ class NodeGraph:
                 from anc_suite.nodes.identifier import SystemIdentifier
 
                 ident = dict(cfg.get('identifier', {}))
-                if not split:
-                    # nobody waits for its model each sample: take its inputs in batches (two
-                    # executor dispatches per sample less, see SampleConsumer.setup_inputs)
+                built = [c for c in ('str', 'pdc') if controller in (c, 'both')]
+                if not any(cfg.get(c, {}).get('model_source') == 'topic' for c in built):
+                    # no controller waits for its model each sample: take its inputs in batches
+                    # (two executor dispatches per sample less, see SampleConsumer.setup_inputs)
                     ident.setdefault('intake_period_s', IDENTIFIER_INTAKE_S)
                 self.nodes['identifier'] = SystemIdentifier(
                     parameter_overrides=to_parameters(ident), **kw)

@@ -37,12 +37,23 @@ def test_graph_batched_identifier_equals_callback_identifier(ros_context):
     assert np.abs(theta[0.0]).max() > 0.0
 
 
-def test_split_form_keeps_callbacks(ros_context):
-    """The split-form STR waits for each model: there the graph leaves the identifier on
-    callbacks (a batched identifier would delay every sample by up to a period)."""
-    with NodeGraph('isolator', controller='str', samples=50, split=True, context=ros_context,
-                   namespace=unique_namespace()) as graph:
+@pytest.mark.parametrize('controller, kw', [
+    ('str', {'split': True}),
+    ('pdc', {'identifier': True, 'overrides': {'pdc': {'model_source': 'topic'},
+                                               'identifier': {'scheme': 'B'}}}),
+    ('both', {'identifier': True, 'overrides': {'pdc': {'model_source': 'topic'},
+                                                'identifier': {'scheme': 'B'}}}),
+])
+def test_a_controller_waiting_for_the_model_keeps_callbacks(ros_context, controller, kw):
+    """The split-form STR, or a PDC with model_source: topic, waits for each model: there the
+    graph leaves the identifier on callbacks (batches would delay every sample by up to a
+    period)."""
+    with NodeGraph('isolator', controller=controller, samples=50, context=ros_context,
+                   namespace=unique_namespace(), **kw) as graph:
         assert graph['identifier'].get_parameter('intake_period_s').value == 0.0
+    with NodeGraph('isolator', controller='pdc', samples=50, identifier=True,
+                   context=ros_context, namespace=unique_namespace()) as graph:
+        assert graph['identifier'].get_parameter('intake_period_s').value == IDENTIFIER_INTAKE_S
 
 
 FEEDER = r"""

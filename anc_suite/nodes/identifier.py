@@ -66,8 +66,9 @@ def _specs() -> list[Spec]:
              '(s, > 0).', lo=1e-3, hi=3600.0, core=False),
         Spec('intake_period_s', 0.0, 'How plant/y and plant/u are taken: 0 = one executor '
              'callback per message; > 0 = in batches on this period (s, <= 1), saving two '
-             'executor dispatches per sample. Only where nobody waits for each model (not with an '
-             'STR in the split form, model_source: topic: it would wait up to a period per sample).',
+             'executor dispatches per sample. Only where nobody waits for each model (not with a '
+             'controller taking its model from identifier/model, model_source: topic: it would '
+             'wait up to a period per sample).',
              lo=0.0, hi=1.0, read_only=True, core=False),
         Spec('trace_max', None, 'RLS covariance windup bound on trace(P) (> 0; unset: the '
              'estimator\'s default).', lo=0.0, kind='double'),
