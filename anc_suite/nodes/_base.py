@@ -709,7 +709,8 @@ class SampleConsumer(SampleNode):
         node in no executor and a timer takes everything waiting on this period, in the order
         u, y, u (a y(k) taken implies u(k−1) was published before it, so the second pass has it)
         and then processes in index order as usual — for a node that nobody waits for each sample
-        (the identifier outside the split form): it saves two executor dispatches per sample.
+        (the identifier when no controller waits for its model): it saves two executor
+        dispatches per sample.
         """
         qos = qos or sample_qos()
         self._ybuf: dict[int, float] = {}

@@ -38,8 +38,9 @@ In one process with the graph it records (:class:`anc_suite.graph.NodeGraph`), a
 a second Python thread that competes with the graph's executor for the GIL: every hand-over of the
 GIL costs both threads a wake-up and their caches. With ``writer_thread: false`` the same rounds
 of taking and writing run between the graph's callbacks instead (measured on the recorded
-isolator graph: ≈ 1.3 × the samples/s). A split (≈ 16 ms) then pauses that executor once per
-``split_every_s``; crash safety and what a bag contains are the same in both modes.
+isolator graph: ≈ 1.3 × the samples/s). A split (closing one segment and opening the next,
+≈ 5–7 ms) then pauses that executor once per ``split_every_s``; crash safety and what a bag
+contains are the same in both modes.
 """
 from __future__ import annotations
 
