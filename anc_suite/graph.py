@@ -345,7 +345,16 @@ class NodeGraph:
         recorder, a short spin so the last messages reach their subscribers."""
         end = time.monotonic() + timeout_s
         consumers = [node for node in self.nodes.values() if hasattr(node, 'k_next')]
-        while any((c.k_next or 0) < n for c in consumers) and time.monotonic() < end:
+        seen, t_seen = None, time.monotonic()
+        while time.monotonic() < end:
+            behind = [c.k_next or 0 for c in consumers if (c.k_next or 0) < n]
+            if not behind:
+                break
+            now = time.monotonic()
+            if behind != seen:
+                seen, t_seen = behind, now
+            elif now - t_seen > 0.5:       # one that stopped (or never started) is not waited for
+                break
             self.executor.spin_once(timeout_sec=0.005)
         rec = self.nodes.get('recorder')
         if rec is None:
