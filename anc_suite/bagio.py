@@ -468,7 +468,6 @@ class SegmentedBagWriter:
         #: computed once instead of once per segment; per bag: the segment metadata template
         self._conn_cache: dict = {}
         self._meta_cache: dict = {}
-        self._fast_ok = True
         if self.path.exists():
             shutil.rmtree(self.path)
         self.path.mkdir(mode=0o755)
@@ -487,10 +486,8 @@ class SegmentedBagWriter:
             self._add_connection(spec)
 
     def _add_connection(self, spec: TopicSpec) -> None:
-        conn = None
-        if self._fast_ok:
-            conn = _fast_add_connection(self._writer, spec, self.typestore, self._conn_cache)
-        if conn is None:
+        conn = _fast_add_connection(self._writer, spec, self.typestore, self._conn_cache)
+        if conn is None:                     # writer internals not known: the public API
             conn = self._writer.add_connection(
                 spec.name, spec.msgtype, typestore=self.typestore, serialization_format='cdr',
                 offered_qos_profiles=list(spec.qos))
