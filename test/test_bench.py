@@ -262,6 +262,10 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
         assert graph['samples'] == doc['settings']['graph_samples']
         assert graph['max_abs_diff_vs_simulate'] <= 1e-9
         assert graph['us_per_sample'] == pytest.approx(1e6 / graph['samples_per_s'])
+        # the rate is over the samples after the warm-up; the whole run's rate is there too
+        assert 0 < graph['warmup_samples'] < graph['samples']
+        assert graph['rate_samples'] == graph['samples'] - 1 - graph['warmup_samples']
+        assert graph['samples_per_s_whole_run'] > 0
     for name in ('realtime-2khz', 'realtime-3khz'):
         case = by_name[name]
         if 'skipped' not in case:
