@@ -351,7 +351,8 @@ class PlantSimulator(SampleNode):
 
     def _sync_open_timer(self) -> None:
         """Lockstep: the open-loop timer runs only while ``actuation_topic`` is ``none`` (closed
-        loop it would fire 1000 times a second for nothing, ≈4 % of the graph's time)."""
+        loop it would fire 1000 times a second for nothing; the EventsExecutor alone spends
+        ≈ 13 µs of ``inspect.signature`` on each timer call, ≈ 2 % of the graph's time)."""
         timer = getattr(self, '_open_timer', None)
         if timer is None:
             return
