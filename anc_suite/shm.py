@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ['SHM', 'PREFIXES', 'shm_files', 'shm_in_use', 'segment_base', 'clean_shm']
+__all__ = ['SHM', 'PREFIXES', 'shm_files', 'shm_in_use', 'shm_used_by', 'segment_base', 'clean_shm']
 
 SHM = Path('/dev/shm')
 PREFIXES = ('fastdds', 'fastrtps', 'sem.fastdds', 'sem.fastrtps')
@@ -33,19 +33,27 @@ def shm_in_use(ignore_pids=()) -> set[str]:
         if not proc.name.isdigit() or proc.name in skip:
             continue
         try:
-            with open(proc / 'maps', encoding='utf-8', errors='replace') as fh:
-                for line in fh:
-                    if '/dev/shm/' in line:
-                        used.add(line.rsplit('/dev/shm/', 1)[1].split(' ')[0].strip())
-            for fd in (proc / 'fd').iterdir():
-                try:
-                    target = os.readlink(fd)
-                except OSError:
-                    continue
-                if target.startswith('/dev/shm/'):
-                    used.add(target[len('/dev/shm/'):])
+            used |= shm_used_by(int(proc.name))
         except OSError:
             continue
+    return used
+
+
+def shm_used_by(pid: int) -> set[str]:
+    """Names of the /dev/shm files process ``pid`` maps or holds open (OSError if it is gone)."""
+    proc = Path('/proc') / str(pid)
+    used: set[str] = set()
+    with open(proc / 'maps', encoding='utf-8', errors='replace') as fh:
+        for line in fh:
+            if '/dev/shm/' in line:
+                used.add(line.rsplit('/dev/shm/', 1)[1].split(' ')[0].strip())
+    for fd in (proc / 'fd').iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith('/dev/shm/'):
+            used.add(target[len('/dev/shm/'):])
     return used
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from anc_suite import dds
+from anc_suite.shm import shm_used_by
 
 from .conftest import start
 
@@ -56,18 +57,7 @@ def test_the_users_own_middleware_configuration_is_left_alone(env):
 
 def _fastdds_shm(pid: int) -> set[str]:
     """Fast DDS files in /dev/shm that process ``pid`` maps or holds open."""
-    names = set()
-    for line in Path(f'/proc/{pid}/maps').read_text().splitlines():
-        if '/dev/shm/' in line:
-            names.add(line.rsplit('/dev/shm/', 1)[1].strip())
-    for fd in Path(f'/proc/{pid}/fd').iterdir():
-        try:
-            target = os.readlink(fd)
-        except OSError:
-            continue
-        if target.startswith('/dev/shm/'):
-            names.add(target[len('/dev/shm/'):])
-    return {n for n in names if 'fastdds' in n or 'fastrtps' in n}
+    return {n for n in shm_used_by(pid) if 'fastdds' in n or 'fastrtps' in n}
 
 
 def test_a_running_node_uses_no_shared_memory_and_is_discovered(ros, procs, tmp_path):
