@@ -26,19 +26,26 @@ from scipy.signal import lfilter
 from anc_control.estimators import RLS, Projection
 
 __all__ = ['ArxModel', 'ArxIdentifier', 'ALGORITHMS', 'Y_LIMIT', 'arx_polynomials', 'arx_response',
-           'validate_estimator_settings']
+           'check_y_limit', 'validate_estimator_settings']
 
 ALGORITHMS = ('rls', 'projection')
 
-#: default plausibility bound on |y| and |u| of :class:`ArxIdentifier` — the STR's and the PDC's
-#: default (:data:`anc_control.str.Y_LIMIT`; that module imports this one, so the value is
-#: repeated here and a test checks they are equal)
+#: default plausibility bound on |y| and |u| of :class:`ArxIdentifier` — also the STR's and the
+#: PDC's default (:mod:`anc_control.str` and :mod:`anc_control.pdc` import it from here)
 Y_LIMIT = 1e12
 
 
-def _check_y_limit(y_limit) -> float:
-    from anc_control.str import check_y_limit  # the STR's / PDC's validation (late: import cycle)
-    return check_y_limit(y_limit)
+def check_y_limit(y_limit) -> float:
+    """``y_limit`` as a float in (0, inf]; ValueError naming it otherwise."""
+    if isinstance(y_limit, bool):
+        raise ValueError(f'y_limit must be a float in (0, inf], got {y_limit!r}')
+    try:
+        v = float(y_limit)
+    except (TypeError, ValueError):
+        raise ValueError(f'y_limit must be a float in (0, inf], got {y_limit!r}') from None
+    if not v > 0.0:                       # also refuses NaN
+        raise ValueError(f'y_limit must be in (0, inf], got {y_limit!r}')
+    return v
 
 
 def _order(name: str, value) -> int:
@@ -242,7 +249,7 @@ class ArxIdentifier:
                  y_limit: float = Y_LIMIT):
         n, m = _order('n', n), _order('m', m)
         self._settings = validate_estimator_settings(algorithm, delta, forgetting, eta, c, trace_max)
-        self._y_limit = _check_y_limit(y_limit)
+        self._y_limit = check_y_limit(y_limit)
         self.n, self.m = n, m
         self._build()
 
@@ -285,7 +292,7 @@ class ArxIdentifier:
         n, m = _order('n', new.pop('n')), _order('m', new.pop('m'))
         y_limit = new.pop('y_limit')
         out = {'n': n, 'm': m, **validate_estimator_settings(**new)}
-        out['y_limit'] = _check_y_limit(y_limit)
+        out['y_limit'] = check_y_limit(y_limit)
         return out
 
     def configure(self, **changes) -> bool:

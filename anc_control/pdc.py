@@ -28,9 +28,9 @@ import math
 import numpy as np
 from scipy.linalg import blas
 
+from anc_control.armax import Y_LIMIT, check_y_limit
 from anc_control.estimators import RLS
 from anc_control.pdc_model import ModelCopy, Ring, poles_inside, stabilise
-from anc_control.str import Y_LIMIT, check_y_limit
 
 __all__ = ['PlantDisturbanceCanceler', 'TUNINGS', 'SCHEMES', 'REGRESSORS']
 

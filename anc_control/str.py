@@ -14,7 +14,10 @@ import math
 
 import numpy as np
 
-from anc_control.armax import ALGORITHMS, Y_LIMIT, ArxIdentifier
+from anc_control.armax import ALGORITHMS, Y_LIMIT, ArxIdentifier, check_y_limit
+
+#: ``Y_LIMIT`` (the default plausibility bound on |y| and |u_prev|, output / actuation units) and
+#: ``check_y_limit`` are :mod:`anc_control.armax`'s, shared with the identifier the STR runs
 
 __all__ = ['SelfTuningRegulator', 'STR_PARAMETERS']
 
@@ -22,21 +25,6 @@ __all__ = ['SelfTuningRegulator', 'STR_PARAMETERS']
 STR_PARAMETERS = ('n', 'm', 'estimator', 'delta', 'forgetting', 'eta', 'c', 'trace_max',
                   'beta1_min', 'beta1_sign', 'u_min', 'u_max', 'y_limit')
 
-#: default plausibility bound on |y| and |u_prev| (output / actuation units):
-#: :data:`anc_control.armax.Y_LIMIT`, shared with the identifier the STR runs
-
-
-def check_y_limit(y_limit) -> float:
-    """``y_limit`` as a float in (0, inf]; ValueError naming it otherwise."""
-    if isinstance(y_limit, bool):
-        raise ValueError(f'y_limit must be a float in (0, inf], got {y_limit!r}')
-    try:
-        v = float(y_limit)
-    except (TypeError, ValueError):
-        raise ValueError(f'y_limit must be a float in (0, inf], got {y_limit!r}') from None
-    if not v > 0.0:                       # also refuses NaN
-        raise ValueError(f'y_limit must be in (0, inf], got {y_limit!r}')
-    return v
 _ESTIMATOR_KEYS = {'n': 'n', 'm': 'm', 'estimator': 'algorithm', 'delta': 'delta',
                    'forgetting': 'forgetting', 'eta': 'eta', 'c': 'c', 'trace_max': 'trace_max'}
 
