@@ -560,7 +560,12 @@ def take_subscription(reader: Node, topic: str, qos):
     return reader.create_subscription(Float64MultiArray, topic, _never_dispatched, qos, raw=True)
 
 
-def take_waiting(sub, limit: int) -> list:
+#: :func:`take_waiting`'s default bound: ten times the per-sample topics' history depth, so a
+#: round never leaves a message of those topics behind
+TAKE_LIMIT = 10000
+
+
+def take_waiting(sub, limit: int = TAKE_LIMIT) -> list:
     """The messages waiting in a :func:`take_subscription` (at most ``limit``, oldest first) as
     rclpy's ``(serialized bytes, message info)`` pairs."""
     out = []
@@ -684,10 +689,6 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
 
 # --------------------------------------------------------------------------------------------
 # lockstep consumers (identifier, STR, PDC)
-#: batched intake: messages taken per subscription per round at most (the rest: next round)
-_INTAKE_MAX = 10000
-
-
 class SampleConsumer(SampleNode):
     """A node that processes sample k once it has y(k) and (k = first or) u_applied(k−1), plus
     any extra input a subclass waits for (:meth:`extra_ready`), strictly in index order.
@@ -744,7 +745,7 @@ class SampleConsumer(SampleNode):
         try:
             for sub, handler in ((self._sub_ua, self._on_ua), (self._sub_y, self._on_y),
                                  (self._sub_ua, self._on_ua)):
-                for raw, _info in take_waiting(sub, _INTAKE_MAX):
+                for raw, _info in take_waiting(sub):
                     handler(raw)
         finally:
             self._batching = False

@@ -50,6 +50,7 @@ from anc_suite.nodes._base import (
     rt_priority_spec,
     run_node,
     take_subscription,
+    take_waiting,
 )
 
 __all__ = ['PlantSimulator', 'main', 'PLANT_SPECS', 'DRIVERS']
@@ -636,25 +637,20 @@ class PlantSimulator(SampleNode):
         k = self.k
         for topic, sub in self._rt_subs.items():
             driving = topic == self.actuation_topic
-            with sub.handle:
-                take = sub.handle.take_message
-                while True:
-                    got = take(Float64MultiArray, True)
-                    if got is None:
-                        break
-                    try:
-                        j, u = decode_raw_scalar(got[0])
-                    except ValueError:
-                        n['bad_messages'] += 1
-                        continue
-                    if j > latest[topic][0]:
-                        latest[topic] = (j, u, now)
-                        if driving and 0 <= k - j < LAT_KEEP:
-                            rx = got[1].get('received_timestamp') or time.time_ns()
-                            i = j & (LAT_KEEP - 1)
-                            self._rt_lat[i] = rx * 1e-9 - self._rt_sent[i]
-                    if driving and j < k:
-                        n['late'] += 1
+            for raw, info in take_waiting(sub):
+                try:
+                    j, u = decode_raw_scalar(raw)
+                except ValueError:
+                    n['bad_messages'] += 1
+                    continue
+                if j > latest[topic][0]:
+                    latest[topic] = (j, u, now)
+                    if driving and 0 <= k - j < LAT_KEEP:
+                        rx = info.get('received_timestamp') or time.time_ns()
+                        i = j & (LAT_KEEP - 1)
+                        self._rt_lat[i] = rx * 1e-9 - self._rt_sent[i]
+                if driving and j < k:
+                    n['late'] += 1
 
     def _tick(self) -> None:
         if self.finished:
