@@ -103,8 +103,9 @@ def check_output_path(output, overwrite: bool = False) -> Path:
     Parameters
     ----------
     output : str or os.PathLike
-        Directory to create. Its last component may contain only letters, digits and ``._+-``;
-        its parent directory must exist and be writable.
+        Directory to create. Its last component may contain only letters, digits and ``._+-``.
+        Missing parent directories are created with it; the nearest existing one must be a
+        writable directory.
     overwrite : bool
         Allow replacing an existing *bag* (a directory holding only rosbag2 files). Any other
         existing path is never replaced.
@@ -112,8 +113,8 @@ def check_output_path(output, overwrite: bool = False) -> Path:
     Raises
     ------
     ValueError
-        If the path is empty, has an invalid name, its parent is missing, or it exists and may not
-        be replaced.
+        If the path is empty, has an invalid name, cannot be created (a parent is a file or not
+        writable), or it exists and may not be replaced.
     """
     text = os.fspath(output)
     if not isinstance(text, str) or not text.strip():
@@ -125,10 +126,15 @@ def check_output_path(output, overwrite: bool = False) -> Path:
         raise ValueError(f'output: bag directory name {path.name!r} may contain only letters, digits '
                          f'and . _ + -')
     parent = path.parent if str(path.parent) else Path('.')
-    if not parent.is_dir():
-        raise ValueError(f'output: parent directory {str(parent)!r} does not exist')
-    if not os.access(parent, os.W_OK):
-        raise ValueError(f'output: parent directory {str(parent)!r} is not writable')
+    existing = parent
+    while not (existing.exists() or existing.is_symlink()) and existing != existing.parent:
+        existing = existing.parent            # missing parents are created with the bag
+    if not existing.is_dir():
+        raise ValueError(f'output: {str(existing)!r} is not a directory, so {str(path)!r} cannot '
+                         f'be created')
+    if not os.access(existing, os.W_OK | os.X_OK):
+        what = 'parent directory' if existing == parent else 'directory'
+        raise ValueError(f'output: {what} {str(existing)!r} is not writable')
     if path.exists() or path.is_symlink():
         if not overwrite:
             raise ValueError(f'output: {str(path)!r} exists; refusing to overwrite it (set overwrite: true '
@@ -470,6 +476,7 @@ class SegmentedBagWriter:
         self._meta_cache: dict = {}
         if self.path.exists():
             shutil.rmtree(self.path)
+        self.path.parent.mkdir(mode=0o755, parents=True, exist_ok=True)
         self.path.mkdir(mode=0o755)
         (self.path / _STAGING).mkdir()
         self._write_metadata()

@@ -1,4 +1,4 @@
-"""``anc run`` and ``anc param`` (SPEC §7): start a node executable; list, get and set the
+"""``anc run`` and ``anc param``: start a node executable; list, get and set the
 parameters of a running node over the standard ``rcl_interfaces`` parameter services (so they
 work against any ROS 2 node, and ``ros2 param`` works against ours).
 
@@ -19,7 +19,7 @@ from pathlib import Path
 
 __all__ = ['register', 'EXECUTABLES', 'parse_value', 'main_run', 'main_param']
 
-#: SPEC §4 executables (console scripts)
+#: the executables (console scripts)
 EXECUTABLES = ('plant_simulator', 'system_identifier', 'str_controller', 'pdc_controller',
                'dither_generator', 'bag_recorder')
 
@@ -153,6 +153,34 @@ def _qualify(node: str) -> str:
     return node if node.startswith('/') else '/' + node
 
 
+def discovery_settings(environ=os.environ) -> str:
+    """The discovery settings of this process as a user reads them: range and static peers."""
+    rng = environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', '').strip()
+    text = f'ROS_AUTOMATIC_DISCOVERY_RANGE={rng}' if rng else 'the default discovery range (SUBNET)'
+    peers = environ.get('ROS_STATIC_PEERS', '').strip()
+    return text + (f', ROS_STATIC_PEERS={peers}' if peers else '')
+
+
+def _not_found(target: str, timeout: float, ctx, node) -> str:
+    """The message for a node whose parameter services did not appear: where it was searched
+    and which nodes were seen there (those of the same base name first)."""
+    seen = sorted({f'{ns.rstrip("/")}/{name}' for name, ns in node.get_node_names_and_namespaces()}
+                  - {node.get_fully_qualified_name()})
+    base = target.rsplit('/', 1)[-1]
+    alike = [n for n in seen if n.rsplit('/', 1)[-1] == base]
+    lines = [f'anc: node {target} not found (no parameter services within {timeout:g} s) in '
+             f'ROS_DOMAIN_ID={ctx.get_domain_id()}, {discovery_settings()}']
+    if alike:
+        lines.append(f'  a node of that name runs as: {", ".join(alike)}')
+    if seen:
+        shown = ', '.join(seen[:20]) + (f', … ({len(seen)} in all)' if len(seen) > 20 else '')
+        lines.append(f'  nodes seen: {shown}')
+    else:
+        lines.append('  no other node seen: is it running, with the same ROS_DOMAIN_ID and '
+                     'discovery range?')
+    return '\n'.join(lines)
+
+
 def main_param(args) -> int:
     import rclpy
     from rcl_interfaces.msg import ParameterValue
@@ -187,8 +215,7 @@ def main_param(args) -> int:
         end = time.monotonic() + timeout
         while not client.services_are_ready():
             if time.monotonic() > end:
-                print(f'anc: node {target} not found (no parameter services within {timeout:g} s; '
-                      f'is it running, in this ROS_DOMAIN_ID?)', file=sys.stderr)
+                print(_not_found(target, timeout, ctx, node), file=sys.stderr)
                 return 1
             executor.spin_once(timeout_sec=0.05)
 

@@ -1,4 +1,4 @@
-"""pytest fixtures and helpers for launch-free tests of anc_suite graphs (SPEC §7).
+"""pytest fixtures and helpers for launch-free tests of anc_suite graphs.
 
 Use them from a test module (no conftest needed)::
 
@@ -14,12 +14,20 @@ Use them from a test module (no conftest needed)::
         plant = console.start('plant_simulator', '--ros-args', '-p', 'max_samples:=100')
         ...
 
-Isolation: every test run should use its own ``ROS_DOMAIN_ID`` and
-``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (set them before rclpy is imported, e.g. in
-``conftest.py``; subprocesses inherit the environment). :func:`isolate_environment` does that.
+    @pytest.mark.parametrize('discovery_range', ['default', 'LOCALHOST'])
+    def test_under_both_ranges(console, discovery_range):
+        ...                      # console and ros_context use the test's discovery range
+
+Isolation: every test run should use its own ``ROS_DOMAIN_ID`` (set it before rclpy is imported,
+e.g. in ``conftest.py``; subprocesses inherit the environment); :func:`isolate_environment` picks
+one. The discovery range stays the environment's (ROS 2's default, SUBNET, when unset), as users
+run the nodes. So that default-range discovery (multicast) stays on this machine, the suite's own
+``conftest.py`` calls :func:`enter_private_network` first: as root, the test session then runs in a
+network namespace of its own with only a loopback interface.
 """
 from __future__ import annotations
 
+import ctypes
 import os
 import random
 import shutil
@@ -36,15 +44,120 @@ from anc_suite.shm import SHM, clean_shm, shm_files  # noqa: F401  (re-exported)
 
 __all__ = ['unique_namespace', 'ros_context', 'console', 'ros_context_fixture', 'console_fixture', 'Console',
            'ConsoleProcess', 'isolate_environment', 'find_executable', 'wait_for', 'shm_files',
-           'cleanup_shm', 'SampleCollector']
+           'cleanup_shm', 'SampleCollector', 'DISCOVERY_RANGES', 'apply_discovery_range',
+           'enter_private_network', 'private_network', 'default_range_skip_reason']
+
+#: the discovery ranges a test can ask for with ``@pytest.mark.parametrize('discovery_range', …)``:
+#: 'default' is ROS 2's default (ROS_AUTOMATIC_DISCOVERY_RANGE unset, i.e. SUBNET)
+DISCOVERY_RANGES = ('default', 'LOCALHOST', 'SUBNET', 'SYSTEM_DEFAULT')
+
+_CLONE_NEWNET = 0x40000000
+#: set by :func:`enter_private_network` when this process moved into a private network namespace
+_PRIVATE_NETWORK: list[str] = []
 
 
-
-def isolate_environment(environ=os.environ) -> int:
-    """Pick a random ``ROS_DOMAIN_ID`` (unless set) and restrict discovery to localhost."""
+def isolate_environment(environ=os.environ, discovery_range: str | None = None) -> int:
+    """Pick a random ``ROS_DOMAIN_ID`` (unless set); with ``discovery_range`` also set the range
+    (see :func:`apply_discovery_range`). The range is otherwise left as the environment has it."""
     environ.setdefault('ROS_DOMAIN_ID', str(random.Random().randint(1, 101)))
-    environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    if discovery_range is not None:
+        apply_discovery_range(environ, discovery_range)
     return int(environ['ROS_DOMAIN_ID'])
+
+
+def apply_discovery_range(environ, discovery_range: str) -> None:
+    """Set ``ROS_AUTOMATIC_DISCOVERY_RANGE`` in ``environ`` to ``discovery_range``; 'default'
+    removes it (and ``ROS_STATIC_PEERS``), as in a fresh shell."""
+    if discovery_range not in DISCOVERY_RANGES:
+        raise ValueError(f'discovery_range must be one of {" | ".join(DISCOVERY_RANGES)}, '
+                         f'got {discovery_range!r}')
+    if discovery_range == 'default':
+        environ.pop('ROS_AUTOMATIC_DISCOVERY_RANGE', None)
+        environ.pop('ROS_STATIC_PEERS', None)
+    else:
+        environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery_range
+
+
+def enter_private_network() -> str:
+    """Move this process, and every process and thread it starts from now on, into a new network
+    namespace that has only a loopback interface, with multicast on (discovery under the default
+    range stays on this machine). The namespace goes away with the last process in it.
+
+    Call it before rclpy is imported, while the process has one thread. Returns '' on success,
+    else why it could not be done (not root, no ``ip`` command, more than one thread …); the
+    process then stays on the host's network.
+    """
+    if _PRIVATE_NETWORK:
+        return ''
+    if sys.platform != 'linux':
+        return 'network namespaces need Linux'
+    if os.geteuid() != 0:
+        return 'a private network namespace needs root'
+    ip = shutil.which('ip') or next((p for p in ('/usr/sbin/ip', '/sbin/ip') if os.path.exists(p)),
+                                    None)
+    if ip is None:
+        return "no 'ip' command (iproute2)"
+    if len(os.listdir('/proc/self/task')) != 1:
+        return 'the process already runs more than one thread'
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.unshare(_CLONE_NEWNET) != 0:
+        return f'unshare(CLONE_NEWNET) failed: {os.strerror(ctypes.get_errno())}'
+    for cmd in ([ip, 'link', 'set', 'lo', 'up', 'multicast', 'on'],
+                [ip, 'route', 'add', '224.0.0.0/4', 'dev', 'lo']):
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=10)
+        if proc.returncode != 0:
+            raise RuntimeError(f'{" ".join(cmd)} failed in the new network namespace: '
+                               f'{proc.stderr.strip()}')
+    _PRIVATE_NETWORK.append(f'private network namespace (pid {os.getpid()}), loopback only')
+    return ''
+
+
+def private_network() -> str | None:
+    """A description of the private network namespace this process runs in, or None."""
+    return _PRIVATE_NETWORK[0] if _PRIVATE_NETWORK else None
+
+
+def default_range_skip_reason() -> str | None:
+    """Why a test under the default (SUBNET) discovery range must not run here, or None.
+
+    It runs in a private network namespace (:func:`enter_private_network`), or on the host's
+    network when the user asks for that with ``ANC_TEST_NETWORK=host``.
+    """
+    if private_network() is not None or os.environ.get('ANC_TEST_NETWORK') == 'host':
+        return None
+    return ('default discovery range (multicast on the host network) not tested: this session has '
+            'no private network namespace (run the tests as root, as CI does, or set '
+            'ANC_TEST_NETWORK=host to use the host network)')
+
+
+def _requested_range(request) -> str | None:
+    """The test's ``discovery_range`` argument (its parametrization), or None; skips the test
+    when that range may not run here."""
+    if 'discovery_range' not in request.fixturenames:
+        return None
+    rng = request.getfixturevalue('discovery_range')
+    if rng in ('default', 'SUBNET', 'SYSTEM_DEFAULT'):
+        reason = default_range_skip_reason()
+        if reason is not None:
+            pytest.skip(reason)
+    return rng
+
+
+class _EnvPatch:
+    """Set discovery variables in ``os.environ`` for one test and restore them afterwards."""
+
+    NAMES = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS', 'ROS_DOMAIN_ID')
+
+    def __init__(self, discovery_range):
+        self.saved = {k: os.environ.get(k) for k in self.NAMES}
+        isolate_environment(os.environ, discovery_range)
+
+    def restore(self):
+        for k, v in self.saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 _NS_COUNTER = [0]
@@ -72,17 +185,19 @@ def wait_for(predicate, timeout: float, interval: float = 0.02, spin=None) -> bo
 
 
 @pytest.fixture(name='ros_context')
-def ros_context_fixture():
-    """An initialised, private :class:`rclpy.Context`, shut down after the test."""
+def ros_context_fixture(request):
+    """An initialised, private :class:`rclpy.Context`, shut down after the test (under the test's
+    ``discovery_range`` when it has that argument)."""
     import rclpy
 
-    isolate_environment()
+    patch = _EnvPatch(_requested_range(request))
     ctx = rclpy.Context()
-    rclpy.init(context=ctx)
     try:
+        rclpy.init(context=ctx)
         yield ctx
     finally:
         rclpy.try_shutdown(context=ctx)
+        patch.restore()
 
 
 # --------------------------------------------------------------------------------------------
@@ -171,11 +286,11 @@ class Console:
     """Starts console scripts and guarantees their end (SIGINT → SIGKILL) and the removal of
     the /dev/shm files they leave."""
 
-    def __init__(self, log_dir: Path, env=None):
+    def __init__(self, log_dir: Path, env=None, discovery_range: str | None = None):
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.env = dict(os.environ if env is None else env)
-        isolate_environment(self.env)
+        isolate_environment(self.env, discovery_range)
         self.env.setdefault('OPENBLAS_NUM_THREADS', '1')
         self.env['PYTHONUNBUFFERED'] = '1'
         self.procs: list[ConsoleProcess] = []
@@ -228,9 +343,10 @@ class Console:
 
 
 @pytest.fixture(name='console')
-def console_fixture(tmp_path):
-    """A :class:`Console` whose processes are stopped (and /dev/shm cleaned) after the test."""
-    con = Console(tmp_path / 'logs')
+def console_fixture(tmp_path, request):
+    """A :class:`Console` whose processes are stopped (and /dev/shm cleaned) after the test (under
+    the test's ``discovery_range`` when it has that argument)."""
+    con = Console(tmp_path / 'logs', discovery_range=_requested_range(request))
     try:
         yield con
     finally:

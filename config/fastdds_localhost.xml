@@ -1,7 +1,7 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!--
   Fast DDS participant profile of the anc_suite executables under
-  ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (issue 7, README "Reliability"; selected by
+  ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (selected by
   anc_suite.dds.use_package_profile, which then sets the range to SYSTEM_DEFAULT so that
   rmw_fastrtps applies this profile as it is instead of adding its own shared-memory transport).
 

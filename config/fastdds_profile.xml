@@ -1,40 +1,41 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!--
-  Fast DDS participant profile of the anc_suite executables (issue 7, README "Reliability") for
-  every discovery range but plain LOCALHOST (that one gets fastdds_localhost.xml, no shared memory
-  at all). anc_suite.dds.use_package_profile() points FASTDDS_DEFAULT_PROFILES_FILE here before
-  rclpy.init, unless the user configured Fast DDS themselves (FASTDDS_DEFAULT_PROFILES_FILE,
-  FASTRTPS_DEFAULT_PROFILES_FILE or RMW_FASTRTPS_USE_QOS_FROM_XML set, or another RMW).
+  Fast DDS profile of the anc_suite executables for the discovery ranges SUBNET (ROS 2's default,
+  ROS_AUTOMATIC_DISCOVERY_RANGE unset) and SYSTEM_DEFAULT, with or without ROS_STATIC_PEERS.
+  anc_suite.dds.use_package_profile() points FASTDDS_DEFAULT_PROFILES_FILE here before rclpy.init,
+  unless the user configured Fast DDS themselves.
 
-  What it changes: the participant *receives* on UDPv4 only (user data and discovery unicast
-  locators, any address; the range, multicast and initial peers stay what
-  ROS_AUTOMATIC_DISCOVERY_RANGE and rmw_fastrtps make them). It still sends over shared memory to
-  peers that listen there.
+  What it changes: the participant's only transport is UDPv4 (no shared-memory transport). It sets
+  no locator: discovery stays Fast DDS's default (multicast 239.255.0.1 plus unicast on every
+  interface), and rmw_fastrtps still adds ROS_STATIC_PEERS as initial peers under SUBNET. So these
+  processes discover each other, default-configured participants (ros2 CLI, a user's own rclpy
+  script) and participants on other hosts, exactly as a default participant would.
 
-  Why: a process killed with SIGKILL while one of its threads held the mutex of its own
-  shared-memory port (it takes that mutex several times per received message) leaves it locked.
-  Every peer's send to that port then blocks in boost's interprocess_mutex::lock for its 1 s lock
-  timeout, on the publishing thread, until Fast DDS marks the port dead and regenerates it: the
-  plant's single executor thread published nothing for 3-4 s (6 s and more in CI) after the
-  controller was killed. An anc_suite process owns no shared-memory port, so no peer can block on
-  a dead anc_suite process.
+  Why no shared memory: a process SIGKILLed while one of its threads held the mutex of a
+  shared-memory port (its own, which it takes several times per received message, or a peer's it
+  was pushing into) leaves that mutex locked. Every later send to the port then blocks the sending
+  thread for boost's 1 s lock timeout, again and again, until Fast DDS marks the port dead: the
+  plant published nothing for 3-4 s (more than 6 s in CI) after its controller was killed. An
+  anc_suite process neither owns nor writes into a shared-memory port.
+
+  Transports, not locators: a profile that set UDPv4 unicast locators instead would remove the
+  default multicast discovery locator too, and two such processes would never discover each other
+  outside LOCALHOST (fastdds_udp_receive.xml, which does that, is only for LOCALHOST).
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
-    <participant profile_name="anc_suite_udp_receive" is_default_profile="true">
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>anc_suite_udpv4</transport_id>
+        <type>UDPv4</type>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="anc_suite_udp" is_default_profile="true">
       <rtps>
-        <defaultUnicastLocatorList>
-          <locator>
-            <udpv4/>
-          </locator>
-        </defaultUnicastLocatorList>
-        <builtin>
-          <metatrafficUnicastLocatorList>
-            <locator>
-              <udpv4/>
-            </locator>
-          </metatrafficUnicastLocatorList>
-        </builtin>
+        <userTransports>
+          <transport_id>anc_suite_udpv4</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
     </participant>
     <!-- Reliable writers announce their state every 50 ms (Fast DDS default: 3 s). With the

@@ -1,13 +1,36 @@
-"""Shared pytest configuration: slow-test opt-in and per-session ROS isolation."""
+"""Shared pytest configuration: slow-test opt-in and per-session ROS isolation.
+
+Before anything starts a thread or loads rclpy, the session moves into a private network namespace
+(as root; :func:`anc_suite.testing.enter_private_network`) and then runs under ROS 2's default
+discovery range, as users run the nodes, on its own random domain id. Without root it stays on
+the host's network under LOCALHOST, and the tests that ask for the default range skip with the
+reason (``ANC_TEST_NETWORK=host`` runs them on the host's network; ``ANC_TEST_NETWORK=localhost``
+keeps the host's network and LOCALHOST even as root).
+"""
 import os
 import random
 
 import pytest
 
-# Every test run gets its own DDS domain on the loopback interface only (set before rclpy loads).
+from anc_suite.testing import apply_discovery_range, default_range_skip_reason, enter_private_network
+
+NETWORK_NOTE = ('' if os.environ.get('ANC_TEST_NETWORK') in ('host', 'localhost')
+                else enter_private_network())
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.Random().randint(1, 101)))
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+apply_discovery_range(os.environ, 'LOCALHOST' if default_range_skip_reason() else 'default')
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
+
+def pytest_report_header(config):
+    from anc_suite.testing import private_network
+
+    where = private_network() or 'host network'
+    rng = os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'default (SUBNET)')
+    lines = [f'anc_suite: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, discovery range {rng}, {where}']
+    if NETWORK_NOTE:
+        lines.append(f'anc_suite: no private network namespace ({NETWORK_NOTE}); tests under the '
+                     'default discovery range are skipped')
+    return lines
 
 
 def pytest_sessionstart(session):

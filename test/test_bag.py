@@ -335,9 +335,27 @@ def test_check_output_path_never_replaces_what_is_not_a_bag(tmp_path):
     for bad in ('', 'a b', '$(rm -rf x)', 'x;y'):
         with pytest.raises(ValueError, match='output'):
             bagio.check_output_path(tmp_path / bad if bad else bad)
-    with pytest.raises(ValueError, match='parent'):
-        bagio.check_output_path(tmp_path / 'no' / 'such' / 'bag')
     assert not os.path.exists(tmp_path / 'a b')
+
+
+def test_missing_parents_are_created_but_never_through_a_file(tmp_path):
+    nested = tmp_path / 'bags' / 'today' / 'swap'
+    assert bagio.check_output_path(nested) == nested
+    assert not (tmp_path / 'bags').exists()          # checking creates nothing
+    bagio.SegmentedBagWriter(nested).close()
+    assert bagio.open_summary(nested).message_count == 0
+    (tmp_path / 'file').write_text('x')
+    with pytest.raises(ValueError, match='is not a directory'):
+        bagio.check_output_path(tmp_path / 'file' / 'sub' / 'bag')
+
+
+def test_an_unwritable_place_is_refused(tmp_path):
+    locked = tmp_path / 'locked'
+    locked.mkdir(mode=0o555)
+    if os.access(locked, os.W_OK):                   # root writes anywhere: nothing to refuse
+        pytest.skip('running as root: a read-only directory is writable')
+    with pytest.raises(ValueError, match='not writable'):
+        bagio.check_output_path(locked / 'new' / 'bag')
 
 
 def test_analyze_api_equals_cli(suite_bag, tmp_path, capsys):

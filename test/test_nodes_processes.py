@@ -84,7 +84,9 @@ def test_separate_processes_pdc_with_dither_node_equal_simulate(ros_context, con
     assert re.search(r'pdc: 1500 samples, 0 gaps, \d+ duplicates, 0 missing dither', pdc.output())
 
 
-def test_sigkill_of_driving_controller_times_out_and_restart_reengages(ros_context, console):
+@pytest.mark.parametrize('discovery_range', ['default', 'LOCALHOST'])
+def test_sigkill_of_driving_controller_times_out_and_restart_reengages(ros_context, console,
+                                                                       discovery_range):
     col = _collector(ros_context, console, ['plant/y', 'plant/u'])
     try:
         plant = console.start('plant_simulator', *_ros(console, 'max_samples:=0',

@@ -18,7 +18,8 @@ name               type       meaning
 topics             string[]   topics to record, resolved against the node namespace
                               (default: every topic of ``anc_msgs_py.TOPICS``); read-only
 output             string     bag directory ('' → ``anc_bag_<UTC timestamp>`` in the cwd);
-                              read-only; a checked path, never evaluated
+                              missing parents are created; read-only; a checked path, never
+                              evaluated
 overwrite          bool       replace an existing *bag* at ``output`` (default false); read-only
 storage            string     ``mcap`` (default) | ``sqlite3``; read-only
 split_every_s      double     segment period, s, in [0.05, 3600] (default 0.5); live
@@ -164,8 +165,9 @@ class BagRecorder(Node):
             'resolve against the node namespace); type std_msgs/msg/Float64MultiArray', **ro))
         self.declare_parameter('output', '', ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING, description="bag directory to create; '' = "
-            'anc_bag_<UTC timestamp> in the working directory; an existing path is never replaced '
-            'unless overwrite is true and it is a bag', **ro))
+            'anc_bag_<UTC timestamp> in the working directory; missing parent directories are '
+            'created; an existing path is never replaced unless overwrite is true and it is a bag',
+            **ro))
         self.declare_parameter('overwrite', False, ParameterDescriptor(
             type=ParameterType.PARAMETER_BOOL, description='replace an existing bag at output', **ro))
         self.declare_parameter('storage', 'mcap', ParameterDescriptor(

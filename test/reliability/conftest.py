@@ -1,10 +1,11 @@
-"""Fixtures of the reliability suite (issue 7): ROS isolation, process and /dev/shm hygiene,
+"""Fixtures of the reliability suite: ROS isolation, process and /dev/shm hygiene,
 in-process node graphs and console-script subprocesses with bounded waits.
 
 Hygiene (guarantee 8)
 ---------------------
 * every test gets its own ROS domain id (``ROS_DOMAIN_ID`` for subprocesses, ``domain_id`` for
-  in-process contexts; discovery is LOCALHOST, set by ``test/conftest.py`` at import);
+  in-process contexts) under the session's discovery range (``test/conftest.py``: the default
+  range in a private network namespace, else LOCALHOST) or the test's ``discovery_range``;
 * the session fixture :func:`_hygiene` snapshots ``/dev/shm`` (FastDDS files) and this process's
   children before the suite; afterwards it kills leftover children *it started* (by pid), removes
   only FastDDS files that appeared during the session and that no live process has mapped or open
@@ -151,11 +152,21 @@ def fresh_domain() -> int:
 
 
 @pytest.fixture
-def domain(monkeypatch) -> int:
-    """This test's ROS domain (also exported as ROS_DOMAIN_ID for subprocesses)."""
+def domain(monkeypatch, request) -> int:
+    """This test's ROS domain (also exported as ROS_DOMAIN_ID for subprocesses), under the
+    session's discovery range or the test's ``discovery_range`` argument."""
+    from anc_suite.testing import _requested_range, apply_discovery_range
+
     d = fresh_domain()
     monkeypatch.setenv('ROS_DOMAIN_ID', str(d))
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    rng = _requested_range(request)
+    if rng is not None:
+        for name in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS'):
+            monkeypatch.delenv(name, raising=False)
+        env: dict[str, str] = {}
+        apply_discovery_range(env, rng)
+        for name, value in env.items():
+            monkeypatch.setenv(name, value)
     return d
 
 
