@@ -19,8 +19,9 @@ participant, in the range the user chose. By ``ROS_AUTOMATIC_DISCOVERY_RANGE``:
   range becomes ``SYSTEM_DEFAULT`` and ``config/fastdds_localhost.xml`` gives what rmw_fastrtps
   configures for LOCALHOST — unicast discovery to 127.0.0.1 (32 participant slots), no
   multicast — on UDPv4 only.
-* ``LOCALHOST`` with ``ROS_STATIC_PEERS``: rmw_fastrtps configures the transports itself; ``config/fastdds_udp_receive.xml`` makes the process *receive* on UDPv4
-  only (it owns no SHM port, so no peer can block on it when it dies).
+* ``LOCALHOST`` with ``ROS_STATIC_PEERS``: rmw_fastrtps configures the transports itself;
+  ``config/fastdds_udp_receive.xml`` makes the process *receive* on UDPv4 only (it owns no SHM
+  port, so no peer can block on it when it dies).
 * ``OFF``: no discovery at all; the profile of the first case.
 
 (``ROS_LOCALHOST_ONLY`` is gone from rcl in this ROS 2 release and changes nothing.)

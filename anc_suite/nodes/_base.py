@@ -615,6 +615,26 @@ def set_realtime_priority(node: Node, priority: int) -> bool:
     return True
 
 
+#: seconds a stopped executable waits for its readers to acknowledge what it published
+STOP_FLUSH_S = 3.0
+
+
+def flush_publishers(node: Node, timeout_s: float) -> bool:
+    """Wait, at most ``timeout_s`` in all, until every reliable reader of every publisher of
+    ``node`` acknowledged what was published; True when all did."""
+    from rclpy.duration import Duration
+
+    end = time.monotonic() + timeout_s
+    ok = True
+    for pub in list(node.publishers):
+        left = max(0.0, end - time.monotonic())
+        try:
+            ok = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
+        except Exception:      # noqa: BLE001 - a publisher already destroyed: nothing to wait for
+            continue
+    return ok
+
+
 def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> int:
     """``main()`` of every executable: init with ``argv`` (``--ros-args`` …), build the node,
     spin an EventsExecutor with ``spin_once`` until shutdown / SIGINT / the node's ``finished``.
@@ -623,7 +643,7 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
     """
     from anc_suite.dds import use_package_profile
 
-    use_package_profile()   # before rclpy.init: no Fast DDS shared-memory port (issue 7)
+    use_package_profile()   # before rclpy.init: no Fast DDS shared-memory transport
     from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
 
@@ -666,6 +686,10 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if node is not None and stop and rclpy.ok():
+            # Ctrl-C / SIGTERM: what was published reaches its readers (a recorder in another
+            # process may lag by a few hundred samples) before the writers go away (bounded)
+            flush_publishers(node, STOP_FLUSH_S)
         if node is not None:
             report = getattr(node, 'exit_report', None)
             if report is not None:
