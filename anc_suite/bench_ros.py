@@ -349,3 +349,98 @@ def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
             'commands': [' '.join(str_cmd), ' '.join(plant_cmd)],
             'shm_files_removed': len(removed),
             'unit_note': 'late_fraction = late ticks / (ticks - held); us_per_sample not applicable'}
+
+
+#: per executable: its node name and a live parameter that a discovery probe reads and writes
+#: back unchanged (so the node's behaviour does not change)
+PROBE_PARAMETERS = {
+    'plant_simulator': ('plant', 'actuation_timeout_s'),
+    'system_identifier': ('identifier', 'forgetting'),
+    'str_controller': ('str', 'forgetting'),
+    'pdc_controller': ('pdc', 'eta'),
+    'dither_generator': ('dither', 'amplitude'),
+    'bag_recorder': ('recorder', 'split_every_s'),
+}
+
+
+class ParameterProbe:
+    """A participant's parameter client for one executable's node, made once and kept (a
+    supervisor that waits for the node): :meth:`time_start` starts the executable and returns the
+    seconds until the client has read one of its parameters and set it back
+    (:data:`PROBE_PARAMETERS`); the process is then stopped (SIGINT) and its services gone.
+    """
+
+    def __init__(self, context, executable: str, out_dir: Path, timeout_s: float = 20.0):
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.parameter_client import AsyncParameterClient
+
+        self.executable = executable
+        self.node_name, self.parameter = PROBE_PARAMETERS[executable]
+        self.out_dir = Path(out_dir)
+        self.timeout_s = float(timeout_s)
+        self.ns = f'/disc{os.getpid()}_{random.SystemRandom().randrange(16**6):06x}'
+        self.node = Node(f'probe{os.getpid()}', namespace=self.ns + '_probe', context=context,
+                         start_parameter_services=False)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.client = AsyncParameterClient(self.node, f'{self.ns}/{self.node_name}')
+        self.starts = 0
+
+    def _wait(self, done, proc, end, what):
+        while not done():
+            if time.monotonic() > end or (proc is not None and proc.poll() is not None):
+                raise TimeoutError(f'{self.executable}: {what} within {self.timeout_s:g} s '
+                                   f'(exit status {None if proc is None else proc.poll()})')
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def time_start(self) -> float:
+        from rclpy.parameter import Parameter, parameter_value_to_python
+
+        self.starts += 1
+        stem = f'{self.ns.strip("/")}_{self.starts}'
+        args = [*_executable(self.executable), '--ros-args', '-r', f'__ns:={self.ns}']
+        if self.executable == 'bag_recorder':
+            args += ['-p', f'output:={self.out_dir / stem}']
+        if self.executable == 'plant_simulator':
+            args += ['-p', 'max_samples:=0', '-p', 'start_delay_s:=60.0']
+        log = open(self.out_dir / f'{stem}.log', 'wb')
+        t0 = time.monotonic()
+        proc = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        try:
+            end = t0 + self.timeout_s
+            self._wait(self.client.services_are_ready, proc, end, 'no parameter services')
+            fut = self.client.get_parameters([self.parameter])
+            self._wait(fut.done, proc, end, 'no get_parameters answer')
+            value = parameter_value_to_python(fut.result().values[0])
+            fut = self.client.set_parameters([Parameter(self.parameter, value=value)])
+            self._wait(fut.done, proc, end, 'no set_parameters answer')
+            if not fut.result().results[0].successful:
+                raise RuntimeError(f'{self.executable}: set {self.parameter} refused: '
+                                   f'{fut.result().results[0].reason}')
+            return time.monotonic() - t0
+        finally:
+            _stop(proc)
+            log.close()
+            # the next start is timed from a graph without this node
+            self._wait(lambda: not self.client.services_are_ready(), None,
+                       time.monotonic() + self.timeout_s, 'services still listed after the exit')
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+def run_parameter_discovery(context, out_dir: Path, starts: int = 10,
+                            executables=tuple(PROBE_PARAMETERS)) -> dict:
+    """:meth:`ParameterProbe.time_start` ``starts`` times for each executable; per executable
+    the list of seconds, its median and max."""
+    out = {}
+    for exe in executables:
+        probe = ParameterProbe(context, exe, Path(out_dir))
+        try:
+            times = [probe.time_start() for _ in range(starts)]
+        finally:
+            probe.close()
+        out[exe] = {'seconds': times, 'median_s': float(np.median(times)), 'max_s': float(max(times))}
+    return out

@@ -50,9 +50,20 @@ def test_anc_run_execs_the_console_script(console):
     assert status != 0 and 'unknown executable' in err
 
 
-def test_anc_param_node_not_found(console):
+def test_anc_param_node_not_found_says_where_it_looked_and_what_it_saw(console):
     status, _, err = anc(console, 'param', 'get', 'nobody', 'eta', '--timeout', '1')
     assert status == 1 and 'node /nobody not found' in err
+    assert f'ROS_DOMAIN_ID={console.env["ROS_DOMAIN_ID"]}' in err
+    rng = console.env.get('ROS_AUTOMATIC_DISCOVERY_RANGE')
+    assert (f'ROS_AUTOMATIC_DISCOVERY_RANGE={rng}' if rng else 'default discovery range') in err
+    # a running node of that base name under another namespace is named
+    dither = console.start('dither_generator', *console.ros_args())
+    try:
+        status, _, err = anc(console, 'param', 'get', 'dither', 'amplitude', '--timeout', '6')
+        assert status == 1, err
+        assert f'a node of that name runs as: {console.node("dither")}' in err, err
+    finally:
+        dither.interrupt()
 
 
 def _wait_log(proc, pattern, timeout=15.0):

@@ -162,3 +162,20 @@ def test_realtime_separate_processes_quick(ros_context, console):
 def test_realtime_separate_processes_10s(ros_context, console):
     frac = _realtime(console, ros_context, 10.0)
     assert frac < 1.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('discovery_range', ['default'])
+def test_a_default_participant_gets_and_sets_a_parameter_of_each_executable_quickly(
+        ros_context, tmp_path, discovery_range):
+    """From each executable's start until this process (a participant with default settings,
+    its parameter client made before the start) has read a parameter and set it: median over
+    10 starts ≤ 2 s, every start ≤ 10 s. (About 2 minutes: in ``make test-slow``.)"""
+    from anc_suite.bench_ros import run_parameter_discovery
+
+    res = run_parameter_discovery(ros_context, tmp_path, starts=10)
+    summary = {e: (round(r['median_s'], 2), round(r['max_s'], 2)) for e, r in res.items()}
+    print(f'time to a parameter answer (median s, max s) over 10 starts: {summary}')
+    for exe, r in res.items():
+        assert r['median_s'] <= 2.0, (exe, r['seconds'])
+        assert r['max_s'] <= 10.0, (exe, r['seconds'])
