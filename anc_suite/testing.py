@@ -45,7 +45,7 @@ from anc_suite.shm import SHM, clean_shm, shm_files  # noqa: F401  (re-exported)
 __all__ = ['unique_namespace', 'ros_context', 'console', 'ros_context_fixture', 'console_fixture', 'Console',
            'ConsoleProcess', 'isolate_environment', 'find_executable', 'wait_for', 'shm_files',
            'cleanup_shm', 'SampleCollector', 'DISCOVERY_RANGES', 'apply_discovery_range',
-           'enter_private_network', 'private_network', 'default_range_skip_reason']
+           'enter_private_network', 'private_network', 'default_range_skip_reason', 'requested_range']
 
 #: the discovery ranges a test can ask for with ``@pytest.mark.parametrize('discovery_range', …)``:
 #: 'default' is ROS 2's default (ROS_AUTOMATIC_DISCOVERY_RANGE unset, i.e. SUBNET)
@@ -130,7 +130,7 @@ def default_range_skip_reason() -> str | None:
             'ANC_TEST_NETWORK=host to use the host network)')
 
 
-def _requested_range(request) -> str | None:
+def requested_range(request) -> str | None:
     """The test's ``discovery_range`` argument (its parametrization), or None; skips the test
     when that range may not run here."""
     if 'discovery_range' not in request.fixturenames:
@@ -190,7 +190,7 @@ def ros_context_fixture(request):
     ``discovery_range`` when it has that argument)."""
     import rclpy
 
-    patch = _EnvPatch(_requested_range(request))
+    patch = _EnvPatch(requested_range(request))
     ctx = rclpy.Context()
     try:
         rclpy.init(context=ctx)
@@ -346,7 +346,7 @@ class Console:
 def console_fixture(tmp_path, request):
     """A :class:`Console` whose processes are stopped (and /dev/shm cleaned) after the test (under
     the test's ``discovery_range`` when it has that argument)."""
-    con = Console(tmp_path / 'logs', discovery_range=_requested_range(request))
+    con = Console(tmp_path / 'logs', discovery_range=requested_range(request))
     try:
         yield con
     finally:

@@ -155,11 +155,11 @@ def fresh_domain() -> int:
 def domain(monkeypatch, request) -> int:
     """This test's ROS domain (also exported as ROS_DOMAIN_ID for subprocesses), under the
     session's discovery range or the test's ``discovery_range`` argument."""
-    from anc_suite.testing import _requested_range, apply_discovery_range
+    from anc_suite.testing import apply_discovery_range, requested_range
 
     d = fresh_domain()
     monkeypatch.setenv('ROS_DOMAIN_ID', str(d))
-    rng = _requested_range(request)
+    rng = requested_range(request)
     if rng is not None:
         for name in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS'):
             monkeypatch.delenv(name, raising=False)
