@@ -16,9 +16,10 @@ TOPICS = {
 #: topics a plant may be driven from (the live controller swap chooses one)
 ACTUATION_TOPICS = ('str/u', 'pdc/u')
 
-#: reliable, keep-last depth: deep enough that lockstep never drops, and that a dither
-#: generator may run a few frames ahead.
-SAMPLE_QOS_DEPTH = 1000
+#: reliable, keep-last depth: deep enough that lockstep never drops, that a dither generator may
+#: run a few frames ahead, and that a reader in another process descheduled for a moment (a
+#: recorder on a loaded machine) still gets every sample repaired: 5 s at 2 kHz
+SAMPLE_QOS_DEPTH = 10000
 MODEL_QOS_DEPTH = 100
 
 

@@ -165,11 +165,12 @@ def test_walkthrough_as_written(ros_context, tmp_path, discovery_range):
 
         m = re.search(r"parameter change at k=(\d+): scheme='C'", terms['pdc'].output())
         assert m, terms['pdc'].output()[-2000:]
+        k_scheme = int(m.group(1))
         assert _wait(lambda: re.search(r"parameter change at k=(\d+): actuation_topic='str/u'",
                                        terms['plant'].output()), 15.0)
         k_swap = int(re.search(r"parameter change at k=(\d+): actuation_topic='str/u'",
                                terms['plant'].output()).group(1))
-        assert int(m.group(1)) < k_swap
+        assert k_scheme < k_swap
         assert col.spin_until(lambda: col.last_index('plant/u') >= k_swap + 1000, 60.0)
         # Ctrl-C in every terminal: the plant first, the recorder last
         for node in ('plant', 'pdc', 'str', 'dither', 'recorder'):
@@ -188,16 +189,18 @@ def test_walkthrough_as_written(ros_context, tmp_path, discovery_range):
                           capture_output=True, text=True, timeout=60)
     assert info.returncode == 0, info.stderr
     series = bagio.read_bag(cwd / 'bags' / 'swap').series
-    # every sample the plant ran, each once, from y(0) on; the only repeated messages come from
-    # the plant's re-sends of y(k) (and u(k-1), for k > 0) while u(k) had not come yet, which
-    # a controller answers by sending its u(k) again
+    # every sample from the recorder's first to the plant's last, each once. The plant starts
+    # once the PDC is there; a recorder that the plant has not discovered yet by then (its
+    # discovery can take seconds) begins a few hundred samples in, before the changes.
+    # The only repeated messages come from the plant's re-sends of y(k) (and u(k-1), for
+    # k > 0) while u(k) had not come yet, which a controller answers by sending u(k) again.
     for topic in ('/plant/y', '/plant/u', '/plant/d', '/pdc/u', '/str/u'):
         s = series[topic]
         assert s.gaps == 0, (topic, s.gaps, s.first_gaps)
-        allowed = {'/plant/y': (resends, resends), '/plant/d': (0, 0)}.get(topic, (0, resends))
-        assert allowed[0] <= s.duplicates <= allowed[1], (topic, s.duplicates, resends)
+        limit = 0 if topic == '/plant/d' else resends
+        assert s.duplicates <= limit, (topic, s.duplicates, resends)
     # (y(n) may be in the bag too: published, its u(n) never came before Ctrl-C)
     for topic, last in (('/plant/y', (n - 1, n)), ('/plant/u', (n - 1,))):
         idx = np.asarray(series[topic].indices)
-        assert idx[0] == 0 and idx[-1] in last and len(idx) == idx[-1] + 1, \
+        assert idx[0] < k_scheme and idx[-1] in last and len(idx) == idx[-1] - idx[0] + 1, \
             (topic, idx[:3], idx[-3:], n)

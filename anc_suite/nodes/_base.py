@@ -560,9 +560,9 @@ def take_subscription(reader: Node, topic: str, qos):
     return reader.create_subscription(Float64MultiArray, topic, _never_dispatched, qos, raw=True)
 
 
-#: :func:`take_waiting`'s default bound: ten times the per-sample topics' history depth, so a
-#: round never leaves a message of those topics behind
-TAKE_LIMIT = 10000
+#: :func:`take_waiting`'s default bound: the per-sample topics' history depth, so a round never
+#: leaves a message of those topics behind
+TAKE_LIMIT = anc_msgs_py.SAMPLE_QOS_DEPTH
 
 
 def take_waiting(sub, limit: int = TAKE_LIMIT) -> list:

@@ -10,13 +10,25 @@ from __future__ import annotations
 import os
 import signal
 
+import pytest
+
 from .conftest import _ours, remove_shm, shm_files, stale_new_shm, start
 
 
-def test_each_test_has_its_own_domain_on_localhost(domain):
+def test_each_test_has_its_own_domain_under_the_sessions_range(domain):
+    from anc_suite.testing import default_range_skip_reason
+
     assert os.environ['ROS_DOMAIN_ID'] == str(domain)
-    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert 1 <= domain <= 101
+    # ROS 2's default range in a private network namespace (root), else LOCALHOST
+    expected = 'LOCALHOST' if default_range_skip_reason() else None
+    assert os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == expected
+
+
+@pytest.mark.parametrize('discovery_range', ['LOCALHOST', 'default'])
+def test_a_test_can_ask_for_its_discovery_range(domain, discovery_range):
+    expected = None if discovery_range == 'default' else discovery_range
+    assert os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == expected
 
 
 def test_domains_differ_between_tests_and_from_the_session(domain):
