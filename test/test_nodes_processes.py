@@ -179,3 +179,54 @@ def test_a_default_participant_gets_and_sets_a_parameter_of_each_executable_quic
     for exe, r in res.items():
         assert r['median_s'] <= 2.0, (exe, r['seconds'])
         assert r['max_s'] <= 10.0, (exe, r['seconds'])
+
+
+def _busy_loops(n: int) -> list:
+    """``n`` processes spinning the CPU (one per core: the machine under load)."""
+    import subprocess
+    import sys
+
+    return [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(n)]
+
+
+def _recorder_under_load(console, tmp_path, n):
+    import os
+
+    from anc_suite import bagio
+
+    load = _busy_loops(os.cpu_count() or 2)
+    try:
+        rec = console.start('bag_recorder', *_ros(console, f'output:={tmp_path / "bag"}'))
+        str_p = console.start('str_controller', *_ros(console))
+        ident = console.start('system_identifier', *_ros(console))
+        plant = console.start('plant_simulator',
+                              *_ros(console, f'max_samples:={n}', 'start_delay_s:=60.0'))
+        assert plant.wait(n / 100 + 120) == 0, plant.output()[-2000:]
+        for p in (str_p, ident, rec):
+            assert p.interrupt(30.0) == 0, p.output()[-2000:]
+    finally:
+        for p in load:
+            p.kill()
+            p.wait(10)
+    m = re.search(r'plant: (\d+) samples, 0 timeouts, (\d+) resends', plant.output())
+    assert m and int(m.group(1)) == n, plant.output()[-2000:]
+    resends = int(m.group(2))
+    series = bagio.read_bag(tmp_path / 'bag').series
+    counts = {}
+    for topic in ('plant/y', 'plant/u', 'str/u'):
+        s = series[f'{console.namespace}/{topic}']
+        idx = np.asarray(s.indices)
+        assert s.gaps == 0 and s.duplicates <= resends, (topic, s.gaps, s.first_gaps, s.duplicates)
+        assert idx[-1] >= n - 1 and idx.size == idx[-1] - idx[0] + 1, (topic, idx[:3], idx[-3:])
+        counts[topic] = int(idx.size)
+    assert min(counts.values()) >= n // 2, counts     # the recorder was there early
+    print(f'recorder in its own process, {len(load)} busy loops: {counts} samples, 0 gaps')
+
+
+def test_recorder_in_its_own_process_loses_nothing_under_load(console, tmp_path):
+    _recorder_under_load(console, tmp_path, 5_000)
+
+
+@pytest.mark.slow
+def test_recorder_in_its_own_process_loses_nothing_under_load_50k(console, tmp_path):
+    _recorder_under_load(console, tmp_path, 50_000)

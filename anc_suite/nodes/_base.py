@@ -49,6 +49,7 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
+from rclpy.subscription import RCLError
 from std_msgs.msg import Float64MultiArray
 
 import anc_msgs_py
@@ -225,24 +226,57 @@ def _scalar_templates() -> dict[int, tuple[bytes, bytes, int]]:
 _SCALAR_TEMPLATES: dict = {}
 
 
+class PublishFailures:
+    """Counts publishes the middleware refused (rclpy raises when Fast DDS cannot take a sample
+    within its blocking time, e.g. a writer's history full of unsent samples while the machine
+    is overloaded) and logs them, throttled: a refused publish loses that message — the
+    lockstep loop re-sends what is missing — and never ends the node."""
+
+    __slots__ = ('node', 'topic', 'count')
+
+    def __init__(self, node: Node, topic: str):
+        self.node, self.topic, self.count = node, topic, 0
+
+    def __call__(self, exc: Exception) -> None:
+        self.count += 1
+        self.node.get_logger().warning(
+            f'publish on {self.topic} refused by the middleware ({exc}); {self.count} so far',
+            throttle_duration_sec=2.0)
+
+
+def publish_counted(pub, data, failures: PublishFailures) -> bool:
+    """``pub.publish(data)``; a refusal by the middleware is counted, not raised."""
+    try:
+        pub.publish(data)
+        return True
+    except RCLError as exc:
+        failures(exc)
+        return False
+
+
 class ScalarPublisher:
     """Publishes one-sample frames as serialized bytes (:class:`RawFrames`: no message object,
-    no per-sample conversion)."""
+    no per-sample conversion). A publish the middleware refuses is counted in :attr:`failures`
+    (see :class:`PublishFailures`)."""
 
-    __slots__ = ('pub', '_raw', 'active')
+    __slots__ = ('pub', '_raw', 'active', 'failures')
 
     def __init__(self, node: Node, topic: str, qos=None):
         self.pub = node.create_publisher(Float64MultiArray, topic, qos or sample_qos())
         self._raw = RawFrames(_sample_frame_msg)
         #: for :meth:`publish_if_heard`: whether anyone subscribes (see :meth:`refresh`)
         self.active = True
+        self.failures = PublishFailures(node, topic)
 
     def publish(self, k: int, value: float) -> None:
-        self.pub.publish(self._raw.scalar(k, value))
+        try:
+            self.pub.publish(self._raw.scalar(k, value))
+        except RCLError as exc:
+            self.failures(exc)
 
     def publish_frame(self, k0: int, values: np.ndarray) -> None:
         """Publish ``values`` (float64) as one frame starting at sample ``k0``."""
-        self.pub.publish(self._raw.frame(k0, values))
+        publish_counted(self.pub, self._raw.frame(k0, values), self.failures)
 
     def publish_if_heard(self, k: int, value: float) -> None:
         """Publish unless nobody subscribed at the last :meth:`refresh` (for streams outside

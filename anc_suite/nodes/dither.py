@@ -21,9 +21,11 @@ from anc_control.dither import DISTRIBUTIONS, Dither
 from anc_msgs_py import TOPICS, encode, sample_qos
 from anc_suite.nodes._base import (
     Float64MultiArray,
+    PublishFailures,
     SampleNode,
     Spec,
     decode_raw_scalar,
+    publish_counted,
     run_node,
 )
 
@@ -63,6 +65,7 @@ class DitherGenerator(SampleNode):
         self.frame_size = int(self.param('frame_size'))
         self.lookahead = int(self.param('lookahead'))
         self._pub = self.create_publisher(Float64MultiArray, TOPICS['dither'], sample_qos())
+        self._pub_failures = PublishFailures(self, TOPICS['dither'])
         self._sub = self.create_subscription(Float64MultiArray, TOPICS['y'], self._on_y,
                                              sample_qos(), raw=True)
         self.end = None              # index after the last sample published
@@ -128,7 +131,7 @@ class DitherGenerator(SampleNode):
             self.apply_pending(k0)
         values = self.core.frame(self.frame_size)
         msg = encode(k0, values)
-        self._pub.publish(msg)
+        publish_counted(self._pub, msg, self._pub_failures)
         self._recent.append((k0, k0 + values.size, msg))
         self.end = k0 + values.size
         self.counts['frames'] += 1
@@ -136,7 +139,7 @@ class DitherGenerator(SampleNode):
     def _republish(self, k: int) -> None:
         for _k0, k1, msg in self._recent:
             if k1 > k:
-                self._pub.publish(msg)
+                publish_counted(self._pub, msg, self._pub_failures)
                 self.counts['republished'] += 1
 
     def counters(self) -> dict:

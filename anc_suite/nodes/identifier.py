@@ -29,6 +29,7 @@ from anc_msgs_py import TOPICS, encode_model, model_qos, sample_qos
 from anc_suite.nodes._base import (
     MAX_ORDER,
     Float64MultiArray,
+    PublishFailures,
     RawFrames,
     SampleConsumer,
     Spec,
@@ -36,6 +37,7 @@ from anc_suite.nodes._base import (
     core_defaults,
     decode_raw,
     decode_raw_scalar,
+    publish_counted,
     run_node,
 )
 
@@ -99,6 +101,7 @@ class SystemIdentifier(SampleConsumer):
         self.publish_every = int(self.param('publish_every'))
         self.input_timeout_s = float(self.param('input_timeout_s'))
         self._pub = self.create_publisher(Float64MultiArray, TOPICS['model'], model_qos())
+        self._pub_failures = PublishFailures(self, TOPICS['model'])
         #: someone subscribes to identifier/model: asked per sample until true, then refreshed
         #: by the watchdog (~20 Hz)
         self._heard = False
@@ -218,8 +221,9 @@ class SystemIdentifier(SampleConsumer):
             else:
                 core.update(y, w)
         if k % self.publish_every == 0 and (self._heard or self._model_heard()):
-            self._pub.publish(self._raw.frame(k, core.estimator.theta))
-            self.extra['published'] += 1
+            if publish_counted(self._pub, self._raw.frame(k, core.estimator.theta),
+                               self._pub_failures):
+                self.extra['published'] += 1
 
     def _model_heard(self) -> bool:
         self._heard = self._pub.get_subscription_count() > 0
