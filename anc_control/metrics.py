@@ -6,7 +6,15 @@ import math
 import numpy as np
 
 __all__ = ['rms', 'attenuation_db', 'tail', 'peak_to_peak', 'running_attenuation_db',
-           'convergence_time', 'floor_db', 'run_metrics']
+           'convergence_time', 'floor_db', 'run_metrics', 'is_diverged', 'has_flattened',
+           'flat_trend_db', 'FLAT_DB', 'FLAT_SPAN']
+
+#: a run has converged when the straight line fitted to its running attenuation over the final
+#: FLAT_SPAN of the run rises or falls by at most FLAT_DB across that span. Half the run, not less:
+#: the isolator's windows are 560 samples, and over the last 30 % of a 10000-sample PDC run (5
+#: windows) the line rose 0.9 dB while the run went on to gain 2.2 dB more by 30000 samples
+FLAT_DB = 1.0
+FLAT_SPAN = 0.5
 
 
 def rms(x) -> float:
@@ -108,3 +116,42 @@ def run_metrics(y_uncontrolled, y_controlled, y_floor, dt: float, period_samples
         'floor_db': floor_db(y_uncontrolled, y_floor, fraction) if y_floor is not None else math.nan,
         'samples': int(y_controlled.size),
     }
+
+
+def is_diverged(y_uncontrolled, y_controlled, u=None, fraction: float = 0.1) -> bool:
+    """True if the run diverged: any non-finite y (or u), or the controlled output's RMS over
+    the final ``fraction`` at or above the uncontrolled one's (control made the output worse).
+
+    Actuator saturation alone is not divergence: the STR on the isolator with u limits of ±10 sits
+    on its limits most of the time and still attenuates by ≈ 35 dB; a loop that has run away
+    shows as an output above the uncontrolled level (e.g. the PDC's equation-error regressor on
+    the isolator: u on its ±100 limits, y RMS ≈ 90 against 9 uncontrolled).
+    """
+    yc = np.asarray(y_controlled, dtype=np.float64)
+    if not np.isfinite(yc).all():
+        return True
+    if u is not None and not np.isfinite(np.asarray(u, dtype=np.float64)).all():
+        return True
+    return not attenuation_db(y_uncontrolled, yc, fraction) > 0.0
+
+
+def flat_trend_db(centres, db, n_samples: int, span: float = FLAT_SPAN) -> float:
+    """Change (dB) of the least-squares line through the running attenuation windows whose
+    centres lie in the final ``span`` of the run, across that span (> 0: still improving);
+    NaN with fewer than 3 finite windows there."""
+    c = np.asarray(centres, dtype=np.float64)
+    d = np.asarray(db, dtype=np.float64)
+    sel = (c >= (1.0 - span) * n_samples) & np.isfinite(d)
+    if sel.sum() < 3:
+        return math.nan
+    slope = np.polyfit(c[sel], d[sel], 1)[0]
+    return float(slope * span * n_samples)
+
+
+def has_flattened(centres, db, n_samples: int, span: float = FLAT_SPAN,
+                  tolerance_db: float = FLAT_DB) -> bool:
+    """Whether a running attenuation curve has flattened by the end of the run: the line of
+    :func:`flat_trend_db` changes by at most ``tolerance_db`` across the final ``span`` (still
+    rising = still converging; falling = drifting away). False with fewer than 3 windows."""
+    trend = flat_trend_db(centres, db, n_samples, span)
+    return bool(math.isfinite(trend) and abs(trend) <= tolerance_db)

@@ -185,10 +185,59 @@ class _Null:
         pass
 
 
-def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, ref_bag: Path) -> tuple[dict, dict]:
+def _quiet_nodes() -> None:
+    """Node INFO lines (recording started, run summary) would interleave with the progress display;
+    warnings and errors still show."""
+    import rclpy.logging
+
+    for name in ('plant', 'identifier', 'str', 'pdc', 'dither', 'recorder'):
+        rclpy.logging.set_logger_level(name, rclpy.logging.LoggingSeverity.WARN)
+
+
+def _plant_of(cfg: dict):
     from anc_control.experiment import plant_kwargs
     from anc_plants import make_plant
 
+    name, kwargs = plant_kwargs(cfg['plant'])
+    return make_plant(name, **kwargs)
+
+
+def _dither_variance(cfg: dict) -> float:
+    from anc_control.simulate import make_dither
+    return make_dither(cfg.get('dither', {})).variance()
+
+
+def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None) -> dict:
+    """The metrics of one seed of one run, from its arrays (a bag's or :func:`simulate`'s).
+
+    The metrics of :func:`anc_control.metrics.run_metrics`, plus ``diverged``
+    (:func:`~anc_control.metrics.is_diverged`), ``converged`` (the running attenuation has
+    flattened, :func:`~anc_control.metrics.has_flattened`) and ``u_saturated_fraction`` (tail
+    samples with u on an actuator limit).
+    """
+    from anc_control.metrics import (
+        FLAT_DB,
+        flat_trend_db,
+        is_diverged,
+        running_attenuation_db,
+        tail,
+    )
+
+    plant = plant if plant is not None else _plant_of(cfg)
+    n = int(np.asarray(y).size)
+    m = run_metrics(y_ref, y, y_floor, plant.dt, plant.period_samples)
+    window = max(int(plant.period_samples) * 4, n // 100, 1)
+    centres, db = running_attenuation_db(y_ref, y, window)
+    m['diverged'] = bool(is_diverged(y_ref, y, u))
+    m['trend_db'] = flat_trend_db(centres, db, n)
+    m['converged'] = bool(math.isfinite(m['trend_db']) and abs(m['trend_db']) <= FLAT_DB)
+    ut = tail(u)
+    lim = min(abs(float(plant.params['u_min'])), abs(float(plant.params['u_max'])))
+    m['u_saturated_fraction'] = float(np.mean(np.abs(ut) >= lim * (1 - 1e-12))) if ut.size else 0.0
+    return m
+
+
+def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, ref_bag: Path) -> tuple[dict, dict]:
     n = cfg['samples']
     run = _load(run_bag)['series']
     ref = _load(ref_bag)['series']
@@ -199,26 +248,159 @@ def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, ref_bag: Path) -
         raise RuntimeError(f'{run_bag}: samples missing from the recorded output')
     dither = _dense(run['dither/delta'], n) if 'dither/delta' in run else np.zeros(n)
     dither = np.nan_to_num(dither)
-    name, kwargs = plant_kwargs(cfg['plant'])
-    plant = make_plant(name, **kwargs)
+    plant = _plant_of(cfg)
     y_floor = floor_response(cfg, dither if spec.controller == 'pdc' else None)
-    metrics = run_metrics(y_ref, y, y_floor, plant.dt, plant.period_samples)
+    metrics = seed_metrics(spec.controller, cfg, y_ref, y, u, y_floor, plant=plant)
     arrays = {'y': y, 'y_ref': y_ref, 'u': u, 'dither': dither, 'dt': plant.dt,
               'period': plant.period_samples}
     return metrics, arrays
 
 
-def _quiet_nodes() -> None:
-    """Node INFO lines (recording started, run summary) would interleave with the progress display;
-    warnings and errors still show."""
-    import rclpy.logging
-
-    for name in ('plant', 'identifier', 'str', 'pdc', 'dither', 'recorder'):
-        rclpy.logging.set_logger_level(name, rclpy.logging.LoggingSeverity.WARN)
+def _plant_key(cfg: dict) -> str:
+    section = {k: v for k, v in cfg['plant'].items() if k != 'actuation_topic'}
+    return json.dumps(section, sort_keys=True, default=str)
 
 
-def run_study(out: Path, *, quick: bool = False, seeds: int = 1, runs=None, quiet: bool = False) -> dict:
-    """Run the study into ``out``; returns the ``study.json`` document."""
+def run_seed_group(job: dict) -> list[dict]:
+    """Run one group of seed runs in-process (:func:`anc_control.simulate`, no ROS).
+
+    ``job`` = ``{'plant', 'samples', 'seed', 'runs': [{'key', 'controller', 'overrides'}]}``
+    and optionally ``'floors': True`` (also run the sampled floor runs; the study reports the
+    sampled floor of seed 1 only, so by default they are skipped and ``floor_db`` is NaN). The
+    runs of a group share the plant's seeds, so their uncontrolled reference (and the PDC
+    runs' floor run, whose dither is the same sequence) is computed once. Returns one
+    ``{'key', 'seed', 'metrics'}`` per run. A pure function of ``job``: the local process pool and a
+    Dask cluster give the same numbers.
+    """
+    import hashlib
+
+    from anc_control.simulate import _open_loop, simulate
+
+    plant_name, n = job['plant'], int(job['samples'])
+    refs, floors, plants, out = {}, {}, {}, []
+    for run in job['runs']:
+        cfg = _config(plant_name, run['controller'], n, run['overrides'])
+        pkey = _plant_key(cfg)
+        if pkey not in refs:
+            refs[pkey] = _open_loop(cfg, None)
+            plant = _plant_of(cfg)
+            plants[pkey] = plant
+        res = simulate(cfg, with_reference=False)
+        dith = res.dither if run['controller'] == 'pdc' else None
+        fkey = (pkey, None if dith is None else hashlib.sha1(dith.tobytes()).hexdigest())
+        if job.get('floors') and fkey not in floors:
+            floors[fkey] = floor_response(cfg, dith)
+        plant = plants[pkey]
+        m = seed_metrics(run['controller'], cfg, refs[pkey], res.y, res.u, floors.get(fkey),
+                         plant=plant)
+        out.append({'key': run['key'], 'seed': job['seed'], 'metrics': m})
+    return out
+
+
+def _workers(workers: int | None) -> int:
+    import os
+
+    if workers:
+        return int(workers)
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:          # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _lower_priority() -> None:
+    """Worker initializer: the lowest CPU priority (nice 19), so the node graph running in the
+    study's own process keeps its core. A starved lockstep graph re-sends y(k) after 50 ms
+    without u(k), and the bag then records duplicates."""
+    import os
+
+    try:
+        os.nice(19)
+    except OSError:                     # pragma: no cover - not permitted
+        pass
+
+
+class _LocalJobs:
+    """Seed groups on local processes (``concurrent.futures``; spawned, since the study's own
+    process runs ROS, whose threads a fork would not carry over; at nice 19)."""
+
+    def __init__(self, workers: int):
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.pool = ProcessPoolExecutor(max_workers=workers, initializer=_lower_priority,
+                                        mp_context=multiprocessing.get_context('spawn'))
+        self.where = f'{workers} local process{"es" if workers != 1 else ""}'
+
+    def submit(self, job):
+        return self.pool.submit(run_seed_group, job)
+
+    def graph_done(self) -> None:
+        pass
+
+    @staticmethod
+    def result(future):
+        return future.result()
+
+    def close(self):
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _job_runner(scheduler: str | None, workers: int | None):
+    if scheduler:
+        return _DaskJobs(scheduler)
+    return _LocalJobs(_workers(workers))
+
+
+class _DaskJobs:
+    """Seed groups on a Dask ``distributed`` cluster at ``address`` (``--scheduler``)."""
+
+    def __init__(self, address):
+        try:
+            from distributed import Client
+        except ImportError as exc:                       # pragma: no cover - optional
+            raise RuntimeError('--scheduler needs the `distributed` package '
+                               '(pip install distributed)') from exc
+        self.client = Client(address)
+        self.where = f'the Dask cluster at {address}'
+
+    def submit(self, job):
+        return self.client.submit(run_seed_group, job, pure=False)
+
+    def graph_done(self) -> None:
+        pass
+
+    @staticmethod
+    def result(future):
+        return future.result()
+
+    def close(self):
+        self.client.close()
+
+
+def _seed_jobs(specs, samples: dict, seeds: int) -> list[dict]:
+    jobs = []
+    for plant in dict.fromkeys(s.plant for s in specs):
+        for seed in range(1, seeds):
+            runs = []
+            for spec in (s for s in specs if s.plant == plant):
+                over = _overrides(plant, spec.overrides, seed)
+                over.setdefault('plant', {})['actuation_topic'] = f'{spec.controller}/u'
+                runs.append({'key': spec.id, 'controller': spec.controller, 'overrides': over})
+            jobs.append({'plant': plant, 'samples': samples[plant], 'seed': seed, 'runs': runs})
+    return jobs
+
+
+def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, quiet: bool = False,
+              scheduler: str | None = None, workers: int | None = None) -> dict:
+    """Run the study into ``out``; returns the ``study.json`` document.
+
+    Seed 1 of every run goes through the node graph and is recorded to a bag (figures and the
+    seed-1 fields come from the bags). Seeds 2 … ``seeds`` shift the plant's and the dither's
+    seeds by 1 … seeds − 1 and run in-process (:func:`anc_control.simulate`, sample for sample
+    identical to the graph) as independent jobs: on ``workers`` local processes, or on the Dask
+    cluster at ``scheduler``. They run while the graph runs.
+    """
     _quiet_nodes()
     out = Path(out)
     bags = out / 'bags'
@@ -230,31 +412,53 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 1, runs=None, quie
     specs = [s for s in RUNS if runs is None or s.id in runs]
     samples = QUICK_SAMPLES if quick else SAMPLES
     started = time.perf_counter()
-    results, arrays = [], {}
-    for plant in dict.fromkeys(s.plant for s in specs):
-        n = samples[plant]
-        for seed in range(seeds):
-            tag = f'-seed{seed}' if seeds > 1 else ''
-            ref_bag = bags / f'{plant}-uncontrolled{tag}'
-            ref_over = _overrides(plant, {}, seed)
-            _run_recorded(f'{plant}/uncontrolled{tag}', plant, 'none', n, ref_over, ref_bag, quiet)
+    jobs = _seed_jobs(specs, samples, seeds)
+    runner = _job_runner(scheduler, workers) if jobs else None
+    try:
+        futures = [runner.submit(job) for job in jobs]
+        per_seed, arrays = {}, {}
+        for plant in dict.fromkeys(s.plant for s in specs):
+            n = samples[plant]
+            ref_bag = bags / f'{plant}-uncontrolled'
+            _run_recorded(f'{plant}/uncontrolled', plant, 'none', n, _overrides(plant, {}, 0),
+                          ref_bag, quiet)
             for spec in (s for s in specs if s.plant == plant):
-                overrides = _overrides(plant, spec.overrides, seed)
+                overrides = _overrides(plant, spec.overrides, 0)
                 overrides.setdefault('plant', {})['actuation_topic'] = f'{spec.controller}/u'
-                bag = bags / f'{spec.slug}{tag}'
-                rate = _run_recorded(spec.id + tag, plant, spec.controller, n, overrides, bag, quiet)
+                bag = bags / spec.slug
+                rate = _run_recorded(spec.id, plant, spec.controller, n, overrides, bag, quiet)
                 cfg = _config(plant, spec.controller, n, overrides)
                 metrics, arr = _metrics_from_bags(spec, cfg, bag, ref_bag)
-                metrics.update(seed=seed, samples_per_s=rate, bag=str(bag.relative_to(out)))
-                results.append((spec, metrics))
-                if seed == 0:
-                    arrays[spec.id] = arr
-    doc = {'runs': _aggregate(results, seeds),
+                metrics.update(samples_per_s=rate, bag=str(bag.relative_to(out)))
+                per_seed[(spec.id, 0)] = metrics
+                arrays[spec.id] = arr
+        graph_s = time.perf_counter() - started
+        if futures:
+            runner.graph_done()
+            wait0 = time.perf_counter()
+            for fut in futures:
+                for item in runner.result(fut):
+                    per_seed[(item['key'], item['seed'])] = item['metrics']
+            if not quiet:
+                sys.stderr.write(f'{"seeds 2-" + str(seeds) + " (simulate)":34s} {len(jobs)} jobs on '
+                                 f'{runner.where}; waited {time.perf_counter() - wait0:.1f} s after '
+                                 f'the graph runs ({graph_s:.1f} s)\n')
+    finally:
+        if runner is not None:
+            runner.close()
+    rows = _aggregate(specs, per_seed, seeds)
+    doc = {'runs': rows,
+           'comparisons': comparisons(rows),
            'quick': quick, 'seeds': seeds,
+           'seed_rule': ('seed i (1 … N) shifts the plant\'s noise/disturbance seed and the dither '
+                         'seed of the configuration by i − 1; seed 1 = the configuration\'s seeds, '
+                         'run through the node graph; seeds 2 … N in-process (anc_control.simulate)'),
+           'diverged_rule': DIVERGED_RULE, 'converged_rule': CONVERGED_RULE,
+           'verdict_rule': VERDICT_RULE,
            'created': datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC'),
            'elapsed_s': round(time.perf_counter() - started, 1),
            'command': ('anc study' + (' --quick' if quick else '')
-                       + (f' --seeds {seeds}' if seeds > 1 else ''))}
+                       + (f' --seeds {seeds}' if seeds != DEFAULT_SEEDS else ''))}
     figs = _figures(doc, arrays, figures)
     (out / 'study.json').write_text(json.dumps(doc, indent=2, allow_nan=True) + '\n', encoding='utf-8')
     (out / 'report.md').write_text(_report(doc, figs, out), encoding='utf-8')
@@ -262,28 +466,125 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 1, runs=None, quie
     return doc
 
 
-def _aggregate(results, seeds: int) -> list:
+DEFAULT_SEEDS = 10
+
+DIVERGED_RULE = ('a run has diverged if any y or u sample is non-finite or if its output RMS over the '
+                 'final 10 % is at or above the uncontrolled run\'s (attenuation <= 0 dB); a diverged '
+                 'run is counted, never averaged into a dB figure (actuator saturation alone is not '
+                 'divergence: the STR on its ±10 limits still attenuates)')
+
+CONVERGED_RULE = ('a run has converged if the least-squares line through its running attenuation '
+                  '(windows of >= 4 disturbance periods) over the second half of the run changes by at '
+                  'most 1 dB across that span; judged on seed 1 (converged_seeds counts every seed)')
+
+VERDICT_RULE = ('paired differences over the same seeds (seeds where either run diverged are left '
+                'out), 95 % Student-t interval: agree = the interval lies on the paper\'s side of 0; '
+                'disagree = it lies on the other side, or inside ±0.5 dB (no difference); otherwise '
+                'not resolved')
+
+
+def _seed_values(per_seed: dict, key: str, seeds: int, field_: str) -> list:
+    return [per_seed[(key, s)][field_] if (key, s) in per_seed else math.nan for s in range(seeds)]
+
+
+def _att_or_nan(per_seed: dict, key: str, seeds: int) -> list[float]:
+    """Attenuation per seed, NaN where the run diverged or is missing."""
+    out = []
+    for s in range(seeds):
+        m = per_seed.get((key, s))
+        out.append(math.nan if m is None or m['diverged'] else float(m['attenuation_db']))
+    return out
+
+
+def _stats_fields(per_seed: dict, key: str, seeds: int) -> dict:
+    from anc_control.stats import mean_ci
+
+    att = _att_or_nan(per_seed, key, seeds)
+    finite = [a for a in att if math.isfinite(a)]
+    ms = [per_seed[(key, s)] for s in range(seeds) if (key, s) in per_seed]
+    mean, ci = mean_ci(finite)
+    return {'seeds': len(ms), 'attenuation_db_mean': mean, 'attenuation_db_ci95': ci,
+            'diverged': sum(1 for m in ms if m['diverged']),
+            'diverged_seeds': [s + 1 for s in range(seeds)
+                               if (key, s) in per_seed and per_seed[(key, s)]['diverged']],
+            'converged_seeds': sum(1 for m in ms if m['converged']),
+            'attenuation_db_seeds': [round(float(m['attenuation_db']), 4) for m in ms]}
+
+
+def _aggregate(specs, per_seed: dict, seeds: int) -> list:
+    from anc_control.stats import mean_ci
+
     rows = []
-    specs = {s.id: s for s, _ in results}
-    for spec in specs.values():
-        ms = [m for s, m in results if s.id == spec.id]
-        first = ms[0]
+    for spec in specs:
+        first = per_seed[(spec.id, 0)]
         row = {'id': spec.id, 'plant': spec.plant, 'controller': spec.controller,
                'architecture': spec.architecture, 'paper_db': spec.paper_db}
-        for key in ('attenuation_db', 'pp_initial', 'pp_final', 'convergence_s', 'floor_db'):
-            vals = np.array([m[key] for m in ms], dtype=float)
-            row[key] = float(vals.mean())
-            if seeds > 1:
-                row[key + '_std'] = float(vals.std(ddof=1))
+        for key in ('attenuation_db', 'pp_initial', 'pp_final', 'convergence_s', 'floor_db',
+                    'u_saturated_fraction', 'trend_db'):
+            row[key] = float(first[key])
+        row['converged'] = bool(first['converged'])
+        row.update(_stats_fields(per_seed, spec.id, seeds))
+        conv = [v for v, d in zip(_seed_values(per_seed, spec.id, seeds, 'convergence_s'),
+                                  _seed_values(per_seed, spec.id, seeds, 'diverged'), strict=True)
+                if d is False and math.isfinite(v)]
+        row['convergence_s_mean'], row['convergence_s_ci95'] = mean_ci(conv)
         row['samples'] = first['samples']
         row['bag'] = first['bag']
-        row['samples_per_s'] = round(float(np.mean([m['samples_per_s'] for m in ms])), 1)
+        row['samples_per_s'] = round(float(first['samples_per_s']), 1)
         if spec.paper_note:
             row['paper_note'] = spec.paper_note
         if spec.paper_pp:
             row['paper_pp'] = list(spec.paper_pp)
         rows.append(row)
     return rows
+
+
+def _paired(rows: list, a: str, b: str, claim: str, paper_diff: float | None) -> dict | None:
+    from anc_control.stats import paired_difference, verdict
+
+    by = {r['id']: r for r in rows}
+    if a not in by or b not in by:
+        return None
+    va = _masked(by[a])
+    vb = _masked(by[b])
+    n = min(len(va), len(vb))
+    d = paired_difference(va[:n], vb[:n])
+    return {'a': a, 'b': b, 'claim': claim, 'mean_db': d['mean_db'], 'ci95': d['ci95'],
+            'seeds': d['seeds'], 'excluded_diverged': d['excluded'],
+            'paper_db': paper_diff, 'verdict': verdict(d['ci95'], 1)}
+
+
+def _masked(row: dict) -> list[float]:
+    """Attenuation per seed of a row, NaN for its diverged seeds."""
+    bad = set(row.get('diverged_seeds', []))
+    return [math.nan if i + 1 in bad else float(v) for i, v in enumerate(row['attenuation_db_seeds'])]
+
+
+def comparisons(rows: list) -> list:
+    """The paired comparisons of the study, each claim with the paper's sign (a − b > 0)."""
+    by = {r['id']: r for r in rows}
+    out = []
+
+    def paper(a, b):
+        return round(by[a]['paper_db'] - by[b]['paper_db'], 2) if a in by and b in by else None
+
+    iso = 'isolator/pdc-online-'
+    for a, b in ((iso + 'B', iso + 'A'), (iso + 'C', iso + 'A'), (iso + 'B', iso + 'C')):
+        claim = f'scheme {a[-1]} improves on scheme {b[-1]} (isolator, online FxLMS)'
+        out.append(_paired(rows, a, b, claim, paper(a, b)))
+    out.append(_paired(rows, iso + 'B', 'isolator/pdc-offline-C',
+                       'online FxLMS tuning beats offline tuning (isolator)',
+                       paper(iso + 'B', 'isolator/pdc-offline-C')))
+    for plant in ('isolator', 'magnetostrictive', 'duct'):
+        s = f'{plant}/str'
+        pdcs = [r for r in rows if r['id'].startswith(plant + '/pdc')]
+        if s not in by or not pdcs:
+            continue
+        best = max(pdcs, key=lambda r: (-math.inf if not math.isfinite(r['attenuation_db_mean'])
+                                        else r['attenuation_db_mean']))
+        out.append(_paired(rows, s, best['id'], f'the STR attenuates more than the best PDC ({plant})',
+                           paper(s, best['id'])))
+    return [c for c in out if c is not None]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -362,22 +663,64 @@ def _pp(v) -> str:
     return f'{v:.3g}'
 
 
+def _ci(v, digits: int = 1) -> str:
+    if not v or any(x is None or not math.isfinite(x) for x in v):
+        return ''
+    return f' [{v[0]:.{digits}f}, {v[1]:.{digits}f}]'
+
+
+def _mean_cell(r: dict) -> str:
+    """Mean [95 % CI] of a row over its non-diverged seeds; 'diverged k/N' where any diverged."""
+    n, k = r.get('seeds', 1), r.get('diverged', 0)
+    if n and k >= n:
+        return f'diverged {k}/{n}'
+    mean = r['attenuation_db_mean'] if 'attenuation_db_mean' in r else r['attenuation_db']
+    cell = _fmt(mean) + _ci(r.get('attenuation_db_ci95'))
+    if k:
+        cell += f'; diverged {k}/{n}'
+    return cell
+
+
+def _converged_cell(r: dict) -> str:
+    if 'converged' not in r:
+        return '—'
+    if r['converged']:
+        return 'yes'
+    trend = r.get('trend_db')
+    if trend is not None and math.isfinite(trend):
+        return f'no: {"still improving" if trend > 0 else "falling"} ({trend:+.1f} dB over the second half)'
+    return 'no'
+
+
 def results_table(doc: dict) -> str:
     """The markdown results table of a study document."""
-    lines = ['| run | architecture | paper dB | our dB | floor dB | convergence (s) | '
+    lines = ['| run | architecture | paper dB | our dB, mean [95 % CI] | seeds | seed 1 dB | '
+             'floor dB | converged (seed 1) | convergence (s, seed 1) | '
              'peak-to-peak initial → final | paper p-p |',
-             '|---|---|---|---|---|---|---|---|']
+             '|---|---|---|---|---|---|---|---|---|---|---|']
     for r in doc['runs']:
-        ours = _fmt(r['attenuation_db'])
-        if 'attenuation_db_std' in r:
-            ours += f' ± {_fmt(r["attenuation_db_std"])}'
         paper = _fmt(r['paper_db'], 2)
         if r.get('paper_note'):
             paper += '*'
         pp_paper = (f'{r["paper_pp"][0]:.3g} → {r["paper_pp"][1]:.3g}' if r.get('paper_pp') else '—')
-        lines.append(f'| `{r["id"]}` | {r["architecture"]} | {paper} | {ours} | {_fmt(r["floor_db"])} | '
+        seed1 = 'diverged' if 1 in r.get('diverged_seeds', []) else _fmt(r['attenuation_db'])
+        floor = _fmt(r['floor_db'])
+        lines.append(f'| `{r["id"]}` | {r["architecture"]} | {paper} | {_mean_cell(r)} | '
+                     f'{r.get("seeds", 1)} | {seed1} | {floor} | {_converged_cell(r)} | '
                      f'{_fmt(r["convergence_s"], 2)} | {_pp(r["pp_initial"])} → {_pp(r["pp_final"])} | '
                      f'{pp_paper} |')
+    return '\n'.join(lines)
+
+
+def comparisons_table(doc: dict) -> str:
+    """The paired comparisons of a study document as a markdown table."""
+    lines = ['| claim (paper) | a − b | paper dB | ours dB, mean [95 % CI] | seeds | verdict |',
+             '|---|---|---|---|---|---|']
+    for c in doc.get('comparisons', []):
+        seeds = f'{c["seeds"]}' + (f' ({c["excluded_diverged"]} left out: diverged)'
+                                   if c.get('excluded_diverged') else '')
+        lines.append(f'| {c["claim"]} | `{c["a"]}` − `{c["b"]}` | {_fmt(c.get("paper_db"), 2)} | '
+                     f'{_fmt(c["mean_db"], 2)}{_ci(c["ci95"], 2)} | {seeds} | **{c["verdict"]}** |')
     return '\n'.join(lines)
 
 
@@ -385,82 +728,77 @@ def _by_id(doc):
     return {r['id']: r for r in doc['runs']}
 
 
-#: attenuation differences below this are not read as one architecture beating another (dB; the
-#: seed-to-seed spread of the PDC runs is ≈ 1 dB, see docs/sweep/)
-MARGIN_DB = 0.5
+def _combine(verdicts: list[str]) -> str:
+    if not verdicts:
+        return 'not run'
+    if len(set(verdicts)) == 1:
+        return verdicts[0]
+    return 'in part: ' + ', '.join(verdicts)
+
+
+def _cmp_text(c: dict) -> str:
+    short = f'{c["a"].split("/", 1)[1]} − {c["b"].split("/", 1)[1]}'
+    if c['a'].split('/')[0] != 'isolator' or 'str' in c['a']:
+        short = f'{c["a"].split("/")[0]}: ' + short
+    paper = f', paper {c["paper_db"]:+.2f} dB' if c.get('paper_db') is not None else ''
+    out = (f'{short} = {c["mean_db"]:+.2f} dB{_ci(c["ci95"], 2)} over {c["seeds"]} paired seeds'
+           f'{paper} ({c["verdict"]})')
+    if c.get('excluded_diverged'):
+        out += f', {c["excluded_diverged"]} seed(s) left out as diverged'
+    return out
 
 
 def conclusions(doc: dict) -> list[tuple[str, str, str]]:
-    """(conclusion, verdict, evidence) for each of the paper's four conclusions, from the numbers.
+    """(conclusion, verdict, evidence) for each of the paper's four conclusions.
 
-    "Better" means by more than :data:`MARGIN_DB`; convergence times are compared at the
-    resolution of the running-attenuation windows (equal times are a tie, not "faster").
+    Each verdict comes from the paired comparisons of ``doc['comparisons']`` (their 95 %
+    intervals, see :func:`anc_control.stats.verdict`); a conclusion resting on several
+    comparisons agrees (disagrees) only if all of them do, else it is "in part".
     """
+    comps = doc.get('comparisons')
+    if comps is None:
+        comps = comparisons(doc['runs'])
     rows = _by_id(doc)
+    iso = 'isolator/pdc-online-'
+
+    def find(a=None, b=None, prefix=None):
+        return [c for c in comps if (a is None or c['a'] == a) and (b is None or c['b'] == b)
+                and (prefix is None or c['a'].startswith(prefix))]
+
     out = []
-
-    def att(i):
-        return rows[i]['attenuation_db'] if i in rows else math.nan
-
-    def conv(i):
-        return rows[i]['convergence_s'] if i in rows else math.nan
-
-    ev, more_all, faster_all = [], True, True
-    for plant in ('isolator', 'magnetostrictive', 'duct'):
-        s = f'{plant}/str'
-        pdcs = [i for i in rows if i.startswith(plant + '/pdc')]
-        if s not in rows or not pdcs:
-            continue
-        best = max(pdcs, key=att)
-        fastest = min(conv(i) for i in pdcs)
-        more = att(s) > att(best) + MARGIN_DB
-        faster = conv(s) < fastest
-        more_all &= more
-        faster_all &= faster
-        speed = 'faster' if faster else ('a tie' if conv(s) == fastest else 'slower')
-        ev.append(f'{plant}: STR {_fmt(att(s))} dB, converged at {_fmt(conv(s), 2)} s; best PDC '
-                  f'({best.split("/")[1]}) {_fmt(att(best))} dB, fastest PDC {_fmt(fastest, 2)} s '
-                  f'(convergence: {speed})')
-    verdict = ('agree' if more_all and faster_all else
-               'agree on attenuation; convergence in part' if more_all else 'disagree (in part)')
+    sel = [c for c in comps if c['a'].endswith('/str')]
+    ev = []
+    for c in sel:
+        s, p = rows.get(c['a']), rows.get(c['b'])
+        text = _cmp_text(c)
+        if s and p:
+            text += (f'; convergence (mean over seeds) STR {_fmt(s.get("convergence_s_mean"), 2)} '
+                     f'vs {p["id"].split("/", 1)[1]} {_fmt(p.get("convergence_s_mean"), 2)} '
+                     f'{_time_unit(s["plant"])}')
+        ev.append(text)
     out.append(('1. The STR outperforms the PDC: more attenuation and faster convergence in every example.',
-                verdict, '; '.join(ev)))
-
-    a, b = att('isolator/pdc-online-B'), att('isolator/pdc-offline-C')
+                _combine([c['verdict'] for c in sel]), '; '.join(ev) or 'no runs'))
+    sel = find(iso + 'B', 'isolator/pdc-offline-C')
     out.append(('2. Online FxLMS tuning beats offline tuning by the direct LMS (Fig. 10 vs Fig. 8).',
-                'agree' if a > b + MARGIN_DB else 'disagree',
-                f'online-B {_fmt(a)} dB vs offline-C {_fmt(b)} dB'))
-
-    aa, bb, cc = att('isolator/pdc-online-A'), att('isolator/pdc-online-B'), att('isolator/pdc-online-C')
-    b_up, c_up = bb > aa + MARGIN_DB, cc > aa + MARGIN_DB
-    if b_up and c_up:
-        verdict = 'agree'
-    elif b_up or c_up:
-        verdict = 'disagree (in part)'
-    elif max(abs(bb - aa), abs(cc - aa)) <= MARGIN_DB:
-        verdict = f'disagree: no difference beyond {MARGIN_DB:g} dB'
-    else:
-        verdict = 'disagree'
-    out.append(('3. Dithering schemes B and C improve on scheme A.', verdict,
-                f'A {_fmt(aa, 2)} dB, B {_fmt(bb, 2)} dB, C {_fmt(cc, 2)} dB'))
-
-    pdcs = sorted((i for i in rows if i.startswith('isolator/pdc')), key=att, reverse=True)
-    if not pdcs:
-        out.append(('4. On the isolator, the PDC of Fig. 4 (online FxLMS, scheme B) is the best PDC.',
-                    'not run', 'no PDC runs'))
-        return out
-    best = pdcs[0]
-    runner = pdcs[1] if len(pdcs) > 1 else None
-    if best != 'isolator/pdc-online-B':
-        verdict = 'disagree'
-    elif runner is not None and att(best) - att(runner) <= MARGIN_DB:
-        verdict = f'a tie: best, but within {MARGIN_DB:g} dB of {runner.split("/")[1]}'
-    else:
-        verdict = 'agree'
-    evidence = ', '.join(f'{i.split("/")[1]} {_fmt(att(i), 2)} dB' for i in pdcs)
+                _combine([c['verdict'] for c in sel]), '; '.join(map(_cmp_text, sel)) or 'no runs'))
+    sel = find(iso + 'B', iso + 'A') + find(iso + 'C', iso + 'A')
+    out.append(('3. Dithering schemes B and C improve on scheme A.',
+                _combine([c['verdict'] for c in sel]), '; '.join(map(_cmp_text, sel)) or 'no runs'))
+    sel = find(iso + 'B', iso + 'A') + find(iso + 'B', iso + 'C') + find(iso + 'B', 'isolator/pdc-offline-C')
     out.append(('4. On the isolator, the PDC of Fig. 4 (online FxLMS, scheme B) is the best PDC.',
-                verdict, evidence))
+                _combine([c['verdict'] for c in sel]), '; '.join(map(_cmp_text, sel)) or 'no runs'))
     return out
+
+
+def conclusions_markdown(doc: dict) -> str:
+    """The verdict list of the report and the README, with the rule that produced it."""
+    rule = doc.get('verdict_rule', VERDICT_RULE)
+    command = doc.get('command', 'anc study')
+    lines = [f'Verdicts from {rule}; produced by '
+             f'`{command}`:', '']
+    for text, verdict, evidence in conclusions(doc):
+        lines.append(f'- {text} — **{verdict}**: {evidence}.')
+    return '\n'.join(lines)
 
 
 def _parameters_section() -> str:
@@ -486,23 +824,32 @@ def _report(doc: dict, figs: dict, out: Path) -> str:
     parts = ['# anc_suite study: STR vs PDC (J. Shaw), reproduced through the node graph\n',
              f'Created {doc["created"]} by `{doc["command"]}` in {doc["elapsed_s"]} s '
              f'({"quick, shortened runs" if doc["quick"] else "full-length runs"}; {doc["seeds"]} seed(s)). '
-             'Every run went through the ROS 2 node graph (plant, controller, dither, recorder in one '
-             'process, lockstep) and every number below was computed from its bag.\n',
+             'Seed 1 of every run went through the ROS 2 node graph (plant, controller, dither, '
+             'recorder in one process, lockstep); its numbers and the figures were computed from its '
+             'bag. The other seeds ran in-process (`anc_control.simulate`, sample for sample '
+             'identical to the graph) as independent jobs.\n',
              '## Results\n', results_table(doc), '',
-             'dB = 20·log10(RMS y uncontrolled / RMS y controlled) over the final 10 % of the run '
-             '(uncontrolled run with the same seeds). floor dB = the best attenuation the sensor noise '
-             '(and for the PDC the dither\'s own response at the output) allows. Convergence = time '
-             'after which the running attenuation stays within 3 dB of its final value. '
-             'Peak-to-peak over the first and last disturbance period.\n']
+             'our dB = mean over the seeds that did not diverge of 20·log10(RMS y uncontrolled / RMS y '
+             'controlled) over the final 10 % of the run (uncontrolled run with the same seeds), with its '
+             '95 % Student-t interval. seed 1 dB = the node-graph run, the one in the bag. floor dB '
+             '(seed 1) = the attenuation a run with no disturbance and u = the dither alone (0 for the '
+             'STR) leaves. Convergence = '
+             'time after which the running attenuation stays within 3 dB of its final value. '
+             'Peak-to-peak over the first and last disturbance period.\n',
+             f'- Seeds: {doc.get("seed_rule", "")}.',
+             f'- Diverged: {doc.get("diverged_rule", DIVERGED_RULE)}.',
+             f'- Converged: {doc.get("converged_rule", CONVERGED_RULE)}.', '']
     notes = [r for r in doc['runs'] if r.get('paper_note')]
     if notes:
         parts.append('## The duct figures of the paper\n')
         for r in notes:
-            parts.append(f'- `{r["id"]}`: {r["paper_note"]}; we measured {_fmt(r["attenuation_db"])} dB.')
+            parts.append(f'- `{r["id"]}`: {r["paper_note"]}; we measured {_mean_cell(r)} dB.')
         parts.append('')
+    parts.append('## Paired comparisons\n')
+    parts.append(comparisons_table(doc))
+    parts.append('')
     parts.append('## The paper\'s conclusions against our numbers\n')
-    for text, verdict, evidence in conclusions(doc):
-        parts.append(f'- {text} — **{verdict}**: {evidence}.')
+    parts.append(conclusions_markdown(doc))
     parts.append('')
     parts.append('## Figures\n')
     for key, paths in figs.items():
@@ -519,18 +866,35 @@ def _report(doc: dict, figs: dict, out: Path) -> str:
 
 README_BEGIN = '<!-- study-table:begin -->'
 README_END = '<!-- study-table:end -->'
+README_CONCLUSIONS_BEGIN = '<!-- study-conclusions:begin -->'
+README_CONCLUSIONS_END = '<!-- study-conclusions:end -->'
+
+
+def _replace_block(text: str, begin: str, end: str, body: str) -> str:
+    head, rest = text.split(begin, 1)
+    _old, tail = rest.split(end, 1)
+    return f'{head}{begin}\n{body}\n{end}{tail}'
 
 
 def update_readme(readme: Path, doc: dict) -> None:
-    """Replace the results table between the study markers of ``readme``."""
+    """Replace the results between the study markers of ``readme`` (and the verdicts between the
+    conclusions markers, where the README has them)."""
     text = readme.read_text(encoding='utf-8')
     if README_BEGIN not in text or README_END not in text:
         raise ValueError(f'{readme}: no {README_BEGIN} … {README_END} markers')
-    head, rest = text.split(README_BEGIN, 1)
-    _old, tail = rest.split(README_END, 1)
-    block = (f'{README_BEGIN}\nProduced by `{doc["command"]}` on {doc["created"]} '
-             f'({doc["elapsed_s"]} s on this 2-core machine):\n\n{results_table(doc)}\n{README_END}')
-    readme.write_text(head + block + tail, encoding='utf-8')
+    body = (f'Produced by `{doc["command"]}` on {doc["created"]} '
+            f'({doc["elapsed_s"]} s on this 2-core machine):\n\n{results_table(doc)}\n\n'
+            f'our dB = mean over the seeds that did not diverge, with its 95 % Student-t interval; '
+            f'seed 1 dB = the node-graph run in the bag. Seeds: {doc.get("seed_rule", "")}. '
+            f'Diverged: {doc.get("diverged_rule", DIVERGED_RULE)}. Converged: '
+            f'{doc.get("converged_rule", CONVERGED_RULE)}.')
+    if doc.get('comparisons'):
+        body += '\n\nPaired comparisons (the same seeds):\n\n' + comparisons_table(doc)
+    text = _replace_block(text, README_BEGIN, README_END, body)
+    if README_CONCLUSIONS_BEGIN in text and README_CONCLUSIONS_END in text:
+        text = _replace_block(text, README_CONCLUSIONS_BEGIN, README_CONCLUSIONS_END,
+                              conclusions_markdown(doc))
+    readme.write_text(text, encoding='utf-8')
 
 
 # ----------------------------------------------------------------------------------------------
@@ -542,7 +906,13 @@ def register(sub) -> None:
     p.add_argument('--quick', action='store_true', help='shortened runs (every run id kept), for CI')
     p.add_argument('--out', default='results', help='output directory (default: results)')
     p.add_argument('--json', default=None, help='also write study.json to this file')
-    p.add_argument('--seeds', type=int, default=1, help='seeds per run (mean and spread reported)')
+    p.add_argument('--seeds', type=int, default=DEFAULT_SEEDS,
+                   help=f'seeds per run (default {DEFAULT_SEEDS}; seed 1 through the node graph, the '
+                        'others in-process; mean and 95 %% interval reported)')
+    p.add_argument('--workers', type=int, default=None,
+                   help='local processes for the in-process seeds (default: the CPUs available)')
+    p.add_argument('--scheduler', default=None, metavar='ADDRESS',
+                   help='run the in-process seeds on the Dask distributed cluster at ADDRESS')
     p.add_argument('--run', action='append', default=None, metavar='ID',
                    help='only this run id (repeatable); default all')
     p.add_argument('--update-readme', default=None, metavar='README',
@@ -560,7 +930,10 @@ def _main(args) -> int:
         if r not in known:
             raise CliError(f'unknown run id {r!r}; known: {", ".join(sorted(known))}')
     out = Path(args.out)
-    doc = run_study(out, quick=args.quick, seeds=args.seeds, runs=args.run)
+    if args.workers is not None and args.workers < 1:
+        raise CliError('--workers must be >= 1')
+    doc = run_study(out, quick=args.quick, seeds=args.seeds, runs=args.run, workers=args.workers,
+                    scheduler=args.scheduler)
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=2) + '\n', encoding='utf-8')
     if args.update_readme:

@@ -1,4 +1,5 @@
-"""`anc study --quick`: every run id through the node graph, bags, report, figures, JSON (issue 5)."""
+"""`anc study --quick`: every run id through the node graph, bags, report, figures, JSON; statistics
+over seeds, paired comparisons and the verdicts drawn from them."""
 import json
 import math
 import re
@@ -11,7 +12,9 @@ import pytest
 from anc_suite import study
 
 FIELDS = {'id', 'plant', 'controller', 'architecture', 'attenuation_db', 'paper_db', 'pp_initial',
-          'pp_final', 'convergence_s', 'floor_db', 'samples', 'bag'}
+          'pp_final', 'convergence_s', 'floor_db', 'samples', 'bag', 'seeds', 'attenuation_db_mean',
+          'attenuation_db_ci95', 'diverged', 'converged'}
+SEEDS = 3
 RUN_IDS = ['isolator/str', 'isolator/pdc-offline-C', 'isolator/pdc-online-A', 'isolator/pdc-online-B',
            'isolator/pdc-online-C', 'magnetostrictive/str', 'magnetostrictive/pdc-online-B', 'duct/str',
            'duct/pdc-online-B']
@@ -25,7 +28,8 @@ def _anc(*args, timeout=300):
 @pytest.fixture(scope='module')
 def quick_study(tmp_path_factory):
     out = tmp_path_factory.mktemp('study')
-    proc = _anc('study', '--quick', '--out', str(out), '--json', str(out / 'copy.json'))
+    proc = _anc('study', '--quick', '--seeds', str(SEEDS), '--out', str(out),
+                '--json', str(out / 'copy.json'))
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out, json.loads((out / 'study.json').read_text()), proc
 
@@ -38,6 +42,31 @@ def test_every_run_with_every_field(quick_study):
         for key in ('attenuation_db', 'pp_initial', 'pp_final', 'convergence_s', 'floor_db'):
             assert math.isfinite(run[key]), (run['id'], key)
         assert run['samples'] == study.QUICK_SAMPLES[run['plant']]
+        assert run['seeds'] == SEEDS and len(run['attenuation_db_seeds']) == SEEDS
+        assert isinstance(run['converged'], bool) and 0 <= run['diverged'] <= SEEDS
+        # seed 1 is the graph run (the bag); the mean is over the seeds that did not diverge
+        assert run['attenuation_db_seeds'][0] == round(run['attenuation_db'], 4)
+        kept = [v for i, v in enumerate(run['attenuation_db_seeds']) if i + 1 not in run['diverged_seeds']]
+        if kept:
+            assert run['attenuation_db_mean'] == pytest.approx(sum(kept) / len(kept), abs=1e-3)
+        if len(kept) >= 2:
+            lo, hi = run['attenuation_db_ci95']
+            assert lo <= run['attenuation_db_mean'] <= hi
+
+
+def test_comparisons(quick_study):
+    _out, doc, _proc = quick_study
+    pairs = [(c['a'], c['b']) for c in doc['comparisons']]
+    iso = 'isolator/pdc-online-'
+    for pair in ((iso + 'B', iso + 'A'), (iso + 'C', iso + 'A'), (iso + 'B', iso + 'C'),
+                 (iso + 'B', 'isolator/pdc-offline-C')):
+        assert pair in pairs
+    for plant in ('isolator', 'magnetostrictive', 'duct'):
+        assert any(a == f'{plant}/str' and b.startswith(f'{plant}/pdc') for a, b in pairs)
+    for c in doc['comparisons']:
+        assert {'a', 'b', 'mean_db', 'ci95', 'seeds', 'verdict'} <= set(c)
+        assert c['verdict'] in ('agree', 'disagree', 'not resolved')
+        assert c['seeds'] + c['excluded_diverged'] == SEEDS
 
 
 def test_json_copy_and_report(quick_study):
@@ -49,7 +78,8 @@ def test_json_copy_and_report(quick_study):
     verdicts = re.findall(r'^- ([1-4])\. .* — \*\*([^*]+)\*\*: ', report, flags=re.M)
     assert [n for n, _v in verdicts] == ['1', '2', '3', '4']            # the four conclusions
     assert '25.1 dB' in report                                         # the duct discrepancy
-    assert '| run | architecture | paper dB | our dB |' in proc.stdout
+    assert '| run | architecture | paper dB | our dB, mean [95 % CI] | seeds |' in proc.stdout
+    assert '## Paired comparisons' in report
 
 
 def test_figures_readable(quick_study):
@@ -95,34 +125,59 @@ def test_update_readme_replaces_only_the_table(tmp_path):
     readme.write_text(f'intro\n{study.README_BEGIN}\nold table\n{study.README_END}\noutro\n')
     doc = {'command': 'anc study', 'created': '2026-12-13 16:00 UTC', 'elapsed_s': 1.0,
            'runs': [{'id': 'isolator/str', 'architecture': 'fig1', 'paper_db': 40.0, 'attenuation_db': 39.0,
+                     'attenuation_db_mean': 39.5, 'attenuation_db_ci95': [38.7, 40.3], 'seeds': 10,
+                     'diverged': 0, 'diverged_seeds': [], 'converged': True,
                      'floor_db': 45.0, 'convergence_s': 10.0, 'pp_initial': 1.0, 'pp_final': 0.01}]}
     study.update_readme(readme, doc)
     text = readme.read_text()
     assert text.startswith('intro\n') and text.endswith('outro\n') and 'old table' not in text
-    assert '| `isolator/str` | fig1 | 40.00 | 39.0 | 45.0 |' in text
+    assert '| `isolator/str` | fig1 | 40.00 | 39.5 [38.7, 40.3] | 10 | 39.0 | 45.0 | yes |' in text
     with pytest.raises(ValueError, match='markers'):
         study.update_readme(Path(tmp_path / 'x.md'), doc) if (tmp_path / 'x.md').write_text('no') else None
 
 
 class TestConclusions:
-    """The verdicts follow the numbers, with a margin (a 0.05 dB edge is no improvement)."""
+    """The verdicts follow the paired intervals over the seeds, not single numbers."""
 
-    def _doc(self, **att):
-        ids = {'str': 'isolator/str', 'off': 'isolator/pdc-offline-C', 'A': 'isolator/pdc-online-A',
-               'B': 'isolator/pdc-online-B', 'C': 'isolator/pdc-online-C'}
-        return {'runs': [{'id': ids[k], 'attenuation_db': v, 'convergence_s': 10.0 if k == 'str' else 50.0}
-                         for k, v in att.items()]}
+    IDS = {'str': 'isolator/str', 'off': 'isolator/pdc-offline-C', 'A': 'isolator/pdc-online-A',
+           'B': 'isolator/pdc-online-B', 'C': 'isolator/pdc-online-C'}
+    PAPER = {'str': 40.0, 'off': 4.07, 'A': 12.58, 'B': 22.16, 'C': 18.56}
+
+    def _doc(self, jitter=0.3, diverged=None, **att):
+        rng = __import__('numpy').random.default_rng(5)
+        noise = rng.normal(0.0, 1.0, 10)                 # common to all rows: the seeds' realisation
+        runs = []
+        for k, v in att.items():
+            seeds = [round(float(v + n + jitter * e), 4)
+                     for n, e in zip(noise, rng.normal(0.0, 1.0, 10), strict=True)]
+            bad = (diverged or {}).get(k, [])
+            runs.append({'id': self.IDS[k], 'plant': 'isolator', 'paper_db': self.PAPER[k],
+                         'attenuation_db': seeds[0], 'attenuation_db_seeds': seeds,
+                         'attenuation_db_mean': sum(seeds) / 10, 'diverged_seeds': bad,
+                         'convergence_s_mean': 10.0 if k == 'str' else 50.0})
+        doc = {'runs': runs}
+        doc['comparisons'] = study.comparisons(runs)
+        return doc
 
     def test_paper_ordering_agrees(self):
         verdicts = [v for _c, v, _e in study.conclusions(self._doc(str=40, off=4, A=12, B=22, C=18))]
         assert verdicts == ['agree'] * 4
 
-    def test_differences_within_the_margin_are_not_improvements(self):
-        verdicts = [v for _c, v, _e in study.conclusions(self._doc(str=40, off=5.8, A=11.0, B=11.2, C=11.05))]
+    def test_differences_inside_the_noise_are_not_resolved_or_no_difference(self):
+        doc = self._doc(jitter=0.05, str=40, off=5.8, A=11.0, B=11.02, C=11.01)
+        by = {(c['a'], c['b']): c for c in doc['comparisons']}
+        assert by[(self.IDS['B'], self.IDS['A'])]['verdict'] == 'disagree'        # inside ±0.5 dB
+        doc = self._doc(jitter=2.0, str=40, off=5.8, A=11.0, B=11.5, C=11.2)
+        by = {(c['a'], c['b']): c for c in doc['comparisons']}
+        assert by[(self.IDS['B'], self.IDS['A'])]['verdict'] == 'not resolved'
+        verdicts = [v for _c, v, _e in study.conclusions(doc)]
         assert verdicts[0] == 'agree' and verdicts[1] == 'agree'
-        assert verdicts[2].startswith('disagree: no difference')
-        assert verdicts[3].startswith('a tie')
 
     def test_pdc_beating_str_is_a_disagreement(self):
         verdicts = [v for _c, v, _e in study.conclusions(self._doc(str=5, off=4, A=3, B=22, C=8))]
-        assert verdicts[0].startswith('disagree')
+        assert verdicts[0] == 'disagree'
+
+    def test_diverged_seeds_are_left_out(self):
+        doc = self._doc(str=40, off=4, A=12, B=22, C=18, diverged={'B': [2, 5]})
+        c = next(c for c in doc['comparisons'] if c['a'] == self.IDS['B'] and c['b'] == self.IDS['A'])
+        assert c['seeds'] == 8 and c['excluded_diverged'] == 2

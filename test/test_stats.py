@@ -1,0 +1,118 @@
+"""Study statistics: t intervals and paired differences against scipy.stats, the verdict rule,
+divergence and flattening labels, and the seed jobs."""
+import math
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from anc_control.metrics import flat_trend_db, has_flattened, is_diverged
+from anc_control.stats import mean_ci, paired_difference, verdict
+
+
+class TestIntervals:
+    def test_mean_ci_is_scipys_t_interval(self):
+        rng = np.random.default_rng(3)
+        for n in (2, 3, 10, 31):
+            x = rng.normal(5.0, 2.0, n)
+            mean, (lo, hi) = mean_ci(x)
+            ref_lo, ref_hi = sps.t.interval(0.95, n - 1, loc=x.mean(), scale=sps.sem(x))
+            assert mean == pytest.approx(x.mean(), abs=1e-12)
+            assert lo == pytest.approx(ref_lo, abs=1e-12) and hi == pytest.approx(ref_hi, abs=1e-12)
+
+    def test_paired_difference_is_scipys_paired_t(self):
+        rng = np.random.default_rng(4)
+        a = rng.normal(20.0, 1.5, 10)
+        b = a - rng.normal(0.7, 0.4, 10)
+        d = paired_difference(a, b)
+        ci = sps.ttest_rel(a, b).confidence_interval(0.95)
+        assert d['mean_db'] == pytest.approx(float(np.mean(a - b)), abs=1e-12)
+        assert d['ci95'][0] == pytest.approx(ci.low, abs=1e-12)
+        assert d['ci95'][1] == pytest.approx(ci.high, abs=1e-12)
+        assert d['seeds'] == 10 and d['excluded'] == 0
+
+    def test_diverged_seeds_are_left_out_of_the_pairs(self):
+        a = np.array([10.0, 11.0, math.nan, 12.0, 10.5])
+        b = np.array([9.0, 9.5, 9.0, math.nan, 9.8])
+        d = paired_difference(a, b)
+        keep = [0, 1, 4]
+        ci = sps.ttest_rel(a[keep], b[keep]).confidence_interval(0.95)
+        assert d['seeds'] == 3 and d['excluded'] == 2
+        assert d['ci95'] == pytest.approx([ci.low, ci.high], abs=1e-12)
+
+    def test_one_value_has_no_interval_and_nan_is_refused(self):
+        mean, ci = mean_ci([3.0])
+        assert mean == 3.0 and all(math.isnan(v) for v in ci)
+        with pytest.raises(ValueError, match='non-finite'):
+            mean_ci([1.0, math.nan])
+
+
+class TestVerdict:
+    def test_rule(self):
+        assert verdict([0.2, 1.5]) == 'agree'
+        assert verdict([-2.0, -0.1]) == 'disagree'
+        assert verdict([-0.3, 0.4]) == 'disagree'           # inside ±0.5 dB: no difference
+        assert verdict([-0.3, 0.6]) == 'not resolved'
+        assert verdict([-3.0, 4.0]) == 'not resolved'
+        assert verdict([math.nan, math.nan]) == 'not resolved'
+        assert verdict([-1.5, -0.2], expected_sign=-1) == 'agree'
+
+
+class TestLabels:
+    def test_output_above_uncontrolled_is_diverged(self):
+        rng = np.random.default_rng(0)
+        ref = np.sin(0.1 * np.arange(2000))
+        assert not is_diverged(ref, 0.1 * ref + 0.01 * rng.standard_normal(2000))
+        assert is_diverged(ref, 1.5 * ref)
+        bad = 0.1 * ref
+        bad[10] = math.nan
+        assert is_diverged(ref, bad)
+        assert is_diverged(ref, 0.1 * ref, u=np.r_[np.zeros(5), math.inf])
+
+    def test_flattening(self):
+        n = 10000
+        centres = np.arange(50, n, 100.0)
+        assert has_flattened(centres, 20.0 + 0.2 * np.sin(centres), n)
+        rising = 5.0 + 4.0 * centres / n                       # +2 dB over the second half
+        assert not has_flattened(centres, rising, n)
+        assert flat_trend_db(centres, rising, n) == pytest.approx(2.0, rel=1e-6)
+        assert has_flattened(centres, 5.0 + 1.6 * centres / n, n)   # +0.8 dB: flat enough
+        assert not has_flattened(centres, 30.0 - 10.0 * centres / n, n)
+        assert not has_flattened(centres[:2], np.zeros(2), n)
+
+    def test_a_diverging_pdc_run_is_labelled_diverged(self):
+        """The paper-literal equation-error regressor on the isolator runs away (u on its limits,
+        y above the uncontrolled level): the seed job labels it, and the study row shows
+        'diverged 1/1' instead of a dB figure and leaves it out of the mean and the pairs."""
+        from anc_suite import study
+
+        over = {'pdc': {'regressor': 'equation_error'}, 'plant': {'actuation_topic': 'pdc/u'}}
+        good = {'plant': {'actuation_topic': 'pdc/u'}}
+        job = {'plant': 'isolator', 'samples': 10000, 'seed': 0,
+               'runs': [{'key': 'literal', 'controller': 'pdc', 'overrides': over},
+                        {'key': 'default', 'controller': 'pdc', 'overrides': good}]}
+        out = {r['key']: r['metrics'] for r in study.run_seed_group(job)}
+        assert out['literal']['diverged'] and out['literal']['attenuation_db'] < 0
+        assert not out['default']['diverged'] and out['default']['attenuation_db'] > 5
+        per_seed = {}
+        for key, m in out.items():
+            per_seed[(key, 0)] = {**m, 'bag': '', 'samples_per_s': 0.0}
+        fields = study._stats_fields(per_seed, 'literal', 1)
+        assert fields['diverged'] == 1 and math.isnan(fields['attenuation_db_mean'])
+        row = {'id': 'isolator/x', 'attenuation_db': out['literal']['attenuation_db'], **fields}
+        assert study._mean_cell(row) == 'diverged 1/1'
+
+
+def test_seed_group_equals_simulate():
+    """Sharing the uncontrolled and floor runs inside a seed group changes no number."""
+    from anc_control.simulate import simulate
+    from anc_suite import study
+
+    over = study._overrides('duct', {'pdc': {'scheme': 'B'}}, 2)
+    over['plant']['actuation_topic'] = 'pdc/u'
+    job = {'plant': 'duct', 'samples': 1500, 'seed': 2, 'floors': True,
+           'runs': [{'key': 'pdc', 'controller': 'pdc', 'overrides': over}]}
+    m = study.run_seed_group(job)[0]['metrics']
+    ref = simulate({'experiment': 'duct', 'controller': 'pdc', 'samples': 1500, **over}).metrics
+    for key in ('attenuation_db', 'floor_db', 'pp_final', 'convergence_s'):
+        assert m[key] == ref[key], key
