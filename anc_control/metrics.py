@@ -7,7 +7,7 @@ import numpy as np
 
 __all__ = ['rms', 'attenuation_db', 'tail', 'peak_to_peak', 'running_attenuation_db',
            'convergence_time', 'floor_db', 'run_metrics', 'is_diverged', 'has_flattened',
-           'flat_trend_db', 'FLAT_DB', 'FLAT_SPAN']
+           'expected_floor_db', 'flat_trend_db', 'FLAT_DB', 'FLAT_SPAN']
 
 #: a run has converged when the straight line fitted to its running attenuation over the final
 #: FLAT_SPAN of the run rises or falls by at most FLAT_DB across that span. Half the run, not less:
@@ -155,3 +155,23 @@ def has_flattened(centres, db, n_samples: int, span: float = FLAT_SPAN,
     rising = still converging; falling = drifting away). False with fewer than 3 windows."""
     trend = flat_trend_db(centres, db, n_samples, span)
     return bool(math.isfinite(trend) and abs(trend) <= tolerance_db)
+
+
+def expected_floor_db(y_uncontrolled, impulse_response, dither_variance: float, noise_std: float,
+                      fraction: float = 0.1) -> float:
+    """The analytic expected floor: the attenuation left when the output holds only the sensor
+    noise and the dither's own response through the plant.
+
+    A white dither δ of variance σ²_δ applied from k = 0 gives at y(k) the mean square
+    σ²_δ·Σ_{j≤k} h(j)² (h = the plant's u→y impulse response); the white sensor noise adds σ²_n.
+    Averaged over the final ``fraction`` of the run:
+    floor = 20·log10(RMS y uncontrolled / √(mean over the tail of σ²_n + σ²_δ·Σ_{j≤k} h(j)²)).
+    """
+    yu = tail(y_uncontrolled, fraction)
+    n = np.asarray(y_uncontrolled).size
+    h = np.asarray(impulse_response, dtype=np.float64)
+    cum = np.cumsum(h * h)
+    k = np.arange(n - yu.size, n)
+    energy = cum[np.minimum(k, cum.size - 1)]
+    ms = float(np.mean(noise_std ** 2 + dither_variance * energy))
+    return _db(rms(yu), math.sqrt(ms))

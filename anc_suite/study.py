@@ -207,16 +207,19 @@ def _dither_variance(cfg: dict) -> float:
     return make_dither(cfg.get('dither', {})).variance()
 
 
-def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None) -> dict:
+def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None,
+                 impulse=None) -> dict:
     """The metrics of one seed of one run, from its arrays (a bag's or :func:`simulate`'s).
 
     The metrics of :func:`anc_control.metrics.run_metrics`, plus ``diverged``
     (:func:`~anc_control.metrics.is_diverged`), ``converged`` (the running attenuation has
-    flattened, :func:`~anc_control.metrics.has_flattened`) and ``u_saturated_fraction`` (tail
-    samples with u on an actuator limit).
+    flattened, :func:`~anc_control.metrics.has_flattened`), ``floor_db_expected`` (the analytic
+    floor of the sensor noise and, for the PDC, the dither through the plant's u→y impulse
+    response) and ``u_saturated_fraction`` (tail samples with u on an actuator limit).
     """
     from anc_control.metrics import (
         FLAT_DB,
+        expected_floor_db,
         flat_trend_db,
         is_diverged,
         running_attenuation_db,
@@ -231,10 +234,20 @@ def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None) -
     m['diverged'] = bool(is_diverged(y_ref, y, u))
     m['trend_db'] = flat_trend_db(centres, db, n)
     m['converged'] = bool(math.isfinite(m['trend_db']) and abs(m['trend_db']) <= FLAT_DB)
+    h = impulse if impulse is not None else _impulse(plant, n)
+    var = _dither_variance(cfg) if controller == 'pdc' else 0.0
+    m['floor_db_expected'] = expected_floor_db(y_ref, h, var, float(plant.params['noise_std']))
+    # the magnetostrictive stack's input goes through a hysteresis operator: its floor is the
+    # linearised one (unit major-loop gain), which overstates a small dither's response
+    m['floor_expected_linearised'] = bool(plant.params.get('hysteresis', False))
     ut = tail(u)
     lim = min(abs(float(plant.params['u_min'])), abs(float(plant.params['u_max'])))
     m['u_saturated_fraction'] = float(np.mean(np.abs(ut) >= lim * (1 - 1e-12))) if ut.size else 0.0
     return m
+
+
+def _impulse(plant, n: int) -> np.ndarray:
+    return plant.impulse_response(n) if hasattr(plant, 'impulse_response') else np.zeros(n)
 
 
 def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, ref_bag: Path) -> tuple[dict, dict]:
@@ -266,9 +279,10 @@ def run_seed_group(job: dict) -> list[dict]:
 
     ``job`` = ``{'plant', 'samples', 'seed', 'runs': [{'key', 'controller', 'overrides'}]}``
     and optionally ``'floors': True`` (also run the sampled floor runs; the study reports the
-    sampled floor of seed 1 only, so by default they are skipped and ``floor_db`` is NaN). The
-    runs of a group share the plant's seeds, so their uncontrolled reference (and the PDC
-    runs' floor run, whose dither is the same sequence) is computed once. Returns one
+    sampled floor of seed 1 only, and the analytic expected floor of every seed, so by default
+    they are skipped and ``floor_db`` is NaN). The runs of a group share the plant's seeds, so
+    their uncontrolled reference (and the PDC runs' floor run, whose dither is the same
+    sequence) is computed once. Returns one
     ``{'key', 'seed', 'metrics'}`` per run. A pure function of ``job``: the local process pool and a
     Dask cluster give the same numbers.
     """
@@ -284,15 +298,15 @@ def run_seed_group(job: dict) -> list[dict]:
         if pkey not in refs:
             refs[pkey] = _open_loop(cfg, None)
             plant = _plant_of(cfg)
-            plants[pkey] = plant
+            plants[pkey] = (plant, _impulse(plant, n))
         res = simulate(cfg, with_reference=False)
         dith = res.dither if run['controller'] == 'pdc' else None
         fkey = (pkey, None if dith is None else hashlib.sha1(dith.tobytes()).hexdigest())
         if job.get('floors') and fkey not in floors:
             floors[fkey] = floor_response(cfg, dith)
-        plant = plants[pkey]
+        plant, h = plants[pkey]
         m = seed_metrics(run['controller'], cfg, refs[pkey], res.y, res.u, floors.get(fkey),
-                         plant=plant)
+                         plant=plant, impulse=h)
         out.append({'key': run['key'], 'seed': job['seed'], 'metrics': m})
     return out
 
@@ -503,11 +517,15 @@ def _stats_fields(per_seed: dict, key: str, seeds: int) -> dict:
     finite = [a for a in att if math.isfinite(a)]
     ms = [per_seed[(key, s)] for s in range(seeds) if (key, s) in per_seed]
     mean, ci = mean_ci(finite)
+    beaten = [s + 1 for s in range(seeds) if (key, s) in per_seed
+              and not per_seed[(key, s)]['diverged']
+              and per_seed[(key, s)]['attenuation_db'] > per_seed[(key, s)]['floor_db_expected'] + 1.0]
     return {'seeds': len(ms), 'attenuation_db_mean': mean, 'attenuation_db_ci95': ci,
             'diverged': sum(1 for m in ms if m['diverged']),
             'diverged_seeds': [s + 1 for s in range(seeds)
                                if (key, s) in per_seed and per_seed[(key, s)]['diverged']],
             'converged_seeds': sum(1 for m in ms if m['converged']),
+            'beats_expected_floor_seeds': beaten,
             'attenuation_db_seeds': [round(float(m['attenuation_db']), 4) for m in ms]}
 
 
@@ -520,14 +538,17 @@ def _aggregate(specs, per_seed: dict, seeds: int) -> list:
         row = {'id': spec.id, 'plant': spec.plant, 'controller': spec.controller,
                'architecture': spec.architecture, 'paper_db': spec.paper_db}
         for key in ('attenuation_db', 'pp_initial', 'pp_final', 'convergence_s', 'floor_db',
-                    'u_saturated_fraction', 'trend_db'):
+                    'floor_db_expected', 'u_saturated_fraction', 'trend_db'):
             row[key] = float(first[key])
         row['converged'] = bool(first['converged'])
+        row['floor_expected_linearised'] = bool(first.get('floor_expected_linearised', False))
         row.update(_stats_fields(per_seed, spec.id, seeds))
         conv = [v for v, d in zip(_seed_values(per_seed, spec.id, seeds, 'convergence_s'),
                                   _seed_values(per_seed, spec.id, seeds, 'diverged'), strict=True)
                 if d is False and math.isfinite(v)]
         row['convergence_s_mean'], row['convergence_s_ci95'] = mean_ci(conv)
+        row['floor_db_expected_mean'] = float(np.mean(
+            _seed_values(per_seed, spec.id, seeds, 'floor_db_expected')))
         row['samples'] = first['samples']
         row['bag'] = first['bag']
         row['samples_per_s'] = round(float(first['samples_per_s']), 1)
@@ -695,7 +716,7 @@ def _converged_cell(r: dict) -> str:
 def results_table(doc: dict) -> str:
     """The markdown results table of a study document."""
     lines = ['| run | architecture | paper dB | our dB, mean [95 % CI] | seeds | seed 1 dB | '
-             'floor dB | converged (seed 1) | convergence (s, seed 1) | '
+             'floor dB sampled / expected | converged (seed 1) | convergence (s, seed 1) | '
              'peak-to-peak initial → final | paper p-p |',
              '|---|---|---|---|---|---|---|---|---|---|---|']
     for r in doc['runs']:
@@ -704,7 +725,11 @@ def results_table(doc: dict) -> str:
             paper += '*'
         pp_paper = (f'{r["paper_pp"][0]:.3g} → {r["paper_pp"][1]:.3g}' if r.get('paper_pp') else '—')
         seed1 = 'diverged' if 1 in r.get('diverged_seeds', []) else _fmt(r['attenuation_db'])
-        floor = _fmt(r['floor_db'])
+        floor = _fmt(r['floor_db']) + ' / ' + _fmt(r.get('floor_db_expected'))
+        if r.get('floor_expected_linearised'):
+            floor += ' (linearised)'
+        if r.get('beats_expected_floor_seeds'):
+            floor += ' (beaten!)'
         lines.append(f'| `{r["id"]}` | {r["architecture"]} | {paper} | {_mean_cell(r)} | '
                      f'{r.get("seeds", 1)} | {seed1} | {floor} | {_converged_cell(r)} | '
                      f'{_fmt(r["convergence_s"], 2)} | {_pp(r["pp_initial"])} → {_pp(r["pp_final"])} | '
@@ -831,14 +856,24 @@ def _report(doc: dict, figs: dict, out: Path) -> str:
              '## Results\n', results_table(doc), '',
              'our dB = mean over the seeds that did not diverge of 20·log10(RMS y uncontrolled / RMS y '
              'controlled) over the final 10 % of the run (uncontrolled run with the same seeds), with its '
-             '95 % Student-t interval. seed 1 dB = the node-graph run, the one in the bag. floor dB '
-             '(seed 1) = the attenuation a run with no disturbance and u = the dither alone (0 for the '
-             'STR) leaves. Convergence = '
+             '95 % Student-t interval. seed 1 dB = the node-graph run, the one in the bag. floor dB: '
+             'sampled = the attenuation a run with no disturbance and u = the dither alone (0 for the STR) '
+             'leaves; expected = its analytic expectation, the sensor-noise variance plus the dither '
+             'variance through the plant\'s u→y impulse response, over the tail window (for the '
+             'magnetostrictive stack through its linear model, unit hysteresis gain: a small dither '
+             'sees a smaller gain, so there the sampled floor lies above the expected one); "beaten!" '
+             'marks a row where a seed beats its expected floor by more than 1 dB. Convergence = '
              'time after which the running attenuation stays within 3 dB of its final value. '
              'Peak-to-peak over the first and last disturbance period.\n',
              f'- Seeds: {doc.get("seed_rule", "")}.',
              f'- Diverged: {doc.get("diverged_rule", DIVERGED_RULE)}.',
              f'- Converged: {doc.get("converged_rule", CONVERGED_RULE)}.', '']
+    beaten = [r for r in doc['runs'] if r.get('beats_expected_floor_seeds')]
+    for r in beaten:
+        parts.append(f'- `{r["id"]}` beats its expected floor by more than 1 dB on seed(s) '
+                     f'{", ".join(map(str, r["beats_expected_floor_seeds"]))}.')
+    if beaten:
+        parts.append('')
     notes = [r for r in doc['runs'] if r.get('paper_note')]
     if notes:
         parts.append('## The duct figures of the paper\n')
@@ -887,7 +922,10 @@ def update_readme(readme: Path, doc: dict) -> None:
             f'our dB = mean over the seeds that did not diverge, with its 95 % Student-t interval; '
             f'seed 1 dB = the node-graph run in the bag. Seeds: {doc.get("seed_rule", "")}. '
             f'Diverged: {doc.get("diverged_rule", DIVERGED_RULE)}. Converged: '
-            f'{doc.get("converged_rule", CONVERGED_RULE)}.')
+            f'{doc.get("converged_rule", CONVERGED_RULE)}. Expected floor: the sensor-noise variance '
+            f'plus the dither variance through the plant\'s u→y impulse response over the tail '
+            f'window (linearised where the plant has hysteresis); "beaten!" = a seed beats it by '
+            f'more than 1 dB.')
     if doc.get('comparisons'):
         body += '\n\nPaired comparisons (the same seeds):\n\n' + comparisons_table(doc)
     text = _replace_block(text, README_BEGIN, README_END, body)

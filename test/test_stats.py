@@ -1,12 +1,12 @@
 """Study statistics: t intervals and paired differences against scipy.stats, the verdict rule,
-divergence and flattening labels, and the seed jobs."""
+divergence and flattening labels, the analytic dither floor, and the seed jobs."""
 import math
 
 import numpy as np
 import pytest
 from scipy import stats as sps
 
-from anc_control.metrics import flat_trend_db, has_flattened, is_diverged
+from anc_control.metrics import expected_floor_db, flat_trend_db, has_flattened, is_diverged
 from anc_control.stats import mean_ci, paired_difference, verdict
 
 
@@ -101,6 +101,24 @@ class TestLabels:
         assert fields['diverged'] == 1 and math.isnan(fields['attenuation_db_mean'])
         row = {'id': 'isolator/x', 'attenuation_db': out['literal']['attenuation_db'], **fields}
         assert study._mean_cell(row) == 'diverged 1/1'
+
+
+def test_expected_floor_matches_a_long_sampled_floor():
+    """The analytic floor (dither variance through h, plus the sensor noise) against the sampled
+    response of the isolator to a long uniform dither."""
+    from anc_plants import make_plant
+
+    plant = make_plant('isolator')
+    n = 200_000
+    h = plant.impulse_response(4000)
+    rng = np.random.default_rng(11)
+    a, noise = 3.0, 0.05
+    dith = rng.uniform(-a, a, n)
+    y = np.convolve(dith, h)[:n] + noise * rng.standard_normal(n)
+    ref = 9.0 * np.sqrt(2) * np.sin(0.3 * np.arange(n))            # rms 9
+    sampled = 20 * math.log10(9.0 / np.sqrt(np.mean(y[n // 2:] ** 2)))
+    expected = expected_floor_db(ref, h, a * a / 3.0, noise, fraction=0.5)
+    assert expected == pytest.approx(sampled, abs=0.3)
 
 
 def test_seed_group_equals_simulate():

@@ -13,7 +13,7 @@ from anc_suite import study
 
 FIELDS = {'id', 'plant', 'controller', 'architecture', 'attenuation_db', 'paper_db', 'pp_initial',
           'pp_final', 'convergence_s', 'floor_db', 'samples', 'bag', 'seeds', 'attenuation_db_mean',
-          'attenuation_db_ci95', 'diverged', 'converged'}
+          'attenuation_db_ci95', 'diverged', 'converged', 'floor_db_expected'}
 SEEDS = 3
 RUN_IDS = ['isolator/str', 'isolator/pdc-offline-C', 'isolator/pdc-online-A', 'isolator/pdc-online-B',
            'isolator/pdc-online-C', 'magnetostrictive/str', 'magnetostrictive/pdc-online-B', 'duct/str',
@@ -126,12 +126,12 @@ def test_update_readme_replaces_only_the_table(tmp_path):
     doc = {'command': 'anc study', 'created': '2026-12-13 16:00 UTC', 'elapsed_s': 1.0,
            'runs': [{'id': 'isolator/str', 'architecture': 'fig1', 'paper_db': 40.0, 'attenuation_db': 39.0,
                      'attenuation_db_mean': 39.5, 'attenuation_db_ci95': [38.7, 40.3], 'seeds': 10,
-                     'diverged': 0, 'diverged_seeds': [], 'converged': True,
+                     'diverged': 0, 'diverged_seeds': [], 'floor_db_expected': 45.1, 'converged': True,
                      'floor_db': 45.0, 'convergence_s': 10.0, 'pp_initial': 1.0, 'pp_final': 0.01}]}
     study.update_readme(readme, doc)
     text = readme.read_text()
     assert text.startswith('intro\n') and text.endswith('outro\n') and 'old table' not in text
-    assert '| `isolator/str` | fig1 | 40.00 | 39.5 [38.7, 40.3] | 10 | 39.0 | 45.0 | yes |' in text
+    assert '| `isolator/str` | fig1 | 40.00 | 39.5 [38.7, 40.3] | 10 | 39.0 | 45.0 / 45.1 | yes |' in text
     with pytest.raises(ValueError, match='markers'):
         study.update_readme(Path(tmp_path / 'x.md'), doc) if (tmp_path / 'x.md').write_text('no') else None
 
