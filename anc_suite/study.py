@@ -392,7 +392,26 @@ class _DaskJobs:
         self.client.close()
 
 
-def _seed_jobs(specs, samples: dict, seeds: int) -> list[dict]:
+#: the STR sensitivity grid of the report: isolator sensor noise_std × u limits (±), over the
+#: first SENSITIVITY_SEEDS seeds (the STR's seed-to-seed spread is ≈ 0.5 dB; the grid's 5 new
+#: cells over 10 seeds would add ≈ 70 s of CPU to the study)
+SENSITIVITY_NOISE = (0.005, 0.05, 0.5)
+SENSITIVITY_LIMITS = (10.0, 100.0)
+SENSITIVITY_SEEDS = 5
+
+
+def _sensitivity_overrides(noise: float, limit: float) -> dict:
+    return {'plant': {'noise_std': noise, 'u_min': -limit, 'u_max': limit},
+            'str': {'u_min': -limit, 'u_max': limit}}
+
+
+def _is_base_sensitivity_cell(noise: float, limit: float) -> bool:
+    cfg = load_experiment('isolator')
+    return (float(cfg['plant']['noise_std']) == noise and float(cfg['plant']['u_max']) == limit
+            and float(cfg['str']['u_max']) == limit)
+
+
+def _seed_jobs(specs, samples: dict, seeds: int, sensitivity: bool) -> list[dict]:
     jobs = []
     for plant in dict.fromkeys(s.plant for s in specs):
         for seed in range(1, seeds):
@@ -402,18 +421,34 @@ def _seed_jobs(specs, samples: dict, seeds: int) -> list[dict]:
                 over.setdefault('plant', {})['actuation_topic'] = f'{spec.controller}/u'
                 runs.append({'key': spec.id, 'controller': spec.controller, 'overrides': over})
             jobs.append({'plant': plant, 'samples': samples[plant], 'seed': seed, 'runs': runs})
+    if sensitivity:
+        for noise in SENSITIVITY_NOISE:
+            cells = [lim for lim in SENSITIVITY_LIMITS if not _is_base_sensitivity_cell(noise, lim)]
+            if not cells:
+                continue
+            for seed in range(min(seeds, SENSITIVITY_SEEDS)):
+                runs = []
+                for lim in cells:
+                    over = _overrides('isolator', _sensitivity_overrides(noise, lim), seed)
+                    over['plant']['actuation_topic'] = 'str/u'
+                    runs.append({'key': f'sensitivity/{noise:g}/{lim:g}', 'controller': 'str',
+                                 'overrides': over})
+                jobs.append({'plant': 'isolator', 'samples': samples['isolator'], 'seed': seed,
+                             'runs': runs})
     return jobs
 
 
 def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, quiet: bool = False,
-              scheduler: str | None = None, workers: int | None = None) -> dict:
+              scheduler: str | None = None, workers: int | None = None,
+              sensitivity: bool = True) -> dict:
     """Run the study into ``out``; returns the ``study.json`` document.
 
     Seed 1 of every run goes through the node graph and is recorded to a bag (figures and the
     seed-1 fields come from the bags). Seeds 2 … ``seeds`` shift the plant's and the dither's
     seeds by 1 … seeds − 1 and run in-process (:func:`anc_control.simulate`, sample for sample
     identical to the graph) as independent jobs: on ``workers`` local processes, or on the Dask
-    cluster at ``scheduler``. They run while the graph runs.
+    cluster at ``scheduler``. They run while the graph runs. ``sensitivity`` adds the STR
+    sensitivity grid (isolator, in-process, every seed).
     """
     _quiet_nodes()
     out = Path(out)
@@ -426,7 +461,8 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, qui
     specs = [s for s in RUNS if runs is None or s.id in runs]
     samples = QUICK_SAMPLES if quick else SAMPLES
     started = time.perf_counter()
-    jobs = _seed_jobs(specs, samples, seeds)
+    sensitivity = sensitivity and any(s.id == 'isolator/str' for s in specs)
+    jobs = _seed_jobs(specs, samples, seeds, sensitivity)
     runner = _job_runner(scheduler, workers) if jobs else None
     try:
         futures = [runner.submit(job) for job in jobs]
@@ -463,6 +499,7 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, qui
     rows = _aggregate(specs, per_seed, seeds)
     doc = {'runs': rows,
            'comparisons': comparisons(rows),
+           'str_sensitivity': _sensitivity_rows(per_seed, seeds, rows) if sensitivity else [],
            'quick': quick, 'seeds': seeds,
            'seed_rule': ('seed i (1 … N) shifts the plant\'s noise/disturbance seed and the dither '
                          'seed of the configuration by i − 1; seed 1 = the configuration\'s seeds, '
@@ -558,6 +595,26 @@ def _aggregate(specs, per_seed: dict, seeds: int) -> list:
             row['paper_pp'] = list(spec.paper_pp)
         rows.append(row)
     return rows
+
+
+def _sensitivity_rows(per_seed: dict, seeds: int, rows: list) -> list:
+    out = []
+    base = next((r for r in rows if r['id'] == 'isolator/str'), None)
+    for noise in SENSITIVITY_NOISE:
+        for lim in SENSITIVITY_LIMITS:
+            key = ('isolator/str' if _is_base_sensitivity_cell(noise, lim)
+                   else f'sensitivity/{noise:g}/{lim:g}')
+            if key == 'isolator/str' and base is None:
+                continue
+            nseeds = min(seeds, SENSITIVITY_SEEDS)
+            fields = _stats_fields(per_seed, key, nseeds)
+            ms = [per_seed[(key, s)] for s in range(nseeds) if (key, s) in per_seed]
+            out.append({'plant': 'isolator', 'controller': 'str', 'noise_std': noise,
+                        'u_limit': lim, 'run': key, **fields,
+                        'floor_db_expected_mean': float(np.mean([m['floor_db_expected'] for m in ms])),
+                        'u_saturated_fraction_mean': float(np.mean([m['u_saturated_fraction']
+                                                                    for m in ms]))})
+    return out
 
 
 def _paired(rows: list, a: str, b: str, claim: str, paper_diff: float | None) -> dict | None:
@@ -749,6 +806,57 @@ def comparisons_table(doc: dict) -> str:
     return '\n'.join(lines)
 
 
+def sensitivity_table(doc: dict) -> str:
+    """The STR sensitivity grid (isolator): dB against sensor noise_std and u limits."""
+    cells = doc.get('str_sensitivity') or []
+    if not cells:
+        return ''
+    limits = sorted({c['u_limit'] for c in cells})
+    noises = sorted({c['noise_std'] for c in cells})
+    by = {(c['noise_std'], c['u_limit']): c for c in cells}
+    lines = ['| sensor noise_std | ' + ' | '.join(f'u limits ±{lim:g}' for lim in limits)
+             + ' | expected floor dB |',
+             '|---|' + '---|' * (len(limits) + 1)]
+    for ns in noises:
+        row = [f'{ns:g}']
+        floor = math.nan
+        for lim in limits:
+            c = by.get((ns, lim))
+            if c is None:
+                row.append('—')
+                continue
+            floor = c['floor_db_expected_mean']
+            row.append(f'{_mean_cell(c)} (n = {c["seeds"]}; u on a limit '
+                       f'{100 * c["u_saturated_fraction_mean"]:.0f} % of the tail)')
+        row.append(_fmt(floor))
+        lines.append('| ' + ' | '.join(row) + ' |')
+    return '\n'.join(lines)
+
+
+def _sensitivity_summary(doc: dict) -> str:
+    """One generated sentence on the grid: the gap to the noise floor, the cost of tight limits."""
+    cells = {(c['noise_std'], c['u_limit']): c for c in doc.get('str_sensitivity') or []}
+    if not cells:
+        return ''
+    wide, tight = max(c[1] for c in cells), min(c[1] for c in cells)
+    gaps, costs = [], []
+    for (ns, lim), c in cells.items():
+        if lim == wide and math.isfinite(c['attenuation_db_mean']):
+            gaps.append((ns, c['floor_db_expected_mean'] - c['attenuation_db_mean']))
+            t = cells.get((ns, tight))
+            if t is not None and math.isfinite(t['attenuation_db_mean']):
+                costs.append((ns, c['attenuation_db_mean'] - t['attenuation_db_mean']))
+    text = ''
+    if gaps:
+        text += (f'With u limits ±{wide:g} the STR stays '
+                 + ', '.join(f'{g:.1f} dB (noise_std {ns:g})' for ns, g in sorted(gaps))
+                 + ' below the floor the sensor noise sets')
+    if costs and tight != wide:
+        text += (f'; limits of ±{tight:g} cost a further '
+                 + ', '.join(f'{c:.1f} dB' for _ns, c in sorted(costs)) + ' in the same order')
+    return text + '.' if text else ''
+
+
 def _by_id(doc):
     return {r['id']: r for r in doc['runs']}
 
@@ -886,6 +994,16 @@ def _report(doc: dict, figs: dict, out: Path) -> str:
     parts.append('## The paper\'s conclusions against our numbers\n')
     parts.append(conclusions_markdown(doc))
     parts.append('')
+    sens = sensitivity_table(doc)
+    if sens:
+        parts.append('## STR sensitivity: what sets the isolator\'s 40 dB\n')
+        parts.append('The STR on the isolator against the sensor noise (`plant.noise_std`) and the u '
+                     'limits (`plant.u_min/u_max` = `str.u_min/u_max`), every other setting as '
+                     '`config/isolator.yaml`, in-process, over the first '
+                     f'{min(doc["seeds"], SENSITIVITY_SEEDS)} seeds (each cell its own uncontrolled '
+                     'run with the same noise_std). ' + _sensitivity_summary(doc) + '\n')
+        parts.append(sens)
+        parts.append('')
     parts.append('## Figures\n')
     for key, paths in figs.items():
         for p in paths:
@@ -928,6 +1046,10 @@ def update_readme(readme: Path, doc: dict) -> None:
             f'more than 1 dB.')
     if doc.get('comparisons'):
         body += '\n\nPaired comparisons (the same seeds):\n\n' + comparisons_table(doc)
+    sens = sensitivity_table(doc)
+    if sens:
+        body += ('\n\nSTR sensitivity on the isolator (sensor noise_std × u limits, every other '
+                 'setting as `config/isolator.yaml`):\n\n' + sens)
     text = _replace_block(text, README_BEGIN, README_END, body)
     if README_CONCLUSIONS_BEGIN in text and README_CONCLUSIONS_END in text:
         text = _replace_block(text, README_CONCLUSIONS_BEGIN, README_CONCLUSIONS_END,
@@ -951,6 +1073,8 @@ def register(sub) -> None:
                    help='local processes for the in-process seeds (default: the CPUs available)')
     p.add_argument('--scheduler', default=None, metavar='ADDRESS',
                    help='run the in-process seeds on the Dask distributed cluster at ADDRESS')
+    p.add_argument('--no-sensitivity', action='store_true',
+                   help='skip the STR sensitivity grid (noise_std x u limits)')
     p.add_argument('--run', action='append', default=None, metavar='ID',
                    help='only this run id (repeatable); default all')
     p.add_argument('--update-readme', default=None, metavar='README',
@@ -971,7 +1095,7 @@ def _main(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise CliError('--workers must be >= 1')
     doc = run_study(out, quick=args.quick, seeds=args.seeds, runs=args.run, workers=args.workers,
-                    scheduler=args.scheduler)
+                    scheduler=args.scheduler, sensitivity=not args.no_sensitivity)
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=2) + '\n', encoding='utf-8')
     if args.update_readme:

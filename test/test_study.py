@@ -54,7 +54,7 @@ def test_every_run_with_every_field(quick_study):
             assert lo <= run['attenuation_db_mean'] <= hi
 
 
-def test_comparisons(quick_study):
+def test_comparisons_and_sensitivity(quick_study):
     _out, doc, _proc = quick_study
     pairs = [(c['a'], c['b']) for c in doc['comparisons']]
     iso = 'isolator/pdc-online-'
@@ -67,6 +67,9 @@ def test_comparisons(quick_study):
         assert {'a', 'b', 'mean_db', 'ci95', 'seeds', 'verdict'} <= set(c)
         assert c['verdict'] in ('agree', 'disagree', 'not resolved')
         assert c['seeds'] + c['excluded_diverged'] == SEEDS
+    cells = {(c['noise_std'], c['u_limit']) for c in doc['str_sensitivity']}
+    assert cells == {(ns, lim) for ns in (0.005, 0.05, 0.5) for lim in (10.0, 100.0)}
+    assert all(c['seeds'] == min(SEEDS, study.SENSITIVITY_SEEDS) for c in doc['str_sensitivity'])
 
 
 def test_json_copy_and_report(quick_study):
@@ -79,7 +82,7 @@ def test_json_copy_and_report(quick_study):
     assert [n for n, _v in verdicts] == ['1', '2', '3', '4']            # the four conclusions
     assert '25.1 dB' in report                                         # the duct discrepancy
     assert '| run | architecture | paper dB | our dB, mean [95 % CI] | seeds |' in proc.stdout
-    assert '## Paired comparisons' in report
+    assert '## Paired comparisons' in report and '## STR sensitivity' in report
 
 
 def test_figures_readable(quick_study):
