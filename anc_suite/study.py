@@ -370,12 +370,9 @@ class _DaskJobs:
     """Seed groups on a Dask ``distributed`` cluster at ``address`` (``--scheduler``)."""
 
     def __init__(self, address):
-        try:
-            from distributed import Client
-        except ImportError as exc:                       # pragma: no cover - optional
-            raise RuntimeError('--scheduler needs the `distributed` package '
-                               '(pip install distributed)') from exc
-        self.client = Client(address)
+        from distributed import Client
+
+        self.client = Client(address, timeout=30)
         self.where = f'the Dask cluster at {address}'
 
     def submit(self, job):
@@ -1094,6 +1091,11 @@ def _main(args) -> int:
     out = Path(args.out)
     if args.workers is not None and args.workers < 1:
         raise CliError('--workers must be >= 1')
+    if args.scheduler:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise CliError('--scheduler needs the `distributed` package (requirements.txt)') from None
     doc = run_study(out, quick=args.quick, seeds=args.seeds, runs=args.run, workers=args.workers,
                     scheduler=args.scheduler, sensitivity=not args.no_sensitivity)
     if args.json:
