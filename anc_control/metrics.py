@@ -7,10 +7,13 @@ import numpy as np
 
 __all__ = ['rms', 'attenuation_db', 'tail', 'peak_to_peak', 'running_attenuation_db',
            'convergence_time', 'floor_db', 'run_metrics', 'is_diverged', 'has_flattened',
-           'expected_floor_db', 'flat_trend_db', 'FLAT_DB', 'FLAT_SPAN']
+           'expected_floor_db', 'flat_trend', 'flat_trend_db', 'FLAT_DB', 'FLAT_SPAN']
 
-#: a run has converged when the straight line fitted to its running attenuation over the final
-#: FLAT_SPAN of the run rises or falls by at most FLAT_DB across that span. Half the run, not less:
+#: a run has converged unless the straight line fitted to its running attenuation over the final
+#: FLAT_SPAN of the run rises or falls by more than FLAT_DB across that span, significantly (its 95 %
+#: interval wholly beyond ±FLAT_DB): near the dither floor the windows scatter by ±2-3 dB, and a
+#: plateau must not read as a trend (normalised FxLMS, step 0.001: flat at ≈ 20 dB from 4000 of
+#: 20000 samples, yet its fitted line over the second half of 10000 moved +5 dB). Half the run:
 #: the isolator's windows are 560 samples, and over the last 30 % of a 10000-sample PDC run (5
 #: windows) the line rose 0.9 dB while the run went on to gain 2.2 dB more by 30000 samples
 FLAT_DB = 1.0
@@ -139,22 +142,41 @@ def flat_trend_db(centres, db, n_samples: int, span: float = FLAT_SPAN) -> float
     """Change (dB) of the least-squares line through the running attenuation windows whose
     centres lie in the final ``span`` of the run, across that span (> 0: still improving);
     NaN with fewer than 3 finite windows there."""
+    return flat_trend(centres, db, n_samples, span)[0]
+
+
+def flat_trend(centres, db, n_samples: int, span: float = FLAT_SPAN,
+               confidence: float = 0.95) -> tuple[float, list[float]]:
+    """:func:`flat_trend_db` and its two-sided Student-t interval ``[lo, hi]`` (from the
+    slope's standard error, k − 2 degrees of freedom for k windows); NaNs with < 3 windows."""
     c = np.asarray(centres, dtype=np.float64)
     d = np.asarray(db, dtype=np.float64)
     sel = (c >= (1.0 - span) * n_samples) & np.isfinite(d)
-    if sel.sum() < 3:
-        return math.nan
-    slope = np.polyfit(c[sel], d[sel], 1)[0]
-    return float(slope * span * n_samples)
+    k = int(sel.sum())
+    if k < 3:
+        return math.nan, [math.nan, math.nan]
+    from scipy.stats import linregress, t
+
+    fit = linregress(c[sel], d[sel])
+    scale = span * n_samples
+    trend = float(fit.slope * scale)
+    half = float(t.ppf(0.5 + confidence / 2.0, k - 2) * fit.stderr * scale)
+    return trend, [trend - half, trend + half]
 
 
 def has_flattened(centres, db, n_samples: int, span: float = FLAT_SPAN,
                   tolerance_db: float = FLAT_DB) -> bool:
-    """Whether a running attenuation curve has flattened by the end of the run: the line of
-    :func:`flat_trend_db` changes by at most ``tolerance_db`` across the final ``span`` (still
-    rising = still converging; falling = drifting away). False with fewer than 3 windows."""
-    trend = flat_trend_db(centres, db, n_samples, span)
-    return bool(math.isfinite(trend) and abs(trend) <= tolerance_db)
+    """Whether a running attenuation curve has flattened by the end of the run.
+
+    Not flattened when the 95 % interval of the line of :func:`flat_trend` lies wholly beyond
+    ±``tolerance_db`` (a rise or fall over the final ``span`` that the window-to-window noise
+    cannot explain: still improving, or drifting away); flattened otherwise. False with fewer
+    than 3 windows.
+    """
+    trend, (lo, hi) = flat_trend(centres, db, n_samples, span)
+    if not math.isfinite(trend):
+        return False
+    return bool(not (lo > tolerance_db or hi < -tolerance_db))
 
 
 def expected_floor_db(y_uncontrolled, impulse_response, dither_variance: float, noise_std: float,

@@ -218,9 +218,9 @@ def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None,
     response) and ``u_saturated_fraction`` (tail samples with u on an actuator limit).
     """
     from anc_control.metrics import (
-        FLAT_DB,
         expected_floor_db,
-        flat_trend_db,
+        flat_trend,
+        has_flattened,
         is_diverged,
         running_attenuation_db,
         tail,
@@ -232,8 +232,8 @@ def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None,
     window = max(int(plant.period_samples) * 4, n // 100, 1)
     centres, db = running_attenuation_db(y_ref, y, window)
     m['diverged'] = bool(is_diverged(y_ref, y, u))
-    m['trend_db'] = flat_trend_db(centres, db, n)
-    m['converged'] = bool(math.isfinite(m['trend_db']) and abs(m['trend_db']) <= FLAT_DB)
+    m['trend_db'], m['trend_db_ci95'] = flat_trend(centres, db, n)
+    m['converged'] = bool(has_flattened(centres, db, n)) and not m['diverged']
     h = impulse if impulse is not None else _impulse(plant, n)
     var = _dither_variance(cfg) if controller == 'pdc' else 0.0
     m['floor_db_expected'] = expected_floor_db(y_ref, h, var, float(plant.params['noise_std']))
@@ -521,9 +521,11 @@ DIVERGED_RULE = ('a run has diverged if any y or u sample is non-finite or if it
                  'run is counted, never averaged into a dB figure (actuator saturation alone is not '
                  'divergence: the STR on its ±10 limits still attenuates)')
 
-CONVERGED_RULE = ('a run has converged if the least-squares line through its running attenuation '
-                  '(windows of >= 4 disturbance periods) over the second half of the run changes by at '
-                  'most 1 dB across that span; judged on seed 1 (converged_seeds counts every seed)')
+CONVERGED_RULE = ('a run has converged unless the least-squares line through its running attenuation '
+                  '(windows of >= 4 disturbance periods) over the second half of the run changes by more '
+                  'than 1 dB across that half, beyond the window-to-window scatter (95 % interval of the '
+                  'change wholly above +1 dB: still improving, or below -1 dB: falling); a diverged run '
+                  'has not converged; judged on seed 1 (converged_seeds counts every seed)')
 
 VERDICT_RULE = ('paired differences over the same seeds (seeds where either run diverged are left '
                 'out), 95 % Student-t interval: agree = the interval lies on the paper\'s side of 0; '
@@ -575,6 +577,7 @@ def _aggregate(specs, per_seed: dict, seeds: int) -> list:
                     'floor_db_expected', 'u_saturated_fraction', 'trend_db'):
             row[key] = float(first[key])
         row['converged'] = bool(first['converged'])
+        row['trend_db_ci95'] = list(first['trend_db_ci95'])
         row['floor_expected_linearised'] = bool(first.get('floor_expected_linearised', False))
         row.update(_stats_fields(per_seed, spec.id, seeds))
         conv = [v for v, d in zip(_seed_values(per_seed, spec.id, seeds, 'convergence_s'),
@@ -761,9 +764,13 @@ def _converged_cell(r: dict) -> str:
         return '—'
     if r['converged']:
         return 'yes'
+    if 1 in r.get('diverged_seeds', []):
+        return 'no: diverged'
     trend = r.get('trend_db')
     if trend is not None and math.isfinite(trend):
-        return f'no: {"still improving" if trend > 0 else "falling"} ({trend:+.1f} dB over the second half)'
+        ci = r.get('trend_db_ci95') or [math.nan, math.nan]
+        return (f'no: {"still improving" if trend > 0 else "falling"} ({trend:+.1f} dB'
+                f'{_ci(ci)} over the second half)')
     return 'no'
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from anc_control.metrics import expected_floor_db, flat_trend_db, has_flattened, is_diverged
+from anc_control.metrics import expected_floor_db, flat_trend, flat_trend_db, has_flattened, is_diverged
 from anc_control.stats import mean_ci, paired_difference, verdict
 
 
@@ -79,6 +79,18 @@ class TestLabels:
         assert has_flattened(centres, 5.0 + 1.6 * centres / n, n)   # +0.8 dB: flat enough
         assert not has_flattened(centres, 30.0 - 10.0 * centres / n, n)
         assert not has_flattened(centres[:2], np.zeros(2), n)
+
+    def test_a_noisy_plateau_is_flat_and_a_noisy_rise_is_not(self):
+        rng = np.random.default_rng(8)
+        n = 10000
+        centres = np.arange(280, n, 560.0)                     # the isolator's windows
+        plateau = 20.0 + rng.normal(0.0, 2.0, centres.size)
+        plateau[-1] += 2.0                                     # one high last window
+        assert has_flattened(centres, plateau, n)
+        rising = 6.0 + 4.4 * centres / n + rng.normal(0.0, 0.3, centres.size)   # +2.2 dB
+        assert not has_flattened(centres, rising, n)
+        trend, (lo, hi) = flat_trend(centres, rising, n)
+        assert lo > 1.0 and lo < trend < hi
 
     def test_a_diverging_pdc_run_is_labelled_diverged(self):
         """The paper-literal equation-error regressor on the isolator runs away (u on its limits,
