@@ -146,3 +146,21 @@ def test_seed_group_equals_simulate():
     ref = simulate({'experiment': 'duct', 'controller': 'pdc', 'samples': 1500, **over}).metrics
     for key in ('attenuation_db', 'floor_db', 'pp_final', 'convergence_s'):
         assert m[key] == ref[key], key
+
+
+def test_pdc_seeds_script(tmp_path):
+    """scripts/pdc_seeds.py: schemes over seeds with a PDC setting changed, JSON out."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / 'scripts' / 'pdc_seeds.py'
+    out = tmp_path / 'p.json'
+    proc = subprocess.run([sys.executable, str(script), '--set', 'eta=3e-7', '--schemes', 'A', 'B',
+                           '--seeds', '2', '--samples', '800', '--workers', '1', '--json', str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    doc = json.loads(out.read_text())
+    assert doc['pdc'] == {'eta': 3e-7} and set(doc['schemes']) == {'A', 'B'}
+    assert [(p['a'], p['b']) for p in doc['pairs']] == [('B', 'A')] and doc['pairs'][0]['seeds'] <= 2
