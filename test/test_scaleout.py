@@ -1,5 +1,9 @@
 """Scale-out of the study's seed jobs: a Dask ``distributed`` cluster gives exactly the numbers of
-the local process pool (and of a plain in-process loop)."""
+a plain in-process loop, and ``anc study --scheduler`` the study of the local process pool.
+
+The cluster and the local pools live in subprocesses: this process starts no process of its own
+(multiprocessing's resource tracker would outlive the session and trip the suite's hygiene check).
+"""
 import json
 import math
 import subprocess
@@ -9,52 +13,67 @@ import pytest
 
 from anc_suite import study
 
-distributed = pytest.importorskip('distributed')
+pytest.importorskip('distributed')
 
 
 def _same(a, b) -> bool:
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
         return True
     return a == b
 
 
+CLUSTER = """
+import sys
+from distributed import LocalCluster
+with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as c:
+    print(c.scheduler_address, flush=True)
+    sys.stdin.read()
+"""
+
+
 @pytest.fixture(scope='module')
-def cluster():
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as c:
-        yield c
-
-
-def _run(runner, jobs):
+def cluster_address():
+    proc = subprocess.Popen([sys.executable, '-c', CLUSTER], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
-        futures = [runner.submit(job) for job in jobs]
-        runner.graph_done()
-        return [item for f in futures for item in runner.result(f)]
+        address = proc.stdout.readline().strip()
+        assert address.startswith('tcp://'), address
+        yield address
     finally:
-        runner.close()
+        proc.stdin.close()
+        try:
+            proc.wait(60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
 
 
-def test_seed_jobs_identical_on_dask_and_local_processes(cluster):
+def test_seed_jobs_identical_on_dask_and_in_process(cluster_address):
     specs = [s for s in study.RUNS if s.id in ('isolator/str', 'isolator/pdc-online-B', 'duct/pdc-online-B')]
     samples = {'isolator': 1500, 'duct': 1200}
     jobs = study._seed_jobs(specs, samples, 3, sensitivity=False)
     assert len(jobs) == 4                                   # 2 plants x seeds 2, 3
-    local = _run(study._LocalJobs(2), jobs)
-    dask = _run(study._DaskJobs(cluster.scheduler_address), jobs)
+    runner = study._DaskJobs(cluster_address)
+    try:
+        futures = [runner.submit(job) for job in jobs]
+        dask = [item for f in futures for item in runner.result(f)]
+    finally:
+        runner.close()
     inline = [item for job in jobs for item in study.run_seed_group(job)]
-    assert len(local) == len(dask) == len(inline) == 6
-    for a, b, c in zip(local, dask, inline, strict=True):
-        assert (a['key'], a['seed']) == (b['key'], b['seed']) == (c['key'], c['seed'])
+    assert len(dask) == len(inline) == 6
+    for a, b in zip(dask, inline, strict=True):
+        assert (a['key'], a['seed']) == (b['key'], b['seed'])
         assert a['metrics'].keys() == b['metrics'].keys()
         for k in a['metrics']:
             assert _same(a['metrics'][k], b['metrics'][k]), (a['key'], a['seed'], k)
-            assert _same(a['metrics'][k], c['metrics'][k]), (a['key'], a['seed'], k)
 
 
-def test_study_command_with_scheduler_matches_the_local_run(cluster, tmp_path):
+def test_study_command_with_scheduler_matches_the_local_run(cluster_address, tmp_path):
     """`anc study --scheduler ADDRESS` writes the same runs and comparisons as the local run."""
     docs = []
-    for extra in ([], ['--scheduler', cluster.scheduler_address]):
+    for extra in ([], ['--scheduler', cluster_address]):
         out = tmp_path / ('dask' if extra else 'local')
         proc = subprocess.run([sys.executable, '-m', 'anc_suite.cli', 'study', '--quick', '--seeds', '3',
                                '--run', 'isolator/pdc-online-A', '--run', 'isolator/pdc-online-B',
@@ -65,7 +84,8 @@ def test_study_command_with_scheduler_matches_the_local_run(cluster, tmp_path):
     local, dask = docs
     volatile = {'samples_per_s', 'bag'}
     for a, b in zip(local['runs'], dask['runs'], strict=True):
-        assert {k: v for k, v in a.items() if k not in volatile} == \
-               {k: v for k, v in b.items() if k not in volatile}
+        assert a.keys() == b.keys()
+        for k in a.keys() - volatile:
+            assert _same(a[k], b[k]), (a['id'], k)
     assert len(local['comparisons']) == 1                   # B - A
     assert local['comparisons'] == dask['comparisons']
