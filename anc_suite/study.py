@@ -990,7 +990,8 @@ def _report(doc: dict, figs: dict, out: Path) -> str:
     if notes:
         parts.append('## The duct figures of the paper\n')
         for r in notes:
-            parts.append(f'- `{r["id"]}`: {r["paper_note"]}; we measured {_mean_cell(r)} dB.')
+            parts.append(f'- `{r["id"]}`: {r["paper_note"]}; we measured (dB, mean [95 % CI]) '
+                         f'{_mean_cell(r)}.')
         parts.append('')
     parts.append('## Paired comparisons\n')
     parts.append(comparisons_table(doc))
