@@ -6,7 +6,18 @@ import math
 import numpy as np
 
 __all__ = ['rms', 'attenuation_db', 'tail', 'peak_to_peak', 'running_attenuation_db',
-           'convergence_time', 'floor_db', 'run_metrics']
+           'convergence_time', 'floor_db', 'run_metrics', 'is_diverged', 'has_flattened',
+           'expected_floor_db', 'flat_trend', 'flat_trend_db', 'FLAT_DB', 'FLAT_SPAN']
+
+#: a run has converged unless the straight line fitted to its running attenuation over the final
+#: FLAT_SPAN of the run rises or falls by more than FLAT_DB across that span, significantly (its 95 %
+#: interval wholly beyond ±FLAT_DB): near the dither floor the windows scatter by ±2-3 dB, and a
+#: plateau must not read as a trend (normalised FxLMS, step 0.001: flat at ≈ 20 dB from 4000 of
+#: 20000 samples, yet its fitted line over the second half of 10000 moved +5 dB). Half the run:
+#: the isolator's windows are 560 samples, and over the last 30 % of a 10000-sample PDC run (5
+#: windows) the line rose 0.9 dB while the run went on to gain 2.2 dB more by 30000 samples
+FLAT_DB = 1.0
+FLAT_SPAN = 0.5
 
 
 def rms(x) -> float:
@@ -108,3 +119,81 @@ def run_metrics(y_uncontrolled, y_controlled, y_floor, dt: float, period_samples
         'floor_db': floor_db(y_uncontrolled, y_floor, fraction) if y_floor is not None else math.nan,
         'samples': int(y_controlled.size),
     }
+
+
+def is_diverged(y_uncontrolled, y_controlled, u=None, fraction: float = 0.1) -> bool:
+    """True if the run diverged: any non-finite y (or u), or the controlled output's RMS over
+    the final ``fraction`` at or above the uncontrolled one's (control made the output worse).
+
+    Actuator saturation alone is not divergence: the STR on the isolator with u limits of ±10 sits
+    on its limits most of the time and still attenuates by ≈ 35 dB; a loop that has run away
+    shows as an output above the uncontrolled level (e.g. the PDC's equation-error regressor on
+    the isolator: u on its ±100 limits, y RMS ≈ 90 against 9 uncontrolled).
+    """
+    yc = np.asarray(y_controlled, dtype=np.float64)
+    if not np.isfinite(yc).all():
+        return True
+    if u is not None and not np.isfinite(np.asarray(u, dtype=np.float64)).all():
+        return True
+    return not attenuation_db(y_uncontrolled, yc, fraction) > 0.0
+
+
+def flat_trend_db(centres, db, n_samples: int, span: float = FLAT_SPAN) -> float:
+    """Change (dB) of the least-squares line through the running attenuation windows whose
+    centres lie in the final ``span`` of the run, across that span (> 0: still improving);
+    NaN with fewer than 3 finite windows there."""
+    return flat_trend(centres, db, n_samples, span)[0]
+
+
+def flat_trend(centres, db, n_samples: int, span: float = FLAT_SPAN,
+               confidence: float = 0.95) -> tuple[float, list[float]]:
+    """:func:`flat_trend_db` and its two-sided Student-t interval ``[lo, hi]`` (from the
+    slope's standard error, k − 2 degrees of freedom for k windows); NaNs with < 3 windows."""
+    c = np.asarray(centres, dtype=np.float64)
+    d = np.asarray(db, dtype=np.float64)
+    sel = (c >= (1.0 - span) * n_samples) & np.isfinite(d)
+    k = int(sel.sum())
+    if k < 3:
+        return math.nan, [math.nan, math.nan]
+    from scipy.stats import linregress, t
+
+    fit = linregress(c[sel], d[sel])
+    scale = span * n_samples
+    trend = float(fit.slope * scale)
+    half = float(t.ppf(0.5 + confidence / 2.0, k - 2) * fit.stderr * scale)
+    return trend, [trend - half, trend + half]
+
+
+def has_flattened(centres, db, n_samples: int, span: float = FLAT_SPAN,
+                  tolerance_db: float = FLAT_DB) -> bool:
+    """Whether a running attenuation curve has flattened by the end of the run.
+
+    Not flattened when the 95 % interval of the line of :func:`flat_trend` lies wholly beyond
+    ±``tolerance_db`` (a rise or fall over the final ``span`` that the window-to-window noise
+    cannot explain: still improving, or drifting away); flattened otherwise. False with fewer
+    than 3 windows.
+    """
+    trend, (lo, hi) = flat_trend(centres, db, n_samples, span)
+    if not math.isfinite(trend):
+        return False
+    return bool(not (lo > tolerance_db or hi < -tolerance_db))
+
+
+def expected_floor_db(y_uncontrolled, impulse_response, dither_variance: float, noise_std: float,
+                      fraction: float = 0.1) -> float:
+    """The analytic expected floor: the attenuation left when the output holds only the sensor
+    noise and the dither's own response through the plant.
+
+    A white dither δ of variance σ²_δ applied from k = 0 gives at y(k) the mean square
+    σ²_δ·Σ_{j≤k} h(j)² (h = the plant's u→y impulse response); the white sensor noise adds σ²_n.
+    Averaged over the final ``fraction`` of the run:
+    floor = 20·log10(RMS y uncontrolled / √(mean over the tail of σ²_n + σ²_δ·Σ_{j≤k} h(j)²)).
+    """
+    yu = tail(y_uncontrolled, fraction)
+    n = np.asarray(y_uncontrolled).size
+    h = np.asarray(impulse_response, dtype=np.float64)
+    cum = np.cumsum(h * h)
+    k = np.arange(n - yu.size, n)
+    energy = cum[np.minimum(k, cum.size - 1)]
+    ms = float(np.mean(noise_std ** 2 + dither_variance * energy))
+    return _db(rms(yu), math.sqrt(ms))
