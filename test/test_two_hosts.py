@@ -160,6 +160,20 @@ def test_lockstep_across_two_hosts_equals_simulate(run, tmp_path):
     assert np.max(np.abs(u - ref.u[iu])) == 0.0
 
 
+def test_static_peers_alone_join_the_hosts(run):
+    """LOCALHOST with ROS_STATIC_PEERS: no multicast at all (rmw_fastrtps turns it off under
+    LOCALHOST), the hosts find each other only through the peer each names."""
+    n = 1000
+    env = dict(run.env, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    run.env = dict(env, ROS_STATIC_PEERS=run.hosts.addresses['a'])
+    str_p = run.start('b', 'str_controller')
+    run.env = dict(env, ROS_STATIC_PEERS=run.hosts.addresses['b'])
+    plant = run.start('a', 'plant_simulator', f'max_samples:={n}', 'start_delay_s:=30.0')
+    assert plant.wait(120) == 0, run.output(plant)[-2000:]
+    assert f'plant: {n} samples, 0 timeouts' in run.output(plant), run.output(plant)[-2000:]
+    assert run.stop(str_p) == 0
+
+
 def test_remote_controller_sigkill_plant_safe_then_reengaged(run):
     plant = run.start('a', 'plant_simulator', 'max_samples:=0', 'actuation_timeout_s:=0.3',
                       'start_delay_s:=30.0')
