@@ -30,6 +30,18 @@
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
         <builtin>
+          <discovery_config>
+            <!-- Announce this participant every 0.5 s (Fast DDS default: 3 s). A participant
+                 that starts sends its first announcement before it receives anything, so the
+                 immediate reply of a peer that discovers it is lost, and it learns of that peer
+                 only at the peer's next announcement (Fast DDS 3.2, RTPSParticipantImpl::enable).
+                 With the default, a new rclpy process (anc param, ros2 param, a user's script)
+                 waited about 3 s for these nodes in some starts; now at most about 0.5 s. -->
+            <leaseAnnouncement>
+              <sec>0</sec>
+              <nanosec>500000000</nanosec>
+            </leaseAnnouncement>
+          </discovery_config>
           <metatrafficUnicastLocatorList>
             <locator>
               <udpv4/>

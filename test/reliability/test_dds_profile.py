@@ -126,3 +126,21 @@ def test_profiles_set_a_50_ms_writer_heartbeat(name):
     hb = writers[0].find('f:times/f:heartbeat_period', ns)
     seconds = int(hb.find('f:sec', ns).text) + int(hb.find('f:nanosec', ns).text) * 1e-9
     assert seconds == pytest.approx(0.05)
+
+
+@pytest.mark.parametrize('name', ['fastdds_localhost.xml', 'fastdds_profile.xml',
+                                  'fastdds_udp_receive.xml'])
+def test_profiles_announce_the_participant_every_half_second(name):
+    """A new participant loses the immediate reply of a peer that discovers it (it announces
+    itself before it receives) and waits for that peer's next announcement: these processes
+    announce every 0.5 s instead of Fast DDS's 3 s. A misplaced element would be dropped
+    silently by Fast DDS, so the parsed value is checked."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(dds.profile_path().parent / name).getroot()
+    ns = {'f': 'http://www.eprosima.com'}
+    (part,) = [p for p in root.iterfind('f:profiles/f:participant', ns)
+               if p.get('is_default_profile') == 'true']
+    lease = part.find('f:rtps/f:builtin/f:discovery_config/f:leaseAnnouncement', ns)
+    seconds = int(lease.find('f:sec', ns).text) + int(lease.find('f:nanosec', ns).text) * 1e-9
+    assert seconds == pytest.approx(0.5)
