@@ -62,10 +62,16 @@ def _realtime(rate_hz: int) -> Callable[[BenchSettings], list[dict]]:
     return run
 
 
+def _discovery(s: BenchSettings) -> list[dict]:
+    from anc_suite.bench_ros import run_discovery
+    return [run_discovery(s.discovery_starts)]
+
+
 GROUPS += [
     (('rclpy-pingpong', 'graph-isolator-str'), _pingpong_and_graph),
     (('realtime-2khz',), _realtime(2000)),
     (('realtime-3khz',), _realtime(3000)),
+    (('discovery-parameters',), _discovery),
 ]
 
 CASE_NAMES: tuple[str, ...] = tuple(n for names, _ in GROUPS for n in names)
@@ -87,6 +93,10 @@ TARGETS = [
      ('realtime-2khz', 'late_fraction'), '<=', 0.005),
     ('realtime-3khz-measured', 'realtime-3khz late fraction measured and reported',
      ('realtime-3khz', 'late_fraction'), 'measured', None),
+    ('discovery-median', 'discovery-parameters: a default participant gets and sets a parameter '
+     'within 2 s of an executable\'s start (median)', ('discovery-parameters', 'median_s'), '<=', 2.0),
+    ('discovery-max', 'discovery-parameters: ... within 5 s (max)',
+     ('discovery-parameters', 'max_s'), '<=', 5.0),
 ]
 
 
@@ -146,7 +156,8 @@ def _fmt(case: dict) -> str:
     for key, fmt in (('samples_per_s', '{:,.0f} samples/s'),
                      ('samples_per_s_whole_run', '{:,.0f} samples/s incl. warm-up'),
                      ('round_trips_per_s', '{:,.0f} round trips/s'),
-                     ('late_fraction', 'late {:.3%}'), ('realtime_factor', 'RT factor {:.0f}')):
+                     ('late_fraction', 'late {:.3%}'), ('realtime_factor', 'RT factor {:.0f}'),
+                     ('median_s', 'median {:.2f} s'), ('max_s', 'max {:.2f} s')):
         if case.get(key) is not None:
             parts.append(fmt.format(case[key]))
     return f'{name:24s} ' + ', '.join(parts)

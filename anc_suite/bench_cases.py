@@ -29,13 +29,14 @@ class BenchSettings:
     graph_samples: int = 20000
     pingpong_round_trips: int = 20000
     realtime_s: float = 10.0
+    discovery_starts: int = 20
     seed: int = 12345
 
     @classmethod
     def make(cls, quick: bool) -> BenchSettings:
         if quick:
             return cls(quick=True, samples=300, warmup=100, graph_samples=1000,
-                       pingpong_round_trips=2000, realtime_s=2.0)
+                       pingpong_round_trips=2000, realtime_s=2.0, discovery_starts=1)
         return cls()
 
 

@@ -386,6 +386,8 @@ class ParameterProbe:
         self.executor.add_node(self.node)
         self.client = AsyncParameterClient(self.node, f'{self.ns}/{self.node_name}')
         self.starts = 0
+        #: the executable runs on the probe's domain, whatever this process's environment says
+        self.env = dict(os.environ, ROS_DOMAIN_ID=str(context.get_domain_id()))
 
     def _wait(self, done, proc, end, what):
         while not done():
@@ -406,7 +408,8 @@ class ParameterProbe:
             args += ['-p', 'max_samples:=0', '-p', 'start_delay_s:=60.0']
         log = open(self.out_dir / f'{stem}.log', 'wb')
         t0 = time.monotonic()
-        proc = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        proc = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, env=self.env,
+                                start_new_session=True)
         try:
             end = t0 + self.timeout_s
             self._wait(self.client.services_are_ready, proc, end, 'no parameter services')
@@ -444,3 +447,28 @@ def run_parameter_discovery(context, out_dir: Path, starts: int = 10,
             probe.close()
         out[exe] = {'seconds': times, 'median_s': float(np.median(times)), 'max_s': float(max(times))}
     return out
+
+
+def run_discovery(starts: int) -> dict:
+    """``discovery-parameters``: :func:`run_parameter_discovery` from a participant with default
+    settings on a private domain; the median and max over every start of every executable, and
+    per executable."""
+    import rclpy
+
+    _ros_env()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=private_domain_id())
+    before = _shm_files()
+    try:
+        with tempfile.TemporaryDirectory(prefix='anc-bench-discovery-') as tmp:
+            per = run_parameter_discovery(ctx, Path(tmp), starts=starts)
+    finally:
+        rclpy.try_shutdown(context=ctx)
+        clean_shm(before, ignore_pids=(os.getpid(),))
+    every = [t for r in per.values() for t in r['seconds']]
+    return {'name': 'discovery-parameters', 'us_per_sample': None,
+            'starts_per_executable': starts,
+            'median_s': float(np.median(every)), 'max_s': float(max(every)),
+            'discovery_range': os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'default'),
+            'per_executable': {e: {'median_s': r['median_s'], 'max_s': r['max_s']}
+                               for e, r in per.items()}}

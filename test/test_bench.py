@@ -20,6 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from anc_control.estimators import RLS, Projection
+from anc_suite import cli_ros
 from anc_suite.bench import CASE_NAMES, TARGETS, evaluate_targets
 from anc_suite.bench_cases import NumpyNaiveRLS
 from anc_suite.bench_timing import summarize, time_interleaved
@@ -241,11 +242,13 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
             assert needs and any(_missing(m, a) for m, a in needs), \
                 f'{case["name"]} skipped although what it measures is there: {case["skipped"]}'
             continue
-        measured = [case.get(k) for k in ('us_per_sample', 'samples_per_s', 'late_fraction')]
+        measured = [case.get(k) for k in ('us_per_sample', 'samples_per_s', 'late_fraction',
+                                          'median_s')]
         assert any(v is not None for v in measured), case
         if case['us_per_sample'] is not None:
             assert math.isfinite(case['us_per_sample']) and case['us_per_sample'] > 0
-        if case['name'] not in ('graph-isolator-str', 'realtime-2khz', 'realtime-3khz'):
+        if case['name'] not in ('graph-isolator-str', 'realtime-2khz', 'realtime-3khz',
+                                'discovery-parameters'):
             # per-sample timed cases: the median of many individually timed samples
             assert case['timed_samples'] >= 100
             assert case['p10_us'] <= case['us_per_sample'] <= case['p90_us']
@@ -272,6 +275,9 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
             assert case['ticks'] == round(case['rate_hz'] * doc['settings']['realtime_s'])
             assert 0.0 <= case['late_fraction'] <= 1.0
             assert case['late_ticks'] <= case['ticks'] - case['held_ticks']
+    disc = by_name['discovery-parameters']
+    assert set(disc['per_executable']) == set(cli_ros.EXECUTABLES)
+    assert 0 < disc['median_s'] <= disc['max_s'] < 20.0
     assert [t['id'] for t in doc['targets']] == [tid for tid, *_ in TARGETS]
     for t in doc['targets']:
         assert t['met'] in (True, False, None)
