@@ -67,11 +67,17 @@ def _discovery(s: BenchSettings) -> list[dict]:
     return [run_discovery(s.discovery_starts)]
 
 
+def _first_sample(s: BenchSettings) -> list[dict]:
+    from anc_suite.bench_ros import run_first_sample
+    return [run_first_sample(max(1, s.discovery_starts // 4))]
+
+
 GROUPS += [
     (('rclpy-pingpong', 'graph-isolator-str'), _pingpong_and_graph),
     (('realtime-2khz',), _realtime(2000)),
     (('realtime-3khz',), _realtime(3000)),
     (('discovery-parameters',), _discovery),
+    (('discovery-first-sample',), _first_sample),
 ]
 
 CASE_NAMES: tuple[str, ...] = tuple(n for names, _ in GROUPS for n in names)
@@ -97,6 +103,8 @@ TARGETS = [
      'within 2 s of an executable\'s start (median)', ('discovery-parameters', 'median_s'), '<=', 2.0),
     ('discovery-max', 'discovery-parameters: ... within 5 s (max)',
      ('discovery-parameters', 'max_s'), '<=', 5.0),
+    ('first-sample-measured', 'discovery-first-sample: time to the first sample of a four-node '
+     'start measured and reported', ('discovery-first-sample', 'median_s'), 'measured', None),
 ]
 
 

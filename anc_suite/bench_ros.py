@@ -472,3 +472,57 @@ def run_discovery(starts: int) -> dict:
             'discovery_range': os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'default'),
             'per_executable': {e: {'median_s': r['median_s'], 'max_s': r['max_s']}
                                for e, r in per.items()}}
+
+
+FOUR_NODES = ('plant_simulator', 'str_controller', 'system_identifier', 'bag_recorder')
+
+
+def time_to_first_sample(context, out_dir: Path, timeout_s: float = 30.0) -> float:
+    """Start the plant, the STR, the identifier and the recorder at once (the isolator's
+    parameter file) and return the seconds until a participant with default settings has
+    received the first applied u (``plant/u``); the four are stopped (SIGINT) afterwards."""
+    from anc_control.experiment import config_dir
+    from anc_suite.testing import SampleCollector
+
+    ns = f'/first{os.getpid()}_{random.SystemRandom().randrange(16**6):06x}'
+    col = SampleCollector(context, ['plant/u'], namespace=ns).start()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(context.get_domain_id()))
+    params = str(config_dir() / 'isolator.yaml')
+    procs = []
+    try:
+        t0 = time.monotonic()
+        for exe in FOUR_NODES:
+            args = [*_executable(exe), '--ros-args', '-r', f'__ns:={ns}', '--params-file', params]
+            if exe == 'bag_recorder':
+                args += ['-p', f'output:={Path(out_dir) / ns.strip("/")}']
+            if exe == 'plant_simulator':
+                args += ['-p', 'max_samples:=0', '-p', 'start_delay_s:=60.0']
+            procs.append(subprocess.Popen(args, stdout=subprocess.DEVNULL,
+                                          stderr=subprocess.DEVNULL, env=env,
+                                          start_new_session=True))
+        if not col.spin_until(lambda: col.count('plant/u') > 0, timeout_s):
+            raise TimeoutError(f'no plant/u sample within {timeout_s:g} s of a four-node start')
+        return time.monotonic() - t0
+    finally:
+        col.close()
+        for p in procs:
+            _stop(p)
+
+
+def run_first_sample(starts: int) -> dict:
+    """``discovery-first-sample``: :func:`time_to_first_sample` ``starts`` times."""
+    import rclpy
+
+    _ros_env()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=private_domain_id())
+    before = _shm_files()
+    try:
+        with tempfile.TemporaryDirectory(prefix='anc-bench-first-') as tmp:
+            times = [time_to_first_sample(ctx, Path(tmp)) for _ in range(starts)]
+    finally:
+        rclpy.try_shutdown(context=ctx)
+        clean_shm(before, ignore_pids=(os.getpid(),))
+    return {'name': 'discovery-first-sample', 'us_per_sample': None, 'starts': starts,
+            'seconds': times, 'median_s': float(np.median(times)), 'max_s': float(max(times)),
+            'discovery_range': os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'default')}

@@ -248,7 +248,7 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
         if case['us_per_sample'] is not None:
             assert math.isfinite(case['us_per_sample']) and case['us_per_sample'] > 0
         if case['name'] not in ('graph-isolator-str', 'realtime-2khz', 'realtime-3khz',
-                                'discovery-parameters'):
+                                'discovery-parameters', 'discovery-first-sample'):
             # per-sample timed cases: the median of many individually timed samples
             assert case['timed_samples'] >= 100
             assert case['p10_us'] <= case['us_per_sample'] <= case['p90_us']
@@ -278,6 +278,8 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
     disc = by_name['discovery-parameters']
     assert set(disc['per_executable']) == set(cli_ros.EXECUTABLES)
     assert 0 < disc['median_s'] <= disc['max_s'] < 20.0
+    first = by_name['discovery-first-sample']
+    assert 0 < first['median_s'] <= first['max_s'] < 30.0 and len(first['seconds']) >= 1
     assert [t['id'] for t in doc['targets']] == [tid for tid, *_ in TARGETS]
     for t in doc['targets']:
         assert t['met'] in (True, False, None)
