@@ -37,7 +37,8 @@ def test_separate_processes_lockstep_equal_in_process(ros_context, console):
         assert col.spin_until(lambda: col.matched(['plant/y', 'plant/u']), 20.0), plant.output()
         str_p = console.start('str_controller', *_ros(console))
         ident = console.start('system_identifier', *_ros(console))
-        ok = col.spin_until(lambda: col.count('plant/u') >= n, 60.0)
+        # (both topics: the executor may have taken every u(k) while some y(k) still wait)
+        ok = col.spin_until(lambda: min(col.count('plant/u'), col.count('plant/y')) >= n, 60.0)
         assert ok, (col.count('plant/u'), plant.output()[-2000:], str_p.output()[-2000:])
         assert plant.wait(20.0) == 0            # the plant exits cleanly after max_samples
         assert str_p.poll() is None and ident.poll() is None
@@ -69,7 +70,7 @@ def test_separate_processes_pdc_with_dither_node_equal_simulate(ros_context, con
         dither = console.start('dither_generator', *_ros(console))
         assert col.spin_until(lambda: col.node.count_publishers('dither/delta') > 0, 20.0)
         pdc = console.start('pdc_controller', *_ros(console, 'input_timeout_s:=3.0'))
-        ok = col.spin_until(lambda: col.count('plant/u') >= n, 90.0)
+        ok = col.spin_until(lambda: min(col.count('plant/u'), col.count('plant/y')) >= n, 90.0)
         assert ok, (col.count('plant/u'), plant.output()[-1500:], pdc.output()[-1500:])
         assert plant.wait(20.0) == 0
         assert pdc.interrupt(10.0) == 0 and dither.interrupt(10.0) == 0
