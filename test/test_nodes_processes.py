@@ -214,7 +214,7 @@ def _recorder_under_load(console, tmp_path, n):
     resends = int(m.group(2))
     series = bagio.read_bag(tmp_path / 'bag').series
     counts = {}
-    for topic in ('plant/y', 'plant/u', 'str/u'):
+    for topic in ('plant/y', 'plant/u', 'plant/d', 'str/u'):
         s = series[f'{console.namespace}/{topic}']
         idx = np.asarray(s.indices)
         assert s.gaps == 0 and s.duplicates <= resends, (topic, s.gaps, s.first_gaps, s.duplicates)
