@@ -7,7 +7,8 @@ import numpy as np
 
 __all__ = ['rms', 'attenuation_db', 'tail', 'peak_to_peak', 'running_attenuation_db',
            'convergence_time', 'floor_db', 'run_metrics', 'is_diverged', 'has_flattened',
-           'expected_floor_db', 'flat_trend', 'flat_trend_db', 'FLAT_DB', 'FLAT_SPAN']
+           'expected_floor_db', 'flat_trend', 'flat_trend_db', 'model_error_at', 'FLAT_DB',
+           'FLAT_SPAN']
 
 #: a run has converged unless the straight line fitted to its running attenuation over the final
 #: FLAT_SPAN of the run rises or falls by more than FLAT_DB across that span, significantly (its 95 %
@@ -197,3 +198,26 @@ def expected_floor_db(y_uncontrolled, impulse_response, dither_variance: float, 
     energy = cum[np.minimum(k, cum.size - 1)]
     ms = float(np.mean(noise_std ** 2 + dither_variance * energy))
     return _db(rms(yu), math.sqrt(ms))
+
+
+def model_error_at(theta, n: int, m: int, true_response: complex, frequency: float,
+                   dt: float) -> tuple[float, float]:
+    """How an ARX model ``theta = [a_1..a_n, b_1..b_m]`` (the PDC's plant model) matches the
+    true u→y response at one frequency.
+
+    ``true_response`` is the true plant's complex response at ``frequency`` (cycles per time
+    unit; sample period ``dt``). Returns ``(gain_ratio, phase_error_deg)``: |Ĝ| / |G| and the
+    angle of Ĝ / G in degrees, in (−180, 180]; NaN for a non-finite model or a zero response.
+    """
+    from anc_control.armax import arx_polynomials
+
+    theta = np.asarray(theta, dtype=np.float64)
+    if not np.isfinite(theta).all() or not np.isfinite(true_response) or true_response == 0:
+        return math.nan, math.nan
+    b, a = arx_polynomials(theta, n, m)
+    zinv = np.exp(-2j * np.pi * float(frequency) * float(dt))
+    den = np.polyval(a[::-1], zinv)
+    if den == 0:
+        return math.nan, math.nan
+    ratio = (np.polyval(b[::-1], zinv) / den) / complex(true_response)
+    return float(abs(ratio)), float(np.degrees(np.angle(ratio)))

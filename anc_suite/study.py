@@ -246,6 +246,21 @@ def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None,
     return m
 
 
+def model_at_tone(cfg: dict, plant, theta) -> dict:
+    """The PDC's final plant model against the true plant at the disturbance frequency:
+    ``model_gain_ratio_at_tone`` (|Ĝ| / |G|) and ``model_phase_error_deg_at_tone``."""
+    from anc_control.metrics import model_error_at
+
+    pdc = cfg.get('pdc', {})
+    f = float(plant.params['disturbance_frequency_hz'])
+    if theta is None:
+        ratio, phase = math.nan, math.nan
+    else:
+        ratio, phase = model_error_at(theta, int(pdc['n']), int(pdc['m']),
+                                      complex(plant.frequency_response(f)[0]), f, plant.dt)
+    return {'model_gain_ratio_at_tone': ratio, 'model_phase_error_deg_at_tone': phase}
+
+
 def _impulse(plant, n: int) -> np.ndarray:
     return plant.impulse_response(n) if hasattr(plant, 'impulse_response') else np.zeros(n)
 
@@ -300,6 +315,10 @@ def run_seed_group(job: dict) -> list[dict]:
             plant = _plant_of(cfg)
             plants[pkey] = (plant, _impulse(plant, n))
         res = simulate(cfg, with_reference=False)
+        if job.get('model_only'):
+            out.append({'key': run['key'], 'seed': 'model',
+                        'metrics': model_at_tone(cfg, _plant_of(cfg), res.theta_final)})
+            continue
         dith = res.dither if run['controller'] == 'pdc' else None
         fkey = (pkey, None if dith is None else hashlib.sha1(dith.tobytes()).hexdigest())
         if job.get('floors') and fkey not in floors:
@@ -418,6 +437,16 @@ def _seed_jobs(specs, samples: dict, seeds: int, sensitivity: bool) -> list[dict
                 over.setdefault('plant', {})['actuation_topic'] = f'{spec.controller}/u'
                 runs.append({'key': spec.id, 'controller': spec.controller, 'overrides': over})
             jobs.append({'plant': plant, 'samples': samples[plant], 'seed': seed, 'runs': runs})
+        # seed 1's PDC models at the end of the run: simulate gives the graph's samples, and
+        # its controller's final θ (the graph's bag does not hold the PDC's model)
+        pdc_runs = []
+        for spec in (s for s in specs if s.plant == plant and s.controller == 'pdc'):
+            over = _overrides(plant, spec.overrides, 0)
+            over.setdefault('plant', {})['actuation_topic'] = 'pdc/u'
+            pdc_runs.append({'key': spec.id, 'controller': 'pdc', 'overrides': over})
+        if pdc_runs:
+            jobs.append({'plant': plant, 'samples': samples[plant], 'seed': 0, 'runs': pdc_runs,
+                         'model_only': True})
     if sensitivity:
         for noise in SENSITIVITY_NOISE:
             cells = [lim for lim in SENSITIVITY_LIMITS if not _is_base_sensitivity_cell(noise, lim)]
@@ -579,6 +608,8 @@ def _aggregate(specs, per_seed: dict, seeds: int) -> list:
         row['converged'] = bool(first['converged'])
         row['trend_db_ci95'] = list(first['trend_db_ci95'])
         row['floor_expected_linearised'] = bool(first.get('floor_expected_linearised', False))
+        if (spec.id, 'model') in per_seed:
+            row.update({k: float(v) for k, v in per_seed[(spec.id, 'model')].items()})
         row.update(_stats_fields(per_seed, spec.id, seeds))
         conv = [v for v, d in zip(_seed_values(per_seed, spec.id, seeds, 'convergence_s'),
                                   _seed_values(per_seed, spec.id, seeds, 'diverged'), strict=True)
@@ -798,6 +829,19 @@ def results_table(doc: dict) -> str:
     return '\n'.join(lines)
 
 
+def model_table(doc: dict) -> str:
+    """Markdown table of the PDC runs' model gain ratio and phase error at the tone ('' when
+    no run has them)."""
+    rows = [r for r in doc['runs'] if 'model_gain_ratio_at_tone' in r]
+    if not rows:
+        return ''
+    lines = ['| run | model gain / true gain at the tone | phase error (deg) |', '|---|---|---|']
+    for r in rows:
+        lines.append(f'| `{r["id"]}` | {_fmt(r["model_gain_ratio_at_tone"], 3)} | '
+                     f'{_fmt(r["model_phase_error_deg_at_tone"], 1)} |')
+    return '\n'.join(lines)
+
+
 def comparisons_table(doc: dict) -> str:
     """The paired comparisons of a study document as a markdown table."""
     lines = ['| claim (paper) | a − b | paper dB | ours dB, mean [95 % CI] | seeds | verdict |',
@@ -992,6 +1036,15 @@ def _report(doc: dict, figs: dict, out: Path) -> str:
         for r in notes:
             parts.append(f'- `{r["id"]}`: {r["paper_note"]}; we measured (dB, mean [95 % CI]) '
                          f'{_mean_cell(r)}.')
+        parts.append('')
+    models = model_table(doc)
+    if models:
+        parts.append('## The PDC\'s plant model at the disturbance frequency\n')
+        parts.append('Seed 1, at the end of the run: the gain of the PDC\'s identified plant model '
+                     'at the disturbance tone divided by the true plant\'s, and the phase error. The '
+                     'controller needs the model right at the tone; a model with the wrong gain or '
+                     'phase there mistunes the FxLMS and mis-estimates the disturbance.\n')
+        parts.append(models)
         parts.append('')
     parts.append('## Paired comparisons\n')
     parts.append(comparisons_table(doc))

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from anc_suite import study
@@ -52,6 +53,59 @@ def test_every_run_with_every_field(quick_study):
         if len(kept) >= 2:
             lo, hi = run['attenuation_db_ci95']
             assert lo <= run['attenuation_db_mean'] <= hi
+
+
+def test_pdc_runs_report_their_model_at_the_tone(quick_study):
+    out, doc, _proc = quick_study
+    for run in doc['runs']:
+        has = 'model_gain_ratio_at_tone' in run and 'model_phase_error_deg_at_tone' in run
+        assert has == (run['controller'] == 'pdc'), run['id']
+        if has and math.isfinite(run['model_gain_ratio_at_tone']):
+            assert run['model_gain_ratio_at_tone'] > 0
+            assert -180.0 < run['model_phase_error_deg_at_tone'] <= 180.0
+    assert "## The PDC's plant model at the disturbance frequency" in (out / 'report.md').read_text()
+
+
+class TestModelErrorAt:
+    """anc_control.metrics.model_error_at against scipy's frequency response of the same ARX
+    model."""
+
+    THETA = np.array([1.2, -0.5, 0.3, 0.2])      # a_1, a_2, b_1, b_2 (stable)
+
+    def _true(self, theta, f, dt):
+        from scipy.signal import freqz
+
+        b = np.concatenate(([0.0], theta[2:]))
+        a = np.concatenate(([1.0], -theta[:2]))
+        _, h = freqz(b, a, worN=[2 * np.pi * f * dt])
+        return complex(h[0])
+
+    def test_the_true_model_has_no_error(self):
+        from anc_control.metrics import model_error_at
+
+        g = self._true(self.THETA, 0.07, 1.0)
+        ratio, phase = model_error_at(self.THETA, 2, 2, g, 0.07, 1.0)
+        assert ratio == pytest.approx(1.0, abs=1e-12) and phase == pytest.approx(0.0, abs=1e-9)
+
+    def test_gain_and_phase_errors_are_measured(self):
+        from anc_control.metrics import model_error_at
+
+        f, dt = 0.07, 1.0
+        g = self._true(self.THETA, f, dt)
+        scaled = self.THETA.copy()
+        scaled[2:] *= 0.5                              # half the gain at every frequency
+        ratio, phase = model_error_at(scaled, 2, 2, g, f, dt)
+        assert ratio == pytest.approx(0.5, abs=1e-12) and phase == pytest.approx(0.0, abs=1e-9)
+        # a true plant with one more sample of delay: the model leads it by 2*pi*f*dt
+        ratio, phase = model_error_at(self.THETA, 2, 2, g * np.exp(-2j * np.pi * f * dt), f, dt)
+        assert ratio == pytest.approx(1.0, abs=1e-12)
+        assert phase == pytest.approx(np.degrees(2 * np.pi * f * dt), abs=1e-9)
+
+    def test_a_non_finite_model_gives_nan(self):
+        from anc_control.metrics import model_error_at
+
+        ratio, phase = model_error_at([np.nan, 0, 0, 0], 2, 2, 1.0 + 0j, 0.1, 1.0)
+        assert math.isnan(ratio) and math.isnan(phase)
 
 
 def test_comparisons_and_sensitivity(quick_study):
