@@ -42,8 +42,19 @@ REGRESSORS = ('prewhitened', 'equation_error', 'output_error')
 #: plant model of an ARMAX of the paper's orders cannot be identified at all)
 FORGETTING_MIN = 0.5
 
+#: largest pole radius ρ of the pole-zero notch (ρ → 1: an ever narrower notch, ever longer
+#: transients)
+NOTCH_RADIUS_MAX = 0.999
+
 #: settings whose change re-sizes and resets the plant model (RLS, copies, noise model)
-_MODEL_KEYS = ('n', 'm', 'forgetting', 'noise_model', 'noise_order', 'noise_forgetting')
+_MODEL_KEYS = ('n', 'm', 'forgetting', 'noise_model', 'noise_order', 'noise_forgetting',
+               'notch_radius')
+
+
+def _notch_radius(p: dict) -> float:
+    """The pole radius of the prewhitening notch in effect: ``notch_radius`` for online tuning,
+    0 (the FIR notch) for offline tuning."""
+    return p['notch_radius'] if p['tuning'] == 'online' else 0.0
 
 
 def _int_ge(name, value, lo):
@@ -109,6 +120,11 @@ def _validate(p: dict) -> dict:
     q['noise_order'] = _int_ge('noise_order', p['noise_order'], 1)
     if q['noise_model'] == 'notch':
         q['noise_order'] = 2
+    q['notch_radius'] = _float_in('notch_radius', p['notch_radius'], 0.0, NOTCH_RADIUS_MAX,
+                                  lo_open=False, hi_open=False)
+    if q['notch_radius'] > 0.0 and q['noise_model'] != 'notch':
+        raise ValueError(f"notch_radius > 0 needs noise_model 'notch', got "
+                         f"{q['noise_model']!r}")
     q['noise_forgetting'] = _float_in('noise_forgetting', p['noise_forgetting'], 0.0, 1.0,
                                       hi_open=False)
     if p['guard_every'] is None:
@@ -172,6 +188,14 @@ class PlantDisturbanceCanceler:
     noise_model : {'notch', 'ar'}
         Prewhitening filter H: 'notch' — H = 1 − h₁q⁻¹ + q⁻² with h₁ = 2cos ω̂ fitted by
         forgetting least squares (one tone); 'ar' — AR(``noise_order``) fitted by RLS.
+    notch_radius : float
+        ρ ∈ [0, 0.999] (default 0): with ρ > 0 the 'notch' prewhitening filter is the pole-zero
+        notch H = (1 − h₁q⁻¹ + q⁻²) / (1 − ρh₁q⁻¹ + ρ²q⁻²), zeros on the unit circle at ω̂,
+        poles just inside: it removes the tone but leaves the rest of the band, so the model is
+        fitted right up to the tone (see *Notes*). 0 = the FIR notch alone. Online tuning only:
+        offline tuning always uses the FIR notch (its inverse copy gave about 0 dB on the
+        isolator with the pole-zero notch, and diverged at larger ``loop_gain``); a switch of
+        ``tuning`` that changes the notch in effect resets the plant model.
     noise_order : int
         Order ≥ 1 of the 'ar' noise model (the notch is order 2).
     noise_forgetting : float
@@ -213,10 +237,14 @@ class PlantDisturbanceCanceler:
     first resonance, so this breaks schemes B and C (−18 … −29 dB for every η tried). The
     output-error regressor sees the disturbance as noise (≈ −32 dB SNR with U(±1)) and does not
     converge in 10000 samples. Prewhitening both sides by the disturbance's own notch removes
-    the tone from the regression, so the AR part models the plant only; the price is that the
-    plant's gain *at* the tone is interpolated, not measured — enough for FxLMS, which needs the
-    phase within ±90°, too coarse for the offline inverse copy (hence ``loop_gain``).
-    ``docs/sweep/README.md`` has the numbers.
+    the tone from the regression, so the AR part models the plant only. The FIR notch alone is
+    wide: near the isolator's tone (0.045 rad/sample) it acts as a double differencer over both
+    modes, and the model ends at 0.11 × the plant's gain at the tone with a 48° phase error, for
+    every scheme (the study's ``model_gain_ratio_at_tone``). The pole-zero notch
+    (``notch_radius`` ρ > 0) keeps the band next to the tone: with ρ = 0.9 the isolator's scheme B
+    model ends within about 10 % and 5° (measured, 10,000 samples), and since the model's gain
+    scales the filtered-x, η must be retuned with it (``config/isolator.yaml``).
+    ``docs/sweep/README.md`` has the FIR notch's numbers.
 
     *Non-finite or implausible y* (|y| > ``y_limit``). The sample is counted (``bad_samples``),
     θ, P and all weights are left untouched, the disturbance estimate of that sample is taken as
@@ -238,7 +266,8 @@ class PlantDisturbanceCanceler:
                  mu_inverse: float = 0.03, inverse_normalized: bool = True,
                  modelling_delay: int = 5, dither2_amplitude: float = 1.0,
                  loop_gain: float = 1.0, guard_radius: float = 0.999,
-                 guard_every: int | None = None, dither_distribution: str = 'uniform'):
+                 guard_every: int | None = None, dither_distribution: str = 'uniform',
+                 notch_radius: float = 0.0):
         raw = dict(n=n, m=m, fir_length=fir_length, tuning=tuning, scheme=scheme, eta=eta,
                    dither_amplitude=dither_amplitude, seed=seed, u_min=u_min, u_max=u_max,
                    delta=delta, forgetting=forgetting, y_limit=y_limit, regressor=regressor,
@@ -248,7 +277,7 @@ class PlantDisturbanceCanceler:
                    inverse_normalized=inverse_normalized, modelling_delay=modelling_delay,
                    dither2_amplitude=dither2_amplitude, loop_gain=loop_gain,
                    guard_radius=guard_radius, guard_every=guard_every,
-                   dither_distribution=dither_distribution)
+                   dither_distribution=dither_distribution, notch_radius=notch_radius)
         self._raw = raw
         self._p = _validate(raw)
         self._build_model()
@@ -277,6 +306,7 @@ class PlantDisturbanceCanceler:
         self._v_hist = Ring(nq)        # modelling residual (noise-model regressor)
         self._nm = RLS(nq, delta=p['delta'], forgetting=p['noise_forgetting'])
         self._h = np.zeros(nq)         # guarded noise-model (prewhitening) coefficients
+        self._r = np.zeros(2)          # pole-zero notch: feedback coefficients ρh₁, ρ²h₂
         self._nn = 0.0                 # notch estimator sums
         self._nd = 0.0
         self._cp_u = ModelCopy(n, m, self._a, self._b, self._u_in, keep=nq + 1)
@@ -415,7 +445,7 @@ class PlantDisturbanceCanceler:
         new = _validate(raw)
         old = self._p
         self._raw, self._p = raw, new
-        if any(new[k] != old[k] for k in _MODEL_KEYS):
+        if any(new[k] != old[k] for k in _MODEL_KEYS) or _notch_radius(new) != _notch_radius(old):
             self._build_model()
             self._build_fir()
         elif new['delta'] != old['delta']:
@@ -491,7 +521,13 @@ class PlantDisturbanceCanceler:
             h = self._h
             nq = h.size
             wv = w_in.view(nq + 1)
-            self._wf.push(wv[0] - float(np.dot(h, wv[1:])))
+            fw = wv[0] - float(np.dot(h, wv[1:]))
+            rho = _notch_radius(p)
+            if rho > 0.0:                   # pole-zero notch: feedback of the filtered signal
+                r = self._r
+                r[0], r[1] = rho * h[0], rho * rho * h[1]
+                fw += float(np.dot(r, self._wf.view(2)))
+            self._wf.push(fw)
             phi[:n] = self._zf.view(n)
             phi[n:] = self._wf.view(m)
         elif reg == 'equation_error':
@@ -514,6 +550,8 @@ class PlantDisturbanceCanceler:
         # ---- identification (RLS)
         if pw:
             target = z - float(np.dot(self._h, self._z_hist.view(self._h.size)))
+            if _notch_radius(p) > 0.0:
+                target += float(np.dot(self._r, self._zf.view(2)))
         else:
             target = z
         if good:

@@ -51,16 +51,21 @@ pdc:
     tuning: online
     scheme: B
     model_source: internal
-    # Our choices, justified over 8+5 seeds in docs/sweep/README.md: FxLMS η = 1.5e-7 (larger η
-    # converges faster but B/C diverged on 2 of 15 seeds at 2.5e-7, on 2-3 of 5 at 5e-7);
-    # P(-1) = 1e4 I (δ has no measurable effect); the regression prewhitened by a fitted tone notch
-    # (the paper-literal equation-error regressor lets the AR part absorb the first-mode
-    # disturbance, and schemes B/C then amplify by 18-29 dB). Offline tuning (Figure 2; used
-    # when tuning = offline): normalised inverse-model LMS μ = 0.03, Δ = 5 samples, and the copy
-    # of Q enters the loop with gain 0.15 (loop_gain, an extension: the plain copy, 1.0,
-    # diverges because the dither-only model misses the height of the resonance the
-    # disturbance sits on). u limits = the actuator's.
-    eta: 1.5e-7
+    # Our choices. The regression is prewhitened by a fitted tone notch (the paper-literal
+    # equation-error regressor lets the AR part absorb the first-mode disturbance, and schemes
+    # B/C then amplify by 18-29 dB), made a pole-zero notch with pole radius 0.9: the FIR notch
+    # alone acts as a double differencer over both modes and left the model at 0.11 x the
+    # plant's gain at the tone, 48 deg off; with rho = 0.9 scheme B ends within about 10 % and
+    # 5 deg. The model's gain scales the filtered-x, so FxLMS eta = 7e-9 (10 seeds, isolator,
+    # 10,000 samples, scripts/pdc_seeds.py --set notch_radius=0.9 --set eta=...: A/B/C 11.8/18.5/
+    # 18.7 dB at 5e-9, 12.0/19.8/19.5 at 7e-9, 12.2/19.2/20.1 at 1e-8 with C diverged 2/10).
+    # P(-1) = 1e4 I (delta has no measurable effect). Offline tuning (Figure 2; used when
+    # tuning = offline; it always models with the FIR notch alone, see notch_radius): normalised
+    # inverse-model LMS mu = 0.03, Delta = 5 samples, and the copy of Q enters the loop with gain
+    # 0.15 (loop_gain, an extension: the plain copy, 1.0, diverges because the dither-only model
+    # misses the height of the resonance the disturbance sits on). u limits = the actuator's.
+    eta: 7.0e-9
+    notch_radius: 0.9
     delta: 10000.0
     regressor: prewhitened
     mu_inverse: 0.03

@@ -476,11 +476,12 @@ def test_tuning_change_online_to_offline_while_running(ros_context):
     n, k = 800, 400
     with NodeGraph('isolator', controller='pdc', samples=n, context=ros_context,
                    namespace=unique_namespace()) as graph:
-        graph.set_parameters('pdc', {'tuning': 'offline', 'fir_length': 120}, at_sample=k)
+        change = {'tuning': 'offline', 'fir_length': 120}
+        graph.set_parameters('pdc', change, at_sample=k)
         res = graph.run()
         core = graph['pdc'].core
         assert core.tuning == 'offline' and core.fir_length == 120
-    assert res.changes['pdc'] == [(k, {'tuning': 'offline', 'fir_length': 120})]
+    assert res.changes['pdc'] == [(k, change)]
     ref = _sim('pdc', n)
     assert _maxdiff(res.u[:k], ref.u[:k]) == 0.0
     assert np.isfinite(res.u).all()

@@ -407,3 +407,54 @@ def test_rls_overflow_resets_the_model_and_is_counted():
     assert np.isfinite(pdc.theta).all() and np.isfinite(pdc.rls.P).all()
     d = pdc.diagnostics()
     assert d['rls_resets'] + d['rls_skipped'] > 0
+
+
+class TestModellingAtTheTone:
+    """The regression the schemes feed: with the pole-zero notch the plant model is right at the
+    disturbance tone, and the scheme switch reaches it."""
+
+    @staticmethod
+    def _model_error(overrides):
+        from anc_control.metrics import model_error_at
+        from anc_control.simulate import simulate
+        from anc_plants import make_plant
+
+        res = simulate({'experiment': 'isolator', 'controller': 'pdc', 'samples': 10000,
+                        'pdc': overrides}, with_reference=False)
+        cfg = res.config
+        plant = make_plant('isolator')
+        f = plant.params['disturbance_frequency_hz']
+        return model_error_at(res.theta_final, cfg['pdc']['n'], cfg['pdc']['m'],
+                              complex(plant.frequency_response(f)[0]), f, plant.dt)
+
+    def test_scheme_b_model_is_right_at_the_tone(self):
+        ratio, phase = self._model_error({'scheme': 'B'})
+        assert abs(ratio - 1.0) <= 0.25 and abs(phase) <= 20.0, (ratio, phase)
+
+    def test_the_fir_notch_alone_misses_the_gain_at_the_tone(self):
+        ratio, _ = self._model_error({'scheme': 'B', 'notch_radius': 0.0, 'eta': 1.5e-7})
+        assert ratio < 0.5, ratio
+
+    def test_scheme_a_regressing_on_the_controller_output_is_further_off_than_b(self):
+        """Scheme A regresses on u = c + δ: while the FxLMS adapts, c carries broadband content
+        correlated with the disturbance (the filtered sensor noise and the dither's response),
+        which biases A's model; B regresses on the dither alone."""
+        err = {}
+        for scheme in ('A', 'B'):
+            ratio, phase = self._model_error({'scheme': scheme})
+            err[scheme] = abs(np.log(ratio)) + abs(np.radians(phase))
+        assert err['A'] > 2.0 * err['B'], err
+
+    def test_offline_tuning_models_with_the_fir_notch_whatever_notch_radius_says(self):
+        from anc_control.simulate import simulate
+
+        runs = [simulate({'experiment': 'isolator', 'controller': 'pdc', 'samples': 2000,
+                          'pdc': {'tuning': 'offline', 'scheme': 'C', 'notch_radius': rho}},
+                         with_reference=False) for rho in (0.0, 0.9)]
+        assert np.array_equal(runs[0].u, runs[1].u)
+
+    def test_notch_radius_is_checked(self):
+        with pytest.raises(ValueError, match='notch_radius'):
+            PlantDisturbanceCanceler(notch_radius=1.0)
+        with pytest.raises(ValueError, match="noise_model 'notch'"):
+            PlantDisturbanceCanceler(notch_radius=0.5, noise_model='ar')

@@ -75,6 +75,11 @@ def pdc_specs() -> list[Spec]:
              hi=1000),
         Spec('noise_forgetting', float(d.get('noise_forgetting', 0.999)), 'Forgetting factor in '
              '(0, 1] of the noise-model fit.', lo=0.0, hi=1.0),
+        Spec('notch_radius', float(d.get('notch_radius', 0.0)), 'Pole radius rho in [0, 0.999] '
+             'of the pole-zero notch (1 - h1 q^-1 + q^-2)/(1 - rho h1 q^-1 + rho^2 q^-2) that '
+             'prewhitens the modelling regression (noise_model notch only; 0 = the FIR notch '
+             'alone; online tuning only: offline tuning uses the FIR notch). Changing it resets the '
+             'plant model.', lo=0.0, hi=0.999),
         Spec('noise_input', d.get('noise_input', 'signal'), 'What the noise model is fitted to: '
              'the modelling signal, or the modelling residual.', choices=('signal', 'residual')),
         Spec('adapt_after', d.get('adapt_after', 0), 'Extension: hold the FxLMS weights for this '
