@@ -54,7 +54,8 @@ def test_seed_jobs_identical_on_dask_and_in_process(cluster_address):
     specs = [s for s in study.RUNS if s.id in ('isolator/str', 'isolator/pdc-online-B', 'duct/pdc-online-B')]
     samples = {'isolator': 1500, 'duct': 1200}
     jobs = study._seed_jobs(specs, samples, 3, sensitivity=False)
-    assert len(jobs) == 4                                   # 2 plants x seeds 2, 3
+    # 2 plants x seeds 2, 3, and per plant the seed-1 PDC model job
+    assert len(jobs) == 6 and sum(1 for j in jobs if j.get('model_only')) == 2
     runner = study._DaskJobs(cluster_address)
     try:
         futures = [runner.submit(job) for job in jobs]
@@ -62,7 +63,7 @@ def test_seed_jobs_identical_on_dask_and_in_process(cluster_address):
     finally:
         runner.close()
     inline = [item for job in jobs for item in study.run_seed_group(job)]
-    assert len(dask) == len(inline) == 6
+    assert len(dask) == len(inline) == 8      # 3 runs x seeds 2, 3, and the 2 seed-1 PDC models
     for a, b in zip(dask, inline, strict=True):
         assert (a['key'], a['seed']) == (b['key'], b['seed'])
         assert a['metrics'].keys() == b['metrics'].keys()

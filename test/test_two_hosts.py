@@ -182,8 +182,13 @@ def test_remote_controller_sigkill_plant_safe_then_reengaged(run):
     assert w.until(lambda: w.driven >= 300, 60.0), run.output(plant)[-2000:]
     str_p.send_signal(signal.SIGKILL)
     str_p.wait(10)
-    # the plant goes on at one sample per actuation_timeout_s, applying u = 0
-    assert w.until(lambda: w.k >= w.driven + 4, 15.0), (w.k, w.driven)
+    # the plant goes on at one sample per actuation_timeout_s, applying u = 0; the watcher may
+    # still be receiving the last samples the STR drove, so the run of zeros is read twice,
+    # the second time after what was in flight has landed
+    assert w.until(lambda: w.k >= w.driven + 5, 15.0), (w.k, w.driven)
+    in_flight = time.monotonic() + 0.5
+    assert w.until(lambda: time.monotonic() > in_flight and w.k >= w.driven + 5, 15.0), \
+        (w.k, w.driven)
     k_dead = w.k
     assert plant.poll() is None
     run.start('b', 'str_controller')
