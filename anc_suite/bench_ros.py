@@ -449,10 +449,9 @@ def run_parameter_discovery(context, out_dir: Path, starts: int = 10,
     return out
 
 
-def run_discovery(starts: int) -> dict:
-    """``discovery-parameters``: :func:`run_parameter_discovery` from a participant with default
-    settings on a private domain; the median and max over every start of every executable, and
-    per executable."""
+def _in_bench_context(tag: str, work):
+    """``work(context, tmp_dir)`` with a private rclpy context and a temporary directory, both
+    removed afterwards with the Fast DDS files the case left."""
     import rclpy
 
     _ros_env()
@@ -460,11 +459,19 @@ def run_discovery(starts: int) -> dict:
     rclpy.init(context=ctx, domain_id=private_domain_id())
     before = _shm_files()
     try:
-        with tempfile.TemporaryDirectory(prefix='anc-bench-discovery-') as tmp:
-            per = run_parameter_discovery(ctx, Path(tmp), starts=starts)
+        with tempfile.TemporaryDirectory(prefix=f'anc-bench-{tag}-') as tmp:
+            return work(ctx, Path(tmp))
     finally:
         rclpy.try_shutdown(context=ctx)
         clean_shm(before, ignore_pids=(os.getpid(),))
+
+
+def run_discovery(starts: int) -> dict:
+    """``discovery-parameters``: :func:`run_parameter_discovery` from a participant with default
+    settings on a private domain; the median and max over every start of every executable, and
+    per executable."""
+    per = _in_bench_context('discovery', lambda ctx, tmp: run_parameter_discovery(ctx, tmp,
+                                                                                  starts=starts))
     every = [t for r in per.values() for t in r['seconds']]
     return {'name': 'discovery-parameters', 'us_per_sample': None,
             'starts_per_executable': starts,
@@ -511,18 +518,8 @@ def time_to_first_sample(context, out_dir: Path, timeout_s: float = 30.0) -> flo
 
 def run_first_sample(starts: int) -> dict:
     """``discovery-first-sample``: :func:`time_to_first_sample` ``starts`` times."""
-    import rclpy
-
-    _ros_env()
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=private_domain_id())
-    before = _shm_files()
-    try:
-        with tempfile.TemporaryDirectory(prefix='anc-bench-first-') as tmp:
-            times = [time_to_first_sample(ctx, Path(tmp)) for _ in range(starts)]
-    finally:
-        rclpy.try_shutdown(context=ctx)
-        clean_shm(before, ignore_pids=(os.getpid(),))
+    times = _in_bench_context('first', lambda ctx, tmp: [time_to_first_sample(ctx, tmp)
+                                                         for _ in range(starts)])
     return {'name': 'discovery-first-sample', 'us_per_sample': None, 'starts': starts,
             'seconds': times, 'median_s': float(np.median(times)), 'max_s': float(max(times)),
             'discovery_range': os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'default')}

@@ -353,7 +353,18 @@ def _lower_priority() -> None:
         pass
 
 
-class _LocalJobs:
+class _Jobs:
+    """What the study asks of a job runner besides ``submit`` and ``close``."""
+
+    def graph_done(self) -> None:
+        """The graph runs are over (a runner may raise its workers' priority)."""
+
+    @staticmethod
+    def result(future):
+        return future.result()
+
+
+class _LocalJobs(_Jobs):
     """Seed groups on local processes (``concurrent.futures``; spawned, since the study's own
     process runs ROS, whose threads a fork would not carry over; at nice 19)."""
 
@@ -368,13 +379,6 @@ class _LocalJobs:
     def submit(self, job):
         return self.pool.submit(run_seed_group, job)
 
-    def graph_done(self) -> None:
-        pass
-
-    @staticmethod
-    def result(future):
-        return future.result()
-
     def close(self):
         self.pool.shutdown(wait=True, cancel_futures=True)
 
@@ -385,7 +389,7 @@ def _job_runner(scheduler: str | None, workers: int | None):
     return _LocalJobs(_workers(workers))
 
 
-class _DaskJobs:
+class _DaskJobs(_Jobs):
     """Seed groups on a Dask ``distributed`` cluster at ``address`` (``--scheduler``)."""
 
     def __init__(self, address):
@@ -396,13 +400,6 @@ class _DaskJobs:
 
     def submit(self, job):
         return self.client.submit(run_seed_group, job, pure=False)
-
-    def graph_done(self) -> None:
-        pass
-
-    @staticmethod
-    def result(future):
-        return future.result()
 
     def close(self):
         self.client.close()
