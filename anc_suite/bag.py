@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+import anc_msgs_py
 from anc_suite import bagio
 
 __all__ = ['register', 'bag_info', 'analyze_bag', 'plot_bag', 'period_from_spectrum']
@@ -103,6 +104,39 @@ def _align(a: bagio.Series, b: bagio.Series):
 # info
 # --------------------------------------------------------------------------------------------
 
+def held_samples(series: dict, name: str) -> tuple[int, list] | None:
+    """Samples of the applied-u topic ``name`` (``…/plant/u``) at which the plant applied u = 0
+    and no controller topic in the bag (``str/u``, ``pdc/u`` in the same namespace) has that
+    value at that index: the plant timed out and held (e.g. a controller lost, a link down).
+    Returns ``(count, first runs [(first, last), …] up to 10)``, or None when ``name`` is not an
+    applied-u topic or the bag holds no controller topic beside it."""
+    if not name.endswith(anc_msgs_py.TOPICS['u_applied']):
+        return None
+    ctrl = [series[t] for t in (_sibling(name, rel) for rel in anc_msgs_py.ACTUATION_TOPICS)
+            if t in series]
+    if not ctrl:
+        return None
+    applied = series[name]
+    idx = np.asarray(applied.indices)
+    zero = np.asarray(applied.values) == 0.0
+    held = zero.copy()
+    for c in ctrl:
+        cidx, cval = np.asarray(c.indices), np.asarray(c.values)
+        pos = np.searchsorted(cidx, idx)
+        ok = pos < cidx.size
+        match = np.zeros(idx.size, dtype=bool)
+        match[ok] = (cidx[pos[ok]] == idx[ok]) & (cval[pos[ok]] == 0.0)
+        held &= ~match
+    ks = idx[held]
+    runs: list = []
+    for k in ks.tolist():
+        if runs and k == runs[-1][1] + 1:
+            runs[-1][1] = k
+        else:
+            runs.append([k, k])
+    return int(ks.size), [tuple(r) for r in runs[:10]]
+
+
 def bag_info(path, topic: str | None = None) -> dict:
     """Topics, types, message and sample counts, index ranges, gaps, duplicates and rates."""
     summary = bagio.open_summary(path)
@@ -129,6 +163,9 @@ def bag_info(path, topic: str | None = None) -> dict:
                 'rate_bag_hz': ser.samples / dur if dur > 0 else None,
                 'sample_time_s': ser.samples * dt if dt else None,
             })
+            held = held_samples(data.series, name) if not wanted else None
+            if held is not None:
+                row['held'], row['first_held'] = held
         mod = data.models.get(name)
         if mod is not None:
             last = mod.frames[-1] if mod.frames else None
@@ -168,6 +205,10 @@ def _print_info(info: dict) -> None:
         if r.get('first_gaps'):
             spans = ', '.join(f'{a}' if a == b else f'{a}-{b}' for a, b in r['first_gaps'])
             print(f"{'':<24} missing indices: {spans}{' …' if r['gap_runs'] > 10 else ''}")
+        if r.get('held'):
+            spans = ', '.join(f'{a}' if a == b else f'{a}-{b}' for a, b in r['first_held'])
+            print(f"{'':<24} held (u = 0, no controller's u applied): {r['held']} samples: {spans}"
+                  f"{' …' if len(r['first_held']) >= 10 else ''}")
         if r.get('note'):
             print(f"{'':<24} {r['note']}")
 

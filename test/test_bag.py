@@ -16,7 +16,7 @@ from rosbags.typesys import Stores, get_typestore
 
 import anc_msgs_py
 from anc_suite import bagio, cli
-from anc_suite.bag import analyze_bag, period_from_spectrum, plot_bag
+from anc_suite.bag import analyze_bag, bag_info, period_from_spectrum, plot_bag
 
 TS = get_typestore(Stores.ROS2_KILTED)
 F64MA = 'std_msgs/msg/Float64MultiArray'
@@ -477,3 +477,18 @@ def test_analyze_takes_dt_and_period_from_the_recorders_metadata(tmp_path):
     assert res['dt'] == 0.01
     res = analyze_bag(bag, period_samples=40)
     assert res['period_samples'] == 40 and res['pp_final'] == pytest.approx(np.ptp(y[-40:]))
+
+
+def test_info_shows_the_samples_the_plant_held(tmp_path):
+    """plant/u = 0 where no controller's u was applied (timed out) is reported as held; a u = 0
+    the controller itself sent is not."""
+    k = np.arange(20)
+    u = np.linspace(1.0, 2.0, 20)
+    u[5:8] = 0.0                     # held: the STR's u for 5-7 is missing or different
+    u[12] = 0.0                      # the STR sent 0 itself
+    str_k = np.array([i for i in k if i not in (5, 6)])
+    str_u = np.where(str_k == 7, 3.0, np.where(str_k == 12, 0.0, u[str_k]))
+    bag = write_bag(tmp_path / 'held', {'/plant/u': (k, u), '/str/u': (str_k, str_u)})
+    row = {r['topic']: r for r in bag_info(bag)['topics']}['/plant/u']
+    assert row['held'] == 3 and row['first_held'] == [[5, 7]]
+    assert 'held' not in {r['topic']: r for r in bag_info(bag)['topics']}['/str/u']

@@ -230,5 +230,11 @@ def test_link_down_for_2_s_plant_safe_and_nothing_lost(run, tmp_path):
     after = iu > k_down
     zeros = int(np.count_nonzero(u[after] == 0.0))
     assert zeros >= timeouts - 1, (zeros, timeouts)
+    # anc bag info shows the outage: the samples the plant held at u = 0
+    from anc_suite.bag import bag_info
+
+    row = {r['topic']: r for r in bag_info(tmp_path / 'bag')['topics']}['/plant/u']
+    assert row['held'] == timeouts, (row.get('held'), row.get('first_held'), timeouts)
+    assert all(a > k_down for a, _ in row['first_held'])
     print(f'link down 2 s at k={k_down}: {timeouts} samples at u = 0, {samples} samples, '
           f'{len(iu)} of plant/u in the bag from k={iu[0]}, {resends} resends')
