@@ -499,3 +499,30 @@ def test_startup_values_are_checked(ros_context):
         StrController(context=ros_context, parameter_overrides=[Parameter('model_source', value='x')])
     with pytest.raises(ValueError, match='n'):
         StrController(context=ros_context, parameter_overrides=[Parameter('n', value=10**5)])
+
+
+def test_a_publish_the_middleware_refuses_is_counted_not_raised(ros_context):
+    """Fast DDS refuses a sample it cannot take within its blocking time (seen under a busy loop
+    on each core); rclpy raises RCLError. The node counts and logs it and goes on."""
+    from rclpy.node import Node
+    from rclpy.subscription import RCLError
+
+    from anc_suite.nodes._base import ScalarPublisher
+
+    node = Node('refusal_probe', context=ros_context, namespace=unique_namespace())
+    try:
+        pub = ScalarPublisher(node, 'plant/y')
+
+        class Refusing:
+            def publish(self, data):
+                raise RCLError('Failed to publish: cannot publish data')
+
+        real, pub.pub = pub.pub, Refusing()
+        pub.publish(3, 1.0)
+        pub.publish_frame(4, np.array([1.0, 2.0]))
+        assert pub.failures.count == 2
+        pub.pub = real
+        pub.publish(5, 1.0)                  # the real publisher works as before
+        assert pub.failures.count == 2
+    finally:
+        node.destroy_node()
