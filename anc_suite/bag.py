@@ -108,6 +108,7 @@ def held_samples(series: dict, name: str) -> tuple[int, list] | None:
     """Samples of the applied-u topic ``name`` (``…/plant/u``) at which the plant applied u = 0
     and no controller topic in the bag (``str/u``, ``pdc/u`` in the same namespace) has that
     value at that index: the plant timed out and held (e.g. a controller lost, a link down).
+    Indices before the first controller sample in the bag are not judged.
     Returns ``(count, first runs [(first, last), …] up to 10)``, or None when ``name`` is not an
     applied-u topic or the bag holds no controller topic beside it."""
     if not name.endswith(anc_msgs_py.TOPICS['u_applied']):
@@ -119,7 +120,10 @@ def held_samples(series: dict, name: str) -> tuple[int, list] | None:
     applied = series[name]
     idx = np.asarray(applied.indices)
     zero = np.asarray(applied.values) == 0.0
-    held = zero.copy()
+    # before the first controller sample in the bag (the recorder joined those topics later)
+    # nothing is known: not counted
+    firsts = [int(np.asarray(c.indices)[0]) for c in ctrl if c.samples]
+    held = zero & (idx >= min(firsts)) if firsts else np.zeros(idx.size, dtype=bool)
     for c in ctrl:
         cidx, cval = np.asarray(c.indices), np.asarray(c.values)
         pos = np.searchsorted(cidx, idx)

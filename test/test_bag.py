@@ -491,4 +491,9 @@ def test_info_shows_the_samples_the_plant_held(tmp_path):
     bag = write_bag(tmp_path / 'held', {'/plant/u': (k, u), '/str/u': (str_k, str_u)})
     row = {r['topic']: r for r in bag_info(bag)['topics']}['/plant/u']
     assert row['held'] == 3 and row['first_held'] == [[5, 7]]
+    # a recorder that joined str/u late knows nothing of the samples before: none judged held
+    late = write_bag(tmp_path / 'late', {'/plant/u': (k, np.where(k < 3, 0.0, u)),
+                                         '/str/u': (str_k[str_k >= 3], str_u[str_k >= 3])})
+    row = {r['topic']: r for r in bag_info(late)['topics']}['/plant/u']
+    assert row['held'] == 3 and row['first_held'] == [[5, 7]]
     assert 'held' not in {r['topic']: r for r in bag_info(bag)['topics']}['/str/u']
