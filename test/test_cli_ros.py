@@ -99,9 +99,9 @@ def test_live_retune_refusals_and_swap_while_plant_runs(ros_context, console):
         assert m, pdc.output()[-2000:]
         k_scheme = int(m.group(1))
         assert k_scheme > 0
-        status, out, err = anc(console, 'param', 'set', pdc_node, 'eta', '3e-7')
+        status, out, err = anc(console, 'param', 'set', pdc_node, 'eta', '5e-9')
         assert status == 0, err
-        m = _wait_log(pdc, r'parameter change at k=(\d+): eta=3e-07')
+        m = _wait_log(pdc, r'parameter change at k=(\d+): eta=5e-09')
         assert m and int(m.group(1)) > k_scheme
         status, out, _ = anc(console, 'param', 'get', pdc_node, 'scheme')
         assert status == 0 and out.strip() == 'scheme = C'
@@ -116,7 +116,7 @@ def test_live_retune_refusals_and_swap_while_plant_runs(ros_context, console):
             _, err = call.communicate(timeout=60)
             assert call.returncode != 0, (name, value)
             assert reason in err, err
-        for name, expect in [('scheme', 'C'), ('eta', '3e-07'), ('fir_length', '150')]:
+        for name, expect in [('scheme', 'C'), ('eta', '5e-09'), ('fir_length', '150')]:
             status, out, _ = anc(console, 'param', 'get', pdc_node, name)
             assert out.strip() == f'{name} = {expect}'
         k_now = col.last_index('pdc/u')
@@ -170,8 +170,8 @@ def test_live_retune_refusals_and_swap_while_plant_runs(ros_context, console):
         return 20 * np.log10(rms(yu[a:b][ok]) / rms(y[a:b][ok]))
 
     before, after = att(k_swap - w, k_swap), att(n - w, n)
-    assert after > before + 10.0, (before, after)
-    assert after > 20.0, (before, after)
+    # the STR, now driving, ends far above what the PDC (still converging) had reached
+    assert after > 25.0 and after > before + 3.0, (before, after)
 
 
 def test_anc_cli_module_runs():

@@ -206,7 +206,8 @@ def test_link_down_for_2_s_plant_safe_and_nothing_lost(run, tmp_path):
     plant = run.start('a', 'plant_simulator', 'max_samples:=0',
                       f'actuation_timeout_s:={timeout_s}', 'start_delay_s:=30.0')
     w = run.watch('b')
-    assert w.until(lambda: w.driven >= 1000, 60.0), run.output(plant)[-2000:]
+    # (long enough before the outage for the recorder to have discovered every publisher)
+    assert w.until(lambda: w.driven >= 4000, 60.0), run.output(plant)[-2000:]
     k_down = w.k
     run.hosts.link(up=False)
     time.sleep(2.0)                 # the outage itself
@@ -233,6 +234,7 @@ def test_link_down_for_2_s_plant_safe_and_nothing_lost(run, tmp_path):
     # anc bag info shows the outage: the samples the plant held at u = 0
     from anc_suite.bag import bag_info
 
+    assert np.asarray(series['/str/u'].indices)[0] < k_down, 'the recorder joined str/u late'
     row = {r['topic']: r for r in bag_info(tmp_path / 'bag')['topics']}['/plant/u']
     assert row['held'] == timeouts, (row.get('held'), row.get('first_held'), timeouts)
     assert all(a > k_down for a, _ in row['first_held'])
