@@ -141,12 +141,12 @@ def _contiguous(series, last):
 
 
 def test_lockstep_across_two_hosts_equals_simulate(run, tmp_path):
-    n = 3000
+    n = 8000          # the recorder may join a topic up to ~1.5 s (a few thousand samples) late
     rec = run.start('b', 'bag_recorder', f'output:={tmp_path / "bag"}')
     str_p = run.start('b', 'str_controller')
     plant = run.start('a', 'plant_simulator', f'max_samples:={n}', 'start_delay_s:=30.0')
     assert plant.wait(120) == 0, run.output(plant)[-2000:]
-    assert 'plant: 3000 samples, 0 timeouts' in run.output(plant), run.output(plant)[-2000:]
+    assert f'plant: {n} samples, 0 timeouts' in run.output(plant), run.output(plant)[-2000:]
     assert run.stop(str_p) == 0 and run.stop(rec) == 0, run.output(rec)[-2000:]
     series = bagio.read_bag(tmp_path / 'bag').series
     ref = simulate({'experiment': 'isolator', 'controller': 'str', 'samples': n},
@@ -206,8 +206,10 @@ def test_link_down_for_2_s_plant_safe_and_nothing_lost(run, tmp_path):
     plant = run.start('a', 'plant_simulator', 'max_samples:=0',
                       f'actuation_timeout_s:={timeout_s}', 'start_delay_s:=30.0')
     w = run.watch('b')
-    # (long enough before the outage for the recorder to have discovered every publisher)
-    assert w.until(lambda: w.driven >= 4000, 60.0), run.output(plant)[-2000:]
+    # (long enough before the outage for the recorder to have discovered every publisher: a
+    # participant that misses its first discovery reply waits for the next announcement, 0.5 s,
+    # and its endpoints for the next discovery heartbeat, 1 s)
+    assert w.until(lambda: w.driven >= 10000, 60.0), run.output(plant)[-2000:]
     k_down = w.k
     run.hosts.link(up=False)
     time.sleep(2.0)                 # the outage itself
