@@ -13,8 +13,9 @@ is eq (7) without the prediction terms:
 As transfer function: ``y = B(q⁻¹)/A(q⁻¹) u`` with ``A = 1 − a_1 q⁻¹ − … − a_n q⁻ⁿ`` and
 ``B = b_1 q⁻¹ + … + b_m q⁻ᵐ`` (see :func:`arx_polynomials`).
 
-Histories are doubled ring buffers, so the newest-first history is always one contiguous slice
-and a step allocates nothing but the estimator's own work vector.
+Histories are :class:`anc_control.delayline.DelayLine` doubled ring buffers, so the newest-first
+history is always one contiguous slice and a step allocates nothing but the estimator's own work
+vector.
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ import math
 import numpy as np
 from scipy.signal import lfilter
 
+from anc_control.delayline import DelayLine
 from anc_control.estimators import RLS, Projection
 
 __all__ = ['ArxModel', 'ArxIdentifier', 'ALGORITHMS', 'Y_LIMIT', 'arx_polynomials', 'arx_response',
@@ -54,33 +56,6 @@ def _order(name: str, value) -> int:
     return int(value)
 
 
-class _History:
-    """Newest-first history of fixed length as a doubled ring buffer."""
-
-    __slots__ = ('length', '_buf', '_p')
-
-    def __init__(self, length: int):
-        self.length = length
-        self._buf = np.zeros(2 * length)
-        self._p = 0
-
-    def push(self, value: float) -> None:
-        p = self._p - 1
-        if p < 0:
-            p = self.length - 1
-        self._buf[p] = value
-        self._buf[p + self.length] = value
-        self._p = p
-
-    def view(self) -> np.ndarray:
-        """The last ``length`` values, newest first (a view: valid until the next push)."""
-        return self._buf[self._p:self._p + self.length]
-
-    def clear(self) -> None:
-        self._buf[:] = 0.0
-        self._p = 0
-
-
 class ArxModel:
     """Past outputs and inputs of an ARX model of orders ``n``, ``m`` (zero initial histories).
 
@@ -101,8 +76,8 @@ class ArxModel:
     def __init__(self, n: int, m: int):
         self.n = _order('n', n)
         self.m = _order('m', m)
-        self._y = _History(self.n)
-        self._u = _History(self.m)
+        self._y = DelayLine(self.n)
+        self._u = DelayLine(self.m)
         self._phi = np.zeros(self.n + self.m)
 
     def reset(self) -> None:
@@ -151,11 +126,19 @@ class ArxModel:
 
     def step(self, theta, u_prev: float) -> float:
         """Run the model as a simulator: push ``u(t−1)``, return ŷ(t) = φ(t−1)ᵀθ and push it as
-        the next past output (an output-error model copy, e.g. the PDC's plant-model copy)."""
+        the next past output (an output-error model copy, e.g. the PDC's plant-model copies).
+        ``theta``: a float64 array of shape (n+m,) (not checked here: a per-sample path)."""
         self._u.push(u_prev)
-        yhat = self.predict(theta)
+        n = self.n
+        yhat = float(np.dot(theta[:n], self._y.view()) + np.dot(theta[n:], self._u.view()))
         self._y.push(yhat)
         return yhat
+
+    def peek(self, theta) -> float:
+        """ŷ(t) = φ(t−1)ᵀθ without pushing anything (the output the next :meth:`step` would
+        give for an unchanged input history)."""
+        n = self.n
+        return float(np.dot(theta[:n], self._y.view()) + np.dot(theta[n:], self._u.view()))
 
 
 def arx_polynomials(theta, n: int, m: int) -> tuple[np.ndarray, np.ndarray]:

@@ -1,8 +1,9 @@
 """FIR filter, direct LMS and filtered-x LMS (eqs 13–16 of the paper) with streaming and batch APIs.
 
-Tap-delay lines are doubled ring buffers (:class:`DelayLine`): the newest-first regressor
-[x(k), x(k−1), …, x(k−ℓ+1)] is always one contiguous slice, so a streaming step allocates only
-numpy's scalar results.
+Tap-delay lines are :class:`anc_control.delayline.DelayLine` doubled ring buffers: the
+newest-first regressor [x(k), x(k−1), …, x(k−ℓ+1)] is always one contiguous slice, and the weight
+updates are in-place BLAS ``daxpy`` calls, so a streaming step allocates only numpy's scalar
+results.
 
 Conventions
 -----------
@@ -18,6 +19,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.linalg import blas
+
+from anc_control.armax import ArxModel
+from anc_control.delayline import DelayLine
 
 __all__ = ['DelayLine', 'FIRFilter', 'LMS', 'FxLMS']
 
@@ -46,53 +51,6 @@ def _eps(value) -> float:
     if not (0.0 < v < math.inf):
         raise ValueError(f'eps must be in (0, inf), got {value!r}')
     return v
-
-
-class DelayLine:
-    """Newest-first tap-delay line of ``length`` samples (zero initial state).
-
-    Parameters
-    ----------
-    length : int
-        Number of taps ℓ ≥ 1.
-    """
-
-    __slots__ = ('length', '_buf', '_p')
-
-    def __init__(self, length: int):
-        self.length = _length(length)
-        self._buf = np.zeros(2 * self.length)
-        self._p = 0
-
-    def push(self, x: float) -> None:
-        """Shift in x(k); the oldest sample drops out."""
-        p = self._p - 1
-        if p < 0:
-            p = self.length - 1
-        self._buf[p] = x
-        self._buf[p + self.length] = x
-        self._p = p
-
-    def extend(self, xs) -> None:
-        """Push a block of samples, oldest first (equivalent to repeated :meth:`push`)."""
-        xs = np.asarray(xs, dtype=np.float64).ravel()
-        L = self.length
-        if xs.size >= L:
-            newest_first = xs[::-1][:L]
-            self._buf[:L] = newest_first
-            self._buf[L:] = newest_first
-            self._p = 0
-        else:
-            for x in xs:
-                self.push(x)
-
-    def view(self) -> np.ndarray:
-        """[x(k), x(k−1), …, x(k−ℓ+1)] — a view, valid until the next push."""
-        return self._buf[self._p:self._p + self.length]
-
-    def clear(self) -> None:
-        self._buf[:] = 0.0
-        self._p = 0
 
 
 class FIRFilter:
@@ -209,14 +167,17 @@ class LMS:
         """One update with desired d and regressor x; returns the a-priori error e = d − wᵀx."""
         x = np.asarray(x, dtype=np.float64)
         e = float(d) - float(np.dot(self.w, x))
+        self._apply(e, x)
+        return e
+
+    def _apply(self, e: float, x: np.ndarray) -> None:
         if not math.isfinite(e):
             self.bad_samples += 1
-            return e
+            return
         g = self.mu * e
         if self.normalized:
             g /= self.eps + float(np.dot(x, x))
-        self.w += g * x
-        return e
+        blas.daxpy(x, self.w, a=g)        # in place: w ← w + g·x
 
     def run(self, d, X) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """padasip-style batch: rows of ``X`` (N, ℓ) are the regressors, ``d`` (N,) the desired
@@ -240,7 +201,7 @@ class LMS:
         xv = self.line.view()
         y = float(np.dot(self.w, xv))
         if d is not None:
-            self.adapt(d, xv)
+            self._apply(float(d) - y, xv)
         return y
 
     def filter(self, x, d) -> tuple[np.ndarray, np.ndarray]:
@@ -336,7 +297,6 @@ class FxLMS:
             self._s = s.copy()
             self._arx = None
         else:
-            from anc_control.armax import ArxModel
             theta, n, m = arx
             theta = np.asarray(theta, dtype=np.float64)
             if theta.shape != (int(n) + int(m),) or not np.isfinite(theta).all():
@@ -345,7 +305,9 @@ class FxLMS:
             if self._arx is None or (self._arx.n, self._arx.m) != (int(n), int(m)):
                 self._arx = ArxModel(int(n), int(m))
                 self._arx_last_x = 0.0
-            self._arx_theta = theta.copy()
+                self._arx_theta = theta.copy()
+            else:
+                self._arx_theta[:] = theta
             self._s = None
             self._s_line = None
 
@@ -391,12 +353,12 @@ class FxLMS:
             self.bad_samples += 1
             return
         xb = self.xbar_line.view()
-        step = self.eta * e
+        mu = self.eta
         if self.normalized:
-            step /= self.eps + float(np.dot(xb, xb))
+            mu = self.eta / (self.eps + float(np.dot(xb, xb)))
         if self.leak:
             self.g *= 1.0 - self.leak
-        self.g += step * xb
+        blas.daxpy(xb, self.g, a=mu * e)  # in place: g ← g + μ e x̄
 
     def step(self, x: float, e: float | None = None, xbar: float | None = None) -> float:
         """Push x(k) (and x̄(k)), adapt with e(k) = y*(k) − y(k) if given, return c(k)."""

@@ -1,21 +1,24 @@
 """Widrow–Walach plant disturbance canceler (PDC), paper §3, Figures 2–5.
 
-Blocks (all per sample, no allocation in the hot path beyond the RLS update):
+The canceler is assembled from the tested blocks of :mod:`anc_control`:
 
 * **plant model** — ARMAX ``ŷ(k) = Σ_{i=1..n} a_i ŷ(k−i) + Σ_{j=1..m} b_j w(k−j)`` with the STR's
-  n, m, tuned by RLS (eqs 4–5). Which input ``w`` it regresses on is the *dithering scheme*:
-  A — the total plant input u; B — the dither δ only; C — the dither δ, with the response of an
-  extra model copy driven by the controller output c removed from the modelling error.
-  Which signal feeds the AR part is the ``regressor`` option (see *Notes*).
-* **model copies** — output-error filters with the *guarded* coefficients (see ``guard_radius``):
-  the copy driven by u gives the disturbance estimate ``d̂(k) = y(k) − P̂[u](k)``; the copy driven
-  by d̂ gives the filtered-x signal; scheme C adds the copy driven by c; offline tuning adds the
-  copy driven by the second dither.
+  n, m, estimated by :class:`~anc_control.estimators.RLS` (eqs 4–5), or given from outside
+  (``step(theta=…)``, e.g. the identifier node's model). Which input ``w`` it regresses on is the
+  *dithering scheme*: A — the total plant input u; B — the dither δ only; C — the dither δ, with
+  the response of an extra model copy driven by the controller output c removed from the
+  modelling error. Which signal feeds the AR part is the ``regressor`` option (see *Notes*).
+* **model copies** — :class:`~anc_control.armax.ArxModel` output-error copies that run the
+  *guarded* coefficients (:mod:`anc_control.poles`, ``guard_radius``): the copy driven by u gives
+  the disturbance estimate ``d̂(k) = y(k) − P̂[u](k)``; scheme C adds the copy driven by c; offline
+  tuning the copy driven by the second dither.
 * **controller** — FIR filter of length ℓ, input x = d̂, output c(k); u(k) = c(k) + δ(k).
-  Online (Figures 3–5): filtered-x LMS (13)–(16), ``g_j ← g_j − η·y(k)·x̄(k−j)`` with
-  ``x̄ = P̂[x]``. Offline (Figure 2): a second dither δ₂ (internal, seeded) through a model copy
-  gives s = P̂[δ₂]; an FIR Q is learned by direct LMS as the delayed inverse model,
-  ``Q[s](k) ≈ δ₂(k − Δ)``, and copied into the loop as ``c = −Q[d̂]``.
+  Online (Figures 3–5): :class:`~anc_control.fir.FxLMS` (13)–(16) with the guarded model as its
+  secondary path, ``g_j ← g_j − η·y(k)·x̄(k−j)``, ``x̄ = P̂[x]``. Offline (Figure 2): a second dither
+  δ₂ (internal, seeded) through a model copy gives s = P̂[δ₂]; an FIR Q learns the delayed inverse
+  model ``Q[s](k) ≈ δ₂(k − Δ)`` by :class:`~anc_control.fir.LMS` and is copied into the loop as
+  ``c = −κ·Q[d̂]``.
+* histories — :class:`~anc_control.delayline.DelayLine`.
 
 Sign and time conventions: at step k the controller knows y(k), u(k−1) (``u_prev``) and δ(k);
 every model copy's output at k uses its input up to k−1 (the plant's one-sample delay), so
@@ -26,11 +29,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import blas
 
-from anc_control.armax import Y_LIMIT, check_y_limit
+from anc_control.armax import Y_LIMIT, ArxModel, check_y_limit
+from anc_control.delayline import DelayLine
 from anc_control.estimators import RLS
-from anc_control.pdc_model import ModelCopy, Ring, poles_inside, stabilise
+from anc_control.fir import LMS, FxLMS
+from anc_control.poles import poles_inside, stabilise
 
 __all__ = ['PlantDisturbanceCanceler', 'TUNINGS', 'SCHEMES', 'REGRESSORS']
 
@@ -45,6 +49,9 @@ FORGETTING_MIN = 0.5
 #: largest pole radius ρ of the pole-zero notch (ρ → 1: an ever narrower notch, ever longer
 #: transients)
 NOTCH_RADIUS_MAX = 0.999
+
+#: regularisation of the normalised steps (FxLMS and the offline inverse LMS)
+_EPS = 1e-12
 
 #: settings whose change re-sizes and resets the plant model (RLS, copies, noise model)
 _MODEL_KEYS = ('n', 'm', 'forgetting', 'noise_model', 'noise_order', 'noise_forgetting',
@@ -291,37 +298,40 @@ class PlantDisturbanceCanceler:
         n, m = p['n'], p['m']
         self._n, self._m = n, m
         self.rls = RLS(n + m, delta=p['delta'], forgetting=p['forgetting'])
-        self._a = np.zeros(n)          # guarded AR coefficients used by every copy
-        self._b = np.zeros(m)          # guarded input coefficients
+        # the guarded model [a_1..a_n, b_1..b_m] every model copy runs (see _guard)
+        self._theta_g = np.zeros(n + m)
+        self._a = self._theta_g[:n]
+        self._b = self._theta_g[n:]
         self._phi = np.zeros(n + m)
-        # input histories (newest first)
+        # regression histories (newest first)
         nq = p['noise_order']
-        self._u_in = Ring(max(m, nq + 1))
-        self._d_in = Ring(max(m, nq + 1))  # dither δ
-        self._c_in = Ring(m)           # controller output c
-        self._q_in = Ring(m)           # second dither δ₂ (offline)
-        self._z_hist = Ring(max(n, nq))  # measured modelling signal (equation error AR part)
-        self._zf = Ring(max(n, nq))    # prewhitened modelling signal
-        self._wf = Ring(max(m, nq))    # prewhitened model input
-        self._v_hist = Ring(nq)        # modelling residual (noise-model regressor)
+        self._u_in = DelayLine(max(m, nq + 1))   # applied input u
+        self._d_in = DelayLine(max(m, nq + 1))   # dither δ
+        self._z_hist = DelayLine(max(n, nq))     # measured modelling signal
+        self._zf = DelayLine(max(n, nq))         # prewhitened modelling signal
+        self._wf = DelayLine(max(m, nq))         # prewhitened model input
+        self._v_hist = DelayLine(nq)             # noise-model regressor
         self._nm = RLS(nq, delta=p['delta'], forgetting=p['noise_forgetting'])
         self._h = np.zeros(nq)         # guarded noise-model (prewhitening) coefficients
         self._r = np.zeros(2)          # pole-zero notch: feedback coefficients ρh₁, ρ²h₂
         self._nn = 0.0                 # notch estimator sums
         self._nd = 0.0
-        self._cp_u = ModelCopy(n, m, self._a, self._b, self._u_in, keep=nq + 1)
-        self._cp_d = ModelCopy(n, m, self._a, self._b, self._d_in, keep=nq + 1)
-        self._cp_c = ModelCopy(n, m, self._a, self._b, self._c_in)
+        # output-error copies of the guarded model, driven by u, by δ and by c (scheme C)
+        self._cp_u = ArxModel(n, m)
+        self._cp_d = ArxModel(n, m)
+        self._cp_c = ArxModel(n, m)
 
     def _build_fir(self) -> None:
-        ell = self._p['fir_length']
+        p = self._p
+        ell = p['fir_length']
         self._ell = ell
-        self.g = np.zeros(ell)         # online FIR weights: c = g·x
-        self.q = np.zeros(ell)         # offline inverse model: c = −q·x
-        self._dq_hist = Ring(ell + 1)  # δ₂ history for the delayed target
-        self._x = Ring(max(ell, self._m))  # controller input x = d̂
-        self._cp_x = ModelCopy(self._n, self._m, self._a, self._b, self._x, keep=ell)
-        self._cp_s = ModelCopy(self._n, self._m, self._a, self._b, self._q_in, keep=ell)
+        # online: filtered-x LMS on x = d̂, its x̄ from a copy of the guarded model
+        self._fx = FxLMS(ell, p['eta'], secondary_arx=(self._theta_g, self._n, self._m),
+                         normalized=p['normalized'], eps=_EPS)
+        # offline: the delayed inverse Q by direct LMS on s = P̂[δ₂], target δ₂(k − Δ)
+        self._inv = LMS(ell, p['mu_inverse'], normalized=p['inverse_normalized'], eps=_EPS)
+        self._cp_s = ArxModel(self._n, self._m)
+        self._dq_hist = DelayLine(ell + 1)
 
     def _build_dither(self) -> None:
         p = self._p
@@ -334,8 +344,9 @@ class PlantDisturbanceCanceler:
         self.c = 0.0
         self.u = 0.0
         self.d_hat = 0.0
-        self._last_delta = 0.0
+        self.dither = 0.0
         self._k = 0
+        self._bad_theta = 0
         self._bad = 0
         self._bad_inputs = 0
         self._sat = 0
@@ -399,8 +410,28 @@ class PlantDisturbanceCanceler:
     def weights(self) -> np.ndarray:
         """The FIR controller weights in the loop, c = weights·[x(k)…x(k−ℓ+1)] (offline: −κ·Q)."""
         if self._p['tuning'] == 'offline':
-            return -self._p['loop_gain'] * self.q
-        return self.g.copy()
+            return -self._p['loop_gain'] * self._inv.w
+        return self._fx.g.copy()
+
+    @property
+    def g(self) -> np.ndarray:
+        """The online (FxLMS) controller weights g (the live array of the :class:`FxLMS`)."""
+        return self._fx.g
+
+    @property
+    def q(self) -> np.ndarray:
+        """The offline inverse model Q (the live weights of the inverse :class:`LMS`)."""
+        return self._inv.w
+
+    def load_model(self, theta) -> None:
+        """Set the own estimator's plant model θ = [a_1..a_n, b_1..b_m] (P is kept): e.g. to
+        resume own estimation from a model that came from outside (``step(theta=…)``). The
+        copies take it through the pole guard at its next check."""
+        th = np.asarray(theta, dtype=np.float64)
+        if th.shape != (self._n + self._m,) or not np.isfinite(th).all():
+            raise ValueError(f'theta must be finite with shape (n+m,) = ({self._n + self._m},), '
+                             f'got {th.shape}')
+        self.rls.theta[:] = th
 
     def diagnostics(self) -> dict:
         """Counters: ``samples``, ``bad_samples`` (non-finite y or |y| > y_limit),
@@ -408,7 +439,13 @@ class PlantDisturbanceCanceler:
         ``guard_actions`` (model copies' poles projected), ``guard_checks``,
         ``max_pole_radius`` (of the raw estimate at the last check), ``fir_resets`` (non-finite
         weights reset to 0), ``rls_skipped``, ``rls_windup``, ``rls_resets`` (θ restored and
-        P = δ·I after an overflow, plant model and noise model)."""
+        P = δ·I after an overflow, plant model and noise model), ``bad_theta`` (non-finite
+        external models ignored); and the model at the tone: ``tone_rad`` (the notch's
+        frequency estimate ω̂, rad/sample; NaN without a notch), ``model_gain_at_tone`` and
+        ``model_phase_deg_at_tone`` (the guarded model's response P̂(e^{jω̂}), output units per
+        actuation unit and degrees) — compare them with the plant's ``gain_at_tone`` and
+        ``phase_deg_at_tone`` for the model error where the controller needs the model."""
+        w, gain, phase = self.model_at_tone()
         return {
             'samples': self._k,
             'bad_samples': self._bad,
@@ -423,7 +460,27 @@ class PlantDisturbanceCanceler:
             'rls_skipped': self.rls.skipped,
             'rls_windup': self.rls.windup_events,
             'rls_resets': getattr(self.rls, 'resets', 0) + self._nm.resets,
+            'bad_theta': self._bad_theta,
+            'tone_rad': w,
+            'model_gain_at_tone': gain,
+            'model_phase_deg_at_tone': phase,
         }
+
+    def model_at_tone(self) -> tuple[float, float, float]:
+        """``(ω̂, |P̂(e^{jω̂})|, ∠P̂(e^{jω̂}) in degrees)``: the notch's tone estimate and the
+        guarded model's response there; NaNs while no tone estimate exists (no notch, or before
+        the notch has seen a signal)."""
+        p = self._p
+        if p['regressor'] != 'prewhitened' or p['noise_model'] != 'notch' or not self._nd > 0.0:
+            return math.nan, math.nan, math.nan
+        w = math.acos(min(1.0, max(-1.0, 0.5 * float(self._h[0]))))
+        zinv = np.exp(-1j * w)
+        powers = zinv ** np.arange(1, max(self._n, self._m) + 1)
+        den = 1.0 - np.dot(self._a, powers[:self._n])
+        if den == 0:
+            return w, math.nan, math.nan
+        resp = np.dot(self._b, powers[:self._m]) / den
+        return w, float(abs(resp)), float(np.degrees(np.angle(resp)))
 
     # ------------------------------------------------------------------ live retuning
     def configure(self, **changes) -> None:
@@ -453,19 +510,21 @@ class PlantDisturbanceCanceler:
             self.rls.P = np.asfortranarray(np.eye(self.rls.n) * new['delta'])
         if new['fir_length'] != old['fir_length']:
             self._build_fir()
+        fx, inv = self._fx, self._inv
+        fx.eta, fx.normalized = new['eta'], new['normalized']
+        inv.mu, inv.normalized = new['mu_inverse'], new['inverse_normalized']
         if any(new[k] != old[k] for k in ('dither_amplitude', 'dither_distribution', 'seed')):
             self._build_dither()
-        if old['tuning'] == 'offline' and new['tuning'] == 'online' and self.g.size == self.q.size:
-            self.g[:] = -new['loop_gain'] * self.q
+        if old['tuning'] == 'offline' and new['tuning'] == 'online':
+            fx.g[:] = -new['loop_gain'] * inv.w
 
     # ------------------------------------------------------------------ the guard
-    def _guard(self) -> None:
+    def _guard(self, th: np.ndarray) -> None:
         """Every ``guard_every`` samples: give the model copies the RLS estimate if its poles are
         inside ``guard_radius``; project them onto it when the estimate is marginally unstable
         (max |pole| < 1/guard_radius); keep the last accepted model when it is far outside
         (projecting a wild estimate would pile many poles onto the guard circle)."""
         n = self._n
-        th = self.rls.theta
         self._guard_checks += 1
         if (self._p['regressor'] == 'prewhitened'
                 and self._p['noise_model'] == 'ar' and self._h.size != 2):
@@ -489,14 +548,26 @@ class PlantDisturbanceCanceler:
                 return
             self._a[:] = a_new
         self._b[:] = th[n:]
+        self._fx.set_secondary_path(arx=(self._theta_g, n, self._m))
 
     # ------------------------------------------------------------------ the sample step
-    def step(self, y: float, u_prev: float | None = None, dither: float | None = None) -> float:
+    def step(self, y: float, u_prev: float | None = None, dither: float | None = None,
+             theta=None) -> float:
         """One sample: y = y(k), ``u_prev`` = u applied at k−1 (None → own last output),
-        ``dither`` = δ(k) (None → internal generator). Returns u(k) = c(k) + δ(k), clipped to
-        [u_min, u_max]; ``self.c`` is c(k)."""
+        ``dither`` = δ(k) (None → internal generator), ``theta`` = an external plant model
+        [a_1..a_n, b_1..b_m] (None → the own RLS estimate; given, the RLS is not updated and the
+        model copies take ``theta`` through the pole guard; a non-finite one is ignored and
+        counted in ``bad_theta``, the last accepted model is kept). Returns u(k) = c(k) + δ(k),
+        clipped to [u_min, u_max]; ``self.c`` is c(k), ``self.dither`` δ(k), ``self.d_hat``
+        d̂(k)."""
         p = self._p
-        n, m, ell = self._n, self._m, self._ell
+        n = self._n
+        th_ext = None
+        if theta is not None:
+            th_ext = np.asarray(theta, dtype=np.float64)
+            if th_ext.shape != (n + self._m,):
+                raise ValueError(f'theta must have shape (n+m,) = ({n + self._m},), '
+                                 f'got {th_ext.shape}')
         delta_k = self._dither.sample() if dither is None else float(dither)
         lim = p['y_limit']
         if not (math.isfinite(delta_k) and -lim <= delta_k <= lim):
@@ -506,7 +577,7 @@ class PlantDisturbanceCanceler:
         if not (math.isfinite(u_last) and -lim <= u_last <= lim):
             u_last = self.u if -lim <= self.u <= lim else 0.0
             self._bad_inputs += 1
-        # ---- histories up to k−1 (δ, c, x pushed at the end of the previous step)
+        # ---- histories up to k−1 (δ pushed at the end of the previous step)
         self._u_in.push(u_last)
         y = float(y)
         good = math.isfinite(y) and -lim <= y <= lim
@@ -516,67 +587,50 @@ class PlantDisturbanceCanceler:
         w_in = self._u_in if scheme == 'A' else self._d_in
         reg = p['regressor']
         pw = reg == 'prewhitened'
+        rho = _notch_radius(p) if pw else 0.0
         if pw:
             # both sides filtered by the disturbance's noise model H = 1 − Σ h_i q^−i
             h = self._h
-            nq = h.size
-            wv = w_in.view(nq + 1)
+            wv = w_in.view(h.size + 1)
             fw = wv[0] - float(np.dot(h, wv[1:]))
-            rho = _notch_radius(p)
             if rho > 0.0:                   # pole-zero notch: feedback of the filtered signal
                 r = self._r
                 r[0], r[1] = rho * h[0], rho * rho * h[1]
                 fw += float(np.dot(r, self._wf.view(2)))
             self._wf.push(fw)
             phi[:n] = self._zf.view(n)
-            phi[n:] = self._wf.view(m)
+            phi[n:] = self._wf.view(self._m)
         elif reg == 'equation_error':
             phi[:n] = self._z_hist.view(n)
-            phi[n:] = w_in.view(m)
+            phi[n:] = w_in.view(self._m)
         else:
-            phi[:n] = (self._cp_u if scheme == 'A' else self._cp_d).out.view(n)
-            phi[n:] = w_in.view(m)
+            phi[:n] = (self._cp_u if scheme == 'A' else self._cp_d).y_history
+            phi[n:] = w_in.view(self._m)
         # ---- model copies at k (inputs up to k−1)
-        yu = self._cp_u.output()
-        yc = self._cp_c.output() if scheme == 'C' else 0.0
+        tg = self._theta_g
+        yu = self._cp_u.step(tg, u_last)
+        yc = self._cp_c.step(tg, self.c) if scheme == 'C' else 0.0
         if scheme == 'A':
             yw = yu
         elif reg == 'output_error' or p['noise_input'] == 'residual':
-            yw = self._cp_d.output()      # the dither-driven copy, needed only by these options
+            yw = self._cp_d.step(tg, self._d_in.last())   # needed only by these options
         else:
             yw = 0.0
         # modelling signal: y, minus the c-copy's response in scheme C; held when y is bad
         z = (y - yc) if good else self._z_hist.last()
-        # ---- identification (RLS)
+        # ---- identification (RLS, or the external model)
         if pw:
             target = z - float(np.dot(self._h, self._z_hist.view(self._h.size)))
-            if _notch_radius(p) > 0.0:
+            if rho > 0.0:
                 target += float(np.dot(self._r, self._zf.view(2)))
         else:
             target = z
         if good:
             try:
-                self.rls.update(phi, target)
+                if th_ext is None:
+                    self.rls.update(phi, target)
                 if pw:
-                    v = z if p['noise_input'] == 'signal' else z - yw
-                    if p['noise_model'] == 'notch':
-                        # tone notch H = 1 − h₁q⁻¹ + q⁻²: h₁ = 2cos ω̂ by forgetting LS
-                        vv = self._v_hist.view(2)
-                        lam = p['noise_forgetting']
-                        self._nn = lam * self._nn + (v + vv[1]) * vv[0]
-                        self._nd = lam * self._nd + vv[0] * vv[0]
-                        if self._nd > 0.0:
-                            self._h[0] = min(2.0, max(-2.0, self._nn / self._nd))
-                            self._h[1] = -1.0
-                    else:
-                        self._nm.update(self._v_hist.view(self._nm.n), v)
-                        hn = self._nm.theta
-                        if hn.size == 2:  # accept when the roots are on/inside the unit circle
-                            if -1.0 <= hn[1] <= 1.0 and abs(hn[0]) <= 1.0 - hn[1]:
-                                self._h[:] = hn
-                            else:
-                                self._noise_guard += 1
-                    self._v_hist.push(v)
+                    self._fit_noise_model(z if p['noise_input'] == 'signal' else z - yw)
             except ValueError:
                 self.rls.skipped += 1
         else:
@@ -586,49 +640,32 @@ class PlantDisturbanceCanceler:
         self._z_hist.push(z)
         self._k += 1
         if self._k % p['guard_every'] == 0:
-            self._guard()
-        # ---- disturbance estimate, controller input
+            if th_ext is None:
+                self._guard(self.rls.theta)
+            elif np.isfinite(th_ext).all():
+                self._guard(th_ext)
+            else:
+                self._bad_theta += 1
+        # ---- disturbance estimate, controller
         x_k = (y - yu) if good else 0.0
         self.d_hat = x_k
+        fx = self._fx
+        fx.push_reference(x_k)             # x(k) = d̂(k), x̄(k) = P̂[x](k) from x up to k−1
         online = p['tuning'] == 'online'
         if online:
-            self._cp_x.output()            # x̄(k) = P̂[x](k), x up to k−1
             if good and self._k > p['adapt_after']:
-                xv = self._cp_x.out.view(ell)
-                if p['normalized']:
-                    mu = p['eta'] / (1e-12 + float(np.dot(xv, xv)))
-                else:
-                    mu = p['eta']
-                blas.daxpy(xv, self.g, a=-mu * y)
+                fx.adapt(-y)               # eq (15): e(k) = y*(k) − y(k), y* = 0
         else:
-            # second dither through a model copy, direct LMS towards δ₂(k − Δ)
-            s_k = self._cp_s.output()
-            sv = self._cp_s.out.view(ell)
-            target = self._dq_hist.buf[self._dq_hist.i + p['modelling_delay'] - 1]
-            err = target - float(np.dot(self.q, sv))
-            if not good:
-                pass                      # weights untouched on a bad sample
-            elif p['inverse_normalized']:
-                blas.daxpy(sv, self.q, a=p['mu_inverse'] * err / (1e-12 + float(np.dot(sv, sv))))
-            else:
-                blas.daxpy(sv, self.q, a=p['mu_inverse'] * err)
-            if not (math.isfinite(err) and math.isfinite(s_k)):
-                self.q[:] = 0.0
-                self._fir_resets += 1
-            d2 = p['dither2_amplitude'] * (2.0 * self._rng2.random() - 1.0)
-            self._q_in.push(d2)
-            self._dq_hist.push(d2)
-        self._x.push(x_k)
-        xv = self._x.view(ell)
+            self._offline_update(good)
         if not good:
             c = 0.0
         elif online:
-            c = float(np.dot(self.g, xv))
+            c = fx.output()
         else:
-            c = -p['loop_gain'] * float(np.dot(self.q, xv))
+            c = -p['loop_gain'] * float(np.dot(self._inv.w, fx.x_line.view()))
         if not math.isfinite(c):          # diverged weights: restart the controller from 0
             c = 0.0
-            (self.g if online else self.q)[:] = 0.0
+            (fx.g if online else self._inv.w)[:] = 0.0
             self._fir_resets += 1
         u = c + delta_k
         if u > p['u_max']:
@@ -638,8 +675,41 @@ class PlantDisturbanceCanceler:
             u = p['u_min']
             self._sat += 1
         c = u - delta_k                 # the controller's share of what is sent
-        self.c, self.u = c, u
+        self.c, self.u, self.dither = c, u, delta_k
         self._d_in.push(delta_k)
-        self._c_in.push(c)
-        self._last_delta = delta_k
         return u
+
+    def _fit_noise_model(self, v: float) -> None:
+        """One update of the prewhitening filter H from the noise-model signal v(k)."""
+        p = self._p
+        if p['noise_model'] == 'notch':
+            # tone notch H = 1 − h₁q⁻¹ + q⁻²: h₁ = 2cos ω̂ by forgetting least squares
+            vv = self._v_hist.view(2)
+            lam = p['noise_forgetting']
+            self._nn = lam * self._nn + (v + vv[1]) * vv[0]
+            self._nd = lam * self._nd + vv[0] * vv[0]
+            if self._nd > 0.0:
+                self._h[0] = min(2.0, max(-2.0, self._nn / self._nd))
+                self._h[1] = -1.0
+        else:
+            self._nm.update(self._v_hist.view(self._nm.n), v)
+            hn = self._nm.theta
+            if hn.size == 2:      # accept when the roots are on/inside the unit circle
+                if -1.0 <= hn[1] <= 1.0 and abs(hn[0]) <= 1.0 - hn[1]:
+                    self._h[:] = hn
+                else:
+                    self._noise_guard += 1
+        self._v_hist.push(v)
+
+    def _offline_update(self, good: bool) -> None:
+        """Figure 2: the second dither through a model copy, s = P̂[δ₂]; the inverse Q learns
+        Q[s](k) ≈ δ₂(k − Δ) by direct LMS (weights untouched on a bad sample)."""
+        p = self._p
+        hist = self._dq_hist
+        s_k = self._cp_s.step(self._theta_g, hist.last())     # δ₂ up to k−1
+        target = hist.at(p['modelling_delay'] - 1)            # δ₂(k − Δ)
+        err = target - self._inv.step(s_k, target if good else None)
+        if not (math.isfinite(err) and math.isfinite(s_k)):
+            self._inv.w[:] = 0.0
+            self._fir_resets += 1
+        hist.push(p['dither2_amplitude'] * (2.0 * self._rng2.random() - 1.0))

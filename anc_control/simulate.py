@@ -70,6 +70,7 @@ class SimResult:
     metrics: dict = field(default_factory=dict)
     diagnostics: dict = field(default_factory=dict)
     theta_final: np.ndarray | None = None
+    d_hat: np.ndarray | None = None    # the PDC's disturbance estimate d̂(k) (None otherwise)
 
     @property
     def t(self) -> np.ndarray:
@@ -161,6 +162,7 @@ def _simulate(cfg: dict, with_reference: bool, progress) -> SimResult:
     u_cmd = np.empty(n)
     dith = np.zeros(n)
     c = np.zeros(n)
+    d_hat = np.full(n, math.nan) if kind == 'pdc' else None
     yk = plant.reset(cfg['plant'].get('seed', 0))
     u_prev = None
     for k in range(n):
@@ -172,6 +174,7 @@ def _simulate(cfg: dict, with_reference: bool, progress) -> SimResult:
             dith[k] = dither_gen.sample()
             uk = ctrl.step(yk, u_prev=u_prev, dither=dith[k])
             c[k] = ctrl.c
+            d_hat[k] = ctrl.d_hat
         else:
             uk = ctrl.step(yk, u_prev=u_prev)
             c[k] = uk
@@ -182,7 +185,8 @@ def _simulate(cfg: dict, with_reference: bool, progress) -> SimResult:
             progress(k, n)
 
     res = SimResult(config=cfg, dt=dt, y=y, d=d, u=u, u_cmd=u_cmd, dither=dith, c=c,
-                    y_uncontrolled=np.full(n, math.nan), y_floor=np.full(n, math.nan))
+                    y_uncontrolled=np.full(n, math.nan), y_floor=np.full(n, math.nan),
+                    d_hat=d_hat)
     if ctrl is not None:
         res.diagnostics = dict(getattr(ctrl, 'diagnostics', lambda: {})())
         theta = getattr(ctrl, 'theta', None)

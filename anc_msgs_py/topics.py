@@ -9,6 +9,7 @@ TOPICS = {
     'str_u': 'str/u',          # STR actuation
     'pdc_u': 'pdc/u',          # PDC actuation (controller output + dither)
     'pdc_c': 'pdc/c',          # PDC controller output without dither
+    'pdc_d_hat': 'pdc/d_hat',  # PDC disturbance estimate d̂(k) = y(k) − P̂[u](k), in frames
     'dither': 'dither/delta',  # dither δ(k), possibly in frames ahead of time
     'model': 'identifier/model',  # identified plant model
 }

@@ -141,6 +141,33 @@ def held_samples(series: dict, name: str) -> tuple[int, list] | None:
     return int(ks.size), [tuple(r) for r in runs[:10]]
 
 
+def estimate_error(series: dict, name: str, truth: str = 'plant/d',
+                   tail: float = 0.1) -> dict | None:
+    """How an estimate topic (``pdc/d_hat``) matches its ground truth (``plant/d`` of the same
+    namespace) over the last ``tail`` of their common indices: ``error_db`` =
+    20·log10(rms(estimate − truth) / rms(truth)) (−∞ dB = exact, 0 dB = as large as the
+    truth itself), ``truth_rms``, ``estimate_rms`` and ``compared`` (samples). None when the
+    truth is not in the bag or no index is common."""
+    est = series.get(name)
+    ref = series.get(_sibling(name, truth))
+    if est is None or ref is None:
+        return None
+    common, e, d = _align(est, ref)
+    if common.size == 0:
+        return None
+    n = max(1, int(round(tail * common.size)))
+    e, d = e[-n:], d[-n:]
+    ok = np.isfinite(e) & np.isfinite(d)
+    e, d = e[ok], d[ok]
+    if e.size == 0:
+        return None
+    rd = float(np.sqrt(np.mean(d * d)))
+    re = float(np.sqrt(np.mean((e - d) ** 2)))
+    db = 20.0 * math.log10(re / rd) if rd > 0 and re > 0 else (-math.inf if re == 0 else math.nan)
+    return {'error_db': db, 'truth_rms': rd, 'estimate_rms': float(np.sqrt(np.mean(e * e))),
+            'compared': int(e.size)}
+
+
 def bag_info(path, topic: str | None = None) -> dict:
     """Topics, types, message and sample counts, index ranges, gaps, duplicates and rates."""
     summary = bagio.open_summary(path)
@@ -170,6 +197,10 @@ def bag_info(path, topic: str | None = None) -> dict:
             held = held_samples(data.series, name) if not wanted else None
             if held is not None:
                 row['held'], row['first_held'] = held
+            if name.endswith('/d_hat'):
+                err = estimate_error(data.series, name)
+                if err is not None:
+                    row['vs_plant_d'] = err
         mod = data.models.get(name)
         if mod is not None:
             last = mod.frames[-1] if mod.frames else None
@@ -213,6 +244,11 @@ def _print_info(info: dict) -> None:
             spans = ', '.join(f'{a}' if a == b else f'{a}-{b}' for a, b in r['first_held'])
             print(f"{'':<24} held (u = 0, no controller's u applied): {r['held']} samples: {spans}"
                   f"{' …' if len(r['first_held']) >= 10 else ''}")
+        if r.get('vs_plant_d'):
+            e = r['vs_plant_d']
+            print(f"{'':<24} vs plant/d over the last {e['compared']} samples: error "
+                  f"{e['error_db']:.1f} dB (rms {e['estimate_rms']:.4g} against "
+                  f"{e['truth_rms']:.4g})")
         if r.get('note'):
             print(f"{'':<24} {r['note']}")
 

@@ -342,7 +342,8 @@ class NodeGraph:
         """Bounded wait until every sample consumer has processed the run's last sample (the
         identifier may take its inputs in batches) and the recorder has taken the last plant/y,
         plant/u and every model published (a bag closed earlier would miss the tail); without a
-        recorder, a short spin so the last messages reach their subscribers."""
+        recorder, a short spin so the last messages reach their subscribers. Streams sent in
+        frames (plant/d, pdc/d_hat) are flushed first and waited for too."""
         end = time.monotonic() + timeout_s
         consumers = [node for node in self.nodes.values() if hasattr(node, 'k_next')]
         seen, t_seen = None, time.monotonic()
@@ -356,6 +357,11 @@ class NodeGraph:
             elif now - t_seen > 0.5:       # one that stopped (or never started) is not waited for
                 break
             self.executor.spin_once(timeout_sec=0.005)
+        framed = {}                           # streams sent in frames: the last, partial one
+        for node in self.nodes.values():
+            flush_frames = getattr(node, 'flush_frames', None)
+            if flush_frames is not None:
+                framed.update(flush_frames())
         rec = self.nodes.get('recorder')
         if rec is None:
             self.spin(0.05)
@@ -364,10 +370,11 @@ class NodeGraph:
         while True:
             got = rec.received()
             tail = [v for topic, v in got.items() if topic.endswith(('/plant/y', '/plant/u'))]
+            frames_ok = all(got[topic] >= sent for topic, sent in framed.items() if topic in got)
             models = [v for topic, v in got.items() if topic.endswith('/identifier/model')]
             models_ok = (ident is None or not models
                          or min(models) >= ident.extra.get('published', 0))
-            if tail and min(tail) >= n and models_ok:
+            if tail and min(tail) >= n and models_ok and frames_ok:
                 return
             if time.monotonic() > end:
                 rec.get_logger().warning(f'recorder has not taken every sample of the run after '

@@ -279,6 +279,13 @@ def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, ref_bag: Path) -
     plant = _plant_of(cfg)
     y_floor = floor_response(cfg, dither if spec.controller == 'pdc' else None)
     metrics = seed_metrics(spec.controller, cfg, y_ref, y, u, y_floor, plant=plant)
+    if 'pdc/d_hat' in run and 'plant/d' in run:
+        from anc_suite.bag import estimate_error
+
+        err = estimate_error({'/pdc/d_hat': run['pdc/d_hat'], '/plant/d': run['plant/d']},
+                             '/pdc/d_hat')
+        if err is not None:
+            metrics['d_hat_error_db'] = err['error_db']
     arrays = {'y': y, 'y_ref': y_ref, 'u': u, 'dither': dither, 'dt': plant.dt,
               'period': plant.period_samples}
     return metrics, arrays
@@ -605,6 +612,8 @@ def _aggregate(specs, per_seed: dict, seeds: int) -> list:
         row['converged'] = bool(first['converged'])
         row['trend_db_ci95'] = list(first['trend_db_ci95'])
         row['floor_expected_linearised'] = bool(first.get('floor_expected_linearised', False))
+        if 'd_hat_error_db' in first:
+            row['d_hat_error_db'] = float(first['d_hat_error_db'])
         if (spec.id, 'model') in per_seed:
             row.update({k: float(v) for k, v in per_seed[(spec.id, 'model')].items()})
         row.update(_stats_fields(per_seed, spec.id, seeds))
@@ -832,10 +841,12 @@ def model_table(doc: dict) -> str:
     rows = [r for r in doc['runs'] if 'model_gain_ratio_at_tone' in r]
     if not rows:
         return ''
-    lines = ['| run | model gain / true gain at the tone | phase error (deg) |', '|---|---|---|']
+    lines = ['| run | model gain / true gain at the tone | phase error (deg) | '
+             'd̂ − d (dB re d) |', '|---|---|---|---|']
     for r in rows:
         lines.append(f'| `{r["id"]}` | {_fmt(r["model_gain_ratio_at_tone"], 3)} | '
-                     f'{_fmt(r["model_phase_error_deg_at_tone"], 1)} |')
+                     f'{_fmt(r["model_phase_error_deg_at_tone"], 1)} | '
+                     f'{_fmt(r.get("d_hat_error_db", math.nan), 1)} |')
     return '\n'.join(lines)
 
 
@@ -1040,7 +1051,11 @@ def _report(doc: dict, figs: dict, out: Path) -> str:
         parts.append('Seed 1, at the end of the run: the gain of the PDC\'s identified plant model '
                      'at the disturbance tone divided by the true plant\'s, and the phase error. The '
                      'controller needs the model right at the tone; a model with the wrong gain or '
-                     'phase there mistunes the FxLMS and mis-estimates the disturbance.\n')
+                     'phase there mistunes the FxLMS and mis-estimates the disturbance. The last '
+                     'column is that estimate against the truth: 20·log10(rms(d̂ − d) / rms(d)) over '
+                     'the last 10 % of the run, from the bag\'s `pdc/d_hat` and `plant/d` '
+                     '(`anc bag info` prints it too); it includes the sensor noise, which d̂ '
+                     'contains and d does not.\n')
         parts.append(models)
         parts.append('')
     parts.append('## Paired comparisons\n')

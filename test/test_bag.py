@@ -497,3 +497,23 @@ def test_info_shows_the_samples_the_plant_held(tmp_path):
     row = {r['topic']: r for r in bag_info(late)['topics']}['/plant/u']
     assert row['held'] == 3 and row['first_held'] == [[5, 7]]
     assert 'held' not in {r['topic']: r for r in bag_info(bag)['topics']}['/str/u']
+
+
+def test_info_compares_the_disturbance_estimate_with_plant_d(tmp_path, capsys):
+    """pdc/d_hat (in frames) is judged against plant/d over the last 10 % of their common
+    indices: an estimate with a known error gives that error in dB."""
+    k = np.arange(1000)
+    d = np.sin(0.1 * k)
+    err = 0.1 * np.cos(0.37 * k)                  # rms 0.1/√2 against rms(d) ≈ 1/√2: −20 dB
+    bag = write_bag(tmp_path / 'dhat', {'/plant/d': (k, d), '/pdc/d_hat': (k[5:], (d + err)[5:])},
+                    frame=50)
+    row = {r['topic']: r for r in bag_info(bag)['topics']}['/pdc/d_hat']
+    e = row['vs_plant_d']
+    assert e['compared'] == 100
+    want = 20 * np.log10(np.sqrt(np.mean(err[-100:] ** 2)) / np.sqrt(np.mean(d[-100:] ** 2)))
+    assert e['error_db'] == pytest.approx(want, abs=1e-9) and -21.0 < e['error_db'] < -19.0
+    code, out, _ = run_anc(['bag', 'info', str(bag)], capsys)
+    assert code == 0 and 'vs plant/d over the last 100 samples: error -20.' in out
+    # without plant/d nothing is claimed
+    alone = write_bag(tmp_path / 'alone', {'/pdc/d_hat': (k, d)})
+    assert 'vs_plant_d' not in {r['topic']: r for r in bag_info(alone)['topics']}['/pdc/d_hat']

@@ -62,6 +62,7 @@ def test_result_arrays_and_counters(ros_context):
     with NodeGraph('isolator', controller='str', samples=n, context=ros_context,
                    namespace=unique_namespace()) as graph:
         res = graph.run()
+        model = graph.plant.plant
     assert res.samples == n and res.y.shape == res.u.shape == res.d.shape == (n,)
     assert res.dt == pytest.approx(0.05)
     assert res.t[-1] == pytest.approx((n - 1) * 0.05)
@@ -70,6 +71,11 @@ def test_result_arrays_and_counters(ros_context):
     assert res.samples_per_s > 100.0
     assert np.array_equal(res.u, res.u_cmd)      # no saturation at the plant in this run
     assert np.isfinite(res.y).all()
+    # the plant reports the true u→y response at its tone (what a controller's model is judged by)
+    truth = complex(model.frequency_response(model.params['disturbance_frequency_hz'])[0])
+    assert res.counters['plant']['gain_at_tone'] == pytest.approx(abs(truth), rel=1e-12)
+    assert res.counters['plant']['phase_deg_at_tone'] == pytest.approx(
+        np.degrees(np.angle(truth)), abs=1e-9)
 
 
 def test_live_swap_to_open_loop_and_back(ros_context):

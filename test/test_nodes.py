@@ -72,11 +72,14 @@ def test_every_architecture_reproduces_simulate(ros_context, experiment, control
     with NodeGraph(experiment, controller=controller, samples=n, overrides=over,
                    context=ros_context, namespace=unique_namespace()) as graph:
         res = graph.run()
+        d_hat = graph.nodes['pdc'].history['d_hat'] if controller == 'pdc' else None
     cfg = {'experiment': experiment, 'controller': controller, 'samples': n, **over}
     ref = simulate(cfg, with_reference=False)
     assert _maxdiff(res.y, ref.y) <= 1e-12
     assert _maxdiff(res.u, ref.u) <= 1e-12
     assert _maxdiff(res.dither, ref.dither) <= 1e-12
+    if controller == 'pdc':            # the disturbance estimate the node publishes, too
+        assert _maxdiff(d_hat, ref.d_hat) <= 1e-12
 
 
 def test_pdc_with_identifier_model_equals_own_model(ros_context):

@@ -1,15 +1,18 @@
-"""Plant disturbance canceler core (anc_control.pdc, pdc_model): blocks, validation, retuning,
+"""Plant disturbance canceler core (anc_control.pdc, anc_control.poles): blocks, validation, retuning,
 bad samples, determinism, and short closed-loop runs on known plants."""
 import math
 
 import numpy as np
+import pdc_reference
 import pytest
 from scipy.signal import lfilter
 
 from anc_control import simulate
+from anc_control.armax import ArxModel
+from anc_control.delayline import DelayLine
 from anc_control.dither import Dither
 from anc_control.pdc import PlantDisturbanceCanceler
-from anc_control.pdc_model import ModelCopy, Ring, pole_radius, poles_inside, stabilise
+from anc_control.poles import pole_radius, poles_inside, stabilise
 
 
 class ArxPlant:
@@ -44,28 +47,29 @@ def _loop(ctrl, plant, n, dither):
 
 
 # ---------------------------------------------------------------- building blocks
-def test_ring_view_is_newest_first_and_contiguous():
-    r = Ring(4)
+def test_delay_line_view_is_newest_first_and_contiguous():
+    r = DelayLine(4)
     for v in range(1, 11):
         r.push(float(v))
         view = r.view(4)
         assert view.flags['C_CONTIGUOUS']
         expect = [max(0, v - i) for i in range(4)]
         np.testing.assert_array_equal(view, expect)
+        assert r.last() == v and r.at(3) == max(0, v - 3)
+        np.testing.assert_array_equal(r.view(2), expect[:2])
 
 
 def test_model_copy_equals_lfilter():
     rng = np.random.default_rng(3)
-    a = np.array([1.2, -0.5])
-    b = np.array([0.3, 0.2, -0.1])
+    theta = np.array([1.2, -0.5, 0.3, 0.2, -0.1])
     w = rng.standard_normal(300)
-    ring = Ring(3)
-    cp = ModelCopy(2, 3, a, b, ring)
+    cp = ArxModel(2, 3)
     out = np.empty(300)
+    w_prev = 0.0
     for k in range(300):
-        out[k] = cp.output()     # uses w up to k−1
-        ring.push(w[k])
-    ref = lfilter(np.r_[0.0, b], np.r_[1.0, -a], w)
+        out[k] = cp.step(theta, w_prev)     # uses w up to k−1
+        w_prev = w[k]
+    ref = lfilter(np.r_[0.0, theta[2:]], np.r_[1.0, -theta[:2]], w)
     np.testing.assert_allclose(out, ref, atol=1e-12)
 
 
@@ -248,13 +252,13 @@ def test_guard_projects_marginal_and_rejects_wild_estimates():
     accepted = pdc.theta_model
     # a marginally unstable estimate (poles 1.005, 0.5) is projected onto the guard circle
     pdc.rls.theta[:] = [1.505, -0.5025, 1.0, 0.0]
-    pdc._guard()
+    pdc._guard(pdc.rls.theta)
     assert pole_radius(pdc.theta_model[:2]) <= 0.99 + 1e-9
     assert pdc.diagnostics()['guard_actions'] == 1
     # a wild one (pole at 6) is rejected: the copies keep the last accepted model
     before = pdc.theta_model
     pdc.rls.theta[:] = [6.0, 0.0, 1.0, 0.0]
-    pdc._guard()
+    pdc._guard(pdc.rls.theta)
     np.testing.assert_array_equal(pdc.theta_model, before)
     assert pdc.diagnostics()['guard_reverts'] == 1
     assert not np.array_equal(accepted, before)
@@ -376,8 +380,9 @@ def test_no_input_makes_step_raise_or_poisons_the_state(tuning, scheme):
         assert -5.0 <= u <= 5.0, (k, u)
         y = plant.step(u)
     assert np.isfinite(pdc.theta).all() and np.isfinite(pdc.weights).all()
-    for cp in (pdc._cp_u, pdc._cp_d, pdc._cp_c, pdc._cp_x):
-        assert np.isfinite(cp.out.buf).all()
+    for cp in (pdc._cp_u, pdc._cp_d, pdc._cp_c, pdc._fx._arx):
+        assert np.isfinite(cp.y_history).all() and np.isfinite(cp.u_history).all()
+    assert np.isfinite(pdc._fx.xbar_line.view()).all()
     diag = pdc.diagnostics()
     assert diag['bad_samples'] > 0 and diag['bad_inputs'] > 0 and 'rls_resets' in diag
 
@@ -458,3 +463,86 @@ class TestModellingAtTheTone:
             PlantDisturbanceCanceler(notch_radius=1.0)
         with pytest.raises(ValueError, match="noise_model 'notch'"):
             PlantDisturbanceCanceler(notch_radius=0.5, noise_model='ar')
+
+
+class TestBlocksEqualReference:
+    """The PDC built from the delay line, LMS, FxLMS and ARX-copy blocks replays the trajectories
+    recorded with the implementation it replaced (``test/data/pdc_reference.npz``)."""
+
+    @pytest.mark.parametrize('case', sorted(pdc_reference.CASES))
+    def test_trajectory_equals_reference(self, case):
+        ref = np.load(pdc_reference.REFERENCE)
+        got = pdc_reference.closed_loop(pdc_reference.CASES[case])
+        for key in ('u', 'd_hat', 'theta', 'weights'):
+            want = ref[f'{case}/{key}']
+            scale = max(1.0, float(np.max(np.abs(want))))
+            np.testing.assert_allclose(got[key], want, rtol=0.0, atol=1e-12 * scale,
+                                       err_msg=f'{case}: {key}')
+
+    def test_reference_cases_exercise_the_controller(self):
+        """The recorded runs are not trivial: the controller's weights moved in every case and
+        the bad samples were met."""
+        ref = np.load(pdc_reference.REFERENCE)
+        for case in pdc_reference.CASES:
+            assert np.abs(ref[f'{case}/weights']).max() > 1e-3, case
+            assert ref[f'{case}/d_hat'][1000] == 0.0, case
+
+
+class TestModelAtTone:
+    """The core's model diagnostics at the notch's tone estimate."""
+
+    def test_matches_the_model_response_at_the_estimated_tone(self):
+        from anc_control.metrics import model_error_at
+        pdc = PlantDisturbanceCanceler(n=2, m=2, fir_length=8, scheme='B', eta=1e-6,
+                                       notch_radius=0.9, guard_every=1)
+        assert all(math.isnan(v) for v in pdc.model_at_tone())        # no tone seen yet
+        w0 = 0.3
+        for k in range(400):                                          # a pure tone: ω̂ → w0
+            pdc.step(math.sin(w0 * k), dither=0.0)
+        theta = np.array([1.2, -0.6, 0.5, 0.2])
+        pdc.load_model(theta)
+        pdc._guard(pdc.rls.theta)
+        w, gain, phase = pdc.model_at_tone()
+        assert w == pytest.approx(w0, abs=1e-3)
+        # the same model against itself at ω̂ through the study's independent arithmetic
+        b, a = np.r_[0.0, theta[2:]], np.r_[1.0, -theta[:2]]
+        z = np.exp(-1j * w)
+        resp = np.polyval(b[::-1], z) / np.polyval(a[::-1], z)
+        assert gain == pytest.approx(abs(resp), rel=1e-12)
+        assert phase == pytest.approx(np.degrees(np.angle(resp)), abs=1e-9)
+        ratio, err = model_error_at(theta, 2, 2, resp, w / (2 * np.pi), 1.0)
+        assert ratio == pytest.approx(1.0, abs=1e-12) and err == pytest.approx(0.0, abs=1e-9)
+        diag = pdc.diagnostics()
+        assert diag['model_gain_at_tone'] == gain and diag['tone_rad'] == w
+
+    def test_none_without_a_notch(self):
+        pdc = PlantDisturbanceCanceler(n=2, m=2, fir_length=8, regressor='equation_error')
+        for k in range(50):
+            pdc.step(math.sin(0.3 * k), dither=0.1)
+        assert all(math.isnan(v) for v in pdc.model_at_tone())
+
+
+class TestExternalModel:
+    """``step(theta=…)``: the model from outside replaces the own estimate, the RLS is not
+    updated, and a non-finite model is ignored and counted."""
+
+    def test_external_model_drives_the_copies_and_leaves_the_rls_alone(self):
+        theta = np.array([0.5, 0.0, 1.0, 0.0])
+        ext = PlantDisturbanceCanceler(n=2, m=2, fir_length=8, guard_every=1, eta=1e-4)
+        rng = np.random.default_rng(2)
+        for _ in range(100):
+            ext.step(float(rng.standard_normal()), dither=0.1, theta=theta)
+        np.testing.assert_array_equal(ext.theta, np.zeros(4))          # own RLS untouched
+        np.testing.assert_array_equal(ext.theta_model, theta)           # copies run theta
+        ext.step(0.5, dither=0.1, theta=np.array([np.nan, 0.0, 1.0, 0.0]))
+        assert ext.diagnostics()['bad_theta'] == 1
+        np.testing.assert_array_equal(ext.theta_model, theta)           # last accepted kept
+        with pytest.raises(ValueError, match=r'shape \(n\+m,\)'):
+            ext.step(0.5, theta=np.zeros(3))
+
+    def test_load_model_seeds_the_own_estimator(self):
+        pdc = PlantDisturbanceCanceler(n=2, m=2, fir_length=8)
+        pdc.load_model([0.1, 0.2, 0.3, 0.4])
+        np.testing.assert_array_equal(pdc.theta, [0.1, 0.2, 0.3, 0.4])
+        with pytest.raises(ValueError, match='finite'):
+            pdc.load_model([np.inf, 0, 0, 0])

@@ -1,14 +1,14 @@
 """PDC pole guard: the cheap sufficient stability tests in front of the Schur–Cohn step-down
-(anc_control.pdc_model.poles_inside) never change its decision, and they are what a converged
+(anc_control.poles.poles_inside) never change its decision, and they are what a converged
 duct model (n = 100) goes through."""
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from anc_control import pdc_model
+from anc_control import poles
 from anc_control.pdc import PlantDisturbanceCanceler
-from anc_control.pdc_model import pole_radius, poles_inside
+from anc_control.poles import pole_radius, poles_inside
 from anc_control.simulate import simulate
 
 
@@ -22,7 +22,7 @@ def _exact(a, radius):
     c = _c(a, radius)
     if not np.isfinite(c).all():
         return False
-    return pdc_model._schur_cohn_inside(c)
+    return poles._schur_cohn_inside(c)
 
 
 def _ar_from_roots(roots):
@@ -71,19 +71,19 @@ def test_guarded_test_equals_the_exact_test_on_random_coefficients(n, scale, dec
 def test_each_sufficient_test_accepts_and_neither_ever_rejects():
     # the sum bound: Σ|c| = 0.99 (roots all inside but not by much: max modulus < 1)
     a = np.full(40, 0.99 / 40)
-    assert pdc_model._sum_bound(_c(a, 1.0)) and poles_inside(a, 1.0)
+    assert poles._sum_bound(_c(a, 1.0)) and poles_inside(a, 1.0)
     # the winding certificate: a resonant AR(40), 20 pole pairs at 0.95, Σ|c| ≈ 9
     ang = np.linspace(0.1, 3.0, 20)
     a = _ar_from_roots(np.r_[0.95 * np.exp(1j * ang), 0.95 * np.exp(-1j * ang)])
     c = _c(a, 1.0)
     assert np.abs(c).sum() > 5.0
-    assert not pdc_model._sum_bound(c)
-    assert pdc_model._winding_certificate(c) and poles_inside(a, 1.0)
+    assert not poles._sum_bound(c)
+    assert poles._winding_certificate(c) and poles_inside(a, 1.0)
     # a pole just outside: both cheap tests are inconclusive, the exact test says no
     a_bad = _ar_from_roots(np.r_[0.95 * np.exp(1j * ang[:-1]), 0.95 * np.exp(-1j * ang[:-1])].tolist()
                            + [1.001 * np.exp(0.5j), 1.001 * np.exp(-0.5j)])
     c_bad = _c(a_bad, 1.0)
-    assert not pdc_model._sum_bound(c_bad) and not pdc_model._winding_certificate(c_bad)
+    assert not poles._sum_bound(c_bad) and not poles._winding_certificate(c_bad)
     assert not poles_inside(a_bad, 1.0) and pole_radius(a_bad) == pytest.approx(1.001)
     # non-finite or overflowing coefficients: unstable, as before
     for a in ([np.nan, 0.0], [np.inf] * 20, [1e300] * 20):
@@ -101,7 +101,7 @@ def duct_model():
 
 def test_converged_duct_model_takes_the_bound_path(duct_model, monkeypatch):
     calls = {'exact': 0, 'cert': 0}
-    exact, cert = pdc_model._schur_cohn_inside, pdc_model._winding_certificate
+    exact, cert = poles._schur_cohn_inside, poles._winding_certificate
 
     def counting_exact(c):
         calls['exact'] += 1
@@ -114,12 +114,12 @@ def test_converged_duct_model_takes_the_bound_path(duct_model, monkeypatch):
     def no_roots(a):
         raise AssertionError('np.roots called for a stable model')
 
-    monkeypatch.setattr(pdc_model, '_schur_cohn_inside', counting_exact)
-    monkeypatch.setattr(pdc_model, '_winding_certificate', counting_cert)
-    monkeypatch.setattr(pdc_model, '_companion_roots', no_roots)
+    monkeypatch.setattr(poles, '_schur_cohn_inside', counting_exact)
+    monkeypatch.setattr(poles, '_winding_certificate', counting_cert)
+    monkeypatch.setattr(poles, '_companion_roots', no_roots)
     pdc = PlantDisturbanceCanceler(n=100, m=100, fir_length=150, regressor='prewhitened')
     pdc.rls.theta[:] = duct_model
-    pdc._guard()
+    pdc._guard(pdc.rls.theta)
     assert calls == {'exact': 0, 'cert': 1}
     np.testing.assert_array_equal(pdc.theta_model, duct_model)   # accepted unchanged
     d = pdc.diagnostics()

@@ -56,7 +56,8 @@ import anc_msgs_py
 from anc_control.blas import single_blas_thread
 from anc_msgs_py import MSG_TYPE, TOPICS, encode, sample_qos  # noqa: F401  (re-exported)
 
-__all__ = ['MAX_ORDER', 'Spec', 'SampleNode', 'complete_specs', 'ScalarPublisher', 'RawFrames',
+__all__ = ['MAX_ORDER', 'Spec', 'SampleNode', 'complete_specs', 'ScalarPublisher', 'FramedSamples',
+           'RawFrames',
            'decode_raw',
            'decode_raw_scalar', 'run_node', 'core_defaults', 'Float64MultiArray', 'TOPICS',
            'reader_node', 'take_subscription', 'take_waiting']
@@ -653,6 +654,56 @@ def set_realtime_priority(node: Node, priority: int) -> bool:
 STOP_FLUSH_S = 3.0
 
 
+class FramedSamples:
+    """A per-sample stream outside the control loop (``plant/d``, ``pdc/d_hat``) published in
+    frames: one message per ``frame`` consecutive samples, or sooner once the frame's first
+    sample is ``max_age_s`` old (call :meth:`flush_if_old` from a timer) or the index jumps.
+    Nothing is sent while nobody subscribes (``publisher.active``, see
+    :meth:`ScalarPublisher.refresh`). Call :meth:`flush` before the node stops."""
+
+    __slots__ = ('pub', 'frame', 'max_age_s', 'sent', '_vals', '_n', '_k0', '_t0')
+
+    def __init__(self, publisher: ScalarPublisher, frame: int = 50, max_age_s: float = 0.1):
+        self.pub = publisher
+        self.frame = int(frame)
+        self.max_age_s = float(max_age_s)
+        #: frames published so far
+        self.sent = 0
+        self._vals = np.empty(self.frame)
+        self._n = 0
+        self._k0 = 0
+        self._t0 = 0.0
+
+    def push(self, k: int, value: float, now: float) -> None:
+        """Add sample k (monotonic time ``now``, s); sends the frame when full or old."""
+        if not self.pub.active:
+            return
+        if self._n and k != self._k0 + self._n:
+            self.flush()
+        if not self._n:
+            self._k0, self._t0 = k, now
+        self._vals[self._n] = value
+        self._n += 1
+        if self._n == self.frame or now - self._t0 >= self.max_age_s:
+            self.flush()
+
+    def flush_if_old(self, now: float) -> None:
+        if self._n and now - self._t0 >= self.max_age_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send the samples held (none: nothing)."""
+        if self._n:
+            self.pub.publish_frame(self._k0, self._vals[:self._n])
+            self._n = 0
+            self.sent += 1
+
+    @property
+    def topic(self) -> str:
+        """The resolved topic name."""
+        return self.pub.pub.topic_name
+
+
 def flush_publishers(node: Node, timeout_s: float) -> bool:
     """Wait, at most ``timeout_s`` in all, until every reliable reader of every publisher of
     ``node`` acknowledged what was published; True when all did."""
@@ -721,8 +772,12 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
         pass
     finally:
         if node is not None and stop and rclpy.ok():
-            # Ctrl-C / SIGTERM: what was published reaches its readers (a recorder in another
-            # process may lag by a few hundred samples) before the writers go away (bounded)
+            # Ctrl-C / SIGTERM: the frames still held go out, and what was published reaches
+            # its readers (a recorder in another process may lag by a few hundred samples)
+            # before the writers go away (bounded)
+            flush_frames = getattr(node, 'flush_frames', None)
+            if flush_frames is not None:
+                flush_frames()
             flush_publishers(node, STOP_FLUSH_S)
         if node is not None:
             report = getattr(node, 'exit_report', None)

@@ -3,8 +3,10 @@ ROS 2 node.
 
 Subscribes ``plant/y``, ``plant/u`` (applied actuation), ``dither/delta`` (``dither_source:
 topic``, the default: the ``dither`` node's frames) and, with ``model_source: topic``,
-``identifier/model``; publishes ``pdc/u`` (controller output + dither) and ``pdc/c`` (controller
-output alone). Sample k is computed when y(k), u_applied(k−1), δ(k) and (split form) the model
+``identifier/model``; publishes ``pdc/u`` (controller output + dither), ``pdc/c`` (controller
+output alone) and, while anyone subscribes, ``pdc/d_hat`` (the disturbance estimate
+d̂(k) = y(k) − P̂[u](k), in frames of up to 50 samples: compare it with ``plant/d``).
+Sample k is computed when y(k), u_applied(k−1), δ(k) and (split form) the model
 for k are in — the order of :func:`anc_control.simulate`, so lockstep runs are identical to it.
 
 ``model_source: topic`` replaces the PDC's own RLS plant model by the identifier's: the
@@ -24,6 +26,7 @@ core's ``configure`` applied at a sample boundary; orders and ``fir_length`` re-
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 
@@ -32,6 +35,7 @@ from anc_msgs_py import TOPICS, sample_qos
 from anc_suite.nodes._base import (
     MAX_ORDER,
     Float64MultiArray,
+    FramedSamples,
     SampleConsumer,
     ScalarPublisher,
     Spec,
@@ -112,30 +116,6 @@ def pdc_specs() -> list[Spec]:
     return complete_specs(specs + MODEL_SPECS, PlantDisturbanceCanceler)
 
 
-class _ExternalModel:
-    """Stands in for the PDC core's RLS when the model comes from the identifier: same
-    attributes, ``update`` leaves θ alone (θ is written from ``identifier/model``)."""
-
-    def __init__(self, own):
-        self.n = own.n
-        self.theta = own.theta.copy()
-        self.delta = own.delta
-        self.P = own.P
-        self.forgetting = getattr(own, 'forgetting', 1.0)
-        self.skipped = 0
-        self.windup_events = 0
-        self.resets = 0           # counters the core reads from its RLS
-
-    def update(self, phi, y) -> float:
-        return float(y) - float(np.dot(phi, self.theta))
-
-    def predict(self, phi) -> float:
-        return float(np.dot(phi, self.theta))
-
-    def reset(self) -> None:
-        self.theta[:] = 0.0
-
-
 class PdcController(SampleConsumer):
     """PDC node over :class:`anc_control.pdc.PlantDisturbanceCanceler`.
 
@@ -161,13 +141,14 @@ class PdcController(SampleConsumer):
         qos = sample_qos()
         self._pub_u = ScalarPublisher(self, TOPICS['pdc_u'], qos)
         self._pub_c = ScalarPublisher(self, TOPICS['pdc_c'], qos)
+        self._pub_dhat = ScalarPublisher(self, TOPICS['pdc_d_hat'], qos)
+        self._dhat_frames = FramedSamples(self._pub_dhat)
         self._dbuf: dict[int, float] = {}
         self._sub_d = None
         self._dither_lost = False
         self.extra = {'dither_missing': 0, 'dither_frames': 0}
         self._last = (-1, 0.0, 0.0)
         self.history = None
-        self._ext = None
         self.model = ModelInput(self, lambda: self.core.n + self.core.m)
         self._inputs_for_sources()
         self.setup_inputs()
@@ -180,16 +161,12 @@ class PdcController(SampleConsumer):
                                                    sample_qos(), raw=True)
         if self.model_source == 'topic':
             self.model.ensure()
-            if not isinstance(self.core.rls, _ExternalModel):
-                self._own_rls = self.core.rls
-                self._ext = self.core.rls = _ExternalModel(self._own_rls)
-        elif isinstance(self.core.rls, _ExternalModel):
-            self.core.rls = self._own_rls
-            self._ext = None
 
     def keep_history(self, n: int) -> None:
-        """In-process: keep δ(k) and c(k) of the first ``n`` samples (NaN = not processed)."""
-        self.history = {'dither': np.full(n, np.nan), 'c': np.full(n, np.nan)}
+        """In-process: keep δ(k), c(k) and d̂(k) of the first ``n`` samples (NaN = not
+        processed)."""
+        self.history = {'dither': np.full(n, np.nan), 'c': np.full(n, np.nan),
+                        'd_hat': np.full(n, np.nan)}
         self._hn = n
 
     def _on_d(self, raw) -> None:
@@ -218,13 +195,7 @@ class PdcController(SampleConsumer):
     def apply_changes(self, changes: dict, k: int) -> None:
         core = {n: v for n, v in changes.items() if self._specs[n].core}
         if core:
-            ext = isinstance(self.core.rls, _ExternalModel)
-            if ext:                       # configure acts on the own estimator
-                self.core.rls = self._own_rls
             self.core.configure(**core)
-            if ext:
-                self._own_rls = self.core.rls
-                self._ext = self.core.rls = _ExternalModel(self._own_rls)
             if 'n' in core or 'm' in core:
                 self.model.held = None
         for name in ('dither_source', 'model_source', 'model_fallback'):
@@ -259,10 +230,8 @@ class PdcController(SampleConsumer):
                 f'{self.count_publishers(TOPICS["dither"])} publishers)')
         if self.model_source == 'topic' and not self.model.ready(k, self.model_every):
             self.model.timeout(k, self.model_fallback)
-            if self.model_fallback == 'internal':
-                if self.model.held is not None:
-                    self._own_rls.theta[:] = self.model.held
-                self.core.rls = self._own_rls
+            if self.model_fallback == 'internal' and self.model.held is not None:
+                self.core.load_model(self.model.held)   # the own estimator resumes from it
 
     def process(self, k: int, y: float, u_prev) -> None:
         core = self.core
@@ -273,22 +242,31 @@ class PdcController(SampleConsumer):
                 self.extra['dither_missing'] += 1
         else:
             delta = None
+        theta = None
         if self.model_source == 'topic':
             theta = self.model.take(k)
-            if not self.model.lost and self._ext is not None:
-                if core.rls is not self._ext:
-                    core.rls = self._ext          # identifier back after a fallback
-                if theta is not None:
-                    self._ext.theta[:] = theta
-        u = self.step_checked(core, k, y, u_prev=u_prev, dither=delta)
+            if self.model.lost and self.model_fallback == 'internal':
+                theta = None                  # the own estimator until the identifier is back
+        u = self.step_checked(core, k, y, u_prev=u_prev, dither=delta, theta=theta)
         c = core.c
         self._last = (k, u, c)
         self._pub_u.publish(k, u)
         self._pub_c.publish(k, c)
+        self._dhat_frames.push(k, core.d_hat, time.monotonic())
         h = self.history
         if h is not None and k < self._hn:
             h['c'][k] = c
-            h['dither'][k] = core._last_delta if delta is None else delta
+            h['dither'][k] = core.dither
+            h['d_hat'][k] = core.d_hat
+
+    def refresh_publishers(self) -> None:
+        self._pub_dhat.refresh()
+        self._dhat_frames.flush_if_old(time.monotonic())
+
+    def flush_frames(self) -> dict:
+        """Send the d̂ samples still held (the node is stopping); ``{topic: frames sent}``."""
+        self._dhat_frames.flush()
+        return {self._dhat_frames.topic: self._dhat_frames.sent}
 
     def realtime_priority(self) -> int:
         return int(self.param('realtime_priority'))

@@ -42,6 +42,7 @@ from anc_control.experiment import EXPERIMENTS
 from anc_msgs_py import ACTUATION_TOPICS, TOPICS, sample_qos
 from anc_suite.nodes._base import (
     Float64MultiArray,
+    FramedSamples,
     SampleNode,
     ScalarPublisher,
     Spec,
@@ -228,10 +229,7 @@ class PlantSimulator(SampleNode):
         self._timed_out = set()
         self._rt_lat = np.full(LAT_KEEP, np.nan)   # realtime: y(k) sent → u(k) received (s)
         self._rt_sent = np.zeros(LAT_KEEP)          # realtime: when y(k) was published (epoch s)
-        self._dvals = np.empty(D_FRAME)    # plant/d frame being filled: d(_d_k0 …)
-        self._dn = 0
-        self._d_k0 = 0
-        self._d_t0 = 0.0
+        self._d_frames = FramedSamples(self._pub_d, D_FRAME, D_FRAME_S)
         self._peer = {t: (-1, 0.0) for t in ACTUATION_TOPICS}   # non-driving progress (k, time)
         self._peer_live = False
         self._held = False
@@ -273,13 +271,29 @@ class PlantSimulator(SampleNode):
         hooks such as :meth:`anc_suite.graph.NodeGraph.set_parameters`)."""
         self._boundary_hooks.append(callback)
 
+    def _response_at_tone(self) -> dict:
+        """The true u→y response at the disturbance frequency now (``gain_at_tone``,
+        ``phase_deg_at_tone``): the ground truth for a controller's model (the PDC's
+        ``core_model_gain_at_tone``); empty for a plant without a tone or a linear model."""
+        plant = self.plant
+        f = getattr(plant, 'params', {}).get('disturbance_frequency_hz')
+        if f is None or not hasattr(plant, 'frequency_response'):
+            return {}
+        try:
+            g = complex(plant.frequency_response(float(f))[0])
+        except (ValueError, np.linalg.LinAlgError):
+            return {}
+        return {'gain_at_tone': abs(g), 'phase_deg_at_tone': float(np.degrees(np.angle(g)))}
+
     def counters(self) -> dict:
         """samples, timeouts, resends, duplicates, late (u for a past sample), bad_messages;
         realtime: ticks, late_ticks (u(k) missing at its tick), held (no u received yet /
         timed out: u = 0), late_fraction = late_ticks / (ticks − held), late_runs (runs of
         consecutive late ticks), late_run_max and late_run_max_at (the longest run and its first
-        tick), overruns (the clock itself woke more than a period late); plus samples_per_s."""
+        tick), overruns (the clock itself woke more than a period late); plus samples_per_s and
+        the true response at the tone (gain_at_tone, phase_deg_at_tone)."""
         out = dict(self._n)
+        out.update(self._response_at_tone())
         lat = self._rt_lat[np.isfinite(self._rt_lat)]
         out['u_latency_p50_us'] = float(np.percentile(lat, 50)) * 1e6 if lat.size else math.nan
         out['u_latency_p99_us'] = float(np.percentile(lat, 99)) * 1e6 if lat.size else math.nan
@@ -405,27 +419,15 @@ class PlantSimulator(SampleNode):
             h['d'][k] = self.plant.d
         self._pub_y.publish(k, yk)
         now = time.monotonic()
-        if self._pub_d.active:
-            self._push_d(k, self.plant.d, now)
+        self._d_frames.push(k, self.plant.d, now)
         self._t_sent = self._t_resent = now
         if self.mode == 'realtime':
             self._rt_sent[k & (LAT_KEEP - 1)] = time.time()
 
-    def _push_d(self, k: int, d: float, now: float) -> None:
-        """Add d(k) to the plant/d frame; send the frame when full or D_FRAME_S old."""
-        if self._dn and k != self._d_k0 + self._dn:
-            self._flush_d()
-        if not self._dn:
-            self._d_k0, self._d_t0 = k, now
-        self._dvals[self._dn] = d
-        self._dn += 1
-        if self._dn == D_FRAME or now - self._d_t0 >= D_FRAME_S:
-            self._flush_d()
-
-    def _flush_d(self) -> None:
-        if self._dn:
-            self._pub_d.publish_frame(self._d_k0, self._dvals[:self._dn])
-            self._dn = 0
+    def flush_frames(self) -> dict:
+        """Send the plant/d samples still held (the node is stopping); ``{topic: frames sent}``."""
+        self._d_frames.flush()
+        return {self._d_frames.topic: self._d_frames.sent}
 
     # -- lockstep -------------------------------------------------------------------------------
     def _make_cb(self, topic: str):
@@ -517,7 +519,7 @@ class PlantSimulator(SampleNode):
 
     def _finish(self) -> None:
         self.finished = True
-        self._flush_d()
+        self._d_frames.flush()
         self._t_end = time.monotonic()
         self._timer.cancel()
         self._tick_stop.set()
@@ -530,8 +532,7 @@ class PlantSimulator(SampleNode):
     def _watchdog(self) -> None:
         self._pub_d.refresh()
         now = time.monotonic()
-        if self._dn and now - self._d_t0 >= D_FRAME_S:
-            self._flush_d()
+        self._d_frames.flush_if_old(now)
         if not self.started:
             if self.gate_open() or now - self._t_created >= float(self.param('start_delay_s')):
                 self.start()

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from anc_control.pdc_model import pole_radius
+from anc_control.poles import pole_radius
 
 from . import loops
 
