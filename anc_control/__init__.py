@@ -1,4 +1,4 @@
-"""Numerical cores of anc_suite (SPEC §3, layer 2): estimators, STR, PDC, FIR/LMS/FxLMS, dither,
+"""Numerical cores of anc_suite (no ROS): estimators, STR, PDC, FIR/LMS/FxLMS, dither,
 metrics and the in-process :func:`simulate`. No rclpy import anywhere below this package."""
 from anc_control.blas import single_blas_thread
 from anc_control.estimators import RLS, Projection, make_estimator

@@ -1,4 +1,4 @@
-"""Performance measures of SPEC §8, computed from sample arrays (in-process runs and bags alike)."""
+"""The study's performance measures, computed from sample arrays (in-process runs and bags alike)."""
 from __future__ import annotations
 
 import math
@@ -106,7 +106,7 @@ def floor_db(y_uncontrolled, y_floor, fraction: float = 0.1) -> float:
 
 def run_metrics(y_uncontrolled, y_controlled, y_floor, dt: float, period_samples: int,
                 window: int | None = None, fraction: float = 0.1) -> dict:
-    """All SPEC §8 metrics of one run: attenuation_db, pp_initial, pp_final, convergence_s, floor_db."""
+    """All metrics of one run: attenuation_db, pp_initial, pp_final, convergence_s, floor_db."""
     y_controlled = np.asarray(y_controlled, dtype=np.float64)
     att = attenuation_db(y_uncontrolled, y_controlled, fraction)
     if window is None:

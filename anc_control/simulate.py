@@ -1,4 +1,4 @@
-"""In-process reference run of plant + controller, no ROS (SPEC §3, §5).
+"""In-process reference run of plant + controller, no ROS.
 
 The loop below *is* the lockstep contract that the node graph reproduces sample for sample:
 
@@ -55,7 +55,7 @@ def make_dither(params: dict):
 
 @dataclass
 class SimResult:
-    """Arrays of one in-process run (length ``samples``) and its SPEC §8 metrics."""
+    """Arrays of one in-process run (length ``samples``) and its metrics."""
 
     config: dict
     dt: float

@@ -1,4 +1,4 @@
-"""The message vocabulary of anc_suite (SPEC §3, layer 1).
+"""The message vocabulary of anc_suite (no rclpy needed).
 
 Every sample stream travels as a standard ``std_msgs/msg/Float64MultiArray`` so that any ROS 2
 tool, and rosbags' stock typestore, can read topics and bags. The layout carries the exact integer

@@ -1,4 +1,4 @@
-"""``anc bag info|analyze|plot <bag>``: inspect recorded bags, compute the SPEC §8 metrics, plot.
+"""``anc bag info|analyze|plot <bag>``: inspect recorded bags, compute the study's metrics, plot.
 
 Works on this suite's bags (split or not, mcap or sqlite3) and on any rosbag2 bag with a float
 topic named by ``--topic`` (see :mod:`anc_suite.bagio` for the types read). The functions
@@ -271,7 +271,7 @@ def _load(path, topic: str, extra=()):
 
 def analyze_bag(path, topic: str = DEFAULT_TOPIC, reference=None, floor=None, dt: float | None = None,
                 period_samples: int | None = None, fraction: float = 0.1) -> dict:
-    """The SPEC §8 metrics of a bag (``anc_control.metrics.run_metrics``).
+    """The study's metrics of a bag (``anc_control.metrics.run_metrics``).
 
     Parameters
     ----------
@@ -290,7 +290,7 @@ def analyze_bag(path, topic: str = DEFAULT_TOPIC, reference=None, floor=None, dt
         Disturbance period in samples (≥ 1); default from the bag metadata (the recorder's
         ``period_samples``), else the reference's spectral peak.
     fraction : float
-        Tail fraction in (0, 1] for the attenuation (default 0.1, SPEC §8).
+        Tail fraction in (0, 1] for the attenuation (default 0.1).
     """
     from anc_control.metrics import run_metrics
 
@@ -515,7 +515,7 @@ def _run(args) -> int:
 def register(subparsers) -> None:
     """Add ``anc bag`` to the ``anc`` dispatcher."""
     p = subparsers.add_parser('bag', help='inspect, analyse and plot recorded bags',
-                              description='Inspect, analyse (SPEC §8 metrics) and plot rosbag2 bags.')
+                              description='Inspect, analyse (the study metrics) and plot rosbag2 bags.')
     p.add_argument('action', choices=('info', 'analyze', 'plot'))
     p.add_argument('bag', help='bag directory (with metadata.yaml) or a .mcap/.db3 file')
     p.add_argument('--topic', help=f'float topic to use (default {DEFAULT_TOPIC} for analyze/plot; '

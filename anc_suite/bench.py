@@ -1,4 +1,4 @@
-"""``anc bench [--quick] [--json FILE]``: the benchmark suite (SPEC §9, issue 6).
+"""``anc bench [--quick] [--json FILE]``: the benchmark suite.
 
 Cases (median µs per sample over ≥ 2000 timed samples after warm-up; peers on the same data in the
 same run; everything with one BLAS thread, via threadpoolctl):
@@ -10,7 +10,7 @@ same run; everything with one BLAS thread, via threadpoolctl):
   samples/s through the in-process node graph, on the same executor kind.
 * ``realtime-2khz``, ``realtime-3khz`` — late fraction, plant and STR in separate processes.
 
-A case whose component has not landed records ``"skipped"`` with the reason, a case that fails
+A case whose component is unavailable (e.g. rclpy) records ``"skipped"`` with the reason, a case that fails
 records ``"error"``; neither ever carries a number. The JSON also holds the machine (CPU, cores,
 BLAS and its threads, versions, load average at start and end) and every target with whether it
 was met.
@@ -132,7 +132,7 @@ def evaluate_targets(case_list: list[dict]) -> list[dict]:
         elif op == 'measured':
             met = True
         else:
-            met = value <= threshold if op == '<=' else value >= threshold
+            met = bool(value <= threshold if op == '<=' else value >= threshold)
         out.append({'id': tid, 'target': text, 'op': op, 'threshold': threshold,
                     'value': value, 'met': met})
     return out
@@ -332,7 +332,7 @@ def _cmd(args) -> int:
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        'bench', help='run the benchmark suite (SPEC §9)',
+        'bench', help='run the benchmark suite',
         description='Benchmarks: per-sample cost of the estimators and controllers (against numpy and '
                     'padasip peers), node-graph throughput against an rclpy ping-pong, and realtime '
                     'late fractions across processes. Exit status 1 if a case failed.')

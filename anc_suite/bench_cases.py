@@ -9,12 +9,11 @@ did the same work as in the loop.
 """
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 
 import numpy as np
 
-from anc_suite.bench_timing import SkipCase, summarize, time_interleaved, time_steps
+from anc_suite.bench_timing import summarize, time_interleaved, time_steps
 
 __all__ = ['BenchSettings', 'NumpyNaiveRLS', 'run_rls_group', 'run_controller_case', 'CONTROLLER_CASES']
 
@@ -117,40 +116,9 @@ CONTROLLER_CASES = {
     'str-magnetostrictive': ('magnetostrictive', 'str', {}),
 }
 
-_MODULES = {'str': ('anc_control.str', 'SelfTuningRegulator', 'issue 3'),
-            'pdc': ('anc_control.pdc', 'PlantDisturbanceCanceler', 'issue 3')}
-
-
-def _require(module: str, attr: str, who: str) -> None:
-    try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name is not None and module.startswith(exc.name):
-            raise SkipCase(f'{module} has not landed yet ({who})') from None
-        raise
-    if not hasattr(mod, attr):
-        raise SkipCase(f'{module}.{attr} has not landed yet ({who})')
-
-
-def _require_plant(experiment: str) -> None:
-    _require('anc_plants', 'make_plant', 'issue 2')
-    import anc_plants
-    module = f'anc_plants.{experiment}'
-    try:
-        anc_plants.plant_class(experiment)
-    except ModuleNotFoundError as exc:
-        if exc.name is not None and module.startswith(exc.name):
-            raise SkipCase(f'{module} has not landed yet (issue 2)') from None
-        raise
-    except AttributeError:
-        raise SkipCase(f'{module} has not landed yet (issue 2)') from None
-
-
 def run_controller_case(name: str, s: BenchSettings) -> dict:
     """One controller step including its estimator, replayed on a recorded closed-loop run."""
     experiment, kind, overrides = CONTROLLER_CASES[name]
-    _require_plant(experiment)
-    _require(*_MODULES[kind])
     from anc_control.simulate import make_controller, resolve_config, simulate
 
     total = s.warmup + s.samples

@@ -135,23 +135,6 @@ def run_pingpong_around(round_trips: int, middle) -> tuple[dict, object]:
     return merged, result
 
 
-def _require_graph():
-    try:
-        import anc_suite.graph as graph
-    except ModuleNotFoundError as exc:
-        if exc.name in ('anc_suite.graph',):
-            raise SkipCase('anc_suite.graph has not landed yet (issue 4)') from None
-        raise
-    return graph
-
-
-def _placeholder(module: str) -> bool:
-    """True while a node module is still the 'not implemented yet' placeholder."""
-    import importlib
-    mod = importlib.import_module(module)
-    return hasattr(mod, 'not_implemented')
-
-
 #: samples of ``graph-isolator-str`` excluded from its rate: the first lockstep samples also pay
 #: for discovery still settling, the middleware's pools growing and the recorder's first segment
 #: (measured: the first 2,000 of a run at 60–70 % of the later rate)
@@ -168,9 +151,9 @@ def run_graph(samples: int, experiment: str = 'isolator', name: str = 'graph-iso
     lockstep contract says 0).
     """
     _ros_env()
-    graph_mod = _require_graph()
     import rclpy
 
+    import anc_suite.graph as graph_mod
     from anc_control.simulate import simulate
 
     warmup = min(GRAPH_WARMUP, samples // 4)
@@ -272,9 +255,6 @@ def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
     round trip across CPUs, 7.4 µs on one), and a y(k) → u(k) round trip involves several such
     wake-ups. At 3 kHz the loop needs both CPUs.
     """
-    for module in ('anc_suite.nodes.plant', 'anc_suite.nodes.str_controller'):
-        if _placeholder(module):
-            raise SkipCase(f'{module} is still a placeholder (issue 4)')
     from anc_control.experiment import config_dir, load_experiment
 
     experiment = REALTIME_EXPERIMENTS[rate_hz]

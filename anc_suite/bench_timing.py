@@ -1,4 +1,4 @@
-"""Timing primitives and machine description for ``anc bench`` (SPEC §9).
+"""Timing primitives and machine description for ``anc bench``.
 
 Per-sample cases time every call with :func:`time.perf_counter_ns` (≈ 0.1 µs resolution and
 overhead here) and report the median over the timed samples; peers are timed *interleaved* in
@@ -22,7 +22,7 @@ __all__ = ['SkipCase', 'summarize', 'time_steps', 'time_interleaved', 'machine_i
 
 
 class SkipCase(Exception):
-    """A case cannot run because a component it measures has not landed (or is unavailable)."""
+    """A case cannot run because a component it measures is unavailable."""
 
 
 def summarize(ns: np.ndarray) -> dict:

@@ -1,4 +1,4 @@
-"""The ``anc`` command line (SPEC §7).
+"""The ``anc`` command line.
 
 Each subcommand lives in its own module exposing ``register(subparsers)``, which adds a parser
 whose ``func(args) -> int`` runs it. Errors a user can cause print one line and exit non-zero.
@@ -37,23 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
         if module in seen:
             continue
         seen.add(module)
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name != module:
-                raise
-            missing = [n for n, m in SUBCOMMANDS.items() if m == module]
-            for n in missing:
-                p = sub.add_parser(n, help='(not implemented yet)')
-                p.set_defaults(func=lambda _a, n=n: _unavailable(n))
-            continue
-        mod.register(sub)
+        importlib.import_module(module).register(sub)
     return parser
-
-
-def _unavailable(name: str) -> int:
-    print(f'anc {name}: not implemented yet', file=sys.stderr)
-    return 2
 
 
 def main(argv=None) -> int:

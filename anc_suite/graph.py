@@ -1,4 +1,4 @@
-"""In-process node graph: the public, launch-free API of SPEC §7.
+"""In-process node graph: the public, launch-free API.
 
 Build the plant, the controller(s), the dither generator, the identifier and the bag recorder of
 one experiment as real rclpy nodes in one process on ONE ``EventsExecutor``, spin it for N
@@ -96,7 +96,7 @@ class GraphResult:
 
     def attenuation_db(self, fraction: float = 0.1, start: int = 0, stop: int | None = None) -> float:
         """20·log10(RMS uncontrolled / RMS controlled) over the final ``fraction`` of
-        ``y[start:stop]`` (SPEC §8 with the defaults)."""
+        ``y[start:stop]`` (the study's metrics with the defaults)."""
         from anc_control.metrics import attenuation_db
 
         yu = self.y_uncontrolled()[start:stop]

@@ -1,4 +1,4 @@
-# duct experiment (SPEC §6). One section per node, ros__parameters form: usable with
+# duct experiment. One section per node, ros__parameters form: usable with
 #   plant_simulator --ros-args --params-file config/duct.yaml   (and every other node)
 # and in-process with anc_control.simulate('duct').
 # Values the paper does not give are our documented choices (see README, "Experiments").

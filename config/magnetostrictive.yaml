@@ -1,4 +1,4 @@
-# magnetostrictive experiment (SPEC §6). One section per node, ros__parameters form: usable with
+# magnetostrictive experiment. One section per node, ros__parameters form: usable with
 #   plant_simulator --ros-args --params-file config/magnetostrictive.yaml   (and every other node)
 # and in-process with anc_control.simulate('magnetostrictive').
 # Values the paper does not give are our documented choices (see README, "Experiments").

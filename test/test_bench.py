@@ -281,8 +281,15 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
     first = by_name['discovery-first-sample']
     assert 0 < first['median_s'] <= first['max_s'] < 30.0 and len(first['seconds']) >= 1
     assert [t['id'] for t in doc['targets']] == [tid for tid, *_ in TARGETS]
-    for t in doc['targets']:
-        assert t['met'] in (True, False, None)
+    for t in doc['targets']:          # each verdict is its comparison of the measured value
+        if t['value'] is None:
+            assert t['met'] is None, t
+        elif t['op'] == '<=':
+            assert t['met'] is (t['value'] <= t['threshold']), t
+        elif t['op'] == '>=':
+            assert t['met'] is (t['value'] >= t['threshold']), t
+        else:
+            assert t['op'] == 'measured' and t['met'] is True, t
     m = doc['machine']
     for key in ('cpu_model', 'logical_cores', 'blas', 'numpy', 'scipy', 'load_average_start',
                 'load_average_end', 'blas_during_bench'):

@@ -1,1 +1,1 @@
-"""rclpy nodes of anc_suite (SPEC §4)."""
+"""rclpy nodes of anc_suite."""

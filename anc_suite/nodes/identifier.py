@@ -6,7 +6,7 @@ publishes ``identifier/model`` — θ = [a_1…a_n, b_1…b_m] of
 ``y(k) = Σ a_i y(k−i) + Σ b_j w(k−j)`` with the sample index k of the last y used — every
 ``publish_every`` samples.
 
-Schemes (which input w the model regresses on, SPEC §6):
+Schemes (which input w the model regresses on):
 
 * ``A`` — w = the applied actuation u (Figure 1's STR split form, and PDC scheme A);
 * ``B`` — w = the dither δ only (PDC scheme B); with the PDC's default equation-error regressor
@@ -60,7 +60,7 @@ def _specs() -> list[Spec]:
         Spec('eta', float(d['eta']), 'Projection step η in (0, 2).', lo=0.0, hi=2.0),
         Spec('c', float(d['c']), 'Projection denominator constant in (0, inf).', lo=0.0),
         Spec('scheme', 'A', 'Model input: A = applied u; B = dither only; C = dither, with the '
-             'response to pdc/c removed (SPEC §6). A change resets the estimator.',
+             'response to pdc/c removed. A change resets the estimator.',
              choices=('A', 'B', 'C'), core=False),
         Spec('publish_every', 1, 'Publish identifier/model every this many samples (≥ 1).', lo=1,
              hi=1_000_000, core=False),

@@ -1,4 +1,4 @@
-"""``plant_simulator`` [plant]: one of the paper's plants as a ROS 2 node (SPEC §4, §5).
+"""``plant_simulator`` [plant]: one of the paper's plants as a ROS 2 node.
 
 Publishes ``plant/y`` (y(k)), ``plant/d`` (disturbance-only response d(k)) and ``plant/u`` (the
 actuation actually applied at k, after the amplifier limits, the swap and the timeout), and takes
