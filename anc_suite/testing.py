@@ -45,7 +45,8 @@ from anc_suite.shm import SHM, clean_shm, shm_files  # noqa: F401  (re-exported)
 __all__ = ['unique_namespace', 'ros_context', 'console', 'ros_context_fixture', 'console_fixture', 'Console',
            'ConsoleProcess', 'isolate_environment', 'find_executable', 'wait_for', 'shm_files',
            'cleanup_shm', 'SampleCollector', 'DISCOVERY_RANGES', 'apply_discovery_range',
-           'enter_private_network', 'private_network', 'default_range_skip_reason', 'requested_range']
+           'enter_private_network', 'private_network', 'default_range_skip_reason', 'requested_range',
+           'stop_process']
 
 #: the discovery ranges a test can ask for with ``@pytest.mark.parametrize('discovery_range', …)``:
 #: 'default' is ROS 2's default (ROS_AUTOMATIC_DISCOVERY_RANGE unset, i.e. SUBNET)
@@ -221,6 +222,24 @@ def cleanup_shm(before: set[str], ignore_pids=()) -> list[str]:
     return clean_shm(before, ignore_pids)
 
 
+def stop_process(proc: subprocess.Popen, sig: int = signal.SIGINT,
+                 timeout_s: float = 15.0) -> int | None:
+    """Send ``sig`` and wait up to ``timeout_s``; SIGKILL and reap (bounded) if the process is
+    still alive. Returns its exit status, None when it had to be killed."""
+    if proc.poll() is not None:
+        return proc.returncode
+    proc.send_signal(sig)
+    try:
+        return proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        try:
+            proc.wait(10.0)
+        except subprocess.TimeoutExpired:
+            pass
+        return None
+
+
 class ConsoleProcess:
     """A console script started by :class:`Console`; output goes to files (no pipe deadlock)."""
 
@@ -256,12 +275,7 @@ class ConsoleProcess:
 
     def interrupt(self, timeout: float = 10.0) -> int | None:
         """SIGINT, wait up to ``timeout``; SIGKILL if still alive. Returns the exit status."""
-        if self.popen.poll() is None:
-            try:
-                self.popen.send_signal(signal.SIGINT)
-                return self.popen.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                self.kill()
+        stop_process(self.popen, signal.SIGINT, timeout)
         return self.popen.returncode
 
     def kill(self) -> None:

@@ -20,6 +20,7 @@ import pytest
 from anc_control.simulate import simulate
 from anc_suite import bagio
 from anc_suite.netns import TwoHosts, netns_skip_reason
+from anc_suite.testing import stop_process
 
 pytestmark = pytest.mark.ros
 
@@ -99,15 +100,7 @@ class _Run:
 
     @staticmethod
     def stop(proc, sig=signal.SIGINT, timeout=20.0) -> int | None:
-        if proc.poll() is None:
-            proc.send_signal(sig)
-            try:
-                return proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(10)
-                return None
-        return proc.returncode
+        return stop_process(proc, sig, timeout)
 
     def close(self):
         for w in self.watchers:

@@ -24,6 +24,7 @@ from pathlib import Path
 import pytest
 
 from anc_suite.shm import SHM, shm_files, shm_in_use  # noqa: F401  (used by the tests too)
+from anc_suite.testing import stop_process
 
 ROOT = Path(__file__).resolve().parents[2]
 BIN = ROOT / '.venv' / 'bin'
@@ -281,17 +282,7 @@ def start(name: str, params: dict | None = None, *, log_path=None, extra=(),
     return p
 
 
-def stop(p: subprocess.Popen, sig=signal.SIGINT, timeout_s: float = 15.0) -> int | None:
-    """Send ``sig`` and wait (bounded); SIGKILL if it does not exit. Returns the exit code."""
-    if p.poll() is None:
-        p.send_signal(sig)
-        try:
-            return p.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(5)
-            return None
-    return p.returncode
+stop = stop_process
 
 
 @pytest.fixture
