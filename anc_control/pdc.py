@@ -560,16 +560,14 @@ class PlantDisturbanceCanceler:
         counted in ``bad_theta``, the last accepted model is kept). Returns u(k) = c(k) + δ(k),
         clipped to [u_min, u_max]; ``self.c`` is c(k), ``self.dither`` δ(k), ``self.d_hat``
         d̂(k)."""
-        p = self._p
-        n = self._n
         th_ext = None
         if theta is not None:
             th_ext = np.asarray(theta, dtype=np.float64)
-            if th_ext.shape != (n + self._m,):
-                raise ValueError(f'theta must have shape (n+m,) = ({n + self._m},), '
+            if th_ext.shape != (self._n + self._m,):
+                raise ValueError(f'theta must have shape (n+m,) = ({self._n + self._m},), '
                                  f'got {th_ext.shape}')
+        lim = self._p['y_limit']
         delta_k = self._dither.sample() if dither is None else float(dither)
-        lim = p['y_limit']
         if not (math.isfinite(delta_k) and -lim <= delta_k <= lim):
             delta_k = 0.0                 # a non-finite or implausible dither: none this sample
             self._bad_inputs += 1
@@ -577,12 +575,24 @@ class PlantDisturbanceCanceler:
         if not (math.isfinite(u_last) and -lim <= u_last <= lim):
             u_last = self.u if -lim <= self.u <= lim else 0.0
             self._bad_inputs += 1
-        # ---- histories up to k−1 (δ pushed at the end of the previous step)
-        self._u_in.push(u_last)
         y = float(y)
         good = math.isfinite(y) and -lim <= y <= lim
+        yu = self._identify(y, good, u_last, th_ext)
+        # ---- disturbance estimate, controller
+        x_k = (y - yu) if good else 0.0
+        self.d_hat = x_k
+        u = self._control(y, good, x_k, delta_k)
+        self._d_in.push(delta_k)
+        return u
+
+    def _identify(self, y: float, good: bool, u_last: float, th_ext) -> float:
+        """The plant-model half of a sample: regressor φ(k−1), model copies at k, the RLS (or
+        the external model ``th_ext``), the noise model and the pole guard. Returns the u-driven
+        copy's output P̂[u](k)."""
+        p = self._p
+        n, m = self._n, self._m
+        self._u_in.push(u_last)             # histories up to k−1 (δ pushed after the last step)
         scheme = p['scheme']
-        # ---- regressor φ(k−1) (before the copies advance)
         phi = self._phi
         w_in = self._u_in if scheme == 'A' else self._d_in
         reg = p['regressor']
@@ -599,14 +609,14 @@ class PlantDisturbanceCanceler:
                 fw += float(np.dot(r, self._wf.view(2)))
             self._wf.push(fw)
             phi[:n] = self._zf.view(n)
-            phi[n:] = self._wf.view(self._m)
+            phi[n:] = self._wf.view(m)
         elif reg == 'equation_error':
             phi[:n] = self._z_hist.view(n)
-            phi[n:] = w_in.view(self._m)
+            phi[n:] = w_in.view(m)
         else:
             phi[:n] = (self._cp_u if scheme == 'A' else self._cp_d).y_history
-            phi[n:] = w_in.view(self._m)
-        # ---- model copies at k (inputs up to k−1)
+            phi[n:] = w_in.view(m)
+        # model copies at k (inputs up to k−1)
         tg = self._theta_g
         yu = self._cp_u.step(tg, u_last)
         yc = self._cp_c.step(tg, self.c) if scheme == 'C' else 0.0
@@ -618,13 +628,11 @@ class PlantDisturbanceCanceler:
             yw = 0.0
         # modelling signal: y, minus the c-copy's response in scheme C; held when y is bad
         z = (y - yc) if good else self._z_hist.last()
-        # ---- identification (RLS, or the external model)
+        target = z
         if pw:
             target = z - float(np.dot(self._h, self._z_hist.view(self._h.size)))
             if rho > 0.0:
                 target += float(np.dot(self._r, self._zf.view(2)))
-        else:
-            target = z
         if good:
             try:
                 if th_ext is None:
@@ -646,9 +654,12 @@ class PlantDisturbanceCanceler:
                 self._guard(th_ext)
             else:
                 self._bad_theta += 1
-        # ---- disturbance estimate, controller
-        x_k = (y - yu) if good else 0.0
-        self.d_hat = x_k
+        return yu
+
+    def _control(self, y: float, good: bool, x_k: float, delta_k: float) -> float:
+        """The controller half of a sample: FxLMS (online) or the inverse LMS (offline) on
+        x(k) = d̂(k), then u(k) = c(k) + δ(k) clipped to the limits."""
+        p = self._p
         fx = self._fx
         fx.push_reference(x_k)             # x(k) = d̂(k), x̄(k) = P̂[x](k) from x up to k−1
         online = p['tuning'] == 'online'
@@ -674,9 +685,7 @@ class PlantDisturbanceCanceler:
         elif u < p['u_min']:
             u = p['u_min']
             self._sat += 1
-        c = u - delta_k                 # the controller's share of what is sent
-        self.c, self.u, self.dither = c, u, delta_k
-        self._d_in.push(delta_k)
+        self.c, self.u, self.dither = u - delta_k, u, delta_k   # c: the share of what is sent
         return u
 
     def _fit_noise_model(self, v: float) -> None:
