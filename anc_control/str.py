@@ -91,7 +91,7 @@ class SelfTuningRegulator:
 
     Notes
     -----
-    ``step(y, u_prev, dither, theta)`` (DESIGN.md controller API):
+    ``step(y, u_prev, dither, theta)`` (docs/design.md, controller API):
 
     * ``u_prev`` is the actuation the plant applied at k−1; None → this regulator's own last
       (saturated) output. The estimator always regresses on this applied value.

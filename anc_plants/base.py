@@ -1,6 +1,6 @@
 """Common machinery of the plant simulators: parameter validation, schedule, noise, limits.
 
-A plant is a discrete-time simulator with the streaming API of ``docs/DESIGN.md``::
+A plant is a discrete-time simulator with the streaming API of ``docs/design.md``::
 
     y0 = plant.reset(seed)          # y(0)
     y1 = plant.step(u0)             # applies u(0) (zero-order hold over one sample), returns y(1)

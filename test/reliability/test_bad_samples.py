@@ -1,7 +1,7 @@
 """Guarantee 1: bad samples (NaN, ±Inf, 1e300) on plant/y into a running STR and PDC.
 
 For that sample the controller outputs its documented safe value (STR: u = 0; PDC: c = 0, u = δ(k)
-— DESIGN.md and the PDC docstring), leaves θ, P and the filter weights untouched, counts it, and
+— docs/design.md and the PDC docstring), leaves θ, P and the filter weights untouched, counts it, and
 recovers on the next good sample; the attenuation at the end of the run is within 1 dB of the
 same run without bad samples. Tested on the cores directly and through the nodes on the topic.
 """
