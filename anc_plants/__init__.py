@@ -7,7 +7,7 @@
 * ``'duct'`` — :class:`anc_plants.duct.DuctPlant`, 1-D acoustic duct (§6).
 
 All share the streaming API of :class:`anc_plants.base.Plant` (``reset``, ``step``, ``d``,
-``noise``, ``u_applied``, ``k``, ``dt``, ``period_samples``). See the README, "Plants".
+``noise``, ``u_applied``, ``k``, ``dt``, ``period_samples``). See docs/plants.md.
 """
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ def plant_class(name: str) -> type[Plant]:
 
 
 def make_plant(name: str, **params) -> Plant:
-    """Build the plant ``name`` with keyword parameters (see each class and the README, "Plants").
+    """Build the plant ``name`` with keyword parameters (see each class and docs/plants.md).
 
     Raises
     ------

@@ -81,7 +81,7 @@ def _butter(fc_hz: float, order: int):
 class DuctPlant(LinearPlant):
     """1-D acoustic duct, digital waveguide at fs = 3 kHz (paper §6).
 
-    Parameters (keyword; see the README, "Plants")
+    Parameters (keyword; see docs/plants.md)
     ----------
     n_sections : int in [4, 400]
         Duct length in sections of c/fs = 0.1143 m (default 22 → L = 2.515 m).

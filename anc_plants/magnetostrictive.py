@@ -103,7 +103,7 @@ class PrandtlIshlinskii:
 class MagnetostrictivePlant(LinearModelMixin, Plant):
     """Two stacked magnetostrictive actuators with hysteresis (paper §5), fs = 2 kHz.
 
-    Parameters (keyword; see the README, "Plants" for the choice of the defaults)
+    Parameters (keyword; see docs/plants.md for the choice of the defaults)
     ----------
     m_mid_kg, m_top_kg : float in [1e-3, 1e3]
         Interface and top masses (default 0.5, 1.0 kg).

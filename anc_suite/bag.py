@@ -515,7 +515,7 @@ def _run(args) -> int:
 def register(subparsers) -> None:
     """Add ``anc bag`` to the ``anc`` dispatcher."""
     p = subparsers.add_parser('bag', help='inspect, analyse and plot recorded bags',
-                              description='Inspect, analyse (SPEC §8 metrics) and plot rosbag2 bags.')
+                              description='Inspect, analyse (the study\'s metrics) and plot rosbag2 bags.')
     p.add_argument('action', choices=('info', 'analyze', 'plot'))
     p.add_argument('bag', help='bag directory (with metadata.yaml) or a .mcap/.db3 file')
     p.add_argument('--topic', help=f'float topic to use (default {DEFAULT_TOPIC} for analyze/plot; '

@@ -224,7 +224,7 @@ def _num(v, fmt='{:.2f}') -> str:
 
 
 def render_markdown(doc: dict) -> str:
-    """The results table, targets and machine of one run, as Markdown (for the README)."""
+    """The results table, targets and machine of one run, as Markdown (for docs/benchmarks.md)."""
     m = doc['machine']
     blas = ', '.join(f"{b.get('internal_api')} {b.get('version')} ({b.get('library')}, "
                      f"{b.get('num_threads')} threads by default)" for b in m.get('blas', [])) or 'unknown'
@@ -332,7 +332,7 @@ def _cmd(args) -> int:
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        'bench', help='run the benchmark suite (SPEC §9)',
+        'bench', help='run the benchmark suite (docs/benchmarks.md)',
         description='Benchmarks: per-sample cost of the estimators and controllers (against numpy and '
                     'padasip peers), node-graph throughput against an rclpy ping-pong, and realtime '
                     'late fractions across processes. Exit status 1 if a case failed.')
@@ -340,7 +340,7 @@ def register(subparsers) -> None:
                    help='fewer samples and 2 s realtime runs (a smoke test, not figures to quote)')
     p.add_argument('--json', metavar='FILE', help='write the results as JSON to FILE')
     p.add_argument('--markdown', metavar='FILE',
-                   help='write the results table into FILE (README.md: replaces its generated block)')
+                   help='write the results table into FILE (docs/benchmarks.md: replaces its generated block)')
     p.add_argument('--case', action='append', metavar='PATTERN',
                    help='run only the cases matching this glob (repeatable); see --list')
     p.add_argument('--list', action='store_true', help='list the case names and exit')

@@ -1132,7 +1132,7 @@ def update_readme(readme: Path, doc: dict) -> None:
 # ----------------------------------------------------------------------------------------------
 
 def register(sub) -> None:
-    p = sub.add_parser('study', help='run the paper\'s comparison through the node graph (SPEC §8)')
+    p = sub.add_parser('study', help='run the paper\'s comparison through the node graph')
     p.add_argument('--quick', action='store_true', help='shortened runs (every run id kept), for CI')
     p.add_argument('--out', default='results', help='output directory (default: results)')
     p.add_argument('--json', default=None, help='also write study.json to this file')

@@ -60,7 +60,7 @@ def _specs() -> list[Spec]:
         Spec('eta', float(d['eta']), 'Projection step η in (0, 2).', lo=0.0, hi=2.0),
         Spec('c', float(d['c']), 'Projection denominator constant in (0, inf).', lo=0.0),
         Spec('scheme', 'A', 'Model input: A = applied u; B = dither only; C = dither, with the '
-             'response to pdc/c removed (SPEC §6). A change resets the estimator.',
+             'response to pdc/c removed. A change resets the estimator.',
              choices=('A', 'B', 'C'), core=False),
         Spec('publish_every', 1, 'Publish identifier/model every this many samples (≥ 1).', lo=1,
              hi=1_000_000, core=False),

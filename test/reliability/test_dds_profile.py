@@ -114,7 +114,7 @@ def test_a_running_node_uses_no_shared_memory_and_is_discovered(ros, procs, tmp_
 def test_profiles_set_a_50_ms_writer_heartbeat(name):
     """Both profiles give reliable writers a 50 ms heartbeat (Fast DDS default 3 s): with the
     default, every reliable remote reader of a 2 kHz topic stalled the realtime plant's sample
-    clock 1-3 ms about twice a second (README "Benchmarks"). A typo in the XML would make Fast DDS
+    clock 1-3 ms about twice a second (docs/benchmarks.md). A typo in the XML would make Fast DDS
     drop the element silently, so the parsed value is checked here and the effect in the bench."""
     import xml.etree.ElementTree as ET
 

@@ -4,7 +4,7 @@ complete (every index exactly once on every recorded topic).
 
 The default run does ``SOAK_QUICK`` samples; ``--run-slow`` adds the 1,000,000-sample soak.
 The measured rate and RSS growth are printed (``-s``) and written to ``$ANC_RELIABILITY_JSON``
-when that variable names a file (the figures of the README, "Reliability").
+when that variable names a file (the figures of docs/reliability.md).
 """
 from __future__ import annotations
 
