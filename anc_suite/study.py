@@ -330,17 +330,6 @@ def run_seed_group(job: dict) -> list[dict]:
     return out
 
 
-def _workers(workers: int | None) -> int:
-    import os
-
-    if workers:
-        return int(workers)
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:          # pragma: no cover - not Linux
-        return max(1, os.cpu_count() or 1)
-
-
 def _lower_priority() -> None:
     """Worker initializer: the lowest CPU priority (nice 19), so the node graph running in the
     study's own process keeps its core. A starved lockstep graph re-sends y(k) after 50 ms
@@ -353,56 +342,12 @@ def _lower_priority() -> None:
         pass
 
 
-class _Jobs:
-    """What the study asks of a job runner besides ``submit`` and ``close``."""
-
-    def graph_done(self) -> None:
-        """The graph runs are over (a runner may raise its workers' priority)."""
-
-    @staticmethod
-    def result(future):
-        return future.result()
-
-
-class _LocalJobs(_Jobs):
-    """Seed groups on local processes (``concurrent.futures``; spawned, since the study's own
-    process runs ROS, whose threads a fork would not carry over; at nice 19)."""
-
-    def __init__(self, workers: int):
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        self.pool = ProcessPoolExecutor(max_workers=workers, initializer=_lower_priority,
-                                        mp_context=multiprocessing.get_context('spawn'))
-        self.where = f'{workers} local process{"es" if workers != 1 else ""}'
-
-    def submit(self, job):
-        return self.pool.submit(run_seed_group, job)
-
-    def close(self):
-        self.pool.shutdown(wait=True, cancel_futures=True)
-
-
 def _job_runner(scheduler: str | None, workers: int | None):
-    if scheduler:
-        return _DaskJobs(scheduler)
-    return _LocalJobs(_workers(workers))
+    """The seed groups' runner (:mod:`anc_suite.jobs`): the Dask cluster at ``scheduler``, else
+    ``workers`` local processes at nice 19."""
+    from anc_suite.jobs import job_runner
 
-
-class _DaskJobs(_Jobs):
-    """Seed groups on a Dask ``distributed`` cluster at ``address`` (``--scheduler``)."""
-
-    def __init__(self, address):
-        from distributed import Client
-
-        self.client = Client(address, timeout=30)
-        self.where = f'the Dask cluster at {address}'
-
-    def submit(self, job):
-        return self.client.submit(run_seed_group, job, pure=False)
-
-    def close(self):
-        self.client.close()
+    return job_runner(run_seed_group, scheduler, workers, initializer=_lower_priority)
 
 
 #: the STR sensitivity grid of the report: isolator sensor noise_std × u limits (±), over the
@@ -507,7 +452,6 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, qui
                 arrays[spec.id] = arr
         graph_s = time.perf_counter() - started
         if futures:
-            runner.graph_done()
             wait0 = time.perf_counter()
             for fut in futures:
                 for item in runner.result(fut):

@@ -11,6 +11,7 @@ import sys
 
 import pytest
 
+from anc_suite import jobs as job_runners
 from anc_suite import study
 
 pytest.importorskip('distributed')
@@ -56,7 +57,7 @@ def test_seed_jobs_identical_on_dask_and_in_process(cluster_address):
     jobs = study._seed_jobs(specs, samples, 3, sensitivity=False)
     # 2 plants x seeds 2, 3, and per plant the seed-1 PDC model job
     assert len(jobs) == 6 and sum(1 for j in jobs if j.get('model_only')) == 2
-    runner = study._DaskJobs(cluster_address)
+    runner = job_runners.DaskJobs(study.run_seed_group, cluster_address)
     try:
         futures = [runner.submit(job) for job in jobs]
         dask = [item for f in futures for item in runner.result(f)]
