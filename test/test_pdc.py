@@ -280,21 +280,83 @@ def test_simulate_runs_the_pdc_from_the_config():
     np.testing.assert_allclose(res.u_cmd, res.c + res.dither, atol=1e-12)
 
 
-def test_sweep_script_writes_json_and_markdown(tmp_path):
+def _sweep_module():
     import importlib.util
-    import json
     from pathlib import Path
     path = Path(__file__).resolve().parent.parent / 'scripts' / 'sweep_pdc.py'
     spec = importlib.util.spec_from_file_location('sweep_pdc', path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    assert mod.main(['--seeds', '2', '--samples', '400', '--axes', 'regressor', '--workers', '1',
-                     '--out', str(tmp_path)]) == 0
-    data = json.loads((tmp_path / 'pdc_isolator.json').read_text())
-    assert len(data['runs']) == 2 * len(mod.REGRESSORS)
-    assert {s['value'] for s in data['summary']} == set(mod.REGRESSORS)
-    assert all(np.isfinite(r['attenuation_db']) for r in data['runs'])
-    assert '| online-B | prewhitened |' in (tmp_path / 'pdc_isolator.md').read_text()
+    return mod
+
+
+def _sweep_seed(att, diverged=False, converged=True):
+    return {'attenuation_db': att, 'diverged': diverged, 'converged': converged and not diverged,
+            'trend_db': 0.0, 'trend_db_ci95': [-0.5, 0.5], 'convergence_s': 10.0,
+            'floor_db_expected': 22.0, 'u_saturated_fraction': 0.0, 'pp_final': 1.0}
+
+
+def test_sweep_rule_picks_the_smallest_eta_tied_with_the_best_admissible_cell():
+    """The rule: admissible = no scheme diverged, every seed converged; the best = the largest
+    scheme-B mean; tied = paired interval to the best reaches 0; pick = the smallest tied η."""
+    mod = _sweep_module()
+    etas, amps, seeds = (1e-9, 1e-8, 1e-7), (1.0, 3.0), 4
+    wiggle = np.array([0.3, -0.2, 0.1, -0.2])
+    b = {(1e-9, 1.0): (5.0, False), (1e-9, 3.0): (6.0, False),      # slow: not converged
+         (1e-8, 1.0): (18.0, True), (1e-8, 3.0): (20.0, True),
+         (1e-7, 1.0): (20.2, True), (1e-7, 3.0): (21.0, True)}
+    per_seed = {}
+    for (eta, amp), (mean, ok) in b.items():
+        for s in range(seeds):
+            for scheme in 'ABC':
+                att = mean + (wiggle[s] if (eta, amp) != (1e-8, 3.0) else -wiggle[s])
+                # C diverges on one seed of the cell with the largest B mean
+                div = scheme == 'C' and (eta, amp) == (1e-7, 3.0) and s == 2
+                per_seed[((scheme, eta, amp), s)] = _sweep_seed(att, div, converged=ok)
+    rows = mod.summarise_grid(per_seed, etas, amps, 'ABC', seeds)
+    bad = next(r for r in rows if (r['scheme'], r['eta'], r['amplitude']) == ('C', 1e-7, 3.0))
+    assert bad['diverged'] == 1 and bad['diverged_seeds'] == [3]
+    assert math.isclose(bad['attenuation_db_mean'], 21.0 + (0.3 - 0.2 - 0.2) / 3)
+    pick = mod.pick_defaults(per_seed, rows, seeds)
+    assert (pick['best']['eta'], pick['best']['amplitude']) == (1e-7, 1.0)
+    assert [(c['eta'], c['amplitude']) for c in pick['tied']] == [(1e-8, 3.0), (1e-7, 1.0)]
+    assert (pick['eta'], pick['amplitude']) == (1e-8, 3.0)
+    assert sorted(map(tuple, pick['admissible'])) == [(1e-8, 1.0), (1e-8, 3.0), (1e-7, 1.0)]
+    # without the convergence condition the slow cells are admissible too; they lose on the mean
+    loose = mod.pick_defaults(per_seed, rows, seeds, require_converged=False)
+    assert len(loose['admissible']) == 5 and (loose['eta'], loose['amplitude']) == (1e-8, 3.0)
+    h = mod.highlights(rows, etas, amps, 'ABC')
+    assert h['C']['onset'] == {'1': None, '3': 1e-7} and h['A']['onset'] == {'1': None, '3': None}
+    assert (h['C']['best']['eta'], h['C']['best']['amplitude']) == (1e-7, 1.0)
+    assert (h['A']['best']['eta'], h['A']['best']['amplitude']) == (1e-7, 3.0)
+    doc = {'meta': {'command': 'python scripts/sweep_pdc.py', 'seeds': seeds, 'samples': 100,
+                    'runs': len(per_seed), 'where': 'here', 'wall_s': 1.0,
+                    'defaults': {**mod._defaults(), 'eta': 1e-8, 'amplitude': 3.0},
+                    'etas': list(etas), 'amplitudes': list(amps), 'schemes': list('ABC'),
+                    'rule': mod.RULE},
+           'pick': pick, 'cells': rows, 'runs': mod._runs(per_seed, ('scheme', 'eta', 'amplitude')),
+           'pick_without_convergence': loose, 'highlights': mod.highlights(rows, etas, amps, 'ABC')}
+    text = mod.grid_markdown(doc)
+    assert 'Picked: **η = 1e-08, dither U(±3)**' in text and 'It is the picked cell.' in text
+    assert '| 1e-07 | 20.2 [' in text and ' ✗1' in text and ' ~0' in text
+    assert 'Smallest η with a diverged seed: U(±1) none, U(±3) 1e-07.' in text
+    assert len(doc['runs']) == 3 * len(b) * seeds and doc['runs'][0]['seed'] == 1
+
+
+def test_sweep_jobs_follow_the_study_seed_rule():
+    mod = _sweep_module()
+    jobs = mod.grid_jobs((7e-9,), (0.5, 3.0), 'ABC', 2, 500)
+    assert len(jobs) == 4 and [len(j['runs']) for j in jobs] == [3] * 4
+    seed0, seed1 = jobs[2], jobs[3]           # U(±3), seed offsets 0 and 1
+    assert seed0['runs'][1]['key'] == ('B', 7e-9, 3.0)
+    over = seed0['runs'][1]['overrides']
+    assert over['pdc'] == {'tuning': 'online', 'scheme': 'B', 'eta': 7e-9}
+    assert over['dither'] == {'amplitude': 3.0} and 'seed' not in over['plant']
+    assert seed1['runs'][0]['overrides']['plant']['seed'] == 2      # config seed 1, shifted by 1
+    assert seed1['runs'][0]['overrides']['dither'] == {'amplitude': 3.0, 'seed': 8}
+    axes = mod.axes_jobs(('loop_gain',), 1, 500)
+    assert [j['runs'][0]['overrides']['pdc'] for j in axes][-1] == {
+        'tuning': 'offline', 'scheme': 'C', 'loop_gain': 1.0}
 
 
 def test_reset_gives_the_same_run_as_a_fresh_controller():

@@ -1,5 +1,6 @@
 """Scale-out of the study's seed jobs: a Dask ``distributed`` cluster gives exactly the numbers of
-a plain in-process loop, and ``anc study --scheduler`` the study of the local process pool.
+a plain in-process loop, ``anc study --scheduler`` the study of the local process pool, and
+``scripts/sweep_pdc.py --scheduler`` the sweep of the local process pool.
 
 The cluster and the local pools live in subprocesses: this process starts no process of its own
 (multiprocessing's resource tracker would outlive the session and trip the suite's hygiene check).
@@ -8,6 +9,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -18,6 +20,8 @@ pytest.importorskip('distributed')
 
 
 def _same(a, b) -> bool:
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
     if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
         return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
@@ -91,3 +95,24 @@ def test_study_command_with_scheduler_matches_the_local_run(cluster_address, tmp
             assert _same(a[k], b[k]), (a['id'], k)
     assert len(local['comparisons']) == 1                   # B - A
     assert local['comparisons'] == dask['comparisons']
+
+
+def test_sweep_with_scheduler_matches_the_local_run(cluster_address, tmp_path):
+    """`scripts/sweep_pdc.py --scheduler ADDRESS`: the same runs, cells and pick as local processes
+    (a grid of 2 cells x 2 seeds, schemes A, B, C, short runs)."""
+    script = Path(__file__).resolve().parent.parent / 'scripts' / 'sweep_pdc.py'
+    docs = []
+    for extra in (['--workers', '2'], ['--scheduler', cluster_address]):
+        out = tmp_path / ('dask' if '--scheduler' in extra else 'local')
+        proc = subprocess.run([sys.executable, str(script), '--seeds', '2', '--samples', '2000',
+                               '--etas', '7e-9,2e-8', '--amplitudes', '3', '--out', str(out), *extra],
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        docs.append(json.loads((out / 'grid.json').read_text()))
+    local, dask = docs
+    assert local['meta']['where'] == '2 local processes'
+    assert dask['meta']['where'] == f'the Dask cluster at {cluster_address}'
+    assert len(local['runs']) == 2 * 2 * 3 and len(local['cells']) == 2 * 3
+    assert any(math.isfinite(r['attenuation_db']) and r['attenuation_db'] > 3 for r in local['runs'])
+    for key in ('runs', 'cells', 'pick'):
+        assert _same(local[key], dask[key]), key
