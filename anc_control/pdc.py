@@ -159,8 +159,9 @@ class PlantDisturbanceCanceler:
         Dithering scheme of the plant modelling (model input u; δ; δ with the c-copy removed).
     eta : float
         FxLMS learning rate η of eq. (15), in (0, ∞), units 1/(y·x̄) per sample; (0, 2) when
-        ``normalized``. It scales with the plant: 1.5e-7 isolator, 1e-7 magnetostrictive,
-        2e-6 duct (``docs/sweep``).
+        ``normalized``. It scales with the plant (and with the model's gain): 7e-9 isolator,
+        1e-7 magnetostrictive, 2e-6 duct (the ``config/*.yaml``; the isolator's grid is in
+        ``docs/sweep``).
     dither_amplitude : float
         Amplitude ≥ 0 of the internal dither used when :meth:`step` is called without
         ``dither`` (U(±a) or N(0, a²), see ``dither_distribution``), actuation units.
@@ -243,8 +244,8 @@ class PlantDisturbanceCanceler:
     every scheme (the study's ``model_gain_ratio_at_tone``). The pole-zero notch
     (``notch_radius`` ρ > 0) keeps the band next to the tone: with ρ = 0.9 the isolator's scheme B
     model ends within about 10 % and 5° (measured, 10,000 samples), and since the model's gain
-    scales the filtered-x, η must be retuned with it (``config/isolator.yaml``).
-    ``docs/sweep/README.md`` has the FIR notch's numbers.
+    scales the filtered-x, η must be retuned with it (``config/isolator.yaml``; the η × dither
+    grid with this notch is in ``docs/sweep``).
 
     *Non-finite or implausible y* (|y| > ``y_limit``). The sample is counted (``bad_samples``),
     θ, P and all weights are left untouched, the disturbance estimate of that sample is taken as
