@@ -102,7 +102,7 @@ def test_sweep_with_scheduler_matches_the_local_run(cluster_address, tmp_path):
     (a grid of 2 cells x 2 seeds, schemes A, B, C, short runs)."""
     script = Path(__file__).resolve().parent.parent / 'scripts' / 'sweep_pdc.py'
     docs = []
-    for extra in (['--workers', '2'], ['--scheduler', cluster_address]):
+    for extra in (['--workers', '1'], ['--scheduler', cluster_address]):
         out = tmp_path / ('dask' if '--scheduler' in extra else 'local')
         proc = subprocess.run([sys.executable, str(script), '--seeds', '2', '--samples', '2000',
                                '--etas', '7e-9,2e-8', '--amplitudes', '3', '--out', str(out), *extra],
@@ -110,7 +110,7 @@ def test_sweep_with_scheduler_matches_the_local_run(cluster_address, tmp_path):
         assert proc.returncode == 0, proc.stderr[-3000:]
         docs.append(json.loads((out / 'grid.json').read_text()))
     local, dask = docs
-    assert local['meta']['where'] == '2 local processes'
+    assert local['meta']['where'] == '1 local process'
     assert dask['meta']['where'] == f'the Dask cluster at {cluster_address}'
     assert len(local['runs']) == 2 * 2 * 3 and len(local['cells']) == 2 * 3
     assert any(math.isfinite(r['attenuation_db']) and r['attenuation_db'] > 3 for r in local['runs'])
