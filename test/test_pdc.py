@@ -296,7 +296,7 @@ def _sweep_seed(att, diverged=False, converged=True):
             'floor_db_expected': 22.0, 'u_saturated_fraction': 0.0, 'pp_final': 1.0}
 
 
-def test_sweep_rule_picks_the_smallest_eta_tied_with_the_best_admissible_cell():
+def test_sweep_rule_picks_the_smallest_eta_tied_with_the_best_admissible_cell(tmp_path):
     """The rule: admissible = no scheme diverged, every seed converged; the best = the largest
     scheme-B mean; tied = paired interval to the best reaches 0; pick = the smallest tied η."""
     mod = _sweep_module()
@@ -341,6 +341,13 @@ def test_sweep_rule_picks_the_smallest_eta_tied_with_the_best_admissible_cell():
     assert '| 1e-07 | 20.2 [' in text and ' ✗1' in text and ' ~0' in text
     assert 'Smallest η with a diverged seed: U(±1) none, U(±3) 1e-07.' in text
     assert len(doc['runs']) == 3 * len(b) * seeds and doc['runs'][0]['seed'] == 1
+    readme = tmp_path / 'README.md'
+    readme.write_text(f'# head\n{mod.README_BEGIN}\nold\n{mod.README_END}\n## tail\n')
+    assert mod.update_readme(readme, doc)
+    text = readme.read_text()
+    assert text.startswith('# head\n') and text.endswith(f'{mod.README_END}\n## tail\n')
+    assert 'old' not in text and '### The defaults the rule picks' in text
+    assert not mod.update_readme(tmp_path / 'missing.md', doc)
 
 
 def test_sweep_jobs_follow_the_study_seed_rule():
