@@ -71,6 +71,7 @@ class SimResult:
     diagnostics: dict = field(default_factory=dict)
     theta_final: np.ndarray | None = None
     d_hat: np.ndarray | None = None    # the PDC's disturbance estimate d̂(k) (None otherwise)
+    model_history: list = field(default_factory=list)   # [(samples, θ)] (``model_every``)
 
     @property
     def t(self) -> np.ndarray:
@@ -132,7 +133,8 @@ def floor_response(config, dither=None) -> np.ndarray:
                       disturbance_amplitude=0.0)
 
 
-def simulate(config, *, with_reference: bool = True, progress=None) -> SimResult:
+def simulate(config, *, with_reference: bool = True, progress=None,
+             model_every: int | None = None) -> SimResult:
     """Run plant + controller for ``samples`` samples in one process and compute the metrics.
 
     Parameters
@@ -143,12 +145,17 @@ def simulate(config, *, with_reference: bool = True, progress=None) -> SimResult
         Also run the uncontrolled and floor runs (needed for the metrics).
     progress : callable(k, n), optional
         Called every 1000 samples.
+    model_every : int, optional
+        Keep the controller's plant model (the PDC's guarded model copies' θ, the STR's
+        estimate) after every this many samples ≥ 1 in :attr:`SimResult.model_history`.
     """
+    if model_every is not None and (isinstance(model_every, bool) or int(model_every) < 1):
+        raise ValueError(f'model_every must be an integer >= 1, got {model_every!r}')
     with single_blas_thread():
-        return _simulate(resolve_config(config), with_reference, progress)
+        return _simulate(resolve_config(config), with_reference, progress, model_every)
 
 
-def _simulate(cfg: dict, with_reference: bool, progress) -> SimResult:
+def _simulate(cfg: dict, with_reference: bool, progress, model_every=None) -> SimResult:
     n = cfg['samples']
     kind = cfg['controller']
     plant = _plant(cfg)
@@ -163,6 +170,7 @@ def _simulate(cfg: dict, with_reference: bool, progress) -> SimResult:
     dith = np.zeros(n)
     c = np.zeros(n)
     d_hat = np.full(n, math.nan) if kind == 'pdc' else None
+    models = []
     yk = plant.reset(cfg['plant'].get('seed', 0))
     u_prev = None
     for k in range(n):
@@ -183,10 +191,13 @@ def _simulate(cfg: dict, with_reference: bool, progress) -> SimResult:
         u[k] = u_prev = plant.u_applied
         if progress is not None and k % 1000 == 0:
             progress(k, n)
+        if model_every and ctrl is not None and (k + 1) % model_every == 0:
+            th = getattr(ctrl, 'theta_model', None)
+            models.append((k + 1, np.array(ctrl.theta if th is None else th, dtype=float)))
 
     res = SimResult(config=cfg, dt=dt, y=y, d=d, u=u, u_cmd=u_cmd, dither=dith, c=c,
                     y_uncontrolled=np.full(n, math.nan), y_floor=np.full(n, math.nan),
-                    d_hat=d_hat)
+                    d_hat=d_hat, model_history=models)
     if ctrl is not None:
         res.diagnostics = dict(getattr(ctrl, 'diagnostics', lambda: {})())
         theta = getattr(ctrl, 'theta', None)

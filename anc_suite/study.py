@@ -246,6 +246,11 @@ def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None,
     return m
 
 
+#: seed 1's PDC models are kept at this many evenly spaced points of the run
+#: (``model_at_tone_history``)
+MODEL_SNAPSHOTS = 5
+
+
 def model_at_tone(cfg: dict, plant, theta) -> dict:
     """The PDC's final plant model against the true plant at the disturbance frequency:
     ``model_gain_ratio_at_tone`` (|Ĝ| / |G|) and ``model_phase_error_deg_at_tone``."""
@@ -321,10 +326,15 @@ def run_seed_group(job: dict) -> list[dict]:
             refs[pkey] = _open_loop(cfg, None)
             plant = _plant_of(cfg)
             plants[pkey] = (plant, _impulse(plant, n))
-        res = simulate(cfg, with_reference=False)
-        if job.get('model_only'):
-            out.append({'key': run['key'], 'seed': 'model',
-                        'metrics': model_at_tone(cfg, _plant_of(cfg), res.theta_final)})
+        model_only = bool(job.get('model_only'))
+        res = simulate(cfg, with_reference=False,
+                       model_every=max(1, n // MODEL_SNAPSHOTS) if model_only else None)
+        if model_only:
+            plant = _plant_of(cfg)
+            m = model_at_tone(cfg, plant, res.theta_final)
+            m['model_at_tone_history'] = [
+                [k, *model_at_tone(cfg, plant, th).values()] for k, th in res.model_history]
+            out.append({'key': run['key'], 'seed': 'model', 'metrics': m})
             continue
         dith = res.dither if run['controller'] == 'pdc' else None
         fkey = (pkey, None if dith is None else hashlib.sha1(dith.tobytes()).hexdigest())
@@ -559,7 +569,9 @@ def _aggregate(specs, per_seed: dict, seeds: int) -> list:
         if 'd_hat_error_db' in first:
             row['d_hat_error_db'] = float(first['d_hat_error_db'])
         if (spec.id, 'model') in per_seed:
-            row.update({k: float(v) for k, v in per_seed[(spec.id, 'model')].items()})
+            model = dict(per_seed[(spec.id, 'model')])
+            row['model_at_tone_history'] = model.pop('model_at_tone_history', [])
+            row.update({k: float(v) for k, v in model.items()})
         row.update(_stats_fields(per_seed, spec.id, seeds))
         conv = [v for v, d in zip(_seed_values(per_seed, spec.id, seeds, 'convergence_s'),
                                   _seed_values(per_seed, spec.id, seeds, 'diverged'), strict=True)
@@ -923,14 +935,93 @@ def conclusions(doc: dict) -> list[tuple[str, str, str]]:
     return out
 
 
+def _model_drift(row: dict | None) -> tuple[float, float, float, float] | None:
+    """(first, last, min, max) of a PDC run's model gain ratio at the tone over its run."""
+    hist = [h for h in (row or {}).get('model_at_tone_history', []) if math.isfinite(h[1])]
+    if not hist:
+        return None
+    ratios = [h[1] for h in hist]
+    return ratios[0], ratios[-1], min(ratios), max(ratios)
+
+
+def _mechanism_str(rows: dict, comps: list) -> str:
+    best = [c['b'] for c in comps if c['a'] == 'isolator/str']
+    s, b = rows.get('isolator/str'), rows.get(best[0]) if best else None
+    if not (s and b):
+        return ''
+    return ('the STR\'s one-step minimum-variance law cancels the predicted output at every '
+            'sample, so only the sensor noise limits it (isolator: expected floor '
+            f'{_fmt(s.get("floor_db_expected_mean"))} dB), while a PDC must inject a dither that '
+            'reaches y and adapts its filter by small gradient steps: the best isolator PDC '
+            f'({b["id"].split("/", 1)[1]}) ends at {_fmt(b.get("attenuation_db_mean"))} dB '
+            f'against its dither floor of {_fmt(b.get("floor_db_expected_mean"))} dB')
+
+
+def _mechanism_offline(rows: dict) -> str:
+    off, b = rows.get('isolator/pdc-offline-C'), rows.get('isolator/pdc-online-B')
+    if not (off and b and 'model_gain_ratio_at_tone' in off):
+        return ''
+    kappa = load_experiment('isolator').get('pdc', {}).get('loop_gain', 1.0)
+    return ('offline tuning copies an inverse model learned on the plant model, and its model '
+            '(identified with the FIR notch, which offline tuning keeps) has '
+            f'{_fmt(off["model_gain_ratio_at_tone"], 2)}× the true gain at the tone with '
+            f'{_fmt(off["model_phase_error_deg_at_tone"], 0)}° phase error (seed 1), so the copy '
+            f'is mis-scaled and needs the reduced loop gain κ = {kappa:g} to stay stable; online '
+            'FxLMS adapts on the measured y itself, where a model error costs speed, not the '
+            f'final level (scheme B\'s model: {_fmt(b.get("model_gain_ratio_at_tone"), 2)}×, '
+            f'{_fmt(b.get("model_phase_error_deg_at_tone"), 0)}°)')
+
+
+def _mechanism_schemes(rows: dict) -> str:
+    a = _model_drift(rows.get('isolator/pdc-online-A'))
+    b = _model_drift(rows.get('isolator/pdc-online-B'))
+    if a is None or b is None:
+        return ''
+    if abs(a[1] - 1.0) > abs(b[1] - 1.0):
+        return ('scheme A regresses on u = c + δ, and c is built from d̂, so it is correlated '
+                'with the disturbance left in y: as c grows, A\'s model gain at the tone goes '
+                f'from {a[0]:.2f}× to {a[1]:.2f}× the true plant\'s over the run (seed 1), '
+                f'while B\'s, regressing on the dither alone, stays within {b[2]:.2f}–{b[3]:.2f}×; '
+                'the worse model gives a worse disturbance estimate and a worse filtered-x')
+    return ('the models at the tone do not explain the difference here: A\'s gain ratio ends at '
+            f'{a[1]:.2f}×, B\'s at {b[1]:.2f}× (seed 1)')
+
+
+def _mechanism_best(rows: dict, comps: list) -> str:
+    def find(a, b):
+        return [c for c in comps if c['a'] == 'isolator/pdc-' + a and c['b'] == 'isolator/pdc-' + b]
+    bc = find('online-B', 'online-C')
+    if not bc:
+        return ''
+    out = ('B and C identify on the same dither; under a stationary tone they differ only by C\'s '
+           'copy of the controller output\'s response, which changes little '
+           f'({bc[0]["mean_db"]:+.2f} dB B − C)')
+    others = find('online-B', 'online-A') + find('online-B', 'offline-C')
+    if others and all(c['verdict'] == 'agree' for c in others):
+        out += '; B beats A and offline C for the reasons of conclusions 2 and 3'
+    return out
+
+
+def mechanisms(doc: dict) -> list[str]:
+    """One sentence per conclusion of :func:`conclusions`: the mechanism behind its verdict,
+    with the study's own numbers ('' where the runs that show it are missing)."""
+    rows = _by_id(doc)
+    comps = doc.get('comparisons') or comparisons(doc['runs'])
+    return [_mechanism_str(rows, comps), _mechanism_offline(rows), _mechanism_schemes(rows),
+            _mechanism_best(rows, comps)]
+
+
 def conclusions_markdown(doc: dict) -> str:
-    """The verdict list of the report and the README, with the rule that produced it."""
+    """The verdict list of the report and the README, with the rule that produced it and the
+    mechanism behind each verdict."""
     rule = doc.get('verdict_rule', VERDICT_RULE)
     command = doc.get('command', 'anc study')
     lines = [f'Verdicts from {rule}; produced by '
              f'`{command}`:', '']
-    for text, verdict, evidence in conclusions(doc):
+    for (text, verdict, evidence), why in zip(conclusions(doc), mechanisms(doc), strict=True):
         lines.append(f'- {text} — **{verdict}**: {evidence}.')
+        if why:
+            lines.append(f'  *Mechanism:* {why[0].upper() + why[1:]}.')
     return '\n'.join(lines)
 
 

@@ -234,6 +234,30 @@ class TestConclusions:
         verdicts = [v for _c, v, _e in study.conclusions(self._doc(str=5, off=4, A=3, B=22, C=8))]
         assert verdicts[0] == 'disagree'
 
+    def test_each_verdict_carries_its_mechanism_with_the_studys_numbers(self):
+        doc = self._doc(str=40, off=4, A=12, B=22, C=18)
+        rows = {r['id']: r for r in doc['runs']}
+        rows[self.IDS['str']]['floor_db_expected_mean'] = 45.1
+        rows[self.IDS['B']].update(floor_db_expected_mean=22.2, model_gain_ratio_at_tone=1.13,
+                                   model_phase_error_deg_at_tone=5.5,
+                                   model_at_tone_history=[[2000, 1.27, 1.2], [10000, 1.13, 5.5]])
+        rows[self.IDS['A']]['model_at_tone_history'] = [[2000, 1.15, 2.4], [10000, 0.64, 12.6]]
+        rows[self.IDS['off']].update(model_gain_ratio_at_tone=0.096,
+                                     model_phase_error_deg_at_tone=50.2)
+        why = study.mechanisms(doc)
+        assert len(why) == 4 and all(why)
+        assert 'expected floor 45.1 dB' in why[0] and 'dither floor of 22.2 dB' in why[0]
+        assert '0.10× the true gain at the tone with 50° phase error' in why[1]
+        assert 'from 1.15× to 0.64×' in why[2] and '1.13–1.27×' in why[2]
+        assert 'B beats A and offline C' in why[3]
+        text = study.conclusions_markdown(doc)
+        assert text.count('*Mechanism:*') == 4
+        # where the model does not explain a difference, the sentence says so
+        rows[self.IDS['A']]['model_at_tone_history'] = [[2000, 1.15, 2.4], [10000, 1.05, 3.0]]
+        assert 'do not explain' in study.mechanisms(doc)[2]
+        # without the runs that show a mechanism, no sentence is made up
+        assert study.mechanisms({'runs': [rows[self.IDS['str']]], 'comparisons': []}) == [''] * 4
+
     def test_diverged_seeds_are_left_out(self):
         doc = self._doc(str=40, off=4, A=12, B=22, C=18, diverged={'B': [2, 5]})
         c = next(c for c in doc['comparisons'] if c['a'] == self.IDS['B'] and c['b'] == self.IDS['A'])
