@@ -9,15 +9,22 @@ A plant-model message (``identifier/model``) is a frame whose first dimension is
 more, labelled ``"n"`` and ``"m"``, whose sizes give the ARMAX orders; ``data`` is
 ``[a_1 … a_n, b_1 … b_m]``.
 
-``decode`` accepts messages from rclpy and from rosbags' deserializer alike.
+``decode`` accepts messages from rclpy and from rosbags' deserializer alike; ``decode_bytes`` and
+``encode_bytes`` (and their ``_model`` twins) work on the serialized CDR directly
+(:mod:`anc_msgs_py.cdr`, no rclpy needed).
 """
+from anc_msgs_py import cdr
 from anc_msgs_py.codec import (
     MAX_INDEX,
     ModelFrame,
     decode,
+    decode_bytes,
     decode_model,
+    decode_model_bytes,
     encode,
+    encode_bytes,
     encode_model,
+    encode_model_bytes,
     encode_typestore,
 )
 from anc_msgs_py.topics import (
@@ -32,6 +39,7 @@ from anc_msgs_py.topics import (
 
 __all__ = [
     'ACTUATION_TOPICS', 'MAX_INDEX', 'MODEL_QOS_DEPTH', 'MSG_TYPE', 'ModelFrame', 'SAMPLE_QOS_DEPTH',
-    'TOPICS', 'decode', 'decode_model', 'encode', 'encode_model', 'encode_typestore', 'model_qos',
+    'TOPICS', 'cdr', 'decode', 'decode_bytes', 'decode_model', 'decode_model_bytes', 'encode',
+    'encode_bytes', 'encode_model', 'encode_model_bytes', 'encode_typestore', 'model_qos',
     'sample_qos',
 ]

@@ -2,15 +2,12 @@
 from __future__ import annotations
 
 import array
-import re
 from dataclasses import dataclass
 
 import numpy as np
 
-#: largest sample index accepted (int64 range keeps numpy arrays of indices exact)
-MAX_INDEX = 2**63 - 1
-
-_LABEL = re.compile(r'k0=(0|[1-9][0-9]*)\Z')
+from anc_msgs_py import cdr
+from anc_msgs_py.cdr import MAX_INDEX
 
 
 def _check_index(k0) -> int:
@@ -43,6 +40,33 @@ def _fill(msg, dims, dim_cls):
     return msg
 
 
+def _frame_layout(k0, values) -> tuple[list, np.ndarray]:
+    """The checked layout ``[(label, size, stride)]`` and values of a sample frame."""
+    k0 = _check_index(k0)
+    arr = _as_values(values)
+    return [(f'k0={k0}', arr.size, arr.size)], arr
+
+
+def _model_layout(k, n, m, theta) -> tuple[list, np.ndarray]:
+    """The checked layout and coefficients of a model frame."""
+    k = _check_index(k)
+    arr = _as_values(theta)
+    n, m = int(n), int(m)
+    if n < 0 or m < 1 or arr.size != n + m:
+        raise ValueError(f'model needs n >= 0, m >= 1 and n + m coefficients; got n={n}, m={m}, '
+                         f'{arr.size} values')
+    return [(f'k0={k}', arr.size, arr.size), ('n', n, n), ('m', m, m)], arr
+
+
+def _rclpy_message(dims, arr):
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    msg = Float64MultiArray()
+    _fill(msg, dims, MultiArrayDimension)
+    msg.data = _as_array(arr)
+    return msg
+
+
 def encode(k0: int, values) -> object:
     """Encode a frame of samples starting at index ``k0`` as an rclpy ``Float64MultiArray``.
 
@@ -53,75 +77,53 @@ def encode(k0: int, values) -> object:
     values : array_like of float
         The samples, float64, one-dimensional (a scalar is a frame of one).
     """
-    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-
-    k0 = _check_index(k0)
-    arr = _as_values(values)
-    msg = Float64MultiArray()
-    _fill(msg, [(f'k0={k0}', arr.size, arr.size)], MultiArrayDimension)
-    msg.data = _as_array(arr)
-    return msg
+    return _rclpy_message(*_frame_layout(k0, values))
 
 
 def encode_model(k: int, n: int, m: int, theta) -> object:
     """Encode ARMAX coefficients ``[a_1..a_n, b_1..b_m]`` valid from sample ``k``."""
-    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+    return _rclpy_message(*_model_layout(k, n, m, theta))
 
-    k = _check_index(k)
-    arr = _as_values(theta)
-    n, m = int(n), int(m)
-    if n < 0 or m < 1 or arr.size != n + m:
-        raise ValueError(f'model needs n >= 0, m >= 1 and n + m coefficients; got n={n}, m={m}, '
-                         f'{arr.size} values')
-    msg = Float64MultiArray()
-    _fill(msg, [(f'k0={k}', arr.size, arr.size), ('n', n, n), ('m', m, m)], MultiArrayDimension)
-    msg.data = _as_array(arr)
-    return msg
+
+def encode_bytes(k0: int, values) -> bytes:
+    """The CDR (little-endian, padding zeroed) of :func:`encode`'s message, without rclpy."""
+    return cdr.serialize(*_frame_layout(k0, values))
+
+
+def encode_model_bytes(k: int, n: int, m: int, theta) -> bytes:
+    """The CDR of :func:`encode_model`'s message, without rclpy."""
+    return cdr.serialize(*_model_layout(k, n, m, theta))
 
 
 def encode_typestore(k0: int, values, typestore) -> object:
     """Encode a frame as a rosbags message of ``typestore`` (for writing bags without ROS)."""
-    k0 = _check_index(k0)
-    arr = _as_values(values)
+    dims, arr = _frame_layout(k0, values)
     cls = typestore.types['std_msgs/msg/Float64MultiArray']
     dim_cls = typestore.types['std_msgs/msg/MultiArrayDimension']
     layout_cls = typestore.types['std_msgs/msg/MultiArrayLayout']
-    layout = layout_cls(dim=[dim_cls(label=f'k0={k0}', size=arr.size, stride=arr.size)], data_offset=0)
+    layout = layout_cls(dim=[dim_cls(label=a, size=b, stride=c) for a, b, c in dims], data_offset=0)
     return cls(layout=layout, data=arr.copy())
 
 
-def _header(msg):
+def _layout(msg) -> tuple[list, int, np.ndarray]:
+    """``(dims as (label, size, stride), data_offset, values)`` of a message object."""
     try:
         layout = msg.layout
-        dims = list(layout.dim)
+        dims = [(d.label, d.size, d.stride) for d in layout.dim]
         offset = layout.data_offset
         data = msg.data
     except AttributeError as exc:
         raise ValueError(f'not a Float64MultiArray frame: {type(msg).__name__}') from exc
-    if offset != 0:
-        raise ValueError(f'frame data_offset must be 0, got {offset}')
-    if not dims:
-        raise ValueError('frame has no layout dimension (no k0 label)')
-    match = _LABEL.match(str(dims[0].label))
-    if match is None:
-        raise ValueError(f'first dimension label must be "k0=<index>", got {dims[0].label!r}')
-    k0 = int(match.group(1))
-    if k0 > MAX_INDEX:
-        raise ValueError(f'k0 {k0} exceeds {MAX_INDEX}')
     values = np.array(data, dtype=np.float64)
     if values.ndim != 1:
         raise ValueError('frame data must be one-dimensional')
-    if int(dims[0].size) != values.size:
-        raise ValueError(f'frame size {dims[0].size} does not match {values.size} data values')
-    return k0, dims, values
+    return dims, offset, values
 
 
 def decode(msg) -> tuple[int, np.ndarray]:
     """Decode a frame: returns ``(k0, values)``; raises ValueError for a malformed message."""
-    k0, dims, values = _header(msg)
-    if len(dims) != 1:
-        raise ValueError(f'sample frame must have one layout dimension, got {len(dims)}')
-    return k0, values
+    dims, offset, values = _layout(msg)
+    return cdr.check_sample(dims, offset, values.size), values
 
 
 @dataclass(frozen=True)
@@ -136,10 +138,17 @@ class ModelFrame:
 
 def decode_model(msg) -> ModelFrame:
     """Decode an ``identifier/model`` message; raises ValueError if n, m and the data disagree."""
-    k, dims, values = _header(msg)
-    if len(dims) != 3 or dims[1].label != 'n' or dims[2].label != 'm':
-        raise ValueError('model frame must have dimensions [k0=…, n, m]')
-    n, m = int(dims[1].size), int(dims[2].size)
-    if m < 1 or n + m != values.size:
-        raise ValueError(f'model frame: n={n}, m={m} does not match {values.size} coefficients')
+    dims, offset, values = _layout(msg)
+    k = cdr.check_frame(dims, offset, values.size)
+    n, m = cdr.check_model(dims, values.size)
     return ModelFrame(k=k, n=n, m=m, theta=values)
+
+
+def decode_bytes(buf) -> tuple[int, np.ndarray]:
+    """:func:`decode` of a serialized (CDR) message, without deserializing it first."""
+    return cdr.decode_frame(buf)
+
+
+def decode_model_bytes(buf) -> ModelFrame:
+    """:func:`decode_model` of a serialized (CDR) message, without deserializing it first."""
+    return ModelFrame(*cdr.decode_model(buf))
