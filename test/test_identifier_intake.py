@@ -64,7 +64,7 @@ use_package_profile()
 import rclpy
 from std_msgs.msg import Float64MultiArray
 import anc_msgs_py
-from anc_suite.nodes._base import RawFrames, _sample_frame_msg
+from anc_suite.nodes._base import RawFrames
 
 ns, path = sys.argv[1], sys.argv[2]
 data = np.load(path)
@@ -80,7 +80,7 @@ while min(pub_y.get_subscription_count(), pub_u.get_subscription_count()) < 1:
     if time.monotonic() > deadline:
         sys.exit('identifier not matched')
 time.sleep(0.2)
-raw = RawFrames(_sample_frame_msg)
+raw = RawFrames()
 for k in range(y.size):
     if k:
         pub_u.publish(raw.scalar(k - 1, float(u[k - 1])))

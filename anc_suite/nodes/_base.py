@@ -18,21 +18,18 @@ choices, ``FloatingPointRange`` / ``IntegerRange``, ``read_only``). A set reques
 Samples
 -------
 Sample streams are ``std_msgs/msg/Float64MultiArray`` frames of :mod:`anc_msgs_py`. For speed the
-nodes subscribe *raw* (serialized CDR) and parse the single-dimension frame layout directly
-(:func:`decode_raw`); anything that is not plain little-endian CDR of that layout falls back to
-``rclpy.serialization.deserialize_message`` + :func:`anc_msgs_py.decode`, so the accepted
-messages and the errors are exactly those of :func:`anc_msgs_py.decode`. Publishers send the
-serialized bytes directly (:class:`RawFrames`: the CDR of :func:`anc_msgs_py.encode`'s message,
-byte for byte).
+nodes subscribe *raw* (serialized CDR) and decode the bytes with :mod:`anc_msgs_py.cdr`
+(:func:`decode_raw`, :func:`decode_raw_scalar`): the accepted messages and the errors are exactly
+those of :func:`anc_msgs_py.decode`, and bytes that are no ``Float64MultiArray`` at all are a
+ValueError too. Publishers send the serialized bytes directly (:class:`RawFrames`: the CDR of
+:func:`anc_msgs_py.encode`'s message, byte for byte).
 """
 from __future__ import annotations
 
 import copy
 import inspect
 import math
-import re
 import signal
-import struct
 import sys
 import time
 from dataclasses import dataclass
@@ -48,13 +45,12 @@ from rcl_interfaces.msg import (
 )
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.serialization import deserialize_message
 from rclpy.subscription import RCLError
 from std_msgs.msg import Float64MultiArray
 
 import anc_msgs_py
 from anc_control.blas import single_blas_thread
-from anc_msgs_py import MSG_TYPE, TOPICS, encode, sample_qos  # noqa: F401  (re-exported)
+from anc_msgs_py import MSG_TYPE, TOPICS, cdr, encode, sample_qos  # noqa: F401  (re-exported)
 
 __all__ = ['MAX_ORDER', 'Spec', 'SampleNode', 'complete_specs', 'ScalarPublisher', 'FramedSamples',
            'RawFrames',
@@ -65,166 +61,15 @@ __all__ = ['MAX_ORDER', 'Spec', 'SampleNode', 'complete_specs', 'ScalarPublisher
 #: largest ARX order / FIR length a node accepts (n + m = 4000 → a 128 MB RLS covariance)
 MAX_ORDER = 2000
 
-_U32 = struct.Struct('<I')
-_F64 = struct.Struct('<d')
-_LABEL = re.compile(rb'k0=(0|[1-9][0-9]*)\Z')
-
-
 # --------------------------------------------------------------------------------------------
-# fast sample decoding (equivalent to anc_msgs_py.decode)
-def _slow_decode(buf: bytes) -> tuple[int, np.ndarray]:
-    return anc_msgs_py.decode(deserialize_message(buf, Float64MultiArray))
-
-
-def decode_raw(buf: bytes) -> tuple[int, np.ndarray]:
-    """Decode a serialized ``Float64MultiArray`` frame: ``(k0, values)`` as :func:`anc_msgs_py.decode`.
-
-    Raises ValueError for a malformed frame (the message of :func:`anc_msgs_py.decode`).
-    """
-    k0, off, nd = _parse_head(buf)
-    if k0 < 0:
-        return _slow_decode(buf)
-    return k0, np.frombuffer(buf, dtype='<f8', count=nd, offset=off).astype(np.float64)
-
-
-def decode_raw_scalar(buf: bytes) -> tuple[int, float]:
-    """Decode a one-value frame: ``(k0, value)``; ValueError if malformed or not one value."""
-    # fastest path: exactly the bytes RawFrames.scalar sends (zeroed padding), compared with the
-    # template of that index width; anything else goes through the parsing path below
-    try:
-        head, mid, nd = _SCALAR_TEMPLATES[buf[8]]
-        if buf[:15] == head and buf[15 + nd:-8] == mid:
-            digits = buf[15:15 + nd]
-            if digits.isdigit() and (nd == 1 or digits[0] != 48):
-                k0 = int(digits)
-                if k0 <= anc_msgs_py.MAX_INDEX:
-                    return k0, _F64.unpack_from(buf, len(buf) - 8)[0]
-    except (KeyError, IndexError, TypeError):
-        pass
-    k0, off, nd = _parse_head(buf)
-    if k0 < 0:
-        k0, values = _slow_decode(buf)
-        if values.size != 1:
-            raise ValueError(f'expected a frame of one sample, got {values.size}')
-        return k0, float(values[0])
-    if nd != 1:
-        raise ValueError(f'expected a frame of one sample, got {nd}')
-    return k0, _F64.unpack_from(buf, off)[0]
-
-
-def _parse_head(buf) -> tuple[int, int, int]:
-    """(k0, data offset, count) of a plain little-endian CDR single-dimension frame, or
-    (-1, 0, 0) when the slow, fully checking path must decide."""
-    try:
-        if buf[0] != 0 or buf[1] != 1 or _U32.unpack_from(buf, 4)[0] != 1:
-            return -1, 0, 0
-        ln = _U32.unpack_from(buf, 8)[0]
-        if ln < 2 or 12 + ln > len(buf):
-            return -1, 0, 0
-        match = _LABEL.match(buf[12:11 + ln])
-        if match is None or buf[11 + ln] != 0:
-            return -1, 0, 0
-        off = 12 + ln
-        off += (-(off - 4)) % 4
-        size, _stride, data_offset, nd = struct.unpack_from('<IIII', buf, off)
-        off += 16
-        off += (-(off - 4)) % 8
-        if data_offset != 0 or size != nd or off + 8 * nd != len(buf):
-            return -1, 0, 0
-        k0 = int(match.group(1))
-        if k0 > anc_msgs_py.MAX_INDEX:
-            return -1, 0, 0
-        return k0, off, nd
-    except (struct.error, IndexError, TypeError):
-        return -1, 0, 0
-
-
-class RawFrames:
-    """Serialized (CDR) ``Float64MultiArray`` frames built without an rclpy message: the bytes of
-    ``serialize_message(make(k0, values))`` for any ``k0`` and values of one layout.
-
-    ``make(label, count)`` returns the message with first dimension label ``label`` and ``count``
-    zero values (:func:`anc_msgs_py.encode` or :func:`anc_msgs_py.encode_model` layouts). For each
-    (number of digits of k0, count) the message is serialized once; a frame is then the bytes
-    before the digits + the digits + the bytes between label and data + the values
-    (``test_nodes.py`` checks the bytes equal ``serialize_message`` of the encoded message).
-    Publishing bytes skips rclpy's Python-to-C message conversion (≈ 5–7 µs per publish).
-    """
-
-    __slots__ = ('_make', '_parts')
-
-    def __init__(self, make):
-        self._make = make
-        self._parts: dict[tuple[int, int], tuple[bytes, bytes]] = {}
-
-    def _build(self, digits: int, count: int) -> tuple[bytes, bytes]:
-        from rclpy.serialization import serialize_message
-
-        tpl = _zero_padding(serialize_message(self._make('k0=' + '0' * digits, count)))
-        if tpl[12:15] != b'k0=':
-            raise RuntimeError('unexpected CDR layout of Float64MultiArray')
-        end = len(tpl) - 8 * count
-        parts = (tpl[:15], tpl[15 + digits:end])
-        self._parts[(digits, count)] = parts
-        return parts
-
-    def scalar(self, k: int, value: float) -> bytes:
-        s = str(k)
-        parts = self._parts.get((len(s), 1)) or self._build(len(s), 1)
-        return parts[0] + s.encode() + parts[1] + _F64.pack(value)
-
-    def frame(self, k: int, values: np.ndarray) -> bytes:
-        """``values``: float64 array (native little-endian)."""
-        s = str(k)
-        key = (len(s), int(values.size))
-        parts = self._parts.get(key) or self._build(*key)
-        return parts[0] + s.encode() + parts[1] + np.ascontiguousarray(values, '<f8').tobytes()
-
-
-def _zero_padding(buf: bytes) -> bytes:
-    """The little-endian CDR of a ``Float64MultiArray`` with its alignment padding zeroed
-    (``serialize_message`` leaves whatever was in memory there)."""
-    b = bytearray(buf)
-    if b[:2] != b'\x00\x01':
-        raise RuntimeError('expected little-endian CDR')
-
-    def align(off: int, n: int) -> int:
-        end = off + (-(off - 4)) % n
-        b[off:end] = bytes(end - off)
-        return end
-
-    ndim = _U32.unpack_from(b, 4)[0]
-    off = 8
-    for _ in range(ndim):
-        off = align(off, 4)
-        ln = _U32.unpack_from(b, off)[0]
-        off = align(off + 4 + ln, 4) + 8          # label, size, stride
-    off = align(off, 4) + 4                      # data_offset
-    nd = _U32.unpack_from(b, off)[0]
-    off = align(off + 4, 8)
-    if off + 8 * nd != len(b):
-        raise RuntimeError('unexpected CDR layout of Float64MultiArray')
-    return bytes(b)
-
-
-def _sample_frame_msg(label: str, count: int):
-    msg = encode(0, np.zeros(count))
-    msg.layout.dim[0].label = label
-    return msg
-
-
-def _scalar_templates() -> dict[int, tuple[bytes, bytes, int]]:
-    """{label length byte: (bytes before the digits, bytes between digits and value, digits)}
-    of one-value frames with k0 of 1 … 19 digits."""
-    raw = RawFrames(_sample_frame_msg)
-    out = {}
-    for nd in range(1, 20):
-        head, mid = raw._build(nd, 1)
-        out[head[8]] = (head, mid, nd)
-    return out
-
-
-_SCALAR_TEMPLATES: dict = {}
+# sample frames on the wire: one CDR module (anc_msgs_py.cdr) for the codec, the nodes and bags
+#: ``(k0, values)`` of a serialized sample frame, exactly as :func:`anc_msgs_py.decode`
+#: (ValueError for a malformed frame or bytes that are no ``Float64MultiArray``)
+decode_raw = cdr.decode_frame
+#: ``(k0, value)`` of a serialized one-value frame; ValueError if malformed or not one value
+decode_raw_scalar = cdr.decode_scalar
+#: serialized frames without a message object (:class:`anc_msgs_py.cdr.FrameEncoder`)
+RawFrames = cdr.FrameEncoder
 
 
 class PublishFailures:
@@ -264,7 +109,7 @@ class ScalarPublisher:
 
     def __init__(self, node: Node, topic: str, qos=None):
         self.pub = node.create_publisher(Float64MultiArray, topic, qos or sample_qos())
-        self._raw = RawFrames(_sample_frame_msg)
+        self._raw = RawFrames()
         #: for :meth:`publish_if_heard`: whether anyone subscribes (see :meth:`refresh`)
         self.active = True
         self.failures = PublishFailures(node, topic)
@@ -1032,5 +877,3 @@ class SampleConsumer(SampleNode):
         return {f'core_{n}': v for n, v in self.core.diagnostics().items()
                 if not (isinstance(v, float) and math.isnan(v))}
 
-
-_SCALAR_TEMPLATES.update(_scalar_templates())

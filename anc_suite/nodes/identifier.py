@@ -22,10 +22,8 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
-
 from anc_control.armax import ArxIdentifier, ArxModel
-from anc_msgs_py import TOPICS, encode_model, model_qos, sample_qos
+from anc_msgs_py import TOPICS, model_qos, sample_qos
 from anc_suite.nodes._base import (
     MAX_ORDER,
     Float64MultiArray,
@@ -119,13 +117,8 @@ class SystemIdentifier(SampleConsumer):
 
     def _make_msg(self) -> None:
         n, m = self.core.n, self.core.m
-
-        def make(label, count):
-            msg = encode_model(0, n, m, np.zeros(count))
-            msg.layout.dim[0].label = label
-            return msg
         self._model_nm = (n, m)
-        self._raw = RawFrames(make)       # serialized model frames (no message conversion)
+        self._raw = RawFrames.model(n, m)     # serialized model frames (no message conversion)
 
     def _subscribe_scheme(self) -> None:
         if self.scheme in ('B', 'C') and self._sub_d is None:
