@@ -2,20 +2,24 @@
 
 Writing
 -------
-:class:`SegmentedBagWriter` writes a standard rosbag2 *split* bag with the pure-Python ``rosbags``
-library: one directory, several storage files ``<bag>_<i>.mcap`` (or ``.db3``) and one
-``metadata.yaml`` that lists every closed segment. Each segment is written by a ``rosbags``
-``Writer`` into a staging directory (``<bag>/.staging/<bag>_<i>/``); when the segment is closed its
-storage file is moved into the bag directory and the bag's ``metadata.yaml`` is rewritten
-atomically (temporary file + ``os.replace``). A process killed at any moment therefore leaves a bag
+:class:`SegmentedBagWriter` writes a standard rosbag2 *split* bag: one directory, several storage
+files ``<bag>_<i>.mcap`` (or ``.db3``) and one ``metadata.yaml`` that lists every closed segment.
+Each segment is written through public APIs — the ``mcap`` package's ``Writer`` for mcap, Python's
+``sqlite3`` (rosbag2's sqlite3 schema) for sqlite3, rosbags' typestore for the message definitions,
+at the versions in :data:`REQUIRED` (checked when a writer starts: a missing or other version is a
+:class:`BagError` naming the one needed) — into a staging
+directory (``<bag>/.staging/<bag>_<i>/``); when the segment is closed its storage file is moved
+into the bag directory and the bag's ``metadata.yaml`` is rewritten atomically (temporary file +
+``os.replace``). A process killed at any moment therefore leaves a bag
 that opens in ``rosbags.highlevel.AnyReader`` and holds every message of every closed segment; only
 the open segment (at most one split period of data) is lost.
 
 Reading
 -------
 :func:`read_bag` opens a bag (a directory with ``metadata.yaml``, split or not, mcap or sqlite3)
-with the stock typestore and decodes float topics into per-topic sample series
-(:class:`Series`): this suite's ``Float64MultiArray`` frames (``k0=<index>`` label) and plain
+with rosbags' ``AnyReader`` and the stock typestore and decodes float topics into per-topic sample
+series (:class:`Series`): this suite's ``Float64MultiArray`` frames (``k0=<index>`` label, decoded
+from their CDR by :mod:`anc_msgs_py.cdr`) and plain
 ``std_msgs/msg/Float64`` / ``Float32`` / ``Float64MultiArray`` / ``Float32MultiArray`` (whose
 samples are indexed in message order). Duplicated sample indices are dropped (first wins) and
 counted, as are gaps. Every failure a user can cause raises :class:`BagError` with a one-line
@@ -28,25 +32,24 @@ import math
 import os
 import re
 import shutil
-import struct
 import time
 from dataclasses import dataclass, field
-from io import StringIO
 from pathlib import Path
 
 import numpy as np
 
+from anc_msgs_py import cdr
+
 __all__ = [
     'SUITE_KEY', 'STORAGES', 'BagError', 'TopicSpec', 'SegmentedBagWriter', 'BagSummary', 'Series',
     'ModelSeries', 'open_summary', 'read_bag', 'read_series', 'read_models', 'resolve_topic',
-    'suite_metadata', 'check_output_path', 'default_bag_name',
+    'suite_metadata', 'check_output_path', 'default_bag_name', 'REQUIRED', 'require_writer',
 ]
 
 #: key of this suite's entry in the rosbag2 ``custom_data`` mapping (value: a JSON object)
 SUITE_KEY = 'anc_suite'
 #: storage plugins supported for writing
 STORAGES = ('mcap', 'sqlite3')
-_SUFFIX = {'mcap': '.mcap', 'sqlite3': '.db3'}
 _BAG_VERSION = 9
 _STAGING = '.staging'
 _NAME_OK = re.compile(r'[A-Za-z0-9._+-]+\Z')
@@ -169,242 +172,184 @@ def _atomic_write(path: Path, text: str, fsync: bool) -> None:
         _fsync_dir(path.parent)
 
 
-_MCAP_MESSAGE = struct.Struct('<BQHIQQ')   # op 0x05, record length, channel, sequence, log/publish time
-_MCAP_CHUNK_LIMIT = 2**20                   # rosbags' McapWriter closes a chunk above 1 MiB
-_SQL_INSERT = 'INSERT INTO messages (topic_id, timestamp, data) VALUES(?, ?, ?)'
+# Each segment's storage file is written through public APIs only: the ``mcap`` package's Writer
+# (storage ``mcap``) or Python's ``sqlite3`` (storage ``sqlite3``); rosbags' typestore gives the
+# message definitions and hashes. The versions are checked when a writer starts
+# (:func:`require_writer`): the suite is tested with these ranges.
+REQUIRED = {'mcap': ((1, 6), (2, 0)), 'rosbags': ((0, 11), (0, 12))}
+#: packages each storage is written with
+_STORAGE_PACKAGES = {'mcap': ('mcap', 'rosbags'), 'sqlite3': ('rosbags',)}
 
 
-def _fast_batch(writer, conn, items):
-    """Write a batch of one connection straight into rosbags' storage writer.
+def _installed_version(dist: str) -> str | None:
+    from importlib.metadata import PackageNotFoundError, version
 
-    Produces exactly the bytes of ``Writer.write`` called per message (tested byte for byte against
-    it), at a fraction of the per-message cost. Returns ``(min ts, max ts)``, or None when the
-    storage is not one whose internals this knows (then the caller uses the public API).
-    """
-    from rosbags.rosbag2.enums import CompressionMode
-
-    storage = writer.storage
-    kind = type(storage).__name__
-    if writer.compression_mode != CompressionMode.NONE:
-        return None
-    cid = conn.id
-    if kind == 'McapWriter' and all(hasattr(storage, a) for a in
-                                    ('chunk', 'close_chunk', 'channel_stats', 'message_start_time')):
-        pack = _MCAP_MESSAGE.pack
-        chunk = storage.chunk
-        bio, offsets = chunk.bio, chunk.msgs[cid]
-        write, tell, append = bio.write, bio.tell, offsets.append
-        lo, hi = chunk.message_start_time, chunk.message_end_time
-        blo, bhi = 2**63 - 1, 0
-        for ts, data in items:
-            if ts < lo:
-                lo = ts
-            if ts > hi:
-                hi = ts
-            if ts < blo:
-                blo = ts
-            if ts > bhi:
-                bhi = ts
-            append((ts, tell()))
-            write(pack(5, 22 + len(data), cid, 0, ts, ts))
-            write(data)
-            if tell() > _MCAP_CHUNK_LIMIT:
-                chunk.message_start_time, chunk.message_end_time = lo, hi
-                storage.close_chunk()
-                chunk = storage.chunk
-                bio, offsets = chunk.bio, chunk.msgs[cid]
-                write, tell, append = bio.write, bio.tell, offsets.append
-                lo, hi = chunk.message_start_time, chunk.message_end_time
-        chunk.message_start_time, chunk.message_end_time = lo, hi
-        storage.message_start_time = min(storage.message_start_time, blo)
-        storage.message_end_time = max(storage.message_end_time, bhi)
-        storage.channel_stats[cid] += len(items)
-    elif kind == 'Sqlite3Writer' and hasattr(storage, 'cursor'):
-        storage.cursor.executemany(_SQL_INSERT, [(cid, ts, data) for ts, data in items])
-        blo = min(ts for ts, _ in items)
-        bhi = max(ts for ts, _ in items)
-    else:
-        return None
-    writer.counts[cid] += len(items)
-    writer.min_timestamp = min(writer.min_timestamp, blo)
-    writer.max_timestamp = max(writer.max_timestamp, bhi)
-    return blo, bhi
-
-
-_RUAMEL = []
-
-
-def _ruamel_safe():
-    """rosbags' YAML emitter settings (``YAML(typ='safe')``, block style), built once."""
-    if not _RUAMEL:
-        from ruamel.yaml import YAML
-
-        yml = YAML(typ='safe')
-        yml.default_flow_style = False
-        _RUAMEL.append(yml)
-    return _RUAMEL[0]
-
-
-def _fast_add_connection(writer, spec, typestore, cache: dict):
-    """``writer.add_connection(spec.name, spec.msgtype, typestore=…, serialization_format='cdr',
-    offered_qos_profiles=spec.qos)`` with the message definition, its hash and the QoS YAML
-    computed once per topic (``cache``) instead of once per segment: rosbags builds a fresh
-    ruamel.yaml emitter for every connection, ≈ 1 ms of interpreter time each. The storage file
-    is the same (``test_bag.py`` compares segments byte for byte). Returns None, doing nothing,
-    when the writer is not one whose internals this knows (the caller uses the public API).
-    """
     try:
-        from rosbags.interfaces import (
-            Connection,
-            ConnectionExtRosbag2,
-            MessageDefinition,
-            MessageDefinitionFormat,
-        )
-        from rosbags.rosbag2.metadata import dump_qos_v8, dump_qos_v9
-    except ImportError:
+        return version(dist)
+    except PackageNotFoundError:
         return None
-    storage = getattr(writer, 'storage', None)
-    if storage is None or not all(hasattr(writer, a) for a in
-                                  ('version', 'connections', 'counts', 'added_types')):
-        return None
-    key = (spec.name, spec.msgtype, tuple(spec.qos), writer.version)
-    got = cache.get(key)
-    if got is None:
+
+
+def require_writer(storage: str) -> None:
+    """Raise :class:`BagError` naming the required versions when a package ``storage`` is
+    written with is missing or outside the range this module is written against."""
+    for dist in _STORAGE_PACKAGES[storage]:
+        (lo_major, lo_minor), (hi_major, hi_minor) = REQUIRED[dist]
+        want = f'{dist}>={lo_major}.{lo_minor},<{hi_major}.{hi_minor}'
+        found = _installed_version(dist)
+        parts = tuple(int(x) for x in re.findall(r'\d+', found or '')[:2])
+        if found is None or len(parts) < 2 or not (lo_major, lo_minor) <= parts < (hi_major, hi_minor):
+            what = 'it is not installed' if found is None else f'found {dist} {found}'
+            raise BagError(f'writing {storage} bags needs {want} ({what}); install the pinned '
+                           f'versions: pip install -r requirements.txt')
+
+
+def _qos_dicts(qos) -> list[dict]:
+    """rosbag2 (version 9) form of rosbags ``Qos`` profiles: enum names in lower case."""
+    def duration(t) -> dict:
+        return {'sec': t.sec, 'nsec': t.nsec}
+
+    return [{'history': q.history.name.lower(), 'depth': q.depth,
+             'reliability': q.reliability.name.lower(), 'durability': q.durability.name.lower(),
+             'deadline': duration(q.deadline), 'lifespan': duration(q.lifespan),
+             'liveliness': q.liveliness.name.lower(),
+             'liveliness_lease_duration': duration(q.liveliness_lease_duration),
+             'avoid_ros_namespace_conventions': q.avoid_ros_namespace_conventions} for q in qos]
+
+
+def _yaml_text(obj, sort_keys: bool = False) -> str:
+    """Block-style YAML (libyaml's emitter when present: the pure-Python one costs ms)."""
+    import yaml
+
+    dumper = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
+    return yaml.dump(obj, Dumper=dumper, default_flow_style=False, sort_keys=sort_keys)
+
+
+def _metadata_text(info: dict) -> str:
+    """A segment's own copy of its metadata (what rosbag2 embeds in each storage file), as JSON:
+    valid YAML, and emitted in microseconds where YAML's representer takes milliseconds."""
+    return json.dumps(info, sort_keys=False)
+
+
+@dataclass(frozen=True)
+class _Topic:
+    """What every segment records of a topic, derived once: message definition, hash, QoS."""
+
+    spec: TopicSpec
+    msgdef: str
+    encoding: str           # 'ros2msg' | 'ros2idl'
+    rihs01: str
+    qos_yaml: str
+
+    @classmethod
+    def derive(cls, spec: TopicSpec, typestore) -> _Topic:
         msgdef, _ = typestore.generate_msgdef(spec.msgtype, ros_version=2)
-        rihs01 = typestore.hash_rihs01(spec.msgtype)
-        fmt = (MessageDefinitionFormat.IDL if msgdef.startswith('=' * 80 + '\nIDL: ')
-               else MessageDefinitionFormat.MSG)
-        dump_qos = dump_qos_v9 if writer.version >= 9 else dump_qos_v8
-        dumped = dump_qos(list(spec.qos))
-        if not isinstance(dumped, str):
-            out = StringIO()
-            _ruamel_safe().dump(dumped, out)
-            dumped = out.getvalue().strip()
-        got = cache[key] = (MessageDefinition(fmt, msgdef), rihs01, dumped)
-    msgdef, rihs01, dumped = got
-    ext = ConnectionExtRosbag2(serialization_format='cdr', offered_qos_profiles=list(spec.qos))
-    for conn in writer.connections:
-        if conn.topic == spec.name and conn.msgtype == spec.msgtype and conn.ext == ext:
-            return None                      # rosbags refuses a duplicate: let it say so
-    connection = Connection(id=len(writer.connections) + 1, topic=spec.name, msgtype=spec.msgtype,
-                            msgdef=msgdef, digest=rihs01, msgcount=0, ext=ext, owner=writer)
-    if spec.msgtype not in writer.added_types:
-        storage.add_msgtype(connection)
-        writer.added_types.add(spec.msgtype)
-    storage.add_connection(connection, dumped)
-    writer.connections.append(connection)
-    writer.counts[connection.id] = 0
-    return connection
+        encoding = 'ros2idl' if msgdef.startswith('=' * 80 + '\nIDL: ') else 'ros2msg'
+        return cls(spec, msgdef, encoding, typestore.hash_rihs01(spec.msgtype),
+                   _yaml_text(_qos_dicts(spec.qos)).strip())
 
 
-#: stand-ins for the numbers and the file name of a segment's metadata in its cached YAML text:
-#: 31-digit integers (no number of a real segment has as many digits) and a plain file name
-_META_INT = 10**30
-_META_NAME = 'ancsegmentnamesentinel.mcap'
-_PLAIN_NAME = re.compile(r'[A-Za-z][A-Za-z0-9_.+-]*')
+class _McapSegment:
+    """A segment file written with the ``mcap`` package's Writer: profile ``ros2``, uncompressed
+    1 MiB chunks, message and chunk indexes, summary, the segment's rosbag2 metadata in a
+    ``rosbag2`` metadata record — what rosbag2's own mcap storage writes."""
+
+    def __init__(self, staging: Path):
+        from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+
+        staging.mkdir()
+        self.file = staging / f'{staging.name}.mcap'
+        self._fh = open(self.file, 'xb')
+        self._mcap = Writer(self._fh, compression=CompressionType.NONE)
+        self._mcap.start(profile='ros2', library=f'anc_suite, {LIBRARY_IDENTIFIER}')
+        self._schemas: dict[str, int] = {}
+
+    def add_topic(self, topic: _Topic) -> int:
+        msgtype = topic.spec.msgtype
+        schema = self._schemas.get(msgtype)
+        if schema is None:
+            schema = self._schemas[msgtype] = self._mcap.register_schema(
+                msgtype, topic.encoding, topic.msgdef.encode())
+        return self._mcap.register_channel(
+            topic.spec.name, 'cdr', schema,
+            {'offered_qos_profiles': topic.qos_yaml, 'topic_type_hash': topic.rihs01})
+
+    def write_batch(self, channel: int, items: list) -> None:
+        add = self._mcap.add_message
+        for stamp, data in items:
+            add(channel, stamp, data, stamp)
+
+    def close(self, info: dict) -> None:
+        self._mcap.add_metadata('rosbag2', {'serialized_metadata': _metadata_text(info)})
+        self._mcap.finish()
+        self._fh.close()
+
+    def abort(self) -> None:
+        self._fh.close()
 
 
-def _segment_metadata_text(info: dict, cache: dict | None) -> str:
-    """ruamel.yaml's text of a segment's metadata ``info`` (as rosbags emits it).
-
-    With ``cache``: the text is emitted once per bag with stand-ins for the values that change
-    from segment to segment (counts, times, file name), checked once against a full emission, and
-    then filled in by text replacement (≈ 0.1 ms instead of ≈ 8 ms). Numbers and a plain file
-    name are single tokens in block style, so no layout depends on their values.
-    """
-    def emit(obj) -> str:
-        out = StringIO()
-        _ruamel_safe().dump(obj, out)
-        return out.getvalue().strip()
-
-    name = info['relative_file_paths'][0]
-    if cache is None or not _PLAIN_NAME.fullmatch(name):
-        return emit(info)
-    topics = info['topics_with_message_count']
-    key = (info['version'], info['storage_identifier'], repr(info['custom_data']),
-           tuple(repr(t['topic_metadata']) for t in topics), name.rsplit('.', 1)[-1])
-    values = [info['duration']['nanoseconds'], info['starting_time']['nanoseconds_since_epoch'],
-              info['message_count']] + [t['message_count'] for t in topics]
-    template = cache.get(key)
-    if template is None:
-        stand = dict(info)
-        stand['relative_file_paths'] = [_META_NAME]
-        stand['duration'] = {'nanoseconds': _META_INT}
-        stand['starting_time'] = {'nanoseconds_since_epoch': _META_INT + 1}
-        stand['message_count'] = _META_INT + 2
-        stand['topics_with_message_count'] = [
-            {**t, 'message_count': _META_INT + 3 + i} for i, t in enumerate(topics)]
-        stand['files'] = [{'path': _META_NAME,
-                           'starting_time': {'nanoseconds_since_epoch': _META_INT + 1},
-                           'duration': {'nanoseconds': _META_INT},
-                           'message_count': _META_INT + 2}]
-        template = emit(stand)
-        exact = emit(info)
-        if _fill(template, name, values) != exact:
-            cache[key] = False               # does not hold for this bag: always emit in full
-            return exact
-        cache[key] = template
-        return exact
-    if template is False:
-        return emit(info)
-    return _fill(template, name, values)
+#: the rosbag2 sqlite3 storage schema (version 4, the one rosbag2 and rosbags write)
+_SQLITE_SCHEMA = """
+CREATE TABLE schema(schema_version INTEGER PRIMARY KEY, ros_distro TEXT NOT NULL);
+CREATE TABLE metadata(id INTEGER PRIMARY KEY, metadata_version INTEGER NOT NULL,
+                      metadata TEXT NOT NULL);
+CREATE TABLE topics(id INTEGER PRIMARY KEY, name TEXT NOT NULL, type TEXT NOT NULL,
+                    serialization_format TEXT NOT NULL, offered_qos_profiles TEXT NOT NULL,
+                    type_description_hash TEXT NOT NULL);
+CREATE TABLE message_definitions(id INTEGER PRIMARY KEY, topic_type TEXT NOT NULL,
+                                 encoding TEXT NOT NULL, encoded_message_definition TEXT NOT NULL,
+                                 type_description_hash TEXT NOT NULL);
+CREATE TABLE messages(id INTEGER PRIMARY KEY, topic_id INTEGER NOT NULL,
+                      timestamp INTEGER NOT NULL, data BLOB NOT NULL);
+CREATE INDEX timestamp_idx ON messages (timestamp ASC);
+INSERT INTO schema(schema_version, ros_distro) VALUES (4, 'rosbags');
+"""
 
 
-def _fill(template: str, name: str, values: list) -> str:
-    # all stand-ins have 31 digits: none is part of another, none of a real value
-    for i in range(len(values) - 1, -1, -1):
-        template = template.replace(str(_META_INT + i), str(values[i]))
-    return template.replace(_META_NAME, name)
+class _Sqlite3Segment:
+    """A segment file in rosbag2's sqlite3 storage schema, written with Python's ``sqlite3``
+    (rosbags' public ``Writer`` emits YAML with ruamel's pure-Python emitter for every topic of
+    every segment: several times the cost of a segment here; ``test_bag.py`` compares the rows
+    with what that Writer stores)."""
+
+    def __init__(self, staging: Path):
+        import sqlite3
+
+        staging.mkdir()
+        self.file = staging / f'{staging.name}.db3'
+        self._db = sqlite3.connect(self.file)
+        self._db.executescript(_SQLITE_SCHEMA)
+        self._types: set[str] = set()
+        self._topics = 0
+
+    def add_topic(self, topic: _Topic) -> int:
+        msgtype = topic.spec.msgtype
+        if msgtype not in self._types:
+            self._types.add(msgtype)
+            self._db.execute('INSERT INTO message_definitions (topic_type, encoding, '
+                             'encoded_message_definition, type_description_hash) VALUES(?, ?, ?, ?)',
+                             (msgtype, topic.encoding, topic.msgdef, topic.rihs01))
+        self._topics += 1
+        self._db.execute('INSERT INTO topics VALUES(?, ?, ?, ?, ?, ?)',
+                         (self._topics, topic.spec.name, msgtype, 'cdr', topic.qos_yaml,
+                          topic.rihs01))
+        return self._topics
+
+    def write_batch(self, channel: int, items: list) -> None:
+        self._db.executemany('INSERT INTO messages (topic_id, timestamp, data) VALUES(?, ?, ?)',
+                             [(channel, stamp, data) for stamp, data in items])
+
+    def close(self, info: dict) -> None:
+        self._db.execute('INSERT INTO metadata(metadata_version, metadata) VALUES(?, ?)',
+                         (_BAG_VERSION, _metadata_text(info)))
+        self._db.commit()
+        self._db.close()
+
+    def abort(self) -> None:
+        self._db.close()
 
 
-def _fast_close(writer, cache: dict | None = None) -> bool:
-    """``writer.close()`` for a segment: the same storage file, without rosbags' per-bag
-    ``metadata.yaml`` (a segment's staging directory is deleted; the bag's own metadata is written
-    by :class:`SegmentedBagWriter`): rosbags emits that text a second time with ruamel.yaml's
-    pure-Python emitter, milliseconds per segment in the interpreter lock. The metadata the
-    storage file embeds is the same text as rosbags' (``test_bag.py`` compares the files byte for
-    byte). Returns False, doing nothing, when the writer is not one this knows (caller:
-    ``close()``).
-    """
-    from rosbags.rosbag2.enums import CompressionMode
-    from rosbags.rosbag2.metadata import dump_qos_v8, dump_qos_v9
-    from rosbags.rosbag2.writer import ConnectionExtRosbag2
-
-    storage = getattr(writer, 'storage', None)
-    if (storage is None or writer.compression_mode != CompressionMode.NONE
-            or not all(hasattr(writer, a) for a in ('version', 'storage_plugin', 'connections',
-                                                     'counts', 'min_timestamp', 'max_timestamp',
-                                                     'custom_data'))):
-        return False
-    duration = max(0, writer.max_timestamp - writer.min_timestamp)
-    start = writer.min_timestamp
-    count = sum(writer.counts.values())
-    dump_qos = dump_qos_v9 if writer.version >= 9 else dump_qos_v8
-    name = storage.path.name
-    info = {
-        'version': writer.version,
-        'storage_identifier': writer.storage_plugin.name.lower(),
-        'relative_file_paths': [name],
-        'duration': {'nanoseconds': duration},
-        'starting_time': {'nanoseconds_since_epoch': start},
-        'message_count': count,
-        'topics_with_message_count': [
-            {'topic_metadata': {'name': x.topic, 'type': x.msgtype,
-                                'serialization_format': x.ext.serialization_format,
-                                'offered_qos_profiles': dump_qos(x.ext.offered_qos_profiles),
-                                'type_description_hash': x.digest},
-             'message_count': writer.counts[x.id]}
-            for x in writer.connections if isinstance(x.ext, ConnectionExtRosbag2)],
-        'compression_format': '',
-        'compression_mode': '',
-        'files': [{'path': name, 'starting_time': {'nanoseconds_since_epoch': start},
-                   'duration': {'nanoseconds': duration}, 'message_count': count}],
-        'custom_data': writer.custom_data or None,
-        'ros_distro': 'rosbags',
-    }
-    storage.close(writer.version, _segment_metadata_text(info, cache))
-    writer.storage = None
-    return True
+_SEGMENT_WRITERS = {'mcap': _McapSegment, 'sqlite3': _Sqlite3Segment}
 
 
 @dataclass
@@ -414,6 +359,43 @@ class _Segment:
     end: int
     count: int
     counts: dict
+
+
+def _bag_info(segments: list, topics: dict, storage: str, created_ns: int, custom: dict) -> dict:
+    """The ``rosbag2_bagfile_information`` mapping of ``segments`` (closed, or the one closing)
+    with the topics in ``topics`` (name → :class:`_Topic`)."""
+    count = sum(s.count for s in segments)
+    nonempty = [s for s in segments if s.count]
+    start = min((s.start for s in nonempty), default=created_ns)
+    end = max((s.end for s in nonempty), default=start)
+    return {
+        'version': _BAG_VERSION,
+        'storage_identifier': storage,
+        'relative_file_paths': [s.path for s in segments],
+        'duration': {'nanoseconds': max(0, end - start)},
+        'starting_time': {'nanoseconds_since_epoch': start},
+        'message_count': count,
+        'topics_with_message_count': [{
+            'topic_metadata': {
+                'name': name,
+                'type': t.spec.msgtype,
+                'serialization_format': 'cdr',
+                'offered_qos_profiles': _qos_dicts(t.spec.qos),
+                'type_description_hash': t.rihs01,
+            },
+            'message_count': sum(s.counts.get(name, 0) for s in segments),
+        } for name, t in topics.items()],
+        'compression_format': '',
+        'compression_mode': '',
+        'files': [{
+            'path': s.path,
+            'starting_time': {'nanoseconds_since_epoch': s.start if s.count else start},
+            'duration': {'nanoseconds': max(0, s.end - s.start) if s.count else 0},
+            'message_count': s.count,
+        } for s in segments],
+        'custom_data': dict(custom) or None,
+        'ros_distro': 'rosbags',
+    }
 
 
 class SegmentedBagWriter:
@@ -435,6 +417,12 @@ class SegmentedBagWriter:
     typestore : rosbags Typestore, optional
         Provides the message definitions (default: the stock ROS 2 Kilted typestore).
 
+    Raises
+    ------
+    BagError
+        A package the storage is written with is missing or of a version outside
+        :data:`REQUIRED` (the message names the versions needed).
+
     Notes
     -----
     Not thread-safe: one thread owns the writer. Call :meth:`write` for each message,
@@ -445,35 +433,33 @@ class SegmentedBagWriter:
 
     def __init__(self, path, *, storage: str = 'mcap', custom_data: dict | None = None,
                  overwrite: bool = False, fsync: bool = True, typestore=None):
-        from rosbags.rosbag2 import StoragePlugin
-        from rosbags.typesys import Stores, get_typestore
-
         if storage not in STORAGES:
             raise ValueError(f'storage must be one of {STORAGES}, got {storage!r}')
+        require_writer(storage)
         self.path = check_output_path(path, overwrite)
         self.storage = storage
-        self._plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
         self.custom_data = {}
         for key, value in (custom_data or {}).items():
             if not isinstance(key, str) or not isinstance(value, str):
                 raise ValueError('custom_data must map strings to strings')
             self.custom_data[key] = value
         self.fsync = bool(fsync)
-        self.typestore = typestore if typestore is not None else get_typestore(Stores.ROS2_KILTED)
+        if typestore is None:
+            from rosbags.typesys import Stores, get_typestore
+
+            typestore = get_typestore(Stores.ROS2_KILTED)
+        self.typestore = typestore
         self.topics: dict[str, TopicSpec] = {}
         self.segments: list[_Segment] = []
-        self._writer = None
-        self._conns: dict[str, object] = {}
+        self._derived: dict[str, _Topic] = {}
+        self._segment = None                 # the open segment's writer
+        self._channels: dict[str, int] = {}
         self._seg_counts: dict[str, int] = {}
         self._seg_start = 2**63 - 1
         self._seg_end = 0
         self._seg_opened = 0.0
         self._created_ns = time.time_ns()
         self._closed = False
-        #: per topic: what rosbags' add_connection derives (message definition, hash, QoS YAML),
-        #: computed once instead of once per segment; per bag: the segment metadata template
-        self._conn_cache: dict = {}
-        self._meta_cache: dict = {}
         if self.path.exists():
             shutil.rmtree(self.path)
         self.path.parent.mkdir(mode=0o755, parents=True, exist_ok=True)
@@ -488,81 +474,58 @@ class SegmentedBagWriter:
             return
         if spec.msgtype not in self.typestore.types:
             raise ValueError(f'message type {spec.msgtype!r} is not in the typestore')
+        self._derived[spec.name] = _Topic.derive(spec, self.typestore)
         self.topics[spec.name] = spec
-        if self._writer is not None:
-            self._add_connection(spec)
+        if self._segment is not None:
+            self._add_channel(spec.name)
 
-    def _add_connection(self, spec: TopicSpec) -> None:
-        conn = _fast_add_connection(self._writer, spec, self.typestore, self._conn_cache)
-        if conn is None:                     # writer internals not known: the public API
-            conn = self._writer.add_connection(
-                spec.name, spec.msgtype, typestore=self.typestore, serialization_format='cdr',
-                offered_qos_profiles=list(spec.qos))
-        self._conns[spec.name] = conn
-        self._seg_counts[spec.name] = 0
+    def _add_channel(self, name: str) -> None:
+        self._channels[name] = self._segment.add_topic(self._derived[name])
+        self._seg_counts[name] = 0
 
     def _open_segment(self) -> None:
-        from rosbags.rosbag2 import Writer
-
         name = f'{self.path.name}_{len(self.segments)}'
         staging = self.path / _STAGING / name
         if staging.exists():
             shutil.rmtree(staging)
-        writer = Writer(staging, version=_BAG_VERSION, storage_plugin=self._plugin)
-        writer.open()
-        self._writer = writer
-        self._conns = {}
+        self._segment = _SEGMENT_WRITERS[self.storage](staging)
+        self._channels = {}
         self._seg_counts = {}
         self._seg_start, self._seg_end = 2**63 - 1, 0
         self._seg_opened = time.monotonic()
-        for spec in self.topics.values():
-            self._add_connection(spec)
+        for topic in self.topics:
+            self._add_channel(topic)
 
     @property
     def segment_age_s(self) -> float:
         """Seconds since the open segment was opened (0 when none is open)."""
-        return time.monotonic() - self._seg_opened if self._writer is not None else 0.0
+        return time.monotonic() - self._seg_opened if self._segment is not None else 0.0
 
-    def _connection(self, topic: str):
-        """The open segment's connection of ``topic`` (opening a segment if none is open)."""
+    def _channel(self, topic: str) -> int:
+        """The open segment's channel of ``topic`` (opening a segment if none is open)."""
         if self._closed:
             raise BagError(f'{self.path}: bag is closed')
-        if self._writer is None:
+        if self._segment is None:
             self._open_segment()
-        conn = self._conns.get(topic)
-        if conn is None:
+        channel = self._channels.get(topic)
+        if channel is None:
             raise ValueError(f'topic {topic!r} was not added to the bag')
-        return conn
+        return channel
 
     def write(self, topic: str, timestamp_ns: int, data) -> None:
         """Append one serialized (CDR) message of a registered topic to the open segment."""
-        conn = self._connection(topic)
-        self._writer.write(conn, timestamp_ns, data)
-        self._seg_counts[topic] += 1
-        if timestamp_ns < self._seg_start:
-            self._seg_start = timestamp_ns
-        if timestamp_ns > self._seg_end:
-            self._seg_end = timestamp_ns
+        self.write_batch(topic, [(timestamp_ns, data)])
 
     def write_batch(self, topic: str, items) -> None:
         """Append ``(timestamp_ns, data)`` pairs of one topic."""
-        conn = self._connection(topic)
+        channel = self._channel(topic)
         items = items if isinstance(items, list) else list(items)
         if not items:
             return
-        fast = _fast_batch(self._writer, conn, items)
-        if fast is None:
-            write = self._writer.write
-            lo, hi = self._seg_start, self._seg_end
-            for ts, data in items:
-                write(conn, ts, data)
-                if ts < lo:
-                    lo = ts
-                if ts > hi:
-                    hi = ts
-        else:
-            lo, hi = min(self._seg_start, fast[0]), max(self._seg_end, fast[1])
-        self._seg_start, self._seg_end = lo, hi
+        self._segment.write_batch(channel, items)
+        stamps = [stamp for stamp, _ in items]
+        self._seg_start = min(self._seg_start, min(stamps))
+        self._seg_end = max(self._seg_end, max(stamps))
         self._seg_counts[topic] += len(items)
 
     @property
@@ -574,57 +537,54 @@ class SegmentedBagWriter:
     def split(self) -> bool:
         """Close the open segment (if it holds messages), move it into the bag and rewrite the
         metadata. Returns True if a segment was closed."""
-        writer = self._writer
-        if writer is None:
+        if self._segment is None:
             return False
         count = sum(self._seg_counts.values())
         if count == 0:
             return False
-        self._writer = None
-        if not _fast_close(writer, self._meta_cache):
-            writer.close()
-        staging = writer.path
-        suffix = _SUFFIX[self.storage]
-        src = staging / f'{staging.name}{suffix}'
-        dst = self.path / src.name
+        self._finish_segment(_Segment('', self._seg_start, self._seg_end, count,
+                                      dict(self._seg_counts)))
+        self._write_metadata()
+        return True
+
+    def _finish_segment(self, seg: _Segment) -> None:
+        """Close the open segment as ``seg`` and move its storage file into the bag."""
+        segment, self._segment = self._segment, None
+        src = segment.file
+        seg.path = src.name
+        segment.close(_bag_info([seg], self._derived, self.storage, self._created_ns,
+                                self.custom_data))
         if self.fsync:
             with open(src, 'rb') as fh:
                 os.fsync(fh.fileno())
-        os.replace(src, dst)
-        shutil.rmtree(staging, ignore_errors=True)
-        self.segments.append(_Segment(dst.name, self._seg_start, self._seg_end, count,
-                                      dict(self._seg_counts)))
+        os.replace(src, self.path / src.name)
+        shutil.rmtree(src.parent, ignore_errors=True)
+        self.segments.append(seg)
         self._seg_counts = {}
-        self._write_metadata()
-        return True
 
     def close(self) -> None:
         """Close the open segment and write the final metadata (idempotent)."""
         if self._closed:
             return
         self.split()
-        if self._writer is not None:        # an open segment with no messages
-            self._writer.abort()
-            self._writer = None
+        if self._segment is not None:       # an open segment with no messages
+            self._segment.abort()
+            self._segment = None
         self._closed = True
         if not self.segments:
             # an empty bag still gets one (empty) storage file so every rosbag2 tool opens it
             self._open_segment()
-            writer, self._writer = self._writer, None
-            writer.close()
-            src = writer.path / f'{writer.path.name}{_SUFFIX[self.storage]}'
-            os.replace(src, self.path / src.name)
-            self.segments.append(_Segment(src.name, self._created_ns, self._created_ns, 0, {}))
+            self._finish_segment(_Segment('', self._created_ns, self._created_ns, 0, {}))
         shutil.rmtree(self.path / _STAGING, ignore_errors=True)
         self._write_metadata()
 
     def abort(self) -> None:
         """Drop the open segment without writing it (the closed ones stay readable)."""
-        if self._writer is not None:
+        if self._segment is not None:
             try:
-                self._writer.abort()
+                self._segment.abort()
             finally:
-                self._writer = None
+                self._segment = None
         self._closed = True
 
     def __enter__(self):
@@ -640,55 +600,12 @@ class SegmentedBagWriter:
     # -- metadata ----------------------------------------------------------------------------
     def metadata(self) -> dict:
         """The ``rosbag2_bagfile_information`` mapping for the closed segments."""
-        from rosbags.rosbag2.metadata import dump_qos_v9
-
-        segs = [s for s in self.segments]
-        count = sum(s.count for s in segs)
-        nonempty = [s for s in segs if s.count]
-        start = min((s.start for s in nonempty), default=self._created_ns)
-        end = max((s.end for s in nonempty), default=start)
-        totals = {name: sum(s.counts.get(name, 0) for s in segs) for name in self.topics}
-        topics = []
-        for name, spec in self.topics.items():
-            topics.append({
-                'topic_metadata': {
-                    'name': name,
-                    'type': spec.msgtype,
-                    'serialization_format': 'cdr',
-                    'offered_qos_profiles': dump_qos_v9(list(spec.qos)),
-                    'type_description_hash': self.typestore.hash_rihs01(spec.msgtype),
-                },
-                'message_count': totals[name],
-            })
-        return {
-            'version': _BAG_VERSION,
-            'storage_identifier': self.storage,
-            'relative_file_paths': [s.path for s in segs],
-            'duration': {'nanoseconds': max(0, end - start)},
-            'starting_time': {'nanoseconds_since_epoch': start},
-            'message_count': count,
-            'topics_with_message_count': topics,
-            'compression_format': '',
-            'compression_mode': '',
-            'files': [{
-                'path': s.path,
-                'starting_time': {'nanoseconds_since_epoch': s.start if s.count else start},
-                'duration': {'nanoseconds': max(0, s.end - s.start) if s.count else 0},
-                'message_count': s.count,
-            } for s in segs],
-            'custom_data': dict(self.custom_data) or None,
-            'ros_distro': 'rosbags',
-        }
+        return _bag_info(self.segments, self._derived, self.storage, self._created_ns,
+                         self.custom_data)
 
     def _write_metadata(self) -> None:
-        import yaml
-
-        out = StringIO()
-        # libyaml's emitter when present (the pure-Python one costs ms per rewrite, in the GIL)
-        dumper = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
-        yaml.dump({'rosbag2_bagfile_information': self.metadata()}, out, Dumper=dumper,
-                  default_flow_style=False, sort_keys=True)
-        _atomic_write(self.path / 'metadata.yaml', out.getvalue(), self.fsync)
+        text = _yaml_text({'rosbag2_bagfile_information': self.metadata()}, sort_keys=True)
+        _atomic_write(self.path / 'metadata.yaml', text, self.fsync)
 
 
 def suite_metadata(dt: float | None = None, plant: str | None = None, **extra) -> dict:
@@ -941,18 +858,29 @@ def resolve_topic(topics, wanted: str) -> str:
     raise KeyError(f'topic {wanted!r} is not in the bag; the bag has: {listing}')
 
 
-def _frame(msg, msgtype: str):
-    """(k0 or None, values) of one deserialized float message."""
-    import anc_msgs_py
+def _frame(reader, conn, raw):
+    """``(k0 or None, little-endian float64 bytes, count)`` of one float message.
 
-    if msgtype in ('std_msgs/msg/Float64', 'std_msgs/msg/Float32'):
-        return None, np.array([float(msg.data)])
-    if msgtype == 'std_msgs/msg/Float64MultiArray':
-        dims = list(msg.layout.dim)
-        if dims and str(dims[0].label).startswith('k0='):
-            k0, values = anc_msgs_py.decode(msg)       # raises ValueError for a malformed frame
-            return k0, values
-    return None, np.asarray(msg.data, dtype=np.float64).ravel()
+    This suite's frames (a ``Float64MultiArray`` whose first label is ``k0=…``) are decoded from
+    the CDR bytes (:mod:`anc_msgs_py.cdr`; ValueError for a malformed frame); other float
+    messages go through rosbags' deserializer and have no index (None).
+    """
+    if conn.msgtype == 'std_msgs/msg/Float64MultiArray':
+        head = cdr.sample_frame(raw)
+        if head is not None:
+            k0, off, count = head
+            return k0, memoryview(raw)[off:off + 8 * count], count
+        dims, data_offset, values = cdr.deserialize(raw)
+        k0 = None
+        if dims and str(dims[0][0]).startswith('k0='):
+            k0 = cdr.check_sample(dims, data_offset, values.size)
+        return k0, values.astype('<f8').tobytes(), values.size
+    msg = reader.deserialize(raw, conn.msgtype)
+    if conn.msgtype in ('std_msgs/msg/Float64', 'std_msgs/msg/Float32'):
+        values = np.array([float(msg.data)])
+    else:
+        values = np.asarray(msg.data, dtype=np.float64).ravel()
+    return None, values.astype('<f8').tobytes(), values.size
 
 
 def _finish(topic, msgtype, messages, ks, ns, chunks, ts, malformed, labelled) -> Series:
@@ -987,50 +915,6 @@ def _finish(topic, msgtype, messages, ks, ns, chunks, ts, malformed, labelled) -
                   labelled, first, span)
 
 
-_U32 = struct.Struct('<I')
-_FAST_LABEL = re.compile(rb'k0=(0|[1-9][0-9]{0,18})\Z')
-
-
-def _fast_frame(raw):
-    """Decode a little-endian CDR ``Float64MultiArray`` sample frame (one ``k0=`` dimension,
-    data_offset 0, size = number of values) without building message objects.
-
-    Returns ``(k0, count, little-endian float64 bytes)`` or None for anything else (the caller
-    then takes the general path:
-    the rosbags deserializer and ``anc_msgs_py.decode``, which also reports malformed frames).
-    """
-    mv = memoryview(raw)
-    if len(mv) < 16 or mv[0] != 0 or mv[1] != 1:       # CDR_LE encapsulation only
-        return None
-    unpack = _U32.unpack_from
-    try:
-        if unpack(mv, 4)[0] != 1:
-            return None
-        slen = unpack(mv, 8)[0]
-        pos = 12 + slen
-        label = bytes(mv[12:pos - 1]) if slen else b''
-        if not slen or mv[pos - 1] != 0:
-            return None
-        match = _FAST_LABEL.match(label)
-        if match is None:
-            return None
-        pos = 4 + ((pos - 4 + 3) & ~3)
-        size, _stride, offset, count = struct.unpack_from('<IIII', mv, pos)
-        pos += 16
-        if offset != 0 or size != count:
-            return None
-        pos = 4 + ((pos - 4 + 7) & ~7)
-        if pos + 8 * count > len(mv):
-            return None
-        data = mv[pos:pos + 8 * count]
-    except struct.error:
-        return None
-    k0 = int(match.group(1))
-    if k0 > 2**63 - 1:
-        return None
-    return k0, count, data
-
-
 def read_series(reader, topic: str) -> Series:
     """Decode one float topic of an open AnyReader into a :class:`Series`."""
     conns = [c for c in reader.connections if c.topic == topic]
@@ -1041,24 +925,16 @@ def read_series(reader, topic: str) -> Series:
     messages = malformed = 0
     order = 0
     labelled = True
-    f64ma = 'std_msgs/msg/Float64MultiArray'
     for conn, stamp, raw in reader.messages(connections=conns):
         messages += 1
-        fast = _fast_frame(raw) if conn.msgtype == f64ma else None
-        if fast is not None:
-            k0, n, data = fast
-        else:
-            try:
-                msg = reader.deserialize(raw, conn.msgtype)
-                k0, values = _frame(msg, conn.msgtype)
-            except Exception:  # noqa: BLE001 - malformed frame or undecodable bytes
-                malformed += 1
-                continue
-            n = int(values.size)
-            data = values.astype('<f8').tobytes()
-            if k0 is None:
-                labelled = False
-                k0 = order
+        try:
+            k0, data, n = _frame(reader, conn, raw)
+        except Exception:  # noqa: BLE001 - malformed frame or undecodable bytes
+            malformed += 1
+            continue
+        if k0 is None:
+            labelled = False
+            k0 = order
         order += n
         ks.append(k0)
         ns.append(n)
@@ -1068,15 +944,15 @@ def read_series(reader, topic: str) -> Series:
 
 
 def read_models(reader, topic: str) -> ModelSeries:
-    """Decode the plant-model messages of ``topic`` (``anc_msgs_py.decode_model``)."""
+    """Decode the plant-model messages of ``topic`` (``anc_msgs_py.decode_model_bytes``)."""
     import anc_msgs_py
 
     conns = [c for c in reader.connections if c.topic == topic]
     frames = []
-    for conn, _stamp, raw in reader.messages(connections=conns):
+    for _conn, _stamp, raw in reader.messages(connections=conns):
         try:
-            frames.append(anc_msgs_py.decode_model(reader.deserialize(raw, conn.msgtype)))
-        except (ValueError, AttributeError):
+            frames.append(anc_msgs_py.decode_model_bytes(raw))
+        except ValueError:
             continue
     return ModelSeries(topic, frames)
 

@@ -366,10 +366,62 @@ def test_analyze_api_equals_cli(suite_bag, tmp_path, capsys):
     assert json.loads((tmp_path / 'c.json').read_text())['attenuation_db'] == api['attenuation_db']
 
 
+def _content(path):
+    """What a reader sees in a bag (directory or storage file): connections (topic, type,
+    message definition, serialization and offered QoS), messages in order, times and count."""
+    with AnyReader([Path(path)], default_typestore=TS) as r:
+        conns = sorted((c.topic, c.msgtype, c.msgdef.data, c.ext) for c in r.connections)
+        msgs = [(c.topic, ts, bytes(raw)) for c, ts, raw in r.messages()]
+        return conns, msgs, (r.start_time, r.end_time, r.message_count)
+
+
+def _embedded_metadata(store: Path) -> dict:
+    """The rosbag2 metadata a storage file carries (mcap: the 'rosbag2' metadata record;
+    sqlite3: the metadata table), parsed."""
+    import yaml
+    if store.suffix == '.mcap':
+        from mcap.reader import make_reader
+        with open(store, 'rb') as fh:
+            texts = [m.metadata['serialized_metadata'] for m in make_reader(fh).iter_metadata()
+                     if m.name == 'rosbag2']
+    else:
+        import sqlite3
+        with sqlite3.connect(store) as c:
+            texts = [row[0] for row in c.execute('SELECT metadata FROM metadata')]
+    assert len(texts) == 1
+    return yaml.safe_load(texts[0])
+
+
+def _mcap_check(store: Path) -> int:
+    """Read a file with the mcap package's own reader, checking every CRC and the summary;
+    returns its number of chunks."""
+    from mcap.reader import make_reader
+    with open(store, 'rb') as fh:
+        reader = make_reader(fh, validate_crcs=True)
+        summary = reader.get_summary()
+        messages = sum(1 for _ in reader.iter_messages())
+    assert summary.statistics.message_count == messages
+    assert all(ch.message_encoding == 'cdr' for ch in summary.channels.values())
+    assert all(sc.encoding == 'ros2msg' for sc in summary.schemas.values())
+    return len(summary.chunk_indexes)
+
+
+def _sqlite_tables(store: Path) -> dict:
+    import sqlite3
+    with sqlite3.connect(store) as c:
+        return {'messages': sorted(c.execute('SELECT topic_id, timestamp, data FROM messages')),
+                'topics': [row[:4] + row[5:] for row in c.execute('SELECT * FROM topics')],
+                'definitions': list(c.execute('SELECT * FROM message_definitions')),
+                'schema': list(c.execute('SELECT * FROM schema'))}
+
+
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
-def test_batched_fast_write_equals_rosbags_public_writer(tmp_path, storage):
-    """SegmentedBagWriter.write_batch bypasses rosbags' per-message overhead; the result must be
-    exactly what rosbags' Writer.write produces (mcap: byte for byte, several 1 MiB chunks)."""
+def test_batched_write_equals_rosbags_public_writer(tmp_path, storage):
+    """SegmentedBagWriter writes segments with the mcap package's Writer (or Python's sqlite3)
+    in batches; what any reader sees must be what rosbags' own Writer.write produces message by
+    message: connections, every message in order, times, the metadata the file embeds (mcap:
+    several 1 MiB chunks, every CRC checked by the mcap package's reader; sqlite3: the same rows).
+    The mcap bytes differ (library name, record order of the summary), so content is compared."""
     rng = np.random.default_rng(5)
     topics = ['/plant/y', '/plant/u']
     msgs = []
@@ -403,25 +455,24 @@ def test_batched_fast_write_equals_rosbags_public_writer(tmp_path, storage):
     suffix = '.mcap' if storage == 'mcap' else '.db3'
     new_file = tmp_path / 'new' / 'seg' / f'seg_0{suffix}'
     ref_file = ref_dir / f'seg_0{suffix}'
+    assert _content(new_file) == _content(ref_file)
+    assert _content(tmp_path / 'new' / 'seg') == _content(ref_dir)
+    assert _embedded_metadata(new_file) == _embedded_metadata(ref_file)
     if storage == 'mcap':
-        assert new_file.read_bytes() == ref_file.read_bytes()
-    import sqlite3
-    if storage == 'sqlite3':
-        def rows(f):
-            with sqlite3.connect(f) as c:
-                return sorted(c.execute('SELECT topic_id, timestamp, data FROM messages').fetchall())
-        assert rows(new_file) == rows(ref_file)
-    with AnyReader([tmp_path / 'new' / 'seg'], default_typestore=TS) as r:
-        got = sorted((c.topic, ts, bytes(raw)) for c, ts, raw in r.messages())
+        assert _mcap_check(new_file) > 1
+    else:
+        assert _sqlite_tables(new_file) == _sqlite_tables(ref_file)
+    got = sorted(m for m in _content(tmp_path / 'new' / 'seg')[1])
     assert got == sorted(msgs)
 
 
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 @pytest.mark.parametrize('bag_name', ['seg', 'iso-str_2026.run+1', '1abc'])
-def test_cached_connections_and_metadata_equal_rosbags_in_every_segment(tmp_path, bag_name):
-    """Segments after the first reuse the connection records (message definition, hash, offered
-    QoS YAML) and fill the segment metadata into cached YAML text: every segment file is still
-    byte for byte what rosbags' own Writer (add_connection, write, close) produces, with QoS
-    profiles, several topics, counts and times that differ per segment (a topic empty in one)."""
+def test_every_segment_equals_rosbags_public_writer(tmp_path, bag_name, storage):
+    """Every segment file holds what rosbags' own Writer (add_connection, write, close) produces
+    for that segment's messages — connections with their offered QoS profiles, messages, times
+    and the embedded metadata with its counts and custom data — with several topics, counts and
+    times that differ per segment (a topic empty in one); the whole bag reads as their union."""
     from anc_suite.nodes.recorder import _to_rosbags_qos
 
     qos = (_to_rosbags_qos(anc_msgs_py.sample_qos()), _to_rosbags_qos(anc_msgs_py.model_qos()))
@@ -440,9 +491,9 @@ def test_cached_connections_and_metadata_equal_rosbags_in_every_segment(tmp_path
             plan.append((t, items))
         ts += 10**10
         plans.append(plan)
+    custom = bagio.suite_metadata(dt=0.05, plant='isolator')
     (tmp_path / 'new').mkdir()
-    sw = bagio.SegmentedBagWriter(tmp_path / 'new' / bag_name, storage='mcap',
-                                  custom_data=bagio.suite_metadata(dt=0.05, plant='isolator'))
+    sw = bagio.SegmentedBagWriter(tmp_path / 'new' / bag_name, storage=storage, custom_data=custom)
     for t in topics:
         sw.add_topic(bagio.TopicSpec(t, F64MA, qos))
     for plan in plans:
@@ -451,20 +502,50 @@ def test_cached_connections_and_metadata_equal_rosbags_in_every_segment(tmp_path
         assert sw.split()
     sw.close()
     (tmp_path / 'ref').mkdir()
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    suffix = '.mcap' if storage == 'mcap' else '.db3'
+    everything = []
     for seg, plan in enumerate(plans):
         name = f'{bag_name}_{seg}'
-        with Writer(tmp_path / 'ref' / name, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        with Writer(tmp_path / 'ref' / name, version=9, storage_plugin=plugin) as w:
+            for key, value in custom.items():
+                w.set_custom_data(key, value)
             conns = {t: w.add_connection(t, F64MA, typestore=TS, serialization_format='cdr',
                                          offered_qos_profiles=list(qos)) for t in topics}
             for t, items in plan:
                 for stamp, raw in items:
                     w.write(conns[t], stamp, raw)
-        new = (tmp_path / 'new' / bag_name / f'{name}.mcap').read_bytes()
-        assert new == (tmp_path / 'ref' / name / f'{name}.mcap').read_bytes(), seg
-    if bag_name[0].isalpha():      # the template was used (and held) for every segment
-        assert sw._meta_cache and all(v is not False for v in sw._meta_cache.values())
-    else:                          # a name that may need quoting: emitted in full each time
-        assert not sw._meta_cache
+        new = tmp_path / 'new' / bag_name / f'{name}{suffix}'
+        ref = tmp_path / 'ref' / name / f'{name}{suffix}'
+        assert _content(new) == _content(ref), seg
+        assert _embedded_metadata(new) == _embedded_metadata(ref), seg
+        everything += _content(ref)[1]
+        if storage == 'mcap':
+            _mcap_check(new)
+    conns, msgs, _times = _content(tmp_path / 'new' / bag_name)
+    assert sorted(msgs) == sorted(everything)
+    assert {c[0]: c[3].offered_qos_profiles for c in conns} == {t: list(qos) for t in topics}
+
+
+def test_a_writer_package_of_another_version_is_a_clear_error(tmp_path, monkeypatch):
+    """No silent fallback: a package the storage is written with that is missing or of a version
+    outside the tested range stops the writer before it creates anything, naming the version."""
+    versions = {'mcap': '1.5.0', 'rosbags': '0.11.9'}
+    monkeypatch.setattr(bagio, '_installed_version', versions.get)
+    with pytest.raises(bagio.BagError, match=r'writing mcap bags needs mcap>=1\.6,<2\.0 '
+                                             r'\(found mcap 1\.5\.0\).*requirements\.txt'):
+        bagio.SegmentedBagWriter(tmp_path / 'a')
+    bagio.SegmentedBagWriter(tmp_path / 'b', storage='sqlite3').close()   # needs no mcap
+    versions.update(mcap='2.1')
+    with pytest.raises(bagio.BagError, match=r'found mcap 2\.1'):
+        bagio.SegmentedBagWriter(tmp_path / 'c')
+    versions.update(mcap='1.6.0', rosbags=None)
+    for storage in bagio.STORAGES:
+        with pytest.raises(bagio.BagError, match=r'needs rosbags>=0\.11,<0\.12 \(it is not installed\)'):
+            bagio.SegmentedBagWriter(tmp_path / 'c', storage=storage)
+    versions.update(rosbags='0.11.10', mcap='1.6.0')
+    bagio.SegmentedBagWriter(tmp_path / 'd').close()
+    assert not (tmp_path / 'a').exists() and not (tmp_path / 'c').exists()
 
 
 def test_analyze_takes_dt_and_period_from_the_recorders_metadata(tmp_path):

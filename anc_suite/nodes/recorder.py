@@ -3,7 +3,7 @@
 Raw (serialized) subscriptions on an internal node that is in no executor: a writer thread takes
 the waiting messages in batches (``take_message``, ≈3 µs each, receive timestamps from the
 middleware) and writes them into the open segment of an
-:class:`anc_suite.bagio.SegmentedBagWriter` (rosbags, mcap or sqlite3), so the executor that runs
+:class:`anc_suite.bagio.SegmentedBagWriter` (mcap or sqlite3), so the executor that runs
 the graph does no per-message work for the recorder. The segment is closed every
 ``split_every_s``; after each closed segment the bag's ``metadata.yaml`` is rewritten atomically, so
 a SIGKILL loses at most the open segment. SIGINT / SIGTERM / :meth:`BagRecorder.close` take what
@@ -159,6 +159,27 @@ class BagRecorder(Node):
 
     def _setup(self, node_name: str) -> None:
         self.add_on_set_parameters_callback(self._on_set)
+        p = self._declare_parameters()
+        self._split_every_s = float(p['split_every_s'])
+        self._open_bag(p)
+        self._subscribe(p['topics'])
+        self._stats_lock = threading.Lock()
+        self._recorded = {name: 0 for name in self._queues}
+        self._stop = threading.Event()
+        self._io_lock = threading.Lock()     # executor mode: a poll and close() from another thread
+        self._timer = None
+        if p['writer_thread']:
+            self._thread = threading.Thread(target=self._run, name=f'{node_name}-bag-writer',
+                                            daemon=True)
+            self._thread.start()
+        else:
+            self._timer = self.create_timer(_POLL_S, self._poll)
+        atexit.register(_close_at_exit, weakref.ref(self))
+        self.get_logger().info(f'recording {len(self._queues)} topics to {self.output} '
+                               f'({p["storage"]}, split every {self._split_every_s:g} s)')
+
+    def _declare_parameters(self) -> dict:
+        """Declare the parameters (module docstring); returns their values by name."""
         ro = dict(read_only=True)
         self.declare_parameter('topics', list(anc_msgs_py.TOPICS.values()), ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING_ARRAY, description='topics to record (relative names '
@@ -198,11 +219,12 @@ class BagRecorder(Node):
             type=ParameterType.PARAMETER_BOOL, description='true: take and write in an own thread; '
             "false: from a timer of this node's executor every 5 ms (a recorder in the same "
             'process as the graph it records: no second thread competing for the GIL)', **ro))
+        return {name: self.get_parameter(name).value for name in
+                ('topics', 'output', 'overwrite', 'storage', 'split_every_s', 'fsync',
+                 'sample_period_s', 'period_samples', 'plant', 'run_id', 'writer_thread')}
 
-        p = {name: self.get_parameter(name).value for name in
-             ('topics', 'output', 'overwrite', 'storage', 'split_every_s', 'fsync', 'sample_period_s',
-              'period_samples', 'plant', 'run_id', 'writer_thread')}
-        self._split_every_s = float(p['split_every_s'])
+    def _open_bag(self, p: dict) -> None:
+        """Create the bag writer (the first segment opens with the first message)."""
         output = p['output'] or self._default_output()
         dt = float(p['sample_period_s'])
         custom = bagio.suite_metadata(dt=dt if dt > 0 else None, plant=p['plant'] or None,
@@ -211,16 +233,17 @@ class BagRecorder(Node):
         try:
             self._writer = bagio.SegmentedBagWriter(output, storage=p['storage'], custom_data=custom,
                                                     overwrite=bool(p['overwrite']), fsync=bool(p['fsync']))
-        except ValueError as exc:
+        except (ValueError, bagio.BagError) as exc:     # a bad path, or the writer's packages
             raise ValueError(f'recorder: {exc}') from None
         self.output = self._writer.path
 
-        # The subscriptions live on an internal node that is in no executor: the recorder
-        # takes the serialized messages itself, in batches (≈3 µs per message instead of ≈18 µs
-        # through an executor callback), from its own thread or from a timer (writer_thread).
+    def _subscribe(self, topics) -> None:
+        """Raw subscriptions on an internal node that is in no executor: the recorder takes the
+        serialized messages itself, in batches (≈3 µs per message instead of ≈18 µs through an
+        executor callback), from its own thread or from a timer (writer_thread)."""
         model_topic = anc_msgs_py.TOPICS['model']
         self._reader = reader_node(self, 'reader')
-        for rel in p['topics']:
+        for rel in topics:
             name = self.resolve_topic_name(rel)          # namespace and this node's remappings
             if name in self._queues:
                 continue
@@ -229,20 +252,6 @@ class BagRecorder(Node):
             sub = take_subscription(self._reader, name, base)
             self._queues[name] = sub
             self._subs.append(sub)
-        self._stats_lock = threading.Lock()
-        self._recorded = {name: 0 for name in self._queues}
-        self._stop = threading.Event()
-        self._io_lock = threading.Lock()     # executor mode: a poll and close() from another thread
-        self._timer = None
-        if p['writer_thread']:
-            self._thread = threading.Thread(target=self._run, name=f'{node_name}-bag-writer',
-                                            daemon=True)
-            self._thread.start()
-        else:
-            self._timer = self.create_timer(_POLL_S, self._poll)
-        atexit.register(_close_at_exit, weakref.ref(self))
-        self.get_logger().info(f'recording {len(self._queues)} topics to {self.output} '
-                               f'({p["storage"]}, split every {self._split_every_s:g} s)')
 
     # -- parameters --------------------------------------------------------------------------
     @staticmethod
