@@ -27,6 +27,7 @@ message that names the offending file.
 """
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import os
@@ -179,6 +180,9 @@ def _atomic_write(path: Path, text: str, fsync: bool) -> None:
 REQUIRED = {'mcap': ((1, 6), (2, 0)), 'rosbags': ((0, 11), (0, 12))}
 #: packages each storage is written with
 _STORAGE_PACKAGES = {'mcap': ('mcap', 'rosbags'), 'sqlite3': ('rosbags',)}
+#: the public names used of each package (imported when a writer starts)
+_PUBLIC_NAMES = {'mcap': ('mcap.writer', ('Writer', 'CompressionType', 'LIBRARY_IDENTIFIER')),
+                 'rosbags': ('rosbags.typesys', ('Stores', 'get_typestore'))}
 
 
 def _installed_version(dist: str) -> str | None:
@@ -198,8 +202,18 @@ def require_writer(storage: str) -> None:
         want = f'{dist}>={lo_major}.{lo_minor},<{hi_major}.{hi_minor}'
         found = _installed_version(dist)
         parts = tuple(int(x) for x in re.findall(r'\d+', found or '')[:2])
+        what = None
         if found is None or len(parts) < 2 or not (lo_major, lo_minor) <= parts < (hi_major, hi_minor):
             what = 'it is not installed' if found is None else f'found {dist} {found}'
+        else:
+            module, names = _PUBLIC_NAMES[dist]
+            try:
+                missing = [n for n in names if not hasattr(importlib.import_module(module), n)]
+            except ImportError as exc:
+                missing = [f'{module} ({exc})']
+            if missing:
+                what = f'{dist} {found} is installed but lacks {", ".join(missing)}'
+        if what:
             raise BagError(f'writing {storage} bags needs {want} ({what}); install the pinned '
                            f'versions: pip install -r requirements.txt')
 

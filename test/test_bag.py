@@ -545,7 +545,11 @@ def test_a_writer_package_of_another_version_is_a_clear_error(tmp_path, monkeypa
             bagio.SegmentedBagWriter(tmp_path / 'c', storage=storage)
     versions.update(rosbags='0.11.10', mcap='1.6.0')
     bagio.SegmentedBagWriter(tmp_path / 'd').close()
-    assert not (tmp_path / 'a').exists() and not (tmp_path / 'c').exists()
+    # the right version number but not the public names this module uses: refused as well
+    monkeypatch.setitem(bagio._PUBLIC_NAMES, 'mcap', ('mcap.writer', ('Writer', 'NoSuchName')))
+    with pytest.raises(bagio.BagError, match=r'mcap 1\.6\.0 is installed but lacks NoSuchName'):
+        bagio.SegmentedBagWriter(tmp_path / 'e')
+    assert not any((tmp_path / name).exists() for name in 'ace')
 
 
 def test_analyze_takes_dt_and_period_from_the_recorders_metadata(tmp_path):
