@@ -266,7 +266,7 @@ class _Topic:
 class _McapSegment:
     """A segment file written with the ``mcap`` package's Writer: profile ``ros2``, uncompressed
     1 MiB chunks, message and chunk indexes, summary, the segment's rosbag2 metadata in a
-    ``rosbag2`` metadata record — what rosbag2's own mcap storage writes."""
+    ``rosbag2`` metadata record: the records rosbag2's own mcap storage writes."""
 
     def __init__(self, staging: Path):
         from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
@@ -302,7 +302,7 @@ class _McapSegment:
         self._fh.close()
 
 
-#: the rosbag2 sqlite3 storage schema (version 4, the one rosbag2 and rosbags write)
+#: rosbag2's sqlite3 storage schema, version 4, as rosbags 0.11 writes it
 _SQLITE_SCHEMA = """
 CREATE TABLE schema(schema_version INTEGER PRIMARY KEY, ros_distro TEXT NOT NULL);
 CREATE TABLE metadata(id INTEGER PRIMARY KEY, metadata_version INTEGER NOT NULL,
