@@ -80,7 +80,7 @@ def _time_unit(plant: str) -> str:
     return 'non-dimensional' if plant == 'isolator' else 's'
 
 #: samples of each plant in the full and in the quick study
-SAMPLES = {'isolator': 10000, 'magnetostrictive': 10000, 'duct': 12000}
+SAMPLES = {'isolator': 20000, 'magnetostrictive': 10000, 'duct': 12000}
 QUICK_SAMPLES = {'isolator': 3000, 'magnetostrictive': 2000, 'duct': 2400}
 
 

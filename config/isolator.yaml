@@ -1,4 +1,4 @@
-# isolator experiment (SPEC §6). One section per node, ros__parameters form: usable with
+# isolator experiment. One section per node, ros__parameters form: usable with
 #   plant_simulator --ros-args --params-file config/isolator.yaml   (and every other node)
 # and in-process with anc_control.simulate('isolator').
 # Values the paper does not give are our documented choices (see README, "Experiments").
@@ -56,9 +56,9 @@ pdc:
     # B/C then amplify by 18-29 dB), made a pole-zero notch with pole radius 0.9: the FIR notch
     # alone acts as a double differencer over both modes and left the model at 0.11 x the
     # plant's gain at the tone, 48 deg off; with rho = 0.9 scheme B ends within about 10 % and
-    # 5 deg. The model's gain scales the filtered-x, so FxLMS eta = 7e-9 (10 seeds, isolator,
-    # 10,000 samples, scripts/pdc_seeds.py --set notch_radius=0.9 --set eta=...: A/B/C 11.8/18.5/
-    # 18.7 dB at 5e-9, 12.0/19.8/19.5 at 7e-9, 12.2/19.2/20.1 at 1e-8 with C diverged 2/10).
+    # 5 deg. The model's gain scales the filtered-x: FxLMS eta = 7e-9 and the dither U(+-3) are
+    # the cell the rule of docs/sweep/README.md picks from the eta x dither grid (10 seeds,
+    # 20,000 samples: no diverged seed, every seed converged; A/B/C 12.2/20.9/20.8 dB).
     # P(-1) = 1e4 I (delta has no measurable effect). Offline tuning (Figure 2; used when
     # tuning = offline; it always models with the FIR notch alone, see notch_radius): normalised
     # inverse-model LMS mu = 0.03, Delta = 5 samples, and the copy of Q enters the loop with gain
@@ -76,9 +76,9 @@ pdc:
     u_max: 100.0
 dither:
   ros__parameters:
-    # U(±3): dither-to-disturbance ratio chosen from the sweep (docs/sweep/README.md). With
-    # U(±1) the dither floor is 32.9 dB but the identification SNR (−32 dB) is too low for
-    # schemes B/C on some seeds; U(±3) gives floor 23.6 dB and converges on every seed tried.
+    # U(±3): picked with eta from the sweep (docs/sweep/README.md). A smaller dither lowers the
+    # floor (U(±2): 25.6 dB expected) but is also the identification signal of schemes B/C, and
+    # at U(±2) 2 of 10 seeds diverge; U(±3): expected floor 22.1 dB, no seed diverged.
     amplitude: 3.0
     distribution: uniform
     seed: 7

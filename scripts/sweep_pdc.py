@@ -44,8 +44,8 @@ from anc_suite import study  # noqa: E402
 from anc_suite.jobs import job_runner  # noqa: E402
 
 PLANT = 'isolator'
-ETAS = (1e-9, 3e-9, 7e-9, 1e-8, 2e-8, 5e-8)
-AMPLITUDES = (0.5, 1.0, 2.0, 3.0, 5.0)
+ETAS = (3e-9, 7e-9, 1e-8)
+AMPLITUDES = (2.0, 3.0, 5.0)
 SCHEMES = ('A', 'B', 'C')
 #: the scheme whose attenuation the rule maximises (the paper's best PDC, Figure 4)
 RULE_SCHEME = 'B'
