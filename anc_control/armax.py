@@ -26,9 +26,10 @@ from scipy.signal import lfilter
 
 from anc_control.delayline import DelayLine
 from anc_control.estimators import RLS, Projection
+from anc_control.schema import MAX_ORDER, Param, Schema
 
-__all__ = ['ArxModel', 'ArxIdentifier', 'ALGORITHMS', 'Y_LIMIT', 'arx_polynomials', 'arx_response',
-           'check_y_limit', 'validate_estimator_settings']
+__all__ = ['ArxModel', 'ArxIdentifier', 'ALGORITHMS', 'Y_LIMIT', 'Y_LIMIT_PARAM', 'IDENTIFIER_SCHEMA',
+           'arx_polynomials', 'arx_response', 'check_y_limit']
 
 ALGORITHMS = ('rls', 'projection')
 
@@ -36,24 +37,39 @@ ALGORITHMS = ('rls', 'projection')
 #: PDC's default (:mod:`anc_control.str` and :mod:`anc_control.pdc` import it from here)
 Y_LIMIT = 1e12
 
+#: the plausibility bound of the identifier, the STR and the PDC
+Y_LIMIT_PARAM = Param(Y_LIMIT, 0.0, math.inf, lo_open=True, finite=False, unit='output units',
+                      doc='plausibility bound: a |y| above it is a bad sample (like a non-finite '
+                          'y), a |u(k−1)| above it is replaced; inf = only non-finite values')
+
+#: an ARX order of a model copy or a regressor (any size)
+_ORDER = Param(1, 1, kind=int, unit='samples')
+
+#: the parameters of :class:`ArxIdentifier` (also the estimator part of the STR's)
+IDENTIFIER_SCHEMA = Schema({
+    'n': Param(11, 1, MAX_ORDER, kind=int, unit='samples',
+               doc='ARX order of the past outputs y(k−1) … y(k−n); a change re-sizes and resets'),
+    'm': Param(11, 1, MAX_ORDER, kind=int, unit='samples',
+               doc='ARX order of the past inputs u(k−1) … u(k−m); a change re-sizes and resets'),
+    'algorithm': Param('rls', kind=str, choices=ALGORITHMS,
+                       doc='estimator: RLS, eqs (4)–(5), or projection, eq (18); a change resets it'),
+    'delta': Param(1000.0, 0.0, math.inf, lo_open=True, unit='1',
+                   doc='RLS initial covariance P(−1) = δ·I; a change re-initialises P (θ kept)'),
+    'forgetting': Param(1.0, 0.0, 1.0, lo_open=True, unit='1',
+                        doc='RLS forgetting factor λ (1 = the paper)'),
+    'eta': Param(0.5, 0.0, 2.0, lo_open=True, hi_open=True, unit='1', doc='projection step η'),
+    'c': Param(1.0, 0.0, math.inf, lo_open=True, unit='1',
+               doc='projection denominator constant (the paper: 1)'),
+    'trace_max': Param(None, 0.0, math.inf, lo_open=True, finite=False, unit='1',
+                       doc='RLS covariance windup bound on trace(P); unset: 1e4·(n + m)·max(δ, 1); '
+                           'inf: none'),
+    'y_limit': Y_LIMIT_PARAM,
+}, label='identifier')
+
 
 def check_y_limit(y_limit) -> float:
     """``y_limit`` as a float in (0, inf]; ValueError naming it otherwise."""
-    if isinstance(y_limit, bool):
-        raise ValueError(f'y_limit must be a float in (0, inf], got {y_limit!r}')
-    try:
-        v = float(y_limit)
-    except (TypeError, ValueError):
-        raise ValueError(f'y_limit must be a float in (0, inf], got {y_limit!r}') from None
-    if not v > 0.0:                       # also refuses NaN
-        raise ValueError(f'y_limit must be in (0, inf], got {y_limit!r}')
-    return v
-
-
-def _order(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < 1:
-        raise ValueError(f'{name} must be an integer >= 1, got {value!r}')
-    return int(value)
+    return Y_LIMIT_PARAM.check('y_limit', y_limit)
 
 
 class ArxModel:
@@ -74,8 +90,8 @@ class ArxModel:
     """
 
     def __init__(self, n: int, m: int):
-        self.n = _order('n', n)
-        self.m = _order('m', m)
+        self.n = _ORDER.check('n', n)
+        self.m = _ORDER.check('m', m)
         self._y = DelayLine(self.n)
         self._u = DelayLine(self.m)
         self._phi = np.zeros(self.n + self.m)
@@ -144,7 +160,7 @@ class ArxModel:
 def arx_polynomials(theta, n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
     """``(B, A)`` polynomial coefficients in q⁻¹ (``scipy.signal.lfilter`` form) of θ."""
     theta = np.asarray(theta, dtype=np.float64)
-    n, m = _order('n', n), _order('m', m)
+    n, m = _ORDER.check('n', n), _ORDER.check('m', m)
     if theta.shape != (n + m,):
         raise ValueError(f'theta must have shape ({n + m},), got {theta.shape}')
     b = np.concatenate(([0.0], theta[n:]))
@@ -158,43 +174,13 @@ def arx_response(theta, n: int, m: int, u) -> np.ndarray:
     return lfilter(b, a, np.asarray(u, dtype=np.float64))
 
 
-def validate_estimator_settings(algorithm: str = 'rls', delta: float = 1000.0, forgetting: float = 1.0,
-                                eta: float = 0.5, c: float = 1.0, trace_max=None) -> dict:
-    """Check the estimator settings; return them normalised. ValueError naming the parameter."""
-    if algorithm not in ALGORITHMS:
-        raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
-    out = {'algorithm': algorithm}
-    for name, value, ok, rng in (
-            ('delta', delta, lambda v: 0.0 < v < math.inf, '(0, inf)'),
-            ('forgetting', forgetting, lambda v: 0.0 < v <= 1.0, '(0, 1]'),
-            ('eta', eta, lambda v: 0.0 < v < 2.0, '(0, 2)'),
-            ('c', c, lambda v: 0.0 < v < math.inf, '(0, inf)')):
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            raise ValueError(f'{name} must be a float in {rng}, got {value!r}') from None
-        if isinstance(value, bool) or not ok(v):
-            raise ValueError(f'{name} must be in {rng}, got {value!r}')
-        out[name] = v
-    if trace_max is not None:
-        try:
-            tm = float(trace_max)
-        except (TypeError, ValueError):
-            raise ValueError(f'trace_max must be a float > 0 or None, got {trace_max!r}') from None
-        if not tm > 0.0:
-            raise ValueError(f'trace_max must be > 0 or None, got {trace_max!r}')
-        trace_max = tm
-    out['trace_max'] = trace_max
-    return out
-
-
 class ArxIdentifier:
     """Recursive identification of θ = [a_1…a_n, b_1…b_m] from y(k) and the applied u(k−1).
 
     Parameters
     ----------
     n, m : int
-        Model orders, ≥ 1.
+        Model orders in [1, :data:`~anc_control.schema.MAX_ORDER`] (samples).
     algorithm : {'rls', 'projection'}
         RLS with optional forgetting, eqs (4)–(5), or projection, eq (18).
     delta : float
@@ -213,6 +199,8 @@ class ArxIdentifier:
         non-finite values are bad): a y(k) with |y| > y_limit is a bad sample, handled exactly like
         a non-finite one; an input |u(k−1)| > y_limit is replaced like a non-finite one.
 
+    The domains are those of :data:`IDENTIFIER_SCHEMA` (ValueError naming the parameter).
+
     Notes
     -----
     :meth:`update` at sample k: forms φ(k−1) from the histories and ``u_prev`` = u(k−1), updates θ
@@ -230,11 +218,17 @@ class ArxIdentifier:
     def __init__(self, n: int, m: int, algorithm: str = 'rls', delta: float = 1000.0,
                  forgetting: float = 1.0, eta: float = 0.5, c: float = 1.0, trace_max=None,
                  y_limit: float = Y_LIMIT):
-        n, m = _order('n', n), _order('m', m)
-        self._settings = validate_estimator_settings(algorithm, delta, forgetting, eta, c, trace_max)
-        self._y_limit = check_y_limit(y_limit)
-        self.n, self.m = n, m
+        self._take(IDENTIFIER_SCHEMA.check(dict(
+            n=n, m=m, algorithm=algorithm, delta=delta, forgetting=forgetting, eta=eta, c=c,
+            trace_max=trace_max, y_limit=y_limit)))
         self._build()
+
+    def _take(self, new: dict) -> None:
+        """Keep the checked settings ``new`` (all of :data:`IDENTIFIER_SCHEMA`)."""
+        new = dict(new)
+        self.n, self.m = new.pop('n'), new.pop('m')
+        self._y_limit = new.pop('y_limit')
+        self._settings = new
 
     # -- construction / configuration -------------------------------------------------------
     def _build(self) -> None:
@@ -268,15 +262,7 @@ class ArxIdentifier:
         """Validate changes of ``n``, ``m``, ``algorithm``, ``delta``, ``forgetting``, ``eta``,
         ``c``, ``trace_max``, ``y_limit`` against the current settings; return the full new
         settings."""
-        unknown = set(changes) - {'n', 'm', 'y_limit', *self._settings}
-        if unknown:
-            raise ValueError(f'unknown identifier parameter(s): {sorted(unknown)}')
-        new = {**self.settings, **changes}
-        n, m = _order('n', new.pop('n')), _order('m', new.pop('m'))
-        y_limit = new.pop('y_limit')
-        out = {'n': n, 'm': m, **validate_estimator_settings(**new)}
-        out['y_limit'] = check_y_limit(y_limit)
-        return out
+        return IDENTIFIER_SCHEMA.check({**self.settings, **changes})
 
     def configure(self, **changes) -> bool:
         """Change settings at a sample boundary; all are validated first (no change on error).
@@ -286,11 +272,9 @@ class ArxIdentifier:
         ``forgetting``, ``eta``, ``c``, ``trace_max``, ``y_limit`` take effect from the next update.
         Returns True when the estimator was reset.
         """
-        new = self.validate(**changes)
         old = self.settings
-        self.n, self.m = new.pop('n'), new.pop('m')
-        self._y_limit = new.pop('y_limit')
-        self._settings = new
+        self._take(self.validate(**changes))
+        new = self._settings
         if (self.n, self.m, new['algorithm']) != (old['n'], old['m'], old['algorithm']):
             self._build()
             return True

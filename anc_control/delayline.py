@@ -9,13 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from anc_control.schema import COUNT
+
 __all__ = ['DelayLine']
-
-
-def _length(value) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < 1:
-        raise ValueError(f'length must be an integer >= 1, got {value!r}')
-    return int(value)
 
 
 class DelayLine:
@@ -30,7 +26,7 @@ class DelayLine:
     __slots__ = ('length', '_buf', '_p')
 
     def __init__(self, length: int):
-        self.length = _length(length)
+        self.length = COUNT.check('length', length)
         self._buf = np.zeros(2 * self.length)
         self._p = 0
 

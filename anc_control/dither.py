@@ -7,13 +7,24 @@ time and an in-process loop that draws one sample per step see the same sequence
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-__all__ = ['Dither', 'DISTRIBUTIONS']
+from anc_control.schema import Param, Schema
+
+__all__ = ['Dither', 'DISTRIBUTIONS', 'DITHER_SCHEMA']
 
 DISTRIBUTIONS = ('uniform', 'gaussian')
+
+#: the parameters of :class:`Dither`
+DITHER_SCHEMA = Schema({
+    'amplitude': Param(1.0, 0.0, np.inf, unit='actuation units',
+                       doc='dither scale a: uniform U(−a, a), gaussian N(0, a²)'),
+    'distribution': Param('uniform', kind=str, choices=DISTRIBUTIONS, doc='distribution of δ(k)'),
+    'seed': Param(0, 0, np.inf, kind=int, nullable=True, unit='1',
+                  doc='seed of the dither generator; None: OS entropy (not reproducible)'),
+}, label='dither')
+
+_COUNT0 = Param(0, 0, kind=int, unit='samples')
 
 
 class Dither:
@@ -40,17 +51,9 @@ class Dither:
     """
 
     def __init__(self, amplitude: float = 1.0, distribution: str = 'uniform', seed: int | None = 0):
-        amplitude = float(amplitude)
-        if not (amplitude >= 0.0 and math.isfinite(amplitude)):
-            raise ValueError(f'amplitude must be a finite float >= 0, got {amplitude!r}')
-        if distribution not in DISTRIBUTIONS:
-            raise ValueError(f'distribution must be one of {DISTRIBUTIONS}, got {distribution!r}')
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))
-                                 or int(seed) < 0):
-            raise ValueError(f'seed must be an integer >= 0 or None, got {seed!r}')
-        self.amplitude = amplitude
-        self.distribution = distribution
-        self.seed = None if seed is None else int(seed)
+        p = DITHER_SCHEMA.check({'amplitude': amplitude, 'distribution': distribution,
+                                 'seed': seed})
+        self.amplitude, self.distribution, self.seed = p['amplitude'], p['distribution'], p['seed']
         self._entropy = (self.seed if self.seed is not None
                          else np.random.SeedSequence().entropy)
         self.reset()
@@ -74,9 +77,7 @@ class Dither:
 
     def frame(self, n: int) -> np.ndarray:
         """The next ``n`` ≥ 0 values δ(k)…δ(k+n−1) as a new float64 array."""
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or int(n) < 0:
-            raise ValueError(f'n must be an integer >= 0, got {n!r}')
-        n = int(n)
+        n = _COUNT0.check('n', n)
         out = np.asarray(self._draw(n), dtype=np.float64)
         self.position += n
         return out

@@ -15,13 +15,9 @@ import math
 import numpy as np
 from scipy.linalg import blas
 
+from anc_control.schema import COUNT
+
 __all__ = ['RLS', 'Projection', 'make_estimator']
-
-
-def _check_positive_int(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < 1:
-        raise ValueError(f'{name} must be an integer >= 1, got {value!r}')
-    return int(value)
 
 
 def _check_finite_vector(phi, n: int) -> np.ndarray:
@@ -66,7 +62,7 @@ class RLS:
 
     def __init__(self, n_params: int, delta: float = 1000.0, forgetting: float = 1.0,
                  trace_max: float | None = None, theta0=None):
-        self.n = _check_positive_int('n_params', n_params)
+        self.n = COUNT.check('n_params', n_params)
         delta = float(delta)
         if not (delta > 0.0 and math.isfinite(delta)):
             raise ValueError(f'delta must be in (0, inf), got {delta!r}')
@@ -210,7 +206,7 @@ class Projection:
     """
 
     def __init__(self, n_params: int, eta: float = 0.5, c: float = 1.0, theta0=None):
-        self.n = _check_positive_int('n_params', n_params)
+        self.n = COUNT.check('n_params', n_params)
         eta = float(eta)
         if not (0.0 < eta < 2.0):
             raise ValueError(f'eta must be in (0, 2), got {eta!r}')

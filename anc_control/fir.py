@@ -23,14 +23,9 @@ from scipy.linalg import blas
 
 from anc_control.armax import ArxModel
 from anc_control.delayline import DelayLine
+from anc_control.schema import COUNT
 
 __all__ = ['DelayLine', 'FIRFilter', 'LMS', 'FxLMS']
-
-
-def _length(value, name: str = 'length') -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < 1:
-        raise ValueError(f'{name} must be an integer >= 1, got {value!r}')
-    return int(value)
 
 
 def _step_size(value, name: str, normalized: bool) -> float:
@@ -65,7 +60,7 @@ class FIRFilter:
     """
 
     def __init__(self, length: int, weights=None):
-        self.length = _length(length)
+        self.length = COUNT.check('length', length)
         self.line = DelayLine(self.length)
         self._w = np.zeros(self.length)
         if weights is not None:
@@ -138,7 +133,7 @@ class LMS:
 
     def __init__(self, length: int, mu: float, normalized: bool = False, eps: float = 1e-8,
                  weights=None):
-        self.length = _length(length)
+        self.length = COUNT.check('length', length)
         self.normalized = bool(normalized)
         self.mu = _step_size(mu, 'mu', self.normalized)
         self.eps = _eps(eps)
@@ -254,7 +249,7 @@ class FxLMS:
 
     def __init__(self, length: int, eta: float, secondary_path=None, secondary_arx=None,
                  normalized: bool = False, eps: float = 1e-8, leak: float = 0.0):
-        self.length = _length(length)
+        self.length = COUNT.check('length', length)
         self.normalized = bool(normalized)
         self.eta = _step_size(eta, 'eta', self.normalized)
         self.eps = _eps(eps)

@@ -30,17 +30,21 @@ import math
 
 import numpy as np
 
-from anc_control.armax import Y_LIMIT, ArxModel, check_y_limit
+from anc_control.armax import Y_LIMIT, Y_LIMIT_PARAM, ArxModel
 from anc_control.delayline import DelayLine
+from anc_control.dither import DISTRIBUTIONS
 from anc_control.estimators import RLS
 from anc_control.fir import LMS, FxLMS
 from anc_control.poles import poles_inside, stabilise
+from anc_control.schema import MAX_ORDER, Param, Schema
 
-__all__ = ['PlantDisturbanceCanceler', 'TUNINGS', 'SCHEMES', 'REGRESSORS']
+__all__ = ['PlantDisturbanceCanceler', 'PDC_SCHEMA', 'TUNINGS', 'SCHEMES', 'REGRESSORS']
 
 TUNINGS = ('offline', 'online')
 SCHEMES = ('A', 'B', 'C')
 REGRESSORS = ('prewhitened', 'equation_error', 'output_error')
+NOISE_MODELS = ('notch', 'ar')
+NOISE_INPUTS = ('signal', 'residual')
 
 #: smallest RLS forgetting factor accepted (an effective memory of 2 samples; below it the
 #: plant model of an ARMAX of the paper's orders cannot be identified at all)
@@ -64,89 +68,96 @@ def _notch_radius(p: dict) -> float:
     return p['notch_radius'] if p['tuning'] == 'online' else 0.0
 
 
-def _int_ge(name, value, lo):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < lo:
-        raise ValueError(f'{name} must be an integer >= {lo}, got {value!r}')
-    return int(value)
-
-
-def _float_in(name, value, lo, hi, lo_open=True, hi_open=True):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a number in {"(" if lo_open else "["}{lo}, {hi}'
-                         f'{")" if hi_open else "]"}, got {value!r}') from None
-    ok = (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
-    if not ok or math.isnan(v):
-        raise ValueError(f'{name} must be in {"(" if lo_open else "["}{lo}, {hi}'
-                         f'{")" if hi_open else "]"}, got {value!r}')
-    return v
-
-
-def _choice(name, value, choices):
-    if value not in choices:
-        raise ValueError(f'{name} must be one of {choices}, got {value!r}')
-    return value
+#: the parameters of :class:`PlantDisturbanceCanceler`
+PDC_SCHEMA = Schema({
+    'n': Param(11, 1, MAX_ORDER, kind=int, unit='samples',
+               doc='AR order of the plant model; a change re-sizes and resets the model'),
+    'm': Param(11, 1, MAX_ORDER, kind=int, unit='samples',
+               doc='input order of the plant model; a change re-sizes and resets the model'),
+    'fir_length': Param(150, 1, 1_000_000, kind=int, unit='samples',
+                        doc='controller FIR length ℓ; a change re-sizes and resets the controller'),
+    'tuning': Param('online', kind=str, choices=TUNINGS,
+                    doc='online: filtered-x LMS (Figures 3–5); offline: direct-LMS delayed '
+                        'inverse model (Figure 2)'),
+    'scheme': Param('B', kind=str, choices=SCHEMES,
+                    doc='dithering scheme of the plant modelling: A total input u, B dither only, '
+                        'C dither with the controller-output copy removed'),
+    'eta': Param(1.5e-7, 0.0, math.inf, lo_open=True, unit='1/(y·x̄)',
+                 doc='FxLMS learning rate η of eq (15); below 2 when normalized'),
+    'dither_amplitude': Param(1.0, 0.0, math.inf, unit='actuation units',
+                              doc='amplitude of the internal dither (step without dither)'),
+    'seed': Param(0, 0, math.inf, kind=int, nullable=True, unit='1',
+                  doc='seed of the internal dithers (+ 1: the offline second dither); None: OS '
+                      'entropy'),
+    'u_min': Param(-math.inf, -math.inf, math.inf, finite=False, unit='actuation units',
+                   doc='lower limit of u (< u_max; -inf: none)'),
+    'u_max': Param(math.inf, -math.inf, math.inf, finite=False, unit='actuation units',
+                   doc='upper limit of u (inf: none)'),
+    'delta': Param(1e4, 0.0, math.inf, lo_open=True, unit='1',
+                   doc='RLS initial covariance P(−1) = δ·I of the plant model'),
+    'forgetting': Param(1.0, FORGETTING_MIN, 1.0, unit='1',
+                        doc='RLS forgetting factor of the plant model (below 0.5 it diverges); a '
+                            'change resets the model'),
+    'y_limit': Y_LIMIT_PARAM,
+    'regressor': Param('prewhitened', kind=str, choices=REGRESSORS,
+                       doc='what feeds the AR part of the model regression'),
+    'noise_model': Param('notch', kind=str, choices=NOISE_MODELS,
+                         doc='prewhitening filter H: notch (one tone) or ar (AR(noise_order))'),
+    'noise_order': Param(2, 1, 1000, kind=int, unit='1',
+                         doc='order of the ar noise model (the notch is order 2)'),
+    'noise_forgetting': Param(0.999, 0.0, 1.0, lo_open=True, unit='1',
+                              doc='forgetting factor of the noise-model fit'),
+    'noise_input': Param('signal', kind=str, choices=NOISE_INPUTS,
+                         doc='what the noise model is fitted to: the modelling signal or residual'),
+    'normalized': Param(False, kind=bool, doc='extension (off = the paper): normalised FxLMS'),
+    'adapt_after': Param(0, 0, math.inf, kind=int, unit='samples',
+                         doc='extension: hold the FxLMS weights for this many samples (0 = the paper)'),
+    'mu_inverse': Param(0.03, 0.0, math.inf, lo_open=True, unit='1',
+                        doc='offline tuning: LMS step of the inverse model; below 2 when '
+                            'inverse_normalized'),
+    'inverse_normalized': Param(True, kind=bool,
+                                doc='offline tuning: normalise the inverse-model LMS step'),
+    'modelling_delay': Param(5, 1, 1_000_000, kind=int, unit='samples',
+                             doc='offline tuning: modelling delay Δ of the inverse, at most fir_length'),
+    'dither2_amplitude': Param(1.0, 0.0, math.inf, lo_open=True, unit='actuation units',
+                               doc='offline tuning: amplitude of the second (uniform) dither'),
+    'loop_gain': Param(1.0, 0.0, 1.0, lo_open=True, unit='1',
+                       doc='offline tuning, extension: gain κ of the copy of Q in the loop '
+                           '(1 = the paper)'),
+    'guard_radius': Param(0.999, 0.0, 1.0, lo_open=True, hi_open=True, unit='1',
+                          doc='largest pole modulus allowed in the model copies'),
+    'guard_every': Param(None, 1, math.inf, kind=int, unit='samples',
+                         doc='check the model poles every this many samples; unset: max(10, 2n)'),
+    'dither_distribution': Param('uniform', kind=str, choices=DISTRIBUTIONS,
+                                 doc='distribution of the internal dither'),
+    'notch_radius': Param(0.0, 0.0, NOTCH_RADIUS_MAX, unit='1',
+                          doc='pole radius ρ of the pole-zero prewhitening notch (0 = the FIR notch '
+                              'alone; online tuning, noise_model notch only); a change resets the '
+                              'model'),
+}, label='PDC')
 
 
 def _validate(p: dict) -> dict:
-    """Check a full parameter set; returns the normalised copy. ValueError names the parameter."""
-    q = dict(p)
-    q['n'] = _int_ge('n', p['n'], 1)
-    q['m'] = _int_ge('m', p['m'], 1)
-    q['fir_length'] = _int_ge('fir_length', p['fir_length'], 1)
-    q['tuning'] = _choice('tuning', p['tuning'], TUNINGS)
-    q['scheme'] = _choice('scheme', p['scheme'], SCHEMES)
-    q['regressor'] = _choice('regressor', p['regressor'], REGRESSORS)
-    q['normalized'] = bool(p['normalized'])
-    if q['normalized']:
-        q['eta'] = _float_in('eta', p['eta'], 0.0, 2.0)
-    else:
-        q['eta'] = _float_in('eta', p['eta'], 0.0, math.inf)
-    q['delta'] = _float_in('delta', p['delta'], 0.0, math.inf)
-    q['forgetting'] = _float_in('forgetting', p['forgetting'], FORGETTING_MIN, 1.0, lo_open=False,
-                                hi_open=False)
-    q['y_limit'] = check_y_limit(p['y_limit'])
-    q['dither_amplitude'] = _float_in('dither_amplitude', p['dither_amplitude'], 0.0, math.inf,
-                                      lo_open=False)
-    q['dither_distribution'] = _choice('dither_distribution', p['dither_distribution'],
-                                       ('uniform', 'gaussian'))
-    q['inverse_normalized'] = bool(p['inverse_normalized'])
-    q['adapt_after'] = _int_ge('adapt_after', p['adapt_after'], 0)
-    q['noise_model'] = _choice('noise_model', p['noise_model'], ('notch', 'ar'))
-    q['noise_input'] = _choice('noise_input', p['noise_input'], ('signal', 'residual'))
-    q['loop_gain'] = _float_in('loop_gain', p['loop_gain'], 0.0, 1.0, hi_open=False)
-    q['mu_inverse'] = _float_in('mu_inverse', p['mu_inverse'], 0.0,
-                                2.0 if q['inverse_normalized'] else math.inf)
-    q['modelling_delay'] = _int_ge('modelling_delay', p['modelling_delay'], 1)
+    """Check a full parameter set: each parameter, then the rules between them; returns the
+    normalised copy. ValueError names the parameter."""
+    q = PDC_SCHEMA.check(p)
+    if q['normalized'] and not q['eta'] < 2.0:
+        raise ValueError(f"eta must be in (0, 2) with normalized, got {p['eta']!r}")
+    if q['inverse_normalized'] and not q['mu_inverse'] < 2.0:
+        raise ValueError(f"mu_inverse must be in (0, 2) with inverse_normalized, "
+                         f"got {p['mu_inverse']!r}")
     if q['modelling_delay'] > q['fir_length']:
         raise ValueError(f"modelling_delay must be in [1, fir_length={q['fir_length']}], "
                          f"got {p['modelling_delay']!r}")
-    q['dither2_amplitude'] = _float_in('dither2_amplitude', p['dither2_amplitude'], 0.0, math.inf)
-    q['guard_radius'] = _float_in('guard_radius', p['guard_radius'], 0.0, 1.0)
-    q['noise_order'] = _int_ge('noise_order', p['noise_order'], 1)
-    if q['noise_model'] == 'notch':
-        q['noise_order'] = 2
-    q['notch_radius'] = _float_in('notch_radius', p['notch_radius'], 0.0, NOTCH_RADIUS_MAX,
-                                  lo_open=False, hi_open=False)
     if q['notch_radius'] > 0.0 and q['noise_model'] != 'notch':
         raise ValueError(f"notch_radius > 0 needs noise_model 'notch', got "
                          f"{q['noise_model']!r}")
-    q['noise_forgetting'] = _float_in('noise_forgetting', p['noise_forgetting'], 0.0, 1.0,
-                                      hi_open=False)
-    if p['guard_every'] is None:
-        q['guard_every'] = max(10, 2 * q['n'])
-    else:
-        q['guard_every'] = _int_ge('guard_every', p['guard_every'], 1)
-    for name in ('u_min', 'u_max'):
-        v = float(p[name])
-        if math.isnan(v):
-            raise ValueError(f'{name} must be a number (±inf allowed), got {p[name]!r}')
-        q[name] = v
     if not q['u_min'] < q['u_max']:
         raise ValueError(f"u_min must be < u_max, got u_min={p['u_min']!r}, u_max={p['u_max']!r}")
-    if p['seed'] is not None:
-        q['seed'] = _int_ge('seed', p['seed'], 0)
+    if q['noise_model'] == 'notch':
+        q['noise_order'] = 2
+    if q['guard_every'] is None:
+        q['guard_every'] = max(10, 2 * q['n'])
     return q
 
 
@@ -156,9 +167,11 @@ class PlantDisturbanceCanceler:
     Parameters
     ----------
     n, m : int
-        Orders of the ARMAX plant model (AR, input), ≥ 1 — the paper uses the STR's orders.
+        Orders of the ARMAX plant model (AR, input) in [1, 2000] samples — the paper uses the
+        STR's orders.
     fir_length : int
-        Controller FIR length ℓ ≥ 1 (also the length of the offline inverse model Q).
+        Controller FIR length ℓ in [1, 10⁶] samples (also the length of the offline inverse
+        model Q).
     tuning : {'online', 'offline'}
         'online' — filtered-x LMS (Figures 3–5); 'offline' — direct-LMS delayed inverse model
         trained on a second dither and copied into the loop (Figure 2).
@@ -204,7 +217,7 @@ class PlantDisturbanceCanceler:
         isolator with the pole-zero notch, and diverged at larger ``loop_gain``); a switch of
         ``tuning`` that changes the notch in effect resets the plant model.
     noise_order : int
-        Order ≥ 1 of the 'ar' noise model (the notch is order 2).
+        Order in [1, 1000] of the 'ar' noise model (the notch is order 2).
     noise_forgetting : float
         Forgetting factor ∈ (0, 1] of the noise-model fit.
     noise_input : {'signal', 'residual'}
@@ -233,6 +246,10 @@ class PlantDisturbanceCanceler:
         checks the copies keep the last accepted (stable) coefficients.
     dither_distribution : {'uniform', 'gaussian'}
         Distribution of the internal dither.
+
+    The domains are those of :data:`PDC_SCHEMA` (ValueError naming the parameter); the rules
+    between parameters (η < 2 when normalized, μ < 2 when inverse_normalized, Δ ≤ ℓ,
+    notch_radius > 0 only with the notch, u_min < u_max) are checked after them.
 
     Notes
     -----

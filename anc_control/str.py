@@ -14,46 +14,46 @@ import math
 
 import numpy as np
 
-from anc_control.armax import ALGORITHMS, Y_LIMIT, ArxIdentifier, check_y_limit
+from anc_control.armax import IDENTIFIER_SCHEMA, Y_LIMIT, Y_LIMIT_PARAM, ArxIdentifier
+from anc_control.schema import Param, Schema
 
-#: ``Y_LIMIT`` (the default plausibility bound on |y| and |u_prev|, output / actuation units) and
-#: ``check_y_limit`` are :mod:`anc_control.armax`'s, shared with the identifier the STR runs
+#: ``Y_LIMIT`` (the default plausibility bound on |y| and |u_prev|, output / actuation units) is
+#: :mod:`anc_control.armax`'s, shared with the identifier the STR runs
 
-__all__ = ['SelfTuningRegulator', 'STR_PARAMETERS']
+__all__ = ['SelfTuningRegulator', 'STR_PARAMETERS', 'STR_SCHEMA']
+
+_EST = IDENTIFIER_SCHEMA
+
+#: the parameters of :class:`SelfTuningRegulator` (the estimator's are the identifier's)
+STR_SCHEMA = Schema({
+    'n': _EST['n'], 'm': _EST['m'], 'estimator': _EST['algorithm'], 'delta': _EST['delta'],
+    'forgetting': _EST['forgetting'], 'eta': _EST['eta'], 'c': _EST['c'],
+    'trace_max': _EST['trace_max'],
+    'beta1_min': Param(1e-3, 0.0, math.inf, lo_open=True, unit='output units per actuation unit',
+                       doc='lower bound |β1|min of |b1|, eqs (11)–(12); keep it below the true |b1|'),
+    'beta1_sign': Param(1, kind=int, choices=(1, -1), unit='1', doc='known sign of b1'),
+    'u_min': Param(-10.0, -math.inf, 0.0, finite=False, unit='actuation units',
+                   doc='lower saturation of u (< u_max; 0 is the safe output)'),
+    'u_max': Param(10.0, 0.0, math.inf, finite=False, unit='actuation units',
+                   doc='upper saturation of u'),
+    'y_limit': Y_LIMIT_PARAM,
+}, label='STR')
 
 #: every parameter :meth:`SelfTuningRegulator.configure` accepts
-STR_PARAMETERS = ('n', 'm', 'estimator', 'delta', 'forgetting', 'eta', 'c', 'trace_max',
-                  'beta1_min', 'beta1_sign', 'u_min', 'u_max', 'y_limit')
+STR_PARAMETERS = tuple(STR_SCHEMA)
 
 _ESTIMATOR_KEYS = {'n': 'n', 'm': 'm', 'estimator': 'algorithm', 'delta': 'delta',
                    'forgetting': 'forgetting', 'eta': 'eta', 'c': 'c', 'trace_max': 'trace_max'}
+_LAW_KEYS = ('beta1_min', 'beta1_sign', 'u_min', 'u_max', 'y_limit')
 
 
-def _law_settings(beta1_min, beta1_sign, u_min, u_max, y_limit=Y_LIMIT) -> dict:
-    try:
-        b1 = float(beta1_min)
-    except (TypeError, ValueError):
-        raise ValueError(f'beta1_min must be a float in (0, inf), got {beta1_min!r}') from None
-    if not (0.0 < b1 < math.inf):
-        raise ValueError(f'beta1_min must be in (0, inf), got {beta1_min!r}')
-    if isinstance(beta1_sign, bool) or beta1_sign not in (1, -1):
-        raise ValueError(f'beta1_sign must be +1 or -1, got {beta1_sign!r}')
-    try:
-        lo, hi = float(u_min), float(u_max)
-    except (TypeError, ValueError):
-        raise ValueError(f'u_min and u_max must be floats, got {u_min!r}, {u_max!r}') from None
-    if math.isnan(lo) or math.isnan(hi) or not lo < hi:
-        raise ValueError(f'u_min must be < u_max, got u_min={u_min!r}, u_max={u_max!r}')
-    if lo > 0.0 or hi < 0.0:
-        raise ValueError(f'u_min <= 0 <= u_max is required (0 is the safe output), '
-                         f'got u_min={u_min!r}, u_max={u_max!r}')
-    return {'beta1_min': b1, 'beta1_sign': int(beta1_sign), 'u_min': lo, 'u_max': hi,
-            'y_limit': check_y_limit(y_limit)}
-
-
-def _check_estimator(estimator) -> None:
-    if estimator not in ALGORITHMS:
-        raise ValueError(f'estimator must be one of {ALGORITHMS}, got {estimator!r}')
+def _checked(values: dict) -> dict:
+    """A full STR parameter set checked parameter by parameter, then u_min < u_max."""
+    new = STR_SCHEMA.check(values)
+    if not new['u_min'] < new['u_max']:
+        raise ValueError(f"u_min must be < u_max, got u_min={values['u_min']!r}, "
+                         f"u_max={values['u_max']!r}")
+    return new
 
 
 class SelfTuningRegulator:
@@ -62,8 +62,8 @@ class SelfTuningRegulator:
     Parameters
     ----------
     n, m : int
-        ARX orders (past outputs / past inputs), ≥ 1. Paper: isolator 11/11, magnetostrictive 1/31,
-        duct 50/150.
+        ARX orders (past outputs / past inputs) in [1, 2000] samples. Paper: isolator 11/11,
+        magnetostrictive 1/31, duct 50/150.
     estimator : {'rls', 'projection'}
         Identification algorithm: RLS eqs (4)–(5) or projection eq (18).
     delta : float
@@ -89,6 +89,8 @@ class SelfTuningRegulator:
         non-finite y; an applied |u_prev| > y_limit (actuation units) is replaced like a
         non-finite one (0.0 in the regressor, counted in ``bad_inputs``).
 
+    The domains are those of :data:`STR_SCHEMA` (ValueError naming the parameter).
+
     Notes
     -----
     ``step(y, u_prev, dither, theta)`` (DESIGN.md controller API):
@@ -113,11 +115,12 @@ class SelfTuningRegulator:
                  forgetting: float = 1.0, eta: float = 0.5, c: float = 1.0, trace_max=None,
                  beta1_min: float = 1e-3, beta1_sign: int = 1, u_min: float = -10.0,
                  u_max: float = 10.0, y_limit: float = Y_LIMIT):
-        self._law = _law_settings(beta1_min, beta1_sign, u_min, u_max, y_limit)
-        _check_estimator(estimator)
-        self.identifier = ArxIdentifier(n, m, algorithm=estimator, delta=delta,
-                                        forgetting=forgetting, eta=eta, c=c, trace_max=trace_max,
-                                        y_limit=self._law['y_limit'])
+        new = _checked(dict(n=n, m=m, estimator=estimator, delta=delta, forgetting=forgetting,
+                            eta=eta, c=c, trace_max=trace_max, beta1_min=beta1_min,
+                            beta1_sign=beta1_sign, u_min=u_min, u_max=u_max, y_limit=y_limit))
+        self._law = {k: new[k] for k in _LAW_KEYS}
+        self.identifier = ArxIdentifier(**{v: new[k] for k, v in _ESTIMATOR_KEYS.items()},
+                                        y_limit=new['y_limit'])
         self._zero_counters()
         self._u_last = 0.0
         self.c = 0.0
@@ -166,15 +169,8 @@ class SelfTuningRegulator:
 
     def validate(self, **changes) -> dict:
         """Validate ``changes`` against the current settings; return the full new settings."""
-        unknown = set(changes) - set(STR_PARAMETERS)
-        if unknown:
-            raise ValueError(f'unknown STR parameter(s): {sorted(unknown)}; valid: {STR_PARAMETERS}')
-        new = {**self.settings, **changes}
-        _check_estimator(new['estimator'])
-        self.identifier.validate(**{v: new[k] for k, v in _ESTIMATOR_KEYS.items()})
-        _law_settings(new['beta1_min'], new['beta1_sign'], new['u_min'], new['u_max'],
-                      new['y_limit'])
-        return new
+        STR_SCHEMA.check(changes)            # unknown names first, naming them
+        return _checked({**self.settings, **changes})
 
     def configure(self, **changes) -> bool:
         """Change parameters at a sample boundary. Everything is validated first (ValueError
@@ -182,13 +178,20 @@ class SelfTuningRegulator:
         and reset the estimator and histories (returns True); ``delta`` re-initialises P;
         others take effect from the next sample."""
         new = self.validate(**changes)
-        self._law = _law_settings(new['beta1_min'], new['beta1_sign'], new['u_min'], new['u_max'],
-                                  new['y_limit'])
-        ident = {v: new[k] for k, v in _ESTIMATOR_KEYS.items()
-                 if k in changes}
+        self._law = {k: new[k] for k in _LAW_KEYS}
+        ident = {v: new[k] for k, v in _ESTIMATOR_KEYS.items() if k in changes}
         if 'y_limit' in changes:        # the internal identifier refuses the same samples
             ident['y_limit'] = self._law['y_limit']
         return self.identifier.configure(**ident) if ident else False
+
+    def load_model(self, theta) -> None:
+        """Set the own estimator's θ = [a_1…a_n, b_1…b_m] (P is kept): e.g. to resume the own
+        estimation from a model that came from outside (``step(theta=…)``)."""
+        th = np.asarray(theta, dtype=np.float64)
+        if th.shape != (self.n + self.m,) or not np.isfinite(th).all():
+            raise ValueError(f'theta must be finite with shape (n+m,) = ({self.n + self.m},), '
+                             f'got {th.shape}')
+        self.identifier.estimator.theta[:] = th
 
     def reset(self) -> None:
         """θ = 0, P = δ·I, zero histories and last output; counters zeroed."""

@@ -15,83 +15,51 @@ discrete-time model from the current parameter values), ``_reset_state`` and ``_
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import replace
 
 import numpy as np
 
-__all__ = ['Param', 'Plant', 'LinearPlant', 'LinearModelMixin', 'COMMON_PARAMS', 'parse_schedule']
+from anc_control.schema import Param, Schema
+
+__all__ = ['Param', 'Plant', 'LinearPlant', 'LinearModelMixin', 'COMMON_PARAMS', 'SCHEDULE_PARAMS',
+           'parse_schedule']
 
 _NOISE_BLOCK = 4096
 _NO_REBUILD = frozenset({'noise_std'})  # read directly each sample; no model rebuild needed
 
 
-@dataclass(frozen=True)
-class Param:
-    """Specification of one plant parameter.
-
-    ``lo``/``hi`` are the bounds of the valid domain (inclusive unless ``lo_open``/``hi_open``).
-    ``kind`` is ``float``, ``int`` or ``bool``. ``schedulable`` parameters may be changed by the
-    time-varying schedule while running.
-    """
-
-    default: object
-    lo: float = -math.inf
-    hi: float = math.inf
-    lo_open: bool = False
-    hi_open: bool = False
-    kind: type = float
-    unit: str = ''
-    doc: str = ''
-    schedulable: bool = True
-
-    def domain(self) -> str:
-        if self.kind is bool:
-            return 'True or False'
-        left = '(' if self.lo_open or self.lo == -math.inf else '['
-        right = ')' if self.hi_open or self.hi == math.inf else ']'
-        kind = 'an integer' if self.kind is int else 'a finite number'
-        return f'{kind} in {left}{self.lo:g}, {self.hi:g}{right}'
-
-    def check(self, name: str, value):
-        """Return ``value`` converted to ``kind``; raise ValueError if outside the domain."""
-        if self.kind is bool:
-            if isinstance(value, (bool, np.bool_)):
-                return bool(value)
-            raise ValueError(f'{name} must be True or False, got {value!r}')
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer,
-                                                                         np.floating)):
-            raise ValueError(f'{name} must be {self.domain()}, got {value!r}')
-        if self.kind is int:
-            if isinstance(value, (float, np.floating)):
-                if not float(value).is_integer():
-                    raise ValueError(f'{name} must be {self.domain()}, got {value!r}')
-            v = int(value)
-        else:
-            v = float(value)
-            if not math.isfinite(v):
-                raise ValueError(f'{name} must be {self.domain()}, got {value!r}')
-        bad_lo = v <= self.lo if self.lo_open else v < self.lo
-        bad_hi = v >= self.hi if self.hi_open else v > self.hi
-        if bad_lo or bad_hi:
-            raise ValueError(f'{name} must be {self.domain()}, got {value!r}')
-        return v
-
-
-#: parameters every plant accepts (plants override the defaults in ``COMMON_DEFAULTS``)
+#: parameters every plant accepts (plants override the defaults in ``COMMON_DEFAULTS`` and the
+#: units in ``UNITS``; the base units are the isolator's non-dimensional ones)
 COMMON_PARAMS = {
-    'disturbance_amplitude': Param(1.0, 0.0, 1e9, doc='amplitude of the sinusoidal disturbance'),
-    'disturbance_frequency_hz': Param(1.0, 0.0, math.inf, lo_open=True,
-                                      doc='frequency of the disturbance (cycles per time unit)'),
+    'disturbance_amplitude': Param(1.0, 0.0, 1e9, unit='1',
+                                   doc='amplitude of the sinusoidal disturbance'),
+    'disturbance_frequency_hz': Param(1.0, 0.0, math.inf, lo_open=True, unit='cycles/time unit',
+                                      doc='frequency of the disturbance'),
     'disturbance_phase': Param(0.0, -1e6, 1e6, unit='rad', schedulable=False,
                                doc='phase φ of the disturbance A·sin(ωt + φ) at t = 0'),
-    'noise_std': Param(0.0, 0.0, 1e9, doc='standard deviation of the white Gaussian sensor noise'),
-    'u_min': Param(-1.0, -1e12, 1e12, schedulable=False, doc='lower amplifier limit on u'),
-    'u_max': Param(1.0, -1e12, 1e12, schedulable=False, doc='upper amplifier limit on u'),
-    'seed': Param(0, 0, 2**63 - 1, kind=int, schedulable=False,
+    'noise_std': Param(0.0, 0.0, 1e9, unit='1',
+                       doc='standard deviation of the white Gaussian sensor noise'),
+    'u_min': Param(-1.0, -1e12, 1e12, unit='1', schedulable=False,
+                   doc='lower amplifier limit on u (< u_max)'),
+    'u_max': Param(1.0, -1e12, 1e12, unit='1', schedulable=False,
+                   doc='upper amplifier limit on u'),
+    'seed': Param(0, 0, 2**63 - 1, kind=int, unit='1', schedulable=False,
                   doc='seed of the numpy Generator drawing the sensor noise'),
     'steady_start': Param(True, kind=bool, schedulable=False,
                           doc='start the disturbance response in its periodic steady state '
-                              '(True) or from rest (False)'),
+                              '(true) or from rest (false)'),
+}
+
+#: the time-varying schedule in the flat form of ROS parameters (parallel lists)
+SCHEDULE_PARAMS = {
+    'schedule_param': Param([], kind=list, item=str, schedulable=False,
+                            doc='time-varying plant: names of the scheduled parameters'),
+    'schedule_time_s': Param([], kind=list, unit='s', schedulable=False,
+                             doc='time-varying plant: event times'),
+    'schedule_value': Param([], kind=list, unit='the parameter\'s', schedulable=False,
+                            doc='time-varying plant: the new values'),
+    'schedule_ramp_s': Param([], kind=list, unit='s', schedulable=False,
+                             doc='time-varying plant: ramp durations (0 = step; empty = all 0)'),
 }
 
 _SCHEDULE_KEYS = ('schedule', 'schedule_param', 'schedule_time_s', 'schedule_value', 'schedule_ramp_s')
@@ -166,22 +134,15 @@ class Plant:
     dt = 1.0
     PARAMS: dict[str, Param] = {}
     COMMON_DEFAULTS: dict[str, object] = {}
+    #: units of the common parameters where they differ from COMMON_PARAMS'
+    UNITS: dict[str, str] = {}
     #: closed lower bound of ``disturbance_frequency_hz`` (None: the open bound 0 of
     #: COMMON_PARAMS); a plant sets a realistic one (the period, in samples, stays bounded)
     FREQ_MIN: float | None = None
 
     def __init__(self, **params):
-        specs = self.param_specs()
-        unknown = set(params) - set(specs) - set(_SCHEDULE_KEYS)
-        if unknown:
-            raise ValueError(f'unknown parameter(s) {sorted(unknown)} for plant {self.name!r}; '
-                             f'valid: {sorted(set(specs) | set(_SCHEDULE_KEYS))}')
         sched_args = {key: params.pop(key) for key in _SCHEDULE_KEYS if key in params}
-        values = {n: s.default for n, s in specs.items()}
-        for n, v in params.items():
-            if v is None and specs[n].default is None:
-                continue  # None → the derived default
-            values[n] = specs[n].check(n, v)
+        values = self.param_specs().complete(params)    # None → the derived default
         values = self._derive_defaults(values)
         if values['u_min'] >= values['u_max']:
             raise ValueError(f"u_min must be < u_max, got u_min={values['u_min']!r}, "
@@ -240,17 +201,25 @@ class Plant:
 
     # ----------------------------------------------------------------------------------------
     @classmethod
-    def param_specs(cls) -> dict[str, Param]:
-        """All accepted parameters with their :class:`Param` specification and defaults."""
-        specs = dict(COMMON_PARAMS)
-        for n, d in cls.COMMON_DEFAULTS.items():
-            s = specs[n]
-            lo, lo_open = s.lo, s.lo_open
+    def param_specs(cls) -> Schema:
+        """The plant's physical and common parameters (:class:`~anc_control.schema.Param`) with
+        this plant's defaults and units (the schedule keys are :meth:`schema`'s)."""
+        specs = {}
+        for n, s in COMMON_PARAMS.items():
+            changes = {'unit': cls.UNITS.get(n, s.unit)}
+            if n in cls.COMMON_DEFAULTS:
+                changes['default'] = cls.COMMON_DEFAULTS[n]
             if n == 'disturbance_frequency_hz' and cls.FREQ_MIN is not None:
-                lo, lo_open = float(cls.FREQ_MIN), False
-            specs[n] = Param(d, lo, s.hi, lo_open, s.hi_open, s.kind, s.unit, s.doc, s.schedulable)
+                changes.update(lo=float(cls.FREQ_MIN), lo_open=False)
+            specs[n] = replace(s, **changes)
         specs.update(cls.PARAMS)
-        return specs
+        return Schema(specs, label=f'plant {cls.name!r}')
+
+    @classmethod
+    def schema(cls) -> Schema:
+        """Every parameter the plant takes in a parameter file: :meth:`param_specs` and the
+        flat schedule (``schedule_param``, ``schedule_time_s``, …)."""
+        return cls.param_specs() | SCHEDULE_PARAMS
 
     @classmethod
     def schedulable(cls) -> tuple[str, ...]:

@@ -129,23 +129,26 @@ class DuctPlant(LinearPlant):
     name = 'duct'
     dt = 1.0 / 3000.0
     PARAMS = {
-        'n_sections': Param(22, 4, 400, kind=int, schedulable=False, doc='duct length in sections'),
-        'primary_node': Param(1, 1, 399, kind=int, schedulable=False, doc='primary speaker node'),
-        'secondary_node': Param(16, 1, 399, kind=int, schedulable=False, doc='secondary speaker node'),
-        'mic_node': Param(16, 0, 400, kind=int, schedulable=False, doc='microphone node'),
-        'reflection_start': Param(0.9, -1.0, 1.0, doc='reflection coefficient at node 0'),
-        'reflection_end': Param(-0.5, -1.0, 1.0, doc='reflection coefficient at node N'),
+        'n_sections': Param(22, 4, 400, kind=int, unit='sections', schedulable=False,
+                            doc='duct length in sections'),
+        'primary_node': Param(1, 1, 399, kind=int, unit='node', schedulable=False,
+                              doc='primary speaker node'),
+        'secondary_node': Param(16, 1, 399, kind=int, unit='node', schedulable=False,
+                                doc='secondary speaker node'),
+        'mic_node': Param(16, 0, 400, kind=int, unit='node', schedulable=False, doc='microphone node'),
+        'reflection_start': Param(0.9, -1.0, 1.0, unit='1', doc='reflection coefficient at node 0'),
+        'reflection_end': Param(-0.5, -1.0, 1.0, unit='1', doc='reflection coefficient at node N'),
         'loss_db_per_m': Param(0.05, 0.0, 10.0, unit='dB/m', doc='propagation loss'),
         'speaker_fs_hz': Param(80.0, 0.0, 1500.0, lo_open=True, hi_open=True, unit='Hz',
                                doc='loudspeaker resonance'),
-        'speaker_q': Param(0.7, 0.05, 100.0, doc='loudspeaker total Q'),
+        'speaker_q': Param(0.7, 0.05, 100.0, unit='1', doc='loudspeaker total Q'),
         'primary_gain_pa_per_v': Param(10.0, 0.0, 1e6, lo_open=True, unit='Pa/V',
                                        doc='primary speaker peak pressure per volt'),
         'secondary_gain_pa_per_v': Param(10.0, 0.0, 1e6, lo_open=True, unit='Pa/V',
                                          doc='secondary speaker peak pressure per volt'),
         'lowpass_cutoff_hz': Param(300.0, 0.0, 1500.0, lo_open=True, hi_open=True, unit='Hz',
                                    doc='cut-off of the Butterworth low-pass after the DAC'),
-        'lowpass_order': Param(1, 1, 2, kind=int, schedulable=False,
+        'lowpass_order': Param(1, 1, 2, kind=int, unit='1', schedulable=False,
                                doc='order of the Butterworth low-pass after the DAC (1 or 2)'),
         'mic_sensitivity_v_per_pa': Param(0.10711, 0.0, 1e6, lo_open=True, unit='V/Pa',
                                           doc='microphone sensitivity'),
@@ -154,6 +157,8 @@ class DuctPlant(LinearPlant):
     FREQ_MIN = 1.0
     COMMON_DEFAULTS = {'disturbance_amplitude': 1.0, 'disturbance_frequency_hz': 120.0,
                        'noise_std': 0.005, 'u_min': -5.0, 'u_max': 5.0}
+    UNITS = {'disturbance_amplitude': 'V', 'disturbance_frequency_hz': 'Hz', 'noise_std': 'V',
+             'u_min': 'V', 'u_max': 'V'}
 
     def _validate(self, values: dict) -> None:
         super()._validate(values)

@@ -80,13 +80,13 @@ class IsolatorPlant(LinearPlant):
     name = 'isolator'
     dt = 0.05
     PARAMS = {
-        'm1': Param(1.0, 1e-3, 1e6, doc='main mass'),
-        'm2': Param(0.2, 1e-3, 1e6, doc='secondary (isolated) mass'),
-        'k1': Param(1.0, 1e-3, 1e6, doc='stiffness main mass to ground'),
-        'k2': Param(1.0, 1e-3, 1e6, doc='isolator stiffness between the masses'),
-        'b1': Param(0.1, 0.0, 1e6, doc='damping main mass to ground'),
-        'b2': Param(0.1, 0.0, 1e6, doc='isolator damping between the masses'),
-        'disturbance_frequency_hz': Param(None, 1e-4, math.inf,
+        'm1': Param(1.0, 1e-3, 1e6, unit='1', doc='main mass'),
+        'm2': Param(0.2, 1e-3, 1e6, unit='1', doc='secondary (isolated) mass'),
+        'k1': Param(1.0, 1e-3, 1e6, unit='1', doc='stiffness main mass to ground'),
+        'k2': Param(1.0, 1e-3, 1e6, unit='1', doc='isolator stiffness between the masses'),
+        'b1': Param(0.1, 0.0, 1e6, unit='1', doc='damping main mass to ground'),
+        'b2': Param(0.1, 0.0, 1e6, unit='1', doc='isolator damping between the masses'),
+        'disturbance_frequency_hz': Param(None, 1e-4, math.inf, unit='cycles/time unit',
                                           doc='disturbance frequency, cycles per time unit '
                                               '(default: the first natural frequency / 2π)'),
     }

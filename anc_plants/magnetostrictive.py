@@ -153,16 +153,18 @@ class MagnetostrictivePlant(LinearModelMixin, Plant):
         'hysteresis': Param(True, kind=bool, schedulable=False, doc='Prandtl–Ishlinskii hysteresis on'),
         'hysteresis_width_v': Param(2.0, 0.0, 1e3, lo_open=True, unit='V', schedulable=False,
                                     doc='largest play threshold'),
-        'hysteresis_fraction': Param(0.4, 0.0, 1.0, hi_open=True, schedulable=False,
+        'hysteresis_fraction': Param(0.4, 0.0, 1.0, hi_open=True, unit='1', schedulable=False,
                                      doc='share of the play operators in the major-loop gain'),
-        'n_play': Param(4, 1, 50, kind=int, schedulable=False, doc='number of play operators'),
-        'disturbance_substeps': Param(4, 1, 64, kind=int, schedulable=False,
+        'n_play': Param(4, 1, 50, kind=int, unit='1', schedulable=False, doc='number of play operators'),
+        'disturbance_substeps': Param(4, 1, 64, kind=int, unit='1', schedulable=False,
                                       doc='sub-steps per sample for the disturbance hysteresis'),
     }
     #: closed lower bound of disturbance_frequency_hz (Hz; the steady-start warm-up is one period)
     FREQ_MIN = 1.0
     COMMON_DEFAULTS = {'disturbance_amplitude': 4.0, 'disturbance_frequency_hz': 60.0,
                        'noise_std': 0.02, 'u_min': -10.0, 'u_max': 10.0}
+    UNITS = {'disturbance_amplitude': 'V', 'disturbance_frequency_hz': 'Hz', 'noise_std': 'µm',
+             'u_min': 'V', 'u_max': 'V'}
 
     #: warm-up before k = 0 when ``steady_start`` (whole disturbance periods, at least this long)
     WARMUP_S = 0.1
