@@ -13,14 +13,12 @@ from pathlib import Path
 
 import yaml
 
-__all__ = ['EXPERIMENTS', 'PLANT_NODE_KEYS', 'config_dir', 'load_experiment', 'plant_kwargs']
+from anc_plants import PLANTS
 
-EXPERIMENTS = ('isolator', 'magnetostrictive', 'duct')
+__all__ = ['EXPERIMENTS', 'config_dir', 'load_experiment', 'plant_kwargs']
 
-#: plant-node parameters that are not physics (everything else in the plant section goes to
-#: ``anc_plants.make_plant``)
-PLANT_NODE_KEYS = frozenset({'plant', 'mode', 'actuation_topic', 'actuation_timeout_s', 'max_samples',
-                             'seed', 'use_sim_time', 'start_delay_s', 'resend_period_s'})
+#: the experiments: one parameter file ``config/<plant>.yaml`` per plant of the registry
+EXPERIMENTS = tuple(PLANTS)
 
 
 def config_dir() -> Path:
@@ -78,7 +76,11 @@ def load_experiment(name_or_path: str | os.PathLike) -> dict:
 
 
 def plant_kwargs(plant_section: dict) -> tuple[str, dict]:
-    """Split a plant section into ``(plant name, make_plant keyword arguments)``."""
-    section = copy.deepcopy(plant_section)
-    name = section.get('plant', 'isolator')
-    return name, {k: v for k, v in section.items() if k not in PLANT_NODE_KEYS}
+    """Split a plant section into ``(plant name, make_plant keyword arguments)``: the plant's
+    parameters by the registry's plant section (checked, with the defaults), not the node's."""
+    from anc_control.registry import SECTIONS
+
+    section = SECTIONS['plant']
+    values = copy.deepcopy(plant_section)
+    name = values.get('plant', section.node_params['plant'].default)
+    return name, section.core_args(values)

@@ -21,36 +21,40 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from anc_control.blas import single_blas_thread
-from anc_control.experiment import load_experiment, plant_kwargs
+from anc_control.experiment import load_experiment
 from anc_control.metrics import run_metrics
+from anc_control.registry import CONTROLLERS, SECTIONS, controller
 
 __all__ = ['SimResult', 'simulate', 'floor_response', 'make_controller', 'make_dither', 'resolve_config',
-           'CONTROLLER_KINDS']
+           'check_sections', 'CONTROLLER_KINDS']
 
-CONTROLLER_KINDS = ('none', 'str', 'pdc')
-
-#: parameters of the controller node sections that are not controller-core arguments
-NODE_ONLY_KEYS = frozenset({'model_source', 'use_sim_time', 'dither_source', 'publish_every',
-                            'input_timeout_s', 'model_every', 'model_fallback'})
+#: ``controller`` choices of a run: 'none' (open loop) or a controller of the registry
+CONTROLLER_KINDS = ('none', *CONTROLLERS)
 
 
 def make_controller(kind: str, params: dict):
-    """Build the core controller object for ``kind`` ∈ {'str', 'pdc'} from a node section."""
-    args = {k: v for k, v in params.items() if k not in NODE_ONLY_KEYS}
-    if kind == 'str':
-        from anc_control.str import SelfTuningRegulator
-        return SelfTuningRegulator(**args)
-    if kind == 'pdc':
-        from anc_control.pdc import PlantDisturbanceCanceler
-        return PlantDisturbanceCanceler(**args)
-    raise ValueError(f"controller must be one of 'str', 'pdc', got {kind!r}")
+    """The core controller object of the registry's controller ``kind`` (``'str'``, ``'pdc'``,
+    …) from its node section: every key is checked against the section's parameters (the
+    node's own ones, ``realtime_priority`` or ``model_source``, are accepted and not passed on);
+    ValueError names the parameter."""
+    return controller(kind).make_core(params)
 
 
 def make_dither(params: dict):
-    """The dither generator core of a ``dither`` node section."""
-    from anc_control.dither import Dither
-    args = {k: v for k, v in params.items() if k in ('amplitude', 'distribution', 'seed')}
-    return Dither(**args)
+    """The dither generator core of a ``dither`` node section (checked like the node's)."""
+    return SECTIONS['dither'].make_core(params)
+
+
+def check_sections(config: dict) -> None:
+    """Check every registry section of ``config`` (``{section: {parameter: value}}``) against
+    the parameters its node declares: ValueError naming the section and the parameter. Other
+    keys (``controller``, ``samples``) and sections the registry does not know are left alone."""
+    for name, values in config.items():
+        if name in SECTIONS and isinstance(values, dict):
+            try:
+                SECTIONS[name].check(values)
+            except ValueError as exc:
+                raise ValueError(f'{name}: {exc}') from None
 
 
 @dataclass
@@ -81,8 +85,10 @@ def resolve_config(config) -> dict:
     """Normalise ``config``: an experiment name, a parameter-file path, or a dict.
 
     A dict may be a loaded experiment (``{node: params}``) plus the keys ``controller``
-    ('none' | 'str' | 'pdc'), ``samples`` and ``experiment`` (a name whose file supplies the
-    defaults that the dict's sections override key by key).
+    ('none' or a controller of the registry: 'str', 'pdc'), ``samples`` and ``experiment`` (a
+    name whose file supplies the defaults that the dict's sections override key by key). Every
+    section of the registry is checked against its node's parameters (:func:`check_sections`):
+    a file valid for the nodes is valid here, and the other way round.
     """
     if isinstance(config, (str, bytes)) or hasattr(config, '__fspath__'):
         config = {'experiment': str(config)}
@@ -95,11 +101,12 @@ def resolve_config(config) -> dict:
             base[section] = merged
         else:
             base[section] = values
-    base.setdefault('controller', 'str')
+    base.setdefault('controller', next(iter(CONTROLLERS)))
     if base['controller'] not in CONTROLLER_KINDS:
         raise ValueError(f"controller must be one of {CONTROLLER_KINDS}, got {base['controller']!r}")
     if 'plant' not in base:
         raise ValueError('config has no plant section')
+    check_sections(base)
     samples = base.get('samples', base['plant'].get('max_samples', 0))
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
         raise ValueError(f'samples must be an integer >= 1, got {samples!r}')
@@ -108,10 +115,7 @@ def resolve_config(config) -> dict:
 
 
 def _plant(cfg: dict, **override):
-    from anc_plants import make_plant
-    name, kwargs = plant_kwargs(cfg['plant'])
-    kwargs.update(override)
-    return make_plant(name, **kwargs)
+    return SECTIONS['plant'].make_core({**cfg['plant'], **override})
 
 
 def _open_loop(cfg: dict, inputs: np.ndarray | None, **override) -> np.ndarray:
@@ -153,8 +157,10 @@ def _simulate(cfg: dict, with_reference: bool, progress) -> SimResult:
     kind = cfg['controller']
     plant = _plant(cfg)
     dt = float(plant.dt)
-    ctrl = make_controller(kind, cfg.get(kind, {})) if kind != 'none' else None
-    dither_gen = make_dither(cfg.get('dither', {})) if kind == 'pdc' else None
+    entry = CONTROLLERS.get(kind)
+    ctrl = make_controller(kind, cfg.get(kind, {})) if entry is not None else None
+    dithered = entry is not None and entry.dither
+    dither_gen = make_dither(cfg.get('dither', {})) if dithered else None
 
     y = np.empty(n)
     d = np.empty(n)
@@ -162,7 +168,7 @@ def _simulate(cfg: dict, with_reference: bool, progress) -> SimResult:
     u_cmd = np.empty(n)
     dith = np.zeros(n)
     c = np.zeros(n)
-    d_hat = np.full(n, math.nan) if kind == 'pdc' else None
+    d_hat = np.full(n, math.nan) if hasattr(ctrl, 'd_hat') else None
     yk = plant.reset(cfg['plant'].get('seed', 0))
     u_prev = None
     for k in range(n):
@@ -174,7 +180,8 @@ def _simulate(cfg: dict, with_reference: bool, progress) -> SimResult:
             dith[k] = dither_gen.sample()
             uk = ctrl.step(yk, u_prev=u_prev, dither=dith[k])
             c[k] = ctrl.c
-            d_hat[k] = ctrl.d_hat
+            if d_hat is not None:
+                d_hat[k] = ctrl.d_hat
         else:
             uk = ctrl.step(yk, u_prev=u_prev)
             c[k] = uk
@@ -193,6 +200,6 @@ def _simulate(cfg: dict, with_reference: bool, progress) -> SimResult:
         res.theta_final = None if theta is None else np.array(theta, dtype=float)
     if with_reference:
         res.y_uncontrolled = y if kind == 'none' else _open_loop(cfg, None)
-        res.y_floor = floor_response(cfg, dith if kind == 'pdc' else None)
+        res.y_floor = floor_response(cfg, dith if dithered else None)
         res.metrics = run_metrics(res.y_uncontrolled, y, res.y_floor, dt, plant.period_samples)
     return res

@@ -13,16 +13,18 @@ from __future__ import annotations
 
 import importlib
 
-from .base import Param, Plant, parse_schedule
-
-__all__ = ['PLANTS', 'Param', 'Plant', 'make_plant', 'plant_class', 'parse_schedule']
-
-#: plant name → "module:class"
+#: the plant registry: plant name → "module:class" (defined before the imports below:
+#: :mod:`anc_control.experiment` reads it while :mod:`anc_plants.base` imports anc_control)
 PLANTS = {
     'isolator': 'isolator:IsolatorPlant',
     'magnetostrictive': 'magnetostrictive:MagnetostrictivePlant',
     'duct': 'duct:DuctPlant',
 }
+
+from .base import Param, Plant, parse_schedule  # noqa: E402
+
+__all__ = ['PLANTS', 'Param', 'Plant', 'make_plant', 'plant_class', 'plant_schema',
+           'parse_schedule']
 
 
 def plant_class(name: str) -> type[Plant]:
@@ -31,6 +33,11 @@ def plant_class(name: str) -> type[Plant]:
         raise ValueError(f'plant must be one of {sorted(PLANTS)}, got {name!r}')
     mod, cls = PLANTS[name].split(':')
     return getattr(importlib.import_module(f'{__name__}.{mod}'), cls)
+
+
+def plant_schema(name: str):
+    """Every parameter of the plant ``name`` (:meth:`anc_plants.base.Plant.schema`)."""
+    return plant_class(name).schema()
 
 
 def make_plant(name: str, **params) -> Plant:

@@ -1,0 +1,158 @@
+"""The nodes' own parameters: timeouts, topics, ``realtime_priority``, the recorder's settings.
+
+They are not arguments of a core, but they are declared in the same form
+(:class:`anc_control.schema.Param`, with ``node=True``) and here, without ROS, so that the nodes
+declare them, the configuration check of :func:`anc_control.simulate` accepts (and ignores)
+them and ``docs/parameters.md`` lists them, all from one declaration.
+:mod:`anc_control.registry` puts them together with the cores' schemas, one section per node.
+"""
+from __future__ import annotations
+
+import math
+
+from anc_control.schema import Param, Schema
+
+__all__ = ['RT_PRIORITY', 'OPEN_LOOP', 'STORAGES', 'ROS_PARAMS', 'IDENTIFIER_PARAMS',
+           'CONTROLLER_PARAMS', 'DITHER_INPUT_PARAMS', 'DITHER_PARAMS', 'realtime_priority',
+           'plant_params', 'recorder_params']
+
+#: default SCHED_FIFO priority of the console scripts in the real-time loop
+RT_PRIORITY = 10
+
+#: ``actuation_topic`` value of an open-loop plant (u = 0, no controller waited for)
+OPEN_LOOP = 'none'
+
+#: the recorder's storage plugins
+STORAGES = ('mcap', 'sqlite3')
+
+#: rclpy declares it in every node: valid in every section, declared by no node of ours
+ROS_PARAMS = Schema({
+    'use_sim_time': Param(False, kind=bool, node=True, doc="rclpy's own: take the time from /clock"),
+})
+
+
+def _node(default, *args, **kwargs) -> Param:
+    return Param(default, *args, node=True, **kwargs)
+
+
+def realtime_priority(what: str) -> Param:
+    """The ``realtime_priority`` of a console script whose real-time threads are ``what``."""
+    return _node(RT_PRIORITY, 0, 99, kind=int, unit='1', read_only=True,
+                 doc=f"console script only: SCHED_FIFO priority of the process's threads {what}; "
+                     '0 = normal scheduling (needs CAP_SYS_NICE, else logged and normal)')
+
+
+def plant_params(plants, actuation_topics) -> Schema:
+    """The plant node's own parameters (``plants``: the plant names; ``actuation_topics``: the
+    topics a controller publishes its u on, the first one the default)."""
+    return Schema({
+        'plant': _node(plants[0], kind=str, choices=tuple(plants), read_only=True,
+                       doc='which plant to simulate'),
+        'mode': _node('lockstep', kind=str, choices=('lockstep', 'realtime'), read_only=True,
+                      doc='lockstep: wait for u(k) before advancing (deterministic); realtime: tick '
+                          'on the wall clock at the sample rate, zero-order hold of the latest u'),
+        'actuation_topic': _node(actuation_topics[0], kind=str,
+                                 choices=(*actuation_topics, OPEN_LOOP),
+                                 doc='topic whose u drives the plant: the live controller swap (at '
+                                     'the next sample boundary); none: open loop, u = 0 without '
+                                     'waiting (uncontrolled reference runs)'),
+        'actuation_timeout_s': _node(1.0, 1e-6, 3600.0, unit='s',
+                                     doc='seconds without u(k) after which u = 0 is applied'),
+        'max_samples': _node(10000, 0, math.inf, kind=int, unit='samples',
+                             doc='samples to run, then stop (0 = until shut down)'),
+        'start_delay_s': _node(5.0, 0.0, 3600.0, unit='s',
+                               doc='before y(0), wait at most this long for a publisher on '
+                                   'actuation_topic and a subscriber on plant/y; u(0) may take '
+                                   'this long too (realtime: the sample clock starts when u(0) '
+                                   'arrived, or after this long)'),
+        'resend_period_s': _node(0.05, 1e-4, 60.0, unit='s',
+                                 doc='lockstep: re-send y(k) while u(k) is missing, every this '
+                                     'many seconds; realtime: the same for y(0) before the clock '
+                                     'starts'),
+        'realtime_priority': realtime_priority('in mode realtime (the sample clock); lockstep '
+                                               'ignores it'),
+    }, label='plant')
+
+
+#: the identifier node's own parameters
+IDENTIFIER_PARAMS = Schema({
+    'scheme': _node('A', kind=str, choices=('A', 'B', 'C'),
+                    doc='model input: A applied u; B dither only; C dither, with the response to '
+                        'pdc/c removed; a change resets the estimator'),
+    'publish_every': _node(1, 1, 1_000_000, kind=int, unit='samples',
+                           doc='publish identifier/model every this many samples'),
+    'input_timeout_s': _node(0.5, 1e-3, 3600.0, unit='s',
+                             doc='seconds to wait for a dither or pdc/c sample before using 0'),
+    'intake_period_s': _node(0.0, 0.0, 1.0, unit='s', read_only=True,
+                             doc='0: one executor callback per plant/y and plant/u message; > 0: '
+                                 'take them in batches on this period (two dispatches per sample '
+                                 'less), only where no controller waits for each model'),
+}, label='identifier')
+
+#: the own parameters of every controller node (the split form's model input, the real-time
+#: priority)
+CONTROLLER_PARAMS = Schema({
+    'model_source': _node('internal', kind=str, choices=('internal', 'topic'),
+                          doc='where the plant model comes from: internal (own estimator) or '
+                              'topic (identifier/model, the split form)'),
+    'model_every': _node(1, 1, 1_000_000, kind=int, unit='samples',
+                         doc="split form: the model of sample k is awaited when k % model_every "
+                             "== 0 (= the identifier's publish_every)"),
+    'model_fallback': _node('hold', kind=str, choices=('hold', 'internal'),
+                            doc='split form, when the identifier stops: hold the last model, or '
+                                'the own estimator started from it'),
+    'input_timeout_s': _node(0.5, 1e-3, 3600.0, unit='s',
+                             doc='seconds to wait for an awaited model or dither sample before '
+                                 "the fallback (keep it below the plant's actuation_timeout_s)"),
+    'realtime_priority': realtime_priority('(y(k) in → u(k) out within one sample period in a '
+                                           'realtime loop)'),
+})
+
+#: the own parameter of a controller that takes the dither δ(k)
+DITHER_INPUT_PARAMS = Schema({
+    'dither_source': _node('topic', kind=str, choices=('topic', 'internal'),
+                           doc="where δ(k) comes from: topic (dither/delta, the dither node) or "
+                               "internal (the core's own generator)"),
+})
+
+#: the dither node's own parameters
+DITHER_PARAMS = Schema({
+    'frame_size': _node(100, 1, 1_000_000, kind=int, unit='samples',
+                        doc='samples per dither/delta message'),
+    'lookahead': _node(2, 1, 1000, kind=int, unit='frames',
+                       doc='frames published ahead of the plant'),
+}, label='dither')
+
+
+def recorder_params(topics, plants) -> Schema:
+    """The recorder node's parameters (``topics``: the default list; ``plants``: the names)."""
+    ro = {'read_only': True}
+    return Schema({
+        'topics': _node(list(topics), kind=list, item=str, **ro,
+                        doc='topics to record (std_msgs/msg/Float64MultiArray; relative names '
+                            'resolve against the node namespace)'),
+        'output': _node('', kind=str, **ro,
+                        doc="bag directory to create ('' = anc_bag_<UTC timestamp> here); missing "
+                            'parents are created; an existing path is replaced only with '
+                            'overwrite and when it is a bag'),
+        'overwrite': _node(False, kind=bool, **ro, doc='replace an existing bag at output'),
+        'storage': _node('mcap', kind=str, choices=STORAGES, **ro, doc='storage plugin'),
+        'split_every_s': _node(0.5, 0.05, 3600.0, unit='s',
+                               doc='close the open bag segment and start a new one every this '
+                                   'long (crash safety: a kill loses at most one period)'),
+        'fsync': _node(False, kind=bool, **ro,
+                       doc='fsync each closed segment and metadata rewrite'),
+        'sample_period_s': _node(0.0, 0.0, 3600.0, unit='s', **ro,
+                                 doc='sample period dt stored in the bag (0 = unknown)'),
+        'period_samples': _node(0, 0, 1_000_000_000, kind=int, unit='samples', **ro,
+                                doc='disturbance period stored in the bag, for the peak-to-peak '
+                                    'metrics (0 = unknown)'),
+        'plant': _node('', kind=str, choices=('', *plants), **ro,
+                       doc='simulated plant stored in the bag'),
+        'run_id': _node('', kind=str, **ro,
+                        doc='label stored in the bag (at most 200 printable characters)'),
+        'writer_thread': _node(True, kind=bool, **ro,
+                               doc="true: take and write in an own thread; false: from a timer of "
+                                   "the node's executor every 5 ms (for a recorder in the process "
+                                   'of the graph it records)'),
+    }, label='recorder')

@@ -1,0 +1,72 @@
+"""The registry (anc_control.registry): the sections of a parameter file and the controllers;
+simulate's configuration check reads it, so what a node declares is accepted by simulate, and
+what no node declares is refused by both."""
+import pytest
+
+from anc_control import registry
+from anc_control.registry import CONTROLLERS, SECTIONS
+from anc_control.simulate import CONTROLLER_KINDS, make_controller, make_dither, resolve_config
+
+
+def test_sections_and_controllers():
+    assert list(SECTIONS) == ['plant', 'identifier', 'str', 'pdc', 'dither', 'recorder']
+    assert list(CONTROLLERS) == ['str', 'pdc'] and CONTROLLER_KINDS == ('none', 'str', 'pdc')
+    assert registry.actuation_topics() == ('str/u', 'pdc/u')
+    assert registry.driver_codes() == {None: 0, 'str/u': 1, 'pdc/u': 2}
+    plant = SECTIONS['plant'].full_schema()
+    assert plant['actuation_topic'].choices == ('str/u', 'pdc/u', 'none')
+    assert plant['plant'].choices == ('isolator', 'magnetostrictive', 'duct')
+    for name, sec in SECTIONS.items():
+        own = sec.node_params
+        assert own and all(p.node for p in own.values()), name
+        assert not any(p.node for p in sec.core_schema().values()), name
+    assert SECTIONS['dither'].full_schema()['seed'].default == 7      # the node's, not the core's 0
+
+
+@pytest.mark.parametrize('kind', list(CONTROLLERS))
+def test_make_controller_accepts_every_node_parameter(kind):
+    """The nodes' own parameters (realtime_priority, model_source, …) are accepted by
+    declaration and not passed to the core."""
+    own = CONTROLLERS[kind].full_schema().where(node=True)
+    assert 'realtime_priority' in own
+    ctrl = make_controller(kind, {**own.defaults(), 'realtime_priority': 10})
+    assert type(ctrl) is CONTROLLERS[kind].core_class()
+
+
+def test_make_controller_refuses_naming_the_parameter():
+    with pytest.raises(ValueError, match="unknown str parameter.*'bogus'"):
+        make_controller('str', {'bogus': 1})
+    with pytest.raises(ValueError, match='realtime_priority'):
+        make_controller('str', {'realtime_priority': 100})
+    with pytest.raises(ValueError, match='controller must be one of str, pdc'):
+        make_controller('lqg', {})
+
+
+def test_make_dither_uses_the_node_default_seed():
+    assert make_dither({}).seed == 7
+    assert make_dither({'seed': 3, 'frame_size': 50}).seed == 3
+
+
+@pytest.mark.parametrize('section, key, value', [
+    ('plant', 'realtime_priority', 120), ('plant', 'mode', 'fast'), ('plant', 'k9', 1.0),
+    ('str', 'model_every', 0), ('pdc', 'dither_source', 'air'), ('dither', 'frame_size', 0),
+    ('identifier', 'scheme', 'D'), ('recorder', 'storage', 'zip'), ('recorder', 'bogus', 1),
+])
+def test_resolve_config_checks_every_section(section, key, value):
+    with pytest.raises(ValueError, match=rf'^{section}: .*{key}'):
+        resolve_config({'experiment': 'isolator', section: {key: value}})
+
+
+def test_resolve_config_accepts_node_parameters():
+    cfg = resolve_config({'experiment': 'duct', 'controller': 'pdc',
+                          'plant': {'realtime_priority': 20, 'mode': 'realtime'},
+                          'pdc': {'realtime_priority': 0, 'use_sim_time': False},
+                          'recorder': {'writer_thread': False}})
+    assert cfg['pdc']['realtime_priority'] == 0
+
+
+@pytest.mark.parametrize('name', [n for n, s in SECTIONS.items() if s.core])
+def test_section_defaults_build_the_core(name):
+    sec = SECTIONS[name]
+    core = sec.make_core({})
+    assert type(core) is sec.core_class()
