@@ -124,10 +124,9 @@ def test_y_limit_default_setting_and_validation():
 
 
 def test_identifier_node_declares_y_limit_like_the_str_node():
-    from anc_suite.nodes.identifier import IDENTIFIER_SPECS
-    from anc_suite.nodes.str_controller import str_specs
-    ident = {s.name: s for s in IDENTIFIER_SPECS}['y_limit']
-    strs = {s.name: s for s in str_specs()}['y_limit']
+    from anc_control.registry import SECTIONS
+    ident = SECTIONS['identifier'].node_schema()['y_limit']
+    strs = SECTIONS['str'].node_schema()['y_limit']
     assert ident.core and ident.default == strs.default == 1e12
     assert (ident.lo, ident.hi, ident.kind, ident.read_only) == (strs.lo, strs.hi, strs.kind,
                                                                  strs.read_only)

@@ -3,13 +3,17 @@ sample I/O, and the ``main()`` runner.
 
 Parameters
 ----------
-Every node declares its parameters from a table of :class:`Spec` (description naming the valid
-choices, ``FloatingPointRange`` / ``IntegerRange``, ``read_only``). A set request is
+Every node declares its parameters from its section's schema (:mod:`anc_control.registry`: the
+node's own parameters and its core's, each a :class:`~anc_control.schema.Param`): the
+description names the unit and the domain (the valid choices as ``a | b``), the descriptor
+carries ``FloatingPointRange`` / ``IntegerRange`` and ``read_only`` (:func:`descriptor`). A set
+request is
 
 1. coerced (an integer sent for a double parameter becomes a double — pre-set callback);
-2. validated in the on-set callback against the current state *plus* the changes still queued
-   (the core's own ``configure`` is tried on a deep copy, so the core's ValueError message is the
-   reason returned to the caller; no state changes on refusal);
+2. checked in the on-set callback against its parameter's domain, then validated against the
+   current state *plus* the changes still queued (the core's own ``configure`` is tried on a
+   deep copy, so the core's ValueError message is the reason returned to the caller; no state
+   changes on refusal);
 3. queued in the post-set callback and applied by :meth:`SampleNode.apply_pending` right before
    the node processes its next sample. The sample index at which a change took effect is logged
    (``parameter change at k=…``, visible on ``/rosout`` and in a bag that records it) and kept in
@@ -28,14 +32,13 @@ byte for byte).
 from __future__ import annotations
 
 import copy
-import inspect
 import math
 import re
 import signal
 import struct
 import sys
 import time
-from dataclasses import dataclass
+from collections.abc import Mapping
 from typing import Any, Callable
 
 import numpy as np
@@ -54,16 +57,14 @@ from std_msgs.msg import Float64MultiArray
 
 import anc_msgs_py
 from anc_control.blas import single_blas_thread
+from anc_control.node_params import RT_PRIORITY  # noqa: F401  (re-exported)
+from anc_control.schema import MAX_ORDER, Param
 from anc_msgs_py import MSG_TYPE, TOPICS, encode, sample_qos  # noqa: F401  (re-exported)
 
-__all__ = ['MAX_ORDER', 'Spec', 'SampleNode', 'complete_specs', 'ScalarPublisher', 'FramedSamples',
-           'RawFrames',
-           'decode_raw',
-           'decode_raw_scalar', 'run_node', 'core_defaults', 'Float64MultiArray', 'TOPICS',
-           'reader_node', 'take_subscription', 'take_waiting']
-
-#: largest ARX order / FIR length a node accepts (n + m = 4000 → a 128 MB RLS covariance)
-MAX_ORDER = 2000
+__all__ = ['MAX_ORDER', 'RT_PRIORITY', 'SampleNode', 'ScalarPublisher', 'FramedSamples',
+           'RawFrames', 'decode_raw', 'decode_raw_scalar', 'declare_param', 'descriptor',
+           'describe', 'plain_value', 'run_node', 'Float64MultiArray', 'TOPICS', 'reader_node',
+           'take_subscription', 'take_waiting']
 
 _U32 = struct.Struct('<I')
 _F64 = struct.Struct('<d')
@@ -300,93 +301,80 @@ class ScalarPublisher:
 
 # --------------------------------------------------------------------------------------------
 # parameters
-@dataclass
-class Spec:
-    """One declared parameter.
-
-    ``lo``/``hi`` give a ``FloatingPointRange``/``IntegerRange`` (inclusive, as ROS defines
-    them); open bounds are stated in ``description`` and checked by the core. ``kind`` is the
-    ROS type when ``default`` is None or an empty list ('double[]', 'string[]', 'double', …).
-    ``core`` = the key is a core-object argument (applied with ``configure``), else node-only.
-    """
-
-    name: str
-    default: Any
-    description: str
-    lo: float | None = None
-    hi: float | None = None
-    choices: tuple | None = None
-    read_only: bool = False
-    kind: str | None = None
-    core: bool = True
-
-    def descriptor(self) -> ParameterDescriptor:
-        text = self.description
-        if self.choices:
-            text += ' Valid choices: ' + ' | '.join(str(c) for c in self.choices) + '.'
-        d = ParameterDescriptor(description=text, read_only=self.read_only)
-        is_int = isinstance(self.default, int) and not isinstance(self.default, bool)
-        if self.lo is not None or self.hi is not None:
-            if is_int or self.kind == 'integer':
-                d.integer_range = [IntegerRange(
-                    from_value=int(self.lo if self.lo is not None else -2**63),
-                    to_value=int(self.hi if self.hi is not None else 2**63 - 1), step=0)]
-            else:
-                d.floating_point_range = [FloatingPointRange(
-                    from_value=float(self.lo if self.lo is not None else -math.inf),
-                    to_value=float(self.hi if self.hi is not None else math.inf), step=0.0)]
-        if self.choices:
-            d.additional_constraints = 'one of: ' + ', '.join(str(c) for c in self.choices)
-        return d
-
-
 _KINDS = {'double[]': Parameter.Type.DOUBLE_ARRAY, 'string[]': Parameter.Type.STRING_ARRAY,
           'integer[]': Parameter.Type.INTEGER_ARRAY, 'double': Parameter.Type.DOUBLE,
           'integer': Parameter.Type.INTEGER, 'string': Parameter.Type.STRING,
           'bool': Parameter.Type.BOOL}
 
 
-def _type_name(s: Spec) -> str:
-    if s.kind:
-        return s.kind
-    return {bool: 'bool', int: 'integer', float: 'double', str: 'string'}.get(type(s.default), '?')
+def describe(p: Param) -> str:
+    """The descriptor text of a parameter: its doc, its unit and its domain (the choices as
+    ``a | b``)."""
+    unit = f' ({p.unit})' if p.unit else ''
+    return f'{p.doc[:1].upper()}{p.doc[1:]}{unit}; {p.domain()}.'
 
 
-def core_defaults(cls) -> dict:
-    """Keyword defaults of a core class's constructor (the node's defaults follow the core)."""
-    sig = inspect.signature(cls.__init__)
-    return {k: p.default for k, p in sig.parameters.items()
-            if k != 'self' and p.default is not inspect.Parameter.empty}
+def descriptor(p: Param) -> ParameterDescriptor:
+    """The ROS descriptor of a parameter: :func:`describe`, ``read_only``, the choices in
+    ``additional_constraints`` (``one of: a, b``) and, for a number with a finite bound, an
+    ``IntegerRange`` / ``FloatingPointRange`` (inclusive, as ROS defines them: an open bound
+    is in the text and checked by the node)."""
+    d = ParameterDescriptor(description=describe(p), read_only=p.read_only)
+    if p.choices:
+        d.additional_constraints = 'one of: ' + ', '.join(str(c) for c in p.choices)
+    if p.numeric and (math.isfinite(p.lo) or math.isfinite(p.hi)):
+        if p.kind is int:
+            d.integer_range = [IntegerRange(
+                from_value=int(p.lo) if math.isfinite(p.lo) else -2**63,
+                to_value=int(p.hi) if math.isfinite(p.hi) else 2**63 - 1, step=0)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(p.lo),
+                                                         to_value=float(p.hi), step=0.0)]
+    return d
 
 
-def complete_specs(specs: list[Spec], cls, skip=()) -> list[Spec]:
-    """``specs`` plus a generic :class:`Spec` for every keyword of the core class ``cls`` that
-    the list does not cover (so a parameter the core gains is a node parameter at once, and a
-    parameter file that sets it is never silently ignored). Keywords whose default is None are
-    left to the list (their ROS type is unknown)."""
-    have = {s.name for s in specs}
-    extra = []
-    for name, default in core_defaults(cls).items():
-        if name in have or name in skip or default is None:
-            continue
-        if isinstance(default, float) or isinstance(default, (bool, int, str)):
-            extra.append(Spec(name, default, f'{cls.__name__} parameter {name!r} (see the core '
-                              f'docstring for its meaning and valid range; the core checks it).'))
-    return specs + extra
+def plain_value(v):
+    """A parameter value as Python data (ROS arrays become lists)."""
+    if isinstance(v, (tuple, np.ndarray)) or type(v).__name__ == 'array':
+        return list(v)
+    return v
+
+
+def declare_param(node: Node, name: str, p: Param) -> None:
+    """Declare ``name`` on ``node`` from its :class:`~anc_control.schema.Param` and check the
+    start value (an override) against it (ValueError naming the parameter; rclpy's own
+    exceptions for a wrong type or a value the node's callbacks refuse). An integer override of
+    a double (or a double list) becomes a double; a parameter without a default is declared only
+    when given; one rclpy declared already (``use_sim_time``) is left to rclpy."""
+    if node.has_parameter(name):
+        return
+    overrides = node._parameter_overrides
+    over = overrides.get(name)
+    if over is not None and p.kind is float and over.type_ == Parameter.Type.INTEGER:
+        overrides[name] = Parameter(name, value=float(over.value))
+    if (over is not None and p.kind is list and p.item is float
+            and over.type_ == Parameter.Type.INTEGER_ARRAY):
+        overrides[name] = Parameter(name, value=[float(v) for v in over.value])
+    unset = p.default is None or p.default == []
+    if unset and over is None:
+        return     # an unset parameter would make every list/dump request of the service fail
+    node.declare_parameter(name, _KINDS[p.ros_type] if unset else p.default, descriptor(p))
+    p.check(name, plain_value(node.get_parameter(name).value))
 
 
 class SampleNode(Node):
     """Base of the sample-processing nodes: declared parameters with validation and queued,
     sample-boundary application; counters; in-process hooks.
 
-    Subclasses set :attr:`SPECS` (or pass ``specs``), implement :meth:`validate_changes` (raise
-    ValueError to refuse) and :meth:`apply_changes` (called at a sample boundary with the queued
-    changes and the sample index).
+    Subclasses pass their schema (:meth:`anc_control.registry.Section.full_schema`), implement
+    :meth:`validate_changes` (raise ValueError to refuse) and :meth:`apply_changes` (called at a
+    sample boundary with the queued changes and the sample index).
     """
 
-    def __init__(self, node_name: str, specs: list[Spec], *, parameter_overrides=None, **node_kwargs):
+    def __init__(self, node_name: str, specs: Mapping[str, Param], *, parameter_overrides=None,
+                 **node_kwargs):
         super().__init__(node_name, parameter_overrides=parameter_overrides, **node_kwargs)
-        self._specs = {s.name: s for s in specs}
+        self._specs = dict(specs)
         self._pending: dict[str, Any] = {}
         self._scheduled: list[tuple[int, dict]] = []
         #: every applied change: (sample index, {name: value})
@@ -406,11 +394,11 @@ class SampleNode(Node):
             self.get_logger().warning(f'ignoring parameter(s) that this node does not have: '
                                       f'{", ".join(unused)}')
 
-    def declare_specs(self, specs: list[Spec]) -> None:
+    def declare_specs(self, specs: Mapping[str, Param]) -> None:
         """Declare more parameters (e.g. the plant's physics, known once ``plant`` is read)."""
         ready, self._ready = self._ready, False
         try:
-            self._specs.update({s.name: s for s in specs})
+            self._specs.update(specs)
             self._declare(specs)
         finally:
             self._ready = ready
@@ -421,45 +409,23 @@ class SampleNode(Node):
         self.warn_unused_overrides()
 
     # -- declaration --------------------------------------------------------------------------
-    def _declare(self, specs: list[Spec]) -> None:
+    def _declare(self, specs: Mapping[str, Param]) -> None:
         from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
-        for s in specs:
+        for name, p in specs.items():
             try:
-                self._declare_one(s)
+                declare_param(self, name, p)
             except InvalidParameterValueException as exc:
-                raise ValueError(f'parameter {s.name}: {exc}') from None
+                raise ValueError(f'parameter {name}: {exc}') from None
             except InvalidParameterTypeException as exc:
-                raise ValueError(f'parameter {s.name} must be of type {_type_name(s)}: {exc}') from None
-
-    def _declare_one(self, s: Spec) -> None:
-        over = self._parameter_overrides.get(s.name)
-        if over is not None and isinstance(s.default, float) and over.type_ == Parameter.Type.INTEGER:
-            self._parameter_overrides[s.name] = Parameter(s.name, value=float(over.value))
-        if (over is not None and s.kind == 'double[]'
-                and over.type_ == Parameter.Type.INTEGER_ARRAY):
-            self._parameter_overrides[s.name] = Parameter(s.name, value=[float(v) for v in over.value])
-        if s.default is None or (isinstance(s.default, list) and not s.default):
-            # no value to declare with: only when given (an unset parameter would make the
-            # standard get_parameters service fail for every list/dump request)
-            if over is None:
-                return
-            self.declare_parameter(s.name, _KINDS[s.kind], s.descriptor())
-        else:
-            self.declare_parameter(s.name, s.default, s.descriptor())
-        if s.choices:
-            value = self._parameters[s.name].value
-            if value not in s.choices:
-                raise ValueError(f'{s.name} must be one of {" | ".join(map(str, s.choices))}, '
-                                 f'got {value!r}')
+                raise ValueError(f'parameter {name} must be of type {p.ros_type}: {exc}') from None
 
     def param(self, name: str):
         """Current value of a declared parameter (None when declared without a value)."""
         p = self._parameters.get(name)
         if p is None or p.type_ == Parameter.Type.NOT_SET:
             return None
-        v = p.value
-        return list(v) if isinstance(v, (list, tuple, np.ndarray)) or type(v).__name__ == 'array' else v
+        return plain_value(p.value)
 
     def params(self, names=None) -> dict:
         """``{name: value}`` of the declared parameters (those set), optionally only ``names``."""
@@ -479,7 +445,7 @@ class SampleNode(Node):
         out = []
         for p in parameters:
             s = self._specs.get(p.name)
-            if s is not None and isinstance(s.default, float) and p.type_ == Parameter.Type.INTEGER:
+            if s is not None and s.kind is float and p.type_ == Parameter.Type.INTEGER:
                 p = Parameter(p.name, value=float(p.value))
             out.append(p)
         return out
@@ -493,15 +459,10 @@ class SampleNode(Node):
                 continue  # use_sim_time and friends: rclpy's own
             if p.type_ == Parameter.Type.NOT_SET:
                 return SetParametersResult(successful=False, reason=f'{p.name} cannot be unset')
-            s = self._specs[p.name]
-            v = p.value
-            if isinstance(v, (tuple, np.ndarray)) or type(v).__name__ == 'array':
-                v = list(v)
-            if s.choices and v not in s.choices:
-                return SetParametersResult(
-                    successful=False,
-                    reason=f'{p.name} must be one of {" | ".join(map(str, s.choices))}, got {v!r}')
-            changes[p.name] = v
+            try:
+                changes[p.name] = self._specs[p.name].check(p.name, plain_value(p.value))
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=f'{exc}')
         if not changes:
             return SetParametersResult(successful=True)
         try:
@@ -518,10 +479,7 @@ class SampleNode(Node):
             return
         for p in parameters:
             if p.name in self._specs:
-                v = p.value
-                if isinstance(v, (tuple, np.ndarray)) or type(v).__name__ == 'array':
-                    v = list(v)
-                self._pending[p.name] = v
+                self._pending[p.name] = plain_value(p.value)
 
     # -- applied at a sample boundary -------------------------------------------------------------
     def schedule_parameters(self, changes: dict, at_sample: int) -> None:
@@ -571,10 +529,6 @@ class SampleNode(Node):
 
 # --------------------------------------------------------------------------------------------
 # main()
-#: default SCHED_FIFO priority of the console scripts in the real-time loop (``realtime_priority``)
-RT_PRIORITY = 10
-
-
 def _never_dispatched(_msg):
     raise AssertionError('a subscription of a reader node (in no executor) was dispatched: its '
                          'messages are taken by its owner')
@@ -613,13 +567,6 @@ def take_waiting(sub, limit: int = TAKE_LIMIT) -> list:
                 break
             append(got)
     return out
-
-
-def rt_priority_spec(what: str) -> Spec:
-    return Spec('realtime_priority', RT_PRIORITY, f'Console script only: SCHED_FIFO priority '
-                f'(1–99) of the process\'s threads {what}; 0 = normal scheduling. Needs '
-                'CAP_SYS_NICE (else logged, normal scheduling). Fixed at start.',
-                lo=0, hi=99, read_only=True, core=False)
 
 
 def set_realtime_priority(node: Node, priority: int) -> bool:

@@ -17,13 +17,13 @@ from __future__ import annotations
 import sys
 from collections import deque
 
-from anc_control.dither import DISTRIBUTIONS, Dither
+from anc_control.dither import Dither
+from anc_control.registry import SECTIONS
 from anc_msgs_py import TOPICS, encode, sample_qos
 from anc_suite.nodes._base import (
     Float64MultiArray,
     PublishFailures,
     SampleNode,
-    Spec,
     decode_raw_scalar,
     publish_counted,
     run_node,
@@ -34,15 +34,9 @@ __all__ = ['DitherGenerator', 'main', 'DITHER_SPECS']
 #: on its first y(k) the node starts its frames at k − LOOKBACK (samples), not at k
 LOOKBACK = 1000
 
-DITHER_SPECS = [
-    Spec('amplitude', 1.0, 'Dither scale a ≥ 0 (actuation units): uniform U(−a, a), gaussian '
-         'N(0, a²).', lo=0.0),
-    Spec('distribution', 'uniform', 'Distribution of δ(k).', choices=DISTRIBUTIONS),
-    Spec('seed', 7, 'Seed ≥ 0 of the dither generator.', lo=0),
-    Spec('frame_size', 100, 'Samples per dither/delta message (≥ 1).', lo=1, hi=1_000_000,
-         core=False),
-    Spec('lookahead', 2, 'Frames published ahead of the plant (≥ 1).', lo=1, hi=1000, core=False),
-]
+#: every parameter of the node: the registry's ``dither`` section (the generator's
+#: :data:`anc_control.dither.DITHER_SCHEMA`, seed 7, and the node's own)
+DITHER_SPECS = SECTIONS['dither'].node_schema()
 
 
 class DitherGenerator(SampleNode):
@@ -77,7 +71,8 @@ class DitherGenerator(SampleNode):
 
     @staticmethod
     def _make(params: dict) -> Dither:
-        return Dither(**{k: v for k, v in params.items() if k in ('amplitude', 'distribution', 'seed')})
+        """The generator of the core parameters ``params``."""
+        return Dither(**params)
 
     def validate_changes(self, changes: dict) -> None:
         core = {k: v for k, v in changes.items() if self._specs[k].core}

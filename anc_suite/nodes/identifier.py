@@ -25,16 +25,13 @@ import sys
 import numpy as np
 
 from anc_control.armax import ArxIdentifier, ArxModel
+from anc_control.registry import SECTIONS
 from anc_msgs_py import TOPICS, encode_model, model_qos, sample_qos
 from anc_suite.nodes._base import (
-    MAX_ORDER,
     Float64MultiArray,
     PublishFailures,
     RawFrames,
     SampleConsumer,
-    Spec,
-    complete_specs,
-    core_defaults,
     decode_raw,
     decode_raw_scalar,
     publish_counted,
@@ -43,42 +40,9 @@ from anc_suite.nodes._base import (
 
 __all__ = ['SystemIdentifier', 'main', 'IDENTIFIER_SPECS']
 
-
-def _specs() -> list[Spec]:
-    d = core_defaults(ArxIdentifier)
-    specs = [
-        Spec('algorithm', d['algorithm'], 'Estimator: RLS eqs (4)–(5) or projection eq (18); a '
-             'change resets it.', choices=('rls', 'projection')),
-        Spec('n', 11, 'ARX order of past outputs (n ≥ 1); a change re-sizes and resets.', lo=1,
-             hi=MAX_ORDER),
-        Spec('m', 11, 'ARX order of past inputs (m ≥ 1); a change re-sizes and resets.', lo=1,
-             hi=MAX_ORDER),
-        Spec('delta', float(d['delta']), 'RLS P(−1) = δ·I, δ in (0, inf); a change re-initialises P.',
-             lo=0.0),
-        Spec('forgetting', float(d['forgetting']), 'RLS forgetting factor λ in (0, 1].', lo=0.0,
-             hi=1.0),
-        Spec('eta', float(d['eta']), 'Projection step η in (0, 2).', lo=0.0, hi=2.0),
-        Spec('c', float(d['c']), 'Projection denominator constant in (0, inf).', lo=0.0),
-        Spec('scheme', 'A', 'Model input: A = applied u; B = dither only; C = dither, with the '
-             'response to pdc/c removed. A change resets the estimator.',
-             choices=('A', 'B', 'C'), core=False),
-        Spec('publish_every', 1, 'Publish identifier/model every this many samples (≥ 1).', lo=1,
-             hi=1_000_000, core=False),
-        Spec('input_timeout_s', 0.5, 'Seconds to wait for a dither / pdc/c sample before using 0 '
-             '(s, > 0).', lo=1e-3, hi=3600.0, core=False),
-        Spec('intake_period_s', 0.0, 'How plant/y and plant/u are taken: 0 = one executor '
-             'callback per message; > 0 = in batches on this period (s, <= 1), saving two '
-             'executor dispatches per sample. Only where nobody waits for each model (not with a '
-             'controller taking its model from identifier/model, model_source: topic: it would '
-             'wait up to a period per sample).',
-             lo=0.0, hi=1.0, read_only=True, core=False),
-        Spec('trace_max', None, 'RLS covariance windup bound on trace(P) (> 0; unset: the '
-             'estimator\'s default).', lo=0.0, kind='double'),
-    ]
-    return complete_specs(specs, ArxIdentifier)
-
-
-IDENTIFIER_SPECS = _specs()
+#: every parameter of the node: the registry's ``identifier`` section (the estimator's
+#: :data:`anc_control.armax.IDENTIFIER_SCHEMA` and the node's own)
+IDENTIFIER_SPECS = SECTIONS['identifier'].node_schema()
 
 
 class SystemIdentifier(SampleConsumer):
@@ -95,7 +59,8 @@ class SystemIdentifier(SampleConsumer):
     """
 
     def __init__(self, node_name: str = 'identifier', *, parameter_overrides=None, **node_kwargs):
-        super().__init__(node_name, _specs(), parameter_overrides=parameter_overrides, **node_kwargs)
+        super().__init__(node_name, IDENTIFIER_SPECS, parameter_overrides=parameter_overrides,
+                         **node_kwargs)
         self.core = ArxIdentifier(**self.core_params())
         self.scheme = self.param('scheme')
         self.publish_every = int(self.param('publish_every'))

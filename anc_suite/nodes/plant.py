@@ -38,17 +38,16 @@ import time
 
 import numpy as np
 
-from anc_control.experiment import EXPERIMENTS
-from anc_msgs_py import ACTUATION_TOPICS, TOPICS, sample_qos
+from anc_control.node_params import OPEN_LOOP
+from anc_control.registry import SECTIONS, actuation_topics, driver_codes
+from anc_msgs_py import TOPICS, sample_qos
 from anc_suite.nodes._base import (
     Float64MultiArray,
     FramedSamples,
     SampleNode,
     ScalarPublisher,
-    Spec,
     decode_raw_scalar,
     reader_node,
-    rt_priority_spec,
     run_node,
     take_subscription,
     take_waiting,
@@ -60,9 +59,6 @@ __all__ = ['PlantSimulator', 'main', 'PLANT_SPECS', 'DRIVERS']
 #: (below the QoS depth, so that it never loses samples; a controller silent for
 #: actuation_timeout_s is not waited for)
 LAG_LIMIT = 500
-
-#: ``actuation_topic`` value of an open-loop plant (u = 0, no controller waited for)
-OPEN_LOOP = 'none'
 
 #: open loop, lockstep: samples advanced per timer callback (the executor serves the recorder and
 #: other subscribers between batches, so nothing overflows their queues)
@@ -84,66 +80,16 @@ LAT_KEEP = 1 << 16
 _CLOCKS: list = []
 _CLOCKS_LOCK = threading.Lock()
 
+#: the topics a controller drives the plant on (the registry's, all subscribed all the time)
+ACTUATION_TOPICS = actuation_topics()
+
 #: codes of the per-sample ``driver`` record: which topic's u was applied (0 = none: timeout/hold)
-DRIVERS = {None: 0, 'str/u': 1, 'pdc/u': 2}
+DRIVERS = driver_codes()
 
-PLANT_SPECS = [
-    Spec('plant', 'isolator', 'Which plant to simulate (fixed at start).', choices=EXPERIMENTS,
-         read_only=True, core=False),
-    Spec('mode', 'lockstep', 'lockstep: wait for u(k) before advancing (deterministic); realtime: '
-         'tick on the wall clock at the sample rate, zero-order hold of the latest u.',
-         choices=('lockstep', 'realtime'), read_only=True, core=False),
-    Spec('actuation_topic', 'str/u', 'Topic whose u drives the plant — the live controller swap '
-         '(takes effect at the next sample boundary); none = open loop, u = 0 without waiting '
-         '(uncontrolled reference runs).', choices=ACTUATION_TOPICS + (OPEN_LOOP,), core=False),
-    Spec('actuation_timeout_s', 1.0, 'Seconds without u(k) after which u = 0 is applied (s, > 0).',
-         lo=1e-6, hi=3600.0, core=False),
-    Spec('max_samples', 10000, 'Samples to run, then stop (0 = run until shut down).', lo=0,
-         core=False),
-    Spec('seed', 0, 'Seed of the disturbance phase / sensor noise generator (fixed at start).',
-         lo=0, read_only=True, core=False),
-    Spec('start_delay_s', 5.0, 'Before y(0), wait at most this long (s) for a publisher on '
-         'actuation_topic and a subscriber on plant/y; u(0) may take this long too (discovery; '
-         'realtime: the sample clock starts when u(0) arrived, or after this long without it).',
-         lo=0.0, hi=3600.0, core=False),
-    Spec('resend_period_s', 0.05, 'Lockstep: re-send y(k) while u(k) is missing, every this many '
-         'seconds (s, > 0); realtime: the same for y(0) before the sample clock starts.',
-         lo=1e-4, hi=60.0, core=False),
-]
-
-PLANT_SPECS.append(rt_priority_spec('in mode realtime (the sample clock); lockstep ignores it'))
-
-_SCHEDULE = [
-    Spec('schedule_param', [], 'Time-varying plant: names of the scheduled parameters.',
-         kind='string[]', read_only=True),
-    Spec('schedule_time_s', [], 'Time-varying plant: event times (s).', kind='double[]',
-         read_only=True),
-    Spec('schedule_value', [], 'Time-varying plant: new values.', kind='double[]', read_only=True),
-    Spec('schedule_ramp_s', [], 'Time-varying plant: ramp durations (s, 0 = step).',
-         kind='double[]', read_only=True),
-]
-
-
-def _physics_specs(name: str) -> list[Spec]:
-    from anc_plants import plant_class
-
-    out = []
-    for pname, p in plant_class(name).param_specs().items():
-        if pname == 'seed':
-            continue
-        kind = {float: 'double', int: 'integer', bool: 'bool'}[p.kind]
-        default = p.default
-        if default is not None and p.kind is float:
-            default = float(default)
-        lo = p.lo if p.kind is not bool and math.isfinite(p.lo) else None
-        hi = p.hi if p.kind is not bool and math.isfinite(p.hi) else None
-        unit = f' ({p.unit})' if p.unit else ''
-        desc = f'Plant physics: {p.doc}{unit}; {p.domain()}. Fixed at start (use the schedule for ' \
-               'time variation).'
-        if default is None:
-            desc += ' Unset = derived from the other parameters.'
-        out.append(Spec(pname, default, desc, lo=lo, hi=hi, read_only=True, kind=kind))
-    return out
+#: the registry's plant section: the node's own parameters, then (once ``plant`` is read) the
+#: plant's physics and schedule, fixed at start
+SECTION = SECTIONS['plant']
+PLANT_SPECS = SECTION.node_params
 
 
 def _low_timer_slack() -> None:
@@ -178,13 +124,9 @@ class PlantSimulator(SampleNode):
         self._rt_subs = {}
         super().__init__(node_name, PLANT_SPECS, parameter_overrides=parameter_overrides,
                          **node_kwargs)
-        name = self.param('plant')
-        self.declare_specs(_physics_specs(name) + _SCHEDULE)
-        from anc_plants import make_plant
-
-        phys = {n: v for n, v in self.params().items()
-                if self._specs[n].core and not (isinstance(v, list) and not v)}
-        self.plant = make_plant(name, **phys)
+        chosen = {'plant': self.param('plant')}
+        self.declare_specs(SECTION.core_schema(chosen))
+        self.plant = SECTION.core_class(chosen)(**self.core_params())
         self.mode = self.param('mode')
         self.actuation_topic = self.param('actuation_topic')
         self.timeout_s = float(self.param('actuation_timeout_s'))

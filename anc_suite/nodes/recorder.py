@@ -10,30 +10,11 @@ a SIGKILL loses at most the open segment. SIGINT / SIGTERM / :meth:`BagRecorder.
 has arrived, write everything and the final metadata. The subscriptions are reliable with a
 history of ``READER_DEPTH`` messages per topic (≥ 1 s at 10 kHz between two rounds of taking).
 
-Parameters (read-only ones are fixed for the life of the bag):
-
-=================  =========  =============================================================
-name               type       meaning
-=================  =========  =============================================================
-topics             string[]   topics to record, resolved against the node namespace
-                              (default: every topic of ``anc_msgs_py.TOPICS``); read-only
-output             string     bag directory ('' → ``anc_bag_<UTC timestamp>`` in the cwd);
-                              missing parents are created; read-only; a checked path, never
-                              evaluated
-overwrite          bool       replace an existing *bag* at ``output`` (default false); read-only
-storage            string     ``mcap`` (default) | ``sqlite3``; read-only
-split_every_s      double     segment period, s, in [0.05, 3600] (default 0.5); live
-fsync              bool       fsync closed segments and metadata (default false); read-only
-sample_period_s    double     sample period dt (s) stored in the bag's custom_data, 0 = unknown
-period_samples     int        disturbance period (samples) stored in custom_data, 0 = unknown
-plant              string     simulated plant name stored in custom_data ('' | isolator |
-                              magnetostrictive | duct)
-run_id             string     free text label stored in custom_data (≤ 200 printable chars)
-writer_thread      bool       take and write in an own thread (true, default) or from a
-                              timer of the node's executor every 5 ms (false: for a recorder
-                              in the same process as the graph it records, see below);
-                              read-only
-=================  =========  =============================================================
+Parameters: the registry's ``recorder`` section (:func:`anc_control.node_params.recorder_params`;
+their units and domains are in ``docs/parameters.md``). All are fixed for the life of the bag
+(read-only) except ``split_every_s``; ``topics`` defaults to every topic of
+``anc_msgs_py.TOPICS`` and of the registry's controllers; ``output`` is a checked path, never
+evaluated.
 
 In one process with the graph it records (:class:`anc_suite.graph.NodeGraph`), a writer thread is
 a second Python thread that competes with the graph's executor for the GIL: every hand-over of the
@@ -46,30 +27,24 @@ contains are the same in both modes.
 from __future__ import annotations
 
 import atexit
-import math
 import sys
 import threading
 import time
 import weakref
 
 import rclpy
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.subscription import RCLError
 
 import anc_msgs_py
+from anc_control.registry import SECTIONS
 from anc_suite import bagio
-from anc_suite.nodes._base import reader_node, take_subscription, take_waiting
+from anc_suite.nodes._base import declare_param, plain_value, reader_node, take_subscription, take_waiting
 
-PLANTS = ('', 'isolator', 'magnetostrictive', 'duct')
-SPLIT_RANGE = (0.05, 3600.0)
+#: every parameter of the node: the registry's ``recorder`` section (no core)
+RECORDER_SPECS = SECTIONS['recorder'].node_schema()
 #: history depth of the recorder's reliable subscriptions: ≥ 1 s of 10 kHz messages may wait
 READER_DEPTH = 10000
 _POLL_S = 0.005      # idle wait between rounds of taking messages
@@ -159,49 +134,9 @@ class BagRecorder(Node):
 
     def _setup(self, node_name: str) -> None:
         self.add_on_set_parameters_callback(self._on_set)
-        ro = dict(read_only=True)
-        self.declare_parameter('topics', list(anc_msgs_py.TOPICS.values()), ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING_ARRAY, description='topics to record (relative names '
-            'resolve against the node namespace); type std_msgs/msg/Float64MultiArray', **ro))
-        self.declare_parameter('output', '', ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, description="bag directory to create; '' = "
-            'anc_bag_<UTC timestamp> in the working directory; missing parent directories are '
-            'created; an existing path is never replaced unless overwrite is true and it is a bag',
-            **ro))
-        self.declare_parameter('overwrite', False, ParameterDescriptor(
-            type=ParameterType.PARAMETER_BOOL, description='replace an existing bag at output', **ro))
-        self.declare_parameter('storage', 'mcap', ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, description='storage plugin: mcap | sqlite3', **ro))
-        self.declare_parameter('split_every_s', 0.5, ParameterDescriptor(
-            type=ParameterType.PARAMETER_DOUBLE, description='close the open bag segment and start a '
-            'new one every this many seconds (crash safety: a kill loses at most one period)',
-            floating_point_range=[FloatingPointRange(from_value=SPLIT_RANGE[0], to_value=SPLIT_RANGE[1],
-                                                     step=0.0)]))
-        self.declare_parameter('fsync', False, ParameterDescriptor(
-            type=ParameterType.PARAMETER_BOOL, description='fsync each closed segment and metadata '
-            'rewrite', **ro))
-        self.declare_parameter('sample_period_s', 0.0, ParameterDescriptor(
-            type=ParameterType.PARAMETER_DOUBLE, description='sample period dt in s stored in the bag '
-            "custom_data for analysis; 0 = unknown", floating_point_range=[FloatingPointRange(
-                from_value=0.0, to_value=3600.0, step=0.0)], **ro))
-        self.declare_parameter('period_samples', 0, ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER, description='disturbance period in samples stored in '
-            'the bag custom_data (peak-to-peak metrics); 0 = unknown', integer_range=[IntegerRange(
-                from_value=0, to_value=1_000_000_000, step=1)], **ro))
-        self.declare_parameter('plant', '', ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, description="simulated plant stored in custom_data: "
-            "'' | isolator | magnetostrictive | duct", **ro))
-        self.declare_parameter('run_id', '', ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, description='label stored in custom_data (<= 200 '
-            'printable characters)', **ro))
-        self.declare_parameter('writer_thread', True, ParameterDescriptor(
-            type=ParameterType.PARAMETER_BOOL, description='true: take and write in an own thread; '
-            "false: from a timer of this node's executor every 5 ms (a recorder in the same "
-            'process as the graph it records: no second thread competing for the GIL)', **ro))
-
-        p = {name: self.get_parameter(name).value for name in
-             ('topics', 'output', 'overwrite', 'storage', 'split_every_s', 'fsync', 'sample_period_s',
-              'period_samples', 'plant', 'run_id', 'writer_thread')}
+        for name, param in RECORDER_SPECS.items():
+            declare_param(self, name, param)
+        p = {name: plain_value(self.get_parameter(name).value) for name in RECORDER_SPECS}
         self._split_every_s = float(p['split_every_s'])
         output = p['output'] or self._default_output()
         dt = float(p['sample_period_s'])
@@ -247,7 +182,15 @@ class BagRecorder(Node):
     # -- parameters --------------------------------------------------------------------------
     @staticmethod
     def _validate(param) -> str | None:
-        name, value = param.name, param.value
+        """Why ``param`` is refused (its domain, then the checks of the texts), or None."""
+        spec = RECORDER_SPECS.get(param.name)
+        if spec is None:
+            return None
+        name, value = param.name, plain_value(param.value)
+        try:
+            spec.check(name, value)
+        except ValueError as exc:
+            return str(exc)
         if name == 'topics':
             if not value:
                 return 'topics must list at least one topic'
@@ -255,16 +198,6 @@ class BagRecorder(Node):
                 if not t or any(c.isspace() for c in t) or not all(
                         c.isalnum() or c in '/_~{}' for c in t):
                     return f'topics: {t!r} is not a valid topic name'
-        elif name == 'storage' and value not in bagio.STORAGES:
-            return f'storage must be one of {", ".join(bagio.STORAGES)}, got {value!r}'
-        elif name == 'split_every_s' and not (isinstance(value, float) and math.isfinite(value)
-                                              and SPLIT_RANGE[0] <= value <= SPLIT_RANGE[1]):
-            return f'split_every_s must be in [{SPLIT_RANGE[0]}, {SPLIT_RANGE[1]}] s, got {value!r}'
-        elif name == 'sample_period_s' and not (isinstance(value, float) and math.isfinite(value)
-                                                and 0.0 <= value <= 3600.0):
-            return f'sample_period_s must be in [0, 3600] s, got {value!r}'
-        elif name == 'plant' and value not in PLANTS:
-            return f"plant must be one of '', isolator, magnetostrictive, duct, got {value!r}"
         elif name == 'run_id':
             return _check_label(value)
         elif name == 'output' and value:
