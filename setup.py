@@ -1,18 +1,17 @@
 """ament_python build of anc_suite (also a plain pip-installable distribution)."""
+import os
+import runpy
 from glob import glob
 
 from setuptools import find_packages, setup
 
 PACKAGE = 'anc_suite'
 
-EXECUTABLES = {
-    'plant_simulator': 'anc_suite.nodes.plant:main',
-    'system_identifier': 'anc_suite.nodes.identifier:main',
-    'str_controller': 'anc_suite.nodes.str_controller:main',
-    'pdc_controller': 'anc_suite.nodes.pdc_controller:main',
-    'dither_generator': 'anc_suite.nodes.dither:main',
-    'bag_recorder': 'anc_suite.nodes.recorder:main',
-}
+#: the console scripts: the node registry (anc_suite/registry.py, read by path: no numpy, no
+#: rclpy needed to build) and the command line
+_REGISTRY = runpy.run_path(os.path.join(os.path.dirname(os.path.abspath(__file__)), 'anc_suite',
+                                        'registry.py'))
+EXECUTABLES = {**_REGISTRY['EXECUTABLES'], _REGISTRY['CLI'][0]: _REGISTRY['CLI'][1]}
 
 setup(
     name=PACKAGE,
@@ -31,7 +30,6 @@ setup(
     license='Apache-2.0',
     python_requires='>=3.11',
     entry_points={
-        'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()]
-        + ['anc = anc_suite.cli:main'],
+        'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()],
     },
 )

@@ -106,15 +106,16 @@ def _align(a: bagio.Series, b: bagio.Series):
 
 def held_samples(series: dict, name: str) -> tuple[int, list] | None:
     """Samples of the applied-u topic ``name`` (``…/plant/u``) at which the plant applied u = 0
-    and no controller topic in the bag (``str/u``, ``pdc/u`` in the same namespace) has that
+    and no controller topic in the bag (the registry's: ``str/u``, ``pdc/u`` in the same namespace) has that
     value at that index: the plant timed out and held (e.g. a controller lost, a link down).
     Indices before the first controller sample in the bag are not judged.
     Returns ``(count, first runs [(first, last), …] up to 10)``, or None when ``name`` is not an
     applied-u topic or the bag holds no controller topic beside it."""
     if not name.endswith(anc_msgs_py.TOPICS['u_applied']):
         return None
-    ctrl = [series[t] for t in (_sibling(name, rel) for rel in anc_msgs_py.ACTUATION_TOPICS)
-            if t in series]
+    from anc_control.registry import actuation_topics
+
+    ctrl = [series[t] for t in (_sibling(name, rel) for rel in actuation_topics()) if t in series]
     if not ctrl:
         return None
     applied = series[name]

@@ -106,7 +106,7 @@ def run_rls_group(s: BenchSettings) -> list[dict]:
     return out
 
 
-#: name -> (experiment, controller kind, overrides of the config section)
+#: name -> (experiment, controller of the registry, overrides of its config section)
 CONTROLLER_CASES = {
     'str-duct': ('duct', 'str', {}),
     'str-duct-rls': ('duct', 'str', {'estimator': 'rls'}),
@@ -119,6 +119,7 @@ CONTROLLER_CASES = {
 def run_controller_case(name: str, s: BenchSettings) -> dict:
     """One controller step including its estimator, replayed on a recorded closed-loop run."""
     experiment, kind, overrides = CONTROLLER_CASES[name]
+    from anc_control.registry import controller
     from anc_control.simulate import make_controller, resolve_config, simulate
 
     total = s.warmup + s.samples
@@ -128,7 +129,7 @@ def run_controller_case(name: str, s: BenchSettings) -> dict:
     ctrl = make_controller(kind, section)
     y, u, dith = rec.y, rec.u, rec.dither
     out = np.empty(total)
-    if kind == 'pdc':
+    if controller(kind).dither:
         def step(k):
             out[k] = ctrl.step(y[k], u_prev=None if k == 0 else u[k - 1], dither=dith[k])
     else:

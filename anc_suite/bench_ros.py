@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from anc_suite import registry
 from anc_suite.bench_timing import SkipCase, summarize
 from anc_suite.shm import clean_shm
 from anc_suite.shm import shm_files as _shm_files
@@ -218,7 +219,7 @@ def _executable(name: str) -> list[str]:
     found = shutil.which(name)
     if found:
         return [found]
-    module = {'plant_simulator': 'anc_suite.nodes.plant', 'str_controller': 'anc_suite.nodes.str_controller'}
+    module = {n.executable: n.module for n in registry.NODES.values()}
     return [sys.executable, '-m', module[name]]
 
 
@@ -266,8 +267,8 @@ def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
     env.update({'ROS_DOMAIN_ID': str(private_domain_id()), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
                 'PYTHONUNBUFFERED': '1'})
     env.setdefault('OPENBLAS_NUM_THREADS', '1')
-    str_cmd = [*_executable('str_controller'), '--ros-args', '--params-file', str(params_file)]
-    plant_cmd = [*_executable('plant_simulator'), '--ros-args', '--params-file', str(params_file),
+    str_cmd = [*_executable(registry.executable('str')), '--ros-args', '--params-file', str(params_file)]
+    plant_cmd = [*_executable(registry.executable('plant')), '--ros-args', '--params-file', str(params_file),
                  '-p', 'mode:=realtime', '-p', f'max_samples:={samples}', '-p', 'start_delay_s:=20.0']
     cpu = realtime_cpu() if REALTIME_PINNED.get(rate_hz, True) else None
 
@@ -331,16 +332,19 @@ def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
             'unit_note': 'late_fraction = late ticks / (ticks - held); us_per_sample not applicable'}
 
 
-#: per executable: its node name and a live parameter that a discovery probe reads and writes
-#: back unchanged (so the node's behaviour does not change)
-PROBE_PARAMETERS = {
-    'plant_simulator': ('plant', 'actuation_timeout_s'),
-    'system_identifier': ('identifier', 'forgetting'),
-    'str_controller': ('str', 'forgetting'),
-    'pdc_controller': ('pdc', 'eta'),
-    'dither_generator': ('dither', 'amplitude'),
-    'bag_recorder': ('recorder', 'split_every_s'),
-}
+#: per node: a live parameter that a discovery probe reads and writes back unchanged (so the
+#: node's behaviour does not change); a controller not listed: ``input_timeout_s``
+_PROBED = {'plant': 'actuation_timeout_s', 'identifier': 'forgetting', 'str': 'forgetting',
+           'pdc': 'eta', 'dither': 'amplitude', 'recorder': 'split_every_s'}
+
+
+def _probe_parameters() -> dict:
+    return {node.executable: (section, _PROBED.get(section, 'input_timeout_s'))
+            for section, node in registry.NODES.items()}
+
+
+#: per executable of the registry: its node name and the parameter its probe reads and writes
+PROBE_PARAMETERS = _probe_parameters()
 
 
 class ParameterProbe:
@@ -382,9 +386,9 @@ class ParameterProbe:
         self.starts += 1
         stem = f'{self.ns.strip("/")}_{self.starts}'
         args = [*_executable(self.executable), '--ros-args', '-r', f'__ns:={self.ns}']
-        if self.executable == 'bag_recorder':
+        if self.executable == registry.executable('recorder'):
             args += ['-p', f'output:={self.out_dir / stem}']
-        if self.executable == 'plant_simulator':
+        if self.executable == registry.executable('plant'):
             args += ['-p', 'max_samples:=0', '-p', 'start_delay_s:=60.0']
         log = open(self.out_dir / f'{stem}.log', 'wb')
         t0 = time.monotonic()
@@ -461,7 +465,7 @@ def run_discovery(starts: int) -> dict:
                                for e, r in per.items()}}
 
 
-FOUR_NODES = ('plant_simulator', 'str_controller', 'system_identifier', 'bag_recorder')
+FOUR_NODES = tuple(registry.executable(s) for s in ('plant', 'str', 'identifier', 'recorder'))
 
 
 def time_to_first_sample(context, out_dir: Path, timeout_s: float = 30.0) -> float:
@@ -480,9 +484,9 @@ def time_to_first_sample(context, out_dir: Path, timeout_s: float = 30.0) -> flo
         t0 = time.monotonic()
         for exe in FOUR_NODES:
             args = [*_executable(exe), '--ros-args', '-r', f'__ns:={ns}', '--params-file', params]
-            if exe == 'bag_recorder':
+            if exe == registry.executable('recorder'):
                 args += ['-p', f'output:={Path(out_dir) / ns.strip("/")}']
-            if exe == 'plant_simulator':
+            if exe == registry.executable('plant'):
                 args += ['-p', 'max_samples:=0', '-p', 'start_delay_s:=60.0']
             procs.append(subprocess.Popen(args, stdout=subprocess.DEVNULL,
                                           stderr=subprocess.DEVNULL, env=env,

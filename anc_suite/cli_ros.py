@@ -17,11 +17,12 @@ import sys
 import time
 from pathlib import Path
 
+from anc_suite import registry
+
 __all__ = ['register', 'EXECUTABLES', 'parse_value', 'main_run', 'main_param']
 
-#: the executables (console scripts)
-EXECUTABLES = ('plant_simulator', 'system_identifier', 'str_controller', 'pdc_controller',
-               'dither_generator', 'bag_recorder')
+#: the executables (console scripts): the node registry's
+EXECUTABLES = tuple(registry.EXECUTABLES)
 
 _NUMBER = re.compile(r'[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+')
 

@@ -25,14 +25,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from anc_control import registry
 from anc_control.blas import single_blas_thread
+from anc_suite.registry import node_class
 
 __all__ = ['NodeGraph', 'GraphResult', 'CONTROLLERS', 'to_parameters']
 
-#: ``controller`` choices: which controller nodes exist (``both``: STR and PDC; the plant's
-#: ``actuation_topic`` picks the driving one; ``none``: the plant alone in open loop, u = 0 — the
-#: uncontrolled reference run)
-CONTROLLERS = ('str', 'pdc', 'both', 'none')
+#: ``controller`` choices: which controller nodes exist — one of the registry's, ``both`` (every
+#: controller of the registry; the plant's ``actuation_topic`` picks the driving one) or ``none``
+#: (the plant alone in open loop, u = 0 — the uncontrolled reference run)
+CONTROLLERS = (*registry.CONTROLLERS, 'both', 'none')
 #: the identifier's ``intake_period_s`` in a graph without the split form (s)
 IDENTIFIER_INTAKE_S = 0.005
 
@@ -69,7 +71,7 @@ class GraphResult:
     u_cmd: np.ndarray        # actuation received from the driving controller (0 after a timeout)
     dither: np.ndarray       # δ(k) used by the PDC (zeros without a PDC)
     c: np.ndarray            # PDC output without dither; the STR's u where the STR drove
-    driver: np.ndarray       # 1 = str/u, 2 = pdc/u, 0 = none (timeout)
+    driver: np.ndarray       # the registry's driver codes: 1 = str/u, 2 = pdc/u, 0 = none (timeout)
     counters: dict = field(default_factory=dict)
     changes: dict = field(default_factory=dict)
     wall_s: float = 0.0
@@ -103,6 +105,37 @@ class GraphResult:
         return attenuation_db(yu, self.y[start:stop], fraction)
 
 
+def _graph_config(experiment, controller: str, samples: int, overrides: dict | None,
+                  split: bool) -> dict:
+    """The resolved configuration of a graph (what :func:`anc_control.simulate` would run)."""
+    from anc_control.simulate import resolve_config
+
+    if controller not in CONTROLLERS:
+        raise ValueError(f'controller must be one of {CONTROLLERS}, got {controller!r}')
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
+        raise ValueError(f'samples must be an integer >= 1, got {samples!r}')
+    overrides = {k: dict(v) for k, v in (overrides or {}).items()}
+    for section in overrides:
+        if section not in registry.SECTIONS:
+            raise ValueError(f'overrides: unknown node section {section!r}')
+    plant_over = overrides.setdefault('plant', {})
+    plant_over['max_samples'] = int(samples)
+    if controller in registry.CONTROLLERS and 'actuation_topic' not in plant_over:
+        plant_over['actuation_topic'] = registry.CONTROLLERS[controller].topic
+    if controller == 'none':
+        plant_over['actuation_topic'] = 'none'
+    split_form = [c for c, entry in registry.CONTROLLERS.items() if entry.split] if split else []
+    for name in split_form:
+        overrides.setdefault(name, {}).setdefault('model_source', 'topic')
+    run_as = next(iter(registry.CONTROLLERS)) if controller == 'both' else controller
+    cfg = resolve_config({'experiment': str(experiment), **overrides, 'controller': run_as,
+                          'samples': int(samples)})
+    for name in split_form:
+        every = cfg.get('identifier', {}).get('publish_every', 1)
+        cfg[name].setdefault('model_every', every)
+    return cfg
+
+
 class NodeGraph:
     """Plant + controller(s) + dither + identifier + recorder of one experiment in one process.
 
@@ -112,9 +145,10 @@ class NodeGraph:
         ``isolator`` | ``magnetostrictive`` | ``duct`` or a parameter file (``config/*.yaml``
         form); the sections configure the nodes of the same name.
     controller : {'str', 'pdc', 'both', 'none'}
-        Which controller node(s) to build. With ``both`` the plant's ``actuation_topic``
-        (default: the file's) chooses the driving one — the live swap. ``none``: no controller,
-        the plant runs open loop (u = 0) — the uncontrolled reference.
+        Which controller node(s) to build: one of the registry's, or ``both`` (all of them; the
+        plant's ``actuation_topic``, default the file's, chooses the driving one — the live
+        swap), or ``none``: no controller, the plant runs open loop (u = 0) — the uncontrolled
+        reference.
     samples : int
         Lockstep samples to run (the plant's ``max_samples``), ≥ 1.
     record : str or path, optional
@@ -123,8 +157,8 @@ class NodeGraph:
     overrides : dict, optional
         ``{node: {parameter: value}}`` on top of the file.
     split : bool
-        Figure 1's split form: an ``identifier`` node estimates, the STR takes its model
-        (``model_source: topic``).
+        Figure 1's split form: an ``identifier`` node estimates, the controllers the registry
+        marks ``split`` (the STR) take its model (``model_source: topic``).
     identifier : bool or None
         Build the identifier node even when not split (None → only when split).
     context : rclpy.Context, optional
@@ -143,35 +177,12 @@ class NodeGraph:
         import rclpy
         from rclpy.experimental import EventsExecutor
 
-        from anc_control.simulate import resolve_config
-
-        if controller not in CONTROLLERS:
-            raise ValueError(f'controller must be one of {CONTROLLERS}, got {controller!r}')
-        if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
-            raise ValueError(f'samples must be an integer >= 1, got {samples!r}')
-        overrides = {k: dict(v) for k, v in (overrides or {}).items()}
-        for section in overrides:
-            if section not in ('plant', 'identifier', 'str', 'pdc', 'dither', 'recorder'):
-                raise ValueError(f'overrides: unknown node section {section!r}')
-        plant_over = overrides.setdefault('plant', {})
-        plant_over['max_samples'] = int(samples)
-        if controller in ('str', 'pdc') and 'actuation_topic' not in plant_over:
-            plant_over['actuation_topic'] = f'{controller}/u'
-        if controller == 'none':
-            plant_over['actuation_topic'] = 'none'
-        if split:
-            overrides.setdefault('str', {}).setdefault('model_source', 'topic')
-        cfg_in = {'experiment': str(experiment), **overrides}
-        cfg = resolve_config({**cfg_in,
-                              'controller': controller if controller in ('pdc', 'none') else 'str',
-                              'samples': int(samples)})
-        if split:
-            every = cfg.get('identifier', {}).get('publish_every', 1)
-            cfg['str'].setdefault('model_every', every)
-        self.config = cfg
+        self.config = _graph_config(experiment, controller, samples, overrides, split)
         self.controller = controller
         self.samples = int(samples)
         self.split = split
+        #: the controller nodes built (registry names)
+        self.controllers = [c for c in registry.CONTROLLERS if controller in (c, 'both')]
         self._own_context = context is None
         if context is None:
             context = rclpy.Context()
@@ -182,57 +193,45 @@ class NodeGraph:
         self.result: GraphResult | None = None
         kw = {'context': context, 'namespace': namespace}
         try:
-            from anc_suite.nodes.plant import PlantSimulator
-
-            self.nodes['plant'] = PlantSimulator(parameter_overrides=to_parameters(cfg['plant']),
-                                                 **kw)
-            if split or identifier:
-                from anc_suite.nodes.identifier import SystemIdentifier
-
-                ident = dict(cfg.get('identifier', {}))
-                built = [c for c in ('str', 'pdc') if controller in (c, 'both')]
-                if not any(cfg.get(c, {}).get('model_source') == 'topic' for c in built):
-                    # no controller waits for its model each sample: take its inputs in batches
-                    # (two executor dispatches per sample less, see SampleConsumer.setup_inputs)
-                    ident.setdefault('intake_period_s', IDENTIFIER_INTAKE_S)
-                self.nodes['identifier'] = SystemIdentifier(
-                    parameter_overrides=to_parameters(ident), **kw)
-            if controller in ('str', 'both'):
-                from anc_suite.nodes.str_controller import StrController
-
-                self.nodes['str'] = StrController(parameter_overrides=to_parameters(cfg['str']),
-                                                  **kw)
-            if controller in ('pdc', 'both'):
-                from anc_suite.nodes.pdc_controller import PdcController
-
-                pdc = PdcController(parameter_overrides=to_parameters(cfg['pdc']), **kw)
-                self.nodes['pdc'] = pdc
-                if pdc.dither_source == 'topic':
-                    from anc_suite.nodes.dither import DitherGenerator
-
-                    self.nodes['dither'] = DitherGenerator(
-                        parameter_overrides=to_parameters(cfg.get('dither', {})), **kw)
-            if record is not None:
-                from anc_suite.nodes.recorder import BagRecorder
-
-                rec = dict(cfg.get('recorder', {}))
-                rec['output'] = str(record)
-                sim = self.nodes['plant'].plant
-                rec.setdefault('sample_period_s', float(sim.dt))
-                rec.setdefault('period_samples', int(sim.period_samples))
-                rec.setdefault('plant', str(cfg['plant'].get('plant', '')))
-                # in the graph's process: take and write between the graph's callbacks, not in a
-                # second thread competing with them for the GIL (see anc_suite.nodes.recorder)
-                rec.setdefault('writer_thread', False)
-                if run_id:
-                    rec['run_id'] = str(run_id)
-                self.nodes['recorder'] = BagRecorder(parameter_overrides=to_parameters(rec), **kw)
+            self._build(bool(split or identifier), record, run_id, kw)
             self.executor = EventsExecutor(context=context)
             for node in self.nodes.values():
                 self.executor.add_node(node)
         except BaseException:
             self.close()
             raise
+
+    def _add(self, section: str, values: dict, kw: dict) -> None:
+        """Build the registry's node of ``section`` with the parameter values ``values``."""
+        self.nodes[section] = node_class(section)(parameter_overrides=to_parameters(values), **kw)
+
+    def _build(self, with_identifier: bool, record, run_id, kw: dict) -> None:
+        cfg = self.config
+        self._add('plant', cfg['plant'], kw)
+        if with_identifier:
+            ident = dict(cfg.get('identifier', {}))
+            if not any(cfg.get(c, {}).get('model_source') == 'topic' for c in self.controllers):
+                # no controller waits for its model each sample: take its inputs in batches
+                # (two executor dispatches per sample less, see SampleConsumer.setup_inputs)
+                ident.setdefault('intake_period_s', IDENTIFIER_INTAKE_S)
+            self._add('identifier', ident, kw)
+        for name in self.controllers:
+            self._add(name, cfg.get(name, {}), kw)
+        if any(self.nodes[c].dither_source == 'topic' for c in self.controllers):
+            self._add('dither', cfg.get('dither', {}), kw)
+        if record is not None:
+            rec = dict(cfg.get('recorder', {}))
+            rec['output'] = str(record)
+            sim = self.nodes['plant'].plant
+            rec.setdefault('sample_period_s', float(sim.dt))
+            rec.setdefault('period_samples', int(sim.period_samples))
+            rec.setdefault('plant', str(cfg['plant'].get('plant', '')))
+            # in the graph's process: take and write between the graph's callbacks, not in a
+            # second thread competing with them for the GIL (see anc_suite.nodes.recorder)
+            rec.setdefault('writer_thread', False)
+            if run_id:
+                rec['run_id'] = str(run_id)
+            self._add('recorder', rec, kw)
 
     # -- access ---------------------------------------------------------------------------------
     def __getitem__(self, name: str):
@@ -296,8 +295,9 @@ class NodeGraph:
         plant = self.plant
         n = self.samples
         plant.keep_history(n)
-        if 'pdc' in self.nodes:
-            self.nodes['pdc'].keep_history(n)
+        for name in self.controllers:
+            if name in self.nodes:
+                self.nodes[name].keep_history(n)
         done = Future()
         plant.on_done(lambda: done.set_result(True))
         if timeout_s is None:
@@ -325,13 +325,14 @@ class NodeGraph:
         wall = time.monotonic() - t0
         self._wait_recorded(n)
         h = plant.history
-        dither = np.zeros(n)
-        c = np.where(h['driver'] == 1, h['u_cmd'], 0.0)
-        if 'pdc' in self.nodes:
-            ph = self.nodes['pdc'].history
-            driven = h['driver'] == 2
-            dither = np.where(np.isnan(ph['dither']), 0.0, ph['dither'])
-            c = np.where(driven, ph['c'], c)
+        dither, c = np.zeros(n), np.zeros(n)
+        codes = registry.driver_codes()
+        for name in self.controllers:
+            entry = registry.CONTROLLERS[name]
+            ch = getattr(self.nodes.get(name), 'history', None)   # None: a node put in later
+            c = np.where(h['driver'] == codes[entry.topic], h['u_cmd'] if ch is None else ch['c'], c)
+            if entry.dither and ch is not None:
+                dither = np.where(np.isnan(ch['dither']), 0.0, ch['dither'])
         self.result = GraphResult(
             config=self.config, dt=plant.dt, y=h['y'].copy(), d=h['d'].copy(), u=h['u'].copy(),
             u_cmd=h['u_cmd'].copy(), dither=dither, c=c, driver=h['driver'].copy(),

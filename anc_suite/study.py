@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from anc_control.experiment import load_experiment
+from anc_control.experiment import EXPERIMENTS, load_experiment
 from anc_control.metrics import run_metrics
+from anc_control.registry import CONTROLLERS, SECTIONS
 from anc_control.simulate import floor_response, resolve_config
 
 __all__ = ['RUNS', 'RunSpec', 'run_study', 'register']
@@ -29,13 +30,18 @@ class RunSpec:
     """One row of the study."""
 
     id: str
-    plant: str
-    controller: str        # 'str' | 'pdc'
+    plant: str             # an experiment (a plant of the registry)
+    controller: str        # a controller of the registry: 'str' | 'pdc'
     architecture: str      # the paper's figure of the architecture: fig1 … fig5
     paper_db: float
     overrides: dict = field(default_factory=dict)
     paper_pp: tuple | None = None      # (initial, final) peak-to-peak the paper reports
     paper_note: str = ''
+
+    def __post_init__(self):
+        if self.plant not in EXPERIMENTS or self.controller not in CONTROLLERS:
+            raise ValueError(f'{self.id}: plant must be one of {EXPERIMENTS} and controller one '
+                             f'of {tuple(CONTROLLERS)}, got {self.plant!r}, {self.controller!r}')
 
     @property
     def slug(self) -> str:
@@ -190,16 +196,17 @@ def _quiet_nodes() -> None:
     warnings and errors still show."""
     import rclpy.logging
 
-    for name in ('plant', 'identifier', 'str', 'pdc', 'dither', 'recorder'):
+    for name in SECTIONS:
         rclpy.logging.set_logger_level(name, rclpy.logging.LoggingSeverity.WARN)
 
 
 def _plant_of(cfg: dict):
-    from anc_control.experiment import plant_kwargs
-    from anc_plants import make_plant
+    return SECTIONS['plant'].make_core(cfg['plant'])
 
-    name, kwargs = plant_kwargs(cfg['plant'])
-    return make_plant(name, **kwargs)
+
+def _dithered(controller: str) -> bool:
+    """The controller takes the dither (its floor run is driven by it)."""
+    return controller in CONTROLLERS and CONTROLLERS[controller].dither
 
 
 def _dither_variance(cfg: dict) -> float:
@@ -235,7 +242,7 @@ def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None,
     m['trend_db'], m['trend_db_ci95'] = flat_trend(centres, db, n)
     m['converged'] = bool(has_flattened(centres, db, n)) and not m['diverged']
     h = impulse if impulse is not None else _impulse(plant, n)
-    var = _dither_variance(cfg) if controller == 'pdc' else 0.0
+    var = _dither_variance(cfg) if _dithered(controller) else 0.0
     m['floor_db_expected'] = expected_floor_db(y_ref, h, var, float(plant.params['noise_std']))
     # the magnetostrictive stack's input goes through a hysteresis operator: its floor is the
     # linearised one (unit major-loop gain), which overstates a small dither's response
@@ -277,7 +284,7 @@ def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, ref_bag: Path) -
     dither = _dense(run['dither/delta'], n) if 'dither/delta' in run else np.zeros(n)
     dither = np.nan_to_num(dither)
     plant = _plant_of(cfg)
-    y_floor = floor_response(cfg, dither if spec.controller == 'pdc' else None)
+    y_floor = floor_response(cfg, dither if _dithered(spec.controller) else None)
     metrics = seed_metrics(spec.controller, cfg, y_ref, y, u, y_floor, plant=plant)
     if 'pdc/d_hat' in run and 'plant/d' in run:
         from anc_suite.bag import estimate_error
@@ -326,7 +333,7 @@ def run_seed_group(job: dict) -> list[dict]:
             out.append({'key': run['key'], 'seed': 'model',
                         'metrics': model_at_tone(cfg, _plant_of(cfg), res.theta_final)})
             continue
-        dith = res.dither if run['controller'] == 'pdc' else None
+        dith = res.dither if _dithered(run['controller']) else None
         fkey = (pkey, None if dith is None else hashlib.sha1(dith.tobytes()).hexdigest())
         if job.get('floors') and fkey not in floors:
             floors[fkey] = floor_response(cfg, dith)
@@ -438,7 +445,7 @@ def _seed_jobs(specs, samples: dict, seeds: int, sensitivity: bool) -> list[dict
             runs = []
             for spec in (s for s in specs if s.plant == plant):
                 over = _overrides(plant, spec.overrides, seed)
-                over.setdefault('plant', {})['actuation_topic'] = f'{spec.controller}/u'
+                over.setdefault('plant', {})['actuation_topic'] = CONTROLLERS[spec.controller].topic
                 runs.append({'key': spec.id, 'controller': spec.controller, 'overrides': over})
             jobs.append({'plant': plant, 'samples': samples[plant], 'seed': seed, 'runs': runs})
         # seed 1's PDC models at the end of the run: simulate gives the graph's samples, and
@@ -446,7 +453,7 @@ def _seed_jobs(specs, samples: dict, seeds: int, sensitivity: bool) -> list[dict
         pdc_runs = []
         for spec in (s for s in specs if s.plant == plant and s.controller == 'pdc'):
             over = _overrides(plant, spec.overrides, 0)
-            over.setdefault('plant', {})['actuation_topic'] = 'pdc/u'
+            over.setdefault('plant', {})['actuation_topic'] = CONTROLLERS['pdc'].topic
             pdc_runs.append({'key': spec.id, 'controller': 'pdc', 'overrides': over})
         if pdc_runs:
             jobs.append({'plant': plant, 'samples': samples[plant], 'seed': 0, 'runs': pdc_runs,
@@ -460,7 +467,7 @@ def _seed_jobs(specs, samples: dict, seeds: int, sensitivity: bool) -> list[dict
                 runs = []
                 for lim in cells:
                     over = _overrides('isolator', _sensitivity_overrides(noise, lim), seed)
-                    over['plant']['actuation_topic'] = 'str/u'
+                    over['plant']['actuation_topic'] = CONTROLLERS['str'].topic
                     runs.append({'key': f'sensitivity/{noise:g}/{lim:g}', 'controller': 'str',
                                  'overrides': over})
                 jobs.append({'plant': 'isolator', 'samples': samples['isolator'], 'seed': seed,
@@ -504,7 +511,7 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, qui
                           ref_bag, quiet)
             for spec in (s for s in specs if s.plant == plant):
                 overrides = _overrides(plant, spec.overrides, 0)
-                overrides.setdefault('plant', {})['actuation_topic'] = f'{spec.controller}/u'
+                overrides.setdefault('plant', {})['actuation_topic'] = CONTROLLERS[spec.controller].topic
                 bag = bags / spec.slug
                 rate = _run_recorded(spec.id, plant, spec.controller, n, overrides, bag, quiet)
                 cfg = _config(plant, spec.controller, n, overrides)
@@ -995,7 +1002,7 @@ def _parameters_section() -> str:
     for plant in ('isolator', 'magnetostrictive', 'duct'):
         cfg = load_experiment(plant)
         lines.append(f'**{plant}** (`config/{plant}.yaml`):\n')
-        for node in ('plant', 'str', 'pdc', 'dither'):
+        for node in ('plant', *CONTROLLERS, 'dither'):
             params = cfg.get(node, {})
             text = ', '.join(f'{k}={v}' for k, v in params.items())
             lines.append(f'- `{node}`: {text}')

@@ -1,0 +1,66 @@
+"""The node half of the registry: for every section of :data:`anc_control.registry.SECTIONS`,
+its node class and its console script.
+
+Plain data without imports of the package, so that ``setup.py`` reads it without numpy or rclpy
+(it loads this file by path). ``setup.py`` (console scripts), ``anc run``
+(:data:`anc_suite.cli_ros.EXECUTABLES`), the graph, the study and the bench read it; the
+executable names are what users and launch files know: keep them.
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+__all__ = ['Node', 'NODES', 'EXECUTABLES', 'CLI', 'node_class', 'executable']
+
+
+@dataclass(frozen=True)
+class Node:
+    """A node of the suite.
+
+    Parameters
+    ----------
+    executable : str
+        Its console script (``ros2 run anc_suite <executable>``, ``anc run <executable>``).
+    module : str
+        The module holding the node class and ``main``.
+    cls : str
+        The node class's name in ``module``.
+    """
+
+    executable: str
+    module: str
+    cls: str
+
+    @property
+    def entry_point(self) -> str:
+        """``module:main``, the console script's target."""
+        return f'{self.module}:main'
+
+
+#: section (= node name) → node, in the order of the console scripts
+NODES = {
+    'plant': Node('plant_simulator', 'anc_suite.nodes.plant', 'PlantSimulator'),
+    'identifier': Node('system_identifier', 'anc_suite.nodes.identifier', 'SystemIdentifier'),
+    'str': Node('str_controller', 'anc_suite.nodes.str_controller', 'StrController'),
+    'pdc': Node('pdc_controller', 'anc_suite.nodes.pdc_controller', 'PdcController'),
+    'dither': Node('dither_generator', 'anc_suite.nodes.dither', 'DitherGenerator'),
+    'recorder': Node('bag_recorder', 'anc_suite.nodes.recorder', 'BagRecorder'),
+}
+
+#: executable → ``module:main`` of every node's console script
+EXECUTABLES = {n.executable: n.entry_point for n in NODES.values()}
+
+#: the command line's console script
+CLI = ('anc', 'anc_suite.cli:main')
+
+
+def node_class(section: str) -> type:
+    """The node class of ``section`` (imports its module: rclpy)."""
+    node = NODES[section]
+    return getattr(importlib.import_module(node.module), node.cls)
+
+
+def executable(section: str) -> str:
+    """The console script of ``section``."""
+    return NODES[section].executable
