@@ -16,6 +16,7 @@ SUBCOMMANDS = {
     'bag': 'anc_suite.bag',
     'study': 'anc_suite.study',
     'bench': 'anc_suite.bench',
+    'docs': 'anc_suite.docs',
 }
 
 
@@ -29,7 +30,8 @@ class CliError(Exception):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='anc', description='anc_suite: run nodes, set parameters, '
-                                     'analyse bags, run the study and the benchmarks')
+                                     'analyse bags, run the study and the benchmarks, write the '
+                                     'parameter docs')
     sub = parser.add_subparsers(dest='command', metavar='COMMAND')
     sub.required = True
     seen = set()
