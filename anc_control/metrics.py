@@ -8,7 +8,7 @@ import numpy as np
 __all__ = ['rms', 'attenuation_db', 'tail', 'peak_to_peak', 'running_attenuation_db',
            'convergence_time', 'floor_db', 'run_metrics', 'is_diverged', 'has_flattened',
            'expected_floor_db', 'flat_trend', 'flat_trend_db', 'model_error_at', 'FLAT_DB',
-           'FLAT_SPAN']
+           'FLAT_SPAN', 'RECONVERGED_DB', 'reconvergence']
 
 #: a run has converged unless the straight line fitted to its running attenuation over the final
 #: FLAT_SPAN of the run rises or falls by more than FLAT_DB across that span, significantly (its 95 %
@@ -19,6 +19,10 @@ __all__ = ['rms', 'attenuation_db', 'tail', 'peak_to_peak', 'running_attenuation
 #: windows) the line rose 0.9 dB while the run went on to gain 2.2 dB more by 30000 samples
 FLAT_DB = 1.0
 FLAT_SPAN = 0.5
+
+#: after a change of the disturbance, a run has re-converged from the first running-attenuation
+#: window that comes back to within RECONVERGED_DB below its final post-change level
+RECONVERGED_DB = 1.0
 
 
 def rms(x) -> float:
@@ -96,6 +100,30 @@ def convergence_time(centres, db, final_db: float, dt: float, tolerance_db: floa
     width = centres[1] - centres[0] if centres.size > 1 else 2 * centres[0]
     first_inside = outside[-1] + 1
     return float((centres[first_inside] - width / 2.0) * dt)
+
+
+def reconvergence(db, final_db: float, window: int, n_samples: int,
+                  tolerance_db: float = RECONVERGED_DB) -> dict:
+    """How long a run took to come back after a change of its disturbance.
+
+    ``db`` is the running attenuation of the samples after the change, in consecutive windows
+    of ``window`` samples that start at the change (:func:`running_attenuation_db` of the
+    post-change segment, ``n_samples`` long); ``final_db`` is the attenuation over the final
+    part of that segment. The run has re-converged at the start of the first window whose
+    attenuation is at least ``final_db − tolerance_db`` (0: it never fell by more than the
+    tolerance), provided the curve has also flattened by the end (:func:`has_flattened` over the
+    segment: a curve still rising or falling has not settled at ``final_db``). Returns
+    ``{'reconverged': bool, 'samples': int | None}``; ``samples`` is None unless re-converged.
+    """
+    d = np.asarray(db, dtype=np.float64)
+    w = max(1, int(window))
+    if d.size == 0 or not math.isfinite(final_db):
+        return {'reconverged': False, 'samples': None}
+    centres = np.arange(d.size) * w + w / 2.0
+    inside = np.flatnonzero(np.isfinite(d) & (d >= final_db - tolerance_db))
+    if inside.size == 0 or not has_flattened(centres, d, int(n_samples)):
+        return {'reconverged': False, 'samples': None}
+    return {'reconverged': True, 'samples': int(inside[0]) * w}
 
 
 def floor_db(y_uncontrolled, y_floor, fraction: float = 0.1) -> float:
