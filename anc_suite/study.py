@@ -2,10 +2,12 @@
 
 Every run of SPEC §8 (and one uncontrolled reference run per plant) goes through the node graph in
 one process, lockstep, and is recorded to a bag. The metrics are computed from the bags, then
-``DIR/report.md``, ``DIR/figures/*.png`` and ``DIR/study.json`` are written.
+``DIR/report.md``, ``DIR/figures/*.png`` and ``DIR/study.json`` are written. The non-stationary
+runs of :mod:`anc_suite.scenarios` (the disturbance changes mid-run) go in-process only.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import shutil
@@ -297,37 +299,71 @@ def run_seed_group(job: dict) -> list[dict]:
     sampled floor of seed 1 only, and the analytic expected floor of every seed, so by default
     they are skipped and ``floor_db`` is NaN). The runs of a group share the plant's seeds, so
     their uncontrolled reference (and the PDC runs' floor run, whose dither is the same
-    sequence) is computed once. Returns one
-    ``{'key', 'seed', 'metrics'}`` per run. A pure function of ``job``: the local process pool and a
+    sequence) is computed once. A scenario run (:mod:`anc_suite.scenarios`) also has
+    ``'scenario'`` (its id), ``'samples'`` (its own length) and ``'change_sample'``, optionally
+    ``'prefix'``: ``{'key', 'overrides'}`` of the study run it repeats up to the change, whose
+    metrics then come from the scenario run's samples before the change (the same samples: the
+    plant's schedule has not acted yet), and ``'curve': True`` (also return its running
+    attenuation, for the figure). Returns one ``{'key', 'seed', 'metrics'}`` per run (a
+    scenario run with a prefix: two). A pure function of ``job``: the local process pool and a
     Dask cluster give the same numbers.
     """
-    import hashlib
-
     from anc_control.simulate import _open_loop, simulate
 
     plant_name, n = job['plant'], int(job['samples'])
     refs, floors, plants, out = {}, {}, {}, []
-    for run in job['runs']:
-        cfg = _config(plant_name, run['controller'], n, run['overrides'])
-        pkey = _plant_key(cfg)
+
+    def reference(cfg):
+        pkey = (_plant_key(cfg), cfg['samples'])
         if pkey not in refs:
             refs[pkey] = _open_loop(cfg, None)
             plant = _plant_of(cfg)
-            plants[pkey] = (plant, _impulse(plant, n))
+            plants[pkey] = (plant, _impulse(plant, cfg['samples']))
+        return pkey
+
+    def metrics(key, controller, cfg, y, u, dith):
+        pkey = reference(cfg)
+        fkey = (pkey, None if dith is None else hashlib.sha1(dith.tobytes()).hexdigest())
+        if job.get('floors') and fkey not in floors:
+            floors[fkey] = floor_response(cfg, dith)
+        plant, h = plants[pkey]
+        m = seed_metrics(controller, cfg, refs[pkey], y, u, floors.get(fkey), plant=plant,
+                         impulse=h)
+        return {'key': key, 'seed': job['seed'], 'metrics': m}
+
+    for run in job['runs']:
+        cfg = _config(plant_name, run['controller'], int(run.get('samples', n)), run['overrides'])
         res = simulate(cfg, with_reference=False)
         if job.get('model_only'):
             out.append({'key': run['key'], 'seed': 'model',
                         'metrics': model_at_tone(cfg, _plant_of(cfg), res.theta_final)})
             continue
         dith = res.dither if run['controller'] == 'pdc' else None
-        fkey = (pkey, None if dith is None else hashlib.sha1(dith.tobytes()).hexdigest())
-        if job.get('floors') and fkey not in floors:
-            floors[fkey] = floor_response(cfg, dith)
-        plant, h = plants[pkey]
-        m = seed_metrics(run['controller'], cfg, refs[pkey], res.y, res.u, floors.get(fkey),
-                         plant=plant, impulse=h)
-        out.append({'key': run['key'], 'seed': job['seed'], 'metrics': m})
+        if 'scenario' not in run:
+            out.append(metrics(run['key'], run['controller'], cfg, res.y, res.u, dith))
+            continue
+        k0 = int(run['change_sample'])
+        if run.get('prefix'):
+            base = _config(plant_name, run['controller'], k0, run['prefix']['overrides'])
+            out.append(metrics(run['prefix']['key'], run['controller'], base, res.y[:k0],
+                               res.u[:k0], None if dith is None else dith[:k0]))
+        out.append(_scenario_item(run, cfg, res, refs[reference(cfg)], job['seed']))
     return out
+
+
+def _scenario_item(run: dict, cfg: dict, res, y_ref, seed) -> dict:
+    from anc_control.metrics import running_attenuation_db
+    from anc_suite.scenarios import scenario_metrics
+
+    plant = _plant_of(cfg)
+    n = cfg['samples']
+    window = max(int(plant.period_samples) * 4, n // 100, 1)
+    m = scenario_metrics(y_ref, res.y, res.u, int(run['change_sample']), window)
+    m['dt'] = float(plant.dt)
+    if run.get('curve'):
+        centres, db = running_attenuation_db(y_ref, res.y, window)
+        m['curve'] = {'centres': centres.tolist(), 'db': db.tolist()}
+    return {'key': run['key'], 'seed': seed, 'metrics': m}
 
 
 def _workers(workers: int | None) -> int:
@@ -424,8 +460,43 @@ def _is_base_sensitivity_cell(noise: float, limit: float) -> bool:
             and float(cfg['str']['u_max']) == limit)
 
 
-def _seed_jobs(specs, samples: dict, seeds: int, sensitivity: bool) -> list[dict]:
+def _scenarios_of(specs) -> list:
+    """The scenarios the study runs: those with a base run among ``specs``."""
+    from anc_suite.scenarios import SCENARIOS
+
+    ids = {s.id for s in specs}
+    return [sc for sc in SCENARIOS if any(sc.base(scheme) in ids for scheme in sc.schemes)]
+
+
+def _scenario_run(scen, scheme: str, seed: int, quick: bool) -> dict:
+    """The job entry of one seed of one scheme of a scenario (see :func:`run_seed_group`)."""
+    from anc_suite.scenarios import scenario_overrides
+
+    k0, n = scen.lengths(quick)
+    spec = next((s for s in RUNS if s.id == scen.base(scheme)), None)
+    base = spec.overrides if spec is not None else _pdc('online', scheme)
+    over = _overrides(scen.plant, base, seed)
+    over.setdefault('plant', {})['actuation_topic'] = 'pdc/u'
+    plant = _plant_of(_config(scen.plant, 'pdc', k0, over))
+    scenario_over = {section: dict(values) for section, values in over.items()}
+    scenario_over['plant'].update(scenario_overrides(scen, plant.params, k0, plant.dt))
+    return {'key': scen.run_id(scheme), 'controller': 'pdc', 'overrides': scenario_over,
+            'scenario': scen.id, 'samples': n, 'change_sample': k0, 'base_overrides': over}
+
+
+def _seed_jobs(specs, samples: dict, seeds: int, sensitivity: bool, scenarios=(),
+               quick: bool = False) -> list[dict]:
+    """The in-process jobs of the study: seeds 2 … N of every run (one job per plant and seed),
+    seed 1's PDC models, the scenarios' runs (seed 1 in a job of its own; seeds 2 … N in the
+    plant's job of that seed, where a scenario run that repeats a study run up to the change
+    also gives that run's metrics) and the STR sensitivity grid."""
     jobs = []
+    for scen in scenarios:
+        runs = [_scenario_run(scen, scheme, 0, quick) for scheme in scen.schemes]
+        for run in runs:
+            run['curve'] = True
+            del run['base_overrides']
+        jobs.append({'plant': scen.plant, 'samples': samples[scen.plant], 'seed': 0, 'runs': runs})
     for plant in dict.fromkeys(s.plant for s in specs):
         for seed in range(1, seeds):
             runs = []
@@ -433,6 +504,16 @@ def _seed_jobs(specs, samples: dict, seeds: int, sensitivity: bool) -> list[dict
                 over = _overrides(plant, spec.overrides, seed)
                 over.setdefault('plant', {})['actuation_topic'] = f'{spec.controller}/u'
                 runs.append({'key': spec.id, 'controller': spec.controller, 'overrides': over})
+            for scen in (sc for sc in scenarios if sc.plant == plant):
+                for scheme in scen.schemes:
+                    run = _scenario_run(scen, scheme, seed, quick)
+                    base = next((r for r in runs if r['key'] == scen.base(scheme)), None)
+                    if base is not None and run['change_sample'] == samples[plant] \
+                            and base['overrides'] == run['base_overrides']:
+                        runs.remove(base)
+                        run['prefix'] = {'key': base['key'], 'overrides': base['overrides']}
+                    del run['base_overrides']
+                    runs.append(run)
             jobs.append({'plant': plant, 'samples': samples[plant], 'seed': seed, 'runs': runs})
         # seed 1's PDC models at the end of the run: simulate gives the graph's samples, and
         # its controller's final θ (the graph's bag does not hold the PDC's model)
@@ -463,7 +544,7 @@ def _seed_jobs(specs, samples: dict, seeds: int, sensitivity: bool) -> list[dict
 
 def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, quiet: bool = False,
               scheduler: str | None = None, workers: int | None = None,
-              sensitivity: bool = True) -> dict:
+              sensitivity: bool = True, scenarios: bool = True) -> dict:
     """Run the study into ``out``; returns the ``study.json`` document.
 
     Seed 1 of every run goes through the node graph and is recorded to a bag (figures and the
@@ -471,7 +552,9 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, qui
     seeds by 1 … seeds − 1 and run in-process (:func:`anc_control.simulate`, sample for sample
     identical to the graph) as independent jobs: on ``workers`` local processes, or on the Dask
     cluster at ``scheduler``. They run while the graph runs. ``sensitivity`` adds the STR
-    sensitivity grid (isolator, in-process, every seed).
+    sensitivity grid (isolator, in-process, every seed); ``scenarios`` the non-stationary runs
+    of :mod:`anc_suite.scenarios` whose base runs are among ``runs`` (in-process, every seed;
+    ``doc['scenarios']``).
     """
     _quiet_nodes()
     out = Path(out)
@@ -485,7 +568,8 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, qui
     samples = QUICK_SAMPLES if quick else SAMPLES
     started = time.perf_counter()
     sensitivity = sensitivity and any(s.id == 'isolator/str' for s in specs)
-    jobs = _seed_jobs(specs, samples, seeds, sensitivity)
+    scens = _scenarios_of(specs) if scenarios else []
+    jobs = _seed_jobs(specs, samples, seeds, sensitivity, scens, quick)
     runner = _job_runner(scheduler, workers) if jobs else None
     try:
         futures = [runner.submit(job) for job in jobs]
@@ -519,21 +603,26 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, qui
     finally:
         if runner is not None:
             runner.close()
+    from anc_suite.scenarios import RECONVERGENCE_RULE, scenario_rows
+
     rows = _aggregate(specs, per_seed, seeds)
+    curves = {k: m.pop('curve') for (k, s), m in per_seed.items() if 'curve' in m}
     doc = {'runs': rows,
            'comparisons': comparisons(rows),
            'str_sensitivity': _sensitivity_rows(per_seed, seeds, rows) if sensitivity else [],
+           'scenarios': scenario_rows(per_seed, seeds, quick),
            'quick': quick, 'seeds': seeds,
            'seed_rule': ('seed i (1 … N) shifts the plant\'s noise/disturbance seed and the dither '
                          'seed of the configuration by i − 1; seed 1 = the configuration\'s seeds, '
                          'run through the node graph; seeds 2 … N in-process (anc_control.simulate)'),
            'diverged_rule': DIVERGED_RULE, 'converged_rule': CONVERGED_RULE,
-           'verdict_rule': VERDICT_RULE,
+           'verdict_rule': VERDICT_RULE, 'reconvergence_rule': RECONVERGENCE_RULE,
            'created': datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC'),
            'elapsed_s': round(time.perf_counter() - started, 1),
            'command': ('anc study' + (' --quick' if quick else '')
                        + (f' --seeds {seeds}' if seeds != DEFAULT_SEEDS else ''))}
     figs = _figures(doc, arrays, figures)
+    figs.update(_scenario_figures(doc, curves, figures))
     (out / 'study.json').write_text(json.dumps(doc, indent=2, allow_nan=True) + '\n', encoding='utf-8')
     (out / 'report.md').write_text(_report(doc, figs, out), encoding='utf-8')
     (out / 'table.md').write_text(results_table(doc) + '\n', encoding='utf-8')
@@ -755,6 +844,38 @@ def _convergence_figure(plant, ids, arrays, rows, figures, running):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _scenario_figures(doc: dict, curves: dict, figures: Path) -> dict:
+    """Seed 1's running attenuation of each scenario's runs, with the change marked."""
+    made = {}
+    for scen in doc.get('scenarios') or []:
+        ids = [r['id'] for r in scen['runs'] if r['id'] in curves]
+        if not ids:
+            continue
+        import matplotlib
+        matplotlib.use('Agg')
+        import matplotlib.pyplot as plt
+
+        dt = scen['change']['time'] / scen['change']['sample']
+        fig, ax = plt.subplots(figsize=(9, 3.8))
+        for i, rid in enumerate(ids):
+            c = curves[rid]
+            ax.plot(np.asarray(c['centres']) * dt, c['db'], lw=1.2, color=f'C{i}',
+                    label=f'scheme {rid.rsplit("-", 1)[1]}')
+        ax.axvline(scen['change']['time'], color='k', lw=0.8, ls='--', label='the change')
+        ax.set_xlabel(f'time ({_time_unit(scen["plant"])})')
+        ax.set_ylabel('running attenuation (dB)')
+        ax.set_title(f'{scen["id"]}: {scen["change"]["param"]} × {scen["change"]["factor"]:g} at '
+                     f'sample {scen["change"]["sample"]} (seed 1)')
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc='lower right', fontsize=8)
+        path = figures / f'scenario-{scen["id"].replace("/", "-")}.png'
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        made[f'{scen["id"]} (running attenuation, seed 1)'] = [path]
+    return made
 
 
 def _fmt(v, digits=1) -> str:
@@ -998,6 +1119,8 @@ def _parameters_section() -> str:
 
 
 def _report(doc: dict, figs: dict, out: Path) -> str:
+    from anc_suite.scenarios import scenarios_section
+
     rows = _by_id(doc)
     parts = ['# anc_suite study: STR vs PDC (J. Shaw), reproduced through the node graph\n',
              f'Created {doc["created"]} by `{doc["command"]}` in {doc["elapsed_s"]} s '
@@ -1049,6 +1172,9 @@ def _report(doc: dict, figs: dict, out: Path) -> str:
     parts.append('## The paper\'s conclusions against our numbers\n')
     parts.append(conclusions_markdown(doc))
     parts.append('')
+    scen = scenarios_section(doc)
+    if scen:
+        parts.append(scen)
     sens = sensitivity_table(doc)
     if sens:
         parts.append('## STR sensitivity: what sets the isolator\'s 40 dB\n')
@@ -1130,6 +1256,8 @@ def register(sub) -> None:
                    help='run the in-process seeds on the Dask distributed cluster at ADDRESS')
     p.add_argument('--no-sensitivity', action='store_true',
                    help='skip the STR sensitivity grid (noise_std x u limits)')
+    p.add_argument('--no-scenarios', action='store_true',
+                   help='skip the non-stationary runs (the disturbance changes mid-run)')
     p.add_argument('--run', action='append', default=None, metavar='ID',
                    help='only this run id (repeatable); default all')
     p.add_argument('--update-readme', default=None, metavar='README',
@@ -1155,7 +1283,8 @@ def _main(args) -> int:
         except ImportError:
             raise CliError('--scheduler needs the `distributed` package (requirements.txt)') from None
     doc = run_study(out, quick=args.quick, seeds=args.seeds, runs=args.run, workers=args.workers,
-                    scheduler=args.scheduler, sensitivity=not args.no_sensitivity)
+                    scheduler=args.scheduler, sensitivity=not args.no_sensitivity,
+                    scenarios=not args.no_scenarios)
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=2) + '\n', encoding='utf-8')
     if args.update_readme:

@@ -238,3 +238,44 @@ class TestConclusions:
         doc = self._doc(str=40, off=4, A=12, B=22, C=18, diverged={'B': [2, 5]})
         c = next(c for c in doc['comparisons'] if c['a'] == self.IDS['B'] and c['b'] == self.IDS['A'])
         assert c['seeds'] == 8 and c['excluded_diverged'] == 2
+
+
+class TestScenariosInTheStudy:
+    """The quick study carries its non-stationary runs: study.json's ``scenarios``, the report's
+    section, the figure."""
+
+    def test_scenarios_with_intervals(self, quick_study):
+        out, doc, _proc = quick_study
+        from anc_suite.scenarios import SCENARIOS
+
+        assert [s['id'] for s in doc['scenarios']] == [s.id for s in SCENARIOS]
+        scen = doc['scenarios'][0]
+        k0, n = SCENARIOS[0].lengths(quick=True)
+        assert scen['change']['sample'] == k0 and scen['change']['samples'] == n
+        assert scen['change']['quick'] is True and doc['reconvergence_rule']
+        rows = {r['id']: r for r in doc['runs']}
+        for run in scen['runs']:
+            assert run['seeds'] == SEEDS
+            # the samples before the change are the study run's (seed 1: its node-graph run)
+            base = rows[run['base']]
+            for a, b in zip(run['attenuation_before_db_seeds'], base['attenuation_db_seeds'], strict=True):
+                assert a == pytest.approx(b, abs=1e-3), run['id']
+            assert run['diverged'] + run['not_reconverged'] <= SEEDS
+            for key in ('attenuation_before_db', 'attenuation_after_db', 'reconvergence_samples'):
+                kept = [v for v in run[f'{key}_seeds'] if v is not None]
+                assert len(run[f'{key}_ci95']) == 2
+                if len(kept) >= 2:
+                    lo, hi = run[f'{key}_ci95']
+                    assert lo <= run[f'{key}_mean'] <= hi, (run['id'], key)
+                    assert run[f'{key}_mean'] == pytest.approx(sum(kept) / len(kept), abs=1e-3)
+        assert {(c['a'][-1], c['b'][-1], c['metric']) for c in scen['comparisons']} == {
+            (a, b, m) for a, b in (('B', 'A'), ('C', 'A'), ('B', 'C'))
+            for m in ('attenuation_after_db', 'reconvergence_samples')}
+        for c in scen['comparisons']:
+            assert c['verdict'] in ('agree', 'disagree', 'not resolved')
+            assert c['seeds'] + c['excluded'] == SEEDS and len(c['ci95']) == 2
+        report = (out / 'report.md').read_text()
+        assert '## Conclusion 3 under its own condition' in report
+        assert f'`{scen["runs"][0]["id"]}`' in report
+        png = out / 'figures' / 'scenario-isolator-disturbance-step.png'
+        assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
