@@ -305,7 +305,8 @@ def _summary(scen: dict) -> str:
         text = (f'scheme {r["scheme"]} ends {abs(lost):.1f} dB {"below" if lost < 0 else "above"} '
                 f'its level before the change')
         if math.isfinite(rec):
-            text += (' and is within 1 dB of its new level at once' if rec == 0 else
+            text += (' and is never more than 1 dB below its new level after the change'
+                     if rec == 0 else
                      f' and comes back to within 1 dB of its new level {rec:.0f} samples after '
                      f'the change (mean)')
         parts.append(text)
