@@ -1,7 +1,7 @@
-"""``anc study``: the paper's comparison end to end through the node graph (SPEC §8, issue 5).
+"""``anc study``: the paper's comparison end to end through the node graph.
 
-Every run of SPEC §8 (and one uncontrolled reference run per plant) goes through the node graph in
-one process, lockstep, and is recorded to a bag. The metrics are computed from the bags, then
+Every run of the paper's comparison (and one uncontrolled reference run per plant) goes through
+the node graph in one process, lockstep, and is recorded to a bag. The metrics are computed from the bags, then
 ``DIR/report.md``, ``DIR/figures/*.png`` and ``DIR/study.json`` are written. The non-stationary
 runs of :mod:`anc_suite.scenarios` (the disturbance changes mid-run) go in-process only.
 """
@@ -54,7 +54,7 @@ def _pdc(tuning: str, scheme: str) -> dict:
     return {'pdc': {'tuning': tuning, 'scheme': scheme}}
 
 
-#: the runs of SPEC §8 in the paper's order
+#: the runs of the comparison, in the paper's order
 RUNS = (
     RunSpec('isolator/str', 'isolator', 'str', 'fig1', 40.0),
     RunSpec('isolator/pdc-offline-C', 'isolator', 'pdc', 'fig2', 4.07, _pdc('offline', 'C')),
