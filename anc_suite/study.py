@@ -1,8 +1,8 @@
 """``anc study``: the paper's comparison end to end through the node graph.
 
 Every run of the paper's comparison (and one uncontrolled reference run per plant) goes through
-the node graph in one process, lockstep, and is recorded to a bag. The metrics are computed from the bags, then
-``DIR/report.md``, ``DIR/figures/*.png`` and ``DIR/study.json`` are written. The non-stationary
+the node graph in one process, lockstep, and is recorded to a bag. The metrics are computed from
+the bags, then ``DIR/report.md``, ``DIR/figures/*.png`` and ``DIR/study.json`` are written. The non-stationary
 runs of :mod:`anc_suite.scenarios` (the disturbance changes mid-run) go in-process only.
 """
 from __future__ import annotations
