@@ -135,7 +135,7 @@ class _Terminal:
         self._fh.close()
 
 
-@pytest.mark.parametrize('discovery_range', ['default', 'LOCALHOST'])
+@pytest.mark.parametrize('discovery_range', ['default', pytest.param('LOCALHOST', marks=pytest.mark.slow)])
 def test_walkthrough_as_written(ros_context, tmp_path, discovery_range):
     starts, calls = walkthrough()
     cwd = tmp_path / 'repo'
