@@ -76,6 +76,10 @@ def _wait_log(proc, pattern, timeout=15.0):
     return None
 
 
+# 90 s of unthrottled lockstep with a dozen `anc param` processes: a slow test (make test-slow);
+# make test keeps the live swap through the README walk-through and the refusals in-process
+# (test/reliability/test_parameters.py)
+@pytest.mark.slow
 def test_live_retune_refusals_and_swap_while_plant_runs(ros_context, console):
     col = SampleCollector(ros_context, ['plant/y', 'plant/u', 'pdc/u'],
                           namespace=console.namespace).start()
