@@ -153,6 +153,11 @@ def estimate_error(series: dict, name: str, truth: str = 'plant/d',
     ref = series.get(_sibling(name, truth))
     if est is None or ref is None:
         return None
+    return series_error(est, ref, tail)
+
+
+def series_error(est: bagio.Series, ref: bagio.Series, tail: float = 0.1) -> dict | None:
+    """:func:`estimate_error` of two series already found (estimate, truth)."""
     common, e, d = _align(est, ref)
     if common.size == 0:
         return None

@@ -294,10 +294,9 @@ def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, ref_bag: Path) -
     y_floor = floor_response(cfg, dither if _dithered(spec.controller) else None)
     metrics = seed_metrics(spec.controller, cfg, y_ref, y, u, y_floor, plant=plant)
     if 'pdc/d_hat' in run and 'plant/d' in run:
-        from anc_suite.bag import estimate_error
+        from anc_suite.bag import series_error
 
-        err = estimate_error({'/pdc/d_hat': run['pdc/d_hat'], '/plant/d': run['plant/d']},
-                             '/pdc/d_hat')
+        err = series_error(run['pdc/d_hat'], run['plant/d'])
         if err is not None:
             metrics['d_hat_error_db'] = err['error_db']
     arrays = {'y': y, 'y_ref': y_ref, 'u': u, 'dither': dither, 'dt': plant.dt,
@@ -806,12 +805,20 @@ def _convergence_figure(plant, ids, arrays, rows, figures, running):
         centres, db = running(arr['y_ref'], arr['y'], window)
         ax.plot(centres * arr['dt'], db, lw=1.2, color=f'C{i}',
                 label=f'{r.split("/", 1)[1]} (final {rows[r]["attenuation_db"]:.1f} dB)')
+    return _save_running_figure(fig, ax, plant, f'{plant}: convergence — running attenuation over '
+                                'windows of ≥ 4 disturbance periods',
+                                figures / f'convergence-{plant}.png')
+
+
+def _save_running_figure(fig, ax, plant: str, title: str, path: Path) -> Path:
+    """Label, finish and write a running-attenuation figure; returns its path."""
+    import matplotlib.pyplot as plt
+
     ax.set_xlabel(f'time ({_time_unit(plant)})')
     ax.set_ylabel('running attenuation (dB)')
-    ax.set_title(f'{plant}: convergence — running attenuation over windows of ≥ 4 disturbance periods')
+    ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(loc='lower right', fontsize=8)
-    path = figures / f'convergence-{plant}.png'
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -836,16 +843,10 @@ def _scenario_figures(doc: dict, curves: dict, figures: Path) -> dict:
             ax.plot(np.asarray(c['centres']) * dt, c['db'], lw=1.2, color=f'C{i}',
                     label=f'scheme {rid.rsplit("-", 1)[1]}')
         ax.axvline(scen['change']['time'], color='k', lw=0.8, ls='--', label='the change')
-        ax.set_xlabel(f'time ({_time_unit(scen["plant"])})')
-        ax.set_ylabel('running attenuation (dB)')
-        ax.set_title(f'{scen["id"]}: {scen["change"]["param"]} × {scen["change"]["factor"]:g} at '
-                     f'sample {scen["change"]["sample"]} (seed 1)')
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc='lower right', fontsize=8)
-        path = figures / f'scenario-{scen["id"].replace("/", "-")}.png'
-        fig.tight_layout()
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        path = _save_running_figure(
+            fig, ax, scen['plant'], f'{scen["id"]}: {scen["change"]["param"]} × '
+            f'{scen["change"]["factor"]:g} at sample {scen["change"]["sample"]} (seed 1)',
+            figures / f'scenario-{scen["id"].replace("/", "-")}.png')
         made[f'{scen["id"]} (running attenuation, seed 1)'] = [path]
     return made
 
