@@ -702,6 +702,22 @@ class SampleConsumer(SampleNode):
         if kn is None or j == kn - 1:
             self._try()
 
+    def buffer_frame(self, raw, buf: dict, skip_past: bool = False) -> int | None:
+        """Decode a serialized frame into ``buf`` (sample index → value) and return its first
+        index; a malformed frame is counted in ``bad_messages`` (None). ``skip_past`` leaves out
+        the indices this node has already processed."""
+        try:
+            k0, values = decode_raw(raw)
+        except ValueError:
+            self._cnt['bad_messages'] += 1
+            return None
+        kn = self.k_next if skip_past else None
+        for i, v in enumerate(values.tolist()):
+            j = k0 + i
+            if kn is None or j >= kn:
+                buf[j] = v
+        return k0
+
     def on_extra_input(self) -> None:
         """Subclasses call this when an extra input arrived."""
         self._try()

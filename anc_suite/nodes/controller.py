@@ -30,7 +30,6 @@ from anc_suite.nodes._base import (
     Float64MultiArray,
     SampleConsumer,
     ScalarPublisher,
-    decode_raw,
 )
 
 __all__ = ['ControllerNode', 'ModelInput']
@@ -166,17 +165,9 @@ class ControllerNode(SampleConsumer):
             self.model.ensure()
 
     def _on_d(self, raw) -> None:
-        try:
-            k0, values = decode_raw(raw)
-        except ValueError:
-            self._cnt['bad_messages'] += 1
+        k0 = self.buffer_frame(raw, self._dbuf, skip_past=True)
+        if k0 is None:
             return
-        kn = self.k_next
-        buf = self._dbuf
-        for i, v in enumerate(values.tolist()):
-            j = k0 + i
-            if kn is None or j >= kn:
-                buf[j] = v
         self.extra['dither_frames'] += 1
         if self._dither_lost:
             self._dither_lost = False

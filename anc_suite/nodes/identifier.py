@@ -30,7 +30,6 @@ from anc_suite.nodes._base import (
     PublishFailures,
     RawFrames,
     SampleConsumer,
-    decode_raw,
     decode_raw_scalar,
     publish_counted,
     run_node,
@@ -98,14 +97,8 @@ class SystemIdentifier(SampleConsumer):
             self._copy = None
 
     def _on_d(self, raw) -> None:
-        try:
-            k0, values = decode_raw(raw)
-        except ValueError:
-            self._cnt['bad_messages'] += 1
+        if self.buffer_frame(raw, self._dbuf) is None:
             return
-        buf = self._dbuf
-        for i, v in enumerate(values.tolist()):
-            buf[k0 + i] = v
         self._dbuf_seen = True
         self.on_extra_input()
 
