@@ -235,8 +235,8 @@ class ArxIdentifier:
         s = self._settings
         p = self.n + self.m
         if s['algorithm'] == 'rls':
-            self.estimator = RLS(p, delta=s['delta'], forgetting=s['forgetting'],
-                                 trace_max=s['trace_max'])
+            self.estimator: RLS | Projection = RLS(p, delta=s['delta'], forgetting=s['forgetting'],
+                                                   trace_max=s['trace_max'])
         else:
             self.estimator = Projection(p, eta=s['eta'], c=s['c'])
         self.model = ArxModel(self.n, self.m)

@@ -260,10 +260,10 @@ class FxLMS:
         self.g = np.zeros(self.length)
         self.x_line = DelayLine(self.length)
         self.xbar_line = DelayLine(self.length)
-        self._s = None
-        self._s_line = None
-        self._arx = None
-        self._arx_theta = None
+        self._s: np.ndarray | None = None
+        self._s_line: DelayLine | None = None
+        self._arx: ArxModel | None = None
+        self._arx_theta: np.ndarray | None = None
         self.bad_samples = 0
         if secondary_path is not None and secondary_arx is not None:
             raise ValueError('give secondary_path or secondary_arx, not both')
@@ -302,6 +302,7 @@ class FxLMS:
                 self._arx_last_x = 0.0
                 self._arx_theta = theta.copy()
             else:
+                assert self._arx_theta is not None  # set together with _arx
                 self._arx_theta[:] = theta
             self._s = None
             self._s_line = None
@@ -331,8 +332,10 @@ class FxLMS:
         self.x_line.push(x)
         if xbar is None:
             if self._s is not None:
-                self._s_line.push(x)
-                xbar = float(np.dot(self._s, self._s_line.view()))
+                s_line = self._s_line
+                assert s_line is not None  # set together with _s
+                s_line.push(x)
+                xbar = float(np.dot(self._s, s_line.view()))
             elif self._arx is not None:
                 xbar = self._arx.step(self._arx_theta, self._arx_last_x)
                 self._arx_last_x = float(x)

@@ -9,6 +9,7 @@ them and ``docs/parameters.md`` lists them, all from one declaration.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from anc_control.schema import Param, Schema
 
@@ -31,8 +32,8 @@ ROS_PARAMS = Schema({
 })
 
 
-def _node(default, *args, **kwargs) -> Param:
-    return Param(default, *args, node=True, **kwargs)
+def _node(default: Any, lo: float = -math.inf, hi: float = math.inf, **kwargs: Any) -> Param:
+    return Param(default, lo, hi, node=True, **kwargs)
 
 
 def realtime_priority(what: str) -> Param:

@@ -68,11 +68,11 @@ class Section:
             return ()
         return (values.get(self.selector, self.node_params[self.selector].default),)
 
-    def core_class(self, values: Mapping = None):
+    def core_class(self, values: Mapping | None = None):
         """The core class (for the selector's value in ``values``)."""
         return _load(self.core)(*self._chosen(values or {})) if self.selector else _load(self.core)
 
-    def core_schema(self, values: Mapping = None) -> Schema:
+    def core_schema(self, values: Mapping | None = None) -> Schema:
         """The core's parameters as the node declares them (defaults of the section)."""
         if not self.schema:
             return Schema()
@@ -82,13 +82,13 @@ class Section:
             core = core.updated(read_only=True)
         return core.with_defaults(self.defaults)
 
-    def node_schema(self, values: Mapping = None) -> Schema:
+    def node_schema(self, values: Mapping | None = None) -> Schema:
         """The parameters the node declares: its own, then the core's."""
         out = self.node_params | self.core_schema(values)
         out.label = self.name
         return out
 
-    def full_schema(self, values: Mapping = None) -> Schema:
+    def full_schema(self, values: Mapping | None = None) -> Schema:
         """Every parameter of the section: :meth:`node_schema` and rclpy's own
         (``use_sim_time``)."""
         out = self.node_schema(values) | node_params.ROS_PARAMS

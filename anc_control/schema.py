@@ -208,7 +208,7 @@ class Schema(Mapping):
         What the parameters belong to, for messages (``'PDC'``, ``"plant 'duct'"``).
     """
 
-    def __init__(self, params: Mapping[str, Param] = None, label: str = ''):
+    def __init__(self, params: Mapping[str, Param] | None = None, label: str = ''):
         self._params = dict(params or {})
         self.label = label
 

@@ -299,7 +299,7 @@ class SelfTuningRegulator:
         y_limit), bad_theta, non_finite_output, and the estimator's updates, windup_events,
         skipped_updates, bad_inputs (non-finite or implausible u_prev), covariance_resets;
         plus trace_P (RLS) for monitoring."""
-        out = dict(self._counts)
+        out: dict[str, float] = dict(self._counts)
         d = self.identifier.diagnostics()
         out['updates'] = d['updates']
         out['windup_events'] = d['windup_events']

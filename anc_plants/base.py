@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -206,7 +207,7 @@ class Plant:
         this plant's defaults and units (the schedule keys are :meth:`schema`'s)."""
         specs = {}
         for n, s in COMMON_PARAMS.items():
-            changes = {'unit': cls.UNITS.get(n, s.unit)}
+            changes: dict[str, Any] = {'unit': cls.UNITS.get(n, s.unit)}
             if n in cls.COMMON_DEFAULTS:
                 changes['default'] = cls.COMMON_DEFAULTS[n]
             if n == 'disturbance_frequency_hz' and cls.FREQ_MIN is not None:
@@ -350,6 +351,12 @@ class Plant:
 class LinearModelMixin:
     """u→y model helpers for plants that set ``_Au, _Bu, _Cu`` (discrete, D = 0)."""
 
+    # provided by the plant (its _build and Plant.dt); declared for the type checker, no values
+    _Au: np.ndarray
+    _Bu: np.ndarray
+    _Cu: np.ndarray
+    dt: float
+
     def impulse_response(self, n: int) -> np.ndarray:
         """u→y impulse response h(0..n−1) of the discrete model at the current parameters.
 
@@ -399,6 +406,12 @@ class LinearPlant(LinearModelMixin, Plant):
     [sin, cos] states in z) and ``self._z_plant`` (indices of the plant states in z).
     The two paths are stacked into one block-diagonal system for a single matvec per sample.
     """
+
+    # set by the subclass's _build_paths; declared for the type checker, no values
+    _Ad: np.ndarray
+    _Cd: np.ndarray
+    _osc: list[int]
+    _z_plant: list[int]
 
     def _build(self) -> None:
         self._build_paths()
