@@ -31,6 +31,7 @@ bench: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check anc_control anc_plants anc_msgs_py anc_suite test scripts
+	$(PY) -m mypy
 
 clean:
 	rm -rf $(VENV) build *.egg-info
