@@ -3,7 +3,7 @@ its node class and its console script.
 
 Plain data without imports of the package, so that ``setup.py`` reads it without numpy or rclpy
 (it loads this file by path). ``setup.py`` (console scripts), ``anc run``
-(:data:`anc_suite.cli_ros.EXECUTABLES`), the graph, the study and the bench read it; the
+(:data:`anc_suite.cli.ros.EXECUTABLES`), the graph, the study and the bench read it; the
 executable names are what users and launch files know: keep them.
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""CPU cost of one bag segment and of one message in ``anc_suite.bagio.SegmentedBagWriter``.
+"""CPU cost of one bag segment and of one message in ``anc_suite.bag.writer.SegmentedBagWriter``.
 
 Usage: ``python scripts/bag_segment_cost.py [mcap|sqlite3] [messages per topic per segment]``
 (run it with ``PYTHONPATH`` set to the tree to measure, e.g. two checkouts one after the other).
@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import anc_msgs_py
-from anc_suite import bagio
+from anc_suite import bag as bagio
 
 BATCH, SEGMENTS, WARMUP = 20, 30, 2
 TOPICS = ['/plant/y', '/plant/u', '/plant/d', '/str/u', '/identifier/model', '/dither/delta',

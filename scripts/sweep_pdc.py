@@ -13,7 +13,7 @@ config's.
 
 The jobs (one per cell and seed: the three schemes share the uncontrolled reference) run on
 local processes, or with ``--scheduler ADDRESS`` on a Dask distributed cluster
-(:mod:`anc_suite.jobs`, the runners of ``anc study``); both give the same numbers.
+(:mod:`anc_suite.study.jobs`, the runners of ``anc study``); both give the same numbers.
 
 ``--axes delta,regressor,loop_gain`` runs the one-axis mode instead: RLS δ (schemes A, B, C),
 the RLS regressor (A, B, C) and the offline-C loop gain, one value at a time around the config.
@@ -41,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from anc_control.experiment import load_experiment  # noqa: E402
 from anc_control.stats import paired_difference  # noqa: E402
 from anc_suite import study  # noqa: E402
-from anc_suite.jobs import job_runner  # noqa: E402
+from anc_suite.study.jobs import job_runner  # noqa: E402
 
 PLANT = 'isolator'
 ETAS = (3e-9, 7e-9, 1e-8)

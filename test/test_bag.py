@@ -15,8 +15,9 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 import anc_msgs_py
-from anc_suite import bagio, cli
-from anc_suite.bag import analyze_bag, bag_info, period_from_spectrum, plot_bag
+from anc_suite import bag as bagio
+from anc_suite import cli
+from anc_suite.bag.analysis import analyze_bag, bag_info, period_from_spectrum, plot_bag
 
 TS = get_typestore(Stores.ROS2_KILTED)
 F64MA = 'std_msgs/msg/Float64MultiArray'
@@ -252,7 +253,7 @@ def test_plot_writes_labelled_figures_including_model_vs_true_plant(suite_bag, t
         assert p.stat().st_size > 10_000
     assert json.loads((tmp_path / 'p.json').read_text())['figures']
     # the functions are reusable with arrays: the model curve is B/A of theta
-    from anc_suite.plots import model_frequency_response
+    from anc_suite.bag.plots import model_frequency_response
     h = model_frequency_response([0.9, 0.1, 0.05], 1, 2, [0.0], 0.05)
     assert h[0] == pytest.approx((0.1 + 0.05) / (1 - 0.9))
 
@@ -299,7 +300,7 @@ def test_segmented_writer_survives_sigkill_mid_segment(tmp_path):
         import os, signal
         from rosbags.typesys import Stores, get_typestore
         import anc_msgs_py
-        from anc_suite import bagio
+        from anc_suite import bag as bagio
         ts = get_typestore(Stores.ROS2_KILTED)
         w = bagio.SegmentedBagWriter({str(tmp_path / "k")!r})
         w.add_topic(bagio.TopicSpec('/plant/y', {F64MA!r}))

@@ -19,11 +19,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from anc_bench import CASE_NAMES, TARGETS, evaluate_targets
+from anc_bench.cases import NumpyNaiveRLS
+from anc_bench.timing import summarize, time_interleaved
 from anc_control.estimators import RLS, Projection
-from anc_suite import cli_ros
-from anc_suite.bench import CASE_NAMES, TARGETS, evaluate_targets
-from anc_suite.bench_cases import NumpyNaiveRLS
-from anc_suite.bench_timing import summarize, time_interleaved
+from anc_suite.cli import ros as cli_ros
 
 
 # -- plain references (textbook eqs 4-5 and 18, full matrices, no BLAS calls) -------------------
@@ -210,7 +210,7 @@ _CASE_NEEDS = {
     'pdc-duct': [('anc_plants.duct', 'DuctPlant'), ('anc_control.pdc', 'PlantDisturbanceCanceler')],
     'pdc-isolator-B': [('anc_plants.isolator', 'IsolatorPlant'),
                        ('anc_control.pdc', 'PlantDisturbanceCanceler')],
-    'graph-isolator-str': [('anc_suite.graph', 'NodeGraph')],
+    'graph-isolator-str': [('anc_suite.ros.graph', 'NodeGraph')],
     'realtime-2khz': [('anc_suite.nodes.plant', None), ('anc_suite.nodes.str_controller', None)],
     'realtime-3khz': [('anc_suite.nodes.plant', None), ('anc_suite.nodes.str_controller', None)],
 }
@@ -300,7 +300,7 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
 
 @pytest.mark.skipif(not Path('/dev/shm').is_dir(), reason='no /dev/shm')
 def test_shm_cleanup_removes_only_unused_new_fastdds_files():
-    from anc_suite.bench_ros import _shm_files, clean_shm
+    from anc_bench.ros import _shm_files, clean_shm
 
     tag = f'fastdds_anc_bench_test_{os.getpid()}'
     before = _shm_files()

@@ -10,7 +10,7 @@ import pytest
 
 from anc_control.metrics import rms
 from anc_control.simulate import simulate
-from anc_suite.cli_ros import parse_value
+from anc_suite.cli.ros import parse_value
 from anc_suite.testing import (
     SampleCollector,
     console_fixture,  # noqa: F401  (the console fixture)

@@ -45,7 +45,7 @@ def test_config_is_valid_for_every_node(path, ros_context, tmp_path):
     """Each section as the parameter overrides of its node, built in-process: every key is
     declared by the node (none left unused), its value accepted, the core's settings those of
     simulate's core."""
-    from anc_suite.graph import to_parameters
+    from anc_suite.ros.graph import to_parameters
 
     doc = _with_node_parameters(load_experiment(path))
     doc['recorder']['output'] = str(tmp_path / 'bag')

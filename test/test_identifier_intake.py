@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from anc_control.armax import ArxIdentifier
-from anc_suite.graph import IDENTIFIER_INTAKE_S, NodeGraph
+from anc_suite.ros.graph import IDENTIFIER_INTAKE_S, NodeGraph
 from anc_suite.testing import (
     ros_context_fixture,  # noqa: F401  (the ros_context fixture)
     unique_namespace,
@@ -59,12 +59,12 @@ def test_a_controller_waiting_for_the_model_keeps_callbacks(ros_context, control
 FEEDER = r"""
 import sys, time
 import numpy as np
-from anc_suite.dds import use_package_profile
+from anc_suite.ros.dds import use_package_profile
 use_package_profile()
 import rclpy
 from std_msgs.msg import Float64MultiArray
 import anc_msgs_py
-from anc_suite.nodes._base import RawFrames
+from anc_msgs_py.cdr import FrameEncoder
 
 ns, path = sys.argv[1], sys.argv[2]
 data = np.load(path)
@@ -80,7 +80,7 @@ while min(pub_y.get_subscription_count(), pub_u.get_subscription_count()) < 1:
     if time.monotonic() > deadline:
         sys.exit('identifier not matched')
 time.sleep(0.2)
-raw = RawFrames()
+raw = FrameEncoder()
 for k in range(y.size):
     if k:
         pub_u.publish(raw.scalar(k - 1, float(u[k - 1])))

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from anc_control.simulate import simulate
-from anc_suite.graph import NodeGraph
+from anc_suite.ros.graph import NodeGraph
 from anc_suite.testing import (
     ros_context_fixture,  # noqa: F401  (the ros_context fixture)
     unique_namespace,
@@ -440,7 +440,7 @@ def test_a_publish_the_middleware_refuses_is_counted_not_raised(ros_context):
     from rclpy.node import Node
     from rclpy.subscription import RCLError
 
-    from anc_suite.nodes._base import ScalarPublisher
+    from anc_suite.ros.publish import ScalarPublisher
 
     node = Node('refusal_probe', context=ros_context, namespace=unique_namespace())
     try:

@@ -20,7 +20,7 @@ from rosbags.typesys import Stores, get_typestore  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 import anc_msgs_py  # noqa: E402
-from anc_suite import bagio  # noqa: E402
+from anc_suite import bag as bagio  # noqa: E402
 from anc_suite.nodes.recorder import BagRecorder  # noqa: E402
 
 pytestmark = pytest.mark.ros

@@ -13,8 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from anc_suite import jobs as job_runners
 from anc_suite import study
+from anc_suite.study import jobs as job_runners
+from anc_suite.study import runs
 
 pytest.importorskip('distributed')
 
@@ -58,7 +59,7 @@ def cluster_address():
 def test_seed_jobs_identical_on_dask_and_in_process(cluster_address):
     specs = [s for s in study.RUNS if s.id in ('isolator/str', 'isolator/pdc-online-B', 'duct/pdc-online-B')]
     samples = {'isolator': 1500, 'duct': 1200}
-    jobs = study._seed_jobs(specs, samples, 3, sensitivity=False)
+    jobs = runs._seed_jobs(specs, samples, 3, sensitivity=False)
     # 2 plants x seeds 2, 3, and per plant the seed-1 PDC model job
     assert len(jobs) == 6 and sum(1 for j in jobs if j.get('model_only')) == 2
     runner = job_runners.DaskJobs(study.run_seed_group, cluster_address)
@@ -83,7 +84,7 @@ def test_study_command_with_scheduler_matches_the_local_run(cluster_address, tmp
         out = tmp_path / ('dask' if extra else 'local')
         proc = subprocess.run([sys.executable, '-m', 'anc_suite.cli', 'study', '--quick', '--seeds', '3',
                                '--run', 'isolator/pdc-online-A', '--run', 'isolator/pdc-online-B',
-                               '--no-sensitivity', '--out', str(out),
+                               '--no-sensitivity', '--no-scenarios', '--out', str(out),
                                *extra], capture_output=True, text=True, timeout=300)
         assert proc.returncode == 0, proc.stderr[-3000:]
         docs.append(json.loads((out / 'study.json').read_text()))

@@ -97,6 +97,7 @@ class TestLabels:
         y above the uncontrolled level): the seed job labels it, and the study row shows
         'diverged 1/1' instead of a dB figure and leaves it out of the mean and the pairs."""
         from anc_suite import study
+        from anc_suite.study import report, runs
 
         over = {'pdc': {'regressor': 'equation_error'}, 'plant': {'actuation_topic': 'pdc/u'}}
         good = {'plant': {'actuation_topic': 'pdc/u'}}
@@ -109,10 +110,10 @@ class TestLabels:
         per_seed = {}
         for key, m in out.items():
             per_seed[(key, 0)] = {**m, 'bag': '', 'samples_per_s': 0.0}
-        fields = study._stats_fields(per_seed, 'literal', 1)
+        fields = runs._stats_fields(per_seed, 'literal', 1)
         assert fields['diverged'] == 1 and math.isnan(fields['attenuation_db_mean'])
         row = {'id': 'isolator/x', 'attenuation_db': out['literal']['attenuation_db'], **fields}
-        assert study._mean_cell(row) == 'diverged 1/1'
+        assert report._mean_cell(row) == 'diverged 1/1'
 
 
 def test_expected_floor_matches_a_long_sampled_floor():
@@ -137,8 +138,9 @@ def test_seed_group_equals_simulate():
     """Sharing the uncontrolled and floor runs inside a seed group changes no number."""
     from anc_control.simulate import simulate
     from anc_suite import study
+    from anc_suite.study import runs
 
-    over = study._overrides('duct', {'pdc': {'scheme': 'B'}}, 2)
+    over = runs._overrides('duct', {'pdc': {'scheme': 'B'}}, 2)
     over['plant']['actuation_topic'] = 'pdc/u'
     job = {'plant': 'duct', 'samples': 1500, 'seed': 2, 'floors': True,
            'runs': [{'key': 'pdc', 'controller': 'pdc', 'overrides': over}]}

@@ -270,7 +270,7 @@ class TestScenariosInTheStudy:
 
     def test_scenarios_with_intervals(self, quick_study):
         out, doc, _proc = quick_study
-        from anc_suite.scenarios import SCENARIOS
+        from anc_suite.study.scenarios import SCENARIOS
 
         assert [s['id'] for s in doc['scenarios']] == [s.id for s in SCENARIOS]
         scen = doc['scenarios'][0]

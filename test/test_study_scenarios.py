@@ -1,4 +1,4 @@
-"""The study's non-stationary runs (anc_suite.scenarios): the change lands where it is stated, the
+"""The study's non-stationary runs (anc_suite.study.scenarios): the change lands where it is stated, the
 re-convergence metric, the job layout that shares samples with the study's runs, the statistics
 over seeds. The runs inside a whole study are checked on the quick study in test_study.py."""
 import math
@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from anc_control.metrics import reconvergence
-from anc_suite import scenarios, study
-from anc_suite.scenarios import Scenario
+from anc_suite import study
+from anc_suite.study import runs, scenarios
+from anc_suite.study.scenarios import Scenario
 
 SCEN = scenarios.SCENARIOS[0]
 
@@ -72,7 +73,7 @@ class TestTheChange:
         from anc_plants import make_plant
 
         k0, n = SCEN.lengths(quick=True)
-        run = study._scenario_run(SCEN, 'B', 0, quick=True)
+        run = runs._scenario_run(SCEN, 'B', 0, quick=True)
         res = simulate(resolve_config({'experiment': 'isolator', 'controller': 'pdc', 'samples': n,
                                        **run['overrides']}), with_reference=False)
         base = make_plant('isolator', noise_std=0.0)
@@ -94,7 +95,7 @@ class TestJobs:
 
     def test_layout(self):
         specs = list(study.RUNS)
-        jobs = study._seed_jobs(specs, study.SAMPLES, 3, False, study._scenarios_of(specs), False)
+        jobs = runs._seed_jobs(specs, study.SAMPLES, 3, False, runs._scenarios_of(specs), False)
         first = jobs[0]
         assert first['seed'] == 0 and [r['key'] for r in first['runs']] == [
             SCEN.run_id(s) for s in SCEN.schemes]
@@ -109,17 +110,17 @@ class TestJobs:
                 assert run['prefix']['key'] == SCEN.base(s) and run['samples'] == SCEN.samples
                 assert run['overrides']['plant']['seed'] == 1 + seed
                 assert run['overrides']['plant']['schedule_time_s'] == [(SCEN.change_sample - 1) * 0.05]
-        assert study._scenarios_of([s for s in specs if s.id == 'isolator/str']) == []
+        assert runs._scenarios_of([s for s in specs if s.id == 'isolator/str']) == []
 
     def test_prefix_metrics_equal_the_separate_run(self):
         tiny = Scenario(id='isolator/tiny', plant='isolator', param='disturbance_frequency_hz',
                         factor=0.95, change_sample=1200, samples=1800, quick=(1200, 1800),
                         schemes=('B',), description='', why='')
-        base = study._overrides('isolator', study._pdc('online', 'B'), 1)
+        base = runs._overrides('isolator', runs._pdc('online', 'B'), 1)
         base['plant']['actuation_topic'] = 'pdc/u'
         alone = study.run_seed_group({'plant': 'isolator', 'samples': 1200, 'seed': 1, 'runs': [
             {'key': 'isolator/pdc-online-B', 'controller': 'pdc', 'overrides': base}]})
-        run = study._scenario_run(tiny, 'B', 1, quick=False)
+        run = runs._scenario_run(tiny, 'B', 1, quick=False)
         assert run['base_overrides'] == base
         run['prefix'] = {'key': 'isolator/pdc-online-B', 'overrides': base}
         shared = study.run_seed_group({'plant': 'isolator', 'samples': 1200, 'seed': 1,

@@ -1,5 +1,5 @@
 """The suite across two hosts: the plant on host a, the controller, the recorder and a plain rclpy
-watcher on host b — two network namespaces joined by a veth pair (:mod:`anc_suite.netns`),
+watcher on host b — two network namespaces joined by a veth pair (:mod:`anc_suite.testing.netns`),
 ROS 2's default discovery range (multicast over the link) and the package's Fast DDS profile on,
 as users run it. Needs root (CI has it); skips with the reason otherwise."""
 from __future__ import annotations
@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 from anc_control.simulate import simulate
-from anc_suite import bagio
-from anc_suite.netns import TwoHosts, netns_skip_reason
+from anc_suite import bag as bagio
 from anc_suite.testing import stop_process
+from anc_suite.testing.netns import TwoHosts, netns_skip_reason
 
 pytestmark = pytest.mark.ros
 
@@ -227,7 +227,7 @@ def test_link_down_for_2_s_plant_safe_and_nothing_lost(run, tmp_path):
     zeros = int(np.count_nonzero(u[after] == 0.0))
     assert zeros >= timeouts - 1, (zeros, timeouts)
     # anc bag info shows the outage: the samples the plant held at u = 0
-    from anc_suite.bag import bag_info
+    from anc_suite.bag.analysis import bag_info
 
     assert np.asarray(series['/str/u'].indices)[0] < k_down, 'the recorder joined str/u late'
     row = {r['topic']: r for r in bag_info(tmp_path / 'bag')['topics']}['/plant/u']

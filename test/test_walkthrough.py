@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from anc_suite import bagio
+from anc_suite import bag as bagio
 from anc_suite.testing import (
     SampleCollector,
     apply_discovery_range,

@@ -23,14 +23,12 @@ registry name) and adds what its core publishes besides u (:meth:`setup_outputs`
 from __future__ import annotations
 
 import numpy as np
+from std_msgs.msg import Float64MultiArray
 
 from anc_control.registry import CONTROLLERS
 from anc_msgs_py import TOPICS, decode_model, model_qos, sample_qos
-from anc_suite.nodes._base import (
-    Float64MultiArray,
-    SampleConsumer,
-    ScalarPublisher,
-)
+from anc_suite.ros.consumer import SampleConsumer
+from anc_suite.ros.publish import ScalarPublisher
 
 __all__ = ['ControllerNode', 'ModelInput']
 

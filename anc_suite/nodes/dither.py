@@ -17,17 +17,15 @@ from __future__ import annotations
 import sys
 from collections import deque
 
+from std_msgs.msg import Float64MultiArray
+
 from anc_control.dither import Dither
 from anc_control.registry import SECTIONS
 from anc_msgs_py import TOPICS, encode, sample_qos
-from anc_suite.nodes._base import (
-    Float64MultiArray,
-    PublishFailures,
-    SampleNode,
-    decode_raw_scalar,
-    publish_counted,
-    run_node,
-)
+from anc_msgs_py.cdr import decode_scalar
+from anc_suite.ros.params import SampleNode
+from anc_suite.ros.publish import PublishFailures, publish_counted
+from anc_suite.ros.runner import run_node
 
 __all__ = ['DitherGenerator', 'main', 'DITHER_SPECS']
 
@@ -92,7 +90,7 @@ class DitherGenerator(SampleNode):
 
     def _on_y(self, raw) -> None:
         try:
-            k, _ = decode_raw_scalar(raw)
+            k, _ = decode_scalar(raw)
         except ValueError:
             self.counts['bad_messages'] += 1
             return

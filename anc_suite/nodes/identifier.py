@@ -22,18 +22,15 @@ from __future__ import annotations
 
 import sys
 
+from std_msgs.msg import Float64MultiArray
+
 from anc_control.armax import ArxIdentifier, ArxModel
 from anc_control.registry import SECTIONS
 from anc_msgs_py import TOPICS, model_qos, sample_qos
-from anc_suite.nodes._base import (
-    Float64MultiArray,
-    PublishFailures,
-    RawFrames,
-    SampleConsumer,
-    decode_raw_scalar,
-    publish_counted,
-    run_node,
-)
+from anc_msgs_py.cdr import FrameEncoder, decode_scalar
+from anc_suite.ros.consumer import SampleConsumer
+from anc_suite.ros.publish import PublishFailures, publish_counted
+from anc_suite.ros.runner import run_node
 
 __all__ = ['SystemIdentifier', 'main', 'IDENTIFIER_SPECS']
 
@@ -82,7 +79,7 @@ class SystemIdentifier(SampleConsumer):
     def _make_msg(self) -> None:
         n, m = self.core.n, self.core.m
         self._model_nm = (n, m)
-        self._raw = RawFrames.model(n, m)     # serialized model frames (no message conversion)
+        self._raw = FrameEncoder.model(n, m)     # serialized model frames (no message conversion)
 
     def _subscribe_scheme(self) -> None:
         if self.scheme in ('B', 'C') and self._sub_d is None:
@@ -104,7 +101,7 @@ class SystemIdentifier(SampleConsumer):
 
     def _on_c(self, raw) -> None:
         try:
-            j, c = decode_raw_scalar(raw)
+            j, c = decode_scalar(raw)
         except ValueError:
             self._cnt['bad_messages'] += 1
             return

@@ -32,8 +32,9 @@ import sys
 import time
 
 from anc_msgs_py import TOPICS
-from anc_suite.nodes._base import FramedSamples, ScalarPublisher, run_node
 from anc_suite.nodes.controller import ControllerNode
+from anc_suite.ros.publish import FramedSamples, ScalarPublisher
+from anc_suite.ros.runner import run_node
 
 __all__ = ['PdcController', 'main']
 

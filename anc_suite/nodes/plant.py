@@ -37,21 +37,16 @@ import threading
 import time
 
 import numpy as np
+from std_msgs.msg import Float64MultiArray
 
 from anc_control.node_params import OPEN_LOOP
 from anc_control.registry import SECTIONS, actuation_topics, driver_codes
 from anc_msgs_py import TOPICS, sample_qos
-from anc_suite.nodes._base import (
-    Float64MultiArray,
-    FramedSamples,
-    SampleNode,
-    ScalarPublisher,
-    decode_raw_scalar,
-    reader_node,
-    run_node,
-    take_subscription,
-    take_waiting,
-)
+from anc_msgs_py.cdr import decode_scalar
+from anc_suite.ros.consumer import reader_node, take_subscription, take_waiting
+from anc_suite.ros.params import SampleNode
+from anc_suite.ros.publish import FramedSamples, ScalarPublisher
+from anc_suite.ros.runner import run_node
 
 __all__ = ['PlantSimulator', 'main', 'PLANT_SPECS', 'DRIVERS']
 
@@ -210,7 +205,7 @@ class PlantSimulator(SampleNode):
 
     def on_boundary(self, callback) -> None:
         """Call ``callback(k)`` at every sample boundary, before y(k) is published (in-process
-        hooks such as :meth:`anc_suite.graph.NodeGraph.set_parameters`)."""
+        hooks such as :meth:`anc_suite.ros.graph.NodeGraph.set_parameters`)."""
         self._boundary_hooks.append(callback)
 
     def _response_at_tone(self) -> dict:
@@ -379,7 +374,7 @@ class PlantSimulator(SampleNode):
 
         def cb(raw):
             try:
-                j, u = decode_raw_scalar(raw)
+                j, u = decode_scalar(raw)
             except ValueError:
                 n['bad_messages'] += 1
                 return
@@ -582,7 +577,7 @@ class PlantSimulator(SampleNode):
             driving = topic == self.actuation_topic
             for raw, info in take_waiting(sub):
                 try:
-                    j, u = decode_raw_scalar(raw)
+                    j, u = decode_scalar(raw)
                 except ValueError:
                     n['bad_messages'] += 1
                     continue

@@ -3,7 +3,7 @@
 Raw (serialized) subscriptions on an internal node that is in no executor: a writer thread takes
 the waiting messages in batches (``take_message``, ≈3 µs each, receive timestamps from the
 middleware) and writes them into the open segment of an
-:class:`anc_suite.bagio.SegmentedBagWriter` (mcap or sqlite3), so the executor that runs
+:class:`anc_suite.bag_writer.SegmentedBagWriter` (mcap or sqlite3), so the executor that runs
 the graph does no per-message work for the recorder. The segment is closed every
 ``split_every_s``; after each closed segment the bag's ``metadata.yaml`` is rewritten atomically, so
 a SIGKILL loses at most the open segment. SIGINT / SIGTERM / :meth:`BagRecorder.close` take what
@@ -16,7 +16,7 @@ their units and domains are in ``docs/parameters.md``). All are fixed for the li
 ``anc_msgs_py.TOPICS`` and of the registry's controllers; ``output`` is a checked path, never
 evaluated.
 
-In one process with the graph it records (:class:`anc_suite.graph.NodeGraph`), a writer thread is
+In one process with the graph it records (:class:`anc_suite.ros.graph.NodeGraph`), a writer thread is
 a second Python thread that competes with the graph's executor for the GIL: every hand-over of the
 GIL costs both threads a wake-up and their caches. With ``writer_thread: false`` the same rounds
 of taking and writing run between the graph's callbacks instead (measured on the recorded
@@ -40,8 +40,9 @@ from rclpy.subscription import RCLError
 
 import anc_msgs_py
 from anc_control.registry import SECTIONS
-from anc_suite import bagio
-from anc_suite.nodes._base import declare_param, plain_value, reader_node, take_subscription, take_waiting
+from anc_suite.bag import writer as bag_writer
+from anc_suite.ros.consumer import reader_node, take_subscription, take_waiting
+from anc_suite.ros.params import declare_param, plain_value
 
 #: every parameter of the node: the registry's ``recorder`` section (no core)
 RECORDER_SPECS = SECTIONS['recorder'].node_schema()
@@ -163,13 +164,13 @@ class BagRecorder(Node):
         """Create the bag writer (the first segment opens with the first message)."""
         output = p['output'] or self._default_output()
         dt = float(p['sample_period_s'])
-        custom = bagio.suite_metadata(dt=dt if dt > 0 else None, plant=p['plant'] or None,
+        custom = bag_writer.suite_metadata(dt=dt if dt > 0 else None, plant=p['plant'] or None,
                                       run_id=p['run_id'] or None,
                                       period_samples=int(p['period_samples']) or None)
         try:
-            self._writer = bagio.SegmentedBagWriter(output, storage=p['storage'], custom_data=custom,
+            self._writer = bag_writer.SegmentedBagWriter(output, storage=p['storage'], custom_data=custom,
                                                     overwrite=bool(p['overwrite']), fsync=bool(p['fsync']))
-        except (ValueError, bagio.BagError) as exc:     # a bad path, or the writer's packages
+        except (ValueError, bag_writer.BagError) as exc:     # a bad path, or the writer's packages
             raise ValueError(f'recorder: {exc}') from None
         self.output = self._writer.path
 
@@ -227,7 +228,7 @@ class BagRecorder(Node):
 
     def _default_output(self) -> str:
         import pathlib
-        base = bagio.default_bag_name()
+        base = bag_writer.default_bag_name()
         name, i = base, 1
         while pathlib.Path(name).exists():
             name, i = f'{base}-{i}', i + 1
@@ -256,7 +257,7 @@ class BagRecorder(Node):
             if not items:
                 continue
             if name not in writer.topics:
-                writer.add_topic(bagio.TopicSpec(name, anc_msgs_py.MSG_TYPE, self._offered_qos(name)))
+                writer.add_topic(bag_writer.TopicSpec(name, anc_msgs_py.MSG_TYPE, self._offered_qos(name)))
             writer.write_batch(name, items)
             with self._stats_lock:
                 self._recorded[name] += len(items)

@@ -24,8 +24,8 @@ from __future__ import annotations
 
 import sys
 
-from anc_suite.nodes._base import run_node
 from anc_suite.nodes.controller import ControllerNode
+from anc_suite.ros.runner import run_node
 
 __all__ = ['StrController', 'main']
 

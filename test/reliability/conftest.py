@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from anc_suite.shm import SHM, shm_files, shm_in_use  # noqa: F401  (used by the tests too)
+from anc_suite.ros.shm import SHM, shm_files, shm_in_use  # noqa: F401  (used by the tests too)
 from anc_suite.testing import stop_process
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -61,13 +61,13 @@ class Collector:
         self._raw.append((time.monotonic(), raw))
 
     def _decode(self):
-        from anc_suite.nodes._base import decode_raw
+        from anc_msgs_py.cdr import decode_frame
 
         raw = self._raw
         while self._done < len(raw):
             t, buf = raw[self._done]
             self._done += 1
-            k0, v = decode_raw(buf)
+            k0, v = decode_frame(buf)
             for i, x in enumerate(v.tolist()):
                 self._items.append((k0 + i, x))
                 self._times.setdefault(k0 + i, t)

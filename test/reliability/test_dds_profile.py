@@ -3,7 +3,7 @@ and stay discoverable in every range.
 
 A process SIGKILLed while it held the mutex of a shared-memory port leaves it locked and every
 later send to that port blocks its sender for a 1 s lock timeout (the plant published no
-``plant/u`` for 3-4 s, in CI more than 6 s, after its controller was killed). ``anc_suite.dds``
+``plant/u`` for 3-4 s, in CI more than 6 s, after its controller was killed). ``anc_suite.ros.dds``
 selects the package's profiles before ``rclpy.init``; these tests check the selection, that the
 default profile leaves discovery alone, and that a running node maps no Fast DDS shared-memory
 file at all while a default participant discovers it.
@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from anc_suite import dds
-from anc_suite.shm import shm_used_by
+from anc_suite.ros import dds
+from anc_suite.ros.shm import shm_used_by
 
 from .conftest import start
 

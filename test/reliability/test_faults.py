@@ -21,7 +21,7 @@ import time
 import numpy as np
 import pytest
 
-from anc_suite import bagio
+from anc_suite import bag as bagio
 
 from .conftest import ROOT, start, stop
 from .graphs import Collector
@@ -118,7 +118,7 @@ def test_controller_sigkill_plant_safe_and_restart_resumes(ros, procs, tmp_path,
     # watch 3 s, then wait (bounded, 6 s from the kill) for 8 new samples: the plant applies
     # u = 0 one actuation_timeout_s (0.3 s) after each y it is not answered. It used to stall
     # 3-4 s (6+ s in CI): its sends to the dead controller's Fast DDS shared-memory port blocked
-    # 1 s each (anc_suite/dds.py); no two new samples may now be more than U0_MAX_GAP_S apart
+    # 1 s each (anc_suite/ros/dds.py); no two new samples may now be more than U0_MAX_GAP_S apart
     ros.spin_for(3.0)
     end = t_kill + 6.0
     while time.monotonic() < end and mon.last_u() < k_at_kill + 8:

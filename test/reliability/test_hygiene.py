@@ -40,7 +40,7 @@ def test_domains_differ_between_tests_and_from_the_session(domain):
 
 
 def test_sigkilled_participant_leftovers_are_found_and_removed(ros, procs, tmp_path):
-    # the console scripts use no shared memory (anc_suite.dds); with the package profile off the
+    # the console scripts use no shared memory (anc_suite.ros.dds); with the package profile off the
     # node uses Fast DDS's default transports, shared memory included, like any rclpy program
     before = shm_files()
     p = start('dither_generator', None, log_path=tmp_path / 'dither.log',

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 from rcl_interfaces.msg import ParameterType as PT
 
-from anc_suite import bagio
+from anc_suite import bag as bagio
 
 from .conftest import BIN, start, stop
 from .test_parameters import TABLE, _choices, _make

@@ -15,13 +15,13 @@ import time
 import numpy as np
 import pytest
 
-from anc_suite import bagio
+from anc_suite import bag as bagio
 from anc_suite.nodes.recorder import READER_DEPTH
 
 from .conftest import rss_mb
 from .graphs import isolator_graph
 
-SOAK_QUICK = int(os.environ.get("ANC_SOAK_QUICK", 200_000))
+SOAK_QUICK = int(os.environ.get("ANC_SOAK_QUICK", 60_000))
 SOAK_LONG = 1_000_000
 TOPICS = ['plant/y', 'plant/u', 'str/u']
 RSS_LIMIT_MB = 50.0

@@ -40,7 +40,7 @@ from pathlib import Path
 
 import pytest
 
-from anc_suite.shm import SHM, clean_shm, shm_files  # noqa: F401  (re-exported)
+from anc_suite.ros.shm import SHM, clean_shm, shm_files  # noqa: F401  (re-exported)
 
 __all__ = ['unique_namespace', 'ros_context', 'console', 'ros_context_fixture', 'console_fixture', 'Console',
            'ConsoleProcess', 'isolate_environment', 'find_executable', 'wait_for', 'shm_files',
@@ -218,7 +218,7 @@ def cleanup_shm(before: set[str], ignore_pids=()) -> list[str]:
     """Remove Fast DDS files created since ``before`` that no live process uses (what a killed
     process left behind; a killed participant's segment stays mapped by its peers until they
     exit, so the end of a test session is the place to sweep, ignoring the session's own
-    process). Returns the names removed. See :mod:`anc_suite.shm`."""
+    process). Returns the names removed. See :mod:`anc_suite.ros.shm`."""
     return clean_shm(before, ignore_pids)
 
 
@@ -392,7 +392,7 @@ class SampleCollector:
         from std_msgs.msg import Float64MultiArray
 
         from anc_msgs_py import sample_qos
-        from anc_suite.nodes._base import decode_raw
+        from anc_msgs_py.cdr import decode_frame
 
         self.node = Node(f'collector_{os.getpid()}', context=context, namespace=namespace)
         self.data: dict[str, dict[int, float]] = {t: {} for t in topics}
@@ -404,7 +404,7 @@ class SampleCollector:
             store = self.data[topic]
 
             def cb(raw):
-                k0, values = decode_raw(raw)
+                k0, values = decode_frame(raw)
                 # (runs under self._lock when spun by the background thread)
                 for i, v in enumerate(values.tolist()):
                     if k0 + i in store:

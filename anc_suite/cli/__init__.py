@@ -11,11 +11,11 @@ import sys
 
 #: subcommand -> module providing ``register(subparsers)``
 SUBCOMMANDS = {
-    'run': 'anc_suite.cli_ros',
-    'param': 'anc_suite.cli_ros',
-    'bag': 'anc_suite.bag',
+    'run': 'anc_suite.cli.ros',
+    'param': 'anc_suite.cli.ros',
+    'bag': 'anc_suite.bag.analysis',
     'study': 'anc_suite.study',
-    'bench': 'anc_suite.bench',
+    'bench': 'anc_bench',
     'docs': 'anc_suite.docs',
 }
 
@@ -60,10 +60,3 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         return 130
 
-
-if __name__ == '__main__':
-    # `python -m anc_suite.cli` runs this file as __main__: use the importable module's main so that
-    # the CliError raised by subcommands is the class caught there
-    from anc_suite.cli import main as _main
-
-    sys.exit(_main())

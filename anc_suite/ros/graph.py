@@ -4,7 +4,7 @@ Build the plant, the controller(s), the dither generator, the identifier and the
 one experiment as real rclpy nodes in one process on ONE ``EventsExecutor``, spin it for N
 lockstep samples with bounded waits, and read back the samples and counters::
 
-    from anc_suite.graph import NodeGraph
+    from anc_suite.ros.graph import NodeGraph
 
     with NodeGraph('isolator', controller='pdc', samples=10000, record='bags/iso-pdc',
                    overrides={'pdc': {'scheme': 'B', 'eta': 1e-4}}) as graph:
@@ -409,7 +409,7 @@ class NodeGraph:
             try:
                 rec.close()
             except Exception as exc:   # report, but still tear the graph down
-                print(f'anc_suite.graph: closing the recorder failed: {exc}', file=sys.stderr)
+                print(f'anc_suite.ros.graph: closing the recorder failed: {exc}', file=sys.stderr)
         if self.executor is not None:
             try:
                 self.executor.shutdown()

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from anc_suite.bench_timing import summarize, time_interleaved, time_steps
+from anc_bench.timing import summarize, time_interleaved, time_steps
 
 __all__ = ['BenchSettings', 'NumpyNaiveRLS', 'run_rls_group', 'run_controller_case', 'CONTROLLER_CASES']
 

@@ -1,9 +1,9 @@
 """``anc bag info|analyze|plot <bag>``: inspect recorded bags, compute the study's metrics, plot.
 
 Works on this suite's bags (split or not, mcap or sqlite3) and on any rosbag2 bag with a float
-topic named by ``--topic`` (see :mod:`anc_suite.bagio` for the types read). The functions
+topic named by ``--topic`` (see :mod:`anc_suite.bag.reader` for the types read). The functions
 :func:`bag_info`, :func:`analyze_bag` and :func:`plot_bag` are the Python API behind the commands
-(the study uses them); they raise :class:`anc_suite.bagio.BagError` / ``ValueError`` for user errors.
+(the study uses them); they raise :class:`anc_suite.BagError` / ``ValueError`` for user errors.
 """
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 import anc_msgs_py
-from anc_suite import bagio
+from anc_suite.bag import reader as bag_reader
+from anc_suite.bag.writer import BagError
 
 __all__ = ['register', 'bag_info', 'analyze_bag', 'plot_bag', 'period_from_spectrum']
 
@@ -56,16 +57,16 @@ def _find(summary, wanted: str, near: str | None = None) -> str | None:
         if cand in summary.topics:
             return cand
     try:
-        return bagio.resolve_topic(summary.topics, wanted)
+        return bag_reader.resolve_topic(summary.topics, wanted)
     except KeyError:
         return None
 
 
 def _require(summary, wanted: str) -> str:
     try:
-        return bagio.resolve_topic(summary.topics, wanted)
+        return bag_reader.resolve_topic(summary.topics, wanted)
     except KeyError as exc:
-        raise bagio.BagError(f'{summary.path}: {exc.args[0]}') from None
+        raise BagError(f'{summary.path}: {exc.args[0]}') from None
 
 
 def period_from_spectrum(x) -> int:
@@ -95,7 +96,7 @@ def _dt(summary, dt):
     return None, None
 
 
-def _align(a: bagio.Series, b: bagio.Series):
+def _align(a: bag_reader.Series, b: bag_reader.Series):
     common, ia, ib = np.intersect1d(a.indices, b.indices, assume_unique=True, return_indices=True)
     return common, a.values[ia], b.values[ib]
 
@@ -156,7 +157,7 @@ def estimate_error(series: dict, name: str, truth: str = 'plant/d',
     return series_error(est, ref, tail)
 
 
-def series_error(est: bagio.Series, ref: bagio.Series, tail: float = 0.1) -> dict | None:
+def series_error(est: bag_reader.Series, ref: bag_reader.Series, tail: float = 0.1) -> dict | None:
     """:func:`estimate_error` of two series already found (estimate, truth)."""
     common, e, d = _align(est, ref)
     if common.size == 0:
@@ -176,9 +177,9 @@ def series_error(est: bagio.Series, ref: bagio.Series, tail: float = 0.1) -> dic
 
 def bag_info(path, topic: str | None = None) -> dict:
     """Topics, types, message and sample counts, index ranges, gaps, duplicates and rates."""
-    summary = bagio.open_summary(path)
+    summary = bag_reader.open_summary(path)
     wanted = [_require(summary, topic)] if topic else None
-    data = bagio.read_bag(path, topics=wanted)
+    data = bag_reader.read_bag(path, topics=wanted)
     s = data.summary
     dur = s.duration_ns / 1e9
     dt = s.dt
@@ -264,14 +265,14 @@ def _print_info(info: dict) -> None:
 # --------------------------------------------------------------------------------------------
 
 def _load(path, topic: str, extra=()):
-    summary = bagio.open_summary(path)
+    summary = bag_reader.open_summary(path)
     name = _require(summary, topic)
     others = {}
     for rel in extra:
         found = _find(summary, rel, near=name)
         if found is not None:
             others[rel] = found
-    data = bagio.read_bag(path, topics=[name, *others.values()])
+    data = bag_reader.read_bag(path, topics=[name, *others.values()])
     return data, name, others
 
 
@@ -303,10 +304,10 @@ def analyze_bag(path, topic: str = DEFAULT_TOPIC, reference=None, floor=None, dt
     data, name, others = _load(path, topic, extra=('plant/d',) if reference is None else ())
     y = data.series[name]
     if y.samples == 0:
-        raise bagio.BagError(f'{data.summary.path}: topic {name} holds no samples')
+        raise BagError(f'{data.summary.path}: topic {name} holds no samples')
     if reference is None:
         if 'plant/d' not in others:
-            raise bagio.BagError(f'{data.summary.path}: no reference: the bag has no plant/d topic; pass '
+            raise BagError(f'{data.summary.path}: no reference: the bag has no plant/d topic; pass '
                                  f'--reference BAG (an uncontrolled run). The bag has: '
                                  f'{", ".join(data.summary.topics) or "(none)"}')
         ref = data.series[others['plant/d']]
@@ -317,7 +318,7 @@ def analyze_bag(path, topic: str = DEFAULT_TOPIC, reference=None, floor=None, dt
         ref_info = {'source': 'reference bag', 'bag': str(rdata.summary.path), 'topic': rname}
     idx, yv, rv = _align(y, ref)
     if idx.size == 0:
-        raise bagio.BagError(f'{data.summary.path}: {name} and the reference {ref.topic} share no sample '
+        raise BagError(f'{data.summary.path}: {name} and the reference {ref.topic} share no sample '
                              f'index')
     y_floor = None
     floor_info = None
@@ -401,13 +402,13 @@ def plot_bag(path, out, topic: str = DEFAULT_TOPIC, reference=None, dt: float | 
     ``model_response.png`` (identified model vs the true plant's response when the plant is known).
     """
     from anc_control.metrics import running_attenuation_db
-    from anc_suite import plots
+    from anc_suite.bag import plots
 
     out = Path(out)
     data, name, others = _load(path, topic, extra=('plant/d', 'plant/u', 'identifier/model'))
     y = data.series[name]
     if y.samples == 0:
-        raise bagio.BagError(f'{data.summary.path}: topic {name} holds no samples')
+        raise BagError(f'{data.summary.path}: topic {name} holds no samples')
     if reference is not None:
         rdata, rname, _ = _load(reference, topic)
         ref, ref_label = rdata.series[rname], 'uncontrolled (reference bag)'
@@ -444,7 +445,7 @@ def plot_bag(path, out, topic: str = DEFAULT_TOPIC, reference=None, dt: float | 
         if dt_value:
             try:
                 res = analyze_bag(path, topic, reference=reference, dt=dt_value, period_samples=period)
-            except (bagio.BagError, ValueError):
+            except (BagError, ValueError):
                 res = None
         written.append(plots.plot_running_attenuation(
             (centres + _idx[0]) * scale, db, out / 'running_attenuation.png', time_unit=tunit,
@@ -504,7 +505,7 @@ def _run(args) -> int:
             res = {'bag': str(args.bag), 'figures': [str(p) for p in paths]}
             for p in paths:
                 print(p)
-    except bagio.BagError as exc:
+    except BagError as exc:
         raise CliError(str(exc)) from None
     except ValueError as exc:
         raise CliError(str(exc)) from None

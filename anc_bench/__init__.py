@@ -25,8 +25,8 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
-from anc_suite.bench_cases import CONTROLLER_CASES, BenchSettings, run_controller_case, run_rls_group
-from anc_suite.bench_timing import SkipCase, load_average, machine_info
+from anc_bench.cases import CONTROLLER_CASES, BenchSettings, run_controller_case, run_rls_group
+from anc_bench.timing import SkipCase, load_average, machine_info
 
 __all__ = ['CASE_NAMES', 'TARGETS', 'register', 'run_bench', 'evaluate_targets']
 
@@ -40,7 +40,7 @@ for _name in CONTROLLER_CASES:
 
 def _pingpong_and_graph(s: BenchSettings) -> list[dict]:
     """The ping-pong baseline brackets the graph run (half before, half after)."""
-    from anc_suite.bench_ros import run_graph, run_pingpong_around
+    from anc_bench.ros import run_graph, run_pingpong_around
 
     def graph() -> dict:
         try:
@@ -57,18 +57,18 @@ def _pingpong_and_graph(s: BenchSettings) -> list[dict]:
 
 def _realtime(rate_hz: int) -> Callable[[BenchSettings], list[dict]]:
     def run(s: BenchSettings) -> list[dict]:
-        from anc_suite.bench_ros import run_realtime
+        from anc_bench.ros import run_realtime
         return [run_realtime(f'realtime-{rate_hz // 1000}khz', rate_hz, s.realtime_s)]
     return run
 
 
 def _discovery(s: BenchSettings) -> list[dict]:
-    from anc_suite.bench_ros import run_discovery
+    from anc_bench.ros import run_discovery
     return [run_discovery(s.discovery_starts)]
 
 
 def _first_sample(s: BenchSettings) -> list[dict]:
-    from anc_suite.bench_ros import run_first_sample
+    from anc_bench.ros import run_first_sample
     return [run_first_sample(max(1, s.discovery_starts // 4))]
 
 

@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from anc_bench.timing import SkipCase, summarize
 from anc_suite import registry
-from anc_suite.bench_timing import SkipCase, summarize
-from anc_suite.shm import clean_shm
-from anc_suite.shm import shm_files as _shm_files
+from anc_suite.ros.shm import clean_shm
+from anc_suite.ros.shm import shm_files as _shm_files
 
 __all__ = ['private_domain_id', 'run_pingpong']
 
@@ -144,7 +144,7 @@ GRAPH_WARMUP = 2000
 
 def run_graph(samples: int, experiment: str = 'isolator', name: str = 'graph-isolator-str') -> dict:
     """``graph-isolator-str``: samples/s through plant + identifier + STR + recorder, lockstep, all
-    nodes in one process on one EventsExecutor (:class:`anc_suite.graph.NodeGraph`), recording a
+    nodes in one process on one EventsExecutor (:class:`anc_suite.ros.graph.NodeGraph`), recording a
     bag to a temporary directory. ``samples_per_s`` counts the samples after the first
     :data:`GRAPH_WARMUP` (wall clock at the plant's sample boundaries); ``samples_per_s_whole_run``
     is the run's samples over its whole wall time. The y it produced is compared with
@@ -154,7 +154,7 @@ def run_graph(samples: int, experiment: str = 'isolator', name: str = 'graph-iso
     _ros_env()
     import rclpy
 
-    import anc_suite.graph as graph_mod
+    import anc_suite.ros.graph as graph_mod
     from anc_control.simulate import simulate
 
     warmup = min(GRAPH_WARMUP, samples // 4)
@@ -306,13 +306,25 @@ def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
                     fh.close()
     finally:
         removed = clean_shm(shm_before)
+    result = _realtime_report(outputs, procs[1].returncode)
+    return {'name': name, 'us_per_sample': None, 'rate_hz': rate_hz, 'duration_s': duration_s,
+            'experiment': experiment, 'params': str_params, **result,
+            'cpu_affinity': None if cpu is None else [cpu],
+            'plant_exit_code': procs[1].returncode, 'wall_s': round(wall_s, 2),
+            'commands': [' '.join(str_cmd), ' '.join(plant_cmd)],
+            'shm_files_removed': len(removed),
+            'unit_note': 'late_fraction = late ticks / (ticks - held); us_per_sample not applicable'}
+
+
+def _realtime_report(outputs: dict, plant_exit: int | None) -> dict:
+    """The plant's exit report (ticks, late and held ticks, latency detail) and the STR's last
+    report line, parsed from the two processes' output."""
     reports = list(_REPORT.finditer(outputs.get('plant', '')))
     m = reports[-1] if reports else None                  # the last report is the exit report
     if m is None:
         tail = outputs.get('plant', '')[-600:]
-        raise RuntimeError(f'no realtime report in plant_simulator output (exit {procs[1].returncode}): '
+        raise RuntimeError(f'no realtime report in plant_simulator output (exit {plant_exit}): '
                            f'{tail!r}')
-    ticks, late, held = int(m.group(1)), int(m.group(2)), int(m.group(4))
     detail = {}
     d = _DETAIL.search(outputs['plant'], m.end())
     if d is not None:
@@ -321,15 +333,9 @@ def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
         if d.group(4) is not None:
             detail.update(late_runs=int(d.group(4)), late_run_max=int(d.group(5)))
     str_report = [ln for ln in outputs.get('str', '').splitlines() if ln.startswith('str:')]
-    return {'name': name, 'us_per_sample': None, 'late_fraction': float(m.group(3)),
-            'rate_hz': rate_hz, 'duration_s': duration_s, 'experiment': experiment, 'params': str_params,
-            'ticks': ticks, 'late_ticks': late, 'held_ticks': held, **detail,
-            'cpu_affinity': None if cpu is None else [cpu],
-            'plant_exit_code': procs[1].returncode, 'wall_s': round(wall_s, 2),
-            'str_report': str_report[-1] if str_report else None,
-            'commands': [' '.join(str_cmd), ' '.join(plant_cmd)],
-            'shm_files_removed': len(removed),
-            'unit_note': 'late_fraction = late ticks / (ticks - held); us_per_sample not applicable'}
+    return {'late_fraction': float(m.group(3)), 'ticks': int(m.group(1)),
+            'late_ticks': int(m.group(2)), 'held_ticks': int(m.group(4)), **detail,
+            'str_report': str_report[-1] if str_report else None}
 
 
 #: per node: a live parameter that a discovery probe reads and writes back unchanged (so the

@@ -182,11 +182,106 @@ def _not_found(target: str, timeout: float, ctx, node) -> str:
     return '\n'.join(lines)
 
 
+class _ParamCall:
+    """Blocking calls of one parameter client, each bounded by ``timeout`` s."""
+
+    def __init__(self, client, executor, target: str, timeout: float):
+        self.client, self.executor, self.target, self.timeout = client, executor, target, timeout
+
+    def __call__(self, future, what: str):
+        """The result of ``future``, or None (after saying so on stderr) when it timed out."""
+        end = time.monotonic() + self.timeout
+        while not future.done():
+            if time.monotonic() > end:
+                print(f'anc: node {self.target} did not answer {what} within {self.timeout:g} s',
+                      file=sys.stderr)
+                return None
+            self.executor.spin_once(timeout_sec=0.05)
+        return future.result()
+
+    def wait_ready(self) -> bool:
+        end = time.monotonic() + self.timeout
+        while not self.client.services_are_ready():
+            if time.monotonic() > end:
+                return False
+            self.executor.spin_once(timeout_sec=0.05)
+        return True
+
+
+def _param_list(call: _ParamCall) -> int:
+    from rcl_interfaces.msg import ParameterValue
+    from rclpy.parameter import parameter_value_to_python
+
+    client = call.client
+    res = call(client.list_parameters([], 0), 'list_parameters')
+    if res is None:
+        return 1
+    names = sorted(res.result.names)
+    vals = call(client.get_parameters(names), 'get_parameters')
+    descs = call(client.describe_parameters(names), 'describe_parameters')
+    if vals is None or descs is None:
+        return 1
+    values = list(vals.values)
+    if len(values) != len(names):     # one unset parameter empties the whole reply
+        values = []
+        for name in names:
+            one = call(client.get_parameters([name]), 'get_parameters')
+            values.append(one.values[0] if one is not None and one.values else ParameterValue())
+    for name, v, d in zip(names, values, descs.descriptors, strict=True):
+        flags = ' (read-only)' if d.read_only else ''
+        ptype = _TYPE_NAMES.get(v.type, 'unset')
+        text = _show(parameter_value_to_python(v)) if v.type else '(unset)'
+        print(f'{name} [{ptype}]{flags} = {text}')
+        if d.description:
+            print(f'    {d.description}')
+    return 0
+
+
+def _param_get_set(call: _ParamCall, args) -> int:
+    from rclpy.parameter import Parameter, parameter_value_to_python
+
+    client, target = call.client, call.target
+    descs = call(client.describe_parameters([args.name]), 'describe_parameters')
+    if descs is None:
+        return 1
+    cur = call(client.get_parameters([args.name]), 'get_parameters')
+    if cur is None:
+        return 1
+    ptype = cur.values[0].type if cur.values else 0
+    known = bool(descs.descriptors) and (ptype != 0 or descs.descriptors[0].type != 0)
+    if not known:
+        print(f'anc: node {target} has no parameter {args.name!r}', file=sys.stderr)
+        return 1
+    if args.verb == 'get':
+        value = parameter_value_to_python(cur.values[0]) if ptype else None
+        print(f'{args.name} = {_show(value) if value is not None else "(unset)"}')
+        return 0
+    try:
+        value = parse_value(args.value)
+    except ValueError as exc:
+        print(f'anc: {exc}', file=sys.stderr)
+        return 2
+    declared = ptype or descs.descriptors[0].type
+    value = _coerce(args.value, value, declared)
+    res = call(client.set_parameters([Parameter(args.name, value=value)]), 'set_parameters')
+    if res is None:
+        return 1
+    result = res.results[0]
+    if not result.successful:
+        reason = result.reason or 'no reason given'
+        sent = Parameter(args.name, value=value).type_.name.lower()
+        hint = ''
+        if 'Wrong parameter type' in reason:
+            hint = f' ({args.name} is {_TYPE_NAMES.get(declared, "?")}, got {sent})'
+        print(f'anc: {target} refused {args.name}={args.value}: {reason}{hint}', file=sys.stderr)
+        return 1
+    print(f'set {target} {args.name} = {_show(value)}')
+    return 0
+
+
 def main_param(args) -> int:
     import rclpy
-    from rcl_interfaces.msg import ParameterValue
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter, parameter_value_to_python
     from rclpy.parameter_client import AsyncParameterClient
 
     target = _qualify(args.node)
@@ -201,87 +296,11 @@ def main_param(args) -> int:
         # status -11, in the teardown of this short-lived process now and then)
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(node)
-        client = AsyncParameterClient(node, target)
-
-        def call(future, what):
-            end = time.monotonic() + timeout
-            while not future.done():
-                if time.monotonic() > end:
-                    print(f'anc: node {target} did not answer {what} within {timeout:g} s',
-                          file=sys.stderr)
-                    return None
-                executor.spin_once(timeout_sec=0.05)
-            return future.result()
-
-        end = time.monotonic() + timeout
-        while not client.services_are_ready():
-            if time.monotonic() > end:
-                print(_not_found(target, timeout, ctx, node), file=sys.stderr)
-                return 1
-            executor.spin_once(timeout_sec=0.05)
-
-        if args.verb == 'list':
-            res = call(client.list_parameters([], 0), 'list_parameters')
-            if res is None:
-                return 1
-            names = sorted(res.result.names)
-            vals = call(client.get_parameters(names), 'get_parameters')
-            descs = call(client.describe_parameters(names), 'describe_parameters')
-            if vals is None or descs is None:
-                return 1
-            values = list(vals.values)
-            if len(values) != len(names):     # one unset parameter empties the whole reply
-                values = []
-                for name in names:
-                    one = call(client.get_parameters([name]), 'get_parameters')
-                    values.append(one.values[0] if one is not None and one.values else ParameterValue())
-            vals = type('Values', (), {'values': values})
-            for name, v, d in zip(names, vals.values, descs.descriptors, strict=True):
-                flags = ' (read-only)' if d.read_only else ''
-                ptype = _TYPE_NAMES.get(v.type, 'unset')
-                text = _show(parameter_value_to_python(v)) if v.type else '(unset)'
-                print(f'{name} [{ptype}]{flags} = {text}')
-                if d.description:
-                    print(f'    {d.description}')
-            return 0
-
-        descs = call(client.describe_parameters([args.name]), 'describe_parameters')
-        if descs is None:
+        call = _ParamCall(AsyncParameterClient(node, target), executor, target, timeout)
+        if not call.wait_ready():
+            print(_not_found(target, timeout, ctx, node), file=sys.stderr)
             return 1
-        cur = call(client.get_parameters([args.name]), 'get_parameters')
-        if cur is None:
-            return 1
-        ptype = cur.values[0].type if cur.values else 0
-        known = bool(descs.descriptors) and (ptype != 0 or descs.descriptors[0].type != 0)
-        if not known:
-            print(f'anc: node {target} has no parameter {args.name!r}', file=sys.stderr)
-            return 1
-        if args.verb == 'get':
-            value = parameter_value_to_python(cur.values[0]) if ptype else None
-            print(f'{args.name} = {_show(value) if value is not None else "(unset)"}')
-            return 0
-
-        try:
-            value = parse_value(args.value)
-        except ValueError as exc:
-            print(f'anc: {exc}', file=sys.stderr)
-            return 2
-        declared = ptype or descs.descriptors[0].type
-        value = _coerce(args.value, value, declared)
-        res = call(client.set_parameters([Parameter(args.name, value=value)]), 'set_parameters')
-        if res is None:
-            return 1
-        result = res.results[0]
-        if not result.successful:
-            reason = result.reason or 'no reason given'
-            sent = Parameter(args.name, value=value).type_.name.lower()
-            hint = ''
-            if 'Wrong parameter type' in reason:
-                hint = f' ({args.name} is {_TYPE_NAMES.get(declared, "?")}, got {sent})'
-            print(f'anc: {target} refused {args.name}={args.value}: {reason}{hint}', file=sys.stderr)
-            return 1
-        print(f'set {target} {args.name} = {_show(value)}')
-        return 0
+        return _param_list(call) if args.verb == 'list' else _param_get_set(call, args)
     finally:
         if executor is not None and node is not None:
             executor.remove_node(node)

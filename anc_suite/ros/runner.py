@@ -1,0 +1,125 @@
+"""``main()`` of every executable: rclpy set-up, the spin loop, signals, and a clean stop."""
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from typing import Callable
+
+import rclpy
+from rclpy.node import Node
+
+from anc_control.blas import single_blas_thread
+from anc_suite.ros.publish import flush_publishers
+
+
+def set_realtime_priority(node: Node, priority: int) -> bool:
+    """Linux: SCHED_FIFO ``priority`` for every thread of this process (the middleware's
+    receive threads too; threads started later inherit it from their creator). Best effort:
+    logs and returns False when not permitted."""
+    import os
+
+    if priority <= 0 or not hasattr(os, 'sched_setscheduler'):
+        return False
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        tids = [0]
+    param = os.sched_param(int(priority))
+    done = 0
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, param)
+            done += 1
+        except (PermissionError, ProcessLookupError, OSError):
+            pass
+    if done == 0:
+        node.get_logger().info(f'realtime_priority {priority}: not permitted (no CAP_SYS_NICE); '
+                               'normal scheduling')
+        return False
+    node.get_logger().info(f'realtime_priority: SCHED_FIFO {priority} for {done} threads')
+    return True
+
+
+#: seconds a stopped executable waits for its readers to acknowledge what it published
+STOP_FLUSH_S = 3.0
+
+
+def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> int:
+    """``main()`` of every executable: init with ``argv`` (``--ros-args`` …), build the node,
+    spin an EventsExecutor with ``spin_once`` until shutdown / SIGINT / the node's ``finished``.
+
+    Returns the exit status (0 clean, 1 for a configuration error).
+    """
+    from anc_suite.ros.dds import use_package_profile
+
+    use_package_profile()   # before rclpy.init: no Fast DDS shared-memory transport
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+
+    args = sys.argv if argv is None else list(argv)
+    # SIGINT/SIGTERM end the loop between callbacks (rclpy's own handler would shut the context
+    # down under a running callback); an external shutdown still ends it too.
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+    previous = {sig: signal.signal(sig, lambda *_: stop.append(True))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    executor = None
+    status = 0
+    blas = single_blas_thread()     # per-sample BLAS work is fastest on one thread
+    blas.__enter__()
+    try:
+        try:
+            node = factory()
+        except (ValueError, TypeError) as exc:
+            print(f'{name}: {exc}', file=sys.stderr)
+            return 1
+        executor = EventsExecutor()
+        executor.add_node(node)
+        prio = getattr(node, 'realtime_priority', None)
+        if prio is not None:
+            set_realtime_priority(node, int(prio()))
+        grace_until = None
+        while rclpy.ok() and not stop:
+            executor.spin_once(timeout_sec=0.1)
+            if getattr(node, 'finished', False):
+                if grace_until is None:
+                    flush = getattr(node, 'flush', None)
+                    if flush is not None:
+                        flush(5.0)       # every subscriber has the last samples (bounded)
+                    grace_until = time.monotonic() + float(getattr(node, 'exit_grace_s', 0.2))
+                elif time.monotonic() > grace_until:
+                    break
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None and stop and rclpy.ok():
+            # Ctrl-C / SIGTERM: the frames still held go out, and what was published reaches
+            # its readers (a recorder in another process may lag by a few hundred samples)
+            # before the writers go away (bounded)
+            flush_frames = getattr(node, 'flush_frames', None)
+            if flush_frames is not None:
+                flush_frames()
+            flush_publishers(node, STOP_FLUSH_S)
+        if node is not None:
+            report = getattr(node, 'exit_report', None)
+            if report is not None:
+                try:
+                    print(report(), flush=True)
+                except Exception as exc:  # the report must not mask the exit
+                    print(f'{name}: exit report failed: {exc}', file=sys.stderr)
+            close = getattr(node, 'close', None)
+            if close is not None:
+                close()
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        blas.__exit__(None, None, None)
+    return status

@@ -1,0 +1,579 @@
+"""The study's report: figures, tables, verdicts with their mechanisms, and the README's
+results block."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from anc_control.experiment import load_experiment
+from anc_control.registry import CONTROLLERS
+from anc_suite.study.runs import (
+    CONVERGED_RULE,
+    DIVERGED_RULE,
+    PAPER_FIGURE,
+    SENSITIVITY_SEEDS,
+    UNITS,
+    VERDICT_RULE,
+    _time_unit,
+    comparisons,
+)
+
+__all__ = ['results_table', 'model_table', 'comparisons_table', 'sensitivity_table', 'conclusions',
+           'mechanisms', 'conclusions_markdown', 'update_readme', 'README_BEGIN', 'README_END',
+           'README_CONCLUSIONS_BEGIN', 'README_CONCLUSIONS_END']
+
+
+
+def _figures(doc: dict, arrays: dict, figures: Path) -> dict:
+    from anc_control.metrics import running_attenuation_db
+    from anc_suite.bag import plots
+
+    made = {}
+    rows = {r['id']: r for r in doc['runs']}
+    for run_id, arr in arrays.items():
+        plant = run_id.split('/')[0]
+        y_unit, u_unit = UNITS[plant]
+        t = np.arange(arr['y'].size) * arr['dt']
+        fig_no = PAPER_FIGURE[run_id]
+        path = figures / f'fig{fig_no:02d}-{run_id.replace("/", "-")}.png'
+        plots.plot_time_response(
+            t, arr['y'], path, y_reference=arr['y_ref'], u=arr['u'],
+            title=f'{run_id}: time response (cf. paper Fig. {fig_no}); '
+                  f'{rows[run_id]["attenuation_db"]:.1f} dB',
+            y_unit=y_unit, u_unit=u_unit, time_unit=_time_unit(plant))
+        made[run_id] = [path]
+    for plant in dict.fromkeys(r.split('/')[0] for r in arrays):
+        ids = [r for r in arrays if r.startswith(plant + '/')]
+        made[f'{plant}/convergence'] = [_convergence_figure(plant, ids, arrays, rows, figures,
+                                                            running_attenuation_db)]
+        first = arrays[ids[0]]
+        half = first['y_ref'].size // 2
+        signals = {'uncontrolled': first['y_ref'][half:]}
+        for r in ids:
+            signals[r.split('/', 1)[1]] = arrays[r]['y'][half:]
+        y_unit = UNITS[plant][0]
+        made[f'{plant}/spectra'] = [plots.plot_spectrum(
+            signals, first['dt'], figures / f'spectra-{plant}.png',
+            title=f'{plant}: output spectrum before and after control (second half of each run)',
+            y_unit=y_unit, freq_unit='Hz' if plant != 'isolator' else 'cycles per time unit',
+            nperseg=min(2048, half))]
+    return made
+
+
+def _convergence_figure(plant, ids, arrays, rows, figures, running):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 3.8))
+    for i, r in enumerate(ids):
+        arr = arrays[r]
+        window = max(arr['period'] * 4, arr['y'].size // 100, 1)
+        centres, db = running(arr['y_ref'], arr['y'], window)
+        ax.plot(centres * arr['dt'], db, lw=1.2, color=f'C{i}',
+                label=f'{r.split("/", 1)[1]} (final {rows[r]["attenuation_db"]:.1f} dB)')
+    return _save_running_figure(fig, ax, plant, f'{plant}: convergence — running attenuation over '
+                                'windows of ≥ 4 disturbance periods',
+                                figures / f'convergence-{plant}.png')
+
+
+def _save_running_figure(fig, ax, plant: str, title: str, path: Path) -> Path:
+    """Label, finish and write a running-attenuation figure; returns its path."""
+    import matplotlib.pyplot as plt
+
+    ax.set_xlabel(f'time ({_time_unit(plant)})')
+    ax.set_ylabel('running attenuation (dB)')
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='lower right', fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _scenario_figures(doc: dict, curves: dict, figures: Path) -> dict:
+    """Seed 1's running attenuation of each scenario's runs, with the change marked."""
+    made = {}
+    for scen in doc.get('scenarios') or []:
+        ids = [r['id'] for r in scen['runs'] if r['id'] in curves]
+        if not ids:
+            continue
+        import matplotlib
+        matplotlib.use('Agg')
+        import matplotlib.pyplot as plt
+
+        dt = scen['change']['time'] / scen['change']['sample']
+        fig, ax = plt.subplots(figsize=(9, 3.8))
+        for i, rid in enumerate(ids):
+            c = curves[rid]
+            ax.plot(np.asarray(c['centres']) * dt, c['db'], lw=1.2, color=f'C{i}',
+                    label=f'scheme {rid.rsplit("-", 1)[1]}')
+        ax.axvline(scen['change']['time'], color='k', lw=0.8, ls='--', label='the change')
+        path = _save_running_figure(
+            fig, ax, scen['plant'], f'{scen["id"]}: {scen["change"]["param"]} × '
+            f'{scen["change"]["factor"]:g} at sample {scen["change"]["sample"]} (seed 1)',
+            figures / f'scenario-{scen["id"].replace("/", "-")}.png')
+        made[f'{scen["id"]} (running attenuation, seed 1)'] = [path]
+    return made
+
+
+def _fmt(v, digits=1) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return '—'
+    return f'{v:.{digits}f}'
+
+
+def _pp(v) -> str:
+    if v is None or not math.isfinite(v):
+        return '—'
+    return f'{v:.3g}'
+
+
+def _ci(v, digits: int = 1) -> str:
+    if not v or any(x is None or not math.isfinite(x) for x in v):
+        return ''
+    return f' [{v[0]:.{digits}f}, {v[1]:.{digits}f}]'
+
+
+def _mean_cell(r: dict) -> str:
+    """Mean [95 % CI] of a row over its non-diverged seeds; 'diverged k/N' where any diverged."""
+    n, k = r.get('seeds', 1), r.get('diverged', 0)
+    if n and k >= n:
+        return f'diverged {k}/{n}'
+    mean = r['attenuation_db_mean'] if 'attenuation_db_mean' in r else r['attenuation_db']
+    cell = _fmt(mean) + _ci(r.get('attenuation_db_ci95'))
+    if k:
+        cell += f'; diverged {k}/{n}'
+    return cell
+
+
+def _converged_cell(r: dict) -> str:
+    if 'converged' not in r:
+        return '—'
+    if r['converged']:
+        return 'yes'
+    if 1 in r.get('diverged_seeds', []):
+        return 'no: diverged'
+    trend = r.get('trend_db')
+    if trend is not None and math.isfinite(trend):
+        ci = r.get('trend_db_ci95') or [math.nan, math.nan]
+        return (f'no: {"still improving" if trend > 0 else "falling"} ({trend:+.1f} dB'
+                f'{_ci(ci)} over the second half)')
+    return 'no'
+
+
+def results_table(doc: dict) -> str:
+    """The markdown results table of a study document."""
+    lines = ['| run | architecture | paper dB | our dB, mean [95 % CI] | seeds | seed 1 dB | '
+             'floor dB sampled / expected | converged (seed 1) | convergence (s, seed 1) | '
+             'peak-to-peak initial → final | paper p-p |',
+             '|---|---|---|---|---|---|---|---|---|---|---|']
+    for r in doc['runs']:
+        paper = _fmt(r['paper_db'], 2)
+        if r.get('paper_note'):
+            paper += '*'
+        pp_paper = (f'{r["paper_pp"][0]:.3g} → {r["paper_pp"][1]:.3g}' if r.get('paper_pp') else '—')
+        seed1 = 'diverged' if 1 in r.get('diverged_seeds', []) else _fmt(r['attenuation_db'])
+        floor = _fmt(r['floor_db']) + ' / ' + _fmt(r.get('floor_db_expected'))
+        if r.get('floor_expected_linearised'):
+            floor += ' (linearised)'
+        if r.get('beats_expected_floor_seeds'):
+            floor += ' (beaten!)'
+        lines.append(f'| `{r["id"]}` | {r["architecture"]} | {paper} | {_mean_cell(r)} | '
+                     f'{r.get("seeds", 1)} | {seed1} | {floor} | {_converged_cell(r)} | '
+                     f'{_fmt(r["convergence_s"], 2)} | {_pp(r["pp_initial"])} → {_pp(r["pp_final"])} | '
+                     f'{pp_paper} |')
+    return '\n'.join(lines)
+
+
+def model_table(doc: dict) -> str:
+    """Markdown table of the PDC runs' model gain ratio and phase error at the tone ('' when
+    no run has them)."""
+    rows = [r for r in doc['runs'] if 'model_gain_ratio_at_tone' in r]
+    if not rows:
+        return ''
+    lines = ['| run | model gain / true gain at the tone | phase error (deg) | '
+             'd̂ − d (dB re d) |', '|---|---|---|---|']
+    for r in rows:
+        lines.append(f'| `{r["id"]}` | {_fmt(r["model_gain_ratio_at_tone"], 3)} | '
+                     f'{_fmt(r["model_phase_error_deg_at_tone"], 1)} | '
+                     f'{_fmt(r.get("d_hat_error_db", math.nan), 1)} |')
+    return '\n'.join(lines)
+
+
+def comparisons_table(doc: dict) -> str:
+    """The paired comparisons of a study document as a markdown table."""
+    lines = ['| claim (paper) | a − b | paper dB | ours dB, mean [95 % CI] | seeds | verdict |',
+             '|---|---|---|---|---|---|']
+    for c in doc.get('comparisons', []):
+        seeds = f'{c["seeds"]}' + (f' ({c["excluded_diverged"]} left out: diverged)'
+                                   if c.get('excluded_diverged') else '')
+        lines.append(f'| {c["claim"]} | `{c["a"]}` − `{c["b"]}` | {_fmt(c.get("paper_db"), 2)} | '
+                     f'{_fmt(c["mean_db"], 2)}{_ci(c["ci95"], 2)} | {seeds} | **{c["verdict"]}** |')
+    return '\n'.join(lines)
+
+
+def sensitivity_table(doc: dict) -> str:
+    """The STR sensitivity grid (isolator): dB against sensor noise_std and u limits."""
+    cells = doc.get('str_sensitivity') or []
+    if not cells:
+        return ''
+    limits = sorted({c['u_limit'] for c in cells})
+    noises = sorted({c['noise_std'] for c in cells})
+    by = {(c['noise_std'], c['u_limit']): c for c in cells}
+    lines = ['| sensor noise_std | ' + ' | '.join(f'u limits ±{lim:g}' for lim in limits)
+             + ' | expected floor dB |',
+             '|---|' + '---|' * (len(limits) + 1)]
+    for ns in noises:
+        row = [f'{ns:g}']
+        floor = math.nan
+        for lim in limits:
+            c = by.get((ns, lim))
+            if c is None:
+                row.append('—')
+                continue
+            floor = c['floor_db_expected_mean']
+            row.append(f'{_mean_cell(c)} (n = {c["seeds"]}; u on a limit '
+                       f'{100 * c["u_saturated_fraction_mean"]:.0f} % of the tail)')
+        row.append(_fmt(floor))
+        lines.append('| ' + ' | '.join(row) + ' |')
+    return '\n'.join(lines)
+
+
+def _sensitivity_summary(doc: dict) -> str:
+    """One generated sentence on the grid: the gap to the noise floor, the cost of tight limits."""
+    cells = {(c['noise_std'], c['u_limit']): c for c in doc.get('str_sensitivity') or []}
+    if not cells:
+        return ''
+    wide, tight = max(c[1] for c in cells), min(c[1] for c in cells)
+    gaps, costs = [], []
+    for (ns, lim), c in cells.items():
+        if lim == wide and math.isfinite(c['attenuation_db_mean']):
+            gaps.append((ns, c['floor_db_expected_mean'] - c['attenuation_db_mean']))
+            t = cells.get((ns, tight))
+            if t is not None and math.isfinite(t['attenuation_db_mean']):
+                costs.append((ns, c['attenuation_db_mean'] - t['attenuation_db_mean']))
+    text = ''
+    if gaps:
+        text += (f'With u limits ±{wide:g} the STR stays '
+                 + ', '.join(f'{g:.1f} dB (noise_std {ns:g})' for ns, g in sorted(gaps))
+                 + ' below the floor the sensor noise sets')
+    if costs and tight != wide:
+        text += (f'; limits of ±{tight:g} cost a further '
+                 + ', '.join(f'{c:.1f} dB' for _ns, c in sorted(costs)) + ' in the same order')
+    return text + '.' if text else ''
+
+
+def _by_id(doc):
+    return {r['id']: r for r in doc['runs']}
+
+
+def _combine(verdicts: list[str]) -> str:
+    if not verdicts:
+        return 'not run'
+    if len(set(verdicts)) == 1:
+        return verdicts[0]
+    return 'in part: ' + ', '.join(verdicts)
+
+
+def _cmp_text(c: dict) -> str:
+    short = f'{c["a"].split("/", 1)[1]} − {c["b"].split("/", 1)[1]}'
+    if c['a'].split('/')[0] != 'isolator' or 'str' in c['a']:
+        short = f'{c["a"].split("/")[0]}: ' + short
+    paper = f', paper {c["paper_db"]:+.2f} dB' if c.get('paper_db') is not None else ''
+    out = (f'{short} = {c["mean_db"]:+.2f} dB{_ci(c["ci95"], 2)} over {c["seeds"]} paired seeds'
+           f'{paper} ({c["verdict"]})')
+    if c.get('excluded_diverged'):
+        out += f', {c["excluded_diverged"]} seed(s) left out as diverged'
+    return out
+
+
+def conclusions(doc: dict) -> list[tuple[str, str, str]]:
+    """(conclusion, verdict, evidence) for each of the paper's four conclusions.
+
+    Each verdict comes from the paired comparisons of ``doc['comparisons']`` (their 95 %
+    intervals, see :func:`anc_control.stats.verdict`); a conclusion resting on several
+    comparisons agrees (disagrees) only if all of them do, else it is "in part".
+    """
+    comps = doc.get('comparisons')
+    if comps is None:
+        comps = comparisons(doc['runs'])
+    rows = _by_id(doc)
+    iso = 'isolator/pdc-online-'
+
+    def find(a=None, b=None, prefix=None):
+        return [c for c in comps if (a is None or c['a'] == a) and (b is None or c['b'] == b)
+                and (prefix is None or c['a'].startswith(prefix))]
+
+    out = []
+    sel = [c for c in comps if c['a'].endswith('/str')]
+    ev = []
+    for c in sel:
+        s, p = rows.get(c['a']), rows.get(c['b'])
+        text = _cmp_text(c)
+        if s and p:
+            text += (f'; convergence (mean over seeds) STR {_fmt(s.get("convergence_s_mean"), 2)} '
+                     f'vs {p["id"].split("/", 1)[1]} {_fmt(p.get("convergence_s_mean"), 2)} '
+                     f'{_time_unit(s["plant"])}')
+        ev.append(text)
+    out.append(('1. The STR outperforms the PDC: more attenuation and faster convergence in every example.',
+                _combine([c['verdict'] for c in sel]), '; '.join(ev) or 'no runs'))
+    sel = find(iso + 'B', 'isolator/pdc-offline-C')
+    out.append(('2. Online FxLMS tuning beats offline tuning by the direct LMS (Fig. 10 vs Fig. 8).',
+                _combine([c['verdict'] for c in sel]), '; '.join(map(_cmp_text, sel)) or 'no runs'))
+    sel = find(iso + 'B', iso + 'A') + find(iso + 'C', iso + 'A')
+    out.append(('3. Dithering schemes B and C improve on scheme A.',
+                _combine([c['verdict'] for c in sel]), '; '.join(map(_cmp_text, sel)) or 'no runs'))
+    sel = find(iso + 'B', iso + 'A') + find(iso + 'B', iso + 'C') + find(iso + 'B', 'isolator/pdc-offline-C')
+    out.append(('4. On the isolator, the PDC of Fig. 4 (online FxLMS, scheme B) is the best PDC.',
+                _combine([c['verdict'] for c in sel]), '; '.join(map(_cmp_text, sel)) or 'no runs'))
+    return out
+
+
+def _model_drift(row: dict | None) -> tuple[float, float, float, float] | None:
+    """(first, last, min, max) of a PDC run's model gain ratio at the tone over its run."""
+    hist = [h for h in (row or {}).get('model_at_tone_history', []) if math.isfinite(h[1])]
+    if not hist:
+        return None
+    ratios = [h[1] for h in hist]
+    return ratios[0], ratios[-1], min(ratios), max(ratios)
+
+
+def _mechanism_str(rows: dict, comps: list) -> str:
+    best = [c['b'] for c in comps if c['a'] == 'isolator/str']
+    s, b = rows.get('isolator/str'), rows.get(best[0]) if best else None
+    if not (s and b):
+        return ''
+    return ('the STR\'s one-step minimum-variance law cancels the predicted output at every '
+            'sample, so only the sensor noise limits it (isolator: expected floor '
+            f'{_fmt(s.get("floor_db_expected_mean"))} dB), while a PDC must inject a dither that '
+            'reaches y and adapts its filter by small gradient steps: the best isolator PDC '
+            f'({b["id"].split("/", 1)[1]}) ends at {_fmt(b.get("attenuation_db_mean"))} dB '
+            f'against its dither floor of {_fmt(b.get("floor_db_expected_mean"))} dB')
+
+
+def _mechanism_offline(rows: dict) -> str:
+    off, b = rows.get('isolator/pdc-offline-C'), rows.get('isolator/pdc-online-B')
+    if not (off and b and 'model_gain_ratio_at_tone' in off):
+        return ''
+    kappa = load_experiment('isolator').get('pdc', {}).get('loop_gain', 1.0)
+    return ('offline tuning copies an inverse model learned on the plant model, and its model '
+            '(identified with the FIR notch, which offline tuning keeps) has '
+            f'{_fmt(off["model_gain_ratio_at_tone"], 2)}× the true gain at the tone with '
+            f'{_fmt(off["model_phase_error_deg_at_tone"], 0)}° phase error (seed 1), so the copy '
+            f'is mis-scaled and needs the reduced loop gain κ = {kappa:g} to stay stable; online '
+            'FxLMS adapts on the measured y itself, where a model error costs speed, not the '
+            f'final level (scheme B\'s model: {_fmt(b.get("model_gain_ratio_at_tone"), 2)}×, '
+            f'{_fmt(b.get("model_phase_error_deg_at_tone"), 0)}°)')
+
+
+def _mechanism_schemes(rows: dict) -> str:
+    a = _model_drift(rows.get('isolator/pdc-online-A'))
+    b = _model_drift(rows.get('isolator/pdc-online-B'))
+    if a is None or b is None:
+        return ''
+    if abs(a[1] - 1.0) > abs(b[1] - 1.0):
+        return ('scheme A regresses on u = c + δ, and c is built from d̂, so it is correlated '
+                'with the disturbance left in y: as c grows, A\'s model gain at the tone goes '
+                f'from {a[0]:.2f}× to {a[1]:.2f}× the true plant\'s over the run (seed 1), '
+                f'while B\'s, regressing on the dither alone, stays within {b[2]:.2f}–{b[3]:.2f}×; '
+                'the worse model gives a worse disturbance estimate and a worse filtered-x')
+    return ('the models at the tone do not explain the difference here: A\'s gain ratio ends at '
+            f'{a[1]:.2f}×, B\'s at {b[1]:.2f}× (seed 1)')
+
+
+def _mechanism_best(rows: dict, comps: list) -> str:
+    def find(a, b):
+        return [c for c in comps if c['a'] == 'isolator/pdc-' + a and c['b'] == 'isolator/pdc-' + b]
+    bc = find('online-B', 'online-C')
+    if not bc:
+        return ''
+    out = ('B and C identify on the same dither; under a stationary tone they differ only by C\'s '
+           'copy of the controller output\'s response, which changes little '
+           f'({bc[0]["mean_db"]:+.2f} dB B − C)')
+    others = find('online-B', 'online-A') + find('online-B', 'offline-C')
+    if others and all(c['verdict'] == 'agree' for c in others):
+        out += '; B beats A and offline C for the reasons of conclusions 2 and 3'
+    return out
+
+
+def mechanisms(doc: dict) -> list[str]:
+    """One sentence per conclusion of :func:`conclusions`: the mechanism behind its verdict,
+    with the study's own numbers ('' where the runs that show it are missing)."""
+    rows = _by_id(doc)
+    comps = doc.get('comparisons') or comparisons(doc['runs'])
+    return [_mechanism_str(rows, comps), _mechanism_offline(rows), _mechanism_schemes(rows),
+            _mechanism_best(rows, comps)]
+
+
+def conclusions_markdown(doc: dict) -> str:
+    """The verdict list of the report and the README, with the rule that produced it and the
+    mechanism behind each verdict."""
+    rule = doc.get('verdict_rule', VERDICT_RULE)
+    command = doc.get('command', 'anc study')
+    lines = [f'Verdicts from {rule}; produced by '
+             f'`{command}`:', '']
+    for (text, verdict, evidence), why in zip(conclusions(doc), mechanisms(doc), strict=True):
+        lines.append(f'- {text} — **{verdict}**: {evidence}.')
+        if why:
+            lines.append(f'  *Mechanism:* {why[0].upper() + why[1:]}.')
+    return '\n'.join(lines)
+
+
+def _parameters_section() -> str:
+    lines = []
+    for plant in ('isolator', 'magnetostrictive', 'duct'):
+        cfg = load_experiment(plant)
+        lines.append(f'**{plant}** (`config/{plant}.yaml`):\n')
+        for node in ('plant', *CONTROLLERS, 'dither'):
+            params = cfg.get(node, {})
+            text = ', '.join(f'{k}={v}' for k, v in params.items())
+            lines.append(f'- `{node}`: {text}')
+        lines.append('')
+    sweep = Path(__file__).resolve().parent.parent / 'docs' / 'sweep' / 'README.md'
+    if sweep.is_file():
+        lines.append('The PDC defaults come from the sensitivity sweep in `docs/sweep/` '
+                     '(`scripts/sweep_pdc.py`); its summary:\n')
+        lines.append(sweep.read_text(encoding='utf-8').strip())
+    return '\n'.join(lines)
+
+
+def _report_notes(doc: dict) -> list[str]:
+    """The report's notes under the results table: runs that beat their floor, the duct
+    figures of the paper, and the PDC's plant model at the tone."""
+    parts: list[str] = []
+    beaten = [r for r in doc['runs'] if r.get('beats_expected_floor_seeds')]
+    for r in beaten:
+        parts.append(f'- `{r["id"]}` beats its expected floor by more than 1 dB on seed(s) '
+                     f'{", ".join(map(str, r["beats_expected_floor_seeds"]))}.')
+    if beaten:
+        parts.append('')
+    notes = [r for r in doc['runs'] if r.get('paper_note')]
+    if notes:
+        parts.append('## The duct figures of the paper\n')
+        for r in notes:
+            parts.append(f'- `{r["id"]}`: {r["paper_note"]}; we measured (dB, mean [95 % CI]) '
+                         f'{_mean_cell(r)}.')
+        parts.append('')
+    models = model_table(doc)
+    if models:
+        parts.append('## The PDC\'s plant model at the disturbance frequency\n')
+        parts.append('Seed 1, at the end of the run: the gain of the PDC\'s identified plant model '
+                     'at the disturbance tone divided by the true plant\'s, and the phase error. The '
+                     'controller needs the model right at the tone; a model with the wrong gain or '
+                     'phase there mistunes the FxLMS and mis-estimates the disturbance. The last '
+                     'column is that estimate against the truth: 20·log10(rms(d̂ − d) / rms(d)) over '
+                     'the last 10 % of the run, from the bag\'s `pdc/d_hat` and `plant/d` '
+                     '(`anc bag info` prints it too); it includes the sensor noise, which d̂ '
+                     'contains and d does not.\n')
+        parts.append(models)
+        parts.append('')
+    return parts
+
+
+def _report(doc: dict, figs: dict, out: Path) -> str:
+    from anc_suite.study.scenarios import scenarios_section
+
+    rows = _by_id(doc)
+    parts = ['# anc_suite study: STR vs PDC (J. Shaw), reproduced through the node graph\n',
+             f'Created {doc["created"]} by `{doc["command"]}` in {doc["elapsed_s"]} s '
+             f'({"quick, shortened runs" if doc["quick"] else "full-length runs"}; {doc["seeds"]} seed(s)). '
+             'Seed 1 of every run went through the ROS 2 node graph (plant, controller, dither, '
+             'recorder in one process, lockstep); its numbers and the figures were computed from its '
+             'bag. The other seeds ran in-process (`anc_control.simulate`, sample for sample '
+             'identical to the graph) as independent jobs.\n',
+             '## Results\n', results_table(doc), '',
+             'our dB = mean over the seeds that did not diverge of 20·log10(RMS y uncontrolled / RMS y '
+             'controlled) over the final 10 % of the run (uncontrolled run with the same seeds), with its '
+             '95 % Student-t interval. seed 1 dB = the node-graph run, the one in the bag. floor dB: '
+             'sampled = the attenuation a run with no disturbance and u = the dither alone (0 for the STR) '
+             'leaves; expected = its analytic expectation, the sensor-noise variance plus the dither '
+             'variance through the plant\'s u→y impulse response, over the tail window (for the '
+             'magnetostrictive stack through its linear model, unit hysteresis gain: a small dither '
+             'sees a smaller gain, so there the sampled floor lies above the expected one); "beaten!" '
+             'marks a row where a seed beats its expected floor by more than 1 dB. Convergence = '
+             'time after which the running attenuation stays within 3 dB of its final value. '
+             'Peak-to-peak over the first and last disturbance period.\n',
+             f'- Seeds: {doc.get("seed_rule", "")}.',
+             f'- Diverged: {doc.get("diverged_rule", DIVERGED_RULE)}.',
+             f'- Converged: {doc.get("converged_rule", CONVERGED_RULE)}.', '']
+    parts += _report_notes(doc)
+    parts.append('## Paired comparisons\n')
+    parts.append(comparisons_table(doc))
+    parts.append('')
+    parts.append('## The paper\'s conclusions against our numbers\n')
+    parts.append(conclusions_markdown(doc))
+    parts.append('')
+    scen = scenarios_section(doc)
+    if scen:
+        parts.append(scen)
+    sens = sensitivity_table(doc)
+    if sens:
+        parts.append('## STR sensitivity: what sets the isolator\'s 40 dB\n')
+        parts.append('The STR on the isolator against the sensor noise (`plant.noise_std`) and the u '
+                     'limits (`plant.u_min/u_max` = `str.u_min/u_max`), every other setting as '
+                     '`config/isolator.yaml`, in-process, over the first '
+                     f'{min(doc["seeds"], SENSITIVITY_SEEDS)} seeds (each cell its own uncontrolled '
+                     'run with the same noise_std). ' + _sensitivity_summary(doc) + '\n')
+        parts.append(sens)
+        parts.append('')
+    parts.append('## Figures\n')
+    for key, paths in figs.items():
+        for p in paths:
+            rel = Path(p).relative_to(out)
+            caption = key
+            if key in rows:
+                caption = f'{key} — paper Fig. {PAPER_FIGURE[key]}'
+            parts.append(f'![{caption}]({rel})\n')
+    parts.append('## Parameters and their justification\n')
+    parts.append(_parameters_section())
+    return '\n'.join(parts) + '\n'
+
+
+README_BEGIN = '<!-- study-table:begin -->'
+README_END = '<!-- study-table:end -->'
+README_CONCLUSIONS_BEGIN = '<!-- study-conclusions:begin -->'
+README_CONCLUSIONS_END = '<!-- study-conclusions:end -->'
+
+
+def _replace_block(text: str, begin: str, end: str, body: str) -> str:
+    head, rest = text.split(begin, 1)
+    _old, tail = rest.split(end, 1)
+    return f'{head}{begin}\n{body}\n{end}{tail}'
+
+
+def update_readme(readme: Path, doc: dict) -> None:
+    """Replace the results between the study markers of ``readme`` (and the verdicts between the
+    conclusions markers, where the README has them)."""
+    text = readme.read_text(encoding='utf-8')
+    if README_BEGIN not in text or README_END not in text:
+        raise ValueError(f'{readme}: no {README_BEGIN} … {README_END} markers')
+    body = (f'Produced by `{doc["command"]}` on {doc["created"]} '
+            f'({doc["elapsed_s"]} s on this 2-core machine):\n\n{results_table(doc)}\n\n'
+            f'our dB = mean over the seeds that did not diverge, with its 95 % Student-t interval; '
+            f'seed 1 dB = the node-graph run in the bag. Seeds: {doc.get("seed_rule", "")}. '
+            f'Diverged: {doc.get("diverged_rule", DIVERGED_RULE)}. Converged: '
+            f'{doc.get("converged_rule", CONVERGED_RULE)}. Expected floor: the sensor-noise variance '
+            f'plus the dither variance through the plant\'s u→y impulse response over the tail '
+            f'window (linearised where the plant has hysteresis); "beaten!" = a seed beats it by '
+            f'more than 1 dB.')
+    if doc.get('comparisons'):
+        body += '\n\nPaired comparisons (the same seeds):\n\n' + comparisons_table(doc)
+    sens = sensitivity_table(doc)
+    if sens:
+        body += ('\n\nSTR sensitivity on the isolator (sensor noise_std × u limits, every other '
+                 'setting as `config/isolator.yaml`):\n\n' + sens)
+    text = _replace_block(text, README_BEGIN, README_END, body)
+    if README_CONCLUSIONS_BEGIN in text and README_CONCLUSIONS_END in text:
+        text = _replace_block(text, README_CONCLUSIONS_BEGIN, README_CONCLUSIONS_END,
+                              conclusions_markdown(doc))
+    readme.write_text(text, encoding='utf-8')
+
+
+# ----------------------------------------------------------------------------------------------
+# command line
+# ----------------------------------------------------------------------------------------------
+

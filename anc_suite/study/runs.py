@@ -1,0 +1,673 @@
+"""``anc study``: the paper's comparison end to end through the node graph.
+
+Every run of the paper's comparison (and one uncontrolled reference run per plant) goes through
+the node graph in one process, lockstep, and is recorded to a bag. The metrics are computed from
+the bags, then ``DIR/report.md``, ``DIR/figures/*.png`` and ``DIR/study.json`` are written. The non-stationary
+runs of :mod:`anc_suite.study.scenarios` (the disturbance changes mid-run) go in-process only.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from anc_control.experiment import EXPERIMENTS, load_experiment
+from anc_control.metrics import run_metrics
+from anc_control.registry import CONTROLLERS, SECTIONS
+from anc_control.simulate import floor_response, resolve_config
+
+__all__ = ['RUNS', 'RunSpec', 'SAMPLES', 'QUICK_SAMPLES', 'SENSITIVITY_SEEDS', 'DEFAULT_SEEDS',
+           'DIVERGED_RULE', 'CONVERGED_RULE', 'VERDICT_RULE', 'seed_metrics', 'model_at_tone',
+           'run_seed_group', 'comparisons']
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One row of the study."""
+
+    id: str
+    plant: str             # an experiment (a plant of the registry)
+    controller: str        # a controller of the registry: 'str' | 'pdc'
+    architecture: str      # the paper's figure of the architecture: fig1 … fig5
+    paper_db: float
+    overrides: dict = field(default_factory=dict)
+    paper_pp: tuple | None = None      # (initial, final) peak-to-peak the paper reports
+    paper_note: str = ''
+
+    def __post_init__(self):
+        if self.plant not in EXPERIMENTS or self.controller not in CONTROLLERS:
+            raise ValueError(f'{self.id}: plant must be one of {EXPERIMENTS} and controller one '
+                             f'of {tuple(CONTROLLERS)}, got {self.plant!r}, {self.controller!r}')
+
+    @property
+    def slug(self) -> str:
+        return self.id.replace('/', '-')
+
+
+def _pdc(tuning: str, scheme: str) -> dict:
+    return {'pdc': {'tuning': tuning, 'scheme': scheme}}
+
+
+#: the runs of the comparison, in the paper's order
+RUNS = (
+    RunSpec('isolator/str', 'isolator', 'str', 'fig1', 40.0),
+    RunSpec('isolator/pdc-offline-C', 'isolator', 'pdc', 'fig2', 4.07, _pdc('offline', 'C')),
+    RunSpec('isolator/pdc-online-A', 'isolator', 'pdc', 'fig3', 12.58, _pdc('online', 'A')),
+    RunSpec('isolator/pdc-online-B', 'isolator', 'pdc', 'fig4', 22.16, _pdc('online', 'B')),
+    RunSpec('isolator/pdc-online-C', 'isolator', 'pdc', 'fig5', 18.56, _pdc('online', 'C')),
+    RunSpec('magnetostrictive/str', 'magnetostrictive', 'str', 'fig1', 21.2, paper_pp=(34.56, 3.0)),
+    RunSpec('magnetostrictive/pdc-online-B', 'magnetostrictive', 'pdc', 'fig4', 5.66,
+            _pdc('online', 'B'), paper_pp=(34.56, 18.0)),
+    RunSpec('duct/str', 'duct', 'str', 'fig1', 32.7, paper_pp=(2 * 1.125, 2 * 0.0625),
+            paper_note='the paper says 32.7 dB; its amplitudes 1.125 → 0.0625 V imply '
+                       f'{20 * math.log10(1.125 / 0.0625):.1f} dB'),
+    RunSpec('duct/pdc-online-B', 'duct', 'pdc', 'fig4', 17.0, _pdc('online', 'B'),
+            paper_pp=(2 * 0.86, 2 * 0.14),
+            paper_note='the paper says 17 dB; its amplitudes 0.86 → 0.14 V imply '
+                       f'{20 * math.log10(0.86 / 0.14):.1f} dB'),
+)
+
+#: the paper's figure numbers of each run's time response
+PAPER_FIGURE = {
+    'isolator/str': 7, 'isolator/pdc-offline-C': 8, 'isolator/pdc-online-A': 9,
+    'isolator/pdc-online-B': 10, 'isolator/pdc-online-C': 11, 'magnetostrictive/str': 13,
+    'magnetostrictive/pdc-online-B': 14, 'duct/str': 16, 'duct/pdc-online-B': 17,
+}
+
+UNITS = {'isolator': ('', ''), 'magnetostrictive': ('µm', 'V'), 'duct': ('V', 'V')}
+
+
+def _time_unit(plant: str) -> str:
+    """The isolator of the paper is non-dimensional (ΔT = 0.05 time units)."""
+    return 'non-dimensional' if plant == 'isolator' else 's'
+
+#: samples of each plant in the full and in the quick study
+SAMPLES = {'isolator': 20000, 'magnetostrictive': 10000, 'duct': 12000}
+QUICK_SAMPLES = {'isolator': 3000, 'magnetostrictive': 2000, 'duct': 2400}
+
+
+# ----------------------------------------------------------------------------------------------
+# running
+# ----------------------------------------------------------------------------------------------
+
+def _overrides(plant: str, overrides: dict, seed_offset: int) -> dict:
+    """Node-section overrides of one run (seed offsets for ``--seeds``)."""
+    out = {section: dict(values) for section, values in overrides.items()}
+    if seed_offset:
+        base = load_experiment(plant)
+        out.setdefault('plant', {})['seed'] = int(base['plant'].get('seed', 0)) + seed_offset
+        out.setdefault('dither', {})['seed'] = int(base.get('dither', {}).get('seed', 0)) + seed_offset
+    return out
+
+
+def _config(plant: str, controller: str, samples: int, overrides: dict) -> dict:
+    """The resolved configuration of a run (what :func:`anc_control.simulate` would run)."""
+    return resolve_config({'experiment': plant, 'controller': controller, 'samples': samples,
+                           **overrides})
+
+
+def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: Path, run_id: str,
+               progress) -> dict:
+    """Run one configuration through the node graph (one process, lockstep) into ``bag``."""
+    from anc_suite.ros.graph import NodeGraph
+
+    with NodeGraph(plant, controller=controller, samples=samples, record=bag, overrides=overrides,
+                   run_id=run_id) as graph:
+        graph.plant.on_boundary(lambda k: progress(k) if k % 250 == 0 else None)
+        result = graph.run()
+    timeouts = result.counters.get('plant', {}).get('timeouts', 0)
+    if timeouts:
+        raise RuntimeError(f'{run_id}: {timeouts} lockstep timeouts (the plant applied u = 0): '
+                           f'{result.counters}')
+    return result.counters
+
+
+def _load(bag: Path) -> dict:
+    from anc_suite.bag.reader import read_bag
+
+    data = read_bag(bag, models=True)
+    out = {}
+    for name, series in data.series.items():
+        out[name.strip('/').split('/', 1)[-1] if name.count('/') > 2 else name.strip('/')] = series
+    return {'series': out, 'summary': data.summary, 'models': data.models}
+
+
+def _dense(series, n: int) -> np.ndarray:
+    return series.dense(0, n)
+
+
+class Progress:
+    """One status line per run: samples done, samples/s, time left."""
+
+    def __init__(self, label: str, total: int, stream=None):
+        self.label = label
+        self.total = total
+        self.stream = stream or sys.stderr
+        self.start = time.perf_counter()
+        self.last = 0.0
+        self.tty = hasattr(self.stream, 'isatty') and self.stream.isatty()
+
+    def __call__(self, done: int, total: int | None = None) -> None:
+        now = time.perf_counter()
+        if now - self.last < 0.5 and done < self.total:
+            return
+        self.last = now
+        elapsed = max(now - self.start, 1e-9)
+        rate = done / elapsed
+        left = (self.total - done) / rate if rate > 0 else math.nan
+        line = (f'{self.label:34s} {done:6d}/{self.total} samples  {rate:8.0f} samples/s  '
+                f'{left:5.1f} s left')
+        if self.tty:
+            self.stream.write('\r' + line)
+        elif done >= self.total:
+            self.stream.write(line + '\n')
+        self.stream.flush()
+
+    def finish(self) -> float:
+        elapsed = time.perf_counter() - self.start
+        rate = self.total / max(elapsed, 1e-9)
+        line = f'{self.label:34s} {self.total:6d} samples  {rate:8.0f} samples/s  {elapsed:5.1f} s'
+        self.stream.write(('\r' if self.tty else '') + line + '\n')
+        self.stream.flush()
+        return rate
+
+
+def _run_recorded(run_id: str, plant: str, controller: str, samples: int, overrides: dict,
+                  bag: Path, quiet: bool) -> float:
+    prog = Progress(run_id, samples, stream=sys.stderr if not quiet else _Null())
+    _graph_run(plant, controller, samples, overrides, bag, run_id, prog)
+    return prog.finish()
+
+
+class _Null:
+    def write(self, _s):
+        pass
+
+    def flush(self):
+        pass
+
+
+def _quiet_nodes() -> None:
+    """Node INFO lines (recording started, run summary) would interleave with the progress display;
+    warnings and errors still show."""
+    import rclpy.logging
+
+    for name in SECTIONS:
+        rclpy.logging.set_logger_level(name, rclpy.logging.LoggingSeverity.WARN)
+
+
+def _plant_of(cfg: dict):
+    return SECTIONS['plant'].make_core(cfg['plant'])
+
+
+def _dithered(controller: str) -> bool:
+    """The controller takes the dither (its floor run is driven by it)."""
+    return controller in CONTROLLERS and CONTROLLERS[controller].dither
+
+
+def _dither_variance(cfg: dict) -> float:
+    from anc_control.simulate import make_dither
+    return make_dither(cfg.get('dither', {})).variance()
+
+
+def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None,
+                 impulse=None) -> dict:
+    """The metrics of one seed of one run, from its arrays (a bag's or :func:`simulate`'s).
+
+    The metrics of :func:`anc_control.metrics.run_metrics`, plus ``diverged``
+    (:func:`~anc_control.metrics.is_diverged`), ``converged`` (the running attenuation has
+    flattened, :func:`~anc_control.metrics.has_flattened`), ``floor_db_expected`` (the analytic
+    floor of the sensor noise and, for the PDC, the dither through the plant's u→y impulse
+    response) and ``u_saturated_fraction`` (tail samples with u on an actuator limit).
+    """
+    from anc_control.metrics import (
+        expected_floor_db,
+        flat_trend,
+        has_flattened,
+        is_diverged,
+        running_attenuation_db,
+        tail,
+    )
+
+    plant = plant if plant is not None else _plant_of(cfg)
+    n = int(np.asarray(y).size)
+    m = run_metrics(y_ref, y, y_floor, plant.dt, plant.period_samples)
+    window = max(int(plant.period_samples) * 4, n // 100, 1)
+    centres, db = running_attenuation_db(y_ref, y, window)
+    m['diverged'] = bool(is_diverged(y_ref, y, u))
+    m['trend_db'], m['trend_db_ci95'] = flat_trend(centres, db, n)
+    m['converged'] = bool(has_flattened(centres, db, n)) and not m['diverged']
+    h = impulse if impulse is not None else _impulse(plant, n)
+    var = _dither_variance(cfg) if _dithered(controller) else 0.0
+    m['floor_db_expected'] = expected_floor_db(y_ref, h, var, float(plant.params['noise_std']))
+    # the magnetostrictive stack's input goes through a hysteresis operator: its floor is the
+    # linearised one (unit major-loop gain), which overstates a small dither's response
+    m['floor_expected_linearised'] = bool(plant.params.get('hysteresis', False))
+    ut = tail(u)
+    lim = min(abs(float(plant.params['u_min'])), abs(float(plant.params['u_max'])))
+    m['u_saturated_fraction'] = float(np.mean(np.abs(ut) >= lim * (1 - 1e-12))) if ut.size else 0.0
+    return m
+
+
+#: seed 1's PDC models are kept at this many evenly spaced points of the run
+#: (``model_at_tone_history``)
+MODEL_SNAPSHOTS = 5
+
+
+def model_at_tone(cfg: dict, plant, theta) -> dict:
+    """The PDC's final plant model against the true plant at the disturbance frequency:
+    ``model_gain_ratio_at_tone`` (|Ĝ| / |G|) and ``model_phase_error_deg_at_tone``."""
+    from anc_control.metrics import model_error_at
+
+    pdc = cfg.get('pdc', {})
+    f = float(plant.params['disturbance_frequency_hz'])
+    if theta is None:
+        ratio, phase = math.nan, math.nan
+    else:
+        ratio, phase = model_error_at(theta, int(pdc['n']), int(pdc['m']),
+                                      complex(plant.frequency_response(f)[0]), f, plant.dt)
+    return {'model_gain_ratio_at_tone': ratio, 'model_phase_error_deg_at_tone': phase}
+
+
+def _impulse(plant, n: int) -> np.ndarray:
+    return plant.impulse_response(n) if hasattr(plant, 'impulse_response') else np.zeros(n)
+
+
+def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, ref_bag: Path) -> tuple[dict, dict]:
+    n = cfg['samples']
+    run = _load(run_bag)['series']
+    ref = _load(ref_bag)['series']
+    y = _dense(run['plant/y'], n)
+    y_ref = _dense(ref['plant/y'], n)
+    u = _dense(run['plant/u'], n)
+    if np.isnan(y).any() or np.isnan(y_ref).any():
+        raise RuntimeError(f'{run_bag}: samples missing from the recorded output')
+    dither = _dense(run['dither/delta'], n) if 'dither/delta' in run else np.zeros(n)
+    dither = np.nan_to_num(dither)
+    plant = _plant_of(cfg)
+    y_floor = floor_response(cfg, dither if _dithered(spec.controller) else None)
+    metrics = seed_metrics(spec.controller, cfg, y_ref, y, u, y_floor, plant=plant)
+    if 'pdc/d_hat' in run and 'plant/d' in run:
+        from anc_suite.bag.analysis import series_error
+
+        err = series_error(run['pdc/d_hat'], run['plant/d'])
+        if err is not None:
+            metrics['d_hat_error_db'] = err['error_db']
+    arrays = {'y': y, 'y_ref': y_ref, 'u': u, 'dither': dither, 'dt': plant.dt,
+              'period': plant.period_samples}
+    return metrics, arrays
+
+
+def _plant_key(cfg: dict) -> str:
+    section = {k: v for k, v in cfg['plant'].items() if k != 'actuation_topic'}
+    return json.dumps(section, sort_keys=True, default=str)
+
+
+def run_seed_group(job: dict) -> list[dict]:
+    """Run one group of seed runs in-process (:func:`anc_control.simulate`, no ROS).
+
+    ``job`` = ``{'plant', 'samples', 'seed', 'runs': [{'key', 'controller', 'overrides'}]}``
+    and optionally ``'floors': True`` (also run the sampled floor runs; the study reports the
+    sampled floor of seed 1 only, and the analytic expected floor of every seed, so by default
+    they are skipped and ``floor_db`` is NaN). The runs of a group share the plant's seeds, so
+    their uncontrolled reference (and the PDC runs' floor run, whose dither is the same
+    sequence) is computed once. A scenario run (:mod:`anc_suite.study.scenarios`) also has
+    ``'scenario'`` (its id), ``'samples'`` (its own length) and ``'change_sample'``, optionally
+    ``'prefix'``: ``{'key', 'overrides'}`` of the study run it repeats up to the change, whose
+    metrics then come from the scenario run's samples before the change (the same samples: the
+    plant's schedule has not acted yet), and ``'curve': True`` (also return its running
+    attenuation, for the figure). Returns one ``{'key', 'seed', 'metrics'}`` per run (a
+    scenario run with a prefix: two). A pure function of ``job``: the local process pool and a
+    Dask cluster give the same numbers.
+    """
+    from anc_control.simulate import _open_loop, simulate
+
+    plant_name, n = job['plant'], int(job['samples'])
+    refs, floors, plants, out = {}, {}, {}, []
+
+    def reference(cfg):
+        pkey = (_plant_key(cfg), cfg['samples'])
+        if pkey not in refs:
+            refs[pkey] = _open_loop(cfg, None)
+            plant = _plant_of(cfg)
+            plants[pkey] = (plant, _impulse(plant, cfg['samples']))
+        return pkey
+
+    def metrics(key, controller, cfg, y, u, dith):
+        pkey = reference(cfg)
+        fkey = (pkey, None if dith is None else hashlib.sha1(dith.tobytes()).hexdigest())
+        if job.get('floors') and fkey not in floors:
+            floors[fkey] = floor_response(cfg, dith)
+        plant, h = plants[pkey]
+        m = seed_metrics(controller, cfg, refs[pkey], y, u, floors.get(fkey), plant=plant,
+                         impulse=h)
+        return {'key': key, 'seed': job['seed'], 'metrics': m}
+
+    for run in job['runs']:
+        cfg = _config(plant_name, run['controller'], int(run.get('samples', n)), run['overrides'])
+        model_only = bool(job.get('model_only'))
+        res = simulate(cfg, with_reference=False,
+                       model_every=max(1, cfg['samples'] // MODEL_SNAPSHOTS) if model_only else None)
+        if model_only:
+            plant = _plant_of(cfg)
+            m = model_at_tone(cfg, plant, res.theta_final)
+            m['model_at_tone_history'] = [
+                [k, *model_at_tone(cfg, plant, th).values()] for k, th in res.model_history]
+            out.append({'key': run['key'], 'seed': 'model', 'metrics': m})
+            continue
+        dith = res.dither if _dithered(run['controller']) else None
+        if 'scenario' not in run:
+            out.append(metrics(run['key'], run['controller'], cfg, res.y, res.u, dith))
+            continue
+        k0 = int(run['change_sample'])
+        if run.get('prefix'):
+            base = _config(plant_name, run['controller'], k0, run['prefix']['overrides'])
+            out.append(metrics(run['prefix']['key'], run['controller'], base, res.y[:k0],
+                               res.u[:k0], None if dith is None else dith[:k0]))
+        out.append(_scenario_item(run, cfg, res, refs[reference(cfg)], job['seed']))
+    return out
+
+
+def _scenario_item(run: dict, cfg: dict, res, y_ref, seed) -> dict:
+    from anc_control.metrics import running_attenuation_db
+    from anc_suite.study.scenarios import scenario_metrics
+
+    plant = _plant_of(cfg)
+    n = cfg['samples']
+    window = max(int(plant.period_samples) * 4, n // 100, 1)
+    m = scenario_metrics(y_ref, res.y, res.u, int(run['change_sample']), window)
+    m['dt'] = float(plant.dt)
+    if run.get('curve'):
+        centres, db = running_attenuation_db(y_ref, res.y, window)
+        m['curve'] = {'centres': centres.tolist(), 'db': db.tolist()}
+    return {'key': run['key'], 'seed': seed, 'metrics': m}
+
+
+def _lower_priority() -> None:
+    """Worker initializer: the lowest CPU priority (nice 19), so the node graph running in the
+    study's own process keeps its core. A starved lockstep graph re-sends y(k) after 50 ms
+    without u(k), and the bag then records duplicates."""
+    import os
+
+    try:
+        os.nice(19)
+    except OSError:                     # pragma: no cover - not permitted
+        pass
+
+
+def _job_runner(scheduler: str | None, workers: int | None):
+    """The seed groups' runner (:mod:`anc_suite.study.jobs`): the Dask cluster at ``scheduler``, else
+    ``workers`` local processes at nice 19."""
+    from anc_suite.study.jobs import job_runner
+
+    return job_runner(run_seed_group, scheduler, workers, initializer=_lower_priority)
+
+
+#: the STR sensitivity grid of the report: isolator sensor noise_std × u limits (±), over the
+#: first SENSITIVITY_SEEDS seeds (the STR's seed-to-seed spread is ≈ 0.5 dB; the grid's 5 new
+#: cells over 10 seeds would add ≈ 70 s of CPU to the study)
+SENSITIVITY_NOISE = (0.005, 0.05, 0.5)
+SENSITIVITY_LIMITS = (10.0, 100.0)
+SENSITIVITY_SEEDS = 5
+
+
+def _sensitivity_overrides(noise: float, limit: float) -> dict:
+    return {'plant': {'noise_std': noise, 'u_min': -limit, 'u_max': limit},
+            'str': {'u_min': -limit, 'u_max': limit}}
+
+
+def _is_base_sensitivity_cell(noise: float, limit: float) -> bool:
+    cfg = load_experiment('isolator')
+    return (float(cfg['plant']['noise_std']) == noise and float(cfg['plant']['u_max']) == limit
+            and float(cfg['str']['u_max']) == limit)
+
+
+def _scenarios_of(specs) -> list:
+    """The scenarios the study runs: those with a base run among ``specs``."""
+    from anc_suite.study.scenarios import SCENARIOS
+
+    ids = {s.id for s in specs}
+    return [sc for sc in SCENARIOS if any(sc.base(scheme) in ids for scheme in sc.schemes)]
+
+
+def _scenario_run(scen, scheme: str, seed: int, quick: bool) -> dict:
+    """The job entry of one seed of one scheme of a scenario (see :func:`run_seed_group`)."""
+    from anc_suite.study.scenarios import scenario_overrides
+
+    k0, n = scen.lengths(quick)
+    spec = next((s for s in RUNS if s.id == scen.base(scheme)), None)
+    base = spec.overrides if spec is not None else _pdc('online', scheme)
+    over = _overrides(scen.plant, base, seed)
+    over.setdefault('plant', {})['actuation_topic'] = 'pdc/u'
+    plant = _plant_of(_config(scen.plant, 'pdc', k0, over))
+    scenario_over = {section: dict(values) for section, values in over.items()}
+    scenario_over['plant'].update(scenario_overrides(scen, plant.params, k0, plant.dt))
+    return {'key': scen.run_id(scheme), 'controller': 'pdc', 'overrides': scenario_over,
+            'scenario': scen.id, 'samples': n, 'change_sample': k0, 'base_overrides': over}
+
+
+def _seed_jobs(specs, samples: dict, seeds: int, sensitivity: bool, scenarios=(),
+               quick: bool = False) -> list[dict]:
+    """The in-process jobs of the study: seeds 2 … N of every run (one job per plant and seed),
+    seed 1's PDC models, the scenarios' runs (seed 1 in a job of its own; seeds 2 … N in the
+    plant's job of that seed, where a scenario run that repeats a study run up to the change
+    also gives that run's metrics) and the STR sensitivity grid."""
+    jobs = []
+    for scen in scenarios:
+        runs = [_scenario_run(scen, scheme, 0, quick) for scheme in scen.schemes]
+        for run in runs:
+            run['curve'] = True
+            del run['base_overrides']
+        jobs.append({'plant': scen.plant, 'samples': samples[scen.plant], 'seed': 0, 'runs': runs})
+    for plant in dict.fromkeys(s.plant for s in specs):
+        for seed in range(1, seeds):
+            runs = []
+            for spec in (s for s in specs if s.plant == plant):
+                over = _overrides(plant, spec.overrides, seed)
+                over.setdefault('plant', {})['actuation_topic'] = CONTROLLERS[spec.controller].topic
+                runs.append({'key': spec.id, 'controller': spec.controller, 'overrides': over})
+            for scen in (sc for sc in scenarios if sc.plant == plant):
+                for scheme in scen.schemes:
+                    run = _scenario_run(scen, scheme, seed, quick)
+                    base = next((r for r in runs if r['key'] == scen.base(scheme)), None)
+                    if base is not None and run['change_sample'] == samples[plant] \
+                            and base['overrides'] == run['base_overrides']:
+                        runs.remove(base)
+                        run['prefix'] = {'key': base['key'], 'overrides': base['overrides']}
+                    del run['base_overrides']
+                    runs.append(run)
+            jobs.append({'plant': plant, 'samples': samples[plant], 'seed': seed, 'runs': runs})
+        # seed 1's PDC models at the end of the run: simulate gives the graph's samples, and
+        # its controller's final θ (the graph's bag does not hold the PDC's model)
+        pdc_runs = []
+        for spec in (s for s in specs if s.plant == plant and s.controller == 'pdc'):
+            over = _overrides(plant, spec.overrides, 0)
+            over.setdefault('plant', {})['actuation_topic'] = CONTROLLERS['pdc'].topic
+            pdc_runs.append({'key': spec.id, 'controller': 'pdc', 'overrides': over})
+        if pdc_runs:
+            jobs.append({'plant': plant, 'samples': samples[plant], 'seed': 0, 'runs': pdc_runs,
+                         'model_only': True})
+    if sensitivity:
+        for noise in SENSITIVITY_NOISE:
+            cells = [lim for lim in SENSITIVITY_LIMITS if not _is_base_sensitivity_cell(noise, lim)]
+            if not cells:
+                continue
+            for seed in range(min(seeds, SENSITIVITY_SEEDS)):
+                runs = []
+                for lim in cells:
+                    over = _overrides('isolator', _sensitivity_overrides(noise, lim), seed)
+                    over['plant']['actuation_topic'] = CONTROLLERS['str'].topic
+                    runs.append({'key': f'sensitivity/{noise:g}/{lim:g}', 'controller': 'str',
+                                 'overrides': over})
+                jobs.append({'plant': 'isolator', 'samples': samples['isolator'], 'seed': seed,
+                             'runs': runs})
+    return jobs
+
+
+DEFAULT_SEEDS = 10
+
+DIVERGED_RULE = ('a run has diverged if any y or u sample is non-finite or if its output RMS over the '
+                 'final 10 % is at or above the uncontrolled run\'s (attenuation <= 0 dB); a diverged '
+                 'run is counted, never averaged into a dB figure (actuator saturation alone is not '
+                 'divergence: the STR on its ±10 limits still attenuates)')
+
+CONVERGED_RULE = ('a run has converged unless the least-squares line through its running attenuation '
+                  '(windows of >= 4 disturbance periods) over the second half of the run changes by more '
+                  'than 1 dB across that half, beyond the window-to-window scatter (95 % interval of the '
+                  'change wholly above +1 dB: still improving, or below -1 dB: falling); a diverged run '
+                  'has not converged; judged on seed 1 (converged_seeds counts every seed)')
+
+VERDICT_RULE = ('paired differences over the same seeds (seeds where either run diverged are left '
+                'out), 95 % Student-t interval: agree = the interval lies on the paper\'s side of 0; '
+                'disagree = it lies on the other side, or inside ±0.5 dB (no difference); otherwise '
+                'not resolved')
+
+
+def _seed_values(per_seed: dict, key: str, seeds: int, field_: str) -> list:
+    return [per_seed[(key, s)][field_] if (key, s) in per_seed else math.nan for s in range(seeds)]
+
+
+def _att_or_nan(per_seed: dict, key: str, seeds: int) -> list[float]:
+    """Attenuation per seed, NaN where the run diverged or is missing."""
+    out = []
+    for s in range(seeds):
+        m = per_seed.get((key, s))
+        out.append(math.nan if m is None or m['diverged'] else float(m['attenuation_db']))
+    return out
+
+
+def _stats_fields(per_seed: dict, key: str, seeds: int) -> dict:
+    from anc_control.stats import mean_ci
+
+    att = _att_or_nan(per_seed, key, seeds)
+    finite = [a for a in att if math.isfinite(a)]
+    ms = [per_seed[(key, s)] for s in range(seeds) if (key, s) in per_seed]
+    mean, ci = mean_ci(finite)
+    beaten = [s + 1 for s in range(seeds) if (key, s) in per_seed
+              and not per_seed[(key, s)]['diverged']
+              and per_seed[(key, s)]['attenuation_db'] > per_seed[(key, s)]['floor_db_expected'] + 1.0]
+    return {'seeds': len(ms), 'attenuation_db_mean': mean, 'attenuation_db_ci95': ci,
+            'diverged': sum(1 for m in ms if m['diverged']),
+            'diverged_seeds': [s + 1 for s in range(seeds)
+                               if (key, s) in per_seed and per_seed[(key, s)]['diverged']],
+            'converged_seeds': sum(1 for m in ms if m['converged']),
+            'beats_expected_floor_seeds': beaten,
+            'attenuation_db_seeds': [round(float(m['attenuation_db']), 4) for m in ms]}
+
+
+def _aggregate(specs, per_seed: dict, seeds: int) -> list:
+    from anc_control.stats import mean_ci
+
+    rows = []
+    for spec in specs:
+        first = per_seed[(spec.id, 0)]
+        row = {'id': spec.id, 'plant': spec.plant, 'controller': spec.controller,
+               'architecture': spec.architecture, 'paper_db': spec.paper_db}
+        for key in ('attenuation_db', 'pp_initial', 'pp_final', 'convergence_s', 'floor_db',
+                    'floor_db_expected', 'u_saturated_fraction', 'trend_db'):
+            row[key] = float(first[key])
+        row['converged'] = bool(first['converged'])
+        row['trend_db_ci95'] = list(first['trend_db_ci95'])
+        row['floor_expected_linearised'] = bool(first.get('floor_expected_linearised', False))
+        if 'd_hat_error_db' in first:
+            row['d_hat_error_db'] = float(first['d_hat_error_db'])
+        if (spec.id, 'model') in per_seed:
+            model = dict(per_seed[(spec.id, 'model')])
+            row['model_at_tone_history'] = model.pop('model_at_tone_history', [])
+            row.update({k: float(v) for k, v in model.items()})
+        row.update(_stats_fields(per_seed, spec.id, seeds))
+        conv = [v for v, d in zip(_seed_values(per_seed, spec.id, seeds, 'convergence_s'),
+                                  _seed_values(per_seed, spec.id, seeds, 'diverged'), strict=True)
+                if d is False and math.isfinite(v)]
+        row['convergence_s_mean'], row['convergence_s_ci95'] = mean_ci(conv)
+        row['floor_db_expected_mean'] = float(np.mean(
+            _seed_values(per_seed, spec.id, seeds, 'floor_db_expected')))
+        row['samples'] = first['samples']
+        row['bag'] = first['bag']
+        row['samples_per_s'] = round(float(first['samples_per_s']), 1)
+        if spec.paper_note:
+            row['paper_note'] = spec.paper_note
+        if spec.paper_pp:
+            row['paper_pp'] = list(spec.paper_pp)
+        rows.append(row)
+    return rows
+
+
+def _sensitivity_rows(per_seed: dict, seeds: int, rows: list) -> list:
+    out = []
+    base = next((r for r in rows if r['id'] == 'isolator/str'), None)
+    for noise in SENSITIVITY_NOISE:
+        for lim in SENSITIVITY_LIMITS:
+            key = ('isolator/str' if _is_base_sensitivity_cell(noise, lim)
+                   else f'sensitivity/{noise:g}/{lim:g}')
+            if key == 'isolator/str' and base is None:
+                continue
+            nseeds = min(seeds, SENSITIVITY_SEEDS)
+            fields = _stats_fields(per_seed, key, nseeds)
+            ms = [per_seed[(key, s)] for s in range(nseeds) if (key, s) in per_seed]
+            out.append({'plant': 'isolator', 'controller': 'str', 'noise_std': noise,
+                        'u_limit': lim, 'run': key, **fields,
+                        'floor_db_expected_mean': float(np.mean([m['floor_db_expected'] for m in ms])),
+                        'u_saturated_fraction_mean': float(np.mean([m['u_saturated_fraction']
+                                                                    for m in ms]))})
+    return out
+
+
+def _paired(rows: list, a: str, b: str, claim: str, paper_diff: float | None) -> dict | None:
+    from anc_control.stats import paired_difference, verdict
+
+    by = {r['id']: r for r in rows}
+    if a not in by or b not in by:
+        return None
+    va = _masked(by[a])
+    vb = _masked(by[b])
+    n = min(len(va), len(vb))
+    d = paired_difference(va[:n], vb[:n])
+    return {'a': a, 'b': b, 'claim': claim, 'mean_db': d['mean_db'], 'ci95': d['ci95'],
+            'seeds': d['seeds'], 'excluded_diverged': d['excluded'],
+            'paper_db': paper_diff, 'verdict': verdict(d['ci95'], 1)}
+
+
+def _masked(row: dict) -> list[float]:
+    """Attenuation per seed of a row, NaN for its diverged seeds."""
+    bad = set(row.get('diverged_seeds', []))
+    return [math.nan if i + 1 in bad else float(v) for i, v in enumerate(row['attenuation_db_seeds'])]
+
+
+def comparisons(rows: list) -> list:
+    """The paired comparisons of the study, each claim with the paper's sign (a − b > 0)."""
+    by = {r['id']: r for r in rows}
+    out = []
+
+    def paper(a, b):
+        return round(by[a]['paper_db'] - by[b]['paper_db'], 2) if a in by and b in by else None
+
+    iso = 'isolator/pdc-online-'
+    for a, b in ((iso + 'B', iso + 'A'), (iso + 'C', iso + 'A'), (iso + 'B', iso + 'C')):
+        claim = f'scheme {a[-1]} improves on scheme {b[-1]} (isolator, online FxLMS)'
+        out.append(_paired(rows, a, b, claim, paper(a, b)))
+    out.append(_paired(rows, iso + 'B', 'isolator/pdc-offline-C',
+                       'online FxLMS tuning beats offline tuning (isolator)',
+                       paper(iso + 'B', 'isolator/pdc-offline-C')))
+    for plant in ('isolator', 'magnetostrictive', 'duct'):
+        s = f'{plant}/str'
+        pdcs = [r for r in rows if r['id'].startswith(plant + '/pdc')]
+        if s not in by or not pdcs:
+            continue
+        best = max(pdcs, key=lambda r: (-math.inf if not math.isfinite(r['attenuation_db_mean'])
+                                        else r['attenuation_db_mean']))
+        out.append(_paired(rows, s, best['id'], f'the STR attenuates more than the best PDC ({plant})',
+                           paper(s, best['id'])))
+    return [c for c in out if c is not None]
+
+
+# ----------------------------------------------------------------------------------------------
+# figures and report
+# ----------------------------------------------------------------------------------------------
+
