@@ -418,8 +418,8 @@ def _sqlite_tables(store: Path) -> dict:
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_batched_write_equals_rosbags_public_writer(tmp_path, storage):
-    """SegmentedBagWriter writes segments with the mcap package's Writer (or Python's sqlite3)
-    in batches; what any reader sees must be what rosbags' own Writer.write produces message by
+    """SegmentedBagWriter writes segments with the mcap package's record classes (or Python's
+    sqlite3) in batches; what any reader sees must be what rosbags' own Writer.write produces message by
     message: connections, every message in order, times, the metadata the file embeds (mcap:
     several 1 MiB chunks, every CRC checked by the mcap package's reader; sqlite3: the same rows).
     The mcap bytes differ (library name, record order of the summary), so content is compared."""
@@ -528,11 +528,131 @@ def test_every_segment_equals_rosbags_public_writer(tmp_path, bag_name, storage)
     assert {c[0]: c[3].offered_qos_profiles for c in conns} == {t: list(qos) for t in topics}
 
 
+def _interleaved(topics, n, seed):
+    """n messages cycling through ``topics`` with strictly increasing stamps, cut into uneven
+    per-topic batches (like the recorder's drain): (messages, [(topic, items)])."""
+    rng = np.random.default_rng(seed)
+    msgs = [(topics[k % len(topics)], 10**18 + 1000 * k, bytes(_frame(k, rng.standard_normal(1 + k % 4))))
+            for k in range(n)]
+    plan, pos = [], 0
+    while pos < n:
+        step = int(rng.integers(1, 300))
+        block = msgs[pos:pos + step]
+        plan += [(t, [(ts, raw) for tt, ts, raw in block if tt == t]) for t in topics]
+        pos += step
+    return msgs, [(t, items) for t, items in plan if items]
+
+
+def test_multi_chunk_segment_reads_back_with_the_mcap_reader(tmp_path):
+    """A segment of several 1 MiB chunks with interleaved topics: the mcap package's reader
+    returns every message once, in order, with its channel, times and data; the summary's
+    statistics count them; the chunk indexes and message indexes point at them; every CRC
+    (chunks, summary) holds; rosbags' AnyReader reads the same messages."""
+    import io
+    import zlib
+
+    from mcap.data_stream import ReadDataStream
+    from mcap.reader import make_reader
+    from mcap.records import Chunk, Footer, Message, MessageIndex
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    topics = ['/plant/y', '/plant/u', '/str/u']
+    msgs, plan = _interleaved(topics, 30000, seed=11)
+    sw = bagio.SegmentedBagWriter(tmp_path / 'seg', fsync=False)
+    for t in topics:
+        sw.add_topic(bagio.TopicSpec(t, F64MA))
+    for t, items in plan:
+        sw.write_batch(t, items)
+    sw.close()
+    store = tmp_path / 'seg' / 'seg_0.mcap'
+    with open(store, 'rb') as fh:
+        reader = make_reader(fh, validate_crcs=True)
+        got = [(ch.topic, m.log_time, m.publish_time, m.data) for _s, ch, m in reader.iter_messages()]
+        summary = reader.get_summary()
+    assert got == [(t, ts, ts, raw) for t, ts, raw in msgs]
+    stats, chunks = summary.statistics, summary.chunk_indexes
+    ids = {ch.topic: i for i, ch in summary.channels.items()}
+    assert stats.message_count == len(msgs) and len(chunks) == stats.chunk_count >= 3
+    assert stats.channel_message_counts == {ids[t]: len(msgs[i::3]) for i, t in enumerate(topics)}
+    assert (stats.message_start_time, stats.message_end_time) == (msgs[0][1], msgs[-1][1])
+    assert (stats.channel_count, stats.schema_count, stats.metadata_count) == (3, 1, 1)
+    data = store.read_bytes()
+    seen = []
+    for ci in chunks:
+        chunk = Chunk.read(ReadDataStream(io.BytesIO(data[ci.chunk_start_offset + 9:])))
+        stamps = [r.log_time for r in breakup_chunk(chunk, validate_crc=True) if isinstance(r, Message)]
+        assert (ci.message_start_time, ci.message_end_time) == (min(stamps), max(stamps))
+        assert ci.chunk_length == 9 + 8 * 3 + 4 + 4 + 8 + ci.uncompressed_size
+        indexed = []
+        for channel, offset in ci.message_index_offsets.items():
+            index = next(StreamReader(io.BytesIO(data[offset:]), skip_magic=True).records)
+            assert isinstance(index, MessageIndex)
+            assert index.channel_id == channel
+            for stamp, at in index.records:       # each entry points at its message in the chunk
+                assert chunk.data[at] == 0x05
+                assert int.from_bytes(chunk.data[at + 15:at + 23], 'little') == stamp
+                assert int.from_bytes(chunk.data[at + 9:at + 11], 'little') == channel
+                indexed.append(stamp)
+        assert sorted(indexed) == sorted(stamps)
+        seen += stamps
+    assert seen == [ts for _t, items in plan for ts, _r in items]   # each once, in write order
+    footer = list(StreamReader(io.BytesIO(data), validate_crcs=True).records)[-1]
+    assert isinstance(footer, Footer)            # the mcap reader does not check the summary CRC
+    assert footer.summary_crc == zlib.crc32(data[footer.summary_start:-8 - 4])
+    _conns, messages, _times = _content(tmp_path / 'seg')
+    assert messages == [(t, ts, raw) for t, ts, raw in msgs]
+
+
+def test_mcap_segment_bytes_equal_the_mcap_writers(tmp_path):
+    """The segment file is byte for byte what the mcap package's own Writer (uncompressed,
+    its default 1 MiB chunks, same library name) writes for the same calls: schemas and channels
+    (one added mid-segment), messages, the rosbag2 metadata record, summary and footer."""
+    from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
+    from mcap.writer import Writer as McapWriter
+
+    from anc_suite.bag import writer as bagwriter
+
+    specs = [bagio.TopicSpec('/plant/y', F64MA), bagio.TopicSpec('/plant/u', F64MA),
+             bagio.TopicSpec('/ctl/f', 'std_msgs/msg/Float64')]
+    topics = [bagwriter._Topic.derive(spec, TS) for spec in specs]
+    msgs, plan = _interleaved([spec.name for spec in specs[:2]], 25000, seed=4)
+    f64 = TS.types['std_msgs/msg/Float64']
+    late = [(10**18 + 7 + k, bytes(TS.serialize_cdr(f64(data=k), f64.__msgtype__))) for k in range(500)]
+    half = len(plan) // 2
+    plan = plan[:half] + [('/ctl/f', late)] + plan[half:]
+    info = {'version': 9, 'message_count': len(msgs) + len(late)}
+    seg = bagwriter._McapSegment(tmp_path / 'mine')
+    ref = open(tmp_path / 'ref.mcap', 'wb')
+    mw = McapWriter(ref, compression=CompressionType.NONE)
+    mw.start(profile='ros2', library=f'anc_suite, {LIBRARY_IDENTIFIER}')
+    ids, schemas = {}, {}
+    for pos, (topic, items) in enumerate(plan):
+        new = topics[:2] if pos == 0 else [topics[2]] if topic == '/ctl/f' else []
+        for t in new:                         # the third topic joins in the middle
+            ids[t.spec.name] = seg.add_topic(t)
+            if t.spec.msgtype not in schemas:
+                schemas[t.spec.msgtype] = mw.register_schema(t.spec.msgtype, t.encoding, t.msgdef.encode())
+            assert ids[t.spec.name] == mw.register_channel(
+                t.spec.name, 'cdr', schemas[t.spec.msgtype],
+                {'offered_qos_profiles': t.qos_yaml, 'topic_type_hash': t.rihs01})
+        seg.write_batch(ids[topic], items)
+        for stamp, data in items:
+            mw.add_message(ids[topic], stamp, data, stamp)
+    seg.close(info)
+    mw.add_metadata('rosbag2', {'serialized_metadata': bagwriter._metadata_text(info)})
+    mw.finish()
+    ref.close()
+    assert _mcap_check(seg.file) >= 3
+    assert seg.file.read_bytes() == (tmp_path / 'ref.mcap').read_bytes()
+
+
 def test_a_writer_package_of_another_version_is_a_clear_error(tmp_path, monkeypatch):
     """No silent fallback: a package the storage is written with that is missing or of a version
     outside the tested range stops the writer before it creates anything, naming the version."""
+    from anc_suite.bag import writer as bagwriter  # the module (the package lacks its _names)
+
     versions = {'mcap': '1.5.0', 'rosbags': '0.11.9'}
-    monkeypatch.setattr(bagio, '_installed_version', versions.get)
+    monkeypatch.setattr(bagwriter, '_installed_version', versions.get)
     with pytest.raises(bagio.BagError, match=r'writing mcap bags needs mcap>=1\.6,<2\.0 '
                                              r'\(found mcap 1\.5\.0\).*requirements\.txt'):
         bagio.SegmentedBagWriter(tmp_path / 'a')
@@ -547,7 +667,7 @@ def test_a_writer_package_of_another_version_is_a_clear_error(tmp_path, monkeypa
     versions.update(rosbags='0.11.10', mcap='1.6.0')
     bagio.SegmentedBagWriter(tmp_path / 'd').close()
     # the right version number but not the public names this module uses: refused as well
-    monkeypatch.setitem(bagio._PUBLIC_NAMES, 'mcap', ('mcap.writer', ('Writer', 'NoSuchName')))
+    monkeypatch.setitem(bagwriter._PUBLIC_NAMES, 'mcap', (('mcap.records', ('Chunk', 'NoSuchName')),))
     with pytest.raises(bagio.BagError, match=r'mcap 1\.6\.0 is installed but lacks NoSuchName'):
         bagio.SegmentedBagWriter(tmp_path / 'e')
     assert not any((tmp_path / name).exists() for name in 'ace')

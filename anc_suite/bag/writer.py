@@ -2,7 +2,8 @@
 
 :class:`SegmentedBagWriter` writes a standard rosbag2 *split* bag: one directory, several storage
 files ``<bag>_<i>.mcap`` (or ``.db3``) and one ``metadata.yaml`` that lists every closed segment.
-Each segment is written through public APIs — the ``mcap`` package's ``Writer`` for mcap, Python's
+Each segment is written through public APIs — the ``mcap`` package's record classes for mcap
+(``mcap.records``; Message and MessageIndex records packed to the spec's layout), Python's
 ``sqlite3`` (rosbag2's sqlite3 schema) for sqlite3, rosbags' typestore for the message definitions,
 at the versions in :data:`REQUIRED` (checked when a writer starts: a missing or other version is a
 :class:`BagError` naming the one needed) — into a staging
@@ -15,12 +16,15 @@ the open segment (at most one split period of data) is lost.
 from __future__ import annotations
 
 import importlib
+import itertools
 import json
 import math
 import os
 import re
 import shutil
+import struct
 import time
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -153,16 +157,21 @@ def _atomic_write(path: Path, text: str, fsync: bool) -> None:
         _fsync_dir(path.parent)
 
 
-# Each segment's storage file is written through public APIs only: the ``mcap`` package's Writer
-# (storage ``mcap``) or Python's ``sqlite3`` (storage ``sqlite3``); rosbags' typestore gives the
-# message definitions and hashes. The versions are checked when a writer starts
+# Each segment's storage file is written through public APIs only: the ``mcap`` package's record
+# classes (storage ``mcap``) or Python's ``sqlite3`` (storage ``sqlite3``); rosbags' typestore
+# gives the message definitions and hashes. The versions are checked when a writer starts
 # (:func:`require_writer`): the suite is tested with these ranges.
 REQUIRED = {'mcap': ((1, 6), (2, 0)), 'rosbags': ((0, 11), (0, 12))}
 #: packages each storage is written with
 _STORAGE_PACKAGES = {'mcap': ('mcap', 'rosbags'), 'sqlite3': ('rosbags',)}
 #: the public names used of each package (imported when a writer starts)
-_PUBLIC_NAMES = {'mcap': ('mcap.writer', ('Writer', 'CompressionType', 'LIBRARY_IDENTIFIER')),
-                 'rosbags': ('rosbags.typesys', ('Stores', 'get_typestore'))}
+_PUBLIC_NAMES = {
+    'mcap': (('mcap.records', ('Header', 'Schema', 'Channel', 'Chunk', 'ChunkIndex', 'DataEnd',
+                               'Footer', 'Metadata', 'MetadataIndex', 'Statistics', 'SummaryOffset')),
+             ('mcap.data_stream', ('RecordBuilder',)), ('mcap.opcode', ('Opcode',)),
+             ('mcap.well_known', ('Profile', 'MessageEncoding')),
+             ('mcap.writer', ('LIBRARY_IDENTIFIER',))),
+    'rosbags': (('rosbags.typesys', ('Stores', 'get_typestore')),)}
 
 
 def _installed_version(dist: str) -> str | None:
@@ -186,11 +195,12 @@ def require_writer(storage: str) -> None:
         if found is None or len(parts) < 2 or not (lo_major, lo_minor) <= parts < (hi_major, hi_minor):
             what = 'it is not installed' if found is None else f'found {dist} {found}'
         else:
-            module, names = _PUBLIC_NAMES[dist]
-            try:
-                missing = [n for n in names if not hasattr(importlib.import_module(module), n)]
-            except ImportError as exc:
-                missing = [f'{module} ({exc})']
+            missing = []
+            for module, names in _PUBLIC_NAMES[dist]:
+                try:
+                    missing += [n for n in names if not hasattr(importlib.import_module(module), n)]
+                except ImportError as exc:
+                    missing.append(f'{module} ({exc})')
             if missing:
                 what = f'{dist} {found} is installed but lacks {", ".join(missing)}'
         if what:
@@ -243,40 +253,188 @@ class _Topic:
                    _yaml_text(_qos_dicts(spec.qos)).strip())
 
 
+#: the mcap file magic (spec: "Magic"), at the start and the end of every file
+_MCAP_MAGIC = b'\x89MCAP0\r\n'
+#: a chunk is closed after the message that takes it past this many bytes (the ``mcap`` package
+#: Writer's default ``chunk_size`` and rule, so the files have the same chunks)
+_CHUNK_SIZE = 1024 * 1024
+#: Message record up to its data (spec: opcode 0x05, uint64 record length, uint16 channel_id,
+#: uint32 sequence, uint64 log_time, uint64 publish_time); the record length is 22 + data
+_MESSAGE_HEAD = struct.Struct('<BQHIQQ')
+
+
+def _record(rec) -> bytes:
+    """One record of the ``mcap`` package's public record classes, serialized."""
+    from mcap.data_stream import RecordBuilder
+
+    builder = RecordBuilder()
+    rec.write(builder)
+    return builder.end()
+
+
+def _message_index(channel: int, entries: list) -> bytes:
+    """A MessageIndex record (spec: opcode 0x07, uint64 record length, uint16 channel_id, then
+    Array<Tuple<Timestamp, uint64>>: uint32 byte length and the (log_time, offset) pairs), packed
+    in one call: ``mcap.records.MessageIndex.write`` packs each entry on its own (≈ 1 µs)."""
+    n = len(entries)
+    return struct.pack(f'<BQHI{2 * n}Q', 0x07, 6 + 16 * n, channel, 16 * n,
+                       *itertools.chain.from_iterable(entries))
+
+
 class _McapSegment:
-    """A segment file written with the ``mcap`` package's Writer: profile ``ros2``, uncompressed
-    1 MiB chunks, message and chunk indexes, summary, the segment's rosbag2 metadata in a
-    ``rosbag2`` metadata record: the records rosbag2's own mcap storage writes."""
+    """A segment file in mcap as the ``mcap`` package's Writer writes it (profile ``ros2``,
+    uncompressed 1 MiB chunks, message and chunk indexes, statistics, summary with offsets, the
+    segment's rosbag2 metadata in a ``rosbag2`` metadata record: the records rosbag2's own mcap
+    storage writes), built from the package's public record classes (``mcap.records``); the
+    Message and MessageIndex records, which the Writer builds one field at a time, are packed
+    here with :mod:`struct` to the spec's layout. The bytes equal the Writer's for the same calls
+    (``test_mcap_segment_bytes_equal_the_mcap_writers``)."""
 
     def __init__(self, staging: Path):
-        from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+        from mcap.records import Header
+        from mcap.well_known import Profile
+        from mcap.writer import LIBRARY_IDENTIFIER
 
         staging.mkdir()
         self.file = staging / f'{staging.name}.mcap'
         self._fh = open(self.file, 'xb')
-        self._mcap = Writer(self._fh, compression=CompressionType.NONE)
-        self._mcap.start(profile='ros2', library=f'anc_suite, {LIBRARY_IDENTIFIER}')
-        self._schemas: dict[str, int] = {}
+        self._pos = 0                           # bytes written to the file so far
+        self._write(_MCAP_MAGIC + _record(Header(profile=Profile.ROS2,
+                                                    library=f'anc_suite, {LIBRARY_IDENTIFIER}')))
+        self._chunk = bytearray()               # the open chunk's records (uncompressed)
+        self._index: dict[int, list] = {}       # channel → [(log_time, offset in the chunk)]
+        self._schemas: dict[str, object] = {}   # msgtype → mcap.records.Schema
+        self._channels: list = []               # mcap.records.Channel, id = position + 1
+        self._chunk_indexes: list = []
+        self._counts: dict[int, int] = {}       # channel → messages, in the order of the first
+        self._metadata_indexes: list = []
+
+    def _write(self, data) -> None:
+        self._fh.write(data)
+        self._pos += len(data)
 
     def add_topic(self, topic: _Topic) -> int:
+        from mcap.records import Channel, Schema
+        from mcap.well_known import MessageEncoding
+
         msgtype = topic.spec.msgtype
         schema = self._schemas.get(msgtype)
-        if schema is None:
-            schema = self._schemas[msgtype] = self._mcap.register_schema(
-                msgtype, topic.encoding, topic.msgdef.encode())
-        return self._mcap.register_channel(
-            topic.spec.name, 'cdr', schema,
-            {'offered_qos_profiles': topic.qos_yaml, 'topic_type_hash': topic.rihs01})
+        if schema is None:              # as the Writer: schema and channel go into the chunk
+            schema = self._schemas[msgtype] = Schema(
+                id=len(self._schemas) + 1, name=msgtype, encoding=topic.encoding,
+                data=topic.msgdef.encode())
+            self._add_to_chunk(schema)
+        channel = Channel(id=len(self._channels) + 1, topic=topic.spec.name,
+                          message_encoding=MessageEncoding.CDR, schema_id=schema.id,
+                          metadata={'offered_qos_profiles': topic.qos_yaml,
+                                    'topic_type_hash': topic.rihs01})
+        self._channels.append(channel)
+        self._add_to_chunk(channel)
+        return channel.id
+
+    def _add_to_chunk(self, record) -> None:
+        self._chunk += _record(record)
+        if len(self._chunk) > _CHUNK_SIZE:
+            self._finish_chunk()
 
     def write_batch(self, channel: int, items: list) -> None:
-        add = self._mcap.add_message
-        for stamp, data in items:
-            add(channel, stamp, data, stamp)
+        pack, limit = _MESSAGE_HEAD.pack, _CHUNK_SIZE
+        while items:
+            chunk = self._chunk
+            index = self._index.setdefault(channel, [])
+            first, add = len(index), index.append
+            for stamp, data in items:
+                add((stamp, len(chunk)))
+                chunk += pack(0x05, 22 + len(data), channel, 0, stamp, stamp)
+                chunk += data
+                if len(chunk) > limit:     # as the Writer: closed after the message past the size
+                    break
+            else:
+                return
+            self._finish_chunk()
+            items = items[len(index) - first:]
+
+    def _finish_chunk(self) -> None:
+        """Write the open chunk (if it holds a message) and its message indexes."""
+        from mcap.records import Chunk, ChunkIndex
+
+        index, data = self._index, self._chunk
+        if not index:
+            return
+        self._index, self._chunk = {}, bytearray()
+        start = min(min(entries)[0] for entries in index.values())
+        end = max(max(entries)[0] for entries in index.values())
+        record = _record(Chunk(compression='', data=data, message_start_time=start,
+                               message_end_time=end, uncompressed_crc=zlib.crc32(data),
+                               uncompressed_size=len(data)))
+        chunk_start = self._pos
+        self._write(record)
+        offsets, indexes = {}, []
+        for channel, entries in index.items():
+            offsets[channel] = self._pos + sum(len(b) for b in indexes)
+            indexes.append(_message_index(channel, entries))
+            self._counts[channel] = self._counts.get(channel, 0) + len(entries)
+        indexes = b''.join(indexes)
+        self._write(indexes)
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
+            chunk_length=len(record), message_index_offsets=offsets,
+            message_index_length=len(indexes), compression='', compressed_size=len(data),
+            uncompressed_size=len(data)))
 
     def close(self, info: dict) -> None:
-        self._mcap.add_metadata('rosbag2', {'serialized_metadata': _metadata_text(info)})
-        self._mcap.finish()
+        from mcap.records import DataEnd, Metadata, MetadataIndex
+
+        # as the Writer: the metadata record is written before the open chunk is finished
+        record = _record(Metadata(name='rosbag2',
+                                   metadata={'serialized_metadata': _metadata_text(info)}))
+        self._metadata_indexes.append(MetadataIndex(offset=self._pos, length=len(record),
+                                                    name='rosbag2'))
+        self._write(record)
+        self._finish_chunk()
+        self._write(_record(DataEnd(data_section_crc=0)))    # not computed (0), as the Writer
+        self._write_summary()
         self._fh.close()
+
+    def _statistics(self):
+        from mcap.records import Statistics
+
+        chunks = self._chunk_indexes
+        return Statistics(
+            attachment_count=0, channel_count=len(self._channels),
+            channel_message_counts=dict(self._counts), chunk_count=len(chunks),
+            message_count=sum(self._counts.values()),
+            message_end_time=max((c.message_end_time for c in chunks), default=0),
+            message_start_time=min((c.message_start_time for c in chunks), default=0),
+            metadata_count=len(self._metadata_indexes), schema_count=len(self._schemas))
+
+    def _write_summary(self) -> None:
+        """Summary section (schemas, channels, statistics, chunk indexes, attachment indexes
+        (none), metadata indexes), one summary offset per group, footer (with the summary CRC)
+        and the closing magic: in the Writer's order."""
+        from mcap.opcode import Opcode
+        from mcap.records import Footer, SummaryOffset
+
+        start = self._pos
+        groups = [(Opcode.SCHEMA, list(self._schemas.values())), (Opcode.CHANNEL, self._channels),
+                  (Opcode.STATISTICS, [self._statistics()]),
+                  (Opcode.CHUNK_INDEX, self._chunk_indexes), (Opcode.ATTACHMENT_INDEX, []),
+                  (Opcode.METADATA_INDEX, self._metadata_indexes)]
+        parts, offsets = [], []
+        size = 0
+        for opcode, records in groups:
+            group = b''.join(_record(r) for r in records)
+            offsets.append(SummaryOffset(group_opcode=opcode, group_start=start + size,
+                                         group_length=len(group)))
+            parts.append(group)
+            size += len(group)
+        offset_start = start + size
+        parts += [_record(o) for o in offsets]
+        summary = b''.join(parts)
+        footer = _record(Footer(summary_start=start, summary_offset_start=offset_start,
+                                     summary_crc=0))[:-4]        # without summary_crc
+        crc = zlib.crc32(footer, zlib.crc32(summary))
+        self._write(summary + footer + struct.pack('<I', crc) + _MCAP_MAGIC)
 
     def abort(self) -> None:
         self._fh.close()
