@@ -60,8 +60,8 @@ def test_seed_jobs_identical_on_dask_and_in_process(cluster_address):
     specs = [s for s in study.RUNS if s.id in ('isolator/str', 'isolator/pdc-online-B', 'duct/pdc-online-B')]
     samples = {'isolator': 1500, 'duct': 1200}
     jobs = runs._seed_jobs(specs, samples, 3, sensitivity=False)
-    # 2 plants x seeds 2, 3, and per plant the seed-1 PDC model job
-    assert len(jobs) == 6 and sum(1 for j in jobs if j.get('model_only')) == 2
+    # 2 plants x seeds 2, 3 (seed 1's PDC models come from its graph run)
+    assert len(jobs) == 4
     runner = job_runners.DaskJobs(study.run_seed_group, cluster_address)
     try:
         futures = [runner.submit(job) for job in jobs]
@@ -69,7 +69,7 @@ def test_seed_jobs_identical_on_dask_and_in_process(cluster_address):
     finally:
         runner.close()
     inline = [item for job in jobs for item in study.run_seed_group(job)]
-    assert len(dask) == len(inline) == 8      # 3 runs x seeds 2, 3, and the 2 seed-1 PDC models
+    assert len(dask) == len(inline) == 6      # 3 runs x seeds 2, 3
     for a, b in zip(dask, inline, strict=True):
         assert (a['key'], a['seed']) == (b['key'], b['seed'])
         assert a['metrics'].keys() == b['metrics'].keys()

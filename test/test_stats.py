@@ -166,3 +166,27 @@ def test_pdc_seeds_script(tmp_path):
     doc = json.loads(out.read_text())
     assert doc['pdc'] == {'eta': 3e-7} and set(doc['schemes']) == {'A', 'B'}
     assert [(p['a'], p['b']) for p in doc['pairs']] == [('B', 'A')] and doc['pairs'][0]['seeds'] <= 2
+
+
+@pytest.mark.ros
+def test_seed_one_models_from_the_graph_equal_simulate(tmp_path):
+    """Seed 1's PDC model snapshots, taken from the controller in the node graph, are the ones
+    simulate keeps (the study no longer re-runs seed 1 in-process for them)."""
+    from anc_control.simulate import simulate
+    from anc_suite.study import runs
+
+    n, every = 1500, 300
+    over = runs._overrides('isolator', {'pdc': {'scheme': 'B'}}, 0)
+    over.setdefault('plant', {})['actuation_topic'] = 'pdc/u'
+    _counters, models = runs._graph_run('isolator', 'pdc', n, over, tmp_path / 'bag', 'iso-b',
+                                        lambda k: None, every)
+    cfg = runs._config('isolator', 'pdc', n, over)
+    res = simulate(cfg, with_reference=False, model_every=every)
+    snaps = [(k, th) for k, th in models if k != 'final']
+    assert [k for k, _ in snaps] == [k for k, _ in res.model_history] == [300, 600, 900, 1200, 1500]
+    for (_, a), (_, b) in zip(snaps, res.model_history, strict=True):
+        np.testing.assert_array_equal(a, b)
+    final = next(th for k, th in models if k == 'final')
+    np.testing.assert_array_equal(final, res.theta_final)
+    m = runs.model_metrics(cfg, models)
+    assert math.isfinite(m['model_gain_ratio_at_tone']) and len(m['model_at_tone_history']) == 5

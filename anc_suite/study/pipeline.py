@@ -29,6 +29,8 @@ from anc_suite.study.runs import (
     _seed_jobs,
     _sensitivity_rows,
     comparisons,
+    model_every,
+    model_metrics,
 )
 
 __all__ = ['run_study', 'register']
@@ -121,11 +123,15 @@ def _graph_runs(specs, samples: dict, out: Path, quiet: bool) -> tuple[dict, dic
             overrides = _overrides(plant, spec.overrides, 0)
             overrides.setdefault('plant', {})['actuation_topic'] = CONTROLLERS[spec.controller].topic
             bag = bags / spec.slug
-            rate = _run_recorded(spec.id, plant, spec.controller, n, overrides, bag, quiet)
+            every = model_every(n) if spec.controller == 'pdc' else None
+            rate, models = _run_recorded(spec.id, plant, spec.controller, n, overrides, bag, quiet,
+                                         every)
             cfg = _config(plant, spec.controller, n, overrides)
             metrics, arr = _metrics_from_bags(spec, cfg, bag, ref_bag)
             metrics.update(samples_per_s=rate, bag=str(bag.relative_to(out)))
             per_seed[(spec.id, 0)] = metrics
+            if models:
+                per_seed[(spec.id, 'model')] = model_metrics(cfg, models)
             arrays[spec.id] = arr
     return per_seed, arrays
 

@@ -113,19 +113,39 @@ def _config(plant: str, controller: str, samples: int, overrides: dict) -> dict:
 
 
 def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: Path, run_id: str,
-               progress) -> dict:
-    """Run one configuration through the node graph (one process, lockstep) into ``bag``."""
+               progress, snapshot_every: int | None = None) -> tuple[dict, list]:
+    """Run one configuration through the node graph (one process, lockstep) into ``bag``.
+
+    Returns the node counters and, with ``snapshot_every``, the controller's plant model as
+    :func:`anc_control.simulate` keeps it: ``(k, θ)`` after every ``snapshot_every`` samples and
+    ``('final', θ)`` at the end (in lockstep the controller has processed sample k − 1 when the
+    plant reaches the boundary of sample k)."""
     from anc_suite.ros.graph import NodeGraph
 
+    models: list = []
     with NodeGraph(plant, controller=controller, samples=samples, record=bag, overrides=overrides,
                    run_id=run_id) as graph:
-        graph.plant.on_boundary(lambda k: progress(k) if k % 250 == 0 else None)
+        core = graph[controller].core if snapshot_every else None
+
+        def boundary(k: int) -> None:
+            if k % 250 == 0:
+                progress(k)
+            if core is not None and k > 0 and k % snapshot_every == 0:
+                th = getattr(core, 'theta_model', None)
+                models.append((k, np.array(core.theta if th is None else th, dtype=float)))
+
+        graph.plant.on_boundary(boundary)
         result = graph.run()
+        if core is not None:
+            if samples % snapshot_every == 0:      # the last snapshot: after the last sample
+                th = getattr(core, 'theta_model', None)
+                models.append((samples, np.array(core.theta if th is None else th, dtype=float)))
+            models.append(('final', np.array(core.theta, dtype=float)))
     timeouts = result.counters.get('plant', {}).get('timeouts', 0)
     if timeouts:
         raise RuntimeError(f'{run_id}: {timeouts} lockstep timeouts (the plant applied u = 0): '
                            f'{result.counters}')
-    return result.counters
+    return result.counters, models
 
 
 def _load(bag: Path) -> dict:
@@ -179,10 +199,13 @@ class Progress:
 
 
 def _run_recorded(run_id: str, plant: str, controller: str, samples: int, overrides: dict,
-                  bag: Path, quiet: bool) -> float:
+                  bag: Path, quiet: bool, snapshot_every: int | None = None) -> tuple[float, list]:
+    """One graph run recorded to ``bag``: its rate (samples/s) and the controller's model
+    snapshots (see :func:`_graph_run`)."""
     prog = Progress(run_id, samples, stream=sys.stderr if not quiet else _Null())
-    _graph_run(plant, controller, samples, overrides, bag, run_id, prog)
-    return prog.finish()
+    _counters, models = _graph_run(plant, controller, samples, overrides, bag, run_id, prog,
+                                   snapshot_every)
+    return prog.finish(), models
 
 
 class _Null:
@@ -258,6 +281,22 @@ def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None,
 #: seed 1's PDC models are kept at this many evenly spaced points of the run
 #: (``model_at_tone_history``)
 MODEL_SNAPSHOTS = 5
+
+
+def model_every(samples: int) -> int:
+    """The spacing of seed 1's model snapshots in a run of ``samples`` samples."""
+    return max(1, samples // MODEL_SNAPSHOTS)
+
+
+def model_metrics(cfg: dict, models: list) -> dict:
+    """Seed 1's model fields from the snapshots of :func:`_graph_run`: the model at the tone
+    at the end of the run and ``model_at_tone_history``."""
+    plant = _plant_of(cfg)
+    final = next(th for k, th in models if k == 'final')
+    m = model_at_tone(cfg, plant, final)
+    m['model_at_tone_history'] = [[k, *model_at_tone(cfg, plant, th).values()]
+                                  for k, th in models if k != 'final']
+    return m
 
 
 def model_at_tone(cfg: dict, plant, theta) -> dict:
@@ -351,16 +390,7 @@ def run_seed_group(job: dict) -> list[dict]:
 
     for run in job['runs']:
         cfg = _config(plant_name, run['controller'], int(run.get('samples', n)), run['overrides'])
-        model_only = bool(job.get('model_only'))
-        res = simulate(cfg, with_reference=False,
-                       model_every=max(1, cfg['samples'] // MODEL_SNAPSHOTS) if model_only else None)
-        if model_only:
-            plant = _plant_of(cfg)
-            m = model_at_tone(cfg, plant, res.theta_final)
-            m['model_at_tone_history'] = [
-                [k, *model_at_tone(cfg, plant, th).values()] for k, th in res.model_history]
-            out.append({'key': run['key'], 'seed': 'model', 'metrics': m})
-            continue
+        res = simulate(cfg, with_reference=False)
         dith = res.dither if _dithered(run['controller']) else None
         if 'scenario' not in run:
             out.append(metrics(run['key'], run['controller'], cfg, res.y, res.u, dith))
@@ -410,11 +440,12 @@ def _job_runner(scheduler: str | None, workers: int | None):
 
 
 #: the STR sensitivity grid of the report: isolator sensor noise_std × u limits (±), over the
-#: first SENSITIVITY_SEEDS seeds (the STR's seed-to-seed spread is ≈ 0.5 dB; the grid's 5 new
-#: cells over 10 seeds would add ≈ 70 s of CPU to the study)
+#: first SENSITIVITY_SEEDS seeds: the STR's seed-to-seed spread (≈ 0.5 dB) is small against the
+#: cells' differences (≈ 13 and 19 dB per decade of noise_std), and each further seed of the 5
+#: new cells costs 100,000 STR samples of CPU in a study that must stay within its time budget
 SENSITIVITY_NOISE = (0.005, 0.05, 0.5)
 SENSITIVITY_LIMITS = (10.0, 100.0)
-SENSITIVITY_SEEDS = 5
+SENSITIVITY_SEEDS = 3
 
 
 def _sensitivity_overrides(noise: float, limit: float) -> dict:
@@ -483,16 +514,6 @@ def _seed_jobs(specs, samples: dict, seeds: int, sensitivity: bool, scenarios=()
                     del run['base_overrides']
                     runs.append(run)
             jobs.append({'plant': plant, 'samples': samples[plant], 'seed': seed, 'runs': runs})
-        # seed 1's PDC models at the end of the run: simulate gives the graph's samples, and
-        # its controller's final θ (the graph's bag does not hold the PDC's model)
-        pdc_runs = []
-        for spec in (s for s in specs if s.plant == plant and s.controller == 'pdc'):
-            over = _overrides(plant, spec.overrides, 0)
-            over.setdefault('plant', {})['actuation_topic'] = CONTROLLERS['pdc'].topic
-            pdc_runs.append({'key': spec.id, 'controller': 'pdc', 'overrides': over})
-        if pdc_runs:
-            jobs.append({'plant': plant, 'samples': samples[plant], 'seed': 0, 'runs': pdc_runs,
-                         'model_only': True})
     if sensitivity:
         for noise in SENSITIVITY_NOISE:
             cells = [lim for lim in SENSITIVITY_LIMITS if not _is_base_sensitivity_cell(noise, lim)]
