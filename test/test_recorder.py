@@ -164,7 +164,9 @@ def test_parameters_are_validated_and_read_only_where_fixed(ctx, tmp_path):
 
 def test_a_bag_writer_package_of_another_version_stops_the_recorder_at_start(ctx, tmp_path,
                                                                               monkeypatch):
-    monkeypatch.setattr(bagio, '_installed_version', {'mcap': '1.2.0', 'rosbags': '0.11.9'}.get)
+    from anc_suite.bag import writer
+
+    monkeypatch.setattr(writer, '_installed_version', {'mcap': '1.2.0', 'rosbags': '0.11.9'}.get)
     with pytest.raises(ValueError, match=r'recorder: writing mcap bags needs mcap>=1\.6,<2\.0 '
                                          r'\(found mcap 1\.2\.0\)'):
         BagRecorder(parameter_overrides=[Parameter('output', value=str(tmp_path / 'v'))], context=ctx)
