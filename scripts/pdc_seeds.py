@@ -21,7 +21,7 @@ from concurrent.futures import ProcessPoolExecutor
 import yaml
 
 from anc_control.stats import mean_ci, paired_difference, verdict
-from anc_suite import study
+from anc_suite.study import runs as study
 
 
 def _jobs(plant: str, pdc: dict, schemes, seeds: int, samples: int) -> list[dict]:

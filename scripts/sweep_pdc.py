@@ -40,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from anc_control.experiment import load_experiment  # noqa: E402
 from anc_control.stats import paired_difference  # noqa: E402
-from anc_suite import study  # noqa: E402
+from anc_suite.study import runs as study  # noqa: E402
 from anc_suite.study.jobs import job_runner  # noqa: E402
 
 PLANT = 'isolator'
