@@ -61,17 +61,24 @@ pdc:
     # 20,000 samples: no diverged seed, every seed converged; A/B/C 12.2/20.9/20.8 dB).
     # P(-1) = 1e4 I (delta has no measurable effect). Offline tuning (Figure 2; used when
     # tuning = offline; it always models with the FIR notch alone, see notch_radius): normalised
-    # inverse-model LMS mu = 0.03, Delta = 5 samples, and the copy of Q enters the loop with gain
-    # 0.15 (loop_gain, an extension: the plain copy, 1.0, diverges because the dither-only model
-    # misses the height of the resonance the disturbance sits on). u limits = the actuator's.
+    # inverse-model LMS mu = 0.2, Delta = 5 samples, and the copy of Q enters the loop with gain
+    # 0.12 (loop_gain, an extension: the plain copy, 1.0, diverges because the dither-only model
+    # misses the height of the resonance the disturbance sits on). The offline model stays at
+    # ~0.1 x the plant's gain at the tone; with mu = 0.03 the inverse Q's gain at the tone was
+    # still rising at 20,000 samples (offline-C 7.1 dB, trend +1.1 dB over the second half,
+    # converged 11/20 seeds). Measured with anc_suite.study.run_seed_group, offline-C, seeds
+    # 0-19 x 20,000 samples (_overrides('isolator', {'pdc': {tuning: offline, scheme: C, ...}},
+    # seed)): mu 0.2 / gain 0.12: 20/20 converged, 0 diverged, 7.0 dB (paired -0.3 dB
+    # [-0.56, -0.05] vs 0.03 / 0.15, 7.3 dB); mu 0.2 / 0.13-0.14 and mu 0.3 leave a seed
+    # diverged or rising; Delta 2, 15 diverge most seeds. u limits = the actuator's.
     eta: 7.0e-9
     notch_radius: 0.9
     delta: 10000.0
     regressor: prewhitened
-    mu_inverse: 0.03
+    mu_inverse: 0.2
     inverse_normalized: true
     modelling_delay: 5
-    loop_gain: 0.15
+    loop_gain: 0.12
     u_min: -100.0
     u_max: 100.0
 dither:
