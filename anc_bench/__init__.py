@@ -34,8 +34,14 @@ __all__ = ['CASE_NAMES', 'TARGETS', 'register', 'run_bench', 'evaluate_targets']
 GROUPS: list[tuple[tuple[str, ...], Callable[[BenchSettings], list[dict]]]] = [
     (('rls-200', 'numpy-naive-rls-200', 'padasip-rls-200'), run_rls_group),
 ]
+
+
+def _controller(name: str) -> Callable[[BenchSettings], list[dict]]:
+    return lambda s: [run_controller_case(name, s)]
+
+
 for _name in CONTROLLER_CASES:
-    GROUPS.append(((_name,), lambda s, _n=_name: [run_controller_case(_n, s)]))
+    GROUPS.append(((_name,), _controller(_name)))
 
 
 def _pingpong_and_graph(s: BenchSettings) -> list[dict]:
@@ -132,6 +138,7 @@ def evaluate_targets(case_list: list[dict]) -> list[dict]:
         elif op == 'measured':
             met = True
         else:
+            assert threshold is not None      # only 'measured' targets have none
             met = bool(value <= threshold if op == '<=' else value >= threshold)
         out.append({'id': tid, 'target': text, 'op': op, 'threshold': threshold,
                     'value': value, 'met': met})

@@ -9,6 +9,7 @@ did the same work as in the loop.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,7 +78,8 @@ def run_rls_group(s: BenchSettings) -> list[dict]:
     phis, ys = rls_data(n, s.warmup + s.samples, s.seed)
     ours = RLS(n, delta=delta)
     naive = NumpyNaiveRLS(n, delta=delta)
-    steps = {'rls-200': lambda k: ours.update(phis[k], ys[k]),
+    steps: dict[str, Callable[[int], object]] = {
+        'rls-200': lambda k: ours.update(phis[k], ys[k]),
              'numpy-naive-rls-200': lambda k: naive.update(phis[k], ys[k])}
     pad = None
     pad_reason = None

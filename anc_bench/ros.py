@@ -14,7 +14,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
@@ -24,6 +26,8 @@ from anc_suite.ros.shm import clean_shm
 from anc_suite.ros.shm import shm_files as _shm_files
 
 __all__ = ['private_domain_id', 'run_pingpong']
+
+_T = TypeVar('_T')
 
 
 def private_domain_id() -> int:
@@ -115,7 +119,7 @@ def run_pingpong(round_trips: int, warmup: int = 200, timeout_s: float = 60.0,
             'unit_note': 'us_per_sample = median µs per round trip (ping -> pong -> ping)'}
 
 
-def run_pingpong_around(round_trips: int, middle) -> tuple[dict, object]:
+def run_pingpong_around(round_trips: int, middle: Callable[[], _T]) -> tuple[dict, _T]:
     """Half the ping-pong round trips before ``middle()`` and half after, pooled: the baseline
     then sees the same load drift as the case it is compared with. Returns (pingpong, middle())."""
     shm_before = _shm_files()
@@ -405,12 +409,16 @@ class ParameterProbe:
             self._wait(self.client.services_are_ready, proc, end, 'no parameter services')
             fut = self.client.get_parameters([self.parameter])
             self._wait(fut.done, proc, end, 'no get_parameters answer')
-            value = parameter_value_to_python(fut.result().values[0])
+            got = fut.result()
+            assert got is not None                    # done (waited for above)
+            value = parameter_value_to_python(got.values[0])
             fut = self.client.set_parameters([Parameter(self.parameter, value=value)])
             self._wait(fut.done, proc, end, 'no set_parameters answer')
-            if not fut.result().results[0].successful:
+            answer = fut.result()
+            assert answer is not None
+            if not answer.results[0].successful:
                 raise RuntimeError(f'{self.executable}: set {self.parameter} refused: '
-                                   f'{fut.result().results[0].reason}')
+                                   f'{answer.results[0].reason}')
             return time.monotonic() - t0
         finally:
             _stop(proc)

@@ -67,7 +67,7 @@ def time_interleaved(steps: dict[str, Callable[[int], object]], n_samples: int, 
     for step in steps.values():
         for k in range(warmup):
             step(k)
-    out = {name: [] for name in steps}
+    out: dict[str, list[int]] = {name: [] for name in steps}
     k0 = warmup
     end = warmup + n_samples
     while k0 < end:
@@ -140,6 +140,7 @@ def _blas_info() -> list[dict]:
 
 def machine_info() -> dict:
     """CPU, cores, BLAS libraries with their thread counts, versions, load — for the JSON."""
+    usable: int | None
     try:
         usable = len(os.sched_getaffinity(0))
     except AttributeError:

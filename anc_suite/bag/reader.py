@@ -255,6 +255,7 @@ def _frame(reader, conn, raw):
     the CDR bytes (:mod:`anc_msgs_py.cdr`; ValueError for a malformed frame); other float
     messages go through rosbags' deserializer and have no index (None).
     """
+    k0: int | None
     if conn.msgtype == 'std_msgs/msg/Float64MultiArray':
         head = cdr.sample_frame(raw)
         if head is not None:
@@ -294,15 +295,15 @@ def _finish(topic, msgtype, messages, ks, ns, chunks, ts, malformed, labelled) -
         keep[1:] = idx[1:] != idx[:-1]
     duplicates = int(idx.size - keep.sum())
     idx, val, stm = idx[keep], val[keep], stm[keep]
-    gaps, runs, first = 0, 0, []
+    gaps, runs, first_gaps = 0, 0, []
     if idx.size > 1:
         step = np.diff(idx)
         holes = np.flatnonzero(step > 1)
         gaps = int((step[holes] - 1).sum())
         runs = int(holes.size)
-        first = [(int(idx[h]) + 1, int(idx[h + 1]) - 1) for h in holes[:10]]
+        first_gaps = [(int(idx[h]) + 1, int(idx[h + 1]) - 1) for h in holes[:10]]
     return Series(topic, msgtype, messages, idx, val, stm, duplicates, gaps, runs, malformed,
-                  labelled, first, span)
+                  labelled, first_gaps, span)
 
 
 def read_series(reader, topic: str) -> Series:

@@ -22,7 +22,10 @@ registry name) and adds what its core publishes besides u (:meth:`setup_outputs`
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+from rclpy.subscription import Subscription
 from std_msgs.msg import Float64MultiArray
 
 from anc_control.registry import CONTROLLERS
@@ -43,7 +46,7 @@ class ModelInput:
         self.held: np.ndarray | None = None
         self.lost = False
         self.counts = {'models': 0, 'model_mismatch': 0, 'model_timeouts': 0, 'bad_models': 0}
-        self.sub = None
+        self.sub: Subscription[Any] | None = None
 
     def ensure(self) -> None:
         """Subscribe to identifier/model (only when the split form is used: no cost otherwise)."""
@@ -133,9 +136,9 @@ class ControllerNode(SampleConsumer):
         self._pub = ScalarPublisher(self, self.entry.topic, qos)
         self.setup_outputs(qos)
         self._last = (-1, 0.0, 0.0)           # (k, u, c) of the last sample
-        self.history = None
+        self.history: dict[str, np.ndarray] | None = None
         self._dbuf: dict[int, float] = {}
-        self._sub_d = None
+        self._sub_d: Subscription[Any] | None = None
         self._dither_lost = False
         self.extra = {'dither_missing': 0, 'dither_frames': 0} if self.entry.dither else {}
         self.model = ModelInput(self, lambda: self.core.n + self.core.m)
@@ -224,6 +227,7 @@ class ControllerNode(SampleConsumer):
             held = self.model.held
             if self.model_fallback == 'internal' and held is not None and np.isfinite(held).all():
                 self.core.load_model(held)     # the own estimator resumes from it
+        return None
 
     def _dither(self, k: int) -> float | None:
         """δ(k) from dither/delta (0 when it never came); None: no dither input."""

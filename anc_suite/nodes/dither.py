@@ -60,9 +60,9 @@ class DitherGenerator(SampleNode):
         self._pub_failures = PublishFailures(self, TOPICS['dither'])
         self._sub = self.create_subscription(Float64MultiArray, TOPICS['y'], self._on_y,
                                              sample_qos(), raw=True)
-        self.end = None              # index after the last sample published
+        self.end: int | None = None  # index after the last sample published
         self._last_y = -1
-        self._recent = deque(maxlen=8)
+        self._recent: deque[tuple[int, int, object]] = deque(maxlen=8)
         self._first = 0
         self.counts = {'frames': 0, 'republished': 0, 'restarts': 0, 'bad_messages': 0}
         self.ready()
@@ -120,6 +120,7 @@ class DitherGenerator(SampleNode):
     def publish_frame(self) -> None:
         """Publish the next frame δ(end) … δ(end + frame_size − 1)."""
         k0 = self.end
+        assert k0 is not None        # set by the first y
         if self.has_pending:
             self.apply_pending(k0)
         values = self.core.frame(self.frame_size)

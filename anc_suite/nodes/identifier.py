@@ -21,7 +21,9 @@ missing dither or c sample is replaced by 0 after ``input_timeout_s`` (counted).
 from __future__ import annotations
 
 import sys
+from typing import Any
 
+from rclpy.subscription import Subscription
 from std_msgs.msg import Float64MultiArray
 
 from anc_control.armax import ArxIdentifier, ArxModel
@@ -68,8 +70,9 @@ class SystemIdentifier(SampleConsumer):
         self._dbuf: dict[int, float] = {}
         self._dbuf_seen = False
         self._cbuf: dict[int, float] = {}
-        self._sub_d = self._sub_c = None
-        self._copy = None
+        self._sub_d: Subscription[Any] | None = None
+        self._sub_c: Subscription[Any] | None = None
+        self._copy: ArxModel | None = None
         self._subscribe_scheme()
         self.extra = {'dither_missing': 0, 'c_missing': 0, 'published': 0}
         self.setup_inputs(intake_period_s=float(self.param('intake_period_s')))
@@ -152,6 +155,7 @@ class SystemIdentifier(SampleConsumer):
             self.extra['c_missing'] += 1
         self.get_logger().warning(f'scheme {self.scheme}: input for k={k - 1} missing after '
                                f'{self.input_timeout_s:g} s: using 0', throttle_duration_sec=5.0)
+        return None
 
     def process(self, k: int, y: float, u_prev) -> None:
         core = self.core
@@ -164,6 +168,7 @@ class SystemIdentifier(SampleConsumer):
                     del self._dbuf[old]
             if self.scheme == 'C':
                 c = self._cbuf.pop(k - 1, 0.0)
+                assert self._copy is not None      # scheme C keeps a copy (_subscribe_scheme)
                 yc = self._copy.step(core.estimator.theta, c)
                 core.update(y - yc, w)
             else:

@@ -35,8 +35,12 @@ import math
 import sys
 import threading
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
+from rclpy.node import Node
+from rclpy.subscription import Subscription
 from std_msgs.msg import Float64MultiArray
 
 from anc_control.node_params import OPEN_LOOP
@@ -113,10 +117,10 @@ class PlantSimulator(SampleNode):
     def __init__(self, node_name: str = 'plant', *, parameter_overrides=None, **node_kwargs):
         #: realtime: the tick thread and the executor thread (parameter changes) share state
         self._lock = threading.RLock()
-        self._tick_thread = None
+        self._tick_thread: threading.Thread | None = None
         self._tick_stop = threading.Event()
-        self._rt_reader = None      # realtime: the node of the sample clock's u subscriptions
-        self._rt_subs = {}
+        self._rt_reader: Node | None = None  # realtime: the node of the sample clock's u subscriptions
+        self._rt_subs: dict[str, Subscription[Any]] = {}
         super().__init__(node_name, PLANT_SPECS, parameter_overrides=parameter_overrides,
                          **node_kwargs)
         chosen = {'plant': self.param('plant')}
@@ -138,7 +142,7 @@ class PlantSimulator(SampleNode):
                    'overruns': 0, 'late_runs': 0, 'late_run_max': 0, 'late_run_max_at': -1}
         self._late_run = 0          # realtime: consecutive late ticks so far
 
-        self._ubuf = {t: {} for t in ACTUATION_TOPICS}
+        self._ubuf: dict[str, dict[int, float]] = {t: {} for t in ACTUATION_TOPICS}
         self._latest = {t: (-1, 0.0, 0.0) for t in ACTUATION_TOPICS}  # (k, u, wall time)
         if self.mode == 'realtime':
             # taken by the sample clock at each tick (see the module docstring)
@@ -156,14 +160,14 @@ class PlantSimulator(SampleNode):
         self._yk = 0.0
         self._t_sent = 0.0          # wall time y(k) was first published
         self._t_resent = 0.0
-        self._last_ua = None
+        self._last_ua: float | None = None
         self._t_created = time.monotonic()
-        self._done_callbacks = []
-        self._boundary_hooks = []
-        self.history = None
-        self._t_start = None
-        self._t_end = None
-        self._timed_out = set()
+        self._done_callbacks: list[Callable[[], object]] = []
+        self._boundary_hooks: list[Callable[[int], object]] = []
+        self.history: dict[str, np.ndarray] | None = None
+        self._t_start: float | None = None
+        self._t_end: float | None = None
+        self._timed_out: set[int] = set()
         self._rt_lat = np.full(LAT_KEEP, np.nan)   # realtime: y(k) sent → u(k) received (s)
         self._rt_sent = np.zeros(LAT_KEEP)          # realtime: when y(k) was published (epoch s)
         self._d_frames = FramedSamples(self._pub_d, D_FRAME, D_FRAME_S)
@@ -229,7 +233,7 @@ class PlantSimulator(SampleNode):
         consecutive late ticks), late_run_max and late_run_max_at (the longest run and its first
         tick), overruns (the clock itself woke more than a period late); plus samples_per_s and
         the true response at the tone (gain_at_tone, phase_deg_at_tone)."""
-        out = dict(self._n)
+        out: dict[str, float] = dict(self._n)
         out.update(self._response_at_tone())
         lat = self._rt_lat[np.isfinite(self._rt_lat)]
         out['u_latency_p50_us'] = float(np.percentile(lat, 50)) * 1e6 if lat.size else math.nan
@@ -531,6 +535,7 @@ class PlantSimulator(SampleNode):
     def _run_clock(self) -> None:
         dt = self.dt
         stop = self._tick_stop
+        assert self._t_start is not None     # set by _start_clock
         t_next = self._t_start + dt
         while not stop.is_set() and not self.finished:
             wait = t_next - time.monotonic()

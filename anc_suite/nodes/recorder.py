@@ -31,12 +31,14 @@ import sys
 import threading
 import time
 import weakref
+from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
-from rclpy.subscription import RCLError
+from rclpy.subscription import RCLError, Subscription
+from rclpy.timer import Timer
 
 import anc_msgs_py
 from anc_control.registry import SECTIONS
@@ -114,13 +116,13 @@ class BagRecorder(Node):
 
     def __init__(self, node_name: str = 'recorder', *, parameter_overrides=None, **node_kwargs):
         self._closed = False
-        self._thread = None
-        self._timer = None
-        self._writer = None
-        self._subs = []
-        self._queues = {}
-        self._error = None
-        self._reader = None
+        self._thread: threading.Thread | None = None
+        self._timer: Timer | None = None
+        self._writer: bag_writer.SegmentedBagWriter | None = None
+        self._subs: list[Subscription[Any]] = []
+        self._queues: dict[str, Subscription[Any]] = {}
+        self._error: str | None = None
+        self._reader: Node | None = None
         super().__init__(node_name, parameter_overrides=parameter_overrides, **node_kwargs)
         try:
             self._setup(node_name)
@@ -179,14 +181,14 @@ class BagRecorder(Node):
         serialized messages itself, in batches (≈3 µs per message instead of ≈18 µs through an
         executor callback), from its own thread or from a timer (writer_thread)."""
         model_topic = anc_msgs_py.TOPICS['model']
-        self._reader = reader_node(self, 'reader')
+        self._reader = reader = reader_node(self, 'reader')
         for rel in topics:
             name = self.resolve_topic_name(rel)          # namespace and this node's remappings
             if name in self._queues:
                 continue
             base = anc_msgs_py.model_qos() if rel.endswith(model_topic) else anc_msgs_py.sample_qos()
             base.depth = max(base.depth, READER_DEPTH)
-            sub = take_subscription(self._reader, name, base)
+            sub = take_subscription(reader, name, base)
             self._queues[name] = sub
             self._subs.append(sub)
 
@@ -250,6 +252,7 @@ class BagRecorder(Node):
     def _take(self) -> int:
         """Take every message waiting in the subscriptions (bounded per round) and write it."""
         writer = self._writer
+        assert writer is not None      # opened in _setup, never unset
         moved = 0
         for name, sub in self._queues.items():
             items = [(info.get('received_timestamp') or time.time_ns(), raw)
@@ -267,6 +270,7 @@ class BagRecorder(Node):
     def _round(self) -> int:
         """One round: take what is waiting, write it, split when the segment is old enough."""
         moved = self._take()
+        assert self._writer is not None
         if self._writer.segment_age_s >= self._split_every_s:
             self._writer.split()
         return moved
@@ -278,12 +282,14 @@ class BagRecorder(Node):
                 pass
         except (InvalidHandle, RCLError):
             pass
+        assert self._writer is not None
         self._writer.close()
 
     def _failed(self, exc: BaseException) -> None:
         self._error = f'{type(exc).__name__}: {exc}'
         self.get_logger().error(f'bag writer failed: {self._error}')
         try:
+            assert self._writer is not None
             self._writer.abort()
         except Exception:  # noqa: BLE001
             pass
@@ -305,6 +311,7 @@ class BagRecorder(Node):
 
     def _poll(self) -> None:
         """The executor timer (``writer_thread: false``): rounds until little is left (bounded)."""
+        assert self._timer is not None     # this is its callback
         with self._io_lock:
             if self._closed or self._error:
                 return

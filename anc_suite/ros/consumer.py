@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 from rclpy.node import Node
+from rclpy.subscription import MessageInfo, Subscription
 from std_msgs.msg import Float64MultiArray
 
 import anc_msgs_py
@@ -35,7 +37,7 @@ def reader_node(owner: Node, suffix: str) -> Node:
                 use_global_arguments=False, enable_rosout=False, start_parameter_services=False)
 
 
-def take_subscription(reader: Node, topic: str, qos):
+def take_subscription(reader: Node, topic: str, qos) -> Subscription[Any]:
     """A raw ``Float64MultiArray`` subscription of a :func:`reader_node`, taken, never
     dispatched."""
     return reader.create_subscription(Float64MultiArray, topic, _never_dispatched, qos, raw=True)
@@ -46,15 +48,17 @@ def take_subscription(reader: Node, topic: str, qos):
 TAKE_LIMIT = anc_msgs_py.SAMPLE_QOS_DEPTH
 
 
-def take_waiting(sub, limit: int = TAKE_LIMIT) -> list:
+def take_waiting(sub: Subscription[Any], limit: int = TAKE_LIMIT) -> list[tuple[bytes, MessageInfo]]:
     """The messages waiting in a :func:`take_subscription` (at most ``limit``, oldest first) as
     rclpy's ``(serialized bytes, message info)`` pairs."""
-    out = []
+    out: list[tuple[bytes, MessageInfo]] = []
     append = out.append
     with sub.handle:
         take = sub.handle.take_message
         for _ in range(limit):
-            got = take(Float64MultiArray, True)
+            # rclpy's stub says tuple[MsgT, MessageInfo]: it is None when nothing waits, and
+            # the message is bytes under raw=True
+            got: tuple[bytes, MessageInfo] | None = take(Float64MultiArray, True)
             if got is None:
                 break
             append(got)
@@ -76,6 +80,8 @@ class SampleConsumer(SampleNode):
 
     #: subclasses that wait for extra inputs: seconds before :meth:`on_input_timeout`
     input_timeout_s = 0.5
+    #: the subclass's core (an ``anc_control`` estimator or controller), set in its ``__init__``
+    core: Any
 
     def setup_inputs(self, qos=None, intake_period_s: float = 0.0) -> None:
         """Subscribe plant/y and plant/u (applied).
@@ -93,7 +99,7 @@ class SampleConsumer(SampleNode):
         self._uabuf: dict[int, float] = {}
         self.k_next: int | None = None
         self.k_first: int | None = None
-        self._blocked_k = None
+        self._blocked_k: int | None = None
         self._blocked_t = 0.0
         self.processed = 0
         self._cnt = {'gaps': 0, 'duplicates': 0, 'late': 0, 'bad_messages': 0,

@@ -22,12 +22,17 @@ import math
 import sys
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from anc_control import registry
 from anc_control.blas import single_blas_thread
 from anc_suite.registry import node_class
+
+if TYPE_CHECKING:
+    from rclpy.executors import Executor
+    from rclpy.task import Future
 
 __all__ = ['NodeGraph', 'GraphResult', 'CONTROLLERS', 'to_parameters']
 
@@ -189,7 +194,7 @@ class NodeGraph:
             rclpy.init(context=context)
         self.context = context
         self.nodes: dict = {}
-        self.executor = None
+        self.executor: Executor | None = None
         self.result: GraphResult | None = None
         kw = {'context': context, 'namespace': namespace}
         try:
@@ -276,6 +281,7 @@ class NodeGraph:
     def spin(self, seconds: float) -> None:
         """Spin the executor for ``seconds`` (wall clock)."""
         end = time.monotonic() + seconds
+        assert self.executor is not None, 'the graph is closed'
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=min(0.05, max(end - time.monotonic(), 0.0)))
 
@@ -298,7 +304,7 @@ class NodeGraph:
         for name in self.controllers:
             if name in self.nodes:
                 self.nodes[name].keep_history(n)
-        done = Future()
+        done: Future[bool] = Future()
         plant.on_done(lambda: done.set_result(True))
         if timeout_s is None:
             timeout_s = 60.0 + 5e-3 * n
@@ -312,6 +318,7 @@ class NodeGraph:
         t0 = time.monotonic()
         plant.start()
         last_k, last_t = -1, t0
+        assert self.executor is not None, 'the graph is closed'
         while not done.done():
             self.executor.spin_until_future_complete(done, timeout_sec=0.25)
             now = time.monotonic()
@@ -346,6 +353,7 @@ class NodeGraph:
         recorder, a short spin so the last messages reach their subscribers. Streams sent in
         frames (plant/d, pdc/d_hat) are flushed first and waited for too."""
         end = time.monotonic() + timeout_s
+        assert self.executor is not None, 'the graph is closed'
         consumers = [node for node in self.nodes.values() if hasattr(node, 'k_next')]
         seen, t_seen = None, time.monotonic()
         while time.monotonic() < end:

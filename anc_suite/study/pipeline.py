@@ -65,10 +65,11 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, qui
     jobs = _seed_jobs(specs, samples, seeds, sensitivity, scens, quick)
     runner = _job_runner(scheduler, workers) if jobs else None
     try:
-        futures = [runner.submit(job) for job in jobs]
+        futures = [runner.submit(job) for job in jobs] if runner is not None else []
         per_seed, arrays = _graph_runs(specs, samples, out, quiet)
         graph_s = time.perf_counter() - started
         if futures:
+            assert runner is not None
             wait0 = time.perf_counter()
             for fut in futures:
                 for item in runner.result(fut):

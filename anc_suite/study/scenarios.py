@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -178,7 +179,8 @@ def scenario_rows(per_seed: dict, seeds: int, quick: bool) -> list[dict]:
             ms = [per_seed.get((rid, s)) for s in range(seeds)]
             present = [m for m in ms if m is not None]
             window = window or (present[0]['window'] if present else None)
-            row = {'id': rid, 'scheme': scheme, 'base': scen.base(scheme), 'seeds': len(present)}
+            row: dict[str, Any] = {'id': rid, 'scheme': scheme, 'base': scen.base(scheme),
+                                   'seeds': len(present)}
             for key in ('attenuation_before_db', 'attenuation_after_db', 'reconvergence_samples'):
                 vals = _values(ms, key)
                 row[f'{key}_mean'], row[f'{key}_ci95'] = mean_ci([v for v in vals if math.isfinite(v)])

@@ -416,7 +416,7 @@ class SampleCollector:
         self._subs = [self.node.create_subscription(Float64MultiArray, t, make(t), sample_qos(),
                                                     raw=True) for t in topics]
         self._lock = threading.RLock()
-        self._thread = None
+        self._thread: threading.Thread | None = None
         self._stop = False
 
     def start(self) -> SampleCollector:
