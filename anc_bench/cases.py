@@ -80,7 +80,7 @@ def run_rls_group(s: BenchSettings) -> list[dict]:
     naive = NumpyNaiveRLS(n, delta=delta)
     steps: dict[str, Callable[[int], object]] = {
         'rls-200': lambda k: ours.update(phis[k], ys[k]),
-             'numpy-naive-rls-200': lambda k: naive.update(phis[k], ys[k])}
+        'numpy-naive-rls-200': lambda k: naive.update(phis[k], ys[k])}
     pad = None
     pad_reason = None
     try:
