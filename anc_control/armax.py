@@ -25,11 +25,12 @@ import numpy as np
 from scipy.signal import lfilter
 
 from anc_control.delayline import DelayLine
-from anc_control.estimators import RLS, Projection
+from anc_control.estimators import RESET_THRESHOLD_RECOMMENDED, RLS, Projection
 from anc_control.schema import MAX_ORDER, Param, Schema
 
 __all__ = ['ArxModel', 'ArxIdentifier', 'ALGORITHMS', 'Y_LIMIT', 'Y_LIMIT_PARAM', 'IDENTIFIER_SCHEMA',
-           'arx_polynomials', 'arx_response', 'check_y_limit']
+           'arx_polynomials', 'arx_response', 'check_y_limit', 'RESET_THRESHOLD_PARAM',
+           'RESET_VALUE_PARAM']
 
 ALGORITHMS = ('rls', 'projection')
 
@@ -41,6 +42,18 @@ Y_LIMIT = 1e12
 Y_LIMIT_PARAM = Param(Y_LIMIT, 0.0, math.inf, lo_open=True, finite=False, unit='output units',
                       doc='plausibility bound: a |y| above it is a bad sample (like a non-finite '
                           'y), a |u(k−1)| above it is replaced; inf = only non-finite values')
+
+#: RLS tracking by covariance resetting on a detected change (the identifier's, the STR's and the
+#: PDC plant model's; :class:`anc_control.estimators.RLS`)
+RESET_THRESHOLD_PARAM = Param(
+    0.0, 0.0, math.inf, unit='multiples of the running prediction-error variance',
+    doc=f'RLS tracking: P ← reset_value·I when a squared prediction error exceeds this many '
+        f'times the running error variance (hold-off n + m samples); 0 = off (the paper); '
+        f'recommended {RESET_THRESHOLD_RECOMMENDED:g}')
+RESET_VALUE_PARAM = Param(
+    1000.0, 0.0, math.inf, lo_open=True, unit='1',
+    doc='RLS tracking: P ← reset_value·I on a detected change (reset_threshold); the default is '
+        'that of δ')
 
 #: an ARX order of a model copy or a regressor (any size)
 _ORDER = Param(1, 1, kind=int, unit='samples')
@@ -63,6 +76,8 @@ IDENTIFIER_SCHEMA = Schema({
     'trace_max': Param(None, 0.0, math.inf, lo_open=True, finite=False, unit='1',
                        doc='RLS covariance windup bound on trace(P); unset: 1e4·(n + m)·max(δ, 1); '
                            'inf: none'),
+    'reset_threshold': RESET_THRESHOLD_PARAM,
+    'reset_value': RESET_VALUE_PARAM,
     'y_limit': Y_LIMIT_PARAM,
 }, label='identifier')
 
@@ -194,6 +209,13 @@ class ArxIdentifier:
     trace_max : float or None
         RLS covariance windup guard (see :class:`anc_control.estimators.RLS`); None → its default,
         ``inf`` disables it.
+    reset_threshold : float
+        RLS tracking by covariance resetting on a detected change, in multiples of the running
+        prediction-error variance, ≥ 0 (0 = off, the default; recommended 25; see
+        :class:`anc_control.estimators.RLS`). Ignored by projection, which tracks at the rate
+        of its step η.
+    reset_value : float
+        RLS: P ← reset_value·I on a detected change, in (0, inf) (default 1000, δ's default).
     y_limit : float
         Plausibility bound in (0, inf], as the STR's and the PDC's (default 1e12; inf = only
         non-finite values are bad): a y(k) with |y| > y_limit is a bad sample, handled exactly like
@@ -217,10 +239,12 @@ class ArxIdentifier:
 
     def __init__(self, n: int, m: int, algorithm: str = 'rls', delta: float = 1000.0,
                  forgetting: float = 1.0, eta: float = 0.5, c: float = 1.0, trace_max=None,
+                 reset_threshold: float = 0.0, reset_value: float = 1000.0,
                  y_limit: float = Y_LIMIT):
         self._take(IDENTIFIER_SCHEMA.check(dict(
             n=n, m=m, algorithm=algorithm, delta=delta, forgetting=forgetting, eta=eta, c=c,
-            trace_max=trace_max, y_limit=y_limit)))
+            trace_max=trace_max, reset_threshold=reset_threshold, reset_value=reset_value,
+            y_limit=y_limit)))
         self._build()
 
     def _take(self, new: dict) -> None:
@@ -235,8 +259,9 @@ class ArxIdentifier:
         s = self._settings
         p = self.n + self.m
         if s['algorithm'] == 'rls':
-            self.estimator: RLS | Projection = RLS(p, delta=s['delta'], forgetting=s['forgetting'],
-                                                   trace_max=s['trace_max'])
+            self.estimator: RLS | Projection = RLS(
+                p, delta=s['delta'], forgetting=s['forgetting'], trace_max=s['trace_max'],
+                reset_threshold=s['reset_threshold'], reset_value=s['reset_value'])
         else:
             self.estimator = Projection(p, eta=s['eta'], c=s['c'])
         self.model = ArxModel(self.n, self.m)
@@ -260,8 +285,8 @@ class ArxIdentifier:
 
     def validate(self, **changes) -> dict:
         """Validate changes of ``n``, ``m``, ``algorithm``, ``delta``, ``forgetting``, ``eta``,
-        ``c``, ``trace_max``, ``y_limit`` against the current settings; return the full new
-        settings."""
+        ``c``, ``trace_max``, ``reset_threshold``, ``reset_value``, ``y_limit`` against the
+        current settings; return the full new settings."""
         return IDENTIFIER_SCHEMA.check({**self.settings, **changes})
 
     def configure(self, **changes) -> bool:
@@ -269,7 +294,9 @@ class ArxIdentifier:
 
         ``n``, ``m`` or ``algorithm`` changes re-size and reset the estimator and the histories;
         ``delta`` re-initialises the RLS covariance to δ·I keeping θ (covariance resetting);
-        ``forgetting``, ``eta``, ``c``, ``trace_max``, ``y_limit`` take effect from the next update.
+        ``forgetting``, ``eta``, ``c``, ``trace_max``, ``reset_threshold``, ``reset_value``,
+        ``y_limit`` take effect from the next update (switching the change detector on starts
+        its error variance and hold-off afresh).
         Returns True when the estimator was reset.
         """
         old = self.settings
@@ -281,6 +308,7 @@ class ArxIdentifier:
         est = self.estimator
         if isinstance(est, RLS):
             est.forgetting = new['forgetting']
+            est.set_resetting(new['reset_threshold'], new['reset_value'])
             if new['trace_max'] != old['trace_max']:
                 est.trace_max = (1e4 * est.n * max(new['delta'], 1.0) if new['trace_max'] is None
                                  else new['trace_max'])
@@ -354,9 +382,11 @@ class ArxIdentifier:
 
     def diagnostics(self) -> dict:
         """Counters: updates, bad_samples, bad_inputs, windup_events, skipped_updates,
-        covariance_resets (RLS: θ restored and P = δ·I after an overflow)."""
+        covariance_resets (RLS: every reset of P — θ restored and P = δ·I after an overflow, or
+        P = reset_value·I on a detected change), change_resets (those on a detected change)."""
         return {'updates': self.updates, 'bad_samples': self.bad_samples,
                 'bad_inputs': self.bad_inputs,
                 'windup_events': int(getattr(self.estimator, 'windup_events', 0)),
                 'skipped_updates': int(getattr(self.estimator, 'skipped', 0)),
-                'covariance_resets': int(getattr(self.estimator, 'resets', 0))}
+                'covariance_resets': int(getattr(self.estimator, 'resets', 0)),
+                'change_resets': int(getattr(self.estimator, 'change_resets', 0))}

@@ -17,7 +17,19 @@ from scipy.linalg import blas
 
 from anc_control.schema import COUNT
 
-__all__ = ['RLS', 'Projection', 'make_estimator']
+__all__ = ['RLS', 'Projection', 'make_estimator', 'RESET_THRESHOLD_RECOMMENDED', 'variance_memory']
+
+#: recommended ``reset_threshold`` of the change detector: a squared a-priori error above 25 times
+#: the running error variance (a 5σ error) — a Gaussian prediction error exceeds it with
+#: probability 6e-7 per sample (``test/test_estimators.py`` measures no reset on a stationary
+#: system)
+RESET_THRESHOLD_RECOMMENDED = 25.0
+
+
+def variance_memory(n_params: int) -> int:
+    """Memory (samples) of the change detector's running a-priori error variance: max(100,
+    10·n_params), long against the n_params samples the estimate needs to re-converge."""
+    return max(100, 10 * n_params)
 
 
 def _check_finite_vector(phi, n: int) -> np.ndarray:
@@ -45,9 +57,30 @@ class RLS:
         direction information is kept). Default ``1e4 · n_params · max(δ, 1)``; None disables.
     theta0 : array_like, optional
         Initial parameters (default zeros, as in the paper).
+    reset_threshold : float
+        Tracking by covariance resetting on a detected change, ≥ 0 (0 = off, the default: the
+        paper's algorithm, bit for bit). In multiples of the running a-priori error variance:
+        an update whose squared a-priori error exceeds ``reset_threshold`` times the variance of
+        the errors before it is a detected change, and P ← ``reset_value``·I before the update
+        is made (so it already takes the large gain). Recommended:
+        :data:`RESET_THRESHOLD_RECOMMENDED` = 25.
+    reset_value : float or None
+        P ← reset_value·I on a detection, in (0, inf); None → δ.
 
     Notes
     -----
+    *Change detection.* The running error variance is an exponentially weighted mean of the
+    squared a-priori errors with a memory of :func:`variance_memory` samples, bias-corrected
+    (a plain mean while fewer samples have been seen), kept only while resetting is on. After a
+    reset no detection is made for n_params updates: the hold-off in which the estimate
+    re-converges. A fresh estimate (start, :meth:`reset`, resetting switched on) leaves its first
+    n_params errors out of the variance and detects from update 2·n_params + 1 on. With white
+    Gaussian prediction errors the recommended threshold 25 fires about 0.1 times per 10⁵
+    samples (measured on 5·10⁶ samples, for memories 100 to 1000). Detections are counted in ``change_resets``
+    and, with the overflow resets, in ``resets``. Forgetting (λ < 1) is the other tracking
+    method: it discounts the past all the time, resetting only when the data say the model
+    changed.
+
     With λ < 1 and a regressor that stops exciting some direction (e.g. a converged cancelling
     loop), P grows as λ^(−t) in that direction: the trace bound caps it. ``windup_events`` counts
     how often the guard acted; ``skipped`` counts updates refused (state untouched) for a
@@ -61,7 +94,8 @@ class RLS:
     """
 
     def __init__(self, n_params: int, delta: float = 1000.0, forgetting: float = 1.0,
-                 trace_max: float | None = None, theta0=None):
+                 trace_max: float | None = None, theta0=None, reset_threshold: float = 0.0,
+                 reset_value: float | None = None):
         self.n = COUNT.check('n_params', n_params)
         delta = float(delta)
         if not (delta > 0.0 and math.isfinite(delta)):
@@ -81,10 +115,39 @@ class RLS:
         self.windup_events = 0
         self.skipped = 0
         self.resets = 0
+        self.change_resets = 0
+        self.reset_threshold = 0.0
+        self.reset_value: float | None = None
+        self.set_resetting(reset_threshold, reset_value)
         self.reset()
 
+    def set_resetting(self, reset_threshold: float = 0.0, reset_value: float | None = None) -> None:
+        """Set the change detector (see the class parameters); switching it on starts its error
+        variance afresh, with the hold-off. ValueError (nothing changed) outside the domains."""
+        thr = float(reset_threshold)
+        if not (thr >= 0.0 and math.isfinite(thr)):
+            raise ValueError(f'reset_threshold must be in [0, inf), got {reset_threshold!r}')
+        if reset_value is not None:
+            value = float(reset_value)
+            if not (value > 0.0 and math.isfinite(value)):
+                raise ValueError(f'reset_value must be in (0, inf) or None, got {reset_value!r}')
+            reset_value = value
+        if thr > 0.0 and not self.reset_threshold > 0.0:
+            self._clear_detector()
+        self.reset_threshold = thr
+        self.reset_value = reset_value
+
+    def _clear_detector(self) -> None:
+        self._nu = 1.0 - 1.0 / variance_memory(self.n)
+        self._e2_sum = 0.0         # Σ ν^i e²: the running error variance is _e2_sum / _e2_weight
+        self._e2_weight = 0.0
+        # updates since the last reset (the hold-off); a fresh estimate starts at −n: its first n
+        # errors are not predictions yet and stay out of the variance
+        self._since_reset = -self.n
+
     def reset(self) -> None:
-        """Back to θ = θ0, P = δ·I."""
+        """Back to θ = θ0, P = δ·I (and a fresh change detector)."""
+        self._clear_detector()
         self.theta = self._theta0.copy()
         self._theta_prev = np.empty(self.n)
         self.P = np.eye(self.n) * self.delta
@@ -134,6 +197,25 @@ class RLS:
         upper = np.triu(self.P)
         return upper + np.triu(upper, 1).T
 
+    def _detect(self, err: float) -> None:
+        """Change detection on the a-priori error ``err``: P ← reset_value·I when err² exceeds
+        reset_threshold × the running variance of the errors before it (after the hold-off)."""
+        self._since_reset += 1
+        if self._since_reset <= 0:
+            return
+        e2 = err * err
+        w = self._e2_weight
+        if (self._since_reset > self.n and w > 0.0
+                and e2 > self.reset_threshold * (self._e2_sum / w)):
+            value = self.delta if self.reset_value is None else self.reset_value
+            self.P = np.eye(self.n) * value
+            self.resets += 1
+            self.change_resets += 1
+            self._since_reset = 0
+        nu = self._nu
+        self._e2_sum = nu * self._e2_sum + e2
+        self._e2_weight = nu * w + 1.0
+
     def update(self, phi, y: float) -> float:
         """Update with regressor φ(t−1) and measurement y(t); returns the a-priori error y − φᵀθ.
 
@@ -150,6 +232,8 @@ class RLS:
                 self.skipped += 1          # finite data, overflow of φᵀθ: no update
                 return err
             raise ValueError('RLS.update: non-finite regressor or measurement')
+        if self.reset_threshold > 0.0:
+            self._detect(err)
         lam = self.forgetting
         s = self._scale
         pphi = blas.dsymv(s, self._P, phi, lower=0)
@@ -203,6 +287,13 @@ class Projection:
         Regularisation constant of the denominator (the paper uses 1), > 0.
     theta0 : array_like, optional
         Initial parameters (default zeros).
+
+    Notes
+    -----
+    *Tracking.* The projection algorithm has no covariance to reset and no memory to forget:
+    its gain η/(c + φᵀφ) does not shrink with time, so it tracks a changing θ as it converged
+    in the first place, at a rate set by its step η. It needs no tracking knob besides η (the
+    RLS's ``reset_threshold`` / ``reset_value`` are ignored by it).
     """
 
     def __init__(self, n_params: int, eta: float = 0.5, c: float = 1.0, theta0=None):

@@ -27,10 +27,11 @@ every model copy's output at k uses its input up to k−1 (the plant's one-sampl
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
-from anc_control.armax import Y_LIMIT, Y_LIMIT_PARAM, ArxModel
+from anc_control.armax import RESET_THRESHOLD_PARAM, RESET_VALUE_PARAM, Y_LIMIT, Y_LIMIT_PARAM, ArxModel
 from anc_control.delayline import DelayLine
 from anc_control.dither import DISTRIBUTIONS
 from anc_control.estimators import RLS
@@ -98,6 +99,8 @@ PDC_SCHEMA = Schema({
     'forgetting': Param(1.0, FORGETTING_MIN, 1.0, unit='1',
                         doc='RLS forgetting factor of the plant model (below 0.5 it diverges); a '
                             'change resets the model'),
+    'reset_threshold': RESET_THRESHOLD_PARAM,
+    'reset_value': replace(RESET_VALUE_PARAM, default=1e4),
     'y_limit': Y_LIMIT_PARAM,
     'regressor': Param('prewhitened', kind=str, choices=REGRESSORS,
                        doc='what feeds the AR part of the model regression'),
@@ -134,6 +137,11 @@ PDC_SCHEMA = Schema({
                           doc='pole radius ρ of the pole-zero prewhitening notch (0 = the FIR notch '
                               'alone; online tuning, noise_model notch only); a change resets the '
                               'model'),
+    'freeze': Param(False, kind=bool,
+                    doc='fixed baseline: hold the plant model θ and its copies, the noise model '
+                        'and the controller weights (FxLMS online, Q offline) while acting; the '
+                        'paper\'s motivating comparison; off resumes adaptation from the held '
+                        'state'),
 }, label='PDC')
 
 
@@ -195,6 +203,13 @@ class PlantDisturbanceCanceler:
         RLS initial covariance P(−1) = δ·I, 0 < δ < ∞ (dimensionless).
     forgetting : float
         RLS forgetting factor λ ∈ [0.5, 1] (1 = the paper; 0.5 = a memory of two samples).
+    reset_threshold : float
+        Plant-model RLS tracking: covariance resetting on a detected change, in multiples of
+        the running prediction-error variance, ≥ 0 (0 = off, the default; recommended 25; see
+        :class:`anc_control.estimators.RLS`).
+    reset_value : float
+        Plant-model RLS: P ← reset_value·I on a detected change, in (0, inf) (default 1e4, δ's
+        default).
     y_limit : float
         Plausibility bound in (0, inf] (default 1e12; inf = only non-finite values are bad): a
         measurement |y| > y_limit (output units) is a bad sample, handled exactly like a
@@ -247,6 +262,14 @@ class PlantDisturbanceCanceler:
         checks the copies keep the last accepted (stable) coefficients.
     dither_distribution : {'uniform', 'gaussian'}
         Distribution of the internal dither.
+    freeze : bool
+        Fixed baseline (default False): the canceler keeps acting but adapts nothing — the
+        plant-model RLS is not updated, the noise model (notch) not fitted, the model copies
+        keep their coefficients (the pole guard adopts no new model; an external ``theta`` is
+        ignored) and the controller weights are held (FxLMS online, the inverse Q offline).
+        Histories, model copies, dithers, bad-sample handling and the weight reset on a
+        non-finite output go on. Switching it off resumes adaptation from the held state
+        (nothing is reset). The paper's motivating comparison: adaptive against frozen.
 
     The domains are those of :data:`PDC_SCHEMA` (ValueError naming the parameter); the rules
     between parameters (η < 2 when normalized, μ < 2 when inverse_normalized, Δ ≤ ℓ,
@@ -292,7 +315,8 @@ class PlantDisturbanceCanceler:
                  modelling_delay: int = 5, dither2_amplitude: float = 1.0,
                  loop_gain: float = 1.0, guard_radius: float = 0.999,
                  guard_every: int | None = None, dither_distribution: str = 'uniform',
-                 notch_radius: float = 0.0):
+                 notch_radius: float = 0.0, reset_threshold: float = 0.0,
+                 reset_value: float = 1e4, freeze: bool = False):
         raw = dict(n=n, m=m, fir_length=fir_length, tuning=tuning, scheme=scheme, eta=eta,
                    dither_amplitude=dither_amplitude, seed=seed, u_min=u_min, u_max=u_max,
                    delta=delta, forgetting=forgetting, y_limit=y_limit, regressor=regressor,
@@ -302,7 +326,8 @@ class PlantDisturbanceCanceler:
                    inverse_normalized=inverse_normalized, modelling_delay=modelling_delay,
                    dither2_amplitude=dither2_amplitude, loop_gain=loop_gain,
                    guard_radius=guard_radius, guard_every=guard_every,
-                   dither_distribution=dither_distribution, notch_radius=notch_radius)
+                   dither_distribution=dither_distribution, notch_radius=notch_radius,
+                   reset_threshold=reset_threshold, reset_value=reset_value, freeze=freeze)
         self._raw = raw
         self._p = _validate(raw)
         self._build_model()
@@ -315,7 +340,8 @@ class PlantDisturbanceCanceler:
         p = self._p
         n, m = p['n'], p['m']
         self._n, self._m = n, m
-        self.rls = RLS(n + m, delta=p['delta'], forgetting=p['forgetting'])
+        self.rls = RLS(n + m, delta=p['delta'], forgetting=p['forgetting'],
+                       reset_threshold=p['reset_threshold'], reset_value=p['reset_value'])
         # the guarded model [a_1..a_n, b_1..b_m] every model copy runs (see _guard)
         self._theta_g = np.zeros(n + m)
         self._a = self._theta_g[:n]
@@ -415,6 +441,11 @@ class PlantDisturbanceCanceler:
         return self._p['y_limit']
 
     @property
+    def freeze(self) -> bool:
+        """The fixed baseline is on: nothing adapts (see the class parameters)."""
+        return self._p['freeze']
+
+    @property
     def theta(self) -> np.ndarray:
         """The RLS plant-model estimate ``[a_1..a_n, b_1..b_m]`` (a copy)."""
         return self.rls.theta.copy()
@@ -457,8 +488,9 @@ class PlantDisturbanceCanceler:
         ``guard_actions`` (model copies' poles projected), ``guard_checks``,
         ``max_pole_radius`` (of the raw estimate at the last check), ``fir_resets`` (non-finite
         weights reset to 0), ``rls_skipped``, ``rls_windup``, ``rls_resets`` (θ restored and
-        P = δ·I after an overflow, plant model and noise model), ``bad_theta`` (non-finite
-        external models ignored); and the model at the tone: ``tone_rad`` (the notch's
+        P = δ·I after an overflow, plant model and noise model; and the plant model's resets on
+        a detected change), ``rls_change_resets`` (those on a detected change), ``bad_theta``
+        (non-finite external models ignored); and the model at the tone: ``tone_rad`` (the notch's
         frequency estimate ω̂, rad/sample; NaN without a notch), ``model_gain_at_tone`` and
         ``model_phase_deg_at_tone`` (the guarded model's response P̂(e^{jω̂}), output units per
         actuation unit and degrees) — compare them with the plant's ``gain_at_tone`` and
@@ -478,6 +510,7 @@ class PlantDisturbanceCanceler:
             'rls_skipped': self.rls.skipped,
             'rls_windup': self.rls.windup_events,
             'rls_resets': getattr(self.rls, 'resets', 0) + self._nm.resets,
+            'rls_change_resets': self.rls.change_resets,
             'bad_theta': self._bad_theta,
             'tone_rad': w,
             'model_gain_at_tone': gain,
@@ -508,6 +541,8 @@ class PlantDisturbanceCanceler:
         the parameter). A change of ``n``, ``m``, ``forgetting`` or the noise-model settings
         re-sizes and resets the plant model (RLS, copies, noise model); ``fir_length`` re-sizes
         and resets the controller filters; ``delta`` resets the covariance to δI (θ kept);
+        ``reset_threshold``/``reset_value`` retune the plant model's change detector and
+        ``freeze`` holds or releases every adaptation, neither resetting anything;
         ``dither_amplitude``/``dither_distribution``/``seed`` rebuild the internal dither;
         everything else (``scheme``, ``eta``, ``tuning``, limits, …) takes effect at the next
         step. Switching offline → online starts the FxLMS weights from the offline controller.
@@ -526,6 +561,7 @@ class PlantDisturbanceCanceler:
         elif new['delta'] != old['delta']:
             self.rls.delta = new['delta']
             self.rls.P = np.asfortranarray(np.eye(self.rls.n) * new['delta'])
+        self.rls.set_resetting(new['reset_threshold'], new['reset_value'])
         if new['fir_length'] != old['fir_length']:
             self._build_fir()
         fx, inv = self._fx, self._inv
@@ -651,12 +687,14 @@ class PlantDisturbanceCanceler:
             target = z - float(np.dot(self._h, self._z_hist.view(self._h.size)))
             if rho > 0.0:
                 target += float(np.dot(self._r, self._zf.view(2)))
+        frozen = p['freeze']
         if good:
             try:
-                if th_ext is None:
+                if th_ext is None and not frozen:
                     self.rls.update(phi, target)
                 if pw:
-                    self._fit_noise_model(z if p['noise_input'] == 'signal' else z - yw)
+                    self._fit_noise_model(z if p['noise_input'] == 'signal' else z - yw,
+                                          not frozen)
             except ValueError:
                 self.rls.skipped += 1
         else:
@@ -665,7 +703,7 @@ class PlantDisturbanceCanceler:
             self._zf.push(target)
         self._z_hist.push(z)
         self._k += 1
-        if self._k % p['guard_every'] == 0:
+        if self._k % p['guard_every'] == 0 and not frozen:
             if th_ext is None:
                 self._guard(self.rls.theta)
             elif np.isfinite(th_ext).all():
@@ -682,7 +720,7 @@ class PlantDisturbanceCanceler:
         fx.push_reference(x_k)             # x(k) = d̂(k), x̄(k) = P̂[x](k) from x up to k−1
         online = p['tuning'] == 'online'
         if online:
-            if good and self._k > p['adapt_after']:
+            if good and self._k > p['adapt_after'] and not p['freeze']:
                 fx.adapt(-y)               # eq (15): e(k) = y*(k) − y(k), y* = 0
         else:
             self._offline_update(good)
@@ -706,9 +744,13 @@ class PlantDisturbanceCanceler:
         self.c, self.u, self.dither = u - delta_k, u, delta_k   # c: the share of what is sent
         return u
 
-    def _fit_noise_model(self, v: float) -> None:
-        """One update of the prewhitening filter H from the noise-model signal v(k)."""
+    def _fit_noise_model(self, v: float, adapt: bool = True) -> None:
+        """One update of the prewhitening filter H from the noise-model signal v(k) (``adapt``
+        False: v only enters the history, H and its fit are held)."""
         p = self._p
+        if not adapt:
+            self._v_hist.push(v)
+            return
         if p['noise_model'] == 'notch':
             # tone notch H = 1 − h₁q⁻¹ + q⁻²: h₁ = 2cos ω̂ by forgetting least squares
             vv = self._v_hist.view(2)
@@ -735,7 +777,7 @@ class PlantDisturbanceCanceler:
         hist = self._dq_hist
         s_k = self._cp_s.step(self._theta_g, hist.last())     # δ₂ up to k−1
         target = hist.at(p['modelling_delay'] - 1)            # δ₂(k − Δ)
-        err = target - self._inv.step(s_k, target if good else None)
+        err = target - self._inv.step(s_k, target if good and not p['freeze'] else None)
         if not (math.isfinite(err) and math.isfinite(s_k)):
             self._inv.w[:] = 0.0
             self._fir_resets += 1

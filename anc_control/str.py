@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from anc_control.armax import IDENTIFIER_SCHEMA, Y_LIMIT, Y_LIMIT_PARAM, ArxIdentifier
+from anc_control.estimators import RLS
 from anc_control.schema import Param, Schema
 
 #: ``Y_LIMIT`` (the default plausibility bound on |y| and |u_prev|, output / actuation units) is
@@ -28,7 +29,8 @@ _EST = IDENTIFIER_SCHEMA
 STR_SCHEMA = Schema({
     'n': _EST['n'], 'm': _EST['m'], 'estimator': _EST['algorithm'], 'delta': _EST['delta'],
     'forgetting': _EST['forgetting'], 'eta': _EST['eta'], 'c': _EST['c'],
-    'trace_max': _EST['trace_max'],
+    'trace_max': _EST['trace_max'], 'reset_threshold': _EST['reset_threshold'],
+    'reset_value': _EST['reset_value'],
     'beta1_min': Param(1e-3, 0.0, math.inf, lo_open=True, unit='output units per actuation unit',
                        doc='lower bound |β1|min of |b1|, eqs (11)–(12); keep it below the true |b1|'),
     'beta1_sign': Param(1, kind=int, choices=(1, -1), unit='1', doc='known sign of b1'),
@@ -37,14 +39,19 @@ STR_SCHEMA = Schema({
     'u_max': Param(10.0, 0.0, math.inf, finite=False, unit='actuation units',
                    doc='upper saturation of u'),
     'y_limit': Y_LIMIT_PARAM,
+    'freeze': Param(False, kind=bool,
+                    doc='fixed baseline: hold θ (no estimator update, the law keeps the held θ, '
+                        'an external model is ignored); the paper\'s motivating comparison; '
+                        'off resumes adaptation from the held state'),
 }, label='STR')
 
 #: every parameter :meth:`SelfTuningRegulator.configure` accepts
 STR_PARAMETERS = tuple(STR_SCHEMA)
 
 _ESTIMATOR_KEYS = {'n': 'n', 'm': 'm', 'estimator': 'algorithm', 'delta': 'delta',
-                   'forgetting': 'forgetting', 'eta': 'eta', 'c': 'c', 'trace_max': 'trace_max'}
-_LAW_KEYS = ('beta1_min', 'beta1_sign', 'u_min', 'u_max', 'y_limit')
+                   'forgetting': 'forgetting', 'eta': 'eta', 'c': 'c', 'trace_max': 'trace_max',
+                   'reset_threshold': 'reset_threshold', 'reset_value': 'reset_value'}
+_LAW_KEYS = ('beta1_min', 'beta1_sign', 'u_min', 'u_max', 'y_limit', 'freeze')
 
 
 def _checked(values: dict) -> dict:
@@ -76,6 +83,12 @@ class SelfTuningRegulator:
         Projection denominator constant, ∈ (0, ∞) (paper: 1).
     trace_max : float or None
         RLS covariance windup guard (None → default of :class:`anc_control.estimators.RLS`).
+    reset_threshold : float
+        RLS tracking: covariance resetting on a detected change, in multiples of the running
+        prediction-error variance, ≥ 0 (0 = off, the default; recommended 25); see
+        :class:`anc_control.estimators.RLS`. Ignored by projection.
+    reset_value : float
+        RLS: P ← reset_value·I on a detected change, in (0, inf) (default 1000, δ's default).
     beta1_min : float
         Lower bound |β1|_min > 0 of the magnitude of b_1 (eqs 11–12), in output units per
         actuation unit. Must be below the true |b_1| of the plant or the loop gain is reduced.
@@ -88,6 +101,13 @@ class SelfTuningRegulator:
         measurement with |y| > y_limit (output units) is a bad sample, handled exactly like a
         non-finite y; an applied |u_prev| > y_limit (actuation units) is replaced like a
         non-finite one (0.0 in the regressor, counted in ``bad_inputs``).
+    freeze : bool
+        Fixed baseline (default False): the regulator keeps acting but adapts nothing — the
+        estimator is not updated (its histories are) and the law keeps using the θ held when
+        freeze was switched on (in the split form the last external θ; ``step(theta=…)`` is
+        then ignored). Bad samples and the b_1 constraint are handled as always. Switching it
+        off resumes the estimation from the held state (nothing is reset). The paper's
+        motivating comparison: adaptive against the same controller frozen.
 
     The domains are those of :data:`STR_SCHEMA` (ValueError naming the parameter).
 
@@ -114,16 +134,20 @@ class SelfTuningRegulator:
     def __init__(self, n: int = 11, m: int = 11, estimator: str = 'rls', delta: float = 1000.0,
                  forgetting: float = 1.0, eta: float = 0.5, c: float = 1.0, trace_max=None,
                  beta1_min: float = 1e-3, beta1_sign: int = 1, u_min: float = -10.0,
-                 u_max: float = 10.0, y_limit: float = Y_LIMIT):
+                 u_max: float = 10.0, y_limit: float = Y_LIMIT, reset_threshold: float = 0.0,
+                 reset_value: float = 1000.0, freeze: bool = False):
         new = _checked(dict(n=n, m=m, estimator=estimator, delta=delta, forgetting=forgetting,
-                            eta=eta, c=c, trace_max=trace_max, beta1_min=beta1_min,
-                            beta1_sign=beta1_sign, u_min=u_min, u_max=u_max, y_limit=y_limit))
+                            eta=eta, c=c, trace_max=trace_max, reset_threshold=reset_threshold,
+                            reset_value=reset_value, beta1_min=beta1_min, beta1_sign=beta1_sign,
+                            u_min=u_min, u_max=u_max, y_limit=y_limit, freeze=freeze))
         self._law = {k: new[k] for k in _LAW_KEYS}
         self.identifier = ArxIdentifier(**{v: new[k] for k, v in _ESTIMATOR_KEYS.items()},
                                         y_limit=new['y_limit'])
         self._zero_counters()
         self._u_last = 0.0
         self.c = 0.0
+        self._ext: np.ndarray | None = None     # the last finite external θ the law used
+        self._held: np.ndarray | None = None    # frozen: the held θ (None: the estimator's)
 
     def _zero_counters(self) -> None:
         self._counts = {'samples': 0, 'beta1_clamped': 0, 'saturated': 0, 'bad_samples': 0,
@@ -167,6 +191,11 @@ class SelfTuningRegulator:
         """Plausibility bound on |y| and |u_prev| (see the class parameters)."""
         return self._law['y_limit']
 
+    @property
+    def freeze(self) -> bool:
+        """The fixed baseline is on: θ is held (see the class parameters)."""
+        return self._law['freeze']
+
     def validate(self, **changes) -> dict:
         """Validate ``changes`` against the current settings; return the full new settings."""
         STR_SCHEMA.check(changes)            # unknown names first, naming them
@@ -176,13 +205,22 @@ class SelfTuningRegulator:
         """Change parameters at a sample boundary. Everything is validated first (ValueError
         naming the parameter, no change at all); then applied. ``n``, ``m``, ``estimator`` re-size
         and reset the estimator and histories (returns True); ``delta`` re-initialises P;
-        others take effect from the next sample."""
+        others take effect from the next sample. ``freeze`` on holds the θ the law used last;
+        off resumes adaptation from it (neither resets anything)."""
         new = self.validate(**changes)
+        was_frozen = self._law['freeze']
         self._law = {k: new[k] for k in _LAW_KEYS}
+        if new['freeze'] and not was_frozen:
+            self._held = None if self._ext is None else self._ext.copy()
+        elif not new['freeze']:
+            self._held = None
         ident = {v: new[k] for k, v in _ESTIMATOR_KEYS.items() if k in changes}
         if 'y_limit' in changes:        # the internal identifier refuses the same samples
             ident['y_limit'] = self._law['y_limit']
-        return self.identifier.configure(**ident) if ident else False
+        resized = self.identifier.configure(**ident) if ident else False
+        if resized:                     # a held θ of the old size is gone: the new estimator's
+            self._ext = self._held = None
+        return resized
 
     def load_model(self, theta) -> None:
         """Set the own estimator's θ = [a_1…a_n, b_1…b_m] (P is kept): e.g. to resume the own
@@ -192,15 +230,20 @@ class SelfTuningRegulator:
             raise ValueError(f'theta must be finite with shape (n+m,) = ({self.n + self.m},), '
                              f'got {th.shape}')
         self.identifier.estimator.theta[:] = th
+        self._ext = self._held = None       # frozen, the law now holds the loaded θ
 
     def reset(self) -> None:
-        """θ = 0, P = δ·I, zero histories and last output; counters zeroed."""
+        """θ = 0, P = δ·I, zero histories and last output; counters zeroed (``freeze``, a
+        setting, is kept: the held θ is then the zero estimate)."""
+        self._ext = self._held = None
         self.identifier.reset()
         self.identifier.updates = self.identifier.bad_samples = self.identifier.bad_inputs = 0
         est = self.identifier.estimator
         est.windup_events = 0
         est.skipped = 0
         est.resets = 0
+        if isinstance(est, RLS):
+            est.change_resets = 0
         self._zero_counters()
         self._u_last = 0.0
         self.c = 0.0
@@ -234,9 +277,13 @@ class SelfTuningRegulator:
             counts['bad_samples'] += 1
             ident.observe(math.nan, u_prev)   # keeps histories aligned, θ/P untouched
             return self._out(0.0)
-        if theta is None:
+        if self._law['freeze']:          # fixed baseline: histories only, the held θ
+            ident.observe(y, u_prev)
+            th = ident.estimator.theta if self._held is None else self._held
+        elif theta is None:
             ident.update(y, u_prev)
             th = ident.estimator.theta
+            self._ext = None
         else:
             th = np.asarray(theta, dtype=np.float64)
             if th.shape != (ident.n + ident.m,):
@@ -246,6 +293,7 @@ class SelfTuningRegulator:
             if not np.isfinite(th).all():
                 counts['bad_theta'] += 1
                 return self._out(0.0)
+            self._ext = th
         n = ident.n
         law = self._law
         sign = law['beta1_sign']
@@ -297,8 +345,9 @@ class SelfTuningRegulator:
     def diagnostics(self) -> dict:
         """Counters: samples, beta1_clamped, saturated, bad_samples (non-finite or |y| >
         y_limit), bad_theta, non_finite_output, and the estimator's updates, windup_events,
-        skipped_updates, bad_inputs (non-finite or implausible u_prev), covariance_resets;
-        plus trace_P (RLS) for monitoring."""
+        skipped_updates, bad_inputs (non-finite or implausible u_prev), covariance_resets (all
+        resets of P), change_resets (those on a detected change, ``reset_threshold``); plus
+        trace_P (RLS) for monitoring."""
         out: dict[str, float] = dict(self._counts)
         d = self.identifier.diagnostics()
         out['updates'] = d['updates']
@@ -306,6 +355,7 @@ class SelfTuningRegulator:
         out['skipped_updates'] = d['skipped_updates']
         out['bad_inputs'] = d['bad_inputs']
         out['covariance_resets'] = d['covariance_resets']
+        out['change_resets'] = d['change_resets']
         est = self.identifier.estimator
         if hasattr(est, 'trace'):
             out['trace_P'] = est.trace()

@@ -7,7 +7,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from anc_control.armax import ArxIdentifier, ArxModel, arx_polynomials, arx_response
-from anc_control.estimators import RLS, Projection, make_estimator
+from anc_control.estimators import RESET_THRESHOLD_RECOMMENDED, RLS, Projection, make_estimator
 
 # a stable ARX system, n = 2, m = 3: poles 0.75 ± 0.37j, zeros of B inside the unit circle
 THETA = np.array([1.5, -0.7, 1.0, 0.5, 0.2])
@@ -356,3 +356,131 @@ def test_identifier_prediction_fill_is_finite():
     ident.update(1.0, 0.0)              # no ValueError
     assert np.isfinite(ident.theta).all()
     assert 'covariance_resets' in ident.diagnostics()
+
+
+# -- tracking: covariance resetting on a detected change ----------------------------------------
+
+THETA_JUMP = np.array([1.2, -0.5, 0.6, -0.3, 0.1])    # THETA after the jump (also stable)
+
+
+def jumped_arx(samples, k_jump, seed=0, noise=0.01):
+    """Equation-error ARX data y(k) = φ(k−1)ᵀθ + e(k), θ = THETA before ``k_jump`` and
+    THETA_JUMP from it on (white e of standard deviation ``noise``)."""
+    rng = np.random.default_rng(seed)
+    u = rng.standard_normal(samples)
+    e = noise * rng.standard_normal(samples)
+    y = np.zeros(samples)
+    for k in range(samples):
+        th = THETA if k < k_jump else THETA_JUMP
+        past_y = [y[k - 1 - i] if k - 1 - i >= 0 else 0.0 for i in range(N_)]
+        past_u = [u[k - 1 - j] if k - 1 - j >= 0 else 0.0 for j in range(M_)]
+        y[k] = th @ np.array(past_y + past_u) + e[k]
+    return y, u
+
+
+class TestCovarianceResetting:
+    """RLS tracking by covariance resetting: off by default (the paper's algorithm, bit for bit),
+    a parameter jump is detected and re-converged to, a stationary system is left alone."""
+
+    K_JUMP = 2000
+    AFTER = 100            # samples after the jump at which θ is compared
+
+    def _error_after_jump(self, seed, **kw):
+        y, u = jumped_arx(self.K_JUMP + self.AFTER, self.K_JUMP, seed=seed)
+        ident = ArxIdentifier(N_, M_, delta=1e3, forgetting=1.0, **kw)
+        identify(ident, y, u)
+        return float(np.abs(ident.theta - THETA_JUMP).max()), ident.diagnostics()
+
+    @pytest.mark.parametrize('seed', [0, 1, 2])
+    def test_resetting_reconverges_after_a_jump_where_plain_rls_does_not(self, seed):
+        """Measured (seeds 0–2, noise 0.01, 100 samples after the jump, max |θ − θ_new|):
+        2.8e-3, 5.2e-3, 8.3e-3 with resetting at the recommended threshold, 0.73 … 0.75
+        without (re-measure by calling ``_error_after_jump``)."""
+        err_on, diag = self._error_after_jump(seed, reset_threshold=RESET_THRESHOLD_RECOMMENDED)
+        err_off, diag_off = self._error_after_jump(seed)
+        assert err_on < 0.02, err_on
+        assert err_off > 0.5, err_off                 # the same bound fails without resetting
+        assert diag['change_resets'] == 1 and diag['covariance_resets'] == 1
+        assert diag_off['change_resets'] == 0
+
+    def test_no_reset_on_a_stationary_system(self):
+        for seed in range(3):
+            y, u = jumped_arx(20_000, 10**9, seed=seed, noise=0.1)
+            ident = ArxIdentifier(N_, M_, delta=1e3, reset_threshold=RESET_THRESHOLD_RECOMMENDED)
+            identify(ident, y, u)
+            assert ident.diagnostics()['change_resets'] == 0, seed
+            np.testing.assert_allclose(ident.theta, THETA, atol=0.02)
+
+    def test_off_is_the_plain_algorithm_bit_for_bit(self):
+        y, u = jumped_arx(600, 300, seed=4)
+        a = ArxIdentifier(N_, M_, delta=1e3)
+        b = ArxIdentifier(N_, M_, delta=1e3, reset_threshold=0.0, reset_value=7.0)
+        identify(a, y, u)
+        identify(b, y, u)
+        np.testing.assert_array_equal(a.theta, b.theta)
+        np.testing.assert_array_equal(a.estimator.P, b.estimator.P)
+
+    def test_hold_off_and_reset_value(self):
+        """A threshold that every error exceeds: resets n+m+1 updates apart (the hold-off),
+        the first after 2(n+m) updates (a fresh estimate's first n+m errors are no
+        predictions); P ← reset_value·I before the update."""
+        p = 4
+        rls = RLS(p, delta=10.0, reset_threshold=1e-300, reset_value=3.0)
+        rng = np.random.default_rng(0)
+        at = []
+        for k in range(60):
+            before = rls.change_resets
+            rls.update(rng.standard_normal(p), 1e6 * rng.standard_normal())
+            if rls.change_resets > before:
+                at.append(k)
+        assert at[0] == 2 * p and np.all(np.diff(at) == p + 1), at
+        assert rls.resets == rls.change_resets == len(at)
+        rls = RLS(p, delta=10.0, reset_threshold=1e-300, reset_value=3.0)
+        for _ in range(2 * p):
+            rls.update(rng.standard_normal(p), rng.standard_normal())
+        phi = rng.standard_normal(p)
+        pphi = 3.0 * phi
+        want = 3.0 * np.eye(p) - np.outer(pphi, pphi) / (1.0 + phi @ pphi)
+        rls.update(phi, 1e6)
+        assert rls.change_resets == 1
+        np.testing.assert_allclose(rls.covariance(), want, rtol=1e-12, atol=1e-12)
+
+    def test_reset_value_unset_is_delta(self):
+        rls = RLS(2, delta=5.0, reset_threshold=1e-300)
+        rng = np.random.default_rng(1)
+        while not rls.change_resets:
+            rls.update(rng.standard_normal(2), 1e6 * rng.standard_normal())
+        assert rls.trace() <= 2 * 5.0
+
+    def test_live_configuration_keeps_the_estimate(self):
+        ident = ArxIdentifier(N_, M_, delta=1e3)
+        y, u = jumped_arx(200, 10**9)
+        identify(ident, y, u)
+        th, P = ident.theta, ident.estimator.P.copy()
+        assert ident.configure(reset_threshold=25.0, reset_value=100.0) is False
+        np.testing.assert_array_equal(ident.theta, th)
+        np.testing.assert_array_equal(ident.estimator.P, P)
+        assert ident.estimator.reset_threshold == 25.0 and ident.estimator.reset_value == 100.0
+        assert ident.settings['reset_threshold'] == 25.0
+
+    @pytest.mark.parametrize('kw, name', [
+        ({'reset_threshold': -1.0}, 'reset_threshold'), ({'reset_threshold': math.nan},
+                                                         'reset_threshold'),
+        ({'reset_threshold': math.inf}, 'reset_threshold'), ({'reset_value': 0.0}, 'reset_value'),
+        ({'reset_value': -2.0}, 'reset_value'), ({'reset_value': math.inf}, 'reset_value'),
+    ])
+    def test_invalid_settings_name_the_parameter(self, kw, name):
+        with pytest.raises(ValueError, match=name):
+            ArxIdentifier(N_, M_, **kw)
+        with pytest.raises(ValueError, match=name):
+            RLS(3, **kw)
+        ident = ArxIdentifier(N_, M_)
+        with pytest.raises(ValueError, match=name):
+            ident.configure(**kw)
+        assert ident.settings['reset_threshold'] == 0.0
+
+    def test_projection_ignores_the_resetting_settings(self):
+        ident = ArxIdentifier(N_, M_, algorithm='projection', reset_threshold=25.0)
+        y, u = jumped_arx(300, 150)
+        identify(ident, y, u)
+        assert ident.diagnostics()['change_resets'] == 0

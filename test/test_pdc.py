@@ -615,3 +615,114 @@ class TestExternalModel:
         np.testing.assert_array_equal(pdc.theta, [0.1, 0.2, 0.3, 0.4])
         with pytest.raises(ValueError, match='finite'):
             pdc.load_model([np.inf, 0, 0, 0])
+
+
+class TestFreeze:
+    """``freeze``: the fixed baseline — the canceler keeps acting (c follows d̂, the dither goes
+    on) but holds its plant model, its copies, its noise model and its weights; off resumes from
+    the held state; a live setting like any other."""
+
+    @staticmethod
+    def _state(pdc):
+        return {'theta': pdc.theta, 'theta_model': pdc.theta_model, 'g': pdc.g.copy(),
+                'q': pdc.q.copy(), 'h': pdc._h.copy(), 'notch': (pdc._nn, pdc._nd),
+                'P': pdc.rls.P.copy()}
+
+    def _assert_held(self, pdc, state):
+        for key, value in self._state(pdc).items():
+            np.testing.assert_array_equal(value, state[key], err_msg=key)
+
+    @staticmethod
+    def _running(tuning='online', samples=1500, **kw):
+        pdc = PlantDisturbanceCanceler(n=2, m=2, fir_length=16, tuning=tuning, eta=1e-3,
+                                       guard_every=5, notch_radius=0.0, **kw)
+        plant = ArxPlant([1.2, -0.5], [0.8, 0.3], tone=1.0, omega=0.4, noise=0.01, seed=3)
+        dither = Dither(0.3, seed=5)
+        _loop(pdc, plant, samples, dither)
+        return pdc, plant, dither
+
+    @pytest.mark.parametrize('tuning', ['online', 'offline'])
+    def test_everything_is_held_bit_identical_while_c_follows_the_disturbance(self, tuning):
+        pdc, plant, dither = self._running(tuning)
+        assert np.abs(pdc.weights).max() > 1e-3                    # it had adapted
+        pdc.configure(freeze=True)
+        state = self._state(pdc)
+        cs = []
+        for _ in range(20):
+            _loop(pdc, plant, 50, dither)
+            self._assert_held(pdc, state)
+            cs.append(pdc.c)
+        assert np.unique(cs).size == len(cs)                       # c keeps changing with y
+        assert pdc.diagnostics()['samples'] == 1500 + 1000
+
+    def test_unfreezing_resumes_from_the_held_state(self):
+        pdc, plant, dither = self._running()
+        pdc.configure(freeze=True)
+        _loop(pdc, plant, 200, dither)
+        state = self._state(pdc)
+        pdc.configure(freeze=False)
+        self._assert_held(pdc, state)                              # nothing reset
+        _loop(pdc, plant, 200, dither)
+        now = self._state(pdc)
+        for key in ('theta', 'theta_model', 'g', 'P'):
+            assert not np.array_equal(now[key], state[key]), key
+
+    def test_freeze_at_k_leaves_the_trajectory_up_to_k(self):
+        """simulate's stepping on the isolator: a run frozen at sample k is the unfrozen one
+        (simulate's own) up to k, and departs from it afterwards."""
+        from anc_control.registry import SECTIONS
+        from anc_control.simulate import make_controller, make_dither, resolve_config
+
+        cfg = resolve_config({'experiment': 'isolator', 'controller': 'pdc', 'samples': 1500})
+        ref = simulate(cfg, with_reference=False)
+        k_freeze = 900
+        plant = SECTIONS['plant'].make_core(cfg['plant'])
+        ctrl = make_controller('pdc', cfg['pdc'])
+        gen = make_dither(cfg.get('dither', {}))
+        yk, u_prev = plant.reset(cfg['plant'].get('seed', 0)), None
+        y = np.empty(cfg['samples'])
+        for k in range(cfg['samples']):
+            if k == k_freeze:
+                ctrl.configure(freeze=True)
+                g = ctrl.g.copy()
+            y[k] = yk
+            yk = plant.step(ctrl.step(yk, u_prev=u_prev, dither=gen.sample()))
+            u_prev = plant.u_applied
+        np.testing.assert_array_equal(y[:k_freeze + 1], ref.y[:k_freeze + 1])
+        assert not np.array_equal(y, ref.y)
+        np.testing.assert_array_equal(ctrl.g, g)
+
+    def test_freeze_survives_configuring_other_parameters(self):
+        pdc, plant, dither = self._running()
+        pdc.configure(freeze=True)
+        pdc.configure(eta=2e-3, reset_threshold=25.0, delta=100.0)
+        assert pdc.freeze and pdc.params['freeze'] is True
+        state = self._state(pdc)
+        _loop(pdc, plant, 100, dither)
+        self._assert_held(pdc, state)
+        pdc.configure(n=3)                                  # re-built model, still frozen
+        assert pdc.freeze
+        _loop(pdc, plant, 100, dither)
+        np.testing.assert_array_equal(pdc.theta, np.zeros(5))
+
+    def test_bad_samples_and_an_external_model_while_frozen(self):
+        pdc, plant, dither = self._running()
+        pdc.configure(freeze=True)
+        state = self._state(pdc)
+        assert pdc.step(math.nan, dither=0.25) == 0.25                  # the safe output
+        pdc.step(0.1, dither=0.0, theta=np.array([0.1, 0.0, 1.0, 0.0]))  # ignored
+        for _ in range(10):
+            pdc.step(0.1, dither=0.0)
+        self._assert_held(pdc, state)
+        assert pdc.diagnostics()['bad_samples'] == 1
+
+    def test_reset_settings_reach_the_plant_model(self):
+        pdc, plant, dither = self._running()
+        th = pdc.theta
+        pdc.configure(reset_threshold=25.0, reset_value=50.0)
+        np.testing.assert_array_equal(pdc.theta, th)                   # nothing reset
+        assert (pdc.rls.reset_threshold, pdc.rls.reset_value) == (25.0, 50.0)
+        assert pdc.diagnostics()['rls_change_resets'] == 0
+        with pytest.raises(ValueError, match='reset_value'):
+            pdc.configure(reset_value=0.0)
+        assert pdc.rls.reset_value == 50.0

@@ -437,3 +437,105 @@ def test_estimator_setting_extremes_stay_finite(kwargs):
     if hasattr(est, 'P'):
         assert np.isfinite(est.P).all() and est.trace() > 0.0
     assert ctrl.diagnostics()['updates'] == 1000
+
+
+class TestFreeze:
+    """``freeze``: the fixed baseline — the regulator keeps acting on y with the held θ and
+    adapts nothing; off resumes from the held state; a live setting like any other."""
+
+    @staticmethod
+    def _converging():
+        ctrl = SelfTuningRegulator(n=4, m=4, beta1_min=0.1, u_min=-50, u_max=50)
+        loop = ArxLoop()
+        run_loop(ctrl, 300, loop)
+        return ctrl, loop
+
+    def test_theta_is_held_bit_identical_while_u_follows_y(self):
+        ctrl, loop = self._converging()
+        ctrl.configure(freeze=True)
+        th = ctrl.theta
+        P = ctrl.identifier.estimator.P.copy()
+        updates = ctrl.diagnostics()['updates']
+        y, _, u = run_loop(ctrl, 500, loop)
+        np.testing.assert_array_equal(ctrl.theta, th)
+        np.testing.assert_array_equal(ctrl.identifier.estimator.P, P)
+        assert ctrl.diagnostics()['updates'] == updates
+        assert np.unique(u).size > 400                       # u keeps changing with y
+        # and it is the law (9) with the held θ on the current histories
+        yh, uh = ctrl.identifier.model.y_history.copy(), ctrl.identifier.model.u_history.copy()
+        want = -(th[:4] @ np.r_[0.3, yh[:3]] + th[5:] @ np.r_[loop.u_applied, uh[:2]]) / th[4]
+        assert th[4] > 0.1 and abs(want) < 50
+        assert ctrl.step(0.3, u_prev=loop.u_applied) == pytest.approx(want, rel=1e-12)
+
+    def test_unfreezing_resumes_from_the_held_state(self):
+        ctrl, loop = self._converging()
+        ctrl.configure(freeze=True)
+        run_loop(ctrl, 100, loop)
+        th = ctrl.theta
+        P = ctrl.identifier.estimator.P.copy()
+        assert ctrl.configure(freeze=False) is False
+        np.testing.assert_array_equal(ctrl.theta, th)                 # nothing reset
+        np.testing.assert_array_equal(ctrl.identifier.estimator.P, P)
+        run_loop(ctrl, 50, loop)
+        assert not np.array_equal(ctrl.theta, th)
+
+    def test_freeze_at_k_leaves_the_trajectory_up_to_k(self):
+        """simulate's stepping on the isolator: a run frozen at sample k is the unfrozen one
+        (simulate's own) up to k, and departs from it afterwards."""
+        from anc_control.registry import SECTIONS
+        from anc_control.simulate import make_controller, resolve_config, simulate
+
+        cfg = resolve_config({'experiment': 'isolator', 'controller': 'str', 'samples': 1500})
+        ref = simulate(cfg, with_reference=False)
+        k_freeze = 800
+        plant = SECTIONS['plant'].make_core(cfg['plant'])
+        ctrl = make_controller('str', cfg['str'])
+        yk, u_prev = plant.reset(cfg['plant'].get('seed', 0)), None
+        y = np.empty(cfg['samples'])
+        for k in range(cfg['samples']):
+            if k == k_freeze:
+                ctrl.configure(freeze=True)
+                th = ctrl.theta
+            y[k] = yk
+            yk = plant.step(ctrl.step(yk, u_prev=u_prev))
+            u_prev = plant.u_applied
+        np.testing.assert_array_equal(y[:k_freeze + 1], ref.y[:k_freeze + 1])
+        assert not np.array_equal(y, ref.y)
+        np.testing.assert_array_equal(ctrl.theta, th)
+
+    def test_freeze_survives_configuring_other_parameters(self):
+        ctrl, loop = self._converging()
+        ctrl.configure(freeze=True)
+        th = ctrl.theta
+        ctrl.configure(beta1_min=0.05, forgetting=0.99, reset_threshold=25.0)
+        assert ctrl.freeze and ctrl.settings['freeze'] is True
+        run_loop(ctrl, 100, loop)
+        np.testing.assert_array_equal(ctrl.theta, th)
+        assert ctrl.configure(n=5) is True                 # re-sized: the new (zero) θ is held
+        assert ctrl.freeze
+        run_loop(ctrl, 20, ArxLoop())
+        np.testing.assert_array_equal(ctrl.theta, np.zeros(9))
+
+    def test_bad_samples_and_the_split_form_while_frozen(self):
+        ctrl = SelfTuningRegulator(n=2, m=2, beta1_min=0.1)
+        held = np.array([0.5, -0.2, 1.0, 0.3])
+        ctrl.step(0.1, u_prev=0.0, theta=held)
+        ctrl.configure(freeze=True)
+        other = np.array([0.0, 0.0, 2.0, 0.0])
+        a = SelfTuningRegulator(n=2, m=2, beta1_min=0.1)   # the law on the held model
+        a.step(0.1, u_prev=0.0, theta=held)
+        for y in (0.3, -0.2, 0.7):
+            assert ctrl.step(y, u_prev=0.1, theta=other) == a.step(y, u_prev=0.1, theta=held)
+        assert ctrl.step(math.nan, u_prev=0.1) == 0.0
+        assert ctrl.diagnostics()['bad_samples'] == 1
+        np.testing.assert_array_equal(ctrl.theta, np.zeros(4))      # own estimator untouched
+
+    def test_reset_settings_reach_the_estimator(self):
+        ctrl = SelfTuningRegulator(n=2, m=2, reset_threshold=25.0, reset_value=50.0)
+        est = ctrl.identifier.estimator
+        assert (est.reset_threshold, est.reset_value) == (25.0, 50.0)
+        ctrl.configure(reset_threshold=0.0)
+        assert est.reset_threshold == 0.0 and ctrl.settings['reset_value'] == 50.0
+        assert ctrl.diagnostics()['covariance_resets'] == 0
+        with pytest.raises(ValueError, match='reset_threshold'):
+            ctrl.configure(reset_threshold=-1.0)

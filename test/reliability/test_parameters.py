@@ -111,6 +111,10 @@ def _cases(name, desc, value) -> list[tuple[str, object]]:
     return out
 
 
+#: cases the descriptor cannot give: a bool has no range, so both of its values are its ends
+EXTRA_CASES = {'freeze': [('choice_true', True), ('choice_false', False)]}
+
+
 def _introspect():
     """{kind: [(param, case, value, read_only)]} from freshly constructed nodes."""
     import tempfile
@@ -129,6 +133,8 @@ def _introspect():
                     for name in sorted(node._parameters):
                         desc = node.describe_parameter(name)
                         for case, v in _cases(name, desc, node.get_parameter(name).value):
+                            rows.append((name, case, v, bool(desc.read_only)))
+                        for case, v in EXTRA_CASES.get(name, []):
                             rows.append((name, case, v, bool(desc.read_only)))
                     table[kind] = rows
                 finally:
