@@ -27,6 +27,10 @@ import time
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from mcap.records import Schema
 
 __all__ = ['SUITE_KEY', 'STORAGES', 'REQUIRED', 'BagError', 'TopicSpec', 'SegmentedBagWriter',
            'suite_metadata', 'check_output_path', 'default_bag_name', 'require_writer']
@@ -303,7 +307,7 @@ class _McapSegment:
                                                     library=f'anc_suite, {LIBRARY_IDENTIFIER}')))
         self._chunk = bytearray()               # the open chunk's records (uncompressed)
         self._index: dict[int, list] = {}       # channel → [(log_time, offset in the chunk)]
-        self._schemas: dict[str, object] = {}   # msgtype → mcap.records.Schema
+        self._schemas: dict[str, Schema] = {}
         self._channels: list = []               # mcap.records.Channel, id = position + 1
         self._chunk_indexes: list = []
         self._counts: dict[int, int] = {}       # channel → messages, in the order of the first
@@ -364,17 +368,18 @@ class _McapSegment:
         self._index, self._chunk = {}, bytearray()
         start = min(min(entries)[0] for entries in index.values())
         end = max(max(entries)[0] for entries in index.values())
-        record = _record(Chunk(compression='', data=data, message_start_time=start,
+        record = _record(Chunk(compression='', data=bytes(data), message_start_time=start,
                                message_end_time=end, uncompressed_crc=zlib.crc32(data),
                                uncompressed_size=len(data)))
         chunk_start = self._pos
         self._write(record)
-        offsets, indexes = {}, []
+        offsets: dict[int, int] = {}
+        parts: list[bytes] = []
         for channel, entries in index.items():
-            offsets[channel] = self._pos + sum(len(b) for b in indexes)
-            indexes.append(_message_index(channel, entries))
+            offsets[channel] = self._pos + sum(len(b) for b in parts)
+            parts.append(_message_index(channel, entries))
             self._counts[channel] = self._counts.get(channel, 0) + len(entries)
-        indexes = b''.join(indexes)
+        indexes = b''.join(parts)
         self._write(indexes)
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
@@ -604,7 +609,7 @@ class SegmentedBagWriter:
         self.topics: dict[str, TopicSpec] = {}
         self.segments: list[_Segment] = []
         self._derived: dict[str, _Topic] = {}
-        self._segment = None                 # the open segment's writer
+        self._segment: Any = None            # the open segment's writer (mcap or sqlite3)
         self._channels: dict[str, int] = {}
         self._seg_counts: dict[str, int] = {}
         self._seg_start = 2**63 - 1
@@ -772,7 +777,7 @@ def suite_metadata(dt: float | None = None, plant: str | None = None, **extra) -
     extra
         Further JSON-serialisable items (run id, experiment, …).
     """
-    info = {'format': 1}
+    info: dict[str, Any] = {'format': 1}
     if dt is not None:
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ValueError(f'dt must be a finite number > 0 s, got {dt!r}')

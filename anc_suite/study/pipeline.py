@@ -114,7 +114,8 @@ def _graph_runs(specs, samples: dict, out: Path, quiet: bool) -> tuple[dict, dic
     recorded to ``out/bags``; returns the seed-1 metrics by ``(run id, 0)`` and the arrays of
     the figures by run id."""
     bags = out / 'bags'
-    per_seed, arrays = {}, {}
+    per_seed: dict[tuple, dict] = {}
+    arrays: dict[str, dict] = {}
     for plant in dict.fromkeys(s.plant for s in specs):
         n = samples[plant]
         ref_bag = bags / f'{plant}-uncontrolled'

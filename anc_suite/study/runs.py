@@ -14,6 +14,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -125,22 +126,25 @@ def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: 
     models: list = []
     with NodeGraph(plant, controller=controller, samples=samples, record=bag, overrides=overrides,
                    run_id=run_id) as graph:
-        core = graph[controller].core if snapshot_every else None
+        every = int(snapshot_every or 0)
+        core: Any = graph[controller].core if every else None
+
+        def model() -> np.ndarray:          # what simulate keeps: the model copies' θ if any
+            th = getattr(core, 'theta_model', None)
+            return np.array(core.theta if th is None else th, dtype=np.float64)
 
         def boundary(k: int) -> None:
             if k % 250 == 0:
                 progress(k)
-            if core is not None and k > 0 and k % snapshot_every == 0:
-                th = getattr(core, 'theta_model', None)
-                models.append((k, np.array(core.theta if th is None else th, dtype=float)))
+            if every and k > 0 and k % every == 0:
+                models.append((k, model()))
 
         graph.plant.on_boundary(boundary)
         result = graph.run()
-        if core is not None:
-            if samples % snapshot_every == 0:      # the last snapshot: after the last sample
-                th = getattr(core, 'theta_model', None)
-                models.append((samples, np.array(core.theta if th is None else th, dtype=float)))
-            models.append(('final', np.array(core.theta, dtype=float)))
+        if every:
+            if samples % every == 0:          # the last snapshot: after the last sample
+                models.append((samples, model()))
+            models.append(('final', np.array(core.theta, dtype=np.float64)))
     timeouts = result.counters.get('plant', {}).get('timeouts', 0)
     if timeouts:
         raise RuntimeError(f'{run_id}: {timeouts} lockstep timeouts (the plant applied u = 0): '
