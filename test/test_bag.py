@@ -1,4 +1,4 @@
-"""`anc bag info|analyze|plot` and the bagio reader/writer, on bags built with rosbags directly."""
+"""`anc bag info|analyze|plot` and the bag reader and writer (anc_suite.bag), on bags built with rosbags directly."""
 import json
 import math
 import os
