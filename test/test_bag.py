@@ -1,4 +1,5 @@
-"""`anc bag info|analyze|plot` and the bag reader and writer (anc_suite.bag), on bags built with rosbags directly."""
+"""`anc bag info|analyze|plot` and the bag reader and writer (anc_suite.bag), on bags built with
+rosbags directly."""
 import json
 import math
 import os
