@@ -17,8 +17,9 @@ from anc_plants import PLANTS
 
 __all__ = ['EXPERIMENTS', 'config_dir', 'load_experiment', 'plant_kwargs']
 
-#: the experiments: one parameter file ``config/<plant>.yaml`` per plant of the registry
-EXPERIMENTS = tuple(PLANTS)
+#: the experiments: one parameter file ``config/<plant>.yaml`` per plant of the paper (the
+#: data-defined plants ``fir`` and ``lti`` of the registry have none of their own)
+EXPERIMENTS = tuple(p for p in PLANTS if p not in ('fir', 'lti'))
 
 
 def config_dir() -> Path:

@@ -4,7 +4,9 @@
 
 * ``'isolator'`` — :class:`anc_plants.isolator.IsolatorPlant`, the paper's 2-DOF system (§4);
 * ``'magnetostrictive'`` — :class:`anc_plants.magnetostrictive.MagnetostrictivePlant` (§5);
-* ``'duct'`` — :class:`anc_plants.duct.DuctPlant`, 1-D acoustic duct (§6).
+* ``'duct'`` — :class:`anc_plants.duct.DuctPlant`, 1-D acoustic duct (§6);
+* ``'fir'``, ``'lti'`` — :class:`anc_plants.data.FirPlant`, :class:`anc_plants.data.LtiPlant`:
+  your own plant from impulse responses (arrays or files) or discrete transfer functions.
 
 All share the streaming API of :class:`anc_plants.base.Plant` (``reset``, ``step``, ``d``,
 ``noise``, ``u_applied``, ``k``, ``dt``, ``period_samples``). See docs/plants.md.
@@ -19,6 +21,8 @@ PLANTS = {
     'isolator': 'isolator:IsolatorPlant',
     'magnetostrictive': 'magnetostrictive:MagnetostrictivePlant',
     'duct': 'duct:DuctPlant',
+    'fir': 'data:FirPlant',
+    'lti': 'data:LtiPlant',
 }
 
 from .base import Param, Plant, parse_schedule  # noqa: E402
@@ -28,7 +32,7 @@ __all__ = ['PLANTS', 'Param', 'Plant', 'make_plant', 'plant_class', 'plant_schem
 
 
 def plant_class(name: str) -> type[Plant]:
-    """The :class:`Plant` subclass for ``name`` ∈ {isolator, magnetostrictive, duct}."""
+    """The :class:`Plant` subclass for ``name`` ∈ {isolator, magnetostrictive, duct, fir, lti}."""
     if name not in PLANTS:
         raise ValueError(f'plant must be one of {sorted(PLANTS)}, got {name!r}')
     mod, cls = PLANTS[name].split(':')

@@ -261,6 +261,54 @@ class DuctPlant(LinearPlant):
         self._z_plant = list(range(nw + 2))
         self._osc = [nw + 2, nw + 3]
 
+    def primary_impulse_response(self, n: int) -> np.ndarray:
+        """Impulse response h_p(0..n−1) from the sampled primary drive w(k) (V) to the microphone
+        (V), exact for the plant's tone: Σ h_p(i)·w(k−i) with w(k) = A·sin(2πf·k·dt + φ) is the
+        disturbance d(k) (up to the truncation at n samples).
+
+        The primary speaker is driven by the continuous tone (integrated exactly), so its state
+        over a sample interval depends on w(k) and w(k+1) (for a tone the pair determines the
+        sinusoid): x(k+1) = Φ x(k) + g₀ w(k) + g₁ w(k+1). With ξ = x − g₁w this is a causal
+        system with a direct term; h_p(0) = C g₁. Another frequency sees a slightly different
+        response (the continuous drive between the samples is then another sinusoid).
+        """
+        n = Param(1, 1, 10**7, kind=int).check('n', n)
+        p = self.params
+        dt = self.dt
+        W, nn = self._waveguide()
+        nw = W.shape[0]
+        inj, cmic = self._node_vectors(nn)
+        Ap, Bp, Cp = _speaker(p['speaker_fs_hz'], p['speaker_q'], p['primary_gain_pa_per_v'])
+        w = 2 * math.pi * p['disturbance_frequency_hz']
+        Z = np.zeros((4, 4))
+        Z[:2, :2] = Ap
+        Z[:2, 2] = Bp                      # unit amplitude: w = s₁
+        Z[2, 3] = w
+        Z[3, 2] = -w
+        P = expm(Z * dt)
+        Phi, Gam = P[:2, :2], P[:2, 2:]
+        c, s = math.cos(w * dt), math.sin(w * dt)
+        # s(k) = [w(k), (w(k+1) − cos·w(k))/sin] for a unit tone
+        g0 = Gam[:, 0] - Gam[:, 1] * c / s
+        g1 = Gam[:, 1] / s
+        bp = inj(p['primary_node'])
+        F = np.zeros((nw + 2, nw + 2))     # [waveguide; speaker], as the duct's d path
+        F[:nw, :nw] = W
+        F[:nw, nw:] = np.outer(bp, Cp @ Phi)
+        F[nw:, nw:] = Phi
+        Gm = np.zeros((nw + 2, 2))
+        Gm[:nw] = np.outer(bp, Cp)
+        Gm[nw:] = np.eye(2)
+        G0, G1 = Gm @ g0, Gm @ g1
+        cd = np.concatenate([cmic, np.zeros(2)]) * p['mic_sensitivity_v_per_pa']
+        h = np.empty(n)
+        h[0] = cd @ G1
+        x = F @ G1 + G0
+        for i in range(1, n):
+            h[i] = cd @ x
+            x = F @ x
+        return h
+
     def acoustic_impulse_response(self, n: int, source: str = 'secondary') -> np.ndarray:
         """Pressure at the microphone (Pa) for a unit pressure injection e(1) = 1 at the source.
 
