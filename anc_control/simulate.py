@@ -87,7 +87,9 @@ def resolve_config(config) -> dict:
 
     A dict may be a loaded experiment (``{node: params}``) plus the keys ``controller``
     ('none' or a controller of the registry: 'str', 'pdc'), ``samples`` and ``experiment`` (a
-    name whose file supplies the defaults that the dict's sections override key by key). Every
+    name whose file supplies the defaults that the dict's sections override key by key; a plant
+    section naming another ``plant`` keeps only the file's plant parameters the new plant
+    declares too — the node's, the disturbance, noise, limits, seed). Every
     section of the registry is checked against its node's parameters (:func:`check_sections`):
     a file valid for the nodes is valid here, and the other way round.
     """
@@ -98,6 +100,11 @@ def resolve_config(config) -> dict:
     for section, values in config.items():
         if isinstance(values, dict):
             merged = dict(base.get(section, {}))
+            if section == 'plant' and values.get('plant', merged.get('plant')) != merged.get('plant'):
+                # another plant: keep what the new one declares too (the node's parameters, the
+                # common disturbance, noise, limits, seed); drop the old plant's physics
+                keep = SECTIONS['plant'].node_schema({'plant': values['plant']})
+                merged = {k: v for k, v in merged.items() if k in keep}
             merged.update(values)
             base[section] = merged
         else:

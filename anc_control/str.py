@@ -7,6 +7,11 @@ Each sample k the estimator is updated with y(k) and the actuation actually appl
 
 is evaluated with b_1 constrained in sign and magnitude (eqs 11–12) and u saturated to
 [u_min, u_max]. θ = [a_1…a_n, b_1…b_m] as in :mod:`anc_control.armax`.
+
+With ``delay`` d > 1 the law is Åström & Wittenmark's d-step-ahead minimum-variance law (direct
+self-tuning): θ = [r_1…r_n, s_1…s_m] of the predictor y(k+d) = R(q⁻¹) y(k) + S(q⁻¹) u(k) is
+estimated from the regressor delayed by d (:mod:`anc_control.dstep`) and the same expression,
+with b → s, sets the d-step prediction to 0; s_1 is guarded by the β1 bounds (11)–(12).
 """
 from __future__ import annotations
 
@@ -15,6 +20,7 @@ import math
 import numpy as np
 
 from anc_control.armax import IDENTIFIER_SCHEMA, Y_LIMIT, Y_LIMIT_PARAM, ArxIdentifier
+from anc_control.dstep import DStepTracker
 from anc_control.schema import Param, Schema
 
 #: ``Y_LIMIT`` (the default plausibility bound on |y| and |u_prev|, output / actuation units) is
@@ -37,6 +43,10 @@ STR_SCHEMA = Schema({
     'u_max': Param(10.0, 0.0, math.inf, finite=False, unit='actuation units',
                    doc='upper saturation of u'),
     'y_limit': Y_LIMIT_PARAM,
+    'delay': Param(1, 1, 1000, kind=int, unit='samples',
+                   doc='horizon d of the minimum-variance law: 1 = the one-step law (9); d > 1 '
+                       'estimates the d-step predictor y(k+d) = R y(k) + S u(k) directly (for a '
+                       'dead time of d−1 samples) and sets its prediction to 0'),
 }, label='STR')
 
 #: every parameter :meth:`SelfTuningRegulator.configure` accepts
@@ -44,7 +54,7 @@ STR_PARAMETERS = tuple(STR_SCHEMA)
 
 _ESTIMATOR_KEYS = {'n': 'n', 'm': 'm', 'estimator': 'algorithm', 'delta': 'delta',
                    'forgetting': 'forgetting', 'eta': 'eta', 'c': 'c', 'trace_max': 'trace_max'}
-_LAW_KEYS = ('beta1_min', 'beta1_sign', 'u_min', 'u_max', 'y_limit')
+_LAW_KEYS = ('beta1_min', 'beta1_sign', 'u_min', 'u_max', 'y_limit', 'delay')
 
 
 def _checked(values: dict) -> dict:
@@ -88,6 +98,17 @@ class SelfTuningRegulator:
         measurement with |y| > y_limit (output units) is a bad sample, handled exactly like a
         non-finite y; an applied |u_prev| > y_limit (actuation units) is replaced like a
         non-finite one (0.0 in the regressor, counted in ``bad_inputs``).
+    delay : int
+        Horizon d ∈ [1, 1000] samples of the minimum-variance law (default 1: the paper's
+        one-step law, eqs 9–10). For a plant whose u→y path has a dead time of d−1 samples
+        beyond the ZOH's one (b_1 = … = b_{d−1} = 0) the one-step law divides by a b_1 that is
+        only noise; d > 1 estimates directly the d-step predictor
+        y(k+d) = r_1 y(k) + … + r_n y(k−n+1) + s_1 u(k) + … + s_m u(k−m+1) from the pairs
+        (φ(k−d), y(k)) — θ is then [r…, s…] — and chooses u(k) so that this prediction is 0
+        (Åström & Wittenmark, Adaptive Control, §4.3). s_1 takes b_1's place in ``beta1_min``,
+        ``beta1_sign``. A bad sample is replaced by its d-step prediction. With an external
+        ``theta`` (split form) it must be the d-step predictor's, not the identifier's one-step
+        ARX model.
 
     The domains are those of :data:`STR_SCHEMA` (ValueError naming the parameter).
 
@@ -114,16 +135,24 @@ class SelfTuningRegulator:
     def __init__(self, n: int = 11, m: int = 11, estimator: str = 'rls', delta: float = 1000.0,
                  forgetting: float = 1.0, eta: float = 0.5, c: float = 1.0, trace_max=None,
                  beta1_min: float = 1e-3, beta1_sign: int = 1, u_min: float = -10.0,
-                 u_max: float = 10.0, y_limit: float = Y_LIMIT):
+                 u_max: float = 10.0, y_limit: float = Y_LIMIT, delay: int = 1):
         new = _checked(dict(n=n, m=m, estimator=estimator, delta=delta, forgetting=forgetting,
                             eta=eta, c=c, trace_max=trace_max, beta1_min=beta1_min,
-                            beta1_sign=beta1_sign, u_min=u_min, u_max=u_max, y_limit=y_limit))
+                            beta1_sign=beta1_sign, u_min=u_min, u_max=u_max, y_limit=y_limit,
+                            delay=delay))
         self._law = {k: new[k] for k in _LAW_KEYS}
         self.identifier = ArxIdentifier(**{v: new[k] for k, v in _ESTIMATOR_KEYS.items()},
                                         y_limit=new['y_limit'])
+        self._new_tracker()
         self._zero_counters()
         self._u_last = 0.0
         self.c = 0.0
+
+    def _new_tracker(self) -> None:
+        """d > 1: the d-step predictor's estimation (:mod:`anc_control.dstep`); d = 1: None, the
+        identifier itself (the paper's law, unchanged)."""
+        d = self._law['delay']
+        self._dstep = DStepTracker(self.identifier, d) if d > 1 else None
 
     def _zero_counters(self) -> None:
         self._counts = {'samples': 0, 'beta1_clamped': 0, 'saturated': 0, 'bad_samples': 0,
@@ -182,7 +211,10 @@ class SelfTuningRegulator:
         ident = {v: new[k] for k, v in _ESTIMATOR_KEYS.items() if k in changes}
         if 'y_limit' in changes:        # the internal identifier refuses the same samples
             ident['y_limit'] = self._law['y_limit']
-        return self.identifier.configure(**ident) if ident else False
+        rebuilt = self.identifier.configure(**ident) if ident else False
+        if rebuilt or 'delay' in changes:
+            self._new_tracker()
+        return rebuilt
 
     def load_model(self, theta) -> None:
         """Set the own estimator's θ = [a_1…a_n, b_1…b_m] (P is kept): e.g. to resume the own
@@ -202,6 +234,8 @@ class SelfTuningRegulator:
         est.skipped = 0
         est.resets = 0
         self._zero_counters()
+        if self._dstep is not None:
+            self._dstep.reset()
         self._u_last = 0.0
         self.c = 0.0
 
@@ -222,6 +256,7 @@ class SelfTuningRegulator:
         counts = self._counts
         counts['samples'] += 1
         ident = self.identifier
+        track = self._dstep or ident    # d > 1: θ from the regressor delayed by d (dstep)
         lim = self._law['y_limit']
         if u_prev is None:
             u_prev = self._u_last
@@ -232,17 +267,17 @@ class SelfTuningRegulator:
         y = float(y)
         if not (math.isfinite(y) and -lim <= y <= lim):   # non-finite or implausible: bad
             counts['bad_samples'] += 1
-            ident.observe(math.nan, u_prev)   # keeps histories aligned, θ/P untouched
+            track.observe(math.nan, u_prev)   # keeps histories aligned, θ/P untouched
             return self._out(0.0)
         if theta is None:
-            ident.update(y, u_prev)
+            track.update(y, u_prev)
             th = ident.estimator.theta
         else:
             th = np.asarray(theta, dtype=np.float64)
             if th.shape != (ident.n + ident.m,):
                 raise ValueError(f'theta must have shape ({ident.n + ident.m},) = (n+m,), '
                                  f'got {th.shape}')
-            ident.observe(y, u_prev)
+            track.observe(y, u_prev)
             if not np.isfinite(th).all():
                 counts['bad_theta'] += 1
                 return self._out(0.0)
