@@ -163,7 +163,7 @@ def load_signal(name: str, value, dt: float | None, *, resample: bool = False,
         raise ValueError(f'{where}: has {arr.size} samples, more than {MAX_TAPS}')
     if not np.isfinite(arr).all():
         bad = int(np.flatnonzero(~np.isfinite(arr))[0])
-        raise ValueError(f'{where}: is not finite (sample {bad} is {arr[bad]!r})')
+        raise ValueError(f'{where}: is not finite (sample {bad} is {float(arr[bad])!r})')
     if rate is not None and dt is not None and not math.isclose(rate * dt, 1.0, rel_tol=_SR_RTOL):
         if not resample:
             raise ValueError(f'{where}: sample rate {rate:g} Hz does not match 1/dt = '
@@ -262,6 +262,15 @@ class _DataPlant(Plant):
 
     _sec: _Taps | _StateSpace
     _pri: _Taps | _StateSpace
+    _file_rate: float | None
+    _w_file: np.ndarray             # the recorded disturbance (empty: tone or noise)
+    _phase: float
+    _dphase: float
+    _amp: float
+    _kw: int
+    _wn_rng: np.random.Generator
+    _wn_buf: np.ndarray
+    _wn_i: int
 
     def __init__(self, **params):
         self._arrays = {}
@@ -283,7 +292,7 @@ class _DataPlant(Plant):
             dt = 1.0 / self._file_rate if self._file_rate else 1e-3
             values['dt'] = dt
         self.dt = float(dt)
-        self._w_file = self._sig.get('disturbance')
+        self._w_file = self._sig.get('disturbance', np.zeros(0))
         self._make_paths(values)
         if values['disturbance_frequency_hz'] is None:
             values['disturbance_frequency_hz'] = 1.0 / (30.0 * self.dt)
@@ -393,7 +402,8 @@ class FirPlant(_DataPlant):
     Parameters (keyword)
     ----------
     secondary_path : array_like or file
-        u→y impulse response h(0..L−1), h(0) = 0 ('' → a one-sample delay, h = [0, 1]).
+        u→y impulse response h(0..L−1), h(0) = 0 (|h(0)| ≤ 1e-9·max|h| is taken as 0; '' → a
+        one-sample delay, h = [0, 1]).
     primary_path : array_like or file
         w→d impulse response ('' → a unit impulse: d = w).
     dt : float or None
@@ -426,6 +436,9 @@ class FirPlant(_DataPlant):
     def _make_paths(self, values: dict) -> None:
         sec = values['secondary_path']
         h = self._sig.get('secondary_path', np.array([0.0, 1.0]))
+        if h[0] != 0.0 and abs(h[0]) <= 1e-9 * float(np.max(np.abs(h))):
+            h = h.copy()
+            h[0] = 0.0              # round-off (e.g. of resampling), not a direct term
         _strictly_proper(_where('secondary_path', sec), float(h[0]))
         if h.size < 2:
             h = np.zeros(2)
@@ -437,10 +450,6 @@ class FirPlant(_DataPlant):
 
     def _past_length(self) -> int:
         return self._hp.size - 1
-
-    def _reset_paths(self, past: np.ndarray) -> None:
-        self._sec.reset(np.zeros(0))
-        self._pri.reset(past)
 
     # -- the linear-model helpers (the FIR itself) ------------------------------------------
     def impulse_response(self, n: int) -> np.ndarray:
@@ -546,6 +555,8 @@ class LtiPlant(LinearModelMixin, _DataPlant):
     """
 
     name = 'lti'
+    _sec: _StateSpace
+    _pri: _StateSpace
     PARAMS = {
         'secondary_num': Param([0.0, 1.0], kind=list, unit='1', schedulable=False,
                                doc='u→y numerator in powers of z⁻¹ (num[0] = 0)'),

@@ -15,7 +15,7 @@ def test_sections_and_controllers():
     assert registry.driver_codes() == {None: 0, 'str/u': 1, 'pdc/u': 2}
     plant = SECTIONS['plant'].full_schema()
     assert plant['actuation_topic'].choices == ('str/u', 'pdc/u', 'none')
-    assert plant['plant'].choices == ('isolator', 'magnetostrictive', 'duct')
+    assert plant['plant'].choices == ('isolator', 'magnetostrictive', 'duct', 'fir', 'lti')
     for name, sec in SECTIONS.items():
         own = sec.node_params
         assert own and all(p.node for p in own.values()), name
