@@ -77,8 +77,11 @@ def test_seed_jobs_identical_on_dask_and_in_process(cluster_address):
             assert _same(a['metrics'][k], b['metrics'][k]), (a['key'], a['seed'], k)
 
 
+@pytest.mark.slow
 def test_study_command_with_scheduler_matches_the_local_run(cluster_address, tmp_path):
-    """`anc study --scheduler ADDRESS` writes the same runs and comparisons as the local run."""
+    """`anc study --scheduler ADDRESS` writes the same runs and comparisons as the local run (two
+    whole quick studies, 25-45 s: a slow test; the seed jobs and the sweep are compared on the
+    cluster in the default run)."""
     docs = []
     for extra in ([], ['--scheduler', cluster_address]):
         out = tmp_path / ('dask' if extra else 'local')

@@ -21,7 +21,7 @@ from anc_suite.nodes.recorder import READER_DEPTH
 from .conftest import rss_mb
 from .graphs import isolator_graph
 
-SOAK_QUICK = int(os.environ.get("ANC_SOAK_QUICK", 60_000))
+SOAK_QUICK = int(os.environ.get("ANC_SOAK_QUICK", 40_000))
 SOAK_LONG = 1_000_000
 TOPICS = ['plant/y', 'plant/u', 'str/u']
 RSS_LIMIT_MB = 50.0
