@@ -358,7 +358,7 @@ class BagData:
     skipped: dict
 
 
-def read_bag(path, topics=None, models: bool = True) -> BagData:
+def read_bag(path, topics=None, models: bool = True, skip_missing: bool = False) -> BagData:
     """Open a bag and decode its float topics.
 
     Parameters
@@ -369,6 +369,8 @@ def read_bag(path, topics=None, models: bool = True) -> BagData:
         Topics to decode (resolved with :func:`resolve_topic`); default every float topic.
     models : bool
         Also decode ``Float64MultiArray`` topics whose frames are plant models (n, m dims).
+    skip_missing : bool
+        Leave out requested ``topics`` the bag does not have (default: a BagError).
 
     Raises
     ------
@@ -388,7 +390,8 @@ def read_bag(path, topics=None, models: bool = True) -> BagData:
                 try:
                     wanted.append(resolve_topic(summary.topics, t))
                 except KeyError as exc:
-                    raise BagError(f'{bagdir}: {exc.args[0]}') from None
+                    if not skip_missing:
+                        raise BagError(f'{bagdir}: {exc.args[0]}') from None
         series, model_frames, skipped = {}, {}, {}
         try:
             for name in wanted:

@@ -24,6 +24,7 @@ from anc_suite.study.runs import (
     _metrics_from_bags,
     _overrides,
     _quiet_nodes,
+    _reference_from_bag,
     _run_recorded,
     _scenarios_of,
     _seed_jobs,
@@ -121,6 +122,7 @@ def _graph_runs(specs, samples: dict, out: Path, quiet: bool) -> tuple[dict, dic
         ref_bag = bags / f'{plant}-uncontrolled'
         _run_recorded(f'{plant}/uncontrolled', plant, 'none', n, _overrides(plant, {}, 0),
                       ref_bag, quiet)
+        y_ref = _reference_from_bag(ref_bag, n)
         for spec in (s for s in specs if s.plant == plant):
             overrides = _overrides(plant, spec.overrides, 0)
             overrides.setdefault('plant', {})['actuation_topic'] = CONTROLLERS[spec.controller].topic
@@ -129,7 +131,7 @@ def _graph_runs(specs, samples: dict, out: Path, quiet: bool) -> tuple[dict, dic
             rate, models = _run_recorded(spec.id, plant, spec.controller, n, overrides, bag, quiet,
                                          every)
             cfg = _config(plant, spec.controller, n, overrides)
-            metrics, arr = _metrics_from_bags(spec, cfg, bag, ref_bag)
+            metrics, arr = _metrics_from_bags(spec, cfg, bag, y_ref)
             metrics.update(samples_per_s=rate, bag=str(bag.relative_to(out)))
             per_seed[(spec.id, 0)] = metrics
             if models:

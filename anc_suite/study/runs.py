@@ -113,6 +113,12 @@ def _config(plant: str, controller: str, samples: int, overrides: dict) -> dict:
                            **overrides})
 
 
+#: bag segment length of the study's own runs, s: they are written in the study's process, so a
+#: crash loses the study anyway, and a bag of few segments opens faster for the metrics (the
+#: configured 0.5 s bounds what a killed recorder loses)
+STUDY_SPLIT_S = 10.0
+
+
 def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: Path, run_id: str,
                progress, snapshot_every: int | None = None) -> tuple[dict, list]:
     """Run one configuration through the node graph (one process, lockstep) into ``bag``.
@@ -123,6 +129,8 @@ def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: 
     plant reaches the boundary of sample k)."""
     from anc_suite.ros.graph import NodeGraph
 
+    overrides = {**overrides, 'recorder': {**overrides.get('recorder', {}),
+                                           'split_every_s': STUDY_SPLIT_S}}
     models: list = []
     with NodeGraph(plant, controller=controller, samples=samples, record=bag, overrides=overrides,
                    run_id=run_id) as graph:
@@ -152,14 +160,20 @@ def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: 
     return result.counters, models
 
 
-def _load(bag: Path) -> dict:
+#: what the study reads from a run's bag (the other recorded topics are for the user)
+_METRIC_TOPICS = ('plant/y', 'plant/u', 'dither/delta', 'pdc/d_hat', 'plant/d')
+
+
+def _load(bag: Path, topics=_METRIC_TOPICS) -> dict:
+    """The sample series of ``topics`` that ``bag`` has, by their names without the namespace
+    (``plant/y``)."""
     from anc_suite.bag.reader import read_bag
 
-    data = read_bag(bag, models=True)
+    data = read_bag(bag, topics=topics, models=False, skip_missing=True)
     out = {}
     for name, series in data.series.items():
         out[name.strip('/').split('/', 1)[-1] if name.count('/') > 2 else name.strip('/')] = series
-    return {'series': out, 'summary': data.summary, 'models': data.models}
+    return {'series': out, 'summary': data.summary}
 
 
 def _dense(series, n: int) -> np.ndarray:
@@ -322,14 +336,22 @@ def _impulse(plant, n: int) -> np.ndarray:
     return plant.impulse_response(n) if hasattr(plant, 'impulse_response') else np.zeros(n)
 
 
-def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, ref_bag: Path) -> tuple[dict, dict]:
+def _reference_from_bag(ref_bag: Path, n: int) -> np.ndarray:
+    """The uncontrolled run's y(0 … n−1), from its bag."""
+    y_ref = _dense(_load(ref_bag, ('plant/y',))['series']['plant/y'], n)
+    if np.isnan(y_ref).any():
+        raise RuntimeError(f'{ref_bag}: samples missing from the recorded output')
+    return y_ref
+
+
+def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, y_ref: np.ndarray) -> tuple[dict, dict]:
+    """Seed 1's metrics of one run from its bag, against the uncontrolled y (from its bag,
+    :func:`_reference_from_bag`)."""
     n = cfg['samples']
     run = _load(run_bag)['series']
-    ref = _load(ref_bag)['series']
     y = _dense(run['plant/y'], n)
-    y_ref = _dense(ref['plant/y'], n)
     u = _dense(run['plant/u'], n)
-    if np.isnan(y).any() or np.isnan(y_ref).any():
+    if np.isnan(y).any():
         raise RuntimeError(f'{run_bag}: samples missing from the recorded output')
     dither = _dense(run['dither/delta'], n) if 'dither/delta' in run else np.zeros(n)
     dither = np.nan_to_num(dither)
