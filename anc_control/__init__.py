@@ -16,6 +16,9 @@ def __getattr__(name):  # lazy: the controllers land in their own modules
     if name == 'PlantDisturbanceCanceler':
         from anc_control.pdc import PlantDisturbanceCanceler
         return PlantDisturbanceCanceler
+    if name == 'FeedforwardFxLMS':
+        from anc_control.feedforward import FeedforwardFxLMS
+        return FeedforwardFxLMS
     if name == 'Dither':
         from anc_control.dither import Dither
         return Dither

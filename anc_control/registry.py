@@ -129,12 +129,15 @@ class Controller(Section):
     split : bool
         ``NodeGraph(split=True)`` makes it take its model from the identifier (Figure 1's split
         form).
+    reference : bool
+        It takes the plant's reference x(k) (``plant/x``; ``step(y, x, …)``).
     """
 
     topic: str = ''
     topics: tuple = ()
     dither: bool = False
     split: bool = False
+    reference: bool = False
 
 
 def _controller_params(dither: bool) -> Schema:
@@ -150,6 +153,9 @@ CONTROLLERS: dict[str, Controller] = {
     'pdc': Controller('pdc', 'anc_control.pdc:PlantDisturbanceCanceler',
                       'anc_control.pdc:PDC_SCHEMA', _controller_params(True), topic='pdc/u',
                       topics=('pdc/u', 'pdc/c', 'pdc/d_hat'), dither=True),
+    'fxlms': Controller('fxlms', 'anc_control.feedforward:FeedforwardFxLMS',
+                        'anc_control.feedforward:FEEDFORWARD_SCHEMA', _controller_params(True),
+                        topic='fxlms/u', topics=('fxlms/u',), dither=True, reference=True),
 }
 
 

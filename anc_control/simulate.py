@@ -3,9 +3,11 @@
 The loop below *is* the lockstep contract that the node graph reproduces sample for sample:
 
 * k = 0: ``y(0) = plant.reset(seed)``.
-* each k: the plant publishes ``y(k)`` (and the disturbance-only ``d(k)``); the dither generator
-  provides ``δ(k)`` (PDC runs only); the controller computes
-  ``u(k) = controller.step(y(k), u_prev=u_applied(k−1), dither=δ(k))``; the plant applies it
+* each k: the plant publishes ``y(k)`` (and the disturbance-only ``d(k)``, the reference
+  ``x(k)``); the dither generator provides ``δ(k)`` (controllers that take the dither, unless
+  their section says ``dither_source: internal``: then the core draws its own δ(k)); the
+  controller computes ``u(k) = controller.step(y(k), u_prev=u_applied(k−1), dither=δ(k))`` (a
+  controller that takes the reference: ``step(y(k), x(k), …)``); the plant applies it
   (after its amplifier limits) as ``u_applied(k)`` over one sample period and yields ``y(k+1)``.
 
 Every controlled run is paired with an uncontrolled one (u ≡ 0, same seeds) and a *floor* run
@@ -65,6 +67,7 @@ class SimResult:
     dt: float
     y: np.ndarray              # measured output y(k), controlled
     d: np.ndarray              # disturbance-only output response d(k)
+    x: np.ndarray              # the plant's reference x(k) (plant/x)
     u: np.ndarray              # actuation the plant applied u(k)
     u_cmd: np.ndarray          # actuation the controller asked for
     dither: np.ndarray         # δ(k) (zeros for STR / uncontrolled)
@@ -174,10 +177,13 @@ def _simulate(cfg: dict, with_reference: bool, progress, model_every=None) -> Si
     entry = CONTROLLERS.get(kind)
     ctrl = make_controller(kind, cfg.get(kind, {})) if entry is not None else None
     dithered = entry is not None and entry.dither
-    dither_gen = make_dither(cfg.get('dither', {})) if dithered else None
+    own_dither = dithered and cfg.get(kind, {}).get('dither_source') == 'internal'
+    dither_gen = make_dither(cfg.get('dither', {})) if dithered and not own_dither else None
+    with_x = entry is not None and entry.reference
 
     y = np.empty(n)
     d = np.empty(n)
+    x = np.empty(n)
     u = np.empty(n)
     u_cmd = np.empty(n)
     dith = np.zeros(n)
@@ -189,16 +195,19 @@ def _simulate(cfg: dict, with_reference: bool, progress, model_every=None) -> Si
     for k in range(n):
         y[k] = yk
         d[k] = plant.d
+        x[k] = plant.x
         if ctrl is None:
             uk = 0.0
-        elif dither_gen is not None:
-            dith[k] = dither_gen.sample()
-            uk = ctrl.step(yk, u_prev=u_prev, dither=dith[k])
+        elif dithered:
+            delta = None if dither_gen is None else dither_gen.sample()
+            args = (yk, x[k]) if with_x else (yk,)
+            uk = ctrl.step(*args, u_prev=u_prev, dither=delta)
+            dith[k] = ctrl.dither
             c[k] = ctrl.c
             if d_hat is not None:
                 d_hat[k] = ctrl.d_hat
         else:
-            uk = ctrl.step(yk, u_prev=u_prev)
+            uk = ctrl.step(*((yk, x[k]) if with_x else (yk,)), u_prev=u_prev)
             c[k] = uk
         u_cmd[k] = uk
         yk = plant.step(uk)
@@ -209,7 +218,7 @@ def _simulate(cfg: dict, with_reference: bool, progress, model_every=None) -> Si
             th = getattr(ctrl, 'theta_model', None)
             models.append((k + 1, np.array(ctrl.theta if th is None else th, dtype=float)))
 
-    res = SimResult(config=cfg, dt=dt, y=y, d=d, u=u, u_cmd=u_cmd, dither=dith, c=c,
+    res = SimResult(config=cfg, dt=dt, y=y, d=d, x=x, u=u, u_cmd=u_cmd, dither=dith, c=c,
                     y_uncontrolled=np.full(n, math.nan), y_floor=np.full(n, math.nan),
                     d_hat=d_hat, model_history=models)
     if ctrl is not None:

@@ -6,6 +6,7 @@ TOPICS = {
     'y': 'plant/y',            # measured output y(k)
     'd': 'plant/d',            # disturbance-only output response (ground truth for analysis)
     'u_applied': 'plant/u',    # actuation the plant actually applied
+    'x': 'plant/x',            # reference x(k): tachometer-like sine at the disturbance frequency
     'str_u': 'str/u',          # STR actuation
     'pdc_u': 'pdc/u',          # PDC actuation (controller output + dither)
     'pdc_c': 'pdc/c',          # PDC controller output without dither

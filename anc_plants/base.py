@@ -26,7 +26,13 @@ __all__ = ['Param', 'Plant', 'LinearPlant', 'LinearModelMixin', 'COMMON_PARAMS',
            'parse_schedule']
 
 _NOISE_BLOCK = 4096
-_NO_REBUILD = frozenset({'noise_std'})  # read directly each sample; no model rebuild needed
+#: read directly each sample; no model rebuild needed
+_NO_REBUILD = frozenset({'noise_std', 'reference_noise_std'})
+
+#: the reference's noise Generator is ``default_rng((seed, REFERENCE_STREAM))``: a stream of
+#: its own, so the sensor noise (``default_rng(seed)``) and the data plants' disturbance
+#: streams (``(seed, 1)``, ``(seed, 2)``) are the same with and without a reference
+REFERENCE_STREAM = 3
 
 
 #: parameters every plant accepts (plants override the defaults in ``COMMON_DEFAULTS`` and the
@@ -49,6 +55,12 @@ COMMON_PARAMS = {
     'steady_start': Param(True, kind=bool, schedulable=False,
                           doc='start the disturbance response in its periodic steady state '
                               '(true) or from rest (false)'),
+    'reference_noise_std': Param(0.01, 0.0, math.inf, unit='1',
+                                 doc='standard deviation of the white Gaussian noise of the '
+                                     'reference x (plant/x, a unit tachometer sine at the '
+                                     'disturbance frequency; own seeded stream)'),
+    'reference_phase': Param(0.0, -1e6, 1e6, unit='rad', schedulable=False,
+                             doc='phase φ_x of the reference x(k) = sin(ω k dt + φ_x) + noise'),
 }
 
 #: the time-varying schedule in the flat form of ROS parameters (parallel lists)
@@ -127,6 +139,11 @@ class Plant:
         Disturbance-only output at the current sample (noise-free; the output with u ≡ 0).
     noise : float
         Sensor-noise sample of the current output.
+    x : float
+        The reference at the current sample: a tachometer-like unit sine at the disturbance
+        frequency, x(k) = sin(ω k dt + φ_x) + ``reference_noise_std``·n_x(k), with n_x from a
+        Generator of its own (``default_rng((seed, REFERENCE_STREAM))``), so y is unchanged by
+        it; the phase follows a scheduled frequency continuously.
     params : dict
         Current values of all parameters (including scheduled changes).
     """
@@ -278,6 +295,11 @@ class Plant:
         self.bad_inputs = 0
         self._reset_state()
         self.noise = self._draw_noise()
+        self._ref_rng = np.random.default_rng((self.seed, REFERENCE_STREAM))
+        self._ref_buf = self._ref_rng.standard_normal(_NOISE_BLOCK)
+        self._ref_i = 0
+        self._ref_phase = math.remainder(self.params['reference_phase'], 2.0 * math.pi)
+        self.x = self._reference()
         return self._y_u0 + self.d + self.noise
 
     _y_u0 = 0.0  # response to u at k = 0 (the state starts at rest)
@@ -289,6 +311,15 @@ class Plant:
             i = 0
         self._noise_i = i + 1
         return self.params['noise_std'] * float(self._noise_buf[i])
+
+    def _reference(self) -> float:
+        """x(k) at the current phase, with its noise sample."""
+        i = self._ref_i
+        if i >= _NOISE_BLOCK:
+            self._ref_buf = self._ref_rng.standard_normal(_NOISE_BLOCK)
+            i = 0
+        self._ref_i = i + 1
+        return math.sin(self._ref_phase) + self.params['reference_noise_std'] * float(self._ref_buf[i])
 
     def _apply_schedule(self) -> None:
         t = self.k * self.dt + 1e-9 * self.dt
@@ -337,6 +368,9 @@ class Plant:
         self.k += 1
         self.d = d
         self.noise = self._draw_noise()
+        ph = self._ref_phase + 2.0 * math.pi * p['disturbance_frequency_hz'] * self.dt
+        self._ref_phase = ph - 2.0 * math.pi if ph > math.pi else ph     # kept in (−π, π]
+        self.x = self._reference()
         return yu + d + self.noise
 
     def run(self, u) -> np.ndarray:

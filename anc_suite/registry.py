@@ -44,6 +44,7 @@ NODES = {
     'identifier': Node('system_identifier', 'anc_suite.nodes.identifier', 'SystemIdentifier'),
     'str': Node('str_controller', 'anc_suite.nodes.str_controller', 'StrController'),
     'pdc': Node('pdc_controller', 'anc_suite.nodes.pdc_controller', 'PdcController'),
+    'fxlms': Node('fxlms_controller', 'anc_suite.nodes.fxlms_controller', 'FxlmsController'),
     'dither': Node('dither_generator', 'anc_suite.nodes.dither', 'DitherGenerator'),
     'recorder': Node('bag_recorder', 'anc_suite.nodes.recorder', 'BagRecorder'),
 }

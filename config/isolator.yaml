@@ -72,13 +72,39 @@ pdc:
     # [-0.56, -0.05] vs 0.03 / 0.15, 7.3 dB); mu 0.2 / 0.13-0.14 and mu 0.3 leave a seed
     # diverged or rising; Delta 2, 15 diverge most seeds. u limits = the actuator's.
     eta: 7.0e-9
-    notch_radius: 0.9
+    notch_radius: 0.99
     delta: 10000.0
     regressor: prewhitened
     mu_inverse: 0.2
     inverse_normalized: true
     modelling_delay: 5
     loop_gain: 0.12
+    u_min: -100.0
+    u_max: 100.0
+fxlms:
+  ros__parameters:
+    # Beyond the paper: feedforward FxLMS on the tachometer reference plant/x, the secondary path
+    # identified online from its own dither (scheme B; 4/4 = the isolator's true order). The
+    # dither is the core's (dither_source: internal), U(+-0.3): the PDC's U(+-3) of the dither
+    # node would set the floor at 22 dB. notch_radius 0.99: 0.9 notches out the resonance the
+    # tone sits on (model 0.9 x the gain, 70 deg off: diverged); 0.99 leaves the model's phase
+    # at the tone within ~14 deg of the plant's. Measured (plant seed 1, 20,000 samples):
+    # 39.8 dB, floor 40.6 dB (plant seed 2: 39.0 dB; dither U(+-0.5): 36.4 dB, floor 37.2 dB;
+    # the true model given, secondary_model: given: 35.6 dB at U(+-0.5)), with
+    #   python /tmp/sweep.py: anc_control.simulate({'experiment': 'isolator',
+    #   'controller': 'fxlms', 'samples': 20000, 'plant': {'seed': s}, 'fxlms': {...}})
+    model_source: internal
+    dither_source: internal
+    secondary_model: online
+    fir_length: 16
+    mu: 0.01
+    normalized: true
+    adapt_after: 500
+    model_n: 4
+    model_m: 4
+    notch_radius: 0.99
+    dither_amplitude: 0.3
+    seed: 11
     u_min: -100.0
     u_max: 100.0
 dither:

@@ -82,6 +82,42 @@ def test_every_architecture_reproduces_simulate(ros_context, experiment, control
         assert _maxdiff(d_hat, ref.d_hat) <= 1e-12
 
 
+@pytest.mark.parametrize('over', [{}, {'fxlms': {'dither_source': 'topic'}}],
+                         ids=['internal-dither', 'dither-node'])
+def test_fxlms_lockstep_reproduces_simulate(ros_context, over):
+    """The feedforward FxLMS on plant/x (the file's section: its own dither; or the dither
+    node's δ over dither/delta): sample for sample simulate, max |Δ| = 0."""
+    n = 1500
+    with NodeGraph('isolator', controller='fxlms', samples=n, overrides=over,
+                   context=ros_context, namespace=unique_namespace()) as graph:
+        assert ('dither' in graph.nodes) == bool(over)
+        res = graph.run()
+    ref = _sim('fxlms', n, over)
+    assert _maxdiff(res.y, ref.y) == 0.0
+    assert _maxdiff(res.u, ref.u) == 0.0
+    assert _maxdiff(res.dither, ref.dither) == 0.0
+    assert _maxdiff(res.c, ref.c) == 0.0
+    assert _maxdiff(res.x, ref.x) == 0.0
+    assert np.std(res.dither) > 0.0
+    c = res.counters['fxlms']
+    assert c['processed'] == n and c['reference_missing'] == 0 and c['core_bad_samples'] == 0
+    assert (res.driver == 3).all() and res.counters['plant']['timeouts'] == 0
+
+
+def test_live_swap_str_to_fxlms_at_boundary(ros_context):
+    n, k_swap = 2000, 800
+    over = {'plant': {'actuation_topic': 'str/u'}}
+    with NodeGraph('isolator', controller='both', samples=n, overrides=over,
+                   context=ros_context, namespace=unique_namespace()) as graph:
+        assert {'str', 'pdc', 'fxlms'} <= set(graph.nodes)
+        graph.set_parameters('plant', {'actuation_topic': 'fxlms/u'}, at_sample=k_swap)
+        res = graph.run()
+    assert (res.driver[:k_swap] == 1).all() and (res.driver[k_swap:] == 3).all()
+    assert res.counters['plant']['timeouts'] == 0
+    assert res.counters['fxlms']['processed'] == n
+    assert np.isfinite(res.y).all()
+
+
 def test_pdc_with_identifier_model_equals_own_model(ros_context):
     """PDC model_source: topic — the identifier (scheme B, the PDC's delta, equation-error
     regression) supplies the plant model; the run equals the PDC with its own model."""
@@ -313,12 +349,14 @@ def test_realtime_plant_counts_malformed_u(ros_context):
 
 def test_every_parameter_has_a_descriptor(ros_context):
     from anc_suite.nodes.dither import DitherGenerator
+    from anc_suite.nodes.fxlms_controller import FxlmsController
     from anc_suite.nodes.identifier import SystemIdentifier
     from anc_suite.nodes.pdc_controller import PdcController
     from anc_suite.nodes.plant import PlantSimulator
     from anc_suite.nodes.str_controller import StrController
 
-    for cls in (PlantSimulator, SystemIdentifier, StrController, PdcController, DitherGenerator):
+    for cls in (PlantSimulator, SystemIdentifier, StrController, PdcController, FxlmsController,
+                DitherGenerator):
         node = cls(context=ros_context)
         try:
             for name in node._specs:

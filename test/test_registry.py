@@ -9,12 +9,14 @@ from anc_control.simulate import CONTROLLER_KINDS, make_controller, make_dither,
 
 
 def test_sections_and_controllers():
-    assert list(SECTIONS) == ['plant', 'identifier', 'str', 'pdc', 'dither', 'recorder']
-    assert list(CONTROLLERS) == ['str', 'pdc'] and CONTROLLER_KINDS == ('none', 'str', 'pdc')
-    assert registry.actuation_topics() == ('str/u', 'pdc/u')
-    assert registry.driver_codes() == {None: 0, 'str/u': 1, 'pdc/u': 2}
+    assert list(SECTIONS) == ['plant', 'identifier', 'str', 'pdc', 'fxlms', 'dither', 'recorder']
+    assert list(CONTROLLERS) == ['str', 'pdc', 'fxlms']
+    assert CONTROLLER_KINDS == ('none', 'str', 'pdc', 'fxlms')
+    assert registry.actuation_topics() == ('str/u', 'pdc/u', 'fxlms/u')
+    assert registry.driver_codes() == {None: 0, 'str/u': 1, 'pdc/u': 2, 'fxlms/u': 3}
+    assert [c for c, e in CONTROLLERS.items() if e.reference] == ['fxlms']
     plant = SECTIONS['plant'].full_schema()
-    assert plant['actuation_topic'].choices == ('str/u', 'pdc/u', 'none')
+    assert plant['actuation_topic'].choices == ('str/u', 'pdc/u', 'fxlms/u', 'none')
     assert plant['plant'].choices == ('isolator', 'magnetostrictive', 'duct', 'fir', 'lti')
     for name, sec in SECTIONS.items():
         own = sec.node_params
@@ -38,7 +40,7 @@ def test_make_controller_refuses_naming_the_parameter():
         make_controller('str', {'bogus': 1})
     with pytest.raises(ValueError, match='realtime_priority'):
         make_controller('str', {'realtime_priority': 100})
-    with pytest.raises(ValueError, match='controller must be one of str, pdc'):
+    with pytest.raises(ValueError, match='controller must be one of str, pdc, fxlms'):
         make_controller('lqg', {})
 
 
@@ -51,6 +53,7 @@ def test_make_dither_uses_the_node_default_seed():
     ('plant', 'realtime_priority', 120), ('plant', 'mode', 'fast'), ('plant', 'k9', 1.0),
     ('str', 'model_every', 0), ('pdc', 'dither_source', 'air'), ('dither', 'frame_size', 0),
     ('identifier', 'scheme', 'D'), ('recorder', 'storage', 'zip'), ('recorder', 'bogus', 1),
+    ('fxlms', 'secondary_model', 'guess'), ('fxlms', 'dither_source', 'air'),
 ])
 def test_resolve_config_checks_every_section(section, key, value):
     with pytest.raises(ValueError, match=rf'^{section}: .*{key}'):
@@ -70,3 +73,11 @@ def test_section_defaults_build_the_core(name):
     sec = SECTIONS[name]
     core = sec.make_core({})
     assert type(core) is sec.core_class()
+
+
+def test_the_node_registry_names_every_section():
+    from anc_suite import registry as nodes
+
+    assert list(nodes.NODES) == list(SECTIONS)
+    assert nodes.executable('fxlms') == 'fxlms_controller'
+    assert nodes.EXECUTABLES['fxlms_controller'] == 'anc_suite.nodes.fxlms_controller:main'

@@ -1,9 +1,11 @@
 """``plant_simulator`` [plant]: one of the paper's plants as a ROS 2 node.
 
-Publishes ``plant/y`` (y(k)), ``plant/d`` (disturbance-only response d(k)) and ``plant/u`` (the
-actuation actually applied at k, after the amplifier limits, the swap and the timeout), and takes
-u(k) from ``actuation_topic`` (``str/u`` or ``pdc/u``; both are subscribed all the time so a swap
-needs no discovery and loses no sample).
+Publishes ``plant/y`` (y(k)), ``plant/x`` (the reference x(k), a tachometer-like sine at the
+disturbance frequency, one-sample frames with y's index, re-sent with y), ``plant/d``
+(disturbance-only response d(k)) and ``plant/u`` (the actuation actually applied at k, after the
+amplifier limits, the swap and the timeout), and takes u(k) from ``actuation_topic`` (the
+registry's controller topics, ``str/u``, ``pdc/u``, ``fxlms/u``; all are subscribed all the time
+so a swap needs no discovery and loses no sample).
 
 Modes
 -----
@@ -135,6 +137,7 @@ class PlantSimulator(SampleNode):
 
         qos = sample_qos()
         self._pub_y = ScalarPublisher(self, TOPICS['y'], qos)
+        self._pub_x = ScalarPublisher(self, TOPICS['x'], qos)
         self._pub_d = ScalarPublisher(self, TOPICS['d'], qos)
         self._pub_u = ScalarPublisher(self, TOPICS['u_applied'], qos)
         self._n = {'samples': 0, 'timeouts': 0, 'resends': 0, 'duplicates': 0, 'late': 0,
@@ -185,8 +188,9 @@ class PlantSimulator(SampleNode):
 
     # -- in-process API ---------------------------------------------------------------------------
     def keep_history(self, n: int) -> None:
-        """Keep y, d, u (applied), u_cmd (received) and driver arrays of the first ``n`` samples."""
-        self.history = {'y': np.full(n, np.nan), 'd': np.full(n, np.nan),
+        """Keep y, d, x, u (applied), u_cmd (received) and driver arrays of the first ``n``
+        samples."""
+        self.history = {'y': np.full(n, np.nan), 'd': np.full(n, np.nan), 'x': np.full(n, np.nan),
                         'u': np.full(n, np.nan), 'u_cmd': np.full(n, np.nan),
                         'driver': np.zeros(n, dtype=np.int8)}
         self._hn = n
@@ -195,7 +199,7 @@ class PlantSimulator(SampleNode):
         """Wait (bounded) until every subscriber acknowledged the samples published so far."""
         end = time.monotonic() + timeout_s
         ok = True
-        for pub in (self._pub_u, self._pub_y, self._pub_d):
+        for pub in (self._pub_u, self._pub_y, self._pub_x, self._pub_d):
             ok = pub.wait_acked(max(0.0, end - time.monotonic())) and ok
         return ok
 
@@ -336,6 +340,7 @@ class PlantSimulator(SampleNode):
         elif now - self._t_resent >= self.resend_s:
             self._n['resends'] += 1
             self._pub_y.publish(self.k, self._yk)
+            self._pub_x.publish(self.k, self.plant.x)
             self._t_resent = now
 
     def _open_loop(self) -> None:
@@ -358,6 +363,8 @@ class PlantSimulator(SampleNode):
         if h is not None and k < self._hn:
             h['y'][k] = yk
             h['d'][k] = self.plant.d
+            h['x'][k] = self.plant.x
+        self._pub_x.publish(k, self.plant.x)
         self._pub_y.publish(k, yk)
         now = time.monotonic()
         self._d_frames.push(k, self.plant.d, now)
@@ -505,6 +512,7 @@ class PlantSimulator(SampleNode):
             self._n['resends'] += 1
             if self.k > 0 and self._last_ua is not None:
                 self._pub_u.publish(self.k - 1, self._last_ua)
+            self._pub_x.publish(self.k, self.plant.x)
             self._pub_y.publish(self.k, self._yk)
             self._t_resent = now
 

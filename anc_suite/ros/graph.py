@@ -80,6 +80,7 @@ class GraphResult:
     counters: dict = field(default_factory=dict)
     changes: dict = field(default_factory=dict)
     wall_s: float = 0.0
+    x: np.ndarray | None = None   # the plant's reference x(k) (plant/x)
 
     @property
     def samples(self) -> int:
@@ -343,7 +344,7 @@ class NodeGraph:
         self.result = GraphResult(
             config=self.config, dt=plant.dt, y=h['y'].copy(), d=h['d'].copy(), u=h['u'].copy(),
             u_cmd=h['u_cmd'].copy(), dither=dither, c=c, driver=h['driver'].copy(),
-            counters=self.counters(), changes=self.changes(), wall_s=wall)
+            counters=self.counters(), changes=self.changes(), wall_s=wall, x=h['x'].copy())
         return self.result
 
     def _wait_recorded(self, n: int, timeout_s: float = 10.0) -> None:

@@ -32,31 +32,32 @@ from rcl_interfaces.msg import ParameterType as PT
 
 from .conftest import fresh_domain
 
-NODE_KINDS = ['plant:isolator', 'plant:magnetostrictive', 'plant:duct', 'identifier', 'str', 'pdc',
-              'dither', 'recorder']
+
+def _node_kinds() -> list:
+    """Every node of the registry (the plant once per paper plant)."""
+    from anc_suite.registry import NODES
+
+    out = []
+    for section in NODES:
+        out += ([f'plant:{p}' for p in ('isolator', 'magnetostrictive', 'duct')]
+                if section == 'plant' else [section])
+    return out
+
+
+NODE_KINDS = _node_kinds()
 _BAG_COUNTER = [0]
 
 
 def _factory(kind: str, tmp_dir):
+    from anc_suite.registry import node_class
+
     name, _, plant = kind.partition(':')
     if name == 'plant':
-        from anc_suite.nodes.plant import PlantSimulator
-        return PlantSimulator, {'plant': plant}
-    if name == 'identifier':
-        from anc_suite.nodes.identifier import SystemIdentifier
-        return SystemIdentifier, {}
-    if name == 'str':
-        from anc_suite.nodes.str_controller import StrController
-        return StrController, {}
-    if name == 'pdc':
-        from anc_suite.nodes.pdc_controller import PdcController
-        return PdcController, {}
-    if name == 'dither':
-        from anc_suite.nodes.dither import DitherGenerator
-        return DitherGenerator, {}
-    from anc_suite.nodes.recorder import BagRecorder
-    _BAG_COUNTER[0] += 1
-    return BagRecorder, {'output': f'{tmp_dir}/bag{_BAG_COUNTER[0]}'}
+        return node_class('plant'), {'plant': plant}
+    if name == 'recorder':
+        _BAG_COUNTER[0] += 1
+        return node_class('recorder'), {'output': f'{tmp_dir}/bag{_BAG_COUNTER[0]}'}
+    return node_class(name), {}
 
 
 def _make(ctx, kind, tmp_dir, **over):
@@ -400,6 +401,8 @@ def test_table_covers_every_node_and_parameter():
         <= names['identifier']
     assert {'n', 'm', 'beta1_min', 'beta1_sign', 'u_min', 'u_max', 'model_source'} <= names['str']
     assert {'tuning', 'scheme', 'fir_length', 'eta', 'u_min', 'u_max', 'model_source'} <= names['pdc']
+    assert {'fir_length', 'mu', 'secondary_model', 'model_n', 'freeze', 'dither_source'} \
+        <= names['fxlms']
     assert {'amplitude', 'distribution', 'seed', 'frame_size'} <= names['dither']
     assert {'topics', 'output', 'storage', 'split_every_s'} <= names['recorder']
     assert sum(len(r) for r in TABLE.values()) > 200

@@ -1,0 +1,109 @@
+"""``fxlms_controller`` [fxlms]: feedforward filtered-x LMS on the plant's reference as a ROS 2
+node (:class:`anc_control.feedforward.FeedforwardFxLMS`).
+
+Subscribes ``plant/y``, ``plant/u`` (applied actuation), ``plant/x`` (the reference x(k), a
+tachometer-like sine at the disturbance frequency), ``dither/delta`` (``dither_source: topic``,
+the default; ``internal``: the core's own dither) and, with ``model_source: topic``,
+``identifier/model`` (the secondary-path model: an identifier with ``scheme: B`` and the orders
+``model_n``, ``model_m``); publishes ``fxlms/u`` (W[x] + dither), the third actuation topic of
+the plant: swappable live with ``str/u`` and ``pdc/u``. Sample k is computed when y(k),
+u_applied(k−1), x(k), δ(k) and (split form) the model for k are in — the order of
+:func:`anc_control.simulate`, so lockstep runs are identical to it.
+
+A missing x(k) is waited for like the dither: at start-up while a ``plant/x`` publisher exists
+and none has arrived yet, else for ``input_timeout_s``; then the sample is processed with
+x = NaN — a bad sample for the core (u = δ only, nothing adapts), counted in
+``reference_missing`` — until the reference is back. The inputs, fallbacks and parameters are
+otherwise those of every controller node (:class:`anc_suite.nodes.controller.ControllerNode`).
+"""
+from __future__ import annotations
+
+import math
+import sys
+
+from std_msgs.msg import Float64MultiArray
+
+from anc_msgs_py import TOPICS, sample_qos
+from anc_suite.nodes.controller import ControllerNode
+from anc_suite.ros.runner import run_node
+
+__all__ = ['FxlmsController', 'main']
+
+#: reference samples kept at most for samples not processed yet
+_X_KEEP = 4096
+
+
+class FxlmsController(ControllerNode):
+    """FxLMS node over :class:`anc_control.feedforward.FeedforwardFxLMS` (the registry's
+    ``fxlms``).
+
+    Parameters
+    ----------
+    node_name : str
+        Node name (default ``fxlms``).
+    parameter_overrides : list of rclpy.parameter.Parameter, optional
+        Initial parameter values.
+    **node_kwargs
+        Passed to :class:`rclpy.node.Node`.
+    """
+
+    kind = 'fxlms'
+
+    def __init__(self, node_name: str | None = None, **kwargs):
+        self._xbuf: dict[int, float] = {}
+        self._x_lost = False
+        self.reference = {'reference_frames': 0, 'reference_missing': 0}
+        super().__init__(node_name, **kwargs)
+        self._sub_x = self.create_subscription(Float64MultiArray, TOPICS['x'], self._on_x,
+                                               sample_qos(), raw=True)
+
+    def _on_x(self, raw) -> None:
+        k0 = self.buffer_frame(raw, self._xbuf, skip_past=True)
+        if k0 is None:
+            return
+        self.reference['reference_frames'] += 1
+        if len(self._xbuf) > _X_KEEP:
+            kn = self.k_next or 0
+            for j in [j for j in self._xbuf if j < kn]:
+                del self._xbuf[j]
+        if self._x_lost:
+            self._x_lost = False
+            self.get_logger().info(f'plant/x back at k={k0}')
+        self.on_extra_input()
+
+    def extra_ready(self, k: int) -> bool:
+        if not self._x_lost and k not in self._xbuf:
+            return False
+        return super().extra_ready(k)
+
+    def on_input_timeout(self, k: int) -> bool | None:
+        if k not in self._xbuf and not self._x_lost:
+            if self.reference['reference_frames'] == 0 and self.count_publishers(TOPICS['x']):
+                self.get_logger().info(f'waiting for the first plant/x sample (k={k})',
+                                       throttle_duration_sec=2.0)
+                return True
+            self._x_lost = True
+            self.get_logger().warning(f'no plant/x for k={k} within {self.input_timeout_s:g} s: '
+                                      'no control (u = dither) until it is back')
+        return super().on_input_timeout(k)
+
+    def step_checked(self, core, k: int, y: float, **kwargs) -> float:
+        x = self._xbuf.pop(k, None)
+        if x is None:
+            self.reference['reference_missing'] += 1
+            x = math.nan                   # a bad sample for the core: u = δ, nothing adapts
+        return super().step_checked(core, k, y, x=x, **kwargs)
+
+    def counters(self) -> dict:
+        out = super().counters()
+        out.update(self.reference)
+        return out
+
+
+def main(argv=None) -> int:
+    """Console script ``fxlms_controller``."""
+    return run_node(FxlmsController, argv, name='fxlms_controller')
+
+
+if __name__ == '__main__':
+    sys.exit(main())

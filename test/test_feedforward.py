@@ -1,0 +1,213 @@
+"""anc_control.feedforward.FeedforwardFxLMS and the plants' reference x (plant/x): convergence on a
+tone through a known secondary path, the online (dither, scheme B) model, the isolator in
+simulate, bad samples, freeze, the schema."""
+import math
+
+import numpy as np
+import pytest
+
+from anc_control.armax import arx_response
+from anc_control.feedforward import FEEDFORWARD_SCHEMA, FeedforwardFxLMS
+from anc_control.metrics import attenuation_db
+from anc_control.simulate import simulate
+from anc_plants import make_plant
+
+#: a known, stable secondary path y = B/A u (one-sample delay): n = m = 2
+S_THETA = np.array([1.2, -0.5, 0.4, 0.2])
+W0 = 0.15                        # the tone, rad/sample
+
+
+def _s_response(theta, w):
+    n = 2
+    z = np.exp(-1j * w)
+    return (theta[n] * z + theta[n + 1] * z * z) / (1.0 - theta[0] * z - theta[1] * z * z)
+
+
+def _loop(ctrl, n, *, dither_amp=0.0, bad=None, seed=3, freeze_at=None, snap=None):
+    """Closed loop through S_THETA with d = 2 sin(W0 k + 1) at the output, x = sin(W0 k)."""
+    rng = np.random.default_rng(seed)
+    k = np.arange(n)
+    d = 2.0 * np.sin(W0 * k + 1.0)
+    x = np.sin(W0 * k)
+    dith = dither_amp * (2.0 * rng.random(n) - 1.0)
+    noise = 0.01 * rng.standard_normal(n)
+    u = np.zeros(n)
+    y = np.zeros(n)
+    yu_hist = np.zeros(2)           # past S-outputs (newest first)
+    u_hist = np.zeros(2)            # past inputs
+    for i in range(n):
+        yu = S_THETA[:2] @ yu_hist + S_THETA[2:] @ u_hist
+        yu_hist = np.array([yu, yu_hist[0]])
+        y[i] = yu + d[i] + noise[i]
+        yk, xk = y[i], x[i]
+        if bad is not None and i in bad:
+            yk, xk = bad[i]
+        if freeze_at is not None and i == freeze_at:
+            ctrl.configure(freeze=True)
+        if snap is not None and i in snap:
+            snap[i] = (ctrl.weights.copy(), ctrl.theta.copy())
+        u[i] = ctrl.step(yk, xk, dither=dith[i])
+        u_hist = np.array([u[i], u_hist[0]])
+    return y, d, u, dith
+
+
+def test_converges_on_a_tone_through_a_known_secondary_path():
+    ctrl = FeedforwardFxLMS(fir_length=4, mu=0.05, secondary_model='given', model_n=2, model_m=2,
+                            model_theta=list(S_THETA))
+    y, d, _, _ = _loop(ctrl, 4000)
+    att = attenuation_db(d, y, 0.25)
+    print(f'given model: {att:.1f} dB')
+    assert att > 30.0
+    assert ctrl.diagnostics()['bad_samples'] == 0
+
+
+def test_online_dither_model_identifies_the_secondary_path_and_cancels():
+    ctrl = FeedforwardFxLMS(fir_length=4, mu=0.05, model_n=2, model_m=2, adapt_after=500)
+    y, d, _, dith = _loop(ctrl, 6000, dither_amp=0.2)
+    truth = _s_response(S_THETA, W0)
+    w, gain, phase = ctrl.model_at_tone()
+    # measured: ω̂ = 0.15 exactly, gain 2.60 (truth 2.04), phase −22.4° (truth −17.6°): the
+    # phase, what FxLMS needs, within 5°
+    assert w == pytest.approx(W0, abs=1e-6)
+    assert gain == pytest.approx(abs(truth), rel=0.35)
+    assert phase == pytest.approx(math.degrees(np.angle(truth)), abs=8.0)
+    # what is left is the dither's own response (the floor): measured 20.1 dB, floor 20.6 dB
+    floor = arx_response(S_THETA, 2, 2, dith)
+    att, att_floor = attenuation_db(d, y, 0.25), attenuation_db(d, floor, 0.25)
+    print(f'online model: {att:.1f} dB (dither floor {att_floor:.1f} dB)')
+    assert att > 18.0 and att > att_floor - 1.0
+
+
+def test_isolator_with_the_tachometer_reference_in_simulate():
+    """The isolator's config (fxlms section, online model from the dither U(±0.3)): measured
+    39.8 dB, floor 40.6 dB (plant seed 1, 20,000 samples). At least 25 dB is the goal; the
+    tolerance is the measured value less 3 dB, and within 3 dB of the floor."""
+    res = simulate({'experiment': 'isolator', 'controller': 'fxlms', 'samples': 20000})
+    att = res.metrics['attenuation_db']
+    print(f'isolator fxlms: {att:.1f} dB, floor {res.metrics["floor_db"]:.1f} dB')
+    assert att >= 36.8
+    assert res.metrics['floor_db'] - att < 3.0
+    assert res.diagnostics['bad_samples'] == 0 and res.diagnostics['fir_resets'] == 0
+
+
+@pytest.mark.parametrize('y_bad, x_bad', [(math.nan, None), (None, math.inf), (1e300, None),
+                                          (None, -1e300)])
+def test_bad_sample_outputs_the_dither_and_touches_nothing(y_bad, x_bad):
+    ctrl = FeedforwardFxLMS(fir_length=4, mu=0.05, model_n=2, model_m=2)
+    _loop(ctrl, 3000, dither_amp=0.2)
+    w0, th0 = ctrl.weights.copy(), ctrl.theta.copy()
+    P0 = ctrl.rls.P.copy()
+    before = ctrl.diagnostics()['bad_samples']
+    u = ctrl.step(0.1 if y_bad is None else y_bad, 0.5 if x_bad is None else x_bad, dither=0.125)
+    assert u == 0.125 and ctrl.c == 0.0
+    np.testing.assert_array_equal(ctrl.weights, w0)
+    np.testing.assert_array_equal(ctrl.theta, th0)
+    np.testing.assert_array_equal(ctrl.rls.P, P0)
+    assert ctrl.diagnostics()['bad_samples'] == before + 1
+    u1 = ctrl.step(0.1, 0.5, dither=0.0)            # recovers on the next good sample
+    assert math.isfinite(u1) and not np.array_equal(ctrl.weights, w0)
+
+
+def test_bad_samples_in_a_run_are_counted_and_the_loop_recovers():
+    ref = FeedforwardFxLMS(fir_length=4, mu=0.05, model_n=2, model_m=2, adapt_after=500)
+    y_ref, d, _, _ = _loop(ref, 6000, dither_amp=0.2)
+    ctrl = FeedforwardFxLMS(fir_length=4, mu=0.05, model_n=2, model_m=2, adapt_after=500)
+    bad = {3001: (math.nan, 0.0), 4001: (0.0, math.nan), 5001: (1e300, 0.0)}
+    y, _, _, _ = _loop(ctrl, 6000, dither_amp=0.2, bad=bad)
+    assert ctrl.diagnostics()['bad_samples'] == 3
+    assert np.isfinite(y).all()
+    assert attenuation_db(d, y, 0.1) == pytest.approx(attenuation_db(d, y_ref, 0.1), abs=1.0)
+
+
+def test_freeze_holds_weights_and_model_and_off_resumes():
+    ctrl = FeedforwardFxLMS(fir_length=4, mu=0.05, model_n=2, model_m=2)
+    snap = {2999: None, 3999: None}
+    y, d, u, _ = _loop(ctrl, 4000, dither_amp=0.2, freeze_at=2000, snap=snap)
+    (w1, th1), (w2, th2) = snap[2999], snap[3999]
+    np.testing.assert_array_equal(w1, w2)
+    np.testing.assert_array_equal(th1, th2)
+    np.testing.assert_array_equal(ctrl.weights, w2)
+    assert np.abs(u[3000:] - 0.0).max() > 0.1             # still acting
+    ctrl.configure(freeze=False)
+    ctrl.step(0.5, 0.3, dither=0.1)
+    assert not np.array_equal(ctrl.weights, w2)
+
+
+def test_external_theta_is_the_secondary_path_and_ignored_when_frozen():
+    a = FeedforwardFxLMS(fir_length=4, mu=0.05, model_n=2, model_m=2)
+    for k in range(100):
+        a.step(math.sin(0.3 * k), math.sin(W0 * k), dither=0.0, theta=S_THETA)
+    np.testing.assert_array_equal(a.theta_model, S_THETA)
+    assert not a.theta.any()                        # the own estimate was not updated
+    with pytest.raises(ValueError, match='shape'):
+        a.step(0.0, 0.0, theta=[1.0])
+
+
+def test_schema_and_cross_checks():
+    for name in ('fir_length', 'mu', 'normalized', 'model_n', 'model_m', 'u_min', 'u_max',
+                 'y_limit', 'freeze', 'secondary_model', 'model_theta'):
+        assert name in FEEDFORWARD_SCHEMA
+        assert FEEDFORWARD_SCHEMA[name].doc
+    with pytest.raises(ValueError, match='mu'):
+        FeedforwardFxLMS(mu=2.0)
+    FeedforwardFxLMS(mu=2.0, normalized=False)
+    with pytest.raises(ValueError, match='model_theta'):
+        FeedforwardFxLMS(model_n=2, model_m=2, model_theta=[1.0, 2.0])
+    with pytest.raises(ValueError, match='u_min'):
+        FeedforwardFxLMS(u_min=1.0, u_max=1.0)
+    with pytest.raises(ValueError, match='secondary_model'):
+        FeedforwardFxLMS(secondary_model='guess')
+    ctrl = FeedforwardFxLMS()
+    with pytest.raises(ValueError, match='mu'):
+        ctrl.configure(mu=5.0)
+    assert ctrl.params['mu'] == 0.01
+    ctrl.configure(model_n=3)
+    assert ctrl.n == 3 and ctrl.theta.shape == (7,)
+
+
+# ---- the plants' reference -------------------------------------------------------------------
+@pytest.mark.parametrize('name', ['isolator', 'magnetostrictive', 'duct'])
+def test_reference_is_a_tachometer_at_the_disturbance_frequency(name):
+    p = make_plant(name, reference_noise_std=0.0, reference_phase=0.3)
+    f = p.params['disturbance_frequency_hz']
+    xs = [p.x]
+    for _ in range(999):
+        p.step(0.0)
+        xs.append(p.x)
+    k = np.arange(1000)
+    np.testing.assert_allclose(xs, np.sin(2 * math.pi * f * k * p.dt + 0.3), atol=1e-9)
+
+
+def test_reference_noise_has_its_own_stream_and_y_is_unchanged():
+    def run(**kw):
+        p = make_plant('isolator', seed=5, **kw)
+        y, x = [p.reset()], [p.x]
+        for k in range(3000):
+            y.append(p.step(math.sin(0.1 * k)))
+            x.append(p.x)
+        return np.array(y), np.array(x)
+
+    y0, x0 = run(reference_noise_std=0.0)
+    y1, x1 = run(reference_noise_std=0.5)
+    y2, _ = run()
+    assert np.array_equal(y0, y1) and np.array_equal(y0, y2)     # bit-identical
+    assert np.std(x1 - x0) == pytest.approx(0.5, rel=0.05)
+    _, x3 = run(reference_noise_std=0.5)
+    assert np.array_equal(x1, x3)                                 # seeded
+
+
+def test_reference_parameters_are_declared_and_checked():
+    from anc_plants import plant_schema
+
+    for name in ('isolator', 'magnetostrictive', 'duct', 'fir', 'lti'):
+        schema = plant_schema(name)
+        assert schema['reference_noise_std'].default == 0.01
+        assert schema['reference_phase'].unit == 'rad'
+    with pytest.raises(ValueError, match='reference_noise_std'):
+        make_plant('isolator', reference_noise_std=-1.0)
+
+
+def test_simulate_exposes_the_reference():
+    res = simulate({'experiment': 'isolator', 'controller': 'none', 'samples': 200},
+                   with_reference=False)
+    assert res.x.shape == (200,) and np.abs(res.x).max() <= 1.2
