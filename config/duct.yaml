@@ -61,6 +61,21 @@ pdc:
     regressor: prewhitened
     u_min: -5.0
     u_max: 5.0
+fxlms:
+  ros__parameters:
+    # Beyond the paper: feedforward FxLMS on plant/x with the online (dither, scheme B) model,
+    # the defaults otherwise (4/4 model, notch_radius 0.99, normalised mu 0.01, 16 taps); its
+    # own dither U(+-0.03), smaller than the dither node's. Measured (the file's plant seed,
+    # 20,000 samples): 37.8 dB, floor 38.7 dB (U(+-0.1), dither seed 0: 30.0 dB at its floor 30.7), with
+    #   python -c "from anc_control.simulate import simulate; print(simulate({'experiment':
+    #   'duct', 'controller': 'fxlms', 'samples': 20000}).metrics)"
+    model_source: internal
+    dither_source: internal
+    secondary_model: online
+    dither_amplitude: 0.03
+    seed: 11
+    u_min: -5.0
+    u_max: 5.0
 dither:
   ros__parameters:
     # the paper's U(±0.5 V) (dither floor ≈ 16 dB)

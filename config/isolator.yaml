@@ -91,8 +91,9 @@ fxlms:
     # at the tone within ~14 deg of the plant's. Measured (plant seed 1, 20,000 samples):
     # 39.8 dB, floor 40.6 dB (plant seed 2: 39.0 dB; dither U(+-0.5): 36.4 dB, floor 37.2 dB;
     # the true model given, secondary_model: given: 35.6 dB at U(+-0.5)), with
-    #   python /tmp/sweep.py: anc_control.simulate({'experiment': 'isolator',
-    #   'controller': 'fxlms', 'samples': 20000, 'plant': {'seed': s}, 'fxlms': {...}})
+    #   python -c "from anc_control.simulate import simulate; print(simulate({'experiment':
+    #   'isolator', 'controller': 'fxlms', 'samples': 20000}).metrics)"
+    # (plant: {seed: s} and fxlms: {...} overrides in that dict for the other cells)
     model_source: internal
     dither_source: internal
     secondary_model: online

@@ -60,6 +60,21 @@ pdc:
     adapt_after: 1000
     u_min: -10.0
     u_max: 10.0
+fxlms:
+  ros__parameters:
+    # Beyond the paper: feedforward FxLMS on plant/x with the online (dither, scheme B) model,
+    # the defaults otherwise (4/4 model, notch_radius 0.99, normalised mu 0.01, 16 taps); its
+    # own dither U(+-0.1), smaller than the dither node's. Measured (the file's plant seed,
+    # 20,000 samples): 32.2 dB, floor 38.1 dB (U(+-0.3), dither seed 0: 24.8 dB, floor 28.3), with
+    #   python -c "from anc_control.simulate import simulate; print(simulate({'experiment':
+    #   'magnetostrictive', 'controller': 'fxlms', 'samples': 20000}).metrics)"
+    model_source: internal
+    dither_source: internal
+    secondary_model: online
+    dither_amplitude: 0.1
+    seed: 11
+    u_min: -10.0
+    u_max: 10.0
 dither:
   ros__parameters:
     # the paper's U(±1 V) (dither floor ≈ 17 dB)
