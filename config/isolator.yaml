@@ -72,7 +72,7 @@ pdc:
     # [-0.56, -0.05] vs 0.03 / 0.15, 7.3 dB); mu 0.2 / 0.13-0.14 and mu 0.3 leave a seed
     # diverged or rising; Delta 2, 15 diverge most seeds. u limits = the actuator's.
     eta: 7.0e-9
-    notch_radius: 0.99
+    notch_radius: 0.9
     delta: 10000.0
     regressor: prewhitened
     mu_inverse: 0.2

@@ -184,7 +184,10 @@ def test_topics_resolve_against_the_namespace(ctx, tmp_path):
         rec.destroy_node()
     defaults = BagRecorder(parameter_overrides=[Parameter('output', value=str(tmp_path / 'd'))], context=ctx)
     try:
-        assert sorted(defaults.stats()['recorded']) == sorted('/' + t for t in anc_msgs_py.TOPICS.values())
+        from anc_control.registry import CONTROLLERS
+
+        every = {*anc_msgs_py.TOPICS.values(), *(t for c in CONTROLLERS.values() for t in c.topics)}
+        assert sorted(defaults.stats()['recorded']) == sorted('/' + t for t in every)
     finally:
         defaults.destroy_node()
 
