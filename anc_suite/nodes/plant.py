@@ -295,6 +295,7 @@ class PlantSimulator(SampleNode):
         self.k = 0
         self._t_start = time.monotonic()
         self._pub_d.refresh()
+        self._pub_x.refresh()
         if self.mode == 'realtime':
             self._t_report = time.monotonic()
             if self.actuation_topic == OPEN_LOOP:
@@ -340,7 +341,7 @@ class PlantSimulator(SampleNode):
         elif now - self._t_resent >= self.resend_s:
             self._n['resends'] += 1
             self._pub_y.publish(self.k, self._yk)
-            self._pub_x.publish(self.k, self.plant.x)
+            self._pub_x.publish_if_heard(self.k, self.plant.x)
             self._t_resent = now
 
     def _open_loop(self) -> None:
@@ -364,7 +365,7 @@ class PlantSimulator(SampleNode):
             h['y'][k] = yk
             h['d'][k] = self.plant.d
             h['x'][k] = self.plant.x
-        self._pub_x.publish(k, self.plant.x)
+        self._pub_x.publish_if_heard(k, self.plant.x)
         self._pub_y.publish(k, yk)
         now = time.monotonic()
         self._d_frames.push(k, self.plant.d, now)
@@ -479,6 +480,7 @@ class PlantSimulator(SampleNode):
 
     def _watchdog(self) -> None:
         self._pub_d.refresh()
+        self._pub_x.refresh()
         now = time.monotonic()
         self._d_frames.flush_if_old(now)
         if not self.started:
@@ -512,7 +514,7 @@ class PlantSimulator(SampleNode):
             self._n['resends'] += 1
             if self.k > 0 and self._last_ua is not None:
                 self._pub_u.publish(self.k - 1, self._last_ua)
-            self._pub_x.publish(self.k, self.plant.x)
+            self._pub_x.publish_if_heard(self.k, self.plant.x)
             self._pub_y.publish(self.k, self._yk)
             self._t_resent = now
 
@@ -612,6 +614,7 @@ class PlantSimulator(SampleNode):
         n['ticks'] += 1
         if not n['ticks'] & 1023:
             self._pub_d.refresh()
+            self._pub_x.refresh()
         topic = self.actuation_topic
         j, u, t_rx = self._latest.get(topic, (-1, 0.0, 0.0))
         if topic == OPEN_LOOP:

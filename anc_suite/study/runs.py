@@ -129,8 +129,13 @@ def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: 
     plant reaches the boundary of sample k)."""
     from anc_suite.ros.graph import NodeGraph
 
-    overrides = {**overrides, 'recorder': {**overrides.get('recorder', {}),
-                                           'split_every_s': STUDY_SPLIT_S}}
+    rec = {'split_every_s': STUDY_SPLIT_S, **overrides.get('recorder', {})}
+    entry = CONTROLLERS.get(controller)
+    if entry is None or not entry.reference:
+        # the reference x is for feedforward control: not recorded (so not sent) otherwise
+        rec.setdefault('topics', [t for t in SECTIONS['recorder'].node_schema()['topics'].default
+                                  if t != 'plant/x'])
+    overrides = {**overrides, 'recorder': rec}
     models: list = []
     with NodeGraph(plant, controller=controller, samples=samples, record=bag, overrides=overrides,
                    run_id=run_id) as graph:
