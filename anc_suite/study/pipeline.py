@@ -68,7 +68,9 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, qui
     jobs = _seed_jobs(specs, samples, seeds, sensitivity, scens, quick)
     runner = _job_runner(scheduler, workers) if jobs else None
     try:
-        futures = [runner.submit(job) for job in jobs] if runner is not None else []
+        # longest first: the last jobs to finish are short ones, so the workers end together
+        ordered = sorted(jobs, key=_job_cost, reverse=True)
+        futures = [runner.submit(job) for job in ordered] if runner is not None else []
         per_seed, arrays = _graph_runs(specs, samples, out, quiet)
         graph_s = time.perf_counter() - started
         if futures:
@@ -109,6 +111,14 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, qui
     (out / 'table.md').write_text(results_table(doc) + '\n', encoding='utf-8')
     return doc
 
+
+
+def _job_cost(job: dict) -> int:
+    """A seed job's relative CPU cost: its samples, a PDC or feedforward run counted twice (about
+    its cost per sample against the STR's)."""
+    n = int(job['samples'])
+    return sum(int(r.get('samples', n)) * (2 if r['controller'] in ('pdc', 'fxlms') else 1)
+               for r in job['runs'])
 
 def _graph_runs(specs, samples: dict, out: Path, quiet: bool) -> tuple[dict, dict]:
     """Seed 1 of every run (and one uncontrolled run per plant) through the node graph, each
