@@ -110,6 +110,8 @@ class ArxModel:
         self._y = DelayLine(self.n)
         self._u = DelayLine(self.m)
         self._phi = np.zeros(self.n + self.m)
+        self._th: np.ndarray | None = None      # step: the last theta and its views
+        self._th_a = self._th_b = self._phi
 
     def reset(self) -> None:
         """Zero both histories."""
@@ -159,10 +161,35 @@ class ArxModel:
         """Run the model as a simulator: push ``u(t−1)``, return ŷ(t) = φ(t−1)ᵀθ and push it as
         the next past output (an output-error model copy, e.g. the PDC's plant-model copies).
         ``theta``: a float64 array of shape (n+m,) (not checked here: a per-sample path)."""
-        self._u.push(u_prev)
-        n = self.n
-        yhat = float(np.dot(theta[:n], self._y.view()) + np.dot(theta[n:], self._u.view()))
-        self._y.push(yhat)
+        # the DelayLine pushes and views inlined (a per-sample path; same operations)
+        if theta is not self._th:
+            # theta's views, kept while the same array comes (a list: sliced every time)
+            if isinstance(theta, np.ndarray):
+                self._th = theta
+            else:
+                self._th, theta = None, np.asarray(theta, dtype=np.float64)
+            self._th_a, self._th_b = theta[:self.n], theta[self.n:]
+        ul = self._u
+        Lu = ul.length
+        p = ul._p - 1
+        if p < 0:
+            p = Lu - 1
+        buf = ul._buf
+        buf[p] = u_prev
+        buf[p + Lu] = u_prev
+        ul._p = p
+        yl = self._y
+        ybuf = yl._buf
+        Ly = yl.length
+        q = yl._p
+        # ndarray.dot is np.dot without its __array_function__ dispatch (the same routine)
+        yhat = float(self._th_a.dot(ybuf[q:q + Ly]) + self._th_b.dot(buf[p:p + Lu]))
+        q -= 1
+        if q < 0:
+            q = Ly - 1
+        ybuf[q] = yhat
+        ybuf[q + Ly] = yhat
+        yl._p = q
         return yhat
 
     def peek(self, theta) -> float:

@@ -33,10 +33,12 @@ class DelayLine:
     def push(self, x: float) -> None:
         """Shift in x(k); the oldest sample drops out."""
         p = self._p - 1
+        L = self.length
         if p < 0:
-            p = self.length - 1
-        self._buf[p] = x
-        self._buf[p + self.length] = x
+            p = L - 1
+        buf = self._buf
+        buf[p] = x
+        buf[p + L] = x
         self._p = p
 
     def extend(self, xs) -> None:

@@ -182,7 +182,7 @@ class RLS:
         self._scale = 1.0
 
     def _diag_sum(self) -> float:
-        return blas.ddot(self._Pflat, self._ones, n=self.n, incx=self.n + 1)
+        return blas.ddot(self._Pflat, self._ones, self.n, 0, self.n + 1)   # n, offx, incx
 
     def predict(self, phi) -> float:
         """One-step prediction ŷ = φᵀθ."""
@@ -222,7 +222,10 @@ class RLS:
         Raises ValueError (state untouched) for a non-finite φ or y. A finite φ, y never raise
         (an overflow skips the update or resets P, see the class notes).
         """
-        phi = _check_finite_vector(phi, self.n)
+        n = self.n
+        phi = np.asarray(phi, dtype=np.float64)     # _check_finite_vector, inlined
+        if phi.shape != (n,):
+            raise ValueError(f'regressor phi must have shape ({n},), got {phi.shape}')
         theta = self.theta
         # a finite φᵀθ implies a finite φ (inf·x and nan·x are never finite), so this one test
         # covers φ and y without a pass over φ
@@ -236,7 +239,9 @@ class RLS:
             self._detect(err)
         lam = self.forgetting
         s = self._scale
-        pphi = blas.dsymv(s, self._P, phi, lower=0)
+        # the BLAS wrappers take their arguments positionally in this per-sample path: a keyword
+        # costs about a microsecond of argument parsing each (same routines, same arguments)
+        pphi = blas.dsymv(s, self._P, phi)          # lower=0, the default
         denom = lam + blas.ddot(phi, pphi)
         if not (denom > 0.0 and math.isfinite(denom)):
             self.skipped += 1
@@ -247,15 +252,16 @@ class RLS:
             return err
         prev = self._theta_prev
         prev[:] = theta
-        self.theta = theta = blas.daxpy(pphi, theta, a=gain)   # in place for a contiguous θ
+        self.theta = theta = blas.daxpy(pphi, theta, n, gain)  # a=gain; in place for a contiguous θ
         if not math.isfinite(blas.dasum(theta)):
             theta[:] = prev                # overflow: θ back, P = δ·I
             self._reset_covariance()
             return err
-        blas.dsyr(-1.0 / (denom * s), pphi, lower=0, a=self._P, overwrite_a=1)
+        # lower=0, incx=1, offx=0, n, a=P, overwrite_a=1
+        blas.dsyr(-1.0 / (denom * s), pphi, 0, 1, 0, n, self._P, 1)
         if lam != 1.0:
             s /= lam
-        diag = self._diag_sum()
+        diag = blas.ddot(self._Pflat, self._ones, n, 0, n + 1)     # _diag_sum: incx=n+1
         tr = s * diag
         if tr > self.trace_max:
             if math.isfinite(tr):

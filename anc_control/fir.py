@@ -325,20 +325,21 @@ class FxLMS:
 
     def output(self) -> float:
         """c(k) = Σ_j g_j x(k−j) with the references pushed so far."""
-        return float(np.dot(self.g, self.x_line.view()))
+        return float(self.g.dot(self.x_line.view()))   # np.dot without its dispatch
 
     def push_reference(self, x: float, xbar: float | None = None) -> float:
         """Push x(k) and x̄(k) (given, or from the secondary-path model); returns x̄(k)."""
         self.x_line.push(x)
         if xbar is None:
-            if self._s is not None:
+            arx = self._arx
+            if arx is not None and self._s is None:     # the common case first (PDC)
+                xbar = arx.step(self._arx_theta, self._arx_last_x)
+                self._arx_last_x = float(x)
+            elif self._s is not None:
                 s_line = self._s_line
                 assert s_line is not None  # set together with _s
                 s_line.push(x)
                 xbar = float(np.dot(self._s, s_line.view()))
-            elif self._arx is not None:
-                xbar = self._arx.step(self._arx_theta, self._arx_last_x)
-                self._arx_last_x = float(x)
             else:
                 raise ValueError('xbar is required: this FxLMS has no secondary-path model')
         self.xbar_line.push(xbar)
@@ -353,10 +354,10 @@ class FxLMS:
         xb = self.xbar_line.view()
         mu = self.eta
         if self.normalized:
-            mu = self.eta / (self.eps + float(np.dot(xb, xb)))
+            mu = self.eta / (self.eps + float(xb.dot(xb)))
         if self.leak:
             self.g *= 1.0 - self.leak
-        blas.daxpy(xb, self.g, a=mu * e)  # in place: g ← g + μ e x̄
+        blas.daxpy(xb, self.g, self.length, mu * e)  # in place: g ← g + μ e x̄ (n, a positional)
 
     def step(self, x: float, e: float | None = None, xbar: float | None = None) -> float:
         """Push x(k) (and x̄(k)), adapt with e(k) = y*(k) − y(k) if given, return c(k)."""

@@ -334,8 +334,31 @@ class PlantDisturbanceCanceler:
         self._build_fir()
         self._build_dither()
         self._zero_counters()
+        self._cache_settings()
 
     # ------------------------------------------------------------------ construction / reset
+    def _cache_settings(self) -> None:
+        """The per-sample settings as attributes (the sample step reads these, not ``_p``):
+        refreshed whenever ``_p`` changes (``__init__``, :meth:`configure`)."""
+        p = self._p
+        self._scheme = p['scheme']
+        self._pw = p['regressor'] == 'prewhitened'
+        self._rho = _notch_radius(p) if self._pw else 0.0
+        self._rho2 = self._rho * self._rho
+        # the δ-driven copy is needed only by these options (scheme A: the u-copy serves)
+        self._need_yw = p['regressor'] == 'output_error' or p['noise_input'] == 'residual'
+        self._reg_ee = p['regressor'] == 'equation_error'
+        self._residual = p['noise_input'] != 'signal'
+        self._notch = p['noise_model'] == 'notch'
+        self._noise_lam = p['noise_forgetting']
+        self._frozen = p['freeze']
+        self._guard_every = p['guard_every']
+        self._lim = p['y_limit']
+        self._online = p['tuning'] == 'online'
+        self._adapt_after = p['adapt_after']
+        self._loop_gain = p['loop_gain']
+        self._u_min, self._u_max = p['u_min'], p['u_max']
+
     def _build_model(self) -> None:
         p = self._p
         n, m = p['n'], p['m']
@@ -555,6 +578,7 @@ class PlantDisturbanceCanceler:
         new = _validate(raw)
         old = self._p
         self._raw, self._p = raw, new
+        self._cache_settings()
         if any(new[k] != old[k] for k in _MODEL_KEYS) or _notch_radius(new) != _notch_radius(old):
             self._build_model()
             self._build_fir()
@@ -620,7 +644,7 @@ class PlantDisturbanceCanceler:
             if th_ext.shape != (self._n + self._m,):
                 raise ValueError(f'theta must have shape (n+m,) = ({self._n + self._m},), '
                                  f'got {th_ext.shape}')
-        lim = self._p['y_limit']
+        lim = self._lim
         delta_k = self._dither.sample() if dither is None else float(dither)
         if not (math.isfinite(delta_k) and -lim <= delta_k <= lim):
             delta_k = 0.0                 # a non-finite or implausible dither: none this sample
@@ -643,29 +667,31 @@ class PlantDisturbanceCanceler:
         """The plant-model half of a sample: regressor φ(k−1), model copies at k, the RLS (or
         the external model ``th_ext``), the noise model and the pole guard. Returns the u-driven
         copy's output P̂[u](k)."""
-        p = self._p
+        # (ndarray.dot below is np.dot without its __array_function__ dispatch: the same routine)
         n, m = self._n, self._m
-        self._u_in.push(u_last)             # histories up to k−1 (δ pushed after the last step)
-        scheme = p['scheme']
+        u_in, d_in = self._u_in, self._d_in
+        u_in.push(u_last)                   # histories up to k−1 (δ pushed after the last step)
+        scheme = self._scheme
         phi = self._phi
-        w_in = self._u_in if scheme == 'A' else self._d_in
-        reg = p['regressor']
-        pw = reg == 'prewhitened'
-        rho = _notch_radius(p) if pw else 0.0
+        w_in = u_in if scheme == 'A' else d_in
+        pw = self._pw
+        rho = self._rho
+        z_hist = self._z_hist
         if pw:
             # both sides filtered by the disturbance's noise model H = 1 − Σ h_i q^−i
             h = self._h
+            zf, wf = self._zf, self._wf
             wv = w_in.view(h.size + 1)
-            fw = wv[0] - float(np.dot(h, wv[1:]))
+            fw = wv[0] - float(h.dot(wv[1:]))
             if rho > 0.0:                   # pole-zero notch: feedback of the filtered signal
                 r = self._r
-                r[0], r[1] = rho * h[0], rho * rho * h[1]
-                fw += float(np.dot(r, self._wf.view(2)))
-            self._wf.push(fw)
-            phi[:n] = self._zf.view(n)
-            phi[n:] = self._wf.view(m)
-        elif reg == 'equation_error':
-            phi[:n] = self._z_hist.view(n)
+                r[0], r[1] = rho * h[0], self._rho2 * h[1]
+                fw += float(r.dot(wf.view(2)))
+            wf.push(fw)
+            phi[:n] = zf.view(n)
+            phi[n:] = wf.view(m)
+        elif self._reg_ee:
+            phi[:n] = z_hist.view(n)
             phi[n:] = w_in.view(m)
         else:
             phi[:n] = (self._cp_u if scheme == 'A' else self._cp_d).y_history
@@ -676,34 +702,33 @@ class PlantDisturbanceCanceler:
         yc = self._cp_c.step(tg, self.c) if scheme == 'C' else 0.0
         if scheme == 'A':
             yw = yu
-        elif reg == 'output_error' or p['noise_input'] == 'residual':
-            yw = self._cp_d.step(tg, self._d_in.last())   # needed only by these options
+        elif self._need_yw:
+            yw = self._cp_d.step(tg, d_in.last())   # needed only by these options
         else:
             yw = 0.0
         # modelling signal: y, minus the c-copy's response in scheme C; held when y is bad
-        z = (y - yc) if good else self._z_hist.last()
+        z = (y - yc) if good else z_hist.last()
         target = z
         if pw:
-            target = z - float(np.dot(self._h, self._z_hist.view(self._h.size)))
+            target = z - float(h.dot(z_hist.view(h.size)))
             if rho > 0.0:
-                target += float(np.dot(self._r, self._zf.view(2)))
-        frozen = p['freeze']
+                target += float(self._r.dot(zf.view(2)))
+        frozen = self._frozen
         if good:
             try:
                 if th_ext is None and not frozen:
                     self.rls.update(phi, target)
                 if pw:
-                    self._fit_noise_model(z if p['noise_input'] == 'signal' else z - yw,
-                                          not frozen)
+                    self._fit_noise_model(z - yw if self._residual else z, not frozen)
             except ValueError:
                 self.rls.skipped += 1
         else:
             self._bad += 1
         if pw:
-            self._zf.push(target)
-        self._z_hist.push(z)
-        self._k += 1
-        if self._k % p['guard_every'] == 0 and not frozen:
+            zf.push(target)
+        z_hist.push(z)
+        self._k = k = self._k + 1
+        if k % self._guard_every == 0 and not frozen:
             if th_ext is None:
                 self._guard(self.rls.theta)
             elif np.isfinite(th_ext).all():
@@ -715,12 +740,11 @@ class PlantDisturbanceCanceler:
     def _control(self, y: float, good: bool, x_k: float, delta_k: float) -> float:
         """The controller half of a sample: FxLMS (online) or the inverse LMS (offline) on
         x(k) = d̂(k), then u(k) = c(k) + δ(k) clipped to the limits."""
-        p = self._p
         fx = self._fx
         fx.push_reference(x_k)             # x(k) = d̂(k), x̄(k) = P̂[x](k) from x up to k−1
-        online = p['tuning'] == 'online'
+        online = self._online
         if online:
-            if good and self._k > p['adapt_after'] and not p['freeze']:
+            if good and self._k > self._adapt_after and not self._frozen:
                 fx.adapt(-y)               # eq (15): e(k) = y*(k) − y(k), y* = 0
         else:
             self._offline_update(good)
@@ -729,17 +753,17 @@ class PlantDisturbanceCanceler:
         elif online:
             c = fx.output()
         else:
-            c = -p['loop_gain'] * float(np.dot(self._inv.w, fx.x_line.view()))
+            c = -self._loop_gain * float(self._inv.w.dot(fx.x_line.view()))
         if not math.isfinite(c):          # diverged weights: restart the controller from 0
             c = 0.0
             (fx.g if online else self._inv.w)[:] = 0.0
             self._fir_resets += 1
         u = c + delta_k
-        if u > p['u_max']:
-            u = p['u_max']
+        if u > self._u_max:
+            u = self._u_max
             self._sat += 1
-        elif u < p['u_min']:
-            u = p['u_min']
+        elif u < self._u_min:
+            u = self._u_min
             self._sat += 1
         self.c, self.u, self.dither = u - delta_k, u, delta_k   # c: the share of what is sent
         return u
@@ -747,19 +771,20 @@ class PlantDisturbanceCanceler:
     def _fit_noise_model(self, v: float, adapt: bool = True) -> None:
         """One update of the prewhitening filter H from the noise-model signal v(k) (``adapt``
         False: v only enters the history, H and its fit are held)."""
-        p = self._p
         if not adapt:
             self._v_hist.push(v)
             return
-        if p['noise_model'] == 'notch':
+        if self._notch:
             # tone notch H = 1 − h₁q⁻¹ + q⁻²: h₁ = 2cos ω̂ by forgetting least squares
             vv = self._v_hist.view(2)
-            lam = p['noise_forgetting']
-            self._nn = lam * self._nn + (v + vv[1]) * vv[0]
-            self._nd = lam * self._nd + vv[0] * vv[0]
-            if self._nd > 0.0:
-                self._h[0] = min(2.0, max(-2.0, self._nn / self._nd))
-                self._h[1] = -1.0
+            v0 = vv[0]
+            lam = self._noise_lam
+            self._nn = lam * self._nn + (v + vv[1]) * v0
+            self._nd = nd = lam * self._nd + v0 * v0
+            if nd > 0.0:
+                h = self._h
+                h[0] = min(2.0, max(-2.0, self._nn / nd))
+                h[1] = -1.0
         else:
             self._nm.update(self._v_hist.view(self._nm.n), v)
             hn = self._nm.theta
