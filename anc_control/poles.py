@@ -33,6 +33,9 @@ _CERT_MIN_ORDER = 16
 #: scale of the monic polynomial), far above their rounding error and the step-down's, so an
 #: accepted polynomial is one the exact test also accepts.
 _CERT_SLACK = 1e-9
+#: Largest order whose Schur–Cohn step-down runs on Python floats (faster there than numpy's
+#: per-operation overhead on short vectors; above it the vector form is faster)
+_STEPDOWN_SCALAR_MAX = 32
 
 
 def poles_inside(a, radius: float = 1.0) -> bool:
@@ -107,7 +110,19 @@ def _winding_certificate(c: np.ndarray) -> bool:
 def _schur_cohn_inside(c: np.ndarray) -> bool:
     """The exact test: Schur–Cohn step-down (reflection coefficients) of the finite
     ``c(z) = 1 + c_1 z^-1 + … + c_n z^-n``; True when every root has modulus < 1.
-    O(n²) vector work, no eigenvalues."""
+    O(n²) vector work, no eigenvalues. Up to :data:`_STEPDOWN_SCALAR_MAX` the step-down runs on
+    Python floats (the same IEEE operations, element by element, as the vector form — the same
+    answer — without numpy's per-call overhead on tiny arrays)."""
+    if c.size <= _STEPDOWN_SCALAR_MAX:
+        cl = c.tolist()
+        for i in range(len(cl), 0, -1):
+            k = cl[i - 1]
+            if not -1.0 < k < 1.0:
+                return False
+            if i > 1:                     # |k| < 1: k·k < 1, the divisor is positive
+                d = 1.0 - k * k
+                cl = [(cl[j] - k * cl[i - 2 - j]) / d for j in range(i - 1)]
+        return True
     for i in range(c.size, 0, -1):
         k = c[i - 1]
         if not -1.0 < k < 1.0:
