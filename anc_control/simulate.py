@@ -28,7 +28,7 @@ from anc_control.metrics import run_metrics
 from anc_control.registry import CONTROLLERS, SECTIONS, controller
 
 __all__ = ['SimResult', 'simulate', 'floor_response', 'make_controller', 'make_dither', 'resolve_config',
-           'check_sections', 'CONTROLLER_KINDS']
+           'check_sections', 'CONTROLLER_KINDS', 'model_snapshot']
 
 #: ``controller`` choices of a run: 'none' (open loop) or a controller of the registry
 CONTROLLER_KINDS = ('none', *CONTROLLERS)
@@ -147,6 +147,14 @@ def floor_response(config, dither=None) -> np.ndarray:
                       disturbance_amplitude=0.0)
 
 
+def model_snapshot(ctrl) -> np.ndarray:
+    """A copy of the plant model a controller runs, as :attr:`SimResult.model_history` keeps
+    it: the guarded model copies' θ (``theta_model``) where the controller has them, else its
+    estimate ``theta``."""
+    th = getattr(ctrl, 'theta_model', None)
+    return np.array(ctrl.theta if th is None else th, dtype=np.float64)
+
+
 def simulate(config, *, with_reference: bool = True, progress=None,
              model_every: int | None = None) -> SimResult:
     """Run plant + controller for ``samples`` samples in one process and compute the metrics.
@@ -215,8 +223,7 @@ def _simulate(cfg: dict, with_reference: bool, progress, model_every=None) -> Si
         if progress is not None and k % 1000 == 0:
             progress(k, n)
         if model_every and ctrl is not None and (k + 1) % model_every == 0:
-            th = getattr(ctrl, 'theta_model', None)
-            models.append((k + 1, np.array(ctrl.theta if th is None else th, dtype=float)))
+            models.append((k + 1, model_snapshot(ctrl)))
 
     res = SimResult(config=cfg, dt=dt, y=y, d=d, x=x, u=u, u_cmd=u_cmd, dither=dith, c=c,
                     y_uncontrolled=np.full(n, math.nan), y_floor=np.full(n, math.nan),

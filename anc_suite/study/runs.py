@@ -21,7 +21,7 @@ import numpy as np
 from anc_control.experiment import EXPERIMENTS, load_experiment
 from anc_control.metrics import run_metrics
 from anc_control.registry import CONTROLLERS, SECTIONS
-from anc_control.simulate import floor_response, resolve_config
+from anc_control.simulate import floor_response, model_snapshot, resolve_config
 
 __all__ = ['RUNS', 'RunSpec', 'SAMPLES', 'QUICK_SAMPLES', 'SENSITIVITY_SEEDS', 'DEFAULT_SEEDS',
            'DIVERGED_RULE', 'CONVERGED_RULE', 'VERDICT_RULE', 'seed_metrics', 'model_at_tone',
@@ -142,21 +142,17 @@ def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: 
         every = int(snapshot_every or 0)
         core: Any = graph[controller].core if every else None
 
-        def model() -> np.ndarray:          # what simulate keeps: the model copies' θ if any
-            th = getattr(core, 'theta_model', None)
-            return np.array(core.theta if th is None else th, dtype=np.float64)
-
         def boundary(k: int) -> None:
             if k % 250 == 0:
                 progress(k)
             if every and k > 0 and k % every == 0:
-                models.append((k, model()))
+                models.append((k, model_snapshot(core)))
 
         graph.plant.on_boundary(boundary)
         result = graph.run()
         if every:
             if samples % every == 0:          # the last snapshot: after the last sample
-                models.append((samples, model()))
+                models.append((samples, model_snapshot(core)))
             models.append(('final', np.array(core.theta, dtype=np.float64)))
     timeouts = result.counters.get('plant', {}).get('timeouts', 0)
     if timeouts:
