@@ -9,6 +9,7 @@ import numpy as np
 
 from anc_control.experiment import load_experiment
 from anc_control.registry import CONTROLLERS
+from anc_suite.study.cells import ci, num
 from anc_suite.study.runs import (
     CONVERGED_RULE,
     DIVERGED_RULE,
@@ -120,22 +121,10 @@ def _scenario_figures(doc: dict, curves: dict, figures: Path) -> dict:
     return made
 
 
-def _fmt(v, digits=1) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return '—'
-    return f'{v:.{digits}f}'
-
-
 def _pp(v) -> str:
     if v is None or not math.isfinite(v):
         return '—'
     return f'{v:.3g}'
-
-
-def _ci(v, digits: int = 1) -> str:
-    if not v or any(x is None or not math.isfinite(x) for x in v):
-        return ''
-    return f' [{v[0]:.{digits}f}, {v[1]:.{digits}f}]'
 
 
 def _mean_cell(r: dict) -> str:
@@ -144,7 +133,7 @@ def _mean_cell(r: dict) -> str:
     if n and k >= n:
         return f'diverged {k}/{n}'
     mean = r['attenuation_db_mean'] if 'attenuation_db_mean' in r else r['attenuation_db']
-    cell = _fmt(mean) + _ci(r.get('attenuation_db_ci95'))
+    cell = num(mean) + ci(r.get('attenuation_db_ci95'))
     if k:
         cell += f'; diverged {k}/{n}'
     return cell
@@ -159,9 +148,9 @@ def _converged_cell(r: dict) -> str:
         return 'no: diverged'
     trend = r.get('trend_db')
     if trend is not None and math.isfinite(trend):
-        ci = r.get('trend_db_ci95') or [math.nan, math.nan]
+        interval = r.get('trend_db_ci95') or [math.nan, math.nan]
         return (f'no: {"still improving" if trend > 0 else "falling"} ({trend:+.1f} dB'
-                f'{_ci(ci)} over the second half)')
+                f'{ci(interval)} over the second half)')
     return 'no'
 
 
@@ -172,19 +161,19 @@ def results_table(doc: dict) -> str:
              'peak-to-peak initial → final | paper p-p |',
              '|---|---|---|---|---|---|---|---|---|---|---|']
     for r in doc['runs']:
-        paper = _fmt(r['paper_db'], 2)
+        paper = num(r['paper_db'], 2)
         if r.get('paper_note'):
             paper += '*'
         pp_paper = (f'{r["paper_pp"][0]:.3g} → {r["paper_pp"][1]:.3g}' if r.get('paper_pp') else '—')
-        seed1 = 'diverged' if 1 in r.get('diverged_seeds', []) else _fmt(r['attenuation_db'])
-        floor = _fmt(r['floor_db']) + ' / ' + _fmt(r.get('floor_db_expected'))
+        seed1 = 'diverged' if 1 in r.get('diverged_seeds', []) else num(r['attenuation_db'])
+        floor = num(r['floor_db']) + ' / ' + num(r.get('floor_db_expected'))
         if r.get('floor_expected_linearised'):
             floor += ' (linearised)'
         if r.get('beats_expected_floor_seeds'):
             floor += ' (beaten!)'
         lines.append(f'| `{r["id"]}` | {r["architecture"]} | {paper} | {_mean_cell(r)} | '
                      f'{r.get("seeds", 1)} | {seed1} | {floor} | {_converged_cell(r)} | '
-                     f'{_fmt(r["convergence_s"], 2)} | {_pp(r["pp_initial"])} → {_pp(r["pp_final"])} | '
+                     f'{num(r["convergence_s"], 2)} | {_pp(r["pp_initial"])} → {_pp(r["pp_final"])} | '
                      f'{pp_paper} |')
     return '\n'.join(lines)
 
@@ -198,9 +187,9 @@ def model_table(doc: dict) -> str:
     lines = ['| run | model gain / true gain at the tone | phase error (deg) | '
              'd̂ − d (dB re d) |', '|---|---|---|---|']
     for r in rows:
-        lines.append(f'| `{r["id"]}` | {_fmt(r["model_gain_ratio_at_tone"], 3)} | '
-                     f'{_fmt(r["model_phase_error_deg_at_tone"], 1)} | '
-                     f'{_fmt(r.get("d_hat_error_db", math.nan), 1)} |')
+        lines.append(f'| `{r["id"]}` | {num(r["model_gain_ratio_at_tone"], 3)} | '
+                     f'{num(r["model_phase_error_deg_at_tone"], 1)} | '
+                     f'{num(r.get("d_hat_error_db", math.nan), 1)} |')
     return '\n'.join(lines)
 
 
@@ -211,8 +200,8 @@ def comparisons_table(doc: dict) -> str:
     for c in doc.get('comparisons', []):
         seeds = f'{c["seeds"]}' + (f' ({c["excluded_diverged"]} left out: diverged)'
                                    if c.get('excluded_diverged') else '')
-        lines.append(f'| {c["claim"]} | `{c["a"]}` − `{c["b"]}` | {_fmt(c.get("paper_db"), 2)} | '
-                     f'{_fmt(c["mean_db"], 2)}{_ci(c["ci95"], 2)} | {seeds} | **{c["verdict"]}** |')
+        lines.append(f'| {c["claim"]} | `{c["a"]}` − `{c["b"]}` | {num(c.get("paper_db"), 2)} | '
+                     f'{num(c["mean_db"], 2)}{ci(c["ci95"], 2)} | {seeds} | **{c["verdict"]}** |')
     return '\n'.join(lines)
 
 
@@ -238,7 +227,7 @@ def sensitivity_table(doc: dict) -> str:
             floor = c['floor_db_expected_mean']
             row.append(f'{_mean_cell(c)} (n = {c["seeds"]}; u on a limit '
                        f'{100 * c["u_saturated_fraction_mean"]:.0f} % of the tail)')
-        row.append(_fmt(floor))
+        row.append(num(floor))
         lines.append('| ' + ' | '.join(row) + ' |')
     return '\n'.join(lines)
 
@@ -284,7 +273,7 @@ def _cmp_text(c: dict) -> str:
     if c['a'].split('/')[0] != 'isolator' or 'str' in c['a']:
         short = f'{c["a"].split("/")[0]}: ' + short
     paper = f', paper {c["paper_db"]:+.2f} dB' if c.get('paper_db') is not None else ''
-    out = (f'{short} = {c["mean_db"]:+.2f} dB{_ci(c["ci95"], 2)} over {c["seeds"]} paired seeds'
+    out = (f'{short} = {c["mean_db"]:+.2f} dB{ci(c["ci95"], 2)} over {c["seeds"]} paired seeds'
            f'{paper} ({c["verdict"]})')
     if c.get('excluded_diverged'):
         out += f', {c["excluded_diverged"]} seed(s) left out as diverged'
@@ -315,8 +304,8 @@ def conclusions(doc: dict) -> list[tuple[str, str, str]]:
         s, p = rows.get(c['a']), rows.get(c['b'])
         text = _cmp_text(c)
         if s and p:
-            text += (f'; convergence (mean over seeds) STR {_fmt(s.get("convergence_s_mean"), 2)} '
-                     f'vs {p["id"].split("/", 1)[1]} {_fmt(p.get("convergence_s_mean"), 2)} '
+            text += (f'; convergence (mean over seeds) STR {num(s.get("convergence_s_mean"), 2)} '
+                     f'vs {p["id"].split("/", 1)[1]} {num(p.get("convergence_s_mean"), 2)} '
                      f'{_time_unit(s["plant"])}')
         ev.append(text)
     out.append(('1. The STR outperforms the PDC: more attenuation and faster convergence in every example.',
@@ -349,10 +338,10 @@ def _mechanism_str(rows: dict, comps: list) -> str:
         return ''
     return ('the STR\'s one-step minimum-variance law cancels the predicted output at every '
             'sample, so only the sensor noise limits it (isolator: expected floor '
-            f'{_fmt(s.get("floor_db_expected_mean"))} dB), while a PDC must inject a dither that '
+            f'{num(s.get("floor_db_expected_mean"))} dB), while a PDC must inject a dither that '
             'reaches y and adapts its filter by small gradient steps: the best isolator PDC '
-            f'({b["id"].split("/", 1)[1]}) ends at {_fmt(b.get("attenuation_db_mean"))} dB '
-            f'against its dither floor of {_fmt(b.get("floor_db_expected_mean"))} dB')
+            f'({b["id"].split("/", 1)[1]}) ends at {num(b.get("attenuation_db_mean"))} dB '
+            f'against its dither floor of {num(b.get("floor_db_expected_mean"))} dB')
 
 
 def _mechanism_offline(rows: dict) -> str:
@@ -362,12 +351,12 @@ def _mechanism_offline(rows: dict) -> str:
     kappa = load_experiment('isolator').get('pdc', {}).get('loop_gain', 1.0)
     return ('offline tuning copies an inverse model learned on the plant model, and its model '
             '(identified with the FIR notch, which offline tuning keeps) has '
-            f'{_fmt(off["model_gain_ratio_at_tone"], 2)}× the true gain at the tone with '
-            f'{_fmt(off["model_phase_error_deg_at_tone"], 0)}° phase error (seed 1), so the copy '
+            f'{num(off["model_gain_ratio_at_tone"], 2)}× the true gain at the tone with '
+            f'{num(off["model_phase_error_deg_at_tone"], 0)}° phase error (seed 1), so the copy '
             f'is mis-scaled and needs the reduced loop gain κ = {kappa:g} to stay stable; online '
             'FxLMS adapts on the measured y itself, where a model error costs speed, not the '
-            f'final level (scheme B\'s model: {_fmt(b.get("model_gain_ratio_at_tone"), 2)}×, '
-            f'{_fmt(b.get("model_phase_error_deg_at_tone"), 0)}°)')
+            f'final level (scheme B\'s model: {num(b.get("model_gain_ratio_at_tone"), 2)}×, '
+            f'{num(b.get("model_phase_error_deg_at_tone"), 0)}°)')
 
 
 def _mechanism_schemes(rows: dict) -> str:

@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from anc_suite.study.cells import ci, num
+
 __all__ = ['SCENARIOS', 'Scenario', 'AFTER_FRACTION', 'RECONVERGENCE_RULE', 'scenario_overrides',
            'scenario_metrics', 'scenario_rows', 'scenario_comparisons', 'scenario_table',
            'scenario_comparisons_table', 'scenarios_section']
@@ -249,18 +251,6 @@ def scenario_comparisons(runs: list[dict], window: int | None) -> list[dict]:
 # report
 # ----------------------------------------------------------------------------------------------
 
-def _num(v, digits=1) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return '—'
-    return f'{v:.{digits}f}'
-
-
-def _ci(v, digits=1) -> str:
-    if not v or any(x is None or not math.isfinite(x) for x in v):
-        return ''
-    return f' [{v[0]:.{digits}f}, {v[1]:.{digits}f}]'
-
-
 def scenario_table(scen: dict) -> str:
     """Markdown table of one scenario's runs."""
     unit = 'time units' if scen['plant'] == 'isolator' else 's'
@@ -270,11 +260,11 @@ def scenario_table(scen: dict) -> str:
     for r in scen['runs']:
         lines.append(
             f'| `{r["id"]}` | '
-            f'{_num(r["attenuation_before_db_mean"])}{_ci(r["attenuation_before_db_ci95"])} | '
-            f'{_num(r["attenuation_after_db_mean"])}{_ci(r["attenuation_after_db_ci95"])} | '
-            f'{_num(r["attenuation_change_db_mean"])}{_ci(r["attenuation_change_db_ci95"])} | '
-            f'{_num(r["reconvergence_samples_mean"], 0)}{_ci(r["reconvergence_samples_ci95"], 0)} | '
-            f'{_num(r["reconvergence_s_mean"])}{_ci(r["reconvergence_s_ci95"])} | {r["seeds"]} | '
+            f'{num(r["attenuation_before_db_mean"])}{ci(r["attenuation_before_db_ci95"])} | '
+            f'{num(r["attenuation_after_db_mean"])}{ci(r["attenuation_after_db_ci95"])} | '
+            f'{num(r["attenuation_change_db_mean"])}{ci(r["attenuation_change_db_ci95"])} | '
+            f'{num(r["reconvergence_samples_mean"], 0)}{ci(r["reconvergence_samples_ci95"], 0)} | '
+            f'{num(r["reconvergence_s_mean"])}{ci(r["reconvergence_s_ci95"])} | {r["seeds"]} | '
             f'{r["converged_before_seeds"]}/{r["seeds"]} | {r["diverged"]} | '
             f'{r["not_reconverged"]} |')
     return '\n'.join(lines)
@@ -292,7 +282,7 @@ def scenario_comparisons_table(scen: dict) -> str:
         seeds = f'{c["seeds"]}' + (f' ({c["excluded"]} left out)' if c['excluded'] else '')
         lines.append(f'| {c["claim"]} | `{c["a"].rsplit("-", 1)[1]}` − `{c["b"].rsplit("-", 1)[1]}` | '
                      f'{"after-change dB" if dB else "re-convergence"} | '
-                     f'{_num(mean, digits)}{_ci(c["ci95"], digits)} {unit} | {seeds} | '
+                     f'{num(mean, digits)}{ci(c["ci95"], digits)} {unit} | {seeds} | '
                      f'**{c["verdict"]}** |')
     return '\n'.join(lines)
 
