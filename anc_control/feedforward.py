@@ -30,7 +30,7 @@ from anc_control.delayline import DelayLine
 from anc_control.dither import DISTRIBUTIONS, Dither
 from anc_control.estimators import RLS
 from anc_control.fir import FxLMS
-from anc_control.poles import poles_inside, stabilise
+from anc_control.poles import guarded
 from anc_control.schema import MAX_ORDER, Param, Schema
 
 __all__ = ['FeedforwardFxLMS', 'FEEDFORWARD_SCHEMA', 'SECONDARY_MODELS']
@@ -337,16 +337,13 @@ class FeedforwardFxLMS:
             self._cnt['guard_actions'] += 1
             self._cnt['guard_reverts'] += 1
             return
-        radius = self._p['guard_radius']
-        if poles_inside(th[:n], radius):
-            self._theta_g[:n] = th[:n]
-        else:
-            a_new, _, rmax = stabilise(th[:n], radius)
+        a_new, rmax = guarded(th[:n], self._p['guard_radius'])
+        if rmax is not None:                       # projected or kept: the guard acted
             self._cnt['guard_actions'] += 1
-            if rmax > 1.0 / radius:
-                self._cnt['guard_reverts'] += 1
-                return
-            self._theta_g[:n] = a_new
+        if a_new is None:
+            self._cnt['guard_reverts'] += 1
+            return
+        self._theta_g[:n] = a_new
         self._theta_g[n:] = th[n:]
         if hasattr(self, '_fx'):
             self._fx.set_secondary_path(arx=(self._theta_g, n, self._m))

@@ -36,7 +36,7 @@ from anc_control.delayline import DelayLine
 from anc_control.dither import DISTRIBUTIONS
 from anc_control.estimators import RLS
 from anc_control.fir import LMS, FxLMS
-from anc_control.poles import poles_inside, stabilise
+from anc_control.poles import guarded, stabilise
 from anc_control.schema import MAX_ORDER, Param, Schema
 
 __all__ = ['PlantDisturbanceCanceler', 'PDC_SCHEMA', 'TUNINGS', 'SCHEMES', 'REGRESSORS']
@@ -614,17 +614,14 @@ class PlantDisturbanceCanceler:
             self._guard_count += 1
             self._guard_reverts += 1
             return
-        radius = self._p['guard_radius']
-        if poles_inside(th[:n], radius):          # the common case: no eigenvalues needed
-            self._a[:] = th[:n]
-        else:
-            a_new, _, rmax = stabilise(th[:n], radius)
+        a_new, rmax = guarded(th[:n], self._p['guard_radius'])
+        if rmax is not None:                       # projected or kept: the guard acted
             self._max_radius = rmax
             self._guard_count += 1
-            if rmax > 1.0 / radius:
-                self._guard_reverts += 1
-                return
-            self._a[:] = a_new
+        if a_new is None:
+            self._guard_reverts += 1
+            return
+        self._a[:] = a_new
         self._b[:] = th[n:]
         self._fx.set_secondary_path(arx=(self._theta_g, n, self._m))
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ['pole_radius', 'poles_inside', 'stabilise']
+__all__ = ['pole_radius', 'poles_inside', 'stabilise', 'guarded']
 
 
 def _companion_roots(a: np.ndarray) -> np.ndarray:
@@ -167,3 +167,18 @@ def stabilise(a, radius: float) -> tuple[np.ndarray, bool, float]:
     poly = np.real(np.poly(r))
     return -poly[1:].astype(np.float64), True, rmax
 
+
+def guarded(a: np.ndarray, radius: float) -> tuple[np.ndarray | None, float | None]:
+    """What a model copy may take from a finite AR estimate ``a`` (the pole guard of the PDC and
+    the feedforward controller).
+
+    Returns ``(a, None)`` when every pole is inside ``radius`` (checked without eigenvalues);
+    ``(projection, max_radius)`` when the estimate is marginally unstable (max |pole| ≤
+    1/radius): its poles scaled onto ``radius`` (:func:`stabilise`); ``(None, max_radius)`` when
+    it is far outside: keep the last accepted model (projecting a wild estimate would pile many
+    poles onto the guard circle). ``max_radius`` is the largest pole modulus of ``a``.
+    """
+    if poles_inside(a, radius):
+        return a, None
+    a_new, _, rmax = stabilise(a, radius)
+    return (None if rmax > 1.0 / radius else a_new), rmax
