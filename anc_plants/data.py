@@ -178,6 +178,15 @@ def load_signal(name: str, value, dt: float | None, *, resample: bool = False,
     return np.ascontiguousarray(arr), rate
 
 
+
+def _first(h: np.ndarray, n: int) -> np.ndarray:
+    """h(0..n−1): the response zero-padded or truncated to n ≥ 1 samples (ValueError else)."""
+    n = Param(1, 1, 10**8, kind=int).check('n', n)
+    out = np.zeros(n)
+    m = min(n, h.size)
+    out[:m] = h[:m]
+    return out
+
 class _Taps:
     """y = h · [x(k), x(k−1), …] over a doubled ring buffer (one contiguous dot per sample)."""
 
@@ -454,19 +463,11 @@ class FirPlant(_DataPlant):
     # -- the linear-model helpers (the FIR itself) ------------------------------------------
     def impulse_response(self, n: int) -> np.ndarray:
         """u→y impulse response h(0..n−1) (the secondary path, zero-padded or truncated)."""
-        n = Param(1, 1, 10**8, kind=int).check('n', n)
-        out = np.zeros(n)
-        m = min(n, self._h.size)
-        out[:m] = self._h[:m]
-        return out
+        return _first(self._h, n)
 
     def primary_impulse_response(self, n: int) -> np.ndarray:
         """w→d impulse response (the primary path, zero-padded or truncated)."""
-        n = Param(1, 1, 10**8, kind=int).check('n', n)
-        out = np.zeros(n)
-        m = min(n, self._hp.size)
-        out[:m] = self._hp[:m]
-        return out
+        return _first(self._hp, n)
 
     def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
         """``(h, [1.0])``: the FIR in powers of z⁻¹."""
