@@ -178,7 +178,6 @@ def load_signal(name: str, value, dt: float | None, *, resample: bool = False,
     return np.ascontiguousarray(arr), rate
 
 
-
 def _first(h: np.ndarray, n: int) -> np.ndarray:
     """h(0..n−1): the response zero-padded or truncated to n ≥ 1 samples (ValueError else)."""
     n = Param(1, 1, 10**8, kind=int).check('n', n)
