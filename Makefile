@@ -3,6 +3,8 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# make test runs the suite in this many pytest-xdist workers (the tests marked serial then alone)
+TEST_WORKERS ?= 2
 OUT ?= results
 
 .PHONY: all study test test-slow bench lint venv clean colcon-test
@@ -21,7 +23,8 @@ study: $(STAMP)
 	$(VENV)/bin/anc study --out $(OUT)
 
 test: $(STAMP)
-	$(PY) -m pytest -q test
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m 'not serial' test
+	$(PY) -m pytest -q -m serial test
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow --run-slow test

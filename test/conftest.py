@@ -17,6 +17,12 @@ from anc_suite.testing import apply_discovery_range, default_range_skip_reason, 
 NETWORK_NOTE = ('' if os.environ.get('ANC_TEST_NETWORK') in ('host', 'localhost')
                 else enter_private_network())
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.Random().randint(1, 101)))
+# pytest-xdist workers (make test runs two) inherit the session's domain and network namespace;
+# each worker moves to its own domain so that their nodes never meet
+_WORKER = os.environ.get('PYTEST_XDIST_WORKER', '')
+if _WORKER.startswith('gw') and _WORKER[2:].isdigit():
+    _shift = 41 * (int(_WORKER[2:]) + 1)          # 101 is prime: distinct for up to 100 workers
+    os.environ['ROS_DOMAIN_ID'] = str(1 + (int(os.environ['ROS_DOMAIN_ID']) - 1 + _shift) % 101)
 apply_discovery_range(os.environ, 'LOCALHOST' if default_range_skip_reason() else 'default')
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 

@@ -262,6 +262,7 @@ def test_node_that_stops_driving_times_out_and_restart_reengages(ros_context):
     assert np.isfinite(res.y).all()
 
 
+@pytest.mark.serial
 def test_realtime_plant_counts_late_ticks(ros_context):
     """Realtime in one process: 2 kHz magnetostrictive plant + STR for 1.5 s."""
     n = 3000

@@ -154,6 +154,7 @@ def _realtime(console, ros_context, seconds):
     return frac
 
 
+@pytest.mark.serial
 def test_realtime_separate_processes_quick(ros_context, console):
     frac = _realtime(console, ros_context, 3.0)
     assert frac < 1.0        # a loose bound (shared 2-core machine): some u arrive in time

@@ -55,6 +55,9 @@ DISCOVERY_RANGES = ('default', 'LOCALHOST', 'SUBNET', 'SYSTEM_DEFAULT')
 _CLONE_NEWNET = 0x40000000
 #: set by :func:`enter_private_network` when this process moved into a private network namespace
 _PRIVATE_NETWORK: list[str] = []
+#: set by :func:`enter_private_network` to the namespace it made, so that the processes it starts
+#: (test workers among them) know they run in it and need not, or cannot, make their own
+PRIVATE_NETWORK_ENV = 'ANC_TEST_PRIVATE_NETNS'
 
 
 def isolate_environment(environ=os.environ, discovery_range: str | None = None) -> int:
@@ -92,6 +95,10 @@ def enter_private_network() -> str:
         return ''
     if sys.platform != 'linux':
         return 'network namespaces need Linux'
+    inherited = os.environ.get(PRIVATE_NETWORK_ENV)
+    if inherited and inherited == _network_namespace_id():
+        _PRIVATE_NETWORK.append(f'private network namespace (inherited, {inherited}), loopback only')
+        return ''
     if os.geteuid() != 0:
         return 'a private network namespace needs root'
     ip = shutil.which('ip') or next((p for p in ('/usr/sbin/ip', '/sbin/ip') if os.path.exists(p)),
@@ -110,7 +117,16 @@ def enter_private_network() -> str:
             raise RuntimeError(f'{" ".join(cmd)} failed in the new network namespace: '
                                f'{proc.stderr.strip()}')
     _PRIVATE_NETWORK.append(f'private network namespace (pid {os.getpid()}), loopback only')
+    os.environ[PRIVATE_NETWORK_ENV] = _network_namespace_id()
     return ''
+
+
+def _network_namespace_id() -> str:
+    """The identity of this process's network namespace (the ``/proc/self/ns/net`` link)."""
+    try:
+        return os.readlink('/proc/self/ns/net')
+    except OSError:
+        return ''
 
 
 def private_network() -> str | None:

@@ -199,6 +199,7 @@ def test_identifier_sigkill_split_form_str_holds_or_falls_back(ros, procs, tmp_p
 SPLIT_S = 0.5
 
 
+@pytest.mark.serial
 def test_recorder_sigkill_bag_readable_up_to_the_last_second(ros, procs, tmp_path):
     bag = tmp_path / 'killed'
     mon = Monitor(ros)
