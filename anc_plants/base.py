@@ -143,7 +143,8 @@ class Plant:
         The reference at the current sample: a tachometer-like unit sine at the disturbance
         frequency, x(k) = sin(ω k dt + φ_x) + ``reference_noise_std``·n_x(k), with n_x from a
         Generator of its own (``default_rng((seed, REFERENCE_STREAM))``), so y is unchanged by
-        it; the phase follows a scheduled frequency continuously.
+        it; the phase follows a scheduled frequency continuously. The duct overrides it with its
+        upstream reference microphone (:mod:`anc_plants.duct`).
     params : dict
         Current values of all parameters (including scheduled changes).
     """
@@ -312,14 +313,19 @@ class Plant:
         self._noise_i = i + 1
         return self.params['noise_std'] * float(self._noise_buf[i])
 
-    def _reference(self) -> float:
-        """x(k) at the current phase, with its noise sample."""
+    def _reference_noise(self) -> float:
+        """The next sample of the reference's own noise stream (unit variance)."""
         i = self._ref_i
         if i >= _NOISE_BLOCK:
             self._ref_buf = self._ref_rng.standard_normal(_NOISE_BLOCK)
             i = 0
         self._ref_i = i + 1
-        return math.sin(self._ref_phase) + self.params['reference_noise_std'] * float(self._ref_buf[i])
+        return float(self._ref_buf[i])
+
+    def _reference(self) -> float:
+        """x(k) at the current phase, with its noise sample (a plant with another reference
+        sensor, the duct's microphone, overrides this)."""
+        return math.sin(self._ref_phase) + self.params['reference_noise_std'] * self._reference_noise()
 
     def _apply_schedule(self) -> None:
         t = self.k * self.dt + 1e-9 * self.dt

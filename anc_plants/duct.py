@@ -24,6 +24,14 @@ continuous chain
 ZOH → low-pass → speaker is discretised exactly and its output sampled at the sample instants.
 The primary speaker is driven by the tone A·sin(2π·120 t + φ) (V), integrated exactly (harmonic
 oscillator state). The microphone gives y = S_mic·p_mic (V).
+
+The reference ``x`` (``plant/x``) is an upstream microphone at ``reference_node`` (between the
+speakers by default): x = S_ref·p_ref + noise (V). By superposition p_ref has a part from the
+primary speaker (the disturbance path's waveguide state) and, with ``reference_feedback`` on, a
+part from the secondary speaker (the u path's waveguide state): the acoustic feedback of a
+feedforward controller, x = x_p + F[u]. The reference's noise is a stream of its own (as for
+every plant), so y and d are the same with any reference setting. ``reference_sensor:
+tachometer`` gives the other plants' tachometer sine instead.
 """
 from __future__ import annotations
 
@@ -34,9 +42,12 @@ from scipy.linalg import expm
 
 from .base import LinearPlant, Param
 
-__all__ = ['DuctPlant', 'SOUND_SPEED', 'waveguide_matrix']
+__all__ = ['DuctPlant', 'SOUND_SPEED', 'waveguide_matrix', 'REFERENCE_SENSORS']
 
 SOUND_SPEED = 343.0  # m/s (air at 20 °C)
+
+#: the duct's reference sensors: an upstream microphone (default) or the tachometer sine
+REFERENCE_SENSORS = ('microphone', 'tachometer')
 
 
 def waveguide_matrix(n: int, r0: float, rn: float, g: float) -> np.ndarray:
@@ -111,6 +122,18 @@ class DuctPlant(LinearPlant):
     mic_sensitivity_v_per_pa : float in (0, 1e6]
         Microphone + preamplifier sensitivity (default 0.10711 V/Pa, calibrated so that the
         default uncontrolled microphone amplitude is 1.125 V).
+    reference_sensor : {'microphone', 'tachometer'}
+        What ``plant/x`` is (default the upstream microphone).
+    reference_node : int in [0, n_sections]
+        Node of the reference microphone (default 4: 0.457 m from the closed end, 3 sections
+        downstream of the primary speaker and 12 = 1.372 m upstream of the secondary one).
+    reference_feedback : bool
+        The secondary speaker's sound reaches the reference microphone (default true: the
+        acoustic feedback path F, x = x_p + F[u]); false: the reference hears the primary only.
+    reference_sensitivity_v_per_pa : float in (0, 1e6]
+        Reference microphone sensitivity (default 0.10711 V/Pa, as the error microphone).
+    reference_noise_std : float in [0, inf)
+        Reference microphone noise, V (default 0.01).
     disturbance_amplitude : float in [0, 1e9]
         Primary speaker drive amplitude, V (default 1.0).
     disturbance_frequency_hz : float in [1, 1500)
@@ -152,13 +175,25 @@ class DuctPlant(LinearPlant):
                                doc='order of the Butterworth low-pass after the DAC (1 or 2)'),
         'mic_sensitivity_v_per_pa': Param(0.10711, 0.0, 1e6, lo_open=True, unit='V/Pa',
                                           doc='microphone sensitivity'),
+        'reference_sensor': Param('microphone', kind=str, choices=REFERENCE_SENSORS,
+                                  schedulable=False,
+                                  doc='plant/x: the upstream reference microphone, or a '
+                                      'tachometer sine at the disturbance frequency'),
+        'reference_node': Param(4, 0, 400, kind=int, unit='node', schedulable=False,
+                                doc='reference microphone node (in [0, n_sections]; default '
+                                    'between the primary and the secondary speaker)'),
+        'reference_feedback': Param(True, kind=bool, schedulable=False,
+                                    doc='the secondary speaker reaches the reference microphone '
+                                        '(acoustic feedback x = x_p + F[u]); false: primary only'),
+        'reference_sensitivity_v_per_pa': Param(0.10711, 0.0, 1e6, lo_open=True, unit='V/Pa',
+                                                doc='reference microphone sensitivity'),
     }
     #: closed lower bound of disturbance_frequency_hz (Hz)
     FREQ_MIN = 1.0
     COMMON_DEFAULTS = {'disturbance_amplitude': 1.0, 'disturbance_frequency_hz': 120.0,
                        'noise_std': 0.005, 'u_min': -5.0, 'u_max': 5.0}
     UNITS = {'disturbance_amplitude': 'V', 'disturbance_frequency_hz': 'Hz', 'noise_std': 'V',
-             'u_min': 'V', 'u_max': 'V'}
+             'u_min': 'V', 'u_max': 'V', 'reference_noise_std': 'V'}
 
     def _validate(self, values: dict) -> None:
         super()._validate(values)
@@ -167,9 +202,10 @@ class DuctPlant(LinearPlant):
             if not 1 <= values[key] <= n - 1:
                 raise ValueError(f'{key} must be an integer in [1, n_sections − 1 = {n - 1}], '
                                  f'got {values[key]!r}')
-        if not 0 <= values['mic_node'] <= n:
-            raise ValueError(f"mic_node must be an integer in [0, n_sections = {n}], "
-                             f"got {values['mic_node']!r}")
+        for key in ('mic_node', 'reference_node'):
+            if not 0 <= values[key] <= n:
+                raise ValueError(f"{key} must be an integer in [0, n_sections = {n}], "
+                                 f"got {values[key]!r}")
 
     @property
     def section_length_m(self) -> float:
@@ -197,7 +233,9 @@ class DuctPlant(LinearPlant):
         W = waveguide_matrix(n, p['reflection_start'], p['reflection_end'], g)
         return W, n
 
-    def _node_vectors(self, n):
+    def _node_vectors(self, n, at: str = 'mic_node'):
+        """``(inj, c)``: the injection vector of a source at a node, and the pressure read-out
+        p_i = r_i + l_i at the node ``params[at]`` (the microphone, or the reference's)."""
         size = 2 * (n + 1)
 
         def inj(s):
@@ -206,7 +244,7 @@ class DuctPlant(LinearPlant):
             b[n + 1 + s] = 0.5
             return b
 
-        m = self.params['mic_node']
+        m = self.params[at]
         c = np.zeros(size)
         c[m] = 1.0
         c[n + 1 + m] = 1.0
@@ -260,11 +298,41 @@ class DuctPlant(LinearPlant):
         self._Cd = np.concatenate([cmic * smic, np.zeros(4)])
         self._z_plant = list(range(nw + 2))
         self._osc = [nw + 2, nw + 3]
+        # the reference microphone: the same waveguide read at reference_node, on both states
+        cref = self._node_vectors(n, 'reference_node')[1] * p['reference_sensitivity_v_per_pa']
+        self._Cref_d = np.concatenate([cref, np.zeros(4)])
+        self._Cref_u = self._Cref_d.copy() if p['reference_feedback'] else np.zeros(nw + 4)
 
-    def primary_impulse_response(self, n: int) -> np.ndarray:
+    def _build(self) -> None:
+        super()._build()
+        self._cref = np.concatenate([self._Cref_u, self._Cref_d])   # on the stacked state
+
+    def _reference(self) -> float:
+        """x(k): the reference microphone S_ref·(p_ref from the primary + from the secondary
+        when ``reference_feedback``) + its noise; or the tachometer sine."""
+        if self.params['reference_sensor'] == 'tachometer':
+            return super()._reference()
+        return float(self._cref @ self._x) + self.params['reference_noise_std'] * self._reference_noise()
+
+    def feedback_impulse_response(self, n: int) -> np.ndarray:
+        """Impulse response f(0..n−1) of the acoustic feedback path u (V) → reference x (V), as
+        the plant applies it: x(k) = x_p(k) + Σ f(i)·u(k−i) + noise, f(0) = 0. Zeros with
+        ``reference_feedback`` off or the tachometer reference."""
+        n = Param(1, 1, 10**8, kind=int).check('n', n)
+        f = np.zeros(n)
+        if self.params['reference_sensor'] == 'tachometer':
+            return f
+        x = self._Bu.copy()
+        for i in range(1, n):
+            f[i] = self._Cref_u @ x
+            x = self._Au @ x
+        return f
+
+    def primary_impulse_response(self, n: int, at: str = 'microphone') -> np.ndarray:
         """Impulse response h_p(0..n−1) from the sampled primary drive w(k) (V) to the microphone
         (V), exact for the plant's tone: Σ h_p(i)·w(k−i) with w(k) = A·sin(2πf·k·dt + φ) is the
-        disturbance d(k) (up to the truncation at n samples).
+        disturbance d(k) (up to the truncation at n samples). ``at='reference'``: to the
+        reference microphone instead (its primary part x_p, noise-free).
 
         The primary speaker is driven by the continuous tone (integrated exactly), so its state
         over a sample interval depends on w(k) and w(k+1) (for a tone the pair determines the
@@ -273,11 +341,13 @@ class DuctPlant(LinearPlant):
         response (the continuous drive between the samples is then another sinusoid).
         """
         n = Param(1, 1, 10**7, kind=int).check('n', n)
+        if at not in ('microphone', 'reference'):
+            raise ValueError(f"at must be 'microphone' or 'reference', got {at!r}")
         p = self.params
         dt = self.dt
         W, nn = self._waveguide()
         nw = W.shape[0]
-        inj, cmic = self._node_vectors(nn)
+        inj, cmic = self._node_vectors(nn, 'mic_node' if at == 'microphone' else 'reference_node')
         Ap, Bp, Cp = _speaker(p['speaker_fs_hz'], p['speaker_q'], p['primary_gain_pa_per_v'])
         w = 2 * math.pi * p['disturbance_frequency_hz']
         Z = np.zeros((4, 4))
@@ -300,7 +370,8 @@ class DuctPlant(LinearPlant):
         Gm[:nw] = np.outer(bp, Cp)
         Gm[nw:] = np.eye(2)
         G0, G1 = Gm @ g0, Gm @ g1
-        cd = np.concatenate([cmic, np.zeros(2)]) * p['mic_sensitivity_v_per_pa']
+        sens = p['mic_sensitivity_v_per_pa' if at == 'microphone' else 'reference_sensitivity_v_per_pa']
+        cd = np.concatenate([cmic, np.zeros(2)]) * sens
         h = np.empty(n)
         h[0] = cd @ G1
         x = F @ G1 + G0

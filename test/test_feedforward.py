@@ -168,7 +168,8 @@ def test_schema_and_cross_checks():
 # ---- the plants' reference -------------------------------------------------------------------
 @pytest.mark.parametrize('name', ['isolator', 'magnetostrictive', 'duct'])
 def test_reference_is_a_tachometer_at_the_disturbance_frequency(name):
-    p = make_plant(name, reference_noise_std=0.0, reference_phase=0.3)
+    extra = {'reference_sensor': 'tachometer'} if name == 'duct' else {}    # duct: a microphone
+    p = make_plant(name, reference_noise_std=0.0, reference_phase=0.3, **extra)
     f = p.params['disturbance_frequency_hz']
     xs = [p.x]
     for _ in range(999):
