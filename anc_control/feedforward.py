@@ -18,6 +18,17 @@ disturbance frequency) and is assembled from the tested blocks of :mod:`anc_cont
 
 θ = [a_1..a_n, b_1..b_m] in the :mod:`anc_control.armax` convention (n = ``model_n``,
 m = ``model_m``): an ``identifier`` node with ``scheme: B`` supplies it in the split form.
+
+* **feedback neutralisation** (optional, ``feedback_model``): a reference microphone that hears
+  the secondary speaker measures x = x_p + F[u] (the duct's ``reference_feedback``); the
+  controller then subtracts its model's output, x̃(k) = x(k) − Σ_{i=1..L} f̂_i u(k−i) (u the
+  actuation applied, ``u_prev``), and W and the filtered reference run on x̃.
+  ``given``: f̂ = ``feedback_theta`` (measured offline, e.g. with
+  :func:`fit_fir` on a white-noise run with the primary source off), not adapted. ``online``:
+  RLS on ``H[x](k) = Σ f_i H[u](k−i)``, prewhitened by the same notch H as the secondary-path
+  model, so the tone of x (x_p and the controller's own tonal feedback) leaves the regression and
+  the broadband part of u (the dither) identifies F; meant for a tonal reference (a broadband x_p
+  is not removed by the notch and biases the estimate: model F offline then). ``none``: x̃ = x.
 """
 from __future__ import annotations
 
@@ -33,9 +44,12 @@ from anc_control.fir import FxLMS
 from anc_control.poles import guarded
 from anc_control.schema import MAX_ORDER, Param, Schema
 
-__all__ = ['FeedforwardFxLMS', 'FEEDFORWARD_SCHEMA', 'SECONDARY_MODELS']
+__all__ = ['FeedforwardFxLMS', 'FEEDFORWARD_SCHEMA', 'SECONDARY_MODELS', 'FEEDBACK_MODELS',
+           'fit_fir', 'fit_arx']
 
 SECONDARY_MODELS = ('online', 'given')
+#: the feedback neutralisation's model of the secondary speaker → reference path
+FEEDBACK_MODELS = ('none', 'given', 'online')
 
 #: regularisation of the normalised FxLMS step
 _EPS = 1e-12
@@ -50,6 +64,9 @@ _WARMUP = 200
 
 #: settings whose change re-sizes and resets the secondary-path model
 _MODEL_KEYS = ('model_n', 'model_m', 'model_forgetting', 'notch_radius')
+#: settings whose change rebuilds the feedback-path model (and its u history)
+_FEEDBACK_KEYS = ('feedback_model', 'feedback_taps', 'feedback_theta', 'feedback_delta',
+                  'notch_radius')
 
 #: the parameters of :class:`FeedforwardFxLMS`
 FEEDFORWARD_SCHEMA = Schema({
@@ -91,8 +108,21 @@ FEEDFORWARD_SCHEMA = Schema({
                    doc='upper limit of u (inf: none)'),
     'y_limit': Y_LIMIT_PARAM,
     'freeze': Param(False, kind=bool,
-                    doc='fixed baseline: hold the model θ (an external θ is ignored), the notch '
-                        'and W while acting; off resumes adaptation from the held state'),
+                    doc='fixed baseline: hold the model θ (an external θ is ignored), the notch, '
+                        'the feedback model and W while acting; off resumes adaptation from the '
+                        'held state'),
+    'feedback_model': Param('none', kind=str, choices=FEEDBACK_MODELS,
+                            doc='feedback neutralisation x̃ = x − F̂[u]: none; given (F̂ = '
+                                'feedback_theta, not adapted); online (notch-prewhitened RLS on '
+                                'u, for a tonal reference); a change resets F̂'),
+    'feedback_taps': Param(64, 1, 4096, kind=int, unit='samples',
+                           doc='length L of the FIR F̂ = [f_1..f_L] of the secondary speaker → '
+                               'reference path (u(k−1)..u(k−L)); a change resets F̂'),
+    'feedback_theta': Param([], kind=list, unit='reference units per actuation unit',
+                            doc='F̂ = [f_1..f_L] (feedback_taps values): the given path, or the '
+                                'online estimate\'s start; empty: zeros'),
+    'feedback_delta': Param(1e4, 0.0, math.inf, lo_open=True, unit='1',
+                            doc='RLS initial covariance δ·I of the online feedback model'),
 }, label='FxLMS')
 
 
@@ -108,7 +138,48 @@ def _validate(p: dict) -> dict:
                          f"values (or none), got {len(th)}")
     if th and not all(math.isfinite(float(v)) for v in th):
         raise ValueError('model_theta must be finite')
+    fb = q['feedback_theta']
+    if fb and len(fb) != q['feedback_taps']:
+        raise ValueError(f"feedback_theta must have feedback_taps = {q['feedback_taps']} values "
+                         f"(or none), got {len(fb)}")
+    if fb and not all(math.isfinite(float(v)) for v in fb):
+        raise ValueError('feedback_theta must be finite')
     return q
+
+
+def fit_fir(u, x, taps: int) -> np.ndarray:
+    """Least-squares FIR f = [f_1..f_taps] with x(k) ≈ Σ_{i=1..taps} f_i·u(k−i) (one sample of
+    delay, as a plant's u → reference path) from a record of u and x (equal lengths, more than
+    2·taps samples): the offline model of the feedback path for ``feedback_model: given``."""
+    taps = Param(1, 1, 4096, kind=int).check('taps', taps)
+    u = np.asarray(u, dtype=np.float64)
+    x = np.asarray(x, dtype=np.float64)
+    if u.shape != x.shape or u.ndim != 1 or u.size <= 2 * taps:
+        raise ValueError(f'u and x must be 1-D of equal length > 2·taps = {2 * taps}, '
+                         f'got {u.shape} and {x.shape}')
+    if not (np.isfinite(u).all() and np.isfinite(x).all()):
+        raise ValueError('u and x must be finite')
+    n = u.size
+    X = np.column_stack([u[taps - i:n - i] for i in range(1, taps + 1)])
+    return np.linalg.lstsq(X, x[taps:], rcond=None)[0]
+
+
+def fit_arx(u, y, n: int, m: int) -> np.ndarray:
+    """Least-squares ARX θ = [a_1..a_n, b_1..b_m] with y(k) = Σ a_i y(k−i) + Σ b_j u(k−j) from a
+    record of u and y (equal lengths, more than 2·(n + m) samples): the offline secondary-path
+    model for ``secondary_model: given``."""
+    n = Param(1, 1, MAX_ORDER, kind=int).check('n', n)
+    m = Param(1, 1, MAX_ORDER, kind=int).check('m', m)
+    u = np.asarray(u, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if u.shape != y.shape or u.ndim != 1 or u.size <= 2 * (n + m):
+        raise ValueError(f'u and y must be 1-D of equal length > 2·(n + m) = {2 * (n + m)}, '
+                         f'got {u.shape} and {y.shape}')
+    if not (np.isfinite(u).all() and np.isfinite(y).all()):
+        raise ValueError('u and y must be finite')
+    k0, N = max(n, m), u.size
+    cols = [y[k0 - i:N - i] for i in range(1, n + 1)] + [u[k0 - j:N - j] for j in range(1, m + 1)]
+    return np.linalg.lstsq(np.column_stack(cols), y[k0:], rcond=None)[0]
 
 
 #: longest lag of the reference-frequency fit (samples): tones down to π/(2·MAX_LAG) rad/sample
@@ -164,25 +235,76 @@ def _notch(v: np.ndarray, f: np.ndarray, h: float, rho: float) -> float:
     return float(out)
 
 
+class _Neutraliser:
+    """The feedback neutralisation: the u history, the model F̂ (given or online RLS on the
+    notch-prewhitened H[x] ← H[u]) and x̃ = x − F̂[u]."""
+
+    def __init__(self, p: dict):
+        self.mode = p['feedback_model']
+        L = self.L = p['feedback_taps']
+        self.u = DelayLine(max(L, 3))            # u(k−1), u(k−2), … (applied)
+        self.uf = DelayLine(max(L, 2))           # H[u](k−1), …
+        self.x_in = DelayLine(3)                 # x(k), x(k−1), x(k−2) (a bad x held)
+        self.xf = DelayLine(2)                   # H[x]
+        self.rls = RLS(L, delta=p['feedback_delta'])
+        if p['feedback_theta']:
+            self.rls.theta[:] = np.asarray(p['feedback_theta'], dtype=np.float64)
+        self.resets = 0
+
+    @property
+    def f(self) -> np.ndarray:
+        return self.rls.theta
+
+    def neutralise(self, u_prev: float, x: float) -> float:
+        """Push u(k−1); x̃(k) = x(k) − Σ f̂_i u(k−i) (x itself without a model, or when F̂ gives
+        a non-finite value: then F̂ restarts from zero, counted)."""
+        self.u.push(u_prev)
+        if self.mode == 'none':
+            return x
+        xt = x - float(np.dot(self.rls.theta, self.u.view(self.L)))
+        if not math.isfinite(xt):
+            self.rls.theta[:] = 0.0
+            self.rls.P = np.asfortranarray(np.eye(self.L) * self.rls.delta)
+            self.resets += 1
+            return x
+        return xt
+
+    def identify(self, x: float, good: bool, h: float, rho: float, adapt: bool) -> None:
+        """The online model's half of a sample: H[u](k−1), H[x](k) and the RLS update."""
+        if self.mode != 'online':
+            return
+        self.uf.push(_notch(self.u.view(3), self.uf.view(2), h, rho))
+        self.x_in.push(x if good else self.x_in.last())
+        target = _notch(self.x_in.view(), self.xf.view(2), h, rho)
+        if adapt and good:
+            try:
+                self.rls.update(self.uf.view(self.L), target)
+            except ValueError:
+                self.rls.skipped += 1
+        self.xf.push(target)
+
+
 class FeedforwardFxLMS:
     """Feedforward FxLMS on a measured reference, with an online (dither) or given secondary-path
     model. See the module docstring; parameters and domains are :data:`FEEDFORWARD_SCHEMA`'s
     (ValueError naming the parameter; μ < 2 when normalized, u_min < u_max, len(model_theta) =
-    n + m are checked after them).
+    n + m, len(feedback_theta) = feedback_taps are checked after them).
 
     Notes
     -----
     ``step(y, x, u_prev=None, dither=None, theta=None)`` at sample k: y(k), the reference x(k),
-    u applied at k−1 (not used: the model input is the dither alone), δ(k) (None → the internal
-    dither), an external model θ (split form; None → the own). Returns u(k) = c(k) + δ(k) clipped
-    to [u_min, u_max]; ``self.c`` is then u − δ.
+    u applied at k−1 (None, non-finite or beyond ``y_limit`` → the own last u; used only by the
+    feedback neutralisation: the secondary-path model's input is the dither alone), δ(k) (None →
+    the internal dither), an external model θ (split form; None → the own). Returns
+    u(k) = c(k) + δ(k) clipped to [u_min, u_max]; ``self.c`` is then u − δ.
 
     *Bad samples*: y or x non-finite, or |y| or |x| > ``y_limit``: u = δ(k) (clipped), c = 0;
-    W, θ, P and the notch untouched; counted in ``bad_samples``. The histories go on (a bad y is
-    held, a bad x enters the reference as 0), so the sample clock and the dither go on.
+    W, θ, P, F̂ and the notch untouched; counted in ``bad_samples``. The histories go on (a bad y
+    is held, a bad x enters the reference as 0), so the sample clock and the dither go on.
 
-    *Freeze* (like the STR's and the PDC's): the model (RLS, guard, an external θ) and the notch
-    are held, W is held; the controller keeps acting. Off resumes from the held state.
+    *Freeze* (like the STR's and the PDC's): the model (RLS, guard, an external θ), the feedback
+    model F̂ and the notch are held, W is held; the controller keeps acting. Off resumes from the
+    held state.
     """
 
     def __init__(self, fir_length: int = 16, mu: float = 0.01, normalized: bool = True,
@@ -192,20 +314,25 @@ class FeedforwardFxLMS:
                  guard_radius: float = 0.999, dither_amplitude: float = 1.0,
                  dither_distribution: str = 'uniform', seed: int | None = 0,
                  u_min: float = -math.inf, u_max: float = math.inf, y_limit: float = Y_LIMIT,
-                 freeze: bool = False):
+                 freeze: bool = False, feedback_model: str = 'none', feedback_taps: int = 64,
+                 feedback_theta=None, feedback_delta: float = 1e4):
         raw = dict(fir_length=fir_length, mu=mu, normalized=normalized, adapt_after=adapt_after,
                    secondary_model=secondary_model, model_n=model_n, model_m=model_m,
                    model_theta=list(model_theta) if model_theta is not None else [],
                    model_delta=model_delta, model_forgetting=model_forgetting,
                    notch_radius=notch_radius, guard_radius=guard_radius,
                    dither_amplitude=dither_amplitude, dither_distribution=dither_distribution,
-                   seed=seed, u_min=u_min, u_max=u_max, y_limit=y_limit, freeze=freeze)
+                   seed=seed, u_min=u_min, u_max=u_max, y_limit=y_limit, freeze=freeze,
+                   feedback_model=feedback_model, feedback_taps=feedback_taps,
+                   feedback_theta=list(feedback_theta) if feedback_theta is not None else [],
+                   feedback_delta=feedback_delta)
         self._raw = raw
         self._p = _validate(raw)
         self._zero_counters()
         self._build_model()
         self._build_fir()
         self._build_dither()
+        self._fb = _Neutraliser(self._p)
 
     # ------------------------------------------------------------------ construction
     def _build_model(self) -> None:
@@ -247,6 +374,7 @@ class FeedforwardFxLMS:
         self._build_model()
         self._build_fir()
         self._build_dither()
+        self._fb = _Neutraliser(self._p)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -281,6 +409,12 @@ class FeedforwardFxLMS:
         return self._theta_g.copy()
 
     @property
+    def feedback_path(self) -> np.ndarray:
+        """The feedback neutralisation's model F̂ = [f_1..f_L] (a copy; zeros with
+        ``feedback_model: none``)."""
+        return self._fb.f.copy()
+
+    @property
     def weights(self) -> np.ndarray:
         """The FIR W on the reference (the live array of the :class:`FxLMS`)."""
         return self._fx.g
@@ -301,14 +435,16 @@ class FeedforwardFxLMS:
         ``model_n``/``model_m``/``model_forgetting``/``notch_radius`` re-size and reset the model
         (W is rebuilt too: its copy has the model's orders), ``fir_length`` resets W,
         ``model_delta`` resets P (θ kept), ``model_theta`` is loaded, the dither settings rebuild
-        the internal dither, ``freeze`` holds or releases (nothing reset); the rest takes effect
-        at the next step."""
+        the internal dither, ``freeze`` holds or releases (nothing reset), the ``feedback_*``
+        settings (and ``notch_radius``) rebuild the feedback model F̂ and its u history; the rest
+        takes effect at the next step."""
         unknown = set(changes) - set(self._raw)
         if unknown:
             raise ValueError(f'unknown FxLMS parameter(s): {sorted(unknown)}')
         raw = {**self._raw, **changes}
-        if 'model_theta' in changes:
-            raw['model_theta'] = list(changes['model_theta'] or [])
+        for key in ('model_theta', 'feedback_theta'):
+            if key in changes:
+                raw[key] = list(changes[key] or [])
         new = _validate(raw)
         old = self._p
         self._raw, self._p = raw, new
@@ -326,6 +462,8 @@ class FeedforwardFxLMS:
         self._fx.eta, self._fx.normalized = new['mu'], new['normalized']
         if any(new[k] != old[k] for k in ('dither_amplitude', 'dither_distribution', 'seed')):
             self._build_dither()
+        if any(new[k] != old[k] for k in _FEEDBACK_KEYS):
+            self._fb = _Neutraliser(new)
 
     # ------------------------------------------------------------------ the guard
     def _guard(self, th: np.ndarray) -> None:
@@ -369,14 +507,22 @@ class FeedforwardFxLMS:
             if th_ext.shape != (self._n + self._m,):
                 raise ValueError(f'theta must have shape (n+m,) = ({self._n + self._m},), '
                                  f'got {th_ext.shape}')
-        if u_prev is not None and not math.isfinite(float(u_prev)):
-            self._cnt['bad_inputs'] += 1     # not used (the model input is δ): only counted
+        u_last = self.u                      # u(k−1): the applied one when given and plausible
+        if u_prev is not None:
+            up = float(u_prev)
+            if math.isfinite(up) and abs(up) <= self._p['y_limit']:
+                u_last = up
+            else:
+                self._cnt['bad_inputs'] += 1
         delta, y, x, good = self._inputs(y, x, dither)
         self._k += 1
         if not good:
             self._cnt['bad_samples'] += 1
+        xt = self._fb.neutralise(u_last, x if good else 0.0)
         self._identify(y, x, good, th_ext)
-        u = self._control(y, x if good else 0.0, good, delta)
+        self._fb.identify(x, good, self._tone.h, self._p['notch_radius'],
+                          not self._p['freeze'] and self._k > _WARMUP)
+        u = self._control(y, xt if good else 0.0, good, delta)
         self._d_in.push(delta)
         return u
 
@@ -456,11 +602,14 @@ class FeedforwardFxLMS:
         ``bad_inputs`` (a non-finite or implausible dither replaced by 0, a non-finite u_prev),
         ``saturated``, ``fir_resets`` (non-finite W reset to 0), ``guard_actions``,
         ``guard_checks``, ``guard_reverts``, ``bad_theta`` (non-finite external models),
-        ``rls_skipped``, ``rls_resets``; and the model at the reference frequency: ``tone_rad``,
+        ``rls_skipped``, ``rls_resets``, ``feedback_resets`` (a non-finite F̂[u]: F̂ restarted
+        from 0), ``feedback_rls_skipped``; and the model at the reference frequency: ``tone_rad``,
         ``model_gain_at_tone``, ``model_phase_deg_at_tone`` (compare with the plant's
         ``gain_at_tone`` and ``phase_deg_at_tone``)."""
         w, gain, phase = self.model_at_tone()
         out: dict[str, float] = {'samples': self._k, **self._cnt,
-                                 'rls_skipped': self.rls.skipped, 'rls_resets': self.rls.resets}
+                                 'rls_skipped': self.rls.skipped, 'rls_resets': self.rls.resets,
+                                 'feedback_resets': self._fb.resets,
+                                 'feedback_rls_skipped': self._fb.rls.skipped}
         out.update(tone_rad=w, model_gain_at_tone=gain, model_phase_deg_at_tone=phase)
         return out
