@@ -22,6 +22,8 @@ import numpy as np
 
 from anc_control.schema import Param, Schema
 
+from .scenarios import SCENARIO_NAMES, make_source, onset_sample, scenario_events, scenario_spec
+
 __all__ = ['Param', 'Plant', 'LinearPlant', 'LinearModelMixin', 'COMMON_PARAMS', 'SCHEDULE_PARAMS',
            'parse_schedule']
 
@@ -61,6 +63,13 @@ COMMON_PARAMS = {
                                      'disturbance frequency; own seeded stream)'),
     'reference_phase': Param(0.0, -1e6, 1e6, unit='rad', schedulable=False,
                              doc='phase φ_x of the reference x(k) = sin(ω k dt + φ_x) + noise'),
+    'scenario': Param('none', kind=str, choices=('none', *SCENARIO_NAMES), schedulable=False,
+                      doc='a named change of the plant or the disturbance from '
+                          'config/scenarios.yaml (none: the nominal run); see docs/plants.md'),
+    'scenario_onset_s': Param(None, 0.0, 1e9, unit='s (isolator: time units)', schedulable=False,
+                              doc='when the scenario starts: y(k0), k0 = round(onset/dt), is the '
+                                  'first output it changes (default: the scenario file\'s onset '
+                                  'for the plant)'),
 }
 
 #: the time-varying schedule in the flat form of ROS parameters (parallel lists)
@@ -169,7 +178,8 @@ class Plant:
         self._init_params = dict(values)
         self.params = dict(values)
         self.seed = int(values['seed'])
-        self.schedule = self._check_schedule(parse_schedule(**sched_args))
+        self._user_schedule = self._check_schedule(parse_schedule(**sched_args))
+        self._set_scenario(values['scenario'], values['scenario_onset_s'])
         self._rng = np.random.default_rng(self.seed)
         self._build()
         self._check_model()
@@ -262,6 +272,72 @@ class Plant:
         out.sort(key=lambda e: e['t'])
         return out
 
+    def _set_scenario(self, name: str, onset_s: float | None) -> None:
+        """Make the schedule (the user's events plus a ``param`` scenario's) and the source
+        entry of a source scenario (see :mod:`anc_plants.scenarios`)."""
+        self._scn: dict | None = None
+        self._src_k0: float = math.inf
+        self.scenario_onset_sample: int | None = None
+        events = list(self._user_schedule)
+        if name != 'none':
+            entry = scenario_spec(self.name, name)
+            k0 = onset_sample(entry['onset_s'] if onset_s is None else onset_s, self.dt)
+            self.scenario_onset_sample = k0
+            if entry['kind'] == 'param':
+                if entry['param'] not in self.schedulable():
+                    raise ValueError(f'scenario {name!r}: {entry["param"]!r} is not a schedulable '
+                                     f'parameter of the {self.name} plant')
+                base = float(self._init_params[entry['param']])
+                events += self._check_schedule(scenario_events(entry, base, k0, self.dt))
+            else:
+                self._scn = entry
+                self._src_k0 = k0 - 1
+        events.sort(key=lambda e: e['t'])
+        self.schedule = events
+
+    def select_scenario(self, name: str, onset_s: float | None = None) -> None:
+        """Choose the scenario of a plant that has not reached the onset yet (``name``
+        'none' or one of :data:`~anc_plants.scenarios.SCENARIO_NAMES`): from here the run is
+        that of a plant built with ``scenario=name`` — the nominal run before the onset is the
+        same for every scenario, so a run can branch there. ValueError once a scenario acted."""
+        name = COMMON_PARAMS['scenario'].check('scenario', name)
+        if onset_s is not None:
+            onset_s = COMMON_PARAMS['scenario_onset_s'].check('scenario_onset_s', onset_s)
+        k_acted = self.scenario_onset_sample
+        if k_acted is not None and self.k >= k_acted - 1:
+            raise ValueError(f'the scenario has started (sample {self.k}, onset {k_acted})')
+        self._set_scenario(name, onset_s)
+        k0 = self.scenario_onset_sample
+        if k0 is not None and self.k >= k0 - 1:
+            raise ValueError(f'scenario onset sample {k0} is not after the current sample {self.k}')
+        for values in (self._init_params, self.params):
+            values['scenario'] = name
+            values['scenario_onset_s'] = onset_s
+        t = self.k * self.dt + 1e-9 * self.dt
+        self._pending = [e for e in self.schedule if e['t'] > t]
+        self._next_t = self._pending[0]['t'] if self._pending else math.inf
+        self._source = (None if self._scn is None else
+                        make_source(self._scn, self._init_params['disturbance_amplitude'],
+                                    self._init_params['disturbance_frequency_hz'], self.dt,
+                                    self.seed))
+
+    def _tone_off(self) -> None:
+        """Switch the plant's own tone off (from the current sample interval on)."""
+        raise ValueError(f'the {self.name} plant cannot switch its tone off (no source scenarios)')
+
+    def _next_source(self) -> None:
+        """s(k) and its part of x(k) for the current sample k (once per sample, in order)."""
+        if self.k < self._src_k0:
+            return
+        src = self._source
+        assert src is not None
+        if not self._src_on:
+            self._src_on = True
+            if src.replaces_tone:
+                self._tach = 0.0
+                self._tone_off()
+        self.source, self._src_ref = src.sample(self.params['disturbance_frequency_hz'])
+
     @property
     def period_samples(self) -> int:
         return max(1, int(round(1.0 / (self.params['disturbance_frequency_hz'] * self.dt))))
@@ -299,6 +375,14 @@ class Plant:
         self._ref_buf = self._ref_rng.standard_normal(_NOISE_BLOCK)
         self._ref_i = 0
         self._ref_phase = math.remainder(self.params['reference_phase'], 2.0 * math.pi)
+        self.source = 0.0          # s(k): the scenario's source over [k, k+1) (0: none)
+        self._src_ref = 0.0
+        self._src_on = False
+        self._tach = 1.0
+        self._source = (None if self._scn is None else
+                        make_source(self._scn, self.params['disturbance_amplitude'],
+                                    self.params['disturbance_frequency_hz'], self.dt, self.seed))
+        self._next_source()
         self.x = self._reference()
         return self._y_u0 + self.d + self.noise
 
@@ -319,6 +403,9 @@ class Plant:
             self._ref_buf = self._ref_rng.standard_normal(_NOISE_BLOCK)
             i = 0
         self._ref_i = i + 1
+        if self._scn is not None:
+            return (self._tach * math.sin(self._ref_phase) + self._src_ref
+                    + self.params['reference_noise_std'] * float(self._ref_buf[i]))
         return math.sin(self._ref_phase) + self.params['reference_noise_std'] * float(self._ref_buf[i])
 
     def _apply_schedule(self) -> None:
@@ -370,6 +457,8 @@ class Plant:
         self.noise = self._draw_noise()
         ph = self._ref_phase + 2.0 * math.pi * p['disturbance_frequency_hz'] * self.dt
         self._ref_phase = ph - 2.0 * math.pi if ph > math.pi else ph     # kept in (−π, π]
+        if self.k >= self._src_k0:
+            self._next_source()
         self.x = self._reference()
         return yu + d + self.noise
 
@@ -439,6 +528,12 @@ class LinearPlant(LinearModelMixin, Plant):
     oscillator that generates the disturbance) plus ``self._osc`` (indices of the oscillator's
     [sin, cos] states in z) and ``self._z_plant`` (indices of the plant states in z).
     The two paths are stacked into one block-diagonal system for a single matvec per sample.
+
+    The source of a scenario (:mod:`anc_plants.scenarios`) enters the disturbance path as a
+    second, zero-order-held input: ``self._Bs`` (set by ``_build_paths``) is its input vector
+    into z for a unit source sample, z(k+1) = Ad z(k) + Bs s(k), the primary path's exact ZOH
+    discretisation for the same input that the tone drives (the isolator's force on m1, the
+    duct's primary speaker voltage). Without a source the update is the autonomous one.
     """
 
     # set by the subclass's _build_paths; declared for the type checker, no values
@@ -446,11 +541,13 @@ class LinearPlant(LinearModelMixin, Plant):
     _Cd: np.ndarray
     _osc: list[int]
     _z_plant: list[int]
+    _Bs: np.ndarray
 
     def _build(self) -> None:
         self._build_paths()
         nu = self._Au.shape[0]
         nd = self._Ad.shape[0]
+        self._Bsrc = np.concatenate([np.zeros(nu), self._Bs])
         A = np.zeros((nu + nd, nu + nd))
         A[:nu, :nu] = self._Au
         A[nu:, nu:] = self._Ad
@@ -490,9 +587,14 @@ class LinearPlant(LinearModelMixin, Plant):
         self._x = np.concatenate([np.zeros(self._nu), z])
         self.d = float(self._cd @ self._x)
 
+    def _tone_off(self) -> None:
+        self._x[[self._nu + i for i in self._osc]] = 0.0
+
     def _advance(self, u: float) -> tuple[float, float]:
         x = self._A @ self._x
         x += self._B * u
+        if self._src_on:
+            x += self._Bsrc * self.source
         self._x = x
         return float(self._cu @ x), float(self._cd @ x)
 

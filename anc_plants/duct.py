@@ -39,18 +39,50 @@ __all__ = ['DuctPlant', 'SOUND_SPEED', 'waveguide_matrix']
 SOUND_SPEED = 343.0  # m/s (air at 20 °C)
 
 
-def waveguide_matrix(n: int, r0: float, rn: float, g: float) -> np.ndarray:
-    """Transition matrix of the waveguide state [r_0..r_N, l_0..l_N] (size 2N+2)."""
+def waveguide_matrix(n: int, r0: float, rn: float, g: float, rho: float = 1.0) -> np.ndarray:
+    """Transition matrix of the waveguide state [r_0..r_N, l_0..l_N] (size 2N+2).
+
+    ``rho`` = c / 343 m/s: the sections a wave travels per sample (the grid is fixed at 343 m/s).
+    1: integer delays (exact). Otherwise the wave arriving at node i comes from the fractional
+    position i − rho, linearly interpolated between the two nearest nodes (behind an end, the
+    image of the reflected wave: r_−1 = R_0·l_1, l_N+1 = R_N·r_N−1). The linear interpolation
+    is a slight low-pass: with rho = 1.03 it damps 120 Hz by 0.008 dB per sample of travel.
+    """
     size = 2 * (n + 1)
     W = np.zeros((size, size))
     R = lambda i: i          # noqa: E731  index of r_i
     L = lambda i: n + 1 + i  # noqa: E731  index of l_i
+    if rho == 1.0:
+        for i in range(1, n + 1):
+            W[R(i), R(i - 1)] = g
+        for i in range(0, n):
+            W[L(i), L(i + 1)] = g
+        W[R(0), L(1)] = r0 * g
+        W[L(n), R(n - 1)] = rn * g
+        return W
+    # the arrival at node i from position i − rho: weights (w_near, w_far) of the nodes i − 1 and
+    # (rho > 1) i − 2, or (rho < 1) i − 1 and i
+    if rho > 1.0:
+        eps = rho - 1.0
+        near, far, step_far = g * (1.0 - eps), g * eps, 2
+    else:
+        near, far, step_far = g * rho, g * (1.0 - rho), 0
     for i in range(1, n + 1):
-        W[R(i), R(i - 1)] = g
+        W[R(i), R(i - 1)] += near
+        j = i - step_far
+        if j >= 0:
+            W[R(i), R(j)] += far
+        else:                   # behind the end: the image of l_1
+            W[R(i), L(1)] += far * r0
     for i in range(0, n):
-        W[L(i), L(i + 1)] = g
-    W[R(0), L(1)] = r0 * g
-    W[L(n), R(n - 1)] = rn * g
+        W[L(i), L(i + 1)] += near
+        j = i + step_far
+        if j <= n:
+            W[L(i), L(j)] += far
+        else:
+            W[L(i), R(n - 1)] += far * rn
+    W[R(0)] = r0 * W[L(0)]
+    W[L(n)] = rn * W[R(n)]
     return W
 
 
@@ -96,6 +128,11 @@ class DuctPlant(LinearPlant):
         termination).
     loss_db_per_m : float in [0, 10]
         Plane-wave propagation loss (default 0.05 dB/m).
+    sound_speed_m_per_s : float in [300, 400]
+        Speed of sound (default 343 m/s, air at 20 °C; about +0.6 m/s per °C). The waveguide's
+        grid stays that of 343 m/s (the duct's geometry); another speed moves the waves a
+        fractional number of sections per sample, linearly interpolated (see
+        :func:`waveguide_matrix`).
     speaker_fs_hz : float in (0, 1500)
         Resonance of both loudspeakers (default 80 Hz).
     speaker_q : float in [0.05, 100]
@@ -139,6 +176,9 @@ class DuctPlant(LinearPlant):
         'reflection_start': Param(0.9, -1.0, 1.0, unit='1', doc='reflection coefficient at node 0'),
         'reflection_end': Param(-0.5, -1.0, 1.0, unit='1', doc='reflection coefficient at node N'),
         'loss_db_per_m': Param(0.05, 0.0, 10.0, unit='dB/m', doc='propagation loss'),
+        'sound_speed_m_per_s': Param(SOUND_SPEED, 300.0, 400.0, unit='m/s',
+                                     doc='speed of sound (the grid stays that of 343 m/s; '
+                                         'other speeds: fractional travel, linear interpolation)'),
         'speaker_fs_hz': Param(80.0, 0.0, 1500.0, lo_open=True, hi_open=True, unit='Hz',
                                doc='loudspeaker resonance'),
         'speaker_q': Param(0.7, 0.05, 100.0, unit='1', doc='loudspeaker total Q'),
@@ -183,7 +223,7 @@ class DuctPlant(LinearPlant):
     def mode_frequencies(self, n_modes: int = 10) -> np.ndarray:
         """Analytic resonance frequencies (Hz) of the duct for its length and end conditions."""
         p = self.params
-        c_over = SOUND_SPEED / self.length_m
+        c_over = p['sound_speed_m_per_s'] / self.length_m
         prod = p['reflection_start'] * p['reflection_end']
         if prod == 0.0:
             return np.array([])
@@ -193,8 +233,9 @@ class DuctPlant(LinearPlant):
     def _waveguide(self):
         p = self.params
         n = p['n_sections']
-        g = 10.0 ** (-p['loss_db_per_m'] * self.section_length_m / 20.0)
-        W = waveguide_matrix(n, p['reflection_start'], p['reflection_end'], g)
+        c = p['sound_speed_m_per_s']
+        g = 10.0 ** (-p['loss_db_per_m'] * (c * self.dt) / 20.0)
+        W = waveguide_matrix(n, p['reflection_start'], p['reflection_end'], g, c / SOUND_SPEED)
         return W, n
 
     def _node_vectors(self, n):
@@ -258,6 +299,12 @@ class DuctPlant(LinearPlant):
         Ad[nw:, nw:] = P
         self._Ad = Ad
         self._Cd = np.concatenate([cmic * smic, np.zeros(4)])
+        # a scenario's source voltage s(k) on the primary speaker, held over the sample (ZOH)
+        Ms = np.zeros((3, 3))
+        Ms[:2, :2] = Ap
+        Ms[:2, 2] = Bp
+        Gp = expm(Ms * dt)[:2, 2]
+        self._Bs = np.concatenate([bp * (Cp @ Gp), Gp, np.zeros(2)])
         self._z_plant = list(range(nw + 2))
         self._osc = [nw + 2, nw + 3]
 

@@ -131,5 +131,8 @@ class IsolatorPlant(LinearPlant):
         self._Ad = expm(Z * dt)
         self._Ad[4:, :4] = 0.0
         self._Cd = np.concatenate([C, [0.0, 0.0]])
+        # a scenario's source force s(k) on m1, held over the sample (exact ZOH)
+        M[:4, 4] = Bd
+        self._Bs = np.concatenate([expm(M * dt)[:4, 4], [0.0, 0.0]])
         self._z_plant = [0, 1, 2, 3]
         self._osc = [4, 5]

@@ -225,6 +225,7 @@ class MagnetostrictivePlant(LinearModelMixin, Plant):
         self._xu = np.zeros(4)
         self._xd = np.zeros(4)
         self._ebuf = np.zeros(self._ns)
+        self._tone = 1.0
         self._theta = self.params['disturbance_phase']
         if self.params['steady_start']:
             f = self.params['disturbance_frequency_hz']
@@ -246,11 +247,27 @@ class MagnetostrictivePlant(LinearModelMixin, Plant):
         self._xd = self._Phi @ self._xd + self._G @ e
         return float(self._xd[2])
 
+    def _advance_d_source(self) -> float:
+        """The disturbance path with a scenario's source: the field drive is
+        tone·A sin(θ) + s(k), s held over the sample (the tone factor is 0 once a source
+        replaced it)."""
+        ns, w, amp, hd, e = self._ns, self._wsub, self._amp * self._tone, self._hd, self._ebuf
+        th = self._theta
+        s = self.source
+        for j in range(ns):
+            e[j] = hd(amp * math.sin(th + w * (j + 0.5)) + s)
+        self._theta = th + w * ns
+        self._xd = self._Phi @ self._xd + self._G @ e
+        return float(self._xd[2])
+
+    def _tone_off(self) -> None:
+        self._tone = 0.0
+
     def _advance(self, u: float) -> tuple[float, float]:
         xu = self._Phi @ self._xu
         xu += self._Bu * self._hu(u)
         self._xu = xu
-        d = self._advance_d()
+        d = self._advance_d_source() if self._src_on else self._advance_d()
         return float(xu[2]), d
 
     def hysteresis_operator(self) -> PrandtlIshlinskii:

@@ -5,17 +5,19 @@ from pathlib import Path
 
 import pytest
 
-from anc_control.experiment import config_dir, load_experiment
+from anc_control.experiment import EXPERIMENTS, config_dir, load_experiment
 from anc_control.registry import CONTROLLERS, SECTIONS
 from anc_control.simulate import CONTROLLER_KINDS, resolve_config, simulate
 from anc_suite.registry import NODES, node_class
 from anc_suite.testing import ros_context_fixture  # noqa: F401  (the ros_context fixture)
 
-CONFIGS = sorted(config_dir().glob('*.yaml'))
+#: the parameter files (config/scenarios.yaml is the scenarios' data, not a parameter file)
+CONFIGS = sorted(p for p in config_dir().glob('*.yaml') if p.stem in EXPERIMENTS)
 
 
 def test_configs_shipped():
     assert [p.name for p in CONFIGS] == ['duct.yaml', 'isolator.yaml', 'magnetostrictive.yaml']
+    assert (config_dir() / 'scenarios.yaml').is_file()
 
 
 def _with_node_parameters(doc: dict) -> dict:

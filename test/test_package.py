@@ -43,7 +43,7 @@ def test_share_holds_package_xml_and_configs(workspace):
     share = workspace / 'install' / 'anc_suite' / 'share' / 'anc_suite'
     assert (share / 'package.xml').is_file()
     configs = sorted(p.name for p in (share / 'config').glob('*.yaml'))
-    assert configs == ['duct.yaml', 'isolator.yaml', 'magnetostrictive.yaml']
+    assert configs == ['duct.yaml', 'isolator.yaml', 'magnetostrictive.yaml', 'scenarios.yaml']
 
 
 def test_sourced_workspace_runs_installed_executable_and_finds_package(workspace):

@@ -1,0 +1,56 @@
+# Scenarios beyond the paper (issue 13): named changes of the plant or the disturbance that any
+# run selects with the plant parameter `scenario` (plant_simulator, anc_control.simulate) or
+# `anc study --scenario NAME`. Not a node parameter file: one entry per plant of the paper.
+#
+# Every scenario starts at `onset_s` (the plant parameter `scenario_onset_s` overrides it): the
+# first output it changes is y(k0), k0 = round(onset_s / dt); before k0 the run is the nominal
+# run, sample for sample. The default onset is the end of the study's nominal run of that plant
+# (its controllers have converged; the fixed baseline is frozen there).
+#
+# Kinds (see anc_plants/scenarios.py):
+#   param    `param` follows `path`: [[t, factor], ...], t in s after the onset, factor times
+#            the configured value, linear between the points, held after the last; `steps` > 1
+#            makes it a staircase of that many equal steps (a slow drift or sweep; the model is
+#            rebuilt at each step, not at every sample)
+#   two-tone a second tone of `ratio` x the disturbance frequency and `amplitude` x the
+#            disturbance amplitude is added to the primary drive (the first tone goes on)
+#   narrowband / broadband
+#            the tone is replaced by seeded filtered noise of `amplitude` x the tone's rms
+#            (narrowband: a 2nd-order resonator at the tone, -3 dB bandwidth `bandwidth` x f;
+#            broadband: a Butterworth band-pass of order `order` over `band` = [lo, hi], the
+#            plant's control band, in the plant's frequency unit)
+isolator:
+  onset_s: 1000.0          # 20000 samples (dt = 0.05 time units)
+  after_s: 500.0           # the study's segment after the change: 10000 samples
+  jump: {kind: param, param: k1, path: [[0.0, 0.8]]}
+  drift: {kind: param, param: k1, path: [[0.0, 1.0], [500.0, 0.8]], steps: 50}
+  freq-step: {kind: param, param: disturbance_frequency_hz, path: [[0.0, 1.1]]}
+  sweep: {kind: param, param: disturbance_frequency_hz,
+          path: [[0.0, 1.0], [250.0, 1.15], [500.0, 0.85]], steps: 120}
+  two-tone: {kind: two-tone, ratio: 2.0, amplitude: 1.0}
+  narrowband: {kind: narrowband, bandwidth: 0.05, amplitude: 1.0}
+  broadband: {kind: broadband, band: [0.05, 0.6], order: 4, amplitude: 1.0}
+duct:
+  onset_s: 4.0             # 12000 samples (fs = 3 kHz)
+  after_s: 2.0
+  # +3 % sound speed, about +10 degC (c = 331.3 + 0.606 T m/s)
+  jump: {kind: param, param: sound_speed_m_per_s, path: [[0.0, 1.03]]}
+  drift: {kind: param, param: sound_speed_m_per_s, path: [[0.0, 1.0], [2.0, 1.03]], steps: 50}
+  freq-step: {kind: param, param: disturbance_frequency_hz, path: [[0.0, 1.1]]}
+  sweep: {kind: param, param: disturbance_frequency_hz,
+          path: [[0.0, 1.0], [1.0, 1.15], [2.0, 0.85]], steps: 120}
+  two-tone: {kind: two-tone, ratio: 2.0, amplitude: 1.0}
+  narrowband: {kind: narrowband, bandwidth: 0.05, amplitude: 1.0}
+  broadband: {kind: broadband, band: [50.0, 400.0], order: 4, amplitude: 1.0}
+magnetostrictive:
+  onset_s: 5.0             # 10000 samples (fs = 2 kHz)
+  after_s: 2.5
+  # a bias-point change: the upper (control) actuator's free-strain gain -20 %
+  jump: {kind: param, param: gain_upper_um_per_v, path: [[0.0, 0.8]]}
+  drift: {kind: param, param: gain_upper_um_per_v, path: [[0.0, 1.0], [2.5, 0.8]], steps: 50}
+  freq-step: {kind: param, param: disturbance_frequency_hz, path: [[0.0, 1.1]]}
+  sweep: {kind: param, param: disturbance_frequency_hz,
+          path: [[0.0, 1.0], [1.25, 1.15], [2.5, 0.85]], steps: 120}
+  two-tone: {kind: two-tone, ratio: 2.0, amplitude: 1.0}
+  narrowband: {kind: narrowband, bandwidth: 0.05, amplitude: 1.0}
+  broadband: {kind: broadband, band: [20.0, 400.0], order: 4, amplitude: 1.0}
