@@ -23,8 +23,9 @@ def _s_response(theta, w):
     return (theta[n] * z + theta[n + 1] * z * z) / (1.0 - theta[0] * z - theta[1] * z * z)
 
 
-def _loop(ctrl, n, *, dither_amp=0.0, bad=None, seed=3, freeze_at=None, snap=None):
-    """Closed loop through S_THETA with d = 2 sin(W0 k + 1) at the output, x = sin(W0 k)."""
+def _loop(ctrl, n, *, dither_amp=0.0, bad=None, seed=3, freeze_at=None, snap=None, feedback=None):
+    """Closed loop through S_THETA with d = 2 sin(W0 k + 1) at the output, x = sin(W0 k) (plus
+    Σ f_i u(k−i) with ``feedback`` = [f_1..f_L]: a reference that hears the actuator)."""
     rng = np.random.default_rng(seed)
     k = np.arange(n)
     d = 2.0 * np.sin(W0 * k + 1.0)
@@ -35,10 +36,14 @@ def _loop(ctrl, n, *, dither_amp=0.0, bad=None, seed=3, freeze_at=None, snap=Non
     y = np.zeros(n)
     yu_hist = np.zeros(2)           # past S-outputs (newest first)
     u_hist = np.zeros(2)            # past inputs
+    fb = None if feedback is None else np.asarray(feedback, dtype=float)
     for i in range(n):
         yu = S_THETA[:2] @ yu_hist + S_THETA[2:] @ u_hist
         yu_hist = np.array([yu, yu_hist[0]])
         y[i] = yu + d[i] + noise[i]
+        if fb is not None:
+            past = u[max(0, i - fb.size):i][::-1]           # u(i−1), u(i−2), …
+            x[i] += float(fb[:past.size] @ past)
         yk, xk = y[i], x[i]
         if bad is not None and i in bad:
             yk, xk = bad[i]
@@ -46,7 +51,7 @@ def _loop(ctrl, n, *, dither_amp=0.0, bad=None, seed=3, freeze_at=None, snap=Non
             ctrl.configure(freeze=True)
         if snap is not None and i in snap:
             snap[i] = (ctrl.weights.copy(), ctrl.theta.copy())
-        u[i] = ctrl.step(yk, xk, dither=dith[i])
+        u[i] = ctrl.step(yk, xk, u_prev=u[i - 1] if i else None, dither=dith[i])
         u_hist = np.array([u[i], u_hist[0]])
     return y, d, u, dith
 
@@ -212,3 +217,76 @@ def test_simulate_exposes_the_reference():
     res = simulate({'experiment': 'isolator', 'controller': 'none', 'samples': 200},
                    with_reference=False)
     assert res.x.shape == (200,) and np.abs(res.x).max() <= 1.2
+
+
+# ---- feedback neutralisation -----------------------------------------------------------------
+#: the actuator → reference path of the loops below: x = sin(W0 k) + Σ f_i u(k−i)
+F_PATH = [0.0, 0.3, -0.2, 0.1]
+
+
+def test_given_feedback_model_removes_the_feedback_from_the_reference():
+    """With F̂ = F the controller sees x − F[u] = the primary reference: its actuation equals,
+    to rounding, that of the same controller on a reference without feedback."""
+    kw = dict(fir_length=4, mu=0.05, secondary_model='given', model_n=2, model_m=2,
+              model_theta=list(S_THETA))
+    clean = FeedforwardFxLMS(**kw)
+    _, _, u0, _ = _loop(clean, 3000)
+    neut = FeedforwardFxLMS(**kw, feedback_model='given', feedback_taps=4, feedback_theta=F_PATH)
+    y1, d, u1, _ = _loop(neut, 3000, feedback=F_PATH)
+    np.testing.assert_allclose(u1, u0, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(neut.feedback_path, F_PATH)
+    assert attenuation_db(d, y1, 0.25) > 30.0
+
+
+def test_online_feedback_model_identifies_the_path_with_the_dither():
+    ctrl = FeedforwardFxLMS(fir_length=4, mu=0.05, model_n=2, model_m=2, adapt_after=500,
+                            feedback_model='online', feedback_taps=4)
+    y, d, _, _ = _loop(ctrl, 6000, dither_amp=0.2, feedback=F_PATH)
+    # measured: F̂ within 0.004 of F on every tap; 20.2 dB (20.1 dB on a reference without feedback)
+    np.testing.assert_allclose(ctrl.feedback_path, F_PATH, rtol=0, atol=0.02)
+    assert attenuation_db(d, y, 0.25) > 18.0
+    assert ctrl.diagnostics()['feedback_resets'] == 0
+
+
+def test_bad_sample_leaves_the_feedback_model_untouched():
+    ctrl = FeedforwardFxLMS(fir_length=4, mu=0.05, model_n=2, model_m=2,
+                            feedback_model='online', feedback_taps=4)
+    _loop(ctrl, 3000, dither_amp=0.2, feedback=F_PATH)
+    f0, P0 = ctrl.feedback_path, ctrl._fb.rls.P.copy()
+    for y, x in ((math.nan, 0.5), (0.1, math.inf), (0.1, 1e300)):
+        assert ctrl.step(y, x, u_prev=0.2, dither=0.125) == 0.125
+        np.testing.assert_array_equal(ctrl.feedback_path, f0)
+        np.testing.assert_array_equal(ctrl._fb.rls.P, P0)
+    ctrl.step(0.1, 0.5, u_prev=0.2, dither=0.0)
+    assert not np.array_equal(ctrl.feedback_path, f0)          # a good sample adapts again
+
+
+def test_feedback_settings_are_checked_and_a_change_rebuilds_the_model():
+    with pytest.raises(ValueError, match='feedback_theta'):
+        FeedforwardFxLMS(feedback_model='given', feedback_taps=3, feedback_theta=[1.0])
+    with pytest.raises(ValueError, match='feedback_model'):
+        FeedforwardFxLMS(feedback_model='guess')
+    with pytest.raises(ValueError, match='feedback_taps'):
+        FeedforwardFxLMS(feedback_taps=0)
+    ctrl = FeedforwardFxLMS(feedback_model='given', feedback_taps=2, feedback_theta=[0.5, 0.1])
+    with pytest.raises(ValueError, match='feedback_theta'):
+        ctrl.configure(feedback_taps=3)                          # the given F̂ has 2 taps
+    assert ctrl.params['feedback_taps'] == 2
+    ctrl.configure(feedback_taps=3, feedback_theta=[0.1, 0.2, 0.3])
+    np.testing.assert_array_equal(ctrl.feedback_path, [0.1, 0.2, 0.3])
+    ctrl.configure(feedback_model='none', feedback_theta=[])
+    assert not ctrl.feedback_path.any()
+
+
+def test_fit_fir_and_fit_arx_recover_known_paths():
+    from anc_control.armax import arx_response
+    from anc_control.feedforward import fit_arx, fit_fir
+
+    rng = np.random.default_rng(5)
+    u = rng.standard_normal(2000)
+    x = np.convolve(u, [0.0, *F_PATH[1:]])[:u.size]           # x(k) = Σ_{i≥1} f_i u(k−i)
+    np.testing.assert_allclose(fit_fir(u, x, 5), [*F_PATH[1:], 0.0, 0.0], atol=1e-12)
+    y = arx_response(S_THETA, 2, 2, u)
+    np.testing.assert_allclose(fit_arx(u, y, 2, 2), S_THETA, atol=1e-10)
+    with pytest.raises(ValueError, match='length'):
+        fit_fir(u[:8], x[:8], 5)
