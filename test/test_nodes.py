@@ -104,6 +104,37 @@ def test_fxlms_lockstep_reproduces_simulate(ros_context, over):
     assert (res.driver == 3).all() and res.counters['plant']['timeouts'] == 0
 
 
+def _duct_feedback_taps(taps):
+    from anc_plants import make_plant
+    return [float(v) for v in make_plant('duct').feedback_impulse_response(taps + 1)[1:]]
+
+
+@pytest.mark.parametrize('over', [
+    {'fxlms': {'feedback_model': 'online', 'feedback_taps': 32}},
+    {'fxlms': {'feedback_model': 'given', 'feedback_taps': 24, 'feedback_theta': 'duct'},
+     'plant': {'scenario': 'broadband', 'scenario_onset_s': 0.0}},
+], ids=['tone-online-neutralisation', 'broadband-given-neutralisation'])
+def test_fxlms_on_the_duct_reference_microphone_reproduces_simulate(ros_context, over):
+    """The duct's reference microphone with the acoustic feedback on (x = x_p + F[u]) and the
+    controller's feedback neutralisation, which runs on the applied u (plant/u): the node graph
+    in lockstep is simulate sample for sample, max |Δ| = 0."""
+    n = 1200
+    over = {k: dict(v) for k, v in over.items()}
+    if over['fxlms'].get('feedback_theta') == 'duct':
+        over['fxlms']['feedback_theta'] = _duct_feedback_taps(over['fxlms']['feedback_taps'])
+    with NodeGraph('duct', controller='fxlms', samples=n, overrides=over,
+                   context=ros_context, namespace=unique_namespace()) as graph:
+        res = graph.run()
+    ref = simulate({'experiment': 'duct', 'controller': 'fxlms', 'samples': n, **over},
+                   with_reference=False)
+    for name in ('y', 'u', 'x', 'dither', 'c'):
+        assert _maxdiff(getattr(res, name), getattr(ref, name)) == 0.0, name
+    assert np.abs(res.u).max() > 0.05                 # the controller acted
+    c = res.counters['fxlms']
+    assert c['processed'] == n and c['reference_missing'] == 0 and c['core_bad_samples'] == 0
+    assert (res.driver == 3).all() and res.counters['plant']['timeouts'] == 0
+
+
 def test_live_swap_str_to_fxlms_at_boundary(ros_context):
     n, k_swap = 2000, 800
     over = {'plant': {'actuation_topic': 'str/u'}}

@@ -22,15 +22,17 @@ def section(name: str, experiment: str = 'isolator', **over) -> dict:
 
 
 class Relay:
-    """raw/y → plant/y, replacing ``bad[k]`` at sample k (every copy of it, re-sends included)."""
+    """raw/y → plant/y (or raw/x → plant/x with ``signal='x'``), replacing ``bad[k]`` at sample
+    k (every copy of it, re-sends included)."""
 
-    def __init__(self, ros, bad: dict):
+    def __init__(self, ros, bad: dict, signal: str = 'y'):
         from std_msgs.msg import Float64MultiArray
 
         self.bad = dict(bad)
-        self.node = ros.raw_node('relay')
-        self.pub = self.node.create_publisher(Float64MultiArray, 'plant/y', anc_msgs_py.sample_qos())
-        self.sub = self.node.create_subscription(Float64MultiArray, 'raw/y', self._cb,
+        self.node = ros.raw_node(f'relay_{signal}')
+        self.pub = self.node.create_publisher(Float64MultiArray, f'plant/{signal}',
+                                              anc_msgs_py.sample_qos())
+        self.sub = self.node.create_subscription(Float64MultiArray, f'raw/{signal}', self._cb,
                                                  anc_msgs_py.sample_qos())
         self.forwarded = 0
 
@@ -115,21 +117,28 @@ class RosoutLog:
 
 
 def isolator_graph(ros, controller: str, samples: int, *, bad=None, plant_over=None, ctrl_over=None,
-                   recorder=None, with_dither=False):
-    """plant (+ relay) + controller (+ dither) (+ recorder) on the isolator, lockstep.
+                   recorder=None, with_dither=False, experiment='isolator', bad_x=None):
+    """plant (+ relay of y, + relay of x) + controller (+ dither) (+ recorder) on the isolator
+    (or ``experiment``), lockstep.
 
     Returns a dict of the nodes; the plant keeps the history of all samples.
     """
     from anc_suite.nodes.plant import PlantSimulator
 
-    actuation = 'str/u' if controller == 'str' else 'pdc/u'
-    plant_p = section('plant', actuation_topic=actuation, max_samples=samples, start_delay_s=10.0,
-                      **(plant_over or {}))
+    actuation = f'{controller}/u'
+    plant_p = section('plant', experiment, actuation_topic=actuation, max_samples=samples,
+                      start_delay_s=10.0, **(plant_over or {}))
     kwargs = {}
     out = {}
+    remaps = []
     if bad is not None:
-        kwargs['cli_args'] = ['--ros-args', '-r', 'plant/y:=raw/y']
+        remaps += ['-r', 'plant/y:=raw/y']
         out['relay'] = Relay(ros, bad)
+    if bad_x is not None:
+        remaps += ['-r', 'plant/x:=raw/x']
+        out['relay_x'] = Relay(ros, bad_x, 'x')
+    if remaps:
+        kwargs['cli_args'] = ['--ros-args', *remaps]
     plant = ros.node(PlantSimulator, params=plant_p, **kwargs)
     plant.keep_history(samples)
     out['plant'] = plant
@@ -144,6 +153,11 @@ def isolator_graph(ros, controller: str, samples: int, *, bad=None, plant_over=N
             p.update(dither_source='internal', dither_amplitude=float(d['amplitude']),
                      seed=int(d['seed']))
         out['ctrl'] = ros.node(PdcController, params=p)
+        out['ctrl'].keep_history(samples)
+    elif controller == 'fxlms':                 # its own dither (the files' sections)
+        from anc_suite.nodes.fxlms_controller import FxlmsController
+        out['ctrl'] = ros.node(FxlmsController,
+                               params=section('fxlms', experiment, **(ctrl_over or {})))
         out['ctrl'].keep_history(samples)
     if with_dither:
         from anc_suite.nodes.dither import DitherGenerator

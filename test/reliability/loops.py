@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from anc_control.metrics import attenuation_db
+from anc_control.registry import CONTROLLERS
 from anc_control.simulate import _open_loop, _plant, make_controller, make_dither, resolve_config
 
 
@@ -24,17 +25,18 @@ class Run:
     snapshots: dict
 
 
-def config(kind: str, samples: int, **sections) -> dict:
-    cfg = {'experiment': 'isolator', 'controller': kind, 'samples': samples}
+def config(kind: str, samples: int, experiment: str = 'isolator', **sections) -> dict:
+    cfg = {'experiment': experiment, 'controller': kind, 'samples': samples}
     for name, values in sections.items():
         cfg[name] = values
     return resolve_config(cfg)
 
 
-def closed_loop(cfg: dict, inject=None, before=None, snapshot_at=()) -> Run:
+def closed_loop(cfg: dict, inject=None, before=None, snapshot_at=(), inject_x=None) -> Run:
     """Run ``cfg``; ``inject(k, y) -> y_seen`` (or None = y), ``before(k, ctrl)`` is called before
     the controller's step k; ``snapshot_at``: sample indices at which a deep copy of the controller
-    state is taken right before and right after its step (``snapshots[k] = (before, after, u)``)."""
+    state is taken right before and right after its step (``snapshots[k] = (before, after, u)``).
+    A controller that takes the plant's reference (fxlms) gets x(k), or ``inject_x(k, x)``."""
     import copy
 
     kind = cfg['controller']
@@ -42,6 +44,7 @@ def closed_loop(cfg: dict, inject=None, before=None, snapshot_at=()) -> Run:
     plant = _plant(cfg)
     ctrl = make_controller(kind, cfg[kind])
     dith = make_dither(cfg['dither']) if kind == 'pdc' else None
+    with_x = CONTROLLERS[kind].reference
     y = np.empty(n)
     u = np.empty(n)
     dv = np.zeros(n)
@@ -59,6 +62,10 @@ def closed_loop(cfg: dict, inject=None, before=None, snapshot_at=()) -> Run:
         if dith is not None:
             dv[k] = dith.sample()
             uk = ctrl.step(seen, u_prev=u_prev, dither=dv[k])
+        elif with_x:
+            x_seen = plant.x if inject_x is None else inject_x(k, plant.x)
+            uk = ctrl.step(seen, x_seen, u_prev=u_prev)
+            dv[k] = ctrl.dither
         else:
             uk = ctrl.step(seen, u_prev=u_prev)
         if k in snap:
@@ -86,10 +93,15 @@ def state_arrays(ctrl) -> dict:
         out['theta'] = np.array(est.theta, copy=True)
         if hasattr(est, 'P'):
             out['P'] = np.array(est.P, copy=True)
-    if hasattr(ctrl, 'rls'):                             # PDC
+    if hasattr(ctrl, 'rls'):                             # PDC, FxLMS
         out['theta'] = np.array(ctrl.rls.theta, copy=True)
         out['P'] = np.array(ctrl.rls.P, copy=True)
         out['theta_model'] = ctrl.theta_model
+    if hasattr(ctrl, 'g'):                               # PDC
         out['g'] = np.array(ctrl.g, copy=True)
         out['q'] = np.array(ctrl.q, copy=True)
+    if hasattr(ctrl, 'feedback_path'):                   # FxLMS: W, the feedback model F̂
+        out['w'] = np.array(ctrl.weights, copy=True)
+        out['feedback_path'] = ctrl.feedback_path
+        out['feedback_P'] = np.array(ctrl._fb.rls.P, copy=True)
     return out
