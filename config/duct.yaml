@@ -63,12 +63,15 @@ pdc:
     u_max: 5.0
 fxlms:
   ros__parameters:
-    # Beyond the paper: feedforward FxLMS on plant/x with the online (dither, scheme B) model,
-    # the defaults otherwise (4/4 model, notch_radius 0.99, normalised mu 0.01, 16 taps); its
-    # own dither U(+-0.03), smaller than the dither node's. Measured (the file's plant seed,
-    # 20,000 samples): 37.8 dB, floor 38.7 dB (U(+-0.1), dither seed 0: 30.0 dB at its floor 30.7), with
-    #   python -c "from anc_control.simulate import simulate; print(simulate({'experiment':
-    #   'duct', 'controller': 'fxlms', 'samples': 20000}).metrics)"
+    # Beyond the paper: feedforward FxLMS on plant/x, the upstream reference microphone (node 4),
+    # which also hears the secondary speaker (the plant's reference_feedback, on by default).
+    # Online (dither, scheme B) secondary-path model, the defaults otherwise (4/4 model,
+    # notch_radius 0.99, normalised mu 0.01, 16 taps), its own dither U(+-0.03); the feedback
+    # neutralisation identified online too (128 taps of u -> x). Measured over plant seeds 1-10
+    # (20,000 samples, docs/feedforward/duct.json): 35.7 dB [34.1, 37.3] (min 29.9); without the
+    # neutralisation 33.4 [32.6, 34.1]; with the offline model of the feedback path
+    # (feedback_model: given) 37.4 [37.1, 37.7]; floor 38.7 dB. Command:
+    #   python -m anc_suite.study.feedforward --json docs/feedforward/duct.json
     model_source: internal
     dither_source: internal
     secondary_model: online
@@ -76,6 +79,8 @@ fxlms:
     seed: 11
     u_min: -5.0
     u_max: 5.0
+    feedback_model: online
+    feedback_taps: 128
 dither:
   ros__parameters:
     # the paper's U(±0.5 V) (dither floor ≈ 16 dB)
