@@ -28,7 +28,7 @@ from anc_control.metrics import run_metrics
 from anc_control.registry import CONTROLLERS, SECTIONS, controller
 
 __all__ = ['SimResult', 'simulate', 'floor_response', 'make_controller', 'make_dither', 'resolve_config',
-           'check_sections', 'CONTROLLER_KINDS', 'model_snapshot']
+           'check_sections', 'CONTROLLER_KINDS', 'model_snapshot', 'Lockstep']
 
 #: ``controller`` choices of a run: 'none' (open loop) or a controller of the registry
 CONTROLLER_KINDS = ('none', *CONTROLLERS)
@@ -178,62 +178,133 @@ def simulate(config, *, with_reference: bool = True, progress=None,
 
 
 def _simulate(cfg: dict, with_reference: bool, progress, model_every=None) -> SimResult:
-    n = cfg['samples']
-    kind = cfg['controller']
-    plant = _plant(cfg)
-    dt = float(plant.dt)
-    entry = CONTROLLERS.get(kind)
-    ctrl = make_controller(kind, cfg.get(kind, {})) if entry is not None else None
-    dithered = entry is not None and entry.dither
-    own_dither = dithered and cfg.get(kind, {}).get('dither_source') == 'internal'
-    dither_gen = make_dither(cfg.get('dither', {})) if dithered and not own_dither else None
-    with_x = entry is not None and entry.reference
+    loop = Lockstep(cfg, model_every=model_every)
+    loop.advance(cfg['samples'], progress)
+    return loop.result(with_reference)
 
-    y = np.empty(n)
-    d = np.empty(n)
-    x = np.empty(n)
-    u = np.empty(n)
-    u_cmd = np.empty(n)
-    dith = np.zeros(n)
-    c = np.zeros(n)
-    d_hat = np.full(n, math.nan) if hasattr(ctrl, 'd_hat') else None
-    models = []
-    yk = plant.reset(cfg['plant'].get('seed', 0))
-    u_prev = None
-    for k in range(n):
-        y[k] = yk
-        d[k] = plant.d
-        x[k] = plant.x
-        if ctrl is None:
-            uk = 0.0
-        elif dithered:
-            delta = None if dither_gen is None else dither_gen.sample()
-            args = (yk, x[k]) if with_x else (yk,)
-            uk = ctrl.step(*args, u_prev=u_prev, dither=delta)
-            dith[k] = ctrl.dither
-            c[k] = ctrl.c
-            if d_hat is not None:
-                d_hat[k] = ctrl.d_hat
+
+def _copy_array(arr: np.ndarray, memo: dict) -> np.ndarray:
+    base = arr.base
+    if not isinstance(base, np.ndarray) or base.base is not None:
+        return arr.__deepcopy__(memo)
+    new_base = copy.deepcopy(base, memo)
+    offset = arr.__array_interface__['data'][0] - base.__array_interface__['data'][0]
+    out = np.ndarray(arr.shape, arr.dtype, buffer=new_base, offset=offset, strides=arr.strides)
+    memo[id(arr)] = out
+    return out
+
+
+def deepcopy_with_views(obj):
+    """``copy.deepcopy(obj)``, except that an array that is a view of another array stays a
+    view of that array's copy: the cores keep views as attributes (the PDC's model halves
+    ``_a``/``_b`` of its guarded θ, the ARX models' parameter halves), which a plain deepcopy
+    would turn into independent arrays. Not thread-safe (it swaps the ndarray copier of
+    :mod:`copy` for the duration of the call)."""
+    dispatch = copy._deepcopy_dispatch          # type: ignore[attr-defined]
+    old = dispatch.get(np.ndarray)
+    dispatch[np.ndarray] = _copy_array
+    try:
+        return copy.deepcopy(obj)
+    finally:
+        if old is None:
+            del dispatch[np.ndarray]
         else:
-            uk = ctrl.step(*((yk, x[k]) if with_x else (yk,)), u_prev=u_prev)
-            c[k] = uk
-        u_cmd[k] = uk
-        yk = plant.step(uk)
-        u[k] = u_prev = plant.u_applied
-        if progress is not None and k % 1000 == 0:
-            progress(k, n)
-        if model_every and ctrl is not None and (k + 1) % model_every == 0:
-            models.append((k + 1, model_snapshot(ctrl)))
+            dispatch[np.ndarray] = old
 
-    res = SimResult(config=cfg, dt=dt, y=y, d=d, x=x, u=u, u_cmd=u_cmd, dither=dith, c=c,
-                    y_uncontrolled=np.full(n, math.nan), y_floor=np.full(n, math.nan),
-                    d_hat=d_hat, model_history=models)
-    if ctrl is not None:
-        res.diagnostics = dict(getattr(ctrl, 'diagnostics', lambda: {})())
-        theta = getattr(ctrl, 'theta', None)
-        res.theta_final = None if theta is None else np.array(theta, dtype=float)
-    if with_reference:
-        res.y_uncontrolled = y if kind == 'none' else _open_loop(cfg, None)
-        res.y_floor = floor_response(cfg, dith if dithered else None)
-        res.metrics = run_metrics(res.y_uncontrolled, y, res.y_floor, dt, plant.period_samples)
-    return res
+
+class Lockstep:
+    """The lockstep loop of :func:`simulate`, resumable between samples: ``advance(k)`` runs the
+    samples up to k (exclusive), ``branch()`` copies the whole run (plant, controller, dither,
+    arrays) so that two continuations can differ from a common past, ``result()`` makes the
+    :class:`SimResult`. ``simulate(cfg)`` is ``Lockstep(cfg).advance(n)`` then ``result()``.
+
+    A branch at sample k continues from the same state; changing its plant's scenario there
+    (:meth:`anc_plants.base.Plant.select_scenario`, before the onset) or freezing its controller
+    (``controller.configure(freeze=True)``, the fixed baseline) gives the run that starts with
+    that scenario, or that freezes then, sample for sample.
+    """
+
+    def __init__(self, cfg: dict, model_every: int | None = None):
+        n = cfg['samples']
+        self.cfg = cfg
+        self.kind = kind = cfg['controller']
+        self.plant = _plant(cfg)
+        self.dt = float(self.plant.dt)
+        entry = CONTROLLERS.get(kind)
+        self.ctrl = make_controller(kind, cfg.get(kind, {})) if entry is not None else None
+        self.dithered = entry is not None and entry.dither
+        own_dither = self.dithered and cfg.get(kind, {}).get('dither_source') == 'internal'
+        self.dither_gen = make_dither(cfg.get('dither', {})) if self.dithered and not own_dither else None
+        self.with_x = entry is not None and entry.reference
+        self.model_every = model_every
+        self.y = np.empty(n)
+        self.d = np.empty(n)
+        self.x = np.empty(n)
+        self.u = np.empty(n)
+        self.u_cmd = np.empty(n)
+        self.dith = np.zeros(n)
+        self.c = np.zeros(n)
+        self.d_hat = np.full(n, math.nan) if hasattr(self.ctrl, 'd_hat') else None
+        self.models: list = []
+        self.yk = self.plant.reset(cfg['plant'].get('seed', 0))
+        self.u_prev: float | None = None
+        self.k = 0
+
+    def branch(self) -> Lockstep:
+        """An independent copy of the run at its current sample (:func:`deepcopy_with_views`)."""
+        return deepcopy_with_views(self)
+
+    def advance(self, k_end: int, progress=None) -> Lockstep:
+        """Run samples ``self.k`` … ``k_end − 1``."""
+        plant, ctrl, dither_gen = self.plant, self.ctrl, self.dither_gen
+        y, d, x, u, u_cmd, dith, c, d_hat = (self.y, self.d, self.x, self.u, self.u_cmd, self.dith,
+                                             self.c, self.d_hat)
+        dithered, with_x, model_every, n = self.dithered, self.with_x, self.model_every, y.size
+        models = self.models
+        yk, u_prev = self.yk, self.u_prev
+        for k in range(self.k, int(k_end)):
+            y[k] = yk
+            d[k] = plant.d
+            x[k] = plant.x
+            if ctrl is None:
+                uk = 0.0
+            elif dithered:
+                delta = None if dither_gen is None else dither_gen.sample()
+                args = (yk, x[k]) if with_x else (yk,)
+                uk = ctrl.step(*args, u_prev=u_prev, dither=delta)
+                dith[k] = ctrl.dither
+                c[k] = ctrl.c
+                if d_hat is not None:
+                    d_hat[k] = ctrl.d_hat
+            else:
+                uk = ctrl.step(*((yk, x[k]) if with_x else (yk,)), u_prev=u_prev)
+                c[k] = uk
+            u_cmd[k] = uk
+            yk = plant.step(uk)
+            u[k] = u_prev = plant.u_applied
+            if progress is not None and k % 1000 == 0:
+                progress(k, n)
+            if model_every and ctrl is not None and (k + 1) % model_every == 0:
+                models.append((k + 1, model_snapshot(ctrl)))
+        self.yk, self.u_prev = yk, u_prev
+        self.k = max(self.k, int(k_end))
+        return self
+
+    def result(self, with_reference: bool = False) -> SimResult:
+        """The :class:`SimResult` of the samples run so far (the whole run once it ended)."""
+        cfg, ctrl, kind, dt = self.cfg, self.ctrl, self.kind, self.dt
+        y = self.y
+        n = y.size
+        res = SimResult(config=cfg, dt=dt, y=y, d=self.d, x=self.x, u=self.u, u_cmd=self.u_cmd,
+                        dither=self.dith, c=self.c, y_uncontrolled=np.full(n, math.nan),
+                        y_floor=np.full(n, math.nan), d_hat=self.d_hat, model_history=self.models)
+        if ctrl is not None:
+            res.diagnostics = dict(getattr(ctrl, 'diagnostics', lambda: {})())
+            theta = getattr(ctrl, 'theta', None)
+            res.theta_final = None if theta is None else np.array(theta, dtype=float)
+        if with_reference:
+            res.y_uncontrolled = y if kind == 'none' else _open_loop(cfg, None)
+            res.y_floor = floor_response(cfg, self.dith if self.dithered else None)
+            res.metrics = run_metrics(res.y_uncontrolled, y, res.y_floor, dt,
+                                      self.plant.period_samples)
+        return res

@@ -167,6 +167,16 @@ class Plant:
     #: COMMON_PARAMS); a plant sets a realistic one (the period, in samples, stays bounded)
     FREQ_MIN: float | None = None
 
+    # set by reset / step; declared for the type checker, no values
+    k: int
+    d: float
+    x: float
+    source: float
+    _src_on: bool
+    _src_ref: float
+    _tach: float
+    _source: Any
+
     def __init__(self, **params):
         sched_args = {key: params.pop(key) for key in _SCHEDULE_KEYS if key in params}
         values = self.param_specs().complete(params)    # None → the derived default
@@ -306,10 +316,13 @@ class Plant:
         k_acted = self.scenario_onset_sample
         if k_acted is not None and self.k >= k_acted - 1:
             raise ValueError(f'the scenario has started (sample {self.k}, onset {k_acted})')
+        if name != 'none':
+            entry = scenario_spec(self.name, name)
+            k0 = onset_sample(entry['onset_s'] if onset_s is None else onset_s, self.dt)
+            if self.k >= k0 - 1:
+                raise ValueError(f'scenario onset sample {k0} is not after the current sample '
+                                 f'{self.k}')
         self._set_scenario(name, onset_s)
-        k0 = self.scenario_onset_sample
-        if k0 is not None and self.k >= k0 - 1:
-            raise ValueError(f'scenario onset sample {k0} is not after the current sample {self.k}')
         for values in (self._init_params, self.params):
             values['scenario'] = name
             values['scenario_onset_s'] = onset_s

@@ -191,12 +191,12 @@ def _noise_gain(sos: np.ndarray, n: int = 1 << 16) -> float:
 def make_source(entry: dict, amplitude: float, f_hz: float, dt: float, seed: int) -> Source:
     """The :class:`Source` of a source scenario: ``amplitude`` is the plant's disturbance
     amplitude A (a tone's rms is A/√2), ``f_hz`` its frequency at the onset."""
-    from scipy.signal import butter, iirpeak, tf2sos
-
     kind = entry['kind']
     scale = float(entry.get('amplitude', 1.0))
     if kind == 'two-tone':
         return ToneSource(scale * amplitude, float(entry.get('ratio', 2.0)), dt)
+    from scipy.signal import butter, iirpeak, tf2sos
+
     rng = np.random.default_rng((int(seed), SOURCE_STREAM))
     fs = 1.0 / dt
     rms = scale * amplitude / math.sqrt(2.0)

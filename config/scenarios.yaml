@@ -19,6 +19,14 @@
 #            (narrowband: a 2nd-order resonator at the tone, -3 dB bandwidth `bandwidth` x f;
 #            broadband: a Butterworth band-pass of order `order` over `band` = [lo, hi], the
 #            plant's control band, in the plant's frequency unit)
+# The scenario study's controllers (anc study --scenarios): these settings on top of each
+# config/<plant>.yaml section, for the adapting controllers and their frozen copies alike. RLS
+# tracking by covariance resetting on a detected change (reset_threshold 25, the recommended
+# value): with forgetting 1 (the paper) a converged RLS has a small P and barely moves after a
+# change.
+study:
+  str: {reset_threshold: 25.0}
+  pdc: {reset_threshold: 25.0}
 isolator:
   onset_s: 1000.0          # 20000 samples (dt = 0.05 time units)
   after_s: 500.0           # the study's segment after the change: 10000 samples
@@ -27,7 +35,8 @@ isolator:
   freq-step: {kind: param, param: disturbance_frequency_hz, path: [[0.0, 1.1]]}
   sweep: {kind: param, param: disturbance_frequency_hz,
           path: [[0.0, 1.0], [250.0, 1.15], [500.0, 0.85]], steps: 120}
-  two-tone: {kind: two-tone, ratio: 2.0, amplitude: 1.0}
+  # the second tone at the second mode (0.396 / 0.143 cycles per time unit)
+  two-tone: {kind: two-tone, ratio: 2.77, amplitude: 1.0}
   narrowband: {kind: narrowband, bandwidth: 0.05, amplitude: 1.0}
   broadband: {kind: broadband, band: [0.05, 0.6], order: 4, amplitude: 1.0}
 duct:

@@ -155,9 +155,15 @@ def register(sub) -> None:
     p.add_argument('--quick', action='store_true', help='shortened runs (every run id kept), for CI')
     p.add_argument('--out', default='results', help='output directory (default: results)')
     p.add_argument('--json', default=None, help='also write study.json to this file')
-    p.add_argument('--seeds', type=int, default=DEFAULT_SEEDS,
-                   help=f'seeds per run (default {DEFAULT_SEEDS}; seed 1 through the node graph, the '
-                        'others in-process; mean and 95 %% interval reported)')
+    p.add_argument('--seeds', type=int, default=None,
+                   help=f'seeds per run (default {DEFAULT_SEEDS}, --scenarios: 5; seed 1 through the '
+                        'node graph, the others in-process; mean and 95 %% interval reported)')
+    p.add_argument('--scenarios', action='store_true',
+                   help='run the scenario study instead (config/scenarios.yaml x str, pdc-B, fixed, '
+                        'fixed-str, fxlms; in-process; writes scenarios.json and its section of '
+                        'report.md)')
+    p.add_argument('--scenario', action='append', default=None, metavar='NAME',
+                   help='the scenario study on this scenario only (repeatable; implies --scenarios)')
     p.add_argument('--workers', type=int, default=None,
                    help='local processes for the in-process seeds (default: the CPUs available)')
     p.add_argument('--scheduler', default=None, metavar='ADDRESS',
@@ -176,8 +182,11 @@ def register(sub) -> None:
 def _main(args) -> int:
     from anc_suite.cli import CliError
 
-    if args.seeds < 1:
+    if args.seeds is not None and args.seeds < 1:
         raise CliError('--seeds must be >= 1')
+    if args.scenarios or args.scenario:
+        return _scenario_main(args)
+    args.seeds = args.seeds or DEFAULT_SEEDS
     known = {s.id for s in RUNS}
     for r in args.run or []:
         if r not in known:
@@ -199,4 +208,26 @@ def _main(args) -> int:
         update_readme(Path(args.update_readme), doc)
     print(results_table(doc))
     print(f'\nreport: {out / "report.md"}  figures: {out / "figures"}  json: {out / "study.json"}')
+    return 0
+
+
+def _scenario_main(args) -> int:
+    from anc_plants.scenarios import SCENARIO_NAMES
+    from anc_suite.cli import CliError
+    from anc_suite.study.report import scenario_study_table
+    from anc_suite.study.scenario_study import run_scenario_study
+
+    for name in args.scenario or []:
+        if name not in SCENARIO_NAMES:
+            raise CliError(f'unknown scenario {name!r}; known: {", ".join(SCENARIO_NAMES)}')
+    if args.run:
+        raise CliError('--run selects runs of the nominal study, not of --scenarios')
+    if args.workers is not None and args.workers < 1:
+        raise CliError('--workers must be >= 1')
+    out = Path(args.out)
+    doc = run_scenario_study(out, seeds=args.seeds or 5, scenarios=args.scenario,
+                             quick=args.quick, workers=args.workers, scheduler=args.scheduler)
+    for plant in dict.fromkeys(r['plant'] for r in doc['rows']):
+        print(f'{plant}\n{scenario_study_table(doc, plant)}\n')
+    print(f'report: {out / "report.md"}  json: {out / "scenarios.json"}')
     return 0
