@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 OUT ?= results
 
-.PHONY: all study test test-slow bench lint venv clean colcon-test
+.PHONY: all study scenarios test test-slow bench lint venv clean colcon-test
 
 all: test
 
@@ -19,6 +19,10 @@ venv: $(STAMP)
 
 study: $(STAMP)
 	$(VENV)/bin/anc study --out $(OUT)
+
+# beyond the paper: config/scenarios.yaml x str, pdc-B, fixed, fixed-str, fxlms (5 seeds)
+scenarios: $(STAMP)
+	$(VENV)/bin/anc study --scenarios --out $(OUT)
 
 test: $(STAMP)
 	$(PY) -m pytest -q test

@@ -218,3 +218,11 @@ def test_scenario_study_writes_its_rows_and_section(tmp_path):
 
     write_scenario_study_section(tmp_path, doc)
     assert (tmp_path / 'report.md').read_text(encoding='utf-8').count('scenario-study:begin') == 1
+
+
+def test_cli_refuses_unknown_scenarios(capsys, tmp_path):
+    from anc_suite.cli import main
+
+    assert main(['study', '--scenario', 'earthquake', '--out', str(tmp_path)]) == 2
+    assert 'unknown scenario' in capsys.readouterr().err
+    assert main(['study', '--scenarios', '--run', 'isolator/str', '--out', str(tmp_path)]) == 2

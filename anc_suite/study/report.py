@@ -701,7 +701,8 @@ def scenario_study_section(doc: dict, out: Path | None = None) -> str:
     """The report's section of the scenario study (between its markers)."""
     parts = [SCENARIO_STUDY_BEGIN, '## Beyond the paper: changing plants and disturbances\n',
              f'Created {doc["created"]} by `{doc["command"]}` in {doc["elapsed_s"]} s '
-             f'({doc["where"]}; {doc["seeds"]} seeds{", quick" if doc["quick"] else ""}). Each '
+             f'({doc["where"]}, {doc.get("cpu_s", math.nan):.0f} CPU-s in the jobs; '
+             f'{doc["seeds"]} seeds{", quick" if doc["quick"] else ""}). Each '
              'plant runs its nominal configuration (`config/<plant>.yaml`) to the scenario onset '
              '(the end of the study\'s nominal run), then each scenario of `config/scenarios.yaml` '
              'from there, in-process (`anc_control.simulate`\'s loop, branched at the onset). '

@@ -111,6 +111,7 @@ def scenario_job(job: dict) -> dict:
     from anc_control.simulate import Lockstep, resolve_config
     from anc_suite.study.runs import _overrides
 
+    cpu0 = time.process_time()
     plant, seed, fam = job['plant'], int(job['seed']), job['family']
     k0, n, dt = _lengths(plant, bool(job['quick']))
     onset = k0 * dt
@@ -137,6 +138,7 @@ def scenario_job(job: dict) -> dict:
             out['runs'][(scen, name)] = {
                 'y': run.y[first:].copy(),
                 'finite': bool(np.isfinite(run.y).all() and np.isfinite(run.u).all())}
+    out['cpu_s'] = time.process_time() - cpu0
     return out
 
 
@@ -259,7 +261,6 @@ def run_scenario_study(out: Path, *, seeds: int = 5, scenarios=None, plants=None
     from anc_plants.scenarios import SCENARIO_NAMES
     from anc_suite.study.jobs import job_runner
     from anc_suite.study.report import scenario_study_figures, write_scenario_study_section
-    from anc_suite.study.runs import _lower_priority
 
     started = time.perf_counter()
     out = Path(out)
@@ -268,7 +269,8 @@ def run_scenario_study(out: Path, *, seeds: int = 5, scenarios=None, plants=None
     scenarios = list(scenarios or SCENARIO_NAMES)
     plants = list(plants or ('isolator', 'duct', 'magnetostrictive'))
     jobs = _jobs(plants, scenarios, seeds, quick)
-    with job_runner(scenario_job, scheduler, workers, initializer=_lower_priority) as runner:
+    # no graph runs alongside: the workers keep the caller's priority
+    with job_runner(scenario_job, scheduler, workers) as runner:
         futures = [runner.submit(j) for j in jobs]
         results = [runner.result(f) for f in futures]
         where = runner.where
@@ -280,6 +282,7 @@ def run_scenario_study(out: Path, *, seeds: int = 5, scenarios=None, plants=None
                + ''.join(f' --scenario {s}' for s in scenarios if len(scenarios) < len(SCENARIO_NAMES)))
     doc = {'rows': table, 'seeds': seeds, 'quick': quick, 'command': command,
            'elapsed_s': elapsed, 'where': where,
+           'cpu_s': round(sum(r['cpu_s'] for r in results), 1),
            'created': datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC'),
            'uncontrolled': [{'plant': p, 'scenario': s, **v} for (p, s), v in plain.items()],
            'per_seed': [{'plant': p, 'scenario': s, 'controller': c,
