@@ -135,6 +135,31 @@ def test_fxlms_on_the_duct_reference_microphone_reproduces_simulate(ros_context,
     assert (res.driver == 3).all() and res.counters['plant']['timeouts'] == 0
 
 
+def test_fxlms_feedback_settings_are_live_and_refused_with_a_reason(ros_context):
+    """A list parameter with an empty default (feedback_theta, like model_theta) is declared
+    when given at start-up; then every feedback setting is live and checked together."""
+    from rclpy.parameter import Parameter
+
+    from anc_suite.nodes.fxlms_controller import FxlmsController
+
+    start = {'feedback_model': 'given', 'feedback_taps': 2, 'feedback_theta': [0.1, 0.2]}
+    node = FxlmsController(context=ros_context,
+                           parameter_overrides=[Parameter(k, value=v) for k, v in start.items()])
+    try:
+        for change in ({'feedback_theta': [0.1, 0.2, 0.3]}, {'feedback_taps': 3},
+                       {'feedback_model': 'guess'}, {'feedback_taps': 0},
+                       {'feedback_delta': -1.0}):
+            res = node.set_parameters_atomically([Parameter(k, value=v) for k, v in change.items()])
+            assert not res.successful and next(iter(change)) in res.reason, (change, res.reason)
+        assert list(node.get_parameter('feedback_theta').value) == [0.1, 0.2]
+        np.testing.assert_array_equal(node.core.feedback_path, [0.1, 0.2])
+        res = node.set_parameters_atomically([Parameter('feedback_taps', value=3),
+                                              Parameter('feedback_theta', value=[0.3, 0.2, 0.1])])
+        assert res.successful, res.reason
+    finally:
+        node.destroy_node()
+
+
 def test_live_swap_str_to_fxlms_at_boundary(ros_context):
     n, k_swap = 2000, 800
     over = {'plant': {'actuation_topic': 'str/u'}}
