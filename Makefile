@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 OUT ?= results
 
-.PHONY: all study scenarios test test-slow bench lint venv clean colcon-test
+.PHONY: all study scenarios test test-slow bench lint venv clean colcon-test feedforward
 
 all: test
 
@@ -29,6 +29,10 @@ test: $(STAMP)
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow --run-slow test
+
+# beyond the paper: FxLMS on the duct's reference microphone vs STR, PDC-B (10 seeds, ≈ 20 min)
+feedforward: $(STAMP)
+	$(PY) -m anc_suite.study.feedforward --json $(OUT)/feedforward.json
 
 bench: $(STAMP)
 	$(VENV)/bin/anc bench --json $(OUT)/bench.json

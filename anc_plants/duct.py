@@ -353,13 +353,16 @@ class DuctPlant(LinearPlant):
     def _build(self) -> None:
         super()._build()
         self._cref = np.concatenate([self._Cref_u, self._Cref_d])   # on the stacked state
+        self._ref_mic = self.params['reference_sensor'] == 'microphone'
 
     def _reference(self) -> float:
         """x(k): the reference microphone S_ref·(p_ref from the primary + from the secondary
         when ``reference_feedback``) + its noise; or the tachometer sine."""
-        if self.params['reference_sensor'] == 'tachometer':
+        if not self._ref_mic:
             return super()._reference()
-        return float(self._cref @ self._x) + self.params['reference_noise_std'] * self._reference_noise()
+        # ndarray.dot: the same product as @ without the ufunc dispatch (≈ 1 µs per sample)
+        return (float(self._cref.dot(self._x))
+                + self.params['reference_noise_std'] * self._reference_noise())
 
     def feedback_impulse_response(self, n: int) -> np.ndarray:
         """Impulse response f(0..n−1) of the acoustic feedback path u (V) → reference x (V), as

@@ -1,6 +1,8 @@
 """Feedforward FxLMS on the duct's upstream reference microphone, against STR and PDC-B.
 
-Run as ``python -m anc_suite.study.feedforward [--seeds N] [--json FILE]`` (``make feedforward``).
+Run as ``python -m anc_suite.study.feedforward [--seeds N] [--json FILE]`` (``make feedforward``
+writes ``results/feedforward.json``; the measurement the docs quote is
+``docs/feedforward/duct.json``, 10 seeds, 22 min on the shared 2-core machine).
 Every run goes through :func:`anc_control.simulate` (the node graph gives the same samples in
 lockstep). The duct's reference microphone hears the secondary speaker (``reference_feedback``
 on, the plant default) in every run.
