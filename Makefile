@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 TEST_WORKERS ?= 2
 OUT ?= results
 
-.PHONY: all study test test-slow bench lint venv clean colcon-test
+.PHONY: all study scenarios test test-slow bench lint venv clean colcon-test feedforward
 
 all: test
 
@@ -22,12 +22,20 @@ venv: $(STAMP)
 study: $(STAMP)
 	$(VENV)/bin/anc study --out $(OUT)
 
+# beyond the paper: config/scenarios.yaml x str, pdc-B, fixed, fixed-str, fxlms (5 seeds)
+scenarios: $(STAMP)
+	$(VENV)/bin/anc study --scenarios --out $(OUT)
+
 test: $(STAMP)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m 'not serial' test
 	$(PY) -m pytest -q -m serial test
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow --run-slow test
+
+# beyond the paper: FxLMS on the duct's reference microphone vs STR, PDC-B (10 seeds, ≈ 20 min)
+feedforward: $(STAMP)
+	$(PY) -m anc_suite.study.feedforward --json $(OUT)/feedforward.json
 
 bench: $(STAMP)
 	$(VENV)/bin/anc bench --json $(OUT)/bench.json

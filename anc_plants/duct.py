@@ -24,6 +24,14 @@ continuous chain
 ZOH → low-pass → speaker is discretised exactly and its output sampled at the sample instants.
 The primary speaker is driven by the tone A·sin(2π·120 t + φ) (V), integrated exactly (harmonic
 oscillator state). The microphone gives y = S_mic·p_mic (V).
+
+The reference ``x`` (``plant/x``) is an upstream microphone at ``reference_node`` (between the
+speakers by default): x = S_ref·p_ref + noise (V). By superposition p_ref has a part from the
+primary speaker (the disturbance path's waveguide state) and, with ``reference_feedback`` on, a
+part from the secondary speaker (the u path's waveguide state): the acoustic feedback of a
+feedforward controller, x = x_p + F[u]. The reference's noise is a stream of its own (as for
+every plant), so y and d are the same with any reference setting. ``reference_sensor:
+tachometer`` gives the other plants' tachometer sine instead.
 """
 from __future__ import annotations
 
@@ -34,23 +42,58 @@ from scipy.linalg import expm
 
 from .base import LinearPlant, Param
 
-__all__ = ['DuctPlant', 'SOUND_SPEED', 'waveguide_matrix']
+__all__ = ['DuctPlant', 'SOUND_SPEED', 'waveguide_matrix', 'REFERENCE_SENSORS']
 
 SOUND_SPEED = 343.0  # m/s (air at 20 °C)
 
+#: the duct's reference sensors: an upstream microphone (default) or the tachometer sine
+REFERENCE_SENSORS = ('microphone', 'tachometer')
 
-def waveguide_matrix(n: int, r0: float, rn: float, g: float) -> np.ndarray:
-    """Transition matrix of the waveguide state [r_0..r_N, l_0..l_N] (size 2N+2)."""
+
+def waveguide_matrix(n: int, r0: float, rn: float, g: float, rho: float = 1.0) -> np.ndarray:
+    """Transition matrix of the waveguide state [r_0..r_N, l_0..l_N] (size 2N+2).
+
+    ``rho`` = c / 343 m/s: the sections a wave travels per sample (the grid is fixed at 343 m/s).
+    1: integer delays (exact). Otherwise the wave arriving at node i comes from the fractional
+    position i − rho, linearly interpolated between the two nearest nodes (behind an end, the
+    image of the reflected wave: r_−1 = R_0·l_1, l_N+1 = R_N·r_N−1). The linear interpolation
+    is a slight low-pass: with rho = 1.03 it damps 120 Hz by 0.008 dB per sample of travel.
+    """
     size = 2 * (n + 1)
     W = np.zeros((size, size))
     R = lambda i: i          # noqa: E731  index of r_i
     L = lambda i: n + 1 + i  # noqa: E731  index of l_i
+    if rho == 1.0:
+        for i in range(1, n + 1):
+            W[R(i), R(i - 1)] = g
+        for i in range(0, n):
+            W[L(i), L(i + 1)] = g
+        W[R(0), L(1)] = r0 * g
+        W[L(n), R(n - 1)] = rn * g
+        return W
+    # the arrival at node i from position i − rho: weights (w_near, w_far) of the nodes i − 1 and
+    # (rho > 1) i − 2, or (rho < 1) i − 1 and i
+    if rho > 1.0:
+        eps = rho - 1.0
+        near, far, step_far = g * (1.0 - eps), g * eps, 2
+    else:
+        near, far, step_far = g * rho, g * (1.0 - rho), 0
     for i in range(1, n + 1):
-        W[R(i), R(i - 1)] = g
+        W[R(i), R(i - 1)] += near
+        j = i - step_far
+        if j >= 0:
+            W[R(i), R(j)] += far
+        else:                   # behind the end: the image of l_1
+            W[R(i), L(1)] += far * r0
     for i in range(0, n):
-        W[L(i), L(i + 1)] = g
-    W[R(0), L(1)] = r0 * g
-    W[L(n), R(n - 1)] = rn * g
+        W[L(i), L(i + 1)] += near
+        j = i + step_far
+        if j <= n:
+            W[L(i), L(j)] += far
+        else:
+            W[L(i), R(n - 1)] += far * rn
+    W[R(0)] = r0 * W[L(0)]
+    W[L(n)] = rn * W[R(n)]
     return W
 
 
@@ -96,6 +139,11 @@ class DuctPlant(LinearPlant):
         termination).
     loss_db_per_m : float in [0, 10]
         Plane-wave propagation loss (default 0.05 dB/m).
+    sound_speed_m_per_s : float in [300, 400]
+        Speed of sound (default 343 m/s, air at 20 °C; about +0.6 m/s per °C). The waveguide's
+        grid stays that of 343 m/s (the duct's geometry); another speed moves the waves a
+        fractional number of sections per sample, linearly interpolated (see
+        :func:`waveguide_matrix`).
     speaker_fs_hz : float in (0, 1500)
         Resonance of both loudspeakers (default 80 Hz).
     speaker_q : float in [0.05, 100]
@@ -111,6 +159,18 @@ class DuctPlant(LinearPlant):
     mic_sensitivity_v_per_pa : float in (0, 1e6]
         Microphone + preamplifier sensitivity (default 0.10711 V/Pa, calibrated so that the
         default uncontrolled microphone amplitude is 1.125 V).
+    reference_sensor : {'microphone', 'tachometer'}
+        What ``plant/x`` is (default the upstream microphone).
+    reference_node : int in [0, n_sections]
+        Node of the reference microphone (default 4: 0.457 m from the closed end, 3 sections
+        downstream of the primary speaker and 12 = 1.372 m upstream of the secondary one).
+    reference_feedback : bool
+        The secondary speaker's sound reaches the reference microphone (default true: the
+        acoustic feedback path F, x = x_p + F[u]); false: the reference hears the primary only.
+    reference_sensitivity_v_per_pa : float in (0, 1e6]
+        Reference microphone sensitivity (default 0.10711 V/Pa, as the error microphone).
+    reference_noise_std : float in [0, inf)
+        Reference microphone noise, V (default 0.01).
     disturbance_amplitude : float in [0, 1e9]
         Primary speaker drive amplitude, V (default 1.0).
     disturbance_frequency_hz : float in [1, 1500)
@@ -139,6 +199,9 @@ class DuctPlant(LinearPlant):
         'reflection_start': Param(0.9, -1.0, 1.0, unit='1', doc='reflection coefficient at node 0'),
         'reflection_end': Param(-0.5, -1.0, 1.0, unit='1', doc='reflection coefficient at node N'),
         'loss_db_per_m': Param(0.05, 0.0, 10.0, unit='dB/m', doc='propagation loss'),
+        'sound_speed_m_per_s': Param(SOUND_SPEED, 300.0, 400.0, unit='m/s',
+                                     doc='speed of sound (the grid stays that of 343 m/s; '
+                                         'other speeds: fractional travel, linear interpolation)'),
         'speaker_fs_hz': Param(80.0, 0.0, 1500.0, lo_open=True, hi_open=True, unit='Hz',
                                doc='loudspeaker resonance'),
         'speaker_q': Param(0.7, 0.05, 100.0, unit='1', doc='loudspeaker total Q'),
@@ -152,13 +215,25 @@ class DuctPlant(LinearPlant):
                                doc='order of the Butterworth low-pass after the DAC (1 or 2)'),
         'mic_sensitivity_v_per_pa': Param(0.10711, 0.0, 1e6, lo_open=True, unit='V/Pa',
                                           doc='microphone sensitivity'),
+        'reference_sensor': Param('microphone', kind=str, choices=REFERENCE_SENSORS,
+                                  schedulable=False,
+                                  doc='plant/x: the upstream reference microphone, or a '
+                                      'tachometer sine at the disturbance frequency'),
+        'reference_node': Param(4, 0, 400, kind=int, unit='node', schedulable=False,
+                                doc='reference microphone node (in [0, n_sections]; default '
+                                    'between the primary and the secondary speaker)'),
+        'reference_feedback': Param(True, kind=bool, schedulable=False,
+                                    doc='the secondary speaker reaches the reference microphone '
+                                        '(acoustic feedback x = x_p + F[u]); false: primary only'),
+        'reference_sensitivity_v_per_pa': Param(0.10711, 0.0, 1e6, lo_open=True, unit='V/Pa',
+                                                doc='reference microphone sensitivity'),
     }
     #: closed lower bound of disturbance_frequency_hz (Hz)
     FREQ_MIN = 1.0
     COMMON_DEFAULTS = {'disturbance_amplitude': 1.0, 'disturbance_frequency_hz': 120.0,
                        'noise_std': 0.005, 'u_min': -5.0, 'u_max': 5.0}
     UNITS = {'disturbance_amplitude': 'V', 'disturbance_frequency_hz': 'Hz', 'noise_std': 'V',
-             'u_min': 'V', 'u_max': 'V'}
+             'u_min': 'V', 'u_max': 'V', 'reference_noise_std': 'V'}
 
     def _validate(self, values: dict) -> None:
         super()._validate(values)
@@ -167,9 +242,10 @@ class DuctPlant(LinearPlant):
             if not 1 <= values[key] <= n - 1:
                 raise ValueError(f'{key} must be an integer in [1, n_sections − 1 = {n - 1}], '
                                  f'got {values[key]!r}')
-        if not 0 <= values['mic_node'] <= n:
-            raise ValueError(f"mic_node must be an integer in [0, n_sections = {n}], "
-                             f"got {values['mic_node']!r}")
+        for key in ('mic_node', 'reference_node'):
+            if not 0 <= values[key] <= n:
+                raise ValueError(f"{key} must be an integer in [0, n_sections = {n}], "
+                                 f"got {values[key]!r}")
 
     @property
     def section_length_m(self) -> float:
@@ -183,7 +259,7 @@ class DuctPlant(LinearPlant):
     def mode_frequencies(self, n_modes: int = 10) -> np.ndarray:
         """Analytic resonance frequencies (Hz) of the duct for its length and end conditions."""
         p = self.params
-        c_over = SOUND_SPEED / self.length_m
+        c_over = p['sound_speed_m_per_s'] / self.length_m
         prod = p['reflection_start'] * p['reflection_end']
         if prod == 0.0:
             return np.array([])
@@ -193,11 +269,14 @@ class DuctPlant(LinearPlant):
     def _waveguide(self):
         p = self.params
         n = p['n_sections']
-        g = 10.0 ** (-p['loss_db_per_m'] * self.section_length_m / 20.0)
-        W = waveguide_matrix(n, p['reflection_start'], p['reflection_end'], g)
+        c = p['sound_speed_m_per_s']
+        g = 10.0 ** (-p['loss_db_per_m'] * (c * self.dt) / 20.0)
+        W = waveguide_matrix(n, p['reflection_start'], p['reflection_end'], g, c / SOUND_SPEED)
         return W, n
 
-    def _node_vectors(self, n):
+    def _node_vectors(self, n, at: str = 'mic_node'):
+        """``(inj, c)``: the injection vector of a source at a node, and the pressure read-out
+        p_i = r_i + l_i at the node ``params[at]`` (the microphone, or the reference's)."""
         size = 2 * (n + 1)
 
         def inj(s):
@@ -206,7 +285,7 @@ class DuctPlant(LinearPlant):
             b[n + 1 + s] = 0.5
             return b
 
-        m = self.params['mic_node']
+        m = self.params[at]
         c = np.zeros(size)
         c[m] = 1.0
         c[n + 1 + m] = 1.0
@@ -258,13 +337,52 @@ class DuctPlant(LinearPlant):
         Ad[nw:, nw:] = P
         self._Ad = Ad
         self._Cd = np.concatenate([cmic * smic, np.zeros(4)])
+        # a scenario's source voltage s(k) on the primary speaker, held over the sample (ZOH)
+        Ms = np.zeros((3, 3))
+        Ms[:2, :2] = Ap
+        Ms[:2, 2] = Bp
+        Gp = expm(Ms * dt)[:2, 2]
+        self._Bs = np.concatenate([bp * (Cp @ Gp), Gp, np.zeros(2)])
         self._z_plant = list(range(nw + 2))
         self._osc = [nw + 2, nw + 3]
+        # the reference microphone: the same waveguide read at reference_node, on both states
+        cref = self._node_vectors(n, 'reference_node')[1] * p['reference_sensitivity_v_per_pa']
+        self._Cref_d = np.concatenate([cref, np.zeros(4)])
+        self._Cref_u = self._Cref_d.copy() if p['reference_feedback'] else np.zeros(nw + 4)
 
-    def primary_impulse_response(self, n: int) -> np.ndarray:
+    def _build(self) -> None:
+        super()._build()
+        self._cref = np.concatenate([self._Cref_u, self._Cref_d])   # on the stacked state
+        self._ref_mic = self.params['reference_sensor'] == 'microphone'
+
+    def _reference(self) -> float:
+        """x(k): the reference microphone S_ref·(p_ref from the primary + from the secondary
+        when ``reference_feedback``) + its noise; or the tachometer sine."""
+        if not self._ref_mic:
+            return super()._reference()
+        # ndarray.dot: the same product as @ without the ufunc dispatch (≈ 1 µs per sample)
+        return (float(self._cref.dot(self._x))
+                + self.params['reference_noise_std'] * self._reference_noise())
+
+    def feedback_impulse_response(self, n: int) -> np.ndarray:
+        """Impulse response f(0..n−1) of the acoustic feedback path u (V) → reference x (V), as
+        the plant applies it: x(k) = x_p(k) + Σ f(i)·u(k−i) + noise, f(0) = 0. Zeros with
+        ``reference_feedback`` off or the tachometer reference."""
+        n = Param(1, 1, 10**8, kind=int).check('n', n)
+        f = np.zeros(n)
+        if self.params['reference_sensor'] == 'tachometer':
+            return f
+        x = self._Bu.copy()
+        for i in range(1, n):
+            f[i] = self._Cref_u @ x
+            x = self._Au @ x
+        return f
+
+    def primary_impulse_response(self, n: int, at: str = 'microphone') -> np.ndarray:
         """Impulse response h_p(0..n−1) from the sampled primary drive w(k) (V) to the microphone
         (V), exact for the plant's tone: Σ h_p(i)·w(k−i) with w(k) = A·sin(2πf·k·dt + φ) is the
-        disturbance d(k) (up to the truncation at n samples).
+        disturbance d(k) (up to the truncation at n samples). ``at='reference'``: to the
+        reference microphone instead (its primary part x_p, noise-free).
 
         The primary speaker is driven by the continuous tone (integrated exactly), so its state
         over a sample interval depends on w(k) and w(k+1) (for a tone the pair determines the
@@ -273,11 +391,13 @@ class DuctPlant(LinearPlant):
         response (the continuous drive between the samples is then another sinusoid).
         """
         n = Param(1, 1, 10**7, kind=int).check('n', n)
+        if at not in ('microphone', 'reference'):
+            raise ValueError(f"at must be 'microphone' or 'reference', got {at!r}")
         p = self.params
         dt = self.dt
         W, nn = self._waveguide()
         nw = W.shape[0]
-        inj, cmic = self._node_vectors(nn)
+        inj, cmic = self._node_vectors(nn, 'mic_node' if at == 'microphone' else 'reference_node')
         Ap, Bp, Cp = _speaker(p['speaker_fs_hz'], p['speaker_q'], p['primary_gain_pa_per_v'])
         w = 2 * math.pi * p['disturbance_frequency_hz']
         Z = np.zeros((4, 4))
@@ -300,7 +420,8 @@ class DuctPlant(LinearPlant):
         Gm[:nw] = np.outer(bp, Cp)
         Gm[nw:] = np.eye(2)
         G0, G1 = Gm @ g0, Gm @ g1
-        cd = np.concatenate([cmic, np.zeros(2)]) * p['mic_sensitivity_v_per_pa']
+        sens = p['mic_sensitivity_v_per_pa' if at == 'microphone' else 'reference_sensitivity_v_per_pa']
+        cd = np.concatenate([cmic, np.zeros(2)]) * sens
         h = np.empty(n)
         h[0] = cd @ G1
         x = F @ G1 + G0
