@@ -72,6 +72,18 @@ def plant_params(plants, actuation_topics) -> Schema:
                                      'starts'),
         'realtime_priority': realtime_priority('in mode realtime (the sample clock); lockstep '
                                                'ignores it'),
+        'host_controllers': _node([], kind=list, item=str, read_only=True,
+                                  doc='realtime_host only: the controller nodes composed into the '
+                                      "plant's sample clock (the registry's names; empty: the one "
+                                      'of actuation_topic)'),
+        'host_frame_s': _node(0.01, 1e-4, 1.0, unit='s', read_only=True,
+                              doc='realtime_host only: the sample topics go out in frames of this '
+                                  'many seconds (rounded to samples)'),
+        'cpu_affinity': _node(-1, -1, 1023, kind=int, unit='1', read_only=True,
+                              doc='realtime_host only: pin the process to this CPU (-1: no pinning)'),
+        'lock_memory': _node(True, kind=bool, read_only=True,
+                             doc='realtime_host only: mlockall the process (needs CAP_IPC_LOCK or '
+                                 'a memlock limit, else logged)'),
     }, label='plant')
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 from dataclasses import dataclass
 
-__all__ = ['Node', 'NODES', 'EXECUTABLES', 'CLI', 'node_class', 'executable']
+__all__ = ['Node', 'NODES', 'COMPOSED', 'EXECUTABLES', 'CLI', 'node_class', 'executable']
 
 
 @dataclass(frozen=True)
@@ -49,8 +49,13 @@ NODES = {
     'recorder': Node('bag_recorder', 'anc_suite.nodes.recorder', 'BagRecorder'),
 }
 
-#: executable → ``module:main`` of every node's console script
-EXECUTABLES = {n.executable: n.entry_point for n in NODES.values()}
+#: executables that compose several nodes in one process (no section of their own)
+COMPOSED = {
+    'realtime_host': Node('realtime_host', 'anc_suite.nodes.realtime_host', 'build_host'),
+}
+
+#: executable → ``module:main`` of every node's console script, then the composed ones
+EXECUTABLES = {n.executable: n.entry_point for n in (*NODES.values(), *COMPOSED.values())}
 
 #: the command line's console script
 CLI = ('anc', 'anc_suite.cli:main')

@@ -22,6 +22,7 @@ registry name) and adds what its core publishes besides u (:meth:`setup_outputs`
 """
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 import numpy as np
@@ -31,6 +32,7 @@ from std_msgs.msg import Float64MultiArray
 from anc_control.registry import CONTROLLERS
 from anc_msgs_py import TOPICS, decode_model, model_qos, sample_qos
 from anc_suite.ros.consumer import SampleConsumer
+from anc_suite.ros.host import apply_at_boundary
 from anc_suite.ros.publish import ScalarPublisher
 
 __all__ = ['ControllerNode', 'ModelInput']
@@ -124,6 +126,7 @@ class ControllerNode(SampleConsumer):
 
     def __init__(self, node_name: str | None = None, *, parameter_overrides=None, **node_kwargs):
         self.entry = CONTROLLERS[self.kind]
+        self._host_lock = threading.RLock()
         super().__init__(node_name or self.entry.name, self.entry.node_schema(),
                          parameter_overrides=parameter_overrides, **node_kwargs)
         self.core = self.entry.core_class()(**self.core_params())
@@ -142,6 +145,11 @@ class ControllerNode(SampleConsumer):
         self._dither_lost = False
         self.extra = {'dither_missing': 0, 'dither_frames': 0} if self.entry.dither else {}
         self.model = ModelInput(self, lambda: self.core.n + self.core.m)
+        #: in a realtime host (:meth:`join_host`): the topic the host knows this node by, the
+        #: lock guarding the queue of parameter changes, the framed u stream
+        self.host = None
+        self.host_topic = self.entry.topic
+        self._u_stream: Any = None
         self._inputs_for_sources()
         self.setup_inputs()
         self.start_watchdog()
@@ -156,6 +164,68 @@ class ControllerNode(SampleConsumer):
 
     def republish(self, j: int) -> None:
         """The plant re-sent y(j) of the last sample: send the rest of its outputs again."""
+
+    def host_outputs(self, host) -> None:
+        """In a realtime host: make the framed streams of what the core gives besides u."""
+
+    def host_published(self, k: int, u: float) -> None:
+        """In a realtime host: sample k is done; push the rest of its outputs."""
+
+    # -- in a realtime host (anc_suite.ros.host) ------------------------------------------------
+    def join_host(self, host) -> None:
+        """Run inside ``host``'s sample clock: the y, u_applied and dither subscriptions go
+        (the host passes y(k), u_applied(k−1) and δ(k) to :meth:`host_step`), u and the other
+        outputs go out in the host's frames. The split form (``model_source: topic``) is not
+        hosted: ValueError."""
+        if self.model_source == 'topic':
+            raise ValueError(f'{self.get_name()}: model_source topic (the split form) cannot run '
+                             'in the realtime host; use model_source internal')
+        for name in ('_sub_y', '_sub_ua', '_sub_d'):
+            sub = getattr(self, name, None)
+            if sub is not None:
+                self.destroy_subscription(sub)
+                setattr(self, name, None)
+        self.host = host
+        self._u_stream = host.stream(self._pub)
+        self.host_outputs(host)
+        self.k_next = self.k_first = None
+
+    def _post_set(self, parameters) -> None:
+        with self._host_lock:              # the host's clock applies the queue (never waits)
+            super()._post_set(parameters)
+
+    def schedule_parameters(self, changes: dict, at_sample: int) -> None:
+        with self._host_lock:
+            super().schedule_parameters(changes, at_sample)
+
+    def host_step(self, k: int, y: float, u_prev: float | None, delta: float | None,
+                  x: float) -> float:
+        """The host's clock thread: sample k → u(k) (queued parameter changes first, at the
+        boundary), the same computation as :meth:`process` on topics."""
+        if self._pending or self._scheduled:
+            apply_at_boundary(self, self._host_lock, k)
+        if self.k_first is None:
+            self.k_first = k
+        core = self.core
+        if self.dither_source != 'topic':
+            delta = None
+        u = self.host_core_step(core, k, y, u_prev, delta, x)
+        self._last = (k, u, core.c)
+        self._u_stream.push(k, u)
+        self.host_published(k, u)
+        self.processed += 1
+        self.k_next = k + 1
+        h = self.history
+        if h is not None and k < self._hn:
+            h['c'][k] = core.c
+            h['dither'][k] = getattr(core, 'dither', 0.0)
+            if 'd_hat' in h:
+                h['d_hat'][k] = core.d_hat
+        return u
+
+    def host_core_step(self, core, k: int, y: float, u_prev, delta, x: float) -> float:
+        """The core's step in the host (a controller that takes the reference uses ``x``)."""
+        return self.step_checked(core, k, y, u_prev=u_prev, dither=delta, theta=None)
 
     # -- inputs ---------------------------------------------------------------------------------
     def _inputs_for_sources(self) -> None:

@@ -15,14 +15,18 @@ sequence is the one of the new settings from that index on.
 from __future__ import annotations
 
 import sys
+import threading
 from collections import deque
+from typing import Any
 
+from rclpy.subscription import Subscription
 from std_msgs.msg import Float64MultiArray
 
 from anc_control.dither import Dither
 from anc_control.registry import SECTIONS
 from anc_msgs_py import TOPICS, encode, sample_qos
 from anc_msgs_py.cdr import decode_scalar
+from anc_suite.ros.host import apply_at_boundary
 from anc_suite.ros.params import SampleNode
 from anc_suite.ros.publish import PublishFailures, publish_counted
 from anc_suite.ros.runner import run_node
@@ -51,6 +55,7 @@ class DitherGenerator(SampleNode):
     """
 
     def __init__(self, node_name: str = 'dither', *, parameter_overrides=None, **node_kwargs):
+        self._host_lock = threading.RLock()
         super().__init__(node_name, DITHER_SPECS, parameter_overrides=parameter_overrides,
                          **node_kwargs)
         self.core = self._make(self.core_params())
@@ -58,13 +63,16 @@ class DitherGenerator(SampleNode):
         self.lookahead = int(self.param('lookahead'))
         self._pub = self.create_publisher(Float64MultiArray, TOPICS['dither'], sample_qos())
         self._pub_failures = PublishFailures(self, TOPICS['dither'])
-        self._sub = self.create_subscription(Float64MultiArray, TOPICS['y'], self._on_y,
-                                             sample_qos(), raw=True)
+        self._sub: Subscription[Any] | None = self.create_subscription(
+            Float64MultiArray, TOPICS['y'], self._on_y, sample_qos(), raw=True)
         self.end: int | None = None  # index after the last sample published
         self._last_y = -1
         self._recent: deque[tuple[int, int, object]] = deque(maxlen=8)
         self._first = 0
         self.counts = {'frames': 0, 'republished': 0, 'restarts': 0, 'bad_messages': 0}
+        self._vals = self.core.frame(0)       # the last frame published, from index _vals_k0
+        self._vals_k0 = 0
+        self.hosted = False
         self.ready()
 
     @staticmethod
@@ -122,13 +130,41 @@ class DitherGenerator(SampleNode):
         k0 = self.end
         assert k0 is not None        # set by the first y
         if self.has_pending:
-            self.apply_pending(k0)
+            if self.hosted:
+                apply_at_boundary(self, self._host_lock, k0)
+            else:
+                self.apply_pending(k0)
         values = self.core.frame(self.frame_size)
+        self._vals, self._vals_k0 = values, k0
         msg = encode(k0, values)
         publish_counted(self._pub, msg, self._pub_failures)
         self._recent.append((k0, k0 + values.size, msg))
         self.end = k0 + values.size
         self.counts['frames'] += 1
+
+    # -- in a realtime host (anc_suite.ros.host) ------------------------------------------------
+    def join_host(self) -> None:
+        """Serve δ(k) to the host's clock (:meth:`host_delta`) instead of following plant/y;
+        the frames are still published on dither/delta as they are generated."""
+        if self._sub is not None:
+            self.destroy_subscription(self._sub)
+            self._sub = None
+        self.hosted = True
+
+    def host_delta(self, k: int) -> float:
+        """δ(k), on the host's clock thread: a new frame is generated (and published) when k
+        leaves the last one; a change of the settings takes effect at the next frame."""
+        if self.end is None:
+            if k:
+                self.core.frame(k)
+            self.end = self._first = k
+        while k >= self.end:
+            self.publish_frame()
+        return float(self._vals[k - self._vals_k0])
+
+    def _post_set(self, parameters) -> None:
+        with self._host_lock:              # the host's clock applies the queue (never waits)
+            super()._post_set(parameters)
 
     def _republish(self, k: int) -> None:
         for _k0, k1, msg in self._recent:

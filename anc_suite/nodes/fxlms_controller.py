@@ -94,6 +94,14 @@ class FxlmsController(ControllerNode):
             x = math.nan                   # a bad sample for the core: u = δ, nothing adapts
         return super().step_checked(core, k, y, x=x, **kwargs)
 
+    def join_host(self, host) -> None:
+        super().join_host(host)
+        self.destroy_subscription(self._sub_x)      # the host passes x(k)
+
+    def host_core_step(self, core, k: int, y: float, u_prev, delta, x: float) -> float:
+        self._xbuf[k] = x
+        return self.step_checked(core, k, y, u_prev=u_prev, dither=delta, theta=None)
+
     def counters(self) -> dict:
         out = super().counters()
         out.update(self.reference)

@@ -66,7 +66,18 @@ class PdcController(ControllerNode):
     def republish(self, j: int) -> None:
         self._pub_c.publish(j, self._last[2])
 
+    def host_outputs(self, host) -> None:
+        self._c_stream = host.stream(self._pub_c)
+        self._dhat_stream = host.stream(self._pub_dhat)
+
+    def host_published(self, k: int, u: float) -> None:
+        core = self.core
+        self._c_stream.push(k, core.c)
+        self._dhat_stream.push(k, core.d_hat)
+
     def refresh_publishers(self) -> None:
+        if self.host is not None:
+            return                    # hosted: d̂ goes out in the host's frames
         self._pub_dhat.refresh()
         self._dhat_frames.flush_if_old(time.monotonic())
 

@@ -79,6 +79,8 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
             return 1
         executor = EventsExecutor()
         executor.add_node(node)
+        for extra in getattr(node, 'host_nodes', ()):     # composed nodes (a realtime host)
+            executor.add_node(extra)
         prio = getattr(node, 'realtime_priority', None)
         if prio is not None:
             set_realtime_priority(node, int(prio()))
