@@ -35,7 +35,7 @@ from anc_suite.registry import node_class
 from anc_suite.ros.host import ControlHost, realtime_setup
 from anc_suite.ros.runner import run_node
 
-__all__ = ['build_host', 'host_controllers', 'main']
+__all__ = ['build_host', 'compose', 'host_controllers', 'main']
 
 
 def host_controllers(plant: PlantSimulator) -> list[str]:
@@ -61,6 +61,29 @@ def _make(section: str, overrides: dict | None, kw: dict) -> Any:
     return node_class(section)(parameter_overrides=params, **kw)
 
 
+def compose(host: ControlHost, names, overrides: dict | None = None, **node_kwargs) -> list:
+    """Build the controller nodes ``names`` (registry names) and, when one of them takes the
+    dither from the topic, the dither node; join them to ``host``. Returns the nodes built (the
+    caller adds them to its executor and destroys them); on an error none is left."""
+    nodes: list[Any] = []
+    try:
+        ctrls: list[ControllerNode] = [_make(name, overrides, node_kwargs) for name in names]
+        nodes.extend(ctrls)
+        if any(c.dither_source == 'topic' for c in ctrls):
+            dither: DitherGenerator = _make('dither', overrides, node_kwargs)
+            nodes.append(dither)
+            dither.join_host()
+            host.set_dither(dither.host_delta)
+        for c in ctrls:
+            c.join_host(host)
+            host.add_controller(c)
+    except BaseException:
+        for node in nodes:
+            node.destroy_node()
+        raise
+    return nodes
+
+
 def build_host(overrides: dict | None = None, *, hygiene: bool = False, **node_kwargs
                ) -> PlantSimulator:
     """The plant node with its host attached (controllers and dither composed).
@@ -72,25 +95,12 @@ def build_host(overrides: dict | None = None, *, hygiene: bool = False, **node_k
     ``plant.host_nodes``; add them to the executor with the plant.
     """
     plant = _make('plant', overrides, node_kwargs)
-    nodes: list[Any] = []
     try:
         frame = max(1, int(round(float(plant.param('host_frame_s')) / plant.dt)))
         host = ControlHost(plant, plant.dt, frame)
-        ctrls: list[ControllerNode] = [_make(name, overrides, node_kwargs)
-                                       for name in host_controllers(plant)]
-        nodes.extend(ctrls)
-        if any(c.dither_source == 'topic' for c in ctrls):
-            dither: DitherGenerator = _make('dither', overrides, node_kwargs)
-            nodes.append(dither)
-            dither.join_host()
-            host.set_dither(dither.host_delta)
-        for c in ctrls:
-            c.join_host(host)
-            host.add_controller(c)
+        nodes = compose(host, host_controllers(plant), overrides, **node_kwargs)
         plant.attach_host(host, nodes)
     except BaseException:
-        for node in nodes:
-            node.destroy_node()
         plant.destroy_node()
         raise
     if hygiene:
