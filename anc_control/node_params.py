@@ -15,7 +15,7 @@ from anc_control.schema import Param, Schema
 
 __all__ = ['RT_PRIORITY', 'OPEN_LOOP', 'STORAGES', 'ROS_PARAMS', 'IDENTIFIER_PARAMS',
            'CONTROLLER_PARAMS', 'DITHER_INPUT_PARAMS', 'DITHER_PARAMS', 'realtime_priority',
-           'plant_params', 'recorder_params']
+           'plant_params', 'recorder_params', 'audio_io_params']
 
 #: default SCHED_FIFO priority of the console scripts in the real-time loop
 RT_PRIORITY = 10
@@ -169,3 +169,61 @@ def recorder_params(topics, plants) -> Schema:
                                    "the node's executor every 5 ms (for a recorder in the process "
                                    'of the graph it records)'),
     }, label='recorder')
+
+
+def audio_io_params(actuation_topics) -> Schema:
+    """The ``audio_io`` adapter's own parameters (``actuation_topics``: the controllers' topics)."""
+    ro = {'read_only': True}
+    return Schema({
+        'backend': _node('jack', kind=str, choices=('jack', 'sounddevice'), **ro,
+                         doc='audio API: jack (a JACK client) or sounddevice (PortAudio)'),
+        'server': _node('', kind=str, **ro,
+                        doc="jack: the JACK server's name ('' = the default server, or "
+                            '$JACK_DEFAULT_SERVER)'),
+        'client_name': _node('anc_audio_io', kind=str, **ro,
+                             doc='jack: the client name (its ports are <name>:in and <name>:out)'),
+        'device': _node('', kind=str, **ro,
+                        doc="sounddevice: the PortAudio device (a name or an index; '' = the "
+                            'default device)'),
+        'blocksize': _node(256, 16, 65536, kind=int, unit='frames', **ro,
+                           doc='sounddevice: frames per callback (jack: the server sets it)'),
+        'input_channel': _node(1, 0, 1024, kind=int, unit='1', **ro,
+                               doc='the error sensor: capture channel number (1 = the first; 0 = '
+                                   'none, connect input_port instead or by hand)'),
+        'output_channel': _node(1, 0, 1024, kind=int, unit='1', **ro,
+                                doc='the actuator: playback channel number (1 = the first; 0 = '
+                                    'none, connect output_port instead or by hand)'),
+        'input_port': _node('', kind=str, **ro,
+                            doc="jack: a port to connect to the adapter's input instead of the "
+                                "capture channel (e.g. rig:out; '' = use input_channel)"),
+        'output_port': _node('', kind=str, **ro,
+                             doc="jack: a port to connect the adapter's output to instead of the "
+                                 "playback channel (e.g. rig:in; '' = use output_channel)"),
+        'actuation_topic': _node(actuation_topics[0], kind=str,
+                                 choices=(*actuation_topics, OPEN_LOOP),
+                                 doc='the hosted controller that drives u (live, at a sample '
+                                     'boundary); none: u = 0'),
+        'host_controllers': _node([], kind=list, item=str, **ro,
+                                  doc="the controller nodes composed into the adapter's process "
+                                      '(the registry names; empty: the one of actuation_topic)'),
+        'host_frame_s': _node(0.01, 1e-4, 1.0, unit='s', **ro,
+                              doc='the sample topics go out in frames of this many seconds'),
+        'probe_s': _node(0.0, 0.0, 3600.0, unit='s', **ro,
+                         doc='first, this long: u = white noise U(±probe_amplitude) to measure '
+                             'the loop latency (0 = no probe)'),
+        'probe_amplitude': _node(0.05, 0.0, 1e9, lo_open=True, unit='u units', **ro,
+                                 doc='amplitude of the latency probe'),
+        'probe_sets_delay': _node(True, kind=bool, **ro,
+                                  doc="after the probe, set the hosted controllers' delay "
+                                      'parameter (where they have one) to the measured latency'),
+        'open_loop_s': _node(0.0, 0.0, 3600.0, unit='s', **ro,
+                             doc='after the probe, this long with u = 0 (the uncontrolled '
+                                 'level), then the controller drives'),
+        'max_samples': _node(0, 0, math.inf, kind=int, unit='samples',
+                             doc='control samples to run, then fade u to 0 and stop (0 = until '
+                                 'shut down)'),
+        'start_delay_s': _node(5.0, 0.0, 3600.0, unit='s', **ro,
+                               doc='before k = 0, wait at most this long for a subscriber on '
+                                   'plant/y (and on every stream as many; a recorder started '
+                                   'first gets index 0)'),
+    }, label='audio_io')

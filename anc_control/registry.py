@@ -196,6 +196,8 @@ SECTIONS: dict[str, Section] = {
                       node_params.DITHER_PARAMS, defaults={'seed': 7}),
     'recorder': Section('recorder', '', '', node_params.recorder_params(_recorded_topics(),
                                                                          _plants())),
+    'audio_io': Section('audio_io', 'anc_plants.audio:AudioLoop', 'anc_plants.audio:AUDIO_SCHEMA',
+                        node_params.audio_io_params(actuation_topics())),
 }
 
 

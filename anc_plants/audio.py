@@ -1,7 +1,7 @@
 """The numerical half of the ``audio_io`` adapter and of the simulated rig (no ROS, no audio API).
 
 A sound card runs at its own rate ``card_rate`` (48 kHz, …) in blocks of frames; the controllers
-run at ``control_rate`` = card_rate / ``factor`` (an integer). :class:`AudioLoop` sits between:
+run at ``control_rate``, card_rate / an integer ``factor``. :class:`AudioLoop` sits between:
 
 * **input** (the error microphone): full-scale samples × ``y_per_fs`` (calibration: physical
   units of y per digital full scale) → an anti-alias low-pass (Butterworth, ``aa_order``, cut-off
@@ -32,15 +32,22 @@ from collections.abc import Callable
 
 import numpy as np
 
+# imported here, not in the block functions: a first import inside an audio callback takes
+# longer than many periods (measured: ~100 xruns at 5.3 ms periods)
+from scipy.signal import butter, lfilter, sosfilt, sosfilt_zi
+
 from anc_control.schema import Param, Schema
 
-__all__ = ['AudioLoop', 'RigPath', 'AUDIO_SCHEMA', 'estimate_delay', 'lowpass_sos']
+__all__ = ['AudioLoop', 'RigPath', 'AUDIO_SCHEMA', 'decimation_factor', 'estimate_delay',
+           'lowpass_sos']
 
 AUDIO_SCHEMA = Schema({
-    'card_rate': Param(48000.0, 1000.0, 768000.0, unit='Hz', schedulable=False,
-                       doc="the sound card's sample rate (JACK: the server's; checked at start)"),
-    'factor': Param(24, 1, 1024, kind=int, unit='1',
-                    doc='card samples per control sample (control rate = card_rate / factor)'),
+    'card_rate': Param(None, 1000.0, 768000.0, unit='Hz', read_only=True,
+                       doc="the sound card's sample rate (None: the server's or the device's; "
+                           'set: checked against it at start)'),
+    'control_rate': Param(2000.0, 1.0, 768000.0, unit='Hz', read_only=True,
+                          doc='the controllers\' sample rate; card_rate / control_rate must be '
+                              'an integer (the decimation factor)'),
     'y_per_fs': Param(1.0, 0.0, 1e9, lo_open=True, unit='y units / full scale',
                       doc='input calibration: y in physical units (Pa, m/s², V …) of a '
                           'full-scale input sample'),
@@ -57,21 +64,30 @@ AUDIO_SCHEMA = Schema({
                           'start; inf = none)'),
     'fade_s': Param(0.05, 0.0, 10.0, lo_open=True, unit='s', read_only=True,
                     doc='safe output: on a fault or at stop, u fades to 0 within this time'),
-    'aa_order': Param(6, 1, 16, kind=int, unit='1',
+    'aa_order': Param(6, 1, 16, kind=int, unit='1', read_only=True,
                       doc='order of the anti-alias / reconstruction Butterworth low-pass'),
-    'aa_cutoff': Param(0.8, 0.05, 0.99, unit='1',
+    'aa_cutoff': Param(0.8, 0.05, 0.99, unit='1', read_only=True,
                        doc='their cut-off as a fraction of the control Nyquist frequency'),
 }, label='audio_io')
 
 #: the parameters that shape the filters and rates (fixed once the loop runs)
-_FIXED = ('card_rate', 'factor', 'aa_order', 'aa_cutoff', 'u_abs_max', 'slew_max', 'fade_s')
+_FIXED = tuple(n for n, p in AUDIO_SCHEMA.items() if p.read_only)
+
+
+def decimation_factor(card_rate: float, control_rate: float) -> int:
+    """card_rate / control_rate as an integer (ValueError when it is not one)."""
+    ratio = card_rate / control_rate
+    factor = round(ratio)
+    if factor < 1 or abs(ratio - factor) > 1e-9 * ratio:
+        raise ValueError(f'card_rate / control_rate must be an integer, got {card_rate:g} / '
+                         f'{control_rate:g} = {ratio:.6g} (choose a control_rate that divides '
+                         f'the card rate, e.g. {card_rate / max(factor, 1):g} Hz)')
+    return int(factor)
 
 
 def lowpass_sos(card_rate: float, factor: int, order: int, cutoff: float) -> np.ndarray:
     """Butterworth low-pass at ``cutoff`` × (card_rate / factor / 2), second-order sections at
     the card rate (unit gain at DC)."""
-    from scipy.signal import butter
-
     fc = cutoff * card_rate / factor / 2.0
     return np.asarray(butter(order, fc, 'lowpass', fs=card_rate, output='sos'), dtype=np.float64)
 
@@ -97,8 +113,10 @@ class AudioLoop:
         self.params = p
         self.control = control
         self.applied = applied
-        self.factor = int(p['factor'])
+        if p['card_rate'] is None:
+            raise ValueError("card_rate must be given (the audio server's or device's rate)")
         self.card_rate = float(p['card_rate'])
+        self.factor = decimation_factor(self.card_rate, p['control_rate'])
         self.control_rate = self.card_rate / self.factor
         self.dt = 1.0 / self.control_rate
         self._sos = lowpass_sos(self.card_rate, self.factor, p['aa_order'], p['aa_cutoff'])
@@ -107,18 +125,19 @@ class AudioLoop:
 
     def reset(self) -> None:
         """Start again: filters at rest, k = 0, u = 0, state ``'run'``, counters cleared."""
-        from scipy.signal import sosfilt_zi
-
         zi = sosfilt_zi(self._sos)
         self._zi_in = zi * 0.0
         self._zi_out = zi * 0.0
         self.k = 0                  # index of the next control sample
+        #: the last control sample is end − 1 (None: no end); after it the output holds 0
+        self.end: int | None = None
         self._phase = 0             # card samples until the next control instant
         self._u = 0.0               # the u applied last (held)
         self.state = 'run'
         self.fault = ''
         self._fade_j = 0
         self._fade_u0 = 0.0
+        self._ask = False
         self.counts = {'blocks': 0, 'frames': 0, 'samples': 0, 'clipped_abs': 0,
                        'clipped_slew': 0, 'clipped_soft': 0, 'clipped_output': 0, 'faults': 0}
 
@@ -134,11 +153,14 @@ class AudioLoop:
         self.params = new
 
     # -- safe output ------------------------------------------------------------------------
-    def stop(self, reason: str = 'stop') -> None:
-        """Fade u to 0 within ``fade_s`` (from the next control sample on)."""
+    def stop(self, reason: str = 'stop', *, ask: bool = True) -> None:
+        """Fade u to 0 within ``fade_s`` (from the next control sample on). ``ask``: the
+        controller is still called during the fade (its output unused: it keeps identifying and
+        its topics stay complete); a fault stops asking it."""
         if self.state == 'run':
             self.state = 'fading'
             self.fault = reason
+            self._ask = ask
             self._fade_j = 0
             self._fade_u0 = self._u
 
@@ -149,7 +171,7 @@ class AudioLoop:
 
     def _fault(self, reason: str) -> None:
         self.counts['faults'] += 1
-        self.stop(reason)
+        self.stop(reason, ask=False)
 
     def _command(self, k: int, y: float) -> float:
         """The u(k) asked for: the controller's within the soft limits, or the fade's."""
@@ -169,6 +191,11 @@ class AudioLoop:
                     return u
                 self._fault(f'controller returned {u!r}')
         if self.state == 'fading':
+            if self._ask and self.control is not None:
+                try:
+                    self.control(k, y)
+                except Exception:      # noqa: BLE001 - fading anyway
+                    self._ask = False
             j = self._fade_j = self._fade_j + 1
             if j >= self._fade_n:
                 self.state = 'safe'
@@ -197,8 +224,6 @@ class AudioLoop:
     def process(self, x_in: np.ndarray, out: np.ndarray) -> None:
         """One block: ``x_in`` = the input frames (full scale), ``out`` (same length) is filled
         with the output frames (full scale, within ±1)."""
-        from scipy.signal import sosfilt
-
         n = x_in.shape[0]
         yb, self._zi_in = sosfilt(self._sos, np.asarray(x_in, dtype=np.float64)
                                   * self.params['y_per_fs'], zi=self._zi_in)
@@ -206,8 +231,15 @@ class AudioLoop:
         f = self.factor
         i = self._phase             # the first control instant in this block
         start = 0
+        end = self.end
         while i < n:
             held[start:i] = self._u
+            if end is not None and self.k >= end:
+                self._u = 0.0
+                self.state = 'safe'
+                held[i:] = 0.0
+                start = n
+                break
             y = float(yb[i])
             u = self._hard(self._command(self.k, y))
             self._u = u
@@ -261,8 +293,6 @@ class RigPath:
 
     def process(self, u: np.ndarray) -> np.ndarray:
         """y for the block of card-rate inputs ``u``."""
-        from scipy.signal import lfilter
-
         m = u.shape[0]
         if self._zi.size:
             yu, self._zi = lfilter(self.h, [1.0], np.asarray(u, dtype=np.float64), zi=self._zi)
@@ -276,10 +306,16 @@ class RigPath:
         return y
 
 
-def estimate_delay(u: np.ndarray, y: np.ndarray, max_lag: int, threshold: float = 0.5) -> int:
+def estimate_delay(u: np.ndarray, y: np.ndarray, max_lag: int, threshold: float = 0.5,
+                   tones: int = 2) -> int:
     """A loop's latency in samples from a white probe ``u`` and the response ``y``: the least-
     squares FIR u → y of ``max_lag`` + 1 taps, and the first lag whose |tap| reaches
     ``threshold`` × the largest (ValueError when the response is not there).
+
+    The disturbance is usually a tone, much larger at y than the probe's response: the fit also
+    takes a constant and a sine and cosine at each of the ``tones`` strongest spectral peaks of
+    y (found by an FFT), so that the tones do not leak into the taps (a 0.5 s probe 15 dB under
+    a tone picked a lag one too early without them).
 
     This is the STR's ``delay``: the d-step law divides by the predictor's first u-coefficient,
     so it must be the main arrival. The filters' leading edge gives a small tap before it (e.g.
@@ -288,12 +324,23 @@ def estimate_delay(u: np.ndarray, y: np.ndarray, max_lag: int, threshold: float 
     −2 to −8 dB against 60 dB and more with the main arrival)."""
     u = np.asarray(u, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
-    if u.shape != y.shape or u.size < 4 * (max_lag + 1):
+    if u.shape != y.shape or u.ndim != 1 or u.size < 4 * (max_lag + 1):
         raise ValueError(f'need u and y of one length ≥ {4 * (max_lag + 1)}, got {u.shape}, '
                          f'{y.shape}')
     n = u.size
     cols = [np.r_[np.zeros(j), u[:n - j]] for j in range(max_lag + 1)]
-    h, *_ = np.linalg.lstsq(np.stack(cols, axis=1), y - y.mean(), rcond=None)
+    t = np.arange(n)
+    cols.append(np.ones(n))
+    nfft = 1 << int(math.ceil(math.log2(8 * n)))
+    spec = np.abs(np.fft.rfft(y * np.hanning(n), nfft))
+    spec[0] = 0.0
+    for _ in range(tones):
+        i = int(np.argmax(spec))
+        w = 2.0 * math.pi * i / nfft
+        cols += [np.cos(w * t), np.sin(w * t)]
+        spec[max(0, i - 16):i + 17] = 0.0       # the next peak elsewhere
+    theta, *_ = np.linalg.lstsq(np.stack(cols, axis=1), y, rcond=None)
+    h = theta[:max_lag + 1]
     peak = float(np.max(np.abs(h)))
     if not peak > 0.0:
         raise ValueError('no response to the probe (the loop is open?)')

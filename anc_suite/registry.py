@@ -47,6 +47,7 @@ NODES = {
     'fxlms': Node('fxlms_controller', 'anc_suite.nodes.fxlms_controller', 'FxlmsController'),
     'dither': Node('dither_generator', 'anc_suite.nodes.dither', 'DitherGenerator'),
     'recorder': Node('bag_recorder', 'anc_suite.nodes.recorder', 'BagRecorder'),
+    'audio_io': Node('audio_io', 'anc_suite.nodes.audio_io', 'AudioIO'),
 }
 
 #: executables that compose several nodes in one process (no section of their own)

@@ -34,8 +34,11 @@ def _card_loop(loop: AudioLoop, rig: RigPath, seconds: float, period: int = 256)
 def test_schema_has_units_and_the_hard_limits_are_read_only():
     for name, p in AUDIO_SCHEMA.items():
         assert p.unit and p.doc, name
-    assert {n for n, p in AUDIO_SCHEMA.items() if p.read_only} == {'u_abs_max', 'slew_max',
-                                                                  'fade_s'}
+    fixed = {n for n, p in AUDIO_SCHEMA.items() if p.read_only}
+    assert {'u_abs_max', 'slew_max', 'fade_s'} <= fixed
+    assert not fixed & {'u_min', 'u_max', 'y_per_fs', 'u_per_fs'}     # live
+    with pytest.raises(ValueError, match='card_rate / control_rate must be an integer'):
+        AudioLoop(card_rate=44100.0, control_rate=2000.0)
 
 
 def test_decimation_keeps_the_band_and_rejects_aliases():
@@ -43,8 +46,9 @@ def test_decimation_keeps_the_band_and_rejects_aliases():
     100 Hz, comes out at least 60 dB down."""
     ys = {}
     for f in (120.0, 21900.0):
-        got = []
-        loop = AudioLoop(applied=lambda k, y, u: got.append(y), card_rate=FS, factor=24)
+        got: list = []
+        loop = AudioLoop(applied=lambda k, y, u, got=got: got.append(y), card_rate=FS,
+                         control_rate=2000.0)
         t = np.arange(int(FS)) / FS
         x = 0.5 * np.sin(2 * np.pi * f * t)
         out = np.zeros(256)
@@ -58,7 +62,7 @@ def test_decimation_keeps_the_band_and_rejects_aliases():
 def test_calibration_scales_in_and_out():
     got = []
     loop = AudioLoop(control=lambda k, y: 0.2, applied=lambda k, y, u: got.append((y, u)),
-                     card_rate=FS, factor=24, y_per_fs=94.0, u_per_fs=2.0, u_abs_max=1.0)
+                     card_rate=FS, control_rate=2000.0, y_per_fs=94.0, u_per_fs=2.0, u_abs_max=1.0)
     out = np.zeros(256)
     for _ in range(40):
         loop.process(np.full(256, 0.1), out)
@@ -72,7 +76,7 @@ def test_hard_limits_hold_whatever_the_controller_asks():
     rng = np.random.default_rng(3)
     got = []
     loop = AudioLoop(control=lambda k, y: float(rng.normal(0.0, 10.0)),
-                     applied=lambda k, y, u: got.append(u), card_rate=FS, factor=24,
+                     applied=lambda k, y, u: got.append(u), card_rate=FS, control_rate=2000.0,
                      u_min=-100.0, u_max=100.0, u_abs_max=0.3, slew_max=200.0)
     out = np.zeros(256)
     for _ in range(100):
@@ -99,7 +103,7 @@ def test_a_fault_fades_u_to_zero_within_fade_s(fault):
 
     got = []
     loop = AudioLoop(control=control, applied=lambda k, y, u: got.append(u), card_rate=FS,
-                     factor=24, u_abs_max=1.0, fade_s=0.01)
+                     control_rate=2000.0, u_abs_max=1.0, fade_s=0.01)
     out = np.zeros(256)
     for _ in range(100):
         loop.process(np.zeros(256), out)
@@ -120,7 +124,7 @@ def test_delay_estimate_and_the_str_through_the_card_loop():
     probe = np.random.default_rng(0).uniform(-0.05, 0.05, 10**5)
     rec = []
     loop = AudioLoop(control=lambda k, y: float(probe[k]),
-                     applied=lambda k, y, u: rec.append((y, u)), card_rate=FS, factor=24)
+                     applied=lambda k, y, u: rec.append((y, u)), card_rate=FS, control_rate=2000.0)
     _card_loop(loop, RigPath(_rig_h(), FS, 120.0, 0.1, 1e-4, seed=1), 2.0)
     r = np.asarray(rec)
     d = estimate_delay(r[:, 1], r[:, 0], 40)
@@ -129,7 +133,7 @@ def test_delay_estimate_and_the_str_through_the_card_loop():
                             u_max=0.5)
     rec.clear()
     loop = AudioLoop(control=lambda k, y: s.step(y), applied=lambda k, y, u: rec.append((y, u)),
-                     card_rate=FS, factor=24, u_abs_max=0.5, u_min=-0.5, u_max=0.5)
+                     card_rate=FS, control_rate=2000.0, u_abs_max=0.5, u_min=-0.5, u_max=0.5)
     _card_loop(loop, RigPath(_rig_h(), FS, 120.0, 0.1, 1e-4, seed=1), 4.0)
     y = np.asarray(rec)[:, 0]
     att = 20 * math.log10(0.1 / math.sqrt(2) / np.std(y[-2000:]))

@@ -76,7 +76,7 @@ def test_every_section_has_a_node_and_the_nodes_their_sections():
     assert list(NODES) == list(SECTIONS)
     assert [n.executable for n in NODES.values()] == [
         'plant_simulator', 'system_identifier', 'str_controller', 'pdc_controller',
-        'fxlms_controller', 'dither_generator', 'bag_recorder']
+        'fxlms_controller', 'dither_generator', 'bag_recorder', 'audio_io']
 
 
 def test_parameter_docs_are_the_schemas():

@@ -9,7 +9,8 @@ from anc_control.simulate import CONTROLLER_KINDS, make_controller, make_dither,
 
 
 def test_sections_and_controllers():
-    assert list(SECTIONS) == ['plant', 'identifier', 'str', 'pdc', 'fxlms', 'dither', 'recorder']
+    assert list(SECTIONS) == ['plant', 'identifier', 'str', 'pdc', 'fxlms', 'dither', 'recorder',
+                             'audio_io']
     assert list(CONTROLLERS) == ['str', 'pdc', 'fxlms']
     assert CONTROLLER_KINDS == ('none', 'str', 'pdc', 'fxlms')
     assert registry.actuation_topics() == ('str/u', 'pdc/u', 'fxlms/u')
@@ -71,7 +72,8 @@ def test_resolve_config_accepts_node_parameters():
 @pytest.mark.parametrize('name', [n for n, s in SECTIONS.items() if s.core])
 def test_section_defaults_build_the_core(name):
     sec = SECTIONS[name]
-    core = sec.make_core({})
+    # the audio adapter's core takes the card's rate from the server or device
+    core = sec.make_core({'card_rate': 48000.0} if name == 'audio_io' else {})
     assert type(core) is sec.core_class()
 
 

@@ -45,7 +45,7 @@ def test_the_files_match_their_provenance():
     assert abs(q.frequency_response(120.0)[0]) > 1.0
 
 
-@pytest.mark.parametrize('seed', [1, 2])
+@pytest.mark.parametrize('seed', [1, pytest.param(2, marks=pytest.mark.slow)])
 def test_str_with_delay_3_on_the_room(seed):
     """The room's dead time is 3 samples (converter + 1 ms of air), so ``delay: 3``; n = m = 20
     (the 400-tap room at its tone). Measured (6000 samples): 30.0, 30.5 dB (seeds 1, 2; floor
@@ -58,7 +58,7 @@ def test_str_with_delay_3_on_the_room(seed):
     assert att1 <= att3 - 20.0, (att1, att3)
 
 
-@pytest.mark.parametrize('seed', [1, 2])
+@pytest.mark.parametrize('seed', [1, pytest.param(2, marks=pytest.mark.slow)])
 def test_pdc_online_b_on_the_room(seed):
     """PDC online, scheme B, n = m = 20, ℓ = 40, prewhitened RLS, FxLMS η = 1e-6, dither
     U(±0.1) (dither floor 24.4 dB; U(±1) leaves a 4.6 dB floor). Measured, 12,000 samples:

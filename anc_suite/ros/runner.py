@@ -66,9 +66,7 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
     stop = []
     previous = {sig: signal.signal(sig, lambda *_: stop.append(True))
                 for sig in (signal.SIGINT, signal.SIGTERM)}
-    node = None
-    executor = None
-    status = 0
+    node, executor, status = None, None, 0
     blas = single_blas_thread()     # per-sample BLAS work is fastest on one thread
     blas.__enter__()
     try:
@@ -107,6 +105,7 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
                 flush_frames()
             flush_publishers(node, STOP_FLUSH_S)
         if node is not None:
+            status = int(getattr(node, 'exit_status', 0) or 0)   # e.g. the audio server died
             report = getattr(node, 'exit_report', None)
             if report is not None:
                 try:

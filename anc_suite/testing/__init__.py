@@ -243,7 +243,7 @@ def stop_process(proc: subprocess.Popen, sig: int = signal.SIGINT,
 class ConsoleProcess:
     """A console script started by :class:`Console`; output goes to files (no pipe deadlock)."""
 
-    def __init__(self, name: str, args, env, log_dir: Path):
+    def __init__(self, name: str, args, env, log_dir: Path, module: str | None = None):
         self.name = name
         self.args = list(args)
         self.log_dir = log_dir
@@ -252,7 +252,8 @@ class ConsoleProcess:
         self.stderr_path = log_dir / f'{stem}.err'
         self._out = open(self.stdout_path, 'wb')
         self._err = open(self.stderr_path, 'wb')
-        self.popen = subprocess.Popen([find_executable(name), *self.args], env=env,
+        head = [sys.executable, '-m', module] if module else [find_executable(name)]
+        self.popen = subprocess.Popen([*head, *self.args], env=env,
                                       stdout=self._out, stderr=self._err,
                                       start_new_session=True)
 
@@ -342,11 +343,13 @@ class Console:
         """Fully qualified name of node ``name`` under :attr:`namespace` (for ``anc param``)."""
         return f'{self.namespace}/{name}'
 
-    def start(self, name: str, *args, env=None) -> ConsoleProcess:
+    def start(self, name: str, *args, env=None, module: str | None = None) -> ConsoleProcess:
+        """Start the console script ``name`` (or ``python -m module``, e.g. an executable that
+        has no console script in this environment yet) with ``args``."""
         e = dict(self.env)
         if env:
             e.update(env)
-        proc = ConsoleProcess(name, args, e, self.log_dir)
+        proc = ConsoleProcess(name, args, e, self.log_dir, module=module)
         self.procs.append(proc)
         return proc
 

@@ -1,0 +1,203 @@
+"""The ``audio_io`` adapter end to end through a real JACK server (``jackd -d dummy``): a JACK
+"rig" client (anc_suite.testing.jackrig: a FIR path plus a 120 Hz tone) between the adapter's
+output and input, the d-step STR hosted in the adapter's process at the latency its probe
+measured, a recorder in another process; plus the clear errors (bad channel, missing server, bad
+rig file) and the refused live set of the actuator's hard limits.
+
+Skips, saying why, when jackd, libjack or the JACK-Client package are missing (.ci/run installs
+jackd2 and libportaudio2 where apt-get exists)."""
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from anc_suite.testing import console_fixture  # noqa: F401  (the console fixture)
+
+ROOT = Path(__file__).resolve().parents[1]
+PARAMS = ROOT / 'examples' / 'rig' / 'jack_str.yaml'
+FS_CARD, PERIOD, FS = 48000, 256, 2000.0
+U_ABS_MAX, SLEW_MAX = 0.5, 500.0           # the params file's hard limits
+MODULE = 'anc_suite.nodes.audio_io'
+
+
+def _jack_missing() -> str | None:
+    if shutil.which('jackd') is None:
+        return 'jackd is not installed (apt-get install jackd2)'
+    try:
+        import jack  # noqa: F401
+    except ImportError:
+        return 'the JACK-Client package is not installed (pip install JACK-Client)'
+    except OSError as exc:
+        return f'libjack is missing ({exc}; apt-get install jackd2)'
+    return None
+
+
+pytestmark = [pytest.mark.ros,
+              pytest.mark.skipif(_jack_missing() is not None, reason=str(_jack_missing()))]
+
+
+class JackServer:
+    """``jackd -n NAME -d dummy`` with a unique name; :meth:`close` ends it (bounded)."""
+
+    def __init__(self, log: Path):
+        self.name = f'anc_t{uuid.uuid4().hex[:10]}'
+        self.env = {'JACK_DEFAULT_SERVER': self.name, 'JACK_NO_START_SERVER': '1'}
+        self._log = open(log, 'wb')
+        self.proc = subprocess.Popen(['jackd', '-n', self.name, '-d', 'dummy',
+                                      '-r', str(FS_CARD), '-p', str(PERIOD), '-C', '2', '-P', '2'],
+                                     stdout=self._log, stderr=subprocess.STDOUT,
+                                     start_new_session=True)
+        self._wait_ready(15.0)
+
+    def _wait_ready(self, timeout_s: float) -> None:
+        import jack
+
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f'jackd exited with {self.proc.returncode}')
+            try:
+                jack.Client('probe', servername=self.name, no_start_server=True).close()
+                return
+            except jack.JackOpenError:
+                time.sleep(0.1)
+        raise RuntimeError(f'jackd {self.name} did not come up within {timeout_s} s')
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10.0)
+        self._log.close()
+
+
+@pytest.fixture
+def jackd(tmp_path):
+    server = JackServer(tmp_path / 'jackd.log')
+    try:
+        yield server
+    finally:
+        server.close()
+
+
+def _adapter(console, jack, *params, rig=True):
+    args = console.ros_args(*params, params_file=console.params_file(PARAMS))
+    if not rig:
+        args += ['-p', "input_port:=''", '-p', "output_port:=''"]
+    return console.start('audio_io', *args, env=jack.env, module=MODULE)
+
+
+def _report(text: str) -> dict:
+    m = re.search(r'audio_io: (\d+) samples .* (\d+) xruns \(at k = .*?; \d+ before k = 0\); clipped: \|u\| '
+                  r'(\d+), slew (\d+), soft (\d+), output (\d+); faults (\d+); loop latency '
+                  r'(\d+|not measured)', text)
+    assert m, text[-3000:]
+    keys = ('samples', 'xruns', 'clipped_abs', 'clipped_slew', 'clipped_soft', 'clipped_output',
+            'faults')
+    out = {k: int(v) for k, v in zip(keys, m.groups()[:7], strict=True)}
+    out['latency'] = None if m.group(8) == 'not measured' else int(m.group(8))
+    return out
+
+
+def _run_rig(console, jackd, tmp_path, seconds: float, probe_s: float, open_s: float):
+    """The rig, the recorder and the adapter for ``seconds`` (probe, open loop, control); a
+    live set of the hard limit while it runs. Returns (adapter report, bag series, set output,
+    adapter output)."""
+    from anc_suite import bag as bagio
+
+    n = int(seconds * FS)
+    rig = console.start('jackrig', '--server', jackd.name, env=jackd.env,
+                        module='anc_suite.testing.jackrig')
+    rec = console.start('bag_recorder', *console.ros_args(
+        f'output:={tmp_path / "bag"}', 'topics:=[plant/y, plant/u, str/u]'))
+    ada = _adapter(console, jackd, f'max_samples:={n}', 'start_delay_s:=60.0',
+                   f'probe_s:={probe_s}', f'open_loop_s:={open_s}')
+    # the set looks for the node for up to 10 s (the adapter takes a few to start)
+    anc = console.start('anc', 'param', 'set', console.node('audio_io'), 'u_abs_max', '5.0')
+    assert ada.wait(seconds + 90.0) == 0, ada.output()[-3000:]
+    set_out = f'rc={anc.wait(60.0)} {anc.output()}'
+    assert 'Trying to set a read-only parameter' in set_out, set_out
+    assert rec.interrupt(30.0) == 0, rec.output()[-2000:]
+    assert rig.interrupt(10.0) == 0, rig.output()[-2000:]
+    series = bagio.read_bag(tmp_path / 'bag').series
+    return _report(ada.output()), series, set_out, ada.output()
+
+
+def _check_run(console, report, series, set_out, n, probe_s, open_s):
+    ns = console.namespace
+    for topic in ('plant/y', 'plant/u', 'str/u'):
+        s = series[f'{ns}/{topic}']
+        idx = np.asarray(s.indices)
+        assert s.gaps == 0 and idx.size == n and idx[0] == 0 and idx[-1] == n - 1, \
+            (topic, s.gaps, idx.size, s.first_gaps)
+    assert report['samples'] == n and report['xruns'] == 0, report
+    # the live set of a hard limit: refused with rclpy's reason, u never left the limits
+    assert set_out.startswith('rc=1') and 'refused u_abs_max=5.0' in set_out, set_out
+    u = series[f'{ns}/plant/u'].values
+    assert np.max(np.abs(u)) <= U_ABS_MAX
+    assert np.max(np.abs(np.diff(u))) <= SLEW_MAX / FS + 1e-12
+    y = series[f'{ns}/plant/y'].values
+    lat = report['latency']
+    assert lat is not None and 10 <= lat <= 30, report
+    # the probe, the open loop (the uncontrolled level, after the probe's response died out),
+    # then the STR; the last 100 samples are the fade
+    before = np.std(y[int((probe_s + 0.05) * FS):int((probe_s + open_s) * FS)])
+    after = np.std(y[-int(0.5 * FS):-100])
+    return 20 * np.log10(before / after)
+
+
+def test_str_through_jack_attenuates_the_tone(console, jackd, tmp_path):
+    """3 s through jackd's dummy backend (real time): 0.5 s probe, 0.25 s open loop, the d-step
+    STR at the measured latency. Measured: latency 16 control samples (8 ms: one 256-frame
+    period, the rig's 0.5 ms of air, the filters), attenuation ≈ 60 dB, 0 xruns."""
+    report, series, set_out, out = _run_rig(console, jackd, tmp_path, 3.0, 0.5, 0.25)
+    att = _check_run(console, report, series, set_out, 6000, 0.5, 0.25)
+    print(f'audio_io through JACK: latency {report["latency"]} samples, {att:.1f} dB, '
+          f'{report["xruns"]} xruns')
+    assert att >= 20.0, (att, out[-3000:])
+
+
+@pytest.mark.slow
+def test_str_through_jack_20_s_without_xruns(console, jackd, tmp_path):
+    report, series, set_out, out = _run_rig(console, jackd, tmp_path, 20.0, 1.0, 0.5)
+    att = _check_run(console, report, series, set_out, 40000, 1.0, 0.5)
+    print(f'audio_io through JACK, 20 s: latency {report["latency"]} samples, {att:.1f} dB, '
+          f'{report["xruns"]} xruns')
+    assert att >= 20.0, (att, out[-3000:])
+
+
+def test_bad_channels_a_missing_server_and_a_bad_rig_file_exit_1(console, jackd, tmp_path):
+    """Each a one-line reason and exit status 1, nothing hangs (the four run side by side)."""
+    nobody = {'JACK_DEFAULT_SERVER': f'anc_t_none_{uuid.uuid4().hex[:8]}',
+              'JACK_NO_START_SERVER': '1'}
+
+    class NoServer:
+        env = nobody
+
+    bad = tmp_path / 'h.npy'
+    np.save(bad, np.array([0.0, np.nan]))
+    cases = {
+        'input_channel': (_adapter(console, jackd, 'input_channel:=5', rig=False),
+                          r'input_channel 5: the server has 2 capture channel\(s\) '
+                          r'\(system:capture_1, system:capture_2\); channels count from 1'),
+        'output_channel': (_adapter(console, jackd, 'output_channel:=3', rig=False),
+                           r'output_channel 3: the server has 2 playback channel\(s\)'),
+        'no server': (_adapter(console, NoServer, rig=False),
+                      r"backend jack: cannot connect to JACK server .*jackd -d dummy"),
+        'rig file': (console.start('jackrig', '--ir', str(bad), env=jackd.env,
+                                   module='anc_suite.testing.jackrig'),
+                     r'ir \(.*h\.npy\): is not finite \(sample 1 is nan\)'),
+    }
+    for name, (proc, message) in cases.items():
+        assert proc.wait(60.0) == 1, (name, proc.output()[-2000:])
+        assert re.search(message, proc.output()), (name, proc.output()[-2000:])
