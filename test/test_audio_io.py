@@ -50,7 +50,10 @@ class JackServer:
         self.name = f'anc_t{uuid.uuid4().hex[:10]}'
         self.env = {'JACK_DEFAULT_SERVER': self.name, 'JACK_NO_START_SERVER': '1'}
         self._log = open(log, 'wb')
-        self.proc = subprocess.Popen(['jackd', '-n', self.name, '-d', 'dummy',
+        # -P 70: the server's SCHED_FIFO priority (its clients' audio threads run a few below):
+        # above other real-time work on the machine (the default, 10, is below the realtime
+        # host's sample clock of other tests)
+        self.proc = subprocess.Popen(['jackd', '-n', self.name, '-P', '70', '-d', 'dummy',
                                       '-r', str(FS_CARD), '-p', str(PERIOD), '-C', '2', '-P', '2'],
                                      stdout=self._log, stderr=subprocess.STDOUT,
                                      start_new_session=True)
@@ -122,7 +125,11 @@ def _run_rig(console, jackd, tmp_path, seconds: float, probe_s: float, open_s: f
         f'output:={tmp_path / "bag"}', 'topics:=[plant/y, plant/u, str/u]'))
     ada = _adapter(console, jackd, f'max_samples:={n}', 'start_delay_s:=60.0',
                    f'probe_s:={probe_s}', f'open_loop_s:={open_s}')
-    # the set looks for the node for up to 10 s (the adapter takes a few to start)
+    # once the node is up (its first log line), the set looks for it for up to 10 s
+    end = time.monotonic() + 60.0
+    while 'frames per block' not in ada.output() and ada.poll() is None \
+            and time.monotonic() < end:
+        time.sleep(0.1)
     anc = console.start('anc', 'param', 'set', console.node('audio_io'), 'u_abs_max', '5.0')
     assert ada.wait(seconds + 90.0) == 0, ada.output()[-3000:]
     set_out = f'rc={anc.wait(60.0)} {anc.output()}'
@@ -157,11 +164,12 @@ def _check_run(console, report, series, set_out, n, probe_s, open_s):
 
 
 def test_str_through_jack_attenuates_the_tone(console, jackd, tmp_path):
-    """3 s through jackd's dummy backend (real time): 0.5 s probe, 0.25 s open loop, the d-step
+    """4 s through jackd's dummy backend (real time): 0.5 s probe, 0.25 s open loop, the d-step
     STR at the measured latency. Measured: latency 16 control samples (8 ms: one 256-frame
-    period, the rig's 0.5 ms of air, the filters), attenuation ≈ 60 dB, 0 xruns."""
-    report, series, set_out, out = _run_rig(console, jackd, tmp_path, 3.0, 0.5, 0.25)
-    att = _check_run(console, report, series, set_out, 6000, 0.5, 0.25)
+    period, the rig's 0.5 ms of air, the filters); 3 s runs gave 32.0, 31.6, 35.4 dB over the
+    last 0.5 s before the fade (20 s: 52.4 dB), 0 xruns."""
+    report, series, set_out, out = _run_rig(console, jackd, tmp_path, 4.0, 0.5, 0.25)
+    att = _check_run(console, report, series, set_out, 8000, 0.5, 0.25)
     print(f'audio_io through JACK: latency {report["latency"]} samples, {att:.1f} dB, '
           f'{report["xruns"]} xruns')
     assert att >= 20.0, (att, out[-3000:])
