@@ -39,7 +39,7 @@ from anc_control.registry import CONTROLLERS, SECTIONS
 from anc_msgs_py import TOPICS, sample_qos
 from anc_plants.audio import AudioLoop, estimate_delay
 from anc_suite.nodes.realtime_host import compose
-from anc_suite.ros.host import ControlHost, apply_at_boundary, set_fifo
+from anc_suite.ros.host import ControlHost, FrameStreams, apply_at_boundary, set_fifo
 from anc_suite.ros.params import SampleNode
 from anc_suite.ros.publish import ScalarPublisher
 from anc_suite.ros.runner import run_node
@@ -54,6 +54,24 @@ SWITCH_INTERVAL_S = 1e-4
 
 #: the probe's longest lag in the latency fit (control samples)
 PROBE_MAX_LAG = 200
+
+
+#: the publishing thread's period (s): frames go out at most this much after they are full
+DRAIN_PERIOD_S = 0.005
+
+
+class DeferredStreams(FrameStreams):
+    """The host's framed streams, published by a thread of their own instead of the clock:
+    the audio thread only queues frames (a ``deque`` append) and never enters the middleware,
+    whose writer locks a normal-priority DDS thread may hold while a loaded machine preempts it
+    (measured: one 60 ms block, 11 xruns, in 4 s under a load average of 8)."""
+
+    def publish_one(self) -> bool:
+        return False
+
+    def drain(self) -> int:
+        """Publish every frame waiting (the publishing thread); returns how many."""
+        return sum(s.publish_ready() for s in self.streams)
 
 
 def _fifo_priority() -> int:
@@ -295,8 +313,9 @@ class AudioIO(SampleNode):
         self.loop = AudioLoop(control=self._control, applied=self._applied,
                               **{**core, 'card_rate': backend.rate})
         fs = self.loop.control_rate
-        self.host = host = ControlHost(self, self.loop.dt,
-                                       max(1, round(float(self.param('host_frame_s')) * fs)))
+        frame = max(1, round(float(self.param('host_frame_s')) * fs))
+        self.host = host = ControlHost(self, self.loop.dt, frame)
+        host.streams = DeferredStreams(frame)
         self.host_nodes = compose(host, names, controller_overrides, **node_kwargs)
         qos = sample_qos()
         self._pub_y = ScalarPublisher(self, TOPICS['y'], qos)
@@ -316,6 +335,9 @@ class AudioIO(SampleNode):
         self._t_report = 0.0
         self._t_start: float | None = None
         self._switch = sys.getswitchinterval()
+        self._drain_stop = threading.Event()
+        self._drainer = threading.Thread(target=self._drain_loop, name='audio_io-publish',
+                                         daemon=True)
         self.xrun_at: list[int] = []          # the control sample index at each xrun (first 100)
         self.xruns_setup = 0                  # xruns before k = 0 (not in the run)
         self.block_max_s = 0.0                # the longest block's processing time (s) …
@@ -407,6 +429,7 @@ class AudioIO(SampleNode):
                 gc.disable()
                 sys.setswitchinterval(SWITCH_INTERVAL_S)
                 self._t_start = self._t_report = now
+                self._drainer.start()
                 self.started = True
             return
         if backend.failed:
@@ -460,11 +483,26 @@ class AudioIO(SampleNode):
         return (f'{c["samples"]} samples, {c["xruns"]} xruns, clipped |u| {c["clipped_abs"]} '
                 f'slew {c["clipped_slew"]}, state {c["state"]}')
 
+    def _drain_loop(self) -> None:
+        streams = self.host.streams if self.host is not None else None
+        assert isinstance(streams, DeferredStreams)
+        prio = self.audio_priority or 0
+        if prio > 1:         # like the executor: it may hold the interpreter lock when a block is due
+            set_fifo(prio - 1)
+        while not self._drain_stop.wait(DRAIN_PERIOD_S):
+            streams.drain()
+
+    def _stop_drain(self) -> None:
+        self._drain_stop.set()
+        if self._drainer.is_alive() and self._drainer is not threading.current_thread():
+            self._drainer.join(5.0)
+
     def _finish(self) -> None:
         if self.finished:
             return
         if self.backend is not None:
             self.backend.stop()
+        self._stop_drain()
         self.finished = True
         self._restore()
         if self.host is not None:
@@ -581,6 +619,8 @@ class AudioIO(SampleNode):
 
     def destroy_node(self):
         self.close()
+        if hasattr(self, '_drain_stop'):
+            self._stop_drain()
         if self.started and not self.finished:
             self._restore()
         self._teardown()
