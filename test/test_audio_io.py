@@ -188,7 +188,9 @@ def test_str_through_jack_20_s_without_xruns(console, jackd, tmp_path):
 
 
 def test_bad_channels_a_missing_server_and_a_bad_rig_file_exit_1(console, jackd, tmp_path):
-    """Each a one-line reason and exit status 1, nothing hangs (the four run side by side)."""
+    """Each a one-line reason and exit status 1, nothing hangs; alongside, the PortAudio
+    backend (sounddevice, PortAudio's JACK host API on the same server) runs 1 s open loop
+    and exits 0 (all side by side)."""
     nobody = {'JACK_DEFAULT_SERVER': f'anc_t_none_{uuid.uuid4().hex[:8]}',
               'JACK_NO_START_SERVER': '1'}
 
@@ -208,7 +210,14 @@ def test_bad_channels_a_missing_server_and_a_bad_rig_file_exit_1(console, jackd,
         'rig file': (console.start('jackrig', '--ir', str(bad), env=jackd.env,
                                    module='anc_suite.testing.jackrig'),
                      r'ir \(.*h\.npy\): is not finite \(sample 1 is nan\)'),
+        'sounddevice channel': (_adapter(console, jackd, 'backend:=sounddevice',
+                                         'output_channel:=4', rig=False),
+                                r"output_channel 4: device 'system' has 2 output channel\(s\)"),
     }
+    portaudio = _adapter(console, jackd, 'backend:=sounddevice', 'actuation_topic:=none',
+                         'max_samples:=2000', 'start_delay_s:=0.1', 'probe_s:=0.0', rig=False)
     for name, (proc, message) in cases.items():
         assert proc.wait(60.0) == 1, (name, proc.output()[-2000:])
         assert re.search(message, proc.output()), (name, proc.output()[-2000:])
+    assert portaudio.wait(60.0) == 0, portaudio.output()[-2000:]
+    assert _report(portaudio.output())['samples'] == 2000, portaudio.output()[-2000:]

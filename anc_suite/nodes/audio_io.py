@@ -202,15 +202,20 @@ class SoundDeviceBackend:
             raise ValueError(f'backend sounddevice: the PortAudio library is missing ({exc}); '
                              f'apt-get install libportaudio2') from None
         dev: Any = int(device) if device.isdigit() else (device or None)
-        try:
-            info = sd.query_devices(dev)
-        except (ValueError, sd.PortAudioError) as exc:
-            raise ValueError(f'device {device!r}: {exc}') from None
-        for what, ch, have in (('input', input_channel, info['max_input_channels']),
-                               ('output', output_channel, info['max_output_channels'])):
+        infos = {}
+        for kind in ('input', 'output'):
+            try:
+                infos[kind] = sd.query_devices(dev, kind) if dev is not None else \
+                    sd.query_devices(kind=kind)
+            except (ValueError, sd.PortAudioError) as exc:
+                raise ValueError(f'device {device or "(default)"!r}, {kind}: {exc}') from None
+        for what, ch in (('input', input_channel), ('output', output_channel)):
+            info = infos[what]
+            have = int(info[f'max_{what}_channels'])
             if ch < 1 or ch > have:
                 raise ValueError(f'{what}_channel {ch}: device {info["name"]!r} has {have} '
                                  f'{what} channel(s); channels count from 1')
+        info = infos['input']
         self.rate = float(card_rate or info['default_samplerate'])
         self.blocksize = int(blocksize)
         self._ic, self._oc = input_channel - 1, output_channel - 1
