@@ -221,3 +221,18 @@ def test_bad_channels_a_missing_server_and_a_bad_rig_file_exit_1(console, jackd,
         assert re.search(message, proc.output()), (name, proc.output()[-2000:])
     assert portaudio.wait(60.0) == 0, portaudio.output()[-2000:]
     assert _report(portaudio.output())['samples'] == 2000, portaudio.output()[-2000:]
+
+
+@pytest.mark.slow
+def test_a_lost_server_ends_the_adapter_with_status_1(console, jackd):
+    """jackd killed mid-run: the adapter says so and exits 1 (the watchdog sees it within 20 ms)."""
+    console.start('jackrig', env=jackd.env, module='anc_suite.testing.jackrig')
+    ada = _adapter(console, jackd, 'start_delay_s:=0.1', 'max_samples:=0')
+    end = time.monotonic() + 60.0
+    while 'latency probe' not in ada.output() and time.monotonic() < end:
+        assert ada.poll() is None, ada.output()[-2000:]
+        time.sleep(0.1)
+    jackd.proc.kill()
+    jackd.proc.wait(10.0)
+    assert ada.wait(30.0) == 1, ada.output()[-2000:]
+    assert 'the JACK server shut down' in ada.output()
