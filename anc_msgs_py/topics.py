@@ -13,6 +13,8 @@ TOPICS = {
     'pdc_d_hat': 'pdc/d_hat',  # PDC disturbance estimate d̂(k) = y(k) − P̂[u](k), in frames
     'dither': 'dither/delta',  # dither δ(k), possibly in frames ahead of time
     'model': 'identifier/model',  # identified plant model
+    'tick_lateness': 'plant/tick_lateness_us',  # realtime host: tick k's wake-up − deadline (µs)
+    'u_latency': 'plant/u_latency_us',          # realtime host: y(k) in hand → u(k) out (µs)
 }
 
 #: topics a plant may be driven from (the live controller swap chooses one)

@@ -702,6 +702,9 @@ class PlantSimulator(SampleNode):
             self._rt_reader, self._rt_subs = None, {}
         self._streams = (host.stream(self._pub_y), host.stream(self._pub_x),
                          host.stream(self._pub_d), host.stream(self._pub_u))
+        qos = sample_qos()
+        self._timing = (host.stream(ScalarPublisher(self, TOPICS['tick_lateness'], qos)),
+                        host.stream(ScalarPublisher(self, TOPICS['u_latency'], qos)))
         host.select(self._host_topic())
 
     def _host_topic(self) -> str | None:
@@ -770,9 +773,12 @@ class PlantSimulator(SampleNode):
         if host.active is None:
             n['held'] += 1
         self.k = k + 1
-        host.finish(k, ua)
         if deadline is not None:
-            host.stats.record(k, t0 - deadline, t_u - t0)
+            late, lat = t0 - deadline, t_u - t0
+            host.stats.record(k, late, lat)
+            self._timing[0].push(k, late * 1e6)
+            self._timing[1].push(k, lat * 1e6)
+        host.finish(k, ua)
         if self.max_samples and self.k >= self.max_samples:
             self._finish()
 

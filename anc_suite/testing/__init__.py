@@ -43,7 +43,8 @@ import pytest
 from anc_suite.ros.shm import SHM, clean_shm, shm_files  # noqa: F401  (re-exported)
 
 __all__ = ['unique_namespace', 'ros_context', 'console', 'ros_context_fixture', 'console_fixture', 'Console',
-           'ConsoleProcess', 'isolate_environment', 'find_executable', 'wait_for', 'shm_files',
+           'ConsoleProcess', 'isolate_environment', 'find_executable', 'executable_command',
+           'wait_for', 'shm_files',
            'cleanup_shm', 'SampleCollector', 'DISCOVERY_RANGES', 'apply_discovery_range',
            'enter_private_network', 'private_network', 'default_range_skip_reason', 'requested_range',
            'stop_process']
@@ -214,6 +215,21 @@ def find_executable(name: str) -> str:
     return found
 
 
+def executable_command(name: str) -> list[str]:
+    """The command of a console script: :func:`find_executable`, else, for an executable of
+    the registry not installed as a script yet (a checkout newer than its install),
+    ``python -m`` its module."""
+    from anc_suite import registry
+
+    try:
+        return [find_executable(name)]
+    except FileNotFoundError:
+        target = registry.EXECUTABLES.get(name)
+        if target is None:
+            raise
+        return [sys.executable, '-m', target.partition(':')[0]]
+
+
 def cleanup_shm(before: set[str], ignore_pids=()) -> list[str]:
     """Remove Fast DDS files created since ``before`` that no live process uses (what a killed
     process left behind; a killed participant's segment stays mapped by its peers until they
@@ -252,7 +268,7 @@ class ConsoleProcess:
         self.stderr_path = log_dir / f'{stem}.err'
         self._out = open(self.stdout_path, 'wb')
         self._err = open(self.stderr_path, 'wb')
-        self.popen = subprocess.Popen([find_executable(name), *self.args], env=env,
+        self.popen = subprocess.Popen([*executable_command(name), *self.args], env=env,
                                       stdout=self._out, stderr=self._err,
                                       start_new_session=True)
 

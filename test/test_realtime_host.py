@@ -1,0 +1,291 @@
+"""The realtime host (anc_suite.ros.host, realtime_host): controllers composed into the plant's
+sample clock. Driven in lockstep it gives the samples of simulate; a swap and a retune take
+effect at a sample boundary without the clock waiting; topics reach a recorder in another
+process with every index once; a SIGKILL of that recorder does not disturb the clock."""
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from anc_control.blas import single_blas_thread
+from anc_control.registry import CONTROLLERS, SECTIONS, driver_codes
+from anc_control.simulate import resolve_config, simulate
+from anc_suite.testing import (
+    console_fixture,  # noqa: F401  (the console fixture)
+    ros_context_fixture,  # noqa: F401  (the ros_context fixture)
+    unique_namespace,
+)
+
+pytestmark = pytest.mark.ros
+
+
+def _config(experiment: str, controller: str, samples: int, **plant) -> dict:
+    topic = CONTROLLERS[controller].topic
+    return resolve_config({'experiment': experiment, 'controller': controller, 'samples': samples,
+                           'plant': {'max_samples': samples, 'actuation_topic': topic, **plant}})
+
+
+def _overrides(cfg: dict) -> dict:
+    return {name: dict(v) for name, v in cfg.items() if name in SECTIONS and isinstance(v, dict)}
+
+
+def _host(ros_context, cfg: dict, **plant):
+    from anc_suite.nodes.realtime_host import build_host
+
+    over = _overrides(cfg)
+    over['plant'].update(plant)
+    return build_host(over, context=ros_context, namespace=unique_namespace())
+
+
+def _lockstep(plant, n: int) -> None:
+    plant.host_start(clock=False)
+    with single_blas_thread():
+        for _ in range(n):
+            plant.host_tick()
+
+
+@pytest.mark.parametrize('experiment, controller', [('duct', 'str'), ('magnetostrictive', 'pdc'),
+                                                    ('duct', 'fxlms')])
+def test_host_in_lockstep_equals_simulate(ros_context, experiment, controller):
+    n = 600
+    cfg = _config(experiment, controller, n)
+    plant = _host(ros_context, cfg)
+    try:
+        plant.keep_history(n)
+        names = sorted(node.get_name() for node in plant.host_nodes)
+        _lockstep(plant, n)
+        h = plant.history
+        counters = plant.counters()
+        ctrl = next(node for node in plant.host_nodes if node.get_name() == controller)
+        processed = ctrl.counters()['processed']
+    finally:
+        plant.destroy_node()
+    assert plant.finished and counters['samples'] == n
+    with single_blas_thread():
+        ref = simulate(cfg, with_reference=False)
+    assert np.max(np.abs(h['y'] - ref.y)) == 0.0
+    assert np.max(np.abs(h['u'] - ref.u)) == 0.0
+    assert processed == n
+    entry = CONTROLLERS[controller]
+    source = cfg[controller].get('dither_source', entry.full_schema()['dither_source'].default
+                                 if entry.dither else None)
+    dithered = entry.dither and source == 'topic'
+    assert names == sorted([controller] + (['dither'] if dithered else []))
+
+
+def test_swap_and_retune_take_effect_at_a_sample_boundary(ros_context):
+    from rclpy.parameter import Parameter
+
+    n = 1000
+    cfg = _config('magnetostrictive', 'str', n)
+    plant = _host(ros_context, cfg, host_controllers=['str', 'pdc'])
+    try:
+        plant.keep_history(n)
+        pdc = next(node for node in plant.host_nodes if node.get_name() == 'pdc')
+        _lockstep(plant, 200)
+        # a live swap, as `ros2 param set` does it (queued by the executor's callbacks)
+        assert plant.set_parameters([Parameter('actuation_topic', value='pdc/u')])[0].successful
+        _lockstep(plant, 100)
+        eta = float(pdc.core.params['eta']) * 2.0
+        assert pdc.set_parameters([Parameter('eta', value=eta)])[0].successful
+        assert pdc.core.params['eta'] != eta     # queued, not applied yet
+        _lockstep(plant, 100)
+        refused = pdc.set_parameters([Parameter('eta', value=-1.0)])[0]
+        driver = plant.history['driver'].copy()
+        changes_plant, changes_pdc = list(plant.changes), list(pdc.changes)
+        core_eta = float(pdc.core.params['eta'])
+        str_processed = next(x for x in plant.host_nodes if x.get_name() == 'str').processed
+    finally:
+        plant.destroy_node()
+    codes = driver_codes()
+    assert changes_plant == [(200, {'actuation_topic': 'pdc/u'})]
+    assert (driver[:200] == codes['str/u']).all() and (driver[200:400] == codes['pdc/u']).all()
+    assert changes_pdc == [(300, {'eta': eta})] and core_eta == eta
+    assert not refused.successful and 'eta' in refused.reason
+    assert str_processed == 400                # the non-driving STR kept running
+
+
+def test_a_change_being_queued_never_blocks_the_clock(ros_context):
+    """While the executor thread holds a node's queue lock, the tick goes on without the change;
+    the change lands at the next boundary."""
+    from rclpy.parameter import Parameter
+
+    cfg = _config('magnetostrictive', 'str', 500)
+    plant = _host(ros_context, cfg, host_controllers=['str', 'pdc'])
+    held, release = threading.Event(), threading.Event()
+
+    def hold():
+        with plant._lock:
+            held.set()
+            release.wait(10.0)
+
+    try:
+        plant.keep_history(500)
+        _lockstep(plant, 50)
+        assert plant.set_parameters([Parameter('actuation_topic', value='pdc/u')])[0].successful
+        holder = threading.Thread(target=hold)
+        holder.start()
+        assert held.wait(10.0)
+        done = threading.Event()
+        ticker = threading.Thread(target=lambda: (_lockstep(plant, 1), done.set()))
+        ticker.start()
+        ticked = done.wait(10.0)
+        applied_while_held = list(plant.changes)
+        release.set()
+        holder.join(10.0)
+        ticker.join(10.0)
+        _lockstep(plant, 1)
+        changes = list(plant.changes)
+    finally:
+        release.set()
+        plant.destroy_node()
+    assert ticked, 'the tick waited for the lock'
+    assert applied_while_held == []
+    assert changes == [(51, {'actuation_topic': 'pdc/u'})]
+
+
+def test_hosting_refuses_the_split_form_and_unknown_controllers(ros_context):
+    cfg = _config('magnetostrictive', 'str', 100)
+    cfg['str']['model_source'] = 'topic'
+    with pytest.raises(ValueError, match='split form'):
+        _host(ros_context, cfg)
+    cfg = _config('magnetostrictive', 'str', 100)
+    with pytest.raises(ValueError, match="host_controllers: unknown controller.*'lqg'"):
+        _host(ros_context, cfg, host_controllers=['str', 'lqg'])
+
+
+def test_frame_streams_publish_every_index_once_one_frame_per_call():
+    from anc_suite.ros.host import FrameStreams
+
+    class Pub:
+        def __init__(self):
+            self.frames = []
+            self.pub = type('P', (), {'topic_name': '/t'})()
+
+        def publish_frame(self, k0, values):
+            self.frames.append((k0, values.copy()))
+
+    pubs = [Pub(), Pub()]
+    streams = FrameStreams(7)
+    a, b = (streams.add(p) for p in pubs)
+    published = 0
+    for k in range(100):
+        a.push(k, float(k))
+        b.push(k, -float(k))
+        published += streams.publish_one()
+    assert published == 2 * (100 // 7)          # one frame per call at most, none lost
+    streams.flush()
+    for p, sign in zip(pubs, (1.0, -1.0), strict=True):
+        ks = np.concatenate([k0 + np.arange(v.size) for k0, v in p.frames])
+        vals = np.concatenate([v for _, v in p.frames])
+        assert list(ks) == list(range(100)) and np.array_equal(vals, sign * ks)
+
+
+def _bag_indices(path):
+    from anc_suite.bag import reader
+
+    data = reader.read_bag(path)
+    return {name.rsplit('/', 2)[-2] + '/' + name.rsplit('/', 1)[-1]: s
+            for name, s in data.series.items()}
+
+
+@pytest.mark.slow
+def test_recorder_in_its_own_process_gets_every_index_once(ros_context, console, tmp_path):
+    seconds = 3.0
+    cfg = _config('magnetostrictive', 'str', int(2000 * seconds))
+    bag = tmp_path / 'bag'
+    rec = console.start('bag_recorder', *console.ros_args(f'output:={bag}'))
+    plant, c = None, {}
+    try:
+        plant, c = _run_realtime_in(ros_context, cfg, seconds, console.namespace)
+    finally:
+        if plant is not None:
+            plant.destroy_node()
+        assert rec.interrupt(30.0) == 0
+    series = _bag_indices(bag)
+    n = int(2000 * seconds)
+    for topic in ('plant/y', 'plant/u', 'plant/d', 'plant/x', 'str/u'):
+        s = series[topic]
+        assert s.duplicates == 0 and list(s.indices) == list(range(n)), topic
+    print(f'host, 2 kHz, {seconds:g} s: late fraction {c["late_fraction"]:.4f}')
+
+
+def _run_realtime_in(ros_context, cfg, seconds, namespace, during=None):
+    """The host in realtime mode in this process, every node under ``namespace`` (a console's),
+    the executor on this thread; ``during(plant)`` is called once the clock runs."""
+    from rclpy.experimental import EventsExecutor
+
+    from anc_suite.nodes.realtime_host import build_host
+
+    over = _overrides(cfg)
+    over['plant'].update(mode='realtime', start_delay_s=30.0)
+    plant = build_host(over, context=ros_context, namespace=namespace)
+    ex = EventsExecutor(context=ros_context)
+    try:
+        ex.add_node(plant)
+        for node in plant.host_nodes:
+            ex.add_node(node)
+        end = time.monotonic() + 60.0 + 2 * seconds
+        called = False
+        # as the console script does: this thread (the executor's) SCHED_FIFO just below the
+        # clock, so that a GIL it holds at a tick is handed over at once (restored below)
+        fifo = _fifo(9)
+        try:
+            with single_blas_thread():
+                while not plant.finished and time.monotonic() < end:
+                    ex.spin_once(timeout_sec=0.05)
+                    if during is not None and not called and plant._sclock is not None:
+                        called = True
+                        during(plant)
+        finally:
+            if fifo:
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        plant.flush(5.0)
+        return plant, plant.counters()
+    finally:
+        ex.shutdown()
+
+
+def _fifo(priority: int) -> bool:
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return True
+    except (AttributeError, PermissionError, OSError):
+        return False
+
+
+@pytest.mark.slow
+def test_sigkill_of_the_recorder_does_not_disturb_the_clock(ros_context, console, tmp_path):
+    """Late ticks in the second after the recorder's SIGKILL ≤ 0.1 % (magnetostrictive STR,
+    2 kHz; the recorder in its own process)."""
+    rate, seconds = 2000, 5.0
+    cfg = _config('magnetostrictive', 'str', int(rate * seconds))
+    rec = console.start('bag_recorder', *console.ros_args(f'output:={tmp_path / "bag"}'))
+    killed_at = []
+
+    def kill_later(plant):
+        def run():
+            while plant.k < 2 * rate and not plant.finished:
+                time.sleep(0.01)
+            killed_at.append(plant.k)
+            rec.popen.send_signal(signal.SIGKILL)
+        threading.Thread(target=run, daemon=True).start()
+
+    plant = None
+    try:
+        plant, c = _run_realtime_in(ros_context, cfg, seconds, console.namespace, during=kill_later)
+        k = killed_at[0]
+        late_after = plant.host.stats.late_between(k, k + rate)
+        near = [j for j in plant.host.stats.late_at if k - rate <= j < k + rate]
+    finally:
+        if plant is not None:
+            plant.destroy_node()
+    print(f'SIGKILL of the recorder at k={k}: {late_after} late ticks in the next second; '
+          f'run: {c["late_ticks"]} late of {c["ticks"]}; late ticks within 1 s: {near}')
+    assert c['ticks'] == int(rate * seconds)
+    assert late_after <= 0.001 * rate
