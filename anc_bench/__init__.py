@@ -9,6 +9,13 @@ same run; everything with one BLAS thread, via threadpoolctl):
 * ``rclpy-pingpong``, ``graph-isolator-str`` — round trips/s of a bare two-node ping-pong and
   samples/s through the in-process node graph, on the same executor kind.
 * ``realtime-2khz``, ``realtime-3khz`` — late fraction, plant and STR in separate processes.
+* ``realtime-host-*`` — late fraction, y → u latency and the bag's completeness with the
+  controllers inside the plant's sample clock (``realtime_host``), the recorder in its own
+  process; the swap case also the late ticks after live swaps and retunes.
+
+Every realtime case also reports two physical references measured right before it at its
+rate: ``bare_clock_late_fraction`` (the sample clock alone) and ``pingpong_late_fraction`` (a
+bare cross-process rclpy ping-pong driven by that clock; :mod:`anc_bench.rtref`).
 
 A case whose component is unavailable (e.g. rclpy) records ``"skipped"`` with the reason, a case that fails
 records ``"error"``; neither ever carries a number. The JSON also holds the machine (CPU, cores,
@@ -61,10 +68,37 @@ def _pingpong_and_graph(s: BenchSettings) -> list[dict]:
     return [pingpong, graph_case]
 
 
+#: quick runs only: the references per (rate, seconds), measured once per bench run
+_QUICK_REFS: dict[tuple[int, float], dict] = {}
+
+
+def _references(rate_hz: int, s: BenchSettings) -> dict:
+    """The two physical references at ``rate_hz`` (each case measures its own; a quick run
+    shares them between the cases of one rate)."""
+    from anc_bench.ros import run_references
+
+    key = (rate_hz, s.reference_s)
+    if s.quick and key in _QUICK_REFS:
+        return _QUICK_REFS[key]
+    refs = run_references(rate_hz, s.reference_s)
+    if s.quick:
+        _QUICK_REFS[key] = refs
+    return refs
+
+
 def _realtime(rate_hz: int) -> Callable[[BenchSettings], list[dict]]:
     def run(s: BenchSettings) -> list[dict]:
         from anc_bench.ros import run_realtime
-        return [run_realtime(f'realtime-{rate_hz // 1000}khz', rate_hz, s.realtime_s)]
+        refs = _references(rate_hz, s)
+        return [{**run_realtime(f'realtime-{rate_hz // 1000}khz', rate_hz, s.realtime_s), **refs}]
+    return run
+
+
+def _host(name: str) -> Callable[[BenchSettings], list[dict]]:
+    def run(s: BenchSettings) -> list[dict]:
+        from anc_bench.ros import HOST_CASES, run_realtime_host
+        seconds = max(s.host_s, 3.0) if 'swap' in name else s.host_s
+        return [run_realtime_host(name, seconds, _references(HOST_CASES[name][3], s))]
     return run
 
 
@@ -82,6 +116,10 @@ GROUPS += [
     (('rclpy-pingpong', 'graph-isolator-str'), _pingpong_and_graph),
     (('realtime-2khz',), _realtime(2000)),
     (('realtime-3khz',), _realtime(3000)),
+    (('realtime-host-duct-str-3khz',), _host('realtime-host-duct-str-3khz')),
+    (('realtime-host-magnetostrictive-str-2khz',), _host('realtime-host-magnetostrictive-str-2khz')),
+    (('realtime-host-duct-pdc-3khz',), _host('realtime-host-duct-pdc-3khz')),
+    (('realtime-host-swap-magnetostrictive-2khz',), _host('realtime-host-swap-magnetostrictive-2khz')),
     (('discovery-parameters',), _discovery),
     (('discovery-first-sample',), _first_sample),
 ]
@@ -105,6 +143,19 @@ TARGETS = [
      ('realtime-2khz', 'late_fraction'), '<=', 0.005),
     ('realtime-3khz-measured', 'realtime-3khz late fraction measured and reported',
      ('realtime-3khz', 'late_fraction'), 'measured', None),
+    ('realtime-host-duct-str-3khz-late', 'realtime-host-duct-str-3khz late fraction <= 0.1 %',
+     ('realtime-host-duct-str-3khz', 'late_fraction'), '<=', 0.001),
+    ('realtime-host-duct-str-3khz-latency', 'realtime-host-duct-str-3khz y->u latency p99 <= 100 us',
+     ('realtime-host-duct-str-3khz', 'u_latency_p99_us'), '<=', 100.0),
+    ('realtime-host-magnetostrictive-str-2khz-late',
+     'realtime-host-magnetostrictive-str-2khz late fraction <= 0.1 %',
+     ('realtime-host-magnetostrictive-str-2khz', 'late_fraction'), '<=', 0.001),
+    ('realtime-host-duct-pdc-3khz-late', 'realtime-host-duct-pdc-3khz late fraction <= 0.5 %',
+     ('realtime-host-duct-pdc-3khz', 'late_fraction'), '<=', 0.005),
+    ('realtime-host-bags-complete', 'realtime-host-*: the recorder (own process) has every index '
+     'of every topic once', ('all', 'realtime-host-', 'bag_complete'), '>=', 1.0),
+    ('realtime-host-swap-late', 'realtime-host-swap: <= 2 late ticks in the 100 ms after each live '
+     'swap / retune', ('realtime-host-swap-magnetostrictive-2khz', 'event_late_ticks_max'), '<=', 2.0),
     ('discovery-median', 'discovery-parameters: a default participant gets and sets a parameter '
      'within 2 s of an executable\'s start (median)', ('discovery-parameters', 'median_s'), '<=', 2.0),
     ('discovery-max', 'discovery-parameters: ... within 5 s (max)',
@@ -121,6 +172,11 @@ def _value(spec, cases: dict) -> float | None:
     if spec[0] == 'ratio':          # how many times faster: peer µs / ours µs
         a, b = get(spec[1], 'us_per_sample'), get(spec[2], 'us_per_sample')
         return None if a is None or b is None or b <= 0 else a / b
+    if spec[0] == 'all':            # every case of a prefix: 1.0 when all have the flag set
+        flags = [c.get(spec[2]) for n, c in cases.items() if n.startswith(spec[1])]
+        if not flags or any(f is None for f in flags):
+            return None
+        return 1.0 if all(flags) else 0.0
     if spec[0] == 'rate_ratio':
         a, b = get(spec[1], 'samples_per_s'), get(spec[2], 'round_trips_per_s')
         return None if a is None or b is None or b <= 0 else a / b
@@ -171,7 +227,12 @@ def _fmt(case: dict) -> str:
     for key, fmt in (('samples_per_s', '{:,.0f} samples/s'),
                      ('samples_per_s_whole_run', '{:,.0f} samples/s incl. warm-up'),
                      ('round_trips_per_s', '{:,.0f} round trips/s'),
-                     ('late_fraction', 'late {:.3%}'), ('realtime_factor', 'RT factor {:.0f}'),
+                     ('late_fraction', 'late {:.3%}'), ('u_latency_p99_us', 'y->u p99 {:.0f} us'),
+                     ('bare_clock_late_fraction', 'bare clock late {:.3%}'),
+                     ('pingpong_late_fraction', 'ping-pong late {:.3%}'),
+                     ('bag_complete', 'bag complete {}'), ('event_late_ticks_max',
+                                                           'max late ticks after a change {}'),
+                     ('realtime_factor', 'RT factor {:.0f}'),
                      ('median_s', 'median {:.2f} s'), ('max_s', 'max {:.2f} s')):
         if case.get(key) is not None:
             parts.append(fmt.format(case[key]))
@@ -215,7 +276,8 @@ def run_bench(quick: bool = False, cases: list[str] | None = None, out=sys.stdou
     doc = {'cases': results, 'targets': evaluate_targets(results), 'machine': machine,
            'settings': {'quick': s.quick, 'samples': s.samples, 'warmup': s.warmup,
                         'graph_samples': s.graph_samples, 'pingpong_round_trips': s.pingpong_round_trips,
-                        'realtime_s': s.realtime_s, 'seed': s.seed, 'blas_threads': 1,
+                        'realtime_s': s.realtime_s, 'host_s': s.host_s,
+                        'reference_s': s.reference_s, 'seed': s.seed, 'blas_threads': 1,
                         'statistic': 'median over timed samples; peers interleaved in blocks of 250'},
            'wall_time_s': round(time.monotonic() - t_start, 2),
            'command': 'anc bench' + (' --quick' if s.quick else '')}
@@ -275,6 +337,13 @@ def render_markdown(doc: dict) -> str:
                 notes.append(f"both processes on CPU {c['cpu_affinity'][0]}")
             if c.get('u_latency_p50_us') is not None:
                 notes.append(f"y→u latency p50 {c['u_latency_p50_us']:.0f} µs")
+            if c.get('bare_clock_late_fraction') is not None:
+                notes.append(f"references: bare clock {c['bare_clock_late_fraction']:.3%}, "
+                             f"cross-process ping-pong {c['pingpong_late_fraction']:.3%} late")
+            if c.get('u_latency_p99_us') is not None:
+                notes.append(f"y→u latency p99 {c['u_latency_p99_us']:.0f} µs")
+            if c.get('bag_complete') is not None:
+                notes.append('bag: every index once' if c['bag_complete'] else '**bag incomplete**')
             if c.get('late_runs') is not None:
                 notes.append(f"{c['late_runs']} runs of late ticks (longest {c['late_run_max']}), "
                              f"{c.get('clock_overruns', 0)} clock overruns")

@@ -29,6 +29,9 @@ class BenchSettings:
     graph_samples: int = 20000
     pingpong_round_trips: int = 20000
     realtime_s: float = 10.0
+    #: the realtime host cases' runs and the references measured with every realtime case (s)
+    host_s: float = 60.0
+    reference_s: float = 10.0
     discovery_starts: int = 20
     seed: int = 12345
 
@@ -36,7 +39,8 @@ class BenchSettings:
     def make(cls, quick: bool) -> BenchSettings:
         if quick:
             return cls(quick=True, samples=300, warmup=100, graph_samples=1000,
-                       pingpong_round_trips=2000, realtime_s=2.0, discovery_starts=1)
+                       pingpong_round_trips=2000, realtime_s=2.0, host_s=2.0, reference_s=0.5,
+                       discovery_starts=1)
         return cls()
 
 

@@ -189,6 +189,17 @@ def test_targets_compute_ratios_and_report_unmeasured_as_none():
     assert t['realtime-3khz-measured']['met'] is True
     assert t['realtime-2khz-late']['met'] is None and t['realtime-2khz-late']['value'] is None
     assert t['pdc-duct-us']['met'] is None
+    assert t['realtime-host-bags-complete']['value'] is None
+
+
+def test_the_host_bag_target_needs_every_host_case_complete():
+    cases = [{'name': 'realtime-host-duct-str-3khz', 'us_per_sample': None, 'bag_complete': True},
+             {'name': 'realtime-host-duct-pdc-3khz', 'us_per_sample': None, 'bag_complete': False}]
+    t = {x['id']: x for x in evaluate_targets(cases)}
+    assert t['realtime-host-bags-complete']['value'] == 0.0
+    assert t['realtime-host-bags-complete']['met'] is False
+    t = {x['id']: x for x in evaluate_targets(cases[:1])}
+    assert t['realtime-host-bags-complete']['met'] is True
 
 
 #: the ``anc`` console script, run by this interpreter
@@ -225,14 +236,20 @@ def _missing(module, attr) -> bool:
     return hasattr(mod, 'not_implemented') or (attr is not None and not hasattr(mod, attr))
 
 
+#: the realtime host cases: their quick runs are a slow test of their own (≈ 1 min)
+HOST = [n for n in CASE_NAMES if n.startswith('realtime-host-')]
+
+
 def test_quick_bench_writes_every_case_to_json(tmp_path):
     out = tmp_path / 'bench.json'
-    proc = subprocess.run([*ANC, 'bench', '--quick', '--json', str(out)], capture_output=True, text=True,
-                          timeout=300)
+    selected = [n for n in CASE_NAMES if n not in HOST]
+    cases = [arg for n in selected for arg in ('--case', n)]
+    proc = subprocess.run([*ANC, 'bench', '--quick', '--json', str(out), *cases], capture_output=True,
+                          text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     doc = json.loads(out.read_text())
     names = [c['name'] for c in doc['cases']]
-    assert names == list(CASE_NAMES)
+    assert names == selected
     for case in doc['cases']:
         assert 'us_per_sample' in case
         assert 'error' not in case, case
@@ -247,8 +264,8 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
         assert any(v is not None for v in measured), case
         if case['us_per_sample'] is not None:
             assert math.isfinite(case['us_per_sample']) and case['us_per_sample'] > 0
-        if case['name'] not in ('graph-isolator-str', 'realtime-2khz', 'realtime-3khz',
-                                'discovery-parameters', 'discovery-first-sample'):
+        if case['name'] not in ('graph-isolator-str', 'discovery-parameters',
+                                'discovery-first-sample') and not case['name'].startswith('realtime'):
             # per-sample timed cases: the median of many individually timed samples
             assert case['timed_samples'] >= 100
             assert case['p10_us'] <= case['us_per_sample'] <= case['p90_us']
@@ -275,6 +292,8 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
             assert case['ticks'] == round(case['rate_hz'] * doc['settings']['realtime_s'])
             assert 0.0 <= case['late_fraction'] <= 1.0
             assert case['late_ticks'] <= case['ticks'] - case['held_ticks']
+            for ref in ('bare_clock_late_fraction', 'pingpong_late_fraction'):
+                assert 0.0 <= case[ref] <= 1.0, (name, ref)
     disc = by_name['discovery-parameters']
     assert set(disc['per_executable']) == set(cli_ros.EXECUTABLES)
     assert 0 < disc['median_s'] <= disc['max_s'] < 20.0
@@ -321,3 +340,27 @@ def test_shm_cleanup_removes_only_unused_new_fastdds_files():
     finally:
         for p in (dead, live, old, *companions):
             p.unlink(missing_ok=True)
+
+
+@pytest.mark.slow
+def test_quick_bench_host_cases(tmp_path):
+    """The realtime host cases, quick (short runs): every field the acceptance needs, the bag
+    complete, the histograms consistent with the ticks."""
+    out = tmp_path / 'host.json'
+    proc = subprocess.run([*ANC, 'bench', '--quick', '--json', str(out), '--case', 'realtime-host-*'],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    doc = json.loads(out.read_text())
+    assert [c['name'] for c in doc['cases']] == HOST
+    for case in doc['cases']:
+        assert 'error' not in case and 'skipped' not in case, case
+        assert case['ticks'] == round(case['rate_hz'] * case['duration_s'])
+        assert 0.0 <= case['late_fraction'] <= 1.0 and case['u_latency_p99_us'] > 0
+        assert case['bag_complete'] is True, case['bag_topics']
+        for ref in ('bare_clock_late_fraction', 'pingpong_late_fraction'):
+            assert 0.0 <= case[ref] <= 1.0
+        hist = case['histograms']
+        assert sum(hist['tick_lateness']) == sum(hist['u_latency']) == case['ticks']
+    swap = doc['cases'][-1]
+    assert [(e['node'], e['parameter']) for e in swap['events']] == [
+        ('plant', 'actuation_topic'), ('pdc', 'eta'), ('plant', 'actuation_topic'), ('str', 'forgetting')]

@@ -9,7 +9,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 EXECUTABLES = ['plant_simulator', 'system_identifier', 'str_controller', 'pdc_controller',
-               'fxlms_controller', 'dither_generator', 'bag_recorder', 'anc']
+               'fxlms_controller', 'dither_generator', 'bag_recorder', 'realtime_host', 'anc']
 IGNORE = shutil.ignore_patterns('.venv', '.git', 'build', 'install', 'log', 'results', '__pycache__',
                                 '*.egg-info', '.pytest_cache', '.ruff_cache', '.hypothesis')
 

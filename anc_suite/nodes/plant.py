@@ -736,6 +736,8 @@ class PlantSimulator(SampleNode):
             self._sclock = SampleClock(self.dt, self.host_tick, int(self.param('realtime_priority')),
                                       name='plant-clock', log=self.get_logger().info)
             self._sclock.start()
+            self.get_logger().info(f'realtime host: sample clock started at {1.0 / self.dt:g} Hz '
+                                   f'driven by {self.actuation_topic}')
 
     def host_tick(self, _k: int = 0, deadline: float | None = None) -> None:
         """One sample in the host (the clock thread): boundary (queued changes, a swap), u(k)

@@ -6,8 +6,11 @@ controllers named in the plant's ``host_controllers`` — default: the one of
 ``actuation_topic`` — and ``dither`` when a controller takes the dither from the topic); the
 parameter file's sections configure them as for the separate executables::
 
-    realtime_host --ros-args --params-file config/duct.yaml -p plant.mode:=realtime \\
-        -p plant.host_controllers:='[str, pdc]' -p plant.max_samples:=180000
+    realtime_host --ros-args --params-file config/duct.yaml -p plant:mode:=realtime \\
+        -p 'plant:host_controllers:=[str, pdc]' -p plant:max_samples:=180000
+
+(``-p node:name:=value`` sets one node's parameter; under a ``-r __ns:=…`` remap neither it
+nor a file's ``plant:`` section matches: write the sections as ``/**/plant:``.)
 
 On the sample path the clock calls the active controller's core directly: no message, executor
 or other process lies between y(k) and u(k). Every topic (``plant/y``, ``plant/u``, ``plant/d``,
