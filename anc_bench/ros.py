@@ -271,7 +271,8 @@ def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
     env.update({'ROS_DOMAIN_ID': str(private_domain_id()), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
                 'PYTHONUNBUFFERED': '1'})
     env.setdefault('OPENBLAS_NUM_THREADS', '1')
-    str_cmd = [*_executable(registry.executable('str')), '--ros-args', '--params-file', str(params_file)]
+    str_cmd = [*_executable(registry.executable('str')), '--ros-args', '--params-file', str(params_file),
+               '-p', 'skip_late_u:=true']
     plant_cmd = [*_executable(registry.executable('plant')), '--ros-args', '--params-file', str(params_file),
                  '-p', 'mode:=realtime', '-p', f'max_samples:={samples}', '-p', 'start_delay_s:=20.0']
     cpu = realtime_cpu() if REALTIME_PINNED.get(rate_hz, True) else None
@@ -337,6 +338,9 @@ def _realtime_report(outputs: dict, plant_exit: int | None) -> dict:
         if d.group(4) is not None:
             detail.update(late_runs=int(d.group(4)), late_run_max=int(d.group(5)))
     str_report = [ln for ln in outputs.get('str', '').splitlines() if ln.startswith('str:')]
+    skips = re.search(r'(\d+) late u skipped', str_report[-1]) if str_report else None
+    if skips is not None:
+        detail['skipped_late_u'] = int(skips.group(1))
     return {'late_fraction': float(m.group(3)), 'ticks': int(m.group(1)),
             'late_ticks': int(m.group(2)), 'held_ticks': int(m.group(4)), **detail,
             'str_report': str_report[-1] if str_report else None}

@@ -119,6 +119,13 @@ CONTROLLER_PARAMS = Schema({
                                  "the fallback (keep it below the plant's actuation_timeout_s)"),
     'realtime_priority': realtime_priority('(y(k) in → u(k) out within one sample period in a '
                                            'realtime loop)'),
+    'skip_late_u': _node(False, kind=bool, read_only=True,
+                         doc='a plant in mode realtime in another process: do not publish a u(k) '
+                             'whose successor y(k+1) has already arrived (the plant has moved on: '
+                             'that u is late anyway), so a controller that fell behind catches '
+                             'up; counted in skipped_late_u (true: y and u are taken at each y, '
+                             'see SampleConsumer.setup_inputs). Keep false in lockstep (the '
+                             "plant tracks a non-driving controller's progress by its u)"),
 })
 
 #: the own parameter of a controller that takes the dither δ(k)

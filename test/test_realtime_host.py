@@ -289,3 +289,54 @@ def test_sigkill_of_the_recorder_does_not_disturb_the_clock(ros_context, console
           f'run: {c["late_ticks"]} late of {c["ticks"]}; late ticks within 1 s: {near}')
     assert c['ticks'] == int(rate * seconds)
     assert late_after <= 0.001 * rate
+
+
+def test_a_controller_that_fell_behind_skips_the_u_already_late(ros_context):
+    """skip_late_u (separate processes, realtime plant): u(k) is not published when y(k+1) has
+    arrived already; the others are, and the core still takes every sample."""
+    from rclpy.experimental import EventsExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import Float64MultiArray
+
+    from anc_msgs_py import cdr, sample_qos
+    from anc_suite.nodes.str_controller import StrController
+    from anc_suite.ros.graph import to_parameters
+
+    ns = unique_namespace()
+    ctrl = StrController(parameter_overrides=to_parameters({'skip_late_u': True}),
+                         context=ros_context, namespace=ns)
+    peer = Node('peer', context=ros_context, namespace=ns)
+    ex = EventsExecutor(context=ros_context)
+    got: list[int] = []
+    try:
+        qos = sample_qos()
+        pub_y = peer.create_publisher(Float64MultiArray, 'plant/y', qos)
+        pub_u = peer.create_publisher(Float64MultiArray, 'plant/u', qos)
+        peer.create_subscription(Float64MultiArray, 'str/u',
+                                 lambda raw: got.append(cdr.decode_scalar(raw)[0]), qos, raw=True)
+        for node in (ctrl, peer):
+            ex.add_node(node)
+        enc = cdr.FrameEncoder()
+
+        def spin_until(pred, timeout=20.0):
+            end = time.monotonic() + timeout
+            while not pred() and time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.02)
+            return pred()
+
+        assert spin_until(lambda: pub_y.get_subscription_count() >= 2
+                          and pub_u.get_subscription_count() >= 1
+                          and ctrl._pub.pub.get_subscription_count() >= 1)
+        pub_y.publish(enc.scalar(0, 0.1))
+        assert spin_until(lambda: got == [0])
+        # the controller "fell behind": u(0), y(1), u(1), y(2) are all in before it runs again
+        for j, (topic, v) in enumerate([(pub_u, 0.0), (pub_y, 0.2), (pub_u, 0.0), (pub_y, 0.3)]):
+            topic.publish(enc.scalar((j + 1) // 2, v))
+        time.sleep(0.5)
+        assert spin_until(lambda: ctrl.processed == 3 and len(got) >= 2)
+        counters = ctrl.counters()
+    finally:
+        ex.shutdown()
+        ctrl.destroy_node()
+        peer.destroy_node()
+    assert got == [0, 2] and counters['skipped_late_u'] == 1 and counters['processed'] == 3

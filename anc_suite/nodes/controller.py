@@ -135,6 +135,8 @@ class ControllerNode(SampleConsumer):
         self.model_every = int(self.param('model_every'))
         self.model_fallback = self.param('model_fallback')
         self.input_timeout_s = float(self.param('input_timeout_s'))
+        self.skip_late_u = bool(self.param('skip_late_u'))
+        self.skipped_late_u = 0
         qos = sample_qos()
         self._pub = ScalarPublisher(self, self.entry.topic, qos)
         self.setup_outputs(qos)
@@ -151,7 +153,7 @@ class ControllerNode(SampleConsumer):
         self.host_topic = self.entry.topic
         self._u_stream: Any = None
         self._inputs_for_sources()
-        self.setup_inputs()
+        self.setup_inputs(wake_on_y=self.skip_late_u)
         self.start_watchdog()
         self.ready()
 
@@ -180,11 +182,15 @@ class ControllerNode(SampleConsumer):
         if self.model_source == 'topic':
             raise ValueError(f'{self.get_name()}: model_source topic (the split form) cannot run '
                              'in the realtime host; use model_source internal')
-        for name in ('_sub_y', '_sub_ua', '_sub_d'):
+        reader, self._intake_reader = self._intake_reader, None
+        if reader is not None:                 # skip_late_u: the taken intake goes with its node
+            reader.destroy_node()
+        for name in ('_sub_y', '_sub_ua', '_sub_d', '_wake'):
             sub = getattr(self, name, None)
-            if sub is not None:
+            gone = reader is not None and name in ('_sub_y', '_sub_ua')     # the reader's
+            if sub is not None and not gone:
                 self.destroy_subscription(sub)
-                setattr(self, name, None)
+            setattr(self, name, None)
         self.host = host
         self._u_stream = host.stream(self._pub)
         self.host_outputs(host)
@@ -319,7 +325,10 @@ class ControllerNode(SampleConsumer):
                 theta = None                  # the own estimator until the identifier is back
         u = self.step_checked(core, k, y, u_prev=u_prev, dither=delta, theta=theta)
         self._last = (k, u, core.c)
-        self._pub.publish(k, u)
+        if self.skip_late_u and (k + 1) in self._ybuf:
+            self.skipped_late_u += 1       # y(k+1) is in: the plant has moved on without u(k)
+        else:
+            self._pub.publish(k, u)
         self.published(k, u)
         h = self.history
         if h is not None and k < self._hn:
@@ -342,11 +351,13 @@ class ControllerNode(SampleConsumer):
         out.update(self.extra)
         out.update(self.model.counts)
         out.update(self.core_counters())
+        out['skipped_late_u'] = self.skipped_late_u
         return out
 
     def exit_report(self) -> str:
         c = self.counters()
         tail = (f'{c["dither_missing"]} missing dither samples' if self.entry.dither
                 else f'{c["model_timeouts"]} model timeouts')
+        skipped = f', {c["skipped_late_u"]} late u skipped' if self.skip_late_u else ''
         return (f'{self.kind}: {c["processed"]} samples, {c["gaps"]} gaps, '
-                f'{c["duplicates"]} duplicates, {tail}')
+                f'{c["duplicates"]} duplicates, {tail}{skipped}')

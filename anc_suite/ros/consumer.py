@@ -83,7 +83,7 @@ class SampleConsumer(SampleNode):
     #: the subclass's core (an ``anc_control`` estimator or controller), set in its ``__init__``
     core: Any
 
-    def setup_inputs(self, qos=None, intake_period_s: float = 0.0) -> None:
+    def setup_inputs(self, qos=None, intake_period_s: float = 0.0, wake_on_y: bool = False) -> None:
         """Subscribe plant/y and plant/u (applied).
 
         ``intake_period_s`` = 0: one executor callback per message (what a node in the control
@@ -93,6 +93,11 @@ class SampleConsumer(SampleNode):
         and then processes in index order as usual — for a node that nobody waits for each sample
         (the identifier when no controller waits for its model): it saves two executor
         dispatches per sample.
+
+        ``wake_on_y``: the same taken intake, but run at once on every plant/y message (a
+        subscription whose callback takes what waits): a node that fell behind then sees every
+        y that has arrived, so it knows which of its outputs are late already (the controllers'
+        ``skip_late_u``).
         """
         qos = qos or sample_qos()
         self._ybuf: dict[int, float] = {}
@@ -107,13 +112,17 @@ class SampleConsumer(SampleNode):
         self._batching = False
         self._intake_reader = None
         self._intake_timer = None
-        if intake_period_s > 0.0:
+        if intake_period_s > 0.0 or wake_on_y:
             self._intake_reader = reader_node(self, 'intake')
             self._sub_y = take_subscription(self._intake_reader,
                                             self.resolve_topic_name(TOPICS['y']), qos)
             self._sub_ua = take_subscription(self._intake_reader,
                                              self.resolve_topic_name(TOPICS['u_applied']), qos)
-            self._intake_timer = self.create_timer(float(intake_period_s), self._take_inputs)
+            if wake_on_y:
+                self._wake = self.create_subscription(Float64MultiArray, TOPICS['y'],
+                                                      lambda _raw: self._take_inputs(), qos, raw=True)
+            else:
+                self._intake_timer = self.create_timer(float(intake_period_s), self._take_inputs)
             return
         self._sub_y = self.create_subscription(Float64MultiArray, TOPICS['y'], self._on_y, qos,
                                                raw=True)
