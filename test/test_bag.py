@@ -266,6 +266,21 @@ def test_plot_without_reference_still_writes_time_and_spectrum(tmp_path):
     assert sorted(p.name for p in paths) == ['spectrum.png', 'time_response.png']
 
 
+def test_plot_draws_the_timing_histograms_when_the_bag_holds_the_timing_topics(tmp_path):
+    k, _d, y, _u = scenario(n=800)
+    rng = np.random.default_rng(3)
+    late = rng.gamma(2.0, 10.0, k.size)
+    lat = 40.0 + rng.gamma(2.0, 5.0, k.size)
+    bag = write_bag(tmp_path / 'host', {'/plant/y': (k, y), '/plant/tick_lateness_us': (k, late),
+                                        '/plant/u_latency_us': (k, lat)},
+                    custom=bagio.suite_metadata(dt=1 / 3000), frame=30)
+    paths = plot_bag(bag, tmp_path / 'f')
+    assert 'timing_histograms.png' in [p.name for p in paths]
+    assert (tmp_path / 'f' / 'timing_histograms.png').stat().st_size > 10_000
+    only_one = write_bag(tmp_path / 'half', {'/plant/y': (k, y), '/plant/tick_lateness_us': (k, late)})
+    assert 'timing_histograms.png' not in [p.name for p in plot_bag(only_one, tmp_path / 'g')]
+
+
 def test_period_from_spectrum():
     k = np.arange(6000)
     assert period_from_spectrum(np.sin(2 * np.pi * k / 33.3)) == 33

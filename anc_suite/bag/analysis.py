@@ -393,19 +393,39 @@ def _true_response(plant: str | None, f):
         return None
 
 
+#: the realtime host's per-tick timing topics (µs): lateness, y → u latency
+TIMING_TOPICS = ('plant/tick_lateness_us', 'plant/u_latency_us')
+
+
+def _plot_timing(data, others: dict, dt: float | None, out: Path, bagname: str):
+    """``timing_histograms.png`` when the bag holds the host's timing topics (else None)."""
+    from anc_suite.bag import plots
+
+    names = [others.get(t) for t in TIMING_TOPICS]
+    if None in names or any(n not in data.series or not data.series[n].samples for n in names):
+        return None
+    late, lat = (data.series[n].values for n in names)
+    return plots.plot_timing_histograms(
+        late, lat, out / 'timing_histograms.png', period_us=dt * 1e6 if dt else None,
+        title=f'{bagname}: sample clock timing (realtime host)')
+
+
 def plot_bag(path, out, topic: str = DEFAULT_TOPIC, reference=None, dt: float | None = None,
              period_samples: int | None = None) -> list[Path]:
     """Write the bag's figures as PNGs into ``out``; returns their paths.
 
     ``time_response.png`` (reference vs controlled y, and u), ``running_attenuation.png``,
     ``spectrum.png`` (Welch, before/after) and, when the bag holds ``identifier/model``,
-    ``model_response.png`` (identified model vs the true plant's response when the plant is known).
+    ``model_response.png`` (identified model vs the true plant's response when the plant is known)
+    and, when the bag holds the realtime host's timing topics, ``timing_histograms.png`` (tick
+    lateness and y → u latency).
     """
     from anc_control.metrics import running_attenuation_db
     from anc_suite.bag import plots
 
     out = Path(out)
-    data, name, others = _load(path, topic, extra=('plant/d', 'plant/u', 'identifier/model'))
+    data, name, others = _load(path, topic, extra=('plant/d', 'plant/u', 'identifier/model',
+                                                   *TIMING_TOPICS))
     y = data.series[name]
     if y.samples == 0:
         raise BagError(f'{data.summary.path}: topic {name} holds no samples')
@@ -459,6 +479,9 @@ def plot_bag(path, out, topic: str = DEFAULT_TOPIC, reference=None, dt: float | 
         written.append(plots.plot_spectrum(
             {'controlled y': y.values}, scale, out / 'spectrum.png',
             freq_unit='Hz' if dt_value else 'cycles/sample', title=f'{bagname}: output spectrum (Welch)'))
+    timing = _plot_timing(data, others, dt_value, out, bagname)
+    if timing is not None:
+        written.append(timing)
     mtopic = others.get('identifier/model')
     if mtopic and mtopic in data.models and data.models[mtopic].frames:
         last = data.models[mtopic].frames[-1]

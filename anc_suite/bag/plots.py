@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 __all__ = ['plot_time_response', 'plot_running_attenuation', 'plot_spectrum', 'plot_model_response',
-           'model_frequency_response', 'welch_spectrum']
+           'model_frequency_response', 'welch_spectrum', 'plot_timing_histograms']
 
 _DPI = 110
 
@@ -196,4 +196,32 @@ def plot_model_response(f, responses, path, *, title='Plant frequency response',
     ax2.set_xlabel(f'frequency ({freq_unit})')
     ax2.grid(True, alpha=0.3)
     ax2.legend(loc='best')
+    return _save(fig, path)
+
+
+def plot_timing_histograms(lateness_us, latency_us, path, *, period_us: float | None = None,
+                           title='Sample clock timing') -> Path:
+    """Histograms (log counts, log-spaced bins) of the per-tick lateness (wake-up − deadline) and
+    of the y(k) → u(k) latency of a realtime host run, µs; ``period_us`` drawn as the late
+    limit (a tick is late when lateness + latency exceeds one period)."""
+    lateness = np.asarray(lateness_us, dtype=float)
+    latency = np.asarray(latency_us, dtype=float)
+    both = np.concatenate([lateness[np.isfinite(lateness)], latency[np.isfinite(latency)]])
+    hi = max(float(both.max()) if both.size else 1.0, (period_us or 1.0) * 1.5, 10.0)
+    edges = np.geomspace(1.0, hi * 1.01, 60)         # below 1 µs counted in the first bin
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+    for ax, values, label, color in ((axes[0], lateness, 'tick lateness', 'C0'),
+                                     (axes[1], latency, 'y(k) → u(k) latency', 'C1')):
+        v = values[np.isfinite(values)]
+        ax.hist(np.clip(v, 1.0, None), bins=edges, color=color, alpha=0.8,
+                label=f'{label}: {v.size} ticks, p99 {np.percentile(v, 99) if v.size else np.nan:.0f} µs')
+        if period_us:
+            ax.axvline(period_us, color='k', ls='--', lw=0.8, label=f'one period ({period_us:.0f} µs)')
+        ax.set_xscale('log')
+        ax.set_yscale('log')
+        ax.set_xlabel(f'{label} (µs)')
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc='upper right', fontsize=8)
+    axes[0].set_ylabel('ticks')
+    fig.suptitle(title)
     return _save(fig, path)
