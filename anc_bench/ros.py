@@ -818,6 +818,12 @@ def run_realtime_host(name: str, duration_s: float, refs: dict) -> dict:
            'shm_files_removed': len(removed),
            'unit_note': 'late_fraction = late ticks / ticks (u(k) out more than one period after '
                         "tick k's deadline); us_per_sample not applicable"}
+    if late_k is not None:
+        # the same count over every 100 ms window of the run: what a change is compared with
+        window = rate // 10
+        per = np.bincount(np.asarray(late_k, dtype=np.int64) // window, minlength=samples // window)
+        out['late_ticks_100ms_windows'] = {'mean': float(per.mean()), 'p95': float(np.percentile(per, 95)),
+                                           'max': int(per.max()), 'windows': int(per.size)}
     if events:
         out['events_requested'] = done
         out['events'] = _event_windows(text, done, late_k, rate)

@@ -23,6 +23,7 @@ registry name) and adds what its core publishes besides u (:meth:`setup_outputs`
 from __future__ import annotations
 
 import threading
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -152,6 +153,7 @@ class ControllerNode(SampleConsumer):
         self.host = None
         self.host_topic = self.entry.topic
         self._u_stream: Any = None
+        self._change_log: deque[str] = deque()
         self._inputs_for_sources()
         self.setup_inputs(wake_on_y=self.skip_late_u)
         self.start_watchdog()
@@ -199,6 +201,17 @@ class ControllerNode(SampleConsumer):
     def _post_set(self, parameters) -> None:
         with self._host_lock:              # the host's clock applies the queue (never waits)
             super()._post_set(parameters)
+
+    def log_change(self, text: str) -> None:
+        if self.host is None:
+            super().log_change(text)
+        else:
+            self._change_log.append(text)  # logged by the watchdog, off the sample clock
+
+    def _watchdog(self) -> None:
+        while self._change_log:
+            self.get_logger().info(self._change_log.popleft())
+        super()._watchdog()
 
     def schedule_parameters(self, changes: dict, at_sample: int) -> None:
         with self._host_lock:

@@ -37,6 +37,7 @@ import math
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -129,6 +130,7 @@ class PlantSimulator(SampleNode):
         self._rt_subs: dict[str, Subscription[Any]] = {}
         self.host: ControlHost | None = None     # in a realtime host: see attach_host
         self.host_nodes: list[Node] = []
+        self._change_log: deque[str] = deque()
         self._sclock: SampleClock | None = None    # hosted, realtime: the sample clock
         super().__init__(node_name, PLANT_SPECS, parameter_overrides=parameter_overrides,
                          **node_kwargs)
@@ -494,6 +496,8 @@ class PlantSimulator(SampleNode):
     def _finish(self) -> None:
         self.finished = True
         if self.host is not None:
+            while self._change_log:
+                self.get_logger().info(self._change_log.popleft())
             if self._sclock is not None:
                 self._sclock.stop_event.set()
             self.host.flush()
@@ -784,8 +788,17 @@ class PlantSimulator(SampleNode):
         if self.max_samples and self.k >= self.max_samples:
             self._finish()
 
+    def log_change(self, text: str) -> None:
+        if self.host is None:
+            super().log_change(text)
+        else:
+            self._change_log.append(text)  # logged by the watchdog, off the sample clock
+
     def _host_watchdog(self) -> None:
-        """Hosted, on the executor thread: the start gate, then the 5 s progress line."""
+        """Hosted, on the executor thread: the start gate, the changes applied by the clock
+        (logged here), then the 5 s progress line."""
+        while self._change_log:
+            self.get_logger().info(self._change_log.popleft())
         now = time.monotonic()
         if not self.started:
             if self.host_gate_open() or now - self._t_created >= float(self.param('start_delay_s')):

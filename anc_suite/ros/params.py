@@ -240,7 +240,12 @@ class SampleNode(Node):
         self.apply_changes(changes, k)
         self.changes.append((k, dict(changes)))
         text = ', '.join(f'{n}={v!r}' for n, v in changes.items())
-        self.get_logger().info(f'parameter change at k={k}: {text}')
+        self.log_change(f'parameter change at k={k}: {text}')
+
+    def log_change(self, text: str) -> None:
+        """Log an applied change (a node in a realtime host defers it to its executor thread:
+        logging costs the sample clock a few hundred µs)."""
+        self.get_logger().info(text)
 
     @property
     def has_pending(self) -> bool:
