@@ -159,31 +159,50 @@ def test_hosting_refuses_the_split_form_and_unknown_controllers(ros_context):
         _host(ros_context, cfg, host_controllers=['str', 'lqg'])
 
 
-def test_frame_streams_publish_every_index_once_one_frame_per_call():
+def test_frame_streams_publish_every_index_once_one_frame_per_call(ros_context):
+    """Two streams pushed sample by sample, frames of 7, at most one frame published per call:
+    a subscriber (raw CDR) gets every index once with its value."""
+    from rclpy.experimental import EventsExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import Float64MultiArray
+
+    from anc_msgs_py import cdr, sample_qos
     from anc_suite.ros.host import FrameStreams
+    from anc_suite.ros.publish import ScalarPublisher
 
-    class Pub:
-        def __init__(self):
-            self.frames = []
-            self.pub = type('P', (), {'topic_name': '/t'})()
-
-        def publish_frame(self, k0, values):
-            self.frames.append((k0, values.copy()))
-
-    pubs = [Pub(), Pub()]
-    streams = FrameStreams(7)
-    a, b = (streams.add(p) for p in pubs)
-    published = 0
-    for k in range(100):
-        a.push(k, float(k))
-        b.push(k, -float(k))
-        published += streams.publish_one()
+    node = Node('frames', context=ros_context, namespace=unique_namespace())
+    ex = EventsExecutor(context=ros_context)
+    got: dict[str, list] = {'a': [], 'b': []}
+    try:
+        qos = sample_qos()
+        streams = FrameStreams(7)
+        a, b = (streams.add(ScalarPublisher(node, f'{t}/s', qos)) for t in 'ab')
+        for t in 'ab':
+            node.create_subscription(Float64MultiArray, f'{t}/s',
+                                     lambda raw, t=t: got[t].append(cdr.decode_frame(raw)), qos,
+                                     raw=True)
+        ex.add_node(node)
+        end = time.monotonic() + 20.0
+        while min(s.pub.subscription_count() for s in (a, b)) < 1 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.02)
+        published = 0
+        for k in range(100):
+            a.push(k, float(k))
+            b.push(k, -float(k))
+            published += streams.publish_one()
+        sent = streams.flush()
+        end = time.monotonic() + 20.0
+        while sum(len(v) for v in got.values()) < sum(sent.values()) and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.02)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
     assert published == 2 * (100 // 7)          # one frame per call at most, none lost
-    streams.flush()
-    for p, sign in zip(pubs, (1.0, -1.0), strict=True):
-        ks = np.concatenate([k0 + np.arange(v.size) for k0, v in p.frames])
-        vals = np.concatenate([v for _, v in p.frames])
+    for t, sign in (('a', 1.0), ('b', -1.0)):
+        ks = np.concatenate([k0 + np.arange(v.size) for k0, v in got[t]])
+        vals = np.concatenate([v for _, v in got[t]])
         assert list(ks) == list(range(100)) and np.array_equal(vals, sign * ks)
+        assert max(v.size for _, v in got[t]) == 7
 
 
 def _bag_indices(path):

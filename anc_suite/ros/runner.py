@@ -106,6 +106,8 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
             if flush_frames is not None:
                 flush_frames()
             flush_publishers(node, STOP_FLUSH_S)
+            for extra in getattr(node, 'host_nodes', ()):     # a realtime host's controllers
+                flush_publishers(extra, 1.0)
         if node is not None:
             report = getattr(node, 'exit_report', None)
             if report is not None:
