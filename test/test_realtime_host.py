@@ -359,3 +359,13 @@ def test_a_controller_that_fell_behind_skips_the_u_already_late(ros_context):
         ctrl.destroy_node()
         peer.destroy_node()
     assert got == [0, 2] and counters['skipped_late_u'] == 1 and counters['processed'] == 3
+
+
+def test_the_executable_refuses_a_bad_configuration_with_the_reason(console):
+    """``realtime_host`` (console script, or ``python -m`` before it is installed): a
+    configuration error is a message and exit status 1, before any sample."""
+    proc = console.start('realtime_host', *console.ros_args('host_controllers:=[str, lqg]',
+                                                            params_file=console.params_file('duct')))
+    assert proc.wait(60.0) == 1
+    out = proc.output()
+    assert "realtime_host: host_controllers: unknown controller(s) ['lqg']" in out, out

@@ -81,3 +81,6 @@ def test_the_node_registry_names_every_section():
     assert list(nodes.NODES) == list(SECTIONS)
     assert nodes.executable('fxlms') == 'fxlms_controller'
     assert nodes.EXECUTABLES['fxlms_controller'] == 'anc_suite.nodes.fxlms_controller:main'
+    # composed executables come after the nodes' and name no section of their own
+    assert list(nodes.EXECUTABLES)[len(SECTIONS):] == ['realtime_host']
+    assert nodes.EXECUTABLES['realtime_host'] == 'anc_suite.nodes.realtime_host:main'
