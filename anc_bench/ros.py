@@ -330,7 +330,7 @@ def _realtime_report(outputs: dict, plant_exit: int | None) -> dict:
         tail = outputs.get('plant', '')[-600:]
         raise RuntimeError(f'no realtime report in plant_simulator output (exit {plant_exit}): '
                            f'{tail!r}')
-    detail = {}
+    detail: dict = {}
     d = _DETAIL.search(outputs['plant'], m.end())
     if d is not None:
         detail = {'clock_overruns': int(d.group(1)), 'u_latency_p50_us': float(d.group(2)),
@@ -338,6 +338,10 @@ def _realtime_report(outputs: dict, plant_exit: int | None) -> dict:
         if d.group(4) is not None:
             detail.update(late_runs=int(d.group(4)), late_run_max=int(d.group(5)))
     str_report = [ln for ln in outputs.get('str', '').splitlines() if ln.startswith('str:')]
+    hist = re.findall(r'timing histograms \(json\): (\{.*\})', outputs['plant'])
+    if hist:
+        import json
+        detail['histograms'] = {**json.loads(hist[-1]), 'source': "the plant's exit report"}
     skips = re.search(r'(\d+) late u skipped', str_report[-1]) if str_report else None
     if skips is not None:
         detail['skipped_late_u'] = int(skips.group(1))

@@ -51,7 +51,14 @@ from anc_control.registry import SECTIONS, actuation_topics, driver_codes
 from anc_msgs_py import TOPICS, sample_qos
 from anc_msgs_py.cdr import decode_scalar
 from anc_suite.ros.consumer import reader_node, take_subscription, take_waiting
-from anc_suite.ros.host import ControlHost, SampleClock, apply_at_boundary, format_histogram
+from anc_suite.ros.host import (
+    HIST_EDGES_US,
+    ControlHost,
+    Histogram,
+    SampleClock,
+    apply_at_boundary,
+    format_histogram,
+)
 from anc_suite.ros.params import SampleNode
 from anc_suite.ros.publish import FramedSamples, ScalarPublisher
 from anc_suite.ros.runner import run_node
@@ -182,6 +189,7 @@ class PlantSimulator(SampleNode):
         self._timed_out: set[int] = set()
         self._rt_lat = np.full(LAT_KEEP, np.nan)   # realtime: y(k) sent → u(k) received (s)
         self._rt_sent = np.zeros(LAT_KEEP)          # realtime: when y(k) was published (epoch s)
+        self._h_late, self._h_lat = Histogram(), Histogram()   # realtime: whole-run histograms
         self._d_frames = FramedSamples(self._pub_d, D_FRAME, D_FRAME_S)
         self._peer = {t: (-1, 0.0) for t in ACTUATION_TOPICS}   # non-driving progress (k, time)
         self._peer_live = False
@@ -279,7 +287,19 @@ class PlantSimulator(SampleNode):
                      f'{c["u_latency_p50_us"]:.0f} us, p99 {c["u_latency_p99_us"]:.0f} us, '
                      f'{c["late_runs"]} runs of late ticks (longest {c["late_run_max"]} from '
                      f'k={c["late_run_max_at"]})')
+            text += '\n' + self._histogram_report(self._h_late.counts, self._h_lat.counts)
         return text
+
+    @staticmethod
+    def _histogram_report(late: list, lat: list) -> str:
+        """The two histograms as text and as one JSON line (for tools)."""
+        import json
+
+        return '\n'.join([format_histogram(HIST_EDGES_US, late, 'tick lateness'),
+                          format_histogram(HIST_EDGES_US, lat, 'y(k) -> u(k) latency'),
+                          'timing histograms (json): ' + json.dumps(
+                              {'edges_us': list(HIST_EDGES_US), 'tick_lateness': list(late),
+                               'u_latency': list(lat)})])
 
     # -- parameters -----------------------------------------------------------------------------
     def validate_changes(self, changes: dict) -> None:
@@ -587,7 +607,8 @@ class PlantSimulator(SampleNode):
             wait = t_next - time.monotonic()
             if wait > 0.0:
                 time.sleep(wait)
-            elif wait < -dt:
+            self._h_late.add(time.monotonic() - t_next)
+            if wait < -dt:
                 self._n['overruns'] += 1
                 t_next = time.monotonic()
             with self._lock:
@@ -645,7 +666,8 @@ class PlantSimulator(SampleNode):
                     if driving and 0 <= k - j < LAT_KEEP:
                         rx = info.get('received_timestamp') or time.time_ns()
                         i = j & (LAT_KEEP - 1)
-                        self._rt_lat[i] = rx * 1e-9 - self._rt_sent[i]
+                        self._rt_lat[i] = lat = rx * 1e-9 - self._rt_sent[i]
+                        self._h_lat.add(lat)
                 if driving and j < k:
                     n['late'] += 1
 
@@ -847,8 +869,7 @@ class PlantSimulator(SampleNode):
                  f'{c["late_runs"]} runs of late ticks (longest {c["late_run_max"]} from '
                  f'k={c["late_run_max_at"]})']
         if c['ticks']:
-            lines.append(format_histogram(hist['edges_us'], hist['tick_lateness'], 'tick lateness'))
-            lines.append(format_histogram(hist['edges_us'], hist['u_latency'], 'y(k) -> u(k) latency'))
+            lines.append(self._histogram_report(hist['tick_lateness'], hist['u_latency']))
         for node in self.host_nodes:
             report = getattr(node, 'exit_report', None)
             if report is not None:

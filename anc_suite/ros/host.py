@@ -48,7 +48,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ['HostedController', 'FrameStream', 'FrameStreams', 'ControlHost', 'TickStats',
+__all__ = ['HostedController', 'FrameStream', 'FrameStreams', 'ControlHost', 'Histogram', 'TickStats',
            'SampleClock', 'apply_at_boundary', 'realtime_setup', 'HIST_EDGES_US']
 
 
@@ -178,6 +178,20 @@ HIST_EDGES_US = (0.0, 5.0, 10.0, 20.0, 30.0, 50.0, 75.0, 100.0, 150.0, 200.0, 33
 KEEP = 1 << 17
 
 
+class Histogram:
+    """Counts of values (s) in the bins of :data:`HIST_EDGES_US` (the last bin open; below 0:
+    the first bin); :meth:`add` is one bisection and an increment."""
+
+    __slots__ = ('_edges_s', 'counts')
+
+    def __init__(self):
+        self._edges_s = [e * 1e-6 for e in HIST_EDGES_US]
+        self.counts = [0] * len(HIST_EDGES_US)
+
+    def add(self, value_s: float) -> None:
+        self.counts[max(bisect.bisect_right(self._edges_s, value_s) - 1, 0)] += 1
+
+
 class TickStats:
     """Per-tick timing: lateness (wake-up − deadline), y → u latency (y(k) in hand → u(k) out),
     late ticks (u(k) out more than one period after its tick's deadline), runs of late ticks.
@@ -186,9 +200,9 @@ class TickStats:
 
     def __init__(self, dt: float):
         self.dt = float(dt)
-        self._edges_s = [e * 1e-6 for e in HIST_EDGES_US]
-        self.hist_lateness = [0] * len(HIST_EDGES_US)
-        self.hist_latency = [0] * len(HIST_EDGES_US)
+        self._h_late, self._h_lat = Histogram(), Histogram()
+        self.hist_lateness = self._h_late.counts
+        self.hist_latency = self._h_lat.counts
         self._lat = np.full(KEEP, np.nan)
         self._late_s = np.full(KEEP, np.nan)
         self.n = {'ticks': 0, 'late_ticks': 0, 'late_runs': 0, 'late_run_max': 0,
@@ -202,9 +216,8 @@ class TickStats:
         n['ticks'] += 1
         self._lat[i] = latency_s
         self._late_s[i] = lateness_s
-        edges = self._edges_s
-        self.hist_lateness[max(bisect.bisect_right(edges, lateness_s) - 1, 0)] += 1
-        self.hist_latency[max(bisect.bisect_right(edges, latency_s) - 1, 0)] += 1
+        self._h_late.add(lateness_s)
+        self._h_lat.add(latency_s)
         if lateness_s + latency_s > self.dt:
             n['late_ticks'] += 1
             self.late_at.append(k)
