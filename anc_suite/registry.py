@@ -51,7 +51,7 @@ NODES = {
 
 #: executables that compose several nodes in one process (no section of their own)
 COMPOSED = {
-    'realtime_host': Node('realtime_host', 'anc_suite.nodes.realtime_host', 'build_host'),
+    'realtime_host': Node('realtime_host', 'anc_suite.nodes.realtime_host', 'HostedPlant'),
 }
 
 #: executable → ``module:main`` of every node's console script, then the composed ones

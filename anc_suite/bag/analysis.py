@@ -410,6 +410,25 @@ def _plot_timing(data, others: dict, dt: float | None, out: Path, bagname: str):
         title=f'{bagname}: sample clock timing (realtime host)')
 
 
+def _plot_model(data, others: dict, dt_value, scale: float, out: Path, bagname: str):
+    """``model_response.png`` when the bag holds identifier/model (else None)."""
+    from anc_suite.bag import plots
+
+    mtopic = others.get('identifier/model')
+    if mtopic and mtopic in data.models and data.models[mtopic].frames:
+        last = data.models[mtopic].frames[-1]
+        f = np.geomspace(0.5e-3 / scale, 0.5 / scale, 800)      # log grid: resolves low resonances
+        responses = {f'identified (n={last.n}, m={last.m}, k={last.k})':
+                     plots.model_frequency_response(last.theta, last.n, last.m, f, scale)}
+        true = _true_response(data.summary.plant, f) if dt_value else None
+        if true is not None:
+            responses = {f'true plant ({data.summary.plant})': true, **responses}
+        return plots.plot_model_response(
+            f, responses, out / 'model_response.png', freq_unit='Hz' if dt_value else 'cycles/sample',
+            title=f'{bagname}: u→y frequency response')
+    return None
+
+
 def plot_bag(path, out, topic: str = DEFAULT_TOPIC, reference=None, dt: float | None = None,
              period_samples: int | None = None) -> list[Path]:
     """Write the bag's figures as PNGs into ``out``; returns their paths.
@@ -482,18 +501,9 @@ def plot_bag(path, out, topic: str = DEFAULT_TOPIC, reference=None, dt: float | 
     timing = _plot_timing(data, others, dt_value, out, bagname)
     if timing is not None:
         written.append(timing)
-    mtopic = others.get('identifier/model')
-    if mtopic and mtopic in data.models and data.models[mtopic].frames:
-        last = data.models[mtopic].frames[-1]
-        f = np.geomspace(0.5e-3 / scale, 0.5 / scale, 800)      # log grid: resolves low resonances
-        responses = {f'identified (n={last.n}, m={last.m}, k={last.k})':
-                     plots.model_frequency_response(last.theta, last.n, last.m, f, scale)}
-        true = _true_response(data.summary.plant, f) if dt_value else None
-        if true is not None:
-            responses = {f'true plant ({data.summary.plant})': true, **responses}
-        written.append(plots.plot_model_response(
-            f, responses, out / 'model_response.png', freq_unit='Hz' if dt_value else 'cycles/sample',
-            title=f'{bagname}: u→y frequency response'))
+    model = _plot_model(data, others, dt_value, scale, out, bagname)
+    if model is not None:
+        written.append(model)
     return written
 
 

@@ -37,7 +37,6 @@ import math
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -51,19 +50,12 @@ from anc_control.registry import SECTIONS, actuation_topics, driver_codes
 from anc_msgs_py import TOPICS, sample_qos
 from anc_msgs_py.cdr import decode_scalar
 from anc_suite.ros.consumer import reader_node, take_subscription, take_waiting
-from anc_suite.ros.host import (
-    HIST_EDGES_US,
-    ControlHost,
-    Histogram,
-    SampleClock,
-    apply_at_boundary,
-    format_histogram,
-)
+from anc_suite.ros.host import HIST_EDGES_US, Histogram, format_histogram
 from anc_suite.ros.params import SampleNode
 from anc_suite.ros.publish import FramedSamples, ScalarPublisher
 from anc_suite.ros.runner import run_node
 
-__all__ = ['PlantSimulator', 'main', 'PLANT_SPECS', 'DRIVERS']
+__all__ = ['PlantSimulator', 'main', 'PLANT_SPECS', 'DRIVERS', 'histogram_report']
 
 #: lockstep: the plant waits while a running non-driving controller is this many samples behind
 #: (below the QoS depth, so that it never loses samples; a controller silent for
@@ -79,9 +71,6 @@ OPEN_LOOP_BATCH = 20
 #: instead of one per sample
 D_FRAME = 50
 D_FRAME_S = 0.1
-
-#: realtime host, lockstep: samples run per watchdog callback
-HOST_BATCH = 200
 
 #: realtime: the interpreter's thread switch interval while the tick thread runs (s)
 SWITCH_INTERVAL_S = 1e-4
@@ -103,6 +92,18 @@ DRIVERS = driver_codes()
 #: plant's physics and schedule, fixed at start
 SECTION = SECTIONS['plant']
 PLANT_SPECS = SECTION.node_params
+
+
+def histogram_report(late: list, lat: list) -> str:
+    """The tick-lateness and y → u latency histograms (counts in the bins of
+    :data:`anc_suite.ros.host.HIST_EDGES_US`) as text and as one JSON line (for tools)."""
+    import json
+
+    return '\n'.join([format_histogram(HIST_EDGES_US, late, 'tick lateness'),
+                      format_histogram(HIST_EDGES_US, lat, 'y(k) -> u(k) latency'),
+                      'timing histograms (json): ' + json.dumps(
+                          {'edges_us': list(HIST_EDGES_US), 'tick_lateness': list(late),
+                           'u_latency': list(lat)})])
 
 
 def _low_timer_slack() -> None:
@@ -135,10 +136,6 @@ class PlantSimulator(SampleNode):
         self._tick_stop = threading.Event()
         self._rt_reader: Node | None = None  # realtime: the node of the sample clock's u subscriptions
         self._rt_subs: dict[str, Subscription[Any]] = {}
-        self.host: ControlHost | None = None     # in a realtime host: see attach_host
-        self.host_nodes: list[Node] = []
-        self._change_log: deque[str] = deque()
-        self._sclock: SampleClock | None = None    # hosted, realtime: the sample clock
         super().__init__(node_name, PLANT_SPECS, parameter_overrides=parameter_overrides,
                          **node_kwargs)
         chosen = {'plant': self.param('plant')}
@@ -213,21 +210,15 @@ class PlantSimulator(SampleNode):
         self._hn = n
 
     def flush(self, timeout_s: float = 5.0) -> bool:
-        """Wait (bounded) until every subscriber acknowledged the samples published so far
-        (in a realtime host: every stream of the host)."""
+        """Wait (bounded) until every subscriber acknowledged the samples published so far."""
         end = time.monotonic() + timeout_s
         ok = True
-        pubs = ([s.pub for s in self.host.streams.streams] if self.host is not None
-                else (self._pub_u, self._pub_y, self._pub_x, self._pub_d))
-        for pub in pubs:
+        for pub in (self._pub_u, self._pub_y, self._pub_x, self._pub_d):
             ok = pub.wait_acked(max(0.0, end - time.monotonic())) and ok
         return ok
 
     def realtime_priority(self) -> int:
-        """Console script: SCHED_FIFO priority to run with (realtime mode only; in a realtime
-        host the sample clock thread alone asks for it, see :meth:`host_start`)."""
-        if self.host is not None:
-            return 0
+        """Console script: SCHED_FIFO priority to run with (realtime mode only)."""
         return int(self.param('realtime_priority')) if self.mode == 'realtime' else 0
 
     def on_done(self, callback) -> None:
@@ -262,8 +253,6 @@ class PlantSimulator(SampleNode):
         the true response at the tone (gain_at_tone, phase_deg_at_tone)."""
         out: dict[str, float] = dict(self._n)
         out.update(self._response_at_tone())
-        if self.host is not None:
-            return self._host_counters(out)
         lat = self._rt_lat[np.isfinite(self._rt_lat)]
         out['u_latency_p50_us'] = float(np.percentile(lat, 50)) * 1e6 if lat.size else math.nan
         out['u_latency_p99_us'] = float(np.percentile(lat, 99)) * 1e6 if lat.size else math.nan
@@ -275,8 +264,6 @@ class PlantSimulator(SampleNode):
         return out
 
     def exit_report(self) -> str:
-        if self.host is not None:
-            return self._host_report()
         c = self.counters()
         text = (f'plant: {c["samples"]} samples, {c["timeouts"]} timeouts, {c["resends"]} resends, '
                 f'{c["duplicates"]} duplicate and {c["late"]} late u messages')
@@ -287,19 +274,8 @@ class PlantSimulator(SampleNode):
                      f'{c["u_latency_p50_us"]:.0f} us, p99 {c["u_latency_p99_us"]:.0f} us, '
                      f'{c["late_runs"]} runs of late ticks (longest {c["late_run_max"]} from '
                      f'k={c["late_run_max_at"]})')
-            text += '\n' + self._histogram_report(self._h_late.counts, self._h_lat.counts)
+            text += '\n' + histogram_report(self._h_late.counts, self._h_lat.counts)
         return text
-
-    @staticmethod
-    def _histogram_report(late: list, lat: list) -> str:
-        """The two histograms as text and as one JSON line (for tools)."""
-        import json
-
-        return '\n'.join([format_histogram(HIST_EDGES_US, late, 'tick lateness'),
-                          format_histogram(HIST_EDGES_US, lat, 'y(k) -> u(k) latency'),
-                          'timing histograms (json): ' + json.dumps(
-                              {'edges_us': list(HIST_EDGES_US), 'tick_lateness': list(late),
-                               'u_latency': list(lat)})])
 
     # -- parameters -----------------------------------------------------------------------------
     def validate_changes(self, changes: dict) -> None:
@@ -327,9 +303,6 @@ class PlantSimulator(SampleNode):
 
     def start(self) -> None:
         """Publish y(0) (lockstep) or start the sample clock (realtime)."""
-        if self.host is not None:
-            self.host_start()
-            return
         if self.started:
             return
         self.started = True
@@ -416,12 +389,7 @@ class PlantSimulator(SampleNode):
             self._rt_sent[k & (LAT_KEEP - 1)] = time.time()
 
     def flush_frames(self) -> dict:
-        """Send the plant/d samples still held (the node is stopping); ``{topic: frames sent}``
-        (in a realtime host: the clock stops and every stream's frames go out)."""
-        if self.host is not None:
-            if self._sclock is not None:
-                self._sclock.stop()
-            return self.host.flush()
+        """Send the plant/d samples still held (the node is stopping); ``{topic: frames sent}``."""
         self._d_frames.flush()
         return {self._d_frames.topic: self._d_frames.sent}
 
@@ -515,12 +483,6 @@ class PlantSimulator(SampleNode):
 
     def _finish(self) -> None:
         self.finished = True
-        if self.host is not None:
-            while self._change_log:
-                self.get_logger().info(self._change_log.popleft())
-            if self._sclock is not None:
-                self._sclock.stop_event.set()
-            self.host.flush()
         self._d_frames.flush()
         self._t_end = time.monotonic()
         self._timer.cancel()
@@ -532,9 +494,6 @@ class PlantSimulator(SampleNode):
             cb()
 
     def _watchdog(self) -> None:
-        if self.host is not None:
-            self._host_watchdog()
-            return
         self._pub_d.refresh()
         self._pub_x.refresh()
         now = time.monotonic()
@@ -618,7 +577,7 @@ class PlantSimulator(SampleNode):
             t_next += dt
 
     def _post_set(self, parameters) -> None:
-        with self._lock:                   # the tick thread applies the queue (hosted: tries)
+        with self._lock:                   # the tick thread applies the queue
             super()._post_set(parameters)
 
     def schedule_parameters(self, changes: dict, at_sample: int) -> None:
@@ -627,14 +586,6 @@ class PlantSimulator(SampleNode):
 
     def destroy_node(self):
         self._tick_stop.set()
-        if self._sclock is not None:
-            self._sclock.stop()
-        for node in self.host_nodes:
-            try:
-                node.destroy_node()
-            except Exception:  # noqa: BLE001 - the host is going away anyway
-                pass
-        self.host_nodes = []
         t = self._tick_thread
         if t is not None and t is not threading.current_thread():
             t.join(2.0)
@@ -710,171 +661,6 @@ class PlantSimulator(SampleNode):
             self._t_report = now
             c = self.counters()
             self.get_logger().info(f'realtime: {c["ticks"]} ticks, late fraction {c["late_fraction"]:.4f}')
-
-    # -- in a realtime host (anc_suite.ros.host) ----------------------------------------------
-    def attach_host(self, host: ControlHost, nodes=()) -> None:
-        """Run the controllers of ``host`` inside this plant's sample clock (the realtime
-        host, :mod:`anc_suite.nodes.realtime_host`): no actuation subscriptions; each tick
-        computes u(k) through ``host.control``, applies it and pushes y, x, d and the applied
-        u into the host's framed streams. ``nodes``: the composed nodes, destroyed with this
-        one. ``actuation_topic`` chooses the driving controller at a sample boundary."""
-        self.host = host
-        self.host_nodes = list(nodes)
-        for sub in self._subs:
-            self.destroy_subscription(sub)
-        self._subs = []
-        if self._rt_reader is not None:
-            self._rt_reader.destroy_node()
-            self._rt_reader, self._rt_subs = None, {}
-        self._streams = (host.stream(self._pub_y), host.stream(self._pub_x),
-                         host.stream(self._pub_d), host.stream(self._pub_u))
-        qos = sample_qos()
-        self._timing = (host.stream(ScalarPublisher(self, TOPICS['tick_lateness'], qos)),
-                        host.stream(ScalarPublisher(self, TOPICS['u_latency'], qos)))
-        host.select(self._host_topic())
-
-    def _host_topic(self) -> str | None:
-        return None if self.actuation_topic == OPEN_LOOP else self.actuation_topic
-
-    def host_gate_open(self) -> bool:
-        """Hosted: start when plant/y has a subscriber (a recorder, a monitor) and every stream
-        has as many as plant/y (so a recorder that subscribes to everything gets index 0 of
-        each), or when nobody listens at all and ``start_delay_s`` passed (see the watchdog)."""
-        assert self.host is not None
-        want = self._pub_y.subscription_count()
-        return want > 0 and all(s.pub.subscription_count() >= want
-                                for s in self.host.streams.streams)
-
-    def host_start(self, clock: bool | None = None) -> None:
-        """Hosted: reset the plant to y(0) and (``clock``, default: ``mode`` is realtime) start
-        the wall-clock sample clock; without it the caller drives :meth:`host_tick` itself (a
-        lockstep run: the samples of :func:`anc_control.simulate`)."""
-        if self.started:
-            return
-        self.started = True
-        self._yk = self.plant.reset(int(self.param('seed')))
-        self.k = 0
-        self._t_start = time.monotonic()
-        self._t_report = self._t_start
-        if clock is None:
-            clock = self.mode == 'realtime'
-        if clock:
-            self._sclock = SampleClock(self.dt, self.host_tick, int(self.param('realtime_priority')),
-                                      name='plant-clock', log=self.get_logger().info)
-            self._sclock.start()
-            self.get_logger().info(f'realtime host: sample clock started at {1.0 / self.dt:g} Hz '
-                                   f'driven by {self.actuation_topic}')
-
-    def host_tick(self, _k: int = 0, deadline: float | None = None) -> None:
-        """One sample in the host (the clock thread): boundary (queued changes, a swap), u(k)
-        from the active controller, the plant's step, the streams, the other controllers."""
-        t0 = time.monotonic()
-        if self.finished:
-            return
-        k = self.k
-        host = self.host
-        assert host is not None
-        if self._pending or self._scheduled:
-            if apply_at_boundary(self, self._lock, k):
-                host.select(self._host_topic())
-        for hook in self._boundary_hooks:
-            hook(k)
-        plant = self.plant
-        yk, x, d = self._yk, plant.x, plant.d
-        u = host.control(k, yk, x)
-        t_u = time.monotonic()
-        self._yk = plant.step(u)
-        ua = plant.u_applied
-        self._last_ua = ua
-        s_y, s_x, s_d, s_u = self._streams
-        s_y.push(k, yk)
-        s_x.push(k, x)
-        s_d.push(k, d)
-        s_u.push(k, ua)
-        h = self.history
-        if h is not None and k < self._hn:
-            h['y'][k], h['d'][k], h['x'][k] = yk, d, x
-            h['u_cmd'][k], h['u'][k] = u, ua
-            h['driver'][k] = DRIVERS.get(host.active_topic, 0) if host.active is not None else 0
-        n = self._n
-        n['samples'] += 1
-        if host.active is None:
-            n['held'] += 1
-        self.k = k + 1
-        if deadline is not None:
-            late, lat = t0 - deadline, t_u - t0
-            host.stats.record(k, late, lat)
-            self._timing[0].push(k, late * 1e6)
-            self._timing[1].push(k, lat * 1e6)
-        host.finish(k, ua)
-        if self.max_samples and self.k >= self.max_samples:
-            self._finish()
-
-    def log_change(self, text: str) -> None:
-        if self.host is None:
-            super().log_change(text)
-        else:
-            self._change_log.append(text)  # logged by the watchdog, off the sample clock
-
-    def _host_watchdog(self) -> None:
-        """Hosted, on the executor thread: the start gate, the changes applied by the clock
-        (logged here), then the 5 s progress line."""
-        while self._change_log:
-            self.get_logger().info(self._change_log.popleft())
-        now = time.monotonic()
-        if not self.started:
-            if self.host_gate_open() or now - self._t_created >= float(self.param('start_delay_s')):
-                self.host_start()
-            return
-        if self.finished:
-            return
-        if self._sclock is None:
-            # lockstep in the host: as fast as it goes, a batch per callback (the executor
-            # serves parameter requests between batches)
-            for _ in range(HOST_BATCH):
-                if self.finished:
-                    return
-                self.host_tick()
-            return
-        if now - self._t_report >= 5.0:
-            self._t_report = now
-            c = self.host.stats.n if self.host is not None else {}
-            ticks = c.get('ticks', 0)
-            self.get_logger().info(f'realtime host: {ticks} ticks, {c.get("late_ticks", 0)} late '
-                                   f'({c.get("late_ticks", 0) / max(ticks, 1):.4f})')
-
-    def _host_counters(self, out: dict) -> dict:
-        assert self.host is not None
-        timing = self.host.stats.counters()
-        timing.pop('histograms')
-        out.update(timing)
-        out['overruns'] = self._sclock.overruns if self._sclock is not None else 0
-        out['held_ticks'] = self._n['held']
-        out['frames_waiting'] = self.host.streams.backlog()
-        if self._t_start is not None:
-            end = self._t_end if self._t_end is not None else time.monotonic()
-            out['samples_per_s'] = self._n['samples'] / max(end - self._t_start, 1e-9)
-        return out
-
-    def _host_report(self) -> str:
-        assert self.host is not None
-        c = self.counters()
-        hist = self.host.stats.histograms()
-        lines = [f'plant (realtime host): {c["samples"]} samples; realtime: {c["ticks"]} ticks, '
-                 f'{c["late_ticks"]} late (late fraction {c["late_fraction"]:.4f}), '
-                 f'{c["held_ticks"]} held (no controller), {c["overruns"]} clock overruns, '
-                 f'y(k) -> u(k) latency p50 {c["u_latency_p50_us"]:.0f} us, p99 '
-                 f'{c["u_latency_p99_us"]:.0f} us, tick lateness p50 '
-                 f'{c["tick_lateness_p50_us"]:.0f} us, p99 {c["tick_lateness_p99_us"]:.0f} us, '
-                 f'{c["late_runs"]} runs of late ticks (longest {c["late_run_max"]} from '
-                 f'k={c["late_run_max_at"]})']
-        if c['ticks']:
-            lines.append(self._histogram_report(hist['tick_lateness'], hist['u_latency']))
-        for node in self.host_nodes:
-            report = getattr(node, 'exit_report', None)
-            if report is not None:
-                lines.append(report())
-        return '\n'.join(lines)
 
 
 def main(argv=None) -> int:

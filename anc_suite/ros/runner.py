@@ -45,6 +45,17 @@ def set_realtime_priority(node: Node, priority: int) -> bool:
 STOP_FLUSH_S = 3.0
 
 
+def _flush_on_stop(node: Node) -> None:
+    """The frames still held go out and the readers acknowledge what was published (bounded),
+    for the node and a realtime host's composed nodes."""
+    flush_frames = getattr(node, 'flush_frames', None)
+    if flush_frames is not None:
+        flush_frames()
+    flush_publishers(node, STOP_FLUSH_S)
+    for extra in getattr(node, 'host_nodes', ()):
+        flush_publishers(extra, 1.0)
+
+
 def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> int:
     """``main()`` of every executable: init with ``argv`` (``--ros-args`` …), build the node,
     spin an EventsExecutor with ``spin_once`` until shutdown / SIGINT / the node's ``finished``.
@@ -78,9 +89,8 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
             print(f'{name}: {exc}', file=sys.stderr)
             return 1
         executor = EventsExecutor()
-        executor.add_node(node)
-        for extra in getattr(node, 'host_nodes', ()):     # composed nodes (a realtime host)
-            executor.add_node(extra)
+        for each in (node, *getattr(node, 'host_nodes', ())):   # + a realtime host's nodes
+            executor.add_node(each)
         prio = getattr(node, 'realtime_priority', None)
         if prio is not None:
             set_realtime_priority(node, int(prio()))
@@ -102,12 +112,7 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
             # Ctrl-C / SIGTERM: the frames still held go out, and what was published reaches
             # its readers (a recorder in another process may lag by a few hundred samples)
             # before the writers go away (bounded)
-            flush_frames = getattr(node, 'flush_frames', None)
-            if flush_frames is not None:
-                flush_frames()
-            flush_publishers(node, STOP_FLUSH_S)
-            for extra in getattr(node, 'host_nodes', ()):     # a realtime host's controllers
-                flush_publishers(extra, 1.0)
+            _flush_on_stop(node)
         if node is not None:
             report = getattr(node, 'exit_report', None)
             if report is not None:
