@@ -4,6 +4,8 @@ effect at a sample boundary without the clock waiting; topics reach a recorder i
 process with every index once; a SIGKILL of that recorder does not disturb the clock."""
 from __future__ import annotations
 
+import copy
+import functools
 import os
 import signal
 import threading
@@ -24,10 +26,16 @@ from anc_suite.testing import (
 pytestmark = pytest.mark.ros
 
 
-def _config(experiment: str, controller: str, samples: int, **plant) -> dict:
+def _config(experiment: str, controller: str, samples: int) -> dict:
+    """The resolved configuration (a copy: resolving takes ≈ 1 s, so it is done once)."""
+    return copy.deepcopy(_resolved(experiment, controller, samples))
+
+
+@functools.lru_cache(maxsize=None)
+def _resolved(experiment: str, controller: str, samples: int) -> dict:
     topic = CONTROLLERS[controller].topic
     return resolve_config({'experiment': experiment, 'controller': controller, 'samples': samples,
-                           'plant': {'max_samples': samples, 'actuation_topic': topic, **plant}})
+                           'plant': {'max_samples': samples, 'actuation_topic': topic}})
 
 
 def _overrides(cfg: dict) -> dict:
@@ -115,7 +123,7 @@ def test_a_change_being_queued_never_blocks_the_clock(ros_context):
     the change lands at the next boundary."""
     from rclpy.parameter import Parameter
 
-    cfg = _config('magnetostrictive', 'str', 500)
+    cfg = _config('magnetostrictive', 'str', 1000)
     plant = _host(ros_context, cfg, host_controllers=['str', 'pdc'])
     held, release = threading.Event(), threading.Event()
 
@@ -125,7 +133,7 @@ def test_a_change_being_queued_never_blocks_the_clock(ros_context):
             release.wait(10.0)
 
     try:
-        plant.keep_history(500)
+        plant.keep_history(1000)
         _lockstep(plant, 50)
         assert plant.set_parameters([Parameter('actuation_topic', value='pdc/u')])[0].successful
         holder = threading.Thread(target=hold)
@@ -150,11 +158,11 @@ def test_a_change_being_queued_never_blocks_the_clock(ros_context):
 
 
 def test_hosting_refuses_the_split_form_and_unknown_controllers(ros_context):
-    cfg = _config('magnetostrictive', 'str', 100)
+    cfg = _config('magnetostrictive', 'str', 1000)
     cfg['str']['model_source'] = 'topic'
     with pytest.raises(ValueError, match='split form'):
         _host(ros_context, cfg)
-    cfg = _config('magnetostrictive', 'str', 100)
+    cfg = _config('magnetostrictive', 'str', 1000)
     with pytest.raises(ValueError, match="host_controllers: unknown controller.*'lqg'"):
         _host(ros_context, cfg, host_controllers=['str', 'lqg'])
 
@@ -369,3 +377,41 @@ def test_the_executable_refuses_a_bad_configuration_with_the_reason(console):
     assert proc.wait(60.0) == 1
     out = proc.output()
     assert "realtime_host: host_controllers: unknown controller(s) ['lqg']" in out, out
+
+
+def test_a_block_clock_gets_what_the_sample_clock_gets(ros_context):
+    """``ControlHost.block`` (an audio callback's per-block call) gives the same u, sample for
+    sample, as ``control``/``finish`` per sample, on the same y and applied u."""
+    from rclpy.node import Node
+
+    from anc_suite.nodes.realtime_host import compose
+    from anc_suite.ros.host import ControlHost
+
+    rng = np.random.default_rng(5)
+    y = np.sin(0.3 * np.arange(400)) + 0.05 * rng.standard_normal(400)
+    clip = 0.5                                            # the "DAC" limits what is applied
+    over = {'pdc': {'n': 2, 'm': 4, 'fir_length': 8}}
+    outs, nodes = [], []
+    try:
+        for mode in ('sample', 'block'):
+            owner = Node(f'src_{mode}', context=ros_context, namespace=unique_namespace())
+            host = ControlHost(owner, 1e-3, frame=10)
+            nodes += [owner, *compose(host, ['str', 'pdc'], over, context=ros_context,
+                                      namespace=owner.get_namespace())]
+            host.select('pdc/u')
+            if mode == 'sample':
+                u = np.empty(y.size)
+                for k in range(y.size):
+                    u[k] = host.control(k, float(y[k]))
+                    host.finish(k, float(np.clip(u[k], -clip, clip)))
+            else:
+                u = np.concatenate([host.block(k0, y[k0:k0 + 64],
+                                               lambda _k, v: float(np.clip(v, -clip, clip)))
+                                    for k0 in range(0, y.size, 64)])
+            outs.append(u)
+            host.flush()
+    finally:
+        for node in nodes:
+            node.destroy_node()
+    assert np.array_equal(outs[0], outs[1]) and np.isfinite(outs[0]).all()
+    assert np.abs(outs[0]).max() > 0.0
