@@ -247,7 +247,7 @@ def realtime_cpu() -> int | None:
         return None
 
 
-def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
+def run_realtime(name: str, rate_hz: int, duration_s: float, skip_late_u: bool = True) -> dict:
     """Late fraction with ``plant_simulator`` (``mode:=realtime``) and ``str_controller`` in two
     processes for ``duration_s`` at ``rate_hz`` (2 kHz: the magnetostrictive experiment, STR
     n = 1, m = 31, RLS; 3 kHz: the duct, STR n = 50, m = 150, projection), each with its
@@ -258,7 +258,8 @@ def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
     as ``taskset -c N`` would: on this machine (a VM) waking a thread on the other CPU costs
     ≈ 28 µs against ≈ 4 µs on the same one (a pipe ping-pong between two processes: 55.7 µs
     round trip across CPUs, 7.4 µs on one), and a y(k) → u(k) round trip involves several such
-    wake-ups. At 3 kHz the loop needs both CPUs.
+    wake-ups. At 3 kHz the loop needs both CPUs. ``skip_late_u``: the STR's (see
+    docs/realtime.md, the cross-process backlog).
     """
     from anc_control.experiment import config_dir, load_experiment
 
@@ -272,7 +273,7 @@ def run_realtime(name: str, rate_hz: int, duration_s: float) -> dict:
                 'PYTHONUNBUFFERED': '1'})
     env.setdefault('OPENBLAS_NUM_THREADS', '1')
     str_cmd = [*_executable(registry.executable('str')), '--ros-args', '--params-file', str(params_file),
-               '-p', 'skip_late_u:=true']
+               '-p', f'skip_late_u:={str(skip_late_u).lower()}']
     plant_cmd = [*_executable(registry.executable('plant')), '--ros-args', '--params-file', str(params_file),
                  '-p', 'mode:=realtime', '-p', f'max_samples:={samples}', '-p', 'start_delay_s:=20.0']
     cpu = realtime_cpu() if REALTIME_PINNED.get(rate_hz, True) else None
