@@ -101,14 +101,16 @@ def _adapter(console, jack, *params, rig=True):
 
 
 def _report(text: str) -> dict:
-    m = re.search(r'audio_io: (\d+) samples .* (\d+) xruns \(at k = .*?; \d+ before k = 0\); clipped: \|u\| '
-                  r'(\d+), slew (\d+), soft (\d+), output (\d+); faults (\d+); loop latency '
-                  r'(\d+|not measured)', text)
+    m = re.search(r'audio_io: (\d+) samples .* (\d+) xruns \(at k = (\[.*?\]); \d+ before k = '
+                  r'0\); clipped: \|u\| (\d+), slew (\d+), soft (\d+), output (\d+); faults (\d+); '
+                  r'loop latency (\d+|not measured)', text)
     assert m, text[-3000:]
+    g = m.groups()
     keys = ('samples', 'xruns', 'clipped_abs', 'clipped_slew', 'clipped_soft', 'clipped_output',
             'faults')
-    out = {k: int(v) for k, v in zip(keys, m.groups()[:7], strict=True)}
-    out['latency'] = None if m.group(8) == 'not measured' else int(m.group(8))
+    out: dict = {k: int(v) for k, v in zip(keys, (*g[:2], *g[3:8]), strict=True)}
+    out['xrun_at'] = [int(v) for v in re.findall(r'\d+', g[2])]
+    out['latency'] = None if g[8] == 'not measured' else int(g[8])
     return out
 
 
@@ -140,14 +142,15 @@ def _run_rig(console, jackd, tmp_path, seconds: float, probe_s: float, open_s: f
     return _report(ada.output()), series, set_out, ada.output()
 
 
-def _check_run(console, report, series, set_out, n, probe_s, open_s, max_xruns=0):
+def _check_run(console, report, series, set_out, n, probe_s, open_s, max_stalls=0):
     ns = console.namespace
     for topic in ('plant/y', 'plant/u', 'str/u'):
         s = series[f'{ns}/{topic}']
         idx = np.asarray(s.indices)
         assert s.gaps == 0 and idx.size == n and idx[0] == 0 and idx[-1] == n - 1, \
             (topic, s.gaps, idx.size, s.first_gaps)
-    assert report['samples'] == n and report['xruns'] <= max_xruns, report
+    # JACK tells every client of every xrun: one stall of the graph is several at one sample
+    assert report['samples'] == n and len(set(report['xrun_at'])) <= max_stalls, report
     # the live set of a hard limit: refused with rclpy's reason, u never left the limits
     assert set_out.startswith('rc=1') and 'refused u_abs_max=5.0' in set_out, set_out
     u = series[f'{ns}/plant/u'].values
@@ -169,10 +172,11 @@ def test_str_through_jack_attenuates_the_tone(console, jackd, tmp_path):
     period, the rig's 0.5 ms of air, the filters); 45.4, 37.3, 37.2, 36.6 dB over the last
     0.5 s before the fade (20 s: 52.4 dB)."""
     report, series, set_out, out = _run_rig(console, jackd, tmp_path, 4.0, 0.5, 0.25)
-    # at most 2 xruns: on this shared 2-core machine, under other sessions' load (average 8),
-    # 1 run in 7 had one stall of the interpreter lock (2 xruns at one sample) while no block
-    # took more than 2.5 ms of its 5.3; the 20 s run below (make test-slow) must have none
-    att = _check_run(console, report, series, set_out, 8000, 0.5, 0.25, max_xruns=2)
+    # at most one stall (xruns at one sample): on this shared 2-core VM, under other sessions'
+    # load, 1 run in 7 had one (2 xruns at one sample) while no block took more than 2.5 ms of
+    # its 5.3; in another the whole graph was late (jackd's own driver timer 37 µs late, the
+    # adapter's callback not yet started). The 20 s run below (make test-slow) must have none
+    att = _check_run(console, report, series, set_out, 8000, 0.5, 0.25, max_stalls=1)
     print(f'audio_io through JACK: latency {report["latency"]} samples, {att:.1f} dB, '
           f'{report["xruns"]} xruns')
     assert att >= 20.0, (att, out[-3000:])
@@ -180,6 +184,8 @@ def test_str_through_jack_attenuates_the_tone(console, jackd, tmp_path):
 
 @pytest.mark.slow
 def test_str_through_jack_20_s_without_xruns(console, jackd, tmp_path):
+    """Measured: 3 of 5 runs with 0 xruns (48.6, 52.4, 54.9 dB); the other two had one stall
+    each on this shared VM (a 27 ms block; the whole graph late, jackd's driver timer too)."""
     report, series, set_out, out = _run_rig(console, jackd, tmp_path, 20.0, 1.0, 0.5)
     att = _check_run(console, report, series, set_out, 40000, 1.0, 0.5)
     print(f'audio_io through JACK, 20 s: latency {report["latency"]} samples, {att:.1f} dB, '
