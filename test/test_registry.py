@@ -9,7 +9,8 @@ from anc_control.simulate import CONTROLLER_KINDS, make_controller, make_dither,
 
 
 def test_sections_and_controllers():
-    assert list(SECTIONS) == ['plant', 'identifier', 'str', 'pdc', 'fxlms', 'dither', 'recorder']
+    assert list(SECTIONS) == ['plant', 'identifier', 'str', 'pdc', 'fxlms', 'dither', 'recorder',
+                             'audio_io']
     assert list(CONTROLLERS) == ['str', 'pdc', 'fxlms']
     assert CONTROLLER_KINDS == ('none', 'str', 'pdc', 'fxlms')
     assert registry.actuation_topics() == ('str/u', 'pdc/u', 'fxlms/u')
@@ -71,7 +72,8 @@ def test_resolve_config_accepts_node_parameters():
 @pytest.mark.parametrize('name', [n for n, s in SECTIONS.items() if s.core])
 def test_section_defaults_build_the_core(name):
     sec = SECTIONS[name]
-    core = sec.make_core({})
+    # the audio adapter's core takes the card's rate from the server or device
+    core = sec.make_core({'card_rate': 48000.0} if name == 'audio_io' else {})
     assert type(core) is sec.core_class()
 
 
@@ -81,3 +83,6 @@ def test_the_node_registry_names_every_section():
     assert list(nodes.NODES) == list(SECTIONS)
     assert nodes.executable('fxlms') == 'fxlms_controller'
     assert nodes.EXECUTABLES['fxlms_controller'] == 'anc_suite.nodes.fxlms_controller:main'
+    # composed executables come after the nodes' and name no section of their own
+    assert list(nodes.EXECUTABLES)[len(SECTIONS):] == ['realtime_host']
+    assert nodes.EXECUTABLES['realtime_host'] == 'anc_suite.nodes.realtime_host:main'

@@ -22,6 +22,8 @@ registry name) and adds what its core publishes besides u (:meth:`setup_outputs`
 """
 from __future__ import annotations
 
+import threading
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -31,6 +33,7 @@ from std_msgs.msg import Float64MultiArray
 from anc_control.registry import CONTROLLERS
 from anc_msgs_py import TOPICS, decode_model, model_qos, sample_qos
 from anc_suite.ros.consumer import SampleConsumer
+from anc_suite.ros.host import apply_at_boundary
 from anc_suite.ros.publish import ScalarPublisher
 
 __all__ = ['ControllerNode', 'ModelInput']
@@ -124,6 +127,7 @@ class ControllerNode(SampleConsumer):
 
     def __init__(self, node_name: str | None = None, *, parameter_overrides=None, **node_kwargs):
         self.entry = CONTROLLERS[self.kind]
+        self._host_lock = threading.RLock()
         super().__init__(node_name or self.entry.name, self.entry.node_schema(),
                          parameter_overrides=parameter_overrides, **node_kwargs)
         self.core = self.entry.core_class()(**self.core_params())
@@ -132,6 +136,8 @@ class ControllerNode(SampleConsumer):
         self.model_every = int(self.param('model_every'))
         self.model_fallback = self.param('model_fallback')
         self.input_timeout_s = float(self.param('input_timeout_s'))
+        self.skip_late_u = bool(self.param('skip_late_u'))
+        self.skipped_late_u = 0
         qos = sample_qos()
         self._pub = ScalarPublisher(self, self.entry.topic, qos)
         self.setup_outputs(qos)
@@ -142,8 +148,14 @@ class ControllerNode(SampleConsumer):
         self._dither_lost = False
         self.extra = {'dither_missing': 0, 'dither_frames': 0} if self.entry.dither else {}
         self.model = ModelInput(self, lambda: self.core.n + self.core.m)
+        #: in a realtime host (:meth:`join_host`): the topic the host knows this node by, the
+        #: lock guarding the queue of parameter changes, the framed u stream
+        self.host = None
+        self.host_topic = self.entry.topic
+        self._u_stream: Any = None
+        self._change_log: deque[str] = deque()
         self._inputs_for_sources()
-        self.setup_inputs()
+        self.setup_inputs(wake_on_y=self.skip_late_u)
         self.start_watchdog()
         self.ready()
 
@@ -156,6 +168,83 @@ class ControllerNode(SampleConsumer):
 
     def republish(self, j: int) -> None:
         """The plant re-sent y(j) of the last sample: send the rest of its outputs again."""
+
+    def host_outputs(self, host) -> None:
+        """In a realtime host: make the framed streams of what the core gives besides u."""
+
+    def host_published(self, k: int, u: float) -> None:
+        """In a realtime host: sample k is done; push the rest of its outputs."""
+
+    # -- in a realtime host (anc_suite.ros.host) ------------------------------------------------
+    def join_host(self, host) -> None:
+        """Run inside ``host``'s sample clock: the y, u_applied and dither subscriptions go
+        (the host passes y(k), u_applied(k−1) and δ(k) to :meth:`host_step`), u and the other
+        outputs go out in the host's frames. The split form (``model_source: topic``) is not
+        hosted: ValueError."""
+        if self.model_source == 'topic':
+            raise ValueError(f'{self.get_name()}: model_source topic (the split form) cannot run '
+                             'in the realtime host; use model_source internal')
+        reader, self._intake_reader = self._intake_reader, None
+        if reader is not None:                 # skip_late_u: the taken intake goes with its node
+            reader.destroy_node()
+        for name in ('_sub_y', '_sub_ua', '_sub_d', '_wake'):
+            sub = getattr(self, name, None)
+            gone = reader is not None and name in ('_sub_y', '_sub_ua')     # the reader's
+            if sub is not None and not gone:
+                self.destroy_subscription(sub)
+            setattr(self, name, None)
+        self.host = host
+        self._u_stream = host.stream(self._pub)
+        self.host_outputs(host)
+        self.k_next = self.k_first = None
+
+    def _post_set(self, parameters) -> None:
+        with self._host_lock:              # the host's clock applies the queue (never waits)
+            super()._post_set(parameters)
+
+    def log_change(self, text: str) -> None:
+        if self.host is None:
+            super().log_change(text)
+        else:
+            self._change_log.append(text)  # logged by the watchdog, off the sample clock
+
+    def _watchdog(self) -> None:
+        while self._change_log:
+            self.get_logger().info(self._change_log.popleft())
+        super()._watchdog()
+
+    def schedule_parameters(self, changes: dict, at_sample: int) -> None:
+        with self._host_lock:
+            super().schedule_parameters(changes, at_sample)
+
+    def host_step(self, k: int, y: float, u_prev: float | None, delta: float | None,
+                  x: float) -> float:
+        """The host's clock thread: sample k → u(k) (queued parameter changes first, at the
+        boundary), the same computation as :meth:`process` on topics."""
+        if self._pending or self._scheduled:
+            apply_at_boundary(self, self._host_lock, k)
+        if self.k_first is None:
+            self.k_first = k
+        core = self.core
+        if self.dither_source != 'topic':
+            delta = None
+        u = self.host_core_step(core, k, y, u_prev, delta, x)
+        self._last = (k, u, core.c)
+        self._u_stream.push(k, u)
+        self.host_published(k, u)
+        self.processed += 1
+        self.k_next = k + 1
+        h = self.history
+        if h is not None and k < self._hn:
+            h['c'][k] = core.c
+            h['dither'][k] = getattr(core, 'dither', 0.0)
+            if 'd_hat' in h:
+                h['d_hat'][k] = core.d_hat
+        return u
+
+    def host_core_step(self, core, k: int, y: float, u_prev, delta, x: float) -> float:
+        """The core's step in the host (a controller that takes the reference uses ``x``)."""
+        return self.step_checked(core, k, y, u_prev=u_prev, dither=delta, theta=None)
 
     # -- inputs ---------------------------------------------------------------------------------
     def _inputs_for_sources(self) -> None:
@@ -249,7 +338,10 @@ class ControllerNode(SampleConsumer):
                 theta = None                  # the own estimator until the identifier is back
         u = self.step_checked(core, k, y, u_prev=u_prev, dither=delta, theta=theta)
         self._last = (k, u, core.c)
-        self._pub.publish(k, u)
+        if self.skip_late_u and (k + 1) in self._ybuf:
+            self.skipped_late_u += 1       # y(k+1) is in: the plant has moved on without u(k)
+        else:
+            self._pub.publish(k, u)
         self.published(k, u)
         h = self.history
         if h is not None and k < self._hn:
@@ -272,11 +364,13 @@ class ControllerNode(SampleConsumer):
         out.update(self.extra)
         out.update(self.model.counts)
         out.update(self.core_counters())
+        out['skipped_late_u'] = self.skipped_late_u
         return out
 
     def exit_report(self) -> str:
         c = self.counters()
         tail = (f'{c["dither_missing"]} missing dither samples' if self.entry.dither
                 else f'{c["model_timeouts"]} model timeouts')
+        skipped = f', {c["skipped_late_u"]} late u skipped' if self.skip_late_u else ''
         return (f'{self.kind}: {c["processed"]} samples, {c["gaps"]} gaps, '
-                f'{c["duplicates"]} duplicates, {tail}')
+                f'{c["duplicates"]} duplicates, {tail}{skipped}')

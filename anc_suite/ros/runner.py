@@ -45,6 +45,17 @@ def set_realtime_priority(node: Node, priority: int) -> bool:
 STOP_FLUSH_S = 3.0
 
 
+def _flush_on_stop(node: Node) -> None:
+    """The frames still held go out and the readers acknowledge what was published (bounded),
+    for the node and a realtime host's composed nodes."""
+    flush_frames = getattr(node, 'flush_frames', None)
+    if flush_frames is not None:
+        flush_frames()
+    flush_publishers(node, STOP_FLUSH_S)
+    for extra in getattr(node, 'host_nodes', ()):
+        flush_publishers(extra, 1.0)
+
+
 def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> int:
     """``main()`` of every executable: init with ``argv`` (``--ros-args`` …), build the node,
     spin an EventsExecutor with ``spin_once`` until shutdown / SIGINT / the node's ``finished``.
@@ -66,9 +77,7 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
     stop = []
     previous = {sig: signal.signal(sig, lambda *_: stop.append(True))
                 for sig in (signal.SIGINT, signal.SIGTERM)}
-    node = None
-    executor = None
-    status = 0
+    node, executor, status = None, None, 0
     blas = single_blas_thread()     # per-sample BLAS work is fastest on one thread
     blas.__enter__()
     try:
@@ -78,7 +87,8 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
             print(f'{name}: {exc}', file=sys.stderr)
             return 1
         executor = EventsExecutor()
-        executor.add_node(node)
+        for each in (node, *getattr(node, 'host_nodes', ())):   # + a realtime host's nodes
+            executor.add_node(each)
         prio = getattr(node, 'realtime_priority', None)
         if prio is not None:
             set_realtime_priority(node, int(prio()))
@@ -100,11 +110,9 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
             # Ctrl-C / SIGTERM: the frames still held go out, and what was published reaches
             # its readers (a recorder in another process may lag by a few hundred samples)
             # before the writers go away (bounded)
-            flush_frames = getattr(node, 'flush_frames', None)
-            if flush_frames is not None:
-                flush_frames()
-            flush_publishers(node, STOP_FLUSH_S)
+            _flush_on_stop(node)
         if node is not None:
+            status = int(getattr(node, 'exit_status', 0) or 0)   # e.g. the audio server died
             report = getattr(node, 'exit_report', None)
             if report is not None:
                 try:

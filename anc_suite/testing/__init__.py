@@ -43,7 +43,8 @@ import pytest
 from anc_suite.ros.shm import SHM, clean_shm, shm_files  # noqa: F401  (re-exported)
 
 __all__ = ['unique_namespace', 'ros_context', 'console', 'ros_context_fixture', 'console_fixture', 'Console',
-           'ConsoleProcess', 'isolate_environment', 'find_executable', 'wait_for', 'shm_files',
+           'ConsoleProcess', 'isolate_environment', 'find_executable', 'executable_command',
+           'wait_for', 'shm_files',
            'cleanup_shm', 'SampleCollector', 'DISCOVERY_RANGES', 'apply_discovery_range',
            'enter_private_network', 'private_network', 'default_range_skip_reason', 'requested_range',
            'stop_process']
@@ -230,6 +231,21 @@ def find_executable(name: str) -> str:
     return found
 
 
+def executable_command(name: str) -> list[str]:
+    """The command of a console script: :func:`find_executable`, else, for an executable of
+    the registry not installed as a script yet (a checkout newer than its install),
+    ``python -m`` its module."""
+    from anc_suite import registry
+
+    try:
+        return [find_executable(name)]
+    except FileNotFoundError:
+        target = registry.EXECUTABLES.get(name)
+        if target is None:
+            raise
+        return [sys.executable, '-m', target.partition(':')[0]]
+
+
 def cleanup_shm(before: set[str], ignore_pids=()) -> list[str]:
     """Remove Fast DDS files created since ``before`` that no live process uses (what a killed
     process left behind; a killed participant's segment stays mapped by its peers until they
@@ -259,7 +275,7 @@ def stop_process(proc: subprocess.Popen, sig: int = signal.SIGINT,
 class ConsoleProcess:
     """A console script started by :class:`Console`; output goes to files (no pipe deadlock)."""
 
-    def __init__(self, name: str, args, env, log_dir: Path):
+    def __init__(self, name: str, args, env, log_dir: Path, module: str | None = None):
         self.name = name
         self.args = list(args)
         self.log_dir = log_dir
@@ -268,7 +284,8 @@ class ConsoleProcess:
         self.stderr_path = log_dir / f'{stem}.err'
         self._out = open(self.stdout_path, 'wb')
         self._err = open(self.stderr_path, 'wb')
-        self.popen = subprocess.Popen([find_executable(name), *self.args], env=env,
+        head = [sys.executable, '-m', module] if module else executable_command(name)
+        self.popen = subprocess.Popen([*head, *self.args], env=env,
                                       stdout=self._out, stderr=self._err,
                                       start_new_session=True)
 
@@ -358,11 +375,13 @@ class Console:
         """Fully qualified name of node ``name`` under :attr:`namespace` (for ``anc param``)."""
         return f'{self.namespace}/{name}'
 
-    def start(self, name: str, *args, env=None) -> ConsoleProcess:
+    def start(self, name: str, *args, env=None, module: str | None = None) -> ConsoleProcess:
+        """Start the console script ``name`` (or ``python -m module``, e.g. an executable that
+        has no console script in this environment yet) with ``args``."""
         e = dict(self.env)
         if env:
             e.update(env)
-        proc = ConsoleProcess(name, args, e, self.log_dir)
+        proc = ConsoleProcess(name, args, e, self.log_dir, module=module)
         self.procs.append(proc)
         return proc
 
