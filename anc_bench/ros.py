@@ -359,12 +359,13 @@ _PROBED = {'plant': 'actuation_timeout_s', 'identifier': 'forgetting', 'str': 'f
 
 def _probe_parameters() -> dict:
     out = {node.executable: (section, _PROBED.get(section, 'input_timeout_s'))
-           for section, node in registry.NODES.items()}
+           for section, node in registry.NODES.items() if not node.needs}
     out.update({exe: ('plant', _PROBED['plant']) for exe in registry.COMPOSED})   # the host's plant
     return out
 
 
-#: per executable of the registry: its node name and the parameter its probe reads and writes
+#: per executable of the registry that starts on any machine (not those that need an audio
+#: server or hardware, ``Node.needs``): its node name and the parameter its probe reads and writes
 PROBE_PARAMETERS = _probe_parameters()
 
 

@@ -26,11 +26,17 @@ class Node:
         The module holding the node class and ``main``.
     cls : str
         The node class's name in ``module``.
+    needs : str
+        What the machine must offer before the node can start ('' = nothing): a node that
+        needs hardware or an audio server is left out of the tables that start every node
+        (the reliability parameter table, the discovery timing of ``anc bench``); its own
+        tests start what it needs.
     """
 
     executable: str
     module: str
     cls: str
+    needs: str = ''
 
     @property
     def entry_point(self) -> str:
@@ -47,7 +53,8 @@ NODES = {
     'fxlms': Node('fxlms_controller', 'anc_suite.nodes.fxlms_controller', 'FxlmsController'),
     'dither': Node('dither_generator', 'anc_suite.nodes.dither', 'DitherGenerator'),
     'recorder': Node('bag_recorder', 'anc_suite.nodes.recorder', 'BagRecorder'),
-    'audio_io': Node('audio_io', 'anc_suite.nodes.audio_io', 'AudioIO'),
+    'audio_io': Node('audio_io', 'anc_suite.nodes.audio_io', 'AudioIO',
+                     needs='a JACK server or a PortAudio device'),
 }
 
 #: executables that compose several nodes in one process (no section of their own)

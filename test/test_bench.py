@@ -23,6 +23,7 @@ from anc_bench import CASE_NAMES, TARGETS, evaluate_targets
 from anc_bench.cases import NumpyNaiveRLS
 from anc_bench.timing import summarize, time_interleaved
 from anc_control.estimators import RLS, Projection
+from anc_suite import registry
 from anc_suite.cli import ros as cli_ros
 
 
@@ -295,7 +296,10 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
             for ref in ('bare_clock_late_fraction', 'pingpong_late_fraction'):
                 assert 0.0 <= case[ref] <= 1.0, (name, ref)
     disc = by_name['discovery-parameters']
-    assert set(disc['per_executable']) == set(cli_ros.EXECUTABLES)
+    # every executable that starts on any machine (audio_io needs an audio server)
+    needs_server = {n.executable for n in registry.NODES.values() if n.needs}
+    assert needs_server == {'audio_io'}
+    assert set(disc['per_executable']) == set(cli_ros.EXECUTABLES) - needs_server
     assert 0 < disc['median_s'] <= disc['max_s'] < 20.0
     first = by_name['discovery-first-sample']
     assert 0 < first['median_s'] <= first['max_s'] < 30.0 and len(first['seconds']) >= 1
