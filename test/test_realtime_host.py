@@ -415,3 +415,28 @@ def test_a_block_clock_gets_what_the_sample_clock_gets(ros_context):
             node.destroy_node()
     assert np.array_equal(outs[0], outs[1]) and np.isfinite(outs[0]).all()
     assert np.abs(outs[0]).max() > 0.0
+
+
+def test_tick_stats_count_late_ticks_runs_and_histograms():
+    """A tick is late when lateness + latency exceeds the period; the histograms put each value
+    in its bin (edges in µs, the last bin open) and the exit report's text lists them."""
+    from anc_suite.ros.host import HIST_EDGES_US, TickStats, format_histogram
+
+    dt = 1 / 3000
+    stats = TickStats(dt)
+    ticks = [(20e-6, 50e-6), (300e-6, 50e-6), (400e-6, 10e-6), (1e-6, 3e-6), (0.2, 1e-3)]
+    for k, (late, lat) in enumerate(ticks):
+        stats.record(k, late, lat)
+    c = stats.counters()
+    assert c['ticks'] == 5 and c['late_ticks'] == 3 and c['late_fraction'] == pytest.approx(0.6)
+    assert c['late_runs'] == 2 and c['late_run_max'] == 2 and c['late_run_max_at'] == 1
+    assert stats.late_between(0, 3) == 2 and list(stats.late_at) == [1, 2, 4]
+    h = c['histograms']
+    edges = list(HIST_EDGES_US)
+    assert h['edges_us'] == edges and sum(h['tick_lateness']) == sum(h['u_latency']) == 5
+    assert h['tick_lateness'][edges.index(20.0)] == 1 and h['tick_lateness'][edges.index(200.0)] == 1
+    assert h['tick_lateness'][edges.index(333.0)] == 1 and h['tick_lateness'][-1] == 1
+    assert h['u_latency'][edges.index(1000.0)] == 1
+    text = format_histogram(edges, h['tick_lateness'], 'tick lateness')
+    assert text.splitlines()[0] == 'tick lateness histogram (5 ticks):'
+    assert '100000 -     inf us          1   20.000 %' in text
