@@ -50,6 +50,12 @@ __all__ = ['HostedPlant', 'build_host', 'compose', 'host_controllers', 'main']
 #: lockstep in the host: samples run per watchdog callback
 HOST_BATCH = 200
 
+#: realtime in the host: the executor thread's timers once the clock runs (s). Each timer
+#: callback holds the GIL for tens of µs; a tick that falls on one waits for it (measured: the
+#: plant's 10 ms watchdog and two controllers' 50 ms ones put 150–333 µs of lateness on ≈ 1 %
+#: of the 3 kHz ticks)
+HOSTED_TIMER_S = 0.25
+
 
 class HostedPlant(PlantSimulator):
     """The plant node with a :class:`~anc_suite.ros.host.ControlHost` in its sample clock
@@ -117,6 +123,16 @@ class HostedPlant(PlantSimulator):
             self._sclock.start()
             self.get_logger().info(f'realtime host: sample clock started at {1.0 / self.dt:g} Hz '
                                    f'driven by {self.actuation_topic}')
+            self._slow_timers()
+
+    def _slow_timers(self) -> None:
+        """The clock runs: the executor thread's timers (this node's watchdog, the controllers')
+        every :data:`HOSTED_TIMER_S` instead of every 10–50 ms."""
+        self._timer.cancel()                # (we may be in its callback: cancelled, not destroyed)
+        self._timer = self.create_timer(HOSTED_TIMER_S, self._watchdog)
+        for node in self.host_nodes:
+            if isinstance(node, ControllerNode):
+                node.set_watchdog_period(HOSTED_TIMER_S)
 
 
 

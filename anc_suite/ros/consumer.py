@@ -153,6 +153,13 @@ class SampleConsumer(SampleNode):
     def start_watchdog(self, period: float = 0.05) -> None:
         self._watch = self.create_timer(period, self._watchdog)
 
+    def set_watchdog_period(self, period: float) -> None:
+        """Run the watchdog every ``period`` s from now on (a realtime host slows it down)."""
+        watch = getattr(self, '_watch', None)
+        if watch is not None:
+            watch.cancel()
+        self._watch = self.create_timer(period, self._watchdog)
+
     # -- inputs ---------------------------------------------------------------------------------
     def _on_y(self, raw) -> None:
         try:
