@@ -227,6 +227,7 @@ def _recorder_under_load(console, tmp_path, n, at_least):
     print(f'recorder in its own process, {len(load)} busy loops: {counts} samples, 0 gaps')
 
 
+@pytest.mark.serial         # it makes its own load (a busy loop per core); not on top of a worker's
 def test_recorder_in_its_own_process_loses_nothing_under_load(console, tmp_path):
     _recorder_under_load(console, tmp_path, 5_000, at_least=1)
 
