@@ -114,6 +114,15 @@ def _report(text: str) -> dict:
     return out
 
 
+def _wait_for_line(proc, text: str, timeout_s: float) -> None:
+    """Wait (bounded) until ``proc`` has printed ``text``; fail with its output if it exits or
+    the time runs out first."""
+    end = time.monotonic() + timeout_s
+    while text not in proc.output():
+        assert proc.poll() is None and time.monotonic() < end, proc.output()[-2000:]
+        time.sleep(0.05)
+
+
 def _run_rig(console, jackd, tmp_path, seconds: float, probe_s: float, open_s: float):
     """The rig, the recorder and the adapter for ``seconds`` (probe, open loop, control); a
     live set of the hard limit while it runs. Returns (adapter report, bag series, set output,
@@ -123,6 +132,7 @@ def _run_rig(console, jackd, tmp_path, seconds: float, probe_s: float, open_s: f
     n = int(seconds * FS)
     rig = console.start('jackrig', '--server', jackd.name, env=jackd.env,
                         module='anc_suite.testing.jackrig')
+    _wait_for_line(rig, ' -> ', 30.0)        # its ports exist: the adapter connects to them
     rec = console.start('bag_recorder', *console.ros_args(
         f'output:={tmp_path / "bag"}', 'topics:=[plant/y, plant/u, str/u]'))
     ada = _adapter(console, jackd, f'max_samples:={n}', 'start_delay_s:=60.0',
@@ -232,7 +242,8 @@ def test_bad_channels_a_missing_server_and_a_bad_rig_file_exit_1(console, jackd,
 @pytest.mark.slow
 def test_a_lost_server_ends_the_adapter_with_status_1(console, jackd):
     """jackd killed mid-run: the adapter says so and exits 1 (the watchdog sees it within 20 ms)."""
-    console.start('jackrig', env=jackd.env, module='anc_suite.testing.jackrig')
+    rig = console.start('jackrig', env=jackd.env, module='anc_suite.testing.jackrig')
+    _wait_for_line(rig, ' -> ', 30.0)
     ada = _adapter(console, jackd, 'start_delay_s:=0.1', 'max_samples:=0')
     end = time.monotonic() + 60.0
     while 'latency probe' not in ada.output() and time.monotonic() < end:

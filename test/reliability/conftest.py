@@ -90,6 +90,15 @@ def _ours(names) -> list[str]:
     return out
 
 
+def _cmdline(pid: int) -> str:
+    """The command line of process ``pid`` (its first 200 characters), or '?'."""
+    try:
+        raw = Path(f'/proc/{pid}/cmdline').read_bytes()
+    except OSError:
+        return '?'
+    return raw.replace(b'\0', b' ').decode(errors='replace').strip()[:200]
+
+
 @pytest.fixture(scope='session', autouse=True)
 def _hygiene():
     before_shm = shm_files()
@@ -107,8 +116,11 @@ def _hygiene():
     # a child this suite did not record but that appeared during the session is ours too
     for pid in set(children_of(os.getpid())) - before_children:
         try:
+            cmd = _cmdline(pid)
+            if 'multiprocessing.resource_tracker' in cmd:
+                continue        # multiprocessing's own helper (a job pool ran): ends with pytest
             os.kill(pid, signal.SIGKILL)
-            leftovers.append(f'pid {pid}')
+            leftovers.append(f'pid {pid} ({cmd})')
         except ProcessLookupError:
             pass
     # killed FastDDS participants leave their segments: remove only new, unused ones. Port files
