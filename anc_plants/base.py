@@ -230,6 +230,22 @@ class Plant:
     def _build(self) -> None:
         raise NotImplementedError
 
+    def _expm(self, M: np.ndarray) -> np.ndarray:
+        """``scipy.linalg.expm(M)`` (a fresh array), remembered for this plant: a schedule
+        rebuilds the model at every event, and most of its exponentials (those that the
+        scheduled parameter does not enter) are the same as before. The same input gives the
+        same bits."""
+        from scipy.linalg import expm
+
+        cache = self.__dict__.setdefault('_expm_cache', {})
+        key = (M.shape, M.tobytes())
+        hit = cache.get(key)
+        if hit is None:
+            if len(cache) >= 64:
+                cache.clear()
+            hit = cache[key] = expm(M)
+        return hit.copy()
+
     def _reset_state(self) -> None:
         raise NotImplementedError
 

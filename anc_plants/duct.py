@@ -270,7 +270,7 @@ class DuctPlant(LinearPlant):
         M = np.zeros((5, 5))
         M[:4, :4] = Ac
         M[:2, 4] = Bf
-        E = expm(M * dt)
+        E = self._expm(M * dt)
         Phc, Gac = E[:4, :4], E[:4, 4]
         Cc = np.concatenate([np.zeros(2), Cs])
         bs = inj(p['secondary_node'])
@@ -289,7 +289,7 @@ class DuctPlant(LinearPlant):
         Z[:2, 2] = Bp * p['disturbance_amplitude']
         Z[2, 3] = w
         Z[3, 2] = -w
-        P = expm(Z * dt)
+        P = self._expm(Z * dt)
         P[2:, :2] = 0.0
         Cz = np.concatenate([Cp, np.zeros(2)])
         bp = inj(p['primary_node'])
@@ -303,7 +303,7 @@ class DuctPlant(LinearPlant):
         Ms = np.zeros((3, 3))
         Ms[:2, :2] = Ap
         Ms[:2, 2] = Bp
-        Gp = expm(Ms * dt)[:2, 2]
+        Gp = self._expm(Ms * dt)[:2, 2]
         self._Bs = np.concatenate([bp * (Cp @ Gp), Gp, np.zeros(2)])
         self._z_plant = list(range(nw + 2))
         self._osc = [nw + 2, nw + 3]

@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from .base import LinearPlant, Param
 
@@ -117,7 +116,7 @@ class IsolatorPlant(LinearPlant):
         M = np.zeros((5, 5))
         M[:4, :4] = A
         M[:4, 4] = Bu
-        E = expm(M * dt)
+        E = self._expm(M * dt)
         self._Au = E[:4, :4]
         self._Bu = E[:4, 4].copy()
         self._Cu = C.copy()
@@ -128,11 +127,11 @@ class IsolatorPlant(LinearPlant):
         Z[:4, 4] = Bd * p['disturbance_amplitude']
         Z[4, 5] = w
         Z[5, 4] = -w
-        self._Ad = expm(Z * dt)
+        self._Ad = self._expm(Z * dt)
         self._Ad[4:, :4] = 0.0
         self._Cd = np.concatenate([C, [0.0, 0.0]])
         # a scenario's source force s(k) on m1, held over the sample (exact ZOH)
         M[:4, 4] = Bd
-        self._Bs = np.concatenate([expm(M * dt)[:4, 4], [0.0, 0.0]])
+        self._Bs = np.concatenate([self._expm(M * dt)[:4, 4], [0.0, 0.0]])
         self._z_plant = [0, 1, 2, 3]
         self._osc = [4, 5]

@@ -28,7 +28,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from .base import LinearModelMixin, Param, Plant
 
@@ -199,13 +198,13 @@ class MagnetostrictivePlant(LinearModelMixin, Plant):
         M[:4, :4] = A
         M[:4, 4] = B_up * p['gain_upper_um_per_v']
         M[:4, 5] = B_lo * p['gain_lower_um_per_v']
-        E = expm(M * dt)
+        E = self._expm(M * dt)
         Phi = E[:4, :4]
         self._Au = Phi
         self._Bu = E[:4, 4].copy()
         self._Cu = C.copy()
         ns = p['disturbance_substeps']
-        Es = expm(M * (dt / ns))
+        Es = self._expm(M * (dt / ns))
         phi_s, gam_s = Es[:4, :4], Es[:4, 5]
         G = np.empty((4, ns))
         v = gam_s.copy()

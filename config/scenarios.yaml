@@ -29,37 +29,37 @@ study:
   pdc: {reset_threshold: 25.0}
 isolator:
   onset_s: 1000.0          # 20000 samples (dt = 0.05 time units)
-  after_s: 500.0           # the study's segment after the change: 10000 samples
+  after_s: 250.0           # the study's segment after the change: 5000 samples
   jump: {kind: param, param: k1, path: [[0.0, 0.8]]}
-  drift: {kind: param, param: k1, path: [[0.0, 1.0], [500.0, 0.8]], steps: 50}
+  drift: {kind: param, param: k1, path: [[0.0, 1.0], [250.0, 0.8]], steps: 25}
   freq-step: {kind: param, param: disturbance_frequency_hz, path: [[0.0, 1.1]]}
   sweep: {kind: param, param: disturbance_frequency_hz,
-          path: [[0.0, 1.0], [250.0, 1.15], [500.0, 0.85]], steps: 120}
+          path: [[0.0, 1.0], [125.0, 1.15], [250.0, 0.85]], steps: 60}
   # the second tone at the second mode (0.396 / 0.143 cycles per time unit)
   two-tone: {kind: two-tone, ratio: 2.77, amplitude: 1.0}
   narrowband: {kind: narrowband, bandwidth: 0.05, amplitude: 1.0}
   broadband: {kind: broadband, band: [0.05, 0.6], order: 4, amplitude: 1.0}
 duct:
   onset_s: 4.0             # 12000 samples (fs = 3 kHz)
-  after_s: 2.0
+  after_s: 1.0             # 3000 samples
   # +3 % sound speed, about +10 degC (c = 331.3 + 0.606 T m/s)
   jump: {kind: param, param: sound_speed_m_per_s, path: [[0.0, 1.03]]}
-  drift: {kind: param, param: sound_speed_m_per_s, path: [[0.0, 1.0], [2.0, 1.03]], steps: 50}
+  drift: {kind: param, param: sound_speed_m_per_s, path: [[0.0, 1.0], [1.0, 1.03]], steps: 25}
   freq-step: {kind: param, param: disturbance_frequency_hz, path: [[0.0, 1.1]]}
   sweep: {kind: param, param: disturbance_frequency_hz,
-          path: [[0.0, 1.0], [1.0, 1.15], [2.0, 0.85]], steps: 120}
+          path: [[0.0, 1.0], [0.5, 1.15], [1.0, 0.85]], steps: 60}
   two-tone: {kind: two-tone, ratio: 2.0, amplitude: 1.0}
   narrowband: {kind: narrowband, bandwidth: 0.05, amplitude: 1.0}
   broadband: {kind: broadband, band: [50.0, 400.0], order: 4, amplitude: 1.0}
 magnetostrictive:
   onset_s: 5.0             # 10000 samples (fs = 2 kHz)
-  after_s: 2.5
+  after_s: 1.25            # 2500 samples
   # a bias-point change: the upper (control) actuator's free-strain gain -20 %
   jump: {kind: param, param: gain_upper_um_per_v, path: [[0.0, 0.8]]}
-  drift: {kind: param, param: gain_upper_um_per_v, path: [[0.0, 1.0], [2.5, 0.8]], steps: 50}
+  drift: {kind: param, param: gain_upper_um_per_v, path: [[0.0, 1.0], [1.25, 0.8]], steps: 25}
   freq-step: {kind: param, param: disturbance_frequency_hz, path: [[0.0, 1.1]]}
   sweep: {kind: param, param: disturbance_frequency_hz,
-          path: [[0.0, 1.0], [1.25, 1.15], [2.5, 0.85]], steps: 120}
+          path: [[0.0, 1.0], [0.625, 1.15], [1.25, 0.85]], steps: 60}
   two-tone: {kind: two-tone, ratio: 2.0, amplitude: 1.0}
   narrowband: {kind: narrowband, bandwidth: 0.05, amplitude: 1.0}
   broadband: {kind: broadband, band: [20.0, 400.0], order: 4, amplitude: 1.0}

@@ -95,7 +95,7 @@ def test_param_scenarios_reach_their_values():
     assert d.params['sound_speed_m_per_s'] == pytest.approx(343.0 * 1.03)
     s = make_plant('magnetostrictive', scenario='sweep', scenario_onset_s=0.01)
     f = []
-    for _ in range(int(round((0.01 + 2.5) / s.dt)) + 5):
+    for _ in range(int(round((0.01 + 1.25) / s.dt)) + 5):
         s.step(0.0)
         f.append(s.params['disturbance_frequency_hz'])
     assert max(f) == pytest.approx(60.0 * 1.15, rel=2e-3)

@@ -648,10 +648,21 @@ def scenario_study_table(doc: dict, plant: str) -> str:
     return '\n'.join(lines)
 
 
+def _fixed_loss(row: dict) -> float:
+    """A fixed baseline's rise after the change (dB): from the means; +inf when it diverged on
+    most seeds (its output after the change at or above the uncontrolled one: it lost all of
+    its attenuation, and more)."""
+    if row['diverged'] * 2 > row['seeds']:
+        return math.inf
+    return _rise(row)
+
+
 def scenario_acceptance(doc: dict) -> dict:
     """The issue's checks on the rows: after each jump, STR and PDC-B back within 3 dB (mean
-    y rms after re-convergence against before); per plant, the scenarios where the fixed
-    baseline rises >= 6 dB while STR or PDC-B stays within 3 dB."""
+    y rms after re-convergence against before); per plant, the scenarios where a fixed
+    baseline rises by >= 6 dB (or diverges on most seeds) while the same controller adapting
+    stays within 3 dB without diverging on any seed (``fixed`` against ``pdc-B``, ``fixed-str``
+    against ``str``: the difference is the adaptation alone)."""
     by = {(r['plant'], r['scenario'], r['controller']): r for r in doc['rows']}
     plants = list(dict.fromkeys(r['plant'] for r in doc['rows']))
     out: dict = {'jump': {}, 'matters': {}}
@@ -661,14 +672,15 @@ def scenario_acceptance(doc: dict) -> dict:
         out['jump'][p] = jump
         hits = []
         for (pp, s, c), r in by.items():
-            if pp != p or c != 'fixed':
+            if pp != p or c not in ('fixed', 'fixed-str'):
                 continue
-            rise_fixed = _rise(r)
-            adapt = {a: _rise(by[(p, s, a)]) for a in ('str', 'pdc-B') if (p, s, a) in by}
+            loss = _fixed_loss(r)
+            twin = {'fixed': 'pdc-B', 'fixed-str': 'str'}[c]
+            adapt = {a: _rise(by[(p, s, a)]) for a in (twin,) if (p, s, a) in by}
             ok = [a for a, v in adapt.items() if math.isfinite(v) and v <= 3.0
                   and not by[(p, s, a)]['diverged']]
-            if math.isfinite(rise_fixed) and rise_fixed >= 6.0 and ok:
-                hits.append({'scenario': s, 'fixed_rise_db': rise_fixed,
+            if loss >= 6.0 and ok:
+                hits.append({'scenario': s, 'fixed': c, 'fixed_rise_db': loss,
                              'adaptive': {a: adapt[a] for a in ok}})
         out['matters'][p] = hits
     return out
@@ -686,14 +698,17 @@ def _acceptance_lines(doc: dict) -> list[str]:
                      f'PDC-B {"both within" if ok else "NOT both within"} 3 dB.')
     for p, hits in acc['matters'].items():
         if hits:
-            txt = '; '.join(f'{h["scenario"]}: fixed {h["fixed_rise_db"]:+.1f} dB, '
-                            + ', '.join(f'{a} {v:+.1f} dB' for a, v in h['adaptive'].items())
-                            for h in hits)
-            lines.append(f'- {p}: adaptation matters (fixed ≥ +6 dB while STR or PDC-B ≤ +3 dB) '
-                         f'in {txt}.')
+            txt = '; '.join(
+                f'{h["scenario"]}: `{h["fixed"]}` '
+                + ('diverged on most seeds' if math.isinf(h['fixed_rise_db'])
+                   else f'{h["fixed_rise_db"]:+.1f} dB')
+                + ', ' + ', '.join(f'`{a}` {v:+.1f} dB' for a, v in h['adaptive'].items())
+                for h in hits)
+            lines.append(f'- {p}: adaptation matters (a frozen controller rises by ≥ 6 dB or '
+                         f'diverges while the same controller adapting stays within 3 dB) in {txt}.')
         else:
-            lines.append(f'- {p}: no scenario where the fixed baseline rises by 6 dB or more while '
-                         f'STR or PDC-B stays within 3 dB.')
+            lines.append(f'- {p}: no scenario where a frozen controller rises by 6 dB or more while '
+                         f'the same controller adapting stays within 3 dB.')
     return lines
 
 
