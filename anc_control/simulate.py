@@ -255,7 +255,12 @@ class Lockstep:
         return deepcopy_with_views(self)
 
     def advance(self, k_end: int, progress=None) -> Lockstep:
-        """Run samples ``self.k`` … ``k_end − 1``."""
+        """Run samples ``self.k`` … ``k_end − 1`` (BLAS on one thread, as in :func:`simulate`:
+        its threads would round the larger products differently)."""
+        with single_blas_thread():
+            return self._advance(k_end, progress)
+
+    def _advance(self, k_end: int, progress=None) -> Lockstep:
         plant, ctrl, dither_gen = self.plant, self.ctrl, self.dither_gen
         y, d, x, u, u_cmd, dith, c, d_hat = (self.y, self.d, self.x, self.u, self.u_cmd, self.dith,
                                              self.c, self.d_hat)

@@ -148,10 +148,8 @@ def test_a_run_branched_at_the_onset_is_the_run_with_the_scenario(plant, control
         run.advance(n)
         ref = simulate({**cfg, 'plant': {**cfg['plant'], 'scenario': name}},
                        with_reference=False)
-        # the same operations; only BLAS kernels on copied (differently aligned) arrays may
-        # round differently (seen on the duct's PDC: 6e-12)
-        assert np.max(np.abs(run.y - ref.y)) <= 1e-9
-        assert np.max(np.abs(run.u - ref.u)) <= 1e-9
+        assert np.max(np.abs(run.y - ref.y)) == 0.0
+        assert np.max(np.abs(run.u - ref.u)) == 0.0
 
 
 def _graph_equals_simulate(ros_context, plant, names, controller, k0=150):
@@ -218,6 +216,10 @@ def test_scenario_study_writes_its_rows_and_section(tmp_path):
 
     write_scenario_study_section(tmp_path, doc)
     assert (tmp_path / 'report.md').read_text(encoding='utf-8').count('scenario-study:begin') == 1
+    # `anc study` rewrites report.md and puts the saved section back in
+    from anc_suite.study.report import saved_scenario_study_section
+
+    assert 'scenarios-duct.png' in saved_scenario_study_section(tmp_path)
 
 
 def test_cli_refuses_unknown_scenarios(capsys, tmp_path):

@@ -102,6 +102,15 @@ def window_of(plant: str, samples: int) -> int:
 
 
 def scenario_job(job: dict) -> dict:
+    """:func:`_scenario_job` with one BLAS thread (as :func:`anc_control.simulate`): the jobs
+    are the parallelism."""
+    from anc_control.blas import single_blas_thread
+
+    with single_blas_thread():
+        return _scenario_job(job)
+
+
+def _scenario_job(job: dict) -> dict:
     """One seed of one family of controllers on one plant, every scenario of ``job``.
 
     ``job`` = ``{'plant', 'seed' (0-based), 'family', 'scenarios', 'quick'}``. Returns
