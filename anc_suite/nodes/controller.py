@@ -23,7 +23,6 @@ registry name) and adds what its core publishes besides u (:meth:`setup_outputs`
 from __future__ import annotations
 
 import threading
-from collections import deque
 from typing import Any
 
 import numpy as np
@@ -33,7 +32,7 @@ from std_msgs.msg import Float64MultiArray
 from anc_control.registry import CONTROLLERS
 from anc_msgs_py import TOPICS, decode_model, model_qos, sample_qos
 from anc_suite.ros.consumer import SampleConsumer
-from anc_suite.ros.host import apply_at_boundary
+from anc_suite.ros.host import DeferredLog, apply_at_boundary
 from anc_suite.ros.publish import ScalarPublisher
 
 __all__ = ['ControllerNode', 'ModelInput']
@@ -153,7 +152,7 @@ class ControllerNode(SampleConsumer):
         self.host = None
         self.host_topic = self.entry.topic
         self._u_stream: Any = None
-        self._change_log: deque[str] = deque()
+        self._change_log = DeferredLog()     # changes the clock applied, logged off the clock
         self._inputs_for_sources()
         self.setup_inputs(wake_on_y=self.skip_late_u)
         self.start_watchdog()
@@ -209,8 +208,7 @@ class ControllerNode(SampleConsumer):
             self._change_log.append(text)  # logged by the watchdog, off the sample clock
 
     def _watchdog(self) -> None:
-        while self._change_log:
-            self.get_logger().info(self._change_log.popleft())
+        self._change_log.drain(self.get_logger())
         super()._watchdog()
 
     def schedule_parameters(self, changes: dict, at_sample: int) -> None:
@@ -234,13 +232,17 @@ class ControllerNode(SampleConsumer):
         self.host_published(k, u)
         self.processed += 1
         self.k_next = k + 1
+        self._record_history(k, core)
+        return u
+
+    def _record_history(self, k: int, core) -> None:
+        """In-process (:meth:`keep_history`): c(k), δ(k) and d̂(k) of sample k."""
         h = self.history
         if h is not None and k < self._hn:
             h['c'][k] = core.c
             h['dither'][k] = getattr(core, 'dither', 0.0)
             if 'd_hat' in h:
                 h['d_hat'][k] = core.d_hat
-        return u
 
     def host_core_step(self, core, k: int, y: float, u_prev, delta, x: float) -> float:
         """The core's step in the host (a controller that takes the reference uses ``x``)."""
@@ -343,12 +345,7 @@ class ControllerNode(SampleConsumer):
         else:
             self._pub.publish(k, u)
         self.published(k, u)
-        h = self.history
-        if h is not None and k < self._hn:
-            h['c'][k] = core.c
-            h['dither'][k] = getattr(core, 'dither', 0.0)
-            if 'd_hat' in h:
-                h['d_hat'][k] = core.d_hat
+        self._record_history(k, core)
 
     def on_duplicate(self, j: int) -> None:
         if j == self._last[0]:

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import sys
 import time
-from collections import deque
 from typing import Any
 
 from rclpy.node import Node
@@ -41,7 +40,7 @@ from anc_suite.nodes.controller import ControllerNode
 from anc_suite.nodes.dither import DitherGenerator
 from anc_suite.nodes.plant import DRIVERS, PlantSimulator, histogram_report
 from anc_suite.registry import node_class
-from anc_suite.ros.host import ControlHost, SampleClock, apply_at_boundary, realtime_setup
+from anc_suite.ros.host import ControlHost, DeferredLog, SampleClock, apply_at_boundary, realtime_setup
 from anc_suite.ros.publish import ScalarPublisher
 from anc_suite.ros.runner import run_node
 
@@ -67,7 +66,7 @@ class HostedPlant(PlantSimulator):
     def __init__(self, node_name: str = 'plant', **kwargs):
         self.host: ControlHost | None = None
         self.host_nodes: list[Node] = []
-        self._change_log: deque[str] = deque()
+        self._change_log = DeferredLog()     # changes the clock applied, logged off the clock
         self._sclock: SampleClock | None = None    # realtime: the sample clock
         super().__init__(node_name, **kwargs)
 
@@ -190,8 +189,7 @@ class HostedPlant(PlantSimulator):
     def _watchdog(self) -> None:
         """Hosted, on the executor thread: the start gate, the changes applied by the clock
         (logged here), then the 5 s progress line."""
-        while self._change_log:
-            self.get_logger().info(self._change_log.popleft())
+        self._change_log.drain(self.get_logger())
         now = time.monotonic()
         if not self.started:
             if self.host_gate_open() or now - self._t_created >= float(self.param('start_delay_s')):
@@ -286,8 +284,7 @@ class HostedPlant(PlantSimulator):
 
     def _finish(self) -> None:
         if self.host is not None:
-            while self._change_log:
-                self.get_logger().info(self._change_log.popleft())
+            self._change_log.drain(self.get_logger())
             if self._sclock is not None:
                 self._sclock.stop_event.set()
             self.host.flush()
