@@ -326,8 +326,14 @@ class ArxIdentifier:
         its error variance and hold-off afresh).
         Returns True when the estimator was reset.
         """
+        return self.apply_validated(self.validate(**changes))
+
+    def apply_validated(self, settings: dict) -> bool:
+        """The second half of :meth:`configure`: take the full ``settings`` that
+        :meth:`validate` returned *for the current settings* (the caller makes sure they did not
+        change since) and re-size or retune; True when the estimator was reset."""
         old = self.settings
-        self._take(self.validate(**changes))
+        self._take(settings)
         new = self._settings
         if (self.n, self.m, new['algorithm']) != (old['n'], old['m'], old['algorithm']):
             self._build()

@@ -42,7 +42,7 @@ from anc_control.dither import DISTRIBUTIONS, Dither
 from anc_control.estimators import RLS
 from anc_control.fir import FxLMS
 from anc_control.poles import guarded
-from anc_control.schema import MAX_ORDER, Param, Schema
+from anc_control.schema import MAX_ORDER, Param, PreparedChange, Schema, StaleChange
 
 __all__ = ['FeedforwardFxLMS', 'FEEDFORWARD_SCHEMA', 'SECONDARY_MODELS', 'FEEDBACK_MODELS',
            'fit_fir', 'fit_arx']
@@ -64,6 +64,8 @@ _WARMUP = 200
 
 #: settings whose change re-sizes and resets the secondary-path model
 _MODEL_KEYS = ('model_n', 'model_m', 'model_forgetting', 'notch_radius')
+#: settings whose change rebuilds the internal dither
+_DITHER_KEYS = ('dither_amplitude', 'dither_distribution', 'seed')
 #: settings whose change rebuilds the feedback-path model (and its u history)
 _FEEDBACK_KEYS = ('feedback_model', 'feedback_taps', 'feedback_theta', 'feedback_delta',
                   'notch_radius')
@@ -438,6 +440,13 @@ class FeedforwardFxLMS:
         the internal dither, ``freeze`` holds or releases (nothing reset), the ``feedback_*``
         settings (and ``notch_radius``) rebuild the feedback model F̂ and its u history; the rest
         takes effect at the next step."""
+        self.apply_prepared(self.prepare(**changes))
+
+    def prepare(self, **changes) -> PreparedChange:
+        """Validate ``changes`` against the current settings (ValueError naming the parameter)
+        and compute the new settings, touching nothing: the expensive half of
+        :meth:`configure`, for another thread than the sample clock (see
+        :class:`~anc_control.schema.PreparedChange`)."""
         unknown = set(changes) - set(self._raw)
         if unknown:
             raise ValueError(f'unknown FxLMS parameter(s): {sorted(unknown)}')
@@ -446,6 +455,19 @@ class FeedforwardFxLMS:
             if key in changes:
                 raw[key] = list(changes[key] or [])
         new = _validate(raw)
+        old = self._p
+        rebuilds = any(new[k] != old[k] for k in _MODEL_KEYS + _DITHER_KEYS + _FEEDBACK_KEYS
+                       + ('fir_length', 'model_theta'))
+        return PreparedChange(dict(changes), self._raw, (raw, new), rebuilds)
+
+    def apply_prepared(self, prepared: PreparedChange) -> None:
+        """Apply a change from :meth:`prepare` (the cheap half of :meth:`configure`, with the
+        same result); :class:`~anc_control.schema.StaleChange` and nothing changed when the
+        settings changed since it was prepared."""
+        if prepared.base is not self._raw:
+            raise StaleChange(f'FxLMS change {sorted(prepared.changes)} was prepared against '
+                              f'other settings')
+        raw, new = prepared.new
         old = self._p
         self._raw, self._p = raw, new
         if any(new[k] != old[k] for k in _MODEL_KEYS):
@@ -460,7 +482,7 @@ class FeedforwardFxLMS:
             if new['model_theta'] and new['model_theta'] != old['model_theta']:
                 self.load_model(new['model_theta'])
         self._fx.eta, self._fx.normalized = new['mu'], new['normalized']
-        if any(new[k] != old[k] for k in ('dither_amplitude', 'dither_distribution', 'seed')):
+        if any(new[k] != old[k] for k in _DITHER_KEYS):
             self._build_dither()
         if any(new[k] != old[k] for k in _FEEDBACK_KEYS):
             self._fb = _Neutraliser(new)

@@ -37,7 +37,7 @@ from anc_control.dither import DISTRIBUTIONS
 from anc_control.estimators import RLS
 from anc_control.fir import LMS, FxLMS
 from anc_control.poles import guarded, stabilise
-from anc_control.schema import MAX_ORDER, Param, Schema
+from anc_control.schema import MAX_ORDER, Param, PreparedChange, Schema, StaleChange
 
 __all__ = ['PlantDisturbanceCanceler', 'PDC_SCHEMA', 'TUNINGS', 'SCHEMES', 'REGRESSORS']
 
@@ -61,6 +61,8 @@ _EPS = 1e-12
 #: settings whose change re-sizes and resets the plant model (RLS, copies, noise model)
 _MODEL_KEYS = ('n', 'm', 'forgetting', 'noise_model', 'noise_order', 'noise_forgetting',
                'notch_radius')
+#: settings whose change rebuilds the internal dither
+_DITHER_KEYS = ('dither_amplitude', 'dither_distribution', 'seed')
 
 
 def _notch_radius(p: dict) -> float:
@@ -570,12 +572,33 @@ class PlantDisturbanceCanceler:
         everything else (``scheme``, ``eta``, ``tuning``, limits, …) takes effect at the next
         step. Switching offline → online starts the FxLMS weights from the offline controller.
         """
+        self.apply_prepared(self.prepare(**changes))
+
+    def prepare(self, **changes) -> PreparedChange:
+        """Validate ``changes`` against the current settings (ValueError naming the parameter)
+        and compute the new settings, touching nothing: the expensive half of
+        :meth:`configure`, for another thread than the sample clock (see
+        :class:`~anc_control.schema.PreparedChange`)."""
         unknown = set(changes) - set(self._raw)
         if unknown:
             raise ValueError(f'unknown PDC parameter(s): {sorted(unknown)}')
         raw = dict(self._raw)
         raw.update(changes)
         new = _validate(raw)
+        old = self._p
+        rebuilds = (any(new[k] != old[k] for k in _MODEL_KEYS + _DITHER_KEYS)
+                    or _notch_radius(new) != _notch_radius(old)
+                    or new['fir_length'] != old['fir_length'])
+        return PreparedChange(dict(changes), self._raw, (raw, new), rebuilds)
+
+    def apply_prepared(self, prepared: PreparedChange) -> None:
+        """Apply a change from :meth:`prepare` (the cheap half of :meth:`configure`, with the
+        same result); :class:`~anc_control.schema.StaleChange` and nothing changed when the
+        settings changed since it was prepared."""
+        if prepared.base is not self._raw:
+            raise StaleChange(f'PDC change {sorted(prepared.changes)} was prepared against '
+                              f'other settings')
+        raw, new = prepared.new
         old = self._p
         self._raw, self._p = raw, new
         self._cache_settings()
@@ -591,7 +614,7 @@ class PlantDisturbanceCanceler:
         fx, inv = self._fx, self._inv
         fx.eta, fx.normalized = new['eta'], new['normalized']
         inv.mu, inv.normalized = new['mu_inverse'], new['inverse_normalized']
-        if any(new[k] != old[k] for k in ('dither_amplitude', 'dither_distribution', 'seed')):
+        if any(new[k] != old[k] for k in _DITHER_KEYS):
             self._build_dither()
         if old['tuning'] == 'offline' and new['tuning'] == 'online':
             fx.g[:] = -new['loop_gain'] * inv.w

@@ -258,3 +258,38 @@ class Schema(Mapping):
     def complete(self, values: Mapping[str, Any]) -> dict:
         """The defaults updated with ``values`` checked (see :meth:`check`)."""
         return {**self.defaults(), **self.check(values)}
+
+
+# --------------------------------------------------------------------------------------------
+# live changes in two halves
+class StaleChange(ValueError):
+    """A :class:`PreparedChange` given to a core whose settings changed since it was prepared
+    (nothing was applied: prepare the change again against the current settings)."""
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedChange:
+    """A validated change of a core's settings, ready to be applied (the cores'
+    ``prepare(**changes)`` → ``apply_prepared(prepared)``; ``configure`` is both at once).
+
+    ``prepare`` is pure and holds the whole validation, so it can run on another thread than the
+    sample clock; ``apply_prepared`` only assigns the settings and rebuilds what the change needs.
+    ``base`` is the core's settings the change was computed against: a core refuses
+    (:class:`StaleChange`) a prepared change whose base is no longer its own.
+
+    Attributes
+    ----------
+    changes : dict
+        The requested changes, as given to ``prepare``.
+    base : object
+        The core's settings when prepared (compared by the core at apply time).
+    new : object
+        The core's own data for the apply (the full validated new settings, …).
+    rebuilds : bool
+        True when applying allocates (a model, a filter or a dither is rebuilt).
+    """
+
+    changes: dict
+    base: Any
+    new: Any
+    rebuilds: bool

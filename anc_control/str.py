@@ -22,7 +22,7 @@ import numpy as np
 from anc_control.armax import IDENTIFIER_SCHEMA, Y_LIMIT, Y_LIMIT_PARAM, ArxIdentifier
 from anc_control.dstep import DStepTracker
 from anc_control.estimators import RLS
-from anc_control.schema import Param, Schema
+from anc_control.schema import Param, PreparedChange, Schema, StaleChange
 
 #: ``Y_LIMIT`` (the default plausibility bound on |y| and |u_prev|, output / actuation units) is
 #: :mod:`anc_control.armax`'s, shared with the identifier the STR runs
@@ -236,17 +236,40 @@ class SelfTuningRegulator:
         and reset the estimator and histories (returns True); ``delta`` re-initialises P;
         others take effect from the next sample. ``freeze`` on holds the θ the law used last;
         off resumes adaptation from it (neither resets anything)."""
+        return self.apply_prepared(self.prepare(**changes))
+
+    def prepare(self, **changes) -> PreparedChange:
+        """Validate ``changes`` against the current settings (ValueError naming the parameter)
+        and compute the new settings of the law and the identifier, touching nothing: the
+        expensive half of :meth:`configure`, for another thread than the sample clock (see
+        :class:`~anc_control.schema.PreparedChange`)."""
+        base = self.settings
         new = self.validate(**changes)
+        ident_base = self.identifier.settings
+        ident = {v: new[k] for k, v in _ESTIMATOR_KEYS.items() if k in changes}
+        if 'y_limit' in changes:        # the internal identifier refuses the same samples
+            ident['y_limit'] = new['y_limit']
+        ident_new = self.identifier.validate(**ident) if ident else None
+        rebuilds = ('delay' in changes
+                    or any(new[k] != base[k] for k in ('n', 'm', 'estimator')))
+        return PreparedChange(dict(changes), (base, ident_base), (new, ident_new), rebuilds)
+
+    def apply_prepared(self, prepared: PreparedChange) -> bool:
+        """Apply a change from :meth:`prepare` (the cheap half of :meth:`configure`, with the
+        same result and return value); :class:`~anc_control.schema.StaleChange` and nothing
+        changed when the settings changed since it was prepared."""
+        if (self.settings, self.identifier.settings) != prepared.base:
+            raise StaleChange(f'STR change {sorted(prepared.changes)} was prepared against '
+                              f'other settings')
+        new, ident_new = prepared.new
+        changes = prepared.changes
         was_frozen = self._law['freeze']
         self._law = {k: new[k] for k in _LAW_KEYS}
         if new['freeze'] and not was_frozen:
             self._held = None if self._ext is None else self._ext.copy()
         elif not new['freeze']:
             self._held = None
-        ident = {v: new[k] for k, v in _ESTIMATOR_KEYS.items() if k in changes}
-        if 'y_limit' in changes:        # the internal identifier refuses the same samples
-            ident['y_limit'] = self._law['y_limit']
-        rebuilt = self.identifier.configure(**ident) if ident else False
+        rebuilt = self.identifier.apply_validated(ident_new) if ident_new is not None else False
         if rebuilt:                     # a held θ of the old size is gone: the new estimator's
             self._ext = self._held = None
         if rebuilt or 'delay' in changes:

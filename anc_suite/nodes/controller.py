@@ -276,12 +276,12 @@ class ControllerNode(SampleConsumer):
     # -- parameters -----------------------------------------------------------------------------
     def validate_changes(self, changes: dict) -> None:
         core = {n: v for n, v in changes.items() if self._specs[n].core}
-        self.try_configure(self.core, core)
+        self.prepared = self.try_configure(self.core, core)
 
     def apply_changes(self, changes: dict, k: int) -> None:
         core = {n: v for n, v in changes.items() if self._specs[n].core}
         if core:
-            self.core.configure(**core)
+            self.configure_core(self.core, core, self.prepared)
             if 'n' in core or 'm' in core:
                 self.model.held = None
         for name in ('dither_source', 'model_source', 'model_fallback'):

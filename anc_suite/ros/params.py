@@ -8,13 +8,15 @@ request is
 
 1. coerced (an integer sent for a double parameter becomes a double — pre-set callback);
 2. checked in the on-set callback against its parameter's domain, then validated against the
-   current state *plus* the changes still queued (the core's own ``configure`` is tried on a
-   deep copy, so the core's ValueError message is the reason returned to the caller; no state
-   changes on refusal);
+   current state *plus* the changes still queued (:meth:`SampleNode.try_configure`: the core's
+   own ``prepare``, which validates and computes the new settings without touching the core, or
+   ``configure`` on a deep copy; the core's ValueError message is the reason returned to the
+   caller; no state changes on refusal);
 3. queued in the post-set callback and applied by :meth:`SampleNode.apply_pending` right before
-   the node processes its next sample. The sample index at which a change took effect is logged
-   (``parameter change at k=…``, visible on ``/rosout`` and in a bag that records it) and kept in
-   :attr:`SampleNode.changes`.
+   the node processes its next sample (a prepared change only has its cheap half left, the
+   core's ``apply_prepared``: :meth:`SampleNode.configure_core`). The sample index at which a
+   change took effect is logged (``parameter change at k=…``, visible on ``/rosout`` and in a
+   bag that records it) and kept in :attr:`SampleNode.changes`.
 """
 from __future__ import annotations
 
@@ -33,7 +35,7 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from anc_control.schema import Param
+from anc_control.schema import Param, StaleChange
 
 # --------------------------------------------------------------------------------------------
 # parameters
@@ -115,6 +117,10 @@ class SampleNode(Node):
         self._scheduled: list[tuple[int, dict]] = []
         #: every applied change: (sample index, {name: value})
         self.changes: list[tuple[int, dict]] = []
+        #: the core change last validated (:meth:`try_configure`) and how many changes had to be
+        #: validated again at the boundary (:meth:`configure_core`)
+        self.prepared = None
+        self.reprepared = 0
         self._ready = False          # declarations run the callbacks too: ignore them
         self.add_pre_set_parameters_callback(self._pre_set)
         self.add_on_set_parameters_callback(self._on_set)
@@ -259,10 +265,41 @@ class SampleNode(Node):
 
     # -- helpers for subclasses -------------------------------------------------------------------
     @staticmethod
-    def try_configure(core, changes: dict) -> None:
-        """Validate core ``changes`` by applying them to a deep copy of ``core``."""
-        if changes:
+    def try_configure(core, changes: dict):
+        """Validate core ``changes`` off the sample clock; ValueError (the core's reason) if
+        refused. A core with ``prepare`` (:class:`~anc_control.schema.PreparedChange`) validates
+        without touching its state and the prepared change is returned, for
+        :meth:`configure_core` at the boundary; a change that rebuilds something is also tried
+        on a deep copy (a model too large for memory is refused here, not on the clock). A core
+        without ``prepare`` is configured on a deep copy (None returned)."""
+        if not changes:
+            return None
+        prepare = getattr(core, 'prepare', None)
+        if prepare is None:
             copy.deepcopy(core).configure(**changes)
+            return None
+        prepared = prepare(**changes)
+        if prepared.rebuilds:
+            copy.deepcopy(core).configure(**changes)
+        return prepared
+
+    def configure_core(self, core, changes: dict, prepared) -> None:
+        """At a sample boundary: apply core ``changes``. When ``prepared`` (from
+        :meth:`try_configure` on the executor thread) is for exactly these changes and for the
+        core's current settings, only its cheap half runs here; otherwise (a change queued or
+        applied in between) the core validates it again (``configure``; counted in
+        :attr:`reprepared`)."""
+        if not hasattr(core, 'apply_prepared'):
+            core.configure(**changes)
+            return
+        if prepared is not None and prepared.changes == changes:
+            try:
+                core.apply_prepared(prepared)
+                return
+            except StaleChange:
+                pass
+        self.reprepared += 1
+        core.configure(**changes)
 
     def counters(self) -> dict:  # pragma: no cover - overridden
         return {}
