@@ -32,7 +32,7 @@ from std_msgs.msg import Float64MultiArray
 from anc_control.registry import CONTROLLERS
 from anc_msgs_py import TOPICS, decode_model, model_qos, sample_qos
 from anc_suite.ros.consumer import SampleConsumer
-from anc_suite.ros.host import DeferredLog, apply_at_boundary
+from anc_suite.ros.host import apply_at_boundary
 from anc_suite.ros.publish import ScalarPublisher
 
 __all__ = ['ControllerNode', 'ModelInput']
@@ -152,7 +152,6 @@ class ControllerNode(SampleConsumer):
         self.host = None
         self.host_topic = self.entry.topic
         self._u_stream: Any = None
-        self._change_log = DeferredLog()     # changes the clock applied, logged off the clock
         self._inputs_for_sources()
         self.setup_inputs(wake_on_y=self.skip_late_u)
         self.start_watchdog()
@@ -193,6 +192,7 @@ class ControllerNode(SampleConsumer):
                 self.destroy_subscription(sub)
             setattr(self, name, None)
         self.host = host
+        self.defer_change_log = True       # changes are applied on the host's clock
         self._u_stream = host.stream(self._pub)
         self.host_outputs(host)
         self.k_next = self.k_first = None
@@ -201,14 +201,8 @@ class ControllerNode(SampleConsumer):
         with self._host_lock:              # the host's clock applies the queue (never waits)
             super()._post_set(parameters)
 
-    def log_change(self, text: str) -> None:
-        if self.host is None:
-            super().log_change(text)
-        else:
-            self._change_log.append(text)  # logged by the watchdog, off the sample clock
-
     def _watchdog(self) -> None:
-        self._change_log.drain(self.get_logger())
+        self.flush_change_log()
         super()._watchdog()
 
     def schedule_parameters(self, changes: dict, at_sample: int) -> None:

@@ -40,7 +40,7 @@ from anc_suite.nodes.controller import ControllerNode
 from anc_suite.nodes.dither import DitherGenerator
 from anc_suite.nodes.plant import DRIVERS, PlantSimulator, histogram_report
 from anc_suite.registry import node_class
-from anc_suite.ros.host import ControlHost, DeferredLog, SampleClock, apply_at_boundary, realtime_setup
+from anc_suite.ros.host import ControlHost, SampleClock, apply_at_boundary, realtime_setup
 from anc_suite.ros.publish import ScalarPublisher
 from anc_suite.ros.runner import run_node
 
@@ -66,7 +66,6 @@ class HostedPlant(PlantSimulator):
     def __init__(self, node_name: str = 'plant', **kwargs):
         self.host: ControlHost | None = None
         self.host_nodes: list[Node] = []
-        self._change_log = DeferredLog()     # changes the clock applied, logged off the clock
         self._sclock: SampleClock | None = None    # realtime: the sample clock
         super().__init__(node_name, **kwargs)
 
@@ -74,6 +73,7 @@ class HostedPlant(PlantSimulator):
         """Run ``host``'s controllers in this plant's clock; ``nodes``: the composed nodes,
         destroyed with this one."""
         self.host = host
+        self.defer_change_log = True       # changes are applied on the sample clock
         self.host_nodes = list(nodes)
         for sub in self._subs:
             self.destroy_subscription(sub)
@@ -180,16 +180,10 @@ class HostedPlant(PlantSimulator):
         if self.max_samples and self.k >= self.max_samples:
             self._finish()
 
-    def log_change(self, text: str) -> None:
-        if self.host is None:
-            super().log_change(text)
-        else:
-            self._change_log.append(text)  # logged by the watchdog, off the sample clock
-
     def _watchdog(self) -> None:
         """Hosted, on the executor thread: the start gate, the changes applied by the clock
         (logged here), then the 5 s progress line."""
-        self._change_log.drain(self.get_logger())
+        self.flush_change_log()
         now = time.monotonic()
         if not self.started:
             if self.host_gate_open() or now - self._t_created >= float(self.param('start_delay_s')):
@@ -284,7 +278,7 @@ class HostedPlant(PlantSimulator):
 
     def _finish(self) -> None:
         if self.host is not None:
-            self._change_log.drain(self.get_logger())
+            self.flush_change_log()
             if self._sclock is not None:
                 self._sclock.stop_event.set()
             self.host.flush()

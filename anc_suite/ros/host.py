@@ -48,7 +48,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ['DeferredLog', 'HostedController', 'FrameStream', 'FrameStreams', 'ControlHost', 'Histogram',
+__all__ = ['HostedController', 'FrameStream', 'FrameStreams', 'ControlHost', 'Histogram',
            'TickStats', 'SampleClock', 'apply_at_boundary', 'realtime_setup', 'HIST_EDGES_US']
 
 
@@ -60,24 +60,6 @@ class HostedController(Protocol):
     def host_step(self, k: int, y: float, u_prev: float | None, delta: float | None,
                   x: float) -> float: ...
 
-
-
-class DeferredLog:
-    """Log lines made on the sample clock, written later by the node's executor thread (a
-    logger call costs tens of µs and may wait for the logging lock: not on the clock)."""
-
-    __slots__ = ('_lines',)
-
-    def __init__(self) -> None:
-        self._lines: deque[str] = deque()
-
-    def append(self, text: str) -> None:
-        self._lines.append(text)
-
-    def drain(self, logger: Any) -> None:
-        """Write every waiting line to ``logger`` (its ``info``); the executor thread only."""
-        while self._lines:
-            logger.info(self._lines.popleft())
 
 def apply_at_boundary(node: Any, lock: Any, k: int) -> bool:
     """On the clock thread, at the boundary before sample ``k``: apply ``node``'s queued parameter

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections import deque
 from collections.abc import Mapping
 from typing import Any
 
@@ -121,6 +122,10 @@ class SampleNode(Node):
         #: validated again at the boundary (:meth:`configure_core`)
         self.prepared = None
         self.reprepared = 0
+        #: True in a realtime host, where changes are applied on the sample clock: their log
+        #: lines wait in ``_change_log`` for :meth:`flush_change_log` on the executor thread
+        self.defer_change_log = False
+        self._change_log: deque[str] = deque()
         self._ready = False          # declarations run the callbacks too: ignore them
         self.add_pre_set_parameters_callback(self._pre_set)
         self.add_on_set_parameters_callback(self._on_set)
@@ -249,9 +254,18 @@ class SampleNode(Node):
         self.log_change(f'parameter change at k={k}: {text}')
 
     def log_change(self, text: str) -> None:
-        """Log an applied change (a node in a realtime host defers it to its executor thread:
-        logging costs the sample clock a few hundred µs)."""
-        self.get_logger().info(text)
+        """Log an applied change; with :attr:`defer_change_log` (a node in a realtime host) the
+        line waits for :meth:`flush_change_log`: logging costs the sample clock tens to hundreds
+        of µs."""
+        if self.defer_change_log:
+            self._change_log.append(text)
+        else:
+            self.get_logger().info(text)
+
+    def flush_change_log(self) -> None:
+        """Log the lines :meth:`log_change` deferred (the executor thread only)."""
+        while self._change_log:
+            self.get_logger().info(self._change_log.popleft())
 
     @property
     def has_pending(self) -> bool:
