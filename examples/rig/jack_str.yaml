@@ -1,5 +1,5 @@
 # audio_io with the d-step STR on a JACK rig (the simulated one of anc_suite.testing.jackrig, or
-# your own speaker and microphone: see README, "Run it on your rig").
+# your own speaker and microphone: see docs/rig.md).
 #   jackd -P 70 -d dummy -r 48000 -p 256 &  python -m anc_suite.testing.jackrig &
 #   anc run audio_io --ros-args --params-file examples/rig/jack_str.yaml
 audio_io:
