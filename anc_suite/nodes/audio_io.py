@@ -25,6 +25,7 @@ by them, xruns and faults are counted (:meth:`AudioIO.counters`, the exit report
 from __future__ import annotations
 
 import gc
+import importlib
 import math
 import sys
 import threading
@@ -86,6 +87,19 @@ def _fifo_priority() -> int:
     return 0
 
 
+
+def _import_backend(module: str, backend: str, package: str, library: str, apt: str) -> Any:
+    """Import an audio backend's Python ``module``; ValueError (one line, naming what to install)
+    when its ``package`` or its system ``library`` (from the distribution's ``apt``) is missing."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise ValueError(f'backend {backend}: the Python package {package} is missing ({exc}); '
+                         f'pip install {package}') from None
+    except OSError as exc:
+        raise ValueError(f'backend {backend}: the {library} library is missing ({exc}); '
+                         f'apt-get install {apt}') from None
+
 class JackBackend:
     """A JACK client with one input (``<name>:in``) and one output (``<name>:out``).
 
@@ -94,14 +108,7 @@ class JackBackend:
 
     def __init__(self, client_name: str, server: str, input_channel: int, output_channel: int,
                  input_port: str = '', output_port: str = ''):
-        try:
-            import jack
-        except ImportError as exc:
-            raise ValueError(f'backend jack: the Python package JACK-Client is missing ({exc}); '
-                             f'pip install JACK-Client') from None
-        except OSError as exc:
-            raise ValueError(f'backend jack: the JACK library is missing ({exc}); apt-get install '
-                             f'jackd2') from None
+        jack = _import_backend('jack', 'jack', 'JACK-Client', 'JACK', 'jackd2')
         self._jack = jack
         name = server or 'the default'
         try:
@@ -193,14 +200,8 @@ class SoundDeviceBackend:
 
     def __init__(self, device: str, card_rate: float | None, blocksize: int,
                  input_channel: int, output_channel: int):
-        try:
-            import sounddevice as sd
-        except ImportError as exc:
-            raise ValueError(f'backend sounddevice: the Python package sounddevice is missing '
-                             f'({exc}); pip install sounddevice') from None
-        except OSError as exc:
-            raise ValueError(f'backend sounddevice: the PortAudio library is missing ({exc}); '
-                             f'apt-get install libportaudio2') from None
+        sd = _import_backend('sounddevice', 'sounddevice', 'sounddevice', 'PortAudio',
+                             'libportaudio2')
         dev: Any = int(device) if device.isdigit() else (device or None)
         infos = {}
         for kind in ('input', 'output'):
