@@ -301,14 +301,21 @@ class PlantSimulator(SampleNode):
         return ((self.actuation_topic == OPEN_LOOP or self.count_publishers(self.actuation_topic) > 0)
                 and self._pub_y.subscription_count() > 0)
 
-    def start(self) -> None:
-        """Publish y(0) (lockstep) or start the sample clock (realtime)."""
+    def begin_run(self) -> float | None:
+        """Once per node: reset the plant to y(0) at sample 0 and start the run's wall time,
+        which it returns; None when the run has begun already."""
         if self.started:
-            return
+            return None
         self.started = True
         self._yk = self.plant.reset(int(self.param('seed')))
         self.k = 0
-        self._t_start = time.monotonic()
+        self._t_start = t0 = time.monotonic()
+        return t0
+
+    def start(self) -> None:
+        """Publish y(0) (lockstep) or start the sample clock (realtime)."""
+        if self.begin_run() is None:
+            return
         self._pub_d.refresh()
         self._pub_x.refresh()
         if self.mode == 'realtime':

@@ -107,13 +107,10 @@ class HostedPlant(PlantSimulator):
         """Reset the plant to y(0) and (``clock``, default: ``mode`` is realtime) start the
         wall-clock sample clock; without it the caller drives :meth:`host_tick` itself (a
         lockstep run: the samples of :func:`anc_control.simulate`)."""
-        if self.started:
+        t0 = self.begin_run()
+        if t0 is None:
             return
-        self.started = True
-        self._yk = self.plant.reset(int(self.param('seed')))
-        self.k = 0
-        self._t_start = time.monotonic()
-        self._t_report = self._t_start
+        self._t_report = t0
         if clock is None:
             clock = self.mode == 'realtime'
         if clock:
