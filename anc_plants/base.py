@@ -54,9 +54,10 @@ COMMON_PARAMS = {
                    doc='upper amplifier limit on u'),
     'seed': Param(0, 0, 2**63 - 1, kind=int, unit='1', schedulable=False,
                   doc='seed of the numpy Generator drawing the sensor noise'),
-    'steady_start': Param(True, kind=bool, schedulable=False,
-                          doc='start the disturbance response in its periodic steady state '
-                              '(true) or from rest (false)'),
+    'steady_start': Param(False, kind=bool, schedulable=False,
+                          doc='start the disturbance response from rest (false, as the paper: the '
+                              'disturbance switched on at k = 0) or in its periodic steady state '
+                              '(true)'),
     'reference_noise_std': Param(0.01, 0.0, math.inf, unit='1',
                                  doc='standard deviation of the white Gaussian noise of the '
                                      'reference x (plant/x, a unit tachometer sine at the '

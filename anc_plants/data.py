@@ -420,7 +420,8 @@ class FirPlant(_DataPlant):
         The disturbance signal w; ``disturbance_loop`` for a file (default true).
     disturbance_amplitude, disturbance_frequency_hz, disturbance_phase, noise_std, u_min,
     u_max, seed, steady_start, schedule…
-        As for every plant (frequency default: fs/30; limits ±1e6; no sensor noise).
+        As for every plant (frequency default: fs/30; limits ±1e6; no sensor noise;
+        ``steady_start`` false: from rest).
     resample : bool
         Convert files of another rate (default false: refuse them).
     """

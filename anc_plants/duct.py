@@ -180,7 +180,8 @@ class DuctPlant(LinearPlant):
     u_min, u_max : float
         DAC/amplifier limits on u, V (default −5, 5).
     seed, steady_start, disturbance_phase, schedule…
-        As for every plant (:mod:`anc_plants.base`). Schedulable: reflection_start,
+        As for every plant (:mod:`anc_plants.base`; ``steady_start`` false by default: from
+        rest, the disturbance switched on at k = 0). Schedulable: reflection_start,
         reflection_end, loss_db_per_m, speaker_fs_hz, speaker_q, the gains, lowpass_cutoff_hz,
         mic_sensitivity_v_per_pa, disturbance_amplitude, disturbance_frequency_hz, noise_std
         (the geometry is fixed).

@@ -70,7 +70,8 @@ class IsolatorPlant(LinearPlant):
     seed : int >= 0
         Noise seed (default 0).
     steady_start : bool
-        True (default): at k = 0 the disturbance response is already in its periodic steady state.
+        False (default): the plant starts at rest and the disturbance is switched on at k = 0;
+        True: at k = 0 the disturbance response is already in its periodic steady state.
     schedule, schedule_param, schedule_time_s, schedule_value, schedule_ramp_s
         Time-varying parameters (see :mod:`anc_plants.base`); schedulable: m1, m2, k1, k2, b1, b2,
         disturbance_amplitude, disturbance_frequency_hz, noise_std.

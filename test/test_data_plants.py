@@ -150,10 +150,10 @@ def test_primary_path_tone_steady_start_and_d_is_ground_truth():
     k = np.arange(-3000, 500)
     ref = lfilter(num, den, np.sin(2 * np.pi * f * k * dt + 0.4))[3000:]    # long pre-roll
     lti = make_plant('lti', primary_tf=[num, den], dt=dt, disturbance_frequency_hz=f,
-                     disturbance_phase=0.4, noise_std=0.01)
+                     disturbance_phase=0.4, noise_std=0.01, steady_start=True)
     hp = lfilter(num, den, np.r_[1.0, np.zeros(299)])
     fir = make_plant('fir', primary_path=hp, dt=dt, disturbance_frequency_hz=f,
-                     disturbance_phase=0.4, noise_std=0.01)
+                     disturbance_phase=0.4, noise_std=0.01, steady_start=True)
     for q in (lti, fir):
         q.reset(1)
         d, y = [q.d], [None]

@@ -65,7 +65,7 @@ def test_isolator_discrete_model_matches_cont2discrete(params):
 
 def test_isolator_spec_orders_of_magnitude():
     """SPEC §6: H2 norm of the u→y impulse response ≈ 0.41; unit first-mode force ≈ 9 rms."""
-    q = make_plant('isolator', noise_std=0.0)
+    q = make_plant('isolator', noise_std=0.0, steady_start=True)
     h = q.impulse_response(20000)
     assert np.sqrt(np.sum(h ** 2)) == pytest.approx(0.41, abs=0.01)
     q.reset(0)
@@ -113,7 +113,8 @@ def test_isolator_exact_disturbance_vs_fine_reference_integration():
 
 def test_isolator_steady_start_is_the_periodic_solution():
     amp, phi = 1.0, 0.3
-    q = make_plant('isolator', disturbance_amplitude=amp, disturbance_phase=phi, noise_std=0.0)
+    q = make_plant('isolator', disturbance_amplitude=amp, disturbance_phase=phi, noise_std=0.0,
+                   steady_start=True)
     A, _, Bd, C = _iso_continuous()
     w = q.params['disturbance_frequency_hz'] * 2 * math.pi
     G = (C @ np.linalg.solve(1j * w * np.eye(4) - A, Bd))[0, 0]
@@ -327,7 +328,7 @@ def _pi_reference(v, radii, weights, w0):
 
 
 def test_magnetostrictive_calibration_pp():
-    q = make_plant('magnetostrictive')
+    q = make_plant('magnetostrictive', steady_start=True)
     assert q.dt == 1 / 2000 and q.period_samples == 33
     y = np.array([q.reset(1)] + [q.step(0.0) for _ in range(2000)])
     assert np.ptp(y) == pytest.approx(34.56, rel=0.02)
@@ -434,11 +435,11 @@ C_AIR, FS_DUCT = 343.0, 3000.0
 
 
 def test_duct_calibration_amplitude_and_authority():
-    q = make_plant('duct')
+    q = make_plant('duct', steady_start=True)
     assert q.dt == 1 / 3000 and q.period_samples == 25
     y = np.array([q.reset(1)] + [q.step(0.0) for _ in range(3000)])
     assert 0.5 * np.ptp(y) == pytest.approx(1.125, rel=0.02)
-    qn = make_plant('duct', noise_std=0.0)
+    qn = make_plant('duct', noise_std=0.0, steady_start=True)
     d = np.array([qn.reset(0)] + [qn.step(0.0) for _ in range(3000)])
     assert 0.5 * np.ptp(d) == pytest.approx(1.125, rel=0.002)
     assert 0.5 * np.ptp(d[:26]) == pytest.approx(1.125, rel=0.002)   # steady from the start
@@ -539,7 +540,7 @@ def test_duct_exact_tone_integration():
     """Anechoic duct: steady mic signal = S·A·½·|G_spk(jω)| delayed by the travel time."""
     A, phi = 0.8, 0.4
     q = make_plant('duct', reflection_start=0.0, reflection_end=0.0, loss_db_per_m=0.0,
-                   noise_std=0.0, disturbance_amplitude=A, disturbance_phase=phi)
+                   noise_std=0.0, disturbance_amplitude=A, disturbance_phase=phi, steady_start=True)
     ws, Q, K, S, w = 2 * np.pi * 80, 0.7, 10.0, 0.10711, 2 * np.pi * 120
     G = K * (ws / Q) * 1j * w / ((1j * w) ** 2 + (ws / Q) * 1j * w + ws ** 2)
     D = 16 - 1
