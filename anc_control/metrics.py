@@ -8,17 +8,26 @@ import numpy as np
 __all__ = ['rms', 'attenuation_db', 'tail', 'peak_to_peak', 'running_attenuation_db',
            'convergence_time', 'floor_db', 'run_metrics', 'is_diverged', 'has_flattened',
            'expected_floor_db', 'flat_trend', 'flat_trend_db', 'model_error_at', 'FLAT_DB',
-           'FLAT_SPAN', 'RECONVERGED_DB', 'reconvergence']
+           'FLAT_SPAN', 'RECONVERGED_DB', 'reconvergence', 'trend_label', 'TREND_LABELS',
+           'diverged_reasons', 'MODEL_PHASE_LIMIT_DEG', 'attenuation_db_pp', 'floor_margin']
 
-#: a run has converged unless the straight line fitted to its running attenuation over the final
-#: FLAT_SPAN of the run rises or falls by more than FLAT_DB across that span, significantly (its 95 %
-#: interval wholly beyond ±FLAT_DB): near the dither floor the windows scatter by ±2-3 dB, and a
-#: plateau must not read as a trend (normalised FxLMS, step 0.001: flat at ≈ 20 dB from 4000 of
-#: 20000 samples, yet its fitted line over the second half of 10000 moved +5 dB). Half the run:
-#: the isolator's windows are 560 samples, and over the last 30 % of a 10000-sample PDC run (5
-#: windows) the line rose 0.9 dB while the run went on to gain 2.2 dB more by 30000 samples
+#: a run has converged when the straight line fitted to its running attenuation over the final
+#: FLAT_SPAN of the run changes by less than FLAT_DB across that span, significantly (its 95 %
+#: interval wholly inside ±FLAT_DB, :func:`trend_label`: an equivalence test; an interval that
+#: merely overlaps ±FLAT_DB is undetermined, not converged). Half the run: near the dither floor
+#: the windows scatter by ±2-3 dB, and the isolator's windows are 560 samples; over the last
+#: 30 % of a 10000-sample PDC run (5 windows) the line rose 0.9 dB while the run went on to gain
+#: 2.2 dB more by 30000 samples
 FLAT_DB = 1.0
 FLAT_SPAN = 0.5
+
+#: the labels of a run's trend over the second half (:func:`trend_label`), and 'diverged'
+TREND_LABELS = ('converged', 'still improving', 'falling', 'undetermined')
+
+#: a PDC whose plant model is off by more than this at the disturbance tone adapts its FxLMS in
+#: the wrong direction (the filtered-x gradient's sign flips at 90°): the run is dead, whatever
+#: its attenuation reads at the end
+MODEL_PHASE_LIMIT_DEG = 90.0
 
 #: after a change of the disturbance, a run has re-converged from the first running-attenuation
 #: window that comes back to within RECONVERGED_DB below its final post-change level
@@ -59,6 +68,13 @@ def peak_to_peak(y, period_samples: int, where: str) -> float:
     p = max(1, min(int(period_samples), y.size))
     seg = y[:p] if where == 'initial' else y[y.size - p:]
     return float(np.ptp(seg)) if seg.size else math.nan
+
+
+def attenuation_db_pp(y_uncontrolled, y_controlled, period_samples: int) -> float:
+    """The paper's measure: 20·log10 of the peak-to-peak of y uncontrolled over that of y
+    controlled, both over the last disturbance period of the run."""
+    return _db(peak_to_peak(y_uncontrolled, period_samples, 'final'),
+               peak_to_peak(y_controlled, period_samples, 'final'))
 
 
 def running_attenuation_db(y_uncontrolled, y_controlled, window: int) -> tuple[np.ndarray, np.ndarray]:
@@ -206,6 +222,83 @@ def has_flattened(centres, db, n_samples: int, span: float = FLAT_SPAN,
     if not math.isfinite(trend):
         return False
     return bool(not (lo > tolerance_db or hi < -tolerance_db))
+
+
+def trend_label(ci, tolerance_db: float = FLAT_DB) -> str:
+    """The label of a run from the 95 % interval ``ci = [lo, hi]`` of its trend
+    (:func:`flat_trend`: the change of the running attenuation across the second half), by an
+    equivalence test: 'converged' when the whole interval lies inside ±``tolerance_db`` (the data
+    rule out a change larger than that); 'still improving' when it lies wholly above
+    +``tolerance_db``, 'falling' wholly below −``tolerance_db``; 'undetermined' otherwise (also
+    without an interval: fewer than 3 windows)."""
+    lo, hi = (float(v) for v in ci)
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return 'undetermined'
+    if -tolerance_db < lo and hi < tolerance_db:
+        return 'converged'
+    if lo > tolerance_db:
+        return 'still improving'
+    if hi < -tolerance_db:
+        return 'falling'
+    return 'undetermined'
+
+
+def diverged_reasons(y_uncontrolled, y_controlled, u=None, fraction: float = 0.1,
+                     resets_in_tail: int = 0, model_phase_error_deg: float | None = None) -> list[str]:
+    """Why a run counts as diverged (empty: it did not). The reasons, in this order:
+
+    - ``non-finite``: any y (or u) sample is NaN or infinite;
+    - ``worse than uncontrolled``: the controlled RMS over the final ``fraction`` is at or above
+      the uncontrolled one's (:func:`is_diverged`);
+    - ``reset in the tail``: the controller restarted a part of itself (its FIR weights, its
+      plant model: ``resets_in_tail`` > 0) during the final ``fraction`` — a controller that
+      keeps resetting is dead however small its output, and its attenuation near 0 dB would
+      otherwise read as a sign;
+    - ``model off at the tone``: ``model_phase_error_deg`` (the PDC's plant model against the
+      true plant at the disturbance frequency) beyond ±:data:`MODEL_PHASE_LIMIT_DEG`, or NaN
+      (no finite model).
+    """
+    out = []
+    yc = np.asarray(y_controlled, dtype=np.float64)
+    if not np.isfinite(yc).all() or (
+            u is not None and not np.isfinite(np.asarray(u, dtype=np.float64)).all()):
+        out.append('non-finite')
+    elif not attenuation_db(y_uncontrolled, yc, fraction) > 0.0:
+        out.append('worse than uncontrolled')
+    if resets_in_tail > 0:
+        out.append('reset in the tail')
+    if model_phase_error_deg is not None and not abs(model_phase_error_deg) <= MODEL_PHASE_LIMIT_DEG:
+        out.append('model off at the tone')
+    return out
+
+
+def floor_margin(y_controlled, y_floor, period_samples: int,
+                 fraction: float = 0.1, confidence: float = 0.95) -> tuple[float, list[float]]:
+    """By how much a run beats its floor: attenuation − floor over the final ``fraction``
+    (= 20·log10(RMS y_floor / RMS y controlled) there), and its Student-t interval from the
+    scatter of that difference over the tail's disturbance periods (windows of one period, at
+    least 10 samples). > 0 beyond its interval: the run beats its floor, which a controller
+    cannot do (its output still holds the floor's part); NaN without a finite run or floor."""
+    yc = tail(y_controlled, fraction)
+    yf = tail(y_floor, fraction)
+    if not (np.isfinite(yc).all() and np.isfinite(yf).all()) or yc.size == 0:
+        return math.nan, [math.nan, math.nan]
+    margin = _db(rms(yf), rms(yc))
+    w = max(10, int(period_samples))
+    count = yc.size // w
+    if count < 2 or not math.isfinite(margin):
+        return margin, [math.nan, math.nan]
+    pc = np.sqrt(np.mean(yc[:count * w].reshape(count, w) ** 2, axis=1))
+    pf = np.sqrt(np.mean(yf[:count * w].reshape(count, w) ** 2, axis=1))
+    with np.errstate(divide='ignore', invalid='ignore'):
+        d = 20.0 * np.log10(pf / pc)
+    d = d[np.isfinite(d)]
+    if d.size < 2:
+        return margin, [math.nan, math.nan]
+    from scipy.stats import t
+
+    half = float(t.ppf(0.5 + confidence / 2.0, d.size - 1) * d.std(ddof=1) / math.sqrt(d.size))
+    return margin, [margin - half, margin + half]
 
 
 def expected_floor_db(y_uncontrolled, impulse_response, dither_variance: float, noise_std: float,

@@ -10,9 +10,11 @@ The loop below *is* the lockstep contract that the node graph reproduces sample 
   controller that takes the reference: ``step(y(k), x(k), …)``); the plant applies it
   (after its amplifier limits) as ``u_applied(k)`` over one sample period and yields ``y(k+1)``.
 
-Every controlled run is paired with an uncontrolled one (u ≡ 0, same seeds) and a *floor* run
-(no disturbance; u = the dither alone for the PDC, 0 for the STR) whose output is what the
-sensor noise and dither leave at best.
+Every controlled run is paired with an uncontrolled one (u ≡ 0, same seeds) and with its exact
+*floor* by superposition (:func:`superposition_floor`): a second copy of the plant, same seeds
+(same disturbance and noise), driven by the controller's output c without the dither δ, out of
+the loop; y_floor = (y − y_copy) + noise = (P[H[c+δ]] − P[H[c]]) + noise is what the sensor
+noise and the dither leave at the output, through the plant's nonlinearities as they are.
 """
 from __future__ import annotations
 
@@ -27,7 +29,8 @@ from anc_control.experiment import load_experiment
 from anc_control.metrics import run_metrics
 from anc_control.registry import CONTROLLERS, SECTIONS, controller
 
-__all__ = ['SimResult', 'simulate', 'floor_response', 'make_controller', 'make_dither', 'resolve_config',
+__all__ = ['SimResult', 'simulate', 'floor_response', 'superposition_floor', 'reset_count',
+           'tail_start', 'make_controller', 'make_dither', 'resolve_config',
            'check_sections', 'CONTROLLER_KINDS', 'model_snapshot', 'Lockstep']
 
 #: ``controller`` choices of a run: 'none' (open loop) or a controller of the registry
@@ -79,6 +82,7 @@ class SimResult:
     theta_final: np.ndarray | None = None
     d_hat: np.ndarray | None = None    # the PDC's disturbance estimate d̂(k) (None otherwise)
     model_history: list = field(default_factory=list)   # [(samples, θ)] (``model_every``)
+    resets_in_tail: int = 0     # controller resets (FIR, plant model) over the metrics' tail
 
     @property
     def t(self) -> np.ndarray:
@@ -147,6 +151,56 @@ def floor_response(config, dither=None) -> np.ndarray:
                       disturbance_amplitude=0.0)
 
 
+def superposition_floor(config, y, c) -> np.ndarray:
+    """The exact floor of a run by superposition: ``y`` (the run's output) minus a second copy
+    of its plant (same configuration and seeds: the same disturbance and sensor noise) driven
+    open loop by ``c`` (the controller's output without the dither, :attr:`SimResult.c`), plus
+    that copy's sensor noise: y_floor(k) = (P[H[c+δ]] − P[H[c]])(k) + noise(k), the part of y
+    that the dither and the noise leave whatever the controller does — exact for every plant,
+    the magnetostrictive stack's hysteresis included (the dither rides on c through it). The
+    copy is not in the loop: the run itself is unchanged. For a controller without a dither
+    (c = u) it is the sensor noise alone."""
+    cfg = resolve_config(config)
+    y = np.asarray(y, dtype=np.float64)
+    c = np.asarray(c, dtype=np.float64)
+    n = y.size
+    if c.size < n - 1:
+        raise ValueError(f'superposition_floor: {c.size} controller samples for {n} outputs')
+    plant = _plant(cfg)
+    yc = np.empty(n)
+    noise = np.empty(n)
+    if n == 0:
+        return yc
+    yc[0] = plant.reset(cfg['plant'].get('seed', 0))
+    noise[0] = plant.noise
+    for k in range(n - 1):
+        yc[k + 1] = plant.step(float(c[k]))
+        noise[k + 1] = plant.noise
+    return (y - yc) + noise
+
+
+#: the diagnostics counters that are not a restart of a controller's FIR or plant model (the
+#: STR's covariance resets, and the change resets that ``rls_resets`` already counts)
+_NOT_RESETS = frozenset({'covariance_resets', 'change_resets', 'rls_change_resets'})
+
+
+def reset_count(ctrl) -> int:
+    """How often a controller core has restarted its FIR or its plant model so far: the sum of
+    its ``diagnostics()`` counters named ``*_resets`` (``fir_resets``, ``rls_resets``, …),
+    except the covariance and change resets; 0 for no controller."""
+    diag = getattr(ctrl, 'diagnostics', None)
+    if diag is None:
+        return 0
+    return int(sum(int(v) for k, v in diag().items()
+                   if k.endswith('resets') and k not in _NOT_RESETS and isinstance(v, (int, np.integer))))
+
+
+def tail_start(samples: int, fraction: float = 0.1) -> int:
+    """The first sample of the metrics' tail (:func:`anc_control.metrics.tail`) of a run of
+    ``samples`` samples."""
+    return int(samples) - max(1, int(round(fraction * int(samples))))
+
+
 def model_snapshot(ctrl) -> np.ndarray:
     """A copy of the plant model a controller runs, as :attr:`SimResult.model_history` keeps
     it: the guarded model copies' θ (``theta_model``) where the controller has them, else its
@@ -179,8 +233,13 @@ def simulate(config, *, with_reference: bool = True, progress=None,
 
 def _simulate(cfg: dict, with_reference: bool, progress, model_every=None) -> SimResult:
     loop = Lockstep(cfg, model_every=model_every)
-    loop.advance(cfg['samples'], progress)
-    return loop.result(with_reference)
+    n = cfg['samples']
+    loop.advance(tail_start(n), progress)
+    before = reset_count(loop.ctrl)          # the controller's resets before the tail
+    loop.advance(n, progress)
+    res = loop.result(with_reference)
+    res.resets_in_tail = reset_count(loop.ctrl) - before
+    return res
 
 
 def _copy_array(arr: np.ndarray, memo: dict) -> np.ndarray:
@@ -309,7 +368,7 @@ class Lockstep:
             res.theta_final = None if theta is None else np.array(theta, dtype=float)
         if with_reference:
             res.y_uncontrolled = y if kind == 'none' else _open_loop(cfg, None)
-            res.y_floor = floor_response(cfg, self.dith if self.dithered else None)
+            res.y_floor = superposition_floor(cfg, y, self.c)
             res.metrics = run_metrics(res.y_uncontrolled, y, res.y_floor, dt,
                                       self.plant.period_samples)
         return res

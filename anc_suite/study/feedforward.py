@@ -2,7 +2,9 @@
 
 Run as ``python -m anc_suite.study.feedforward [--seeds N] [--json FILE]`` (``make feedforward``
 writes ``results/feedforward.json``; the measurement the docs quote is
-``docs/feedforward/duct.json``, 10 seeds, 22 min on the shared 2-core machine).
+``docs/feedforward/duct.json``, made by ``python -m anc_suite.study.feedforward --seeds 4
+--workers 2 --json docs/feedforward/duct.json``). Seed s shifts every seed of the loop
+together (the plant's, the dither node's, the controllers' own dither seeds) by s − 1.
 Every run goes through :func:`anc_control.simulate` (the node graph gives the same samples in
 lockstep). The duct's reference microphone hears the secondary speaker (``reference_feedback``
 on, the plant default) in every run.
@@ -59,6 +61,20 @@ def _plant_section(scenario: str, seed: int) -> dict:
     out: dict = {'seed': int(seed)}
     if scenario != 'tone':
         out.update(scenario=scenario, scenario_onset_s=0.0)
+    return out
+
+
+def _seed_sections(scenario: str, seed: int) -> dict:
+    """The sections of plant seed ``seed``: the study's seed rule (:func:`anc_suite.study.runs.
+    _overrides`) from ``config/duct.yaml``'s plant seed — every seed of the loop shifted
+    together (plant, dither node, the controllers' own dither), so that the seeds are
+    independent draws of the dither too, not one dither draw with ten plants."""
+    from anc_control.experiment import load_experiment
+    from anc_suite.study.runs import _overrides
+
+    base = int(load_experiment('duct')['plant'].get('seed', 0))
+    out = _overrides('duct', {}, int(seed) - base) if int(seed) != base else {}
+    out['plant'] = {**out.get('plant', {}), **_plant_section(scenario, seed)}
     return out
 
 
@@ -140,9 +156,9 @@ def run_case(job) -> dict:
     scenario, ctrl, neutralise, seed, models, band = job
     n = SAMPLES[scenario]
     cfg: dict = {'experiment': 'duct', 'controller': ctrl, 'samples': n,
-                 'plant': _plant_section(scenario, seed)}
+                 **_seed_sections(scenario, seed)}
     if ctrl == 'fxlms':
-        cfg['fxlms'] = _fxlms_section(scenario, neutralise, models)
+        cfg['fxlms'] = {**cfg.get('fxlms', {}), **_fxlms_section(scenario, neutralise, models)}
     with single_blas_thread():
         res = simulate(cfg)
     y0, y = res.y_uncontrolled, res.y
@@ -224,7 +240,11 @@ def measure(seeds=range(1, 11), workers: int | None = None, progress=None) -> di
               if r['scenario'] == sc and r['controller'] == 'fxlms' and r['neutralisation'] == b]
         comparisons.append({'scenario': sc, 'a': f'fxlms/{a}', 'b': f'fxlms/{b}',
                             **paired_difference(va, vb)})
-    return {'seeds': seeds, 'samples': SAMPLES, 'offline': OFFLINE, 'coherence': coh,
+    return {'seeds': seeds,
+            'seed_rule': ('seed s = the plant seed; every other seed of the loop (the dither '
+                          'node\'s, the PDC\'s and the FxLMS\'s own dither) shifted by s minus '
+                          'config/duct.yaml\'s plant seed, together'),
+            'samples': SAMPLES, 'offline': OFFLINE, 'coherence': coh,
             'broadband_fxlms': BROADBAND_FXLMS, 'summary': summary, 'comparisons': comparisons,
             'rows': rows}
 
@@ -270,6 +290,9 @@ def main(argv=None) -> int:
         return 2
     doc = measure(range(1, args.seeds + 1), args.workers,
                   progress=lambda i, n: print(f'{i}/{n} runs', file=sys.stderr, flush=True))
+    doc['command'] = ('python -m anc_suite.study.feedforward --seeds '
+                      f'{args.seeds}' + (f' --workers {args.workers}' if args.workers else '')
+                      + (f' --json {args.json}' if args.json is not None else ''))
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(doc, indent=1) + '\n', encoding='utf-8')

@@ -14,6 +14,7 @@ from anc_suite.study.runs import (
     CONVERGED_RULE,
     DEFAULT_SEEDS,
     DIVERGED_RULE,
+    FLOOR_RULE,
     QUICK_SAMPLES,
     RUNS,
     SAMPLES,
@@ -23,6 +24,7 @@ from anc_suite.study.runs import (
     _job_runner,
     _metrics_from_bags,
     _overrides,
+    _plant_of,
     _quiet_nodes,
     _reference_from_bag,
     _run_recorded,
@@ -30,6 +32,7 @@ from anc_suite.study.runs import (
     _seed_jobs,
     _sensitivity_rows,
     comparisons,
+    floor_errors,
     model_every,
     model_metrics,
 )
@@ -90,15 +93,20 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, qui
 
     rows = _aggregate(specs, per_seed, seeds)
     curves = {k: m.pop('curve') for (k, s), m in per_seed.items() if 'curve' in m}
-    doc = {'runs': rows,
+    sens_rows = _sensitivity_rows(per_seed, seeds, rows) if sensitivity else []
+    doc = {'start': _start(specs, samples),
+           'errors': floor_errors(rows) + floor_errors(sens_rows),
+           'runs': rows,
            'comparisons': comparisons(rows),
-           'str_sensitivity': _sensitivity_rows(per_seed, seeds, rows) if sensitivity else [],
+           'str_sensitivity': sens_rows,
            'scenarios': scenario_rows(per_seed, seeds, quick),
            'quick': quick, 'seeds': seeds,
-           'seed_rule': ('seed i (1 … N) shifts the plant\'s noise/disturbance seed and the dither '
-                         'seed of the configuration by i − 1; seed 1 = the configuration\'s seeds, '
-                         'run through the node graph; seeds 2 … N in-process (anc_control.simulate)'),
-           'diverged_rule': DIVERGED_RULE, 'converged_rule': CONVERGED_RULE,
+           'seed_rule': ('seed i (1 … N) shifts every seed of the configuration by i − 1 together: '
+                         'the plant\'s noise/disturbance seed, the dither node\'s and the controller '
+                         'cores\' own (internal dither, second dither); seed 1 = the configuration\'s '
+                         'seeds, run through the node graph; seeds 2 … N in-process '
+                         '(anc_control.simulate)'),
+           'diverged_rule': DIVERGED_RULE, 'converged_rule': CONVERGED_RULE, 'floor_rule': FLOOR_RULE,
            'verdict_rule': VERDICT_RULE, 'reconvergence_rule': RECONVERGENCE_RULE,
            'created': datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC'),
            'elapsed_s': round(time.perf_counter() - started, 1),
@@ -111,6 +119,14 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, qui
     (out / 'table.md').write_text(results_table(doc) + '\n', encoding='utf-8')
     return doc
 
+
+
+def _start(specs, samples: dict) -> str:
+    """How the study's plants start: 'rest' (plant at rest, the disturbance switched on at
+    k = 0, as the paper), 'steady' (every plant in its periodic steady state) or 'mixed'."""
+    steady = {bool(_plant_of(_config(s.plant, s.controller, samples[s.plant],
+                                     s.overrides)).params['steady_start']) for s in specs}
+    return 'mixed' if len(steady) > 1 else ('steady' if steady == {True} else 'rest')
 
 
 def _job_cost(job: dict) -> int:
@@ -138,10 +154,11 @@ def _graph_runs(specs, samples: dict, out: Path, quiet: bool) -> tuple[dict, dic
             overrides.setdefault('plant', {})['actuation_topic'] = CONTROLLERS[spec.controller].topic
             bag = bags / spec.slug
             every = model_every(n) if spec.controller == 'pdc' else None
+            ends: dict = {}
             rate, models = _run_recorded(spec.id, plant, spec.controller, n, overrides, bag, quiet,
-                                         every)
+                                         every, ends)
             cfg = _config(plant, spec.controller, n, overrides)
-            metrics, arr = _metrics_from_bags(spec, cfg, bag, y_ref)
+            metrics, arr = _metrics_from_bags(spec, cfg, bag, y_ref, ends)
             metrics.update(samples_per_s=rate, bag=str(bag.relative_to(out)))
             per_seed[(spec.id, 0)] = metrics
             if models:

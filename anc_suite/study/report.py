@@ -13,6 +13,7 @@ from anc_suite.study.cells import ci, num
 from anc_suite.study.runs import (
     CONVERGED_RULE,
     DIVERGED_RULE,
+    FLOOR_RULE,
     PAPER_FIGURE,
     SENSITIVITY_SEEDS,
     UNITS,
@@ -141,39 +142,54 @@ def _mean_cell(r: dict) -> str:
     return cell
 
 
+def _pp_mean_cell(r: dict) -> str:
+    """The paper's measure (peak-to-peak over the last period): mean [95 % CI] over the seeds
+    that did not diverge."""
+    if 'attenuation_db_pp_mean' not in r:
+        return num(r.get('attenuation_db_pp', math.nan))
+    return num(r['attenuation_db_pp_mean']) + ci(r.get('attenuation_db_pp_ci95'))
+
+
 def _converged_cell(r: dict) -> str:
-    if 'converged' not in r:
+    """Seed 1's label ('converged' = the trend interval inside ±1 dB) with its trend and interval,
+    the reasons where it diverged, and how many seeds converged."""
+    if 'converged' not in r and 'label' not in r:
         return '—'
-    if r['converged']:
-        return 'yes'
-    if 1 in r.get('diverged_seeds', []):
-        return 'no: diverged'
-    trend = r.get('trend_db')
-    if trend is not None and math.isfinite(trend):
-        interval = r.get('trend_db_ci95') or [math.nan, math.nan]
-        return (f'no: {"still improving" if trend > 0 else "falling"} ({trend:+.1f} dB'
-                f'{ci(interval)} over the second half)')
-    return 'no'
+    label = r.get('label', 'converged' if r.get('converged') else 'undetermined')
+    if label == 'diverged' or 1 in r.get('diverged_seeds', []):
+        reasons = r.get('diverged_reasons') or []
+        cell = 'diverged' + (f' ({", ".join(reasons)})' if reasons else '')
+    else:
+        cell = label
+        trend = r.get('trend_db')
+        if trend is not None and math.isfinite(trend):
+            cell += f' ({trend:+.1f} dB{ci(r.get("trend_db_ci95") or [math.nan, math.nan])})'
+    if 'converged_seeds' in r:
+        cell += f'; {r["converged_seeds"]}/{r.get("seeds", 1)} converged'
+    return cell
 
 
 def results_table(doc: dict) -> str:
     """The markdown results table of a study document."""
-    lines = ['| run | architecture | paper dB | our dB, mean [95 % CI] | seeds | seed 1 dB | '
-             'floor dB sampled / expected | converged (seed 1) | convergence (s, seed 1) | '
+    lines = ['| run | architecture | paper dB | our dB rms, mean [95 % CI] | '
+             'our dB p-p, mean [95 % CI] | seeds | seed 1 dB | floor dB exact / linearised | '
+             'label (seed 1, trend over the second half) | convergence (s, seed 1) | '
              'peak-to-peak initial → final | paper p-p |',
-             '|---|---|---|---|---|---|---|---|---|---|---|']
+             '|---|---|---|---|---|---|---|---|---|---|---|---|']
     for r in doc['runs']:
         paper = num(r['paper_db'], 2)
         if r.get('paper_note'):
             paper += '*'
         pp_paper = (f'{r["paper_pp"][0]:.3g} → {r["paper_pp"][1]:.3g}' if r.get('paper_pp') else '—')
         seed1 = 'diverged' if 1 in r.get('diverged_seeds', []) else num(r['attenuation_db'])
-        floor = num(r['floor_db']) + ' / ' + num(r.get('floor_db_expected'))
-        if r.get('floor_expected_linearised'):
-            floor += ' (linearised)'
+        floor = num(r.get('floor_db_expected', r['floor_db'])) + ' / ' + num(
+            r.get('floor_db_linearised', math.nan))
         if r.get('beats_expected_floor_seeds'):
-            floor += ' (beaten!)'
+            floor += ' (ERROR: beaten, see errors)'
+        if r.get('paper_pp_ratio'):
+            paper += ' (p-p)'
         lines.append(f'| `{r["id"]}` | {r["architecture"]} | {paper} | {_mean_cell(r)} | '
+                     f'{_pp_mean_cell(r)} | '
                      f'{r.get("seeds", 1)} | {seed1} | {floor} | {_converged_cell(r)} | '
                      f'{num(r["convergence_s"], 2)} | {_pp(r["pp_initial"])} → {_pp(r["pp_final"])} | '
                      f'{pp_paper} |')
@@ -197,14 +213,28 @@ def model_table(doc: dict) -> str:
 
 def comparisons_table(doc: dict) -> str:
     """The paired comparisons of a study document as a markdown table."""
-    lines = ['| claim (paper) | a − b | paper dB | ours dB, mean [95 % CI] | seeds | verdict |',
-             '|---|---|---|---|---|---|']
+    lines = ['| claim (paper) | a − b | measure | paper dB | ours dB, mean [95 % CI] | seeds | '
+             'verdict |',
+             '|---|---|---|---|---|---|---|']
     for c in doc.get('comparisons', []):
         seeds = f'{c["seeds"]}' + (f' ({c["excluded_diverged"]} left out: diverged)'
                                    if c.get('excluded_diverged') else '')
-        lines.append(f'| {c["claim"]} | `{c["a"]}` − `{c["b"]}` | {num(c.get("paper_db"), 2)} | '
+        lines.append(f'| {c["claim"]} | `{c["a"]}` − `{c["b"]}` | {c.get("measure", "rms")} | '
+                     f'{num(c.get("paper_db"), 2)} | '
                      f'{num(c["mean_db"], 2)}{ci(c["ci95"], 2)} | {seeds} | **{c["verdict"]}** |')
+    lines.append('')
+    lines.append(COMPARISON_NOTE)
     return '\n'.join(lines)
+
+
+#: what the comparisons' measure column means
+COMPARISON_NOTE = ('measure: p-p = the paper\'s measure, 20·log10 of the peak-to-peak of y '
+                   'uncontrolled over controlled, both over the last disturbance period, per seed; '
+                   'used where both of the paper\'s figures are peak-to-peak ratios (the '
+                   'magnetostrictive stack: 20·log10(34.56/3) = 21.2, 20·log10(34.56/18) = 5.66); '
+                   'rms = 20·log10 of the rms ratio over the final 10 % (the isolator\'s Table I '
+                   'and the duct, whose stated dB do not follow from its amplitudes, do not say '
+                   'which they are)')
 
 
 def sensitivity_table(doc: dict) -> str:
@@ -436,11 +466,12 @@ def _report_notes(doc: dict) -> list[str]:
     """The report's notes under the results table: runs that beat their floor, the duct
     figures of the paper, and the PDC's plant model at the tone."""
     parts: list[str] = []
-    beaten = [r for r in doc['runs'] if r.get('beats_expected_floor_seeds')]
-    for r in beaten:
-        parts.append(f'- `{r["id"]}` beats its expected floor by more than 1 dB on seed(s) '
-                     f'{", ".join(map(str, r["beats_expected_floor_seeds"]))}.')
-    if beaten:
+    errors = doc.get('errors') or []
+    if errors:
+        parts.append('## Errors of the study\n')
+        parts.append('A seed that beats its exact floor (by more than the interval of the margin) '
+                     'is a bug of the simulation or of the metrics, not a result:\n')
+        parts += [f'- {e}' for e in errors]
         parts.append('')
     notes = [r for r in doc['runs'] if r.get('paper_note')]
     if notes:
@@ -477,20 +508,24 @@ def _report(doc: dict, figs: dict, out: Path) -> str:
              'bag. The other seeds ran in-process (`anc_control.simulate`, sample for sample '
              'identical to the graph) as independent jobs.\n',
              '## Results\n', results_table(doc), '',
-             'our dB = mean over the seeds that did not diverge of 20·log10(RMS y uncontrolled / RMS y '
+             f'Every run starts from {doc.get("start", "rest")} (plant at rest, zero weights, the '
+             'disturbance switched on at k = 0, as the paper). '
+             'our dB rms = mean over the seeds that did not diverge of 20·log10(RMS y uncontrolled / RMS y '
              'controlled) over the final 10 % of the run (uncontrolled run with the same seeds), with its '
-             '95 % Student-t interval. seed 1 dB = the node-graph run, the one in the bag. floor dB: '
-             'sampled = the attenuation a run with no disturbance and u = the dither alone (0 for the STR) '
-             'leaves; expected = its analytic expectation, the sensor-noise variance plus the dither '
-             'variance through the plant\'s u→y impulse response, over the tail window (for the '
-             'magnetostrictive stack through its linear model, unit hysteresis gain: a small dither '
-             'sees a smaller gain, so there the sampled floor lies above the expected one); "beaten!" '
-             'marks a row where a seed beats its expected floor by more than 1 dB. Convergence = '
+             '95 % Student-t interval; our dB p-p = the paper\'s measure, 20·log10 of the peak-to-peak '
+             'of y uncontrolled over controlled over the last disturbance period, mean and interval '
+             'likewise ((p-p) marks a paper figure that is such a ratio). seed 1 dB = the node-graph run, '
+             'the one in the bag. floor dB: exact = by superposition (a plant copy with the same seeds '
+             'driven by the controller output without the dither; what the noise and the dither leave), '
+             'linearised = the sensor-noise variance plus the dither variance through the plant\'s linear '
+             'u→y impulse response. Label: seed 1\'s, from the 95 % interval of the running '
+             'attenuation\'s change over the second half. Convergence = '
              'time after which the running attenuation stays within 3 dB of its final value. '
              'Peak-to-peak over the first and last disturbance period.\n',
              f'- Seeds: {doc.get("seed_rule", "")}.',
              f'- Diverged: {doc.get("diverged_rule", DIVERGED_RULE)}.',
-             f'- Converged: {doc.get("converged_rule", CONVERGED_RULE)}.', '']
+             f'- Converged: {doc.get("converged_rule", CONVERGED_RULE)}.',
+             f'- Floor: {doc.get("floor_rule", FLOOR_RULE)}.', '']
     parts += _report_notes(doc)
     parts.append('## Paired comparisons\n')
     parts.append(comparisons_table(doc))
@@ -551,10 +586,11 @@ def update_readme(readme: Path, doc: dict) -> None:
             f'our dB = mean over the seeds that did not diverge, with its 95 % Student-t interval; '
             f'seed 1 dB = the node-graph run in the bag. Seeds: {doc.get("seed_rule", "")}. '
             f'Diverged: {doc.get("diverged_rule", DIVERGED_RULE)}. Converged: '
-            f'{doc.get("converged_rule", CONVERGED_RULE)}. Expected floor: the sensor-noise variance '
-            f'plus the dither variance through the plant\'s u→y impulse response over the tail '
-            f'window (linearised where the plant has hysteresis); "beaten!" = a seed beats it by '
-            f'more than 1 dB.')
+            f'{doc.get("converged_rule", CONVERGED_RULE)}. Floor: {doc.get("floor_rule", FLOOR_RULE)}. '
+            f'Start: from {doc.get("start", "rest")}. dB p-p = the paper\'s measure (peak-to-peak over '
+            f'the last disturbance period); (p-p) marks a paper figure that is such a ratio.')
+    if doc.get('errors'):
+        body += '\n\n**Errors of the study:** ' + '; '.join(doc['errors']) + '.'
     if doc.get('comparisons'):
         body += '\n\nPaired comparisons (the same seeds):\n\n' + comparisons_table(doc)
     sens = sensitivity_table(doc)

@@ -7,7 +7,6 @@ runs of :mod:`anc_suite.study.scenarios` (the disturbance changes mid-run) go in
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import sys
@@ -21,11 +20,11 @@ import numpy as np
 from anc_control.experiment import EXPERIMENTS, load_experiment
 from anc_control.metrics import run_metrics
 from anc_control.registry import CONTROLLERS, SECTIONS
-from anc_control.simulate import floor_response, model_snapshot, resolve_config
+from anc_control.simulate import model_snapshot, reset_count, resolve_config, superposition_floor, tail_start
 
 __all__ = ['RUNS', 'RunSpec', 'SAMPLES', 'QUICK_SAMPLES', 'SENSITIVITY_SEEDS', 'DEFAULT_SEEDS',
-           'DIVERGED_RULE', 'CONVERGED_RULE', 'VERDICT_RULE', 'seed_metrics', 'model_at_tone',
-           'run_seed_group', 'comparisons']
+           'DIVERGED_RULE', 'CONVERGED_RULE', 'FLOOR_RULE', 'VERDICT_RULE', 'floor_errors',
+           'seed_metrics', 'model_at_tone', 'run_seed_group', 'comparisons']
 
 
 @dataclass(frozen=True)
@@ -39,6 +38,9 @@ class RunSpec:
     paper_db: float
     overrides: dict = field(default_factory=dict)
     paper_pp: tuple | None = None      # (initial, final) peak-to-peak the paper reports
+    #: the paper's dB is a ratio of peak-to-peak amplitudes (verified against its amplitudes):
+    #: the comparison to the paper then uses our peak-to-peak measure
+    paper_pp_ratio: bool = False
     paper_note: str = ''
 
     def __post_init__(self):
@@ -62,9 +64,10 @@ RUNS = (
     RunSpec('isolator/pdc-online-A', 'isolator', 'pdc', 'fig3', 12.58, _pdc('online', 'A')),
     RunSpec('isolator/pdc-online-B', 'isolator', 'pdc', 'fig4', 22.16, _pdc('online', 'B')),
     RunSpec('isolator/pdc-online-C', 'isolator', 'pdc', 'fig5', 18.56, _pdc('online', 'C')),
-    RunSpec('magnetostrictive/str', 'magnetostrictive', 'str', 'fig1', 21.2, paper_pp=(34.56, 3.0)),
+    RunSpec('magnetostrictive/str', 'magnetostrictive', 'str', 'fig1', 21.2, paper_pp=(34.56, 3.0),
+            paper_pp_ratio=True),
     RunSpec('magnetostrictive/pdc-online-B', 'magnetostrictive', 'pdc', 'fig4', 5.66,
-            _pdc('online', 'B'), paper_pp=(34.56, 18.0)),
+            _pdc('online', 'B'), paper_pp=(34.56, 18.0), paper_pp_ratio=True),
     RunSpec('duct/str', 'duct', 'str', 'fig1', 32.7, paper_pp=(2 * 1.125, 2 * 0.0625),
             paper_note='the paper says 32.7 dB; its amplitudes 1.125 → 0.0625 V imply '
                        f'{20 * math.log10(1.125 / 0.0625):.1f} dB'),
@@ -97,13 +100,30 @@ QUICK_SAMPLES = {'isolator': 3000, 'magnetostrictive': 2000, 'duct': 2400}
 # running
 # ----------------------------------------------------------------------------------------------
 
+def _section_seed(base: dict, out: dict, section: str) -> int | None:
+    """The seed a run's ``section`` has before the seed shift: the override's, the file's, else
+    the section's default (None: the section has no seed, or draws from OS entropy)."""
+    if 'seed' in out.get(section, {}):
+        return out[section]['seed']
+    if 'seed' in base.get(section, {}):
+        return base[section]['seed']
+    schema = SECTIONS[section].node_schema(base.get(section, {}))
+    return schema['seed'].default if 'seed' in schema else None
+
+
 def _overrides(plant: str, overrides: dict, seed_offset: int) -> dict:
-    """Node-section overrides of one run (seed offsets for ``--seeds``)."""
+    """Node-section overrides of one run, seed ``seed_offset`` (0-based) of ``--seeds``: every
+    seed of the run shifted together by the offset — the plant's (its disturbance and noise),
+    the dither node's, and each controller core's own (the PDC's internal dither and its
+    offline second dither, the FxLMS's) — so that the seeds of a multi-seed figure are
+    independent draws of everything random in the loop, not one dither draw repeated."""
     out = {section: dict(values) for section, values in overrides.items()}
     if seed_offset:
         base = load_experiment(plant)
-        out.setdefault('plant', {})['seed'] = int(base['plant'].get('seed', 0)) + seed_offset
-        out.setdefault('dither', {})['seed'] = int(base.get('dither', {}).get('seed', 0)) + seed_offset
+        for section in ('plant', 'dither', *CONTROLLERS):
+            seed = _section_seed(base, out, section)
+            if seed is not None:
+                out.setdefault(section, {})['seed'] = int(seed) + int(seed_offset)
     return out
 
 
@@ -120,13 +140,15 @@ STUDY_SPLIT_S = 10.0
 
 
 def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: Path, run_id: str,
-               progress, snapshot_every: int | None = None) -> tuple[dict, list]:
+               progress, snapshot_every: int | None = None, ends: dict | None = None) -> tuple[dict, list]:
     """Run one configuration through the node graph (one process, lockstep) into ``bag``.
 
     Returns the node counters and, with ``snapshot_every``, the controller's plant model as
     :func:`anc_control.simulate` keeps it: ``(k, θ)`` after every ``snapshot_every`` samples and
     ``('final', θ)`` at the end (in lockstep the controller has processed sample k − 1 when the
-    plant reaches the boundary of sample k)."""
+    plant reaches the boundary of sample k). ``ends``, a dict, receives ``resets_in_tail`` (the
+    controller's resets over the metrics' tail, :func:`anc_control.simulate.reset_count`) and
+    ``theta_model`` (the model the controller runs at the end, :func:`model_snapshot`)."""
     from anc_suite.ros.graph import NodeGraph
 
     rec = {'split_every_s': STUDY_SPLIT_S, **overrides.get('recorder', {})}
@@ -140,13 +162,17 @@ def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: 
     with NodeGraph(plant, controller=controller, samples=samples, record=bag, overrides=overrides,
                    run_id=run_id) as graph:
         every = int(snapshot_every or 0)
-        core: Any = graph[controller].core if every else None
+        core: Any = graph[controller].core if controller in CONTROLLERS else None
+        k_tail = tail_start(samples)
+        before = [0]
 
         def boundary(k: int) -> None:
             if k % 250 == 0:
                 progress(k)
             if every and k > 0 and k % every == 0:
                 models.append((k, model_snapshot(core)))
+            if k == k_tail:
+                before[0] = reset_count(core)
 
         graph.plant.on_boundary(boundary)
         result = graph.run()
@@ -154,6 +180,9 @@ def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: 
             if samples % every == 0:          # the last snapshot: after the last sample
                 models.append((samples, model_snapshot(core)))
             models.append(('final', np.array(core.theta, dtype=np.float64)))
+        if ends is not None and core is not None:
+            ends['resets_in_tail'] = reset_count(core) - before[0]
+            ends['theta_model'] = model_snapshot(core)
     timeouts = result.counters.get('plant', {}).get('timeouts', 0)
     if timeouts:
         raise RuntimeError(f'{run_id}: {timeouts} lockstep timeouts (the plant applied u = 0): '
@@ -162,7 +191,7 @@ def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: 
 
 
 #: what the study reads from a run's bag (the other recorded topics are for the user)
-_METRIC_TOPICS = ('plant/y', 'plant/u', 'dither/delta', 'pdc/d_hat', 'plant/d')
+_METRIC_TOPICS = ('plant/y', 'plant/u', 'dither/delta', 'pdc/c', 'pdc/d_hat', 'plant/d')
 
 
 def _load(bag: Path, topics=_METRIC_TOPICS) -> dict:
@@ -218,12 +247,13 @@ class Progress:
 
 
 def _run_recorded(run_id: str, plant: str, controller: str, samples: int, overrides: dict,
-                  bag: Path, quiet: bool, snapshot_every: int | None = None) -> tuple[float, list]:
+                  bag: Path, quiet: bool, snapshot_every: int | None = None,
+                  ends: dict | None = None) -> tuple[float, list]:
     """One graph run recorded to ``bag``: its rate (samples/s) and the controller's model
-    snapshots (see :func:`_graph_run`)."""
+    snapshots (see :func:`_graph_run`, also for ``ends``)."""
     prog = Progress(run_id, samples, stream=sys.stderr if not quiet else _Null())
     _counters, models = _graph_run(plant, controller, samples, overrides, bag, run_id, prog,
-                                   snapshot_every)
+                                   snapshot_every, ends)
     return prog.finish(), models
 
 
@@ -259,38 +289,61 @@ def _dither_variance(cfg: dict) -> float:
 
 
 def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None,
-                 impulse=None) -> dict:
+                 impulse=None, resets_in_tail: int = 0, theta_model=None) -> dict:
     """The metrics of one seed of one run, from its arrays (a bag's or :func:`simulate`'s).
 
-    The metrics of :func:`anc_control.metrics.run_metrics`, plus ``diverged``
-    (:func:`~anc_control.metrics.is_diverged`), ``converged`` (the running attenuation has
-    flattened, :func:`~anc_control.metrics.has_flattened`), ``floor_db_expected`` (the analytic
-    floor of the sensor noise and, for the PDC, the dither through the plant's u→y impulse
-    response) and ``u_saturated_fraction`` (tail samples with u on an actuator limit).
+    ``y_floor`` is the run's exact floor (:func:`anc_control.simulate.superposition_floor`).
+    The metrics of :func:`anc_control.metrics.run_metrics` (``floor_db`` from that floor), plus:
+
+    - ``attenuation_db_pp``: the paper's measure, peak-to-peak over the last disturbance period
+      (:func:`~anc_control.metrics.attenuation_db_pp`);
+    - ``diverged_reasons`` (:func:`~anc_control.metrics.diverged_reasons`: non-finite, worse
+      than uncontrolled, ``resets_in_tail`` > 0, the PDC's final model ``theta_model`` more
+      than 90° off at the tone) and ``diverged`` (any reason);
+    - ``trend_db``, ``trend_db_ci95`` (:func:`~anc_control.metrics.flat_trend`), ``label``
+      ('diverged' or :func:`~anc_control.metrics.trend_label`) and ``converged`` (label
+      'converged');
+    - ``floor_db_expected`` (the exact floor, = ``floor_db``), ``floor_db_linearised`` (the
+      analytic floor: sensor noise plus the dither variance through the plant's linear u→y
+      impulse response), ``floor_margin_db`` and its interval (by how much the run beats its
+      exact floor, :func:`~anc_control.metrics.floor_margin`), ``beats_floor`` (beyond the
+      interval: a bug, never a result);
+    - ``u_saturated_fraction`` (tail samples with u on an actuator limit).
     """
     from anc_control.metrics import (
+        attenuation_db_pp,
+        diverged_reasons,
         expected_floor_db,
         flat_trend,
-        has_flattened,
-        is_diverged,
+        floor_margin,
         running_attenuation_db,
         tail,
+        trend_label,
     )
 
     plant = plant if plant is not None else _plant_of(cfg)
     n = int(np.asarray(y).size)
     m = run_metrics(y_ref, y, y_floor, plant.dt, plant.period_samples)
+    m['attenuation_db_pp'] = attenuation_db_pp(y_ref, y, plant.period_samples)
     window = max(int(plant.period_samples) * 4, n // 100, 1)
     centres, db = running_attenuation_db(y_ref, y, window)
-    m['diverged'] = bool(is_diverged(y_ref, y, u))
+    phase = None
+    if controller == 'pdc' and theta_model is not None:
+        m.update(model_at_tone(cfg, plant, theta_model))
+        phase = m['model_phase_error_deg_at_tone']
+    m['resets_in_tail'] = int(resets_in_tail)
+    m['diverged_reasons'] = diverged_reasons(y_ref, y, u, resets_in_tail=int(resets_in_tail),
+                                             model_phase_error_deg=phase)
+    m['diverged'] = bool(m['diverged_reasons'])
     m['trend_db'], m['trend_db_ci95'] = flat_trend(centres, db, n)
-    m['converged'] = bool(has_flattened(centres, db, n)) and not m['diverged']
+    m['label'] = 'diverged' if m['diverged'] else trend_label(m['trend_db_ci95'])
+    m['converged'] = m['label'] == 'converged'
+    m['floor_db_expected'] = m['floor_db']
     h = impulse if impulse is not None else _impulse(plant, n)
     var = _dither_variance(cfg) if _dithered(controller) else 0.0
-    m['floor_db_expected'] = expected_floor_db(y_ref, h, var, float(plant.params['noise_std']))
-    # the magnetostrictive stack's input goes through a hysteresis operator: its floor is the
-    # linearised one (unit major-loop gain), which overstates a small dither's response
-    m['floor_expected_linearised'] = bool(plant.params.get('hysteresis', False))
+    m['floor_db_linearised'] = expected_floor_db(y_ref, h, var, float(plant.params['noise_std']))
+    m['floor_margin_db'], m['floor_margin_ci95'] = floor_margin(y, y_floor, plant.period_samples)
+    m['beats_floor'] = bool(not m['diverged'] and m['floor_margin_ci95'][0] > 0.0)
     ut = tail(u)
     lim = min(abs(float(plant.params['u_min'])), abs(float(plant.params['u_max'])))
     m['u_saturated_fraction'] = float(np.mean(np.abs(ut) >= lim * (1 - 1e-12))) if ut.size else 0.0
@@ -345,9 +398,12 @@ def _reference_from_bag(ref_bag: Path, n: int) -> np.ndarray:
     return y_ref
 
 
-def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, y_ref: np.ndarray) -> tuple[dict, dict]:
+def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, y_ref: np.ndarray,
+                       ends: dict | None = None) -> tuple[dict, dict]:
     """Seed 1's metrics of one run from its bag, against the uncontrolled y (from its bag,
-    :func:`_reference_from_bag`)."""
+    :func:`_reference_from_bag`); ``ends`` = what :func:`_graph_run` kept of the controller at
+    the end (resets in the tail, its final model). The exact floor drives a plant copy with the
+    controller's output without the dither: ``pdc/c`` where the bag has it, else u − δ."""
     n = cfg['samples']
     run = _load(run_bag)['series']
     y = _dense(run['plant/y'], n)
@@ -357,8 +413,12 @@ def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, y_ref: np.ndarra
     dither = _dense(run['dither/delta'], n) if 'dither/delta' in run else np.zeros(n)
     dither = np.nan_to_num(dither)
     plant = _plant_of(cfg)
-    y_floor = floor_response(cfg, dither if _dithered(spec.controller) else None)
-    metrics = seed_metrics(spec.controller, cfg, y_ref, y, u, y_floor, plant=plant)
+    c = _dense(run['pdc/c'], n) if spec.controller == 'pdc' and 'pdc/c' in run else u - dither
+    y_floor = superposition_floor(cfg, y, np.nan_to_num(c))
+    ends = ends or {}
+    metrics = seed_metrics(spec.controller, cfg, y_ref, y, u, y_floor, plant=plant,
+                           resets_in_tail=ends.get('resets_in_tail', 0),
+                           theta_model=ends.get('theta_model'))
     if 'pdc/d_hat' in run and 'plant/d' in run:
         from anc_suite.bag.analysis import series_error
 
@@ -375,27 +435,44 @@ def _plant_key(cfg: dict) -> str:
     return json.dumps(section, sort_keys=True, default=str)
 
 
+def _simulate_marked(cfg: dict, marks) -> tuple:
+    """:func:`anc_control.simulate` (without the reference runs) that also notes, at each sample
+    of ``marks`` and at the end, the controller's reset count and the model it runs:
+    ``(result, {k: (resets, θ or None)})``."""
+    from anc_control.simulate import Lockstep
+
+    loop = Lockstep(cfg)
+    n = cfg['samples']
+    seen = {}
+    for k in sorted({int(m) for m in marks if 0 <= int(m) <= n} | {n}):
+        loop.advance(k)
+        ctrl = loop.ctrl
+        seen[k] = (reset_count(ctrl), None if ctrl is None else model_snapshot(ctrl))
+    res = loop.result(False)
+    res.resets_in_tail = seen[n][0] - seen[tail_start(n)][0] if tail_start(n) in seen else 0
+    return res, seen
+
+
 def run_seed_group(job: dict) -> list[dict]:
     """Run one group of seed runs in-process (:func:`anc_control.simulate`, no ROS).
 
-    ``job`` = ``{'plant', 'samples', 'seed', 'runs': [{'key', 'controller', 'overrides'}]}``
-    and optionally ``'floors': True`` (also run the sampled floor runs; the study reports the
-    sampled floor of seed 1 only, and the analytic expected floor of every seed, so by default
-    they are skipped and ``floor_db`` is NaN). The runs of a group share the plant's seeds, so
-    their uncontrolled reference (and the PDC runs' floor run, whose dither is the same
-    sequence) is computed once. A scenario run (:mod:`anc_suite.study.scenarios`) also has
-    ``'scenario'`` (its id), ``'samples'`` (its own length) and ``'change_sample'``, optionally
-    ``'prefix'``: ``{'key', 'overrides'}`` of the study run it repeats up to the change, whose
-    metrics then come from the scenario run's samples before the change (the same samples: the
-    plant's schedule has not acted yet), and ``'curve': True`` (also return its running
-    attenuation, for the figure). Returns one ``{'key', 'seed', 'metrics'}`` per run (a
-    scenario run with a prefix: two). A pure function of ``job``: the local process pool and a
-    Dask cluster give the same numbers.
+    ``job`` = ``{'plant', 'samples', 'seed', 'runs': [{'key', 'controller', 'overrides'}]}``.
+    Every run gets its exact floor (:func:`anc_control.simulate.superposition_floor`: a plant
+    copy driven by the controller's output without the dither) and the controller's resets over
+    the tail and final model (for the diverged rule). The runs of a group share the plant's
+    seeds, so their uncontrolled reference is computed once. A scenario run
+    (:mod:`anc_suite.study.scenarios`) also has ``'scenario'`` (its id), ``'samples'`` (its own
+    length) and ``'change_sample'``, optionally ``'prefix'``: ``{'key', 'overrides'}`` of the
+    study run it repeats up to the change, whose metrics then come from the scenario run's
+    samples before the change (the same samples: the plant's schedule has not acted yet), and
+    ``'curve': True`` (also return its running attenuation, for the figure). Returns one
+    ``{'key', 'seed', 'metrics'}`` per run (a scenario run with a prefix: two). A pure function
+    of ``job``: the local process pool and a Dask cluster give the same numbers.
     """
-    from anc_control.simulate import _open_loop, simulate
+    from anc_control.simulate import _open_loop
 
     plant_name, n = job['plant'], int(job['samples'])
-    refs, floors, plants, out = {}, {}, {}, []
+    refs, plants, out = {}, {}, []
 
     def reference(cfg):
         pkey = (_plant_key(cfg), cfg['samples'])
@@ -405,28 +482,30 @@ def run_seed_group(job: dict) -> list[dict]:
             plants[pkey] = (plant, _impulse(plant, cfg['samples']))
         return pkey
 
-    def metrics(key, controller, cfg, y, u, dith):
+    def metrics(key, controller, cfg, y, u, c, seen):
         pkey = reference(cfg)
-        fkey = (pkey, None if dith is None else hashlib.sha1(dith.tobytes()).hexdigest())
-        if job.get('floors') and fkey not in floors:
-            floors[fkey] = floor_response(cfg, dith)
         plant, h = plants[pkey]
-        m = seed_metrics(controller, cfg, refs[pkey], y, u, floors.get(fkey), plant=plant,
-                         impulse=h)
+        k_end = cfg['samples']
+        resets = seen[k_end][0] - seen[tail_start(k_end)][0]
+        y_floor = superposition_floor(cfg, y, c)
+        m = seed_metrics(controller, cfg, refs[pkey], y, u, y_floor, plant=plant, impulse=h,
+                         resets_in_tail=resets, theta_model=seen[k_end][1])
         return {'key': key, 'seed': job['seed'], 'metrics': m}
 
     for run in job['runs']:
         cfg = _config(plant_name, run['controller'], int(run.get('samples', n)), run['overrides'])
-        res = simulate(cfg, with_reference=False)
-        dith = res.dither if _dithered(run['controller']) else None
+        k0 = int(run.get('change_sample', cfg['samples']))
+        marks = [tail_start(cfg['samples'])]
+        if run.get('prefix'):
+            marks += [tail_start(k0), k0]
+        res, seen = _simulate_marked(cfg, marks)
         if 'scenario' not in run:
-            out.append(metrics(run['key'], run['controller'], cfg, res.y, res.u, dith))
+            out.append(metrics(run['key'], run['controller'], cfg, res.y, res.u, res.c, seen))
             continue
-        k0 = int(run['change_sample'])
         if run.get('prefix'):
             base = _config(plant_name, run['controller'], k0, run['prefix']['overrides'])
             out.append(metrics(run['prefix']['key'], run['controller'], base, res.y[:k0],
-                               res.u[:k0], None if dith is None else dith[:k0]))
+                               res.u[:k0], res.c[:k0], seen))
         out.append(_scenario_item(run, cfg, res, refs[reference(cfg)], job['seed']))
     return out
 
@@ -560,16 +639,28 @@ def _seed_jobs(specs, samples: dict, seeds: int, sensitivity: bool, scenarios=()
 
 DEFAULT_SEEDS = 10
 
-DIVERGED_RULE = ('a run has diverged if any y or u sample is non-finite or if its output RMS over the '
-                 'final 10 % is at or above the uncontrolled run\'s (attenuation <= 0 dB); a diverged '
-                 'run is counted, never averaged into a dB figure (actuator saturation alone is not '
-                 'divergence: the STR on its ±10 limits still attenuates)')
+DIVERGED_RULE = ('a run has diverged if any y or u sample is non-finite, or its output RMS over the '
+                 'final 10 % is at or above the uncontrolled run\'s (attenuation <= 0 dB), or its '
+                 'controller restarted its FIR or its plant model during that final 10 %, or (PDC) its '
+                 'final plant model is more than 90 deg off the true plant at the disturbance tone; a '
+                 'diverged run is counted, never averaged into a dB figure (actuator saturation alone '
+                 'is not divergence: the STR on its ±10 limits still attenuates)')
 
-CONVERGED_RULE = ('a run has converged unless the least-squares line through its running attenuation '
-                  '(windows of >= 4 disturbance periods) over the second half of the run changes by more '
-                  'than 1 dB across that half, beyond the window-to-window scatter (95 % interval of the '
-                  'change wholly above +1 dB: still improving, or below -1 dB: falling); a diverged run '
-                  'has not converged; judged on seed 1 (converged_seeds counts every seed)')
+CONVERGED_RULE = ('the least-squares line through a run\'s running attenuation (windows of >= 4 '
+                  'disturbance periods) over the second half of the run, and the 95 % interval of its '
+                  'change across that half: converged = the interval lies inside ±1 dB (an equivalence '
+                  'test); still improving = wholly above +1 dB; falling = wholly below -1 dB; otherwise '
+                  'undetermined; a diverged run is labelled diverged; the label column is seed 1\'s, '
+                  'converged_seeds counts every seed')
+
+FLOOR_RULE = ('the exact floor of a run, by superposition: a second plant copy with the same seeds '
+              '(the same disturbance and noise) driven by the controller\'s output c without the '
+              'dither, out of the loop; y_floor = y - y_copy + noise = (P[H[c+dither]] - P[H[c]]) + '
+              'noise over the final 10 %, for every plant (the hysteresis of the stack included); the '
+              'linearised floor (dither variance through the linear u->y impulse response, unit '
+              'hysteresis gain) is kept beside it; a seed whose attenuation exceeds its exact floor by '
+              'more than the 95 % interval of that margin over the tail\'s disturbance periods is an '
+              'error of the study (beats_expected_floor_seeds, errors), never a result')
 
 VERDICT_RULE = ('paired differences over the same seeds (seeds where either run diverged are left '
                 'out), 95 % Student-t interval: agree = the interval lies on the paper\'s side of 0; '
@@ -597,10 +688,22 @@ def _stats_fields(per_seed: dict, key: str, seeds: int) -> dict:
     finite = [a for a in att if math.isfinite(a)]
     ms = [per_seed[(key, s)] for s in range(seeds) if (key, s) in per_seed]
     mean, ci = mean_ci(finite)
+    pp = [float(m.get('attenuation_db_pp', math.nan)) for m in ms if not m['diverged']]
+    pp_mean, pp_ci = mean_ci([v for v in pp if math.isfinite(v)])
     beaten = [s + 1 for s in range(seeds) if (key, s) in per_seed
-              and not per_seed[(key, s)]['diverged']
-              and per_seed[(key, s)]['attenuation_db'] > per_seed[(key, s)]['floor_db_expected'] + 1.0]
+              and per_seed[(key, s)].get('beats_floor', False)]
+    labels: dict[str, int] = {}
+    for m in ms:
+        label = m.get('label', 'converged' if m['converged'] else 'undetermined')
+        labels[label] = labels.get(label, 0) + 1
     return {'seeds': len(ms), 'attenuation_db_mean': mean, 'attenuation_db_ci95': ci,
+            'attenuation_db_pp_mean': pp_mean, 'attenuation_db_pp_ci95': pp_ci,
+            'attenuation_db_pp_seeds': [round(float(m.get('attenuation_db_pp', math.nan)), 4)
+                                        for m in ms],
+            'label_counts': labels,
+            'diverged_reasons_seeds': {str(s + 1): per_seed[(key, s)].get('diverged_reasons', [])
+                                       for s in range(seeds) if (key, s) in per_seed
+                                       and per_seed[(key, s)]['diverged']},
             'diverged': sum(1 for m in ms if m['diverged']),
             'diverged_seeds': [s + 1 for s in range(seeds)
                                if (key, s) in per_seed and per_seed[(key, s)]['diverged']],
@@ -617,10 +720,15 @@ def _aggregate(specs, per_seed: dict, seeds: int) -> list:
         first = per_seed[(spec.id, 0)]
         row = {'id': spec.id, 'plant': spec.plant, 'controller': spec.controller,
                'architecture': spec.architecture, 'paper_db': spec.paper_db}
-        for key in ('attenuation_db', 'pp_initial', 'pp_final', 'convergence_s', 'floor_db',
-                    'floor_db_expected', 'u_saturated_fraction', 'trend_db'):
+        for key in ('attenuation_db', 'attenuation_db_pp', 'pp_initial', 'pp_final',
+                    'convergence_s', 'floor_db', 'floor_db_expected', 'floor_db_linearised',
+                    'floor_margin_db', 'u_saturated_fraction', 'trend_db'):
             row[key] = float(first[key])
         row['converged'] = bool(first['converged'])
+        row['label'] = first['label']
+        row['diverged_reasons'] = list(first['diverged_reasons'])
+        row['resets_in_tail'] = int(first['resets_in_tail'])
+        row['floor_margin_ci95'] = list(first['floor_margin_ci95'])
         row['trend_db_ci95'] = list(first['trend_db_ci95'])
         row['floor_expected_linearised'] = bool(first.get('floor_expected_linearised', False))
         if 'd_hat_error_db' in first:
@@ -636,6 +744,8 @@ def _aggregate(specs, per_seed: dict, seeds: int) -> list:
         row['convergence_s_mean'], row['convergence_s_ci95'] = mean_ci(conv)
         row['floor_db_expected_mean'] = float(np.mean(
             _seed_values(per_seed, spec.id, seeds, 'floor_db_expected')))
+        row['floor_db_linearised_mean'] = float(np.mean(
+            _seed_values(per_seed, spec.id, seeds, 'floor_db_linearised')))
         row['samples'] = first['samples']
         row['bag'] = first['bag']
         row['samples_per_s'] = round(float(first['samples_per_s']), 1)
@@ -643,8 +753,23 @@ def _aggregate(specs, per_seed: dict, seeds: int) -> list:
             row['paper_note'] = spec.paper_note
         if spec.paper_pp:
             row['paper_pp'] = list(spec.paper_pp)
+            row['paper_db_pp'] = _db_ratio(*spec.paper_pp)
+        row['paper_pp_ratio'] = bool(spec.paper_pp_ratio)
         rows.append(row)
     return rows
+
+
+def _db_ratio(a: float, b: float) -> float:
+    return 20.0 * math.log10(a / b)
+
+
+def floor_errors(rows: list) -> list[str]:
+    """The study's errors: one line per row with a seed that beats its exact floor by more than
+    its interval (``beats_expected_floor_seeds``) — a controller cannot take out the part of y
+    that the noise and its own dither put there, so such a seed is a bug to find."""
+    return [f'{r.get("id", r.get("run"))}: seed(s) {", ".join(map(str, r["beats_expected_floor_seeds"]))} '
+            'beat the exact floor by more than the interval of the margin'
+            for r in rows if r.get('beats_expected_floor_seeds')]
 
 
 def _sensitivity_rows(per_seed: dict, seeds: int, rows: list) -> list:
@@ -668,24 +793,33 @@ def _sensitivity_rows(per_seed: dict, seeds: int, rows: list) -> list:
 
 
 def _paired(rows: list, a: str, b: str, claim: str, paper_diff: float | None) -> dict | None:
+    """The paired comparison a − b. Where both rows' paper figures are peak-to-peak ratios
+    (``paper_pp_ratio``), in the paper's measure (our ``attenuation_db_pp`` per seed, the paper's
+    difference from its peak-to-peak amplitudes); otherwise in rms dB."""
     from anc_control.stats import paired_difference, verdict
 
     by = {r['id']: r for r in rows}
     if a not in by or b not in by:
         return None
-    va = _masked(by[a])
-    vb = _masked(by[b])
+    pp = bool(by[a].get('paper_pp_ratio') and by[b].get('paper_pp_ratio')
+              and 'attenuation_db_pp_seeds' in by[a] and 'attenuation_db_pp_seeds' in by[b])
+    field_ = 'attenuation_db_pp_seeds' if pp else 'attenuation_db_seeds'
+    va = _masked(by[a], field_)
+    vb = _masked(by[b], field_)
     n = min(len(va), len(vb))
     d = paired_difference(va[:n], vb[:n])
-    return {'a': a, 'b': b, 'claim': claim, 'mean_db': d['mean_db'], 'ci95': d['ci95'],
+    if pp and 'paper_db_pp' in by[a] and 'paper_db_pp' in by[b]:
+        paper_diff = round(by[a]['paper_db_pp'] - by[b]['paper_db_pp'], 2)
+    return {'a': a, 'b': b, 'claim': claim, 'measure': 'p-p' if pp else 'rms',
+            'mean_db': d['mean_db'], 'ci95': d['ci95'],
             'seeds': d['seeds'], 'excluded_diverged': d['excluded'],
             'paper_db': paper_diff, 'verdict': verdict(d['ci95'], 1)}
 
 
-def _masked(row: dict) -> list[float]:
-    """Attenuation per seed of a row, NaN for its diverged seeds."""
+def _masked(row: dict, field_: str = 'attenuation_db_seeds') -> list[float]:
+    """Attenuation per seed of a row (``field_``: rms or p-p), NaN for its diverged seeds."""
     bad = set(row.get('diverged_seeds', []))
-    return [math.nan if i + 1 in bad else float(v) for i, v in enumerate(row['attenuation_db_seeds'])]
+    return [math.nan if i + 1 in bad else float(v) for i, v in enumerate(row[field_])]
 
 
 def comparisons(rows: list) -> list:

@@ -122,10 +122,11 @@ def scenario_metrics(y_ref, y, u, change_sample: int, window: int) -> dict:
     """
     from anc_control.metrics import (
         attenuation_db,
-        has_flattened,
+        flat_trend,
         is_diverged,
         reconvergence,
         running_attenuation_db,
+        trend_label,
     )
 
     y_ref, y, u = (np.asarray(a, dtype=np.float64) for a in (y_ref, y, u))
@@ -137,7 +138,8 @@ def scenario_metrics(y_ref, y, u, change_sample: int, window: int) -> dict:
     _c, db_after = running_attenuation_db(y_ref[k0:], y[k0:], window)
     r = reconvergence(db_after, after, window, n - k0)
     return {'attenuation_before_db': float(before), 'attenuation_after_db': float(after),
-            'converged_before': bool(has_flattened(centres, db, k0)) and not diverged,
+            'converged_before': trend_label(flat_trend(centres, db, k0)[1]) == 'converged'
+                                and not diverged,
             'reconverged': bool(r['reconverged']) and not diverged,
             'reconvergence_samples': r['samples'] if not diverged else None,
             'diverged': diverged, 'samples': n, 'change_sample': k0, 'window': int(window)}
