@@ -14,7 +14,9 @@ from anc_suite import study
 
 FIELDS = {'id', 'plant', 'controller', 'architecture', 'attenuation_db', 'paper_db', 'pp_initial',
           'pp_final', 'convergence_s', 'floor_db', 'samples', 'bag', 'seeds', 'attenuation_db_mean',
-          'attenuation_db_ci95', 'diverged', 'converged', 'floor_db_expected'}
+          'attenuation_db_ci95', 'diverged', 'converged', 'floor_db_expected', 'floor_db_linearised',
+          'attenuation_db_pp', 'attenuation_db_pp_mean', 'attenuation_db_pp_ci95', 'label',
+          'diverged_reasons', 'trend_db_ci95', 'beats_expected_floor_seeds'}
 SEEDS = 3
 RUN_IDS = ['isolator/str', 'isolator/pdc-offline-C', 'isolator/pdc-online-A', 'isolator/pdc-online-B',
            'isolator/pdc-online-C', 'magnetostrictive/str', 'magnetostrictive/pdc-online-B', 'duct/str',
@@ -53,6 +55,27 @@ def test_every_run_with_every_field(quick_study):
         if len(kept) >= 2:
             lo, hi = run['attenuation_db_ci95']
             assert lo <= run['attenuation_db_mean'] <= hi
+            lo, hi = run['attenuation_db_pp_ci95']
+            assert lo <= run['attenuation_db_pp_mean'] <= hi
+        # converged = an equivalence test: the trend interval inside ±1 dB
+        assert run['label'] in ('converged', 'still improving', 'falling', 'undetermined', 'diverged')
+        assert run['converged'] == (run['label'] == 'converged')
+        if run['converged']:
+            lo, hi = run['trend_db_ci95']
+            assert -1.0 < lo and hi < 1.0, run['id']
+        assert (run['label'] == 'diverged') == bool(run['diverged_reasons'])
+        # the exact floor: no run beats it (that would be an error of the study)
+        assert run['beats_expected_floor_seeds'] == [], run['id']
+
+
+def test_the_study_starts_from_rest_and_has_no_errors(quick_study):
+    _out, doc, _proc = quick_study
+    assert doc['start'] == 'rest'
+    assert doc['errors'] == []
+    assert 'superposition' in doc['floor_rule'] and 'inside ±1 dB' in doc['converged_rule']
+    measures = {(c['a'], c['b']): c['measure'] for c in doc['comparisons']}
+    assert measures[('magnetostrictive/str', 'magnetostrictive/pdc-online-B')] == 'p-p'
+    assert all(m == 'rms' for (a, _b), m in measures.items() if a.startswith('isolator/'))
 
 
 def test_pdc_runs_report_their_model_at_the_tone(quick_study):
@@ -184,11 +207,15 @@ def test_update_readme_replaces_only_the_table(tmp_path):
            'runs': [{'id': 'isolator/str', 'architecture': 'fig1', 'paper_db': 40.0, 'attenuation_db': 39.0,
                      'attenuation_db_mean': 39.5, 'attenuation_db_ci95': [38.7, 40.3], 'seeds': 10,
                      'diverged': 0, 'diverged_seeds': [], 'floor_db_expected': 45.1, 'converged': True,
-                     'floor_db': 45.0, 'convergence_s': 10.0, 'pp_initial': 1.0, 'pp_final': 0.01}]}
+                     'floor_db': 45.0, 'convergence_s': 10.0, 'pp_initial': 1.0, 'pp_final': 0.01,
+                     'attenuation_db_pp_mean': 33.0, 'attenuation_db_pp_ci95': [32.0, 34.0],
+                     'floor_db_linearised': 45.2, 'label': 'converged', 'trend_db': 0.1,
+                     'trend_db_ci95': [-0.5, 0.7]}]}
     study.update_readme(readme, doc)
     text = readme.read_text()
     assert text.startswith('intro\n') and text.endswith('outro\n') and 'old table' not in text
-    assert '| `isolator/str` | fig1 | 40.00 | 39.5 [38.7, 40.3] | 10 | 39.0 | 45.0 / 45.1 | yes |' in text
+    assert ('| `isolator/str` | fig1 | 40.00 | 39.5 [38.7, 40.3] | 33.0 [32.0, 34.0] | 10 | 39.0 | '
+            '45.1 / 45.2 | converged (+0.1 dB [-0.5, 0.7]) |') in text
     with pytest.raises(ValueError, match='markers'):
         study.update_readme(Path(tmp_path / 'x.md'), doc) if (tmp_path / 'x.md').write_text('no') else None
 
