@@ -93,8 +93,10 @@ class TestLabels:
         assert lo > 1.0 and lo < trend < hi
 
     def test_a_diverging_pdc_run_is_labelled_diverged(self):
-        """The paper-literal equation-error regressor on the isolator runs away (u on its limits,
-        y above the uncontrolled level): the seed job labels it, and the study row shows
+        """The paper-literal equation-error regressor on the isolator, from rest, ends with a plant
+        model more than 90° off at the tone (with the steady start it ran away: u on its limits,
+        y above the uncontrolled level), whatever its dB read: the seed job labels it diverged
+        with its reason, and the study row shows
         'diverged 1/1' instead of a dB figure and leaves it out of the mean and the pairs."""
         from anc_suite import study
         from anc_suite.study import report, runs
@@ -105,7 +107,8 @@ class TestLabels:
                'runs': [{'key': 'literal', 'controller': 'pdc', 'overrides': over},
                         {'key': 'default', 'controller': 'pdc', 'overrides': good}]}
         out = {r['key']: r['metrics'] for r in study.run_seed_group(job)}
-        assert out['literal']['diverged'] and out['literal']['attenuation_db'] < 0
+        assert out['literal']['diverged'] and out['literal']['label'] == 'diverged'
+        assert out['literal']['diverged_reasons'], out['literal']
         assert not out['default']['diverged'] and out['default']['attenuation_db'] > 5
         per_seed = {}
         for key, m in out.items():
