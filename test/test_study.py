@@ -158,7 +158,8 @@ def test_json_copy_and_report(quick_study):
     verdicts = re.findall(r'^- ([1-4])\. .* — \*\*([^*]+)\*\*: ', report, flags=re.M)
     assert [n for n, _v in verdicts] == ['1', '2', '3', '4']            # the four conclusions
     assert '25.1 dB' in report                                         # the duct discrepancy
-    assert '| run | architecture | paper dB | our dB, mean [95 % CI] | seeds |' in proc.stdout
+    assert ('| run | architecture | paper dB | our dB rms, mean [95 % CI] | '
+            'our dB p-p, mean [95 % CI] | seeds |') in proc.stdout
     assert '## Paired comparisons' in report and '## STR sensitivity' in report
 
 

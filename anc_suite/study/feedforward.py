@@ -2,8 +2,9 @@
 
 Run as ``python -m anc_suite.study.feedforward [--seeds N] [--json FILE]`` (``make feedforward``
 writes ``results/feedforward.json``; the measurement the docs quote is
-``docs/feedforward/duct.json``, made by ``python -m anc_suite.study.feedforward --seeds 4
---workers 2 --json docs/feedforward/duct.json``). Seed s shifts every seed of the loop
+``docs/feedforward/duct.json``, made by ``python -m anc_suite.study.feedforward --seeds 10
+--workers 2 --json docs/feedforward/duct.json``, 8.4 min on the shared 2-core machine).
+Seed s shifts every seed of the loop
 together (the plant's, the dither node's, the controllers' own dither seeds) by s − 1.
 Every run goes through :func:`anc_control.simulate` (the node graph gives the same samples in
 lockstep). The duct's reference microphone hears the secondary speaker (``reference_feedback``
