@@ -22,8 +22,10 @@ ARCHITECTURES = {
 MIN_PDC_DB = 3.0
 
 
-def _run(experiment, controller, samples=None, **pdc):
+def _run(experiment, controller, samples=None, plant=None, **pdc):
     cfg = {'experiment': experiment, 'controller': controller}
+    if plant:
+        cfg['plant'] = plant
     if pdc:
         cfg['pdc'] = pdc
     if samples is not None:
@@ -36,11 +38,17 @@ def _bounded(res, limit):
     assert np.max(np.abs(res.u_cmd)) <= limit + 1e-9
 
 
+#: the isolator's comparison over the paper's 10000 steps starts in the periodic steady state
+#: (the plants' default is from rest): from rest the online schemes are still converging at
+#: 10000 steps, and the ordering checked here is that of converged runs
+STEADY = {'steady_start': True}
+
+
 @pytest.fixture(scope='module')
 def isolator_runs():
-    runs = {'str': _run('isolator', 'str')}
+    runs = {'str': _run('isolator', 'str', plant=STEADY)}
     for name, (tuning, scheme) in ARCHITECTURES.items():
-        runs[name] = _run('isolator', 'pdc', tuning=tuning, scheme=scheme)
+        runs[name] = _run('isolator', 'pdc', plant=STEADY, tuning=tuning, scheme=scheme)
     return runs
 
 
