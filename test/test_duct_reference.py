@@ -30,7 +30,7 @@ def u():
 def test_reference_is_the_primary_part_plus_the_feedback_path(u):
     """x(k) = Σ h_ref(i) w(k−i) + Σ f(i) u(k−i) exactly (noise off): h_ref the primary drive →
     reference microphone, f the secondary speaker → reference microphone."""
-    p, _, _, x = _run(u, reference_noise_std=0.0)
+    p, _, _, x = _run(u, reference_noise_std=0.0, steady_start=True)   # w from k = −∞
     taps = 4000                                  # the reflections have died out (0.45 per round trip)
     h = p.primary_impulse_response(taps, at='reference')
     f = p.feedback_impulse_response(taps)

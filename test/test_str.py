@@ -278,7 +278,8 @@ def _simulate(experiment, samples, **sections):
 
 
 def test_isolator_str_reaches_paper_level():
-    res, _ = _simulate('isolator', 10000)
+    # the steady start: the first period's peak-to-peak is then the full uncontrolled one
+    res, _ = _simulate('isolator', 10000, plant={'steady_start': True})
     m = res.metrics
     assert m['attenuation_db'] >= 30.0, m
     assert m['attenuation_db'] >= m['floor_db'] - 10.0, m
