@@ -483,7 +483,8 @@ def _report_notes(doc: dict) -> list[str]:
     models = model_table(doc)
     if models:
         parts.append('## The PDC\'s plant model at the disturbance frequency\n')
-        parts.append('Seed 1, at the end of the run: the gain of the PDC\'s identified plant model '
+        parts.append('Seed 1, at the end of the run: the gain of the plant model the PDC runs (its '
+                     'pole-guarded copies; more than 90° off at the tone counts as diverged) '
                      'at the disturbance tone divided by the true plant\'s, and the phase error. The '
                      'controller needs the model right at the tone; a model with the wrong gain or '
                      'phase there mistunes the FxLMS and mis-estimates the disturbance. The last '

@@ -737,6 +737,9 @@ def _aggregate(specs, per_seed: dict, seeds: int) -> list:
             model = dict(per_seed[(spec.id, 'model')])
             row['model_at_tone_history'] = model.pop('model_at_tone_history', [])
             row.update({k: float(v) for k, v in model.items()})
+        for k in ('model_gain_ratio_at_tone', 'model_phase_error_deg_at_tone'):
+            if k in first:      # the model the controller runs at the end (the diverged rule's)
+                row[k] = float(first[k])
         row.update(_stats_fields(per_seed, spec.id, seeds))
         conv = [v for v, d in zip(_seed_values(per_seed, spec.id, seeds, 'convergence_s'),
                                   _seed_values(per_seed, spec.id, seeds, 'diverged'), strict=True)

@@ -290,6 +290,8 @@ def run_scenario_study(out: Path, *, seeds: int = 5, scenarios=None, plants=None
                + (f' --seeds {seeds}' if seeds != 5 else '')
                + ''.join(f' --scenario {s}' for s in scenarios if len(scenarios) < len(SCENARIO_NAMES)))
     doc = {'rows': table, 'seeds': seeds, 'quick': quick, 'command': command,
+           'seed_rule': ('seed i (1 … N) shifts every seed of the configuration by i − 1 together: '
+                         'the plant\'s, the dither node\'s and the controller cores\' own'),
            'elapsed_s': elapsed, 'where': where,
            'cpu_s': round(sum(r['cpu_s'] for r in results), 1),
            'created': datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC'),
