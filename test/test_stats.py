@@ -181,8 +181,9 @@ def test_seed_one_models_from_the_graph_equal_simulate(tmp_path):
     n, every = 1500, 300
     over = runs._overrides('isolator', {'pdc': {'scheme': 'B'}}, 0)
     over.setdefault('plant', {})['actuation_topic'] = 'pdc/u'
+    ends: dict = {}
     _counters, models = runs._graph_run('isolator', 'pdc', n, over, tmp_path / 'bag', 'iso-b',
-                                        lambda k: None, every)
+                                        lambda k: None, every, ends)
     cfg = runs._config('isolator', 'pdc', n, over)
     res = simulate(cfg, with_reference=False, model_every=every)
     snaps = [(k, th) for k, th in models if k != 'final']
@@ -193,3 +194,6 @@ def test_seed_one_models_from_the_graph_equal_simulate(tmp_path):
     np.testing.assert_array_equal(final, res.theta_final)
     m = runs.model_metrics(cfg, models)
     assert math.isfinite(m['model_gain_ratio_at_tone']) and len(m['model_at_tone_history']) == 5
+    # what the diverged rule reads of the graph's controller: its running model, its tail resets
+    np.testing.assert_array_equal(ends['theta_model'], res.model_history[-1][1])
+    assert ends['resets_in_tail'] == simulate(cfg, with_reference=False).resets_in_tail == 0
