@@ -437,6 +437,15 @@ class FirPlant(_DataPlant):
     }
     _ARRAY_KEYS = ('secondary_path', 'primary_path', 'disturbance')
 
+    def __new__(cls, **params):
+        # S of shape (M, K, L) (an array, a 3-D .npy file or an index file of one file per
+        # path): the K-input, M-output plant of anc_plants.multichannel
+        from .multichannel import MultichannelFirPlant, is_multichannel
+
+        if cls is FirPlant and is_multichannel(params.get('secondary_path')):
+            return MultichannelFirPlant(**params)
+        return super().__new__(cls)
+
     def _signal_keys(self, values: dict) -> list:
         return [k for k in ('secondary_path', 'primary_path') if values[k] != ''] + \
             super()._signal_keys(values)

@@ -1,0 +1,409 @@
+"""Multichannel FIR plant: K actuators, M sensors, one disturbance source (no ROS).
+
+``make_plant('fir', secondary_path=S, primary_path=P, ...)`` with S of shape (M, K, L) builds a
+:class:`MultichannelFirPlant`::
+
+    w(k)    = the disturbance signal (tone, noise or a file, as for the single-channel plant)
+    d_m(k)  = (P_m * w)(k)                                  m = 0..M−1
+    y_m(k)  = Σ_k' (S_mk' * u_k')(k) + d_m(k) + noise_m(k)
+
+S[m, k, :] is the impulse response from actuator k to sensor m (S[:, :, 0] = 0: u(k) first
+affects y(k+1)); P[m, :] from the disturbance source to sensor m ('' → a unit impulse at every
+sensor). Either may be an array, a ``.npy`` file of that shape, or an index file (``.json``,
+``.yaml``/``.yml``) listing one file per path — S as a nested list M × K of file names, P as a
+list of M, both relative to the index file (each file read as the single-channel plant reads a
+path: ``.npy``, ``.csv``, ``.wav``, ``.mat``); responses of unequal length are zero-padded.
+
+``step(u)`` takes a length-K array and returns the length-M array y(k+1); ``d``, ``noise`` are
+length-M arrays, ``u_applied`` a length-K array, ``x`` the reference (a scalar: the tachometer
+sine at the disturbance frequency with its own noise stream, as every plant's). The sensor noise
+of sensor m is the column m of blocks drawn from ``default_rng(seed)``; the disturbance and the
+reference streams are the single-channel plant's. A schedule and the scenarios are
+single-channel features: a multichannel plant refuses them.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from anc_control.schema import Schema
+
+from .base import REFERENCE_STREAM
+
+__all__ = ['MultichannelFirPlant', 'is_multichannel', 'load_paths']
+
+_BLOCK = 4096
+_INDEX_EXT = ('.json', '.yaml', '.yml')
+#: parameters of the single-channel plant a multichannel plant does not take
+_SINGLE_ONLY = ('scenario', 'scenario_onset_s')
+_SCHEDULE_KEYS = ('schedule', 'schedule_param', 'schedule_time_s', 'schedule_value',
+                  'schedule_ramp_s')
+
+
+def _read_index(path: Path):
+    text = path.read_text()
+    if path.suffix.lower() == '.json':
+        return json.loads(text)
+    import yaml
+
+    return yaml.safe_load(text)
+
+
+def _is_file_of(value, exts) -> bool:
+    return (isinstance(value, (str, os.PathLike))
+            and Path(os.fspath(value)).suffix.lower() in exts)
+
+
+def is_multichannel(secondary_path) -> bool:
+    """Whether a ``secondary_path`` value describes a multichannel plant: a 3-D array, a 3-D
+    ``.npy`` file or an index file (``.json``/``.yaml``) of paths."""
+    if secondary_path is None or isinstance(secondary_path, str) and secondary_path == '':
+        return False
+    if _is_file_of(secondary_path, _INDEX_EXT):
+        return True
+    if _is_file_of(secondary_path, ('.npy',)):
+        path = Path(os.fspath(secondary_path)).expanduser()
+        if not path.is_file():
+            return False            # the single-channel plant names the missing file
+        try:
+            return np.load(path, mmap_mode='r', allow_pickle=False).ndim == 3
+        except (ValueError, OSError, EOFError):
+            return False
+    if isinstance(secondary_path, (str, os.PathLike)):
+        return False
+    try:
+        return np.ndim(secondary_path) == 3
+    except (TypeError, ValueError):
+        return False
+
+
+def _stack(rows: list, shape: tuple) -> np.ndarray:
+    """Responses (1-D arrays) in a nested list of ``shape`` → one array (…, L), zero-padded."""
+    flat = [r for row in rows for r in row] if len(shape) == 2 else rows
+    n = max(r.size for r in flat)
+    out = np.zeros((*shape, n))
+    for idx in np.ndindex(*shape):
+        r = rows[idx[0]][idx[1]] if len(shape) == 2 else rows[idx[0]]
+        out[idx][:r.size] = r
+    return out
+
+
+def load_paths(name: str, value, ndim: int, dt: float | None = None,
+               resample: bool = False) -> np.ndarray:
+    """The paths of parameter ``name`` as a float64 array of ``ndim`` dimensions (the last the
+    taps): an array, a ``.npy`` file or an index file (see the module docstring). ValueError
+    naming the parameter (and the file) otherwise."""
+    from .data import load_signal
+
+    where = name
+    if _is_file_of(value, _INDEX_EXT):
+        path = Path(os.fspath(value)).expanduser()
+        where = f'{name} ({os.fspath(value)})'
+        if not path.is_file():
+            raise ValueError(f'{where}: no such file')
+        try:
+            index = _read_index(path)
+        except Exception as exc:            # a parser's own error class: one clear line
+            raise ValueError(f'{where}: cannot be read as an index file: {exc}') from None
+        if isinstance(index, dict):
+            index = index.get('paths')
+        want = 'a nested list M × K of file names' if ndim == 3 else 'a list of M file names'
+        rows = index if isinstance(index, list) and index else None
+        if ndim == 3 and rows is not None and not all(
+                isinstance(r, list) and r and len(r) == len(rows[0]) for r in rows):
+            rows = None
+        if rows is None:
+            raise ValueError(f'{where}: must list {want} (or a mapping with "paths": that list)')
+        base = path.parent
+
+        def one(i, f):
+            if not isinstance(f, str):
+                raise ValueError(f'{where}: entry {i} must be a file name, got {f!r}')
+            p = Path(f).expanduser()
+            return load_signal(f'{name}[{i}]', p if p.is_absolute() else base / p, dt,
+                               resample=resample)[0]
+
+        if ndim == 3:
+            loaded = [[one(f'{m}][{k}', f) for k, f in enumerate(r)] for m, r in enumerate(rows)]
+            return _stack(loaded, (len(rows), len(rows[0])))
+        return _stack([one(m, f) for m, f in enumerate(rows)], (len(rows),))
+    if _is_file_of(value, ('.npy',)):
+        path = Path(os.fspath(value)).expanduser()
+        where = f'{name} ({os.fspath(value)})'
+        if not path.is_file():
+            raise ValueError(f'{where}: no such file')
+        try:
+            value = np.load(path, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as exc:
+            raise ValueError(f'{where}: {exc}') from None
+    elif isinstance(value, (str, os.PathLike)):
+        raise ValueError(f'{name} ({os.fspath(value)}): a multichannel path must be a .npy file '
+                         f'or an index file (.json, .yaml) of one file per path')
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f'{where}: must be an array of numbers') from None
+    if arr.ndim != ndim or arr.shape[-1] == 0 or 0 in arr.shape:
+        shape = '(M, K, L)' if ndim == 3 else '(M, L)'
+        raise ValueError(f'{where}: must have shape {shape}, got {arr.shape}')
+    if not np.isfinite(arr).all():
+        raise ValueError(f'{where}: is not finite')
+    return arr
+
+
+class MultichannelFirPlant:
+    """K-input, M-output FIR plant (see the module docstring). Parameters as for
+    :class:`anc_plants.data.FirPlant` with ``secondary_path`` of shape (M, K, L) and
+    ``primary_path`` of shape (M, Lp) (or '': d_m = w at every sensor); ``u_min``/``u_max``
+    limit every actuator."""
+
+    name = 'fir'
+
+    def __init__(self, secondary_path, primary_path='', **params):
+        from .data import FirPlant
+
+        for key in _SCHEDULE_KEYS:
+            if params.get(key) not in (None, [], ()):
+                raise ValueError(f'{key}: a multichannel plant takes no schedule')
+        for key in _SCHEDULE_KEYS:
+            params.pop(key, None)
+        if params.get('scenario', 'none') != 'none':
+            raise ValueError('scenario: a multichannel plant takes no scenario (none only)')
+        params.pop('scenario', None)
+        params.pop('scenario_onset_s', None)
+        specs = {n: s for n, s in FirPlant.param_specs().items()
+                 if n not in (*_SINGLE_ONLY, 'secondary_path', 'primary_path')}
+        schema = Schema(specs, label="plant 'fir' (multichannel)")
+        disturbance = params.get('disturbance', 'tone')
+        w_array = None
+        if not isinstance(disturbance, (str, os.PathLike)):
+            w_array, params['disturbance'] = disturbance, '<array>'
+        elif isinstance(disturbance, os.PathLike):
+            params['disturbance'] = os.fspath(disturbance)
+        values = schema.complete(params)
+        dt = values['dt']
+        if dt is None:
+            dt = values['dt'] = 1e-3
+        self.dt = float(dt)
+        S = load_paths('secondary_path', secondary_path, 3, self.dt, values['resample'])
+        M, K, L = S.shape
+        if np.any(S[:, :, 0] != 0.0):
+            scale = float(np.max(np.abs(S)))
+            if np.all(np.abs(S[:, :, 0]) <= 1e-9 * scale):
+                S = S.copy()
+                S[:, :, 0] = 0.0
+            else:
+                m, k = (int(i) for i in np.argwhere(S[:, :, 0] != 0.0)[0])
+                raise ValueError(f'secondary_path: every path must be strictly proper (u(k) first '
+                                 f'affects y(k+1)): S[{m}, {k}, 0] = {S[m, k, 0]!r}, not 0')
+        if L < 2:
+            S = np.zeros((M, K, 2))
+        if isinstance(primary_path, str) and primary_path == '':
+            P = np.ones((M, 1))
+        else:
+            P = load_paths('primary_path', primary_path, 2, self.dt, values['resample'])
+        if P.shape[0] != M:
+            raise ValueError(f'primary_path: must have one path per sensor (M = {M} from '
+                             f'secondary_path), got {P.shape[0]}')
+        if values['disturbance'] not in ('tone', 'noise'):
+            from .data import load_signal
+            src = w_array if w_array is not None else values['disturbance']
+            self._w_file = load_signal('disturbance', src, self.dt, resample=values['resample'],
+                                       response=False)[0]
+        else:
+            self._w_file = np.zeros(0)
+        if values['disturbance_frequency_hz'] is None:
+            values['disturbance_frequency_hz'] = 1.0 / (30.0 * self.dt)
+        f = values['disturbance_frequency_hz']
+        if not 0.0 < f < 0.5 / self.dt:
+            raise ValueError(f'disturbance_frequency_hz must be in (0, {0.5 / self.dt:g}) (below '
+                             f'the Nyquist frequency), got {f!r}')
+        if values['u_min'] >= values['u_max']:
+            raise ValueError(f"u_min must be < u_max, got u_min={values['u_min']!r}, "
+                             f"u_max={values['u_max']!r}")
+        self.params = values
+        self.sensors, self.actuators = M, K
+        self._S = S
+        self._P = P
+        # y_u(k+1) = Σ_k' Σ_{i≥1} S[m,k',i] u_k'(k+1−i): the taps 1..L−1 against a time-major
+        # doubled ring of u (newest first), one matvec (M × (L−1)K) per sample
+        self._n = S.shape[2] - 1
+        self._Sflat = np.ascontiguousarray(S[:, :, 1:].transpose(0, 2, 1).reshape(M, -1))
+        self._np = P.shape[1]
+        self._Pc = np.ascontiguousarray(P)
+        self._amp = float(values['disturbance_amplitude'])
+        self._dphase = 2.0 * math.pi * f * self.dt
+        self.seed = int(values['seed'])
+        self.reset()
+
+    # ------------------------------------------------------------------ the plant's API
+    @property
+    def period_samples(self) -> int:
+        return max(1, int(round(1.0 / (self.params['disturbance_frequency_hz'] * self.dt))))
+
+    @property
+    def fs(self) -> float:
+        return 1.0 / self.dt
+
+    def impulse_response(self, n: int) -> np.ndarray:
+        """The secondary paths S (M, K, n), zero-padded or truncated to n taps."""
+        out = np.zeros((self.sensors, self.actuators, int(n)))
+        m = min(int(n), self._S.shape[2])
+        out[:, :, :m] = self._S[:, :, :m]
+        return out
+
+    def primary_impulse_response(self, n: int) -> np.ndarray:
+        """The primary paths P (M, n), zero-padded or truncated to n taps."""
+        out = np.zeros((self.sensors, int(n)))
+        m = min(int(n), self._np)
+        out[:, :m] = self._P[:, :m]
+        return out
+
+    def frequency_response(self, f) -> np.ndarray:
+        """Complex u→y responses S_mk(e^{j2πf·dt}) at frequencies ``f`` (Hz): shape (F, M, K)."""
+        f = np.atleast_1d(np.asarray(f, dtype=float))
+        i = np.arange(self._S.shape[2])
+        return np.einsum('fi,mki->fmk', np.exp(-2j * np.pi * np.outer(f * self.dt, i)), self._S)
+
+    def _w_unit(self, k: int) -> float:
+        src = self.params['disturbance']
+        if src == 'tone':
+            th = self._phase
+            nxt = th + self._dphase
+            self._phase = nxt - 2.0 * math.pi if nxt > math.pi else nxt
+            return math.sin(th)
+        if src == 'noise':
+            i = self._wn_i
+            if i >= _BLOCK:
+                self._wn_buf = self._wn_rng.standard_normal(_BLOCK)
+                i = 0
+            self._wn_i = i + 1
+            return float(self._wn_buf[i])
+        fl = self._w_file
+        if k < fl.size:
+            return float(fl[k])
+        return float(fl[k % fl.size]) if self.params['disturbance_loop'] else 0.0
+
+    def _w_past(self, n: int) -> np.ndarray:
+        p = self.params
+        if not p['steady_start'] or n == 0:
+            return np.zeros(0)
+        j = np.arange(1, n + 1)
+        src = p['disturbance']
+        if src == 'tone':
+            w = np.sin(p['disturbance_phase'] - self._dphase * j)
+        elif src == 'noise':
+            w = np.random.default_rng((self.seed, 2)).standard_normal(n)
+        elif p['disturbance_loop']:
+            w = self._w_file[(-j) % self._w_file.size]
+        else:
+            return np.zeros(0)
+        return self._amp * w
+
+    def _draw_noise(self) -> np.ndarray:
+        i = self._noise_i
+        if i >= _BLOCK:
+            self._noise_buf = self._rng.standard_normal((_BLOCK, self.sensors))
+            i = 0
+        self._noise_i = i + 1
+        return self.params['noise_std'] * self._noise_buf[i]
+
+    def _reference(self) -> float:
+        i = self._ref_i
+        if i >= _BLOCK:
+            self._ref_buf = self._ref_rng.standard_normal(_BLOCK)
+            i = 0
+        self._ref_i = i + 1
+        return math.sin(self._ref_phase) + self.params['reference_noise_std'] * float(
+            self._ref_buf[i])
+
+    def _push_w(self, w: float) -> np.ndarray:
+        n = self._np
+        p = self._wpos - 1
+        if p < 0:
+            p = n - 1
+        self._wpos = p
+        self._wbuf[p] = w
+        self._wbuf[p + n] = w
+        return self._Pc @ self._wbuf[p:p + n]
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """Reset every state and stream; return y(0) (length M)."""
+        if seed is not None:
+            seed = int(seed)
+            if seed < 0:
+                raise ValueError(f'seed must be >= 0, got {seed}')
+            self.seed = seed
+        p = self.params
+        M, K = self.sensors, self.actuators
+        self._rng = np.random.default_rng(self.seed)
+        self._noise_buf = self._rng.standard_normal((_BLOCK, M))
+        self._noise_i = 0
+        self._phase = math.remainder(p['disturbance_phase'], 2.0 * math.pi)
+        self._wn_rng = np.random.default_rng((self.seed, 1))
+        self._wn_buf = self._wn_rng.standard_normal(_BLOCK)
+        self._wn_i = 0
+        self._ubuf = np.zeros((2 * self._n, K))
+        self._upos = 0
+        n = self._np
+        self._wbuf = np.zeros(2 * n)
+        self._wpos = 0
+        past = self._w_past(n - 1)
+        if past.size:              # after the next push at n−1 the window is buf[n−1 : 2n−1]
+            self._wbuf[n:n + past.size] = past
+            self._wbuf[:past.size] = past
+        self.k = 0
+        self._kw = 0
+        self.u_applied = np.zeros(K)
+        self.bad_inputs = 0
+        self.d = self._push_w(self._amp * self._w_unit(0))
+        self.noise = self._draw_noise()
+        self._ref_rng = np.random.default_rng((self.seed, REFERENCE_STREAM))
+        self._ref_buf = self._ref_rng.standard_normal(_BLOCK)
+        self._ref_i = 0
+        self._ref_phase = math.remainder(p['reference_phase'], 2.0 * math.pi)
+        self.x = self._reference()
+        return self.d + self.noise
+
+    def step(self, u) -> np.ndarray:
+        """Apply u(k) (length K; clipped to [u_min, u_max], a non-finite entry → 0, counted in
+        ``bad_inputs``) over one sample and return y(k+1) (length M)."""
+        u = np.array(u, dtype=np.float64).reshape(-1)
+        if u.size != self.actuators:
+            raise ValueError(f'u must have {self.actuators} values (one per actuator), '
+                             f'got {u.size}')
+        bad = ~np.isfinite(u)
+        if bad.any():
+            u[bad] = 0.0
+            self.bad_inputs += int(bad.sum())
+        p = self.params
+        np.clip(u, p['u_min'], p['u_max'], out=u)
+        self.u_applied = u
+        n = self._n
+        q = self._upos - 1
+        if q < 0:
+            q = n - 1
+        self._upos = q
+        self._ubuf[q] = u
+        self._ubuf[q + n] = u
+        yu = self._Sflat @ self._ubuf[q:q + n].reshape(-1)
+        self._kw += 1
+        self.d = self._push_w(self._amp * self._w_unit(self._kw))
+        self.k += 1
+        self.noise = self._draw_noise()
+        ph = self._ref_phase + 2.0 * math.pi * p['disturbance_frequency_hz'] * self.dt
+        self._ref_phase = ph - 2.0 * math.pi if ph > math.pi else ph
+        self.x = self._reference()
+        return yu + self.d + self.noise
+
+    def run(self, u) -> np.ndarray:
+        """Batch helper (no reset): y(k+1..k+N) (N, M) for the inputs ``u`` (N, K)."""
+        return np.array([self.step(v) for v in np.asarray(u, dtype=float)])
+
+    def describe(self) -> dict:
+        return {'name': self.name, 'dt': self.dt, 'sensors': self.sensors,
+                'actuators': self.actuators, **self.params}
