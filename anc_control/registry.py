@@ -138,6 +138,18 @@ class Controller(Section):
     dither: bool = False
     split: bool = False
     reference: bool = False
+    #: ``'module:function'`` of the multichannel core, built from the section's values when they
+    #: give ``sensors`` or ``actuators`` > 1 ('' = single-channel only)
+    multichannel: str = ''
+
+    def make_core(self, values: Mapping):
+        sizes = {k: values[k] for k in ('sensors', 'actuators') if k in values}
+        if self.multichannel and sizes:
+            if any(v != 1 for v in sizes.values()):
+                return _load(self.multichannel)(
+                    {k: v for k, v in values.items() if k not in self.node_params})
+            values = {k: v for k, v in values.items() if k not in sizes}
+        return super().make_core(values)
 
 
 def _controller_params(dither: bool) -> Schema:
@@ -155,7 +167,8 @@ CONTROLLERS: dict[str, Controller] = {
                       topics=('pdc/u', 'pdc/c', 'pdc/d_hat'), dither=True),
     'fxlms': Controller('fxlms', 'anc_control.feedforward:FeedforwardFxLMS',
                         'anc_control.feedforward:FEEDFORWARD_SCHEMA', _controller_params(True),
-                        topic='fxlms/u', topics=('fxlms/u',), dither=True, reference=True),
+                        topic='fxlms/u', topics=('fxlms/u',), dither=True, reference=True,
+                        multichannel='anc_control.multichannel:make_multichannel_fxlms'),
 }
 
 

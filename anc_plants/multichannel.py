@@ -163,6 +163,20 @@ class MultichannelFirPlant:
 
     name = 'fir'
 
+    # set by reset / step; declared for the type checker, no values
+    _phase: float
+    _wn_i: int
+    _wn_rng: np.random.Generator
+    _wn_buf: np.ndarray
+    _noise_i: int
+    _noise_buf: np.ndarray
+    _ref_i: int
+    _ref_rng: np.random.Generator
+    _ref_buf: np.ndarray
+    _ref_phase: float
+    _wpos: int
+    _wbuf: np.ndarray
+
     def __init__(self, secondary_path, primary_path='', **params):
         from .data import FirPlant
 

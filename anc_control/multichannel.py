@@ -1,0 +1,391 @@
+"""Multichannel feedforward FxLMS: K actuators, M sensors, J references, online path models.
+
+:class:`MultichannelFxLMS` drives K actuators from J reference signals x_j through K × J FIR
+filters W_kj of length ℓ and minimises the sum of the M squared sensor signals::
+
+    u_k(k)    = Σ_j W_kj[x_j](k) + δ_k(k)                           (δ_k: actuator k's dither)
+    x̂_mkj(k)  = Ŝ_mk[x_j](k)                                        (the filtered references)
+    f_m(k)    = y_m(k) − Σ_k Ŝ_mk[δ_k](k)                           (y without the modelled dither)
+    W_kj     ← W_kj − μ Σ_m f_m(k) x̂_mkj / (ε + Σ_mkj ‖x̂_mkj‖²)     (normalised, stable for μ < 2)
+
+Ŝ_mk is an FIR model [ŝ_1..ŝ_L] of the secondary path from actuator k to sensor m (L =
+``model_taps``; lag 1 first: u(k) first reaches y(k+1)). ``secondary_model: online`` identifies
+all M × K of them while controlling, from independent white dithers (one per actuator, one seeded
+generator): Eriksson's auxiliary-noise method without a modelling delay — per sensor, a
+normalised LMS on the regressor D(k) = [δ_k(k−i)] (all K dithers, lags 1..L)::
+
+    Ŝ_m ← Ŝ_m + μ_s g_m D / (ε + ‖D‖²),      g_m = the modelling error of sensor m
+
+The disturbance and the controller's response are in y too, and far larger than the dither's
+response: as the modelling error's noise they make the models converge slowly and, while W
+changes them, wander. Two ways take them out (the dithers are uncorrelated with the references,
+so neither biases the models):
+
+* ``model_notch`` (default, a tonal reference): both sides of the regression pass the
+  pole-zero notch H at the first reference's frequency (fitted from x, as the single-channel
+  FxLMS does): g_m = H[y_m] − Ŝ_m·H[D]. The tones leave; ``notch_radius`` 0.9 is wide enough
+  that the tone's amplitude changes while W converges do not pass it.
+* ``canceller_taps`` > 0 with the notch off (any reference): the auxiliary filter of Bao et al.,
+  B_m on the references, g_m = f_m − B_m[x], B_m ← B_m + μ_b g_m X_b / (ε + ‖X_b‖²): it takes
+  the part of f_m that the references predict out of the modelling error.
+
+``given``: Ŝ = ``model_paths`` (M × K × L values, e.g. measured), not adapted.
+
+With M = K = J = 1 this is the normalised FxLMS on an FIR model; the single-channel
+:class:`anc_control.feedforward.FeedforwardFxLMS` (ARX model, notch-prewhitened RLS) is what
+``make_controller('fxlms', …)`` builds for one sensor and one actuator.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from anc_control.armax import Y_LIMIT_PARAM
+from anc_control.dither import DISTRIBUTIONS
+from anc_control.feedforward import _WARMUP, _ToneFit
+from anc_control.schema import Param, Schema
+
+__all__ = ['MultichannelFxLMS', 'MULTICHANNEL_FXLMS_SCHEMA', 'make_multichannel_fxlms']
+
+#: regularisation of the normalised steps
+_EPS = 1e-12
+_BLOCK = 1024
+#: settings whose change rebuilds the controller (a reset: W, the models and the histories)
+_STRUCTURE = ('sensors', 'actuators', 'references', 'fir_length', 'model_taps',
+              'canceller_taps', 'model_notch', 'notch_radius', 'secondary_model', 'model_paths',
+              'dither_amplitude', 'dither_distribution', 'seed')
+
+MULTICHANNEL_FXLMS_SCHEMA = Schema({
+    'sensors': Param(1, 1, 256, kind=int, unit='1', doc='number M of sensors (length of y)'),
+    'actuators': Param(1, 1, 256, kind=int, unit='1', doc='number K of actuators (length of u)'),
+    'references': Param(1, 1, 64, kind=int, unit='1',
+                        doc='number J of reference signals (length of x; a scalar x for 1)'),
+    'fir_length': Param(16, 1, 100_000, kind=int, unit='samples',
+                        doc='length ℓ of each of the K × J FIRs W_kj on the references'),
+    'mu': Param(0.1, 0.0, math.inf, lo_open=True, unit='1 (normalized) or 1/(y·x̂)',
+                doc='FxLMS step μ; below 2 when normalized (by the total filtered-reference '
+                    'power)'),
+    'normalized': Param(True, kind=bool, doc='normalised FxLMS: step μ/(ε + Σ‖x̂‖²)'),
+    'adapt_after': Param(0, 0, math.inf, kind=int, unit='samples',
+                         doc='hold W for this many samples (while the online models converge)'),
+    'secondary_model': Param('online', kind=str, choices=('online', 'given'),
+                             doc='online: identify the M × K FIR models from the dithers; '
+                                 'given: model_paths, not adapted'),
+    'model_taps': Param(32, 1, 100_000, kind=int, unit='samples',
+                        doc='length L of each FIR path model [ŝ_1..ŝ_L] (lags 1..L)'),
+    'model_mu': Param(0.05, 0.0, 2.0, lo_open=True, hi_open=True, unit='1',
+                      doc='normalised LMS step of the online path models'),
+    'model_paths': Param([], kind=list, unit='y per u',
+                         doc='the path models, M × K × L values (sensor-major, then actuator, '
+                             'then lag 1..L): the given ones, or the online start; empty: zeros'),
+    'model_notch': Param(True, kind=bool,
+                         doc='prewhiten the modelling regression by the notch at the first '
+                             'reference\'s frequency (for a tonal reference)'),
+    'notch_radius': Param(0.9, 0.0, 0.999, unit='1',
+                          doc='pole radius ρ of that notch (0 = the FIR notch); wide enough to '
+                              'take out the tone while W changes its amplitude'),
+    'canceller_taps': Param(0, 0, 1024, kind=int, unit='samples',
+                            doc='taps per reference of the filter B_m that takes the '
+                                'reference-correlated part out of the modelling error (0: none)'),
+    'canceller_mu': Param(0.05, 0.0, 2.0, lo_open=True, hi_open=True, unit='1',
+                          doc='normalised LMS step of that filter'),
+    'dither_amplitude': Param(0.1, 0.0, math.inf, unit='actuation units',
+                              doc='amplitude of each actuator\'s internal dither'),
+    'dither_distribution': Param('uniform', kind=str, choices=DISTRIBUTIONS,
+                                 doc='distribution of the internal dithers'),
+    'seed': Param(0, 0, math.inf, kind=int, nullable=True, unit='1',
+                  doc='seed of the internal dithers (one generator, K independent streams); '
+                      'None: OS entropy'),
+    'u_min': Param(-math.inf, -math.inf, math.inf, finite=False, unit='actuation units',
+                   doc='lower limit of every u_k (< u_max; -inf: none)'),
+    'u_max': Param(math.inf, -math.inf, math.inf, finite=False, unit='actuation units',
+                   doc='upper limit of every u_k (inf: none)'),
+    'y_limit': Y_LIMIT_PARAM,
+    'freeze': Param(False, kind=bool, doc='hold W, the path models and B while acting'),
+}, label='multichannel FxLMS')
+
+
+def _validate(raw: dict) -> dict:
+    q = MULTICHANNEL_FXLMS_SCHEMA.complete(raw)
+    if q['normalized'] and not q['mu'] < 2.0:
+        raise ValueError(f"mu must be in (0, 2) with normalized, got {q['mu']!r}")
+    if not q['u_min'] < q['u_max']:
+        raise ValueError(f"u_min must be < u_max, got u_min={q['u_min']!r}, u_max={q['u_max']!r}")
+    size = q['sensors'] * q['actuators'] * q['model_taps']
+    mp = q['model_paths']
+    if mp and len(mp) != size:
+        raise ValueError(f"model_paths must have sensors × actuators × model_taps = {size} values "
+                         f"(or none), got {len(mp)}")
+    if mp and not all(math.isfinite(float(v)) for v in mp):
+        raise ValueError('model_paths must be finite')
+    if q['secondary_model'] == 'given' and not mp:
+        raise ValueError('secondary_model given needs model_paths (sensors × actuators × '
+                         'model_taps values)')
+    return q
+
+
+class _Ring:
+    """A history of vectors, newest first, as a contiguous (n, *shape) view (a doubled ring)."""
+
+    def __init__(self, n: int, shape: tuple):
+        self.n = n
+        self.buf = np.zeros((2 * n, *shape))
+        self.pos = 0
+
+    def push(self, v) -> None:
+        p = self.pos - 1
+        if p < 0:
+            p = self.n - 1
+        self.pos = p
+        self.buf[p] = v
+        self.buf[p + self.n] = v
+
+    def window(self, n: int) -> np.ndarray:
+        """The n ≤ self.n newest entries, newest first (a view)."""
+        return self.buf[self.pos:self.pos + n]
+
+
+class MultichannelFxLMS:
+    """Multichannel feedforward FxLMS with online (or given) FIR path models; see the module
+    docstring and :data:`MULTICHANNEL_FXLMS_SCHEMA` for the parameters (ValueError naming the
+    parameter).
+
+    Notes
+    -----
+    ``step(y, x, u_prev=None, dither=None, theta=None)`` at sample k: y(k) (M values), x(k) (J
+    values; a scalar when J = 1), ``u_prev`` (ignored: the models' input is the dither), δ(k) (K
+    values; None → the internal dithers), an external model θ (M × K × L values or an array of
+    that shape; used instead of the own one for this sample, which is then not adapted).
+    Returns u(k) (K values); ``self.c`` = u − δ.
+
+    *Bad samples*: y or x non-finite or beyond ``y_limit`` anywhere: u = δ (clipped), c = 0,
+    nothing adapted, counted in ``bad_samples``; the histories go on (a bad x enters as 0).
+    Non-finite W or models restart from zero (``fir_resets``, ``model_resets``).
+    """
+
+    def __init__(self, **params):
+        self._raw = dict(params)
+        self._p = _validate(self._raw)
+        self._build()
+
+    # ------------------------------------------------------------------ construction
+    def _build(self) -> None:
+        p = self._p
+        M, K, J = self.M, self.K, self.J = p['sensors'], p['actuators'], p['references']
+        lw, L, Lb = self._lw, self._L, self._Lb = p['fir_length'], p['model_taps'], \
+            p['canceller_taps']
+        self.W = np.zeros((K, J, lw))
+        self._S = np.zeros((M, K, L))
+        if p['model_paths']:
+            self._S[:] = np.asarray(p['model_paths'], dtype=np.float64).reshape(M, K, L)
+        self._B = np.zeros((M, Lb * J))
+        self._x = _Ring(max(lw, L + 1, Lb, 1), (J,))      # x(k), x(k−1), …
+        self._xh = _Ring(lw, (M, K, J))                   # x̂(k), x̂(k−1), …
+        self._d = _Ring(L + 1, (K,))                      # δ(k−1), δ(k−2), … (after the push)
+        self._df = _Ring(max(L, 2), (K,))                 # H[δ](k−1), …
+        self._yin = _Ring(3, (M,))                        # y(k), y(k−1), y(k−2) (a bad y held)
+        self._yf = _Ring(2, (M,))                         # H[y](k−1), H[y](k−2)
+        self._tone = _ToneFit()
+        seed = p['seed'] if p['seed'] is not None else np.random.SeedSequence().entropy
+        self._rng = np.random.default_rng(seed)
+        self._dbuf = self._draw()
+        self._di = 0
+        self._k = 0
+        self.u = np.zeros(K)
+        self.c = np.zeros(K)
+        self.dither = np.zeros(K)
+        self.f = np.zeros(M)
+        self._cnt = {'bad_samples': 0, 'bad_inputs': 0, 'saturated': 0, 'fir_resets': 0,
+                     'model_resets': 0}
+
+    def _draw(self) -> np.ndarray:
+        a = self._p['dither_amplitude']
+        if self._p['dither_distribution'] == 'uniform':
+            return self._rng.uniform(-a, a, (_BLOCK, self.K))
+        return a * self._rng.standard_normal((_BLOCK, self.K))
+
+    def reset(self) -> None:
+        """Back to the initial state (W = 0, the models = model_paths or 0, B = 0, histories and
+        counters zeroed, the internal dithers restarted)."""
+        self._build()
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def params(self) -> dict:
+        return dict(self._p)
+
+    @property
+    def freeze(self) -> bool:
+        return self._p['freeze']
+
+    @property
+    def y_limit(self) -> float:
+        return self._p['y_limit']
+
+    @property
+    def secondary_paths(self) -> np.ndarray:
+        """The path models Ŝ (M, K, L), lag 1 first (a copy)."""
+        return self._S.copy()
+
+    @property
+    def weights(self) -> np.ndarray:
+        """The FIRs W (K, J, ℓ) (the live array)."""
+        return self.W
+
+    def load_model(self, paths) -> None:
+        """Set the path models Ŝ (M × K × L values): the given ones, or the online start."""
+        arr = np.asarray(paths, dtype=np.float64)
+        if arr.size != self._S.size or not np.isfinite(arr).all():
+            raise ValueError(f'paths must be {self._S.size} finite values (M, K, L) = '
+                             f'{self._S.shape}, got shape {arr.shape}')
+        self._S[:] = arr.reshape(self._S.shape)
+
+    def configure(self, **changes) -> None:
+        """Change settings between samples, all validated first (ValueError, nothing changed);
+        a change of the structure, the models or the dithers (``sensors``, ``actuators``,
+        ``references``, ``fir_length``, ``model_taps``, ``canceller_taps``,
+        ``secondary_model``, ``model_paths``, ``dither_*``, ``seed``) resets the controller, the
+        rest takes effect at the next step."""
+        unknown = set(changes) - set(MULTICHANNEL_FXLMS_SCHEMA)
+        if unknown:
+            raise ValueError(f'unknown multichannel FxLMS parameter(s): {sorted(unknown)}')
+        raw = {**self._raw, **changes}
+        new = _validate(raw)
+        old = self._p
+        self._raw, self._p = raw, new
+        if any(new[k] != old[k] for k in _STRUCTURE):
+            self._build()
+
+    # ------------------------------------------------------------------ the sample step
+    def _vector(self, name: str, v, n: int) -> np.ndarray:
+        arr = np.array(v, dtype=np.float64).reshape(-1)
+        if arr.size != n:
+            raise ValueError(f'{name} must have {n} values, got {arr.size}')
+        return arr
+
+    def _dither(self, dither) -> np.ndarray:
+        if dither is None:
+            i = self._di
+            if i >= _BLOCK:
+                self._dbuf = self._draw()
+                i = 0
+            self._di = i + 1
+            return self._dbuf[i].copy()
+        delta = self._vector('dither', dither, self.K)
+        bad = ~(np.isfinite(delta) & (np.abs(delta) <= self._p['y_limit']))
+        if bad.any():
+            delta[bad] = 0.0
+            self._cnt['bad_inputs'] += int(bad.sum())
+        return delta
+
+    def step(self, y, x, u_prev=None, dither=None, theta=None) -> np.ndarray:
+        """One sample (see the class notes); returns u(k) (K values)."""
+        p = self._p
+        y = self._vector('y', y, self.M)
+        x = self._vector('x', x, self.J)
+        S = self._S
+        external = theta is not None
+        if external:
+            S = np.asarray(theta, dtype=np.float64).reshape(self._S.shape)
+        delta = self._dither(dither)
+        lim = p['y_limit']
+        good = bool(np.isfinite(y).all() and np.isfinite(x).all()
+                    and np.abs(y).max() <= lim and np.abs(x).max() <= lim)
+        self._k += 1
+        if not good:
+            self._cnt['bad_samples'] += 1
+        adapt = good and not p['freeze']
+        L, Lb = self._L, self._Lb
+        # the modelled dither response and f = y − Ŝ[δ]
+        D = self._d.window(L)                                  # (L, K): δ(k−1..k−L)
+        f = y - np.einsum('mkl,lk->m', S, D) if good else np.zeros(self.M)
+        # the filtered references from x(k−1..k−L), before x(k) enters the history
+        xh = np.einsum('mkl,lj->mkj', S, self._x.window(L + 1)[:L])
+        self._x.push(x if good else np.zeros(self.J))
+        self._xh.push(xh)
+        if p['model_notch']:
+            self._prewhitened(y, x, good, adapt and not external
+                              and p['secondary_model'] == 'online')
+        elif adapt and not external and p['secondary_model'] == 'online':
+            self._identify(f, D, Lb)
+        if adapt and self._k > p['adapt_after']:
+            Xh = self._xh.window(self._lw)                     # (ℓ, M, K, J)
+            grad = np.einsum('m,lmkj->kjl', f, Xh)
+            step = p['mu'] / (_EPS + float(np.vdot(Xh, Xh))) if p['normalized'] else p['mu']
+            self.W -= step * grad
+        c = np.einsum('kjl,lj->k', self.W, self._x.window(self._lw)) if good else np.zeros(self.K)
+        if not np.isfinite(c).all():
+            self.W[:] = 0.0
+            c = np.zeros(self.K)
+            self._cnt['fir_resets'] += 1
+        u = c + delta
+        sat = (u > p['u_max']) | (u < p['u_min'])
+        if sat.any():
+            self._cnt['saturated'] += int(sat.sum())
+            np.clip(u, p['u_min'], p['u_max'], out=u)
+        self._d.push(delta)
+        if p['model_notch']:
+            self._df.push(self._notch(self._d.window(3), self._df.window(2)))
+        self.u, self.c, self.dither, self.f = u, u - delta, delta, f
+        return u.copy()
+
+    def _notch(self, v: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """One output of H = (1 − h q⁻¹ + q⁻²) / (1 − ρh q⁻¹ + ρ² q⁻²) per channel: ``v`` =
+        the inputs newest first (3 rows), ``out`` its past outputs (2 rows)."""
+        h, rho = self._tone.h, self._p['notch_radius']
+        r = v[0] - h * v[1] + v[2]
+        if rho > 0.0:
+            r = r + rho * h * out[0] - rho * rho * out[1]
+        return r
+
+    def _prewhitened(self, y: np.ndarray, x: np.ndarray, good: bool, adapt: bool) -> None:
+        """The models' half of a sample with the notch: ω̂ from the first reference, then per
+        sensor the NLMS of H[y_m](k) on [H[δ_k](k−i)] (the disturbance and the control's
+        response, tones at the reference's frequency, leave both sides)."""
+        if good and not self._p['freeze']:
+            self._tone.update(float(x[0]))
+        self._yin.push(y if good else self._yin.window(1)[0])
+        target = self._notch(self._yin.window(3), self._yf.window(2))
+        self._yf.push(target)
+        if not (adapt and self._k > _WARMUP):
+            return
+        Df = self._df.window(self._L)                          # (L, K): H[δ](k−1..k−L)
+        g = target - np.einsum('mkl,lk->m', self._S, Df)
+        dd = float(np.vdot(Df, Df))
+        if dd > 0.0:
+            self._S += (self._p['model_mu'] / (_EPS + dd)) * g[:, None, None] * Df.T[None, :, :]
+        if not np.isfinite(self._S).all():
+            self._S[:] = 0.0
+            self._cnt['model_resets'] += 1
+
+    def _identify(self, f: np.ndarray, D: np.ndarray, Lb: int) -> None:
+        """The models' half of a sample: per sensor, NLMS on the dither regressor D with the
+        error f − B[x], and B's own NLMS on the references."""
+        p = self._p
+        g = f
+        if Lb:
+            Xb = self._x.window(Lb).T.reshape(-1)               # (J·Lb): x_j(k..k−Lb+1)
+            g = f - self._B @ Xb
+            self._B += (p['canceller_mu'] / (_EPS + float(Xb @ Xb))) * np.outer(g, Xb)
+        dd = float(np.vdot(D, D))
+        if dd > 0.0:
+            self._S += (p['model_mu'] / (_EPS + dd)) * g[:, None, None] * D.T[None, :, :]
+        if not (np.isfinite(self._S).all() and np.isfinite(self._B).all()):
+            self._S[:] = 0.0
+            self._B[:] = 0.0
+            self._cnt['model_resets'] += 1
+
+    # ------------------------------------------------------------------ diagnostics
+    def diagnostics(self) -> dict:
+        """Counters: ``samples``, ``bad_samples``, ``bad_inputs`` (non-finite or implausible
+        dither entries replaced by 0), ``saturated`` (clipped u entries), ``fir_resets``,
+        ``model_resets``."""
+        return {'samples': self._k, **self._cnt}
+
+
+def make_multichannel_fxlms(values: dict) -> MultichannelFxLMS:
+    """The multichannel FxLMS of a controller section's core values (the registry's ``fxlms``
+    with ``sensors`` or ``actuators`` > 1)."""
+    return MultichannelFxLMS(**values)
+

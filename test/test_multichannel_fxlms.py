@@ -1,0 +1,112 @@
+"""The multichannel feedforward FxLMS with online path models, on plants built here by hand."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from anc_control.feedforward import FeedforwardFxLMS
+from anc_control.multichannel import MultichannelFxLMS
+from anc_control.simulate import make_controller
+
+
+def _plant_2x2(seed: int):
+    """Cross-coupled 2 × 2 paths with dead time (direct paths from lag 2, cross paths from lag 3,
+    0.6 of the direct gain), decaying random shapes; primary paths of one and two samples of
+    delay with a random tail. S[m, k, i] is the response at lag i (S[..., 0] = 0)."""
+    rng = np.random.default_rng(seed)
+    L = 12
+    S = np.zeros((2, 2, L))
+    for m in range(2):
+        for k in range(2):
+            dead = 2 if m == k else 3
+            gain = 1.0 if m == k else 0.6
+            S[m, k, dead:] = gain * rng.standard_normal(L - dead) * np.exp(
+                -0.4 * np.arange(L - dead))
+    P = 0.3 * rng.standard_normal((2, 8)) * np.exp(-0.3 * np.arange(8))
+    P[0, 1] += 1.0
+    P[1, 2] += 1.0
+    return S, P
+
+
+def _run_2x2(seed: int, N: int, controller):
+    """The loop sample by sample: y(k) = Σ S[u](k) + P[w](k) + noise, u(k) = step(y(k), x(k)).
+    Returns the disturbance d and the measured y, (N, 2) each."""
+    S, P = _plant_2x2(seed)
+    f = 0.05 + 0.02 * (seed % 3)                       # cycles per sample
+    rng = np.random.default_rng((seed, 1))
+    uh = np.zeros((S.shape[2] - 1, 2))                 # u(k−1), u(k−2), …
+    wh = np.zeros(P.shape[1])
+    Y = np.zeros((N, 2))
+    D = np.zeros((N, 2))
+    for k in range(N):
+        wh = np.roll(wh, 1)
+        wh[0] = np.sin(2 * np.pi * f * k)
+        d = P @ wh
+        y = np.einsum('mkl,lk->m', S[:, :, 1:], uh) + d + 1e-3 * rng.standard_normal(2)
+        x = np.sin(2 * np.pi * f * k + 0.7)            # the tachometer: the tone's reference
+        u = controller.step(y, x)
+        assert u.shape == (2,)
+        uh = np.roll(uh, 1, axis=0)
+        uh[0] = u
+        Y[k], D[k] = y, d
+    return D, Y
+
+
+SETTINGS = {'sensors': 2, 'actuators': 2, 'secondary_model': 'online', 'model_taps': 16,
+            'dither_amplitude': 0.01, 'adapt_after': 2000, 'mu': 0.05}
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_attenuates_20_db_at_both_sensors_of_a_2x2_plant(seed):
+    """Measured (10000 samples, the last 4000): 47.2/48.6, 41.7/41.2, 39.2/35.4 dB."""
+    ctl = make_controller('fxlms', {**SETTINGS, 'seed': seed})
+    assert isinstance(ctl, MultichannelFxLMS)
+    D, Y = _run_2x2(seed, 10000, ctl)
+    tail = slice(6000, None)
+    att = 10 * np.log10(np.mean(D[tail] ** 2, axis=0) / np.mean(Y[tail] ** 2, axis=0))
+    assert np.all(att >= 20.0), att
+    S, _ = _plant_2x2(seed)
+    err = np.linalg.norm(ctl.secondary_paths[:, :, :11] - S[:, :, 1:]) / np.linalg.norm(S)
+    assert err < 0.1, err                # the online models found the paths
+    assert ctl.diagnostics()['fir_resets'] == 0
+
+
+def test_without_control_the_models_still_converge_and_nothing_is_cancelled():
+    ctl = make_controller('fxlms', {**SETTINGS, 'adapt_after': 10**9, 'seed': 3})
+    D, Y = _run_2x2(0, 5000, ctl)
+    att = 10 * np.log10(np.mean(D[-2000:] ** 2, axis=0) / np.mean(Y[-2000:] ** 2, axis=0))
+    assert np.all(np.abs(att) < 0.5), att
+    S, _ = _plant_2x2(0)
+    err = np.linalg.norm(ctl.secondary_paths[:, :, :11] - S[:, :, 1:]) / np.linalg.norm(S)
+    assert err < 0.1, err
+
+
+def test_one_sensor_one_actuator_is_the_single_channel_fxlms():
+    assert type(make_controller('fxlms', {'sensors': 1, 'actuators': 1})) is FeedforwardFxLMS
+    assert type(make_controller('fxlms', {})) is FeedforwardFxLMS
+
+
+def test_dithers_are_independent_per_actuator_and_reproducible():
+    a = MultichannelFxLMS(sensors=1, actuators=3, seed=5, dither_amplitude=1.0)
+    b = MultichannelFxLMS(sensors=1, actuators=3, seed=5, dither_amplitude=1.0)
+    da = np.array([a.step([0.0], 0.0) for _ in range(3000)])
+    db = np.array([b.step([0.0], 0.0) for _ in range(3000)])
+    np.testing.assert_array_equal(da, db)
+    corr = np.corrcoef(da.T)
+    assert np.all(np.abs(corr[np.triu_indices(3, 1)]) < 0.06)
+    assert np.all(np.abs(da) <= 1.0) and np.all(da.std(axis=0) > 0.5)
+
+
+def test_bad_samples_and_bad_settings():
+    ctl = MultichannelFxLMS(sensors=2, actuators=2, seed=1, dither_amplitude=0.1)
+    u = ctl.step([np.nan, 0.0], 0.5)
+    np.testing.assert_array_equal(u, ctl.dither)
+    assert ctl.diagnostics()['bad_samples'] == 1
+    with pytest.raises(ValueError, match='y must have 2 values'):
+        ctl.step([0.0], 0.0)
+    with pytest.raises(ValueError, match='mu'):
+        make_controller('fxlms', {'sensors': 2, 'actuators': 2, 'mu': 3.0})
+    with pytest.raises(ValueError, match='model_paths'):
+        make_controller('fxlms', {'sensors': 2, 'actuators': 2, 'secondary_model': 'given'})
+    with pytest.raises(ValueError, match='unknown'):
+        make_controller('fxlms', {'sensors': 2, 'actuators': 2, 'no_such': 1})
