@@ -176,9 +176,11 @@ class MultichannelFxLMS:
         lw, L, Lb = self._lw, self._L, self._Lb = p['fir_length'], p['model_taps'], \
             p['canceller_taps']
         self.W = np.zeros((K, J, lw))
-        self._S = np.zeros((M, K, L))
+        # the models lag-major, Ŝ[m, i, k] = ŝ_mk,i+1: the histories are (lag, channel) windows
+        self._S = np.zeros((M, L, K))
         if p['model_paths']:
-            self._S[:] = np.asarray(p['model_paths'], dtype=np.float64).reshape(M, K, L)
+            self._S[:] = np.asarray(p['model_paths'], dtype=np.float64).reshape(
+                M, K, L).transpose(0, 2, 1)
         self._B = np.zeros((M, Lb * J))
         self._x = _Ring(max(lw, L + 1, Lb, 1), (J,))      # x(k), x(k−1), …
         self._xh = _Ring(lw, (M, K, J))                   # x̂(k), x̂(k−1), …
@@ -226,7 +228,7 @@ class MultichannelFxLMS:
     @property
     def secondary_paths(self) -> np.ndarray:
         """The path models Ŝ (M, K, L), lag 1 first (a copy)."""
-        return self._S.copy()
+        return self._S.transpose(0, 2, 1).copy()
 
     @property
     def weights(self) -> np.ndarray:
@@ -236,10 +238,11 @@ class MultichannelFxLMS:
     def load_model(self, paths) -> None:
         """Set the path models Ŝ (M × K × L values): the given ones, or the online start."""
         arr = np.asarray(paths, dtype=np.float64)
+        shape = (self.M, self.K, self._L)
         if arr.size != self._S.size or not np.isfinite(arr).all():
             raise ValueError(f'paths must be {self._S.size} finite values (M, K, L) = '
-                             f'{self._S.shape}, got shape {arr.shape}')
-        self._S[:] = arr.reshape(self._S.shape)
+                             f'{shape}, got shape {arr.shape}')
+        self._S[:] = arr.reshape(shape).transpose(0, 2, 1)
 
     def configure(self, **changes) -> None:
         """Change settings between samples, all validated first (ValueError, nothing changed);
@@ -287,7 +290,8 @@ class MultichannelFxLMS:
         S = self._S
         external = theta is not None
         if external:
-            S = np.asarray(theta, dtype=np.float64).reshape(self._S.shape)
+            S = np.asarray(theta, dtype=np.float64).reshape(
+                self.M, self.K, self._L).transpose(0, 2, 1)
         delta = self._dither(dither)
         lim = p['y_limit']
         good = bool(np.isfinite(y).all() and np.isfinite(x).all()
@@ -299,9 +303,12 @@ class MultichannelFxLMS:
         L, Lb = self._L, self._Lb
         # the modelled dither response and f = y − Ŝ[δ]
         D = self._d.window(L)                                  # (L, K): δ(k−1..k−L)
-        f = y - np.einsum('mkl,lk->m', S, D) if good else np.zeros(self.M)
-        # the filtered references from x(k−1..k−L), before x(k) enters the history
-        xh = np.einsum('mkl,lj->mkj', S, self._x.window(L + 1)[:L])
+        f = y - (S.reshape(self.M, -1) @ D.reshape(-1)) if good else np.zeros(self.M)
+        # the filtered references from x(k−1..k−L), before x(k) enters the history:
+        # x̂[m, k, j] = Σ_i Ŝ[m, i, k] x_j(k−1−i)
+        xw = self._x.window(L + 1)[:L]
+        xh = np.matmul(xw.T, S).transpose(0, 2, 1) if self.J > 1 else \
+            np.matmul(xw[:, 0], S)[:, :, None]
         self._x.push(x if good else np.zeros(self.J))
         self._xh.push(xh)
         if p['model_notch']:
@@ -351,10 +358,10 @@ class MultichannelFxLMS:
         if not (adapt and self._k > _WARMUP):
             return
         Df = self._df.window(self._L)                          # (L, K): H[δ](k−1..k−L)
-        g = target - np.einsum('mkl,lk->m', self._S, Df)
+        g = target - self._S.reshape(self.M, -1) @ Df.reshape(-1)
         dd = float(np.vdot(Df, Df))
         if dd > 0.0:
-            self._S += (self._p['model_mu'] / (_EPS + dd)) * g[:, None, None] * Df.T[None, :, :]
+            self._S += (self._p['model_mu'] / (_EPS + dd)) * g[:, None, None] * Df[None, :, :]
         if not np.isfinite(self._S).all():
             self._S[:] = 0.0
             self._cnt['model_resets'] += 1
@@ -368,9 +375,11 @@ class MultichannelFxLMS:
             Xb = self._x.window(Lb).T.reshape(-1)               # (J·Lb): x_j(k..k−Lb+1)
             g = f - self._B @ Xb
             self._B += (p['canceller_mu'] / (_EPS + float(Xb @ Xb))) * np.outer(g, Xb)
+            if self._k <= _WARMUP:
+                return          # B first: the disturbance in g would stay in Ŝ for ~L·K/μ_s
         dd = float(np.vdot(D, D))
         if dd > 0.0:
-            self._S += (p['model_mu'] / (_EPS + dd)) * g[:, None, None] * D.T[None, :, :]
+            self._S += (p['model_mu'] / (_EPS + dd)) * g[:, None, None] * D[None, :, :]
         if not (np.isfinite(self._S).all() and np.isfinite(self._B).all()):
             self._S[:] = 0.0
             self._B[:] = 0.0

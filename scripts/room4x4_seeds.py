@@ -1,0 +1,124 @@
+#!/usr/bin/env python3
+"""The 4 speakers × 4 microphones room (examples/room/room4x4_*.npy) under the multichannel FxLMS
+with online path models, over N seeds (plant and dither seeds varied together), in-process.
+
+Prints per seed the attenuation at each error microphone and over all four, then the mean over
+the seeds that did not diverge with its 95 % t interval, the diverged count, and the zone of
+quiet: the mean attenuation at the 5 × 5 monitor microphones (a 1 m × 1 m grid in the plane of
+the error microphones) as a table; ``--figure FILE`` draws it with the error microphones and
+the speakers marked.
+
+    python scripts/room4x4_seeds.py [--seeds 10] [--samples 40000] [--workers 2]
+        [--figure docs/figures/room4x4_zone.png] [--json FILE]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from anc_control.simulate_multichannel import simulate_multichannel
+from anc_control.stats import mean_ci
+
+ROOM = Path(__file__).resolve().parents[1] / 'examples' / 'room'
+
+#: the room at its 120 Hz tone (a mode); microphone noise 0.005; u limits ±5 per speaker
+PLANT = {'secondary_path': str(ROOM / 'room4x4_secondary.npy'),
+         'primary_path': str(ROOM / 'room4x4_primary.npy'), 'dt': 1 / 2000,
+         'disturbance_frequency_hz': 120.0, 'noise_std': 0.005, 'u_min': -5.0, 'u_max': 5.0}
+#: the controller: full-length path models (255 taps), notch-prewhitened identification from
+#: 0.05 dithers, W (4 taps per speaker) held for the first 5000 samples
+CONTROLLER = {'model_taps': 255, 'model_mu': 0.2, 'notch_radius': 0.99,
+              'dither_amplitude': 0.05, 'adapt_after': 5000, 'mu': 0.02, 'fir_length': 4}
+MONITOR = {'secondary_path': str(ROOM / 'room4x4_grid_secondary.npy'),
+           'primary_path': str(ROOM / 'room4x4_grid_primary.npy')}
+
+
+def run_seed(seed: int, samples: int) -> dict:
+    r = simulate_multichannel(PLANT, CONTROLLER, samples, seed=seed, monitor=MONITOR)
+    return {'seed': seed, 'attenuation_db': r.attenuation_db.tolist(),
+            'overall_db': r.attenuation_overall_db, 'diverged': r.diverged,
+            'monitor_db': (r.monitor_attenuation_db.tolist()
+                           if r.monitor_attenuation_db is not None else [])}
+
+
+def _figure(path: str, grid_db: np.ndarray, samples: int, seeds: int) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    prov = json.loads((ROOM / 'room4x4_provenance.json').read_text())
+    g = np.array(prov['grid_mics_m'])
+    rows, cols = prov['grid_shape']
+    xs, ys = g[:cols, 0], g[::cols, 1]
+    fig, ax = plt.subplots(figsize=(5.2, 4.4))
+    im = ax.pcolormesh(xs, ys, grid_db.reshape(rows, cols), shading='nearest', cmap='viridis')
+    for j, (x, y) in enumerate(zip(g[:, 0], g[:, 1], strict=True)):
+        ax.text(x, y, f'{grid_db[j]:.0f}', ha='center', va='center', fontsize=7, color='w')
+    e = np.array(prov['error_mics_m'])
+    s = np.array(prov['speakers_m'])
+    ax.plot(e[:, 0], e[:, 1], 'rx', ms=9, mew=2, label='error microphones')
+    ax.plot(s[:, 0], s[:, 1], 'ks', ms=7, label='speakers')
+    ax.set_xlabel('x (m)')
+    ax.set_ylabel('y (m)')
+    ax.set_aspect('equal')
+    ax.legend(loc='upper left', fontsize=7)
+    fig.colorbar(im, label='attenuation (dB)')
+    ax.set_title(f'zone of quiet at 120 Hz: mean of {seeds} seeds\n'
+                 f'python scripts/room4x4_seeds.py --samples {samples}', fontsize=8)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--seeds', type=int, default=10)
+    ap.add_argument('--samples', type=int, default=40000)
+    ap.add_argument('--workers', type=int, default=2)
+    ap.add_argument('--figure', default='')
+    ap.add_argument('--json', default='')
+    args = ap.parse_args(argv)
+    if args.seeds < 1 or args.samples < 10 or args.workers < 1:
+        print('error: --seeds and --workers must be >= 1, --samples >= 10', file=sys.stderr)
+        return 2
+    seeds = list(range(1, args.seeds + 1))
+    with ProcessPoolExecutor(args.workers) as pool:
+        out = list(pool.map(run_seed, seeds, [args.samples] * len(seeds)))
+    print(f'seed  {"  ".join(f"mic{m + 1:d} dB" for m in range(4))}  overall dB  diverged')
+    for r in out:
+        print(f'{r["seed"]:4d}  ' + '  '.join(f'{v:8.1f}' for v in r['attenuation_db'])
+              + f'  {r["overall_db"]:10.1f}  {r["diverged"]}')
+    ok = [r for r in out if not r['diverged']]
+    print(f'diverged: {len(out) - len(ok)} of {len(out)}')
+    if ok:
+        mean_mics = [float(np.mean(r['attenuation_db'])) for r in ok]
+        m, ci = mean_ci(mean_mics)
+        print(f'mean over the error mics: {m:.1f} dB, 95 % CI [{ci[0]:.1f}, {ci[1]:.1f}] '
+              f'({len(ok)} seeds)')
+        for j in range(4):
+            mj, cj = mean_ci([r['attenuation_db'][j] for r in ok])
+            print(f'  mic{j + 1}: {mj:.1f} dB [{cj[0]:.1f}, {cj[1]:.1f}]')
+        mo, co = mean_ci([r['overall_db'] for r in ok])
+        print(f'overall (sum of the four powers): {mo:.1f} dB [{co[0]:.1f}, {co[1]:.1f}]')
+        grid = np.mean([r['monitor_db'] for r in ok], axis=0)
+        print('zone of quiet, mean attenuation (dB) at the 5 × 5 monitor mics '
+              '(rows: y ascending; columns: x ascending):')
+        for row in grid.reshape(5, 5):
+            print('  ' + ' '.join(f'{v:6.1f}' for v in row))
+        if args.figure:
+            _figure(args.figure, grid, args.samples, len(ok))
+            print(f'figure: {args.figure}')
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1, default=lambda v: (
+            None if isinstance(v, float) and not math.isfinite(v) else v)) + '\n')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
