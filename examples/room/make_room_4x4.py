@@ -32,8 +32,12 @@ import pyroomacoustics as pra
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from make_room import (FS, FS_SIM, MATERIALS, MAX_ORDER, NOISE_HPF_HZ, ROOM,  # noqa: E402
-                       SOURCE_NOISE, SPEAKER_HPF_HZ, _at_control_rate)
+import make_room  # noqa: E402  (the single-microphone room: its room, materials, processing)
+
+FS, FS_SIM, ROOM, MAX_ORDER = make_room.FS, make_room.FS_SIM, make_room.ROOM, make_room.MAX_ORDER
+MATERIALS, SOURCE_NOISE = make_room.MATERIALS, make_room.SOURCE_NOISE
+SPEAKER_HPF_HZ, NOISE_HPF_HZ = make_room.SPEAKER_HPF_HZ, make_room.NOISE_HPF_HZ
+_at_control_rate = make_room._at_control_rate
 
 TAPS = 256
 HEIGHT = 1.1
