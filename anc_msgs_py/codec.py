@@ -152,3 +152,74 @@ def decode_bytes(buf) -> tuple[int, np.ndarray]:
 def decode_model_bytes(buf) -> ModelFrame:
     """:func:`decode_model` of a serialized (CDR) message, without deserializing it first."""
     return ModelFrame(*cdr.decode_model(buf))
+
+
+# --------------------------------------------------------------------------------------------
+# multichannel frames: C channels × N samples, row-major (channel 0's N samples first)
+#: label of a multichannel frame's second dimension
+SAMPLES_LABEL = 'samples'
+
+
+def _channels_layout(k0, values) -> tuple[list, np.ndarray]:
+    """The checked layout ``[('k0=…', C, C·N), ('samples', N, N)]`` and the values (C·N)."""
+    k0 = _check_index(k0)
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[0] < 1:
+        raise ValueError(f'values must be two-dimensional (channels × samples), got shape '
+                         f'{arr.shape}')
+    c, n = arr.shape
+    return [(f'k0={k0}', c, c * n), (SAMPLES_LABEL, n, n)], np.ascontiguousarray(arr).reshape(-1)
+
+
+def encode_channels(k0: int, values) -> object:
+    """Encode a multichannel frame (``values``: channels × samples, float64) whose first sample
+    has index ``k0``: ``layout.dim[0]`` = the channels (labelled ``k0=<index>`` as every frame),
+    ``dim[1]`` = the samples (labelled ``samples``), ``data`` row-major. A single-channel stream
+    keeps :func:`encode`'s one-dimension frames."""
+    return _rclpy_message(*_channels_layout(k0, values))
+
+
+def encode_channels_bytes(k0: int, values) -> bytes:
+    """The CDR of :func:`encode_channels`' message, without rclpy."""
+    return cdr.serialize(*_channels_layout(k0, values))
+
+
+def encode_channels_typestore(k0: int, values, typestore) -> object:
+    """:func:`encode_channels` as a rosbags message of ``typestore``."""
+    dims, arr = _channels_layout(k0, values)
+    cls = typestore.types['std_msgs/msg/Float64MultiArray']
+    dim_cls = typestore.types['std_msgs/msg/MultiArrayDimension']
+    layout_cls = typestore.types['std_msgs/msg/MultiArrayLayout']
+    layout = layout_cls(dim=[dim_cls(label=a, size=b, stride=c) for a, b, c in dims], data_offset=0)
+    return cls(layout=layout, data=arr.copy())
+
+
+def _check_channels(dims, offset: int, count: int) -> tuple[int, int, int]:
+    """``(k0, channels, samples)`` of a multichannel layout; a one-dimension sample frame is one
+    channel. ValueError naming the rule a malformed frame breaks."""
+    if len(dims) == 1:
+        return cdr.check_sample(dims, offset, count), 1, count
+    if len(dims) != 2 or dims[1][0] != SAMPLES_LABEL:
+        raise ValueError(f'multichannel frame must have dimensions [k0=…, {SAMPLES_LABEL}], got '
+                         f'{[d[0] for d in dims]}')
+    c, n = int(dims[0][1]), int(dims[1][1])
+    if c < 1 or c * n != count:
+        raise ValueError(f'multichannel frame: {c} channels × {n} samples does not match '
+                         f'{count} data values')
+    k0 = cdr.check_frame([(dims[0][0], count)], offset, count)
+    return k0, c, n
+
+
+def decode_channels(msg) -> tuple[int, np.ndarray]:
+    """Decode a multichannel frame: ``(k0, values)`` with values of shape (channels, samples);
+    a single-channel frame gives one row. ValueError for a malformed message."""
+    dims, offset, values = _layout(msg)
+    k0, c, n = _check_channels(dims, offset, values.size)
+    return k0, values.reshape(c, n)
+
+
+def decode_channels_bytes(buf) -> tuple[int, np.ndarray]:
+    """:func:`decode_channels` of a serialized (CDR) message."""
+    dims, offset, values = cdr.deserialize(buf)       # CdrError is a ValueError
+    k0, c, n = _check_channels(dims, offset, values.size)
+    return k0, values.reshape(c, n)
