@@ -76,6 +76,9 @@ MULTICHANNEL_FXLMS_SCHEMA = Schema({
                         doc='length L of each FIR path model [ŝ_1..ŝ_L] (lags 1..L)'),
     'model_mu': Param(0.05, 0.0, 2.0, lo_open=True, hi_open=True, unit='1',
                       doc='normalised LMS step of the online path models'),
+    'model_mu_after': Param(None, 0.0, 2.0, hi_open=True, nullable=True, unit='1',
+                            doc='the models\' step once W adapts (after adapt_after samples); '
+                                'None: model_mu; 0: the models are held while W converges'),
     'model_paths': Param([], kind=list, unit='y per u',
                          doc='the path models, M × K × L values (sensor-major, then actuator, '
                              'then lag 1..L): the given ones, or the online start; empty: zeros'),
@@ -337,6 +340,12 @@ class MultichannelFxLMS:
         self.u, self.c, self.dither, self.f = u, u - delta, delta, f
         return u.copy()
 
+    def _model_mu(self) -> float:
+        p = self._p
+        if self._k > p['adapt_after'] and p['model_mu_after'] is not None:
+            return p['model_mu_after']
+        return p['model_mu']
+
     def _notch(self, v: np.ndarray, out: np.ndarray) -> np.ndarray:
         """One output of H = (1 − h q⁻¹ + q⁻²) / (1 − ρh q⁻¹ + ρ² q⁻²) per channel: ``v`` =
         the inputs newest first (3 rows), ``out`` its past outputs (2 rows)."""
@@ -361,7 +370,7 @@ class MultichannelFxLMS:
         g = target - self._S.reshape(self.M, -1) @ Df.reshape(-1)
         dd = float(np.vdot(Df, Df))
         if dd > 0.0:
-            self._S += (self._p['model_mu'] / (_EPS + dd)) * g[:, None, None] * Df[None, :, :]
+            self._S += (self._model_mu() / (_EPS + dd)) * g[:, None, None] * Df[None, :, :]
         if not np.isfinite(self._S).all():
             self._S[:] = 0.0
             self._cnt['model_resets'] += 1
@@ -379,7 +388,7 @@ class MultichannelFxLMS:
                 return          # B first: the disturbance in g would stay in Ŝ for ~L·K/μ_s
         dd = float(np.vdot(D, D))
         if dd > 0.0:
-            self._S += (p['model_mu'] / (_EPS + dd)) * g[:, None, None] * D[None, :, :]
+            self._S += (self._model_mu() / (_EPS + dd)) * g[:, None, None] * D[None, :, :]
         if not (np.isfinite(self._S).all() and np.isfinite(self._B).all()):
             self._S[:] = 0.0
             self._B[:] = 0.0

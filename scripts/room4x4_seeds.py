@@ -32,9 +32,10 @@ PLANT = {'secondary_path': str(ROOM / 'room4x4_secondary.npy'),
          'primary_path': str(ROOM / 'room4x4_primary.npy'), 'dt': 1 / 2000,
          'disturbance_frequency_hz': 120.0, 'noise_std': 0.005, 'u_min': -5.0, 'u_max': 5.0}
 #: the controller: full-length path models (255 taps), notch-prewhitened identification from
-#: 0.05 dithers, W (4 taps per speaker) held for the first 5000 samples
-CONTROLLER = {'model_taps': 255, 'model_mu': 0.2, 'notch_radius': 0.99,
-              'dither_amplitude': 0.05, 'adapt_after': 5000, 'mu': 0.02, 'fir_length': 4}
+#: 0.05 dithers at step 0.2 while W (4 taps per speaker) is held for the first 8000 samples (4 s),
+#: then at step 0.005 while W converges
+CONTROLLER = {'model_taps': 255, 'model_mu': 0.2, 'model_mu_after': 0.005, 'notch_radius': 0.99,
+              'dither_amplitude': 0.05, 'adapt_after': 8000, 'mu': 0.02, 'fir_length': 4}
 MONITOR = {'secondary_path': str(ROOM / 'room4x4_grid_secondary.npy'),
            'primary_path': str(ROOM / 'room4x4_grid_primary.npy')}
 

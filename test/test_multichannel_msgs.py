@@ -79,3 +79,43 @@ def test_malformed_multichannel_frames_are_refused():
         codec.encode_channels_bytes(0, [1.0, 2.0])
     with pytest.raises(ValueError, match='does not match'):      # not a single-channel frame
         codec.decode(codec.encode_channels(0, np.zeros((2, 2))))
+
+
+def _write_channels_bag(path, streams, frame=50):
+    """streams: {topic: (N, C) values from index 0}, written as multichannel frames."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_KILTED)
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {t: w.add_connection(t, 'std_msgs/msg/Float64MultiArray', typestore=ts)
+                 for t in streams}
+        n = max(v.shape[0] for v in streams.values())
+        for pos in range(0, n, frame):
+            for topic, v in streams.items():
+                msg = codec.encode_channels_typestore(pos, v[pos:pos + frame].T, ts)
+                w.write(conns[topic], 10**9 + pos * 10**6,
+                        ts.serialize_cdr(msg, 'std_msgs/msg/Float64MultiArray'))
+    return path
+
+
+def test_bag_analysis_per_channel(tmp_path):
+    """Four sensors attenuated by 10, 20, 30 and 40 dB: each read back, and the overall figure
+    is the ratio of the summed powers."""
+    from anc_suite.bag.analysis import analyze_channels, channels_info
+
+    n = 2000
+    k = np.arange(n)
+    d = np.stack([np.sin(2 * np.pi * k / 40 + j) for j in range(4)], axis=1)
+    gains = 10.0 ** (-np.array([10.0, 20.0, 30.0, 40.0]) / 20.0)
+    y = d * gains
+    bag = _write_channels_bag(tmp_path / 'run', {'/plant/y': y, '/plant/d': d})
+    res = analyze_channels(bag)
+    assert res['channels'] == 4 and res['aligned_samples'] == n
+    np.testing.assert_allclose(res['attenuation_db'], [10.0, 20.0, 30.0, 40.0], atol=1e-9)
+    tail = slice(n - 200, n)
+    want = 10 * np.log10(np.sum(d[tail] ** 2) / np.sum(y[tail] ** 2))
+    assert res['attenuation_overall_db'] == pytest.approx(want, abs=1e-9)
+    info = channels_info(bag, 'plant/y')
+    assert info['channels'] == 4 and info['samples'] == n and info['gaps'] == 0
+    np.testing.assert_allclose(info['rms'], gains / np.sqrt(2), rtol=1e-2)

@@ -568,3 +568,98 @@ def register(subparsers) -> None:
     p.add_argument('--period-samples', type=int, help='disturbance period in samples '
                    '(default: spectral peak of the reference)')
     p.set_defaults(func=_run)
+
+
+# --------------------------------------------------------------------------------------------
+# multichannel topics (frames of channels × samples, anc_msgs_py.codec.encode_channels)
+# --------------------------------------------------------------------------------------------
+
+def read_channels(path, topic: str) -> dict:
+    """The samples of a multichannel topic: ``{'topic', 'indices' (N,), 'values' (N, C),
+    'messages', 'malformed', 'duplicates', 'gaps'}`` sorted by sample index (the first of
+    duplicates kept). A single-channel topic reads as one channel; frames whose channel count
+    differs from the first frame's are counted malformed."""
+    from anc_msgs_py.codec import decode_channels_bytes
+
+    summary = bag_reader.open_summary(path)
+    name = _require(summary, topic)
+    reader = bag_reader._open_reader(bag_reader._bag_dir(path))
+    idx, rows = [], []
+    messages = malformed = 0
+    channels = None
+    try:
+        conns = [c for c in reader.connections if c.topic == name]
+        for _conn, _stamp, raw in reader.messages(connections=conns):
+            messages += 1
+            try:
+                k0, values = decode_channels_bytes(raw)
+            except ValueError:
+                malformed += 1
+                continue
+            if channels is None:
+                channels = values.shape[0]
+            if values.shape[0] != channels:
+                malformed += 1
+                continue
+            idx.append(np.arange(k0, k0 + values.shape[1], dtype=np.int64))
+            rows.append(values.T)
+    finally:
+        reader.close()
+    c = channels or 0
+    ix = np.concatenate(idx) if idx else np.zeros(0, np.int64)
+    vals = np.vstack(rows) if rows else np.zeros((0, c))
+    order = np.argsort(ix, kind='stable')
+    ix, vals = ix[order], vals[order]
+    keep = np.ones(ix.size, dtype=bool)
+    keep[1:] = ix[1:] != ix[:-1]
+    dups = int(ix.size - keep.sum())
+    ix, vals = ix[keep], vals[keep]
+    gaps = int((np.diff(ix) - 1).sum()) if ix.size > 1 else 0
+    return {'topic': name, 'indices': ix, 'values': vals, 'messages': messages,
+            'malformed': malformed, 'duplicates': dups, 'gaps': gaps}
+
+
+def channels_info(path, topic: str = DEFAULT_TOPIC) -> dict:
+    """Per-channel summary of a multichannel topic: channels, samples, index range, gaps, and
+    each channel's RMS."""
+    r = read_channels(path, topic)
+    v = r['values']
+    return _clean({'topic': r['topic'], 'channels': int(v.shape[1]), 'samples': int(v.shape[0]),
+                   'messages': r['messages'], 'malformed': r['malformed'],
+                   'duplicates': r['duplicates'], 'gaps': r['gaps'],
+                   'index_first': int(r['indices'][0]) if v.shape[0] else None,
+                   'index_last': int(r['indices'][-1]) if v.shape[0] else None,
+                   'rms': [float(np.sqrt(np.mean(v[:, j] ** 2))) for j in range(v.shape[1])]})
+
+
+def analyze_channels(path, topic: str = DEFAULT_TOPIC, reference_topic: str = 'plant/d',
+                     reference=None, fraction: float = 0.1) -> dict:
+    """Attenuation per channel and overall of a multichannel bag: ``topic`` (the controlled
+    sensors) against ``reference_topic`` of the same bag (default ``plant/d``, the
+    disturbance-only response) or ``topic`` of the ``reference`` bag (an uncontrolled run),
+    over the final ``fraction`` of the shared sample indices: 20·log10(RMS ref / RMS y) per
+    channel, and 10·log10 of the summed powers overall."""
+    from anc_control.metrics import attenuation_db
+
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f'fraction must be in (0, 1], got {fraction!r}')
+    y = read_channels(path, topic)
+    ref = read_channels(reference, topic) if reference is not None else \
+        read_channels(path, reference_topic)
+    if y['values'].shape[1] != ref['values'].shape[1]:
+        raise BagError(f'{path}: {y["topic"]} has {y["values"].shape[1]} channels, the '
+                       f'reference {ref["topic"]} {ref["values"].shape[1]}')
+    common, iy, ir = np.intersect1d(y['indices'], ref['indices'], return_indices=True)
+    if common.size == 0:
+        raise BagError(f'{path}: {y["topic"]} and the reference {ref["topic"]} share no sample '
+                       f'index')
+    yv, rv = y['values'][iy], ref['values'][ir]
+    n = max(1, int(round(common.size * fraction)))
+    per = [attenuation_db(rv[:, j], yv[:, j], fraction) for j in range(yv.shape[1])]
+    p_ref, p_y = float(np.sum(rv[-n:] ** 2)), float(np.sum(yv[-n:] ** 2))
+    overall = 10.0 * math.log10(p_ref / p_y) if p_y > 0 and p_ref > 0 else math.nan
+    return _clean({'bag': str(path), 'topic': y['topic'], 'reference': ref['topic'],
+                   'channels': int(yv.shape[1]), 'aligned_samples': int(common.size),
+                   'tail_fraction': fraction, 'attenuation_db': per,
+                   'attenuation_overall_db': overall, 'gaps': y['gaps'],
+                   'malformed': y['malformed']})
