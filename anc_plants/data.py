@@ -578,6 +578,17 @@ class LtiPlant(LinearModelMixin, _DataPlant):
         **_SOURCE_PARAMS,
     }
 
+    def __new__(cls, secondary_tf=None, secondary_ss=None, primary_tf=None, primary_ss=None,
+                **params):
+        # secondary_ss with B of K > 1 columns or C of M > 1 rows: the K-input, M-output plant
+        # of anc_plants.multichannel
+        from .multichannel import MultichannelLtiPlant, is_multichannel_ss
+
+        if cls is LtiPlant and secondary_ss is not None and is_multichannel_ss(secondary_ss):
+            return MultichannelLtiPlant(secondary_ss, primary_ss, secondary_tf=secondary_tf,
+                                        primary_tf=primary_tf, **params)
+        return super().__new__(cls)
+
     def __init__(self, secondary_tf=None, secondary_ss=None, primary_tf=None, primary_ss=None,
                  **params):
         self._ss_in = {}

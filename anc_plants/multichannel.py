@@ -34,7 +34,8 @@ from anc_control.schema import Schema
 
 from .base import REFERENCE_STREAM
 
-__all__ = ['MultichannelFirPlant', 'is_multichannel', 'load_paths']
+__all__ = ['MultichannelFirPlant', 'MultichannelLtiPlant', 'is_multichannel',
+           'is_multichannel_ss', 'load_paths']
 
 _BLOCK = 4096
 _INDEX_EXT = ('.json', '.yaml', '.yml')
@@ -180,29 +181,7 @@ class MultichannelFirPlant:
     def __init__(self, secondary_path, primary_path='', **params):
         from .data import FirPlant
 
-        for key in _SCHEDULE_KEYS:
-            if params.get(key) not in (None, [], ()):
-                raise ValueError(f'{key}: a multichannel plant takes no schedule')
-        for key in _SCHEDULE_KEYS:
-            params.pop(key, None)
-        if params.get('scenario', 'none') != 'none':
-            raise ValueError('scenario: a multichannel plant takes no scenario (none only)')
-        params.pop('scenario', None)
-        params.pop('scenario_onset_s', None)
-        specs = {n: s for n, s in FirPlant.param_specs().items()
-                 if n not in (*_SINGLE_ONLY, 'secondary_path', 'primary_path')}
-        schema = Schema(specs, label="plant 'fir' (multichannel)")
-        disturbance = params.get('disturbance', 'tone')
-        w_array = None
-        if not isinstance(disturbance, (str, os.PathLike)):
-            w_array, params['disturbance'] = disturbance, '<array>'
-        elif isinstance(disturbance, os.PathLike):
-            params['disturbance'] = os.fspath(disturbance)
-        values = schema.complete(params)
-        dt = values['dt']
-        if dt is None:
-            dt = values['dt'] = 1e-3
-        self.dt = float(dt)
+        values = self._common(params, FirPlant, ('secondary_path', 'primary_path'), 'fir')
         S = load_paths('secondary_path', secondary_path, 3, self.dt, values['resample'])
         M, K, L = S.shape
         if np.any(S[:, :, 0] != 0.0):
@@ -223,6 +202,45 @@ class MultichannelFirPlant:
         if P.shape[0] != M:
             raise ValueError(f'primary_path: must have one path per sensor (M = {M} from '
                              f'secondary_path), got {P.shape[0]}')
+        self.params = values
+        self.sensors, self.actuators = M, K
+        self._S = S
+        self._P = P
+        # y_u(k+1) = Σ_k' Σ_{i≥1} S[m,k',i] u_k'(k+1−i): the taps 1..L−1 against a time-major
+        # doubled ring of u (newest first), one matvec (M × (L−1)K) per sample
+        self._n = S.shape[2] - 1
+        self._Sflat = np.ascontiguousarray(S[:, :, 1:].transpose(0, 2, 1).reshape(M, -1))
+        self._np = P.shape[1]
+        self._Pc = np.ascontiguousarray(P)
+        self.reset()
+
+    def _common(self, params: dict, single: type, paths: tuple, name: str) -> dict:
+        """The checked parameters other than the paths (the single-channel plant ``single``'s
+        without a schedule or a scenario); sets dt, the disturbance file, the amplitude, the
+        tone's phase step and the seed."""
+        for key in _SCHEDULE_KEYS:
+            if params.get(key) not in (None, [], ()):
+                raise ValueError(f'{key}: a multichannel plant takes no schedule')
+        for key in _SCHEDULE_KEYS:
+            params.pop(key, None)
+        if params.get('scenario', 'none') != 'none':
+            raise ValueError('scenario: a multichannel plant takes no scenario (none only)')
+        params.pop('scenario', None)
+        params.pop('scenario_onset_s', None)
+        specs = {n: s for n, s in single.param_specs().items()
+                 if n not in (*_SINGLE_ONLY, *paths)}
+        schema = Schema(specs, label=f"plant '{name}' (multichannel)")
+        disturbance = params.get('disturbance', 'tone')
+        w_array = None
+        if not isinstance(disturbance, (str, os.PathLike)):
+            w_array, params['disturbance'] = disturbance, '<array>'
+        elif isinstance(disturbance, os.PathLike):
+            params['disturbance'] = os.fspath(disturbance)
+        values = schema.complete(params)
+        dt = values['dt']
+        if dt is None:
+            dt = values['dt'] = 1e-3
+        self.dt = float(dt)
         if values['disturbance'] not in ('tone', 'noise'):
             from .data import load_signal
             src = w_array if w_array is not None else values['disturbance']
@@ -239,20 +257,10 @@ class MultichannelFirPlant:
         if values['u_min'] >= values['u_max']:
             raise ValueError(f"u_min must be < u_max, got u_min={values['u_min']!r}, "
                              f"u_max={values['u_max']!r}")
-        self.params = values
-        self.sensors, self.actuators = M, K
-        self._S = S
-        self._P = P
-        # y_u(k+1) = Σ_k' Σ_{i≥1} S[m,k',i] u_k'(k+1−i): the taps 1..L−1 against a time-major
-        # doubled ring of u (newest first), one matvec (M × (L−1)K) per sample
-        self._n = S.shape[2] - 1
-        self._Sflat = np.ascontiguousarray(S[:, :, 1:].transpose(0, 2, 1).reshape(M, -1))
-        self._np = P.shape[1]
-        self._Pc = np.ascontiguousarray(P)
         self._amp = float(values['disturbance_amplitude'])
         self._dphase = 2.0 * math.pi * f * self.dt
         self.seed = int(values['seed'])
-        self.reset()
+        return values
 
     # ------------------------------------------------------------------ the plant's API
     @property
@@ -345,6 +353,29 @@ class MultichannelFirPlant:
         self._wbuf[p + n] = w
         return self._Pc @ self._wbuf[p:p + n]
 
+    def _reset_paths(self) -> None:
+        """The u history at rest; the w history with the steady start's past."""
+        self._ubuf = np.zeros((2 * self._n, self.actuators))
+        self._upos = 0
+        n = self._np
+        self._wbuf = np.zeros(2 * n)
+        self._wpos = 0
+        past = self._w_past(n - 1)
+        if past.size:              # after the next push at n−1 the window is buf[n−1 : 2n−1]
+            self._wbuf[n:n + past.size] = past
+            self._wbuf[:past.size] = past
+
+    def _u_response(self, u: np.ndarray) -> np.ndarray:
+        """Push u(k); the response to u at k+1 (M values)."""
+        n = self._n
+        q = self._upos - 1
+        if q < 0:
+            q = n - 1
+        self._upos = q
+        self._ubuf[q] = u
+        self._ubuf[q + n] = u
+        return self._Sflat @ self._ubuf[q:q + n].reshape(-1)
+
     def reset(self, seed: int | None = None) -> np.ndarray:
         """Reset every state and stream; return y(0) (length M)."""
         if seed is not None:
@@ -361,15 +392,7 @@ class MultichannelFirPlant:
         self._wn_rng = np.random.default_rng((self.seed, 1))
         self._wn_buf = self._wn_rng.standard_normal(_BLOCK)
         self._wn_i = 0
-        self._ubuf = np.zeros((2 * self._n, K))
-        self._upos = 0
-        n = self._np
-        self._wbuf = np.zeros(2 * n)
-        self._wpos = 0
-        past = self._w_past(n - 1)
-        if past.size:              # after the next push at n−1 the window is buf[n−1 : 2n−1]
-            self._wbuf[n:n + past.size] = past
-            self._wbuf[:past.size] = past
+        self._reset_paths()
         self.k = 0
         self._kw = 0
         self.u_applied = np.zeros(K)
@@ -397,14 +420,7 @@ class MultichannelFirPlant:
         p = self.params
         np.clip(u, p['u_min'], p['u_max'], out=u)
         self.u_applied = u
-        n = self._n
-        q = self._upos - 1
-        if q < 0:
-            q = n - 1
-        self._upos = q
-        self._ubuf[q] = u
-        self._ubuf[q + n] = u
-        yu = self._Sflat @ self._ubuf[q:q + n].reshape(-1)
+        yu = self._u_response(u)
         self._kw += 1
         self.d = self._push_w(self._amp * self._w_unit(self._kw))
         self.k += 1
@@ -421,3 +437,141 @@ class MultichannelFirPlant:
     def describe(self) -> dict:
         return {'name': self.name, 'dt': self.dt, 'sensors': self.sensors,
                 'actuators': self.actuators, **self.params}
+
+
+def is_multichannel_ss(secondary_ss) -> bool:
+    """Whether ``secondary_ss = [A, B, C, D]`` has more than one input (B: n × K, K > 1) or more
+    than one output (C: M × n, M > 1)."""
+    try:
+        _A, B, C, _D = secondary_ss
+        B, C = np.asarray(B, dtype=float), np.asarray(C, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return (B.ndim == 2 and B.shape[1] > 1) or (C.ndim == 2 and C.shape[0] > 1)
+
+
+def _mimo_ss(name: str, value, inputs: int | None = None):
+    """[A, B, C, D] → float64 (A n×n, B n×K, C M×n, D M×K) checked, finite, stable."""
+    try:
+        A, B, C, D = (np.asarray(v, dtype=np.float64) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name}: must be [A, B, C, D] of numbers') from None
+    A = np.atleast_2d(A)
+    n = A.shape[0]
+    B = B.reshape(n, -1) if B.size else np.zeros((n, inputs or 1))
+    C = np.atleast_2d(C)
+    if A.shape != (n, n) or C.shape[1] != n:
+        raise ValueError(f'{name}: A must be n × n, B n × K, C M × n; got A {A.shape}, '
+                         f'B {B.shape}, C {C.shape}')
+    M, K = C.shape[0], B.shape[1]
+    if D.size == 1:
+        D = np.full((M, K), float(D.reshape(-1)[0]))
+    elif D.size == M * K:
+        D = D.reshape(M, K)
+    else:
+        raise ValueError(f'{name}: D must be M × K = {M} × {K} (or a scalar), got {D.shape}')
+    for part, arr in zip('ABCD', (A, B, C, D), strict=True):
+        if not np.isfinite(arr).all():
+            raise ValueError(f'{name}: {part} is not finite')
+    if n:
+        r = float(np.max(np.abs(np.linalg.eigvals(A))))
+        if not r < 1.0:
+            raise ValueError(f'{name}: the path is not stable (largest pole magnitude {r:.6g} ≥ 1)')
+    return A, B, C, D
+
+
+class MultichannelLtiPlant(MultichannelFirPlant):
+    """K-input, M-output discrete state-space plant (Python only)::
+
+        x(k+1) = A x(k) + B u(k),   y_u(k) = C x(k)            (D = 0: strictly proper)
+        z(k+1) = Ap z(k) + Bp w(k), d(k)   = Cp z(k) + Dp w(k)  (one source, M outputs)
+
+    ``secondary_ss = [A, B, C, D]`` (B n × K, C M × n, D = 0), ``primary_ss = [Ap, Bp, Cp, Dp]``
+    (Bp a vector, Cp M × n_p, Dp M values; None: d = w at every sensor); the other parameters
+    as for :class:`MultichannelFirPlant` (and :class:`anc_plants.data.LtiPlant`). The steady
+    start of a tone is the primary path's periodic steady state."""
+
+    name = 'lti'
+
+    def __init__(self, secondary_ss, primary_ss=None, **params):
+        from .data import LtiPlant
+
+        for key in ('secondary_tf', 'primary_tf', 'secondary_num', 'secondary_den',
+                    'primary_num', 'primary_den'):
+            if params.get(key) is not None:
+                raise ValueError(f'{key}: a multichannel lti plant takes secondary_ss and '
+                                 f'primary_ss (state space)')
+            params.pop(key, None)
+        values = self._common(params, LtiPlant, ('secondary_num', 'secondary_den',
+                                                 'primary_num', 'primary_den'), 'lti')
+        A, B, C, D = _mimo_ss('secondary_ss', secondary_ss)
+        if np.any(D != 0.0):
+            raise ValueError('secondary_ss: D must be 0 (strictly proper: u(k) first affects '
+                             'y(k+1))')
+        M, K = C.shape[0], B.shape[1]
+        if primary_ss is None:
+            Ap, Bp, Cp, Dp = np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((M, 0)), np.ones((M, 1))
+        else:
+            Ap, Bp, Cp, Dp = _mimo_ss('primary_ss', primary_ss, inputs=1)
+            if Bp.shape[1] != 1 or Cp.shape[0] != M:
+                raise ValueError(f'primary_ss: one input (the source) and M = {M} outputs, got '
+                                 f'{Bp.shape[1]} and {Cp.shape[0]}')
+        self.params = values
+        self.sensors, self.actuators = M, K
+        self._Au, self._Bu, self._Cu = A, B, C
+        self._Ap, self._Bp, self._Cp, self._Dp = Ap, Bp[:, 0], Cp, Dp[:, 0]
+        self.reset()
+
+    def _reset_paths(self) -> None:
+        self._xu = np.zeros(self._Au.shape[0])
+        p = self.params
+        n = self._Ap.shape[0]
+        z = np.zeros(n)
+        if n and p['steady_start']:
+            if p['disturbance'] == 'tone':
+                zz = complex(math.cos(self._dphase), math.sin(self._dphase))
+                X = np.linalg.solve(zz * np.eye(n) - self._Ap, self._Bp.astype(complex))
+                z = (self._amp * X * complex(math.cos(p['disturbance_phase']),
+                                             math.sin(p['disturbance_phase']))).imag
+            else:
+                past = self._w_past(8192 if p['disturbance'] == 'noise'
+                                    else min(self._w_file.size, 8192))
+                for w in past[::-1]:
+                    z = self._Ap @ z + self._Bp * w
+        self._z = z
+
+    def _u_response(self, u: np.ndarray) -> np.ndarray:
+        self._xu = self._Au @ self._xu + self._Bu @ u
+        return self._Cu @ self._xu
+
+    def _push_w(self, w: float) -> np.ndarray:
+        d = self._Cp @ self._z + self._Dp * w
+        self._z = self._Ap @ self._z + self._Bp * w
+        return d
+
+    def impulse_response(self, n: int) -> np.ndarray:
+        """The u→y responses (M, K, n): h(0) = 0, h(i) = C A^{i−1} B."""
+        out = np.zeros((self.sensors, self.actuators, int(n)))
+        X = self._Bu.copy()
+        for i in range(1, int(n)):
+            out[:, :, i] = self._Cu @ X
+            X = self._Au @ X
+        return out
+
+    def primary_impulse_response(self, n: int) -> np.ndarray:
+        """The source→d responses (M, n): Dp, then Cp Ap^{i−1} Bp."""
+        out = np.zeros((self.sensors, int(n)))
+        if n:
+            out[:, 0] = self._Dp
+        x = self._Bp.copy()
+        for i in range(1, int(n)):
+            out[:, i] = self._Cp @ x
+            x = self._Ap @ x
+        return out
+
+    def frequency_response(self, f) -> np.ndarray:
+        """C (zI − A)⁻¹ B at z = e^{j2πf·dt}: shape (F, M, K)."""
+        f = np.atleast_1d(np.asarray(f, dtype=float))
+        n = self._Au.shape[0]
+        return np.array([self._Cu @ np.linalg.solve(np.exp(2j * np.pi * fi * self.dt) * np.eye(n)
+                                                     - self._Au, self._Bu) for fi in f])

@@ -153,3 +153,42 @@ def test_bad_files_and_inputs(tmp_path):
     y = p.step([np.nan, 1e9, 0.0])
     assert np.isfinite(y).all() and p.bad_inputs == 1
     np.testing.assert_array_equal(p.u_applied, [0.0, 1e6, 0.0])
+
+
+def _ss(seed: int, n: int, inputs: int, outputs: int, radius: float = 0.8):
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n))
+    A *= radius / np.max(np.abs(np.linalg.eigvals(A)))
+    return A, rng.standard_normal((n, inputs)), rng.standard_normal((outputs, n))
+
+
+@pytest.mark.parametrize('disturbance', ['tone', 'noise'])
+def test_state_space_plant_equals_the_fir_plant_of_its_impulse_responses(disturbance):
+    """K = 2 inputs, M = 3 outputs: the lti plant against the fir plant built from its impulse
+    responses (200 taps: the poles at 0.8 have decayed to 1e-19), steady start included."""
+    A, B, C = _ss(1, 4, 2, 3)
+    Ap, Bp, Cp = _ss(2, 3, 1, 3, radius=0.7)
+    Dp = np.array([0.5, 0.0, -0.2])
+    kw = dict(disturbance=disturbance, steady_start=True, seed=4, noise_std=0.01,
+              disturbance_frequency_hz=30.0)
+    lti = make_plant('lti', secondary_ss=[A, B, C, 0.0], primary_ss=[Ap, Bp[:, 0], Cp, Dp], **kw)
+    assert (lti.sensors, lti.actuators) == (3, 2)
+    fir = make_plant('fir', secondary_path=lti.impulse_response(200),
+                     primary_path=lti.primary_impulse_response(200), **kw)
+    u = np.random.default_rng(3).standard_normal((300, 2))
+    ya = np.vstack([lti.reset(), lti.run(u)])
+    yb = np.vstack([fir.reset(), fir.run(u)])
+    tol = 1e-9 if disturbance == 'tone' else 1e-6      # noise: the fir's past is 199 samples
+    np.testing.assert_allclose(ya, yb, atol=tol)
+    np.testing.assert_allclose(lti.frequency_response([30.0])[0],
+                               fir.frequency_response([30.0])[0], atol=1e-12)
+
+
+def test_state_space_plant_refuses_a_direct_term_and_an_unstable_path():
+    A, B, C = _ss(1, 3, 2, 2)
+    with pytest.raises(ValueError, match='D must be 0'):
+        make_plant('lti', secondary_ss=[A, B, C, np.ones((2, 2))])
+    with pytest.raises(ValueError, match='not stable'):
+        make_plant('lti', secondary_ss=[2 * A / 0.8, B, C, 0.0])
+    with pytest.raises(ValueError, match='M = 2 outputs'):
+        make_plant('lti', secondary_ss=[A, B, C, 0.0], primary_ss=[[[0.5]], [1.0], [[1.0]], [0.0]])

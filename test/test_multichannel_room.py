@@ -1,0 +1,53 @@
+"""The 4 speakers × 4 microphones room (examples/room/room4x4_*.npy, made by make_room_4x4.py with
+pyroomacoustics) under the multichannel FxLMS with online path models."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from anc_control.simulate_multichannel import simulate_multichannel
+from anc_plants import make_plant
+
+ROOM = Path(__file__).resolve().parents[1] / 'examples' / 'room'
+
+#: the settings of scripts/room4x4_seeds.py (its 10-seed figures are in docs/multichannel.md)
+PLANT = {'secondary_path': str(ROOM / 'room4x4_secondary.npy'),
+         'primary_path': str(ROOM / 'room4x4_primary.npy'), 'dt': 1 / 2000,
+         'disturbance_frequency_hz': 120.0, 'noise_std': 0.005, 'u_min': -5.0, 'u_max': 5.0}
+CONTROLLER = {'model_taps': 255, 'model_mu': 0.2, 'model_mu_after': 0.005, 'notch_radius': 0.99,
+              'dither_amplitude': 0.05, 'adapt_after': 8000, 'mu': 0.02, 'fir_length': 4}
+
+
+def test_the_files_match_their_provenance():
+    prov = json.loads((ROOM / 'room4x4_provenance.json').read_text())
+    S = np.load(ROOM / 'room4x4_secondary.npy')
+    P = np.load(ROOM / 'room4x4_primary.npy')
+    Sg = np.load(ROOM / 'room4x4_grid_secondary.npy')
+    Pg = np.load(ROOM / 'room4x4_grid_primary.npy')
+    L = prov['taps']
+    assert S.shape == (4, 4, L) and P.shape == (4, L)
+    assert Sg.shape == (25, 4, L) and Pg.shape == (25, L) and len(prov['grid_mics_m']) == 25
+    assert np.all(S[:, :, 0] == 0.0)            # the converter's sample: strictly proper
+    # the direct sound: 1 + distance/343·2000 samples after u (±1 for the resampling filter)
+    spk, mic = np.array(prov['speakers_m']), np.array(prov['error_mics_m'])
+    for m in range(4):
+        for k in range(4):
+            lag = 1 + np.linalg.norm(spk[k] - mic[m]) / 343.0 * prov['fs_hz']
+            assert abs(int(np.argmax(np.abs(S[m, k]))) - lag) <= 1.5 or \
+                np.abs(S[m, k, :int(lag) - 1]).max() < 0.2 * np.abs(S[m, k]).max()
+    p = make_plant('fir', **PLANT)
+    assert (p.sensors, p.actuators) == (4, 4)
+
+
+@pytest.mark.parametrize('seed', [1, 2, 3])
+def test_15_db_at_the_error_mics_of_the_room(seed):
+    """A 120 Hz tone (a room mode), 40000 samples (20 s): the mean over the four error mics
+    ≥ 15 dB, none diverged. The 10-seed figures and the zone of quiet: docs/multichannel.md."""
+    r = simulate_multichannel(PLANT, CONTROLLER, 40000, seed=seed)
+    assert not r.diverged, r.attenuation_db
+    assert float(np.mean(r.attenuation_db)) >= 15.0, r.attenuation_db
+    assert np.all(r.attenuation_db >= 10.0), r.attenuation_db
+    assert np.all(np.abs(r.u) <= 5.0)
