@@ -21,6 +21,7 @@ import numpy as np
 from anc_control.blas import single_blas_thread
 from anc_control.metrics import attenuation_db, is_diverged
 from anc_control.simulate import make_controller
+from anc_plants.multichannel import MultichannelFirPlant
 
 __all__ = ['MultichannelResult', 'simulate_multichannel']
 
@@ -51,26 +52,35 @@ def _power_db(ref: np.ndarray, got: np.ndarray, fraction: float) -> float:
     return 10.0 * math.log10(p_ref / p_got)
 
 
+def _multichannel_plant(params: dict, what: str) -> MultichannelFirPlant:
+    from anc_plants import make_plant
+
+    p = make_plant(params.pop('plant', 'fir'), **params)
+    if not isinstance(p, MultichannelFirPlant):
+        raise ValueError(f'{what}: not a multichannel plant (secondary_path of shape (M, K, L), '
+                         f'or secondary_ss with K inputs and M outputs)')
+    return p
+
+
 def simulate_multichannel(plant: dict, controller: dict, samples: int, seed: int = 0,
                           monitor: dict | None = None,
                           fraction: float = 0.1) -> MultichannelResult:
-    """Run ``plant`` (keyword parameters of ``make_plant('fir', …)`` with S of shape (M, K, L))
+    """Run ``plant`` (keyword parameters of ``make_plant('fir', …)`` with S of shape (M, K, L);
+    ``plant: 'lti'`` in it for the state-space plant)
     under ``make_controller('fxlms', controller)`` for ``samples`` samples; the plant's and the
     controller's seeds are ``seed`` (and ``seed`` + 1 for the controller's dithers: plant and
     dither seeds varied together). ``monitor``: ``secondary_path``/``primary_path`` of G other
     microphones (G, K, L) and (G, L), run with the plant's other parameters and no sensor noise."""
-    from anc_plants import make_plant
-
     samples = int(samples)
     if samples < 10:
         raise ValueError(f'samples must be >= 10, got {samples}')
-    p = make_plant('fir', **{**plant, 'seed': seed})
+    p = _multichannel_plant({**plant, 'seed': seed}, 'plant')
     M, K = p.sensors, p.actuators
     ctl = make_controller('fxlms', {**controller, 'sensors': M, 'actuators': K,
                                     'seed': seed + 1})
     mon = None
     if monitor is not None:
-        mon = make_plant('fir', **{**plant, **monitor, 'seed': seed, 'noise_std': 0.0})
+        mon = _multichannel_plant({**plant, **monitor, 'seed': seed, 'noise_std': 0.0}, 'monitor')
         if mon.actuators != K:
             raise ValueError(f'monitor: its secondary paths must start at the {K} actuators, '
                              f'got {mon.actuators}')

@@ -27,6 +27,7 @@ import json
 import math
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -214,7 +215,7 @@ class MultichannelFirPlant:
         self._Pc = np.ascontiguousarray(P)
         self.reset()
 
-    def _common(self, params: dict, single: type, paths: tuple, name: str) -> dict:
+    def _common(self, params: dict, single: Any, paths: tuple, name: str) -> dict:
         """The checked parameters other than the paths (the single-channel plant ``single``'s
         without a schedule or a scenario); sets dt, the disturbance file, the amplitude, the
         tone's phase step and the seed."""
@@ -526,7 +527,7 @@ class MultichannelLtiPlant(MultichannelFirPlant):
         self._xu = np.zeros(self._Au.shape[0])
         p = self.params
         n = self._Ap.shape[0]
-        z = np.zeros(n)
+        z: np.ndarray = np.zeros(n)
         if n and p['steady_start']:
             if p['disturbance'] == 'tone':
                 zz = complex(math.cos(self._dphase), math.sin(self._dphase))

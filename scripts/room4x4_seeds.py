@@ -57,7 +57,7 @@ def _figure(path: str, grid_db: np.ndarray, samples: int, seeds: int) -> None:
     g = np.array(prov['grid_mics_m'])
     rows, cols = prov['grid_shape']
     xs, ys = g[:cols, 0], g[::cols, 1]
-    fig, ax = plt.subplots(figsize=(5.2, 4.4))
+    fig, ax = plt.subplots(figsize=(5.2, 4.8))
     im = ax.pcolormesh(xs, ys, grid_db.reshape(rows, cols), shading='nearest', cmap='viridis')
     for j, (x, y) in enumerate(zip(g[:, 0], g[:, 1], strict=True)):
         ax.text(x, y, f'{grid_db[j]:.0f}', ha='center', va='center', fontsize=7, color='w')
@@ -68,7 +68,9 @@ def _figure(path: str, grid_db: np.ndarray, samples: int, seeds: int) -> None:
     ax.set_xlabel('x (m)')
     ax.set_ylabel('y (m)')
     ax.set_aspect('equal')
-    ax.legend(loc='upper left', fontsize=7)
+    ax.set_xlim(s[:, 0].min() - 0.1, s[:, 0].max() + 0.1)
+    ax.set_ylim(s[:, 1].min() - 0.1, s[:, 1].max() + 0.1)
+    ax.legend(loc='upper center', bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize=7)
     fig.colorbar(im, label='attenuation (dB)')
     ax.set_title(f'zone of quiet at 120 Hz: mean of {seeds} seeds\n'
                  f'python scripts/room4x4_seeds.py --samples {samples}', fontsize=8)
