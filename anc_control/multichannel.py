@@ -52,7 +52,7 @@ __all__ = ['MultichannelFxLMS', 'MULTICHANNEL_FXLMS_SCHEMA', 'make_multichannel_
 _EPS = 1e-12
 _BLOCK = 1024
 #: settings whose change rebuilds the controller (a reset: W, the models and the histories)
-_STRUCTURE = ('sensors', 'actuators', 'references', 'fir_length', 'model_taps',
+_STRUCTURE = ('sensors', 'actuators', 'references', 'reference', 'fir_length', 'model_taps',
               'canceller_taps', 'model_notch', 'notch_radius', 'secondary_model', 'model_paths',
               'dither_amplitude', 'dither_distribution', 'seed')
 
@@ -61,6 +61,10 @@ MULTICHANNEL_FXLMS_SCHEMA = Schema({
     'actuators': Param(1, 1, 256, kind=int, unit='1', doc='number K of actuators (length of u)'),
     'references': Param(1, 1, 64, kind=int, unit='1',
                         doc='number J of reference signals (length of x; a scalar x for 1)'),
+    'reference': Param('external', kind=str, choices=('external', 'internal'),
+                       doc='external: x from the caller (a tachometer, a reference mic); '
+                           'internal: x = d̂ = y − Ŝ[u], the disturbance estimate of the '
+                           'models (feedback IMC-FxLMS; references = sensors)'),
     'fir_length': Param(16, 1, 100_000, kind=int, unit='samples',
                         doc='length ℓ of each of the K × J FIRs W_kj on the references'),
     'mu': Param(0.1, 0.0, math.inf, lo_open=True, unit='1 (normalized) or 1/(y·x̂)',
@@ -122,6 +126,9 @@ def _validate(raw: dict) -> dict:
                          f"(or none), got {len(mp)}")
     if mp and not all(math.isfinite(float(v)) for v in mp):
         raise ValueError('model_paths must be finite')
+    if q['reference'] == 'internal' and q['references'] != q['sensors']:
+        raise ValueError(f"references must equal sensors ({q['sensors']}) with reference "
+                         f"internal (x = d̂, one per sensor), got {q['references']}")
     if q['secondary_model'] == 'given' and not mp:
         raise ValueError('secondary_model given needs model_paths (sensors × actuators × '
                          'model_taps values)')
@@ -157,7 +164,8 @@ class MultichannelFxLMS:
     Notes
     -----
     ``step(y, x, u_prev=None, dither=None, theta=None)`` at sample k: y(k) (M values), x(k) (J
-    values; a scalar when J = 1), ``u_prev`` (ignored: the models' input is the dither), δ(k) (K
+    values; a scalar when J = 1; None with ``reference: internal``), ``u_prev`` (u applied at
+    k−1, K values: the internal reference's model input; else ignored), δ(k) (K
     values; None → the internal dithers), an external model θ (M × K × L values or an array of
     that shape; used instead of the own one for this sample, which is then not adapted).
     Returns u(k) (K values); ``self.c`` = u − δ.
@@ -188,6 +196,7 @@ class MultichannelFxLMS:
         self._x = _Ring(max(lw, L + 1, Lb, 1), (J,))      # x(k), x(k−1), …
         self._xh = _Ring(lw, (M, K, J))                   # x̂(k), x̂(k−1), …
         self._d = _Ring(L + 1, (K,))                      # δ(k−1), δ(k−2), … (after the push)
+        self._u = _Ring(L, (K,))                          # u(k−1), u(k−2), … (internal reference)
         self._df = _Ring(max(L, 2), (K,))                 # H[δ](k−1), …
         self._yin = _Ring(3, (M,))                        # y(k), y(k−1), y(k−2) (a bad y held)
         self._yf = _Ring(2, (M,))                         # H[y](k−1), H[y](k−2)
@@ -285,16 +294,27 @@ class MultichannelFxLMS:
             self._cnt['bad_inputs'] += int(bad.sum())
         return delta
 
-    def step(self, y, x, u_prev=None, dither=None, theta=None) -> np.ndarray:
+    def step(self, y, x=None, u_prev=None, dither=None, theta=None) -> np.ndarray:
         """One sample (see the class notes); returns u(k) (K values)."""
         p = self._p
         y = self._vector('y', y, self.M)
-        x = self._vector('x', x, self.J)
         S = self._S
         external = theta is not None
         if external:
             S = np.asarray(theta, dtype=np.float64).reshape(
                 self.M, self.K, self._L).transpose(0, 2, 1)
+        if p['reference'] == 'internal':
+            # d̂(k) = y(k) − Ŝ[u](k): u(k−1) the applied one when given and finite
+            if u_prev is not None:
+                up = self._vector('u_prev', u_prev, self.K)
+                if np.isfinite(up).all():
+                    self._u.buf[self._u.pos] = up
+                    self._u.buf[self._u.pos + self._u.n] = up
+                else:
+                    self._cnt['bad_inputs'] += 1
+            x = y - S.reshape(self.M, -1) @ self._u.window(self._L).reshape(-1)
+        else:
+            x = self._vector('x', x, self.J)
         delta = self._dither(dither)
         lim = p['y_limit']
         good = bool(np.isfinite(y).all() and np.isfinite(x).all()
@@ -335,6 +355,7 @@ class MultichannelFxLMS:
             self._cnt['saturated'] += int(sat.sum())
             np.clip(u, p['u_min'], p['u_max'], out=u)
         self._d.push(delta)
+        self._u.push(u)
         if p['model_notch']:
             self._df.push(self._notch(self._d.window(3), self._df.window(2)))
         self.u, self.c, self.dither, self.f = u, u - delta, delta, f

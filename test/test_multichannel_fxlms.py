@@ -110,3 +110,30 @@ def test_bad_samples_and_bad_settings():
         make_controller('fxlms', {'sensors': 2, 'actuators': 2, 'secondary_model': 'given'})
     with pytest.raises(ValueError, match='unknown'):
         make_controller('fxlms', {'sensors': 2, 'actuators': 2, 'no_such': 1})
+
+
+class _Internal:
+    """The loop's controller call for the feedback form: no reference, u_prev = u(k−1)."""
+
+    def __init__(self, ctl):
+        self.ctl, self.u = ctl, np.zeros(2)
+
+    def step(self, y, x):
+        self.u = self.ctl.step(y, None, u_prev=self.u)
+        return self.u
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_feedback_imc_form_on_the_2x2_plant(seed):
+    """``reference: internal``: x = d̂ = y − Ŝ[u] (no tachometer), the models held back to a slow
+    step once W adapts. Measured (10000 samples, the last 4000): 34.0/37.3, 41.6/41.1,
+    36.1/35.4 dB."""
+    ctl = make_controller('fxlms', {**SETTINGS, 'seed': seed, 'reference': 'internal',
+                                    'references': 2, 'adapt_after': 4000, 'mu': 0.03,
+                                    'model_mu_after': 0.005})
+    D, Y = _run_2x2(seed, 10000, _Internal(ctl))
+    att = 10 * np.log10(np.mean(D[6000:] ** 2, axis=0) / np.mean(Y[6000:] ** 2, axis=0))
+    assert np.all(att >= 20.0), att
+    assert ctl.diagnostics()['bad_samples'] == 0
+    with pytest.raises(ValueError, match='references must equal sensors'):
+        make_controller('fxlms', {'sensors': 2, 'actuators': 2, 'reference': 'internal'})
