@@ -10,6 +10,7 @@ the speakers marked.
 
     python scripts/room4x4_seeds.py [--seeds 10] [--samples 40000] [--workers 2]
         [--figure docs/figures/room4x4_zone.png] [--json FILE]
+    python scripts/room4x4_seeds.py --step-cost 4 8     # CPU per sample of the controller core
 """
 from __future__ import annotations
 
@@ -79,6 +80,26 @@ def _figure(path: str, grid_db: np.ndarray, samples: int, seeds: int) -> None:
     fig.savefig(path, dpi=110)
 
 
+def step_cost(channels: int, steps: int = 4000) -> float:
+    """CPU µs per sample of the controller core (the room's settings) on a ``channels`` ×
+    ``channels`` plant with 256-tap random paths, W adapting (process time, one thread)."""
+    import time
+
+    from anc_control.blas import single_blas_thread
+    from anc_control.simulate import make_controller
+
+    rng = np.random.default_rng(0)
+    y = rng.standard_normal((steps, channels))
+    x = np.sin(0.377 * np.arange(steps))
+    ctl = make_controller('fxlms', {**CONTROLLER, 'adapt_after': 0, 'sensors': channels,
+                                    'actuators': channels})
+    with single_blas_thread():
+        t0 = time.process_time()
+        for k in range(steps):
+            ctl.step(y[k], x[k])
+        return (time.process_time() - t0) / steps * 1e6
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--seeds', type=int, default=10)
@@ -86,7 +107,17 @@ def main(argv=None) -> int:
     ap.add_argument('--workers', type=int, default=2)
     ap.add_argument('--figure', default='')
     ap.add_argument('--json', default='')
+    ap.add_argument('--step-cost', type=int, nargs='*', metavar='CHANNELS',
+                    help='only time the controller core on CHANNELS × CHANNELS plants')
     args = ap.parse_args(argv)
+    if args.step_cost is not None:
+        for c in args.step_cost or [4, 8]:
+            if c < 1:
+                print('error: --step-cost channels must be >= 1', file=sys.stderr)
+                return 2
+            print(f'{c} x {c}: {step_cost(c):.0f} µs of CPU per sample (255-tap path models, '
+                  f'{c * c} of them)')
+        return 0
     if args.seeds < 1 or args.samples < 10 or args.workers < 1:
         print('error: --seeds and --workers must be >= 1, --samples >= 10', file=sys.stderr)
         return 2
