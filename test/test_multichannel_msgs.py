@@ -119,3 +119,19 @@ def test_bag_analysis_per_channel(tmp_path):
     info = channels_info(bag, 'plant/y')
     assert info['channels'] == 4 and info['samples'] == n and info['gaps'] == 0
     np.testing.assert_allclose(info['rms'], gains / np.sqrt(2), rtol=1e-2)
+
+
+def test_anc_bag_analyze_channels_command(tmp_path, capsys):
+    from anc_suite import cli
+
+    n = 1000
+    k = np.arange(n)
+    d = np.stack([np.sin(2 * np.pi * k / 25), np.cos(2 * np.pi * k / 25)], axis=1)
+    bag = _write_channels_bag(tmp_path / 'run', {'/plant/y': d * [0.1, 0.01], '/plant/d': d})
+    assert cli.main(['bag', 'analyze', str(bag), '--channels']) == 0
+    out = capsys.readouterr().out
+    assert 'channel 0: attenuation 20.00 dB' in out and 'channel 1: attenuation 40.00 dB' in out
+    assert cli.main(['bag', 'info', str(bag), '--channels', '--topic', 'plant/d']) == 0
+    assert '2 channels × 1000 samples' in capsys.readouterr().out
+    assert cli.main(['bag', 'plot', str(bag), '--channels']) != 0
+    assert 'no --channels form' in capsys.readouterr().err

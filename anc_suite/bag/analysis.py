@@ -523,7 +523,9 @@ def _run(args) -> int:
     from anc_suite.cli import CliError
 
     try:
-        if args.action == 'info':
+        if getattr(args, 'channels', False):
+            res = _run_channels(args)
+        elif args.action == 'info':
             res = bag_info(args.bag, args.topic)
             _print_info(res)
         elif args.action == 'analyze':
@@ -567,6 +569,9 @@ def register(subparsers) -> None:
     p.add_argument('--dt', type=float, help='sample period in s (default: from the bag metadata)')
     p.add_argument('--period-samples', type=int, help='disturbance period in samples '
                    '(default: spectral peak of the reference)')
+    p.add_argument('--channels', action='store_true',
+                   help='a multichannel topic (channels × samples frames): info and analyze per '
+                        'channel')
     p.set_defaults(func=_run)
 
 
@@ -663,3 +668,27 @@ def analyze_channels(path, topic: str = DEFAULT_TOPIC, reference_topic: str = 'p
                    'tail_fraction': fraction, 'attenuation_db': per,
                    'attenuation_overall_db': overall, 'gaps': y['gaps'],
                    'malformed': y['malformed']})
+
+
+def _run_channels(args) -> dict:
+    """``anc bag info|analyze --channels``: the per-channel summary or attenuation, printed."""
+    from anc_suite.cli import CliError
+
+    topic = args.topic or DEFAULT_TOPIC
+    if args.action == 'info':
+        res = channels_info(args.bag, topic)
+        print(f"topic {res['topic']}: {res['channels']} channels × {res['samples']} samples, "
+              f"{res['messages']} messages, gaps {res['gaps']}, duplicates "
+              f"{res['duplicates']}, malformed {res['malformed']}")
+        for j, v in enumerate(res['rms']):
+            print(f'  channel {j}: rms {v:.6g}')
+        return res
+    if args.action == 'analyze':
+        res = analyze_channels(args.bag, topic, reference=args.reference)
+        print(f"topic {res['topic']} against {res['reference']}: {res['channels']} channels, "
+              f"{res['aligned_samples']} samples, last {res['tail_fraction']:g}")
+        for j, v in enumerate(res['attenuation_db']):
+            print(f'  channel {j}: attenuation {v:.2f} dB')
+        print(f"  overall: {res['attenuation_overall_db']:.2f} dB")
+        return res
+    raise CliError('anc bag plot has no --channels form; use info or analyze')
