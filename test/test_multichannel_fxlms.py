@@ -137,3 +137,40 @@ def test_feedback_imc_form_on_the_2x2_plant(seed):
     assert ctl.diagnostics()['bad_samples'] == 0
     with pytest.raises(ValueError, match='references must equal sensors'):
         make_controller('fxlms', {'sensors': 2, 'actuators': 2, 'reference': 'internal'})
+
+
+def test_reference_canceller_instead_of_the_notch_identifies_the_paths():
+    """``model_notch: false`` with Bao's filter on the reference (W held): the models converge
+    with the tone in y, as with the notch."""
+    ctl = make_controller('fxlms', {**SETTINGS, 'adapt_after': 10**9, 'seed': 3,
+                                    'model_notch': False, 'canceller_taps': 2,
+                                    'canceller_mu': 0.2})
+    _run_2x2(0, 6000, ctl)
+    S, _ = _plant_2x2(0)
+    err = np.linalg.norm(ctl.secondary_paths[:, :, :11] - S[:, :, 1:]) / np.linalg.norm(S)
+    bare = make_controller('fxlms', {**SETTINGS, 'adapt_after': 10**9, 'seed': 3,
+                                     'model_notch': False})
+    _run_2x2(0, 6000, bare)
+    err_bare = np.linalg.norm(bare.secondary_paths[:, :, :11] - S[:, :, 1:]) / np.linalg.norm(S)
+    assert err < 0.1 and err_bare > 3 * err, (err, err_bare)
+
+
+def test_given_models_and_configure():
+    S, _ = _plant_2x2(1)
+    paths = np.zeros((2, 2, 16))
+    paths[:, :, :11] = S[:, :, 1:]
+    ctl = make_controller('fxlms', {**SETTINGS, 'secondary_model': 'given', 'adapt_after': 0,
+                                    'model_paths': paths.ravel().tolist(), 'seed': 1})
+    D, Y = _run_2x2(1, 4000, ctl)
+    att = 10 * np.log10(np.mean(D[-1000:] ** 2, axis=0) / np.mean(Y[-1000:] ** 2, axis=0))
+    assert np.all(att >= 20.0), att
+    np.testing.assert_array_equal(ctl.secondary_paths, paths)     # given: not adapted
+    w = ctl.weights.copy()
+    ctl.configure(mu=0.01, freeze=True)
+    ctl.step([0.1, 0.2], 0.5)
+    np.testing.assert_array_equal(ctl.weights, w)                 # frozen: W held
+    with pytest.raises(ValueError, match='mu'):
+        ctl.configure(mu=5.0)
+    assert ctl.params['mu'] == 0.01                               # nothing changed
+    ctl.configure(fir_length=8)                                   # a structural change resets
+    assert ctl.weights.shape == (2, 1, 8) and not ctl.weights.any()
