@@ -51,3 +51,26 @@ def test_15_db_at_the_error_mics_of_the_room(seed):
     assert float(np.mean(r.attenuation_db)) >= 15.0, r.attenuation_db
     assert np.all(r.attenuation_db >= 10.0), r.attenuation_db
     assert np.all(np.abs(r.u) <= 5.0)
+
+
+def test_simulate_multichannel_monitor_and_uncontrolled_reference():
+    """A monitor with the plant's own paths and no sensor noise sees exactly the noise-free
+    plant; the uncontrolled reference is what a plant driven by zeros gives, bit for bit."""
+    rng = np.random.default_rng(0)
+    S = rng.standard_normal((2, 3, 10)) * np.exp(-0.4 * np.arange(10))
+    S[:, :, :2] = 0.0
+    P = rng.standard_normal((2, 6))
+    plant = {'secondary_path': S, 'primary_path': P, 'noise_std': 0.0,
+             'disturbance_frequency_hz': 50.0}
+    ctl = {'model_taps': 10, 'dither_amplitude': 0.05, 'adapt_after': 500, 'mu': 0.05}
+    r = simulate_multichannel(plant, ctl, 3000, seed=2,
+                              monitor={'secondary_path': S, 'primary_path': P})
+    assert r.y.shape == (3000, 2) and r.u.shape == (3000, 3) and not r.diverged
+    np.testing.assert_array_equal(r.monitor, r.y)
+    np.testing.assert_array_equal(r.monitor_attenuation_db, r.attenuation_db)
+    q = make_plant('fir', **{**plant, 'seed': 2})
+    y0 = [q.reset()] + [q.step(np.zeros(3)) for _ in range(2999)]
+    np.testing.assert_array_equal(r.y_uncontrolled, np.array(y0))
+    assert np.all(r.attenuation_db > 10.0), r.attenuation_db
+    with pytest.raises(ValueError, match='not a multichannel plant'):
+        simulate_multichannel({'secondary_path': S[0, 0]}, ctl, 100)
