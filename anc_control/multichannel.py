@@ -67,12 +67,13 @@ MULTICHANNEL_FXLMS_SCHEMA = Schema({
                            'models (feedback IMC-FxLMS; references = sensors)'),
     'fir_length': Param(16, 1, 100_000, kind=int, unit='samples',
                         doc='length ℓ of each of the K × J FIRs W_kj on the references'),
-    'mu': Param(0.1, 0.0, math.inf, lo_open=True, unit='1 (normalized) or 1/(y·x̂)',
+    'mu': Param(0.05, 0.0, math.inf, lo_open=True, unit='1 (normalized) or 1/(y·x̂)',
                 doc='FxLMS step μ; below 2 when normalized (by the total filtered-reference '
                     'power)'),
     'normalized': Param(True, kind=bool, doc='normalised FxLMS: step μ/(ε + Σ‖x̂‖²)'),
-    'adapt_after': Param(0, 0, math.inf, kind=int, unit='samples',
-                         doc='hold W for this many samples (while the online models converge)'),
+    'adapt_after': Param(2000, 0, math.inf, kind=int, unit='samples',
+                         doc='hold W for this many samples (while the online models converge: '
+                             'W on models far off diverges)'),
     'secondary_model': Param('online', kind=str, choices=('online', 'given'),
                              doc='online: identify the M × K FIR models from the dithers; '
                                  'given: model_paths, not adapted'),
@@ -80,7 +81,7 @@ MULTICHANNEL_FXLMS_SCHEMA = Schema({
                         doc='length L of each FIR path model [ŝ_1..ŝ_L] (lags 1..L)'),
     'model_mu': Param(0.05, 0.0, 2.0, lo_open=True, hi_open=True, unit='1',
                       doc='normalised LMS step of the online path models'),
-    'model_mu_after': Param(None, 0.0, 2.0, hi_open=True, nullable=True, unit='1',
+    'model_mu_after': Param(0.005, 0.0, 2.0, hi_open=True, nullable=True, unit='1',
                             doc='the models\' step once W adapts (after adapt_after samples); '
                                 'None: model_mu; 0: the models are held while W converges'),
     'model_paths': Param([], kind=list, unit='y per u',
@@ -97,7 +98,7 @@ MULTICHANNEL_FXLMS_SCHEMA = Schema({
                                 'reference-correlated part out of the modelling error (0: none)'),
     'canceller_mu': Param(0.05, 0.0, 2.0, lo_open=True, hi_open=True, unit='1',
                           doc='normalised LMS step of that filter'),
-    'dither_amplitude': Param(0.1, 0.0, math.inf, unit='actuation units',
+    'dither_amplitude': Param(0.03, 0.0, math.inf, unit='actuation units',
                               doc='amplitude of each actuator\'s internal dither'),
     'dither_distribution': Param('uniform', kind=str, choices=DISTRIBUTIONS,
                                  doc='distribution of the internal dithers'),

@@ -58,9 +58,24 @@ SETTINGS = {'sensors': 2, 'actuators': 2, 'secondary_model': 'online', 'model_ta
 
 @pytest.mark.parametrize('seed', [0, 1, 2])
 def test_attenuates_20_db_at_both_sensors_of_a_2x2_plant(seed):
-    """Measured (10000 samples, the last 4000): 47.2/48.6, 41.7/41.2, 39.2/35.4 dB."""
-    ctl = make_controller('fxlms', {**SETTINGS, 'seed': seed})
+    """The defaults (dithers 0.03, W held for 2000 samples). Measured (10000 samples, the last
+    4000): 37.8/39.1, 32.3/31.7, 29.7/25.8 dB."""
+    ctl = make_controller('fxlms', {'sensors': 2, 'actuators': 2, 'secondary_model': 'online',
+                                    'seed': seed})
     assert isinstance(ctl, MultichannelFxLMS)
+    D, Y = _run_2x2(seed, 10000, ctl)
+    tail = slice(6000, None)
+    att = 10 * np.log10(np.mean(D[tail] ** 2, axis=0) / np.mean(Y[tail] ** 2, axis=0))
+    assert np.all(att >= 20.0), att
+    assert ctl.diagnostics()['fir_resets'] == 0
+
+
+@pytest.mark.parametrize('seed', [0, pytest.param(1, marks=pytest.mark.slow),
+                                  pytest.param(2, marks=pytest.mark.slow)])
+def test_smaller_dithers_and_shorter_models_find_the_paths(seed):
+    """Dithers 0.01, 16-tap models. Measured (10000 samples, the last 4000): 47.2/48.6,
+    41.7/41.2, 39.2/35.4 dB."""
+    ctl = make_controller('fxlms', {**SETTINGS, 'seed': seed})
     D, Y = _run_2x2(seed, 10000, ctl)
     tail = slice(6000, None)
     att = 10 * np.log10(np.mean(D[tail] ** 2, axis=0) / np.mean(Y[tail] ** 2, axis=0))
