@@ -44,7 +44,7 @@ import numpy as np
 from anc_control.armax import Y_LIMIT_PARAM
 from anc_control.dither import DISTRIBUTIONS
 from anc_control.feedforward import _WARMUP, _ToneFit
-from anc_control.schema import Param, Schema
+from anc_control.schema import Param, PreparedChange, Schema, StaleChange
 
 __all__ = ['MultichannelFxLMS', 'MULTICHANNEL_FXLMS_SCHEMA', 'make_multichannel_fxlms']
 
@@ -260,14 +260,29 @@ class MultichannelFxLMS:
     def configure(self, **changes) -> None:
         """Change settings between samples, all validated first (ValueError, nothing changed);
         a change of the structure, the models or the dithers (``sensors``, ``actuators``,
-        ``references``, ``fir_length``, ``model_taps``, ``canceller_taps``,
-        ``secondary_model``, ``model_paths``, ``dither_*``, ``seed``) resets the controller, the
-        rest takes effect at the next step."""
+        ``references``, ``reference``, ``fir_length``, ``model_taps``, ``canceller_taps``,
+        ``model_notch``, ``notch_radius``, ``secondary_model``, ``model_paths``, ``dither_*``,
+        ``seed``) resets the controller, the rest takes effect at the next step."""
+        self.apply_prepared(self.prepare(**changes))
+
+    def prepare(self, **changes) -> PreparedChange:
+        """Validate ``changes`` against the current settings (ValueError naming the parameter),
+        touching nothing: the half of :meth:`configure` for another thread than the clock."""
         unknown = set(changes) - set(MULTICHANNEL_FXLMS_SCHEMA)
         if unknown:
             raise ValueError(f'unknown multichannel FxLMS parameter(s): {sorted(unknown)}')
         raw = {**self._raw, **changes}
         new = _validate(raw)
+        rebuilds = any(new[k] != self._p[k] for k in _STRUCTURE)
+        return PreparedChange(dict(changes), self._raw, (raw, new), rebuilds)
+
+    def apply_prepared(self, prepared: PreparedChange) -> None:
+        """Apply a change from :meth:`prepare`; :class:`~anc_control.schema.StaleChange` and
+        nothing changed when the settings changed since it was prepared."""
+        if prepared.base is not self._raw:
+            raise StaleChange(f'multichannel FxLMS change {sorted(prepared.changes)} was '
+                              f'prepared against other settings')
+        raw, new = prepared.new
         old = self._p
         self._raw, self._p = raw, new
         if any(new[k] != old[k] for k in _STRUCTURE):

@@ -189,3 +189,17 @@ def test_given_models_and_configure():
     assert ctl.params['mu'] == 0.01                               # nothing changed
     ctl.configure(fir_length=8)                                   # a structural change resets
     assert ctl.weights.shape == (2, 1, 8) and not ctl.weights.any()
+
+
+def test_prepared_changes_apply_once_and_go_stale():
+    from anc_control.schema import StaleChange
+
+    ctl = MultichannelFxLMS(sensors=2, actuators=2)
+    a = ctl.prepare(mu=0.02)
+    b = ctl.prepare(mu=0.03)
+    assert not a.rebuilds and ctl.prepare(model_taps=8).rebuilds
+    ctl.apply_prepared(a)
+    assert ctl.params['mu'] == 0.02
+    with pytest.raises(StaleChange):
+        ctl.apply_prepared(b)
+    assert ctl.params['mu'] == 0.02
