@@ -1,0 +1,76 @@
+"""The 4 speakers × 4 microphones room (examples/room/room4x4_*.npy, made by make_room_4x4.py with
+pyroomacoustics) under the multichannel FxLMS with online path models."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from anc_control.simulate_multichannel import simulate_multichannel
+from anc_plants import make_plant
+
+ROOM = Path(__file__).resolve().parents[1] / 'examples' / 'room'
+
+#: the settings of scripts/room4x4_seeds.py (its 10-seed figures are in docs/multichannel.md)
+PLANT = {'secondary_path': str(ROOM / 'room4x4_secondary.npy'),
+         'primary_path': str(ROOM / 'room4x4_primary.npy'), 'dt': 1 / 2000,
+         'disturbance_frequency_hz': 120.0, 'noise_std': 0.005, 'u_min': -5.0, 'u_max': 5.0}
+CONTROLLER = {'model_taps': 255, 'model_mu': 0.2, 'model_mu_after': 0.005, 'notch_radius': 0.99,
+              'dither_amplitude': 0.05, 'adapt_after': 8000, 'mu': 0.02, 'fir_length': 4}
+
+
+def test_the_files_match_their_provenance():
+    prov = json.loads((ROOM / 'room4x4_provenance.json').read_text())
+    S = np.load(ROOM / 'room4x4_secondary.npy')
+    P = np.load(ROOM / 'room4x4_primary.npy')
+    Sg = np.load(ROOM / 'room4x4_grid_secondary.npy')
+    Pg = np.load(ROOM / 'room4x4_grid_primary.npy')
+    L = prov['taps']
+    assert S.shape == (4, 4, L) and P.shape == (4, L)
+    assert Sg.shape == (25, 4, L) and Pg.shape == (25, L) and len(prov['grid_mics_m']) == 25
+    assert np.all(S[:, :, 0] == 0.0)            # the converter's sample: strictly proper
+    # the direct sound: 1 + distance/343·2000 samples after u (±1 for the resampling filter)
+    spk, mic = np.array(prov['speakers_m']), np.array(prov['error_mics_m'])
+    for m in range(4):
+        for k in range(4):
+            lag = 1 + np.linalg.norm(spk[k] - mic[m]) / 343.0 * prov['fs_hz']
+            assert abs(int(np.argmax(np.abs(S[m, k]))) - lag) <= 1.5 or \
+                np.abs(S[m, k, :int(lag) - 1]).max() < 0.2 * np.abs(S[m, k]).max()
+    p = make_plant('fir', **PLANT)
+    assert (p.sensors, p.actuators) == (4, 4)
+
+
+@pytest.mark.parametrize('seed', [1, 2, 3])
+def test_15_db_at_the_error_mics_of_the_room(seed):
+    """A 120 Hz tone (a room mode), 40000 samples (20 s): the mean over the four error mics
+    ≥ 15 dB, none diverged. The 10-seed figures and the zone of quiet: docs/multichannel.md."""
+    r = simulate_multichannel(PLANT, CONTROLLER, 40000, seed=seed)
+    assert not r.diverged, r.attenuation_db
+    assert float(np.mean(r.attenuation_db)) >= 15.0, r.attenuation_db
+    assert np.all(r.attenuation_db >= 10.0), r.attenuation_db
+    assert np.all(np.abs(r.u) <= 5.0)
+
+
+def test_simulate_multichannel_monitor_and_uncontrolled_reference():
+    """A monitor with the plant's own paths and no sensor noise sees exactly the noise-free
+    plant; the uncontrolled reference is what a plant driven by zeros gives, bit for bit."""
+    rng = np.random.default_rng(0)
+    S = rng.standard_normal((2, 3, 10)) * np.exp(-0.4 * np.arange(10))
+    S[:, :, :2] = 0.0
+    P = rng.standard_normal((2, 6))
+    plant = {'secondary_path': S, 'primary_path': P, 'noise_std': 0.0,
+             'disturbance_frequency_hz': 50.0}
+    ctl = {'model_taps': 10, 'dither_amplitude': 0.05, 'adapt_after': 500, 'mu': 0.05}
+    r = simulate_multichannel(plant, ctl, 3000, seed=2,
+                              monitor={'secondary_path': S, 'primary_path': P})
+    assert r.y.shape == (3000, 2) and r.u.shape == (3000, 3) and not r.diverged
+    np.testing.assert_array_equal(r.monitor, r.y)
+    np.testing.assert_array_equal(r.monitor_attenuation_db, r.attenuation_db)
+    q = make_plant('fir', **{**plant, 'seed': 2})
+    y0 = [q.reset()] + [q.step(np.zeros(3)) for _ in range(2999)]
+    np.testing.assert_array_equal(r.y_uncontrolled, np.array(y0))
+    assert np.all(r.attenuation_db > 10.0), r.attenuation_db
+    with pytest.raises(ValueError, match='not a multichannel plant'):
+        simulate_multichannel({'secondary_path': S[0, 0]}, ctl, 100)
