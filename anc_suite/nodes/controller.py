@@ -33,6 +33,7 @@ from anc_control.registry import CONTROLLERS
 from anc_msgs_py import TOPICS, decode_model, model_qos, sample_qos
 from anc_suite.ros.consumer import SampleConsumer
 from anc_suite.ros.host import apply_at_boundary
+from anc_suite.ros.lifecycle import LIFECYCLE_PARAMS, ManagedNode
 from anc_suite.ros.publish import ScalarPublisher
 
 __all__ = ['ControllerNode', 'ModelInput']
@@ -108,7 +109,7 @@ class ModelInput:
                                     f'{self.node.input_timeout_s:g} s: {what}')
 
 
-class ControllerNode(SampleConsumer):
+class ControllerNode(SampleConsumer, ManagedNode):
     """A controller node over the core of the registry's controller :attr:`kind`.
 
     Parameters
@@ -127,7 +128,7 @@ class ControllerNode(SampleConsumer):
     def __init__(self, node_name: str | None = None, *, parameter_overrides=None, **node_kwargs):
         self.entry = CONTROLLERS[self.kind]
         self._host_lock = threading.RLock()
-        super().__init__(node_name or self.entry.name, self.entry.node_schema(),
+        super().__init__(node_name or self.entry.name, self.entry.node_schema() | LIFECYCLE_PARAMS,
                          parameter_overrides=parameter_overrides, **node_kwargs)
         self.core = self.entry.core_class()(**self.core_params())
         self.dither_source = self.param('dither_source')    # None: the core takes no dither
@@ -156,6 +157,18 @@ class ControllerNode(SampleConsumer):
         self.setup_inputs(wake_on_y=self.skip_late_u)
         self.start_watchdog()
         self.ready()
+        self.start_lifecycle()          # autostart (default): active, as an unmanaged node
+
+    # -- lifecycle (anc_suite.ros.lifecycle): inactive = no step, nothing published --------------
+    def lifecycle_cleanup(self) -> None:
+        """Back to unconfigured: a fresh core from the current parameters (what it learnt is
+        gone), no buffered dither or model."""
+        with self._host_lock:
+            self.core = self.entry.core_class()(**self.core_params())
+            self._dbuf.clear()
+            self.model.buf.clear()
+            self.model.held = None
+            self._last = (-1, 0.0, 0.0)
 
     # -- hooks of a controller with more outputs ---------------------------------------------
     def setup_outputs(self, qos) -> None:
@@ -215,6 +228,9 @@ class ControllerNode(SampleConsumer):
         boundary), the same computation as :meth:`process` on topics."""
         if self._pending or self._scheduled:
             apply_at_boundary(self, self._host_lock, k)
+        if not self.lifecycle_active:
+            self.k_next = k + 1            # inactive: no step, nothing pushed
+            return 0.0
         if self.k_first is None:
             self.k_first = k
         core = self.core
@@ -325,6 +341,9 @@ class ControllerNode(SampleConsumer):
         return delta
 
     def process(self, k: int, y: float, u_prev) -> None:
+        if not self.lifecycle_active:
+            self._dbuf.pop(k, None)        # inactive: the sample is taken, nothing published
+            return
         core = self.core
         delta = self._dither(k)
         theta = None
@@ -342,7 +361,7 @@ class ControllerNode(SampleConsumer):
         self._record_history(k, core)
 
     def on_duplicate(self, j: int) -> None:
-        if j == self._last[0]:
+        if j == self._last[0] and self.lifecycle_active:
             self._pub.publish(j, self._last[1])
             self.republish(j)
 

@@ -31,6 +31,7 @@ from anc_control.registry import SECTIONS
 from anc_msgs_py import TOPICS, model_qos, sample_qos
 from anc_msgs_py.cdr import FrameEncoder, decode_scalar
 from anc_suite.ros.consumer import SampleConsumer
+from anc_suite.ros.lifecycle import LIFECYCLE_PARAMS, ManagedNode
 from anc_suite.ros.publish import PublishFailures, publish_counted
 from anc_suite.ros.runner import run_node
 
@@ -41,7 +42,7 @@ __all__ = ['SystemIdentifier', 'main', 'IDENTIFIER_SPECS']
 IDENTIFIER_SPECS = SECTIONS['identifier'].node_schema()
 
 
-class SystemIdentifier(SampleConsumer):
+class SystemIdentifier(SampleConsumer, ManagedNode):
     """Identifier node over :class:`anc_control.armax.ArxIdentifier`.
 
     Parameters
@@ -55,8 +56,8 @@ class SystemIdentifier(SampleConsumer):
     """
 
     def __init__(self, node_name: str = 'identifier', *, parameter_overrides=None, **node_kwargs):
-        super().__init__(node_name, IDENTIFIER_SPECS, parameter_overrides=parameter_overrides,
-                         **node_kwargs)
+        super().__init__(node_name, IDENTIFIER_SPECS | LIFECYCLE_PARAMS,
+                         parameter_overrides=parameter_overrides, **node_kwargs)
         self.core = ArxIdentifier(**self.core_params())
         self.scheme = self.param('scheme')
         self.publish_every = int(self.param('publish_every'))
@@ -78,6 +79,11 @@ class SystemIdentifier(SampleConsumer):
         self.setup_inputs(intake_period_s=float(self.param('intake_period_s')))
         self.start_watchdog()
         self.ready()
+        self.start_lifecycle()          # autostart (default): active, as an unmanaged node
+
+    def lifecycle_cleanup(self) -> None:
+        """Back to unconfigured: a fresh estimator from the current parameters."""
+        self.core = ArxIdentifier(**self.core_params())
 
     def _make_msg(self) -> None:
         n, m = self.core.n, self.core.m
@@ -158,6 +164,10 @@ class SystemIdentifier(SampleConsumer):
         return None
 
     def process(self, k: int, y: float, u_prev) -> None:
+        if not self.lifecycle_active:
+            self._dbuf.pop(k - 1, None)    # inactive: the sample is taken, no model published
+            self._cbuf.pop(k - 1, None)
+            return
         core = self.core
         if self.scheme == 'A':
             core.update(y, 0.0 if u_prev is None else u_prev)
