@@ -54,6 +54,7 @@ from anc_suite.ros.host import HIST_EDGES_US, Histogram, format_histogram
 from anc_suite.ros.params import SampleNode
 from anc_suite.ros.publish import FramedSamples, ScalarPublisher
 from anc_suite.ros.runner import run_node
+from anc_suite.ros.switch import ControllerSwitch
 
 __all__ = ['PlantSimulator', 'main', 'PLANT_SPECS', 'DRIVERS', 'histogram_report']
 
@@ -192,6 +193,9 @@ class PlantSimulator(SampleNode):
         self._peer_live = False
         self._held = False
         self._t_held = 0.0
+        #: the switch service (anc_suite.ros.switch) and, while a fade runs, u(k) → the u applied
+        self._u_shape: Callable[[int, float], float] | None = None
+        self.switch = ControllerSwitch(self)
         self.ready()
         if self.mode == 'lockstep':
             period = min(self.resend_s, self.timeout_s) / 2.0
@@ -446,6 +450,8 @@ class PlantSimulator(SampleNode):
 
     def _advance(self, u: float, topic) -> None:
         k = self.k
+        if self._u_shape is not None:
+            u = self._u_shape(k, u)
         plant = self.plant
         self._yk = plant.step(u)
         ua = plant.u_applied
@@ -592,6 +598,7 @@ class PlantSimulator(SampleNode):
             super().schedule_parameters(changes, at_sample)
 
     def destroy_node(self):
+        self.switch.close()
         self._tick_stop.set()
         t = self._tick_thread
         if t is not None and t is not threading.current_thread():

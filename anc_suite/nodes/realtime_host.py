@@ -149,6 +149,8 @@ class HostedPlant(PlantSimulator):
         plant = self.plant
         yk, x, d = self._yk, plant.x, plant.d
         u = host.control(k, yk, x)
+        if self._u_shape is not None:      # a switch's fade (anc_suite.ros.switch)
+            u = self._u_shape(k, u)
         t_u = time.monotonic()
         self._yk = plant.step(u)
         ua = plant.u_applied
