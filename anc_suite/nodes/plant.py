@@ -598,7 +598,9 @@ class PlantSimulator(SampleNode):
             super().schedule_parameters(changes, at_sample)
 
     def destroy_node(self):
-        self.switch.close()
+        switch = getattr(self, 'switch', None)       # (None: the node failed to build)
+        if switch is not None:
+            switch.close()
         self._tick_stop.set()
         t = self._tick_thread
         if t is not None and t is not threading.current_thread():

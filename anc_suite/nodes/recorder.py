@@ -389,6 +389,9 @@ def main(argv=None):
                 rclpy.exceptions.ParameterException) as exc:
             print(f'bag_recorder: {exc}', file=sys.stderr)
             return 2
+        from anc_suite.ros.diagnostics import attach_diagnostics
+
+        attach_diagnostics(node)        # /diagnostics: this node's status
         executor = EventsExecutor()
         executor.add_node(node)
         while rclpy.ok() and not stop.is_set():

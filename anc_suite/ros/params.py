@@ -37,6 +37,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from anc_control.schema import Param, StaleChange
+from anc_suite.ros.diagnostics import DIAGNOSTICS_PARAMS
 
 # --------------------------------------------------------------------------------------------
 # parameters
@@ -113,6 +114,7 @@ class SampleNode(Node):
     def __init__(self, node_name: str, specs: Mapping[str, Param], *, parameter_overrides=None,
                  **node_kwargs):
         super().__init__(node_name, parameter_overrides=parameter_overrides, **node_kwargs)
+        specs = {**specs, **DIAGNOSTICS_PARAMS}      # every node's /diagnostics period
         self._specs = dict(specs)
         self._pending: dict[str, Any] = {}
         self._scheduled: list[tuple[int, dict]] = []

@@ -86,6 +86,9 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
         except (ValueError, TypeError) as exc:
             print(f'{name}: {exc}', file=sys.stderr)
             return 1
+        from anc_suite.ros.diagnostics import attach_diagnostics
+
+        attach_diagnostics(node)    # /diagnostics: one status per node of this process
         executor = EventsExecutor()
         for each in (node, *getattr(node, 'host_nodes', ())):   # + a realtime host's nodes
             executor.add_node(each)
