@@ -17,6 +17,7 @@ SUBCOMMANDS = {
     'study': 'anc_suite.study',
     'bench': 'anc_bench',
     'docs': 'anc_suite.docs',
+    'up': 'anc_suite.cli.up',
 }
 
 
