@@ -18,6 +18,7 @@ SUBCOMMANDS = {
     'bench': 'anc_bench',
     'docs': 'anc_suite.docs',
     'up': 'anc_suite.cli.up',
+    'view': 'anc_suite.cli.view',
 }
 
 
