@@ -19,6 +19,7 @@ SUBCOMMANDS = {
     'docs': 'anc_suite.docs',
     'up': 'anc_suite.cli.up',
     'view': 'anc_suite.cli.view',
+    'security': 'anc_suite.cli.security',
 }
 
 

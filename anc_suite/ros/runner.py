@@ -81,10 +81,15 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
     blas = single_blas_thread()     # per-sample BLAS work is fastest on one thread
     blas.__enter__()
     try:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
         try:
             node = factory()
         except (ValueError, TypeError) as exc:
             print(f'{name}: {exc}', file=sys.stderr)
+            return 1
+        except _rclpy.RCLError as exc:     # e.g. DDS security asked of a middleware without it
+            print(f'{name}: cannot create the node: {" ".join(str(exc).split())}', file=sys.stderr)
             return 1
         from anc_suite.ros.diagnostics import attach_diagnostics
 
