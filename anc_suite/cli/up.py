@@ -76,8 +76,9 @@ def load_system(path: str | Path) -> dict:
         raise ValueError(f'{path}: needs a list "processes" of at least one process')
     base = path.resolve().parent
     ns_default = doc.get('namespace', '') or ''
+    procs: list[dict] = []
     out = {'ready_timeout_s': float(doc.get('ready_timeout_s', 30.0)),
-           'stop_timeout_s': float(doc.get('stop_timeout_s', 20.0)), 'processes': []}
+           'stop_timeout_s': float(doc.get('stop_timeout_s', 20.0)), 'processes': procs}
     names = set()
     for i, proc in enumerate(doc['processes']):
         where = f'{path.name}: process {i + 1}'
@@ -114,7 +115,7 @@ def load_system(path: str | Path) -> dict:
             ready = {'node': _default_node(exe)}
         if not isinstance(ready, dict) or set(ready) - {'node', 'delay_s'}:
             raise ValueError(f'{where}: ready must be {{node: NAME}}, {{delay_s: S}} or {{}}')
-        out['processes'].append({'name': name, 'executable': exe, 'args': args, 'ready': ready,
+        procs.append({'name': name, 'executable': exe, 'args': args, 'ready': ready,
                                  'namespace': ns, 'required': bool(proc.get('required', False))})
     return out
 

@@ -67,7 +67,7 @@ class _SampleTopic:
         self.channel = channel
         self.max_rate_hz = max_rate_hz
         self.k: list[int] = []
-        self.v: list[float] = []
+        self.v: list[float | None] = []
         self.decimation = 1
         self.last: tuple[int, float] | None = None
         self._count = 0
@@ -100,10 +100,10 @@ class _SampleTopic:
             self._count, self._t_rate = 0, t
         if not self.k:
             return
-        last = self.last or (self.k[-1], self.v[-1])
+        k_last, v_last = self.last if self.last is not None else (self.k[-1], math.nan)
         msg = {'stamp': {'sec': now_ns // 10**9, 'nsec': now_ns % 10**9}, 'k': self.k,
                'value': self.v, 'decimation': self.decimation,
-               'last': {'k': last[0], 'value': last[1] if math.isfinite(last[1]) else None}}
+               'last': {'k': k_last, 'value': v_last if math.isfinite(v_last) else None}}
         self.channel.log(msg, log_time=now_ns)
         self.k, self.v = [], []
 

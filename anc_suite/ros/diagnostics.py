@@ -117,11 +117,11 @@ class NodeStatus:
         self._progress_t: float | None = None
         self._progress = -1.0
         dt = getattr(node, 'dt', None)
-        realtime = getattr(node, 'mode', '') == 'realtime' and dt
-        self.freq = FrequencyCheck(1.0 / float(dt) if realtime else 0.0)
+        realtime = getattr(node, 'mode', '') == 'realtime' and dt is not None
+        self.freq = FrequencyCheck(1.0 / float(dt) if realtime and dt else 0.0)
 
     def status(self, now: float):
-        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue  # type: ignore[import-untyped]
 
         node = self.node
         c = light_counters(node)
@@ -202,7 +202,7 @@ class Updater:
     (``owner`` first) on ``/diagnostics`` every ``period_s``, the first at once."""
 
     def __init__(self, owner: Any, nodes, period_s: float):
-        from diagnostic_msgs.msg import DiagnosticArray
+        from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
 
         self.owner = owner
         self.period_s = float(period_s)
@@ -242,7 +242,7 @@ def attach_diagnostics(node: Any, nodes=None) -> Updater | None:
     if not period > 0.0:
         return None
     try:
-        import diagnostic_msgs.msg  # noqa: F401
+        import diagnostic_msgs.msg  # type: ignore[import-untyped]  # noqa: F401
     except ImportError:
         node.get_logger().warning('no /diagnostics: diagnostic_msgs is not installed '
                                   '(pip install ros-diagnostic-msgs)')

@@ -166,7 +166,7 @@ class ControllerSwitch:
 
     def _ask(self, name: str, timeout_s: float) -> str | None:
         """``<name>/get_state`` from the internal node's thread (bounded)."""
-        from lifecycle_msgs.srv import GetState
+        from lifecycle_msgs.srv import GetState  # type: ignore[import-untyped]
 
         if self._asker is None:
             self._asker = _Asker(self.plant)
@@ -316,9 +316,10 @@ class _Asker:
         future = client.call_async(request)
         done = threading.Event()
         future.add_done_callback(lambda _f: done.set())
-        if not done.wait(max(0.0, end - time.monotonic())) or future.result() is None:
+        answer = future.result() if done.wait(max(0.0, end - time.monotonic())) else None
+        if answer is None:
             return None
-        return str(future.result().current_state.label)
+        return str(answer.current_state.label)
 
     def close(self) -> None:
         self._stop = True
