@@ -10,6 +10,7 @@ import rclpy
 from rclpy.node import Node
 
 from anc_control.blas import single_blas_thread
+from anc_suite.ros.diagnostics import attach_diagnostics
 from anc_suite.ros.publish import flush_publishers
 
 
@@ -56,6 +57,20 @@ def _flush_on_stop(node: Node) -> None:
         flush_publishers(extra, 1.0)
 
 
+def _make_node(factory: Callable[[], Node], name: str) -> Node | None:
+    """The node, or None after one line on stderr (a configuration error, or a node the
+    middleware cannot create, e.g. DDS security asked of a Fast DDS without it)."""
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+    try:
+        return factory()
+    except (ValueError, TypeError) as exc:
+        print(f'{name}: {exc}', file=sys.stderr)
+    except _rclpy.RCLError as exc:
+        print(f'{name}: cannot create the node: {" ".join(str(exc).split())}', file=sys.stderr)
+    return None
+
+
 def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> int:
     """``main()`` of every executable: init with ``argv`` (``--ros-args`` …), build the node,
     spin an EventsExecutor with ``spin_once`` until shutdown / SIGINT / the node's ``finished``.
@@ -81,18 +96,9 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
     blas = single_blas_thread()     # per-sample BLAS work is fastest on one thread
     blas.__enter__()
     try:
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-
-        try:
-            node = factory()
-        except (ValueError, TypeError) as exc:
-            print(f'{name}: {exc}', file=sys.stderr)
+        node = _make_node(factory, name)
+        if node is None:
             return 1
-        except _rclpy.RCLError as exc:     # e.g. DDS security asked of a middleware without it
-            print(f'{name}: cannot create the node: {" ".join(str(exc).split())}', file=sys.stderr)
-            return 1
-        from anc_suite.ros.diagnostics import attach_diagnostics
-
         attach_diagnostics(node)    # /diagnostics: one status per node of this process
         executor = EventsExecutor()
         for each in (node, *getattr(node, 'host_nodes', ())):   # + a realtime host's nodes
