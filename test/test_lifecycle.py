@@ -111,3 +111,36 @@ def test_inactive_controller_publishes_nothing_and_takes_over_once_active(ros_co
         plant.destroy_node()
         ctrl.destroy_node()
     assert rclpy.ok(context=ros_context)
+
+
+@pytest.mark.parametrize('module, cls', [
+    ('anc_suite.nodes.str_controller', 'StrController'),
+    ('anc_suite.nodes.pdc_controller', 'PdcController'),
+    ('anc_suite.nodes.fxlms_controller', 'FxlmsController'),
+    ('anc_suite.nodes.identifier', 'SystemIdentifier'),
+])
+def test_every_managed_node_autostarts_and_its_autostart_is_read_only(ros_context, module, cls):
+    import importlib
+
+    from rclpy.parameter import Parameter
+
+    from anc_suite.testing import unique_namespace
+
+    node_cls = getattr(importlib.import_module(module), cls)
+    ns = unique_namespace()
+    on = node_cls(context=ros_context, namespace=ns)
+    off = node_cls('waiting', parameter_overrides=[Parameter('autostart', value=False)],
+                   context=ros_context, namespace=ns)
+    try:
+        assert (on.lifecycle_state, on.lifecycle_active) == ('active', True)
+        assert (off.lifecycle_state, off.lifecycle_active) == ('unconfigured', False)
+        res = on.set_parameters([Parameter('autostart', value=False)])[0]
+        assert not res.successful and 'read-only' in res.reason
+        off.trigger_configure()
+        off.trigger_activate()
+        off.trigger_deactivate()
+        off.trigger_cleanup()
+        assert off.lifecycle_state == 'unconfigured' and off.lifecycle_transitions == 4
+    finally:
+        on.destroy_node()
+        off.destroy_node()
