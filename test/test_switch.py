@@ -18,6 +18,7 @@ from anc_control.registry import CONTROLLERS, SECTIONS, driver_codes
 from anc_control.simulate import resolve_config
 from anc_suite.ros.switch import BEST_EFFORT, STRICT, switch_request
 from anc_suite.testing import (
+    console_fixture,  # noqa: F401  (the console fixture)
     ros_context_fixture,  # noqa: F401  (the ros_context fixture)
     unique_namespace,
 )
@@ -226,3 +227,50 @@ def test_deactivating_the_driver_fades_u_to_zero(ros_context):
         assert CONTROLLERS['str'].topic == 'str/u'
     finally:
         plant.destroy_node()
+
+
+def test_separate_processes_strict_asks_the_controllers_lifecycle_state(ros_context, console):
+    """Lockstep plant, STR driving, FxLMS started unconfigured, each in its own process: the
+    plant asks fxlms/get_state; STRICT refuses until a lifecycle client activated it."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+    from rcl_interfaces.srv import SetParametersAtomically
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    cfg = console.params_file('isolator')
+    plant = console.start('plant_simulator', *console.ros_args(
+        'max_samples:=0', 'actuation_topic:=str/u', params_file=cfg))
+    console.start('str_controller', *console.ros_args(params_file=cfg))
+    fx = console.start('fxlms_controller', *console.ros_args('autostart:=false', params_file=cfg))
+    node = Node('switch_client', context=ros_context, namespace=console.namespace)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+
+    def call(cli, req, timeout=20.0):
+        assert cli.wait_for_service(timeout_sec=timeout), cli.srv_name
+        fut = cli.call_async(req)
+        ex.spin_until_future_complete(fut, timeout_sec=timeout)
+        assert fut.done(), cli.srv_name
+        return fut.result()
+
+    try:
+        sw = node.create_client(SetParametersAtomically, 'plant/switch_controller')
+        change = node.create_client(ChangeState, 'fxlms/change_state')
+        res = call(sw, switch_request(['fxlms'], ['str'], STRICT, 5.0)).result
+        assert not res.successful and 'fxlms is not ready' in res.reason, (res.reason, fx.output())
+        for tid in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
+            assert call(change, ChangeState.Request(transition=Transition(id=tid))).success
+        time.sleep(0.6)                       # past the plant's cache of the state (0.5 s)
+        res = call(sw, switch_request(['fxlms'], ['str'], STRICT, 5.0)).result
+        assert res.successful, res.reason
+        res = call(sw, switch_request([], ['str'], BEST_EFFORT)).result
+        assert res.successful and 'str is not driving' in res.reason
+        end = time.monotonic() + 20.0
+        while "actuation_topic='fxlms/u'" not in plant.output() and time.monotonic() < end:
+            time.sleep(0.1)
+        assert re.search(r"parameter change at k=\d+: actuation_topic='fxlms/u'", plant.output())
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+    assert plant.interrupt(15.0) == 0
