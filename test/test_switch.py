@@ -202,18 +202,27 @@ def test_strict_refuses_a_target_that_is_not_ready_best_effort_leaves_it_out(ros
         plant.destroy_node()
 
 
-def test_deactivating_the_driver_fades_u_to_zero(ros_context):
+@pytest.mark.parametrize('how', ['switch', 'lifecycle'])
+def test_deactivating_the_driver_fades_u_to_zero(ros_context, how):
+    """Through the switch (fade_s 20 ms) or the driving controller's own lifecycle deactivate
+    (in the host: the switch's default fade, 50 ms)."""
     from anc_suite.nodes.realtime_host import build_host
+    from anc_suite.ros.switch import FADE_S
 
-    n, fade_s = 1200, 0.02
+    n, fade_s = 1200, 0.02 if how == 'switch' else FADE_S
     plant = build_host(_overrides(n), context=ros_context, namespace=unique_namespace())
     try:
         plant.keep_history(n)
         plant.host_start(clock=False)
         for _ in range(600):
             plant.host_tick()
-        ok, reason = plant.switch.switch([], ['str'], STRICT, 0.0, fade_s)
-        assert ok, reason
+        if how == 'switch':
+            ok, reason = plant.switch.switch([], ['str'], STRICT, 0.0, fade_s)
+            assert ok, reason
+        else:
+            ctrl = next(nd for nd in plant.host_nodes if nd.get_name() == 'str')
+            ctrl.trigger_deactivate()
+            assert ctrl.lifecycle_state == 'inactive' and not ctrl.lifecycle_active
         k0 = plant.k
         while not plant.finished:
             plant.host_tick()

@@ -160,6 +160,17 @@ class ControllerNode(SampleConsumer, ManagedNode):
         self.start_lifecycle()          # autostart (default): active, as an unmanaged node
 
     # -- lifecycle (anc_suite.ros.lifecycle): inactive = no step, nothing published --------------
+    def lifecycle_deactivate(self) -> None:
+        """In a realtime host, the driving controller first hands the plant over to the switch's
+        fade to 0 (open loop), as a switch that deactivates it does."""
+        host = self.host
+        switch = getattr(getattr(host, 'owner', None), 'switch', None)
+        if host is not None and host.active is self and switch is not None:
+            from anc_suite.ros.switch import BEST_EFFORT
+
+            ok, reason = switch.switch([], [self.kind], BEST_EFFORT)
+            self.get_logger().info(f'deactivated while driving: {reason}')
+
     def lifecycle_cleanup(self) -> None:
         """Back to unconfigured: a fresh core from the current parameters (what it learnt is
         gone), no buffered dither or model."""

@@ -94,8 +94,12 @@ class ManagedNode(LifecycleNodeMixin):
         return ret
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.lifecycle_active = False            # first: the sample path stops publishing now
-        return self._hook('deactivate', self.lifecycle_deactivate, state, super().on_deactivate)
+        # the hook first (a driving controller in a realtime host hands the plant over to a
+        # fade), then the sample path stops publishing
+        ret = self._hook('deactivate', self.lifecycle_deactivate, state, super().on_deactivate)
+        if ret == TransitionCallbackReturn.SUCCESS:
+            self.lifecycle_active = False
+        return ret
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         return self._hook('cleanup', self.lifecycle_cleanup, state, super().on_cleanup)
@@ -116,7 +120,7 @@ class ManagedNode(LifecycleNodeMixin):
         """inactive → active."""
 
     def lifecycle_deactivate(self) -> None:
-        """active → inactive (the node already publishes nothing)."""
+        """active → inactive (once it returned, the node publishes nothing)."""
 
     def lifecycle_cleanup(self) -> None:
         """inactive → unconfigured."""
