@@ -48,9 +48,10 @@ def test_every_running_node_has_a_status_within_3_s_of_its_start(ros_context, co
         outs = '\n'.join(p.output()[-1500:] for p in procs)
         assert set(names) <= set(seen), (seen, outs)
         assert set(names) <= set(first), (sorted(first), outs)
-        for name in names:
-            delay = first[name][0] - seen[name]
-            assert delay <= 3.0, (name, delay)
+        delays = {name: first[name][0] - seen[name] for name in names}
+        print('first /diagnostics status after the node appeared: '
+              + ', '.join(f'{n.rsplit("/", 1)[-1]} {d:.2f} s' for n, d in delays.items()))
+        assert all(d <= 3.0 for d in delays.values()), delays
         # a second round: the plant and the controller run, their statuses say so
         end = time.monotonic() + 5.0
         latest: dict[str, object] = {}
