@@ -32,7 +32,20 @@ def _connect(deadline: float, subprotocol: str = 'foxglove.sdk.v1'):
             time.sleep(0.1)
 
 
+def _port_free(port: int) -> bool:
+    import socket
+
+    with socket.socket() as s:
+        try:
+            s.bind(('127.0.0.1', port))
+        except OSError:
+            return False
+    return True
+
+
 def test_view_advertises_plant_y_within_8_s_and_carries_its_samples(ros_context, console):
+    if not _port_free(8765):
+        pytest.skip('127.0.0.1:8765 is in use by another process (an anc view already running?)')
     plant = console.start('plant_simulator', *console.ros_args(
         'plant:=magnetostrictive', 'mode:=realtime', 'actuation_topic:=none', 'max_samples:=0'))
     col = SampleCollector(ros_context, ['plant/y'], namespace=console.namespace).start()
