@@ -17,6 +17,9 @@ SUBCOMMANDS = {
     'study': 'anc_suite.study',
     'bench': 'anc_bench',
     'docs': 'anc_suite.docs',
+    'up': 'anc_suite.cli.up',
+    'view': 'anc_suite.cli.view',
+    'security': 'anc_suite.cli.security',
 }
 
 
