@@ -41,7 +41,7 @@ bench: $(STAMP)
 	$(VENV)/bin/anc bench --json $(OUT)/bench.json
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check anc_control anc_plants anc_msgs_py anc_suite anc_bench test scripts
+	$(VENV)/bin/ruff check anc_core anc_control anc_plants anc_msgs_py anc_suite anc_bench test scripts
 	$(PY) -m mypy
 
 clean:

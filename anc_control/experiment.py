@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import copy
 import os
-import sys
 from pathlib import Path
 
 import yaml
 
+from anc_core.paths import config_dir
 from anc_plants import PLANTS
 
 __all__ = ['EXPERIMENTS', 'config_dir', 'load_experiment', 'plant_kwargs']
@@ -20,25 +20,6 @@ __all__ = ['EXPERIMENTS', 'config_dir', 'load_experiment', 'plant_kwargs']
 #: the experiments: one parameter file ``config/<plant>.yaml`` per plant of the paper (the
 #: data-defined plants ``fir`` and ``lti`` of the registry have none of their own)
 EXPERIMENTS = tuple(p for p in PLANTS if p not in ('fir', 'lti'))
-
-
-def config_dir() -> Path:
-    """The directory holding the experiment parameter files.
-
-    ``$ANC_CONFIG_DIR`` if set; else the source tree's ``config/`` (editable install); else the
-    installed ``share/anc_suite/config`` (pip or colcon install).
-    """
-    env = os.environ.get('ANC_CONFIG_DIR')
-    if env:
-        return Path(env)
-    here = Path(__file__).resolve().parent.parent / 'config'
-    if (here / 'isolator.yaml').is_file():
-        return here
-    for prefix in (sys.prefix, *os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)):
-        cand = Path(prefix) / 'share' / 'anc_suite' / 'config'
-        if (cand / 'isolator.yaml').is_file():
-            return cand
-    raise FileNotFoundError('cannot find the anc_suite config directory (set ANC_CONFIG_DIR)')
 
 
 def _strip(doc: dict, path) -> dict:

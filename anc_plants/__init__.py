@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import importlib
 
-#: the plant registry: plant name → "module:class" (defined before the imports below:
-#: :mod:`anc_control.experiment` reads it while :mod:`anc_plants.base` imports anc_control)
+from .base import Param, Plant, parse_schedule
+
+#: the plant registry: plant name → "module:class"
 PLANTS = {
     'isolator': 'isolator:IsolatorPlant',
     'magnetostrictive': 'magnetostrictive:MagnetostrictivePlant',
@@ -24,8 +25,6 @@ PLANTS = {
     'fir': 'data:FirPlant',
     'lti': 'data:LtiPlant',
 }
-
-from .base import Param, Plant, parse_schedule  # noqa: E402
 
 __all__ = ['PLANTS', 'Param', 'Plant', 'make_plant', 'plant_class', 'plant_schema',
            'parse_schedule']

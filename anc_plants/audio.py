@@ -36,7 +36,7 @@ import numpy as np
 # longer than many periods (measured: ~100 xruns at 5.3 ms periods)
 from scipy.signal import butter, lfilter, sosfilt, sosfilt_zi
 
-from anc_control.schema import Param, Schema
+from anc_core.schema import Param, Schema
 
 __all__ = ['AudioLoop', 'RigPath', 'AUDIO_SCHEMA', 'decimation_factor', 'estimate_delay',
            'lowpass_sos']

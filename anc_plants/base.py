@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from anc_control.schema import Param, Schema
+from anc_core.schema import Param, Schema
 
 from .scenarios import SCENARIO_NAMES, make_source, onset_sample, scenario_events, scenario_spec
 
@@ -257,7 +257,7 @@ class Plant:
     # ----------------------------------------------------------------------------------------
     @classmethod
     def param_specs(cls) -> Schema:
-        """The plant's physical and common parameters (:class:`~anc_control.schema.Param`) with
+        """The plant's physical and common parameters (:class:`~anc_core.schema.Param`) with
         this plant's defaults and units (the schedule keys are :meth:`schema`'s)."""
         specs = {}
         for n, s in COMMON_PARAMS.items():

@@ -23,6 +23,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from anc_core.paths import config_dir
+
 __all__ = ['SCENARIO_NAMES', 'SOURCE_STREAM', 'Source', 'ToneSource', 'NoiseSource',
            'load_scenarios', 'scenario_spec', 'scenario_events', 'make_source', 'onset_sample']
 
@@ -50,8 +52,6 @@ def load_scenarios(path=None) -> dict:
     """``{plant: {'onset_s', 'after_s', NAME: entry, …}}`` from ``config/scenarios.yaml`` (or
     ``path``)."""
     if path is None:
-        from anc_control.experiment import config_dir
-
         path = config_dir() / 'scenarios.yaml'
     return _load(str(path))
 

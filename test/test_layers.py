@@ -1,5 +1,10 @@
-"""The layer rule of docs/design.md, checked on the import statements of every module: imports
-point down only, and the numerical cores (and the bag writer and reader) never import rclpy."""
+"""The layer rule of docs/design.md, checked on the import statements of every module.
+
+Each module sits on a floor (ground < plant and control cores < composition < ROS runtime <
+nodes < tools); imports point down only, or along a floor within the same group (the plant cores
+and the control cores share a floor and never import each other); the ground floor and the cores
+(and the bag writer and reader) never import rclpy; and no set of modules imports itself round a
+circle (at module level or inside a function: either way it is a tangle to carry on)."""
 from __future__ import annotations
 
 import ast
@@ -8,43 +13,141 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ('anc_msgs_py', 'anc_plants', 'anc_control', 'anc_suite', 'anc_bench')
+PACKAGES = ('anc_core', 'anc_msgs_py', 'anc_plants', 'anc_control', 'anc_suite', 'anc_bench')
 ROS = ('rclpy', 'rcl_interfaces', 'rosidl_runtime_py')
 
-#: (module prefix, layer); the longest matching prefix wins
+GROUND, CORES, COMPOSITION, RUNTIME, NODES, TOOLS = range(6)
+
+#: (module prefix, floor, group); the longest matching prefix wins
 LAYERS = (
-    ('anc_msgs_py', 0),
-    ('anc_plants', 1), ('anc_control', 1),
-    ('anc_suite.bag.writer', 1), ('anc_suite.bag.reader', 1),
-    ('anc_suite.ros', 2), ('anc_suite.registry', 2),
-    ('anc_suite.nodes', 3),
-    ('anc_suite', 4), ('anc_bench', 4),
+    ('anc_core', GROUND, 'ground'), ('anc_msgs_py', GROUND, 'messages'),
+    ('anc_plants', CORES, 'plants'), ('anc_control', CORES, 'control'),
+    ('anc_suite.bag.writer', CORES, 'bag'), ('anc_suite.bag.reader', CORES, 'bag'),
+    ('anc_control.registry', COMPOSITION, ''), ('anc_control.node_params', COMPOSITION, ''),
+    ('anc_control.experiment', COMPOSITION, ''), ('anc_control.simulate', COMPOSITION, ''),
+    ('anc_suite.registry', COMPOSITION, ''),
+    ('anc_suite.ros', RUNTIME, ''),
+    ('anc_suite.nodes', NODES, ''),
+    ('anc_suite', TOOLS, ''), ('anc_bench', TOOLS, ''),
 )
+#: modules whose floor is not their prefix's: the package ``anc_control`` itself exports
+#: :func:`anc_control.simulate`, so its ``__init__`` is composition
+EXACT = {'anc_control': (COMPOSITION, '')}
+#: the floors whose modules must not import ROS (anc_msgs_py builds its QoS inside functions)
+NO_ROS = (GROUND, CORES)
+
+
+def place(module: str, layers=LAYERS, exact=None) -> tuple[int, str]:
+    """(floor, group) of ``module``."""
+    exact = EXACT if exact is None else exact
+    if module in exact:
+        return exact[module]
+    best = max((e for e in layers if module == e[0] or module.startswith(e[0] + '.')),
+               key=lambda e: len(e[0]))
+    return best[1], best[2]
 
 
 def layer(module: str) -> int:
-    best = max((p for p, _ in LAYERS if module == p or module.startswith(p + '.')), key=len)
-    return dict(LAYERS)[best]
+    return place(module)[0]
 
 
-def module_name(path: Path) -> str:
-    parts = list(path.relative_to(ROOT).with_suffix('').parts)
+def module_name(path: Path, root: Path = ROOT) -> str:
+    parts = list(path.relative_to(root).with_suffix('').parts)
     if parts[-1] == '__init__':
         parts.pop()
     return '.'.join(parts)
 
 
-def imports(path: Path):
-    """(imported module, line, at module level) of every import statement in ``path``."""
+def imports(path: Path, package: str = ''):
+    """(imported module, line, at module level) of every import statement in ``path``; a
+    relative import is resolved in ``package`` (the module's own package; left out without)."""
     tree = ast.parse(path.read_text(encoding='utf-8'))
     top = set(map(id, tree.body))
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             for a in node.names:
                 yield a.name, node.lineno, id(node) in top
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ''
+            if node.level:
+                if not package:
+                    continue
+                up = package.split('.')[:len(package.split('.')) - node.level + 1]
+                base = '.'.join(up + ([base] if base else []))
             for a in node.names:    # a submodule, or a name: what its package's __init__ gives
-                yield f'{node.module}.{a.name}', node.lineno, id(node) in top
+                yield f'{base}.{a.name}', node.lineno, id(node) in top
+
+
+def resolve(name: str, known) -> str | None:
+    """The module of ``known`` that the imported ``name`` loads (its longest known prefix)."""
+    while name and name not in known:
+        name = name.rpartition('.')[0]
+    return name or None
+
+
+def check_tree(root: Path, packages=PACKAGES, layers=LAYERS, exact=None) -> list[str]:
+    """Every breach of the layer rule under ``root``: upward or sideways imports, ROS in the
+    ground or a core, and import circles (one line each)."""
+    paths = sorted(p for pkg in packages for p in (root / pkg).rglob('*.py'))
+    names = {module_name(p, root): p for p in paths}
+    wrong, graph = [], {m: set() for m in names}
+    for me, path in names.items():
+        floor, group = place(me, layers, exact)
+        package = me if path.name == '__init__.py' else me.rpartition('.')[0]
+        for mod, line, _ in imports(path, package):
+            if mod.split('.')[0] not in packages:
+                if floor in NO_ROS and mod.split('.')[0] in ROS and not me.startswith('anc_msgs_py'):
+                    wrong.append(f'{me} line {line}: {mod} (the ground or a core imports ROS)')
+                continue
+            target = resolve(mod, names)
+            if target is None or target == me:
+                continue
+            graph[me].add(target)
+            # importing a.b.c runs the __init__ of a and a.b first: those are imported too
+            # (except the importer's own packages, which are loading already)
+            parts = target.split('.')
+            for i in range(1, len(parts)):
+                pkg = '.'.join(parts[:i])
+                if pkg in names and not (me == pkg or me.startswith(pkg + '.')):
+                    graph[me].add(pkg)
+            their, their_group = place(target, layers, exact)
+            if their > floor:
+                wrong.append(f'{me} line {line}: {mod} (floor {their} > {floor})')
+            elif their == floor and their_group != group:
+                wrong.append(f'{me} line {line}: {mod} (sideways: {their_group} from {group})')
+    wrong += [f'import circle among: {", ".join(c)}' for c in circles(graph)]
+    return wrong
+
+
+def circles(graph: dict) -> list[list[str]]:
+    """The strongly connected sets of more than one module (Tarjan), each sorted."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
 
 
 MODULES = sorted(p for pkg in PACKAGES for p in (ROOT / pkg).rglob('*.py'))
@@ -54,17 +157,21 @@ def test_every_package_is_checked():
     assert len(MODULES) > 60
 
 
-@pytest.mark.parametrize('path', MODULES, ids=lambda p: str(p.relative_to(ROOT)))
-def test_imports_point_down(path):
-    me = module_name(path)
-    mine = layer(me)
-    wrong = []
-    for mod, line, _ in imports(path):
-        if mod.split('.')[0] in PACKAGES and layer(mod) > mine:
-            wrong.append(f'line {line}: {mod} (layer {layer(mod)} > {mine})')
-        if mine == 1 and mod.split('.')[0] in ROS:
-            wrong.append(f'line {line}: {mod} (a core imports ROS)')
-    assert not wrong, f'{me} imports upwards: ' + '; '.join(wrong)
+def test_the_tree_keeps_the_layers():
+    found = check_tree(ROOT)
+    assert not found, '\n'.join(found)
+
+
+def test_the_plants_import_no_controller():
+    """``import anc_plants`` loads nothing of anc_control (in a fresh interpreter)."""
+    import subprocess
+    import sys
+
+    code = ('import sys, anc_plants; '
+            'sys.exit(sorted(m for m in sys.modules if m.startswith("anc_control")) or 0)')
+    run = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 0, run.stderr
 
 
 @pytest.mark.parametrize('pkg', ['anc_suite.bag', 'anc_suite.study'])
@@ -75,14 +182,67 @@ def test_tools_without_rclpy_at_module_level(pkg):
             assert not (top and mod.split('.')[0] in ROS), f'{path.name}:{line} imports {mod}'
 
 
-def test_the_rule_catches_an_upward_import(tmp_path):
-    """A core module that imported a node would fail the check above."""
-    assert layer('anc_suite.nodes.plant') > layer('anc_control.pdc')
-    assert layer('anc_suite.study.runs') > layer('anc_suite.ros.graph') > layer('anc_suite.bag.writer')
-    src = tmp_path / 'm.py'
-    src.write_text('import os\ndef f():\n    from anc_suite.nodes.plant import PlantSimulator\n')
-    assert [(m, top) for m, _, top in imports(src)] == [
-        ('os', True), ('anc_suite.nodes.plant.PlantSimulator', False)]
+def _tree(root: Path, files: dict) -> Path:
+    for rel, text in files.items():
+        p = root / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(text)
+    return root
+
+
+#: the floors of the synthetic trees below
+_TOY = (('low', GROUND, 'ground'), ('mid_a', CORES, 'a'), ('mid_b', CORES, 'b'),
+        ('top', TOOLS, ''))
+
+
+def _check(root: Path) -> list[str]:
+    return check_tree(root, packages=('low', 'mid_a', 'mid_b', 'top'), layers=_TOY, exact={})
+
+
+def test_the_check_passes_a_clean_tree(tmp_path):
+    _tree(tmp_path, {'low/__init__.py': '', 'mid_a/__init__.py': 'import low\n',
+                     'mid_b/__init__.py': 'from low import x\n',
+                     'top/__init__.py': 'import mid_a\nimport mid_b\n'})
+    assert _check(tmp_path) == []
+
+
+def test_the_check_catches_an_upward_a_sideways_and_a_ros_import(tmp_path):
+    _tree(tmp_path, {'low/__init__.py': 'def f():\n    from top import run\n',
+                     'mid_a/__init__.py': 'from mid_b.core import g\nimport rclpy\n',
+                     'mid_b/__init__.py': '', 'mid_b/core.py': '', 'top/__init__.py': ''})
+    found = _check(tmp_path)
+    assert any(f.startswith('low line 2: top.run (floor 5 > 0)') for f in found), found
+    assert any('mid_a line 1: mid_b.core.g (sideways: b from a)' in f for f in found), found
+    assert any('mid_a line 2: rclpy' in f for f in found), found
+
+
+def test_the_check_catches_a_circle(tmp_path):
+    """Two modules of one floor importing each other (one inside a function) are a circle, as
+    anc_plants.base → anc_control.schema → anc_control → simulate → anc_plants was."""
+    _tree(tmp_path, {'low/__init__.py': '', 'mid_a/__init__.py': '',
+                     'mid_a/one.py': 'from mid_a.two import f\n',
+                     'mid_a/two.py': 'def f():\n    from mid_a import one\n',
+                     'mid_b/__init__.py': '', 'top/__init__.py': ''})
+    assert _check(tmp_path) == ['import circle among: mid_a.one, mid_a.two']
+
+
+def test_the_check_catches_a_circle_through_a_package_init(tmp_path):
+    """The circle anc_plants.base → anc_control.schema had: the schema module itself imports
+    nothing, but loading it runs its package's ``__init__``, which imported the plants back."""
+    _tree(tmp_path, {'low/__init__.py': '', 'mid_b/__init__.py': '',
+                     'mid_a/__init__.py': 'from .base import Plant\n',
+                     'mid_a/base.py': 'from top.schema import Param\n',
+                     'top/__init__.py': 'from top.sim import run\n',
+                     'top/schema.py': '', 'top/sim.py': 'from mid_a import Plant\n'})
+    found = _check(tmp_path)
+    assert 'import circle among: mid_a, mid_a.base, top, top.sim' in found, found
+
+
+def test_the_floors_are_ordered():
+    assert layer('anc_core.schema') < layer('anc_plants.base') == layer('anc_control.pdc')
+    assert layer('anc_control.pdc') < layer('anc_control.simulate') < layer('anc_suite.ros.graph')
+    assert layer('anc_suite.ros.graph') < layer('anc_suite.nodes.plant') < layer('anc_suite.study.runs')
+    assert place('anc_plants.base')[1] != place('anc_control.pdc')[1]
 
 
 #: a function may run past MAX_LINES when a comment right under its ``def`` line says why
