@@ -13,13 +13,13 @@ from pathlib import Path
 import yaml
 
 from anc_core.paths import config_dir
-from anc_plants import PLANTS
+from anc_plants import DATA_PLANTS, PLANTS
 
 __all__ = ['EXPERIMENTS', 'config_dir', 'load_experiment', 'plant_kwargs']
 
 #: the experiments: one parameter file ``config/<plant>.yaml`` per plant of the paper (the
-#: data-defined plants ``fir`` and ``lti`` of the registry have none of their own)
-EXPERIMENTS = tuple(p for p in PLANTS if p not in ('fir', 'lti'))
+#: data-defined plants of the registry have none of their own)
+EXPERIMENTS = tuple(p for p in PLANTS if p not in DATA_PLANTS)
 
 
 def _strip(doc: dict, path) -> dict:

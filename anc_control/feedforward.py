@@ -309,6 +309,9 @@ class FeedforwardFxLMS:
     held state.
     """
 
+    #: the signals it steps on: y(k) and the reference x(k)
+    inputs = ('y', 'x')
+
     def __init__(self, fir_length: int = 16, mu: float = 0.01, normalized: bool = True,
                  adapt_after: int = 0, secondary_model: str = 'online', model_n: int = 4,
                  model_m: int = 4, model_theta=None, model_delta: float = 1e4,

@@ -2,15 +2,18 @@
 
 A :class:`Section` names its core, the core's schema, the node's own parameters
 (:mod:`anc_control.node_params`) and the defaults where the node's differ from the core's; a
-:class:`Controller` adds the topic it publishes u on and whether it takes the dither. What lists
-nodes or controllers reads it: the configuration check of :func:`anc_control.simulate` and
-``anc study``, the nodes' declarations, the graph, the study, the bench, ``docs/parameters.md``
-and (through :mod:`anc_suite.registry`, which adds each section's node class and executable)
-the console scripts and ``anc run``. The plants are :data:`anc_plants.PLANTS`.
+:class:`Controller` adds the topic it publishes u on, whether it takes the dither, its driver
+code in the plant's record and its relative cost; the inputs it steps on are its core's
+declaration (``inputs``). What lists nodes or controllers reads it: the configuration check
+of :func:`anc_control.simulate` and ``anc study``, the nodes' declarations, the graph, the
+study, the bench, ``docs/parameters.md`` and (through :mod:`anc_suite.registry`, which adds
+each section's node class and executable) the console scripts and ``anc run``.
+The plants are :data:`anc_plants.PLANTS`.
 
-Adding a controller: its core (with a schema), its node (a thin subclass of
-:class:`anc_suite.nodes.controller.ControllerNode`), an entry in :data:`CONTROLLERS` and one in
-:data:`anc_suite.registry.NODES`, its section in the parameter files, its tests.
+Adding a controller: its core (with a schema and its ``inputs``), its node (a thin subclass of
+:class:`anc_suite.nodes.controller.ControllerNode`), an entry in :data:`CONTROLLERS` (with the
+next free driver ``code``) and one in :data:`anc_suite.registry.NODES`, its section in the
+parameter files, its tests.
 """
 from __future__ import annotations
 
@@ -23,7 +26,7 @@ from anc_control import node_params
 from anc_control.schema import Schema
 
 __all__ = ['Section', 'Controller', 'CONTROLLERS', 'SECTIONS', 'section', 'controller',
-           'actuation_topics', 'driver_codes']
+           'actuation_topics', 'driver_codes', 'job_cost', 'keyword_step']
 
 
 def _load(ref: str):
@@ -129,15 +132,30 @@ class Controller(Section):
     split : bool
         ``NodeGraph(split=True)`` makes it take its model from the identifier (Figure 1's split
         form).
-    reference : bool
-        It takes the plant's reference x(k) (``plant/x``; ``step(y, x, …)``).
+    code : int
+        Its ``driver`` code in the plant's per-sample record (≥ 1, unique, never reused: a
+        recorded bag keeps its meaning whatever controllers are added later).
+    cost : int
+        Its CPU cost per sample relative to an open-loop plant run (the study's job order).
     """
 
     topic: str = ''
     topics: tuple = ()
     dither: bool = False
     split: bool = False
-    reference: bool = False
+    code: int = 0
+    cost: int = 1
+
+    @property
+    def inputs(self) -> tuple:
+        """The signals its core steps on, as the core declares them (``inputs``: ``'y'`` and,
+        for a controller on the plant's reference, ``'x'``)."""
+        return tuple(getattr(self.core_class(), 'inputs', ('y',)))
+
+    @property
+    def reference(self) -> bool:
+        """It takes the plant's reference x(k) (``plant/x``; ``step(y, x=x, …)``)."""
+        return 'x' in self.inputs
 
 
 def _controller_params(dither: bool) -> Schema:
@@ -146,17 +164,32 @@ def _controller_params(dither: bool) -> Schema:
     return node_params.CONTROLLER_PARAMS
 
 
-#: the controllers, in the order of their ``driver`` codes (1, 2, …) in the plant's record
+#: the controllers (the first is the default of a run and of the plant's ``actuation_topic``)
 CONTROLLERS: dict[str, Controller] = {
     'str': Controller('str', 'anc_control.str:SelfTuningRegulator', 'anc_control.str:STR_SCHEMA',
-                      _controller_params(False), topic='str/u', topics=('str/u',), split=True),
+                      _controller_params(False), topic='str/u', topics=('str/u',), split=True,
+                      code=1, cost=4),
     'pdc': Controller('pdc', 'anc_control.pdc:PlantDisturbanceCanceler',
                       'anc_control.pdc:PDC_SCHEMA', _controller_params(True), topic='pdc/u',
-                      topics=('pdc/u', 'pdc/c', 'pdc/d_hat'), dither=True),
+                      topics=('pdc/u', 'pdc/c', 'pdc/d_hat'), dither=True, code=2, cost=10),
     'fxlms': Controller('fxlms', 'anc_control.feedforward:FeedforwardFxLMS',
                         'anc_control.feedforward:FEEDFORWARD_SCHEMA', _controller_params(True),
-                        topic='fxlms/u', topics=('fxlms/u',), dither=True, reference=True),
+                        topic='fxlms/u', topics=('fxlms/u',), dither=True, code=3, cost=4),
 }
+
+
+def keyword_step(core):
+    """``core.step`` as ``step(y, *, x=None, u_prev=None, dither=None, theta=None)`` whatever
+    inputs the core declares (``core.inputs``, default ``('y',)``): an input it does not declare
+    is not passed on. The core's own ``step`` when it takes them all (no extra call)."""
+    if 'x' in getattr(core, 'inputs', ('y',)):
+        return core.step
+    step = core.step
+
+    def step_without_x(y, *, x=None, **kwargs):
+        return step(y, **kwargs)
+
+    return step_without_x
 
 
 def actuation_topics() -> tuple:
@@ -166,8 +199,16 @@ def actuation_topics() -> tuple:
 
 def driver_codes() -> dict:
     """``{actuation topic: code}`` of the plant's per-sample ``driver`` record (None → 0: no
-    controller drove the sample)."""
-    return {None: 0, **{c.topic: i + 1 for i, c in enumerate(CONTROLLERS.values())}}
+    controller drove the sample): each controller's own ``code``."""
+    codes = {c.topic: c.code for c in CONTROLLERS.values()}
+    if len(set(codes.values())) != len(codes) or min(codes.values()) < 1:
+        raise ValueError(f'the controllers\' driver codes must be unique and >= 1, got {codes}')
+    return {None: 0, **codes}
+
+
+def job_cost(kind: str) -> int:
+    """The relative CPU cost per sample of a run of ``kind`` ('none' or a controller)."""
+    return 1 if kind == 'none' else controller(kind).cost
 
 
 def _recorded_topics() -> list:

@@ -6,8 +6,8 @@ The loop below *is* the lockstep contract that the node graph reproduces sample 
 * each k: the plant publishes ``y(k)`` (and the disturbance-only ``d(k)``, the reference
   ``x(k)``); the dither generator provides ``δ(k)`` (controllers that take the dither, unless
   their section says ``dither_source: internal``: then the core draws its own δ(k)); the
-  controller computes ``u(k) = controller.step(y(k), u_prev=u_applied(k−1), dither=δ(k))`` (a
-  controller that takes the reference: ``step(y(k), x(k), …)``); the plant applies it
+  controller computes ``u(k) = controller.step(y(k), x=x(k), u_prev=u_applied(k−1), dither=δ(k))``
+  (x passed to the controllers that declare it among their ``inputs``); the plant applies it
   (after its amplifier limits) as ``u_applied(k)`` over one sample period and yields ``y(k+1)``.
 
 Every controlled run is paired with an uncontrolled one (u ≡ 0, same seeds) and a *floor* run
@@ -25,7 +25,7 @@ import numpy as np
 from anc_control.blas import single_blas_thread
 from anc_control.experiment import load_experiment
 from anc_control.metrics import run_metrics
-from anc_control.registry import CONTROLLERS, SECTIONS, controller
+from anc_control.registry import CONTROLLERS, SECTIONS, controller, keyword_step
 
 __all__ = ['SimResult', 'simulate', 'floor_response', 'make_controller', 'make_dither', 'resolve_config',
            'check_sections', 'CONTROLLER_KINDS', 'model_snapshot', 'Lockstep']
@@ -235,7 +235,6 @@ class Lockstep:
         self.dithered = entry is not None and entry.dither
         own_dither = self.dithered and cfg.get(kind, {}).get('dither_source') == 'internal'
         self.dither_gen = make_dither(cfg.get('dither', {})) if self.dithered and not own_dither else None
-        self.with_x = entry is not None and entry.reference
         self.model_every = model_every
         self.y = np.empty(n)
         self.d = np.empty(n)
@@ -262,9 +261,10 @@ class Lockstep:
 
     def _advance(self, k_end: int, progress=None) -> Lockstep:
         plant, ctrl, dither_gen = self.plant, self.ctrl, self.dither_gen
+        step = None if ctrl is None else keyword_step(ctrl)     # x(k) if its inputs take it
         y, d, x, u, u_cmd, dith, c, d_hat = (self.y, self.d, self.x, self.u, self.u_cmd, self.dith,
                                              self.c, self.d_hat)
-        dithered, with_x, model_every, n = self.dithered, self.with_x, self.model_every, y.size
+        dithered, model_every, n = self.dithered, self.model_every, y.size
         models = self.models
         yk, u_prev = self.yk, self.u_prev
         for k in range(self.k, int(k_end)):
@@ -275,14 +275,13 @@ class Lockstep:
                 uk = 0.0
             elif dithered:
                 delta = None if dither_gen is None else dither_gen.sample()
-                args = (yk, x[k]) if with_x else (yk,)
-                uk = ctrl.step(*args, u_prev=u_prev, dither=delta)
+                uk = step(yk, x=x[k], u_prev=u_prev, dither=delta)
                 dith[k] = ctrl.dither
                 c[k] = ctrl.c
                 if d_hat is not None:
                     d_hat[k] = ctrl.d_hat
             else:
-                uk = ctrl.step(*((yk, x[k]) if with_x else (yk,)), u_prev=u_prev)
+                uk = step(yk, x=x[k], u_prev=u_prev)
                 c[k] = uk
             u_cmd[k] = uk
             yk = plant.step(uk)

@@ -28,7 +28,6 @@ from anc_msgs_py.codec import (
     encode_typestore,
 )
 from anc_msgs_py.topics import (
-    ACTUATION_TOPICS,
     MODEL_QOS_DEPTH,
     MSG_TYPE,
     SAMPLE_QOS_DEPTH,
@@ -38,7 +37,7 @@ from anc_msgs_py.topics import (
 )
 
 __all__ = [
-    'ACTUATION_TOPICS', 'MAX_INDEX', 'MODEL_QOS_DEPTH', 'MSG_TYPE', 'ModelFrame', 'SAMPLE_QOS_DEPTH',
+    'MAX_INDEX', 'MODEL_QOS_DEPTH', 'MSG_TYPE', 'ModelFrame', 'SAMPLE_QOS_DEPTH',
     'TOPICS', 'cdr', 'decode', 'decode_bytes', 'decode_model', 'decode_model_bytes', 'encode',
     'encode_bytes', 'encode_model', 'encode_model_bytes', 'encode_typestore', 'model_qos',
     'sample_qos',

@@ -17,9 +17,6 @@ TOPICS = {
     'u_latency': 'plant/u_latency_us',          # realtime host: y(k) in hand → u(k) out (µs)
 }
 
-#: topics a plant may be driven from (the live controller swap chooses one)
-ACTUATION_TOPICS = ('str/u', 'pdc/u')
-
 #: reliable, keep-last depth: deep enough that lockstep never drops, that a dither generator may
 #: run a few frames ahead, and that a reader in another process descheduled for a moment (a
 #: recorder on a loaded machine) still gets every sample repaired: 5 s at 2 kHz

@@ -26,7 +26,11 @@ PLANTS = {
     'lti': 'data:LtiPlant',
 }
 
-__all__ = ['PLANTS', 'Param', 'Plant', 'make_plant', 'plant_class', 'plant_schema',
+#: the plants defined by the user's data (impulse responses, transfer functions): no experiment
+#: parameter file of their own
+DATA_PLANTS = frozenset({'fir', 'lti'})
+
+__all__ = ['PLANTS', 'DATA_PLANTS', 'Param', 'Plant', 'make_plant', 'plant_class', 'plant_schema',
            'parse_schedule']
 
 

@@ -1,6 +1,7 @@
 """The registry (anc_control.registry): the sections of a parameter file and the controllers;
 simulate's configuration check reads it, so what a node declares is accepted by simulate, and
 what no node declares is refused by both."""
+import numpy as np
 import pytest
 
 from anc_control import registry
@@ -34,6 +35,49 @@ def test_make_controller_accepts_every_node_parameter(kind):
     assert 'realtime_priority' in own
     ctrl = make_controller(kind, {**own.defaults(), 'realtime_priority': 10})
     assert type(ctrl) is CONTROLLERS[kind].core_class()
+
+
+def test_driver_codes_are_the_entries_own():
+    """A controller's code is a field of its entry: reordering the registry (or adding a
+    controller anywhere) keeps the meaning of the codes in recorded bags."""
+    codes = registry.driver_codes()
+    assert codes == {None: 0, **{c.topic: c.code for c in CONTROLLERS.values()}}
+    moved = dict(reversed(list(CONTROLLERS.items())))
+    assert {c.topic: c.code for c in moved.values()} == {t: k for t, k in codes.items() if t}
+    assert len(set(codes.values())) == len(codes)
+
+
+def test_the_registry_breaks_on_a_reused_driver_code(monkeypatch):
+    twin = {**CONTROLLERS, 'twin': CONTROLLERS['str'].__class__(
+        'twin', CONTROLLERS['str'].core, CONTROLLERS['str'].schema, CONTROLLERS['str'].node_params,
+        topic='twin/u', code=CONTROLLERS['pdc'].code)}
+    monkeypatch.setattr(registry, 'CONTROLLERS', twin)
+    with pytest.raises(ValueError, match='driver codes must be unique'):
+        registry.driver_codes()
+
+
+def test_job_cost_reads_the_entries():
+    assert registry.job_cost('none') == 1
+    assert all(registry.job_cost(k) == c.cost >= 1 for k, c in CONTROLLERS.items())
+    with pytest.raises(ValueError, match='controller must be one of'):
+        registry.job_cost('lqg')
+
+
+@pytest.mark.parametrize('kind', list(CONTROLLERS))
+def test_every_controller_takes_the_keyword_step(kind):
+    """``step(y, *, x=None, u_prev=None, dither=None, theta=None)`` through the declared inputs:
+    the same samples as the core's own step, whatever it declares."""
+    entry = CONTROLLERS[kind]
+    assert set(entry.inputs) <= {'y', 'x'} and entry.inputs[0] == 'y'
+    a, b = make_controller(kind, {}), make_controller(kind, {})
+    step = registry.keyword_step(a)
+    t = np.arange(300)
+    ys, xs = np.sin(0.3 * t) + 0.1 * np.cos(1.7 * t), np.sin(0.3 * t)
+    for k in range(t.size):
+        kw = {'dither': 0.01 * (-1) ** k} if entry.dither else {}
+        got = step(ys[k], x=xs[k], u_prev=None, **kw)
+        own = b.step(ys[k], xs[k], **kw) if entry.reference else b.step(ys[k], **kw)
+        assert got == own, k
 
 
 def test_make_controller_refuses_naming_the_parameter():

@@ -114,11 +114,15 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, qui
 
 
 def _job_cost(job: dict) -> int:
-    """A seed job's relative CPU cost: its samples, a PDC or feedforward run counted twice (about
-    its cost per sample against the STR's)."""
+    """A seed job's relative CPU cost: its samples, a run of a controller that takes the dither
+    counted twice (about its cost per sample against the STR's)."""
     n = int(job['samples'])
-    return sum(int(r.get('samples', n)) * (2 if r['controller'] in ('pdc', 'fxlms') else 1)
+    return sum(int(r.get('samples', n)) * (2 if _dithered(r['controller']) else 1)
                for r in job['runs'])
+
+
+def _dithered(kind: str) -> bool:
+    return kind in CONTROLLERS and CONTROLLERS[kind].dither
 
 def _graph_runs(specs, samples: dict, out: Path, quiet: bool) -> tuple[dict, dict]:
     """Seed 1 of every run (and one uncontrolled run per plant) through the node graph, each

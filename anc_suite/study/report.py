@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from anc_control.experiment import load_experiment
+from anc_control.experiment import EXPERIMENTS, load_experiment
 from anc_control.registry import CONTROLLERS
 from anc_suite.study.cells import ci, num
 from anc_suite.study.runs import (
@@ -416,7 +416,7 @@ def conclusions_markdown(doc: dict) -> str:
 
 def _parameters_section() -> str:
     lines = []
-    for plant in ('isolator', 'magnetostrictive', 'duct'):
+    for plant in EXPERIMENTS:
         cfg = load_experiment(plant)
         lines.append(f'**{plant}** (`config/{plant}.yaml`):\n')
         for node in ('plant', *CONTROLLERS, 'dither'):

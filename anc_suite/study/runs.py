@@ -703,7 +703,7 @@ def comparisons(rows: list) -> list:
     out.append(_paired(rows, iso + 'B', 'isolator/pdc-offline-C',
                        'online FxLMS tuning beats offline tuning (isolator)',
                        paper(iso + 'B', 'isolator/pdc-offline-C')))
-    for plant in ('isolator', 'magnetostrictive', 'duct'):
+    for plant in EXPERIMENTS:
         s = f'{plant}/str'
         pdcs = [r for r in rows if r['id'].startswith(plant + '/pdc')]
         if s not in by or not pdcs:

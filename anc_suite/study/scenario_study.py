@@ -217,9 +217,10 @@ def rows(per_seed: dict, seeds: int) -> list[dict]:
 def _jobs(plants, scenarios, seeds: int, quick: bool) -> list[dict]:
     jobs = [{'plant': p, 'seed': s, 'family': f, 'scenarios': list(scenarios), 'quick': quick}
             for p in plants for s in range(seeds) for f in FAMILIES]
-    cost = {'none': 1, 'str': 4, 'fxlms': 4, 'pdc': 10}
+    from anc_control.registry import job_cost
+
     scale = {'isolator': 3, 'duct': 2, 'magnetostrictive': 2}
-    return sorted(jobs, key=lambda j: cost[j['family']] * scale.get(j['plant'], 1), reverse=True)
+    return sorted(jobs, key=lambda j: job_cost(j['family']) * scale.get(j['plant'], 1), reverse=True)
 
 
 def _collect(results: list[dict], seeds: int) -> tuple[dict, dict, dict]:
