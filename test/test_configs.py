@@ -76,9 +76,11 @@ def _settings(core) -> dict:
 
 def test_every_section_has_a_node_and_the_nodes_their_sections():
     assert list(NODES) == list(SECTIONS)
-    assert [n.executable for n in NODES.values()] == [
+    # the executables users and launch files know keep their names (a new node adds its own)
+    assert {n.executable for n in NODES.values()} >= {
         'plant_simulator', 'system_identifier', 'str_controller', 'pdc_controller',
-        'fxlms_controller', 'dither_generator', 'bag_recorder', 'audio_io']
+        'fxlms_controller', 'dither_generator', 'bag_recorder', 'audio_io'}
+    assert len({n.executable for n in NODES.values()}) == len(NODES)
 
 
 def test_parameter_docs_are_the_schemas():

@@ -10,15 +10,20 @@ from anc_control.simulate import CONTROLLER_KINDS, make_controller, make_dither,
 
 
 def test_sections_and_controllers():
-    assert list(SECTIONS) == ['plant', 'identifier', 'str', 'pdc', 'fxlms', 'dither', 'recorder',
-                             'audio_io']
-    assert list(CONTROLLERS) == ['str', 'pdc', 'fxlms']
-    assert CONTROLLER_KINDS == ('none', 'str', 'pdc', 'fxlms')
-    assert registry.actuation_topics() == ('str/u', 'pdc/u', 'fxlms/u')
-    assert registry.driver_codes() == {None: 0, 'str/u': 1, 'pdc/u': 2, 'fxlms/u': 3}
-    assert [c for c, e in CONTROLLERS.items() if e.reference] == ['fxlms']
+    """The order of the docs: the plant, the identifier, the controllers, then the rest; the
+    lists that name controllers are the registry's."""
+    assert list(SECTIONS)[:2] == ['plant', 'identifier']
+    assert list(SECTIONS)[2:2 + len(CONTROLLERS)] == list(CONTROLLERS)
+    assert list(SECTIONS)[2 + len(CONTROLLERS):] == ['dither', 'recorder', 'audio_io']
+    assert list(CONTROLLERS)[:3] == ['str', 'pdc', 'fxlms']
+    assert CONTROLLER_KINDS == ('none', *CONTROLLERS)
+    assert registry.actuation_topics() == tuple(f'{c}/u' for c in CONTROLLERS)
+    # the paper's controllers' codes in recorded bags never change
+    assert {t: registry.driver_codes()[t] for t in ('str/u', 'pdc/u', 'fxlms/u')} == {
+        'str/u': 1, 'pdc/u': 2, 'fxlms/u': 3}
+    assert CONTROLLERS['fxlms'].reference and not CONTROLLERS['str'].reference
     plant = SECTIONS['plant'].full_schema()
-    assert plant['actuation_topic'].choices == ('str/u', 'pdc/u', 'fxlms/u', 'none')
+    assert plant['actuation_topic'].choices == (*registry.actuation_topics(), 'none')
     assert plant['plant'].choices == ('isolator', 'magnetostrictive', 'duct', 'fir', 'lti')
     for name, sec in SECTIONS.items():
         own = sec.node_params
@@ -85,7 +90,7 @@ def test_make_controller_refuses_naming_the_parameter():
         make_controller('str', {'bogus': 1})
     with pytest.raises(ValueError, match='realtime_priority'):
         make_controller('str', {'realtime_priority': 100})
-    with pytest.raises(ValueError, match='controller must be one of str, pdc, fxlms'):
+    with pytest.raises(ValueError, match=f'controller must be one of {", ".join(CONTROLLERS)}'):
         make_controller('lqg', {})
 
 

@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from anc_suite import bag as bagio
+from anc_suite.registry import executable
 
 from .conftest import ROOT, start, stop
 from .graphs import Collector
@@ -230,8 +231,7 @@ def test_recorder_sigkill_bag_readable_up_to_the_last_second(ros, procs, tmp_pat
     assert lost_s <= 1.0, f'{lost_s:.3f} s of data lost (split_every_s = {SPLIT_S})'
 
 
-NODES = ['plant_simulator', 'system_identifier', 'str_controller', 'pdc_controller',
-         'dither_generator', 'bag_recorder']
+NODES = [executable(s) for s in ('plant', 'identifier', 'str', 'pdc', 'dither', 'recorder')]
 
 
 def test_sigint_every_node_exits_cleanly_and_closes_the_bag(ros, procs, tmp_path):
