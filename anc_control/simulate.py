@@ -261,7 +261,8 @@ class Lockstep:
 
     def _advance(self, k_end: int, progress=None) -> Lockstep:
         plant, ctrl, dither_gen = self.plant, self.ctrl, self.dither_gen
-        step = None if ctrl is None else keyword_step(ctrl)     # x(k) if its inputs take it
+        if ctrl is not None:
+            step = keyword_step(ctrl)          # passes x(k) on if the core's inputs take it
         y, d, x, u, u_cmd, dith, c, d_hat = (self.y, self.d, self.x, self.u, self.u_cmd, self.dith,
                                              self.c, self.d_hat)
         dithered, model_every, n = self.dithered, self.model_every, y.size
