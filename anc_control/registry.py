@@ -175,6 +175,9 @@ CONTROLLERS: dict[str, Controller] = {
     'fxlms': Controller('fxlms', 'anc_control.feedforward:FeedforwardFxLMS',
                         'anc_control.feedforward:FEEDFORWARD_SCHEMA', _controller_params(True),
                         topic='fxlms/u', topics=('fxlms/u',), dither=True, code=3, cost=4),
+    'imc': Controller('imc', 'anc_control.imc:FeedbackImcFxLMS', 'anc_control.imc:IMC_SCHEMA',
+                      _controller_params(True), topic='imc/u', topics=('imc/u',), dither=True,
+                      code=4, cost=4),
 }
 
 

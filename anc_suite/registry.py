@@ -51,6 +51,7 @@ NODES = {
     'str': Node('str_controller', 'anc_suite.nodes.str_controller', 'StrController'),
     'pdc': Node('pdc_controller', 'anc_suite.nodes.pdc_controller', 'PdcController'),
     'fxlms': Node('fxlms_controller', 'anc_suite.nodes.fxlms_controller', 'FxlmsController'),
+    'imc': Node('imc_controller', 'anc_suite.nodes.imc_controller', 'ImcController'),
     'dither': Node('dither_generator', 'anc_suite.nodes.dither', 'DitherGenerator'),
     'recorder': Node('bag_recorder', 'anc_suite.nodes.recorder', 'BagRecorder'),
     'audio_io': Node('audio_io', 'anc_suite.nodes.audio_io', 'AudioIO',
