@@ -29,8 +29,8 @@ from anc_control.estimators import RESET_THRESHOLD_RECOMMENDED, RLS, Projection
 from anc_control.schema import MAX_ORDER, Param, Schema
 
 __all__ = ['ArxModel', 'ArxIdentifier', 'ALGORITHMS', 'Y_LIMIT', 'Y_LIMIT_PARAM', 'IDENTIFIER_SCHEMA',
-           'arx_polynomials', 'arx_response', 'check_y_limit', 'RESET_THRESHOLD_PARAM',
-           'RESET_VALUE_PARAM']
+           'arx_polynomials', 'arx_response', 'arx_frequency_response', 'check_y_limit',
+           'RESET_THRESHOLD_PARAM', 'RESET_VALUE_PARAM']
 
 ALGORITHMS = ('rls', 'projection')
 
@@ -208,6 +208,26 @@ def arx_polynomials(theta, n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
     b = np.concatenate(([0.0], theta[n:]))
     a = np.concatenate(([1.0], -theta[:n]))
     return b, a
+
+
+def arx_frequency_response(theta, n: int, m: int, w):
+    """Complex response B(e^{jω})/A(e^{jω}) of the ARX model θ = [a_1..a_n, b_1..b_m]
+    (A = 1 − Σ a_i z⁻ⁱ, B = Σ b_j z⁻ʲ; n ≥ 0, m ≥ 1) at the angular frequencies ``w``
+    (rad/sample, = 2π·f·dt; a number or an array): a complex for a number, an array otherwise;
+    complex NaN where A vanishes. The one frequency response of the suite's models (the cores'
+    ``model_at_tone``, :func:`anc_control.metrics.model_error_at`, the bag plots)."""
+    theta = np.asarray(theta, dtype=np.float64)
+    if n < 0 or m < 1 or theta.shape != (n + m,):
+        raise ValueError(f'theta must hold n + m coefficients (n >= 0, m >= 1); got n={n}, m={m}, '
+                         f'{theta.size} values')
+    z1 = np.exp(-1j * np.asarray(w, dtype=np.float64))
+    a = np.concatenate(([1.0], -theta[:n]))
+    b = np.concatenate(([0.0], theta[n:]))
+    den = np.polyval(a[::-1], z1)
+    zero = den == 0
+    out = np.where(zero, complex(math.nan, math.nan),
+                   np.polyval(b[::-1], z1) / np.where(zero, 1.0, den))
+    return complex(out) if out.ndim == 0 else out
 
 
 def arx_response(theta, n: int, m: int, u) -> np.ndarray:

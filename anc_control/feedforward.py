@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from anc_control.armax import Y_LIMIT, Y_LIMIT_PARAM
+from anc_control.armax import Y_LIMIT, Y_LIMIT_PARAM, arx_frequency_response
 from anc_control.delayline import DelayLine
 from anc_control.dither import DISTRIBUTIONS, Dither
 from anc_control.estimators import RLS
@@ -613,13 +613,7 @@ class FeedforwardFxLMS:
         w = self._tone.w
         if not math.isfinite(w):
             return math.nan, math.nan, math.nan
-        n, m = self._n, self._m
-        zinv = np.exp(-1j * w)
-        powers = zinv ** np.arange(1, max(n, m) + 1)
-        den = 1.0 - np.dot(self._theta_g[:n], powers[:n])
-        if den == 0:
-            return w, math.nan, math.nan
-        resp = np.dot(self._theta_g[n:], powers[:m]) / den
+        resp = arx_frequency_response(self._theta_g, self._n, self._m, w)
         return w, float(abs(resp)), float(np.degrees(np.angle(resp)))
 
     def diagnostics(self) -> dict:

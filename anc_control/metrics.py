@@ -237,15 +237,11 @@ def model_error_at(theta, n: int, m: int, true_response: complex, frequency: flo
     unit; sample period ``dt``). Returns ``(gain_ratio, phase_error_deg)``: |Ĝ| / |G| and the
     angle of Ĝ / G in degrees, in (−180, 180]; NaN for a non-finite model or a zero response.
     """
-    from anc_control.armax import arx_polynomials
+    from anc_control.armax import arx_frequency_response
 
     theta = np.asarray(theta, dtype=np.float64)
     if not np.isfinite(theta).all() or not np.isfinite(true_response) or true_response == 0:
         return math.nan, math.nan
-    b, a = arx_polynomials(theta, n, m)
-    zinv = np.exp(-2j * np.pi * float(frequency) * float(dt))
-    den = np.polyval(a[::-1], zinv)
-    if den == 0:
-        return math.nan, math.nan
-    ratio = (np.polyval(b[::-1], zinv) / den) / complex(true_response)
+    model = arx_frequency_response(theta, n, m, 2.0 * np.pi * float(frequency) * float(dt))
+    ratio = model / complex(true_response)
     return float(abs(ratio)), float(np.degrees(np.angle(ratio)))

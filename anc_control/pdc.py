@@ -550,12 +550,9 @@ class PlantDisturbanceCanceler:
         if p['regressor'] != 'prewhitened' or p['noise_model'] != 'notch' or not self._nd > 0.0:
             return math.nan, math.nan, math.nan
         w = math.acos(min(1.0, max(-1.0, 0.5 * float(self._h[0]))))
-        zinv = np.exp(-1j * w)
-        powers = zinv ** np.arange(1, max(self._n, self._m) + 1)
-        den = 1.0 - np.dot(self._a, powers[:self._n])
-        if den == 0:
-            return w, math.nan, math.nan
-        resp = np.dot(self._b, powers[:self._m]) / den
+        from anc_control.armax import arx_frequency_response
+
+        resp = arx_frequency_response(np.concatenate((self._a, self._b)), self._n, self._m, w)
         return w, float(abs(resp)), float(np.degrees(np.angle(resp)))
 
     # ------------------------------------------------------------------ live retuning

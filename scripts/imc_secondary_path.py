@@ -18,6 +18,7 @@ import sys
 
 import numpy as np
 
+from anc_control.armax import arx_frequency_response
 from anc_control.experiment import load_experiment
 from anc_control.feedforward import fit_arx
 from anc_control.registry import SECTIONS
@@ -65,8 +66,7 @@ def main(argv=None) -> int:
         return 2
     plant = SECTIONS['plant'].make_core(load_experiment(args.experiment)['plant'])
     f = plant.params['disturbance_frequency_hz']
-    z = np.exp(-2j * np.pi * f * plant.dt * np.arange(1, max(args.n, args.m) + 1))
-    model = np.dot(th[args.n:], z[:args.m]) / (1.0 - np.dot(th[:args.n], z[:args.n]))
+    model = arx_frequency_response(th, args.n, args.m, 2 * np.pi * f * plant.dt)
     true = plant.frequency_response([f])[0]
     print(f'    # at the tone ({f:g} Hz): model {abs(model):.4g} at {np.degrees(np.angle(model)):.1f} deg, '
           f'plant {abs(true):.4g} at {np.degrees(np.angle(true)):.1f} deg')

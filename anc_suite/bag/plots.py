@@ -157,14 +157,9 @@ def plot_spectrum(signals, dt: float, path, *, title='Output spectrum', y_unit='
 def model_frequency_response(theta, n: int, m: int, f, dt: float) -> np.ndarray:
     """Complex frequency response of the ARX model θ = [a_1..a_n, b_1..b_m] at frequencies ``f``
     (Hz, with sample period ``dt`` s): B(z⁻¹)/A(z⁻¹), A = 1 − Σ a_i z⁻ⁱ, B = Σ b_j z⁻ʲ."""
-    theta = np.asarray(theta, dtype=float)
-    if n < 0 or m < 1 or theta.size != n + m:
-        raise ValueError(f'theta must hold n + m coefficients (n >= 0, m >= 1); got n={n}, m={m}, '
-                         f'{theta.size} values')
-    z1 = np.exp(-2j * np.pi * np.asarray(f, dtype=float) * dt)
-    a = np.concatenate(([1.0], -theta[:n]))
-    b = np.concatenate(([0.0], theta[n:]))
-    return np.polyval(b[::-1], z1) / np.polyval(a[::-1], z1)
+    from anc_control.armax import arx_frequency_response
+
+    return np.asarray(arx_frequency_response(theta, n, m, 2 * np.pi * np.asarray(f, dtype=float) * dt))
 
 
 def plot_model_response(f, responses, path, *, title='Plant frequency response', freq_unit='Hz',
