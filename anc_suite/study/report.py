@@ -546,8 +546,9 @@ def update_readme(readme: Path, doc: dict) -> None:
     text = readme.read_text(encoding='utf-8')
     if README_BEGIN not in text or README_END not in text:
         raise ValueError(f'{readme}: no {README_BEGIN} … {README_END} markers')
-    body = (f'Produced by `{doc["command"]}` on {doc["created"]} '
-            f'({doc["elapsed_s"]} s on this 2-core machine):\n\n{results_table(doc)}\n\n'
+    # no date here: the README is a user's guide (study.json has the date and the duration)
+    body = (f'Produced by `{doc["command"]}` (its date and duration: '
+            f'`results/study.json`):\n\n{results_table(doc)}\n\n'
             f'our dB = mean over the seeds that did not diverge, with its 95 % Student-t interval; '
             f'seed 1 dB = the node-graph run in the bag. Seeds: {doc.get("seed_rule", "")}. '
             f'Diverged: {doc.get("diverged_rule", DIVERGED_RULE)}. Converged: '
