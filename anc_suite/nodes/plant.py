@@ -50,7 +50,7 @@ from anc_control.registry import SECTIONS, actuation_topics, driver_codes
 from anc_msgs_py import TOPICS, sample_qos
 from anc_msgs_py.cdr import decode_scalar
 from anc_suite.ros.consumer import reader_node, take_subscription, take_waiting
-from anc_suite.ros.host import HIST_EDGES_US, Histogram, format_histogram
+from anc_suite.ros.host import CLOCKS, HIST_EDGES_US, Histogram, format_histogram
 from anc_suite.ros.params import SampleNode
 from anc_suite.ros.publish import FramedSamples, ScalarPublisher
 from anc_suite.ros.runner import run_node
@@ -72,15 +72,9 @@ OPEN_LOOP_BATCH = 20
 D_FRAME = 50
 D_FRAME_S = 0.1
 
-#: realtime: the interpreter's thread switch interval while the tick thread runs (s)
-SWITCH_INTERVAL_S = 1e-4
-
 #: realtime: the last this many y(k) → u(k) latencies are kept for the counters (power of 2)
 LAT_KEEP = 1 << 16
 
-#: running realtime sample clocks, after the switch interval they found ([] when none runs)
-_CLOCKS: list = []
-_CLOCKS_LOCK = threading.Lock()
 
 #: the topics a controller drives the plant on (the registry's, all subscribed all the time)
 ACTUATION_TOPICS = actuation_topics()
@@ -548,21 +542,13 @@ class PlantSimulator(SampleNode):
         clock restarts from now instead of firing the missed ticks back to back (which would
         leave the controller no time for them)."""
         _low_timer_slack()
-        # the executor thread must hand the GIL over at the deadline: a holder is asked to
-        # release it after 5 ms by default, 20 times the 2 kHz period. Process-wide, so it is
-        # restored when the last running sample clock stops.
-        with _CLOCKS_LOCK:
-            if not _CLOCKS:
-                _CLOCKS.append(sys.getswitchinterval())
-            _CLOCKS.append(self)
-            sys.setswitchinterval(min(_CLOCKS[0], SWITCH_INTERVAL_S))
+        # the executor thread must hand the GIL over at the deadline (process-wide: restored
+        # when the last running sample clock, the host's or a plant's, stops)
+        CLOCKS.start(self)
         try:
             self._run_clock()
         finally:
-            with _CLOCKS_LOCK:
-                _CLOCKS.remove(self)
-                if len(_CLOCKS) == 1:
-                    sys.setswitchinterval(_CLOCKS.pop())
+            CLOCKS.stop(self)
 
     def _run_clock(self) -> None:
         dt = self.dt

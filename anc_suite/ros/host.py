@@ -404,9 +404,50 @@ def set_fifo(priority: int, tid: int = 0) -> str:
                 'normal scheduling')
 
 
-#: running sample clocks, after the switch interval they found ([] when none runs)
-_CLOCKS: list = []
-_CLOCKS_LOCK = threading.Lock()
+class _Clocks:
+    """The process's running sample clocks (the host's and the plant node's own): while any runs,
+    the interpreter's thread switch interval is at most :data:`SWITCH_INTERVAL_S` (the executor
+    thread must hand the GIL over at the deadline: a holder is asked to release it after 5 ms by
+    default), and while any that asks for it runs, the garbage collector is held (what exists is
+    frozen, collection off). The first clock to start saves the settings it changes, the last to
+    stop restores them."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._running: list = []
+        self._holding_gc: list = []
+        self._interval = 0.0
+        self._gc_enabled = True
+
+    def start(self, owner, hold_gc: bool = False) -> None:
+        with self._lock:
+            if not self._running:
+                self._interval = sys.getswitchinterval()
+            self._running.append(owner)
+            sys.setswitchinterval(min(self._interval, SWITCH_INTERVAL_S))
+            if hold_gc:
+                if not self._holding_gc:
+                    self._gc_enabled = gc.isenabled()
+                    gc.collect()
+                    gc.freeze()             # what exists now is never scanned again
+                    gc.disable()
+                self._holding_gc.append(owner)
+
+    def stop(self, owner) -> None:
+        with self._lock:
+            self._running.remove(owner)
+            if owner in self._holding_gc:
+                self._holding_gc.remove(owner)
+                if not self._holding_gc:
+                    gc.unfreeze()
+                    if self._gc_enabled:
+                        gc.enable()
+            if not self._running:
+                sys.setswitchinterval(self._interval)
+
+
+#: every running sample clock of the process
+CLOCKS = _Clocks()
 
 
 class SampleClock:
@@ -450,25 +491,11 @@ class SampleClock:
             self.messages.append(set_fifo(self.priority))
             if self.log is not None:
                 self.log(self.messages[-1])
-        with _CLOCKS_LOCK:
-            if not _CLOCKS:
-                _CLOCKS.append((sys.getswitchinterval(), gc.isenabled()))
-                gc.collect()
-                gc.freeze()             # what exists now is never scanned again
-                gc.disable()
-            _CLOCKS.append(self)
-            sys.setswitchinterval(min(_CLOCKS[0][0], SWITCH_INTERVAL_S))
+        CLOCKS.start(self, hold_gc=True)
         try:
             self._run()
         finally:
-            with _CLOCKS_LOCK:
-                _CLOCKS.remove(self)
-                if len(_CLOCKS) == 1:
-                    interval, enabled = _CLOCKS.pop()
-                    sys.setswitchinterval(interval)
-                    gc.unfreeze()
-                    if enabled:
-                        gc.enable()
+            CLOCKS.stop(self)
 
     def _run(self) -> None:
         dt = self.dt
