@@ -85,12 +85,13 @@ fxlms:
   ros__parameters:
     # Beyond the paper: feedback IMC-FxLMS with the error microphone alone (no reference
     # microphone): d^ = y - S^[u] regenerated with the secondary-path model, FxLMS on d^ (16 taps,
-    # normalised mu 0.01), its own dither U(+-0.03) as the FxLMS section's. The model is given,
+    # normalised mu 0.01), no dither: a given model needs none (the FxLMS
+    # section's U(+-0.03) costs it 4.6 dB). The model is given,
     # fitted (8/8 ARX) to an open-loop run with the disturbance off and a white U(+-0.5)
     # actuation (at 120 Hz: 1.32 at -62 deg, plant 0.94 at -101 deg):
     #   python scripts/imc_secondary_path.py duct --n 8 --m 8 --amplitude 0.5
-    # (online, identified from its own dither like the FxLMS, 4/4: 21.1 dB). Measured (the
-    # file's plant seed, 20,000 samples): 39.3 dB, floor 38.7 dB, with
+    # (online, identified from a U(+-0.03) dither like the FxLMS, 4/4: 21.1 dB). Measured (the
+    # file's plant seed, 20,000 samples): 43.9 dB, floor 44.2 dB, with
     #   python -c "from anc_control.simulate import simulate; print(simulate({'experiment':
     #   'duct', 'controller': 'imc', 'samples': 20000}).metrics)"
     model_source: internal
@@ -99,7 +100,7 @@ fxlms:
     model_n: 8
     model_m: 8
     model_theta: [1.588135785, -0.7979950498, 0.1450316679, -0.0001393140194, 0.002238892767, -0.01765633512, 0.06432018969, -0.1141066319, 0.06035836315, 0.02919653948, -0.014111694, -0.003420979609, -0.005412689794, -0.007315198317, -0.007116896225, -0.009411954206]
-    dither_amplitude: 0.03
+    dither_amplitude: 0.0
     seed: 11
     u_min: -5.0
     u_max: 5.0

@@ -111,12 +111,12 @@ fxlms:
 /**/imc:
   ros__parameters:
     # Beyond the paper: feedback IMC-FxLMS (one sensor): d^ = y - S^[u] regenerated with the
-    # secondary-path model, FxLMS on d^ (16 taps, normalised mu 0.01), its own dither U(+-0.3)
-    # as the FxLMS section's. The model is given: the plant's own transfer function
+    # secondary-path model, FxLMS on d^ (16 taps, normalised mu 0.01), no dither: a given model needs
+    # none (the FxLMS section's U(+-0.3) costs it 4.5 dB). The model is given: the plant's own transfer function
     #   python scripts/imc_secondary_path.py isolator --true
     # (a fit of a white-noise run is 2.7x low at the tone, which sits far below fs on the
     # resonance: IMC needs the model's gain within a factor of two there). Measured (the file's
-    # plant seed, 20,000 samples): 40.0 dB, floor 40.6 dB, with
+    # plant seed, 20,000 samples): 44.5 dB, floor 45.2 dB, with
     #   python -c "from anc_control.simulate import simulate; print(simulate({'experiment':
     #   'isolator', 'controller': 'imc', 'samples': 20000}).metrics)"
     model_source: internal
@@ -125,7 +125,7 @@ fxlms:
     model_n: 4
     model_m: 4
     model_theta: [3.948243865, -5.862246557, 3.879577444, -0.9656054163, 0.006180265878, -0.006195562684, -0.006042257477, 0.006088218656]
-    dither_amplitude: 0.3
+    dither_amplitude: 0.0
     seed: 11
     u_min: -100.0
     u_max: 100.0

@@ -78,12 +78,12 @@ fxlms:
 /**/imc:
   ros__parameters:
     # Beyond the paper: feedback IMC-FxLMS (one sensor): d^ = y - S^[u] regenerated with the
-    # secondary-path model, FxLMS on d^ (16 taps, normalised mu 0.01), its own dither U(+-0.1)
-    # as the FxLMS section's. The model is given, fitted (4/4 ARX) to an open-loop run with the
+    # secondary-path model, FxLMS on d^ (16 taps, normalised mu 0.01), no dither: a given model needs
+    # none (the FxLMS section's U(+-0.1) costs it 14.4 dB). The model is given, fitted (4/4 ARX) to an open-loop run with the
     # disturbance off and a white U(+-5) actuation (at 60 Hz: 4.72 at -11.7 deg, plant 4.88 at
     # -10.4 deg):
     #   python scripts/imc_secondary_path.py magnetostrictive --amplitude 5
-    # Measured (the file's plant seed, 20,000 samples): 34.2 dB, floor 38.1 dB, with
+    # Measured (the file's plant seed, 20,000 samples): 48.6 dB, floor 56.0 dB, with
     #   python -c "from anc_control.simulate import simulate; print(simulate({'experiment':
     #   'magnetostrictive', 'controller': 'imc', 'samples': 20000}).metrics)"
     model_source: internal
@@ -92,7 +92,7 @@ fxlms:
     model_n: 4
     model_m: 4
     model_theta: [1.487809906, -1.253263337, 0.4845227212, -0.05446442574, 2.116415577, -0.3804968178, -0.05678303039, -0.1306724649]
-    dither_amplitude: 0.1
+    dither_amplitude: 0.0
     seed: 11
     u_min: -10.0
     u_max: 10.0
