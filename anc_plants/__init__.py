@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import importlib
 
-#: the plant registry: plant name → "module:class" (defined before the imports below:
-#: :mod:`anc_control.experiment` reads it while :mod:`anc_plants.base` imports anc_control)
+from .base import Param, Plant, parse_schedule
+
+#: the plant registry: plant name → "module:class"
 PLANTS = {
     'isolator': 'isolator:IsolatorPlant',
     'magnetostrictive': 'magnetostrictive:MagnetostrictivePlant',
@@ -25,9 +26,11 @@ PLANTS = {
     'lti': 'data:LtiPlant',
 }
 
-from .base import Param, Plant, parse_schedule  # noqa: E402
+#: the plants defined by the user's data (impulse responses, transfer functions): no experiment
+#: parameter file of their own
+DATA_PLANTS = frozenset({'fir', 'lti'})
 
-__all__ = ['PLANTS', 'Param', 'Plant', 'make_plant', 'plant_class', 'plant_schema',
+__all__ = ['PLANTS', 'DATA_PLANTS', 'Param', 'Plant', 'make_plant', 'plant_class', 'plant_schema',
            'parse_schedule']
 
 
