@@ -13,7 +13,7 @@ from typing import Any
 
 from anc_control.schema import Param, Schema
 
-__all__ = ['RT_PRIORITY', 'OPEN_LOOP', 'STORAGES', 'ROS_PARAMS', 'IDENTIFIER_PARAMS',
+__all__ = ['DIAGNOSTICS_PARAMS', 'RT_PRIORITY', 'OPEN_LOOP', 'STORAGES', 'ROS_PARAMS', 'IDENTIFIER_PARAMS',
            'CONTROLLER_PARAMS', 'DITHER_INPUT_PARAMS', 'DITHER_PARAMS', 'realtime_priority',
            'plant_params', 'recorder_params', 'audio_io_params']
 
@@ -234,3 +234,10 @@ def audio_io_params(actuation_topics) -> Schema:
                                    'plant/y (and on every stream as many; a recorder started '
                                    'first gets index 0)'),
     }, label='audio_io')
+
+#: every node's /diagnostics period (anc_suite.ros.diagnostics publishes it)
+DIAGNOSTICS_PARAMS = Schema({
+    'diagnostics_period_s': Param(1.0, 0.0, 3600.0, unit='s', node=True, read_only=True,
+                                  doc='period of the /diagnostics status of this node (ROS '
+                                      'convention: 1 s); 0 = none'),
+})

@@ -56,4 +56,11 @@ def make_plant(name: str, **params) -> Plant:
         Unknown plant name, unknown parameter, or a value outside its valid range (the message
         names the parameter and the range).
     """
+    if name in DATA_PLANTS:
+        # paths of several actuators or sensors: the K-input, M-output plants
+        from .multichannel import multichannel_class
+
+        mc = multichannel_class(name, params)
+        if mc is not None:
+            return mc(**params)
     return plant_class(name)(**params)

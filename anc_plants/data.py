@@ -438,15 +438,6 @@ class FirPlant(_DataPlant):
     }
     _ARRAY_KEYS = ('secondary_path', 'primary_path', 'disturbance')
 
-    def __new__(cls, **params):
-        # S of shape (M, K, L) (an array, a 3-D .npy file or an index file of one file per
-        # path): the K-input, M-output plant of anc_plants.multichannel
-        from .multichannel import MultichannelFirPlant, is_multichannel
-
-        if cls is FirPlant and is_multichannel(params.get('secondary_path')):
-            return MultichannelFirPlant(**params)
-        return super().__new__(cls)
-
     def _signal_keys(self, values: dict) -> list:
         return [k for k in ('secondary_path', 'primary_path') if values[k] != ''] + \
             super()._signal_keys(values)
@@ -578,17 +569,6 @@ class LtiPlant(LinearModelMixin, _DataPlant):
                              doc='disturbance→y denominator in powers of z⁻¹'),
         **_SOURCE_PARAMS,
     }
-
-    def __new__(cls, secondary_tf=None, secondary_ss=None, primary_tf=None, primary_ss=None,
-                **params):
-        # secondary_ss with B of K > 1 columns or C of M > 1 rows: the K-input, M-output plant
-        # of anc_plants.multichannel
-        from .multichannel import MultichannelLtiPlant, is_multichannel_ss
-
-        if cls is LtiPlant and secondary_ss is not None and is_multichannel_ss(secondary_ss):
-            return MultichannelLtiPlant(secondary_ss, primary_ss, secondary_tf=secondary_tf,
-                                        primary_tf=primary_tf, **params)
-        return super().__new__(cls)
 
     def __init__(self, secondary_tf=None, secondary_ss=None, primary_tf=None, primary_ss=None,
                  **params):

@@ -31,11 +31,11 @@ from typing import Any
 
 import numpy as np
 
-from anc_control.schema import Schema
+from anc_core.schema import Schema
 
 from .base import REFERENCE_STREAM
 
-__all__ = ['MultichannelFirPlant', 'MultichannelLtiPlant', 'is_multichannel',
+__all__ = ['multichannel_class', 'MultichannelFirPlant', 'MultichannelLtiPlant', 'is_multichannel',
            'is_multichannel_ss', 'load_paths']
 
 _BLOCK = 4096
@@ -576,3 +576,15 @@ class MultichannelLtiPlant(MultichannelFirPlant):
         n = self._Au.shape[0]
         return np.array([self._Cu @ np.linalg.solve(np.exp(2j * np.pi * fi * self.dt) * np.eye(n)
                                                      - self._Au, self._Bu) for fi in f])
+
+
+def multichannel_class(name: str, params: dict) -> type | None:
+    """The multichannel class of the data plant ``name`` when ``params`` give paths of several
+    actuators or sensors (``fir``: ``secondary_path`` of shape (M, K, L); ``lti``:
+    ``secondary_ss`` with K > 1 inputs or M > 1 outputs); None for a single-channel plant."""
+    if name == 'fir' and is_multichannel(params.get('secondary_path')):
+        return MultichannelFirPlant
+    ss = params.get('secondary_ss')
+    if name == 'lti' and ss is not None and is_multichannel_ss(ss):
+        return MultichannelLtiPlant
+    return None

@@ -25,6 +25,7 @@ LAYERS = (
     ('anc_suite.bag.writer', CORES, 'bag'), ('anc_suite.bag.reader', CORES, 'bag'),
     ('anc_control.registry', COMPOSITION, ''), ('anc_control.node_params', COMPOSITION, ''),
     ('anc_control.experiment', COMPOSITION, ''), ('anc_control.simulate', COMPOSITION, ''),
+    ('anc_control.simulate_multichannel', COMPOSITION, ''),
     ('anc_suite.registry', COMPOSITION, ''),
     ('anc_suite.ros', RUNTIME, ''),
     ('anc_suite.nodes', NODES, ''),

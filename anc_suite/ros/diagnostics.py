@@ -27,18 +27,12 @@ import math
 import time
 from typing import Any
 
-from anc_control.schema import Param, Schema
+from anc_control.node_params import DIAGNOSTICS_PARAMS
 
 __all__ = ['DIAGNOSTICS_PARAMS', 'TOPIC', 'LATE_WARN', 'STALE_PERIODS', 'FrequencyCheck',
            'NodeStatus', 'Updater', 'attach_diagnostics']
 
 #: the parameter every node of the suite declares
-DIAGNOSTICS_PARAMS = Schema({
-    'diagnostics_period_s': Param(1.0, 0.0, 3600.0, unit='s', node=True, read_only=True,
-                                  doc='period of the /diagnostics status of this node (ROS '
-                                      'convention: 1 s); 0 = none'),
-})
-
 TOPIC = '/diagnostics'
 #: WARN when more than this fraction of a period's ticks were late
 LATE_WARN = 0.01

@@ -36,8 +36,8 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from anc_control.node_params import DIAGNOSTICS_PARAMS
 from anc_control.schema import Param, StaleChange
-from anc_suite.ros.diagnostics import DIAGNOSTICS_PARAMS
 
 # --------------------------------------------------------------------------------------------
 # parameters
