@@ -722,7 +722,8 @@ def _host_commands(name: str, ns: str, samples: int, bag: Path) -> tuple[list[st
     from anc_control.experiment import config_dir
 
     experiment, ctrls, topic, _rate = HOST_CASES[name]
-    doc = yaml.safe_load((config_dir() / f'{experiment}.yaml').read_text(encoding='utf-8'))
+    doc = {str(k).split('/')[-1]: v for k, v in yaml.safe_load(
+        (config_dir() / f'{experiment}.yaml').read_text(encoding='utf-8')).items()}
     doc['plant']['ros__parameters'].update(
         mode='realtime', max_samples=samples, start_delay_s=30.0, host_controllers=list(ctrls),
         actuation_topic=topic)

@@ -2,7 +2,7 @@
 #   plant_simulator --ros-args --params-file config/duct.yaml   (and every other node)
 # and in-process with anc_control.simulate('duct').
 # Values the paper does not give are our documented choices (see README, "Experiments").
-plant:
+/**/plant:
   ros__parameters:
     plant: duct
     mode: lockstep
@@ -20,7 +20,7 @@ plant:
     u_min: -5.0
     u_max: 5.0
     lowpass_order: 1
-identifier:
+/**/identifier:
   ros__parameters:
     algorithm: projection
     n: 50
@@ -30,7 +30,7 @@ identifier:
     eta: 0.5
     scheme: A
     publish_every: 1
-str:
+/**/str:
   ros__parameters:
     n: 50
     m: 150
@@ -46,7 +46,7 @@ str:
     beta1_sign: 1
     u_min: -5.0
     u_max: 5.0
-pdc:
+/**/pdc:
   ros__parameters:
     n: 100
     m: 100
@@ -61,7 +61,7 @@ pdc:
     regressor: prewhitened
     u_min: -5.0
     u_max: 5.0
-fxlms:
+/**/fxlms:
   ros__parameters:
     # Beyond the paper: feedforward FxLMS on plant/x, the upstream reference microphone (node 4),
     # which also hears the secondary speaker (the plant's reference_feedback, on by default).
@@ -81,14 +81,14 @@ fxlms:
     u_max: 5.0
     feedback_model: online
     feedback_taps: 128
-dither:
+/**/dither:
   ros__parameters:
     # the paper's U(±0.5 V) (dither floor ≈ 16 dB)
     amplitude: 0.5
     distribution: uniform
     seed: 7
     frame_size: 100
-recorder:
+/**/recorder:
   ros__parameters:
     storage: mcap
     # a SIGKILL loses at most the open segment: 0.5 s keeps "at most the last second" with margin

@@ -2,7 +2,7 @@
 #   plant_simulator --ros-args --params-file config/isolator.yaml   (and every other node)
 # and in-process with anc_control.simulate('isolator').
 # Values the paper does not give are our documented choices (see README, "Experiments").
-plant:
+/**/plant:
   ros__parameters:
     plant: isolator
     mode: lockstep
@@ -18,7 +18,7 @@ plant:
     noise_std: 0.05
     u_min: -100.0
     u_max: 100.0
-identifier:
+/**/identifier:
   ros__parameters:
     algorithm: rls
     n: 11
@@ -28,7 +28,7 @@ identifier:
     eta: 0.5
     scheme: A
     publish_every: 1
-str:
+/**/str:
   ros__parameters:
     n: 11
     m: 11
@@ -43,7 +43,7 @@ str:
     beta1_sign: 1
     u_min: -100.0
     u_max: 100.0
-pdc:
+/**/pdc:
   ros__parameters:
     n: 11
     m: 11
@@ -81,7 +81,7 @@ pdc:
     loop_gain: 0.12
     u_min: -100.0
     u_max: 100.0
-fxlms:
+/**/fxlms:
   ros__parameters:
     # Beyond the paper: feedforward FxLMS on the tachometer reference plant/x, the secondary path
     # identified online from its own dither (scheme B; 4/4 = the isolator's true order). The
@@ -108,7 +108,7 @@ fxlms:
     seed: 11
     u_min: -100.0
     u_max: 100.0
-dither:
+/**/dither:
   ros__parameters:
     # U(±3): picked with eta from the sweep (docs/sweep/README.md). A smaller dither lowers the
     # floor (U(±2): 25.6 dB expected) but is also the identification signal of schemes B/C, and
@@ -117,7 +117,7 @@ dither:
     distribution: uniform
     seed: 7
     frame_size: 100
-recorder:
+/**/recorder:
   ros__parameters:
     storage: mcap
     # a SIGKILL loses at most the open segment: 0.5 s keeps "at most the last second" with margin

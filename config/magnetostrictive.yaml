@@ -2,7 +2,7 @@
 #   plant_simulator --ros-args --params-file config/magnetostrictive.yaml   (and every other node)
 # and in-process with anc_control.simulate('magnetostrictive').
 # Values the paper does not give are our documented choices (see README, "Experiments").
-plant:
+/**/plant:
   ros__parameters:
     plant: magnetostrictive
     mode: lockstep
@@ -17,7 +17,7 @@ plant:
     noise_std: 0.02
     u_min: -10.0
     u_max: 10.0
-identifier:
+/**/identifier:
   ros__parameters:
     algorithm: rls
     n: 1
@@ -27,7 +27,7 @@ identifier:
     eta: 0.5
     scheme: A
     publish_every: 1
-str:
+/**/str:
   ros__parameters:
     n: 1
     m: 31
@@ -43,7 +43,7 @@ str:
     beta1_sign: 1
     u_min: -10.0
     u_max: 10.0
-pdc:
+/**/pdc:
   ros__parameters:
     n: 1
     m: 31
@@ -60,7 +60,7 @@ pdc:
     adapt_after: 1000
     u_min: -10.0
     u_max: 10.0
-fxlms:
+/**/fxlms:
   ros__parameters:
     # Beyond the paper: feedforward FxLMS on plant/x with the online (dither, scheme B) model,
     # the defaults otherwise (4/4 model, notch_radius 0.99, normalised mu 0.01, 16 taps); its
@@ -75,14 +75,14 @@ fxlms:
     seed: 11
     u_min: -10.0
     u_max: 10.0
-dither:
+/**/dither:
   ros__parameters:
     # the paper's U(±1 V) (dither floor ≈ 17 dB)
     amplitude: 1.0
     distribution: uniform
     seed: 7
     frame_size: 100
-recorder:
+/**/recorder:
   ros__parameters:
     storage: mcap
     # a SIGKILL loses at most the open segment: 0.5 s keeps "at most the last second" with margin

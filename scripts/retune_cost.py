@@ -47,8 +47,8 @@ def _stats(ts: list[float]) -> str:
 
 
 def main(repeats: int = 2000) -> None:
-    cfg = yaml.safe_load(Path(__file__).resolve().parents[1].joinpath(
-        'config', 'magnetostrictive.yaml').read_text())
+    cfg = {str(k).split('/')[-1]: v for k, v in yaml.safe_load(Path(__file__).resolve().parents[1]
+           .joinpath('config', 'magnetostrictive.yaml').read_text()).items()}
     for kind, (name, a, b) in CHANGES.items():
         core = _core(kind, cfg[kind]['ros__parameters'])
         t_conf, t_prep, t_apply = [], [], []

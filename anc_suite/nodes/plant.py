@@ -497,6 +497,7 @@ class PlantSimulator(SampleNode):
         if getattr(self, '_open_timer', None) is not None:
             self._open_timer.cancel()
         self.get_logger().info(self.exit_report())
+        self.exit_reported = True      # the console script does not print it a second time
         for cb in self._done_callbacks:
             cb()
 

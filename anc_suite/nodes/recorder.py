@@ -376,8 +376,15 @@ def main(argv=None):
     from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
 
-    args = sys.argv if argv is None else argv
-    rclpy.init(args=args)
+    from anc_suite.ros.args import node_problems, preflight
+    from anc_suite.ros.runner import _without_program, init_or_say, known_sections
+
+    args = sys.argv if argv is None else list(argv)
+    done, ros_args = preflight('bag_recorder', _without_program(args))
+    if done is not None:
+        return done
+    if not init_or_say('bag_recorder', args):
+        return 1
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     node = None
@@ -389,6 +396,14 @@ def main(argv=None):
                 rclpy.exceptions.ParameterException) as exc:
             print(f'bag_recorder: {exc}', file=sys.stderr)
             return 2
+        problems = node_problems(ros_args, [node], known_sections())
+        if problems:
+            for line in problems:
+                print(f'bag_recorder: {line}', file=sys.stderr)
+            node.close()
+            node.destroy_node()
+            node = None
+            return 1
         executor = EventsExecutor()
         executor.add_node(node)
         while rclpy.ok() and not stop.is_set():

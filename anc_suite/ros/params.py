@@ -132,11 +132,16 @@ class SampleNode(Node):
         self.add_post_set_parameters_callback(self._post_set)
         self._declare(specs)
 
+    #: False in a console script whose strict checks (:mod:`anc_suite.ros.args`) refuse them
+    WARN_UNUSED = True
+
     def warn_unused_overrides(self) -> None:
         """Log the given parameters this node does not have (a typo, or a ``-p`` meant for
         another node): rclpy would ignore them silently."""
+        if not SampleNode.WARN_UNUSED:
+            return
         unused = sorted(n for n in self._parameter_overrides
-                        if n not in self._specs and not self.has_parameter(n))
+                        if n not in self._specs and not self.has_parameter(n) and n != 'strict')
         if unused:
             self.get_logger().warning(f'ignoring parameter(s) that this node does not have: '
                                       f'{", ".join(unused)}')

@@ -10,7 +10,34 @@ import rclpy
 from rclpy.node import Node
 
 from anc_control.blas import single_blas_thread
+from anc_suite.ros.args import node_problems, preflight, strict_enabled
 from anc_suite.ros.publish import flush_publishers
+
+
+def _without_program(args: list[str]) -> list[str]:
+    """``args`` without the program name rclpy expects first (when there is one)."""
+    return list(args[1:]) if args and args[0] != '--ros-args' else list(args)
+
+
+def known_sections() -> tuple[str, ...]:
+    """The node names of the registry: a parameters file's sections for the other nodes."""
+    from anc_suite import registry
+
+    return tuple(registry.NODES)
+
+
+def init_or_say(name: str, args: list[str], **kwargs) -> bool:
+    """``rclpy.init(args=args)``; an argument rcl refuses (a malformed parameters file, an
+    unknown ROS argument) gets one line on stderr and False instead of a traceback."""
+    try:
+        rclpy.init(args=args, **kwargs)
+    except Exception as exc:       # rcl's RCLError / UnknownROSArgsError: their first line
+        text = str(exc).strip().split('\n')[0] or type(exc).__name__
+        if type(exc).__name__ == 'UnknownROSArgsError':
+            text = f'unknown ROS argument(s): {text}'
+        print(f'{name}: {text}', file=sys.stderr)
+        return False
+    return True
 
 
 def set_realtime_priority(node: Node, priority: int) -> bool:
@@ -69,11 +96,20 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
     from rclpy.experimental import EventsExecutor
 
     args = sys.argv if argv is None else list(argv)
+    done, ros_args = preflight(name, _without_program(args))
+    if done is not None:
+        return done
     # SIGINT/SIGTERM end the loop between callbacks (rclpy's own handler would shut the context
     # down under a running callback); an external shutdown still ends it too.
     from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    if not init_or_say(name, args, signal_handler_options=SignalHandlerOptions.NO):
+        return 1
+    from anc_suite.ros.params import SampleNode
+
+    # the strict checks below name what rclpy would ignore (one line each, exit 1); lenient
+    # (strict:=false), the nodes warn about it as they do in-process
+    SampleNode.WARN_UNUSED = ros_args is None or not strict_enabled(ros_args, '/')
     stop = []
     previous = {sig: signal.signal(sig, lambda *_: stop.append(True))
                 for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -85,6 +121,13 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
             node = factory()
         except (ValueError, TypeError) as exc:
             print(f'{name}: {exc}', file=sys.stderr)
+            return 1
+        problems = node_problems(ros_args, (node, *getattr(node, 'host_nodes', ())),
+                                 known_sections())
+        if problems:
+            for line in problems:
+                print(f'{name}: {line}', file=sys.stderr)
+            node.exit_reported = True       # it never ran: no exit report
             return 1
         executor = EventsExecutor()
         for each in (node, *getattr(node, 'host_nodes', ())):   # + a realtime host's nodes
@@ -114,7 +157,7 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
         if node is not None:
             status = int(getattr(node, 'exit_status', 0) or 0)   # e.g. the audio server died
             report = getattr(node, 'exit_report', None)
-            if report is not None:
+            if report is not None and not getattr(node, 'exit_reported', False):
                 try:
                     print(report(), flush=True)
                 except Exception as exc:  # the report must not mask the exit
