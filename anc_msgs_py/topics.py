@@ -27,12 +27,21 @@ SAMPLE_QOS_DEPTH = 10000
 MODEL_QOS_DEPTH = 100
 
 
-def sample_qos():
-    """Reliable, volatile, keep-last(SAMPLE_QOS_DEPTH) QoS for per-sample streams."""
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+def sample_qos(durable: bool = False):
+    """Reliable, keep-last(SAMPLE_QOS_DEPTH) QoS for per-sample streams: volatile, or with
+    ``durable`` transient-local.
+
+    The publishers of the sample streams are transient-local: a reader that matches late (a
+    recorder the plant discovered a moment after the controller it started for) still gets every
+    sample from k = 0 the writer's history holds (SAMPLE_QOS_DEPTH). A transient-local writer
+    also serves volatile readers, so the controllers' readers stay volatile (a restarted
+    controller is not handed a backlog of the run so far); the recorder reads transient-local."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     return QoSProfile(depth=SAMPLE_QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
-                      history=HistoryPolicy.KEEP_LAST)
+                      history=HistoryPolicy.KEEP_LAST,
+                      durability=(DurabilityPolicy.TRANSIENT_LOCAL if durable
+                                  else DurabilityPolicy.VOLATILE))
 
 
 def model_qos():

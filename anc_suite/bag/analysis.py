@@ -200,6 +200,9 @@ def bag_info(path, topic: str | None = None) -> dict:
                 'rate_recording_hz': ser.samples / span if span > 0 else None,
                 'rate_bag_hz': ser.samples / dur if dur > 0 else None,
                 'sample_time_s': ser.samples * dt if dt else None,
+                # samples 0 … first − 1 are missing: the recording began late (a gap too)
+                'late_start': (int(ser.index_range[0]) if ser.samples and ser.index_range[0] > 0
+                               else None),
             })
             held = held_samples(data.series, name) if not wanted else None
             if held is not None:
@@ -244,6 +247,10 @@ def _print_info(info: dict) -> None:
               f"{f(r.get('index_first')):>8} {f(r.get('index_last')):>9} {f(r.get('gaps')):>6} "
               f"{f(r.get('duplicates')):>5} {f(r.get('rate_recording_hz'), '{:.1f}'):>11} "
               f"{f(r.get('rate_bag_hz'), '{:.1f}'):>11}{extra}")
+        if r.get('late_start'):
+            k0 = r['late_start']
+            print(f"{'':<24} LATE START: missing indices 0-{k0 - 1} (the bag begins at k={k0}, "
+                  'not at y(0): start the recorder before the plant)')
         if r.get('first_gaps'):
             spans = ', '.join(f'{a}' if a == b else f'{a}-{b}' for a, b in r['first_gaps'])
             print(f"{'':<24} missing indices: {spans}{' …' if r['gap_runs'] > 10 else ''}")

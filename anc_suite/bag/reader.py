@@ -183,8 +183,8 @@ def _typestore():
 def _open_reader(bagdir: Path):
     from rosbags.highlevel import AnyReader
 
-    reader = AnyReader([bagdir], default_typestore=_typestore())
     try:
+        reader = AnyReader([bagdir], default_typestore=_typestore())
         reader.open()
     except Exception as exc:  # noqa: BLE001
         raise _diagnose(bagdir, exc) from None

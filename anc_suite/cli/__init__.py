@@ -59,4 +59,22 @@ def main(argv=None) -> int:
         return exc.code
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:          # `anc param list plant | head`: the reader has gone
+        _quiet_stdout()
+        return 0
+    except OSError as exc:           # a file the user named: unreadable, not writable, …
+        name = f' {exc.filename}' if exc.filename else ''
+        print(f'anc:{name}: {exc.strerror or exc}', file=sys.stderr)
+        return 1
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's final flush into a closed pipe
+    does not print a second error."""
+    import os
+
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 

@@ -61,7 +61,8 @@ class DitherGenerator(SampleNode):
         self.core = self._make(self.core_params())
         self.frame_size = int(self.param('frame_size'))
         self.lookahead = int(self.param('lookahead'))
-        self._pub = self.create_publisher(Float64MultiArray, TOPICS['dither'], sample_qos())
+        self._pub = self.create_publisher(Float64MultiArray, TOPICS['dither'],
+                                          sample_qos(durable=True))
         self._pub_failures = PublishFailures(self, TOPICS['dither'])
         self._sub: Subscription[Any] | None = self.create_subscription(
             Float64MultiArray, TOPICS['y'], self._on_y, sample_qos(), raw=True)

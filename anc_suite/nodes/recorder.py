@@ -53,6 +53,7 @@ READER_DEPTH = 10000
 _POLL_S = 0.005      # idle wait between rounds of taking messages
 _BUSY = 2000         # a round that moved at least this many messages starts the next at once
 _MAX_TAKE = 5000     # messages taken per topic per round
+_QOS_CHECK_S = 0.2   # how often the publishers' durability is looked at
 
 
 def _close_at_exit(ref) -> None:
@@ -123,6 +124,8 @@ class BagRecorder(Node):
         self._queues: dict[str, Subscription[Any]] = {}
         self._error: str | None = None
         self._reader: Node | None = None
+        self._durable: set[str] = set()      # topics read transient-local
+        self._qos_check_at = 0.0
         super().__init__(node_name, parameter_overrides=parameter_overrides, **node_kwargs)
         try:
             self._setup(node_name)
@@ -186,9 +189,13 @@ class BagRecorder(Node):
             name = self.resolve_topic_name(rel)          # namespace and this node's remappings
             if name in self._queues:
                 continue
-            base = anc_msgs_py.model_qos() if rel.endswith(model_topic) else anc_msgs_py.sample_qos()
+            # the sample streams' writers are transient-local: this reader gets their history
+            base = (anc_msgs_py.model_qos() if rel.endswith(model_topic)
+                    else anc_msgs_py.sample_qos(durable=True))
             base.depth = max(base.depth, READER_DEPTH)
             sub = take_subscription(reader, name, base)
+            if not rel.endswith(model_topic):
+                self._durable.add(name)
             self._queues[name] = sub
             self._subs.append(sub)
 
@@ -270,10 +277,40 @@ class BagRecorder(Node):
     def _round(self) -> int:
         """One round: take what is waiting, write it, split when the segment is old enough."""
         moved = self._take()
+        now = time.monotonic()
+        if now >= self._qos_check_at:
+            self._qos_check_at = now + _QOS_CHECK_S
+            self._follow_volatile_writers()
         assert self._writer is not None
         if self._writer.segment_age_s >= self._split_every_s:
             self._writer.split()
         return moved
+
+    def _follow_volatile_writers(self) -> None:
+        """A transient-local reader matches no volatile writer (one of another program): a topic
+        that has one is read volatile from then on (logged; what it published before is lost)."""
+        from rclpy.qos import DurabilityPolicy
+
+        reader = self._reader
+        if reader is None:
+            return
+        for name in [n for n in self._durable if n in self._queues]:
+            try:
+                infos = reader.get_publishers_info_by_topic(name)
+            except Exception:  # noqa: BLE001 - graph query during shutdown
+                return
+            if not any(i.qos_profile.durability == DurabilityPolicy.VOLATILE for i in infos):
+                continue
+            self._durable.discard(name)
+            old = self._queues[name]
+            qos = anc_msgs_py.sample_qos()
+            qos.depth = max(qos.depth, READER_DEPTH)
+            sub = take_subscription(reader, name, qos)
+            self._queues[name] = sub
+            self._subs = [sub if s is old else s for s in self._subs]
+            reader.destroy_subscription(old)
+            self.get_logger().info(f'recorder: {name} has a volatile publisher: reading it '
+                                   'volatile (samples it published before now are not recorded)')
 
     def _finish(self) -> None:
         """Take whatever has arrived until now, then close the bag (final metadata)."""

@@ -147,7 +147,7 @@ def _nearest(name: str, valid) -> str:
 def strict_enabled(args: RosArgs, fqn: str) -> bool:
     """False when ``-p strict:=false`` or ``strict: false`` in a section of this node."""
     value = True
-    for path, secs in args.sections.items():
+    for secs in args.sections.values():
         for key, body in secs.items():
             if STRICT in body and section_matches(key, fqn):
                 value = bool(body[STRICT])

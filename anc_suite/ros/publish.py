@@ -2,10 +2,12 @@
 framed streams outside the loop (:class:`FramedSamples`), refusals counted, never raised."""
 from __future__ import annotations
 
+import copy
 import time
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy
 from rclpy.subscription import RCLError
 from std_msgs.msg import Float64MultiArray
 
@@ -49,7 +51,9 @@ class ScalarPublisher:
     __slots__ = ('pub', '_raw', 'active', 'failures')
 
     def __init__(self, node: Node, topic: str, qos=None):
-        self.pub = node.create_publisher(Float64MultiArray, topic, qos or sample_qos())
+        qos = copy.copy(qos) if qos is not None else sample_qos()
+        qos.durability = DurabilityPolicy.TRANSIENT_LOCAL    # a late reader gets k = 0 on
+        self.pub = node.create_publisher(Float64MultiArray, topic, qos)
         self._raw = cdr.FrameEncoder()
         #: for :meth:`publish_if_heard`: whether anyone subscribes (see :meth:`refresh`)
         self.active = True
