@@ -316,8 +316,7 @@ class PlantSimulator(SampleNode):
         """Publish y(0) (lockstep) or start the sample clock (realtime)."""
         if self.begin_run() is None:
             return
-        self._pub_d.refresh()
-        self._pub_x.refresh()
+        self._pub_x.refresh()     # (plant/d always goes out: a late recorder gets it from k = 0)
         if self.mode == 'realtime':
             self._t_report = time.monotonic()
             if self.actuation_topic == OPEN_LOOP:
@@ -502,7 +501,6 @@ class PlantSimulator(SampleNode):
             cb()
 
     def _watchdog(self) -> None:
-        self._pub_d.refresh()
         self._pub_x.refresh()
         now = time.monotonic()
         self._d_frames.flush_if_old(now)
@@ -638,7 +636,6 @@ class PlantSimulator(SampleNode):
         n = self._n
         n['ticks'] += 1
         if not n['ticks'] & 1023:
-            self._pub_d.refresh()
             self._pub_x.refresh()
         topic = self.actuation_topic
         j, u, t_rx = self._latest.get(topic, (-1, 0.0, 0.0))
