@@ -126,6 +126,11 @@ CONTROLLER_PARAMS = Schema({
                              'up; counted in skipped_late_u (true: y and u are taken at each y, '
                              'see SampleConsumer.setup_inputs). Keep false in lockstep (the '
                              "plant tracks a non-driving controller's progress by its u)"),
+    'on_new_run': _node('reset', kind=str, choices=('reset', 'follow'),
+                        doc='when a new plant run begins (plant/y back at k = 0 after later '
+                            'samples): reset (a fresh core from the current parameters, as '
+                            'at start) or follow (keep the learned state and go on with the new '
+                            'run); logged either way'),
 })
 
 #: the own parameter of a controller that takes the dither δ(k)

@@ -346,6 +346,16 @@ class ControllerNode(SampleConsumer):
             self._pub.publish(j, self._last[1])
             self.republish(j)
 
+    def on_new_run(self, policy: str) -> None:
+        """A new plant run: with ``reset``, a fresh core from the current parameters (the
+        state a start gives: a second run equals the first); the inputs of the old run go."""
+        self._last = (-1, 0.0, 0.0)
+        self._dbuf.clear()
+        self.model.buf.clear()
+        if policy == 'reset':
+            self.core = self.entry.core_class()(**self.core_params())
+            self.model.held = None
+
     def realtime_priority(self) -> int:
         """Console script: the SCHED_FIFO priority to run with."""
         return int(self.param('realtime_priority'))

@@ -70,11 +70,16 @@ class DitherGenerator(SampleNode):
         self._last_y = -1
         self._recent: deque[tuple[int, int, object]] = deque(maxlen=8)
         self._first = 0
-        self.counts = {'frames': 0, 'republished': 0, 'restarts': 0, 'bad_messages': 0}
+        self.counts = {'frames': 0, 'republished': 0, 'restarts': 0, 'runs': 1, 'bad_messages': 0}
         self._vals = self.core.frame(0)       # the last frame published, from index _vals_k0
         self._vals_k0 = 0
         self.hosted = False
         self.ready()
+        p = self.core_params()
+        self.get_logger().info(
+            f'dither: {p.get("distribution", "?")} amplitude {p.get("amplitude", "?")} seed '
+            f'{p.get("seed", "?")}, frames of {self.frame_size} samples, {self.lookahead} ahead '
+            f'of plant/y: waiting for the plant')
 
     @staticmethod
     def _make(params: dict) -> Dither:
@@ -110,7 +115,13 @@ class DitherGenerator(SampleNode):
             if start:
                 self.core.frame(start)
             self.end = self._first = start
-        if k < self._first:
+        if k == 0 and self._last_y > 0:
+            # a new plant run (y(0) is never re-sent after a later y): the sequence from δ(0)
+            self.core, self.end, self._first, self._last_y = self._make(self.core_params()), 0, 0, -1
+            self._recent.clear()
+            self.counts['runs'] += 1
+            self.get_logger().info('new plant run (plant/y back at k=0): dither from δ(0) again')
+        elif k < self._first:
             # the plant re-sends a y(k) before our first frame: someone waits for δ(k)
             # (we joined after missing the start): restart the sequence at k
             core = self._make(self.core_params())
@@ -172,6 +183,14 @@ class DitherGenerator(SampleNode):
             if k1 > k:
                 publish_counted(self._pub, msg, self._pub_failures)
                 self.counts['republished'] += 1
+
+    def exit_report(self) -> str:
+        """The console script's exit line."""
+        c = self.counters()
+        upto = f'δ({self._first})…δ({c["end"] - 1})' if c['end'] > 0 else 'no samples'
+        return (f'dither: {c["frames"]} frames ({upto}), {c["republished"]} re-sent, '
+                f'{c["restarts"]} restarts, {c["runs"]} plant run(s), {c["bad_messages"]} bad '
+                'plant/y messages')
 
     def counters(self) -> dict:
         out = dict(self.counts)

@@ -54,6 +54,11 @@ _POLL_S = 0.005      # idle wait between rounds of taking messages
 _BUSY = 2000         # a round that moved at least this many messages starts the next at once
 _MAX_TAKE = 5000     # messages taken per topic per round
 _QOS_CHECK_S = 0.2   # how often the publishers' durability is looked at
+#: a finished plant run's bag is closed once every topic has moved on, at the latest this late (s)
+RUN_CLOSE_S = 5.0
+#: samples a re-send repeats at most (the dither's frames ahead): an index back at 0 from beyond
+#: this is a new plant run
+RESEND_SPAN = 1000
 
 
 def _close_at_exit(ref) -> None:
@@ -125,6 +130,13 @@ class BagRecorder(Node):
         self._error: str | None = None
         self._reader: Node | None = None
         self._durable: set[str] = set()      # topics read transient-local
+        # plant runs (_by_run): the current run, its writers, each topic's run and last index
+        self._plant_run = 1
+        self._runs: dict[int, Any] = {}
+        self._closing: dict[int, tuple[Any, float]] = {}
+        self._topic_run: dict[str, int] = {}
+        self._topic_hi: dict[str, int] = {}
+        self._stragglers = 0
         self._qos_check_at = 0.0
         super().__init__(node_name, parameter_overrides=parameter_overrides, **node_kwargs)
         try:
@@ -143,6 +155,8 @@ class BagRecorder(Node):
         p = self._declare_parameters()
         self._split_every_s = float(p['split_every_s'])
         self._open_bag(p)
+        self._runs[1] = self._writer
+        self._y_topic = self.resolve_topic_name(anc_msgs_py.TOPICS['y'])
         self._subscribe(p['topics'])
         self._stats_lock = threading.Lock()
         self._recorded = {name: 0 for name in self._queues}
@@ -165,9 +179,13 @@ class BagRecorder(Node):
             declare_param(self, name, param)
         return {name: plain_value(self.get_parameter(name).value) for name in RECORDER_SPECS}
 
-    def _open_bag(self, p: dict) -> None:
-        """Create the bag writer (the first segment opens with the first message)."""
-        output = p['output'] or self._default_output()
+    def _open_bag(self, p: dict, run: int = 1) -> None:
+        """Create the bag writer of plant run ``run`` (the first segment opens with the first
+        message): ``output``, then ``output-run2``, ``output-run3`` … for the runs that follow."""
+        self._bag_params = p
+        output = (p['output'] or self._default_output()) if run == 1 else f'{self.output}-run{run}'
+        if run > 1:
+            p = {**p, 'run_id': f'{p["run_id"] or "run"}-{run}'[:200]}
         dt = float(p['sample_period_s'])
         custom = bag_writer.suite_metadata(dt=dt if dt > 0 else None, plant=p['plant'] or None,
                                       run_id=p['run_id'] or None,
@@ -177,7 +195,8 @@ class BagRecorder(Node):
                                                     overwrite=bool(p['overwrite']), fsync=bool(p['fsync']))
         except (ValueError, bag_writer.BagError) as exc:     # a bad path, or the writer's packages
             raise ValueError(f'recorder: {exc}') from None
-        self.output = self._writer.path
+        if run == 1:
+            self.output = self._writer.path
 
     def _subscribe(self, topics) -> None:
         """Raw subscriptions on an internal node that is in no executor: the recorder takes the
@@ -266,17 +285,79 @@ class BagRecorder(Node):
                      for raw, info in take_waiting(sub, _MAX_TAKE)]
             if not items:
                 continue
-            if name not in writer.topics:
-                writer.add_topic(bag_writer.TopicSpec(name, anc_msgs_py.MSG_TYPE, self._offered_qos(name)))
-            writer.write_batch(name, items)
+            for run, part in self._by_run(name, items):
+                writer = self._run_writer(run)
+                if writer is None:          # a straggler of a run whose bag is closed
+                    self._stragglers += len(part)
+                    continue
+                if name not in writer.topics:
+                    writer.add_topic(bag_writer.TopicSpec(name, anc_msgs_py.MSG_TYPE,
+                                                          self._offered_qos(name)))
+                writer.write_batch(name, part)
             with self._stats_lock:
                 self._recorded[name] += len(items)
             moved += len(items)
         return moved
 
+    # -- plant runs: one bag each -------------------------------------------------------------
+    def _by_run(self, name: str, items: list) -> list[tuple[int, list]]:
+        """Split a topic's messages by plant run: a topic whose index goes back (see below)
+        begins the next run, or follows it when another topic began it already."""
+        from anc_msgs_py.cdr import sample_frame
+
+        out: list[tuple[int, list]] = []
+        run = self._topic_run.get(name, 1)
+        hi = self._topic_hi.get(name, -1)
+        is_y = name == self._y_topic
+        for item in items:
+            frame = sample_frame(item[1])
+            if frame is not None:
+                k0, _off, count = frame
+                # its index went back: y to 0 (y(0) is never re-sent after y(1)), another
+                # topic to 0 from far beyond what a re-send repeats, or behind once y moved on
+                back = (k0 == 0 and hi > 0 if is_y else
+                        (k0 == 0 and hi >= RESEND_SPAN) or (run < self._plant_run and k0 < hi))
+                if back:
+                    if run == self._plant_run:
+                        self._new_run(name, hi)
+                    run, hi = self._plant_run, -1
+                hi = max(hi, k0 + count - 1)
+            if out and out[-1][0] == run:
+                out[-1][1].append(item)
+            else:
+                out.append((run, [item]))
+        self._topic_run[name], self._topic_hi[name] = run, hi
+        return out
+
+    def _new_run(self, topic: str, k_last: int) -> None:
+        """plant/y is back at k = 0: open the next run's bag (the previous one closes once its
+        topics have moved on, or RUN_CLOSE_S later)."""
+        self._plant_run += 1
+        prev = self._writer
+        self._open_bag(self._bag_params, self._plant_run)
+        self._runs[self._plant_run] = self._writer
+        self._closing[self._plant_run - 1] = (prev, time.monotonic() + RUN_CLOSE_S)
+        assert self._writer is not None
+        self.get_logger().info(f'recorder: new plant run {self._plant_run} ({topic} back at k=0 after '
+                               f'k={k_last}): recording it to {self._writer.path}')
+
+    def _run_writer(self, run: int):
+        return self._writer if run == self._plant_run else self._runs.get(run)
+
+    def _close_finished_runs(self, force: bool = False) -> None:
+        now = time.monotonic()
+        for run, (writer, deadline) in list(self._closing.items()):
+            moved = all(self._topic_run.get(t, 1) > run for t in writer.topics)
+            if force or moved or now >= deadline:
+                writer.close()
+                del self._closing[run]
+                self._runs.pop(run, None)
+
     def _round(self) -> int:
         """One round: take what is waiting, write it, split when the segment is old enough."""
         moved = self._take()
+        if self._closing:
+            self._close_finished_runs()
         now = time.monotonic()
         if now >= self._qos_check_at:
             self._qos_check_at = now + _QOS_CHECK_S
@@ -319,8 +400,12 @@ class BagRecorder(Node):
                 pass
         except (InvalidHandle, RCLError):
             pass
+        self._close_finished_runs(force=True)
         assert self._writer is not None
         self._writer.close()
+        if self._stragglers:
+            self.get_logger().warning(f'recorder: {self._stragglers} messages of a finished run '
+                                      'came after its bag was closed: not recorded')
 
     def _failed(self, exc: BaseException) -> None:
         self._error = f'{type(exc).__name__}: {exc}'

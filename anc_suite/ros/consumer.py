@@ -169,9 +169,12 @@ class SampleConsumer(SampleNode):
             return
         kn = self.k_next
         if kn is not None and j < kn:
-            self._cnt['duplicates'] += 1
-            self.on_duplicate(j)
-            return
+            if j == 0 and kn >= 2:
+                self.begin_new_run(kn)       # (a re-sent y(0) never follows y(1))
+            else:
+                self._cnt['duplicates'] += 1
+                self.on_duplicate(j)
+                return
         if j in self._ybuf:
             self._cnt['duplicates'] += 1
             return
@@ -278,7 +281,26 @@ class SampleConsumer(SampleNode):
             self._blocked_k = None
             self._try()
 
+    def begin_new_run(self, k_was: int) -> None:
+        """plant/y is back at k = 0 after this node processed up to ``k_was − 1``: a new plant
+        run. The intake starts again from y(0) (what was buffered belongs to the old run) and
+        :meth:`on_new_run` resets or keeps the core as ``on_new_run`` says (logged)."""
+        self._ybuf.clear()
+        self._uabuf.clear()
+        self.k_next = self.k_first = None
+        self._blocked_k = None
+        self.runs = getattr(self, 'runs', 1) + 1
+        policy = self.param('on_new_run') if 'on_new_run' in self._specs else 'follow'
+        self.on_new_run(policy)
+        what = ('reset to the start state' if policy == 'reset'
+                else 'following it with the learned state')
+        self.get_logger().info(f'new plant run {self.runs} (plant/y back at k=0 after '
+                               f'k={k_was - 1}): {what}')
+
     # -- hooks ----------------------------------------------------------------------------------
+    def on_new_run(self, policy: str) -> None:
+        """A new plant run begins (:meth:`begin_new_run`): ``policy`` is reset or follow."""
+
     def refresh_publishers(self) -> None:
         """Called by the watchdog timer (~20 Hz): refresh cached subscriber counts."""
 
