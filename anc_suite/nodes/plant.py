@@ -495,8 +495,8 @@ class PlantSimulator(SampleNode):
         self._tick_stop.set()
         if getattr(self, '_open_timer', None) is not None:
             self._open_timer.cancel()
-        self.get_logger().info(self.exit_report())
-        self.exit_reported = True      # the console script does not print it a second time
+        if not getattr(self, 'console_script', False):   # (the console script prints it at exit)
+            self.get_logger().info(self.exit_report())
         for cb in self._done_callbacks:
             cb()
 

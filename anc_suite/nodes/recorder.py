@@ -491,6 +491,46 @@ class BagRecorder(Node):
             super().destroy_node()
 
 
+def plant_facts(ros_args) -> list:
+    """``sample_period_s``, ``plant`` and ``period_samples`` for the bag, from the plant section
+    of the parameters files the recorder was started with (the walk-through's
+    ``--params-file config/isolator.yaml``), unless the recorder's own section or a ``-p`` sets
+    them: so that ``anc bag analyze`` and ``anc bag plot`` know the time axis. Parameter
+    overrides (empty when there is no plant section or it cannot be read)."""
+    from rclpy.parameter import Parameter
+
+    from anc_control.experiment import plant_kwargs
+    from anc_plants import make_plant
+
+    wanted = ('sample_period_s', 'plant', 'period_samples')
+    given = {n for _node, n, _v in ros_args.params}
+    plant_section: dict = {}
+    for secs in ros_args.sections.values():
+        for key, body in secs.items():
+            last = key.rstrip('/').rsplit('/', 1)[-1]
+            if last in ('recorder', '**', '*'):
+                given |= set(body)
+            elif last == 'plant':
+                plant_section.update(body)
+    if not plant_section or all(n in given for n in wanted):
+        return []
+    try:
+        name, kwargs = plant_kwargs(plant_section)
+        plant = make_plant(name, **kwargs)
+        dt = float(plant.dt)
+    except Exception:  # noqa: BLE001 - a plant section the plant node will refuse itself
+        return []
+    out = []
+    if 'sample_period_s' not in given and dt > 0:
+        out.append(Parameter('sample_period_s', value=dt))
+    if 'plant' not in given and name in RECORDER_SPECS['plant'].choices:
+        out.append(Parameter('plant', value=str(name)))
+    f = getattr(plant, 'params', {}).get('disturbance_frequency_hz')
+    if 'period_samples' not in given and f and dt > 0 and round(1.0 / (f * dt)) > 1:
+        out.append(Parameter('period_samples', value=int(round(1.0 / (float(f) * dt)))))
+    return out
+
+
 def main(argv=None):
     """Console script ``bag_recorder``: accepts ``--ros-args``; SIGINT/SIGTERM close the bag."""
     import signal
@@ -513,7 +553,7 @@ def main(argv=None):
     status = 0
     try:
         try:
-            node = BagRecorder()
+            node = BagRecorder(parameter_overrides=plant_facts(ros_args))
         except (ValueError, rclpy.exceptions.InvalidParameterValueException,
                 rclpy.exceptions.ParameterException) as exc:
             print(f'bag_recorder: {exc}', file=sys.stderr)

@@ -129,6 +129,7 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
                 print(f'{name}: {line}', file=sys.stderr)
             node.exit_reported = True       # it never ran: no exit report
             return 1
+        node.console_script = True     # the exit report is printed once, at exit
         executor = EventsExecutor()
         for each in (node, *getattr(node, 'host_nodes', ())):   # + a realtime host's nodes
             executor.add_node(each)

@@ -411,13 +411,15 @@ def run_seed_group(job: dict) -> list[dict]:
         if job.get('floors') and fkey not in floors:
             floors[fkey] = floor_response(cfg, dith)
         plant, h = plants[pkey]
-        m = seed_metrics(controller, cfg, refs[pkey], y, u, floors.get(fkey), plant=plant,
-                         impulse=h)
+        with np.errstate(over='ignore', invalid='ignore'):   # a diverged run: counted, not warned
+            m = seed_metrics(controller, cfg, refs[pkey], y, u, floors.get(fkey), plant=plant,
+                             impulse=h)
         return {'key': key, 'seed': job['seed'], 'metrics': m}
 
     for run in job['runs']:
         cfg = _config(plant_name, run['controller'], int(run.get('samples', n)), run['overrides'])
-        res = simulate(cfg, with_reference=False)
+        with np.errstate(over='ignore', invalid='ignore'):   # a diverging seed: counted diverged
+            res = simulate(cfg, with_reference=False)
         dith = res.dither if _dithered(run['controller']) else None
         if 'scenario' not in run:
             out.append(metrics(run['key'], run['controller'], cfg, res.y, res.u, dith))
