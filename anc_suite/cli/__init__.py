@@ -13,6 +13,8 @@ import sys
 SUBCOMMANDS = {
     'run': 'anc_suite.cli.ros',
     'param': 'anc_suite.cli.ros',
+    'topic': 'anc_suite.cli.graph',
+    'node': 'anc_suite.cli.graph',
     'bag': 'anc_suite.bag.analysis',
     'study': 'anc_suite.study',
     'bench': 'anc_bench',

@@ -39,7 +39,8 @@ def register(subparsers) -> None:
     run.add_argument('executable', help='executable name')
     run.set_defaults(func=main_run)
 
-    param = subparsers.add_parser('param', help='list/get/set parameters of a running node',
+    param = subparsers.add_parser('param', help='list/get/set/describe/dump/load parameters of a '
+                                  'running node',
                                   description='Parameters of a running node over the standard '
                                   'rcl_interfaces services.')
     psub = param.add_subparsers(dest='verb', metavar='VERB')
@@ -53,7 +54,19 @@ def register(subparsers) -> None:
     p_set.add_argument('node')
     p_set.add_argument('name')
     p_set.add_argument('value')
-    for p in (p_list, p_get, p_set):
+    p_desc = psub.add_parser('describe', help='print the type, description and constraints of '
+                             'parameters (as ros2 param describe)')
+    p_desc.add_argument('node')
+    p_desc.add_argument('names', nargs='+', metavar='name')
+    p_dump = psub.add_parser('dump', help="print the node's parameters as a --params-file YAML "
+                             '(as ros2 param dump)')
+    p_dump.add_argument('node')
+    p_dump.add_argument('--output', metavar='FILE', help='write the YAML to FILE instead of stdout')
+    p_load = psub.add_parser('load', help='set the parameters of a --params-file YAML on a running '
+                             'node (as ros2 param load)')
+    p_load.add_argument('node')
+    p_load.add_argument('parameter_file')
+    for p in (p_list, p_get, p_set, p_desc, p_dump, p_load):
         p.add_argument('--timeout', type=float, default=10.0,
                        help='seconds to wait for the node and for each reply (default 10)')
         p.set_defaults(func=main_param)
@@ -279,6 +292,124 @@ def _param_get_set(call: _ParamCall, args) -> int:
     return 0
 
 
+def _param_describe(call: _ParamCall, args) -> int:
+    """``ros2 param describe``: name, type, description, constraints, for each name."""
+    res = call(call.client.describe_parameters(list(args.names)), 'describe_parameters')
+    if res is None:
+        return 1
+    status = 0
+    for name, d in zip(args.names, res.descriptors, strict=False):
+        if d.type == 0:
+            print(f'anc: node {call.target} has no parameter {name!r}', file=sys.stderr)
+            status = 1
+            continue
+        print(f'Parameter name: {name}')
+        print(f'  Type: {_TYPE_NAMES.get(d.type, "unset")}')
+        if d.description:
+            print(f'  Description: {d.description}')
+        lines = []
+        if d.read_only:
+            lines.append('    Read only: true')
+        for r in d.floating_point_range or d.integer_range:
+            lines += [f'    Min value: {r.from_value}', f'    Max value: {r.to_value}']
+            if r.step:
+                lines.append(f'    Step: {r.step}')
+        if d.additional_constraints:
+            lines.append(f'    {d.additional_constraints}')
+        if lines:
+            print('  Constraints:')
+            print('\n'.join(lines))
+    return status
+
+
+def _values(call: _ParamCall) -> dict | None:
+    """``{name: value}`` of every parameter that has a value (None: the node did not answer)."""
+    from rclpy.parameter import parameter_value_to_python
+
+    res = call(call.client.list_parameters([], 0), 'list_parameters')
+    if res is None:
+        return None
+    names = sorted(res.result.names)
+    out = {}
+    for name in names:
+        one = call(call.client.get_parameters([name]), 'get_parameters')
+        if one is None:
+            return None
+        if one.values and one.values[0].type:
+            v = parameter_value_to_python(one.values[0])
+            out[name] = list(v) if isinstance(v, (list, tuple)) or type(v).__name__ == 'array' else v
+    return out
+
+
+def _param_dump(call: _ParamCall, args) -> int:
+    """``ros2 param dump``: ``<node>: {ros__parameters: {...}}``, which ``--params-file`` and
+    ``anc param load`` read back."""
+    import yaml
+
+    values = _values(call)
+    if values is None:
+        return 1
+    text = yaml.safe_dump({call.target: {'ros__parameters': values}}, sort_keys=False,
+                          default_flow_style=False)
+    if args.output:
+        try:
+            Path(args.output).write_text(text, encoding='utf-8')
+        except OSError as exc:
+            print(f'anc: cannot write {args.output}: {exc.strerror or exc}', file=sys.stderr)
+            return 1
+        print(f'wrote {len(values)} parameters of {call.target} to {args.output}')
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def _param_load(call: _ParamCall, args) -> int:
+    """``ros2 param load``: set the parameters of the file's sections that name this node
+    (``/**``, ``/**/<name>``, the full name, …) one by one: ``Set parameter <name> successful``
+    or ``… failed: <reason>``; read-only parameters that already have the file's value are
+    left alone. Exit 1 when one failed or nothing in the file is for this node."""
+    from rclpy.parameter import Parameter
+
+    from anc_suite.ros.args import ArgsError, _load, section_matches
+
+    try:
+        sections = _load(args.parameter_file)
+    except ArgsError as exc:
+        print(f'anc: {exc}', file=sys.stderr)
+        return 1
+    wanted: dict = {}
+    for key, body in sections.items():
+        if section_matches(key, call.target):
+            wanted.update(body)
+    if not wanted:
+        print(f'anc: {args.parameter_file} has no section for {call.target} (keys: '
+              f'{", ".join(sections) or "none"})', file=sys.stderr)
+        return 1
+    current = _values(call)
+    descs = call(call.client.describe_parameters(list(wanted)), 'describe_parameters')
+    if current is None or descs is None:
+        return 1
+    status = 0
+    for (name, value), d in zip(wanted.items(), descs.descriptors, strict=False):
+        if d.read_only and name in current and current[name] == value:
+            continue
+        if d.type == 0:
+            print(f'Set parameter {name} failed: node {call.target} has no parameter {name!r}')
+            status = 1
+            continue
+        value = _coerce(str(value), value, d.type)
+        res = call(call.client.set_parameters([Parameter(name, value=value)]), 'set_parameters')
+        if res is None:
+            return 1
+        r = res.results[0]
+        if r.successful:
+            print(f'Set parameter {name} successful')
+        else:
+            print(f'Set parameter {name} failed: {r.reason or "no reason given"}')
+            status = 1
+    return status
+
+
 def main_param(args) -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -300,7 +431,11 @@ def main_param(args) -> int:
         if not call.wait_ready():
             print(_not_found(target, timeout, ctx, node), file=sys.stderr)
             return 1
-        return _param_list(call) if args.verb == 'list' else _param_get_set(call, args)
+        verbs = {'list': _param_list, 'describe': _param_describe, 'dump': _param_dump,
+                 'load': _param_load}
+        if args.verb in verbs:
+            return verbs[args.verb](call, args) if args.verb != 'list' else _param_list(call)
+        return _param_get_set(call, args)
     finally:
         if executor is not None and node is not None:
             executor.remove_node(node)
