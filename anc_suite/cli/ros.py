@@ -294,12 +294,15 @@ def _param_get_set(call: _ParamCall, args) -> int:
 
 def _param_describe(call: _ParamCall, args) -> int:
     """``ros2 param describe``: name, type, description, constraints, for each name."""
-    res = call(call.client.describe_parameters(list(args.names)), 'describe_parameters')
-    if res is None:
-        return 1
+    found = []
+    for name in args.names:        # one unknown name empties the whole reply: one at a time
+        res = call(call.client.describe_parameters([name]), 'describe_parameters')
+        if res is None:
+            return 1
+        found.append(res.descriptors[0] if res.descriptors else None)
     status = 0
-    for name, d in zip(args.names, res.descriptors, strict=False):
-        if d.type == 0:
+    for name, d in zip(args.names, found, strict=True):
+        if d is None or d.type == 0:
             print(f'anc: node {call.target} has no parameter {name!r}', file=sys.stderr)
             status = 1
             continue
@@ -386,14 +389,17 @@ def _param_load(call: _ParamCall, args) -> int:
               f'{", ".join(sections) or "none"})', file=sys.stderr)
         return 1
     current = _values(call)
-    descs = call(call.client.describe_parameters(list(wanted)), 'describe_parameters')
-    if current is None or descs is None:
+    if current is None:
         return 1
     status = 0
-    for (name, value), d in zip(wanted.items(), descs.descriptors, strict=False):
-        if d.read_only and name in current and current[name] == value:
+    for name, value in wanted.items():
+        res = call(call.client.describe_parameters([name]), 'describe_parameters')
+        if res is None:
+            return 1
+        d = res.descriptors[0] if res.descriptors else None
+        if d is not None and d.read_only and name in current and current[name] == value:
             continue
-        if d.type == 0:
+        if d is None or d.type == 0:
             print(f'Set parameter {name} failed: node {call.target} has no parameter {name!r}')
             status = 1
             continue
