@@ -417,6 +417,41 @@ def _plot_timing(data, others: dict, dt: float | None, out: Path, bagname: str):
         title=f'{bagname}: sample clock timing (realtime host)')
 
 
+def _plot_fair_spectrum(data, others, y, ref, ref_label, scale, dt_value, period, out: Path,
+                        bagname: str, ref_is_bag: bool):
+    """``spectrum.png``: before = the uncontrolled reference (a reference bag's y, else
+    plant/d, the disturbance's response without the sensor noise, said so), after = the
+    controlled y over the second half of the last stretch one controller drove (its
+    converged tail, not a mix of controllers and of the transient); both the same length."""
+    from anc_suite.bag import plots
+
+    span = driven_span(data, others)
+    if span is not None:
+        rel, a, b = span
+        tail0 = a + (b - a + 1) // 2
+        who = rel.split('/')[0].upper()
+    else:
+        tail0, b, who = int(y.indices[0]) + y.samples // 2, int(y.indices[-1]), 'controlled'
+    after = y.dense(tail0, b + 1)
+    after = after[np.isfinite(after)]
+    n = after.size
+    if ref_is_bag:
+        before = ref.values[-n:] if ref.samples >= n else ref.values
+    else:
+        before = ref.dense(tail0, b + 1)
+        before = before[np.isfinite(before)]
+    note = '' if ref_is_bag else ' (no sensor noise; --reference BAG: a recorded uncontrolled run)'
+    unit = 's' if dt_value else 'samples'
+    t0, t1 = tail0 * scale, b * scale
+    nperseg = int(min(n, max(256, 8 * int(period or 1))))
+    return plots.plot_spectrum(
+        {f'before: {ref_label}{note}': before,
+         f'after: {who} y, {t0:.6g}–{t1:.6g} {unit} (second half of its drive)': after},
+        scale, out / 'spectrum.png', freq_unit='Hz' if dt_value else 'cycles/sample',
+        nperseg=nperseg if n >= 8 else None,
+        title=f'{bagname}: output spectrum (Welch), uncontrolled vs one controller')
+
+
 def _plot_model(data, others: dict, dt_value, scale: float, out: Path, bagname: str):
     """``model_response.png`` when the bag holds identifier/model (else None)."""
     from anc_suite.bag import plots
@@ -436,6 +471,39 @@ def _plot_model(data, others: dict, dt_value, scale: float, out: Path, bagname: 
     return None
 
 
+#: the controllers' u topics a bag may hold (which one drove the plant is read from plant/u)
+CONTROL_TOPICS = ('str/u', 'pdc/u', 'fxlms/u')
+
+
+def driven_span(data, others: dict) -> tuple[str, int, int] | None:
+    """(controller topic, first, last index) of the last stretch in which one controller's u
+    was the applied u (plant/u equal to it, or at the same actuator limit), or None."""
+    if 'plant/u' not in others or others['plant/u'] not in data.series:
+        return None
+    ua = data.series[others['plant/u']]
+    if not ua.samples:
+        return None
+    umax = float(np.nanmax(np.abs(ua.values)))
+    best = None
+    for rel in CONTROL_TOPICS:
+        name = others.get(rel)
+        if name is None or name not in data.series or not data.series[name].samples:
+            continue
+        idx, a, c = _align(ua, data.series[name])
+        same = np.isclose(a, c, rtol=1e-9, atol=1e-12) | (
+            (np.abs(a) >= umax * (1 - 1e-12)) & (np.sign(a) == np.sign(c)) & (np.abs(c) >= np.abs(a)))
+        if not same.any():
+            continue
+        # the last run of consecutive matching samples
+        end = int(np.flatnonzero(same)[-1])
+        miss = np.flatnonzero(~same[:end + 1])
+        start = int(miss[-1]) + 1 if miss.size else 0
+        span = (rel, int(idx[start]), int(idx[end]))
+        if best is None or span[2] > best[2] or (span[2] == best[2] and span[1] < best[1]):
+            best = span
+    return best
+
+
 def plot_bag(path, out, topic: str = DEFAULT_TOPIC, reference=None, dt: float | None = None,
              period_samples: int | None = None) -> list[Path]:
     """Write the bag's figures as PNGs into ``out``; returns their paths.
@@ -451,7 +519,7 @@ def plot_bag(path, out, topic: str = DEFAULT_TOPIC, reference=None, dt: float | 
 
     out = Path(out)
     data, name, others = _load(path, topic, extra=('plant/d', 'plant/u', 'identifier/model',
-                                                   *TIMING_TOPICS))
+                                                   *TIMING_TOPICS, *CONTROL_TOPICS))
     y = data.series[name]
     if y.samples == 0:
         raise BagError(f'{data.summary.path}: topic {name} holds no samples')
@@ -498,9 +566,8 @@ def plot_bag(path, out, topic: str = DEFAULT_TOPIC, reference=None, dt: float | 
             final_db=res['attenuation_db'] if res else None,
             convergence_s=(res['convergence_s'] + _idx[0] * scale) if res and res['convergence_s'] is not None
             else None, title=f'{bagname}: running attenuation ({window}-sample windows)'))
-        written.append(plots.plot_spectrum(
-            {f'before: {ref_label}': rv, 'after: controlled y': yv}, scale, out / 'spectrum.png',
-            freq_unit='Hz' if dt_value else 'cycles/sample', title=f'{bagname}: output spectrum (Welch)'))
+        written.append(_plot_fair_spectrum(data, others, y, ref, ref_label, scale, dt_value,
+                                           period, out, bagname, reference is not None))
     else:
         written.append(plots.plot_spectrum(
             {'controlled y': y.values}, scale, out / 'spectrum.png',

@@ -71,14 +71,52 @@ def plot_time_response(t, y_controlled, path, *, y_reference=None, u=None, title
     ax.grid(True, alpha=0.3)
     ax.legend(loc='upper right')
     if u is not None:
-        ax2 = axes[1, 0]
-        uu = f' ({u_unit})' if u_unit else ''
-        ax2.plot(t[::step], np.asarray(u, dtype=float)[::step], color='C3', lw=0.8, label='u applied')
-        ax2.set_ylabel(f'actuation u{uu}')
-        ax2.grid(True, alpha=0.3)
-        ax2.legend(loc='upper right')
+        _draw_u(axes[1, 0], t, np.asarray(u, dtype=float), u_unit, time_unit)
     axes[-1, 0].set_xlabel(f'time ({time_unit})' if time_unit else 'sample index')
     return _save(fig, path)
+
+
+#: a u longer than this many samples is drawn as its envelope (plus a zoom on its last samples)
+U_ENVELOPE_MIN = 2000
+#: samples of u the zoom shows
+U_ZOOM = 60
+
+
+def _draw_u(ax, t: np.ndarray, u: np.ndarray, u_unit: str, time_unit: str) -> None:
+    """The actuation panel. A long u that rings near the Nyquist rate (the STR cancels the
+    sampling zero near −1) would be a solid block at this scale: it is drawn as its envelope
+    (min and max per block of samples) with its running rms, and an inset shows the last
+    ``U_ZOOM`` samples as the steps the actuator applies."""
+    uu = f' ({u_unit})' if u_unit else ''
+    ax.set_ylabel(f'actuation u{uu}')
+    ax.grid(True, alpha=0.3)
+    ok = np.isfinite(u)
+    if u.size < U_ENVELOPE_MIN or ok.sum() < U_ENVELOPE_MIN:
+        ax.plot(t, u, color='C3', lw=0.8, label='u applied')
+        ax.legend(loc='upper right')
+        return
+    block = max(2, u.size // 200)
+    nb = u.size // block
+    ub = u[:nb * block].reshape(nb, block)
+    tb = t[:nb * block].reshape(nb, block)[:, block // 2]
+    with np.errstate(invalid='ignore'):
+        lo, hi = np.nanmin(ub, axis=1), np.nanmax(ub, axis=1)
+        p10, p90 = np.nanpercentile(ub, [10, 90], axis=1)
+        rms_b = np.sqrt(np.nanmean(ub * ub, axis=1))
+    ax.fill_between(tb, lo, hi, color='C3', alpha=0.12, lw=0, label=f'min–max per {block} samples')
+    ax.fill_between(tb, p10, p90, color='C3', alpha=0.3, lw=0, label='10–90 % per block')
+    ax.plot(tb, rms_b, color='k', lw=1.0, label='rms per block')
+    ax.legend(loc='upper left', fontsize=7, ncol=3)
+    last = np.flatnonzero(ok)[-1]
+    k0 = max(0, last - U_ZOOM + 1)
+    from mpl_toolkits.axes_grid1 import make_axes_locatable
+
+    zoom = make_axes_locatable(ax).append_axes('right', size='28%', pad=0.45)
+    zoom.step(t[k0:last + 1], u[k0:last + 1], where='post', color='C3', lw=0.8)
+    zoom.set_title(f'u: the last {last - k0 + 1} samples', fontsize=8)
+    zoom.set_xlabel(f'time ({time_unit})' if time_unit else 'sample index', fontsize=8)
+    zoom.tick_params(labelsize=7)
+    zoom.grid(True, alpha=0.3)
 
 
 def plot_running_attenuation(t_centres, db, path, *, final_db=None, title='Running attenuation',
@@ -126,7 +164,8 @@ def welch_spectrum(x, dt: float, nperseg: int | None = None):
 
 
 def plot_spectrum(signals, dt: float, path, *, title='Output spectrum', y_unit='', freq_unit='Hz',
-                  nperseg: int | None = None) -> Path:
+                  nperseg: int | None = None, tone: float | None = None,
+                  xlim: tuple[float, float] | None = None) -> Path:
     """Welch PSDs of several signals on one log-scale plot.
 
     Parameters
@@ -135,16 +174,27 @@ def plot_spectrum(signals, dt: float, path, *, title='Output spectrum', y_unit='
         Label → samples (e.g. ``{'before (uncontrolled)': y0, 'after (controlled)': y}``).
     dt : float
         Sample period (s, or 1 for per-sample units), > 0.
+    tone : float, optional
+        The disturbance frequency, marked with a vertical line.
+    xlim : (float, float), optional
+        The frequency axis's range (e.g. around a low tone).
     """
     if not dt > 0:
         raise ValueError(f'dt must be > 0, got {dt!r}')
     fig, ax = plt.subplots(figsize=(9, 3.6))
+    styles = ('-', '--', '-.', ':')
     for i, (label, x) in enumerate(signals.items()):
         x = np.asarray(x, dtype=float)
         if x.size < 8:
             continue
         f, p = welch_spectrum(x, dt, nperseg)
-        ax.semilogy(f, np.maximum(p, 1e-300), lw=1, color=f'C{i}', label=label)
+        # later curves thinner and dashed: two that coincide (schemes B and C) both show
+        ax.semilogy(f, np.maximum(p, 1e-300), lw=max(0.7, 1.6 - 0.3 * i), ls=styles[i % 4],
+                    color=f'C{i}', label=label)
+    if tone is not None and tone > 0:
+        ax.axvline(tone, color='k', lw=0.6, alpha=0.5, ls=':', label=f'tone {tone:.3g} {freq_unit}')
+    if xlim is not None:
+        ax.set_xlim(*xlim)
     unit = f'{y_unit}²/{freq_unit}' if y_unit else f'1/{freq_unit}'
     ax.set_xlabel(f'frequency ({freq_unit})')
     ax.set_ylabel(f'PSD ({unit})')

@@ -57,11 +57,14 @@ def _figures(doc: dict, arrays: dict, figures: Path) -> dict:
         for r in ids:
             signals[r.split('/', 1)[1]] = arrays[r]['y'][half:]
         y_unit = UNITS[plant][0]
+        tone = 1.0 / (first['period'] * first['dt']) if first.get('period') else None
+        # a tone far below Nyquist (the isolator's 0.143 against 10) would hug the left edge
+        zoom = (0.0, 6.0 * tone) if tone and 6.0 * tone < 0.25 / first['dt'] else None
         made[f'{plant}/spectra'] = [plots.plot_spectrum(
             signals, first['dt'], figures / f'spectra-{plant}.png',
             title=f'{plant}: output spectrum before and after control (second half of each run)',
             y_unit=y_unit, freq_unit='Hz' if plant != 'isolator' else 'cycles per time unit',
-            nperseg=min(2048, half))]
+            nperseg=min(8192 if zoom else 2048, half), tone=tone, xlim=zoom)]
     return made
 
 
@@ -77,6 +80,10 @@ def _convergence_figure(plant, ids, arrays, rows, figures, running):
         centres, db = running(arr['y_ref'], arr['y'], window)
         ax.plot(centres * arr['dt'], db, lw=1.2, color=f'C{i}',
                 label=f'{r.split("/", 1)[1]} (final {rows[r]["attenuation_db"]:.1f} dB)')
+        floor = rows[r].get('floor_db_expected')
+        if floor is not None and math.isfinite(floor):   # the best the noise / dither allow
+            ax.axhline(floor, color=f'C{i}', lw=0.9, ls='--', alpha=0.8,
+                       label=f'{r.split("/", 1)[1]} expected floor {floor:.1f} dB')
     return _save_running_figure(fig, ax, plant, f'{plant}: convergence — running attenuation over '
                                 'windows of ≥ 4 disturbance periods',
                                 figures / f'convergence-{plant}.png')
