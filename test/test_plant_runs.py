@@ -4,6 +4,7 @@ its start state, so the second run completes like the first — sample for sampl
 with ``follow`` it keeps what it learned. The recorder writes each run into a bag of its own."""
 from __future__ import annotations
 
+import os
 import re
 
 import numpy as np
@@ -41,6 +42,9 @@ def test_a_second_plant_run_against_a_running_str_completes_like_the_first(ros_c
         runs = []
         for tag in ('first', 'second'):
             runs.append(_plant_run(console, ros, col, tag))
+        # lockstep: the controller leaves real-time priority alone (as root too)
+        policies = {os.sched_getscheduler(int(t)) for t in os.listdir(f'/proc/{ctrl.pid}/task')}
+        assert os.SCHED_FIFO not in policies
         assert rec.interrupt(20.0) == 0, rec.output()[-2000:]
         assert ctrl.interrupt(10.0) == 0
     finally:

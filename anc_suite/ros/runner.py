@@ -68,6 +68,46 @@ def set_realtime_priority(node: Node, priority: int) -> bool:
     return True
 
 
+class PlantModeProbe:
+    """A controller's SCHED_FIFO waits for the plant: a lockstep plant paces the loop itself
+    and a controller at real-time priority would only take the CPU from everything else (as
+    root, every thread of the process). The plant of the node's namespace (``plant``) is asked
+    for its ``mode`` (once its parameter services are up, checked every ``PERIOD_S``); realtime
+    → the priority is set, lockstep → normal scheduling, logged either way."""
+
+    PERIOD_S = 1.0
+
+    def __init__(self, node: Node, priority: int):
+        from rclpy.parameter_client import AsyncParameterClient
+
+        self.node, self.priority = node, priority
+        self.client = AsyncParameterClient(node, 'plant')
+        self.future = None
+        self.next_check = 0.0
+
+    def poll(self) -> bool:
+        """True once decided (the probe can go)."""
+        now = time.monotonic()
+        if self.future is None:
+            if now < self.next_check:
+                return False
+            self.next_check = now + self.PERIOD_S
+            if not self.client.services_are_ready():
+                return False
+            self.future = self.client.get_parameters(['mode'])
+            return False
+        if not self.future.done():
+            return False
+        res = self.future.result()
+        mode = res.values[0].string_value if res is not None and res.values else ''
+        if mode == 'realtime':
+            set_realtime_priority(self.node, self.priority)
+        else:
+            self.node.get_logger().info(f'realtime_priority {self.priority}: the plant runs in '
+                                        f'{mode or "an unknown"} mode: normal scheduling')
+        return True
+
+
 #: seconds a stopped executable waits for its readers to acknowledge what it published
 STOP_FLUSH_S = 3.0
 
@@ -134,11 +174,17 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
         for each in (node, *getattr(node, 'host_nodes', ())):   # + a realtime host's nodes
             executor.add_node(each)
         prio = getattr(node, 'realtime_priority', None)
-        if prio is not None:
-            set_realtime_priority(node, int(prio()))
+        probe = None
+        if prio is not None and int(prio()) > 0:
+            if hasattr(node, 'mode'):       # the plant knows its own mode
+                set_realtime_priority(node, int(prio()))
+            else:                           # a controller: only beside a realtime plant
+                probe = PlantModeProbe(node, int(prio()))
         grace_until = None
         while rclpy.ok() and not stop:
             executor.spin_once(timeout_sec=0.1)
+            if probe is not None and probe.poll():
+                probe = None
             if getattr(node, 'finished', False):
                 if grace_until is None:
                     flush = getattr(node, 'flush', None)
