@@ -188,8 +188,11 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
             if getattr(node, 'finished', False):
                 if grace_until is None:
                     flush = getattr(node, 'flush', None)
-                    if flush is not None:
-                        flush(5.0)       # every subscriber has the last samples (bounded)
+                    if flush is not None and flush(5.0) is False:   # every subscriber has
+                        # the last samples (bounded): say so when one had not acknowledged
+                        node.get_logger().warning('a subscriber had not acknowledged every '
+                                                  'sample within 5 s of the end: it (a '
+                                                  'recorder) may lack the last samples')
                     grace_until = time.monotonic() + float(getattr(node, 'exit_grace_s', 0.2))
                 elif time.monotonic() > grace_until:
                     break
