@@ -109,7 +109,7 @@ def _draw_u(ax, t: np.ndarray, u: np.ndarray, u_unit: str, time_unit: str) -> No
     ax.legend(loc='upper left', fontsize=7, ncol=3)
     last = np.flatnonzero(ok)[-1]
     k0 = max(0, last - U_ZOOM + 1)
-    from mpl_toolkits.axes_grid1 import make_axes_locatable
+    from mpl_toolkits.axes_grid1 import make_axes_locatable  # type: ignore[import-untyped]
 
     zoom = make_axes_locatable(ax).append_axes('right', size='28%', pad=0.45)
     zoom.step(t[k0:last + 1], u[k0:last + 1], where='post', color='C3', lw=0.8)

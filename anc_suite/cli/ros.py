@@ -16,6 +16,7 @@ import shutil
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from anc_suite import registry
 
@@ -339,7 +340,7 @@ def _values(call: _ParamCall) -> dict | None:
         if one is None:
             return None
         if one.values and one.values[0].type:
-            v = parameter_value_to_python(one.values[0])
+            v: Any = parameter_value_to_python(one.values[0])
             out[name] = list(v) if isinstance(v, (list, tuple)) or type(v).__name__ == 'array' else v
     return out
 
@@ -437,11 +438,10 @@ def main_param(args) -> int:
         if not call.wait_ready():
             print(_not_found(target, timeout, ctx, node), file=sys.stderr)
             return 1
-        verbs = {'list': _param_list, 'describe': _param_describe, 'dump': _param_dump,
-                 'load': _param_load}
-        if args.verb in verbs:
-            return verbs[args.verb](call, args) if args.verb != 'list' else _param_list(call)
-        return _param_get_set(call, args)
+        if args.verb == 'list':
+            return _param_list(call)
+        verbs = {'describe': _param_describe, 'dump': _param_dump, 'load': _param_load}
+        return verbs.get(args.verb, _param_get_set)(call, args)
     finally:
         if executor is not None and node is not None:
             executor.remove_node(node)

@@ -137,6 +137,7 @@ class BagRecorder(Node):
         self._topic_run: dict[str, int] = {}
         self._topic_hi: dict[str, int] = {}
         self._stragglers = 0
+        self.output: Any = ''       # the bag of the first run (set by _open_bag)
         self._qos_check_at = 0.0
         super().__init__(node_name, parameter_overrides=parameter_overrides, **node_kwargs)
         try:
@@ -520,7 +521,7 @@ def plant_facts(ros_args) -> list:
         dt = float(plant.dt)
     except Exception:  # noqa: BLE001 - a plant section the plant node will refuse itself
         return []
-    out = []
+    out: list[Parameter] = []
     if 'sample_period_s' not in given and dt > 0:
         out.append(Parameter('sample_period_s', value=dt))
     if 'plant' not in given and name in RECORDER_SPECS['plant'].choices:
@@ -558,7 +559,7 @@ def main(argv=None):
                 rclpy.exceptions.ParameterException) as exc:
             print(f'bag_recorder: {exc}', file=sys.stderr)
             return 2
-        problems = node_problems(ros_args, [node], known_sections())
+        problems = [] if ros_args is None else node_problems(ros_args, [node], known_sections())
         if problems:
             for line in problems:
                 print(f'bag_recorder: {line}', file=sys.stderr)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import signal
 import sys
 import time
-from typing import Callable
+from typing import Any, Callable
 
 import rclpy
 from rclpy.node import Node
@@ -82,7 +82,7 @@ class PlantModeProbe:
 
         self.node, self.priority = node, priority
         self.client = AsyncParameterClient(node, 'plant')
-        self.future = None
+        self.future: Any = None
         self.next_check = 0.0
 
     def poll(self) -> bool:
@@ -162,14 +162,14 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
         except (ValueError, TypeError) as exc:
             print(f'{name}: {exc}', file=sys.stderr)
             return 1
-        problems = node_problems(ros_args, (node, *getattr(node, 'host_nodes', ())),
-                                 known_sections())
+        problems = [] if ros_args is None else node_problems(
+            ros_args, (node, *getattr(node, 'host_nodes', ())), known_sections())
         if problems:
             for line in problems:
                 print(f'{name}: {line}', file=sys.stderr)
-            node.exit_reported = True       # it never ran: no exit report
+            node.exit_reported = True  # type: ignore[attr-defined]  # it never ran: no report
             return 1
-        node.console_script = True     # the exit report is printed once, at exit
+        node.console_script = True  # type: ignore[attr-defined]  # the report: once, at exit
         executor = EventsExecutor()
         for each in (node, *getattr(node, 'host_nodes', ())):   # + a realtime host's nodes
             executor.add_node(each)
