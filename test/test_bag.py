@@ -18,6 +18,7 @@ from rosbags.typesys import Stores, get_typestore
 import anc_msgs_py
 from anc_suite import bag as bagio
 from anc_suite import cli
+from anc_suite.bag import analysis
 from anc_suite.bag.analysis import analyze_bag, bag_info, period_from_spectrum, plot_bag
 
 TS = get_typestore(Stores.ROS2_KILTED)
@@ -739,3 +740,33 @@ def test_info_compares_the_disturbance_estimate_with_plant_d(tmp_path, capsys):
     # without plant/d nothing is claimed
     alone = write_bag(tmp_path / 'alone', {'/pdc/d_hat': (k, d)})
     assert 'vs_plant_d' not in {r['topic']: r for r in bag_info(alone)['topics']}['/pdc/d_hat']
+
+
+def test_info_flags_a_late_start_as_loudly_as_a_gap(tmp_path, capsys):
+    k = np.arange(500, 1000)
+    bag = write_bag(tmp_path / 'late', {'/plant/y': (k, np.sin(k / 7.0)),
+                                        '/plant/u': (np.arange(1000), np.zeros(1000))})
+    code, out, _ = run_anc(['bag', 'info', str(bag)], capsys)
+    assert code == 0
+    assert 'LATE START: missing indices 0-499 (the bag begins at k=500' in out, out
+    assert out.count('LATE START') == 1            # plant/u begins at 0: not flagged
+    info = analysis.bag_info(bag)
+    rows = {r['topic']: r for r in info['topics']}
+    assert rows['/plant/y']['late_start'] == 500 and rows['/plant/u'].get('late_start') is None
+
+
+def test_the_spectrum_compares_the_reference_with_the_last_controllers_tail(tmp_path):
+    """A swap PDC → STR at k = 600: the after-curve is the STR's second half of its drive."""
+    n, swap = 2000, 600
+    k = np.arange(n)
+    rng = np.random.default_rng(1)
+    pdc, strc = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
+    applied = np.where(k < swap, pdc, strc)
+    bag = write_bag(tmp_path / 'swap', {'/plant/y': (k, rng.standard_normal(n)),
+                                        '/plant/d': (k, np.sin(k / 9.0)),
+                                        '/plant/u': (k, applied), '/pdc/u': (k, pdc),
+                                        '/str/u': (k, strc)})
+    data, _name, others = analysis._load(bag, 'plant/y', extra=('plant/u', *analysis.CONTROL_TOPICS))
+    assert analysis.driven_span(data, others) == ('str/u', swap, n - 1)
+    paths = analysis.plot_bag(bag, tmp_path / 'figs', dt=0.01)
+    assert (tmp_path / 'figs' / 'spectrum.png') in paths
