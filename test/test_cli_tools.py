@@ -56,6 +56,14 @@ def test_node_topic_and_param_tools(console, tmp_path):
         status, out, err = anc(console, 'param', 'describe', f'{ns}/dither', 'amplitud')
         assert status == 1 and "no parameter 'amplitud'" in err
 
+        # `anc param list … | head`: the reader goes away before anc is done
+        p = subprocess.Popen([find_executable('anc'), 'param', 'list', f'{ns}/plant'],
+                             env=console.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        assert p.stdout is not None
+        p.stdout.close()
+        _, err_b = p.communicate(timeout=60)
+        assert p.returncode == 0 and b'Traceback' not in err_b, err_b.decode()[-2000:]
+
         dump = tmp_path / 'dither.yaml'
         status, out, err = anc(console, 'param', 'dump', f'{ns}/dither', '--output', str(dump))
         assert status == 0, err
