@@ -216,7 +216,10 @@ def test_recorder_sigkill_bag_readable_up_to_the_last_second(ros, procs, tmp_pat
     k_at_kill = max(k for k, t in mon.t_y.items() if t <= t_kill)
     data = bagio.read_bag(bag, topics=['plant/y', 'plant/u'])
     y = data.series['/plant/y']
-    assert y.samples > 0 and y.gaps == 0 and y.duplicates == 0
+    # started mid-run, it still has the run from y(0) (the writers' transient-local history),
+    # and with it the plant's re-sends of y(k) while it waited for u(k) at the start
+    assert y.samples > 0 and y.gaps == 0 and int(y.indices[0]) == 0
+    assert y.duplicates <= 50, y.duplicates
     k_last = int(y.indices[-1])
     # what the bag holds equals what was published
     ref = mon.y.by_index()
