@@ -167,8 +167,8 @@ def test_str_orders_samples_drops_duplicates_counts_gaps(ros):
     u(0)
     y(1)
     wait(2)
-    y(1)                             # duplicates of processed samples
-    y(0)
+    y(1)                             # duplicates of processed samples (a y(0) now would be a
+    y(1)                             # new plant run: see test_a_new_plant_run_is_started_over)
     assert ros.spin_until(lambda: node.counters()['duplicates'] >= 2, 5.0), node.counters()
     # out of order: y(3) overtakes y(2). Topics are reliable and ordered per publisher, so the
     # node takes y(3) as proof that y(2) was lost (a gap), processes 3 once u(2) is in, and
@@ -252,3 +252,37 @@ def test_bag_info_and_analyze_show_gaps_and_duplicates(disordered_bag, tmp_path)
     assert res['aligned_samples'] == 596
     assert abs(res['attenuation_db'] - 20.0) < 0.5           # y = 0.1·d: exactly 20 dB
     assert 'gaps 4' in text and 'duplicates 3' in text
+
+
+def test_a_new_plant_run_is_started_over(ros):
+    """y(0) after later samples (a real plant never re-sends y(0) once y(1) is out): a new plant
+    run. With on_new_run reset the controller starts from its start state: the new run's u(k)
+    are the first run's; with follow it keeps its learned state (other u)."""
+    from std_msgs.msg import Float64MultiArray
+
+    from anc_suite.nodes.str_controller import StrController
+
+    feeder = ros.raw_node('run_feeder')
+    py = feeder.create_publisher(Float64MultiArray, 'plant/y', anc_msgs_py.sample_qos())
+    pu = feeder.create_publisher(Float64MultiArray, 'plant/u', anc_msgs_py.sample_qos())
+    runs = {}
+    for policy in ('reset', 'follow'):
+        node = ros.node(StrController, f'str_{policy}',
+                        params={**section('str'), 'on_new_run': policy})
+        assert ros.spin_until(lambda: py.get_subscription_count() >= len(runs) + 1
+                              and pu.get_subscription_count() >= len(runs) + 1, 10.0)
+        got = []
+        for run in range(2):
+            for k in range(40):
+                py.publish(anc_msgs_py.encode(k, [np.sin(0.3 * k) + 0.1 * run]))
+                assert ros.spin_until(lambda n=node, j=k: n._last[0] == j, 5.0), (policy, run, k)
+                got.append(node._last[1])
+                pu.publish(anc_msgs_py.encode(k, [node._last[1]]))
+        runs[policy] = got
+        assert node.runs == 2 and node.counters()['gaps'] == 0
+        ros.executor.remove_node(node)          # the next policy's node alone from here on
+    reset, follow = np.array(runs['reset']), np.array(runs['follow'])
+    assert np.array_equal(reset[:40], follow[:40])          # the first runs are the same
+    # reset: run 2 differs from run 1 only by its (offset) data from the same start state
+    # follow: the learned estimator goes on, so run 2 is not what reset gives
+    assert not np.array_equal(reset[40:], follow[40:])
