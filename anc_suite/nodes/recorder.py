@@ -57,7 +57,7 @@ _QOS_CHECK_S = 0.2   # how often the publishers' durability is looked at
 #: a finished plant run's bag is closed once every topic has moved on, at the latest this late (s)
 RUN_CLOSE_S = 5.0
 #: samples a re-send repeats at most (the dither's frames ahead): an index back at 0 from beyond
-#: this is a new plant run
+#: this begins a new plant run
 RESEND_SPAN = 1000
 
 
@@ -116,11 +116,17 @@ class BagRecorder(Node):
     parameter_overrides : list of rclpy.parameter.Parameter, optional
         Initial parameter values (validated like a ``set``; invalid ones raise
         ``rclpy.exceptions.InvalidParameterValueException``).
+    split_runs : bool
+        Write each plant run into a bag of its own (``output``, ``output-run2``, …): what the
+        console script does. In-process (default False) the graph owns the run.
     **node_kwargs
         Passed to ``rclpy.node.Node`` (``context``, ``namespace``, ``cli_args``, …).
     """
 
-    def __init__(self, node_name: str = 'recorder', *, parameter_overrides=None, **node_kwargs):
+    def __init__(self, node_name: str = 'recorder', *, parameter_overrides=None,
+                 split_runs: bool = False, **node_kwargs):
+        #: one bag per plant run (the console script): see :meth:`_by_run`
+        self.split_runs = bool(split_runs)
         self._closed = False
         self._thread: threading.Thread | None = None
         self._timer: Timer | None = None
@@ -281,7 +287,10 @@ class BagRecorder(Node):
         writer = self._writer
         assert writer is not None      # opened in _setup, never unset
         moved = 0
-        for name, sub in self._queues.items():
+        # plant/y first: a new run it begins is known before the other topics' messages of the
+        # round are split by run
+        order = sorted(self._queues.items(), key=lambda e: e[0] != self._y_topic)
+        for name, sub in order:
             items = [(info.get('received_timestamp') or time.time_ns(), raw)
                      for raw, info in take_waiting(sub, _MAX_TAKE)]
             if not items:
@@ -302,10 +311,13 @@ class BagRecorder(Node):
 
     # -- plant runs: one bag each -------------------------------------------------------------
     def _by_run(self, name: str, items: list) -> list[tuple[int, list]]:
-        """Split a topic's messages by plant run: a topic whose index goes back (see below)
+        """Split a topic's messages by plant run (the console script; in-process, where the
+        graph owns the runs, everything goes to the one bag): a topic whose index goes back
         begins the next run, or follows it when another topic began it already."""
         from anc_msgs_py.cdr import sample_frame
 
+        if not self.split_runs:
+            return [(1, items)]
         out: list[tuple[int, list]] = []
         run = self._topic_run.get(name, 1)
         hi = self._topic_hi.get(name, -1)
@@ -315,7 +327,9 @@ class BagRecorder(Node):
             if frame is not None:
                 k0, _off, count = frame
                 # its index went back: y to 0 (y(0) is never re-sent after y(1)), another
-                # topic to 0 from far beyond what a re-send repeats, or behind once y moved on
+                # topic to 0 from far beyond what a re-send repeats (a controller's u(0) can
+                # come before the new plant's y(0) has been discovered), or behind once y or
+                # another topic moved on
                 back = (k0 == 0 and hi > 0 if is_y else
                         (k0 == 0 and hi >= RESEND_SPAN) or (run < self._plant_run and k0 < hi))
                 if back:
@@ -554,7 +568,7 @@ def main(argv=None):
     status = 0
     try:
         try:
-            node = BagRecorder(parameter_overrides=plant_facts(ros_args))
+            node = BagRecorder(parameter_overrides=plant_facts(ros_args), split_runs=True)
         except (ValueError, rclpy.exceptions.InvalidParameterValueException,
                 rclpy.exceptions.ParameterException) as exc:
             print(f'bag_recorder: {exc}', file=sys.stderr)
