@@ -70,8 +70,11 @@ def plot_time_response(t, y_controlled, path, *, y_reference=None, u=None, title
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(loc='upper right')
-    if u is not None:
-        _draw_u(axes[1, 0], t, np.asarray(u, dtype=float), u_unit, time_unit)
+    if u is not None and _draw_u(axes[1, 0], t, np.asarray(u, dtype=float), u_unit, time_unit):
+        # the same room on the right of y's panel: both time axes line up
+        from mpl_toolkits.axes_grid1 import make_axes_locatable  # type: ignore[import-untyped]
+
+        make_axes_locatable(ax).append_axes('right', size='28%', pad=0.45).set_visible(False)
     axes[-1, 0].set_xlabel(f'time ({time_unit})' if time_unit else 'sample index')
     return _save(fig, path)
 
@@ -82,11 +85,11 @@ U_ENVELOPE_MIN = 2000
 U_ZOOM = 60
 
 
-def _draw_u(ax, t: np.ndarray, u: np.ndarray, u_unit: str, time_unit: str) -> None:
+def _draw_u(ax, t: np.ndarray, u: np.ndarray, u_unit: str, time_unit: str) -> bool:
     """The actuation panel. A long u that rings near the Nyquist rate (the STR cancels the
     sampling zero near −1) would be a solid block at this scale: it is drawn as its envelope
     (min and max per block of samples) with its running rms, and an inset shows the last
-    ``U_ZOOM`` samples as the steps the actuator applies."""
+    ``U_ZOOM`` samples as the steps the actuator applies. True when the zoom was drawn."""
     uu = f' ({u_unit})' if u_unit else ''
     ax.set_ylabel(f'actuation u{uu}')
     ax.grid(True, alpha=0.3)
@@ -94,7 +97,7 @@ def _draw_u(ax, t: np.ndarray, u: np.ndarray, u_unit: str, time_unit: str) -> No
     if u.size < U_ENVELOPE_MIN or ok.sum() < U_ENVELOPE_MIN:
         ax.plot(t, u, color='C3', lw=0.8, label='u applied')
         ax.legend(loc='upper right')
-        return
+        return False
     block = max(2, u.size // 200)
     nb = u.size // block
     ub = u[:nb * block].reshape(nb, block)
@@ -117,6 +120,7 @@ def _draw_u(ax, t: np.ndarray, u: np.ndarray, u_unit: str, time_unit: str) -> No
     zoom.set_xlabel(f'time ({time_unit})' if time_unit else 'sample index', fontsize=8)
     zoom.tick_params(labelsize=7)
     zoom.grid(True, alpha=0.3)
+    return True
 
 
 def plot_running_attenuation(t_centres, db, path, *, final_db=None, title='Running attenuation',
