@@ -110,6 +110,9 @@ def test_every_anc_verb_answers_bad_input_with_one_line(bad_files):
         (['param', 'list', '/no_such_node', '--timeout', '0.5'], 1),
         (['param', 'get', '/no_such_node', 'eta', '--timeout', '0.5'], 1),
         (['param', 'set', '/no_such_node', 'eta', '1', '--timeout', '0.5'], 1),
+        (['param', 'dump', '/no_such_node', '--timeout', '0.5'], 1),
+        (['topic', 'echo', '/no/such/topic', '--spin-time', '0.3'], 1),
+        (['topic', 'hz', '/no/such/topic', '--spin-time', '0.3'], 1),
     ]
     results = _run_all([anc + args for args, _ in cases], cwd=bad_files, timeout=30)
     for (args, code), res in zip(cases, results, strict=True):
@@ -119,8 +122,10 @@ def test_every_anc_verb_answers_bad_input_with_one_line(bad_files):
         first = res.stderr.strip().splitlines()[0]
         assert first.startswith(('anc: ', 'plant_simulator: ')), (args, res.stderr)
     # the help of every verb prints and exits 0
-    verbs = [['--help'], ['run', '--help'], ['param', '--help'], ['param', 'list', '--help'],
-             ['bag', '--help'], ['study', '--help'], ['bench', '--help'], ['docs', '--help']]
+    from anc_suite import cli
+
+    verbs = [['--help'], ['param', 'list', '--help'], ['topic', 'echo', '--help'],
+             *([v, '--help'] for v in cli.SUBCOMMANDS)]       # every verb of the dispatcher
     for args, res in zip(verbs, _run_all([anc + v for v in verbs], cwd=bad_files), strict=True):
         assert res.returncode == 0 and 'usage: anc' in res.stdout, (args, res.stderr[-2000:])
 
