@@ -188,6 +188,16 @@ def test_walkthrough_as_written(ros_context, tmp_path, discovery_range):
     info = subprocess.run(['anc', 'bag', 'info', 'bags/swap'], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=60)
     assert info.returncode == 0, info.stderr
+    # the recorder took the time axis from the plant section of the file it was started with
+    from anc_plants import make_plant
+
+    assert f"dt: {make_plant('isolator').dt:g} s" in info.stdout, info.stdout[:500]
+    assert 'LATE START' not in info.stdout, info.stdout
+    # the dither generator says what it does at start, and what it did at exit, once each
+    dither_out = terms['dither'].output()
+    assert dither_out.count('dither: uniform amplitude') == 1, dither_out[-2000:]
+    assert len(re.findall(r'^dither: \d+ frames', dither_out, flags=re.M)) == 1, dither_out[-2000:]
+    assert plant_out.count('plant: ') == 1, plant_out[-2000:]     # the exit line once
     series = bagio.read_bag(cwd / 'bags' / 'swap').series
     # every sample from the recorder's first to the plant's last, each once. The plant starts
     # once the PDC is there; a recorder that the plant has not discovered yet by then (its
