@@ -314,8 +314,7 @@ class PlantSimulator(SampleNode):
         """Publish y(0) (lockstep) or start the sample clock (realtime)."""
         if self.begin_run() is None:
             return
-        self._pub_d.refresh()
-        self._pub_x.refresh()
+        self._pub_x.refresh()     # (plant/d always goes out: a late recorder gets it from k = 0)
         if self.mode == 'realtime':
             self._t_report = time.monotonic()
             if self.actuation_topic == OPEN_LOOP:
@@ -496,12 +495,12 @@ class PlantSimulator(SampleNode):
         self._tick_stop.set()
         if getattr(self, '_open_timer', None) is not None:
             self._open_timer.cancel()
-        self.get_logger().info(self.exit_report())
+        if not getattr(self, 'console_script', False):   # (the console script prints it at exit)
+            self.get_logger().info(self.exit_report())
         for cb in self._done_callbacks:
             cb()
 
     def _watchdog(self) -> None:
-        self._pub_d.refresh()
         self._pub_x.refresh()
         now = time.monotonic()
         self._d_frames.flush_if_old(now)
@@ -632,7 +631,6 @@ class PlantSimulator(SampleNode):
         n = self._n
         n['ticks'] += 1
         if not n['ticks'] & 1023:
-            self._pub_d.refresh()
             self._pub_x.refresh()
         topic = self.actuation_topic
         j, u, t_rx = self._latest.get(topic, (-1, 0.0, 0.0))

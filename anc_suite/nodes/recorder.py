@@ -53,6 +53,12 @@ READER_DEPTH = 10000
 _POLL_S = 0.005      # idle wait between rounds of taking messages
 _BUSY = 2000         # a round that moved at least this many messages starts the next at once
 _MAX_TAKE = 5000     # messages taken per topic per round
+_QOS_CHECK_S = 0.2   # how often the publishers' durability is looked at
+#: a finished plant run's bag is closed once every topic has moved on, at the latest this late (s)
+RUN_CLOSE_S = 5.0
+#: samples a re-send repeats at most (the dither's frames ahead): an index back at 0 from beyond
+#: this begins a new plant run
+RESEND_SPAN = 1000
 
 
 def _close_at_exit(ref) -> None:
@@ -110,11 +116,17 @@ class BagRecorder(Node):
     parameter_overrides : list of rclpy.parameter.Parameter, optional
         Initial parameter values (validated like a ``set``; invalid ones raise
         ``rclpy.exceptions.InvalidParameterValueException``).
+    split_runs : bool
+        Write each plant run into a bag of its own (``output``, ``output-run2``, …): what the
+        console script does. In-process (default False) the graph owns the run.
     **node_kwargs
         Passed to ``rclpy.node.Node`` (``context``, ``namespace``, ``cli_args``, …).
     """
 
-    def __init__(self, node_name: str = 'recorder', *, parameter_overrides=None, **node_kwargs):
+    def __init__(self, node_name: str = 'recorder', *, parameter_overrides=None,
+                 split_runs: bool = False, **node_kwargs):
+        #: one bag per plant run (the console script): see :meth:`_by_run`
+        self.split_runs = bool(split_runs)
         self._closed = False
         self._thread: threading.Thread | None = None
         self._timer: Timer | None = None
@@ -123,6 +135,16 @@ class BagRecorder(Node):
         self._queues: dict[str, Subscription[Any]] = {}
         self._error: str | None = None
         self._reader: Node | None = None
+        self._durable: set[str] = set()      # topics read transient-local
+        # plant runs (_by_run): the current run, its writers, each topic's run and last index
+        self._plant_run = 1
+        self._runs: dict[int, Any] = {}
+        self._closing: dict[int, tuple[Any, float]] = {}
+        self._topic_run: dict[str, int] = {}
+        self._topic_hi: dict[str, int] = {}
+        self._stragglers = 0
+        self.output: Any = ''       # the bag of the first run (set by _open_bag)
+        self._qos_check_at = 0.0
         super().__init__(node_name, parameter_overrides=parameter_overrides, **node_kwargs)
         try:
             self._setup(node_name)
@@ -140,6 +162,8 @@ class BagRecorder(Node):
         p = self._declare_parameters()
         self._split_every_s = float(p['split_every_s'])
         self._open_bag(p)
+        self._runs[1] = self._writer
+        self._y_topic = self.resolve_topic_name(anc_msgs_py.TOPICS['y'])
         self._subscribe(p['topics'])
         self._stats_lock = threading.Lock()
         self._recorded = {name: 0 for name in self._queues}
@@ -162,9 +186,13 @@ class BagRecorder(Node):
             declare_param(self, name, param)
         return {name: plain_value(self.get_parameter(name).value) for name in RECORDER_SPECS}
 
-    def _open_bag(self, p: dict) -> None:
-        """Create the bag writer (the first segment opens with the first message)."""
-        output = p['output'] or self._default_output()
+    def _open_bag(self, p: dict, run: int = 1) -> None:
+        """Create the bag writer of plant run ``run`` (the first segment opens with the first
+        message): ``output``, then ``output-run2``, ``output-run3`` … for the runs that follow."""
+        self._bag_params = p
+        output = (p['output'] or self._default_output()) if run == 1 else f'{self.output}-run{run}'
+        if run > 1:
+            p = {**p, 'run_id': f'{p["run_id"] or "run"}-{run}'[:200]}
         dt = float(p['sample_period_s'])
         custom = bag_writer.suite_metadata(dt=dt if dt > 0 else None, plant=p['plant'] or None,
                                       run_id=p['run_id'] or None,
@@ -174,7 +202,8 @@ class BagRecorder(Node):
                                                     overwrite=bool(p['overwrite']), fsync=bool(p['fsync']))
         except (ValueError, bag_writer.BagError) as exc:     # a bad path, or the writer's packages
             raise ValueError(f'recorder: {exc}') from None
-        self.output = self._writer.path
+        if run == 1:
+            self.output = self._writer.path
 
     def _subscribe(self, topics) -> None:
         """Raw subscriptions on an internal node that is in no executor: the recorder takes the
@@ -186,9 +215,13 @@ class BagRecorder(Node):
             name = self.resolve_topic_name(rel)          # namespace and this node's remappings
             if name in self._queues:
                 continue
-            base = anc_msgs_py.model_qos() if rel.endswith(model_topic) else anc_msgs_py.sample_qos()
+            # the sample streams' writers are transient-local: this reader gets their history
+            base = (anc_msgs_py.model_qos() if rel.endswith(model_topic)
+                    else anc_msgs_py.sample_qos(durable=True))
             base.depth = max(base.depth, READER_DEPTH)
             sub = take_subscription(reader, name, base)
+            if not rel.endswith(model_topic):
+                self._durable.add(name)
             self._queues[name] = sub
             self._subs.append(sub)
 
@@ -254,26 +287,126 @@ class BagRecorder(Node):
         writer = self._writer
         assert writer is not None      # opened in _setup, never unset
         moved = 0
-        for name, sub in self._queues.items():
+        # plant/y first: a new run it begins is known before the other topics' messages of the
+        # round are split by run
+        order = sorted(self._queues.items(), key=lambda e: e[0] != self._y_topic)
+        for name, sub in order:
             items = [(info.get('received_timestamp') or time.time_ns(), raw)
                      for raw, info in take_waiting(sub, _MAX_TAKE)]
             if not items:
                 continue
-            if name not in writer.topics:
-                writer.add_topic(bag_writer.TopicSpec(name, anc_msgs_py.MSG_TYPE, self._offered_qos(name)))
-            writer.write_batch(name, items)
+            for run, part in self._by_run(name, items):
+                writer = self._run_writer(run)
+                if writer is None:          # a straggler of a run whose bag is closed
+                    self._stragglers += len(part)
+                    continue
+                if name not in writer.topics:
+                    writer.add_topic(bag_writer.TopicSpec(name, anc_msgs_py.MSG_TYPE,
+                                                          self._offered_qos(name)))
+                writer.write_batch(name, part)
             with self._stats_lock:
                 self._recorded[name] += len(items)
             moved += len(items)
         return moved
 
+    # -- plant runs: one bag each -------------------------------------------------------------
+    def _by_run(self, name: str, items: list) -> list[tuple[int, list]]:
+        """Split a topic's messages by plant run (the console script; in-process, where the
+        graph owns the runs, everything goes to the one bag): a topic whose index goes back
+        begins the next run, or follows it when another topic began it already."""
+        from anc_msgs_py.cdr import sample_frame
+
+        if not self.split_runs:
+            return [(1, items)]
+        out: list[tuple[int, list]] = []
+        run = self._topic_run.get(name, 1)
+        hi = self._topic_hi.get(name, -1)
+        is_y = name == self._y_topic
+        for item in items:
+            frame = sample_frame(item[1])
+            if frame is not None:
+                k0, _off, count = frame
+                # its index went back: y to 0 (y(0) is never re-sent after y(1)), another
+                # topic to 0 from far beyond what a re-send repeats (a controller's u(0) can
+                # come before the new plant's y(0) has been discovered), or behind once y or
+                # another topic moved on
+                back = (k0 == 0 and hi > 0 if is_y else
+                        (k0 == 0 and hi >= RESEND_SPAN) or (run < self._plant_run and k0 < hi))
+                if back:
+                    if run == self._plant_run:
+                        self._new_run(name, hi)
+                    run, hi = self._plant_run, -1
+                hi = max(hi, k0 + count - 1)
+            if out and out[-1][0] == run:
+                out[-1][1].append(item)
+            else:
+                out.append((run, [item]))
+        self._topic_run[name], self._topic_hi[name] = run, hi
+        return out
+
+    def _new_run(self, topic: str, k_last: int) -> None:
+        """plant/y is back at k = 0: open the next run's bag (the previous one closes once its
+        topics have moved on, or RUN_CLOSE_S later)."""
+        self._plant_run += 1
+        prev = self._writer
+        self._open_bag(self._bag_params, self._plant_run)
+        self._runs[self._plant_run] = self._writer
+        self._closing[self._plant_run - 1] = (prev, time.monotonic() + RUN_CLOSE_S)
+        assert self._writer is not None
+        self.get_logger().info(f'recorder: new plant run {self._plant_run} ({topic} back at k=0 after '
+                               f'k={k_last}): recording it to {self._writer.path}')
+
+    def _run_writer(self, run: int):
+        return self._writer if run == self._plant_run else self._runs.get(run)
+
+    def _close_finished_runs(self, force: bool = False) -> None:
+        now = time.monotonic()
+        for run, (writer, deadline) in list(self._closing.items()):
+            moved = all(self._topic_run.get(t, 1) > run for t in writer.topics)
+            if force or moved or now >= deadline:
+                writer.close()
+                del self._closing[run]
+                self._runs.pop(run, None)
+
     def _round(self) -> int:
         """One round: take what is waiting, write it, split when the segment is old enough."""
         moved = self._take()
+        if self._closing:
+            self._close_finished_runs()
+        now = time.monotonic()
+        if now >= self._qos_check_at:
+            self._qos_check_at = now + _QOS_CHECK_S
+            self._follow_volatile_writers()
         assert self._writer is not None
         if self._writer.segment_age_s >= self._split_every_s:
             self._writer.split()
         return moved
+
+    def _follow_volatile_writers(self) -> None:
+        """A transient-local reader matches no volatile writer (one of another program): a topic
+        that has one is read volatile from then on (logged; what it published before is lost)."""
+        from rclpy.qos import DurabilityPolicy
+
+        reader = self._reader
+        if reader is None:
+            return
+        for name in [n for n in self._durable if n in self._queues]:
+            try:
+                infos = reader.get_publishers_info_by_topic(name)
+            except Exception:  # noqa: BLE001 - graph query during shutdown
+                return
+            if not any(i.qos_profile.durability == DurabilityPolicy.VOLATILE for i in infos):
+                continue
+            self._durable.discard(name)
+            old = self._queues[name]
+            qos = anc_msgs_py.sample_qos()
+            qos.depth = max(qos.depth, READER_DEPTH)
+            sub = take_subscription(reader, name, qos)
+            self._queues[name] = sub
+            self._subs = [sub if s is old else s for s in self._subs]
+            reader.destroy_subscription(old)
+            self.get_logger().info(f'recorder: {name} has a volatile publisher: reading it '
+                                   'volatile (samples it published before now are not recorded)')
 
     def _finish(self) -> None:
         """Take whatever has arrived until now, then close the bag (final metadata)."""
@@ -282,8 +415,12 @@ class BagRecorder(Node):
                 pass
         except (InvalidHandle, RCLError):
             pass
+        self._close_finished_runs(force=True)
         assert self._writer is not None
         self._writer.close()
+        if self._stragglers:
+            self.get_logger().warning(f'recorder: {self._stragglers} messages of a finished run '
+                                      'came after its bag was closed: not recorded')
 
     def _failed(self, exc: BaseException) -> None:
         self._error = f'{type(exc).__name__}: {exc}'
@@ -369,6 +506,46 @@ class BagRecorder(Node):
             super().destroy_node()
 
 
+def plant_facts(ros_args) -> list:
+    """``sample_period_s``, ``plant`` and ``period_samples`` for the bag, from the plant section
+    of the parameters files the recorder was started with (the walk-through's
+    ``--params-file config/isolator.yaml``), unless the recorder's own section or a ``-p`` sets
+    them: so that ``anc bag analyze`` and ``anc bag plot`` know the time axis. Parameter
+    overrides (empty when there is no plant section or it cannot be read)."""
+    from rclpy.parameter import Parameter
+
+    from anc_control.experiment import plant_kwargs
+    from anc_plants import make_plant
+
+    wanted = ('sample_period_s', 'plant', 'period_samples')
+    given = {n for _node, n, _v in ros_args.params}
+    plant_section: dict = {}
+    for secs in ros_args.sections.values():
+        for key, body in secs.items():
+            last = key.rstrip('/').rsplit('/', 1)[-1]
+            if last in ('recorder', '**', '*'):
+                given |= set(body)
+            elif last == 'plant':
+                plant_section.update(body)
+    if not plant_section or all(n in given for n in wanted):
+        return []
+    try:
+        name, kwargs = plant_kwargs(plant_section)
+        plant = make_plant(name, **kwargs)
+        dt = float(plant.dt)
+    except Exception:  # noqa: BLE001 - a plant section the plant node will refuse itself
+        return []
+    out: list[Parameter] = []
+    if 'sample_period_s' not in given and dt > 0:
+        out.append(Parameter('sample_period_s', value=dt))
+    if 'plant' not in given and name in RECORDER_SPECS['plant'].choices:
+        out.append(Parameter('plant', value=str(name)))
+    f = getattr(plant, 'params', {}).get('disturbance_frequency_hz')
+    if 'period_samples' not in given and f and dt > 0 and round(1.0 / (f * dt)) > 1:
+        out.append(Parameter('period_samples', value=int(round(1.0 / (float(f) * dt)))))
+    return out
+
+
 def main(argv=None):
     """Console script ``bag_recorder``: accepts ``--ros-args``; SIGINT/SIGTERM close the bag."""
     import signal
@@ -376,19 +553,34 @@ def main(argv=None):
     from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
 
-    args = sys.argv if argv is None else argv
-    rclpy.init(args=args)
+    from anc_suite.ros.args import node_problems, preflight
+    from anc_suite.ros.runner import _without_program, init_or_say, known_sections
+
+    args = sys.argv if argv is None else list(argv)
+    done, ros_args = preflight('bag_recorder', _without_program(args))
+    if done is not None:
+        return done
+    if not init_or_say('bag_recorder', args):
+        return 1
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     node = None
     status = 0
     try:
         try:
-            node = BagRecorder()
+            node = BagRecorder(parameter_overrides=plant_facts(ros_args), split_runs=True)
         except (ValueError, rclpy.exceptions.InvalidParameterValueException,
                 rclpy.exceptions.ParameterException) as exc:
             print(f'bag_recorder: {exc}', file=sys.stderr)
             return 2
+        problems = [] if ros_args is None else node_problems(ros_args, [node], known_sections())
+        if problems:
+            for line in problems:
+                print(f'bag_recorder: {line}', file=sys.stderr)
+            node.close()
+            node.destroy_node()
+            node = None
+            return 1
         from anc_suite.ros.diagnostics import attach_diagnostics
 
         attach_diagnostics(node)        # /diagnostics: this node's status

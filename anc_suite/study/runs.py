@@ -488,8 +488,9 @@ def run_seed_group(job: dict) -> list[dict]:
         k_end = cfg['samples']
         resets = seen[k_end][0] - seen[tail_start(k_end)][0]
         y_floor = superposition_floor(cfg, y, c)
-        m = seed_metrics(controller, cfg, refs[pkey], y, u, y_floor, plant=plant, impulse=h,
-                         resets_in_tail=resets, theta_model=seen[k_end][1])
+        with np.errstate(over='ignore', invalid='ignore'):   # a diverged run: counted, not warned
+            m = seed_metrics(controller, cfg, refs[pkey], y, u, y_floor, plant=plant, impulse=h,
+                             resets_in_tail=resets, theta_model=seen[k_end][1])
         return {'key': key, 'seed': job['seed'], 'metrics': m}
 
     for run in job['runs']:
@@ -498,7 +499,8 @@ def run_seed_group(job: dict) -> list[dict]:
         marks = [tail_start(cfg['samples'])]
         if run.get('prefix'):
             marks += [tail_start(k0), k0]
-        res, seen = _simulate_marked(cfg, marks)
+        with np.errstate(over='ignore', invalid='ignore'):   # a diverging seed: counted diverged
+            res, seen = _simulate_marked(cfg, marks)
         if 'scenario' not in run:
             out.append(metrics(run['key'], run['controller'], cfg, res.y, res.u, res.c, seen))
             continue
