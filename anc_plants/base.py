@@ -54,7 +54,7 @@ COMMON_PARAMS = {
                    doc='upper amplifier limit on u'),
     'seed': Param(0, 0, 2**63 - 1, kind=int, unit='1', schedulable=False,
                   doc='seed of the numpy Generator drawing the sensor noise'),
-    'steady_start': Param(True, kind=bool, schedulable=False,
+    'steady_start': Param(False, kind=bool, schedulable=False,
                           doc='start the disturbance response in its periodic steady state '
                               '(true) or from rest (false)'),
     'reference_noise_std': Param(0.01, 0.0, math.inf, unit='1',
