@@ -34,9 +34,9 @@ import numpy as np
 from anc_control.armax import RESET_THRESHOLD_PARAM, RESET_VALUE_PARAM, Y_LIMIT, Y_LIMIT_PARAM, ArxModel
 from anc_control.delayline import DelayLine
 from anc_control.dither import DISTRIBUTIONS
-from anc_control.estimators import RLS
+from anc_control.estimators import RLS, Projection
 from anc_control.fir import LMS, FxLMS
-from anc_control.poles import guarded, stabilise
+from anc_control.poles import guarded, refused, stabilise
 from anc_control.schema import MAX_ORDER, Param, PreparedChange, Schema, StaleChange
 
 __all__ = ['PlantDisturbanceCanceler', 'PDC_SCHEMA', 'TUNINGS', 'SCHEMES', 'REGRESSORS']
@@ -46,6 +46,11 @@ SCHEMES = ('A', 'B', 'C')
 REGRESSORS = ('prewhitened', 'equation_error', 'output_error')
 NOISE_MODELS = ('notch', 'ar')
 NOISE_INPUTS = ('signal', 'residual')
+ESTIMATORS = ('rls', 'projection')
+
+#: a model copy whose output exceeds this many times the largest |y| measured so far (or
+#: y_limit) holds an overflow: the model copies and the controller restart (``model_resets``)
+COPY_FACTOR = 1e6
 
 #: smallest RLS forgetting factor accepted (an effective memory of 2 samples; below it the
 #: plant model of an ARMAX of the paper's orders cannot be identified at all)
@@ -60,7 +65,7 @@ _EPS = 1e-12
 
 #: settings whose change re-sizes and resets the plant model (RLS, copies, noise model)
 _MODEL_KEYS = ('n', 'm', 'forgetting', 'noise_model', 'noise_order', 'noise_forgetting',
-               'notch_radius')
+               'notch_radius', 'estimator', 'projection_eta', 'projection_c')
 #: settings whose change rebuilds the internal dither
 _DITHER_KEYS = ('dither_amplitude', 'dither_distribution', 'seed')
 
@@ -117,6 +122,20 @@ PDC_SCHEMA = Schema({
     'normalized': Param(False, kind=bool, doc='extension (off = the paper): normalised FxLMS'),
     'adapt_after': Param(0, 0, math.inf, kind=int, unit='samples',
                          doc='extension: hold the FxLMS weights for this many samples (0 = the paper)'),
+    'adapt_gate_deg': Param(0.0, 0.0, 180.0, unit='deg',
+                            doc='extension: hold the FxLMS weights while the model\'s phase at the '
+                                'tone moved by more than this over the gate span (0 = off, the '
+                                'paper)'),
+    'adapt_gate_span': Param(2000, 1, math.inf, kind=int, unit='samples',
+                             doc='longest span of the adaptation gate\'s phase comparison (it '
+                                 'compares with the model of min(k/2, span) samples ago)'),
+    'estimator': Param('rls', kind=str, choices=ESTIMATORS,
+                       doc='plant-model estimator: RLS, eqs (4)-(5), or projection, eq (18); a '
+                           'change resets the model'),
+    'projection_eta': Param(0.5, 0.0, 2.0, lo_open=True, hi_open=True, unit='1',
+                            doc='projection estimator: step η of eq (18); a change resets the model'),
+    'projection_c': Param(1.0, 0.0, math.inf, lo_open=True, unit='1',
+                          doc='projection estimator: denominator constant of eq (18) (the paper: 1)'),
     'mu_inverse': Param(0.03, 0.0, math.inf, lo_open=True, unit='1',
                         doc='offline tuning: LMS step of the inverse model; below 2 when '
                             'inverse_normalized'),
@@ -318,7 +337,9 @@ class PlantDisturbanceCanceler:
                  loop_gain: float = 1.0, guard_radius: float = 0.999,
                  guard_every: int | None = None, dither_distribution: str = 'uniform',
                  notch_radius: float = 0.0, reset_threshold: float = 0.0,
-                 reset_value: float = 1e4, freeze: bool = False):
+                 reset_value: float = 1e4, freeze: bool = False, adapt_gate_deg: float = 0.0,
+                 adapt_gate_span: int = 2000, estimator: str = 'rls',
+                 projection_eta: float = 0.5, projection_c: float = 1.0):
         raw = dict(n=n, m=m, fir_length=fir_length, tuning=tuning, scheme=scheme, eta=eta,
                    dither_amplitude=dither_amplitude, seed=seed, u_min=u_min, u_max=u_max,
                    delta=delta, forgetting=forgetting, y_limit=y_limit, regressor=regressor,
@@ -329,7 +350,10 @@ class PlantDisturbanceCanceler:
                    dither2_amplitude=dither2_amplitude, loop_gain=loop_gain,
                    guard_radius=guard_radius, guard_every=guard_every,
                    dither_distribution=dither_distribution, notch_radius=notch_radius,
-                   reset_threshold=reset_threshold, reset_value=reset_value, freeze=freeze)
+                   reset_threshold=reset_threshold, reset_value=reset_value, freeze=freeze,
+                   adapt_gate_deg=adapt_gate_deg, adapt_gate_span=adapt_gate_span,
+                   estimator=estimator, projection_eta=projection_eta,
+                   projection_c=projection_c)
         self._raw = raw
         self._p = _validate(raw)
         self._build_model()
@@ -358,6 +382,11 @@ class PlantDisturbanceCanceler:
         self._lim = p['y_limit']
         self._online = p['tuning'] == 'online'
         self._adapt_after = p['adapt_after']
+        self._gate_deg = p['adapt_gate_deg']
+        self._gate_span = p['adapt_gate_span']
+        if not self._gate_deg > 0.0:
+            self._gate_open = True
+        self._copy_limit = min(self._lim, COPY_FACTOR * self._y_peak) if self._y_peak > 0 else self._lim
         self._loop_gain = p['loop_gain']
         self._u_min, self._u_max = p['u_min'], p['u_max']
 
@@ -365,8 +394,16 @@ class PlantDisturbanceCanceler:
         p = self._p
         n, m = p['n'], p['m']
         self._n, self._m = n, m
-        self.rls = RLS(n + m, delta=p['delta'], forgetting=p['forgetting'],
-                       reset_threshold=p['reset_threshold'], reset_value=p['reset_value'])
+        if p['estimator'] == 'projection':
+            self.rls: RLS | Projection = Projection(n + m, eta=p['projection_eta'],
+                                                    c=p['projection_c'])
+        else:
+            self.rls = RLS(n + m, delta=p['delta'], forgetting=p['forgetting'],
+                           reset_threshold=p['reset_threshold'], reset_value=p['reset_value'])
+        # the adaptation gate: (k, guarded θ) at the guard checks of the last gate span
+        self._snapshots: list = []
+        self._gate_open = not p['adapt_gate_deg'] > 0.0
+        self._phase_change = math.nan
         # the guarded model [a_1..a_n, b_1..b_m] every model copy runs (see _guard)
         self._theta_g = np.zeros(n + m)
         self._a = self._theta_g[:n]
@@ -425,6 +462,10 @@ class PlantDisturbanceCanceler:
         self._noise_guard = 0
         self._guard_checks = 0
         self._max_radius = 0.0
+        self._guard_refusals = 0
+        self._model_resets = 0
+        self._held = 0
+        self._y_peak = 0.0
 
     def reset(self) -> None:
         """Back to the initial state: θ = 0, P = δI, zero weights and histories, counters 0,
@@ -433,6 +474,7 @@ class PlantDisturbanceCanceler:
         self._build_fir()
         self._build_dither()
         self._zero_counters()
+        self._cache_settings()
 
     # ------------------------------------------------------------------ properties
     @property
@@ -500,7 +542,9 @@ class PlantDisturbanceCanceler:
     def load_model(self, theta) -> None:
         """Set the own estimator's plant model θ = [a_1..a_n, b_1..b_m] (P is kept): e.g. to
         resume own estimation from a model that came from outside (``step(theta=…)``). The
-        copies take it through the pole guard at its next check."""
+        copies take it through the pole guard at its next check: an unstable or implausibly large
+        model is refused there and the copies keep their last accepted model (a non-finite or
+        mis-shaped one is refused here, ValueError)."""
         th = np.asarray(theta, dtype=np.float64)
         if th.shape != (self._n + self._m,) or not np.isfinite(th).all():
             raise ValueError(f'theta must be finite with shape (n+m,) = ({self._n + self._m},), '
@@ -515,7 +559,13 @@ class PlantDisturbanceCanceler:
         weights reset to 0), ``rls_skipped``, ``rls_windup``, ``rls_resets`` (θ restored and
         P = δ·I after an overflow, plant model and noise model; and the plant model's resets on
         a detected change), ``rls_change_resets`` (those on a detected change), ``bad_theta``
-        (non-finite external models ignored); and the model at the tone: ``tone_rad`` (the notch's
+        (non-finite external models ignored), ``guard_refusals`` (models the guard refused: a
+        projection that failed the pole test, or a model whose input part is implausibly large
+        for the applied inputs), ``model_resets`` (restarts after a model copy overflowed: the
+        copies, the guarded model and the controller back to zero), ``adapt_held`` (samples the
+        adaptation gate held FxLMS), ``model_phase_change_deg`` (the gate's last measure: how far
+        the guarded model's phase at the tone moved over the gate span; NaN while unknown); and
+        the model at the tone: ``tone_rad`` (the notch's
         frequency estimate ω̂, rad/sample; NaN without a notch), ``model_gain_at_tone`` and
         ``model_phase_deg_at_tone`` (the guarded model's response P̂(e^{jω̂}), output units per
         actuation unit and degrees) — compare them with the plant's ``gain_at_tone`` and
@@ -535,7 +585,11 @@ class PlantDisturbanceCanceler:
             'rls_skipped': self.rls.skipped,
             'rls_windup': self.rls.windup_events,
             'rls_resets': getattr(self.rls, 'resets', 0) + self._nm.resets,
-            'rls_change_resets': self.rls.change_resets,
+            'rls_change_resets': getattr(self.rls, 'change_resets', 0),
+            'guard_refusals': self._guard_refusals,
+            'model_resets': self._model_resets,
+            'adapt_held': self._held,
+            'model_phase_change_deg': self._phase_change,
             'bad_theta': self._bad_theta,
             'tone_rad': w,
             'model_gain_at_tone': gain,
@@ -605,10 +659,11 @@ class PlantDisturbanceCanceler:
         if any(new[k] != old[k] for k in _MODEL_KEYS) or _notch_radius(new) != _notch_radius(old):
             self._build_model()
             self._build_fir()
-        elif new['delta'] != old['delta']:
+        elif new['delta'] != old['delta'] and isinstance(self.rls, RLS):
             self.rls.delta = new['delta']
             self.rls.P = np.asfortranarray(np.eye(self.rls.n) * new['delta'])
-        self.rls.set_resetting(new['reset_threshold'], new['reset_value'])
+        if isinstance(self.rls, RLS):
+            self.rls.set_resetting(new['reset_threshold'], new['reset_value'])
         if new['fir_length'] != old['fir_length']:
             self._build_fir()
         fx, inv = self._fx, self._inv
@@ -623,8 +678,11 @@ class PlantDisturbanceCanceler:
     def _guard(self, th: np.ndarray) -> None:
         """Every ``guard_every`` samples: give the model copies the RLS estimate if its poles are
         inside ``guard_radius``; project them onto it when the estimate is marginally unstable
-        (max |pole| < 1/guard_radius); keep the last accepted model when it is far outside
-        (projecting a wild estimate would pile many poles onto the guard circle)."""
+        (max |pole| < 1/guard_radius) and the projection passes the pole test; keep the last
+        accepted model when it is far outside (projecting a wild estimate would pile many poles
+        onto the guard circle), when the projection failed the test, or when the model's input
+        part would already answer the applied inputs beyond the copies' plausibility bound (a
+        huge model). Then the adaptation gate's measure."""
         n = self._n
         self._guard_checks += 1
         if (self._p['regressor'] == 'prewhitened'
@@ -632,21 +690,103 @@ class PlantDisturbanceCanceler:
             h_new, changed, _ = stabilise(self._nm.theta, 1.0)
             if changed:
                 self._noise_guard += 1
-            self._h[:] = h_new
+            if h_new is not None:
+                self._h[:] = h_new
         if not np.isfinite(th).all():
             self._guard_count += 1
             self._guard_reverts += 1
+            self._update_gate()
             return
-        a_new, rmax = guarded(th[:n], self._p['guard_radius'])
+        radius = self._p['guard_radius']
+        a_new, rmax = guarded(th[:n], radius)
         if rmax is not None:                       # projected or kept: the guard acted
             self._max_radius = rmax
             self._guard_count += 1
+        if a_new is not None:
+            with np.errstate(over='ignore', invalid='ignore'):
+                answer = abs(float(th[n:].dot(self._u_in.view(self._m))))
+            if not answer <= self._copy_limit:     # a huge input part (or an overflow)
+                a_new = None
+                self._guard_refusals += 1
+        elif refused(a_new, rmax, radius):
+            self._guard_refusals += 1
         if a_new is None:
             self._guard_reverts += 1
+            self._update_gate()
             return
         self._a[:] = a_new
         self._b[:] = th[n:]
         self._fx.set_secondary_path(arx=(self._theta_g, n, self._m))
+        self._update_gate()
+
+    def _update_gate(self) -> None:
+        """The adaptation gate's measure, from the controller's own data (no true plant): how far
+        the guarded model's phase at the notch's tone estimate ω̂ moved since the model of
+        min(k/2, ``adapt_gate_span``) samples ago. A model still moving by more than
+        ``adapt_gate_deg`` is not yet a model FxLMS can follow (its x̄ may be 90° off), so the
+        gate holds the weights until successive models agree; an absent tone estimate or model
+        keeps it closed. Off (``adapt_gate_deg`` 0): always open."""
+        if not self._gate_deg > 0.0:
+            self._gate_open = True
+            return
+        k = self._k
+        snaps = self._snapshots
+        snaps.append((k, self._theta_g.copy()))
+        horizon = k - self._gate_span - 2 * self._guard_every
+        while snaps and snaps[0][0] < horizon:
+            snaps.pop(0)
+        target = k - min(k // 2, self._gate_span)
+        then = None
+        for ks, th in snaps:                       # the newest snapshot at or before the target
+            if ks <= target:
+                then = th
+            else:
+                break
+        now_r = self._response(self._theta_g)
+        then_r = None if then is None else self._response(then)
+        if now_r is None or then_r is None or now_r == 0 or then_r == 0:
+            self._phase_change = math.nan
+            self._gate_open = False
+            return
+        self._phase_change = abs(math.degrees(np.angle(now_r / then_r)))
+        self._gate_open = self._phase_change <= self._gate_deg
+
+    def _response(self, theta: np.ndarray) -> complex | None:
+        """A model's response at the notch's tone estimate (None without one, or non-finite)."""
+        p = self._p
+        if p['regressor'] != 'prewhitened' or p['noise_model'] != 'notch' or not self._nd > 0.0:
+            return None
+        w = math.acos(min(1.0, max(-1.0, 0.5 * float(self._h[0]))))
+        n, m = self._n, self._m
+        powers = np.exp(-1j * w) ** np.arange(1, max(n, m) + 1)
+        den = 1.0 - np.dot(theta[:n], powers[:n])
+        if den == 0:
+            return None
+        resp = complex(np.dot(theta[n:], powers[:m]) / den)
+        return resp if math.isfinite(resp.real) and math.isfinite(resp.imag) else None
+
+    def _restart(self, model: bool) -> None:
+        """After an overflow: clear everything that can still hold it — the plant-model copies
+        (u, δ, c and the offline s copy), the regression histories derived from them, the FxLMS
+        weights, reference and filtered-x lines and its secondary-path copy, the offline inverse —
+        so the controller starts again from zero weights and is never left dead. ``model``: the
+        overflow was in a model copy, so the guarded model is dropped as well (zero, until the
+        guard accepts the estimator's next model). The estimator keeps θ and P."""
+        for cp in (self._cp_u, self._cp_d, self._cp_c, self._cp_s):
+            cp.reset()
+        for line in (self._z_hist, self._zf, self._wf, self._v_hist):
+            line.clear()
+        if model:
+            self._theta_g[:] = 0.0
+            self._fx.set_secondary_path(arx=(self._theta_g, self._n, self._m))
+            self._snapshots.clear()
+            self._gate_open = self._gate_deg <= 0.0
+            self._model_resets += 1
+        else:
+            self._fir_resets += 1
+        self._fx.reset()
+        self._inv.reset()
+        self.c = 0.0
 
     # ------------------------------------------------------------------ the sample step
     def step(self, y: float, u_prev: float | None = None, dither: float | None = None,
@@ -675,6 +815,9 @@ class PlantDisturbanceCanceler:
             self._bad_inputs += 1
         y = float(y)
         good = math.isfinite(y) and -lim <= y <= lim
+        if good and abs(y) > self._y_peak:       # the scale of the copies' plausibility bound
+            self._y_peak = abs(y)
+            self._copy_limit = min(lim, COPY_FACTOR * self._y_peak)
         yu = self._identify(y, good, u_last, th_ext)
         # ---- disturbance estimate, controller
         x_k = (y - yu) if good else 0.0
@@ -726,6 +869,11 @@ class PlantDisturbanceCanceler:
             yw = self._cp_d.step(tg, d_in.last())   # needed only by these options
         else:
             yw = 0.0
+        bound = self._copy_limit
+        if not (-bound <= yu <= bound and -bound <= yc <= bound and -bound <= yw <= bound):
+            # a copy holds an overflow (or NaN): restart the copies, the model and the controller
+            self._restart(model=True)
+            yu = yc = yw = 0.0
         # modelling signal: y, minus the c-copy's response in scheme C; held when y is bad
         z = (y - yc) if good else z_hist.last()
         target = z
@@ -765,7 +913,10 @@ class PlantDisturbanceCanceler:
         online = self._online
         if online:
             if good and self._k > self._adapt_after and not self._frozen:
-                fx.adapt(-y)               # eq (15): e(k) = y*(k) − y(k), y* = 0
+                if self._gate_open:
+                    fx.adapt(-y)           # eq (15): e(k) = y*(k) − y(k), y* = 0
+                else:
+                    self._held += 1
         else:
             self._offline_update(good)
         if not good:
@@ -776,8 +927,7 @@ class PlantDisturbanceCanceler:
             c = -self._loop_gain * float(self._inv.w.dot(fx.x_line.view()))
         if not math.isfinite(c):          # diverged weights: restart the controller from 0
             c = 0.0
-            (fx.g if online else self._inv.w)[:] = 0.0
-            self._fir_resets += 1
+            self._restart(model=False)
         u = c + delta_k
         if u > self._u_max:
             u = self._u_max
@@ -824,6 +974,5 @@ class PlantDisturbanceCanceler:
         target = hist.at(p['modelling_delay'] - 1)            # δ₂(k − Δ)
         err = target - self._inv.step(s_k, target if good and not p['freeze'] else None)
         if not (math.isfinite(err) and math.isfinite(s_k)):
-            self._inv.w[:] = 0.0
-            self._fir_resets += 1
+            self._restart(model=False)
         hist.push(p['dither2_amplitude'] * (2.0 * self._rng2.random() - 1.0))

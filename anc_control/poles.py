@@ -3,14 +3,14 @@
 * :func:`poles_inside` — whether every root of ``A(z) = z^n − a_1 z^(n−1) − … − a_n`` lies inside
   a radius, without eigenvalues in the common case (two sufficient tests, then Schur–Cohn).
 * :func:`stabilise` — the pole guard: pull every root outside ``radius`` back onto it, keeping
-  its angle.
+  its angle, and check the rebuilt polynomial (refused when it fails the pole test).
 * :func:`pole_radius` — the largest root modulus.
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ['pole_radius', 'poles_inside', 'stabilise', 'guarded']
+__all__ = ['pole_radius', 'poles_inside', 'stabilise', 'guarded', 'refused']
 
 
 def _companion_roots(a: np.ndarray) -> np.ndarray:
@@ -133,7 +133,14 @@ def _schur_cohn_inside(c: np.ndarray) -> bool:
     return True
 
 
-def stabilise(a, radius: float) -> tuple[np.ndarray, bool, float]:
+def _check_limit(radius: float) -> float:
+    """The pole test a projection onto ``radius`` must pass: every root of the rebuilt
+    polynomial inside halfway between the guard circle and the unit circle (radius < 1), or
+    within a relative 1e-6 of ``radius`` (radius ≥ 1: rounding only)."""
+    return 0.5 * (1.0 + radius) if radius < 1.0 else radius * (1.0 + 1e-6)
+
+
+def stabilise(a, radius: float) -> tuple[np.ndarray | None, bool, float]:
     """Project the poles of the AR part inside ``radius``.
 
     Parameters
@@ -141,31 +148,44 @@ def stabilise(a, radius: float) -> tuple[np.ndarray, bool, float]:
     a : array_like
         AR coefficients a_1…a_n (sign convention ``ŷ(k) = Σ a_i ŷ(k−i) + …``).
     radius : float
-        Largest pole modulus allowed, 0 < radius < 1.
+        Largest pole modulus allowed, 0 < radius (< 1 for a model copy's guard).
 
     Returns
     -------
     (a_stable, changed, max_radius)
         ``a_stable`` equals ``a`` when every pole is inside ``radius`` (``changed`` False);
         otherwise the offending roots are scaled onto ``radius`` keeping their angle (conjugate
-        pairs stay pairs, so the coefficients stay real). ``max_radius`` is the largest pole
-        modulus *before* projection. A non-finite ``a`` gives ``(zeros, True, inf)``.
+        pairs stay pairs, so the coefficients stay real) and the polynomial is rebuilt from
+        them. The rebuilt polynomial is checked with :func:`poles_inside` (every root inside
+        halfway between ``radius`` and the unit circle): rebuilding a high-order polynomial from
+        clustered roots can lose every digit (roots pushed back outside the unit circle,
+        coefficients of 1e8), and such a projection is refused — ``a_stable`` is then None and
+        the caller keeps its last accepted model. ``max_radius`` is the largest pole modulus
+        *before* projection. A non-finite ``a`` gives ``(zeros, True, inf)``; one whose roots
+        cannot be computed ``(None, True, inf)``.
     """
     a = np.asarray(a, dtype=np.float64)
     if not np.isfinite(a).all():
         return np.zeros_like(a), True, float('inf')
     if not np.any(a):
         return a.copy(), False, 0.0
-    r = _companion_roots(a)
+    try:
+        r = _companion_roots(a)
+    except np.linalg.LinAlgError:            # eigenvalues did not converge (wild coefficients)
+        return None, True, float('inf')
     mod = np.abs(r)
     rmax = float(mod.max()) if r.size else 0.0
+    if not np.isfinite(rmax):
+        return None, True, float('inf')
     if rmax < radius:
         return a.copy(), False, rmax
     big = mod >= radius
     r = r.copy()
     r[big] *= radius / mod[big]
-    poly = np.real(np.poly(r))
-    return -poly[1:].astype(np.float64), True, rmax
+    a_new = -np.real(np.poly(r))[1:].astype(np.float64)
+    if not poles_inside(a_new, _check_limit(radius)):
+        return None, True, rmax
+    return a_new, True, rmax
 
 
 def guarded(a: np.ndarray, radius: float) -> tuple[np.ndarray | None, float | None]:
@@ -174,11 +194,19 @@ def guarded(a: np.ndarray, radius: float) -> tuple[np.ndarray | None, float | No
 
     Returns ``(a, None)`` when every pole is inside ``radius`` (checked without eigenvalues);
     ``(projection, max_radius)`` when the estimate is marginally unstable (max |pole| ≤
-    1/radius): its poles scaled onto ``radius`` (:func:`stabilise`); ``(None, max_radius)`` when
-    it is far outside: keep the last accepted model (projecting a wild estimate would pile many
-    poles onto the guard circle). ``max_radius`` is the largest pole modulus of ``a``.
+    1/radius) and its projection (:func:`stabilise`, poles scaled onto ``radius``) passes the
+    pole test; ``(None, max_radius)`` otherwise: keep the last accepted model — the estimate is
+    far outside (projecting a wild estimate would pile many poles onto the guard circle), or its
+    projection failed the test (see :func:`refused`). ``max_radius`` is the largest pole modulus
+    of ``a``.
     """
     if poles_inside(a, radius):
         return a, None
     a_new, _, rmax = stabilise(a, radius)
     return (None if rmax > 1.0 / radius else a_new), rmax
+
+
+def refused(a_new, rmax: float | None, radius: float) -> bool:
+    """Whether a :func:`guarded` answer ``(a_new, rmax)`` is a refused projection: a marginally
+    unstable estimate (max |pole| ≤ 1/radius) whose rebuilt polynomial failed the pole test."""
+    return a_new is None and rmax is not None and rmax <= 1.0 / radius

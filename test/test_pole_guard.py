@@ -92,9 +92,10 @@ def test_each_sufficient_test_accepts_and_neither_ever_rejects():
 
 @pytest.fixture(scope='module')
 def duct_model():
-    """The PDC's RLS estimate after 6000 samples (2 s) of the duct experiment (n = m = 100)."""
-    res = simulate({'experiment': 'duct', 'controller': 'pdc', 'samples': 6000},
-                   with_reference=False)
+    """The PDC's RLS estimate after 6000 samples (2 s) of the duct experiment (n = m = 100), from
+    the steady-state start (a resonant model the winding certificate accepts)."""
+    res = simulate({'experiment': 'duct', 'controller': 'pdc', 'samples': 6000,
+                    'plant': {'steady_start': True}}, with_reference=False)
     assert res.theta_final.size == 200
     return res.theta_final
 
