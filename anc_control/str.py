@@ -64,8 +64,20 @@ _ESTIMATOR_KEYS = {'n': 'n', 'm': 'm', 'estimator': 'algorithm', 'delta': 'delta
 _LAW_KEYS = ('beta1_min', 'beta1_sign', 'u_min', 'u_max', 'y_limit', 'freeze', 'delay')
 
 
+def _integral_sign(values: dict) -> dict:
+    """``values`` with a ``beta1_sign`` that is a number equal to ±1 (1.0, numpy.int64(−1), …)
+    as the int the schema takes: the Python API accepts any such number (the ROS parameter
+    stays an integer); anything else is left for the schema to refuse."""
+    sign = values.get('beta1_sign')
+    if (not isinstance(sign, (bool, np.bool_)) and isinstance(sign, (int, float, np.number))
+            and sign in (1, -1)):
+        return {**values, 'beta1_sign': int(sign)}
+    return values
+
+
 def _checked(values: dict) -> dict:
     """A full STR parameter set checked parameter by parameter, then u_min < u_max."""
+    values = _integral_sign(values)
     new = STR_SCHEMA.check(values)
     if not new['u_min'] < new['u_max']:
         raise ValueError(f"u_min must be < u_max, got u_min={values['u_min']!r}, "
@@ -227,6 +239,7 @@ class SelfTuningRegulator:
 
     def validate(self, **changes) -> dict:
         """Validate ``changes`` against the current settings; return the full new settings."""
+        changes = _integral_sign(changes)
         STR_SCHEMA.check(changes)            # unknown names first, naming them
         return _checked({**self.settings, **changes})
 

@@ -54,9 +54,19 @@ pdc:
     tuning: online
     scheme: B
     model_source: internal
-    # FxLMS η = 2e-6 (y, u in V); prewhitened RLS, P(-1) = 1e4 I (the paper's PDC uses RLS;
-    # its projection replacement is for the STR); u limits = the DAC's.
-    eta: 2.0e-6
+    # FxLMS eta = 1e-6 (y, u in V) with the adaptation gate (adapt_gate_deg 30: the weights are
+    # held while the model's phase at the tone still moves by more than 30 deg over
+    # min(k/2, 2000) samples); prewhitened RLS, P(-1) = 1e4 I. From rest, 10 seeds (plant and
+    # dither seeds varied together, scripts/tune_pdc.py, docs/experiments.md): 5.5 dB at 12,000
+    # samples, 11.4 dB at 24,000, 0 diverged at both; eta 2e-6 / 5e-6 with the gate diverge 1 / 3
+    # of 10 at 24,000 (the model drifts past 90 deg at the tone while the controller acts). The
+    # paper replaced RLS by projection for the microcomputer's speed (its section 6); here the
+    # projection estimator (estimator: projection, eta 0.5) leaves the model at 0.22 x the
+    # plant's gain and ~80 deg off at 12,000 samples (0.2 dB), so the PDC keeps RLS.
+    # u limits = the DAC's.
+    eta: 1.0e-6
+    adapt_gate_deg: 30.0
+    estimator: rls
     delta: 10000.0
     regressor: prewhitened
     u_min: -5.0

@@ -56,9 +56,16 @@ pdc:
     # B/C then amplify by 18-29 dB), made a pole-zero notch with pole radius 0.9: the FIR notch
     # alone acts as a double differencer over both modes and left the model at 0.11 x the
     # plant's gain at the tone, 48 deg off; with rho = 0.9 scheme B ends within about 10 % and
-    # 5 deg. The model's gain scales the filtered-x: FxLMS eta = 7e-9 and the dither U(+-3) are
-    # the cell the rule of docs/sweep/README.md picks from the eta x dither grid (10 seeds,
-    # 20,000 samples: no diverged seed, every seed converged; A/B/C 12.2/20.9/20.8 dB).
+    # 5 deg (from the steady-state start; from rest the model at the tone ends ~0.5 x, ~55 deg off).
+    # FxLMS from rest (docs/experiments.md, scripts/tune_pdc.py, 10 seeds, plant and dither seeds
+    # varied together): eta = 3e-7 with the adaptation gate (adapt_gate_deg 30: the weights are
+    # held while the model's phase at the tone still moves by more than 30 deg between the model
+    # of now and of min(k/2, 2000) samples ago) gives A/B/C 13.1/20.0/21.5 dB at 20,000 samples,
+    # 14.3/20.3/21.3 at 40,000, 0 diverged; without the gate 7e-9 (the steady-start choice) gives
+    # B 11.8 dB, still improving. The step is not normalised: normalised FxLMS (eta 0.005) makes
+    # the step independent of the model's gain, and scheme A (whose model ends at ~0.1 x the
+    # plant's gain) then converges as fast as B, A 20.6 / B 19.9 dB; unnormalised, A's small model
+    # gain slows it, as in the paper (A 12.6, B 22.2 dB). Dither U(+-3) as before.
     # P(-1) = 1e4 I (delta has no measurable effect). Offline tuning (Figure 2; used when
     # tuning = offline; it always models with the FIR notch alone, see notch_radius): normalised
     # inverse-model LMS mu = 0.2, Delta = 5 samples, and the copy of Q enters the loop with gain
@@ -71,7 +78,8 @@ pdc:
     # seed)): mu 0.2 / gain 0.12: 20/20 converged, 0 diverged, 7.0 dB (paired -0.3 dB
     # [-0.56, -0.05] vs 0.03 / 0.15, 7.3 dB); mu 0.2 / 0.13-0.14 and mu 0.3 leave a seed
     # diverged or rising; Delta 2, 15 diverge most seeds. u limits = the actuator's.
-    eta: 7.0e-9
+    eta: 3.0e-7
+    adapt_gate_deg: 30.0
     notch_radius: 0.9
     delta: 10000.0
     regressor: prewhitened

@@ -53,7 +53,9 @@ pdc:
     model_source: internal
     # FxLMS η = 1e-7 (y in µm, u in V); prewhitened RLS, P(-1) = 1e4 I; the FxLMS weights are
     # held for the first 1000 samples (0.5 s) while the 32-parameter model settles
-    # (adapt_after, an extension: without it 1 seed in 3 diverged). u limits = the amplifier's.
+    # (adapt_after, an extension: without it 1 seed in 3 diverged). From rest, 10 seeds (plant
+    # and dither seeds varied together, scripts/tune_pdc.py): 14.6 dB [14.5, 14.8] at 10,000
+    # samples, 14.8 dB at 20,000, 0 diverged. u limits = the amplifier's.
     eta: 1.0e-7
     delta: 10000.0
     regressor: prewhitened

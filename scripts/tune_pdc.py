@@ -115,8 +115,9 @@ def run_one(job: dict) -> dict:
         reasons.append('worse than uncontrolled')
     if any(tail_resets.values()):
         reasons.append('reset in tail')
-    if not (math.isfinite(phase) and abs(phase) <= PHASE_LIMIT_DEG):
-        reasons.append('model > 90 deg off')
+    limit = job.get('phase_limit', PHASE_LIMIT_DEG)
+    if limit < 180.0 and not (math.isfinite(phase) and abs(phase) <= limit):
+        reasons.append(f'model > {limit:g} deg off')
     return {'scheme': job['scheme'], 'seed': job['seed'], 'attenuation_db': att,
             'trend_db': trend, 'trend_ci95': [lo, hi], 'label': label,
             'gain_ratio': ratio, 'phase_error_deg': phase, 'tail_resets': tail_resets,
@@ -166,6 +167,9 @@ def main(argv=None) -> int:
     ap.add_argument('--samples', type=int, default=None,
                     help='samples per run (default: the study length of the plant)')
     ap.add_argument('--steady', action='store_true', help='steady-state start instead of rest')
+    ap.add_argument('--phase-limit', type=float, default=PHASE_LIMIT_DEG,
+                    help='a final model further off at the tone (deg) counts as diverged; '
+                         '180: no such rule')
     ap.add_argument('--workers', type=int, default=2)
     ap.add_argument('--quiet', action='store_true', help='no per-seed lines')
     ap.add_argument('--json', default=None)
@@ -176,7 +180,8 @@ def main(argv=None) -> int:
     samples = args.samples or STUDY_SAMPLES[args.plant]
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     jobs = [{'plant': args.plant, 'scheme': s, 'seed': i, 'samples': samples, 'pdc': pdc,
-             'dither': dither, 'steady': args.steady} for s in args.schemes for i in seeds]
+             'dither': dither, 'steady': args.steady, 'phase_limit': args.phase_limit}
+            for s in args.schemes for i in seeds]
     try:
         config(args.plant, args.schemes[0], seeds[0], samples, pdc, dither)
     except ValueError as exc:
