@@ -48,9 +48,12 @@ NOISE_MODELS = ('notch', 'ar')
 NOISE_INPUTS = ('signal', 'residual')
 ESTIMATORS = ('rls', 'projection')
 
-#: a model copy whose output exceeds this many times the largest |y| measured so far (or
-#: y_limit) holds an overflow: the model copies and the controller restart (``model_resets``)
-COPY_FACTOR = 1e6
+#: a model copy whose output exceeds this many times the largest plausible |y| measured so far
+#: (or y_limit) holds an overflow: the model copies and the controller restart (``model_resets``)
+COPY_FACTOR = 1e3
+#: a controller output beyond this many times the actuator's reach (max |u_min|, |u_max|; y_limit
+#: without limits) holds diverged weights: the controller restarts (``fir_resets``)
+C_FACTOR = 1e3
 
 #: smallest RLS forgetting factor accepted (an effective memory of 2 samples; below it the
 #: plant model of an ARMAX of the paper's orders cannot be identified at all)
@@ -389,6 +392,8 @@ class PlantDisturbanceCanceler:
         self._copy_limit = min(self._lim, COPY_FACTOR * self._y_peak) if self._y_peak > 0 else self._lim
         self._loop_gain = p['loop_gain']
         self._u_min, self._u_max = p['u_min'], p['u_max']
+        reach = max(abs(p['u_min']), abs(p['u_max']))
+        self._c_limit = C_FACTOR * reach if math.isfinite(reach) else self._lim
 
     def _build_model(self) -> None:
         p = self._p
@@ -925,7 +930,9 @@ class PlantDisturbanceCanceler:
             c = fx.output()
         else:
             c = -self._loop_gain * float(self._inv.w.dot(fx.x_line.view()))
-        if not math.isfinite(c):          # diverged weights: restart the controller from 0
+        if not -self._c_limit <= c <= self._c_limit:
+            # diverged weights (non-finite, or far beyond what the actuator can apply, where the
+            # loop would sit on its limits for good): restart the controller from 0
             c = 0.0
             self._restart(model=False)
         u = c + delta_k
@@ -949,8 +956,13 @@ class PlantDisturbanceCanceler:
             vv = self._v_hist.view(2)
             v0 = vv[0]
             lam = self._noise_lam
-            self._nn = lam * self._nn + (v + vv[1]) * v0
-            self._nd = nd = lam * self._nd + v0 * v0
+            with np.errstate(over='ignore', invalid='ignore'):
+                self._nn = lam * self._nn + (v + vv[1]) * v0
+                self._nd = nd = lam * self._nd + v0 * v0
+            if not (math.isfinite(self._nn) and math.isfinite(nd)):
+                # an overflow in the sums (a huge y): start the tone fit afresh, h kept
+                self._nn = self._nd = nd = 0.0
+                self._v_hist.clear()
             if nd > 0.0:
                 h = self._h
                 h[0] = min(2.0, max(-2.0, self._nn / nd))
