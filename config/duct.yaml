@@ -62,7 +62,8 @@ pdc:
     # of 10 at 24,000 (the model drifts past 90 deg at the tone while the controller acts). The
     # paper replaced RLS by projection for the microcomputer's speed (its section 6); here the
     # projection estimator (estimator: projection, eta 0.5) leaves the model at 0.22 x the
-    # plant's gain and ~80 deg off at 12,000 samples (0.2 dB), so the PDC keeps RLS.
+    # plant's gain and ~80 deg off at 12,000 samples (0.1 dB; 0.4 dB at 24,000), so the PDC
+    # keeps RLS.
     # u limits = the DAC's.
     eta: 1.0e-6
     adapt_gate_deg: 30.0

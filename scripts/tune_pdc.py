@@ -82,9 +82,11 @@ def run_one(job: dict) -> dict:
                  job['dither'], job.get('steady', False))
     n = cfg['samples']
     loop = Lockstep(cfg)
+    ctrl = loop.ctrl
+    assert ctrl is not None                  # a PDC run
     tail_start = n - max(1, int(round(TAIL * n)))
     loop.advance(tail_start)
-    before = loop.ctrl.diagnostics()
+    before = ctrl.diagnostics()
     loop.advance(n)
     res = loop.result(with_reference=True)
     after = res.diagnostics
@@ -104,7 +106,7 @@ def run_one(job: dict) -> dict:
         label = 'undetermined'
     f = float(plant.params['disturbance_frequency_hz'])
     pdc = cfg['pdc']
-    ratio, phase = model_error_at(loop.ctrl.theta_model,
+    ratio, phase = model_error_at(ctrl.theta_model,
                                   int(pdc['n']), int(pdc['m']),
                                   complex(plant.frequency_response(f)[0]), f, plant.dt)
     tail_resets = {k: int(after.get(k, 0)) - int(before.get(k, 0)) for k in _RESETS}
