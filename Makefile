@@ -15,6 +15,7 @@ $(STAMP): requirements.txt requirements-dev.txt setup.py setup.cfg package.xml a
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --disable-pip-version-check -r requirements-dev.txt
 	$(PY) -m pip install -q --disable-pip-version-check --no-deps -e .
+	$(PY) -m anc_core.kernels --warm
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -41,7 +42,7 @@ bench: $(STAMP)
 	$(VENV)/bin/anc bench --json $(OUT)/bench.json
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check anc_control anc_plants anc_msgs_py anc_suite anc_bench test scripts
+	$(VENV)/bin/ruff check anc_core anc_control anc_plants anc_msgs_py anc_suite anc_bench test scripts
 	$(PY) -m mypy
 
 clean:

@@ -1,0 +1,493 @@
+"""Compiled per-sample kernels (numba) with their numpy references beside them.
+
+Each kernel is a plain function over float64 arrays and scalars that the cores call from their
+per-sample paths: the RLS and projection updates, the minimum-variance law's sums, the linear
+plants' state update, FIR and LMS arithmetic and the delay lines' block push. Every kernel ``k``
+exists twice:
+
+* ``REFERENCE[k]``: numpy / BLAS, the arithmetic the cores ran before the kernels existed (and
+  the one ``ANC_KERNELS=python`` selects);
+* ``COMPILED[k]``: explicit loops compiled by numba (``cache=True, nogil=True``, no fastmath: no
+  re-association, no contraction into FMA, IEEE NaN and inf), so its result differs from the
+  reference only by the order of the sums (≤ 1e-12 relative; ``test/test_kernels.py``). The
+  loops run uncompiled as ``COMPILED[k].py_func`` and give the compiled result bit for bit.
+
+The environment variable ``ANC_KERNELS`` (``numba``, the default, or ``python``) is read once,
+at import; :func:`active` says which set the module's names (``rls_update``, …) are bound to.
+Without numba (not installed, or failing to import) the references are used and one warning
+line says so.
+
+Compiled code is cached in ``$NUMBA_CACHE_DIR`` when the user set it, else in
+``$XDG_CACHE_HOME/anc_suite/numba`` (``~/.cache/anc_suite/numba``); a cache directory that cannot
+be written is not used (the kernels are then compiled in each process, nothing breaks).
+``python -m anc_core.kernels --warm`` compiles every kernel into the cache (``make venv`` runs it)
+and prints the compile time; ``--bench`` prints each kernel's µs per call, compiled against
+reference.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+__all__ = ['active', 'cache_dir', 'numba_available', 'warm', 'bench_kernels', 'KERNEL_NAMES',
+           'COMPILED', 'REFERENCE', 'RLS_OK', 'RLS_BAD_ERROR', 'RLS_SKIPPED', 'RLS_THETA_OVERFLOW',
+           'RLS_P_LOST']
+
+#: the ``rls_update`` status codes: done, non-finite a-priori error (nothing touched), skipped
+#: (non-positive / non-finite innovation variance or gain: nothing touched), θ overflowed (θ
+#: restored from ``prev``: the caller resets P), P lost (overflow or no positive diagonal: the
+#: caller resets P; θ is updated)
+RLS_OK, RLS_BAD_ERROR, RLS_SKIPPED, RLS_THETA_OVERFLOW, RLS_P_LOST = 0, 1, 2, 3, 4
+
+
+def _default_cache_dir() -> str:
+    base = os.environ.get('XDG_CACHE_HOME') or os.path.join(os.path.expanduser('~'), '.cache')
+    return os.path.join(base, 'anc_suite', 'numba')
+
+
+def _writable(path: str) -> bool:
+    try:
+        os.makedirs(path, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+        return True
+    except OSError:
+        return False
+
+
+_REQUESTED = os.environ.get('ANC_KERNELS', 'numba').strip().lower() or 'numba'
+if _REQUESTED not in ('numba', 'python'):
+    sys.stderr.write(f"anc_core.kernels: ANC_KERNELS={_REQUESTED!r} is not 'numba' or 'python'; "
+                     f"using the compiled kernels\n")
+    _REQUESTED = 'numba'
+
+# numba reads NUMBA_CACHE_DIR when it is first imported: set it before that, unless the user did
+_CACHE_DIR = os.environ.get('NUMBA_CACHE_DIR') or _default_cache_dir()
+_CACHE_OK = _writable(_CACHE_DIR)
+if 'numba' not in sys.modules and not os.environ.get('NUMBA_CACHE_DIR') and _CACHE_OK:
+    os.environ['NUMBA_CACHE_DIR'] = _CACHE_DIR
+
+try:
+    import numba as _numba
+    _NUMBA_ERROR: str | None = None
+except Exception as _exc:  # noqa: BLE001 - any import failure falls back to the references
+    _numba = None
+    _NUMBA_ERROR = f'{type(_exc).__name__}: {_exc}'
+    if _REQUESTED == 'numba':
+        sys.stderr.write(f'anc_core.kernels: numba unavailable ({_NUMBA_ERROR}); running the numpy '
+                         f'reference kernels (pip install -r requirements.txt for the compiled ones)\n')
+
+
+def _jit(fn: Callable) -> Callable:
+    """numba.njit with the suite's options (the function itself without numba)."""
+    if _numba is None:
+        return fn
+    return _numba.njit(cache=_CACHE_OK, nogil=True)(fn)
+
+
+def numba_available() -> bool:
+    """numba imported (the compiled kernels exist)."""
+    return _numba is not None
+
+
+def active() -> str:
+    """``'numba'`` (compiled kernels) or ``'python'`` (the numpy references) — fixed at import."""
+    return 'numba' if (_REQUESTED == 'numba' and _numba is not None) else 'python'
+
+
+def cache_dir() -> str | None:
+    """The directory the compiled kernels are cached in (None: not cached, e.g. read-only)."""
+    return _CACHE_DIR if (_CACHE_OK and _numba is not None) else None
+
+
+# -- RLS --------------------------------------------------------------------------------------
+# The covariance is P = s·_P with _P Fortran-ordered (anc_control.estimators.RLS). The reference
+# keeps only the upper triangle (dsymv + dsyr); the kernel keeps the full matrix, updated with
+# the exactly symmetric term c·(pφ_i·pφ_j), and reads it column by column.
+
+def _rls_update_ref(P, theta, prev, pphi, phi, y, err, have_err, lam, s, trace_max):
+    """One RLS update in place; returns (status, err, s, windup) (see the RLS_* codes)."""
+    from scipy.linalg import blas
+    n = theta.shape[0]
+    if not have_err:
+        err = y - blas.ddot(phi, theta)
+        if not math.isfinite(err):
+            return RLS_BAD_ERROR, err, s, False
+    pphi[:] = blas.dsymv(s, P, phi)
+    denom = lam + blas.ddot(phi, pphi)
+    if not (denom > 0.0 and math.isfinite(denom)):
+        return RLS_SKIPPED, err, s, False
+    gain = err / denom
+    if not math.isfinite(gain):
+        return RLS_SKIPPED, err, s, False
+    prev[:] = theta
+    blas.daxpy(pphi, theta, n, gain)
+    if not math.isfinite(blas.dasum(theta)):
+        theta[:] = prev
+        return RLS_THETA_OVERFLOW, err, s, False
+    blas.dsyr(-1.0 / (denom * s), pphi, 0, 1, 0, n, P, 1)
+    if lam != 1.0:
+        s /= lam
+    diag = float(np.trace(P))
+    return _rls_scale(err, s, diag, trace_max)
+
+
+def _rls_scale(err, s, diag, trace_max):
+    tr = s * diag
+    windup = False
+    if tr > trace_max:
+        if math.isfinite(tr):
+            s *= trace_max / tr
+        else:
+            s = trace_max / diag
+        windup = True
+    if not (0.0 < s < math.inf and 0.0 < diag < math.inf):
+        return RLS_P_LOST, err, s, windup
+    return RLS_OK, err, s, windup
+
+
+_rls_scale_nb = _jit(_rls_scale)
+
+
+def _rls_update_loops(P, theta, prev, pphi, phi, y, err, have_err, lam, s, trace_max):
+    n = theta.shape[0]
+    if not have_err:
+        acc = 0.0
+        for i in range(n):
+            acc += phi[i] * theta[i]
+        err = y - acc
+        if not math.isfinite(err):
+            return RLS_BAD_ERROR, err, s, False
+    for i in range(n):
+        pphi[i] = 0.0
+    for j in range(n):
+        pj = phi[j]
+        for i in range(n):
+            pphi[i] += P[i, j] * pj
+    denom = 0.0
+    for i in range(n):
+        pphi[i] *= s
+        denom += phi[i] * pphi[i]
+    denom += lam
+    if not (denom > 0.0 and math.isfinite(denom)):
+        return RLS_SKIPPED, err, s, False
+    gain = err / denom
+    if not math.isfinite(gain):
+        return RLS_SKIPPED, err, s, False
+    tot = 0.0
+    for i in range(n):
+        prev[i] = theta[i]
+        theta[i] += gain * pphi[i]
+        tot += abs(theta[i])
+    if not math.isfinite(tot):
+        for i in range(n):
+            theta[i] = prev[i]
+        return RLS_THETA_OVERFLOW, err, s, False
+    c = -1.0 / (denom * s)
+    diag = 0.0
+    for j in range(n):
+        pj = pphi[j]
+        for i in range(n):
+            P[i, j] += c * (pphi[i] * pj)
+        diag += P[j, j]
+    if lam != 1.0:
+        s /= lam
+    return _rls_scale_nb(err, s, diag, trace_max)
+
+
+# -- projection (normalised gradient) ---------------------------------------------------------
+
+def _projection_update_ref(theta, scratch, phi, y, eta, c):
+    """θ += η φ e / (c + φᵀφ) in place; returns (status, err): 0 done, 1 non-finite error,
+    2 step or result non-finite (θ untouched)."""
+    from scipy.linalg import blas
+    err = y - blas.ddot(phi, theta)
+    if not math.isfinite(err):
+        return 1, err
+    step = eta * err / (c + blas.ddot(phi, phi))
+    if not math.isfinite(step):
+        return 2, err
+    scratch[:] = theta
+    blas.daxpy(phi, scratch, a=step)
+    if not math.isfinite(blas.dasum(scratch)):
+        return 2, err
+    theta[:] = scratch
+    return 0, err
+
+
+def _projection_update_loops(theta, scratch, phi, y, eta, c):
+    n = theta.shape[0]
+    acc = 0.0
+    pp = 0.0
+    for i in range(n):
+        acc += phi[i] * theta[i]
+        pp += phi[i] * phi[i]
+    err = y - acc
+    if not math.isfinite(err):
+        return 1, err
+    step = eta * err / (c + pp)
+    if not math.isfinite(step):
+        return 2, err
+    tot = 0.0
+    for i in range(n):
+        scratch[i] = theta[i] + step * phi[i]
+        tot += abs(scratch[i])
+    if not math.isfinite(tot):
+        return 2, err
+    for i in range(n):
+        theta[i] = scratch[i]
+    return 0, err
+
+
+# -- the minimum-variance law's sums ----------------------------------------------------------
+
+def _mv_sum_ref(th, n, yv, uv, mu):
+    """Σ_{i<n} θ_i y_i + Σ_{j<mu} θ_{n+1+j} u_j (the MV law's numerator; mu = m − 1)."""
+    num = float(np.dot(th[:n], yv))
+    if mu > 0:
+        num += float(np.dot(th[n + 1:n + 1 + mu], uv[:mu]))
+    return num
+
+
+def _mv_sum_loops(th, n, yv, uv, mu):
+    num = 0.0
+    for i in range(n):
+        num += th[i] * yv[i]
+    if mu > 0:
+        acc = 0.0
+        for j in range(mu):
+            acc += th[n + 1 + j] * uv[j]
+        num += acc
+    return num
+
+
+# -- linear plants ----------------------------------------------------------------------------
+
+def _linear_advance_ref(A, x, B, u, Bsrc, src, cu, cd):
+    """x ← A x + B u (+ Bsrc·src when src ≠ 0) in place; returns (cu·x, cd·x)."""
+    new = A @ x
+    new += B * u
+    if src != 0.0:
+        new += Bsrc * src
+    x[:] = new
+    return float(cu @ new), float(cd @ new)
+
+
+def _linear_advance_loops(A, x, B, u, Bsrc, src, cu, cd):
+    n = x.shape[0]
+    new = np.zeros(n)
+    for j in range(n):
+        xj = x[j]
+        for i in range(n):
+            new[i] += A[j, i] * xj      # A given as Aᵀ (C order): row j of Aᵀ = column j of A
+    yu = 0.0
+    d = 0.0
+    for i in range(n):
+        v = new[i] + B[i] * u
+        if src != 0.0:
+            v += Bsrc[i] * src
+        x[i] = v
+        yu += cu[i] * v
+        d += cd[i] * v
+    return yu, d
+
+
+# -- FIR / LMS / delay lines ------------------------------------------------------------------
+
+def _dot_ref(a, b):
+    """aᵀb (an FIR output: weights · newest-first history)."""
+    return float(np.dot(a, b))
+
+
+def _dot_loops(a, b):
+    acc = 0.0
+    for i in range(a.shape[0]):
+        acc += a[i] * b[i]
+    return acc
+
+
+def _axpy_ref(w, g, x):
+    """w ← w + g·x in place (an LMS / FxLMS weight update)."""
+    w += g * x
+
+
+def _axpy_loops(w, g, x):
+    for i in range(w.shape[0]):
+        w[i] += g * x[i]
+
+
+def _delay_push_block_ref(buf, p, L, xs):
+    """Push xs (oldest first) into a doubled ring buffer of length L at position p; returns the
+    new position (anc_control.delayline.DelayLine)."""
+    for x in xs:
+        p -= 1
+        if p < 0:
+            p = L - 1
+        buf[p] = x
+        buf[p + L] = x
+    return p
+
+
+_delay_push_block_loops = _delay_push_block_ref
+
+
+def _fir_block_ref(w, buf, p, L, xs, out):
+    """FIR filter a block: for each x of xs push it into the delay line (buf, p, L) and write
+    out[k] = w · [x(k), x(k−1), …]; returns the new position."""
+    for k in range(xs.shape[0]):
+        p = _delay_push_block_ref(buf, p, L, xs[k:k + 1])
+        out[k] = float(np.dot(w, buf[p:p + L]))
+    return p
+
+
+def _fir_block_loops(w, buf, p, L, xs, out):
+    for k in range(xs.shape[0]):
+        p -= 1
+        if p < 0:
+            p = L - 1
+        buf[p] = xs[k]
+        buf[p + L] = xs[k]
+        acc = 0.0
+        for i in range(L):
+            acc += w[i] * buf[p + i]
+        out[k] = acc
+    return p
+
+
+KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'linear_advance', 'dot', 'axpy',
+                'delay_push_block', 'fir_block')
+
+#: the numpy / BLAS references, by kernel name
+REFERENCE: dict[str, Callable] = {
+    'rls_update': _rls_update_ref, 'projection_update': _projection_update_ref,
+    'mv_sum': _mv_sum_ref, 'linear_advance': _linear_advance_ref, 'dot': _dot_ref,
+    'axpy': _axpy_ref, 'delay_push_block': _delay_push_block_ref, 'fir_block': _fir_block_ref}
+
+#: the compiled kernels (the loop functions themselves when numba is unavailable), by name
+COMPILED: dict[str, Callable] = {
+    'rls_update': _jit(_rls_update_loops), 'projection_update': _jit(_projection_update_loops),
+    'mv_sum': _jit(_mv_sum_loops), 'linear_advance': _jit(_linear_advance_loops),
+    'dot': _jit(_dot_loops), 'axpy': _jit(_axpy_loops),
+    'delay_push_block': _jit(_delay_push_block_loops), 'fir_block': _jit(_fir_block_loops)}
+
+_SET = COMPILED if active() == 'numba' else REFERENCE
+rls_update = _SET['rls_update']
+projection_update = _SET['projection_update']
+mv_sum = _SET['mv_sum']
+linear_advance = _SET['linear_advance']
+dot = _SET['dot']
+axpy = _SET['axpy']
+delay_push_block = _SET['delay_push_block']
+fir_block = _SET['fir_block']
+
+
+# -- warm-up and micro-benchmarks -------------------------------------------------------------
+
+def _sample_args(name: str, n: int, rng: np.random.Generator) -> tuple:
+    """Arguments of the types the cores pass, for kernel ``name`` at size n."""
+    v = rng.standard_normal
+    if name == 'rls_update':
+        return (np.asfortranarray(np.eye(n) * 1000.0), np.zeros(n), np.empty(n), np.empty(n), v(n),
+                float(v()), 0.0, False, 1.0, 1.0, 1e4 * n * 1000.0)
+    if name == 'projection_update':
+        return (np.zeros(n), np.empty(n), v(n), float(v()), 0.5, 1.0)
+    if name == 'mv_sum':
+        return (v(2 * n), n, v(n), v(n), n - 1)
+    if name == 'linear_advance':
+        A = 0.9 * np.eye(n)
+        return (np.ascontiguousarray(A.T), v(n), v(n), float(v()), v(n), 0.0, v(n), v(n))
+    if name in ('dot',):
+        return (v(n), v(n))
+    if name == 'axpy':
+        return (v(n), float(v()), v(n))
+    if name == 'delay_push_block':
+        return (np.zeros(2 * n), 0, n, v(64))
+    if name == 'fir_block':
+        return (v(n), np.zeros(2 * n), 0, n, v(64), np.empty(64))
+    raise KeyError(name)
+
+
+def _call_args(name: str, args: tuple, impl: str) -> tuple:
+    """The linear-advance reference takes A itself, the kernel Aᵀ (the row-major view that lets
+    the compiled loop run down A's columns)."""
+    if name == 'linear_advance' and impl == 'python':
+        return (np.ascontiguousarray(args[0].T),) + args[1:]
+    return args
+
+
+def warm(verbose: bool = False) -> dict[str, float]:
+    """Compile (or load from the cache) every kernel for the argument types the cores pass;
+    returns the seconds each took (0 without numba)."""
+    out: dict[str, float] = {}
+    rng = np.random.default_rng(0)
+    for name in KERNEL_NAMES:
+        fn = COMPILED[name]
+        t0 = time.perf_counter()
+        if _numba is not None:
+            fn(*_sample_args(name, 4, rng))
+            if name == 'mv_sum':     # also with read-only views (the cores pass views)
+                a = _sample_args(name, 4, rng)
+                fn(a[0][:], a[1], a[2][0:4], a[3][0:4], a[4])
+        out[name] = time.perf_counter() - t0
+        if verbose:
+            print(f'{name:18s} {out[name]:.3f} s')
+    return out
+
+
+def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> list[dict]:
+    """µs per call of each kernel, compiled and reference, on the same arguments (called from
+    Python once per sample, as the cores do)."""
+    sizes = {'rls_update': 22, 'projection_update': 22, 'mv_sum': 11, 'linear_advance': 8,
+             'dot': 150, 'axpy': 150, 'delay_push_block': 150, 'fir_block': 150, **(sizes or {})}
+    rows = []
+    for name in KERNEL_NAMES:
+        n = sizes[name]
+        res = {}
+        for impl, fn in (('numba', COMPILED[name]), ('python', REFERENCE[name])):
+            args = _call_args(name, _sample_args(name, n, np.random.default_rng(1)), impl)
+            fn(*args)
+            best = math.inf
+            for _ in range(5):
+                t0 = time.perf_counter_ns()
+                for _ in range(repeat // 5):
+                    fn(*args)
+                best = min(best, (time.perf_counter_ns() - t0) / (repeat // 5) / 1e3)
+            res[impl] = best
+        per = 64 if name in ('delay_push_block', 'fir_block') else 1
+        rows.append({'kernel': name, 'size': n, 'samples_per_call': per,
+                     'numba_us': res['numba'] / per, 'python_us': res['python'] / per,
+                     'ratio': res['python'] / res['numba'] if _numba is not None else 1.0})
+    return rows
+
+
+def _main(argv: list[str] | None = None) -> int:
+    import argparse
+    p = argparse.ArgumentParser(prog='python -m anc_core.kernels',
+                                description='Compile the compiled kernels into the cache (--warm) '
+                                            'or time them against their references (--bench).')
+    p.add_argument('--warm', action='store_true', help='compile every kernel into the cache')
+    p.add_argument('--bench', action='store_true', help='µs per call, compiled vs reference')
+    args = p.parse_args(argv)
+    from anc_core import kernels as mod  # the importable module (its cache entries), not __main__
+    if args.warm or not args.bench:
+        t0 = time.perf_counter()
+        mod.warm()
+        where = mod.cache_dir() or 'not cached (cache directory not writable)'
+        state = 'compiled' if mod.numba_available() else 'numba unavailable: nothing to compile'
+        print(f'anc_core.kernels: {len(mod.KERNEL_NAMES)} kernels {state} in '
+              f'{time.perf_counter() - t0:.2f} s; cache: {where}')
+    if args.bench:
+        for r in mod.bench_kernels():
+            print(f"{r['kernel']:18s} n={r['size']:<4d} numba {r['numba_us']:8.3f} us  "
+                  f"python {r['python_us']:8.3f} us  ratio {r['ratio']:6.1f}")
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(_main())
