@@ -7,6 +7,11 @@ forgetting and the windup guard scale P through one scalar factor, so an update 
 costs about 10 µs with one BLAS thread (limit it with ``threadpoolctl.threadpool_limits(1)`` or
 ``OPENBLAS_NUM_THREADS=1``: threading a 200×200 level-2 operation only adds overhead). The results
 equal the textbook formulas to rounding (``test/test_bench.py``).
+
+With the compiled kernels (:mod:`anc_core.kernels`, the default) one call of a numba kernel does
+the whole update instead (the full covariance kept, updated with an exactly symmetric rank-one
+term); ``ANC_KERNELS=python`` runs the BLAS path above. Both agree to rounding
+(``test/test_kernels.py``).
 """
 from __future__ import annotations
 
@@ -16,6 +21,7 @@ import numpy as np
 from scipy.linalg import blas
 
 from anc_control.schema import COUNT
+from anc_core import kernels as _K
 
 __all__ = ['RLS', 'Projection', 'make_estimator', 'RESET_THRESHOLD_RECOMMENDED', 'variance_memory']
 
@@ -24,6 +30,10 @@ __all__ = ['RLS', 'Projection', 'make_estimator', 'RESET_THRESHOLD_RECOMMENDED',
 #: probability 6e-7 per sample (``test/test_estimators.py`` measures no reset on a stationary
 #: system)
 RESET_THRESHOLD_RECOMMENDED = 25.0
+
+
+#: the per-sample updates run the compiled kernels (fixed at import: ``ANC_KERNELS``)
+_COMPILED = _K.active() == 'numba'
 
 
 def variance_memory(n_params: int) -> int:
@@ -173,8 +183,11 @@ class RLS:
         if value.shape != (self.n, self.n):
             raise ValueError(f'P must have shape ({self.n}, {self.n}), got {value.shape}')
         self._P = np.array(value, dtype=np.float64, order='F', copy=True)
+        if _COMPILED:     # the kernel reads the whole matrix: the lower triangle mirrors the upper
+            self._P = np.asfortranarray(np.triu(self._P) + np.triu(self._P, 1).T)
         self._Pflat = self._P.ravel(order='F')      # a view: the diagonal is every (n+1)-th entry
         self._ones = np.ones(self.n)
+        self._pphi = np.empty(self.n)
         self._scale = 1.0
 
     def _fold(self) -> None:
@@ -226,6 +239,8 @@ class RLS:
         phi = np.asarray(phi, dtype=np.float64)     # _check_finite_vector, inlined
         if phi.shape != (n,):
             raise ValueError(f'regressor phi must have shape ({n},), got {phi.shape}')
+        if _COMPILED:
+            return self._update_compiled(phi, float(y))
         theta = self.theta
         # a finite φᵀθ implies a finite φ (inf·x and nan·x are never finite), so this one test
         # covers φ and y without a pass over φ
@@ -277,6 +292,38 @@ class RLS:
             self._fold()
         return err
 
+    def _update_compiled(self, phi: np.ndarray, y: float) -> float:
+        """:meth:`update` in one call of the compiled kernel (same guards, same counters)."""
+        have_err = self.reset_threshold > 0.0
+        err = 0.0
+        if have_err:               # the detector may reset P before the update
+            err = y - _K.dot(phi, self.theta)
+            if not math.isfinite(err):
+                return self._non_finite(phi, y, err)
+            self._detect(err)
+        code, err, s, windup = _K.rls_update(self._P, self.theta, self._theta_prev, self._pphi, phi,
+                                             y, err, have_err, self.forgetting, self._scale,
+                                             self.trace_max)
+        if windup:
+            self.windup_events += 1
+        if code == _K.RLS_OK:
+            self._scale = s
+            if not (1e-100 < s < 1e100):
+                self._fold()
+        elif code == _K.RLS_BAD_ERROR:
+            return self._non_finite(phi, y, err)
+        elif code == _K.RLS_SKIPPED:
+            self.skipped += 1
+        else:                      # θ overflowed (restored) or P lost: P = δ·I
+            self._reset_covariance()
+        return err
+
+    def _non_finite(self, phi: np.ndarray, y: float, err: float) -> float:
+        if math.isfinite(y) and np.isfinite(phi).all():
+            self.skipped += 1          # finite data, overflow of φᵀθ: no update
+            return err
+        raise ValueError('RLS.update: non-finite regressor or measurement')
+
 
 class Projection:
     """Projection (normalised gradient) algorithm, eq (18).
@@ -321,6 +368,7 @@ class Projection:
 
     def reset(self) -> None:
         self.theta = self._theta0.copy()
+        self._scratch = np.empty(self.n)
 
     def predict(self, phi) -> float:
         return float(np.dot(phi, self.theta))
@@ -329,6 +377,17 @@ class Projection:
         """Update with φ(t−1) and y(t); returns the a-priori error. ValueError on non-finite input;
         a finite φ, y whose error or step overflows skip the update (counted in ``skipped``)."""
         phi = _check_finite_vector(phi, self.n)
+        if _COMPILED:
+            code, err = _K.projection_update(self.theta, self._scratch, phi, float(y), self.eta,
+                                             self.c)
+            if code == 1:
+                if math.isfinite(float(y)) and np.isfinite(phi).all():
+                    self.skipped += 1
+                    return err
+                raise ValueError('Projection.update: non-finite regressor or measurement')
+            if code == 2:
+                self.skipped += 1
+            return err
         err = float(y) - blas.ddot(phi, self.theta)
         if not math.isfinite(err):      # finite φᵀθ ⇒ finite φ (see RLS.update)
             if math.isfinite(float(y)) and np.isfinite(phi).all():

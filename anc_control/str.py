@@ -23,11 +23,15 @@ from anc_control.armax import IDENTIFIER_SCHEMA, Y_LIMIT, Y_LIMIT_PARAM, ArxIden
 from anc_control.dstep import DStepTracker
 from anc_control.estimators import RLS
 from anc_control.schema import Param, PreparedChange, Schema, StaleChange
+from anc_core import kernels as _K
 
 #: ``Y_LIMIT`` (the default plausibility bound on |y| and |u_prev|, output / actuation units) is
 #: :mod:`anc_control.armax`'s, shared with the identifier the STR runs
 
 __all__ = ['SelfTuningRegulator', 'STR_PARAMETERS', 'STR_SCHEMA']
+
+#: the law's sums run the compiled kernel (``ANC_KERNELS``, fixed at import)
+_COMPILED = _K.active() == 'numba'
 
 _EST = IDENTIFIER_SCHEMA
 
@@ -359,9 +363,12 @@ class SelfTuningRegulator:
             b1 = law['beta1_min'] * sign
             counts['beta1_clamped'] += 1
         model = ident.model
-        num = float(np.dot(th[:n], model._y.view()))
-        if ident.m > 1:
-            num += float(np.dot(th[n + 1:], model._u.view()[:ident.m - 1]))
+        if _COMPILED:
+            num = _K.mv_sum(th, n, model._y.view(), model._u.view(), ident.m - 1)
+        else:
+            num = float(np.dot(th[:n], model._y.view()))
+            if ident.m > 1:
+                num += float(np.dot(th[n + 1:], model._u.view()[:ident.m - 1]))
         u = -num / b1
         if dither is not None:
             u += float(dither)

@@ -106,6 +106,30 @@ def cache_dir() -> str | None:
     return _CACHE_DIR if (_CACHE_OK and _numba is not None) else None
 
 
+def _dot4(a, a0, b, b0, n):
+    """Σ_{i<n} a[a0+i]·b[b0+i] in four interleaved partial sums (a fixed order: the compiled
+    and the interpreted loop agree bit for bit; four chains instead of one dependent chain of
+    additions run about four times as fast)."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    i = 0
+    while i + 4 <= n:
+        s0 += a[a0 + i] * b[b0 + i]
+        s1 += a[a0 + i + 1] * b[b0 + i + 1]
+        s2 += a[a0 + i + 2] * b[b0 + i + 2]
+        s3 += a[a0 + i + 3] * b[b0 + i + 3]
+        i += 4
+    while i < n:
+        s0 += a[a0 + i] * b[b0 + i]
+        i += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+_dot4_nb = _jit(_dot4)
+
+
 # -- RLS --------------------------------------------------------------------------------------
 # The covariance is P = s·_P with _P Fortran-ordered (anc_control.estimators.RLS). The reference
 # keeps only the upper triangle (dsymv + dsyr); the kernel keeps the full matrix, updated with
@@ -158,10 +182,7 @@ _rls_scale_nb = _jit(_rls_scale)
 def _rls_update_loops(P, theta, prev, pphi, phi, y, err, have_err, lam, s, trace_max):
     n = theta.shape[0]
     if not have_err:
-        acc = 0.0
-        for i in range(n):
-            acc += phi[i] * theta[i]
-        err = y - acc
+        err = y - _dot4_nb(phi, 0, theta, 0, n)
         if not math.isfinite(err):
             return RLS_BAD_ERROR, err, s, False
     for i in range(n):
@@ -170,11 +191,9 @@ def _rls_update_loops(P, theta, prev, pphi, phi, y, err, have_err, lam, s, trace
         pj = phi[j]
         for i in range(n):
             pphi[i] += P[i, j] * pj
-    denom = 0.0
     for i in range(n):
         pphi[i] *= s
-        denom += phi[i] * pphi[i]
-    denom += lam
+    denom = lam + _dot4_nb(phi, 0, pphi, 0, n)
     if not (denom > 0.0 and math.isfinite(denom)):
         return RLS_SKIPPED, err, s, False
     gain = err / denom
@@ -223,15 +242,10 @@ def _projection_update_ref(theta, scratch, phi, y, eta, c):
 
 def _projection_update_loops(theta, scratch, phi, y, eta, c):
     n = theta.shape[0]
-    acc = 0.0
-    pp = 0.0
-    for i in range(n):
-        acc += phi[i] * theta[i]
-        pp += phi[i] * phi[i]
-    err = y - acc
+    err = y - _dot4_nb(phi, 0, theta, 0, n)
     if not math.isfinite(err):
         return 1, err
-    step = eta * err / (c + pp)
+    step = eta * err / (c + _dot4_nb(phi, 0, phi, 0, n))
     if not math.isfinite(step):
         return 2, err
     tot = 0.0
@@ -256,14 +270,9 @@ def _mv_sum_ref(th, n, yv, uv, mu):
 
 
 def _mv_sum_loops(th, n, yv, uv, mu):
-    num = 0.0
-    for i in range(n):
-        num += th[i] * yv[i]
+    num = _dot4_nb(th, 0, yv, 0, n)
     if mu > 0:
-        acc = 0.0
-        for j in range(mu):
-            acc += th[n + 1 + j] * uv[j]
-        num += acc
+        num += _dot4_nb(th, n + 1, uv, 0, mu)
     return num
 
 
@@ -306,10 +315,7 @@ def _dot_ref(a, b):
 
 
 def _dot_loops(a, b):
-    acc = 0.0
-    for i in range(a.shape[0]):
-        acc += a[i] * b[i]
-    return acc
+    return _dot4_nb(a, 0, b, 0, a.shape[0])
 
 
 def _axpy_ref(w, g, x):
@@ -353,28 +359,46 @@ def _fir_block_loops(w, buf, p, L, xs, out):
             p = L - 1
         buf[p] = xs[k]
         buf[p + L] = xs[k]
-        acc = 0.0
-        for i in range(L):
-            acc += w[i] * buf[p + i]
-        out[k] = acc
+        out[k] = _dot4_nb(w, 0, buf, p, L)
     return p
 
 
+def _fir_push_ref(w, buf, p, L, x):
+    """Push x into the delay line (buf, p, L); returns (new position, w · [x(k), x(k−1), …])."""
+    p -= 1
+    if p < 0:
+        p = L - 1
+    buf[p] = x
+    buf[p + L] = x
+    return p, float(np.dot(w, buf[p:p + L]))
+
+
+def _fir_push_loops(w, buf, p, L, x):
+    p -= 1
+    if p < 0:
+        p = L - 1
+    buf[p] = x
+    buf[p + L] = x
+    return p, _dot4_nb(w, 0, buf, p, L)
+
+
 KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'linear_advance', 'dot', 'axpy',
-                'delay_push_block', 'fir_block')
+                'delay_push_block', 'fir_push', 'fir_block')
 
 #: the numpy / BLAS references, by kernel name
 REFERENCE: dict[str, Callable] = {
     'rls_update': _rls_update_ref, 'projection_update': _projection_update_ref,
     'mv_sum': _mv_sum_ref, 'linear_advance': _linear_advance_ref, 'dot': _dot_ref,
-    'axpy': _axpy_ref, 'delay_push_block': _delay_push_block_ref, 'fir_block': _fir_block_ref}
+    'axpy': _axpy_ref, 'delay_push_block': _delay_push_block_ref, 'fir_push': _fir_push_ref,
+    'fir_block': _fir_block_ref}
 
 #: the compiled kernels (the loop functions themselves when numba is unavailable), by name
 COMPILED: dict[str, Callable] = {
     'rls_update': _jit(_rls_update_loops), 'projection_update': _jit(_projection_update_loops),
     'mv_sum': _jit(_mv_sum_loops), 'linear_advance': _jit(_linear_advance_loops),
     'dot': _jit(_dot_loops), 'axpy': _jit(_axpy_loops),
-    'delay_push_block': _jit(_delay_push_block_loops), 'fir_block': _jit(_fir_block_loops)}
+    'delay_push_block': _jit(_delay_push_block_loops), 'fir_push': _jit(_fir_push_loops),
+    'fir_block': _jit(_fir_block_loops)}
 
 _SET = COMPILED if active() == 'numba' else REFERENCE
 rls_update = _SET['rls_update']
@@ -384,6 +408,7 @@ linear_advance = _SET['linear_advance']
 dot = _SET['dot']
 axpy = _SET['axpy']
 delay_push_block = _SET['delay_push_block']
+fir_push = _SET['fir_push']
 fir_block = _SET['fir_block']
 
 
@@ -408,6 +433,8 @@ def _sample_args(name: str, n: int, rng: np.random.Generator) -> tuple:
         return (v(n), float(v()), v(n))
     if name == 'delay_push_block':
         return (np.zeros(2 * n), 0, n, v(64))
+    if name == 'fir_push':
+        return (v(n), np.zeros(2 * n), 0, n, float(v()))
     if name == 'fir_block':
         return (v(n), np.zeros(2 * n), 0, n, v(64), np.empty(64))
     raise KeyError(name)
@@ -444,7 +471,8 @@ def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> li
     """µs per call of each kernel, compiled and reference, on the same arguments (called from
     Python once per sample, as the cores do)."""
     sizes = {'rls_update': 22, 'projection_update': 22, 'mv_sum': 11, 'linear_advance': 8,
-             'dot': 150, 'axpy': 150, 'delay_push_block': 150, 'fir_block': 150, **(sizes or {})}
+             'dot': 150, 'axpy': 150, 'delay_push_block': 150, 'fir_push': 150, 'fir_block': 150,
+             **(sizes or {})}
     rows = []
     for name in KERNEL_NAMES:
         n = sizes[name]

@@ -32,7 +32,12 @@ from pathlib import Path
 
 import numpy as np
 
+from anc_core import kernels as _K
+
 from .base import LinearModelMixin, Param, Plant
+
+#: the FIR paths run the compiled kernel (``ANC_KERNELS``, fixed at import)
+_COMPILED = _K.active() == 'numba'
 
 __all__ = ['FirPlant', 'LtiPlant', 'load_signal', 'MAX_TAPS']
 
@@ -206,6 +211,9 @@ class _Taps:
             self.buf[:m] = past[:m]
 
     def push(self, x: float) -> float:
+        if _COMPILED:
+            self.pos, y = _K.fir_push(self.h, self.buf, self.pos, self.n, x)
+            return y
         n = self.n
         p = self.pos - 1
         if p < 0:
