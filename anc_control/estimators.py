@@ -1,17 +1,11 @@
 """Recursive parameter estimators over an arbitrary regressor: RLS (eqs 4–5) and projection (eq 18).
 
 Both estimate θ in the linear-in-parameters model ``y(t) = φ(t−1)ᵀ θ + e(t)`` one sample at a
-time. Per-sample work is level-2 BLAS in place (scipy.linalg.blas) on a Fortran-ordered covariance
-whose upper triangle is the only one kept (``dsymv`` + ``dsyr``; ``ddot``/``daxpy`` for θ), and
-forgetting and the windup guard scale P through one scalar factor, so an update of 200 parameters
-costs about 10 µs with one BLAS thread (limit it with ``threadpoolctl.threadpool_limits(1)`` or
-``OPENBLAS_NUM_THREADS=1``: threading a 200×200 level-2 operation only adds overhead). The results
-equal the textbook formulas to rounding (``test/test_bench.py``).
-
-With the compiled kernels (:mod:`anc_core.kernels`, the default) one call of a numba kernel does
-the whole update instead (the full covariance kept, updated with an exactly symmetric rank-one
-term); ``ANC_KERNELS=python`` runs the BLAS path above. Both agree to rounding
-(``test/test_kernels.py``).
+time. An update is one call of a kernel of :mod:`anc_core.kernels` (numba-compiled, or its numpy
+reference with ``ANC_KERNELS=python``: the same arithmetic, bit for bit) on a Fortran-ordered
+covariance kept whole and exactly symmetric; forgetting and the windup guard scale P through one
+scalar factor, so an update of 200 parameters costs one pass over P for pφ and one for the
+rank-one term. The results equal the textbook formulas to rounding (``test/test_bench.py``).
 """
 from __future__ import annotations
 
@@ -30,10 +24,6 @@ __all__ = ['RLS', 'Projection', 'make_estimator', 'RESET_THRESHOLD_RECOMMENDED',
 #: probability 6e-7 per sample (``test/test_estimators.py`` measures no reset on a stationary
 #: system)
 RESET_THRESHOLD_RECOMMENDED = 25.0
-
-
-#: the per-sample updates run the compiled kernels (fixed at import: ``ANC_KERNELS``)
-_COMPILED = _K.active() == 'numba'
 
 
 def variance_memory(n_params: int) -> int:
@@ -130,6 +120,7 @@ class RLS:
         self.reset_value: float | None = None
         self.set_resetting(reset_threshold, reset_value)
         self.reset()
+        _K.ready()                 # the kernels loaded before the first sample, not at it
 
     def set_resetting(self, reset_threshold: float = 0.0, reset_value: float | None = None) -> None:
         """Set the change detector (see the class parameters); switching it on starts its error
@@ -172,7 +163,7 @@ class RLS:
     # property) folds the scale back in, so readers and writers of ``P`` see the true matrix.
     @property
     def P(self) -> np.ndarray:
-        """The covariance (Fortran order; only the upper triangle is maintained)."""
+        """The covariance (Fortran order, whole and symmetric)."""
         if self._scale != 1.0:
             self._fold()
         return self._P
@@ -182,9 +173,9 @@ class RLS:
         value = np.asarray(value, dtype=np.float64)
         if value.shape != (self.n, self.n):
             raise ValueError(f'P must have shape ({self.n}, {self.n}), got {value.shape}')
-        self._P = np.array(value, dtype=np.float64, order='F', copy=True)
-        if _COMPILED:     # the kernel reads the whole matrix: the lower triangle mirrors the upper
-            self._P = np.asfortranarray(np.triu(self._P) + np.triu(self._P, 1).T)
+        # the kernel reads the whole matrix: the upper triangle given, mirrored (a copy)
+        upper = np.triu(value)
+        self._P = np.asfortranarray(upper + np.triu(upper, 1).T)
         self._Pflat = self._P.ravel(order='F')      # a view: the diagonal is every (n+1)-th entry
         self._ones = np.ones(self.n)
         self._pphi = np.empty(self.n)
@@ -206,7 +197,7 @@ class RLS:
         return self._scale * self._diag_sum()
 
     def covariance(self) -> np.ndarray:
-        """The full symmetric covariance (a copy; internally only the upper triangle is kept)."""
+        """The full symmetric covariance (a copy, from the upper triangle)."""
         upper = np.triu(self.P)
         return upper + np.triu(upper, 1).T
 
@@ -239,61 +230,10 @@ class RLS:
         phi = np.asarray(phi, dtype=np.float64)     # _check_finite_vector, inlined
         if phi.shape != (n,):
             raise ValueError(f'regressor phi must have shape ({n},), got {phi.shape}')
-        if _COMPILED:
-            return self._update_compiled(phi, float(y))
-        theta = self.theta
-        # a finite φᵀθ implies a finite φ (inf·x and nan·x are never finite), so this one test
-        # covers φ and y without a pass over φ
-        err = float(y) - blas.ddot(phi, theta)
-        if not math.isfinite(err):
-            if math.isfinite(float(y)) and np.isfinite(phi).all():
-                self.skipped += 1          # finite data, overflow of φᵀθ: no update
-                return err
-            raise ValueError('RLS.update: non-finite regressor or measurement')
-        if self.reset_threshold > 0.0:
-            self._detect(err)
-        lam = self.forgetting
-        s = self._scale
-        # the BLAS wrappers take their arguments positionally in this per-sample path: a keyword
-        # costs about a microsecond of argument parsing each (same routines, same arguments)
-        pphi = blas.dsymv(s, self._P, phi)          # lower=0, the default
-        denom = lam + blas.ddot(phi, pphi)
-        if not (denom > 0.0 and math.isfinite(denom)):
-            self.skipped += 1
-            return err
-        gain = err / denom
-        if not math.isfinite(gain):
-            self.skipped += 1
-            return err
-        prev = self._theta_prev
-        prev[:] = theta
-        self.theta = theta = blas.daxpy(pphi, theta, n, gain)  # a=gain; in place for a contiguous θ
-        if not math.isfinite(blas.dasum(theta)):
-            theta[:] = prev                # overflow: θ back, P = δ·I
-            self._reset_covariance()
-            return err
-        # lower=0, incx=1, offx=0, n, a=P, overwrite_a=1
-        blas.dsyr(-1.0 / (denom * s), pphi, 0, 1, 0, n, self._P, 1)
-        if lam != 1.0:
-            s /= lam
-        diag = blas.ddot(self._Pflat, self._ones, n, 0, n + 1)     # _diag_sum: incx=n+1
-        tr = s * diag
-        if tr > self.trace_max:
-            if math.isfinite(tr):
-                s *= self.trace_max / tr
-            else:                          # s/λ or the trace overflowed: set the trace directly
-                s = self.trace_max / diag
-            self.windup_events += 1
-        if not (0.0 < s < math.inf and 0.0 < diag < math.inf):
-            self._reset_covariance()       # P lost (overflow, or no positive diagonal left)
-            return err
-        self._scale = s
-        if not (1e-100 < s < 1e100):
-            self._fold()
-        return err
+        return self._update_kernel(phi, float(y))
 
-    def _update_compiled(self, phi: np.ndarray, y: float) -> float:
-        """:meth:`update` in one call of the compiled kernel (same guards, same counters)."""
+    def _update_kernel(self, phi: np.ndarray, y: float) -> float:
+        """:meth:`update` after the shape check: one call of the kernel, then its status."""
         have_err = self.reset_threshold > 0.0
         err = 0.0
         if have_err:               # the detector may reset P before the update
@@ -365,6 +305,7 @@ class Projection:
         self.windup_events = 0
         self.resets = 0
         self.reset()
+        _K.ready()
 
     def reset(self) -> None:
         self.theta = self._theta0.copy()
@@ -377,34 +318,16 @@ class Projection:
         """Update with φ(t−1) and y(t); returns the a-priori error. ValueError on non-finite input;
         a finite φ, y whose error or step overflows skip the update (counted in ``skipped``)."""
         phi = _check_finite_vector(phi, self.n)
-        if _COMPILED:
-            code, err = _K.projection_update(self.theta, self._scratch, phi, float(y), self.eta,
-                                             self.c)
-            if code == 1:
-                if math.isfinite(float(y)) and np.isfinite(phi).all():
-                    self.skipped += 1
-                    return err
-                raise ValueError('Projection.update: non-finite regressor or measurement')
-            if code == 2:
-                self.skipped += 1
-            return err
-        err = float(y) - blas.ddot(phi, self.theta)
-        if not math.isfinite(err):      # finite φᵀθ ⇒ finite φ (see RLS.update)
-            if math.isfinite(float(y)) and np.isfinite(phi).all():
+        y = float(y)
+        code, err = _K.projection_update(self.theta, self._scratch, phi, y, self.eta, self.c)
+        if code == 1:                   # finite φᵀθ ⇒ finite φ (see RLS.update)
+            if math.isfinite(y) and np.isfinite(phi).all():
                 self.skipped += 1
                 return err
             raise ValueError('Projection.update: non-finite regressor or measurement')
-        step = self.eta * err / (self.c + blas.ddot(phi, phi))
-        if not math.isfinite(step):
+        if code == 2:
             self.skipped += 1
-            return err
-        new = blas.daxpy(phi, self.theta.copy(), a=step)
-        if not math.isfinite(blas.dasum(new)):
-            self.skipped += 1
-            return err
-        self.theta = new
         return err
-
 
 def make_estimator(algorithm: str, n_params: int, *, delta: float = 1000.0, forgetting: float = 1.0,
                    eta: float = 0.5, trace_max: float | None = None):

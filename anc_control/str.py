@@ -30,9 +30,6 @@ from anc_core import kernels as _K
 
 __all__ = ['SelfTuningRegulator', 'STR_PARAMETERS', 'STR_SCHEMA']
 
-#: the law's sums run the compiled kernel (``ANC_KERNELS``, fixed at import)
-_COMPILED = _K.active() == 'numba'
-
 _EST = IDENTIFIER_SCHEMA
 
 #: the parameters of :class:`SelfTuningRegulator` (the estimator's are the identifier's)
@@ -363,12 +360,7 @@ class SelfTuningRegulator:
             b1 = law['beta1_min'] * sign
             counts['beta1_clamped'] += 1
         model = ident.model
-        if _COMPILED:
-            num = _K.mv_sum(th, n, model._y.view(), model._u.view(), ident.m - 1)
-        else:
-            num = float(np.dot(th[:n], model._y.view()))
-            if ident.m > 1:
-                num += float(np.dot(th[n + 1:], model._u.view()[:ident.m - 1]))
+        num = _K.mv_sum(th, n, model._y.view(), model._u.view(), ident.m - 1)
         u = -num / b1
         if dither is not None:
             u += float(dither)

@@ -5,12 +5,17 @@ per-sample paths: the RLS and projection updates, the minimum-variance law's sum
 plants' state update, FIR and LMS arithmetic and the delay lines' block push. Every kernel ``k``
 exists twice:
 
-* ``REFERENCE[k]``: numpy / BLAS, the arithmetic the cores ran before the kernels existed (and
-  the one ``ANC_KERNELS=python`` selects);
+* ``REFERENCE[k]``: numpy, vectorised, the one ``ANC_KERNELS=python`` selects;
 * ``COMPILED[k]``: explicit loops compiled by numba (``cache=True, nogil=True``, no fastmath: no
-  re-association, no contraction into FMA, IEEE NaN and inf), so its result differs from the
-  reference only by the order of the sums (≤ 1e-12 relative; ``test/test_kernels.py``). The
-  loops run uncompiled as ``COMPILED[k].py_func`` and give the compiled result bit for bit.
+  re-association, no contraction into FMA, IEEE NaN and inf).
+
+Both do the same floating-point operations in the same order — every sum left to right from 0.0
+(numpy's ``add.accumulate`` where the loops accumulate) — so they agree bit for bit, and a run
+with either gives the same samples (``test/test_kernels.py``); the loops also run uncompiled as
+``COMPILED[k].py_func``. The fixed order is the point: a closed adaptive loop amplifies a
+difference in the last bit to a visibly different trajectory, so a reference that summed in
+another order (BLAS) could not check a kernel's run. The references are slower than the BLAS
+calls the cores made before (a 200-parameter RLS update ≈ 100 µs instead of 10 µs).
 
 The environment variable ``ANC_KERNELS`` (``numba``, the default, or ``python``) is read once,
 at import; :func:`active` says which set the module's names (``rls_update``, …) are bound to.
@@ -35,7 +40,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ['active', 'cache_dir', 'numba_available', 'warm', 'bench_kernels', 'KERNEL_NAMES',
+__all__ = ['active', 'cache_dir', 'numba_available', 'warm', 'ready', 'bench_kernels', 'KERNEL_NAMES',
            'COMPILED', 'REFERENCE', 'RLS_OK', 'RLS_BAD_ERROR', 'RLS_SKIPPED', 'RLS_THETA_OVERFLOW',
            'RLS_P_LOST']
 
@@ -106,69 +111,48 @@ def cache_dir() -> str | None:
     return _CACHE_DIR if (_CACHE_OK and _numba is not None) else None
 
 
-def _dot4(a, a0, b, b0, n):
-    """Σ_{i<n} a[a0+i]·b[b0+i] in four interleaved partial sums (a fixed order: the compiled
-    and the interpreted loop agree bit for bit; four chains instead of one dependent chain of
-    additions run about four times as fast)."""
-    s0 = 0.0
-    s1 = 0.0
-    s2 = 0.0
-    s3 = 0.0
-    i = 0
-    while i + 4 <= n:
-        s0 += a[a0 + i] * b[b0 + i]
-        s1 += a[a0 + i + 1] * b[b0 + i + 1]
-        s2 += a[a0 + i + 2] * b[b0 + i + 2]
-        s3 += a[a0 + i + 3] * b[b0 + i + 3]
-        i += 4
-    while i < n:
-        s0 += a[a0 + i] * b[b0 + i]
-        i += 1
-    return (s0 + s1) + (s2 + s3)
+# -- sums in one fixed order ------------------------------------------------------------------
+# Every sum runs left to right from 0.0, in the compiled loops and in the references alike
+# (numpy's add.accumulate is sequential; 0.0 + the last partial sum equals the loop's value,
+# zeros' signs included): the two implementations round identically, bit for bit.
+
+def _seq_dot(a, a0, b, b0, n):
+    """Σ_{i<n} a[a0+i]·b[b0+i], left to right from 0.0."""
+    acc = 0.0
+    for i in range(n):
+        acc += a[a0 + i] * b[b0 + i]
+    return acc
 
 
-_dot4_nb = _jit(_dot4)
+_seq_dot_nb = _jit(_seq_dot)
+
+
+def _seq_sum_np(v) -> float:
+    """Σ v left to right from 0.0 (numpy)."""
+    return 0.0 + float(np.add.accumulate(v)[-1]) if v.size else 0.0
+
+
+def _seq_dot_np(a, b) -> float:
+    return _seq_sum_np(a * b)
+
+
+def _seq_rows_np(M):
+    """Row sums of M, each left to right from 0.0 (numpy)."""
+    return 0.0 + np.add.accumulate(M, axis=1)[:, -1]
 
 
 # -- RLS --------------------------------------------------------------------------------------
-# The covariance is P = s·_P with _P Fortran-ordered (anc_control.estimators.RLS). The reference
-# keeps only the upper triangle (dsymv + dsyr); the kernel keeps the full matrix, updated with
-# the exactly symmetric term c·(pφ_i·pφ_j), and reads it column by column.
-
-def _rls_update_ref(P, theta, prev, pphi, phi, y, err, have_err, lam, s, trace_max):
-    """One RLS update in place; returns (status, err, s, windup) (see the RLS_* codes)."""
-    from scipy.linalg import blas
-    n = theta.shape[0]
-    if not have_err:
-        err = y - blas.ddot(phi, theta)
-        if not math.isfinite(err):
-            return RLS_BAD_ERROR, err, s, False
-    pphi[:] = blas.dsymv(s, P, phi)
-    denom = lam + blas.ddot(phi, pphi)
-    if not (denom > 0.0 and math.isfinite(denom)):
-        return RLS_SKIPPED, err, s, False
-    gain = err / denom
-    if not math.isfinite(gain):
-        return RLS_SKIPPED, err, s, False
-    prev[:] = theta
-    blas.daxpy(pphi, theta, n, gain)
-    if not math.isfinite(blas.dasum(theta)):
-        theta[:] = prev
-        return RLS_THETA_OVERFLOW, err, s, False
-    blas.dsyr(-1.0 / (denom * s), pphi, 0, 1, 0, n, P, 1)
-    if lam != 1.0:
-        s /= lam
-    diag = float(np.trace(P))
-    return _rls_scale(err, s, diag, trace_max)
-
+# The covariance is P = s·_P with _P Fortran-ordered and kept whole (anc_control.estimators.RLS):
+# pφ = s·_P φ down the columns, the update adds the exactly symmetric term c·(pφ_i·pφ_j).
 
 def _rls_scale(err, s, diag, trace_max):
+    """The windup guard on trace(P) = s·diag; returns (status, err, s, windup)."""
     tr = s * diag
     windup = False
     if tr > trace_max:
         if math.isfinite(tr):
             s *= trace_max / tr
-        else:
+        else:                      # s/λ or the trace overflowed: set the trace directly
             s = trace_max / diag
         windup = True
     if not (0.0 < s < math.inf and 0.0 < diag < math.inf):
@@ -179,10 +163,38 @@ def _rls_scale(err, s, diag, trace_max):
 _rls_scale_nb = _jit(_rls_scale)
 
 
+def _rls_update_ref(P, theta, prev, pphi, phi, y, err, have_err, lam, s, trace_max):
+    """One RLS update in place (θ, _P, pφ; ``prev`` keeps θ before it); ``err`` is the a-priori
+    error when ``have_err``, else computed. Returns (status, err, s, windup): see RLS_*."""
+    if not have_err:
+        err = y - _seq_dot_np(phi, theta)
+        if not math.isfinite(err):
+            return RLS_BAD_ERROR, err, s, False
+    pphi[:] = _seq_rows_np(P * phi)
+    pphi *= s
+    denom = lam + _seq_dot_np(phi, pphi)
+    if not (denom > 0.0 and math.isfinite(denom)):
+        return RLS_SKIPPED, err, s, False
+    gain = err / denom
+    if not math.isfinite(gain):
+        return RLS_SKIPPED, err, s, False
+    prev[:] = theta
+    theta += gain * pphi
+    if not math.isfinite(_seq_sum_np(np.abs(theta))):
+        theta[:] = prev
+        return RLS_THETA_OVERFLOW, err, s, False
+    c = -1.0 / (denom * s)
+    P += c * np.outer(pphi, pphi)
+    diag = _seq_sum_np(np.diagonal(P))
+    if lam != 1.0:
+        s /= lam
+    return _rls_scale(err, s, diag, trace_max)
+
+
 def _rls_update_loops(P, theta, prev, pphi, phi, y, err, have_err, lam, s, trace_max):
     n = theta.shape[0]
     if not have_err:
-        err = y - _dot4_nb(phi, 0, theta, 0, n)
+        err = y - _seq_dot_nb(phi, 0, theta, 0, n)
         if not math.isfinite(err):
             return RLS_BAD_ERROR, err, s, False
     for i in range(n):
@@ -193,7 +205,7 @@ def _rls_update_loops(P, theta, prev, pphi, phi, y, err, have_err, lam, s, trace
             pphi[i] += P[i, j] * pj
     for i in range(n):
         pphi[i] *= s
-    denom = lam + _dot4_nb(phi, 0, pphi, 0, n)
+    denom = lam + _seq_dot_nb(phi, 0, pphi, 0, n)
     if not (denom > 0.0 and math.isfinite(denom)):
         return RLS_SKIPPED, err, s, False
     gain = err / denom
@@ -225,16 +237,14 @@ def _rls_update_loops(P, theta, prev, pphi, phi, y, err, have_err, lam, s, trace
 def _projection_update_ref(theta, scratch, phi, y, eta, c):
     """θ += η φ e / (c + φᵀφ) in place; returns (status, err): 0 done, 1 non-finite error,
     2 step or result non-finite (θ untouched)."""
-    from scipy.linalg import blas
-    err = y - blas.ddot(phi, theta)
+    err = y - _seq_dot_np(phi, theta)
     if not math.isfinite(err):
         return 1, err
-    step = eta * err / (c + blas.ddot(phi, phi))
+    step = eta * err / (c + _seq_dot_np(phi, phi))
     if not math.isfinite(step):
         return 2, err
-    scratch[:] = theta
-    blas.daxpy(phi, scratch, a=step)
-    if not math.isfinite(blas.dasum(scratch)):
+    scratch[:] = theta + step * phi
+    if not math.isfinite(_seq_sum_np(np.abs(scratch))):
         return 2, err
     theta[:] = scratch
     return 0, err
@@ -242,10 +252,10 @@ def _projection_update_ref(theta, scratch, phi, y, eta, c):
 
 def _projection_update_loops(theta, scratch, phi, y, eta, c):
     n = theta.shape[0]
-    err = y - _dot4_nb(phi, 0, theta, 0, n)
+    err = y - _seq_dot_nb(phi, 0, theta, 0, n)
     if not math.isfinite(err):
         return 1, err
-    step = eta * err / (c + _dot4_nb(phi, 0, phi, 0, n))
+    step = eta * err / (c + _seq_dot_nb(phi, 0, phi, 0, n))
     if not math.isfinite(step):
         return 2, err
     tot = 0.0
@@ -263,38 +273,38 @@ def _projection_update_loops(theta, scratch, phi, y, eta, c):
 
 def _mv_sum_ref(th, n, yv, uv, mu):
     """Σ_{i<n} θ_i y_i + Σ_{j<mu} θ_{n+1+j} u_j (the MV law's numerator; mu = m − 1)."""
-    num = float(np.dot(th[:n], yv))
+    num = _seq_dot_np(th[:n], yv[:n])
     if mu > 0:
-        num += float(np.dot(th[n + 1:n + 1 + mu], uv[:mu]))
+        num += _seq_dot_np(th[n + 1:n + 1 + mu], uv[:mu])
     return num
 
 
 def _mv_sum_loops(th, n, yv, uv, mu):
-    num = _dot4_nb(th, 0, yv, 0, n)
+    num = _seq_dot_nb(th, 0, yv, 0, n)
     if mu > 0:
-        num += _dot4_nb(th, n + 1, uv, 0, mu)
+        num += _seq_dot_nb(th, n + 1, uv, 0, mu)
     return num
 
 
 # -- linear plants ----------------------------------------------------------------------------
 
-def _linear_advance_ref(A, x, B, u, Bsrc, src, cu, cd):
-    """x ← A x + B u (+ Bsrc·src when src ≠ 0) in place; returns (cu·x, cd·x)."""
-    new = A @ x
-    new += B * u
+def _linear_advance_ref(AT, x, B, u, Bsrc, src, cu, cd):
+    """x ← A x + B u (+ Bsrc·src when src ≠ 0) in place, A given as Aᵀ (C order: its rows are
+    A's columns, which the loop runs down); returns (cu·x, cd·x)."""
+    v = _seq_rows_np(AT.T * x) + B * u
     if src != 0.0:
-        new += Bsrc * src
-    x[:] = new
-    return float(cu @ new), float(cd @ new)
+        v += Bsrc * src
+    x[:] = v
+    return _seq_dot_np(cu, v), _seq_dot_np(cd, v)
 
 
-def _linear_advance_loops(A, x, B, u, Bsrc, src, cu, cd):
+def _linear_advance_loops(AT, x, B, u, Bsrc, src, cu, cd):
     n = x.shape[0]
     new = np.zeros(n)
     for j in range(n):
         xj = x[j]
         for i in range(n):
-            new[i] += A[j, i] * xj      # A given as Aᵀ (C order): row j of Aᵀ = column j of A
+            new[i] += AT[j, i] * xj
     yu = 0.0
     d = 0.0
     for i in range(n):
@@ -311,11 +321,11 @@ def _linear_advance_loops(A, x, B, u, Bsrc, src, cu, cd):
 
 def _dot_ref(a, b):
     """aᵀb (an FIR output: weights · newest-first history)."""
-    return float(np.dot(a, b))
+    return _seq_dot_np(a, b)
 
 
 def _dot_loops(a, b):
-    return _dot4_nb(a, 0, b, 0, a.shape[0])
+    return _seq_dot_nb(a, 0, b, 0, a.shape[0])
 
 
 def _axpy_ref(w, g, x):
@@ -343,12 +353,30 @@ def _delay_push_block_ref(buf, p, L, xs):
 _delay_push_block_loops = _delay_push_block_ref
 
 
+def _fir_push_ref(w, buf, p, L, x):
+    """Push x into the delay line (buf, p, L); returns (new position, w · [x(k), x(k−1), …])."""
+    p -= 1
+    if p < 0:
+        p = L - 1
+    buf[p] = x
+    buf[p + L] = x
+    return p, _seq_dot_np(w, buf[p:p + L])
+
+
+def _fir_push_loops(w, buf, p, L, x):
+    p -= 1
+    if p < 0:
+        p = L - 1
+    buf[p] = x
+    buf[p + L] = x
+    return p, _seq_dot_nb(w, 0, buf, p, L)
+
+
 def _fir_block_ref(w, buf, p, L, xs, out):
-    """FIR filter a block: for each x of xs push it into the delay line (buf, p, L) and write
-    out[k] = w · [x(k), x(k−1), …]; returns the new position."""
+    """FIR filter a block: each x of xs pushed as by :func:`fir_push`, out[k] its output;
+    returns the new position."""
     for k in range(xs.shape[0]):
-        p = _delay_push_block_ref(buf, p, L, xs[k:k + 1])
-        out[k] = float(np.dot(w, buf[p:p + L]))
+        p, out[k] = _fir_push_ref(w, buf, p, L, float(xs[k]))
     return p
 
 
@@ -359,33 +387,14 @@ def _fir_block_loops(w, buf, p, L, xs, out):
             p = L - 1
         buf[p] = xs[k]
         buf[p + L] = xs[k]
-        out[k] = _dot4_nb(w, 0, buf, p, L)
+        out[k] = _seq_dot_nb(w, 0, buf, p, L)
     return p
-
-
-def _fir_push_ref(w, buf, p, L, x):
-    """Push x into the delay line (buf, p, L); returns (new position, w · [x(k), x(k−1), …])."""
-    p -= 1
-    if p < 0:
-        p = L - 1
-    buf[p] = x
-    buf[p + L] = x
-    return p, float(np.dot(w, buf[p:p + L]))
-
-
-def _fir_push_loops(w, buf, p, L, x):
-    p -= 1
-    if p < 0:
-        p = L - 1
-    buf[p] = x
-    buf[p + L] = x
-    return p, _dot4_nb(w, 0, buf, p, L)
 
 
 KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'linear_advance', 'dot', 'axpy',
                 'delay_push_block', 'fir_push', 'fir_block')
 
-#: the numpy / BLAS references, by kernel name
+#: the numpy references, by kernel name
 REFERENCE: dict[str, Callable] = {
     'rls_update': _rls_update_ref, 'projection_update': _projection_update_ref,
     'mv_sum': _mv_sum_ref, 'linear_advance': _linear_advance_ref, 'dot': _dot_ref,
@@ -425,8 +434,7 @@ def _sample_args(name: str, n: int, rng: np.random.Generator) -> tuple:
     if name == 'mv_sum':
         return (v(2 * n), n, v(n), v(n), n - 1)
     if name == 'linear_advance':
-        A = 0.9 * np.eye(n)
-        return (np.ascontiguousarray(A.T), v(n), v(n), float(v()), v(n), 0.0, v(n), v(n))
+        return (0.9 * np.eye(n), v(n), v(n), float(v()), v(n), 0.0, v(n), v(n))
     if name in ('dot',):
         return (v(n), v(n))
     if name == 'axpy':
@@ -440,17 +448,20 @@ def _sample_args(name: str, n: int, rng: np.random.Generator) -> tuple:
     raise KeyError(name)
 
 
-def _call_args(name: str, args: tuple, impl: str) -> tuple:
-    """The linear-advance reference takes A itself, the kernel Aᵀ (the row-major view that lets
-    the compiled loop run down A's columns)."""
-    if name == 'linear_advance' and impl == 'python':
-        return (np.ascontiguousarray(args[0].T),) + args[1:]
-    return args
+def _read_only(a):
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+#: kernels whose array arguments may come read-only (a model θ from a message, a history view)
+_READ_ONLY_ARGS = {'mv_sum': (0, 2, 3), 'dot': (0, 1), 'fir_push': (0,)}
 
 
 def warm(verbose: bool = False) -> dict[str, float]:
-    """Compile (or load from the cache) every kernel for the argument types the cores pass;
-    returns the seconds each took (0 without numba)."""
+    """Compile (or load from the cache) every kernel for the argument types the cores pass
+    (also with read-only inputs where a core may pass them); returns the seconds each took (0
+    without numba). The first call of the first kernel in a process also sets numba up."""
     out: dict[str, float] = {}
     rng = np.random.default_rng(0)
     for name in KERNEL_NAMES:
@@ -458,13 +469,29 @@ def warm(verbose: bool = False) -> dict[str, float]:
         t0 = time.perf_counter()
         if _numba is not None:
             fn(*_sample_args(name, 4, rng))
-            if name == 'mv_sum':     # also with read-only views (the cores pass views)
-                a = _sample_args(name, 4, rng)
-                fn(a[0][:], a[1], a[2][0:4], a[3][0:4], a[4])
+            if name in _READ_ONLY_ARGS:
+                args = list(_sample_args(name, 4, rng))
+                for i in _READ_ONLY_ARGS[name]:
+                    args[i] = _read_only(args[i])
+                fn(*args)
         out[name] = time.perf_counter() - t0
         if verbose:
             print(f'{name:18s} {out[name]:.3f} s')
     return out
+
+
+_READY = False
+
+
+def ready() -> None:
+    """Load the compiled kernels once per process (from the cache; compiled if it is empty), so
+    that no sample pays it: the cores call this when they are built (an estimator, a plant),
+    before their first sample. Nothing to do with the references."""
+    global _READY
+    if not _READY:
+        _READY = True
+        if active() == 'numba':
+            warm()
 
 
 def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> list[dict]:
@@ -478,7 +505,7 @@ def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> li
         n = sizes[name]
         res = {}
         for impl, fn in (('numba', COMPILED[name]), ('python', REFERENCE[name])):
-            args = _call_args(name, _sample_args(name, n, np.random.default_rng(1)), impl)
+            args = _sample_args(name, n, np.random.default_rng(1))
             fn(*args)
             best = math.inf
             for _ in range(5):

@@ -25,9 +25,6 @@ from anc_core import kernels as _K
 
 from .scenarios import SCENARIO_NAMES, make_source, onset_sample, scenario_events, scenario_spec
 
-#: the per-sample state updates run the compiled kernels (``ANC_KERNELS``, fixed at import)
-_COMPILED = _K.active() == 'numba'
-
 __all__ = ['Param', 'Plant', 'LinearPlant', 'LinearModelMixin', 'COMMON_PARAMS', 'SCHEDULE_PARAMS',
            'parse_schedule']
 
@@ -595,6 +592,7 @@ class LinearPlant(LinearModelMixin, Plant):
         B[:nu] = self._Bu
         self._A = A
         self._AT = np.ascontiguousarray(A.T)    # the compiled update runs down A's columns
+        _K.ready()                              # kernels loaded before the first sample
         self._B = B
         self._cu = np.concatenate([self._Cu, np.zeros(nd)])
         self._cd = np.concatenate([np.zeros(nu), self._Cd])
@@ -632,13 +630,7 @@ class LinearPlant(LinearModelMixin, Plant):
         self._x[[self._nu + i for i in self._osc]] = 0.0
 
     def _advance(self, u: float) -> tuple[float, float]:
-        if _COMPILED:                  # the same update in one kernel call, x in place
-            return _K.linear_advance(self._AT, self._x, self._B, u, self._Bsrc,
-                                     self.source if self._src_on else 0.0, self._cu, self._cd)
-        x = self._A @ self._x
-        x += self._B * u
-        if self._src_on:
-            x += self._Bsrc * self.source
-        self._x = x
-        return float(self._cu @ x), float(self._cd @ x)
+        # x ← A x + B u (+ Bsrc·s with a source) in place, one kernel call (anc_core.kernels)
+        return _K.linear_advance(self._AT, self._x, self._B, u, self._Bsrc,
+                                 self.source if self._src_on else 0.0, self._cu, self._cd)
 

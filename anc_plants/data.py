@@ -36,9 +36,6 @@ from anc_core import kernels as _K
 
 from .base import LinearModelMixin, Param, Plant
 
-#: the FIR paths run the compiled kernel (``ANC_KERNELS``, fixed at import)
-_COMPILED = _K.active() == 'numba'
-
 __all__ = ['FirPlant', 'LtiPlant', 'load_signal', 'MAX_TAPS']
 
 #: longest impulse response / recorded disturbance accepted (samples)
@@ -199,6 +196,7 @@ class _Taps:
         self.n = self.h.size
         self.buf = np.zeros(2 * self.n)
         self.pos = 0
+        _K.ready()                 # the FIR kernel loaded before the first sample
 
     def reset(self, past: np.ndarray) -> None:
         """``past`` = [x(−1), x(−2), …] (newest first; shorter → zeros before it)."""
@@ -211,17 +209,8 @@ class _Taps:
             self.buf[:m] = past[:m]
 
     def push(self, x: float) -> float:
-        if _COMPILED:
-            self.pos, y = _K.fir_push(self.h, self.buf, self.pos, self.n, x)
-            return y
-        n = self.n
-        p = self.pos - 1
-        if p < 0:
-            p = n - 1
-        self.pos = p
-        self.buf[p] = x
-        self.buf[p + n] = x
-        return float(np.dot(self.h, self.buf[p:p + n]))
+        self.pos, y = _K.fir_push(self.h, self.buf, self.pos, self.n, x)
+        return y
 
 
 class _StateSpace:

@@ -1,0 +1,347 @@
+"""The compiled kernels (anc_core.kernels) against their references.
+
+Each compiled kernel gives its numpy reference's result bit for bit (the same operations in the
+same order), and its own loops' run uncompiled (``py_func``), on random inputs, bad samples and
+live changes of its settings; ``simulate`` with the compiled kernels equals
+``ANC_KERNELS=python`` (run in a subprocess) sample for sample; the package keeps working with an
+unwritable cache directory and without numba.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from anc_control.estimators import RLS, Projection
+from anc_core import kernels as K
+
+ROOT = Path(__file__).resolve().parents[1]
+HYP = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+needs_numba = pytest.mark.skipif(not K.numba_available(), reason='numba is not installed')
+
+
+def _rel(a, b) -> float:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return float(np.abs(a - b).max() / max(1e-300, float(np.abs(b).max())))
+
+
+def _rls_state(n, delta, rng):
+    P = np.asfortranarray(np.eye(n) * delta)
+    return P, np.zeros(n), np.empty(n), np.empty(n)
+
+
+def _run_rls(fn, phis, ys, delta, lams, trace_max, check=None):
+    """Feed a stream through one rls_update implementation (λ may change every sample: a live
+    change); returns θ, s·P, the statuses, errors and windups. ``check(state, args, result)`` is
+    called after each update with the state before it."""
+    n = phis.shape[1]
+    P, theta, prev, pphi = _rls_state(n, delta, None)
+    s = 1.0
+    codes, errs, winds = [], [], []
+    for phi, y, lam in zip(phis, ys, lams, strict=True):
+        before = (P.copy(), theta.copy(), s)
+        args = (phi, float(y), 0.0, False, float(lam))
+        res = fn(P, theta, prev, pphi, *args, s, trace_max)
+        if check is not None:
+            check(before, args, res, P, theta)
+        code, err, s_new, windup = res
+        codes.append(int(code))
+        errs.append(float(err))
+        winds.append(bool(windup))
+        if code == K.RLS_OK:
+            s = s_new
+        elif code in (K.RLS_THETA_OVERFLOW, K.RLS_P_LOST):
+            P[:] = np.eye(n) * delta
+            s = 1.0
+    return theta, P * s, codes, errs, winds
+
+
+@needs_numba
+@HYP
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 16), steps=st.integers(1, 30),
+       delta=st.floats(0.1, 1e3), lam=st.floats(0.9, 1.0), scale=st.floats(0.01, 10.0),
+       tight=st.booleans(), live=st.booleans())
+def test_rls_kernel_equals_loops_and_reference(seed, n, steps, delta, lam, scale, tight, live):
+    """Over a stream: the compiled kernel equals its loops bit for bit and keeps P exactly
+    symmetric; at every update the reference, started from the same state, gives the same
+    status, error, scale, windup, θ and P bit for bit."""
+    rng = np.random.default_rng(seed)
+    phis = scale * rng.standard_normal((steps, n))
+    ys = phis @ rng.standard_normal(n) + 0.1 * rng.standard_normal(steps)
+    # a live change of λ halfway (the settings are arguments of every call)
+    lams = np.where(np.arange(steps) < steps // 2, lam, 1.0) if live else np.full(steps, lam)
+    trace_max = 0.5 * n * delta if tight else 1e4 * n * max(delta, 1.0)
+
+    def check(before, args, res, P, theta):
+        P0, th0, s0 = before
+        Pr, thr, prev, pphi = P0.copy(order='F'), th0.copy(), np.empty(n), np.empty(n)
+        ref = K.REFERENCE['rls_update'](Pr, thr, prev, pphi, *args, s0, trace_max)
+        assert res == ref
+        assert np.array_equal(P, Pr) and np.array_equal(theta, thr)
+
+    got = _run_rls(K.COMPILED['rls_update'], phis, ys, delta, lams, trace_max, check)
+    loops = _run_rls(K.COMPILED['rls_update'].py_func, phis, ys, delta, lams, trace_max)
+    for a, b in zip(got, loops, strict=True):          # bit for bit
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+    assert np.array_equal(got[1], got[1].T)
+
+
+@needs_numba
+@pytest.mark.parametrize('bad', ['nan-phi', 'inf-y', 'overflow'])
+def test_rls_kernel_bad_samples_match_reference(bad):
+    """A non-finite regressor or measurement: status 'bad error', nothing touched; a finite one
+    whose step overflows θ: θ restored. Both implementations agree on each."""
+    n = 6
+    rng = np.random.default_rng(3)
+    phi = rng.standard_normal(n)
+    y = 1.0
+    if bad == 'nan-phi':
+        phi[2] = math.nan
+    elif bad == 'inf-y':
+        y = math.inf
+    else:
+        phi = np.full(n, 1e200)
+        y = 1e300
+    out = {}
+    for name, fn in (('numba', K.COMPILED['rls_update']), ('python', K.REFERENCE['rls_update'])):
+        P, theta, prev, pphi = _rls_state(n, 1e3, None)
+        theta[:] = 0.5
+        P0, th0 = P.copy(), theta.copy()
+        code, err, s, _ = fn(P, theta, prev, pphi, phi, y, 0.0, False, 1.0, 1.0, 1e9)
+        out[name] = code
+        assert np.array_equal(theta, th0)
+        if code == K.RLS_BAD_ERROR:
+            assert np.array_equal(P, P0) and not math.isfinite(err)
+    assert out['numba'] == out['python']
+    assert out['numba'] == (K.RLS_BAD_ERROR if bad != 'overflow' else K.RLS_SKIPPED)
+
+
+def _use(monkeypatch, impl: str) -> None:
+    """Bind the kernel names the cores call to one implementation (as ANC_KERNELS does)."""
+    table = K.COMPILED if impl == 'numba' else K.REFERENCE
+    for name in K.KERNEL_NAMES:
+        monkeypatch.setattr(K, name, table[name])
+
+
+@needs_numba
+@pytest.mark.parametrize('reset_threshold', [0.0, 25.0])
+@pytest.mark.parametrize('forgetting', [1.0, 0.99])
+def test_rls_class_compiled_equals_reference(monkeypatch, reset_threshold, forgetting):
+    """The estimator class on either implementation: θ, P, the error sequence and every
+    counter bit for bit, through a jump in the system (change detection), a live change of λ,
+    the windup guard and a bad sample (ValueError, nothing changed); and to rounding the
+    textbook formulas' covariance (symmetric by construction)."""
+    rng = np.random.default_rng(11)
+    n, steps = 12, 600
+    phis = rng.standard_normal((steps, n))
+    th_true = np.where(np.arange(steps)[:, None] < 300, 1.0, -2.0) * rng.standard_normal(n)
+    ys = np.einsum('ij,ij->i', phis, th_true) + 0.01 * rng.standard_normal(steps)
+    runs = {}
+    for impl in ('numba', 'python'):
+        _use(monkeypatch, impl)
+        est = RLS(n, delta=100.0, forgetting=forgetting, trace_max=1e3,
+                  reset_threshold=reset_threshold)
+        errs = []
+        for k in range(steps):
+            if k == 400:
+                est.forgetting = 0.995              # a live change
+            if k == 450:
+                before = est.theta.copy()
+                with pytest.raises(ValueError):
+                    est.update(np.full(n, math.nan), 1.0)
+                assert np.array_equal(est.theta, before)
+            errs.append(est.update(phis[k], ys[k]))
+        runs[impl] = (est.theta.copy(), est.P.copy(), np.array(errs),
+                      (est.windup_events, est.skipped, est.resets, est.change_resets))
+    a, b = runs['numba'], runs['python']
+    assert a[3] == b[3] and a[3][0] > 0
+    assert all(np.array_equal(x, y) for x, y in zip(a[:3], b[:3], strict=True))
+    assert np.array_equal(a[1], a[1].T)
+
+
+@needs_numba
+@HYP
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 30), steps=st.integers(1, 30),
+       eta=st.floats(0.01, 1.99), c=st.floats(0.1, 10.0), scale=st.floats(0.01, 1e3))
+def test_projection_kernel_equals_loops_and_reference(seed, n, steps, eta, c, scale):
+    rng = np.random.default_rng(seed)
+    phis = scale * rng.standard_normal((steps, n))
+    ys = phis @ rng.standard_normal(n)
+    res = {}
+    for name, fn in (('numba', K.COMPILED['projection_update']),
+                     ('loops', K.COMPILED['projection_update'].py_func),
+                     ('python', K.REFERENCE['projection_update'])):
+        theta, scratch = np.zeros(n), np.empty(n)
+        out = [fn(theta, scratch, phi, float(y), eta, c) for phi, y in zip(phis, ys, strict=True)]
+        res[name] = (theta, [o[0] for o in out], np.array([o[1] for o in out]))
+    for other in ('loops', 'python'):
+        assert res['numba'][1] == res[other][1]
+        assert np.array_equal(res['numba'][0], res[other][0])
+        assert np.array_equal(res['numba'][2], res[other][2])
+
+
+@needs_numba
+@pytest.mark.parametrize('impl', ['numba', 'python'])
+def test_projection_class_bad_sample_policy(monkeypatch, impl):
+    """Non-finite data raise (θ untouched); a finite sample whose step overflows is skipped."""
+    _use(monkeypatch, impl)
+    for _ in range(1):
+        p = Projection(3)
+        with pytest.raises(ValueError):
+            p.update([1.0, math.inf, 0.0], 1.0)
+        p.theta[:] = 1e308
+        assert not math.isfinite(p.update([1e10, 1e10, 1e10], 0.0))
+        assert p.skipped == 1 and np.all(p.theta == 1e308)
+
+
+@needs_numba
+@HYP
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 60), m=st.integers(1, 60))
+def test_mv_sum_dot_axpy_fir(seed, n, m):
+    rng = np.random.default_rng(seed)
+    th = rng.standard_normal(n + m)
+    yv, uv = rng.standard_normal(n), rng.standard_normal(m)
+    for name, args in (('mv_sum', (th, n, yv, uv, m - 1)), ('dot', (yv, rng.standard_normal(n)))):
+        got = K.COMPILED[name](*args)
+        assert got == K.COMPILED[name].py_func(*args) == K.REFERENCE[name](*args)
+    w1, w2 = yv.copy(), yv.copy()
+    x = rng.standard_normal(n)
+    K.COMPILED['axpy'](w1, 0.3, x)
+    K.REFERENCE['axpy'](w2, 0.3, x)
+    assert np.array_equal(w1, w2)           # one multiply-add per element: the same rounding
+    # an FIR over a block equals pushing its samples one by one, in both implementations
+    L = n
+    xs = rng.standard_normal(m)
+    outs = {}
+    for name, impl in (('numba', K.COMPILED), ('python', K.REFERENCE)):
+        buf, out = np.zeros(2 * L), np.empty(m)
+        p = impl['fir_block'](yv, buf, 0, L, xs, out)
+        buf2, p2, out2 = np.zeros(2 * L), 0, np.empty(m)
+        for k in range(m):
+            p2, out2[k] = impl['fir_push'](yv, buf2, p2, L, float(xs[k]))
+        assert p == p2 and np.array_equal(buf, buf2) and np.array_equal(out, out2)
+        outs[name] = out
+    assert np.array_equal(outs['numba'], outs['python'])
+
+
+@needs_numba
+@HYP
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 30), src=st.sampled_from([0.0, 0.7]))
+def test_linear_advance_kernel(seed, n, src):
+    rng = np.random.default_rng(seed)
+    A = 0.3 * rng.standard_normal((n, n))
+    B, Bs, cu, cd = (rng.standard_normal(n) for _ in range(4))
+    x1 = rng.standard_normal(n)
+    x2, x3 = x1.copy(), x1.copy()
+    AT = np.ascontiguousarray(A.T)
+    for k in range(20):
+        u = float(np.sin(k))
+        a = K.COMPILED['linear_advance'](AT, x1, B, u, Bs, src, cu, cd)
+        b = K.COMPILED['linear_advance'].py_func(AT, x2, B, u, Bs, src, cu, cd)
+        c = K.REFERENCE['linear_advance'](AT, x3, B, u, Bs, src, cu, cd)
+        assert a == b == c and np.array_equal(x1, x2) and np.array_equal(x1, x3)
+
+
+def test_active_names_the_bound_set():
+    assert K.active() in ('numba', 'python')
+    impl = K.COMPILED if K.active() == 'numba' else K.REFERENCE
+    assert all(getattr(K, name) is impl[name] for name in K.KERNEL_NAMES)
+
+
+# -- whole runs and the process environment ------------------------------------------------------
+
+_SIM = textwrap.dedent('''
+    import json, sys
+    import numpy as np
+    from anc_core import kernels
+    from anc_control.simulate import simulate
+    cfg = json.loads(sys.argv[1])
+    r = simulate(cfg, with_reference=False)
+    np.save(sys.argv[2], np.stack([r.y, r.u_cmd, r.c]))
+    print(kernels.active())
+''')
+
+
+def _python_env(**extra) -> dict:
+    env = {**os.environ, 'OPENBLAS_NUM_THREADS': '1', **extra}
+    return env
+
+
+@needs_numba
+@pytest.mark.parametrize('cfg', [
+    {'experiment': 'isolator', 'controller': 'str', 'samples': 4000},
+    {'experiment': 'duct', 'controller': 'pdc', 'samples': 3000,
+     'pdc': {'tuning': 'online', 'scheme': 'B'}},
+], ids=['isolator-str', 'duct-pdc-B'])
+def test_simulate_compiled_equals_python_reference(cfg, tmp_path):
+    from anc_control.simulate import simulate
+    assert K.active() == 'numba'
+    out = tmp_path / 'ref.npy'
+    proc = subprocess.run([sys.executable, '-c', _SIM, json.dumps(cfg), str(out)],
+                          env=_python_env(ANC_KERNELS='python'), capture_output=True, text=True,
+                          timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == 'python'
+    ref = np.load(out)
+    r = simulate(cfg, with_reference=False)
+    got = np.stack([r.y, r.u_cmd, r.c])
+    assert np.abs(ref).max() > 0.0
+    assert np.array_equal(got, ref)       # the acceptance asks 1e-9 relative; they are identical
+
+
+def _kernel_probe(env: dict) -> subprocess.CompletedProcess:
+    code = ('import numpy as np\n'
+            'from anc_core import kernels as K\n'
+            'from anc_control.estimators import RLS\n'
+            'est = RLS(3)\n'
+            'e = est.update(np.array([1.0, 2.0, 3.0]), 1.0)\n'
+            'print(K.active(), K.cache_dir(), repr(e))\n')
+    return subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
+                          timeout=300, cwd=ROOT)
+
+
+@needs_numba
+def test_unwritable_cache_directory_still_runs(tmp_path):
+    """A cache directory that cannot be written (read-only for this user; as root, a path below
+    a regular file) compiles in the process and runs, with no traceback."""
+    if os.geteuid() == 0:
+        blocker = tmp_path / 'file'
+        blocker.write_text('x')
+        cache = blocker / 'numba'
+    else:
+        cache = tmp_path / 'ro'
+        cache.mkdir()
+        cache.chmod(0o555)
+    proc = _kernel_probe(_python_env(NUMBA_CACHE_DIR=str(cache)))
+    assert proc.returncode == 0, proc.stderr
+    assert 'Traceback' not in proc.stderr
+    active, where, err = proc.stdout.split()
+    assert (active, where, float(err)) == ('numba', 'None', 1.0)
+
+
+def test_env_selects_python_and_missing_numba_falls_back(tmp_path):
+    proc = _kernel_probe(_python_env(ANC_KERNELS='python'))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split()[0] == 'python' and proc.stderr == ''
+    # numba failing to import (a module of that name that raises): one warning line, the
+    # references, the same result
+    fake = tmp_path / 'fake'
+    fake.mkdir()
+    (fake / 'numba.py').write_text("raise ImportError('numba is broken here')\n")
+    env = _python_env(PYTHONPATH=os.pathsep.join([str(fake), os.environ.get('PYTHONPATH', '')]))
+    env.pop('ANC_KERNELS', None)
+    proc = _kernel_probe(env)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split()[0] == 'python' and float(proc.stdout.split()[2]) == 1.0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'numba unavailable' in lines[0] and 'numba is broken' in lines[0]
