@@ -244,6 +244,13 @@ class RLS:
         code, err, s, windup = _K.rls_update(self._P, self.theta, self._theta_prev, self._pphi, phi,
                                              y, err, have_err, self.forgetting, self._scale,
                                              self.trace_max)
+        return self.take_status(code, err, s, windup, phi, y)
+
+    def take_status(self, code: int, err: float, s: float, windup: bool, phi: np.ndarray,
+                    y: float) -> float:
+        """Book the result of a kernel's update (:func:`anc_core.kernels.rls_update`, or a
+        fused kernel that ran it on this estimator's arrays): the new scale, the counters, the
+        covariance reset; ValueError for non-finite data. Returns the a-priori error."""
         if windup:
             self.windup_events += 1
         if code == _K.RLS_OK:

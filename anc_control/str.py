@@ -335,7 +335,23 @@ class SelfTuningRegulator:
             counts['bad_samples'] += 1
             track.observe(math.nan, u_prev)   # keeps histories aligned, θ/P untouched
             return self._out(0.0)
-        if self._law['freeze']:          # fixed baseline: histories only, the held θ
+        est = ident.estimator
+        num = None
+        if (theta is None and self._dstep is None and type(est) is RLS
+                and not est.reset_threshold > 0.0 and not self._law['freeze']):
+            # the paper's loop (own RLS, one-step law): the identifier's update and the law's
+            # sums in one kernel call on its histories and covariance; the same operations as
+            # ident.update(y, u_prev) followed by the law below
+            model = ident.model
+            yl, ul = model._y, model._u
+            code, err, s, windup, yl._p, ul._p, num = _K.str_rls_step(
+                yl._buf, yl._p, ul._buf, ul._p, model._phi, ident._clean_u(u_prev), y, est._P,
+                est.theta, est._theta_prev, est._pphi, est.forgetting, est._scale, est.trace_max)
+            est.take_status(code, err, s, windup, model._phi, y)
+            ident.updates += 1
+            self._ext = None
+            th = est.theta
+        elif self._law['freeze']:          # fixed baseline: histories only, the held θ
             track.observe(y, u_prev)
             th = ident.estimator.theta if self._held is None else self._held
         elif theta is None:
@@ -359,8 +375,9 @@ class SelfTuningRegulator:
         if not b1 * sign >= law['beta1_min']:
             b1 = law['beta1_min'] * sign
             counts['beta1_clamped'] += 1
-        model = ident.model
-        num = _K.mv_sum(th, n, model._y.view(), model._u.view(), ident.m - 1)
+        if num is None:
+            model = ident.model
+            num = _K.mv_sum(th, n, model._y.view(), model._u.view(), ident.m - 1)
         u = -num / b1
         if dither is not None:
             u += float(dither)

@@ -232,6 +232,9 @@ def _rls_update_loops(P, theta, prev, pphi, phi, y, err, have_err, lam, s, trace
     return _rls_scale_nb(err, s, diag, trace_max)
 
 
+_rls_update_nb = _jit(_rls_update_loops)
+
+
 # -- projection (normalised gradient) ---------------------------------------------------------
 
 def _projection_update_ref(theta, scratch, phi, y, eta, c):
@@ -284,6 +287,60 @@ def _mv_sum_loops(th, n, yv, uv, mu):
     if mu > 0:
         num += _seq_dot_nb(th, n + 1, uv, 0, mu)
     return num
+
+
+_mv_sum_nb = _jit(_mv_sum_loops)
+
+
+# -- the STR's sample: ARX histories, RLS, law ------------------------------------------------
+
+def _str_rls_step_ref(ybuf, yp, ubuf, up, phi, u, y, P, theta, prev, pphi, lam, s, trace_max):
+    """One sample of the direct STR on an RLS identifier: push u(k−1) into the input history
+    (doubled ring buffer ubuf at position up, length m), form φ(k−1) = [y history, u history],
+    update θ with y(k) (:func:`rls_update`), push y(k) into the output history (ybuf, yp, n)
+    and return the law's sum over the new histories (:func:`mv_sum`). Returns (status, err, s,
+    windup, yp, up, num)."""
+    n = ybuf.shape[0] // 2
+    m = ubuf.shape[0] // 2
+    up -= 1
+    if up < 0:
+        up = m - 1
+    ubuf[up] = u
+    ubuf[up + m] = u
+    phi[:n] = ybuf[yp:yp + n]
+    phi[n:] = ubuf[up:up + m]
+    code, err, s, windup = _rls_update_ref(P, theta, prev, pphi, phi, y, 0.0, False, lam, s,
+                                           trace_max)
+    yp -= 1
+    if yp < 0:
+        yp = n - 1
+    ybuf[yp] = y
+    ybuf[yp + n] = y
+    num = _mv_sum_ref(theta, n, ybuf[yp:yp + n], ubuf[up:up + m], m - 1)
+    return code, err, s, windup, yp, up, num
+
+
+def _str_rls_step_loops(ybuf, yp, ubuf, up, phi, u, y, P, theta, prev, pphi, lam, s, trace_max):
+    n = ybuf.shape[0] // 2
+    m = ubuf.shape[0] // 2
+    up -= 1
+    if up < 0:
+        up = m - 1
+    ubuf[up] = u
+    ubuf[up + m] = u
+    for i in range(n):
+        phi[i] = ybuf[yp + i]
+    for i in range(m):
+        phi[n + i] = ubuf[up + i]
+    code, err, s, windup = _rls_update_nb(P, theta, prev, pphi, phi, y, 0.0, False, lam, s,
+                                          trace_max)
+    yp -= 1
+    if yp < 0:
+        yp = n - 1
+    ybuf[yp] = y
+    ybuf[yp + n] = y
+    num = _mv_sum_nb(theta, n, ybuf[yp:yp + n], ubuf[up:up + m], m - 1)
+    return code, err, s, windup, yp, up, num
 
 
 # -- linear plants ----------------------------------------------------------------------------
@@ -391,20 +448,22 @@ def _fir_block_loops(w, buf, p, L, xs, out):
     return p
 
 
-KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'linear_advance', 'dot', 'axpy',
-                'delay_push_block', 'fir_push', 'fir_block')
+KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'str_rls_step', 'linear_advance', 'dot',
+                'axpy', 'delay_push_block', 'fir_push', 'fir_block')
 
 #: the numpy references, by kernel name
 REFERENCE: dict[str, Callable] = {
     'rls_update': _rls_update_ref, 'projection_update': _projection_update_ref,
-    'mv_sum': _mv_sum_ref, 'linear_advance': _linear_advance_ref, 'dot': _dot_ref,
+    'mv_sum': _mv_sum_ref, 'str_rls_step': _str_rls_step_ref,
+    'linear_advance': _linear_advance_ref, 'dot': _dot_ref,
     'axpy': _axpy_ref, 'delay_push_block': _delay_push_block_ref, 'fir_push': _fir_push_ref,
     'fir_block': _fir_block_ref}
 
 #: the compiled kernels (the loop functions themselves when numba is unavailable), by name
 COMPILED: dict[str, Callable] = {
-    'rls_update': _jit(_rls_update_loops), 'projection_update': _jit(_projection_update_loops),
-    'mv_sum': _jit(_mv_sum_loops), 'linear_advance': _jit(_linear_advance_loops),
+    'rls_update': _rls_update_nb, 'projection_update': _jit(_projection_update_loops),
+    'mv_sum': _mv_sum_nb, 'str_rls_step': _jit(_str_rls_step_loops),
+    'linear_advance': _jit(_linear_advance_loops),
     'dot': _jit(_dot_loops), 'axpy': _jit(_axpy_loops),
     'delay_push_block': _jit(_delay_push_block_loops), 'fir_push': _jit(_fir_push_loops),
     'fir_block': _jit(_fir_block_loops)}
@@ -413,6 +472,7 @@ _SET = COMPILED if active() == 'numba' else REFERENCE
 rls_update = _SET['rls_update']
 projection_update = _SET['projection_update']
 mv_sum = _SET['mv_sum']
+str_rls_step = _SET['str_rls_step']
 linear_advance = _SET['linear_advance']
 dot = _SET['dot']
 axpy = _SET['axpy']
@@ -433,6 +493,11 @@ def _sample_args(name: str, n: int, rng: np.random.Generator) -> tuple:
         return (np.zeros(n), np.empty(n), v(n), float(v()), 0.5, 1.0)
     if name == 'mv_sum':
         return (v(2 * n), n, v(n), v(n), n - 1)
+    if name == 'str_rls_step':
+        m = n
+        return (np.zeros(2 * n), 0, np.zeros(2 * m), 0, np.zeros(n + m), float(v()), float(v()),
+                np.asfortranarray(np.eye(n + m) * 1000.0), np.zeros(n + m), np.empty(n + m),
+                np.empty(n + m), 1.0, 1.0, 1e4 * (n + m) * 1000.0)
     if name == 'linear_advance':
         return (0.9 * np.eye(n), v(n), v(n), float(v()), v(n), 0.0, v(n), v(n))
     if name in ('dot',):
@@ -497,7 +562,8 @@ def ready() -> None:
 def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> list[dict]:
     """µs per call of each kernel, compiled and reference, on the same arguments (called from
     Python once per sample, as the cores do)."""
-    sizes = {'rls_update': 22, 'projection_update': 22, 'mv_sum': 11, 'linear_advance': 8,
+    sizes = {'rls_update': 22, 'projection_update': 22, 'mv_sum': 11, 'str_rls_step': 11,
+             'linear_advance': 8,
              'dot': 150, 'axpy': 150, 'delay_push_block': 150, 'fir_push': 150, 'fir_block': 150,
              **(sizes or {})}
     rows = []
