@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from anc_control.schema import COUNT
+from anc_core import kernels as _K
 
 __all__ = ['DelayLine']
 
@@ -50,9 +51,8 @@ class DelayLine:
             self._buf[:L] = newest_first
             self._buf[L:] = newest_first
             self._p = 0
-        else:
-            for x in xs:
-                self.push(x)
+        elif xs.size:
+            self._p = _K.delay_push_block(self._buf, self._p, L, xs)   # the pushes, one call
 
     def view(self, n: int | None = None) -> np.ndarray:
         """[x(k), x(k−1), …, x(k−n+1)] (n ≤ ℓ; all ℓ samples by default): a contiguous view,

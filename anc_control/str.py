@@ -397,6 +397,25 @@ class SelfTuningRegulator:
         self.c = u
         return u
 
+    def step_block(self, ys, dither=None, out=None) -> np.ndarray:
+        """:meth:`step` over a block of measurements y(k) … y(k+B−1), each with u_prev = the own
+        last output (a card's callback: the card applies what it was sent) and δ from ``dither``
+        (None, or an array of the block's length); returns the B outputs (written into ``out``
+        when given, a float64 array of that length). Equal to B calls of :meth:`step`, sample
+        for sample; bad samples are handled as there."""
+        ys = np.asarray(ys, dtype=np.float64).ravel()
+        dv = None if dither is None else np.asarray(dither, dtype=np.float64).ravel()
+        if dv is not None and dv.shape != ys.shape:
+            raise ValueError(f'dither must have the block\'s length {ys.size}, got {dv.size}')
+        if out is None:
+            out = np.empty(ys.size)
+        elif out.shape != ys.shape:
+            raise ValueError(f'out must have the block\'s length {ys.size}, got {out.shape}')
+        step = self.step
+        for k, yk in enumerate(ys.tolist()):
+            out[k] = step(yk, None, None if dv is None else float(dv[k]))
+        return out
+
     def run(self, y_seq, u_applied=None) -> np.ndarray:
         """Batch helper: :meth:`step` over a recorded y sequence (open-loop replay); ``u_applied``
         (same length) gives u_prev(k) = u_applied[k−1], else the own outputs are used."""

@@ -345,3 +345,72 @@ def test_env_selects_python_and_missing_numba_falls_back(tmp_path):
     assert proc.stdout.split()[0] == 'python' and float(proc.stdout.split()[2]) == 1.0
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and 'numba unavailable' in lines[0] and 'numba is broken' in lines[0]
+
+
+@needs_numba
+@HYP
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 12), m=st.integers(1, 12),
+       steps=st.integers(1, 30))
+def test_str_rls_step_kernel(seed, n, m, steps):
+    """The fused STR sample (histories, RLS, law sums) in the three implementations."""
+    rng = np.random.default_rng(seed)
+    data = rng.standard_normal((steps, 2))
+    res = {}
+    for name, fn in (('numba', K.COMPILED['str_rls_step']),
+                     ('loops', K.COMPILED['str_rls_step'].py_func),
+                     ('python', K.REFERENCE['str_rls_step'])):
+        yb, ub, phi = np.zeros(2 * n), np.zeros(2 * m), np.zeros(n + m)
+        P = np.asfortranarray(np.eye(n + m) * 100.0)
+        th, prev, pphi = np.zeros(n + m), np.empty(n + m), np.empty(n + m)
+        yp = up = 0
+        s = 1.0
+        outs = []
+        for u, y in data:
+            code, err, s2, wind, yp, up, num = fn(yb, yp, ub, up, phi, float(u), float(y), P, th,
+                                                  prev, pphi, 0.99, s, 1e5)
+            if code == K.RLS_OK:
+                s = s2
+            outs.append((code, err, s2, wind, yp, up, num))
+        res[name] = (outs, th, P, yb, ub)
+    for other in ('loops', 'python'):
+        assert res['numba'][0] == res[other][0]
+        assert all(np.array_equal(a, b) for a, b in zip(res['numba'][1:], res[other][1:], strict=True))
+
+
+@pytest.mark.parametrize('estimator', ['rls', 'projection'])
+def test_str_step_block_equals_repeated_step(estimator):
+    """A card's block through step_block equals the samples one by one: bad samples, dither
+    and a live change between blocks included."""
+    from anc_control.str import SelfTuningRegulator
+    kw = dict(n=3, m=4, estimator=estimator, beta1_min=0.05, u_min=-5.0, u_max=5.0)
+    a, b = SelfTuningRegulator(**kw), SelfTuningRegulator(**kw)
+    rng = np.random.default_rng(5)
+    ys = np.sin(0.3 * np.arange(256)) + 0.1 * rng.standard_normal(256)
+    ys[[17, 100]] = [math.nan, math.inf]
+    dith = 0.01 * rng.standard_normal(256)
+    got, want = [], []
+    for blk in range(4):
+        sl = slice(64 * blk, 64 * (blk + 1))
+        if blk == 2:
+            for c in (a, b):
+                c.configure(u_max=1.0)
+        got.append(a.step_block(ys[sl], dither=dith[sl]))
+        want += [b.step(float(y), dither=float(d)) for y, d in zip(ys[sl], dith[sl], strict=True)]
+    assert np.array_equal(np.concatenate(got), np.array(want))
+    assert np.abs(np.concatenate(got)).max() == 5.0
+    assert a.diagnostics() == b.diagnostics() and a.diagnostics()['bad_samples'] == 2
+    with pytest.raises(ValueError, match='dither'):
+        a.step_block(ys[:8], dither=dith[:4])
+
+
+def test_delay_line_extend_equals_pushes():
+    from anc_control.delayline import DelayLine
+    rng = np.random.default_rng(2)
+    for length, block in ((5, 3), (5, 12), (64, 64), (7, 1)):
+        a, b = DelayLine(length), DelayLine(length)
+        for _ in range(3):
+            xs = rng.standard_normal(block)
+            a.extend(xs)
+            for x in xs:
+                b.push(float(x))
+            assert np.array_equal(a.view(), b.view())
