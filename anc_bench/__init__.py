@@ -6,6 +6,10 @@ same run; everything with one BLAS thread, via threadpoolctl):
 * ``rls-200``, ``numpy-naive-rls-200``, ``padasip-rls-200`` — one RLS update, 200 parameters.
 * ``str-duct``, ``str-duct-rls``, ``pdc-duct``, ``str-isolator``, ``pdc-isolator-B``,
   ``str-magnetostrictive`` — one controller step including its estimator, on recorded plant data.
+* ``kernel-*`` — each compiled kernel of :mod:`anc_core.kernels` against its numpy reference
+  (``ratio_vs_python``); ``kernels-jit`` — their first-call compile time in a fresh process and
+  the load from the cache; ``simulate-*-kernels`` — ``simulate`` with the kernels against
+  ``ANC_KERNELS=python`` in alternated processes (:mod:`anc_bench.kernels`).
 * ``rclpy-pingpong``, ``graph-isolator-str`` — round trips/s of a bare two-node ping-pong and
   samples/s through the in-process node graph, on the same executor kind.
 * ``realtime-2khz``, ``realtime-3khz`` — late fraction, plant and STR in separate processes.
@@ -33,6 +37,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from anc_bench.cases import CONTROLLER_CASES, BenchSettings, run_controller_case, run_rls_group
+from anc_bench.kernels import KERNEL_CASES, SIMULATE_CASES, run_jit_case, run_kernel_group, run_simulate_case
 from anc_bench.timing import SkipCase, load_average, machine_info
 
 __all__ = ['CASE_NAMES', 'TARGETS', 'register', 'run_bench', 'evaluate_targets']
@@ -49,6 +54,17 @@ def _controller(name: str) -> Callable[[BenchSettings], list[dict]]:
 
 for _name in CONTROLLER_CASES:
     GROUPS.append(((_name,), _controller(_name)))
+
+GROUPS.append((tuple(KERNEL_CASES), run_kernel_group))
+GROUPS.append((('kernels-jit',), run_jit_case))
+
+
+def _simulate(name: str) -> Callable[[BenchSettings], list[dict]]:
+    return lambda s: [run_simulate_case(name, s)]
+
+
+for _name in SIMULATE_CASES:
+    GROUPS.append(((_name,), _simulate(_name)))
 
 
 def _pingpong_and_graph(s: BenchSettings) -> list[dict]:
@@ -135,6 +151,16 @@ TARGETS = [
      ('ratio', 'numpy-naive-rls-200', 'rls-200'), '>=', 4.0),
     ('str-duct-rls-us', 'str-duct-rls <= 30 us per sample', ('str-duct-rls', 'us_per_sample'), '<=', 30.0),
     ('pdc-duct-us', 'pdc-duct <= 60 us per sample', ('pdc-duct', 'us_per_sample'), '<=', 60.0),
+    ('simulate-isolator-str-kernels-ratio', 'simulate of the isolator STR >= 5x faster with the '
+     'compiled kernels than with ANC_KERNELS=python', ('simulate-isolator-str-kernels',
+                                                        'ratio_vs_python'), '>=', 5.0),
+    ('simulate-duct-pdc-B-kernels-ratio', 'simulate of the duct PDC-B >= 5x faster with the '
+     'compiled kernels than with ANC_KERNELS=python', ('simulate-duct-pdc-B-kernels',
+                                                      'ratio_vs_python'), '>=', 5.0),
+    ('simulate-kernels-identical', 'simulate with the compiled kernels gives the samples of '
+     'ANC_KERNELS=python', ('all', 'simulate-', 'outputs_identical'), '>=', 1.0),
+    ('kernels-jit-measured', 'kernels-jit: first-call compile time measured and reported',
+     ('kernels-jit', 'first_call_compile_s'), 'measured', None),
     ('graph-rate', 'graph-isolator-str >= 8000 samples/s',
      ('graph-isolator-str', 'samples_per_s'), '>=', 8000.0),
     ('graph-vs-pingpong', 'graph-isolator-str >= 0.2 x rclpy-pingpong round trips/s',
@@ -233,7 +259,13 @@ def _fmt(case: dict) -> str:
                      ('bag_complete', 'bag complete {}'), ('event_late_ticks_max',
                                                            'max late ticks after a change {}'),
                      ('realtime_factor', 'RT factor {:.0f}'),
-                     ('median_s', 'median {:.2f} s'), ('max_s', 'max {:.2f} s')):
+                     ('median_s', 'median {:.2f} s'), ('max_s', 'max {:.2f} s'),
+                     ('python_us_per_sample', 'ANC_KERNELS=python {:.2f} us/sample'),
+                     ('ratio_vs_python', 'x{:.1f}'), ('cpu_ratio_vs_python', 'CPU x{:.1f}'),
+                     ('outputs_identical', 'identical outputs {}'),
+                     ('first_call_compile_s', 'compile {:.2f} s'),
+                     ('first_call_cached_s', 'from the cache {:.2f} s'),
+                     ('numba_import_s', 'numba import {:.2f} s')):
         if case.get(key) is not None:
             parts.append(fmt.format(case[key]))
     return f'{name:24s} ' + ', '.join(parts)

@@ -261,12 +261,13 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
                 f'{case["name"]} skipped although what it measures is there: {case["skipped"]}'
             continue
         measured = [case.get(k) for k in ('us_per_sample', 'samples_per_s', 'late_fraction',
-                                          'median_s')]
+                                          'median_s', 'first_call_compile_s')]
         assert any(v is not None for v in measured), case
         if case['us_per_sample'] is not None:
             assert math.isfinite(case['us_per_sample']) and case['us_per_sample'] > 0
         if case['name'] not in ('graph-isolator-str', 'discovery-parameters',
-                                'discovery-first-sample') and not case['name'].startswith('realtime'):
+                                'discovery-first-sample', 'kernels-jit') and not (
+                case['name'].startswith(('realtime', 'simulate-'))):
             # per-sample timed cases: the median of many individually timed samples
             assert case['timed_samples'] >= 100
             assert case['p10_us'] <= case['us_per_sample'] <= case['p90_us']
@@ -278,6 +279,18 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
     for name, case in by_name.items():
         if 'replay_max_abs_diff' in case:          # the timed replay redid the recorded loop
             assert case['replay_max_abs_diff'] <= 1e-12, name
+    for name, case in by_name.items():
+        if name.startswith('simulate-') and 'skipped' not in case:
+            # the two runs gave the same samples; the ratio is of the two measured rates
+            assert case['outputs_identical'] is True, name
+            assert case['ratio_vs_python'] == pytest.approx(
+                case['python_us_per_sample'] / case['us_per_sample'])
+        if name.startswith('kernel-') and 'skipped' not in case:
+            assert case['python_us_per_sample'] > 0 and case['ratio_vs_python'] > 0
+    jit = by_name['kernels-jit']
+    if 'skipped' not in jit:          # a compile into an empty cache, then a load from it
+        assert set(jit['compile_per_kernel_s']) == set(jit['cached_per_kernel_s'])
+        assert jit['first_call_compile_s'] > 0 and jit['first_call_cached_s'] > 0
     graph = by_name['graph-isolator-str']
     if 'skipped' not in graph:       # the graph did the lockstep run that simulate() does
         assert graph['samples'] == doc['settings']['graph_samples']
