@@ -19,6 +19,7 @@ import os
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
 
 import numpy as np
 
@@ -41,7 +42,7 @@ KERNEL_CASES = {
 }
 
 #: case name → simulate configuration
-SIMULATE_CASES = {
+SIMULATE_CASES: dict[str, dict] = {
     'simulate-isolator-str-kernels': {'experiment': 'isolator', 'controller': 'str'},
     'simulate-duct-pdc-B-kernels': {'experiment': 'duct', 'controller': 'pdc',
                                     'pdc': {'tuning': 'online', 'scheme': 'B'}},
@@ -63,7 +64,7 @@ def run_kernel_group(s) -> list[dict]:
     out = []
     for name, (kernel, n) in KERNEL_CASES.items():
         per = _BLOCK if kernel in ('fir_block', 'delay_push_block') else 1
-        impls = {}
+        impls: dict[str, Callable[[int], object]] = {}
         for impl, table in (('numba', K.COMPILED), ('python', K.REFERENCE)):
             args = K._sample_args(kernel, n, np.random.default_rng(s.seed))
             impls[impl] = functools.partial(_call, table[kernel], args)

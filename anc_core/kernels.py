@@ -37,6 +37,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -78,6 +79,7 @@ _CACHE_OK = _writable(_CACHE_DIR)
 if 'numba' not in sys.modules and not os.environ.get('NUMBA_CACHE_DIR') and _CACHE_OK:
     os.environ['NUMBA_CACHE_DIR'] = _CACHE_DIR
 
+_numba: Any
 try:
     import numba as _numba
     _NUMBA_ERROR: str | None = None
