@@ -65,7 +65,7 @@ def run_kernel_group(s) -> list[dict]:
     for name, (kernel, n) in KERNEL_CASES.items():
         per = _BLOCK if kernel in ('fir_block', 'delay_push_block') else 1
         impls: dict[str, Callable[[int], object]] = {}
-        for impl, table in (('numba', K.COMPILED), ('python', K.REFERENCE)):
+        for impl, table in (('numba', K.compiled()), ('python', K.REFERENCE)):
             args = K._sample_args(kernel, n, np.random.default_rng(s.seed))
             impls[impl] = functools.partial(_call, table[kernel], args)
         times = time_interleaved(impls, max(100, s.samples // per), min(s.warmup, 100))

@@ -6,21 +6,23 @@ plants' state update, FIR and LMS arithmetic and the delay lines' block push. Ev
 exists twice:
 
 * ``REFERENCE[k]``: numpy, vectorised, the one ``ANC_KERNELS=python`` selects;
-* ``COMPILED[k]``: explicit loops compiled by numba (``cache=True, nogil=True``, no fastmath: no
+* ``compiled()[k]``: explicit loops compiled by numba (``cache=True, nogil=True``, no fastmath: no
   re-association, no contraction into FMA, IEEE NaN and inf).
 
 Both do the same floating-point operations in the same order — every sum left to right from 0.0
 (numpy's ``add.accumulate`` where the loops accumulate) — so they agree bit for bit, and a run
 with either gives the same samples (``test/test_kernels.py``); the loops also run uncompiled as
-``COMPILED[k].py_func``. The fixed order is the point: a closed adaptive loop amplifies a
+``compiled()[k].py_func``. The fixed order is the point: a closed adaptive loop amplifies a
 difference in the last bit to a visibly different trajectory, so a reference that summed in
 another order (BLAS) could not check a kernel's run. The references are slower than the BLAS
 calls the cores made before (a 200-parameter RLS update ≈ 100 µs instead of 10 µs).
 
 The environment variable ``ANC_KERNELS`` (``numba``, the default, or ``python``) is read once,
 at import; :func:`active` says which set the module's names (``rls_update``, …) are bound to.
-Without numba (not installed, or failing to import) the references are used and one warning
-line says so.
+numba is imported at the first need — :func:`ready`, which the cores call when they are built
+(it also loads every kernel, so that no sample pays for it), or a first kernel call — so a
+process that builds no core does not pay its import. Without numba (not installed, or failing
+to import) the references are used and one warning line says so.
 
 Compiled code is cached in ``$NUMBA_CACHE_DIR`` when the user set it, else in
 ``$XDG_CACHE_HOME/anc_suite/numba`` (``~/.cache/anc_suite/numba``); a cache directory that cannot
@@ -42,7 +44,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ['active', 'cache_dir', 'numba_available', 'warm', 'ready', 'bench_kernels', 'KERNEL_NAMES',
-           'COMPILED', 'REFERENCE', 'RLS_OK', 'RLS_BAD_ERROR', 'RLS_SKIPPED', 'RLS_THETA_OVERFLOW',
+           'compiled', 'REFERENCE', 'RLS_OK', 'RLS_BAD_ERROR', 'RLS_SKIPPED', 'RLS_THETA_OVERFLOW',
            'RLS_P_LOST']
 
 #: the ``rls_update`` status codes: done, non-finite a-priori error (nothing touched), skipped
@@ -73,44 +75,58 @@ if _REQUESTED not in ('numba', 'python'):
                      f"using the compiled kernels\n")
     _REQUESTED = 'numba'
 
-# numba reads NUMBA_CACHE_DIR when it is first imported: set it before that, unless the user did
 _CACHE_DIR = os.environ.get('NUMBA_CACHE_DIR') or _default_cache_dir()
 _CACHE_OK = _writable(_CACHE_DIR)
-if 'numba' not in sys.modules and not os.environ.get('NUMBA_CACHE_DIR') and _CACHE_OK:
-    os.environ['NUMBA_CACHE_DIR'] = _CACHE_DIR
 
-_numba: Any
-try:
-    import numba as _numba
-    _NUMBA_ERROR: str | None = None
-except Exception as _exc:  # noqa: BLE001 - any import failure falls back to the references
-    _numba = None
-    _NUMBA_ERROR = f'{type(_exc).__name__}: {_exc}'
-    if _REQUESTED == 'numba':
-        sys.stderr.write(f'anc_core.kernels: numba unavailable ({_NUMBA_ERROR}); running the numpy '
-                         f'reference kernels (pip install -r requirements.txt for the compiled ones)\n')
+# numba is imported at the first need (a core built, a kernel called), not with this module: a
+# process that builds no core (a recorder, the command line) does not pay its import
+_numba: Any = None
+_NUMBA_ERROR: str | None = None
+_TRIED = False
+
+
+def _load_numba() -> bool:
+    """Import numba once (NUMBA_CACHE_DIR set first, unless the user set it); False, with one
+    warning line when the compiled kernels were asked for, if it fails."""
+    global _numba, _NUMBA_ERROR, _TRIED
+    if not _TRIED:
+        _TRIED = True
+        user_dir = bool(os.environ.get('NUMBA_CACHE_DIR'))
+        if not user_dir and _CACHE_OK:
+            os.environ['NUMBA_CACHE_DIR'] = _CACHE_DIR
+        try:
+            import numba
+            if not user_dir and _CACHE_OK:        # numba imported earlier by someone else
+                setattr(numba.config, 'CACHE_DIR', _CACHE_DIR)  # noqa: B010 - untyped config
+            _numba = numba
+        except Exception as exc:  # noqa: BLE001 - any import failure falls back to the references
+            _NUMBA_ERROR = f'{type(exc).__name__}: {exc}'
+            if _REQUESTED == 'numba':
+                sys.stderr.write(f'anc_core.kernels: numba unavailable ({_NUMBA_ERROR}); running '
+                                 f'the numpy reference kernels (pip install -r requirements.txt '
+                                 f'for the compiled ones)\n')
+    return _numba is not None
 
 
 def _jit(fn: Callable) -> Callable:
-    """numba.njit with the suite's options (the function itself without numba)."""
-    if _numba is None:
-        return fn
+    """numba.njit with the suite's options."""
     return _numba.njit(cache=_CACHE_OK, nogil=True)(fn)
 
 
 def numba_available() -> bool:
-    """numba imported (the compiled kernels exist)."""
-    return _numba is not None
+    """numba imports (the compiled kernels exist); imports it on the first call."""
+    return _load_numba()
 
 
 def active() -> str:
-    """``'numba'`` (compiled kernels) or ``'python'`` (the numpy references) — fixed at import."""
-    return 'numba' if (_REQUESTED == 'numba' and _numba is not None) else 'python'
+    """``'numba'`` (compiled kernels) or ``'python'`` (the numpy references): ``ANC_KERNELS``,
+    read at import, and whether numba imports."""
+    return 'numba' if (_REQUESTED == 'numba' and _load_numba()) else 'python'
 
 
 def cache_dir() -> str | None:
     """The directory the compiled kernels are cached in (None: not cached, e.g. read-only)."""
-    return _CACHE_DIR if (_CACHE_OK and _numba is not None) else None
+    return _CACHE_DIR if (_CACHE_OK and _load_numba()) else None
 
 
 # -- sums in one fixed order ------------------------------------------------------------------
@@ -126,7 +142,7 @@ def _seq_dot(a, a0, b, b0, n):
     return acc
 
 
-_seq_dot_nb = _jit(_seq_dot)
+_seq_dot_nb: Callable = _seq_dot       # compiled by _compile (the loops call these names)
 
 
 def _seq_sum_np(v) -> float:
@@ -162,7 +178,7 @@ def _rls_scale(err, s, diag, trace_max):
     return RLS_OK, err, s, windup
 
 
-_rls_scale_nb = _jit(_rls_scale)
+_rls_scale_nb: Callable = _rls_scale
 
 
 def _rls_update_ref(P, theta, prev, pphi, phi, y, err, have_err, lam, s, trace_max):
@@ -234,7 +250,7 @@ def _rls_update_loops(P, theta, prev, pphi, phi, y, err, have_err, lam, s, trace
     return _rls_scale_nb(err, s, diag, trace_max)
 
 
-_rls_update_nb = _jit(_rls_update_loops)
+_rls_update_nb: Callable = _rls_update_loops
 
 
 # -- projection (normalised gradient) ---------------------------------------------------------
@@ -291,7 +307,7 @@ def _mv_sum_loops(th, n, yv, uv, mu):
     return num
 
 
-_mv_sum_nb = _jit(_mv_sum_loops)
+_mv_sum_nb: Callable = _mv_sum_loops
 
 
 # -- the STR's sample: ARX histories, RLS, law ------------------------------------------------
@@ -461,26 +477,59 @@ REFERENCE: dict[str, Callable] = {
     'axpy': _axpy_ref, 'delay_push_block': _delay_push_block_ref, 'fir_push': _fir_push_ref,
     'fir_block': _fir_block_ref}
 
-#: the compiled kernels (the loop functions themselves when numba is unavailable), by name
-COMPILED: dict[str, Callable] = {
-    'rls_update': _rls_update_nb, 'projection_update': _jit(_projection_update_loops),
-    'mv_sum': _mv_sum_nb, 'str_rls_step': _jit(_str_rls_step_loops),
-    'linear_advance': _jit(_linear_advance_loops),
-    'dot': _jit(_dot_loops), 'axpy': _jit(_axpy_loops),
-    'delay_push_block': _jit(_delay_push_block_loops), 'fir_push': _jit(_fir_push_loops),
-    'fir_block': _jit(_fir_block_loops)}
+_COMPILED: dict[str, Callable] = {}
 
-_SET = COMPILED if active() == 'numba' else REFERENCE
-rls_update = _SET['rls_update']
-projection_update = _SET['projection_update']
-mv_sum = _SET['mv_sum']
-str_rls_step = _SET['str_rls_step']
-linear_advance = _SET['linear_advance']
-dot = _SET['dot']
-axpy = _SET['axpy']
-delay_push_block = _SET['delay_push_block']
-fir_push = _SET['fir_push']
-fir_block = _SET['fir_block']
+_LOOPS: dict[str, Callable] = {
+    'rls_update': _rls_update_loops, 'projection_update': _projection_update_loops,
+    'mv_sum': _mv_sum_loops, 'str_rls_step': _str_rls_step_loops,
+    'linear_advance': _linear_advance_loops, 'dot': _dot_loops, 'axpy': _axpy_loops,
+    'delay_push_block': _delay_push_block_loops, 'fir_push': _fir_push_loops,
+    'fir_block': _fir_block_loops}
+
+
+def compiled() -> dict[str, Callable]:
+    """The compiled kernels (numba dispatchers: ``.py_func`` is the loop), by name; imports
+    numba and makes them on the first call (RuntimeError without numba)."""
+    global _seq_dot_nb, _rls_scale_nb, _rls_update_nb, _mv_sum_nb
+    if not _COMPILED:
+        if not _load_numba():
+            raise RuntimeError(f'the compiled kernels need numba ({_NUMBA_ERROR})')
+        # the helpers first: the loops that call them are compiled against these globals
+        _seq_dot_nb = _jit(_seq_dot)
+        _rls_scale_nb = _jit(_rls_scale)
+        _rls_update_nb = _jit(_rls_update_loops)
+        _mv_sum_nb = _jit(_mv_sum_loops)
+        made = {'rls_update': _rls_update_nb, 'mv_sum': _mv_sum_nb}
+        _COMPILED.update({name: made.get(name) or _jit(fn) for name, fn in _LOOPS.items()})
+    return _COMPILED
+
+
+def _bind() -> dict[str, Callable]:
+    """Bind the module's kernel names to the active set; returns it."""
+    table = compiled() if active() == 'numba' else REFERENCE
+    globals().update(table)
+    return table
+
+
+def _first_call(name: str) -> Callable:
+    """What a kernel name is bound to until the first call: bind the active set, then call."""
+    def call(*args):
+        return _bind()[name](*args)
+    call.__name__ = name
+    return call
+
+
+_START = REFERENCE if _REQUESTED == 'python' else {n: _first_call(n) for n in KERNEL_NAMES}
+rls_update = _START['rls_update']
+projection_update = _START['projection_update']
+mv_sum = _START['mv_sum']
+str_rls_step = _START['str_rls_step']
+linear_advance = _START['linear_advance']
+dot = _START['dot']
+axpy = _START['axpy']
+delay_push_block = _START['delay_push_block']
+fir_push = _START['fir_push']
+fir_block = _START['fir_block']
 
 
 # -- warm-up and micro-benchmarks -------------------------------------------------------------
@@ -531,10 +580,11 @@ def warm(verbose: bool = False) -> dict[str, float]:
     without numba). The first call of the first kernel in a process also sets numba up."""
     out: dict[str, float] = {}
     rng = np.random.default_rng(0)
+    table = compiled() if numba_available() else {}
     for name in KERNEL_NAMES:
-        fn = COMPILED[name]
         t0 = time.perf_counter()
-        if _numba is not None:
+        if table:
+            fn = table[name]
             fn(*_sample_args(name, 4, rng))
             if name in _READ_ONLY_ARGS:
                 args = list(_sample_args(name, 4, rng))
@@ -555,9 +605,10 @@ def ready() -> None:
     that no sample pays it: the cores call this when they are built (an estimator, a plant),
     before their first sample. Nothing to do with the references."""
     global _READY
+    table = _bind()
     if not _READY:
         _READY = True
-        if active() == 'numba':
+        if table is not REFERENCE:
             warm()
 
 
@@ -572,7 +623,7 @@ def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> li
     for name in KERNEL_NAMES:
         n = sizes[name]
         res = {}
-        for impl, fn in (('numba', COMPILED[name]), ('python', REFERENCE[name])):
+        for impl, fn in (('numba', compiled()[name]), ('python', REFERENCE[name])):
             args = _sample_args(name, n, np.random.default_rng(1))
             fn(*args)
             best = math.inf
@@ -585,7 +636,7 @@ def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> li
         per = 64 if name in ('delay_push_block', 'fir_block') else 1
         rows.append({'kernel': name, 'size': n, 'samples_per_call': per,
                      'numba_us': res['numba'] / per, 'python_us': res['python'] / per,
-                     'ratio': res['python'] / res['numba'] if _numba is not None else 1.0})
+                     'ratio': res['python'] / res['numba']})
     return rows
 
 

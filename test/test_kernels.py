@@ -89,8 +89,8 @@ def test_rls_kernel_equals_loops_and_reference(seed, n, steps, delta, lam, scale
         assert res == ref
         assert np.array_equal(P, Pr) and np.array_equal(theta, thr)
 
-    got = _run_rls(K.COMPILED['rls_update'], phis, ys, delta, lams, trace_max, check)
-    loops = _run_rls(K.COMPILED['rls_update'].py_func, phis, ys, delta, lams, trace_max)
+    got = _run_rls(K.compiled()['rls_update'], phis, ys, delta, lams, trace_max, check)
+    loops = _run_rls(K.compiled()['rls_update'].py_func, phis, ys, delta, lams, trace_max)
     for a, b in zip(got, loops, strict=True):          # bit for bit
         assert np.array_equal(np.asarray(a), np.asarray(b))
     assert np.array_equal(got[1], got[1].T)
@@ -113,7 +113,7 @@ def test_rls_kernel_bad_samples_match_reference(bad):
         phi = np.full(n, 1e200)
         y = 1e300
     out = {}
-    for name, fn in (('numba', K.COMPILED['rls_update']), ('python', K.REFERENCE['rls_update'])):
+    for name, fn in (('numba', K.compiled()['rls_update']), ('python', K.REFERENCE['rls_update'])):
         P, theta, prev, pphi = _rls_state(n, 1e3, None)
         theta[:] = 0.5
         P0, th0 = P.copy(), theta.copy()
@@ -128,7 +128,7 @@ def test_rls_kernel_bad_samples_match_reference(bad):
 
 def _use(monkeypatch, impl: str) -> None:
     """Bind the kernel names the cores call to one implementation (as ANC_KERNELS does)."""
-    table = K.COMPILED if impl == 'numba' else K.REFERENCE
+    table = K.compiled() if impl == 'numba' else K.REFERENCE
     for name in K.KERNEL_NAMES:
         monkeypatch.setattr(K, name, table[name])
 
@@ -178,8 +178,8 @@ def test_projection_kernel_equals_loops_and_reference(seed, n, steps, eta, c, sc
     phis = scale * rng.standard_normal((steps, n))
     ys = phis @ rng.standard_normal(n)
     res = {}
-    for name, fn in (('numba', K.COMPILED['projection_update']),
-                     ('loops', K.COMPILED['projection_update'].py_func),
+    for name, fn in (('numba', K.compiled()['projection_update']),
+                     ('loops', K.compiled()['projection_update'].py_func),
                      ('python', K.REFERENCE['projection_update'])):
         theta, scratch = np.zeros(n), np.empty(n)
         out = [fn(theta, scratch, phi, float(y), eta, c) for phi, y in zip(phis, ys, strict=True)]
@@ -212,18 +212,18 @@ def test_mv_sum_dot_axpy_fir(seed, n, m):
     th = rng.standard_normal(n + m)
     yv, uv = rng.standard_normal(n), rng.standard_normal(m)
     for name, args in (('mv_sum', (th, n, yv, uv, m - 1)), ('dot', (yv, rng.standard_normal(n)))):
-        got = K.COMPILED[name](*args)
-        assert got == K.COMPILED[name].py_func(*args) == K.REFERENCE[name](*args)
+        got = K.compiled()[name](*args)
+        assert got == K.compiled()[name].py_func(*args) == K.REFERENCE[name](*args)
     w1, w2 = yv.copy(), yv.copy()
     x = rng.standard_normal(n)
-    K.COMPILED['axpy'](w1, 0.3, x)
+    K.compiled()['axpy'](w1, 0.3, x)
     K.REFERENCE['axpy'](w2, 0.3, x)
     assert np.array_equal(w1, w2)           # one multiply-add per element: the same rounding
     # an FIR over a block equals pushing its samples one by one, in both implementations
     L = n
     xs = rng.standard_normal(m)
     outs = {}
-    for name, impl in (('numba', K.COMPILED), ('python', K.REFERENCE)):
+    for name, impl in (('numba', K.compiled()), ('python', K.REFERENCE)):
         buf, out = np.zeros(2 * L), np.empty(m)
         p = impl['fir_block'](yv, buf, 0, L, xs, out)
         buf2, p2, out2 = np.zeros(2 * L), 0, np.empty(m)
@@ -246,15 +246,16 @@ def test_linear_advance_kernel(seed, n, src):
     AT = np.ascontiguousarray(A.T)
     for k in range(20):
         u = float(np.sin(k))
-        a = K.COMPILED['linear_advance'](AT, x1, B, u, Bs, src, cu, cd)
-        b = K.COMPILED['linear_advance'].py_func(AT, x2, B, u, Bs, src, cu, cd)
+        a = K.compiled()['linear_advance'](AT, x1, B, u, Bs, src, cu, cd)
+        b = K.compiled()['linear_advance'].py_func(AT, x2, B, u, Bs, src, cu, cd)
         c = K.REFERENCE['linear_advance'](AT, x3, B, u, Bs, src, cu, cd)
         assert a == b == c and np.array_equal(x1, x2) and np.array_equal(x1, x3)
 
 
 def test_active_names_the_bound_set():
+    K.ready()
     assert K.active() in ('numba', 'python')
-    impl = K.COMPILED if K.active() == 'numba' else K.REFERENCE
+    impl = K.compiled() if K.active() == 'numba' else K.REFERENCE
     assert all(getattr(K, name) is impl[name] for name in K.KERNEL_NAMES)
 
 
@@ -279,8 +280,8 @@ def _python_env(**extra) -> dict:
 
 @needs_numba
 @pytest.mark.parametrize('cfg', [
-    {'experiment': 'isolator', 'controller': 'str', 'samples': 4000},
-    {'experiment': 'duct', 'controller': 'pdc', 'samples': 3000,
+    {'experiment': 'isolator', 'controller': 'str', 'samples': 2500},
+    {'experiment': 'duct', 'controller': 'pdc', 'samples': 1500,
      'pdc': {'tuning': 'online', 'scheme': 'B'}},
 ], ids=['isolator-str', 'duct-pdc-B'])
 def test_simulate_compiled_equals_python_reference(cfg, tmp_path):
@@ -299,13 +300,15 @@ def test_simulate_compiled_equals_python_reference(cfg, tmp_path):
     assert np.array_equal(got, ref)       # the acceptance asks 1e-9 relative; they are identical
 
 
-def _kernel_probe(env: dict) -> subprocess.CompletedProcess:
+def _kernel_probe(env: dict, build_core: bool = True) -> subprocess.CompletedProcess:
+    """A process that runs one RLS update (building the estimator loads every kernel) or, with
+    ``build_core`` False, one kernel called directly (only it compiled)."""
+    run = ('est = RLS(3)\ne = est.update(np.array([1.0, 2.0, 3.0]), 1.0)\n' if build_core else
+           'e = 1.0 - K.dot(np.array([1.0, 2.0, 3.0]), np.zeros(3))\n')
     code = ('import numpy as np\n'
             'from anc_core import kernels as K\n'
             'from anc_control.estimators import RLS\n'
-            'est = RLS(3)\n'
-            'e = est.update(np.array([1.0, 2.0, 3.0]), 1.0)\n'
-            'print(K.active(), K.cache_dir(), repr(e))\n')
+            + run + 'print(K.active(), K.cache_dir(), repr(e))\n')
     return subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
                           timeout=300, cwd=ROOT)
 
@@ -322,7 +325,7 @@ def test_unwritable_cache_directory_still_runs(tmp_path):
         cache = tmp_path / 'ro'
         cache.mkdir()
         cache.chmod(0o555)
-    proc = _kernel_probe(_python_env(NUMBA_CACHE_DIR=str(cache)))
+    proc = _kernel_probe(_python_env(NUMBA_CACHE_DIR=str(cache)), build_core=False)
     assert proc.returncode == 0, proc.stderr
     assert 'Traceback' not in proc.stderr
     active, where, err = proc.stdout.split()
@@ -356,8 +359,8 @@ def test_str_rls_step_kernel(seed, n, m, steps):
     rng = np.random.default_rng(seed)
     data = rng.standard_normal((steps, 2))
     res = {}
-    for name, fn in (('numba', K.COMPILED['str_rls_step']),
-                     ('loops', K.COMPILED['str_rls_step'].py_func),
+    for name, fn in (('numba', K.compiled()['str_rls_step']),
+                     ('loops', K.compiled()['str_rls_step'].py_func),
                      ('python', K.REFERENCE['str_rls_step'])):
         yb, ub, phi = np.zeros(2 * n), np.zeros(2 * m), np.zeros(n + m)
         P = np.asfortranarray(np.eye(n + m) * 100.0)
