@@ -77,6 +77,7 @@ def rls_data(n: int, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 def run_rls_group(s: BenchSettings) -> list[dict]:
     """``rls-200``, ``numpy-naive-rls-200``, ``padasip-rls-200`` on the same data, interleaved."""
     from anc_control.estimators import RLS
+    from anc_core import kernels
 
     n, delta = 200, 1000.0
     phis, ys = rls_data(n, s.warmup + s.samples, s.seed)
@@ -98,7 +99,8 @@ def run_rls_group(s: BenchSettings) -> list[dict]:
     common = {'n_params': n, 'delta': delta, 'forgetting': 1.0,
               'data': 'seeded N(0, I) regressors, y = phi.theta* + N(0, 0.01^2)'}
     out = [{'name': 'rls-200', **summarize(times['rls-200']), **common,
-            'implementation': 'anc_control.estimators.RLS (dsymv + dsyr in place, upper triangle)',
+            'implementation': 'anc_control.estimators.RLS (anc_core.kernels.rls_update: '
+                              f'{kernels.active()}, whole symmetric P in place)',
             'theta_max_rel_diff_vs_naive': float(np.abs(ours.theta - naive.theta).max() / scale)},
            {'name': 'numpy-naive-rls-200', **summarize(times['numpy-naive-rls-200']), **common,
             'implementation': 'P @ phi, np.outer, new arrays each sample'}]
