@@ -68,7 +68,7 @@ def run_kernel_group(s) -> list[dict]:
         for impl, table in (('numba', K.compiled()), ('python', K.REFERENCE)):
             args = K._sample_args(kernel, n, np.random.default_rng(s.seed))
             impls[impl] = functools.partial(_call, table[kernel], args)
-        times = time_interleaved(impls, max(100, s.samples // per), min(s.warmup, 100))
+        times = time_interleaved(impls, max(200, s.samples // per), min(s.warmup, 100))
         num = summarize(times['numba'] / per)
         ref = summarize(times['python'] / per)
         out.append({'name': name, **num, 'kernel': kernel, 'size': n, 'samples_per_call': per,
