@@ -15,6 +15,7 @@ $(STAMP): requirements.txt requirements-dev.txt setup.py setup.cfg package.xml a
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --disable-pip-version-check -r requirements-dev.txt
 	$(PY) -m pip install -q --disable-pip-version-check --no-deps -e .
+	$(PY) -m anc_core.kernels --warm
 	touch $(STAMP)
 
 venv: $(STAMP)

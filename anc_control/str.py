@@ -23,6 +23,7 @@ from anc_control.armax import IDENTIFIER_SCHEMA, Y_LIMIT, Y_LIMIT_PARAM, ArxIden
 from anc_control.dstep import DStepTracker
 from anc_control.estimators import RLS
 from anc_control.schema import Param, PreparedChange, Schema, StaleChange
+from anc_core import kernels as _K
 
 #: ``Y_LIMIT`` (the default plausibility bound on |y| and |u_prev|, output / actuation units) is
 #: :mod:`anc_control.armax`'s, shared with the identifier the STR runs
@@ -347,7 +348,23 @@ class SelfTuningRegulator:
             counts['bad_samples'] += 1
             track.observe(math.nan, u_prev)   # keeps histories aligned, θ/P untouched
             return self._out(0.0)
-        if self._law['freeze']:          # fixed baseline: histories only, the held θ
+        est = ident.estimator
+        num = None
+        if (theta is None and self._dstep is None and type(est) is RLS
+                and not est.reset_threshold > 0.0 and not self._law['freeze']):
+            # the paper's loop (own RLS, one-step law): the identifier's update and the law's
+            # sums in one kernel call on its histories and covariance; the same operations as
+            # ident.update(y, u_prev) followed by the law below
+            model = ident.model
+            yl, ul = model._y, model._u
+            code, err, s, windup, yl._p, ul._p, num = _K.str_rls_step(
+                yl._buf, yl._p, ul._buf, ul._p, model._phi, ident._clean_u(u_prev), y, est._P,
+                est.theta, est._theta_prev, est._pphi, est.forgetting, est._scale, est.trace_max)
+            est.take_status(code, err, s, windup, model._phi, y)
+            ident.updates += 1
+            self._ext = None
+            th = est.theta
+        elif self._law['freeze']:          # fixed baseline: histories only, the held θ
             track.observe(y, u_prev)
             th = ident.estimator.theta if self._held is None else self._held
         elif theta is None:
@@ -371,10 +388,9 @@ class SelfTuningRegulator:
         if not b1 * sign >= law['beta1_min']:
             b1 = law['beta1_min'] * sign
             counts['beta1_clamped'] += 1
-        model = ident.model
-        num = float(np.dot(th[:n], model._y.view()))
-        if ident.m > 1:
-            num += float(np.dot(th[n + 1:], model._u.view()[:ident.m - 1]))
+        if num is None:
+            model = ident.model
+            num = _K.mv_sum(th, n, model._y.view(), model._u.view(), ident.m - 1)
         u = -num / b1
         if dither is not None:
             u += float(dither)
@@ -393,6 +409,25 @@ class SelfTuningRegulator:
         self._u_last = u
         self.c = u
         return u
+
+    def step_block(self, ys, dither=None, out=None) -> np.ndarray:
+        """:meth:`step` over a block of measurements y(k) … y(k+B−1), each with u_prev = the own
+        last output (a card's callback: the card applies what it was sent) and δ from ``dither``
+        (None, or an array of the block's length); returns the B outputs (written into ``out``
+        when given, a float64 array of that length). Equal to B calls of :meth:`step`, sample
+        for sample; bad samples are handled as there."""
+        ys = np.asarray(ys, dtype=np.float64).ravel()
+        dv = None if dither is None else np.asarray(dither, dtype=np.float64).ravel()
+        if dv is not None and dv.shape != ys.shape:
+            raise ValueError(f'dither must have the block\'s length {ys.size}, got {dv.size}')
+        if out is None:
+            out = np.empty(ys.size)
+        elif out.shape != ys.shape:
+            raise ValueError(f'out must have the block\'s length {ys.size}, got {out.shape}')
+        step = self.step
+        for k, yk in enumerate(ys.tolist()):
+            out[k] = step(yk, None, None if dv is None else float(dv[k]))
+        return out
 
     def run(self, y_seq, u_applied=None) -> np.ndarray:
         """Batch helper: :meth:`step` over a recorded y sequence (open-loop replay); ``u_applied``

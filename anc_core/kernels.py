@@ -1,0 +1,667 @@
+"""Compiled per-sample kernels (numba) with their numpy references beside them.
+
+Each kernel is a plain function over float64 arrays and scalars that the cores call from their
+per-sample paths: the RLS and projection updates, the minimum-variance law's sums, the linear
+plants' state update, FIR and LMS arithmetic and the delay lines' block push. Every kernel ``k``
+exists twice:
+
+* ``REFERENCE[k]``: numpy, vectorised, the one ``ANC_KERNELS=python`` selects;
+* ``compiled()[k]``: explicit loops compiled by numba (``cache=True, nogil=True``, no fastmath: no
+  re-association, no contraction into FMA, IEEE NaN and inf).
+
+Both do the same floating-point operations in the same order — every sum left to right from 0.0
+(numpy's ``add.accumulate`` where the loops accumulate) — so they agree bit for bit, and a run
+with either gives the same samples (``test/test_kernels.py``); the loops also run uncompiled as
+``compiled()[k].py_func``. The fixed order is the point: a closed adaptive loop amplifies a
+difference in the last bit to a visibly different trajectory, so a reference that summed in
+another order (BLAS) could not check a kernel's run. The references are slower than the BLAS
+calls the cores made before (a 200-parameter RLS update ≈ 100 µs instead of 10 µs).
+
+The environment variable ``ANC_KERNELS`` (``numba``, the default, or ``python``) is read once,
+at import; :func:`active` says which set the module's names (``rls_update``, …) are bound to.
+numba is imported at the first need — :func:`ready`, which the cores call when they are built
+(it also loads every kernel, so that no sample pays for it), or a first kernel call — so a
+process that builds no core does not pay its import. Without numba (not installed, or failing
+to import) the references are used and one warning line says so.
+
+Compiled code is cached in ``$NUMBA_CACHE_DIR`` when the user set it, else in
+``$XDG_CACHE_HOME/anc_suite/numba`` (``~/.cache/anc_suite/numba``); a cache directory that cannot
+be written is not used (the kernels are then compiled in each process, nothing breaks).
+``python -m anc_core.kernels --warm`` compiles every kernel into the cache (``make venv`` runs it)
+and prints the compile time; ``--bench`` prints each kernel's µs per call, compiled against
+reference.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+__all__ = ['active', 'cache_dir', 'numba_available', 'warm', 'ready', 'bench_kernels', 'KERNEL_NAMES',
+           'compiled', 'REFERENCE', 'RLS_OK', 'RLS_BAD_ERROR', 'RLS_SKIPPED', 'RLS_THETA_OVERFLOW',
+           'RLS_P_LOST']
+
+#: the ``rls_update`` status codes: done, non-finite a-priori error (nothing touched), skipped
+#: (non-positive / non-finite innovation variance or gain: nothing touched), θ overflowed (θ
+#: restored from ``prev``: the caller resets P), P lost (overflow or no positive diagonal: the
+#: caller resets P; θ is updated)
+RLS_OK, RLS_BAD_ERROR, RLS_SKIPPED, RLS_THETA_OVERFLOW, RLS_P_LOST = 0, 1, 2, 3, 4
+
+
+def _default_cache_dir() -> str:
+    base = os.environ.get('XDG_CACHE_HOME') or os.path.join(os.path.expanduser('~'), '.cache')
+    return os.path.join(base, 'anc_suite', 'numba')
+
+
+def _writable(path: str) -> bool:
+    try:
+        os.makedirs(path, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+        return True
+    except OSError:
+        return False
+
+
+_REQUESTED = os.environ.get('ANC_KERNELS', 'numba').strip().lower() or 'numba'
+if _REQUESTED not in ('numba', 'python'):
+    sys.stderr.write(f"anc_core.kernels: ANC_KERNELS={_REQUESTED!r} is not 'numba' or 'python'; "
+                     f"using the compiled kernels\n")
+    _REQUESTED = 'numba'
+
+_CACHE_DIR = os.environ.get('NUMBA_CACHE_DIR') or _default_cache_dir()
+_CACHE_OK = _writable(_CACHE_DIR)
+
+# numba is imported at the first need (a core built, a kernel called), not with this module: a
+# process that builds no core (a recorder, the command line) does not pay its import
+_numba: Any = None
+_NUMBA_ERROR: str | None = None
+_TRIED = False
+
+
+def _load_numba() -> bool:
+    """Import numba once (NUMBA_CACHE_DIR set first, unless the user set it); False, with one
+    warning line when the compiled kernels were asked for, if it fails."""
+    global _numba, _NUMBA_ERROR, _TRIED
+    if not _TRIED:
+        _TRIED = True
+        user_dir = bool(os.environ.get('NUMBA_CACHE_DIR'))
+        if not user_dir and _CACHE_OK:
+            os.environ['NUMBA_CACHE_DIR'] = _CACHE_DIR
+        try:
+            import numba
+            if not user_dir and _CACHE_OK:        # numba imported earlier by someone else
+                setattr(numba.config, 'CACHE_DIR', _CACHE_DIR)  # noqa: B010 - untyped config
+            _numba = numba
+        except Exception as exc:  # noqa: BLE001 - any import failure falls back to the references
+            _NUMBA_ERROR = f'{type(exc).__name__}: {exc}'
+            if _REQUESTED == 'numba':
+                sys.stderr.write(f'anc_core.kernels: numba unavailable ({_NUMBA_ERROR}); running '
+                                 f'the numpy reference kernels (pip install -r requirements.txt '
+                                 f'for the compiled ones)\n')
+    return _numba is not None
+
+
+def _jit(fn: Callable) -> Callable:
+    """numba.njit with the suite's options."""
+    return _numba.njit(cache=_CACHE_OK, nogil=True)(fn)
+
+
+def numba_available() -> bool:
+    """numba imports (the compiled kernels exist); imports it on the first call."""
+    return _load_numba()
+
+
+def active() -> str:
+    """``'numba'`` (compiled kernels) or ``'python'`` (the numpy references): ``ANC_KERNELS``,
+    read at import, and whether numba imports."""
+    return 'numba' if (_REQUESTED == 'numba' and _load_numba()) else 'python'
+
+
+def cache_dir() -> str | None:
+    """The directory the compiled kernels are cached in (None: not cached, e.g. read-only)."""
+    return _CACHE_DIR if (_CACHE_OK and _load_numba()) else None
+
+
+# -- sums in one fixed order ------------------------------------------------------------------
+# Every sum runs left to right from 0.0, in the compiled loops and in the references alike
+# (numpy's add.accumulate is sequential; 0.0 + the last partial sum equals the loop's value,
+# zeros' signs included): the two implementations round identically, bit for bit.
+
+def _seq_dot(a, a0, b, b0, n):
+    """Σ_{i<n} a[a0+i]·b[b0+i], left to right from 0.0."""
+    acc = 0.0
+    for i in range(n):
+        acc += a[a0 + i] * b[b0 + i]
+    return acc
+
+
+_seq_dot_nb: Callable = _seq_dot       # compiled by _compile (the loops call these names)
+
+
+def _seq_sum_np(v) -> float:
+    """Σ v left to right from 0.0 (numpy)."""
+    return 0.0 + float(np.add.accumulate(v)[-1]) if v.size else 0.0
+
+
+def _seq_dot_np(a, b) -> float:
+    return _seq_sum_np(a * b)
+
+
+def _seq_rows_np(M):
+    """Row sums of M, each left to right from 0.0 (numpy)."""
+    return 0.0 + np.add.accumulate(M, axis=1)[:, -1]
+
+
+# -- RLS --------------------------------------------------------------------------------------
+# The covariance is P = s·_P with _P Fortran-ordered and kept whole (anc_control.estimators.RLS):
+# pφ = s·_P φ down the columns, the update adds the exactly symmetric term c·(pφ_i·pφ_j).
+
+def _rls_scale(err, s, diag, trace_max):
+    """The windup guard on trace(P) = s·diag; returns (status, err, s, windup)."""
+    tr = s * diag
+    windup = False
+    if tr > trace_max:
+        if math.isfinite(tr):
+            s *= trace_max / tr
+        else:                      # s/λ or the trace overflowed: set the trace directly
+            s = trace_max / diag
+        windup = True
+    if not (0.0 < s < math.inf and 0.0 < diag < math.inf):
+        return RLS_P_LOST, err, s, windup
+    return RLS_OK, err, s, windup
+
+
+_rls_scale_nb: Callable = _rls_scale
+
+
+def _rls_update_ref(P, theta, prev, pphi, phi, y, err, have_err, lam, s, trace_max):
+    """One RLS update in place (θ, _P, pφ; ``prev`` keeps θ before it); ``err`` is the a-priori
+    error when ``have_err``, else computed. Returns (status, err, s, windup): see RLS_*."""
+    if not have_err:
+        err = y - _seq_dot_np(phi, theta)
+        if not math.isfinite(err):
+            return RLS_BAD_ERROR, err, s, False
+    pphi[:] = _seq_rows_np(P * phi)
+    pphi *= s
+    denom = lam + _seq_dot_np(phi, pphi)
+    if not (denom > 0.0 and math.isfinite(denom)):
+        return RLS_SKIPPED, err, s, False
+    gain = err / denom
+    if not math.isfinite(gain):
+        return RLS_SKIPPED, err, s, False
+    prev[:] = theta
+    theta += gain * pphi
+    if not math.isfinite(_seq_sum_np(np.abs(theta))):
+        theta[:] = prev
+        return RLS_THETA_OVERFLOW, err, s, False
+    c = -1.0 / (denom * s)
+    P += c * np.outer(pphi, pphi)
+    diag = _seq_sum_np(np.diagonal(P))
+    if lam != 1.0:
+        s /= lam
+    return _rls_scale(err, s, diag, trace_max)
+
+
+def _rls_update_loops(P, theta, prev, pphi, phi, y, err, have_err, lam, s, trace_max):
+    n = theta.shape[0]
+    if not have_err:
+        err = y - _seq_dot_nb(phi, 0, theta, 0, n)
+        if not math.isfinite(err):
+            return RLS_BAD_ERROR, err, s, False
+    for i in range(n):
+        pphi[i] = 0.0
+    for j in range(n):
+        pj = phi[j]
+        for i in range(n):
+            pphi[i] += P[i, j] * pj
+    for i in range(n):
+        pphi[i] *= s
+    denom = lam + _seq_dot_nb(phi, 0, pphi, 0, n)
+    if not (denom > 0.0 and math.isfinite(denom)):
+        return RLS_SKIPPED, err, s, False
+    gain = err / denom
+    if not math.isfinite(gain):
+        return RLS_SKIPPED, err, s, False
+    tot = 0.0
+    for i in range(n):
+        prev[i] = theta[i]
+        theta[i] += gain * pphi[i]
+        tot += abs(theta[i])
+    if not math.isfinite(tot):
+        for i in range(n):
+            theta[i] = prev[i]
+        return RLS_THETA_OVERFLOW, err, s, False
+    c = -1.0 / (denom * s)
+    diag = 0.0
+    for j in range(n):
+        pj = pphi[j]
+        for i in range(n):
+            P[i, j] += c * (pphi[i] * pj)
+        diag += P[j, j]
+    if lam != 1.0:
+        s /= lam
+    return _rls_scale_nb(err, s, diag, trace_max)
+
+
+_rls_update_nb: Callable = _rls_update_loops
+
+
+# -- projection (normalised gradient) ---------------------------------------------------------
+
+def _projection_update_ref(theta, scratch, phi, y, eta, c):
+    """θ += η φ e / (c + φᵀφ) in place; returns (status, err): 0 done, 1 non-finite error,
+    2 step or result non-finite (θ untouched)."""
+    err = y - _seq_dot_np(phi, theta)
+    if not math.isfinite(err):
+        return 1, err
+    step = eta * err / (c + _seq_dot_np(phi, phi))
+    if not math.isfinite(step):
+        return 2, err
+    scratch[:] = theta + step * phi
+    if not math.isfinite(_seq_sum_np(np.abs(scratch))):
+        return 2, err
+    theta[:] = scratch
+    return 0, err
+
+
+def _projection_update_loops(theta, scratch, phi, y, eta, c):
+    n = theta.shape[0]
+    err = y - _seq_dot_nb(phi, 0, theta, 0, n)
+    if not math.isfinite(err):
+        return 1, err
+    step = eta * err / (c + _seq_dot_nb(phi, 0, phi, 0, n))
+    if not math.isfinite(step):
+        return 2, err
+    tot = 0.0
+    for i in range(n):
+        scratch[i] = theta[i] + step * phi[i]
+        tot += abs(scratch[i])
+    if not math.isfinite(tot):
+        return 2, err
+    for i in range(n):
+        theta[i] = scratch[i]
+    return 0, err
+
+
+# -- the minimum-variance law's sums ----------------------------------------------------------
+
+def _mv_sum_ref(th, n, yv, uv, mu):
+    """Σ_{i<n} θ_i y_i + Σ_{j<mu} θ_{n+1+j} u_j (the MV law's numerator; mu = m − 1)."""
+    num = _seq_dot_np(th[:n], yv[:n])
+    if mu > 0:
+        num += _seq_dot_np(th[n + 1:n + 1 + mu], uv[:mu])
+    return num
+
+
+def _mv_sum_loops(th, n, yv, uv, mu):
+    num = _seq_dot_nb(th, 0, yv, 0, n)
+    if mu > 0:
+        num += _seq_dot_nb(th, n + 1, uv, 0, mu)
+    return num
+
+
+_mv_sum_nb: Callable = _mv_sum_loops
+
+
+# -- the STR's sample: ARX histories, RLS, law ------------------------------------------------
+
+def _str_rls_step_ref(ybuf, yp, ubuf, up, phi, u, y, P, theta, prev, pphi, lam, s, trace_max):
+    """One sample of the direct STR on an RLS identifier: push u(k−1) into the input history
+    (doubled ring buffer ubuf at position up, length m), form φ(k−1) = [y history, u history],
+    update θ with y(k) (:func:`rls_update`), push y(k) into the output history (ybuf, yp, n)
+    and return the law's sum over the new histories (:func:`mv_sum`). Returns (status, err, s,
+    windup, yp, up, num)."""
+    n = ybuf.shape[0] // 2
+    m = ubuf.shape[0] // 2
+    up -= 1
+    if up < 0:
+        up = m - 1
+    ubuf[up] = u
+    ubuf[up + m] = u
+    phi[:n] = ybuf[yp:yp + n]
+    phi[n:] = ubuf[up:up + m]
+    code, err, s, windup = _rls_update_ref(P, theta, prev, pphi, phi, y, 0.0, False, lam, s,
+                                           trace_max)
+    yp -= 1
+    if yp < 0:
+        yp = n - 1
+    ybuf[yp] = y
+    ybuf[yp + n] = y
+    num = _mv_sum_ref(theta, n, ybuf[yp:yp + n], ubuf[up:up + m], m - 1)
+    return code, err, s, windup, yp, up, num
+
+
+def _str_rls_step_loops(ybuf, yp, ubuf, up, phi, u, y, P, theta, prev, pphi, lam, s, trace_max):
+    n = ybuf.shape[0] // 2
+    m = ubuf.shape[0] // 2
+    up -= 1
+    if up < 0:
+        up = m - 1
+    ubuf[up] = u
+    ubuf[up + m] = u
+    for i in range(n):
+        phi[i] = ybuf[yp + i]
+    for i in range(m):
+        phi[n + i] = ubuf[up + i]
+    code, err, s, windup = _rls_update_nb(P, theta, prev, pphi, phi, y, 0.0, False, lam, s,
+                                          trace_max)
+    yp -= 1
+    if yp < 0:
+        yp = n - 1
+    ybuf[yp] = y
+    ybuf[yp + n] = y
+    num = _mv_sum_nb(theta, n, ybuf[yp:yp + n], ubuf[up:up + m], m - 1)
+    return code, err, s, windup, yp, up, num
+
+
+# -- linear plants ----------------------------------------------------------------------------
+
+def _linear_advance_ref(AT, x, B, u, Bsrc, src, cu, cd):
+    """x ← A x + B u (+ Bsrc·src when src ≠ 0) in place, A given as Aᵀ (C order: its rows are
+    A's columns, which the loop runs down); returns (cu·x, cd·x)."""
+    v = _seq_rows_np(AT.T * x) + B * u
+    if src != 0.0:
+        v += Bsrc * src
+    x[:] = v
+    return _seq_dot_np(cu, v), _seq_dot_np(cd, v)
+
+
+def _linear_advance_loops(AT, x, B, u, Bsrc, src, cu, cd):
+    n = x.shape[0]
+    new = np.zeros(n)
+    for j in range(n):
+        xj = x[j]
+        for i in range(n):
+            new[i] += AT[j, i] * xj
+    yu = 0.0
+    d = 0.0
+    for i in range(n):
+        v = new[i] + B[i] * u
+        if src != 0.0:
+            v += Bsrc[i] * src
+        x[i] = v
+        yu += cu[i] * v
+        d += cd[i] * v
+    return yu, d
+
+
+# -- FIR / LMS / delay lines ------------------------------------------------------------------
+
+def _dot_ref(a, b):
+    """aᵀb (an FIR output: weights · newest-first history)."""
+    return _seq_dot_np(a, b)
+
+
+def _dot_loops(a, b):
+    return _seq_dot_nb(a, 0, b, 0, a.shape[0])
+
+
+def _axpy_ref(w, g, x):
+    """w ← w + g·x in place (an LMS / FxLMS weight update)."""
+    w += g * x
+
+
+def _axpy_loops(w, g, x):
+    for i in range(w.shape[0]):
+        w[i] += g * x[i]
+
+
+def _delay_push_block_ref(buf, p, L, xs):
+    """Push xs (oldest first) into a doubled ring buffer of length L at position p; returns the
+    new position (anc_control.delayline.DelayLine)."""
+    for x in xs:
+        p -= 1
+        if p < 0:
+            p = L - 1
+        buf[p] = x
+        buf[p + L] = x
+    return p
+
+
+_delay_push_block_loops = _delay_push_block_ref
+
+
+def _fir_push_ref(w, buf, p, L, x):
+    """Push x into the delay line (buf, p, L); returns (new position, w · [x(k), x(k−1), …])."""
+    p -= 1
+    if p < 0:
+        p = L - 1
+    buf[p] = x
+    buf[p + L] = x
+    return p, _seq_dot_np(w, buf[p:p + L])
+
+
+def _fir_push_loops(w, buf, p, L, x):
+    p -= 1
+    if p < 0:
+        p = L - 1
+    buf[p] = x
+    buf[p + L] = x
+    return p, _seq_dot_nb(w, 0, buf, p, L)
+
+
+def _fir_block_ref(w, buf, p, L, xs, out):
+    """FIR filter a block: each x of xs pushed as by :func:`fir_push`, out[k] its output;
+    returns the new position."""
+    for k in range(xs.shape[0]):
+        p, out[k] = _fir_push_ref(w, buf, p, L, float(xs[k]))
+    return p
+
+
+def _fir_block_loops(w, buf, p, L, xs, out):
+    for k in range(xs.shape[0]):
+        p -= 1
+        if p < 0:
+            p = L - 1
+        buf[p] = xs[k]
+        buf[p + L] = xs[k]
+        out[k] = _seq_dot_nb(w, 0, buf, p, L)
+    return p
+
+
+KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'str_rls_step', 'linear_advance', 'dot',
+                'axpy', 'delay_push_block', 'fir_push', 'fir_block')
+
+#: the numpy references, by kernel name
+REFERENCE: dict[str, Callable] = {
+    'rls_update': _rls_update_ref, 'projection_update': _projection_update_ref,
+    'mv_sum': _mv_sum_ref, 'str_rls_step': _str_rls_step_ref,
+    'linear_advance': _linear_advance_ref, 'dot': _dot_ref,
+    'axpy': _axpy_ref, 'delay_push_block': _delay_push_block_ref, 'fir_push': _fir_push_ref,
+    'fir_block': _fir_block_ref}
+
+_COMPILED: dict[str, Callable] = {}
+
+_LOOPS: dict[str, Callable] = {
+    'rls_update': _rls_update_loops, 'projection_update': _projection_update_loops,
+    'mv_sum': _mv_sum_loops, 'str_rls_step': _str_rls_step_loops,
+    'linear_advance': _linear_advance_loops, 'dot': _dot_loops, 'axpy': _axpy_loops,
+    'delay_push_block': _delay_push_block_loops, 'fir_push': _fir_push_loops,
+    'fir_block': _fir_block_loops}
+
+
+def compiled() -> dict[str, Callable]:
+    """The compiled kernels (numba dispatchers: ``.py_func`` is the loop), by name; imports
+    numba and makes them on the first call (RuntimeError without numba)."""
+    global _seq_dot_nb, _rls_scale_nb, _rls_update_nb, _mv_sum_nb
+    if not _COMPILED:
+        if not _load_numba():
+            raise RuntimeError(f'the compiled kernels need numba ({_NUMBA_ERROR})')
+        # the helpers first: the loops that call them are compiled against these globals
+        _seq_dot_nb = _jit(_seq_dot)
+        _rls_scale_nb = _jit(_rls_scale)
+        _rls_update_nb = _jit(_rls_update_loops)
+        _mv_sum_nb = _jit(_mv_sum_loops)
+        made = {'rls_update': _rls_update_nb, 'mv_sum': _mv_sum_nb}
+        _COMPILED.update({name: made.get(name) or _jit(fn) for name, fn in _LOOPS.items()})
+    return _COMPILED
+
+
+def _bind() -> dict[str, Callable]:
+    """Bind the module's kernel names to the active set; returns it."""
+    table = compiled() if active() == 'numba' else REFERENCE
+    globals().update(table)
+    return table
+
+
+def _first_call(name: str) -> Callable:
+    """What a kernel name is bound to until the first call: bind the active set, then call."""
+    def call(*args):
+        return _bind()[name](*args)
+    call.__name__ = name
+    return call
+
+
+_START = REFERENCE if _REQUESTED == 'python' else {n: _first_call(n) for n in KERNEL_NAMES}
+rls_update = _START['rls_update']
+projection_update = _START['projection_update']
+mv_sum = _START['mv_sum']
+str_rls_step = _START['str_rls_step']
+linear_advance = _START['linear_advance']
+dot = _START['dot']
+axpy = _START['axpy']
+delay_push_block = _START['delay_push_block']
+fir_push = _START['fir_push']
+fir_block = _START['fir_block']
+
+
+# -- warm-up and micro-benchmarks -------------------------------------------------------------
+
+def _sample_args(name: str, n: int, rng: np.random.Generator) -> tuple:
+    """Arguments of the types the cores pass, for kernel ``name`` at size n."""
+    v = rng.standard_normal
+    if name == 'rls_update':
+        return (np.asfortranarray(np.eye(n) * 1000.0), np.zeros(n), np.empty(n), np.empty(n), v(n),
+                float(v()), 0.0, False, 1.0, 1.0, 1e4 * n * 1000.0)
+    if name == 'projection_update':
+        return (np.zeros(n), np.empty(n), v(n), float(v()), 0.5, 1.0)
+    if name == 'mv_sum':
+        return (v(2 * n), n, v(n), v(n), n - 1)
+    if name == 'str_rls_step':
+        m = n
+        return (np.zeros(2 * n), 0, np.zeros(2 * m), 0, np.zeros(n + m), float(v()), float(v()),
+                np.asfortranarray(np.eye(n + m) * 1000.0), np.zeros(n + m), np.empty(n + m),
+                np.empty(n + m), 1.0, 1.0, 1e4 * (n + m) * 1000.0)
+    if name == 'linear_advance':
+        return (0.9 * np.eye(n), v(n), v(n), float(v()), v(n), 0.0, v(n), v(n))
+    if name in ('dot',):
+        return (v(n), v(n))
+    if name == 'axpy':
+        return (v(n), float(v()), v(n))
+    if name == 'delay_push_block':
+        return (np.zeros(2 * n), 0, n, v(64))
+    if name == 'fir_push':
+        return (v(n), np.zeros(2 * n), 0, n, float(v()))
+    if name == 'fir_block':
+        return (v(n), np.zeros(2 * n), 0, n, v(64), np.empty(64))
+    raise KeyError(name)
+
+
+def _read_only(a):
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+#: kernels whose array arguments may come read-only (a model θ from a message, a history view)
+_READ_ONLY_ARGS = {'mv_sum': (0, 2, 3), 'dot': (0, 1), 'fir_push': (0,)}
+
+
+def warm(verbose: bool = False) -> dict[str, float]:
+    """Compile (or load from the cache) every kernel for the argument types the cores pass
+    (also with read-only inputs where a core may pass them); returns the seconds each took (0
+    without numba). The first call of the first kernel in a process also sets numba up."""
+    out: dict[str, float] = {}
+    rng = np.random.default_rng(0)
+    table = compiled() if numba_available() else {}
+    for name in KERNEL_NAMES:
+        t0 = time.perf_counter()
+        if table:
+            fn = table[name]
+            fn(*_sample_args(name, 4, rng))
+            if name in _READ_ONLY_ARGS:
+                args = list(_sample_args(name, 4, rng))
+                for i in _READ_ONLY_ARGS[name]:
+                    args[i] = _read_only(args[i])
+                fn(*args)
+        out[name] = time.perf_counter() - t0
+        if verbose:
+            print(f'{name:18s} {out[name]:.3f} s')
+    return out
+
+
+_READY = False
+
+
+def ready() -> None:
+    """Load the compiled kernels once per process (from the cache; compiled if it is empty), so
+    that no sample pays it: the cores call this when they are built (an estimator, a plant),
+    before their first sample. Nothing to do with the references."""
+    global _READY
+    table = _bind()
+    if not _READY:
+        _READY = True
+        if table is not REFERENCE:
+            warm()
+
+
+def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> list[dict]:
+    """µs per call of each kernel, compiled and reference, on the same arguments (called from
+    Python once per sample, as the cores do)."""
+    sizes = {'rls_update': 22, 'projection_update': 22, 'mv_sum': 11, 'str_rls_step': 11,
+             'linear_advance': 8,
+             'dot': 150, 'axpy': 150, 'delay_push_block': 150, 'fir_push': 150, 'fir_block': 150,
+             **(sizes or {})}
+    rows = []
+    for name in KERNEL_NAMES:
+        n = sizes[name]
+        res = {}
+        for impl, fn in (('numba', compiled()[name]), ('python', REFERENCE[name])):
+            args = _sample_args(name, n, np.random.default_rng(1))
+            fn(*args)
+            best = math.inf
+            for _ in range(5):
+                t0 = time.perf_counter_ns()
+                for _ in range(repeat // 5):
+                    fn(*args)
+                best = min(best, (time.perf_counter_ns() - t0) / (repeat // 5) / 1e3)
+            res[impl] = best
+        per = 64 if name in ('delay_push_block', 'fir_block') else 1
+        rows.append({'kernel': name, 'size': n, 'samples_per_call': per,
+                     'numba_us': res['numba'] / per, 'python_us': res['python'] / per,
+                     'ratio': res['python'] / res['numba']})
+    return rows
+
+
+def _main(argv: list[str] | None = None) -> int:
+    import argparse
+    p = argparse.ArgumentParser(prog='python -m anc_core.kernels',
+                                description='Compile the compiled kernels into the cache (--warm) '
+                                            'or time them against their references (--bench).')
+    p.add_argument('--warm', action='store_true', help='compile every kernel into the cache')
+    p.add_argument('--bench', action='store_true', help='µs per call, compiled vs reference')
+    args = p.parse_args(argv)
+    from anc_core import kernels as mod  # the importable module (its cache entries), not __main__
+    if args.warm or not args.bench:
+        t0 = time.perf_counter()
+        mod.warm()
+        where = mod.cache_dir() or 'not cached (cache directory not writable)'
+        state = 'compiled' if mod.numba_available() else 'numba unavailable: nothing to compile'
+        print(f'anc_core.kernels: {len(mod.KERNEL_NAMES)} kernels {state} in '
+              f'{time.perf_counter() - t0:.2f} s; cache: {where}')
+    if args.bench:
+        for r in mod.bench_kernels():
+            print(f"{r['kernel']:18s} n={r['size']:<4d} numba {r['numba_us']:8.3f} us  "
+                  f"python {r['python_us']:8.3f} us  ratio {r['ratio']:6.1f}")
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(_main())
