@@ -22,7 +22,14 @@ import numpy as np
 
 from anc_control.schema import Param, Schema
 
-from .scenarios import SCENARIO_NAMES, make_source, onset_sample, scenario_events, scenario_spec
+from .scenarios import (
+    SCENARIO_NAMES,
+    make_source,
+    onset_sample,
+    scenario_changes,
+    scenario_events,
+    scenario_spec,
+)
 
 __all__ = ['Param', 'Plant', 'LinearPlant', 'LinearModelMixin', 'COMMON_PARAMS', 'SCHEDULE_PARAMS',
            'parse_schedule']
@@ -310,13 +317,13 @@ class Plant:
             entry = scenario_spec(self.name, name)
             k0 = onset_sample(entry['onset_s'] if onset_s is None else onset_s, self.dt)
             self.scenario_onset_sample = k0
-            if entry['kind'] == 'param':
-                if entry['param'] not in self.schedulable():
-                    raise ValueError(f'scenario {name!r}: {entry["param"]!r} is not a schedulable '
+            for change in (scenario_changes(entry) if entry['kind'] == 'param' else []):
+                if change['param'] not in self.schedulable():
+                    raise ValueError(f'scenario {name!r}: {change["param"]!r} is not a schedulable '
                                      f'parameter of the {self.name} plant')
-                base = float(self._init_params[entry['param']])
-                events += self._check_schedule(scenario_events(entry, base, k0, self.dt))
-            else:
+                base = float(self._init_params[change['param']])
+                events += self._check_schedule(scenario_events(change, base, k0, self.dt))
+            if entry['kind'] != 'param':
                 self._scn = entry
                 self._src_k0 = k0 - 1
         events.sort(key=lambda e: e['t'])

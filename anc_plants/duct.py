@@ -150,6 +150,9 @@ class DuctPlant(LinearPlant):
         Total Q of both loudspeakers (default 0.7).
     primary_gain_pa_per_v, secondary_gain_pa_per_v : float in (0, 1e6]
         Peak injected pressure per volt (default 10 Pa/V each).
+    actuator_polarity : {1, -1}
+        Sign of the secondary speaker's drive (default 1; -1: its leads reversed, the u→y and
+        u→x paths' phase moves 180°).
     lowpass_cutoff_hz : float in (0, 1500)
         Cut-off of the Butterworth smoothing filter after the DAC (default 300 Hz).
     lowpass_order : int in [1, 2]
@@ -181,9 +184,9 @@ class DuctPlant(LinearPlant):
         DAC/amplifier limits on u, V (default −5, 5).
     seed, steady_start, disturbance_phase, schedule…
         As for every plant (:mod:`anc_plants.base`). Schedulable: reflection_start,
-        reflection_end, loss_db_per_m, speaker_fs_hz, speaker_q, the gains, lowpass_cutoff_hz,
-        mic_sensitivity_v_per_pa, disturbance_amplitude, disturbance_frequency_hz, noise_std
-        (the geometry is fixed).
+        reflection_end, loss_db_per_m, speaker_fs_hz, speaker_q, the gains, actuator_polarity,
+        lowpass_cutoff_hz, mic_sensitivity_v_per_pa, disturbance_amplitude,
+        disturbance_frequency_hz, noise_std (the geometry is fixed).
     """
 
     name = 'duct'
@@ -209,6 +212,10 @@ class DuctPlant(LinearPlant):
                                        doc='primary speaker peak pressure per volt'),
         'secondary_gain_pa_per_v': Param(10.0, 0.0, 1e6, lo_open=True, unit='Pa/V',
                                          doc='secondary speaker peak pressure per volt'),
+        'actuator_polarity': Param(1.0, kind=float, choices=(1.0, -1.0), unit='1',
+                                   doc='sign of the actuator path: 1 as wired, -1 with '
+                                       'the secondary speaker leads reversed (a polarity flip: 180 '
+                                       'degrees at every frequency)'),
         'lowpass_cutoff_hz': Param(300.0, 0.0, 1500.0, lo_open=True, hi_open=True, unit='Hz',
                                    doc='cut-off of the Butterworth low-pass after the DAC'),
         'lowpass_order': Param(1, 1, 2, kind=int, unit='1', schedulable=False,
@@ -317,6 +324,8 @@ class DuctPlant(LinearPlant):
         Au[:nw, nw:] = np.outer(bs, Cc @ Phc)
         Au[nw:, nw:] = Phc
         Bu = np.concatenate([bs * (Cc @ Gac), Gac])
+        if p['actuator_polarity'] != 1.0:       # the drive reversed: the input vector negated
+            Bu *= p['actuator_polarity']
         self._Au, self._Bu = Au, Bu
         self._Cu = np.concatenate([cmic * smic, np.zeros(4)])
         # primary chain: tone (oscillator) → speaker, exact

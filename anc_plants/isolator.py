@@ -54,6 +54,8 @@ class IsolatorPlant(LinearPlant):
         Ground and isolator stiffnesses (default 1, 1).
     b1, b2 : float in [0, 1e6]
         Ground and isolator damping coefficients (default 0.1, 0.1).
+    actuator_polarity : {1, -1}
+        Sign of the actuator force (default 1; -1: reversed, the u path's phase moves 180°).
     disturbance_amplitude : float in [0, 1e9]
         Force amplitude A on m1 (default 1.0).
     disturbance_frequency_hz : float in [1e-4, 10)
@@ -73,7 +75,7 @@ class IsolatorPlant(LinearPlant):
         True (default): at k = 0 the disturbance response is already in its periodic steady state.
     schedule, schedule_param, schedule_time_s, schedule_value, schedule_ramp_s
         Time-varying parameters (see :mod:`anc_plants.base`); schedulable: m1, m2, k1, k2, b1, b2,
-        disturbance_amplitude, disturbance_frequency_hz, noise_std.
+        actuator_polarity, disturbance_amplitude, disturbance_frequency_hz, noise_std.
     """
 
     name = 'isolator'
@@ -85,6 +87,10 @@ class IsolatorPlant(LinearPlant):
         'k2': Param(1.0, 1e-3, 1e6, unit='1', doc='isolator stiffness between the masses'),
         'b1': Param(0.1, 0.0, 1e6, unit='1', doc='damping main mass to ground'),
         'b2': Param(0.1, 0.0, 1e6, unit='1', doc='isolator damping between the masses'),
+        'actuator_polarity': Param(1.0, kind=float, choices=(1.0, -1.0), unit='1',
+                                   doc='sign of the actuator path: 1 as wired, -1 with '
+                                       'the actuator force reversed (a polarity flip: 180 '
+                                       'degrees at every frequency)'),
         'disturbance_frequency_hz': Param(None, 1e-4, math.inf, unit='cycles/time unit',
                                           doc='disturbance frequency, cycles per time unit '
                                               '(default: the first natural frequency / 2π)'),
@@ -119,6 +125,8 @@ class IsolatorPlant(LinearPlant):
         E = self._expm(M * dt)
         self._Au = E[:4, :4]
         self._Bu = E[:4, 4].copy()
+        if p['actuator_polarity'] != 1.0:       # the force reversed: the ZOH input vector negated
+            self._Bu *= p['actuator_polarity']
         self._Cu = C.copy()
         # disturbance path: plant + harmonic oscillator, exact
         w = 2 * math.pi * p['disturbance_frequency_hz']

@@ -113,6 +113,9 @@ class MagnetostrictivePlant(LinearModelMixin, Plant):
     gain_lower_um_per_v, gain_upper_um_per_v : float in (0, 1e6]
         Static free-strain gains (µm per V of drive, major-loop gain of H); default 4.762
         (calibrated so that the default uncontrolled top moves 34.56 µm peak-to-peak).
+    actuator_polarity : {1, -1}
+        Sign of the upper (control) actuator's gain (default 1; -1: reversed, the u path's
+        phase moves 180°).
     hysteresis : bool
         Prandtl–Ishlinskii hysteresis on both actuator inputs (default True).
     hysteresis_width_v : float in (0, 1e3]
@@ -133,7 +136,7 @@ class MagnetostrictivePlant(LinearModelMixin, Plant):
         Amplifier limits on u, V (default −10, 10).
     seed, steady_start, disturbance_phase, schedule…
         As for every plant (:mod:`anc_plants.base`); schedulable: the masses, stiffnesses,
-        damping, gains, disturbance_amplitude, disturbance_frequency_hz, noise_std.
+        damping, gains, actuator_polarity, disturbance_amplitude, disturbance_frequency_hz, noise_std.
     """
 
     name = 'magnetostrictive'
@@ -149,6 +152,10 @@ class MagnetostrictivePlant(LinearModelMixin, Plant):
                                      doc='free-strain gain of the lower actuator'),
         'gain_upper_um_per_v': Param(4.762, 0.0, 1e6, lo_open=True, unit='µm/V',
                                      doc='free-strain gain of the upper actuator'),
+        'actuator_polarity': Param(1.0, kind=float, choices=(1.0, -1.0), unit='1',
+                                   doc='sign of the actuator path: 1 as wired, -1 with '
+                                       'the upper actuator drive reversed (a polarity flip: 180 '
+                                       'degrees at every frequency)'),
         'hysteresis': Param(True, kind=bool, schedulable=False, doc='Prandtl–Ishlinskii hysteresis on'),
         'hysteresis_width_v': Param(2.0, 0.0, 1e3, lo_open=True, unit='V', schedulable=False,
                                     doc='largest play threshold'),
@@ -197,6 +204,8 @@ class MagnetostrictivePlant(LinearModelMixin, Plant):
         M = np.zeros((6, 6))
         M[:4, :4] = A
         M[:4, 4] = B_up * p['gain_upper_um_per_v']
+        if p['actuator_polarity'] != 1.0:       # the upper actuator's gain sign
+            M[:4, 4] *= p['actuator_polarity']
         M[:4, 5] = B_lo * p['gain_lower_um_per_v']
         E = self._expm(M * dt)
         Phi = E[:4, :4]

@@ -4,13 +4,18 @@ The entries live in ``config/scenarios.yaml`` (one block per plant; see its head
 built with ``scenario=NAME`` (and optionally ``scenario_onset_s``) runs its nominal run up to the
 onset sample k0 = round(onset_s / dt), sample for sample, and from there:
 
-* ``param`` scenarios (``jump``, ``drift``, ``freq-step``, ``sweep``) become events of the plant's
-  ``schedule`` (a staircase of ``steps`` events for a slow change), the first of them acting over
-  the interval (k0 − 1, k0], so that y(k0) is the first output with the new value;
+* ``param`` scenarios (``jump``, ``drift``, ``freq-step``, ``sweep``, ``secondary-change``,
+  ``secondary-primary-change``) become events of the plant's ``schedule`` (a staircase of
+  ``steps`` events for a slow change), the first of them acting over the interval
+  (k0 − 1, k0], so that y(k0) is the first output with the new value;
 * source scenarios (``two-tone``, ``narrowband``, ``broadband``) drive the primary path with a
   source signal s(k) from a :class:`Source`, held over each sample interval like u (zero-order
   hold), from s(k0 − 1) on; ``narrowband`` and ``broadband`` switch the tone off at the same
   interval (its response rings down through the plant).
+
+A ``param`` entry may list further parameters that change at the same onset under ``with``
+(``[{param, path[, steps]}, …]``, each a factor path of its own configured value): the
+secondary path and the primary path changing together.
 
 The source's random numbers come from a Generator of their own,
 ``default_rng((seed, SOURCE_STREAM))``, so the sensor noise, the reference noise and the data
@@ -24,10 +29,12 @@ from functools import lru_cache
 import numpy as np
 
 __all__ = ['SCENARIO_NAMES', 'SOURCE_STREAM', 'Source', 'ToneSource', 'NoiseSource',
-           'load_scenarios', 'scenario_spec', 'scenario_events', 'make_source', 'onset_sample']
+           'load_scenarios', 'scenario_spec', 'scenario_changes', 'scenario_events', 'make_source',
+           'onset_sample']
 
 #: the scenario names, in the order of the study's table
-SCENARIO_NAMES = ('jump', 'drift', 'freq-step', 'sweep', 'two-tone', 'narrowband', 'broadband')
+SCENARIO_NAMES = ('jump', 'drift', 'freq-step', 'sweep', 'two-tone', 'narrowband', 'broadband',
+                  'secondary-change', 'secondary-primary-change')
 
 #: the source's noise Generator is ``default_rng((seed, SOURCE_STREAM))``
 SOURCE_STREAM = 4
@@ -87,6 +94,23 @@ def _path_value(path: list, t: float) -> float:
         if t <= t1:
             return f0 if t1 == t0 else f0 + (f1 - f0) * (t - t0) / (t1 - t0)
     return fs[-1]
+
+
+def scenario_changes(entry: dict) -> list[dict]:
+    """The parameter changes of a ``param`` entry: ``{param, path, steps}`` of the entry itself,
+    then one per item of its ``with`` list (ValueError for a malformed item)."""
+    first = {'param': entry['param'], 'path': entry['path'], 'steps': entry.get('steps', 1)}
+    out = [first]
+    extra = entry.get('with', [])
+    if not isinstance(extra, list):
+        raise ValueError("a param scenario's `with` must be a list of {param, path[, steps]}")
+    for i, item in enumerate(extra):
+        if not isinstance(item, dict) or not {'param', 'path'} <= set(item) \
+                or set(item) - {'param', 'path', 'steps'}:
+            raise ValueError(f'with[{i}] of a param scenario must have keys param, path and '
+                             f'optionally steps, got {item!r}')
+        out.append({'param': item['param'], 'path': item['path'], 'steps': item.get('steps', 1)})
+    return out
 
 
 def scenario_events(entry: dict, base_value: float, k0: int, dt: float) -> list[dict]:

@@ -11,7 +11,8 @@
 #   param    `param` follows `path`: [[t, factor], ...], t in s after the onset, factor times
 #            the configured value, linear between the points, held after the last; `steps` > 1
 #            makes it a staircase of that many equal steps (a slow drift or sweep; the model is
-#            rebuilt at each step, not at every sample)
+#            rebuilt at each step, not at every sample); `with: [{param, path[, steps]}, ...]`
+#            changes further parameters from the same onset, each by factors of its own value
 #   two-tone a second tone of `ratio` x the disturbance frequency and `amplitude` x the
 #            disturbance amplitude is added to the primary drive (the first tone goes on)
 #   narrowband / broadband
@@ -19,6 +20,11 @@
 #            (narrowband: a 2nd-order resonator at the tone, -3 dB bandwidth `bandwidth` x f;
 #            broadband: a Butterworth band-pass of order `order` over `band` = [lo, hi], the
 #            plant's control band, in the plant's frequency unit)
+# secondary-change: the actuator->sensor path's polarity flips (actuator_polarity 1 -> -1), a
+#            180 degree phase change at every frequency, beyond the ~90 degrees of secondary-path
+#            phase error that a filtered-x or model-based controller tolerates
+# secondary-primary-change: the same flip and, at the same sample, the primary path's gain
+#            x 1.5 (+3.5 dB): both paths change at once
 # The scenario study's controllers (anc study --scenarios): these settings on top of each
 # config/<plant>.yaml section, for the adapting controllers and their frozen copies alike. RLS
 # tracking by covariance resetting on a detected change (reset_threshold 25, the recommended
@@ -39,6 +45,10 @@ isolator:
   two-tone: {kind: two-tone, ratio: 2.77, amplitude: 1.0}
   narrowband: {kind: narrowband, bandwidth: 0.05, amplitude: 1.0}
   broadband: {kind: broadband, band: [0.05, 0.6], order: 4, amplitude: 1.0}
+  # the actuator force reversed; with it the disturbance force on m1 x 1.5
+  secondary-change: {kind: param, param: actuator_polarity, path: [[0.0, -1.0]]}
+  secondary-primary-change: {kind: param, param: actuator_polarity, path: [[0.0, -1.0]],
+                             with: [{param: disturbance_amplitude, path: [[0.0, 1.5]]}]}
 duct:
   onset_s: 4.0             # 12000 samples (fs = 3 kHz)
   after_s: 1.0             # 3000 samples
@@ -51,6 +61,12 @@ duct:
   two-tone: {kind: two-tone, ratio: 2.0, amplitude: 1.0}
   narrowband: {kind: narrowband, bandwidth: 0.05, amplitude: 1.0}
   broadband: {kind: broadband, band: [50.0, 400.0], order: 4, amplitude: 1.0}
+  # the secondary speaker's leads reversed; with it the primary speaker's gain x 1.5 (with the
+  # default upstream reference microphone the reference hears that change too: the tone's level
+  # at both microphones; with reference_sensor tachometer it is the primary path's gain)
+  secondary-change: {kind: param, param: actuator_polarity, path: [[0.0, -1.0]]}
+  secondary-primary-change: {kind: param, param: actuator_polarity, path: [[0.0, -1.0]],
+                             with: [{param: primary_gain_pa_per_v, path: [[0.0, 1.5]]}]}
 magnetostrictive:
   onset_s: 5.0             # 10000 samples (fs = 2 kHz)
   after_s: 1.25            # 2500 samples
@@ -63,3 +79,7 @@ magnetostrictive:
   two-tone: {kind: two-tone, ratio: 2.0, amplitude: 1.0}
   narrowband: {kind: narrowband, bandwidth: 0.05, amplitude: 1.0}
   broadband: {kind: broadband, band: [20.0, 400.0], order: 4, amplitude: 1.0}
+  # the upper actuator's gain sign reversed; with it the lower (disturbance) actuator's gain x 1.5
+  secondary-change: {kind: param, param: actuator_polarity, path: [[0.0, -1.0]]}
+  secondary-primary-change: {kind: param, param: actuator_polarity, path: [[0.0, -1.0]],
+                             with: [{param: gain_lower_um_per_v, path: [[0.0, 1.5]]}]}

@@ -49,6 +49,10 @@ def test_scenarios_act_from_the_onset_and_not_before(plant):
         assert np.array_equal(y[:k0], y_nom[:k0]), name     # bit for bit before the onset
         assert np.array_equal(x[:k0 - 1], x_nom[:k0 - 1]), name
         changed = np.flatnonzero(y != y_nom)
+        if name == 'secondary-change':
+            # the actuator's sign alone: nothing changes in open loop (u = 0)
+            assert np.array_equal(y, y_nom) and np.array_equal(x, x_nom), name
+            continue
         if plant == 'magnetostrictive' and name in ('jump', 'drift'):
             # the control actuator's gain: no change in open loop (u = 0) but the rounding of
             # the rebuilt matrix exponential
