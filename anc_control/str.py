@@ -19,10 +19,11 @@ import math
 
 import numpy as np
 
-from anc_control.armax import IDENTIFIER_SCHEMA, Y_LIMIT, Y_LIMIT_PARAM, ArxIdentifier
+from anc_control.armax import IDENTIFIER_SCHEMA, Y_LIMIT, Y_LIMIT_PARAM
 from anc_control.dstep import DStepTracker
 from anc_control.estimators import RLS
 from anc_control.schema import Param, PreparedChange, Schema, StaleChange
+from anc_control.tracking import TRACE_PARAM, TRACKING_PARAM, ConstantTraceRLS, make_identifier
 
 #: ``Y_LIMIT`` (the default plausibility bound on |y| and |u_prev|, output / actuation units) is
 #: :mod:`anc_control.armax`'s, shared with the identifier the STR runs
@@ -36,7 +37,7 @@ STR_SCHEMA = Schema({
     'n': _EST['n'], 'm': _EST['m'], 'estimator': _EST['algorithm'], 'delta': _EST['delta'],
     'forgetting': _EST['forgetting'], 'eta': _EST['eta'], 'c': _EST['c'],
     'trace_max': _EST['trace_max'], 'reset_threshold': _EST['reset_threshold'],
-    'reset_value': _EST['reset_value'],
+    'reset_value': _EST['reset_value'], 'tracking': TRACKING_PARAM, 'trace': TRACE_PARAM,
     'beta1_min': Param(1e-3, 0.0, math.inf, lo_open=True, unit='output units per actuation unit',
                        doc='lower bound |β1|min of |b1|, eqs (11)–(12); keep it below the true |b1|'),
     'beta1_sign': Param(1, kind=int, choices=(1, -1), unit='1', doc='known sign of b1'),
@@ -61,7 +62,8 @@ STR_PARAMETERS = tuple(STR_SCHEMA)
 _ESTIMATOR_KEYS = {'n': 'n', 'm': 'm', 'estimator': 'algorithm', 'delta': 'delta',
                    'forgetting': 'forgetting', 'eta': 'eta', 'c': 'c', 'trace_max': 'trace_max',
                    'reset_threshold': 'reset_threshold', 'reset_value': 'reset_value'}
-_LAW_KEYS = ('beta1_min', 'beta1_sign', 'u_min', 'u_max', 'y_limit', 'freeze', 'delay')
+_LAW_KEYS = ('beta1_min', 'beta1_sign', 'u_min', 'u_max', 'y_limit', 'freeze', 'delay', 'tracking',
+             'trace')
 
 
 def _checked(values: dict) -> dict:
@@ -99,6 +101,13 @@ class SelfTuningRegulator:
         :class:`anc_control.estimators.RLS`. Ignored by projection.
     reset_value : float
         RLS: P ← reset_value·I on a detected change, in (0, inf) (default 1000, δ's default).
+    tracking : {'reset', 'constant_trace'}
+        RLS tracking method, fixed at construction (default 'reset': covariance resetting with
+        ``reset_threshold``, the RLS above bit for bit); 'constant_trace': the constant-trace
+        RLS of :mod:`anc_control.tracking`, alert for slow drifts (``reset_threshold`` then
+        resets its P to the isotropic one of the same trace).
+    trace : float or None
+        constant_trace: trace(P) after every update, in (0, 1e12] (None → n + m).
     beta1_min : float
         Lower bound |β1|_min > 0 of the magnitude of b_1 (eqs 11–12), in output units per
         actuation unit. Must be below the true |b_1| of the plant or the loop gain is reduced.
@@ -156,15 +165,18 @@ class SelfTuningRegulator:
                  forgetting: float = 1.0, eta: float = 0.5, c: float = 1.0, trace_max=None,
                  beta1_min: float = 1e-3, beta1_sign: int = 1, u_min: float = -10.0,
                  u_max: float = 10.0, y_limit: float = Y_LIMIT, reset_threshold: float = 0.0,
-                 reset_value: float = 1000.0, freeze: bool = False, delay: int = 1):
+                 reset_value: float = 1000.0, freeze: bool = False, delay: int = 1,
+                 tracking: str = 'reset', trace: float | None = None):
         new = _checked(dict(n=n, m=m, estimator=estimator, delta=delta, forgetting=forgetting,
                             eta=eta, c=c, trace_max=trace_max, reset_threshold=reset_threshold,
                             reset_value=reset_value, beta1_min=beta1_min, beta1_sign=beta1_sign,
                             u_min=u_min, u_max=u_max, y_limit=y_limit, freeze=freeze,
-                            delay=delay))
+                            delay=delay, tracking=tracking, trace=trace))
         self._law = {k: new[k] for k in _LAW_KEYS}
-        self.identifier = ArxIdentifier(**{v: new[k] for k, v in _ESTIMATOR_KEYS.items()},
-                                        y_limit=new['y_limit'])
+        # tracking 'reset': the plain ArxIdentifier (its RLS); 'constant_trace': anc_control.tracking
+        self.identifier = make_identifier(new['tracking'], new['trace'],
+                                          **{v: new[k] for k, v in _ESTIMATOR_KEYS.items()},
+                                          y_limit=new['y_limit'])
         self._new_tracker()
         self._zero_counters()
         self._u_last = 0.0
@@ -245,6 +257,9 @@ class SelfTuningRegulator:
         :class:`~anc_control.schema.PreparedChange`)."""
         base = self.settings
         new = self.validate(**changes)
+        for key in ('tracking', 'trace'):       # the estimator's kind: fixed at construction
+            if new[key] != base[key]:
+                raise ValueError(f'{key} is fixed at start (construct a new STR to change it)')
         ident_base = self.identifier.settings
         ident = {v: new[k] for k, v in _ESTIMATOR_KEYS.items() if k in changes}
         if 'y_limit' in changes:        # the internal identifier refuses the same samples
@@ -296,7 +311,7 @@ class SelfTuningRegulator:
         est.windup_events = 0
         est.skipped = 0
         est.resets = 0
-        if isinstance(est, RLS):
+        if isinstance(est, (RLS, ConstantTraceRLS)):
             est.change_resets = 0
         self._zero_counters()
         if self._dstep is not None:
