@@ -43,6 +43,7 @@ from anc_control.estimators import RLS
 from anc_control.fir import FxLMS
 from anc_control.poles import guarded
 from anc_control.schema import MAX_ORDER, Param, PreparedChange, Schema, StaleChange
+from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor, supervisor_settings
 
 __all__ = ['FeedforwardFxLMS', 'FEEDFORWARD_SCHEMA', 'SECONDARY_MODELS', 'FEEDBACK_MODELS',
            'fit_fir', 'fit_arx']
@@ -125,6 +126,7 @@ FEEDFORWARD_SCHEMA = Schema({
                                 'online estimate\'s start; empty: zeros'),
     'feedback_delta': Param(1e4, 0.0, math.inf, lo_open=True, unit='1',
                             doc='RLS initial covariance δ·I of the online feedback model'),
+    **SUPERVISOR_PARAMS,
 }, label='FxLMS')
 
 
@@ -317,7 +319,7 @@ class FeedforwardFxLMS:
                  dither_distribution: str = 'uniform', seed: int | None = 0,
                  u_min: float = -math.inf, u_max: float = math.inf, y_limit: float = Y_LIMIT,
                  freeze: bool = False, feedback_model: str = 'none', feedback_taps: int = 64,
-                 feedback_theta=None, feedback_delta: float = 1e4):
+                 feedback_theta=None, feedback_delta: float = 1e4, **supervision):
         raw = dict(fir_length=fir_length, mu=mu, normalized=normalized, adapt_after=adapt_after,
                    secondary_model=secondary_model, model_n=model_n, model_m=model_m,
                    model_theta=list(model_theta) if model_theta is not None else [],
@@ -328,6 +330,7 @@ class FeedforwardFxLMS:
                    feedback_model=feedback_model, feedback_taps=feedback_taps,
                    feedback_theta=list(feedback_theta) if feedback_theta is not None else [],
                    feedback_delta=feedback_delta)
+        raw.update(supervisor_settings(supervision))    # supervisor, supervisor_window, …
         self._raw = raw
         self._p = _validate(raw)
         self._zero_counters()
@@ -335,6 +338,7 @@ class FeedforwardFxLMS:
         self._build_fir()
         self._build_dither()
         self._fb = _Neutraliser(self._p)
+        self._sup = make_supervisor(self._p)
 
     # ------------------------------------------------------------------ construction
     def _build_model(self) -> None:
@@ -377,6 +381,7 @@ class FeedforwardFxLMS:
         self._build_fir()
         self._build_dither()
         self._fb = _Neutraliser(self._p)
+        self._sup = make_supervisor(self._p)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -486,6 +491,8 @@ class FeedforwardFxLMS:
             self._build_dither()
         if any(new[k] != old[k] for k in _FEEDBACK_KEYS):
             self._fb = _Neutraliser(new)
+        if any(new[k] != old[k] for k in SUPERVISOR_PARAMS):
+            self._sup = make_supervisor(new)
 
     # ------------------------------------------------------------------ the guard
     def _guard(self, th: np.ndarray) -> None:
@@ -586,13 +593,21 @@ class FeedforwardFxLMS:
         p = self._p
         fx = self._fx
         fx.push_reference(x)
-        if good and self._k > p['adapt_after'] and not p['freeze']:
+        sup = self._sup                      # the supervisor's gain on c and its restart
+        gain = 1.0 if sup is None else sup.step(y if good else None)
+        if good and self._k > p['adapt_after'] and not p['freeze'] and (sup is None or sup.adapt):
             fx.adapt(-y)
         c = fx.output() if good else 0.0
         if not math.isfinite(c):             # diverged weights: restart W from 0
             c = 0.0
             fx.g[:] = 0.0
             self._cnt['fir_resets'] += 1
+        if sup is not None:
+            c *= gain
+            if sup.take_restart():           # W from 0, the online models alert (P = δ·I)
+                fx.g[:] = 0.0
+                for rls in (self.rls, self._fb.rls):
+                    rls.P = np.asfortranarray(np.eye(rls.n) * rls.delta)
         u = c + delta
         if u > p['u_max']:
             u = p['u_max']
@@ -634,4 +649,6 @@ class FeedforwardFxLMS:
                                  'feedback_resets': self._fb.resets,
                                  'feedback_rls_skipped': self._fb.rls.skipped}
         out.update(tone_rad=w, model_gain_at_tone=gain, model_phase_deg_at_tone=phase)
+        if self._sup is not None:
+            out.update(self._sup.diagnostics())
         return out

@@ -1,0 +1,184 @@
+"""A supervisor for the adaptive controllers: fall back safely when the loop amplifies.
+
+A controller that adapts on a wrong model (a secondary path that changed by more than 90° of
+phase, say) can make y larger than it would be with no control at all, and stay there. The
+supervisor compares the running rms of y with the controller's own estimate of the uncontrolled
+level — the rms of y measured while the controller's output c is held at 0 (the dither goes on)
+— and acts when y stays above it:
+
+1. *measure* (``window`` samples, at the start and after every restart): c is held at 0 (gain
+   0) and adaptation of the control filter is held; the mean square of y over the window is the
+   uncontrolled level L².
+2. *run*: gain 1, the controller adapts; the running mean square of y (exponential, memory
+   ``window`` samples, started at L²) is watched. When it stays above L²·10^(margin/10) for
+   ``hold`` consecutive samples, the supervisor trips (counted in ``trips``).
+3. *fade* (``fade`` samples): the gain on c falls linearly to 0 (no step in u), adaptation held.
+   At its end the controller restarts its adaptation (``take_restart`` is True once; counted in
+   ``restarts``): the controller zeroes its filter and makes its models alert again, and the
+   supervisor measures the level afresh (1.).
+
+Each action is counted, and logged once (the first trip and the first restart, through the
+``log`` callable; later ones are counted only), so that a path that keeps changing does not
+flood the log. Bad samples (``step(None)``) hold the detector and the phase's clock stays.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+
+from anc_control.schema import Param
+
+__all__ = ['Supervisor', 'SUPERVISOR_PARAMS', 'supervisor_settings', 'make_supervisor']
+
+#: the supervisor's parameters, as a controller declares them
+SUPERVISOR_PARAMS = {
+    'supervisor': Param(False, kind=bool,
+                        doc='supervisor: y above the own estimate of the uncontrolled level for '
+                            'supervisor_hold samples fades u to 0 and restarts the adaptation'),
+    'supervisor_window': Param(600, 1, 10_000_000, kind=int, unit='samples',
+                               doc='supervisor: length of the level measurement with c = 0 and '
+                                   'memory of the running rms of y'),
+    'supervisor_hold': Param(300, 1, 10_000_000, kind=int, unit='samples',
+                             doc='supervisor: samples the running rms of y stays above the level '
+                                 'before the fade'),
+    'supervisor_fade': Param(300, 1, 10_000_000, kind=int, unit='samples',
+                             doc='supervisor: samples of the linear fade of c to 0'),
+    'supervisor_margin_db': Param(1.0, 0.0, 40.0, unit='dB',
+                                  doc='supervisor: the running rms of y counts as above the '
+                                      'uncontrolled level beyond this margin'),
+}
+
+MEASURE, RUN, FADE = 'measure', 'run', 'fade'
+
+_LOG = logging.getLogger('anc_control.supervisor')
+
+
+def supervisor_settings(values: dict) -> dict:
+    """Every supervisor parameter from ``values`` (defaults for those missing), checked;
+    ValueError naming an unknown name or a value outside its domain."""
+    unknown = set(values) - set(SUPERVISOR_PARAMS)
+    if unknown:
+        raise ValueError(f'unknown parameter(s): {sorted(unknown)}')
+    return {k: p.check(k, values.get(k, p.default)) for k, p in SUPERVISOR_PARAMS.items()}
+
+
+class Supervisor:
+    """The measure → run → fade → restart cycle of the module notes.
+
+    Parameters
+    ----------
+    window, hold, fade : int
+        Samples (≥ 1) of the level measurement and the running rms's memory, of the time above
+        the level before a trip, of the fade.
+    margin_db : float
+        Margin (dB, ≥ 0) above the level that counts as above.
+    log : callable or None
+        Called with one line at the first trip and the first restart (default: the
+        ``anc_control.supervisor`` logger's warning).
+    """
+
+    def __init__(self, window: int = 600, hold: int = 300, fade: int = 300,
+                 margin_db: float = 1.0, log: Callable[[str], None] | None = None):
+        spec = SUPERVISOR_PARAMS
+        self.window = spec['supervisor_window'].check('window', window)
+        self.hold = spec['supervisor_hold'].check('hold', hold)
+        self.fade = spec['supervisor_fade'].check('fade', fade)
+        self.margin_db = spec['supervisor_margin_db'].check('margin_db', margin_db)
+        self._ratio = 10.0 ** (self.margin_db / 10.0)
+        self._nu = 1.0 - 1.0 / self.window
+        self._log = _LOG.warning if log is None else log
+        self.trips = 0
+        self.restarts = 0
+        self._logged: set[str] = set()
+        self._start_measure()
+
+    def _start_measure(self) -> None:
+        self.state = MEASURE
+        self._i = 0
+        self._sum = 0.0
+        self._above = 0
+        self._restart = False
+        self.gain = 0.0
+        self.level = math.nan        # the uncontrolled rms (nan until measured)
+        self.ms = math.nan           # the running mean square of y
+
+    @property
+    def adapt(self) -> bool:
+        """The controller may adapt its filter at this sample (only while running)."""
+        return self.state == RUN
+
+    def take_restart(self) -> bool:
+        """True once when a fade has ended: the controller restarts its adaptation now."""
+        r = self._restart
+        self._restart = False
+        return r
+
+    def _once(self, kind: str, text: str) -> None:
+        if kind not in self._logged:
+            self._logged.add(kind)
+            self._log(text)
+
+    def step(self, y: float | None) -> float:
+        """Take y(k) (None: a bad sample, the detector holds) and return the gain in [0, 1] on
+        the controller's output c(k) for this sample."""
+        if y is not None and not math.isfinite(y):
+            y = None
+        st = self.state
+        if st == MEASURE:
+            if y is not None:
+                self._sum += y * y
+                self._i += 1
+                if self._i >= self.window:
+                    self.level = math.sqrt(self._sum / self._i)
+                    self.ms = self._sum / self._i
+                    self.state = RUN
+                    self._above = 0
+            self.gain = 0.0
+            return 0.0
+        if st == RUN:
+            if y is not None:
+                self.ms = self._nu * self.ms + (1.0 - self._nu) * y * y
+                if self.ms > self._ratio * self.level * self.level:
+                    self._above += 1
+                else:
+                    self._above = 0
+                if self._above >= self.hold:
+                    self.trips += 1
+                    self._once('trip', f'supervisor: y rms {math.sqrt(self.ms):.4g} above the '
+                                       f'uncontrolled level {self.level:.4g} for {self.hold} '
+                                       f'samples: fading u to 0 (counted in trips; logged once)')
+                    self.state = FADE
+                    self._i = 0
+            self.gain = 1.0 if self.state == RUN else 1.0 - 1.0 / self.fade
+            if self.state == FADE:
+                self._i = 1
+            return self.gain
+        # FADE: linear to 0 over `fade` samples, then restart and measure afresh
+        self._i += 1
+        if self._i >= self.fade:
+            self.restarts += 1
+            self._once('restart', 'supervisor: u faded to 0, adaptation restarted, the '
+                                  'uncontrolled level measured afresh (counted in restarts; '
+                                  'logged once)')
+            self._start_measure()
+            self._restart = True
+            return 0.0
+        self.gain = 1.0 - self._i / self.fade
+        return self.gain
+
+    def diagnostics(self) -> dict:
+        """``supervisor_trips``, ``supervisor_restarts``, ``supervisor_level`` (the uncontrolled
+        rms; nan while measuring), ``supervisor_state`` (0 measure, 1 run, 2 fade)."""
+        return {'supervisor_trips': self.trips, 'supervisor_restarts': self.restarts,
+                'supervisor_level': self.level,
+                'supervisor_state': {MEASURE: 0, RUN: 1, FADE: 2}[self.state]}
+
+
+def make_supervisor(p: dict, log: Callable[[str], None] | None = None) -> Supervisor | None:
+    """The :class:`Supervisor` of a controller's settings ``p`` (its ``supervisor_*`` keys), or
+    None when ``p['supervisor']`` is off."""
+    if not p.get('supervisor', False):
+        return None
+    return Supervisor(p['supervisor_window'], p['supervisor_hold'], p['supervisor_fade'],
+                      p['supervisor_margin_db'], log=log)

@@ -1,0 +1,118 @@
+"""The supervisor (anc_control.supervisor): it measures the uncontrolled level with c held at 0,
+trips only when y stays above it, fades u linearly to 0, restarts the adaptation once, counts
+every action and logs each kind once; in the feedforward FxLMS it stops the amplification after
+the duct's secondary path flips, where the FxLMS alone amplifies."""
+import math
+
+import numpy as np
+import pytest
+
+from anc_control.feedforward import FeedforwardFxLMS
+from anc_control.simulate import simulate
+from anc_control.supervisor import Supervisor
+
+
+def _tone(amp: float, n: int, k0: int = 0) -> np.ndarray:
+    return amp * np.sin(0.2 * np.arange(k0, k0 + n))
+
+
+def test_it_measures_the_level_then_trips_fades_and_restarts_once():
+    lines = []
+    sup = Supervisor(window=200, hold=50, fade=40, margin_db=1.0, log=lines.append)
+    gains = [sup.step(v) for v in _tone(1.0, 199)]
+    assert gains == [0.0] * 199 and not sup.adapt                 # c held at 0 while measuring
+    assert sup.step(0.0) == 0.0
+    assert sup.level == pytest.approx(1 / math.sqrt(2), rel=0.02)
+    assert sup.adapt
+    gains = [sup.step(v) for v in _tone(0.1, 3000, 200)]           # attenuating: runs on
+    assert gains == [1.0] * 3000 and sup.trips == 0
+    # amplifying by 6 dB: the running rms passes the level + 1 dB, then `hold` samples later the
+    # trip; then the fade, linear to 0 over 40 samples, adaptation held
+    g = []
+    for v in _tone(2.0, 2000, 3200):
+        g.append(sup.step(v))
+        if sup.trips:
+            break
+    assert sup.trips == 1 and 50 <= len(g) < 2000
+    fade = [g[-1]] + [sup.step(v) for v in _tone(2.0, 39)]
+    assert np.allclose(fade, 1.0 - np.arange(1, 41) / 40.0)
+    assert sup.take_restart() and not sup.take_restart()            # once
+    assert sup.restarts == 1 and sup.state == 'measure' and math.isnan(sup.level)
+    # a second trip and restart: counted, not logged again
+    for v in _tone(2.0, 200):
+        sup.step(v)
+    assert sup.level == pytest.approx(2 / math.sqrt(2), rel=0.02)   # measured afresh
+    for v in _tone(5.0, 5000):
+        sup.step(v)
+        if sup.restarts == 2:
+            break
+    assert sup.trips == 2 and sup.restarts == 2
+    assert len(lines) == 2 and 'fading u to 0' in lines[0] and 'restarted' in lines[1]
+    assert sup.diagnostics()['supervisor_trips'] == 2
+
+
+def test_y_at_the_uncontrolled_level_or_a_short_burst_does_not_trip():
+    sup = Supervisor(window=200, hold=300, fade=40, margin_db=1.0, log=lambda s: None)
+    for v in _tone(1.0, 200):
+        sup.step(v)
+    rng = np.random.default_rng(0)
+    for v in _tone(1.0, 20000, 200) + 0.05 * rng.standard_normal(20000):
+        sup.step(v)                                                 # uncontrolled: no control
+    assert sup.trips == 0
+    for v in _tone(3.0, 40):             # above the level for fewer than hold samples (≈ 170)
+        sup.step(v)
+    for v in _tone(0.1, 3000):
+        sup.step(v)
+    assert sup.trips == 0
+
+
+def test_bad_samples_hold_the_detector():
+    sup = Supervisor(window=10, hold=5, fade=5, log=lambda s: None)
+    for v in (1.0, None, math.nan, -1.0) * 5:
+        sup.step(v)
+    assert sup.level == pytest.approx(1.0) and sup.state == 'run'
+    for _ in range(1000):
+        assert sup.step(None) == 1.0
+    assert sup.trips == 0
+
+
+def test_the_fxlms_takes_it_by_parameter_and_is_unchanged_without_it():
+    with pytest.raises(ValueError, match='supervisor_hold must be'):
+        FeedforwardFxLMS(supervisor=True, supervisor_hold=0)
+    with pytest.raises(ValueError, match='unknown parameter'):
+        FeedforwardFxLMS(supervisr=True)
+    a, b = FeedforwardFxLMS(), FeedforwardFxLMS(supervisor=False)
+    rng = np.random.default_rng(1)
+    for y, x in rng.standard_normal((500, 2)):
+        assert a.step(y, x) == b.step(y, x)
+    assert 'supervisor_trips' not in a.diagnostics()
+    c = FeedforwardFxLMS(supervisor=True)
+    c.configure(supervisor_window=100)
+    assert c.params['supervisor_window'] == 100
+    assert c.diagnostics()['supervisor_trips'] == 0
+
+
+def test_after_the_duct_secondary_path_flips_the_supervised_fxlms_stops_amplifying():
+    """The duct's FxLMS (online models) converged, then the speaker's polarity flips: alone it
+    amplifies for a second; supervised, it trips, fades u to 0 and restarts, and over the last
+    0.4 s of the run y is below the uncontrolled level."""
+    k0, after = 5000, 4200
+    dt = 1.0 / 3000.0
+    res = {}
+    for sup in (False, True):
+        cfg = {'experiment': 'duct', 'controller': 'fxlms', 'samples': k0 + after,
+               'fxlms': {'supervisor': sup},
+               'plant': {'seed': 2, 'scenario': 'secondary-change', 'scenario_onset_s': k0 * dt}}
+        res[sup] = simulate(cfg)
+
+    def db(r, a, b):
+        return 20 * math.log10(np.sqrt(np.mean(r.y_uncontrolled[a:b] ** 2))
+                               / np.sqrt(np.mean(r.y[a:b] ** 2)))
+
+    tail = (k0 + after - 1200, k0 + after)
+    assert db(res[False], k0 - 1200, k0) > 20.0 and db(res[True], k0 - 1200, k0) > 20.0
+    assert db(res[False], *tail) < -3.0                 # the FxLMS alone amplifies
+    assert db(res[True], *tail) > 3.0                   # supervised: attenuates again
+    diag = res[True].diagnostics
+    assert diag['supervisor_trips'] >= 1 and diag['supervisor_restarts'] >= 1
+    assert np.max(np.abs(res[True].u[k0:])) < 5.0       # never at the amplifier's limit
