@@ -1,0 +1,60 @@
+"""The duct's feedforward FxLMS after its secondary path flips (scenario secondary-change), with
+and without the supervisor, per plant seed:
+
+    python scripts/fxlms_supervisor.py --seeds 5 --onset 5000 --after 4200
+
+Each run starts from rest (the configuration file's FxLMS, online models), converges for
+``--onset`` samples, then the speaker's polarity flips; printed: the attenuation (dB against the
+run's uncontrolled twin) over the last 0.4 s before the flip and over the last 0.4 s of the run,
+and the supervisor's trips and restarts.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+import numpy as np
+
+
+def _db(r, a: int, b: int) -> float:
+    return 20.0 * math.log10(float(np.sqrt(np.mean(r.y_uncontrolled[a:b] ** 2))
+                                   / np.sqrt(np.mean(r.y[a:b] ** 2))))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--seeds', type=int, default=5)
+    ap.add_argument('--onset', type=int, default=5000, help='samples before the flip')
+    ap.add_argument('--after', type=int, default=4200, help='samples after the flip')
+    ap.add_argument('--scenario', default='secondary-change')
+    args = ap.parse_args(argv)
+    if args.onset < 1200 or args.after < 1200:
+        print('--onset and --after must be at least 1200 samples (the 0.4 s windows)',
+              file=sys.stderr)
+        return 2
+    from anc_control.simulate import simulate
+
+    dt = 1.0 / 3000.0
+    k0, n = args.onset, args.onset + args.after
+    print(f'duct fxlms {args.scenario} at sample {k0}, {n} samples; dB over 1200 samples')
+    print('seed  alone: before  end    | supervised: before  end   trips  restarts')
+    for seed in range(1, args.seeds + 1):
+        line = f'{seed:4d}'
+        for sup in (False, True):
+            r = simulate({'experiment': 'duct', 'controller': 'fxlms', 'samples': n,
+                          'fxlms': {'supervisor': sup},
+                          'plant': {'seed': seed, 'scenario': args.scenario,
+                                    'scenario_onset_s': k0 * dt}})
+            line += f'  {_db(r, k0 - 1200, k0):13.1f}  {_db(r, n - 1200, n):5.1f}'
+            if sup:
+                d = r.diagnostics
+                line += f'  {d["supervisor_trips"]:5d}  {d["supervisor_restarts"]:8d}'
+            else:
+                line += '  |'
+        print(line)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
