@@ -180,9 +180,10 @@ def _graph_equals_simulate(ros_context, plant, names, controller, k0=150):
 @pytest.mark.ros
 @pytest.mark.parametrize('plant, name, controller', [
     ('isolator', 'sweep', 'str'), ('duct', 'broadband', 'fxlms'),
-    ('magnetostrictive', 'two-tone', 'pdc')])
+    ('magnetostrictive', 'two-tone', 'pdc'), ('duct', 'secondary-primary-change', 'fxlms')])
 def test_scenarios_through_the_node_graph_equal_simulate(ros_context, plant, name, controller):
-    """A param scenario and two source scenarios, one per plant (every one: the slow test)."""
+    """A param scenario and two source scenarios, one per plant, and the flip of the duct's
+    secondary path with its primary change (every one: the slow test)."""
     _graph_equals_simulate(ros_context, plant, [name], controller)
 
 
