@@ -116,3 +116,25 @@ def test_after_the_duct_secondary_path_flips_the_supervised_fxlms_stops_amplifyi
     diag = res[True].diagnostics
     assert diag['supervisor_trips'] >= 1 and diag['supervisor_restarts'] >= 1
     assert np.max(np.abs(res[True].u[k0:])) < 5.0       # never at the amplifier's limit
+
+
+def test_a_path_that_keeps_flipping_never_drives_u_to_its_limit_when_supervised():
+    """The duct's speaker polarity flips every second from 1.5 s on (8 flips in 10 s): alone,
+    the FxLMS amplifies by 18–24 dB over whole 0.5 s windows with u at the amplifier's limit;
+    supervised, every flip costs one trip (each window at most a few dB above the uncontrolled
+    level while it is detected) and u stays well inside the limit."""
+    n, w = 30000, 1500
+    times = [1.5 + i for i in range(8)]
+    sched = {'schedule_param': ['actuator_polarity'] * 8, 'schedule_time_s': times,
+             'schedule_value': [-1.0 if i % 2 == 0 else 1.0 for i in range(8)]}
+    worst, peak, trips = {}, {}, {}
+    for sup in (False, True):
+        r = simulate({'experiment': 'duct', 'controller': 'fxlms', 'samples': n,
+                      'fxlms': {'supervisor': sup}, 'plant': {'seed': 3, **sched}})
+        dbs = [20 * math.log10(np.sqrt(np.mean(r.y_uncontrolled[a:a + w] ** 2))
+                               / np.sqrt(np.mean(r.y[a:a + w] ** 2))) for a in range(0, n, w)]
+        worst[sup], peak[sup] = min(dbs), float(np.max(np.abs(r.u)))
+        trips[sup] = r.diagnostics.get('supervisor_trips')
+    assert worst[False] < -12.0 and peak[False] == 5.0
+    assert worst[True] > -8.0 and peak[True] < 4.5
+    assert trips[True] == 8
