@@ -49,6 +49,10 @@ def test_scenarios_act_from_the_onset_and_not_before(plant):
         assert np.array_equal(y[:k0], y_nom[:k0]), name     # bit for bit before the onset
         assert np.array_equal(x[:k0 - 1], x_nom[:k0 - 1]), name
         changed = np.flatnonzero(y != y_nom)
+        if name == 'secondary-change':
+            # the actuator's sign alone: nothing changes in open loop (u = 0)
+            assert np.array_equal(y, y_nom) and np.array_equal(x, x_nom), name
+            continue
         if plant == 'magnetostrictive' and name in ('jump', 'drift'):
             # the control actuator's gain: no change in open loop (u = 0) but the rounding of
             # the rebuilt matrix exponential
@@ -176,9 +180,10 @@ def _graph_equals_simulate(ros_context, plant, names, controller, k0=150):
 @pytest.mark.ros
 @pytest.mark.parametrize('plant, name, controller', [
     ('isolator', 'sweep', 'str'), ('duct', 'broadband', 'fxlms'),
-    ('magnetostrictive', 'two-tone', 'pdc')])
+    ('magnetostrictive', 'two-tone', 'pdc'), ('duct', 'secondary-primary-change', 'fxlms')])
 def test_scenarios_through_the_node_graph_equal_simulate(ros_context, plant, name, controller):
-    """A param scenario and two source scenarios, one per plant (every one: the slow test)."""
+    """A param scenario and two source scenarios, one per plant, and the flip of the duct's
+    secondary path with its primary change (every one: the slow test)."""
     _graph_equals_simulate(ros_context, plant, [name], controller)
 
 
