@@ -36,7 +36,7 @@ PLANT = {'secondary_path': str(ROOM / 'room4x4_secondary.npy'),
 #: 0.05 dithers at step 0.2 while W (4 taps per speaker) is held for the first 8000 samples (4 s),
 #: then at step 0.005 while W converges
 CONTROLLER = {'model_taps': 255, 'model_mu': 0.2, 'model_mu_after': 0.005, 'notch_radius': 0.99,
-              'dither_amplitude': 0.05, 'adapt_after': 8000, 'mu': 0.02, 'fir_length': 4}
+              'dither_amplitude': 0.05, 'adapt_after': 16000, 'mu': 0.02, 'fir_length': 4}
 MONITOR = {'secondary_path': str(ROOM / 'room4x4_grid_secondary.npy'),
            'primary_path': str(ROOM / 'room4x4_grid_primary.npy')}
 

@@ -18,7 +18,7 @@ PLANT = {'secondary_path': str(ROOM / 'room4x4_secondary.npy'),
          'primary_path': str(ROOM / 'room4x4_primary.npy'), 'dt': 1 / 2000,
          'disturbance_frequency_hz': 120.0, 'noise_std': 0.005, 'u_min': -5.0, 'u_max': 5.0}
 CONTROLLER = {'model_taps': 255, 'model_mu': 0.2, 'model_mu_after': 0.005, 'notch_radius': 0.99,
-              'dither_amplitude': 0.05, 'adapt_after': 8000, 'mu': 0.02, 'fir_length': 4}
+              'dither_amplitude': 0.05, 'adapt_after': 16000, 'mu': 0.02, 'fir_length': 4}
 
 
 def test_the_files_match_their_provenance():

@@ -60,10 +60,12 @@ def test_str_with_delay_3_on_the_room(seed):
 
 @pytest.mark.parametrize('seed', [1, pytest.param(2, marks=pytest.mark.slow)])
 def test_pdc_online_b_on_the_room(seed):
-    """PDC online, scheme B, n = m = 20, ℓ = 40, prewhitened RLS, FxLMS η = 1e-6, dither
-    U(±0.1) (dither floor 24.4 dB; U(±1) leaves a 4.6 dB floor). Measured, 12,000 samples:
-    16.8, 12.6 dB (seeds 1, 2); 20,000: 19.6, 14.7 dB; η = 1e-5 and above diverge (−11 to −19 dB)."""
-    pdc = {'n': 20, 'm': 20, 'fir_length': 40, 'tuning': 'online', 'scheme': 'B', 'eta': 1e-6,
-           'delta': 1e4, 'regressor': 'prewhitened', 'u_min': -5.0, 'u_max': 5.0}
+    """PDC online, scheme B, n = m = 20, ℓ = 40, prewhitened RLS, FxLMS η = 3e-7 held by the
+    adaptation gate (30°) while the dither-identified model still turns, dither U(±0.1) (dither
+    floor 24.4 dB), from rest. Measured, 12,000 samples: 21.3, 19.3 dB (seeds 1, 2); without
+    the gate seed 1 gives −0.9 dB, and η = 1e-6 with the gate −14.3 dB (it amplifies)."""
+    pdc = {'n': 20, 'm': 20, 'fir_length': 40, 'tuning': 'online', 'scheme': 'B', 'eta': 3e-7,
+           'adapt_gate_deg': 30.0, 'delta': 1e4, 'regressor': 'prewhitened', 'u_min': -5.0,
+           'u_max': 5.0}
     att = _attenuation('pdc', seed, 12000, pdc, dither={'amplitude': 0.1})
     assert att >= 8.0, att

@@ -138,6 +138,42 @@ def _make_node(factory: Callable[[], Node], name: str) -> Node | None:
     return None
 
 
+def _spin(node: Node, executor, stop: list, probe) -> None:
+    """Spin until shutdown, a signal (``stop``) or the node's ``finished``; a finished node's
+    last samples are flushed to its subscribers (bounded) and it has ``exit_grace_s`` more."""
+    grace_until = None
+    while rclpy.ok() and not stop:
+        executor.spin_once(timeout_sec=0.1)
+        if probe is not None and probe.poll():
+            probe = None
+        if getattr(node, 'finished', False):
+            if grace_until is None:
+                flush = getattr(node, 'flush', None)
+                if flush is not None and flush(5.0) is False:   # every subscriber has
+                    # the last samples (bounded): say so when one had not acknowledged
+                    node.get_logger().warning('a subscriber had not acknowledged every '
+                                              'sample within 5 s of the end: it (a '
+                                              'recorder) may lack the last samples')
+                grace_until = time.monotonic() + float(getattr(node, 'exit_grace_s', 0.2))
+            elif time.monotonic() > grace_until:
+                break
+
+
+def _report_and_close(node: Node, name: str) -> int:
+    """The node's exit report (once) and close; its exit status (e.g. the audio server died)."""
+    status = int(getattr(node, 'exit_status', 0) or 0)
+    report = getattr(node, 'exit_report', None)
+    if report is not None and not getattr(node, 'exit_reported', False):
+        try:
+            print(report(), flush=True)
+        except Exception as exc:  # the report must not mask the exit
+            print(f'{name}: exit report failed: {exc}', file=sys.stderr)
+    close = getattr(node, 'close', None)
+    if close is not None:
+        close()
+    return status
+
+
 def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> int:
     """``main()`` of every executable: init with ``argv`` (``--ros-args`` …), build the node,
     spin an EventsExecutor with ``spin_once`` until shutdown / SIGINT / the node's ``finished``.
@@ -194,22 +230,7 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
                 set_realtime_priority(node, int(prio()))
             else:                           # a controller: only beside a realtime plant
                 probe = PlantModeProbe(node, int(prio()))
-        grace_until = None
-        while rclpy.ok() and not stop:
-            executor.spin_once(timeout_sec=0.1)
-            if probe is not None and probe.poll():
-                probe = None
-            if getattr(node, 'finished', False):
-                if grace_until is None:
-                    flush = getattr(node, 'flush', None)
-                    if flush is not None and flush(5.0) is False:   # every subscriber has
-                        # the last samples (bounded): say so when one had not acknowledged
-                        node.get_logger().warning('a subscriber had not acknowledged every '
-                                                  'sample within 5 s of the end: it (a '
-                                                  'recorder) may lack the last samples')
-                    grace_until = time.monotonic() + float(getattr(node, 'exit_grace_s', 0.2))
-                elif time.monotonic() > grace_until:
-                    break
+        _spin(node, executor, stop, probe)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -219,16 +240,7 @@ def run_node(factory: Callable[[], Node], argv=None, *, name: str = 'node') -> i
             # before the writers go away (bounded)
             _flush_on_stop(node)
         if node is not None:
-            status = int(getattr(node, 'exit_status', 0) or 0)   # e.g. the audio server died
-            report = getattr(node, 'exit_report', None)
-            if report is not None and not getattr(node, 'exit_reported', False):
-                try:
-                    print(report(), flush=True)
-                except Exception as exc:  # the report must not mask the exit
-                    print(f'{name}: exit report failed: {exc}', file=sys.stderr)
-            close = getattr(node, 'close', None)
-            if close is not None:
-                close()
+            status = _report_and_close(node, name)
         if executor is not None:
             executor.shutdown()
         if node is not None:

@@ -75,13 +75,14 @@ def test_str_attenuates_in_the_reference_run(undisturbed):
 
 
 def test_core_burst_of_bad_samples_recovers():
-    """Fifty consecutive NaN samples (2.5 s of the isolator): still safe, counted, recovered."""
-    n = 6000
+    """Fifty consecutive NaN samples (2.5 time units of the isolator) once the STR has converged
+    from rest: still safe, counted, recovered by the end of the run."""
+    n = 10000
     cfg = loops.config('str', n)
     ref = loops.closed_loop(cfg)
-    burst = range(3000, 3050)
+    burst = range(5000, 5050)
     run = loops.closed_loop(cfg, inject=lambda k, y: math.nan if k in burst else y)
-    assert np.all(run.u[3000:3050] == 0.0)
+    assert np.all(run.u[5000:5050] == 0.0)
     assert run.ctrl.diagnostics()['bad_samples'] == 50
     assert abs(loops.att_db(cfg, run.y) - loops.att_db(cfg, ref.y)) <= 1.0
 
