@@ -24,9 +24,11 @@ def _paths(seed: int, M: int = 2, K: int = 3, L: int = 12, Lp: int = 6):
     return S, P
 
 
-def test_single_channel_plant_is_bit_for_bit_the_saved_outputs():
+def test_single_channel_plant_equals_the_saved_outputs():
     """The outputs (y, d, x) of the single-channel fir plant saved before the multichannel plant
-    existed (a room tone with sensor noise; arrays with a noise disturbance): bit for bit."""
+    existed (a room tone with sensor noise; arrays with a noise disturbance). They were summed
+    by BLAS; the FIR paths now sum in the compiled kernels' fixed order (the same order with
+    ANC_KERNELS=python), so they agree to rounding (2e-13 relative measured), not bit for bit."""
     ref = np.load(DATA / 'fir_single_channel_reference.npz')
     u = np.random.default_rng(123).uniform(-1, 1, 300)
     cases = {
@@ -48,7 +50,8 @@ def test_single_channel_plant_is_bit_for_bit_the_saved_outputs():
             x.append(p.x)
             d.append(p.d)
         assert isinstance(y[-1], float)
-        np.testing.assert_array_equal(np.array([y, d, x]), ref[name], err_msg=name)
+        np.testing.assert_allclose(np.array([y, d, x]), ref[name], rtol=1e-12, atol=1e-15,
+                                   err_msg=name)
 
 
 def test_one_by_one_multichannel_plant_equals_the_single_channel_plant():

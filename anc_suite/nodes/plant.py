@@ -314,7 +314,8 @@ class PlantSimulator(SampleNode):
         """Publish y(0) (lockstep) or start the sample clock (realtime)."""
         if self.begin_run() is None:
             return
-        self._pub_x.refresh()     # (plant/d always goes out: a late recorder gets it from k = 0)
+        # plant/x and plant/d always go out (transient-local): a recorder that matches after the
+        # start still gets them from k = 0
         if self.mode == 'realtime':
             self._t_report = time.monotonic()
             if self.actuation_topic == OPEN_LOOP:
@@ -360,7 +361,7 @@ class PlantSimulator(SampleNode):
         elif now - self._t_resent >= self.resend_s:
             self._n['resends'] += 1
             self._pub_y.publish(self.k, self._yk)
-            self._pub_x.publish_if_heard(self.k, self.plant.x)
+            self._pub_x.publish(self.k, self.plant.x)
             self._t_resent = now
 
     def _open_loop(self) -> None:
@@ -384,7 +385,7 @@ class PlantSimulator(SampleNode):
             h['y'][k] = yk
             h['d'][k] = self.plant.d
             h['x'][k] = self.plant.x
-        self._pub_x.publish_if_heard(k, self.plant.x)
+        self._pub_x.publish(k, self.plant.x)
         self._pub_y.publish(k, yk)
         now = time.monotonic()
         self._d_frames.push(k, self.plant.d, now)
@@ -501,7 +502,6 @@ class PlantSimulator(SampleNode):
             cb()
 
     def _watchdog(self) -> None:
-        self._pub_x.refresh()
         now = time.monotonic()
         self._d_frames.flush_if_old(now)
         if not self.started:
@@ -535,7 +535,7 @@ class PlantSimulator(SampleNode):
             self._n['resends'] += 1
             if self.k > 0 and self._last_ua is not None:
                 self._pub_u.publish(self.k - 1, self._last_ua)
-            self._pub_x.publish_if_heard(self.k, self.plant.x)
+            self._pub_x.publish(self.k, self.plant.x)
             self._pub_y.publish(self.k, self._yk)
             self._t_resent = now
 
@@ -630,8 +630,6 @@ class PlantSimulator(SampleNode):
         self._take_u(now)
         n = self._n
         n['ticks'] += 1
-        if not n['ticks'] & 1023:
-            self._pub_x.refresh()
         topic = self.actuation_topic
         j, u, t_rx = self._latest.get(topic, (-1, 0.0, 0.0))
         if topic == OPEN_LOOP:

@@ -80,7 +80,9 @@ def _choices(desc) -> list[str] | None:
 
 
 def _typed(ptype, text):
-    return int(text) if ptype == PT.PARAMETER_INTEGER else text
+    if ptype == PT.PARAMETER_INTEGER:
+        return int(text)
+    return float(text) if ptype == PT.PARAMETER_DOUBLE else text
 
 
 def _cases(name, desc, value) -> list[tuple[str, object]]:
@@ -108,7 +110,8 @@ def _cases(name, desc, value) -> list[tuple[str, object]]:
                 out += [('above', r.to_value + max(1.0, abs(r.to_value))), ('high', r.to_value)]
     ch = _choices(desc)
     if ch:
-        out.append(('bad_choice', -7 if t == PT.PARAMETER_INTEGER else '__not_a_choice__'))
+        out.append(('bad_choice', {PT.PARAMETER_INTEGER: -7, PT.PARAMETER_DOUBLE: -7.0}.get(
+            t, '__not_a_choice__')))
         out += [(f'choice_{c or "empty"}', _typed(t, c)) for c in ch]
     return out
 
