@@ -93,10 +93,10 @@ def test_the_fxlms_takes_it_by_parameter_and_is_unchanged_without_it():
 
 
 def test_after_the_duct_secondary_path_flips_the_supervised_fxlms_stops_amplifying():
-    """The duct's FxLMS (online models) converged, then the speaker's polarity flips: alone it
-    amplifies for a second; supervised, it trips, fades u to 0 and restarts, and over the last
-    0.4 s of the run y is below the uncontrolled level."""
-    k0, after = 5000, 4200
+    """The duct's FxLMS (online models) converged from rest over the study's 4 s, then the
+    speaker's polarity flips: alone it amplifies for a second; supervised, it trips, fades u to
+    0 and restarts, and over the last 0.4 s of the run y is below the uncontrolled level."""
+    k0, after = 12000, 4200
     dt = 1.0 / 3000.0
     res = {}
     for sup in (False, True):
