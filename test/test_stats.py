@@ -93,22 +93,26 @@ class TestLabels:
         assert lo > 1.0 and lo < trend < hi
 
     def test_a_diverging_pdc_run_is_labelled_diverged(self):
-        """The paper-literal equation-error regressor on the isolator, from rest, ends with a plant
-        model more than 90° off at the tone (with the steady start it ran away: u on its limits,
-        y above the uncontrolled level), whatever its dB read: the seed job labels it diverged
-        with its reason, and the study row shows
-        'diverged 1/1' instead of a dB figure and leaves it out of the mean and the pairs."""
+        """The paper-literal PDC on the isolator from rest (the equation-error regressor, no
+        adaptation gate) runs away with the shipped step: y above the uncontrolled level,
+        controller restarts in the tail and a plant model more than 90° off at the tone. The seed
+        job labels it diverged with its reasons, and the study row shows 'diverged 1/1' instead of
+        a dB figure and leaves it out of the mean and the pairs. (With the shipped 30° gate the
+        same regressor's models keep moving, so the gate holds the FxLMS and the run stays near
+        0 dB.)"""
         from anc_suite import study
         from anc_suite.study import report, runs
 
-        over = {'pdc': {'regressor': 'equation_error'}, 'plant': {'actuation_topic': 'pdc/u'}}
+        over = {'pdc': {'regressor': 'equation_error', 'adapt_gate_deg': 0.0},
+                'plant': {'actuation_topic': 'pdc/u'}}
         good = {'plant': {'actuation_topic': 'pdc/u'}}
         job = {'plant': 'isolator', 'samples': 10000, 'seed': 0,
                'runs': [{'key': 'literal', 'controller': 'pdc', 'overrides': over},
                         {'key': 'default', 'controller': 'pdc', 'overrides': good}]}
         out = {r['key']: r['metrics'] for r in study.run_seed_group(job)}
         assert out['literal']['diverged'] and out['literal']['label'] == 'diverged'
-        assert out['literal']['diverged_reasons'], out['literal']
+        assert {'worse than uncontrolled', 'model off at the tone'} <= set(
+            out['literal']['diverged_reasons']), out['literal']
         assert not out['default']['diverged'] and out['default']['attenuation_db'] > 5
         per_seed = {}
         for key, m in out.items():
