@@ -312,6 +312,9 @@ def _cmp_text(c: dict) -> str:
     if c['a'].split('/')[0] != 'isolator' or 'str' in c['a']:
         short = f'{c["a"].split("/")[0]}: ' + short
     paper = f', paper {c["paper_db"]:+.2f} dB' if c.get('paper_db') is not None else ''
+    if not c['seeds']:      # every seed left out: no difference to state
+        return (f'{short}: no paired seed{paper} ({c["verdict"]}), '
+                f'{c.get("excluded_diverged", 0)} seed(s) left out as diverged')
     out = (f'{short} = {c["mean_db"]:+.2f} dB{ci(c["ci95"], 2)} over {c["seeds"]} paired seeds'
            f'{paper} ({c["verdict"]})')
     if c.get('excluded_diverged'):
