@@ -1,4 +1,4 @@
-# Scenarios beyond the paper (issue 13): named changes of the plant or the disturbance that any
+# Scenarios beyond the paper: named changes of the plant or the disturbance that any
 # run selects with the plant parameter `scenario` (plant_simulator, anc_control.simulate) or
 # `anc study --scenario NAME`. Not a node parameter file: one entry per plant of the paper.
 #
