@@ -241,6 +241,8 @@ def _missing(module, attr) -> bool:
 HOST = [n for n in CASE_NAMES if n.startswith('realtime-host-')]
 
 
+@pytest.mark.serial   # its timing cases (realtime pace, a node's parameters within 20 s of its
+# start) are what a loaded machine breaks: run alone, after the workers
 def test_quick_bench_writes_every_case_to_json(tmp_path):
     out = tmp_path / 'bench.json'
     selected = [n for n in CASE_NAMES if n not in HOST]
