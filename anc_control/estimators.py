@@ -17,7 +17,8 @@ from scipy.linalg import blas
 from anc_control.schema import COUNT
 from anc_core import kernels as _K
 
-__all__ = ['RLS', 'Projection', 'make_estimator', 'RESET_THRESHOLD_RECOMMENDED', 'variance_memory']
+__all__ = ['ChangeDetector', 'RLS', 'Projection', 'make_estimator', 'RESET_THRESHOLD_RECOMMENDED',
+           'variance_memory']
 
 #: recommended ``reset_threshold`` of the change detector: a squared a-priori error above 25 times
 #: the running error variance (a 5σ error) — a Gaussian prediction error exceeds it with
@@ -39,7 +40,72 @@ def _check_finite_vector(phi, n: int) -> np.ndarray:
     return phi
 
 
-class RLS:
+
+class ChangeDetector:
+    """Covariance resetting on a detected change, for the RLS estimators (:class:`RLS`,
+    :class:`anc_control.tracking.ConstantTraceRLS`): the squared a-priori error against
+    ``reset_threshold`` × the running variance of the errors before it (memory
+    :func:`variance_memory`), after a hold-off of n updates. The estimator provides ``n``,
+    ``delta``, ``P``, the counters ``resets`` and ``change_resets``, and how its covariance
+    restarts (:meth:`_restart_covariance`)."""
+
+    n: int
+    delta: float
+    resets: int
+    change_resets: int
+    reset_threshold: float = 0.0
+    reset_value: float | None = None
+
+    def set_resetting(self, reset_threshold: float = 0.0, reset_value: float | None = None) -> None:
+        """Set the change detector (see the class parameters); switching it on starts its error
+        variance afresh, with the hold-off. ValueError (nothing changed) outside the domains."""
+        thr = float(reset_threshold)
+        if not (thr >= 0.0 and math.isfinite(thr)):
+            raise ValueError(f'reset_threshold must be in [0, inf), got {reset_threshold!r}')
+        if reset_value is not None:
+            value = float(reset_value)
+            if not (value > 0.0 and math.isfinite(value)):
+                raise ValueError(f'reset_value must be in (0, inf) or None, got {reset_value!r}')
+            reset_value = value
+        if thr > 0.0 and not self.reset_threshold > 0.0:
+            self._clear_detector()
+        self.reset_threshold = thr
+        self.reset_value = reset_value
+
+    def _clear_detector(self) -> None:
+        self._nu = 1.0 - 1.0 / variance_memory(self.n)
+        self._e2_sum = 0.0         # Σ ν^i e²: the running error variance is _e2_sum / _e2_weight
+        self._e2_weight = 0.0
+        # updates since the last reset (the hold-off); a fresh estimate starts at −n: its first n
+        # errors are not predictions yet and stay out of the variance
+        self._since_reset = -self.n
+
+    def _detect(self, err: float) -> None:
+        """Change detection on the a-priori error ``err``: the covariance restarts
+        (:meth:`_restart_covariance`) when err² exceeds reset_threshold × the running variance
+        of the errors before it (after the hold-off)."""
+        self._since_reset += 1
+        if self._since_reset <= 0:
+            return
+        e2 = err * err
+        w = self._e2_weight
+        if (self._since_reset > self.n and w > 0.0
+                and e2 > self.reset_threshold * (self._e2_sum / w)):
+            self._restart_covariance()
+            self.resets += 1
+            self.change_resets += 1
+            self._since_reset = 0
+        nu = self._nu
+        self._e2_sum = nu * self._e2_sum + e2
+        self._e2_weight = nu * w + 1.0
+
+    def _restart_covariance(self) -> None:
+        """P ← reset_value·I (δ·I when reset_value is None)."""
+        value = self.delta if self.reset_value is None else self.reset_value
+        self.P = np.eye(self.n) * value
+
+
+class RLS(ChangeDetector):
     """Recursive least squares, eqs (4)–(5) of the paper, with optional exponential forgetting.
 
     Parameters
@@ -122,30 +188,6 @@ class RLS:
         self.reset()
         _K.ready()                 # the kernels loaded before the first sample, not at it
 
-    def set_resetting(self, reset_threshold: float = 0.0, reset_value: float | None = None) -> None:
-        """Set the change detector (see the class parameters); switching it on starts its error
-        variance afresh, with the hold-off. ValueError (nothing changed) outside the domains."""
-        thr = float(reset_threshold)
-        if not (thr >= 0.0 and math.isfinite(thr)):
-            raise ValueError(f'reset_threshold must be in [0, inf), got {reset_threshold!r}')
-        if reset_value is not None:
-            value = float(reset_value)
-            if not (value > 0.0 and math.isfinite(value)):
-                raise ValueError(f'reset_value must be in (0, inf) or None, got {reset_value!r}')
-            reset_value = value
-        if thr > 0.0 and not self.reset_threshold > 0.0:
-            self._clear_detector()
-        self.reset_threshold = thr
-        self.reset_value = reset_value
-
-    def _clear_detector(self) -> None:
-        self._nu = 1.0 - 1.0 / variance_memory(self.n)
-        self._e2_sum = 0.0         # Σ ν^i e²: the running error variance is _e2_sum / _e2_weight
-        self._e2_weight = 0.0
-        # updates since the last reset (the hold-off); a fresh estimate starts at −n: its first n
-        # errors are not predictions yet and stay out of the variance
-        self._since_reset = -self.n
-
     def reset(self) -> None:
         """Back to θ = θ0, P = δ·I (and a fresh change detector)."""
         self._clear_detector()
@@ -200,25 +242,6 @@ class RLS:
         """The full symmetric covariance (a copy, from the upper triangle)."""
         upper = np.triu(self.P)
         return upper + np.triu(upper, 1).T
-
-    def _detect(self, err: float) -> None:
-        """Change detection on the a-priori error ``err``: P ← reset_value·I when err² exceeds
-        reset_threshold × the running variance of the errors before it (after the hold-off)."""
-        self._since_reset += 1
-        if self._since_reset <= 0:
-            return
-        e2 = err * err
-        w = self._e2_weight
-        if (self._since_reset > self.n and w > 0.0
-                and e2 > self.reset_threshold * (self._e2_sum / w)):
-            value = self.delta if self.reset_value is None else self.reset_value
-            self.P = np.eye(self.n) * value
-            self.resets += 1
-            self.change_resets += 1
-            self._since_reset = 0
-        nu = self._nu
-        self._e2_sum = nu * self._e2_sum + e2
-        self._e2_weight = nu * w + 1.0
 
     def update(self, phi, y: float) -> float:
         """Update with regressor φ(t−1) and measurement y(t); returns the a-priori error y − φᵀθ.

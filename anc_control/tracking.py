@@ -31,7 +31,7 @@ import numpy as np
 from scipy.linalg import blas
 
 from anc_control.armax import ArxIdentifier
-from anc_control.estimators import variance_memory
+from anc_control.estimators import ChangeDetector
 from anc_control.schema import COUNT, Param
 
 __all__ = ['TRACKING_MODES', 'TRACKING_PARAM', 'TRACE_PARAM', 'TRACE_FLOOR', 'ConstantTraceRLS',
@@ -55,7 +55,7 @@ TRACE_PARAM = Param(None, 0.0, 1e12, lo_open=True, unit='1', read_only=True,
                         'start')
 
 
-class ConstantTraceRLS:
+class ConstantTraceRLS(ChangeDetector):
     """RLS whose covariance is normalised to a constant trace after every update (module notes).
 
     Parameters
@@ -111,22 +111,6 @@ class ConstantTraceRLS:
         self.reset()
 
     # -- the RLS's interface ------------------------------------------------------------------
-    def set_resetting(self, reset_threshold: float = 0.0, reset_value: float | None = None) -> None:
-        """The change detector, as :meth:`anc_control.estimators.RLS.set_resetting`."""
-        thr = Param(0.0, 0.0).check('reset_threshold', reset_threshold)
-        if reset_value is not None:
-            reset_value = Param(1.0, 0.0, math.inf, lo_open=True).check('reset_value', reset_value)
-        if thr > 0.0 and not self.reset_threshold > 0.0:
-            self._clear_detector()
-        self.reset_threshold = thr
-        self.reset_value = reset_value
-
-    def _clear_detector(self) -> None:
-        self._nu = 1.0 - 1.0 / variance_memory(self.n)
-        self._e2_sum = 0.0
-        self._e2_weight = 0.0
-        self._since_reset = -self.n
-
     def reset(self) -> None:
         """θ = θ0, P = δ·I, a fresh change detector."""
         self._clear_detector()
@@ -163,21 +147,9 @@ class ConstantTraceRLS:
         upper = np.triu(self._P)
         return upper + np.triu(upper, 1).T
 
-    def _detect(self, err: float) -> None:
-        self._since_reset += 1
-        if self._since_reset <= 0:
-            return
-        e2 = err * err
-        w = self._e2_weight
-        if (self._since_reset > self.n and w > 0.0
-                and e2 > self.reset_threshold * (self._e2_sum / w)):
-            self._isotropic()
-            self.resets += 1
-            self.change_resets += 1
-            self._since_reset = 0
-        nu = self._nu
-        self._e2_sum = nu * self._e2_sum + e2
-        self._e2_weight = nu * w + 1.0
+    def _restart_covariance(self) -> None:
+        """On a detected change: the isotropic (trace / n)·I (the trace is fixed)."""
+        self._isotropic()
 
     def update(self, phi, y: float) -> float:
         """Update with regressor φ(t−1) and measurement y(t); returns the a-priori error.
