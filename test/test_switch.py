@@ -89,8 +89,10 @@ print(json.dumps({'successful': r.successful, 'reason': r.reason}), flush=True)
 """
 
 
-@pytest.mark.serial
-def test_str_to_pdc_in_the_realtime_host_puts_no_late_tick_around_the_switch(ros_context, tmp_path):
+def _switch_in_the_host(ros_context) -> int:
+    """STR → PDC through the plant's switch service from another process, one second into a
+    2.5 s realtime run of the host at 2 kHz: the switch lands at a sample boundary (the driver
+    codes of the history), u stays finite; returns the late ticks within 50 ms either side."""
     import json
     import subprocess
     import sys
@@ -153,8 +155,21 @@ def test_str_to_pdc_in_the_realtime_host_puts_no_late_tick_around_the_switch(ros
         plant.destroy_node()
     print(f'switch STR -> PDC at k={k_sw}: {late} late ticks within 50 ms either side; '
           f'run: {c["late_ticks"]} late of {c["ticks"]}; within 500 ms (k - k_switch): {near}')
-    assert late == 0
     assert np.isfinite(plant.history['u']).all()
+    return late
+
+
+@pytest.mark.serial
+def test_str_to_pdc_in_the_realtime_host_switches_at_a_sample_boundary(ros_context):
+    _switch_in_the_host(ros_context)
+
+
+@pytest.mark.slow
+@pytest.mark.serial
+def test_str_to_pdc_in_the_realtime_host_puts_no_late_tick_around_the_switch(ros_context):
+    """The timing of the same switch: no late tick within 50 ms of it (a timing figure, which
+    a busy machine can break: in make test-slow)."""
+    assert _switch_in_the_host(ros_context) == 0
 
 
 def _fifo(priority: int) -> bool:
