@@ -9,7 +9,7 @@ __all__ = ['rms', 'attenuation_db', 'tail', 'peak_to_peak', 'running_attenuation
            'convergence_time', 'floor_db', 'run_metrics', 'is_diverged', 'has_flattened',
            'expected_floor_db', 'flat_trend', 'flat_trend_db', 'model_error_at', 'FLAT_DB',
            'FLAT_SPAN', 'RECONVERGED_DB', 'reconvergence', 'trend_label', 'TREND_LABELS',
-           'diverged_reasons', 'MODEL_PHASE_LIMIT_DEG', 'attenuation_db_pp', 'floor_margin']
+           'diverged_reasons', 'model_off', 'MODEL_PHASE_LIMIT_DEG', 'attenuation_db_pp', 'floor_margin']
 
 #: a run has converged when the straight line fitted to its running attenuation over the final
 #: FLAT_SPAN of the run changes by less than FLAT_DB across that span, significantly (its 95 %
@@ -21,12 +21,13 @@ __all__ = ['rms', 'attenuation_db', 'tail', 'peak_to_peak', 'running_attenuation
 FLAT_DB = 1.0
 FLAT_SPAN = 0.5
 
-#: the labels of a run's trend over the second half (:func:`trend_label`), and 'diverged'
+#: the labels of a run's trend over the second half (:func:`trend_label`); a run is labelled
+#: 'diverged' (:func:`diverged_reasons`) or 'model off' (:func:`model_off`) instead
 TREND_LABELS = ('converged', 'still improving', 'falling', 'undetermined')
 
-#: a PDC whose plant model is off by more than this at the disturbance tone adapts its FxLMS in
-#: the wrong direction (the filtered-x gradient's sign flips at 90°): the run is dead, whatever
-#: its attenuation reads at the end
+#: a PDC whose plant model is off by more than this at the disturbance tone has a model the
+#: FxLMS step cannot be trusted with away from the loop's fixed point (there the filtered-x
+#: step's sign flips at 90°): the run is labelled 'model off', never 'converged'
 MODEL_PHASE_LIMIT_DEG = 90.0
 
 #: after a change of the disturbance, a run has re-converged from the first running-attenuation
@@ -244,7 +245,7 @@ def trend_label(ci, tolerance_db: float = FLAT_DB) -> str:
 
 
 def diverged_reasons(y_uncontrolled, y_controlled, u=None, fraction: float = 0.1,
-                     resets_in_tail: int = 0, model_phase_error_deg: float | None = None) -> list[str]:
+                     resets_in_tail: int = 0) -> list[str]:
     """Why a run counts as diverged (empty: it did not). The reasons, in this order:
 
     - ``non-finite``: any y (or u) sample is NaN or infinite;
@@ -253,10 +254,16 @@ def diverged_reasons(y_uncontrolled, y_controlled, u=None, fraction: float = 0.1
     - ``reset in the tail``: the controller restarted a part of itself (its FIR weights, its
       plant model: ``resets_in_tail`` > 0) during the final ``fraction`` — a controller that
       keeps resetting is dead however small its output, and its attenuation near 0 dB would
-      otherwise read as a sign;
-    - ``model off at the tone``: ``model_phase_error_deg`` (the PDC's plant model against the
-      true plant at the disturbance frequency) beyond ±:data:`MODEL_PHASE_LIMIT_DEG`, or NaN
-      (no finite model).
+      otherwise read as a sign.
+
+    A PDC whose plant model is off at the tone is not a reason by itself (:func:`model_off`).
+    At the tone its loop gives y = d·(1 + P̂C)/(1 − (P − P̂)C); FxLMS steps along the filtered
+    reference P̂·d̂ = P̂·d/(1 − (P − P̂)C) while the true gradient is ∂y/∂C = P·d/(1 − (P − P̂)C)²,
+    so the step's phase error is arg P/(P̂·(1 − (P − P̂)C)): arg P/P̂ at C = 0, but 0 where
+    1 + P̂C = 0, whatever P̂. A model that is wrong from the start turns the adaptation round,
+    and the output shows it (worse than uncontrolled, resets); a model that goes wrong near the
+    fixed point (scheme A's, biased by the controller's output) limits or slows the attenuation
+    without turning it round.
     """
     out = []
     yc = np.asarray(y_controlled, dtype=np.float64)
@@ -267,9 +274,17 @@ def diverged_reasons(y_uncontrolled, y_controlled, u=None, fraction: float = 0.1
         out.append('worse than uncontrolled')
     if resets_in_tail > 0:
         out.append('reset in the tail')
-    if model_phase_error_deg is not None and not abs(model_phase_error_deg) <= MODEL_PHASE_LIMIT_DEG:
-        out.append('model off at the tone')
     return out
+
+
+def model_off(model_phase_error_deg: float | None) -> bool:
+    """A PDC's final plant model is off at the tone: its phase error against the true plant at
+    the disturbance frequency (deg) is beyond ±:data:`MODEL_PHASE_LIMIT_DEG`, or NaN (no finite
+    model); None (no model to judge): False. Such a run is never labelled converged (its label
+    is ``model off``), whatever its trend."""
+    if model_phase_error_deg is None:
+        return False
+    return not abs(model_phase_error_deg) <= MODEL_PHASE_LIMIT_DEG
 
 
 def floor_margin(y_controlled, y_floor, period_samples: int,

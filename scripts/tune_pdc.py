@@ -10,10 +10,11 @@ count, and the paired differences between schemes (diverged seeds left out).
 
 A run is **diverged** when its output is non-finite, when it is not better than uncontrolled over
 the tail, when the controller reset (the FIR weights, or the plant model after an overflow)
-during the tail, or when its plant model ends more than 90° off at the tone. Its trend label is
-``converged`` when the 95 % interval of the running attenuation's trend over the second half lies
-inside ±1 dB, ``improving`` / ``falling`` when it lies wholly above / below, else
-``undetermined``.
+during the tail (the study's rule, :func:`anc_control.metrics.diverged_reasons`). A run whose
+plant model ends more than 90° off at the tone is labelled ``model off`` (counted, averaged, never
+converged: :func:`anc_control.metrics.model_off`). Otherwise its trend label is ``converged`` when
+the 95 % interval of the running attenuation's trend over the second half lies inside ±1 dB,
+``improving`` / ``falling`` when it lies wholly above / below, else ``undetermined``.
 
     python scripts/tune_pdc.py --plant duct --schemes B --seeds 10 --samples 24000 \\
         --set normalized=true --set eta=0.001 [--dither amplitude=0.5] [--workers 2] [--json F]
@@ -30,7 +31,7 @@ import numpy as np
 import yaml
 
 from anc_control.experiment import load_experiment
-from anc_control.metrics import FLAT_DB, flat_trend, model_error_at, running_attenuation_db
+from anc_control.metrics import FLAT_DB, flat_trend, model_error_at, model_off, running_attenuation_db
 from anc_control.simulate import Lockstep, resolve_config
 from anc_control.stats import mean_ci, paired_difference
 
@@ -38,8 +39,6 @@ from anc_control.stats import mean_ci, paired_difference
 STUDY_SAMPLES = {'isolator': 20000, 'magnetostrictive': 10000, 'duct': 12000}
 #: the attenuation (and the tail that must see no reset) is over this final fraction of a run
 TAIL = 0.1
-#: a model more than this far off at the tone steers FxLMS the wrong way (diverged)
-PHASE_LIMIT_DEG = 90.0
 _RESETS = ('fir_resets', 'model_resets', 'rls_resets')
 
 
@@ -117,9 +116,8 @@ def run_one(job: dict) -> dict:
         reasons.append('worse than uncontrolled')
     if any(tail_resets.values()):
         reasons.append('reset in tail')
-    limit = job.get('phase_limit', PHASE_LIMIT_DEG)
-    if limit < 180.0 and not (math.isfinite(phase) and abs(phase) <= limit):
-        reasons.append(f'model > {limit:g} deg off')
+    if not reasons and model_off(phase):
+        label = 'model off'
     return {'scheme': job['scheme'], 'seed': job['seed'], 'attenuation_db': att,
             'trend_db': trend, 'trend_ci95': [lo, hi], 'label': label,
             'gain_ratio': ratio, 'phase_error_deg': phase, 'tail_resets': tail_resets,
@@ -147,7 +145,8 @@ def summary(rows: list[dict], schemes, seeds: list[int]) -> dict:
             'diverged': sum(r['diverged'] for r in mine), 'seeds': len(mine),
             'converged': sum(r['label'] == 'converged' for r in mine),
             'labels': {lab: sum(r['label'] == lab for r in mine)
-                       for lab in ('converged', 'improving', 'falling', 'undetermined')}}
+                       for lab in ('converged', 'improving', 'falling', 'undetermined',
+                                   'model off')}}
     for i, a in enumerate(schemes):
         for b in schemes[i + 1:]:
             d = paired_difference(att(b), att(a))
@@ -169,9 +168,6 @@ def main(argv=None) -> int:
     ap.add_argument('--samples', type=int, default=None,
                     help='samples per run (default: the study length of the plant)')
     ap.add_argument('--steady', action='store_true', help='steady-state start instead of rest')
-    ap.add_argument('--phase-limit', type=float, default=PHASE_LIMIT_DEG,
-                    help='a final model further off at the tone (deg) counts as diverged; '
-                         '180: no such rule')
     ap.add_argument('--workers', type=int, default=2)
     ap.add_argument('--quiet', action='store_true', help='no per-seed lines')
     ap.add_argument('--json', default=None)
@@ -182,7 +178,7 @@ def main(argv=None) -> int:
     samples = args.samples or STUDY_SAMPLES[args.plant]
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     jobs = [{'plant': args.plant, 'scheme': s, 'seed': i, 'samples': samples, 'pdc': pdc,
-             'dither': dither, 'steady': args.steady, 'phase_limit': args.phase_limit}
+             'dither': dither, 'steady': args.steady}
             for s in args.schemes for i in seeds]
     try:
         config(args.plant, args.schemes[0], seeds[0], samples, pdc, dither)

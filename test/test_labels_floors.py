@@ -18,6 +18,7 @@ from anc_control.metrics import (
     diverged_reasons,
     flat_trend,
     floor_margin,
+    model_off,
     running_attenuation_db,
     trend_label,
 )
@@ -76,11 +77,14 @@ class TestDivergedReasons:
         assert diverged_reasons(y_ref, y) == []
         assert diverged_reasons(y_ref, y, resets_in_tail=8858) == ['reset in the tail']
 
-    def test_a_model_off_by_139_degrees_is_diverged(self):
+    def test_a_model_off_by_139_degrees_is_model_off_never_converged(self):
+        """The run with a 139° model error at 1.6 dB: not a reason to call it dead (its output
+        is finite and better than uncontrolled), but labelled model off, never converged."""
         y_ref, y = self._runs(gain=10 ** (-1.6 / 20))          # 1.6 dB
-        assert diverged_reasons(y_ref, y, model_phase_error_deg=139.0) == ['model off at the tone']
-        assert diverged_reasons(y_ref, y, model_phase_error_deg=-MODEL_PHASE_LIMIT_DEG) == []
-        assert diverged_reasons(y_ref, y, model_phase_error_deg=math.nan) == ['model off at the tone']
+        assert diverged_reasons(y_ref, y) == []
+        assert model_off(139.0) and model_off(-139.0) and model_off(math.nan)
+        assert not model_off(MODEL_PHASE_LIMIT_DEG) and not model_off(-45.0)
+        assert not model_off(None)
 
     def test_non_finite_and_worse(self):
         y_ref, y = self._runs()
@@ -200,3 +204,28 @@ def test_running_attenuation_of_a_constant_ratio():
     y_ref = np.sin(0.3 * np.arange(1000))
     centres, db = running_attenuation_db(y_ref, 0.1 * y_ref, 100)
     np.testing.assert_allclose(db, 20.0, atol=1e-9)
+
+
+def test_a_model_off_run_is_counted_and_averaged_never_converged():
+    """Scheme A's runs: finite, attenuating, no resets, the model 140° off at the tone. The row
+    averages their attenuation (what the controller holds), counts them as model off, and no
+    seed reads converged."""
+    from anc_suite.study import report, runs
+
+    per_seed = {}
+    for s, (db, phase) in enumerate([(13.0, 140.0), (13.4, 128.0), (20.0, 10.0)]):
+        per_seed[('a', s)] = {'attenuation_db': db, 'attenuation_db_pp': db - 2.0,
+                              'diverged': False, 'diverged_reasons': [],
+                              'model_off': abs(phase) > MODEL_PHASE_LIMIT_DEG,
+                              'label': 'model off' if abs(phase) > 90 else 'converged',
+                              'converged': abs(phase) <= 90}
+    fields = runs._stats_fields(per_seed, 'a', 3)
+    assert fields['model_off'] == 2 and fields['model_off_seeds'] == [1, 2]
+    assert fields['diverged'] == 0 and fields['converged_seeds'] == 1
+    assert fields['attenuation_db_mean'] == pytest.approx((13.0 + 13.4 + 20.0) / 3)
+    row = {'id': 'isolator/pdc-online-A', 'attenuation_db': 13.0, **fields}
+    assert report._mean_cell(row).endswith('; model off 2/3')
+    cell = report._converged_cell({**row, 'label': 'model off', 'converged': False,
+                                   'model_phase_error_deg_at_tone': 140.0, 'trend_db': 0.3,
+                                   'trend_db_ci95': [-0.2, 0.8]})
+    assert cell.startswith('model off (+140° at the tone)') and '1/3 converged' in cell

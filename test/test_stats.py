@@ -111,8 +111,8 @@ class TestLabels:
                         {'key': 'default', 'controller': 'pdc', 'overrides': good}]}
         out = {r['key']: r['metrics'] for r in study.run_seed_group(job)}
         assert out['literal']['diverged'] and out['literal']['label'] == 'diverged'
-        assert {'worse than uncontrolled', 'model off at the tone'} <= set(
-            out['literal']['diverged_reasons']), out['literal']
+        assert 'worse than uncontrolled' in out['literal']['diverged_reasons'], out['literal']
+        assert out['literal']['model_off'], out['literal']
         assert not out['default']['diverged'] and out['default']['attenuation_db'] > 5
         per_seed = {}
         for key, m in out.items():

@@ -58,7 +58,8 @@ def test_every_run_with_every_field(quick_study):
             lo, hi = run['attenuation_db_pp_ci95']
             assert lo <= run['attenuation_db_pp_mean'] <= hi
         # converged = an equivalence test: the trend interval inside ±1 dB
-        assert run['label'] in ('converged', 'still improving', 'falling', 'undetermined', 'diverged')
+        assert run['label'] in ('converged', 'still improving', 'falling', 'undetermined', 'diverged',
+                                'model off')
         assert run['converged'] == (run['label'] == 'converged')
         if run['converged']:
             lo, hi = run['trend_db_ci95']

@@ -146,6 +146,8 @@ def _mean_cell(r: dict) -> str:
     cell = num(mean) + ci(r.get('attenuation_db_ci95'))
     if k:
         cell += f'; diverged {k}/{n}'
+    if r.get('model_off'):
+        cell += f'; model off {r["model_off"]}/{n}'
     return cell
 
 
@@ -168,6 +170,8 @@ def _converged_cell(r: dict) -> str:
         cell = 'diverged' + (f' ({", ".join(reasons)})' if reasons else '')
     else:
         cell = label
+        if label == 'model off' and math.isfinite(r.get('model_phase_error_deg_at_tone', math.nan)):
+            cell += f' ({r["model_phase_error_deg_at_tone"]:+.0f}° at the tone)'
         trend = r.get('trend_db')
         if trend is not None and math.isfinite(trend):
             cell += f' ({trend:+.1f} dB{ci(r.get("trend_db_ci95") or [math.nan, math.nan])})'
@@ -494,7 +498,7 @@ def _report_notes(doc: dict) -> list[str]:
     if models:
         parts.append('## The PDC\'s plant model at the disturbance frequency\n')
         parts.append('Seed 1, at the end of the run: the gain of the plant model the PDC runs (its '
-                     'pole-guarded copies; more than 90° off at the tone counts as diverged) '
+                     'pole-guarded copies; more than 90° off at the tone is labelled model off) '
                      'at the disturbance tone divided by the true plant\'s, and the phase error. The '
                      'controller needs the model right at the tone; a model with the wrong gain or '
                      'phase there mistunes the FxLMS and mis-estimates the disturbance. The last '

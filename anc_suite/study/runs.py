@@ -298,11 +298,12 @@ def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None,
     - ``attenuation_db_pp``: the paper's measure, peak-to-peak over the last disturbance period
       (:func:`~anc_control.metrics.attenuation_db_pp`);
     - ``diverged_reasons`` (:func:`~anc_control.metrics.diverged_reasons`: non-finite, worse
-      than uncontrolled, ``resets_in_tail`` > 0, the PDC's final model ``theta_model`` more
-      than 90° off at the tone) and ``diverged`` (any reason);
+      than uncontrolled, ``resets_in_tail`` > 0) and ``diverged`` (any reason);
+    - ``model_off``: the PDC's final model ``theta_model`` is more than 90° off the true plant
+      at the tone (:func:`~anc_control.metrics.model_off`);
     - ``trend_db``, ``trend_db_ci95`` (:func:`~anc_control.metrics.flat_trend`), ``label``
-      ('diverged' or :func:`~anc_control.metrics.trend_label`) and ``converged`` (label
-      'converged');
+      ('diverged', else 'model off', else :func:`~anc_control.metrics.trend_label`) and
+      ``converged`` (label 'converged');
     - ``floor_db_expected`` (the exact floor, = ``floor_db``), ``floor_db_linearised`` (the
       analytic floor: sensor noise plus the dither variance through the plant's linear u→y
       impulse response), ``floor_margin_db`` and its interval (by how much the run beats its
@@ -316,6 +317,7 @@ def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None,
         expected_floor_db,
         flat_trend,
         floor_margin,
+        model_off,
         running_attenuation_db,
         tail,
         trend_label,
@@ -332,11 +334,12 @@ def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None,
         m.update(model_at_tone(cfg, plant, theta_model))
         phase = m['model_phase_error_deg_at_tone']
     m['resets_in_tail'] = int(resets_in_tail)
-    m['diverged_reasons'] = diverged_reasons(y_ref, y, u, resets_in_tail=int(resets_in_tail),
-                                             model_phase_error_deg=phase)
+    m['diverged_reasons'] = diverged_reasons(y_ref, y, u, resets_in_tail=int(resets_in_tail))
     m['diverged'] = bool(m['diverged_reasons'])
+    m['model_off'] = model_off(phase)
     m['trend_db'], m['trend_db_ci95'] = flat_trend(centres, db, n)
-    m['label'] = 'diverged' if m['diverged'] else trend_label(m['trend_db_ci95'])
+    m['label'] = ('diverged' if m['diverged'] else 'model off' if m['model_off']
+                  else trend_label(m['trend_db_ci95']))
     m['converged'] = m['label'] == 'converged'
     m['floor_db_expected'] = m['floor_db']
     h = impulse if impulse is not None else _impulse(plant, n)
@@ -643,16 +646,20 @@ DEFAULT_SEEDS = 10
 
 DIVERGED_RULE = ('a run has diverged if any y or u sample is non-finite, or its output RMS over the '
                  'final 10 % is at or above the uncontrolled run\'s (attenuation <= 0 dB), or its '
-                 'controller restarted its FIR or its plant model during that final 10 %, or (PDC) its '
-                 'final plant model is more than 90 deg off the true plant at the disturbance tone; a '
+                 'controller restarted its FIR or its plant model during that final 10 %; a '
                  'diverged run is counted, never averaged into a dB figure (actuator saturation alone '
-                 'is not divergence: the STR on its ±10 limits still attenuates)')
+                 'is not divergence: the STR on its ±10 limits still attenuates). Model off: (PDC) the '
+                 'final plant model is more than 90 deg off the true plant at the disturbance tone; '
+                 'such a run is labelled model off, never converged, and counted (model off k/N), but '
+                 'its attenuation is what the controller holds and is averaged (near the loop\'s fixed '
+                 'point the FxLMS step does not depend on the model\'s phase: '
+                 'anc_control.metrics.diverged_reasons)')
 
 CONVERGED_RULE = ('the least-squares line through a run\'s running attenuation (windows of >= 4 '
                   'disturbance periods) over the second half of the run, and the 95 % interval of its '
                   'change across that half: converged = the interval lies inside ±1 dB (an equivalence '
                   'test); still improving = wholly above +1 dB; falling = wholly below -1 dB; otherwise '
-                  'undetermined; a diverged run is labelled diverged; the label column is seed 1\'s, '
+                  'undetermined; a diverged run is labelled diverged, a model-off run model off; the label column is seed 1\'s, '
                   'converged_seeds counts every seed')
 
 FLOOR_RULE = ('the exact floor of a run, by superposition: a second plant copy with the same seeds '
@@ -710,6 +717,9 @@ def _stats_fields(per_seed: dict, key: str, seeds: int) -> dict:
             'diverged_seeds': [s + 1 for s in range(seeds)
                                if (key, s) in per_seed and per_seed[(key, s)]['diverged']],
             'converged_seeds': sum(1 for m in ms if m['converged']),
+            'model_off': sum(1 for m in ms if m.get('model_off', False)),
+            'model_off_seeds': [s + 1 for s in range(seeds) if (key, s) in per_seed
+                                and per_seed[(key, s)].get('model_off', False)],
             'beats_expected_floor_seeds': beaten,
             'attenuation_db_seeds': [round(float(m['attenuation_db']), 4) for m in ms]}
 
