@@ -66,6 +66,13 @@ def plant_params(plants, actuation_topics) -> Schema:
                                    'actuation_topic and a subscriber on plant/y; u(0) may take '
                                    'this long too (realtime: the sample clock starts when u(0) '
                                    'arrived, or after this long)'),
+        'wait_for_subscribers': _node(0, 0, 1000, kind=int, unit='1', read_only=True,
+                                      doc='before y(0), also wait (at most start_delay_s) until '
+                                          'plant/y has this many matched subscribers, the '
+                                          'controller included (2: the controller and a recorder '
+                                          'started first; a short run can otherwise end before '
+                                          'discovery has matched the recorder); 0 or 1: the '
+                                          'controller alone'),
         'resend_period_s': _node(0.05, 1e-4, 60.0, unit='s',
                                  doc='lockstep: re-send y(k) while u(k) is missing, every this '
                                      'many seconds; realtime: the same for y(0) before the clock '

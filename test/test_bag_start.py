@@ -1,8 +1,11 @@
 """A recorder started before the plant has every sample from k = 0, every time: each node in its
 own process, in the walk-through's order (controller, recorder, plant), under the session's
-discovery range (the default one where the machine allows). The plant starts as soon as it sees
-the controller; the recorder, discovered a moment later, still gets the writers' history
-(transient-local sample streams). One run in the quick suite, ten in the slow one."""
+discovery range (the default one where the machine allows). The sample streams are
+transient-local, so a recorder matched a moment after the start still gets the writers' history;
+but a 2,000-sample run can end before discovery has matched the recorder at all (1 bag of 10 had
+str/u only, without wait_for_subscribers), so the plant is told to wait for its two subscribers
+(``wait_for_subscribers:=2``, as docs/bags.md says). One run in the quick suite, ten in the slow
+one."""
 from __future__ import annotations
 
 import pytest
@@ -28,13 +31,15 @@ def _one_run(ros_context, console, out) -> dict:
         names = ('str', 'recorder')
         assert col.spin_until(lambda: all(n in col.node.get_node_names() for n in names), 30.0), \
             (ctrl.output()[-1500:], rec.output()[-1500:])
-        plant = console.start('plant_simulator', *ros, '-p', f'max_samples:={N}')
+        plant = console.start('plant_simulator', *ros, '-p', f'max_samples:={N}',
+                              '-p', 'wait_for_subscribers:=2')
         assert plant.wait(90.0) == 0, plant.output()[-2000:]
         assert rec.interrupt(20.0) == 0, rec.output()[-2000:]
         assert ctrl.interrupt(10.0) == 0
     finally:
         col.close()
     series = bagio.read_bag(out).series
+    print("KEYS", sorted(series))
     ns = console.namespace
     return {t: (int(series[f'{ns}/{t}'].indices[0]), series[f'{ns}/{t}'].samples, series[f'{ns}/{t}'].gaps)
             for t in ('plant/y', 'plant/u', 'plant/d', 'str/u')}

@@ -14,7 +14,8 @@ loop of :func:`anc_control.simulate`. While waiting, y(k) (and plant/u(k−1)) a
 ``resend_period_s`` (a subscriber that matched late, or a restarted controller, gets them; the
 receivers drop duplicates by index). After ``actuation_timeout_s`` without u(k) the plant applies
 u = 0, warns (throttled) and goes on. Before y(0) the plant waits, at most ``start_delay_s``, for
-a publisher on ``actuation_topic`` and a subscriber on ``plant/y``; u(0) itself may take up to
+a publisher on ``actuation_topic`` and a subscriber on ``plant/y`` (``wait_for_subscribers``
+of them: with a recorder, 2); u(0) itself may take up to
 ``max(actuation_timeout_s, start_delay_s)`` (the rest of the graph may still be discovering).
 
 ``realtime``: a wall-clock timer at the plant's sample rate, started once u(0) came back for the
@@ -297,7 +298,10 @@ class PlantSimulator(SampleNode):
         """True when a controller publishes on actuation_topic (open loop: none needed) and someone
         listens to plant/y."""
         return ((self.actuation_topic == OPEN_LOOP or self.count_publishers(self.actuation_topic) > 0)
-                and self._pub_y.subscription_count() > 0)
+                and self._pub_y.subscription_count() >= self._subscribers_wanted())
+
+    def _subscribers_wanted(self) -> int:
+        return max(1, int(self.param('wait_for_subscribers')))
 
     def begin_run(self) -> float | None:
         """Once per node: reset the plant to y(0) at sample 0 and start the run's wall time,
@@ -505,7 +509,15 @@ class PlantSimulator(SampleNode):
         now = time.monotonic()
         self._d_frames.flush_if_old(now)
         if not self.started:
-            if self.gate_open() or now - self._t_created >= float(self.param('start_delay_s')):
+            if self.gate_open():
+                self.start()
+            elif now - self._t_created >= float(self.param('start_delay_s')):
+                have, want = self._pub_y.subscription_count(), self._subscribers_wanted()
+                if have < want:
+                    self.get_logger().warning(
+                        f'starting after start_delay_s with {have} of the {want} subscribers on '
+                        'plant/y asked for (wait_for_subscribers): the missing ones may lack the '
+                        'first samples')
                 self.start()
             return
         if self.mode == 'realtime' and self._tick_thread is None and not self.finished:

@@ -659,8 +659,8 @@ CONVERGED_RULE = ('the least-squares line through a run\'s running attenuation (
                   'disturbance periods) over the second half of the run, and the 95 % interval of its '
                   'change across that half: converged = the interval lies inside ±1 dB (an equivalence '
                   'test); still improving = wholly above +1 dB; falling = wholly below -1 dB; otherwise '
-                  'undetermined; a diverged run is labelled diverged, a model-off run model off; the label column is seed 1\'s, '
-                  'converged_seeds counts every seed')
+                  'undetermined; a diverged run is labelled diverged, a model-off run model off; the '
+                  'label column is seed 1\'s, converged_seeds counts every seed')
 
 FLOOR_RULE = ('the exact floor of a run, by superposition: a second plant copy with the same seeds '
               '(the same disturbance and noise) driven by the controller\'s output c without the '
