@@ -513,7 +513,7 @@ class PlantSimulator(SampleNode):
                 self.start()
             elif now - self._t_created >= float(self.param('start_delay_s')):
                 have, want = self._pub_y.subscription_count(), self._subscribers_wanted()
-                if have < want:
+                if have < want and int(self.param('wait_for_subscribers')) > 0:
                     self.get_logger().warning(
                         f'starting after start_delay_s with {have} of the {want} subscribers on '
                         'plant/y asked for (wait_for_subscribers): the missing ones may lack the '
