@@ -35,13 +35,13 @@ import numpy as np
 from anc_core import kernels as _K
 
 from .base import LinearModelMixin, Param, Plant
+from .disturbance import DisturbanceSource
 
 __all__ = ['FirPlant', 'LtiPlant', 'load_signal', 'MAX_TAPS']
 
 #: longest impulse response / recorded disturbance accepted (samples)
 MAX_TAPS = 10**7
 
-_BLOCK = 4096
 _ARRAY = '<array>'      # the params value of a path given as an array (Python only)
 _SR_RTOL = 1e-9         # sample rates "match" within this relative tolerance
 
@@ -255,7 +255,7 @@ _SOURCE_PARAMS = {
 }
 
 
-class _DataPlant(Plant):
+class _DataPlant(DisturbanceSource, Plant):
     """The disturbance signal, the paths and the per-sample loop of :class:`FirPlant` and
     :class:`LtiPlant` (subclasses build ``self._sec`` and ``self._pri`` in ``_make_paths``)."""
 
@@ -268,14 +268,7 @@ class _DataPlant(Plant):
     _sec: _Taps | _StateSpace
     _pri: _Taps | _StateSpace
     _file_rate: float | None
-    _w_file: np.ndarray             # the recorded disturbance (empty: tone or noise)
-    _phase: float
-    _dphase: float
-    _amp: float
     _kw: int
-    _wn_rng: np.random.Generator
-    _wn_buf: np.ndarray
-    _wn_i: int
 
     def __init__(self, **params):
         self._arrays = {}
@@ -329,52 +322,11 @@ class _DataPlant(Plant):
         self._amp = p['disturbance_amplitude']
         self._dphase = 2.0 * math.pi * p['disturbance_frequency_hz'] * self.dt
 
-    def _w_unit(self, k: int) -> float:
-        """The unit disturbance signal at sample k ≥ 0 (before the amplitude)."""
-        src = self.params['disturbance']
-        if src == 'tone':
-            th = self._phase
-            nxt = th + self._dphase
-            self._phase = nxt - 2.0 * math.pi if nxt > math.pi else nxt    # kept in (−π, π]
-            return math.sin(th)
-        if src == 'noise':
-            i = self._wn_i
-            if i >= _BLOCK:
-                self._wn_buf = self._wn_rng.standard_normal(_BLOCK)
-                i = 0
-            self._wn_i = i + 1
-            return float(self._wn_buf[i])
-        f = self._w_file
-        if k < f.size:
-            return float(f[k])
-        return float(f[k % f.size]) if self.params['disturbance_loop'] else 0.0
-
-    def _w_past(self, n: int) -> np.ndarray:
-        """[w(−1), w(−2), …, w(−n)] for the steady start (amplitude included)."""
-        p = self.params
-        if not p['steady_start'] or n == 0:
-            return np.zeros(0)
-        src = p['disturbance']
-        j = np.arange(1, n + 1)
-        if src == 'tone':
-            w = np.sin(p['disturbance_phase'] - self._dphase * j)
-        elif src == 'noise':
-            w = np.random.default_rng((self.seed, 2)).standard_normal(n)
-        elif p['disturbance_loop']:
-            f = self._w_file
-            w = f[(-j) % f.size]
-        else:
-            return np.zeros(0)
-        return self._amp * w
-
     def _past_length(self) -> int:
         return 0
 
     def _reset_state(self) -> None:
-        self._phase = math.remainder(self.params['disturbance_phase'], 2.0 * math.pi)
-        self._wn_rng = np.random.default_rng((self.seed, 1))
-        self._wn_buf = self._wn_rng.standard_normal(_BLOCK)
-        self._wn_i = 0
+        self._reset_source()
         self._reset_paths(self._w_past(self._past_length()))
         self._kw = 0
         self.d = self._pri.push(self._amp * self._w_unit(0))

@@ -34,11 +34,11 @@ import numpy as np
 from anc_core.schema import Schema
 
 from .base import REFERENCE_STREAM
+from .disturbance import BLOCK, DisturbanceSource
 
 __all__ = ['multichannel_class', 'MultichannelFirPlant', 'MultichannelLtiPlant', 'is_multichannel',
            'is_multichannel_ss', 'load_paths']
 
-_BLOCK = 4096
 _INDEX_EXT = ('.json', '.yaml', '.yml')
 #: parameters of the single-channel plant a multichannel plant does not take
 _SINGLE_ONLY = ('scenario', 'scenario_onset_s')
@@ -157,7 +157,7 @@ def load_paths(name: str, value, ndim: int, dt: float | None = None,
     return arr
 
 
-class MultichannelFirPlant:
+class MultichannelFirPlant(DisturbanceSource):
     """K-input, M-output FIR plant (see the module docstring). Parameters as for
     :class:`anc_plants.data.FirPlant` with ``secondary_path`` of shape (M, K, L) and
     ``primary_path`` of shape (M, Lp) (or '': d_m = w at every sensor); ``u_min``/``u_max``
@@ -166,10 +166,6 @@ class MultichannelFirPlant:
     name = 'fir'
 
     # set by reset / step; declared for the type checker, no values
-    _phase: float
-    _wn_i: int
-    _wn_rng: np.random.Generator
-    _wn_buf: np.ndarray
     _noise_i: int
     _noise_buf: np.ndarray
     _ref_i: int
@@ -292,53 +288,18 @@ class MultichannelFirPlant:
         i = np.arange(self._S.shape[2])
         return np.einsum('fi,mki->fmk', np.exp(-2j * np.pi * np.outer(f * self.dt, i)), self._S)
 
-    def _w_unit(self, k: int) -> float:
-        src = self.params['disturbance']
-        if src == 'tone':
-            th = self._phase
-            nxt = th + self._dphase
-            self._phase = nxt - 2.0 * math.pi if nxt > math.pi else nxt
-            return math.sin(th)
-        if src == 'noise':
-            i = self._wn_i
-            if i >= _BLOCK:
-                self._wn_buf = self._wn_rng.standard_normal(_BLOCK)
-                i = 0
-            self._wn_i = i + 1
-            return float(self._wn_buf[i])
-        fl = self._w_file
-        if k < fl.size:
-            return float(fl[k])
-        return float(fl[k % fl.size]) if self.params['disturbance_loop'] else 0.0
-
-    def _w_past(self, n: int) -> np.ndarray:
-        p = self.params
-        if not p['steady_start'] or n == 0:
-            return np.zeros(0)
-        j = np.arange(1, n + 1)
-        src = p['disturbance']
-        if src == 'tone':
-            w = np.sin(p['disturbance_phase'] - self._dphase * j)
-        elif src == 'noise':
-            w = np.random.default_rng((self.seed, 2)).standard_normal(n)
-        elif p['disturbance_loop']:
-            w = self._w_file[(-j) % self._w_file.size]
-        else:
-            return np.zeros(0)
-        return self._amp * w
-
     def _draw_noise(self) -> np.ndarray:
         i = self._noise_i
-        if i >= _BLOCK:
-            self._noise_buf = self._rng.standard_normal((_BLOCK, self.sensors))
+        if i >= BLOCK:
+            self._noise_buf = self._rng.standard_normal((BLOCK, self.sensors))
             i = 0
         self._noise_i = i + 1
         return self.params['noise_std'] * self._noise_buf[i]
 
     def _reference(self) -> float:
         i = self._ref_i
-        if i >= _BLOCK:
-            self._ref_buf = self._ref_rng.standard_normal(_BLOCK)
+        if i >= BLOCK:
+            self._ref_buf = self._ref_rng.standard_normal(BLOCK)
             i = 0
         self._ref_i = i + 1
         return math.sin(self._ref_phase) + self.params['reference_noise_std'] * float(
@@ -387,12 +348,9 @@ class MultichannelFirPlant:
         p = self.params
         M, K = self.sensors, self.actuators
         self._rng = np.random.default_rng(self.seed)
-        self._noise_buf = self._rng.standard_normal((_BLOCK, M))
+        self._noise_buf = self._rng.standard_normal((BLOCK, M))
         self._noise_i = 0
-        self._phase = math.remainder(p['disturbance_phase'], 2.0 * math.pi)
-        self._wn_rng = np.random.default_rng((self.seed, 1))
-        self._wn_buf = self._wn_rng.standard_normal(_BLOCK)
-        self._wn_i = 0
+        self._reset_source()
         self._reset_paths()
         self.k = 0
         self._kw = 0
@@ -401,7 +359,7 @@ class MultichannelFirPlant:
         self.d = self._push_w(self._amp * self._w_unit(0))
         self.noise = self._draw_noise()
         self._ref_rng = np.random.default_rng((self.seed, REFERENCE_STREAM))
-        self._ref_buf = self._ref_rng.standard_normal(_BLOCK)
+        self._ref_buf = self._ref_rng.standard_normal(BLOCK)
         self._ref_i = 0
         self._ref_phase = math.remainder(p['reference_phase'], 2.0 * math.pi)
         self.x = self._reference()
