@@ -2,6 +2,7 @@
 pyroomacoustics) under the multichannel FxLMS with online path models."""
 from __future__ import annotations
 
+import importlib.util
 import json
 from pathlib import Path
 
@@ -13,12 +14,19 @@ from anc_plants import make_plant
 
 ROOM = Path(__file__).resolve().parents[1] / 'examples' / 'room'
 
-#: the settings of scripts/room4x4_seeds.py (its 10-seed figures are in docs/multichannel.md)
-PLANT = {'secondary_path': str(ROOM / 'room4x4_secondary.npy'),
-         'primary_path': str(ROOM / 'room4x4_primary.npy'), 'dt': 1 / 2000,
-         'disturbance_frequency_hz': 120.0, 'noise_std': 0.005, 'u_min': -5.0, 'u_max': 5.0}
-CONTROLLER = {'model_taps': 255, 'model_mu': 0.2, 'model_mu_after': 0.005, 'notch_radius': 0.99,
-              'dither_amplitude': 0.05, 'adapt_after': 16000, 'mu': 0.02, 'fir_length': 4}
+
+def _script_settings():
+    """PLANT and CONTROLLER of scripts/room4x4_seeds.py (its 10-seed figures are in
+    docs/multichannel.md): the test runs the script's settings, not a copy of them."""
+    path = Path(__file__).resolve().parents[1] / 'scripts' / 'room4x4_seeds.py'
+    spec = importlib.util.spec_from_file_location('room4x4_seeds', path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.PLANT, module.CONTROLLER
+
+
+PLANT, CONTROLLER = _script_settings()
 
 
 def test_the_files_match_their_provenance():
