@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import copy
 import functools
-import os
 import signal
 import threading
 import time
@@ -19,6 +18,7 @@ from anc_control.registry import CONTROLLERS, SECTIONS, driver_codes
 from anc_control.simulate import resolve_config, simulate
 from anc_suite.testing import (
     console_fixture,  # noqa: F401  (the console fixture)
+    fifo_thread,
     ros_context_fixture,  # noqa: F401  (the ros_context fixture)
     unique_namespace,
 )
@@ -261,29 +261,16 @@ def _run_realtime_in(ros_context, cfg, seconds, namespace, during=None):
         called = False
         # as the console script does: this thread (the executor's) SCHED_FIFO just below the
         # clock, so that a GIL it holds at a tick is handed over at once (restored below)
-        fifo = _fifo(9)
-        try:
-            with single_blas_thread():
-                while not plant.finished and time.monotonic() < end:
-                    ex.spin_once(timeout_sec=0.05)
-                    if during is not None and not called and plant._sclock is not None:
-                        called = True
-                        during(plant)
-        finally:
-            if fifo:
-                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        with fifo_thread(9), single_blas_thread():
+            while not plant.finished and time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.05)
+                if during is not None and not called and plant._sclock is not None:
+                    called = True
+                    during(plant)
         plant.flush(5.0)
         return plant, plant.counters()
     finally:
         ex.shutdown()
-
-
-def _fifo(priority: int) -> bool:
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        return True
-    except (AttributeError, PermissionError, OSError):
-        return False
 
 
 @pytest.mark.slow

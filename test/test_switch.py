@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import copy
 import functools
-import os
 import re
 import threading
 import time
@@ -19,6 +18,7 @@ from anc_control.simulate import resolve_config
 from anc_suite.ros.switch import BEST_EFFORT, STRICT, switch_request
 from anc_suite.testing import (
     console_fixture,  # noqa: F401  (the console fixture)
+    fifo_thread,
     ros_context_fixture,  # noqa: F401  (the ros_context fixture)
     unique_namespace,
 )
@@ -123,19 +123,15 @@ def _switch_in_the_host(ros_context) -> int:
         time.sleep(0.5)                  # the client's start-up is over before the clock runs
         plant.host_start()
         asked = False
-        fifo = _fifo(9)           # as the console script: the executor thread just below the clock
-        try:
-            end = time.monotonic() + 30.0
-            with single_blas_thread():
-                while not plant.finished and time.monotonic() < end:
-                    ex.spin_once(timeout_sec=0.05)
-                    if not asked and plant.k >= rate:          # one second in
-                        asked = True
-                        client.stdin.write('go\n')
-                        client.stdin.flush()
-        finally:
-            if fifo:
-                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        end = time.monotonic() + 30.0
+        # as the console script: the executor thread just below the clock
+        with fifo_thread(9), single_blas_thread():
+            while not plant.finished and time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.05)
+                if not asked and plant.k >= rate:          # one second in
+                    asked = True
+                    client.stdin.write('go\n')
+                    client.stdin.flush()
         client.wait(10.0)
         reader.join(5.0)
         answer = json.loads(lines[-1])
@@ -170,14 +166,6 @@ def test_str_to_pdc_in_the_realtime_host_puts_no_late_tick_around_the_switch(ros
     """The timing of the same switch: no late tick within 50 ms of it (a timing figure, which
     a busy machine can break: in make test-slow)."""
     assert _switch_in_the_host(ros_context) == 0
-
-
-def _fifo(priority: int) -> bool:
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        return True
-    except (AttributeError, PermissionError, OSError):
-        return False
 
 
 def test_strict_refuses_a_target_that_is_not_ready_best_effort_leaves_it_out(ros_context):

@@ -31,6 +31,8 @@ network namespace of its own with only a loopback interface.
 """
 from __future__ import annotations
 
+import contextlib
+import os
 import time
 
 import pytest
@@ -63,7 +65,7 @@ __all__ = ['unique_namespace', 'ros_context', 'console', 'ros_context_fixture', 
            'wait_for', 'shm_files',
            'cleanup_shm', 'SampleCollector', 'DISCOVERY_RANGES', 'apply_discovery_range',
            'enter_private_network', 'private_network', 'default_range_skip_reason', 'requested_range',
-           'stop_process', 'PRIVATE_NETWORK_ENV']
+           'stop_process', 'PRIVATE_NETWORK_ENV', 'fifo_thread']
 
 
 def wait_for(predicate, timeout: float, interval: float = 0.02, spin=None) -> bool:
@@ -78,6 +80,23 @@ def wait_for(predicate, timeout: float, interval: float = 0.02, spin=None) -> bo
             spin()
         else:
             time.sleep(interval)
+
+
+@contextlib.contextmanager
+def fifo_thread(priority: int):
+    """SCHED_FIFO ``priority`` for the calling thread while the block runs, as a console script
+    gives the thread that spins its executor (one below its sample clock); normal scheduling
+    afterwards. Yields whether it was granted (it needs CAP_SYS_NICE or an rtprio limit)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        granted = True
+    except (AttributeError, PermissionError, OSError):
+        granted = False
+    try:
+        yield granted
+    finally:
+        if granted:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
 @pytest.fixture(name='ros_context')
