@@ -14,7 +14,8 @@ during the tail (the study's rule, :func:`anc_control.metrics.diverged_reasons`)
 plant model ends more than 90° off at the tone is labelled ``model off`` (counted, averaged, never
 converged: :func:`anc_control.metrics.model_off`). Otherwise its trend label is ``converged`` when
 the 95 % interval of the running attenuation's trend over the second half lies inside ±1 dB,
-``improving`` / ``falling`` when it lies wholly above / below, else ``undetermined``.
+``still improving`` / ``falling`` when it lies wholly above / below, else ``undetermined``
+(:func:`anc_control.metrics.trend_label`).
 
     python scripts/tune_pdc.py --plant duct --schemes B --seeds 10 --samples 24000 \\
         --set normalized=true --set eta=0.001 [--dither amplitude=0.5] [--workers 2] [--json F]
@@ -27,11 +28,18 @@ import math
 import sys
 from concurrent.futures import ProcessPoolExecutor
 
-import numpy as np
 import yaml
 
 from anc_control.experiment import load_experiment
-from anc_control.metrics import FLAT_DB, flat_trend, model_error_at, model_off, running_attenuation_db
+from anc_control.metrics import (
+    TREND_LABELS,
+    diverged_reasons,
+    flat_trend,
+    model_error_at,
+    model_off,
+    running_attenuation_db,
+    trend_label,
+)
 from anc_control.simulate import Lockstep, resolve_config
 from anc_control.stats import mean_ci, paired_difference
 
@@ -95,27 +103,15 @@ def run_one(job: dict) -> dict:
     window = max(int(plant.period_samples) * 4, n // 100, 1)
     centres, db = running_attenuation_db(res.y_uncontrolled, res.y, window)
     trend, (lo, hi) = flat_trend(centres, db, n)
-    if lo >= -FLAT_DB and hi <= FLAT_DB:
-        label = 'converged'
-    elif lo > FLAT_DB:
-        label = 'improving'
-    elif hi < -FLAT_DB:
-        label = 'falling'
-    else:
-        label = 'undetermined'
+    label = trend_label((lo, hi))
     f = float(plant.params['disturbance_frequency_hz'])
     pdc = cfg['pdc']
     ratio, phase = model_error_at(ctrl.theta_model,
                                   int(pdc['n']), int(pdc['m']),
                                   complex(plant.frequency_response(f)[0]), f, plant.dt)
     tail_resets = {k: int(after.get(k, 0)) - int(before.get(k, 0)) for k in _RESETS}
-    reasons = []
-    if not (np.isfinite(res.y).all() and math.isfinite(att)):
-        reasons.append('non-finite')
-    elif not att > 0.0:
-        reasons.append('worse than uncontrolled')
-    if any(tail_resets.values()):
-        reasons.append('reset in tail')
+    reasons = diverged_reasons(res.y_uncontrolled, res.y, res.u, TAIL,
+                               resets_in_tail=sum(tail_resets.values()))
     if not reasons and model_off(phase):
         label = 'model off'
     return {'scheme': job['scheme'], 'seed': job['seed'], 'attenuation_db': att,
@@ -145,8 +141,7 @@ def summary(rows: list[dict], schemes, seeds: list[int]) -> dict:
             'diverged': sum(r['diverged'] for r in mine), 'seeds': len(mine),
             'converged': sum(r['label'] == 'converged' for r in mine),
             'labels': {lab: sum(r['label'] == lab for r in mine)
-                       for lab in ('converged', 'improving', 'falling', 'undetermined',
-                                   'model off')}}
+                       for lab in (*TREND_LABELS, 'model off')}}
     for i, a in enumerate(schemes):
         for b in schemes[i + 1:]:
             d = paired_difference(att(b), att(a))
