@@ -136,21 +136,26 @@ def study(seeds: int, samples: int, schemes=('A', 'B')) -> dict:
     return out
 
 
+def paired_difference(a, b) -> tuple[float, float, float]:
+    """Mean of b − a over the paired seeds and its 95 % Student-t interval (lo, hi)."""
+    from scipy import stats
+
+    diff = np.asarray(b, dtype=float) - np.asarray(a, dtype=float)
+    half = stats.t.ppf(0.975, diff.size - 1) * diff.std(ddof=1) / math.sqrt(diff.size)
+    return float(diff.mean()), float(diff.mean() - half), float(diff.mean() + half)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--seeds', type=int, default=10)
     ap.add_argument('--samples', type=int, default=20000)
     args = ap.parse_args()
-    from scipy import stats
-
     res = study(args.seeds, args.samples, ('A', 'B', 'C'))
     for sc, dbs in res.items():
         print(f'scheme {sc}: ' + ' '.join(f'{v:.1f}' for v in dbs) +
               f'  mean {np.mean(dbs):.2f} dB')
-    diff = np.array(res['B']) - np.array(res['A'])
-    half = stats.t.ppf(0.975, diff.size - 1) * diff.std(ddof=1) / math.sqrt(diff.size)
-    print(f'B - A: {diff.mean():+.2f} dB [{diff.mean() - half:+.2f}, {diff.mean() + half:+.2f}]'
-          f' over {diff.size} seeds')
+    mean, lo, hi = paired_difference(res['A'], res['B'])
+    print(f'B - A: {mean:+.2f} dB [{lo:+.2f}, {hi:+.2f}] over {len(res["A"])} seeds')
 
 
 if __name__ == '__main__':

@@ -2,12 +2,9 @@
 (:mod:`external_isolator`: its own physics, disturbance, noise, dither and seeds), from rest."""
 from __future__ import annotations
 
-import math
-
 import external_isolator as ext
 import numpy as np
 import pytest
-from scipy import stats
 
 
 def test_the_outside_isolator_has_the_suites_physics_and_level():
@@ -38,9 +35,7 @@ def test_scheme_b_attenuates_15_db_and_beats_scheme_a_over_ten_seeds():
     res = ext.study(10, 20000)
     a, b = np.array(res['A']), np.array(res['B'])
     assert np.isfinite(a).all() and np.isfinite(b).all()
-    diff = b - a
-    half = stats.t.ppf(0.975, diff.size - 1) * diff.std(ddof=1) / math.sqrt(diff.size)
-    print(f'A {a.mean():.2f} dB, B {b.mean():.2f} dB, B - A {diff.mean():+.2f} '
-          f'[{diff.mean() - half:+.2f}, {diff.mean() + half:+.2f}]')
+    mean, lo, hi = ext.paired_difference(a, b)
+    print(f'A {a.mean():.2f} dB, B {b.mean():.2f} dB, B - A {mean:+.2f} [{lo:+.2f}, {hi:+.2f}]')
     assert b.mean() >= 15.0
-    assert diff.mean() - half > 0.0
+    assert lo > 0.0
