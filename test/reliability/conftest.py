@@ -215,10 +215,10 @@ class RosHarness:
         self.executor.add_node(n)
         return n
 
-    def raw_node(self, name):
+    def raw_node(self, name, namespace: str | None = None):
         from rclpy.node import Node
 
-        n = Node(name, context=self.ctx)
+        n = Node(name, context=self.ctx, namespace=namespace)
         self.nodes.append(n)
         self.executor.add_node(n)
         return n

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import anc_msgs_py
+from anc_suite.testing import unique_namespace
 
 from .conftest import BIN
 from .graphs import Collector, section
@@ -203,15 +204,19 @@ def test_str_orders_samples_drops_duplicates_counts_gaps(ros):
 
 @pytest.fixture
 def disordered_bag(ros, tmp_path):
-    """A bag recorded by the real recorder from a stream with gaps, duplicates and reordering."""
+    """A bag recorded by the real recorder from a stream with gaps, duplicates and reordering,
+    in a namespace of its own (a durable plant/y writer that another test of the worker left
+    alive would otherwise hand the recorder its history). Returns the bag and the namespace."""
     from std_msgs.msg import Float64MultiArray
 
     from anc_suite.nodes.recorder import BagRecorder
 
+    ns = unique_namespace()
     bag = tmp_path / 'disordered'
     rec = ros.node(BagRecorder, params={'output': str(bag), 'topics': ['plant/y', 'plant/d'],
-                                        'sample_period_s': 0.05, 'plant': 'isolator'})
-    feeder = ros.raw_node('bag_feeder')
+                                        'sample_period_s': 0.05, 'plant': 'isolator'},
+                   namespace=ns)
+    feeder = ros.raw_node('bag_feeder', namespace=ns)
     py = feeder.create_publisher(Float64MultiArray, 'plant/y', anc_msgs_py.sample_qos())
     pd = feeder.create_publisher(Float64MultiArray, 'plant/d', anc_msgs_py.sample_qos())
     assert ros.spin_until(lambda: py.get_subscription_count() and pd.get_subscription_count(), 10.0)
@@ -227,7 +232,7 @@ def disordered_bag(ros, tmp_path):
     assert ros.spin_until(lambda: sum(rec.stats()['recorded'].values()) >= n + len(order), 10.0), \
         rec.stats()
     rec.close()
-    return bag
+    return bag, ns
 
 
 def _anc(*args, tmp_path):
@@ -239,15 +244,16 @@ def _anc(*args, tmp_path):
 
 
 def test_bag_info_and_analyze_show_gaps_and_duplicates(disordered_bag, tmp_path):
-    info, text = _anc('info', str(disordered_bag), tmp_path=tmp_path)
-    row = next(t for t in info['topics'] if t['topic'] == '/plant/y')
+    bag, ns = disordered_bag
+    info, text = _anc('info', str(bag), tmp_path=tmp_path)
+    row = next(t for t in info['topics'] if t['topic'] == f'{ns}/plant/y')
     assert row['gaps'] == 4 and row['gap_runs'] == 2 and row['duplicates'] == 3, row
     assert row['samples'] == 596 and row['index_first'] == 0 and row['index_last'] == 599
     assert [list(g) for g in row['first_gaps']] == [[100, 102], [400, 400]]
     assert '100-102' in text                              # shown to the user, not only in JSON
-    d = next(t for t in info['topics'] if t['topic'] == '/plant/d')
+    d = next(t for t in info['topics'] if t['topic'] == f'{ns}/plant/d')
     assert d['gaps'] == 0 and d['duplicates'] == 0
-    res, text = _anc('analyze', str(disordered_bag), '--period-samples', '30', tmp_path=tmp_path)
+    res, text = _anc('analyze', str(bag), '--period-samples', '30', tmp_path=tmp_path)
     assert res['gaps'] == 4 and res['duplicates'] == 3, res
     assert res['aligned_samples'] == 596
     assert abs(res['attenuation_db'] - 20.0) < 0.5           # y = 0.1·d: exactly 20 dB
