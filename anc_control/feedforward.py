@@ -496,6 +496,8 @@ class FeedforwardFxLMS:
             self._fb = _Neutraliser(new)
         if any(new[k] != old[k] for k in SUPERVISOR_PARAMS):
             self._sup = make_supervisor(new)
+        if self._sup is not None:
+            self._fx.eta = new['mu'] * self._sup.scale
 
     # ------------------------------------------------------------------ the guard
     def _guard(self, th: np.ndarray) -> None:
@@ -609,6 +611,7 @@ class FeedforwardFxLMS:
             c *= gain
             if sup.take_restart():           # W from 0, the online models alert (P = δ·I)
                 fx.g[:] = 0.0
+                fx.eta = p['mu'] * sup.scale     # backed off (supervisor_backoff)
                 for rls in (self.rls, self._fb.rls):
                     rls.P = np.asfortranarray(np.eye(rls.n) * rls.delta)
         u = c + delta

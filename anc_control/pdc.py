@@ -38,6 +38,7 @@ from anc_control.estimators import RLS, Projection
 from anc_control.fir import LMS, FxLMS
 from anc_control.poles import guarded, refused, stabilise
 from anc_control.schema import MAX_ORDER, Param, PreparedChange, Schema, StaleChange
+from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor, supervisor_settings
 
 __all__ = ['PlantDisturbanceCanceler', 'PDC_SCHEMA', 'TUNINGS', 'SCHEMES', 'REGRESSORS']
 
@@ -124,7 +125,8 @@ PDC_SCHEMA = Schema({
                          doc='what the noise model is fitted to: the modelling signal or residual'),
     'normalized': Param(False, kind=bool, doc='extension (off = the paper): normalised FxLMS'),
     'adapt_after': Param(0, 0, math.inf, kind=int, unit='samples',
-                         doc='extension: hold the FxLMS weights for this many samples (0 = the paper)'),
+                         doc='extension: hold the FxLMS weights (offline: keep the copy of Q out '
+                             'of the loop) for this many samples (0 = the paper)'),
     'adapt_gate_deg': Param(0.0, 0.0, 180.0, unit='deg',
                             doc='extension: hold the FxLMS weights while the model\'s phase at the '
                                 'tone moved by more than this over the gate span (0 = off, the '
@@ -166,6 +168,7 @@ PDC_SCHEMA = Schema({
                         'and the controller weights (FxLMS online, Q offline) while acting; the '
                         'paper\'s motivating comparison; off resumes adaptation from the held '
                         'state'),
+    **SUPERVISOR_PARAMS,
 }, label='PDC')
 
 
@@ -266,7 +269,8 @@ class PlantDisturbanceCanceler:
     normalized : bool
         Extension, off by default: normalised FxLMS, step η/(ε + ‖x̄‖²).
     adapt_after : int
-        Extension, 0 by default: hold the FxLMS weights for this many samples ≥ 0.
+        Extension, 0 by default: hold the FxLMS weights for this many samples ≥ 0 (offline
+        tuning: c = 0 for as long, the inverse Q learning meanwhile).
     mu_inverse : float
         Offline tuning: step size of the inverse-model LMS, in (0, ∞); in (0, 2) when
         ``inverse_normalized`` (the default: the step is μ/‖s‖², scale-free).
@@ -342,7 +346,7 @@ class PlantDisturbanceCanceler:
                  notch_radius: float = 0.0, reset_threshold: float = 0.0,
                  reset_value: float = 1e4, freeze: bool = False, adapt_gate_deg: float = 0.0,
                  adapt_gate_span: int = 2000, estimator: str = 'rls',
-                 projection_eta: float = 0.5, projection_c: float = 1.0):
+                 projection_eta: float = 0.5, projection_c: float = 1.0, **supervision):
         raw = dict(n=n, m=m, fir_length=fir_length, tuning=tuning, scheme=scheme, eta=eta,
                    dither_amplitude=dither_amplitude, seed=seed, u_min=u_min, u_max=u_max,
                    delta=delta, forgetting=forgetting, y_limit=y_limit, regressor=regressor,
@@ -357,12 +361,14 @@ class PlantDisturbanceCanceler:
                    adapt_gate_deg=adapt_gate_deg, adapt_gate_span=adapt_gate_span,
                    estimator=estimator, projection_eta=projection_eta,
                    projection_c=projection_c)
+        raw.update(supervisor_settings(supervision))    # supervisor, supervisor_window, …
         self._raw = raw
         self._p = _validate(raw)
         self._build_model()
         self._build_fir()
         self._build_dither()
         self._zero_counters()
+        self._sup = make_supervisor(self._p)
         self._cache_settings()
 
     # ------------------------------------------------------------------ construction / reset
@@ -391,6 +397,9 @@ class PlantDisturbanceCanceler:
             self._gate_open = True
         self._copy_limit = min(self._lim, COPY_FACTOR * self._y_peak) if self._y_peak > 0 else self._lim
         self._loop_gain = p['loop_gain']
+        sup = getattr(self, '_sup', None)
+        if sup is not None:                    # a supervisor's backoffs so far
+            self._loop_gain *= sup.scale
         self._u_min, self._u_max = p['u_min'], p['u_max']
         reach = max(abs(p['u_min']), abs(p['u_max']))
         self._c_limit = C_FACTOR * reach if math.isfinite(reach) else self._lim
@@ -474,11 +483,12 @@ class PlantDisturbanceCanceler:
 
     def reset(self) -> None:
         """Back to the initial state: θ = 0, P = δI, zero weights and histories, counters 0,
-        internal dithers restarted."""
+        internal dithers restarted, the supervisor measuring afresh."""
         self._build_model()
         self._build_fir()
         self._build_dither()
         self._zero_counters()
+        self._sup = make_supervisor(self._p)
         self._cache_settings()
 
     # ------------------------------------------------------------------ properties
@@ -531,7 +541,7 @@ class PlantDisturbanceCanceler:
     def weights(self) -> np.ndarray:
         """The FIR controller weights in the loop, c = weights·[x(k)…x(k−ℓ+1)] (offline: −κ·Q)."""
         if self._p['tuning'] == 'offline':
-            return -self._p['loop_gain'] * self._inv.w
+            return -self._loop_gain * self._inv.w
         return self._fx.g.copy()
 
     @property
@@ -599,6 +609,7 @@ class PlantDisturbanceCanceler:
             'tone_rad': w,
             'model_gain_at_tone': gain,
             'model_phase_deg_at_tone': phase,
+            **({} if self._sup is None else self._sup.diagnostics()),
         }
 
     def model_at_tone(self) -> tuple[float, float, float]:
@@ -673,8 +684,13 @@ class PlantDisturbanceCanceler:
         inv.mu, inv.normalized = new['mu_inverse'], new['inverse_normalized']
         if any(new[k] != old[k] for k in _DITHER_KEYS):
             self._build_dither()
+        if any(new[k] != old[k] for k in SUPERVISOR_PARAMS):
+            self._sup = make_supervisor(new)
+        if self._sup is not None:              # the step backed off by the restarts so far
+            fx.eta = new['eta'] * self._sup.scale
+            self._loop_gain = new['loop_gain'] * self._sup.scale
         if old['tuning'] == 'offline' and new['tuning'] == 'online':
-            fx.g[:] = -new['loop_gain'] * inv.w
+            fx.g[:] = -self._loop_gain * inv.w
 
     # ------------------------------------------------------------------ the guard
     def _guard(self, th: np.ndarray) -> None:
@@ -913,8 +929,11 @@ class PlantDisturbanceCanceler:
         fx = self._fx
         fx.push_reference(x_k)             # x(k) = d̂(k), x̄(k) = P̂[x](k) from x up to k−1
         online = self._online
+        sup = self._sup                    # the supervisor's gain on c (None: no supervisor)
+        gain = 1.0 if sup is None else sup.step(y if good else None)
         if online:
-            if good and self._k > self._adapt_after and not self._frozen:
+            if good and self._k > self._adapt_after and not self._frozen and (
+                    sup is None or sup.adapt):
                 if self._gate_open:
                     fx.adapt(-y)           # eq (15): e(k) = y*(k) − y(k), y* = 0
                 else:
@@ -926,12 +945,19 @@ class PlantDisturbanceCanceler:
         elif online:
             c = fx.output()
         else:
-            c = -self._loop_gain * float(self._inv.w.dot(fx.x_line.view()))
+            if self._k > self._adapt_after:
+                c = -self._loop_gain * float(self._inv.w.dot(fx.x_line.view()))
+            else:
+                c = 0.0                    # Q's copy enters the loop after adapt_after samples
         if not -self._c_limit <= c <= self._c_limit:
             # diverged weights (non-finite, or far beyond what the actuator can apply, where the
             # loop would sit on its limits for good): restart the controller from 0
             c = 0.0
             self._restart(model=False)
+        if sup is not None:
+            c *= gain
+            if sup.take_restart():
+                self._supervisor_restart(sup.scale)
         u = c + delta_k
         if u > self._u_max:
             u = self._u_max
@@ -941,6 +967,17 @@ class PlantDisturbanceCanceler:
             self._sat += 1
         self.c, self.u, self.dither = u - delta_k, u, delta_k   # c: the share of what is sent
         return u
+
+    def _supervisor_restart(self, scale: float) -> None:
+        """The supervisor faded u out: the controller starts over from zero weights (FxLMS,
+        the offline inverse), with its step backed off to ``scale`` times the
+        set one (η online, κ offline). The plant model keeps θ and P: it is identified from the
+        dither, which went on through the fade."""
+        fx = self._fx
+        fx.reset()
+        self._inv.reset()
+        fx.eta = self._p['eta'] * scale
+        self._loop_gain = self._p['loop_gain'] * scale
 
     def _fit_noise_model(self, v: float, adapt: bool = True) -> None:
         """One update of the prewhitening filter H from the noise-model signal v(k) (``adapt``

@@ -187,12 +187,14 @@ _NOT_RESETS = frozenset({'covariance_resets', 'change_resets', 'rls_change_reset
 def reset_count(ctrl) -> int:
     """How often a controller core has restarted its FIR or its plant model so far: the sum of
     its ``diagnostics()`` counters named ``*_resets`` (``fir_resets``, ``rls_resets``, …),
-    except the covariance and change resets; 0 for no controller."""
+    except the covariance and change resets, and ``*_restarts`` (a supervisor's restarts from
+    zero weights); 0 for no controller."""
     diag = getattr(ctrl, 'diagnostics', None)
     if diag is None:
         return 0
     return int(sum(int(v) for k, v in diag().items()
-                   if k.endswith('resets') and k not in _NOT_RESETS and isinstance(v, (int, np.integer))))
+                   if k.endswith(('resets', 'restarts')) and k not in _NOT_RESETS
+                   and isinstance(v, (int, np.integer))))
 
 
 def tail_start(samples: int, fraction: float = 0.1) -> int:

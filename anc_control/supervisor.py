@@ -7,15 +7,19 @@ level — the rms of y measured while the controller's output c is held at 0 (th
 — and acts when y stays above it:
 
 1. *measure* (``window`` samples, at the start and after every restart): c is held at 0 (gain
-   0) and adaptation of the control filter is held; the mean square of y over the window is the
-   uncontrolled level L².
+   0) and adaptation of the control filter is held; the mean square of y over the window's
+   second half is the uncontrolled level L² (the first half lets the plant settle: the ring-down
+   of a loop that was just faded out, or the build-up of the response from rest).
 2. *run*: gain 1, the controller adapts; the running mean square of y (exponential, memory
    ``window`` samples, started at L²) is watched. When it stays above L²·10^(margin/10) for
    ``hold`` consecutive samples, the supervisor trips (counted in ``trips``).
 3. *fade* (``fade`` samples): the gain on c falls linearly to 0 (no step in u), adaptation held.
    At its end the controller restarts its adaptation (``take_restart`` is True once; counted in
    ``restarts``): the controller zeroes its filter and makes its models alert again, and the
-   supervisor measures the level afresh (1.).
+   supervisor measures the level afresh (1.). With ``backoff`` < 1 each restart also backs off
+   the controller's step: ``scale`` = backoff^restarts multiplies it (the FxLMS step, the PDC's
+   offline loop gain), so that a loop that went unstable with one step starts over with a
+   smaller one instead of repeating the same cycle.
 
 Each action is counted, and logged once (the first trip and the first restart, through the
 ``log`` callable; later ones are counted only), so that a path that keeps changing does not
@@ -47,6 +51,10 @@ SUPERVISOR_PARAMS = {
     'supervisor_margin_db': Param(1.0, 0.0, 40.0, unit='dB',
                                   doc='supervisor: the running rms of y counts as above the '
                                       'uncontrolled level beyond this margin'),
+    'supervisor_backoff': Param(1.0, 0.0, 1.0, lo_open=True, unit='1',
+                                doc='supervisor: at each restart the controller\'s adaptation '
+                                    'step (and the PDC\'s offline loop gain) is multiplied by '
+                                    'this factor (1 = start over with the same step)'),
 }
 
 MEASURE, RUN, FADE = 'measure', 'run', 'fade'
@@ -73,14 +81,18 @@ class Supervisor:
         the level before a trip, of the fade.
     margin_db : float
         Margin (dB, ≥ 0) above the level that counts as above.
+    backoff : float
+        Factor in (0, 1] on the controller's step at each restart (1: no backoff).
     log : callable or None
         Called with one line at the first trip and the first restart (default: the
         ``anc_control.supervisor`` logger's warning).
     """
 
     def __init__(self, window: int = 600, hold: int = 300, fade: int = 300,
-                 margin_db: float = 1.0, log: Callable[[str], None] | None = None):
+                 margin_db: float = 1.0, log: Callable[[str], None] | None = None,
+                 backoff: float = 1.0):
         spec = SUPERVISOR_PARAMS
+        self.backoff = spec['supervisor_backoff'].check('backoff', backoff)
         self.window = spec['supervisor_window'].check('window', window)
         self.hold = spec['supervisor_hold'].check('hold', hold)
         self.fade = spec['supervisor_fade'].check('fade', fade)
@@ -102,6 +114,11 @@ class Supervisor:
         self.gain = 0.0
         self.level = math.nan        # the uncontrolled rms (nan until measured)
         self.ms = math.nan           # the running mean square of y
+
+    @property
+    def scale(self) -> float:
+        """The factor on the controller's step: backoff^restarts (1 before any restart)."""
+        return self.backoff ** self.restarts
 
     @property
     def adapt(self) -> bool:
@@ -127,11 +144,13 @@ class Supervisor:
         st = self.state
         if st == MEASURE:
             if y is not None:
-                self._sum += y * y
                 self._i += 1
+                if self._i > self.window // 2:      # the second half: the settled plant
+                    self._sum += y * y
                 if self._i >= self.window:
-                    self.level = math.sqrt(self._sum / self._i)
-                    self.ms = self._sum / self._i
+                    used = self.window - self.window // 2
+                    self.level = math.sqrt(self._sum / used)
+                    self.ms = self._sum / used
                     self.state = RUN
                     self._above = 0
             self.gain = 0.0
@@ -169,9 +188,10 @@ class Supervisor:
 
     def diagnostics(self) -> dict:
         """``supervisor_trips``, ``supervisor_restarts``, ``supervisor_level`` (the uncontrolled
-        rms; nan while measuring), ``supervisor_state`` (0 measure, 1 run, 2 fade)."""
+        rms; nan while measuring), ``supervisor_state`` (0 measure, 1 run, 2 fade),
+        ``supervisor_scale`` (the factor on the step after the backoffs so far)."""
         return {'supervisor_trips': self.trips, 'supervisor_restarts': self.restarts,
-                'supervisor_level': self.level,
+                'supervisor_level': self.level, 'supervisor_scale': self.scale,
                 'supervisor_state': {MEASURE: 0, RUN: 1, FADE: 2}[self.state]}
 
 
@@ -181,4 +201,5 @@ def make_supervisor(p: dict, log: Callable[[str], None] | None = None) -> Superv
     if not p.get('supervisor', False):
         return None
     return Supervisor(p['supervisor_window'], p['supervisor_hold'], p['supervisor_fade'],
-                      p['supervisor_margin_db'], log=log)
+                      p['supervisor_margin_db'], log=log,
+                      backoff=p.get('supervisor_backoff', 1.0))

@@ -60,8 +60,9 @@
     # FxLMS from rest (docs/experiments.md, scripts/tune_pdc.py, 10 seeds, plant and dither seeds
     # varied together): eta = 3e-7 with the adaptation gate (adapt_gate_deg 30: the weights are
     # held while the model's phase at the tone still moves by more than 30 deg between the model
-    # of now and of min(k/2, 2000) samples ago) gives A/B/C 13.1/20.0/21.5 dB at 20,000 samples,
-    # 14.3/20.3/21.3 at 40,000, 0 diverged; without the gate 7e-9 (the steady-start choice) gives
+    # of now and of min(k/2, 2000) samples ago) and the supervisor below gives A/B/C
+    # 13.1/19.4/21.2 dB at 20,000 samples, 14.2/20.2/21.3 at 40,000, 0 diverged, no trip (without
+    # the supervisor: 13.1/20.0/21.5; its 600-sample level measurement delays the start); without the gate 7e-9 (the steady-start choice) gives
     # B 11.8 dB, still improving. The step is not normalised: normalised FxLMS (eta 0.005) makes
     # the step independent of the model's gain, and scheme A (whose model ends at ~0.1 x the
     # plant's gain) then converges as fast as B, A 20.6 / B 19.9 dB; unnormalised, A's small model
@@ -77,7 +78,17 @@
     # 0-19 x 20,000 samples (_overrides('isolator', {'pdc': {tuning: offline, scheme: C, ...}},
     # seed)): mu 0.2 / gain 0.12: 20/20 converged, 0 diverged, 7.0 dB (paired -0.3 dB
     # [-0.56, -0.05] vs 0.03 / 0.15, 7.3 dB); mu 0.2 / 0.13-0.14 and mu 0.3 leave a seed
-    # diverged or rising; Delta 2, 15 diverge most seeds. u limits = the actuator's.
+    # diverged or rising; Delta 2, 15 diverge most seeds. From rest the copy of Q rang at the
+    # second mode on 1 seed of 10 (y ~15x the uncontrolled rms, u on its limits, for good); the
+    # supervisor (y above its own estimate of the uncontrolled level by 6 dB for 300 samples:
+    # fade u to 0, restart from zero weights with the step, here the loop gain, halved) catches
+    # it: offline-C 7.6 [5.5, 9.6] dB at 20,000 samples, 7.0 [5.2, 8.9] at 40,000, 0 of 10
+    # diverged at both (python scripts/tune_pdc.py --plant isolator --schemes C --set
+    # tuning=offline [--samples 40000]). u limits = the actuator's.
+    supervisor: true
+    supervisor_window: 600
+    supervisor_margin_db: 6.0
+    supervisor_backoff: 0.5
     eta: 3.0e-7
     adapt_gate_deg: 30.0
     notch_radius: 0.9

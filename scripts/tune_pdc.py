@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """The PDC of one experiment over N independent seeds, from rest, in-process.
 
-Each seed i shifts the plant's seed *and* the dither's seed by i together (the study's seed rule),
+Each seed i shifts every seed of the run by i together — the plant's, the dither node's and the
+PDC core's own (its internal and offline second dither): the study's seed rule,
+:func:`anc_suite.study.runs._overrides` —
 the plant starts from rest (``steady_start: false``) with zero weights, and each run goes
 through :class:`anc_control.simulate.Lockstep`. Printed per scheme: every seed's attenuation
 over the last 10 % of the run, its trend label, the resets and the model's phase error at the
@@ -30,7 +32,6 @@ from concurrent.futures import ProcessPoolExecutor
 
 import yaml
 
-from anc_control.experiment import load_experiment
 from anc_control.metrics import (
     TREND_LABELS,
     diverged_reasons,
@@ -42,12 +43,11 @@ from anc_control.metrics import (
 )
 from anc_control.simulate import Lockstep, resolve_config
 from anc_control.stats import mean_ci, paired_difference
-
-#: the study's run length of each experiment (samples)
-STUDY_SAMPLES = {'isolator': 20000, 'magnetostrictive': 10000, 'duct': 12000}
+from anc_suite.study.runs import SAMPLES as STUDY_SAMPLES
+from anc_suite.study.runs import _overrides
 #: the attenuation (and the tail that must see no reset) is over this final fraction of a run
 TAIL = 0.1
-_RESETS = ('fir_resets', 'model_resets', 'rls_resets')
+_RESETS = ('fir_resets', 'model_resets', 'rls_resets', 'supervisor_restarts')
 
 
 def _value(text: str):
@@ -72,15 +72,12 @@ def _pairs(items, ap) -> dict:
 
 def config(plant: str, scheme: str, seed: int, samples: int, pdc: dict, dither: dict,
            steady: bool = False) -> dict:
-    """The resolved run of seed offset ``seed``: plant and dither seeds shifted together."""
-    base = load_experiment(plant)
-    return resolve_config({
-        'experiment': plant, 'controller': 'pdc', 'samples': samples,
-        'plant': {'seed': int(base['plant'].get('seed', 0)) + seed, 'steady_start': steady,
-                  'actuation_topic': 'pdc/u'},
-        'dither': {**dither, 'seed': int(base.get('dither', {}).get('seed', 0)) + seed},
-        'pdc': {'tuning': 'online', 'scheme': scheme, **pdc},
-    })
+    """The resolved run of seed offset ``seed``: every seed of the run shifted together."""
+    sections = {'plant': {'steady_start': steady, 'actuation_topic': 'pdc/u'},
+                'dither': dict(dither),
+                'pdc': {'tuning': 'online', 'scheme': scheme, **pdc}}
+    return resolve_config({'experiment': plant, 'controller': 'pdc', 'samples': samples,
+                           **_overrides(plant, sections, seed)})
 
 
 def run_one(job: dict) -> dict:
@@ -120,6 +117,7 @@ def run_one(job: dict) -> dict:
             'resets': {k: int(after.get(k, 0)) for k in _RESETS},
             'guard_refusals': int(after.get('guard_refusals', 0)),
             'hold_samples': int(after.get('adapt_held', 0)),
+            'supervisor_trips': int(after.get('supervisor_trips', 0)),
             'diverged': bool(reasons), 'why': reasons}
 
 
@@ -191,6 +189,7 @@ def main(argv=None) -> int:
                   f"{r['label']:12s} trend {r['trend_db']:+6.2f} [{r['trend_ci95'][0]:+.2f}, "
                   f"{r['trend_ci95'][1]:+.2f}]  model x{r['gain_ratio']:.2f} "
                   f"{r['phase_error_deg']:+6.1f} deg  resets {r['resets']}"
+                  f"{'  supervisor trips ' + str(r['supervisor_trips']) if r['supervisor_trips'] else ''}"
                   f"{'  DIVERGED: ' + ', '.join(r['why']) if r['diverged'] else ''}")
     out = summary(rows, args.schemes, seeds)
     for s, row in out['schemes'].items():

@@ -72,10 +72,14 @@ def test_schema_check_complete_and_views():
 @pytest.mark.parametrize('cls, schema', CORES, ids=lambda x: getattr(x, '__name__', ''))
 def test_core_constructor_defaults_are_the_schema(cls, schema):
     """The schema is the one list of a core's parameters: every keyword of its constructor is
-    in it with the same default (n, m of the identifier have none: the schema's are the node's)."""
+    in it with the same default (n, m of the identifier have none: the schema's are the node's);
+    a core that takes ``**supervision`` takes exactly the supervisor's parameters through it."""
+    from anc_control.supervisor import SUPERVISOR_PARAMS
     sig = inspect.signature(cls.__init__)
-    keywords = [k for k in sig.parameters if k != 'self']
-    assert set(keywords) == set(schema)
+    keywords = [k for k, p in sig.parameters.items()
+                if k != 'self' and p.kind is not inspect.Parameter.VAR_KEYWORD]
+    extra = set(SUPERVISOR_PARAMS) if 'supervision' in sig.parameters else set()
+    assert set(keywords) | extra == set(schema) and not set(keywords) & extra
     for name in keywords:
         default = sig.parameters[name].default
         if default is not inspect.Parameter.empty:

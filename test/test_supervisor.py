@@ -13,7 +13,8 @@ from anc_control.supervisor import Supervisor
 
 
 def _tone(amp: float, n: int, k0: int = 0) -> np.ndarray:
-    return amp * np.sin(0.2 * np.arange(k0, k0 + n))
+    """A tone of period 25 samples: whole periods in the half windows the level is measured on."""
+    return amp * np.sin(2 * np.pi / 25 * np.arange(k0, k0 + n))
 
 
 def test_it_measures_the_level_then_trips_fades_and_restarts_once():
@@ -138,3 +139,54 @@ def test_a_path_that_keeps_flipping_never_drives_u_to_its_limit_when_supervised(
     assert worst[False] < -12.0 and peak[False] == 5.0
     assert worst[True] > -8.0 and peak[True] < 4.5
     assert trips[True] == 8
+
+
+def test_the_level_is_the_settled_half_of_the_window_and_each_restart_backs_off_the_step():
+    """After a fade the plant still rings: the first half of the measurement window (here 10×
+    the level) does not enter the level. With backoff 0.5 the step factor halves at each
+    restart: 1, 0.5, 0.25."""
+    sup = Supervisor(window=100, hold=20, fade=10, margin_db=1.0, backoff=0.5, log=lambda s: None)
+    assert sup.scale == 1.0
+    for v in np.r_[_tone(10.0, 50), _tone(1.0, 50, 50)]:
+        sup.step(v)
+    assert sup.level == pytest.approx(1 / math.sqrt(2), rel=1e-9)
+    scales = []
+    for amp in (4.0, 16.0):               # 12 dB above the level: trip, fade, restart
+        for v in _tone(amp, 2000):
+            sup.step(v)
+            if sup.take_restart():
+                scales.append(sup.scale)
+                break
+        for v in _tone(amp, 100):         # the level measured afresh at this amplitude
+            sup.step(v)
+        assert sup.level == pytest.approx(amp / math.sqrt(2), rel=1e-9)
+    assert scales == [0.5, 0.25] and sup.diagnostics()['supervisor_scale'] == 0.25
+    with pytest.raises(ValueError, match='backoff'):
+        Supervisor(backoff=0.0)
+
+
+def test_the_supervised_offline_pdc_whose_loop_goes_unstable_is_faded_and_backed_off():
+    """Isolator, offline tuning, scheme C, the shipped settings, seed 10 of the study (offset 9),
+    from rest: unsupervised, the copy of Q in the loop goes unstable (y rings at the second mode,
+    then u sits on its ±100 limits, the model drifts to ~12× the plant's gain) and the run ends
+    worse than uncontrolled (−21.9 dB at the study's 20,000 samples). Supervised (the shipped
+    supervisor settings), the supervisor trips, restarts with the loop gain halved, and the run
+    attenuates; u stays far from its limits."""
+    from anc_suite.study import runs
+
+    n = 12000
+    res = {}
+    for sup in (False, True):
+        over = runs._overrides('isolator', {'pdc': {'tuning': 'offline', 'scheme': 'C',
+                                                    'supervisor': sup}}, 9)
+        res[sup] = simulate(runs._config('isolator', 'pdc', n, over))
+
+    def db(r):
+        return 20 * math.log10(np.sqrt(np.mean(r.y_uncontrolled[-2000:] ** 2))
+                               / np.sqrt(np.mean(r.y[-2000:] ** 2)))
+
+    assert db(res[False]) < 0.0 and np.mean(np.abs(res[False].u[-2000:])) > 50.0
+    assert db(res[True]) > 2.0
+    diag = res[True].diagnostics
+    assert diag['supervisor_trips'] >= 1 and diag['supervisor_scale'] <= 0.5
+    assert np.max(np.abs(res[True].u[n // 2:])) < 50.0
