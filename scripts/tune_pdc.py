@@ -45,6 +45,7 @@ from anc_control.simulate import Lockstep, resolve_config
 from anc_control.stats import mean_ci, paired_difference
 from anc_suite.study.runs import SAMPLES as STUDY_SAMPLES
 from anc_suite.study.runs import _overrides
+
 #: the attenuation (and the tail that must see no reset) is over this final fraction of a run
 TAIL = 0.1
 _RESETS = ('fir_resets', 'model_resets', 'rls_resets', 'supervisor_restarts')

@@ -24,7 +24,7 @@ from anc_control.simulate import model_snapshot, reset_count, resolve_config, su
 
 __all__ = ['RUNS', 'RunSpec', 'SAMPLES', 'QUICK_SAMPLES', 'SENSITIVITY_SEEDS', 'DEFAULT_SEEDS',
            'DIVERGED_RULE', 'CONVERGED_RULE', 'FLOOR_RULE', 'VERDICT_RULE', 'floor_errors',
-           'seed_metrics', 'model_at_tone', 'run_seed_group', 'comparisons']
+           'seed_metrics', 'model_at_tone', 'run_seed_group', 'seed_runs', 'comparisons']
 
 
 @dataclass(frozen=True)
@@ -594,6 +594,18 @@ def _scenario_run(scen, scheme: str, seed: int, quick: bool) -> dict:
             'scenario': scen.id, 'samples': n, 'change_sample': k0, 'base_overrides': over}
 
 
+def seed_runs(plant: str, specs, seed: int) -> list[dict]:
+    """The runs of :func:`run_seed_group` for seed offset ``seed`` (0-based) of every spec of
+    ``plant`` in ``specs``: each with the study's seed shift (:func:`_overrides`) and its
+    controller's actuation topic."""
+    runs = []
+    for spec in (s for s in specs if s.plant == plant):
+        over = _overrides(plant, spec.overrides, seed)
+        over.setdefault('plant', {})['actuation_topic'] = CONTROLLERS[spec.controller].topic
+        runs.append({'key': spec.id, 'controller': spec.controller, 'overrides': over})
+    return runs
+
+
 def _seed_jobs(specs, samples: dict, seeds: int, sensitivity: bool, scenarios=(),
                quick: bool = False) -> list[dict]:
     """The in-process jobs of the study: seeds 2 … N of every run (one job per plant and seed),
@@ -609,11 +621,7 @@ def _seed_jobs(specs, samples: dict, seeds: int, sensitivity: bool, scenarios=()
         jobs.append({'plant': scen.plant, 'samples': samples[scen.plant], 'seed': 0, 'runs': runs})
     for plant in dict.fromkeys(s.plant for s in specs):
         for seed in range(1, seeds):
-            runs = []
-            for spec in (s for s in specs if s.plant == plant):
-                over = _overrides(plant, spec.overrides, seed)
-                over.setdefault('plant', {})['actuation_topic'] = CONTROLLERS[spec.controller].topic
-                runs.append({'key': spec.id, 'controller': spec.controller, 'overrides': over})
+            runs = seed_runs(plant, specs, seed)
             for scen in (sc for sc in scenarios if sc.plant == plant):
                 for scheme in scen.schemes:
                     run = _scenario_run(scen, scheme, seed, quick)
