@@ -1,5 +1,5 @@
 """The duct's feedforward FxLMS after its secondary path flips (scenario secondary-change), with
-and without the supervisor, per plant seed:
+and without the supervisor, per seed (the study's seed rule: plant and FxLMS dither seeds together):
 
     python scripts/fxlms_supervisor.py --seeds 5 --onset 5000 --after 4200
 
@@ -34,6 +34,7 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     from anc_control.simulate import simulate
+    from anc_suite.study.runs import _overrides
 
     dt = 1.0 / 3000.0
     k0, n = args.onset, args.onset + args.after
@@ -42,10 +43,12 @@ def main(argv=None) -> int:
     for seed in range(1, args.seeds + 1):
         line = f'{seed:4d}'
         for sup in (False, True):
-            r = simulate({'experiment': 'duct', 'controller': 'fxlms', 'samples': n,
-                          'fxlms': {'supervisor': sup},
-                          'plant': {'seed': seed, 'scenario': args.scenario,
-                                    'scenario_onset_s': k0 * dt}})
+            # the study's seed rule: the plant's seed (1 in the file) and the FxLMS's own dither
+            # seed shifted together by seed - 1
+            over = _overrides('duct', {'fxlms': {'supervisor': sup},
+                                       'plant': {'scenario': args.scenario,
+                                                 'scenario_onset_s': k0 * dt}}, seed - 1)
+            r = simulate({'experiment': 'duct', 'controller': 'fxlms', 'samples': n, **over})
             line += f'  {_db(r, k0 - 1200, k0):13.1f}  {_db(r, n - 1200, n):5.1f}'
             if sup:
                 d = r.diagnostics
