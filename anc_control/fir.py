@@ -233,7 +233,10 @@ class FxLMS:
         delay built in); x̄ is produced by an ARX model copy driven by x. Update it with
         :meth:`set_secondary_path` as the plant model changes.
     normalized : bool
-        Normalised FxLMS: step η e x̄ / (eps + x̄ᵀx̄).
+        Normalised FxLMS: step η e x̄ / (eps + x̄ᵀx̄). It adapts only once ℓ values of x̄ have
+        been pushed (after :meth:`reset` too): with the line partly empty x̄ᵀx̄ is no measure of
+        the reference's power — at the first samples from rest it is ~0 while e is not, and
+        one such step can set weights that saturate the actuator for good.
     eps : float
         Regularisation of the normalised step, ∈ (0, ∞).
     leak : float
@@ -260,6 +263,7 @@ class FxLMS:
         self.g = np.zeros(self.length)
         self.x_line = DelayLine(self.length)
         self.xbar_line = DelayLine(self.length)
+        self._pushed = 0                  # x̄ values pushed since construction or reset (≤ ℓ)
         self._s: np.ndarray | None = None
         self._s_line: DelayLine | None = None
         self._arx: ArxModel | None = None
@@ -312,6 +316,7 @@ class FxLMS:
         self.g[:] = 0.0
         self.x_line.clear()
         self.xbar_line.clear()
+        self._pushed = 0
         if self._s_line is not None:
             self._s_line.clear()
         if self._arx is not None:
@@ -343,6 +348,8 @@ class FxLMS:
             else:
                 raise ValueError('xbar is required: this FxLMS has no secondary-path model')
         self.xbar_line.push(xbar)
+        if self._pushed < self.length:
+            self._pushed += 1
         return float(xbar)
 
     def adapt(self, e: float) -> None:
@@ -354,6 +361,8 @@ class FxLMS:
         xb = self.xbar_line.view()
         mu = self.eta
         if self.normalized:
+            if self._pushed < self.length:
+                return                    # x̄ᵀx̄ of a line not yet full: no step
             mu = self.eta / (self.eps + float(xb.dot(xb)))
         if self.leak:
             self.g *= 1.0 - self.leak

@@ -28,8 +28,10 @@ CASES = {
     'prewhitened-online-B-polezero': dict(_SMALL, scheme='B', eta=3e-6, notch_radius=0.9),
     'prewhitened-online-A-fir': dict(_SMALL, scheme='A', eta=3e-6),
     'prewhitened-offline-C': dict(_SMALL, scheme='C', tuning='offline', loop_gain=0.1),
+    # adapt_after = ℓ − 1: the normalised FxLMS now waits for a full x̄ line, so this case was
+    # re-recorded with the implementation of 907ed7e holding it for as long (0.5.0)
     'prewhitened-online-B-normalized': dict(_SMALL, scheme='B', eta=0.001, normalized=True,
-                                            notch_radius=0.9),
+                                            notch_radius=0.9, adapt_after=23),
     'prewhitened-ar-residual-C': dict(_SMALL, scheme='C', eta=3e-6, noise_model='ar',
                                       noise_order=4, noise_input='residual'),
     'output_error-online-B': dict(_SMALL, regressor='output_error', scheme='B', eta=3e-7,

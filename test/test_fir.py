@@ -179,3 +179,21 @@ def test_reset_and_non_finite_error():
     assert f.bad_samples == 1
     f.reset()
     assert not f.weights.any() and not f.x_line.view().any() and f.output() == 0.0
+
+
+def test_the_normalised_fxlms_adapts_only_with_a_full_filtered_reference_line():
+    """x̄ᵀx̄ of a line not yet full is no measure of the reference's power: no step until ℓ
+    values of x̄ are in (after a reset too); the plain FxLMS adapts from the first sample."""
+    from anc_control.fir import FxLMS
+
+    for normalized in (True, False):
+        f = FxLMS(4, 0.5, secondary_path=[0.0, 1.0], normalized=normalized)
+        for k in range(3):
+            f.step(1e-6, e=1.0)
+        assert (not f.g.any()) == normalized
+        f.step(1e-6, e=1.0)
+        assert f.g.any()
+        f.reset()
+        for k in range(3):
+            f.step(1.0, e=1.0)
+        assert (not f.g.any()) == normalized

@@ -143,3 +143,18 @@ def test_imc_lockstep_reproduces_simulate(ros_context):
     c = res.counters['imc']
     assert c['processed'] == n and c['core_bad_samples'] == 0
     assert (res.driver == CONTROLLERS['imc'].code).all() and res.counters['plant']['timeouts'] == 0
+
+
+def test_the_first_samples_from_rest_do_not_wind_the_weights_up():
+    """The stack, seed 7 of the study (plant seed 7): y(1) = 0.26 while the filtered reference
+    x̄ is still ~0 (the model's delay), and one normalised step with x̄ᵀx̄ ≈ 0 set |W| ≈ 50,
+    u on its ±10 limits for good: −8.6 dB over the study's 10,000 samples. The normalised FxLMS
+    waits until its x̄ line is full: the same seed attenuates like the others."""
+    from anc_suite.study import runs
+
+    over = runs._overrides('magnetostrictive', {}, 6)
+    over.setdefault('plant', {})['actuation_topic'] = CONTROLLERS['imc'].topic
+    r = simulate(runs._config('magnetostrictive', 'imc', 4000, over))
+    db = 20 * math.log10(np.std(r.y_uncontrolled[-1000:]) / np.std(r.y[-1000:]))
+    assert db > 40.0
+    assert r.diagnostics['saturated'] == 0 and np.max(np.abs(r.u)) < 6.0

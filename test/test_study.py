@@ -18,9 +18,8 @@ FIELDS = {'id', 'plant', 'controller', 'architecture', 'attenuation_db', 'paper_
           'attenuation_db_pp', 'attenuation_db_pp_mean', 'attenuation_db_pp_ci95', 'label',
           'diverged_reasons', 'trend_db_ci95', 'beats_expected_floor_seeds'}
 SEEDS = 3
-RUN_IDS = ['isolator/str', 'isolator/pdc-offline-C', 'isolator/pdc-online-A', 'isolator/pdc-online-B',
-           'isolator/pdc-online-C', 'magnetostrictive/str', 'magnetostrictive/pdc-online-B', 'duct/str',
-           'duct/pdc-online-B']
+#: every row of the study, in its order (the paper's rows, then a feedback IMC row per plant)
+RUN_IDS = [spec.id for spec in study.RUNS]
 
 
 def _anc(*args, timeout=300):
@@ -40,6 +39,7 @@ def quick_study(tmp_path_factory):
 def test_every_run_with_every_field(quick_study):
     _out, doc, _proc = quick_study
     assert [r['id'] for r in doc['runs']] == RUN_IDS
+    assert {f'{p}/imc' for p in study.SAMPLES} <= set(RUN_IDS)
     for run in doc['runs']:
         assert FIELDS <= set(run), run['id']
         for key in ('attenuation_db', 'pp_initial', 'pp_final', 'convergence_s', 'floor_db'):

@@ -40,11 +40,13 @@ def _figures(doc: dict, arrays: dict, figures: Path) -> dict:
         plant = run_id.split('/')[0]
         y_unit, u_unit = UNITS[plant]
         t = np.arange(arr['y'].size) * arr['dt']
-        fig_no = PAPER_FIGURE[run_id]
-        path = figures / f'fig{fig_no:02d}-{run_id.replace("/", "-")}.png'
+        fig_no = PAPER_FIGURE.get(run_id)
+        slug = run_id.replace('/', '-')
+        path = figures / (f'fig{fig_no:02d}-{slug}.png' if fig_no else f'beyond-{slug}.png')
+        cf = f' (cf. paper Fig. {fig_no})' if fig_no else ' (beyond the paper)'
         plots.plot_time_response(
             t, arr['y'], path, y_reference=arr['y_ref'], u=arr['u'],
-            title=f'{run_id}: time response (cf. paper Fig. {fig_no}); '
+            title=f'{run_id}: time response{cf}; '
                   f'{rows[run_id]["attenuation_db"]:.1f} dB',
             y_unit=y_unit, u_unit=u_unit, time_unit=_time_unit(plant))
         made[run_id] = [path]
@@ -570,8 +572,10 @@ def _report(doc: dict, figs: dict, out: Path) -> str:
         for p in paths:
             rel = Path(p).relative_to(out)
             caption = key
-            if key in rows:
+            if key in PAPER_FIGURE:
                 caption = f'{key} — paper Fig. {PAPER_FIGURE[key]}'
+            elif key in rows:
+                caption = f'{key} — beyond the paper'
             parts.append(f'![{caption}]({rel})\n')
     parts.append('## Parameters and their justification\n')
     parts.append(_parameters_section())

@@ -33,9 +33,9 @@ class RunSpec:
 
     id: str
     plant: str             # an experiment (a plant of the registry)
-    controller: str        # a controller of the registry: 'str' | 'pdc'
-    architecture: str      # the paper's figure of the architecture: fig1 … fig5
-    paper_db: float
+    controller: str        # a controller of the registry
+    architecture: str      # the paper's figure of the architecture: fig1 … fig5, or what it is
+    paper_db: float | None  # None: a row beyond the paper
     overrides: dict = field(default_factory=dict)
     paper_pp: tuple | None = None      # (initial, final) peak-to-peak the paper reports
     #: the paper's dB is a ratio of peak-to-peak amplitudes (verified against its amplitudes):
@@ -57,17 +57,22 @@ def _pdc(tuning: str, scheme: str) -> dict:
     return {'pdc': {'tuning': tuning, 'scheme': scheme}}
 
 
-#: the runs of the comparison, in the paper's order
+#: the architecture of the rows beyond the paper: feedback IMC-FxLMS (one sensor, d̂ = y − Ŝ[u])
+_IMC = 'imc (beyond the paper)'
+
+#: the runs of the comparison, in the paper's order; each plant's rows beyond the paper last
 RUNS = (
     RunSpec('isolator/str', 'isolator', 'str', 'fig1', 40.0),
     RunSpec('isolator/pdc-offline-C', 'isolator', 'pdc', 'fig2', 4.07, _pdc('offline', 'C')),
     RunSpec('isolator/pdc-online-A', 'isolator', 'pdc', 'fig3', 12.58, _pdc('online', 'A')),
     RunSpec('isolator/pdc-online-B', 'isolator', 'pdc', 'fig4', 22.16, _pdc('online', 'B')),
     RunSpec('isolator/pdc-online-C', 'isolator', 'pdc', 'fig5', 18.56, _pdc('online', 'C')),
+    RunSpec('isolator/imc', 'isolator', 'imc', _IMC, None),
     RunSpec('magnetostrictive/str', 'magnetostrictive', 'str', 'fig1', 21.2, paper_pp=(34.56, 3.0),
             paper_pp_ratio=True),
     RunSpec('magnetostrictive/pdc-online-B', 'magnetostrictive', 'pdc', 'fig4', 5.66,
             _pdc('online', 'B'), paper_pp=(34.56, 18.0), paper_pp_ratio=True),
+    RunSpec('magnetostrictive/imc', 'magnetostrictive', 'imc', _IMC, None),
     RunSpec('duct/str', 'duct', 'str', 'fig1', 32.7, paper_pp=(2 * 1.125, 2 * 0.0625),
             paper_note='the paper says 32.7 dB; its amplitudes 1.125 → 0.0625 V imply '
                        f'{20 * math.log10(1.125 / 0.0625):.1f} dB'),
@@ -75,9 +80,10 @@ RUNS = (
             paper_pp=(2 * 0.86, 2 * 0.14),
             paper_note='the paper says 17 dB; its amplitudes 0.86 → 0.14 V imply '
                        f'{20 * math.log10(0.86 / 0.14):.1f} dB'),
+    RunSpec('duct/imc', 'duct', 'imc', _IMC, None),
 )
 
-#: the paper's figure numbers of each run's time response
+#: the paper's figure numbers of each run's time response (none for a row beyond the paper)
 PAPER_FIGURE = {
     'isolator/str': 7, 'isolator/pdc-offline-C': 8, 'isolator/pdc-online-A': 9,
     'isolator/pdc-online-B': 10, 'isolator/pdc-online-C': 11, 'magnetostrictive/str': 13,
@@ -283,8 +289,17 @@ def _dithered(controller: str) -> bool:
     return controller in CONTROLLERS and CONTROLLERS[controller].dither
 
 
-def _dither_variance(cfg: dict) -> float:
+def _dither_variance(cfg: dict, controller: str) -> float:
+    """The variance of the dither the controller applies: its own (``dither_source:
+    internal``, ``dither_amplitude``) or the dither node's."""
     from anc_control.simulate import make_dither
+    own = cfg.get(controller, {})
+    if own.get('dither_source') == 'internal':
+        amplitude = float(own.get('dither_amplitude', 0.0))
+        if not amplitude > 0.0:
+            return 0.0
+        return make_dither({'amplitude': amplitude,
+                            'distribution': own.get('dither_distribution', 'uniform')}).variance()
     return make_dither(cfg.get('dither', {})).variance()
 
 
@@ -343,7 +358,7 @@ def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None,
     m['converged'] = m['label'] == 'converged'
     m['floor_db_expected'] = m['floor_db']
     h = impulse if impulse is not None else _impulse(plant, n)
-    var = _dither_variance(cfg) if _dithered(controller) else 0.0
+    var = _dither_variance(cfg, controller) if _dithered(controller) else 0.0
     m['floor_db_linearised'] = expected_floor_db(y_ref, h, var, float(plant.params['noise_std']))
     m['floor_margin_db'], m['floor_margin_ci95'] = floor_margin(y, y_floor, plant.period_samples)
     m['beats_floor'] = bool(not m['diverged'] and m['floor_margin_ci95'][0] > 0.0)
