@@ -188,12 +188,12 @@ def test_the_normalised_fxlms_adapts_only_with_a_full_filtered_reference_line():
 
     for normalized in (True, False):
         f = FxLMS(4, 0.5, secondary_path=[0.0, 1.0], normalized=normalized)
-        for k in range(3):
+        for _ in range(3):
             f.step(1e-6, e=1.0)
         assert (not f.g.any()) == normalized
         f.step(1e-6, e=1.0)
         assert f.g.any()
         f.reset()
-        for k in range(3):
+        for _ in range(3):
             f.step(1.0, e=1.0)
         assert (not f.g.any()) == normalized
