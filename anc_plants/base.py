@@ -165,10 +165,20 @@ class Plant:
         upstream reference microphone (:mod:`anc_plants.duct`).
     params : dict
         Current values of all parameters (including scheduled changes).
+    study_samples, quick_samples : int or None
+        An experiment's run length in ``anc study`` and in ``anc study --quick`` (None: not a
+        study experiment, e.g. a data plant).
+    y_unit, u_unit, time_unit : str
+        The units of y, of u and of time in reports and figures.
     """
 
     name = 'plant'
     dt = 1.0
+    study_samples: int | None = None
+    quick_samples: int | None = None
+    y_unit = ''
+    u_unit = ''
+    time_unit = 's'
     PARAMS: dict[str, Param] = {}
     COMMON_DEFAULTS: dict[str, object] = {}
     #: units of the common parameters where they differ from COMMON_PARAMS'

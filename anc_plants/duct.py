@@ -192,6 +192,10 @@ class DuctPlant(LinearPlant):
 
     name = 'duct'
     dt = 1.0 / 3000.0
+    study_samples = 12000
+    quick_samples = 2400
+    y_unit = 'V'
+    u_unit = 'V'
     PARAMS = {
         'n_sections': Param(22, 4, 400, kind=int, unit='sections', schedulable=False,
                             doc='duct length in sections'),

@@ -81,6 +81,11 @@ class IsolatorPlant(LinearPlant):
 
     name = 'isolator'
     dt = 0.05
+    study_samples = 20000
+    quick_samples = 3000
+    y_unit = ''
+    u_unit = ''
+    time_unit = 'non-dimensional'     # ΔT = 0.05 of the paper's time units
     PARAMS = {
         'm1': Param(1.0, 1e-3, 1e6, unit='1', doc='main mass'),
         'm2': Param(0.2, 1e-3, 1e6, unit='1', doc='secondary (isolated) mass'),

@@ -141,6 +141,10 @@ class MagnetostrictivePlant(LinearModelMixin, Plant):
 
     name = 'magnetostrictive'
     dt = 1.0 / 2000.0
+    study_samples = 10000
+    quick_samples = 2000
+    y_unit = 'µm'
+    u_unit = 'V'
     PARAMS = {
         'm_mid_kg': Param(0.5, 1e-3, 1e3, unit='kg', doc='interface mass'),
         'm_top_kg': Param(1.0, 1e-3, 1e3, unit='kg', doc='top plate mass'),

@@ -66,7 +66,7 @@ def _figures(doc: dict, arrays: dict, figures: Path) -> dict:
         made[f'{plant}/spectra'] = [plots.plot_spectrum(
             signals, first['dt'], figures / f'spectra-{plant}.png',
             title=f'{plant}: output spectrum before and after control (second half of each run)',
-            y_unit=y_unit, freq_unit='Hz' if plant != 'isolator' else 'cycles per time unit',
+            y_unit=y_unit, freq_unit='Hz' if _time_unit(plant) == 's' else 'cycles per time unit',
             nperseg=min(8192 if zoom else 2048, half), tone=tone, xlim=zoom)]
     return made
 

@@ -21,6 +21,7 @@ from anc_control.experiment import EXPERIMENTS, load_experiment
 from anc_control.metrics import run_metrics
 from anc_control.registry import CONTROLLERS, SECTIONS
 from anc_control.simulate import model_snapshot, reset_count, resolve_config, superposition_floor, tail_start
+from anc_plants import plant_class
 
 __all__ = ['RUNS', 'RunSpec', 'SAMPLES', 'QUICK_SAMPLES', 'SENSITIVITY_SEEDS', 'DEFAULT_SEEDS',
            'DIVERGED_RULE', 'CONVERGED_RULE', 'FLOOR_RULE', 'VERDICT_RULE', 'floor_errors',
@@ -90,16 +91,25 @@ PAPER_FIGURE = {
     'magnetostrictive/pdc-online-B': 14, 'duct/str': 16, 'duct/pdc-online-B': 17,
 }
 
-UNITS = {'isolator': ('', ''), 'magnetostrictive': ('µm', 'V'), 'duct': ('V', 'V')}
+#: units of y and u of each experiment (its plant class's ``y_unit``, ``u_unit``)
+UNITS = {p: (plant_class(p).y_unit, plant_class(p).u_unit) for p in EXPERIMENTS}
 
 
 def _time_unit(plant: str) -> str:
-    """The isolator of the paper is non-dimensional (ΔT = 0.05 time units)."""
-    return 'non-dimensional' if plant == 'isolator' else 's'
+    """The time unit of a plant's figures (the isolator of the paper is non-dimensional)."""
+    return plant_class(plant).time_unit
 
-#: samples of each plant in the full and in the quick study
-SAMPLES = {'isolator': 20000, 'magnetostrictive': 10000, 'duct': 12000}
-QUICK_SAMPLES = {'isolator': 3000, 'magnetostrictive': 2000, 'duct': 2400}
+#: samples of each plant in the full and in the quick study (its plant class's
+#: ``study_samples`` and ``quick_samples``)
+def _length(plant: str, attr: str) -> int:
+    n = getattr(plant_class(plant), attr)
+    if n is None:
+        raise ValueError(f'experiment {plant!r}: its plant class sets no {attr}')
+    return int(n)
+
+
+SAMPLES = {p: _length(p, 'study_samples') for p in EXPERIMENTS}
+QUICK_SAMPLES = {p: _length(p, 'quick_samples') for p in EXPERIMENTS}
 
 
 # ----------------------------------------------------------------------------------------------

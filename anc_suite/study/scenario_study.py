@@ -29,6 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
+from anc_control.experiment import EXPERIMENTS
+from anc_suite.study.runs import QUICK_SAMPLES, SAMPLES
+
 __all__ = ['CONTROLLERS', 'FAMILIES', 'ROW_FIELDS', 'scenario_job', 'seed_metrics', 'rows',
            'run_scenario_study', 'RECONVERGENCE', 'PEAK_RULE']
 
@@ -54,8 +57,9 @@ ROW_FIELDS = ('scenario', 'plant', 'controller', 'seeds', 'db_before_mean', 'db_
 AFTER_FRACTION = 0.25
 #: the fraction of the nominal part before the onset the "before" figures are measured over
 BEFORE_FRACTION = 0.1
-#: the quick form (CI): samples before the onset and after it, per plant
-QUICK = {'isolator': (3000, 1500), 'duct': (2400, 1200), 'magnetostrictive': (2000, 1000)}
+#: the quick form (CI): samples before the onset and after it, per plant: the plant's quick
+#: study length, then half of it
+QUICK = {p: (n, n // 2) for p, n in QUICK_SAMPLES.items()}
 
 RECONVERGENCE = ('re-convergence time = from the change to the start of the first running window '
                  '(windows laid from the change on) whose attenuation is within 1 dB of the '
@@ -219,8 +223,9 @@ def _jobs(plants, scenarios, seeds: int, quick: bool) -> list[dict]:
             for p in plants for s in range(seeds) for f in FAMILIES]
     from anc_control.registry import job_cost
 
-    scale = {'isolator': 3, 'duct': 2, 'magnetostrictive': 2}
-    return sorted(jobs, key=lambda j: job_cost(j['family']) * scale.get(j['plant'], 1), reverse=True)
+    # a plant's relative cost: its study length
+    return sorted(jobs, key=lambda j: job_cost(j['family']) * SAMPLES.get(j['plant'], 1),
+                  reverse=True)
 
 
 def _collect(results: list[dict], seeds: int) -> tuple[dict, dict, dict]:
@@ -251,7 +256,7 @@ def _collect(results: list[dict], seeds: int) -> tuple[dict, dict, dict]:
                 tail = post[-max(1, int(round(AFTER_FRACTION * post.size))):]
                 plain[(plant, scen)] = {'uncontrolled_change_db': 20 * math.log10(rms(tail) / rms(pre)),
                                         'change_s': k0 * dt, 'window': window}
-    order = {p: i for i, p in enumerate(('isolator', 'duct', 'magnetostrictive'))}
+    order = {p: i for i, p in enumerate(EXPERIMENTS)}
     from anc_plants.scenarios import SCENARIO_NAMES
 
     ctrl_order = list(CONTROLLERS)
@@ -277,7 +282,7 @@ def run_scenario_study(out: Path, *, seeds: int = 5, scenarios=None, plants=None
     figures = out / 'figures-scenarios'        # `anc study` clears out/figures
     figures.mkdir(parents=True, exist_ok=True)
     scenarios = list(scenarios or SCENARIO_NAMES)
-    plants = list(plants or ('isolator', 'duct', 'magnetostrictive'))
+    plants = list(plants or EXPERIMENTS)
     jobs = _jobs(plants, scenarios, seeds, quick)
     # no graph runs alongside: the workers keep the caller's priority
     with job_runner(scenario_job, scheduler, workers) as runner:
