@@ -23,6 +23,7 @@ from anc_control.armax import IDENTIFIER_SCHEMA, Y_LIMIT, Y_LIMIT_PARAM
 from anc_control.dstep import DStepTracker
 from anc_control.estimators import RLS
 from anc_control.schema import Param, PreparedChange, Schema, StaleChange
+from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor, supervisor_settings
 from anc_control.tracking import TRACE_PARAM, TRACKING_PARAM, ConstantTraceRLS, make_identifier
 from anc_core import kernels as _K
 
@@ -55,6 +56,7 @@ STR_SCHEMA = Schema({
                    doc='horizon d of the minimum-variance law: 1 = the one-step law (9); d > 1 '
                        'estimates the d-step predictor y(k+d) = R y(k) + S u(k) directly (for a '
                        'dead time of d−1 samples) and sets its prediction to 0'),
+    **SUPERVISOR_PARAMS,
 }, label='STR')
 
 #: every parameter :meth:`SelfTuningRegulator.configure` accepts
@@ -64,7 +66,7 @@ _ESTIMATOR_KEYS = {'n': 'n', 'm': 'm', 'estimator': 'algorithm', 'delta': 'delta
                    'forgetting': 'forgetting', 'eta': 'eta', 'c': 'c', 'trace_max': 'trace_max',
                    'reset_threshold': 'reset_threshold', 'reset_value': 'reset_value'}
 _LAW_KEYS = ('beta1_min', 'beta1_sign', 'u_min', 'u_max', 'y_limit', 'freeze', 'delay', 'tracking',
-             'trace')
+             'trace', *SUPERVISOR_PARAMS)
 
 
 def _integral_sign(values: dict) -> dict:
@@ -151,6 +153,13 @@ class SelfTuningRegulator:
         ``beta1_sign``. A bad sample is replaced by its d-step prediction. With an external
         ``theta`` (split form) it must be the d-step predictor's, not the identifier's one-step
         ARX model.
+    **supervision
+        ``supervisor`` (off by default) and the ``supervisor_*`` settings of
+        :mod:`anc_control.supervisor`: u = the law's output times the supervisor's gain (0 while
+        it measures the uncontrolled level, faded after a trip); a restart resets P to δ·I
+        (θ kept); ``supervisor_backoff`` has no step to act on here; after
+        ``supervisor_max_restarts`` restarts the next trip leaves u at 0 (the dither still
+        added).
 
     The domains are those of :data:`STR_SCHEMA` (ValueError naming the parameter).
 
@@ -179,12 +188,13 @@ class SelfTuningRegulator:
                  beta1_min: float = 1e-3, beta1_sign: int = 1, u_min: float = -10.0,
                  u_max: float = 10.0, y_limit: float = Y_LIMIT, reset_threshold: float = 0.0,
                  reset_value: float = 1000.0, freeze: bool = False, delay: int = 1,
-                 tracking: str = 'reset', trace: float | None = None):
+                 tracking: str = 'reset', trace: float | None = None, **supervision):
         new = _checked(dict(n=n, m=m, estimator=estimator, delta=delta, forgetting=forgetting,
                             eta=eta, c=c, trace_max=trace_max, reset_threshold=reset_threshold,
                             reset_value=reset_value, beta1_min=beta1_min, beta1_sign=beta1_sign,
                             u_min=u_min, u_max=u_max, y_limit=y_limit, freeze=freeze,
-                            delay=delay, tracking=tracking, trace=trace))
+                            delay=delay, tracking=tracking, trace=trace,
+                            **supervisor_settings(supervision)))
         self._law = {k: new[k] for k in _LAW_KEYS}
         # tracking 'reset': the plain ArxIdentifier (its RLS); 'constant_trace': anc_control.tracking
         self.identifier = make_identifier(new['tracking'], new['trace'],
@@ -192,6 +202,7 @@ class SelfTuningRegulator:
                                           y_limit=new['y_limit'])
         self._new_tracker()
         self._zero_counters()
+        self._sup = make_supervisor(self._law)
         self._u_last = 0.0
         self.c = 0.0
         self._ext: np.ndarray | None = None     # the last finite external θ the law used
@@ -303,6 +314,8 @@ class SelfTuningRegulator:
             self._ext = self._held = None
         if rebuilt or 'delay' in changes:
             self._new_tracker()
+        if any(k in changes for k in SUPERVISOR_PARAMS):
+            self._sup = make_supervisor(self._law)
         return rebuilt
 
     def load_model(self, theta) -> None:
@@ -328,6 +341,7 @@ class SelfTuningRegulator:
         if isinstance(est, (RLS, ConstantTraceRLS)):
             est.change_resets = 0
         self._zero_counters()
+        self._sup = make_supervisor(self._law)
         if self._dstep is not None:
             self._dstep.reset()
         self._u_last = 0.0
@@ -362,6 +376,8 @@ class SelfTuningRegulator:
         if not (math.isfinite(y) and -lim <= y <= lim):   # non-finite or implausible: bad
             counts['bad_samples'] += 1
             track.observe(math.nan, u_prev)   # keeps histories aligned, θ/P untouched
+            if self._sup is not None:
+                self._sup.step(None)          # the detector holds
             return self._out(0.0)
         est = ident.estimator
         num = None
@@ -407,6 +423,11 @@ class SelfTuningRegulator:
             model = ident.model
             num = _K.mv_sum(th, n, model._y.view(), model._u.view(), ident.m - 1)
         u = -num / b1
+        sup = self._sup
+        if sup is not None:                   # the supervisor's gain on the law's output
+            u *= sup.step(y)
+            if sup.take_restart():            # the estimator alert again: P = δ·I (θ kept)
+                self._supervisor_restart()
         if dither is not None:
             u += float(dither)
         if not math.isfinite(u):
@@ -419,6 +440,13 @@ class SelfTuningRegulator:
             u = law['u_min']
             counts['saturated'] += 1
         return self._out(u)
+
+    def _supervisor_restart(self) -> None:
+        """After the supervisor's fade: the estimator's covariance back to δ·I (θ kept), so
+        that it follows what changed; the law has no step to back off."""
+        est = self.identifier.estimator
+        if isinstance(est, (RLS, ConstantTraceRLS)):
+            est.P = np.eye(est.n) * est.delta
 
     def _out(self, u: float) -> float:
         self._u_last = u
@@ -479,4 +507,6 @@ class SelfTuningRegulator:
         est = self.identifier.estimator
         if hasattr(est, 'trace'):
             out['trace_P'] = est.trace()
+        if self._sup is not None:
+            out.update(self._sup.diagnostics())
         return out

@@ -20,6 +20,10 @@ level — the rms of y measured while the controller's output c is held at 0 (th
    the controller's step: ``scale`` = backoff^restarts multiplies it (the FxLMS step, the PDC's
    offline loop gain), so that a loop that went unstable with one step starts over with a
    smaller one instead of repeating the same cycle.
+4. *off* — the last resort: with ``max_restarts`` > 0, the trip after that many restarts fades
+   u to 0 and stays there (``given_up``; adaptation held, logged once): a plant the controller
+   cannot follow (the STR's b₁ of the wrong sign, say) is left uncontrolled rather than
+   amplified again and again.
 
 Each action is counted, and logged once (the first trip and the first restart, through the
 ``log`` callable; later ones are counted only), so that a path that keeps changing does not
@@ -51,13 +55,17 @@ SUPERVISOR_PARAMS = {
     'supervisor_margin_db': Param(1.0, 0.0, 40.0, unit='dB',
                                   doc='supervisor: the running rms of y counts as above the '
                                       'uncontrolled level beyond this margin'),
+    'supervisor_max_restarts': Param(0, 0, 1_000_000, kind=int, unit='1',
+                                     doc='supervisor: the last resort: after this many restarts '
+                                         'the next trip fades u to 0 for good (given up; 0 = '
+                                         'restart without limit)'),
     'supervisor_backoff': Param(1.0, 0.0, 1.0, lo_open=True, unit='1',
                                 doc='supervisor: at each restart the controller\'s adaptation '
                                     'step (and the PDC\'s offline loop gain) is multiplied by '
                                     'this factor (1 = start over with the same step)'),
 }
 
-MEASURE, RUN, FADE = 'measure', 'run', 'fade'
+MEASURE, RUN, FADE, OFF = 'measure', 'run', 'fade', 'off'
 
 _LOG = logging.getLogger('anc_control.supervisor')
 
@@ -83,6 +91,8 @@ class Supervisor:
         Margin (dB, ≥ 0) above the level that counts as above.
     backoff : float
         Factor in (0, 1] on the controller's step at each restart (1: no backoff).
+    max_restarts : int
+        Restarts ≥ 0 before the supervisor gives up (u faded to 0 for good); 0: no limit.
     log : callable or None
         Called with one line at the first trip and the first restart (default: the
         ``anc_control.supervisor`` logger's warning).
@@ -90,9 +100,10 @@ class Supervisor:
 
     def __init__(self, window: int = 600, hold: int = 300, fade: int = 300,
                  margin_db: float = 1.0, log: Callable[[str], None] | None = None,
-                 backoff: float = 1.0):
+                 backoff: float = 1.0, max_restarts: int = 0):
         spec = SUPERVISOR_PARAMS
         self.backoff = spec['supervisor_backoff'].check('backoff', backoff)
+        self.max_restarts = spec['supervisor_max_restarts'].check('max_restarts', max_restarts)
         self.window = spec['supervisor_window'].check('window', window)
         self.hold = spec['supervisor_hold'].check('hold', hold)
         self.fade = spec['supervisor_fade'].check('fade', fade)
@@ -119,6 +130,11 @@ class Supervisor:
     def scale(self) -> float:
         """The factor on the controller's step: backoff^restarts (1 before any restart)."""
         return self.backoff ** self.restarts
+
+    @property
+    def given_up(self) -> bool:
+        """The last resort was taken: u stays faded to 0 (state ``off``)."""
+        return self.state == OFF
 
     @property
     def adapt(self) -> bool:
@@ -173,8 +189,19 @@ class Supervisor:
             if self.state == FADE:
                 self._i = 1
             return self.gain
-        # FADE: linear to 0 over `fade` samples, then restart and measure afresh
+        if st == OFF:
+            self.gain = 0.0
+            return 0.0
+        # FADE: linear to 0 over `fade` samples, then restart and measure afresh (or, after
+        # max_restarts restarts, stay off)
         self._i += 1
+        if self._i >= self.fade and self.max_restarts and self.restarts >= self.max_restarts:
+            self.state = OFF
+            self.gain = 0.0
+            self._once('off', f'supervisor: gave up after {self.restarts} restarts: u held at 0 '
+                              f'(supervisor_state 3; reset or a change of a supervisor '
+                              f'parameter starts it again)')
+            return 0.0
         if self._i >= self.fade:
             self.restarts += 1
             self._once('restart', 'supervisor: u faded to 0, adaptation restarted, the '
@@ -189,10 +216,11 @@ class Supervisor:
     def diagnostics(self) -> dict:
         """``supervisor_trips``, ``supervisor_restarts``, ``supervisor_level`` (the uncontrolled
         rms; nan while measuring), ``supervisor_state`` (0 measure, 1 run, 2 fade),
-        ``supervisor_scale`` (the factor on the step after the backoffs so far)."""
+        ``supervisor_scale`` (the factor on the step after the backoffs so far); state 3: given
+        up (off)."""
         return {'supervisor_trips': self.trips, 'supervisor_restarts': self.restarts,
                 'supervisor_level': self.level, 'supervisor_scale': self.scale,
-                'supervisor_state': {MEASURE: 0, RUN: 1, FADE: 2}[self.state]}
+                'supervisor_state': {MEASURE: 0, RUN: 1, FADE: 2, OFF: 3}[self.state]}
 
 
 def make_supervisor(p: dict, log: Callable[[str], None] | None = None) -> Supervisor | None:
@@ -202,4 +230,5 @@ def make_supervisor(p: dict, log: Callable[[str], None] | None = None) -> Superv
         return None
     return Supervisor(p['supervisor_window'], p['supervisor_hold'], p['supervisor_fade'],
                       p['supervisor_margin_db'], log=log,
-                      backoff=p.get('supervisor_backoff', 1.0))
+                      backoff=p.get('supervisor_backoff', 1.0),
+                      max_restarts=p.get('supervisor_max_restarts', 0))

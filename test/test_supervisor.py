@@ -190,3 +190,52 @@ def test_the_supervised_offline_pdc_whose_loop_goes_unstable_is_faded_and_backed
     diag = res[True].diagnostics
     assert diag['supervisor_trips'] >= 1 and diag['supervisor_scale'] <= 0.5
     assert np.max(np.abs(res[True].u[n // 2:])) < 50.0
+
+
+def test_after_max_restarts_the_supervisor_gives_up_and_holds_the_gain_at_0():
+    lines = []
+    sup = Supervisor(window=100, hold=20, fade=10, margin_db=1.0, max_restarts=1,
+                     log=lines.append)
+    for v in _tone(1.0, 100):
+        sup.step(v)
+    for v in _tone(4.0, 2000):            # trip, fade, restart (1 of 1)
+        sup.step(v)
+        if sup.take_restart():
+            break
+    for v in _tone(1.0, 100):             # measured afresh at 1.0
+        sup.step(v)
+    gains = [sup.step(v) for v in _tone(4.0, 2000)]   # the second trip: the last resort
+    assert sup.given_up and sup.restarts == 1 and sup.trips == 2
+    assert gains[-1500:] == [0.0] * 1500 and not sup.adapt and not sup.take_restart()
+    assert [sup.step(v) for v in _tone(0.1, 500)] == [0.0] * 500     # for good
+    assert sup.diagnostics()['supervisor_state'] == 3
+    assert sum('gave up after 1 restarts' in line for line in lines) == 1
+
+
+def test_the_supervised_str_that_cannot_follow_a_polarity_flip_gives_up_instead_of_cycling():
+    """The isolator's actuator is reversed at sample 6000: the STR's b₁ has a known sign, so it
+    cannot follow. Supervised without a limit, every restart runs the law against the flipped
+    plant again (y 13–16 dB above the uncontrolled level between the trips); with
+    supervisor_max_restarts 1 the second trip leaves u at 0: over the last 1,400 samples y is
+    the uncontrolled y and u is 0. Without the supervisor the STR's samples are those of
+    supervisor: false."""
+    from anc_plants import plant_class
+
+    k0, n = 6000, 14000
+    onset = {'scenario': 'secondary-change', 'scenario_onset_s': k0 * plant_class('isolator').dt}
+
+    def run(str_section):
+        return simulate({'experiment': 'isolator', 'controller': 'str', 'samples': n,
+                         'str': str_section, 'plant': onset})
+
+    def db(r, a, b):
+        return 20 * math.log10(np.std(r.y_uncontrolled[a:b]) / np.std(r.y[a:b]))
+
+    plain, off = run({}), run({'supervisor': False})
+    assert np.array_equal(plain.u, off.u) and 'supervisor_trips' not in plain.diagnostics
+    cycling = run({'supervisor': True})
+    given_up = run({'supervisor': True, 'supervisor_max_restarts': 1})
+    assert db(cycling, k0 + 600, k0 + 2400) < -10.0 and cycling.diagnostics['supervisor_restarts'] >= 2
+    d = given_up.diagnostics
+    assert d['supervisor_state'] == 3 and d['supervisor_restarts'] == 1
+    assert abs(db(given_up, n - 1400, n)) < 0.5 and not given_up.u[n - 1400:].any()
