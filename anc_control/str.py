@@ -422,8 +422,11 @@ class SelfTuningRegulator:
         if num is None:
             model = ident.model
             num = _K.mv_sum(th, n, model._y.view(), model._u.view(), ident.m - 1)
-        u = -num / b1
-        sup = self._sup
+        return self._output(-num / b1, y, dither)
+
+    def _output(self, u: float, y: float, dither: float | None) -> float:
+        """The law's output u: times the supervisor's gain, plus the dither, saturated."""
+        counts, law, sup = self._counts, self._law, self._sup
         if sup is not None:                   # the supervisor's gain on the law's output
             u *= sup.step(y)
             if sup.take_restart():            # the estimator alert again: P = δ·I (θ kept)

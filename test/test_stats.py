@@ -94,7 +94,7 @@ class TestLabels:
 
     def test_a_diverging_pdc_run_is_labelled_diverged(self):
         """The paper-literal PDC on the isolator from rest (the equation-error regressor, no
-        adaptation gate) runs away with the shipped step: y above the uncontrolled level,
+        adaptation gate, no supervisor) runs away with the shipped step: y above the uncontrolled level,
         controller restarts in the tail and a plant model more than 90° off at the tone. The seed
         job labels it diverged with its reasons, and the study row shows 'diverged 1/1' instead of
         a dB figure and leaves it out of the mean and the pairs. (With the shipped 30° gate the
@@ -103,17 +103,21 @@ class TestLabels:
         from anc_suite import study
         from anc_suite.study import report, runs
 
-        over = {'pdc': {'regressor': 'equation_error', 'adapt_gate_deg': 0.0},
+        over = {'pdc': {'regressor': 'equation_error', 'adapt_gate_deg': 0.0, 'supervisor': False},
                 'plant': {'actuation_topic': 'pdc/u'}}
         good = {'plant': {'actuation_topic': 'pdc/u'}}
+        supervised = {'pdc': {**over['pdc'], 'supervisor': True}, 'plant': over['plant']}
         job = {'plant': 'isolator', 'samples': 10000, 'seed': 0,
                'runs': [{'key': 'literal', 'controller': 'pdc', 'overrides': over},
-                        {'key': 'default', 'controller': 'pdc', 'overrides': good}]}
+                        {'key': 'default', 'controller': 'pdc', 'overrides': good},
+                        {'key': 'supervised', 'controller': 'pdc', 'overrides': supervised}]}
         out = {r['key']: r['metrics'] for r in study.run_seed_group(job)}
         assert out['literal']['diverged'] and out['literal']['label'] == 'diverged'
         assert 'worse than uncontrolled' in out['literal']['diverged_reasons'], out['literal']
         assert out['literal']['model_off'], out['literal']
         assert not out['default']['diverged'] and out['default']['attenuation_db'] > 5
+        # the same literal PDC supervised (the file's supervisor settings) does not run away
+        assert not out['supervised']['diverged'] and out['supervised']['attenuation_db'] > 5
         per_seed = {}
         for key, m in out.items():
             per_seed[(key, 0)] = {**m, 'bag': '', 'samples_per_s': 0.0}
