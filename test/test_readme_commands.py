@@ -176,3 +176,11 @@ def test_the_readmes_first_node_command_starts_the_node(tmp_path):
                 proc.wait(timeout=10)
     assert proc.returncode == 0, log.read_text(errors='replace')[-2000:]
     assert 'Traceback' not in log.read_text(errors='replace')
+
+
+def test_the_readme_is_a_users_guide_of_at_most_250_lines_with_no_dates():
+    """Dated measurements belong in docs/ and the CHANGELOG, not in the README (issue 26)."""
+    lines = (ROOT / 'README.md').read_text(encoding='utf-8').splitlines()
+    assert len(lines) <= 250, len(lines)
+    dated = [ln for ln in lines if re.search(r'\b20\d\d-\d\d-\d\d\b', ln)]
+    assert not dated, dated
