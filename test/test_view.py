@@ -93,9 +93,12 @@ def test_view_advertises_plant_y_within_8_s_and_carries_its_samples(ros_context,
         assert all(b['stamp']['sec'] > 0 and b['decimation'] >= 1 for b in batches)
         ks = [k for k, _ in pairs]
         assert ks == sorted(ks) and len(set(ks)) == len(ks)
-        # 2 kHz decimated to at most 200 samples per second once the rate is measured
-        assert batches[-1]['decimation'] == 10, [(b['decimation'], len(b['k']), b['k'][:1]) for b in batches]
-        assert all(k % 10 == 0 for k in batches[-1]['k'])
+        # 2 kHz decimated to at most 200 samples per second once the rate is measured: 10, or
+        # 11 when a burst of late deliveries put a little over 2,000 samples into the measured
+        # second (seen once in a loaded CI run)
+        last = batches[-1]['decimation']
+        assert last in (10, 11), [(b['decimation'], len(b['k']), b['k'][:1]) for b in batches]
+        assert all(k % last == 0 for k in batches[-1]['k'])
         # the old subprotocol name is not spoken
         from websockets.exceptions import InvalidStatus
 
