@@ -192,6 +192,8 @@ def test_remote_controller_sigkill_plant_safe_then_reengaged(run):
     assert int(re.search(r'(\d+) timeouts', out.split('plant: ')[-1]).group(1)) >= 4
 
 
+@pytest.mark.serial   # a 0.2 s actuation timeout: a worker's CPU-bound test beside it made the
+#                       plant time out once before the outage in CI rehearsals
 def test_link_down_for_2_s_plant_safe_and_nothing_lost(run, tmp_path):
     timeout_s = 0.2
     rec = run.start('b', 'bag_recorder', f'output:={tmp_path / "bag"}')
