@@ -546,8 +546,30 @@ def plant_facts(ros_args) -> list:
     return out
 
 
+#: after SIGINT / SIGTERM the console recorder keeps taking messages until none has come for
+#: DRAIN_QUIET_S, at most DRAIN_MAX_S: what its readers hold goes into the bag (a sample a
+#: writer must still repeat after a lost delivery, on its next heartbeat, may come too late)
+DRAIN_QUIET_S = 0.3
+DRAIN_MAX_S = 2.0
+
+
+def _drain(node, executor) -> None:
+    """Spin (the timer mode takes in the executor; the writer thread takes on its own) until
+    the messages taken stop changing for DRAIN_QUIET_S, or DRAIN_MAX_S have passed."""
+    end = time.monotonic() + DRAIN_MAX_S
+    last, t_last = sum(node.received().values()), time.monotonic()
+    while rclpy.ok() and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+        now = sum(node.received().values())
+        if now != last:
+            last, t_last = now, time.monotonic()
+        elif time.monotonic() - t_last >= DRAIN_QUIET_S:
+            return
+
+
 def main(argv=None):
-    """Console script ``bag_recorder``: accepts ``--ros-args``; SIGINT/SIGTERM close the bag."""
+    """Console script ``bag_recorder``: accepts ``--ros-args``; SIGINT/SIGTERM close the bag
+    (after taking what is still arriving, :func:`_drain`)."""
     import signal
 
     from rclpy.executors import ExternalShutdownException
@@ -560,10 +582,16 @@ def main(argv=None):
     done, ros_args = preflight('bag_recorder', _without_program(args))
     if done is not None:
         return done
-    if not init_or_say('bag_recorder', args):
+    from rclpy.signals import SignalHandlerOptions
+
+    # SIGINT and SIGTERM only end the loop: rclpy's own SIGINT handler would shut the context
+    # down first, and the messages its readers already hold (a plant that outran the recorder
+    # and has exited) would be lost instead of taken and written by close()
+    if not init_or_say('bag_recorder', args, signal_handler_options=SignalHandlerOptions.NO):
         return 1
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
     node = None
     status = 0
     try:
@@ -588,6 +616,7 @@ def main(argv=None):
         executor.add_node(node)
         while rclpy.ok() and not stop.is_set():
             executor.spin_once(timeout_sec=0.1)
+        _drain(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
