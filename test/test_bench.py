@@ -239,13 +239,15 @@ def _missing(module, attr) -> bool:
 
 #: the realtime host cases: their quick runs are a slow test of their own (≈ 1 min)
 HOST = [n for n in CASE_NAMES if n.startswith('realtime-host-')]
+#: the discovery cases (every executable started, ≈ 40 s quick): a slow test of their own too
+DISCOVERY = [n for n in CASE_NAMES if n.startswith('discovery-')]
 
 
 @pytest.mark.serial   # its timing cases (realtime pace, a node's parameters within 20 s of its
 # start) are what a loaded machine breaks: run alone, after the workers
 def test_quick_bench_writes_every_case_to_json(tmp_path):
     out = tmp_path / 'bench.json'
-    selected = [n for n in CASE_NAMES if n not in HOST]
+    selected = [n for n in CASE_NAMES if n not in HOST and n not in DISCOVERY]
     cases = [arg for n in selected for arg in ('--case', n)]
     proc = subprocess.run([*ANC, 'bench', '--quick', '--json', str(out), *cases], capture_output=True,
                           text=True, timeout=300)
@@ -310,14 +312,6 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
             assert case['late_ticks'] <= case['ticks'] - case['held_ticks']
             for ref in ('bare_clock_late_fraction', 'pingpong_late_fraction'):
                 assert 0.0 <= case[ref] <= 1.0, (name, ref)
-    disc = by_name['discovery-parameters']
-    # every executable that starts on any machine (audio_io needs an audio server)
-    needs_server = {n.executable for n in registry.NODES.values() if n.needs}
-    assert needs_server == {'audio_io'}
-    assert set(disc['per_executable']) == set(cli_ros.EXECUTABLES) - needs_server
-    assert 0 < disc['median_s'] <= disc['max_s'] < 20.0
-    first = by_name['discovery-first-sample']
-    assert 0 < first['median_s'] <= first['max_s'] < 30.0 and len(first['seconds']) >= 1
     assert [t['id'] for t in doc['targets']] == [tid for tid, *_ in TARGETS]
     for t in doc['targets']:          # each verdict is its comparison of the measured value
         if t['value'] is None:
@@ -359,6 +353,31 @@ def test_shm_cleanup_removes_only_unused_new_fastdds_files():
     finally:
         for p in (dead, live, old, *companions):
             p.unlink(missing_ok=True)
+
+
+@pytest.mark.slow
+def test_quick_bench_discovery_cases(tmp_path):
+    """The discovery cases, quick: how long a node takes to answer for its parameters and the
+    plant to see its first u, per start, in the discovery range the bench states."""
+    out = tmp_path / 'discovery.json'
+    proc = subprocess.run([*ANC, 'bench', '--quick', '--json', str(out),
+                           *[a for n in DISCOVERY for a in ('--case', n)]],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    doc = json.loads(out.read_text())
+    assert [c['name'] for c in doc['cases']] == DISCOVERY
+    for case in doc['cases']:
+        assert 'error' not in case and 'skipped' not in case, case
+        assert case['discovery_range'], case
+    by_name = {c['name']: c for c in doc['cases']}
+    disc = by_name['discovery-parameters']
+    # every executable that starts on any machine (audio_io needs an audio server)
+    needs_server = {n.executable for n in registry.NODES.values() if n.needs}
+    assert needs_server == {'audio_io'}
+    assert set(disc['per_executable']) == set(cli_ros.EXECUTABLES) - needs_server
+    assert 0 < disc['median_s'] <= disc['max_s'] < 20.0
+    first = by_name['discovery-first-sample']
+    assert 0 < first['median_s'] <= first['max_s'] < 30.0 and len(first['seconds']) >= 1
 
 
 @pytest.mark.slow
