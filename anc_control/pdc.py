@@ -668,7 +668,9 @@ class PlantDisturbanceCanceler:
         raw, new = prepared.new
         old = self._p
         self._raw, self._p = raw, new
-        self._cache_settings()
+        if any(new[k] != old[k] for k in SUPERVISOR_PARAMS):
+            self._sup = make_supervisor(new)
+        self._cache_settings()                 # the loop gain with the supervisor's backoffs
         if any(new[k] != old[k] for k in _MODEL_KEYS) or _notch_radius(new) != _notch_radius(old):
             self._build_model()
             self._build_fir()
@@ -684,11 +686,8 @@ class PlantDisturbanceCanceler:
         inv.mu, inv.normalized = new['mu_inverse'], new['inverse_normalized']
         if any(new[k] != old[k] for k in _DITHER_KEYS):
             self._build_dither()
-        if any(new[k] != old[k] for k in SUPERVISOR_PARAMS):
-            self._sup = make_supervisor(new)
         if self._sup is not None:              # the step backed off by the restarts so far
             fx.eta = new['eta'] * self._sup.scale
-            self._loop_gain = new['loop_gain'] * self._sup.scale
         if old['tuning'] == 'offline' and new['tuning'] == 'online':
             fx.g[:] = -self._loop_gain * inv.w
 

@@ -355,16 +355,20 @@ def test_shm_cleanup_removes_only_unused_new_fastdds_files():
             p.unlink(missing_ok=True)
 
 
+def _quick_bench(tmp_path, *args, timeout: float = 600) -> dict:
+    """``anc bench --quick --json F *args`` as a user runs it: exit 0, the JSON document."""
+    out = tmp_path / 'bench.json'
+    proc = subprocess.run([*ANC, 'bench', '--quick', '--json', str(out), *args],
+                          capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return json.loads(out.read_text())
+
+
 @pytest.mark.slow
 def test_quick_bench_discovery_cases(tmp_path):
     """The discovery cases, quick: how long a node takes to answer for its parameters and the
     plant to see its first u, per start, in the discovery range the bench states."""
-    out = tmp_path / 'discovery.json'
-    proc = subprocess.run([*ANC, 'bench', '--quick', '--json', str(out),
-                           *[a for n in DISCOVERY for a in ('--case', n)]],
-                          capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    doc = json.loads(out.read_text())
+    doc = _quick_bench(tmp_path, *[a for n in DISCOVERY for a in ('--case', n)])
     assert [c['name'] for c in doc['cases']] == DISCOVERY
     for case in doc['cases']:
         assert 'error' not in case and 'skipped' not in case, case
@@ -384,11 +388,7 @@ def test_quick_bench_discovery_cases(tmp_path):
 def test_quick_bench_host_cases(tmp_path):
     """The realtime host cases, quick (short runs): every field the acceptance needs, the bag
     complete, the histograms consistent with the ticks."""
-    out = tmp_path / 'host.json'
-    proc = subprocess.run([*ANC, 'bench', '--quick', '--json', str(out), '--case', 'realtime-host-*'],
-                          capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    doc = json.loads(out.read_text())
+    doc = _quick_bench(tmp_path, '--case', 'realtime-host-*')
     assert [c['name'] for c in doc['cases']] == HOST
     for case in doc['cases']:
         assert 'error' not in case and 'skipped' not in case, case
