@@ -481,16 +481,24 @@ def test_split_form_survives_the_identifier(ros_context, fallback):
     last model (or falls back to its own estimator) and keeps the plant attenuated."""
     n, k_kill = 1500, 500
     over = {'str': {'input_timeout_s': 0.05, 'model_fallback': fallback}}
+    stopped = []
     with NodeGraph('isolator', controller='str', samples=n, split=True, overrides=over,
                    context=ros_context, namespace=unique_namespace()) as graph:
         def kill(k):
+            # out of the executor here: no callback of it runs after this sample; destroyed
+            # after the run, since a callback the executor already took from this wait (its
+            # watchdog timer) would otherwise find its publisher destroyed under it
             if k == k_kill and 'identifier' in graph.nodes:
                 node = graph.nodes.pop('identifier')
                 graph.executor.remove_node(node)
-                node.destroy_node()
+                stopped.append(node)
 
         graph.plant.on_boundary(kill)
-        res = graph.run()
+        try:
+            res = graph.run()
+        finally:
+            for node in stopped:
+                node.destroy_node()
     c = res.counters['str']
     assert c['model_timeouts'] == 1
     assert res.counters['plant']['timeouts'] == 0

@@ -4,8 +4,9 @@ ROS 2 node.
 Subscribes ``plant/y``, ``plant/u`` (applied actuation), ``dither/delta`` (``dither_source:
 topic``, the default: the ``dither`` node's frames) and, with ``model_source: topic``,
 ``identifier/model``; publishes ``pdc/u`` (controller output + dither), ``pdc/c`` (controller
-output alone) and, while anyone subscribes, ``pdc/d_hat`` (the disturbance estimate
-d̂(k) = y(k) − P̂[u](k), in frames of up to 50 samples: compare it with ``plant/d``).
+output alone) and ``pdc/d_hat`` (the disturbance estimate d̂(k) = y(k) − P̂[u](k), in frames
+of up to 50 samples, transient-local and always sent, so a recorder that matches late still
+gets it from k = 0: compare it with ``plant/d``).
 Sample k is computed when y(k), u_applied(k−1), δ(k) and (split form) the model
 for k are in — the order of :func:`anc_control.simulate`, so lockstep runs are identical to it.
 
@@ -78,7 +79,6 @@ class PdcController(ControllerNode):
     def refresh_publishers(self) -> None:
         if self.host is not None:
             return                    # hosted: d̂ goes out in the host's frames
-        self._pub_dhat.refresh()
         self._dhat_frames.flush_if_old(time.monotonic())
 
     def flush_frames(self) -> dict:

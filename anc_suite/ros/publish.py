@@ -93,8 +93,10 @@ class FramedSamples:
     """A per-sample stream outside the control loop (``plant/d``, ``pdc/d_hat``) published in
     frames: one message per ``frame`` consecutive samples, or sooner once the frame's first
     sample is ``max_age_s`` old (call :meth:`flush_if_old` from a timer) or the index jumps.
-    Nothing is sent while nobody subscribes (``publisher.active``, see
-    :meth:`ScalarPublisher.refresh`). Call :meth:`flush` before the node stops."""
+    Nothing is sent while ``publisher.active`` is False (it is True unless the owner calls
+    :meth:`ScalarPublisher.refresh`, which sets it to whether anyone subscribes; the suite's
+    streams are always sent, so that a late transient-local reader gets them from k = 0). Call
+    :meth:`flush` before the node stops."""
 
     __slots__ = ('pub', 'frame', 'max_age_s', 'sent', '_vals', '_n', '_k0', '_t0')
 
