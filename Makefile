@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+DEVSTAMP := $(VENV)/.installed-dev
 # make test runs the suite in this many pytest-xdist workers (the tests marked serial then alone)
 TEST_WORKERS ?= 2
 OUT ?= results
@@ -11,14 +12,21 @@ OUT ?= results
 
 all: test
 
-$(STAMP): requirements.txt requirements-dev.txt setup.py setup.cfg package.xml anc_suite/registry.py
+# the runtime (what make study needs), then the test, lint and benchmark tools on top; pip's
+# bytecode compilation is left to the first import (half of a fresh install's time)
+PIP := $(PY) -m pip install -q --disable-pip-version-check --no-compile
+$(STAMP): requirements.txt setup.py setup.cfg package.xml anc_suite/registry.py
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --disable-pip-version-check -r requirements-dev.txt
-	$(PY) -m pip install -q --disable-pip-version-check --no-deps -e .
+	$(PIP) -r requirements.txt
+	$(PIP) --no-deps -e .
 	$(PY) -m anc_core.kernels --warm
 	touch $(STAMP)
 
-venv: $(STAMP)
+$(DEVSTAMP): $(STAMP) requirements-dev.txt
+	$(PIP) -r requirements-dev.txt
+	touch $(DEVSTAMP)
+
+venv: $(DEVSTAMP)
 
 study: $(STAMP)
 	$(VENV)/bin/anc study --out $(OUT)
@@ -27,21 +35,21 @@ study: $(STAMP)
 scenarios: $(STAMP)
 	$(VENV)/bin/anc study --scenarios --out $(OUT)
 
-test: $(STAMP)
+test: $(DEVSTAMP)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m 'not serial' test
 	$(PY) -m pytest -q -m serial test
 
-test-slow: $(STAMP)
+test-slow: $(DEVSTAMP)
 	$(PY) -m pytest -q -m slow --run-slow test
 
 # beyond the paper: FxLMS on the duct's reference microphone vs STR, PDC-B (10 seeds, ≈ 20 min)
 feedforward: $(STAMP)
 	$(PY) -m anc_suite.study.feedforward --json $(OUT)/feedforward.json
 
-bench: $(STAMP)
+bench: $(DEVSTAMP)
 	$(VENV)/bin/anc bench --json $(OUT)/bench.json
 
-lint: $(STAMP)
+lint: $(DEVSTAMP)
 	$(VENV)/bin/ruff check anc_core anc_control anc_plants anc_msgs_py anc_suite anc_bench test scripts
 	$(PY) -m mypy
 
