@@ -597,12 +597,20 @@ class FeedforwardFxLMS:
         """The controller half: x̂(k) = Ŝ[x](k), W adapted on e = −y(k), u = W[x](k) + δ(k)."""
         p = self._p
         fx = self._fx
-        fx.push_reference(x)
         sup = self._sup                      # the supervisor's gain on c and its restart
-        gain = 1.0 if sup is None else sup.step(y if good else None)
-        if good and self._k > p['adapt_after'] and not p['freeze'] and (sup is None or sup.adapt):
-            fx.adapt(-y)
-        c = fx.output() if good else 0.0
+        if good and fx.has_arx_path:
+            # push x̂, the step, W[x](k) in one kernel call (FxLMS.step_arx); the supervisor
+            # looks at y only, so its step may come first
+            gain = 1.0 if sup is None else sup.step(y)
+            c = fx.step_arx(x, -y, self._k > p['adapt_after'] and not p['freeze']
+                            and (sup is None or sup.adapt))
+        else:
+            fx.push_reference(x)
+            gain = 1.0 if sup is None else sup.step(y if good else None)
+            if good and self._k > p['adapt_after'] and not p['freeze'] and (
+                    sup is None or sup.adapt):
+                fx.adapt(-y)
+            c = fx.output() if good else 0.0
         if not math.isfinite(c):             # diverged weights: restart W from 0
             c = 0.0
             fx.g[:] = 0.0

@@ -24,6 +24,7 @@ from scipy.linalg import blas
 from anc_control.armax import ArxModel
 from anc_control.delayline import DelayLine
 from anc_control.schema import COUNT
+from anc_core import kernels as _K
 
 __all__ = ['DelayLine', 'FIRFilter', 'LMS', 'FxLMS']
 
@@ -351,6 +352,32 @@ class FxLMS:
         if self._pushed < self.length:
             self._pushed += 1
         return float(xbar)
+
+    @property
+    def has_arx_path(self) -> bool:
+        """The secondary-path model is an ARX copy (:meth:`step_arx` applies)."""
+        return self._arx is not None and self._s is None
+
+    def step_arx(self, x: float, e: float, adapt: bool) -> float:
+        """``push_reference(x)``, ``adapt(e)`` if ``adapt``, then ``output()``, in one kernel call
+        (:func:`anc_core.kernels.fxlms_arx_step`, one fixed summation order): for an FxLMS with
+        an ARX secondary-path model (ValueError otherwise). Returns c(k)."""
+        arx = self._arx
+        if arx is None or self._s is not None:
+            raise ValueError('step_arx needs an ARX secondary-path model')
+        adapt = bool(adapt)
+        e = float(e)
+        if adapt and not math.isfinite(e):
+            self.bad_samples += 1
+            adapt = False
+        x = float(x)
+        xl, xbl, ay, au = self.x_line, self.xbar_line, arx._y, arx._u
+        c, _xbar, xl._p, xbl._p, ay._p, au._p, self._pushed = _K.fxlms_arx_step(
+            self.g, xl._buf, xl._p, xbl._buf, xbl._p, self._arx_theta, arx.n, ay._buf, ay._p,
+            au._buf, au._p, x, self._arx_last_x, adapt, e, self.eta, self.normalized, self.eps,
+            float(self.leak), self._pushed)
+        self._arx_last_x = x
+        return c
 
     def adapt(self, e: float) -> None:
         """Eq (15): g ← (1−γ)g + η e [x̄(k) … x̄(k−ℓ+1)] (normalised if configured)."""

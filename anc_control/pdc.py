@@ -39,6 +39,7 @@ from anc_control.fir import LMS, FxLMS
 from anc_control.poles import guarded, refused, stabilise
 from anc_control.schema import MAX_ORDER, Param, PreparedChange, Schema, StaleChange
 from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor, supervisor_settings
+from anc_core import kernels as _K
 
 __all__ = ['PlantDisturbanceCanceler', 'PDC_SCHEMA', 'TUNINGS', 'SCHEMES', 'REGRESSORS']
 
@@ -380,6 +381,7 @@ class PlantDisturbanceCanceler:
         self._pw = p['regressor'] == 'prewhitened'
         self._rho = _notch_radius(p) if self._pw else 0.0
         self._rho2 = self._rho * self._rho
+        self._scheme_code = 'ABC'.index(p['scheme'])
         # the δ-driven copy is needed only by these options (scheme A: the u-copy serves)
         self._need_yw = p['regressor'] == 'output_error' or p['noise_input'] == 'residual'
         self._reg_ee = p['regressor'] == 'equation_error'
@@ -403,6 +405,12 @@ class PlantDisturbanceCanceler:
         self._u_min, self._u_max = p['u_min'], p['u_max']
         reach = max(abs(p['u_min']), abs(p['u_max']))
         self._c_limit = C_FACTOR * reach if math.isfinite(reach) else self._lim
+        # the common path of a good sample in one kernel call each half (anc_core.kernels
+        # pdc_identify, fxlms_arx_step): the prewhitened regression with the tone notch, the
+        # RLS without a change detector, nothing frozen; every other option runs in Python
+        self._fused = (self._pw and self._notch and p['noise_order'] == 2 and not self._residual
+                       and not self._need_yw and p['estimator'] == 'rls'
+                       and not p['reset_threshold'] > 0.0 and not self._frozen)
 
     def _build_model(self) -> None:
         p = self._p
@@ -847,6 +855,8 @@ class PlantDisturbanceCanceler:
         """The plant-model half of a sample: regressor φ(k−1), model copies at k, the RLS (or
         the external model ``th_ext``), the noise model and the pole guard. Returns the u-driven
         copy's output P̂[u](k)."""
+        if good and th_ext is None and self._fused:
+            return self._identify_fused(y, u_last)
         # (ndarray.dot below is np.dot without its __array_function__ dispatch: the same routine)
         n, m = self._n, self._m
         u_in, d_in = self._u_in, self._d_in
@@ -891,6 +901,48 @@ class PlantDisturbanceCanceler:
             # a copy holds an overflow (or NaN): restart the copies, the model and the controller
             self._restart(model=True)
             yu = yc = yw = 0.0
+        self._identify_tail(y, good, yu, yc, yw, th_ext)
+        return yu
+
+    def _identify_fused(self, y: float, u_last: float) -> float:
+        """:meth:`_identify` of a good sample on the common path (``_fused``): everything up to
+        the guard in one kernel call (:func:`anc_core.kernels.pdc_identify`, the same steps as
+        below in one fixed summation order)."""
+        rls = self.rls
+        u_in, d_in, zh, zf, wf, vh = (self._u_in, self._d_in, self._z_hist, self._zf, self._wf,
+                                      self._v_hist)
+        cuy, cuu = self._cp_u._y, self._cp_u._u
+        ccy, ccu = self._cp_c._y, self._cp_c._u
+        phi = self._phi
+        (status, yu, _yc, target, code, err, s, windup, self._nn, self._nd, u_in._p, wf._p, zh._p,
+         zf._p, vh._p, cuy._p, cuu._p, ccy._p, ccu._p) = _K.pdc_identify(
+            y, u_last, self.c, self._scheme_code, self._n, self._rho, self._rho2,
+            self._copy_limit, self._noise_lam, self._nn, self._nd, rls.forgetting, rls._scale,
+            rls.trace_max, phi, self._theta_g, self._h, self._r, u_in._buf, u_in._p, d_in._buf,
+            d_in._p, zh._buf, zh._p, zf._buf, zf._p, wf._buf, wf._p, vh._buf, vh._p, cuy._buf,
+            cuy._p, cuu._buf, cuu._p, ccy._buf, ccy._p, ccu._buf, ccu._p, rls._P, rls.theta,
+            rls._theta_prev, rls._pphi)
+        if status != _K.PDC_OK:
+            # a copy holds an overflow (or NaN): restart the copies, the model and the controller
+            # and finish the sample as the Python path does
+            self._restart(model=True)
+            self._identify_tail(y, True, 0.0, 0.0, 0.0, None)
+            return 0.0
+        try:
+            rls.take_status(code, err, s, windup, phi, target)
+        except ValueError:
+            rls.skipped += 1
+        self._k = k = self._k + 1
+        if k % self._guard_every == 0:
+            self._guard(rls.theta)
+        return yu
+
+    def _identify_tail(self, y: float, good: bool, yu: float, yc: float, yw: float,
+                       th_ext) -> None:
+        """The rest of :meth:`_identify` after the model copies: the target, the RLS (or the
+        external model), the noise model, the histories and the guard."""
+        pw, rho, z_hist, phi = self._pw, self._rho, self._z_hist, self._phi
+        h, zf = self._h, self._zf
         # modelling signal: y, minus the c-copy's response in scheme C; held when y is bad
         z = (y - yc) if good else z_hist.last()
         target = z
@@ -920,15 +972,26 @@ class PlantDisturbanceCanceler:
                 self._guard(th_ext)
             else:
                 self._bad_theta += 1
-        return yu
 
     def _control(self, y: float, good: bool, x_k: float, delta_k: float) -> float:
         """The controller half of a sample: FxLMS (online) or the inverse LMS (offline) on
         x(k) = d̂(k), then u(k) = c(k) + δ(k) clipped to the limits."""
         fx = self._fx
-        fx.push_reference(x_k)             # x(k) = d̂(k), x̄(k) = P̂[x](k) from x up to k−1
         online = self._online
         sup = self._sup                    # the supervisor's gain on c (None: no supervisor)
+        if online and good and self._fused:
+            # push x(k), the step, c(k) in one kernel call (FxLMS.step_arx); the supervisor
+            # looks at y only, so its step may come first
+            gain = 1.0 if sup is None else sup.step(y)
+            adapt = False
+            if self._k > self._adapt_after and (sup is None or sup.adapt):
+                if self._gate_open:
+                    adapt = True
+                else:
+                    self._held += 1
+            c = fx.step_arx(x_k, -y, adapt)
+            return self._output(c, gain, delta_k)
+        fx.push_reference(x_k)             # x(k) = d̂(k), x̄(k) = P̂[x](k) from x up to k−1
         gain = 1.0 if sup is None else sup.step(y if good else None)
         if online:
             if good and self._k > self._adapt_after and not self._frozen and (
@@ -948,6 +1011,12 @@ class PlantDisturbanceCanceler:
                 c = -self._loop_gain * float(self._inv.w.dot(fx.x_line.view()))
             else:
                 c = 0.0                    # Q's copy enters the loop after adapt_after samples
+        return self._output(c, gain, delta_k)
+
+    def _output(self, c: float, gain: float, delta_k: float) -> float:
+        """c(k) checked (a diverged controller restarts from 0), the supervisor's gain and
+        restart, u(k) = c(k) + δ(k) clipped to the limits."""
+        sup = self._sup
         if not -self._c_limit <= c <= self._c_limit:
             # diverged weights (non-finite, or far beyond what the actuator can apply, where the
             # loop would sit on its limits for good): restart the controller from 0

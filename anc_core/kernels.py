@@ -466,8 +466,241 @@ def _fir_block_loops(w, buf, p, L, xs, out):
     return p
 
 
+# -- the PDC's sample: prewhitened regression with the tone notch, RLS, FxLMS -----------------
+# (anc_control.pdc.PlantDisturbanceCanceler; the common path of every study row: the other
+# regressors, the projection estimator, a change detector, bad samples, external models and the
+# offline controller stay in Python)
+
+#: ``pdc_identify`` status: done; a model copy left its plausibility bound (nothing after the
+#: copies was done: the caller restarts the copies and finishes the sample itself)
+PDC_OK, PDC_COPY_BOUND = 0, 1
+
+
+def _push(buf, p, L, x):
+    """Push x into a doubled ring buffer of length L at position p; returns the new position."""
+    p -= 1
+    if p < 0:
+        p = L - 1
+    buf[p] = x
+    buf[p + L] = x
+    return p
+
+
+_push_nb: Callable = _push
+
+
+def _arx_copy_ref(th, n, ybuf, yp, ubuf, up, u):
+    """An output-error ARX copy's step (:meth:`anc_control.armax.ArxModel.step`): push u, return
+    ŷ = θ_a·[ŷ history] + θ_b·[u history] and push it. Returns (ŷ, yp, up)."""
+    Ly = ybuf.shape[0] // 2
+    Lu = ubuf.shape[0] // 2
+    up = _push(ubuf, up, Lu, u)
+    yhat = _seq_dot_np(th[:n], ybuf[yp:yp + Ly]) + _seq_dot_np(th[n:], ubuf[up:up + Lu])
+    return yhat, _push(ybuf, yp, Ly, yhat), up
+
+
+def _arx_copy_loops(th, n, ybuf, yp, ubuf, up, u):
+    Ly = ybuf.shape[0] // 2
+    Lu = ubuf.shape[0] // 2
+    up = _push_nb(ubuf, up, Lu, u)
+    yhat = _seq_dot_nb(th, 0, ybuf, yp, Ly) + _seq_dot_nb(th, n, ubuf, up, Lu)
+    return yhat, _push_nb(ybuf, yp, Ly, yhat), up
+
+
+_arx_copy_nb: Callable = _arx_copy_loops
+
+
+def _notch_fit(vh, vp, v, nn, nd, lam, h):
+    """The tone notch's forgetting least squares (h₁ = 2 cos ω̂, h₂ = −1) on the noise-model
+    signal v; returns (nn, nd, vp)."""
+    L = vh.shape[0] // 2
+    v0 = vh[vp]
+    nn = lam * nn + (v + vh[vp + 1]) * v0
+    nd = lam * nd + v0 * v0
+    if not (math.isfinite(nn) and math.isfinite(nd)):
+        nn = 0.0
+        nd = 0.0
+        for i in range(2 * L):
+            vh[i] = 0.0
+        vp = 0
+    if nd > 0.0:
+        q = nn / nd
+        h[0] = 2.0 if q > 2.0 else (-2.0 if q < -2.0 else q)
+        h[1] = -1.0
+    return nn, nd, _push(vh, vp, L, v)
+
+
+def _notch_fit_loops(vh, vp, v, nn, nd, lam, h):
+    L = vh.shape[0] // 2
+    v0 = vh[vp]
+    nn = lam * nn + (v + vh[vp + 1]) * v0
+    nd = lam * nd + v0 * v0
+    if not (math.isfinite(nn) and math.isfinite(nd)):
+        nn = 0.0
+        nd = 0.0
+        for i in range(2 * L):
+            vh[i] = 0.0
+        vp = 0
+    if nd > 0.0:
+        q = nn / nd
+        h[0] = 2.0 if q > 2.0 else (-2.0 if q < -2.0 else q)
+        h[1] = -1.0
+    return nn, nd, _push_nb(vh, vp, L, v)
+
+
+_notch_fit_nb: Callable = _notch_fit_loops
+
+
+def _pdc_identify_ref(y, u_last, c, scheme, n, rho, rho2, bound, noise_lam, nn, nd, lam, s,
+                      trace_max, phi, tg, h, r, uin, uin_p, din, din_p, zh, zh_p, zf, zf_p, wf,
+                      wf_p, vh, vh_p, cuy, cuy_p, cuu, cuu_p, ccy, ccy_p, ccu, ccu_p, P, theta,
+                      prev, pphi):
+    """The plant-model half of a PDC sample (scheme 0 A, 1 B, 2 C), prewhitened by the tone
+    notch H = 1 − h₁q⁻¹ − h₂q⁻² (pole-zero with radius ``rho`` > 0), on a good y: push u(k−1),
+    the filtered input wf, φ(k−1) = [zf history, wf history], the model copies ŷ_u (and ŷ_c in
+    scheme C); within the copies' bound: the target, the RLS update (:func:`rls_update`), the
+    notch fit on z (skipped when φ or the target is non-finite), zf and z pushed. Returns
+    (status, ŷ_u, ŷ_c, target, rls status, err, s, windup, nn, nd, uin_p, wf_p, zh_p, zf_p, vh_p,
+    cuy_p, cuu_p, ccy_p, ccu_p)."""
+    m = phi.shape[0] - n
+    uin_p = _push(uin, uin_p, uin.shape[0] // 2, u_last)
+    if scheme == 0:
+        fw = uin[uin_p] - _seq_dot_np(h, uin[uin_p + 1:uin_p + 3])
+    else:
+        fw = din[din_p] - _seq_dot_np(h, din[din_p + 1:din_p + 3])
+    if rho > 0.0:
+        r[0] = rho * h[0]
+        r[1] = rho2 * h[1]
+        fw += _seq_dot_np(r, wf[wf_p:wf_p + 2])
+    wf_p = _push(wf, wf_p, wf.shape[0] // 2, fw)
+    phi[:n] = zf[zf_p:zf_p + n]
+    phi[n:] = wf[wf_p:wf_p + m]
+    yu, cuy_p, cuu_p = _arx_copy_ref(tg, n, cuy, cuy_p, cuu, cuu_p, u_last)
+    yc = 0.0
+    if scheme == 2:
+        yc, ccy_p, ccu_p = _arx_copy_ref(tg, n, ccy, ccy_p, ccu, ccu_p, c)
+    yw = yu if scheme == 0 else 0.0
+    if not (-bound <= yu <= bound and -bound <= yc <= bound and -bound <= yw <= bound):
+        return (PDC_COPY_BOUND, yu, yc, 0.0, RLS_OK, 0.0, s, False, nn, nd, uin_p, wf_p, zh_p,
+                zf_p, vh_p, cuy_p, cuu_p, ccy_p, ccu_p)
+    z = y - yc
+    target = z - _seq_dot_np(h, zh[zh_p:zh_p + 2])
+    if rho > 0.0:
+        target += _seq_dot_np(r, zf[zf_p:zf_p + 2])
+    code, err, s, windup = _rls_update_ref(P, theta, prev, pphi, phi, target, 0.0, False, lam, s,
+                                           trace_max)
+    if code != RLS_BAD_ERROR or (math.isfinite(target) and bool(np.isfinite(phi).all())):
+        nn, nd, vh_p = _notch_fit(vh, vh_p, z, nn, nd, noise_lam, h)
+    zf_p = _push(zf, zf_p, zf.shape[0] // 2, target)
+    zh_p = _push(zh, zh_p, zh.shape[0] // 2, z)
+    return (PDC_OK, yu, yc, target, code, err, s, windup, nn, nd, uin_p, wf_p, zh_p, zf_p, vh_p,
+            cuy_p, cuu_p, ccy_p, ccu_p)
+
+
+def _pdc_identify_loops(y, u_last, c, scheme, n, rho, rho2, bound, noise_lam, nn, nd, lam, s,
+                        trace_max, phi, tg, h, r, uin, uin_p, din, din_p, zh, zh_p, zf, zf_p, wf,
+                        wf_p, vh, vh_p, cuy, cuy_p, cuu, cuu_p, ccy, ccy_p, ccu, ccu_p, P, theta,
+                        prev, pphi):
+    m = phi.shape[0] - n
+    uin_p = _push_nb(uin, uin_p, uin.shape[0] // 2, u_last)
+    if scheme == 0:
+        fw = uin[uin_p] - _seq_dot_nb(h, 0, uin, uin_p + 1, 2)
+    else:
+        fw = din[din_p] - _seq_dot_nb(h, 0, din, din_p + 1, 2)
+    if rho > 0.0:
+        r[0] = rho * h[0]
+        r[1] = rho2 * h[1]
+        fw += _seq_dot_nb(r, 0, wf, wf_p, 2)
+    wf_p = _push_nb(wf, wf_p, wf.shape[0] // 2, fw)
+    for i in range(n):
+        phi[i] = zf[zf_p + i]
+    for i in range(m):
+        phi[n + i] = wf[wf_p + i]
+    yu, cuy_p, cuu_p = _arx_copy_nb(tg, n, cuy, cuy_p, cuu, cuu_p, u_last)
+    yc = 0.0
+    if scheme == 2:
+        yc, ccy_p, ccu_p = _arx_copy_nb(tg, n, ccy, ccy_p, ccu, ccu_p, c)
+    yw = yu if scheme == 0 else 0.0
+    if not (-bound <= yu <= bound and -bound <= yc <= bound and -bound <= yw <= bound):
+        return (PDC_COPY_BOUND, yu, yc, 0.0, RLS_OK, 0.0, s, False, nn, nd, uin_p, wf_p, zh_p,
+                zf_p, vh_p, cuy_p, cuu_p, ccy_p, ccu_p)
+    z = y - yc
+    target = z - _seq_dot_nb(h, 0, zh, zh_p, 2)
+    if rho > 0.0:
+        target += _seq_dot_nb(r, 0, zf, zf_p, 2)
+    code, err, s, windup = _rls_update_nb(P, theta, prev, pphi, phi, target, 0.0, False, lam, s,
+                                          trace_max)
+    fit = code != RLS_BAD_ERROR or math.isfinite(target)
+    if code == RLS_BAD_ERROR and fit:
+        for i in range(n + m):
+            if not math.isfinite(phi[i]):
+                fit = False
+                break
+    if fit:
+        nn, nd, vh_p = _notch_fit_nb(vh, vh_p, z, nn, nd, noise_lam, h)
+    zf_p = _push_nb(zf, zf_p, zf.shape[0] // 2, target)
+    zh_p = _push_nb(zh, zh_p, zh.shape[0] // 2, z)
+    return (PDC_OK, yu, yc, target, code, err, s, windup, nn, nd, uin_p, wf_p, zh_p, zf_p, vh_p,
+            cuy_p, cuu_p, ccy_p, ccu_p)
+
+
+def _fxlms_arx_step_ref(g, xl, xl_p, xbl, xbl_p, th, n, ay, ay_p, au, au_p, x, last_x, adapt, e,
+                        eta, normalized, eps, leak, pushed):
+    """One FxLMS sample with an ARX secondary-path copy (:class:`anc_control.fir.FxLMS`:
+    ``push_reference(x)``, ``adapt(e)`` when ``adapt``, ``output()``): x̄ = P̂[x] from x up to
+    k−1 (``last_x``), g ← (1 − γ)g + μ e x̄-line (normalised: no step until the line is full).
+    Returns (c, x̄, xl_p, xbl_p, ay_p, au_p, pushed)."""
+    L = g.shape[0]
+    xl_p = _push(xl, xl_p, L, x)
+    xbar, ay_p, au_p = _arx_copy_ref(th, n, ay, ay_p, au, au_p, last_x)
+    xbl_p = _push(xbl, xbl_p, L, xbar)
+    if pushed < L:
+        pushed += 1
+    if adapt:
+        xb = xbl[xbl_p:xbl_p + L]
+        mu = eta
+        step = True
+        if normalized:
+            if pushed < L:
+                step = False
+            else:
+                mu = eta / (eps + _seq_dot_np(xb, xb))
+        if step:
+            if leak:
+                g *= 1.0 - leak
+            g += (mu * e) * xb
+    return _seq_dot_np(g, xl[xl_p:xl_p + L]), xbar, xl_p, xbl_p, ay_p, au_p, pushed
+
+
+def _fxlms_arx_step_loops(g, xl, xl_p, xbl, xbl_p, th, n, ay, ay_p, au, au_p, x, last_x, adapt,
+                          e, eta, normalized, eps, leak, pushed):
+    L = g.shape[0]
+    xl_p = _push_nb(xl, xl_p, L, x)
+    xbar, ay_p, au_p = _arx_copy_nb(th, n, ay, ay_p, au, au_p, last_x)
+    xbl_p = _push_nb(xbl, xbl_p, L, xbar)
+    if pushed < L:
+        pushed += 1
+    if adapt:
+        mu = eta
+        step = True
+        if normalized:
+            if pushed < L:
+                step = False
+            else:
+                mu = eta / (eps + _seq_dot_nb(xbl, xbl_p, xbl, xbl_p, L))
+        if step:
+            if leak:
+                for i in range(L):
+                    g[i] *= 1.0 - leak
+            a = mu * e
+            for i in range(L):
+                g[i] += a * xbl[xbl_p + i]
+    return _seq_dot_nb(g, 0, xl, xl_p, L), xbar, xl_p, xbl_p, ay_p, au_p, pushed
+
+
 KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'str_rls_step', 'linear_advance', 'dot',
-                'axpy', 'delay_push_block', 'fir_push', 'fir_block')
+                'axpy', 'delay_push_block', 'fir_push', 'fir_block', 'arx_copy', 'pdc_identify',
+                'fxlms_arx_step')
 
 #: the numpy references, by kernel name
 REFERENCE: dict[str, Callable] = {
@@ -475,7 +708,8 @@ REFERENCE: dict[str, Callable] = {
     'mv_sum': _mv_sum_ref, 'str_rls_step': _str_rls_step_ref,
     'linear_advance': _linear_advance_ref, 'dot': _dot_ref,
     'axpy': _axpy_ref, 'delay_push_block': _delay_push_block_ref, 'fir_push': _fir_push_ref,
-    'fir_block': _fir_block_ref}
+    'fir_block': _fir_block_ref, 'arx_copy': _arx_copy_ref, 'pdc_identify': _pdc_identify_ref,
+    'fxlms_arx_step': _fxlms_arx_step_ref}
 
 _COMPILED: dict[str, Callable] = {}
 
@@ -484,13 +718,15 @@ _LOOPS: dict[str, Callable] = {
     'mv_sum': _mv_sum_loops, 'str_rls_step': _str_rls_step_loops,
     'linear_advance': _linear_advance_loops, 'dot': _dot_loops, 'axpy': _axpy_loops,
     'delay_push_block': _delay_push_block_loops, 'fir_push': _fir_push_loops,
-    'fir_block': _fir_block_loops}
+    'fir_block': _fir_block_loops, 'arx_copy': _arx_copy_loops, 'pdc_identify': _pdc_identify_loops,
+    'fxlms_arx_step': _fxlms_arx_step_loops}
 
 
 def compiled() -> dict[str, Callable]:
     """The compiled kernels (numba dispatchers: ``.py_func`` is the loop), by name; imports
     numba and makes them on the first call (RuntimeError without numba)."""
-    global _seq_dot_nb, _rls_scale_nb, _rls_update_nb, _mv_sum_nb
+    global _seq_dot_nb, _rls_scale_nb, _rls_update_nb, _mv_sum_nb, _push_nb, _arx_copy_nb
+    global _notch_fit_nb
     if not _COMPILED:
         if not _load_numba():
             raise RuntimeError(f'the compiled kernels need numba ({_NUMBA_ERROR})')
@@ -499,7 +735,10 @@ def compiled() -> dict[str, Callable]:
         _rls_scale_nb = _jit(_rls_scale)
         _rls_update_nb = _jit(_rls_update_loops)
         _mv_sum_nb = _jit(_mv_sum_loops)
-        made = {'rls_update': _rls_update_nb, 'mv_sum': _mv_sum_nb}
+        _push_nb = _jit(_push)
+        _arx_copy_nb = _jit(_arx_copy_loops)
+        _notch_fit_nb = _jit(_notch_fit_loops)
+        made = {'rls_update': _rls_update_nb, 'mv_sum': _mv_sum_nb, 'arx_copy': _arx_copy_nb}
         _COMPILED.update({name: made.get(name) or _jit(fn) for name, fn in _LOOPS.items()})
     return _COMPILED
 
@@ -530,6 +769,9 @@ axpy = _START['axpy']
 delay_push_block = _START['delay_push_block']
 fir_push = _START['fir_push']
 fir_block = _START['fir_block']
+arx_copy = _START['arx_copy']
+pdc_identify = _START['pdc_identify']
+fxlms_arx_step = _START['fxlms_arx_step']
 
 
 # -- warm-up and micro-benchmarks -------------------------------------------------------------
@@ -561,6 +803,21 @@ def _sample_args(name: str, n: int, rng: np.random.Generator) -> tuple:
         return (v(n), np.zeros(2 * n), 0, n, float(v()))
     if name == 'fir_block':
         return (v(n), np.zeros(2 * n), 0, n, v(64), np.empty(64))
+    if name == 'arx_copy':
+        return (0.1 * v(2 * n), n, np.zeros(2 * n), 0, np.zeros(2 * n), 0, float(v()))
+    if name == 'pdc_identify':
+        m, L = n, max(n, 3)
+        z = np.zeros
+        return (float(v()), float(v()), float(v()), 1, n, 0.9, 0.81, 1e6, 0.999, 0.0, 0.0, 1.0,
+                1.0, 1e4 * (n + m) * 1000.0, z(n + m), 0.1 * v(n + m), z(2), z(2), z(2 * L), 0,
+                v(2 * L), 0, z(2 * L), 0, z(2 * L), 0, z(2 * L), 0, z(4), 0, z(2 * n), 0, z(2 * m),
+                0, z(2 * n), 0, z(2 * m), 0, np.asfortranarray(np.eye(n + m) * 1000.0), z(n + m),
+                np.empty(n + m), np.empty(n + m))
+    if name == 'fxlms_arx_step':
+        L = 3 * n
+        return (v(L), np.zeros(2 * L), 0, np.zeros(2 * L), 0, 0.1 * v(2 * n), n, np.zeros(2 * n), 0,
+                np.zeros(2 * n), 0, float(v()), float(v()), True, float(v()), 1e-3, False, 1e-6,
+                0.0, 0)
     raise KeyError(name)
 
 
@@ -616,7 +873,7 @@ def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> li
     """µs per call of each kernel, compiled and reference, on the same arguments (called from
     Python once per sample, as the cores do)."""
     sizes = {'rls_update': 22, 'projection_update': 22, 'mv_sum': 11, 'str_rls_step': 11,
-             'linear_advance': 8,
+             'linear_advance': 8, 'arx_copy': 11, 'pdc_identify': 11, 'fxlms_arx_step': 50,
              'dot': 150, 'axpy': 150, 'delay_push_block': 150, 'fir_push': 150, 'fir_block': 150,
              **(sizes or {})}
     rows = []
