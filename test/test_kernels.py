@@ -283,7 +283,9 @@ def _python_env(**extra) -> dict:
     {'experiment': 'isolator', 'controller': 'str', 'samples': 2500},
     {'experiment': 'duct', 'controller': 'pdc', 'samples': 1500,
      'pdc': {'tuning': 'online', 'scheme': 'B'}},
-], ids=['isolator-str', 'duct-pdc-B'])
+    {'experiment': 'isolator', 'controller': 'pdc', 'samples': 2500, 'pdc': {'scheme': 'C'}},
+    {'experiment': 'isolator', 'controller': 'imc', 'samples': 2500},
+], ids=['isolator-str', 'duct-pdc-B', 'isolator-pdc-C', 'isolator-imc'])
 def test_simulate_compiled_equals_python_reference(cfg, tmp_path):
     from anc_control.simulate import simulate
     assert K.active() == 'numba'
@@ -417,3 +419,134 @@ def test_delay_line_extend_equals_pushes():
             for x in xs:
                 b.push(float(x))
             assert np.array_equal(a.view(), b.view())
+
+
+# -- the PDC's fused sample ---------------------------------------------------------------------
+
+def _pdc_state(n: int, m: int, rng) -> dict:
+    L = max(n, m, 3)
+    z = np.zeros
+    return {'phi': z(n + m), 'tg': 0.05 * rng.standard_normal(n + m), 'h': z(2), 'r': z(2),
+            'bufs': [z(2 * L) for _ in range(6)] + [z(4)] + [z(2 * n), z(2 * m), z(2 * n), z(2 * m)],
+            'ptrs': [0] * 11, 'P': np.asfortranarray(np.eye(n + m) * 100.0), 'theta': z(n + m),
+            'prev': np.empty(n + m), 'pphi': np.empty(n + m), 'nn': 0.0, 'nd': 0.0, 's': 1.0}
+
+
+def _pdc_call(fn, st, y, u, c, scheme, n, rho, bound):
+    b, p = st['bufs'], st['ptrs']
+    # the histories in the kernel's order: u_in, d_in, z, zf, wf, then v (2), the copies' y/u
+    uin, din, zh, zf, wf = b[0], b[1], b[2], b[3], b[4]
+    out = fn(y, u, c, scheme, n, rho, rho * rho, bound, 0.999, st['nn'], st['nd'], 0.995, st['s'],
+             1e7, st['phi'], st['tg'], st['h'], st['r'], uin, p[0], din, p[1], zh, p[2], zf, p[3],
+             wf, p[4], b[6], p[5], b[7], p[6], b[8], p[7], b[9], p[8], b[10], p[9], st['P'],
+             st['theta'], st['prev'], st['pphi'])
+    (status, yu, yc, target, code, err, s, windup, st['nn'], st['nd'], p[0], p[4], p[2], p[3],
+     p[5], p[6], p[7], p[8], p[9]) = out
+    if code == K.RLS_OK and status == K.PDC_OK:
+        st['s'] = s
+    # the dither line is the caller's (pushed after the sample): a plain push here
+    p[1] = p[1] - 1 if p[1] > 0 else din.size // 2 - 1
+    din[p[1]] = din[p[1] + din.size // 2] = 0.3 * y
+    return out
+
+
+@needs_numba
+@HYP
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 12), m=st.integers(1, 12),
+       scheme=st.sampled_from([0, 1, 2]), rho=st.sampled_from([0.0, 0.9]),
+       bad=st.sampled_from([None, 'nan-history', 'bound']))
+def test_pdc_identify_kernel(seed, n, m, scheme, rho, bad):
+    """The PDC's fused identification half in the three implementations, state carried over
+    30 samples, with a non-finite history (the RLS refuses, the notch is not fitted) or a model
+    copy beyond its bound (nothing after the copies is done)."""
+    rng = np.random.default_rng(seed)
+    data = rng.standard_normal((30, 3))
+    res = {}
+    for name, fn in (('numba', K.compiled()['pdc_identify']),
+                     ('loops', K.compiled()['pdc_identify'].py_func),
+                     ('python', K.REFERENCE['pdc_identify'])):
+        st = _pdc_state(n, m, np.random.default_rng(seed))
+        outs = []
+        for i, (y, u, c) in enumerate(data):
+            if bad == 'nan-history' and i == 12:
+                st['bufs'][3][:] = np.nan          # the zf line: φ non-finite
+            bound = 1e-9 if bad == 'bound' and i == 20 else 1e6
+            outs.append(_pdc_call(fn, st, float(y), float(u), float(c), scheme, n, rho, bound))
+        res[name] = (outs, st)
+    ref_outs, ref_st = res['numba']
+    for other in ('loops', 'python'):
+        outs, st_ = res[other]
+        for a, b in zip(ref_outs, outs, strict=True):
+            assert all(x == y or (x != x and y != y) for x, y in zip(a, b, strict=True))
+        for key in ('phi', 'h', 'r', 'P', 'theta'):
+            assert np.array_equal(ref_st[key], st_[key], equal_nan=True)
+        assert all(np.array_equal(x, y, equal_nan=True)
+                   for x, y in zip(ref_st['bufs'], st_['bufs'], strict=True))
+    if bad == 'bound':
+        assert ref_outs[20][0] == K.PDC_COPY_BOUND
+    if bad == 'nan-history':
+        assert ref_outs[12][4] == K.RLS_BAD_ERROR
+
+
+@needs_numba
+@HYP
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 8), ell=st.integers(1, 40),
+       normalized=st.booleans(), leak=st.sampled_from([0.0, 1e-3]))
+def test_fxlms_arx_step_kernel(seed, n, ell, normalized, leak):
+    """The FxLMS sample with an ARX secondary-path copy in the three implementations, and equal
+    to the class's push_reference / adapt / output to rounding."""
+    from anc_control.fir import FxLMS
+
+    rng = np.random.default_rng(seed)
+    th = 0.1 * rng.standard_normal(2 * n)
+    data = rng.standard_normal((60, 2))
+    eta = 0.5 if normalized else 1e-3
+    res = {}
+    for name, fn in (('numba', K.compiled()['fxlms_arx_step']),
+                     ('loops', K.compiled()['fxlms_arx_step'].py_func),
+                     ('python', K.REFERENCE['fxlms_arx_step'])):
+        g, xl, xbl = np.zeros(ell), np.zeros(2 * ell), np.zeros(2 * ell)
+        ay, au = np.zeros(2 * n), np.zeros(2 * n)
+        ptr = [0, 0, 0, 0]
+        last, pushed, outs = 0.0, 0, []
+        for i, (x, e) in enumerate(data):
+            c, xbar, ptr[0], ptr[1], ptr[2], ptr[3], pushed = fn(
+                g, xl, ptr[0], xbl, ptr[1], th, n, ay, ptr[2], au, ptr[3], float(x), last,
+                i % 3 != 0, float(e), eta, normalized, 1e-6, leak, pushed)
+            last = float(x)
+            outs.append((c, xbar, pushed))
+        res[name] = (outs, g)
+    for other in ('loops', 'python'):
+        assert res['numba'][0] == res[other][0]
+        assert np.array_equal(res['numba'][1], res[other][1])
+    fx = FxLMS(ell, eta, secondary_arx=(th, n, n), normalized=normalized, eps=1e-6, leak=leak)
+    cls = []
+    for i, (x, e) in enumerate(data):
+        fx.push_reference(float(x))
+        if i % 3 != 0:
+            fx.adapt(float(e))
+        cls.append(fx.output())
+    np.testing.assert_allclose(cls, [o[0] for o in res['numba'][0]], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize('section', [
+    {'scheme': 'A'}, {'scheme': 'C'}, {'tuning': 'offline', 'scheme': 'C'}], ids=['A', 'C', 'offline-C'])
+def test_the_pdcs_fused_path_is_its_python_path_to_rounding(section):
+    """The PDC's common sample through the fused kernels equals the per-object Python path
+    (BLAS sums) to rounding, on the same inputs (y, u, δ from a run): the kernels do the same
+    algorithm."""
+    from anc_control.simulate import make_controller, resolve_config, simulate
+
+    cfg = resolve_config({'experiment': 'isolator', 'controller': 'pdc', 'samples': 1500,
+                          'pdc': section})
+    run = simulate(cfg, with_reference=False)
+    cores = [make_controller('pdc', cfg['pdc']) for _ in range(2)]
+    assert cores[0]._fused
+    cores[1]._fused = False
+    outs = [[], []]
+    for k in range(cfg['samples']):
+        for core, out in zip(cores, outs, strict=True):
+            out.append(core.step(run.y[k], u_prev=run.u[k - 1] if k else 0.0, dither=run.dither[k]))
+    a, b = np.array(outs[0]), np.array(outs[1])
+    assert np.abs(a).max() > 0.0
+    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(a).max())
