@@ -55,6 +55,15 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, qui
     of :mod:`anc_suite.study.scenarios` whose base runs are among ``runs`` (in-process, every seed;
     ``doc['scenarios']``).
     """
+    from anc_control.blas import single_blas_thread
+
+    with single_blas_thread():          # beside the seed workers (see runs.run_seed_group)
+        return _run_study(out, quick, seeds, runs, quiet, scheduler, workers, sensitivity,
+                          scenarios)
+
+
+def _run_study(out, quick, seeds, runs, quiet, scheduler, workers, sensitivity,
+               scenarios) -> dict:
     _quiet_nodes()
     out = Path(out)
     bags = out / 'bags'

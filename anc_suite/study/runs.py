@@ -497,6 +497,15 @@ def run_seed_group(job: dict) -> list[dict]:
     ``{'key', 'seed', 'metrics'}`` per run (a scenario run with a prefix: two). A pure function
     of ``job``: the local process pool and a Dask cluster give the same numbers.
     """
+    from anc_control.blas import single_blas_thread
+
+    # one BLAS thread for the whole job (the metrics too, not only the runs): idle OpenBLAS
+    # threads spin, and two workers on two cores then slowed each other by ~1.4x here
+    with single_blas_thread():
+        return _run_seed_group(job)
+
+
+def _run_seed_group(job: dict) -> list[dict]:
     from anc_control.simulate import _open_loop
 
     plant_name, n = job['plant'], int(job['samples'])
