@@ -39,6 +39,9 @@ KERNEL_CASES = {
     'kernel-fir-push-150': ('fir_push', 150),
     'kernel-fir-block-150': ('fir_block', 150),
     'kernel-delay-push-block-150': ('delay_push_block', 150),
+    'kernel-arx-copy-11-11': ('arx_copy', 11),
+    'kernel-pdc-identify-11-11': ('pdc_identify', 11),
+    'kernel-fxlms-arx-step-150': ('fxlms_arx_step', 150),
 }
 
 #: case name → simulate configuration
@@ -46,6 +49,8 @@ SIMULATE_CASES: dict[str, dict] = {
     'simulate-isolator-str-kernels': {'experiment': 'isolator', 'controller': 'str'},
     'simulate-duct-pdc-B-kernels': {'experiment': 'duct', 'controller': 'pdc',
                                     'pdc': {'tuning': 'online', 'scheme': 'B'}},
+    'simulate-isolator-pdc-B-kernels': {'experiment': 'isolator', 'controller': 'pdc',
+                                        'pdc': {'tuning': 'online', 'scheme': 'B'}},
 }
 
 _BLOCK = 64      # samples per call of the block kernels (fir_block, delay_push_block)

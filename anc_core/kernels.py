@@ -813,11 +813,11 @@ def _sample_args(name: str, n: int, rng: np.random.Generator) -> tuple:
                 v(2 * L), 0, z(2 * L), 0, z(2 * L), 0, z(2 * L), 0, z(4), 0, z(2 * n), 0, z(2 * m),
                 0, z(2 * n), 0, z(2 * m), 0, np.asfortranarray(np.eye(n + m) * 1000.0), z(n + m),
                 np.empty(n + m), np.empty(n + m))
-    if name == 'fxlms_arx_step':
-        L = 3 * n
-        return (v(L), np.zeros(2 * L), 0, np.zeros(2 * L), 0, 0.1 * v(2 * n), n, np.zeros(2 * n), 0,
-                np.zeros(2 * n), 0, float(v()), float(v()), True, float(v()), 1e-3, False, 1e-6,
-                0.0, 0)
+    if name == 'fxlms_arx_step':        # n: the FIR's length; an ARX copy of orders ≤ 11
+        L, na = n, min(n, 11)
+        return (v(L), np.zeros(2 * L), 0, np.zeros(2 * L), 0, 0.1 * v(2 * na), na,
+                np.zeros(2 * na), 0, np.zeros(2 * na), 0, float(v()), float(v()), True, float(v()),
+                1e-3, False, 1e-6, 0.0, 0)
     raise KeyError(name)
 
 
@@ -873,7 +873,7 @@ def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> li
     """µs per call of each kernel, compiled and reference, on the same arguments (called from
     Python once per sample, as the cores do)."""
     sizes = {'rls_update': 22, 'projection_update': 22, 'mv_sum': 11, 'str_rls_step': 11,
-             'linear_advance': 8, 'arx_copy': 11, 'pdc_identify': 11, 'fxlms_arx_step': 50,
+             'linear_advance': 8, 'arx_copy': 11, 'pdc_identify': 11, 'fxlms_arx_step': 150,
              'dot': 150, 'axpy': 150, 'delay_push_block': 150, 'fir_push': 150, 'fir_block': 150,
              **(sizes or {})}
     rows = []
