@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from anc_core import kernels as _K
+
 __all__ = ['pole_radius', 'poles_inside', 'stabilise', 'guarded', 'refused']
 
 
@@ -33,9 +35,6 @@ _CERT_MIN_ORDER = 16
 #: scale of the monic polynomial), far above their rounding error and the step-down's, so an
 #: accepted polynomial is one the exact test also accepts.
 _CERT_SLACK = 1e-9
-#: Largest order whose Schur–Cohn step-down runs on Python floats (faster there than numpy's
-#: per-operation overhead on short vectors; above it the vector form is faster)
-_STEPDOWN_SCALAR_MAX = 32
 
 
 def poles_inside(a, radius: float = 1.0) -> bool:
@@ -60,7 +59,12 @@ def poles_inside(a, radius: float = 1.0) -> bool:
     if not np.isfinite(c).all():
         return False
     with np.errstate(over='ignore', invalid='ignore'):   # huge c: the tests just fail
-        if _sum_bound(c) or (n >= _CERT_MIN_ORDER and _winding_certificate(c)):
+        if _sum_bound(c):
+            return True
+        # the certificate saves the reference step-down's Python loop; compiled, the exact
+        # step-down is cheaper than the certificate (≈ 10 µs at n = 100). Either way the answer
+        # is the exact test's
+        if n >= _CERT_MIN_ORDER and _K.active() == 'python' and _winding_certificate(c):
             return True
     return _schur_cohn_inside(c)
 
@@ -109,28 +113,10 @@ def _winding_certificate(c: np.ndarray) -> bool:
 
 def _schur_cohn_inside(c: np.ndarray) -> bool:
     """The exact test: Schur–Cohn step-down (reflection coefficients) of the finite
-    ``c(z) = 1 + c_1 z^-1 + … + c_n z^-n``; True when every root has modulus < 1.
-    O(n²) vector work, no eigenvalues. Up to :data:`_STEPDOWN_SCALAR_MAX` the step-down runs on
-    Python floats (the same IEEE operations, element by element, as the vector form — the same
-    answer — without numpy's per-call overhead on tiny arrays)."""
-    if c.size <= _STEPDOWN_SCALAR_MAX:
-        cl = c.tolist()
-        for i in range(len(cl), 0, -1):
-            k = cl[i - 1]
-            if not -1.0 < k < 1.0:
-                return False
-            if i > 1:                     # |k| < 1: k·k < 1, the divisor is positive
-                d = 1.0 - k * k
-                cl = [(cl[j] - k * cl[i - 2 - j]) / d for j in range(i - 1)]
-        return True
-    for i in range(c.size, 0, -1):
-        k = c[i - 1]
-        if not -1.0 < k < 1.0:
-            return False
-        if i > 1:
-            head = c[:i - 1]
-            c = (head - k * head[::-1]) / (1.0 - k * k)
-    return True
+    ``c(z) = 1 + c_1 z^-1 + … + c_n z^-n``; True when every root has modulus < 1. O(n²), no
+    eigenvalues: the kernel :func:`anc_core.kernels.schur_cohn` (compiled, or its reference
+    on Python floats)."""
+    return bool(_K.schur_cohn(np.ascontiguousarray(c, dtype=np.float64)))
 
 
 def _check_limit(radius: float) -> float:

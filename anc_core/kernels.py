@@ -698,9 +698,43 @@ def _fxlms_arx_step_loops(g, xl, xl_p, xbl, xbl_p, th, n, ay, ay_p, au, au_p, x,
     return _seq_dot_nb(g, 0, xl, xl_p, L), xbar, xl_p, xbl_p, ay_p, au_p, pushed
 
 
+# -- the pole test's exact step (anc_control.poles) --------------------------------------------
+
+def _schur_cohn_ref(c):
+    """Schur–Cohn step-down of c(z) = 1 + c_1 z⁻¹ + … + c_n z⁻ⁿ (``c`` = [c_1 … c_n], not
+    changed): True when every root has modulus < 1. Each step c' = (c − k c̃)/(1 − k²) element
+    by element (the same IEEE operations in either implementation: the same answer)."""
+    cl = c.tolist()
+    for i in range(len(cl), 0, -1):
+        k = cl[i - 1]
+        if not -1.0 < k < 1.0:
+            return False
+        if i > 1:                     # |k| < 1: k·k < 1, the divisor is positive
+            d = 1.0 - k * k
+            cl = [(cl[j] - k * cl[i - 2 - j]) / d for j in range(i - 1)]
+    return True
+
+
+def _schur_cohn_loops(c):
+    n = c.shape[0]
+    a = c.copy()
+    b = np.empty(n)
+    for i in range(n, 0, -1):
+        k = a[i - 1]
+        if not -1.0 < k < 1.0:
+            return False
+        if i > 1:
+            d = 1.0 - k * k
+            for j in range(i - 1):
+                b[j] = (a[j] - k * a[i - 2 - j]) / d
+            for j in range(i - 1):
+                a[j] = b[j]
+    return True
+
+
 KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'str_rls_step', 'linear_advance', 'dot',
                 'axpy', 'delay_push_block', 'fir_push', 'fir_block', 'arx_copy', 'pdc_identify',
-                'fxlms_arx_step')
+                'fxlms_arx_step', 'schur_cohn')
 
 #: the numpy references, by kernel name
 REFERENCE: dict[str, Callable] = {
@@ -709,7 +743,7 @@ REFERENCE: dict[str, Callable] = {
     'linear_advance': _linear_advance_ref, 'dot': _dot_ref,
     'axpy': _axpy_ref, 'delay_push_block': _delay_push_block_ref, 'fir_push': _fir_push_ref,
     'fir_block': _fir_block_ref, 'arx_copy': _arx_copy_ref, 'pdc_identify': _pdc_identify_ref,
-    'fxlms_arx_step': _fxlms_arx_step_ref}
+    'fxlms_arx_step': _fxlms_arx_step_ref, 'schur_cohn': _schur_cohn_ref}
 
 _COMPILED: dict[str, Callable] = {}
 
@@ -719,7 +753,7 @@ _LOOPS: dict[str, Callable] = {
     'linear_advance': _linear_advance_loops, 'dot': _dot_loops, 'axpy': _axpy_loops,
     'delay_push_block': _delay_push_block_loops, 'fir_push': _fir_push_loops,
     'fir_block': _fir_block_loops, 'arx_copy': _arx_copy_loops, 'pdc_identify': _pdc_identify_loops,
-    'fxlms_arx_step': _fxlms_arx_step_loops}
+    'fxlms_arx_step': _fxlms_arx_step_loops, 'schur_cohn': _schur_cohn_loops}
 
 
 def compiled() -> dict[str, Callable]:
@@ -772,6 +806,7 @@ fir_block = _START['fir_block']
 arx_copy = _START['arx_copy']
 pdc_identify = _START['pdc_identify']
 fxlms_arx_step = _START['fxlms_arx_step']
+schur_cohn = _START['schur_cohn']
 
 
 # -- warm-up and micro-benchmarks -------------------------------------------------------------
@@ -818,6 +853,8 @@ def _sample_args(name: str, n: int, rng: np.random.Generator) -> tuple:
         return (v(L), np.zeros(2 * L), 0, np.zeros(2 * L), 0, 0.1 * v(2 * na), na,
                 np.zeros(2 * na), 0, np.zeros(2 * na), 0, float(v()), float(v()), True, float(v()),
                 1e-3, False, 1e-6, 0.0, 0)
+    if name == 'schur_cohn':
+        return (0.5 * v(n) / n,)
     raise KeyError(name)
 
 
@@ -874,6 +911,7 @@ def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> li
     Python once per sample, as the cores do)."""
     sizes = {'rls_update': 22, 'projection_update': 22, 'mv_sum': 11, 'str_rls_step': 11,
              'linear_advance': 8, 'arx_copy': 11, 'pdc_identify': 11, 'fxlms_arx_step': 150,
+             'schur_cohn': 100,
              'dot': 150, 'axpy': 150, 'delay_push_block': 150, 'fir_push': 150, 'fir_block': 150,
              **(sizes or {})}
     rows = []

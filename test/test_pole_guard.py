@@ -100,7 +100,11 @@ def duct_model():
     return res.theta_final
 
 
-def test_converged_duct_model_takes_the_bound_path(duct_model, monkeypatch):
+def test_converged_duct_model_needs_no_eigenvalues(duct_model, monkeypatch):
+    """The converged duct model is accepted without np.roots: by the winding certificate on
+    the reference kernels, by the compiled exact step-down (cheaper than the certificate)
+    otherwise."""
+    from anc_core import kernels
     calls = {'exact': 0, 'cert': 0}
     exact, cert = poles._schur_cohn_inside, poles._winding_certificate
 
@@ -121,7 +125,10 @@ def test_converged_duct_model_takes_the_bound_path(duct_model, monkeypatch):
     pdc = PlantDisturbanceCanceler(n=100, m=100, fir_length=150, regressor='prewhitened')
     pdc.rls.theta[:] = duct_model
     pdc._guard(pdc.rls.theta)
-    assert calls == {'exact': 0, 'cert': 1}
+    if kernels.active() == 'python':
+        assert calls == {'exact': 0, 'cert': 1}
+    else:
+        assert calls == {'exact': 1, 'cert': 0}
     np.testing.assert_array_equal(pdc.theta_model, duct_model)   # accepted unchanged
     d = pdc.diagnostics()
     assert d['guard_checks'] == 1 and d['guard_actions'] == 0
