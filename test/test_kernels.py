@@ -550,3 +550,24 @@ def test_the_pdcs_fused_path_is_its_python_path_to_rounding(section):
     a, b = np.array(outs[0]), np.array(outs[1])
     assert np.abs(a).max() > 0.0
     np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(a).max())
+
+
+@needs_numba
+@HYP
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 40), scale=st.sampled_from([0.3, 1.0, 3.0]))
+def test_schur_cohn_kernel_is_the_exact_pole_test(seed, n, scale):
+    """The step-down in the three implementations gives one answer, and it is the answer of
+    the roots the polynomial was built from wherever the largest is not within 1e-3 of the unit
+    circle."""
+    rng = np.random.default_rng(seed)
+    roots = scale * rng.uniform(0.0, 1.0, n) ** 0.5 * np.exp(2j * np.pi * rng.uniform(0, 1, n))
+    half = roots[: n // 2]
+    roots = np.concatenate([half, np.conj(half)] + ([roots[-1:].real] if n % 2 else []))
+    poly = np.real(np.poly(roots))           # 1 + p_1 z^-1 + …: c = p[1:]
+    c = np.ascontiguousarray(poly[1:])
+    got = {K.compiled()['schur_cohn'](c), bool(K.compiled()['schur_cohn'].py_func(c)),
+           K.REFERENCE['schur_cohn'](c)}
+    assert len(got) == 1
+    rmax = float(np.abs(roots).max())
+    if abs(rmax - 1.0) > 1e-3:
+        assert got == {rmax < 1.0}
