@@ -42,6 +42,7 @@ KERNEL_CASES = {
     'kernel-arx-copy-11-11': ('arx_copy', 11),
     'kernel-pdc-identify-11-11': ('pdc_identify', 11),
     'kernel-fxlms-arx-step-150': ('fxlms_arx_step', 150),
+    'kernel-schur-cohn-100': ('schur_cohn', 100),
 }
 
 #: case name → simulate configuration

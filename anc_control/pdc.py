@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import cast
 
 import numpy as np
 
@@ -908,7 +909,7 @@ class PlantDisturbanceCanceler:
         """:meth:`_identify` of a good sample on the common path (``_fused``): everything up to
         the guard in one kernel call (:func:`anc_core.kernels.pdc_identify`, the same steps as
         below in one fixed summation order)."""
-        rls = self.rls
+        rls = cast(RLS, self.rls)          # _fused: the estimator is an RLS
         u_in, d_in, zh, zf, wf, vh = (self._u_in, self._d_in, self._z_hist, self._zf, self._wf,
                                       self._v_hist)
         cuy, cuu = self._cp_u._y, self._cp_u._u
