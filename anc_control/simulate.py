@@ -27,7 +27,7 @@ import numpy as np
 from anc_control.blas import single_blas_thread
 from anc_control.experiment import load_experiment
 from anc_control.metrics import run_metrics
-from anc_control.registry import CONTROLLERS, SECTIONS, controller, keyword_step
+from anc_control.registry import CONTROLLERS, SECTIONS, controller
 
 __all__ = ['SimResult', 'simulate', 'floor_response', 'superposition_floor', 'reset_count',
            'tail_start', 'make_controller', 'make_dither', 'resolve_config',
@@ -322,8 +322,12 @@ class Lockstep:
 
     def _advance(self, k_end: int, progress=None) -> Lockstep:
         plant, ctrl, dither_gen = self.plant, self.ctrl, self.dither_gen
+        takes_x = False
         if ctrl is not None:
-            step = keyword_step(ctrl)          # passes x(k) on if the core's inputs take it
+            # the core's own step, x(k) passed only if its inputs take it (keyword_step's rule,
+            # without its wrapper's call on a per-sample path)
+            takes_x = 'x' in getattr(ctrl, 'inputs', ('y',))
+            step = ctrl.step
         y, d, x, u, u_cmd, dith, c, d_hat = (self.y, self.d, self.x, self.u, self.u_cmd, self.dith,
                                              self.c, self.d_hat)
         dithered, model_every, n = self.dithered, self.model_every, y.size
@@ -332,18 +336,21 @@ class Lockstep:
         for k in range(self.k, int(k_end)):
             y[k] = yk
             d[k] = plant.d
-            x[k] = plant.x
+            x[k] = xk = plant.x
             if ctrl is None:
                 uk = 0.0
             elif dithered:
                 delta = None if dither_gen is None else dither_gen.sample()
-                uk = step(yk, x=x[k], u_prev=u_prev, dither=delta)
+                if takes_x:
+                    uk = step(yk, x=xk, u_prev=u_prev, dither=delta)
+                else:
+                    uk = step(yk, u_prev=u_prev, dither=delta)
                 dith[k] = ctrl.dither
                 c[k] = ctrl.c
                 if d_hat is not None:
                     d_hat[k] = ctrl.d_hat
             else:
-                uk = step(yk, x=x[k], u_prev=u_prev)
+                uk = step(yk, x=xk, u_prev=u_prev) if takes_x else step(yk, u_prev=u_prev)
                 c[k] = uk
             u_cmd[k] = uk
             yk = plant.step(uk)

@@ -391,7 +391,10 @@ class SelfTuningRegulator:
             code, err, s, windup, yl._p, ul._p, num = _K.str_rls_step(
                 yl._buf, yl._p, ul._buf, ul._p, model._phi, ident._clean_u(u_prev), y, est._P,
                 est.theta, est._theta_prev, est._pphi, est.forgetting, est._scale, est.trace_max)
-            est.take_status(code, err, s, windup, model._phi, y)
+            if code == _K.RLS_OK and not windup and 1e-100 < s < 1e100:
+                est._scale = s                 # take_status's common case, inlined
+            else:
+                est.take_status(code, err, s, windup, model._phi, y)
             ident.updates += 1
             self._ext = None
             th = est.theta

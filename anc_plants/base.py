@@ -509,7 +509,13 @@ class Plant:
         yu, d = self._advance(u)
         self.k += 1
         self.d = d
-        self.noise = self._draw_noise()
+        # the sensor noise: _draw_noise inlined (a per-sample path; the same draws)
+        i = self._noise_i
+        if i >= _NOISE_BLOCK:
+            self._noise_buf = self._rng.standard_normal(_NOISE_BLOCK)
+            i = 0
+        self._noise_i = i + 1
+        self.noise = p['noise_std'] * float(self._noise_buf[i])
         ph = self._ref_phase + 2.0 * math.pi * p['disturbance_frequency_hz'] * self.dt
         self._ref_phase = ph - 2.0 * math.pi if ph > math.pi else ph     # kept in (−π, π]
         if self.k >= self._src_k0:

@@ -269,7 +269,15 @@ def test_separate_processes_strict_asks_the_controllers_lifecycle_state(ros_cont
     try:
         sw = node.create_client(SetParametersAtomically, 'plant/switch_controller')
         change = node.create_client(ChangeState, 'fxlms/change_state')
-        res = call(sw, switch_request(['fxlms'], ['str'], STRICT, 5.0)).result
+        # until the plant has found the fxlms process (its start and discovery take a while
+        # beside CPU-bound tests): bounded, each answer a refusal
+        end = time.monotonic() + 30.0
+        while True:
+            res = call(sw, switch_request(['fxlms'], ['str'], STRICT, 5.0)).result
+            if 'fxlms is not found' not in res.reason or time.monotonic() > end:
+                break
+            assert not res.successful
+            time.sleep(0.2)
         assert not res.successful and 'fxlms is not ready' in res.reason, (res.reason, fx.output())
         for tid in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
             assert call(change, ChangeState.Request(transition=Transition(id=tid))).success

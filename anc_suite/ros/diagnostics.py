@@ -193,7 +193,8 @@ class NodeStatus:
 
 class Updater:
     """One process's diagnostics: a timer on ``owner`` publishing the statuses of ``nodes``
-    (``owner`` first) on ``/diagnostics`` every ``period_s``, the first at once."""
+    (``owner`` first) on ``/diagnostics`` every ``period_s``, the first at once, and once more
+    whenever a reader matches."""
 
     def __init__(self, owner: Any, nodes, period_s: float):
         from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
@@ -201,8 +202,14 @@ class Updater:
         self.owner = owner
         self.period_s = float(period_s)
         self.statuses = [NodeStatus(n, period_s) for n in nodes]
+        from rclpy.event_handler import PublisherEventCallbacks
+
         self._array = DiagnosticArray
-        self.pub = owner.create_publisher(DiagnosticArray, TOPIC, 10)
+        # a reader that matches (a monitor started later, or discovery that took a while
+        # under load) gets a status at once, not up to a period later
+        self.pub = owner.create_publisher(
+            DiagnosticArray, TOPIC, 10,
+            event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
         self.published = 0
         self.timer = owner.create_timer(self.period_s, self.publish)
         self.publish()
@@ -213,6 +220,10 @@ class Updater:
         msg.header.stamp = self.owner.get_clock().now().to_msg()
         self.pub.publish(msg)
         self.published += 1
+
+    def _on_matched(self, info) -> None:
+        if info.current_count_change > 0:
+            self.publish()
 
     def close(self) -> None:
         self.timer.cancel()
