@@ -243,6 +243,7 @@ HOST = [n for n in CASE_NAMES if n.startswith('realtime-host-')]
 DISCOVERY = [n for n in CASE_NAMES if n.startswith('discovery-')]
 
 
+@pytest.mark.slow     # ≈ 40 s alone after the workers, of make test's budget: make test-slow
 @pytest.mark.serial   # its timing cases (realtime pace, a node's parameters within 20 s of its
 # start) are what a loaded machine breaks: run alone, after the workers
 def test_quick_bench_writes_every_case_to_json(tmp_path):

@@ -50,7 +50,8 @@ def test_the_files_match_their_provenance():
     assert (p.sensors, p.actuators) == (4, 4)
 
 
-@pytest.mark.parametrize('seed', [1, 2, 3])
+@pytest.mark.parametrize('seed', [1, pytest.param(2, marks=pytest.mark.slow),
+                                  pytest.param(3, marks=pytest.mark.slow)])  # 2, 3: make test-slow
 def test_15_db_at_the_error_mics_of_the_room(seed):
     """A 120 Hz tone (a room mode), 40000 samples (20 s): the mean over the four error mics
     ≥ 15 dB, none diverged. The 10-seed figures and the zone of quiet: docs/multichannel.md."""

@@ -34,6 +34,8 @@ __all__ = ['DIAGNOSTICS_PARAMS', 'TOPIC', 'LATE_WARN', 'STALE_PERIODS', 'Frequen
 
 #: the parameter every node of the suite declares
 TOPIC = '/diagnostics'
+#: how often an :class:`Updater` counts its readers (a new one gets a status at once)
+MATCH_POLL_S = 0.1
 #: WARN when more than this fraction of a period's ticks were late
 LATE_WARN = 0.01
 #: STALE after this many periods without a sample (having had some)
@@ -202,16 +204,15 @@ class Updater:
         self.owner = owner
         self.period_s = float(period_s)
         self.statuses = [NodeStatus(n, period_s) for n in nodes]
-        from rclpy.event_handler import PublisherEventCallbacks
-
         self._array = DiagnosticArray
-        # a reader that matches (a monitor started later, or discovery that took a while
-        # under load) gets a status at once, not up to a period later
-        self.pub = owner.create_publisher(
-            DiagnosticArray, TOPIC, 10,
-            event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
+        self.pub = owner.create_publisher(DiagnosticArray, TOPIC, 10)
         self.published = 0
         self.timer = owner.create_timer(self.period_s, self.publish)
+        # a reader that matches (a monitor started later, or discovery that took a while under
+        # load) gets a status at once, not up to a period later: the readers are counted every
+        # MATCH_POLL_S (the events executor the nodes spin does not deliver matched events)
+        self._readers = 0
+        self.match_timer = owner.create_timer(min(MATCH_POLL_S, self.period_s), self._poll_readers)
         self.publish()
 
     def publish(self) -> None:
@@ -221,12 +222,15 @@ class Updater:
         self.pub.publish(msg)
         self.published += 1
 
-    def _on_matched(self, info) -> None:
-        if info.current_count_change > 0:
+    def _poll_readers(self) -> None:
+        count = self.pub.get_subscription_count()
+        if count > self._readers:
             self.publish()
+        self._readers = count
 
     def close(self) -> None:
         self.timer.cancel()
+        self.match_timer.cancel()
 
 
 def attach_diagnostics(node: Any, nodes=None) -> Updater | None:

@@ -101,7 +101,8 @@ U0_MAX_GAP_S = 1.0
 PERIOD = 30          # isolator first-mode period, samples (ΔT = 0.05 s, ω ≈ 0.2 rad/s… rounded)
 
 
-@pytest.mark.parametrize('discovery_range', ['default', 'LOCALHOST'])
+@pytest.mark.parametrize('discovery_range', [
+    'default', pytest.param('LOCALHOST', marks=pytest.mark.slow)])   # LOCALHOST: make test-slow
 def test_controller_sigkill_plant_safe_and_restart_resumes(ros, procs, tmp_path, discovery_range):
     mon = Monitor(ros)
     plant = _start(procs, 'plant_simulator', PLANT, tmp_path)

@@ -140,6 +140,7 @@ def _duplicated_indices(series, bag) -> list:
     return sorted([k, n] for k, n in counts.items() if n > 1)
 
 
+@pytest.mark.slow   # 20 s of make test's budget: make test-slow runs it
 def test_soak_quick(ros, tmp_path):
     soak(ros, tmp_path, SOAK_QUICK, 'soak_quick')
 
