@@ -36,6 +36,8 @@ __all__ = ['DIAGNOSTICS_PARAMS', 'TOPIC', 'LATE_WARN', 'STALE_PERIODS', 'Frequen
 TOPIC = '/diagnostics'
 #: how often an :class:`Updater` counts its readers (a new one gets a status at once)
 MATCH_POLL_S = 0.1
+#: statuses sent to a new reader, one a poll, from the poll that saw it
+MATCH_BURST = 5
 #: WARN when more than this fraction of a period's ticks were late
 LATE_WARN = 0.01
 #: STALE after this many periods without a sample (having had some)
@@ -212,6 +214,7 @@ class Updater:
         # load) gets a status at once, not up to a period later: the readers are counted every
         # MATCH_POLL_S (the events executor the nodes spin does not deliver matched events)
         self._readers = 0
+        self._burst = 0
         self.match_timer = owner.create_timer(min(MATCH_POLL_S, self.period_s), self._poll_readers)
         self.publish()
 
@@ -225,8 +228,14 @@ class Updater:
     def _poll_readers(self) -> None:
         count = self.pub.get_subscription_count()
         if count > self._readers:
-            self.publish()
+            # the writer has matched a new reader; the reader may match the writer a little
+            # later (a volatile reader drops what came before): the status once now and on the
+            # next few polls
+            self._burst = MATCH_BURST
         self._readers = count
+        if self._burst > 0:
+            self._burst -= 1
+            self.publish()
 
     def close(self) -> None:
         self.timer.cancel()
