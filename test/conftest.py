@@ -59,26 +59,7 @@ def pytest_addoption(parser):
     parser.addoption('--run-slow', action='store_true', default=False, help='run tests marked slow')
 
 
-#: the files that take longest (process and fault tests, ≈ 20-100 s each), collected first: the
-#: workers take files in collection order, and with these last (alphabetical order put most of
-#: them there) one worker ran the tail alone
-LONGEST_FIRST = ('reliability/test_faults.py', 'test_nodes_processes.py', 'test_user_errors.py',
-                 'test_study.py', 'test_two_hosts.py', 'test_walkthrough.py', 'test_cli_tools.py',
-                 'test_audio_io.py', 'test_scaleout.py', 'test_lifecycle.py', 'test_up.py')
-
-
-def _longest_first(items) -> None:
-    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
-
-    def key(item):
-        path = item.nodeid.split('::', 1)[0].removeprefix('test/')
-        return rank.get(path, len(rank))
-
-    items.sort(key=key)          # stable: the order inside a file and among the rest is kept
-
-
 def pytest_collection_modifyitems(config, items):
-    _longest_first(items)
     if config.getoption('--run-slow'):
         return
     skip = pytest.mark.skip(reason='slow: run with --run-slow (make test-slow)')
