@@ -598,17 +598,14 @@ class FeedforwardFxLMS:
         p = self._p
         fx = self._fx
         sup = self._sup                      # the supervisor's gain on c and its restart
+        gain = 1.0 if sup is None else sup.step(y if good else None)   # it looks at y only
+        adapt = good and self._k > p['adapt_after'] and not p['freeze'] and (
+            sup is None or sup.adapt)
         if good and fx.has_arx_path:
-            # push x̂, the step, W[x](k) in one kernel call (FxLMS.step_arx); the supervisor
-            # looks at y only, so its step may come first
-            gain = 1.0 if sup is None else sup.step(y)
-            c = fx.step_arx(x, -y, self._k > p['adapt_after'] and not p['freeze']
-                            and (sup is None or sup.adapt))
+            c = fx.step_arx(x, -y, adapt)    # push x̂, the step, W[x](k) in one kernel call
         else:
             fx.push_reference(x)
-            gain = 1.0 if sup is None else sup.step(y if good else None)
-            if good and self._k > p['adapt_after'] and not p['freeze'] and (
-                    sup is None or sup.adapt):
+            if adapt:
                 fx.adapt(-y)
             c = fx.output() if good else 0.0
         if not math.isfinite(c):             # diverged weights: restart W from 0

@@ -980,10 +980,9 @@ class PlantDisturbanceCanceler:
         fx = self._fx
         online = self._online
         sup = self._sup                    # the supervisor's gain on c (None: no supervisor)
+        gain = 1.0 if sup is None else sup.step(y if good else None)   # it looks at y only
         if online and good and self._fused:
-            # push x(k), the step, c(k) in one kernel call (FxLMS.step_arx); the supervisor
-            # looks at y only, so its step may come first
-            gain = 1.0 if sup is None else sup.step(y)
+            # push x(k), the step, c(k) in one kernel call (FxLMS.step_arx)
             adapt = False
             if self._k > self._adapt_after and (sup is None or sup.adapt):
                 if self._gate_open:
@@ -993,7 +992,6 @@ class PlantDisturbanceCanceler:
             c = fx.step_arx(x_k, -y, adapt)
             return self._output(c, gain, delta_k)
         fx.push_reference(x_k)             # x(k) = d̂(k), x̄(k) = P̂[x](k) from x up to k−1
-        gain = 1.0 if sup is None else sup.step(y if good else None)
         if online:
             if good and self._k > self._adapt_after and not self._frozen and (
                     sup is None or sup.adapt):

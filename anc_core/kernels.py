@@ -512,7 +512,8 @@ _arx_copy_nb: Callable = _arx_copy_loops
 
 def _notch_fit(vh, vp, v, nn, nd, lam, h):
     """The tone notch's forgetting least squares (h₁ = 2 cos ω̂, h₂ = −1) on the noise-model
-    signal v; returns (nn, nd, vp)."""
+    signal v, then v pushed into its history (vh, vp); returns (nn, nd, vp). Scalar code: the
+    reference and the compiled loops are this one function (compiled by :func:`compiled`)."""
     L = vh.shape[0] // 2
     v0 = vh[vp]
     nn = lam * nn + (v + vh[vp + 1]) * v0
@@ -527,28 +528,15 @@ def _notch_fit(vh, vp, v, nn, nd, lam, h):
         q = nn / nd
         h[0] = 2.0 if q > 2.0 else (-2.0 if q < -2.0 else q)
         h[1] = -1.0
-    return nn, nd, _push(vh, vp, L, v)
+    vp -= 1                       # the push (_push, inlined: this function is compiled as is)
+    if vp < 0:
+        vp = L - 1
+    vh[vp] = v
+    vh[vp + L] = v
+    return nn, nd, vp
 
 
-def _notch_fit_loops(vh, vp, v, nn, nd, lam, h):
-    L = vh.shape[0] // 2
-    v0 = vh[vp]
-    nn = lam * nn + (v + vh[vp + 1]) * v0
-    nd = lam * nd + v0 * v0
-    if not (math.isfinite(nn) and math.isfinite(nd)):
-        nn = 0.0
-        nd = 0.0
-        for i in range(2 * L):
-            vh[i] = 0.0
-        vp = 0
-    if nd > 0.0:
-        q = nn / nd
-        h[0] = 2.0 if q > 2.0 else (-2.0 if q < -2.0 else q)
-        h[1] = -1.0
-    return nn, nd, _push_nb(vh, vp, L, v)
-
-
-_notch_fit_nb: Callable = _notch_fit_loops
+_notch_fit_nb: Callable = _notch_fit
 
 
 def _pdc_identify_ref(y, u_last, c, scheme, n, rho, rho2, bound, noise_lam, nn, nd, lam, s,
@@ -771,7 +759,7 @@ def compiled() -> dict[str, Callable]:
         _mv_sum_nb = _jit(_mv_sum_loops)
         _push_nb = _jit(_push)
         _arx_copy_nb = _jit(_arx_copy_loops)
-        _notch_fit_nb = _jit(_notch_fit_loops)
+        _notch_fit_nb = _jit(_notch_fit)
         made = {'rls_update': _rls_update_nb, 'mv_sum': _mv_sum_nb, 'arx_copy': _arx_copy_nb}
         _COMPILED.update({name: made.get(name) or _jit(fn) for name, fn in _LOOPS.items()})
     return _COMPILED

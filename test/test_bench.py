@@ -247,13 +247,8 @@ DISCOVERY = [n for n in CASE_NAMES if n.startswith('discovery-')]
 @pytest.mark.serial   # its timing cases (realtime pace, a node's parameters within 20 s of its
 # start) are what a loaded machine breaks: run alone, after the workers
 def test_quick_bench_writes_every_case_to_json(tmp_path):
-    out = tmp_path / 'bench.json'
     selected = [n for n in CASE_NAMES if n not in HOST and n not in DISCOVERY]
-    cases = [arg for n in selected for arg in ('--case', n)]
-    proc = subprocess.run([*ANC, 'bench', '--quick', '--json', str(out), *cases], capture_output=True,
-                          text=True, timeout=300)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    doc = json.loads(out.read_text())
+    doc = _quick_bench(tmp_path, *[arg for n in selected for arg in ('--case', n)], timeout=300)
     names = [c['name'] for c in doc['cases']]
     assert names == selected
     for case in doc['cases']:
