@@ -23,15 +23,17 @@ N = 3000
 
 
 def _plant_run(console, ros, col, tag):
-    plant = console.start('plant_simulator', *ros, '-p', f'max_samples:={N}')
+    # the controller and the recorder: a 3,000-sample lockstep run can end before discovery has
+    # matched the recorder to a new plant process (docs/bags.md); its history leaves with it
+    plant = console.start('plant_simulator', *ros, '-p', f'max_samples:={N}',
+                          '-p', 'wait_for_subscribers:=2')
     assert plant.wait(120.0) == 0, (tag, plant.output()[-2000:])
     m = re.search(r'plant: (\d+) samples, (\d+) timeouts', plant.output())
     assert m, plant.output()[-2000:]
     return int(m.group(1)), int(m.group(2))
 
 
-@pytest.mark.serial   # beside a worker's CPU-bound tests its recorder lost samples of a run (a
-#                       tail, or a run's plant/y) in CI rehearsals: an open defect, see the notes
+@pytest.mark.serial   # beside a worker's CPU-bound tests discovery is slow (see _plant_run)
 def test_a_second_plant_run_against_a_running_str_completes_like_the_first(ros_context, console,
                                                                           tmp_path):
     ros = console.ros_args(params_file=console.params_file('isolator'))
@@ -61,6 +63,8 @@ def test_a_second_plant_run_against_a_running_str_completes_like_the_first(ros_c
     first = bagio.read_bag(tmp_path / 'runs').series
     second = bagio.read_bag(tmp_path / 'runs-run2').series
     for topic in ('plant/y', 'plant/u', 'str/u'):
+        missing = [i for i, bag in enumerate((first, second), 1) if f'{ns}/{topic}' not in bag]
+        assert not missing, (topic, missing, sorted(first), sorted(second), rec.output()[-3000:])
         a, b = first[f'{ns}/{topic}'], second[f'{ns}/{topic}']
         assert a.index_range == (0, N - 1 if topic != 'plant/y' else a.index_range[1]), topic
         assert b.index_range[0] == 0 and a.gaps == 0 and b.gaps == 0, topic
