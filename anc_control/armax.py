@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.signal import lfilter
 
 from anc_control.delayline import DelayLine
 from anc_control.estimators import RESET_THRESHOLD_RECOMMENDED, RLS, Projection
@@ -232,6 +231,9 @@ def arx_frequency_response(theta, n: int, m: int, w):
 
 def arx_response(theta, n: int, m: int, u) -> np.ndarray:
     """Zero-initial-state response y(t) = Σ a_i y(t−i) + Σ b_j u(t−j) of the ARX model to ``u``."""
+    # imported here: scipy.signal takes ~1 s to import, and every node would pay it at start
+    from scipy.signal import lfilter
+
     b, a = arx_polynomials(theta, n, m)
     return lfilter(b, a, np.asarray(u, dtype=np.float64))
 
