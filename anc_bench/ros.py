@@ -617,9 +617,9 @@ def _expected_topics(controllers: list[str]) -> list[str]:
 
     out = [TOPICS[k] for k in ('y', 'u_applied', 'd', 'x', 'tick_lateness', 'u_latency')]
     for c in controllers:
-        out.append(CONTROLLERS[c].topic)
-        if c == 'pdc':
-            out += [TOPICS['pdc_c'], TOPICS['pdc_d_hat'], TOPICS['dither']]
+        out += CONTROLLERS[c].topics
+        if CONTROLLERS[c].dither:
+            out.append(TOPICS['dither'])
     return out
 
 

@@ -137,6 +137,12 @@ class Controller(Section):
         recorded bag keeps its meaning whatever controllers are added later).
     cost : int
         Its CPU cost per sample relative to an open-loop plant run (the study's job order).
+    c_topic : str
+        The topic of its control part c(k) (u before the dither is added), '' = none (the study
+        then takes c = u − δ).
+    loop_model : bool
+        Its loop runs on its plant model P̂ (the PDC): the study records the model's snapshots
+        and judges its phase at the tone ("model off" beyond 90°).
     """
 
     topic: str = ''
@@ -148,6 +154,8 @@ class Controller(Section):
     multichannel: str = ''
     code: int = 0
     cost: int = 1
+    c_topic: str = ''
+    loop_model: bool = False
 
     @property
     def inputs(self) -> tuple:
@@ -183,7 +191,8 @@ CONTROLLERS: dict[str, Controller] = {
                       code=1, cost=4),
     'pdc': Controller('pdc', 'anc_control.pdc:PlantDisturbanceCanceler',
                       'anc_control.pdc:PDC_SCHEMA', _controller_params(True), topic='pdc/u',
-                      topics=('pdc/u', 'pdc/c', 'pdc/d_hat'), dither=True, code=2, cost=10),
+                      topics=('pdc/u', 'pdc/c', 'pdc/d_hat'), dither=True, code=2, cost=10,
+                      c_topic='pdc/c', loop_model=True),
     'fxlms': Controller('fxlms', 'anc_control.feedforward:FeedforwardFxLMS',
                         'anc_control.feedforward:FEEDFORWARD_SCHEMA', _controller_params(True),
                         topic='fxlms/u', topics=('fxlms/u',), dither=True, code=3, cost=4,

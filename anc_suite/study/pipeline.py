@@ -166,7 +166,7 @@ def _graph_runs(specs, samples: dict, out: Path, quiet: bool) -> tuple[dict, dic
             overrides = _overrides(plant, spec.overrides, 0)
             overrides.setdefault('plant', {})['actuation_topic'] = CONTROLLERS[spec.controller].topic
             bag = bags / spec.slug
-            every = model_every(n) if spec.controller == 'pdc' else None
+            every = model_every(n) if CONTROLLERS[spec.controller].loop_model else None
             ends: dict = {}
             rate, models = _run_recorded(spec.id, plant, spec.controller, n, overrides, bag, quiet,
                                          every, ends)

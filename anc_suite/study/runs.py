@@ -355,7 +355,8 @@ def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None,
     window = max(int(plant.period_samples) * 4, n // 100, 1)
     centres, db = running_attenuation_db(y_ref, y, window)
     phase = None
-    if controller == 'pdc' and theta_model is not None:
+    entry = CONTROLLERS.get(controller)
+    if entry is not None and entry.loop_model and theta_model is not None:
         m.update(model_at_tone(cfg, plant, theta_model))
         phase = m['model_phase_error_deg_at_tone']
     m['resets_in_tail'] = int(resets_in_tail)
@@ -400,11 +401,12 @@ def model_metrics(cfg: dict, models: list) -> dict:
 
 
 def model_at_tone(cfg: dict, plant, theta) -> dict:
-    """The PDC's final plant model against the true plant at the disturbance frequency:
-    ``model_gain_ratio_at_tone`` (|Ĝ| / |G|) and ``model_phase_error_deg_at_tone``."""
+    """The final plant model of the run's controller (one whose loop runs on it, the PDC)
+    against the true plant at the disturbance frequency: ``model_gain_ratio_at_tone``
+    (|Ĝ| / |G|) and ``model_phase_error_deg_at_tone``."""
     from anc_control.metrics import model_error_at
 
-    pdc = cfg.get('pdc', {})
+    pdc = cfg.get(cfg['controller'], {})
     f = float(plant.params['disturbance_frequency_hz'])
     if theta is None:
         ratio, phase = math.nan, math.nan
@@ -441,7 +443,8 @@ def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, y_ref: np.ndarra
     dither = _dense(run['dither/delta'], n) if 'dither/delta' in run else np.zeros(n)
     dither = np.nan_to_num(dither)
     plant = _plant_of(cfg)
-    c = _dense(run['pdc/c'], n) if spec.controller == 'pdc' and 'pdc/c' in run else u - dither
+    c_topic = CONTROLLERS[spec.controller].c_topic
+    c = _dense(run[c_topic], n) if c_topic in run else u - dither
     y_floor = superposition_floor(cfg, y, np.nan_to_num(c))
     ends = ends or {}
     metrics = seed_metrics(spec.controller, cfg, y_ref, y, u, y_floor, plant=plant,

@@ -35,7 +35,8 @@ from anc_suite.study.runs import QUICK_SAMPLES, SAMPLES
 __all__ = ['CONTROLLERS', 'FAMILIES', 'ROW_FIELDS', 'scenario_job', 'seed_metrics', 'rows',
            'run_scenario_study', 'RECONVERGENCE', 'PEAK_RULE']
 
-#: the controllers of the table: name → (controller kind, section overrides, frozen at k0)
+#: the configurations of the table (its rows' ``controller`` column): name → (the registry's
+#: controller, section overrides, frozen at k0)
 CONTROLLERS = {
     'str': ('str', {}, False),
     'pdc-B': ('pdc', {'pdc': {'tuning': 'online', 'scheme': 'B'}}, False),
@@ -44,9 +45,11 @@ CONTROLLERS = {
     'fxlms': ('fxlms', {}, False),
 }
 
-#: the runs that share a nominal part: one job per (plant, seed, family)
-FAMILIES = {'none': ('none',), 'str': ('str', 'fixed-str'), 'pdc': ('pdc-B', 'fixed'),
-            'fxlms': ('fxlms',)}
+#: the runs that share a nominal part (the configurations of one registry controller): one job
+#: per (plant, seed, family)
+FAMILIES = {'none': ('none',),
+            **{kind: tuple(n for n, c in CONTROLLERS.items() if c[0] == kind)
+               for kind in dict.fromkeys(c[0] for c in CONTROLLERS.values())}}
 
 #: the fields of every row of results/scenarios.json, in order
 ROW_FIELDS = ('scenario', 'plant', 'controller', 'seeds', 'db_before_mean', 'db_after_mean',
