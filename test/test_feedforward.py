@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 from anc_control.armax import arx_response
+from anc_control.experiment import EXPERIMENTS
 from anc_control.feedforward import FEEDFORWARD_SCHEMA, FeedforwardFxLMS
 from anc_control.metrics import attenuation_db
 from anc_control.simulate import simulate
-from anc_plants import make_plant
+from anc_plants import PLANTS, make_plant
 
 #: a known, stable secondary path y = B/A u (one-sample delay): n = m = 2
 S_THETA = np.array([1.2, -0.5, 0.4, 0.2])
@@ -171,7 +172,7 @@ def test_schema_and_cross_checks():
 
 
 # ---- the plants' reference -------------------------------------------------------------------
-@pytest.mark.parametrize('name', ['isolator', 'magnetostrictive', 'duct'])
+@pytest.mark.parametrize('name', list(EXPERIMENTS))
 def test_reference_is_a_tachometer_at_the_disturbance_frequency(name):
     extra = {'reference_sensor': 'tachometer'} if name == 'duct' else {}    # duct: a microphone
     p = make_plant(name, reference_noise_std=0.0, reference_phase=0.3, **extra)
@@ -205,7 +206,7 @@ def test_reference_noise_has_its_own_stream_and_y_is_unchanged():
 def test_reference_parameters_are_declared_and_checked():
     from anc_plants import plant_schema
 
-    for name in ('isolator', 'magnetostrictive', 'duct', 'fir', 'lti'):
+    for name in PLANTS:
         schema = plant_schema(name)
         assert schema['reference_noise_std'].default == 0.01
         assert schema['reference_phase'].unit == 'rad'

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from anc_control.experiment import EXPERIMENTS
 from anc_control.imc import IMC_SCHEMA, FeedbackImcFxLMS
 from anc_control.registry import CONTROLLERS, keyword_step
 from anc_control.schema import StaleChange
@@ -118,7 +119,7 @@ def test_the_registry_entry_and_the_keyword_step():
         assert step(math.sin(0.1 * k), x=123.0, u_prev=None) == b.step(math.sin(0.1 * k))
 
 
-@pytest.mark.parametrize('experiment', ['isolator', 'magnetostrictive', 'duct'])
+@pytest.mark.parametrize('experiment', list(EXPERIMENTS))
 def test_the_experiment_sections_cancel(experiment):
     """The parameter files' ``imc`` sections (given models, see their comments): at least 25 dB
     over the second half of 6,000 samples (the files' comments give the 20,000-sample figures)."""

@@ -85,8 +85,9 @@ def test_separate_processes_pdc_with_dither_node_equal_simulate(ros_context, con
     assert re.search(r'pdc: 1500 samples, 0 gaps, \d+ duplicates, 0 missing dither', pdc.output())
 
 
-@pytest.mark.parametrize('discovery_range', [
-    'default', pytest.param('LOCALHOST', marks=pytest.mark.slow)])   # LOCALHOST: make test-slow
+@pytest.mark.slow   # make test-slow: make test has the same kill and restart, with the gaps
+#                    measured, in reliability/test_faults.py (test_controller_sigkill_…)
+@pytest.mark.parametrize('discovery_range', ['default', 'LOCALHOST'])
 def test_sigkill_of_driving_controller_times_out_and_restart_reengages(ros_context, console,
                                                                        discovery_range):
     col = _collector(ros_context, console, ['plant/y', 'plant/u'])

@@ -33,7 +33,6 @@ def _plant_run(console, ros, col, tag):
     return int(m.group(1)), int(m.group(2))
 
 
-@pytest.mark.serial   # beside a worker's CPU-bound tests discovery is slow (see _plant_run)
 def test_a_second_plant_run_against_a_running_str_completes_like_the_first(ros_context, console,
                                                                           tmp_path):
     ros = console.ros_args(params_file=console.params_file('isolator'))

@@ -9,6 +9,7 @@ from scipy import signal
 from scipy.integrate import solve_ivp
 
 import anc_plants
+from anc_control.experiment import EXPERIMENTS
 from anc_plants import make_plant
 
 # ------------------------------------------------------------------------------------------
@@ -127,7 +128,7 @@ def test_isolator_steady_start_is_the_periodic_solution():
 # ------------------------------------------------------------------------------------------
 # all plants: common behaviour
 
-PLANT_NAMES = ['isolator', 'magnetostrictive', 'duct']
+PLANT_NAMES = list(EXPERIMENTS)      # the paper's plants
 
 
 def _available(name):
@@ -617,7 +618,7 @@ def test_disturbance_frequency_change_keeps_the_phase_continuous():
 # ---------------------------------------------------------------- domain extremes
 def _extremes():
     out = []
-    for name in ('isolator', 'magnetostrictive', 'duct'):
+    for name in EXPERIMENTS:
         for pname, spec in type(make_plant(name)).param_specs().items():
             if spec.kind not in (float, int) or pname == 'seed':
                 continue

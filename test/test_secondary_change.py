@@ -7,10 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from anc_control.experiment import EXPERIMENTS
 from anc_control.simulate import simulate
 from anc_plants import make_plant
 
-PLANTS = ('isolator', 'duct', 'magnetostrictive')
+PLANTS = tuple(EXPERIMENTS)
 K0 = 300                          # the onset sample of the cheap runs
 #: samples after the onset before the identification window (the old response has died away)
 SETTLE = {'isolator': 3000, 'duct': 1500, 'magnetostrictive': 600}

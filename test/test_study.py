@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from anc_control.experiment import EXPERIMENTS
 from anc_suite import study
 
 FIELDS = {'id', 'plant', 'controller', 'architecture', 'attenuation_db', 'paper_db', 'pp_initial',
@@ -139,7 +140,7 @@ def test_comparisons_and_sensitivity(quick_study):
     for pair in ((iso + 'B', iso + 'A'), (iso + 'C', iso + 'A'), (iso + 'B', iso + 'C'),
                  (iso + 'B', 'isolator/pdc-offline-C')):
         assert pair in pairs
-    for plant in ('isolator', 'magnetostrictive', 'duct'):
+    for plant in EXPERIMENTS:
         assert any(a == f'{plant}/str' and b.startswith(f'{plant}/pdc') for a, b in pairs)
     for c in doc['comparisons']:
         assert {'a', 'b', 'mean_db', 'ci95', 'seeds', 'verdict'} <= set(c)
@@ -193,7 +194,7 @@ def test_study_ordering_matches_paper_qualitatively(quick_study):
     run away (it reads the dither's own cost, within 1 dB of the uncontrolled level)."""
     _out, doc, _proc = quick_study
     rows = {r['id']: r for r in doc['runs']}
-    for plant in ('isolator', 'magnetostrictive', 'duct'):
+    for plant in EXPERIMENTS:
         pdcs = [r for i, r in rows.items() if i.startswith(plant + '/pdc')]
         assert rows[f'{plant}/str']['attenuation_db'] > max(r['attenuation_db'] for r in pdcs)
         if plant == 'duct':

@@ -167,6 +167,9 @@ def test_static_peers_alone_join_the_hosts(run):
     assert run.stop(str_p) == 0
 
 
+@pytest.mark.slow   # make test-slow: the kill and restart of a controller on the same host are in
+#                    make test (reliability/test_faults.py), the link between hosts here by the
+#                    lockstep run and (serial) the link going down
 def test_remote_controller_sigkill_plant_safe_then_reengaged(run):
     plant = run.start('a', 'plant_simulator', 'max_samples:=0', 'actuation_timeout_s:=0.3',
                       'start_delay_s:=30.0')
