@@ -45,6 +45,7 @@ from anc_control.armax import Y_LIMIT_PARAM
 from anc_control.dither import DISTRIBUTIONS
 from anc_control.feedforward import _WARMUP, _ToneFit
 from anc_control.schema import Param, PreparedChange, Schema, StaleChange
+from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor
 
 __all__ = ['MultichannelFxLMS', 'MULTICHANNEL_FXLMS_SCHEMA', 'make_multichannel_fxlms']
 
@@ -111,6 +112,7 @@ MULTICHANNEL_FXLMS_SCHEMA = Schema({
                    doc='upper limit of every u_k (inf: none)'),
     'y_limit': Y_LIMIT_PARAM,
     'freeze': Param(False, kind=bool, doc='hold W, the path models and B while acting'),
+    **SUPERVISOR_PARAMS,
 }, label='multichannel FxLMS')
 
 
@@ -213,6 +215,8 @@ class MultichannelFxLMS:
         self.f = np.zeros(M)
         self._cnt = {'bad_samples': 0, 'bad_inputs': 0, 'saturated': 0, 'fir_resets': 0,
                      'model_resets': 0}
+        self._k0 = 0          # the sample the adaptation (re)started at: W held adapt_after more
+        self._sup = make_supervisor(p)
 
     def _draw(self) -> np.ndarray:
         a = self._p['dither_amplitude']
@@ -287,6 +291,8 @@ class MultichannelFxLMS:
         self._raw, self._p = raw, new
         if any(new[k] != old[k] for k in _STRUCTURE):
             self._build()
+        elif any(new[k] != old[k] for k in SUPERVISOR_PARAMS):
+            self._sup = make_supervisor(new)
 
     # ------------------------------------------------------------------ the sample step
     def _vector(self, name: str, v, n: int) -> np.ndarray:
@@ -355,16 +361,24 @@ class MultichannelFxLMS:
                               and p['secondary_model'] == 'online')
         elif adapt and not external and p['secondary_model'] == 'online':
             self._identify(f, D, Lb)
-        if adapt and self._k > p['adapt_after']:
+        sup, gain, mu = self._sup, 1.0, p['mu']
+        if sup is not None:       # on the mean square over the sensors
+            gain = sup.step(math.sqrt(float(y @ y) / self.M) if good else None)
+            if sup.take_restart():
+                self._restart()
+            mu *= sup.scale
+        if adapt and self._k - self._k0 > p['adapt_after'] and (sup is None or sup.adapt):
             Xh = self._xh.window(self._lw)                     # (ℓ, M, K, J)
             grad = np.einsum('m,lmkj->kjl', f, Xh)
-            step = p['mu'] / (_EPS + float(np.vdot(Xh, Xh))) if p['normalized'] else p['mu']
+            step = mu / (_EPS + float(np.vdot(Xh, Xh))) if p['normalized'] else mu
             self.W -= step * grad
         c = np.einsum('kjl,lj->k', self.W, self._x.window(self._lw)) if good else np.zeros(self.K)
         if not np.isfinite(c).all():
             self.W[:] = 0.0
             c = np.zeros(self.K)
             self._cnt['fir_resets'] += 1
+        if gain != 1.0:
+            c = c * gain
         u = c + delta
         sat = (u > p['u_max']) | (u < p['u_min'])
         if sat.any():
@@ -379,9 +393,16 @@ class MultichannelFxLMS:
 
     def _model_mu(self) -> float:
         p = self._p
-        if self._k > p['adapt_after'] and p['model_mu_after'] is not None:
+        if self._k - self._k0 > p['adapt_after'] and p['model_mu_after'] is not None:
             return p['model_mu_after']
         return p['model_mu']
+
+    def _restart(self) -> None:
+        """The supervisor's restart (after its fade): W back to 0 and held for ``adapt_after``
+        samples again, while the path models (kept) go on at ``model_mu``: a second
+        identification phase before W adapts on them."""
+        self.W[:] = 0.0
+        self._k0 = self._k
 
     def _notch(self, v: np.ndarray, out: np.ndarray) -> np.ndarray:
         """One output of H = (1 − h q⁻¹ + q⁻²) / (1 − ρh q⁻¹ + ρ² q⁻²) per channel: ``v`` =
@@ -435,8 +456,11 @@ class MultichannelFxLMS:
     def diagnostics(self) -> dict:
         """Counters: ``samples``, ``bad_samples``, ``bad_inputs`` (non-finite or implausible
         dither entries replaced by 0), ``saturated`` (clipped u entries), ``fir_resets``,
-        ``model_resets``."""
-        return {'samples': self._k, **self._cnt}
+        ``model_resets``; with the supervisor its counters (``supervisor_trips``, …)."""
+        out = {'samples': self._k, **self._cnt}
+        if self._sup is not None:
+            out.update(self._sup.diagnostics())
+        return out
 
 
 def make_multichannel_fxlms(values: dict) -> MultichannelFxLMS:

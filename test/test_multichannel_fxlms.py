@@ -203,3 +203,30 @@ def test_prepared_changes_apply_once_and_go_stale():
     with pytest.raises(StaleChange):
         ctl.apply_prepared(b)
     assert ctl.params['mu'] == 0.02
+
+
+def test_the_supervisor_stops_a_loop_on_wrong_models_from_amplifying():
+    """Given path models of the wrong sign (every path −S): unsupervised the FxLMS makes both
+    sensors louder than uncontrolled; supervised (the running rms over the sensors against the
+    level measured with W held) it trips, restarts once with W = 0, trips again and gives up
+    (``supervisor_max_restarts: 1``): u back to the dithers, y the uncontrolled y."""
+    S, _ = _plant_2x2(0)
+    model = np.zeros((2, 2, 16))
+    model[:, :, :S.shape[2] - 1] = -S[:, :, 1:]
+    base = {'sensors': 2, 'actuators': 2, 'secondary_model': 'given', 'model_taps': 16,
+            'model_paths': model.ravel().tolist(), 'adapt_after': 1000, 'mu': 0.05,
+            'dither_amplitude': 0.01, 'u_min': -50.0, 'u_max': 50.0, 'seed': 0}
+    tail = slice(8000, None)
+
+    def level_db(settings):
+        ctl = make_controller('fxlms', settings)
+        D, Y = _run_2x2(0, 12000, ctl)
+        att = 10 * np.log10(np.mean(D[tail] ** 2, axis=0) / np.mean(Y[tail] ** 2, axis=0))
+        return att, ctl.diagnostics()
+
+    att, _ = level_db(base)
+    assert np.all(att < -3.0), att                      # amplifies at both sensors
+    att, diag = level_db({**base, 'supervisor': True, 'supervisor_max_restarts': 1})
+    assert diag['supervisor_trips'] == 2 and diag['supervisor_restarts'] == 1, diag
+    assert diag['supervisor_state'] == 3, diag          # given up: u held at the dithers
+    assert np.all(att > -0.5), att
