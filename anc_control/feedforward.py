@@ -36,14 +36,15 @@ import math
 
 import numpy as np
 
-from anc_control.armax import Y_LIMIT, Y_LIMIT_PARAM, arx_frequency_response
+from anc_control.armax import Y_LIMIT_PARAM, arx_frequency_response
 from anc_control.delayline import DelayLine
 from anc_control.dither import DISTRIBUTIONS, Dither
 from anc_control.estimators import RLS
 from anc_control.fir import FxLMS
 from anc_control.poles import guarded
-from anc_control.schema import MAX_ORDER, Param, PreparedChange, Schema, StaleChange
-from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor, supervisor_settings
+from anc_control.schema import MAX_ORDER, Param, Schema
+from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor
+from anc_core.core import Core
 
 __all__ = ['FeedforwardFxLMS', 'FEEDFORWARD_SCHEMA', 'SECONDARY_MODELS', 'FEEDBACK_MODELS',
            'fit_fir', 'fit_arx']
@@ -63,17 +64,10 @@ _TONE_FORGETTING = 0.999
 #: at quadrature lag, ≈ 4 quarter periods) and the notch's own transient settle first
 _WARMUP = 200
 
-#: settings whose change re-sizes and resets the secondary-path model
-_MODEL_KEYS = ('model_n', 'model_m', 'model_forgetting', 'notch_radius')
-#: settings whose change rebuilds the internal dither
-_DITHER_KEYS = ('dither_amplitude', 'dither_distribution', 'seed')
-#: settings whose change rebuilds the feedback-path model (and its u history)
-_FEEDBACK_KEYS = ('feedback_model', 'feedback_taps', 'feedback_theta', 'feedback_delta',
-                  'notch_radius')
-
 #: the parameters of :class:`FeedforwardFxLMS`
 FEEDFORWARD_SCHEMA = Schema({
     'fir_length': Param(16, 1, 1_000_000, kind=int, unit='samples',
+                        rebuilds=('fir',),
                         doc='length ℓ of the FIR W on the reference; a change re-sizes and resets W'),
     'mu': Param(0.01, 0.0, math.inf, lo_open=True, unit='1 (normalized) or 1/(y·x̂)',
                 doc='FxLMS step μ of w ← w − μ·y·x̂; below 2 when normalized'),
@@ -84,26 +78,35 @@ FEEDFORWARD_SCHEMA = Schema({
                              doc='online: identify Ŝ with the dither (scheme B, notch-prewhitened '
                                  'RLS); given: Ŝ = model_theta (or load_model), not adapted'),
     'model_n': Param(4, 1, MAX_ORDER, kind=int, unit='samples',
+                     rebuilds=('model',),
                      doc='AR order n of the secondary-path model; a change re-sizes and resets it'),
     'model_m': Param(4, 1, MAX_ORDER, kind=int, unit='samples',
+                     rebuilds=('model',),
                      doc='input order m of the secondary-path model; a change re-sizes and resets it'),
     'model_theta': Param([], kind=list, unit='1',
+                         rebuilds=('model_theta',),
                          doc='secondary-path model [a_1..a_n, b_1..b_m]: the given one, or the '
                              'online estimate\'s start; empty: zeros'),
     'model_delta': Param(1e4, 0.0, math.inf, lo_open=True, unit='1',
+                         rebuilds=('covariance',),
                          doc='RLS initial covariance P(−1) = δ·I of the online model'),
     'model_forgetting': Param(1.0, 0.5, 1.0, unit='1',
+                              rebuilds=('model',),
                               doc='RLS forgetting factor of the online model; a change resets it'),
     'notch_radius': Param(0.99, 0.0, 0.999, unit='1',
+                          rebuilds=('model', 'feedback',),
                           doc='pole radius ρ of the prewhitening notch at the reference frequency '
                               '(0 = the FIR notch); a change resets the model'),
     'guard_radius': Param(0.999, 0.0, 1.0, lo_open=True, hi_open=True, unit='1',
                           doc='largest pole modulus allowed in the model copy'),
     'dither_amplitude': Param(1.0, 0.0, math.inf, unit='actuation units',
+                              rebuilds=('dither',),
                               doc='amplitude of the internal dither (step without dither)'),
     'dither_distribution': Param('uniform', kind=str, choices=DISTRIBUTIONS,
+                                 rebuilds=('dither',),
                                  doc='distribution of the internal dither'),
     'seed': Param(0, 0, math.inf, kind=int, nullable=True, unit='1',
+                  rebuilds=('dither',),
                   doc='seed of the internal dither; None: OS entropy'),
     'u_min': Param(-math.inf, -math.inf, math.inf, finite=False, unit='actuation units',
                    doc='lower limit of u (< u_max; -inf: none)'),
@@ -115,16 +118,20 @@ FEEDFORWARD_SCHEMA = Schema({
                         'the feedback model and W while acting; off resumes adaptation from the '
                         'held state'),
     'feedback_model': Param('none', kind=str, choices=FEEDBACK_MODELS,
+                            rebuilds=('feedback',),
                             doc='feedback neutralisation x̃ = x − F̂[u]: none; given (F̂ = '
                                 'feedback_theta, not adapted); online (notch-prewhitened RLS on '
                                 'u, for a tonal reference); a change resets F̂'),
     'feedback_taps': Param(64, 1, 4096, kind=int, unit='samples',
+                           rebuilds=('feedback',),
                            doc='length L of the FIR F̂ = [f_1..f_L] of the secondary speaker → '
                                'reference path (u(k−1)..u(k−L)); a change resets F̂'),
     'feedback_theta': Param([], kind=list, unit='reference units per actuation unit',
+                            rebuilds=('feedback',),
                             doc='F̂ = [f_1..f_L] (feedback_taps values): the given path, or the '
                                 'online estimate\'s start; empty: zeros'),
     'feedback_delta': Param(1e4, 0.0, math.inf, lo_open=True, unit='1',
+                            rebuilds=('feedback',),
                             doc='RLS initial covariance δ·I of the online feedback model'),
     **SUPERVISOR_PARAMS,
 }, label='FxLMS')
@@ -288,7 +295,7 @@ class _Neutraliser:
         self.xf.push(target)
 
 
-class FeedforwardFxLMS:
+class FeedforwardFxLMS(Core):
     """Feedforward FxLMS on a measured reference, with an online (dither) or given secondary-path
     model. See the module docstring; parameters and domains are :data:`FEEDFORWARD_SCHEMA`'s
     (ValueError naming the parameter; μ < 2 when normalized, u_min < u_max, len(model_theta) =
@@ -314,28 +321,21 @@ class FeedforwardFxLMS:
     #: the signals it steps on: y(k) and the reference x(k)
     inputs = ('y', 'x')
 
-    def __init__(self, fir_length: int = 16, mu: float = 0.01, normalized: bool = True,
-                 adapt_after: int = 0, secondary_model: str = 'online', model_n: int = 4,
-                 model_m: int = 4, model_theta=None, model_delta: float = 1e4,
-                 model_forgetting: float = 1.0, notch_radius: float = 0.99,
-                 guard_radius: float = 0.999, dither_amplitude: float = 1.0,
-                 dither_distribution: str = 'uniform', seed: int | None = 0,
-                 u_min: float = -math.inf, u_max: float = math.inf, y_limit: float = Y_LIMIT,
-                 freeze: bool = False, feedback_model: str = 'none', feedback_taps: int = 64,
-                 feedback_theta=None, feedback_delta: float = 1e4, **supervision):
-        raw = dict(fir_length=fir_length, mu=mu, normalized=normalized, adapt_after=adapt_after,
-                   secondary_model=secondary_model, model_n=model_n, model_m=model_m,
-                   model_theta=list(model_theta) if model_theta is not None else [],
-                   model_delta=model_delta, model_forgetting=model_forgetting,
-                   notch_radius=notch_radius, guard_radius=guard_radius,
-                   dither_amplitude=dither_amplitude, dither_distribution=dither_distribution,
-                   seed=seed, u_min=u_min, u_max=u_max, y_limit=y_limit, freeze=freeze,
-                   feedback_model=feedback_model, feedback_taps=feedback_taps,
-                   feedback_theta=list(feedback_theta) if feedback_theta is not None else [],
-                   feedback_delta=feedback_delta)
-        raw.update(supervisor_settings(supervision))    # supervisor, supervisor_window, …
-        self._raw = raw
-        self._p = _validate(raw)
+    SCHEMA = FEEDFORWARD_SCHEMA
+    ALLOCATES = frozenset({'model', 'dither', 'feedback', 'fir', 'model_theta'})
+
+    @classmethod
+    def _validate(cls, raw) -> dict:
+        return _validate(raw)
+
+    @classmethod
+    def _raw_values(cls, values: dict, base) -> dict:
+        for key in ('model_theta', 'feedback_theta'):     # kept as lists (None: empty)
+            if key in values:
+                values[key] = list(values[key] if values[key] is not None else [])
+        return values
+
+    def _build(self) -> None:
         self._zero_counters()
         self._build_model()
         self._build_fir()
@@ -379,19 +379,9 @@ class FeedforwardFxLMS:
     def reset(self) -> None:
         """Back to the initial state (θ = model_theta or 0, P = δI, W = 0, histories and
         counters zeroed, the internal dither restarted)."""
-        self._zero_counters()
-        self._build_model()
-        self._build_fir()
-        self._build_dither()
-        self._fb = _Neutraliser(self._p)
-        self._sup = make_supervisor(self._p)
+        self._build()
 
     # ------------------------------------------------------------------ properties
-    @property
-    def params(self) -> dict:
-        """The current (validated) settings."""
-        return dict(self._p)
-
     @property
     def n(self) -> int:
         return self._n
@@ -399,14 +389,6 @@ class FeedforwardFxLMS:
     @property
     def m(self) -> int:
         return self._m
-
-    @property
-    def y_limit(self) -> float:
-        return self._p['y_limit']
-
-    @property
-    def freeze(self) -> bool:
-        return self._p['freeze']
 
     @property
     def theta(self) -> np.ndarray:
@@ -440,61 +422,30 @@ class FeedforwardFxLMS:
         self._guard(th)
 
     # ------------------------------------------------------------------ live retuning
-    def configure(self, **changes) -> None:
-        """Change settings between samples; all validated first (ValueError, nothing changed).
-        ``model_n``/``model_m``/``model_forgetting``/``notch_radius`` re-size and reset the model
-        (W is rebuilt too: its copy has the model's orders), ``fir_length`` resets W,
-        ``model_delta`` resets P (θ kept), ``model_theta`` is loaded, the dither settings rebuild
-        the internal dither, ``freeze`` holds or releases (nothing reset), the ``feedback_*``
-        settings (and ``notch_radius``) rebuild the feedback model F̂ and its u history; the rest
-        takes effect at the next step."""
-        self.apply_prepared(self.prepare(**changes))
-
-    def prepare(self, **changes) -> PreparedChange:
-        """Validate ``changes`` against the current settings (ValueError naming the parameter)
-        and compute the new settings, touching nothing: the expensive half of
-        :meth:`configure`, for another thread than the sample clock (see
-        :class:`~anc_control.schema.PreparedChange`)."""
-        unknown = set(changes) - set(self._raw)
-        if unknown:
-            raise ValueError(f'unknown FxLMS parameter(s): {sorted(unknown)}')
-        raw = {**self._raw, **changes}
-        for key in ('model_theta', 'feedback_theta'):
-            if key in changes:
-                raw[key] = list(changes[key] or [])
-        new = _validate(raw)
-        old = self._p
-        rebuilds = any(new[k] != old[k] for k in _MODEL_KEYS + _DITHER_KEYS + _FEEDBACK_KEYS
-                       + ('fir_length', 'model_theta'))
-        return PreparedChange(dict(changes), self._raw, (raw, new), rebuilds)
-
-    def apply_prepared(self, prepared: PreparedChange) -> None:
-        """Apply a change from :meth:`prepare` (the cheap half of :meth:`configure`, with the
-        same result); :class:`~anc_control.schema.StaleChange` and nothing changed when the
-        settings changed since it was prepared."""
-        if prepared.base is not self._raw:
-            raise StaleChange(f'FxLMS change {sorted(prepared.changes)} was prepared against '
-                              f'other settings')
-        raw, new = prepared.new
-        old = self._p
-        self._raw, self._p = raw, new
-        if any(new[k] != old[k] for k in _MODEL_KEYS):
+    # (configure, prepare, apply_prepared: anc_core.core.Core) A change of model_n, model_m,
+    # model_forgetting or notch_radius re-sizes and resets the model (W is rebuilt too: its copy
+    # has the model's orders), fir_length resets W, model_delta resets P (θ kept), model_theta is
+    # loaded, the dither settings rebuild the internal dither, freeze holds or releases (nothing
+    # reset), the feedback_* settings (and notch_radius) rebuild the feedback model F̂ and its u
+    # history; the rest takes effect at the next step.
+    def _apply(self, old: dict, new: dict, parts: frozenset) -> None:
+        if 'model' in parts:
             self._build_model()
             self._build_fir()
         else:
-            if new['model_delta'] != old['model_delta']:
+            if 'covariance' in parts:
                 self.rls.delta = new['model_delta']
                 self.rls.P = np.asfortranarray(np.eye(self.rls.n) * new['model_delta'])
-            if new['fir_length'] != old['fir_length']:
+            if 'fir' in parts:
                 self._build_fir()
-            if new['model_theta'] and new['model_theta'] != old['model_theta']:
+            if new['model_theta'] and 'model_theta' in parts:
                 self.load_model(new['model_theta'])
         self._fx.eta, self._fx.normalized = new['mu'], new['normalized']
-        if any(new[k] != old[k] for k in _DITHER_KEYS):
+        if 'dither' in parts:
             self._build_dither()
-        if any(new[k] != old[k] for k in _FEEDBACK_KEYS):
+        if 'feedback' in parts:
             self._fb = _Neutraliser(new)
-        if any(new[k] != old[k] for k in SUPERVISOR_PARAMS):
+        if 'supervisor' in parts:
             self._sup = make_supervisor(new)
         if self._sup is not None:
             self._fx.eta = new['mu'] * self._sup.scale

@@ -80,9 +80,9 @@ class FeedbackImcFxLMS:
 
     # ------------------------------------------------------------------ what the node reads
     @property
-    def params(self) -> dict:
+    def settings(self) -> dict:
         """The current (validated) settings."""
-        return {k: v for k, v in self._ff.params.items() if k in IMC_SCHEMA}
+        return {k: v for k, v in self._ff.settings.items() if k in IMC_SCHEMA}
 
     @property
     def n(self) -> int:

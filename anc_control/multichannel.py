@@ -44,29 +44,33 @@ import numpy as np
 from anc_control.armax import Y_LIMIT_PARAM
 from anc_control.dither import DISTRIBUTIONS
 from anc_control.feedforward import _WARMUP, _ToneFit
-from anc_control.schema import Param, PreparedChange, Schema, StaleChange
+from anc_control.schema import Param, Schema
 from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor
+from anc_core.core import Core
 
 __all__ = ['MultichannelFxLMS', 'MULTICHANNEL_FXLMS_SCHEMA', 'make_multichannel_fxlms']
 
 #: regularisation of the normalised steps
 _EPS = 1e-12
 _BLOCK = 1024
-#: settings whose change rebuilds the controller (a reset: W, the models and the histories)
-_STRUCTURE = ('sensors', 'actuators', 'references', 'reference', 'fir_length', 'model_taps',
-              'canceller_taps', 'model_notch', 'notch_radius', 'secondary_model', 'model_paths',
-              'dither_amplitude', 'dither_distribution', 'seed')
 
+#: the parameters of :class:`MultichannelFxLMS`; a change of one tagged ``structure`` rebuilds
+#: the controller (a reset: W, the models and the histories)
 MULTICHANNEL_FXLMS_SCHEMA = Schema({
-    'sensors': Param(1, 1, 256, kind=int, unit='1', doc='number M of sensors (length of y)'),
-    'actuators': Param(1, 1, 256, kind=int, unit='1', doc='number K of actuators (length of u)'),
+    'sensors': Param(1, 1, 256, kind=int, unit='1', rebuilds=('structure',),
+                                                    doc='number M of sensors (length of y)'),
+    'actuators': Param(1, 1, 256, kind=int, unit='1', rebuilds=('structure',),
+                                                      doc='number K of actuators (length of u)'),
     'references': Param(1, 1, 64, kind=int, unit='1',
+                        rebuilds=('structure',),
                         doc='number J of reference signals (length of x; a scalar x for 1)'),
     'reference': Param('external', kind=str, choices=('external', 'internal'),
+                       rebuilds=('structure',),
                        doc='external: x from the caller (a tachometer, a reference mic); '
                            'internal: x = d̂ = y − Ŝ[u], the disturbance estimate of the '
                            'models (feedback IMC-FxLMS; references = sensors)'),
     'fir_length': Param(16, 1, 100_000, kind=int, unit='samples',
+                        rebuilds=('structure',),
                         doc='length ℓ of each of the K × J FIRs W_kj on the references'),
     'mu': Param(0.05, 0.0, math.inf, lo_open=True, unit='1 (normalized) or 1/(y·x̂)',
                 doc='FxLMS step μ; below 2 when normalized (by the total filtered-reference '
@@ -76,9 +80,11 @@ MULTICHANNEL_FXLMS_SCHEMA = Schema({
                          doc='hold W for this many samples (while the online models converge: '
                              'W on models far off diverges)'),
     'secondary_model': Param('online', kind=str, choices=('online', 'given'),
+                             rebuilds=('structure',),
                              doc='online: identify the M × K FIR models from the dithers; '
                                  'given: model_paths, not adapted'),
     'model_taps': Param(32, 1, 100_000, kind=int, unit='samples',
+                        rebuilds=('structure',),
                         doc='length L of each FIR path model [ŝ_1..ŝ_L] (lags 1..L)'),
     'model_mu': Param(0.05, 0.0, 2.0, lo_open=True, hi_open=True, unit='1',
                       doc='normalised LMS step of the online path models'),
@@ -86,24 +92,31 @@ MULTICHANNEL_FXLMS_SCHEMA = Schema({
                             doc='the models\' step once W adapts (after adapt_after samples); '
                                 'None: model_mu; 0: the models are held while W converges'),
     'model_paths': Param([], kind=list, unit='y per u',
+                         rebuilds=('structure',),
                          doc='the path models, M × K × L values (sensor-major, then actuator, '
                              'then lag 1..L): the given ones, or the online start; empty: zeros'),
     'model_notch': Param(True, kind=bool,
+                         rebuilds=('structure',),
                          doc='prewhiten the modelling regression by the notch at the first '
                              'reference\'s frequency (for a tonal reference)'),
     'notch_radius': Param(0.9, 0.0, 0.999, unit='1',
+                          rebuilds=('structure',),
                           doc='pole radius ρ of that notch (0 = the FIR notch); wide enough to '
                               'take out the tone while W changes its amplitude'),
     'canceller_taps': Param(0, 0, 1024, kind=int, unit='samples',
+                            rebuilds=('structure',),
                             doc='taps per reference of the filter B_m that takes the '
                                 'reference-correlated part out of the modelling error (0: none)'),
     'canceller_mu': Param(0.05, 0.0, 2.0, lo_open=True, hi_open=True, unit='1',
                           doc='normalised LMS step of that filter'),
     'dither_amplitude': Param(0.03, 0.0, math.inf, unit='actuation units',
+                              rebuilds=('structure',),
                               doc='amplitude of each actuator\'s internal dither'),
     'dither_distribution': Param('uniform', kind=str, choices=DISTRIBUTIONS,
+                                 rebuilds=('structure',),
                                  doc='distribution of the internal dithers'),
     'seed': Param(0, 0, math.inf, kind=int, nullable=True, unit='1',
+                  rebuilds=('structure',),
                   doc='seed of the internal dithers (one generator, K independent streams); '
                       'None: OS entropy'),
     'u_min': Param(-math.inf, -math.inf, math.inf, finite=False, unit='actuation units',
@@ -159,7 +172,7 @@ class _Ring:
         return self.buf[self.pos:self.pos + n]
 
 
-class MultichannelFxLMS:
+class MultichannelFxLMS(Core):
     """Multichannel feedforward FxLMS with online (or given) FIR path models; see the module
     docstring and :data:`MULTICHANNEL_FXLMS_SCHEMA` for the parameters (ValueError naming the
     parameter).
@@ -178,10 +191,12 @@ class MultichannelFxLMS:
     Non-finite W or models restart from zero (``fir_resets``, ``model_resets``).
     """
 
-    def __init__(self, **params):
-        self._raw = dict(params)
-        self._p = _validate(self._raw)
-        self._build()
+    SCHEMA = MULTICHANNEL_FXLMS_SCHEMA
+    ALLOCATES = frozenset({'structure'})
+
+    @classmethod
+    def _validate(cls, raw) -> dict:
+        return _validate(raw)
 
     # ------------------------------------------------------------------ construction
     def _build(self) -> None:
@@ -231,18 +246,6 @@ class MultichannelFxLMS:
 
     # ------------------------------------------------------------------ properties
     @property
-    def params(self) -> dict:
-        return dict(self._p)
-
-    @property
-    def freeze(self) -> bool:
-        return self._p['freeze']
-
-    @property
-    def y_limit(self) -> float:
-        return self._p['y_limit']
-
-    @property
     def secondary_paths(self) -> np.ndarray:
         """The path models Ŝ (M, K, L), lag 1 first (a copy)."""
         return self._S.transpose(0, 2, 1).copy()
@@ -261,37 +264,13 @@ class MultichannelFxLMS:
                              f'{shape}, got shape {arr.shape}')
         self._S[:] = arr.reshape(shape).transpose(0, 2, 1)
 
-    def configure(self, **changes) -> None:
-        """Change settings between samples, all validated first (ValueError, nothing changed);
-        a change of the structure, the models or the dithers (``sensors``, ``actuators``,
-        ``references``, ``reference``, ``fir_length``, ``model_taps``, ``canceller_taps``,
-        ``model_notch``, ``notch_radius``, ``secondary_model``, ``model_paths``, ``dither_*``,
-        ``seed``) resets the controller, the rest takes effect at the next step."""
-        self.apply_prepared(self.prepare(**changes))
-
-    def prepare(self, **changes) -> PreparedChange:
-        """Validate ``changes`` against the current settings (ValueError naming the parameter),
-        touching nothing: the half of :meth:`configure` for another thread than the clock."""
-        unknown = set(changes) - set(MULTICHANNEL_FXLMS_SCHEMA)
-        if unknown:
-            raise ValueError(f'unknown multichannel FxLMS parameter(s): {sorted(unknown)}')
-        raw = {**self._raw, **changes}
-        new = _validate(raw)
-        rebuilds = any(new[k] != self._p[k] for k in _STRUCTURE)
-        return PreparedChange(dict(changes), self._raw, (raw, new), rebuilds)
-
-    def apply_prepared(self, prepared: PreparedChange) -> None:
-        """Apply a change from :meth:`prepare`; :class:`~anc_control.schema.StaleChange` and
-        nothing changed when the settings changed since it was prepared."""
-        if prepared.base is not self._raw:
-            raise StaleChange(f'multichannel FxLMS change {sorted(prepared.changes)} was '
-                              f'prepared against other settings')
-        raw, new = prepared.new
-        old = self._p
-        self._raw, self._p = raw, new
-        if any(new[k] != old[k] for k in _STRUCTURE):
+    # configure, prepare, apply_prepared: anc_core.core.Core. A change of the structure, the
+    # models or the dithers (the parameters tagged 'structure') resets the controller, the
+    # supervisor's settings rebuild the supervisor, the rest takes effect at the next step.
+    def _apply(self, old: dict, new: dict, parts: frozenset) -> None:
+        if 'structure' in parts:
             self._build()
-        elif any(new[k] != old[k] for k in SUPERVISOR_PARAMS):
+        elif 'supervisor' in parts:
             self._sup = make_supervisor(new)
 
     # ------------------------------------------------------------------ the sample step

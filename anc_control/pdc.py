@@ -32,15 +32,16 @@ from typing import cast
 
 import numpy as np
 
-from anc_control.armax import RESET_THRESHOLD_PARAM, RESET_VALUE_PARAM, Y_LIMIT, Y_LIMIT_PARAM, ArxModel
+from anc_control.armax import RESET_THRESHOLD_PARAM, RESET_VALUE_PARAM, Y_LIMIT_PARAM, ArxModel
 from anc_control.delayline import DelayLine
 from anc_control.dither import DISTRIBUTIONS
 from anc_control.estimators import RLS, Projection
 from anc_control.fir import LMS, FxLMS
 from anc_control.poles import guarded, refused, stabilise
-from anc_control.schema import MAX_ORDER, Param, PreparedChange, Schema, StaleChange
-from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor, supervisor_settings
+from anc_control.schema import MAX_ORDER, Param, Schema
+from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor
 from anc_core import kernels as _K
+from anc_core.core import Core
 
 __all__ = ['PlantDisturbanceCanceler', 'PDC_SCHEMA', 'TUNINGS', 'SCHEMES', 'REGRESSORS']
 
@@ -69,12 +70,6 @@ NOTCH_RADIUS_MAX = 0.999
 #: regularisation of the normalised steps (FxLMS and the offline inverse LMS)
 _EPS = 1e-12
 
-#: settings whose change re-sizes and resets the plant model (RLS, copies, noise model)
-_MODEL_KEYS = ('n', 'm', 'forgetting', 'noise_model', 'noise_order', 'noise_forgetting',
-               'notch_radius', 'estimator', 'projection_eta', 'projection_c')
-#: settings whose change rebuilds the internal dither
-_DITHER_KEYS = ('dither_amplitude', 'dither_distribution', 'seed')
-
 
 def _notch_radius(p: dict) -> float:
     """The pole radius of the prewhitening notch in effect: ``notch_radius`` for online tuning,
@@ -85,10 +80,13 @@ def _notch_radius(p: dict) -> float:
 #: the parameters of :class:`PlantDisturbanceCanceler`
 PDC_SCHEMA = Schema({
     'n': Param(11, 1, MAX_ORDER, kind=int, unit='samples',
+               rebuilds=('model',),
                doc='AR order of the plant model; a change re-sizes and resets the model'),
     'm': Param(11, 1, MAX_ORDER, kind=int, unit='samples',
+               rebuilds=('model',),
                doc='input order of the plant model; a change re-sizes and resets the model'),
     'fir_length': Param(150, 1, 1_000_000, kind=int, unit='samples',
+                        rebuilds=('fir',),
                         doc='controller FIR length ℓ; a change re-sizes and resets the controller'),
     'tuning': Param('online', kind=str, choices=TUNINGS,
                     doc='online: filtered-x LMS (Figures 3–5); offline: direct-LMS delayed '
@@ -99,8 +97,10 @@ PDC_SCHEMA = Schema({
     'eta': Param(1.5e-7, 0.0, math.inf, lo_open=True, unit='1/(y·x̄)',
                  doc='FxLMS learning rate η of eq (15); below 2 when normalized'),
     'dither_amplitude': Param(1.0, 0.0, math.inf, unit='actuation units',
+                              rebuilds=('dither',),
                               doc='amplitude of the internal dither (step without dither)'),
     'seed': Param(0, 0, math.inf, kind=int, nullable=True, unit='1',
+                  rebuilds=('dither',),
                   doc='seed of the internal dithers (+ 1: the offline second dither); None: OS '
                       'entropy'),
     'u_min': Param(-math.inf, -math.inf, math.inf, finite=False, unit='actuation units',
@@ -108,8 +108,10 @@ PDC_SCHEMA = Schema({
     'u_max': Param(math.inf, -math.inf, math.inf, finite=False, unit='actuation units',
                    doc='upper limit of u (inf: none)'),
     'delta': Param(1e4, 0.0, math.inf, lo_open=True, unit='1',
+                   rebuilds=('covariance',),
                    doc='RLS initial covariance P(−1) = δ·I of the plant model'),
     'forgetting': Param(1.0, FORGETTING_MIN, 1.0, unit='1',
+                        rebuilds=('model',),
                         doc='RLS forgetting factor of the plant model (below 0.5 it diverges); a '
                             'change resets the model'),
     'reset_threshold': RESET_THRESHOLD_PARAM,
@@ -118,10 +120,13 @@ PDC_SCHEMA = Schema({
     'regressor': Param('prewhitened', kind=str, choices=REGRESSORS,
                        doc='what feeds the AR part of the model regression'),
     'noise_model': Param('notch', kind=str, choices=NOISE_MODELS,
+                         rebuilds=('model',),
                          doc='prewhitening filter H: notch (one tone) or ar (AR(noise_order))'),
     'noise_order': Param(2, 1, 1000, kind=int, unit='1',
+                         rebuilds=('model',),
                          doc='order of the ar noise model (the notch is order 2)'),
     'noise_forgetting': Param(0.999, 0.0, 1.0, lo_open=True, unit='1',
+                              rebuilds=('model',),
                               doc='forgetting factor of the noise-model fit'),
     'noise_input': Param('signal', kind=str, choices=NOISE_INPUTS,
                          doc='what the noise model is fitted to: the modelling signal or residual'),
@@ -137,11 +142,14 @@ PDC_SCHEMA = Schema({
                              doc='longest span of the adaptation gate\'s phase comparison (it '
                                  'compares with the model of min(k/2, span) samples ago)'),
     'estimator': Param('rls', kind=str, choices=ESTIMATORS,
+                       rebuilds=('model',),
                        doc='plant-model estimator: RLS, eqs (4)-(5), or projection, eq (18); a '
                            'change resets the model'),
     'projection_eta': Param(0.5, 0.0, 2.0, lo_open=True, hi_open=True, unit='1',
+                            rebuilds=('model',),
                             doc='projection estimator: step η of eq (18); a change resets the model'),
     'projection_c': Param(1.0, 0.0, math.inf, lo_open=True, unit='1',
+                          rebuilds=('model',),
                           doc='projection estimator: denominator constant of eq (18) (the paper: 1)'),
     'mu_inverse': Param(0.03, 0.0, math.inf, lo_open=True, unit='1',
                         doc='offline tuning: LMS step of the inverse model; below 2 when '
@@ -160,8 +168,10 @@ PDC_SCHEMA = Schema({
     'guard_every': Param(None, 1, math.inf, kind=int, unit='samples',
                          doc='check the model poles every this many samples; unset: max(10, 2n)'),
     'dither_distribution': Param('uniform', kind=str, choices=DISTRIBUTIONS,
+                                 rebuilds=('dither',),
                                  doc='distribution of the internal dither'),
     'notch_radius': Param(0.0, 0.0, NOTCH_RADIUS_MAX, unit='1',
+                          rebuilds=('model',),
                           doc='pole radius ρ of the pole-zero prewhitening notch (0 = the FIR notch '
                               'alone; online tuning, noise_model notch only); a change resets the '
                               'model'),
@@ -198,7 +208,7 @@ def _validate(p: dict) -> dict:
     return q
 
 
-class PlantDisturbanceCanceler:
+class PlantDisturbanceCanceler(Core):
     """Adaptive plant disturbance canceler (Widrow–Walach), offline or online tuned, scheme A/B/C.
 
     Parameters
@@ -334,38 +344,22 @@ class PlantDisturbanceCanceler:
     ``rls_resets``; :meth:`step` never raises for any y, u_prev, dither.
     """
 
-    def __init__(self, n: int = 11, m: int = 11, fir_length: int = 150, tuning: str = 'online',
-                 scheme: str = 'B', eta: float = 1.5e-7, dither_amplitude: float = 1.0,
-                 seed: int | None = 0, u_min: float = -math.inf, u_max: float = math.inf,
-                 delta: float = 1e4, forgetting: float = 1.0, y_limit: float = Y_LIMIT,
-                 regressor: str = 'prewhitened', noise_model: str = 'notch',
-                 noise_order: int = 2, noise_forgetting: float = 0.999,
-                 noise_input: str = 'signal', normalized: bool = False, adapt_after: int = 0,
-                 mu_inverse: float = 0.03, inverse_normalized: bool = True,
-                 modelling_delay: int = 5, dither2_amplitude: float = 1.0,
-                 loop_gain: float = 1.0, guard_radius: float = 0.999,
-                 guard_every: int | None = None, dither_distribution: str = 'uniform',
-                 notch_radius: float = 0.0, reset_threshold: float = 0.0,
-                 reset_value: float = 1e4, freeze: bool = False, adapt_gate_deg: float = 0.0,
-                 adapt_gate_span: int = 2000, estimator: str = 'rls',
-                 projection_eta: float = 0.5, projection_c: float = 1.0, **supervision):
-        raw = dict(n=n, m=m, fir_length=fir_length, tuning=tuning, scheme=scheme, eta=eta,
-                   dither_amplitude=dither_amplitude, seed=seed, u_min=u_min, u_max=u_max,
-                   delta=delta, forgetting=forgetting, y_limit=y_limit, regressor=regressor,
-                   noise_model=noise_model, noise_order=noise_order,
-                   noise_forgetting=noise_forgetting, noise_input=noise_input,
-                   normalized=normalized, adapt_after=adapt_after, mu_inverse=mu_inverse,
-                   inverse_normalized=inverse_normalized, modelling_delay=modelling_delay,
-                   dither2_amplitude=dither2_amplitude, loop_gain=loop_gain,
-                   guard_radius=guard_radius, guard_every=guard_every,
-                   dither_distribution=dither_distribution, notch_radius=notch_radius,
-                   reset_threshold=reset_threshold, reset_value=reset_value, freeze=freeze,
-                   adapt_gate_deg=adapt_gate_deg, adapt_gate_span=adapt_gate_span,
-                   estimator=estimator, projection_eta=projection_eta,
-                   projection_c=projection_c)
-        raw.update(supervisor_settings(supervision))    # supervisor, supervisor_window, …
-        self._raw = raw
-        self._p = _validate(raw)
+    SCHEMA = PDC_SCHEMA
+    #: a change of these rebuilds (allocates): the plant model (RLS, copies, noise model), the
+    #: controller filters, the internal dithers
+    ALLOCATES = frozenset({'model', 'fir', 'dither'})
+
+    @classmethod
+    def _validate(cls, raw) -> dict:
+        return _validate(raw)
+
+    def parts_changed(self, old, new) -> frozenset:
+        """The schema's tags, and ``model`` when a switch of ``tuning`` changes the notch in
+        effect (:func:`_notch_radius`)."""
+        parts = super().parts_changed(old, new)
+        return parts | {'model'} if _notch_radius(new) != _notch_radius(old) else parts
+
+    def _build(self) -> None:
         self._build_model()
         self._build_fir()
         self._build_dither()
@@ -493,19 +487,9 @@ class PlantDisturbanceCanceler:
     def reset(self) -> None:
         """Back to the initial state: θ = 0, P = δI, zero weights and histories, counters 0,
         internal dithers restarted, the supervisor measuring afresh."""
-        self._build_model()
-        self._build_fir()
-        self._build_dither()
-        self._zero_counters()
-        self._sup = make_supervisor(self._p)
-        self._cache_settings()
+        self._build()
 
     # ------------------------------------------------------------------ properties
-    @property
-    def params(self) -> dict:
-        """The current (validated) settings."""
-        return dict(self._p)
-
     @property
     def n(self) -> int:
         return self._n
@@ -525,16 +509,6 @@ class PlantDisturbanceCanceler:
     @property
     def tuning(self) -> str:
         return self._p['tuning']
-
-    @property
-    def y_limit(self) -> float:
-        """Plausibility bound on |y| and |u_prev| (see the class parameters)."""
-        return self._p['y_limit']
-
-    @property
-    def freeze(self) -> bool:
-        """The fixed baseline is on: nothing adapts (see the class parameters)."""
-        return self._p['freeze']
 
     @property
     def theta(self) -> np.ndarray:
@@ -635,65 +609,33 @@ class PlantDisturbanceCanceler:
         return w, float(abs(resp)), float(np.degrees(np.angle(resp)))
 
     # ------------------------------------------------------------------ live retuning
-    def configure(self, **changes) -> None:
-        """Change settings between samples (the node's live parameters).
-
-        All changes are validated together first; on error nothing changes (ValueError names
-        the parameter). A change of ``n``, ``m``, ``forgetting`` or the noise-model settings
-        re-sizes and resets the plant model (RLS, copies, noise model); ``fir_length`` re-sizes
-        and resets the controller filters; ``delta`` resets the covariance to δI (θ kept);
-        ``reset_threshold``/``reset_value`` retune the plant model's change detector and
-        ``freeze`` holds or releases every adaptation, neither resetting anything;
-        ``dither_amplitude``/``dither_distribution``/``seed`` rebuild the internal dither;
-        everything else (``scheme``, ``eta``, ``tuning``, limits, …) takes effect at the next
-        step. Switching offline → online starts the FxLMS weights from the offline controller.
-        """
-        self.apply_prepared(self.prepare(**changes))
-
-    def prepare(self, **changes) -> PreparedChange:
-        """Validate ``changes`` against the current settings (ValueError naming the parameter)
-        and compute the new settings, touching nothing: the expensive half of
-        :meth:`configure`, for another thread than the sample clock (see
-        :class:`~anc_control.schema.PreparedChange`)."""
-        unknown = set(changes) - set(self._raw)
-        if unknown:
-            raise ValueError(f'unknown PDC parameter(s): {sorted(unknown)}')
-        raw = dict(self._raw)
-        raw.update(changes)
-        new = _validate(raw)
-        old = self._p
-        rebuilds = (any(new[k] != old[k] for k in _MODEL_KEYS + _DITHER_KEYS)
-                    or _notch_radius(new) != _notch_radius(old)
-                    or new['fir_length'] != old['fir_length'])
-        return PreparedChange(dict(changes), self._raw, (raw, new), rebuilds)
-
-    def apply_prepared(self, prepared: PreparedChange) -> None:
-        """Apply a change from :meth:`prepare` (the cheap half of :meth:`configure`, with the
-        same result); :class:`~anc_control.schema.StaleChange` and nothing changed when the
-        settings changed since it was prepared."""
-        if prepared.base is not self._raw:
-            raise StaleChange(f'PDC change {sorted(prepared.changes)} was prepared against '
-                              f'other settings')
-        raw, new = prepared.new
-        old = self._p
-        self._raw, self._p = raw, new
-        if any(new[k] != old[k] for k in SUPERVISOR_PARAMS):
+    # configure, prepare, apply_prepared: anc_core.core.Core (the node's live parameters).
+    # A change of n, m, forgetting, the noise-model settings, the estimator or the notch in
+    # effect re-sizes and resets the plant model (RLS, copies, noise model); fir_length re-sizes
+    # and resets the controller filters; delta resets the covariance to δI (θ kept);
+    # reset_threshold / reset_value retune the plant model's change detector and freeze holds
+    # or releases every adaptation, neither resetting anything; the dither settings and seed
+    # rebuild the internal dithers; everything else (scheme, eta, tuning, limits, …) takes
+    # effect at the next step. Switching offline → online starts the FxLMS weights from the
+    # offline controller.
+    def _apply(self, old: dict, new: dict, parts: frozenset) -> None:
+        if 'supervisor' in parts:
             self._sup = make_supervisor(new)
         self._cache_settings()                 # the loop gain with the supervisor's backoffs
-        if any(new[k] != old[k] for k in _MODEL_KEYS) or _notch_radius(new) != _notch_radius(old):
+        if 'model' in parts:
             self._build_model()
             self._build_fir()
-        elif new['delta'] != old['delta'] and isinstance(self.rls, RLS):
+        elif 'covariance' in parts and isinstance(self.rls, RLS):
             self.rls.delta = new['delta']
             self.rls.P = np.asfortranarray(np.eye(self.rls.n) * new['delta'])
         if isinstance(self.rls, RLS):
             self.rls.set_resetting(new['reset_threshold'], new['reset_value'])
-        if new['fir_length'] != old['fir_length']:
+        if 'fir' in parts:
             self._build_fir()
         fx, inv = self._fx, self._inv
         fx.eta, fx.normalized = new['eta'], new['normalized']
         inv.mu, inv.normalized = new['mu_inverse'], new['inverse_normalized']
-        if any(new[k] != old[k] for k in _DITHER_KEYS):
+        if 'dither' in parts:
             self._build_dither()
         if self._sup is not None:              # the step backed off by the restarts so far
             fx.eta = new['eta'] * self._sup.scale

@@ -34,12 +34,13 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
+from dataclasses import replace
 
 from anc_control.schema import Param
 
 __all__ = ['Supervisor', 'SUPERVISOR_PARAMS', 'supervisor_settings', 'make_supervisor']
 
-#: the supervisor's parameters, as a controller declares them
+#: the supervisor's parameters, as a controller declares them (a change rebuilds the supervisor)
 SUPERVISOR_PARAMS = {
     'supervisor': Param(False, kind=bool,
                         doc='supervisor: y above the own estimate of the uncontrolled level for '
@@ -64,6 +65,7 @@ SUPERVISOR_PARAMS = {
                                     'step (and the PDC\'s offline loop gain) is multiplied by '
                                     'this factor (1 = start over with the same step)'),
 }
+SUPERVISOR_PARAMS = {k: replace(p, rebuilds=('supervisor',)) for k, p in SUPERVISOR_PARAMS.items()}
 
 MEASURE, RUN, FADE, OFF = 'measure', 'run', 'fade', 'off'
 

@@ -79,6 +79,10 @@ class Param:
         Numbers: refuse ±inf (a closed infinite bound admits it when False).
     item : type
         Element type of a ``list`` parameter (``str`` or ``float``).
+    rebuilds : tuple of str
+        Cores (:class:`anc_core.core.Core`): the parts of the core a change of the parameter
+        rebuilds or acts on (``'model'``, ``'dither'``, …; the core's ``_apply`` knows them);
+        empty: it takes effect at the next step.
     """
 
     default: Any
@@ -96,6 +100,7 @@ class Param:
     nullable: bool = False
     finite: bool = True
     item: type = float
+    rebuilds: tuple = ()
 
     @property
     def core(self) -> bool:

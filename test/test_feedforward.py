@@ -166,7 +166,7 @@ def test_schema_and_cross_checks():
     ctrl = FeedforwardFxLMS()
     with pytest.raises(ValueError, match='mu'):
         ctrl.configure(mu=5.0)
-    assert ctrl.params['mu'] == 0.01
+    assert ctrl.settings['mu'] == 0.01
     ctrl.configure(model_n=3)
     assert ctrl.n == 3 and ctrl.theta.shape == (7,)
 
@@ -272,7 +272,7 @@ def test_feedback_settings_are_checked_and_a_change_rebuilds_the_model():
     ctrl = FeedforwardFxLMS(feedback_model='given', feedback_taps=2, feedback_theta=[0.5, 0.1])
     with pytest.raises(ValueError, match='feedback_theta'):
         ctrl.configure(feedback_taps=3)                          # the given F̂ has 2 taps
-    assert ctrl.params['feedback_taps'] == 2
+    assert ctrl.settings['feedback_taps'] == 2
     ctrl.configure(feedback_taps=3, feedback_theta=[0.1, 0.2, 0.3])
     np.testing.assert_array_equal(ctrl.feedback_path, [0.1, 0.2, 0.3])
     ctrl.configure(feedback_model='none', feedback_theta=[])

@@ -107,7 +107,7 @@ def test_parameters_and_live_changes():
     with pytest.raises(StaleChange):
         ctrl.apply_prepared(stale)
     assert math.isfinite(ctrl.step(0.5))
-    assert ctrl.params['model_m'] == 5
+    assert ctrl.settings['model_m'] == 5
 
 
 def test_the_registry_entry_and_the_keyword_step():

@@ -186,7 +186,7 @@ def test_given_models_and_configure():
     np.testing.assert_array_equal(ctl.weights, w)                 # frozen: W held
     with pytest.raises(ValueError, match='mu'):
         ctl.configure(mu=5.0)
-    assert ctl.params['mu'] == 0.01                               # nothing changed
+    assert ctl.settings['mu'] == 0.01                               # nothing changed
     ctl.configure(fir_length=8)                                   # a structural change resets
     assert ctl.weights.shape == (2, 1, 8) and not ctl.weights.any()
 
@@ -199,10 +199,10 @@ def test_prepared_changes_apply_once_and_go_stale():
     b = ctl.prepare(mu=0.03)
     assert not a.rebuilds and ctl.prepare(model_taps=8).rebuilds
     ctl.apply_prepared(a)
-    assert ctl.params['mu'] == 0.02
+    assert ctl.settings['mu'] == 0.02
     with pytest.raises(StaleChange):
         ctl.apply_prepared(b)
-    assert ctl.params['mu'] == 0.02
+    assert ctl.settings['mu'] == 0.02
 
 
 def test_the_supervisor_stops_a_loop_on_wrong_models_from_amplifying():

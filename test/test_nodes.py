@@ -245,14 +245,14 @@ def test_invalid_values_refused_with_reason_and_no_change(ros_context, name, val
     node = PdcController(context=ros_context)
     try:
         before = {p: node.get_parameter(p).value for p in ('scheme', 'eta', 'fir_length', 'tuning')}
-        core_before = (node.core.scheme, node.core.fir_length, node.core.params['eta'])
+        core_before = (node.core.scheme, node.core.fir_length, node.core.settings['eta'])
         res = node.set_parameters([Parameter(name, value=value)])[0]
         assert not res.successful
         assert fragment.lower() in res.reason.lower()
         after = {p: node.get_parameter(p).value for p in before}
         assert after == before
         assert not node.has_pending
-        assert (node.core.scheme, node.core.fir_length, node.core.params['eta']) == core_before
+        assert (node.core.scheme, node.core.fir_length, node.core.settings['eta']) == core_before
     finally:
         node.destroy_node()
 

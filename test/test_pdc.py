@@ -108,12 +108,12 @@ def test_configure_validates_everything_first():
     pdc = PlantDisturbanceCanceler(n=3, m=3, fir_length=20, dither_amplitude=0.5, seed=1)
     plant = ArxPlant([0.5], [1.0], tone=1.0)
     _loop(pdc, plant, 200, Dither(0.5, seed=2))
-    before = (pdc.params, pdc.theta, pdc.weights, pdc.diagnostics())
+    before = (pdc.settings, pdc.theta, pdc.weights, pdc.diagnostics())
     with pytest.raises(ValueError, match='fir_length'):
         pdc.configure(eta=1e-3, fir_length=0)
     with pytest.raises(ValueError, match='unknown'):
         pdc.configure(etaa=1e-3)
-    after = (pdc.params, pdc.theta, pdc.weights, pdc.diagnostics())
+    after = (pdc.settings, pdc.theta, pdc.weights, pdc.diagnostics())
     assert before[0] == after[0] and before[3] == after[3]
     np.testing.assert_array_equal(before[1], after[1])
     np.testing.assert_array_equal(before[2], after[2])
@@ -125,7 +125,7 @@ def test_configure_resizes_and_retunes():
     _loop(pdc, plant, 100, Dither(0.5, seed=2))
     theta = pdc.theta
     pdc.configure(eta=5e-3, scheme='C')          # takes effect, keeps the model
-    assert pdc.scheme == 'C' and pdc.params['eta'] == 5e-3
+    assert pdc.scheme == 'C' and pdc.settings['eta'] == 5e-3
     np.testing.assert_array_equal(pdc.theta, theta)
     pdc.configure(fir_length=7)
     assert pdc.weights.shape == (7,) and not pdc.weights.any()
@@ -410,7 +410,7 @@ def test_implausible_y_is_a_bad_sample(huge):
 
 def test_y_limit_setting_and_validation():
     pdc = PlantDisturbanceCanceler(n=2, m=2, fir_length=5, y_limit=3.0)
-    assert pdc.y_limit == 3.0 and pdc.params['y_limit'] == 3.0
+    assert pdc.y_limit == 3.0 and pdc.settings['y_limit'] == 3.0
     assert pdc.step(4.0, dither=0.0) == 0.0 and pdc.diagnostics()['bad_samples'] == 1
     pdc.configure(y_limit=math.inf)
     pdc.step(math.inf, dither=0.0)
@@ -713,7 +713,7 @@ class TestFreeze:
         pdc, plant, dither = self._running()
         pdc.configure(freeze=True)
         pdc.configure(eta=2e-3, reset_threshold=25.0, delta=100.0)
-        assert pdc.freeze and pdc.params['freeze'] is True
+        assert pdc.freeze and pdc.settings['freeze'] is True
         state = self._state(pdc)
         _loop(pdc, plant, 100, dither)
         self._assert_held(pdc, state)

@@ -40,7 +40,7 @@ def _run(kind, core, ys):
 
 
 def _settings(core):
-    return core.settings if isinstance(core, SelfTuningRegulator) else core.params
+    return core.settings
 
 
 def _inputs(seed, n):
@@ -122,7 +122,7 @@ def test_the_node_applies_the_prepared_change_and_validates_a_stale_one_again(ro
         node.apply_pending(10)
         twin.configure(eta=2e-7, scheme='C')
         assert node.reprepared == 0
-        assert node.core.params == twin.params
+        assert node.core.settings == twin.settings
         # the core's settings change between the validation and the boundary: not applied
         # blindly, validated again on the clock (and counted)
         assert node.set_parameters([Parameter('eta', value=3e-7)])[0].successful
@@ -131,7 +131,7 @@ def test_the_node_applies_the_prepared_change_and_validates_a_stale_one_again(ro
         node.apply_pending(11)
         twin.configure(eta=3e-7)
         assert node.reprepared == 1
-        assert node.core.params == twin.params
+        assert node.core.settings == twin.settings
         assert node.changes[-1] == (11, {'eta': 3e-7})
     finally:
         node.destroy_node()

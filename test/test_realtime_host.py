@@ -99,14 +99,14 @@ def test_swap_and_retune_take_effect_at_a_sample_boundary(ros_context):
         # a live swap, as `ros2 param set` does it (queued by the executor's callbacks)
         assert plant.set_parameters([Parameter('actuation_topic', value='pdc/u')])[0].successful
         _lockstep(plant, 100)
-        eta = float(pdc.core.params['eta']) * 2.0
+        eta = float(pdc.core.settings['eta']) * 2.0
         assert pdc.set_parameters([Parameter('eta', value=eta)])[0].successful
-        assert pdc.core.params['eta'] != eta     # queued, not applied yet
+        assert pdc.core.settings['eta'] != eta     # queued, not applied yet
         _lockstep(plant, 100)
         refused = pdc.set_parameters([Parameter('eta', value=-1.0)])[0]
         driver = plant.history['driver'].copy()
         changes_plant, changes_pdc = list(plant.changes), list(pdc.changes)
-        core_eta = float(pdc.core.params['eta'])
+        core_eta = float(pdc.core.settings['eta'])
         str_processed = next(x for x in plant.host_nodes if x.get_name() == 'str').processed
     finally:
         plant.destroy_node()

@@ -75,6 +75,13 @@ def test_core_constructor_defaults_are_the_schema(cls, schema):
     in it with the same default (n, m of the identifier have none: the schema's are the node's);
     a core that takes ``**supervision`` takes exactly the supervisor's parameters through it."""
     from anc_control.supervisor import SUPERVISOR_PARAMS
+    from anc_core.core import Core
+    if issubclass(cls, Core):      # the constructor is the schema's own (anc_core.core.Core)
+        assert cls.SCHEMA is schema
+        assert cls(**schema.defaults()).settings == cls().settings
+        with pytest.raises(ValueError, match=r"unknown .*parameter\(s\): \['no_such'\]"):
+            cls(no_such=1)
+        return
     sig = inspect.signature(cls.__init__)
     keywords = [k for k, p in sig.parameters.items()
                 if k != 'self' and p.kind is not inspect.Parameter.VAR_KEYWORD]

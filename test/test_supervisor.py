@@ -80,7 +80,7 @@ def test_bad_samples_hold_the_detector():
 def test_the_fxlms_takes_it_by_parameter_and_is_unchanged_without_it():
     with pytest.raises(ValueError, match='supervisor_hold must be'):
         FeedforwardFxLMS(supervisor=True, supervisor_hold=0)
-    with pytest.raises(ValueError, match='unknown parameter'):
+    with pytest.raises(ValueError, match=r"unknown FxLMS parameter\(s\): \['supervisr'\]"):
         FeedforwardFxLMS(supervisr=True)
     a, b = FeedforwardFxLMS(), FeedforwardFxLMS(supervisor=False)
     rng = np.random.default_rng(1)
@@ -89,7 +89,7 @@ def test_the_fxlms_takes_it_by_parameter_and_is_unchanged_without_it():
     assert 'supervisor_trips' not in a.diagnostics()
     c = FeedforwardFxLMS(supervisor=True)
     c.configure(supervisor_window=100)
-    assert c.params['supervisor_window'] == 100
+    assert c.settings['supervisor_window'] == 100
     assert c.diagnostics()['supervisor_trips'] == 0
 
 

@@ -169,7 +169,7 @@ def test_pdc_model_pushed_unstable_guard_acts_and_stays_finite(pushed_pdc):
     cfg, run, radius, state, ref = pushed_pdc
     d = run.ctrl.diagnostics()
     assert d['guard_actions'] > state['guards'], 'the pole guard did not act on the unstable model'
-    guard_r = run.ctrl.params['guard_radius']
+    guard_r = run.ctrl.settings['guard_radius']
     assert max(radius) <= guard_r + 1e-9, max(radius)     # the copies never ran unstable
     assert np.isfinite(run.y).all() and np.isfinite(run.u).all()
     assert np.isfinite(run.ctrl.weights).all()
