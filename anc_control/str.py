@@ -16,19 +16,18 @@ with b → s, sets the d-step prediction to 0; s_1 is guarded by the β1 bounds 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
-from anc_control.armax import IDENTIFIER_SCHEMA, Y_LIMIT, Y_LIMIT_PARAM
+from anc_control.armax import IDENTIFIER_SCHEMA, Y_LIMIT_PARAM
 from anc_control.dstep import DStepTracker
 from anc_control.estimators import RLS
-from anc_control.schema import Param, PreparedChange, Schema, StaleChange
-from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor, supervisor_settings
+from anc_control.schema import Param, PreparedChange, Schema
+from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor
 from anc_control.tracking import TRACE_PARAM, TRACKING_PARAM, ConstantTraceRLS, make_identifier
 from anc_core import kernels as _K
-
-#: ``Y_LIMIT`` (the default plausibility bound on |y| and |u_prev|, output / actuation units) is
-#: :mod:`anc_control.armax`'s, shared with the identifier the STR runs
+from anc_core.core import Core
 
 __all__ = ['SelfTuningRegulator', 'STR_PARAMETERS', 'STR_SCHEMA']
 
@@ -36,7 +35,8 @@ _EST = IDENTIFIER_SCHEMA
 
 #: the parameters of :class:`SelfTuningRegulator` (the estimator's are the identifier's)
 STR_SCHEMA = Schema({
-    'n': _EST['n'], 'm': _EST['m'], 'estimator': _EST['algorithm'], 'delta': _EST['delta'],
+    'n': replace(_EST['n'], rebuilds=('estimator',)), 'm': replace(_EST['m'], rebuilds=('estimator',)),
+    'estimator': replace(_EST['algorithm'], rebuilds=('estimator',)), 'delta': _EST['delta'],
     'forgetting': _EST['forgetting'], 'eta': _EST['eta'], 'c': _EST['c'],
     'trace_max': _EST['trace_max'], 'reset_threshold': _EST['reset_threshold'],
     'reset_value': _EST['reset_value'], 'tracking': TRACKING_PARAM, 'trace': TRACE_PARAM,
@@ -53,6 +53,7 @@ STR_SCHEMA = Schema({
                         'an external model is ignored); the paper\'s motivating comparison; '
                         'off resumes adaptation from the held state'),
     'delay': Param(1, 1, 1000, kind=int, unit='samples',
+                   rebuilds=('delay',),
                    doc='horizon d of the minimum-variance law: 1 = the one-step law (9); d > 1 '
                        'estimates the d-step predictor y(k+d) = R y(k) + S u(k) directly (for a '
                        'dead time of d−1 samples) and sets its prediction to 0'),
@@ -90,7 +91,7 @@ def _checked(values: dict) -> dict:
     return new
 
 
-class SelfTuningRegulator:
+class SelfTuningRegulator(Core):
     """Direct self-tuning regulator with one-step-ahead minimum-variance law, eqs (1)–(12).
 
     Parameters
@@ -183,23 +184,26 @@ class SelfTuningRegulator:
       later one: the histories only hold finite, plausible values.
     """
 
-    def __init__(self, n: int = 11, m: int = 11, estimator: str = 'rls', delta: float = 1000.0,
-                 forgetting: float = 1.0, eta: float = 0.5, c: float = 1.0, trace_max=None,
-                 beta1_min: float = 1e-3, beta1_sign: int = 1, u_min: float = -10.0,
-                 u_max: float = 10.0, y_limit: float = Y_LIMIT, reset_threshold: float = 0.0,
-                 reset_value: float = 1000.0, freeze: bool = False, delay: int = 1,
-                 tracking: str = 'reset', trace: float | None = None, **supervision):
-        new = _checked(dict(n=n, m=m, estimator=estimator, delta=delta, forgetting=forgetting,
-                            eta=eta, c=c, trace_max=trace_max, reset_threshold=reset_threshold,
-                            reset_value=reset_value, beta1_min=beta1_min, beta1_sign=beta1_sign,
-                            u_min=u_min, u_max=u_max, y_limit=y_limit, freeze=freeze,
-                            delay=delay, tracking=tracking, trace=trace,
-                            **supervisor_settings(supervision)))
-        self._law = {k: new[k] for k in _LAW_KEYS}
+    SCHEMA = STR_SCHEMA
+    #: a change of these re-sizes and resets the estimator and the histories (n, m, estimator)
+    #: or rebuilds the d-step tracker (delay)
+    ALLOCATES = frozenset({'estimator', 'delay'})
+
+    @classmethod
+    def _validate(cls, raw) -> dict:
+        return _checked(raw)
+
+    @classmethod
+    def _raw_values(cls, values: dict, base) -> dict:
+        return _integral_sign(values)
+
+    def _build(self) -> None:
+        p = self._p
+        self._law = {k: p[k] for k in _LAW_KEYS}
         # tracking 'reset': the plain ArxIdentifier (its RLS); 'constant_trace': anc_control.tracking
-        self.identifier = make_identifier(new['tracking'], new['trace'],
-                                          **{v: new[k] for k, v in _ESTIMATOR_KEYS.items()},
-                                          y_limit=new['y_limit'])
+        self.identifier = make_identifier(p['tracking'], p['trace'],
+                                          **{v: p[k] for k, v in _ESTIMATOR_KEYS.items()},
+                                          y_limit=p['y_limit'])
         self._new_tracker()
         self._zero_counters()
         self._sup = make_supervisor(self._law)
@@ -218,7 +222,7 @@ class SelfTuningRegulator:
         self._counts = {'samples': 0, 'beta1_clamped': 0, 'saturated': 0, 'bad_samples': 0,
                         'bad_theta': 0, 'non_finite_output': 0}
 
-    # -- settings ---------------------------------------------------------------------------
+    # -- settings (the constructor, settings, configure: anc_core.core.Core) ------------------
     @property
     def n(self) -> int:
         return self.identifier.n
@@ -227,94 +231,46 @@ class SelfTuningRegulator:
     def m(self) -> int:
         return self.identifier.m
 
-    @property
-    def settings(self) -> dict:
-        """All current parameters (the keys of :data:`STR_PARAMETERS`)."""
-        ident = self.identifier.settings
-        out = {k: ident[v] for k, v in _ESTIMATOR_KEYS.items()}
-        out.update(self._law)
-        return out
-
-    @property
-    def beta1_min(self) -> float:
-        return self._law['beta1_min']
-
-    @property
-    def beta1_sign(self) -> int:
-        return self._law['beta1_sign']
-
-    @property
-    def u_min(self) -> float:
-        return self._law['u_min']
-
-    @property
-    def u_max(self) -> float:
-        return self._law['u_max']
-
-    @property
-    def y_limit(self) -> float:
-        """Plausibility bound on |y| and |u_prev| (see the class parameters)."""
-        return self._law['y_limit']
-
-    @property
-    def freeze(self) -> bool:
-        """The fixed baseline is on: θ is held (see the class parameters)."""
-        return self._law['freeze']
-
-    def validate(self, **changes) -> dict:
-        """Validate ``changes`` against the current settings; return the full new settings."""
-        changes = _integral_sign(changes)
-        STR_SCHEMA.check(changes)            # unknown names first, naming them
-        return _checked({**self.settings, **changes})
-
-    def configure(self, **changes) -> bool:
-        """Change parameters at a sample boundary. Everything is validated first (ValueError
-        naming the parameter, no change at all); then applied. ``n``, ``m``, ``estimator`` re-size
-        and reset the estimator and histories (returns True); ``delta`` re-initialises P;
-        others take effect from the next sample. ``freeze`` on holds the θ the law used last;
-        off resumes adaptation from it (neither resets anything)."""
-        return self.apply_prepared(self.prepare(**changes))
-
     def prepare(self, **changes) -> PreparedChange:
         """Validate ``changes`` against the current settings (ValueError naming the parameter)
         and compute the new settings of the law and the identifier, touching nothing: the
         expensive half of :meth:`configure`, for another thread than the sample clock (see
-        :class:`~anc_control.schema.PreparedChange`)."""
-        base = self.settings
-        new = self.validate(**changes)
+        :class:`~anc_control.schema.PreparedChange`). ``n``, ``m``, ``estimator`` re-size and
+        reset the estimator and histories; ``delta`` re-initialises P; ``delay`` rebuilds the
+        d-step tracker; others take effect from the next sample. ``freeze`` on holds the θ the
+        law used last; off resumes adaptation from it (neither resets anything)."""
+        prepared = super().prepare(**changes)
+        raw, new, parts = prepared.new
         for key in ('tracking', 'trace'):       # the estimator's kind: fixed at construction
-            if new[key] != base[key]:
+            if new[key] != self._p[key]:
                 raise ValueError(f'{key} is fixed at start (construct a new STR to change it)')
-        ident_base = self.identifier.settings
         ident = {v: new[k] for k, v in _ESTIMATOR_KEYS.items() if k in changes}
         if 'y_limit' in changes:        # the internal identifier refuses the same samples
             ident['y_limit'] = new['y_limit']
         ident_new = self.identifier.validate(**ident) if ident else None
-        rebuilds = ('delay' in changes
-                    or any(new[k] != base[k] for k in ('n', 'm', 'estimator')))
-        return PreparedChange(dict(changes), (base, ident_base), (new, ident_new), rebuilds)
+        return PreparedChange(prepared.changes, prepared.base, (raw, new, parts, ident_new),
+                              prepared.rebuilds)
 
     def apply_prepared(self, prepared: PreparedChange) -> bool:
-        """Apply a change from :meth:`prepare` (the cheap half of :meth:`configure`, with the
-        same result and return value); :class:`~anc_control.schema.StaleChange` and nothing
-        changed when the settings changed since it was prepared."""
-        if (self.settings, self.identifier.settings) != prepared.base:
-            raise StaleChange(f'STR change {sorted(prepared.changes)} was prepared against '
-                              f'other settings')
-        new, ident_new = prepared.new
-        changes = prepared.changes
-        was_frozen = self._law['freeze']
+        """Apply a change from :meth:`prepare` (the cheap half of :meth:`configure`); True when
+        the estimator was re-sized and reset; :class:`~anc_control.schema.StaleChange` and
+        nothing changed when the settings changed since it was prepared."""
+        raw, new, parts, ident_new = prepared.new
+        return super().apply_prepared(replace(prepared, new=(raw, new, (parts, ident_new))))
+
+    def _apply(self, old: dict, new: dict, parts_ident) -> bool:
+        parts, ident_new = parts_ident
         self._law = {k: new[k] for k in _LAW_KEYS}
-        if new['freeze'] and not was_frozen:
+        if new['freeze'] and not old['freeze']:
             self._held = None if self._ext is None else self._ext.copy()
         elif not new['freeze']:
             self._held = None
         rebuilt = self.identifier.apply_validated(ident_new) if ident_new is not None else False
         if rebuilt:                     # a held θ of the old size is gone: the new estimator's
             self._ext = self._held = None
-        if rebuilt or 'delay' in changes:
+        if rebuilt or 'delay' in parts:
             self._new_tracker()
-        if any(k in changes for k in SUPERVISOR_PARAMS):
+        if 'supervisor' in parts:
             self._sup = make_supervisor(self._law)
         return rebuilt
 

@@ -105,7 +105,7 @@ def test_implausible_input_is_replaced_by_zero_and_counted():
 
 
 def test_y_limit_default_setting_and_validation():
-    assert armax.Y_LIMIT == str_core.Y_LIMIT == 1e12
+    assert armax.Y_LIMIT == str_core.STR_SCHEMA['y_limit'].default == 1e12
     assert ArxIdentifier(2, 2).y_limit == SelfTuningRegulator().y_limit
     ident = ArxIdentifier(2, 2)
     assert ident.settings['y_limit'] == 1e12

@@ -242,12 +242,12 @@ def test_configure():
     th = ctrl.theta
     with pytest.raises(ValueError, match='eta'):
         ctrl.configure(n=6, u_max=3.0, eta=5.0)           # validated first: nothing applied
-    assert ctrl.n == 4 and ctrl.u_max == 10.0
+    assert ctrl.n == 4 and ctrl.settings['u_max'] == 10.0
     np.testing.assert_array_equal(ctrl.theta, th)
     with pytest.raises(ValueError, match='unknown'):
         ctrl.configure(fir_length=3)
     assert ctrl.configure(u_max=3.0, beta1_min=0.2, forgetting=0.99) is False
-    assert (ctrl.u_max, ctrl.beta1_min) == (3.0, 0.2)
+    assert (ctrl.settings['u_max'], ctrl.settings['beta1_min']) == (3.0, 0.2)
     assert ctrl.identifier.estimator.forgetting == 0.99
     np.testing.assert_array_equal(ctrl.theta, th)
     assert ctrl.configure(n=6, m=5) is True               # re-sized and reset
@@ -415,7 +415,7 @@ def test_no_input_makes_step_raise(estimator):
         elif r < 0.25:
             dither = specials[rng.integers(len(specials))]
         u = ctrl.step(y, u_prev=u_prev, dither=dither)
-        assert ctrl.u_min <= u <= ctrl.u_max, (k, u)
+        assert ctrl.settings['u_min'] <= u <= ctrl.settings['u_max'], (k, u)
     assert np.isfinite(ctrl.theta).all()
     reg = ctrl.identifier.model.regressor()
     assert np.isfinite(reg).all() and np.abs(reg).max() <= 1e12

@@ -83,7 +83,7 @@ def test_beta1_floor_clamps_and_stays_finite(b1):
     d = reg.diagnostics()
     if np.isfinite(b1):
         assert d['beta1_clamped'] == 200
-        assert np.isfinite(us).all() and max(map(abs, us)) <= reg.u_max
+        assert np.isfinite(us).all() and max(map(abs, us)) <= reg.settings['u_max']
     else:
         assert d['bad_theta'] == 200 and all(u == 0.0 for u in us)
     # the law then used sign·β1_min: u = −num / β1_min (before saturation)
@@ -91,7 +91,7 @@ def test_beta1_floor_clamps_and_stays_finite(b1):
     reg2.configure(u_min=-1e12, u_max=1e12)
     y0 = 0.3
     u0 = reg2.step(y0, u_prev=0.0, theta=np.where(np.arange(theta.size) == n, 0.0, theta))
-    assert u0 == pytest.approx(-theta[0] * y0 / reg2.beta1_min, rel=1e-12)
+    assert u0 == pytest.approx(-theta[0] * y0 / reg2.settings['beta1_min'], rel=1e-12)
 
 
 def test_beta1_floor_in_direct_form_from_zero_start():
