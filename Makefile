@@ -50,7 +50,7 @@ bench: $(DEVSTAMP)
 	$(VENV)/bin/anc bench --json $(OUT)/bench.json
 
 lint: $(DEVSTAMP)
-	$(VENV)/bin/ruff check anc_core anc_control anc_plants anc_msgs_py anc_suite anc_bench test scripts
+	$(VENV)/bin/ruff check anc_core anc_control anc_compose anc_plants anc_msgs_py anc_suite anc_bench test scripts
 	$(PY) -m mypy
 
 clean:

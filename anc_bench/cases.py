@@ -2,7 +2,7 @@
 
 ``rls-200`` and its peers are timed interleaved on one seeded stream of 200-parameter regressors.
 The controller cases replay *recorded plant data* — a closed-loop run of the experiment's plant
-and controller made with :func:`anc_control.simulate` in the same run — into a fresh controller
+and controller made with :func:`anc_compose.simulate` in the same run — into a fresh controller
 built from the same ``config/<experiment>.yaml`` section, and time each ``step``; the replayed
 outputs must equal the recorded ones (``replay_max_abs_diff``), which shows the timed controller
 did the same work as in the loop.
@@ -127,8 +127,8 @@ CONTROLLER_CASES = {
 def run_controller_case(name: str, s: BenchSettings) -> dict:
     """One controller step including its estimator, replayed on a recorded closed-loop run."""
     experiment, kind, overrides = CONTROLLER_CASES[name]
-    from anc_control.registry import controller
-    from anc_control.simulate import make_controller, resolve_config, simulate
+    from anc_compose.registry import controller
+    from anc_compose.simulate import make_controller, resolve_config, simulate
 
     total = s.warmup + s.samples
     cfg = {'experiment': experiment, 'controller': kind, 'samples': total, kind: dict(overrides)}
@@ -151,4 +151,4 @@ def run_controller_case(name: str, s: BenchSettings) -> dict:
             'sample_period_us': dt * 1e6,
             'realtime_factor': dt * 1e6 / stats['us_per_sample'],
             'replay_max_abs_diff': float(np.abs(out - rec.u_cmd).max()),
-            'data': f'closed-loop recording of {total} samples (anc_control.simulate, same run)'}
+            'data': f'closed-loop recording of {total} samples (anc_compose.simulate, same run)'}

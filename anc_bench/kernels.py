@@ -134,7 +134,7 @@ _SIM_CHILD = '''
 import hashlib, json, sys, time
 import numpy as np
 from anc_core import kernels
-from anc_control.simulate import simulate
+from anc_compose.simulate import simulate
 cfg = json.loads(sys.argv[1])
 simulate(dict(cfg, samples=200), with_reference=False)          # warm-up: imports, kernels
 w0, c0 = time.perf_counter(), time.process_time()

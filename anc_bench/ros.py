@@ -152,14 +152,14 @@ def run_graph(samples: int, experiment: str = 'isolator', name: str = 'graph-iso
     bag to a temporary directory. ``samples_per_s`` counts the samples after the first
     :data:`GRAPH_WARMUP` (wall clock at the plant's sample boundaries); ``samples_per_s_whole_run``
     is the run's samples over its whole wall time. The y it produced is compared with
-    :func:`anc_control.simulate` on the same configuration (``max_abs_diff_vs_simulate``; the
+    :func:`anc_compose.simulate` on the same configuration (``max_abs_diff_vs_simulate``; the
     lockstep contract says 0).
     """
     _ros_env()
     import rclpy
 
     import anc_suite.ros.graph as graph_mod
-    from anc_control.simulate import simulate
+    from anc_compose.simulate import simulate
 
     warmup = min(GRAPH_WARMUP, samples // 4)
     marks = {}
@@ -261,7 +261,7 @@ def run_realtime(name: str, rate_hz: int, duration_s: float, skip_late_u: bool =
     wake-ups. At 3 kHz the loop needs both CPUs. ``skip_late_u``: the STR's (see
     docs/realtime.md, the cross-process backlog).
     """
-    from anc_control.experiment import config_dir, load_experiment
+    from anc_compose.experiment import config_dir, load_experiment
 
     experiment = REALTIME_EXPERIMENTS[rate_hz]
     str_params = {k: v for k, v in load_experiment(experiment).get('str', {}).items()
@@ -498,7 +498,7 @@ def time_to_first_sample(context, out_dir: Path, timeout_s: float = 30.0) -> flo
     """Start the plant, the STR, the identifier and the recorder at once (the isolator's
     parameter file) and return the seconds until a participant with default settings has
     received the first applied u (``plant/u``); the four are stopped (SIGINT) afterwards."""
-    from anc_control.experiment import config_dir
+    from anc_compose.experiment import config_dir
     from anc_suite.testing import SampleCollector
 
     ns = f'/first{os.getpid()}_{random.SystemRandom().randrange(16**6):06x}'
@@ -612,7 +612,7 @@ def _host_report(text: str) -> dict:
 
 
 def _expected_topics(controllers: list[str]) -> list[str]:
-    from anc_control.registry import CONTROLLERS
+    from anc_compose.registry import CONTROLLERS
     from anc_msgs_py import TOPICS
 
     out = [TOPICS[k] for k in ('y', 'u_applied', 'd', 'x', 'tick_lateness', 'u_latency')]
@@ -719,7 +719,7 @@ def _host_commands(name: str, ns: str, samples: int, bag: Path) -> tuple[list[st
     the host's settings in its ``plant`` section."""
     import yaml
 
-    from anc_control.experiment import config_dir
+    from anc_compose.experiment import config_dir
 
     experiment, ctrls, topic, _rate = HOST_CASES[name]
     doc = {str(k).split('/')[-1]: v for k, v in yaml.safe_load(

@@ -4,7 +4,7 @@ A :class:`Param` gives a parameter's type, default, domain (range or choices), u
 one-line doc; a :class:`Schema` maps names to them. The cores check their arguments with their
 schema (cross-parameter rules such as ``u_min < u_max`` stay explicit checks after the
 per-parameter ones), the nodes declare their ROS parameters and descriptors from it, the
-configuration of :func:`anc_control.simulate` is validated against it and the parameter tables
+configuration of :func:`anc_compose.simulate` is validated against it and the parameter tables
 of ``docs/parameters.md`` are written from it. No ROS here.
 
 Domains

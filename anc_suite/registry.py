@@ -1,4 +1,4 @@
-"""The node half of the registry: for every section of :data:`anc_control.registry.SECTIONS`,
+"""The node half of the registry: for every section of :data:`anc_compose.registry.SECTIONS`,
 its node class and its console script.
 
 Plain data without imports of the package, so that ``setup.py`` reads it without numpy or rclpy

@@ -1,6 +1,6 @@
 # duct experiment. One section per node, ros__parameters form: usable with
 #   plant_simulator --ros-args --params-file config/duct.yaml   (and every other node)
-# and in-process with anc_control.simulate('duct').
+# and in-process with anc_compose.simulate('duct').
 # Values the paper does not give are our documented choices (see README, "Experiments").
 /**/plant:
   ros__parameters:
@@ -103,7 +103,7 @@
     #   python scripts/imc_secondary_path.py duct --n 8 --m 8 --amplitude 0.5
     # (online, identified from a U(+-0.03) dither like the FxLMS, 4/4: 21.1 dB). Measured (the
     # file's plant seed, 20,000 samples): 43.9 dB, floor 44.2 dB, with
-    #   python -c "from anc_control.simulate import simulate; print(simulate({'experiment':
+    #   python -c "from anc_compose.simulate import simulate; print(simulate({'experiment':
     #   'duct', 'controller': 'imc', 'samples': 20000}).metrics)"
     model_source: internal
     dither_source: internal

@@ -1,6 +1,6 @@
 # isolator experiment. One section per node, ros__parameters form: usable with
 #   plant_simulator --ros-args --params-file config/isolator.yaml   (and every other node)
-# and in-process with anc_control.simulate('isolator').
+# and in-process with anc_compose.simulate('isolator').
 # Values the paper does not give are our documented choices (see README, "Experiments").
 /**/plant:
   ros__parameters:
@@ -110,7 +110,7 @@
     # at the tone within ~14 deg of the plant's. Measured (plant seed 1, 20,000 samples):
     # 39.8 dB, floor 40.6 dB (plant seed 2: 39.0 dB; dither U(+-0.5): 36.4 dB, floor 37.2 dB;
     # the true model given, secondary_model: given: 35.6 dB at U(+-0.5)), with
-    #   python -c "from anc_control.simulate import simulate; print(simulate({'experiment':
+    #   python -c "from anc_compose.simulate import simulate; print(simulate({'experiment':
     #   'isolator', 'controller': 'fxlms', 'samples': 20000}).metrics)"
     # (plant: {seed: s} and fxlms: {...} overrides in that dict for the other cells)
     model_source: internal
@@ -136,7 +136,7 @@
     # (a fit of a white-noise run is 2.7x low at the tone, which sits far below fs on the
     # resonance: IMC needs the model's gain within a factor of two there). Measured (the file's
     # plant seed, 20,000 samples): 44.5 dB, floor 45.2 dB, with
-    #   python -c "from anc_control.simulate import simulate; print(simulate({'experiment':
+    #   python -c "from anc_compose.simulate import simulate; print(simulate({'experiment':
     #   'isolator', 'controller': 'imc', 'samples': 20000}).metrics)"
     model_source: internal
     dither_source: internal

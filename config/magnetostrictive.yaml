@@ -1,6 +1,6 @@
 # magnetostrictive experiment. One section per node, ros__parameters form: usable with
 #   plant_simulator --ros-args --params-file config/magnetostrictive.yaml   (and every other node)
-# and in-process with anc_control.simulate('magnetostrictive').
+# and in-process with anc_compose.simulate('magnetostrictive').
 # Values the paper does not give are our documented choices (see README, "Experiments").
 /**/plant:
   ros__parameters:
@@ -68,7 +68,7 @@
     # the defaults otherwise (4/4 model, notch_radius 0.99, normalised mu 0.01, 16 taps); its
     # own dither U(+-0.1), smaller than the dither node's. Measured (the file's plant seed,
     # 20,000 samples): 32.2 dB, floor 38.1 dB (U(+-0.3), dither seed 0: 24.8 dB, floor 28.3), with
-    #   python -c "from anc_control.simulate import simulate; print(simulate({'experiment':
+    #   python -c "from anc_compose.simulate import simulate; print(simulate({'experiment':
     #   'magnetostrictive', 'controller': 'fxlms', 'samples': 20000}).metrics)"
     model_source: internal
     dither_source: internal
@@ -86,7 +86,7 @@
     # -10.4 deg):
     #   python scripts/imc_secondary_path.py magnetostrictive --amplitude 5
     # Measured (the file's plant seed, 20,000 samples): 48.6 dB, floor 56.0 dB, with
-    #   python -c "from anc_control.simulate import simulate; print(simulate({'experiment':
+    #   python -c "from anc_compose.simulate import simulate; print(simulate({'experiment':
     #   'magnetostrictive', 'controller': 'imc', 'samples': 20000}).metrics)"
     model_source: internal
     dither_source: internal

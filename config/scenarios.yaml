@@ -1,5 +1,5 @@
 # Scenarios beyond the paper: named changes of the plant or the disturbance that any
-# run selects with the plant parameter `scenario` (plant_simulator, anc_control.simulate) or
+# run selects with the plant parameter `scenario` (plant_simulator, anc_compose.simulate) or
 # `anc study --scenario NAME`. Not a node parameter file: one entry per plant of the paper.
 #
 # Every scenario starts at `onset_s` (the plant parameter `scenario_onset_s` overrides it): the

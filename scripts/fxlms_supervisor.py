@@ -33,7 +33,7 @@ def main(argv=None) -> int:
         print('--onset and --after must be at least 1200 samples (the 0.4 s windows)',
               file=sys.stderr)
         return 2
-    from anc_control.simulate import simulate
+    from anc_compose.simulate import simulate
     from anc_suite.study.runs import _overrides
 
     dt = 1.0 / 3000.0

@@ -18,10 +18,10 @@ import sys
 
 import numpy as np
 
+from anc_compose.experiment import load_experiment
+from anc_compose.registry import SECTIONS
 from anc_control.armax import arx_frequency_response
-from anc_control.experiment import load_experiment
 from anc_control.feedforward import fit_arx
-from anc_control.registry import SECTIONS
 
 
 def secondary_path(experiment: str, n: int, m: int, amplitude: float, samples: int,

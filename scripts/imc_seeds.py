@@ -11,9 +11,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from anc_control.experiment import EXPERIMENTS, load_experiment
+from anc_compose.experiment import EXPERIMENTS, load_experiment
+from anc_compose.simulate import simulate
 from anc_control.metrics import is_diverged
-from anc_control.simulate import simulate
 from anc_control.stats import mean_ci, paired_difference
 
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Online-PDC schemes A, B, C on one plant over N seeds, with a PDC setting changed, in-process.
 
-Runs the study's seed jobs (:func:`anc_suite.study.run_seed_group`: ``anc_control.simulate``,
+Runs the study's seed jobs (:func:`anc_suite.study.run_seed_group`: ``anc_compose.simulate``,
 the study's seed rule, divergence and convergence labels) on local processes and prints, per
 scheme, the mean attenuation with its 95 % t interval, the diverged and converged counts, and the
 paired differences B − A, C − A, B − C over the same seeds (diverged seeds left out).

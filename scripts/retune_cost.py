@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from anc_control.registry import CONTROLLERS
+from anc_compose.registry import CONTROLLERS
 
 CHANGES = {'pdc': ('eta', 1.0e-7, 2.0e-7), 'str': ('forgetting', 1.0, 0.9995),
            'fxlms': ('mu', 0.01, 0.02)}

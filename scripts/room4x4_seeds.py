@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from anc_control.simulate_multichannel import simulate_multichannel
+from anc_compose.simulate_multichannel import simulate_multichannel
 from anc_control.stats import mean_ci
 
 ROOM = Path(__file__).resolve().parents[1] / 'examples' / 'room'
@@ -85,8 +85,8 @@ def step_cost(channels: int, steps: int = 4000) -> float:
     ``channels`` plant with 256-tap random paths, W adapting (process time, one thread)."""
     import time
 
+    from anc_compose.simulate import make_controller
     from anc_control.blas import single_blas_thread
-    from anc_control.simulate import make_controller
 
     rng = np.random.default_rng(0)
     y = rng.standard_normal((steps, channels))

@@ -30,7 +30,7 @@ def _value(text: str):
 
 
 def run_seed(plant: str, scenario: str, seed: int, settings: dict, paired: bool = False) -> dict:
-    from anc_control.simulate import Lockstep, resolve_config
+    from anc_compose.simulate import Lockstep, resolve_config
     from anc_suite.study.runs import _overrides
     from anc_suite.study.scenario_study import _lengths, _study_sections, seed_metrics, window_of
 

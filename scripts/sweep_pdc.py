@@ -3,7 +3,7 @@
 
 Every cell (η, dither amplitude U(±a)) runs every scheme over ``--seeds`` seeds of the study's
 seed rule (seed i shifts the plant's and the dither's seeds of ``config/isolator.yaml`` by
-i − 1), in-process (:func:`anc_control.simulate`), every other setting as the config. The
+i − 1), in-process (:func:`anc_compose.simulate`), every other setting as the config. The
 metrics are the study's (:func:`anc_suite.study.seed_metrics`): the attenuation over the final
 10 %, diverged (never averaged as a dB value), converged (the running attenuation has flattened),
 the expected dither floor. Per cell and scheme: the mean over the seeds that did not diverge with
@@ -38,7 +38,7 @@ from pathlib import Path
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from anc_control.experiment import load_experiment  # noqa: E402
+from anc_compose.experiment import load_experiment  # noqa: E402
 from anc_control.stats import paired_difference  # noqa: E402
 from anc_suite.study import runs as study  # noqa: E402
 from anc_suite.study.jobs import job_runner  # noqa: E402

@@ -5,7 +5,7 @@ Each seed i shifts every seed of the run by i together — the plant's, the dith
 PDC core's own (its internal and offline second dither): the study's seed rule,
 :func:`anc_suite.study.runs._overrides` —
 the plant starts from rest (``steady_start: false``) with zero weights, and each run goes
-through :class:`anc_control.simulate.Lockstep`. Printed per scheme: every seed's attenuation
+through :class:`anc_compose.simulate.Lockstep`. Printed per scheme: every seed's attenuation
 over the last 10 % of the run, its trend label, the resets and the model's phase error at the
 tone, then the mean with its 95 % t interval over the seeds that did not diverge, the diverged
 count, and the paired differences between schemes (diverged seeds left out).
@@ -32,6 +32,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import yaml
 
+from anc_compose.simulate import Lockstep, resolve_config
 from anc_control.metrics import (
     TREND_LABELS,
     diverged_reasons,
@@ -41,7 +42,6 @@ from anc_control.metrics import (
     running_attenuation_db,
     trend_label,
 )
-from anc_control.simulate import Lockstep, resolve_config
 from anc_control.stats import mean_ci, paired_difference
 from anc_suite.study.runs import SAMPLES as STUDY_SAMPLES
 from anc_suite.study.runs import _overrides

@@ -105,7 +105,7 @@ def shipped(section: str) -> dict:
 def pdc_step(scheme: str, dither_seed: int):
     """The suite's PDC core with the shipped settings and ``scheme``, fed this file's dither
     (the shipped dither node's level and distribution, drawn from this file's generator)."""
-    from anc_control.simulate import make_controller
+    from anc_compose.simulate import make_controller
 
     params = shipped('pdc')
     params.update(scheme=scheme)

@@ -8,8 +8,8 @@ import time
 import numpy as np
 import pytest
 
+from anc_compose.simulate import simulate
 from anc_control.metrics import rms
-from anc_control.simulate import simulate
 from anc_suite.cli.ros import parse_value
 from anc_suite.testing import (
     SampleCollector,

@@ -5,9 +5,9 @@ from pathlib import Path
 
 import pytest
 
-from anc_control.experiment import EXPERIMENTS, config_dir, load_experiment
-from anc_control.registry import CONTROLLERS, SECTIONS
-from anc_control.simulate import CONTROLLER_KINDS, resolve_config, simulate
+from anc_compose.experiment import EXPERIMENTS, config_dir, load_experiment
+from anc_compose.registry import CONTROLLERS, SECTIONS
+from anc_compose.simulate import CONTROLLER_KINDS, resolve_config, simulate
 from anc_suite.registry import NODES, node_class
 from anc_suite.testing import ros_context_fixture  # noqa: F401  (the ros_context fixture)
 

@@ -13,7 +13,7 @@ import pytest
 from scipy.io import savemat, wavfile
 from scipy.signal import lfilter
 
-from anc_control.simulate import resolve_config, simulate
+from anc_compose.simulate import resolve_config, simulate
 from anc_plants import make_plant, plant_class
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from anc_control.simulate import simulate
+from anc_compose.simulate import simulate
 from anc_control.str import SelfTuningRegulator
 
 #: resonant u→y path (poles 0.95·e^{±j2π·0.15}, 150 Hz at fs = 1 kHz) behind z⁻³: h(0..2) = 0;

@@ -1,6 +1,6 @@
 """The paper's comparison (SPEC §6): STR vs every PDC architecture on the three plants.
 
-Each run goes through :func:`anc_control.simulate` with the experiment's parameter file, i.e.
+Each run goes through :func:`anc_compose.simulate` with the experiment's parameter file, i.e.
 the same settings the study and the node graph use, from rest (the plants' default). The
 isolator runs cover the study's 20000 steps (from rest the online PDCs are still converging at
 the paper's 10000), the magnetostrictive stack the paper's 5 s and the duct twice the study's
@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from anc_control import simulate
+from anc_compose import simulate
 
 #: the isolator's four PDC architectures (paper Figures 2–5): (tuning, scheme)
 ARCHITECTURES = {
@@ -101,7 +101,7 @@ def test_experiment_pdc_online_b_attenuates_and_str_is_better(experiment, limit,
 @pytest.mark.parametrize('experiment,limit', [('magnetostrictive', 10.0), ('duct', 5.0)])
 @pytest.mark.parametrize('controller', ['str', 'pdc'])
 def test_experiment_stable_over_ten_times_the_paper_run(experiment, limit, controller):
-    from anc_control.experiment import load_experiment
+    from anc_compose.experiment import load_experiment
     n = 10 * int(load_experiment(experiment)['plant']['max_samples'])
     res = _run(experiment, controller, samples=n)
     _bounded(res, limit)

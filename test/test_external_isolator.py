@@ -11,7 +11,7 @@ def test_the_outside_isolator_has_the_suites_physics_and_level():
     """Uncontrolled, the outside loop and the suite's isolator agree (same physics, different
     integrators: Runge-Kutta against the matrix exponential), so the comparison below is a
     comparison of controllers."""
-    from anc_control.simulate import _open_loop, resolve_config
+    from anc_compose.simulate import _open_loop, resolve_config
 
     n = 4000
     y = ext.run([None], n, [5])[0]

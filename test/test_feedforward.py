@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
+from anc_compose.experiment import EXPERIMENTS
+from anc_compose.simulate import simulate
 from anc_control.armax import arx_response
-from anc_control.experiment import EXPERIMENTS
 from anc_control.feedforward import FEEDFORWARD_SCHEMA, FeedforwardFxLMS
 from anc_control.metrics import attenuation_db
-from anc_control.simulate import simulate
 from anc_plants import PLANTS, make_plant
 
 #: a known, stable secondary path y = B/A u (one-sample delay): n = m = 2

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from anc_control.simulate import simulate
+from anc_compose.simulate import simulate
 from anc_suite.ros.graph import NodeGraph, to_parameters
 from anc_suite.testing import (
     ros_context_fixture,  # noqa: F401  (the ros_context fixture)

@@ -124,7 +124,7 @@ def test_y_limit_default_setting_and_validation():
 
 
 def test_identifier_node_declares_y_limit_like_the_str_node():
-    from anc_control.registry import SECTIONS
+    from anc_compose.registry import SECTIONS
     ident = SECTIONS['identifier'].node_schema()['y_limit']
     strs = SECTIONS['str'].node_schema()['y_limit']
     assert ident.core and ident.default == strs.default == 1e12

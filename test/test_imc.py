@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from anc_control.experiment import EXPERIMENTS
+from anc_compose.experiment import EXPERIMENTS
+from anc_compose.registry import CONTROLLERS, keyword_step
+from anc_compose.simulate import simulate
 from anc_control.imc import IMC_SCHEMA, FeedbackImcFxLMS
-from anc_control.registry import CONTROLLERS, keyword_step
 from anc_control.schema import StaleChange
-from anc_control.simulate import simulate
 from anc_plants import make_plant
 from anc_suite.testing import (
     ros_context_fixture,  # noqa: F401  (the ros_context fixture)

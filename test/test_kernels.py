@@ -265,7 +265,7 @@ _SIM = textwrap.dedent('''
     import json, sys
     import numpy as np
     from anc_core import kernels
-    from anc_control.simulate import simulate
+    from anc_compose.simulate import simulate
     cfg = json.loads(sys.argv[1])
     r = simulate(cfg, with_reference=False)
     np.save(sys.argv[2], np.stack([r.y, r.u_cmd, r.c]))
@@ -287,7 +287,7 @@ def _python_env(**extra) -> dict:
     {'experiment': 'isolator', 'controller': 'imc', 'samples': 2500},
 ], ids=['isolator-str', 'duct-pdc-B', 'isolator-pdc-C', 'isolator-imc'])
 def test_simulate_compiled_equals_python_reference(cfg, tmp_path):
-    from anc_control.simulate import simulate
+    from anc_compose.simulate import simulate
     assert K.active() == 'numba'
     out = tmp_path / 'ref.npy'
     proc = subprocess.run([sys.executable, '-c', _SIM, json.dumps(cfg), str(out)],
@@ -535,7 +535,7 @@ def test_the_pdcs_fused_path_is_its_python_path_to_rounding(section):
     """The PDC's common sample through the fused kernels equals the per-object Python path
     (BLAS sums) to rounding, on the same inputs (y, u, δ from a run): the kernels do the same
     algorithm."""
-    from anc_control.simulate import make_controller, resolve_config, simulate
+    from anc_compose.simulate import make_controller, resolve_config, simulate
 
     cfg = resolve_config({'experiment': 'isolator', 'controller': 'pdc', 'samples': 1500,
                           'pdc': section})

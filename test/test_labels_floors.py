@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+from anc_compose.simulate import _open_loop, floor_response, resolve_config, simulate, superposition_floor
 from anc_control.metrics import (
     MODEL_PHASE_LIMIT_DEG,
     attenuation_db_pp,
@@ -22,7 +23,6 @@ from anc_control.metrics import (
     running_attenuation_db,
     trend_label,
 )
-from anc_control.simulate import _open_loop, floor_response, resolve_config, simulate, superposition_floor
 
 
 def _series(n, window, level_db, slope_db, scatter_db, seed):
@@ -178,7 +178,7 @@ def test_pp_attenuation_is_the_papers_ratio():
 def test_every_seed_shifts_together():
     """Seed offset i shifts the plant's, the dither node's and each controller's own seed by i;
     the feedforward study's plant seeds do the same."""
-    from anc_control.experiment import load_experiment
+    from anc_compose.experiment import load_experiment
     from anc_suite.study.feedforward import _seed_sections
     from anc_suite.study.runs import _overrides
 

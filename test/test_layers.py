@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ('anc_core', 'anc_msgs_py', 'anc_plants', 'anc_control', 'anc_suite', 'anc_bench')
+PACKAGES = ('anc_core', 'anc_msgs_py', 'anc_plants', 'anc_control', 'anc_compose', 'anc_suite',
+            'anc_bench')
 ROS = ('rclpy', 'rcl_interfaces', 'rosidl_runtime_py')
 
 GROUND, CORES, COMPOSITION, RUNTIME, NODES, TOOLS = range(6)
@@ -23,17 +24,13 @@ LAYERS = (
     ('anc_core', GROUND, 'ground'), ('anc_msgs_py', GROUND, 'messages'),
     ('anc_plants', CORES, 'plants'), ('anc_control', CORES, 'control'),
     ('anc_suite.bag.writer', CORES, 'bag'), ('anc_suite.bag.reader', CORES, 'bag'),
-    ('anc_control.registry', COMPOSITION, ''), ('anc_control.node_params', COMPOSITION, ''),
-    ('anc_control.experiment', COMPOSITION, ''), ('anc_control.simulate', COMPOSITION, ''),
-    ('anc_control.simulate_multichannel', COMPOSITION, ''),
-    ('anc_suite.registry', COMPOSITION, ''),
+    ('anc_compose', COMPOSITION, ''), ('anc_suite.registry', COMPOSITION, ''),
     ('anc_suite.ros', RUNTIME, ''),
     ('anc_suite.nodes', NODES, ''),
     ('anc_suite', TOOLS, ''), ('anc_bench', TOOLS, ''),
 )
-#: modules whose floor is not their prefix's: the package ``anc_control`` itself exports
-#: :func:`anc_control.simulate`, so its ``__init__`` is composition
-EXACT = {'anc_control': (COMPOSITION, '')}
+#: modules whose floor is not their prefix's (none now: ``anc_control`` is cores throughout)
+EXACT: dict = {}
 #: the floors whose modules must not import ROS (anc_msgs_py builds its QoS inside functions)
 NO_ROS = (GROUND, CORES)
 
@@ -241,7 +238,7 @@ def test_the_check_catches_a_circle_through_a_package_init(tmp_path):
 
 def test_the_floors_are_ordered():
     assert layer('anc_core.schema') < layer('anc_plants.base') == layer('anc_control.pdc')
-    assert layer('anc_control.pdc') < layer('anc_control.simulate') < layer('anc_suite.ros.graph')
+    assert layer('anc_control.pdc') < layer('anc_compose.simulate') < layer('anc_suite.ros.graph')
     assert layer('anc_suite.ros.graph') < layer('anc_suite.nodes.plant') < layer('anc_suite.study.runs')
     assert place('anc_plants.base')[1] != place('anc_control.pdc')[1]
 

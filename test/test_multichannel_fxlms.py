@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from anc_compose.simulate import make_controller
 from anc_control.feedforward import FeedforwardFxLMS
 from anc_control.multichannel import MultichannelFxLMS
-from anc_control.simulate import make_controller
 
 
 def _plant_2x2(seed: int):

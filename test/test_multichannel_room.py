@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from anc_control.simulate_multichannel import simulate_multichannel
+from anc_compose.simulate_multichannel import simulate_multichannel
 from anc_plants import make_plant
 
 ROOM = Path(__file__).resolve().parents[1] / 'examples' / 'room'

@@ -1,4 +1,4 @@
-"""Node suite in one process (one EventsExecutor): lockstep equals anc_control.simulate, live
+"""Node suite in one process (one EventsExecutor): lockstep equals anc_compose.simulate, live
 parameters at sample boundaries, refused values, the controller swap, timeouts."""
 import math
 import time
@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 
-from anc_control.simulate import simulate
+from anc_compose.simulate import simulate
 from anc_suite.ros.graph import NodeGraph
 from anc_suite.testing import (
     ros_context_fixture,  # noqa: F401  (the ros_context fixture)

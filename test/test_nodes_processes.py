@@ -6,7 +6,7 @@ import signal
 import numpy as np
 import pytest
 
-from anc_control.simulate import simulate
+from anc_compose.simulate import simulate
 from anc_suite.testing import (
     SampleCollector,
     console_fixture,  # noqa: F401  (the console fixture)

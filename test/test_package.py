@@ -54,7 +54,7 @@ def test_sourced_workspace_runs_installed_executable_and_finds_package(workspace
         'install/anc_suite/lib/anc_suite/anc --help >/dev/null && '
         'python -c "'
         'from ament_index_python.packages import get_package_share_directory as g; '
-        'import anc_control, anc_control.experiment as e; '
+        'import anc_control, anc_compose.experiment as e; '
         "print(g('anc_suite')); print(anc_control.__file__); print(e.config_dir())\""
     )
     out = _bash(script, workspace)

@@ -7,7 +7,7 @@ import pdc_reference
 import pytest
 from scipy.signal import lfilter
 
-from anc_control import simulate
+from anc_compose import simulate
 from anc_control.armax import ArxModel
 from anc_control.delayline import DelayLine
 from anc_control.dither import Dither
@@ -489,8 +489,8 @@ class TestModellingAtTheTone:
 
     @staticmethod
     def _model_error(overrides):
+        from anc_compose.simulate import simulate
         from anc_control.metrics import model_error_at
-        from anc_control.simulate import simulate
         from anc_plants import make_plant
 
         # from the steady-state start: from rest the model at the tone ends ~0.5 x, ~55 deg off
@@ -524,7 +524,7 @@ class TestModellingAtTheTone:
         assert err['A'] > 2.0 * err['B'], err
 
     def test_offline_tuning_models_with_the_fir_notch_whatever_notch_radius_says(self):
-        from anc_control.simulate import simulate
+        from anc_compose.simulate import simulate
 
         runs = [simulate({'experiment': 'isolator', 'controller': 'pdc', 'samples': 2000,
                           'pdc': {'tuning': 'offline', 'scheme': 'C', 'notch_radius': rho}},
@@ -687,8 +687,8 @@ class TestFreeze:
     def test_freeze_at_k_leaves_the_trajectory_up_to_k(self):
         """simulate's stepping on the isolator: a run frozen at sample k is the unfrozen one
         (simulate's own) up to k, and departs from it afterwards."""
-        from anc_control.registry import SECTIONS
-        from anc_control.simulate import make_controller, make_dither, resolve_config
+        from anc_compose.registry import SECTIONS
+        from anc_compose.simulate import make_controller, make_dither, resolve_config
 
         cfg = resolve_config({'experiment': 'isolator', 'controller': 'pdc', 'samples': 1500})
         ref = simulate(cfg, with_reference=False)

@@ -9,10 +9,10 @@ import math
 import numpy as np
 import pytest
 
+from anc_compose.registry import SECTIONS
+from anc_compose.simulate import Lockstep, make_controller, make_dither, resolve_config
 from anc_control import poles
 from anc_control.pdc import PlantDisturbanceCanceler
-from anc_control.registry import SECTIONS
-from anc_control.simulate import Lockstep, make_controller, make_dither, resolve_config
 
 
 def _run(n: int, hook=None, pdc=None):

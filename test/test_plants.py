@@ -9,7 +9,7 @@ from scipy import signal
 from scipy.integrate import solve_ivp
 
 import anc_plants
-from anc_control.experiment import EXPERIMENTS
+from anc_compose.experiment import EXPERIMENTS
 from anc_plants import make_plant
 
 # ------------------------------------------------------------------------------------------

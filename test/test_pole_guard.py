@@ -6,10 +6,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from anc_compose.simulate import simulate
 from anc_control import poles
 from anc_control.pdc import PlantDisturbanceCanceler
 from anc_control.poles import pole_radius, poles_inside
-from anc_control.simulate import simulate
 
 
 def _c(a, radius):

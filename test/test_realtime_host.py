@@ -13,9 +13,9 @@ import time
 import numpy as np
 import pytest
 
+from anc_compose.registry import CONTROLLERS, SECTIONS, driver_codes
+from anc_compose.simulate import resolve_config, simulate
 from anc_control.blas import single_blas_thread
-from anc_control.registry import CONTROLLERS, SECTIONS, driver_codes
-from anc_control.simulate import resolve_config, simulate
 from anc_suite.testing import (
     console_fixture,  # noqa: F401  (the console fixture)
     fifo_thread,

@@ -194,7 +194,7 @@ def test_topics_resolve_against_the_namespace(ctx, tmp_path):
         rec.destroy_node()
     defaults = BagRecorder(parameter_overrides=[Parameter('output', value=str(tmp_path / 'd'))], context=ctx)
     try:
-        from anc_control.registry import CONTROLLERS
+        from anc_compose.registry import CONTROLLERS
 
         every = {*anc_msgs_py.TOPICS.values(), *(t for c in CONTROLLERS.values() for t in c.topics)}
         assert sorted(defaults.stats()['recorded']) == sorted('/' + t for t in every)

@@ -1,12 +1,12 @@
-"""The registry (anc_control.registry): the sections of a parameter file and the controllers;
+"""The registry (anc_compose.registry): the sections of a parameter file and the controllers;
 simulate's configuration check reads it, so what a node declares is accepted by simulate, and
 what no node declares is refused by both."""
 import numpy as np
 import pytest
 
-from anc_control import registry
-from anc_control.registry import CONTROLLERS, SECTIONS
-from anc_control.simulate import CONTROLLER_KINDS, make_controller, make_dither, resolve_config
+from anc_compose import registry
+from anc_compose.registry import CONTROLLERS, SECTIONS
+from anc_compose.simulate import CONTROLLER_KINDS, make_controller, make_dither, resolve_config
 
 
 def test_sections_and_controllers():

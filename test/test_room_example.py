@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from anc_control.simulate import simulate
+from anc_compose.simulate import simulate
 from anc_plants import make_plant
 
 ROOM = Path(__file__).resolve().parents[1] / 'examples' / 'room'

@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from anc_control.experiment import EXPERIMENTS
-from anc_control.simulate import Lockstep, resolve_config, simulate
+from anc_compose.experiment import EXPERIMENTS
+from anc_compose.simulate import Lockstep, resolve_config, simulate
 from anc_plants import make_plant
 from anc_plants.scenarios import SCENARIO_NAMES, load_scenarios, make_source
 from anc_suite.testing import ros_context_fixture  # noqa: F401  (the ros_context fixture)

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from anc_control.experiment import EXPERIMENTS
-from anc_control.simulate import simulate
+from anc_compose.experiment import EXPERIMENTS
+from anc_compose.simulate import simulate
 from anc_plants import make_plant
 
 PLANTS = tuple(EXPERIMENTS)

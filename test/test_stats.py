@@ -147,7 +147,7 @@ def test_expected_floor_matches_a_long_sampled_floor():
 
 def test_seed_group_equals_simulate():
     """Sharing the uncontrolled and floor runs inside a seed group changes no number."""
-    from anc_control.simulate import simulate
+    from anc_compose.simulate import simulate
     from anc_suite import study
     from anc_suite.study import runs
 
@@ -183,7 +183,7 @@ def test_pdc_seeds_script(tmp_path):
 def test_seed_one_models_from_the_graph_equal_simulate(tmp_path):
     """Seed 1's PDC model snapshots, taken from the controller in the node graph, are the ones
     simulate keeps (the study no longer re-runs seed 1 in-process for them)."""
-    from anc_control.simulate import simulate
+    from anc_compose.simulate import simulate
     from anc_suite.study import runs
 
     n, every = 1500, 300

@@ -1,5 +1,5 @@
 """Self-tuning regulator: control law, constraints, split form, validation, and the paper's
-experiments through :func:`anc_control.simulate` (issue 3, STR acceptance)."""
+experiments through :func:`anc_compose.simulate` (issue 3, STR acceptance)."""
 import math
 import time
 
@@ -271,7 +271,7 @@ def test_reset_restores_initial_behaviour():
 # -- the paper's experiments through simulate ------------------------------------------------
 
 def _simulate(experiment, samples, **sections):
-    from anc_control import simulate
+    from anc_compose import simulate
     t0 = time.perf_counter()
     res = simulate({'experiment': experiment, 'controller': 'str', 'samples': samples, **sections})
     return res, time.perf_counter() - t0
@@ -483,8 +483,8 @@ class TestFreeze:
     def test_freeze_at_k_leaves_the_trajectory_up_to_k(self):
         """simulate's stepping on the isolator: a run frozen at sample k is the unfrozen one
         (simulate's own) up to k, and departs from it afterwards."""
-        from anc_control.registry import SECTIONS
-        from anc_control.simulate import make_controller, resolve_config, simulate
+        from anc_compose.registry import SECTIONS
+        from anc_compose.simulate import make_controller, resolve_config, simulate
 
         cfg = resolve_config({'experiment': 'isolator', 'controller': 'str', 'samples': 1500})
         ref = simulate(cfg, with_reference=False)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from anc_control.experiment import EXPERIMENTS
+from anc_compose.experiment import EXPERIMENTS
 from anc_suite import study
 
 FIELDS = {'id', 'plant', 'controller', 'architecture', 'attenuation_db', 'paper_db', 'pp_initial',

@@ -69,7 +69,7 @@ class TestTheChange:
         return np.polyfit(t, phase[inner], 1)[0] / (2 * np.pi)
 
     def test_disturbance_steps_at_the_change_sample(self):
-        from anc_control.simulate import resolve_config, simulate
+        from anc_compose.simulate import resolve_config, simulate
         from anc_plants import make_plant
 
         k0, n = SCEN.lengths(quick=True)

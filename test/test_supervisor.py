@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from anc_compose.simulate import simulate
 from anc_control.feedforward import FeedforwardFxLMS
-from anc_control.simulate import simulate
 from anc_control.supervisor import Supervisor
 
 

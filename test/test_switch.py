@@ -12,9 +12,9 @@ import time
 import numpy as np
 import pytest
 
+from anc_compose.registry import CONTROLLERS, SECTIONS, driver_codes
+from anc_compose.simulate import resolve_config
 from anc_control.blas import single_blas_thread
-from anc_control.registry import CONTROLLERS, SECTIONS, driver_codes
-from anc_control.simulate import resolve_config
 from anc_suite.ros.switch import BEST_EFFORT, STRICT, switch_request
 from anc_suite.testing import (
     console_fixture,  # noqa: F401  (the console fixture)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from anc_control.simulate import simulate
+from anc_compose.simulate import simulate
 from anc_suite import bag as bagio
 from anc_suite.testing import stop_process
 from anc_suite.testing.netns import TwoHosts, netns_skip_reason

@@ -114,7 +114,7 @@ def held_samples(series: dict, name: str) -> tuple[int, list] | None:
     applied-u topic or the bag holds no controller topic beside it."""
     if not name.endswith(anc_msgs_py.TOPICS['u_applied']):
         return None
-    from anc_control.registry import actuation_topics
+    from anc_compose.registry import actuation_topics
 
     ctrl = [series[t] for t in (_sibling(name, rel) for rel in actuation_topics()) if t in series]
     if not ctrl:

@@ -35,8 +35,8 @@ from typing import Any
 import numpy as np
 from rclpy.parameter import Parameter
 
-from anc_control.node_params import OPEN_LOOP
-from anc_control.registry import CONTROLLERS, SECTIONS
+from anc_compose.node_params import OPEN_LOOP
+from anc_compose.registry import CONTROLLERS, SECTIONS
 from anc_msgs_py import TOPICS, sample_qos
 from anc_plants.audio import AudioLoop, estimate_delay
 from anc_suite.nodes.realtime_host import compose

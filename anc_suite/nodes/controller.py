@@ -1,11 +1,11 @@
-"""The shared controller node: a controller of the registry (:data:`anc_control.registry.CONTROLLERS`)
+"""The shared controller node: a controller of the registry (:data:`anc_compose.registry.CONTROLLERS`)
 as a ROS 2 node.
 
 A controller node subscribes ``plant/y``, ``plant/u`` (the applied actuation), with
 ``model_source: topic`` ``identifier/model`` and, for a controller that takes the dither,
 ``dither/delta`` (``dither_source: topic``); it publishes u(k) on its registry topic
 (``<name>/u``). Sample k is computed when y(k), u_applied(k−1) (k > 0) and the awaited inputs
-of k are in — the order of :func:`anc_control.simulate`, so lockstep runs are sample for sample
+of k are in — the order of :func:`anc_compose.simulate`, so lockstep runs are sample for sample
 identical to it. The core's ``step(y, u_prev=…, dither=…, theta=…)`` does the work.
 
 Split form (``model_source: topic``): the model of sample k is awaited when
@@ -29,7 +29,7 @@ import numpy as np
 from rclpy.subscription import Subscription
 from std_msgs.msg import Float64MultiArray
 
-from anc_control.registry import CONTROLLERS
+from anc_compose.registry import CONTROLLERS
 from anc_msgs_py import TOPICS, decode_model, model_qos, sample_qos
 from anc_suite.ros.consumer import SampleConsumer
 from anc_suite.ros.host import apply_at_boundary

@@ -4,7 +4,7 @@ Publishes ``dither/delta`` in frames of ``frame_size`` samples, each carrying th
 first sample, ahead of time: it follows the plant's progress on ``plant/y`` and keeps between
 ``lookahead - 1`` and ``lookahead`` frames ahead of the plant (bounded look-ahead). δ(k) is the
 k-th value of :class:`anc_control.dither.Dither` with the node's ``seed`` whatever the framing,
-so a lockstep run equals :func:`anc_control.simulate`; a dither node started while the plant
+so a lockstep run equals :func:`anc_compose.simulate`; a dither node started while the plant
 runs at sample K starts its frames at K with the K-th value.
 
 When the plant re-sends a y(k) (it is waiting for someone), the frames from k on are published
@@ -22,8 +22,8 @@ from typing import Any
 from rclpy.subscription import Subscription
 from std_msgs.msg import Float64MultiArray
 
+from anc_compose.registry import SECTIONS
 from anc_control.dither import Dither
-from anc_control.registry import SECTIONS
 from anc_msgs_py import TOPICS, encode, sample_qos
 from anc_msgs_py.cdr import decode_scalar
 from anc_suite.ros.host import apply_at_boundary

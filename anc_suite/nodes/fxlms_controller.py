@@ -8,7 +8,7 @@ the default; ``internal``: the core's own dither) and, with ``model_source: topi
 ``model_n``, ``model_m``); publishes ``fxlms/u`` (W[x] + dither), the third actuation topic of
 the plant: swappable live with ``str/u`` and ``pdc/u``. Sample k is computed when y(k),
 u_applied(k−1), x(k), δ(k) and (split form) the model for k are in — the order of
-:func:`anc_control.simulate`, so lockstep runs are identical to it.
+:func:`anc_compose.simulate`, so lockstep runs are identical to it.
 
 A missing x(k) is waited for like the dither: at start-up while a ``plant/x`` publisher exists
 and none has arrived yet, else for ``input_timeout_s``; then the sample is processed with

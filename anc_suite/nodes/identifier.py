@@ -26,8 +26,8 @@ from typing import Any
 from rclpy.subscription import Subscription
 from std_msgs.msg import Float64MultiArray
 
+from anc_compose.registry import SECTIONS
 from anc_control.armax import ArxIdentifier, ArxModel
-from anc_control.registry import SECTIONS
 from anc_msgs_py import TOPICS, model_qos, sample_qos
 from anc_msgs_py.cdr import FrameEncoder, decode_scalar
 from anc_suite.ros.consumer import SampleConsumer

@@ -8,7 +8,7 @@ whose output it subtracts from y to regenerate the disturbance d̂ = y − Ŝ[u]
 ``scheme: B`` and the orders ``model_n``, ``model_m``); publishes ``imc/u`` (W[d̂] + dither),
 an actuation topic of the plant: swappable live with the other controllers'. Sample k is
 computed when y(k), u_applied(k−1), δ(k) and (split form) the model for k are in — the order of
-:func:`anc_control.simulate`, so lockstep runs are identical to it. It needs no reference: the
+:func:`anc_compose.simulate`, so lockstep runs are identical to it. It needs no reference: the
 inputs, fallbacks and parameters are those of every controller node
 (:class:`anc_suite.nodes.controller.ControllerNode`).
 """

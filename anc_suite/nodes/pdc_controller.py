@@ -8,7 +8,7 @@ output alone) and ``pdc/d_hat`` (the disturbance estimate d̂(k) = y(k) − P̂[
 of up to 50 samples, transient-local and always sent, so a recorder that matches late still
 gets it from k = 0: compare it with ``plant/d``).
 Sample k is computed when y(k), u_applied(k−1), δ(k) and (split form) the model
-for k are in — the order of :func:`anc_control.simulate`, so lockstep runs are identical to it.
+for k are in — the order of :func:`anc_compose.simulate`, so lockstep runs are identical to it.
 
 ``model_source: topic`` replaces the PDC's own RLS plant model by the identifier's: the
 identifier must run the PDC's scheme (``scheme: B`` for PDC scheme B, ``A`` for A; C is only

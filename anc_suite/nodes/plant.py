@@ -10,7 +10,7 @@ so a swap needs no discovery and loses no sample).
 Modes
 -----
 ``lockstep`` (default): publish y(k), wait for u(k), apply, publish plant/u(k) and y(k+1) — the
-loop of :func:`anc_control.simulate`. While waiting, y(k) (and plant/u(k−1)) are re-sent every
+loop of :func:`anc_compose.simulate`. While waiting, y(k) (and plant/u(k−1)) are re-sent every
 ``resend_period_s`` (a subscriber that matched late, or a restarted controller, gets them; the
 receivers drop duplicates by index). After ``actuation_timeout_s`` without u(k) the plant applies
 u = 0, warns (throttled) and goes on. Before y(0) the plant waits, at most ``start_delay_s``, for
@@ -46,8 +46,8 @@ from rclpy.node import Node
 from rclpy.subscription import Subscription
 from std_msgs.msg import Float64MultiArray
 
-from anc_control.node_params import OPEN_LOOP
-from anc_control.registry import SECTIONS, actuation_topics, driver_codes
+from anc_compose.node_params import OPEN_LOOP
+from anc_compose.registry import SECTIONS, actuation_topics, driver_codes
 from anc_msgs_py import TOPICS, sample_qos
 from anc_msgs_py.cdr import decode_scalar
 from anc_suite.ros.consumer import reader_node, take_subscription, take_waiting

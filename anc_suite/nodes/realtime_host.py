@@ -33,8 +33,8 @@ from typing import Any
 
 from rclpy.node import Node
 
-from anc_control.node_params import OPEN_LOOP
-from anc_control.registry import CONTROLLERS
+from anc_compose.node_params import OPEN_LOOP
+from anc_compose.registry import CONTROLLERS
 from anc_msgs_py import TOPICS, sample_qos
 from anc_suite.nodes.controller import ControllerNode
 from anc_suite.nodes.dither import DitherGenerator
@@ -106,7 +106,7 @@ class HostedPlant(PlantSimulator):
     def host_start(self, clock: bool | None = None) -> None:
         """Reset the plant to y(0) and (``clock``, default: ``mode`` is realtime) start the
         wall-clock sample clock; without it the caller drives :meth:`host_tick` itself (a
-        lockstep run: the samples of :func:`anc_control.simulate`)."""
+        lockstep run: the samples of :func:`anc_compose.simulate`)."""
         t0 = self.begin_run()
         if t0 is None:
             return

@@ -10,7 +10,7 @@ a SIGKILL loses at most the open segment. SIGINT / SIGTERM / :meth:`BagRecorder.
 has arrived, write everything and the final metadata. The subscriptions are reliable with a
 history of ``READER_DEPTH`` messages per topic (≥ 1 s at 10 kHz between two rounds of taking).
 
-Parameters: the registry's ``recorder`` section (:func:`anc_control.node_params.recorder_params`;
+Parameters: the registry's ``recorder`` section (:func:`anc_compose.node_params.recorder_params`;
 their units and domains are in ``docs/parameters.md``). All are fixed for the life of the bag
 (read-only) except ``split_every_s``; ``topics`` defaults to every topic of
 ``anc_msgs_py.TOPICS`` and of the registry's controllers; ``output`` is a checked path, never
@@ -41,7 +41,7 @@ from rclpy.subscription import RCLError, Subscription
 from rclpy.timer import Timer
 
 import anc_msgs_py
-from anc_control.registry import SECTIONS
+from anc_compose.registry import SECTIONS
 from anc_suite.bag import writer as bag_writer
 from anc_suite.ros.consumer import reader_node, take_subscription, take_waiting
 from anc_suite.ros.params import declare_param, plain_value
@@ -514,7 +514,7 @@ def plant_facts(ros_args) -> list:
     overrides (empty when there is no plant section or it cannot be read)."""
     from rclpy.parameter import Parameter
 
-    from anc_control.experiment import plant_kwargs
+    from anc_compose.experiment import plant_kwargs
     from anc_plants import make_plant
 
     wanted = ('sample_period_s', 'plant', 'period_samples')

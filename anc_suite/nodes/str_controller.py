@@ -3,7 +3,7 @@
 Subscribes ``plant/y``, ``plant/u`` (the applied actuation) and — with ``model_source: topic`` —
 ``identifier/model``; publishes ``str/u``. Sample k is computed when y(k), u_applied(k−1) (k > 0)
 and, in split form, the identifier's model for k are in: exactly the order of
-:func:`anc_control.simulate`, so lockstep runs are sample-for-sample identical to it.
+:func:`anc_compose.simulate`, so lockstep runs are sample-for-sample identical to it.
 
 Forms (``model_source``)
 ------------------------

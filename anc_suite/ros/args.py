@@ -216,7 +216,7 @@ def _describe_executable(executable: str) -> tuple[str, dict]:
     registry's section; a composed executable: the plant's)."""
     import importlib
 
-    from anc_control.registry import SECTIONS
+    from anc_compose.registry import SECTIONS
     from anc_suite import registry
 
     section = next((s for s, n in registry.NODES.items() if n.executable == executable), None)

@@ -53,7 +53,7 @@ USER_SETTINGS = ('FASTDDS_DEFAULT_PROFILES_FILE', 'FASTRTPS_DEFAULT_PROFILES_FIL
 
 def profile_path(name: str = PROFILE) -> Path | None:
     """Profile ``name`` next to the experiment files (source tree or ``share/anc_suite/config``)."""
-    from anc_control.experiment import config_dir
+    from anc_compose.experiment import config_dir
 
     candidates = [Path(__file__).resolve().parent.parent / 'config' / name]
     try:

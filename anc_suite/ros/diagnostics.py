@@ -27,7 +27,7 @@ import math
 import time
 from typing import Any
 
-from anc_control.node_params import DIAGNOSTICS_PARAMS
+from anc_compose.node_params import DIAGNOSTICS_PARAMS
 
 __all__ = ['DIAGNOSTICS_PARAMS', 'TOPIC', 'LATE_WARN', 'STALE_PERIODS', 'FrequencyCheck',
            'NodeStatus', 'Updater', 'attach_diagnostics']

@@ -14,7 +14,7 @@ lockstep samples with bounded waits, and read back the samples and counters::
 
 Messages travel over the ROS topics exactly as between processes; the arrays are collected from
 the plant and PDC nodes themselves (no extra subscriber). In lockstep the run is sample for
-sample :func:`anc_control.simulate` with the same configuration.
+sample :func:`anc_compose.simulate` with the same configuration.
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from anc_control import registry
+from anc_compose import registry
 from anc_control.blas import single_blas_thread
 from anc_suite.registry import node_class
 
@@ -96,7 +96,7 @@ class GraphResult:
 
     def y_uncontrolled(self) -> np.ndarray:
         """The same plant with u ≡ 0 (same seeds), computed in-process (no ROS)."""
-        from anc_control.simulate import simulate
+        from anc_compose.simulate import simulate
 
         cfg = dict(self.config)
         cfg['controller'] = 'none'
@@ -113,8 +113,8 @@ class GraphResult:
 
 def _graph_config(experiment, controller: str, samples: int, overrides: dict | None,
                   split: bool) -> dict:
-    """The resolved configuration of a graph (what :func:`anc_control.simulate` would run)."""
-    from anc_control.simulate import resolve_config
+    """The resolved configuration of a graph (what :func:`anc_compose.simulate` would run)."""
+    from anc_compose.simulate import resolve_config
 
     if controller not in CONTROLLERS:
         raise ValueError(f'controller must be one of {CONTROLLERS}, got {controller!r}')

@@ -1,6 +1,6 @@
 """Declared, validated node parameters changed live at sample boundaries.
 
-Every node declares its parameters from its section's schema (:mod:`anc_control.registry`: the
+Every node declares its parameters from its section's schema (:mod:`anc_compose.registry`: the
 node's own parameters and its core's, each a :class:`~anc_control.schema.Param`): the
 description names the unit and the domain (the valid choices as ``a | b``), the descriptor
 carries ``FloatingPointRange`` / ``IntegerRange`` and ``read_only`` (:func:`descriptor`). A set
@@ -36,7 +36,7 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from anc_control.node_params import DIAGNOSTICS_PARAMS
+from anc_compose.node_params import DIAGNOSTICS_PARAMS
 from anc_control.schema import Param, StaleChange
 
 # --------------------------------------------------------------------------------------------
@@ -106,7 +106,7 @@ class SampleNode(Node):
     """Base of the sample-processing nodes: declared parameters with validation and queued,
     sample-boundary application; counters; in-process hooks.
 
-    Subclasses pass their schema (:meth:`anc_control.registry.Section.full_schema`), implement
+    Subclasses pass their schema (:meth:`anc_compose.registry.Section.full_schema`), implement
     :meth:`validate_changes` (raise ValueError to refuse) and :meth:`apply_changes` (called at a
     sample boundary with the queued changes and the sample index).
     """

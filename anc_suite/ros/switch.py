@@ -43,8 +43,8 @@ from rcl_interfaces.msg import ParameterType, ParameterValue, SetParametersResul
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
 
-from anc_control.node_params import OPEN_LOOP
-from anc_control.registry import CONTROLLERS
+from anc_compose.node_params import OPEN_LOOP
+from anc_compose.registry import CONTROLLERS
 
 __all__ = ['SERVICE', 'BEST_EFFORT', 'STRICT', 'DEFAULT_TIMEOUT_S', 'FADE_S', 'ControllerSwitch',
            'Fade', 'switch_request', 'parse_request']

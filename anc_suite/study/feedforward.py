@@ -6,7 +6,7 @@ writes ``results/feedforward.json``; the measurement the docs quote is
 --workers 2 --json docs/feedforward/duct.json``, 8.4 min on the shared 2-core machine).
 Seed s shifts every seed of the loop
 together (the plant's, the dither node's, the controllers' own dither seeds) by s − 1.
-Every run goes through :func:`anc_control.simulate` (the node graph gives the same samples in
+Every run goes through :func:`anc_compose.simulate` (the node graph gives the same samples in
 lockstep). The duct's reference microphone hears the secondary speaker (``reference_feedback``
 on, the plant default) in every run.
 
@@ -70,7 +70,7 @@ def _seed_sections(scenario: str, seed: int) -> dict:
     _overrides`) from ``config/duct.yaml``'s plant seed — every seed of the loop shifted
     together (plant, dither node, the controllers' own dither), so that the seeds are
     independent draws of the dither too, not one dither draw with ten plants."""
-    from anc_control.experiment import load_experiment
+    from anc_compose.experiment import load_experiment
     from anc_suite.study.runs import _overrides
 
     base = int(load_experiment('duct')['plant'].get('seed', 0))
@@ -84,9 +84,9 @@ def offline_models(seed: int = OFFLINE['seed'], samples: int = OFFLINE['samples'
                    m: int = OFFLINE['m'], taps: int = OFFLINE['taps']) -> dict:
     """The secondary path (ARX(n, m) u → y) and the feedback path (FIR u → x) of the duct
     experiment's plant, fitted by least squares on a white-noise run with the primary off."""
+    from anc_compose.registry import SECTIONS
+    from anc_compose.simulate import resolve_config
     from anc_control.feedforward import fit_arx, fit_fir
-    from anc_control.registry import SECTIONS
-    from anc_control.simulate import resolve_config
 
     cfg = resolve_config({'experiment': 'duct', 'controller': 'none', 'samples': samples})
     plant = SECTIONS['plant'].make_core({**cfg['plant'], 'disturbance_amplitude': 0.0})
@@ -150,9 +150,9 @@ def _fxlms_section(scenario: str, neutralise: str, models: dict) -> dict:
 
 def run_case(job) -> dict:
     """One (scenario, controller, neutralisation, seed, models, band) job: its metrics."""
+    from anc_compose.simulate import simulate
     from anc_control.blas import single_blas_thread
     from anc_control.metrics import attenuation_db, is_diverged
-    from anc_control.simulate import simulate
 
     scenario, ctrl, neutralise, seed, models, band = job
     n = SAMPLES[scenario]
@@ -177,7 +177,7 @@ def run_case(job) -> dict:
 def _coherence(seeds) -> dict:
     """The coherent band of the broadband scenario, from each seed's uncontrolled run (the
     band common to all seeds; the coherence's minimum and mean over the seeds)."""
-    from anc_control.simulate import simulate
+    from anc_compose.simulate import simulate
     from anc_plants.scenarios import scenario_spec
 
     band = scenario_spec('duct', 'broadband')['band']

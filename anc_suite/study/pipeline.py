@@ -8,7 +8,7 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
-from anc_control.registry import CONTROLLERS
+from anc_compose.registry import CONTROLLERS
 from anc_suite.study.report import _figures, _report, _scenario_figures, results_table, update_readme
 from anc_suite.study.runs import (
     CONVERGED_RULE,
@@ -48,7 +48,7 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, qui
 
     Seed 1 of every run goes through the node graph and is recorded to a bag (figures and the
     seed-1 fields come from the bags). Seeds 2 … ``seeds`` shift the plant's and the dither's
-    seeds by 1 … seeds − 1 and run in-process (:func:`anc_control.simulate`, sample for sample
+    seeds by 1 … seeds − 1 and run in-process (:func:`anc_compose.simulate`, sample for sample
     identical to the graph) as independent jobs: on ``workers`` local processes, or on the Dask
     cluster at ``scheduler``. They run while the graph runs. ``sensitivity`` adds the STR
     sensitivity grid (isolator, in-process, every seed); ``scenarios`` the non-stationary runs
@@ -114,7 +114,7 @@ def _run_study(out, quick, seeds, runs, quiet, scheduler, workers, sensitivity,
                          'the plant\'s noise/disturbance seed, the dither node\'s and the controller '
                          'cores\' own (internal dither, second dither); seed 1 = the configuration\'s '
                          'seeds, run through the node graph; seeds 2 … N in-process '
-                         '(anc_control.simulate)'),
+                         '(anc_compose.simulate)'),
            'diverged_rule': DIVERGED_RULE, 'converged_rule': CONVERGED_RULE, 'floor_rule': FLOOR_RULE,
            'verdict_rule': VERDICT_RULE, 'reconvergence_rule': RECONVERGENCE_RULE,
            'created': datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC'),

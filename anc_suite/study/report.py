@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from anc_control.experiment import EXPERIMENTS, load_experiment
-from anc_control.registry import CONTROLLERS
+from anc_compose.experiment import EXPERIMENTS, load_experiment
+from anc_compose.registry import CONTROLLERS
 from anc_suite.study.cells import ci, num
 from anc_suite.study.runs import (
     CONVERGED_RULE,
@@ -522,7 +522,7 @@ def _report(doc: dict, figs: dict, out: Path) -> str:
              f'({"quick, shortened runs" if doc["quick"] else "full-length runs"}; {doc["seeds"]} seed(s)). '
              'Seed 1 of every run went through the ROS 2 node graph (plant, controller, dither, '
              'recorder in one process, lockstep); its numbers and the figures were computed from its '
-             'bag. The other seeds ran in-process (`anc_control.simulate`, sample for sample '
+             'bag. The other seeds ran in-process (`anc_compose.simulate`, sample for sample '
              'identical to the graph) as independent jobs.\n',
              '## Results\n', results_table(doc), '',
              f'Every run starts from {doc.get("start", "rest")} (plant at rest, zero weights, the '
@@ -776,7 +776,7 @@ def scenario_study_section(doc: dict, out: Path | None = None) -> str:
              f'{doc["seeds"]} seeds{", quick" if doc["quick"] else ""}). Each '
              'plant runs its nominal configuration (`config/<plant>.yaml`) to the scenario onset '
              '(the end of the study\'s nominal run), then each scenario of `config/scenarios.yaml` '
-             'from there, in-process (`anc_control.simulate`\'s loop, branched at the onset). '
+             'from there, in-process (`anc_compose.simulate`\'s loop, branched at the onset). '
              'Controllers: `str`, `pdc-B` (online, dither scheme B) and `fxlms` (feedforward on '
              '`plant/x`) adapt throughout; `fixed` is the PDC-B frozen at the end of its nominal '
              'run (`freeze`: plant model, disturbance model and FIR weights held), `fixed-str` '

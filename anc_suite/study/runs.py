@@ -17,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from anc_control.experiment import EXPERIMENTS, load_experiment
+from anc_compose.experiment import EXPERIMENTS, load_experiment
+from anc_compose.registry import CONTROLLERS, SECTIONS
+from anc_compose.simulate import model_snapshot, reset_count, resolve_config, superposition_floor, tail_start
 from anc_control.metrics import run_metrics
-from anc_control.registry import CONTROLLERS, SECTIONS
-from anc_control.simulate import model_snapshot, reset_count, resolve_config, superposition_floor, tail_start
 from anc_plants import plant_class
 
 __all__ = ['RUNS', 'RunSpec', 'SAMPLES', 'QUICK_SAMPLES', 'SENSITIVITY_SEEDS', 'DEFAULT_SEEDS',
@@ -144,7 +144,7 @@ def _overrides(plant: str, overrides: dict, seed_offset: int) -> dict:
 
 
 def _config(plant: str, controller: str, samples: int, overrides: dict) -> dict:
-    """The resolved configuration of a run (what :func:`anc_control.simulate` would run)."""
+    """The resolved configuration of a run (what :func:`anc_compose.simulate` would run)."""
     return resolve_config({'experiment': plant, 'controller': controller, 'samples': samples,
                            **overrides})
 
@@ -160,10 +160,10 @@ def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: 
     """Run one configuration through the node graph (one process, lockstep) into ``bag``.
 
     Returns the node counters and, with ``snapshot_every``, the controller's plant model as
-    :func:`anc_control.simulate` keeps it: ``(k, θ)`` after every ``snapshot_every`` samples and
+    :func:`anc_compose.simulate` keeps it: ``(k, θ)`` after every ``snapshot_every`` samples and
     ``('final', θ)`` at the end (in lockstep the controller has processed sample k − 1 when the
     plant reaches the boundary of sample k). ``ends``, a dict, receives ``resets_in_tail`` (the
-    controller's resets over the metrics' tail, :func:`anc_control.simulate.reset_count`) and
+    controller's resets over the metrics' tail, :func:`anc_compose.simulate.reset_count`) and
     ``theta_model`` (the model the controller runs at the end, :func:`model_snapshot`)."""
     from anc_suite.ros.graph import NodeGraph
 
@@ -302,7 +302,7 @@ def _dithered(controller: str) -> bool:
 def _dither_variance(cfg: dict, controller: str) -> float:
     """The variance of the dither the controller applies: its own (``dither_source:
     internal``, ``dither_amplitude``) or the dither node's."""
-    from anc_control.simulate import make_dither
+    from anc_compose.simulate import make_dither
     own = cfg.get(controller, {})
     if own.get('dither_source') == 'internal':
         amplitude = float(own.get('dither_amplitude', 0.0))
@@ -317,7 +317,7 @@ def seed_metrics(controller: str, cfg: dict, y_ref, y, u, y_floor, plant=None,
                  impulse=None, resets_in_tail: int = 0, theta_model=None) -> dict:
     """The metrics of one seed of one run, from its arrays (a bag's or :func:`simulate`'s).
 
-    ``y_floor`` is the run's exact floor (:func:`anc_control.simulate.superposition_floor`).
+    ``y_floor`` is the run's exact floor (:func:`anc_compose.simulate.superposition_floor`).
     The metrics of :func:`anc_control.metrics.run_metrics` (``floor_db`` from that floor), plus:
 
     - ``attenuation_db_pp``: the paper's measure, peak-to-peak over the last disturbance period
@@ -467,10 +467,10 @@ def _plant_key(cfg: dict) -> str:
 
 
 def _simulate_marked(cfg: dict, marks) -> tuple:
-    """:func:`anc_control.simulate` (without the reference runs) that also notes, at each sample
+    """:func:`anc_compose.simulate` (without the reference runs) that also notes, at each sample
     of ``marks`` and at the end, the controller's reset count and the model it runs:
     ``(result, {k: (resets, θ or None)})``."""
-    from anc_control.simulate import Lockstep
+    from anc_compose.simulate import Lockstep
 
     loop = Lockstep(cfg)
     n = cfg['samples']
@@ -485,10 +485,10 @@ def _simulate_marked(cfg: dict, marks) -> tuple:
 
 
 def run_seed_group(job: dict) -> list[dict]:
-    """Run one group of seed runs in-process (:func:`anc_control.simulate`, no ROS).
+    """Run one group of seed runs in-process (:func:`anc_compose.simulate`, no ROS).
 
     ``job`` = ``{'plant', 'samples', 'seed', 'runs': [{'key', 'controller', 'overrides'}]}``.
-    Every run gets its exact floor (:func:`anc_control.simulate.superposition_floor`: a plant
+    Every run gets its exact floor (:func:`anc_compose.simulate.superposition_floor`: a plant
     copy driven by the controller's output without the dither) and the controller's resets over
     the tail and final model (for the diverged rule). The runs of a group share the plant's
     seeds, so their uncontrolled reference is computed once. A scenario run
@@ -509,7 +509,7 @@ def run_seed_group(job: dict) -> list[dict]:
 
 
 def _run_seed_group(job: dict) -> list[dict]:
-    from anc_control.simulate import _open_loop
+    from anc_compose.simulate import _open_loop
 
     plant_name, n = job['plant'], int(job['samples'])
     refs, plants, out = {}, {}, []

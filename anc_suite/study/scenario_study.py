@@ -12,9 +12,9 @@ every scenario of the plant from there (:mod:`anc_plants.scenarios`). The contro
 * ``fixed-str`` — the STR frozen the same way (its minimum-variance law on the nominal model).
 
 The nominal part before the onset is the same for every scenario, so each seed of a controller
-runs it once and branches there (:class:`anc_control.simulate.Lockstep`): the branch with
+runs it once and branches there (:class:`anc_compose.simulate.Lockstep`): the branch with
 scenario X is the run that starts with ``scenario: X`` (test_scenarios.py checks it against
-:func:`anc_control.simulate`, and that run against the node graph). The seeds run as jobs of the
+:func:`anc_compose.simulate`, and that run against the node graph). The seeds run as jobs of the
 study's job runner (:mod:`anc_suite.study.jobs`).
 """
 from __future__ import annotations
@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from anc_control.experiment import EXPERIMENTS
+from anc_compose.experiment import EXPERIMENTS
 from anc_suite.study.runs import QUICK_SAMPLES, SAMPLES
 
 __all__ = ['CONTROLLERS', 'FAMILIES', 'ROW_FIELDS', 'scenario_job', 'seed_metrics', 'rows',
@@ -101,7 +101,7 @@ def _study_sections(kind: str) -> dict:
 @lru_cache(maxsize=None)
 def window_of(plant: str, samples: int) -> int:
     """The running-attenuation window: the study's (4 periods, at least samples / 100)."""
-    from anc_control.simulate import resolve_config
+    from anc_compose.simulate import resolve_config
     from anc_suite.study.runs import _plant_of
 
     p = _plant_of(resolve_config({'experiment': plant, 'controller': 'none', 'samples': 10}))
@@ -109,7 +109,7 @@ def window_of(plant: str, samples: int) -> int:
 
 
 def scenario_job(job: dict) -> dict:
-    """:func:`_scenario_job` with one BLAS thread (as :func:`anc_control.simulate`): the jobs
+    """:func:`_scenario_job` with one BLAS thread (as :func:`anc_compose.simulate`): the jobs
     are the parallelism."""
     from anc_control.blas import single_blas_thread
 
@@ -124,7 +124,7 @@ def _scenario_job(job: dict) -> dict:
     ``{'plant', 'seed', 'family', 'k0', 'samples', 'runs': {(scenario, controller): {'y':
     y[k0 − before:], 'finite': bool}}}``: only the part the metrics and figures need. A pure
     function of ``job``."""
-    from anc_control.simulate import Lockstep, resolve_config
+    from anc_compose.simulate import Lockstep, resolve_config
     from anc_suite.study.runs import _overrides
 
     cpu0 = time.process_time()
@@ -224,7 +224,7 @@ def rows(per_seed: dict, seeds: int) -> list[dict]:
 def _jobs(plants, scenarios, seeds: int, quick: bool) -> list[dict]:
     jobs = [{'plant': p, 'seed': s, 'family': f, 'scenarios': list(scenarios), 'quick': quick}
             for p in plants for s in range(seeds) for f in FAMILIES]
-    from anc_control.registry import job_cost
+    from anc_compose.registry import job_cost
 
     # a plant's relative cost: its study length
     return sorted(jobs, key=lambda j: job_cost(j['family']) * SAMPLES.get(j['plant'], 1),

@@ -8,7 +8,7 @@ part: the transients while the controller converges, and after the disturbance c
 scenario here steps a disturbance parameter of the plant at a stated sample, after the PDCs
 have converged, and measures how each scheme comes back.
 
-Each scenario is data (:data:`SCENARIOS`). Its runs go through :func:`anc_control.simulate` as
+Each scenario is data (:data:`SCENARIOS`). Its runs go through :func:`anc_compose.simulate` as
 jobs of the study's job runner (:func:`anc_suite.study.run_seed_group`); the metrics of one seed
 come from :func:`scenario_metrics`, the rows and the paired comparisons over the seeds from
 :func:`scenario_rows` and :func:`scenario_comparisons`, the report's section from
@@ -320,7 +320,7 @@ def scenarios_section(doc: dict) -> str:
              'non-tonal part, correlated with the disturbance: while converging, and after the '
              'disturbance changes. These runs change the disturbance after the PDCs have '
              'converged and measure how each scheme comes back. In-process '
-             '(`anc_control.simulate`, sample for sample the node graph), seeds as in the main '
+             '(`anc_compose.simulate`, sample for sample the node graph), seeds as in the main '
              'table.\n']
     for scen in scens:
         ch = scen['change']

@@ -158,7 +158,7 @@ class Console:
         nodes in any namespace (``/**/plant:``), for use with :meth:`ros_args`."""
         import yaml
 
-        from anc_control.experiment import config_dir
+        from anc_compose.experiment import config_dir
 
         src = Path(experiment)
         if not src.is_file():

@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 import anc_msgs_py
-from anc_control.experiment import load_experiment
+from anc_compose.experiment import load_experiment
 
 
 def section(name: str, experiment: str = 'isolator', **over) -> dict:

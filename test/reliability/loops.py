@@ -1,4 +1,4 @@
-"""The lockstep loop of :func:`anc_control.simulate` with fault-injection hooks (no ROS).
+"""The lockstep loop of :func:`anc_compose.simulate` with fault-injection hooks (no ROS).
 
 ``closed_loop`` is the same order as ``simulate`` (y(k) → δ(k) → u(k) = step(y(k), u_applied(k−1),
 δ(k)) → plant applies), with the real plant and controller cores of an experiment config; the
@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from anc_compose.registry import CONTROLLERS
+from anc_compose.simulate import _open_loop, _plant, make_controller, make_dither, resolve_config
 from anc_control.metrics import attenuation_db
-from anc_control.registry import CONTROLLERS
-from anc_control.simulate import _open_loop, _plant, make_controller, make_dither, resolve_config
 
 
 @dataclass

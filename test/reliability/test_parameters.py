@@ -36,7 +36,7 @@ from .conftest import fresh_domain
 def _node_kinds() -> list:
     """Every node of the registry (the plant once per paper plant) that starts on any machine
     (``audio_io``, which needs an audio server, has its own tests: test_audio_io.py)."""
-    from anc_control.experiment import EXPERIMENTS
+    from anc_compose.experiment import EXPERIMENTS
     from anc_suite.registry import NODES
 
     out = []

@@ -2,9 +2,9 @@
 
 They are not arguments of a core, but they are declared in the same form
 (:class:`anc_control.schema.Param`, with ``node=True``) and here, without ROS, so that the nodes
-declare them, the configuration check of :func:`anc_control.simulate` accepts (and ignores)
+declare them, the configuration check of :func:`anc_compose.simulate` accepts (and ignores)
 them and ``docs/parameters.md`` lists them, all from one declaration.
-:mod:`anc_control.registry` puts them together with the cores' schemas, one section per node.
+:mod:`anc_compose.registry` puts them together with the cores' schemas, one section per node.
 """
 from __future__ import annotations
 

@@ -24,10 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from anc_compose.experiment import load_experiment
+from anc_compose.registry import CONTROLLERS, SECTIONS, controller
 from anc_control.blas import single_blas_thread
-from anc_control.experiment import load_experiment
 from anc_control.metrics import run_metrics
-from anc_control.registry import CONTROLLERS, SECTIONS, controller
 
 __all__ = ['SimResult', 'simulate', 'floor_response', 'superposition_floor', 'reset_count',
            'tail_start', 'make_controller', 'make_dither', 'resolve_config',

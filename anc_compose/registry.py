@@ -1,11 +1,11 @@
 """The registry: every section of a parameter file (one per node) and every controller.
 
 A :class:`Section` names its core, the core's schema, the node's own parameters
-(:mod:`anc_control.node_params`) and the defaults where the node's differ from the core's; a
+(:mod:`anc_compose.node_params`) and the defaults where the node's differ from the core's; a
 :class:`Controller` adds the topic it publishes u on, whether it takes the dither, its driver
 code in the plant's record and its relative cost; the inputs it steps on are its core's
 declaration (``inputs``). What lists nodes or controllers reads it: the configuration check
-of :func:`anc_control.simulate` and ``anc study``, the nodes' declarations, the graph, the
+of :func:`anc_compose.simulate` and ``anc study``, the nodes' declarations, the graph, the
 study, the bench, ``docs/parameters.md`` and (through :mod:`anc_suite.registry`, which adds
 each section's node class and executable) the console scripts and ``anc run``.
 The plants are :data:`anc_plants.PLANTS`.
@@ -22,7 +22,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from anc_control import node_params
+from anc_compose import node_params
 from anc_control.schema import Schema
 
 __all__ = ['Section', 'Controller', 'CONTROLLERS', 'SECTIONS', 'section', 'controller',

@@ -2,7 +2,7 @@
 
 A parameter file is in ``ros__parameters`` form, one section per node (``plant``, ``identifier``,
 ``str``, ``pdc``, ``dither``, ``recorder``), so the same file serves ``--params-file`` for the
-nodes and :func:`anc_control.simulate` in-process.
+nodes and :func:`anc_compose.simulate` in-process.
 """
 from __future__ import annotations
 
@@ -60,7 +60,7 @@ def load_experiment(name_or_path: str | os.PathLike) -> dict:
 def plant_kwargs(plant_section: dict) -> tuple[str, dict]:
     """Split a plant section into ``(plant name, make_plant keyword arguments)``: the plant's
     parameters by the registry's plant section (checked, with the defaults), not the node's."""
-    from anc_control.registry import SECTIONS
+    from anc_compose.registry import SECTIONS
 
     section = SECTIONS['plant']
     values = copy.deepcopy(plant_section)

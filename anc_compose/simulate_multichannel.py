@@ -1,5 +1,5 @@
 """In-process run of a multichannel plant (K actuators × M sensors) under a multichannel
-controller, no ROS: the loop of :mod:`anc_control.simulate` with vectors.
+controller, no ROS: the loop of :mod:`anc_compose.simulate` with vectors.
 
 * k = 0: ``y(0) = plant.reset(seed)`` (M values);
 * each k: ``u(k) = controller.step(y(k), x(k))`` (K values; the controller's own dithers), the
@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from anc_compose.simulate import make_controller
 from anc_control.blas import single_blas_thread
 from anc_control.metrics import attenuation_db, is_diverged
-from anc_control.simulate import make_controller
 from anc_plants.multichannel import MultichannelFirPlant
 
 __all__ = ['MultichannelResult', 'simulate_multichannel']
