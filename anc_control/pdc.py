@@ -32,7 +32,13 @@ from typing import cast
 
 import numpy as np
 
-from anc_control.armax import RESET_THRESHOLD_PARAM, RESET_VALUE_PARAM, Y_LIMIT_PARAM, ArxModel
+from anc_control.armax import (
+    RESET_THRESHOLD_PARAM,
+    RESET_VALUE_PARAM,
+    Y_LIMIT_PARAM,
+    ArxModel,
+    arx_frequency_response,
+)
 from anc_control.delayline import DelayLine
 from anc_control.dither import DISTRIBUTIONS
 from anc_control.estimators import RLS, Projection
@@ -725,12 +731,7 @@ class PlantDisturbanceCanceler(Core):
         if p['regressor'] != 'prewhitened' or p['noise_model'] != 'notch' or not self._nd > 0.0:
             return None
         w = math.acos(min(1.0, max(-1.0, 0.5 * float(self._h[0]))))
-        n, m = self._n, self._m
-        powers = np.exp(-1j * w) ** np.arange(1, max(n, m) + 1)
-        den = 1.0 - np.dot(theta[:n], powers[:n])
-        if den == 0:
-            return None
-        resp = complex(np.dot(theta[n:], powers[:m]) / den)
+        resp = arx_frequency_response(theta, self._n, self._m, w)     # NaN where A vanishes
         return resp if math.isfinite(resp.real) and math.isfinite(resp.imag) else None
 
     def _restart(self, model: bool) -> None:
