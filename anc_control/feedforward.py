@@ -43,7 +43,7 @@ from anc_control.estimators import RLS
 from anc_control.fir import FxLMS
 from anc_control.poles import guarded
 from anc_control.schema import MAX_ORDER, Param, Schema
-from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor
+from anc_control.supervisor import SUPERVISOR_PARAMS, WeightCarrier, make_supervisor
 from anc_core.core import Core
 
 __all__ = ['FeedforwardFxLMS', 'FEEDFORWARD_SCHEMA', 'SECONDARY_MODELS', 'FEEDBACK_MODELS',
@@ -341,7 +341,13 @@ class FeedforwardFxLMS(Core):
         self._build_fir()
         self._build_dither()
         self._fb = _Neutraliser(self._p)
-        self._sup = make_supervisor(self._p)
+        self._build_supervisor()
+
+    def _build_supervisor(self) -> None:
+        p = self._p
+        self._sup = make_supervisor(p)
+        self._carrier = (WeightCarrier(p['supervisor_window'] // 4)
+                         if self._sup is not None and p['supervisor_restart'] == 'carry' else None)
 
     # ------------------------------------------------------------------ construction
     def _build_model(self) -> None:
@@ -446,7 +452,7 @@ class FeedforwardFxLMS(Core):
         if 'feedback' in parts:
             self._fb = _Neutraliser(new)
         if 'supervisor' in parts:
-            self._sup = make_supervisor(new)
+            self._build_supervisor()
         if self._sup is not None:
             self._fx.eta = new['mu'] * self._sup.scale
 
@@ -565,11 +571,18 @@ class FeedforwardFxLMS(Core):
             self._cnt['fir_resets'] += 1
         if sup is not None:
             c *= gain
+            car = self._carrier              # restart: carry, the last good W is kept
+            if car is not None:
+                car.keep(sup, fx.g, self._tone.w, self._model_at)
             if sup.take_restart():           # W from 0, the online models alert (P = δ·I)
                 fx.g[:] = 0.0
                 fx.eta = p['mu'] * sup.scale     # backed off (supervisor_backoff)
                 for rls in (self.rls, self._fb.rls):
                     rls.P = np.asfortranarray(np.eye(rls.n) * rls.delta)
+                if car is not None:
+                    car.restarted()
+            elif car is not None and (w := car.carry(sup, self._model_at)) is not None:
+                fx.g[:] = w                  # the level measured: the kept W, carried over
         u = c + delta
         if u > p['u_max']:
             u = p['u_max']
@@ -579,6 +592,10 @@ class FeedforwardFxLMS(Core):
             self._cnt['saturated'] += 1
         self.c, self.u, self.dither = u - delta, u, delta
         return u
+
+    def _model_at(self, omega: float) -> complex:
+        """The guarded model's response at ``omega`` rad/sample."""
+        return arx_frequency_response(self._theta_g, self._n, self._m, omega)
 
     # ------------------------------------------------------------------ diagnostics
     def model_at_tone(self) -> tuple[float, float, float]:
@@ -607,4 +624,5 @@ class FeedforwardFxLMS(Core):
         out.update(tone_rad=w, model_gain_at_tone=gain, model_phase_deg_at_tone=phase)
         if self._sup is not None:
             out.update(self._sup.diagnostics())
+            out['supervisor_carried'] = 0 if self._carrier is None else self._carrier.carried
         return out

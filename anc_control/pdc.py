@@ -45,7 +45,7 @@ from anc_control.estimators import RLS, Projection
 from anc_control.fir import LMS, FxLMS
 from anc_control.poles import guarded, refused, stabilise
 from anc_control.schema import MAX_ORDER, Param, Schema
-from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor
+from anc_control.supervisor import SUPERVISOR_PARAMS, WeightCarrier, make_supervisor
 from anc_core import kernels as _K
 from anc_core.core import Core
 
@@ -370,8 +370,14 @@ class PlantDisturbanceCanceler(Core):
         self._build_fir()
         self._build_dither()
         self._zero_counters()
-        self._sup = make_supervisor(self._p)
+        self._build_supervisor()
         self._cache_settings()
+
+    def _build_supervisor(self) -> None:
+        p = self._p
+        self._sup = make_supervisor(p)
+        self._carrier = (WeightCarrier(p['supervisor_window'] // 4)
+                         if self._sup is not None and p['supervisor_restart'] == 'carry' else None)
 
     # ------------------------------------------------------------------ construction / reset
     def _cache_settings(self) -> None:
@@ -598,7 +604,9 @@ class PlantDisturbanceCanceler(Core):
             'tone_rad': w,
             'model_gain_at_tone': gain,
             'model_phase_deg_at_tone': phase,
-            **({} if self._sup is None else self._sup.diagnostics()),
+            **({} if self._sup is None else {
+                **self._sup.diagnostics(),
+                'supervisor_carried': 0 if self._carrier is None else self._carrier.carried}),
         }
 
     def model_at_tone(self) -> tuple[float, float, float]:
@@ -626,7 +634,7 @@ class PlantDisturbanceCanceler(Core):
     # offline controller.
     def _apply(self, old: dict, new: dict, parts: frozenset) -> None:
         if 'supervisor' in parts:
-            self._sup = make_supervisor(new)
+            self._build_supervisor()
         self._cache_settings()                 # the loop gain with the supervisor's backoffs
         if 'model' in parts:
             self._build_model()
@@ -725,12 +733,22 @@ class PlantDisturbanceCanceler(Core):
         self._phase_change = abs(math.degrees(np.angle(now_r / then_r)))
         self._gate_open = self._phase_change <= self._gate_deg
 
-    def _response(self, theta: np.ndarray) -> complex | None:
-        """A model's response at the notch's tone estimate (None without one, or non-finite)."""
+    def _tone_w(self) -> float:
+        """The notch's estimate of the tone, rad/sample (NaN without one)."""
         p = self._p
         if p['regressor'] != 'prewhitened' or p['noise_model'] != 'notch' or not self._nd > 0.0:
+            return math.nan
+        return math.acos(min(1.0, max(-1.0, 0.5 * float(self._h[0]))))
+
+    def _model_at(self, omega: float) -> complex:
+        """The guarded model's response at ``omega`` rad/sample."""
+        return arx_frequency_response(self._theta_g, self._n, self._m, omega)
+
+    def _response(self, theta: np.ndarray) -> complex | None:
+        """A model's response at the notch's tone estimate (None without one, or non-finite)."""
+        w = self._tone_w()
+        if not math.isfinite(w):
             return None
-        w = math.acos(min(1.0, max(-1.0, 0.5 * float(self._h[0]))))
         resp = arx_frequency_response(theta, self._n, self._m, w)     # NaN where A vanishes
         return resp if math.isfinite(resp.real) and math.isfinite(resp.imag) else None
 
@@ -966,8 +984,15 @@ class PlantDisturbanceCanceler(Core):
             self._restart(model=False)
         if sup is not None:
             c *= gain
+            car = self._carrier if self._online else None    # restart: carry (online W)
+            if car is not None:
+                car.keep(sup, self._fx.g, self._tone_w(), self._model_at)
             if sup.take_restart():
                 self._supervisor_restart(sup.scale)
+                if car is not None:
+                    car.restarted()
+            elif car is not None and (w := car.carry(sup, self._model_at)) is not None:
+                self._fx.g[:] = w            # the level measured: the kept W, carried over
         u = c + delta_k
         if u > self._u_max:
             u = self._u_max

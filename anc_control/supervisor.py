@@ -16,7 +16,13 @@ level — the rms of y measured while the controller's output c is held at 0 (th
 3. *fade* (``fade`` samples): the gain on c falls linearly to 0 (no step in u), adaptation held.
    At its end the controller restarts its adaptation (``take_restart`` is True once; counted in
    ``restarts``): the controller zeroes its filter and makes its models alert again, and the
-   supervisor measures the level afresh (1.). With ``backoff`` < 1 each restart also backs off
+   supervisor measures the level afresh (1.). ``restart: carry`` (the default of the
+   controllers with a control filter W on a tone and a secondary-path model: the FxLMS, the IMC,
+   the online PDC) does not throw W away: the W of the last time y was below the uncontrolled
+   level is kept with the model's response at the tone then, and once the level is measured
+   (the model re-identified from the dither meanwhile) W comes back through the change of the
+   model at the tone (:func:`carry_weights`: a path that flipped sign flips W), counted in
+   ``carried``; ``zero``: W from 0. With ``backoff`` < 1 each restart also backs off
    the controller's step: ``scale`` = backoff^restarts multiplies it (the FxLMS step, the PDC's
    offline loop gain), so that a loop that went unstable with one step starts over with a
    smaller one instead of repeating the same cycle.
@@ -36,9 +42,12 @@ import math
 from collections.abc import Callable
 from dataclasses import replace
 
+import numpy as np
+
 from anc_control.schema import Param
 
-__all__ = ['Supervisor', 'SUPERVISOR_PARAMS', 'supervisor_settings', 'make_supervisor']
+__all__ = ['Supervisor', 'SUPERVISOR_PARAMS', 'supervisor_settings', 'make_supervisor',
+           'carry_weights', 'WeightCarrier']
 
 #: the supervisor's parameters, as a controller declares them (a change rebuilds the supervisor)
 SUPERVISOR_PARAMS = {
@@ -60,6 +69,11 @@ SUPERVISOR_PARAMS = {
                                      doc='supervisor: the last resort: after this many restarts '
                                          'the next trip fades u to 0 for good (given up; 0 = '
                                          'restart without limit)'),
+    'supervisor_restart': Param('carry', kind=str, choices=('carry', 'zero'),
+                                doc='supervisor: what a restart does with the control filter W '
+                                    '(FxLMS, IMC, online PDC): carry = the last W kept while y '
+                                    'was below the level, through the re-identified model\'s '
+                                    'change at the tone; zero = W from 0'),
     'supervisor_backoff': Param(1.0, 0.0, 1.0, lo_open=True, unit='1',
                                 doc='supervisor: at each restart the controller\'s adaptation '
                                     'step (and the PDC\'s offline loop gain) is multiplied by '
@@ -137,6 +151,12 @@ class Supervisor:
     def given_up(self) -> bool:
         """The last resort was taken: u stays faded to 0 (state ``off``)."""
         return self.state == OFF
+
+    @property
+    def below(self) -> bool:
+        """Running, and the running mean square of y below the uncontrolled level (no
+        margin): the controller attenuates."""
+        return self.state == RUN and self.ms < self.level * self.level
 
     @property
     def adapt(self) -> bool:
@@ -234,3 +254,58 @@ def make_supervisor(p: dict, log: Callable[[str], None] | None = None) -> Superv
                       p['supervisor_margin_db'], log=log,
                       backoff=p.get('supervisor_backoff', 1.0),
                       max_restarts=p.get('supervisor_max_restarts', 0))
+
+
+def carry_weights(w: np.ndarray, r_old: complex, r_new: complex, omega: float):
+    """The FIR ``w`` (on a tone of ``omega`` rad/sample) filtered by the two-tap h whose response
+    at the tone is ``r_old / r_new``: what keeps the loop's response at the tone, W·S, when the
+    model of S changed from ``r_old`` to ``r_new`` there; the result has the length of ``w``.
+    None when that cannot be computed (a zero or non-finite response, ω at 0 or π)."""
+    s = math.sin(omega) if math.isfinite(omega) else 0.0
+    if not (abs(s) > 1e-6 and np.isfinite([r_old, r_new]).all() and r_new != 0):
+        return None
+    r = complex(r_old) / complex(r_new)
+    h1 = -r.imag / s
+    h0 = r.real - h1 * math.cos(omega)
+    out = np.convolve(w, [h0, h1])[:w.size]
+    return out if np.isfinite(out).all() else None
+
+
+class WeightCarrier:
+    """The supervisor's ``restart: carry`` for a controller with a control filter W on a tone:
+    :meth:`keep` every ``every`` samples while the supervisor sees y below the uncontrolled
+    level (W, the tone, the model's response there); :meth:`restarted` at a restart;
+    :meth:`carry` at each sample after it returns, once the level has been measured again, the
+    kept W through the re-identified model's change at the tone (:func:`carry_weights`; None
+    when there is nothing to carry)."""
+
+    def __init__(self, every: int):
+        self.every = max(1, int(every))
+        self._n = 0
+        self.w: np.ndarray | None = None
+        self.omega = math.nan
+        self.response = complex(math.nan, math.nan)
+        self.pending = False
+        self.carried = 0
+
+    def keep(self, sup: Supervisor, w: np.ndarray, omega: float,
+             model_at: Callable[[float], complex]) -> None:
+        self._n += 1
+        if self.pending or self._n % self.every or not sup.below or not math.isfinite(omega):
+            return
+        r = complex(model_at(omega))
+        if np.isfinite(r) and r != 0:
+            self.w, self.omega, self.response = w.copy(), omega, r
+
+    def restarted(self) -> None:
+        self.pending = self.w is not None
+
+    def carry(self, sup: Supervisor, model_at: Callable[[float], complex]):
+        if not self.pending or sup.state != RUN:
+            return None
+        self.pending = False
+        assert self.w is not None
+        out = carry_weights(self.w, self.response, complex(model_at(self.omega)), self.omega)
+        if out is not None:
+            self.carried += 1
+        return out

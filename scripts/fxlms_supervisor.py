@@ -1,7 +1,9 @@
-"""The duct's feedforward FxLMS after its secondary path flips (scenario secondary-change), with
-and without the supervisor, per seed (the study's seed rule: plant and FxLMS dither seeds together):
+"""The duct's feedforward FxLMS (or another controller of the duct's file) after its secondary
+path flips (scenario secondary-change), with and without the supervisor, per seed (the study's
+seed rule: plant and dither seeds together):
 
     python scripts/fxlms_supervisor.py --seeds 5 --onset 5000 --after 4200
+        [--controller fxlms|pdc|imc] [--restart carry|zero]
 
 Each run starts from rest (the configuration file's FxLMS, online models), converges for
 ``--onset`` samples, then the speaker's polarity flips; printed: the attenuation (dB against the
@@ -28,6 +30,9 @@ def main(argv=None) -> int:
     ap.add_argument('--onset', type=int, default=5000, help='samples before the flip')
     ap.add_argument('--after', type=int, default=4200, help='samples after the flip')
     ap.add_argument('--scenario', default='secondary-change')
+    ap.add_argument('--controller', default='fxlms', choices=('fxlms', 'pdc', 'imc'))
+    ap.add_argument('--restart', default='carry', choices=('carry', 'zero'),
+                    help="the supervisor's restart (supervisor_restart)")
     args = ap.parse_args(argv)
     if args.onset < 1200 or args.after < 1200:
         print('--onset and --after must be at least 1200 samples (the 0.4 s windows)',
@@ -38,21 +43,25 @@ def main(argv=None) -> int:
 
     dt = 1.0 / 3000.0
     k0, n = args.onset, args.onset + args.after
-    print(f'duct fxlms {args.scenario} at sample {k0}, {n} samples; dB over 1200 samples')
-    print('seed  alone: before  end    | supervised: before  end   trips  restarts')
+    ctrl = args.controller
+    print(f'duct {ctrl} {args.scenario} at sample {k0}, {n} samples; dB over 1200 samples; '
+          f'supervisor_restart {args.restart}')
+    print('seed  alone: before  end    | supervised: before  end   trips  restarts  carried')
     for seed in range(1, args.seeds + 1):
         line = f'{seed:4d}'
         for sup in (False, True):
             # the study's seed rule: the plant's seed (1 in the file) and the FxLMS's own dither
             # seed shifted together by seed - 1
-            over = _overrides('duct', {'fxlms': {'supervisor': sup},
+            over = _overrides('duct', {ctrl: {'supervisor': sup,
+                                              'supervisor_restart': args.restart},
                                        'plant': {'scenario': args.scenario,
                                                  'scenario_onset_s': k0 * dt}}, seed - 1)
-            r = simulate({'experiment': 'duct', 'controller': 'fxlms', 'samples': n, **over})
+            r = simulate({'experiment': 'duct', 'controller': ctrl, 'samples': n, **over})
             line += f'  {_db(r, k0 - 1200, k0):13.1f}  {_db(r, n - 1200, n):5.1f}'
             if sup:
                 d = r.diagnostics
-                line += f'  {d["supervisor_trips"]:5d}  {d["supervisor_restarts"]:8d}'
+                line += (f'  {d["supervisor_trips"]:5d}  {d["supervisor_restarts"]:8d}'
+                         f'  {d["supervisor_carried"]:7d}')
             else:
                 line += '  |'
         print(line)

@@ -96,13 +96,17 @@ def test_the_fxlms_takes_it_by_parameter_and_is_unchanged_without_it():
 def test_after_the_duct_secondary_path_flips_the_supervised_fxlms_stops_amplifying():
     """The duct's FxLMS (online models) converged from rest over the study's 4 s, then the
     speaker's polarity flips: alone it amplifies for a second; supervised, it trips, fades u to
-    0 and restarts, and over the last 0.4 s of the run y is below the uncontrolled level."""
+    0 and restarts, and over the last 0.4 s of the run y is below the uncontrolled level. The
+    restart carries the W kept before the flip through the re-identified model's change at the
+    tone (``supervisor_restart: carry``): measured 11.2 dB at the end, against 6.6 dB from W = 0
+    (``zero``)."""
     k0, after = 12000, 4200
     dt = 1.0 / 3000.0
     res = {}
-    for sup in (False, True):
+    for sup in (False, True, 'zero'):
         cfg = {'experiment': 'duct', 'controller': 'fxlms', 'samples': k0 + after,
-               'fxlms': {'supervisor': sup},
+               'fxlms': {'supervisor': bool(sup),
+                         'supervisor_restart': 'zero' if sup == 'zero' else 'carry'},
                'plant': {'seed': 2, 'scenario': 'secondary-change', 'scenario_onset_s': k0 * dt}}
         res[sup] = simulate(cfg)
 
@@ -117,6 +121,8 @@ def test_after_the_duct_secondary_path_flips_the_supervised_fxlms_stops_amplifyi
     diag = res[True].diagnostics
     assert diag['supervisor_trips'] >= 1 and diag['supervisor_restarts'] >= 1
     assert np.max(np.abs(res[True].u[k0:])) < 5.0       # never at the amplifier's limit
+    assert diag['supervisor_carried'] == 1 and res['zero'].diagnostics['supervisor_carried'] == 0
+    assert db(res[True], *tail) > db(res['zero'], *tail) + 3.0    # the carried W is ahead
 
 
 def test_a_path_that_keeps_flipping_never_drives_u_to_its_limit_when_supervised():
@@ -239,3 +245,28 @@ def test_the_supervised_str_that_cannot_follow_a_polarity_flip_gives_up_instead_
     d = given_up.diagnostics
     assert d['supervisor_state'] == 3 and d['supervisor_restarts'] == 1
     assert abs(db(given_up, n - 1400, n)) < 0.5 and not given_up.u[n - 1400:].any()
+
+
+@pytest.mark.parametrize('ratio', [-1.0, 0.5j, 2.0 * np.exp(1j * 2.5), 0.3 - 0.1j])
+def test_carry_weights_turns_w_at_the_tone_by_the_models_change(ratio):
+    """The carried FIR's response at the tone is W's times r_old / r_new (a sign flip of the path
+    model flips W); nothing to carry for a zero model or a tone at 0."""
+    from anc_control.supervisor import carry_weights
+
+    rng = np.random.default_rng(5)
+    w, omega = rng.standard_normal(16), 0.4
+    r_new = 0.7 * np.exp(-1j * 0.9)
+    out = carry_weights(w, ratio * r_new, r_new, omega)
+    z = np.exp(-1j * omega * np.arange(16))
+    assert out is not None and out.shape == w.shape
+    h1 = -complex(ratio).imag / np.sin(omega)
+    h0 = complex(ratio).real - h1 * np.cos(omega)
+    assert abs((h0 + h1 * np.exp(-1j * omega)) - ratio) < 1e-12
+    np.testing.assert_allclose(out, np.convolve(w, [h0, h1])[:16], rtol=0, atol=1e-12)
+    if ratio == -1.0:
+        np.testing.assert_allclose(out, -w, atol=1e-12)
+    # the two-tap filter turns the whole FIR's response at the tone by the ratio (out is that
+    # FIR cut to W's length)
+    assert abs(np.dot(np.convolve(w, [h0, h1]), np.exp(-1j * omega * np.arange(17)))
+               - ratio * np.dot(w, z)) < 1e-9
+    assert carry_weights(w, 1.0, 0.0, omega) is None and carry_weights(w, 1.0, 1.0, 0.0) is None
