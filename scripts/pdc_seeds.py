@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Online-PDC schemes A, B, C on one plant over N seeds, with a PDC setting changed, in-process.
 
-Runs the study's seed jobs (:func:`anc_suite.study.run_seed_group`: ``anc_compose.simulate``,
+Runs the study's seed jobs (:func:`anc_suite.seeds.run_seed_group`: ``anc_compose.simulate``,
 the study's seed rule, divergence and convergence labels) on local processes and prints, per
 scheme, the mean attenuation with its 95 % t interval, the diverged and converged counts, and the
 paired differences B − A, C − A, B − C over the same seeds (diverged seeds left out).
@@ -22,6 +22,7 @@ import yaml
 
 from anc_control.stats import mean_ci, paired_difference, verdict
 from anc_suite.study import runs as study
+from anc_suite.study import seeds
 
 
 def _jobs(plant: str, pdc: dict, schemes, seeds: int, samples: int) -> list[dict]:
@@ -62,7 +63,7 @@ def main(argv=None) -> int:
         pdc[name] = value
     jobs = _jobs(args.plant, pdc, args.schemes, args.seeds, args.samples)
     with ProcessPoolExecutor(max_workers=args.workers) as ex:
-        items = [i for group in ex.map(study.run_seed_group, jobs) for i in group]
+        items = [i for group in ex.map(seeds.run_seed_group, jobs) for i in group]
     per = {}
     for it in items:
         per.setdefault(it['key'], {})[it['seed']] = it['metrics']

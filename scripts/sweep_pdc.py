@@ -4,7 +4,7 @@
 Every cell (η, dither amplitude U(±a)) runs every scheme over ``--seeds`` seeds of the study's
 seed rule (seed i shifts the plant's and the dither's seeds of ``config/isolator.yaml`` by
 i − 1), in-process (:func:`anc_compose.simulate`), every other setting as the config. The
-metrics are the study's (:func:`anc_suite.study.seed_metrics`): the attenuation over the final
+metrics are the study's (:func:`anc_suite.measures.seed_metrics`): the attenuation over the final
 10 %, diverged (never averaged as a dB value), converged (the running attenuation has flattened),
 the expected dither floor. Per cell and scheme: the mean over the seeds that did not diverge with
 its 95 % Student-t interval, diverged k/N, converged k/N. Then the rule :data:`RULE` picks the
@@ -40,6 +40,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from anc_compose.experiment import load_experiment  # noqa: E402
 from anc_control.stats import paired_difference  # noqa: E402
+from anc_suite.study import (
+    aggregate,  # noqa: E402
+    seeds,  # noqa: E402
+)
 from anc_suite.study import runs as study  # noqa: E402
 from anc_suite.study.jobs import job_runner  # noqa: E402
 
@@ -85,7 +89,7 @@ def _run(key, pdc: dict, dither: dict, seed: int) -> dict:
 
 
 def grid_jobs(etas, amplitudes, schemes, seeds: int, samples: int) -> list[dict]:
-    """One :func:`anc_suite.study.run_seed_group` job per cell and seed (seed offsets 0 … seeds−1),
+    """One :func:`anc_suite.seeds.run_seed_group` job per cell and seed (seed offsets 0 … seeds−1),
     its runs the schemes; run keys ``(scheme, eta, amplitude)``."""
     jobs = []
     for eta in etas:
@@ -114,7 +118,7 @@ def run_jobs(jobs: list[dict], scheduler: str | None, workers: int | None,
              progress=None) -> tuple[dict, str]:
     """Run the jobs; returns ``({(key, seed): metrics}, where they ran)``."""
     per_seed = {}
-    with job_runner(study.run_seed_group, scheduler, workers) as runner:
+    with job_runner(seeds.run_seed_group, scheduler, workers) as runner:
         futures = [runner.submit(job) for job in jobs]
         for i, fut in enumerate(futures, 1):
             for item in runner.result(fut):
@@ -126,14 +130,14 @@ def run_jobs(jobs: list[dict], scheduler: str | None, workers: int | None,
 
 
 def _stats(per_seed: dict, key, seeds: int) -> dict:
-    fields = study._stats_fields(per_seed, key, seeds)
+    fields = aggregate._stats_fields(per_seed, key, seeds)
     ms = [per_seed[(key, s)] for s in range(seeds)]
     fields['floor_db_expected_mean'] = float(sum(m['floor_db_expected'] for m in ms) / len(ms))
     return fields
 
 
 def summarise_grid(per_seed: dict, etas, amplitudes, schemes, seeds: int) -> list[dict]:
-    """One row per scheme and cell: the study's per-row statistics (:func:`study._stats_fields`)."""
+    """One row per scheme and cell: the study's per-row statistics (:func:`aggregate._stats_fields`)."""
     return [{'scheme': s, 'eta': eta, 'amplitude': amp, **_stats(per_seed, (s, eta, amp), seeds)}
             for s in schemes for eta in etas for amp in amplitudes]
 
@@ -158,7 +162,7 @@ def pick_defaults(per_seed: dict, rows: list[dict], seeds: int, schemes=SCHEMES,
     best = max(admissible, key=lambda c: (ours[c]['attenuation_db_mean'], -c[0]))
 
     def att(c):
-        return study._att_or_nan(per_seed, (scheme, *c), seeds)
+        return aggregate._att_or_nan(per_seed, (scheme, *c), seeds)
 
     tied = []
     for c in admissible:

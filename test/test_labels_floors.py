@@ -160,7 +160,7 @@ class TestFloorMargin:
         assert margin == pytest.approx(6.02, abs=0.01) and lo > 0.0
 
     def test_floor_errors_flag_a_beaten_floor(self):
-        from anc_suite.study.runs import floor_errors
+        from anc_suite.study.aggregate import floor_errors
 
         assert floor_errors([{'id': 'a', 'beats_expected_floor_seeds': []}]) == []
         errs = floor_errors([{'id': 'a', 'beats_expected_floor_seeds': [2, 5]}])
@@ -210,7 +210,7 @@ def test_a_model_off_run_is_counted_and_averaged_never_converged():
     """Scheme A's runs: finite, attenuating, no resets, the model 140° off at the tone. The row
     averages their attenuation (what the controller holds), counts them as model off, and no
     seed reads converged."""
-    from anc_suite.study import report, runs
+    from anc_suite.study import aggregate, report
 
     per_seed = {}
     for s, (db, phase) in enumerate([(13.0, 140.0), (13.4, 128.0), (20.0, 10.0)]):
@@ -219,7 +219,7 @@ def test_a_model_off_run_is_counted_and_averaged_never_converged():
                               'model_off': abs(phase) > MODEL_PHASE_LIMIT_DEG,
                               'label': 'model off' if abs(phase) > 90 else 'converged',
                               'converged': abs(phase) <= 90}
-    fields = runs._stats_fields(per_seed, 'a', 3)
+    fields = aggregate._stats_fields(per_seed, 'a', 3)
     assert fields['model_off'] == 2 and fields['model_off_seeds'] == [1, 2]
     assert fields['diverged'] == 0 and fields['converged_seeds'] == 1
     assert fields['attenuation_db_mean'] == pytest.approx((13.0 + 13.4 + 20.0) / 3)

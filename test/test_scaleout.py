@@ -15,7 +15,7 @@ import pytest
 
 from anc_suite import study
 from anc_suite.study import jobs as job_runners
-from anc_suite.study import runs
+from anc_suite.study import seeds
 
 pytest.importorskip('distributed')
 
@@ -59,7 +59,7 @@ def cluster_address():
 def test_seed_jobs_identical_on_dask_and_in_process(cluster_address):
     specs = [s for s in study.RUNS if s.id in ('isolator/str', 'isolator/pdc-online-B', 'duct/pdc-online-B')]
     samples = {'isolator': 1500, 'duct': 1200}
-    jobs = runs._seed_jobs(specs, samples, 3, sensitivity=False)
+    jobs = seeds._seed_jobs(specs, samples, 3, sensitivity=False)
     # 2 plants x seeds 2, 3 (seed 1's PDC models come from its graph run)
     assert len(jobs) == 4
     runner = job_runners.DaskJobs(study.run_seed_group, cluster_address)

@@ -101,7 +101,7 @@ class TestLabels:
         same regressor's models keep moving, so the gate holds the FxLMS and the run stays near
         0 dB.)"""
         from anc_suite import study
-        from anc_suite.study import report, runs
+        from anc_suite.study import aggregate, report
 
         over = {'pdc': {'regressor': 'equation_error', 'adapt_gate_deg': 0.0, 'supervisor': False},
                 'plant': {'actuation_topic': 'pdc/u'}}
@@ -121,7 +121,7 @@ class TestLabels:
         per_seed = {}
         for key, m in out.items():
             per_seed[(key, 0)] = {**m, 'bag': '', 'samples_per_s': 0.0}
-        fields = runs._stats_fields(per_seed, 'literal', 1)
+        fields = aggregate._stats_fields(per_seed, 'literal', 1)
         assert fields['diverged'] == 1 and math.isnan(fields['attenuation_db_mean'])
         row = {'id': 'isolator/x', 'attenuation_db': out['literal']['attenuation_db'], **fields}
         assert report._mean_cell(row) == 'diverged 1/1'
@@ -184,13 +184,13 @@ def test_seed_one_models_from_the_graph_equal_simulate(tmp_path):
     """Seed 1's PDC model snapshots, taken from the controller in the node graph, are the ones
     simulate keeps (the study no longer re-runs seed 1 in-process for them)."""
     from anc_compose.simulate import simulate
-    from anc_suite.study import runs
+    from anc_suite.study import graph_runs, measures, runs
 
     n, every = 1500, 300
     over = runs._overrides('isolator', {'pdc': {'scheme': 'B'}}, 0)
     over.setdefault('plant', {})['actuation_topic'] = 'pdc/u'
     ends: dict = {}
-    _counters, models = runs._graph_run('isolator', 'pdc', n, over, tmp_path / 'bag', 'iso-b',
+    _counters, models = graph_runs._graph_run('isolator', 'pdc', n, over, tmp_path / 'bag', 'iso-b',
                                         lambda k: None, every, ends)
     cfg = runs._config('isolator', 'pdc', n, over)
     res = simulate(cfg, with_reference=False, model_every=every)
@@ -200,7 +200,7 @@ def test_seed_one_models_from_the_graph_equal_simulate(tmp_path):
         np.testing.assert_array_equal(a, b)
     final = next(th for k, th in models if k == 'final')
     np.testing.assert_array_equal(final, res.theta_final)
-    m = runs.model_metrics(cfg, models)
+    m = measures.model_metrics(cfg, models)
     assert math.isfinite(m['model_gain_ratio_at_tone']) and len(m['model_at_tone_history']) == 5
     # what the diverged rule reads of the graph's controller: its running model, its tail resets
     np.testing.assert_array_equal(ends['theta_model'], res.model_history[-1][1])

@@ -8,7 +8,7 @@ import pytest
 
 from anc_control.metrics import reconvergence
 from anc_suite import study
-from anc_suite.study import runs, scenarios
+from anc_suite.study import runs, scenarios, seeds
 from anc_suite.study.scenarios import Scenario
 
 SCEN = scenarios.SCENARIOS[0]
@@ -73,7 +73,7 @@ class TestTheChange:
         from anc_plants import make_plant
 
         k0, n = SCEN.lengths(quick=True)
-        run = runs._scenario_run(SCEN, 'B', 0, quick=True)
+        run = seeds._scenario_run(SCEN, 'B', 0, quick=True)
         res = simulate(resolve_config({'experiment': 'isolator', 'controller': 'pdc', 'samples': n,
                                        **run['overrides']}), with_reference=False)
         base = make_plant('isolator', noise_std=0.0)
@@ -95,7 +95,7 @@ class TestJobs:
 
     def test_layout(self):
         specs = list(study.RUNS)
-        jobs = runs._seed_jobs(specs, study.SAMPLES, 3, False, runs._scenarios_of(specs), False)
+        jobs = seeds._seed_jobs(specs, study.SAMPLES, 3, False, seeds._scenarios_of(specs), False)
         first = jobs[0]
         assert first['seed'] == 0 and [r['key'] for r in first['runs']] == [
             SCEN.run_id(s) for s in SCEN.schemes]
@@ -110,7 +110,7 @@ class TestJobs:
                 assert run['prefix']['key'] == SCEN.base(s) and run['samples'] == SCEN.samples
                 assert run['overrides']['plant']['seed'] == 1 + seed
                 assert run['overrides']['plant']['schedule_time_s'] == [(SCEN.change_sample - 1) * 0.05]
-        assert runs._scenarios_of([s for s in specs if s.id == 'isolator/str']) == []
+        assert seeds._scenarios_of([s for s in specs if s.id == 'isolator/str']) == []
 
     def test_prefix_metrics_equal_the_separate_run(self):
         tiny = Scenario(id='isolator/tiny', plant='isolator', param='disturbance_frequency_hz',
@@ -120,7 +120,7 @@ class TestJobs:
         base['plant']['actuation_topic'] = 'pdc/u'
         alone = study.run_seed_group({'plant': 'isolator', 'samples': 1200, 'seed': 1, 'runs': [
             {'key': 'isolator/pdc-online-B', 'controller': 'pdc', 'overrides': base}]})
-        run = runs._scenario_run(tiny, 'B', 1, quick=False)
+        run = seeds._scenario_run(tiny, 'B', 1, quick=False)
         assert run['base_overrides'] == base
         run['prefix'] = {'key': 'isolator/pdc-online-B', 'overrides': base}
         shared = study.run_seed_group({'plant': 'isolator', 'samples': 1200, 'seed': 1,

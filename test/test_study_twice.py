@@ -6,18 +6,18 @@ from concurrent.futures import ProcessPoolExecutor
 
 import pytest
 
-from anc_suite.study import runs
+from anc_suite.study import runs, seeds
 
 
 @pytest.mark.slow
 def test_no_row_of_the_study_diverges_at_twice_its_length():
     samples = {plant: 2 * n for plant, n in runs.SAMPLES.items()}
     jobs = [{'plant': plant, 'samples': samples[plant], 'seed': seed,
-             'runs': runs.seed_runs(plant, runs.RUNS, seed)}
+             'runs': seeds.seed_runs(plant, runs.RUNS, seed)}
             for plant in dict.fromkeys(s.plant for s in runs.RUNS)
             for seed in range(runs.DEFAULT_SEEDS)]
     with ProcessPoolExecutor(2) as pool:
-        items = [item for group in pool.map(runs.run_seed_group, jobs) for item in group]
+        items = [item for group in pool.map(seeds.run_seed_group, jobs) for item in group]
     by_run: dict[str, list] = {}
     for item in items:
         by_run.setdefault(item['key'], []).append(item)

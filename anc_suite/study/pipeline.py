@@ -9,6 +9,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from anc_compose.registry import CONTROLLERS
+from anc_suite.study.aggregate import _aggregate, _sensitivity_rows, comparisons, floor_errors
+from anc_suite.study.graph_runs import _metrics_from_bags, _quiet_nodes, _reference_from_bag, _run_recorded
+from anc_suite.study.measures import model_every, model_metrics
 from anc_suite.study.report import _figures, _report, _scenario_figures, results_table, update_readme
 from anc_suite.study.runs import (
     CONVERGED_RULE,
@@ -19,23 +22,11 @@ from anc_suite.study.runs import (
     RUNS,
     SAMPLES,
     VERDICT_RULE,
-    _aggregate,
     _config,
-    _job_runner,
-    _metrics_from_bags,
     _overrides,
     _plant_of,
-    _quiet_nodes,
-    _reference_from_bag,
-    _run_recorded,
-    _scenarios_of,
-    _seed_jobs,
-    _sensitivity_rows,
-    comparisons,
-    floor_errors,
-    model_every,
-    model_metrics,
 )
+from anc_suite.study.seeds import _job_runner, _scenarios_of, _seed_jobs
 
 __all__ = ['run_study', 'register']
 
@@ -57,7 +48,7 @@ def run_study(out: Path, *, quick: bool = False, seeds: int = 10, runs=None, qui
     """
     from anc_control.blas import single_blas_thread
 
-    with single_blas_thread():          # beside the seed workers (see runs.run_seed_group)
+    with single_blas_thread():          # beside the seed workers (see seeds.run_seed_group)
         return _run_study(out, quick, seeds, runs, quiet, scheduler, workers, sensitivity,
                           scenarios)
 

@@ -9,18 +9,18 @@ import numpy as np
 
 from anc_compose.experiment import EXPERIMENTS, load_experiment
 from anc_compose.registry import CONTROLLERS
+from anc_suite.study.aggregate import comparisons
 from anc_suite.study.cells import ci, num
 from anc_suite.study.runs import (
     CONVERGED_RULE,
     DIVERGED_RULE,
     FLOOR_RULE,
     PAPER_FIGURE,
-    SENSITIVITY_SEEDS,
     UNITS,
     VERDICT_RULE,
     _time_unit,
-    comparisons,
 )
+from anc_suite.study.seeds import SENSITIVITY_SEEDS
 
 __all__ = ['results_table', 'model_table', 'comparisons_table', 'sensitivity_table', 'conclusions',
            'mechanisms', 'conclusions_markdown', 'update_readme', 'README_BEGIN', 'README_END',
