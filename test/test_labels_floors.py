@@ -210,7 +210,7 @@ def test_a_model_off_run_is_counted_and_averaged_never_converged():
     """Scheme A's runs: finite, attenuating, no resets, the model 140° off at the tone. The row
     averages their attenuation (what the controller holds), counts them as model off, and no
     seed reads converged."""
-    from anc_suite.study import aggregate, report
+    from anc_suite.study import aggregate, tables
 
     per_seed = {}
     for s, (db, phase) in enumerate([(13.0, 140.0), (13.4, 128.0), (20.0, 10.0)]):
@@ -224,8 +224,8 @@ def test_a_model_off_run_is_counted_and_averaged_never_converged():
     assert fields['diverged'] == 0 and fields['converged_seeds'] == 1
     assert fields['attenuation_db_mean'] == pytest.approx((13.0 + 13.4 + 20.0) / 3)
     row = {'id': 'isolator/pdc-online-A', 'attenuation_db': 13.0, **fields}
-    assert report._mean_cell(row).endswith('; model off 2/3')
-    cell = report._converged_cell({**row, 'label': 'model off', 'converged': False,
+    assert tables._mean_cell(row).endswith('; model off 2/3')
+    cell = tables._converged_cell({**row, 'label': 'model off', 'converged': False,
                                    'model_phase_error_deg_at_tone': 140.0, 'trend_db': 0.3,
                                    'trend_db_ci95': [-0.2, 0.8]})
     assert cell.startswith('model off (+140° at the tone)') and '1/3 converged' in cell

@@ -218,12 +218,12 @@ def test_scenario_study_writes_its_rows_and_section(tmp_path):
     assert text.startswith('# a report') and text.count('scenario-study:begin') == 1
     assert (tmp_path / 'figures-scenarios' / 'scenarios-duct.png').is_file()
     # a second run replaces its section
-    from anc_suite.study.report import write_scenario_study_section
+    from anc_suite.study.scenario_report import write_scenario_study_section
 
     write_scenario_study_section(tmp_path, doc)
     assert (tmp_path / 'report.md').read_text(encoding='utf-8').count('scenario-study:begin') == 1
     # `anc study` rewrites report.md and puts the saved section back in
-    from anc_suite.study.report import saved_scenario_study_section
+    from anc_suite.study.scenario_report import saved_scenario_study_section
 
     assert 'scenarios-duct.png' in saved_scenario_study_section(tmp_path)
 

@@ -101,7 +101,7 @@ class TestLabels:
         same regressor's models keep moving, so the gate holds the FxLMS and the run stays near
         0 dB.)"""
         from anc_suite import study
-        from anc_suite.study import aggregate, report
+        from anc_suite.study import aggregate, tables
 
         over = {'pdc': {'regressor': 'equation_error', 'adapt_gate_deg': 0.0, 'supervisor': False},
                 'plant': {'actuation_topic': 'pdc/u'}}
@@ -124,7 +124,7 @@ class TestLabels:
         fields = aggregate._stats_fields(per_seed, 'literal', 1)
         assert fields['diverged'] == 1 and math.isnan(fields['attenuation_db_mean'])
         row = {'id': 'isolator/x', 'attenuation_db': out['literal']['attenuation_db'], **fields}
-        assert report._mean_cell(row) == 'diverged 1/1'
+        assert tables._mean_cell(row) == 'diverged 1/1'
 
 
 def test_expected_floor_matches_a_long_sampled_floor():

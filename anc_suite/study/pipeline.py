@@ -10,9 +10,10 @@ from pathlib import Path
 
 from anc_compose.registry import CONTROLLERS
 from anc_suite.study.aggregate import _aggregate, _sensitivity_rows, comparisons, floor_errors
+from anc_suite.study.figures import _figures, _scenario_figures
 from anc_suite.study.graph_runs import _metrics_from_bags, _quiet_nodes, _reference_from_bag, _run_recorded
 from anc_suite.study.measures import model_every, model_metrics
-from anc_suite.study.report import _figures, _report, _scenario_figures, results_table, update_readme
+from anc_suite.study.report import _report, update_readme
 from anc_suite.study.runs import (
     CONVERGED_RULE,
     DEFAULT_SEEDS,
@@ -27,6 +28,7 @@ from anc_suite.study.runs import (
     _plant_of,
 )
 from anc_suite.study.seeds import _job_runner, _scenarios_of, _seed_jobs
+from anc_suite.study.tables import results_table
 
 __all__ = ['run_study', 'register']
 
@@ -235,7 +237,7 @@ def _main(args) -> int:
 def _scenario_main(args) -> int:
     from anc_plants.scenarios import SCENARIO_NAMES
     from anc_suite.cli import CliError
-    from anc_suite.study.report import scenario_study_table
+    from anc_suite.study.scenario_report import scenario_study_table
     from anc_suite.study.scenario_study import run_scenario_study
 
     for name in args.scenario or []:

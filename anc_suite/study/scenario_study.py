@@ -278,7 +278,7 @@ def run_scenario_study(out: Path, *, seeds: int = 5, scenarios=None, plants=None
     (rows, per-seed figures, rules), figures, and its section of ``report.md``."""
     from anc_plants.scenarios import SCENARIO_NAMES
     from anc_suite.study.jobs import job_runner
-    from anc_suite.study.report import scenario_study_figures, write_scenario_study_section
+    from anc_suite.study.scenario_report import scenario_study_figures, write_scenario_study_section
 
     started = time.perf_counter()
     out = Path(out)
