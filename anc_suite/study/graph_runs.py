@@ -3,6 +3,8 @@ a bag, and its metrics from the bags."""
 from __future__ import annotations
 
 import math
+import os
+import secrets
 import sys
 import time
 from pathlib import Path
@@ -19,6 +21,14 @@ from anc_suite.study.runs import RunSpec, _plant_of
 #: crash loses the study anyway, and a bag of few segments opens faster for the metrics (the
 #: configured 0.5 s bounds what a killed recorder loses)
 STUDY_SPLIT_S = 10.0
+
+
+def graph_namespace() -> str:
+    """A namespace no one else uses for one graph run of the study: its nodes and topics are
+    relative, so another study on the same DDS domain, or a user's nodes in the default namespace
+    (a plant publishing ``/plant/y``), can neither feed the run's controller nor be recorded in
+    its bag."""
+    return f'/anc_study_{os.getpid()}_{secrets.token_hex(4)}'
 
 
 def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: Path, run_id: str,
@@ -42,7 +52,7 @@ def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: 
     overrides = {**overrides, 'recorder': rec}
     models: list = []
     with NodeGraph(plant, controller=controller, samples=samples, record=bag, overrides=overrides,
-                   run_id=run_id) as graph:
+                   run_id=run_id, namespace=graph_namespace()) as graph:
         every = int(snapshot_every or 0)
         core: Any = graph[controller].core if controller in CONTROLLERS else None
         k_tail = tail_start(samples)
