@@ -91,7 +91,7 @@ _QUICK_REFS: dict[tuple[int, float], dict] = {}
 def _references(rate_hz: int, s: BenchSettings) -> dict:
     """The two physical references at ``rate_hz`` (each case measures its own; a quick run
     shares them between the cases of one rate)."""
-    from anc_bench.ros import run_references
+    from anc_bench.realtime import run_references
 
     key = (rate_hz, s.reference_s)
     if s.quick and key in _QUICK_REFS:
@@ -104,7 +104,7 @@ def _references(rate_hz: int, s: BenchSettings) -> dict:
 
 def _realtime(rate_hz: int) -> Callable[[BenchSettings], list[dict]]:
     def run(s: BenchSettings) -> list[dict]:
-        from anc_bench.ros import run_realtime
+        from anc_bench.realtime import run_realtime
         refs = _references(rate_hz, s)
         return [{**run_realtime(f'realtime-{rate_hz // 1000}khz', rate_hz, s.realtime_s), **refs}]
     return run
@@ -112,19 +112,19 @@ def _realtime(rate_hz: int) -> Callable[[BenchSettings], list[dict]]:
 
 def _host(name: str) -> Callable[[BenchSettings], list[dict]]:
     def run(s: BenchSettings) -> list[dict]:
-        from anc_bench.ros import HOST_CASES, run_realtime_host
+        from anc_bench.host_cases import HOST_CASES, run_realtime_host
         seconds = max(s.host_s, 3.0) if 'swap' in name else s.host_s
         return [run_realtime_host(name, seconds, _references(HOST_CASES[name][3], s))]
     return run
 
 
 def _discovery(s: BenchSettings) -> list[dict]:
-    from anc_bench.ros import run_discovery
+    from anc_bench.discovery import run_discovery
     return [run_discovery(s.discovery_starts)]
 
 
 def _first_sample(s: BenchSettings) -> list[dict]:
-    from anc_bench.ros import run_first_sample
+    from anc_bench.discovery import run_first_sample
     return [run_first_sample(max(1, s.discovery_starts // 4))]
 
 

@@ -328,7 +328,8 @@ def test_quick_bench_writes_every_case_to_json(tmp_path):
 
 @pytest.mark.skipif(not Path('/dev/shm').is_dir(), reason='no /dev/shm')
 def test_shm_cleanup_removes_only_unused_new_fastdds_files():
-    from anc_bench.ros import _shm_files, clean_shm
+    from anc_suite.ros.shm import clean_shm
+    from anc_suite.ros.shm import shm_files as _shm_files
 
     tag = f'fastdds_anc_bench_test_{os.getpid()}'
     before = _shm_files()

@@ -175,7 +175,7 @@ def test_a_default_participant_gets_and_sets_a_parameter_of_each_executable_quic
     """From each executable's start until this process (a participant with default settings,
     its parameter client made before the start) has read a parameter and set it: median over
     10 starts ≤ 2 s, every start ≤ 10 s. (About 2 minutes: in ``make test-slow``.)"""
-    from anc_bench.ros import run_parameter_discovery
+    from anc_bench.discovery import run_parameter_discovery
 
     res = run_parameter_discovery(ros_context, tmp_path, starts=10)
     summary = {e: (round(r['median_s'], 2), round(r['max_s'], 2)) for e, r in res.items()}
