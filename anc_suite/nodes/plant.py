@@ -33,7 +33,6 @@ published (the change is logged with that index k+1).
 """
 from __future__ import annotations
 
-import ctypes
 import math
 import sys
 import threading
@@ -51,7 +50,7 @@ from anc_compose.registry import SECTIONS, actuation_topics, driver_codes
 from anc_msgs_py import TOPICS, sample_qos
 from anc_msgs_py.cdr import decode_scalar
 from anc_suite.ros.consumer import reader_node, take_subscription, take_waiting
-from anc_suite.ros.host import CLOCKS, HIST_EDGES_US, Histogram, format_histogram
+from anc_suite.ros.host import HIST_EDGES_US, Histogram, SampleClock, format_histogram
 from anc_suite.ros.params import SampleNode
 from anc_suite.ros.publish import FramedSamples, ScalarPublisher
 from anc_suite.ros.runner import run_node
@@ -102,16 +101,6 @@ def histogram_report(late: list, lat: list) -> str:
                            'u_latency': list(lat)})])
 
 
-def _low_timer_slack() -> None:
-    """Linux: 1 µs timer slack for the calling thread (default 50 µs), so a sleep to a
-    deadline wakes close to it. Best effort (no-op elsewhere)."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(29, 1000, 0, 0, 0)      # PR_SET_TIMERSLACK, ns
-    except (OSError, AttributeError):
-        pass
-
-
 class PlantSimulator(SampleNode):
     """The plant node. See the module docstring for the protocol.
 
@@ -128,7 +117,7 @@ class PlantSimulator(SampleNode):
     def __init__(self, node_name: str = 'plant', *, parameter_overrides=None, **node_kwargs):
         #: realtime: the tick thread and the executor thread (parameter changes) share state
         self._lock = threading.RLock()
-        self._tick_thread: threading.Thread | None = None
+        self._sclock: SampleClock | None = None     # realtime: the sample clock
         self._tick_stop = threading.Event()
         self._rt_reader: Node | None = None  # realtime: the node of the sample clock's u subscriptions
         self._rt_subs: dict[str, Subscription[Any]] = {}
@@ -348,10 +337,13 @@ class PlantSimulator(SampleNode):
             timer.cancel()
 
     def _start_clock(self) -> None:
+        """The sample clock (:class:`~anc_suite.ros.host.SampleClock`, its own thread): tick k
+        at t_start + (k + 1)·dt, absolute deadlines, a missed period counted as an overrun; the
+        garbage collector left as it is (the plant's own samples are its only load)."""
         self._timer.cancel()
         self._t_start = time.monotonic()
-        self._tick_thread = threading.Thread(target=self._tick_loop, name='plant-tick', daemon=True)
-        self._tick_thread.start()
+        self._sclock = SampleClock(self.dt, self._clock_tick, name='plant-tick', hold_gc=False)
+        self._sclock.start()
 
     def _arm_clock(self, now: float) -> None:
         """Realtime, before the clock runs: start it when u(0) arrived (or after
@@ -520,7 +512,7 @@ class PlantSimulator(SampleNode):
                         'first samples')
                 self.start()
             return
-        if self.mode == 'realtime' and self._tick_thread is None and not self.finished:
+        if self.mode == 'realtime' and self._sclock is None and not self.finished:
             self._arm_clock(now)
             return
         if self.finished or self.mode != 'lockstep' or self.actuation_topic == OPEN_LOOP:
@@ -552,39 +544,18 @@ class PlantSimulator(SampleNode):
             self._t_resent = now
 
     # -- realtime -------------------------------------------------------------------------------
-    def _tick_loop(self) -> None:
-        """The sample clock (own thread): tick k at t_start + (k + 1)·dt, absolute deadlines
-        (no drift), slept to with a 1 µs timer slack. A tick that starts more than one period
-        after its deadline (the process was not scheduled) is an *overrun*: counted, and the
-        clock restarts from now instead of firing the missed ticks back to back (which would
-        leave the controller no time for them)."""
-        _low_timer_slack()
-        # the executor thread must hand the GIL over at the deadline (process-wide: restored
-        # when the last running sample clock, the host's or a plant's, stops)
-        CLOCKS.start(self)
-        try:
-            self._run_clock()
-        finally:
-            CLOCKS.stop(self)
-
-    def _run_clock(self) -> None:
-        dt = self.dt
-        stop = self._tick_stop
-        assert self._t_start is not None     # set by _start_clock
-        t_next = self._t_start + dt
-        while not stop.is_set() and not self.finished:
-            wait = t_next - time.monotonic()
-            if wait > 0.0:
-                time.sleep(wait)
-            self._h_late.add(time.monotonic() - t_next)
-            if wait < -dt:
-                self._n['overruns'] += 1
-                t_next = time.monotonic()
-            with self._lock:
-                if self.finished or stop.is_set():
-                    return
-                self._tick()
-            t_next += dt
+    def _clock_tick(self, k: int, deadline: float) -> None:
+        """One tick of the sample clock: its lateness, then the sample (under the lock the
+        executor thread's parameter changes take too)."""
+        clock = self._sclock
+        assert clock is not None             # its own callback
+        self._h_late.add(time.monotonic() - deadline)
+        self._n['overruns'] = clock.overruns
+        with self._lock:
+            if self.finished or self._tick_stop.is_set():
+                clock.stop_event.set()
+                return
+            self._tick()
 
     def _post_set(self, parameters) -> None:
         with self._lock:                   # the tick thread applies the queue
@@ -599,9 +570,8 @@ class PlantSimulator(SampleNode):
         if switch is not None:
             switch.close()
         self._tick_stop.set()
-        t = self._tick_thread
-        if t is not None and t is not threading.current_thread():
-            t.join(2.0)
+        if self._sclock is not None:
+            self._sclock.stop()              # (a no-op join from the clock's own thread)
         if self._rt_reader is not None:
             with self._lock:
                 self._rt_reader.destroy_node()

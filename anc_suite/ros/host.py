@@ -457,13 +457,15 @@ class SampleClock:
     A tick that starts more than ``dt`` after its deadline is an overrun (counted); the clock
     then restarts from now instead of firing the missed ticks back to back. While the clock runs
     the GIL switch interval is :data:`SWITCH_INTERVAL_S` (the executor thread hands the GIL over
-    in time) and the garbage collector is frozen and disabled (no collection pause on the sample
-    path); both are restored when the last clock stops. ``priority`` > 0: SCHED_FIFO for the
+    in time) and (``hold_gc``) the garbage collector is frozen and disabled (no collection pause
+    on the sample path); both are restored when the last clock stops. ``priority`` > 0: SCHED_FIFO for the
     clock thread (:attr:`messages` says whether it was granted)."""
 
     def __init__(self, dt: float, tick: Callable[[int, float], None], priority: int = 0,
-                 name: str = 'sample-clock', log: Callable[[str], object] | None = None):
+                 name: str = 'sample-clock', log: Callable[[str], object] | None = None,
+                 hold_gc: bool = True):
         self.dt = float(dt)
+        self.hold_gc = bool(hold_gc)
         self.log = log
         self.tick = tick
         self.priority = int(priority)
@@ -491,7 +493,7 @@ class SampleClock:
             self.messages.append(set_fifo(self.priority))
             if self.log is not None:
                 self.log(self.messages[-1])
-        CLOCKS.start(self, hold_gc=True)
+        CLOCKS.start(self, hold_gc=self.hold_gc)
         try:
             self._run()
         finally:

@@ -268,7 +268,7 @@ class ControllerSwitch:
 
 def _clock_thread(plant: Any) -> bool:
     """True when a clock thread (realtime, the realtime host's) applies the plant's changes."""
-    return getattr(plant, '_sclock', None) is not None or getattr(plant, '_tick_thread', None) is not None
+    return getattr(plant, '_sclock', None) is not None
 
 
 def _applied_at(plant: Any, n_before: int, topic: str) -> int | None:
