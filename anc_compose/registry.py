@@ -26,7 +26,7 @@ from anc_compose import node_params
 from anc_control.schema import Schema
 
 __all__ = ['Section', 'Controller', 'CONTROLLERS', 'SECTIONS', 'section', 'controller',
-           'actuation_topics', 'driver_codes', 'job_cost', 'keyword_step']
+           'actuation_topics', 'driver_codes', 'job_cost']
 
 
 def _load(ref: str):
@@ -201,20 +201,6 @@ CONTROLLERS: dict[str, Controller] = {
                       _controller_params(True), topic='imc/u', topics=('imc/u',), dither=True,
                       code=4, cost=4),
 }
-
-
-def keyword_step(core):
-    """``core.step`` as ``step(y, *, x=None, u_prev=None, dither=None, theta=None)`` whatever
-    inputs the core declares (``core.inputs``, default ``('y',)``): an input it does not declare
-    is not passed on. The core's own ``step`` when it takes them all (no extra call)."""
-    if 'x' in getattr(core, 'inputs', ('y',)):
-        return core.step
-    step = core.step
-
-    def step_without_x(y, *, x=None, **kwargs):
-        return step(y, **kwargs)
-
-    return step_without_x
 
 
 def actuation_topics() -> tuple:

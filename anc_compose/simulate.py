@@ -322,12 +322,8 @@ class Lockstep:
 
     def _advance(self, k_end: int, progress=None) -> Lockstep:
         plant, ctrl, dither_gen = self.plant, self.ctrl, self.dither_gen
-        takes_x = False
         if ctrl is not None:
-            # the core's own step, x(k) passed only if its inputs take it (keyword_step's rule,
-            # without its wrapper's call on a per-sample path)
-            takes_x = 'x' in getattr(ctrl, 'inputs', ('y',))
-            step = ctrl.step
+            step = ctrl.step           # step(y, *, x, u_prev, dither, theta): every core's
         y, d, x, u, u_cmd, dith, c, d_hat = (self.y, self.d, self.x, self.u, self.u_cmd, self.dith,
                                              self.c, self.d_hat)
         dithered, model_every, n = self.dithered, self.model_every, y.size
@@ -341,16 +337,13 @@ class Lockstep:
                 uk = 0.0
             elif dithered:
                 delta = None if dither_gen is None else dither_gen.sample()
-                if takes_x:
-                    uk = step(yk, x=xk, u_prev=u_prev, dither=delta)
-                else:
-                    uk = step(yk, u_prev=u_prev, dither=delta)
+                uk = step(yk, x=xk, u_prev=u_prev, dither=delta)
                 dith[k] = ctrl.dither
                 c[k] = ctrl.c
                 if d_hat is not None:
                     d_hat[k] = ctrl.d_hat
             else:
-                uk = step(yk, x=xk, u_prev=u_prev) if takes_x else step(yk, u_prev=u_prev)
+                uk = step(yk, x=xk, u_prev=u_prev)
                 c[k] = uk
             u_cmd[k] = uk
             yk = plant.step(uk)

@@ -99,7 +99,7 @@ def simulate_multichannel(plant: dict, controller: dict, samples: int, seed: int
         for k in range(samples):
             # the uncontrolled twin's output is d + noise exactly (its u-response is 0.0)
             Y[k], Y0[k], X[k] = y, p.d + p.noise, p.x
-            u = ctl.step(y, p.x)
+            u = ctl.step(y, x=p.x)
             if k + 1 < samples:
                 y = p.step(u)
                 if mon is not None:

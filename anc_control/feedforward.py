@@ -303,7 +303,7 @@ class FeedforwardFxLMS(Core):
 
     Notes
     -----
-    ``step(y, x, u_prev=None, dither=None, theta=None)`` at sample k: y(k), the reference x(k),
+    ``step(y, *, x, u_prev=None, dither=None, theta=None)`` at sample k: y(k), the reference x(k),
     u applied at k−1 (None, non-finite or beyond ``y_limit`` → the own last u; used only by the
     feedback neutralisation: the secondary-path model's input is the dither alone), δ(k) (None →
     the internal dither), an external model θ (split form; None → the own). Returns
@@ -489,9 +489,12 @@ class FeedforwardFxLMS(Core):
         good = math.isfinite(y) and -lim <= y <= lim and math.isfinite(x) and -lim <= x <= lim
         return delta, y, x, good
 
-    def step(self, y: float, x: float, u_prev: float | None = None, dither: float | None = None,
-             theta=None) -> float:
-        """One sample (see the class notes); returns u(k)."""
+    def step(self, y: float, *, x: float | None = None, u_prev: float | None = None,
+             dither: float | None = None, theta=None) -> float:
+        """One sample (see the class notes); returns u(k). ``x`` is the reference x(k): None is
+        a caller's error (ValueError), not a bad sample."""
+        if x is None:
+            raise ValueError('the feedforward FxLMS steps on the reference: step(y, x=x(k), …)')
         th_ext = None
         if theta is not None:
             th_ext = np.asarray(theta, dtype=np.float64)

@@ -178,7 +178,7 @@ class FeedbackImcFxLMS:
         y = float(y)
         d_hat = y - s if math.isfinite(y) else math.nan
         self.d_hat = d_hat
-        return self._ff.step(y, d_hat, u_prev=u_prev, dither=dither, theta=theta)
+        return self._ff.step(y, x=d_hat, u_prev=u_prev, dither=dither, theta=theta)
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self) -> dict:

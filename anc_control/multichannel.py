@@ -179,7 +179,7 @@ class MultichannelFxLMS(Core):
 
     Notes
     -----
-    ``step(y, x, u_prev=None, dither=None, theta=None)`` at sample k: y(k) (M values), x(k) (J
+    ``step(y, *, x=None, u_prev=None, dither=None, theta=None)`` at sample k: y(k) (M values), x(k) (J
     values; a scalar when J = 1; None with ``reference: internal``), ``u_prev`` (u applied at
     k−1, K values: the internal reference's model input; else ignored), δ(k) (K
     values; None → the internal dithers), an external model θ (M × K × L values or an array of
@@ -295,7 +295,7 @@ class MultichannelFxLMS(Core):
             self._cnt['bad_inputs'] += int(bad.sum())
         return delta
 
-    def step(self, y, x=None, u_prev=None, dither=None, theta=None) -> np.ndarray:
+    def step(self, y, *, x=None, u_prev=None, dither=None, theta=None) -> np.ndarray:
         """One sample (see the class notes); returns u(k) (K values)."""
         p = self._p
         y = self._vector('y', y, self.M)

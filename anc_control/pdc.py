@@ -776,9 +776,10 @@ class PlantDisturbanceCanceler(Core):
         self.c = 0.0
 
     # ------------------------------------------------------------------ the sample step
-    def step(self, y: float, u_prev: float | None = None, dither: float | None = None,
-             theta=None) -> float:
-        """One sample: y = y(k), ``u_prev`` = u applied at k−1 (None → own last output),
+    def step(self, y: float, *, x: float | None = None, u_prev: float | None = None,
+             dither: float | None = None, theta=None) -> float:
+        """One sample: y = y(k) (``x``, the plant's reference, is taken and not used: the PDC
+        estimates its own, d̂), ``u_prev`` = u applied at k−1 (None → own last output),
         ``dither`` = δ(k) (None → internal generator), ``theta`` = an external plant model
         [a_1..a_n, b_1..b_m] (None → the own RLS estimate; given, the RLS is not updated and the
         model copies take ``theta`` through the pole guard; a non-finite one is ignored and

@@ -166,7 +166,7 @@ class SelfTuningRegulator(Core):
 
     Notes
     -----
-    ``step(y, u_prev, dither, theta)`` (docs/design.md, controller API):
+    ``step(y, *, x=None, u_prev=None, dither=None, theta=None)`` (docs/design.md, controller API):
 
     * ``u_prev`` is the actuation the plant applied at k−1; None → this regulator's own last
       (saturated) output. The estimator always regresses on this applied value.
@@ -314,9 +314,10 @@ class SelfTuningRegulator(Core):
         """The last (saturated) output."""
         return self._u_last
 
-    def step(self, y: float, u_prev: float | None = None, dither: float | None = None,
-             theta=None) -> float:
-        """One sample: update with y(k) and the applied u(k−1), return u(k). See class notes."""
+    def step(self, y: float, *, x: float | None = None, u_prev: float | None = None,
+             dither: float | None = None, theta=None) -> float:
+        """One sample: update with y(k) and the applied u(k−1), return u(k). See class notes
+        (``x``, the plant's reference, is taken and not used: the STR steps on y alone)."""
         counts = self._counts
         counts['samples'] += 1
         ident = self.identifier
@@ -431,7 +432,7 @@ class SelfTuningRegulator(Core):
             raise ValueError(f'out must have the block\'s length {ys.size}, got {out.shape}')
         step = self.step
         for k, yk in enumerate(ys.tolist()):
-            out[k] = step(yk, None, None if dv is None else float(dv[k]))
+            out[k] = step(yk, dither=None if dv is None else float(dv[k]))
         return out
 
     def run(self, y_seq, u_applied=None) -> np.ndarray:

@@ -34,10 +34,7 @@ def _core(kind: str, section: dict):
     core = entry.core_class(section)(**{k: v for k, v in section.items() if k in names})
     rng = np.random.default_rng(0)
     for y, x in rng.normal(size=(2000, 2)):
-        if kind == 'fxlms':
-            core.step(float(y), float(x))
-        else:
-            core.step(float(y))
+        core.step(float(y), x=float(x))
     return core
 
 

@@ -96,7 +96,7 @@ def step_cost(channels: int, steps: int = 4000) -> float:
     with single_blas_thread():
         t0 = time.process_time()
         for k in range(steps):
-            ctl.step(y[k], x[k])
+            ctl.step(y[k], x=x[k])
         return (time.process_time() - t0) / steps * 1e6
 
 

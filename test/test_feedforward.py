@@ -52,7 +52,7 @@ def _loop(ctrl, n, *, dither_amp=0.0, bad=None, seed=3, freeze_at=None, snap=Non
             ctrl.configure(freeze=True)
         if snap is not None and i in snap:
             snap[i] = (ctrl.weights.copy(), ctrl.theta.copy())
-        u[i] = ctrl.step(yk, xk, u_prev=u[i - 1] if i else None, dither=dith[i])
+        u[i] = ctrl.step(yk, x=xk, u_prev=u[i - 1] if i else None, dither=dith[i])
         u_hist = np.array([u[i], u_hist[0]])
     return y, d, u, dith
 
@@ -104,13 +104,14 @@ def test_bad_sample_outputs_the_dither_and_touches_nothing(y_bad, x_bad):
     w0, th0 = ctrl.weights.copy(), ctrl.theta.copy()
     P0 = ctrl.rls.P.copy()
     before = ctrl.diagnostics()['bad_samples']
-    u = ctrl.step(0.1 if y_bad is None else y_bad, 0.5 if x_bad is None else x_bad, dither=0.125)
+    u = ctrl.step(0.1 if y_bad is None else y_bad, x=0.5 if x_bad is None else x_bad,
+                  dither=0.125)
     assert u == 0.125 and ctrl.c == 0.0
     np.testing.assert_array_equal(ctrl.weights, w0)
     np.testing.assert_array_equal(ctrl.theta, th0)
     np.testing.assert_array_equal(ctrl.rls.P, P0)
     assert ctrl.diagnostics()['bad_samples'] == before + 1
-    u1 = ctrl.step(0.1, 0.5, dither=0.0)            # recovers on the next good sample
+    u1 = ctrl.step(0.1, x=0.5, dither=0.0)            # recovers on the next good sample
     assert math.isfinite(u1) and not np.array_equal(ctrl.weights, w0)
 
 
@@ -135,18 +136,18 @@ def test_freeze_holds_weights_and_model_and_off_resumes():
     np.testing.assert_array_equal(ctrl.weights, w2)
     assert np.abs(u[3000:] - 0.0).max() > 0.1             # still acting
     ctrl.configure(freeze=False)
-    ctrl.step(0.5, 0.3, dither=0.1)
+    ctrl.step(0.5, x=0.3, dither=0.1)
     assert not np.array_equal(ctrl.weights, w2)
 
 
 def test_external_theta_is_the_secondary_path_and_ignored_when_frozen():
     a = FeedforwardFxLMS(fir_length=4, mu=0.05, model_n=2, model_m=2)
     for k in range(100):
-        a.step(math.sin(0.3 * k), math.sin(W0 * k), dither=0.0, theta=S_THETA)
+        a.step(math.sin(0.3 * k), x=math.sin(W0 * k), dither=0.0, theta=S_THETA)
     np.testing.assert_array_equal(a.theta_model, S_THETA)
     assert not a.theta.any()                        # the own estimate was not updated
     with pytest.raises(ValueError, match='shape'):
-        a.step(0.0, 0.0, theta=[1.0])
+        a.step(0.0, x=0.0, theta=[1.0])
 
 
 def test_schema_and_cross_checks():
@@ -255,10 +256,10 @@ def test_bad_sample_leaves_the_feedback_model_untouched():
     _loop(ctrl, 3000, dither_amp=0.2, feedback=F_PATH)
     f0, P0 = ctrl.feedback_path, ctrl._fb.rls.P.copy()
     for y, x in ((math.nan, 0.5), (0.1, math.inf), (0.1, 1e300)):
-        assert ctrl.step(y, x, u_prev=0.2, dither=0.125) == 0.125
+        assert ctrl.step(y, x=x, u_prev=0.2, dither=0.125) == 0.125
         np.testing.assert_array_equal(ctrl.feedback_path, f0)
         np.testing.assert_array_equal(ctrl._fb.rls.P, P0)
-    ctrl.step(0.1, 0.5, u_prev=0.2, dither=0.0)
+    ctrl.step(0.1, x=0.5, u_prev=0.2, dither=0.0)
     assert not np.array_equal(ctrl.feedback_path, f0)          # a good sample adapts again
 
 

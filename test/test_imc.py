@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from anc_compose.experiment import EXPERIMENTS
-from anc_compose.registry import CONTROLLERS, keyword_step
+from anc_compose.registry import CONTROLLERS
 from anc_compose.simulate import simulate
 from anc_control.imc import IMC_SCHEMA, FeedbackImcFxLMS
 from anc_control.schema import StaleChange
@@ -114,9 +114,8 @@ def test_the_registry_entry_and_the_keyword_step():
     entry = CONTROLLERS['imc']
     assert entry.inputs == ('y',) and entry.dither and not entry.reference
     a, b = FeedbackImcFxLMS(seed=4), FeedbackImcFxLMS(seed=4)
-    step = keyword_step(a)
     for k in range(100):
-        assert step(math.sin(0.1 * k), x=123.0, u_prev=None) == b.step(math.sin(0.1 * k))
+        assert a.step(math.sin(0.1 * k), x=123.0, u_prev=None) == b.step(math.sin(0.1 * k))
 
 
 @pytest.mark.parametrize('experiment', list(EXPERIMENTS))

@@ -44,7 +44,7 @@ def _run_2x2(seed: int, N: int, controller):
         d = P @ wh
         y = np.einsum('mkl,lk->m', S[:, :, 1:], uh) + d + 1e-3 * rng.standard_normal(2)
         x = np.sin(2 * np.pi * f * k + 0.7)            # the tachometer: the tone's reference
-        u = controller.step(y, x)
+        u = controller.step(y, x=x)
         assert u.shape == (2,)
         uh = np.roll(uh, 1, axis=0)
         uh[0] = u
@@ -104,8 +104,8 @@ def test_one_sensor_one_actuator_is_the_single_channel_fxlms():
 def test_dithers_are_independent_per_actuator_and_reproducible():
     a = MultichannelFxLMS(sensors=1, actuators=3, seed=5, dither_amplitude=1.0)
     b = MultichannelFxLMS(sensors=1, actuators=3, seed=5, dither_amplitude=1.0)
-    da = np.array([a.step([0.0], 0.0) for _ in range(3000)])
-    db = np.array([b.step([0.0], 0.0) for _ in range(3000)])
+    da = np.array([a.step([0.0], x=0.0) for _ in range(3000)])
+    db = np.array([b.step([0.0], x=0.0) for _ in range(3000)])
     np.testing.assert_array_equal(da, db)
     corr = np.corrcoef(da.T)
     assert np.all(np.abs(corr[np.triu_indices(3, 1)]) < 0.06)
@@ -114,11 +114,11 @@ def test_dithers_are_independent_per_actuator_and_reproducible():
 
 def test_bad_samples_and_bad_settings():
     ctl = MultichannelFxLMS(sensors=2, actuators=2, seed=1, dither_amplitude=0.1)
-    u = ctl.step([np.nan, 0.0], 0.5)
+    u = ctl.step([np.nan, 0.0], x=0.5)
     np.testing.assert_array_equal(u, ctl.dither)
     assert ctl.diagnostics()['bad_samples'] == 1
     with pytest.raises(ValueError, match='y must have 2 values'):
-        ctl.step([0.0], 0.0)
+        ctl.step([0.0], x=0.0)
     with pytest.raises(ValueError, match='mu'):
         make_controller('fxlms', {'sensors': 2, 'actuators': 2, 'mu': 3.0})
     with pytest.raises(ValueError, match='model_paths'):
@@ -134,7 +134,7 @@ class _Internal:
         self.ctl, self.u = ctl, np.zeros(2)
 
     def step(self, y, x):
-        self.u = self.ctl.step(y, None, u_prev=self.u)
+        self.u = self.ctl.step(y, u_prev=self.u)
         return self.u
 
 
@@ -182,7 +182,7 @@ def test_given_models_and_configure():
     np.testing.assert_array_equal(ctl.secondary_paths, paths)     # given: not adapted
     w = ctl.weights.copy()
     ctl.configure(mu=0.01, freeze=True)
-    ctl.step([0.1, 0.2], 0.5)
+    ctl.step([0.1, 0.2], x=0.5)
     np.testing.assert_array_equal(ctl.weights, w)                 # frozen: W held
     with pytest.raises(ValueError, match='mu'):
         ctl.configure(mu=5.0)

@@ -35,7 +35,7 @@ CORES = {
 def _run(kind, core, ys):
     out = np.empty(len(ys))
     for i, (y, x) in enumerate(ys):
-        out[i] = core.step(y, x) if kind == 'fxlms' else core.step(y)
+        out[i] = core.step(y, x=x)
     return out
 
 

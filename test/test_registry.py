@@ -69,20 +69,21 @@ def test_job_cost_reads_the_entries():
 
 
 @pytest.mark.parametrize('kind', list(CONTROLLERS))
-def test_every_controller_takes_the_keyword_step(kind):
-    """``step(y, *, x=None, u_prev=None, dither=None, theta=None)`` through the declared inputs:
-    the same samples as the core's own step, whatever it declares."""
+def test_every_controller_takes_the_one_keyword_step(kind):
+    """``step(y, *, x=None, u_prev=None, dither=None, theta=None)`` on every core: a reference
+    the core does not declare among its inputs changes nothing; positional inputs are refused."""
     entry = CONTROLLERS[kind]
     assert set(entry.inputs) <= {'y', 'x'} and entry.inputs[0] == 'y'
     a, b = make_controller(kind, {}), make_controller(kind, {})
-    step = registry.keyword_step(a)
     t = np.arange(300)
     ys, xs = np.sin(0.3 * t) + 0.1 * np.cos(1.7 * t), np.sin(0.3 * t)
     for k in range(t.size):
         kw = {'dither': 0.01 * (-1) ** k} if entry.dither else {}
-        got = step(ys[k], x=xs[k], u_prev=None, **kw)
-        own = b.step(ys[k], xs[k], **kw) if entry.reference else b.step(ys[k], **kw)
-        assert got == own, k
+        got = a.step(ys[k], x=xs[k], u_prev=None, **kw)
+        other = b.step(ys[k], x=xs[k] if entry.reference else 123.0, **kw)
+        assert got == other, k
+    with pytest.raises(TypeError):
+        a.step(0.0, 0.0)
 
 
 def test_make_controller_refuses_naming_the_parameter():

@@ -183,8 +183,8 @@ def test_split_form_projection_too(algorithm):
     for _ in range(500):
         yk, _ = loop.output(uk)
         ident.update(yk, loop.u_applied)
-        assert split.step(yk, loop.u_applied, theta=ident.theta) == \
-            (uk := direct.step(yk, loop.u_applied))
+        assert split.step(yk, u_prev=loop.u_applied, theta=ident.theta) == \
+            (uk := direct.step(yk, u_prev=loop.u_applied))
 
 
 def test_non_finite_y_is_safe_and_leaves_estimate():

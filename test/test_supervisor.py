@@ -85,7 +85,7 @@ def test_the_fxlms_takes_it_by_parameter_and_is_unchanged_without_it():
     a, b = FeedforwardFxLMS(), FeedforwardFxLMS(supervisor=False)
     rng = np.random.default_rng(1)
     for y, x in rng.standard_normal((500, 2)):
-        assert a.step(y, x) == b.step(y, x)
+        assert a.step(y, x=x) == b.step(y, x=x)
     assert 'supervisor_trips' not in a.diagnostics()
     c = FeedforwardFxLMS(supervisor=True)
     c.configure(supervisor_window=100)

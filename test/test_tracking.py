@@ -130,7 +130,7 @@ def test_the_str_takes_it_by_parameter_and_is_the_papers_without_it():
     rng = np.random.default_rng(0)
     u_prev = 0.0
     for _ in range(200):
-        u_prev = ct.step(rng.standard_normal(), u_prev)
+        u_prev = ct.step(rng.standard_normal(), u_prev=u_prev)
     assert ct.identifier.estimator.trace() == pytest.approx(0.5)
     assert ct.configure(n=3)                     # a re-size keeps the tracking estimator
     assert isinstance(ct.identifier.estimator, ConstantTraceRLS)

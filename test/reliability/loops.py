@@ -64,7 +64,7 @@ def closed_loop(cfg: dict, inject=None, before=None, snapshot_at=(), inject_x=No
             uk = ctrl.step(seen, u_prev=u_prev, dither=dv[k])
         elif with_x:
             x_seen = plant.x if inject_x is None else inject_x(k, plant.x)
-            uk = ctrl.step(seen, x_seen, u_prev=u_prev)
+            uk = ctrl.step(seen, x=x_seen, u_prev=u_prev)
             dv[k] = ctrl.dither
         else:
             uk = ctrl.step(seen, u_prev=u_prev)
