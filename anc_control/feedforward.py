@@ -94,7 +94,7 @@ FEEDFORWARD_SCHEMA = Schema({
                               rebuilds=('model',),
                               doc='RLS forgetting factor of the online model; a change resets it'),
     'notch_radius': Param(0.99, 0.0, 0.999, unit='1',
-                          rebuilds=('model', 'feedback',),
+                          rebuilds=('model', 'feedback'),
                           doc='pole radius ρ of the prewhitening notch at the reference frequency '
                               '(0 = the FIR notch); a change resets the model'),
     'guard_radius': Param(0.999, 0.0, 1.0, lo_open=True, hi_open=True, unit='1',
@@ -584,7 +584,7 @@ class FeedforwardFxLMS(Core):
                     rls.P = np.asfortranarray(np.eye(rls.n) * rls.delta)
                 if car is not None:
                     car.restarted()
-            elif car is not None and (w := car.carry(sup, self._model_at)) is not None:
+            elif car is not None and (w := car.carry(sup, self._model_at, fx.g.size)) is not None:
                 fx.g[:] = w                  # the level measured: the kept W, carried over
         u = c + delta
         if u > p['u_max']:

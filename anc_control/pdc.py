@@ -992,7 +992,7 @@ class PlantDisturbanceCanceler(Core):
                 self._supervisor_restart(sup.scale)
                 if car is not None:
                     car.restarted()
-            elif car is not None and (w := car.carry(sup, self._model_at)) is not None:
+            elif car is not None and (w := car.carry(sup, self._model_at, self._fx.g.size)) is not None:
                 self._fx.g[:] = w            # the level measured: the kept W, carried over
         u = c + delta_k
         if u > self._u_max:

@@ -300,11 +300,15 @@ class WeightCarrier:
     def restarted(self) -> None:
         self.pending = self.w is not None
 
-    def carry(self, sup: Supervisor, model_at: Callable[[float], complex]):
+    def carry(self, sup: Supervisor, model_at: Callable[[float], complex], size: int):
+        """The W to take now (``size`` taps: a W kept before the filter was re-sized is not
+        carried), or None."""
         if not self.pending or sup.state != RUN:
             return None
         self.pending = False
         assert self.w is not None
+        if self.w.size != size:
+            return None
         out = carry_weights(self.w, self.response, complex(model_at(self.omega)), self.omega)
         if out is not None:
             self.carried += 1

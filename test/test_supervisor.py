@@ -270,3 +270,26 @@ def test_carry_weights_turns_w_at_the_tone_by_the_models_change(ratio):
     assert abs(np.dot(np.convolve(w, [h0, h1]), np.exp(-1j * omega * np.arange(17)))
                - ratio * np.dot(w, z)) < 1e-9
     assert carry_weights(w, 1.0, 0.0, omega) is None and carry_weights(w, 1.0, 1.0, 0.0) is None
+
+
+def test_a_w_kept_before_the_filter_was_resized_is_not_carried():
+    """The carrier keeps W's taps; after a live ``fir_length`` change it carries nothing (the
+    restart starts W from 0) instead of writing a W of the old length."""
+    from anc_control.supervisor import MEASURE, RUN, WeightCarrier
+
+    class Sup:
+        state, ms, level = RUN, 0.1, 1.0
+        below = True
+
+    car = WeightCarrier(every=1)
+    car.keep(Sup(), np.ones(8), 0.3, lambda om: 1.0 + 0.0j)
+    car.restarted()
+    sup = Sup()
+    sup.state = MEASURE
+    assert car.carry(sup, lambda om: -1.0 + 0.0j, 8) is None and car.pending   # not yet
+    sup.state = RUN
+    assert car.carry(sup, lambda om: -1.0 + 0.0j, 16) is None and not car.pending
+    car.keep(Sup(), np.ones(16), 0.3, lambda om: 1.0 + 0.0j)
+    car.restarted()
+    np.testing.assert_allclose(car.carry(Sup(), lambda om: -1.0 + 0.0j, 16), -np.ones(16))
+    assert car.carried == 1
