@@ -43,7 +43,7 @@ from anc_control.estimators import RLS
 from anc_control.fir import FxLMS
 from anc_control.poles import guarded
 from anc_control.schema import MAX_ORDER, Param, Schema
-from anc_control.supervisor import SUPERVISOR_PARAMS, WeightCarrier, make_supervisor
+from anc_control.supervisor import SUPERVISOR_PARAMS, make_carrier, make_supervisor
 from anc_core.core import Core
 
 __all__ = ['FeedforwardFxLMS', 'FEEDFORWARD_SCHEMA', 'SECONDARY_MODELS', 'FEEDBACK_MODELS',
@@ -346,8 +346,7 @@ class FeedforwardFxLMS(Core):
     def _build_supervisor(self) -> None:
         p = self._p
         self._sup = make_supervisor(p)
-        self._carrier = (WeightCarrier(p['supervisor_window'] // 4)
-                         if self._sup is not None and p['supervisor_restart'] == 'carry' else None)
+        self._carrier = make_carrier(p, self._sup, lambda: self._tone.w, self._model_at)
 
     # ------------------------------------------------------------------ construction
     def _build_model(self) -> None:
@@ -576,7 +575,7 @@ class FeedforwardFxLMS(Core):
             c *= gain
             car = self._carrier              # restart: carry, the last good W is kept
             if car is not None:
-                car.keep(sup, fx.g, self._tone.w, self._model_at)
+                car.keep(sup, fx.g)
             if sup.take_restart():           # W from 0, the online models alert (P = δ·I)
                 fx.g[:] = 0.0
                 fx.eta = p['mu'] * sup.scale     # backed off (supervisor_backoff)
@@ -584,7 +583,7 @@ class FeedforwardFxLMS(Core):
                     rls.P = np.asfortranarray(np.eye(rls.n) * rls.delta)
                 if car is not None:
                     car.restarted()
-            elif car is not None and (w := car.carry(sup, self._model_at, fx.g.size)) is not None:
+            elif car is not None and (w := car.carry(sup, fx.g.size)) is not None:
                 fx.g[:] = w                  # the level measured: the kept W, carried over
         u = c + delta
         if u > p['u_max']:

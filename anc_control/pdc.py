@@ -45,7 +45,7 @@ from anc_control.estimators import RLS, Projection
 from anc_control.fir import LMS, FxLMS
 from anc_control.poles import guarded, refused, stabilise
 from anc_control.schema import MAX_ORDER, Param, Schema
-from anc_control.supervisor import SUPERVISOR_PARAMS, WeightCarrier, make_supervisor
+from anc_control.supervisor import SUPERVISOR_PARAMS, make_carrier, make_supervisor
 from anc_core import kernels as _K
 from anc_core.core import Core
 
@@ -376,8 +376,7 @@ class PlantDisturbanceCanceler(Core):
     def _build_supervisor(self) -> None:
         p = self._p
         self._sup = make_supervisor(p)
-        self._carrier = (WeightCarrier(p['supervisor_window'] // 4)
-                         if self._sup is not None and p['supervisor_restart'] == 'carry' else None)
+        self._carrier = make_carrier(p, self._sup, self._tone_w, self._model_at)
 
     # ------------------------------------------------------------------ construction / reset
     def _cache_settings(self) -> None:
@@ -987,12 +986,12 @@ class PlantDisturbanceCanceler(Core):
             c *= gain
             car = self._carrier if self._online else None    # restart: carry (online W)
             if car is not None:
-                car.keep(sup, self._fx.g, self._tone_w(), self._model_at)
+                car.keep(sup, self._fx.g)
             if sup.take_restart():
                 self._supervisor_restart(sup.scale)
                 if car is not None:
                     car.restarted()
-            elif car is not None and (w := car.carry(sup, self._model_at, self._fx.g.size)) is not None:
+            elif car is not None and (w := car.carry(sup, self._fx.g.size)) is not None:
                 self._fx.g[:] = w            # the level measured: the kept W, carried over
         u = c + delta_k
         if u > self._u_max:

@@ -47,7 +47,7 @@ import numpy as np
 from anc_control.schema import Param
 
 __all__ = ['Supervisor', 'SUPERVISOR_PARAMS', 'supervisor_settings', 'make_supervisor',
-           'carry_weights', 'WeightCarrier']
+           'carry_weights', 'WeightCarrier', 'make_carrier']
 
 #: the supervisor's parameters, as a controller declares them (a change rebuilds the supervisor)
 SUPERVISOR_PARAMS = {
@@ -245,6 +245,15 @@ class Supervisor:
                 'supervisor_state': {MEASURE: 0, RUN: 1, FADE: 2, OFF: 3}[self.state]}
 
 
+def make_carrier(p: dict, sup: Supervisor | None, tone: Callable[[], float],
+                 model_at: Callable[[float], complex]) -> WeightCarrier | None:
+    """The :class:`WeightCarrier` of a controller's settings ``p`` with its supervisor ``sup``
+    (None without a supervisor or with ``supervisor_restart: zero``)."""
+    if sup is None or p['supervisor_restart'] != 'carry':
+        return None
+    return WeightCarrier(p['supervisor_window'] // 4, tone, model_at)
+
+
 def make_supervisor(p: dict, log: Callable[[str], None] | None = None) -> Supervisor | None:
     """The :class:`Supervisor` of a controller's settings ``p`` (its ``supervisor_*`` keys), or
     None when ``p['supervisor']`` is off."""
@@ -277,10 +286,14 @@ class WeightCarrier:
     level (W, the tone, the model's response there); :meth:`restarted` at a restart;
     :meth:`carry` at each sample after it returns, once the level has been measured again, the
     kept W through the re-identified model's change at the tone (:func:`carry_weights`; None
-    when there is nothing to carry)."""
+    when there is nothing to carry). ``tone()`` gives the controller's tone estimate (rad/sample,
+    NaN without one) and ``model_at(ω)`` its model's response there; both are asked only when
+    W is kept or carried, never on the other samples."""
 
-    def __init__(self, every: int):
+    def __init__(self, every: int, tone: Callable[[], float],
+                 model_at: Callable[[float], complex]):
         self.every = max(1, int(every))
+        self.tone, self.model_at = tone, model_at
         self._n = 0
         self.w: np.ndarray | None = None
         self.omega = math.nan
@@ -288,19 +301,21 @@ class WeightCarrier:
         self.pending = False
         self.carried = 0
 
-    def keep(self, sup: Supervisor, w: np.ndarray, omega: float,
-             model_at: Callable[[float], complex]) -> None:
+    def keep(self, sup: Supervisor, w: np.ndarray) -> None:
         self._n += 1
-        if self.pending or self._n % self.every or not sup.below or not math.isfinite(omega):
+        if self.pending or self._n % self.every or not sup.below:
             return
-        r = complex(model_at(omega))
+        omega = self.tone()
+        if not math.isfinite(omega):
+            return
+        r = complex(self.model_at(omega))
         if np.isfinite(r) and r != 0:
             self.w, self.omega, self.response = w.copy(), omega, r
 
     def restarted(self) -> None:
         self.pending = self.w is not None
 
-    def carry(self, sup: Supervisor, model_at: Callable[[float], complex], size: int):
+    def carry(self, sup: Supervisor, size: int):
         """The W to take now (``size`` taps: a W kept before the filter was re-sized is not
         carried), or None."""
         if not self.pending or sup.state != RUN:
@@ -309,7 +324,7 @@ class WeightCarrier:
         assert self.w is not None
         if self.w.size != size:
             return None
-        out = carry_weights(self.w, self.response, complex(model_at(self.omega)), self.omega)
+        out = carry_weights(self.w, self.response, complex(self.model_at(self.omega)), self.omega)
         if out is not None:
             self.carried += 1
         return out

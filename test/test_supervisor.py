@@ -281,15 +281,19 @@ def test_a_w_kept_before_the_filter_was_resized_is_not_carried():
         state, ms, level = RUN, 0.1, 1.0
         below = True
 
-    car = WeightCarrier(every=1)
-    car.keep(Sup(), np.ones(8), 0.3, lambda om: 1.0 + 0.0j)
+    model = [1.0 + 0.0j]
+    car = WeightCarrier(1, lambda: 0.3, lambda om: model[0])
+    car.keep(Sup(), np.ones(8))
     car.restarted()
     sup = Sup()
     sup.state = MEASURE
-    assert car.carry(sup, lambda om: -1.0 + 0.0j, 8) is None and car.pending   # not yet
+    model[0] = -1.0 + 0.0j                                   # the re-identified model
+    assert car.carry(sup, 8) is None and car.pending          # not yet
     sup.state = RUN
-    assert car.carry(sup, lambda om: -1.0 + 0.0j, 16) is None and not car.pending
-    car.keep(Sup(), np.ones(16), 0.3, lambda om: 1.0 + 0.0j)
+    assert car.carry(sup, 16) is None and not car.pending
+    model[0] = 1.0 + 0.0j
+    car.keep(Sup(), np.ones(16))
     car.restarted()
-    np.testing.assert_allclose(car.carry(Sup(), lambda om: -1.0 + 0.0j, 16), -np.ones(16))
+    model[0] = -1.0 + 0.0j
+    np.testing.assert_allclose(car.carry(Sup(), 16), -np.ones(16))
     assert car.carried == 1
