@@ -31,7 +31,7 @@ venv: $(DEVSTAMP)
 study: $(STAMP)
 	$(VENV)/bin/anc study --out $(OUT)
 
-# beyond the paper: config/scenarios.yaml x str, pdc-B, fixed, fixed-str, fxlms (5 seeds)
+# beyond the paper: the scenarios x the configurations of config/scenarios.yaml (5 seeds)
 scenarios: $(STAMP)
 	$(VENV)/bin/anc study --scenarios --out $(OUT)
 

@@ -37,6 +37,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from anc_bench.cases import CONTROLLER_CASES, BenchSettings, run_controller_case, run_rls_group
+from anc_bench.config import bench_cases
 from anc_bench.kernels import KERNEL_CASES, SIMULATE_CASES, run_jit_case, run_kernel_group, run_simulate_case
 from anc_bench.timing import SkipCase, load_average, machine_info
 
@@ -112,8 +113,8 @@ def _realtime(rate_hz: int) -> Callable[[BenchSettings], list[dict]]:
 
 def _host(name: str) -> Callable[[BenchSettings], list[dict]]:
     def run(s: BenchSettings) -> list[dict]:
-        from anc_bench.host_cases import HOST_CASES, run_realtime_host
-        seconds = max(s.host_s, 3.0) if 'swap' in name else s.host_s
+        from anc_bench.host_cases import HOST_CASES, HOST_EVENTS, run_realtime_host
+        seconds = max(s.host_s, 3.0) if name in HOST_EVENTS else s.host_s
         return [run_realtime_host(name, seconds, _references(HOST_CASES[name][3], s))]
     return run
 
@@ -132,10 +133,7 @@ GROUPS += [
     (('rclpy-pingpong', 'graph-isolator-str'), _pingpong_and_graph),
     (('realtime-2khz',), _realtime(2000)),
     (('realtime-3khz',), _realtime(3000)),
-    (('realtime-host-duct-str-3khz',), _host('realtime-host-duct-str-3khz')),
-    (('realtime-host-magnetostrictive-str-2khz',), _host('realtime-host-magnetostrictive-str-2khz')),
-    (('realtime-host-duct-pdc-3khz',), _host('realtime-host-duct-pdc-3khz')),
-    (('realtime-host-swap-magnetostrictive-2khz',), _host('realtime-host-swap-magnetostrictive-2khz')),
+    *(((_name,), _host(_name)) for _name in bench_cases()['hosts']),
     (('discovery-parameters',), _discovery),
     (('discovery-first-sample',), _first_sample),
 ]

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from anc_bench.config import bench_cases
 from anc_bench.timing import summarize, time_interleaved, time_steps
 
 __all__ = ['BenchSettings', 'NumpyNaiveRLS', 'run_rls_group', 'run_controller_case', 'CONTROLLER_CASES']
@@ -114,15 +115,11 @@ def run_rls_group(s: BenchSettings) -> list[dict]:
     return out
 
 
-#: name -> (experiment, controller of the registry, overrides of its config section)
-CONTROLLER_CASES = {
-    'str-duct': ('duct', 'str', {}),
-    'str-duct-rls': ('duct', 'str', {'estimator': 'rls'}),
-    'pdc-duct': ('duct', 'pdc', {'tuning': 'online', 'scheme': 'B'}),
-    'str-isolator': ('isolator', 'str', {}),
-    'pdc-isolator-B': ('isolator', 'pdc', {'tuning': 'online', 'scheme': 'B'}),
-    'str-magnetostrictive': ('magnetostrictive', 'str', {}),
-}
+#: name -> (experiment, controller of the registry, overrides of its config section): the
+#: ``controllers`` of ``config/bench.yaml``
+CONTROLLER_CASES = {n: (c['experiment'], c['controller'], dict(c.get('section') or {}))
+                    for n, c in bench_cases()['controllers'].items()}
+
 
 def run_controller_case(name: str, s: BenchSettings) -> dict:
     """One controller step including its estimator, replayed on a recorded closed-loop run."""

@@ -20,9 +20,10 @@ from anc_suite.ros.shm import clean_shm
 from anc_suite.ros.shm import shm_files as _shm_files
 
 #: per node: a live parameter that a discovery probe reads and writes back unchanged (so the
-#: node's behaviour does not change); a controller not listed: ``input_timeout_s``
-_PROBED = {'plant': 'actuation_timeout_s', 'identifier': 'forgetting', 'str': 'forgetting',
-           'pdc': 'eta', 'dither': 'amplitude', 'recorder': 'split_every_s'}
+#: node's behaviour does not change); a section not listed (every controller):
+#: ``input_timeout_s``
+_PROBED = {'plant': 'actuation_timeout_s', 'identifier': 'forgetting', 'dither': 'amplitude',
+           'recorder': 'split_every_s'}
 
 
 def _probe_parameters() -> dict:

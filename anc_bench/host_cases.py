@@ -15,23 +15,23 @@ from pathlib import Path
 
 import numpy as np
 
+from anc_bench.config import bench_cases
 from anc_bench.ros import _case_env, _executable, _stop
+from anc_compose.registry import CONTROLLERS
 from anc_suite import registry
 from anc_suite.ros.shm import clean_shm
 from anc_suite.ros.shm import shm_files as _shm_files
 
-#: host case → (experiment, controllers composed, driving topic, rate)
-HOST_CASES = {
-    'realtime-host-duct-str-3khz': ('duct', ['str'], 'str/u', 3000),
-    'realtime-host-magnetostrictive-str-2khz': ('magnetostrictive', ['str'], 'str/u', 2000),
-    'realtime-host-duct-pdc-3khz': ('duct', ['pdc'], 'pdc/u', 3000),
-    'realtime-host-swap-magnetostrictive-2khz': ('magnetostrictive', ['str', 'pdc'], 'str/u', 2000),
-}
+#: host case → (experiment, controllers composed, driving topic, rate): the ``hosts`` of
+#: ``config/bench.yaml`` (the first controller drives the plant)
+HOST_CASES = {n: (c['experiment'], list(c['controllers']),
+                  CONTROLLERS[c['controllers'][0]].topic, int(c['rate_hz']))
+              for n, c in bench_cases()['hosts'].items()}
 
 
-#: the swap case: (fraction of the run, node, parameter, value); value None: η × 2
-HOST_EVENTS = [(0.3, 'plant', 'actuation_topic', 'pdc/u'), (0.5, 'pdc', 'eta', None),
-               (0.7, 'plant', 'actuation_topic', 'str/u'), (0.85, 'str', 'forgetting', 0.9995)]
+#: host case → its live changes: (fraction of the run, node, parameter, value); value None: × 2
+HOST_EVENTS = {n: [tuple(e) for e in c['events']]
+               for n, c in bench_cases()['hosts'].items() if c.get('events')}
 
 
 _HOST_REPORT = re.compile(
@@ -237,7 +237,7 @@ def run_realtime_host(name: str, duration_s: float, refs: dict) -> dict:
     samples = int(round(duration_s * rate))
     env = _case_env()
     ns = f'/rthost{os.getpid()}_{random.SystemRandom().randrange(16**6):06x}'
-    events = HOST_EVENTS if 'swap' in name else None
+    events = HOST_EVENTS.get(name)
     shm_before = _shm_files()
     try:
         with tempfile.TemporaryDirectory(prefix='anc-bench-host-') as tmp:

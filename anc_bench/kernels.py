@@ -23,6 +23,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from anc_bench.config import bench_cases
 from anc_bench.timing import SkipCase, summarize, time_interleaved
 
 __all__ = ['KERNEL_CASES', 'SIMULATE_CASES', 'run_kernel_group', 'run_jit_case', 'run_simulate_case']
@@ -45,14 +46,11 @@ KERNEL_CASES = {
     'kernel-schur-cohn-100': ('schur_cohn', 100),
 }
 
-#: case name → simulate configuration
+#: case name → simulate configuration: the ``simulate`` cases of ``config/bench.yaml``
 SIMULATE_CASES: dict[str, dict] = {
-    'simulate-isolator-str-kernels': {'experiment': 'isolator', 'controller': 'str'},
-    'simulate-duct-pdc-B-kernels': {'experiment': 'duct', 'controller': 'pdc',
-                                    'pdc': {'tuning': 'online', 'scheme': 'B'}},
-    'simulate-isolator-pdc-B-kernels': {'experiment': 'isolator', 'controller': 'pdc',
-                                        'pdc': {'tuning': 'online', 'scheme': 'B'}},
-}
+    n: {'experiment': c['experiment'], 'controller': c['controller'],
+        **({c['controller']: dict(c['section'])} if c.get('section') else {})}
+    for n, c in bench_cases()['simulate'].items()}
 
 _BLOCK = 64      # samples per call of the block kernels (fir_block, delay_push_block)
 

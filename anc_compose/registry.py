@@ -143,6 +143,9 @@ class Controller(Section):
     loop_model : bool
         Its loop runs on its plant model P̂ (the PDC): the study records the model's snapshots
         and judges its phase at the tone ("model off" beyond 90°).
+    study_row : bool
+        ``anc study`` runs it on every plant as a row beyond the paper (its section as each
+        parameter file gives it; the paper's runs are ``config/study.yaml``).
     """
 
     topic: str = ''
@@ -156,6 +159,7 @@ class Controller(Section):
     cost: int = 1
     c_topic: str = ''
     loop_model: bool = False
+    study_row: bool = False
 
     @property
     def inputs(self) -> tuple:
@@ -199,7 +203,7 @@ CONTROLLERS: dict[str, Controller] = {
                         multichannel='anc_control.multichannel:make_multichannel_fxlms'),
     'imc': Controller('imc', 'anc_control.imc:FeedbackImcFxLMS', 'anc_control.imc:IMC_SCHEMA',
                       _controller_params(True), topic='imc/u', topics=('imc/u',), dither=True,
-                      code=4, cost=4),
+                      code=4, cost=4, study_row=True),
 }
 
 

@@ -25,14 +25,27 @@
 #            phase error that a filtered-x or model-based controller tolerates
 # secondary-primary-change: the same flip and, at the same sample, the primary path's gain
 #            x 1.5 (+3.5 dB): both paths change at once
-# The scenario study's controllers (anc study --scenarios): these settings on top of each
-# config/<plant>.yaml section, for the adapting controllers and their frozen copies alike. RLS
-# tracking by covariance resetting on a detected change (reset_threshold 25, the recommended
-# value): with forgetting 1 (the paper) a converged RLS has a small P and barely moves after a
-# change.
+# The scenario study (anc study --scenarios).
+#   configurations: the rows of its table (their `controller` column), in order: `controller`
+#            (the registry's), `section` (settings of its section on top of config/<plant>.yaml),
+#            `frozen_of` (it is that configuration frozen at the onset: the difference is the
+#            adaptation alone), `judged` (its re-convergence after the jump is checked: back
+#            within 3 dB)
+#   settings: per controller of the registry, settings on top of each config/<plant>.yaml
+#            section, for the adapting configurations and their frozen copies alike. RLS
+#            tracking by covariance resetting on a detected change (reset_threshold 25, the
+#            recommended value): with forgetting 1 (the paper) a converged RLS has a small P and
+#            barely moves after a change.
 study:
-  str: {reset_threshold: 25.0}
-  pdc: {reset_threshold: 25.0}
+  configurations:
+    str: {controller: str, judged: true}
+    pdc-B: {controller: pdc, section: {tuning: online, scheme: B}, judged: true}
+    fixed: {controller: pdc, section: {tuning: online, scheme: B}, frozen_of: pdc-B}
+    fixed-str: {controller: str, frozen_of: str}
+    fxlms: {controller: fxlms}
+  settings:
+    str: {reset_threshold: 25.0}
+    pdc: {reset_threshold: 25.0}
 isolator:
   onset_s: 1000.0          # 20000 samples (dt = 0.05 time units)
   after_s: 250.0           # the study's segment after the change: 5000 samples

@@ -18,6 +18,8 @@ import sys
 
 import numpy as np
 
+from anc_compose.registry import CONTROLLERS
+
 
 def _db(r, a: int, b: int) -> float:
     return 20.0 * math.log10(float(np.sqrt(np.mean(r.y_uncontrolled[a:b] ** 2))
@@ -30,7 +32,9 @@ def main(argv=None) -> int:
     ap.add_argument('--onset', type=int, default=5000, help='samples before the flip')
     ap.add_argument('--after', type=int, default=4200, help='samples after the flip')
     ap.add_argument('--scenario', default='secondary-change')
-    ap.add_argument('--controller', default='fxlms', choices=('fxlms', 'pdc', 'imc'))
+    ap.add_argument('--controller', default='fxlms',
+                    choices=tuple(n for n, c in CONTROLLERS.items() if c.dither),
+                    help='a controller of the registry with a dithered path model')
     ap.add_argument('--restart', default='carry', choices=('carry', 'zero'),
                     help="the supervisor's restart (supervisor_restart)")
     args = ap.parse_args(argv)

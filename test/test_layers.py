@@ -274,3 +274,44 @@ def test_the_length_check_counts_and_accepts_a_reason(tmp_path):
     told = tmp_path / 'told.py'
     told.write_text(f'def f():\n    {LONG_REASON} one table, read top to bottom\n' + body)
     assert long_functions(told) == []
+
+
+#: the modules that are the registries: the controllers, the nodes, the plants
+REGISTRIES = ('anc_compose/registry.py', 'anc_suite/registry.py', 'anc_plants/__init__.py')
+
+
+def _names() -> set:
+    from anc_compose.registry import CONTROLLERS
+    from anc_plants import PLANTS
+
+    return set(CONTROLLERS) | set(PLANTS)
+
+
+def name_lists(path: Path, names: set) -> list[str]:
+    """The tuples, lists, sets and dict keys in ``path`` that hold two or more controller or
+    plant names (a topic or node path counts by its first part: ``'str/u'``, ``'/pdc'``)."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):
+        elts = (node.elts if isinstance(node, (ast.Tuple, ast.List, ast.Set))
+                else node.keys if isinstance(node, ast.Dict) else [])
+        hits = [e.value for e in elts if isinstance(e, ast.Constant) and isinstance(e.value, str)
+                and e.value.strip('/').split('/')[0] in names]
+        if len(hits) >= 2:
+            out.append(f'line {node.lineno}: {hits}')
+    return out
+
+
+def test_no_list_of_controller_or_plant_names_outside_the_registries():
+    """A controller or plant added to the registry reaches every table: none keeps its own list
+    (the study's, the bench's and the scenario study's tables are config/*.yaml)."""
+    names = _names()
+    found = {rel: f for p in MODULES if (rel := str(p.relative_to(ROOT))) not in REGISTRIES
+             and (f := name_lists(p, names))}
+    assert not found, found
+
+
+def test_the_name_check_finds_a_list(tmp_path):
+    bad = tmp_path / 'bad.py'
+    bad.write_text("TOPICS = ('str/u', 'pdc/u')\nCOST = {'isolator': 1, 'duct': 2}\nONE = ('str',)\n")
+    assert name_lists(bad, _names()) == ["line 1: ['str/u', 'pdc/u']",
+                                         "line 2: ['isolator', 'duct']"]

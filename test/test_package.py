@@ -44,7 +44,8 @@ def test_share_holds_package_xml_and_configs(workspace):
     share = workspace / 'install' / 'anc_suite' / 'share' / 'anc_suite'
     assert (share / 'package.xml').is_file()
     configs = sorted(p.name for p in (share / 'config').glob('*.yaml'))
-    assert configs == ['duct.yaml', 'isolator.yaml', 'magnetostrictive.yaml', 'scenarios.yaml']
+    assert configs == sorted(p.name for p in (ROOT / 'config').glob('*.yaml'))
+    assert {'study.yaml', 'scenarios.yaml'} <= set(configs)
 
 
 def test_sourced_workspace_runs_installed_executable_and_finds_package(workspace):

@@ -7,6 +7,7 @@ import pytest
 from anc_compose import registry
 from anc_compose.registry import CONTROLLERS, SECTIONS
 from anc_compose.simulate import CONTROLLER_KINDS, make_controller, make_dither, resolve_config
+from anc_plants import PLANTS
 
 
 def test_sections_and_controllers():
@@ -24,7 +25,7 @@ def test_sections_and_controllers():
     assert CONTROLLERS['fxlms'].reference and not CONTROLLERS['str'].reference
     plant = SECTIONS['plant'].full_schema()
     assert plant['actuation_topic'].choices == (*registry.actuation_topics(), 'none')
-    assert plant['plant'].choices == ('isolator', 'magnetostrictive', 'duct', 'fir', 'lti')
+    assert plant['plant'].choices == tuple(PLANTS)
     for name, sec in SECTIONS.items():
         own = sec.node_params
         assert own and all(p.node for p in own.values()), name

@@ -32,14 +32,14 @@ def test_the_layout_is_sros2s(keystore):
     for kind in ('identity_ca', 'permissions_ca'):
         assert (keystore / 'public' / f'{kind}.cert.pem').resolve() == \
             (keystore / 'public' / 'ca.cert.pem').resolve()
-    for e in ('plant', 'str', 'pdc', 'fxlms', 'identifier', 'dither', 'recorder'):
-        d = keystore / 'enclaves' / e
+    for e in ENCLAVES:
+        d = keystore / 'enclaves' / e.strip('/')
         for f in ('cert.pem', 'key.pem', 'permissions.xml', 'permissions.p7s', 'governance.p7s',
                   'identity_ca.cert.pem', 'permissions_ca.cert.pem'):
             assert (d / f).is_file(), (e, f)        # (the links resolve)
         assert (d / 'governance.p7s').resolve() == (keystore / 'enclaves' / 'governance.p7s').resolve()
         assert oct((d / 'key.pem').stat().st_mode & 0o777) == '0o600'
-        assert f'<subject_name>CN=/{e}</subject_name>' in (d / 'permissions.xml').read_text()
+        assert f'<subject_name>CN={e}</subject_name>' in (d / 'permissions.xml').read_text()
 
 
 def test_certificates_chain_to_the_ca(keystore):

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 import anc_msgs_py
+from anc_compose.registry import actuation_topics
 from anc_suite.bag import reader as bag_reader
 from anc_suite.bag.writer import BagError
 
@@ -471,8 +472,9 @@ def _plot_model(data, others: dict, dt_value, scale: float, out: Path, bagname: 
     return None
 
 
-#: the controllers' u topics a bag may hold (which one drove the plant is read from plant/u)
-CONTROL_TOPICS = ('str/u', 'pdc/u', 'fxlms/u')
+#: the controllers' u topics a bag may hold (which one drove the plant is read from plant/u):
+#: the registry's
+CONTROL_TOPICS = actuation_topics()
 
 
 def driven_span(data, others: dict) -> tuple[str, int, int] | None:

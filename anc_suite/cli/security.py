@@ -27,11 +27,12 @@ import datetime
 import os
 from pathlib import Path
 
+from anc_suite.registry import COMPOSED, NODES
+
 __all__ = ['register', 'ENCLAVES', 'create_keystore', 'main_security']
 
 #: the enclaves the suite's processes run in (their node names), and the tools'
-ENCLAVES = ('/plant', '/identifier', '/str', '/pdc', '/fxlms', '/imc', '/dither', '/recorder',
-            '/audio_io', '/realtime_host', '/anc')
+ENCLAVES = (*(f'/{section}' for section in NODES), *(f'/{exe}' for exe in COMPOSED), '/anc')
 
 VALID_DAYS = 3650
 

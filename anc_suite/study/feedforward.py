@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ['CASES', 'COHERENCE_MIN', 'offline_models', 'coherent_band', 'band_attenuation_db',
+__all__ = ['CASES', 'FEEDFORWARD', 'COHERENCE_MIN', 'offline_models', 'coherent_band', 'band_attenuation_db',
            'run_case', 'measure', 'main']
 
 FS = 3000.0
@@ -51,11 +51,43 @@ OFFLINE: dict[str, Any] = {'samples': 20000, 'amplitude': 0.5, 'n': 50, 'm': 50,
 #: the broadband FxLMS: W length and step (normalised), chosen on seed 1 among
 #: (64, 128, 256) taps × μ in 0.01 … 0.2 (μ ≥ 0.1 diverges)
 BROADBAND_FXLMS: dict[str, Any] = {'fir_length': 128, 'mu': 0.03, 'dither_amplitude': 0.0}
-#: (scenario, controller, feedback neutralisation) of every case
-CASES = (('tone', 'fxlms', 'none'), ('tone', 'fxlms', 'online'), ('tone', 'fxlms', 'given'),
-         ('tone', 'str', None), ('tone', 'pdc', None),
-         ('broadband', 'fxlms', 'none'), ('broadband', 'fxlms', 'given'),
-         ('broadband', 'str', None), ('broadband', 'pdc', None))
+#: the feedback neutralisations of the feedforward controller per scenario (the broadband runs
+#: model both paths offline: no online neutralisation)
+NEUTRALISATIONS = {'tone': ('none', 'online', 'given'), 'broadband': ('none', 'given')}
+
+
+def _feedforward() -> str:
+    """The registry's first controller on the plant's reference (the FxLMS)."""
+    from anc_compose.registry import CONTROLLERS
+
+    found = [c.name for c in CONTROLLERS.values() if c.reference]
+    if not found:
+        raise ValueError('the feedforward study needs a controller on the reference (plant/x)')
+    return found[0]
+
+
+def _baselines() -> tuple:
+    """The paper's controllers of the duct (its runs in ``config/study.yaml``)."""
+    from anc_suite.study.runs import RUNS
+
+    return tuple(dict.fromkeys(r.controller for r in RUNS
+                               if r.plant == 'duct' and r.paper_db is not None))
+
+
+#: the feedforward controller of the study
+FEEDFORWARD = _feedforward()
+
+def _cases() -> tuple:
+    out: list = []
+    for sc, modes in NEUTRALISATIONS.items():
+        out += [(sc, FEEDFORWARD, nz) for nz in modes]
+        out += [(sc, c, None) for c in _baselines()]
+    return tuple(out)
+
+
+#: (scenario, controller, feedback neutralisation) of every case: the feedforward controller
+#: with each neutralisation, then the paper's controllers on the duct
+CASES = _cases()
 
 
 def _plant_section(scenario: str, seed: int) -> dict:
@@ -158,8 +190,8 @@ def run_case(job) -> dict:
     n = SAMPLES[scenario]
     cfg: dict = {'experiment': 'duct', 'controller': ctrl, 'samples': n,
                  **_seed_sections(scenario, seed)}
-    if ctrl == 'fxlms':
-        cfg['fxlms'] = {**cfg.get('fxlms', {}), **_fxlms_section(scenario, neutralise, models)}
+    if ctrl == FEEDFORWARD:
+        cfg[ctrl] = {**cfg.get(ctrl, {}), **_fxlms_section(scenario, neutralise, models)}
     with single_blas_thread():
         res = simulate(cfg)
     y0, y = res.y_uncontrolled, res.y
@@ -236,10 +268,10 @@ def measure(seeds=range(1, 11), workers: int | None = None, progress=None) -> di
     for sc, a, b in (('tone', 'online', 'none'), ('tone', 'given', 'none'),
                      ('broadband', 'given', 'none')):
         va = [r[key[sc]] if not r['diverged'] else math.nan for r in rows
-              if r['scenario'] == sc and r['controller'] == 'fxlms' and r['neutralisation'] == a]
+              if r['scenario'] == sc and r['controller'] == FEEDFORWARD and r['neutralisation'] == a]
         vb = [r[key[sc]] if not r['diverged'] else math.nan for r in rows
-              if r['scenario'] == sc and r['controller'] == 'fxlms' and r['neutralisation'] == b]
-        comparisons.append({'scenario': sc, 'a': f'fxlms/{a}', 'b': f'fxlms/{b}',
+              if r['scenario'] == sc and r['controller'] == FEEDFORWARD and r['neutralisation'] == b]
+        comparisons.append({'scenario': sc, 'a': f'{FEEDFORWARD}/{a}', 'b': f'{FEEDFORWARD}/{b}',
                             **paired_difference(va, vb)})
     return {'seeds': seeds,
             'seed_rule': ('seed s = the plant seed; every other seed of the loop (the dither '

@@ -82,11 +82,16 @@ def _graph_run(plant: str, controller: str, samples: int, overrides: dict, bag: 
     return result.counters, models
 
 
-#: what the study reads from a run's bag (the other recorded topics are for the user)
-_METRIC_TOPICS = ('plant/y', 'plant/u', 'dither/delta', 'pdc/c', 'pdc/d_hat', 'plant/d')
+def _metric_topics(controller: str) -> tuple:
+    """What the study reads from a run's bag (the other recorded topics are for the user): y,
+    the applied u, the dither, the controller's c(k) and disturbance estimate (``…/d_hat``) if
+    it publishes them, and the true d."""
+    entry = CONTROLLERS[controller]
+    own = (entry.c_topic, *(t for t in entry.topics if t.endswith('/d_hat')))
+    return ('plant/y', 'plant/u', 'dither/delta', *(t for t in own if t), 'plant/d')
 
 
-def _load(bag: Path, topics=_METRIC_TOPICS) -> dict:
+def _load(bag: Path, topics: tuple) -> dict:
     """The sample series of ``topics`` that ``bag`` has, by their names without the namespace
     (``plant/y``)."""
     from anc_suite.bag.reader import read_bag
@@ -181,7 +186,7 @@ def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, y_ref: np.ndarra
     the end (resets in the tail, its final model). The exact floor drives a plant copy with the
     controller's output without the dither: ``pdc/c`` where the bag has it, else u − δ."""
     n = cfg['samples']
-    run = _load(run_bag)['series']
+    run = _load(run_bag, _metric_topics(spec.controller))['series']
     y = _dense(run['plant/y'], n)
     u = _dense(run['plant/u'], n)
     if np.isnan(y).any():
@@ -196,10 +201,11 @@ def _metrics_from_bags(spec: RunSpec, cfg: dict, run_bag: Path, y_ref: np.ndarra
     metrics = seed_metrics(spec.controller, cfg, y_ref, y, u, y_floor, plant=plant,
                            resets_in_tail=ends.get('resets_in_tail', 0),
                            theta_model=ends.get('theta_model'))
-    if 'pdc/d_hat' in run and 'plant/d' in run:
+    d_hat = next((t for t in run if t.endswith('/d_hat')), None)
+    if d_hat is not None and 'plant/d' in run:
         from anc_suite.bag.analysis import series_error
 
-        err = series_error(run['pdc/d_hat'], run['plant/d'])
+        err = series_error(run[d_hat], run['plant/d'])
         if err is not None:
             metrics['d_hat_error_db'] = err['error_db']
     arrays = {'y': y, 'y_ref': y_ref, 'u': u, 'dither': dither, 'dt': plant.dt,

@@ -182,9 +182,9 @@ def register(sub) -> None:
                    help=f'seeds per run (default {DEFAULT_SEEDS}, --scenarios: 5; seed 1 through the '
                         'node graph, the others in-process; mean and 95 %% interval reported)')
     p.add_argument('--scenarios', action='store_true',
-                   help='run the scenario study instead (config/scenarios.yaml x str, pdc-B, fixed, '
-                        'fixed-str, fxlms; in-process; writes scenarios.json and its section of '
-                        'report.md)')
+                   help='run the scenario study instead (the scenarios x the configurations of '
+                        'config/scenarios.yaml; in-process; writes scenarios.json and its '
+                        'section of report.md)')
     p.add_argument('--scenario', action='append', default=None, metavar='NAME',
                    help='the scenario study on this scenario only (repeatable; implies --scenarios)')
     p.add_argument('--workers', type=int, default=None,

@@ -1,6 +1,8 @@
-"""The runs of ``anc study``: the paper's comparison as a table of runs (:data:`RUNS`), each plant's
-study length and units, the configuration of a run and of its seeds (:func:`_overrides`,
-:func:`_config`), and the rules the study judges by (diverged, converged, floor, verdict).
+"""The runs of ``anc study``: the paper's comparison as a table of runs (:data:`RUNS`: the paper's
+runs of ``config/study.yaml``, then per plant a run of every controller of the registry with
+``study_row``), each plant's study length and units, the configuration of a run and of its
+seeds (:func:`_overrides`, :func:`_config`), and the rules the study judges by (diverged,
+converged, floor, verdict).
 
 Seed 1 of every run goes through the node graph (:mod:`~anc_suite.study.graph_runs`), the other
 seeds in-process (:mod:`~anc_suite.study.seeds`); :mod:`~anc_suite.study.measures` measures a
@@ -11,12 +13,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from anc_compose.experiment import EXPERIMENTS, load_experiment
+from anc_compose.experiment import EXPERIMENTS, config_dir, load_experiment
 from anc_compose.registry import CONTROLLERS, SECTIONS
 from anc_compose.simulate import resolve_config
 from anc_plants import plant_class
 
-__all__ = ['RUNS', 'RunSpec', 'SAMPLES', 'QUICK_SAMPLES', 'DEFAULT_SEEDS', 'DIVERGED_RULE',
+__all__ = ['RUNS', 'RunSpec', 'load_runs', 'SAMPLES', 'QUICK_SAMPLES', 'DEFAULT_SEEDS', 'DIVERGED_RULE',
            'CONVERGED_RULE', 'FLOOR_RULE', 'VERDICT_RULE']
 
 
@@ -50,40 +52,70 @@ def _pdc(tuning: str, scheme: str) -> dict:
     return {'pdc': {'tuning': tuning, 'scheme': scheme}}
 
 
-#: the architecture of the rows beyond the paper: feedback IMC-FxLMS (one sensor, d̂ = y − Ŝ[u])
-_IMC = 'imc (beyond the paper)'
+#: the keys of a run in ``config/study.yaml``: required, then optional
+_RUN_KEYS = ('id', 'plant', 'controller', 'architecture', 'paper_db', 'paper_figure')
+_RUN_OPTIONAL = ('overrides', 'paper_pp', 'paper_pp_ratio', 'paper_note')
 
 
-#: the runs of the comparison, in the paper's order; each plant's rows beyond the paper last
-RUNS = (
-    RunSpec('isolator/str', 'isolator', 'str', 'fig1', 40.0),
-    RunSpec('isolator/pdc-offline-C', 'isolator', 'pdc', 'fig2', 4.07, _pdc('offline', 'C')),
-    RunSpec('isolator/pdc-online-A', 'isolator', 'pdc', 'fig3', 12.58, _pdc('online', 'A')),
-    RunSpec('isolator/pdc-online-B', 'isolator', 'pdc', 'fig4', 22.16, _pdc('online', 'B')),
-    RunSpec('isolator/pdc-online-C', 'isolator', 'pdc', 'fig5', 18.56, _pdc('online', 'C')),
-    RunSpec('isolator/imc', 'isolator', 'imc', _IMC, None),
-    RunSpec('magnetostrictive/str', 'magnetostrictive', 'str', 'fig1', 21.2, paper_pp=(34.56, 3.0),
-            paper_pp_ratio=True),
-    RunSpec('magnetostrictive/pdc-online-B', 'magnetostrictive', 'pdc', 'fig4', 5.66,
-            _pdc('online', 'B'), paper_pp=(34.56, 18.0), paper_pp_ratio=True),
-    RunSpec('magnetostrictive/imc', 'magnetostrictive', 'imc', _IMC, None),
-    RunSpec('duct/str', 'duct', 'str', 'fig1', 32.7, paper_pp=(2 * 1.125, 2 * 0.0625),
-            paper_note='the paper says 32.7 dB; its amplitudes 1.125 → 0.0625 V imply '
-                       f'{20 * math.log10(1.125 / 0.0625):.1f} dB'),
-    RunSpec('duct/pdc-online-B', 'duct', 'pdc', 'fig4', 17.0, _pdc('online', 'B'),
-            paper_pp=(2 * 0.86, 2 * 0.14),
-            paper_note='the paper says 17 dB; its amplitudes 0.86 → 0.14 V imply '
-                       f'{20 * math.log10(0.86 / 0.14):.1f} dB'),
-    RunSpec('duct/imc', 'duct', 'imc', _IMC, None),
-)
+def _run_spec(entry, path) -> tuple[RunSpec, int]:
+    """One run of the runs file and its paper figure; ValueError names the file and the run."""
+    if not isinstance(entry, dict):
+        raise ValueError(f'{path}: every run must be a mapping, got {entry!r}')
+    name = entry.get('id', '?')
+    unknown = sorted(set(entry) - set(_RUN_KEYS) - set(_RUN_OPTIONAL))
+    missing = [k for k in _RUN_KEYS if k not in entry]
+    if unknown or missing:
+        raise ValueError(f'{path}: run {name!r}: ' + '; '.join(
+            ([f'unknown keys {unknown}'] if unknown else [])
+            + ([f'missing keys {missing}'] if missing else [])))
+    pp = entry.get('paper_pp')
+    if pp is not None and not (isinstance(pp, list) and len(pp) == 2):
+        raise ValueError(f'{path}: run {name!r}: paper_pp must be [initial, final], got {pp!r}')
+    note = str(entry.get('paper_note', ''))
+    if note and pp is not None:
+        try:
+            note = note.format(pp_db=20 * math.log10(pp[0] / pp[1]))
+        except (KeyError, IndexError, ValueError, TypeError, ZeroDivisionError) as exc:
+            raise ValueError(f'{path}: run {name!r}: paper_note and paper_pp: {exc!r} (the note '
+                             f'may use {{pp_db}}, the dB that paper_pp implies)') from None
+    try:
+        spec = RunSpec(str(entry['id']), entry['plant'], entry['controller'],
+                       str(entry['architecture']), float(entry['paper_db']),
+                       dict(entry.get('overrides') or {}),
+                       paper_pp=tuple(float(v) for v in pp) if pp is not None else None,
+                       paper_pp_ratio=bool(entry.get('paper_pp_ratio', False)), paper_note=note)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f'{path}: run {name!r}: {exc}') from None
+    return spec, int(entry['paper_figure'])
 
 
-#: the paper's figure numbers of each run's time response (none for a row beyond the paper)
-PAPER_FIGURE = {
-    'isolator/str': 7, 'isolator/pdc-offline-C': 8, 'isolator/pdc-online-A': 9,
-    'isolator/pdc-online-B': 10, 'isolator/pdc-online-C': 11, 'magnetostrictive/str': 13,
-    'magnetostrictive/pdc-online-B': 14, 'duct/str': 16, 'duct/pdc-online-B': 17,
-}
+def load_runs(path=None) -> tuple[tuple[RunSpec, ...], dict]:
+    """The study's runs and the paper's figure of each: the paper's runs of ``path`` (default
+    ``config/study.yaml``), each plant's followed by one run of every controller of the registry
+    with ``study_row`` (beyond the paper)."""
+    import yaml
+
+    path = path or config_dir() / 'study.yaml'
+    with open(path, encoding='utf-8') as fh:
+        doc = yaml.safe_load(fh)
+    if not isinstance(doc, dict) or not isinstance(doc.get('runs'), list):
+        raise ValueError(f'{path}: must hold a list `runs`')
+    paper = [_run_spec(e, path) for e in doc['runs']]
+    ids = [s.id for s, _ in paper]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f'{path}: run ids must be unique, got {ids}')
+    beyond = [c for c in CONTROLLERS.values() if c.study_row]
+    out: list[RunSpec] = []
+    for plant in EXPERIMENTS:
+        out += [s for s, _ in paper if s.plant == plant]
+        out += [RunSpec(f'{plant}/{c.name}', plant, c.name, f'{c.name} (beyond the paper)', None)
+                for c in beyond]
+    return tuple(out), {s.id: fig for s, fig in paper}
+
+
+#: the runs of the comparison, in the paper's order, each plant's rows beyond the paper last;
+#: and the paper's figure number of each run's time response (none for a row beyond the paper)
+RUNS, PAPER_FIGURE = load_runs()
 
 
 #: units of y and u of each experiment (its plant class's ``y_unit``, ``u_unit``)

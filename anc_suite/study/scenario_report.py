@@ -11,6 +11,7 @@ from anc_suite.study.cells import ci, num
 from anc_suite.study.runs import (
     _time_unit,
 )
+from anc_suite.study.scenario_configs import FROZEN_OF, JUDGED
 
 __all__ = ['scenario_study_section', 'scenario_study_table', 'scenario_acceptance',
            'scenario_study_figures', 'write_scenario_study_section']
@@ -107,15 +108,15 @@ def scenario_acceptance(doc: dict) -> dict:
     plants = list(dict.fromkeys(r['plant'] for r in doc['rows']))
     out: dict = {'jump': {}, 'matters': {}}
     for p in plants:
-        jump = {c: _rise(by[(p, 'jump', c)]) for c in ('str', 'pdc-B', 'fixed', 'fixed-str')
+        jump = {c: _rise(by[(p, 'jump', c)]) for c in (*JUDGED, *FROZEN_OF)
                 if (p, 'jump', c) in by}
         out['jump'][p] = jump
         hits = []
         for (pp, s, c), r in by.items():
-            if pp != p or c not in ('fixed', 'fixed-str'):
+            if pp != p or c not in FROZEN_OF:
                 continue
             loss = _fixed_loss(r)
-            twin = {'fixed': 'pdc-B', 'fixed-str': 'str'}[c]
+            twin = FROZEN_OF[c]
             adapt = {a: _rise(by[(p, s, a)]) for a in (twin,) if (p, s, a) in by}
             ok = [a for a, v in adapt.items() if math.isfinite(v) and v <= 3.0
                   and not by[(p, s, a)]['diverged']]
@@ -133,9 +134,10 @@ def _acceptance_lines(doc: dict) -> list[str]:
         if not jump:
             continue
         cells = ', '.join(f'`{c}` {v:+.1f} dB' for c, v in jump.items() if math.isfinite(v))
-        ok = all(math.isfinite(jump.get(c, math.nan)) and jump[c] <= 3.0 for c in ('str', 'pdc-B'))
-        lines.append(f'- {p}, jump: y after re-convergence against before: {cells} — STR and '
-                     f'PDC-B {"both within" if ok else "NOT both within"} 3 dB.')
+        ok = all(math.isfinite(jump.get(c, math.nan)) and jump[c] <= 3.0 for c in JUDGED)
+        judged = ' and '.join(f'`{c}`' for c in JUDGED)
+        lines.append(f'- {p}, jump: y after re-convergence against before: {cells} — {judged} '
+                     f'{"all within" if ok else "NOT all within"} 3 dB.')
     for p, hits in acc['matters'].items():
         if hits:
             txt = '; '.join(

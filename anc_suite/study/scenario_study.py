@@ -31,19 +31,10 @@ import numpy as np
 
 from anc_compose.experiment import EXPERIMENTS
 from anc_suite.study.runs import QUICK_SAMPLES, SAMPLES
+from anc_suite.study.scenario_configs import CONTROLLERS, FROZEN_OF, JUDGED
 
-__all__ = ['CONTROLLERS', 'FAMILIES', 'ROW_FIELDS', 'scenario_job', 'seed_metrics', 'rows',
-           'run_scenario_study', 'RECONVERGENCE', 'PEAK_RULE']
-
-#: the configurations of the table (its rows' ``controller`` column): name → (the registry's
-#: controller, section overrides, frozen at k0)
-CONTROLLERS = {
-    'str': ('str', {}, False),
-    'pdc-B': ('pdc', {'pdc': {'tuning': 'online', 'scheme': 'B'}}, False),
-    'fixed': ('pdc', {'pdc': {'tuning': 'online', 'scheme': 'B'}}, True),
-    'fixed-str': ('str', {}, True),
-    'fxlms': ('fxlms', {}, False),
-}
+__all__ = ['CONTROLLERS', 'FROZEN_OF', 'JUDGED', 'FAMILIES', 'ROW_FIELDS', 'scenario_job',
+           'seed_metrics', 'rows', 'run_scenario_study', 'RECONVERGENCE', 'PEAK_RULE']
 
 #: the runs that share a nominal part (the configurations of one registry controller): one job
 #: per (plant, seed, family)
@@ -95,7 +86,7 @@ def _study_sections(kind: str) -> dict:
     config/scenarios.yaml)."""
     from anc_plants.scenarios import load_scenarios
 
-    return dict((load_scenarios().get('study') or {}).get(kind) or {})
+    return dict(((load_scenarios().get('study') or {}).get('settings') or {}).get(kind) or {})
 
 
 @lru_cache(maxsize=None)

@@ -1,0 +1,35 @@
+# The cases of `anc bench` that run the suite's controllers and hosts (not a node parameter
+# file). Each names an experiment (config/<plant>.yaml) and controllers of the registry.
+#
+#   controllers: one controller step with its estimator, replayed on a recorded closed-loop
+#            run: `experiment`, `controller`, `section` (settings on top of its section)
+#   simulate: `anc_compose.simulate` of a run, compiled kernels against ANC_KERNELS=python:
+#            `experiment`, `controller`, `section`
+#   hosts:   `realtime_host` with the recorder in its own process: `experiment`, `controllers`
+#            (composed in the host; the first drives the plant), `rate_hz`, `events` (live
+#            changes: [fraction of the run, node, parameter, value]; value null: the present
+#            value x 2)
+controllers:
+  str-duct: {experiment: duct, controller: str}
+  str-duct-rls: {experiment: duct, controller: str, section: {estimator: rls}}
+  pdc-duct: {experiment: duct, controller: pdc, section: {tuning: online, scheme: B}}
+  str-isolator: {experiment: isolator, controller: str}
+  pdc-isolator-B: {experiment: isolator, controller: pdc, section: {tuning: online, scheme: B}}
+  str-magnetostrictive: {experiment: magnetostrictive, controller: str}
+simulate:
+  simulate-isolator-str-kernels: {experiment: isolator, controller: str}
+  simulate-duct-pdc-B-kernels: {experiment: duct, controller: pdc, section: {tuning: online, scheme: B}}
+  simulate-isolator-pdc-B-kernels: {experiment: isolator, controller: pdc, section: {tuning: online, scheme: B}}
+hosts:
+  realtime-host-duct-str-3khz: {experiment: duct, controllers: [str], rate_hz: 3000}
+  realtime-host-magnetostrictive-str-2khz: {experiment: magnetostrictive, controllers: [str], rate_hz: 2000}
+  realtime-host-duct-pdc-3khz: {experiment: duct, controllers: [pdc], rate_hz: 3000}
+  realtime-host-swap-magnetostrictive-2khz:
+    experiment: magnetostrictive
+    controllers: [str, pdc]
+    rate_hz: 2000
+    events:
+      - [0.3, plant, actuation_topic, pdc/u]
+      - [0.5, pdc, eta, null]
+      - [0.7, plant, actuation_topic, str/u]
+      - [0.85, str, forgetting, 0.9995]
