@@ -20,12 +20,14 @@ vector.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
 from anc_control.delayline import DelayLine
 from anc_control.estimators import RESET_THRESHOLD_RECOMMENDED, RLS, Projection
 from anc_control.schema import MAX_ORDER, Param, Schema
+from anc_core.core import Core
 
 __all__ = ['ArxModel', 'ArxIdentifier', 'ALGORITHMS', 'Y_LIMIT', 'Y_LIMIT_PARAM', 'IDENTIFIER_SCHEMA',
            'arx_polynomials', 'arx_response', 'arx_frequency_response', 'check_y_limit',
@@ -59,24 +61,26 @@ _ORDER = Param(1, 1, kind=int, unit='samples')
 
 #: the parameters of :class:`ArxIdentifier` (also the estimator part of the STR's)
 IDENTIFIER_SCHEMA = Schema({
-    'n': Param(11, 1, MAX_ORDER, kind=int, unit='samples',
+    'n': Param(11, 1, MAX_ORDER, kind=int, unit='samples', rebuilds=('estimator',),
                doc='ARX order of the past outputs y(k−1) … y(k−n); a change re-sizes and resets'),
-    'm': Param(11, 1, MAX_ORDER, kind=int, unit='samples',
+    'm': Param(11, 1, MAX_ORDER, kind=int, unit='samples', rebuilds=('estimator',),
                doc='ARX order of the past inputs u(k−1) … u(k−m); a change re-sizes and resets'),
-    'algorithm': Param('rls', kind=str, choices=ALGORITHMS,
+    'algorithm': Param('rls', kind=str, choices=ALGORITHMS, rebuilds=('estimator',),
                        doc='estimator: RLS, eqs (4)–(5), or projection, eq (18); a change resets it'),
-    'delta': Param(1000.0, 0.0, math.inf, lo_open=True, unit='1',
+    'delta': Param(1000.0, 0.0, math.inf, lo_open=True, unit='1', rebuilds=('covariance',),
                    doc='RLS initial covariance P(−1) = δ·I; a change re-initialises P (θ kept)'),
-    'forgetting': Param(1.0, 0.0, 1.0, lo_open=True, unit='1',
+    'forgetting': Param(1.0, 0.0, 1.0, lo_open=True, unit='1', rebuilds=('tuning',),
                         doc='RLS forgetting factor λ (1 = the paper)'),
-    'eta': Param(0.5, 0.0, 2.0, lo_open=True, hi_open=True, unit='1', doc='projection step η'),
-    'c': Param(1.0, 0.0, math.inf, lo_open=True, unit='1',
+    'eta': Param(0.5, 0.0, 2.0, lo_open=True, hi_open=True, unit='1', rebuilds=('tuning',),
+                 doc='projection step η'),
+    'c': Param(1.0, 0.0, math.inf, lo_open=True, unit='1', rebuilds=('tuning',),
                doc='projection denominator constant (the paper: 1)'),
     'trace_max': Param(None, 0.0, math.inf, lo_open=True, finite=False, unit='1',
+                       rebuilds=('trace_max',),
                        doc='RLS covariance windup bound on trace(P); unset: 1e4·(n + m)·max(δ, 1); '
                            'inf: none'),
-    'reset_threshold': RESET_THRESHOLD_PARAM,
-    'reset_value': RESET_VALUE_PARAM,
+    'reset_threshold': replace(RESET_THRESHOLD_PARAM, rebuilds=('tuning',)),
+    'reset_value': replace(RESET_VALUE_PARAM, rebuilds=('tuning',)),
     'y_limit': Y_LIMIT_PARAM,
 }, label='identifier')
 
@@ -238,7 +242,7 @@ def arx_response(theta, n: int, m: int, u) -> np.ndarray:
     return lfilter(b, a, np.asarray(u, dtype=np.float64))
 
 
-class ArxIdentifier:
+class ArxIdentifier(Core):
     """Recursive identification of θ = [a_1…a_n, b_1…b_m] from y(k) and the applied u(k−1).
 
     Parameters
@@ -270,7 +274,9 @@ class ArxIdentifier:
         non-finite values are bad): a y(k) with |y| > y_limit is a bad sample, handled exactly like
         a non-finite one; an input |u(k−1)| > y_limit is replaced like a non-finite one.
 
-    The domains are those of :data:`IDENTIFIER_SCHEMA` (ValueError naming the parameter).
+    The domains are those of :data:`IDENTIFIER_SCHEMA` (ValueError naming the parameter). The
+    settings, :meth:`prepare` / :meth:`apply_prepared` / :meth:`configure` (True when the
+    estimator was re-sized and reset) are :class:`~anc_core.core.Core`'s.
 
     Notes
     -----
@@ -286,26 +292,15 @@ class ArxIdentifier:
     finite, plausible values, so the estimator is never given a non-finite regressor.
     """
 
-    def __init__(self, n: int, m: int, algorithm: str = 'rls', delta: float = 1000.0,
-                 forgetting: float = 1.0, eta: float = 0.5, c: float = 1.0, trace_max=None,
-                 reset_threshold: float = 0.0, reset_value: float = 1000.0,
-                 y_limit: float = Y_LIMIT):
-        self._take(IDENTIFIER_SCHEMA.check(dict(
-            n=n, m=m, algorithm=algorithm, delta=delta, forgetting=forgetting, eta=eta, c=c,
-            trace_max=trace_max, reset_threshold=reset_threshold, reset_value=reset_value,
-            y_limit=y_limit)))
-        self._build()
+    SCHEMA = IDENTIFIER_SCHEMA
+    ALLOCATES = frozenset({'estimator'})
 
-    def _take(self, new: dict) -> None:
-        """Keep the checked settings ``new`` (all of :data:`IDENTIFIER_SCHEMA`)."""
-        new = dict(new)
-        self.n, self.m = new.pop('n'), new.pop('m')
-        self._y_limit = new.pop('y_limit')
-        self._settings = new
+    def __init__(self, n: int = 11, m: int = 11, **values):
+        super().__init__(n=n, m=m, **values)
 
     # -- construction / configuration -------------------------------------------------------
     def _build(self) -> None:
-        s = self._settings
+        s = self._p
         p = self.n + self.m
         if s['algorithm'] == 'rls':
             self.estimator: RLS | Projection = RLS(
@@ -319,55 +314,36 @@ class ArxIdentifier:
         self.bad_inputs = 0
 
     @property
+    def n(self) -> int:
+        """ARX order of the past outputs."""
+        return self._p['n']
+
+    @property
+    def m(self) -> int:
+        """ARX order of the past inputs."""
+        return self._p['m']
+
+    @property
     def algorithm(self) -> str:
-        return self._settings['algorithm']
+        return self._p['algorithm']
 
-    @property
-    def y_limit(self) -> float:
-        """Plausibility bound on |y| and |u| (see the class parameters)."""
-        return self._y_limit
-
-    @property
-    def settings(self) -> dict:
-        """Current settings (``n``, ``m``, the estimator's and ``y_limit``)."""
-        return {'n': self.n, 'm': self.m, **self._settings, 'y_limit': self._y_limit}
-
-    def validate(self, **changes) -> dict:
-        """Validate changes of ``n``, ``m``, ``algorithm``, ``delta``, ``forgetting``, ``eta``,
-        ``c``, ``trace_max``, ``reset_threshold``, ``reset_value``, ``y_limit`` against the
-        current settings; return the full new settings."""
-        return IDENTIFIER_SCHEMA.check({**self.settings, **changes})
-
-    def configure(self, **changes) -> bool:
-        """Change settings at a sample boundary; all are validated first (no change on error).
-
-        ``n``, ``m`` or ``algorithm`` changes re-size and reset the estimator and the histories;
-        ``delta`` re-initialises the RLS covariance to δ·I keeping θ (covariance resetting);
-        ``forgetting``, ``eta``, ``c``, ``trace_max``, ``reset_threshold``, ``reset_value``,
-        ``y_limit`` take effect from the next update (switching the change detector on starts
-        its error variance and hold-off afresh).
-        Returns True when the estimator was reset.
-        """
-        return self.apply_validated(self.validate(**changes))
-
-    def apply_validated(self, settings: dict) -> bool:
-        """The second half of :meth:`configure`: take the full ``settings`` that
-        :meth:`validate` returned *for the current settings* (the caller makes sure they did not
-        change since) and re-size or retune; True when the estimator was reset."""
-        old = self.settings
-        self._take(settings)
-        new = self._settings
-        if (self.n, self.m, new['algorithm']) != (old['n'], old['m'], old['algorithm']):
+    def _apply(self, old: dict, new: dict, parts: frozenset) -> bool:
+        """A change of ``n``, ``m`` or ``algorithm`` re-sizes and resets the estimator and the
+        histories (True); ``delta`` re-initialises the RLS covariance to δ·I keeping θ
+        (covariance resetting); ``forgetting``, ``eta``, ``c``, ``trace_max``,
+        ``reset_threshold``, ``reset_value``, ``y_limit`` take effect from the next update
+        (switching the change detector on starts its error variance and hold-off afresh)."""
+        if 'estimator' in parts:
             self._build()
             return True
         est = self.estimator
         if isinstance(est, RLS):
             est.forgetting = new['forgetting']
             est.set_resetting(new['reset_threshold'], new['reset_value'])
-            if new['trace_max'] != old['trace_max']:
+            if 'trace_max' in parts:
                 est.trace_max = (1e4 * est.n * max(new['delta'], 1.0) if new['trace_max'] is None
                                  else new['trace_max'])
-            if new['delta'] != old['delta']:
+            if 'covariance' in parts:
                 est.delta = new['delta']
                 est.P = np.asfortranarray(np.eye(est.n) * est.delta)
         else:
@@ -387,7 +363,7 @@ class ArxIdentifier:
 
     def _clean_u(self, u_prev) -> float:
         u = float(u_prev)
-        lim = self._y_limit
+        lim = self._p['y_limit']
         if not (math.isfinite(u) and -lim <= u <= lim):
             self.bad_inputs += 1
             return 0.0
@@ -400,7 +376,7 @@ class ArxIdentifier:
         self.model.push_u(self._clean_u(u_prev))
         phi = self.model.regressor()
         y = float(y_k)
-        lim = self._y_limit
+        lim = self._p['y_limit']
         if not (math.isfinite(y) and -lim <= y <= lim):
             self.bad_samples += 1
             self.model.push_y(self._finite_prediction(phi))
@@ -416,7 +392,7 @@ class ArxIdentifier:
         :meth:`update`)."""
         self.model.push_u(self._clean_u(u_prev))
         y = float(y_k)
-        lim = self._y_limit
+        lim = self._p['y_limit']
         if not (math.isfinite(y) and -lim <= y <= lim):
             self.bad_samples += 1
             y = self._finite_prediction(self.model.regressor())

@@ -319,7 +319,7 @@ class FeedforwardFxLMS(Core):
     """
 
     #: the signals it steps on: y(k) and the reference x(k)
-    inputs = ('y', 'x')
+    inputs: tuple[str, ...] = ('y', 'x')
 
     SCHEMA = FEEDFORWARD_SCHEMA
     ALLOCATES = frozenset({'model', 'dither', 'feedback', 'fir', 'model_theta'})

@@ -28,7 +28,7 @@ import numpy as np
 
 from anc_control.delayline import DelayLine
 from anc_control.feedforward import FEEDFORWARD_SCHEMA, FeedforwardFxLMS
-from anc_control.schema import PreparedChange, Schema
+from anc_control.schema import Schema
 
 __all__ = ['FeedbackImcFxLMS', 'IMC_SCHEMA']
 
@@ -44,10 +44,17 @@ IMC_SCHEMA = Schema({
 }, label='IMC')
 
 
-class FeedbackImcFxLMS:
-    """Feedback IMC-FxLMS (see the module docstring); the parameters and their domains are
-    :data:`IMC_SCHEMA`'s, checked as by :class:`~anc_control.feedforward.FeedforwardFxLMS`
-    (ValueError naming the parameter).
+#: the feedback neutralisation the IMC runs without: its reference is its own d̂, which no
+#: reference microphone hears (the FxLMS core's defaults, ``feedback_model: none``)
+_NO_FEEDBACK = {k: p.default for k, p in FEEDFORWARD_SCHEMA.items() if k.startswith('feedback_')}
+
+
+class FeedbackImcFxLMS(FeedforwardFxLMS):
+    """Feedback IMC-FxLMS (see the module docstring): the FxLMS core of
+    :class:`~anc_control.feedforward.FeedforwardFxLMS` on the regenerated d̂; the parameters and
+    their domains are :data:`IMC_SCHEMA`'s, checked as the FxLMS core's (ValueError naming the
+    parameter), and what each change rebuilds is the FxLMS core's (a change of the model orders
+    also zeroes Ŝ[u]'s histories).
 
     Notes
     -----
@@ -60,110 +67,42 @@ class FeedbackImcFxLMS:
     #: the signals it steps on: y(k) only (its reference is the regenerated d̂)
     inputs = ('y',)
 
-    def __init__(self, **params):
-        unknown = set(params) - set(IMC_SCHEMA)
-        if unknown:
-            raise ValueError(f'unknown IMC parameter(s): {sorted(unknown)}')
-        self._ff = FeedforwardFxLMS(**params)
+    SCHEMA = IMC_SCHEMA
+
+    @classmethod
+    def _validate(cls, raw) -> dict:
+        return super()._validate({**_NO_FEEDBACK, **raw})
+
+    def _build(self) -> None:
+        super()._build()
         self._build_history()
 
     def _build_history(self) -> None:
-        ff = self._ff
-        self._u_in = DelayLine(max(ff.m, 1))       # u(k−1), u(k−2), … (applied)
-        self._s_out = DelayLine(max(ff.n, 1))      # Ŝ[u](k−1), Ŝ[u](k−2), …
+        self._u_in = DelayLine(max(self._m, 1))      # u(k−1), u(k−2), … (applied)
+        self._s_out = DelayLine(max(self._n, 1))     # Ŝ[u](k−1), Ŝ[u](k−2), …
         self.d_hat = 0.0
 
-    def reset(self) -> None:
-        """Back to the initial state (the FxLMS core's reset; Ŝ[u]'s histories zeroed)."""
-        self._ff.reset()
-        self._build_history()
-
-    # ------------------------------------------------------------------ what the node reads
     @property
     def settings(self) -> dict:
-        """The current (validated) settings."""
-        return {k: v for k, v in self._ff.settings.items() if k in IMC_SCHEMA}
+        """The current (validated) settings, a copy."""
+        return {k: v for k, v in self._p.items() if k in IMC_SCHEMA}
 
-    @property
-    def n(self) -> int:
-        return self._ff.n
-
-    @property
-    def m(self) -> int:
-        return self._ff.m
-
-    @property
-    def y_limit(self) -> float:
-        return self._ff.y_limit
-
-    @property
-    def freeze(self) -> bool:
-        return self._ff.freeze
-
-    @property
-    def theta(self) -> np.ndarray:
-        """The secondary-path estimate [a_1..a_n, b_1..b_m] (a copy)."""
-        return self._ff.theta
-
-    @property
-    def theta_model(self) -> np.ndarray:
-        """The guarded coefficients Ŝ[u] and the filtered reference run (a copy)."""
-        return self._ff.theta_model
-
-    @property
-    def weights(self) -> np.ndarray:
-        """The FIR W on d̂."""
-        return self._ff.weights
-
-    @property
-    def c(self) -> float:
-        return self._ff.c
-
-    @property
-    def u(self) -> float:
-        return self._ff.u
-
-    @property
-    def dither(self) -> float:
-        return self._ff.dither
-
-    def load_model(self, theta) -> None:
-        """Set the secondary-path model θ = [a_1..a_n, b_1..b_m] (through the pole guard)."""
-        self._ff.load_model(theta)
-
-    # ------------------------------------------------------------------ live retuning
-    def configure(self, **changes) -> None:
-        """Change settings between samples (all validated first; ValueError, nothing changed);
-        what each change rebuilds is the FxLMS core's, and a change of the model orders also
-        zeroes Ŝ[u]'s histories."""
-        self.apply_prepared(self.prepare(**changes))
-
-    def prepare(self, **changes) -> PreparedChange:
-        """Validate ``changes`` and compute the new settings, touching nothing (the FxLMS core's
-        :meth:`~anc_control.feedforward.FeedforwardFxLMS.prepare`)."""
-        unknown = set(changes) - set(IMC_SCHEMA)
-        if unknown:
-            raise ValueError(f'unknown IMC parameter(s): {sorted(unknown)}')
-        return self._ff.prepare(**changes)
-
-    def apply_prepared(self, prepared: PreparedChange) -> None:
-        """Apply a change from :meth:`prepare` (StaleChange when the settings changed since)."""
-        orders = (self._ff.n, self._ff.m)
-        self._ff.apply_prepared(prepared)
-        if (self._ff.n, self._ff.m) != orders:
+    def _apply(self, old: dict, new: dict, parts: frozenset) -> None:
+        orders = (self._n, self._m)
+        super()._apply(old, new, parts)
+        if (self._n, self._m) != orders:
             self._build_history()
 
     # ------------------------------------------------------------------ the sample step
     def _model_output(self, u_prev) -> float:
         """Ŝ[u](k) from the applied u(k−1) (the own last u when it is missing or implausible)."""
-        ff = self._ff
-        u_last = ff.u
+        u_last = self.u
         if u_prev is not None:
             up = float(u_prev)
-            if math.isfinite(up) and abs(up) <= ff.y_limit:
+            if math.isfinite(up) and abs(up) <= self._p['y_limit']:
                 u_last = up
         self._u_in.push(u_last)
-        th, n, m = ff._theta_g, ff.n, ff.m     # the guarded model the FxLMS core runs
+        th, n, m = self._theta_g, self._n, self._m     # the guarded model the FxLMS core runs
         s = float(np.dot(th[:n], self._s_out.view(n)) + np.dot(th[n:], self._u_in.view(m)))
         if not math.isfinite(s):
             s = 0.0                                 # cannot happen with a guarded model
@@ -178,7 +117,7 @@ class FeedbackImcFxLMS:
         y = float(y)
         d_hat = y - s if math.isfinite(y) else math.nan
         self.d_hat = d_hat
-        return self._ff.step(y, x=d_hat, u_prev=u_prev, dither=dither, theta=theta)
+        return super().step(y, x=d_hat, u_prev=u_prev, dither=dither, theta=theta)
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self) -> dict:
@@ -186,7 +125,7 @@ class FeedbackImcFxLMS:
         y_limit, or d̂ beyond it), ``bad_inputs``, ``saturated``, ``fir_resets``, the guard's
         and the RLS's) and its model at the fitted frequency of d̂ (``tone_rad``,
         ``model_gain_at_tone``, ``model_phase_deg_at_tone``)."""
-        out = self._ff.diagnostics()
+        out = super().diagnostics()
         for key in ('feedback_resets', 'feedback_rls_skipped'):
             out.pop(key, None)
         return out

@@ -247,7 +247,7 @@ class SelfTuningRegulator(Core):
         ident = {v: new[k] for k, v in _ESTIMATOR_KEYS.items() if k in changes}
         if 'y_limit' in changes:        # the internal identifier refuses the same samples
             ident['y_limit'] = new['y_limit']
-        ident_new = self.identifier.validate(**ident) if ident else None
+        ident_new = self.identifier.prepare(**ident) if ident else None
         return PreparedChange(prepared.changes, prepared.base, (raw, new, parts, ident_new),
                               prepared.rebuilds)
 
@@ -265,7 +265,7 @@ class SelfTuningRegulator(Core):
             self._held = None if self._ext is None else self._ext.copy()
         elif not new['freeze']:
             self._held = None
-        rebuilt = self.identifier.apply_validated(ident_new) if ident_new is not None else False
+        rebuilt = self.identifier.apply_prepared(ident_new) if ident_new is not None else False
         if rebuilt:                     # a held θ of the old size is gone: the new estimator's
             self._ext = self._held = None
         if rebuilt or 'delay' in parts:

@@ -212,22 +212,20 @@ class TrackingIdentifier(ArxIdentifier):
 
     def _build(self) -> None:
         super()._build()
-        s = self._settings
+        s = self._p
         if s['algorithm'] == 'rls':
             self.estimator = ConstantTraceRLS(             # type: ignore[assignment]
                 self.n + self.m, self.trace_target(), delta=s['delta'],
                 forgetting=s['forgetting'], reset_threshold=s['reset_threshold'],
                 reset_value=s['reset_value'])
 
-    def apply_validated(self, settings: dict) -> bool:
-        old = self.settings
-        rebuilt = super().apply_validated(settings)
+    def _apply(self, old: dict, new: dict, parts: frozenset) -> bool:
+        rebuilt = super()._apply(old, new, parts)
         est = self.estimator
         if not rebuilt and isinstance(est, ConstantTraceRLS):
-            new = self._settings
             est.forgetting = new['forgetting']
             est.set_resetting(new['reset_threshold'], new['reset_value'])
-            if new['delta'] != old['delta']:
+            if 'covariance' in parts:
                 est.delta = new['delta']
                 est._isotropic()
         return rebuilt

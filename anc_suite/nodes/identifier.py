@@ -120,7 +120,7 @@ class SystemIdentifier(SampleConsumer, ManagedNode):
     # -- parameters -----------------------------------------------------------------------------
     def validate_changes(self, changes: dict) -> None:
         core = {n: v for n, v in changes.items() if self._specs[n].core}
-        self.core.validate(**core)
+        self.core.prepare(**core)
 
     def apply_changes(self, changes: dict, k: int) -> None:
         core = {n: v for n, v in changes.items() if self._specs[n].core}
