@@ -24,7 +24,8 @@ m = ``model_m``): an ``identifier`` node with ``scheme: B`` supplies it in the s
   controller then subtracts its model's output, x̃(k) = x(k) − Σ_{i=1..L} f̂_i u(k−i) (u the
   actuation applied, ``u_prev``), and W and the filtered reference run on x̃.
   ``given``: f̂ = ``feedback_theta`` (measured offline, e.g. with
-  :func:`fit_fir` on a white-noise run with the primary source off), not adapted. ``online``:
+  :func:`anc_control.fitting.fit_fir` on a white-noise run with the primary source off), not
+  adapted (:class:`~anc_control.neutraliser.FeedbackNeutraliser`). ``online``:
   RLS on ``H[x](k) = Σ f_i H[u](k−i)``, prewhitened by the same notch H as the secondary-path
   model, so the tone of x (x_p and the controller's own tonal feedback) leaves the regression and
   the broadband part of u (the dither) identifies F; meant for a tonal reference (a broadband x_p
@@ -41,11 +42,15 @@ from anc_control.delayline import DelayLine
 from anc_control.dither import DISTRIBUTIONS, Dither
 from anc_control.estimators import RLS
 from anc_control.fir import FxLMS
+from anc_control.fitting import fit_arx, fit_fir
+from anc_control.neutraliser import FeedbackNeutraliser
 from anc_control.poles import guarded
 from anc_control.schema import MAX_ORDER, Param, Schema
 from anc_control.supervisor import SUPERVISOR_PARAMS, make_carrier, make_supervisor
+from anc_control.tone import WARMUP, ToneFit, notch
 from anc_core.core import Core
 
+#: ``fit_fir`` and ``fit_arx`` (:mod:`anc_control.fitting`) stay importable from here
 __all__ = ['FeedforwardFxLMS', 'FEEDFORWARD_SCHEMA', 'SECONDARY_MODELS', 'FEEDBACK_MODELS',
            'fit_fir', 'fit_arx']
 
@@ -55,14 +60,6 @@ FEEDBACK_MODELS = ('none', 'given', 'online')
 
 #: regularisation of the normalised FxLMS step
 _EPS = 1e-12
-
-#: forgetting factor of the reference-frequency fit (a memory of 1000 samples: follows a
-#: drifting tachometer)
-_TONE_FORGETTING = 0.999
-
-#: samples before the model regression starts: the fit of the notch frequency (from a clean x,
-#: at quadrature lag, ≈ 4 quarter periods) and the notch's own transient settle first
-_WARMUP = 200
 
 #: the parameters of :class:`FeedforwardFxLMS`
 FEEDFORWARD_SCHEMA = Schema({
@@ -158,143 +155,6 @@ def _validate(p: dict) -> dict:
     return q
 
 
-def fit_fir(u, x, taps: int) -> np.ndarray:
-    """Least-squares FIR f = [f_1..f_taps] with x(k) ≈ Σ_{i=1..taps} f_i·u(k−i) (one sample of
-    delay, as a plant's u → reference path) from a record of u and x (equal lengths, more than
-    2·taps samples): the offline model of the feedback path for ``feedback_model: given``."""
-    taps = Param(1, 1, 4096, kind=int).check('taps', taps)
-    u = np.asarray(u, dtype=np.float64)
-    x = np.asarray(x, dtype=np.float64)
-    if u.shape != x.shape or u.ndim != 1 or u.size <= 2 * taps:
-        raise ValueError(f'u and x must be 1-D of equal length > 2·taps = {2 * taps}, '
-                         f'got {u.shape} and {x.shape}')
-    if not (np.isfinite(u).all() and np.isfinite(x).all()):
-        raise ValueError('u and x must be finite')
-    n = u.size
-    X = np.column_stack([u[taps - i:n - i] for i in range(1, taps + 1)])
-    return np.linalg.lstsq(X, x[taps:], rcond=None)[0]
-
-
-def fit_arx(u, y, n: int, m: int) -> np.ndarray:
-    """Least-squares ARX θ = [a_1..a_n, b_1..b_m] with y(k) = Σ a_i y(k−i) + Σ b_j u(k−j) from a
-    record of u and y (equal lengths, more than 2·(n + m) samples): the offline secondary-path
-    model for ``secondary_model: given``."""
-    n = Param(1, 1, MAX_ORDER, kind=int).check('n', n)
-    m = Param(1, 1, MAX_ORDER, kind=int).check('m', m)
-    u = np.asarray(u, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
-    if u.shape != y.shape or u.ndim != 1 or u.size <= 2 * (n + m):
-        raise ValueError(f'u and y must be 1-D of equal length > 2·(n + m) = {2 * (n + m)}, '
-                         f'got {u.shape} and {y.shape}')
-    if not (np.isfinite(u).all() and np.isfinite(y).all()):
-        raise ValueError('u and y must be finite')
-    k0, N = max(n, m), u.size
-    cols = [y[k0 - i:N - i] for i in range(1, n + 1)] + [u[k0 - j:N - j] for j in range(1, m + 1)]
-    return np.linalg.lstsq(np.column_stack(cols), y[k0:], rcond=None)[0]
-
-
-#: longest lag of the reference-frequency fit (samples): tones down to π/(2·MAX_LAG) rad/sample
-#: are fitted at quadrature
-_MAX_LAG = 5000
-
-
-class _ToneFit:
-    """The reference's frequency ω̂ (rad/sample) by least squares on
-    ``x(k) + x(k−2L) = 2cos(Lω)·x(k−L)`` with forgetting: first L = 1, then the lag L ≈ π/(2ω̂)
-    that puts Lω near quadrature, where a noisy x biases the fit least and ω is L times better
-    resolved than with L = 1 (at the isolator's 0.045 rad/sample, L = 1 leaves ω̂ ≈ 15 % off with
-    a 0.01 reference noise; L = 35 about 0.02 %)."""
-
-    def __init__(self, forgetting: float = _TONE_FORGETTING):
-        self.lam = forgetting
-        self.hist = DelayLine(2 * _MAX_LAG + 1)
-        self.lag = 1
-        self.num = self.den = 0.0
-        self.count = 0
-        self.w = math.nan
-
-    def update(self, x: float) -> None:
-        hist = self.hist
-        hist.push(x)
-        self.count += 1
-        L = self.lag
-        if self.count <= 2 * L:
-            return
-        a, b, c = hist.at(0), hist.at(L), hist.at(2 * L)
-        self.num = self.lam * self.num + (a + c) * b
-        self.den = self.lam * self.den + b * b
-        if self.den <= 0.0:
-            return
-        cl = min(2.0, max(-2.0, self.num / self.den))
-        self.w = math.acos(0.5 * cl) / L
-        want = min(_MAX_LAG, max(1, int(round(0.5 * math.pi / self.w)))) if self.w > 0 else L
-        if self.count > 4 * L + 20 and abs(want - L) > max(1, L // 10):
-            self.lag, self.num, self.den = want, 0.0, 0.0     # refit at the better lag
-
-    @property
-    def h(self) -> float:
-        """2 cos ω̂ (0.0 before a fit: no notch frequency yet)."""
-        return 2.0 * math.cos(self.w) if math.isfinite(self.w) else 0.0
-
-
-def _notch(v: np.ndarray, f: np.ndarray, h: float, rho: float) -> float:
-    """One output of the pole-zero notch H = (1 − h q⁻¹ + q⁻²) / (1 − ρh q⁻¹ + ρ² q⁻²):
-    ``v`` = [v(k), v(k−1), v(k−2)], ``f`` = [f(k−1), f(k−2)] (its past outputs)."""
-    out = v[0] - h * v[1] + v[2]
-    if rho > 0.0:
-        out += rho * h * f[0] - rho * rho * f[1]
-    return float(out)
-
-
-class _Neutraliser:
-    """The feedback neutralisation: the u history, the model F̂ (given or online RLS on the
-    notch-prewhitened H[x] ← H[u]) and x̃ = x − F̂[u]."""
-
-    def __init__(self, p: dict):
-        self.mode = p['feedback_model']
-        L = self.L = p['feedback_taps']
-        self.u = DelayLine(max(L, 3))            # u(k−1), u(k−2), … (applied)
-        self.uf = DelayLine(max(L, 2))           # H[u](k−1), …
-        self.x_in = DelayLine(3)                 # x(k), x(k−1), x(k−2) (a bad x held)
-        self.xf = DelayLine(2)                   # H[x]
-        self.rls = RLS(L, delta=p['feedback_delta'])
-        if p['feedback_theta']:
-            self.rls.theta[:] = np.asarray(p['feedback_theta'], dtype=np.float64)
-        self.resets = 0
-
-    @property
-    def f(self) -> np.ndarray:
-        return self.rls.theta
-
-    def neutralise(self, u_prev: float, x: float) -> float:
-        """Push u(k−1); x̃(k) = x(k) − Σ f̂_i u(k−i) (x itself without a model, or when F̂ gives
-        a non-finite value: then F̂ restarts from zero, counted)."""
-        self.u.push(u_prev)
-        if self.mode == 'none':
-            return x
-        xt = x - float(np.dot(self.rls.theta, self.u.view(self.L)))
-        if not math.isfinite(xt):
-            self.rls.theta[:] = 0.0
-            self.rls.P = np.asfortranarray(np.eye(self.L) * self.rls.delta)
-            self.resets += 1
-            return x
-        return xt
-
-    def identify(self, x: float, good: bool, h: float, rho: float, adapt: bool) -> None:
-        """The online model's half of a sample: H[u](k−1), H[x](k) and the RLS update."""
-        if self.mode != 'online':
-            return
-        self.uf.push(_notch(self.u.view(3), self.uf.view(2), h, rho))
-        self.x_in.push(x if good else self.x_in.last())
-        target = _notch(self.x_in.view(), self.xf.view(2), h, rho)
-        if adapt and good:
-            try:
-                self.rls.update(self.uf.view(self.L), target)
-            except ValueError:
-                self.rls.skipped += 1
-        self.xf.push(target)
-
-
 class FeedforwardFxLMS(Core):
     """Feedforward FxLMS on a measured reference, with an online (dither) or given secondary-path
     model. See the module docstring; parameters and domains are :data:`FEEDFORWARD_SCHEMA`'s
@@ -340,7 +200,7 @@ class FeedforwardFxLMS(Core):
         self._build_model()
         self._build_fir()
         self._build_dither()
-        self._fb = _Neutraliser(self._p)
+        self._fb = FeedbackNeutraliser(self._p)
         self._build_supervisor()
 
     def _build_supervisor(self) -> None:
@@ -360,7 +220,7 @@ class FeedforwardFxLMS(Core):
         self._y_in = DelayLine(3)               # y(k), y(k−1), y(k−2) (a bad y held)
         self._yf = DelayLine(max(n, 2))         # H[y]
         self._df = DelayLine(max(m, 2))         # H[δ]
-        self._tone = _ToneFit()                 # ω̂ of the reference
+        self._tone = ToneFit()                 # ω̂ of the reference
         self._since_guard = 0
         if p['model_theta']:
             self.rls.theta[:] = np.asarray(p['model_theta'], dtype=np.float64)
@@ -449,7 +309,7 @@ class FeedforwardFxLMS(Core):
         if 'dither' in parts:
             self._build_dither()
         if 'feedback' in parts:
-            self._fb = _Neutraliser(new)
+            self._fb = FeedbackNeutraliser(new)
         if 'supervisor' in parts:
             self._build_supervisor()
         if self._sup is not None:
@@ -514,7 +374,7 @@ class FeedforwardFxLMS(Core):
         xt = self._fb.neutralise(u_last, x if good else 0.0)
         self._identify(y, x, good, th_ext)
         self._fb.identify(x, good, self._tone.h, self._p['notch_radius'],
-                          not self._p['freeze'] and self._k > _WARMUP)
+                          not self._p['freeze'] and self._k > WARMUP)
         u = self._control(y, xt if good else 0.0, good, delta)
         self._d_in.push(delta)
         return u
@@ -529,14 +389,14 @@ class FeedforwardFxLMS(Core):
             self._tone.update(x)
         h = self._tone.h
         rho = p['notch_radius']
-        self._df.push(_notch(self._d_in.view(3), self._df.view(2), h, rho))   # H[δ](k−1)
+        self._df.push(notch(self._d_in.view(3), self._df.view(2), h, rho))   # H[δ](k−1)
         n = self._n
         phi = self._phi
         phi[:n] = self._yf.view(n)
         phi[n:] = self._df.view(self._m)
-        target = _notch(self._y_in.view(), self._yf.view(2), h, rho)          # H[y](k)
+        target = notch(self._y_in.view(), self._yf.view(2), h, rho)          # H[y](k)
         own = th_ext is None and p['secondary_model'] == 'online'
-        if good and own and not frozen and self._k > _WARMUP:
+        if good and own and not frozen and self._k > WARMUP:
             try:
                 self.rls.update(phi, target)
             except ValueError:

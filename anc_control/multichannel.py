@@ -43,9 +43,9 @@ import numpy as np
 
 from anc_control.armax import Y_LIMIT_PARAM
 from anc_control.dither import DISTRIBUTIONS
-from anc_control.feedforward import _WARMUP, _ToneFit
 from anc_control.schema import Param, Schema
 from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor
+from anc_control.tone import WARMUP, ToneFit
 from anc_core.core import Core
 
 __all__ = ['MultichannelFxLMS', 'MULTICHANNEL_FXLMS_SCHEMA', 'make_multichannel_fxlms']
@@ -218,7 +218,7 @@ class MultichannelFxLMS(Core):
         self._df = _Ring(max(L, 2), (K,))                 # H[δ](k−1), …
         self._yin = _Ring(3, (M,))                        # y(k), y(k−1), y(k−2) (a bad y held)
         self._yf = _Ring(2, (M,))                         # H[y](k−1), H[y](k−2)
-        self._tone = _ToneFit()
+        self._tone = ToneFit()
         seed = p['seed'] if p['seed'] is not None else np.random.SeedSequence().entropy
         self._rng = np.random.default_rng(seed)
         self._dbuf = self._draw()
@@ -401,7 +401,7 @@ class MultichannelFxLMS(Core):
         self._yin.push(y if good else self._yin.window(1)[0])
         target = self._notch(self._yin.window(3), self._yf.window(2))
         self._yf.push(target)
-        if not (adapt and self._k > _WARMUP):
+        if not (adapt and self._k > WARMUP):
             return
         Df = self._df.window(self._L)                          # (L, K): H[δ](k−1..k−L)
         g = target - self._S.reshape(self.M, -1) @ Df.reshape(-1)
@@ -421,7 +421,7 @@ class MultichannelFxLMS(Core):
             Xb = self._x.window(Lb).T.reshape(-1)               # (J·Lb): x_j(k..k−Lb+1)
             g = f - self._B @ Xb
             self._B += (p['canceller_mu'] / (_EPS + float(Xb @ Xb))) * np.outer(g, Xb)
-            if self._k <= _WARMUP:
+            if self._k <= WARMUP:
                 return          # B first: the disturbance in g would stay in Ŝ for ~L·K/μ_s
         dd = float(np.vdot(D, D))
         if dd > 0.0:

@@ -24,8 +24,8 @@ on, the plant default) in every run.
 
 The offline models come from one run of the plant with the primary source off and u = U(±0.5 V)
 white noise for 20,000 samples (before control, as a user would measure them): a least-squares
-ARX(50, 50) u → y (:func:`anc_control.feedforward.fit_arx`) and FIR(128) u → x
-(:func:`~anc_control.feedforward.fit_fir`).
+ARX(50, 50) u → y (:func:`anc_control.fitting.fit_arx`) and FIR(128) u → x
+(:func:`~anc_control.fitting.fit_fir`).
 """
 from __future__ import annotations
 
@@ -118,7 +118,7 @@ def offline_models(seed: int = OFFLINE['seed'], samples: int = OFFLINE['samples'
     experiment's plant, fitted by least squares on a white-noise run with the primary off."""
     from anc_compose.registry import SECTIONS
     from anc_compose.simulate import resolve_config
-    from anc_control.feedforward import fit_arx, fit_fir
+    from anc_control.fitting import fit_arx, fit_fir
 
     cfg = resolve_config({'experiment': 'duct', 'controller': 'none', 'samples': samples})
     plant = SECTIONS['plant'].make_core({**cfg['plant'], 'disturbance_amplitude': 0.0})
