@@ -7,6 +7,7 @@ nodes and :func:`anc_compose.simulate` in-process.
 from __future__ import annotations
 
 import copy
+import functools
 import os
 from pathlib import Path
 
@@ -49,12 +50,25 @@ def load_experiment(name_or_path: str | os.PathLike) -> dict:
         path = config_dir() / f'{text}.yaml'
     if not path.is_file():
         raise FileNotFoundError(f'no such experiment or parameter file: {text}')
+    st = path.stat()
+    return copy.deepcopy(_parsed(str(path.resolve()), st.st_mtime_ns, st.st_size, str(path)))
+
+
+#: libyaml's parser when PyYAML has it (the same constructors: the same values, ~10× faster)
+_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
+@functools.lru_cache(maxsize=32)
+def _parsed(path: str, _mtime_ns: int, _size: int, shown: str) -> dict:
+    """The sections of the parameter file ``path`` as it is on disk (cached per modification
+    time and size: a run of many in-process seeds parses each file once; callers get copies);
+    errors name the file as ``shown``."""
     with open(path, encoding='utf-8') as fh:
         try:
-            doc = yaml.safe_load(fh)
+            doc = yaml.load(fh, Loader=_LOADER)
         except yaml.YAMLError as exc:
-            raise ValueError(f'{path}: not valid YAML: {exc}') from exc
-    return _strip(doc, path)
+            raise ValueError(f'{shown}: not valid YAML: {exc}') from exc
+    return _strip(doc, shown)
 
 
 def plant_kwargs(plant_section: dict) -> tuple[str, dict]:

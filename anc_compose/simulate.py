@@ -138,8 +138,8 @@ def _open_loop(cfg: dict, inputs: np.ndarray | None, **override) -> np.ndarray:
     n = cfg['samples']
     y = np.empty(n)
     y[0] = plant.reset(cfg['plant'].get('seed', 0))
-    for k in range(n - 1):
-        y[k + 1] = plant.step(0.0 if inputs is None else float(inputs[k]))
+    if n > 1:
+        y[1:] = plant.step_block(np.zeros(n - 1) if inputs is None else inputs[:n - 1])
     return y
 
 
@@ -173,9 +173,8 @@ def superposition_floor(config, y, c) -> np.ndarray:
         return yc
     yc[0] = plant.reset(cfg['plant'].get('seed', 0))
     noise[0] = plant.noise
-    for k in range(n - 1):
-        yc[k + 1] = plant.step(float(c[k]))
-        noise[k + 1] = plant.noise
+    if n > 1:
+        yc[1:] = plant.step_block(c[:n - 1], noise=noise[1:])
     return (y - yc) + noise
 
 

@@ -2,7 +2,8 @@
 
 Each kernel is a plain function over float64 arrays and scalars that the cores call from their
 per-sample paths: the RLS and projection updates, the minimum-variance law's sums, the linear
-plants' state update, FIR and LMS arithmetic and the delay lines' block push. Every kernel ``k``
+plants' state update (per sample, and over a block of known inputs: the open-loop runs), FIR and
+LMS arithmetic and the delay lines' block push. Every kernel ``k``
 exists twice:
 
 * ``REFERENCE[k]``: numpy, vectorised, the one ``ANC_KERNELS=python`` selects;
@@ -392,6 +393,44 @@ def _linear_advance_loops(AT, x, B, u, Bsrc, src, cu, cd):
     return yu, d
 
 
+def _linear_block_ref(AT, x, B, u, cu, cd, yu, d, ph, inc, wrap):
+    """:func:`_linear_advance_ref` (without a source) for each input of the block ``u``: yu[i],
+    d[i] = (cu·x, cd·x) after input i; and the reference's phase advanced by ``inc`` a sample,
+    kept in (−π, π] (``wrap`` = 2π): returns the last phase."""
+    for i in range(u.shape[0]):
+        yu[i], d[i] = _linear_advance_ref(AT, x, B, u[i], B, 0.0, cu, cd)
+        ph = ph + inc
+        if ph > 0.5 * wrap:
+            ph = ph - wrap
+    return ph
+
+
+def _linear_block_loops(AT, x, B, u, cu, cd, yu, d, ph, inc, wrap):
+    n = x.shape[0]
+    new = np.zeros(n)
+    for t in range(u.shape[0]):
+        ut = u[t]
+        for i in range(n):
+            new[i] = 0.0
+        for j in range(n):
+            xj = x[j]
+            for i in range(n):
+                new[i] += AT[j, i] * xj
+        a = 0.0
+        b = 0.0
+        for i in range(n):
+            v = new[i] + B[i] * ut
+            x[i] = v
+            a += cu[i] * v
+            b += cd[i] * v
+        yu[t] = a
+        d[t] = b
+        ph = ph + inc
+        if ph > 0.5 * wrap:
+            ph = ph - wrap
+    return ph
+
+
 # -- FIR / LMS / delay lines ------------------------------------------------------------------
 
 def _dot_ref(a, b):
@@ -720,7 +759,8 @@ def _schur_cohn_loops(c):
     return True
 
 
-KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'str_rls_step', 'linear_advance', 'dot',
+KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'str_rls_step', 'linear_advance',
+                'linear_block', 'dot',
                 'axpy', 'delay_push_block', 'fir_push', 'fir_block', 'arx_copy', 'pdc_identify',
                 'fxlms_arx_step', 'schur_cohn')
 
@@ -728,7 +768,7 @@ KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'str_rls_step', 'li
 REFERENCE: dict[str, Callable] = {
     'rls_update': _rls_update_ref, 'projection_update': _projection_update_ref,
     'mv_sum': _mv_sum_ref, 'str_rls_step': _str_rls_step_ref,
-    'linear_advance': _linear_advance_ref, 'dot': _dot_ref,
+    'linear_advance': _linear_advance_ref, 'linear_block': _linear_block_ref, 'dot': _dot_ref,
     'axpy': _axpy_ref, 'delay_push_block': _delay_push_block_ref, 'fir_push': _fir_push_ref,
     'fir_block': _fir_block_ref, 'arx_copy': _arx_copy_ref, 'pdc_identify': _pdc_identify_ref,
     'fxlms_arx_step': _fxlms_arx_step_ref, 'schur_cohn': _schur_cohn_ref}
@@ -738,7 +778,8 @@ _COMPILED: dict[str, Callable] = {}
 _LOOPS: dict[str, Callable] = {
     'rls_update': _rls_update_loops, 'projection_update': _projection_update_loops,
     'mv_sum': _mv_sum_loops, 'str_rls_step': _str_rls_step_loops,
-    'linear_advance': _linear_advance_loops, 'dot': _dot_loops, 'axpy': _axpy_loops,
+    'linear_advance': _linear_advance_loops, 'linear_block': _linear_block_loops, 'dot': _dot_loops,
+    'axpy': _axpy_loops,
     'delay_push_block': _delay_push_block_loops, 'fir_push': _fir_push_loops,
     'fir_block': _fir_block_loops, 'arx_copy': _arx_copy_loops, 'pdc_identify': _pdc_identify_loops,
     'fxlms_arx_step': _fxlms_arx_step_loops, 'schur_cohn': _schur_cohn_loops}
@@ -786,6 +827,7 @@ projection_update = _START['projection_update']
 mv_sum = _START['mv_sum']
 str_rls_step = _START['str_rls_step']
 linear_advance = _START['linear_advance']
+linear_block = _START['linear_block']
 dot = _START['dot']
 axpy = _START['axpy']
 delay_push_block = _START['delay_push_block']
@@ -816,6 +858,9 @@ def _sample_args(name: str, n: int, rng: np.random.Generator) -> tuple:
                 np.empty(n + m), 1.0, 1.0, 1e4 * (n + m) * 1000.0)
     if name == 'linear_advance':
         return (0.9 * np.eye(n), v(n), v(n), float(v()), v(n), 0.0, v(n), v(n))
+    if name == 'linear_block':
+        return (0.9 * np.eye(n), v(n), v(n), v(64), v(n), v(n), np.empty(64), np.empty(64), 0.0,
+                0.01, 2.0 * math.pi)
     if name in ('dot',):
         return (v(n), v(n))
     if name == 'axpy':
@@ -898,8 +943,8 @@ def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> li
     """µs per call of each kernel, compiled and reference, on the same arguments (called from
     Python once per sample, as the cores do)."""
     sizes = {'rls_update': 22, 'projection_update': 22, 'mv_sum': 11, 'str_rls_step': 11,
-             'linear_advance': 8, 'arx_copy': 11, 'pdc_identify': 11, 'fxlms_arx_step': 150,
-             'schur_cohn': 100,
+             'linear_advance': 8, 'linear_block': 8, 'arx_copy': 11, 'pdc_identify': 11,
+             'fxlms_arx_step': 150, 'schur_cohn': 100,
              'dot': 150, 'axpy': 150, 'delay_push_block': 150, 'fir_push': 150, 'fir_block': 150,
              **(sizes or {})}
     rows = []
@@ -916,7 +961,7 @@ def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> li
                     fn(*args)
                 best = min(best, (time.perf_counter_ns() - t0) / (repeat // 5) / 1e3)
             res[impl] = best
-        per = 64 if name in ('delay_push_block', 'fir_block') else 1
+        per = 64 if name in ('delay_push_block', 'fir_block', 'linear_block') else 1
         rows.append({'kernel': name, 'size': n, 'samples_per_call': per,
                      'numba_us': res['numba'] / per, 'python_us': res['python'] / per,
                      'ratio': res['python'] / res['numba']})

@@ -523,9 +523,22 @@ class Plant:
         self.x = self._reference()
         return yu + d + self.noise
 
+    def step_block(self, u, noise: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`step` for each input of the block ``u`` (N values, applied in order): returns
+        y(k+1..k+N), and fills ``noise`` (N values, if given) with each sample's sensor noise.
+        The same samples as N calls of :meth:`step`, bit for bit (a linear plant runs the block
+        in one kernel call where nothing but the inputs changes within it)."""
+        u = np.asarray(u, dtype=np.float64)
+        out = np.empty(u.shape[0])
+        for i in range(u.shape[0]):
+            out[i] = self.step(float(u[i]))
+            if noise is not None:
+                noise[i] = self.noise
+        return out
+
     def run(self, u) -> np.ndarray:
         """Batch helper: reset is NOT called; returns y(k+1..k+N) for the inputs ``u``."""
-        return np.array([self.step(v) for v in np.asarray(u, dtype=float)])
+        return self.step_block(u)
 
     def describe(self) -> dict:
         """Current parameter values plus dt and name (for logs and reports)."""
@@ -657,4 +670,67 @@ class LinearPlant(LinearModelMixin, Plant):
         # x ← A x + B u (+ Bsrc·s with a source) in place, one kernel call (anc_core.kernels)
         return _K.linear_advance(self._AT, self._x, self._B, u, self._Bsrc,
                                  self.source if self._src_on else 0.0, self._cu, self._cd)
+
+    def _block_ok(self) -> bool:
+        """The block path applies: nothing but the inputs changes within a block (no schedule,
+        ramp or scenario), and neither the step nor the reference is a subclass's own."""
+        cls = type(self)
+        return (cls.step is Plant.step and cls._reference is Plant._reference
+                and cls._advance is LinearPlant._advance and not self._ramps
+                and self._next_t == math.inf and self._scn is None and not self._src_on
+                and self._src_k0 == math.inf)
+
+    def step_block(self, u, noise: np.ndarray | None = None) -> np.ndarray:
+        u = np.array(u, dtype=np.float64)          # a copy: the limits are applied to it
+        n = u.shape[0]
+        if n == 0 or not self._block_ok():
+            return super().step_block(u, noise)
+        p = self.params
+        bad = ~np.isfinite(u)
+        if bad.any():
+            u[bad] = 0.0
+            self.bad_inputs += int(bad.sum())
+        np.minimum(np.maximum(u, p['u_min']), p['u_max'], out=u)
+        yu, d = np.empty(n), np.empty(n)
+        inc = 2.0 * math.pi * p['disturbance_frequency_hz'] * self.dt
+        self._ref_phase = _K.linear_block(self._AT, self._x, self._B, u, self._cu, self._cd, yu,
+                                          d, self._ref_phase, inc, 2.0 * math.pi)
+        nz = self._noise_block(n) * p['noise_std']
+        self._ref_i = self._skip_draws(n - 1)
+        self.k += n
+        self.u_applied = float(u[-1])
+        self.d = float(d[-1])
+        self.noise = float(nz[-1])
+        self.x = self._reference()
+        if noise is not None:
+            noise[:] = nz
+        return yu + d + nz
+
+    def _noise_block(self, n: int) -> np.ndarray:
+        """The next ``n`` unit sensor-noise draws (the buffer refilled as :meth:`step` does)."""
+        out = np.empty(n)
+        i, j = self._noise_i, 0
+        while j < n:
+            if i >= _NOISE_BLOCK:
+                self._noise_buf = self._rng.standard_normal(_NOISE_BLOCK)
+                i = 0
+            take = min(n - j, _NOISE_BLOCK - i)
+            out[j:j + take] = self._noise_buf[i:i + take]
+            i += take
+            j += take
+        self._noise_i = i
+        return out
+
+    def _skip_draws(self, n: int) -> int:
+        """Advance the reference's noise stream by ``n`` draws (refilled as :meth:`step` does);
+        returns the new index."""
+        i = self._ref_i
+        while n > 0:
+            if i >= _NOISE_BLOCK:
+                self._ref_buf = self._ref_rng.standard_normal(_NOISE_BLOCK)
+                i = 0
+            take = min(n, _NOISE_BLOCK - i)
+            i += take
+            n -= take
+        return i
 

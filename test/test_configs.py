@@ -121,3 +121,25 @@ def test_every_parameter_has_doc_unit_domain_and_is_in_the_docs(label, schema):
         assert p.check(name, p.default) == p.default, (label, name)
         if name != 'use_sim_time':
             assert f'| `{name}` |' in section, (label, name)
+
+
+def test_a_parameter_file_is_read_again_once_it_changed(tmp_path):
+    """load_experiment keeps a parsed file (many in-process seeds parse it once) and gives each
+    caller its own copy; an edited file is read again."""
+    import os
+
+    from anc_compose.experiment import load_experiment
+
+    path = tmp_path / 'exp.yaml'
+    path.write_text('/**/plant:\n  ros__parameters:\n    plant: isolator\n    seed: 1\n')
+    first = load_experiment(path)
+    first['plant']['seed'] = 5
+    assert load_experiment(path)['plant']['seed'] == 1
+    path.write_text('/**/plant:\n  ros__parameters:\n    plant: isolator\n    seed: 22\n')
+    st = path.stat()
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    assert load_experiment(path)['plant']['seed'] == 22
+    path.write_text('/**/plant: [unclosed\n')
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 2 * 10**9))
+    with pytest.raises(ValueError, match=f'{path}: not valid YAML'):
+        load_experiment(path)

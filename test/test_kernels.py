@@ -571,3 +571,29 @@ def test_schur_cohn_kernel_is_the_exact_pole_test(seed, n, scale):
     rmax = float(np.abs(roots).max())
     if abs(rmax - 1.0) > 1e-3:
         assert got == {rmax < 1.0}
+
+
+@needs_numba
+@HYP
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 30), steps=st.integers(1, 80))
+def test_linear_block_kernel(seed, n, steps):
+    """The block kernel of a linear plant: its loops, compiled, and the reference (per-sample
+    linear_advance) give the same states, outputs and reference phase, bit for bit."""
+    rng = np.random.default_rng(seed)
+    AT = np.ascontiguousarray(0.3 * rng.standard_normal((n, n)))
+    B, cu, cd = (rng.standard_normal(n) for _ in range(3))
+    u = rng.standard_normal(steps)
+    x0 = rng.standard_normal(n)
+    got = []
+    for fn in (K.compiled()['linear_block'], K.compiled()['linear_block'].py_func,
+               K.REFERENCE['linear_block']):
+        x, yu, d = x0.copy(), np.empty(steps), np.empty(steps)
+        ph = fn(AT, x, B, u, cu, cd, yu, d, 3.0, 0.4, 2.0 * math.pi)
+        got.append((x, yu, d, ph))
+    for x, yu, d, ph in got[1:]:
+        assert np.array_equal(x, got[0][0]) and np.array_equal(yu, got[0][1])
+        assert np.array_equal(d, got[0][2]) and ph == got[0][3]
+    x, yu, d = x0.copy(), np.empty(steps), np.empty(steps)
+    for i in range(steps):                      # = the per-sample kernel, sample by sample
+        yu[i], d[i] = K.compiled()['linear_advance'](AT, x, B, float(u[i]), B, 0.0, cu, cd)
+    assert np.array_equal(yu, got[0][1]) and np.array_equal(x, got[0][0])

@@ -682,3 +682,33 @@ def test_non_finite_discretised_model_is_refused():
     p._Au[0, 0] = math.nan
     with pytest.raises(ValueError, match='m1=1.0, m2=0.2'):
         p._check_model()
+
+
+@pytest.mark.parametrize('experiment', ['isolator', 'duct', 'magnetostrictive'])
+def test_step_block_is_steps_bit_for_bit(experiment):
+    """``step_block`` (the open-loop runs of ``simulate``: one kernel call for a linear plant)
+    gives what ``step`` gives sample by sample: outputs, sensor noise, the state after it (k, x,
+    d, u applied, bad inputs) and the samples that follow, through non-finite and clipped
+    inputs and across the noise buffers' refills."""
+    from anc_compose.registry import SECTIONS
+    from anc_compose.simulate import resolve_config
+    from anc_plants.base import Plant
+
+    cfg = resolve_config({'experiment': experiment, 'controller': 'none', 'samples': 10})
+    a, b = (SECTIONS['plant'].make_core(cfg['plant']) for _ in range(2))
+    a.reset(3)
+    b.reset(3)
+    rng = np.random.default_rng(1)
+    for n in (1, 5, 4100, 9000, 3):
+        u = 3.0 * rng.standard_normal(n)
+        if n > 10:
+            u[7:10] = (np.nan, np.inf, 1e9)
+        na, nb = np.empty(n), np.empty(n)
+        ya = a.step_block(u, noise=na)
+        yb = Plant.step_block(b, u, noise=nb)        # the per-sample loop
+        assert np.array_equal(ya, yb) and np.array_equal(na, nb)
+        assert (a.k, a.x, a.d, a.noise, a.u_applied, a.bad_inputs) == \
+            (b.k, b.x, b.d, b.noise, b.u_applied, b.bad_inputs)
+    for k in range(50):
+        assert a.step(0.1 * k) == b.step(0.1 * k) and a.x == b.x
+    assert a.bad_inputs == b.bad_inputs > 0
