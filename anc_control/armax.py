@@ -245,34 +245,11 @@ def arx_response(theta, n: int, m: int, u) -> np.ndarray:
 class ArxIdentifier(Core):
     """Recursive identification of θ = [a_1…a_n, b_1…b_m] from y(k) and the applied u(k−1).
 
-    Parameters
-    ----------
-    n, m : int
-        Model orders in [1, :data:`~anc_control.schema.MAX_ORDER`] (samples).
-    algorithm : {'rls', 'projection'}
-        RLS with optional forgetting, eqs (4)–(5), or projection, eq (18).
-    delta : float
-        RLS initial covariance P(−1) = δ·I, δ ∈ (0, ∞). Ignored by projection.
-    forgetting : float
-        RLS forgetting factor λ ∈ (0, 1] (1 = the paper). Ignored by projection.
-    eta : float
-        Projection step size η ∈ (0, 2). Ignored by RLS.
-    c : float
-        Projection denominator constant (paper: 1), ∈ (0, ∞).
-    trace_max : float or None
-        RLS covariance windup guard (see :class:`anc_control.estimators.RLS`); None → its default,
-        ``inf`` disables it.
-    reset_threshold : float
-        RLS tracking by covariance resetting on a detected change, in multiples of the running
-        prediction-error variance, ≥ 0 (0 = off, the default; recommended 25; see
-        :class:`anc_control.estimators.RLS`). Ignored by projection, which tracks at the rate
-        of its step η.
-    reset_value : float
-        RLS: P ← reset_value·I on a detected change, in (0, inf) (default 1000, δ's default).
-    y_limit : float
-        Plausibility bound in (0, inf], as the STR's and the PDC's (default 1e12; inf = only
-        non-finite values are bad): a y(k) with |y| > y_limit is a bad sample, handled exactly like
-        a non-finite one; an input |u(k−1)| > y_limit is replaced like a non-finite one.
+    RLS (with optional forgetting, eqs (4)–(5)) ignores ``eta`` and ``c``; projection (eq (18))
+    ignores ``delta``, ``forgetting``, ``trace_max`` and the change detector (it tracks at the
+    rate of its step η). ``trace_max`` None is the default bound of
+    :class:`anc_control.estimators.RLS`, inf none; ``reset_threshold`` is that class's
+    covariance resetting. ``y_limit`` is the STR's and the PDC's plausibility bound.
 
     The domains are those of :data:`IDENTIFIER_SCHEMA` (ValueError naming the parameter). The
     settings, :meth:`prepare` / :meth:`apply_prepared` / :meth:`configure` (True when the

@@ -217,105 +217,45 @@ def _validate(p: dict) -> dict:
 class PlantDisturbanceCanceler(Core):
     """Adaptive plant disturbance canceler (Widrow–Walach), offline or online tuned, scheme A/B/C.
 
-    Parameters
-    ----------
-    n, m : int
-        Orders of the ARMAX plant model (AR, input) in [1, 2000] samples — the paper uses the
-        STR's orders.
-    fir_length : int
-        Controller FIR length ℓ in [1, 10⁶] samples (also the length of the offline inverse
-        model Q).
-    tuning : {'online', 'offline'}
-        'online' — filtered-x LMS (Figures 3–5); 'offline' — direct-LMS delayed inverse model
-        trained on a second dither and copied into the loop (Figure 2).
-    scheme : {'A', 'B', 'C'}
-        Dithering scheme of the plant modelling (model input u; δ; δ with the c-copy removed).
-    eta : float
-        FxLMS learning rate η of eq. (15), in (0, ∞), units 1/(y·x̄) per sample; (0, 2) when
-        ``normalized``. It scales with the plant (and with the model's gain): 7e-9 isolator,
-        1e-7 magnetostrictive, 2e-6 duct (the ``config/*.yaml``; the isolator's grid is in
-        ``docs/sweep``).
-    dither_amplitude : float
-        Amplitude ≥ 0 of the internal dither used when :meth:`step` is called without
-        ``dither`` (U(±a) or N(0, a²), see ``dither_distribution``), actuation units.
-    seed : int or None
-        Seed ≥ 0 of the internal dither (and, + 1, of the offline second dither); None = OS
-        entropy (not reproducible).
-    u_min, u_max : float
-        Actuation limits (u_min < u_max; ±inf = none), actuation units; u(k) is clipped to them
-        and the controller's share is then c = u − δ.
-    delta : float
-        RLS initial covariance P(−1) = δ·I, 0 < δ < ∞ (dimensionless).
-    forgetting : float
-        RLS forgetting factor λ ∈ [0.5, 1] (1 = the paper; 0.5 = a memory of two samples).
-    reset_threshold : float
-        Plant-model RLS tracking: covariance resetting on a detected change, in multiples of
-        the running prediction-error variance, ≥ 0 (0 = off, the default; recommended 25; see
-        :class:`anc_control.estimators.RLS`).
-    reset_value : float
-        Plant-model RLS: P ← reset_value·I on a detected change, in (0, inf) (default 1e4, δ's
-        default).
-    y_limit : float
-        Plausibility bound in (0, inf] (default 1e12; inf = only non-finite values are bad): a
-        measurement |y| > y_limit (output units) is a bad sample, handled exactly like a
-        non-finite y (see *Notes*); an applied |u_prev| > y_limit (actuation units) is replaced
-        by the own last output, like a non-finite one, and a non-finite or implausible
-        ``dither`` by 0.0, both counted in ``bad_inputs``.
-    regressor : {'prewhitened', 'equation_error', 'output_error'}
-        What the RLS regresses (see *Notes*): 'prewhitened' (default) — equation error on the
-        modelling signal and model input both filtered by the disturbance's noise model H;
-        'equation_error' — the paper-literal φ = [measured signal; input]; 'output_error' —
-        the model's own output in the AR part (pseudo-linear regression).
-    noise_model : {'notch', 'ar'}
-        Prewhitening filter H: 'notch' — H = 1 − h₁q⁻¹ + q⁻² with h₁ = 2cos ω̂ fitted by
-        forgetting least squares (one tone); 'ar' — AR(``noise_order``) fitted by RLS.
-    notch_radius : float
-        ρ ∈ [0, 0.999] (default 0): with ρ > 0 the 'notch' prewhitening filter is the pole-zero
-        notch H = (1 − h₁q⁻¹ + q⁻²) / (1 − ρh₁q⁻¹ + ρ²q⁻²), zeros on the unit circle at ω̂,
-        poles just inside: it removes the tone but leaves the rest of the band, so the model is
-        fitted right up to the tone (see *Notes*). 0 = the FIR notch alone. Online tuning only:
-        offline tuning always uses the FIR notch (its inverse copy gave about 0 dB on the
-        isolator with the pole-zero notch, and diverged at larger ``loop_gain``); a switch of
-        ``tuning`` that changes the notch in effect resets the plant model.
-    noise_order : int
-        Order in [1, 1000] of the 'ar' noise model (the notch is order 2).
-    noise_forgetting : float
-        Forgetting factor ∈ (0, 1] of the noise-model fit.
-    noise_input : {'signal', 'residual'}
-        What the noise model is fitted to: the modelling signal itself (dominated by the
-        disturbance; default) or the modelling residual (signal − model copy).
-    normalized : bool
-        Extension, off by default: normalised FxLMS, step η/(ε + ‖x̄‖²).
-    adapt_after : int
-        Extension, 0 by default: hold the FxLMS weights for this many samples ≥ 0 (offline
-        tuning: c = 0 for as long, the inverse Q learning meanwhile).
-    mu_inverse : float
-        Offline tuning: step size of the inverse-model LMS, in (0, ∞); in (0, 2) when
-        ``inverse_normalized`` (the default: the step is μ/‖s‖², scale-free).
-    inverse_normalized : bool
-        Offline tuning: normalise the inverse-model LMS step (default True).
-    modelling_delay : int
-        Offline tuning: modelling delay Δ of the delayed inverse, 1 ≤ Δ ≤ ℓ samples.
-    dither2_amplitude : float
-        Offline tuning: amplitude > 0 of the second (internal, uniform) dither.
-    loop_gain : float
-        Offline tuning, extension: gain κ ∈ (0, 1] of the copy of Q in the loop, c = −κ·Q[d̂]
-        (1 = the paper's plain copy).
-    guard_radius : float
-        Stability guard: largest pole modulus allowed in the model copies, 0 < r < 1.
-    guard_every : int or None
-        Check the model's poles every this many samples ≥ 1 (None → max(10, 2n)); between
-        checks the copies keep the last accepted (stable) coefficients.
-    dither_distribution : {'uniform', 'gaussian'}
-        Distribution of the internal dither.
-    freeze : bool
-        Fixed baseline (default False): the canceler keeps acting but adapts nothing — the
-        plant-model RLS is not updated, the noise model (notch) not fitted, the model copies
-        keep their coefficients (the pole guard adopts no new model; an external ``theta`` is
-        ignored) and the controller weights are held (FxLMS online, the inverse Q offline).
-        Histories, model copies, dithers, bad-sample handling and the weight reset on a
-        non-finite output go on. Switching it off resumes adaptation from the held state
-        (nothing is reset). The paper's motivating comparison: adaptive against frozen.
+    The parameters (below, from :data:`PDC_SCHEMA`):
+
+    * ``n``, ``m``: the paper uses the STR's orders. ``fir_length`` ℓ is also the length of the
+      offline inverse model Q.
+    * ``tuning``: 'online' — filtered-x LMS (Figures 3–5); 'offline' — a direct-LMS delayed
+      inverse model trained on a second dither and copied into the loop (Figure 2).
+    * ``scheme``: the plant model's input is u (A), δ (B), or δ with the c-copy removed (C).
+    * ``eta`` (units 1/(y·x̄) per sample) scales with the plant and the model's gain: 7e-9
+      isolator, 1e-7 magnetostrictive, 2e-6 duct (``config/*.yaml``; the isolator's grid is in
+      ``docs/sweep``).
+    * ``seed`` + 1 seeds the offline second dither. ``u_min``, ``u_max`` clip u(k); the
+      controller's share is then c = u − δ.
+    * ``y_limit``: a bad y is handled exactly like a non-finite one (see *Notes*); an applied
+      |u_prev| above it is replaced by the own last output, and a non-finite or implausible
+      ``dither`` by 0.0, both counted in ``bad_inputs``.
+    * ``regressor`` (see *Notes*): 'prewhitened' (default) — equation error on the modelling
+      signal and the model input both filtered by the disturbance's noise model H;
+      'equation_error' — the paper-literal φ = [measured signal; input]; 'output_error' — the
+      model's own output in the AR part (pseudo-linear regression).
+    * ``noise_model``: 'notch' — H = 1 − h₁q⁻¹ + q⁻² with h₁ = 2cos ω̂ fitted by forgetting
+      least squares (one tone); 'ar' — AR(``noise_order``) fitted by RLS. With ``notch_radius``
+      ρ > 0 the notch is the pole-zero H = (1 − h₁q⁻¹ + q⁻²) / (1 − ρh₁q⁻¹ + ρ²q⁻²), zeros on
+      the unit circle at ω̂, poles just inside: it removes the tone but leaves the rest of the
+      band, so the model is fitted right up to the tone. Online tuning only: offline tuning
+      always uses the FIR notch (its inverse copy gave about 0 dB on the isolator with the
+      pole-zero notch, and diverged at larger ``loop_gain``); a switch of ``tuning`` that
+      changes the notch in effect resets the plant model.
+    * ``noise_input``: the noise model is fitted to the modelling signal itself (dominated by
+      the disturbance; default) or to the modelling residual (signal − model copy).
+    * ``adapt_after``: offline tuning, c = 0 for as long (the inverse Q learning meanwhile).
+      ``mu_inverse``: the step is μ/‖s‖² (scale-free) with ``inverse_normalized``.
+      ``loop_gain`` κ: c = −κ·Q[d̂].
+    * ``guard_every``: between checks the copies keep the last accepted (stable) coefficients.
+    * ``freeze``: the canceler keeps acting but adapts nothing — the plant-model RLS is not
+      updated, the notch not fitted, the model copies keep their coefficients (the pole guard
+      adopts no new model; an external ``theta`` is ignored) and the controller weights are
+      held (FxLMS online, the inverse Q offline); histories, model copies, dithers, bad-sample
+      handling and the weight reset on a non-finite output go on; off resumes adaptation from
+      the held state (nothing is reset).
 
     The domains are those of :data:`PDC_SCHEMA` (ValueError naming the parameter); the rules
     between parameters (η < 2 when normalized, μ < 2 when inverse_normalized, Δ ≤ ℓ,

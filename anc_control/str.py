@@ -94,75 +94,28 @@ def _checked(values: dict) -> dict:
 class SelfTuningRegulator(Core):
     """Direct self-tuning regulator with one-step-ahead minimum-variance law, eqs (1)–(12).
 
-    Parameters
-    ----------
-    n, m : int
-        ARX orders (past outputs / past inputs) in [1, 2000] samples. Paper: isolator 11/11,
-        magnetostrictive 1/31, duct 50/150.
-    estimator : {'rls', 'projection'}
-        Identification algorithm: RLS eqs (4)–(5) or projection eq (18).
-    delta : float
-        RLS P(−1) = δ·I, δ ∈ (0, ∞) (ignored by projection).
-    forgetting : float
-        RLS forgetting factor λ ∈ (0, 1] (paper: 1).
-    eta : float
-        Projection step η ∈ (0, 2) (ignored by RLS).
-    c : float
-        Projection denominator constant, ∈ (0, ∞) (paper: 1).
-    trace_max : float or None
-        RLS covariance windup guard (None → default of :class:`anc_control.estimators.RLS`).
-    reset_threshold : float
-        RLS tracking: covariance resetting on a detected change, in multiples of the running
-        prediction-error variance, ≥ 0 (0 = off, the default; recommended 25); see
-        :class:`anc_control.estimators.RLS`. Ignored by projection.
-    reset_value : float
-        RLS: P ← reset_value·I on a detected change, in (0, inf) (default 1000, δ's default).
-    tracking : {'reset', 'constant_trace'}
-        RLS tracking method, fixed at construction (default 'reset': covariance resetting with
-        ``reset_threshold``, the RLS above bit for bit); 'constant_trace': the constant-trace
-        RLS of :mod:`anc_control.tracking`, alert for slow drifts (``reset_threshold`` then
-        resets its P to the isotropic one of the same trace).
-    trace : float or None
-        constant_trace: trace(P) after every update, in (0, 1e12] (None → n + m).
-    beta1_min : float
-        Lower bound |β1|_min > 0 of the magnitude of b_1 (eqs 11–12), in output units per
-        actuation unit. Must be below the true |b_1| of the plant or the loop gain is reduced.
-    beta1_sign : {+1, −1}
-        Known sign of b_1.
-    u_min, u_max : float
-        Saturation of the control output, u_min ≤ 0 ≤ u_max, u_min < u_max (actuation units).
-    y_limit : float
-        Plausibility bound, in (0, inf] (default 1e12; inf = only non-finite values are bad): a
-        measurement with |y| > y_limit (output units) is a bad sample, handled exactly like a
-        non-finite y; an applied |u_prev| > y_limit (actuation units) is replaced like a
-        non-finite one (0.0 in the regressor, counted in ``bad_inputs``).
-    freeze : bool
-        Fixed baseline (default False): the regulator keeps acting but adapts nothing — the
-        estimator is not updated (its histories are) and the law keeps using the θ held when
-        freeze was switched on (in the split form the last external θ; ``step(theta=…)`` is
-        then ignored). Bad samples and the b_1 constraint are handled as always. Switching it
-        off resumes the estimation from the held state (nothing is reset). The paper's
-        motivating comparison: adaptive against the same controller frozen.
-    delay : int
-        Horizon d ∈ [1, 1000] samples of the minimum-variance law (default 1: the paper's
-        one-step law, eqs 9–10). For a plant whose u→y path has a dead time of d−1 samples
-        beyond the ZOH's one (b_1 = … = b_{d−1} = 0) the one-step law divides by a b_1 that is
-        only noise; d > 1 estimates directly the d-step predictor
-        y(k+d) = r_1 y(k) + … + r_n y(k−n+1) + s_1 u(k) + … + s_m u(k−m+1) from the pairs
-        (φ(k−d), y(k)) — θ is then [r…, s…] — and chooses u(k) so that this prediction is 0
-        (Åström & Wittenmark, Adaptive Control, §4.3). s_1 takes b_1's place in ``beta1_min``,
-        ``beta1_sign``. A bad sample is replaced by its d-step prediction. With an external
-        ``theta`` (split form) it must be the d-step predictor's, not the identifier's one-step
-        ARX model.
-    **supervision
-        ``supervisor`` (off by default) and the ``supervisor_*`` settings of
-        :mod:`anc_control.supervisor`: u = the law's output times the supervisor's gain (0 while
-        it measures the uncontrolled level, faded after a trip); a restart resets P to δ·I
-        (θ kept); ``supervisor_backoff`` has no step to act on here; after
-        ``supervisor_max_restarts`` restarts the next trip leaves u at 0 (the dither still
-        added).
+    The parameters (below, from :data:`STR_SCHEMA`; ValueError naming a parameter outside its
+    domain, and u_min < u_max, checked after them):
 
-    The domains are those of :data:`STR_SCHEMA` (ValueError naming the parameter).
+    * ``n``, ``m``: the paper's orders are isolator 11/11, magnetostrictive 1/31, duct 50/150.
+    * ``beta1_min`` must be below the true |b_1| of the plant, or the loop gain is reduced.
+    * ``freeze``: the regulator keeps acting but adapts nothing — the estimator is not updated
+      (its histories are) and the law keeps the θ held when freeze was switched on (in the
+      split form the last external θ; ``step(theta=…)`` is then ignored); bad samples and the
+      b_1 constraint are handled as always; off resumes from the held state (nothing reset).
+    * ``delay`` d > 1: for a plant whose u→y path has a dead time of d−1 samples beyond the
+      ZOH's one (b_1 = … = b_{d−1} = 0) the one-step law divides by a b_1 that is only noise;
+      the regulator then estimates the d-step predictor y(k+d) = r_1 y(k) + … + r_n y(k−n+1) +
+      s_1 u(k) + … + s_m u(k−m+1) from the pairs (φ(k−d), y(k)) — θ is [r…, s…] — and
+      chooses u(k) so that this prediction is 0 (Åström & Wittenmark, Adaptive Control, §4.3);
+      s_1 takes b_1's place in ``beta1_min``, ``beta1_sign``; a bad sample is replaced by its
+      d-step prediction; an external ``theta`` (split form) must be the d-step predictor's.
+    * ``tracking: constant_trace`` (fixed at construction): the constant-trace RLS of
+      :mod:`anc_control.tracking`, alert for slow drifts (``reset_threshold`` then resets its P
+      to the isotropic one of the same trace); 'reset' is the RLS above bit for bit.
+    * The supervisor: u = the law's output times the supervisor's gain (0 while it measures
+      the uncontrolled level, faded after a trip); a restart resets P to δ·I (θ kept);
+      ``supervisor_backoff`` has no step to act on here.
 
     Notes
     -----

@@ -41,6 +41,16 @@ class Core:
     #: what :attr:`PreparedChange.rebuilds` reports
     ALLOCATES: ClassVar[frozenset] = frozenset()
 
+    def __init_subclass__(cls, **kwargs: Any):
+        """A subclass's docstring gets its ``Parameters`` section from its schema (before its
+        ``Notes``, or at the end): each parameter is declared once, in the schema."""
+        super().__init_subclass__(**kwargs)
+        doc = cls.__dict__.get('__doc__')
+        if doc and 'SCHEMA' in cls.__dict__ and '\n    Parameters\n    ----------' not in doc:
+            section = cls.SCHEMA.numpydoc()
+            head, sep, tail = doc.partition('\n    Notes\n    -----')
+            cls.__doc__ = (head.rstrip() + '\n\n' + section + '\n' + (sep + tail if sep else '\n    '))
+
     def __init__(self, **values: Any):
         raw = self._raw_values(self._known(values), {})
         self._raw = {**self.SCHEMA.defaults(), **raw}

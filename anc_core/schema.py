@@ -264,6 +264,26 @@ class Schema(Mapping):
         """The defaults updated with ``values`` checked (see :meth:`check`)."""
         return {**self.defaults(), **self.check(values)}
 
+    def numpydoc(self, indent: str = '    ', width: int = 96) -> str:
+        """A numpydoc ``Parameters`` section of every parameter: its type, default, domain,
+        unit and doc (what a core's class docstring shows; :class:`anc_core.core.Core`)."""
+        import textwrap
+
+        lines = [f'{indent}Parameters', f'{indent}----------']
+        for name, p in self._params.items():
+            kind = ('{' + ', '.join(repr(c) for c in p.choices) + '}' if p.choices
+                    else f'list of {p.item.__name__}' if p.kind is list else p.kind.__name__)
+            if p.optional and not p.choices:
+                kind += ' or None'
+            lines.append(f'{indent}{name} : {kind}, default {p.default!r}')
+            text = (p.doc[:1].upper() + p.doc[1:]).rstrip('.') + '.' if p.doc else ''
+            if p.numeric:
+                unit = f'; unit: {p.unit}' if p.unit and p.unit != '1' else ''
+                text += f' Valid: {p.domain()}{unit}.'
+            lines += textwrap.wrap(text.strip(), width=width, initial_indent=indent * 2,
+                                   subsequent_indent=indent * 2)
+        return '\n'.join(lines)
+
 
 # --------------------------------------------------------------------------------------------
 # live changes in two halves

@@ -137,3 +137,18 @@ def test_the_node_registry_names_every_section():
     # composed executables come after the nodes' and name no section of their own
     assert list(nodes.EXECUTABLES)[len(SECTIONS):] == ['realtime_host']
     assert nodes.EXECUTABLES['realtime_host'] == 'anc_suite.nodes.realtime_host:main'
+
+
+def test_each_core_documents_its_parameters_from_its_schema():
+    """The class docstring of every controller core (and the identifier) lists each parameter
+    of its schema once, in one Parameters section, with the schema's default."""
+    from anc_control.armax import ArxIdentifier
+
+    for cls in [*(c.core_class() for c in CONTROLLERS.values()), ArxIdentifier]:
+        doc = cls.__doc__
+        assert doc.count('\n    Parameters\n    ----------\n') == 1, cls.__name__
+        section = doc.split('\n    Parameters\n    ----------\n')[1].split('\n    Notes\n')[0]
+        for name, p in cls.SCHEMA.items():
+            assert section.count(f'\n    {name} : ') + section.startswith(f'    {name} : ') == 1, \
+                (cls.__name__, name)
+            assert f'default {p.default!r}' in section, (cls.__name__, name)
