@@ -102,7 +102,9 @@ def test_inactive_controller_publishes_nothing_and_takes_over_once_active(ros_co
         ctrl.trigger_activate()
         k_on = ctrl.k_next            # the first sample it answers
         assert ctrl.lifecycle_active and k_on is not None and k_on > 0
-        assert spin_until(lambda: col.count('str/u') >= 200, 20.0), ctrl.counters()
+        assert spin_until(lambda: col.count('str/u') >= 200, 20.0), (
+            f"str/u {col.count('str/u')}, plant/y {col.count('plant/y')}, k_on {k_on}, "
+            f"k_next {ctrl.k_next}, state {ctrl.lifecycle_state}: {ctrl.counters()}")
         got = sorted(col.data['str/u'])
         assert got[0] >= k_on and got == list(range(got[0], got[0] + len(got)))
     finally:

@@ -82,7 +82,7 @@ def _lengths(plant: str, quick: bool) -> tuple[int, int, float]:
 
 
 def _study_sections(kind: str) -> dict:
-    """The scenario study's settings of controller ``kind`` (the ``study`` block of
+    """The scenario study's settings of controller ``kind`` (``study.settings`` of
     config/scenarios.yaml)."""
     from anc_plants.scenarios import load_scenarios
 
