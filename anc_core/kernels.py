@@ -393,6 +393,9 @@ def _linear_advance_loops(AT, x, B, u, Bsrc, src, cu, cd):
     return yu, d
 
 
+_linear_advance_nb: Callable = _linear_advance_loops
+
+
 def _linear_block_ref(AT, x, B, u, cu, cd, yu, d, ph, inc, wrap):
     """:func:`_linear_advance_ref` (without a source) for each input of the block ``u``: yu[i],
     d[i] = (cu·x, cd·x) after input i; and the reference's phase advanced by ``inc`` a sample,
@@ -406,25 +409,8 @@ def _linear_block_ref(AT, x, B, u, cu, cd, yu, d, ph, inc, wrap):
 
 
 def _linear_block_loops(AT, x, B, u, cu, cd, yu, d, ph, inc, wrap):
-    n = x.shape[0]
-    new = np.zeros(n)
     for t in range(u.shape[0]):
-        ut = u[t]
-        for i in range(n):
-            new[i] = 0.0
-        for j in range(n):
-            xj = x[j]
-            for i in range(n):
-                new[i] += AT[j, i] * xj
-        a = 0.0
-        b = 0.0
-        for i in range(n):
-            v = new[i] + B[i] * ut
-            x[i] = v
-            a += cu[i] * v
-            b += cd[i] * v
-        yu[t] = a
-        d[t] = b
+        yu[t], d[t] = _linear_advance_nb(AT, x, B, u[t], B, 0.0, cu, cd)
         ph = ph + inc
         if ph > 0.5 * wrap:
             ph = ph - wrap
@@ -789,7 +775,7 @@ def compiled() -> dict[str, Callable]:
     """The compiled kernels (numba dispatchers: ``.py_func`` is the loop), by name; imports
     numba and makes them on the first call (RuntimeError without numba)."""
     global _seq_dot_nb, _rls_scale_nb, _rls_update_nb, _mv_sum_nb, _push_nb, _arx_copy_nb
-    global _notch_fit_nb
+    global _notch_fit_nb, _linear_advance_nb
     if not _COMPILED:
         if not _load_numba():
             raise RuntimeError(f'the compiled kernels need numba ({_NUMBA_ERROR})')
@@ -801,7 +787,9 @@ def compiled() -> dict[str, Callable]:
         _push_nb = _jit(_push)
         _arx_copy_nb = _jit(_arx_copy_loops)
         _notch_fit_nb = _jit(_notch_fit)
-        made = {'rls_update': _rls_update_nb, 'mv_sum': _mv_sum_nb, 'arx_copy': _arx_copy_nb}
+        _linear_advance_nb = _jit(_linear_advance_loops)
+        made = {'rls_update': _rls_update_nb, 'mv_sum': _mv_sum_nb, 'arx_copy': _arx_copy_nb,
+                'linear_advance': _linear_advance_nb}
         _COMPILED.update({name: made.get(name) or _jit(fn) for name, fn in _LOOPS.items()})
     return _COMPILED
 
