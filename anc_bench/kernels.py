@@ -37,6 +37,7 @@ KERNEL_CASES = {
     'kernel-projection-update-22': ('projection_update', 22),
     'kernel-mv-sum-11-11': ('mv_sum', 11),
     'kernel-linear-advance-8': ('linear_advance', 8),
+    'kernel-linear-block-8': ('linear_block', 8),
     'kernel-fir-push-150': ('fir_push', 150),
     'kernel-fir-block-150': ('fir_block', 150),
     'kernel-delay-push-block-150': ('delay_push_block', 150),
@@ -52,7 +53,7 @@ SIMULATE_CASES: dict[str, dict] = {
         **({c['controller']: dict(c['section'])} if c.get('section') else {})}
     for n, c in bench_cases()['simulate'].items()}
 
-_BLOCK = 64      # samples per call of the block kernels (fir_block, delay_push_block)
+_BLOCK = 64      # samples per call of the block kernels (fir_block, delay_push_block, linear_block)
 
 
 def _call(fn, args, k):
@@ -67,7 +68,7 @@ def run_kernel_group(s) -> list[dict]:
     K.warm()
     out = []
     for name, (kernel, n) in KERNEL_CASES.items():
-        per = _BLOCK if kernel in ('fir_block', 'delay_push_block') else 1
+        per = _BLOCK if kernel in ('fir_block', 'delay_push_block', 'linear_block') else 1
         impls: dict[str, Callable[[int], object]] = {}
         for impl, table in (('numba', K.compiled()), ('python', K.REFERENCE)):
             args = K._sample_args(kernel, n, np.random.default_rng(s.seed))
