@@ -22,8 +22,13 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml anc_suite/registry.py
 	$(PY) -m anc_core.kernels --warm
 	touch $(STAMP)
 
+# the tests start hundreds of processes: their imports read bytecode (≈ 2 s instead of ≈ 5 s a
+# process), which pip did not write (--no-compile) and Python never writes under
+# PYTHONDONTWRITEBYTECODE
 $(DEVSTAMP): $(STAMP) requirements-dev.txt
 	$(PIP) -r requirements-dev.txt
+	$(PY) -m compileall -q -j 0 $(VENV)/lib anc_core anc_control anc_compose anc_plants \
+		anc_msgs_py anc_suite anc_bench > /dev/null
 	touch $(DEVSTAMP)
 
 venv: $(DEVSTAMP)
