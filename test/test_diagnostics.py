@@ -13,9 +13,8 @@ from anc_suite.testing import (
 pytestmark = pytest.mark.ros
 
 
-@pytest.mark.serial   # a bound in seconds on a node's start (the nodes with a core load the
-# compiled kernels before they appear: 1-3 s on a fresh clone, which made the plant's first
-# status 3.3 s late in a CI rehearsal when it came after; now 0.0-0.3 s alone)
+@pytest.mark.serial   # a bound in seconds on a node's start: beside CPU-bound workers the
+# lockstep plant's first status took 3.0-3.2 s in three CI rehearsals (alone: 0.1-1.2 s)
 def test_every_running_node_has_a_status_within_3_s_of_its_start(ros_context, console, tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from rclpy.executors import SingleThreadedExecutor

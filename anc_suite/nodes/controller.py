@@ -122,8 +122,6 @@ class ControllerNode(SampleConsumer, ManagedNode):
         Passed to :class:`rclpy.node.Node`.
     """
 
-    LOADS_KERNELS = True
-
     #: the registry name of the controller: its section, default node name and topics
     kind = ''
 

@@ -55,8 +55,6 @@ class SystemIdentifier(SampleConsumer, ManagedNode):
         Passed to :class:`rclpy.node.Node`.
     """
 
-    LOADS_KERNELS = True
-
     def __init__(self, node_name: str = 'identifier', *, parameter_overrides=None, **node_kwargs):
         super().__init__(node_name, IDENTIFIER_SPECS | LIFECYCLE_PARAMS,
                          parameter_overrides=parameter_overrides, **node_kwargs)

@@ -114,8 +114,6 @@ class PlantSimulator(SampleNode):
         Passed to :class:`rclpy.node.Node` (``context=``, ``namespace=``, …).
     """
 
-    LOADS_KERNELS = True
-
     def __init__(self, node_name: str = 'plant', *, parameter_overrides=None, **node_kwargs):
         #: realtime: the tick thread and the executor thread (parameter changes) share state
         self._lock = threading.RLock()

@@ -111,17 +111,8 @@ class SampleNode(Node):
     sample boundary with the queued changes and the sample index).
     """
 
-    #: the node builds a numerical core: the compiled kernels are loaded before the node
-    #: appears on the graph (1-3 s on a slow machine), so that a node others can see is ready
-    #: (its first /diagnostics status, its first sample) and no sample pays the load
-    LOADS_KERNELS: bool = False
-
     def __init__(self, node_name: str, specs: Mapping[str, Param], *, parameter_overrides=None,
                  **node_kwargs):
-        if self.LOADS_KERNELS:
-            from anc_core import kernels
-
-            kernels.ready()
         super().__init__(node_name, parameter_overrides=parameter_overrides, **node_kwargs)
         specs = {**specs, **DIAGNOSTICS_PARAMS}      # every node's /diagnostics period
         self._specs = dict(specs)
