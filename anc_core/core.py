@@ -97,15 +97,20 @@ class Core:
         """The current (validated) settings, a copy."""
         return dict(self._p)
 
+    def _echo(self, name: str) -> Any:
+        if name not in self.SCHEMA:            # hasattr() then says False, as for any attribute
+            raise AttributeError(f'{type(self).__name__} has no parameter {name!r}')
+        return self._p[name]
+
     @property
     def y_limit(self) -> float:
         """The plausibility bound on the inputs (see the schema)."""
-        return self._p['y_limit']
+        return self._echo('y_limit')
 
     @property
     def freeze(self) -> bool:
         """The fixed baseline is on: nothing adapts (see the schema)."""
-        return self._p['freeze']
+        return self._echo('freeze')
 
     def parts_changed(self, old: Mapping[str, Any], new: Mapping[str, Any]) -> frozenset:
         """The ``rebuilds`` tags of the parameters whose value differs between ``old`` and

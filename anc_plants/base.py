@@ -695,8 +695,10 @@ class LinearPlant(LinearModelMixin, Plant):
         inc = 2.0 * math.pi * p['disturbance_frequency_hz'] * self.dt
         self._ref_phase = _K.linear_block(self._AT, self._x, self._B, u, self._cu, self._cd, yu,
                                           d, self._ref_phase, inc, 2.0 * math.pi)
-        nz = self._noise_block(n) * p['noise_std']
-        self._ref_i = self._skip_draws(n - 1)
+        draws = self._draws(n, 'noise')
+        assert draws is not None
+        nz = draws * p['noise_std']
+        self._draws(n - 1, 'ref', keep=False)
         self.k += n
         self.u_applied = float(u[-1])
         self.d = float(d[-1])
@@ -706,31 +708,24 @@ class LinearPlant(LinearModelMixin, Plant):
             noise[:] = nz
         return yu + d + nz
 
-    def _noise_block(self, n: int) -> np.ndarray:
-        """The next ``n`` unit sensor-noise draws (the buffer refilled as :meth:`step` does)."""
-        out = np.empty(n)
-        i, j = self._noise_i, 0
+    def _draws(self, n: int, stream: str, keep: bool = True) -> np.ndarray | None:
+        """The next ``n`` unit draws of the sensor noise (``stream`` 'noise') or of the
+        reference's own noise ('ref'), the buffer refilled as :meth:`step` does; ``keep`` False
+        only advances the stream."""
+        buf_attr, idx_attr, rng = (('_noise_buf', '_noise_i', self._rng) if stream == 'noise'
+                                   else ('_ref_buf', '_ref_i', self._ref_rng))
+        out = np.empty(n) if keep else None
+        buf, i, j = getattr(self, buf_attr), getattr(self, idx_attr), 0
         while j < n:
             if i >= _NOISE_BLOCK:
-                self._noise_buf = self._rng.standard_normal(_NOISE_BLOCK)
+                buf = rng.standard_normal(_NOISE_BLOCK)
+                setattr(self, buf_attr, buf)
                 i = 0
             take = min(n - j, _NOISE_BLOCK - i)
-            out[j:j + take] = self._noise_buf[i:i + take]
+            if out is not None:
+                out[j:j + take] = buf[i:i + take]
             i += take
             j += take
-        self._noise_i = i
+        setattr(self, idx_attr, i)
         return out
-
-    def _skip_draws(self, n: int) -> int:
-        """Advance the reference's noise stream by ``n`` draws (refilled as :meth:`step` does);
-        returns the new index."""
-        i = self._ref_i
-        while n > 0:
-            if i >= _NOISE_BLOCK:
-                self._ref_buf = self._ref_rng.standard_normal(_NOISE_BLOCK)
-                i = 0
-            take = min(n, _NOISE_BLOCK - i)
-            i += take
-            n -= take
-        return i
 
