@@ -27,10 +27,12 @@ import numpy as np
 from anc_control.delayline import DelayLine
 from anc_control.estimators import RESET_THRESHOLD_RECOMMENDED, RLS, Projection
 from anc_control.schema import MAX_ORDER, Param, Schema
+from anc_core import kernels as _K
 from anc_core.core import Core
 
 __all__ = ['ArxModel', 'ArxIdentifier', 'ALGORITHMS', 'Y_LIMIT', 'Y_LIMIT_PARAM', 'IDENTIFIER_SCHEMA',
-           'arx_polynomials', 'arx_response', 'arx_frequency_response', 'check_y_limit',
+           'arx_polynomials', 'arx_response', 'arx_frequency_response',
+           'arx_frequency_responses_at', 'check_y_limit',
            'RESET_THRESHOLD_PARAM', 'RESET_VALUE_PARAM']
 
 ALGORITHMS = ('rls', 'projection')
@@ -223,6 +225,8 @@ def arx_frequency_response(theta, n: int, m: int, w):
     if n < 0 or m < 1 or theta.shape != (n + m,):
         raise ValueError(f'theta must hold n + m coefficients (n >= 0, m >= 1); got n={n}, m={m}, '
                          f'{theta.size} values')
+    if np.ndim(w) == 0:     # one frequency (the cores' gates, every guard check): the kernel
+        return arx_frequency_responses_at((theta,), n, m, w)[0]
     z1 = np.exp(-1j * np.asarray(w, dtype=np.float64))
     a = np.concatenate(([1.0], -theta[:n]))
     b = np.concatenate(([0.0], theta[n:]))
@@ -231,6 +235,25 @@ def arx_frequency_response(theta, n: int, m: int, w):
     out = np.where(zero, complex(math.nan, math.nan),
                    np.polyval(b[::-1], z1) / np.where(zero, 1.0, den))
     return complex(out) if out.ndim == 0 else out
+
+
+def arx_frequency_responses_at(thetas, n: int, m: int, w: float) -> list[complex]:
+    """:func:`arx_frequency_response` of each ARX model of ``thetas`` (arrays of n + m
+    coefficients, not checked) at the one frequency ``w`` rad/sample, the same values: the
+    polynomials by one kernel call (np.polyval's arithmetic), the quotients by numpy's complex
+    division; complex NaN where A vanishes (a core's per-guard path)."""
+    z1 = np.exp(-1j * np.asarray(w, dtype=np.float64))
+    ths = np.empty((len(thetas), n + m))
+    for r, th in enumerate(thetas):
+        ths[r] = th
+    out = np.empty((len(thetas), 4))
+    _K.arx_at(ths, n, m, float(z1.real), float(z1.imag), _K.NUMPY_CMUL_FUSED, out)
+    pairs = out.view(np.complex128)            # row r: [B(z), A(z)]
+    num, den = pairs[:, 0], pairs[:, 1]
+    if not den.all():
+        return [complex(math.nan, math.nan) if d == 0 else complex(b / d)
+                for b, d in zip(num, den, strict=True)]
+    return (num / den).tolist()
 
 
 def arx_response(theta, n: int, m: int, u) -> np.ndarray:

@@ -26,6 +26,7 @@ every model copy's output at k uses its input up to k−1 (the plant's one-sampl
 """
 from __future__ import annotations
 
+import cmath
 import math
 from dataclasses import replace
 from typing import cast
@@ -38,6 +39,7 @@ from anc_control.armax import (
     Y_LIMIT_PARAM,
     ArxModel,
     arx_frequency_response,
+    arx_frequency_responses_at,
 )
 from anc_control.delayline import DelayLine
 from anc_control.dither import DISTRIBUTIONS
@@ -663,8 +665,15 @@ class PlantDisturbanceCanceler(Core):
                 then = th
             else:
                 break
-        now_r = self._response(self._theta_g)
-        then_r = None if then is None else self._response(then)
+        w = self._tone_w()
+        now_r = then_r = None
+        if math.isfinite(w):
+            models = (self._theta_g,) if then is None else (self._theta_g, then)
+            # NaN where A vanishes: not a response
+            found = [r if cmath.isfinite(r) else None
+                     for r in arx_frequency_responses_at(models, self._n, self._m, w)]
+            now_r = found[0]
+            then_r = found[1] if then is not None else None
         if now_r is None or then_r is None or now_r == 0 or then_r == 0:
             self._phase_change = math.nan
             self._gate_open = False
@@ -682,14 +691,6 @@ class PlantDisturbanceCanceler(Core):
     def _model_at(self, omega: float) -> complex:
         """The guarded model's response at ``omega`` rad/sample."""
         return arx_frequency_response(self._theta_g, self._n, self._m, omega)
-
-    def _response(self, theta: np.ndarray) -> complex | None:
-        """A model's response at the notch's tone estimate (None without one, or non-finite)."""
-        w = self._tone_w()
-        if not math.isfinite(w):
-            return None
-        resp = arx_frequency_response(theta, self._n, self._m, w)     # NaN where A vanishes
-        return resp if math.isfinite(resp.real) and math.isfinite(resp.imag) else None
 
     def _restart(self, model: bool) -> None:
         """After an overflow: clear everything that can still hold it — the plant-model copies

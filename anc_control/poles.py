@@ -8,6 +8,8 @@
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from anc_core import kernels as _K
@@ -54,8 +56,11 @@ def poles_inside(a, radius: float = 1.0) -> bool:
     n = a.size
     if n == 0:
         return True
+    scale = _powers(float(radius), n)
+    if _K.active() == 'numba':           # the whole test in one compiled call
+        return bool(_K.poles_inside_scaled(np.ascontiguousarray(a), scale))
     # c(z) = 1 + c_1 z^-1 + … + c_n z^-n with c_i = −a_i / r^i (roots scaled by 1/r)
-    c = -a / radius ** np.arange(1, n + 1)
+    c = -a / scale
     if not np.isfinite(c).all():
         return False
     with np.errstate(over='ignore', invalid='ignore'):   # huge c: the tests just fail
@@ -67,6 +72,12 @@ def poles_inside(a, radius: float = 1.0) -> bool:
         if n >= _CERT_MIN_ORDER and _K.active() == 'python' and _winding_certificate(c):
             return True
     return _schur_cohn_inside(c)
+
+
+@functools.lru_cache(maxsize=64)
+def _powers(radius: float, n: int) -> np.ndarray:
+    """[r, r², …, rⁿ] (shared: not to be written; a guard's radius and order change rarely)."""
+    return radius ** np.arange(1, n + 1)
 
 
 def _sum_bound(c: np.ndarray) -> bool:

@@ -8,7 +8,9 @@ exists twice:
 
 * ``REFERENCE[k]``: numpy, vectorised, the one ``ANC_KERNELS=python`` selects;
 * ``compiled()[k]``: explicit loops compiled by numba (``cache=True, nogil=True``, no fastmath: no
-  re-association, no contraction into FMA, IEEE NaN and inf).
+  re-association, no contraction into FMA, IEEE NaN and inf). One kernel fuses on purpose: the
+  ARX polynomials at a complex point (``arx_at``) reproduce numpy's complex product, which
+  numpy's own loops fuse on CPUs with FMA (probed at import: ``NUMPY_CMUL_FUSED``).
 
 Both do the same floating-point operations in the same order — every sum left to right from 0.0
 (numpy's ``add.accumulate`` where the loops accumulate) — so they agree bit for bit, and a run
@@ -745,10 +747,136 @@ def _schur_cohn_loops(c):
     return True
 
 
+def _poles_inside_scaled_ref(a, scale):
+    """Whether every root of z^n − a_1 z^(n−1) − … − a_n lies inside the radius r whose powers
+    ``scale`` = [r, r², …, rⁿ] are: c_i = −a_i / r^i, then the sufficient test Σ|c_i| < 1 −
+    1e-9, else the exact step-down (:func:`_schur_cohn_ref`). The answer is the step-down's
+    (the sum test accepts only with a margin the step-down also accepts)."""
+    c = -a / scale
+    if not np.isfinite(c).all():
+        return False
+    with np.errstate(over='ignore', invalid='ignore'):
+        if _seq_sum_np(np.abs(c)) < 1.0 - 1e-9:
+            return True
+    return _schur_cohn_ref(c)
+
+
+def _poles_inside_scaled_loops(a, scale):
+    n = a.shape[0]
+    c = np.empty(n)
+    s = 0.0
+    for i in range(n):
+        c[i] = -a[i] / scale[i]
+        if not math.isfinite(c[i]):
+            return False
+        s += abs(c[i])
+    if s < 1.0 - 1e-9:
+        return True
+    return _schur_cohn_nb(c)
+
+
+_schur_cohn_nb: Callable = lambda c: _schur_cohn_ref(c)   # noqa: E731 - bound in compiled()
+
+
+# -- a real polynomial at a complex point (the models' frequency responses) -------------------
+# np.polyval's Horner step y <- y*z + p_i runs through numpy's complex multiply, which on CPUs
+# with FMA numpy's dispatch fuses: re = fma(yr, zr, -(yi*zi)), im = fma(yr, zi, yi*zr). The
+# loops reproduce whichever product numpy computes here (``fused``, probed once: NUMPY_CMUL_FUSED)
+# with an exact fused multiply-add, so kernel and reference agree bit for bit.
+
+def _fma_exact(x, y, z):
+    """x·y + z rounded once (exact rational arithmetic; the loops' helper run uncompiled)."""
+    from fractions import Fraction
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        return x * y + z
+    return float(Fraction(x) * Fraction(y) + Fraction(z))
+
+
+def _numpy_cmul_fused() -> bool:
+    """Whether numpy's complex128 product rounds each part once (its FMA loops)."""
+    a, b = complex(0.1, 0.7), complex(-0.3, 1.9)
+    for _ in range(64):
+        got = complex(np.asarray(a) * np.asarray(b))
+        if got != a * b:
+            return got == complex(_fma_exact(a.real, b.real, -(a.imag * b.imag)),
+                                  _fma_exact(a.real, b.imag, a.imag * b.real))
+        a, b = complex(a.imag + 0.013, a.real * 1.37), complex(b.real * 0.71 + 0.1, b.imag - 0.37)
+    return False
+
+
+#: numpy's complex product on this CPU is fused (probed at import)
+NUMPY_CMUL_FUSED = _numpy_cmul_fused()
+
+
+def _arx_at_ref(ths, n, m, zr, zi, fused, out):
+    """The polynomials of the ARX models θ = [a_1..a_n, b_1..b_m] (the rows of ``ths``) at
+    z⁻¹ = zr + j·zi, as ``np.polyval`` computes them: row r of ``out`` = (B real, B imag,
+    A real, A imag) with A = 1 − Σ a_i z⁻ⁱ and B = Σ b_j z⁻ʲ (``fused``: the loops' switch for
+    numpy's product; see NUMPY_CMUL_FUSED)."""
+    z = np.asarray(complex(zr, zi))
+    for r in range(ths.shape[0]):
+        th = ths[r]
+        den = np.polyval(np.concatenate(([1.0], -th[:n]))[::-1], z)
+        num = np.polyval(np.concatenate(([0.0], th[n:n + m]))[::-1], z)
+        out[r, 0], out[r, 1], out[r, 2], out[r, 3] = num.real, num.imag, den.real, den.imag
+
+
+_fma_nb: Callable = _fma_exact
+
+
+def _horner_step(yr, yi, zr, zi, c, fused):
+    """One step y ← y·z + c of np.polyval (c real), numpy's complex product."""
+    if fused:
+        tr = _fma_nb(yr, zr, -(yi * zi))
+        ti = _fma_nb(yr, zi, yi * zr)
+    else:
+        tr = yr * zr - yi * zi
+        ti = yr * zi + yi * zr
+    return tr + c, ti + 0.0
+
+
+def _arx_at_loops(ths, n, m, zr, zi, fused, out):
+    # A's coefficients highest power first: −a_n … −a_1, 1; B's: b_m … b_1, 0
+    for r in range(ths.shape[0]):
+        dr = 0.0
+        di = 0.0
+        for i in range(n):
+            dr, di = _horner_step_nb(dr, di, zr, zi, -ths[r, n - 1 - i], fused)
+        dr, di = _horner_step_nb(dr, di, zr, zi, 1.0, fused)
+        nr = 0.0
+        ni = 0.0
+        for i in range(m):
+            nr, ni = _horner_step_nb(nr, ni, zr, zi, ths[r, n + m - 1 - i], fused)
+        nr, ni = _horner_step_nb(nr, ni, zr, zi, 0.0, fused)
+        out[r, 0] = nr
+        out[r, 1] = ni
+        out[r, 2] = dr
+        out[r, 3] = di
+
+
+_horner_step_nb: Callable = _horner_step
+
+
+def _make_fma() -> Callable:
+    """A compiled exact fused multiply-add (LLVM's llvm.fma), callable from numba and Python."""
+    from numba import types
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def fma(typingctx, x, y, z):
+        def codegen(context, builder, signature, args):
+            return builder.fma(*args)
+        return types.float64(types.float64, types.float64, types.float64), codegen
+
+    def fma_f64(x, y, z):
+        return fma(x, y, z)  # type: ignore[call-arg]  # (typingctx is numba's)
+    return _jit(fma_f64)
+
+
 KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'str_rls_step', 'linear_advance',
                 'linear_block', 'dot',
                 'axpy', 'delay_push_block', 'fir_push', 'fir_block', 'arx_copy', 'pdc_identify',
-                'fxlms_arx_step', 'schur_cohn')
+                'fxlms_arx_step', 'schur_cohn', 'arx_at', 'poles_inside_scaled')
 
 #: the numpy references, by kernel name
 REFERENCE: dict[str, Callable] = {
@@ -757,7 +885,8 @@ REFERENCE: dict[str, Callable] = {
     'linear_advance': _linear_advance_ref, 'linear_block': _linear_block_ref, 'dot': _dot_ref,
     'axpy': _axpy_ref, 'delay_push_block': _delay_push_block_ref, 'fir_push': _fir_push_ref,
     'fir_block': _fir_block_ref, 'arx_copy': _arx_copy_ref, 'pdc_identify': _pdc_identify_ref,
-    'fxlms_arx_step': _fxlms_arx_step_ref, 'schur_cohn': _schur_cohn_ref}
+    'fxlms_arx_step': _fxlms_arx_step_ref, 'schur_cohn': _schur_cohn_ref,
+    'arx_at': _arx_at_ref, 'poles_inside_scaled': _poles_inside_scaled_ref}
 
 _COMPILED: dict[str, Callable] = {}
 
@@ -768,19 +897,23 @@ _LOOPS: dict[str, Callable] = {
     'axpy': _axpy_loops,
     'delay_push_block': _delay_push_block_loops, 'fir_push': _fir_push_loops,
     'fir_block': _fir_block_loops, 'arx_copy': _arx_copy_loops, 'pdc_identify': _pdc_identify_loops,
-    'fxlms_arx_step': _fxlms_arx_step_loops, 'schur_cohn': _schur_cohn_loops}
+    'fxlms_arx_step': _fxlms_arx_step_loops, 'schur_cohn': _schur_cohn_loops,
+    'arx_at': _arx_at_loops, 'poles_inside_scaled': _poles_inside_scaled_loops}
 
 
 def compiled() -> dict[str, Callable]:
     """The compiled kernels (numba dispatchers: ``.py_func`` is the loop), by name; imports
     numba and makes them on the first call (RuntimeError without numba)."""
     global _seq_dot_nb, _rls_scale_nb, _rls_update_nb, _mv_sum_nb, _push_nb, _arx_copy_nb
-    global _notch_fit_nb, _linear_advance_nb
+    global _notch_fit_nb, _linear_advance_nb, _fma_nb, _horner_step_nb, _schur_cohn_nb
     if not _COMPILED:
         if not _load_numba():
             raise RuntimeError(f'the compiled kernels need numba ({_NUMBA_ERROR})')
         # the helpers first: the loops that call them are compiled against these globals
         _seq_dot_nb = _jit(_seq_dot)
+        _fma_nb = _make_fma()
+        _horner_step_nb = _jit(_horner_step)
+        _schur_cohn_nb = _jit(_schur_cohn_loops)
         _rls_scale_nb = _jit(_rls_scale)
         _rls_update_nb = _jit(_rls_update_loops)
         _mv_sum_nb = _jit(_mv_sum_loops)
@@ -789,7 +922,7 @@ def compiled() -> dict[str, Callable]:
         _notch_fit_nb = _jit(_notch_fit)
         _linear_advance_nb = _jit(_linear_advance_loops)
         made = {'rls_update': _rls_update_nb, 'mv_sum': _mv_sum_nb, 'arx_copy': _arx_copy_nb,
-                'linear_advance': _linear_advance_nb}
+                'linear_advance': _linear_advance_nb, 'schur_cohn': _schur_cohn_nb}
         _COMPILED.update({name: made.get(name) or _jit(fn) for name, fn in _LOOPS.items()})
     return _COMPILED
 
@@ -825,6 +958,8 @@ arx_copy = _START['arx_copy']
 pdc_identify = _START['pdc_identify']
 fxlms_arx_step = _START['fxlms_arx_step']
 schur_cohn = _START['schur_cohn']
+arx_at = _START['arx_at']
+poles_inside_scaled = _START['poles_inside_scaled']
 
 
 # -- warm-up and micro-benchmarks -------------------------------------------------------------
@@ -876,6 +1011,11 @@ def _sample_args(name: str, n: int, rng: np.random.Generator) -> tuple:
                 1e-3, False, 1e-6, 0.0, 0)
     if name == 'schur_cohn':
         return (0.5 * v(n) / n,)
+    if name == 'poles_inside_scaled':
+        return (0.5 * v(n) / n, 0.999 ** np.arange(1, n + 1))
+    if name == 'arx_at':
+        return (0.1 * v((2, 2 * n)), n, n, math.cos(0.3), -math.sin(0.3), NUMPY_CMUL_FUSED,
+                np.empty((2, 4)))
     raise KeyError(name)
 
 
@@ -886,7 +1026,8 @@ def _read_only(a):
 
 
 #: kernels whose array arguments may come read-only (a model θ from a message, a history view)
-_READ_ONLY_ARGS = {'mv_sum': (0, 2, 3), 'dot': (0, 1), 'fir_push': (0,)}
+_READ_ONLY_ARGS = {'mv_sum': (0, 2, 3), 'dot': (0, 1), 'fir_push': (0,), 'arx_at': (0,),
+                   'poles_inside_scaled': (0,)}
 
 
 def warm(verbose: bool = False) -> dict[str, float]:
@@ -932,7 +1073,7 @@ def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> li
     Python once per sample, as the cores do)."""
     sizes = {'rls_update': 22, 'projection_update': 22, 'mv_sum': 11, 'str_rls_step': 11,
              'linear_advance': 8, 'linear_block': 8, 'arx_copy': 11, 'pdc_identify': 11,
-             'fxlms_arx_step': 150, 'schur_cohn': 100,
+             'fxlms_arx_step': 150, 'schur_cohn': 100, 'arx_at': 100, 'poles_inside_scaled': 100,
              'dot': 150, 'axpy': 150, 'delay_push_block': 150, 'fir_push': 150, 'fir_block': 150,
              **(sizes or {})}
     rows = []

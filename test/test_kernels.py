@@ -597,3 +597,94 @@ def test_linear_block_kernel(seed, n, steps):
     for i in range(steps):                      # = the per-sample kernel, sample by sample
         yu[i], d[i] = K.compiled()['linear_advance'](AT, x, B, float(u[i]), B, 0.0, cu, cd)
     assert np.array_equal(yu, got[0][1]) and np.array_equal(x, got[0][0])
+
+
+@needs_numba
+@HYP
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 120), m=st.integers(1, 120),
+       scale=st.sampled_from([1e-3, 0.1, 1.0, 30.0]), w=st.floats(0.0, math.pi))
+def test_arx_at_kernel_is_np_polyval_bit_for_bit(seed, n, m, scale, w):
+    """The ARX polynomials at e^{-jw}: the compiled loops, the loops run uncompiled (the exact
+    fused multiply-add in rationals) and np.polyval agree bit for bit — with the product numpy
+    computes on this CPU (fused or not: NUMPY_CMUL_FUSED); the other product differs."""
+    rng = np.random.default_rng(seed)
+    ths = scale * rng.standard_normal((2, n + m))
+    z = complex(np.exp(-1j * np.asarray(w)))
+    outs = []
+    for fn in (K.compiled()['arx_at'], K.compiled()['arx_at'].py_func, K.REFERENCE['arx_at']):
+        out = np.full((2, 4), np.nan)
+        fn(_read_only_view(ths), n, m, z.real, z.imag, K.NUMPY_CMUL_FUSED, out)
+        outs.append(out)
+    assert np.array_equal(outs[0], outs[1]) and np.array_equal(outs[0], outs[2])
+    a = np.concatenate(([1.0], -ths[0, :n]))
+    b = np.concatenate(([0.0], ths[0, n:]))
+    assert complex(*outs[0][0, :2]) == complex(np.polyval(b[::-1], np.asarray(z)))
+    assert complex(*outs[0][0, 2:]) == complex(np.polyval(a[::-1], np.asarray(z)))
+
+
+def _read_only_view(a):
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+def test_numpy_product_probe_names_what_numpy_computes():
+    """NUMPY_CMUL_FUSED is right about this numpy: its complex product equals the fused or the
+    plain formula, on many pairs, as the flag says."""
+    rng = np.random.default_rng(4)
+    fused = plain = 0
+    for _ in range(300):
+        a, b = complex(*rng.standard_normal(2)), complex(*rng.standard_normal(2))
+        got = complex(np.asarray(a) * np.asarray(b))
+        f = complex(K._fma_exact(a.real, b.real, -(a.imag * b.imag)),
+                    K._fma_exact(a.real, b.imag, a.imag * b.real))
+        fused += got == f
+        plain += got == a * b
+    assert (fused == 300) if K.NUMPY_CMUL_FUSED else (plain == 300)
+
+
+def test_arx_frequency_response_one_frequency_equals_the_array_path():
+    """The scalar path (the kernel) and the array path (np.polyval over an array) of
+    arx_frequency_response give the same complex numbers, NaN where A vanishes."""
+    from anc_control.armax import arx_frequency_response, arx_frequency_responses_at
+
+    rng = np.random.default_rng(9)
+    for n, m in ((0, 1), (2, 3), (100, 100), (7, 1)):
+        th = 0.3 * rng.standard_normal(n + m)
+        ws = rng.uniform(0.0, math.pi, 6)
+        arr = arx_frequency_response(th, n, m, ws)
+        one = [arx_frequency_response(th, n, m, float(w)) for w in ws]
+        assert one == list(arr)
+        assert arx_frequency_responses_at((th, 2.0 * th), n, m, float(ws[0])) == [
+            one[0], arx_frequency_response(2.0 * th, n, m, float(ws[0]))]
+    # A(z) = 1 - z^-1 vanishes at w = 0: NaN, as the array path says
+    assert all(math.isnan(v.real) for v in (arx_frequency_response([1.0, 1.0], 1, 1, 0.0),
+                                            arx_frequency_response([1.0, 1.0], 1, 1, [0.0])[0]))
+
+
+@needs_numba
+@HYP
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 120),
+       radius=st.sampled_from([0.9, 0.99, 0.999, 1.0]), scale=st.sampled_from([0.3, 1.0, 3.0]),
+       bad=st.sampled_from([None, 'nan', 'inf', 'huge']))
+def test_poles_inside_scaled_kernel_is_the_exact_pole_test(seed, n, radius, scale, bad):
+    """The compiled pole test (scaling, sum bound, step-down in one call), its loops and its
+    reference answer as the exact step-down of c = -a / r^i; a non-finite or overflowing
+    coefficient: not inside."""
+    rng = np.random.default_rng(seed)
+    roots = scale * rng.uniform(0.0, 1.0, n) ** 0.5 * np.exp(2j * np.pi * rng.uniform(0, 1, n))
+    half = roots[: n // 2]
+    roots = np.concatenate([half, np.conj(half)] + ([roots[-1:].real] if n % 2 else []))
+    a = -np.real(np.poly(roots))[1:]
+    if bad is not None:
+        a[rng.integers(n)] = {'nan': math.nan, 'inf': math.inf, 'huge': 1e308}[bad]
+    scale_v = radius ** np.arange(1, n + 1)
+    with np.errstate(over='ignore', invalid='ignore'):
+        c = -a / scale_v
+        exact = bool(np.isfinite(c).all()) and bool(K._schur_cohn_ref(c))
+    got = {bool(K.compiled()['poles_inside_scaled'](a, scale_v)),
+           bool(K.compiled()['poles_inside_scaled'].py_func(a, scale_v)),
+           bool(K.REFERENCE['poles_inside_scaled'](a, scale_v))}
+    assert got == {exact}
+    if bad in ('nan', 'inf'):
+        assert got == {False}

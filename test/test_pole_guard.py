@@ -102,11 +102,18 @@ def duct_model():
 
 def test_converged_duct_model_needs_no_eigenvalues(duct_model, monkeypatch):
     """The converged duct model is accepted without np.roots: by the winding certificate on
-    the reference kernels, by the compiled exact step-down (cheaper than the certificate)
-    otherwise."""
+    the reference kernels, by the compiled test (scaling, sum bound and exact step-down in one
+    call, cheaper than the certificate) otherwise."""
     from anc_core import kernels
-    calls = {'exact': 0, 'cert': 0}
+    # built first: building a core binds the kernel names again (kernels.ready)
+    pdc = PlantDisturbanceCanceler(n=100, m=100, fir_length=150, regressor='prewhitened')
+    calls = {'exact': 0, 'cert': 0, 'compiled': 0}
     exact, cert = poles._schur_cohn_inside, poles._winding_certificate
+    whole = kernels.poles_inside_scaled
+
+    def counting_whole(a, scale):
+        calls['compiled'] += 1
+        return whole(a, scale)
 
     def counting_exact(c):
         calls['exact'] += 1
@@ -122,13 +129,13 @@ def test_converged_duct_model_needs_no_eigenvalues(duct_model, monkeypatch):
     monkeypatch.setattr(poles, '_schur_cohn_inside', counting_exact)
     monkeypatch.setattr(poles, '_winding_certificate', counting_cert)
     monkeypatch.setattr(poles, '_companion_roots', no_roots)
-    pdc = PlantDisturbanceCanceler(n=100, m=100, fir_length=150, regressor='prewhitened')
+    monkeypatch.setattr(kernels, 'poles_inside_scaled', counting_whole)
     pdc.rls.theta[:] = duct_model
     pdc._guard(pdc.rls.theta)
     if kernels.active() == 'python':
-        assert calls == {'exact': 0, 'cert': 1}
+        assert calls == {'exact': 0, 'cert': 1, 'compiled': 0}
     else:
-        assert calls == {'exact': 1, 'cert': 0}
+        assert calls == {'exact': 0, 'cert': 0, 'compiled': 1}
     np.testing.assert_array_equal(pdc.theta_model, duct_model)   # accepted unchanged
     d = pdc.diagnostics()
     assert d['guard_checks'] == 1 and d['guard_actions'] == 0

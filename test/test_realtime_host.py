@@ -71,8 +71,16 @@ def test_host_in_lockstep_equals_simulate(ros_context, experiment, controller):
         counters = plant.counters()
         ctrl = next(node for node in plant.host_nodes if node.get_name() == controller)
         processed = ctrl.counters()['processed']
+        # a hosted dither's frames go out as one of the host's framed streams (after u(k)),
+        # each once
+        dither = [node for node in plant.host_nodes if node.get_name() == 'dither']
+        frames = [(d.counts['frames'], d.frame_size, next(
+            s for s in plant.host.streams.streams if s.topic.endswith('dither/delta'))) for d in dither]
+        framed = [(f, size, s.sent + len(s.ready)) for f, size, s in frames]
     finally:
         plant.destroy_node()
+    for f, size, queued in framed:
+        assert f == -(-n // size) and queued == f
     assert plant.finished and counters['samples'] == n
     with single_blas_thread():
         ref = simulate(cfg, with_reference=False)
@@ -84,6 +92,7 @@ def test_host_in_lockstep_equals_simulate(ros_context, experiment, controller):
                                  if entry.dither else None)
     dithered = entry.dither and source == 'topic'
     assert names == sorted([controller] + (['dither'] if dithered else []))
+    assert len(framed) == int(dithered)
 
 
 def test_swap_and_retune_take_effect_at_a_sample_boundary(ros_context):
@@ -364,6 +373,28 @@ def test_the_executable_refuses_a_bad_configuration_with_the_reason(console):
     assert proc.wait(60.0) == 1
     out = proc.output()
     assert "realtime_host: host_controllers: unknown controller(s) ['lqg']" in out, out
+
+
+def test_the_executable_hosting_a_dithered_pdc_records_every_index_once(console, tmp_path):
+    """``realtime_host`` (console script) with the PDC and its dither node at 2 kHz, a recorder
+    in another process started first: exit 0 once its samples ran, and the bag has every index
+    of plant/y, pdc/u and dither/delta once (the dither's frames go out as one of the host's
+    framed streams, flushed at the end like the others)."""
+    n = 3000
+    bag = tmp_path / 'bag'
+    rec = console.start('bag_recorder', *console.ros_args(f'output:={bag}'))
+    try:
+        proc = console.start('realtime_host', *console.ros_args(
+            'host_controllers:=[pdc]', 'actuation_topic:=pdc/u', 'mode:=realtime',
+            f'max_samples:={n}', 'wait_for_subscribers:=1', 'start_delay_s:=30.0',
+            params_file=console.params_file('magnetostrictive')))
+        assert proc.wait(90.0) == 0, proc.output()[-2000:]
+    finally:
+        assert rec.interrupt(30.0) == 0
+    series = _bag_indices(bag)
+    for topic in ('plant/y', 'pdc/u', 'dither/delta'):
+        s = series[topic]
+        assert s.duplicates == 0 and list(s.indices[:n]) == list(range(n)), topic
 
 
 def test_a_block_clock_gets_what_the_sample_clock_gets(ros_context):

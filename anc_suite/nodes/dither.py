@@ -28,7 +28,7 @@ from anc_msgs_py import TOPICS, encode, sample_qos
 from anc_msgs_py.cdr import decode_scalar
 from anc_suite.ros.host import apply_at_boundary
 from anc_suite.ros.params import SampleNode
-from anc_suite.ros.publish import PublishFailures, publish_counted
+from anc_suite.ros.publish import PublishFailures, publish_counted, wait_acked
 from anc_suite.ros.runner import run_node
 
 __all__ = ['DitherGenerator', 'main', 'DITHER_SPECS']
@@ -39,6 +39,25 @@ LOOKBACK = 1000
 #: every parameter of the node: the registry's ``dither`` section (the generator's
 #: :data:`anc_control.dither.DITHER_SCHEMA`, seed 7, and the node's own)
 DITHER_SPECS = SECTIONS['dither'].node_schema()
+
+
+class _FramePublisher:
+    """The face of a :class:`anc_suite.ros.publish.ScalarPublisher` that the host needs of a
+    framed stream's publisher, over the dither node's own publishing (whole frames, kept for
+    re-sends)."""
+
+    def __init__(self, node: DitherGenerator):
+        self.node = node
+        self.pub = node._pub
+
+    def publish_frame(self, k0: int, values) -> None:
+        self.node.send_frame(k0, values)
+
+    def subscription_count(self) -> int:
+        return self.pub.get_subscription_count()
+
+    def wait_acked(self, timeout_s: float) -> bool:
+        return wait_acked(self.pub, timeout_s)
 
 
 class DitherGenerator(SampleNode):
@@ -69,6 +88,7 @@ class DitherGenerator(SampleNode):
         self.end: int | None = None  # index after the last sample published
         self._last_y = -1
         self._recent: deque[tuple[int, int, object]] = deque(maxlen=8)
+        self._host_frames: Any = None        # hosted: the host's framed stream of the frames
         self._first = 0
         self.counts = {'frames': 0, 'republished': 0, 'restarts': 0, 'runs': 1, 'bad_messages': 0}
         self._vals = self.core.frame(0)       # the last frame published, from index _vals_k0
@@ -148,20 +168,30 @@ class DitherGenerator(SampleNode):
                 self.apply_pending(k0)
         values = self.core.frame(self.frame_size)
         self._vals, self._vals_k0 = values, k0
-        msg = encode(k0, values)
-        publish_counted(self._pub, msg, self._pub_failures)
-        self._recent.append((k0, k0 + values.size, msg))
+        if self._host_frames is not None:    # hosted: the host publishes it after u(k)
+            self._host_frames.ready.append((k0, values))
+        else:
+            self.send_frame(k0, values)
         self.end = k0 + values.size
         self.counts['frames'] += 1
 
+    def send_frame(self, k0: int, values) -> None:
+        """Publish the frame δ(k0) … (and keep it for a re-send)."""
+        msg = encode(k0, values)
+        publish_counted(self._pub, msg, self._pub_failures)
+        self._recent.append((k0, k0 + values.size, msg))
+
     # -- in a realtime host (anc_suite.ros.host) ------------------------------------------------
-    def join_host(self) -> None:
-        """Serve δ(k) to the host's clock (:meth:`host_delta`) instead of following plant/y;
-        the frames are still published on dither/delta as they are generated."""
+    def join_host(self, host) -> None:
+        """Serve δ(k) to ``host``'s clock (:meth:`host_delta`) instead of following plant/y;
+        the frames are still published on dither/delta, as one of the host's framed streams:
+        generated on the clock thread, sent after u(k) like the others (a publish before u(k)
+        cost the tick that generated a frame 100-150 µs, late at 3 kHz)."""
         if self._sub is not None:
             self.destroy_subscription(self._sub)
             self._sub = None
         self.hosted = True
+        self._host_frames = host.stream(_FramePublisher(self))
 
     def host_delta(self, k: int) -> float:
         """δ(k), on the host's clock thread: a new frame is generated (and published) when k

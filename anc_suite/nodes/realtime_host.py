@@ -329,7 +329,7 @@ def compose(host: ControlHost, names, overrides: dict | None = None, **node_kwar
         if any(c.dither_source == 'topic' for c in ctrls):
             dither: DitherGenerator = _make('dither', overrides, node_kwargs)
             nodes.append(dither)
-            dither.join_host()
+            dither.join_host(host)
             host.set_dither(dither.host_delta)
         for c in ctrls:
             c.join_host(host)

@@ -83,9 +83,15 @@ class ScalarPublisher:
 
     def wait_acked(self, timeout_s: float) -> bool:
         """Block until every reliable subscriber acknowledged what was published (bounded)."""
-        from rclpy.duration import Duration
+        return wait_acked(self.pub, timeout_s)
 
-        return self.pub.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9)))
+
+def wait_acked(publisher, timeout_s: float) -> bool:
+    """Block until every reliable subscriber of the rclpy ``publisher`` acknowledged what it
+    published, at most ``timeout_s``; False when the time ran out."""
+    from rclpy.duration import Duration
+
+    return publisher.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9)))
 
 
 
