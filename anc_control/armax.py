@@ -239,21 +239,17 @@ def arx_frequency_response(theta, n: int, m: int, w):
 
 def arx_frequency_responses_at(thetas, n: int, m: int, w: float) -> list[complex]:
     """:func:`arx_frequency_response` of each ARX model of ``thetas`` (arrays of n + m
-    coefficients, not checked) at the one frequency ``w`` rad/sample, the same values: the
-    polynomials by one kernel call (np.polyval's arithmetic), the quotients by numpy's complex
-    division; complex NaN where A vanishes (a core's per-guard path)."""
-    z1 = np.exp(-1j * np.asarray(w, dtype=np.float64))
+    coefficients, not checked) at the one frequency ``w`` rad/sample, the same values by one
+    kernel call (np.polyval's arithmetic and numpy's complex division); complex NaN where A
+    vanishes (a core's per-guard path). e^{−jω} = cos ω − j sin ω: numpy's complex exp of the
+    array path gives the same numbers (libm's cos and sin)."""
+    w = float(w)
     ths = np.empty((len(thetas), n + m))
     for r, th in enumerate(thetas):
         ths[r] = th
-    out = np.empty((len(thetas), 4))
-    _K.arx_at(ths, n, m, float(z1.real), float(z1.imag), _K.NUMPY_CMUL_FUSED, out)
-    pairs = out.view(np.complex128)            # row r: [B(z), A(z)]
-    num, den = pairs[:, 0], pairs[:, 1]
-    if not den.all():
-        return [complex(math.nan, math.nan) if d == 0 else complex(b / d)
-                for b, d in zip(num, den, strict=True)]
-    return (num / den).tolist()
+    out = np.empty((len(thetas), 2))
+    _K.arx_at(ths, n, m, math.cos(w), -math.sin(w), _K.NUMPY_CMUL_FUSED, out)
+    return [complex(re, im) for re, im in out.tolist()]
 
 
 def arx_response(theta, n: int, m: int, u) -> np.ndarray:

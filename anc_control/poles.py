@@ -2,13 +2,17 @@
 
 * :func:`poles_inside` — whether every root of ``A(z) = z^n − a_1 z^(n−1) − … − a_n`` lies inside
   a radius, without eigenvalues in the common case (two sufficient tests, then Schur–Cohn).
-* :func:`stabilise` — the pole guard: pull every root outside ``radius`` back onto it, keeping
-  its angle, and check the rebuilt polynomial (refused when it fails the pole test).
+* :func:`guarded` — the pole guard of the model copies: an estimate is taken when every pole is
+  inside the guard circle; a marginal one of a low-order model is projected (:func:`stabilise`),
+  of a high-order model refused without eigenvalues; else the last accepted one is kept.
+* :func:`stabilise` — pull every root outside ``radius`` back onto it, keeping its angle, and
+  check the rebuilt polynomial (refused when it fails the pole test).
 * :func:`pole_radius` — the largest root modulus.
 """
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 
@@ -185,25 +189,58 @@ def stabilise(a, radius: float) -> tuple[np.ndarray | None, bool, float]:
     return a_new, True, rmax
 
 
+#: the highest AR order whose marginally unstable estimates the guard projects. The projection
+#: needs the roots (np.roots, O(n³): ≈ 5 ms at n = 100 on a 2-core machine, longer than a
+#: sample clock can wait — 15 periods at 3 kHz) and rebuilds the polynomial from them, which
+#: loses the digits of a high-order model with roots clustered near the circle (the duct's
+#: n = 100 model: 109 of 111 projections refused by the pole test in 30,000 samples).
+#: Above this order a marginal estimate is refused without eigenvalues.
+PROJECT_MAX_ORDER = 16
+#: halvings of the bisection that bounds the largest pole modulus of a marginally unstable
+#: estimate above PROJECT_MAX_ORDER, from [radius, 1/radius]: within (1/radius − radius) / 2^6
+#: (3e-5 at radius 0.999)
+BOUND_HALVINGS = 6
+#: halvings for an estimate far outside, from [1/radius, Cauchy's bound 1 + max|a_i|]
+FAR_HALVINGS = 12
+
+
 def guarded(a: np.ndarray, radius: float) -> tuple[np.ndarray | None, float | None]:
     """What a model copy may take from a finite AR estimate ``a`` (the pole guard of the PDC and
     the feedforward controller).
 
-    Returns ``(a, None)`` when every pole is inside ``radius`` (checked without eigenvalues);
-    ``(projection, max_radius)`` when the estimate is marginally unstable (max |pole| ≤
-    1/radius) and its projection (:func:`stabilise`, poles scaled onto ``radius``) passes the
-    pole test; ``(None, max_radius)`` otherwise: keep the last accepted model — the estimate is
-    far outside (projecting a wild estimate would pile many poles onto the guard circle), or its
-    projection failed the test (see :func:`refused`). ``max_radius`` is the largest pole modulus
-    of ``a``.
+    Returns ``(a, None)`` when every pole is inside ``radius`` (< 1; checked without
+    eigenvalues). Otherwise, up to order :data:`PROJECT_MAX_ORDER`: ``(projection,
+    max_radius)`` when the estimate is marginally unstable (max |pole| ≤ 1/radius) and its
+    projection (:func:`stabilise`, poles scaled onto ``radius``) passes the pole test, ``(None,
+    max_radius)`` otherwise — keep the last accepted model: the estimate is far outside
+    (projecting a wild estimate would pile many poles onto the guard circle), or its projection
+    failed the test (see :func:`refused`); ``max_radius`` is the largest pole modulus of ``a``.
+    Above that order no eigenvalues: ``(None, bound)``, the last accepted model kept, with an
+    upper bound of the largest pole modulus from a bisection of pole tests — within (1/radius −
+    radius) / 2^BOUND_HALVINGS for a marginal estimate (a refusal), coarser (2^FAR_HALVINGS
+    steps up to Cauchy's bound) for one far outside, ``inf`` for an overflowing one.
     """
     if poles_inside(a, radius):
         return a, None
-    a_new, _, rmax = stabilise(a, radius)
-    return (None if rmax > 1.0 / radius else a_new), rmax
+    if np.size(a) <= PROJECT_MAX_ORDER:
+        a_new, _, rmax = stabilise(a, radius)
+        return (None if rmax > 1.0 / radius else a_new), rmax
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    outer = 1.0 / radius
+    if radius < 1.0:
+        # the bisection assumes every pole inside 1/radius; when it is not so, it never moves
+        # its upper end, and a pole test at 1/radius tells the far estimate apart
+        bound = float(_K.pole_bound(a, radius, outer, BOUND_HALVINGS))
+        if bound < outer or poles_inside(a, outer):
+            return None, bound
+    cauchy = 1.0 + float(np.max(np.abs(a)))              # every root has |z| < 1 + max|a_i|
+    if not math.isfinite(cauchy):
+        return None, math.inf
+    return None, float(_K.pole_bound(a, outer, max(cauchy, outer), FAR_HALVINGS))
 
 
 def refused(a_new, rmax: float | None, radius: float) -> bool:
-    """Whether a :func:`guarded` answer ``(a_new, rmax)`` is a refused projection: a marginally
-    unstable estimate (max |pole| ≤ 1/radius) whose rebuilt polynomial failed the pole test."""
+    """Whether a :func:`guarded` answer ``(a_new, rmax)`` is a refused estimate: a marginally
+    unstable one (max |pole|, or its bound, ≤ 1/radius) whose projection failed the pole test
+    or that was too high an order to project — as opposed to one far outside."""
     return a_new is None and rmax is not None and rmax <= 1.0 / radius

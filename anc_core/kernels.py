@@ -778,6 +778,41 @@ def _poles_inside_scaled_loops(a, scale):
 _schur_cohn_nb: Callable = lambda c: _schur_cohn_ref(c)   # noqa: E731 - bound in compiled()
 
 
+def _pole_bound_ref(a, lo, hi, iters):
+    """Bisection of the largest pole modulus ρ of z^n − a_1 z^(n−1) − … − a_n, given lo ≤ ρ
+    (not every pole inside lo) and hi > ρ (every pole inside hi): ``iters`` halvings, each a pole
+    test at the midpoint r (powers r, r², … by repeated multiplication, then as
+    :func:`_poles_inside_scaled_ref`); returns the final hi, an upper bound of ρ within
+    (hi − lo) / 2^iters."""
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        if _poles_inside_scaled_ref(a, np.multiply.accumulate(np.full(a.size, mid))):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def _pole_bound_loops(a, lo, hi, iters):
+    n = a.shape[0]
+    scale = np.empty(n)
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        p = mid
+        scale[0] = p
+        for i in range(1, n):
+            p = p * mid
+            scale[i] = p
+        if _poles_inside_scaled_nb(a, scale):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+_poles_inside_scaled_nb: Callable = lambda a, s: _poles_inside_scaled_ref(a, s)  # noqa: E731
+
+
 # -- a real polynomial at a complex point (the models' frequency responses) -------------------
 # np.polyval's Horner step y <- y*z + p_i runs through numpy's complex multiply, which on CPUs
 # with FMA numpy's dispatch fuses: re = fma(yr, zr, -(yi*zi)), im = fma(yr, zi, yi*zr). The
@@ -809,16 +844,18 @@ NUMPY_CMUL_FUSED = _numpy_cmul_fused()
 
 
 def _arx_at_ref(ths, n, m, zr, zi, fused, out):
-    """The polynomials of the ARX models θ = [a_1..a_n, b_1..b_m] (the rows of ``ths``) at
-    z⁻¹ = zr + j·zi, as ``np.polyval`` computes them: row r of ``out`` = (B real, B imag,
-    A real, A imag) with A = 1 − Σ a_i z⁻ⁱ and B = Σ b_j z⁻ʲ (``fused``: the loops' switch for
-    numpy's product; see NUMPY_CMUL_FUSED)."""
+    """The frequency responses B/A at z⁻¹ = zr + j·zi of the ARX models θ = [a_1..a_n,
+    b_1..b_m] (the rows of ``ths``), as numpy computes them: A = 1 − Σ a_i z⁻ⁱ and B = Σ b_j z⁻ʲ
+    by ``np.polyval``, the quotient by numpy's complex division; row r of ``out`` = (real,
+    imag), NaN where A vanishes (``fused``: the loops' switch for numpy's product, see
+    NUMPY_CMUL_FUSED)."""
     z = np.asarray(complex(zr, zi))
     for r in range(ths.shape[0]):
         th = ths[r]
-        den = np.polyval(np.concatenate(([1.0], -th[:n]))[::-1], z)
-        num = np.polyval(np.concatenate(([0.0], th[n:n + m]))[::-1], z)
-        out[r, 0], out[r, 1], out[r, 2], out[r, 3] = num.real, num.imag, den.real, den.imag
+        den = np.asarray(np.polyval(np.concatenate(([1.0], -th[:n]))[::-1], z))
+        num = np.asarray(np.polyval(np.concatenate(([0.0], th[n:n + m]))[::-1], z))
+        q = complex(math.nan, math.nan) if den == 0 else complex(num / den)
+        out[r, 0], out[r, 1] = q.real, q.imag
 
 
 _fma_nb: Callable = _fma_exact
@@ -835,6 +872,18 @@ def _horner_step(yr, yi, zr, zi, c, fused):
     return tr + c, ti + 0.0
 
 
+def _cdiv_numpy(a, b, c, d):
+    """(a + jb) / (c + jd) as numpy's complex division computes it (Smith's method, one
+    reciprocal; the caller excludes c = d = 0)."""
+    if abs(c) >= abs(d):
+        rat = d / c
+        scl = 1.0 / (c + d * rat)
+        return (a + b * rat) * scl, (b - a * rat) * scl
+    rat = c / d
+    scl = 1.0 / (d + c * rat)
+    return (a * rat + b) * scl, (b * rat - a) * scl
+
+
 def _arx_at_loops(ths, n, m, zr, zi, fused, out):
     # A's coefficients highest power first: −a_n … −a_1, 1; B's: b_m … b_1, 0
     for r in range(ths.shape[0]):
@@ -848,10 +897,14 @@ def _arx_at_loops(ths, n, m, zr, zi, fused, out):
         for i in range(m):
             nr, ni = _horner_step_nb(nr, ni, zr, zi, ths[r, n + m - 1 - i], fused)
         nr, ni = _horner_step_nb(nr, ni, zr, zi, 0.0, fused)
-        out[r, 0] = nr
-        out[r, 1] = ni
-        out[r, 2] = dr
-        out[r, 3] = di
+        if dr == 0.0 and di == 0.0:
+            out[r, 0] = math.nan
+            out[r, 1] = math.nan
+        else:
+            out[r, 0], out[r, 1] = _cdiv_nb(nr, ni, dr, di)
+
+
+_cdiv_nb: Callable = _cdiv_numpy
 
 
 _horner_step_nb: Callable = _horner_step
@@ -876,7 +929,7 @@ def _make_fma() -> Callable:
 KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'str_rls_step', 'linear_advance',
                 'linear_block', 'dot',
                 'axpy', 'delay_push_block', 'fir_push', 'fir_block', 'arx_copy', 'pdc_identify',
-                'fxlms_arx_step', 'schur_cohn', 'arx_at', 'poles_inside_scaled')
+                'fxlms_arx_step', 'schur_cohn', 'arx_at', 'poles_inside_scaled', 'pole_bound')
 
 #: the numpy references, by kernel name
 REFERENCE: dict[str, Callable] = {
@@ -886,7 +939,8 @@ REFERENCE: dict[str, Callable] = {
     'axpy': _axpy_ref, 'delay_push_block': _delay_push_block_ref, 'fir_push': _fir_push_ref,
     'fir_block': _fir_block_ref, 'arx_copy': _arx_copy_ref, 'pdc_identify': _pdc_identify_ref,
     'fxlms_arx_step': _fxlms_arx_step_ref, 'schur_cohn': _schur_cohn_ref,
-    'arx_at': _arx_at_ref, 'poles_inside_scaled': _poles_inside_scaled_ref}
+    'arx_at': _arx_at_ref, 'poles_inside_scaled': _poles_inside_scaled_ref,
+    'pole_bound': _pole_bound_ref}
 
 _COMPILED: dict[str, Callable] = {}
 
@@ -898,7 +952,8 @@ _LOOPS: dict[str, Callable] = {
     'delay_push_block': _delay_push_block_loops, 'fir_push': _fir_push_loops,
     'fir_block': _fir_block_loops, 'arx_copy': _arx_copy_loops, 'pdc_identify': _pdc_identify_loops,
     'fxlms_arx_step': _fxlms_arx_step_loops, 'schur_cohn': _schur_cohn_loops,
-    'arx_at': _arx_at_loops, 'poles_inside_scaled': _poles_inside_scaled_loops}
+    'arx_at': _arx_at_loops, 'poles_inside_scaled': _poles_inside_scaled_loops,
+    'pole_bound': _pole_bound_loops}
 
 
 def compiled() -> dict[str, Callable]:
@@ -906,6 +961,7 @@ def compiled() -> dict[str, Callable]:
     numba and makes them on the first call (RuntimeError without numba)."""
     global _seq_dot_nb, _rls_scale_nb, _rls_update_nb, _mv_sum_nb, _push_nb, _arx_copy_nb
     global _notch_fit_nb, _linear_advance_nb, _fma_nb, _horner_step_nb, _schur_cohn_nb
+    global _poles_inside_scaled_nb, _cdiv_nb
     if not _COMPILED:
         if not _load_numba():
             raise RuntimeError(f'the compiled kernels need numba ({_NUMBA_ERROR})')
@@ -913,7 +969,9 @@ def compiled() -> dict[str, Callable]:
         _seq_dot_nb = _jit(_seq_dot)
         _fma_nb = _make_fma()
         _horner_step_nb = _jit(_horner_step)
+        _cdiv_nb = _jit(_cdiv_numpy)
         _schur_cohn_nb = _jit(_schur_cohn_loops)
+        _poles_inside_scaled_nb = _jit(_poles_inside_scaled_loops)
         _rls_scale_nb = _jit(_rls_scale)
         _rls_update_nb = _jit(_rls_update_loops)
         _mv_sum_nb = _jit(_mv_sum_loops)
@@ -922,7 +980,8 @@ def compiled() -> dict[str, Callable]:
         _notch_fit_nb = _jit(_notch_fit)
         _linear_advance_nb = _jit(_linear_advance_loops)
         made = {'rls_update': _rls_update_nb, 'mv_sum': _mv_sum_nb, 'arx_copy': _arx_copy_nb,
-                'linear_advance': _linear_advance_nb, 'schur_cohn': _schur_cohn_nb}
+                'linear_advance': _linear_advance_nb, 'schur_cohn': _schur_cohn_nb,
+                'poles_inside_scaled': _poles_inside_scaled_nb}
         _COMPILED.update({name: made.get(name) or _jit(fn) for name, fn in _LOOPS.items()})
     return _COMPILED
 
@@ -960,6 +1019,7 @@ fxlms_arx_step = _START['fxlms_arx_step']
 schur_cohn = _START['schur_cohn']
 arx_at = _START['arx_at']
 poles_inside_scaled = _START['poles_inside_scaled']
+pole_bound = _START['pole_bound']
 
 
 # -- warm-up and micro-benchmarks -------------------------------------------------------------
@@ -1013,9 +1073,11 @@ def _sample_args(name: str, n: int, rng: np.random.Generator) -> tuple:
         return (0.5 * v(n) / n,)
     if name == 'poles_inside_scaled':
         return (0.5 * v(n) / n, 0.999 ** np.arange(1, n + 1))
+    if name == 'pole_bound':
+        return (0.5 * v(n) / n, 0.999, 1.0 / 0.999, 8)
     if name == 'arx_at':
         return (0.1 * v((2, 2 * n)), n, n, math.cos(0.3), -math.sin(0.3), NUMPY_CMUL_FUSED,
-                np.empty((2, 4)))
+                np.empty((2, 2)))
     raise KeyError(name)
 
 
@@ -1027,7 +1089,7 @@ def _read_only(a):
 
 #: kernels whose array arguments may come read-only (a model θ from a message, a history view)
 _READ_ONLY_ARGS = {'mv_sum': (0, 2, 3), 'dot': (0, 1), 'fir_push': (0,), 'arx_at': (0,),
-                   'poles_inside_scaled': (0,)}
+                   'poles_inside_scaled': (0,), 'pole_bound': (0,)}
 
 
 def warm(verbose: bool = False) -> dict[str, float]:
@@ -1074,6 +1136,7 @@ def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> li
     sizes = {'rls_update': 22, 'projection_update': 22, 'mv_sum': 11, 'str_rls_step': 11,
              'linear_advance': 8, 'linear_block': 8, 'arx_copy': 11, 'pdc_identify': 11,
              'fxlms_arx_step': 150, 'schur_cohn': 100, 'arx_at': 100, 'poles_inside_scaled': 100,
+             'pole_bound': 100,
              'dot': 150, 'axpy': 150, 'delay_push_block': 150, 'fir_push': 150, 'fir_block': 150,
              **(sizes or {})}
     rows = []

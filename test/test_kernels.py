@@ -603,23 +603,28 @@ def test_linear_block_kernel(seed, n, steps):
 @HYP
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 120), m=st.integers(1, 120),
        scale=st.sampled_from([1e-3, 0.1, 1.0, 30.0]), w=st.floats(0.0, math.pi))
-def test_arx_at_kernel_is_np_polyval_bit_for_bit(seed, n, m, scale, w):
-    """The ARX polynomials at e^{-jw}: the compiled loops, the loops run uncompiled (the exact
-    fused multiply-add in rationals) and np.polyval agree bit for bit — with the product numpy
-    computes on this CPU (fused or not: NUMPY_CMUL_FUSED); the other product differs."""
+def test_arx_at_kernel_is_numpys_response_bit_for_bit(seed, n, m, scale, w):
+    """The ARX responses at e^{-jw}: the compiled loops, the loops run uncompiled (the exact
+    fused multiply-add in rationals) and numpy (np.polyval, complex division) agree bit for
+    bit — with the product numpy computes on this CPU (fused or not: NUMPY_CMUL_FUSED)."""
     rng = np.random.default_rng(seed)
     ths = scale * rng.standard_normal((2, n + m))
     z = complex(np.exp(-1j * np.asarray(w)))
     outs = []
     for fn in (K.compiled()['arx_at'], K.compiled()['arx_at'].py_func, K.REFERENCE['arx_at']):
-        out = np.full((2, 4), np.nan)
+        out = np.full((2, 2), 0.0)
         fn(_read_only_view(ths), n, m, z.real, z.imag, K.NUMPY_CMUL_FUSED, out)
         outs.append(out)
     assert np.array_equal(outs[0], outs[1]) and np.array_equal(outs[0], outs[2])
     a = np.concatenate(([1.0], -ths[0, :n]))
     b = np.concatenate(([0.0], ths[0, n:]))
-    assert complex(*outs[0][0, :2]) == complex(np.polyval(b[::-1], np.asarray(z)))
-    assert complex(*outs[0][0, 2:]) == complex(np.polyval(a[::-1], np.asarray(z)))
+    want = np.polyval(b[::-1], np.asarray(z)) / np.asarray(np.polyval(a[::-1], np.asarray(z)))
+    assert complex(*outs[0][0]) == complex(want)
+    # A = 1 - z^-1 vanishes at w = 0: NaN from each
+    for fn in (K.compiled()['arx_at'], K.compiled()['arx_at'].py_func, K.REFERENCE['arx_at']):
+        out = np.zeros((1, 2))
+        fn(np.array([[1.0, 1.0]]), 1, 1, 1.0, 0.0, K.NUMPY_CMUL_FUSED, out)
+        assert np.isnan(out).all()
 
 
 def _read_only_view(a):

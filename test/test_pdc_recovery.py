@@ -118,11 +118,12 @@ def test_a_malformed_or_nan_model_is_refused_with_a_reason():
     np.testing.assert_array_equal(pdc.theta_model, before)
 
 
-def test_projections_that_fail_the_pole_test_are_refused_on_the_duct():
-    """The duct model (n = 100) with the narrow notch: marginally unstable estimates whose
-    projection, rebuilt from its roots, is not stable are refused; the copies only ever run
-    stable models, and nothing overflows (the unchecked projection reset the FIR hundreds of
-    times on this run)."""
+def test_marginal_duct_models_are_refused_and_the_copies_stay_stable():
+    """The duct model (n = 100) with the narrow notch: its marginally unstable estimates are
+    refused (the copies keep the last accepted model; projecting their roots and rebuilding
+    the polynomial with np.poly lost every digit here); the copies only ever run stable models,
+    and nothing overflows (an unchecked projection reset the FIR hundreds of times on this
+    run)."""
     cfg = resolve_config({'experiment': 'duct', 'controller': 'pdc', 'samples': 9000,
                           'pdc': {'notch_radius': 0.99, 'adapt_after': 10 ** 6}})
     loop = Lockstep(cfg)
@@ -130,11 +131,43 @@ def test_projections_that_fail_the_pole_test_are_refused_on_the_duct():
     with np.errstate(all='ignore'):
         for k in range(300, 9001, 300):
             loop.advance(k)
-            stable &= poles.poles_inside(loop.ctrl.theta_model[:100], 1.0)
+            stable &= poles.poles_inside(loop.ctrl.theta_model[:100], 0.999)
     diag = loop.ctrl.diagnostics()
     assert stable
-    assert diag['guard_refusals'] >= 1
+    assert diag['guard_refusals'] >= 10
+    assert 0.999 < diag['max_pole_radius'] < 1.0 / 0.999
     assert diag['fir_resets'] == 0 and diag['model_resets'] == 0
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_above_the_projection_order_the_guard_keeps_out_and_bounds_without_roots(seed,
+                                                                               monkeypatch):
+    """Above PROJECT_MAX_ORDER, an estimate with a pole just outside the guard circle, and one
+    far outside: both kept out, no eigenvalues computed; the bound the guard reports is above
+    the largest modulus, within (1/r - r)/2^6 of it for the marginal one (a refusal), and the
+    far one is told apart (not a refusal); a stable one is taken as it is."""
+    rng = np.random.default_rng(seed)
+    radius = 0.999
+    n2 = int(rng.integers(poles.PROJECT_MAX_ORDER // 2 + 1, 30))
+    roots = rng.uniform(0.3, 0.99, n2) * np.exp(1j * rng.uniform(0.05, np.pi - 0.05, n2))
+    roots[0] = rng.uniform(radius + 1e-5, 1.0 / radius - 1e-5) * np.exp(1j * rng.uniform(0.1, 3.0))
+    a = -np.real(np.poly(np.concatenate([roots, roots.conj()])))[1:]
+    rmax = float(np.abs(roots).max())
+
+    def no_roots(a):
+        raise AssertionError('np.roots called above PROJECT_MAX_ORDER')
+
+    monkeypatch.setattr(poles, '_companion_roots', no_roots)
+    kept, bound = poles.guarded(a, radius)
+    assert kept is None and rmax < bound <= rmax + (1.0 / radius - radius) / 2 ** 6
+    assert poles.refused(kept, bound, radius)
+    wild = -np.real(np.poly(np.concatenate([roots * 1.5, roots.conj() * 1.5])))[1:]
+    kept, wild_bound = poles.guarded(wild, radius)
+    assert kept is None and wild_bound > 1.5 * rmax
+    assert not poles.refused(kept, wild_bound, radius)
+    tame = -np.real(np.poly(np.concatenate([roots * 0.9, roots.conj() * 0.9])))[1:]
+    taken, none = poles.guarded(tame, radius)
+    assert taken is tame and none is None
 
 
 def test_stabilise_checks_what_it_returns():
