@@ -32,6 +32,8 @@ class BenchSettings:
     realtime_s: float = 10.0
     #: the realtime host cases' runs and the references measured with every realtime case (s)
     host_s: float = 60.0
+    #: the sound-card cases' control span (s; after the adapter's probe and open-loop spans)
+    audio_s: float = 20.0
     reference_s: float = 10.0
     discovery_starts: int = 20
     seed: int = 12345
@@ -40,8 +42,8 @@ class BenchSettings:
     def make(cls, quick: bool) -> BenchSettings:
         if quick:
             return cls(quick=True, samples=300, warmup=100, graph_samples=1000,
-                       pingpong_round_trips=2000, realtime_s=2.0, host_s=2.0, reference_s=0.5,
-                       discovery_starts=1)
+                       pingpong_round_trips=2000, realtime_s=2.0, host_s=2.0, audio_s=2.0,
+                       reference_s=0.5, discovery_starts=1)
         return cls()
 
 

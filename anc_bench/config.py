@@ -9,7 +9,8 @@ __all__ = ['bench_cases']
 
 _KEYS = {'controllers': ({'experiment', 'controller'}, {'section'}),
          'simulate': ({'experiment', 'controller'}, {'section'}),
-         'hosts': ({'experiment', 'controllers', 'rate_hz'}, {'events'})}
+         'hosts': ({'experiment', 'controllers', 'rate_hz'}, {'events'}),
+         'audio': ({'rate_hz', 'period', 'params'}, set())}
 
 
 def _check(group: str, name: str, case: Any, where: str) -> dict:
@@ -20,6 +21,13 @@ def _check(group: str, name: str, case: Any, where: str) -> dict:
     if not isinstance(case, dict) or not need <= set(case) <= need | may:
         raise ValueError(f'{where}: {group}.{name} needs {sorted(need)} (and may have '
                          f'{sorted(may)}), got {case!r}')
+    if group == 'audio':
+        rate, period = case['rate_hz'], case['period']
+        if not (isinstance(rate, int) and rate > 0 and isinstance(period, int) and period > 0
+                and period & (period - 1) == 0 and isinstance(case['params'], str)):
+            raise ValueError(f'{where}: {group}.{name}: rate_hz a positive integer, period a power '
+                             f'of two (frames), params a parameter file, got {case!r}')
+        return dict(case)
     ctrls = case['controllers'] if group == 'hosts' else [case['controller']]
     if case['experiment'] not in EXPERIMENTS or not ctrls or any(c not in CONTROLLERS
                                                                  for c in ctrls):

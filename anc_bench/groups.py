@@ -88,6 +88,13 @@ def _host(name: str) -> Callable[[BenchSettings], list[dict]]:
     return run
 
 
+def _audio(name: str) -> Callable[[BenchSettings], list[dict]]:
+    def run(s: BenchSettings) -> list[dict]:
+        from anc_bench.audio_cases import run_audio_case
+        return [run_audio_case(name, s.audio_s)]
+    return run
+
+
 def _discovery(s: BenchSettings) -> list[dict]:
     from anc_bench.discovery import run_discovery
     return [run_discovery(s.discovery_starts)]
@@ -103,6 +110,7 @@ GROUPS += [
     (('realtime-2khz',), _realtime(2000)),
     (('realtime-3khz',), _realtime(3000)),
     *(((_name,), _host(_name)) for _name in bench_cases()['hosts']),
+    *(((_name,), _audio(_name)) for _name in bench_cases()['audio']),
     (('discovery-parameters',), _discovery),
     (('discovery-first-sample',), _first_sample),
 ]

@@ -33,7 +33,10 @@ def case_line(case: dict) -> str:
                      ('outputs_identical', 'identical outputs {}'),
                      ('first_call_compile_s', 'compile {:.2f} s'),
                      ('first_call_cached_s', 'from the cache {:.2f} s'),
-                     ('numba_import_s', 'numba import {:.2f} s')):
+                     ('numba_import_s', 'numba import {:.2f} s'),
+                     ('xruns', '{} xruns'), ('callback_p50_us', 'callback p50 {:.0f} us'),
+                     ('callback_p99_us', 'p99 {:.0f} us'), ('period_us', 'of a {:.0f} us period'),
+                     ('latency_ms', 'loop latency {:.2f} ms')):
         if case.get(key) is not None:
             parts.append(fmt.format(case[key]))
     return f'{name:24s} ' + ', '.join(parts)
@@ -78,6 +81,10 @@ def render_markdown(doc: dict) -> str:
         if c.get('late_fraction') is not None:
             live = c.get('ticks', 0) - c.get('held_ticks', 0)
             other.append(f"late fraction {c['late_fraction']:.3%} of {live} ticks")
+        if c.get('callback_p99_us') is not None:
+            other.append(f"{c['xruns']} xruns; callback p50 {c['callback_p50_us']:.0f} µs, p99 "
+                         f"{c['callback_p99_us']:.0f} µs of a {c['period_us']:.0f} µs period; "
+                         f"loop latency {_num(c.get('latency_ms'))} ms")
         if c.get('realtime_factor') is not None and c.get('experiment') != 'isolator':
             other.append(f"real-time factor {c['realtime_factor']:.0f}")
         notes = []

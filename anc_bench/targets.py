@@ -38,12 +38,20 @@ TARGETS = [
     ('realtime-host-magnetostrictive-str-2khz-late',
      'realtime-host-magnetostrictive-str-2khz late fraction <= 0.1 %',
      ('realtime-host-magnetostrictive-str-2khz', 'late_fraction'), '<=', 0.001),
-    ('realtime-host-duct-pdc-3khz-late', 'realtime-host-duct-pdc-3khz late fraction <= 0.5 %',
-     ('realtime-host-duct-pdc-3khz', 'late_fraction'), '<=', 0.005),
+    ('realtime-host-duct-pdc-3khz-late', 'realtime-host-duct-pdc-3khz late fraction <= 0.1 %',
+     ('realtime-host-duct-pdc-3khz', 'late_fraction'), '<=', 0.001),
     ('realtime-host-bags-complete', 'realtime-host-*: the recorder (own process) has every index '
      'of every topic once', ('all', 'realtime-host-', 'bag_complete'), '>=', 1.0),
     ('realtime-host-swap-late', 'realtime-host-swap: <= 2 late ticks in the 100 ms after each live '
      'swap / retune', ('realtime-host-swap-magnetostrictive-2khz', 'event_late_ticks_max'), '<=', 2.0),
+    ('audio-jack-16khz-xruns', 'audio-jack-16khz: 0 xruns (control at the card\'s rate)',
+     ('audio-jack-16khz', 'xruns'), '<=', 0.0),
+    ('audio-jack-16khz-callback', 'audio-jack-16khz: callback p99 <= 50 % of its period',
+     ('audio-jack-16khz', 'callback_p99_of_period'), '<=', 0.5),
+    ('audio-jack-16khz-latency', 'audio-jack-16khz: loop latency <= 4 ms',
+     ('audio-jack-16khz', 'latency_ms'), '<=', 4.0),
+    ('audio-jack-48khz-measured', 'audio-jack-48khz: xruns, callback times and latency reported',
+     ('audio-jack-48khz', 'callback_p99_of_period'), 'measured', None),
     ('discovery-median', 'discovery-parameters: a default participant gets and sets a parameter '
      'within 2 s of an executable\'s start (median)', ('discovery-parameters', 'median_s'), '<=', 2.0),
     ('discovery-max', 'discovery-parameters: ... within 5 s (max)',

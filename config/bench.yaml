@@ -9,6 +9,9 @@
 #            (composed in the host; the first drives the plant), `rate_hz`, `events` (live
 #            changes: [fraction of the run, node, parameter, value]; value null: the present
 #            value x 2)
+#   audio:   `audio_io` on a JACK server (dummy driver) at `rate_hz`, `period` frames a
+#            callback, the simulated rig between its ports, control at the card's rate: `params`
+#            (the adapter's and its controller's parameter file, relative to the source tree)
 controllers:
   str-duct: {experiment: duct, controller: str}
   str-duct-rls: {experiment: duct, controller: str, section: {estimator: rls}}
@@ -33,3 +36,6 @@ hosts:
       - [0.5, pdc, eta, null]
       - [0.7, plant, actuation_topic, str/u]
       - [0.85, str, forgetting, 0.9995]
+audio:
+  audio-jack-16khz: {rate_hz: 16000, period: 32, params: examples/rig/jack_str.yaml}
+  audio-jack-48khz: {rate_hz: 48000, period: 64, params: examples/rig/jack_str.yaml}

@@ -9,8 +9,6 @@ jackd2 and libportaudio2 where apt-get exists)."""
 from __future__ import annotations
 
 import re
-import shutil
-import subprocess
 import time
 import uuid
 from pathlib import Path
@@ -19,6 +17,7 @@ import numpy as np
 import pytest
 
 from anc_suite.testing import console_fixture  # noqa: F401  (the console fixture)
+from anc_suite.testing.jackrig import DummyServer, jack_missing
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / 'examples' / 'rig' / 'jack_str.yaml'
@@ -26,67 +25,13 @@ FS_CARD, PERIOD, FS = 48000, 256, 2000.0
 U_ABS_MAX, SLEW_MAX = 0.5, 500.0           # the params file's hard limits
 MODULE = 'anc_suite.nodes.audio_io'
 
-
-def _jack_missing() -> str | None:
-    if shutil.which('jackd') is None:
-        return 'jackd is not installed (apt-get install jackd2)'
-    try:
-        import jack  # noqa: F401
-    except ImportError:
-        return 'the JACK-Client package is not installed (pip install JACK-Client)'
-    except OSError as exc:
-        return f'libjack is missing ({exc}; apt-get install jackd2)'
-    return None
-
-
 pytestmark = [pytest.mark.ros,
-              pytest.mark.skipif(_jack_missing() is not None, reason=str(_jack_missing()))]
-
-
-class JackServer:
-    """``jackd -n NAME -d dummy`` with a unique name; :meth:`close` ends it (bounded)."""
-
-    def __init__(self, log: Path):
-        self.name = f'anc_t{uuid.uuid4().hex[:10]}'
-        self.env = {'JACK_DEFAULT_SERVER': self.name, 'JACK_NO_START_SERVER': '1'}
-        self._log = open(log, 'wb')
-        # -P 70: the server's SCHED_FIFO priority (its clients' audio threads run a few below):
-        # above other real-time work on the machine (the default, 10, is below the realtime
-        # host's sample clock of other tests)
-        self.proc = subprocess.Popen(['jackd', '-n', self.name, '-P', '70', '-d', 'dummy',
-                                      '-r', str(FS_CARD), '-p', str(PERIOD), '-C', '2', '-P', '2'],
-                                     stdout=self._log, stderr=subprocess.STDOUT,
-                                     start_new_session=True)
-        self._wait_ready(15.0)
-
-    def _wait_ready(self, timeout_s: float) -> None:
-        import jack
-
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f'jackd exited with {self.proc.returncode}')
-            try:
-                jack.Client('probe', servername=self.name, no_start_server=True).close()
-                return
-            except jack.JackOpenError:
-                time.sleep(0.1)
-        raise RuntimeError(f'jackd {self.name} did not come up within {timeout_s} s')
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10.0)
-        self._log.close()
+              pytest.mark.skipif(jack_missing() is not None, reason=str(jack_missing()))]
 
 
 @pytest.fixture
 def jackd(tmp_path):
-    server = JackServer(tmp_path / 'jackd.log')
+    server = DummyServer(tmp_path / 'jackd.log', FS_CARD, PERIOD)
     try:
         yield server
     finally:
@@ -253,3 +198,23 @@ def test_a_lost_server_ends_the_adapter_with_status_1(console, jackd):
     jackd.proc.wait(10.0)
     assert ada.wait(30.0) == 1, ada.output()[-2000:]
     assert 'the JACK server shut down' in ada.output()
+
+
+def test_the_bench_case_controls_at_the_cards_rate_and_reports_its_figures():
+    """``anc bench``'s audio-jack-16khz, short: its own JACK server at 16 kHz (32-frame periods),
+    the rig, the adapter with the STR at the card's rate (one control sample per frame): the
+    exit report's xruns, callback times against the period and the probe's latency, read back;
+    the latency is the rig's path and one JACK period at most a few samples off."""
+    from anc_bench.audio_cases import run_audio_case
+
+    out = run_audio_case('audio-jack-16khz', 2.0)
+    assert out.get('error') is None and out['exit_code'] == 0, out
+    assert out['control_rate_hz'] == 16000.0 and out['samples'] >= 2 * 16000
+    assert out['period_us'] == pytest.approx(2000.0)
+    assert 0.0 < out['callback_p50_us'] <= out['callback_p99_us'] <= out['callback_max_us']
+    # one period (32 frames) and the rig's 0.5 ms of air (8 samples), within a few samples
+    assert out['latency_samples'] is not None and 32 <= out['latency_samples'] <= 48, out
+    print(f'audio-jack-16khz (2 s): {out["xruns"]} xruns, callback p50 '
+          f'{out["callback_p50_us"]:.0f} us p99 {out["callback_p99_us"]:.0f} us of '
+          f'{out["period_us"]:.0f}, latency {out["latency_ms"]:.2f} ms')
+

@@ -241,13 +241,15 @@ def _missing(module, attr) -> bool:
 HOST = [n for n in CASE_NAMES if n.startswith('realtime-host-')]
 #: the discovery cases (every executable started, ≈ 40 s quick): a slow test of their own too
 DISCOVERY = [n for n in CASE_NAMES if n.startswith('discovery-')]
+#: the sound-card cases: their own JACK servers; test_audio_io.py runs one
+AUDIO = [n for n in CASE_NAMES if n.startswith('audio-')]
 
 
 @pytest.mark.slow     # ≈ 40 s alone after the workers, of make test's budget: make test-slow
 @pytest.mark.serial   # its timing cases (realtime pace, a node's parameters within 20 s of its
 # start) are what a loaded machine breaks: run alone, after the workers
 def test_quick_bench_writes_every_case_to_json(tmp_path):
-    selected = [n for n in CASE_NAMES if n not in HOST and n not in DISCOVERY]
+    selected = [n for n in CASE_NAMES if n not in HOST and n not in DISCOVERY and n not in AUDIO]
     doc = _quick_bench(tmp_path, *[arg for n in selected for arg in ('--case', n)], timeout=300)
     names = [c['name'] for c in doc['cases']]
     assert names == selected

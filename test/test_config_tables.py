@@ -66,6 +66,18 @@ def test_the_bench_cases_name_experiments_and_controllers_of_the_registry(tmp_pa
         bench_cases(str(path))
 
 
+def test_a_sound_card_case_needs_a_rate_a_power_of_two_period_and_a_parameter_file(tmp_path):
+    cases = bench_cases()['audio']
+    assert cases and all((config_dir().parent / c['params']).is_file() for c in cases.values())
+    bad = yaml.safe_load((config_dir() / 'bench.yaml').read_text(encoding='utf-8'))
+    bad['audio']['audio-jack-16khz']['period'] = 48
+    path = tmp_path / 'bench.yaml'
+    path.write_text(yaml.safe_dump(bad), encoding='utf-8')
+    with pytest.raises(ValueError, match=r'audio\.audio-jack-16khz: rate_hz a positive integer, '
+                                         r'period a power of two'):
+        bench_cases(str(path))
+
+
 def test_the_scenario_studys_frozen_configurations_have_an_adapting_twin():
     from anc_suite.study.scenario_configs import CONTROLLERS, FROZEN_OF, JUDGED
 

@@ -57,6 +57,10 @@ SWITCH_INTERVAL_S = 1e-4
 PROBE_MAX_LAG = 200
 
 
+#: the callbacks whose processing times the p50 / p99 of the exit report are taken over (the
+#: last ones; 65,536 periods of 64 frames at 16 kHz: 262 s)
+BLOCK_TIMES = 1 << 16
+
 #: the publishing thread's period (s): frames go out at most this much after they are full
 DRAIN_PERIOD_S = 0.005
 
@@ -348,6 +352,8 @@ class AudioIO(SampleNode):
         self.xruns_setup = 0                  # xruns before k = 0 (not in the run)
         self.block_max_s = 0.0                # the longest block's processing time (s) …
         self.block_max_at = -1                # … and its first control sample
+        self._block_s = np.zeros(BLOCK_TIMES)  # the last BLOCK_TIMES blocks' processing times
+        self._blocks_timed = 0
         self.audio_priority: int | None = None  # SCHED_FIFO priority of the audio thread (0: none)
         self._exec_prio_set = False
         backend.on_xrun = self._on_xrun
@@ -385,6 +391,8 @@ class AudioIO(SampleNode):
             self.loop.stop(f'{type(exc).__name__}: {exc}')
             self.loop.state = 'safe'
         took = time.perf_counter() - t0
+        self._block_s[self._blocks_timed % BLOCK_TIMES] = took
+        self._blocks_timed += 1
         if took > self.block_max_s:
             self.block_max_s, self.block_max_at = took, k0
 
@@ -576,6 +584,10 @@ class AudioIO(SampleNode):
         c['xrun_at'] = list(self.xrun_at)
         c['block_max_us'] = self.block_max_s * 1e6
         c['block_max_at'] = self.block_max_at
+        timed = self._block_s[:min(self._blocks_timed, BLOCK_TIMES)] * 1e6
+        c['block_p50_us'], c['block_p99_us'] = (
+            (float(np.percentile(timed, 50)), float(np.percentile(timed, 99))) if timed.size
+            else (math.nan, math.nan))
         c['latency_samples'] = self.latency_samples
         c['card_rate'] = self.loop.card_rate
         c['control_rate'] = self.loop.control_rate
@@ -594,9 +606,10 @@ class AudioIO(SampleNode):
                  f'k = 0); '
                  f'clipped: |u| {c["clipped_abs"]}, slew {c["clipped_slew"]}, '
                  f'soft {c["clipped_soft"]}, output {c["clipped_output"]}; faults {c["faults"]}; '
-                 f'loop latency {lat}; end: {c["fault"] or "running"} ({c["state"]}); longest '
-                 f'block {c["block_max_us"]:.0f} us (from k={c["block_max_at"]}) of '
-                 f'{1e6 * c["blocksize"] / c["card_rate"]:.0f} us']
+                 f'loop latency {lat}; end: {c["fault"] or "running"} ({c["state"]}); '
+                 f'callback p50 {c["block_p50_us"]:.0f} us, p99 {c["block_p99_us"]:.0f} us, '
+                 f'longest {c["block_max_us"]:.0f} us (from k={c["block_max_at"]}) of a '
+                 f'{1e6 * c["blocksize"] / c["card_rate"]:.0f} us period']
         for node in self.host_nodes:
             report = getattr(node, 'exit_report', None)
             if report is not None:

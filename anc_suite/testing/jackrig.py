@@ -12,16 +12,83 @@ rig:out`` and ``output_port:=rig:in``. Exit 1 with a one-line message when no se
 from __future__ import annotations
 
 import argparse
+import shutil
 import signal
+import subprocess
 import sys
 import threading
+import time
+import uuid
+from pathlib import Path
 
 import numpy as np
 
 from anc_plants.audio import RigPath
 from anc_plants.data import load_signal
 
-__all__ = ['default_path', 'main']
+__all__ = ['default_path', 'main', 'DummyServer', 'jack_missing']
+
+
+def jack_missing() -> str | None:
+    """Why a JACK run cannot happen here (no jackd, no JACK-Client package, no libjack), or None."""
+    if shutil.which('jackd') is None:
+        return 'jackd is not installed (apt-get install jackd2)'
+    try:
+        import jack  # noqa: F401
+    except ImportError:
+        return 'the JACK-Client package is not installed (pip install JACK-Client)'
+    except OSError as exc:
+        return f'libjack is missing ({exc}; apt-get install jackd2)'
+    return None
+
+
+class DummyServer:
+    """``jackd -n NAME -P 70 -d dummy -r RATE -p PERIOD`` under a unique name, its output in
+    ``log``; ready when a client can connect (bounded), :meth:`close` ends it (bounded).
+    ``env``: the environment that points JACK clients at it.
+
+    -P 70: the server's SCHED_FIFO priority (its clients' audio threads run a few below), above
+    other real-time work on the machine (the default, 10, is below the realtime host's clock)."""
+
+    def __init__(self, log: Path, rate: int = 48000, period: int = 256, ready_s: float = 15.0):
+        self.name = f'anc_t{uuid.uuid4().hex[:10]}'
+        self.rate, self.period = int(rate), int(period)
+        self.env = {'JACK_DEFAULT_SERVER': self.name, 'JACK_NO_START_SERVER': '1'}
+        self._log = open(log, 'wb')
+        self.proc = subprocess.Popen(['jackd', '-n', self.name, '-P', '70', '-d', 'dummy',
+                                      '-r', str(self.rate), '-p', str(self.period), '-C', '2',
+                                      '-P', '2'],
+                                     stdout=self._log, stderr=subprocess.STDOUT,
+                                     start_new_session=True)
+        try:
+            self._wait_ready(ready_s)
+        except BaseException:
+            self.close()
+            raise
+
+    def _wait_ready(self, timeout_s: float) -> None:
+        import jack
+
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f'jackd exited with {self.proc.returncode}')
+            try:
+                jack.Client('probe', servername=self.name, no_start_server=True).close()
+                return
+            except jack.JackOpenError:
+                time.sleep(0.1)
+        raise RuntimeError(f'jackd {self.name} did not come up within {timeout_s} s')
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10.0)
+        self._log.close()
 
 
 def default_path(rate: float, air_s: float = 5e-4, tau_s: float = 5e-4) -> np.ndarray:
