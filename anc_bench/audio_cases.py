@@ -28,7 +28,8 @@ __all__ = ['AUDIO_CASES', 'run_audio_case']
 AUDIO_CASES = bench_cases()['audio']
 
 _REPORT = re.compile(
-    r'audio_io: (\d+) samples at (\S+) Hz .*? (\d+) xruns .*?; loop latency (\d+|not measured)'
+    r'audio_io: (\d+) samples at (\S+) Hz .*? (\d+) xruns \(at k = (\[[^\]]*\]).*?; loop latency '
+    r'(\d+|not measured)'
     r'(?: control samples)?; end: .*?; callback p50 (\S+) us, p99 (\S+) us, longest (\S+) us '
     r'\(from k=-?\d+\) of a (\S+) us period')
 
@@ -39,13 +40,17 @@ def _report(text: str) -> dict:
         raise RuntimeError(f'no audio_io exit report in its output: {text[-800:]!r}')
     m = found[-1]
     rate = float(m.group(2))
-    lat = None if m.group(4) == 'not measured' else int(m.group(4))
-    period_us = float(m.group(8))
-    p99 = float(m.group(6))
-    return {'samples': int(m.group(1)), 'control_rate_hz': rate, 'xruns': int(m.group(3)),
+    lat = None if m.group(5) == 'not measured' else int(m.group(5))
+    period_us = float(m.group(9))
+    p99 = float(m.group(7))
+    slew = re.search(r'clipped: \|u\| (\d+), slew (\d+)', m.group(0))
+    return {'clipped_abs': int(slew.group(1)) if slew else None,
+            'clipped_slew': int(slew.group(2)) if slew else None,
+            'samples': int(m.group(1)), 'control_rate_hz': rate, 'xruns': int(m.group(3)),
+            'xrun_at': [int(v) for v in re.findall(r'-?\d+', m.group(4))],
             'latency_samples': lat, 'latency_ms': None if lat is None else 1e3 * lat / rate,
-            'callback_p50_us': float(m.group(5)), 'callback_p99_us': p99,
-            'callback_max_us': float(m.group(7)), 'period_us': period_us,
+            'callback_p50_us': float(m.group(6)), 'callback_p99_us': p99,
+            'callback_max_us': float(m.group(8)), 'period_us': period_us,
             'callback_p99_of_period': p99 / period_us}
 
 

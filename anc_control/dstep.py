@@ -42,6 +42,7 @@ class DStepTracker:
         self.ident = ident
         self.delay = int(delay)
         self._ring = np.zeros((self.delay - 1, ident.n + ident.m))
+        self._old = np.zeros(ident.n + ident.m)    # the regressor of d − 1 samples ago (kernel)
         self.reset()
 
     def reset(self) -> None:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import cast
 
 import numpy as np
 
@@ -308,6 +309,11 @@ class SelfTuningRegulator(Core):
             ident.updates += 1
             self._ext = None
             th = est.theta
+        elif (theta is None and self._dstep is not None and type(est) is RLS
+                and not est.reset_threshold > 0.0 and not self._law['freeze']):
+            num = self._dstep_fused(y, u_prev)
+            self._ext = None
+            th = est.theta
         elif self._law['freeze']:          # fixed baseline: histories only, the held θ
             track.observe(y, u_prev)
             th = ident.estimator.theta if self._held is None else self._held
@@ -336,6 +342,28 @@ class SelfTuningRegulator(Core):
             model = ident.model
             num = _K.mv_sum(th, n, model._y.view(), model._u.view(), ident.m - 1)
         return self._output(-num / b1, y, dither)
+
+    def _dstep_fused(self, y: float, u_prev: float) -> float:
+        """The d-step tracker on the own RLS for a good y(k): its update (the regressor of
+        d − 1 samples earlier) and the law's sums in one kernel call, the same operations as
+        ``self._dstep.update(y, u_prev)`` and the law's :func:`~anc_core.kernels.mv_sum`;
+        returns the sum."""
+        ident = self.identifier
+        est = cast(RLS, ident.estimator)
+        ds, model = self._dstep, ident.model
+        assert ds is not None
+        yl, ul = model._y, model._u
+        (code, err, s, windup, yl._p, ul._p, ds._i, ds._filled, num) = _K.str_dstep_step(
+            yl._buf, yl._p, ul._buf, ul._p, model._phi, ds._ring, ds._i, ds._filled, ds._old,
+            ident._clean_u(u_prev), y, est._P, est.theta, est._theta_prev, est._pphi,
+            est.forgetting, est._scale, est.trace_max)
+        if code >= 0:                       # −1: the ring is still filling, no update
+            if code == _K.RLS_OK and not windup and 1e-100 < s < 1e100:
+                est._scale = s              # take_status's common case, inlined
+            else:
+                est.take_status(code, err, s, windup, ds._old, y)
+            ident.updates += 1
+        return num
 
     def _output(self, u: float, y: float, dither: float | None) -> float:
         """The law's output u: times the supervisor's gain, plus the dither, saturated."""

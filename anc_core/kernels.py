@@ -364,6 +364,80 @@ def _str_rls_step_loops(ybuf, yp, ubuf, up, phi, u, y, P, theta, prev, pphi, lam
     return code, err, s, windup, yp, up, num
 
 
+def _str_dstep_step_ref(ybuf, yp, ubuf, up, phi, ring, ri, filled, oldv, u, y, P, theta, prev,
+                        pphi, lam, s, trace_max):
+    """One sample of the d-step STR on an RLS identifier (:class:`anc_control.dstep.
+    DStepTracker`): push u(k−1), form φ(k−1), keep it in the ring of the last d−1 regressors
+    (``ring``, next row ``ri``, ``filled`` rows held) and update θ with the one of d−1 samples
+    earlier (copied into ``oldv``) and y(k) — no update while the ring fills — then push y(k) and
+    return the law's sum. Returns (status, err, s, windup, yp, up, ri, filled, num); status −1:
+    no update."""
+    n = ybuf.shape[0] // 2
+    m = ubuf.shape[0] // 2
+    up -= 1
+    if up < 0:
+        up = m - 1
+    ubuf[up] = u
+    ubuf[up + m] = u
+    phi[:n] = ybuf[yp:yp + n]
+    phi[n:] = ubuf[up:up + m]
+    rows = ring.shape[0]
+    have_old = filled == rows
+    if have_old:
+        oldv[:] = ring[ri]
+    ring[ri] = phi
+    ri = (ri + 1) % rows
+    filled = min(filled + 1, rows)
+    code, err, windup = -1, math.nan, False
+    if have_old:
+        code, err, s, windup = _rls_update_ref(P, theta, prev, pphi, oldv, y, 0.0, False, lam, s,
+                                               trace_max)
+    yp -= 1
+    if yp < 0:
+        yp = n - 1
+    ybuf[yp] = y
+    ybuf[yp + n] = y
+    num = _mv_sum_ref(theta, n, ybuf[yp:yp + n], ubuf[up:up + m], m - 1)
+    return code, err, s, windup, yp, up, ri, filled, num
+
+
+def _str_dstep_step_loops(ybuf, yp, ubuf, up, phi, ring, ri, filled, oldv, u, y, P, theta, prev,
+                          pphi, lam, s, trace_max):
+    n = ybuf.shape[0] // 2
+    m = ubuf.shape[0] // 2
+    up -= 1
+    if up < 0:
+        up = m - 1
+    ubuf[up] = u
+    ubuf[up + m] = u
+    for i in range(n):
+        phi[i] = ybuf[yp + i]
+    for i in range(m):
+        phi[n + i] = ubuf[up + i]
+    rows = ring.shape[0]
+    have_old = filled == rows
+    if have_old:
+        for i in range(n + m):
+            oldv[i] = ring[ri, i]
+    for i in range(n + m):
+        ring[ri, i] = phi[i]
+    ri = (ri + 1) % rows
+    filled = min(filled + 1, rows)
+    code = -1
+    err = math.nan
+    windup = False
+    if have_old:
+        code, err, s, windup = _rls_update_nb(P, theta, prev, pphi, oldv, y, 0.0, False, lam, s,
+                                              trace_max)
+    yp -= 1
+    if yp < 0:
+        yp = n - 1
+    ybuf[yp] = y
+    ybuf[yp + n] = y
+    num = _mv_sum_nb(theta, n, ybuf[yp:yp + n], ubuf[up:up + m], m - 1)
+    return code, err, s, windup, yp, up, ri, filled, num
+
+
 # -- linear plants ----------------------------------------------------------------------------
 
 def _linear_advance_ref(AT, x, B, u, Bsrc, src, cu, cd):
@@ -926,7 +1000,8 @@ def _make_fma() -> Callable:
     return _jit(fma_f64)
 
 
-KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'str_rls_step', 'linear_advance',
+KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'str_rls_step', 'str_dstep_step',
+                'linear_advance',
                 'linear_block', 'dot',
                 'axpy', 'delay_push_block', 'fir_push', 'fir_block', 'arx_copy', 'pdc_identify',
                 'fxlms_arx_step', 'schur_cohn', 'arx_at', 'poles_inside_scaled', 'pole_bound')
@@ -935,6 +1010,7 @@ KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'str_rls_step', 'li
 REFERENCE: dict[str, Callable] = {
     'rls_update': _rls_update_ref, 'projection_update': _projection_update_ref,
     'mv_sum': _mv_sum_ref, 'str_rls_step': _str_rls_step_ref,
+    'str_dstep_step': _str_dstep_step_ref,
     'linear_advance': _linear_advance_ref, 'linear_block': _linear_block_ref, 'dot': _dot_ref,
     'axpy': _axpy_ref, 'delay_push_block': _delay_push_block_ref, 'fir_push': _fir_push_ref,
     'fir_block': _fir_block_ref, 'arx_copy': _arx_copy_ref, 'pdc_identify': _pdc_identify_ref,
@@ -947,6 +1023,7 @@ _COMPILED: dict[str, Callable] = {}
 _LOOPS: dict[str, Callable] = {
     'rls_update': _rls_update_loops, 'projection_update': _projection_update_loops,
     'mv_sum': _mv_sum_loops, 'str_rls_step': _str_rls_step_loops,
+    'str_dstep_step': _str_dstep_step_loops,
     'linear_advance': _linear_advance_loops, 'linear_block': _linear_block_loops, 'dot': _dot_loops,
     'axpy': _axpy_loops,
     'delay_push_block': _delay_push_block_loops, 'fir_push': _fir_push_loops,
@@ -1006,6 +1083,7 @@ rls_update = _START['rls_update']
 projection_update = _START['projection_update']
 mv_sum = _START['mv_sum']
 str_rls_step = _START['str_rls_step']
+str_dstep_step = _START['str_dstep_step']
 linear_advance = _START['linear_advance']
 linear_block = _START['linear_block']
 dot = _START['dot']
@@ -1037,6 +1115,12 @@ def _sample_args(name: str, n: int, rng: np.random.Generator) -> tuple:
     if name == 'str_rls_step':
         m = n
         return (np.zeros(2 * n), 0, np.zeros(2 * m), 0, np.zeros(n + m), float(v()), float(v()),
+                np.asfortranarray(np.eye(n + m) * 1000.0), np.zeros(n + m), np.empty(n + m),
+                np.empty(n + m), 1.0, 1.0, 1e4 * (n + m) * 1000.0)
+    if name == 'str_dstep_step':
+        m, d = n, 4
+        return (np.zeros(2 * n), 0, np.zeros(2 * m), 0, np.zeros(n + m), np.zeros((d - 1, n + m)),
+                0, d - 1, np.zeros(n + m), float(v()), float(v()),
                 np.asfortranarray(np.eye(n + m) * 1000.0), np.zeros(n + m), np.empty(n + m),
                 np.empty(n + m), 1.0, 1.0, 1e4 * (n + m) * 1000.0)
     if name == 'linear_advance':
@@ -1134,6 +1218,7 @@ def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> li
     """µs per call of each kernel, compiled and reference, on the same arguments (called from
     Python once per sample, as the cores do)."""
     sizes = {'rls_update': 22, 'projection_update': 22, 'mv_sum': 11, 'str_rls_step': 11,
+             'str_dstep_step': 15,
              'linear_advance': 8, 'linear_block': 8, 'arx_copy': 11, 'pdc_identify': 11,
              'fxlms_arx_step': 150, 'schur_cohn': 100, 'arx_at': 100, 'poles_inside_scaled': 100,
              'pole_bound': 100,

@@ -16,6 +16,9 @@ run at ``control_rate``, card_rate / an integer ``factor``. :class:`AudioLoop` s
   removes the hold's steps, the images above the control band) → ÷ ``u_per_fs`` (physical units
   of u per digital full scale) → clipped to ±1 full scale (counted).
 
+At factor 1 (control at the card's rate) neither filter is there: nothing is decimated or held,
+every frame is a control sample.
+
 **Safe output**: a fault — the controller raises or returns a non-finite u — or
 :meth:`AudioLoop.stop` fades u from its last value to 0 along a raised cosine over ``fade_s``
 seconds (rounded up to whole control samples); u then stays 0 (``state`` = ``'safe'``). The
@@ -119,15 +122,18 @@ class AudioLoop:
         self.factor = decimation_factor(self.card_rate, p['control_rate'])
         self.control_rate = self.card_rate / self.factor
         self.dt = 1.0 / self.control_rate
-        self._sos = lowpass_sos(self.card_rate, self.factor, p['aa_order'], p['aa_cutoff'])
+        # factor 1: nothing is decimated or held, so there is nothing to filter
+        self._sos = (None if self.factor == 1 else
+                     lowpass_sos(self.card_rate, self.factor, p['aa_order'], p['aa_cutoff']))
         self._fade_n = max(1, math.ceil(p['fade_s'] / self.dt - 1e-9))
         self.reset()
 
     def reset(self) -> None:
         """Start again: filters at rest, k = 0, u = 0, state ``'run'``, counters cleared."""
-        zi = sosfilt_zi(self._sos)
-        self._zi_in = zi * 0.0
-        self._zi_out = zi * 0.0
+        if self._sos is not None:
+            zi = sosfilt_zi(self._sos)
+            self._zi_in = zi * 0.0
+            self._zi_out = zi * 0.0
         self.k = 0                  # index of the next control sample
         #: the last control sample is end − 1 (None: no end); after it the output holds 0
         self.end: int | None = None
@@ -225,6 +231,9 @@ class AudioLoop:
         """One block: ``x_in`` = the input frames (full scale), ``out`` (same length) is filled
         with the output frames (full scale, within ±1)."""
         n = x_in.shape[0]
+        if self._sos is None:
+            self._process_per_frame(np.asarray(x_in, dtype=np.float64), out)
+            return
         yb, self._zi_in = sosfilt(self._sos, np.asarray(x_in, dtype=np.float64)
                                   * self.params['y_per_fs'], zi=self._zi_in)
         held = np.empty(n)
@@ -251,6 +260,32 @@ class AudioLoop:
         held[start:] = self._u
         self._phase = i - n
         ob, self._zi_out = sosfilt(self._sos, held, zi=self._zi_out)
+        self._emit(ob, out)
+
+    def _process_per_frame(self, x_in: np.ndarray, out: np.ndarray) -> None:
+        """:meth:`process` at factor 1: every frame is a control sample, no filter, no hold."""
+        ys = (x_in * self.params['y_per_fs']).tolist()
+        us: list[float] = []
+        end, applied, command, hard = self.end, self.applied, self._command, self._hard
+        k = self.k
+        for y in ys:
+            if end is not None and k >= end:
+                self._u = 0.0
+                self.state = 'safe'
+                us.extend([0.0] * (len(ys) - len(us)))
+                break
+            u = hard(command(k, y))
+            self._u = u
+            if applied is not None:
+                applied(k, y, u)
+            k += 1
+            self.k = k
+            us.append(u)
+        self._emit(np.array(us, dtype=np.float64), out)
+
+    def _emit(self, ob: np.ndarray, out: np.ndarray) -> None:
+        """The output block ``ob`` (u units) to full scale into ``out``, clipped (counted)."""
+        n = ob.shape[0]
         ob /= self.params['u_per_fs']
         over = np.abs(ob) > 1.0
         if over.any():

@@ -143,3 +143,27 @@ def test_delay_estimate_and_the_str_through_the_card_loop():
 def test_estimate_delay_refuses_a_silent_loop():
     with pytest.raises(ValueError, match='no response'):
         estimate_delay(np.ones(400), np.zeros(400), 10)
+
+
+def test_at_the_cards_rate_every_frame_is_a_control_sample_unfiltered():
+    """factor 1: the controller sees each frame × y_per_fs, the card gets each u(k) ÷ u_per_fs
+    (no filter, no hold), the hard limits and the output clipping count as at any factor, and
+    after ``end`` the output is 0 and the loop safe."""
+    seen, applied = [], []
+    loop = AudioLoop(control=lambda k, y: seen.append((k, y)) or 3.0 * y,
+                     applied=lambda k, y, u: applied.append((k, y, u)), card_rate=16000.0,
+                     control_rate=16000.0, y_per_fs=2.0, u_per_fs=0.5, u_abs_max=0.4,
+                     slew_max=1e9, u_min=-1.0, u_max=1.0)
+    x = np.array([0.01, -0.02, 0.05, 0.1, -0.1, 0.0, 0.03, 0.04])
+    out = np.empty_like(x)
+    loop.process(x, out)
+    assert [k for k, _ in seen] == list(range(8)) and [y for _, y in seen] == list(2.0 * x)
+    u = np.clip(6.0 * x, -0.4, 0.4)                       # 3 y, then |u| <= 0.4
+    assert [a[2] for a in applied] == list(u)
+    assert np.array_equal(out, np.clip(u / 0.5, -1.0, 1.0))
+    assert loop.counts['clipped_abs'] == 2 and loop.counts['clipped_output'] == 0
+    loop.end = 10
+    out2 = np.empty(4)
+    loop.process(np.full(4, 0.01), out2)
+    assert loop.k == 10 and loop.state == 'safe' and list(out2[2:]) == [0.0, 0.0]
+    assert loop.counts['samples'] == 10 and loop.counts['frames'] == 12

@@ -693,3 +693,75 @@ def test_poles_inside_scaled_kernel_is_the_exact_pole_test(seed, n, radius, scal
     assert got == {exact}
     if bad in ('nan', 'inf'):
         assert got == {False}
+
+
+@needs_numba
+@HYP
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 8), m=st.integers(1, 12),
+       d=st.integers(2, 9), steps=st.integers(1, 60))
+def test_str_dstep_step_kernel(seed, n, m, d, steps):
+    """The d-step STR's fused sample: compiled, its loops and the reference give the same
+    histories, ring, θ, P, statuses and law sums, bit for bit (no update while the ring fills)."""
+    runs = []
+    for fn in (K.compiled()['str_dstep_step'], K.compiled()['str_dstep_step'].py_func,
+               K.REFERENCE['str_dstep_step']):
+        st_ = {'ybuf': np.zeros(2 * n), 'ubuf': np.zeros(2 * m), 'phi': np.zeros(n + m),
+               'ring': np.zeros((d - 1, n + m)), 'old': np.zeros(n + m),
+               'P': np.asfortranarray(np.eye(n + m) * 100.0), 'theta': np.zeros(n + m),
+               'prev': np.empty(n + m), 'pphi': np.empty(n + m)}
+        yp = up = ri = filled = 0
+        s = 1.0
+        out = []
+        r = np.random.default_rng(seed)
+        for _ in range(steps):
+            code, err, s, windup, yp, up, ri, filled, num = fn(
+                st_['ybuf'], yp, st_['ubuf'], up, st_['phi'], st_['ring'], ri, filled, st_['old'],
+                float(r.standard_normal()), float(r.standard_normal()), st_['P'], st_['theta'],
+                st_['prev'], st_['pphi'], 0.99, s, 1e9)
+            out.append((int(code), err, s, bool(windup), yp, up, ri, filled, num))
+        runs.append((out, {k: v.copy() for k, v in st_.items() if k not in ('prev', 'pphi')}))
+    for out, arrays in runs[1:]:
+        assert repr(out) == repr(runs[0][0])          # NaN errors compare as text
+        for k, v in arrays.items():
+            assert np.array_equal(v, runs[0][1][k]), k
+    assert [o[0] for o in runs[0][0][:d - 1]] == [-1] * min(d - 1, steps)
+
+
+@pytest.mark.parametrize('delay', [2, 5, 42])
+def test_the_dstep_strs_fused_sample_is_its_python_path(delay, monkeypatch):
+    """The STR with a d-step law on its own RLS (the sound-card loop): the fused kernel sample
+    gives the Python path's outputs, θ and P bit for bit, through bad y samples, a bad u_prev
+    and the ring filling."""
+    from anc_control.estimators import RLS
+    from anc_control.str import SelfTuningRegulator
+
+    def make():
+        return SelfTuningRegulator(n=4, m=6, delay=delay, estimator='rls', beta1_min=1e-3,
+                                   u_min=-0.5, u_max=0.5)
+
+    fused, plain = make(), make()
+    plain.identifier.estimator.__class__ = type('RLSNotFused', (RLS,), {})  # the Python path
+    calls = [0]
+    kernel = K.str_dstep_step
+
+    def counted(*args):
+        calls[0] += 1
+        return kernel(*args)
+
+    monkeypatch.setattr(K, 'str_dstep_step', counted)
+    rng = np.random.default_rng(delay)
+    ys = 0.1 * np.sin(0.07 * np.arange(1500)) + 0.01 * rng.standard_normal(1500)
+    ys[[300, 301, 777]] = [np.nan, 1e30, np.inf]
+    got = {}
+    for name, c in (('fused', fused), ('plain', plain)):
+        outs = []
+        for k, y in enumerate(ys):
+            up = np.nan if k == 500 else None
+            outs.append(c.step(float(y), u_prev=up))
+        est = c.identifier.estimator
+        got[name] = (np.array(outs), est.theta.copy(), est.covariance(), c.identifier.updates)
+    assert np.array_equal(got['fused'][0], got['plain'][0])
+    assert np.array_equal(got['fused'][1], got['plain'][1])
+    assert np.array_equal(got['fused'][2], got['plain'][2])
+    assert got['fused'][3] == got['plain'][3] > 0
+    assert calls[0] == 1500 - 3              # every good sample of the fused STR, none of plain
