@@ -458,3 +458,25 @@ def test_tick_stats_count_late_ticks_runs_and_histograms():
     text = format_histogram(edges, h['tick_lateness'], 'tick lateness')
     assert text.splitlines()[0] == 'tick lateness histogram (5 ticks):'
     assert '100000 -     inf us          1   20.000 %' in text
+
+
+def test_a_tick_past_half_its_period_leaves_the_waiting_frame_for_a_later_tick():
+    """ControlHost.finish on a sample clock publishes one waiting frame only while less than half
+    the period has gone since the tick's deadline; the frame goes out at the next tick that has
+    the time, none is lost."""
+    from anc_suite.ros.host import ControlHost
+
+    class Pub:
+        sent: list = []
+
+        def publish_frame(self, k0, values):
+            self.sent.append((k0, list(values)))
+
+    host = ControlHost(owner=None, dt=1e-3, frame=2)
+    stream = host.stream(Pub())
+    stream.push(0, 1.0)
+    stream.push(1, 2.0)                        # a full frame waits
+    host.finish(1, 0.0, deadline=time.monotonic() - 0.8e-3)     # 0.8 periods late: kept
+    assert Pub.sent == [] and len(stream.ready) == 1
+    host.finish(2, 0.0, deadline=time.monotonic())              # on time: published
+    assert Pub.sent == [(0, [1.0, 2.0])] and not stream.ready

@@ -175,7 +175,7 @@ class HostedPlant(PlantSimulator):
             host.stats.record(k, late, lat)
             self._timing[0].push(k, late * 1e6)
             self._timing[1].push(k, lat * 1e6)
-        host.finish(k, ua)
+        host.finish(k, ua, deadline)
         if self.max_samples and self.k >= self.max_samples:
             self._finish()
 

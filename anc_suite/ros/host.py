@@ -322,13 +322,17 @@ class ControlHost:
             return 0.0
         return active.host_step(k, y, self._u_prev, self._delta, x)
 
-    def finish(self, k: int, u_applied: float) -> None:
+    def finish(self, k: int, u_applied: float, deadline: float | None = None) -> None:
         """After u(k) was applied: the non-driving controllers take sample k (they stay
-        identified for a swap), then one waiting frame is published."""
+        identified for a swap), then one waiting frame is published — on a sample clock
+        (``deadline``: tick k's, time.monotonic) only while less than half the period has
+        gone since the deadline, so that a publish does not push the next tick late (the frames
+        wait for a quieter tick; there are several ticks for each frame)."""
         for c in self._others:
             c.host_step(k, self._y, self._u_prev, self._delta, self._x)
         self._u_prev = u_applied
-        self.streams.publish_one()
+        if deadline is None or time.monotonic() - deadline < 0.5 * self.dt:
+            self.streams.publish_one()
 
     def block(self, k0: int, y: np.ndarray, apply: Callable[[int, float], float],
               x: np.ndarray | None = None) -> np.ndarray:
