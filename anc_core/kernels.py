@@ -323,20 +323,12 @@ def _str_rls_step_ref(ybuf, yp, ubuf, up, phi, u, y, P, theta, prev, pphi, lam, 
     windup, yp, up, num)."""
     n = ybuf.shape[0] // 2
     m = ubuf.shape[0] // 2
-    up -= 1
-    if up < 0:
-        up = m - 1
-    ubuf[up] = u
-    ubuf[up + m] = u
+    up = _push(ubuf, up, m, u)
     phi[:n] = ybuf[yp:yp + n]
     phi[n:] = ubuf[up:up + m]
     code, err, s, windup = _rls_update_ref(P, theta, prev, pphi, phi, y, 0.0, False, lam, s,
                                            trace_max)
-    yp -= 1
-    if yp < 0:
-        yp = n - 1
-    ybuf[yp] = y
-    ybuf[yp + n] = y
+    yp = _push(ybuf, yp, n, y)
     num = _mv_sum_ref(theta, n, ybuf[yp:yp + n], ubuf[up:up + m], m - 1)
     return code, err, s, windup, yp, up, num
 
@@ -344,22 +336,14 @@ def _str_rls_step_ref(ybuf, yp, ubuf, up, phi, u, y, P, theta, prev, pphi, lam, 
 def _str_rls_step_loops(ybuf, yp, ubuf, up, phi, u, y, P, theta, prev, pphi, lam, s, trace_max):
     n = ybuf.shape[0] // 2
     m = ubuf.shape[0] // 2
-    up -= 1
-    if up < 0:
-        up = m - 1
-    ubuf[up] = u
-    ubuf[up + m] = u
+    up = _push_nb(ubuf, up, m, u)
     for i in range(n):
         phi[i] = ybuf[yp + i]
     for i in range(m):
         phi[n + i] = ubuf[up + i]
     code, err, s, windup = _rls_update_nb(P, theta, prev, pphi, phi, y, 0.0, False, lam, s,
                                           trace_max)
-    yp -= 1
-    if yp < 0:
-        yp = n - 1
-    ybuf[yp] = y
-    ybuf[yp + n] = y
+    yp = _push_nb(ybuf, yp, n, y)
     num = _mv_sum_nb(theta, n, ybuf[yp:yp + n], ubuf[up:up + m], m - 1)
     return code, err, s, windup, yp, up, num
 
@@ -374,11 +358,7 @@ def _str_dstep_step_ref(ybuf, yp, ubuf, up, phi, ring, ri, filled, oldv, u, y, P
     no update."""
     n = ybuf.shape[0] // 2
     m = ubuf.shape[0] // 2
-    up -= 1
-    if up < 0:
-        up = m - 1
-    ubuf[up] = u
-    ubuf[up + m] = u
+    up = _push(ubuf, up, m, u)
     phi[:n] = ybuf[yp:yp + n]
     phi[n:] = ubuf[up:up + m]
     rows = ring.shape[0]
@@ -392,11 +372,7 @@ def _str_dstep_step_ref(ybuf, yp, ubuf, up, phi, ring, ri, filled, oldv, u, y, P
     if have_old:
         code, err, s, windup = _rls_update_ref(P, theta, prev, pphi, oldv, y, 0.0, False, lam, s,
                                                trace_max)
-    yp -= 1
-    if yp < 0:
-        yp = n - 1
-    ybuf[yp] = y
-    ybuf[yp + n] = y
+    yp = _push(ybuf, yp, n, y)
     num = _mv_sum_ref(theta, n, ybuf[yp:yp + n], ubuf[up:up + m], m - 1)
     return code, err, s, windup, yp, up, ri, filled, num
 
@@ -405,11 +381,7 @@ def _str_dstep_step_loops(ybuf, yp, ubuf, up, phi, ring, ri, filled, oldv, u, y,
                           pphi, lam, s, trace_max):
     n = ybuf.shape[0] // 2
     m = ubuf.shape[0] // 2
-    up -= 1
-    if up < 0:
-        up = m - 1
-    ubuf[up] = u
-    ubuf[up + m] = u
+    up = _push_nb(ubuf, up, m, u)
     for i in range(n):
         phi[i] = ybuf[yp + i]
     for i in range(m):
@@ -429,11 +401,7 @@ def _str_dstep_step_loops(ybuf, yp, ubuf, up, phi, ring, ri, filled, oldv, u, y,
     if have_old:
         code, err, s, windup = _rls_update_nb(P, theta, prev, pphi, oldv, y, 0.0, False, lam, s,
                                               trace_max)
-    yp -= 1
-    if yp < 0:
-        yp = n - 1
-    ybuf[yp] = y
-    ybuf[yp + n] = y
+    yp = _push_nb(ybuf, yp, n, y)
     num = _mv_sum_nb(theta, n, ybuf[yp:yp + n], ubuf[up:up + m], m - 1)
     return code, err, s, windup, yp, up, ri, filled, num
 
