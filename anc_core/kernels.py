@@ -7,10 +7,11 @@ LMS arithmetic and the delay lines' block push. Every kernel ``k``
 exists twice:
 
 * ``REFERENCE[k]``: numpy, vectorised, the one ``ANC_KERNELS=python`` selects;
-* ``compiled()[k]``: explicit loops compiled by numba (``cache=True, nogil=True``, no fastmath: no
-  re-association, no contraction into FMA, IEEE NaN and inf). One kernel fuses on purpose: the
-  ARX polynomials at a complex point (``arx_at``) reproduce numpy's complex product, which
-  numpy's own loops fuse on CPUs with FMA (probed at import: ``NUMPY_CMUL_FUSED``).
+* ``compiled()[k]``: explicit loops compiled by numba (``cache=True, nogil=True``, numpy's error
+  model, no fastmath: no re-association, no contraction into FMA, IEEE NaN and inf). One kernel
+  fuses on purpose: the ARX polynomials at a complex point (``arx_at``) reproduce numpy's
+  complex product, which numpy's own loops fuse on CPUs with FMA (probed at import:
+  ``NUMPY_CMUL_FUSED``).
 
 Both do the same floating-point operations in the same order — every sum left to right from 0.0
 (numpy's ``add.accumulate`` where the loops accumulate) — so they agree bit for bit, and a run
@@ -112,8 +113,10 @@ def _load_numba() -> bool:
 
 
 def _jit(fn: Callable) -> Callable:
-    """numba.njit with the suite's options."""
-    return _numba.njit(cache=_CACHE_OK, nogil=True)(fn)
+    """numba.njit with the suite's options: numpy's error model, so that a float division by
+    zero gives inf or NaN as in the numpy references (numba's default raises
+    ZeroDivisionError)."""
+    return _numba.njit(cache=_CACHE_OK, nogil=True, error_model='numpy')(fn)
 
 
 def numba_available() -> bool:

@@ -695,6 +695,22 @@ def test_poles_inside_scaled_kernel_is_the_exact_pole_test(seed, n, radius, scal
         assert got == {False}
 
 
+def test_the_pole_test_at_a_radius_whose_powers_underflow_says_not_inside():
+    """A guard radius so small that its powers underflow to 0 (the parameter's open lower
+    bound, 5e-324): c = -a / 0 is not finite, so not inside — compiled, loops and reference alike,
+    no ZeroDivisionError."""
+    from anc_control import poles
+
+    scale = np.array([5e-324, 0.0, 0.0, 0.0])
+    for a in (np.zeros(4), np.array([0.1, 0.0, 0.0, 0.0])):
+        for fn in (K.compiled()['poles_inside_scaled'],
+                   K.compiled()['poles_inside_scaled'].py_func,
+                   K.REFERENCE['poles_inside_scaled']):
+            with np.errstate(divide='ignore', invalid='ignore'):
+                assert not fn(a, scale)
+        assert not poles.poles_inside(a, 5e-324)
+
+
 @needs_numba
 @HYP
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 8), m=st.integers(1, 12),
