@@ -317,9 +317,9 @@ class FeedforwardFxLMS(Core):
 
     # ------------------------------------------------------------------ the guard
     def _guard(self, th: np.ndarray) -> None:
-        """Give the model copy ``th`` if its poles are inside ``guard_radius``; contract them
-        (every pole by one factor, the largest onto the guard circle) when marginally unstable;
-        keep the last accepted model when far outside (:func:`anc_control.poles.guarded`)."""
+        """Give the model copy ``th`` if its poles are inside ``guard_radius``; project them onto
+        it when marginally unstable (order ≤ 16); keep the last accepted model otherwise
+        (:func:`anc_control.poles.guarded`)."""
         self._cnt['guard_checks'] += 1
         n = self._n
         if not np.isfinite(th).all():
@@ -327,7 +327,7 @@ class FeedforwardFxLMS(Core):
             self._cnt['guard_reverts'] += 1
             return
         a_new, rmax = guarded(th[:n], self._p['guard_radius'])
-        if rmax is not None:                       # contracted or kept: the guard acted
+        if rmax is not None:                       # projected or kept: the guard acted
             self._cnt['guard_actions'] += 1
         if a_new is None:
             self._cnt['guard_reverts'] += 1

@@ -269,7 +269,7 @@ class PlantDisturbanceCanceler(Core):
     sees the measured output, so it *absorbs* the sinusoidal disturbance: the estimate grows a
     pole pair on (or outside) the unit circle at the disturbance frequency — high effective SNR,
     but the model's frequency response at exactly that frequency is meaningless and the copies
-    have marginal poles (the guard contracts them). On the isolator the disturbance sits on the
+    have marginal poles (the guard projects or refuses them). On the isolator the disturbance sits on the
     first resonance, so this breaks schemes B and C (−18 … −29 dB for every η tried). The
     output-error regressor sees the disturbance as noise (≈ −32 dB SNR with U(±1)) and does not
     converge in 10000 samples. Prewhitening both sides by the disturbance's own notch removes
@@ -505,14 +505,16 @@ class PlantDisturbanceCanceler(Core):
     def diagnostics(self) -> dict:
         """Counters: ``samples``, ``bad_samples`` (non-finite y or |y| > y_limit),
         ``bad_inputs`` (non-finite or implausible u_prev replaced), ``saturated`` (u clipped),
-        ``guard_actions`` (estimates the guard contracted or kept out), ``guard_checks``,
-        ``max_pole_radius`` (an upper bound of the raw estimate's largest pole modulus at the
-        last check the guard acted, see :func:`anc_control.poles.guarded`), ``fir_resets`` (non-finite
+        ``guard_actions`` (estimates the guard projected or kept out), ``guard_checks``,
+        ``max_pole_radius`` (the raw estimate's largest pole modulus at the last check the guard
+        acted; above order 16 an upper bound, see :func:`anc_control.poles.guarded`),
+        ``fir_resets`` (non-finite
         weights reset to 0), ``rls_skipped``, ``rls_windup``, ``rls_resets`` (θ restored and
         P = δ·I after an overflow, plant model and noise model; and the plant model's resets on
         a detected change), ``rls_change_resets`` (those on a detected change), ``bad_theta``
         (non-finite external models ignored), ``guard_refusals`` (models the guard refused: a
-        contraction that failed the pole test, or a model whose input part is implausibly large
+        marginal estimate whose projection failed the pole test or whose order is too high to
+        project, or a model whose input part is implausibly large
         for the applied inputs), ``model_resets`` (restarts after a model copy overflowed: the
         copies, the guarded model and the controller back to zero), ``adapt_held`` (samples the
         adaptation gate held FxLMS), ``model_phase_change_deg`` (the gate's last measure: how far
@@ -601,11 +603,11 @@ class PlantDisturbanceCanceler(Core):
     # ------------------------------------------------------------------ the guard
     def _guard(self, th: np.ndarray) -> None:
         """Every ``guard_every`` samples: give the model copies the RLS estimate if its poles are
-        inside ``guard_radius``; contract them (every pole by one factor, the largest onto the
-        guard circle: :func:`anc_control.poles.guarded`) when the estimate is marginally
-        unstable (max |pole| < 1/guard_radius) and the contraction passes the pole test; keep the
-        last accepted model when it is far outside, when the contraction failed the test, or
-        when the model's input
+        inside ``guard_radius``; project them onto it when the estimate is marginally unstable
+        (max |pole| < 1/guard_radius), of order ≤ 16 and the projection passes the pole test
+        (:func:`anc_control.poles.guarded`); keep the last accepted model when it is far outside
+        (projecting a wild estimate would pile many poles onto the guard circle), when the
+        projection failed the test or the order is too high to project, or when the model's input
         part would already answer the applied inputs beyond the copies' plausibility bound (a
         huge model). Then the adaptation gate's measure."""
         n = self._n
@@ -624,7 +626,7 @@ class PlantDisturbanceCanceler(Core):
             return
         radius = self._p['guard_radius']
         a_new, rmax = guarded(th[:n], radius)
-        if rmax is not None:                       # contracted or kept: the guard acted
+        if rmax is not None:                       # projected or kept: the guard acted
             self._max_radius = rmax
             self._guard_count += 1
         if a_new is not None:
