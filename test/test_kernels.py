@@ -781,3 +781,27 @@ def test_the_dstep_strs_fused_sample_is_its_python_path(delay, monkeypatch):
     assert np.array_equal(got['fused'][2], got['plain'][2])
     assert got['fused'][3] == got['plain'][3] > 0
     assert calls[0] == 1500 - 3              # every good sample of the fused STR, none of plain
+
+
+@needs_numba
+@HYP
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 60), iters=st.integers(1, 12))
+def test_pole_bound_kernel_brackets_the_largest_pole(seed, n, iters):
+    """The bisection of pole tests: compiled, loops and reference return the same bound, and it
+    lies above the largest root modulus and within (hi - lo)/2^iters of it."""
+    rng = np.random.default_rng(seed)
+    roots = rng.uniform(0.2, 1.2, n) * np.exp(2j * np.pi * rng.uniform(0, 1, n))
+    half = roots[: n // 2]
+    roots = np.concatenate([half, np.conj(half)] + ([roots[-1:].real] if n % 2 else []))
+    a = np.ascontiguousarray(-np.real(np.poly(roots))[1:])
+    roots = np.roots(np.concatenate(([1.0], -a)))      # the polynomial's own (rounded) roots
+    rmax = float(np.abs(roots).max())
+    lo, hi = 0.5 * rmax, 1.5 * rmax
+    with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
+        got = {K.compiled()['pole_bound'](a, lo, hi, iters),
+               K.compiled()['pole_bound'].py_func(a, lo, hi, iters),
+               K.REFERENCE['pole_bound'](a, lo, hi, iters)}
+    assert len(got) == 1
+    bound = got.pop()
+    step = (hi - lo) / 2 ** iters
+    assert rmax * (1 - 1e-6) < bound <= rmax * (1 + 1e-6) + step
