@@ -193,7 +193,7 @@ def stabilise(a, radius: float) -> tuple[np.ndarray | None, bool, float]:
 #: needs the roots (np.roots, O(n³): ≈ 5 ms at n = 100 on a 2-core machine, longer than a
 #: sample clock can wait — 15 periods at 3 kHz) and rebuilds the polynomial from them, which
 #: loses the digits of a high-order model with roots clustered near the circle (the duct's
-#: n = 100 model: 109 of 111 projections refused by the pole test in 30,000 samples).
+#: n = 100 model: 109 of 118 projections refused by the pole test in 30,000 samples).
 #: Above this order a marginal estimate is refused without eigenvalues.
 PROJECT_MAX_ORDER = 16
 #: halvings of the bisection that bounds the largest pole modulus of a marginally unstable
