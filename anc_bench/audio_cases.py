@@ -21,6 +21,7 @@ from pathlib import Path
 
 from anc_bench.config import bench_cases
 from anc_bench.ros import _case_env, _executable, _stop
+from anc_suite.ros.shm import clean_shm, shm_files
 
 __all__ = ['AUDIO_CASES', 'run_audio_case']
 
@@ -72,6 +73,7 @@ def run_audio_case(name: str, seconds: float) -> dict:
     if not params.is_file():
         return {**base, 'error': f'{params}: no such parameter file'}
     samples = int(round(seconds * rate))
+    shm_before = shm_files()
     with tempfile.TemporaryDirectory(prefix='anc-bench-audio-') as tmp:
         server = DummyServer(Path(tmp) / 'jackd.log', rate, period)
         env = {**_case_env(), **server.env}
@@ -89,16 +91,17 @@ def run_audio_case(name: str, seconds: float) -> dict:
                 t0 = time.monotonic()
                 io = subprocess.Popen(io_cmd, env=env, stdout=alog, stderr=subprocess.STDOUT,
                                       start_new_session=True)
-                io.wait(timeout=60.0 + 3.0 * seconds + float(case.get('setup_s', 10.0)))
+                io.wait(timeout=70.0 + 3.0 * seconds)   # start-up, probe, open loop, run
                 wall = time.monotonic() - t0
         finally:
             for proc in (io, rig):
                 if proc is not None:
                     _stop(proc, grace_s=10.0)
             server.close()
+            removed = clean_shm(shm_before)     # a killed process's DDS segments
         text = logs['audio_io'].read_text(errors='replace')
     out = {**base, **_report(text), 'exit_code': io.returncode, 'wall_s': round(wall, 2),
-           'params_file': str(case['params']),
+           'params_file': str(case['params']), 'shm_files_removed': len(removed),
            'commands': [' '.join(rig_cmd), ' '.join(io_cmd)],
            'unit_note': 'callback times: the adapter\'s processing of one period; latency: '
                         'u -> y through the card and the rig, measured by its probe'}
