@@ -336,7 +336,10 @@ def _str_rls_step_ref(ybuf, yp, ubuf, up, phi, u, y, P, theta, prev, pphi, lam, 
     return code, err, s, windup, yp, up, num
 
 
-def _str_rls_step_loops(ybuf, yp, ubuf, up, phi, u, y, P, theta, prev, pphi, lam, s, trace_max):
+def _str_regressor(ybuf, yp, ubuf, up, phi, u):
+    """The STR kernels' first step: push u(k−1) into the input history (doubled ring buffer
+    ubuf at position up) and form φ(k−1) = [y history, u history] in ``phi``; returns the new
+    input position."""
     n = ybuf.shape[0] // 2
     m = ubuf.shape[0] // 2
     up = _push_nb(ubuf, up, m, u)
@@ -344,6 +347,16 @@ def _str_rls_step_loops(ybuf, yp, ubuf, up, phi, u, y, P, theta, prev, pphi, lam
         phi[i] = ybuf[yp + i]
     for i in range(m):
         phi[n + i] = ubuf[up + i]
+    return up
+
+
+_str_regressor_nb: Callable = _str_regressor
+
+
+def _str_rls_step_loops(ybuf, yp, ubuf, up, phi, u, y, P, theta, prev, pphi, lam, s, trace_max):
+    n = ybuf.shape[0] // 2
+    m = ubuf.shape[0] // 2
+    up = _str_regressor_nb(ybuf, yp, ubuf, up, phi, u)
     code, err, s, windup = _rls_update_nb(P, theta, prev, pphi, phi, y, 0.0, False, lam, s,
                                           trace_max)
     yp = _push_nb(ybuf, yp, n, y)
@@ -384,11 +397,7 @@ def _str_dstep_step_loops(ybuf, yp, ubuf, up, phi, ring, ri, filled, oldv, u, y,
                           pphi, lam, s, trace_max):
     n = ybuf.shape[0] // 2
     m = ubuf.shape[0] // 2
-    up = _push_nb(ubuf, up, m, u)
-    for i in range(n):
-        phi[i] = ybuf[yp + i]
-    for i in range(m):
-        phi[n + i] = ubuf[up + i]
+    up = _str_regressor_nb(ybuf, yp, ubuf, up, phi, u)
     rows = ring.shape[0]
     have_old = filled == rows
     if have_old:
@@ -1009,7 +1018,7 @@ def compiled() -> dict[str, Callable]:
     numba and makes them on the first call (RuntimeError without numba)."""
     global _seq_dot_nb, _rls_scale_nb, _rls_update_nb, _mv_sum_nb, _push_nb, _arx_copy_nb
     global _notch_fit_nb, _linear_advance_nb, _fma_nb, _horner_step_nb, _schur_cohn_nb
-    global _poles_inside_scaled_nb, _cdiv_nb
+    global _poles_inside_scaled_nb, _cdiv_nb, _str_regressor_nb
     if not _COMPILED:
         if not _load_numba():
             raise RuntimeError(f'the compiled kernels need numba ({_NUMBA_ERROR})')
@@ -1024,6 +1033,7 @@ def compiled() -> dict[str, Callable]:
         _rls_update_nb = _jit(_rls_update_loops)
         _mv_sum_nb = _jit(_mv_sum_loops)
         _push_nb = _jit(_push)
+        _str_regressor_nb = _jit(_str_regressor)
         _arx_copy_nb = _jit(_arx_copy_loops)
         _notch_fit_nb = _jit(_notch_fit)
         _linear_advance_nb = _jit(_linear_advance_loops)
