@@ -2,8 +2,9 @@
 
 Each kernel is a plain function over float64 arrays and scalars that the cores call from their
 per-sample paths: the RLS and projection updates, the minimum-variance law's sums, the linear
-plants' state update (per sample, and over a block of known inputs: the open-loop runs), FIR and
-LMS arithmetic and the delay lines' block push. Every kernel ``k``
+plants' state update (per sample, and over a block of known inputs: the open-loop runs), the
+magnetostrictive stack's sample (its two hysteresis operators and linear paths), FIR and LMS
+arithmetic and the delay lines' block push. Every kernel ``k``
 exists twice:
 
 * ``REFERENCE[k]``: numpy, vectorised, the one ``ANC_KERNELS=python`` selects;
@@ -471,6 +472,83 @@ def _linear_block_loops(AT, x, B, u, cu, cd, yu, d, ph, inc, wrap):
         if ph > 0.5 * wrap:
             ph = ph - wrap
     return ph
+
+
+# -- the magnetostrictive stack ----------------------------------------------------------------
+# Two linear paths, each behind a Prandtl–Ishlinskii hysteresis (anc_plants.magnetostrictive):
+# H[v] = w0·v + Σ w_i·p_i with the plays p_i ← min(max(p_i, v − r_i), v + r_i), summed left to
+# right from w0·v. The disturbance's field drive is sampled at ``ns`` sub-steps a sample.
+
+def _play_ref(v, r, w, w0, st, on):
+    """H[v] with the plays ``st`` updated in place (numpy); v itself when ``on`` is False."""
+    if not on:
+        return v
+    st[:] = np.minimum(np.maximum(st, v - r), v + r)
+    return float(np.add.accumulate(np.concatenate(([w0 * v], w * st)))[-1])
+
+
+def _stack_advance_ref(PhiT, HT, Bu, xu, xd, e, u, u_path, th, w, amp, s, ru, wu, w0u, stu,
+                       rd, wd, w0d, std, on, iy):
+    """One sample of the stack in place: with ``u_path``, xu ← Φ xu + Bu·H_u[u]; then the
+    disturbance's drive e_j = H_d[amp·sin(θ + w (j + ½)) + s] at the ns sub-steps and
+    xd ← [Φ G] [xd; e] (``HT`` = [Φ G]ᵀ, ``PhiT`` = Φᵀ). Returns (xu[iy], xd[iy], θ + w·ns)."""
+    if u_path:
+        h = _play_ref(u, ru, wu, w0u, stu, on)
+        xu[:] = _seq_rows_np(PhiT.T * xu) + Bu * h
+    ns = e.shape[0]
+    for j in range(ns):
+        e[j] = _play_ref(amp * math.sin(th + w * (j + 0.5)) + s, rd, wd, w0d, std, on)
+    xd[:] = _seq_rows_np(HT.T * np.concatenate((xd, e)))
+    return float(xu[iy]), float(xd[iy]), th + w * ns
+
+
+def _play(v, r, w, w0, st, on):
+    if not on:
+        return v
+    out = w0 * v
+    for i in range(st.shape[0]):
+        lo = v - r[i]
+        hi = v + r[i]
+        p = st[i]
+        if p < lo:
+            p = lo
+        if p > hi:
+            p = hi
+        st[i] = p
+        out += w[i] * p
+    return out
+
+
+_play_nb: Callable = _play
+
+
+def _stack_advance_loops(PhiT, HT, Bu, xu, xd, e, u, u_path, th, w, amp, s, ru, wu, w0u, stu,
+                         rd, wd, w0d, std, on, iy):
+    n = xu.shape[0]
+    if u_path:
+        h = _play_nb(u, ru, wu, w0u, stu, on)
+        new = np.zeros(n)
+        for j in range(n):
+            xj = xu[j]
+            for i in range(n):
+                new[i] += PhiT[j, i] * xj
+        for i in range(n):
+            xu[i] = new[i] + Bu[i] * h
+    ns = e.shape[0]
+    for j in range(ns):
+        e[j] = _play_nb(amp * math.sin(th + w * (j + 0.5)) + s, rd, wd, w0d, std, on)
+    acc = np.zeros(n)
+    for j in range(n):
+        xj = xd[j]
+        for i in range(n):
+            acc[i] += HT[j, i] * xj
+    for j in range(ns):
+        ej = e[j]
+        for i in range(n):
+            acc[i] += HT[n + j, i] * ej
+    for i in range(n):
+        xd[i] = acc[i]
+    return xu[iy], xd[iy], th + w * ns
 
 
 # -- FIR / LMS / delay lines ------------------------------------------------------------------
@@ -984,7 +1062,8 @@ KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'str_rls_step', 'st
                 'linear_advance',
                 'linear_block', 'dot',
                 'axpy', 'delay_push_block', 'fir_push', 'fir_block', 'arx_copy', 'pdc_identify',
-                'fxlms_arx_step', 'schur_cohn', 'arx_at', 'poles_inside_scaled', 'pole_bound')
+                'fxlms_arx_step', 'schur_cohn', 'arx_at', 'poles_inside_scaled', 'pole_bound',
+                'stack_advance')
 
 #: the numpy references, by kernel name
 REFERENCE: dict[str, Callable] = {
@@ -996,7 +1075,7 @@ REFERENCE: dict[str, Callable] = {
     'fir_block': _fir_block_ref, 'arx_copy': _arx_copy_ref, 'pdc_identify': _pdc_identify_ref,
     'fxlms_arx_step': _fxlms_arx_step_ref, 'schur_cohn': _schur_cohn_ref,
     'arx_at': _arx_at_ref, 'poles_inside_scaled': _poles_inside_scaled_ref,
-    'pole_bound': _pole_bound_ref}
+    'pole_bound': _pole_bound_ref, 'stack_advance': _stack_advance_ref}
 
 _COMPILED: dict[str, Callable] = {}
 
@@ -1010,7 +1089,7 @@ _LOOPS: dict[str, Callable] = {
     'fir_block': _fir_block_loops, 'arx_copy': _arx_copy_loops, 'pdc_identify': _pdc_identify_loops,
     'fxlms_arx_step': _fxlms_arx_step_loops, 'schur_cohn': _schur_cohn_loops,
     'arx_at': _arx_at_loops, 'poles_inside_scaled': _poles_inside_scaled_loops,
-    'pole_bound': _pole_bound_loops}
+    'pole_bound': _pole_bound_loops, 'stack_advance': _stack_advance_loops}
 
 
 def compiled() -> dict[str, Callable]:
@@ -1018,7 +1097,7 @@ def compiled() -> dict[str, Callable]:
     numba and makes them on the first call (RuntimeError without numba)."""
     global _seq_dot_nb, _rls_scale_nb, _rls_update_nb, _mv_sum_nb, _push_nb, _arx_copy_nb
     global _notch_fit_nb, _linear_advance_nb, _fma_nb, _horner_step_nb, _schur_cohn_nb
-    global _poles_inside_scaled_nb, _cdiv_nb, _str_regressor_nb
+    global _poles_inside_scaled_nb, _cdiv_nb, _str_regressor_nb, _play_nb
     if not _COMPILED:
         if not _load_numba():
             raise RuntimeError(f'the compiled kernels need numba ({_NUMBA_ERROR})')
@@ -1037,6 +1116,7 @@ def compiled() -> dict[str, Callable]:
         _arx_copy_nb = _jit(_arx_copy_loops)
         _notch_fit_nb = _jit(_notch_fit)
         _linear_advance_nb = _jit(_linear_advance_loops)
+        _play_nb = _jit(_play)
         made = {'rls_update': _rls_update_nb, 'mv_sum': _mv_sum_nb, 'arx_copy': _arx_copy_nb,
                 'linear_advance': _linear_advance_nb, 'schur_cohn': _schur_cohn_nb,
                 'poles_inside_scaled': _poles_inside_scaled_nb}
@@ -1079,6 +1159,7 @@ schur_cohn = _START['schur_cohn']
 arx_at = _START['arx_at']
 poles_inside_scaled = _START['poles_inside_scaled']
 pole_bound = _START['pole_bound']
+stack_advance = _START['stack_advance']
 
 
 # -- warm-up and micro-benchmarks -------------------------------------------------------------
@@ -1143,6 +1224,11 @@ def _sample_args(name: str, n: int, rng: np.random.Generator) -> tuple:
     if name == 'arx_at':
         return (0.1 * v((2, 2 * n)), n, n, math.cos(0.3), -math.sin(0.3), NUMPY_CMUL_FUSED,
                 np.empty((2, 2)))
+    if name == 'stack_advance':         # n: the disturbance's sub-steps
+        r = np.array([0.5, 1.0, 1.5, 2.0])
+        return (0.5 * np.eye(4), 0.1 * v((4 + n, 4)), v(4), np.zeros(4), np.zeros(4), np.zeros(n),
+                float(v()), True, 0.0, 0.05, 4.0, 0.0, r, np.full(4, 0.1), 0.6, np.zeros(4), r,
+                np.full(4, 0.1), 0.6, np.zeros(4), True, 2)
     raise KeyError(name)
 
 

@@ -29,6 +29,8 @@ import math
 
 import numpy as np
 
+from anc_core import kernels as _K
+
 from .base import LinearModelMixin, Param, Plant
 
 __all__ = ['MagnetostrictivePlant', 'stack_matrices', 'PrandtlIshlinskii']
@@ -224,21 +226,24 @@ class MagnetostrictivePlant(LinearModelMixin, Plant):
         for j in range(ns - 1, -1, -1):       # column j: Φ_s^(ns−1−j) Γ_s
             G[:, j] = v
             v = phi_s @ v
-        self._Phi = Phi
-        self._G = G
+        self._PhiT = np.ascontiguousarray(Phi.T)
+        self._HT = np.ascontiguousarray(np.hstack((Phi, G)).T)   # [Φ G]ᵀ: the disturbance path
         self._ns = ns
         self._wsub = 2 * math.pi * p['disturbance_frequency_hz'] * dt / ns
         self._amp = p['disturbance_amplitude']
         self._c = C
 
     def _reset_state(self) -> None:
-        self._hu = self._make_pi()
-        self._hd = self._make_pi()
+        pi = self._make_pi()
+        self._pi = (np.array(pi.radii), np.array(pi.weights), pi.w0, pi.enabled)
+        self._stu = np.zeros(len(pi.radii))      # the plays of H_up (u) and H_lo (disturbance)
+        self._std = np.zeros(len(pi.radii))
         self._xu = np.zeros(4)
         self._xd = np.zeros(4)
         self._ebuf = np.zeros(self._ns)
         self._tone = 1.0
         self._theta = self.params['disturbance_phase']
+        _K.ready()                              # kernels loaded before the first sample
         if self.params['steady_start']:
             f = self.params['disturbance_frequency_hz']
             periods = math.ceil(self.WARMUP_S * f)
@@ -246,41 +251,28 @@ class MagnetostrictivePlant(LinearModelMixin, Plant):
             # start at t0 = −n_warm·dt: phase φ − ω n_warm dt, then run the disturbance path to k = 0
             self._theta -= 2 * math.pi * f * n_warm * self.dt
             for _ in range(n_warm):
-                self._advance_d()
+                self._step_paths(0.0, False, self._amp, 0.0)
             self._theta = self.params['disturbance_phase']
         self.d = float(self._c @ self._xd)
 
-    def _advance_d(self) -> float:
-        ns, w, amp, hd, e = self._ns, self._wsub, self._amp, self._hd, self._ebuf
-        th = self._theta
-        for j in range(ns):
-            e[j] = hd(amp * math.sin(th + w * (j + 0.5)))
-        self._theta = th + w * ns
-        self._xd = self._Phi @ self._xd + self._G @ e
-        return float(self._xd[2])
-
-    def _advance_d_source(self) -> float:
-        """The disturbance path with a scenario's source: the field drive is
-        tone·A sin(θ) + s(k), s held over the sample (the tone factor is 0 once a source
-        replaced it)."""
-        ns, w, amp, hd, e = self._ns, self._wsub, self._amp * self._tone, self._hd, self._ebuf
-        th = self._theta
-        s = self.source
-        for j in range(ns):
-            e[j] = hd(amp * math.sin(th + w * (j + 0.5)) + s)
-        self._theta = th + w * ns
-        self._xd = self._Phi @ self._xd + self._G @ e
-        return float(self._xd[2])
+    def _step_paths(self, u: float, u_path: bool, amp: float, s: float) -> tuple[float, float]:
+        """One sample of both paths (only the disturbance's without ``u_path``) in one kernel
+        call, the field drive amp·sin(θ) + s over the sample's sub-steps."""
+        r, w, w0, on = self._pi
+        yu, d, self._theta = _K.stack_advance(self._PhiT, self._HT, self._Bu, self._xu, self._xd,
+                                              self._ebuf, u, u_path, self._theta, self._wsub, amp,
+                                              s, r, w, w0, self._stu, r, w, w0, self._std, on, 2)
+        return yu, d
 
     def _tone_off(self) -> None:
         self._tone = 0.0
 
     def _advance(self, u: float) -> tuple[float, float]:
-        xu = self._Phi @ self._xu
-        xu += self._Bu * self._hu(u)
-        self._xu = xu
-        d = self._advance_d_source() if self._src_on else self._advance_d()
-        return float(xu[2]), d
+        # with a scenario's source the drive is tone·A sin(θ) + s(k), s held over the sample
+        # (the tone factor is 0 once a source replaced it)
+        if self._src_on:
+            return self._step_paths(u, True, self._amp * self._tone, self.source)
+        return self._step_paths(u, True, self._amp, 0.0)
 
     def hysteresis_operator(self) -> PrandtlIshlinskii:
         """A fresh hysteresis operator with the current settings (for analysis)."""

@@ -23,6 +23,7 @@ from hypothesis import strategies as st
 
 from anc_control.estimators import RLS, Projection
 from anc_core import kernels as K
+from anc_plants import make_plant
 
 ROOT = Path(__file__).resolve().parents[1]
 HYP = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -250,6 +251,49 @@ def test_linear_advance_kernel(seed, n, src):
         b = K.compiled()['linear_advance'].py_func(AT, x2, B, u, Bs, src, cu, cd)
         c = K.REFERENCE['linear_advance'](AT, x3, B, u, Bs, src, cu, cd)
         assert a == b == c and np.array_equal(x1, x2) and np.array_equal(x1, x3)
+
+
+@needs_numba
+@HYP
+@given(seed=st.integers(0, 2**32 - 1), ns=st.integers(1, 8), n_play=st.integers(1, 6),
+       on=st.booleans(), src=st.sampled_from([0.0, 0.3]))
+def test_stack_advance_kernel(seed, ns, n_play, on, src):
+    """The stack's sample (two hysteresis operators, both linear paths) compiled, as loops and
+    as the numpy reference: the same outputs, states and plays, bit for bit, over inputs that
+    sweep the plays through both of their limits."""
+    rng = np.random.default_rng(seed)
+    PhiT = 0.3 * rng.standard_normal((4, 4))
+    HT = 0.3 * rng.standard_normal((4 + ns, 4))
+    Bu = rng.standard_normal(4)
+    r = np.sort(rng.uniform(0.1, 2.0, n_play))
+    w = rng.uniform(0.0, 0.3, n_play)
+    runs = []
+    for impl in (K.compiled()['stack_advance'], K.compiled()['stack_advance'].py_func,
+                 K.REFERENCE['stack_advance']):
+        xu, xd, e, stu, std = np.zeros(4), np.zeros(4), np.zeros(ns), np.zeros(n_play), np.zeros(n_play)
+        th, out = 0.1, []
+        for k in range(60):
+            u = 3.0 * math.sin(0.21 * k)
+            yu, d, th = impl(PhiT, HT, Bu, xu, xd, e, u, k % 7 != 0, th, 0.05, 2.5, src, r, w,
+                             0.6, stu, r, w, 0.6, std, on, 2)
+            out.append((yu, d, th))
+        runs.append((out, np.concatenate([xu, xd, e, stu, std])))
+    (a, sa), (b, sb), (c, sc) = runs
+    assert a == b == c
+    assert np.array_equal(sa, sb) and np.array_equal(sa, sc)
+    if on:
+        assert np.any(sa[-2 * n_play:] != 0.0)
+
+
+def test_the_stacks_hysteresis_operator_is_the_plants():
+    """The analysis operator (:meth:`hysteresis_operator`) and the plant's own kernel path give
+    the same static response: the plant at rest, no disturbance, u held."""
+    q = make_plant('magnetostrictive', disturbance_amplitude=0.0, noise_std=0.0)
+    q.reset(0)
+    H = q.hysteresis_operator()
+    for v in (1.0, 2.5, -0.7, 0.3):
+        y = [q.step(v) for _ in range(300)][-1]
+        assert y == pytest.approx(q.params['gain_upper_um_per_v'] * H(v), rel=1e-9)
 
 
 def test_active_names_the_bound_set():
