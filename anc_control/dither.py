@@ -26,6 +26,11 @@ DITHER_SCHEMA = Schema({
 
 _COUNT0 = Param(0, 0, kind=int, unit='samples')
 
+#: how many values :meth:`Dither.sample` draws from the generator at once (block draws give the
+#: values of single draws, in the same order)
+_AHEAD = 256
+_NONE = np.empty(0)
+
 
 class Dither:
     """White dither sequence δ(k).
@@ -62,6 +67,8 @@ class Dither:
         """Restart the sequence from its first value (same seed)."""
         self._rng = np.random.default_rng(self._entropy)
         self.position = 0
+        self._buf = _NONE          # values drawn ahead for sample(), in order: _buf[_i:]
+        self._i = 0
 
     def _draw(self, size):
         a = self.amplitude
@@ -72,13 +79,28 @@ class Dither:
 
     def sample(self) -> float:
         """The next value δ(k)."""
+        i = self._i
+        buf = self._buf
+        if i >= buf.shape[0]:      # the generator's next _AHEAD values, drawn at once
+            buf = self._buf = self._draw(_AHEAD)
+            i = 0
+        self._i = i + 1
         self.position += 1
-        return float(self._draw(None))
+        return float(buf[i])
 
     def frame(self, n: int) -> np.ndarray:
         """The next ``n`` ≥ 0 values δ(k)…δ(k+n−1) as a new float64 array."""
         n = _COUNT0.check('n', n)
-        out = np.asarray(self._draw(n), dtype=np.float64)
+        i = self._i
+        have = min(n, self._buf.shape[0] - i)       # the values sample() drew ahead come first
+        if have:
+            out = np.empty(n)
+            out[:have] = self._buf[i:i + have]
+            self._i = i + have
+            if n > have:
+                out[have:] = self._draw(n - have)
+        else:
+            out = np.asarray(self._draw(n), dtype=np.float64)
         self.position += n
         return out
 

@@ -91,3 +91,22 @@ def test_any_frame_split_equals_samples(sizes, seed, distribution, amplitude):
     framed = np.concatenate([np.zeros(0)] + [a.frame(s) for s in sizes])
     singles = np.array([b.sample() for _ in range(sum(sizes))])
     np.testing.assert_array_equal(framed, singles)
+
+
+@settings(max_examples=40, deadline=None)
+@given(parts=st.lists(st.tuples(st.booleans(), st.integers(0, 400)), max_size=8),
+       seed=st.integers(0, 2**32 - 1), distribution=st.sampled_from(['uniform', 'gaussian']))
+def test_samples_and_frames_in_any_order_are_the_sequence(parts, seed, distribution):
+    """sample() draws ahead from the generator; runs of samples and frames in any order, across
+    its blocks, and after a reset, are the one sequence the generator gives."""
+    a = Dither(0.5, distribution, seed)
+    b = Dither(0.5, distribution, seed)
+    total = sum(n for _, n in parts)
+    ref = b.frame(total)
+    got = []
+    for single, n in parts:
+        got.extend([a.sample() for _ in range(n)] if single else a.frame(n))
+    np.testing.assert_array_equal(np.array(got, dtype=np.float64).reshape(-1), ref)
+    assert a.position == total
+    a.reset()
+    np.testing.assert_array_equal(a.frame(total), ref)
