@@ -308,30 +308,54 @@ def _finish(topic, msgtype, messages, ks, ns, chunks, ts, malformed, labelled) -
 
 def read_series(reader, topic: str) -> Series:
     """Decode one float topic of an open AnyReader into a :class:`Series`."""
-    conns = [c for c in reader.connections if c.topic == topic]
-    msgtype = conns[0].msgtype if conns else '?'
-    if msgtype not in FLOAT_TYPES:
-        raise BagError(f'topic {topic} has type {msgtype}, not a float type ({", ".join(FLOAT_TYPES)})')
-    ks, ns, chunks, ts = [], [], [], []
-    messages = malformed = 0
-    order = 0
-    labelled = True
-    for conn, stamp, raw in reader.messages(connections=conns):
-        messages += 1
-        try:
-            k0, data, n = _frame(reader, conn, raw)
-        except Exception:  # noqa: BLE001 - malformed frame or undecodable bytes
-            malformed += 1
-            continue
-        if k0 is None:
-            labelled = False
-            k0 = order
-        order += n
-        ks.append(k0)
-        ns.append(n)
-        chunks.append(data)
-        ts.append(stamp)
-    return _finish(topic, msgtype, messages, ks, ns, chunks, ts, malformed, labelled)
+    return read_series_many(reader, [topic])[topic]
+
+
+class _Accum:
+    """One topic's messages as they are read (see :func:`read_series_many`)."""
+
+    __slots__ = ('ks', 'ns', 'chunks', 'ts', 'messages', 'malformed', 'order', 'labelled')
+
+    def __init__(self):
+        self.ks, self.ns, self.chunks, self.ts = [], [], [], []
+        self.messages = self.malformed = self.order = 0
+        self.labelled = True
+
+
+def read_series_many(reader, topics) -> dict:
+    """Decode float topics of an open AnyReader into :class:`Series` by topic, in one pass over
+    the bag's messages (BagError, before anything is read, for a topic that is not of a float
+    type)."""
+    by_id, accs, types, conns = {}, {}, {}, []
+    for topic in dict.fromkeys(topics):
+        mine = [c for c in reader.connections if c.topic == topic]
+        msgtype = mine[0].msgtype if mine else '?'
+        if msgtype not in FLOAT_TYPES:
+            raise BagError(f'topic {topic} has type {msgtype}, not a float type '
+                           f'({", ".join(FLOAT_TYPES)})')
+        accs[topic], types[topic] = _Accum(), msgtype
+        for c in mine:
+            by_id[id(c)] = accs[topic]
+        conns += mine
+    if conns:
+        for conn, stamp, raw in reader.messages(connections=conns):
+            a = by_id[id(conn)]
+            a.messages += 1
+            try:
+                k0, data, n = _frame(reader, conn, raw)
+            except Exception:  # noqa: BLE001 - malformed frame or undecodable bytes
+                a.malformed += 1
+                continue
+            if k0 is None:
+                a.labelled = False
+                k0 = a.order
+            a.order += n
+            a.ks.append(k0)
+            a.ns.append(n)
+            a.chunks.append(data)
+            a.ts.append(stamp)
+    return {t: _finish(t, types[t], a.messages, a.ks, a.ns, a.chunks, a.ts, a.malformed,
+                       a.labelled) for t, a in accs.items()}
 
 
 def read_models(reader, topic: str) -> ModelSeries:
@@ -392,19 +416,29 @@ def read_bag(path, topics=None, models: bool = True, skip_missing: bool = False)
                 except KeyError as exc:
                     if not skip_missing:
                         raise BagError(f'{bagdir}: {exc.args[0]}') from None
-        series, model_frames, skipped = {}, {}, {}
+        series: dict[str, Series] = {}
+        model_frames: dict[str, ModelSeries] = {}
+        skipped: dict[str, str] = {}
         try:
+            floats = []
             for name in wanted:
+                msgtype = summary.topics[name].msgtype
                 if models and name.endswith('/model') \
-                        and summary.topics[name].msgtype == 'std_msgs/msg/Float64MultiArray':
+                        and msgtype == 'std_msgs/msg/Float64MultiArray':
                     model_frames[name] = read_models(reader, name)
-                    continue
-                try:
-                    series[name] = read_series(reader, name)
-                except BagError as exc:
-                    if topics is not None:
-                        raise BagError(f'{bagdir}: {exc}') from None
-                    skipped[name] = str(exc)
+                elif msgtype in FLOAT_TYPES:
+                    floats.append(name)
+                elif topics is not None:
+                    raise BagError(f'{bagdir}: topic {name} has type {msgtype}, not a float '
+                                   f'type ({", ".join(FLOAT_TYPES)})')
+                else:
+                    skipped[name] = (f'topic {name} has type {msgtype}, not a float type '
+                                     f'({", ".join(FLOAT_TYPES)})')
+            try:
+                decoded = read_series_many(reader, floats)     # one pass over the messages
+            except BagError as exc:
+                raise BagError(f'{bagdir}: {exc}') from None
+            series.update((name, decoded[name]) for name in wanted if name in decoded)
         except BagError:
             raise
         except Exception as exc:  # noqa: BLE001 - corrupt storage surfaces while iterating
