@@ -22,9 +22,14 @@ Only this script needs pyroomacoustics (``pip install pyroomacoustics``); the su
 load the committed .npy files. Run it from the repository root::
 
     python examples/room/make_room.py            # rewrites examples/room/*.npy and provenance.json
+    python examples/room/make_room.py --fs 16000 --out /tmp/room16k    # the room at 16 kHz
+
+``--fs`` (a divisor of ``FS_SIM``) sets the control rate (the paths keep 0.2 s: ``TAPS`` at
+2 kHz, 3200 samples at 16 kHz), ``--out`` another directory for the files.
 """
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -60,24 +65,35 @@ def _room() -> pra.ShoeBox:
     return room
 
 
-def _at_control_rate(rir: np.ndarray, offset: int, hpf_hz: float) -> np.ndarray:
+def _at_control_rate(rir: np.ndarray, offset: int, hpf_hz: float, fs: int = FS) -> np.ndarray:
     """Drop pyroomacoustics' fractional-delay offset (``offset`` samples at FS_SIM, t = 0 is then
     the source's emission), apply the source's causal roll-off, resample to FS (scaled by
     FS_SIM/FS so that the response describes the same continuous system at the new rate); the
     whole response (truncate it to TAPS)."""
     h = np.asarray(rir, dtype=np.float64)[offset:]
     h = sosfilt(butter(2, hpf_hz, 'highpass', fs=FS_SIM, output='sos'), h)
-    return resample_poly(h, 1, FS_SIM // FS) * (FS_SIM / FS)
+    if fs == FS_SIM:
+        return h
+    return resample_poly(h, 1, FS_SIM // fs) * (FS_SIM / fs)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--fs', type=int, default=FS, help=f'control rate, Hz (default {FS})')
+    ap.add_argument('--out', type=Path, default=HERE, help='directory of the files')
+    a = ap.parse_args(argv)
+    if a.fs <= 0 or FS_SIM % a.fs:
+        ap.error(f'--fs must divide the simulation rate {FS_SIM} Hz')
+    fs, out = a.fs, a.out
+    out.mkdir(parents=True, exist_ok=True)
+    taps = TAPS * fs // FS
     room = _room()
     offset = pra.constants.get('frac_delay_length') // 2
-    h_speaker = _at_control_rate(room.rir[0][0], offset, SPEAKER_HPF_HZ)
-    h_noise = _at_control_rate(room.rir[0][1], offset, NOISE_HPF_HZ)
-    secondary = np.concatenate([[0.0], h_speaker[:TAPS - 1]])     # one sample of converter delay
-    np.save(HERE / 'secondary.npy', secondary)
-    np.save(HERE / 'primary.npy', h_noise[:TAPS])
+    h_speaker = _at_control_rate(room.rir[0][0], offset, SPEAKER_HPF_HZ, fs)
+    h_noise = _at_control_rate(room.rir[0][1], offset, NOISE_HPF_HZ, fs)
+    secondary = np.concatenate([[0.0], h_speaker[:taps - 1]])     # one sample of converter delay
+    np.save(out / 'secondary.npy', secondary)
+    np.save(out / 'primary.npy', h_noise[:taps])
     dist = float(np.linalg.norm(np.subtract(SOURCE_SPEAKER, MIC)))
     rt60 = room.measure_rt60()
     provenance = {
@@ -90,15 +106,15 @@ def main() -> None:
         'absorption_bands_hz': [125 * 2 ** i for i in range(7)],
         'rir_hpf_enable': False,
         'source_noise_m': SOURCE_NOISE, 'source_speaker_m': SOURCE_SPEAKER, 'mic_m': MIC,
-        'speaker_to_mic_m': round(dist, 3), 'fs_simulation_hz': FS_SIM, 'fs_hz': FS,
-        'taps': TAPS, 'speaker_hpf_hz': SPEAKER_HPF_HZ, 'noise_hpf_hz': NOISE_HPF_HZ,
+        'speaker_to_mic_m': round(dist, 3), 'fs_simulation_hz': FS_SIM, 'fs_hz': fs,
+        'taps': taps, 'speaker_hpf_hz': SPEAKER_HPF_HZ, 'noise_hpf_hz': NOISE_HPF_HZ,
         'energy_kept_secondary_primary': [
-            round(float(np.sum(h[:TAPS] ** 2) / np.sum(h ** 2)), 4) for h in (h_speaker, h_noise)],
+            round(float(np.sum(h[:taps] ** 2) / np.sum(h ** 2)), 4) for h in (h_speaker, h_noise)],
         'rt60_s_speaker_noise': [round(float(v), 3) for v in rt60[0]],
         'secondary': 'secondary.npy: u -> y, h(0) = 0 (one sample of converter delay)',
         'primary': 'primary.npy: w -> d (no converter delay)',
     }
-    (HERE / 'provenance.json').write_text(json.dumps(provenance, indent=2) + '\n')
+    (out / 'provenance.json').write_text(json.dumps(provenance, indent=2) + '\n')
     print(json.dumps(provenance, indent=2))
 
 
