@@ -36,7 +36,7 @@ venv: $(DEVSTAMP)
 study: $(STAMP)
 	$(VENV)/bin/anc study --out $(OUT)
 
-# beyond the paper: the scenarios x the configurations of config/scenarios.yaml (5 seeds)
+# beyond the paper: the scenarios x the configurations of config/scenarios.yaml (10 seeds)
 scenarios: $(STAMP)
 	$(VENV)/bin/anc study --scenarios --out $(OUT)
 

@@ -22,6 +22,7 @@ from anc_suite.study.runs import (
     QUICK_SAMPLES,
     RUNS,
     SAMPLES,
+    SCENARIO_SEEDS,
     VERDICT_RULE,
     _config,
     _overrides,
@@ -179,8 +180,9 @@ def register(sub) -> None:
     p.add_argument('--out', default='results', help='output directory (default: results)')
     p.add_argument('--json', default=None, help='also write study.json to this file')
     p.add_argument('--seeds', type=int, default=None,
-                   help=f'seeds per run (default {DEFAULT_SEEDS}, --scenarios: 5; seed 1 through the '
-                        'node graph, the others in-process; mean and 95 %% interval reported)')
+                   help=f'seeds per run (default {DEFAULT_SEEDS}, --scenarios: {SCENARIO_SEEDS}; seed 1 '
+                        'through the node graph, the others in-process; mean and 95 %% interval '
+                        'reported)')
     p.add_argument('--scenarios', action='store_true',
                    help='run the scenario study instead (the scenarios x the configurations of '
                         'config/scenarios.yaml; in-process; writes scenarios.json and its '
@@ -248,7 +250,7 @@ def _scenario_main(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise CliError('--workers must be >= 1')
     out = Path(args.out)
-    doc = run_scenario_study(out, seeds=args.seeds or 5, scenarios=args.scenario,
+    doc = run_scenario_study(out, seeds=args.seeds or SCENARIO_SEEDS, scenarios=args.scenario,
                              quick=args.quick, workers=args.workers, scheduler=args.scheduler)
     for plant in dict.fromkeys(r['plant'] for r in doc['rows']):
         print(f'{plant}\n{scenario_study_table(doc, plant)}\n')

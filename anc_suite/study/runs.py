@@ -18,8 +18,8 @@ from anc_compose.registry import CONTROLLERS, SECTIONS
 from anc_compose.simulate import resolve_config
 from anc_plants import plant_class
 
-__all__ = ['RUNS', 'RunSpec', 'load_runs', 'SAMPLES', 'QUICK_SAMPLES', 'DEFAULT_SEEDS', 'DIVERGED_RULE',
-           'CONVERGED_RULE', 'FLOOR_RULE', 'VERDICT_RULE']
+__all__ = ['RUNS', 'RunSpec', 'load_runs', 'SAMPLES', 'QUICK_SAMPLES', 'DEFAULT_SEEDS', 'SCENARIO_SEEDS',
+           'DIVERGED_RULE', 'CONVERGED_RULE', 'FLOOR_RULE', 'VERDICT_RULE']
 
 
 @dataclass(frozen=True)
@@ -199,6 +199,8 @@ def _dither_variance(cfg: dict, controller: str) -> float:
 
 
 DEFAULT_SEEDS = 10
+#: seeds per row of the scenario study (``anc study --scenarios``, ``make scenarios``)
+SCENARIO_SEEDS = 10
 
 
 DIVERGED_RULE = ('a run has diverged if any y or u sample is non-finite, or its output RMS over the '

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from anc_compose.experiment import EXPERIMENTS
-from anc_suite.study.runs import QUICK_SAMPLES, SAMPLES
+from anc_suite.study.runs import QUICK_SAMPLES, SAMPLES, SCENARIO_SEEDS
 from anc_suite.study.scenario_configs import CONTROLLERS, FROZEN_OF, JUDGED
 
 __all__ = ['CONTROLLERS', 'FROZEN_OF', 'JUDGED', 'FAMILIES', 'ROW_FIELDS', 'scenario_job',
@@ -262,7 +262,7 @@ def _collect(results: list[dict], seeds: int) -> tuple[dict, dict, dict]:
     return per_seed, curves, plain
 
 
-def run_scenario_study(out: Path, *, seeds: int = 5, scenarios=None, plants=None,
+def run_scenario_study(out: Path, *, seeds: int = SCENARIO_SEEDS, scenarios=None, plants=None,
                        quick: bool = False, workers: int | None = None,
                        scheduler: str | None = None, quiet: bool = False) -> dict:
     """Run the scenario study into ``out``: ``scenarios.json`` (the rows), ``scenario_study.json``
@@ -287,7 +287,7 @@ def run_scenario_study(out: Path, *, seeds: int = 5, scenarios=None, plants=None
     table = rows(per_seed, seeds)
     elapsed = round(time.perf_counter() - started, 1)
     command = ('anc study --scenarios' + (' --quick' if quick else '')
-               + (f' --seeds {seeds}' if seeds != 5 else '')
+               + (f' --seeds {seeds}' if seeds != SCENARIO_SEEDS else '')
                + ''.join(f' --scenario {s}' for s in scenarios if len(scenarios) < len(SCENARIO_NAMES)))
     doc = {'rows': table, 'seeds': seeds, 'quick': quick, 'command': command,
            'seed_rule': ('seed i (1 … N) shifts every seed of the configuration by i − 1 together: '
