@@ -522,30 +522,33 @@ def _play(v, r, w, w0, st, on):
 _play_nb: Callable = _play
 
 
+def _add_columns(MT, row0, x, acc):
+    """acc[i] += Σ_j MT[row0 + j, i]·x[j], j ascending (a matrix given transposed, by its
+    columns)."""
+    for j in range(x.shape[0]):
+        xj = x[j]
+        for i in range(acc.shape[0]):
+            acc[i] += MT[row0 + j, i] * xj
+
+
+_add_columns_nb: Callable = _add_columns
+
+
 def _stack_advance_loops(PhiT, HT, Bu, xu, xd, e, u, u_path, th, w, amp, s, ru, wu, w0u, stu,
                          rd, wd, w0d, std, on, iy):
     n = xu.shape[0]
     if u_path:
         h = _play_nb(u, ru, wu, w0u, stu, on)
         new = np.zeros(n)
-        for j in range(n):
-            xj = xu[j]
-            for i in range(n):
-                new[i] += PhiT[j, i] * xj
+        _add_columns_nb(PhiT, 0, xu, new)
         for i in range(n):
             xu[i] = new[i] + Bu[i] * h
     ns = e.shape[0]
     for j in range(ns):
         e[j] = _play_nb(amp * math.sin(th + w * (j + 0.5)) + s, rd, wd, w0d, std, on)
     acc = np.zeros(n)
-    for j in range(n):
-        xj = xd[j]
-        for i in range(n):
-            acc[i] += HT[j, i] * xj
-    for j in range(ns):
-        ej = e[j]
-        for i in range(n):
-            acc[i] += HT[n + j, i] * ej
+    _add_columns_nb(HT, 0, xd, acc)
+    _add_columns_nb(HT, n, e, acc)
     for i in range(n):
         xd[i] = acc[i]
     return xu[iy], xd[iy], th + w * ns
@@ -1097,7 +1100,7 @@ def compiled() -> dict[str, Callable]:
     numba and makes them on the first call (RuntimeError without numba)."""
     global _seq_dot_nb, _rls_scale_nb, _rls_update_nb, _mv_sum_nb, _push_nb, _arx_copy_nb
     global _notch_fit_nb, _linear_advance_nb, _fma_nb, _horner_step_nb, _schur_cohn_nb
-    global _poles_inside_scaled_nb, _cdiv_nb, _str_regressor_nb, _play_nb
+    global _poles_inside_scaled_nb, _cdiv_nb, _str_regressor_nb, _play_nb, _add_columns_nb
     if not _COMPILED:
         if not _load_numba():
             raise RuntimeError(f'the compiled kernels need numba ({_NUMBA_ERROR})')
@@ -1117,6 +1120,7 @@ def compiled() -> dict[str, Callable]:
         _notch_fit_nb = _jit(_notch_fit)
         _linear_advance_nb = _jit(_linear_advance_loops)
         _play_nb = _jit(_play)
+        _add_columns_nb = _jit(_add_columns)
         made = {'rls_update': _rls_update_nb, 'mv_sum': _mv_sum_nb, 'arx_copy': _arx_copy_nb,
                 'linear_advance': _linear_advance_nb, 'schur_cohn': _schur_cohn_nb,
                 'poles_inside_scaled': _poles_inside_scaled_nb}
