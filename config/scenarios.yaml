@@ -30,7 +30,7 @@
 #            (the registry's), `section` (settings of its section on top of config/<plant>.yaml),
 #            `frozen_of` (it is that configuration frozen at the onset: the difference is the
 #            adaptation alone), `judged` (its re-convergence after the jump is checked: back
-#            within 3 dB)
+#            within 3 dB), `doc` (what it is, for the report)
 #   settings: per controller of the registry, settings on top of each config/<plant>.yaml
 #            section, for the adapting configurations and their frozen copies alike. RLS
 #            tracking by covariance resetting on a detected change (reset_threshold 25, the
@@ -38,11 +38,17 @@
 #            barely moves after a change.
 study:
   configurations:
-    str: {controller: str, judged: true}
-    pdc-B: {controller: pdc, section: {tuning: online, scheme: B}, judged: true}
-    fixed: {controller: pdc, section: {tuning: online, scheme: B}, frozen_of: pdc-B}
-    fixed-str: {controller: str, frozen_of: str}
-    fxlms: {controller: fxlms}
+    str: {controller: str, judged: true, doc: adapts throughout}
+    pdc-B: {controller: pdc, section: {tuning: online, scheme: B}, judged: true,
+            doc: 'online, dither scheme B; adapts throughout'}
+    fixed: {controller: pdc, section: {tuning: online, scheme: B}, frozen_of: pdc-B,
+            doc: 'the PDC-B frozen at the end of its nominal run (freeze: plant model, disturbance
+              model and FIR weights held)'}
+    fixed-str: {controller: str, frozen_of: str, doc: the STR frozen likewise}
+    str-ct: {controller: str, section: {tracking: constant_trace},
+             doc: 'the STR with the constant-trace RLS (tracking: constant_trace; the duct''s STR
+               runs the projection estimator, which has no covariance: there it is the STR)'}
+    fxlms: {controller: fxlms, doc: feedforward FxLMS on plant/x; adapts throughout}
   settings:
     str: {reset_threshold: 25.0}
     pdc: {reset_threshold: 25.0}

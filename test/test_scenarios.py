@@ -198,6 +198,7 @@ def test_every_scenario_through_the_node_graph_equals_simulate(ros_context, plan
 
 
 def test_scenario_study_writes_its_rows_and_section(tmp_path):
+    from anc_suite.study.scenario_configs import CONTROLLERS, DOCS
     from anc_suite.study.scenario_study import ROW_FIELDS, run_scenario_study
 
     (tmp_path / 'report.md').write_text('# a report\n\nsome text\n', encoding='utf-8')
@@ -206,7 +207,10 @@ def test_scenario_study_writes_its_rows_and_section(tmp_path):
     rows = json.loads((tmp_path / 'scenarios.json').read_text(encoding='utf-8'))
     assert rows == doc['rows']
     assert {(r['scenario'], r['controller']) for r in rows} == {
-        (s, c) for s in ('jump', 'two-tone') for c in ('str', 'pdc-B', 'fixed', 'fixed-str', 'fxlms')}
+        (s, c) for s in ('jump', 'two-tone') for c in CONTROLLERS}
+    assert {'str', 'pdc-B', 'fixed', 'fixed-str', 'fxlms'} <= set(CONTROLLERS)
+    section = (tmp_path / 'report.md').read_text(encoding='utf-8')
+    assert all(f'`{c}` {DOCS[c]}' in section for c in CONTROLLERS), section[:2000]
     for r in rows:
         assert tuple(r) == ROW_FIELDS
         assert r['plant'] == 'duct' and r['seeds'] == 2

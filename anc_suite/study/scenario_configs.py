@@ -3,7 +3,7 @@
 adapting or frozen at the onset."""
 from __future__ import annotations
 
-__all__ = ['CONTROLLERS', 'FROZEN_OF', 'JUDGED']
+__all__ = ['CONTROLLERS', 'DOCS', 'FROZEN_OF', 'JUDGED']
 
 
 def _configurations() -> dict:
@@ -16,11 +16,13 @@ def _configurations() -> dict:
     confs = (load_scenarios().get('study') or {}).get('configurations')
     if not isinstance(confs, dict) or not confs:
         raise ValueError(f'{where}: must map configuration names to entries')
-    keys = {'controller', 'section', 'frozen_of', 'judged'}
+    keys = {'controller', 'section', 'frozen_of', 'judged', 'doc'}
     for name, c in confs.items():
         if not isinstance(c, dict) or set(c) - keys or c.get('controller') not in REGISTRY:
             raise ValueError(f'{where}: {name!r} needs `controller` (one of {tuple(REGISTRY)}) '
                              f'and only {sorted(keys)}, got {c!r}')
+        if not isinstance(c.get('doc', ''), str):
+            raise ValueError(f'{where}: {name!r}: doc must be a phrase, got {c["doc"]!r}')
         twin = c.get('frozen_of')
         if twin is not None and (twin not in confs or confs[twin]['controller'] != c['controller']
                                  or confs[twin].get('frozen_of')):
@@ -36,6 +38,9 @@ _CONFIGURATIONS = _configurations()
 CONTROLLERS = {name: (c['controller'], {c['controller']: dict(c['section'])} if c.get('section')
                       else {}, 'frozen_of' in c)
                for name, c in _CONFIGURATIONS.items()}
+
+#: what each configuration is (its ``doc``), for the report
+DOCS = {name: ' '.join(str(c.get('doc', '')).split()) for name, c in _CONFIGURATIONS.items()}
 
 #: a frozen configuration → the same controller adapting
 FROZEN_OF = {name: c['frozen_of'] for name, c in _CONFIGURATIONS.items() if 'frozen_of' in c}

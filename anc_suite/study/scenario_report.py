@@ -11,7 +11,7 @@ from anc_suite.study.cells import ci, num
 from anc_suite.study.runs import (
     _time_unit,
 )
-from anc_suite.study.scenario_configs import FROZEN_OF, JUDGED
+from anc_suite.study.scenario_configs import DOCS, FROZEN_OF, JUDGED
 
 __all__ = ['scenario_study_section', 'scenario_study_table', 'scenario_acceptance',
            'scenario_study_figures', 'write_scenario_study_section']
@@ -163,10 +163,8 @@ def scenario_study_section(doc: dict, out: Path | None = None) -> str:
              'plant runs its nominal configuration (`config/<plant>.yaml`) to the scenario onset '
              '(the end of the study\'s nominal run), then each scenario of `config/scenarios.yaml` '
              'from there, in-process (`anc_compose.simulate`\'s loop, branched at the onset). '
-             'Controllers: `str`, `pdc-B` (online, dither scheme B) and `fxlms` (feedforward on '
-             '`plant/x`) adapt throughout; `fixed` is the PDC-B frozen at the end of its nominal '
-             'run (`freeze`: plant model, disturbance model and FIR weights held), `fixed-str` '
-             'the STR frozen likewise.\n',
+             'Configurations (`config/scenarios.yaml`): '
+             + '; '.join(f'`{name}` {doc}'.rstrip() for name, doc in DOCS.items()) + '.\n',
              f'dB before = attenuation against the uncontrolled run of the same scenario and seed '
              f'over the final {doc["before_fraction"]:.0%} of the nominal part; dB after = over the '
              f'final {doc["after_fraction"]:.0%} of the part after the change; y after − before = '

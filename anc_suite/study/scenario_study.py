@@ -36,11 +36,19 @@ from anc_suite.study.scenario_configs import CONTROLLERS, FROZEN_OF, JUDGED
 __all__ = ['CONTROLLERS', 'FROZEN_OF', 'JUDGED', 'FAMILIES', 'ROW_FIELDS', 'scenario_job',
            'seed_metrics', 'rows', 'run_scenario_study', 'RECONVERGENCE', 'PEAK_RULE']
 
-#: the runs that share a nominal part (the configurations of one registry controller): one job
-#: per (plant, seed, family)
-FAMILIES = {'none': ('none',),
-            **{kind: tuple(n for n, c in CONTROLLERS.items() if c[0] == kind)
-               for kind in dict.fromkeys(c[0] for c in CONTROLLERS.values())}}
+def _families() -> dict:
+    """The configurations that share a nominal part — one registry controller with the same
+    section settings (an adapting configuration and its frozen copies) — by the name of the
+    first of them."""
+    groups: dict = {}
+    for name, (kind, sections, _frozen) in CONTROLLERS.items():
+        key = (kind, repr(sorted((k, sorted(v.items())) for k, v in sections.items())))
+        groups.setdefault(key, []).append(name)
+    return {'none': ('none',), **{names[0]: tuple(names) for names in groups.values()}}
+
+
+#: the runs that share a nominal part: one job per (plant, seed, family)
+FAMILIES = _families()
 
 #: the fields of every row of results/scenarios.json, in order
 ROW_FIELDS = ('scenario', 'plant', 'controller', 'seeds', 'db_before_mean', 'db_after_mean',
@@ -218,7 +226,10 @@ def _jobs(plants, scenarios, seeds: int, quick: bool) -> list[dict]:
     from anc_compose.registry import job_cost
 
     # a plant's relative cost: its study length
-    return sorted(jobs, key=lambda j: job_cost(j['family']) * SAMPLES.get(j['plant'], 1),
+    def kind(fam: str) -> str:
+        return 'none' if fam == 'none' else CONTROLLERS[FAMILIES[fam][0]][0]
+
+    return sorted(jobs, key=lambda j: job_cost(kind(j['family'])) * SAMPLES.get(j['plant'], 1),
                   reverse=True)
 
 
