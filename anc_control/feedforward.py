@@ -240,6 +240,7 @@ class FeedforwardFxLMS(Core):
         self._k = 0
         self._cnt = {'bad_samples': 0, 'bad_inputs': 0, 'saturated': 0, 'fir_resets': 0,
                      'guard_actions': 0, 'guard_checks': 0, 'guard_reverts': 0, 'bad_theta': 0}
+        self._model_hold_until = 0     # the secondary-path model holds up to this sample
 
     def reset(self) -> None:
         """Back to the initial state (θ = model_theta or 0, P = δI, W = 0, histories and
@@ -362,27 +363,34 @@ class FeedforwardFxLMS(Core):
                 raise ValueError(f'theta must have shape (n+m,) = ({self._n + self._m},), '
                                  f'got {th_ext.shape}')
         u_last = self.u                      # u(k−1): the applied one when given and plausible
+        applied = None
         if u_prev is not None:
             up = float(u_prev)
             if math.isfinite(up) and abs(up) <= self._p['y_limit']:
-                u_last = up
+                u_last = applied = up
             else:
                 self._cnt['bad_inputs'] += 1
+        sup = self._sup
+        if sup is not None:                  # the actuator on its limit (supervisor notes)
+            sup.observe_u(self.u, applied)
+            if sup.hold_model:               # the clipped dither stays in the regression n + m
+                self._model_hold_until = self._k + 1 + self._n + self._m
         delta, y, x, good = self._inputs(y, x, dither)
         self._k += 1
         if not good:
             self._cnt['bad_samples'] += 1
         xt = self._fb.neutralise(u_last, x if good else 0.0)
-        self._identify(y, x, good, th_ext)
+        self._identify(y, x, good, th_ext, self._k <= self._model_hold_until)
         self._fb.identify(x, good, self._tone.h, self._p['notch_radius'],
                           not self._p['freeze'] and self._k > WARMUP)
         u = self._control(y, xt if good else 0.0, good, delta)
         self._d_in.push(delta)
         return u
 
-    def _identify(self, y: float, x: float, good: bool, th_ext) -> None:
+    def _identify(self, y: float, x: float, good: bool, th_ext, hold: bool = False) -> None:
         """The model half of a sample: the notch frequency from x, the prewhitened regression
-        φ(k−1) → H[y](k), the RLS (online, own model) and the pole guard."""
+        φ(k−1) → H[y](k), the RLS (online, own model; not while ``hold``: the actuator clipped
+        a u still in the regression) and the pole guard."""
         p = self._p
         frozen = p['freeze']
         self._y_in.push(y if good else self._y_in.last())
@@ -397,7 +405,7 @@ class FeedforwardFxLMS(Core):
         phi[n:] = self._df.view(self._m)
         target = notch(self._y_in.view(), self._yf.view(2), h, rho)          # H[y](k)
         own = th_ext is None and p['secondary_model'] == 'online'
-        if good and own and not frozen and self._k > WARMUP:
+        if good and own and not frozen and self._k > WARMUP and not hold:
             try:
                 self.rls.update(phi, target)
             except ValueError:

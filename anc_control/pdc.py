@@ -742,9 +742,13 @@ class PlantDisturbanceCanceler(Core):
             delta_k = 0.0                 # a non-finite or implausible dither: none this sample
             self._bad_inputs += 1
         u_last = self.u if u_prev is None else float(u_prev)
+        applied: float | None = None if u_prev is None else u_last
         if not (math.isfinite(u_last) and -lim <= u_last <= lim):
             u_last = self.u if -lim <= self.u <= lim else 0.0
+            applied = None
             self._bad_inputs += 1
+        if self._sup is not None:          # the actuator on its limit (supervisor notes)
+            self._sup.observe_u(self.u, applied)
         y = float(y)
         good = math.isfinite(y) and -lim <= y <= lim
         if good and abs(y) > self._y_peak:       # the scale of the copies' plausibility bound

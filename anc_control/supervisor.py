@@ -31,6 +31,16 @@ level — the rms of y measured while the controller's output c is held at 0 (th
    cannot follow (the STR's b₁ of the wrong sign, say) is left uncontrolled rather than
    amplified again and again.
 
+*The actuator on its limit* — the u applied at k − 1 was smaller in magnitude than the u the
+controller sent, while the controller is the one driving (:meth:`Supervisor.observe_u`: the
+applied u equalled its own within the last ``LIMIT_MEMORY`` samples; a controller that only
+watches another's loop never matches, and a replay's rounding is not a limit) — holds the
+adaptation of the control filter (``adapt`` is False) and tells the controller to hold its
+secondary-path model (``hold_model``), counted in ``limited``, logged once: an FxLMS that goes
+on adapting against an output it does not get winds its weights up, and its model learns a
+dither that was clipped. The detector goes on watching y, so a loop that amplifies while
+saturated is still faded.
+
 Each action is counted, and logged once (the first trip and the first restart, through the
 ``log`` callable; later ones are counted only), so that a path that keeps changing does not
 flood the log. Bad samples (``step(None)``) hold the detector and the phase's clock stays.
@@ -83,6 +93,12 @@ SUPERVISOR_PARAMS = {k: replace(p, rebuilds=('supervisor',)) for k, p in SUPERVI
 
 MEASURE, RUN, FADE, OFF = 'measure', 'run', 'fade', 'off'
 
+#: samples since the applied u last equalled the controller's own within which a smaller applied
+#: u counts as the actuator's limit (beyond: the controller is not the one driving)
+LIMIT_MEMORY = 1000
+#: relative tolerance of "the applied u equals the u sent" (rounding of a replay)
+LIMIT_RTOL = 1e-9
+
 _LOG = logging.getLogger('anc_control.supervisor')
 
 
@@ -129,6 +145,9 @@ class Supervisor:
         self._log = _LOG.warning if log is None else log
         self.trips = 0
         self.restarts = 0
+        self.limited = 0             # samples the adaptation was held: the actuator on a limit
+        self._limited = False
+        self._since_match = LIMIT_MEMORY + 1
         self._logged: set[str] = set()
         self._start_measure()
 
@@ -160,8 +179,32 @@ class Supervisor:
 
     @property
     def adapt(self) -> bool:
-        """The controller may adapt its filter at this sample (only while running)."""
-        return self.state == RUN
+        """The controller may adapt its filter at this sample: running, and the actuator
+        applied what the controller sent."""
+        return self.state == RUN and not self._limited
+
+    @property
+    def hold_model(self) -> bool:
+        """The actuator clipped the last u: the controller's secondary-path model holds."""
+        return self._limited
+
+    def observe_u(self, sent: float, applied: float | None) -> None:
+        """Compare the u the controller sent at k − 1 with the u applied (None: not known):
+        call once a sample before :meth:`step`. A smaller |applied| while the controller drives
+        (see the module notes) marks this sample limited."""
+        limited = False
+        if applied is not None and math.isfinite(applied) and math.isfinite(sent):
+            if abs(applied - sent) <= LIMIT_RTOL * max(1.0, abs(sent)):
+                self._since_match = 0
+            else:
+                self._since_match += 1
+                limited = abs(applied) < abs(sent) and self._since_match <= LIMIT_MEMORY
+        self._limited = limited and self.state == RUN
+        if self._limited:
+            self.limited += 1
+            self._once('limited', 'supervisor: the actuator did not apply the u sent (on its '
+                                  'limit): adaptation and the secondary-path model held while it '
+                                  'lasts (counted in limited; logged once)')
 
     def take_restart(self) -> bool:
         """True once when a fade has ended: the controller restarts its adaptation now."""
@@ -236,11 +279,13 @@ class Supervisor:
         return self.gain
 
     def diagnostics(self) -> dict:
-        """``supervisor_trips``, ``supervisor_restarts``, ``supervisor_level`` (the uncontrolled
+        """``supervisor_trips``, ``supervisor_restarts``, ``supervisor_limited`` (samples with the
+        adaptation held: the actuator on a limit), ``supervisor_level`` (the uncontrolled
         rms; nan while measuring), ``supervisor_state`` (0 measure, 1 run, 2 fade),
         ``supervisor_scale`` (the factor on the step after the backoffs so far); state 3: given
         up (off)."""
         return {'supervisor_trips': self.trips, 'supervisor_restarts': self.restarts,
+                'supervisor_limited': self.limited,
                 'supervisor_level': self.level, 'supervisor_scale': self.scale,
                 'supervisor_state': {MEASURE: 0, RUN: 1, FADE: 2, OFF: 3}[self.state]}
 

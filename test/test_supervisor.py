@@ -52,6 +52,38 @@ def test_it_measures_the_level_then_trips_fades_and_restarts_once():
     assert sup.diagnostics()['supervisor_trips'] == 2
 
 
+def test_an_actuator_on_its_limit_holds_the_adaptation_but_not_the_detector():
+    """observe_u: a smaller applied u while the controller drives holds the adaptation and the
+    model for that sample (counted, logged once); a replay's rounding, a controller that never
+    drove and a larger applied u do not; the detector still trips a saturated loop that
+    amplifies."""
+    lines = []
+    sup = Supervisor(window=200, hold=50, fade=40, margin_db=1.0, log=lines.append)
+    for v in _tone(1.0, 200):
+        sup.step(v)
+    assert sup.state == 'run'
+    # never matched (a controller watching another's loop): not its limit
+    sup.observe_u(1.0, 0.5)
+    sup.step(0.1)
+    assert sup.adapt and sup.limited == 0
+    sup.observe_u(0.7, 0.7 * (1 + 1e-12))          # rounding: it drives
+    sup.step(0.1)
+    assert sup.adapt and not sup.hold_model
+    sup.observe_u(2.0, 0.5)                        # clipped
+    assert not sup.adapt and sup.hold_model and sup.limited == 1
+    sup.step(0.1)
+    sup.observe_u(0.5, 0.9)                        # applied more than sent: not a limit
+    assert sup.adapt
+    for v in _tone(3.0, 2000, 300):                # amplifying while clipped: still faded
+        sup.observe_u(2.0, 0.5)
+        sup.step(v)
+        if sup.trips:
+            break
+    assert sup.trips == 1 and 1 < sup.limited <= 1 + 1000
+    assert sum('limit' in line for line in lines) == 1
+    assert sup.diagnostics()['supervisor_limited'] == sup.limited
+
+
 def test_y_at_the_uncontrolled_level_or_a_short_burst_does_not_trip():
     sup = Supervisor(window=200, hold=300, fade=40, margin_db=1.0, log=lambda s: None)
     for v in _tone(1.0, 200):
