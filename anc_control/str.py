@@ -26,7 +26,13 @@ from anc_control.dstep import DStepTracker
 from anc_control.estimators import RLS
 from anc_control.schema import Param, PreparedChange, Schema
 from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor
-from anc_control.tracking import TRACE_PARAM, TRACKING_PARAM, ConstantTraceRLS, make_identifier
+from anc_control.tracking import (
+    TRACE_PARAM,
+    TRACKING_PARAM,
+    ConstantTraceRLS,
+    check_tracking,
+    make_identifier,
+)
 from anc_core import kernels as _K
 from anc_core.core import Core
 
@@ -113,7 +119,8 @@ class SelfTuningRegulator(Core):
       d-step prediction; an external ``theta`` (split form) must be the d-step predictor's.
     * ``tracking: constant_trace`` (fixed at construction): the constant-trace RLS of
       :mod:`anc_control.tracking`, alert for slow drifts (``reset_threshold`` then resets its P
-      to the isotropic one of the same trace); 'reset' is the RLS above bit for bit.
+      to the isotropic one of the same trace); 'reset' is the RLS above bit for bit. It needs
+      ``estimator: rls`` (ValueError with projection, at construction and on a live change).
     * The supervisor: u = the law's output times the supervisor's gain (0 while it measures
       the uncontrolled level, faded after a trip); a restart resets P to δ·I (θ kept);
       ``supervisor_backoff`` has no step to act on here.
@@ -198,6 +205,7 @@ class SelfTuningRegulator(Core):
         for key in ('tracking', 'trace'):       # the estimator's kind: fixed at construction
             if new[key] != self._p[key]:
                 raise ValueError(f'{key} is fixed at start (construct a new STR to change it)')
+        check_tracking(new['tracking'], new['estimator'])
         ident = {v: new[k] for k, v in _ESTIMATOR_KEYS.items() if k in changes}
         if 'y_limit' in changes:        # the internal identifier refuses the same samples
             ident['y_limit'] = new['y_limit']

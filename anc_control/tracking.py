@@ -48,7 +48,7 @@ TRACE_FLOOR = 1e-2
 TRACKING_PARAM = Param('reset', kind=str, choices=TRACKING_MODES, read_only=True,
                        doc='RLS tracking: reset = covariance resetting on a detected change '
                            '(reset_threshold); constant_trace = trace(P) held at `trace` after '
-                           'every update (slow drifts); fixed at start')
+                           'every update (slow drifts; with estimator rls only); fixed at start')
 TRACE_PARAM = Param(None, 0.0, 1e12, lo_open=True, unit='1', read_only=True,
                     doc='constant_trace: trace(P) after every update, in the squared units of '
                         'θ over those of y (unset: the number of parameters n + m); fixed at '
@@ -200,7 +200,7 @@ class ConstantTraceRLS(ChangeDetector):
 
 class TrackingIdentifier(ArxIdentifier):
     """The ARX identifier with the constant-trace RLS as its estimator (``algorithm`` 'rls';
-    projection as the identifier's). ``trace`` None → n + m. Live changes of
+    :func:`make_identifier` refuses another). ``trace`` None → n + m. Live changes of
     ``forgetting``, ``reset_threshold``, ``delta`` reach the estimator as they reach an RLS."""
 
     def __init__(self, *args, trace: float | None = None, **kwargs):
@@ -231,11 +231,23 @@ class TrackingIdentifier(ArxIdentifier):
         return rebuilt
 
 
+def check_tracking(tracking: str, algorithm: str) -> None:
+    """ValueError for a tracking mode the estimator ``algorithm`` cannot take: the constant
+    trace is the RLS's (the projection estimator keeps no covariance, and needs none to stay
+    alert)."""
+    if tracking == 'constant_trace' and algorithm != 'rls':
+        raise ValueError(f'tracking: constant_trace needs estimator: rls, got estimator: '
+                         f'{algorithm} (the projection estimator keeps no covariance and does '
+                         f'not fall asleep: use it with tracking: reset)')
+
+
 def make_identifier(tracking: str, trace: float | None, **kwargs) -> ArxIdentifier:
     """The STR's identifier for ``tracking`` ('reset': the plain :class:`ArxIdentifier`, bit
     for bit the paper's RLS with covariance resetting; 'constant_trace':
-    :class:`TrackingIdentifier`); ``kwargs`` are the identifier's."""
+    :class:`TrackingIdentifier`, an RLS only: ValueError with another ``algorithm``);
+    ``kwargs`` are the identifier's."""
     tracking = TRACKING_PARAM.check('tracking', tracking)
     if tracking == 'reset':
         return ArxIdentifier(**kwargs)
+    check_tracking(tracking, kwargs.get('algorithm', 'rls'))
     return TrackingIdentifier(trace=TRACE_PARAM.check('trace', trace), **kwargs)

@@ -143,6 +143,14 @@ def test_the_str_takes_it_by_parameter_and_is_the_papers_without_it():
         SelfTuningRegulator(tracking='kalman')
     with pytest.raises(ValueError, match='trace must be'):
         SelfTuningRegulator(tracking='constant_trace', trace=-1.0)
+    # the constant trace is the RLS's: refused with the projection estimator, at construction
+    # and as a live change (which then changes nothing)
+    with pytest.raises(ValueError, match='constant_trace needs estimator: rls'):
+        SelfTuningRegulator(tracking='constant_trace', estimator='projection')
+    before = ct.settings
+    with pytest.raises(ValueError, match='constant_trace needs estimator: rls'):
+        ct.configure(estimator='projection')
+    assert ct.settings == before and isinstance(ct.identifier.estimator, ConstantTraceRLS)
     # tracking 'reset' is the plain identifier: the same outputs, bit for bit
     a, b = SelfTuningRegulator(n=2, m=3), SelfTuningRegulator(n=2, m=3, tracking='reset')
     ys = rng.standard_normal(300)
