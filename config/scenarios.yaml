@@ -45,9 +45,9 @@ study:
             doc: 'the PDC-B frozen at the end of its nominal run (freeze: plant model, disturbance
               model and FIR weights held)'}
     fixed-str: {controller: str, frozen_of: str, doc: the STR frozen likewise}
-    str-ct: {controller: str, section: {tracking: constant_trace},
-             doc: 'the STR with the constant-trace RLS (tracking: constant_trace; the duct''s STR
-               runs the projection estimator, which has no covariance: there it is the STR)'}
+    str-ct: {controller: str, section: {tracking: constant_trace, estimator: rls},
+             doc: 'the STR with the constant-trace RLS (tracking: constant_trace; on the duct
+               the RLS in place of its file''s projection estimator)'}
     fxlms: {controller: fxlms, doc: feedforward FxLMS on plant/x; adapts throughout}
   settings:
     str: {reset_threshold: 25.0}
