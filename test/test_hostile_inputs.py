@@ -17,6 +17,7 @@ the step at 0.4 %); the duct FxLMS on seed 3 cycles the same way (−12.3 dB; th
 seed 2)."""
 from __future__ import annotations
 
+import functools
 import importlib.util
 import math
 from pathlib import Path
@@ -42,6 +43,12 @@ _HOSTILE = _script()
 CASES, HOSTILE, _run = _HOSTILE.CASES, _HOSTILE.HOSTILE, _HOSTILE.run_hostile
 
 
+@functools.lru_cache(maxsize=None)
+def _undisturbed(plant: str, kind: str, section: tuple) -> float:
+    """The case's dB without a hostile span (seed 2), once per case."""
+    return _run(plant, kind, dict(section), None, seed=2)[0]
+
+
 def _limit(ctrl, plant: str) -> float:
     """The largest |u| the controller's own limits allow, or where it has none (±inf), the
     plant's actuator range."""
@@ -65,7 +72,7 @@ def test_a_supervised_controller_survives_a_hostile_input_and_attenuates_again(
     if (plant, kind, hostile) in KNOWN:
         request.applymarker(pytest.mark.xfail(strict=True, reason=KNOWN[(plant, kind, hostile)]))
     sup = {**section, 'supervisor': True}
-    nominal, _, _ = _run(plant, kind, sup, None, seed=2)
+    nominal = _undisturbed(plant, kind, tuple(sorted(sup.items())))
     db, u_cmd, ctrl = _run(plant, kind, sup, hostile, seed=2)
     assert np.isfinite(u_cmd).all() and np.isfinite(model_snapshot(ctrl)).all()
     assert np.max(np.abs(u_cmd)) <= _limit(ctrl, plant) + 1e-12, np.max(np.abs(u_cmd))
