@@ -421,6 +421,18 @@ def _str_dstep_step_loops(ybuf, yp, ubuf, up, phi, ring, ri, filled, oldv, u, y,
 
 # -- linear plants ----------------------------------------------------------------------------
 
+def _add_columns(MT, row0, x, acc):
+    """acc[i] += Σ_j MT[row0 + j, i]·x[j], j ascending (a matrix given transposed, by its
+    columns)."""
+    for j in range(x.shape[0]):
+        xj = x[j]
+        for i in range(acc.shape[0]):
+            acc[i] += MT[row0 + j, i] * xj
+
+
+_add_columns_nb: Callable = _add_columns
+
+
 def _linear_advance_ref(AT, x, B, u, Bsrc, src, cu, cd):
     """x ← A x + B u (+ Bsrc·src when src ≠ 0) in place, A given as Aᵀ (C order: its rows are
     A's columns, which the loop runs down); returns (cu·x, cd·x)."""
@@ -434,10 +446,7 @@ def _linear_advance_ref(AT, x, B, u, Bsrc, src, cu, cd):
 def _linear_advance_loops(AT, x, B, u, Bsrc, src, cu, cd):
     n = x.shape[0]
     new = np.zeros(n)
-    for j in range(n):
-        xj = x[j]
-        for i in range(n):
-            new[i] += AT[j, i] * xj
+    _add_columns_nb(AT, 0, x, new)
     yu = 0.0
     d = 0.0
     for i in range(n):
@@ -487,17 +496,19 @@ def _play_ref(v, r, w, w0, st, on):
     return float(np.add.accumulate(np.concatenate(([w0 * v], w * st)))[-1])
 
 
-def _stack_advance_ref(PhiT, HT, Bu, xu, xd, e, u, u_path, th, w, amp, s, ru, wu, w0u, stu,
-                       rd, wd, w0d, std, on, iy):
+def _stack_advance_ref(PhiT, HT, Bu, xu, xd, e, u, u_path, th, w, amp, s, r, pw, w0, stu, std,
+                       on, iy):
     """One sample of the stack in place: with ``u_path``, xu ← Φ xu + Bu·H_u[u]; then the
     disturbance's drive e_j = H_d[amp·sin(θ + w (j + ½)) + s] at the ns sub-steps and
-    xd ← [Φ G] [xd; e] (``HT`` = [Φ G]ᵀ, ``PhiT`` = Φᵀ). Returns (xu[iy], xd[iy], θ + w·ns)."""
+    xd ← [Φ G] [xd; e] (``HT`` = [Φ G]ᵀ, ``PhiT`` = Φᵀ). H_u and H_d are two operators of the
+    same plays (radii ``r``, weights ``pw``, ``w0``), each with its own states (``stu``,
+    ``std``). Returns (xu[iy], xd[iy], θ + w·ns)."""
     if u_path:
-        h = _play_ref(u, ru, wu, w0u, stu, on)
+        h = _play_ref(u, r, pw, w0, stu, on)
         xu[:] = _seq_rows_np(PhiT.T * xu) + Bu * h
     ns = e.shape[0]
     for j in range(ns):
-        e[j] = _play_ref(amp * math.sin(th + w * (j + 0.5)) + s, rd, wd, w0d, std, on)
+        e[j] = _play_ref(amp * math.sin(th + w * (j + 0.5)) + s, r, pw, w0, std, on)
     xd[:] = _seq_rows_np(HT.T * np.concatenate((xd, e)))
     return float(xu[iy]), float(xd[iy]), th + w * ns
 
@@ -522,30 +533,18 @@ def _play(v, r, w, w0, st, on):
 _play_nb: Callable = _play
 
 
-def _add_columns(MT, row0, x, acc):
-    """acc[i] += Σ_j MT[row0 + j, i]·x[j], j ascending (a matrix given transposed, by its
-    columns)."""
-    for j in range(x.shape[0]):
-        xj = x[j]
-        for i in range(acc.shape[0]):
-            acc[i] += MT[row0 + j, i] * xj
-
-
-_add_columns_nb: Callable = _add_columns
-
-
-def _stack_advance_loops(PhiT, HT, Bu, xu, xd, e, u, u_path, th, w, amp, s, ru, wu, w0u, stu,
-                         rd, wd, w0d, std, on, iy):
+def _stack_advance_loops(PhiT, HT, Bu, xu, xd, e, u, u_path, th, w, amp, s, r, pw, w0, stu, std,
+                         on, iy):
     n = xu.shape[0]
     if u_path:
-        h = _play_nb(u, ru, wu, w0u, stu, on)
+        h = _play_nb(u, r, pw, w0, stu, on)
         new = np.zeros(n)
         _add_columns_nb(PhiT, 0, xu, new)
         for i in range(n):
             xu[i] = new[i] + Bu[i] * h
     ns = e.shape[0]
     for j in range(ns):
-        e[j] = _play_nb(amp * math.sin(th + w * (j + 0.5)) + s, rd, wd, w0d, std, on)
+        e[j] = _play_nb(amp * math.sin(th + w * (j + 0.5)) + s, r, pw, w0, std, on)
     acc = np.zeros(n)
     _add_columns_nb(HT, 0, xd, acc)
     _add_columns_nb(HT, n, e, acc)
@@ -1118,9 +1117,9 @@ def compiled() -> dict[str, Callable]:
         _str_regressor_nb = _jit(_str_regressor)
         _arx_copy_nb = _jit(_arx_copy_loops)
         _notch_fit_nb = _jit(_notch_fit)
+        _add_columns_nb = _jit(_add_columns)
         _linear_advance_nb = _jit(_linear_advance_loops)
         _play_nb = _jit(_play)
-        _add_columns_nb = _jit(_add_columns)
         made = {'rls_update': _rls_update_nb, 'mv_sum': _mv_sum_nb, 'arx_copy': _arx_copy_nb,
                 'linear_advance': _linear_advance_nb, 'schur_cohn': _schur_cohn_nb,
                 'poles_inside_scaled': _poles_inside_scaled_nb}
@@ -1231,8 +1230,8 @@ def _sample_args(name: str, n: int, rng: np.random.Generator) -> tuple:
     if name == 'stack_advance':         # n: the disturbance's sub-steps
         r = np.array([0.5, 1.0, 1.5, 2.0])
         return (0.5 * np.eye(4), 0.1 * v((4 + n, 4)), v(4), np.zeros(4), np.zeros(4), np.zeros(n),
-                float(v()), True, 0.0, 0.05, 4.0, 0.0, r, np.full(4, 0.1), 0.6, np.zeros(4), r,
-                np.full(4, 0.1), 0.6, np.zeros(4), True, 2)
+                float(v()), True, 0.0, 0.05, 4.0, 0.0, r, np.full(4, 0.1), 0.6, np.zeros(4),
+                np.zeros(4), True, 2)
     raise KeyError(name)
 
 

@@ -261,7 +261,7 @@ class MagnetostrictivePlant(LinearModelMixin, Plant):
         r, w, w0, on = self._pi
         yu, d, self._theta = _K.stack_advance(self._PhiT, self._HT, self._Bu, self._xu, self._xd,
                                               self._ebuf, u, u_path, self._theta, self._wsub, amp,
-                                              s, r, w, w0, self._stu, r, w, w0, self._std, on, 2)
+                                              s, r, w, w0, self._stu, self._std, on, 2)
         return yu, d
 
     def _tone_off(self) -> None:

@@ -275,7 +275,7 @@ def test_stack_advance_kernel(seed, ns, n_play, on, src):
         for k in range(60):
             u = 3.0 * math.sin(0.21 * k)
             yu, d, th = impl(PhiT, HT, Bu, xu, xd, e, u, k % 7 != 0, th, 0.05, 2.5, src, r, w,
-                             0.6, stu, r, w, 0.6, std, on, 2)
+                             0.6, stu, std, on, 2)
             out.append((yu, d, th))
         runs.append((out, np.concatenate([xu, xd, e, stu, std])))
     (a, sa), (b, sb), (c, sc) = runs
