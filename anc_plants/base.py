@@ -564,12 +564,13 @@ class LinearModelMixin:
         if n > 1:
             # x(1) = B, h(i) = C x(i), x(i+1) = A x(i): the free response from B, one kernel call
             x = np.array(self._Bu, dtype=np.float64)
-            h[1] = _K.dot(np.ascontiguousarray(self._Cu, dtype=np.float64), x)
+            c = np.ascontiguousarray(self._Cu, dtype=np.float64)
+            h[1] = _K.dot(c, x)
             if n > 2:
                 zeros = np.zeros(x.size)
                 _K.linear_block(np.ascontiguousarray(np.asarray(self._Au, dtype=np.float64).T), x,
-                                zeros, np.zeros(n - 2), np.ascontiguousarray(self._Cu, dtype=np.float64),
-                                zeros, h[2:], np.empty(n - 2), 0.0, 0.0, 2.0 * math.pi)
+                                zeros, np.zeros(n - 2), c, zeros, h[2:], np.empty(n - 2), 0.0,
+                                0.0, 2.0 * math.pi)
         return h
 
     def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:

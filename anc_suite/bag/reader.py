@@ -311,6 +311,10 @@ def read_series(reader, topic: str) -> Series:
     return read_series_many(reader, [topic])[topic]
 
 
+def _not_float(topic: str, msgtype: str) -> str:
+    return f'topic {topic} has type {msgtype}, not a float type ({", ".join(FLOAT_TYPES)})'
+
+
 class _Accum:
     """One topic's messages as they are read (see :func:`read_series_many`)."""
 
@@ -331,8 +335,7 @@ def read_series_many(reader, topics) -> dict:
         mine = [c for c in reader.connections if c.topic == topic]
         msgtype = mine[0].msgtype if mine else '?'
         if msgtype not in FLOAT_TYPES:
-            raise BagError(f'topic {topic} has type {msgtype}, not a float type '
-                           f'({", ".join(FLOAT_TYPES)})')
+            raise BagError(_not_float(topic, msgtype))
         accs[topic], types[topic] = _Accum(), msgtype
         for c in mine:
             by_id[id(c)] = accs[topic]
@@ -429,11 +432,9 @@ def read_bag(path, topics=None, models: bool = True, skip_missing: bool = False)
                 elif msgtype in FLOAT_TYPES:
                     floats.append(name)
                 elif topics is not None:
-                    raise BagError(f'{bagdir}: topic {name} has type {msgtype}, not a float '
-                                   f'type ({", ".join(FLOAT_TYPES)})')
+                    raise BagError(f'{bagdir}: {_not_float(name, msgtype)}')
                 else:
-                    skipped[name] = (f'topic {name} has type {msgtype}, not a float type '
-                                     f'({", ".join(FLOAT_TYPES)})')
+                    skipped[name] = _not_float(name, msgtype)
             try:
                 decoded = read_series_many(reader, floats)     # one pass over the messages
             except BagError as exc:
