@@ -29,6 +29,12 @@ so neither biases the models):
   B_m on the references, g_m = f_m − B_m[x], B_m ← B_m + μ_b g_m X_b / (ε + ‖X_b‖²): it takes
   the part of f_m that the references predict out of the modelling error.
 
+Either way the models know little at the tone itself (no dither power survives the notch or the
+canceller there), the one frequency a tonal W needs. ``tone_probe`` measures it: in each
+identification phase the actuators add the first reference, sign-modulated in Hadamard blocks
+(:class:`_ToneProbe`), and when W starts each model gets the least-norm change of its taps that
+gives it the measured response at ω̂.
+
 ``given``: Ŝ = ``model_paths`` (M × K × L values, e.g. measured), not adapted.
 
 With M = K = J = 1 this is the normalised FxLMS on an FIR model; the single-channel
@@ -124,6 +130,17 @@ MULTICHANNEL_FXLMS_SCHEMA = Schema({
     'u_max': Param(math.inf, -math.inf, math.inf, finite=False, unit='actuation units',
                    doc='upper limit of every u_k (inf: none)'),
     'y_limit': Y_LIMIT_PARAM,
+    'tone_probe': Param(0.0, 0.0, math.inf, unit='actuation units',
+                        rebuilds=('structure',),
+                        doc='amplitude of the tonal probe of each identification phase (0: '
+                            'none): the first reference, sign-modulated per actuator in blocks, '
+                            'measures the paths at its frequency; the models are corrected '
+                            'there when W starts (not while frozen; needs an external '
+                            'reference)'),
+    'tone_probe_block': Param(512, 2, 1_000_000, kind=int, unit='samples',
+                              rebuilds=('structure',),
+                              doc='samples per block of the probe\'s signs; each block is '
+                                  'measured after its first model_taps samples'),
     'freeze': Param(False, kind=bool, doc='hold W, the path models and B while acting'),
     **SUPERVISOR_PARAMS,
 }, label='multichannel FxLMS')
@@ -145,10 +162,88 @@ def _validate(raw: dict) -> dict:
     if q['reference'] == 'internal' and q['references'] != q['sensors']:
         raise ValueError(f"references must equal sensors ({q['sensors']}) with reference "
                          f"internal (x = d̂, one per sensor), got {q['references']}")
+    if q['tone_probe'] > 0.0:
+        if q['reference'] != 'external' or q['secondary_model'] != 'online':
+            raise ValueError('tone_probe needs reference external and secondary_model online '
+                             '(its carrier is the first reference; it corrects online models)')
+        if q['tone_probe_block'] <= q['model_taps'] + 16:
+            raise ValueError(f"tone_probe_block must exceed model_taps + 16 = "
+                             f"{q['model_taps'] + 16} (each block is measured after the paths' "
+                             f"transient), got {q['tone_probe_block']}")
+        need = WARMUP + _hadamard(q['actuators']).shape[0] * q['tone_probe_block']
+        if q['adapt_after'] < need:
+            raise ValueError(f"adapt_after must be >= {need} with tone_probe (the warm-up and "
+                             f"one cycle of probe blocks), got {q['adapt_after']}")
     if q['secondary_model'] == 'given' and not mp:
         raise ValueError('secondary_model given needs model_paths (sensors × actuators × '
                          'model_taps values)')
     return q
+
+
+def _hadamard(k: int) -> np.ndarray:
+    """The probe's signs: columns 1..k of the Sylvester Hadamard matrix of the smallest order
+    2^n > k (rows: blocks). Each column sums to 0 over the rows and the columns are orthogonal,
+    so over a cycle of blocks the actuators' probes and the constant disturbance separate."""
+    h = np.ones((1, 1))
+    while h.shape[0] <= k:
+        h = np.block([[h, h], [h, -h]])
+    return h[:, 1:k + 1]
+
+
+class _ToneProbe:
+    """The tonal probe of one identification phase and the paths' responses it measures.
+
+    In block b (``block`` samples) actuator k adds ``amp``·a_k(b)·c(k), with c the first
+    reference normalised to a unit sinusoid (c = x/e, s = x_q/e, x_q = (x(k−1) − x(k)cos ω̂)/sin ω̂
+    its quadrature, e = √(x² + x_q²)) and a_k(b) = ±1 the Hadamard signs. After the paths'
+    transient (``settle`` samples) each sensor is fitted y_m ≈ α c + β s over the rest of the
+    block: its phasor Z_m(b) = α − jβ = D_m + amp Σ_k a_k(b) S_mk(ω) (D_m the disturbance's,
+    constant relative to x). The least squares over the blocks with an intercept gives
+    S(ω) (M × K complex)."""
+
+    def __init__(self, sensors: int, actuators: int, amp: float, block: int, settle: int):
+        self.H = _hadamard(actuators)
+        self.M, self.amp, self.block, self.settle = sensors, amp, block, settle
+        self.rows: list = []
+        self.phasors: list = []
+        self._acc = np.zeros(3)              # Σc², Σs², Σcs
+        self._ys = np.zeros((2, sensors))    # Σy·c, Σy·s
+        self._bad = False                    # a bad sample in this block: it is not used
+
+    def signs(self, j: int) -> np.ndarray:
+        """a(b) of the block that phase sample j ≥ 0 is in."""
+        return self.H[(j // self.block) % self.H.shape[0]]
+
+    def observe(self, j: int, y: np.ndarray | None, c: float = 0.0, s: float = 0.0) -> None:
+        """Phase sample j's y (measured from the block's ``settle``-th sample on); y None: a
+        bad sample (no probe sent), and its block is not used."""
+        i = j % self.block
+        if y is None:
+            self._bad = True
+        elif i >= self.settle:
+            self._acc += (c * c, s * s, c * s)
+            self._ys[0] += y * c
+            self._ys[1] += y * s
+        if i == self.block - 1:
+            cc, ss, cs = self._acc
+            det = cc * ss - cs * cs
+            if not self._bad and det > 1e-9 * max(cc * ss, 1e-300):
+                a = (ss * self._ys[0] - cs * self._ys[1]) / det
+                b = (cc * self._ys[1] - cs * self._ys[0]) / det
+                self.rows.append(np.concatenate(([1.0], self.signs(j))))
+                self.phasors.append(a - 1j * b)
+            self._acc[:] = 0.0
+            self._ys[:] = 0.0
+            self._bad = False
+
+    def paths(self) -> np.ndarray | None:
+        """S(ω) (M, K) from the blocks so far, or None before one full cycle."""
+        if len(self.rows) < self.H.shape[0]:
+            return None
+        R = np.array(self.rows)
+        coef = np.linalg.lstsq(R, np.array(self.phasors), rcond=None)[0]   # (1 + K, M)
+        out = coef[1:].T / self.amp
+        return out if np.isfinite(out).all() else None
 
 
 class _Ring:
@@ -232,6 +327,15 @@ class MultichannelFxLMS(Core):
                      'model_resets': 0}
         self._k0 = 0          # the sample the adaptation (re)started at: W held adapt_after more
         self._sup = make_supervisor(p)
+        self._probe = self._new_probe()
+        self.tone_paths = None    # the paths at the reference's frequency the last probe measured
+        self._cnt['tone_corrections'] = 0
+
+    def _new_probe(self):
+        p = self._p
+        if p['tone_probe'] <= 0.0:
+            return None
+        return _ToneProbe(self.M, self.K, p['tone_probe'], p['tone_probe_block'], self._L)
 
     def _draw(self) -> np.ndarray:
         a = self._p['dither_amplitude']
@@ -321,6 +425,8 @@ class MultichannelFxLMS(Core):
         good = bool(np.isfinite(y).all() and np.isfinite(x).all()
                     and np.abs(y).max() <= lim and np.abs(x).max() <= lim)
         self._k += 1
+        if self._probe is not None:
+            delta = self._probed(delta, y, x, good)
         if not good:
             self._cnt['bad_samples'] += 1
         adapt = good and not p['freeze']
@@ -370,6 +476,49 @@ class MultichannelFxLMS(Core):
         self.u, self.c, self.dither, self.f = u, u - delta, delta, f
         return u.copy()
 
+    def _probed(self, delta: np.ndarray, y: np.ndarray, x: np.ndarray,
+                good: bool) -> np.ndarray:
+        """The tonal probe's part of sample k: in the identification phase (from WARMUP on, W
+        held) δ gains the probe and y is measured; at the phase's end the models are
+        corrected at the reference's frequency (:meth:`_tone_correct`)."""
+        pr, j = self._probe, self._k - self._k0 - WARMUP
+        if not self._p['model_notch'] and good and not self._p['freeze']:
+            self._tone.update(float(x[0]))
+        if j < 0 or pr is None:
+            return delta
+        if self._k - self._k0 > self._p['adapt_after']:
+            self._tone_correct()
+            return delta
+        w = self._tone.w
+        e = 0.0
+        if good and math.isfinite(w) and 1e-6 < w < math.pi - 1e-6:
+            x0, x1 = float(x[0]), float(self._x.window(1)[0, 0])
+            xq = (x1 - x0 * math.cos(w)) / math.sin(w)
+            e = math.hypot(x0, xq)
+        if not e > 0.0:
+            pr.observe(j, None)
+            return delta
+        c, s = x0 / e, xq / e
+        pr.observe(j, y, c, s)
+        return delta + pr.amp * c * pr.signs(j)
+
+    def _tone_correct(self) -> None:
+        """The probe's measured paths S(ω̂) into the FIR models: to each Ŝ_mk the least-norm
+        change of its taps that gives it that response at ω̂ (its other frequencies change
+        least); then the probe stops until the next identification phase."""
+        pr, self._probe = self._probe, None
+        St, w = pr.paths(), self._tone.w
+        if St is None or not math.isfinite(w) or self._p['freeze']:
+            return
+        lags = np.arange(1, self._L + 1)
+        A = np.stack([np.cos(w * lags), -np.sin(w * lags)])            # (2, L)
+        Sh = np.einsum('mik,i->mk', self._S, np.exp(-1j * w * lags))   # Ŝ(ω̂) (M, K)
+        E = St - Sh
+        coef = np.linalg.solve(A @ A.T, np.stack([E.real, E.imag]).reshape(2, -1))
+        self._S += (A.T @ coef).reshape(self._L, self.M, self.K).transpose(1, 0, 2)
+        self.tone_paths = St
+        self._cnt['tone_corrections'] += 1
+
     def _model_mu(self) -> float:
         p = self._p
         if self._k - self._k0 > p['adapt_after'] and p['model_mu_after'] is not None:
@@ -382,6 +531,7 @@ class MultichannelFxLMS(Core):
         identification phase before W adapts on them."""
         self.W[:] = 0.0
         self._k0 = self._k
+        self._probe = self._new_probe()
 
     def _notch(self, v: np.ndarray, out: np.ndarray) -> np.ndarray:
         """One output of H = (1 − h q⁻¹ + q⁻²) / (1 − ρh q⁻¹ + ρ² q⁻²) per channel: ``v`` =

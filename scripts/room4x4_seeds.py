@@ -33,10 +33,12 @@ PLANT = {'secondary_path': str(ROOM / 'room4x4_secondary.npy'),
          'primary_path': str(ROOM / 'room4x4_primary.npy'), 'dt': 1 / 2000,
          'disturbance_frequency_hz': 120.0, 'noise_std': 0.005, 'u_min': -5.0, 'u_max': 5.0}
 #: the controller: full-length path models (255 taps), notch-prewhitened identification from
-#: 0.05 dithers at step 0.2 while W (4 taps per speaker) is held for the first 8000 samples (4 s),
-#: then at step 0.005 while W converges
+#: 0.05 dithers at step 0.2 while W (4 taps per speaker) is held for the first 16000 samples
+#: (8 s), with a 0.05 tonal probe that measures the paths at the tone; then at step 0.005
+#: while W converges
 CONTROLLER = {'model_taps': 255, 'model_mu': 0.2, 'model_mu_after': 0.005, 'notch_radius': 0.99,
-              'dither_amplitude': 0.05, 'adapt_after': 16000, 'mu': 0.02, 'fir_length': 4}
+              'dither_amplitude': 0.05, 'adapt_after': 16000, 'mu': 0.02, 'fir_length': 4,
+              'tone_probe': 0.05}
 MONITOR = {'secondary_path': str(ROOM / 'room4x4_grid_secondary.npy'),
            'primary_path': str(ROOM / 'room4x4_grid_primary.npy')}
 
@@ -91,8 +93,8 @@ def step_cost(channels: int, steps: int = 4000) -> float:
     rng = np.random.default_rng(0)
     y = rng.standard_normal((steps, channels))
     x = np.sin(0.377 * np.arange(steps))
-    ctl = make_controller('fxlms', {**CONTROLLER, 'adapt_after': 0, 'sensors': channels,
-                                    'actuators': channels})
+    ctl = make_controller('fxlms', {**CONTROLLER, 'adapt_after': 0, 'tone_probe': 0.0,
+                                    'sensors': channels, 'actuators': channels})
     with single_blas_thread():
         t0 = time.process_time()
         for k in range(steps):

@@ -7,6 +7,7 @@ import pytest
 from anc_compose.simulate import make_controller
 from anc_control.feedforward import FeedforwardFxLMS
 from anc_control.multichannel import MultichannelFxLMS
+from anc_control.tone import WARMUP
 
 
 def _plant_2x2(seed: int):
@@ -230,3 +231,100 @@ def test_the_supervisor_stops_a_loop_on_wrong_models_from_amplifying():
     assert diag['supervisor_trips'] == 2 and diag['supervisor_restarts'] == 1, diag
     assert diag['supervisor_state'] == 3, diag          # given up: u held at the dithers
     assert np.all(att > -0.5), att
+
+
+def _at(paths: np.ndarray, w: float, first_lag: int) -> np.ndarray:
+    """The responses Σ_i s_i e^{−jω(i + first_lag)} of FIR paths (…, L) at ω (rad/sample)."""
+    lags = np.arange(first_lag, first_lag + paths.shape[-1])
+    return paths @ np.exp(-1j * w * lags)
+
+
+@pytest.mark.parametrize('seed', [0, 1])
+def test_the_tone_probe_measures_the_paths_at_the_tone_and_corrects_the_models_there(seed):
+    """W held (adapt_after 2000): the probe's blocks measure S(ω₀) within 5 %; when W starts
+    the models' response at ω₀ is exactly that measurement, and their taps moved by the least
+    that does it (a sinusoid at ω₀: at a frequency far from ω₀ the response is unchanged)."""
+    S, _ = _plant_2x2(seed)
+    w0 = 2 * np.pi * (0.05 + 0.02 * (seed % 3))
+    ctl = make_controller('fxlms', {**SETTINGS, 'seed': seed, 'tone_probe': 0.02,
+                                    'tone_probe_block': 64, 'model_mu_after': 0.0})
+    _run_2x2(seed, 2000, ctl)
+    assert ctl.diagnostics()['tone_corrections'] == 0 and ctl.tone_paths is None
+    before = ctl.secondary_paths
+    ctl.step(np.zeros(2), x=0.0)                        # the sample W starts at
+    assert ctl.diagnostics()['tone_corrections'] == 1
+    true = _at(S, w0, 0)
+    assert np.linalg.norm(ctl.tone_paths - true) < 0.05 * np.linalg.norm(true)
+    after = ctl.secondary_paths
+    np.testing.assert_allclose(_at(after, w0, 1), ctl.tone_paths, atol=1e-12)
+    change = after - before
+    np.testing.assert_allclose(_at(change, w0 + 1.0, 1), 0.0, atol=0.3 * np.abs(
+        ctl.tone_paths - _at(before, w0, 1)).max())
+
+
+def test_the_tone_probe_turns_wrong_models_round_and_measures_again_after_a_restart():
+    """Path models of the wrong sign with a held W: the probe measures the paths and turns the
+    models' response at the tone round before W adapts, so the loop attenuates where without
+    the probe it made both sensors louder (the supervisor test above)."""
+    S, _ = _plant_2x2(0)
+    model = np.zeros((2, 2, 16))
+    model[:, :, :S.shape[2] - 1] = -S[:, :, 1:]
+    base = {'sensors': 2, 'actuators': 2, 'secondary_model': 'online', 'model_taps': 16,
+            'model_paths': model.ravel().tolist(), 'model_mu': 1e-6, 'model_mu_after': 1e-6,
+            'adapt_after': 1500, 'mu': 0.05, 'dither_amplitude': 0.01, 'u_min': -50.0,
+            'u_max': 50.0, 'seed': 0, 'tone_probe': 0.02, 'tone_probe_block': 64}
+    tail = slice(8000, None)
+    ctl = make_controller('fxlms', base)
+    D, Y = _run_2x2(0, 12000, ctl)
+    att = 10 * np.log10(np.mean(D[tail] ** 2, axis=0) / np.mean(Y[tail] ** 2, axis=0))
+    assert np.all(att > 20.0), att
+    assert ctl.diagnostics()['tone_corrections'] == 1
+    # a restart (the supervisor's, after its fade) opens a new phase: measured again
+    ctl._restart()
+    _run_2x2(0, 1502, ctl)
+    assert ctl.diagnostics()['tone_corrections'] == 2
+
+
+def test_the_tone_probe_refuses_what_it_cannot_do():
+    base = {'sensors': 2, 'actuators': 2, 'model_taps': 16, 'tone_probe': 0.02,
+            'tone_probe_block': 64, 'adapt_after': 2000}
+    make_controller('fxlms', base)
+    with pytest.raises(ValueError, match='external'):
+        make_controller('fxlms', {**base, 'reference': 'internal', 'references': 2})
+    with pytest.raises(ValueError, match='tone_probe_block must exceed model_taps'):
+        make_controller('fxlms', {**base, 'tone_probe_block': 32})
+    with pytest.raises(ValueError, match='adapt_after must be >= 456'):
+        make_controller('fxlms', {**base, 'adapt_after': 400})
+    off = make_controller('fxlms', {**base, 'tone_probe': 0.0, 'seed': 4})
+    on = make_controller('fxlms', {**base, 'seed': 4})
+    for k in range(WARMUP + 64):              # the probe starts after the tone fit's warm-up
+        x = np.sin(0.3 * k)
+        du = on.step([0.1, 0.2], x=x) - off.step([0.1, 0.2], x=x)
+        if k < WARMUP - 1:
+            np.testing.assert_array_equal(du, 0.0)
+        else:                                 # ±0.02 × the unit carrier at the tone, 4 signs
+            assert 0.0 < np.abs(du).max() <= 0.02 + 1e-9
+    assert on.diagnostics()['tone_corrections'] == 0
+
+
+def test_a_bad_sample_costs_the_tone_probe_its_block_not_its_measurement():
+    """A NaN in y in the middle of a probe block: that block is left out (no probe sent at the
+    bad sample, the paths' response to its gap in the next samples), the rest still give S(ω₀)
+    within 5 %."""
+    S, _ = _plant_2x2(0)
+    w0 = 2 * np.pi * 0.05
+    ctl = make_controller('fxlms', {**SETTINGS, 'seed': 0, 'tone_probe': 0.02,
+                                    'tone_probe_block': 64})
+
+    class _Glitch:
+        k = 0
+
+        def step(self, y, x):
+            self.k += 1
+            return ctl.step([np.nan, y[1]] if self.k == 700 else y, x=x)
+
+    _run_2x2(0, 2002, _Glitch())
+    diag = ctl.diagnostics()
+    assert diag['bad_samples'] == 1 and diag['tone_corrections'] == 1
+    true = _at(S, w0, 0)
+    assert np.linalg.norm(ctl.tone_paths - true) < 0.05 * np.linalg.norm(true)

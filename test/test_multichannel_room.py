@@ -50,11 +50,12 @@ def test_the_files_match_their_provenance():
     assert (p.sensors, p.actuators) == (4, 4)
 
 
-@pytest.mark.parametrize('seed', [1, pytest.param(2, marks=pytest.mark.slow),
-                                  pytest.param(3, marks=pytest.mark.slow)])  # 2, 3: make test-slow
+@pytest.mark.parametrize('seed', [8, pytest.param(1, marks=pytest.mark.slow),
+                                  pytest.param(2, marks=pytest.mark.slow)])  # 1, 2: make test-slow
 def test_15_db_at_the_error_mics_of_the_room(seed):
     """A 120 Hz tone (a room mode), 40000 samples (20 s): the mean over the four error mics
-    ≥ 15 dB, none diverged. The 10-seed figures and the zone of quiet: docs/multichannel.md."""
+    ≥ 15 dB, none diverged. Seed 8 diverged before the tone probe (its models were 96° off at
+    the tone in one direction). The 10-seed figures and the zone of quiet: docs/multichannel.md."""
     r = simulate_multichannel(PLANT, CONTROLLER, 40000, seed=seed)
     assert not r.diverged, r.attenuation_db
     assert float(np.mean(r.attenuation_db)) >= 15.0, r.attenuation_db
@@ -83,3 +84,33 @@ def test_simulate_multichannel_monitor_and_uncontrolled_reference():
     assert np.all(r.attenuation_db > 10.0), r.attenuation_db
     with pytest.raises(ValueError, match='not a multichannel plant'):
         simulate_multichannel({'secondary_path': S[0, 0]}, ctl, 100)
+
+
+@pytest.mark.slow
+def test_the_tone_probe_gives_models_that_are_right_at_the_tone():
+    """Seed 8, the 8 s of identification (W held): without the probe the models are off by
+    more than their own size at 120 Hz and one eigenvalue of Ŝ(ω₀)ᴴS(ω₀) lies beyond 90° (W
+    then diverges); with it they are within 10 % and every eigenvalue within 10°."""
+    from anc_compose.simulate import make_controller
+    from anc_compose.simulate_multichannel import _multichannel_plant
+
+    S = np.load(ROOM / 'room4x4_secondary.npy')
+    w0 = 2 * np.pi * PLANT['disturbance_frequency_hz'] * PLANT['dt']
+    true = S @ np.exp(-1j * w0 * np.arange(S.shape[2]))
+
+    def identified(probe: float):
+        p = _multichannel_plant({**PLANT, 'seed': 8}, 'plant')
+        ctl = make_controller('fxlms', {**CONTROLLER, 'tone_probe': probe, 'sensors': 4,
+                                        'actuators': 4, 'seed': 9})
+        y = p.reset()
+        for _ in range(CONTROLLER['adapt_after'] + 2):
+            y = p.step(ctl.step(y, x=p.x))
+        Sh = ctl.secondary_paths
+        model = Sh @ np.exp(-1j * w0 * np.arange(1, Sh.shape[2] + 1))
+        angle = np.degrees(np.abs(np.angle(np.linalg.eigvals(model.conj().T @ true))).max())
+        return np.linalg.norm(model - true) / np.linalg.norm(true), angle
+
+    err, angle = identified(0.0)
+    assert err > 1.0 and angle > 90.0, (err, angle)
+    err, angle = identified(CONTROLLER['tone_probe'])
+    assert err < 0.1 and angle < 10.0, (err, angle)
