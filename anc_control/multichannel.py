@@ -52,6 +52,7 @@ from anc_control.dither import DISTRIBUTIONS
 from anc_control.schema import Param, Schema
 from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor
 from anc_control.tone import WARMUP, ToneFit
+from anc_core import kernels as _K
 from anc_core.core import Core
 
 __all__ = ['MultichannelFxLMS', 'MULTICHANNEL_FXLMS_SCHEMA', 'make_multichannel_fxlms']
@@ -247,24 +248,30 @@ class _ToneProbe:
 
 
 class _Ring:
-    """A history of vectors, newest first, as a contiguous (n, *shape) view (a doubled ring)."""
+    """A history of vectors, newest first, as a contiguous (n, *shape) view (a doubled ring);
+    its position is ``pos[slot]`` (the kernels push into the rings too)."""
 
-    def __init__(self, n: int, shape: tuple):
+    def __init__(self, n: int, shape: tuple, pos: np.ndarray, slot: int):
         self.n = n
         self.buf = np.zeros((2 * n, *shape))
-        self.pos = 0
+        self._pos, self._slot = pos, slot
+
+    @property
+    def pos(self) -> int:
+        return int(self._pos[self._slot])
 
     def push(self, v) -> None:
-        p = self.pos - 1
+        p = int(self._pos[self._slot]) - 1
         if p < 0:
             p = self.n - 1
-        self.pos = p
+        self._pos[self._slot] = p
         self.buf[p] = v
         self.buf[p + self.n] = v
 
     def window(self, n: int) -> np.ndarray:
         """The n ≤ self.n newest entries, newest first (a view)."""
-        return self.buf[self.pos:self.pos + n]
+        p = int(self._pos[self._slot])
+        return self.buf[p:p + n]
 
 
 class MultichannelFxLMS(Core):
@@ -306,13 +313,14 @@ class MultichannelFxLMS(Core):
             self._S[:] = np.asarray(p['model_paths'], dtype=np.float64).reshape(
                 M, K, L).transpose(0, 2, 1)
         self._B = np.zeros((M, Lb * J))
-        self._x = _Ring(max(lw, L + 1, Lb, 1), (J,))      # x(k), x(k−1), …
-        self._xh = _Ring(lw, (M, K, J))                   # x̂(k), x̂(k−1), …
-        self._d = _Ring(L + 1, (K,))                      # δ(k−1), δ(k−2), … (after the push)
-        self._u = _Ring(L, (K,))                          # u(k−1), u(k−2), … (internal reference)
-        self._df = _Ring(max(L, 2), (K,))                 # H[δ](k−1), …
-        self._yin = _Ring(3, (M,))                        # y(k), y(k−1), y(k−2) (a bad y held)
-        self._yf = _Ring(2, (M,))                         # H[y](k−1), H[y](k−2)
+        self._pos = pos = np.zeros(7, dtype=np.int64)
+        self._x = _Ring(max(lw, L + 1, Lb, 1), (J,), pos, _K.MC_X)   # x(k), x(k−1), …
+        self._xh = _Ring(lw, (M, K, J), pos, _K.MC_XH)      # x̂(k), x̂(k−1), …
+        self._d = _Ring(L + 1, (K,), pos, _K.MC_D)          # δ(k−1), δ(k−2), … (after the push)
+        self._u = _Ring(L, (K,), pos, _K.MC_U)              # u(k−1), … (internal reference)
+        self._df = _Ring(max(L, 2), (K,), pos, _K.MC_DF)    # H[δ](k−1), …
+        self._yin = _Ring(3, (M,), pos, _K.MC_YIN)          # y(k), y(k−1), y(k−2) (a bad y held)
+        self._yf = _Ring(2, (M,), pos, _K.MC_YF)            # H[y](k−1), H[y](k−2)
         self._tone = ToneFit()
         seed = p['seed'] if p['seed'] is not None else np.random.SeedSequence().entropy
         self._rng = np.random.default_rng(seed)
@@ -328,6 +336,7 @@ class MultichannelFxLMS(Core):
         self._k0 = 0          # the sample the adaptation (re)started at: W held adapt_after more
         self._sup = make_supervisor(p)
         self._probe = self._new_probe()
+        _K.ready()                 # the kernels loaded before the first sample, not at it
         self.tone_paths = None    # the paths at the reference's frequency the last probe measured
         self._cnt['tone_corrections'] = 0
 
@@ -406,8 +415,8 @@ class MultichannelFxLMS(Core):
         S = self._S
         external = theta is not None
         if external:
-            S = np.asarray(theta, dtype=np.float64).reshape(
-                self.M, self.K, self._L).transpose(0, 2, 1)
+            S = np.ascontiguousarray(np.asarray(theta, dtype=np.float64).reshape(
+                self.M, self.K, self._L).transpose(0, 2, 1))
         if p['reference'] == 'internal':
             # d̂(k) = y(k) − Ŝ[u](k): u(k−1) the applied one when given and finite
             if u_prev is not None:
@@ -431,48 +440,40 @@ class MultichannelFxLMS(Core):
             self._cnt['bad_samples'] += 1
         adapt = good and not p['freeze']
         L, Lb = self._L, self._Lb
-        # the modelled dither response and f = y − Ŝ[δ]
-        D = self._d.window(L)                                  # (L, K): δ(k−1..k−L)
-        f = y - (S.reshape(self.M, -1) @ D.reshape(-1)) if good else np.zeros(self.M)
-        # the filtered references from x(k−1..k−L), before x(k) enters the history:
-        # x̂[m, k, j] = Σ_i Ŝ[m, i, k] x_j(k−1−i)
-        xw = self._x.window(L + 1)[:L]
-        xh = np.matmul(xw.T, S).transpose(0, 2, 1) if self.J > 1 else \
-            np.matmul(xw[:, 0], S)[:, :, None]
-        self._x.push(x if good else np.zeros(self.J))
-        self._xh.push(xh)
-        if p['model_notch']:
-            self._prewhitened(y, x, good, adapt and not external
-                              and p['secondary_model'] == 'online')
-        elif adapt and not external and p['secondary_model'] == 'online':
-            self._identify(f, D, Lb)
+        online = adapt and not external and p['secondary_model'] == 'online'
+        notch, rho = p['model_notch'], p['notch_radius']
+        if notch and good and not p['freeze']:
+            self._tone.update(float(x[0]))
+        # the first half (anc_core.kernels.mc_models): H[y](k) with the notch; f = y − Ŝ[δ];
+        # the filtered references x̂[m, k, j] = Σ_i Ŝ[m, i, k] x_j(k−1−i) and x(k) into their
+        # histories; prewhitened, the models' NLMS
+        f = np.empty(self.M)
+        if not _K.mc_models(S, self._x.buf, self._xh.buf, self._d.buf, self._df.buf,
+                            self._yin.buf, self._yf.buf, self._pos, y, x, good, notch,
+                            self._tone.h, rho, notch and online and self._k > WARMUP,
+                            self._model_mu(), _EPS, f):
+            self._S[:] = 0.0
+            self._cnt['model_resets'] += 1
+        if not notch and online:
+            self._identify(f, self._d.window(L), Lb)
         sup, gain, mu = self._sup, 1.0, p['mu']
         if sup is not None:       # on the mean square over the sensors
             gain = sup.step(math.sqrt(float(y @ y) / self.M) if good else None)
             if sup.take_restart():
                 self._restart()
             mu *= sup.scale
-        if adapt and self._k - self._k0 > p['adapt_after'] and (sup is None or sup.adapt):
-            Xh = self._xh.window(self._lw)                     # (ℓ, M, K, J)
-            grad = np.einsum('m,lmkj->kjl', f, Xh)
-            step = mu / (_EPS + float(np.vdot(Xh, Xh))) if p['normalized'] else mu
-            self.W -= step * grad
-        c = np.einsum('kjl,lj->k', self.W, self._x.window(self._lw)) if good else np.zeros(self.K)
-        if not np.isfinite(c).all():
-            self.W[:] = 0.0
-            c = np.zeros(self.K)
+        # the second half (mc_output): W's step, u = gain·W[x] + δ clipped, δ, u and H[δ] into
+        # their histories
+        fxlms = adapt and self._k - self._k0 > p['adapt_after'] and (sup is None or sup.adapt)
+        u = np.empty(self.K)
+        sat, reset = _K.mc_output(self.W, f, self._xh.buf, self._x.buf, self._d.buf,
+                                  self._u.buf, self._df.buf, self._pos, delta, mu,
+                                  p['normalized'], fxlms, _EPS, gain, p['u_min'], p['u_max'],
+                                  good, notch, self._tone.h, rho, u)
+        if reset:
             self._cnt['fir_resets'] += 1
-        if gain != 1.0:
-            c = c * gain
-        u = c + delta
-        sat = (u > p['u_max']) | (u < p['u_min'])
-        if sat.any():
-            self._cnt['saturated'] += int(sat.sum())
-            np.clip(u, p['u_min'], p['u_max'], out=u)
-        self._d.push(delta)
-        self._u.push(u)
-        if p['model_notch']:
-            self._df.push(self._notch(self._d.window(3), self._df.window(2)))
+        if sat:
+            self._cnt['saturated'] += int(sat)
         self.u, self.c, self.dither, self.f = u, u - delta, delta, f
         return u.copy()
 
@@ -532,35 +533,6 @@ class MultichannelFxLMS(Core):
         self.W[:] = 0.0
         self._k0 = self._k
         self._probe = self._new_probe()
-
-    def _notch(self, v: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """One output of H = (1 − h q⁻¹ + q⁻²) / (1 − ρh q⁻¹ + ρ² q⁻²) per channel: ``v`` =
-        the inputs newest first (3 rows), ``out`` its past outputs (2 rows)."""
-        h, rho = self._tone.h, self._p['notch_radius']
-        r = v[0] - h * v[1] + v[2]
-        if rho > 0.0:
-            r = r + rho * h * out[0] - rho * rho * out[1]
-        return r
-
-    def _prewhitened(self, y: np.ndarray, x: np.ndarray, good: bool, adapt: bool) -> None:
-        """The models' half of a sample with the notch: ω̂ from the first reference, then per
-        sensor the NLMS of H[y_m](k) on [H[δ_k](k−i)] (the disturbance and the control's
-        response, tones at the reference's frequency, leave both sides)."""
-        if good and not self._p['freeze']:
-            self._tone.update(float(x[0]))
-        self._yin.push(y if good else self._yin.window(1)[0])
-        target = self._notch(self._yin.window(3), self._yf.window(2))
-        self._yf.push(target)
-        if not (adapt and self._k > WARMUP):
-            return
-        Df = self._df.window(self._L)                          # (L, K): H[δ](k−1..k−L)
-        g = target - self._S.reshape(self.M, -1) @ Df.reshape(-1)
-        dd = float(np.vdot(Df, Df))
-        if dd > 0.0:
-            self._S += (self._model_mu() / (_EPS + dd)) * g[:, None, None] * Df[None, :, :]
-        if not np.isfinite(self._S).all():
-            self._S[:] = 0.0
-            self._cnt['model_resets'] += 1
 
     def _identify(self, f: np.ndarray, D: np.ndarray, Lb: int) -> None:
         """The models' half of a sample: per sensor, NLMS on the dither regressor D with the

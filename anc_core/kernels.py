@@ -50,7 +50,7 @@ import numpy as np
 
 __all__ = ['active', 'cache_dir', 'numba_available', 'warm', 'ready', 'bench_kernels', 'KERNEL_NAMES',
            'compiled', 'REFERENCE', 'RLS_OK', 'RLS_BAD_ERROR', 'RLS_SKIPPED', 'RLS_THETA_OVERFLOW',
-           'RLS_P_LOST']
+           'RLS_P_LOST', 'MC_X', 'MC_XH', 'MC_D', 'MC_U', 'MC_DF', 'MC_YIN', 'MC_YF']
 
 #: the ``rls_update`` status codes: done, non-finite a-priori error (nothing touched), skipped
 #: (non-positive / non-finite innovation variance or gain: nothing touched), θ overflowed (θ
@@ -847,6 +847,269 @@ def _fxlms_arx_step_loops(g, xl, xl_p, xbl, xbl_p, th, n, ay, ay_p, au, au_p, x,
     return _seq_dot_nb(g, 0, xl, xl_p, L), xbar, xl_p, xbl_p, ay_p, au_p, pushed
 
 
+# -- the multichannel FxLMS (anc_control.multichannel.MultichannelFxLMS) ---------------------
+# S: the M × K path models lag-major (M, L, K); W: (K, J, ℓ). The histories are doubled rings,
+# newest first (anc_control.multichannel._Ring): buffers of 2n rows, their positions in
+# ``pos`` (MC_X, MC_XH, MC_D, MC_U, MC_DF, MC_YIN, MC_YF); the window of the n newest rows is
+# buf[p:p+n]. Rows: x (J), x̂ (M, K, J), δ and u (K), H[δ] (K), y and H[y] (M).
+
+MC_X, MC_XH, MC_D, MC_U, MC_DF, MC_YIN, MC_YF = range(7)
+
+
+def _mc_at(pos, slot, n):
+    """The position after a push into a ring of n rows."""
+    p = pos[slot] - 1
+    if p < 0:
+        p = n - 1
+    pos[slot] = p
+    return p
+
+
+_mc_at_nb: Callable = _mc_at       # compiled by compiled() (the loops call this name)
+
+
+def _mc_models_ref(S, xb, xhb, db, dfb, yinb, yfb, pos, y, x, good, notch, h, rho, fit, mu_s,
+                   eps, f):
+    """The first half of a sample: with ``notch`` y(k) (a bad one: the last held) and H[y](k)
+    into their rings; f = y − Ŝ[δ] (0 for a bad sample); the filtered references
+    x̂[m, k, j] = Σ_i S[m, i, k]·x_j(k−1−i) and x(k) (0 for a bad sample) into their rings; with
+    ``fit`` the notch-prewhitened NLMS S += (μ_s/(ε + ‖Df‖²))·g_m·Df, g = H[y] − S·Df (before
+    the update). Every sum over (lag, actuator) runs over the lags for each actuator, then over
+    the actuators. Returns False when S is no longer finite."""
+    M, L, K = S.shape
+
+    def paths(A):           # Σ_k Σ_i S[m, i, k]·A[i, k] per sensor, in that order
+        return _seq_rows_np(0.0 + np.add.accumulate(S * A[None, :, :], axis=1)[:, -1, :])
+
+    px, pd, pdf = pos[MC_X], pos[MC_D], pos[MC_DF]
+    D, Df, xw = db[pd:pd + L], dfb[pdf:pdf + L], xb[px:px + L]
+    target = None
+    if notch:
+        newest = y if good else yinb[pos[MC_YIN]].copy()
+        p = _mc_at(pos, MC_YIN, yinb.shape[0] // 2)
+        yinb[p] = newest
+        yinb[p + yinb.shape[0] // 2] = newest
+        v, o = yinb[p:p + 3], yfb[pos[MC_YF]:pos[MC_YF] + 2]
+        target = v[0] - h * v[1] + v[2]
+        if rho > 0.0:
+            target = target + rho * h * o[0] - rho * rho * o[1]
+        q = _mc_at(pos, MC_YF, yfb.shape[0] // 2)
+        yfb[q] = target
+        yfb[q + yfb.shape[0] // 2] = target
+    f[:] = y - paths(D) if good else 0.0
+    xh = np.empty((M, K, xb.shape[1]))
+    for j in range(xb.shape[1]):
+        xh[:, :, j] = 0.0 + np.add.accumulate(S * xw[:, j][None, :, None], axis=1)[:, -1, :]
+    p = _mc_at(pos, MC_X, xb.shape[0] // 2)
+    xb[p] = x if good else 0.0
+    xb[p + xb.shape[0] // 2] = xb[p]
+    p = _mc_at(pos, MC_XH, xhb.shape[0] // 2)
+    xhb[p] = xh
+    xhb[p + xhb.shape[0] // 2] = xh
+    if not fit or target is None:
+        return True
+    g = target - paths(Df)
+    dd = _seq_sum_np(0.0 + np.add.accumulate(Df * Df, axis=0)[-1])
+    if dd > 0.0:
+        S += ((mu_s / (eps + dd)) * g)[:, None, None] * Df[None, :, :]
+    return bool(np.isfinite(S).all())
+
+
+def _mc_models_loops(S, xb, xhb, db, dfb, yinb, yfb, pos, y, x, good, notch, h, rho, fit, mu_s,
+                     eps, f):
+    M, L, K = S.shape
+    J = xb.shape[1]
+    px, pd, pdf = pos[MC_X], pos[MC_D], pos[MC_DF]
+    target = np.zeros(M)
+    if notch:
+        ny = yinb.shape[0] // 2
+        old = pos[MC_YIN]
+        p = _mc_at_nb(pos, MC_YIN, ny)
+        for m in range(M):
+            v = y[m] if good else yinb[old, m]
+            yinb[p, m] = v
+            yinb[p + ny, m] = v
+        nf = yfb.shape[0] // 2
+        o = pos[MC_YF]
+        for m in range(M):
+            r = yinb[p, m] - h * yinb[p + 1, m] + yinb[p + 2, m]
+            if rho > 0.0:
+                r = r + rho * h * yfb[o, m] - rho * rho * yfb[o + 1, m]
+            target[m] = r
+        q = _mc_at_nb(pos, MC_YF, nf)
+        for m in range(M):
+            yfb[q, m] = target[m]
+            yfb[q + nf, m] = target[m]
+    per = np.zeros((M, K))
+    for i in range(L):
+        for m in range(M):
+            for k in range(K):
+                per[m, k] += S[m, i, k] * db[pd + i, k]
+    for m in range(M):
+        acc = 0.0
+        for k in range(K):
+            acc += per[m, k]
+        f[m] = y[m] - acc if good else 0.0
+    a = np.zeros((M, K, J))
+    for i in range(L):
+        for j in range(J):
+            xi = xb[px + i, j]
+            for m in range(M):
+                for k in range(K):
+                    a[m, k, j] += S[m, i, k] * xi
+    nx = xb.shape[0] // 2
+    p = _mc_at_nb(pos, MC_X, nx)
+    for j in range(J):
+        v = x[j] if good else 0.0
+        xb[p, j] = v
+        xb[p + nx, j] = v
+    nh = xhb.shape[0] // 2
+    p = _mc_at_nb(pos, MC_XH, nh)
+    for m in range(M):
+        for k in range(K):
+            for j in range(J):
+                xhb[p, m, k, j] = a[m, k, j]
+                xhb[p + nh, m, k, j] = a[m, k, j]
+    if not (fit and notch):
+        return True
+    per[:] = 0.0
+    sq = np.zeros(K)
+    for i in range(L):
+        for k in range(K):
+            sq[k] += dfb[pdf + i, k] * dfb[pdf + i, k]
+        for m in range(M):
+            for k in range(K):
+                per[m, k] += S[m, i, k] * dfb[pdf + i, k]
+    dd = 0.0
+    for k in range(K):
+        dd += sq[k]
+    if dd > 0.0:
+        coef = mu_s / (eps + dd)
+        for m in range(M):
+            acc = 0.0
+            for k in range(K):
+                acc += per[m, k]
+            gm = coef * (target[m] - acc)
+            for i in range(L):
+                for k in range(K):
+                    S[m, i, k] += gm * dfb[pdf + i, k]
+    bad = 0.0
+    for m in range(M):
+        for i in range(L):
+            for k in range(K):
+                bad += S[m, i, k] * 0.0     # NaN once any entry is inf or NaN
+    return bad == 0.0
+
+
+def _mc_output_ref(W, f, xhb, xb, db, ub, dfb, pos, delta, mu, normalized, adapt, eps, gain,
+                   umin, umax, good, notch, h, rho, u):
+    """The second half: with ``adapt`` the FxLMS step W[k, j, l] −= s·Σ_m f_m·x̂[l, m, k, j]
+    (over the sensors; s = μ/(ε + ‖x̂‖²) normalised, the squares left to right in memory order,
+    else μ); c[k] = Σ_j Σ_l W[k, j, l]·x_j(k−l) (0 for a bad sample; non-finite: W and c set
+    to 0); u = gain·c + δ clipped to [umin, umax]; δ and u into their rings and, with
+    ``notch``, H[δ]. Returns (the clipped entries, whether W was reset)."""
+    K, J, ell = W.shape
+    Xh = xhb[pos[MC_XH]:pos[MC_XH] + ell]
+    xwin = xb[pos[MC_X]:pos[MC_X] + ell]
+    if adapt:
+        step = mu / (eps + _seq_dot_np(Xh.reshape(-1), Xh.reshape(-1))) if normalized else mu
+        grad = 0.0 + np.add.accumulate(f[None, :, None, None] * Xh, axis=1)[:, -1]   # (ℓ, K, J)
+        W -= step * grad.transpose(1, 2, 0)
+    c = _seq_rows_np((W * xwin.T[None, :, :]).reshape(K, J * ell)) if good else np.zeros(K)
+    reset = not bool(np.isfinite(c).all())
+    if reset:
+        W[:] = 0.0
+        c = np.zeros(K)
+    u[:] = c * gain + delta
+    sat = int(np.count_nonzero((u > umax) | (u < umin)))
+    np.clip(u, umin, umax, out=u)
+    for buf, slot, row in ((db, MC_D, delta), (ub, MC_U, u)):
+        n = buf.shape[0] // 2
+        p = _mc_at(pos, slot, n)
+        buf[p] = row
+        buf[p + n] = row
+    if notch:
+        p, q = pos[MC_D], pos[MC_DF]
+        v, o = db[p:p + 3], dfb[q:q + 2]
+        r = v[0] - h * v[1] + v[2]
+        if rho > 0.0:
+            r = r + rho * h * o[0] - rho * rho * o[1]
+        n = dfb.shape[0] // 2
+        p = _mc_at(pos, MC_DF, n)
+        dfb[p] = r
+        dfb[p + n] = r
+    return sat, reset
+
+
+def _mc_output_loops(W, f, xhb, xb, db, ub, dfb, pos, delta, mu, normalized, adapt, eps, gain,
+                     umin, umax, good, notch, h, rho, u):
+    K, J, ell = W.shape
+    M = f.shape[0]
+    ph, px = pos[MC_XH], pos[MC_X]
+    if adapt:
+        step = mu
+        if normalized:
+            vv = 0.0
+            for a in range(ell):
+                for m in range(M):
+                    for k in range(K):
+                        for j in range(J):
+                            vv += xhb[ph + a, m, k, j] * xhb[ph + a, m, k, j]
+            step = mu / (eps + vv)
+        for a in range(ell):
+            g = np.zeros((K, J))
+            for m in range(M):
+                fm = f[m]
+                for k in range(K):
+                    for j in range(J):
+                        g[k, j] += fm * xhb[ph + a, m, k, j]
+            for k in range(K):
+                for j in range(J):
+                    W[k, j, a] = W[k, j, a] - step * g[k, j]
+    c = np.zeros(K)
+    reset = False
+    if good:
+        for k in range(K):
+            acc = 0.0
+            for j in range(J):
+                for a in range(ell):
+                    acc += W[k, j, a] * xb[px + a, j]
+            c[k] = acc
+            if not math.isfinite(acc):
+                reset = True
+    if reset:
+        W[:] = 0.0
+        c[:] = 0.0
+    sat = 0
+    for k in range(K):
+        v = c[k] * gain + delta[k]
+        if v > umax or v < umin:
+            sat += 1
+            v = umax if v > umax else umin
+        u[k] = v
+    nd = db.shape[0] // 2
+    p = _mc_at_nb(pos, MC_D, nd)
+    for k in range(K):
+        db[p, k] = delta[k]
+        db[p + nd, k] = delta[k]
+    nu = ub.shape[0] // 2
+    q = _mc_at_nb(pos, MC_U, nu)
+    for k in range(K):
+        ub[q, k] = u[k]
+        ub[q + nu, k] = u[k]
+    if notch:
+        o = pos[MC_DF]
+        n = dfb.shape[0] // 2
+        r = _mc_at_nb(pos, MC_DF, n)
+        for k in range(K):
+            v = db[p, k] - h * db[p + 1, k] + db[p + 2, k]
+            if rho > 0.0:
+                v = v + rho * h * dfb[o, k] - rho * rho * dfb[o + 1, k]
+            dfb[r, k] = v
+            dfb[r + n, k] = v
+    return sat, reset
+
+
 # -- the pole test's exact step (anc_control.poles) --------------------------------------------
 
 def _schur_cohn_ref(c):
@@ -1065,7 +1328,7 @@ KERNEL_NAMES = ('rls_update', 'projection_update', 'mv_sum', 'str_rls_step', 'st
                 'linear_block', 'dot',
                 'axpy', 'delay_push_block', 'fir_push', 'fir_block', 'arx_copy', 'pdc_identify',
                 'fxlms_arx_step', 'schur_cohn', 'arx_at', 'poles_inside_scaled', 'pole_bound',
-                'stack_advance')
+                'stack_advance', 'mc_models', 'mc_output')
 
 #: the numpy references, by kernel name
 REFERENCE: dict[str, Callable] = {
@@ -1077,7 +1340,8 @@ REFERENCE: dict[str, Callable] = {
     'fir_block': _fir_block_ref, 'arx_copy': _arx_copy_ref, 'pdc_identify': _pdc_identify_ref,
     'fxlms_arx_step': _fxlms_arx_step_ref, 'schur_cohn': _schur_cohn_ref,
     'arx_at': _arx_at_ref, 'poles_inside_scaled': _poles_inside_scaled_ref,
-    'pole_bound': _pole_bound_ref, 'stack_advance': _stack_advance_ref}
+    'pole_bound': _pole_bound_ref, 'stack_advance': _stack_advance_ref,
+    'mc_models': _mc_models_ref, 'mc_output': _mc_output_ref}
 
 _COMPILED: dict[str, Callable] = {}
 
@@ -1091,7 +1355,8 @@ _LOOPS: dict[str, Callable] = {
     'fir_block': _fir_block_loops, 'arx_copy': _arx_copy_loops, 'pdc_identify': _pdc_identify_loops,
     'fxlms_arx_step': _fxlms_arx_step_loops, 'schur_cohn': _schur_cohn_loops,
     'arx_at': _arx_at_loops, 'poles_inside_scaled': _poles_inside_scaled_loops,
-    'pole_bound': _pole_bound_loops, 'stack_advance': _stack_advance_loops}
+    'pole_bound': _pole_bound_loops, 'stack_advance': _stack_advance_loops,
+    'mc_models': _mc_models_loops, 'mc_output': _mc_output_loops}
 
 
 def compiled() -> dict[str, Callable]:
@@ -1100,6 +1365,7 @@ def compiled() -> dict[str, Callable]:
     global _seq_dot_nb, _rls_scale_nb, _rls_update_nb, _mv_sum_nb, _push_nb, _arx_copy_nb
     global _notch_fit_nb, _linear_advance_nb, _fma_nb, _horner_step_nb, _schur_cohn_nb
     global _poles_inside_scaled_nb, _cdiv_nb, _str_regressor_nb, _play_nb, _add_columns_nb
+    global _mc_at_nb
     if not _COMPILED:
         if not _load_numba():
             raise RuntimeError(f'the compiled kernels need numba ({_NUMBA_ERROR})')
@@ -1120,6 +1386,7 @@ def compiled() -> dict[str, Callable]:
         _add_columns_nb = _jit(_add_columns)
         _linear_advance_nb = _jit(_linear_advance_loops)
         _play_nb = _jit(_play)
+        _mc_at_nb = _jit(_mc_at)
         made = {'rls_update': _rls_update_nb, 'mv_sum': _mv_sum_nb, 'arx_copy': _arx_copy_nb,
                 'linear_advance': _linear_advance_nb, 'schur_cohn': _schur_cohn_nb,
                 'poles_inside_scaled': _poles_inside_scaled_nb}
@@ -1163,6 +1430,8 @@ arx_at = _START['arx_at']
 poles_inside_scaled = _START['poles_inside_scaled']
 pole_bound = _START['pole_bound']
 stack_advance = _START['stack_advance']
+mc_models = _START['mc_models']
+mc_output = _START['mc_output']
 
 
 # -- warm-up and micro-benchmarks -------------------------------------------------------------
@@ -1232,6 +1501,18 @@ def _sample_args(name: str, n: int, rng: np.random.Generator) -> tuple:
         return (0.5 * np.eye(4), 0.1 * v((4 + n, 4)), v(4), np.zeros(4), np.zeros(4), np.zeros(n),
                 float(v()), True, 0.0, 0.05, 4.0, 0.0, r, np.full(4, 0.1), 0.6, np.zeros(4),
                 np.zeros(4), True, 2)
+    if name in ('mc_models', 'mc_output'):   # n: the models' lags; 4 × 4, one reference, ℓ 4
+        M, K, ell = 4, 4, 4
+        z = np.zeros
+        rings = (z((2 * max(ell, n + 1), 1)), z((2 * ell, M, K, 1)), z((2 * (n + 1), K)),
+                 z((2 * n, K)), z((2 * max(n, 2), K)), z((6, M)), z((4, M)), z(7, dtype=np.int64))
+        if name == 'mc_models':
+            xb, xhb, db, _ub, dfb, yinb, yfb, pos = rings
+            return (0.01 * v((M, n, K)), xb, xhb, db, dfb, yinb, yfb, pos, v(M), v(1), True,
+                    True, 1.8, 0.99, True, 0.05, 1e-12, np.empty(M))
+        xb, xhb, db, ub, dfb, _yinb, _yfb, pos = rings
+        return (z((K, 1, ell)), v(M), xhb, xb, db, ub, dfb, pos, v(K), 0.02, True, True, 1e-12,
+                1.0, -5.0, 5.0, True, True, 1.8, 0.99, np.empty(K))
     raise KeyError(name)
 
 
@@ -1293,7 +1574,7 @@ def bench_kernels(sizes: dict[str, int] | None = None, repeat: int = 2000) -> li
              'fxlms_arx_step': 150, 'schur_cohn': 100, 'arx_at': 100, 'poles_inside_scaled': 100,
              'pole_bound': 100,
              'dot': 150, 'axpy': 150, 'delay_push_block': 150, 'fir_push': 150, 'fir_block': 150,
-             **(sizes or {})}
+             'stack_advance': 2, 'mc_models': 255, 'mc_output': 255, **(sizes or {})}
     rows = []
     for name in KERNEL_NAMES:
         n = sizes[name]

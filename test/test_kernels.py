@@ -849,3 +849,88 @@ def test_pole_bound_kernel_brackets_the_largest_pole(seed, n, iters):
     bound = got.pop()
     step = (hi - lo) / 2 ** iters
     assert rmax * (1 - 1e-6) < bound <= rmax * (1 + 1e-6) + step
+
+
+@needs_numba
+@HYP
+@given(seed=st.integers(0, 2**32 - 1), M=st.integers(1, 4), K_=st.integers(1, 4),
+       J=st.integers(1, 2), L=st.integers(2, 12), notch=st.booleans(), normalized=st.booleans(),
+       bad=st.sampled_from([None, 'nan-y', 'inf-x']))
+def test_multichannel_fxlms_kernels(seed, M, K_, J, L, notch, normalized, bad):
+    """The multichannel FxLMS's two halves of a sample (mc_models, mc_output) compiled, as
+    loops and as the numpy reference, driven as the controller drives them (every ring, the
+    notch, the models' NLMS, W's step, clipping and a bad sample): the same u, f, models, W and
+    histories, bit for bit."""
+    rng = np.random.default_rng(seed)
+    ell = 3
+    Sm0 = 0.3 * rng.standard_normal((M, L, K_))
+    ys = rng.standard_normal((50, M))
+    xs = np.sin(0.3 * np.arange(50))[:, None] * np.ones(J) + 0.1 * rng.standard_normal((50, J))
+    ds = 0.3 * rng.standard_normal((50, K_))
+    if bad == 'nan-y':
+        ys[17, 0] = np.nan
+    elif bad == 'inf-x':
+        xs[23, 0] = np.inf
+    runs = []
+    for models, output in ((K.compiled()['mc_models'], K.compiled()['mc_output']),
+                           (K.compiled()['mc_models'].py_func, K.compiled()['mc_output'].py_func),
+                           (K.REFERENCE['mc_models'], K.REFERENCE['mc_output'])):
+        S, W = Sm0.copy(), np.zeros((K_, J, ell))
+        bufs = [np.zeros((2 * max(ell, L + 1), J)), np.zeros((2 * ell, M, K_, J)),
+                np.zeros((2 * (L + 1), K_)), np.zeros((2 * L, K_)), np.zeros((2 * max(L, 2), K_)),
+                np.zeros((6, M)), np.zeros((4, M))]
+        xb, xhb, db, ub, dfb, yinb, yfb = bufs
+        pos = np.zeros(7, dtype=np.int64)
+        out = []
+        for k in range(50):
+            y, x = ys[k], xs[k]
+            good = bool(np.isfinite(y).all() and np.isfinite(x).all())
+            f = np.empty(M)
+            ok = models(S, xb, xhb, db, dfb, yinb, yfb, pos, y, x, good, notch, 1.6, 0.9,
+                        good and k > 5, 0.2, 1e-12, f)
+            u = np.empty(K_)
+            sat, reset = output(W, f, xhb, xb, db, ub, dfb, pos, ds[k], 0.05, normalized,
+                                good and k > 10, 1e-12, 0.5 if k % 9 == 0 else 1.0, -0.2, 0.2,
+                                good, notch, 1.6, 0.9, u)
+            out.append((bool(ok), int(sat), bool(reset), u.tobytes(), f.tobytes()))
+        runs.append((out, [S.tobytes(), W.tobytes(), pos.tobytes()] + [b.tobytes() for b in bufs]))
+    (a, sa), (b, sb), (c, sc) = runs
+    assert a == b == c
+    assert sa == sb == sc
+    assert any(o[1] for o in a)                  # the limits were reached
+
+
+_SIM_MC = textwrap.dedent('''
+    import sys
+    import numpy as np
+    from anc_core import kernels
+    from anc_compose.simulate_multichannel import simulate_multichannel
+    rng = np.random.default_rng(3)
+    S = rng.standard_normal((3, 2, 16)) * np.exp(-0.3 * np.arange(16))
+    S[:, :, :2] = 0.0
+    P = rng.standard_normal((3, 8)) * np.exp(-0.3 * np.arange(8))
+    plant = {'secondary_path': S, 'primary_path': P, 'dt': 1 / 2000,
+             'disturbance_frequency_hz': 130.0, 'noise_std': 0.002}
+    ctl = {'model_taps': 16, 'adapt_after': 1500, 'dither_amplitude': 0.02, 'mu': 0.05,
+           'tone_probe': 0.02, 'tone_probe_block': 64, 'fir_length': 4}
+    r = simulate_multichannel(plant, ctl, 3000, seed=5)
+    np.save(sys.argv[1], np.concatenate([r.y, r.u], axis=1))
+    print(kernels.active())
+''')
+
+
+@needs_numba
+def test_simulate_multichannel_compiled_equals_python_reference(tmp_path):
+    """A 3 × 2 plant under the multichannel FxLMS with its tonal probe: ANC_KERNELS=python (a
+    subprocess) and the compiled kernels give the same y and u, bit for bit."""
+    outs = {}
+    for impl in ('python', 'numba'):
+        out = tmp_path / f'{impl}.npy'
+        proc = subprocess.run([sys.executable, '-c', _SIM_MC, str(out)],
+                              env=_python_env(ANC_KERNELS=impl), capture_output=True, text=True,
+                              timeout=300, cwd=ROOT)
+        assert proc.returncode == 0, proc.stderr
+        assert proc.stdout.strip() == impl
+        outs[impl] = np.load(out)
+    assert np.abs(outs['numba']).max() > 0.0
+    assert np.array_equal(outs['python'], outs['numba'])

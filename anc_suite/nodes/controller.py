@@ -30,6 +30,7 @@ from rclpy.subscription import Subscription
 from std_msgs.msg import Float64MultiArray
 
 from anc_compose.registry import CONTROLLERS
+from anc_control.schema import Schema
 from anc_msgs_py import TOPICS, decode_model, model_qos, sample_qos
 from anc_suite.ros.consumer import SampleConsumer
 from anc_suite.ros.host import apply_at_boundary
@@ -128,9 +129,9 @@ class ControllerNode(SampleConsumer, ManagedNode):
     def __init__(self, node_name: str | None = None, *, parameter_overrides=None, **node_kwargs):
         self.entry = CONTROLLERS[self.kind]
         self._host_lock = threading.RLock()
-        super().__init__(node_name or self.entry.name, self.entry.node_schema() | LIFECYCLE_PARAMS,
+        super().__init__(node_name or self.entry.name, self.node_specs(),
                          parameter_overrides=parameter_overrides, **node_kwargs)
-        self.core = self.entry.core_class()(**self.core_params())
+        self.core = self.make_core()
         self.dither_source = self.param('dither_source')    # None: the core takes no dither
         self.model_source = self.param('model_source')
         self.model_every = int(self.param('model_every'))
@@ -159,6 +160,17 @@ class ControllerNode(SampleConsumer, ManagedNode):
         self.ready()
         self.start_lifecycle()          # autostart (default): active, as an unmanaged node
 
+    #: values of u(k) per sample (the host's u stream): K for a multichannel core
+    u_channels = 1
+
+    def node_specs(self) -> Schema:
+        """The parameters the node declares: the registry section's and the lifecycle's."""
+        return self.entry.node_schema() | LIFECYCLE_PARAMS
+
+    def make_core(self):
+        """A core from the current parameters."""
+        return self.entry.core_class()(**self.core_params())
+
     # -- lifecycle (anc_suite.ros.lifecycle): inactive = no step, nothing published --------------
     def lifecycle_deactivate(self) -> None:
         """In a realtime host, the driving controller first hands the plant over to the switch's
@@ -175,7 +187,7 @@ class ControllerNode(SampleConsumer, ManagedNode):
         """Back to unconfigured: a fresh core from the current parameters (what it learnt is
         gone), no buffered dither or model."""
         with self._host_lock:
-            self.core = self.entry.core_class()(**self.core_params())
+            self.core = self.make_core()
             self._dbuf.clear()
             self.model.buf.clear()
             self.model.held = None
@@ -217,7 +229,7 @@ class ControllerNode(SampleConsumer, ManagedNode):
             setattr(self, name, None)
         self.host = host
         self.defer_change_log = True       # changes are applied on the host's clock
-        self._u_stream = host.stream(self._pub)
+        self._u_stream = host.stream(self._pub, channels=self.u_channels)
         self.host_outputs(host)
         self.k_next = self.k_first = None
 

@@ -21,13 +21,17 @@ from __future__ import annotations
 import math
 import sys
 
+import numpy as np
 from std_msgs.msg import Float64MultiArray
 
+from anc_control.multichannel import MULTICHANNEL_FXLMS_SCHEMA, MultichannelFxLMS
+from anc_control.schema import Schema
 from anc_msgs_py import TOPICS, sample_qos
 from anc_suite.nodes.controller import ControllerNode
+from anc_suite.ros.lifecycle import LIFECYCLE_PARAMS
 from anc_suite.ros.runner import run_node
 
-__all__ = ['FxlmsController', 'main']
+__all__ = ['FxlmsController', 'MultichannelFxlmsController', 'main']
 
 #: reference samples kept at most for samples not processed yet
 _X_KEEP = 4096
@@ -106,6 +110,77 @@ class FxlmsController(ControllerNode):
         out = super().counters()
         out.update(self.reference)
         return out
+
+
+class MultichannelFxlmsController(FxlmsController):
+    """The ``fxlms`` node over :class:`anc_control.multichannel.MultichannelFxLMS`, for a plant
+    of K actuators × M sensors in the realtime host (:func:`anc_suite.nodes.realtime_host.compose`
+    builds it for a multichannel plant; per-sample topics between processes carry one channel).
+
+    Its parameters are the multichannel FxLMS's (``sensors``, ``actuators``, ``model_taps``,
+    ``tone_probe``, …; docs/multichannel.md) and the controller nodes' own; ``sensors`` and
+    ``actuators`` default to the plant's and must equal them. The dithers are the core's own
+    (``dither_source: internal``, the default here; the dither node is single-channel). u(k)
+    goes out on ``fxlms/u`` as a K-channel stream.
+
+    Parameters
+    ----------
+    channels : (int, int)
+        The plant's (M sensors, K actuators).
+    """
+
+    def __init__(self, node_name: str | None = None, *, channels=(1, 1), **kwargs):
+        self._channels = (int(channels[0]), int(channels[1]))
+        self.u_channels = self._channels[1]
+        super().__init__(node_name, **kwargs)
+        problem = self._problem()
+        if problem:
+            name = self.get_name()
+            self.destroy_node()
+            raise ValueError(f'{name}: {problem}')
+
+    def _problem(self) -> str:
+        M, K = self._channels
+        core: MultichannelFxLMS = self.core
+        if (core.M, core.K) != (M, K):
+            return (f'sensors {core.M}, actuators {core.K}, but the plant has {M} sensors and '
+                    f'{K} actuators')
+        if self.dither_source == 'topic':
+            return ('dither_source topic: the dither node is single-channel; the multichannel '
+                    'FxLMS makes its K dithers (dither_source internal)')
+        if self.model_source == 'topic':
+            return 'model_source topic (the split form) is single-channel'
+        return ''
+
+    def node_specs(self) -> Schema:
+        M, K = self._channels
+        node = self.entry.node_params.with_defaults({'dither_source': 'internal'})
+        return node | MULTICHANNEL_FXLMS_SCHEMA.with_defaults(
+            {'sensors': M, 'actuators': K}) | LIFECYCLE_PARAMS
+
+    def make_core(self):
+        return MultichannelFxLMS(**self.core_params())
+
+    def keep_history(self, n: int) -> None:
+        """In-process: c(k) and δ(k) (n × K each) of the first ``n`` samples."""
+        K = self._channels[1]
+        self.history = {name: np.full((n, K), np.nan) for name in ('dither', 'c')}
+        self._hn = n
+
+    def host_core_step(self, core, k: int, y, u_prev, delta, x: float):
+        """u(k) (K values) from y(k) (M values) and x(k); a bad y is logged (throttled) as
+        the single-channel nodes do."""
+        bound = self.SUSPECT_Y
+        if math.isfinite(x) and bool(np.all(np.abs(y) <= min(bound, core.y_limit))):
+            return core.step(y, x=x, u_prev=u_prev)
+        before = core.diagnostics()['bad_samples']
+        u = core.step(y, x=x, u_prev=u_prev)
+        n = core.diagnostics()['bad_samples']
+        if n > before:
+            self.get_logger().warning(
+                f'non-finite/implausible y({k}) or x({k}) = {x!r}: safe output, no update '
+                f'({n} so far)', throttle_duration_sec=5.0)
+        return u
 
 
 def main(argv=None) -> int:

@@ -49,6 +49,7 @@ from anc_compose.node_params import OPEN_LOOP
 from anc_compose.registry import SECTIONS, actuation_topics, driver_codes
 from anc_msgs_py import TOPICS, sample_qos
 from anc_msgs_py.cdr import decode_scalar
+from anc_plants.multichannel import multichannel_class
 from anc_suite.ros.consumer import reader_node, take_subscription, take_waiting
 from anc_suite.ros.host import HIST_EDGES_US, Histogram, SampleClock, format_histogram
 from anc_suite.ros.params import SampleNode
@@ -102,7 +103,9 @@ def histogram_report(late: list, lat: list) -> str:
 
 
 class PlantSimulator(SampleNode):
-    """The plant node. See the module docstring for the protocol.
+    """The plant node. See the module docstring for the protocol. A multichannel data plant
+    (K actuators × M sensors) is refused here and taken by the realtime host's plant
+    (:attr:`MULTICHANNEL`).
 
     Parameters
     ----------
@@ -113,6 +116,9 @@ class PlantSimulator(SampleNode):
     **node_kwargs
         Passed to :class:`rclpy.node.Node` (``context=``, ``namespace=``, …).
     """
+
+    #: whether this node runs a multichannel plant (the realtime host's does)
+    MULTICHANNEL = False
 
     def __init__(self, node_name: str = 'plant', *, parameter_overrides=None, **node_kwargs):
         #: realtime: the tick thread and the executor thread (parameter changes) share state
@@ -125,7 +131,16 @@ class PlantSimulator(SampleNode):
                          **node_kwargs)
         chosen = {'plant': self.param('plant')}
         self.declare_specs(SECTION.core_schema(chosen))
-        self.plant = SECTION.core_class(chosen)(**self.core_params())
+        values = self.core_params()
+        multi = multichannel_class(chosen['plant'], values)
+        if multi is not None and not self.MULTICHANNEL:
+            raise ValueError(f"{chosen['plant']}: a multichannel plant (paths of several "
+                             'actuators or sensors) runs in realtime_host; the per-sample topics '
+                             'between processes carry one channel')
+        self.plant = (multi or SECTION.core_class(chosen))(**values)
+        #: (M sensors, K actuators): (1, 1) for the paper's plants
+        self.channels = (int(getattr(self.plant, 'sensors', 1)),
+                         int(getattr(self.plant, 'actuators', 1)))
         self.mode = self.param('mode')
         self.actuation_topic = self.param('actuation_topic')
         self.timeout_s = float(self.param('actuation_timeout_s'))
@@ -191,10 +206,12 @@ class PlantSimulator(SampleNode):
     # -- in-process API ---------------------------------------------------------------------------
     def keep_history(self, n: int) -> None:
         """Keep y, d, x, u (applied), u_cmd (received) and driver arrays of the first ``n``
-        samples."""
-        self.history = {'y': np.full(n, np.nan), 'd': np.full(n, np.nan), 'x': np.full(n, np.nan),
-                        'u': np.full(n, np.nan), 'u_cmd': np.full(n, np.nan),
-                        'driver': np.zeros(n, dtype=np.int8)}
+        samples ((n, M) and (n, K) for a multichannel plant)."""
+        M, K = self.channels
+        ym, uk = ((n,), (n,)) if (M, K) == (1, 1) else ((n, M), (n, K))
+        self.history = {'y': np.full(ym, np.nan), 'd': np.full(ym, np.nan),
+                        'x': np.full(n, np.nan), 'u': np.full(uk, np.nan),
+                        'u_cmd': np.full(uk, np.nan), 'driver': np.zeros(n, dtype=np.int8)}
         self._hn = n
 
     def flush(self, timeout_s: float = 5.0) -> bool:
@@ -224,7 +241,7 @@ class PlantSimulator(SampleNode):
         ``core_model_gain_at_tone``); empty for a plant without a tone or a linear model."""
         plant = self.plant
         f = getattr(plant, 'params', {}).get('disturbance_frequency_hz')
-        if f is None or not hasattr(plant, 'frequency_response'):
+        if f is None or not hasattr(plant, 'frequency_response') or self.channels != (1, 1):
             return {}
         try:
             g = complex(plant.frequency_response(float(f))[0])

@@ -31,6 +31,7 @@ import sys
 import time
 from typing import Any
 
+import numpy as np
 from rclpy.node import Node
 
 from anc_compose.node_params import OPEN_LOOP
@@ -38,6 +39,7 @@ from anc_compose.registry import CONTROLLERS
 from anc_msgs_py import TOPICS, sample_qos
 from anc_suite.nodes.controller import ControllerNode
 from anc_suite.nodes.dither import DitherGenerator
+from anc_suite.nodes.fxlms_controller import MultichannelFxlmsController
 from anc_suite.nodes.plant import DRIVERS, PlantSimulator, histogram_report
 from anc_suite.registry import node_class
 from anc_suite.ros.host import ControlHost, SampleClock, apply_at_boundary, realtime_setup
@@ -63,6 +65,8 @@ class HostedPlant(PlantSimulator):
     the host's framed streams. ``actuation_topic`` chooses the driving controller at a sample
     boundary. Same parameters as the plant node."""
 
+    MULTICHANNEL = True
+
     def __init__(self, node_name: str = 'plant', **kwargs):
         self.host: ControlHost | None = None
         self.host_nodes: list[Node] = []
@@ -81,8 +85,12 @@ class HostedPlant(PlantSimulator):
         if self._rt_reader is not None:
             self._rt_reader.destroy_node()
             self._rt_reader, self._rt_subs = None, {}
-        self._streams = (host.stream(self._pub_y), host.stream(self._pub_x),
-                         host.stream(self._pub_d), host.stream(self._pub_u))
+        M, K = self.channels
+        self._streams = (host.stream(self._pub_y, channels=M), host.stream(self._pub_x),
+                         host.stream(self._pub_d, channels=M),
+                         host.stream(self._pub_u, channels=K))
+        if K > 1:
+            host.zero_u = np.zeros(K)
         qos = sample_qos()
         self._timing = (host.stream(ScalarPublisher(self, TOPICS['tick_lateness'], qos)),
                         host.stream(ScalarPublisher(self, TOPICS['u_latency'], qos)))
@@ -318,13 +326,28 @@ def _make(section: str, overrides: dict | None, kw: dict, cls: Any = None) -> An
     return (cls or node_class(section))(parameter_overrides=params, **kw)
 
 
-def compose(host: ControlHost, names, overrides: dict | None = None, **node_kwargs) -> list:
+def compose(host: ControlHost, names, overrides: dict | None = None, *,
+            channels: tuple = (1, 1), **node_kwargs) -> list:
     """Build the controller nodes ``names`` (registry names) and, when one of them takes the
     dither from the topic, the dither node; join them to ``host``. Returns the nodes built (the
-    caller adds them to its executor and destroys them); on an error none is left."""
+    caller adds them to its executor and destroys them); on an error none is left.
+
+    ``channels``: the plant's (M sensors, K actuators). A multichannel plant takes the
+    multichannel FxLMS (``fxlms``, :class:`MultichannelFxlmsController`); the other controllers
+    are single-channel (ValueError naming them)."""
+    multi = tuple(channels) != (1, 1)
+    if multi:
+        single = [n for n in names if n != 'fxlms']
+        if single:
+            raise ValueError(f'host_controllers: {single} are single-channel; a plant of '
+                             f'{channels[1]} actuators × {channels[0]} sensors takes fxlms '
+                             '(the multichannel FxLMS)')
     nodes: list[Any] = []
     try:
-        ctrls: list[ControllerNode] = [_make(name, overrides, node_kwargs) for name in names]
+        ctrls: list[ControllerNode] = [
+            _make(name, overrides, {**node_kwargs, 'channels': tuple(channels)},
+                  MultichannelFxlmsController) if multi else _make(name, overrides, node_kwargs)
+            for name in names]
         nodes.extend(ctrls)
         if any(c.dither_source == 'topic' for c in ctrls):
             dither: DitherGenerator = _make('dither', overrides, node_kwargs)
@@ -355,7 +378,8 @@ def build_host(overrides: dict | None = None, *, hygiene: bool = False, **node_k
     try:
         frame = max(1, int(round(float(plant.param('host_frame_s')) / plant.dt)))
         host = ControlHost(plant, plant.dt, frame)
-        nodes = compose(host, host_controllers(plant), overrides, **node_kwargs)
+        nodes = compose(host, host_controllers(plant), overrides, channels=plant.channels,
+                        **node_kwargs)
         plant.attach_host(host, nodes)
     except BaseException:
         plant.destroy_node()

@@ -27,6 +27,8 @@ import math
 import time
 from typing import Any
 
+import numpy as np
+
 from anc_compose.node_params import DIAGNOSTICS_PARAMS
 
 __all__ = ['DIAGNOSTICS_PARAMS', 'TOPIC', 'LATE_WARN', 'STALE_PERIODS', 'FrequencyCheck',
@@ -141,10 +143,11 @@ class NodeStatus:
         finished = bool(getattr(node, 'finished', False))
         # ERROR: diverged or in a fallback
         last = getattr(node, '_last', None)
-        if isinstance(last, tuple) and len(last) >= 2 and not math.isfinite(last[1]):
+        # (a multichannel node's u and y are arrays: every entry counts)
+        if isinstance(last, tuple) and len(last) >= 2 and not np.isfinite(last[1]).all():
             raise_to(DiagnosticStatus.ERROR, 'non-finite output')
         yk = getattr(node, '_yk', 0.0)
-        if isinstance(yk, float) and not math.isfinite(yk):
+        if isinstance(yk, (float, np.ndarray)) and not np.isfinite(yk).all():
             raise_to(DiagnosticStatus.ERROR, 'non-finite y')
         bad = c.get('core_bad_samples', 0)
         if prev and bad > prev.get('core_bad_samples', 0):

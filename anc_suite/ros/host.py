@@ -83,22 +83,27 @@ class FrameStream:
 
     ``publisher`` is an :class:`anc_suite.ros.publish.ScalarPublisher` (its ``publish_frame``).
     A frame is closed when full or when the index jumps; closed frames wait in a queue until
-    :meth:`FrameStreams.publish_one` sends them (one message per frame)."""
+    :meth:`FrameStreams.publish_one` sends them (one message per frame). ``channels`` > 1: each
+    sample is that many values, a frame is channels × samples."""
 
-    __slots__ = ('pub', 'frame', '_buf', '_n', '_k0', 'ready', 'sent')
+    __slots__ = ('pub', 'frame', 'channels', '_buf', '_n', '_k0', 'ready', 'sent')
 
-    def __init__(self, publisher: Any, frame: int):
+    def __init__(self, publisher: Any, frame: int, channels: int = 1):
         if frame < 1:
             raise ValueError(f'frame must be >= 1 sample, got {frame}')
+        if channels < 1:
+            raise ValueError(f'channels must be >= 1, got {channels}')
         self.pub = publisher
         self.frame = int(frame)
-        self._buf = np.empty(self.frame)
+        self.channels = int(channels)
+        self._buf = np.empty(self.frame) if channels == 1 else np.empty((self.frame, channels))
         self._n = 0
         self._k0 = 0
         self.ready: deque[tuple[int, np.ndarray]] = deque()
         self.sent = 0
 
-    def push(self, k: int, value: float) -> None:
+    def push(self, k: int, value) -> None:
+        """Sample k's value (``channels`` values when > 1)."""
         n = self._n
         if n and k != self._k0 + n:
             self.close()
@@ -139,8 +144,8 @@ class FrameStreams:
         self.streams: list[FrameStream] = []
         self._next = 0
 
-    def add(self, publisher: Any, frame: int | None = None) -> FrameStream:
-        s = FrameStream(publisher, self.frame if frame is None else frame)
+    def add(self, publisher: Any, frame: int | None = None, channels: int = 1) -> FrameStream:
+        s = FrameStream(publisher, self.frame if frame is None else frame, channels)
         self.streams.append(s)
         return s
 
@@ -290,6 +295,8 @@ class ControlHost:
         self._dither: Callable[[int], float] | None = None
         self._u_prev: float | None = None
         self._y = self._x = 0.0
+        #: u(k) without a driving controller: 0.0, or K zeros for a plant of K actuators
+        self.zero_u: Any = 0.0
         self._delta: float | None = None
         self.stats = TickStats(dt)
 
@@ -302,9 +309,10 @@ class ControlHost:
         """``delta(k)`` → δ(k), called once per sample before the controllers."""
         self._dither = delta
 
-    def stream(self, publisher: Any, frame: int | None = None) -> FrameStream:
-        """A framed stream over a ScalarPublisher (push from the clock thread)."""
-        return self.streams.add(publisher, frame)
+    def stream(self, publisher: Any, frame: int | None = None, channels: int = 1) -> FrameStream:
+        """A framed stream over a ScalarPublisher (push from the clock thread); ``channels``
+        values a sample when > 1."""
+        return self.streams.add(publisher, frame, channels)
 
     def select(self, topic: str | None) -> None:
         """The controller publishing on ``topic`` drives (None / unknown: none, u = 0); call at
@@ -314,12 +322,13 @@ class ControlHost:
         self._others = [c for c in self.controllers.values() if c is not self.active]
 
     def control(self, k: int, y: float, x: float = math.nan) -> float:
-        """u(k) of the active controller from y(k) (and x(k)); 0.0 without one."""
+        """u(k) of the active controller from y(k) (and x(k)); :attr:`zero_u` without one.
+        With a multichannel plant y(k) and u(k) are arrays (M and K values)."""
         self._y, self._x = y, x
         self._delta = self._dither(k) if self._dither is not None else None
         active = self.active
         if active is None:
-            return 0.0
+            return self.zero_u
         return active.host_step(k, y, self._u_prev, self._delta, x)
 
     def finish(self, k: int, u_applied: float, deadline: float | None = None) -> None:

@@ -11,7 +11,7 @@ from rclpy.qos import DurabilityPolicy
 from rclpy.subscription import RCLError
 from std_msgs.msg import Float64MultiArray
 
-from anc_msgs_py import cdr, sample_qos
+from anc_msgs_py import cdr, codec, sample_qos
 
 
 class PublishFailures:
@@ -66,7 +66,12 @@ class ScalarPublisher:
             self.failures(exc)
 
     def publish_frame(self, k0: int, values: np.ndarray) -> None:
-        """Publish ``values`` (float64) as one frame starting at sample ``k0``."""
+        """Publish ``values`` (float64) as one frame starting at sample ``k0``: one
+        dimension, a single-channel frame; (samples, channels), a channels × samples frame
+        (:func:`anc_msgs_py.codec.encode_channels`)."""
+        if values.ndim == 2:
+            publish_counted(self.pub, codec.encode_channels_bytes(k0, values.T), self.failures)
+            return
         publish_counted(self.pub, self._raw.frame(k0, values), self.failures)
 
     def publish_if_heard(self, k: int, value: float) -> None:

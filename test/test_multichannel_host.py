@@ -1,0 +1,118 @@
+"""A multichannel plant (K actuators × M sensors) in the realtime host: the multichannel FxLMS
+composed into the plant's sample clock. Driven in lockstep it gives the samples of
+simulate_multichannel bit for bit; its streams are channels × samples frames; what it cannot
+take is refused with the reason."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from anc_compose.simulate_multichannel import simulate_multichannel
+from anc_control.blas import single_blas_thread
+from anc_msgs_py import codec
+from anc_suite.testing import (
+    ros_context_fixture,  # noqa: F401  (the ros_context fixture)
+    unique_namespace,
+)
+
+pytestmark = pytest.mark.ros
+
+
+def _paths(tmp_path, M=2, K=3, L=12, seed=0):
+    """Random decaying paths (u(k) first reaches y(k+1)) in .npy files, as a user gives them."""
+    rng = np.random.default_rng(seed)
+    S = rng.standard_normal((M, K, L)) * np.exp(-0.4 * np.arange(L))
+    S[:, :, :2] = 0.0
+    P = rng.standard_normal((M, 6)) * np.exp(-0.3 * np.arange(6))
+    np.save(tmp_path / 's.npy', S)
+    np.save(tmp_path / 'p.npy', P)
+    return str(tmp_path / 's.npy'), str(tmp_path / 'p.npy')
+
+
+PLANT = {'plant': 'fir', 'dt': 1 / 2000, 'disturbance_frequency_hz': 110.0, 'noise_std': 0.001,
+         'u_min': -5.0, 'u_max': 5.0}
+CONTROLLER = {'model_taps': 12, 'dither_amplitude': 0.02, 'adapt_after': 1500, 'mu': 0.05,
+              'fir_length': 4}
+
+
+def _host(ros_context, s, p, n, seed, **ctl):
+    from anc_suite.nodes.realtime_host import build_host
+
+    over = {'plant': {**PLANT, 'secondary_path': s, 'primary_path': p, 'seed': seed,
+                      'actuation_topic': 'fxlms/u', 'max_samples': n, 'host_frame_s': 0.005},
+            'fxlms': {**CONTROLLER, 'seed': seed + 1, **ctl}}
+    return build_host(over, context=ros_context, namespace=unique_namespace())
+
+
+def test_multichannel_host_in_lockstep_equals_simulate_multichannel(ros_context, tmp_path):
+    s, p = _paths(tmp_path)
+    n, seed = 3000, 4
+    plant = _host(ros_context, s, p, n, seed)
+    try:
+        assert plant.channels == (2, 3)
+        ctrl = plant.host_nodes[0]
+        assert ctrl.get_name() == 'fxlms' and (ctrl.core.M, ctrl.core.K) == (2, 3)
+        plant.keep_history(n)
+        sent = {}
+        for st in plant.host.streams.streams:
+            topic = '/'.join(st.topic.split('/')[-2:])
+            st.pub.pub = _Sent(st.pub.pub, sent.setdefault(topic, []))
+        plant.host_start(clock=False)
+        with single_blas_thread():
+            for _ in range(n):
+                plant.host_tick()
+        h = plant.history
+        counters = ctrl.counters()
+    finally:
+        plant.destroy_node()
+    ref = simulate_multichannel({**PLANT, 'secondary_path': s, 'primary_path': p},
+                                CONTROLLER, n, seed=seed)
+    np.testing.assert_array_equal(h['y'], ref.y)
+    np.testing.assert_array_equal(h['u'], ref.u)
+    assert counters['processed'] == n
+    assert float(np.mean(ref.attenuation_db)) > 10.0, ref.attenuation_db   # it controls
+    # every index once, as channels × samples frames: y and d 2 channels, u 3, x 1
+    for topic, width, want in (('plant/y', 2, h['y']), ('plant/d', 2, h['d']),
+                               ('plant/u', 3, h['u']), ('fxlms/u', 3, h['u_cmd']),
+                               ('plant/x', 1, h['x'])):
+        frames = [codec.decode_channels_bytes(raw) for raw in sent[topic]]
+        assert [k0 for k0, _ in frames] == list(range(0, n, 10)), topic       # 5 ms frames
+        got = np.concatenate([v for _, v in frames], axis=1)
+        assert got.shape == (width, n), topic
+        np.testing.assert_array_equal(got, want.T if width > 1 else want[None, :])
+
+
+class _Sent:
+    """A stream's rclpy publisher that keeps the bytes of every message it sends."""
+
+    def __init__(self, pub, out: list):
+        self._pub, self._out = pub, out
+        self.topic_name = pub.topic_name
+
+    def publish(self, raw):
+        self._out.append(bytes(raw))
+        self._pub.publish(raw)
+
+    def __getattr__(self, name):
+        return getattr(self._pub, name)
+
+
+def test_what_a_multichannel_host_refuses(ros_context, tmp_path):
+    from anc_suite.nodes.plant import PlantSimulator
+    from anc_suite.nodes.realtime_host import build_host
+    from anc_suite.ros.graph import to_parameters
+
+    s, p = _paths(tmp_path)
+    plant = {**PLANT, 'secondary_path': s, 'primary_path': p, 'actuation_topic': 'fxlms/u'}
+    with pytest.raises(ValueError, match='runs in realtime_host'):
+        PlantSimulator(parameter_overrides=to_parameters(plant), context=ros_context,
+                       namespace=unique_namespace())
+    with pytest.raises(ValueError, match=r"\['str'\] are single-channel"):
+        build_host({'plant': {**plant, 'host_controllers': ['fxlms', 'str']}},
+                   context=ros_context, namespace=unique_namespace())
+    with pytest.raises(ValueError, match='sensors 3, actuators 3, but the plant has 2 sensors'):
+        build_host({'plant': plant, 'fxlms': {'sensors': 3}}, context=ros_context,
+                   namespace=unique_namespace())
+    with pytest.raises(ValueError, match='dither node is single-channel'):
+        build_host({'plant': plant, 'fxlms': {'dither_source': 'topic'}}, context=ros_context,
+                   namespace=unique_namespace())
