@@ -18,6 +18,8 @@ def _check(group: str, name: str, case: Any, where: str) -> dict:
     from anc_compose.registry import CONTROLLERS
 
     need, may = _KEYS[group]
+    if group == 'hosts' and isinstance(case, dict) and 'params' in case:
+        need, may = {'params', 'controllers', 'rate_hz'}, {'channels'}
     if not isinstance(case, dict) or not need <= set(case) <= need | may:
         raise ValueError(f'{where}: {group}.{name} needs {sorted(need)} (and may have '
                          f'{sorted(may)}), got {case!r}')
@@ -27,6 +29,14 @@ def _check(group: str, name: str, case: Any, where: str) -> dict:
                 and period & (period - 1) == 0 and isinstance(case['params'], str)):
             raise ValueError(f'{where}: {group}.{name}: rate_hz a positive integer, period a power '
                              f'of two (frames), params a parameter file, got {case!r}')
+        return dict(case)
+    if group == 'hosts' and 'params' in case:
+        if not (isinstance(case['params'], str) and case['controllers'] == ['fxlms']
+                and isinstance(case['rate_hz'], int) and case['rate_hz'] > 0
+                and (int(case.get('channels', 2)) >= 2)):
+            raise ValueError(f'{where}: {group}.{name}: params a parameter file of a '
+                             'multichannel plant, controllers [fxlms], rate_hz a positive integer, '
+                             f'channels >= 2 if given, got {case!r}')
         return dict(case)
     ctrls = case['controllers'] if group == 'hosts' else [case['controller']]
     if case['experiment'] not in EXPERIMENTS or not ctrls or any(c not in CONTROLLERS

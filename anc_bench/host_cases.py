@@ -23,10 +23,20 @@ from anc_suite.ros.shm import clean_shm
 from anc_suite.ros.shm import shm_files as _shm_files
 
 #: host case → (experiment, controllers composed, driving topic, rate): the ``hosts`` of
-#: ``config/bench.yaml`` (the first controller drives the plant)
-HOST_CASES = {n: (c['experiment'], list(c['controllers']),
+#: ``config/bench.yaml`` (the first controller drives the plant); a case with ``params`` (a
+#: parameter file, relative to the source tree) runs that file, its experiment is the file's name
+HOST_CASES = {n: (c.get('experiment') or Path(c['params']).stem, list(c['controllers']),
                   CONTROLLERS[c['controllers'][0]].topic, int(c['rate_hz']))
               for n, c in bench_cases()['hosts'].items()}
+
+#: host case → (its parameter file, the channels of a synthetic square plant or 0): the cases
+#: with ``params`` (a multichannel plant's; ``channels: N`` replaces its paths by N × N random
+#: decaying paths of the same length, written next to the bag)
+HOST_PARAMS = {n: (c['params'], int(c.get('channels', 0)))
+               for n, c in bench_cases()['hosts'].items() if c.get('params')}
+
+#: the topics of a multichannel host that carry channels × samples frames
+MULTICHANNEL_TOPICS = ('plant/y', 'plant/d', 'plant/u', 'fxlms/u')
 
 
 #: host case → its live changes: (fraction of the run, node, parameter, value); value None: × 2
@@ -68,17 +78,46 @@ def _expected_topics(controllers: list[str]) -> list[str]:
     return out
 
 
-def _bag_check(bag: Path, samples: int, controllers: list[str], dt: float) -> dict:
+def _channel_series(bag: Path, topics) -> dict:
+    """The multichannel topics of a bag as the checks read a series (samples, indices, gaps,
+    duplicates); the channels in ``channels``."""
+    from types import SimpleNamespace
+
+    from anc_suite.bag import analysis, reader
+
+    names = reader.open_summary(bag).topics
+    out = {}
+    for rel in topics:
+        name = next((n for n in names if n.lstrip('/').endswith(rel)), None)
+        if name is None:
+            continue
+        r = analysis.read_channels(bag, name)
+        out[rel] = SimpleNamespace(samples=int(r['indices'].size), indices=r['indices'],
+                                   gaps=r['gaps'], duplicates=r['duplicates'],
+                                   channels=int(r['values'].shape[1]))
+    return out
+
+
+def _bag_check(bag: Path, samples: int, controllers: list[str], dt: float,
+               channels: int = 1) -> dict:
     """Every expected topic has indices 0 … samples−1 (at least) exactly once; the late ticks
-    and the histograms from the timing topics."""
+    and the histograms from the timing topics. ``channels`` > 1: a multichannel host's bag
+    (:data:`MULTICHANNEL_TOPICS` read as channels, no dither topic)."""
     from anc_suite.bag import reader
     from anc_suite.ros.host import HIST_EDGES_US
 
-    data = reader.read_bag(bag)
+    multi = channels > 1
+    data = reader.read_bag(bag, topics=None if not multi else [
+        t for t in reader.open_summary(bag).topics
+        if not any(t.lstrip('/').endswith(m) for m in MULTICHANNEL_TOPICS)])
     by_rel = {name.split('/', 2)[-1] if name.count('/') > 2 else name.lstrip('/'): s
               for name, s in data.series.items()}
+    expected = _expected_topics(controllers)
+    if multi:
+        by_rel.update(_channel_series(bag, MULTICHANNEL_TOPICS))
+        expected = [t for t in expected if not t.endswith('dither/delta')]
     topics, complete = {}, True
-    for rel in _expected_topics(controllers):
+    for rel in expected:
         s = by_rel.get(rel)
         ok = (s is not None and s.samples > 0 and s.duplicates == 0 and s.gaps == 0
               and int(s.indices[0]) == 0 and int(s.indices[-1]) >= samples - 1)
@@ -167,8 +206,18 @@ def _host_commands(name: str, ns: str, samples: int, bag: Path) -> tuple[list[st
     from anc_compose.experiment import config_dir
 
     experiment, ctrls, topic, _rate = HOST_CASES[name]
+    params, channels = HOST_PARAMS.get(name, ('', 0))
+    source = config_dir().parent / params if params else config_dir() / f'{experiment}.yaml'
     doc = {str(k).split('/')[-1]: v for k, v in yaml.safe_load(
-        (config_dir() / f'{experiment}.yaml').read_text(encoding='utf-8')).items()}
+        source.read_text(encoding='utf-8')).items()}
+    if params:
+        plant = doc['plant']['ros__parameters']
+        for key in ('secondary_path', 'primary_path'):
+            path = Path(plant[key])
+            plant[key] = str(path if path.is_absolute() else config_dir().parent / path)
+        if channels:
+            plant['secondary_path'], plant['primary_path'] = _synthetic_paths(
+                bag.parent, channels, plant['secondary_path'])
     doc['plant']['ros__parameters'].update(
         mode='realtime', max_samples=samples, start_delay_s=30.0, host_controllers=list(ctrls),
         actuation_topic=topic)
@@ -179,6 +228,24 @@ def _host_commands(name: str, ns: str, samples: int, bag: Path) -> tuple[list[st
     rec = [*_executable(registry.executable('recorder')), *common, '-p', f'output:={bag}']
     host = [*_executable('realtime_host'), *common]
     return rec, host
+
+
+def _synthetic_paths(where: Path, n: int, like: str) -> tuple[str, str]:
+    """An n × n plant with paths as long as those of ``like`` (an (M, K, L) file): random,
+    decaying over the length, a dead time of 3 + (m + k) mod 4 samples, and n primary paths,
+    seeded; written to ``where`` (.npy). The cost of an n × n controller on a room's
+    lengths, not a room."""
+    L = int(np.load(like, mmap_mode='r').shape[2])
+    rng = np.random.default_rng(8)
+    S = rng.standard_normal((n, n, L)) * np.exp(-np.arange(L) / (0.2 * L))
+    for m in range(n):
+        for k in range(n):
+            S[m, k, :3 + (m + k) % 4] = 0.0
+    P = rng.standard_normal((n, L)) * np.exp(-np.arange(L) / (0.2 * L))
+    s_path, p_path = where / f'synthetic{n}x{n}_secondary.npy', where / f'synthetic{n}_primary.npy'
+    np.save(s_path, 0.3 * S)
+    np.save(p_path, P)
+    return str(s_path), str(p_path)
 
 
 def _drive_events(host: subprocess.Popen, log: Path, events, duration_s: float, env: dict,
@@ -227,6 +294,23 @@ def _event_windows(text: str, events: list[dict], late_k, rate_hz: int) -> list[
     return out
 
 
+def _plant_channels(name: str) -> int:
+    """The sensors of a case's plant (1 for the paper's experiments)."""
+    params, channels = HOST_PARAMS.get(name, ('', 0))
+    if not params:
+        return 1
+    if channels:
+        return channels
+    import yaml
+
+    from anc_compose.experiment import config_dir
+
+    doc = yaml.safe_load((config_dir().parent / params).read_text(encoding='utf-8'))
+    path = Path(doc['plant']['ros__parameters']['secondary_path'])
+    path = path if path.is_absolute() else config_dir().parent / path
+    return int(np.load(path, mmap_mode='r').shape[0])
+
+
 def run_realtime_host(name: str, duration_s: float, refs: dict) -> dict:
     """A ``realtime-host-*`` case (:data:`HOST_CASES`), with ``refs`` (:func:`run_references`
     at its rate) merged in: the recorder
@@ -259,7 +343,8 @@ def run_realtime_host(name: str, duration_s: float, refs: dict) -> dict:
                     _stop(rec, grace_s=30.0)
             text = logs['host'].read_text(errors='replace')
             report = _host_report(text)
-            check = _bag_check(bag, samples, ctrls, 1.0 / rate)
+            channels = _plant_channels(name)
+            check = _bag_check(bag, samples, ctrls, 1.0 / rate, channels)
     finally:
         removed = clean_shm(shm_before)
     late_k = check.pop('_late_k', None)

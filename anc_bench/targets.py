@@ -40,6 +40,9 @@ TARGETS = [
      ('realtime-host-magnetostrictive-str-2khz', 'late_fraction'), '<=', 0.001),
     ('realtime-host-duct-pdc-3khz-late', 'realtime-host-duct-pdc-3khz late fraction <= 0.1 %',
      ('realtime-host-duct-pdc-3khz', 'late_fraction'), '<=', 0.001),
+    ('realtime-host-room4x4-2khz-late',
+     'realtime-host-room4x4-2khz (the 4 x 4 room, multichannel FxLMS) late fraction <= 0.1 %',
+     ('realtime-host-room4x4-2khz', 'late_fraction'), '<=', 0.001),
     ('realtime-host-bags-complete', 'realtime-host-*: the recorder (own process) has every index '
      'of every topic once', ('all', 'realtime-host-', 'bag_complete'), '>=', 1.0),
     ('realtime-host-swap-late', 'realtime-host-swap: <= 2 late ticks in the 100 ms after each live '

@@ -431,8 +431,8 @@ class MultichannelFxLMS(Core):
             x = self._vector('x', x, self.J)
         delta = self._dither(dither)
         lim = p['y_limit']
-        good = bool(np.isfinite(y).all() and np.isfinite(x).all()
-                    and np.abs(y).max() <= lim and np.abs(x).max() <= lim)
+        ay, ax = float(np.abs(y).max()), float(np.abs(x).max())     # NaN: not <= lim
+        good = ay <= lim and ax <= lim and ay < math.inf and ax < math.inf
         self._k += 1
         if self._probe is not None:
             delta = self._probed(delta, y, x, good)
@@ -554,6 +554,11 @@ class MultichannelFxLMS(Core):
             self._cnt['model_resets'] += 1
 
     # ------------------------------------------------------------------ diagnostics
+    @property
+    def bad_samples(self) -> int:
+        """The samples counted bad so far (``diagnostics()['bad_samples']``, without the dict)."""
+        return self._cnt['bad_samples']
+
     def diagnostics(self) -> dict:
         """Counters: ``samples``, ``bad_samples``, ``bad_inputs`` (non-finite or implausible
         dither entries replaced by 0), ``saturated`` (clipped u entries), ``fir_resets``,

@@ -865,7 +865,45 @@ def _mc_at(pos, slot, n):
     return p
 
 
-_mc_at_nb: Callable = _mc_at       # compiled by compiled() (the loops call this name)
+_mc_at_nb: Callable = _mc_at       # compiled by compiled() (the loops call these names)
+
+
+def _mc_lag_sums(S, m, B, b0, col, out):
+    """out[k] = Σ_i S[m, i, k]·B[b0 + i, c] over the lags i, left to right from 0.0, with c = k
+    (col < 0) or c = col: four actuators' sums side by side in registers (independent chains),
+    each in the reference's order."""
+    L, K = S.shape[1], S.shape[2]
+    k = 0
+    while k + 4 <= K:
+        a0 = a1 = a2 = a3 = 0.0
+        if col < 0:
+            for i in range(L):
+                a0 += S[m, i, k] * B[b0 + i, k]
+                a1 += S[m, i, k + 1] * B[b0 + i, k + 1]
+                a2 += S[m, i, k + 2] * B[b0 + i, k + 2]
+                a3 += S[m, i, k + 3] * B[b0 + i, k + 3]
+        else:
+            for i in range(L):
+                b = B[b0 + i, col]
+                a0 += S[m, i, k] * b
+                a1 += S[m, i, k + 1] * b
+                a2 += S[m, i, k + 2] * b
+                a3 += S[m, i, k + 3] * b
+        out[k] = a0
+        out[k + 1] = a1
+        out[k + 2] = a2
+        out[k + 3] = a3
+        k += 4
+    while k < K:
+        a0 = 0.0
+        c = k if col < 0 else col
+        for i in range(L):
+            a0 += S[m, i, k] * B[b0 + i, c]
+        out[k] = a0
+        k += 1
+
+
+_mc_lag_sums_nb: Callable = _mc_lag_sums
 
 
 def _mc_models_ref(S, xb, xhb, db, dfb, yinb, yfb, pos, y, x, good, notch, h, rho, fit, mu_s,
@@ -940,65 +978,61 @@ def _mc_models_loops(S, xb, xhb, db, dfb, yinb, yfb, pos, y, x, good, notch, h, 
         for m in range(M):
             yfb[q, m] = target[m]
             yfb[q + nf, m] = target[m]
-    per = np.zeros((M, K))
-    for i in range(L):
-        for m in range(M):
-            for k in range(K):
-                per[m, k] += S[m, i, k] * db[pd + i, k]
+    per = np.empty(K)
     for m in range(M):
+        _mc_lag_sums_nb(S, m, db, pd, -1, per)
         acc = 0.0
         for k in range(K):
-            acc += per[m, k]
+            acc += per[k]
         f[m] = y[m] - acc if good else 0.0
-    a = np.zeros((M, K, J))
-    for i in range(L):
-        for j in range(J):
-            xi = xb[px + i, j]
-            for m in range(M):
-                for k in range(K):
-                    a[m, k, j] += S[m, i, k] * xi
     nx = xb.shape[0] // 2
+    nh = xhb.shape[0] // 2
+    ph = pos[MC_XH] - 1
+    if ph < 0:
+        ph = nh - 1
+    for j in range(J):
+        for m in range(M):
+            _mc_lag_sums_nb(S, m, xb, px, j, per)
+            for k in range(K):
+                xhb[ph, m, k, j] = per[k]
+                xhb[ph + nh, m, k, j] = per[k]
+    pos[MC_XH] = ph
     p = _mc_at_nb(pos, MC_X, nx)
     for j in range(J):
         v = x[j] if good else 0.0
         xb[p, j] = v
         xb[p + nx, j] = v
-    nh = xhb.shape[0] // 2
-    p = _mc_at_nb(pos, MC_XH, nh)
-    for m in range(M):
-        for k in range(K):
-            for j in range(J):
-                xhb[p, m, k, j] = a[m, k, j]
-                xhb[p + nh, m, k, j] = a[m, k, j]
     if not (fit and notch):
         return True
-    per[:] = 0.0
     sq = np.zeros(K)
     for i in range(L):
         for k in range(K):
             sq[k] += dfb[pdf + i, k] * dfb[pdf + i, k]
-        for m in range(M):
-            for k in range(K):
-                per[m, k] += S[m, i, k] * dfb[pdf + i, k]
     dd = 0.0
     for k in range(K):
         dd += sq[k]
+    ok = True
     if dd > 0.0:
         coef = mu_s / (eps + dd)
         for m in range(M):
+            _mc_lag_sums_nb(S, m, dfb, pdf, -1, per)
             acc = 0.0
             for k in range(K):
-                acc += per[m, k]
+                acc += per[k]
             gm = coef * (target[m] - acc)
             for i in range(L):
                 for k in range(K):
-                    S[m, i, k] += gm * dfb[pdf + i, k]
-    bad = 0.0
+                    v = S[m, i, k] + gm * dfb[pdf + i, k]
+                    S[m, i, k] = v
+                    if v - v != 0.0:        # inf or NaN
+                        ok = False
+        return ok
     for m in range(M):
         for i in range(L):
             for k in range(K):
-                bad += S[m, i, k] * 0.0     # NaN once any entry is inf or NaN
-    return bad == 0.0
+                if S[m, i, k] - S[m, i, k] != 0.0:
+                    return False
+    return True
 
 
 def _mc_output_ref(W, f, xhb, xb, db, ub, dfb, pos, delta, mu, normalized, adapt, eps, gain,
@@ -1365,7 +1399,7 @@ def compiled() -> dict[str, Callable]:
     global _seq_dot_nb, _rls_scale_nb, _rls_update_nb, _mv_sum_nb, _push_nb, _arx_copy_nb
     global _notch_fit_nb, _linear_advance_nb, _fma_nb, _horner_step_nb, _schur_cohn_nb
     global _poles_inside_scaled_nb, _cdiv_nb, _str_regressor_nb, _play_nb, _add_columns_nb
-    global _mc_at_nb
+    global _mc_at_nb, _mc_lag_sums_nb
     if not _COMPILED:
         if not _load_numba():
             raise RuntimeError(f'the compiled kernels need numba ({_NUMBA_ERROR})')
@@ -1387,6 +1421,7 @@ def compiled() -> dict[str, Callable]:
         _linear_advance_nb = _jit(_linear_advance_loops)
         _play_nb = _jit(_play)
         _mc_at_nb = _jit(_mc_at)
+        _mc_lag_sums_nb = _jit(_mc_lag_sums)
         made = {'rls_update': _rls_update_nb, 'mv_sum': _mv_sum_nb, 'arx_copy': _arx_copy_nb,
                 'linear_advance': _linear_advance_nb, 'schur_cohn': _schur_cohn_nb,
                 'poles_inside_scaled': _poles_inside_scaled_nb}

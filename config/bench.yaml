@@ -8,7 +8,9 @@
 #   hosts:   `realtime_host` with the recorder in its own process: `experiment`, `controllers`
 #            (composed in the host; the first drives the plant), `rate_hz`, `events` (live
 #            changes: [fraction of the run, node, parameter, value]; value null: the present
-#            value x 2)
+#            value x 2); or `params` (a parameter file, relative to the source tree: a
+#            multichannel plant's) in place of `experiment`, with `channels: N` for N x N
+#            random paths of the file's length in place of its paths
 #   audio:   `audio_io` on a JACK server (dummy driver) at `rate_hz`, `period` frames a
 #            callback, the simulated rig between its ports, control at the card's rate: `params`
 #            (the adapter's and its controller's parameter file, relative to the source tree)
@@ -36,6 +38,8 @@ hosts:
       - [0.5, pdc, eta, null]
       - [0.7, plant, actuation_topic, str/u]
       - [0.85, str, forgetting, 0.9995]
+  realtime-host-room4x4-2khz: {params: examples/room/room4x4_host.yaml, controllers: [fxlms], rate_hz: 2000}
+  realtime-host-8x8-2khz: {params: examples/room/room4x4_host.yaml, controllers: [fxlms], rate_hz: 2000, channels: 8}
 audio:
   audio-jack-16khz: {rate_hz: 16000, period: 32, params: examples/rig/jack_str.yaml}
   audio-jack-48khz: {rate_hz: 48000, period: 64, params: examples/rig/jack_str.yaml}

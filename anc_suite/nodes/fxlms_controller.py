@@ -168,14 +168,11 @@ class MultichannelFxlmsController(FxlmsController):
         self._hn = n
 
     def host_core_step(self, core, k: int, y, u_prev, delta, x: float):
-        """u(k) (K values) from y(k) (M values) and x(k); a bad y is logged (throttled) as
-        the single-channel nodes do."""
-        bound = self.SUSPECT_Y
-        if math.isfinite(x) and bool(np.all(np.abs(y) <= min(bound, core.y_limit))):
-            return core.step(y, x=x, u_prev=u_prev)
-        before = core.diagnostics()['bad_samples']
+        """u(k) (K values) from y(k) (M values) and x(k); a sample the core counted bad is
+        logged (throttled) as the single-channel nodes do."""
+        before = core.bad_samples
         u = core.step(y, x=x, u_prev=u_prev)
-        n = core.diagnostics()['bad_samples']
+        n = core.bad_samples
         if n > before:
             self.get_logger().warning(
                 f'non-finite/implausible y({k}) or x({k}) = {x!r}: safe output, no update '
