@@ -398,6 +398,27 @@ def test_quick_bench_host_cases(tmp_path):
             assert 0.0 <= case[ref] <= 1.0
         hist = case['histograms']
         assert sum(hist['tick_lateness']) == sum(hist['u_latency']) == case['ticks']
-    swap = doc['cases'][-1]
+    swap = next(c for c in doc['cases'] if c['name'] == 'realtime-host-swap-magnetostrictive-2khz')
     assert [(e['node'], e['parameter']) for e in swap['events']] == [
         ('plant', 'actuation_topic'), ('pdc', 'eta'), ('plant', 'actuation_topic'), ('str', 'forgetting')]
+
+
+def test_a_multichannel_host_case_runs_its_file_with_synthetic_paths(tmp_path):
+    """realtime-host-8x8-2khz: the room's parameter file with 8 × 8 random paths of the room's
+    length written next to the bag, every section matching the nodes under the namespace."""
+    import yaml
+
+    from anc_bench import host_cases
+
+    bag = tmp_path / 'bag'
+    rec, host = host_cases._host_commands('realtime-host-8x8-2khz', '/ns', 1000, bag)
+    pf = next(Path(a) for a in host if a.endswith('.yaml'))
+    doc = yaml.safe_load(pf.read_text())
+    plant = doc['/**/plant']['ros__parameters']
+    assert plant['max_samples'] == 1000 and plant['actuation_topic'] == 'fxlms/u'
+    S, P = np.load(plant['secondary_path']), np.load(plant['primary_path'])
+    room = np.load(Path(__file__).resolve().parents[1] / "examples/room/room4x4_secondary.npy")
+    assert S.shape == (8, 8, room.shape[2]) and P.shape == (8, room.shape[2])
+    assert np.all(S[:, :, :3] == 0.0) and host_cases._plant_channels('realtime-host-8x8-2khz') == 8
+    assert host_cases._plant_channels('realtime-host-room4x4-2khz') == 4
+    assert '/**/fxlms' in doc

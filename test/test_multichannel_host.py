@@ -4,6 +4,8 @@ simulate_multichannel bit for bit; its streams are channels × samples frames; w
 take is refused with the reason."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,7 @@ from anc_compose.simulate_multichannel import simulate_multichannel
 from anc_control.blas import single_blas_thread
 from anc_msgs_py import codec
 from anc_suite.testing import (
+    console_fixture,  # noqa: F401  (the console fixture)
     ros_context_fixture,  # noqa: F401  (the ros_context fixture)
     unique_namespace,
 )
@@ -116,3 +119,50 @@ def test_what_a_multichannel_host_refuses(ros_context, tmp_path):
     with pytest.raises(ValueError, match='dither node is single-channel'):
         build_host({'plant': plant, 'fxlms': {'dither_source': 'topic'}}, context=ros_context,
                    namespace=unique_namespace())
+
+
+def test_the_executable_records_the_room_by_channels(console, tmp_path):
+    """``realtime_host`` (console script) with examples/room/room4x4_host.yaml in lockstep, a
+    recorder in another process started first: the bag holds plant/y (4 channels) and fxlms/u
+    (4 channels) with every index once, equal to simulate_multichannel's samples bit for bit,
+    and ``anc bag info --channels`` reads them."""
+    import subprocess
+    import sys
+
+    import yaml
+
+    from anc_suite.bag import analysis
+
+    root = Path(__file__).resolve().parents[1]
+    doc = yaml.safe_load((root / 'examples' / 'room' / 'room4x4_host.yaml').read_text())
+    plant = doc['plant']['ros__parameters']
+    for key in ('secondary_path', 'primary_path'):
+        plant[key] = str(root / plant[key])
+    n = 2000
+    plant.update(mode='lockstep', max_samples=n, wait_for_subscribers=1, start_delay_s=30.0)
+    pf = tmp_path / 'room.yaml'
+    pf.write_text(yaml.safe_dump(doc))
+    bag = tmp_path / 'bag'
+    rec = console.start('bag_recorder', *console.ros_args(f'output:={bag}'))
+    try:
+        proc = console.start('realtime_host', *console.ros_args(
+            params_file=console.params_file(pf)))
+        assert proc.wait(120.0) == 0, proc.output()[-2000:]
+    finally:
+        assert rec.interrupt(30.0) == 0
+    ctl = dict(doc['fxlms']['ros__parameters'])
+    seed = plant['seed']
+    assert ctl.pop('seed') == seed + 1          # simulate_multichannel's dither seed
+    ref = simulate_multichannel({k: plant[k] for k in (
+        'secondary_path', 'primary_path', 'dt', 'disturbance_frequency_hz', 'noise_std', 'u_min',
+        'u_max')}, ctl, n, seed=seed)
+    for topic, want in (('plant/y', ref.y), ('fxlms/u', ref.u)):
+        name = next(t for t in analysis.bag_reader.open_summary(bag).topics if t.endswith(topic))
+        r = analysis.read_channels(bag, name)
+        assert r['duplicates'] == 0 and r['gaps'] == 0 and r['malformed'] == 0, topic
+        assert list(r['indices']) == list(range(n)), topic
+        np.testing.assert_array_equal(r['values'], want, err_msg=topic)
+    out = subprocess.run([sys.executable, '-m', 'anc_suite.cli', 'bag', 'info', str(bag),
+                          '--channels'], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert '4' in out.stdout and 'plant/y' in out.stdout, out.stdout
