@@ -59,7 +59,9 @@ __all__ = ['MultichannelFxLMS', 'MULTICHANNEL_FXLMS_SCHEMA', 'make_multichannel_
 
 #: regularisation of the normalised steps
 _EPS = 1e-12
-_BLOCK = 1024
+#: dither values drawn at a time (the same stream in any chunks; small enough that a draw
+#: costs a sample clock a few µs)
+_BLOCK = 64
 
 #: the parameters of :class:`MultichannelFxLMS`; a change of one tagged ``structure`` rebuilds
 #: the controller (a reset: W, the models and the histories)

@@ -34,7 +34,12 @@ import numpy as np
 from anc_core.schema import Schema
 
 from .base import REFERENCE_STREAM
-from .disturbance import BLOCK, DisturbanceSource
+from .disturbance import DisturbanceSource
+
+#: samples of sensor and reference noise drawn at a time: the same streams as one draw of the
+#: disturbance module's BLOCK (a generator's values come in order whatever the chunks), in
+#: pieces a sample clock absorbs (4096 × 4 normals took ≈ 300 µs, a late tick every 2 s at 2 kHz)
+_DRAW = 256
 
 __all__ = ['multichannel_class', 'MultichannelFirPlant', 'MultichannelLtiPlant', 'is_multichannel',
            'is_multichannel_ss', 'load_paths']
@@ -290,16 +295,16 @@ class MultichannelFirPlant(DisturbanceSource):
 
     def _draw_noise(self) -> np.ndarray:
         i = self._noise_i
-        if i >= BLOCK:
-            self._noise_buf = self._rng.standard_normal((BLOCK, self.sensors))
+        if i >= _DRAW:
+            self._noise_buf = self._rng.standard_normal((_DRAW, self.sensors))
             i = 0
         self._noise_i = i + 1
         return self.params['noise_std'] * self._noise_buf[i]
 
     def _reference(self) -> float:
         i = self._ref_i
-        if i >= BLOCK:
-            self._ref_buf = self._ref_rng.standard_normal(BLOCK)
+        if i >= _DRAW:
+            self._ref_buf = self._ref_rng.standard_normal(_DRAW)
             i = 0
         self._ref_i = i + 1
         return math.sin(self._ref_phase) + self.params['reference_noise_std'] * float(
@@ -348,7 +353,7 @@ class MultichannelFirPlant(DisturbanceSource):
         p = self.params
         M, K = self.sensors, self.actuators
         self._rng = np.random.default_rng(self.seed)
-        self._noise_buf = self._rng.standard_normal((BLOCK, M))
+        self._noise_buf = self._rng.standard_normal((_DRAW, M))
         self._noise_i = 0
         self._reset_source()
         self._reset_paths()
@@ -359,7 +364,7 @@ class MultichannelFirPlant(DisturbanceSource):
         self.d = self._push_w(self._amp * self._w_unit(0))
         self.noise = self._draw_noise()
         self._ref_rng = np.random.default_rng((self.seed, REFERENCE_STREAM))
-        self._ref_buf = self._ref_rng.standard_normal(BLOCK)
+        self._ref_buf = self._ref_rng.standard_normal(_DRAW)
         self._ref_i = 0
         self._ref_phase = math.remainder(p['reference_phase'], 2.0 * math.pi)
         self.x = self._reference()
