@@ -165,4 +165,10 @@ def test_the_executable_records_the_room_by_channels(console, tmp_path):
     out = subprocess.run([sys.executable, '-m', 'anc_suite.cli', 'bag', 'info', str(bag),
                           '--channels'], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    assert '4' in out.stdout and 'plant/y' in out.stdout, out.stdout
+    assert '4 channels × 2000 samples' in out.stdout and 'plant/y' in out.stdout, out.stdout
+    figs = tmp_path / 'figs'
+    out = subprocess.run([sys.executable, '-m', 'anc_suite.cli', 'bag', 'plot', str(bag),
+                          '--channels', '--out', str(figs)], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert (figs / 'channel_attenuation.png').stat().st_size > 10_000

@@ -646,8 +646,8 @@ def register(subparsers) -> None:
     p.add_argument('--period-samples', type=int, help='disturbance period in samples '
                    '(default: spectral peak of the reference)')
     p.add_argument('--channels', action='store_true',
-                   help='a multichannel topic (channels × samples frames): info and analyze per '
-                        'channel')
+                   help='a multichannel topic (channels × samples frames): info, analyze and plot '
+                        'per channel')
     p.set_defaults(func=_run)
 
 
@@ -746,6 +746,41 @@ def analyze_channels(path, topic: str = DEFAULT_TOPIC, reference_topic: str = 'p
                    'malformed': y['malformed']})
 
 
+def plot_channels(path, out, topic: str = DEFAULT_TOPIC, reference_topic: str = 'plant/d',
+                  reference=None, dt: float | None = None, windows: int = 100) -> dict:
+    """``channel_attenuation.png`` in ``out``: the running attenuation of each channel of a
+    multichannel ``topic`` against ``reference_topic`` of the bag (or ``topic`` of the
+    ``reference`` bag) over ``windows`` windows, and of the summed powers;
+    ``{'figures': [path], 'attenuation_db': final per channel}``."""
+    from anc_control.metrics import running_attenuation_db
+    from anc_suite.bag import plots
+
+    y = read_channels(path, topic)
+    ref = read_channels(reference, topic) if reference is not None else \
+        read_channels(path, reference_topic)
+    common, iy, ir = np.intersect1d(y['indices'], ref['indices'], return_indices=True)
+    if common.size == 0 or y['values'].shape[1] != ref['values'].shape[1]:
+        raise BagError(f'{path}: {y["topic"]} and {ref["topic"]} share no samples of the same '
+                       'channels')
+    yv, rv = y['values'][iy], ref['values'][ir]
+    window = max(1, common.size // max(1, int(windows)))
+    per = [running_attenuation_db(rv[:, j], yv[:, j], window) for j in range(yv.shape[1])]
+    centres = per[0][0]
+    n = centres.size * window
+    overall = 10.0 * np.log10(np.sum(rv[:n] ** 2, axis=1).reshape(-1, window).sum(axis=1)
+                              / np.sum(yv[:n] ** 2, axis=1).reshape(-1, window).sum(axis=1))
+    summary = bag_reader.open_summary(path)
+    dt_value, _src = _dt(summary, dt)
+    scale = dt_value or 1.0
+    final = analyze_channels(path, topic, reference_topic, reference)['attenuation_db']
+    fig = plots.plot_channel_attenuation(
+        (common[0] + centres) * scale, np.stack([d for _, d in per], axis=1),
+        Path(out) / 'channel_attenuation.png', overall_db=overall, final_db=final,
+        time_unit='s' if dt_value else '',
+        title=f'{summary.path.name}: running attenuation per channel ({y["topic"]})')
+    return {'figures': [str(fig)], 'attenuation_db': final}
+
+
 def _run_channels(args) -> dict:
     """``anc bag info|analyze --channels``: the per-channel summary or attenuation, printed."""
     from anc_suite.cli import CliError
@@ -767,4 +802,9 @@ def _run_channels(args) -> dict:
             print(f'  channel {j}: attenuation {v:.2f} dB')
         print(f"  overall: {res['attenuation_overall_db']:.2f} dB")
         return res
-    raise CliError('anc bag plot has no --channels form; use info or analyze')
+    if not args.out:
+        raise CliError('anc bag plot needs --out DIR')
+    res = plot_channels(args.bag, args.out, topic, reference=args.reference, dt=args.dt)
+    for f in res['figures']:
+        print(f)
+    return res

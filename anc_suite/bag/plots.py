@@ -15,7 +15,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 __all__ = ['plot_time_response', 'plot_running_attenuation', 'plot_spectrum', 'plot_model_response',
-           'model_frequency_response', 'welch_spectrum', 'plot_timing_histograms']
+           'model_frequency_response', 'welch_spectrum', 'plot_timing_histograms',
+           'plot_channel_attenuation']
 
 _DPI = 110
 
@@ -273,4 +274,38 @@ def plot_timing_histograms(lateness_us, latency_us, path, *, period_us: float | 
         ax.legend(loc='upper right', fontsize=8)
     axes[0].set_ylabel('ticks')
     fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_channel_attenuation(t_centres, db, path, *, overall_db=None, final_db=None,
+                             title='Running attenuation per channel', time_unit='s') -> Path:
+    """The running attenuation of each channel of a multichannel topic, and overall.
+
+    Parameters
+    ----------
+    t_centres : array_like
+        Window centres (``time_unit``), W values.
+    db : array_like
+        Attenuation per window and channel, (W, C) dB (20·log10 of the RMS ratio).
+    overall_db : array_like, optional
+        Attenuation of the summed powers per window (W values), drawn in black.
+    final_db : array_like, optional
+        Each channel's final attenuation (C values), in the legend.
+    """
+    t_centres = np.asarray(t_centres, dtype=float)
+    db = np.atleast_2d(np.asarray(db, dtype=float))
+    fig, ax = plt.subplots(figsize=(9, 3.8))
+    for j in range(db.shape[1]):
+        label = f'channel {j}'
+        if final_db is not None and np.isfinite(final_db[j]):
+            label += f' (final {final_db[j]:.1f} dB)'
+        ax.plot(t_centres, db[:, j], lw=1, color=f'C{j % 10}', label=label)
+    if overall_db is not None:
+        ax.plot(t_centres, np.asarray(overall_db, dtype=float), lw=1.6, color='k',
+                label='overall (summed powers)')
+    ax.set_xlabel(f'time ({time_unit})' if time_unit else 'sample index')
+    ax.set_ylabel('attenuation (dB)')
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='lower right', fontsize=7, ncol=2 if db.shape[1] > 4 else 1)
     return _save(fig, path)
