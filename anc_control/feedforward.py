@@ -30,6 +30,20 @@ m = ``model_m``): an ``identifier`` node with ``scheme: B`` supplies it in the s
   model, so the tone of x (x_p and the controller's own tonal feedback) leaves the regression and
   the broadband part of u (the dither) identifies F; meant for a tonal reference (a broadband x_p
   is not removed by the notch and biases the estimate: model F offline then). ``none``: x̃ = x.
+
+* **tone tracking** (optional, ``tone_track``): the notch leaves the dither nothing at the tone,
+  the one frequency a tonal W needs, so the model there is interpolation, and a sign flip of the
+  path (or a fast phase change) is never seen by the online model. The
+  :class:`~anc_control.tone_track.ToneTracker` measures S(ω̂) from block phasors of y and of
+  u(k−1) against the unit sinusoid of x̃ (u without its dither and with W held at its value when
+  the block's fit window began; a small sign-alternating tonal probe keeps it excited): complex
+  RLS with forgetting on the differences of consecutive blocks (the disturbance's phasor drops
+  out), an isolated outlier (a step of the disturbance) left out, two in a row taken. Once its
+  estimate is good enough, the model copy gets, at every guard and every block, the least-norm
+  change of its b that makes its response at ω̂ the estimate (poles kept); when the estimate
+  turns by > 90° from the last block's, W's response at the tone is turned back by the same
+  angle (``tone_track_jump: rotate``; ``keep``, ``zero``). Counted in ``tone_track_uses``
+  (model copies corrected) and ``tone_track_jumps``.
 """
 from __future__ import annotations
 
@@ -48,6 +62,7 @@ from anc_control.poles import guarded
 from anc_control.schema import MAX_ORDER, Param, Schema
 from anc_control.supervisor import SUPERVISOR_PARAMS, make_carrier, make_supervisor
 from anc_control.tone import WARMUP, ToneFit, notch
+from anc_control.tone_track import ToneTracker, correct_arx_at, rotate_fir_at
 from anc_core.core import Core
 
 #: ``fit_fir`` and ``fit_arx`` (:mod:`anc_control.fitting`) stay importable from here
@@ -57,6 +72,8 @@ __all__ = ['FeedforwardFxLMS', 'FEEDFORWARD_SCHEMA', 'SECONDARY_MODELS', 'FEEDBA
 SECONDARY_MODELS = ('online', 'given')
 #: the feedback neutralisation's model of the secondary speaker → reference path
 FEEDBACK_MODELS = ('none', 'given', 'online')
+#: what a jump (> 90°) of the tracked S(ω̂) does to W
+TONE_TRACK_JUMPS = ('keep', 'rotate', 'zero')
 
 #: regularisation of the normalised FxLMS step
 _EPS = 1e-12
@@ -130,6 +147,26 @@ FEEDFORWARD_SCHEMA = Schema({
     'feedback_delta': Param(1e4, 0.0, math.inf, lo_open=True, unit='1',
                             rebuilds=('feedback',),
                             doc='RLS initial covariance δ·I of the online feedback model'),
+    'tone_track': Param(False, kind=bool, rebuilds=('tone_track',),
+                        doc='track the secondary path at the reference\'s tone: block phasors of '
+                            'y on u (RLS with the disturbance as intercept, a sign-alternating '
+                            'tonal probe) and the model copy corrected to it there (needs a tonal '
+                            'reference, model_m >= 2)'),
+    'tone_track_probe': Param(0.005, 0.0, math.inf, unit='actuation units',
+                              rebuilds=('tone_track',),
+                              doc='amplitude of the tone tracker\'s probe: the unit sinusoid of the '
+                                  'reference, its sign alternating block by block, added to u'),
+    'tone_track_block': Param(128, 16, 1_000_000, kind=int, unit='samples',
+                              rebuilds=('tone_track',),
+                              doc='samples per block of the tone tracker; each is fitted over its '
+                                  'last half (the path\'s transient first); >= 2 tone periods'),
+    'tone_track_forgetting': Param(0.9, 0.5, 1.0, unit='1 per block',
+                                   rebuilds=('tone_track',),
+                                   doc='forgetting factor per block of the tone tracker\'s RLS'),
+    'tone_track_jump': Param('rotate', kind=str, choices=TONE_TRACK_JUMPS,
+                             doc='when the tracked S(ω̂) turns by > 90° between blocks: keep W, '
+                                 'rotate W\'s response at the tone by the same angle back, or '
+                                 'zero W'),
     **SUPERVISOR_PARAMS,
 }, label='FxLMS')
 
@@ -152,6 +189,12 @@ def _validate(p: dict) -> dict:
                          f"(or none), got {len(fb)}")
     if fb and not all(math.isfinite(float(v)) for v in fb):
         raise ValueError('feedback_theta must be finite')
+    if q['tone_track']:
+        if q['model_m'] < 2:
+            raise ValueError(f"tone_track needs model_m >= 2 (two b's set the model's gain and "
+                             f"phase at the tone), got {q['model_m']}")
+        if q['tone_track_jump'] == 'rotate' and q['fir_length'] < 2:
+            raise ValueError(f"tone_track_jump rotate needs fir_length >= 2, got {q['fir_length']}")
     return q
 
 
@@ -167,7 +210,8 @@ class FeedforwardFxLMS(Core):
     u applied at k−1 (None, non-finite or beyond ``y_limit`` → the own last u; used only by the
     feedback neutralisation: the secondary-path model's input is the dither alone), δ(k) (None →
     the internal dither), an external model θ (split form; None → the own). Returns
-    u(k) = c(k) + δ(k) clipped to [u_min, u_max]; ``self.c`` is then u − δ.
+    u(k) = c(k) + δ(k) (+ the tone tracker's probe) clipped to [u_min, u_max]; ``self.c`` is then
+    u − δ (− the probe, ``self.probe``).
 
     *Bad samples*: y or x non-finite, or |y| or |x| > ``y_limit``: u = δ(k) (clipped), c = 0;
     W, θ, P, F̂ and the notch untouched; counted in ``bad_samples``. The histories go on (a bad y
@@ -182,7 +226,7 @@ class FeedforwardFxLMS(Core):
     inputs: tuple[str, ...] = ('y', 'x')
 
     SCHEMA = FEEDFORWARD_SCHEMA
-    ALLOCATES = frozenset({'model', 'dither', 'feedback', 'fir', 'model_theta'})
+    ALLOCATES = frozenset({'model', 'dither', 'feedback', 'fir', 'model_theta', 'tone_track'})
 
     @classmethod
     def _validate(cls, raw) -> dict:
@@ -222,14 +266,24 @@ class FeedforwardFxLMS(Core):
         self._df = DelayLine(max(m, 2))         # H[δ]
         self._tone = ToneFit()                 # ω̂ of the reference
         self._since_guard = 0
+        self._build_track()
         if p['model_theta']:
             self.rls.theta[:] = np.asarray(p['model_theta'], dtype=np.float64)
             self._guard(self.rls.theta)
+
+    def _build_track(self) -> None:
+        p = self._p
+        self._track = (ToneTracker(p['tone_track_probe'], p['tone_track_block'],
+                                   p['tone_track_forgetting']) if p['tone_track'] else None)
+        self._s_use: complex | None = None     # the tracked S(ω̂) the model copy is corrected to
+        self._s_ref: complex | None = None     # the one W was last measured against (jumps)
+        self.probe = 0.0
 
     def _build_fir(self) -> None:
         p = self._p
         self._fx = FxLMS(p['fir_length'], p['mu'], secondary_arx=(self._theta_g, self._n, self._m),
                          normalized=p['normalized'], eps=_EPS)
+        self._g_start = np.zeros(p['fir_length'])   # W when the tone tracker's fit window began
 
     def _build_dither(self) -> None:
         p = self._p
@@ -240,6 +294,8 @@ class FeedforwardFxLMS(Core):
         self._k = 0
         self._cnt = {'bad_samples': 0, 'bad_inputs': 0, 'saturated': 0, 'fir_resets': 0,
                      'guard_actions': 0, 'guard_checks': 0, 'guard_reverts': 0, 'bad_theta': 0}
+        if self._p['tone_track']:
+            self._cnt.update(tone_track_uses=0, tone_track_jumps=0)
         self._model_hold_until = 0     # the secondary-path model holds up to this sample
 
     def reset(self) -> None:
@@ -311,6 +367,12 @@ class FeedforwardFxLMS(Core):
             self._build_dither()
         if 'feedback' in parts:
             self._fb = FeedbackNeutraliser(new)
+        if 'tone_track' in parts and 'model' not in parts:
+            self._build_track()
+            if new['tone_track']:
+                self._cnt.setdefault('tone_track_uses', 0)
+                self._cnt.setdefault('tone_track_jumps', 0)
+            self._guard(self.rls.theta)               # the copy without the old correction
         if 'supervisor' in parts:
             self._build_supervisor()
         if self._sup is not None:
@@ -335,8 +397,60 @@ class FeedforwardFxLMS(Core):
             return
         self._theta_g[:n] = a_new
         self._theta_g[n:] = th[n:]
+        self._correct_at_tone()
         if hasattr(self, '_fx'):
             self._fx.set_secondary_path(arx=(self._theta_g, n, self._m))
+
+    def _correct_at_tone(self) -> None:
+        """The tone tracker's S(ω̂), once measured, into the model copy: the least-norm change
+        of its b that gives it that response at ω̂ (its poles kept)."""
+        s_use = getattr(self, '_s_use', None)
+        if s_use is not None and correct_arx_at(self._theta_g, self._n, self._m, self._tone.w,
+                                                s_use):
+            self._cnt['tone_track_uses'] += 1
+
+    def _regressor(self, u_last: float) -> float:
+        """The tone tracker's u(k−1): without its dither (its leakage into a block's phasor has
+        no S(ω̂)-response in y's: in the regressor it would dilute the estimate), and with W as it
+        was when the block's fit window began (W's reaction to the noise in the window would
+        correlate the regressor with y's noise: S(ω̂) biased low, measured 28 % in closed loop;
+        held, that reaction is in y alone)."""
+        tr = self._track
+        assert tr is not None                # called with the tracker on
+        j = tr.window_index
+        u = u_last - self.dither
+        if j >= 0:
+            g, gs = self._fx.g, self._g_start
+            if j == 0:
+                gs[:] = g
+            else:
+                u -= float(np.dot(g - gs, self._fx.x_line.view()))
+        return u
+
+    def _tracked(self) -> None:
+        """A tracker block ended: its S(ω̂) (when ready) becomes the model copy's response at
+        the tone; a turn of > 90° from the S that W last converged against is a jump: W kept,
+        its response at the tone turned back by the same angle (rotate) or zeroed
+        (``tone_track_jump``)."""
+        tr = self._track
+        if tr is None or not (tr.ready or self._s_use is not None):
+            return                           # until its first estimate is good enough
+        S, w = tr.S, self._tone.w
+        if not (math.isfinite(abs(S)) and abs(S) > 0.0 and math.isfinite(w)):
+            return
+        ref = self._s_ref
+        if ref is not None and (S * ref.conjugate()).real < 0.0:
+            self._cnt['tone_track_jumps'] += 1
+            how = self._p['tone_track_jump']
+            if how == 'rotate':
+                r = ref / S
+                rotate_fir_at(self._fx.g, w, r / abs(r))
+            elif how == 'zero':
+                self._fx.g[:] = 0.0
+        self._s_ref = S
+        self._s_use = S
+        self._correct_at_tone()
+        self._fx.set_secondary_path(arx=(self._theta_g, self._n, self._m))
 
     # ------------------------------------------------------------------ the sample step
     def _inputs(self, y, x, dither) -> tuple[float, float, float, bool]:
@@ -383,8 +497,13 @@ class FeedforwardFxLMS(Core):
         self._identify(y, x, good, th_ext, self._k <= self._model_hold_until)
         self._fb.identify(x, good, self._tone.h, self._p['notch_radius'],
                           not self._p['freeze'] and self._k > WARMUP)
-        u = self._control(y, xt if good else 0.0, good, delta)
-        self._d_in.push(delta)
+        probe = 0.0
+        if self._track is not None and not self._p['freeze']:
+            probe, ended = self._track.observe(y, xt, self._regressor(u_last), self._tone.w, good)
+            if ended:
+                self._tracked()
+        u = self._control(y, xt if good else 0.0, good, delta, probe)
+        self._d_in.push(delta + probe)
         return u
 
     def _identify(self, y: float, x: float, good: bool, th_ext, hold: bool = False) -> None:
@@ -421,7 +540,7 @@ class FeedforwardFxLMS(Core):
             else:
                 self._cnt['bad_theta'] += 1
 
-    def _control(self, y: float, x: float, good: bool, delta: float) -> float:
+    def _control(self, y: float, x: float, good: bool, delta: float, probe: float = 0.0) -> float:
         """The controller half: x̂(k) = Ŝ[x](k), W adapted on e = −y(k), u = W[x](k) + δ(k)."""
         p = self._p
         fx = self._fx
@@ -454,7 +573,7 @@ class FeedforwardFxLMS(Core):
                     car.restarted()
             elif car is not None and (w := car.carry(sup, fx.g.size)) is not None:
                 fx.g[:] = w                  # the level measured: the kept W, carried over
-        u = c + delta
+        u = c + delta + probe if probe else c + delta
         if u > p['u_max']:
             u = p['u_max']
             self._cnt['saturated'] += 1
@@ -462,6 +581,8 @@ class FeedforwardFxLMS(Core):
             u = p['u_min']
             self._cnt['saturated'] += 1
         self.c, self.u, self.dither = u - delta, u, delta
+        if probe:
+            self.c, self.probe = u - delta - probe, probe
         return u
 
     def _model_at(self, omega: float) -> complex:
@@ -486,13 +607,25 @@ class FeedforwardFxLMS(Core):
         ``rls_skipped``, ``rls_resets``, ``feedback_resets`` (a non-finite F̂[u]: F̂ restarted
         from 0), ``feedback_rls_skipped``; and the model at the reference frequency: ``tone_rad``,
         ``model_gain_at_tone``, ``model_phase_deg_at_tone`` (compare with the plant's
-        ``gain_at_tone`` and ``phase_deg_at_tone``)."""
+        ``gain_at_tone`` and ``phase_deg_at_tone``). With ``tone_track``: ``tone_track_uses``
+        (model copies corrected to the tracked S(ω̂)), ``tone_track_jumps`` (turns > 90°),
+        ``tone_track_blocks`` (block differences used), ``tone_track_skipped`` (blocks left out:
+        a bad sample, no tone in the reference), ``tone_track_discarded`` (outliers left out:
+        steps of the disturbance), ``tone_track_ready`` and the estimate ``tone_track_gain``,
+        ``tone_track_phase_deg``."""
         w, gain, phase = self.model_at_tone()
         out: dict[str, float] = {'samples': self._k, **self._cnt,
                                  'rls_skipped': self.rls.skipped, 'rls_resets': self.rls.resets,
                                  'feedback_resets': self._fb.resets,
                                  'feedback_rls_skipped': self._fb.rls.skipped}
         out.update(tone_rad=w, model_gain_at_tone=gain, model_phase_deg_at_tone=phase)
+        tr = self._track
+        if tr is not None:
+            s = tr.S if tr.blocks else complex(math.nan, math.nan)
+            out.update(tone_track_blocks=tr.blocks, tone_track_skipped=tr.skipped,
+                       tone_track_discarded=tr.discarded,
+                       tone_track_ready=int(tr.ready), tone_track_gain=abs(s),
+                       tone_track_phase_deg=math.degrees(math.atan2(s.imag, s.real)))
         if self._sup is not None:
             out.update(self._sup.diagnostics())
             out['supervisor_carried'] = 0 if self._carrier is None else self._carrier.carried
