@@ -503,8 +503,8 @@ class FeedforwardFxLMS(Core):
             if ended:
                 self._tracked()
         u = self._control(y, xt if good else 0.0, good, delta, probe)
-        self._d_in.push(delta + probe)
-        return u
+        self._d_in.push(delta)               # the probe is not in the model's regression (with
+        return u                             # it the duct's online model diverged, measured)
 
     def _identify(self, y: float, x: float, good: bool, th_ext, hold: bool = False) -> None:
         """The model half of a sample: the notch frequency from x, the prewhitened regression
