@@ -35,8 +35,8 @@ m = ``model_m``): an ``identifier`` node with ``scheme: B`` supplies it in the s
   the one frequency a tonal W needs, so the model there is interpolation, and a sign flip of the
   path (or a fast phase change) is never seen by the online model. The
   :class:`~anc_control.tone_track.ToneTracker` measures S(ω̂) from block phasors of y and of
-  u(k−1) against the unit sinusoid of x̃ (u without its dither and with W held at its value when
-  the block's fit window began; a small sign-alternating tonal probe keeps it excited): complex
+  u(k−1) against the unit sinusoid of x̃ (u without its dither; a small sign-alternating tonal
+  probe keeps it excited): complex
   RLS with forgetting on the differences of consecutive blocks (the disturbance's phasor drops
   out), an isolated outlier (a step of the disturbance) left out, two in a row taken. Once its
   estimate is good enough, the model copy gets, at every guard and every block, the least-norm
@@ -283,7 +283,6 @@ class FeedforwardFxLMS(Core):
         p = self._p
         self._fx = FxLMS(p['fir_length'], p['mu'], secondary_arx=(self._theta_g, self._n, self._m),
                          normalized=p['normalized'], eps=_EPS)
-        self._g_start = np.zeros(p['fir_length'])   # W when the tone tracker's fit window began
 
     def _build_dither(self) -> None:
         p = self._p
@@ -409,24 +408,6 @@ class FeedforwardFxLMS(Core):
                                                 s_use):
             self._cnt['tone_track_uses'] += 1
 
-    def _regressor(self, u_last: float) -> float:
-        """The tone tracker's u(k−1): without its dither (its leakage into a block's phasor has
-        no S(ω̂)-response in y's: in the regressor it would dilute the estimate), and with W as it
-        was when the block's fit window began (W's reaction to the noise in the window would
-        correlate the regressor with y's noise: S(ω̂) biased low, measured 28 % in closed loop;
-        held, that reaction is in y alone)."""
-        tr = self._track
-        assert tr is not None                # called with the tracker on
-        j = tr.window_index
-        u = u_last - self.dither
-        if j >= 0:
-            g, gs = self._fx.g, self._g_start
-            if j == 0:
-                gs[:] = g
-            else:
-                u -= float(np.dot(g - gs, self._fx.x_line.view()))
-        return u
-
     def _tracked(self) -> None:
         """A tracker block ended: its S(ω̂) (when ready) becomes the model copy's response at
         the tone; a turn of > 90° from the S that W last converged against is a jump: W kept,
@@ -499,7 +480,9 @@ class FeedforwardFxLMS(Core):
                           not self._p['freeze'] and self._k > WARMUP)
         probe = 0.0
         if self._track is not None and not self._p['freeze']:
-            probe, ended = self._track.observe(y, xt, self._regressor(u_last), self._tone.w, good)
+            # u(k−1) without its dither: the dither's leakage into a block's phasor has no
+            # S(ω̂)-response in y's, and in the regressor it would dilute the estimate
+            probe, ended = self._track.observe(y, xt, u_last - self.dither, self._tone.w, good)
             if ended:
                 self._tracked()
         u = self._control(y, xt if good else 0.0, good, delta, probe)

@@ -33,6 +33,8 @@ _MAX_ENVELOPE_CV = 0.25
 #: consecutive outlying block differences (error > 4σ + 1.5·|S·ΔU|) that are a change of the
 #: path; fewer, followed by a normal one, were a step of the disturbance D and are left out
 _CONFIRM = 2
+#: forgetting per block of the noise level σ² of the outlier test and of ``ready``
+_ERR_MEMORY = 0.8
 
 
 class ToneTracker:
@@ -60,6 +62,7 @@ class ToneTracker:
         self._last: tuple[complex, complex] | None = None   # the last block's (U, Y)
         self._held: list[tuple[complex, complex]] = []      # outlying differences, held
         self.discarded = 0                              # outliers left out (steps of D)
+        self.changes = 0                                # changes of the path seen (RLS restarted)
         self.sign = 1.0
 
     @property
@@ -70,12 +73,6 @@ class ToneTracker:
             return False
         var = self.err2 * self.p / (1.0 + self.lam)
         return bool(abs(self._s) > 0.0 and var < (0.25 * abs(self._s)) ** 2)
-
-    @property
-    def window_index(self) -> int:
-        """The next :meth:`observe`'s sample in its block's fit window (0 = the window's first
-        sample; negative: before the window)."""
-        return self._i - self.settle
 
     @property
     def S(self) -> complex:
@@ -171,9 +168,11 @@ class ToneTracker:
         elif self._held:                         # an outlier, then none: a step of D, left out
             self.discarded += len(self._held)
             self._held.clear()
-        for d_u, d_y in self._held or [(du, dy)]:    # _CONFIRM outliers in a row: the path changed
-            self._rls(d_u, d_y)
+        if len(self._held) >= _CONFIRM:          # outliers in a row: the path changed. The RLS
+            self.p = _DELTA                      # starts afresh from the latest (the first
+            self.changes += 1                    # spans the change)
         self._held.clear()
+        self._rls(du, dy)
         self._d = Y - self._s * U
 
     def _rls(self, du: complex, dy: complex) -> None:
@@ -186,8 +185,11 @@ class ToneTracker:
             self.skipped += 1
             return
         self._s, self.p = s_new, p_new
-        e2 = abs(dy - s_new * du) ** 2           # a posteriori: the noise's level
-        self.err2 = e2 if not math.isfinite(self.err2) else lam * self.err2 + (1 - lam) * e2
+        e2 = abs(dy - s_new * du) ** 2           # a posteriori: the noise's level, with a short
+        if not math.isfinite(self.err2):         # memory and each block's share at most 4σ²
+            self.err2 = e2                       # (the start's transient fades in ~20 blocks,
+        else:                                    # a burst raises it by 1.6× a block at most)
+            self.err2 = _ERR_MEMORY * self.err2 + (1 - _ERR_MEMORY) * min(e2, 4.0 * self.err2)
         self.blocks += 1
 
 

@@ -1,11 +1,15 @@
 """The FxLMS's tone tracker (``tone_track``, :mod:`anc_control.tone_track`): S(ω₀) of a known FIR
 path from block phasors, the least-norm corrections, recovery after the path's sign flips on a
 small FIR plant built here, the refusals, and off = the controller bit for bit."""
+import importlib.util
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from anc_compose.experiment import load_experiment
+from anc_compose.registry import CONTROLLERS
 from anc_control.armax import arx_frequency_response
 from anc_control.feedforward import FeedforwardFxLMS
 from anc_control.tone_track import ToneTracker, correct_arx_at, rotate_fir_at
@@ -163,3 +167,25 @@ def test_off_is_the_controller_bit_for_bit_and_a_live_change_turns_it_on():
     b.configure(tone_track=True)
     _loop(b, 128 * 8)
     assert b.diagnostics()['tone_track_blocks'] >= 6
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('seed', [3, 5])
+def test_the_shipped_fxlms_with_the_tracker_on_the_fir_flip_plant(seed):
+    """scripts/fir_flip.py's plant and config/duct.yaml's FxLMS with tone_track: seeds 3 and 5
+    (wrong sign before the flip, and amplifying 2 s after it, without the tracker) are at
+    > 35 dB before the flip and 1.4 s after it (measured 41.4/40.5, 40.9/40.3)."""
+    path = Path(__file__).resolve().parent.parent / 'scripts' / 'fir_flip.py'
+    spec = importlib.util.spec_from_file_location('fir_flip', path)
+    assert spec is not None and spec.loader is not None
+    ff = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ff)
+    s, p = ff.paths(180.0, 30.0)
+    schema = CONTROLLERS['fxlms'].core_schema()
+    base = {k: v for k, v in load_experiment('duct')['fxlms'].items() if k in schema}
+    section = dict(base, seed=int(base.get('seed', 0)) + seed - 1, tone_track=True)
+    n, k0, window = 30000, 15000, 1200
+    y, y0, core = ff.run(section, s, p, seed, n, k0)
+    assert ff._db(y, y0, k0, window) > 35.0
+    assert ff._db(y, y0, k0 + int(1.4 * ff.FS), window) > 35.0
+    assert core.diagnostics()['tone_track_jumps'] == 1
