@@ -149,7 +149,7 @@ FEEDFORWARD_SCHEMA = Schema({
                             doc='RLS initial covariance δ·I of the online feedback model'),
     'tone_track': Param(False, kind=bool, rebuilds=('tone_track',),
                         doc='track the secondary path at the reference\'s tone: block phasors of '
-                            'y on u (RLS with the disturbance as intercept, a sign-alternating '
+                            'y on u (RLS on consecutive blocks\' differences, a sign-alternating '
                             'tonal probe) and the model copy corrected to it there (needs a tonal '
                             'reference, model_m >= 2)'),
     'tone_track_probe': Param(0.005, 0.0, math.inf, unit='actuation units',
