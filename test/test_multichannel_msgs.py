@@ -134,4 +134,7 @@ def test_anc_bag_analyze_channels_command(tmp_path, capsys):
     assert cli.main(['bag', 'info', str(bag), '--channels', '--topic', 'plant/d']) == 0
     assert '2 channels × 1000 samples' in capsys.readouterr().out
     assert cli.main(['bag', 'plot', str(bag), '--channels']) != 0
-    assert 'no --channels form' in capsys.readouterr().err
+    assert 'anc bag plot needs --out DIR' in capsys.readouterr().err
+    assert cli.main(['bag', 'plot', str(bag), '--channels', '--out', str(tmp_path / 'f')]) == 0
+    assert (tmp_path / 'f' / 'channel_attenuation.png').is_file()
+    assert 'channel_attenuation.png' in capsys.readouterr().out

@@ -129,15 +129,7 @@ class PlantSimulator(SampleNode):
         self._rt_subs: dict[str, Subscription[Any]] = {}
         super().__init__(node_name, PLANT_SPECS, parameter_overrides=parameter_overrides,
                          **node_kwargs)
-        chosen = {'plant': self.param('plant')}
-        self.declare_specs(SECTION.core_schema(chosen))
-        values = self.core_params()
-        multi = multichannel_class(chosen['plant'], values)
-        if multi is not None and not self.MULTICHANNEL:
-            raise ValueError(f"{chosen['plant']}: a multichannel plant (paths of several "
-                             'actuators or sensors) runs in realtime_host; the per-sample topics '
-                             'between processes carry one channel')
-        self.plant = (multi or SECTION.core_class(chosen))(**values)
+        self.plant = self._build_plant()
         #: (M sensors, K actuators): (1, 1) for the paper's plants
         self.channels = (int(getattr(self.plant, 'sensors', 1)),
                          int(getattr(self.plant, 'actuators', 1)))
@@ -202,6 +194,19 @@ class PlantSimulator(SampleNode):
         else:
             self._timer = self.create_timer(0.01, self._watchdog)   # waits for the start gate
             self._t_report = 0.0
+
+    def _build_plant(self):
+        """The plant of the ``plant`` parameter, its physics declared first; a multichannel one
+        only where :attr:`MULTICHANNEL` (ValueError naming where it runs)."""
+        chosen = {'plant': self.param('plant')}
+        self.declare_specs(SECTION.core_schema(chosen))
+        values = self.core_params()
+        multi = multichannel_class(chosen['plant'], values)
+        if multi is not None and not self.MULTICHANNEL:
+            raise ValueError(f"{chosen['plant']}: a multichannel plant (paths of several "
+                             'actuators or sensors) runs in realtime_host; the per-sample topics '
+                             'between processes carry one channel')
+        return (multi or SECTION.core_class(chosen))(**values)
 
     # -- in-process API ---------------------------------------------------------------------------
     def keep_history(self, n: int) -> None:
