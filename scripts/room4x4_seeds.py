@@ -2,7 +2,8 @@
 """The 4 speakers × 4 microphones room (examples/room/room4x4_*.npy) under the multichannel FxLMS
 with online path models, over N seeds (plant and dither seeds varied together), in-process.
 
-Prints per seed the attenuation at each error microphone and over all four, then the mean over
+Prints per seed the attenuation at each error microphone and over all four and the study's
+label (an equivalence test on the trend over the second half), then the mean over
 the seeds that did not diverge with its 95 % t interval, the diverged count, and the zone of
 quiet: the mean attenuation at the 5 × 5 monitor microphones (a 1 m × 1 m grid in the plane of
 the error microphones) as a table; ``--figure FILE`` draws it with the error microphones and
@@ -43,10 +44,25 @@ MONITOR = {'secondary_path': str(ROOM / 'room4x4_grid_secondary.npy'),
            'primary_path': str(ROOM / 'room4x4_grid_primary.npy')}
 
 
+def _label(r) -> tuple[str, list]:
+    """The study's label of a run (anc_control.metrics.trend_label: an equivalence test on
+    the trend of the running attenuation over the second half) on the summed power of the
+    error mics, windows of 1 % of the run; 'diverged' first."""
+    from anc_control.metrics import flat_trend, running_attenuation_db, trend_label
+
+    n = r.y.shape[0]
+    centres, db = running_attenuation_db(np.sqrt(np.sum(r.y_uncontrolled ** 2, axis=1)),
+                                         np.sqrt(np.sum(r.y ** 2, axis=1)), max(1, n // 100))
+    _trend, ci = flat_trend(centres, db, n)
+    return ('diverged' if r.diverged else trend_label(ci)), [float(v) for v in ci]
+
+
 def run_seed(seed: int, samples: int) -> dict:
     r = simulate_multichannel(PLANT, CONTROLLER, samples, seed=seed, monitor=MONITOR)
+    label, ci = _label(r)
     return {'seed': seed, 'attenuation_db': r.attenuation_db.tolist(),
             'overall_db': r.attenuation_overall_db, 'diverged': r.diverged,
+            'label': label, 'trend_db_ci95': ci,
             'monitor_db': (r.monitor_attenuation_db.tolist()
                            if r.monitor_attenuation_db is not None else [])}
 
@@ -126,12 +142,16 @@ def main(argv=None) -> int:
     seeds = list(range(1, args.seeds + 1))
     with ProcessPoolExecutor(args.workers) as pool:
         out = list(pool.map(run_seed, seeds, [args.samples] * len(seeds)))
-    print(f'seed  {"  ".join(f"mic{m + 1:d} dB" for m in range(4))}  overall dB  diverged')
+    print(f'seed  {"  ".join(f"mic{m + 1:d} dB" for m in range(4))}  overall dB  diverged  '
+          'label (trend over the second half, 95 % CI)')
     for r in out:
+        lo, hi = r['trend_db_ci95']
         print(f'{r["seed"]:4d}  ' + '  '.join(f'{v:8.1f}' for v in r['attenuation_db'])
-              + f'  {r["overall_db"]:10.1f}  {r["diverged"]}')
+              + f'  {r["overall_db"]:10.1f}  {str(r["diverged"]):8s}  {r["label"]} '
+              f'[{lo:+.1f}, {hi:+.1f}] dB')
     ok = [r for r in out if not r['diverged']]
-    print(f'diverged: {len(out) - len(ok)} of {len(out)}')
+    print(f'diverged: {len(out) - len(ok)} of {len(out)}; converged: '
+          f'{sum(r["label"] == "converged" for r in out)} of {len(out)}')
     if ok:
         mean_mics = [float(np.mean(r['attenuation_db'])) for r in ok]
         m, ci = mean_ci(mean_mics)
