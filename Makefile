@@ -8,7 +8,7 @@ DEVSTAMP := $(VENV)/.installed-dev
 TEST_WORKERS ?= 2
 OUT ?= results
 
-.PHONY: all study scenarios test test-slow bench lint venv clean colcon-test feedforward
+.PHONY: all study scenarios multichannel test test-slow bench lint venv clean colcon-test feedforward
 
 all: test
 
@@ -39,6 +39,9 @@ study: $(STAMP)
 # beyond the paper: the scenarios x the configurations of config/scenarios.yaml (10 seeds)
 scenarios: $(STAMP)
 	$(VENV)/bin/anc study --scenarios --out $(OUT)
+
+multichannel: $(STAMP)
+	$(VENV)/bin/anc study --multichannel --out $(OUT)
 
 test: $(DEVSTAMP)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m 'not serial' test

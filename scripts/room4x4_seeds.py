@@ -1,6 +1,8 @@
 #!/usr/bin/env python3
 """The 4 speakers × 4 microphones room (examples/room/room4x4_*.npy) under the multichannel FxLMS
-with online path models, over N seeds (plant and dither seeds varied together), in-process.
+with online path models, over N seeds (plant and dither seeds varied together), in-process: the
+settings and the seed run of :mod:`anc_suite.study.multichannel` (``anc study --multichannel``
+writes the same as a report), any length, printed.
 
 Prints per seed the attenuation at each error microphone and over all four and the study's
 label (an equivalence test on the trend over the second half), then the mean over
@@ -24,78 +26,17 @@ from pathlib import Path
 
 import numpy as np
 
-from anc_compose.simulate_multichannel import simulate_multichannel
 from anc_control.stats import mean_ci
-
-ROOM = Path(__file__).resolve().parents[1] / 'examples' / 'room'
-
-#: the room at its 120 Hz tone (a mode); microphone noise 0.005; u limits ±5 per speaker
-PLANT = {'secondary_path': str(ROOM / 'room4x4_secondary.npy'),
-         'primary_path': str(ROOM / 'room4x4_primary.npy'), 'dt': 1 / 2000,
-         'disturbance_frequency_hz': 120.0, 'noise_std': 0.005, 'u_min': -5.0, 'u_max': 5.0}
-#: the controller: full-length path models (255 taps), notch-prewhitened identification from
-#: 0.05 dithers at step 0.2 while W (4 taps per speaker) is held for the first 16000 samples
-#: (8 s), with a 0.05 tonal probe that measures the paths at the tone; then at step 0.005
-#: while W converges
-CONTROLLER = {'model_taps': 255, 'model_mu': 0.2, 'model_mu_after': 0.005, 'notch_radius': 0.99,
-              'dither_amplitude': 0.05, 'adapt_after': 16000, 'mu': 0.02, 'fir_length': 4,
-              'tone_probe': 0.05}
-MONITOR = {'secondary_path': str(ROOM / 'room4x4_grid_secondary.npy'),
-           'primary_path': str(ROOM / 'room4x4_grid_primary.npy')}
-
-
-def _label(r) -> tuple[str, list]:
-    """The study's label of a run (anc_control.metrics.trend_label: an equivalence test on
-    the trend of the running attenuation over the second half) on the summed power of the
-    error mics, windows of 1 % of the run; 'diverged' first."""
-    from anc_control.metrics import flat_trend, running_attenuation_db, trend_label
-
-    n = r.y.shape[0]
-    centres, db = running_attenuation_db(np.sqrt(np.sum(r.y_uncontrolled ** 2, axis=1)),
-                                         np.sqrt(np.sum(r.y ** 2, axis=1)), max(1, n // 100))
-    _trend, ci = flat_trend(centres, db, n)
-    return ('diverged' if r.diverged else trend_label(ci)), [float(v) for v in ci]
+from anc_suite.study.multichannel import CONTROLLER, zone_figure
+from anc_suite.study.multichannel import run_seed as _run_seed
 
 
 def run_seed(seed: int, samples: int) -> dict:
-    r = simulate_multichannel(PLANT, CONTROLLER, samples, seed=seed, monitor=MONITOR)
-    label, ci = _label(r)
-    return {'seed': seed, 'attenuation_db': r.attenuation_db.tolist(),
-            'overall_db': r.attenuation_overall_db, 'diverged': r.diverged,
-            'label': label, 'trend_db_ci95': ci,
-            'monitor_db': (r.monitor_attenuation_db.tolist()
-                           if r.monitor_attenuation_db is not None else [])}
+    return _run_seed({'seed': seed, 'samples': samples})
 
 
 def _figure(path: str, grid_db: np.ndarray, samples: int, seeds: int) -> None:
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    prov = json.loads((ROOM / 'room4x4_provenance.json').read_text())
-    g = np.array(prov['grid_mics_m'])
-    rows, cols = prov['grid_shape']
-    xs, ys = g[:cols, 0], g[::cols, 1]
-    fig, ax = plt.subplots(figsize=(5.2, 4.8))
-    im = ax.pcolormesh(xs, ys, grid_db.reshape(rows, cols), shading='nearest', cmap='viridis')
-    for j, (x, y) in enumerate(zip(g[:, 0], g[:, 1], strict=True)):
-        ax.text(x, y, f'{grid_db[j]:.0f}', ha='center', va='center', fontsize=7, color='w')
-    e = np.array(prov['error_mics_m'])
-    s = np.array(prov['speakers_m'])
-    ax.plot(e[:, 0], e[:, 1], 'rx', ms=9, mew=2, label='error microphones')
-    ax.plot(s[:, 0], s[:, 1], 'ks', ms=7, label='speakers')
-    ax.set_xlabel('x (m)')
-    ax.set_ylabel('y (m)')
-    ax.set_aspect('equal')
-    ax.set_xlim(s[:, 0].min() - 0.1, s[:, 0].max() + 0.1)
-    ax.set_ylim(s[:, 1].min() - 0.1, s[:, 1].max() + 0.1)
-    ax.legend(loc='upper center', bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize=7)
-    fig.colorbar(im, label='attenuation (dB)')
-    ax.set_title(f'zone of quiet at 120 Hz: mean of {seeds} seeds\n'
-                 f'python scripts/room4x4_seeds.py --samples {samples}', fontsize=8)
-    fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    zone_figure(path, grid_db, samples, seeds, f'python scripts/room4x4_seeds.py --samples {samples}')
 
 
 def step_cost(channels: int, steps: int = 4000) -> float:

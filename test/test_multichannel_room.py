@@ -2,7 +2,6 @@
 pyroomacoustics) under the multichannel FxLMS with online path models."""
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -11,22 +10,9 @@ import pytest
 
 from anc_compose.simulate_multichannel import simulate_multichannel
 from anc_plants import make_plant
+from anc_suite.study.multichannel import CONTROLLER, PLANT  # the row's settings
 
 ROOM = Path(__file__).resolve().parents[1] / 'examples' / 'room'
-
-
-def _script_settings():
-    """PLANT and CONTROLLER of scripts/room4x4_seeds.py (its 10-seed figures are in
-    docs/multichannel.md): the test runs the script's settings, not a copy of them."""
-    path = Path(__file__).resolve().parents[1] / 'scripts' / 'room4x4_seeds.py'
-    spec = importlib.util.spec_from_file_location('room4x4_seeds', path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.PLANT, module.CONTROLLER
-
-
-PLANT, CONTROLLER = _script_settings()
 
 
 def test_the_files_match_their_provenance():
@@ -114,3 +100,39 @@ def test_the_tone_probe_gives_models_that_are_right_at_the_tone():
     assert err > 1.0 and angle > 90.0, (err, angle)
     err, angle = identified(CONTROLLER['tone_probe'])
     assert err < 0.1 and angle < 10.0, (err, angle)
+
+
+def test_the_example_parameter_file_is_the_rows_settings():
+    """examples/room/room4x4_host.yaml (the realtime host's room) runs the row's plant and
+    controller: the same values, the dither seed the plant seed + 1."""
+    import yaml
+
+    doc = yaml.safe_load((ROOM / 'room4x4_host.yaml').read_text())
+    plant, ctl = doc['plant']['ros__parameters'], dict(doc['fxlms']['ros__parameters'])
+    root = ROOM.parents[1]
+    for key, value in PLANT.items():
+        got = plant[key]
+        if key.endswith('_path'):
+            got = str(root / got)
+        assert got == value, key
+    assert ctl.pop('seed') == plant['seed'] + 1
+    assert ctl == CONTROLLER
+
+
+def test_anc_study_multichannel_writes_the_row(tmp_path):
+    """``anc study --multichannel --quick --seeds 2``: the json, the report with the row and
+    each seed's label, the zone figure; the row's numbers are the seeds' (mean, counts)."""
+    from anc_suite import cli
+
+    out = tmp_path / 'res'
+    assert cli.main(['study', '--multichannel', '--quick', '--seeds', '2', '--workers', '2',
+                     '--out', str(out)]) == 0
+    doc = json.loads((out / 'multichannel.json').read_text())
+    assert [r['seed'] for r in doc['per_seed']] == [1, 2] and doc['samples'] == 40000
+    row = doc['row']
+    assert row['diverged'] == 0 and row['seeds'] == 2
+    means = [float(np.mean(r['attenuation_db'])) for r in doc['per_seed']]
+    assert row['mean_db'] == pytest.approx(np.mean(means)) and row['mean_db'] > 15.0
+    text = (out / 'multichannel.md').read_text()
+    assert '`room4x4/fxlms`' in text and 'still improving' in text
+    assert (out / 'figures' / 'room4x4_zone.png').stat().st_size > 10_000

@@ -187,6 +187,9 @@ def register(sub) -> None:
                    help='run the scenario study instead (the scenarios x the configurations of '
                         'config/scenarios.yaml; in-process; writes scenarios.json and its '
                         'section of report.md)')
+    p.add_argument('--multichannel', action='store_true',
+                   help='run the multichannel row instead (the 4 x 4 room under the multichannel '
+                        'FxLMS, seeds in-process; writes multichannel.json and multichannel.md)')
     p.add_argument('--scenario', action='append', default=None, metavar='NAME',
                    help='the scenario study on this scenario only (repeatable; implies --scenarios)')
     p.add_argument('--workers', type=int, default=None,
@@ -211,6 +214,8 @@ def _main(args) -> int:
         raise CliError('--seeds must be >= 1')
     if args.scenarios or args.scenario:
         return _scenario_main(args)
+    if args.multichannel:
+        return _multichannel_main(args)
     args.seeds = args.seeds or DEFAULT_SEEDS
     known = {s.id for s in RUNS}
     for r in args.run or []:
@@ -255,4 +260,20 @@ def _scenario_main(args) -> int:
     for plant in dict.fromkeys(r['plant'] for r in doc['rows']):
         print(f'{plant}\n{scenario_study_table(doc, plant)}\n')
     print(f'report: {out / "report.md"}  json: {out / "scenarios.json"}')
+    return 0
+
+
+def _multichannel_main(args) -> int:
+    from anc_suite.cli import CliError
+    from anc_suite.study.multichannel import room_table, run_multichannel_study
+
+    if args.run:
+        raise CliError('--run selects runs of the nominal study, not of --multichannel')
+    if args.workers is not None and args.workers < 1:
+        raise CliError('--workers must be >= 1')
+    out = Path(args.out)
+    doc = run_multichannel_study(out, seeds=args.seeds or DEFAULT_SEEDS, quick=args.quick,
+                                 workers=args.workers, scheduler=args.scheduler)
+    print(room_table(doc))
+    print(f'\nreport: {out / "multichannel.md"}  json: {out / "multichannel.json"}')
     return 0
