@@ -73,6 +73,21 @@ def _db(y: np.ndarray, y0: np.ndarray, end: int, window: int) -> float:
     return 20 * math.log10(np.std(a) / np.std(b)) if np.isfinite(b).all() else -math.inf
 
 
+def parse_set(items, prog: str) -> dict | None:
+    """``--set NAME=VALUE`` items as settings of the fxlms core (values read as YAML); None
+    after one line on stderr naming the bad item."""
+    schema = CONTROLLERS['fxlms'].core_schema()
+    changes = {}
+    for item in items:
+        name, sep, value = item.partition('=')
+        if not sep or name not in schema:
+            print(f'{prog}: --set wants NAME=VALUE with a parameter of the fxlms core, got '
+                  f'{item!r}', file=sys.stderr)
+            return None
+        changes[name] = yaml.safe_load(value)
+    return changes
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--seeds', type=int, default=5)
@@ -87,15 +102,9 @@ def main(argv=None) -> int:
                     help='the "after" windows end that long after the flip or the start')
     ap.add_argument('--no-flip', action='store_true', help='the path never flips')
     args = ap.parse_args(argv)
-    schema = CONTROLLERS['fxlms'].core_schema()
-    changes = {}
-    for item in args.set:
-        name, sep, value = item.partition('=')
-        if not sep or name not in schema:
-            print(f'fir_flip: --set wants NAME=VALUE with a parameter of the fxlms core, got '
-                  f'{item!r}', file=sys.stderr)
-            return 2
-        changes[name] = yaml.safe_load(value)
+    changes = parse_set(args.set, 'fir_flip')
+    if changes is None:
+        return 2
     window = int(0.4 * FS)
     if args.seeds < 1 or args.samples < 2 * int(5.0 * FS) or not 0 < args.resonance_hz < FS / 2:
         print(f'fir_flip: --seeds >= 1, --samples >= {2 * int(5.0 * FS)} and a resonance below '
@@ -103,6 +112,7 @@ def main(argv=None) -> int:
         return 2
     n, k0 = args.samples, args.samples // 2
     s, p = paths(args.resonance_hz, args.bandwidth_hz)
+    schema = CONTROLLERS['fxlms'].core_schema()
     base = {k: v for k, v in load_experiment('duct')['fxlms'].items() if k in schema}
     base.update(changes)
     t0 = 0 if args.at == 'start' else k0

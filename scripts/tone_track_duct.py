@@ -15,10 +15,9 @@ import argparse
 import math
 import sys
 
-import yaml
+from fir_flip import parse_set  # scripts/ is this script's directory: on sys.path
 
 from anc_compose.experiment import load_experiment
-from anc_compose.registry import CONTROLLERS
 from anc_compose.simulate import simulate
 from anc_control.stats import mean_ci
 
@@ -39,15 +38,10 @@ def main(argv=None) -> int:
     ap.add_argument('--samples', type=int, default=20000)
     ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE')
     args = ap.parse_args(argv)
-    schema = CONTROLLERS['fxlms'].core_schema()
-    changes: dict = {'tone_track': True}
-    for item in args.set:
-        name, sep, value = item.partition('=')
-        if not sep or name not in schema:
-            print(f'tone_track_duct: --set wants NAME=VALUE with a parameter of the fxlms core, '
-                  f'got {item!r}', file=sys.stderr)
-            return 2
-        changes[name] = yaml.safe_load(value)
+    given = parse_set(args.set, 'tone_track_duct')
+    if given is None:
+        return 2
+    changes: dict = {'tone_track': True, **given}
     print(f'tracked: {changes}')
     print('| seed | off dB | on dB | on − off |')
     print('|---|---|---|---|')

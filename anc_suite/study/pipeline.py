@@ -250,10 +250,7 @@ def _scenario_main(args) -> int:
     for name in args.scenario or []:
         if name not in SCENARIO_NAMES:
             raise CliError(f'unknown scenario {name!r}; known: {", ".join(SCENARIO_NAMES)}')
-    if args.run:
-        raise CliError('--run selects runs of the nominal study, not of --scenarios')
-    if args.workers is not None and args.workers < 1:
-        raise CliError('--workers must be >= 1')
+    _side_study_args(args, '--scenarios')
     out = Path(args.out)
     doc = run_scenario_study(out, seeds=args.seeds or SCENARIO_SEEDS, scenarios=args.scenario,
                              quick=args.quick, workers=args.workers, scheduler=args.scheduler)
@@ -264,16 +261,22 @@ def _scenario_main(args) -> int:
 
 
 def _multichannel_main(args) -> int:
-    from anc_suite.cli import CliError
     from anc_suite.study.multichannel import room_table, run_multichannel_study
 
-    if args.run:
-        raise CliError('--run selects runs of the nominal study, not of --multichannel')
-    if args.workers is not None and args.workers < 1:
-        raise CliError('--workers must be >= 1')
+    _side_study_args(args, '--multichannel')
     out = Path(args.out)
     doc = run_multichannel_study(out, seeds=args.seeds or DEFAULT_SEEDS, quick=args.quick,
                                  workers=args.workers, scheduler=args.scheduler)
     print(room_table(doc))
     print(f'\nreport: {out / "multichannel.md"}  json: {out / "multichannel.json"}')
     return 0
+
+
+def _side_study_args(args, flag: str) -> None:
+    """The checks of a study beside the nominal one (``flag``): no ``--run``, ``--workers`` >= 1."""
+    from anc_suite.cli import CliError
+
+    if args.run:
+        raise CliError(f'--run selects runs of the nominal study, not of {flag}')
+    if args.workers is not None and args.workers < 1:
+        raise CliError('--workers must be >= 1')
