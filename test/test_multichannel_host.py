@@ -172,3 +172,30 @@ def test_the_executable_records_the_room_by_channels(console, tmp_path):
                          timeout=120)
     assert out.returncode == 0, out.stderr
     assert (figs / 'channel_attenuation.png').stat().st_size > 10_000
+
+
+def test_a_live_retune_of_the_multichannel_fxlms_lands_at_a_sample_boundary(ros_context, tmp_path):
+    """``mu`` set on the hosted ``fxlms`` node as ``anc param set`` does it: queued, applied by
+    the clock at the next boundary (logged with its k), the run going on; a value the core
+    refuses is refused with the reason and changes nothing."""
+    from rclpy.parameter import Parameter
+
+    s, p = _paths(tmp_path)
+    plant = _host(ros_context, s, p, 2000, 3)
+    try:
+        ctrl = plant.host_nodes[0]
+        plant.host_start(clock=False)
+        for _ in range(300):
+            plant.host_tick()
+        assert ctrl.set_parameters([Parameter('mu', value=0.02)])[0].successful
+        assert ctrl.core.settings['mu'] == CONTROLLER['mu']     # queued, not applied yet
+        for _ in range(100):
+            plant.host_tick()
+        refused = ctrl.set_parameters([Parameter('mu', value=3.0)])[0]
+        for _ in range(10):
+            plant.host_tick()
+        changes, mu, k = list(ctrl.changes), ctrl.core.settings['mu'], plant.k
+    finally:
+        plant.destroy_node()
+    assert changes == [(300, {'mu': 0.02})] and mu == 0.02 and k == 410
+    assert not refused.successful and 'mu' in refused.reason
