@@ -199,3 +199,39 @@ def test_a_live_retune_of_the_multichannel_fxlms_lands_at_a_sample_boundary(ros_
         plant.destroy_node()
     assert changes == [(300, {'mu': 0.02})] and mu == 0.02 and k == 410
     assert not refused.successful and 'mu' in refused.reason
+
+
+def test_the_multichannel_host_runs_on_its_sample_clock(ros_context, tmp_path):
+    """mode realtime, 1 s at 2 kHz in this process: every tick ran the multichannel FxLMS (its
+    processed count), u stayed finite, and the channel streams went out (frames sent)."""
+    import time
+
+    from rclpy.experimental import EventsExecutor
+
+    from anc_suite.nodes.realtime_host import build_host
+
+    s, p = _paths(tmp_path)
+    n = 2000
+    over = {'plant': {**PLANT, 'secondary_path': s, 'primary_path': p, 'seed': 2,
+                      'actuation_topic': 'fxlms/u', 'max_samples': n, 'mode': 'realtime',
+                      'start_delay_s': 0.2},
+            'fxlms': {**CONTROLLER, 'seed': 3}}
+    plant = build_host(over, context=ros_context, namespace=unique_namespace())
+    ex = EventsExecutor(context=ros_context)
+    try:
+        ex.add_node(plant)
+        for node in plant.host_nodes:
+            ex.add_node(node)
+        end = time.monotonic() + 30.0
+        while not plant.finished and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        c = plant.counters()
+        processed = plant.host_nodes[0].counters()['processed']
+        sent = {'/'.join(st.topic.split('/')[-2:]): st.sent for st in plant.host.streams.streams}
+        u_last = plant._last_ua
+    finally:
+        ex.shutdown()
+        plant.destroy_node()
+    assert plant.finished and c['ticks'] == n and processed == n
+    assert np.isfinite(u_last).all() and u_last.shape == (3,)
+    assert min(sent['plant/y'], sent['plant/u'], sent['fxlms/u']) > 0, sent
