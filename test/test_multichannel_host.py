@@ -235,3 +235,27 @@ def test_the_multichannel_host_runs_on_its_sample_clock(ros_context, tmp_path):
     assert plant.finished and c['ticks'] == n and processed == n
     assert np.isfinite(u_last).all() and u_last.shape == (3,)
     assert min(sent['plant/y'], sent['plant/u'], sent['fxlms/u']) > 0, sent
+
+
+@pytest.mark.parametrize('M, K', [(2, 1), (1, 2)])
+def test_one_sensor_or_one_actuator_is_still_a_multichannel_host(ros_context, tmp_path, M, K):
+    """A plant of 2 sensors and 1 actuator (or 1 and 2): its one-channel side is an array too,
+    its streams channels × samples frames, the lockstep run simulate_multichannel's."""
+    s, p = _paths(tmp_path, M=M, K=K)
+    n, seed = 2500, 6
+    plant = _host(ros_context, s, p, n, seed)
+    try:
+        plant.keep_history(n)
+        plant.host_start(clock=False)
+        for _ in range(n):
+            plant.host_tick()
+        h = plant.history
+        widths = {'/'.join(st.topic.split('/')[-2:]): st._buf.shape[1:]
+                  for st in plant.host.streams.streams}
+    finally:
+        plant.destroy_node()
+    ref = simulate_multichannel({**PLANT, 'secondary_path': s, 'primary_path': p},
+                                CONTROLLER, n, seed=seed)
+    np.testing.assert_array_equal(h['y'], ref.y)
+    np.testing.assert_array_equal(h['u'], ref.u)
+    assert widths['plant/y'] == (M,) and widths['plant/u'] == (K,) and widths['fxlms/u'] == (K,)

@@ -160,8 +160,10 @@ class ControllerNode(SampleConsumer, ManagedNode):
         self.ready()
         self.start_lifecycle()          # autostart (default): active, as an unmanaged node
 
-    #: values of u(k) per sample (the host's u stream): K for a multichannel core
+    #: values of u(k) per sample (the host's u stream): K for a multichannel core, whose u is
+    #: an array (``u_vector``) even for one actuator
     u_channels = 1
+    u_vector = False
 
     def node_specs(self) -> Schema:
         """The parameters the node declares: the registry section's and the lifecycle's."""
@@ -229,7 +231,7 @@ class ControllerNode(SampleConsumer, ManagedNode):
             setattr(self, name, None)
         self.host = host
         self.defer_change_log = True       # changes are applied on the host's clock
-        self._u_stream = host.stream(self._pub, channels=self.u_channels)
+        self._u_stream = host.stream(self._pub, channels=self.u_channels, vector=self.u_vector)
         self.host_outputs(host)
         self.k_next = self.k_first = None
 

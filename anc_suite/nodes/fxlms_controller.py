@@ -131,7 +131,7 @@ class MultichannelFxlmsController(FxlmsController):
 
     def __init__(self, node_name: str | None = None, *, channels=(1, 1), **kwargs):
         self._channels = (int(channels[0]), int(channels[1]))
-        self.u_channels = self._channels[1]
+        self.u_channels, self.u_vector = self._channels[1], True
         super().__init__(node_name, **kwargs)
         problem = self._problem()
         if problem:

@@ -86,10 +86,12 @@ class HostedPlant(PlantSimulator):
             self._rt_reader.destroy_node()
             self._rt_reader, self._rt_subs = None, {}
         M, K = self.channels
-        self._streams = (host.stream(self._pub_y, channels=M), host.stream(self._pub_x),
-                         host.stream(self._pub_d, channels=M),
-                         host.stream(self._pub_u, channels=K))
-        if K > 1:
+        multi = (M, K) != (1, 1)           # y, d and u are arrays, of one channel too
+        self._streams = (host.stream(self._pub_y, channels=M, vector=multi),
+                         host.stream(self._pub_x),
+                         host.stream(self._pub_d, channels=M, vector=multi),
+                         host.stream(self._pub_u, channels=K, vector=multi))
+        if multi:
             host.zero_u = np.zeros(K)
         qos = sample_qos()
         self._timing = (host.stream(ScalarPublisher(self, TOPICS['tick_lateness'], qos)),

@@ -88,7 +88,7 @@ class FrameStream:
 
     __slots__ = ('pub', 'frame', 'channels', '_buf', '_n', '_k0', 'ready', 'sent')
 
-    def __init__(self, publisher: Any, frame: int, channels: int = 1):
+    def __init__(self, publisher: Any, frame: int, channels: int = 1, vector: bool | None = None):
         if frame < 1:
             raise ValueError(f'frame must be >= 1 sample, got {frame}')
         if channels < 1:
@@ -96,7 +96,10 @@ class FrameStream:
         self.pub = publisher
         self.frame = int(frame)
         self.channels = int(channels)
-        self._buf = np.empty(self.frame) if channels == 1 else np.empty((self.frame, channels))
+        # vector: each sample an array of ``channels`` values (a multichannel plant's, one
+        # channel included); else a scalar
+        vector = channels > 1 if vector is None else vector
+        self._buf = np.empty((self.frame, channels)) if vector else np.empty(self.frame)
         self._n = 0
         self._k0 = 0
         self.ready: deque[tuple[int, np.ndarray]] = deque()
@@ -144,8 +147,9 @@ class FrameStreams:
         self.streams: list[FrameStream] = []
         self._next = 0
 
-    def add(self, publisher: Any, frame: int | None = None, channels: int = 1) -> FrameStream:
-        s = FrameStream(publisher, self.frame if frame is None else frame, channels)
+    def add(self, publisher: Any, frame: int | None = None, channels: int = 1,
+            vector: bool | None = None) -> FrameStream:
+        s = FrameStream(publisher, self.frame if frame is None else frame, channels, vector)
         self.streams.append(s)
         return s
 
@@ -309,10 +313,11 @@ class ControlHost:
         """``delta(k)`` → δ(k), called once per sample before the controllers."""
         self._dither = delta
 
-    def stream(self, publisher: Any, frame: int | None = None, channels: int = 1) -> FrameStream:
+    def stream(self, publisher: Any, frame: int | None = None, channels: int = 1,
+               vector: bool | None = None) -> FrameStream:
         """A framed stream over a ScalarPublisher (push from the clock thread); ``channels``
-        values a sample when > 1."""
-        return self.streams.add(publisher, frame, channels)
+        values a sample, an array (``vector``, default: channels > 1) or a scalar."""
+        return self.streams.add(publisher, frame, channels, vector)
 
     def select(self, topic: str | None) -> None:
         """The controller publishing on ``topic`` drives (None / unknown: none, u = 0); call at
