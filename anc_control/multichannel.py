@@ -51,7 +51,7 @@ from anc_control.armax import Y_LIMIT_PARAM
 from anc_control.dither import DISTRIBUTIONS
 from anc_control.schema import Param, Schema
 from anc_control.supervisor import SUPERVISOR_PARAMS, make_supervisor
-from anc_control.tone import WARMUP, ToneFit
+from anc_control.tone import WARMUP, ToneFit, block_phasor, unit_basis
 from anc_core import kernels as _K
 from anc_core.core import Core
 
@@ -200,9 +200,9 @@ class _ToneProbe:
     reference normalised to a unit sinusoid (c = x/e, s = x_q/e, x_q = (x(k−1) − x(k)cos ω̂)/sin ω̂
     its quadrature, e = √(x² + x_q²)) and a_k(b) = ±1 the Hadamard signs. After the paths'
     transient (``settle`` samples) each sensor is fitted y_m ≈ α c + β s over the rest of the
-    block: its phasor Z_m(b) = α − jβ = D_m + amp Σ_k a_k(b) S_mk(ω) (D_m the disturbance's,
-    constant relative to x). The least squares over the blocks with an intercept gives
-    S(ω) (M × K complex)."""
+    block (:func:`anc_control.tone.block_phasor`): its phasor Z_m(b) = α − jβ =
+    D_m + amp Σ_k a_k(b) S_mk(ω) (D_m the disturbance's, constant relative to x). The least
+    squares over the blocks with an intercept gives S(ω) (M × K complex)."""
 
     def __init__(self, sensors: int, actuators: int, amp: float, block: int, settle: int):
         self.H = _hadamard(actuators)
@@ -229,12 +229,10 @@ class _ToneProbe:
             self._ys[1] += y * s
         if i == self.block - 1:
             cc, ss, cs = self._acc
-            det = cc * ss - cs * cs
-            if not self._bad and det > 1e-9 * max(cc * ss, 1e-300):
-                a = (ss * self._ys[0] - cs * self._ys[1]) / det
-                b = (cc * self._ys[1] - cs * self._ys[0]) / det
+            z = None if self._bad else block_phasor(cc, ss, cs, self._ys[0], self._ys[1])
+            if z is not None:
                 self.rows.append(np.concatenate(([1.0], self.signs(j))))
-                self.phasors.append(a - 1j * b)
+                self.phasors.append(z)
             self._acc[:] = 0.0
             self._ys[:] = 0.0
             self._bad = False
@@ -493,15 +491,13 @@ class MultichannelFxLMS(Core):
             self._tone_correct()
             return delta
         w = self._tone.w
-        e = 0.0
+        basis = None
         if good and math.isfinite(w) and 1e-6 < w < math.pi - 1e-6:
-            x0, x1 = float(x[0]), float(self._x.window(1)[0, 0])
-            xq = (x1 - x0 * math.cos(w)) / math.sin(w)
-            e = math.hypot(x0, xq)
-        if not e > 0.0:
+            basis = unit_basis(float(x[0]), float(self._x.window(1)[0, 0]), w)
+        if basis is None:
             pr.observe(j, None)
             return delta
-        c, s = x0 / e, xq / e
+        c, s, _e = basis
         pr.observe(j, y, c, s)
         return delta + pr.amp * c * pr.signs(j)
 

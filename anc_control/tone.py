@@ -10,7 +10,7 @@ import numpy as np
 
 from anc_control.delayline import DelayLine
 
-__all__ = ['ToneFit', 'notch', 'TONE_FORGETTING', 'WARMUP']
+__all__ = ['ToneFit', 'notch', 'unit_basis', 'block_phasor', 'TONE_FORGETTING', 'WARMUP']
 
 #: forgetting factor of the reference-frequency fit (a memory of 1000 samples: follows a
 #: drifting tachometer)
@@ -71,3 +71,31 @@ def notch(v: np.ndarray, f: np.ndarray, h: float, rho: float) -> float:
     if rho > 0.0:
         out += rho * h * f[0] - rho * rho * f[1]
     return float(out)
+
+
+def unit_basis(x: float, x_prev: float, w: float) -> tuple[float, float, float] | None:
+    """The reference's unit sinusoid at sample k, its quadrature and its envelope,
+    (c, s, e) = (x/e, x_q/e, e) with x_q = (x(k−1) − x(k)·cos ω̂)/sin ω̂ and e = √(x² + x_q²),
+    from x(k), x(k−1) and ω̂ (rad/sample, the caller checks it is inside (0, π)); None when e
+    is not positive."""
+    xq = (x_prev - x * math.cos(w)) / math.sin(w)
+    e = math.hypot(x, xq)
+    if not e > 0.0:
+        return None
+    return x / e, xq / e, e
+
+
+def block_phasor(cc: float, ss: float, cs: float, vc, vs):
+    """The phasor α − jβ of the least-squares fit v ≈ α c + β s over a block, from the sums
+    Σc², Σs², Σcs, Σv·c, Σv·s (``vc``, ``vs`` scalars or arrays: one fit per channel); None
+    when the basis is degenerate over the block (det ≤ 1e-9·Σc²Σs²)."""
+    det = cc * ss - cs * cs
+    if not det > 1e-9 * max(cc * ss, 1e-300):
+        return None
+    a = (ss * vc - cs * vs) / det
+    b = (cc * vs - cs * vc) / det
+    if np.ndim(a) == 0:
+        return complex(a, -b)
+    out = np.empty(np.shape(a), dtype=complex)
+    out.real, out.imag = a, -b
+    return out

@@ -20,6 +20,8 @@ import math
 
 import numpy as np
 
+from anc_control.tone import block_phasor, unit_basis
+
 __all__ = ['ToneTracker', 'correct_arx_at', 'rotate_fir_at']
 
 #: the tracker's RLS: initial covariance δ (phasor units), also its cap (no wind-up while the
@@ -90,10 +92,9 @@ class ToneTracker:
         i = self._i
         c = s = e = math.nan
         if good and math.isfinite(w) and 1e-3 < w < math.pi - 1e-3 and math.isfinite(self._x1):
-            xq = (self._x1 - x * math.cos(w)) / math.sin(w)
-            e = math.hypot(x, xq)
-            if e > 0.0:
-                c, s = x / e, xq / e
+            basis = unit_basis(x, self._x1, w)
+            if basis is not None:
+                c, s, e = basis
         if not (math.isfinite(c) and math.isfinite(u_prev)):
             self._bad = True
         elif i >= self.settle and math.isfinite(self._c1):
@@ -120,19 +121,10 @@ class ToneTracker:
             self._i = i + 1
         return (self.amp * self.sign * c if math.isfinite(c) else 0.0), ended
 
-    @staticmethod
-    def _phasor(cc: float, ss: float, cs: float, vc: float, vs: float) -> complex | None:
-        det = cc * ss - cs * cs
-        if not det > 1e-9 * max(cc * ss, 1e-300):
-            return None
-        a = (ss * vc - cs * vs) / det
-        b = (cc * vs - cs * vc) / det
-        return complex(a, -b)
-
     def _end_block(self) -> None:
         a = self._acc
-        Y = self._phasor(*a[:5])
-        U = self._phasor(*a[5:])
+        Y = block_phasor(*a[:5])
+        U = block_phasor(*a[5:])
         a[:] = 0.0
         cnt, se, se2 = self._env
         self._env[:] = 0.0
