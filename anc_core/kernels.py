@@ -868,6 +868,19 @@ def _mc_at(pos, slot, n):
 _mc_at_nb: Callable = _mc_at       # compiled by compiled() (the loops call these names)
 
 
+def _mc_notch(v0, v1, v2, o0, o1, h, rho):
+    """One output of the tone notch (1 − h q⁻¹ + q⁻²)/(1 − ρh q⁻¹ + ρ² q⁻²): inputs v(k),
+    v(k−1), v(k−2), past outputs o(k−1), o(k−2); scalars (the loops) or arrays (the references),
+    in one order of operations."""
+    r = v0 - h * v1 + v2
+    if rho > 0.0:
+        r = r + rho * h * o0 - rho * rho * o1
+    return r
+
+
+_mc_notch_nb: Callable = _mc_notch
+
+
 def _mc_lag_sums(S, m, B, b0, col, out):
     """out[k] = Σ_i S[m, i, k]·B[b0 + i, c] over the lags i, left to right from 0.0, with c = k
     (col < 0) or c = col: four actuators' sums side by side in registers (independent chains),
@@ -928,9 +941,7 @@ def _mc_models_ref(S, xb, xhb, db, dfb, yinb, yfb, pos, y, x, good, notch, h, rh
         yinb[p] = newest
         yinb[p + yinb.shape[0] // 2] = newest
         v, o = yinb[p:p + 3], yfb[pos[MC_YF]:pos[MC_YF] + 2]
-        target = v[0] - h * v[1] + v[2]
-        if rho > 0.0:
-            target = target + rho * h * o[0] - rho * rho * o[1]
+        target = _mc_notch(v[0], v[1], v[2], o[0], o[1], h, rho)
         q = _mc_at(pos, MC_YF, yfb.shape[0] // 2)
         yfb[q] = target
         yfb[q + yfb.shape[0] // 2] = target
@@ -970,10 +981,8 @@ def _mc_models_loops(S, xb, xhb, db, dfb, yinb, yfb, pos, y, x, good, notch, h, 
         nf = yfb.shape[0] // 2
         o = pos[MC_YF]
         for m in range(M):
-            r = yinb[p, m] - h * yinb[p + 1, m] + yinb[p + 2, m]
-            if rho > 0.0:
-                r = r + rho * h * yfb[o, m] - rho * rho * yfb[o + 1, m]
-            target[m] = r
+            target[m] = _mc_notch_nb(yinb[p, m], yinb[p + 1, m], yinb[p + 2, m], yfb[o, m],
+                                     yfb[o + 1, m], h, rho)
         q = _mc_at_nb(pos, MC_YF, nf)
         for m in range(M):
             yfb[q, m] = target[m]
@@ -1065,9 +1074,7 @@ def _mc_output_ref(W, f, xhb, xb, db, ub, dfb, pos, delta, mu, normalized, adapt
     if notch:
         p, q = pos[MC_D], pos[MC_DF]
         v, o = db[p:p + 3], dfb[q:q + 2]
-        r = v[0] - h * v[1] + v[2]
-        if rho > 0.0:
-            r = r + rho * h * o[0] - rho * rho * o[1]
+        r = _mc_notch(v[0], v[1], v[2], o[0], o[1], h, rho)
         n = dfb.shape[0] // 2
         p = _mc_at(pos, MC_DF, n)
         dfb[p] = r
@@ -1136,9 +1143,8 @@ def _mc_output_loops(W, f, xhb, xb, db, ub, dfb, pos, delta, mu, normalized, ada
         n = dfb.shape[0] // 2
         r = _mc_at_nb(pos, MC_DF, n)
         for k in range(K):
-            v = db[p, k] - h * db[p + 1, k] + db[p + 2, k]
-            if rho > 0.0:
-                v = v + rho * h * dfb[o, k] - rho * rho * dfb[o + 1, k]
+            v = _mc_notch_nb(db[p, k], db[p + 1, k], db[p + 2, k], dfb[o, k], dfb[o + 1, k], h,
+                             rho)
             dfb[r, k] = v
             dfb[r + n, k] = v
     return sat, reset
@@ -1399,7 +1405,7 @@ def compiled() -> dict[str, Callable]:
     global _seq_dot_nb, _rls_scale_nb, _rls_update_nb, _mv_sum_nb, _push_nb, _arx_copy_nb
     global _notch_fit_nb, _linear_advance_nb, _fma_nb, _horner_step_nb, _schur_cohn_nb
     global _poles_inside_scaled_nb, _cdiv_nb, _str_regressor_nb, _play_nb, _add_columns_nb
-    global _mc_at_nb, _mc_lag_sums_nb
+    global _mc_at_nb, _mc_lag_sums_nb, _mc_notch_nb
     if not _COMPILED:
         if not _load_numba():
             raise RuntimeError(f'the compiled kernels need numba ({_NUMBA_ERROR})')
@@ -1421,6 +1427,7 @@ def compiled() -> dict[str, Callable]:
         _linear_advance_nb = _jit(_linear_advance_loops)
         _play_nb = _jit(_play)
         _mc_at_nb = _jit(_mc_at)
+        _mc_notch_nb = _jit(_mc_notch)
         _mc_lag_sums_nb = _jit(_mc_lag_sums)
         made = {'rls_update': _rls_update_nb, 'mv_sum': _mv_sum_nb, 'arx_copy': _arx_copy_nb,
                 'linear_advance': _linear_advance_nb, 'schur_cohn': _schur_cohn_nb,
