@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from anc_compose.simulate_multichannel import simulate_multichannel
-from anc_control.blas import single_blas_thread
 from anc_msgs_py import codec
 from anc_suite.testing import (
     console_fixture,  # noqa: F401  (the console fixture)
+    host_lockstep,
     ros_context_fixture,  # noqa: F401  (the ros_context fixture)
     unique_namespace,
 )
@@ -47,6 +47,21 @@ def _host(ros_context, s, p, n, seed, **ctl):
     return build_host(over, context=ros_context, namespace=unique_namespace())
 
 
+def _topic(stream) -> str:
+    """A host stream's topic without the test's namespace (``plant/y``)."""
+    return '/'.join(stream.topic.split('/')[-2:])
+
+
+def _assert_simulate(h: dict, s: str, p: str, n: int, seed: int):
+    """The host's history is simulate_multichannel's run of the same plant and seeds, bit for
+    bit; returns that run."""
+    ref = simulate_multichannel({**PLANT, 'secondary_path': s, 'primary_path': p},
+                                CONTROLLER, n, seed=seed)
+    np.testing.assert_array_equal(h['y'], ref.y)
+    np.testing.assert_array_equal(h['u'], ref.u)
+    return ref
+
+
 def test_multichannel_host_in_lockstep_equals_simulate_multichannel(ros_context, tmp_path):
     s, p = _paths(tmp_path)
     n, seed = 3000, 4
@@ -58,20 +73,13 @@ def test_multichannel_host_in_lockstep_equals_simulate_multichannel(ros_context,
         plant.keep_history(n)
         sent = {}
         for st in plant.host.streams.streams:
-            topic = '/'.join(st.topic.split('/')[-2:])
-            st.pub.pub = _Sent(st.pub.pub, sent.setdefault(topic, []))
-        plant.host_start(clock=False)
-        with single_blas_thread():
-            for _ in range(n):
-                plant.host_tick()
+            st.pub.pub = _Sent(st.pub.pub, sent.setdefault(_topic(st), []))
+        host_lockstep(plant, n)
         h = plant.history
         counters = ctrl.counters()
     finally:
         plant.destroy_node()
-    ref = simulate_multichannel({**PLANT, 'secondary_path': s, 'primary_path': p},
-                                CONTROLLER, n, seed=seed)
-    np.testing.assert_array_equal(h['y'], ref.y)
-    np.testing.assert_array_equal(h['u'], ref.u)
+    ref = _assert_simulate(h, s, p, n, seed)
     assert counters['processed'] == n
     assert float(np.mean(ref.attenuation_db)) > 10.0, ref.attenuation_db   # it controls
     # every index once, as channels × samples frames: y and d 2 channels, u 3, x 1
@@ -184,16 +192,12 @@ def test_a_live_retune_of_the_multichannel_fxlms_lands_at_a_sample_boundary(ros_
     plant = _host(ros_context, s, p, 2000, 3)
     try:
         ctrl = plant.host_nodes[0]
-        plant.host_start(clock=False)
-        for _ in range(300):
-            plant.host_tick()
+        host_lockstep(plant, 300)
         assert ctrl.set_parameters([Parameter('mu', value=0.02)])[0].successful
         assert ctrl.core.settings['mu'] == CONTROLLER['mu']     # queued, not applied yet
-        for _ in range(100):
-            plant.host_tick()
+        host_lockstep(plant, 100)
         refused = ctrl.set_parameters([Parameter('mu', value=3.0)])[0]
-        for _ in range(10):
-            plant.host_tick()
+        host_lockstep(plant, 10)
         changes, mu, k = list(ctrl.changes), ctrl.core.settings['mu'], plant.k
     finally:
         plant.destroy_node()
@@ -227,7 +231,7 @@ def test_the_multichannel_host_runs_on_its_sample_clock(ros_context, tmp_path):
             ex.spin_once(timeout_sec=0.05)
         c = plant.counters()
         processed = plant.host_nodes[0].counters()['processed']
-        sent = {'/'.join(st.topic.split('/')[-2:]): st.sent for st in plant.host.streams.streams}
+        sent = {_topic(st): st.sent for st in plant.host.streams.streams}
         u_last = plant._last_ua
     finally:
         ex.shutdown()
@@ -246,16 +250,10 @@ def test_one_sensor_or_one_actuator_is_still_a_multichannel_host(ros_context, tm
     plant = _host(ros_context, s, p, n, seed)
     try:
         plant.keep_history(n)
-        plant.host_start(clock=False)
-        for _ in range(n):
-            plant.host_tick()
+        host_lockstep(plant, n)
         h = plant.history
-        widths = {'/'.join(st.topic.split('/')[-2:]): st._buf.shape[1:]
-                  for st in plant.host.streams.streams}
+        widths = {_topic(st): st._buf.shape[1:] for st in plant.host.streams.streams}
     finally:
         plant.destroy_node()
-    ref = simulate_multichannel({**PLANT, 'secondary_path': s, 'primary_path': p},
-                                CONTROLLER, n, seed=seed)
-    np.testing.assert_array_equal(h['y'], ref.y)
-    np.testing.assert_array_equal(h['u'], ref.u)
+    _assert_simulate(h, s, p, n, seed)
     assert widths['plant/y'] == (M,) and widths['plant/u'] == (K,) and widths['fxlms/u'] == (K,)

@@ -19,6 +19,7 @@ from anc_control.blas import single_blas_thread
 from anc_suite.testing import (
     console_fixture,  # noqa: F401  (the console fixture)
     fifo_thread,
+    host_lockstep,
     ros_context_fixture,  # noqa: F401  (the ros_context fixture)
     unique_namespace,
 )
@@ -50,13 +51,6 @@ def _host(ros_context, cfg: dict, **plant):
     return build_host(over, context=ros_context, namespace=unique_namespace())
 
 
-def _lockstep(plant, n: int) -> None:
-    plant.host_start(clock=False)
-    with single_blas_thread():
-        for _ in range(n):
-            plant.host_tick()
-
-
 @pytest.mark.parametrize('experiment, controller', [('duct', 'str'), ('magnetostrictive', 'pdc'),
                                                     ('duct', 'fxlms')])
 def test_host_in_lockstep_equals_simulate(ros_context, experiment, controller):
@@ -66,7 +60,7 @@ def test_host_in_lockstep_equals_simulate(ros_context, experiment, controller):
     try:
         plant.keep_history(n)
         names = sorted(node.get_name() for node in plant.host_nodes)
-        _lockstep(plant, n)
+        host_lockstep(plant, n)
         h = plant.history
         counters = plant.counters()
         ctrl = next(node for node in plant.host_nodes if node.get_name() == controller)
@@ -104,14 +98,14 @@ def test_swap_and_retune_take_effect_at_a_sample_boundary(ros_context):
     try:
         plant.keep_history(n)
         pdc = next(node for node in plant.host_nodes if node.get_name() == 'pdc')
-        _lockstep(plant, 200)
+        host_lockstep(plant, 200)
         # a live swap, as `ros2 param set` does it (queued by the executor's callbacks)
         assert plant.set_parameters([Parameter('actuation_topic', value='pdc/u')])[0].successful
-        _lockstep(plant, 100)
+        host_lockstep(plant, 100)
         eta = float(pdc.core.settings['eta']) * 2.0
         assert pdc.set_parameters([Parameter('eta', value=eta)])[0].successful
         assert pdc.core.settings['eta'] != eta     # queued, not applied yet
-        _lockstep(plant, 100)
+        host_lockstep(plant, 100)
         refused = pdc.set_parameters([Parameter('eta', value=-1.0)])[0]
         driver = plant.history['driver'].copy()
         changes_plant, changes_pdc = list(plant.changes), list(pdc.changes)
@@ -143,20 +137,20 @@ def test_a_change_being_queued_never_blocks_the_clock(ros_context):
 
     try:
         plant.keep_history(1000)
-        _lockstep(plant, 50)
+        host_lockstep(plant, 50)
         assert plant.set_parameters([Parameter('actuation_topic', value='pdc/u')])[0].successful
         holder = threading.Thread(target=hold)
         holder.start()
         assert held.wait(10.0)
         done = threading.Event()
-        ticker = threading.Thread(target=lambda: (_lockstep(plant, 1), done.set()))
+        ticker = threading.Thread(target=lambda: (host_lockstep(plant, 1), done.set()))
         ticker.start()
         ticked = done.wait(10.0)
         applied_while_held = list(plant.changes)
         release.set()
         holder.join(10.0)
         ticker.join(10.0)
-        _lockstep(plant, 1)
+        host_lockstep(plant, 1)
         changes = list(plant.changes)
     finally:
         release.set()

@@ -65,7 +65,7 @@ __all__ = ['unique_namespace', 'ros_context', 'console', 'ros_context_fixture', 
            'wait_for', 'shm_files',
            'cleanup_shm', 'SampleCollector', 'DISCOVERY_RANGES', 'apply_discovery_range',
            'enter_private_network', 'private_network', 'default_range_skip_reason', 'requested_range',
-           'stop_process', 'PRIVATE_NETWORK_ENV', 'fifo_thread']
+           'stop_process', 'PRIVATE_NETWORK_ENV', 'fifo_thread', 'host_lockstep']
 
 
 def wait_for(predicate, timeout: float, interval: float = 0.02, spin=None) -> bool:
@@ -80,6 +80,18 @@ def wait_for(predicate, timeout: float, interval: float = 0.02, spin=None) -> bo
             spin()
         else:
             time.sleep(interval)
+
+
+def host_lockstep(plant, n: int) -> None:
+    """Drive a realtime host's plant (:func:`anc_suite.nodes.realtime_host.build_host`) n
+    samples in lockstep, as fast as they go and without a wall clock (one BLAS thread): the
+    samples of :func:`anc_compose.simulate`. Started at the first call; later calls go on."""
+    from anc_control.blas import single_blas_thread
+
+    plant.host_start(clock=False)
+    with single_blas_thread():
+        for _ in range(n):
+            plant.host_tick()
 
 
 @contextlib.contextmanager
