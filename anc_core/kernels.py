@@ -996,16 +996,13 @@ def _mc_models_loops(S, xb, xhb, db, dfb, yinb, yfb, pos, y, x, good, notch, h, 
         f[m] = y[m] - acc if good else 0.0
     nx = xb.shape[0] // 2
     nh = xhb.shape[0] // 2
-    ph = pos[MC_XH] - 1
-    if ph < 0:
-        ph = nh - 1
+    ph = _mc_at_nb(pos, MC_XH, nh)
     for j in range(J):
         for m in range(M):
             _mc_lag_sums_nb(S, m, xb, px, j, per)
             for k in range(K):
                 xhb[ph, m, k, j] = per[k]
                 xhb[ph + nh, m, k, j] = per[k]
-    pos[MC_XH] = ph
     p = _mc_at_nb(pos, MC_X, nx)
     for j in range(J):
         v = x[j] if good else 0.0
@@ -1097,8 +1094,9 @@ def _mc_output_loops(W, f, xhb, xb, db, ub, dfb, pos, delta, mu, normalized, ada
                         for j in range(J):
                             vv += xhb[ph + a, m, k, j] * xhb[ph + a, m, k, j]
             step = mu / (eps + vv)
+        g = np.empty((K, J))
         for a in range(ell):
-            g = np.zeros((K, J))
+            g[:] = 0.0
             for m in range(M):
                 fm = f[m]
                 for k in range(K):
