@@ -713,17 +713,10 @@ def channels_info(path, topic: str = DEFAULT_TOPIC) -> dict:
                    'rms': [float(np.sqrt(np.mean(v[:, j] ** 2))) for j in range(v.shape[1])]})
 
 
-def analyze_channels(path, topic: str = DEFAULT_TOPIC, reference_topic: str = 'plant/d',
-                     reference=None, fraction: float = 0.1) -> dict:
-    """Attenuation per channel and overall of a multichannel bag: ``topic`` (the controlled
-    sensors) against ``reference_topic`` of the same bag (default ``plant/d``, the
-    disturbance-only response) or ``topic`` of the ``reference`` bag (an uncontrolled run),
-    over the final ``fraction`` of the shared sample indices: 20·log10(RMS ref / RMS y) per
-    channel, and 10·log10 of the summed powers overall."""
-    from anc_control.metrics import attenuation_db
-
-    if not 0.0 < fraction <= 1.0:
-        raise ValueError(f'fraction must be in (0, 1], got {fraction!r}')
+def _aligned_channels(path, topic: str, reference_topic: str, reference):
+    """``topic`` of the bag and its reference (``reference_topic`` of the bag, or ``topic`` of
+    the ``reference`` bag) on their shared sample indices: (y, ref, common indices, y values,
+    reference values). BagError when their channels differ or they share no index."""
     y = read_channels(path, topic)
     ref = read_channels(reference, topic) if reference is not None else \
         read_channels(path, reference_topic)
@@ -734,9 +727,28 @@ def analyze_channels(path, topic: str = DEFAULT_TOPIC, reference_topic: str = 'p
     if common.size == 0:
         raise BagError(f'{path}: {y["topic"]} and the reference {ref["topic"]} share no sample '
                        f'index')
-    yv, rv = y['values'][iy], ref['values'][ir]
+    return y, ref, common, y['values'][iy], ref['values'][ir]
+
+
+def _channel_attenuation(yv, rv, fraction: float) -> list:
+    """Each channel's attenuation (dB) over the final ``fraction`` of aligned samples."""
+    from anc_control.metrics import attenuation_db
+
+    return [attenuation_db(rv[:, j], yv[:, j], fraction) for j in range(yv.shape[1])]
+
+
+def analyze_channels(path, topic: str = DEFAULT_TOPIC, reference_topic: str = 'plant/d',
+                     reference=None, fraction: float = 0.1) -> dict:
+    """Attenuation per channel and overall of a multichannel bag: ``topic`` (the controlled
+    sensors) against ``reference_topic`` of the same bag (default ``plant/d``, the
+    disturbance-only response) or ``topic`` of the ``reference`` bag (an uncontrolled run),
+    over the final ``fraction`` of the shared sample indices: 20·log10(RMS ref / RMS y) per
+    channel, and 10·log10 of the summed powers overall."""
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f'fraction must be in (0, 1], got {fraction!r}')
+    y, ref, common, yv, rv = _aligned_channels(path, topic, reference_topic, reference)
     n = max(1, int(round(common.size * fraction)))
-    per = [attenuation_db(rv[:, j], yv[:, j], fraction) for j in range(yv.shape[1])]
+    per = _channel_attenuation(yv, rv, fraction)
     p_ref, p_y = float(np.sum(rv[-n:] ** 2)), float(np.sum(yv[-n:] ** 2))
     overall = 10.0 * math.log10(p_ref / p_y) if p_y > 0 and p_ref > 0 else math.nan
     return _clean({'bag': str(path), 'topic': y['topic'], 'reference': ref['topic'],
@@ -755,14 +767,7 @@ def plot_channels(path, out, topic: str = DEFAULT_TOPIC, reference_topic: str = 
     from anc_control.metrics import running_attenuation_db
     from anc_suite.bag import plots
 
-    y = read_channels(path, topic)
-    ref = read_channels(reference, topic) if reference is not None else \
-        read_channels(path, reference_topic)
-    common, iy, ir = np.intersect1d(y['indices'], ref['indices'], return_indices=True)
-    if common.size == 0 or y['values'].shape[1] != ref['values'].shape[1]:
-        raise BagError(f'{path}: {y["topic"]} and {ref["topic"]} share no samples of the same '
-                       'channels')
-    yv, rv = y['values'][iy], ref['values'][ir]
+    y, _ref, common, yv, rv = _aligned_channels(path, topic, reference_topic, reference)
     window = max(1, common.size // max(1, int(windows)))
     per = [running_attenuation_db(rv[:, j], yv[:, j], window) for j in range(yv.shape[1])]
     centres = per[0][0]
@@ -772,7 +777,7 @@ def plot_channels(path, out, topic: str = DEFAULT_TOPIC, reference_topic: str = 
     summary = bag_reader.open_summary(path)
     dt_value, _src = _dt(summary, dt)
     scale = dt_value or 1.0
-    final = analyze_channels(path, topic, reference_topic, reference)['attenuation_db']
+    final = _channel_attenuation(yv, rv, 0.1)      # analyze_channels' default tail
     fig = plots.plot_channel_attenuation(
         (common[0] + centres) * scale, np.stack([d for _, d in per], axis=1),
         Path(out) / 'channel_attenuation.png', overall_db=overall, final_db=final,
