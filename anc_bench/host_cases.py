@@ -203,21 +203,13 @@ def _host_commands(name: str, ns: str, samples: int, bag: Path) -> tuple[list[st
     the host's settings in its ``plant`` section."""
     import yaml
 
-    from anc_compose.experiment import config_dir
-
     experiment, ctrls, topic, _rate = HOST_CASES[name]
-    params, channels = HOST_PARAMS.get(name, ('', 0))
-    source = config_dir().parent / params if params else config_dir() / f'{experiment}.yaml'
-    doc = {str(k).split('/')[-1]: v for k, v in yaml.safe_load(
-        source.read_text(encoding='utf-8')).items()}
-    if params:
+    doc = _case_sections(name)
+    channels = HOST_PARAMS.get(name, ('', 0))[1]
+    if channels:
         plant = doc['plant']['ros__parameters']
-        for key in ('secondary_path', 'primary_path'):
-            path = Path(plant[key])
-            plant[key] = str(path if path.is_absolute() else config_dir().parent / path)
-        if channels:
-            plant['secondary_path'], plant['primary_path'] = _synthetic_paths(
-                bag.parent, channels, plant['secondary_path'])
+        plant['secondary_path'], plant['primary_path'] = _synthetic_paths(
+            bag.parent, channels, plant['secondary_path'])
     doc['plant']['ros__parameters'].update(
         mode='realtime', max_samples=samples, start_delay_s=30.0, host_controllers=list(ctrls),
         actuation_topic=topic)
@@ -294,6 +286,26 @@ def _event_windows(text: str, events: list[dict], late_k, rate_hz: int) -> list[
     return out
 
 
+def _case_sections(name: str) -> dict:
+    """A host case's parameter file by node name: its experiment's, or its own ``params`` file
+    with the plant's paths made absolute (they are relative to the source tree)."""
+    import yaml
+
+    from anc_compose.experiment import config_dir
+
+    experiment = HOST_CASES[name][0]
+    params = HOST_PARAMS.get(name, ('', 0))[0]
+    source = config_dir().parent / params if params else config_dir() / f'{experiment}.yaml'
+    doc = {str(k).split('/')[-1]: v for k, v in yaml.safe_load(
+        source.read_text(encoding='utf-8')).items()}
+    if params:
+        plant = doc['plant']['ros__parameters']
+        for key in ('secondary_path', 'primary_path'):
+            path = Path(plant[key])
+            plant[key] = str(path if path.is_absolute() else config_dir().parent / path)
+    return doc
+
+
 def _plant_channels(name: str) -> int:
     """The sensors of a case's plant (1 for the paper's experiments)."""
     params, channels = HOST_PARAMS.get(name, ('', 0))
@@ -301,13 +313,7 @@ def _plant_channels(name: str) -> int:
         return 1
     if channels:
         return channels
-    import yaml
-
-    from anc_compose.experiment import config_dir
-
-    doc = yaml.safe_load((config_dir().parent / params).read_text(encoding='utf-8'))
-    path = Path(doc['plant']['ros__parameters']['secondary_path'])
-    path = path if path.is_absolute() else config_dir().parent / path
+    path = _case_sections(name)['plant']['ros__parameters']['secondary_path']
     return int(np.load(path, mmap_mode='r').shape[0])
 
 
