@@ -26,8 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from anc_control.stats import mean_ci
-from anc_suite.study.multichannel import CONTROLLER, zone_figure
+from anc_suite.study.multichannel import CONTROLLER, room_row, zone_figure
 from anc_suite.study.multichannel import run_seed as _run_seed
 
 
@@ -90,26 +89,24 @@ def main(argv=None) -> int:
         print(f'{r["seed"]:4d}  ' + '  '.join(f'{v:8.1f}' for v in r['attenuation_db'])
               + f'  {r["overall_db"]:10.1f}  {str(r["diverged"]):8s}  {r["label"]} '
               f'[{lo:+.1f}, {hi:+.1f}] dB')
-    ok = [r for r in out if not r['diverged']]
-    print(f'diverged: {len(out) - len(ok)} of {len(out)}; converged: '
-          f'{sum(r["label"] == "converged" for r in out)} of {len(out)}')
-    if ok:
-        mean_mics = [float(np.mean(r['attenuation_db'])) for r in ok]
-        m, ci = mean_ci(mean_mics)
-        print(f'mean over the error mics: {m:.1f} dB, 95 % CI [{ci[0]:.1f}, {ci[1]:.1f}] '
-              f'({len(ok)} seeds)')
-        for j in range(4):
-            mj, cj = mean_ci([r['attenuation_db'][j] for r in ok])
-            print(f'  mic{j + 1}: {mj:.1f} dB [{cj[0]:.1f}, {cj[1]:.1f}]')
-        mo, co = mean_ci([r['overall_db'] for r in ok])
-        print(f'overall (sum of the four powers): {mo:.1f} dB [{co[0]:.1f}, {co[1]:.1f}]')
-        grid = np.mean([r['monitor_db'] for r in ok], axis=0)
+    row = room_row(out)
+    print(f'diverged: {row["diverged"]} of {len(out)}; converged: {row["converged"]} of {len(out)}')
+    if 'mean_db' in row:
+        ci = row['mean_db_ci95']
+        print(f'mean over the error mics: {row["mean_db"]:.1f} dB, 95 % CI [{ci[0]:.1f}, '
+              f'{ci[1]:.1f}] ({len(out) - row["diverged"]} seeds)')
+        for j, mic in enumerate(row['mics']):
+            print(f'  mic{j + 1}: {mic["db"]:.1f} dB [{mic["ci95"][0]:.1f}, {mic["ci95"][1]:.1f}]')
+        co = row['overall_db_ci95']
+        print(f'overall (sum of the four powers): {row["overall_db"]:.1f} dB [{co[0]:.1f}, '
+              f'{co[1]:.1f}]')
+        grid = np.asarray(row['zone_db'])
         print('zone of quiet, mean attenuation (dB) at the 5 × 5 monitor mics '
               '(rows: y ascending; columns: x ascending):')
-        for row in grid.reshape(5, 5):
-            print('  ' + ' '.join(f'{v:6.1f}' for v in row))
+        for line in grid.reshape(5, 5):
+            print('  ' + ' '.join(f'{v:6.1f}' for v in line))
         if args.figure:
-            _figure(args.figure, grid, args.samples, len(ok))
+            _figure(args.figure, grid, args.samples, len(out) - row['diverged'])
             print(f'figure: {args.figure}')
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1, default=lambda v: (
