@@ -15,6 +15,7 @@ with b → s, sets the d-step prediction to 0; s_1 is guarded by the β1 bounds 
 """
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import replace
 from typing import cast
@@ -50,6 +51,15 @@ STR_SCHEMA = Schema({
     'beta1_min': Param(1e-3, 0.0, math.inf, lo_open=True, unit='output units per actuation unit',
                        doc='lower bound |β1|min of |b1|, eqs (11)–(12); keep it below the true |b1|'),
     'beta1_sign': Param(1, kind=int, choices=(1, -1), unit='1', doc='known sign of b1'),
+    'beta1_sign_tracking': Param(False, kind=bool,
+                                 doc='follow a reversed actuator: when the estimate of b1 has '
+                                     'the other sign than the law\'s, beyond beta1_min, for '
+                                     'beta1_sign_hold samples in a row, the law takes that sign '
+                                     '(counted in sign_flips, logged once); off: beta1_sign is '
+                                     'the known sign of eqs (11)-(12), as in the paper'),
+    'beta1_sign_hold': Param(20, 1, 10_000_000, kind=int, unit='samples',
+                             doc='samples in a row the estimate of b1 has the other sign before '
+                                 'beta1_sign_tracking turns the law\'s sign'),
     'u_min': Param(-10.0, -math.inf, 0.0, finite=False, unit='actuation units',
                    doc='lower saturation of u (< u_max; 0 is the safe output)'),
     'u_max': Param(10.0, 0.0, math.inf, finite=False, unit='actuation units',
@@ -73,8 +83,10 @@ STR_PARAMETERS = tuple(STR_SCHEMA)
 _ESTIMATOR_KEYS = {'n': 'n', 'm': 'm', 'estimator': 'algorithm', 'delta': 'delta',
                    'forgetting': 'forgetting', 'eta': 'eta', 'c': 'c', 'trace_max': 'trace_max',
                    'reset_threshold': 'reset_threshold', 'reset_value': 'reset_value'}
-_LAW_KEYS = ('beta1_min', 'beta1_sign', 'u_min', 'u_max', 'y_limit', 'freeze', 'delay', 'tracking',
-             'trace', *SUPERVISOR_PARAMS)
+_LAW_KEYS = ('beta1_min', 'beta1_sign', 'beta1_sign_tracking', 'beta1_sign_hold', 'u_min',
+             'u_max', 'y_limit', 'freeze', 'delay', 'tracking', 'trace', *SUPERVISOR_PARAMS)
+
+_LOG = logging.getLogger('anc_control.str')
 
 
 def _integral_sign(values: dict) -> dict:
@@ -121,6 +133,15 @@ class SelfTuningRegulator(Core):
       :mod:`anc_control.tracking`, alert for slow drifts (``reset_threshold`` then resets its P
       to the isotropic one of the same trace); 'reset' is the RLS above bit for bit. It needs
       ``estimator: rls`` (ValueError with projection, at construction and on a live change).
+    * ``beta1_sign_tracking`` (off by default: the paper's b_1 of known sign): the estimator
+      goes on estimating b_1 unconstrained (only the law's b_1 is clamped), and a reversed
+      actuator shows within a few samples as an estimate of the other sign. When it stays of
+      the other sign, by more than ``beta1_min``, for ``beta1_sign_hold`` samples in a row, the
+      law takes that sign and P goes back to δ·I (``sign_flips``, ``beta1_sign_now`` in
+      :meth:`diagnostics`; logged once); it turns back the same way. Samples are counted from
+      the (n + m + 1)-th since the start or a reset: an estimate from fewer samples than it
+      has parameters says nothing of b_1's sign. A reset, or a set of ``beta1_sign``, gives
+      the law the parameter's sign again. Frozen, nothing is tracked.
     * The supervisor: u = the law's output times the supervisor's gain (0 while it measures
       the uncontrolled level, faded after a trip); a restart resets P to δ·I (θ kept);
       ``supervisor_backoff`` has no step to act on here.
@@ -168,6 +189,7 @@ class SelfTuningRegulator(Core):
         self._new_tracker()
         self._zero_counters()
         self._sup = make_supervisor(self._law)
+        self._new_sign()
         self._u_last = 0.0
         self.c = 0.0
         self._ext: np.ndarray | None = None     # the last finite external θ the law used
@@ -181,7 +203,34 @@ class SelfTuningRegulator(Core):
 
     def _zero_counters(self) -> None:
         self._counts = {'samples': 0, 'beta1_clamped': 0, 'saturated': 0, 'bad_samples': 0,
-                        'bad_theta': 0, 'non_finite_output': 0}
+                        'bad_theta': 0, 'non_finite_output': 0, 'sign_flips': 0}
+
+    def _new_sign(self) -> None:
+        """The law's sign of b1 back to the ``beta1_sign`` parameter; no evidence against it."""
+        self._sign = self._law['beta1_sign']
+        self._against = 0               # samples in a row the estimate had the other sign
+        self._sign_logged = False
+
+    def _track_sign(self, b1: float) -> None:
+        """``beta1_sign_tracking``: count the samples in a row whose estimate ``b1`` has the
+        other sign than the law's by more than ``beta1_min``; at ``beta1_sign_hold`` the law
+        takes the estimate's sign (a reversed actuator), counted and logged once."""
+        law = self._law
+        if not b1 * self._sign <= -law['beta1_min']:
+            self._against = 0
+            return
+        self._against += 1
+        if self._against < law['beta1_sign_hold']:
+            return
+        self._sign = -self._sign
+        self._against = 0
+        self._counts['sign_flips'] += 1
+        self._alert()                   # the rest of θ is the old plant's too: P = δ·I
+        if not self._sign_logged:
+            self._sign_logged = True
+            _LOG.warning('STR: the estimate of b1 had the other sign for %d samples: the law '
+                         'now takes b1 of sign %+d (the actuator reversed?; counted in '
+                         'sign_flips, logged once)', law['beta1_sign_hold'], self._sign)
 
     # -- settings (the constructor, settings, configure: anc_core.core.Core) ------------------
     @property
@@ -234,6 +283,8 @@ class SelfTuningRegulator(Core):
             self._new_tracker()
         if 'supervisor' in parts:
             self._sup = make_supervisor(self._law)
+        if old['beta1_sign'] != new['beta1_sign'] or not new['beta1_sign_tracking']:
+            self._new_sign()            # a sign set (or tracking off): the law takes it
         return rebuilt
 
     def load_model(self, theta) -> None:
@@ -260,6 +311,7 @@ class SelfTuningRegulator(Core):
             est.change_resets = 0
         self._zero_counters()
         self._sup = make_supervisor(self._law)
+        self._new_sign()
         if self._dstep is not None:
             self._dstep.reset()
         self._u_last = 0.0
@@ -341,8 +393,11 @@ class SelfTuningRegulator(Core):
             self._ext = th
         n = ident.n
         law = self._law
-        sign = law['beta1_sign']
         b1 = th[n]
+        if (law['beta1_sign_tracking'] and not law['freeze']
+                and self._counts['samples'] > n + ident.m):
+            self._track_sign(b1)
+        sign = self._sign
         if not b1 * sign >= law['beta1_min']:
             b1 = law['beta1_min'] * sign
             counts['beta1_clamped'] += 1
@@ -379,7 +434,7 @@ class SelfTuningRegulator(Core):
         if sup is not None:                   # the supervisor's gain on the law's output
             u *= sup.step(y)
             if sup.take_restart():            # the estimator alert again: P = δ·I (θ kept)
-                self._supervisor_restart()
+                self._alert()
         if dither is not None:
             u += float(dither)
         if not math.isfinite(u):
@@ -393,9 +448,10 @@ class SelfTuningRegulator(Core):
             counts['saturated'] += 1
         return self._out(u)
 
-    def _supervisor_restart(self) -> None:
-        """After the supervisor's fade: the estimator's covariance back to δ·I (θ kept), so
-        that it follows what changed; the law has no step to back off."""
+    def _alert(self) -> None:
+        """After the supervisor's fade or a turn of the law's sign: the estimator's covariance
+        back to δ·I (θ kept), so that it follows what changed; the law has no step to back
+        off."""
         est = self.identifier.estimator
         if isinstance(est, (RLS, ConstantTraceRLS)):
             est.P = np.eye(est.n) * est.delta
@@ -444,11 +500,13 @@ class SelfTuningRegulator(Core):
 
     def diagnostics(self) -> dict:
         """Counters: samples, beta1_clamped, saturated, bad_samples (non-finite or |y| >
-        y_limit), bad_theta, non_finite_output, and the estimator's updates, windup_events,
+        y_limit), bad_theta, non_finite_output, sign_flips (``beta1_sign_tracking``; with
+        beta1_sign_now, the sign the law takes now), and the estimator's updates, windup_events,
         skipped_updates, bad_inputs (non-finite or implausible u_prev), covariance_resets (all
         resets of P), change_resets (those on a detected change, ``reset_threshold``); plus
         trace_P (RLS) for monitoring."""
         out: dict[str, float] = dict(self._counts)
+        out['beta1_sign_now'] = self._sign
         d = self.identifier.diagnostics()
         out['updates'] = d['updates']
         out['windup_events'] = d['windup_events']

@@ -35,7 +35,9 @@
 #            section, for the adapting configurations and their frozen copies alike. RLS
 #            tracking by covariance resetting on a detected change (reset_threshold 25, the
 #            recommended value): with forgetting 1 (the paper) a converged RLS has a small P and
-#            barely moves after a change.
+#            barely moves after a change. The STR follows a reversed actuator
+#            (beta1_sign_tracking: the law takes the sign its estimate of b1 has had for 20
+#            samples; without it the secondary-change rows amplify on every seed).
 study:
   configurations:
     str: {controller: str, judged: true, doc: adapts throughout}
@@ -50,7 +52,7 @@ study:
                the RLS in place of its file''s projection estimator)'}
     fxlms: {controller: fxlms, doc: feedforward FxLMS on plant/x; adapts throughout}
   settings:
-    str: {reset_threshold: 25.0}
+    str: {reset_threshold: 25.0, beta1_sign_tracking: true}
     pdc: {reset_threshold: 25.0}
 isolator:
   onset_s: 1000.0          # 20000 samples (dt = 0.05 time units)
