@@ -612,4 +612,5 @@ class FeedforwardFxLMS(Core):
         if self._sup is not None:
             out.update(self._sup.diagnostics())
             out['supervisor_carried'] = 0 if self._carrier is None else self._carrier.carried
+            out['supervisor_dropped'] = 0 if self._carrier is None else self._carrier.dropped
         return out

@@ -550,7 +550,8 @@ class PlantDisturbanceCanceler(Core):
             'model_phase_deg_at_tone': phase,
             **({} if self._sup is None else {
                 **self._sup.diagnostics(),
-                'supervisor_carried': 0 if self._carrier is None else self._carrier.carried}),
+                'supervisor_carried': 0 if self._carrier is None else self._carrier.carried,
+                'supervisor_dropped': 0 if self._carrier is None else self._carrier.dropped}),
         }
 
     def model_at_tone(self) -> tuple[float, float, float]:

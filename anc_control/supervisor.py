@@ -22,7 +22,9 @@ level — the rms of y measured while the controller's output c is held at 0 (th
    level is kept with the model's response at the tone then, and once the level is measured
    (the model re-identified from the dither meanwhile) W comes back through the change of the
    model at the tone (:func:`carry_weights`: a path that flipped sign flips W), counted in
-   ``carried``; ``zero``: W from 0. With ``backoff`` < 1 each restart also backs off
+   ``carried``; a carried W after which the supervisor trips again before y has been below the
+   level is not carried twice: that restart starts W from 0 (the next step; counted in
+   ``dropped``); ``zero``: W from 0. With ``backoff`` < 1 each restart also backs off
    the controller's step: ``scale`` = backoff^restarts multiplies it (the FxLMS step, the PDC's
    offline loop gain), so that a loop that went unstable with one step starts over with a
    smaller one instead of repeating the same cycle.
@@ -345,6 +347,8 @@ class WeightCarrier:
         self.response = complex(math.nan, math.nan)
         self.pending = False
         self.carried = 0
+        self.dropped = 0
+        self._tried = False     # the kept W was carried, and nothing was kept since
 
     def keep(self, sup: Supervisor, w: np.ndarray) -> None:
         self._n += 1
@@ -356,8 +360,19 @@ class WeightCarrier:
         r = complex(self.model_at(omega))
         if np.isfinite(r) and r != 0:
             self.w, self.omega, self.response = w.copy(), omega, r
+            self._tried = False
 
     def restarted(self) -> None:
+        """A restart: the kept W is carried when the level has been measured, unless it was
+        carried before and y never came below the level after it (nothing kept since): then
+        the next step, W from 0 (counted in ``dropped``)."""
+        if self._tried and self.w is not None:
+            self.w = None
+            if not self.dropped:
+                _LOG.warning('supervisor: the carried W tripped again: this restart starts W '
+                             'from 0 (counted in supervisor_dropped; logged once)')
+            self.dropped += 1
+        self._tried = False
         self.pending = self.w is not None
 
     def carry(self, sup: Supervisor, size: int):
@@ -372,4 +387,5 @@ class WeightCarrier:
         out = carry_weights(self.w, self.response, complex(self.model_at(self.omega)), self.omega)
         if out is not None:
             self.carried += 1
+            self._tried = True
         return out

@@ -7,14 +7,14 @@ model stays finite, and once the input is sound again the controller attenuates 
 
 Measured (seeds 1–3, dB over the last quarter of the recovery span against the uncontrolled
 twin: ``python scripts/hostile_inputs.py --seeds 3``; docs/robust.md): within 2.1 dB of the
-undisturbed level in every case but the flipping path's two. After the saturating actuator,
-before the supervisor held the adaptation and the model at the actuator's limit: isolator PDC
-−19.4, 20.1, 16.6 dB, IMC 1.4–1.5, duct FxLMS −6.6, 37.9, −10.2, stack PDC 14.5, −1.0, −2.2;
-with the hold 18.5–44.5 dB, each at its level.
-Known to fail, marked xfail (strict): after the flipping path the isolator PDC on seed 2
-(−0.7 dB: the supervisor trips, restarts and backs its step off again and again, 8 restarts,
-the step at 0.4 %); the duct FxLMS on seed 3 cycles the same way (−12.3 dB; the test runs
-seed 2)."""
+undisturbed level in every case but the duct FxLMS's on seed 3 after the flipping path. After
+the saturating actuator, before the supervisor held the adaptation and the model at the
+actuator's limit: isolator PDC −19.4, 20.1, 16.6 dB, IMC 1.4–1.5, duct FxLMS −6.6, 37.9,
+−10.2, stack PDC 14.5, −1.0, −2.2; with the hold 18.5–44.5 dB, each at its level.
+After the flipping path the isolator PDC on seed 2 cycled trip-restart-backoff (−0.7 dB, 8
+restarts) until a carried W that trips again is not carried twice (the supervisor's
+escalation: the restart after it starts W from 0): now 21.2 dB. The duct FxLMS on seed 3 is
+still short (−2.7 dB, 6 trips; the test runs seed 2)."""
 from __future__ import annotations
 
 import functools
@@ -61,16 +61,10 @@ def _limit(ctrl, plant: str) -> float:
 
 
 #: known to fail (see the module notes), by (plant, controller, hostile input)
-KNOWN = {('isolator', 'pdc', 'flipping'): 'the supervisor cycles trip-restart-backoff after the '
-                                          'flipping path (no escalation yet)'}
-
-
 @pytest.mark.parametrize('hostile', HOSTILE)
 @pytest.mark.parametrize('plant,kind,section', CASES, ids=[f'{p}-{k}' for p, k, _ in CASES])
 def test_a_supervised_controller_survives_a_hostile_input_and_attenuates_again(
-        plant, kind, section, hostile, request):
-    if (plant, kind, hostile) in KNOWN:
-        request.applymarker(pytest.mark.xfail(strict=True, reason=KNOWN[(plant, kind, hostile)]))
+        plant, kind, section, hostile):
     sup = {**section, 'supervisor': True}
     nominal = _undisturbed(plant, kind, tuple(sorted(sup.items())))
     db, u_cmd, ctrl = _run(plant, kind, sup, hostile, seed=2)

@@ -329,3 +329,34 @@ def test_a_w_kept_before_the_filter_was_resized_is_not_carried():
     model[0] = -1.0 + 0.0j
     np.testing.assert_allclose(car.carry(Sup(), 16), -np.ones(16))
     assert car.carried == 1
+
+
+def test_a_carried_w_that_trips_again_is_not_carried_twice():
+    """Escalation: a restart carries the kept W; when the supervisor trips again before y has
+    been below the level (nothing kept since), the next restart starts W from 0 instead
+    (``dropped``); once a new W is kept, the restart after it carries again."""
+    from anc_control.supervisor import RUN, WeightCarrier
+
+    class Sup:
+        state, ms, level = RUN, 0.1, 1.0
+        below = True
+
+    above = Sup()
+    above.below = False
+    model = [1.0 + 0.0j]
+    car = WeightCarrier(1, lambda: 0.3, lambda om: model[0])
+    car.keep(Sup(), np.ones(8))
+    car.restarted()
+    model[0] = -1.0 + 0.0j
+    np.testing.assert_allclose(car.carry(Sup(), 8), -np.ones(8))
+    for _ in range(50):                      # the carried W amplifies: nothing is kept
+        car.keep(above, np.full(8, 5.0))
+    car.restarted()                          # the trip's restart: W from 0
+    assert not car.pending and car.carry(Sup(), 8) is None
+    assert (car.carried, car.dropped) == (1, 1)
+    car.keep(Sup(), np.full(8, 2.0))         # W from 0 converged: kept
+    car.restarted()
+    assert car.pending and car.dropped == 1
+    np.testing.assert_allclose(car.carry(Sup(), 8), np.full(8, 2.0))   # model unchanged now
+    assert car.carried == 2
+
