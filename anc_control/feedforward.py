@@ -13,8 +13,14 @@ disturbance frequency) and is assembled from the tested blocks of :mod:`anc_cont
   H at the reference's frequency (fitted from x by a one-parameter RLS): the disturbance and the
   controller's response, both tones at that frequency, leave the regression, so the dither is
   identified against the sensor noise only. ``given``: Ŝ = ``model_theta`` (or
-  :meth:`FeedforwardFxLMS.load_model`), not adapted. Either way the model copy runs the
-  coefficients that passed the pole guard (:mod:`anc_control.poles`).
+  :meth:`FeedforwardFxLMS.load_model`), not adapted. ``online_fir`` (a broadband
+  disturbance, where the notch has no tone to take out): an FIR b_1..b_m of the dither,
+  RLS on ``y(k) = Σ b_j δ(k−j) + Σ g_i x̃(k−i+1)`` with ``model_reference_taps`` taps g of the
+  reference (θ = [0…0, b]). The dither is independent of the disturbance and of W[x̃], so b is
+  unbiased; the g take the part of y coherent with the reference out of the regression's error,
+  and W adapts on y less the model's response to the dither. A forgetting factor below 1 lets
+  g follow W while it adapts. Either way the model copy runs the coefficients that passed the
+  pole guard (:mod:`anc_control.poles`).
 
 θ = [a_1..a_n, b_1..b_m] in the :mod:`anc_control.armax` convention (n = ``model_n``,
 m = ``model_m``): an ``identifier`` node with ``scheme: B`` supplies it in the split form.
@@ -69,7 +75,7 @@ from anc_core.core import Core
 __all__ = ['FeedforwardFxLMS', 'FEEDFORWARD_SCHEMA', 'SECONDARY_MODELS', 'FEEDBACK_MODELS',
            'fit_fir', 'fit_arx']
 
-SECONDARY_MODELS = ('online', 'given')
+SECONDARY_MODELS = ('online', 'given', 'online_fir')
 #: the feedback neutralisation's model of the secondary speaker → reference path
 FEEDBACK_MODELS = ('none', 'given', 'online')
 #: what a jump (> 90°) of the tracked S(ω̂) does to W
@@ -89,8 +95,17 @@ FEEDFORWARD_SCHEMA = Schema({
     'adapt_after': Param(0, 0, math.inf, kind=int, unit='samples',
                          doc='hold W for this many samples (while the online model converges)'),
     'secondary_model': Param('online', kind=str, choices=SECONDARY_MODELS,
+                             rebuilds=('model',),
                              doc='online: identify Ŝ with the dither (scheme B, notch-prewhitened '
-                                 'RLS); given: Ŝ = model_theta (or load_model), not adapted'),
+                                 'RLS; a tonal reference); online_fir: an FIR b_1..b_m of the '
+                                 'dither, fitted jointly with the reference\'s path to y (no '
+                                 'notch; broadband disturbances); given: Ŝ = model_theta (or '
+                                 'load_model), not adapted'),
+    'model_reference_taps': Param(128, 0, 4096, kind=int, unit='samples',
+                                  rebuilds=('model',),
+                                  doc='online_fir: taps of x̃(k)..x̃(k−L+1) in the joint regression '
+                                      '(they take the disturbance, coherent with the reference, '
+                                      'out of the model\'s error; 0: the dither alone)'),
     'model_n': Param(4, 1, MAX_ORDER, kind=int, unit='samples',
                      rebuilds=('model',),
                      doc='AR order n of the secondary-path model; a change re-sizes and resets it'),
@@ -266,6 +281,13 @@ class FeedforwardFxLMS(Core):
         self._df = DelayLine(max(m, 2))         # H[δ]
         self._tone = ToneFit()                 # ω̂ of the reference
         self._since_guard = 0
+        self._joint: RLS | None = None
+        if p['secondary_model'] == 'online_fir':
+            # the FIR of the dither and the reference's taps, regressed on y itself
+            lr = p['model_reference_taps']
+            self._joint = RLS(m + lr, delta=p['model_delta'], forgetting=p['model_forgetting'])
+            self._phi_j = np.zeros(m + lr)
+            self._xt_in = DelayLine(max(lr, 1))     # x̃(k), x̃(k−1), …
         self._build_track()
         if p['model_theta']:
             self.rls.theta[:] = np.asarray(p['model_theta'], dtype=np.float64)
@@ -355,8 +377,10 @@ class FeedforwardFxLMS(Core):
             self._build_fir()
         else:
             if 'covariance' in parts:
-                self.rls.delta = new['model_delta']
-                self.rls.P = np.asfortranarray(np.eye(self.rls.n) * new['model_delta'])
+                for rls in (self.rls, self._joint):
+                    if rls is not None:
+                        rls.delta = new['model_delta']
+                        rls.P = np.asfortranarray(np.eye(rls.n) * new['model_delta'])
             if 'fir' in parts:
                 self._build_fir()
             if new['model_theta'] and 'model_theta' in parts:
@@ -475,7 +499,7 @@ class FeedforwardFxLMS(Core):
         if not good:
             self._cnt['bad_samples'] += 1
         xt = self._fb.neutralise(u_last, x if good else 0.0)
-        self._identify(y, x, good, th_ext, self._k <= self._model_hold_until)
+        self._identify(y, x, good, th_ext, self._k <= self._model_hold_until, xt)
         self._fb.identify(x, good, self._tone.h, self._p['notch_radius'],
                           not self._p['freeze'] and self._k > WARMUP)
         probe = 0.0
@@ -489,10 +513,12 @@ class FeedforwardFxLMS(Core):
         self._d_in.push(delta)               # the probe is not in the model's regression (with
         return u                             # it the duct's online model diverged, measured)
 
-    def _identify(self, y: float, x: float, good: bool, th_ext, hold: bool = False) -> None:
+    def _identify(self, y: float, x: float, good: bool, th_ext, hold: bool = False,
+                  xt: float = 0.0) -> None:
         """The model half of a sample: the notch frequency from x, the prewhitened regression
         φ(k−1) → H[y](k), the RLS (online, own model; not while ``hold``: the actuator clipped
-        a u still in the regression) and the pole guard."""
+        a u still in the regression) and the pole guard; ``online_fir``: the joint regression
+        [δ(k−1..k−m), x̃(k..k−L+1)] → y(k) instead (:meth:`_identify_fir`)."""
         p = self._p
         frozen = p['freeze']
         self._y_in.push(y if good else self._y_in.last())
@@ -507,6 +533,8 @@ class FeedforwardFxLMS(Core):
         phi[n:] = self._df.view(self._m)
         target = notch(self._y_in.view(), self._yf.view(2), h, rho)          # H[y](k)
         own = th_ext is None and p['secondary_model'] == 'online'
+        if self._joint is not None:
+            self._identify_fir(y, xt, good and th_ext is None and not frozen and not hold)
         if good and own and not frozen and self._k > WARMUP and not hold:
             try:
                 self.rls.update(phi, target)
@@ -523,6 +551,32 @@ class FeedforwardFxLMS(Core):
             else:
                 self._cnt['bad_theta'] += 1
 
+    def _identify_fir(self, y: float, xt: float, update: bool) -> None:
+        """``online_fir``: x̃(k) into its history; with ``update``, the joint RLS on
+        [δ(k−1)..δ(k−m), x̃(k)..x̃(k−L+1)] → y(k), and the model θ = [0…0, b] of its first m
+        coefficients (a FIR: no poles). The dither is independent of the disturbance and of
+        W[x̃], so b is unbiased; the reference's taps fit the part of y coherent with x̃ (the
+        disturbance and the control's response), which leaves the model's error with the
+        incoherent rest only."""
+        joint = self._joint
+        assert joint is not None
+        self._xt_in.push(xt)
+        if not update:
+            return
+        m, lr = self._m, self._p['model_reference_taps']
+        phi = self._phi_j
+        phi[:m] = self._d_in.view(m)
+        if lr:
+            phi[m:] = self._xt_in.view(lr)
+        try:
+            joint.update(phi, y)
+        except ValueError:
+            self.rls.skipped += 1
+            return
+        th = self.rls.theta
+        th[:self._n] = 0.0
+        th[self._n:] = joint.theta[:m]
+
     def _control(self, y: float, x: float, good: bool, delta: float, probe: float = 0.0) -> float:
         """The controller half: x̂(k) = Ŝ[x](k), W adapted on e = −y(k), u = W[x](k) + δ(k)."""
         p = self._p
@@ -531,12 +585,15 @@ class FeedforwardFxLMS(Core):
         gain = 1.0 if sup is None else sup.step(y if good else None)   # it looks at y only
         adapt = good and self._k > p['adapt_after'] and not p['freeze'] and (
             sup is None or sup.adapt)
+        err = y
+        if self._joint is not None and good:  # the model's dither response out of W's error
+            err = y - float(np.dot(self._theta_g[self._n:], self._d_in.view(self._m)))
         if good and fx.has_arx_path:
-            c = fx.step_arx(x, -y, adapt)    # push x̂, the step, W[x](k) in one kernel call
+            c = fx.step_arx(x, -err, adapt)  # push x̂, the step, W[x](k) in one kernel call
         else:
             fx.push_reference(x)
             if adapt:
-                fx.adapt(-y)
+                fx.adapt(-err)
             c = fx.output() if good else 0.0
         if not math.isfinite(c):             # diverged weights: restart W from 0
             c = 0.0
@@ -550,8 +607,9 @@ class FeedforwardFxLMS(Core):
             if sup.take_restart():           # W from 0, the online models alert (P = δ·I)
                 fx.g[:] = 0.0
                 fx.eta = p['mu'] * sup.scale     # backed off (supervisor_backoff)
-                for rls in (self.rls, self._fb.rls):
-                    rls.P = np.asfortranarray(np.eye(rls.n) * rls.delta)
+                for rls in (self.rls, self._fb.rls, self._joint):
+                    if rls is not None:
+                        rls.P = np.asfortranarray(np.eye(rls.n) * rls.delta)
                 if car is not None:
                     car.restarted()
             elif car is not None and (w := car.carry(sup, fx.g.size)) is not None:

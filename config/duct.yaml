@@ -80,7 +80,7 @@
     # notch_radius 0.99, normalised mu 0.01, 16 taps), its own dither U(+-0.03); the feedback
     # neutralisation identified online too (128 taps of u -> x). Measured over seeds 1-10, the
     # plant's and every dither's shifted together (20,000 samples, docs/feedforward/duct.json,
-    # docs/results.md): 34.4 dB [26.2, 42.5], one seed of ten at 1.9 dB; without the
+    # docs/results.md): 34.4 dB [26.5, 42.4], one seed of ten at 2.8 dB; without the
     # neutralisation 33.3 [32.9, 33.8]; with the offline model of the feedback path
     # (feedback_model: given) 38.3 [38.0, 38.6]. Command:
     #   python -m anc_suite.study.feedforward --json docs/feedforward/duct.json

@@ -60,3 +60,11 @@ def test_a_broadband_case_runs_and_reports_the_band(monkeypatch):
     assert set(row) >= {'scenario', 'controller', 'neutralisation', 'seed', 'diverged',
                         'attenuation_db', 'band_db'}
     assert not row['diverged'] and row['band_db'] > 3.0       # 2 s: still converging
+
+
+def test_the_online_fir_case_identifies_the_secondary_path_and_attenuates(monkeypatch):
+    """The broadband case with the secondary path identified online (no offline model used)."""
+    monkeypatch.setitem(ff.SAMPLES, 'broadband', 12000)
+    row = ff.run_case(('broadband', 'fxlms', 'online_fir', 1, None, [60.0, 390.0]))
+    assert row['neutralisation'] == 'online_fir'
+    assert not row['diverged'] and row['band_db'] > 10.0      # 4 s (W held for the first 1): 13.0

@@ -3,7 +3,7 @@
 Run as ``python -m anc_suite.study.feedforward [--seeds N] [--json FILE]`` (``make feedforward``
 writes ``results/feedforward.json``; the measurement the docs quote is
 ``docs/feedforward/duct.json``, made by ``python -m anc_suite.study.feedforward --seeds 10
---workers 2 --json docs/feedforward/duct.json``, 8.4 min on the shared 2-core machine).
+--workers 2 --json docs/feedforward/duct.json``).
 Seed s shifts every seed of the loop
 together (the plant's, the dither node's, the controllers' own dither seeds) by s − 1.
 Every run goes through :func:`anc_compose.simulate` (the node graph gives the same samples in
@@ -16,8 +16,10 @@ on, the plant default) in every run.
   the study: RMS of y uncontrolled / controlled over the final 10 %.
 * **broadband** — the scenario ``broadband`` from the start (band-limited noise over the duct's
   control band, ``config/scenarios.yaml``; 30,000 samples): FxLMS with both paths modelled
-  offline (``secondary_model: given``, ``feedback_model: given`` or ``none``); STR and PDC-B of
-  the file. Attenuation over the *coherent band* — the widest run of frequencies inside the
+  offline (``secondary_model: given``, ``feedback_model: given`` or ``none``), and with the
+  secondary path identified online from a U(±0.15 V) dither (``secondary_model: online_fir``,
+  no neutralisation: case ``online_fir``, :data:`BROADBAND_ONLINE`); STR and PDC-B of the
+  file. Attenuation over the *coherent band* — the widest run of frequencies inside the
   scenario's band where the magnitude-squared coherence of x and d in the uncontrolled run
   (``scipy.signal.coherence``, Welch, 1024-sample segments) is at least ``COHERENCE_MIN`` — from
   Welch spectra of y over the last third of the run.
@@ -51,9 +53,18 @@ OFFLINE: dict[str, Any] = {'samples': 20000, 'amplitude': 0.5, 'n': 50, 'm': 50,
 #: the broadband FxLMS: W length and step (normalised), chosen on seed 1 among
 #: (64, 128, 256) taps × μ in 0.01 … 0.2 (μ ≥ 0.1 diverges)
 BROADBAND_FXLMS: dict[str, Any] = {'fir_length': 128, 'mu': 0.03, 'dither_amplitude': 0.0}
+#: the broadband FxLMS with its secondary path identified online (``secondary_model:
+#: online_fir``): the FIR of the dither fitted jointly with 128 reference taps, W held for the
+#: first second; no neutralisation (the ``none`` case's settings otherwise)
+BROADBAND_ONLINE: dict[str, Any] = {**BROADBAND_FXLMS, 'secondary_model': 'online_fir',
+                                    'model_n': 1, 'model_m': 64, 'model_reference_taps': 128,
+                                    'model_forgetting': 0.9999, 'model_delta': 100.0,
+                                    'dither_amplitude': 0.15, 'adapt_after': 3000}
 #: the feedback neutralisations of the feedforward controller per scenario (the broadband runs
 #: model both paths offline: no online neutralisation)
-NEUTRALISATIONS = {'tone': ('none', 'online', 'given'), 'broadband': ('none', 'given')}
+NEUTRALISATIONS = {'tone': ('none', 'online', 'given'),
+                   'broadband': ('none', 'given', 'online_fir')}
+#: the broadband case ``online_fir``: no neutralisation, the secondary path identified online
 
 
 def _feedforward() -> str:
@@ -171,6 +182,8 @@ def band_attenuation_db(y_ref, y, band, fs: float = FS) -> float:
 
 
 def _fxlms_section(scenario: str, neutralise: str, models: dict) -> dict:
+    if neutralise == 'online_fir':
+        return {**BROADBAND_ONLINE, 'feedback_model': 'none'}
     fb = {'feedback_model': neutralise, 'feedback_taps': models['feedback_taps']}
     if neutralise == 'given':
         fb['feedback_theta'] = models['feedback_theta']
@@ -266,7 +279,7 @@ def measure(seeds=range(1, 11), workers: int | None = None, progress=None) -> di
         summary.append(entry)
     key = {'tone': 'attenuation_db', 'broadband': 'band_db'}
     for sc, a, b in (('tone', 'online', 'none'), ('tone', 'given', 'none'),
-                     ('broadband', 'given', 'none')):
+                     ('broadband', 'given', 'none'), ('broadband', 'online_fir', 'none')):
         va = [r[key[sc]] if not r['diverged'] else math.nan for r in rows
               if r['scenario'] == sc and r['controller'] == FEEDFORWARD and r['neutralisation'] == a]
         vb = [r[key[sc]] if not r['diverged'] else math.nan for r in rows
@@ -278,7 +291,8 @@ def measure(seeds=range(1, 11), workers: int | None = None, progress=None) -> di
                           'node\'s, the PDC\'s and the FxLMS\'s own dither) shifted by s minus '
                           'config/duct.yaml\'s plant seed, together'),
             'samples': SAMPLES, 'offline': OFFLINE, 'coherence': coh,
-            'broadband_fxlms': BROADBAND_FXLMS, 'summary': summary, 'comparisons': comparisons,
+            'broadband_fxlms': BROADBAND_FXLMS, 'broadband_online': BROADBAND_ONLINE,
+            'summary': summary, 'comparisons': comparisons,
             'rows': rows}
 
 
@@ -299,6 +313,8 @@ def table(doc: dict) -> str:
         lines.append(f"| {e['scenario']} | {e['controller']} | {e['neutralisation'] or ''} | "
                      f"{_fmt(e['attenuation'])} | {bd} |")
     lines.append('')
+    lines.append('Broadband `online_fir`: no neutralisation, the secondary path identified online '
+                 '(`secondary_model: online_fir`); the other broadband cases model it offline.')
     if band:
         lines.append(f"Coherent band (coherence of x and d ≥ {coh['threshold']}, uncontrolled, every "
                      f"seed): {band[0]:.1f}–{band[1]:.1f} Hz of the scenario's "
