@@ -238,6 +238,13 @@ class RLS(ChangeDetector):
         """trace(P)."""
         return self._scale * self._diag_sum()
 
+    def trace_of(self, k: int) -> float:
+        """The trace of P's leading k × k block (0 < k ≤ n): the summed variances of the first k
+        parameters, up to the noise variance."""
+        if not 0 < k <= self.n:
+            raise ValueError(f'k must be in 1..{self.n}, got {k}')
+        return self._scale * blas.ddot(self._Pflat, self._ones, k, 0, self.n + 1)
+
     def covariance(self) -> np.ndarray:
         """The full symmetric covariance (a copy, from the upper triangle)."""
         upper = np.triu(self.P)

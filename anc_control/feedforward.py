@@ -83,6 +83,8 @@ TONE_TRACK_JUMPS = ('keep', 'rotate', 'zero')
 
 #: regularisation of the normalised FxLMS step
 _EPS = 1e-12
+#: samples of the ``online_fir`` model's quality estimate (and the dither schedule's block)
+SCHEDULE_BLOCK = 256
 
 #: the parameters of :class:`FeedforwardFxLMS`
 FEEDFORWARD_SCHEMA = Schema({
@@ -131,6 +133,16 @@ FEEDFORWARD_SCHEMA = Schema({
     'dither_amplitude': Param(1.0, 0.0, math.inf, unit='actuation units',
                               rebuilds=('dither',),
                               doc='amplitude of the internal dither (step without dither)'),
+    'dither_schedule': Param(False, kind=bool,
+                             doc='online_fir: scale the internal dither by the model\'s own '
+                                 'estimate of its error, sqrt(NMSE / 10^(dither_target_nmse_db/10)) '
+                                 'within [dither_floor, 1], block by block (more dither while the '
+                                 'model is poor, little once it is good)'),
+    'dither_target_nmse_db': Param(-20.0, -80.0, 0.0, unit='dB',
+                                   doc='dither_schedule: the model NMSE at which the dither has '
+                                       'its full amplitude'),
+    'dither_floor': Param(0.1, 0.0, 1.0, unit='1',
+                          doc='dither_schedule: the smallest factor on the dither amplitude'),
     'dither_distribution': Param('uniform', kind=str, choices=DISTRIBUTIONS,
                                  rebuilds=('dither',),
                                  doc='distribution of the internal dither'),
@@ -204,6 +216,9 @@ def _validate(p: dict) -> dict:
                          f"(or none), got {len(fb)}")
     if fb and not all(math.isfinite(float(v)) for v in fb):
         raise ValueError('feedback_theta must be finite')
+    if q['dither_schedule'] and q['secondary_model'] != 'online_fir':
+        raise ValueError(f"dither_schedule needs secondary_model online_fir (its estimate of the "
+                         f"model's error), got {q['secondary_model']!r}")
     if q['tone_track']:
         if q['model_m'] < 2:
             raise ValueError(f"tone_track needs model_m >= 2 (two b's set the model's gain and "
@@ -288,6 +303,9 @@ class FeedforwardFxLMS(Core):
             self._joint = RLS(m + lr, delta=p['model_delta'], forgetting=p['model_forgetting'])
             self._phi_j = np.zeros(m + lr)
             self._xt_in = DelayLine(max(lr, 1))     # x̃(k), x̃(k−1), …
+        self._dscale = 1.0                      # the schedule's factor on the internal dither
+        self._nmse_est = math.nan               # the model's own estimate of its NMSE
+        self._e2, self._ne = 0.0, 0             # the joint regression's a-priori errors, a block
         self._build_track()
         if p['model_theta']:
             self.rls.theta[:] = np.asarray(p['model_theta'], dtype=np.float64)
@@ -398,6 +416,8 @@ class FeedforwardFxLMS(Core):
             self._guard(self.rls.theta)               # the copy without the old correction
         if 'supervisor' in parts:
             self._build_supervisor()
+        if not new['dither_schedule']:
+            self._dscale = 1.0                        # the dither at its amplitude again
         if self._sup is not None:
             self._fx.eta = new['mu'] * self._sup.scale
 
@@ -461,7 +481,7 @@ class FeedforwardFxLMS(Core):
     def _inputs(self, y, x, dither) -> tuple[float, float, float, bool]:
         """δ(k) (checked), y, x as floats and whether the sample is good."""
         lim = self._p['y_limit']
-        delta = self._dither.sample() if dither is None else float(dither)
+        delta = self._dither.sample() * self._dscale if dither is None else float(dither)
         if not (math.isfinite(delta) and -lim <= delta <= lim):
             delta = 0.0                      # a non-finite or implausible dither: none
             self._cnt['bad_inputs'] += 1
@@ -569,13 +589,34 @@ class FeedforwardFxLMS(Core):
         if lr:
             phi[m:] = self._xt_in.view(lr)
         try:
-            joint.update(phi, y)
+            err = joint.update(phi, y)
         except ValueError:
             self.rls.skipped += 1
             return
         th = self.rls.theta
         th[:self._n] = 0.0
         th[self._n:] = joint.theta[:m]
+        self._e2 += err * err
+        self._ne += 1
+        if self._ne >= SCHEDULE_BLOCK:
+            self._schedule()
+
+    def _schedule(self) -> None:
+        """A block of the joint regression ended: the model's own NMSE estimate — the a-priori
+        error's mean square times the trace of b's block of P (b's variances), over ‖b‖² — and,
+        with ``dither_schedule``, the dither's factor for the next block."""
+        joint = self._joint
+        assert joint is not None
+        p = self._p
+        b = self.rls.theta[self._n:]
+        bb = float(np.dot(b, b))
+        var = self._e2 / self._ne * joint.trace_of(self._m)
+        self._e2, self._ne = 0.0, 0
+        self._nmse_est = var / bb if bb > 0.0 and math.isfinite(var) else math.inf
+        if p['dither_schedule']:
+            target = 10.0 ** (p['dither_target_nmse_db'] / 10.0)
+            f = math.sqrt(self._nmse_est / target) if math.isfinite(self._nmse_est) else 1.0
+            self._dscale = min(1.0, max(p['dither_floor'], f))
 
     def _control(self, y: float, x: float, good: bool, delta: float, probe: float = 0.0) -> float:
         """The controller half: x̂(k) = Ŝ[x](k), W adapted on e = −y(k), u = W[x](k) + δ(k)."""
@@ -660,6 +701,10 @@ class FeedforwardFxLMS(Core):
                                  'feedback_resets': self._fb.resets,
                                  'feedback_rls_skipped': self._fb.rls.skipped}
         out.update(tone_rad=w, model_gain_at_tone=gain, model_phase_deg_at_tone=phase)
+        if self._joint is not None:
+            est = self._nmse_est
+            out.update(model_nmse_est_db=10.0 * math.log10(est) if 0.0 < est < math.inf
+                       else math.nan, dither_scale=self._dscale)
         tr = self._track
         if tr is not None:
             s = tr.S if tr.blocks else complex(math.nan, math.nan)

@@ -87,3 +87,74 @@ def test_a_live_change_of_the_reference_taps_rebuilds_the_model():
     assert not np.any(ctrl.theta) and ctrl.settings['model_reference_taps'] == 8
     _loop(ctrl, n=500)                          # and it steps with the new size
     assert np.isfinite(ctrl.theta).all()
+
+
+def _flip_loop(ctrl, n, k_flip=None, seed=0):
+    """:func:`_loop` whose path S turns sign at ``k_flip``; returns y, d and the model's NMSE
+    against the path of the time (true) and its own estimate, each every 1000 samples."""
+    rng = np.random.default_rng(seed)
+    x = rng.standard_normal(n)
+    d = np.convolve(x, P_TRUE)[:n] + 0.01 * rng.standard_normal(n)
+    y, u, uh = np.zeros(n), np.zeros(n), np.zeros(S_TRUE.size)
+    true, est = {}, {}
+    for k in range(n):
+        s = S_TRUE if k_flip is None or k < k_flip else -S_TRUE
+        y[k] = d[k] + float(s @ uh)
+        u[k] = ctrl.step(y[k], x=x[k], u_prev=u[k - 1] if k else 0.0)
+        uh[1:] = uh[:-1]
+        uh[0] = u[k]
+        if k % 1000 == 999:
+            b = ctrl.theta[ctrl.n:]
+            true[k + 1] = 10 * np.log10(np.sum((b - s) ** 2) / np.sum(s ** 2))
+            est[k + 1] = ctrl.diagnostics()['model_nmse_est_db']
+    return y, d, true, est
+
+
+def _db(d, y, a, b):
+    return 20 * np.log10(np.std(d[a:b]) / np.std(y[a:b]))
+
+
+def test_the_models_own_error_estimate_follows_its_true_error_without_ground_truth():
+    """``model_nmse_est_db`` (the joint regression's a-priori error times b's variances in P,
+    over ‖b‖²) against the NMSE from the true path, every 1000 samples from 2000 on, W adapting
+    from 4000: never more than 2 dB optimistic, at most 10 dB pessimistic."""
+    _, _, true, est = _flip_loop(_ctrl(), 20000)
+    for k in range(2000, 20001, 1000):
+        assert true[k] - 2.0 <= est[k] <= true[k] + 10.0, (k, true[k], est[k])
+
+
+def test_the_scheduled_dither_falls_once_the_model_is_good_and_costs_less():
+    fixed, sched = _ctrl(), _ctrl(dither_schedule=True, dither_target_nmse_db=-25.0)
+    y0, d, true0, _ = _flip_loop(fixed, 20000)
+    y1, _, true1, _ = _flip_loop(sched, 20000)
+    assert sched.diagnostics()['dither_scale'] < 0.7 and fixed.diagnostics()['dither_scale'] == 1.0
+    assert true1[20000] < -25.0
+    assert _db(d, y1, 16000, 20000) > _db(d, y0, 16000, 20000) + 2.0    # measured 28.2 vs 24.1
+
+
+def test_the_schedule_is_off_by_default_and_refused_without_online_fir():
+    ctrl = _ctrl()
+    y, _, _, _ = _flip_loop(ctrl, 3000)
+    assert ctrl.diagnostics()['dither_scale'] == 1.0
+    with pytest.raises(ValueError, match='dither_schedule'):
+        FeedforwardFxLMS(secondary_model='online', dither_schedule=True)
+    with pytest.raises(ValueError, match='dither_target_nmse_db'):
+        _ctrl(dither_target_nmse_db=5.0)
+
+
+def test_supervised_it_re_identifies_a_flipped_path_and_attenuates_again():
+    """The path turns sign at 12,000. Alone, W adapting on the wrong model correlates the
+    control with the dither and the model never follows (it amplifies to the end); supervised,
+    the fade re-identifies the path with W held, and the loop is back within 3 dB of its level
+    before the flip by 6,000 samples after it, the model within −20 dB of the flipped path by
+    8,000 (measured: −25 dB; 23.8 dB against 22.9 before, 29 dB at the end)."""
+    kw = dict(dither_schedule=True, dither_target_nmse_db=-25.0)
+    alone, sup = _ctrl(**kw), _ctrl(supervisor=True, **kw)
+    ya, d, true_a, _ = _flip_loop(alone, 24000, k_flip=12000)
+    ys, _, true_s, _ = _flip_loop(sup, 24000, k_flip=12000)
+    before = _db(d, ys, 11000, 12000)
+    assert before > 15.0
+    assert _db(d, ya, 23000, 24000) < 0.0 and true_a[24000] > 0.0
+    assert _db(d, ys, 17000, 18000) > before - 3.0
+    assert true_s[20000] < -20.0
+    assert sup.diagnostics()['supervisor_trips'] >= 1
