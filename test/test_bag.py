@@ -131,12 +131,13 @@ def test_info_counts_gaps_duplicates_first_wins(tmp_path, capsys):
     assert row['topic'] == '/plant/y' and row['type'] == F64MA
     assert row['messages'] == 995 and row['samples'] == 990
     assert row['gaps'] == 10 and row['gap_runs'] == 1 and row['first_gaps'] == [[100, 109]]
-    assert row['duplicates'] == 5
+    assert row['duplicates'] == 5 and row['conflicting_duplicates'] == 5
     assert row['index_first'] == 0 and row['index_last'] == 999
     span = (len(idx) - 1) * 1e-3                     # writer stamps: 1 ms apart
     assert row['rate_recording_hz'] == pytest.approx(990 / span, rel=1e-6)
     assert row['sample_time_s'] == pytest.approx(0.99)
     assert 'missing indices: 100-109' in out
+    assert '5 of the duplicates carry another value' in out
     series = bagio.read_bag(bag).series['/plant/y']
     assert np.all(series.values[np.isin(series.indices, [200, 201, 202, 203, 204])] >= 0)  # first won
 

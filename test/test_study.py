@@ -183,7 +183,9 @@ def test_attenuation_equals_bag_analyze(quick_study):
         proc = _anc('bag', 'analyze', str(bag), '--json', str(result))
         assert proc.returncode == 0, proc.stderr
         analyzed = json.loads(result.read_text())
-        assert analyzed['gaps'] == 0 and analyzed['duplicates'] == 0
+        # a lockstep plant re-sends y(k) while it waits for u(k) (resend_period_s): the same
+        # sample again, which the reader drops; another value would be another source
+        assert analyzed['gaps'] == 0 and analyzed['conflicting_duplicates'] == 0
         assert abs(analyzed['attenuation_db'] - run['attenuation_db']) <= 0.1, run['id']
 
 

@@ -34,6 +34,6 @@ def test_a_study_graph_run_beside_a_users_plant_records_only_its_own_samples(con
     data = read_bag(tmp_path / 'bag', topics=('plant/y', 'plant/u'))
     assert all('/anc_study_' in name for name in data.series), list(data.series)
     ys = next(s for name, s in data.series.items() if name.endswith('/plant/y'))
-    assert ys.duplicates == 0 and ys.gaps == 0
+    assert ys.conflicts == 0 and ys.gaps == 0      # re-sends (the same value) may be there
     ref = simulate(runs._config('isolator', 'str', n, over), with_reference=False)
     np.testing.assert_array_equal(ys.dense(0, n), ref.y)

@@ -197,7 +197,8 @@ def bag_info(path, topic: str | None = None) -> dict:
                 'index_first': ser.index_range[0] if ser.samples else None,
                 'index_last': ser.index_range[1] if ser.samples else None,
                 'gaps': ser.gaps, 'gap_runs': ser.gap_runs, 'first_gaps': ser.first_gaps,
-                'duplicates': ser.duplicates, 'malformed': ser.malformed,
+                'duplicates': ser.duplicates, 'conflicting_duplicates': ser.conflicts,
+                'malformed': ser.malformed,
                 'rate_recording_hz': ser.samples / span if span > 0 else None,
                 'rate_bag_hz': ser.samples / dur if dur > 0 else None,
                 'sample_time_s': ser.samples * dt if dt else None,
@@ -252,6 +253,9 @@ def _print_info(info: dict) -> None:
             k0 = r['late_start']
             print(f"{'':<24} LATE START: missing indices 0-{k0 - 1} (the bag begins at k={k0}, "
                   'not at y(0): start the recorder before the plant)')
+        if r.get('conflicting_duplicates'):
+            print(f"{'':<24} {r['conflicting_duplicates']} of the duplicates carry another value "
+                  'than the sample kept (the first): two sources, or a fault')
         if r.get('first_gaps'):
             spans = ', '.join(f'{a}' if a == b else f'{a}-{b}' for a, b in r['first_gaps'])
             print(f"{'':<24} missing indices: {spans}{' …' if r['gap_runs'] > 10 else ''}")
@@ -356,11 +360,18 @@ def analyze_bag(path, topic: str = DEFAULT_TOPIC, reference=None, floor=None, dt
         'dt': dt_value, 'dt_source': dt_source, 'period_samples': period, 'period_source': period_source,
         'tail_fraction': fraction,
         'index_first': int(idx[0]), 'index_last': int(idx[-1]),
-        'gaps': y.gaps, 'duplicates': y.duplicates, 'malformed': y.malformed,
-        'reference_gaps': ref.gaps, 'aligned_samples': int(idx.size),
+        'gaps': y.gaps, 'duplicates': y.duplicates, 'conflicting_duplicates': y.conflicts,
+        'malformed': y.malformed, 'reference_gaps': ref.gaps, 'aligned_samples': int(idx.size),
         **metrics,
     }
     return _clean(out)
+
+
+def _conflicting(res: dict) -> str:
+    """', N of them with another value' when a duplicate sample differs from the one kept (a
+    re-send carries the same value; another value is another source or a fault)."""
+    n = res.get('conflicting_duplicates') or 0
+    return f', {n} of them with another value' if n else ''
 
 
 def _print_analysis(res: dict) -> None:
@@ -374,7 +385,8 @@ def _print_analysis(res: dict) -> None:
         ('dt', f"{res['dt']:g} s ({res['dt_source']})"),
         ('period', f"{res['period_samples']} samples ({res['period_source']})"),
         ('samples', f"{res['samples']} (indices {res['index_first']}..{res['index_last']}, "
-                    f"gaps {res['gaps']}, duplicates {res['duplicates']})"),
+                    f"gaps {res['gaps']}, duplicates {res['duplicates']}"
+                    f"{_conflicting(res)})"),
         ('attenuation_db', f(res['attenuation_db'], '{:.2f} dB')),
         ('pp_initial', f(res['pp_initial'], '{:.6g}')),
         ('pp_final', f(res['pp_final'], '{:.6g}')),

@@ -92,6 +92,8 @@ class Series:
     labelled: bool = True
     first_gaps: list = field(default_factory=list)
     span_ns: int = 0       # last − first bag timestamp over all messages of the topic
+    #: duplicates whose value differs from the sample kept (a re-send carries the same value)
+    conflicts: int = 0
 
     @property
     def samples(self) -> int:
@@ -291,8 +293,12 @@ def _finish(topic, msgtype, messages, ks, ns, chunks, ts, malformed, labelled) -
     order = np.argsort(idx, kind='stable')
     idx, val, stm = idx[order], val[order], stm[order]
     keep = np.ones(idx.size, dtype=bool)
+    conflicts = 0
     if idx.size:
         keep[1:] = idx[1:] != idx[:-1]
+        # a duplicate that differs from its predecessor in the run differs from the first
+        same = (val[1:] == val[:-1]) | (np.isnan(val[1:]) & np.isnan(val[:-1]))
+        conflicts = int(np.count_nonzero(~keep[1:] & ~same))
     duplicates = int(idx.size - keep.sum())
     idx, val, stm = idx[keep], val[keep], stm[keep]
     gaps, runs, first_gaps = 0, 0, []
@@ -303,7 +309,7 @@ def _finish(topic, msgtype, messages, ks, ns, chunks, ts, malformed, labelled) -
         runs = int(holes.size)
         first_gaps = [(int(idx[h]) + 1, int(idx[h + 1]) - 1) for h in holes[:10]]
     return Series(topic, msgtype, messages, idx, val, stm, duplicates, gaps, runs, malformed,
-                  labelled, first_gaps, span)
+                  labelled, first_gaps, span, conflicts)
 
 
 def read_series(reader, topic: str) -> Series:

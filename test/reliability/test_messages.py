@@ -248,6 +248,7 @@ def test_bag_info_and_analyze_show_gaps_and_duplicates(disordered_bag, tmp_path)
     info, text = _anc('info', str(bag), tmp_path=tmp_path)
     row = next(t for t in info['topics'] if t['topic'] == f'{ns}/plant/y')
     assert row['gaps'] == 4 and row['gap_runs'] == 2 and row['duplicates'] == 3, row
+    assert row['conflicting_duplicates'] == 0             # re-published: the same values
     assert row['samples'] == 596 and row['index_first'] == 0 and row['index_last'] == 599
     assert [list(g) for g in row['first_gaps']] == [[100, 102], [400, 400]]
     assert '100-102' in text                              # shown to the user, not only in JSON
@@ -257,7 +258,7 @@ def test_bag_info_and_analyze_show_gaps_and_duplicates(disordered_bag, tmp_path)
     assert res['gaps'] == 4 and res['duplicates'] == 3, res
     assert res['aligned_samples'] == 596
     assert abs(res['attenuation_db'] - 20.0) < 0.5           # y = 0.1·d: exactly 20 dB
-    assert 'gaps 4' in text and 'duplicates 3' in text
+    assert 'gaps 4' in text and 'duplicates 3' in text and 'another value' not in text
 
 
 def test_a_new_plant_run_is_started_over(ros):
