@@ -97,7 +97,6 @@ FEEDFORWARD_SCHEMA = Schema({
     'adapt_after': Param(0, 0, math.inf, kind=int, unit='samples',
                          doc='hold W for this many samples (while the online model converges)'),
     'secondary_model': Param('online', kind=str, choices=SECONDARY_MODELS,
-                             rebuilds=('model',),
                              doc='online: identify Ŝ with the dither (scheme B, notch-prewhitened '
                                  'RLS; a tonal reference); online_fir: an FIR b_1..b_m of the '
                                  'dither, fitted jointly with the reference\'s path to y (no '
@@ -390,6 +389,9 @@ class FeedforwardFxLMS(Core):
     # reset), the feedback_* settings (and notch_radius) rebuild the feedback model F̂ and its u
     # history; the rest takes effect at the next step.
     def _apply(self, old: dict, new: dict, parts: frozenset) -> None:
+        if (old['secondary_model'] != new['secondary_model']
+                and 'online_fir' in (old['secondary_model'], new['secondary_model'])):
+            parts = parts | {'model'}       # to or from the joint regression: its own RLS
         if 'model' in parts:
             self._build_model()
             self._build_fir()

@@ -158,3 +158,17 @@ def test_supervised_it_re_identifies_a_flipped_path_and_attenuates_again():
     assert _db(d, ys, 17000, 18000) > before - 3.0
     assert true_s[20000] < -20.0
     assert sup.diagnostics()['supervisor_trips'] >= 1
+
+
+def test_a_live_switch_to_and_from_online_fir_rebuilds_the_model_and_online_to_given_keeps_it():
+    ctrl = _ctrl(secondary_model='online', adapt_after=10 ** 9)
+    _loop(ctrl, n=2000)
+    held = ctrl.theta.copy()
+    ctrl.configure(secondary_model='given')          # the online estimate, now held (as before)
+    np.testing.assert_array_equal(ctrl.theta, held)
+    ctrl.configure(secondary_model='online_fir')     # the joint regression starts afresh
+    assert not np.any(ctrl.theta)
+    _loop(ctrl, n=2000)
+    assert _nmse_db(ctrl) < -20.0
+    ctrl.configure(secondary_model='online')
+    assert not np.any(ctrl.theta)
