@@ -114,6 +114,18 @@ def test_analyze_with_reference_and_floor_bags(tmp_path, capsys):
     assert code != 0 and '--dt' in err
 
 
+def test_a_duplicate_conflicts_only_when_its_value_differs_from_the_sample_kept(tmp_path):
+    """Index 5 four times (1.0 kept, then 2.0, 2.0, 1.0) and index 7 twice (NaN, NaN): four
+    duplicates, two of them with another value than the sample kept (a re-send is the same)."""
+    idx = np.array([0, 5, 5, 5, 5, 7, 7])
+    vals = np.array([0.0, 1.0, 2.0, 2.0, 1.0, np.nan, np.nan])
+    bag = write_bag(tmp_path / 'c', {'/plant/y': (idx, vals)},
+                    custom=bagio.suite_metadata(dt=0.001))
+    s = bagio.read_bag(bag).series['/plant/y']
+    assert (s.duplicates, s.conflicts) == (4, 2)
+    assert list(s.indices) == [0, 5, 7] and s.values[1] == 1.0
+
+
 def test_info_counts_gaps_duplicates_first_wins(tmp_path, capsys):
     k = np.arange(1000)
     keep = (k < 100) | (k >= 110)           # 10 missing samples in one run

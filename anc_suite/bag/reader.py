@@ -296,9 +296,10 @@ def _finish(topic, msgtype, messages, ks, ns, chunks, ts, malformed, labelled) -
     conflicts = 0
     if idx.size:
         keep[1:] = idx[1:] != idx[:-1]
-        # a duplicate that differs from its predecessor in the run differs from the first
-        same = (val[1:] == val[:-1]) | (np.isnan(val[1:]) & np.isnan(val[:-1]))
-        conflicts = int(np.count_nonzero(~keep[1:] & ~same))
+        # each duplicate against the sample kept for its index (the first of its run)
+        kept = val[np.maximum.accumulate(np.where(keep, np.arange(idx.size), 0))]
+        same = (val == kept) | (np.isnan(val) & np.isnan(kept))
+        conflicts = int(np.count_nonzero(~keep & ~same))
     duplicates = int(idx.size - keep.sum())
     idx, val, stm = idx[keep], val[keep], stm[keep]
     gaps, runs, first_gaps = 0, 0, []
