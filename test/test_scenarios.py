@@ -218,6 +218,13 @@ def test_scenario_study_writes_its_rows_and_section(tmp_path):
     # before the change the fixed baseline is the PDC-B (the same run, frozen at the onset)
     assert by[('jump', 'fixed')]['db_before_mean'] == by[('jump', 'pdc-B')]['db_before_mean']
     assert by[('jump', 'str')]['db_before_mean'] > 20.0      # the STR has converged on the tone
+    # what each did after the change: the STR has no path model and adds nothing to its u;
+    # the FxLMS adds its dither and has a model at the tone
+    assert by[('jump', 'str')]['model_error_db_mean'] is None
+    assert by[('jump', 'str')]['aux_rms_mean'] == 0.0 and 'sign_flips' in by[('jump', 'str')]['actions']
+    assert by[('jump', 'fxlms')]['aux_rms_mean'] > 0.0
+    assert isinstance(by[('jump', 'fxlms')]['model_error_db_mean'], float)
+    assert all(v >= 0 for r in rows for v in r['actions'].values())
     text = (tmp_path / 'report.md').read_text(encoding='utf-8')
     assert text.startswith('# a report') and text.count('scenario-study:begin') == 1
     assert (tmp_path / 'figures-scenarios' / 'scenarios-duct.png').is_file()
@@ -238,3 +245,29 @@ def test_cli_refuses_unknown_scenarios(capsys, tmp_path):
     assert main(['study', '--scenario', 'earthquake', '--out', str(tmp_path)]) == 2
     assert 'unknown scenario' in capsys.readouterr().err
     assert main(['study', '--scenarios', '--run', 'isolator/str', '--out', str(tmp_path)]) == 2
+
+
+def test_model_error_at_the_tone_is_the_models_distance_from_the_plants_response():
+    """A model 10 % low at the tone is −20 dB from the plant's response; a controller without
+    a model (or no tone estimate yet) has none."""
+    import cmath
+
+    from anc_suite.study.scenario_study import model_error_db
+
+    plant = make_plant('duct')
+    w = 2 * math.pi * 120.0 * plant.dt
+    s = complex(plant.frequency_response(120.0)[0])
+
+    class Model:
+        def __init__(self, resp):
+            self.resp = resp
+
+        def model_at_tone(self):
+            r = self.resp
+            return (w, abs(r), math.degrees(cmath.phase(r))) if r is not None else (
+                math.nan, math.nan, math.nan)
+
+    assert model_error_db(Model(0.9 * s), plant) == pytest.approx(-20.0, abs=1e-9)
+    assert model_error_db(Model(-s), plant) == pytest.approx(10 * math.log10(4.0), abs=1e-9)
+    assert model_error_db(Model(None), plant) is None
+    assert model_error_db(object(), plant) is None

@@ -76,8 +76,9 @@ def scenario_study_table(doc: dict, plant: str) -> str:
     unc = {u['scenario']: u['uncontrolled_change_db'] for u in doc['uncontrolled']
            if u['plant'] == plant}
     lines = [f'| scenario (uncontrolled change) | controller | dB before | dB after [95 % CI] | '
-             f'y after − before (dB) | re-convergence ({unit}) | peak excursion (dB) | diverged |',
-             '|---|---|---|---|---|---|---|---|']
+             f'y after − before (dB) | re-convergence ({unit}) | peak excursion (dB) | diverged | '
+             f'model error at the tone (dB) | actions after the change |',
+             '|---|---|---|---|---|---|---|---|---|---|']
     for r in doc['rows']:
         if r['plant'] != plant:
             continue
@@ -85,8 +86,15 @@ def scenario_study_table(doc: dict, plant: str) -> str:
                      f'`{r["controller"]}` | {num(r["db_before_mean"])} | '
                      f'{num(r["db_after_mean"])}{ci(r["db_after_ci95"])} | {num(_rise(r))} | '
                      f'{num(r["reconvergence_s"], 2 if plant != "isolator" else 0)} | '
-                     f'{num(r["peak_excursion"])} | {r["diverged"]}/{r["seeds"]} |')
+                     f'{num(r["peak_excursion"])} | {r["diverged"]}/{r["seeds"]} | '
+                     f'{num(r.get("model_error_db_mean"))} | {_actions(r.get("actions"))} |')
     return '\n'.join(lines)
+
+
+def _actions(actions: dict | None) -> str:
+    """The non-zero action counters of a row (summed over its seeds), or —."""
+    parts = [f'{k.replace("supervisor_", "")} {v}' for k, v in (actions or {}).items() if v]
+    return ', '.join(parts) or '—'
 
 
 def _fixed_loss(row: dict) -> float:

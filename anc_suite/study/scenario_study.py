@@ -53,7 +53,12 @@ FAMILIES = _families()
 #: the fields of every row of results/scenarios.json, in order
 ROW_FIELDS = ('scenario', 'plant', 'controller', 'seeds', 'db_before_mean', 'db_after_mean',
               'db_after_ci95', 'y_rms_before_mean', 'y_rms_after_mean', 'reconvergence_s',
-              'peak_excursion', 'diverged')
+              'peak_excursion', 'diverged', 'model_error_db_mean', 'aux_rms_mean', 'actions')
+
+#: the controllers' counters of their adaptive actions, counted after the change (a row's
+#: ``actions``: their sum over the seeds, those the controller has)
+ACTIONS = ('supervisor_trips', 'supervisor_restarts', 'supervisor_dropped', 'sign_flips',
+           'tone_track_jumps', 'change_resets')
 
 #: the final fraction of the post-change segment the "after" figures are measured over
 AFTER_FRACTION = 0.25
@@ -142,6 +147,7 @@ def _scenario_job(job: dict) -> dict:
     base = Lockstep(resolve_config({'experiment': plant, 'controller': kind, 'samples': n,
                                     **over}))
     base.advance(k0 - 2)
+    pre = _action_counts(base.ctrl)
     for scen in job['scenarios']:
         for name in FAMILIES[fam]:
             run = base.branch()
@@ -152,9 +158,43 @@ def _scenario_job(job: dict) -> dict:
             run.advance(n)
             out['runs'][(scen, name)] = {
                 'y': run.y[first:].copy(),
-                'finite': bool(np.isfinite(run.y).all() and np.isfinite(run.u).all())}
+                'finite': bool(np.isfinite(run.y).all() and np.isfinite(run.u).all()),
+                **_run_extras(run, k0, pre)}
     out['cpu_s'] = time.process_time() - cpu0
     return out
+
+
+def _action_counts(ctrl) -> dict:
+    """The :data:`ACTIONS` counters the controller has, now."""
+    diag = ctrl.diagnostics() if ctrl is not None and hasattr(ctrl, 'diagnostics') else {}
+    return {k: int(diag[k]) for k in ACTIONS if k in diag}
+
+
+def model_error_db(ctrl, plant) -> float | None:
+    """The controller's secondary-path model against the plant's u → y response at the
+    controller's own tone estimate, 10·log10(|Ŝ − S|² / |S|²) (dB; None for a controller
+    without such a model, or a plant without a response, or no tone estimate)."""
+    if not (hasattr(ctrl, 'model_at_tone') and hasattr(plant, 'frequency_response')):
+        return None
+    w, gain, phase = ctrl.model_at_tone()
+    if not all(math.isfinite(v) for v in (w, gain, phase)):
+        return None
+    s = complex(plant.frequency_response(w / (2.0 * math.pi * plant.dt))[0])
+    model = gain * complex(math.cos(math.radians(phase)), math.sin(math.radians(phase)))
+    err = abs(model - s) ** 2 / abs(s) ** 2 if abs(s) > 0.0 else math.inf
+    return float(10.0 * math.log10(err)) if 0.0 < err < math.inf else None
+
+
+def _run_extras(run, k0: int, pre: dict) -> dict:
+    """Of one run after its change: the actions the controller took (its :data:`ACTIONS`
+    counters' increase), the rms of what it added to its own output (the dither and probes:
+    the commanded u less c), and its model's error at the tone at the end."""
+    end = _action_counts(run.ctrl)
+    seg = slice(k0, run.k)
+    aux = run.u_cmd[seg] - run.c[seg]
+    return {'actions': {k: v - pre.get(k, 0) for k, v in end.items()},
+            'aux_rms': float(np.sqrt(np.mean(aux * aux))) if aux.size else math.nan,
+            'model_error_db': model_error_db(run.ctrl, run.plant)}
 
 
 def seed_metrics(y_ref, y, finite: bool, k0: int, window: int, dt: float) -> dict:
@@ -196,6 +236,16 @@ def _r(v, digits: int = 4):
     return None if v is None or not math.isfinite(v) else round(float(v), digits)
 
 
+def _sum_actions(ms: list) -> dict:
+    """The :data:`ACTIONS` counters summed over every seed (diverged ones too: what the
+    controller did is counted either way)."""
+    out: dict = {}
+    for m in ms:
+        for k, v in (m.get('actions') or {}).items():
+            out[k] = out.get(k, 0) + int(v)
+    return out
+
+
 def rows(per_seed: dict, seeds: int) -> list[dict]:
     """The rows of results/scenarios.json from ``per_seed[(plant, scenario, controller)]`` = the
     list of :func:`seed_metrics` over the seeds (diverged seeds counted, never averaged)."""
@@ -214,7 +264,10 @@ def rows(per_seed: dict, seeds: int) -> list[dict]:
                'y_rms_after_mean': _r(_mean(m['y_rms_after'] for m in ok), 6),
                'reconvergence_s': _r(_mean(m['reconvergence_s'] for m in ok)),
                'peak_excursion': _r(_mean(m['peak_excursion'] for m in ok)),
-               'diverged': sum(1 for m in ms if m['diverged'])}
+               'diverged': sum(1 for m in ms if m['diverged']),
+               'model_error_db_mean': _r(_mean(m.get('model_error_db') for m in ok), 2),
+               'aux_rms_mean': _r(_mean(m.get('aux_rms') for m in ok), 6),
+               'actions': _sum_actions(ms)}
         assert tuple(row) == ROW_FIELDS
         out.append(row)
     return out
@@ -252,6 +305,7 @@ def _collect(results: list[dict], seeds: int) -> tuple[dict, dict, dict]:
         for (scen, ctrl), run in res['runs'].items():
             y_ref = ref['runs'][(scen, 'none')]['y']
             m = seed_metrics(y_ref, run['y'], run['finite'], k0 - first, window, dt)
+            m.update({k: run[k] for k in ('actions', 'aux_rms', 'model_error_db') if k in run})
             per_seed.setdefault((plant, scen, ctrl), []).append(m)
             if not m['diverged']:
                 c, db = running_attenuation_db(y_ref, run['y'], window)
