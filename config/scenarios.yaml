@@ -51,6 +51,8 @@ study:
              doc: 'the STR with the constant-trace RLS (tracking: constant_trace; on the duct
                the RLS in place of its file''s projection estimator)'}
     fxlms: {controller: fxlms, doc: feedforward FxLMS on plant/x; adapts throughout}
+    imc: {controller: imc, doc: 'feedback IMC-FxLMS on y alone (its secondary-path model as the
+           file gives it: measured offline, not adapted); W adapts throughout'}
   settings:
     str: {reset_threshold: 25.0, beta1_sign_tracking: true}
     pdc: {reset_threshold: 25.0}
