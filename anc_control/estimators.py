@@ -227,8 +227,10 @@ class RLS(ChangeDetector):
         blas.dscal(self._scale, self._Pflat)
         self._scale = 1.0
 
-    def _diag_sum(self) -> float:
-        return blas.ddot(self._Pflat, self._ones, self.n, 0, self.n + 1)   # n, offx, incx
+    def _diag_sum(self, k: int | None = None) -> float:
+        """The sum of the stored matrix's first k (all n) diagonal entries, unscaled."""
+        n = self.n if k is None else k
+        return blas.ddot(self._Pflat, self._ones, n, 0, self.n + 1)   # n, offx, incx
 
     def predict(self, phi) -> float:
         """One-step prediction ŷ = φᵀθ."""
@@ -243,7 +245,7 @@ class RLS(ChangeDetector):
         parameters, up to the noise variance."""
         if not 0 < k <= self.n:
             raise ValueError(f'k must be in 1..{self.n}, got {k}')
-        return self._scale * blas.ddot(self._Pflat, self._ones, k, 0, self.n + 1)
+        return self._scale * self._diag_sum(k)
 
     def covariance(self) -> np.ndarray:
         """The full symmetric covariance (a copy, from the upper triangle)."""

@@ -14,20 +14,11 @@ S_TRUE = 0.8 * np.exp(-_K / 4.0) * np.cos(0.9 * _K + 0.3)
 P_TRUE = np.r_[np.zeros(6), 0.6 * np.exp(-np.arange(18) / 6.0) * np.sin(0.5 * np.arange(18) + 1.0)]
 
 
-def _loop(ctrl, n=20000, seed=0, noise=0.01):
+def _loop(ctrl, n=20000, seed=0):
     """y(k) = Σ S_i u(k−i) + Σ P_j x(k−j) + noise, x white (the reference is the noise source
-    itself: fully coherent). Returns y, the uncontrolled y and the controller."""
-    rng = np.random.default_rng(seed)
-    x = rng.standard_normal(n)
-    d = np.convolve(x, P_TRUE)[:n] + noise * rng.standard_normal(n)
-    y = np.zeros(n)
-    u = np.zeros(n + 1)
-    uh = np.zeros(S_TRUE.size)                  # u(k−1) … u(k−16)
-    for k in range(n):
-        y[k] = d[k] + float(S_TRUE @ uh)
-        u[k] = ctrl.step(y[k], x=x[k], u_prev=u[k - 1] if k else 0.0)
-        uh[1:] = uh[:-1]
-        uh[0] = u[k]
+    itself: fully coherent). Returns y and the uncontrolled y (:func:`_flip_loop` without a
+    flip)."""
+    y, d, _, _ = _flip_loop(ctrl, n, seed=seed)
     return y, d
 
 
@@ -90,12 +81,13 @@ def test_a_live_change_of_the_reference_taps_rebuilds_the_model():
 
 
 def _flip_loop(ctrl, n, k_flip=None, seed=0):
-    """:func:`_loop` whose path S turns sign at ``k_flip``; returns y, d and the model's NMSE
-    against the path of the time (true) and its own estimate, each every 1000 samples."""
+    """The loop of :func:`_loop` (sensor noise 0.01) whose path S turns sign at ``k_flip``
+    (None: never); returns y, d and the model's NMSE against the path of the time (true) and
+    its own estimate, each every 1000 samples."""
     rng = np.random.default_rng(seed)
     x = rng.standard_normal(n)
     d = np.convolve(x, P_TRUE)[:n] + 0.01 * rng.standard_normal(n)
-    y, u, uh = np.zeros(n), np.zeros(n), np.zeros(S_TRUE.size)
+    y, u, uh = np.zeros(n), np.zeros(n), np.zeros(S_TRUE.size)     # uh: u(k−1) … u(k−16)
     true, est = {}, {}
     for k in range(n):
         s = S_TRUE if k_flip is None or k < k_flip else -S_TRUE
@@ -106,7 +98,7 @@ def _flip_loop(ctrl, n, k_flip=None, seed=0):
         if k % 1000 == 999:
             b = ctrl.theta[ctrl.n:]
             true[k + 1] = 10 * np.log10(np.sum((b - s) ** 2) / np.sum(s ** 2))
-            est[k + 1] = ctrl.diagnostics()['model_nmse_est_db']
+            est[k + 1] = ctrl.diagnostics().get('model_nmse_est_db', np.nan)
     return y, d, true, est
 
 
