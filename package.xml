@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>anc_suite</name>
-  <version>0.10.1</version>
+  <version>0.10.2</version>
   <description>Adaptive feedback control for sound and vibration attenuation: self-tuning regulator and
     plant disturbance canceler nodes, three simulated plants, bag recording and the comparative study
     of J. Shaw.</description>

@@ -15,7 +15,7 @@ EXECUTABLES = {**_REGISTRY['EXECUTABLES'], _REGISTRY['CLI'][0]: _REGISTRY['CLI']
 
 setup(
     name=PACKAGE,
-    version='0.10.1',
+    version='0.10.2',
     packages=find_packages(include=['anc_core*', 'anc_control*', 'anc_compose*', 'anc_plants*', 'anc_msgs_py*', 'anc_suite*', 'anc_bench*']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),

@@ -44,9 +44,12 @@ m = ``model_m``): an ``identifier`` node with ``scheme: B`` supplies it in the s
   u(k−1) against the unit sinusoid of x̃ (u without its dither; a small sign-alternating tonal
   probe keeps it excited): complex
   RLS with forgetting on the differences of consecutive blocks (the disturbance's phasor drops
-  out), an isolated outlier (a step of the disturbance) left out, two in a row taken. Once its
-  estimate is good enough, the model copy gets, at every guard and every block, the least-norm
-  change of its b that makes its response at ω̂ the estimate (poles kept); when the estimate
+  out; a pair of blocks whose reference levels differ by > 5 % is left out), an isolated
+  outlier (a step of the disturbance) left out, two in a row taken. Once its estimate is good
+  enough (8 blocks, then its standard error), the model copy gets, at every guard and every
+  new estimate, the least-norm change of its b that makes its response at ω̂ the estimate (poles
+  kept), until ω̂ moves by > 2 % from where it was measured (then the online model alone,
+  until the tracker has measured it there); when the estimate
   turns by > 90° from the last block's, W's response at the tone is turned back by the same
   angle (``tone_track_jump: rotate``; ``keep``, ``zero``). Counted in ``tone_track_uses``
   (model copies corrected) and ``tone_track_jumps``.
@@ -80,6 +83,10 @@ SECONDARY_MODELS = ('online', 'given', 'online_fir')
 FEEDBACK_MODELS = ('none', 'given', 'online')
 #: what a jump (> 90°) of the tracked S(ω̂) does to W
 TONE_TRACK_JUMPS = ('keep', 'rotate', 'zero')
+#: the tracked S(ω̂) is the path's response at the ω̂ it was measured at: once the reference's
+#: frequency has moved by more than this fraction of it (the duct's path changes by ~15 % in
+#: gain over 2 % of its tone), the correction is dropped until the tracker measures it again
+TONE_TRACK_FREQ_TOL = 0.02
 
 #: regularisation of the normalised FxLMS step
 _EPS = 1e-12
@@ -316,6 +323,8 @@ class FeedforwardFxLMS(Core):
                                    p['tone_track_forgetting']) if p['tone_track'] else None)
         self._s_use: complex | None = None     # the tracked S(ω̂) the model copy is corrected to
         self._s_ref: complex | None = None     # the one W was last measured against (jumps)
+        self._w_use = math.nan                 # the ω̂ that S was measured at
+        self._blocks_used = 0                  # the tracker's block count when S was last taken
         self.probe = 0.0
 
     def _build_fir(self) -> None:
@@ -333,7 +342,7 @@ class FeedforwardFxLMS(Core):
         self._cnt = {'bad_samples': 0, 'bad_inputs': 0, 'saturated': 0, 'fir_resets': 0,
                      'guard_actions': 0, 'guard_checks': 0, 'guard_reverts': 0, 'bad_theta': 0}
         if self._p['tone_track']:
-            self._cnt.update(tone_track_uses=0, tone_track_jumps=0)
+            self._cnt.update(tone_track_uses=0, tone_track_jumps=0, tone_track_dropped=0)
         self._model_hold_until = 0     # the secondary-path model holds up to this sample
 
     def reset(self) -> None:
@@ -415,6 +424,7 @@ class FeedforwardFxLMS(Core):
             if new['tone_track']:
                 self._cnt.setdefault('tone_track_uses', 0)
                 self._cnt.setdefault('tone_track_jumps', 0)
+                self._cnt.setdefault('tone_track_dropped', 0)
             self._guard(self.rls.theta)               # the copy without the old correction
         if 'supervisor' in parts:
             self._build_supervisor()
@@ -450,8 +460,14 @@ class FeedforwardFxLMS(Core):
         """The tone tracker's S(ω̂), once measured, into the model copy: the least-norm change
         of its b that gives it that response at ω̂ (its poles kept)."""
         s_use = getattr(self, '_s_use', None)
-        if s_use is not None and correct_arx_at(self._theta_g, self._n, self._m, self._tone.w,
-                                                s_use):
+        if s_use is None:
+            return
+        w = self._tone.w
+        if not abs(w - self._w_use) <= TONE_TRACK_FREQ_TOL * self._w_use:
+            self._s_use = self._s_ref = None  # measured at another frequency: not S(ω̂) now;
+            self._cnt['tone_track_dropped'] += 1  # the model alone until it is measured again
+            return
+        if correct_arx_at(self._theta_g, self._n, self._m, w, s_use):
             self._cnt['tone_track_uses'] += 1
 
     def _tracked(self) -> None:
@@ -460,8 +476,9 @@ class FeedforwardFxLMS(Core):
         its response at the tone turned back by the same angle (rotate) or zeroed
         (``tone_track_jump``)."""
         tr = self._track
-        if tr is None or not (tr.ready or self._s_use is not None):
-            return                           # until its first estimate is good enough
+        if tr is None or not tr.ready or tr.blocks == self._blocks_used:
+            return                           # until its estimate is good enough, and new
+        self._blocks_used = tr.blocks
         S, w = tr.S, self._tone.w
         if not (math.isfinite(abs(S)) and abs(S) > 0.0 and math.isfinite(w)):
             return
@@ -475,7 +492,7 @@ class FeedforwardFxLMS(Core):
             elif how == 'zero':
                 self._fx.g[:] = 0.0
         self._s_ref = S
-        self._s_use = S
+        self._s_use, self._w_use = S, w
         self._correct_at_tone()
         self._fx.set_secondary_path(arx=(self._theta_g, self._n, self._m))
 
@@ -694,9 +711,11 @@ class FeedforwardFxLMS(Core):
         ``gain_at_tone`` and ``phase_deg_at_tone``). With ``tone_track``: ``tone_track_uses``
         (model copies corrected to the tracked S(ω̂)), ``tone_track_jumps`` (turns > 90°),
         ``tone_track_blocks`` (block differences used), ``tone_track_skipped`` (blocks left out:
-        a bad sample, no tone in the reference), ``tone_track_discarded`` (outliers left out:
-        steps of the disturbance), ``tone_track_ready`` and the estimate ``tone_track_gain``,
-        ``tone_track_phase_deg``."""
+        a bad sample, no tone in the reference), ``tone_track_level_steps`` (pairs of blocks
+        left out: the reference's level moved), ``tone_track_discarded`` (outliers left out:
+        steps of the disturbance), ``tone_track_dropped`` (corrections dropped: ω̂ moved by more
+        than ``TONE_TRACK_FREQ_TOL`` from where S was measured), ``tone_track_ready`` and the
+        estimate ``tone_track_gain``, ``tone_track_phase_deg``."""
         w, gain, phase = self.model_at_tone()
         out: dict[str, float] = {'samples': self._k, **self._cnt,
                                  'rls_skipped': self.rls.skipped, 'rls_resets': self.rls.resets,
@@ -711,7 +730,7 @@ class FeedforwardFxLMS(Core):
         if tr is not None:
             s = tr.S if tr.blocks else complex(math.nan, math.nan)
             out.update(tone_track_blocks=tr.blocks, tone_track_skipped=tr.skipped,
-                       tone_track_discarded=tr.discarded,
+                       tone_track_discarded=tr.discarded, tone_track_level_steps=tr.level_steps,
                        tone_track_ready=int(tr.ready), tone_track_gain=abs(s),
                        tone_track_phase_deg=math.degrees(math.atan2(s.imag, s.real)))
         if self._sup is not None:

@@ -10,7 +10,9 @@ s = x_q/e (x_q = (x(k−1) − x(k)cos ω̂)/sin ω̂, e = √(x² + x_q²)), ov
 samples (the path's transient after the block's start): y ≈ α c + β s gives the block phasor
 Y_b = α − jβ, and U_b the same way. Then Y_b = D + S(ω̂)·U_b, D the disturbance's phasor (constant
 relative to the reference); the differences of consecutive blocks leave D out, and a complex
-recursive least squares with forgetting per block estimates S(ω̂) from them. A small probe can
+recursive least squares with forgetting per block estimates S(ω̂) from them. D is the primary
+path's ratio times the reference's level, so a pair of blocks whose levels differ by more than
+5 % (narrowband noise) is left out: its difference holds D's change. A small probe can
 keep the regression excited when W has converged (U_b constant): the unit sinusoid times
 ``probe`` with the sign alternating block by block, added to u.
 """
@@ -27,8 +29,9 @@ __all__ = ['ToneTracker', 'correct_arx_at', 'rotate_fir_at']
 #: the tracker's RLS: initial covariance δ (phasor units), also its cap (no wind-up while the
 #: probe is the only excitation)
 _DELTA = 1e4
-#: blocks before the first estimate is used (its covariance and the a priori errors decide after)
-_MIN_BLOCKS = 4
+#: blocks before the first estimate is used (its covariance and the a priori errors decide after;
+#: with 4, the duct's tracker from rest was once ready 94° off the path and the loop amplified)
+_MIN_BLOCKS = 8
 #: a block whose reference envelope e varies by more than this (std/mean over the fit window) is
 #: no tone's: left out
 _MAX_ENVELOPE_CV = 0.25
@@ -37,6 +40,10 @@ _MAX_ENVELOPE_CV = 0.25
 _CONFIRM = 2
 #: forgetting per block of the noise level σ² of the outlier test and of ``ready``
 _ERR_MEMORY = 0.8
+#: a pair of blocks whose reference levels (mean envelopes) differ by more than this fraction
+#: is left out: the disturbance's phasor moved with the level, so their difference does not cancel
+#: it (narrowband noise; a tone's level moves by < 1 % from block to block on the duct)
+_MAX_LEVEL_STEP = 0.05
 
 
 class ToneTracker:
@@ -61,10 +68,11 @@ class ToneTracker:
         self._env = np.zeros(3)    # count, Σe, Σe² of the reference's envelope
         self._x1 = math.nan        # x(k−1)
         self._c1 = self._s1 = math.nan                  # the basis at k−1 (for u(k−1))
-        self._last: tuple[complex, complex] | None = None   # the last block's (U, Y)
+        self._last: tuple[complex, complex, float] | None = None   # the last block's (U, Y, e)
         self._held: list[tuple[complex, complex]] = []      # outlying differences, held
         self.discarded = 0                              # outliers left out (steps of D)
         self.changes = 0                                # changes of the path seen (RLS restarted)
+        self.level_steps = 0                            # block pairs left out: the level moved
         self.sign = 1.0
 
     @property
@@ -129,28 +137,40 @@ class ToneTracker:
         cnt, se, se2 = self._env
         self._env[:] = 0.0
         bad, self._bad = self._bad, False
-        if cnt > 0 and se > 0.0:             # the reference no tone: its envelope not constant
-            mean = se / cnt
+        mean = se / cnt if cnt > 0 else math.nan
+        if mean > 0.0:                       # the reference no tone: its envelope not constant
             bad = bad or bool(math.sqrt(max(se2 / cnt - mean * mean, 0.0)) > _MAX_ENVELOPE_CV * mean)
+        else:
+            bad = True
         if bad or Y is None or U is None:
             self.skipped += 1
             self._last = None                # no difference across a gap
             return
-        self.update(U, Y)
+        self.update(U, Y, mean)
 
-    def update(self, U: complex, Y: complex) -> None:
-        """One block's phasors. The regression is on the differences of consecutive blocks,
-        Y_b − Y_{b−1} = S·(U_b − U_{b−1}), which the constant D leaves: a step of D is one
+    def update(self, U: complex, Y: complex, envelope: float = 1.0) -> None:
+        """One block's phasors and the reference's mean envelope ē over its fit window. The
+        regression is on the differences of consecutive blocks,
+        Y_b − Y_{b−1} = S·(U_b − U_{b−1}), which the constant D leaves. D is the primary path's
+        ratio at ω̂ times the reference's level, so a pair whose levels differ by more than
+        ``_MAX_LEVEL_STEP`` (narrowband noise, whose envelope wanders from block to block) is
+        left out (``level_steps``): its difference holds the change of D. (Scaling the previous
+        block by the ratio of the levels instead biased the duct's estimate by 2.5× in gain:
+        its reference also hears the speaker, the probe included.) A step of D is one
         block's error with a regressor (U's change) near zero, so it barely moves S (with D as an
         intercept, old blocks and new ones fitted one line with two intercepts: a step of D
         while W re-converged read as S turned round, measured). A difference whose error exceeds
         4σ + 1.5·|Ŝ·ΔU| is held: followed by a normal one it was a step of D (the block W
         reacted in) and is left out (``discarded``); ``_CONFIRM`` in a row are the path
         changing and all go in."""
-        last, self._last = self._last, (U, Y)
+        last, self._last = self._last, (U, Y, float(envelope))
         if last is None:
             return
         self._d = Y - self._s * U
+        r = float(envelope) / last[2] if last[2] > 0.0 else math.inf
+        if not abs(r - 1.0) <= _MAX_LEVEL_STEP:  # the reference's level moved: so did D's
+            self.level_steps += 1
+            return
         du, dy = U - last[0], Y - last[1]
         err = abs(dy - self._s * du)
         if math.isfinite(self.err2) and err > 4.0 * math.sqrt(self.err2) + 1.5 * abs(self._s * du):

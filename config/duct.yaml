@@ -78,12 +78,13 @@
     # which also hears the secondary speaker (the plant's reference_feedback, on by default).
     # Online (dither, scheme B) secondary-path model, the defaults otherwise (4/4 model,
     # notch_radius 0.99, normalised mu 0.01, 16 taps), its own dither U(+-0.03); the feedback
-    # neutralisation identified online too (128 taps of u -> x). Measured over seeds 1-10, the
-    # plant's and every dither's shifted together (20,000 samples, docs/feedforward/duct.json,
-    # docs/results.md): 34.4 dB [26.5, 42.4], one seed of ten at 2.8 dB; without the
-    # neutralisation 33.3 [32.9, 33.8]; with the offline model of the feedback path
-    # (feedback_model: given) 38.3 [38.0, 38.6]. Command:
-    #   python -m anc_suite.study.feedforward --json docs/feedforward/duct.json
+    # neutralisation identified online too (128 taps of u -> x), and the tone tracker
+    # (tone_track, 256-sample blocks: the path measured at the tone, a reversed speaker followed;
+    # docs/robust.md). Measured over seeds 1-10, the plant's and every dither's shifted together
+    # (20,000 samples, docs/feedforward/duct.json, docs/results.md): 36.1 dB [35.1, 37.1], the
+    # lowest seed 33.7; without the neutralisation 31.4 [30.7, 32.2]; with the offline model of
+    # the feedback path (feedback_model: given) 36.6 [36.2, 37.1]. Command:
+    #   python -m anc_suite.study.feedforward --seeds 10 --workers 2 --json docs/feedforward/duct.json
     model_source: internal
     dither_source: internal
     secondary_model: online
@@ -93,6 +94,9 @@
     u_max: 5.0
     feedback_model: online
     feedback_taps: 128
+    tone_track: true
+    tone_track_block: 256
+    tone_track_jump: keep
 /**/imc:
   ros__parameters:
     # Beyond the paper: feedback IMC-FxLMS with the error microphone alone (no reference

@@ -1,6 +1,7 @@
 """The duct experiment's FxLMS (``config/duct.yaml``'s ``fxlms`` section, 20,000 samples) with
-and without the tone tracker (``tone_track``): attenuation over the final 10 % per seed and the
-paired difference's mean with its 95 % confidence interval (:func:`anc_control.stats.mean_ci`).
+and without the tone tracker (``tone_track``, on in the file): attenuation over the final 10 %
+per seed and the paired difference's mean with its 95 % confidence interval
+(:func:`anc_control.stats.mean_ci`). "off" is the section with ``tone_track: false``.
 
     python scripts/tone_track_duct.py --seeds 5
     python scripts/tone_track_duct.py --seeds 5 --set tone_track_probe=0.0
@@ -47,7 +48,7 @@ def main(argv=None) -> int:
     print('|---|---|---|---|')
     diffs = []
     for s in range(1, args.seeds + 1):
-        off = attenuation(s, {}, args.samples)
+        off = attenuation(s, {'tone_track': False}, args.samples)
         on = attenuation(s, changes, args.samples)
         diffs.append(on - off)
         print(f'| {s} | {off:.1f} | {on:.1f} | {on - off:+.1f} |', flush=True)

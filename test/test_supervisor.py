@@ -126,18 +126,18 @@ def test_the_fxlms_takes_it_by_parameter_and_is_unchanged_without_it():
 
 
 def test_after_the_duct_secondary_path_flips_the_supervised_fxlms_stops_amplifying():
-    """The duct's FxLMS (online models) converged from rest over the study's 4 s, then the
-    speaker's polarity flips: alone it amplifies for a second; supervised, it trips, fades u to
-    0 and restarts, and over the last 0.4 s of the run y is below the uncontrolled level. The
-    restart carries the W kept before the flip through the re-identified model's change at the
-    tone (``supervisor_restart: carry``): measured 11.2 dB at the end, against 6.6 dB from W = 0
-    (``zero``)."""
+    """The duct's FxLMS with its online models alone (the tone tracker off) converged from
+    rest over the study's 4 s, then the speaker's polarity flips: alone it amplifies for a
+    second; supervised, it trips, fades u to 0 and restarts, and over the last 0.4 s of the run
+    y is below the uncontrolled level. The restart carries the W kept before the flip through
+    the re-identified model's change at the tone (``supervisor_restart: carry``): measured
+    11.2 dB at the end, against 6.6 dB from W = 0 (``zero``)."""
     k0, after = 12000, 4200
     dt = 1.0 / 3000.0
     res = {}
     for sup in (False, True, 'zero'):
         cfg = {'experiment': 'duct', 'controller': 'fxlms', 'samples': k0 + after,
-               'fxlms': {'supervisor': bool(sup),
+               'fxlms': {'supervisor': bool(sup), 'tone_track': False,
                          'supervisor_restart': 'zero' if sup == 'zero' else 'carry'},
                'plant': {'seed': 2, 'scenario': 'secondary-change', 'scenario_onset_s': k0 * dt}}
         res[sup] = simulate(cfg)
@@ -157,11 +157,45 @@ def test_after_the_duct_secondary_path_flips_the_supervised_fxlms_stops_amplifyi
     assert db(res[True], *tail) > db(res['zero'], *tail) + 3.0    # the carried W is ahead
 
 
+def test_the_shipped_duct_fxlms_with_its_tracker_after_the_flip_alone_and_supervised():
+    """config/duct.yaml's FxLMS as shipped (the tone tracker on, ``tone_track_jump: keep``),
+    the same flip as above: alone it comes back by itself (measured 17.9 dB over the last
+    0.4 s, where the FxLMS without the tracker amplifies); supervised, it trips twice (the
+    carried W trips again and is dropped) and ends at 25.9 dB, u well inside the limit by then.
+    Before the first trip u reaches the limit for 89 samples: the model copy is right at the
+    tone, so W runs away faster after the flip than with the online model alone."""
+    k0, after = 12000, 4200
+    dt = 1.0 / 3000.0
+    res = {}
+    for sup in (False, True):
+        res[sup] = simulate({'experiment': 'duct', 'controller': 'fxlms', 'samples': k0 + after,
+                             'fxlms': {'supervisor': sup},
+                             'plant': {'seed': 2, 'scenario': 'secondary-change',
+                                       'scenario_onset_s': k0 * dt}})
+
+    def db(r, a, b):
+        return 20 * math.log10(np.sqrt(np.mean(r.y_uncontrolled[a:b] ** 2))
+                               / np.sqrt(np.mean(r.y[a:b] ** 2)))
+
+    tail = (k0 + after - 1200, k0 + after)
+    for r in res.values():
+        assert r.diagnostics['tone_track_uses'] > 0
+        assert db(r, k0 - 1200, k0) > 30.0
+    assert db(res[False], *tail) > 12.0
+    diag = res[True].diagnostics
+    assert diag['supervisor_trips'] >= 1 and diag['supervisor_carried'] == 1
+    assert db(res[True], *tail) > 18.0
+    assert np.max(np.abs(res[True].u[tail[0]:])) < 2.5
+
+
 def test_a_path_that_keeps_flipping_never_drives_u_to_its_limit_when_supervised():
     """The duct's speaker polarity flips every second from 1.5 s on (8 flips in 10 s): alone,
-    the FxLMS amplifies by 18–24 dB over whole 0.5 s windows with u at the amplifier's limit;
-    supervised, every flip costs one trip (each window at most a few dB above the uncontrolled
-    level while it is detected) and u stays well inside the limit."""
+    the FxLMS (its online models alone, the tone tracker off) amplifies by 18–24 dB over whole
+    0.5 s windows with u at the amplifier's limit; supervised, every flip costs one trip (each
+    window at most a few dB above the uncontrolled level while it is detected) and u stays well
+    inside the limit. (With the file's tracker on, the model copy is right at the tone, W runs
+    away faster after each flip: u reaches the limit, the worst window is 13.3 dB above the
+    uncontrolled level, 11 trips: docs/robust.md.)"""
     n, w = 30000, 1500
     times = [1.5 + i for i in range(8)]
     sched = {'schedule_param': ['actuator_polarity'] * 8, 'schedule_time_s': times,
@@ -169,7 +203,8 @@ def test_a_path_that_keeps_flipping_never_drives_u_to_its_limit_when_supervised(
     worst, peak, trips = {}, {}, {}
     for sup in (False, True):
         r = simulate({'experiment': 'duct', 'controller': 'fxlms', 'samples': n,
-                      'fxlms': {'supervisor': sup}, 'plant': {'seed': 3, **sched}})
+                      'fxlms': {'supervisor': sup, 'tone_track': False},
+                      'plant': {'seed': 3, **sched}})
         dbs = [20 * math.log10(np.sqrt(np.mean(r.y_uncontrolled[a:a + w] ** 2))
                                / np.sqrt(np.mean(r.y[a:a + w] ** 2))) for a in range(0, n, w)]
         worst[sup], peak[sup] = min(dbs), float(np.max(np.abs(r.u)))

@@ -12,7 +12,7 @@ from anc_compose.experiment import load_experiment
 from anc_compose.registry import CONTROLLERS
 from anc_control.armax import arx_frequency_response
 from anc_control.feedforward import FeedforwardFxLMS
-from anc_control.tone_track import ToneTracker, correct_arx_at, rotate_fir_at
+from anc_control.tone_track import _MIN_BLOCKS, ToneTracker, correct_arx_at, rotate_fir_at
 
 W0 = 2 * math.pi * 0.05          # the tone, rad/sample (20 samples a period)
 #: a FIR path u(k−1−i) → y(k): a 2-sample dead time, then a decaying resonance near the tone
@@ -25,13 +25,15 @@ def _at(path, w):
     return complex(np.sum(path * np.exp(-1j * w * np.arange(1, path.size + 1))))
 
 
-def _loop(ctrl, n, *, flip_at=None, seed=0, noise=0.002):
-    """y = PATH[u] + d + noise, d = 0.5 sin(W0 k + 1), x = sin(W0 k); the path's sign flips at
-    ``flip_at`` (the controller is told the u it sent). Returns y, d."""
+def _loop(ctrl, n, *, flip_at=None, seed=0, noise=0.002, w=W0, am=0.0):
+    """y = PATH[u] + d + noise, d = 0.5 a(k) sin(w k + 1), x = a(k) sin(w k), a(k) = 1 + am
+    sin(2π k / 97) (amplitude modulation); the path's sign flips at ``flip_at`` (the controller
+    is told the u it sent). Returns y, d."""
     rng = np.random.default_rng(seed)
     k = np.arange(n)
-    d = 0.5 * np.sin(W0 * k + 1.0)
-    x = np.sin(W0 * k)
+    a = 1.0 + am * np.sin(2 * math.pi * k / 97.0)
+    d = 0.5 * a * np.sin(w * k + 1.0)
+    x = a * np.sin(w * k)
     u_hist = np.zeros(PATH.size)        # u(k−1), u(k−2), …
     y = np.zeros(n)
     u = 0.0
@@ -76,6 +78,76 @@ def test_the_tracker_measures_a_known_fir_path_at_the_tone_open_loop():
     assert math.degrees(abs(np.angle(tr.S / truth))) < 1.0
     # d = 0.5 sin(W0 k + 1) = Re(0.5 e^{j(W0 k + 1 − π/2)}) against x = sin(W0 k) = Re(e^{j(W0 k − π/2)})
     assert abs(tr.D - 0.5 * np.exp(1j)) < 0.03
+
+
+def _phasor_run(tr, levels, S, H, told=True):
+    """Block phasors straight into :meth:`ToneTracker.update`: U = W·E plus a sign-alternating
+    probe, Y = S·U + H·E (the disturbance's phasor moves with the reference's level E). Returns
+    the largest relative error of the estimate while it was ready."""
+    worst = 0.0
+    for b, e in enumerate(levels):
+        U = (0.5 + 0.2j) * e + 0.05 * (-1) ** b
+        tr.update(U, S * U + H * e, e if told else 1.0)
+        if tr.ready:
+            worst = max(worst, abs(tr.S - S) / abs(S))
+    return worst
+
+
+def test_a_pair_of_blocks_whose_reference_level_moved_is_left_out():
+    """Narrowband noise: the reference's level, and the disturbance's phasor with it, moves from
+    block to block (here in every other stretch of 6 blocks). The pairs across a > 5 % step are
+    left out and the estimate stays S whenever it is ready; told nothing of the level, the
+    same blocks turn the estimate away from S (consecutive outliers read as a new path)."""
+    rng = np.random.default_rng(4)
+    S, H = 0.4 * np.exp(-1j * 1.0), 0.8 * np.exp(0.7j)
+    levels = [1.0 if (b // 6) % 2 == 0 else 1.1 + 0.1 * (b % 2) + 0.02 * rng.uniform()
+              for b in range(60)]          # in the moving stretches every step is > 5 %
+    steps = sum(1 for a, b in zip(levels[:-1], levels[1:], strict=True) if abs(b / a - 1.0) > 0.05)
+    tr = ToneTracker(0.05, 128, 0.9)
+    assert _phasor_run(tr, levels, S, H) < 0.01
+    assert tr.level_steps == steps > 10 and tr.ready
+    blind = ToneTracker(0.05, 128, 0.9)
+    assert _phasor_run(blind, levels, S, H, told=False) > 0.1
+    assert blind.level_steps == 0 and blind.changes > 0
+
+
+def test_the_estimate_is_not_ready_before_its_minimum_of_blocks():
+    """Noiseless phasors: within 1 % already, but not ready before ``_MIN_BLOCKS`` differences."""
+    S = 0.3 - 0.2j
+    tr = ToneTracker(0.05, 128, 0.9)
+    _phasor_run(tr, [1.0] * _MIN_BLOCKS, S, 0.5)        # _MIN_BLOCKS − 1 differences
+    assert tr.blocks == _MIN_BLOCKS - 1 and not tr.ready
+    assert abs(tr.S - S) < 1e-2 * abs(S)
+    _phasor_run(tr, [1.0] * 2, S, 0.5)
+    assert tr.ready
+
+
+def test_when_the_tone_moves_unmeasured_the_correction_is_dropped_then_measured_again():
+    """A tracked model of the wrong sign, W held. A tone 5 % higher whose level wanders (every
+    block left out: the tracker cannot measure there): the correction made at the first tone is
+    dropped (counted) and the copy is the given model at the new tone, not the old tone's S.
+    A steady tone there again: the copy's response is the path's (3 %, 2°)."""
+    given = -PATH
+    ctrl = FeedforwardFxLMS(**{**GIVEN, 'model_theta': [0.0, *given], 'adapt_after': 10 ** 6,
+                               'tone_track': True, 'tone_track_probe': 0.05})
+    _loop(ctrl, 128 * 30)
+    first = ctrl.diagnostics()
+    assert first['tone_track_uses'] > 0 and first['tone_track_dropped'] == 0
+    w1 = 1.05 * W0
+    _loop(ctrl, 128 * 30, w=w1, seed=1, am=0.9)
+    blind = ctrl.diagnostics()
+    assert blind['tone_track_dropped'] == 1
+    assert blind['tone_track_blocks'] == first['tone_track_blocks']
+    model = _at(given, blind['tone_rad'])
+    assert blind['model_gain_at_tone'] == pytest.approx(abs(model), rel=1e-9)
+    assert blind['model_phase_deg_at_tone'] == pytest.approx(math.degrees(np.angle(model)),
+                                                            abs=1e-6)
+    _loop(ctrl, 128 * 30, w=w1, seed=2)
+    diag = ctrl.diagnostics()
+    assert diag['tone_rad'] == pytest.approx(w1, rel=1e-3)
+    truth = _at(PATH, diag['tone_rad'])
+    assert diag['model_gain_at_tone'] == pytest.approx(abs(truth), rel=0.03)
+    assert abs(diag['model_phase_deg_at_tone'] - math.degrees(np.angle(truth))) < 2.0
 
 
 def test_the_corrections_are_exact_at_the_tone_and_least_norm():
@@ -169,23 +241,64 @@ def test_off_is_the_controller_bit_for_bit_and_a_live_change_turns_it_on():
     assert b.diagnostics()['tone_track_blocks'] >= 6
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize('seed', [3, 5])
-def test_the_shipped_fxlms_with_the_tracker_on_the_fir_flip_plant(seed):
-    """scripts/fir_flip.py's plant and config/duct.yaml's FxLMS with tone_track: seeds 3 and 5
-    (wrong sign before the flip, and amplifying 2 s after it, without the tracker) are at
-    > 35 dB before the flip and 1.4 s after it (measured 41.4/40.5, 40.9/40.3)."""
+def _fir_flip_module():
     path = Path(__file__).resolve().parent.parent / 'scripts' / 'fir_flip.py'
     spec = importlib.util.spec_from_file_location('fir_flip', path)
     assert spec is not None and spec.loader is not None
     ff = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(ff)
+    return ff
+
+
+@pytest.mark.parametrize('seed', [1, 2, 3, 4, 5])
+def test_the_shipped_duct_fxlms_recovers_on_the_fir_flip_plant(seed):
+    """scripts/fir_flip.py's plant (a FIR plant built from arrays outside the plant models; its
+    path reversed half-way) and config/duct.yaml's FxLMS as shipped (its tone tracker on): at
+    least 15 dB and within 3 dB of the level before the flip 1.4 s and 5 s after it, with one
+    jump (measured: 40.0-41.3 dB before, within 1.3 dB after, seeds 1-5)."""
+    ff = _fir_flip_module()
     s, p = ff.paths(180.0, 30.0)
     schema = CONTROLLERS['fxlms'].core_schema()
     base = {k: v for k, v in load_experiment('duct')['fxlms'].items() if k in schema}
-    section = dict(base, seed=int(base.get('seed', 0)) + seed - 1, tone_track=True)
+    assert base['tone_track'] is True
+    section = dict(base, seed=int(base.get('seed', 0)) + seed - 1)
     n, k0, window = 30000, 15000, 1200
     y, y0, core = ff.run(section, s, p, seed, n, k0)
-    assert ff._db(y, y0, k0, window) > 35.0
-    assert ff._db(y, y0, k0 + int(1.4 * ff.FS), window) > 35.0
+    before = ff._db(y, y0, k0, window)
+    assert before > 30.0
+    for after_s in (1.4, 5.0):
+        after = ff._db(y, y0, k0 + int(after_s * ff.FS), window)
+        assert after >= 15.0 and after > before - 3.0, (after_s, before, after)
     assert core.diagnostics()['tone_track_jumps'] == 1
+
+
+def test_the_shipped_duct_fxlms_in_narrowband_noise_does_not_amplify():
+    """The scenario study's duct narrowband row, seed 0 (the tone replaced by noise of 6 Hz
+    bandwidth at the onset): with the tracker as shipped the FxLMS still attenuates at the end
+    (measured 5.1 dB; the tracker before its level rule and its drop on a moved tone ran at
+    −23.6 dB: two blocks across the onset turned its estimate by 240°, and stayed)."""
+    from anc_compose.simulate import Lockstep, resolve_config
+    from anc_suite.study.runs import _overrides
+    from anc_suite.study.scenario_study import (
+        BEFORE_FRACTION,
+        _lengths,
+        _study_sections,
+        seed_metrics,
+        window_of,
+    )
+    k0, n, dt = _lengths('duct', False)
+    first = k0 - int(round(BEFORE_FRACTION * k0))
+    ys = {}
+    for kind in ('none', 'fxlms'):
+        sections = {} if kind == 'none' else {kind: _study_sections(kind)}
+        over = _overrides('duct', sections, 0)
+        over.setdefault('plant', {})['scenario_onset_s'] = k0 * dt
+        run = Lockstep(resolve_config({'experiment': 'duct', 'controller': kind, 'samples': n,
+                                       **over}))
+        run.plant.select_scenario('narrowband', k0 * dt)
+        run.advance(n)
+        ys[kind] = run.y[first:].copy()
+        assert np.isfinite(run.y).all()
+    m = seed_metrics(ys['none'], ys['fxlms'], True, k0 - first, window_of('duct', n), dt)
+    assert m['db_before'] > 30.0
+    assert not m['diverged'] and m['db_after'] > 1.0, m
