@@ -107,9 +107,10 @@
     # dither is the core's (dither_source: internal), U(+-0.3): the PDC's U(+-3) of the dither
     # node would set the floor at 22 dB. notch_radius 0.99: 0.9 notches out the resonance the
     # tone sits on (model 0.9 x the gain, 70 deg off: diverged); 0.99 leaves the model's phase
-    # at the tone within ~14 deg of the plant's. Measured (plant seed 1, 20,000 samples):
-    # 39.8 dB, floor 40.6 dB (plant seed 2: 39.0 dB; dither U(+-0.5): 36.4 dB, floor 37.2 dB;
-    # the true model given, secondary_model: given: 35.6 dB at U(+-0.5)), with
+    # at the tone within ~14 deg of the plant's. Measured (plant seed 1, 20,000 samples, the
+    # supervisor below on): 39.3 dB, floor 40.6 dB (plant seed 2: 38.7 dB; without the
+    # supervisor 39.8 and 39.0; dither U(+-0.5): 36.4 dB, floor 37.2 dB; the true model given,
+    # secondary_model: given: 35.6 dB at U(+-0.5); both without the supervisor), with
     #   python -c "from anc_compose.simulate import simulate; print(simulate({'experiment':
     #   'isolator', 'controller': 'fxlms', 'samples': 20000}).metrics)"
     # (plant: {seed: s} and fxlms: {...} overrides in that dict for the other cells)
@@ -127,6 +128,13 @@
     seed: 11
     u_min: -100.0
     u_max: 100.0
+    # The supervisor (docs/robust.md): y above its own measure of the uncontrolled level by
+    # 3 dB for 300 samples fades u to 0 and restarts with the kept W carried through the
+    # re-identified model. In make scenarios (10 seeds) the two actuator-reversal rows go from
+    # 10 and 10 diverged to 2 and 1; the 1 dB default margin tripped on the second tone of
+    # two-tone (8 of 10 diverged against 1).
+    supervisor: true
+    supervisor_margin_db: 3.0
 /**/imc:
   ros__parameters:
     # Beyond the paper: feedback IMC-FxLMS (one sensor): d^ = y - S^[u] regenerated with the
