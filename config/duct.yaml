@@ -72,6 +72,12 @@
     regressor: prewhitened
     u_min: -5.0
     u_max: 5.0
+    # The supervisor (docs/robust.md): y above its own measure of the uncontrolled level by
+    # 3 dB for 300 samples fades u to 0 and restarts. It never trips in the study's nominal runs
+    # (the samples are those without it, bit for bit); in make scenarios (10 seeds) the two
+    # actuator-reversal rows go from 10 and 10 diverged to 5 and 5.
+    supervisor: true
+    supervisor_margin_db: 3.0
 /**/fxlms:
   ros__parameters:
     # Beyond the paper: feedforward FxLMS on plant/x, the upstream reference microphone (node 4),
