@@ -69,7 +69,7 @@ from anc_control.fitting import fit_arx, fit_fir
 from anc_control.neutraliser import FeedbackNeutraliser
 from anc_control.poles import guarded
 from anc_control.schema import MAX_ORDER, Param, Schema
-from anc_control.supervisor import SUPERVISOR_PARAMS, make_carrier, make_supervisor
+from anc_control.supervisor import SUPERVISOR_PARAMS, carrier_counts, make_carrier, make_supervisor
 from anc_control.tone import WARMUP, ToneFit, notch
 from anc_control.tone_track import ToneTracker, correct_arx_at, rotate_fir_at
 from anc_core.core import Core
@@ -735,6 +735,5 @@ class FeedforwardFxLMS(Core):
                        tone_track_phase_deg=math.degrees(math.atan2(s.imag, s.real)))
         if self._sup is not None:
             out.update(self._sup.diagnostics())
-            out['supervisor_carried'] = 0 if self._carrier is None else self._carrier.carried
-            out['supervisor_dropped'] = 0 if self._carrier is None else self._carrier.dropped
+            out.update(carrier_counts(self._carrier))
         return out

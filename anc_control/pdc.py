@@ -47,7 +47,7 @@ from anc_control.estimators import RLS, Projection
 from anc_control.fir import LMS, FxLMS
 from anc_control.poles import guarded, refused, stabilise
 from anc_control.schema import MAX_ORDER, Param, Schema
-from anc_control.supervisor import SUPERVISOR_PARAMS, make_carrier, make_supervisor
+from anc_control.supervisor import SUPERVISOR_PARAMS, carrier_counts, make_carrier, make_supervisor
 from anc_core import kernels as _K
 from anc_core.core import Core
 
@@ -549,9 +549,7 @@ class PlantDisturbanceCanceler(Core):
             'model_gain_at_tone': gain,
             'model_phase_deg_at_tone': phase,
             **({} if self._sup is None else {
-                **self._sup.diagnostics(),
-                'supervisor_carried': 0 if self._carrier is None else self._carrier.carried,
-                'supervisor_dropped': 0 if self._carrier is None else self._carrier.dropped}),
+                **self._sup.diagnostics(), **carrier_counts(self._carrier)}),
         }
 
     def model_at_tone(self) -> tuple[float, float, float]:

@@ -59,7 +59,7 @@ import numpy as np
 from anc_control.schema import Param
 
 __all__ = ['Supervisor', 'SUPERVISOR_PARAMS', 'supervisor_settings', 'make_supervisor',
-           'carry_weights', 'WeightCarrier', 'make_carrier']
+           'carry_weights', 'WeightCarrier', 'make_carrier', 'carrier_counts']
 
 #: the supervisor's parameters, as a controller declares them (a change rebuilds the supervisor)
 SUPERVISOR_PARAMS = {
@@ -389,3 +389,10 @@ class WeightCarrier:
             self.carried += 1
             self._tried = True
         return out
+
+
+def carrier_counts(carrier: WeightCarrier | None) -> dict[str, int]:
+    """A supervised controller's diagnostics of its carrier: ``supervisor_carried`` and
+    ``supervisor_dropped`` (0 without one: ``supervisor_restart: zero``)."""
+    return {'supervisor_carried': 0 if carrier is None else carrier.carried,
+            'supervisor_dropped': 0 if carrier is None else carrier.dropped}

@@ -277,28 +277,15 @@ def test_the_shipped_duct_fxlms_in_narrowband_noise_does_not_amplify():
     bandwidth at the onset): with the tracker as shipped the FxLMS still attenuates at the end
     (measured 5.1 dB; the tracker before its level rule and its drop on a moved tone ran at
     −23.6 dB: two blocks across the onset turned its estimate by 240°, and stayed)."""
-    from anc_compose.simulate import Lockstep, resolve_config
-    from anc_suite.study.runs import _overrides
-    from anc_suite.study.scenario_study import (
-        BEFORE_FRACTION,
-        _lengths,
-        _study_sections,
-        seed_metrics,
-        window_of,
-    )
-    k0, n, dt = _lengths('duct', False)
-    first = k0 - int(round(BEFORE_FRACTION * k0))
-    ys = {}
-    for kind in ('none', 'fxlms'):
-        sections = {} if kind == 'none' else {kind: _study_sections(kind)}
-        over = _overrides('duct', sections, 0)
-        over.setdefault('plant', {})['scenario_onset_s'] = k0 * dt
-        run = Lockstep(resolve_config({'experiment': 'duct', 'controller': kind, 'samples': n,
-                                       **over}))
-        run.plant.select_scenario('narrowband', k0 * dt)
-        run.advance(n)
-        ys[kind] = run.y[first:].copy()
-        assert np.isfinite(run.y).all()
-    m = seed_metrics(ys['none'], ys['fxlms'], True, k0 - first, window_of('duct', n), dt)
+    from anc_suite.study.scenario_study import scenario_job, seed_metrics, window_of
+    runs = {}
+    for family in ('none', 'fxlms'):       # the benchmark's own job for one seed of its row
+        job = scenario_job({'plant': 'duct', 'seed': 0, 'family': family,
+                            'scenarios': ['narrowband'], 'quick': False})
+        runs[family] = job['runs'][('narrowband', family)]
+        assert runs[family]['finite']
+    ctrl = runs['fxlms']
+    m = seed_metrics(runs['none']['y'], ctrl['y'], ctrl['finite'], job['k0'] - job['first'],
+                     window_of('duct', job['samples']), 1.0 / 3000.0)
     assert m['db_before'] > 30.0
     assert not m['diverged'] and m['db_after'] > 1.0, m
